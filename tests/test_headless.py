@@ -75,4 +75,4 @@ def test_bench_with_telemetry_streams_to_a_listening_gcs(capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["ratio_core_with_telemetry_to_bare"] > 0
     assert report["core_with_telemetry"]["real_time_factor"] > 0
-    assert report["telemetry"]["gcs_datagrams_per_s"] > 0  # the GCS really received the streams
+    assert report["telemetry"]["gcs_datagrams_received"] > 0  # the GCS really received the streams

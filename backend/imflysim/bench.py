@@ -3,8 +3,9 @@
 For N vehicles of one model it builds (a) the full simulation (scenario → nodes →
 shards → autopilots → snapshots) and (b) the same N vehicles as bare ``FGFDMExec``
 instances, initialised identically, stepped by a plain ``for fdm in fdms: fdm.run()``
-loop. Both fly the same simulated seconds, alternately, ``repeats`` times in the same
-process; the report gives medians and the ratio bare/core (1.0 = no overhead).
+loop. Both fly the same simulated seconds in the same process, in short alternating
+rounds; the report gives the median of the per-round ratios bare/core (1.0 = no
+overhead) with its quartiles.
 
 With ``telemetry`` a third variant runs the core while every node's MAVLink endpoint
 streams PX4's default ("normal") telemetry set to a listening GCS socket — a separate
@@ -87,10 +88,24 @@ def _gcs_listener(ports: list[int], ready, stop, out) -> None:
     out.put((datagrams, nbytes))
 
 
-def run_bench(vehicles: int, model: str, seconds: float, repeats: int = 3, rate_hz: float = 120.0,
+def _paired(bare: list[float], other: list[float]) -> dict:
+    """Per-round ratios bare/other (rounds are adjacent in time, so they see the same machine)."""
+    ratios = [b / o for b, o in zip(bare, other)]
+    q = statistics.quantiles(ratios, n=4) if len(ratios) >= 2 else [ratios[0]] * 3
+    return {"median": statistics.median(ratios), "q1": q[0], "q3": q[2], "of_totals": sum(bare) / sum(other)}
+
+
+def run_bench(vehicles: int, model: str, seconds: float, rounds: int = 12, rate_hz: float = 120.0,
               aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR, telemetry: bool = False,
               port_offset: int = TELEMETRY_PORT_OFFSET, autopilot: bool = True) -> dict:
     """Measure and return the report (a JSON-able dict).
+
+    Every variant flies ``seconds`` simulated seconds in total, split over ``rounds``
+    rounds; within a round the variants run back to back (the order rotates), so each
+    round's ratio compares timings taken moments apart. The reported ratios are the
+    median of those per-round ratios (with the quartiles, and the ratio of the totals):
+    on a shared, noisy machine a long timing of one variant and a long timing of the
+    other see different machines, adjacent short ones the same.
 
     ``autopilot=False`` measures the simulation core alone (nodes, shards, snapshots, crash
     checks); the default includes the autopilots' outer loops (the vehicles hold their
@@ -107,16 +122,15 @@ def run_bench(vehicles: int, model: str, seconds: float, repeats: int = 3, rate_
         fdm.initialize(spec.initial, spec.environment, spec.seed, trim=spec.trim)
         bare.append(fdm)
     bare_runs = [f.run for f in bare]
-    steps = max(1, int(round(seconds / sim.snapshot_period_s)))
+    steps = max(1, int(round(seconds / sim.snapshot_period_s / rounds)))
     frames = steps * sim.frames_per_snapshot
-    sim_s = frames * sim.dt_s
+    sim_s = frames * sim.dt_s * rounds
 
     def side(times: list[float]) -> dict:
-        med = statistics.median(times)
-        return {"wall_seconds_median": med, "wall_seconds": times, "real_time_factor": sim_s / med,
-                "us_per_vehicle_step": med / (frames * vehicles) * 1e6}
+        total = sum(times)
+        return {"wall_seconds": total, "round_wall_seconds_median": statistics.median(times),
+                "real_time_factor": sim_s / total, "us_per_vehicle_step": total / (frames * rounds * vehicles) * 1e6}
 
-    core_t, bare_t, tele_t, tele_cpu = [], [], [], []
     listener = None
     if telemetry:
         from imflysim.mavlink import MavlinkService
@@ -126,28 +140,38 @@ def run_bench(vehicles: int, model: str, seconds: float, repeats: int = 3, rate_
         listener = mp.Process(target=_gcs_listener, args=(gcs_ports, ready, stop, out), daemon=True)
         listener.start()
         ready.wait(10)
+
+    def time_telemetry() -> float:
+        service = MavlinkService(sim.nodes, sim.autopilots(), lambda: sim.latest, port_offset=port_offset).start()
+        try:
+            time.sleep(0.3)  # every stream settles into its phase
+            cpu0, sent0, w0 = service.cpu_s, service.totals().get("tx_datagrams", 0), time.perf_counter()
+            t = _time_core(sim, steps)
+            wall = time.perf_counter() - w0
+            io["wall"] += wall
+            io["cpu"] += service.cpu_s - cpu0
+            io["sent"] += service.totals().get("tx_datagrams", 0) - sent0
+            return t
+        finally:
+            service.close()
+
+    variants = {"bare_jsbsim": lambda: _time_bare(bare_runs, frames), "core": lambda: _time_core(sim, steps)}
+    if telemetry:
+        variants["core_with_telemetry"] = time_telemetry
+    times: dict[str, list[float]] = {name: [] for name in variants}
+    io = {"wall": 0.0, "cpu": 0.0, "sent": 0}
+    names = list(variants)
     gc.collect()
-    tele_wall = 0.0
     try:
-        for _ in range(repeats):
-            bare_t.append(_time_bare(bare_runs, frames))
-            core_t.append(_time_core(sim, steps))
-            if telemetry:
-                service = MavlinkService(sim.nodes, sim.autopilots(), lambda: sim.latest, port_offset=port_offset).start()
-                try:
-                    time.sleep(0.5)  # every stream settles into its phase
-                    cpu0, w0 = service.cpu_s, time.perf_counter()
-                    tele_t.append(_time_core(sim, steps))
-                    wall = time.perf_counter() - w0
-                    tele_wall += wall
-                    tele_cpu.append((service.cpu_s - cpu0) / wall)
-                finally:
-                    service.close()
+        for r in range(rounds):
+            order = names[r % len(names):] + names[: r % len(names)]
+            for name in order:
+                times[name].append(variants[name]())
     finally:
-        datagrams = nbytes = 0
+        received = 0
         if listener is not None:
             stop.set()
-            datagrams, nbytes = out.get(timeout=10)
+            received, _ = out.get(timeout=10)
             listener.join(5)
     report = {
         "vehicles": vehicles,
@@ -155,19 +179,22 @@ def run_bench(vehicles: int, model: str, seconds: float, repeats: int = 3, rate_
         "autopilot": autopilot,
         "physics_rate_hz": rate_hz,
         "sim_seconds": sim_s,
-        "repeats": repeats,
+        "rounds": rounds,
         "build_seconds": build_s,
-        "core": side(core_t),
-        "bare_jsbsim": side(bare_t),
-        "ratio_core_to_bare": statistics.median(bare_t) / statistics.median(core_t),
+        "core": side(times["core"]),
+        "bare_jsbsim": side(times["bare_jsbsim"]),
+        "ratio_core_to_bare": _paired(times["bare_jsbsim"], times["core"])["median"],
+        "ratio_core_to_bare_detail": _paired(times["bare_jsbsim"], times["core"]),
         "crashed_vehicles": int((sim.latest.status != 0).sum()),
     }
     if telemetry:
-        report["core_with_telemetry"] = side(tele_t)
-        report["ratio_core_with_telemetry_to_bare"] = statistics.median(bare_t) / statistics.median(tele_t)
+        paired = _paired(times["bare_jsbsim"], times["core_with_telemetry"])
+        report["core_with_telemetry"] = side(times["core_with_telemetry"])
+        report["ratio_core_with_telemetry_to_bare"] = paired["median"]
+        report["ratio_core_with_telemetry_to_bare_detail"] = paired
         report["telemetry"] = {
-            "mavlink_io_cpu_s_per_s": statistics.median(tele_cpu),
-            "gcs_datagrams_per_s": datagrams / tele_wall if tele_wall else 0.0,
-            "gcs_kbytes_per_s": nbytes / tele_wall / 1e3 if tele_wall else 0.0,
+            "mavlink_io_cpu_s_per_s": io["cpu"] / io["wall"] if io["wall"] else 0.0,
+            "gcs_datagrams_per_s": io["sent"] / io["wall"] if io["wall"] else 0.0,
+            "gcs_datagrams_received": received,
         }
     return report

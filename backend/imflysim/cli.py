@@ -54,8 +54,10 @@ def _parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="benchmark the core against bare JSBSim stepping (JSON)")
     b.add_argument("--vehicles", type=int, default=14)
     b.add_argument("--model", default="imfly_fw")
-    b.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per repeat")
-    b.add_argument("--repeats", type=int, default=3)
+    b.add_argument("--seconds", type=float, default=10.0,
+                   help="simulated seconds per variant, split over the rounds")
+    b.add_argument("--rounds", "--repeats", dest="rounds", type=int, default=12,
+                   help="alternating rounds (the ratio is the median of the per-round ratios)")
     b.add_argument("--rate", type=float, default=120.0, help="physics rate, Hz")
     b.add_argument("--no-autopilot", action="store_true",
                    help="the simulation core alone: nodes without autopilots (bare JSBSim + snapshots)")
@@ -168,13 +170,13 @@ def _run(args) -> int:
 def _bench(args) -> int:
     from imflysim.bench import run_bench
 
-    if args.vehicles < 1 or args.seconds <= 0 or args.repeats < 1:
-        print("error: --vehicles, --seconds and --repeats must be positive", file=sys.stderr)
+    if args.vehicles < 1 or args.seconds <= 0 or args.rounds < 1:
+        print("error: --vehicles, --seconds and --rounds must be positive", file=sys.stderr)
         return EXIT_BAD_INPUT
     if args.telemetry and args.no_autopilot:
         print("error: --telemetry needs the autopilot (drop --no-autopilot)", file=sys.stderr)
         return EXIT_BAD_INPUT
-    report = run_bench(args.vehicles, args.model, args.seconds, args.repeats, args.rate,
+    report = run_bench(args.vehicles, args.model, args.seconds, args.rounds, args.rate,
                        telemetry=args.telemetry, autopilot=not args.no_autopilot)
     print(json.dumps(report, indent=2))
     return 0

@@ -16,6 +16,7 @@ A crashed node is frozen: it is no longer stepped and keeps its last valid state
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +29,8 @@ from imflysim.sim.node import Node, NodeSpec, NodeStatus
 _VD, _WOW, _AGL = FIELD_INDEX["vel_d_mps"], FIELD_INDEX["on_ground"], FIELD_INDEX["alt_agl_m"]
 BELOW_TERRAIN_M = -1.0
 """A CG this far below the terrain means the FDM went through the ground."""
+_BELOW_TERRAIN_FT = float(BELOW_TERRAIN_M / STATE_SCALE[_AGL])  # the same limit in the raw (JSBSim) unit
+_WIDTH = len(STATE_FIELDS)
 
 
 @dataclass(frozen=True)
@@ -66,32 +69,55 @@ class Shard:
         self._active = np.array([k for k, n in enumerate(self.nodes) if n.status is NodeStatus.ACTIVE], dtype=np.intp)
         self._all_active = self._active.size == len(self.nodes)
         self._runs = [self.nodes[k].fdm.run for k in self._active]
+        self._runs_backward = self._runs[::-1]
+        self._node_getters = [self.nodes[k].fdm.state_getters for k in self._active]
         # one flat list of property getters for the whole shard: a single comprehension per sample
-        self._getters = [g for k in self._active for g in self.nodes[k].fdm.state_getters]
+        self._getters = [g for getters in self._node_getters for g in getters]
 
     def step(self, frames: int) -> ShardSample:
-        """Advance every active node ``frames`` physics steps, then sample."""
-        runs = self._runs
-        for _ in range(frames):
-            for run in runs:
-                run()
-        self.time_s += frames * self.dt_s
-        return self.sample(outer_dt_s=frames * self.dt_s)
+        """Advance every active node ``frames`` physics steps, then sample.
 
-    def sample(self, outer_dt_s: float | None = None) -> ShardSample:
+        Frames sweep the nodes backwards and forwards in turn, ending forwards: the node
+        stepped last is stepped first in the next frame, while its memory is still in
+        the CPU caches (a dozen JSBSim models just fill a core's L2; going round in one
+        direction evicts each model just before it is needed again). In the last sweep
+        each node's state is read right after its step, while it is hot. Nodes are
+        independent within a frame, so the order changes no result.
+        """
+        if frames < 1:
+            return self.sample()
+        forward, backward = self._runs, self._runs_backward
+        for j in range(frames - 1, 0, -1):
+            for run in (backward if j & 1 else forward):
+                run()
+        raw: list[float] = []
+        extend = raw.extend
+        for run, getters in zip(forward, self._node_getters):
+            run()
+            extend([g() for g in getters])
+        self.time_s += frames * self.dt_s
+        return self.sample(outer_dt_s=frames * self.dt_s, raw=raw)
+
+    def sample(self, outer_dt_s: float | None = None, raw: list[float] | None = None) -> ShardSample:
         """Read the active nodes' states, run the crash checks, return plain data.
 
         Arrays handed out are never written again (snapshots stay immutable). With
         ``outer_dt_s`` (from :meth:`step`) the autopilots' outer loops run on the sampled
-        states before the sample is returned.
+        states before the sample is returned; ``raw`` is a state read :meth:`step` already
+        made (the active nodes' rows, JSBSim units, concatenated).
         """
         active = self._active
         if active.size:
-            rows = np.array([g() for g in self._getters]).reshape(active.size, -1)
+            if raw is None:
+                raw = [g() for g in self._getters]
+            rows = np.array(raw).reshape(active.size, _WIDTH)
             rows *= STATE_SCALE
-            if (self._all_active and np.isfinite(rows).all() and rows[:, _WOW].max() < 0.5
-                    and rows[:, _AGL].min() >= BELOW_TERRAIN_M):
-                self._states = rows  # the common case: all airborne and finite, nobody can have crashed
+            # the common case, checked on the raw values in plain Python (a dozen numpy
+            # calls cost more than the reads here): all airborne and finite, above the
+            # terrain — nobody can have crashed
+            if (self._all_active and math.isfinite(sum(raw)) and max(raw[_WOW::_WIDTH]) < 0.5
+                    and min(raw[_AGL::_WIDTH]) >= _BELOW_TERRAIN_FT):
+                self._states = rows
             else:
                 previous = self._states if self._all_active else self._states[active]
                 descent = np.maximum(previous[:, _VD], rows[:, _VD])
