@@ -9,7 +9,8 @@ import pytest
 from imflysim.sim.node import NodeStatus
 from imflysim.sim.runner import RunState, SimRunner
 from imflysim.sim.simulation import Simulation
-from scenario_factory import make_scenario
+from imflysim.physics.fdm import STATE_SCALE
+from scenario_factory import make_scenario, scenario_dict
 
 
 def _fly(sim: Simulation, seconds: float):
@@ -211,3 +212,17 @@ def test_a_mission_needs_the_autopilot():
     data["groups"][0].update(autopilot=False, mission={"items": [{"command": "takeoff", "alt_m": 20}]})
     with pytest.raises(ScenarioError, match="needs the autopilot"):
         validate_scenario(data, "s.yaml")
+
+
+def test_the_shard_sweep_order_changes_no_result():
+    """Frames sweep the nodes back and forth (for the caches); nodes are independent
+    within a frame, so this is bit for bit the plain one-direction loop."""
+    groups = [dict(g, autopilot=False) for g in scenario_dict()["groups"]]
+    sim, plain = Simulation(make_scenario(groups=groups)), Simulation(make_scenario(groups=groups))
+    fdms = [n.fdm for n in plain.shards[0].nodes]
+    for _ in range(30):
+        snap = sim.step()
+        for _ in range(plain.frames_per_snapshot):
+            for fdm in fdms:
+                fdm.run()
+        assert np.array_equal(snap.states, np.array([fdm.read_raw() for fdm in fdms]) * STATE_SCALE)

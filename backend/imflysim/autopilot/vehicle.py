@@ -681,6 +681,8 @@ class Autopilot:
 
     # -- events
     def drain_events(self) -> list[Event]:
+        if not self.events:  # the usual case, answered without the lock (a length read is atomic)
+            return []
         with self._lock:
             out = list(self.events)
             self.events.clear()

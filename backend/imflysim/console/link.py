@@ -23,6 +23,7 @@ from collections.abc import Iterator
 from pymavlink.dialects.v20 import common as mav
 
 from imflysim.console.telemetry import TelemetryState
+from imflysim.mavlink.link import encode
 
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = mav.MAV_COMP_ID_MISSIONPLANNER  # 190, as QGroundControl
@@ -137,7 +138,7 @@ class NodeLink(asyncio.DatagramProtocol):
         chunk: list[bytes] = []
         size = 0
         for msg in msgs:
-            data = msg.pack(self._tx)
+            data = encode(msg, self._tx)
             self._tx.seq = (self._tx.seq + 1) % 256
             if chunk and size + len(data) > MAX_DATAGRAM:
                 self.transport.sendto(b"".join(chunk), self.address)

@@ -50,6 +50,8 @@ class NodeEndpoint:
         self.origin_alt_m = 0.0
         self._param_count: int | None = None
         self._status: AutopilotStatus | None = None
+        self.known_home: Home | None = None
+        """The home of the last status fetched (position messages need only its altitude)."""
         node_id = getattr(node, "node_id", f"node{index_str(self.index)}")
         self.uid = (zlib.crc32(f"imflysim:{node_id}".encode()) << 16) | self.system_id  # MAVSDK tells systems apart by it
         for link in self.links:
@@ -60,10 +62,12 @@ class NodeEndpoint:
     def status(self) -> AutopilotStatus:
         if self._status is None:
             self._status = self.handle.status()
+            self.known_home = self._status.home
         return self._status
 
     def invalidate(self) -> None:
         self._status = None
+        self.known_home = None
 
     def param_count(self) -> int:
         if self._param_count is None:
@@ -85,7 +89,7 @@ class NodeEndpoint:
         if snap is None:
             return None
         self._status = None  # a fresh view sees the autopilot's current status (fetched on first use)
-        v = View(self, row.tolist(), snap.time_s, snap.ned_m[self.index], snap.quat_wxyz[self.index].tolist())
+        v = View(self, row.tolist(), snap.time_s, snap)
         self._latch_origin(snap, v.row)
         return v
 

@@ -14,11 +14,45 @@ as MAVLink (bad CRC, garbage) is counted in ``rx_malformed`` and dropped.
 from __future__ import annotations
 
 import socket
+import struct
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mav
 
 from imflysim.mavlink import px4
+from imflysim.mavlink.crc import crc16
+from imflysim.mavlink.udp import send_datagram
+
+_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+
+
+def encode(msg, mav_link: mav.MAVLink) -> bytes:
+    """``msg.pack(mav_link)`` for unsigned MAVLink 2, byte for byte, at a third of the cost.
+
+    pymavlink's message ``pack`` builds the payload with the message's own struct, then
+    its generic ``_pack`` frames it through header objects and a CRC object; telemetry
+    for a swarm frames thousands of messages a second, so the framing is done here:
+    MAVLink 2 header, payload with trailing zeros stripped (at least one byte), CRC-16/MCRF4XX
+    over header, payload and the message's CRC_EXTRA. Signed links use pymavlink's path.
+    """
+    if mav_link.signing.sign_outgoing:
+        return msg.pack(mav_link)
+    msg_id = msg._header.msgId
+    seq, src_system, src_component = mav_link.seq, mav_link.srcSystem, mav_link.srcComponent
+
+    def frame(_mav, crc_extra, payload, force_mavlink1=False):
+        payload = payload.rstrip(b"\0") or payload[:1]
+        head = _HEADER.pack(0xFD, len(payload), 0, 0, seq, src_system, src_component, msg_id & 0xFFFF, msg_id >> 16)
+        body = head[1:] + payload
+        return head[:1] + body + _CRC.pack(crc16(body + bytes((crc_extra,))))
+
+    msg._pack = frame  # the message's own pack() builds the payload, then calls this framing
+    try:
+        return msg.pack(mav_link)
+    finally:
+        del msg._pack
+
 
 MAX_DATAGRAM = 1400
 """Messages are batched per link into datagrams of at most this many bytes (as PX4 does)."""
@@ -85,7 +119,7 @@ class Link:
     # -- sending (I/O thread only) ----------------------------------------------------
     def queue(self, msg) -> None:
         """Encode ``msg`` (a pymavlink message) into this link's pending datagram."""
-        data = msg.pack(self.tx)
+        data = encode(msg, self.tx)
         self.tx.seq = (self.tx.seq + 1) % 256
         if self.out_len + len(data) > MAX_DATAGRAM:
             self.flush()
@@ -100,7 +134,7 @@ class Link:
         self.out.clear()
         self.out_len = 0
         try:
-            self.sock.sendto(data, self.destination)
+            send_datagram(self.sock, data, self.destination)
             self.counters.tx_datagrams += 1
         except OSError:  # EAGAIN/ENOBUFS (slow reader), ECONNREFUSED (nobody there), …
             self.counters.tx_dropped += 1

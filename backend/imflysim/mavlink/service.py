@@ -40,6 +40,7 @@ from imflysim.errors import IMFlySimError
 from imflysim.mavlink import missions, params, px4
 from imflysim.mavlink.endpoint import NodeEndpoint
 from imflysim.mavlink.link import Link
+from imflysim.mavlink.udp import receive_datagram
 from imflysim.ports import DEFAULT_HOST, MavlinkPorts, node_ports
 
 log = logging.getLogger(__name__)
@@ -433,7 +434,7 @@ class MavlinkService:
         sock = link.sock
         for _ in range(RX_BURST):
             try:
-                data, addr = sock.recvfrom(65535)
+                data, addr = receive_datagram(sock)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:  # ICMP port unreachable from an earlier send, etc.

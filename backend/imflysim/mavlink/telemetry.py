@@ -47,17 +47,25 @@ def _clamp_i(v: float, lo: int, hi: int) -> int:
 
 
 class View:
-    """One node at one instant: the snapshot row, the sim time, status on demand."""
+    """One node at one instant: the snapshot row, the sim time; the local position,
+    the quaternion and the autopilot status on demand (most messages need none)."""
 
-    __slots__ = ("ep", "row", "time_s", "ned", "quat", "_status")
+    __slots__ = ("ep", "row", "time_s", "_snap", "_status")
 
-    def __init__(self, ep, row, time_s: float, ned, quat):
+    def __init__(self, ep, row, time_s: float, snap):
         self.ep = ep
         self.row = row
         self.time_s = time_s
-        self.ned = ned
-        self.quat = quat
+        self._snap = snap
         self._status: AutopilotStatus | None = None
+
+    @property
+    def ned(self):
+        return self._snap.ned_m[self.ep.index]
+
+    @property
+    def quat(self) -> list[float]:
+        return self._snap.quat_wxyz[self.ep.index].tolist()
 
     @property
     def status(self) -> AutopilotStatus:
@@ -74,6 +82,10 @@ class View:
         return int(self.time_s * 1e6)
 
     def home_alt(self) -> float:
+        """Home altitude AMSL: from this view's status if it has one, else the endpoint's
+        last known home (statuses are fetched at ≥ 1 Hz by HEARTBEAT and SYS_STATUS)."""
+        if self._status is None and self.ep.known_home is not None:
+            return self.ep.known_home.alt_amsl_m
         home = self.status.home
         return home.alt_amsl_m if home is not None else self.ep.origin_alt_m
 

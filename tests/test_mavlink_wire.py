@@ -1,0 +1,106 @@
+"""The wire layer under the endpoints: our MAVLink 2 framing (link.encode), the
+checksum (crc.py) and the GIL-keeping UDP calls (udp.py), each checked against the
+reference it replaces (pymavlink's pack, pymavlink's x25crc, the socket methods)."""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mav
+from pymavlink.generator.mavcrc import x25crc_slow
+
+from imflysim.mavlink.crc import crc16, crc16_python
+from imflysim.mavlink.link import encode
+from imflysim.mavlink.udp import receive_datagram, send_datagram
+
+MESSAGES = [
+    mav.MAVLink_heartbeat_message(2, 12, 81, 0x04040000, 3, 3),
+    mav.MAVLink_attitude_message(123456, 0.1, -0.2, 3.0, 0.01, 0.0, 0.0),  # trailing zeros stripped
+    mav.MAVLink_global_position_int_message(1000, 325680000, 1167850000, 145000, 120000, -120, 35, 0, 27000),
+    mav.MAVLink_battery_status_message(0, 0, 1, 32767, [16400] + [65535] * 9, 250, 1200, -1, 87, 0, 1,
+                                       [0, 0, 0, 0], 0, 0),  # arrays, extension fields
+    mav.MAVLink_statustext_message(6, b"Takeoff detected", 0, 0),
+    mav.MAVLink_mission_item_reached_message(0),  # an all-zero payload keeps one byte
+    mav.MAVLink_home_position_message(325680000, 1167850000, 25000, 0.0, 0.0, 0.0, [1.0, 0, 0, 0], 0, 0, 0, 99),
+    mav.MAVLink_param_value_message(b"MPC_XY_CRUISE", 5.0, mav.MAV_PARAM_TYPE_REAL32, 1000, 17),
+]
+
+
+@pytest.mark.parametrize("msg", MESSAGES, ids=lambda m: m.get_type())
+@pytest.mark.parametrize("seq", [0, 1, 255])
+def test_encode_is_pymavlinks_pack_byte_for_byte(msg, seq):
+    ours, reference = (mav.MAVLink(None, srcSystem=42, srcComponent=1) for _ in range(2))
+    ours.seq = reference.seq = seq
+    data = encode(msg, ours)
+    assert data == msg.pack(reference)
+    parsed = mav.MAVLink(None).parse_buffer(data)
+    assert [m.get_type() for m in parsed] == [msg.get_type()]
+    assert "_pack" not in vars(msg)  # the message is left as it was
+
+
+def test_encode_leaves_signed_links_to_pymavlink():
+    link = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    link.signing.sign_outgoing = True
+    link.signing.secret_key = bytes(32)
+    link.signing.link_id = 0
+    link.signing.timestamp = 1
+    data = encode(MESSAGES[0], link)
+    assert data[2] & mav.MAVLINK_IFLAG_SIGNED and len(data) == 12 + 9 + 13
+
+
+def test_crc_matches_pymavlinks_reference():
+    for _ in range(200):
+        data = os.urandom(int.from_bytes(os.urandom(1), "little"))
+        assert crc16(data) == crc16_python(data) == x25crc_slow(data).crc
+    assert crc16(b"123456789") == 0x6F91  # CRC-16/MCRF4XX check value
+
+
+@pytest.fixture
+def pair():
+    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for s in (a, b):
+        s.bind(("127.0.0.1", 0))
+        s.setblocking(False)
+    yield a, b
+    a.close()
+    b.close()
+
+
+def test_udp_send_and_receive_like_the_socket_methods(pair):
+    a, b = pair
+    with pytest.raises(BlockingIOError):
+        receive_datagram(a)
+    send_datagram(b, b"\xfd" + bytes(range(200)), a.getsockname())
+    data, addr = receive_datagram(a)
+    assert data == b"\xfd" + bytes(range(200)) and addr == b.getsockname()
+    b.sendto(b"plain", a.getsockname())  # and what the socket module sent arrives the same way
+    assert receive_datagram(a) == (b"plain", b.getsockname())
+
+
+def test_udp_errors_are_oserrors(pair):
+    a, _ = pair
+    with pytest.raises(OSError):
+        send_datagram(a, b"x" * 70000, ("127.0.0.1", 9))  # larger than any datagram
+
+
+def test_udp_falls_back_for_other_address_families():
+    if not socket.has_ipv6:
+        pytest.skip("no IPv6")
+    a = socket.socket(socket.AF_INET6, socket.SOCK_DGRAM)
+    b = socket.socket(socket.AF_INET6, socket.SOCK_DGRAM)
+    try:
+        a.bind(("::1", 0))
+        b.bind(("::1", 0))
+    except OSError:
+        pytest.skip("no IPv6 loopback")
+    a.setblocking(False)
+    send_datagram(b, b"six", a.getsockname()[:2])
+    time.sleep(0.05)
+    data, addr = receive_datagram(a)
+    assert data == b"six" and addr[1] == b.getsockname()[1]
+    a.close()
+    b.close()
