@@ -4,10 +4,11 @@
    100 and 500 vehicles of each of our models (the core alone), and with the autopilots.
 2. Core with every node streaming MAVLink telemetry to a listening GCS (autopilot
    issue): the same sizes with `--telemetry`.
-Each row is one `run_bench` call in which the variants alternate `--repeats` times
-(medians). Simulated seconds scale with the swarm so every timing lasts long enough.
+Each row is one `run_bench` call: the variants alternate in `--rounds` short rounds and
+the ratios are medians of the per-round ratios (quartiles in brackets). Simulated seconds
+scale with the swarm so every variant flies the same vehicle·seconds.
 Usage: .venv/bin/python bench/run_all.py [--vehicles 14,100,500] [--models imfly_fw,imfly_quad]
-       [--repeats 3] [--budget 120] [--json FILE]
+       [--rounds 12] [--budget 1400] [--no-telemetry | --no-autopilot] [--json FILE]
 """
 
 from __future__ import annotations
@@ -22,27 +23,32 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--models", default="imfly_fw,imfly_quad")
     p.add_argument("--vehicles", default="14,100,500")
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--rounds", "--repeats", dest="rounds", type=int, default=12)
     p.add_argument("--budget", type=float, default=1400.0, help="vehicle·seconds of flight per timing")
     p.add_argument("--no-telemetry", action="store_true")
     p.add_argument("--no-autopilot", action="store_true", help="the core alone (implies --no-telemetry)")
     p.add_argument("--json")
     args = p.parse_args()
     rows = []
-    print("| model | vehicles | sim s | bare RTF | core RTF | core+MAVLink RTF | core/bare | core+MAVLink/bare | GCS datagrams/s |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("| model | vehicles | sim s | bare RTF | core RTF | core+MAVLink RTF | core/bare | core+MAVLink/bare "
+          "| GCS datagrams/s | MAVLink I/O CPU s/s |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+
+    def ratio(d: dict | None) -> str:
+        return f"{d['median']:.3f} [{d['q1']:.2f}–{d['q3']:.2f}]" if d else "–"
+
     for model in args.models.split(","):
         for n in map(int, args.vehicles.split(",")):
             seconds = max(2.0, args.budget / n)
-            r = run_bench(n, model, seconds, args.repeats, telemetry=not (args.no_telemetry or args.no_autopilot),
+            r = run_bench(n, model, seconds, args.rounds, telemetry=not (args.no_telemetry or args.no_autopilot),
                           autopilot=not args.no_autopilot)
             rows.append(r)
             tele = r.get("core_with_telemetry")
+            io = r.get("telemetry", {})
             print(f"| {model} | {n} | {r['sim_seconds']:.1f} | {r['bare_jsbsim']['real_time_factor']:.1f} | "
-                  f"{r['core']['real_time_factor']:.1f} | "
-                  f"{tele['real_time_factor'] if tele else float('nan'):.1f} | {r['ratio_core_to_bare']:.3f} | "
-                  f"{r.get('ratio_core_with_telemetry_to_bare', float('nan')):.3f} | "
-                  f"{r['telemetry']['gcs_datagrams_per_s'] if tele else 0:.0f} |", flush=True)
+                  f"{r['core']['real_time_factor']:.1f} | {tele['real_time_factor'] if tele else float('nan'):.1f} | "
+                  f"{ratio(r['ratio_core_to_bare_detail'])} | {ratio(r.get('ratio_core_with_telemetry_to_bare_detail'))} | "
+                  f"{io.get('gcs_datagrams_per_s', 0):.0f} | {io.get('mavlink_io_cpu_s_per_s', 0):.3f} |", flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=2)

@@ -20,6 +20,21 @@ _SOC = np.array([0.0, 0.05, 0.1, 0.2, 0.4, 0.6, 0.8, 0.95, 1.0])
 _CURVE = np.array([0.0, 0.25, 0.42, 0.55, 0.68, 0.78, 0.88, 0.97, 1.0])
 
 
+def lipo_curve(soc: np.ndarray) -> np.ndarray:
+    """The open-circuit curve at ``soc`` (clipped to 0..1), piecewise linear.
+
+    ``np.interp`` would do, but it lets go of the GIL for a microsecond on every call;
+    such short releases, once per snapshot on the simulation thread, keep a thread
+    waiting for the GIL (the MAVLink I/O thread) from ever getting it — CPython wakes
+    the waiter, the simulation thread takes the GIL back first, and the waiter's switch
+    timeout starts over. Plain ufuncs and indexing on small arrays keep the GIL.
+    """
+    soc = np.clip(soc, 0.0, 1.0)
+    seg = np.minimum((soc[:, None] >= _SOC[1:-1]).sum(axis=1), len(_SOC) - 2)
+    x0, y0 = _SOC[seg], _CURVE[seg]
+    return y0 + (_CURVE[seg + 1] - y0) * (soc - x0) / (_SOC[seg + 1] - x0)
+
+
 class BatteryBank:
     def __init__(self, n: int, multicopter: bool):
         self.multicopter = multicopter
@@ -42,7 +57,7 @@ class BatteryBank:
             power = FW_POWER_MAX_W * np.clip(controls[:, 3], 0.0, 1.0)
         power = np.where(armed, power, 0.0)
         cap = np.where(self.capacity > 0, self.capacity, np.inf)
-        ocv = self.cells * (self.v_empty + (self.v_charged - self.v_empty) * np.interp(self.remaining, _SOC, _CURVE))
+        ocv = self.cells * (self.v_empty + (self.v_charged - self.v_empty) * lipo_curve(self.remaining))
         current = power / np.maximum(ocv, 1.0) + AVIONICS_A
         self.consumed_mah += current * dt_s / 3.6
         self.remaining = np.clip(1.0 - self.consumed_mah / cap, 0.0, 1.0)

@@ -81,7 +81,7 @@ class Fleet:
     def update(self, states: np.ndarray, status: np.ndarray, time_s: float, dt_s: float) -> None:
         with self.lock:
             for g in self.groups:
-                g.step(states[g.rows], time_s, dt_s, status[g.rows] == 0)
+                g.step(g.gather(states), time_s, dt_s, status[g.rows] == 0)
 
     def handle(self, row: int) -> Autopilot | None:
         hit = self._by_row.get(row)

@@ -41,6 +41,7 @@ class Group:
         self.n = n
         self.members = members
         self.rows = np.array([m.row for m in members], dtype=np.intp)
+        self._row_runs = _runs(self.rows.tolist())
         self.ref = ref
         self.lock = lock
         self.estimator = TruthEstimator(*ref)
@@ -134,6 +135,19 @@ class Group:
         p = self.est.pos[k]
         self._turn_prev[k] = math.atan2(p[1] - center[1], p[0] - center[0])
 
+    def gather(self, table: np.ndarray) -> np.ndarray:
+        """``table[self.rows]`` (a copy), made of slices.
+
+        Fancy indexing of a 2-D array lets go of the GIL for a moment (numpy's MapIter),
+        and one such short release per snapshot on the simulation thread starves threads
+        that wait for the GIL (see ``battery.lipo_curve``); slices and their
+        concatenation keep it.
+        """
+        runs = self._row_runs
+        if len(runs) == 1:
+            return table[runs[0][0]:runs[0][1]].copy()
+        return np.concatenate([table[a:b] for a, b in runs])
+
     # -- the outer step
     def step(self, states: np.ndarray, t: float, dt: float, alive: np.ndarray) -> None:
         self.t = t
@@ -211,3 +225,14 @@ class Group:
 
     def status_arrays(self):
         return self.mode_code, self.armed, self.landed, self.mission_cur, self.bat_eff
+
+
+def _runs(rows: list[int]) -> list[tuple[int, int]]:
+    """Sorted-or-not row indices as (start, stop) runs of consecutive rows, in order."""
+    runs: list[list[int]] = []
+    for r in rows:
+        if runs and r == runs[-1][1]:
+            runs[-1][1] = r + 1
+        else:
+            runs.append([r, r + 1])
+    return [(a, b) for a, b in runs]
