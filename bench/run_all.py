@@ -31,8 +31,8 @@ def main() -> None:
     args = p.parse_args()
     rows = []
     print("| model | vehicles | sim s | bare RTF | core RTF | core+MAVLink RTF | core/bare | core+MAVLink/bare "
-          "| GCS datagrams/s | MAVLink I/O CPU s/s |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "| datagrams/s | I/O thread CPU s/s | streamer CPU s/s |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
 
     def ratio(d: dict | None) -> str:
         return f"{d['median']:.3f} [{d['q1']:.2f}–{d['q3']:.2f}]" if d else "–"
@@ -48,7 +48,8 @@ def main() -> None:
             print(f"| {model} | {n} | {r['sim_seconds']:.1f} | {r['bare_jsbsim']['real_time_factor']:.1f} | "
                   f"{r['core']['real_time_factor']:.1f} | {tele['real_time_factor'] if tele else float('nan'):.1f} | "
                   f"{ratio(r['ratio_core_to_bare_detail'])} | {ratio(r.get('ratio_core_with_telemetry_to_bare_detail'))} | "
-                  f"{io.get('gcs_datagrams_per_s', 0):.0f} | {io.get('mavlink_io_cpu_s_per_s', 0):.3f} |", flush=True)
+                  f"{io.get('datagrams_sent_per_s', 0):.0f} | {io.get('mavlink_io_cpu_s_per_s', 0):.3f} | "
+                  f"{io.get('streamer_cpu_s_per_s', 0):.3f} |", flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=2)

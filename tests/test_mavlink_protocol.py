@@ -152,6 +152,24 @@ def test_heartbeat_says_px4_with_type_mode_and_armed_flag(rig):
     assert fw.wait("HEARTBEAT").type == mav.MAV_TYPE_FIXED_WING
 
 
+def test_one_gap_free_sequence_per_link_with_replies_among_the_streams(rig):
+    """Telemetry comes from the streamer process, answers from the I/O thread; both leave
+    through the streamer, one sequence per link, as from PX4 (a GCS counts gaps as loss)."""
+    svc, _, client = rig
+    c = client(1, link="gcs")
+    c.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+    assert c.wait("HEARTBEAT") is not None
+    c.inbox.clear()
+    for _ in range(3):
+        c.send(mav.MAVLink_param_request_list_message(2, 1))
+    msgs = [m for m in c.collect(2.0) if m.get_srcSystem() == 2 and m.get_srcComponent() == 1]
+    types = {m.get_type() for m in msgs}
+    assert "PARAM_VALUE" in types and "ATTITUDE" in types  # answers and streams interleaved
+    seqs = [m.get_seq() for m in msgs]
+    gaps = [(a, b) for a, b in zip(seqs, seqs[1:]) if (b - a) % 256 != 1]
+    assert len(msgs) > 50 and not gaps
+
+
 def test_gcs_link_streams_px4_normal_rates_to_a_listening_gcs(rig, sim):
     svc, _, _ = rig
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -615,3 +633,25 @@ def test_nodes_past_254_use_the_next_port_block():
     p = node_ports(254)
     assert p.system_id == 1 and p.gcs_remote == 15550 and p.offboard_local == 15580
     assert node_ports(300, 7).offboard_remote == 14540 + 46 + 1000 + 7
+
+
+def test_losing_the_streamer_process_leaves_the_simulation_flying(sim, caplog):
+    handles = [FakeAutopilot(n.vehicle_type) for n in sim.nodes]
+    off = free_offset()
+    svc = MavlinkService(sim.nodes, handles, lambda: sim.latest, port_offset=off).start()
+    p = svc.ports(0)
+    svc._streamer.process.kill()
+    svc._streamer.process.join(5)
+    c = Client(p.offboard_local, target=1)
+    c.command(mav.MAV_CMD_NAV_LAND, timeout=0.5)  # no answer can leave now; nothing may break
+    frame = sim.frame
+    for _ in range(5):
+        sim.step()
+    assert sim.frame > frame and handles[0].mode is FlightMode.LAND  # the command still reached the autopilot
+    svc.close()
+    c.close()
+    assert any("streamer process lost" in r.getMessage() for r in caplog.records)
+    for port in (p.gcs_local, p.offboard_local):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", port))
+        s.close()

@@ -10,6 +10,10 @@ overhead) with its quartiles.
 With ``telemetry`` a third variant runs the core while every node's MAVLink endpoint
 streams PX4's default ("normal") telemetry set to a listening GCS socket — a separate
 process that reads and counts, so its cost is not ours (the autopilot issue's figure).
+The report gives the CPU of the MAVLink I/O thread (in the simulation's process, under
+its GIL) and of the telemetry streamer process (on another core) per wall second, and
+the datagrams sent per second (counted by the streamer, over the timing and the
+report interval after it).
 """
 
 from __future__ import annotations
@@ -145,12 +149,16 @@ def run_bench(vehicles: int, model: str, seconds: float, rounds: int = 12, rate_
         service = MavlinkService(sim.nodes, sim.autopilots(), lambda: sim.latest, port_offset=port_offset).start()
         try:
             time.sleep(0.3)  # every stream settles into its phase
-            cpu0, sent0, w0 = service.cpu_s, service.totals().get("tx_datagrams", 0), time.perf_counter()
+            cpu0, scpu0, sent0 = service.cpu_s, service.streamer_cpu_s, service.totals().get("tx_datagrams", 0)
+            w0 = time.perf_counter()
             t = _time_core(sim, steps)
             wall = time.perf_counter() - w0
+            time.sleep(0.6)  # the streamer reports its counters every 0.5 s
             io["wall"] += wall
             io["cpu"] += service.cpu_s - cpu0
+            io["streamer_cpu"] += service.streamer_cpu_s - scpu0
             io["sent"] += service.totals().get("tx_datagrams", 0) - sent0
+            io["window"] += time.perf_counter() - w0
             return t
         finally:
             service.close()
@@ -159,7 +167,7 @@ def run_bench(vehicles: int, model: str, seconds: float, rounds: int = 12, rate_
     if telemetry:
         variants["core_with_telemetry"] = time_telemetry
     times: dict[str, list[float]] = {name: [] for name in variants}
-    io = {"wall": 0.0, "cpu": 0.0, "sent": 0}
+    io = {"wall": 0.0, "window": 0.0, "cpu": 0.0, "streamer_cpu": 0.0, "sent": 0}
     names = list(variants)
     gc.collect()
     try:
@@ -192,9 +200,11 @@ def run_bench(vehicles: int, model: str, seconds: float, rounds: int = 12, rate_
         report["core_with_telemetry"] = side(times["core_with_telemetry"])
         report["ratio_core_with_telemetry_to_bare"] = paired["median"]
         report["ratio_core_with_telemetry_to_bare_detail"] = paired
+        window = io["window"] or 1.0
         report["telemetry"] = {
             "mavlink_io_cpu_s_per_s": io["cpu"] / io["wall"] if io["wall"] else 0.0,
-            "gcs_datagrams_per_s": io["sent"] / io["wall"] if io["wall"] else 0.0,
+            "streamer_cpu_s_per_s": io["streamer_cpu"] / window,
+            "datagrams_sent_per_s": io["sent"] / window,
             "gcs_datagrams_received": received,
         }
     return report

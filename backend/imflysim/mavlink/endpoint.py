@@ -68,6 +68,7 @@ class NodeEndpoint:
     def invalidate(self) -> None:
         self._status = None
         self.known_home = None
+        self.service.status_changed(self.index)
 
     def param_count(self) -> int:
         if self._param_count is None:

@@ -99,6 +99,12 @@ class Link:
     param_queue: list = field(default_factory=list)
     upload: object | None = None  # missions.Upload in progress
     owner: object = None  # the NodeEndpoint
+    phase: float = 0.0
+    """Where in its interval each stream starts (0..1), so the nodes' datagrams spread out."""
+    link_id: int = -1
+    sink: object = None
+    """Where finished datagrams go instead of the socket (the telemetry streamer, which
+    sends them with the link's sequence numbers): ``sink(link_id, data)``."""
 
     def __post_init__(self):
         self.tx = mav.MAVLink(None, srcSystem=self.system_id, srcComponent=px4.COMPONENT_ID)
@@ -133,6 +139,9 @@ class Link:
         data = b"".join(self.out) if len(self.out) > 1 else self.out[0]
         self.out.clear()
         self.out_len = 0
+        if self.sink is not None:
+            self.sink(self.link_id, data)
+            return
         try:
             send_datagram(self.sock, data, self.destination)
             self.counters.tx_datagrams += 1

@@ -7,10 +7,13 @@
 - reads whatever arrived, parses it (malformed bytes are counted per link and
   dropped) and hands each message to its node's microservices, which call the
   thread-safe, non-blocking ``AutopilotHandle`` methods;
-- streams telemetry: a heap of links ordered by their next due message; each time a
-  link is due it sends every message due within :data:`COALESCE_S` in one datagram.
-  Rates are **wall-clock** Hz (a display needs no more messages when the simulation
-  runs ×10); timestamps inside the messages are **simulated** time;
+- hands the periodic telemetry to the streamer process (``streamer.py``): it publishes
+  each new snapshot to shared memory, sends each node's autopilot status when it may
+  have changed (and every ``STATUS_REFRESH_S``), and each link's stream settings;
+  every datagram the endpoints answer with goes out through the streamer too, which
+  re-stamps the sequence numbers, so a link has one sender. Rates are **wall-clock**
+  Hz (a display needs no more messages when the simulation runs ×10); timestamps
+  inside the messages are **simulated** time;
 - paces parameter lists, times out mission uploads, and forwards the autopilots'
   events (:data:`EVENT_POLL_S`).
 
@@ -27,8 +30,6 @@ removed ones are closed). :meth:`MavlinkService.for_runner` does this by itself 
 from __future__ import annotations
 
 import errno
-import heapq
-import itertools
 import logging
 import selectors
 import socket
@@ -40,16 +41,18 @@ from imflysim.errors import IMFlySimError
 from imflysim.mavlink import missions, params, px4
 from imflysim.mavlink.endpoint import NodeEndpoint
 from imflysim.mavlink.link import Link
+from imflysim.mavlink.streamer import STATUS_REFRESH_S, LinkSetup, StreamerClient, link_id
 from imflysim.mavlink.udp import receive_datagram
+from imflysim.physics.fdm import STATE_FIELDS
 from imflysim.ports import DEFAULT_HOST, MavlinkPorts, node_ports
 
 log = logging.getLogger(__name__)
 
-COALESCE_S = 0.03
-"""A link that fires sends everything due within this window too (fewer wake-ups)."""
-TICK_S = 0.01
-"""Telemetry rounds are at least this far apart: fewer wake-ups, fewer GIL hand-offs
-with the simulation thread (JSBSim holds the GIL while it steps)."""
+PUBLISH_S = 0.02
+"""New snapshots reach the streamer at most this often (each publication costs the
+simulation thread a GIL hand-off; telemetry is then at most this much older than the
+newest snapshot)."""
+REFRESH_SLICES = 5
 EVENT_POLL_S = 0.05
 PUMP_S = 0.01
 MAX_WAIT_S = 0.1
@@ -95,8 +98,9 @@ class MavlinkService:
         self.offboard_rates_hz = dict(px4.ONBOARD_RATES_HZ if offboard_rates_hz is None else offboard_rates_hz)
         self._nodes, self._handles = list(nodes), list(handles)
         self.endpoints: list[NodeEndpoint] = []
-        self._heap: list = []
-        self._tie = itertools.count()
+        self._streamer: StreamerClient | None = None
+        self._dirty_status: set[int] = set()
+        self._published = None
         self._pumping: set[Link] = set()
         self._own_ports: set[int] = set()
         self._own_hosts = {host, "127.0.0.1"} if host not in ("0.0.0.0", "") else {"127.0.0.1", host}
@@ -126,12 +130,12 @@ class MavlinkService:
             for i, (n, h) in enumerate(zip(self._nodes, self._handles)):
                 # a node without an autopilot (None) has no MAVLink endpoint
                 self.endpoints.append(self._make_endpoint(i, n, h) if h is not None else None)
+            self._streamer = StreamerClient(len(self._nodes), len(STATE_FIELDS), self.start_unix_s)
         except Exception:
             self._close_sockets()
             raise
-        for ep in self.endpoints:
-            if ep is not None:
-                self._register(ep)
+        self._selector.register(self._streamer, selectors.EVENT_READ, "streamer")
+        self._register([ep for ep in self.endpoints if ep is not None])
         self._thread = threading.Thread(target=self._run, name="imflysim-mavlink", daemon=True)
         self._thread.start()
         return self
@@ -143,6 +147,9 @@ class MavlinkService:
             self._wake()
             self._thread.join(timeout=5)
             self._thread = None
+        if self._streamer is not None:
+            self._streamer.close()  # it closes its copies of the sockets first
+            self._streamer = None
         self._close_sockets()
 
     def __enter__(self) -> "MavlinkService":
@@ -175,6 +182,8 @@ class MavlinkService:
             if start_unix_s is not None:
                 self.start_unix_s = start_unix_s
             eps: list[NodeEndpoint | None] = []
+            kept: dict[int, object] = {}
+            added: list[NodeEndpoint] = []
             for i in range(max(len(old), len(handles))):
                 ep = self.endpoints[i] if i < len(self.endpoints) else None
                 h = handles[i] if i < len(handles) else None
@@ -186,12 +195,16 @@ class MavlinkService:
                         eps.append(None)
                 elif ep is not None:
                     ep.bind(nodes[i], h)
+                    kept[i] = nodes[i]
                     eps.append(ep)
                 else:
-                    ep = fresh[i]
-                    self._register(ep)
-                    eps.append(ep)
+                    added.append(fresh[i])
+                    eps.append(fresh[i])
             self.endpoints = eps
+            if self._streamer is not None:
+                self._streamer.set_nodes(kept, self.start_unix_s)
+                self._dirty_status.update(kept)
+            self._register(added)
 
         if self._thread is None:
             apply()
@@ -230,9 +243,22 @@ class MavlinkService:
         for ep in list(self.endpoints):
             if ep is None:
                 continue
-            out[ep.index] = {link.kind: {**link.counters.as_dict(), "peer": link.peer} for link in ep.links}
+            out[ep.index] = {link.kind: {**self._counters(link), "peer": link.peer} for link in ep.links}
             out[ep.index]["node"] = dict(ep.counters)
         return out
+
+    def _counters(self, link: Link) -> dict:
+        """A link's counters: received here, sent by the streamer (which sends everything)."""
+        counts = link.counters.as_dict()
+        sent = self._streamer.counters.get(link.link_id) if self._streamer is not None else None
+        for key in ("tx_messages", "tx_datagrams", "tx_dropped"):
+            counts[key] = sent.get(key, 0) if sent else 0
+        return counts
+
+    @property
+    def streamer_cpu_s(self) -> float:
+        """CPU seconds the telemetry streamer process has used (as it last reported)."""
+        return self._streamer.cpu_s if self._streamer is not None else 0.0
 
     def link_status(self, index: int, now: float | None = None) -> dict:
         """Whether node ``index`` has an endpoint with bound sockets, and whether a GCS /
@@ -274,9 +300,13 @@ class MavlinkService:
         total: dict[str, int] = {}
         for ep in list(self.endpoints):
             for link in ep.links if ep is not None else ():
-                for k, v in link.counters.as_dict().items():
+                for k, v in self._counters(link).items():
                     total[k] = total.get(k, 0) + v
         return total
+
+    def status_changed(self, index: int) -> None:
+        """Node ``index``'s autopilot status may have changed: the streamer gets it anew."""
+        self._dirty_status.add(index)
 
     def snapshot(self):
         return self._snapshot
@@ -308,7 +338,7 @@ class MavlinkService:
             link.due[name] = time.monotonic()
         if not link.stream_before_peer and link.peer is None:
             return
-        self._schedule(link)
+        self._configure(link)
 
     # -- internals -------------------------------------------------------------------------
     def _make_endpoint(self, index: int, node, handle) -> NodeEndpoint:
@@ -327,6 +357,9 @@ class MavlinkService:
         now = time.monotonic()
         phase = (index * GOLDEN) % 1.0
         for link in (gcs, off):
+            link.link_id = link_id(index, link.kind)
+            link.phase = phase
+            link.sink = self._sink
             rates = link.rates_hz if link.stream_before_peer else {"HEARTBEAT": link.rates_hz.get("HEARTBEAT", 1.0)}
             self._set_streams(link, rates, now, phase)
         return ep
@@ -336,27 +369,64 @@ class MavlinkService:
         link.intervals_s = {name: 1.0 / hz for name, hz in rates.items() if hz and hz > 0}
         link.due = {name: now + phase * iv for name, iv in link.intervals_s.items()}
 
-    def _register(self, ep: NodeEndpoint) -> None:
-        for link in ep.links:
+    def _register(self, endpoints: list[NodeEndpoint]) -> None:
+        links = [link for ep in endpoints for link in ep.links]
+        for link in links:
             self._own_ports.add(link.local_port)
-            self._selector.register(link.sock, selectors.EVENT_READ, (ep, link))
-            self._schedule(link)
+            self._selector.register(link.sock, selectors.EVENT_READ, (link.owner, link))
+        if self._streamer is not None and links:
+            self._streamer.add_links([self._setup(link) for link in links], [link.sock for link in links],
+                                     {ep.index: ep.node for ep in endpoints})
+            self._dirty_status.update(ep.index for ep in endpoints)
+            self._push_statuses()
 
     def _unregister(self, link: Link) -> None:
         try:
             self._selector.unregister(link.sock)
         except (KeyError, ValueError):
             pass
+        if self._streamer is not None:
+            self._streamer.remove_links([link.link_id])
         link.sock.close()
         self._own_ports.discard(link.local_port)
         link.intervals_s.clear()
         link.due.clear()
         self._pumping.discard(link)
 
-    def _schedule(self, link: Link) -> None:
-        if link.due:
-            link.next_due = min(link.due.values())
-            heapq.heappush(self._heap, (link.next_due, next(self._tie), link))
+    @staticmethod
+    def _setup(link: Link) -> LinkSetup:
+        return LinkSetup(link.link_id, link.owner.index, link.kind, link.system_id, link.destination,
+                         dict(link.intervals_s), link.phase)
+
+    def _configure(self, link: Link) -> None:
+        """Tell the streamer a link's current destination and message intervals."""
+        if self._streamer is not None:
+            self._streamer.configure(self._setup(link))
+
+    def _sink(self, lid: int, data: bytes) -> None:
+        if self._streamer is not None:
+            self._streamer.send(lid, data)
+
+    def _push_statuses(self) -> None:
+        dirty, self._dirty_status = self._dirty_status, set()
+        endpoints = self.endpoints
+        statuses = {}
+        for i in dirty:
+            ep = endpoints[i] if i < len(endpoints) else None
+            if ep is not None:
+                try:
+                    statuses[i] = ep.handle.status()
+                except Exception as exc:  # a broken handle must not stop the others
+                    self.handler_errors += 1
+                    log.warning("node %d: status failed: %s", i, exc)
+        if self._streamer is not None:
+            self._streamer.statuses(statuses)
+
+    def _publish(self) -> None:
+        snap = self._snapshot
+        if snap is not None and snap is not self._published and self._streamer is not None:
+            self._published = snap
+            self._streamer.publish(snap)
 
     def _close_sockets(self) -> None:
         for ep in self.endpoints:
@@ -369,7 +439,6 @@ class MavlinkService:
             if s is not None:
                 s.close()
         self._wake_r = self._wake_w = None
-        self._heap.clear()
 
     def _post(self, fn: Callable[[], None]) -> None:
         with self._lock:
@@ -385,23 +454,25 @@ class MavlinkService:
 
     def _run(self) -> None:
         t_cpu0 = time.thread_time()
-        next_events = next_pump = time.monotonic()
-        last_fire = 0.0
+        now = time.monotonic()
+        next_events = next_pump = next_publish = next_refresh = now
+        refresh_slice = 0
         sel = self._selector
         try:
             while not self._stop:
                 now = time.monotonic()
-                wait = MAX_WAIT_S
-                if self._heap:
-                    wait = min(wait, max(self._heap[0][0], last_fire + TICK_S) - now)
+                wait = min(MAX_WAIT_S, next_publish - now, next_events - now, next_refresh - now)
                 if self._pumping:
                     wait = min(wait, next_pump - now)
-                wait = min(wait, next_events - now)
                 ready = sel.select(max(wait, 0.0))
                 self._snapshot = self.snapshot_source()
                 for key, _ in ready:
                     if key.data is None:
                         self._drain_wake()
+                    elif key.data == "streamer":
+                        self._streamer.poll_reports()
+                        if self._streamer.closed:
+                            sel.unregister(self._streamer)
                     else:
                         self._receive(*key.data)
                 now = time.monotonic()
@@ -411,9 +482,16 @@ class MavlinkService:
                 if self._pumping and now >= next_pump:
                     next_pump = now + PUMP_S
                     self._pump()
-                if now >= last_fire + TICK_S:
-                    last_fire = now
-                    self._fire(now)
+                if now >= next_refresh:  # a fifth of the nodes at a time, each every STATUS_REFRESH_S
+                    next_refresh = now + STATUS_REFRESH_S / REFRESH_SLICES
+                    live = [ep.index for ep in self.endpoints if ep is not None]
+                    self._dirty_status.update(live[refresh_slice::REFRESH_SLICES])
+                    refresh_slice = (refresh_slice + 1) % REFRESH_SLICES
+                if self._dirty_status:
+                    self._push_statuses()
+                if now >= next_publish:
+                    next_publish = now + PUBLISH_S
+                    self._publish()
                 self.loops += 1
                 self.cpu_s = time.thread_time() - t_cpu0
         except Exception:  # pragma: no cover - a bug; keep the simulation alive regardless
@@ -453,32 +531,10 @@ class MavlinkService:
                 link.peer = addr
                 if first and not link.stream_before_peer:
                     self._set_streams(link, link.rates_hz, time.monotonic(), 0.0)
-                    self._schedule(link)
+                    link.phase = 0.0
+                self._configure(link)
             for msg in msgs:
                 ep.dispatch(link, msg)
-
-    def _fire(self, now: float) -> None:
-        heap = self._heap
-        horizon = now + COALESCE_S
-        while heap and heap[0][0] <= now:
-            t, _, link = heapq.heappop(heap)
-            if t != link.next_due or not link.due:
-                continue  # superseded entry
-            due = link.due
-            names = [name for name, d in due.items() if d <= horizon]
-            if names:
-                try:
-                    link.owner.stream(link, names)
-                except Exception as exc:  # a builder bug must not stop the other streams
-                    self.handler_errors += 1
-                    log.warning("node %d: telemetry failed: %s: %s", link.owner.index, type(exc).__name__, exc)
-                link.flush()
-                intervals = link.intervals_s
-                for name in names:
-                    nxt = due[name] + intervals[name]
-                    due[name] = nxt if nxt > now else now + intervals[name]
-            link.next_due = min(due.values())
-            heapq.heappush(heap, (link.next_due, next(self._tie), link))
 
     def _forward_events(self) -> None:
         for ep in self.endpoints:

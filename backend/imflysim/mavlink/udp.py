@@ -25,12 +25,15 @@ try:
     _sendto.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_char_p,
                         ctypes.c_uint32]
     _sendto.restype = ctypes.c_ssize_t
+    _send = _libc.send
+    _send.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int]
+    _send.restype = ctypes.c_ssize_t
     _recvfrom = _libc.recvfrom
     _recvfrom.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_char_p,
                           ctypes.POINTER(ctypes.c_uint32)]
     _recvfrom.restype = ctypes.c_ssize_t
 except (OSError, AttributeError):  # pragma: no cover - non-POSIX platforms
-    _sendto = _recvfrom = None
+    _sendto = _send = _recvfrom = None
 
 _MSG_DONTWAIT = getattr(socket, "MSG_DONTWAIT", 0)
 _MSG_NOSIGNAL = getattr(socket, "MSG_NOSIGNAL", 0)
@@ -61,6 +64,22 @@ def send_datagram(sock: socket.socket, data: bytes, address: tuple[str, int]) ->
     if _sendto(sock.fileno(), data, len(data), _MSG_DONTWAIT | _MSG_NOSIGNAL, raw, len(raw)) < 0:
         code = ctypes.get_errno()
         raise OSError(code, errno.errorcode.get(code, "send failed"))
+
+
+def send_message(sock: socket.socket, data: bytes) -> bool:
+    """Send one message on a connected message socket (datagram or seqpacket) without
+    blocking and without letting go of the GIL; ``False`` when it would block."""
+    if _send is None:
+        try:
+            return sock.send(data, _MSG_DONTWAIT) == len(data)
+        except BlockingIOError:
+            return False
+    if _send(sock.fileno(), data, len(data), _MSG_DONTWAIT | _MSG_NOSIGNAL) < 0:
+        code = ctypes.get_errno()
+        if code in (errno.EAGAIN, errno.EWOULDBLOCK):
+            return False
+        raise OSError(code, errno.errorcode.get(code, "send failed"))
+    return True
 
 
 _RX_SIZE = 65535

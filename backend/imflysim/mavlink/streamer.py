@@ -1,0 +1,530 @@
+"""The telemetry streamer: every endpoint's periodic telemetry, built and sent in a
+process of its own.
+
+Building and framing a swarm's telemetry is the MAVLink layer's heaviest work (100
+nodes at PX4's default GCS rates are ≈ 3,500 messages in ≈ 1,600 datagrams a second).
+Done on a thread of the simulation process it competes with JSBSim for the GIL; here
+it runs in a child process on another core, and the simulation process only hands it
+what it cannot know by itself:
+
+- the latest snapshot's state rows, through shared memory (:class:`SnapshotBoard`,
+  written by the MAVLink I/O thread whenever a new snapshot appears);
+- each node's autopilot status (mode, armed, battery, home, mission progress) when it
+  may have changed and at :data:`STATUS_REFRESH_S` at the latest;
+- each link's stream settings (destination, message intervals) when they change;
+- every datagram the endpoints answer with (PARAM_VALUE, COMMAND_ACK, MISSION_*,
+  events): the streamer is the only sender on every socket, so it re-stamps each
+  frame with the link's next sequence number (and its checksum) — a GCS sees one
+  gap-free sequence per vehicle, as from PX4.
+
+The sockets stay the I/O thread's for receiving; the streamer gets duplicates of their
+descriptors (``socket.send_fds``) and only sends. Control messages travel over a Unix
+``SOCK_SEQPACKET`` pair as pickles; the streamer reports its counters and CPU time back
+the same way every :data:`REPORT_S`.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import multiprocessing as mp
+import pickle
+import select
+import socket
+import time
+from dataclasses import dataclass
+from multiprocessing import shared_memory
+from types import SimpleNamespace
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mav
+
+from imflysim.mavlink.crc import crc16
+from imflysim.mavlink.udp import send_message
+
+log = logging.getLogger(__name__)
+
+STATUS_REFRESH_S = 0.5
+"""Every node's status reaches the streamer at least this often (HEARTBEAT is 1 Hz)."""
+REPORT_S = 0.5
+TICK_S = 0.01
+COALESCE_S = 0.03
+"""A link that fires sends everything due within this window too (fewer datagrams)."""
+MAX_FDS_PER_MESSAGE = 200
+_CRC_EXTRA = {msg_id: cls.crc_extra for msg_id, cls in mav.mavlink_map.items()}
+_HEADER = 10
+
+
+def link_id(index: int, kind: str) -> int:
+    """A link's number in the streamer: node ``index``'s GCS link is 2i, offboard 2i+1."""
+    return 2 * index + (0 if kind == "gcs" else 1)
+
+
+def restamp(data: bytes, next_seq) -> bytes:
+    """The MAVLink 2 frames in ``data`` with sequence numbers from ``next_seq()`` and
+    their checksums recomputed (unknown or signed frames pass unchanged)."""
+    out = bytearray(data)
+    i, n = 0, len(out)
+    while i + _HEADER + 2 <= n and out[i] == 0xFD:
+        plen, incompat = out[i + 1], out[i + 2]
+        end = i + _HEADER + plen + 2 + (13 if incompat & 0x01 else 0)
+        if end > n:
+            break
+        msg_id = out[i + 7] | out[i + 8] << 8 | out[i + 9] << 16
+        extra = _CRC_EXTRA.get(msg_id)
+        if extra is not None and not incompat & 0x01:
+            out[i + 4] = next_seq()
+            body_end = i + _HEADER + plen
+            crc = crc16(bytes(out[i + 1:body_end]) + bytes((extra,)))
+            out[body_end] = crc & 0xFF
+            out[body_end + 1] = crc >> 8
+        i = end
+    return bytes(out)
+
+
+# ----------------------------------------------------------------------------- snapshots
+class SnapshotBoard:
+    """The latest snapshot's state rows in shared memory, guarded by a sequence count
+    (odd while being written): one writer (the I/O thread), one reader (the streamer)."""
+
+    _HEAD = 6  # version, frame, time_s, rows, origin lat, lon … (float64 slots; origin alt below)
+
+    def __init__(self, rows: int, width: int, name: str | None = None):
+        self.rows, self.width = rows, width
+        size = (self._HEAD + 2 + rows * width) * 8
+        if name is None:
+            self.shm = shared_memory.SharedMemory(create=True, size=size)
+            self.owner = True
+        else:
+            self.shm = shared_memory.SharedMemory(name=name)
+            self.owner = False
+        buf = np.ndarray((self._HEAD + 2 + rows * width,), dtype=np.float64, buffer=self.shm.buf)
+        self._head = buf[: self._HEAD + 2]
+        self._states = buf[self._HEAD + 2:].reshape(rows, width)
+        if self.owner:
+            self._head[:] = 0.0
+
+    @property
+    def name(self) -> str:
+        return self.shm.name
+
+    def write(self, snap) -> None:
+        states = np.asarray(snap.states)
+        n = min(len(states), self.rows)
+        head = self._head
+        head[0] += 1.0  # odd: writing
+        self._states[:n] = states[:n]
+        head[1] = float(getattr(snap, "frame", 0))
+        head[2] = float(snap.time_s)
+        head[3] = float(n)
+        head[4], head[5], head[6] = snap.origin
+        head[0] += 1.0  # even: consistent
+
+    def version(self) -> float:
+        return float(self._head[0])
+
+    def read(self):
+        """``(version, frame, time_s, states copy, origin)``, or ``None`` while nothing
+        was written or a write is under way."""
+        for _ in range(3):
+            v0 = float(self._head[0])
+            if v0 == 0.0 or int(v0) & 1:
+                continue
+            n = int(self._head[3])
+            frame, time_s = int(self._head[1]), float(self._head[2])
+            origin = (float(self._head[4]), float(self._head[5]), float(self._head[6]))
+            states = self._states[:n].copy()
+            if float(self._head[0]) == v0:
+                return v0, frame, time_s, states, origin
+        return None
+
+    def close(self) -> None:
+        del self._head, self._states
+        self.shm.close()
+        if self.owner:
+            try:
+                self.shm.unlink()
+            except FileNotFoundError:
+                pass
+
+
+# ----------------------------------------------------------------------------- control channel
+def _send(sock: socket.socket, message, fds: list[int] | None = None) -> None:
+    data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    if fds:
+        socket.send_fds(sock, [data], fds)
+    else:
+        sock.sendall(data) if sock.type == socket.SOCK_STREAM else sock.send(data)
+
+
+def _recv(sock: socket.socket, max_fds: int = MAX_FDS_PER_MESSAGE):
+    data, fds, _flags, _addr = socket.recv_fds(sock, 1 << 22, max_fds)
+    if not data:
+        raise EOFError("streamer control channel closed")
+    return pickle.loads(data), fds
+
+
+@dataclass
+class LinkSetup:
+    """What the streamer needs to stream one link (plain data)."""
+
+    link_id: int
+    index: int
+    kind: str
+    system_id: int
+    destination: tuple[str, int]
+    intervals_s: dict[str, float]
+    """Message name → interval, s (empty: the link streams nothing)."""
+    phase: float
+    """Where in its interval a newly streamed message starts (0..1; spreads the nodes)."""
+
+
+# ----------------------------------------------------------------------------- parent side
+class StreamerClient:
+    """The simulation process's handle on the streamer (MAVLink I/O thread only, except
+    :meth:`close`)."""
+
+    def __init__(self, capacity: int, width: int, start_unix_s: float):
+        self.board = SnapshotBoard(max(capacity, 1), width)
+        self._ctl, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        ctx = _context()
+        self.process = ctx.Process(target=_child_main, args=(child, self.board.name, self.board.rows, width,
+                                                             start_unix_s),
+                                   name="imflysim-telemetry", daemon=True)
+        self.process.start()
+        child.close()
+        self.counters: dict[int, dict[str, int]] = {}
+        self.cpu_s = 0.0
+        self.closed = False
+        message, _ = _recv(self._ctl)
+        if message != ("ready",):
+            raise RuntimeError(f"telemetry streamer did not start: {message!r}")
+        self._ctl.setblocking(False)
+
+    def fileno(self) -> int:
+        return self._ctl.fileno()
+
+    def _post(self, message, fds: list[int] | None = None) -> None:
+        if self.closed:
+            return
+        try:
+            if not fds and send_message(self._ctl, pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)):
+                return  # the usual case: one syscall, the GIL kept (see udp.py)
+            self._ctl.setblocking(True)  # file descriptors to pass, or the streamer is behind: wait
+            try:
+                _send(self._ctl, message, fds)
+            finally:
+                self._ctl.setblocking(False)
+        except OSError as exc:
+            self._lost(exc)
+
+    def _lost(self, why) -> None:
+        """The streamer is gone (it never should be): say so once; the simulation goes on."""
+        if not self.closed:
+            self.closed = True
+            log.error("MAVLink telemetry streamer process lost (%s): endpoints no longer send", why)
+
+    # -- what the I/O thread tells it
+    def add_links(self, setups: list[LinkSetup], socks: list[socket.socket], nodes: dict[int, object]) -> None:
+        for start in range(0, len(setups), MAX_FDS_PER_MESSAGE):
+            part = setups[start:start + MAX_FDS_PER_MESSAGE]
+            fds = [s.fileno() for s in socks[start:start + MAX_FDS_PER_MESSAGE]]
+            meta = {s.index: _node_meta(nodes[s.index]) for s in part}
+            self._post(("add", part, meta), fds)
+
+    def remove_links(self, ids: list[int]) -> None:
+        self._post(("remove", ids))
+
+    def set_nodes(self, nodes: dict[int, object], start_unix_s: float) -> None:
+        self._post(("nodes", {i: _node_meta(n) for i, n in nodes.items()}, start_unix_s))
+
+    def configure(self, setup: LinkSetup) -> None:
+        self._post(("configure", setup))
+
+    def statuses(self, statuses: dict[int, object]) -> None:
+        if statuses:
+            self._post(("status", statuses))
+
+    def send(self, lid: int, data: bytes) -> None:
+        self._post(("send", lid, data))
+
+    def publish(self, snap) -> None:
+        self.board.write(snap)
+
+    def poll_reports(self) -> None:
+        """Read what the streamer reported (counters, CPU) without blocking."""
+        while True:
+            try:
+                message, _ = _recv(self._ctl)
+            except (BlockingIOError, InterruptedError):
+                return
+            except (EOFError, OSError) as exc:
+                self._lost(exc)
+                return
+            if message[0] == "report":
+                self.counters, self.cpu_s = message[1], message[2]
+
+    def close(self) -> None:
+        if self._ctl.fileno() < 0:
+            return
+        self._post(("close",))
+        self.closed = True
+        self.process.join(timeout=5)
+        if self.process.is_alive():  # pragma: no cover - a stuck child
+            self.process.kill()
+            self.process.join(timeout=2)
+        self._ctl.close()
+        self.board.close()
+
+
+def _context():
+    """A fork server that has this module imported already: a streamer starts in
+    milliseconds, from a clean process (never a fork of the threaded simulation)."""
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["imflysim.mavlink.streamer", "imflysim.mavlink.endpoint", "imflysim.sim.snapshot"])
+    return ctx
+
+
+def _node_meta(node) -> SimpleNamespace:
+    return SimpleNamespace(node_id=getattr(node, "node_id", ""), vehicle_type=getattr(node, "vehicle_type", "multicopter"),
+                           control_names=tuple(getattr(node, "control_names", ()) or ()))
+
+
+# ----------------------------------------------------------------------------- child side
+class _StatusHandle:
+    """The streamer's view of an autopilot: the last status it was sent."""
+
+    def __init__(self):
+        self.current = None
+
+    def status(self):
+        return self.current
+
+    def param_list(self):
+        return []
+
+    def drain_events(self):
+        return []
+
+
+class _Streamer:
+    """Runs in the child: the links, their schedule, the endpoints' telemetry builders."""
+
+    def __init__(self, ctl: socket.socket, board: SnapshotBoard, start_unix_s: float):
+        from imflysim.mavlink.endpoint import NodeEndpoint  # the builders live with the endpoint
+        from imflysim.mavlink.link import Link
+
+        self._NodeEndpoint, self._Link = NodeEndpoint, Link
+        self.ctl = ctl
+        self.board = board
+        self.start_unix_s = start_unix_s
+        self.endpoints: dict[int, object] = {}
+        self.handles: dict[int, _StatusHandle] = {}
+        self.links: dict[int, object] = {}
+        self.heap: list = []
+        self._tie = itertools.count()
+        self._snapshot = None
+        self._version = -1.0
+        self._nodes_meta: dict[int, SimpleNamespace] = {}
+        self.handler_errors = 0
+
+    # what NodeEndpoint asks of its service
+    def snapshot(self):
+        return self._snapshot
+
+    def log_handler_error(self, ep, msg, exc) -> None:  # pragma: no cover - builders only
+        self.handler_errors += 1
+
+    def status_changed(self, index: int) -> None:
+        pass
+
+    def _refresh_snapshot(self) -> None:
+        from imflysim.sim.snapshot import Snapshot
+
+        if self.board.version() == self._version:
+            return
+        got = self.board.read()
+        if got is None:
+            return
+        version, frame, time_s, states, origin = got
+        n = len(states)
+        nodes = tuple(self._nodes_meta.get(i, SimpleNamespace(node_id="", vehicle_type="", control_names=()))
+                      for i in range(n))
+        self._snapshot = Snapshot(frame, time_s, nodes, states, np.zeros(n, dtype=np.int8), {}, origin)
+        self._version = version
+
+    # control messages
+    def handle(self, message, fds: list[int]) -> bool:
+        kind = message[0]
+        if kind == "send":
+            link = self.links.get(message[1])
+            if link is not None:
+                self._send_now(link, message[2])
+        elif kind == "status":
+            for index, status in message[1].items():
+                h = self.handles.get(index)
+                if h is not None:
+                    h.current = status
+                    ep = self.endpoints.get(index)
+                    if ep is not None:
+                        ep.invalidate()
+        elif kind == "configure":
+            self._configure(message[1])
+        elif kind == "add":
+            self._add(message[1], message[2], fds)
+        elif kind == "remove":
+            for lid in message[1]:
+                link = self.links.pop(lid, None)
+                if link is not None:
+                    link.sock.close()
+                    link.due.clear()
+        elif kind == "nodes":
+            self._nodes_meta.update(message[1])
+            self.start_unix_s = message[2]
+            for index, meta in message[1].items():
+                ep = self.endpoints.get(index)
+                if ep is not None:
+                    ep.bind(meta, self.handles[index])
+            self._version = -1.0
+        elif kind == "close":
+            return False
+        return True
+
+    def _add(self, setups: list[LinkSetup], meta: dict[int, SimpleNamespace], fds: list[int]) -> None:
+        self._nodes_meta.update(meta)
+        pending: dict[int, list] = {}
+        for setup, fd in zip(setups, fds):
+            sock = socket.socket(fileno=fd)
+            link = self._Link(setup.kind, setup.system_id, sock, 0, setup.destination, {}, stream_before_peer=True)
+            link.link_id = setup.link_id
+            self.links[setup.link_id] = link
+            pending.setdefault(setup.index, []).append((setup, link))
+        for index, pairs in pending.items():
+            ep = self.endpoints.get(index)
+            handle = self.handles.setdefault(index, _StatusHandle())
+            if ep is None:
+                links = tuple(link for _, link in sorted(pairs, key=lambda p: p[0].kind != "gcs"))
+                while len(links) < 2:
+                    links = links + links[:1]
+                ep = self._NodeEndpoint(self, index, pairs[0][0].system_id, self._nodes_meta[index], handle, links)
+                self.endpoints[index] = ep
+            for setup, link in pairs:
+                link.owner = ep
+                self._configure(setup)
+
+    def _configure(self, setup: LinkSetup) -> None:
+        link = self.links.get(setup.link_id)
+        if link is None:
+            return
+        link.default_remote = setup.destination
+        link.peer = None
+        now = time.monotonic()
+        old = link.intervals_s
+        link.intervals_s = dict(setup.intervals_s)
+        due = {}
+        for name, iv in link.intervals_s.items():
+            previous = link.due.get(name)
+            due[name] = previous if previous is not None and old.get(name) == iv else now + setup.phase * iv
+        link.due = due
+        self._schedule(link)
+
+    def _schedule(self, link) -> None:
+        if link.due:
+            link.next_due = min(link.due.values())
+            heapq.heappush(self.heap, (link.next_due, next(self._tie), link))
+
+    def _send_now(self, link, data: bytes) -> None:
+        tx = link.tx
+
+        def next_seq() -> int:
+            seq = tx.seq
+            tx.seq = (seq + 1) % 256
+            return seq
+
+        link.flush()  # whatever the link had queued goes first
+        link.out.append(restamp(data, next_seq))
+        link.out_len += len(link.out[-1])
+        link.flush()
+
+    def fire(self, now: float) -> None:
+        heap = self.heap
+        horizon = now + COALESCE_S
+        while heap and heap[0][0] <= now:
+            t, _, link = heapq.heappop(heap)
+            if t != link.next_due or not link.due or link.link_id not in self.links:
+                continue
+            if link.owner.handle.current is None:  # no status yet: try again shortly
+                link.next_due = now + TICK_S
+                heapq.heappush(heap, (link.next_due, next(self._tie), link))
+                continue
+            due = link.due
+            names = [name for name, d in due.items() if d <= horizon]
+            if names:
+                try:
+                    link.owner.stream(link, names)
+                except Exception as exc:  # a builder bug must not stop the other streams
+                    self.handler_errors += 1
+                    log.warning("telemetry failed: %s: %s", type(exc).__name__, exc)
+                link.flush()
+                intervals = link.intervals_s
+                for name in names:
+                    nxt = due[name] + intervals[name]
+                    due[name] = nxt if nxt > now else now + intervals[name]
+            link.next_due = min(due.values())
+            heapq.heappush(heap, (link.next_due, next(self._tie), link))
+
+    def report(self, cpu_s: float) -> None:
+        counters = {lid: link.counters.as_dict() for lid, link in self.links.items()}
+        _send(self.ctl, ("report", counters, cpu_s))
+
+    def run(self) -> None:
+        t_cpu0 = time.process_time()
+        last_fire = 0.0
+        next_report = time.monotonic() + REPORT_S
+        ctl = self.ctl
+        while True:
+            now = time.monotonic()
+            wait = 0.1
+            if self.heap:
+                wait = min(wait, max(self.heap[0][0], last_fire + TICK_S) - now)
+            wait = min(wait, next_report - now)
+            readable, _, _ = select.select([ctl], [], [], max(wait, 0.0))
+            if readable:
+                ctl.setblocking(False)
+                try:
+                    while True:
+                        try:
+                            message, fds = _recv(ctl)
+                        except (BlockingIOError, InterruptedError):
+                            break
+                        if not self.handle(message, fds):
+                            return
+                except EOFError:
+                    return
+                finally:
+                    ctl.setblocking(True)
+            now = time.monotonic()
+            if now >= last_fire + TICK_S and self.heap and self.heap[0][0] <= now:
+                last_fire = now
+                self._refresh_snapshot()
+                self.fire(now)
+            if now >= next_report:
+                next_report = now + REPORT_S
+                try:
+                    self.report(time.process_time() - t_cpu0)
+                except OSError:
+                    return
+
+
+def _child_main(ctl: socket.socket, board_name: str, rows: int, width: int, start_unix_s: float) -> None:
+    board = SnapshotBoard(rows, width, name=board_name)
+    streamer = _Streamer(ctl, board, start_unix_s)
+    _send(ctl, ("ready",))
+    try:
+        streamer.run()
+    finally:
+        for link in streamer.links.values():
+            link.sock.close()
+        board.close()
+        ctl.close()
