@@ -53,6 +53,9 @@ PUBLISH_S = 0.02
 simulation thread a GIL hand-off; telemetry is then at most this much older than the
 newest snapshot)."""
 REFRESH_SLICES = 5
+STATUS_PUSH_S = 0.02
+"""Statuses that may have changed (after a command, a mission upload, …) reach the
+streamer within this long; batching them keeps a burst of requests cheap."""
 EVENT_POLL_S = 0.05
 PUMP_S = 0.01
 MAX_WAIT_S = 0.1
@@ -455,13 +458,15 @@ class MavlinkService:
     def _run(self) -> None:
         t_cpu0 = time.thread_time()
         now = time.monotonic()
-        next_events = next_pump = next_publish = next_refresh = now
+        next_events = next_pump = next_publish = next_refresh = next_status = now
         refresh_slice = 0
         sel = self._selector
         try:
             while not self._stop:
                 now = time.monotonic()
                 wait = min(MAX_WAIT_S, next_publish - now, next_events - now, next_refresh - now)
+                if self._dirty_status:
+                    wait = min(wait, next_status - now)
                 if self._pumping:
                     wait = min(wait, next_pump - now)
                 ready = sel.select(max(wait, 0.0))
@@ -487,7 +492,8 @@ class MavlinkService:
                     live = [ep.index for ep in self.endpoints if ep is not None]
                     self._dirty_status.update(live[refresh_slice::REFRESH_SLICES])
                     refresh_slice = (refresh_slice + 1) % REFRESH_SLICES
-                if self._dirty_status:
+                if self._dirty_status and now >= next_status:
+                    next_status = now + STATUS_PUSH_S
                     self._push_statuses()
                 if now >= next_publish:
                     next_publish = now + PUBLISH_S

@@ -51,7 +51,11 @@ REPORT_S = 0.5
 TICK_S = 0.01
 COALESCE_S = 0.03
 """A link that fires sends everything due within this window too (fewer datagrams)."""
-MAX_FDS_PER_MESSAGE = 200
+MAX_FDS_PER_MESSAGE = 100
+STATUSES_PER_MESSAGE = 50
+MAX_MESSAGE = 1 << 16
+"""Control messages stay below this (one receive buffer of it: under malloc's mmap
+threshold, so a receive costs microseconds); big batches are split."""
 _CRC_EXTRA = {msg_id: cls.crc_extra for msg_id, cls in mav.mavlink_map.items()}
 _HEADER = 10
 
@@ -158,10 +162,19 @@ def _send(sock: socket.socket, message, fds: list[int] | None = None) -> None:
         sock.sendall(data) if sock.type == socket.SOCK_STREAM else sock.send(data)
 
 
-def _recv(sock: socket.socket, max_fds: int = MAX_FDS_PER_MESSAGE):
-    data, fds, _flags, _addr = socket.recv_fds(sock, 1 << 22, max_fds)
+_FD_SPACE = socket.CMSG_SPACE(MAX_FDS_PER_MESSAGE * 4)
+
+
+def _recv(sock: socket.socket):
+    data, ancillary, flags, _addr = sock.recvmsg(MAX_MESSAGE, _FD_SPACE)
     if not data:
         raise EOFError("streamer control channel closed")
+    fds: list[int] = []
+    for level, kind, payload in ancillary:
+        if level == socket.SOL_SOCKET and kind == socket.SCM_RIGHTS:
+            fds.extend(memoryview(payload).cast("i")[: len(payload) // 4])
+    if flags & socket.MSG_TRUNC:
+        raise RuntimeError("streamer control message larger than MAX_MESSAGE")
     return pickle.loads(data), fds
 
 
@@ -243,8 +256,9 @@ class StreamerClient:
         self._post(("configure", setup))
 
     def statuses(self, statuses: dict[int, object]) -> None:
-        if statuses:
-            self._post(("status", statuses))
+        items = list(statuses.items())
+        for start in range(0, len(items), STATUSES_PER_MESSAGE):
+            self._post(("status", dict(items[start:start + STATUSES_PER_MESSAGE])))
 
     def send(self, lid: int, data: bytes) -> None:
         self._post(("send", lid, data))
