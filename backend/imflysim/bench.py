@@ -153,9 +153,9 @@ def run_bench(vehicles: int, model: str, seconds: float, rounds: int = 12, rate_
             w0 = time.perf_counter()
             t = _time_core(sim, steps)
             wall = time.perf_counter() - w0
+            io["cpu"] += service.cpu_s - cpu0
             time.sleep(0.6)  # the streamer reports its counters every 0.5 s
             io["wall"] += wall
-            io["cpu"] += service.cpu_s - cpu0
             io["streamer_cpu"] += service.streamer_cpu_s - scpu0
             io["sent"] += service.totals().get("tx_datagrams", 0) - sent0
             io["window"] += time.perf_counter() - w0

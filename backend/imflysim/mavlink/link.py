@@ -102,6 +102,8 @@ class Link:
     phase: float = 0.0
     """Where in its interval each stream starts (0..1), so the nodes' datagrams spread out."""
     link_id: int = -1
+    configured: bool = False
+    """(Streamer) the link has had its first stream settings."""
     sink: object = None
     """Where finished datagrams go instead of the socket (the telemetry streamer, which
     sends them with the link's sequence numbers): ``sink(link_id, data)``."""

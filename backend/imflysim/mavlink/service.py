@@ -324,21 +324,11 @@ class MavlinkService:
 
     def set_interval(self, link: Link, name: str, interval_us: float) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, else µs."""
-        if interval_us < 0:
+        default = (self.gcs_rates_hz if link.kind == "gcs" else self.offboard_rates_hz).get(name)
+        if interval_us < 0 or (interval_us == 0 and not default):
             link.intervals_s.pop(name, None)
-            link.due.pop(name, None)
         else:
-            if interval_us == 0:
-                rate = (self.gcs_rates_hz if link.kind == "gcs" else self.offboard_rates_hz).get(name)
-                if not rate:
-                    link.intervals_s.pop(name, None)
-                    link.due.pop(name, None)
-                    return
-                interval = 1.0 / rate
-            else:
-                interval = max(interval_us * 1e-6, 0.001)
-            link.intervals_s[name] = interval
-            link.due[name] = time.monotonic()
+            link.intervals_s[name] = 1.0 / default if interval_us == 0 else max(interval_us * 1e-6, 0.001)
         if not link.stream_before_peer and link.peer is None:
             return
         self._configure(link)
@@ -364,13 +354,12 @@ class MavlinkService:
             link.phase = phase
             link.sink = self._sink
             rates = link.rates_hz if link.stream_before_peer else {"HEARTBEAT": link.rates_hz.get("HEARTBEAT", 1.0)}
-            self._set_streams(link, rates, now, phase)
+            self._set_streams(link, rates)
         return ep
 
     @staticmethod
-    def _set_streams(link: Link, rates: dict[str, float], now: float, phase: float) -> None:
+    def _set_streams(link: Link, rates: dict[str, float]) -> None:
         link.intervals_s = {name: 1.0 / hz for name, hz in rates.items() if hz and hz > 0}
-        link.due = {name: now + phase * iv for name, iv in link.intervals_s.items()}
 
     def _register(self, endpoints: list[NodeEndpoint]) -> None:
         links = [link for ep in endpoints for link in ep.links]
@@ -393,7 +382,6 @@ class MavlinkService:
         link.sock.close()
         self._own_ports.discard(link.local_port)
         link.intervals_s.clear()
-        link.due.clear()
         self._pumping.discard(link)
 
     @staticmethod
@@ -536,8 +524,7 @@ class MavlinkService:
                 first = link.peer is None
                 link.peer = addr
                 if first and not link.stream_before_peer:
-                    self._set_streams(link, link.rates_hz, time.monotonic(), 0.0)
-                    link.phase = 0.0
+                    self._set_streams(link, link.rates_hz)
                 self._configure(link)
             for msg in msgs:
                 ep.dispatch(link, msg)

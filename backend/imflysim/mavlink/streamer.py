@@ -428,18 +428,24 @@ class _Streamer:
                 self._configure(setup)
 
     def _configure(self, setup: LinkSetup) -> None:
+        """New stream settings: unchanged streams keep their timing; a link's first
+        streams start spread over their interval by its phase, later changes at once."""
         link = self.links.get(setup.link_id)
         if link is None:
             return
         link.default_remote = setup.destination
         link.peer = None
         now = time.monotonic()
-        old = link.intervals_s
-        link.intervals_s = dict(setup.intervals_s)
+        first = not link.configured
+        link.configured = True
+        old, link.intervals_s = link.intervals_s, dict(setup.intervals_s)
         due = {}
         for name, iv in link.intervals_s.items():
             previous = link.due.get(name)
-            due[name] = previous if previous is not None and old.get(name) == iv else now + setup.phase * iv
+            if previous is not None and old.get(name) == iv:
+                due[name] = previous
+            else:
+                due[name] = now + setup.phase * iv if first else now
         link.due = due
         self._schedule(link)
 
