@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import socket
+import sys
 import time
 
 import pytest
@@ -104,3 +105,46 @@ def test_udp_falls_back_for_other_address_families():
     assert data == b"six" and addr[1] == b.getsockname()[1]
     a.close()
     b.close()
+
+
+def test_udp_receive_buffers_are_per_thread():
+    """The MAVLink I/O thread and the console's loop receive at the same time."""
+    import threading
+
+    pairs = []
+    for _ in range(2):
+        a, b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        a.bind(("127.0.0.1", 0))
+        a.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        pairs.append((a, b))
+    wrong: list = []
+
+    def reader(sock, tag: bytes) -> None:
+        got, deadline = 0, time.monotonic() + 5
+        while got < 300 and time.monotonic() < deadline:
+            try:
+                data, _ = receive_datagram(sock)
+            except BlockingIOError:
+                time.sleep(0.0005)
+                continue
+            got += 1
+            if not data.startswith(tag):
+                wrong.append(data)
+        if got < 300:
+            wrong.append(f"only {got} datagrams")
+
+    threads = [threading.Thread(target=reader, args=(a, tag)) for (a, _), tag in zip(pairs, (b"one", b"two"))]
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # switch threads between any two bytecodes: a shared buffer shows
+    for t in threads:
+        t.start()
+    for i in range(300):
+        for (a, b), tag in zip(pairs, (b"one", b"two")):
+            send_datagram(b, tag + bytes(500 + i % 7), a.getsockname())
+    for t in threads:
+        t.join(5)
+    sys.setswitchinterval(interval)
+    for a, b in pairs:
+        a.close()
+        b.close()
+    assert not wrong

@@ -32,6 +32,7 @@ from imflysim.autopilot.interface import MissionItem
 from imflysim.console import commands, formation, missions, params
 from imflysim.console.link import NodeLink
 from imflysim.errors import IMFlySimError, NotFoundError
+from imflysim.mavlink.udp import open_datagram_endpoint
 from imflysim.ports import node_ports
 from imflysim.schema.console import (
     CommandResponse, ConsoleNode, Formation, LinkInfo, MissionPushResponse, NodeCommandResult, NodeMissionResult,
@@ -120,7 +121,7 @@ class ConsoleService:
 
     # -- links ---------------------------------------------------------------------------
     async def _open(self, link: NodeLink) -> NodeLink:
-        await self._loop.create_datagram_endpoint(lambda: link, local_addr=(self.bind_host, 0))
+        await open_datagram_endpoint(lambda: link, local_addr=(self.bind_host, 0))  # sends/receives keep the GIL
         link.send_heartbeat()
         return link
 

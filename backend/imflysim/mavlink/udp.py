@@ -14,10 +14,12 @@ libc cannot be loaded, the functions fall back to the socket methods.
 
 from __future__ import annotations
 
+import asyncio
 import ctypes
 import errno
 import socket
 import struct
+import threading
 
 try:
     _libc = ctypes.PyDLL(None, use_errno=True)  # PyDLL: the GIL stays held during the call
@@ -83,28 +85,112 @@ def send_message(sock: socket.socket, data: bytes) -> bool:
 
 
 _RX_SIZE = 65535
-_rx_buffer = ctypes.create_string_buffer(_RX_SIZE) if _recvfrom is not None else None
-_rx_address = ctypes.create_string_buffer(16) if _recvfrom is not None else None
-_rx_address_len = ctypes.c_uint32(16)
+_local = threading.local()
+
+
+def _rx_buffers():
+    """This thread's receive buffers (each thread that receives has its own)."""
+    bufs = getattr(_local, "buffers", None)
+    if bufs is None:
+        bufs = _local.buffers = (ctypes.create_string_buffer(_RX_SIZE), ctypes.create_string_buffer(16),
+                                 ctypes.c_uint32(16))
+    return bufs
 
 
 def receive_datagram(sock: socket.socket) -> tuple[bytes, tuple[str, int]]:
     """One datagram from a non-blocking IPv4 socket, like ``recvfrom(65535)``.
 
     Raises :class:`BlockingIOError` when nothing is waiting, :class:`OSError` otherwise.
-    Not reentrant (one static buffer): call it from one thread only — the MAVLink I/O
-    thread.
     """
     if _recvfrom is None or sock.family != socket.AF_INET:
         return sock.recvfrom(_RX_SIZE)
-    _rx_address_len.value = 16
-    n = _recvfrom(sock.fileno(), _rx_buffer, _RX_SIZE, _MSG_DONTWAIT, _rx_address, ctypes.byref(_rx_address_len))
+    buffer, address, address_len = _rx_buffers()
+    address_len.value = 16
+    n = _recvfrom(sock.fileno(), buffer, _RX_SIZE, _MSG_DONTWAIT, address, ctypes.byref(address_len))
     if n < 0:
         code = ctypes.get_errno()
         if code in (errno.EAGAIN, errno.EWOULDBLOCK):
             raise BlockingIOError(code, "no datagram waiting")
         raise OSError(code, errno.errorcode.get(code, "receive failed"))
-    raw = _rx_address.raw
-    host = socket.inet_ntoa(raw[4:8])
-    port = int.from_bytes(raw[2:4], "big")
-    return ctypes.string_at(_rx_buffer, n), (host, port)
+    raw = address.raw
+    return ctypes.string_at(buffer, n), (socket.inet_ntoa(raw[4:8]), int.from_bytes(raw[2:4], "big"))
+
+
+class DatagramTransport(asyncio.DatagramTransport):
+    """An asyncio datagram transport whose sends and receives keep the GIL.
+
+    asyncio's own UDP transport calls ``sock.sendto``/``recvfrom``, each a GIL hand-off;
+    a ground station that talks to a hundred nodes in a process where JSBSim holds the
+    GIL most of the time waits for one on every datagram. This one reads everything
+    waiting when the loop says the socket is readable, and sends at once (a send that
+    would block is dropped and counted, as UDP may). Open it with
+    :func:`open_datagram_endpoint`.
+    """
+
+    RX_BURST = 64
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, sock: socket.socket, protocol: asyncio.DatagramProtocol):
+        super().__init__()
+        self._loop, self._sock, self._protocol = loop, sock, protocol
+        self._closing = False
+        self.dropped = 0
+        loop.add_reader(sock.fileno(), self._read_ready)
+        protocol.connection_made(self)
+
+    def _read_ready(self) -> None:
+        for _ in range(self.RX_BURST):
+            try:
+                data, addr = receive_datagram(self._sock)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # ICMP port unreachable from an earlier send, …
+                self._protocol.error_received(exc)
+                continue
+            self._protocol.datagram_received(data, addr)
+
+    def sendto(self, data, addr=None) -> None:
+        if self._closing:
+            return
+        try:
+            send_datagram(self._sock, bytes(data), addr)
+        except (BlockingIOError, InterruptedError):
+            self.dropped += 1
+        except OSError as exc:
+            self._protocol.error_received(exc)
+
+    def get_extra_info(self, name, default=None):
+        if name == "socket":
+            return self._sock
+        if name == "sockname":
+            return self._sock.getsockname()
+        return default
+
+    def is_closing(self) -> bool:
+        return self._closing
+
+    def close(self) -> None:
+        if self._closing:
+            return
+        self._closing = True
+        self._loop.remove_reader(self._sock.fileno())
+        self._sock.close()
+        self._loop.call_soon(self._protocol.connection_lost, None)
+
+    def abort(self) -> None:
+        self.close()
+
+
+async def open_datagram_endpoint(protocol_factory, local_addr: tuple[str, int]):
+    """``loop.create_datagram_endpoint(protocol_factory, local_addr=…)`` with a
+    :class:`DatagramTransport`: ``(transport, protocol)``."""
+    loop = asyncio.get_running_loop()
+    family = socket.AF_INET6 if ":" in local_addr[0] else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_DGRAM)
+    try:
+        sock.setblocking(False)
+        sock.bind(local_addr)
+    except OSError:
+        sock.close()
+        raise
+    protocol = protocol_factory()
+    return DatagramTransport(loop, sock, protocol), protocol
