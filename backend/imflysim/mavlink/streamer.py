@@ -31,6 +31,7 @@ import logging
 import multiprocessing as mp
 import pickle
 import select
+import signal
 import socket
 import time
 from dataclasses import dataclass
@@ -538,6 +539,11 @@ class _Streamer:
 
 
 def _child_main(ctl: socket.socket, board_name: str, rows: int, width: int, start_unix_s: float) -> None:
+    # Ctrl-C in a terminal reaches the whole process group: the server shuts down and
+    # closes the streamer; the streamer must not die first (it also ends when the
+    # control channel closes, e.g. when the server is killed).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     board = SnapshotBoard(rows, width, name=board_name)
     streamer = _Streamer(ctl, board, start_unix_s)
     _send(ctl, ("ready",))
