@@ -1,6 +1,8 @@
-"""The ``imflysim`` command line: serve's start-up checks."""
+"""The ``imflysim`` command line: serve's start-up checks and shutdown."""
 
+import os
 import socket
+from pathlib import Path
 
 from imflysim.cli import main
 
@@ -27,3 +29,37 @@ def test_serve_refuses_a_network_bind_without_console_tokens(capsys, monkeypatch
     monkeypatch.delenv("IMFLYSIM_OPERATOR_TOKENS", raising=False)
     assert main(["serve", "--host", "0.0.0.0", "--port", "1", "--referee-port", "0"]) == 2
     assert "refusing to bind 0.0.0.0" in capsys.readouterr().err
+
+
+def test_serve_closes_everything_on_sigterm(tmp_path):
+    """docker stop sends SIGTERM: the server shuts down and closes the runtime (MAVLink
+    endpoints, the telemetry streamer and its shared memory) before it exits."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    scenario = Path(__file__).parents[1] / "scenarios" / "single-quadrotor.yaml"
+    env = dict(os.environ, IMFLYSIM_MAVLINK_PORT_OFFSET="3700")
+    proc = subprocess.Popen([sys.executable, "-m", "imflysim.cli", "serve", str(scenario), "--port", str(port),
+                             "--referee-port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                urllib.request.urlopen(f"http://127.0.0.1:{port}/api/health", timeout=1)
+                break
+            except OSError:
+                assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.poll() else "timeout"
+                time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "leaked" not in err and "Traceback" not in err, err

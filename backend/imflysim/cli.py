@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import signal
 import sys
 import time
 from pathlib import Path
@@ -80,6 +81,10 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def _exit_on_sigterm(signum, frame) -> None:
+    raise SystemExit(0)
+
+
 def _serve(args) -> int:
     import uvicorn
 
@@ -108,6 +113,9 @@ def _serve(args) -> int:
     # Build the runtime before uvicorn starts, so a bad scenario or a taken port is one
     # clear error (exit 2) rather than a start-up traceback; the CLI owns and closes it.
     runtime = Runtime(settings, load_scenario(settings.scenario, settings.aircraft_dir))
+    # uvicorn shuts down on SIGTERM, then raises the signal again; with the default
+    # handler that would end the process before the runtime is closed (docker stop).
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
     try:
         app = create_app(settings, runtime)
         print(f"IMFlySim {__version__}: http://{settings.host}:{settings.port}/  (scenario {settings.scenario})")
