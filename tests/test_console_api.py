@@ -30,7 +30,7 @@ groups:
 def api_settings(tmp_path):
     """Our own models (they fly the autopilot the endpoints speak for): 2 blue fixed wings, 1 red quad."""
     (tmp_path / "console.yaml").write_text(CONSOLE_YAML)
-    return Settings(scenario=tmp_path / "console.yaml", scenarios_dir=tmp_path, referee_port=0)
+    return Settings(scenario=tmp_path / "console.yaml", scenarios_dir=tmp_path, referee_port=0, mavlink=False)
 
 
 @pytest.fixture
@@ -43,7 +43,11 @@ def api_runtime(api_settings):
 
 
 def _start_endpoints(runtime):
-    """The runtime does not start MAVLink endpoints yet: start them the way it will (``runtime.mavlink``)."""
+    """The runtime's MAVLink endpoints (``runtime.mavlink``), on a free port block (tests run side by side).
+
+    The settings of these tests turn the runtime's own endpoints off: two services on the
+    same autopilots would race for each autopilot's events (STATUSTEXT, mission progress)."""
+    assert runtime.mavlink is None, "turn the runtime's own endpoints off (Settings(mavlink=False))"
     import random
 
     from imflysim.mavlink.service import MavlinkPortError
@@ -164,7 +168,7 @@ def test_external_endpoint_by_address(client):
 
 # -- auth -------------------------------------------------------------------------------------
 def _with_tokens(settings: Settings) -> Settings:
-    return Settings(scenario=settings.scenario, scenarios_dir=settings.scenarios_dir, referee_port=0,
+    return Settings(scenario=settings.scenario, scenarios_dir=settings.scenarios_dir, referee_port=0, mavlink=False,
                     admin_token="admin-secret-1", operator_tokens={"blue": "blue-secret-2", "red": "red-secret-3"})
 
 

@@ -76,7 +76,8 @@ def live(tmp_path):
     _ensure_built()
     (tmp_path / "console.yaml").write_text(CONSOLE_YAML)
     port = free_port()
-    settings = Settings(port=port, scenario=tmp_path / "console.yaml", scenarios_dir=tmp_path, referee_port=0)
+    settings = Settings(port=port, scenario=tmp_path / "console.yaml", scenarios_dir=tmp_path, referee_port=0,
+                        mavlink=False)
     runtime = Runtime(settings, speed=1.0)
     _start_endpoints(runtime)
     runtime.start()
@@ -90,7 +91,7 @@ def live(tmp_path):
 def test_load_waypoints_push_to_selection_and_see_results(live, tmp_path):
     from playwright.sync_api import expect, sync_playwright
 
-    base, _ = live
+    base, runtime = live
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
         try:
@@ -172,6 +173,15 @@ def test_load_waypoints_push_to_selection_and_see_results(live, tmp_path):
             page.click("#param-push")
             expect(page.locator("#results tbody td.status-partial")).to_have_count(1, timeout=15_000)
             expect(page.locator("#results tbody tr")).to_contain_text("RTL_RETURN_ALT refused")
+
+            # what a vehicle says (STATUSTEXT, from any PX4 on the network) is shown as text, never as markup
+            sim = runtime.runner.simulation
+            sim.autopilot(next(n.index for n in sim.nodes if n.node_id == "fw-1"))._say(
+                '<img src=x onerror="window.__pwned=1">')
+            page.locator("tr.node[data-node=fw-1] td").nth(1).click()
+            expect(page.locator("#detail pre")).to_contain_text('<img src=x onerror="window.__pwned=1">',
+                                                               timeout=10_000)
+            assert page.locator("#detail img").count() == 0 and page.evaluate("window.__pwned") is None
             page.screenshot(path=str(tmp_path / "console.png"))
             assert errors == []
         finally:

@@ -107,7 +107,7 @@ function renderNodes(): void {
       tr.innerHTML = `<td><input type="checkbox" class="node-select" data-node="${esc(n.node_id)}" ${state.selected.has(n.node_id) ? "checked" : ""}></td>
         <td>${esc(n.node_id)}</td><td>${esc(t.mode ?? "–")}</td><td>${t.armed === null || t.armed === undefined ? "–" : t.armed ? "yes" : "no"}</td>
         <td>${fmt(t.alt_rel_m)}</td><td>${fmt(t.groundspeed_mps)}</td><td>${fmt(t.battery_pct, 0)}</td>
-        <td class="link-${n.link.state}" title="${n.link.heartbeat_age_s === null ? "no heartbeat yet" : `last heartbeat ${n.link.heartbeat_age_s.toFixed(1)} s ago`}">${LINK_LABEL[n.link.state] ?? n.link.state}</td>
+        <td class="link-${esc(n.link.state)}" title="${n.link.heartbeat_age_s === null ? "no heartbeat yet" : `last heartbeat ${n.link.heartbeat_age_s.toFixed(1)} s ago`}">${esc(LINK_LABEL[n.link.state] ?? n.link.state)}</td>
         <td>${t.gps_fix_type === null || t.gps_fix_type === undefined ? "–" : `${t.gps_fix_type >= 3 ? "3D" : t.gps_fix_type === 2 ? "2D" : "none"} ${t.satellites ?? ""}`}</td>`;
       body.appendChild(tr);
     }
@@ -125,15 +125,15 @@ function renderDetail(): void {
   const box = $("detail");
   if (!n) { box.replaceChildren(); return; }
   const t = n.telemetry;
-  box.innerHTML = `<h3>${n.node_id} <span class="muted">${n.camp}${n.external ? ", external" : ""}</span></h3>
+  box.innerHTML = `<h3>${esc(n.node_id)} <span class="muted">${esc(n.camp)}${n.external ? ", external" : ""}</span></h3>
     <div class="buttons"><button data-dl="mission">mission (.${($("mission-format") as HTMLSelectElement).value})</button>
     <button data-dl="params">params (.params)</button></div>
-    <pre>link ${n.link.state} · ${n.link.address} · sysid ${n.link.system_id ?? "?"} · rx ${n.link.rx_messages} tx ${n.link.tx_messages}
+    <pre>link ${esc(n.link.state)} · ${esc(n.link.address)} · sysid ${n.link.system_id ?? "?"} · rx ${n.link.rx_messages} tx ${n.link.tx_messages}
 position ${fmt(t.lat_deg, 6)}, ${fmt(t.lon_deg, 6)} · ${fmt(t.alt_amsl_m)} m AMSL · ${fmt(t.alt_rel_m)} m rel
 heading ${fmt(t.heading_deg, 0)}° · ground ${fmt(t.groundspeed_mps)} m/s · air ${fmt(t.airspeed_mps)} m/s · climb ${fmt(t.climb_mps)} m/s
-mode ${t.mode ?? "–"} · ${t.armed ? "armed" : "disarmed"} · ${t.landed ?? "–"} · ${t.system_status ?? "–"}
+mode ${esc(t.mode ?? "–")} · ${t.armed ? "armed" : "disarmed"} · ${esc(t.landed ?? "–")} · ${esc(t.system_status ?? "–")}
 battery ${fmt(t.battery_pct, 0)} % ${fmt(t.battery_v, 2)} V · mission item ${t.mission_current ?? "–"}${t.mission_count ? ` of ${t.mission_count}` : ""}
-${(t.messages ?? []).join("\n")}</pre>`;
+${esc((t.messages ?? []).join("\n"))}</pre>`;
 }
 
 async function refreshNodes(): Promise<void> {
@@ -225,7 +225,7 @@ function showResults(title: string, rows: Row[], extra?: (r: Row) => string): vo
   for (const r of rows) {
     const tr = document.createElement("tr");
     tr.dataset.node = r.node_id;
-    tr.innerHTML = `<td>${r.node_id}</td><td class="status-${r.status}">${r.status}</td><td></td>`;
+    tr.innerHTML = `<td>${esc(r.node_id)}</td><td class="status-${esc(r.status)}">${esc(r.status)}</td><td></td>`;
     (tr.lastElementChild as HTMLElement).textContent = (r.message ?? "") + (extra ? extra(r) : "");
     body.appendChild(tr);
   }
@@ -318,7 +318,7 @@ function renderMission(): void {
     const tr = document.createElement("tr");
     if (k === state.selectedPoint) tr.className = "focus";
     const pos = positioned(it);
-    tr.innerHTML = `<td>${k}</td><td>${it.command}</td><td>${pos ? (it.lat_deg as number).toFixed(6) : ""}</td>
+    tr.innerHTML = `<td>${k}</td><td>${esc(String(it.command))}</td><td>${pos ? (it.lat_deg as number).toFixed(6) : ""}</td>
       <td>${pos ? (it.lon_deg as number).toFixed(6) : ""}</td>
       <td><input type="number" step="1" data-k="${k}" data-f="alt" value="${it.alt_m ?? 0}"></td>
       <td><input type="number" step="0.5" min="0" data-k="${k}" data-f="speed" value="${e.speed ?? ""}"></td>
@@ -441,7 +441,7 @@ async function diffParams(): Promise<void> {
   try { set = paramSet(); nodes = selection(); } catch (e) { showError(e); return; }
   await inFlight(`reading parameters of ${nodesText(nodes)}`, async () => {
     const res = await api<S["ParamReadResponse"]>("POST", "/api/console/params/read", { nodes, names: Object.keys(set) });
-    const head = `<tr><th>param</th><th>set</th>${res.results.map(r => `<th>${r.node_id}</th>`).join("")}</tr>`;
+    const head = `<tr><th>param</th><th>set</th>${res.results.map(r => `<th>${esc(r.node_id)}</th>`).join("")}</tr>`;
     const rows = Object.entries(set).map(([name, want]) => {
       const cells = res.results.map(r => {
         const v = r.values?.[name];
@@ -449,7 +449,7 @@ async function diffParams(): Promise<void> {
         const same = Math.abs(v.value - want) <= 1e-6 * Math.max(1, Math.abs(want));
         return `<td class="${same ? "" : "differs"}">${+v.value.toPrecision(7)}</td>`;
       });
-      return `<tr><td>${name}</td><td>${want}</td>${cells.join("")}</tr>`;
+      return `<tr><td>${esc(name)}</td><td>${esc(String(want))}</td>${cells.join("")}</tr>`;
     });
     const differing = res.results.filter(r => Object.entries(set).some(([n, w]) => !r.values?.[n] || Math.abs(r.values[n].value - w) > 1e-6 * Math.max(1, Math.abs(w))));
     $("param-diff").innerHTML = `<p class="muted">${differing.length} of ${res.results.length} nodes differ from the set</p>
