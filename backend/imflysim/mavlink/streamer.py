@@ -419,9 +419,9 @@ class _Streamer:
             ep = self.endpoints.get(index)
             handle = self.handles.setdefault(index, _StatusHandle())
             if ep is None:
+                # a node's two links come in one message (setups are sent in even-sized chunks, gcs
+                # then offboard); the endpoint here only builds messages, its tuple of links is not used
                 links = tuple(link for _, link in sorted(pairs, key=lambda p: p[0].kind != "gcs"))
-                while len(links) < 2:
-                    links = links + links[:1]
                 ep = self._NodeEndpoint(self, index, pairs[0][0].system_id, self._nodes_meta[index], handle, links)
                 self.endpoints[index] = ep
             for setup, link in pairs:
