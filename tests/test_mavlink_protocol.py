@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import pickle
 import socket
 import struct
 import time
@@ -655,3 +656,52 @@ def test_losing_the_streamer_process_leaves_the_simulation_flying(sim, caplog):
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.bind(("127.0.0.1", port))
         s.close()
+
+
+def test_the_streamer_reports_every_link_of_a_large_swarm():
+    """1,000 nodes: 2,000 sockets handed over in chunks, every link's counters reported."""
+    from console_stub import free_stub_endpoints
+
+    svc, _, _ = free_stub_endpoints(1000)
+    try:
+        deadline = time.monotonic() + 10
+        while len(svc._streamer.counters) < 2000 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert len(svc._streamer.counters) == 2000
+        assert set(svc.totals()) >= {"tx_messages", "tx_datagrams", "tx_dropped", "rx_datagrams"}
+        assert svc._thread.is_alive() and not svc._streamer.closed
+    finally:
+        svc.close()
+
+
+def test_streamer_reports_fit_control_messages_and_never_wait():
+    """Reports are split to fit a control message (an oversized one could not be read),
+    and a report the parent has no room for is dropped rather than waited for."""
+    from types import SimpleNamespace
+
+    from imflysim.mavlink.link import LinkCounters
+    from imflysim.mavlink.streamer import MAX_MESSAGE, _Streamer
+
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    try:
+        streamer = _Streamer(ours, board=None, start_unix_s=0.0)
+        streamer.links = {i: SimpleNamespace(counters=LinkCounters(tx_messages=i, tx_datagrams=i, tx_dropped=1))
+                          for i in range(10_000)}
+        streamer.report(1.5)
+        theirs.setblocking(False)
+        got: dict = {}
+        while True:
+            try:
+                data = theirs.recv(1 << 20)
+            except BlockingIOError:
+                break
+            assert len(data) <= MAX_MESSAGE
+            kind, counters, cpu = pickle.loads(data)
+            assert kind == "report" and cpu == 1.5
+            got.update(counters)
+        assert len(got) == 10_000 and got[7] == (7, 7, 1)
+        for _ in range(200):  # nobody reads: the socket fills up, and report() still returns at once
+            streamer.report(2.0)
+    finally:
+        ours.close()
+        theirs.close()

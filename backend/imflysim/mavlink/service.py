@@ -41,7 +41,7 @@ from imflysim.errors import IMFlySimError
 from imflysim.mavlink import missions, params, px4
 from imflysim.mavlink.endpoint import NodeEndpoint
 from imflysim.mavlink.link import Link
-from imflysim.mavlink.streamer import STATUS_REFRESH_S, LinkSetup, StreamerClient, link_id
+from imflysim.mavlink.streamer import STATUS_REFRESH_S, TX_COUNTERS, LinkSetup, StreamerClient, link_id
 from imflysim.mavlink.udp import receive_datagram
 from imflysim.physics.fdm import STATE_FIELDS
 from imflysim.ports import DEFAULT_HOST, MavlinkPorts, node_ports
@@ -254,8 +254,7 @@ class MavlinkService:
         """A link's counters: received here, sent by the streamer (which sends everything)."""
         counts = link.counters.as_dict()
         sent = self._streamer.counters.get(link.link_id) if self._streamer is not None else None
-        for key in ("tx_messages", "tx_datagrams", "tx_dropped"):
-            counts[key] = sent.get(key, 0) if sent else 0
+        counts.update(zip(TX_COUNTERS, sent or (0, 0, 0)))
         return counts
 
     @property

@@ -54,6 +54,9 @@ COALESCE_S = 0.03
 """A link that fires sends everything due within this window too (fewer datagrams)."""
 MAX_FDS_PER_MESSAGE = 100
 STATUSES_PER_MESSAGE = 50
+REPORT_LINKS_PER_MESSAGE = 1000
+TX_COUNTERS = ("tx_messages", "tx_datagrams", "tx_dropped")
+"""What the streamer reports per link (it sends everything; the I/O thread receives)."""
 MAX_MESSAGE = 1 << 16
 """Control messages stay below this (one receive buffer of it: under malloc's mmap
 threshold, so a receive costs microseconds); big batches are split."""
@@ -208,7 +211,8 @@ class StreamerClient:
                                    name="imflysim-telemetry", daemon=True)
         self.process.start()
         child.close()
-        self.counters: dict[int, dict[str, int]] = {}
+        self.counters: dict[int, tuple[int, int, int]] = {}
+        """Per link id, the streamer's last reported :data:`TX_COUNTERS`."""
         self.cpu_s = 0.0
         self.closed = False
         message, _ = _recv(self._ctl)
@@ -277,8 +281,12 @@ class StreamerClient:
             except (EOFError, OSError) as exc:
                 self._lost(exc)
                 return
+            except RuntimeError as exc:  # an oversized message: a bug, never a reason to stop
+                log.warning("telemetry streamer: %s", exc)
+                continue
             if message[0] == "report":
-                self.counters, self.cpu_s = message[1], message[2]
+                self.counters.update(message[1])
+                self.cpu_s = message[2]
 
     def close(self) -> None:
         if self._ctl.fileno() < 0:
@@ -496,8 +504,15 @@ class _Streamer:
             heapq.heappush(heap, (link.next_due, next(self._tie), link))
 
     def report(self, cpu_s: float) -> None:
-        counters = {lid: link.counters.as_dict() for lid, link in self.links.items()}
-        _send(self.ctl, ("report", counters, cpu_s))
+        """Send counters and CPU time, in chunks that fit a control message. Never waits:
+        a report the parent has no room for is dropped (the next one supersedes it), so the
+        streamer keeps reading what the parent sends whatever the parent is doing."""
+        items = [(lid, (c.tx_messages, c.tx_datagrams, c.tx_dropped))
+                 for lid, c in ((lid, link.counters) for lid, link in self.links.items())]
+        for start in range(0, max(len(items), 1), REPORT_LINKS_PER_MESSAGE):
+            message = ("report", dict(items[start:start + REPORT_LINKS_PER_MESSAGE]), cpu_s)
+            if not send_message(self.ctl, pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)):
+                return
 
     def run(self) -> None:
         t_cpu0 = time.process_time()
