@@ -705,3 +705,35 @@ def test_streamer_reports_fit_control_messages_and_never_wait():
     finally:
         ours.close()
         theirs.close()
+
+
+def test_a_swarm_that_grows_on_rebind_streams_from_every_node(sim):
+    """The snapshot board is sized for the nodes at start; a bigger scenario gets a bigger one."""
+    handles = [FakeAutopilot(n.vehicle_type) for n in sim.nodes]
+    off = free_offset()
+    published = {"nodes": 1}  # what the (imagined) runner of each scenario publishes
+    svc = MavlinkService(sim.nodes[:1], handles[:1], lambda: _first(sim.latest, published["nodes"]),
+                         port_offset=off).start()
+    try:
+        time.sleep(0.2)
+        published["nodes"] = 3
+        svc.rebind(sim.nodes, handles)
+        deadline = time.monotonic() + 2
+        while len(svc.endpoints) != 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        c = Client(svc.ports(2).gcs_local, target=3)
+        c.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+        hb = c.wait("HEARTBEAT", cond=lambda m: m.get_srcSystem() == 3)
+        att = c.wait("ATTITUDE", cond=lambda m: m.get_srcSystem() == 3)
+        assert hb is not None and att is not None
+        c.close()
+    finally:
+        svc.close()
+
+
+def _first(snap, n: int):
+    """``snap`` cut to its first ``n`` nodes (what a runner of a smaller scenario would publish)."""
+    from imflysim.sim.snapshot import Snapshot
+
+    return Snapshot(snap.frame, snap.time_s, snap.nodes[:n], snap.states[:n].copy(), snap.status[:n].copy(),
+                    {}, snap.origin)

@@ -148,6 +148,8 @@ class SnapshotBoard:
         return None
 
     def close(self) -> None:
+        if not hasattr(self, "_states"):
+            return  # closed already
         del self._head, self._states
         self.shm.close()
         if self.owner:
@@ -269,6 +271,11 @@ class StreamerClient:
         self._post(("send", lid, data))
 
     def publish(self, snap) -> None:
+        if len(snap.states) > self.board.rows:  # the swarm grew (a new scenario): a bigger board
+            old = self.board
+            self.board = SnapshotBoard(max(len(snap.states), 2 * old.rows), old.width)
+            self._post(("board", self.board.name, self.board.rows))
+            old.close()  # the streamer's mapping stays valid until it switches
         self.board.write(snap)
 
     def poll_reports(self) -> None:
@@ -409,6 +416,10 @@ class _Streamer:
                 ep = self.endpoints.get(index)
                 if ep is not None:
                     ep.bind(meta, self.handles[index])
+            self._version = -1.0
+        elif kind == "board":
+            self.board.close()
+            self.board = SnapshotBoard(message[2], self.board.width, name=message[1])
             self._version = -1.0
         elif kind == "close":
             return False
@@ -567,5 +578,5 @@ def _child_main(ctl: socket.socket, board_name: str, rows: int, width: int, star
     finally:
         for link in streamer.links.values():
             link.sock.close()
-        board.close()
+        streamer.board.close()
         ctl.close()
