@@ -727,6 +727,16 @@ def test_a_swarm_that_grows_on_rebind_streams_from_every_node(sim):
         att = c.wait("ATTITUDE", cond=lambda m: m.get_srcSystem() == 3)
         assert hb is not None and att is not None
         c.close()
+        # and again after a scenario without node 2: its endpoint is new, not the old one's ghost
+        published["nodes"] = 2
+        svc.rebind(sim.nodes[:2], handles[:2])
+        time.sleep(0.3)
+        published["nodes"] = 3
+        svc.rebind(sim.nodes, handles)
+        c = Client(svc.ports(2).gcs_local, target=3)
+        c.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+        assert c.wait("ATTITUDE", cond=lambda m: m.get_srcSystem() == 3) is not None
+        c.close()
     finally:
         svc.close()
 

@@ -409,6 +409,10 @@ class _Streamer:
                 if link is not None:
                     link.sock.close()
                     link.due.clear()
+                index = lid // 2
+                if link_id(index, "gcs") not in self.links and link_id(index, "offboard") not in self.links:
+                    self.endpoints.pop(index, None)  # gone: a node that comes back at this index is new
+                    self.handles.pop(index, None)
         elif kind == "nodes":
             self._nodes_meta.update(message[1])
             self.start_unix_s = message[2]
