@@ -15,7 +15,7 @@
   Hz (a display needs no more messages when the simulation runs ×10); timestamps
   inside the messages are **simulated** time;
 - paces parameter lists, times out mission uploads, and forwards the autopilots'
-  events (:data:`EVENT_POLL_S`).
+  events (every :data:`EVENTS_EVERY` ticks).
 
 The simulation thread is never involved: the service reads the latest snapshot
 through ``snapshot_source()`` and never waits for anything. A client that is slow,
@@ -48,15 +48,17 @@ from imflysim.ports import DEFAULT_HOST, MavlinkPorts, node_ports
 
 log = logging.getLogger(__name__)
 
-PUBLISH_S = 0.02
-"""New snapshots reach the streamer at most this often (each publication costs the
-simulation thread a GIL hand-off; telemetry is then at most this much older than the
-newest snapshot)."""
+TICK_S = 0.02
+"""The I/O thread's periodic work runs on one tick, so each wake-up (a GIL hand-off from
+the simulation thread) does all of it: new snapshot to the streamer (telemetry is then
+at most this much older than the newest snapshot), changed statuses, and every
+:data:`EVENTS_EVERY` / :data:`REFRESH_EVERY` ticks the autopilots' events and a slice of
+the periodic status refresh."""
+EVENTS_EVERY = 2
+"""Events (MISSION_ITEM_REACHED, STATUSTEXT, …) are forwarded every 40 ms."""
 REFRESH_SLICES = 5
-STATUS_PUSH_S = 0.02
-"""Statuses that may have changed (after a command, a mission upload, …) reach the
-streamer within this long; batching them keeps a burst of requests cheap."""
-EVENT_POLL_S = 0.05
+REFRESH_EVERY = max(1, round(STATUS_REFRESH_S / REFRESH_SLICES / TICK_S))
+"""A fifth of the nodes' statuses every 100 ms: each node's every STATUS_REFRESH_S."""
 PUMP_S = 0.01
 MAX_WAIT_S = 0.1
 RX_BURST = 64
@@ -444,16 +446,13 @@ class MavlinkService:
 
     def _run(self) -> None:
         t_cpu0 = time.thread_time()
-        now = time.monotonic()
-        next_events = next_pump = next_publish = next_refresh = next_status = now
-        refresh_slice = 0
+        next_tick = next_pump = time.monotonic()
+        tick = 0
         sel = self._selector
         try:
             while not self._stop:
                 now = time.monotonic()
-                wait = min(MAX_WAIT_S, next_publish - now, next_events - now, next_refresh - now)
-                if self._dirty_status:
-                    wait = min(wait, next_status - now)
+                wait = min(MAX_WAIT_S, next_tick - now)
                 if self._pumping:
                     wait = min(wait, next_pump - now)
                 ready = sel.select(max(wait, 0.0))
@@ -468,27 +467,27 @@ class MavlinkService:
                     else:
                         self._receive(*key.data)
                 now = time.monotonic()
-                if now >= next_events:
-                    next_events = now + EVENT_POLL_S
-                    self._forward_events()
                 if self._pumping and now >= next_pump:
                     next_pump = now + PUMP_S
                     self._pump()
-                if now >= next_refresh:  # a fifth of the nodes at a time, each every STATUS_REFRESH_S
-                    next_refresh = now + STATUS_REFRESH_S / REFRESH_SLICES
-                    live = [ep.index for ep in self.endpoints if ep is not None]
-                    self._dirty_status.update(live[refresh_slice::REFRESH_SLICES])
-                    refresh_slice = (refresh_slice + 1) % REFRESH_SLICES
-                if self._dirty_status and now >= next_status:
-                    next_status = now + STATUS_PUSH_S
-                    self._push_statuses()
-                if now >= next_publish:
-                    next_publish = now + PUBLISH_S
-                    self._publish()
+                if now >= next_tick:
+                    next_tick = max(next_tick + TICK_S, now)
+                    tick += 1
+                    self._on_tick(tick)
                 self.loops += 1
                 self.cpu_s = time.thread_time() - t_cpu0
         except Exception:  # pragma: no cover - a bug; keep the simulation alive regardless
             log.exception("MAVLink I/O thread failed")
+
+    def _on_tick(self, tick: int) -> None:
+        if tick % EVENTS_EVERY == 0:
+            self._forward_events()
+        if tick % REFRESH_EVERY == 0:  # a slice of the nodes: each node's every STATUS_REFRESH_S
+            k = (tick // REFRESH_EVERY) % REFRESH_SLICES
+            self._dirty_status.update([ep.index for ep in self.endpoints if ep is not None][k::REFRESH_SLICES])
+        if self._dirty_status:
+            self._push_statuses()
+        self._publish()
 
     def _drain_wake(self) -> None:
         try:

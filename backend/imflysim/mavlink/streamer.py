@@ -29,6 +29,7 @@ import heapq
 import itertools
 import logging
 import multiprocessing as mp
+import os
 import pickle
 import select
 import signal
@@ -46,6 +47,8 @@ from imflysim.mavlink.udp import send_message
 
 log = logging.getLogger(__name__)
 
+STREAMER_NICE = 5
+"""The streamer's scheduling niceness above the simulation's."""
 STATUS_REFRESH_S = 0.5
 """Every node's status reaches the streamer at least this often (HEARTBEAT is 1 Hz)."""
 REPORT_S = 0.5
@@ -574,6 +577,12 @@ def _child_main(ctl: socket.socket, board_name: str, rows: int, width: int, star
     # control channel closes, e.g. when the server is killed).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    # the simulation comes first: where the two compete for a core, telemetry waits
+    # (PX4 too runs its MAVLink streams below its controllers)
+    try:
+        os.nice(STREAMER_NICE)
+    except OSError:  # pragma: no cover - not allowed here
+        pass
     board = SnapshotBoard(rows, width, name=board_name)
     streamer = _Streamer(ctl, board, start_unix_s)
     _send(ctl, ("ready",))
