@@ -24,6 +24,14 @@ from imflysim.mavlink.link import Link
 from imflysim.mavlink.telemetry import View
 
 HANDLERS = {**params.HANDLERS, **missions.HANDLERS, **commands.HANDLERS, **offboard.HANDLERS, **timesync.HANDLERS}
+STATUS_NEUTRAL = frozenset({
+    "HEARTBEAT", "TIMESYNC", "SYSTEM_TIME", "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "MISSION_REQUEST_LIST",
+    "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ITEM_INT", "MISSION_ITEM", "SET_POSITION_TARGET_LOCAL_NED",
+    "SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET",
+})
+"""Messages whose handling leaves the autopilot's status as it was, so a burst of them
+(a mission upload, a parameter download, offboard setpoints) sends the streamer no
+statuses. The one exception, an upload's last item, says so itself (``missions``)."""
 _NO_TARGET = object()
 
 
@@ -65,10 +73,12 @@ class NodeEndpoint:
             self.known_home = self._status.home
         return self._status
 
-    def invalidate(self) -> None:
+    def invalidate(self, changed: bool = True) -> None:
+        """Forget the cached status; ``changed``: it may have changed (the streamer hears)."""
         self._status = None
         self.known_home = None
-        self.service.status_changed(self.index)
+        if changed:
+            self.service.status_changed(self.index)
 
     def param_count(self) -> int:
         if self._param_count is None:
@@ -154,7 +164,7 @@ class NodeEndpoint:
             self.counters["handler_errors"] += 1
             self.service.log_handler_error(self, msg, exc)
         finally:
-            self.invalidate()
+            self.invalidate(changed=msg.get_type() not in STATUS_NEUTRAL)
 
     # -- outgoing -----------------------------------------------------------------------
     def build(self, name: str, v: View | None):

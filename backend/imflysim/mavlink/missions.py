@@ -150,6 +150,7 @@ def on_item(ep, link, msg) -> None:
         return
     link.upload = None
     res = ep.handle.mission_upload(up.items)
+    ep.service.status_changed(ep.index)  # a new mission count (the last MISSION_ITEM is otherwise status-neutral)
     _ack(link, up.peer, RESULTS.get(res.result, mav.MAV_MISSION_ERROR))
     if not res.ok and res.reason:
         link.send(statustext(f"mission refused: {res.reason}"[:50]))
