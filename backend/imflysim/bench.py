@@ -79,17 +79,16 @@ def _gcs_listener(ports: list[int], ready, stop, out) -> None:
         s.settimeout(0.05)
         socks.append(s)
     ready.set()
-    datagrams = nbytes = 0
+    datagrams = 0
     while not stop.is_set():
         for s in socks:
             try:
                 while True:
-                    data = s.recv(65535)
+                    s.recv(65535)
                     datagrams += 1
-                    nbytes += len(data)
             except (TimeoutError, BlockingIOError):
                 pass
-    out.put((datagrams, nbytes))
+    out.put(datagrams)
 
 
 def _paired(bare: list[float], other: list[float]) -> dict:
@@ -179,8 +178,9 @@ def run_bench(vehicles: int, model: str, seconds: float, rounds: int = 12, rate_
         received = 0
         if listener is not None:
             stop.set()
-            received, _ = out.get(timeout=10)
+            received = out.get(timeout=10)
             listener.join(5)
+    core_ratio = _paired(times["bare_jsbsim"], times["core"])
     report = {
         "vehicles": vehicles,
         "model": model,
@@ -191,8 +191,8 @@ def run_bench(vehicles: int, model: str, seconds: float, rounds: int = 12, rate_
         "build_seconds": build_s,
         "core": side(times["core"]),
         "bare_jsbsim": side(times["bare_jsbsim"]),
-        "ratio_core_to_bare": _paired(times["bare_jsbsim"], times["core"])["median"],
-        "ratio_core_to_bare_detail": _paired(times["bare_jsbsim"], times["core"]),
+        "ratio_core_to_bare": core_ratio["median"],
+        "ratio_core_to_bare_detail": core_ratio,
         "crashed_vehicles": int((sim.latest.status != 0).sum()),
     }
     if telemetry:

@@ -58,8 +58,6 @@ class NodeEndpoint:
         self.origin_alt_m = 0.0
         self._param_count: int | None = None
         self._status: AutopilotStatus | None = None
-        self.known_home: Home | None = None
-        """The home of the last status fetched (position messages need only its altitude)."""
         node_id = getattr(node, "node_id", f"node{index_str(self.index)}")
         self.uid = (zlib.crc32(f"imflysim:{node_id}".encode()) << 16) | self.system_id  # MAVSDK tells systems apart by it
         for link in self.links:
@@ -70,13 +68,11 @@ class NodeEndpoint:
     def status(self) -> AutopilotStatus:
         if self._status is None:
             self._status = self.handle.status()
-            self.known_home = self._status.home
         return self._status
 
     def invalidate(self, changed: bool = True) -> None:
         """Forget the cached status; ``changed``: it may have changed (the streamer hears)."""
         self._status = None
-        self.known_home = None
         if changed:
             self.service.status_changed(self.index)
 

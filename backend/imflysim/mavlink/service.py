@@ -348,7 +348,6 @@ class MavlinkService:
         off = Link("offboard", p.system_id, off_sock, p.offboard_local, (self.remote_host, p.offboard_remote),
                    self.offboard_rates_hz, stream_before_peer=False)
         ep = NodeEndpoint(self, index, p.system_id, node, handle, (gcs, off))
-        now = time.monotonic()
         phase = (index * GOLDEN) % 1.0
         for link in (gcs, off):
             link.link_id = link_id(index, link.kind)

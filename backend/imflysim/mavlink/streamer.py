@@ -52,7 +52,8 @@ STREAMER_NICE = 5
 STATUS_REFRESH_S = 0.5
 """Every node's status reaches the streamer at least this often (HEARTBEAT is 1 Hz)."""
 REPORT_S = 0.5
-TICK_S = 0.01
+ROUND_S = 0.01
+"""Telemetry rounds are at least this far apart."""
 COALESCE_S = 0.03
 """A link that fires sends everything due within this window too (fewer datagrams)."""
 MAX_FDS_PER_MESSAGE = 100
@@ -64,7 +65,7 @@ MAX_MESSAGE = 1 << 16
 """Control messages stay below this (one receive buffer of it: under malloc's mmap
 threshold, so a receive costs microseconds); big batches are split."""
 _CRC_EXTRA = {msg_id: cls.crc_extra for msg_id, cls in mav.mavlink_map.items()}
-_HEADER = 10
+_HEADER_LEN = 10
 
 
 def link_id(index: int, kind: str) -> int:
@@ -77,16 +78,16 @@ def restamp(data: bytes, next_seq) -> bytes:
     their checksums recomputed (unknown or signed frames pass unchanged)."""
     out = bytearray(data)
     i, n = 0, len(out)
-    while i + _HEADER + 2 <= n and out[i] == 0xFD:
+    while i + _HEADER_LEN + 2 <= n and out[i] == 0xFD:
         plen, incompat = out[i + 1], out[i + 2]
-        end = i + _HEADER + plen + 2 + (13 if incompat & 0x01 else 0)
+        end = i + _HEADER_LEN + plen + 2 + (13 if incompat & 0x01 else 0)
         if end > n:
             break
         msg_id = out[i + 7] | out[i + 8] << 8 | out[i + 9] << 16
         extra = _CRC_EXTRA.get(msg_id)
         if extra is not None and not incompat & 0x01:
             out[i + 4] = next_seq()
-            body_end = i + _HEADER + plen
+            body_end = i + _HEADER_LEN + plen
             crc = crc16(bytes(out[i + 1:body_end]) + bytes((extra,)))
             out[body_end] = crc & 0xFF
             out[body_end + 1] = crc >> 8
@@ -99,20 +100,20 @@ class SnapshotBoard:
     """The latest snapshot's state rows in shared memory, guarded by a sequence count
     (odd while being written): one writer (the I/O thread), one reader (the streamer)."""
 
-    _HEAD = 6  # version, frame, time_s, rows, origin lat, lon … (float64 slots; origin alt below)
+    _HEAD = 7  # float64 slots before the rows: version, frame, time_s, rows, origin lat, lon, alt
 
     def __init__(self, rows: int, width: int, name: str | None = None):
         self.rows, self.width = rows, width
-        size = (self._HEAD + 2 + rows * width) * 8
+        size = (self._HEAD + rows * width) * 8
         if name is None:
             self.shm = shared_memory.SharedMemory(create=True, size=size)
             self.owner = True
         else:
             self.shm = shared_memory.SharedMemory(name=name)
             self.owner = False
-        buf = np.ndarray((self._HEAD + 2 + rows * width,), dtype=np.float64, buffer=self.shm.buf)
-        self._head = buf[: self._HEAD + 2]
-        self._states = buf[self._HEAD + 2:].reshape(rows, width)
+        buf = np.ndarray((self._HEAD + rows * width,), dtype=np.float64, buffer=self.shm.buf)
+        self._head = buf[: self._HEAD]
+        self._states = buf[self._HEAD:].reshape(rows, width)
         if self.owner:
             self._head[:] = 0.0
 
@@ -168,7 +169,7 @@ def _send(sock: socket.socket, message, fds: list[int] | None = None) -> None:
     if fds:
         socket.send_fds(sock, [data], fds)
     else:
-        sock.sendall(data) if sock.type == socket.SOCK_STREAM else sock.send(data)
+        sock.send(data)
 
 
 _FD_SPACE = socket.CMSG_SPACE(MAX_FDS_PER_MESSAGE * 4)
@@ -334,12 +335,6 @@ class _StatusHandle:
     def status(self):
         return self.current
 
-    def param_list(self):
-        return []
-
-    def drain_events(self):
-        return []
-
 
 class _Streamer:
     """Runs in the child: the links, their schedule, the endpoints' telemetry builders."""
@@ -360,17 +355,10 @@ class _Streamer:
         self._snapshot = None
         self._version = -1.0
         self._nodes_meta: dict[int, SimpleNamespace] = {}
-        self.handler_errors = 0
 
-    # what NodeEndpoint asks of its service
+    # what NodeEndpoint's telemetry asks of its service
     def snapshot(self):
         return self._snapshot
-
-    def log_handler_error(self, ep, msg, exc) -> None:  # pragma: no cover - builders only
-        self.handler_errors += 1
-
-    def status_changed(self, index: int) -> None:
-        pass
 
     def _refresh_snapshot(self) -> None:
         from imflysim.sim.snapshot import Snapshot
@@ -401,7 +389,7 @@ class _Streamer:
                     h.current = status
                     ep = self.endpoints.get(index)
                     if ep is not None:
-                        ep.invalidate()
+                        ep.invalidate(changed=False)
         elif kind == "configure":
             self._configure(message[1])
         elif kind == "add":
@@ -502,7 +490,7 @@ class _Streamer:
             if t != link.next_due or not link.due or link.link_id not in self.links:
                 continue
             if link.owner.handle.current is None:  # no status yet: try again shortly
-                link.next_due = now + TICK_S
+                link.next_due = now + ROUND_S
                 heapq.heappush(heap, (link.next_due, next(self._tie), link))
                 continue
             due = link.due
@@ -511,7 +499,6 @@ class _Streamer:
                 try:
                     link.owner.stream(link, names)
                 except Exception as exc:  # a builder bug must not stop the other streams
-                    self.handler_errors += 1
                     log.warning("telemetry failed: %s: %s", type(exc).__name__, exc)
                 link.flush()
                 intervals = link.intervals_s
@@ -541,7 +528,7 @@ class _Streamer:
             now = time.monotonic()
             wait = 0.1
             if self.heap:
-                wait = min(wait, max(self.heap[0][0], last_fire + TICK_S) - now)
+                wait = min(wait, max(self.heap[0][0], last_fire + ROUND_S) - now)
             wait = min(wait, next_report - now)
             readable, _, _ = select.select([ctl], [], [], max(wait, 0.0))
             if readable:
@@ -559,7 +546,7 @@ class _Streamer:
                 finally:
                     ctl.setblocking(True)
             now = time.monotonic()
-            if now >= last_fire + TICK_S and self.heap and self.heap[0][0] <= now:
+            if now >= last_fire + ROUND_S and self.heap and self.heap[0][0] <= now:
                 last_fire = now
                 self._refresh_snapshot()
                 self.fire(now)

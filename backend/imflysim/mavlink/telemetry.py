@@ -82,10 +82,6 @@ class View:
         return int(self.time_s * 1e6)
 
     def home_alt(self) -> float:
-        """Home altitude AMSL: from this view's status if it has one, else the endpoint's
-        last known home (statuses are fetched at ≥ 1 Hz by HEARTBEAT and SYS_STATUS)."""
-        if self._status is None and self.ep.known_home is not None:
-            return self.ep.known_home.alt_amsl_m
         home = self.status.home
         return home.alt_amsl_m if home is not None else self.ep.origin_alt_m
 

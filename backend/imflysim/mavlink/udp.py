@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import ctypes
-import errno
+import os
 import socket
 import struct
 import threading
@@ -36,6 +36,13 @@ try:
     _recvfrom.restype = ctypes.c_ssize_t
 except (OSError, AttributeError):  # pragma: no cover - non-POSIX platforms
     _sendto = _send = _recvfrom = None
+
+def _error() -> OSError:
+    """The failed call's errno as the exception the socket module would raise
+    (``OSError`` picks the subclass: ``BlockingIOError`` for EAGAIN, …)."""
+    code = ctypes.get_errno()
+    return OSError(code, os.strerror(code))
+
 
 _MSG_DONTWAIT = getattr(socket, "MSG_DONTWAIT", 0)
 _MSG_NOSIGNAL = getattr(socket, "MSG_NOSIGNAL", 0)
@@ -64,23 +71,19 @@ def send_datagram(sock: socket.socket, data: bytes, address: tuple[str, int]) ->
         sock.sendto(data, address)
         return
     if _sendto(sock.fileno(), data, len(data), _MSG_DONTWAIT | _MSG_NOSIGNAL, raw, len(raw)) < 0:
-        code = ctypes.get_errno()
-        raise OSError(code, errno.errorcode.get(code, "send failed"))
+        raise _error()
 
 
 def send_message(sock: socket.socket, data: bytes) -> bool:
     """Send one message on a connected message socket (datagram or seqpacket) without
     blocking and without letting go of the GIL; ``False`` when it would block."""
-    if _send is None:
-        try:
-            return sock.send(data, _MSG_DONTWAIT) == len(data)
-        except BlockingIOError:
-            return False
-    if _send(sock.fileno(), data, len(data), _MSG_DONTWAIT | _MSG_NOSIGNAL) < 0:
-        code = ctypes.get_errno()
-        if code in (errno.EAGAIN, errno.EWOULDBLOCK):
-            return False
-        raise OSError(code, errno.errorcode.get(code, "send failed"))
+    try:
+        if _send is None:
+            sock.send(data, _MSG_DONTWAIT)
+        elif _send(sock.fileno(), data, len(data), _MSG_DONTWAIT | _MSG_NOSIGNAL) < 0:
+            raise _error()
+    except BlockingIOError:
+        return False
     return True
 
 
@@ -108,10 +111,7 @@ def receive_datagram(sock: socket.socket) -> tuple[bytes, tuple[str, int]]:
     address_len.value = 16
     n = _recvfrom(sock.fileno(), buffer, _RX_SIZE, _MSG_DONTWAIT, address, ctypes.byref(address_len))
     if n < 0:
-        code = ctypes.get_errno()
-        if code in (errno.EAGAIN, errno.EWOULDBLOCK):
-            raise BlockingIOError(code, "no datagram waiting")
-        raise OSError(code, errno.errorcode.get(code, "receive failed"))
+        raise _error()
     raw = address.raw
     return ctypes.string_at(buffer, n), (socket.inet_ntoa(raw[4:8]), int.from_bytes(raw[2:4], "big"))
 
