@@ -7,9 +7,11 @@ on its own links. Measured in the same run:
 - push a 50-item mission (upload + download to verify) to 100 nodes;
 
 each in parallel (the console's fan-out) and as the one-vehicle-at-a-time baseline
-(QGroundControl's way: one node after the other, one request in flight at a time).
+(QGroundControl's way: the same per-node work, one node after the other), in
+``--rounds`` alternating rounds; medians of the times and of the per-round ratios.
+The console runs in its own process, as the API server runs it.
 Targets: under 2 s and under 3 s wall, and ≥ 20× faster than the baseline.
-Usage: .venv/bin/python bench/console_push.py [--nodes 100] [--json FILE]
+Usage: .venv/bin/python bench/console_push.py [--nodes 100] [--rounds 3] [--json FILE]
 """
 
 from __future__ import annotations
@@ -17,14 +19,18 @@ from __future__ import annotations
 import argparse
 import json
 import random
+import statistics
 import time
 
 from imflysim.autopilot.interface import MissionItem
-from imflysim.console import ConsoleService, NodeSpec
-from imflysim.console import params as console_params
+from imflysim.console import NodeSpec
+from imflysim.console.process import ConsoleProcess
 from imflysim.mavlink.service import MavlinkPortError, MavlinkService
+from imflysim.ports import node_ports
 from imflysim.sim.runner import SimRunner
 from imflysim.sim.scenarios import validate_scenario
+
+from ground_link import GroundLink  # bench/
 
 PARAMS = {
     "MPC_XY_CRUISE": 6.5, "MPC_XY_VEL_MAX": 11.0, "MPC_Z_VEL_MAX_UP": 2.8, "MPC_Z_VEL_MAX_DN": 1.2,
@@ -52,9 +58,9 @@ def mission(n_items: int = 50) -> list[MissionItem]:
     return items
 
 
-def run(n: int) -> dict:
+def run(n: int, rounds: int = 3, link_delay_ms: float = 0.0) -> dict:
     runner = SimRunner(scenario(n), speed=1.0)
-    endpoints = None
+    endpoints = console = link = None
     try:
         for offset in random.Random(1).sample(range(3000, 9000, 300), 12):
             try:
@@ -63,39 +69,54 @@ def run(n: int) -> dict:
             except MavlinkPortError:
                 continue
         runner.start()
-        console = ConsoleService(port_offset=offset)
-        ids = [i.node_id for i in runner.latest.nodes]
-        console.sync_nodes([NodeSpec(i.node_id, i.index, i.camp) for i in runner.latest.nodes])
+        console = ConsoleProcess(port_offset=offset)  # as the API server runs it
+        nodes = runner.latest.nodes
+        ids = [i.node_id for i in nodes]
+        if link_delay_ms > 0:  # every node behind the emulated ground link, added by address
+            link = GroundLink([node_ports(i.index, offset).gcs_local for i in nodes], link_delay_ms / 1e3)
+            for info, port in zip(nodes, link.ports):
+                console.add_external(info.node_id, "127.0.0.1", port, info.camp, node_ports(info.index, offset).system_id)
+        else:
+            console.sync_nodes([NodeSpec(i.node_id, i.index, i.camp) for i in nodes])
         assert console.wait_connected(timeout_s=20) == [], "nodes did not connect"
         items = mission()
-        out: dict = {"nodes": n, "params": len(PARAMS), "mission_items": len(items)}
-
-        def timed(fn):
-            t0 = time.perf_counter()
-            res = fn()
-            return time.perf_counter() - t0, res
-
-        # warm the type cache the same way for both (a first read learns every type)
-        console.read_params(ids, list(PARAMS))
-        for mode in ("parallel", "baseline"):
-            baseline = mode == "baseline"
-            console_params.WINDOW = 1 if baseline else None
-            values = {k: (v + (0.5 if baseline else 0.0) if k.startswith("MPC_XY") else v) for k, v in PARAMS.items()}
-            wall, res = timed(lambda: console.push_params(ids, values, max_parallel=1 if baseline else None))
-            assert res.ok_count == n, [r for r in res.results if r.status != "ok"][:3]
-            out[f"params_{mode}_s"] = round(wall, 3)
-            wall, res = timed(lambda: console.push_mission(ids, items, max_parallel=1 if baseline else None))
-            assert res.ok_count == n, [r for r in res.results if r.status != "ok"][:3]
-            out[f"mission_{mode}_s"] = round(wall, 3)
-        console_params.WINDOW = None
-        out["params_speedup"] = round(out["params_baseline_s"] / out["params_parallel_s"], 1)
-        out["mission_speedup"] = round(out["mission_baseline_s"] / out["mission_parallel_s"], 1)
+        out: dict = {"nodes": n, "params": len(PARAMS), "mission_items": len(items), "rounds": rounds,
+                     "link_delay_ms": link_delay_ms}
+        console.read_params(ids, list(PARAMS))  # a first read learns every type, for both variants alike
+        times: dict[str, list[float]] = {k: [] for k in ("params_parallel", "params_baseline", "mission_parallel",
+                                                          "mission_baseline")}
+        for r in range(rounds):
+            order = ("parallel", "baseline") if r % 2 == 0 else ("baseline", "parallel")
+            for what in ("params", "mission"):
+                for mode in order:
+                    limit = 1 if mode == "baseline" else None  # baseline: the same per-node work, one node after the other
+                    t0 = time.perf_counter()
+                    if what == "params":
+                        values = {k: v + 0.5 * ((r + (mode == "baseline")) % 2) if k.startswith("MPC_XY") else v
+                                  for k, v in PARAMS.items()}  # every push changes values
+                        res = console.push_params(ids, values, max_parallel=limit)
+                    else:
+                        res = console.push_mission(ids, items, max_parallel=limit)
+                    wall = time.perf_counter() - t0
+                    assert res.ok_count == n, [x for x in res.results if x.status != "ok"][:3]
+                    times[f"{what}_{mode}"].append(wall)
+        for key, walls in times.items():
+            out[f"{key}_s"] = round(statistics.median(walls), 3)
+            out[f"{key}_all_s"] = [round(w, 3) for w in walls]
+        for what in ("params", "mission"):
+            ratios = [b / p for b, p in zip(times[f"{what}_baseline"], times[f"{what}_parallel"])]
+            out[f"{what}_speedup"] = round(statistics.median(ratios), 1)
         out["targets_met"] = {"params_under_2s": out["params_parallel_s"] < 2.0,
                               "mission_under_3s": out["mission_parallel_s"] < 3.0,
                               "params_20x": out["params_speedup"] >= 20, "mission_20x": out["mission_speedup"] >= 20}
-        console.close()
+        if link is not None:
+            out["link"] = link.close()
         return out
     finally:
+        if console is not None:
+            console.close()
+        if link is not None:
+            link.close()
         if endpoints is not None:
             endpoints.close()
         runner.close()
@@ -104,13 +125,16 @@ def run(n: int) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--nodes", type=int, default=100)
+    p.add_argument("--rounds", type=int, default=3, help="alternating rounds; medians are reported")
+    p.add_argument("--link-delay-ms", type=float, default=0.0,
+                   help="one-way delay of an emulated ground link between console and nodes (0: loopback)")
     p.add_argument("--json")
     args = p.parse_args()
-    out = run(args.nodes)
+    out = run(args.nodes, args.rounds, args.link_delay_ms)
     print(json.dumps(out, indent=2))
-    print(f"| nodes | push 20 params + read-back | baseline | speed-up | 50-item mission + verify | baseline | speed-up |")
-    print("|---:|---:|---:|---:|---:|---:|---:|")
-    print(f"| {out['nodes']} | {out['params_parallel_s']:.2f} s | {out['params_baseline_s']:.2f} s | "
+    print(f"| nodes | one-way delay | push 20 params + read-back | baseline | speed-up | 50-item mission + verify | baseline | speed-up |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print(f"| {out['nodes']} | {out['link_delay_ms']:g} ms | {out['params_parallel_s']:.2f} s | {out['params_baseline_s']:.2f} s | "
           f"{out['params_speedup']:.0f}× | {out['mission_parallel_s']:.2f} s | {out['mission_baseline_s']:.2f} s | "
           f"{out['mission_speedup']:.0f}× |")
     if args.json:

@@ -73,8 +73,7 @@ def pair():
 
 def test_udp_send_and_receive_like_the_socket_methods(pair):
     a, b = pair
-    with pytest.raises(BlockingIOError):
-        receive_datagram(a)
+    assert receive_datagram(a) is None  # nothing waiting
     send_datagram(b, b"\xfd" + bytes(range(200)), a.getsockname())
     data, addr = receive_datagram(a)
     assert data == b"\xfd" + bytes(range(200)) and addr == b.getsockname()
@@ -122,11 +121,11 @@ def test_udp_receive_buffers_are_per_thread():
     def reader(sock, tag: bytes) -> None:
         got, deadline = 0, time.monotonic() + 5
         while got < 300 and time.monotonic() < deadline:
-            try:
-                data, _ = receive_datagram(sock)
-            except BlockingIOError:
+            received = receive_datagram(sock)
+            if received is None:
                 time.sleep(0.0005)
                 continue
+            data = received[0]
             got += 1
             if not data.startswith(tag):
                 wrong.append(data)

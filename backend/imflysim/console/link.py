@@ -16,6 +16,7 @@ another system id, are ignored; undecodable bytes are counted.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import time
 from collections.abc import Iterator
@@ -23,6 +24,7 @@ from collections.abc import Iterator
 from pymavlink.dialects.v20 import common as mav
 
 from imflysim.console.telemetry import TelemetryState
+from imflysim.mavlink.decode import decode_datagram
 from imflysim.mavlink.link import encode
 
 GCS_SYSTEM_ID = 255
@@ -53,8 +55,6 @@ class NodeLink(asyncio.DatagramProtocol):
         self.tx_messages = 0
         self._listeners: list[tuple[frozenset[str], asyncio.Queue]] = []
         self._tx = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
-        self._rx = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
-        self._rx.robust_parsing = True
         self._locks: dict[str, asyncio.Lock] = {}
         self.closed = False
 
@@ -98,19 +98,10 @@ class NodeLink(asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr) -> None:
         if tuple(addr[:2]) != self.address:
             return
-        try:
-            msgs = self._rx.parse_buffer(data) or []
-        except Exception:  # pymavlink raises on some broken headers even when robust
-            self.rx_malformed += 1
-            self._rx = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
-            self._rx.robust_parsing = True
-            return
-        for msg in msgs:
-            mtype = msg.get_type()
-            if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN"):
-                self.rx_malformed += 1
-                continue
-            self._receive(msg, mtype)
+        decoded = decode_datagram(data)
+        self.rx_malformed += decoded.malformed + decoded.unknown
+        for msg in decoded.messages:
+            self._receive(msg, msg._type)
 
     def _receive(self, msg, mtype: str) -> None:
         src = msg.get_srcSystem()
@@ -126,9 +117,9 @@ class NodeLink(asyncio.DatagramProtocol):
             return
         self.rx_messages += 1
         self.telemetry.update(msg, mtype)
-        for types, queue in self._listeners:
+        for types, inbox in self._listeners:
             if mtype in types:
-                queue.put_nowait(msg)
+                inbox.put(msg)
 
     # -- sending --------------------------------------------------------------------------
     def send(self, *msgs) -> None:
@@ -154,9 +145,9 @@ class NodeLink(asyncio.DatagramProtocol):
                                                 mav.MAV_STATE_ACTIVE, 3))
 
     @contextlib.contextmanager
-    def listen(self, *types: str) -> Iterator[asyncio.Queue]:
+    def listen(self, *types: str) -> Iterator["Inbox"]:
         """Messages of ``types`` from the node, from now until the block ends."""
-        entry = (frozenset(types), asyncio.Queue())
+        entry = (frozenset(types), Inbox())
         self._listeners.append(entry)
         try:
             yield entry[1]
@@ -169,11 +160,49 @@ class NodeLink(asyncio.DatagramProtocol):
             self.transport.close()
 
 
-async def next_message(queue: asyncio.Queue, timeout_s: float):
-    """The next message in ``queue``, or ``None`` after ``timeout_s`` of silence."""
-    if not queue.empty():
-        return queue.get_nowait()
-    try:
-        return await asyncio.wait_for(queue.get(), timeout_s)
-    except TimeoutError:
-        return None
+class Inbox:
+    """The messages one operation listens for, in arrival order (:meth:`NodeLink.listen`).
+
+    A deque and at most one waiting future: an exchange waits for every answer, and
+    ``asyncio.Queue`` with ``wait_for`` costs a task and its wake-ups per message —
+    the console's largest cost when it talks to a hundred nodes at once.
+    """
+
+    __slots__ = ("_items", "_waiter")
+
+    def __init__(self):
+        self._items: collections.deque = collections.deque()
+        self._waiter: asyncio.Future | None = None
+
+    def put(self, msg) -> None:
+        self._items.append(msg)
+        waiter = self._waiter
+        if waiter is not None and not waiter.done():
+            waiter.set_result(None)
+
+    def empty(self) -> bool:
+        return not self._items
+
+    async def next(self, timeout_s: float):
+        """The next message, or ``None`` after ``timeout_s`` of silence."""
+        if self._items:
+            return self._items.popleft()
+        loop = asyncio.get_running_loop()
+        waiter = self._waiter = loop.create_future()
+        timer = loop.call_later(max(timeout_s, 0.0), _expire, waiter)
+        try:
+            await waiter
+        finally:
+            timer.cancel()
+            self._waiter = None
+        return self._items.popleft() if self._items else None
+
+
+def _expire(waiter: asyncio.Future) -> None:
+    if not waiter.done():
+        waiter.set_result(None)
+
+
+async def next_message(inbox: Inbox, timeout_s: float):
+    """The next message in ``inbox``, or ``None`` after ``timeout_s`` of silence."""
+    return await inbox.next(timeout_s)

@@ -49,29 +49,12 @@ def same_value(requested: float, value: float, mav_type: int) -> bool:
     return abs(as_f32 - value) <= 1e-6 * max(1.0, abs(requested))
 
 
-WINDOW: int | None = None
-"""Requests in flight per node and exchange (None: all at once). 1 is the one-at-a-time baseline."""
-
-
 async def exchange(link: NodeLink, queue, pending: dict, key_of: Callable, on_answer: Callable,
                    timeout_s: float, retries: int) -> dict:
     """Send every request in ``pending`` (key → message factory), collect answers, resend the rest.
 
-    Returns what stayed unanswered after ``retries`` resends. With :data:`WINDOW` set,
-    requests go in batches of that many.
+    Returns (in ``pending``) what stayed unanswered after ``retries`` resends.
     """
-    window = WINDOW or len(pending) or 1
-    keys = list(pending)
-    left: dict = {}
-    for start in range(0, len(keys), window):
-        batch = {k: pending[k] for k in keys[start:start + window]}
-        left.update(await _exchange(link, queue, batch, key_of, on_answer, timeout_s, retries))
-    pending.clear()
-    pending.update(left)
-    return pending
-
-
-async def _exchange(link, queue, pending: dict, key_of, on_answer, timeout_s: float, retries: int) -> dict:
     attempts = 0
     while pending and attempts <= retries:
         attempts += 1

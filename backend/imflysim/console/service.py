@@ -45,6 +45,19 @@ HEARTBEAT_S = 1.0
 
 
 @dataclass(frozen=True)
+class NodeIdentity:
+    """Who a console node is on the wire (for file headers and exports)."""
+
+    node_id: str
+    camp: str
+    external: bool
+    system_id: int | None
+    component_id: int
+    home: tuple[float, float, float] | None
+    """(lat °, lon °, alt AMSL m) from the node's HOME_POSITION, once heard."""
+
+
+@dataclass(frozen=True)
 class NodeSpec:
     """A scenario node as the console needs it (the API layer builds these from the runtime)."""
 
@@ -204,7 +217,14 @@ class ConsoleService:
             telemetry=Telemetry(**link.telemetry.as_dict())) for link in links]
 
     def link(self, node_id: str) -> NodeLink:
+        """The link itself (console loop only: tests and this process's operations)."""
         return self._link(node_id)
+
+    def identity(self, node_id: str) -> NodeIdentity:
+        link = self._link(node_id)
+        t = link.telemetry
+        home = (t.home_lat_deg, t.home_lon_deg, t.home_alt_amsl_m) if t.home_lat_deg is not None else None
+        return NodeIdentity(link.node_id, link.camp, link.external, link.system_id, link.component_id, home)
 
     # -- fan-out -------------------------------------------------------------------------
     async def _fan_out(self, node_ids: Sequence[str], op: Callable[[NodeLink], Awaitable[T]],

@@ -21,6 +21,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from imflysim.mavlink import px4
 from imflysim.mavlink.crc import crc16
+from imflysim.mavlink.decode import decode_datagram
 from imflysim.mavlink.udp import send_datagram
 
 _HEADER = struct.Struct("<BBBBBBBHB")
@@ -95,7 +96,6 @@ class Link:
     out: list[bytes] = field(default_factory=list)
     out_len: int = 0
     tx: mav.MAVLink = None  # type: ignore[assignment]
-    rx: mav.MAVLink = None  # type: ignore[assignment]
     param_queue: list = field(default_factory=list)
     upload: object | None = None  # missions.Upload in progress
     owner: object = None  # the NodeEndpoint
@@ -110,11 +110,6 @@ class Link:
 
     def __post_init__(self):
         self.tx = mav.MAVLink(None, srcSystem=self.system_id, srcComponent=px4.COMPONENT_ID)
-        self.reset_parser()
-
-    def reset_parser(self) -> None:
-        self.rx = mav.MAVLink(None, srcSystem=self.system_id, srcComponent=px4.COMPONENT_ID)
-        self.rx.robust_parsing = True
 
     @property
     def live(self) -> bool:
@@ -157,21 +152,10 @@ class Link:
     # -- receiving ----------------------------------------------------------------------
     def parse(self, data: bytes) -> list:
         """Messages in one datagram; malformed bytes are counted and dropped."""
-        self.counters.rx_datagrams += 1
-        try:
-            msgs = self.rx.parse_buffer(data) or []
-        except Exception:  # pymavlink raises on some broken headers even when robust
-            self.counters.rx_malformed += 1
-            self.reset_parser()
-            return []
-        good = []
-        for m in msgs:
-            mtype = m.get_type()
-            if mtype == "BAD_DATA":
-                self.counters.rx_malformed += 1
-            elif mtype == "UNKNOWN" or mtype.startswith("UNKNOWN_"):
-                self.counters.rx_unknown += 1
-            else:
-                good.append(m)
-        self.counters.rx_messages += len(good)
-        return good
+        c = self.counters
+        c.rx_datagrams += 1
+        decoded = decode_datagram(data)
+        c.rx_malformed += decoded.malformed
+        c.rx_unknown += decoded.unknown
+        c.rx_messages += len(decoded.messages)
+        return decoded.messages

@@ -473,6 +473,8 @@ class MavlinkService:
                     next_tick = max(next_tick + TICK_S, now)
                     tick += 1
                     self._on_tick(tick)
+                if self._streamer is not None:
+                    self._streamer.flush_sends()
                 self.loops += 1
                 self.cpu_s = time.thread_time() - t_cpu0
         except Exception:  # pragma: no cover - a bug; keep the simulation alive regardless
@@ -503,11 +505,12 @@ class MavlinkService:
         sock = link.sock
         for _ in range(RX_BURST):
             try:
-                data, addr = receive_datagram(sock)
-            except (BlockingIOError, InterruptedError):
-                return
+                got = receive_datagram(sock)
             except OSError:  # ICMP port unreachable from an earlier send, etc.
                 continue
+            if got is None:
+                return
+            data, addr = got
             if addr[1] in self._own_ports and addr[0] in self._own_hosts:
                 # PX4 SITL's layout overlaps past 40 nodes (node i+40's offboard remote port
                 # 14540+i+40 is node i's local 14580+i): never talk to ourselves

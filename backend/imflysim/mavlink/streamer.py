@@ -28,7 +28,6 @@ from __future__ import annotations
 import heapq
 import itertools
 import logging
-import multiprocessing as mp
 import os
 import pickle
 import select
@@ -42,6 +41,7 @@ from types import SimpleNamespace
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
+from imflysim import children
 from imflysim.mavlink.crc import crc16
 from imflysim.mavlink.udp import send_message
 
@@ -64,6 +64,8 @@ TX_COUNTERS = ("tx_messages", "tx_datagrams", "tx_dropped")
 MAX_MESSAGE = 1 << 16
 """Control messages stay below this (one receive buffer of it: under malloc's mmap
 threshold, so a receive costs microseconds); big batches are split."""
+SEND_BATCH_BYTES = 32 * 1024
+"""Queued datagrams are posted once they add up to this much (well below MAX_MESSAGE)."""
 _CRC_EXTRA = {msg_id: cls.crc_extra for msg_id, cls in mav.mavlink_map.items()}
 _HEADER_LEN = 10
 
@@ -210,8 +212,10 @@ class StreamerClient:
 
     def __init__(self, capacity: int, width: int, start_unix_s: float):
         self.board = SnapshotBoard(max(capacity, 1), width)
+        self._outbox: list[tuple[int, bytes]] = []
+        self._outbox_bytes = 0
         self._ctl, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        ctx = _context()
+        ctx = children.context()
         self.process = ctx.Process(target=_child_main, args=(child, self.board.name, self.board.rows, width,
                                                              start_unix_s),
                                    name="imflysim-telemetry", daemon=True)
@@ -230,6 +234,11 @@ class StreamerClient:
         return self._ctl.fileno()
 
     def _post(self, message, fds: list[int] | None = None) -> None:
+        if self._outbox:
+            self.flush_sends()  # what was sent before this message goes first
+        self._post_now(message, fds)
+
+    def _post_now(self, message, fds: list[int] | None = None) -> None:
         if self.closed:
             return
         try:
@@ -272,7 +281,19 @@ class StreamerClient:
             self._post(("status", dict(items[start:start + STATUSES_PER_MESSAGE])))
 
     def send(self, lid: int, data: bytes) -> None:
-        self._post(("send", lid, data))
+        """Queue a datagram for link ``lid``; it leaves with :meth:`flush_sends` (the I/O
+        thread calls it once per loop, so the replies to a burst of requests from many
+        ground stations cost one control message, not one each)."""
+        self._outbox.append((lid, data))
+        self._outbox_bytes += len(data) + 16
+        if self._outbox_bytes > SEND_BATCH_BYTES:
+            self.flush_sends()
+
+    def flush_sends(self) -> None:
+        if not self._outbox:
+            return
+        batch, self._outbox, self._outbox_bytes = self._outbox, [], 0
+        self._post_now(("send", batch))
 
     def publish(self, snap) -> None:
         if len(snap.states) > self.board.rows:  # the swarm grew (a new scenario): a bigger board
@@ -310,14 +331,6 @@ class StreamerClient:
             self.process.join(timeout=2)
         self._ctl.close()
         self.board.close()
-
-
-def _context():
-    """A fork server that has this module imported already: a streamer starts in
-    milliseconds, from a clean process (never a fork of the threaded simulation)."""
-    ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["imflysim.mavlink.streamer", "imflysim.mavlink.endpoint", "imflysim.sim.snapshot"])
-    return ctx
 
 
 def _node_meta(node) -> SimpleNamespace:
@@ -379,9 +392,10 @@ class _Streamer:
     def handle(self, message, fds: list[int]) -> bool:
         kind = message[0]
         if kind == "send":
-            link = self.links.get(message[1])
-            if link is not None:
-                self._send_now(link, message[2])
+            for lid, data in message[1]:
+                link = self.links.get(lid)
+                if link is not None:
+                    self._send_now(link, data)
         elif kind == "status":
             for index, status in message[1].items():
                 h = self.handles.get(index)

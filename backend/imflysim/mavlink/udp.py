@@ -14,8 +14,10 @@ libc cannot be loaded, the functions fall back to the socket methods.
 
 from __future__ import annotations
 
+import _socket
 import asyncio
 import ctypes
+import errno
 import os
 import socket
 import struct
@@ -44,9 +46,13 @@ def _error() -> OSError:
     return OSError(code, os.strerror(code))
 
 
+_NOTHING_WAITING = frozenset({errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR})
 _MSG_DONTWAIT = getattr(socket, "MSG_DONTWAIT", 0)
 _MSG_NOSIGNAL = getattr(socket, "MSG_NOSIGNAL", 0)
 _addresses: dict[tuple[str, int], bytes] = {}
+_senders: dict[bytes, tuple[str, int]] = {}
+_family = _socket.socket.family.__get__
+"""A socket's address family as a plain int (``sock.family`` builds an enum: ≈ 1.5 µs)."""
 
 
 def _sockaddr_in(address: tuple[str, int]) -> bytes | None:
@@ -66,7 +72,7 @@ def _sockaddr_in(address: tuple[str, int]) -> bytes | None:
 
 def send_datagram(sock: socket.socket, data: bytes, address: tuple[str, int]) -> None:
     """Send one datagram on a non-blocking socket; raises :class:`OSError` like ``sendto``."""
-    raw = _sockaddr_in(address) if _sendto is not None and sock.family == socket.AF_INET else None
+    raw = _sockaddr_in(address) if _sendto is not None and _family(sock) == socket.AF_INET else None
     if raw is None:
         sock.sendto(data, address)
         return
@@ -100,20 +106,32 @@ def _rx_buffers():
     return bufs
 
 
-def receive_datagram(sock: socket.socket) -> tuple[bytes, tuple[str, int]]:
-    """One datagram from a non-blocking IPv4 socket, like ``recvfrom(65535)``.
+def receive_datagram(sock: socket.socket) -> tuple[bytes, tuple[str, int]] | None:
+    """One datagram from a non-blocking IPv4 socket, like ``recvfrom(65535)``, or ``None``
+    when nothing is waiting (no exception: a receive loop ends on every socket it reads).
 
-    Raises :class:`BlockingIOError` when nothing is waiting, :class:`OSError` otherwise.
+    Raises :class:`OSError` for other errors.
     """
-    if _recvfrom is None or sock.family != socket.AF_INET:
-        return sock.recvfrom(_RX_SIZE)
+    if _recvfrom is None or _family(sock) != socket.AF_INET:
+        try:
+            return sock.recvfrom(_RX_SIZE)
+        except (BlockingIOError, InterruptedError):
+            return None
     buffer, address, address_len = _rx_buffers()
     address_len.value = 16
     n = _recvfrom(sock.fileno(), buffer, _RX_SIZE, _MSG_DONTWAIT, address, ctypes.byref(address_len))
     if n < 0:
-        raise _error()
-    raw = address.raw
-    return ctypes.string_at(buffer, n), (socket.inet_ntoa(raw[4:8]), int.from_bytes(raw[2:4], "big"))
+        code = ctypes.get_errno()
+        if code in _NOTHING_WAITING:
+            return None
+        raise OSError(code, os.strerror(code))
+    raw = address.raw[2:8]  # port, IPv4 address
+    sender = _senders.get(raw)
+    if sender is None:
+        sender = (socket.inet_ntoa(raw[2:]), int.from_bytes(raw[:2], "big"))
+        if len(_senders) < 4096:
+            _senders[raw] = sender
+    return ctypes.string_at(buffer, n), sender
 
 
 class DatagramTransport(asyncio.DatagramTransport):
@@ -140,13 +158,13 @@ class DatagramTransport(asyncio.DatagramTransport):
     def _read_ready(self) -> None:
         for _ in range(self.RX_BURST):
             try:
-                data, addr = receive_datagram(self._sock)
-            except (BlockingIOError, InterruptedError):
-                return
+                got = receive_datagram(self._sock)
             except OSError as exc:  # ICMP port unreachable from an earlier send, …
                 self._protocol.error_received(exc)
                 continue
-            self._protocol.datagram_received(data, addr)
+            if got is None:
+                return
+            self._protocol.datagram_received(*got)
 
     def sendto(self, data, addr=None) -> None:
         if self._closing:

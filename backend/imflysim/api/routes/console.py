@@ -1,7 +1,8 @@
 """``/api/console/…``: the ground station over REST, and the web console page at ``/console/``.
 
 Every fan-out answers with a result per node. The routes reach nodes only through
-the :class:`~imflysim.console.ConsoleService` (MAVLink); the runtime is read only for
+the console process (:class:`~imflysim.console.process.ConsoleProcess`, a
+:class:`~imflysim.console.ConsoleService` over MAVLink); the runtime is read only for
 the scenario's node list (ids, camps, indices → ports). Who may do what:
 :mod:`imflysim.api.auth`. Files that do not parse are refused (422, with line and
 field) before anything is sent.
@@ -9,7 +10,6 @@ field) before anything is sent.
 
 from __future__ import annotations
 
-import asyncio
 import threading
 from pathlib import Path
 from typing import Literal
@@ -22,8 +22,9 @@ from fastapi.staticfiles import StaticFiles
 from imflysim.api.auth import CallerDep, auth_enabled, require_admin, select
 from imflysim.api.errors import responses
 from imflysim.autopilot.interface import MissionItem
-from imflysim.console import ConsoleService, NodeSpec, mission_files, missions, param_files
+from imflysim.console import NodeSpec, mission_files, param_files
 from imflysim.console.commands import CommandArgsError
+from imflysim.console.process import ConsoleProcess
 from imflysim.errors import FileFormatError, IMFlySimError, NotFoundError
 from imflysim.runtime import Runtime
 from imflysim.schema.console import (
@@ -46,13 +47,19 @@ def port_offset(runtime: Runtime) -> int:
     return int(getattr(mav, "port_offset", 0) or 0)
 
 
-def console_of(conn: HTTPConnection) -> ConsoleService:
-    """The app's console service (created on first use, closed with the runtime), following the scenario."""
-    app, runtime = conn.app, conn.app.state.runtime
+def console_of(conn: HTTPConnection) -> ConsoleProcess:
+    """The app's console process, following the scenario's nodes (see :func:`ensure_console`)."""
+    return ensure_console(conn.app)
+
+
+def ensure_console(app) -> ConsoleProcess:
+    """The app's console (a :class:`ConsoleProcess`, closed with the runtime), started when
+    missing or gone, and told the scenario's current nodes when they changed."""
+    runtime = app.state.runtime
     with _lock:
         svc = getattr(app.state, "console", None)
-        if svc is None or getattr(app.state, "console_runtime", None) is not runtime:
-            svc = ConsoleService(port_offset=port_offset(runtime))
+        if svc is None or getattr(app.state, "console_runtime", None) is not runtime or not svc.alive:
+            svc = ConsoleProcess(port_offset=port_offset(runtime))
             runtime.add_service(svc)
             app.state.console, app.state.console_runtime, app.state.console_nodes = svc, runtime, None
         nodes = runtime.runner.latest.nodes
@@ -61,10 +68,6 @@ def console_of(conn: HTTPConnection) -> ConsoleService:
             svc.sync_nodes([NodeSpec(n.node_id, n.index, n.camp, n.group) for n in nodes])
             app.state.console_nodes = key
     return svc
-
-
-async def _run(svc: ConsoleService, coro):
-    return await asyncio.wrap_future(svc.submit(coro))
 
 
 def _items(models: list[MissionItemModel]) -> list[MissionItem]:
@@ -77,7 +80,7 @@ def _models(items: list[MissionItem]) -> list[MissionItemModel]:
                              autocontinue=it.autocontinue) for it in items]
 
 
-def _one(caller, svc: ConsoleService, node_id: str) -> str:
+def _one(caller, svc: ConsoleProcess, node_id: str) -> str:
     return select(caller, [node_id], svc.camps())[0]
 
 
@@ -115,7 +118,7 @@ def add_node(body: ExternalNodeRequest, caller: CallerDep, conn: HTTPConnection)
 def remove_node(node_id: str, caller: CallerDep, conn: HTTPConnection) -> ConsoleNode:
     require_admin(caller)
     svc = console_of(conn)
-    if not svc.link(node_id).external:
+    if not svc.identity(node_id).external:
         raise IMFlySimError(f"{node_id} is a scenario node; only external endpoints can be removed")
     last = svc.nodes([node_id])[0]
     svc.remove(node_id)
@@ -128,8 +131,8 @@ def remove_node(node_id: str, caller: CallerDep, conn: HTTPConnection) -> Consol
 async def push_params(body: ParamPushRequest, caller: CallerDep, conn: HTTPConnection) -> ParamPushResponse:
     svc = console_of(conn)
     ids = select(caller, body.nodes, svc.camps())
-    return await _run(svc, svc.push_params_async(ids, body.params, read_back=body.read_back, timeout_s=body.timeout_s,
-                                                 retries=body.retries))
+    return await svc.acall("push_params", ids, body.params, read_back=body.read_back, timeout_s=body.timeout_s,
+                           retries=body.retries)
 
 
 @router.post("/params/read", summary="Read parameters (by name, or all) from many nodes",
@@ -137,7 +140,7 @@ async def push_params(body: ParamPushRequest, caller: CallerDep, conn: HTTPConne
 async def read_params(body: ParamReadRequest, caller: CallerDep, conn: HTTPConnection) -> ParamReadResponse:
     svc = console_of(conn)
     ids = select(caller, body.nodes, svc.camps())
-    return await _run(svc, svc.read_params_async(ids, body.names, timeout_s=body.timeout_s, retries=body.retries))
+    return await svc.acall("read_params", ids, body.names, timeout_s=body.timeout_s, retries=body.retries)
 
 
 @router.get("/nodes/{node_id}/params", summary="Download a node's parameters as a file (or JSON)",
@@ -147,14 +150,14 @@ async def download_params(node_id: str, caller: CallerDep, conn: HTTPConnection,
                           format: Literal["params", "txt", "yaml", "json"] = Query("params")) -> Response:
     svc = console_of(conn)
     nid = _one(caller, svc, node_id)
-    res = (await _run(svc, svc.read_params_async([nid], None))).results[0]
+    res = (await svc.acall("read_params", [nid], None)).results[0]
     if res.status in ("no_answer", "error"):
         raise IMFlySimError(f"{nid}: cannot read its parameters: {res.message}")
     if format == "json":
         return Response(res.model_dump_json(), media_type="application/json")
     values = {n: (v.value, v.type) for n, v in res.values.items()}
-    link = svc.link(nid)
-    text = param_files.write(format, values, link.system_id or 1, link.component_id, title=nid)
+    who = svc.identity(nid)
+    text = param_files.write(format, values, who.system_id or 1, who.component_id, title=nid)
     return _file(text, f"{nid}.{param_files.EXTENSIONS[format]}")
 
 
@@ -175,9 +178,9 @@ async def push_mission(body: MissionPushRequest, caller: CallerDep, conn: HTTPCo
         items = _items(body.items)
     else:
         raise IMFlySimError("send a mission: content (with format) or items")
-    return await _run(svc, svc.push_mission_async(
-        ids, items, formation_=body.formation, altitude_separation_m=body.altitude_separation_m, verify=body.verify,
-        timeout_s=body.timeout_s, retries=body.retries, ignored=ignored))
+    return await svc.acall(
+        "push_mission", ids, items, formation_=body.formation, altitude_separation_m=body.altitude_separation_m,
+        verify=body.verify, timeout_s=body.timeout_s, retries=body.retries, ignored=ignored)
 
 
 @router.get("/nodes/{node_id}/mission", summary="Download a node's mission as a file (or JSON)",
@@ -187,15 +190,10 @@ async def download_mission(node_id: str, caller: CallerDep, conn: HTTPConnection
                            format: Literal["wpl", "plan", "csv", "json"] = Query("wpl")) -> Response:
     svc = console_of(conn)
     nid = _one(caller, svc, node_id)
-    link = svc.link(nid)
-    try:
-        items = await _run(svc, missions.fetch(link))
-    except missions.MissionError as exc:
-        raise IMFlySimError(f"{nid}: mission download failed: {exc.message}") from None
+    items = await svc.acall("download_mission", nid)  # IMFlySimError when it cannot be read
     if format == "json":
         return Response(NodeMission(node_id=nid, items=_models(items)).model_dump_json(), media_type="application/json")
-    t = link.telemetry
-    home = (t.home_lat_deg, t.home_lon_deg, t.home_alt_amsl_m) if t.home_lat_deg is not None else None
+    home = svc.identity(nid).home
     return _file(mission_files.write(format, items, home), f"{nid}.{mission_files.EXTENSIONS[format]}")
 
 
@@ -210,8 +208,8 @@ async def command(body: CommandRequest, caller: CallerDep, conn: HTTPConnection)
     svc = console_of(conn)
     ids = select(caller, body.nodes, svc.camps())
     try:
-        return await _run(svc, svc.command_async(ids, body.command, body.args, timeout_s=body.timeout_s,
-                                                 retries=body.retries))
+        return await svc.acall("command", ids, body.command, body.args, timeout_s=body.timeout_s,
+                               retries=body.retries)
     except CommandArgsError as exc:
         raise IMFlySimError(f"{body.command}: {exc}") from None
 
