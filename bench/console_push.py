@@ -58,7 +58,7 @@ def mission(n_items: int = 50) -> list[MissionItem]:
     return items
 
 
-def run(n: int, rounds: int = 3, link_delay_ms: float = 0.0) -> dict:
+def run(n: int, rounds: int = 3, link_delay_ms: float = 0.0, what: tuple[str, ...] = ("params", "mission")) -> dict:
     runner = SimRunner(scenario(n), speed=1.0)
     endpoints = console = link = None
     try:
@@ -83,15 +83,14 @@ def run(n: int, rounds: int = 3, link_delay_ms: float = 0.0) -> dict:
         out: dict = {"nodes": n, "params": len(PARAMS), "mission_items": len(items), "rounds": rounds,
                      "link_delay_ms": link_delay_ms}
         console.read_params(ids, list(PARAMS))  # a first read learns every type, for both variants alike
-        times: dict[str, list[float]] = {k: [] for k in ("params_parallel", "params_baseline", "mission_parallel",
-                                                          "mission_baseline")}
+        times: dict[str, list[float]] = {f"{w}_{m}": [] for w in what for m in ("parallel", "baseline")}
         for r in range(rounds):
             order = ("parallel", "baseline") if r % 2 == 0 else ("baseline", "parallel")
-            for what in ("params", "mission"):
+            for push in what:
                 for mode in order:
                     limit = 1 if mode == "baseline" else None  # baseline: the same per-node work, one node after the other
                     t0 = time.perf_counter()
-                    if what == "params":
+                    if push == "params":
                         values = {k: v + 0.5 * ((r + (mode == "baseline")) % 2) if k.startswith("MPC_XY") else v
                                   for k, v in PARAMS.items()}  # every push changes values
                         res = console.push_params(ids, values, max_parallel=limit)
@@ -99,16 +98,17 @@ def run(n: int, rounds: int = 3, link_delay_ms: float = 0.0) -> dict:
                         res = console.push_mission(ids, items, max_parallel=limit)
                     wall = time.perf_counter() - t0
                     assert res.ok_count == n, [x for x in res.results if x.status != "ok"][:3]
-                    times[f"{what}_{mode}"].append(wall)
+                    times[f"{push}_{mode}"].append(wall)
         for key, walls in times.items():
             out[f"{key}_s"] = round(statistics.median(walls), 3)
             out[f"{key}_all_s"] = [round(w, 3) for w in walls]
-        for what in ("params", "mission"):
-            ratios = [b / p for b, p in zip(times[f"{what}_baseline"], times[f"{what}_parallel"])]
-            out[f"{what}_speedup"] = round(statistics.median(ratios), 1)
-        out["targets_met"] = {"params_under_2s": out["params_parallel_s"] < 2.0,
-                              "mission_under_3s": out["mission_parallel_s"] < 3.0,
-                              "params_20x": out["params_speedup"] >= 20, "mission_20x": out["mission_speedup"] >= 20}
+        targets = {"params": 2.0, "mission": 3.0}
+        out["targets_met"] = {}
+        for push in what:
+            ratios = [b / p for b, p in zip(times[f"{push}_baseline"], times[f"{push}_parallel"])]
+            out[f"{push}_speedup"] = round(statistics.median(ratios), 1)
+            out["targets_met"][f"{push}_under_{targets[push]:g}s"] = out[f"{push}_parallel_s"] < targets[push]
+            out["targets_met"][f"{push}_20x"] = out[f"{push}_speedup"] >= 20
         if link is not None:
             out["link"] = link.close()
         return out
@@ -126,17 +126,24 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--nodes", type=int, default=100)
     p.add_argument("--rounds", type=int, default=3, help="alternating rounds; medians are reported")
+    p.add_argument("--what", nargs="+", choices=("params", "mission"), default=["params", "mission"])
     p.add_argument("--link-delay-ms", type=float, default=0.0,
                    help="one-way delay of an emulated ground link between console and nodes (0: loopback)")
     p.add_argument("--json")
     args = p.parse_args()
-    out = run(args.nodes, args.rounds, args.link_delay_ms)
+    out = run(args.nodes, args.rounds, args.link_delay_ms, tuple(args.what))
     print(json.dumps(out, indent=2))
-    print(f"| nodes | one-way delay | push 20 params + read-back | baseline | speed-up | 50-item mission + verify | baseline | speed-up |")
+    cells = []
+    for push in ("params", "mission"):
+        if f"{push}_parallel_s" in out:
+            cells += [f"{out[f'{push}_parallel_s']:.2f} s", f"{out[f'{push}_baseline_s']:.2f} s",
+                      f"{out[f'{push}_speedup']:.0f}×"]
+        else:
+            cells += ["–"] * 3
+    print("| nodes | one-way delay | push 20 params + read-back | baseline | speed-up | 50-item mission + verify "
+          "| baseline | speed-up |")
     print("|---:|---:|---:|---:|---:|---:|---:|---:|")
-    print(f"| {out['nodes']} | {out['link_delay_ms']:g} ms | {out['params_parallel_s']:.2f} s | {out['params_baseline_s']:.2f} s | "
-          f"{out['params_speedup']:.0f}× | {out['mission_parallel_s']:.2f} s | {out['mission_baseline_s']:.2f} s | "
-          f"{out['mission_speedup']:.0f}× |")
+    print(f"| {out['nodes']} | {out['link_delay_ms']:g} ms | " + " | ".join(cells) + " |")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=2)

@@ -166,6 +166,30 @@ def test_external_endpoint_by_address(client):
     assert client.delete("/api/console/nodes/quad").status_code == 400
 
 
+def test_the_console_runs_in_its_own_process_and_a_dead_one_is_replaced(client):
+    import os
+    import time
+
+    from imflysim.console.process import ConsoleGone
+    from imflysim.errors import NotFoundError
+
+    svc = client.app.state.console
+    assert svc.alive and svc.process.pid != os.getpid()
+    with pytest.raises(NotFoundError):  # the child's exceptions reach the caller as themselves
+        svc.nodes(["nope"])
+    svc.process.kill()
+    deadline = time.monotonic() + 10
+    while svc.alive and time.monotonic() < deadline:
+        time.sleep(0.02)
+    with pytest.raises(ConsoleGone):
+        svc.node_ids()
+    assert client.get("/api/console/nodes").status_code == 200  # the next request starts a new console
+    fresh = client.app.state.console
+    assert fresh is not svc and fresh.alive and fresh.wait_connected(timeout_s=10) == []
+    res = client.post("/api/console/params", json={"nodes": ["quad"], "params": {"NAV_ACC_RAD": 4.5}}).json()
+    assert res["ok_count"] == 1
+
+
 # -- auth -------------------------------------------------------------------------------------
 def _with_tokens(settings: Settings) -> Settings:
     return Settings(scenario=settings.scenario, scenarios_dir=settings.scenarios_dir, referee_port=0, mavlink=False,

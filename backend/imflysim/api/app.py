@@ -2,7 +2,8 @@
 
 The app's lifespan creates the :class:`Runtime` from the settings when none is given
 (and closes it at shutdown); a runtime passed in belongs to the caller, who closes
-it. Routes reach the runtime only through :mod:`imflysim.api.deps`.
+it. With MAVLink endpoints on, it starts the console process too, so the console's
+links are up before the first page asks. Routes reach the runtime only through :mod:`imflysim.api.deps`.
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ def create_app(settings: Settings, runtime: Runtime | None = None) -> FastAPI:
         if owned:
             # Building a runtime loads JSBSim models: keep it off the event loop.
             app.state.runtime = await run_in_threadpool(Runtime, settings)
+        if getattr(app.state.runtime, "mavlink", None) is not None:  # the console links to every node from the start
+            await run_in_threadpool(console.ensure_console, app)
         try:
             yield
         finally:
