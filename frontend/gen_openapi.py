@@ -1,4 +1,5 @@
-"""Write frontend/openapi.json: the console's part of the server's OpenAPI schema.
+"""Write frontend/openapi.json: the console's part of the server's OpenAPI schema
+(``/api/console/…``, and ``GET /api/sim`` for the simulation's state).
 
 The console's TypeScript types (src/api.d.ts) are generated from it with
 openapi-typescript (`npm run gen` runs both steps); tests/test_console_api.py fails
@@ -21,6 +22,7 @@ def console_schema() -> dict:
 
     full = create_app(Settings(referee_port=0)).openapi()
     paths = {p: v for p, v in full["paths"].items() if p.startswith("/api/console")}
+    paths["/api/sim"] = {"get": full["paths"]["/api/sim"]["get"]}
     schemas = full.get("components", {}).get("schemas", {})
     keep: set[str] = set()
 

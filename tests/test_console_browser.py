@@ -14,6 +14,7 @@ import re
 import shutil
 import subprocess
 import time
+import urllib.request
 from pathlib import Path
 
 import pytest
@@ -56,6 +57,17 @@ def _expect_markers_inside_map(page, timeout_s: float = 5.0) -> None:
     while (outside := _markers_outside_map(page)) and time.monotonic() < deadline:
         page.wait_for_timeout(100)
     assert outside == [], f"node markers outside the map: {outside}"
+
+
+def _pan_away(page) -> None:
+    """Drag the map twice, far enough that no node stays in view (the map stops framing by itself)."""
+    box = page.locator("#map").bounding_box()
+    for _ in range(2):
+        page.mouse.move(box["x"] + 100, box["y"] + 100)
+        page.mouse.down()
+        page.mouse.move(box["x"] + box["width"] - 5, box["y"] + box["height"] - 5, steps=4)
+        page.mouse.up()
+    assert _markers_outside_map(page) != []
 
 
 def _ensure_built() -> None:
@@ -116,16 +128,7 @@ def test_load_waypoints_push_to_selection_and_see_results(live, tmp_path):
             for cell in page.locator("tr.node[data-node=quad] td").all():
                 assert _inside(cell.bounding_box(), panel), f"a cell of quad's row is cut off: {cell.bounding_box()}"
             # the fit button brings them back after a pan
-            box = page.locator("#map").bounding_box()
-            page.mouse.move(box["x"] + 100, box["y"] + 100)
-            page.mouse.down()
-            page.mouse.move(box["x"] + box["width"] - 5, box["y"] + box["height"] - 5, steps=4)
-            page.mouse.up()
-            page.mouse.move(box["x"] + 100, box["y"] + 100)
-            page.mouse.down()
-            page.mouse.move(box["x"] + box["width"] - 5, box["y"] + box["height"] - 5, steps=4)
-            page.mouse.up()
-            assert _markers_outside_map(page) != []
+            _pan_away(page)
             page.click("#fit")
             _expect_markers_inside_map(page)
 
@@ -182,6 +185,13 @@ def test_load_waypoints_push_to_selection_and_see_results(live, tmp_path):
             expect(page.locator("#detail pre")).to_contain_text('<img src=x onerror="window.__pwned=1">',
                                                                timeout=10_000)
             assert page.locator("#detail img").count() == 0 and page.evaluate("window.__pwned") is None
+
+            # a reset flies the same nodes afresh: the page says so and frames the swarm again, even after a pan
+            expect(page.locator("#sim-status")).to_contain_text("console · running")
+            _pan_away(page)
+            urllib.request.urlopen(urllib.request.Request(f"{base}/api/sim/reset", method="POST"), timeout=30).read()
+            expect(page.locator("#sim-status")).to_contain_text("reset 1×", timeout=10_000)
+            _expect_markers_inside_map(page)
             page.screenshot(path=str(tmp_path / "console.png"))
             assert errors == []
         finally:

@@ -17,6 +17,7 @@ from imflysim import frames
 from imflysim.autopilot.interface import FlightMode, MissionItem
 from imflysim.console import ConsoleService, NodeSpec
 from imflysim.console.commands import CommandArgsError
+from imflysim.errors import IMFlySimError
 from imflysim.schema.console import Formation, NedOffset
 
 N = 6
@@ -166,18 +167,65 @@ def test_bad_command_arguments_are_refused_before_sending(swarm, command, args):
 
 
 def test_fan_out_is_parallel(swarm):
+    """Four silent nodes are asked side by side: each gets its first COMMAND_LONG before
+    any gets the retry (one after the other, the first would get both before the second
+    heard anything)."""
+    import selectors
+    import socket
+    import threading
+
+    from imflysim.mavlink.decode import decode_datagram
+
     console, _ = swarm
+    sinks = []
+    for _ in range(4):  # listen, never answer
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        sinks.append(s)
     ghosts = [f"g{k}" for k in range(4)]
-    for g in ghosts:
-        console.add_external(g, "127.0.0.1", 9, system_id=90)
+    for g, s in zip(ghosts, sinks):
+        console.add_external(g, "127.0.0.1", s.getsockname()[1], system_id=90)
+    heard: list[tuple[str, int]] = []  # (ghost, confirmation) in the order they arrived
+    done = threading.Event()
+
+    def listen():
+        sel = selectors.DefaultSelector()
+        for g, s in zip(ghosts, sinks):
+            sel.register(s, selectors.EVENT_READ, g)
+        while not done.is_set():
+            for key, _ in sel.select(0.02):
+                for m in decode_datagram(key.fileobj.recv(65535)).messages:
+                    if m.get_type() == "COMMAND_LONG":
+                        heard.append((key.data, m.confirmation))
+        sel.close()
+
+    listener = threading.Thread(target=listen)
+    listener.start()
     try:
-        t0 = time.monotonic()
         res = console.command(ghosts, "hold", timeout_s=0.2, retries=1)
         assert all(r.status == "no_answer" for r in res.results)
-        assert time.monotonic() - t0 < 0.2 * 2 * 2  # four silent nodes wait side by side, not one after another
     finally:
+        done.set()
+        listener.join()
         for g in ghosts:
             console.remove(g)
+        for s in sinks:
+            s.close()
+    firsts = [k for k, (_, c) in enumerate(heard) if c == 0]
+    retries = [k for k, (_, c) in enumerate(heard) if c == 1]
+    assert sorted(g for g, c in heard if c == 0) == ghosts and len(retries) == 4, heard
+    assert max(firsts) < min(retries), heard
+
+
+def test_one_address_one_link(swarm):
+    console, _ = swarm
+    console.add_external("twin-a", "127.0.0.1", 7, system_id=90)
+    try:
+        with pytest.raises(IMFlySimError, match="address of 'twin-a'"):
+            console.add_external("twin-b", "localhost", 7)  # the same address, by name
+        assert "twin-b" not in console.node_ids()
+    finally:
+        console.remove("twin-a")
 
 
 def test_close_frees_the_thread():

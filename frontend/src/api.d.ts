@@ -227,6 +227,23 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/sim": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /** Simulation state, time, speed and node count */
+        get: operations["get_status_api_sim_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
 }
 export type webhooks = Record<string, never>;
 export interface components {
@@ -814,6 +831,35 @@ export interface components {
             problems: components["schemas"]["Problem"][];
             /** Source */
             source: string;
+        };
+        /**
+         * SimStatus
+         * @description The simulation's state (``GET /api/sim`` and every control action).
+         */
+        SimStatus: {
+            /** Achieved Rtf */
+            achieved_rtf: number;
+            /** Crashed Count */
+            crashed_count: number;
+            /** Error */
+            error?: string | null;
+            /** Frame */
+            frame: number;
+            /** Node Count */
+            node_count: number;
+            /** Physics Rate Hz */
+            physics_rate_hz: number;
+            /** Scenario */
+            scenario: string;
+            /** Speed */
+            speed: number | null;
+            /**
+             * State
+             * @enum {string}
+             */
+            state: "ready" | "running" | "paused";
+            /** Time S */
+            time_s: number;
         };
         /**
          * SlotOffset
@@ -1815,6 +1861,26 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content?: never;
+            };
+        };
+    };
+    get_status_api_sim_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["SimStatus"];
+                };
             };
         };
     };

@@ -8,6 +8,7 @@ import "./style.css";
 
 type S = components["schemas"];
 type ConsoleNode = S["ConsoleNode"];
+type SimStatus = S["SimStatus"];
 type MissionItem = S["MissionItemModel"];
 type MissionFormat = S["MissionFileRequest"]["format"];
 type ParamFormat = S["ParamFileRequest"]["format"];
@@ -36,6 +37,8 @@ const state = {
   missionFetching: new Set<string>(),
   missionDue: new Set<string>(),
   nodeKey: "",
+  /** The run the nodes belong to: the scenario's name, and a count of resets seen (the frame counter went back). */
+  run: { scenario: "", frame: 0, resets: 0 },
   /** Frame the swarm whenever what there is to show changes or a node leaves the frame, until the operator pans or zooms. */
   autoFit: true,
   fitKey: "",
@@ -138,11 +141,19 @@ ${esc((t.messages ?? []).join("\n"))}</pre>`;
 
 async function refreshNodes(): Promise<void> {
   try {
-    state.nodes = await api<ConsoleNode[]>("GET", "/api/console/nodes");
+    const [nodes, sim] = await Promise.all([api<ConsoleNode[]>("GET", "/api/console/nodes"),
+                                            api<SimStatus>("GET", "/api/sim")]);
+    state.nodes = nodes;
+    const run = state.run;
+    if (sim.frame < run.frame) run.resets += 1;  // a reset: the same nodes, flown afresh
+    run.frame = sim.frame;
+    run.scenario = sim.scenario;
+    $("sim-status").textContent = `${sim.scenario} · ${sim.state} · t ${sim.time_s.toFixed(1)} s`
+      + (run.resets ? ` · reset ${run.resets}×` : "");
     const ids = new Set(state.nodes.map(n => n.node_id));
     for (const id of [...state.selected]) if (!ids.has(id)) state.selected.delete(id);
-    const key = [...ids].sort().join("\n");
-    if (key !== state.nodeKey) {  // first data, another scenario, another token: frame the new swarm
+    const key = [...ids].sort().join("\n") + `\n@${run.scenario}#${run.resets}`;
+    if (key !== state.nodeKey) {  // first data, another scenario or run, another token: frame the new swarm
       state.nodeKey = key;
       state.nodeMissions.clear();
       state.autoFit = true;

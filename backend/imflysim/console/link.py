@@ -1,16 +1,19 @@
 """A console link: the ground station's MAVLink connection to one node.
 
-One UDP socket per node, bound to an ephemeral local port on the console's host and
-sending to the node's address (a built-in node's GCS port 18570+i+offset, or any
-PX4 endpoint added by address). PX4 answers whoever sent to it last, so once the
-console's first heartbeat arrives the node's GCS stream comes to this socket, and
-the console never needs the shared port 14550 (tests and several consoles run side
-by side).
+The console has one UDP socket (:class:`LinkSocket`), bound to an ephemeral local
+port on its host; every link sends through it to its node's address (a built-in
+node's GCS port 18570+i+offset, or any PX4 endpoint added by address), and each
+datagram that arrives goes to the link of its sender. PX4 answers whoever sent to it
+last, so once the console's first heartbeat arrives the node's GCS stream comes to
+this socket, and the console never needs the shared port 14550 (tests and several
+consoles run side by side). One socket for a hundred nodes is one readiness event
+and one final empty read per wake-up, not a hundred.
 
 The link decodes everything it receives, keeps the node's :class:`Telemetry` up to
 date, and hands messages to operations that :meth:`NodeLink.listen` for them. Only
-the console's event loop touches a link. Messages from any other address, or from
-another system id, are ignored; undecodable bytes are counted.
+the console's event loop touches a link. Datagrams from addresses no link has are
+counted (``LinkSocket.strays``) and dropped; messages from another system id are
+ignored; undecodable bytes are counted.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ MAX_DATAGRAM = 1400
 CONNECTED_WITHIN_S = 3.0
 
 
-class NodeLink(asyncio.DatagramProtocol):
+class NodeLink:
     """The console's link to one node (see module docstring)."""
 
     def __init__(self, node_id: str, camp: str, address: tuple[str, int], system_id: int | None = None,
@@ -47,6 +50,8 @@ class NodeLink(asyncio.DatagramProtocol):
         self.component_id = component_id
         self.telemetry = TelemetryState()
         self.transport: asyncio.DatagramTransport | None = None
+        self.socket: LinkSocket | None = None
+        """The console socket this link sends through (set by :meth:`LinkSocket.attach`)."""
         self.param_types: dict[str, int] = {}
         """MAV_PARAM_TYPE of every parameter seen, so sets are encoded right (PX4: int32 bytewise)."""
         self.last_heartbeat: float | None = None
@@ -85,19 +90,8 @@ class NodeLink(asyncio.DatagramProtocol):
     def address_text(self) -> str:
         return f"{self.address[0]}:{self.address[1]}"
 
-    # -- asyncio protocol ---------------------------------------------------------------
-    def connection_made(self, transport) -> None:
-        self.transport = transport
-
-    def connection_lost(self, exc) -> None:
-        self.transport = None
-
-    def error_received(self, exc) -> None:  # ICMP port unreachable: the node is not there (yet)
-        pass
-
-    def datagram_received(self, data: bytes, addr) -> None:
-        if tuple(addr[:2]) != self.address:
-            return
+    # -- receiving (LinkSocket hands over this node's datagrams) ---------------------------
+    def datagram_received(self, data: bytes) -> None:
         decoded = decode_datagram(data)
         self.rx_malformed += decoded.malformed + decoded.unknown
         for msg in decoded.messages:
@@ -156,6 +150,50 @@ class NodeLink(asyncio.DatagramProtocol):
 
     def close(self) -> None:
         self.closed = True
+        if self.socket is not None:
+            self.socket.detach(self)
+
+
+class LinkSocket(asyncio.DatagramProtocol):
+    """The console's one UDP socket: every link sends through it, and each datagram
+    goes to the link whose address sent it (module docstring)."""
+
+    def __init__(self):
+        self.transport: asyncio.DatagramTransport | None = None
+        self._by_address: dict[tuple, NodeLink] = {}
+        self.strays = 0
+
+    def connection_made(self, transport) -> None:
+        self.transport = transport
+
+    def connection_lost(self, exc) -> None:
+        self.transport = None
+
+    def error_received(self, exc) -> None:  # ICMP port unreachable: a node is not there (yet)
+        pass
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        link = self._by_address.get(addr if len(addr) == 2 else tuple(addr[:2]))
+        if link is None:
+            self.strays += 1
+            return
+        link.datagram_received(data)
+
+    def attach(self, link: NodeLink) -> None:
+        """Route ``link.address``'s datagrams to ``link`` and let it send; raises ValueError
+        when another link has that address."""
+        other = self._by_address.get(link.address)
+        if other is not None and other is not link:
+            raise ValueError(f"{link.address_text} is the address of {other.node_id!r} already")
+        self._by_address[link.address] = link
+        link.socket, link.transport = self, self.transport
+
+    def detach(self, link: NodeLink) -> None:
+        if self._by_address.get(link.address) is link:
+            del self._by_address[link.address]
+        link.socket = link.transport = None
+
+    def close(self) -> None:
         if self.transport is not None:
             self.transport.close()
 

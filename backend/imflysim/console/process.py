@@ -58,7 +58,7 @@ def _child_main(conn, kwargs: dict) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the server's; it closes us
     from imflysim.console.service import ConsoleService
 
-    service = ConsoleService(**kwargs)
+    service = ConsoleService(keep_gil=False, **kwargs)  # this process has the GIL to itself
     pool = concurrent.futures.ThreadPoolExecutor(CALL_THREADS, thread_name_prefix="imflysim-console-call")
     send_lock = threading.Lock()
 
@@ -113,6 +113,7 @@ class ConsoleProcess:
         self._ids = itertools.count()
         self._lock = threading.Lock()
         self._closed_ack = threading.Event()
+        self._closing = False
         self.closed = False
         self._reader = threading.Thread(target=self._read, name="imflysim-console-client", daemon=True)
         self._reader.start()
@@ -144,7 +145,7 @@ class ConsoleProcess:
             pending, self._pending = self._pending, {}
         for fut in pending.values():
             fut.set_exception(ConsoleGone(why))
-        if was_open:
+        if was_open and not self._closing:
             log.error("%s", why)
 
     @property
@@ -176,6 +177,7 @@ class ConsoleProcess:
         with self._lock:
             if self.closed:
                 return
+            self._closing = True
             try:
                 self._conn.send(None)
             except (OSError, EOFError, ValueError):

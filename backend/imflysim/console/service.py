@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import contextlib
 import logging
+import socket
 import threading
 import time
 from collections.abc import Awaitable, Callable, Coroutine, Sequence
@@ -30,7 +32,7 @@ from typing import Any, TypeVar
 
 from imflysim.autopilot.interface import MissionItem
 from imflysim.console import commands, formation, missions, params
-from imflysim.console.link import NodeLink
+from imflysim.console.link import LinkSocket, NodeLink
 from imflysim.errors import IMFlySimError, NotFoundError
 from imflysim.mavlink.udp import open_datagram_endpoint
 from imflysim.ports import node_ports
@@ -42,6 +44,8 @@ from imflysim.schema.console import (
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 HEARTBEAT_S = 1.0
+RCVBUF_BYTES = 4 << 20
+"""Receive buffer asked for the console's socket (the kernel caps it at net.core.rmem_max)."""
 
 
 @dataclass(frozen=True)
@@ -71,18 +75,22 @@ class ConsoleService:
     """Links to every node and parallel MAVLink operations on them (module docstring)."""
 
     def __init__(self, *, port_offset: int = 0, node_host: str = "127.0.0.1", bind_host: str = "127.0.0.1",
-                 heartbeat_s: float = HEARTBEAT_S, max_parallel: int | None = None):
+                 heartbeat_s: float = HEARTBEAT_S, max_parallel: int | None = None, keep_gil: bool = True):
         self.port_offset = port_offset
+        self.keep_gil = keep_gil
+        """UDP calls that keep the GIL (``mavlink.udp``): for a console in the simulation's process."""
         self.node_host = node_host
         self.bind_host = bind_host
         self.heartbeat_s = heartbeat_s
         self.max_parallel = max_parallel
         self._links: dict[str, NodeLink] = {}
+        self._socket: LinkSocket | None = None
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._run, name="imflysim-console", daemon=True)
         self._started = threading.Event()
         self._thread.start()
         self._started.wait()
+        self._socket = self.call(self._open_socket)
         self._heartbeat_task = self.call(self._start_heartbeats)
 
     # -- loop --------------------------------------------------------------------------
@@ -119,6 +127,7 @@ class ConsoleService:
             for link in self._links.values():
                 link.close()
             self._links.clear()
+            self._socket.close()
 
         try:
             self.call(stop)
@@ -133,8 +142,18 @@ class ConsoleService:
         self.close()
 
     # -- links ---------------------------------------------------------------------------
+    async def _open_socket(self) -> LinkSocket:
+        transport, sock = await open_datagram_endpoint(LinkSocket, local_addr=(self.bind_host, 0),
+                                                       keep_gil=self.keep_gil)
+        with contextlib.suppress(OSError):  # room for a swarm's telemetry while the loop is busy
+            transport.get_extra_info("socket").setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+        return sock
+
     async def _open(self, link: NodeLink) -> NodeLink:
-        await open_datagram_endpoint(lambda: link, local_addr=(self.bind_host, 0))  # sends/receives keep the GIL
+        try:
+            self._socket.attach(link)
+        except ValueError as exc:
+            raise IMFlySimError(f"node {link.node_id!r}: {exc}") from None
         link.send_heartbeat()
         return link
 
@@ -168,8 +187,14 @@ class ConsoleService:
     async def _add_external(self, node_id, host, port, camp, system_id) -> None:
         if node_id in self._links:
             raise IMFlySimError(f"node id {node_id!r} is taken")
+        family = socket.AF_INET6 if ":" in self.bind_host else socket.AF_INET
+        try:  # datagrams come back from the numeric address
+            infos = await asyncio.get_running_loop().getaddrinfo(host, int(port), family=family, type=socket.SOCK_DGRAM)
+        except (OSError, UnicodeError) as exc:
+            raise IMFlySimError(f"node {node_id!r}: cannot resolve host {host!r}: {exc}") from None
+        address = tuple(infos[0][4][:2])
         self._links[node_id] = await self._open(
-            NodeLink(node_id, camp, (host, int(port)), system_id, external=True, group="external"))
+            NodeLink(node_id, camp, address, system_id, external=True, group="external"))
 
     def remove(self, node_id: str) -> None:
         async def _remove():

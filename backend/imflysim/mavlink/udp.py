@@ -134,6 +134,14 @@ def receive_datagram(sock: socket.socket) -> tuple[bytes, tuple[str, int]] | Non
     return ctypes.string_at(buffer, n), sender
 
 
+def _receive_plain(sock: socket.socket):
+    """:func:`receive_datagram` through the socket method (which lets go of the GIL)."""
+    try:
+        return sock.recvfrom(_RX_SIZE)
+    except (BlockingIOError, InterruptedError):
+        return None
+
+
 class DatagramTransport(asyncio.DatagramTransport):
     """An asyncio datagram transport whose sends and receives keep the GIL.
 
@@ -143,13 +151,20 @@ class DatagramTransport(asyncio.DatagramTransport):
     waiting when the loop says the socket is readable, and sends at once (a send that
     would block is dropped and counted, as UDP may). Open it with
     :func:`open_datagram_endpoint`.
+
+    ``keep_gil=False`` uses the socket methods instead: in a process where no other
+    thread wants the GIL a hand-off is free, and the socket module's calls cost a third
+    of the ctypes ones (≈ 2 µs for a send and a receive against ≈ 6 µs).
     """
 
-    RX_BURST = 64
+    RX_BURST = 256
 
-    def __init__(self, loop: asyncio.AbstractEventLoop, sock: socket.socket, protocol: asyncio.DatagramProtocol):
+    def __init__(self, loop: asyncio.AbstractEventLoop, sock: socket.socket, protocol: asyncio.DatagramProtocol,
+                 keep_gil: bool = True):
         super().__init__()
         self._loop, self._sock, self._protocol = loop, sock, protocol
+        self._receive = receive_datagram if keep_gil else _receive_plain
+        self._send = send_datagram if keep_gil else socket.socket.sendto
         self._closing = False
         self.dropped = 0
         loop.add_reader(sock.fileno(), self._read_ready)
@@ -158,7 +173,7 @@ class DatagramTransport(asyncio.DatagramTransport):
     def _read_ready(self) -> None:
         for _ in range(self.RX_BURST):
             try:
-                got = receive_datagram(self._sock)
+                got = self._receive(self._sock)
             except OSError as exc:  # ICMP port unreachable from an earlier send, …
                 self._protocol.error_received(exc)
                 continue
@@ -170,7 +185,7 @@ class DatagramTransport(asyncio.DatagramTransport):
         if self._closing:
             return
         try:
-            send_datagram(self._sock, bytes(data), addr)
+            self._send(self._sock, bytes(data), addr)
         except (BlockingIOError, InterruptedError):
             self.dropped += 1
         except OSError as exc:
@@ -198,7 +213,7 @@ class DatagramTransport(asyncio.DatagramTransport):
         self.close()
 
 
-async def open_datagram_endpoint(protocol_factory, local_addr: tuple[str, int]):
+async def open_datagram_endpoint(protocol_factory, local_addr: tuple[str, int], keep_gil: bool = True):
     """``loop.create_datagram_endpoint(protocol_factory, local_addr=…)`` with a
     :class:`DatagramTransport`: ``(transport, protocol)``."""
     loop = asyncio.get_running_loop()
@@ -211,4 +226,4 @@ async def open_datagram_endpoint(protocol_factory, local_addr: tuple[str, int]):
         sock.close()
         raise
     protocol = protocol_factory()
-    return DatagramTransport(loop, sock, protocol), protocol
+    return DatagramTransport(loop, sock, protocol, keep_gil), protocol
