@@ -4,6 +4,8 @@ import os
 import socket
 from pathlib import Path
 
+import pytest
+
 from imflysim.cli import main
 
 
@@ -31,9 +33,12 @@ def test_serve_refuses_a_network_bind_without_console_tokens(capsys, monkeypatch
     assert "refusing to bind 0.0.0.0" in capsys.readouterr().err
 
 
-def test_serve_closes_everything_on_sigterm(tmp_path):
+@pytest.mark.parametrize("to", ["server", "group"])
+def test_serve_closes_everything_on_sigterm(tmp_path, to):
     """docker stop sends SIGTERM: the server shuts down and closes the runtime (MAVLink
-    endpoints, the telemetry streamer and its shared memory) before it exits."""
+    endpoints, the telemetry streamer and its shared memory, the console process) before
+    it exits. ``timeout`` and systemd send it to the whole process group: the children
+    leave the shutdown to the server."""
     import signal
     import subprocess
     import sys
@@ -46,7 +51,8 @@ def test_serve_closes_everything_on_sigterm(tmp_path):
     scenario = Path(__file__).parents[1] / "scenarios" / "single-quadrotor.yaml"
     env = dict(os.environ, IMFLYSIM_MAVLINK_PORT_OFFSET="3700")
     proc = subprocess.Popen([sys.executable, "-m", "imflysim.cli", "serve", str(scenario), "--port", str(port),
-                             "--referee-port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+                             "--referee-port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True,
+                            start_new_session=True)
     try:
         deadline = time.monotonic() + 60
         while True:
@@ -56,10 +62,13 @@ def test_serve_closes_everything_on_sigterm(tmp_path):
             except OSError:
                 assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.poll() else "timeout"
                 time.sleep(0.2)
-        proc.send_signal(signal.SIGTERM)
+        if to == "group":
+            os.killpg(proc.pid, signal.SIGTERM)
+        else:
+            proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, err
-    assert "leaked" not in err and "Traceback" not in err, err
+    assert "leaked" not in err and "Traceback" not in err and "ERROR" not in err, err

@@ -11,6 +11,7 @@ single-threaded process, never from a fork of the threaded simulation.
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 
 PRELOAD = ["imflysim.mavlink.streamer", "imflysim.mavlink.endpoint", "imflysim.sim.snapshot",
            "imflysim.console.service"]
@@ -22,3 +23,12 @@ def context():
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(PRELOAD)
     return ctx
+
+
+def ignore_stop_signals() -> None:
+    """In a child: ignore SIGINT and SIGTERM. A terminal's Ctrl-C, and a SIGTERM sent to the
+    whole process group (``timeout``, systemd), reach every process of the group; the
+    server then shuts its children down itself, in order. A child whose parent is gone
+    sees its control channel close and exits."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)

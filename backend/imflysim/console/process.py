@@ -24,7 +24,6 @@ import concurrent.futures
 import itertools
 import logging
 import pickle
-import signal
 import threading
 from collections.abc import Sequence
 from typing import Any
@@ -55,7 +54,7 @@ def _portable(exc: BaseException) -> BaseException:
 
 
 def _child_main(conn, kwargs: dict) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the server's; it closes us
+    children.ignore_stop_signals()  # the server closes us
     from imflysim.console.service import ConsoleService
 
     service = ConsoleService(keep_gil=False, **kwargs)  # this process has the GIL to itself

@@ -31,7 +31,6 @@ import logging
 import os
 import pickle
 import select
-import signal
 import socket
 import time
 from dataclasses import dataclass
@@ -573,11 +572,7 @@ class _Streamer:
 
 
 def _child_main(ctl: socket.socket, board_name: str, rows: int, width: int, start_unix_s: float) -> None:
-    # Ctrl-C in a terminal reaches the whole process group: the server shuts down and
-    # closes the streamer; the streamer must not die first (it also ends when the
-    # control channel closes, e.g. when the server is killed).
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    children.ignore_stop_signals()  # the server closes us (and we end when the control channel closes)
     # the simulation comes first: where the two compete for a core, telemetry waits
     # (PX4 too runs its MAVLink streams below its controllers)
     try:
