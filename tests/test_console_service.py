@@ -232,3 +232,37 @@ def test_close_frees_the_thread():
     console = ConsoleService()
     console.close()
     assert not console._thread.is_alive() and math.isfinite(1.0)
+
+
+def test_links_share_sockets_64_to_a_socket_and_every_node_is_heard():
+    """70 nodes at their own addresses: two console sockets, and each node's heartbeat,
+    sent back to whichever socket heard from it, reaches that node's link."""
+    import socket
+
+    from pymavlink.dialects.v20 import common as mav
+
+    from imflysim.console.service import LINKS_PER_SOCKET
+    from imflysim.mavlink.link import encode
+
+    nodes = []
+    for _ in range(LINKS_PER_SOCKET + 6):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(5)
+        nodes.append(s)
+    console = ConsoleService()
+    try:
+        for k, s in enumerate(nodes):
+            console.add_external(f"v{k}", "127.0.0.1", s.getsockname()[1], system_id=k + 1)
+        consoles = set()
+        for k, s in enumerate(nodes):
+            _, console_addr = s.recvfrom(65535)  # the console's first heartbeat
+            consoles.add(console_addr)
+            tx = mav.MAVLink(None, srcSystem=k + 1, srcComponent=1)
+            s.sendto(encode(mav.MAVLink_heartbeat_message(2, mav.MAV_AUTOPILOT_PX4, 0, 0, 3, 3), tx), console_addr)
+        assert len(consoles) == 2  # 64 links on one socket, 6 on the next
+        assert console.wait_connected(timeout_s=10) == []
+    finally:
+        console.close()
+        for s in nodes:
+            s.close()

@@ -1,13 +1,13 @@
 """A console link: the ground station's MAVLink connection to one node.
 
-The console has one UDP socket (:class:`LinkSocket`), bound to an ephemeral local
-port on its host; every link sends through it to its node's address (a built-in
-node's GCS port 18570+i+offset, or any PX4 endpoint added by address), and each
-datagram that arrives goes to the link of its sender. PX4 answers whoever sent to it
-last, so once the console's first heartbeat arrives the node's GCS stream comes to
-this socket, and the console never needs the shared port 14550 (tests and several
-consoles run side by side). One socket for a hundred nodes is one readiness event
-and one final empty read per wake-up, not a hundred.
+The console's links share a few UDP sockets (:class:`LinkSocket`, one per 64 links),
+bound to ephemeral local ports on its host; a link sends through its socket to its
+node's address (a built-in node's GCS port 18570+i+offset, or any PX4 endpoint added
+by address), and each datagram that arrives goes to the link of its sender. PX4
+answers whoever sent to it last, so once the console's first heartbeat arrives the
+node's GCS stream comes to this socket, and the console never needs the shared port
+14550 (tests and several consoles run side by side). One socket for 64 nodes is one
+readiness event and one final empty read per wake-up, not 64.
 
 The link decodes everything it receives, keeps the node's :class:`Telemetry` up to
 date, and hands messages to operations that :meth:`NodeLink.listen` for them. Only
@@ -179,12 +179,16 @@ class LinkSocket(asyncio.DatagramProtocol):
             return
         link.datagram_received(data)
 
+    @property
+    def link_count(self) -> int:
+        return len(self._by_address)
+
+    def link_at(self, address: tuple) -> NodeLink | None:
+        return self._by_address.get(address)
+
     def attach(self, link: NodeLink) -> None:
-        """Route ``link.address``'s datagrams to ``link`` and let it send; raises ValueError
-        when another link has that address."""
-        other = self._by_address.get(link.address)
-        if other is not None and other is not link:
-            raise ValueError(f"{link.address_text} is the address of {other.node_id!r} already")
+        """Route ``link.address``'s datagrams to ``link`` and let it send (one link per address:
+        the service checks)."""
         self._by_address[link.address] = link
         link.socket, link.transport = self, self.transport
 

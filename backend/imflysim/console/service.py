@@ -44,8 +44,12 @@ from imflysim.schema.console import (
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 HEARTBEAT_S = 1.0
+LINKS_PER_SOCKET = 64
+"""Links per console socket: few sockets (one readiness event per wake-up for many nodes),
+and each its own receive buffer (kernels cap a socket's at net.core.rmem_max, often
+208 KiB: about a second of 64 nodes' telemetry)."""
 RCVBUF_BYTES = 4 << 20
-"""Receive buffer asked for the console's socket (the kernel caps it at net.core.rmem_max)."""
+"""Receive buffer asked for each console socket (the kernel caps it at net.core.rmem_max)."""
 
 
 @dataclass(frozen=True)
@@ -84,13 +88,12 @@ class ConsoleService:
         self.heartbeat_s = heartbeat_s
         self.max_parallel = max_parallel
         self._links: dict[str, NodeLink] = {}
-        self._socket: LinkSocket | None = None
+        self._sockets: list[LinkSocket] = []
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._run, name="imflysim-console", daemon=True)
         self._started = threading.Event()
         self._thread.start()
         self._started.wait()
-        self._socket = self.call(self._open_socket)
         self._heartbeat_task = self.call(self._start_heartbeats)
 
     # -- loop --------------------------------------------------------------------------
@@ -127,7 +130,8 @@ class ConsoleService:
             for link in self._links.values():
                 link.close()
             self._links.clear()
-            self._socket.close()
+            for sock in self._sockets:
+                sock.close()
 
         try:
             self.call(stop)
@@ -142,18 +146,25 @@ class ConsoleService:
         self.close()
 
     # -- links ---------------------------------------------------------------------------
-    async def _open_socket(self) -> LinkSocket:
+    async def _socket_with_room(self) -> LinkSocket:
+        """A console socket with fewer than :data:`LINKS_PER_SOCKET` links (a new one if none has)."""
+        for sock in self._sockets:
+            if sock.link_count < LINKS_PER_SOCKET:
+                return sock
         transport, sock = await open_datagram_endpoint(LinkSocket, local_addr=(self.bind_host, 0),
                                                        keep_gil=self.keep_gil)
-        with contextlib.suppress(OSError):  # room for a swarm's telemetry while the loop is busy
+        with contextlib.suppress(OSError):  # room for the nodes' telemetry while the loop is busy
             transport.get_extra_info("socket").setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+        self._sockets.append(sock)
         return sock
 
     async def _open(self, link: NodeLink) -> NodeLink:
-        try:
-            self._socket.attach(link)
-        except ValueError as exc:
-            raise IMFlySimError(f"node {link.node_id!r}: {exc}") from None
+        for sock in self._sockets:
+            other = sock.link_at(link.address)
+            if other is not None:
+                raise IMFlySimError(f"node {link.node_id!r}: {link.address_text} is the address of "
+                                    f"{other.node_id!r} already")
+        (await self._socket_with_room()).attach(link)
         link.send_heartbeat()
         return link
 
