@@ -238,3 +238,26 @@ def test_typescript_types_follow_the_openapi_schema():
     spec.loader.exec_module(gen)
     committed = (PROJECT_ROOT / "frontend" / "openapi.json").read_text()
     assert committed == gen.text(), "the console API changed: run `cd frontend && npm run gen` and commit"
+
+
+def test_console_process_calls_from_many_threads_and_bad_arguments():
+    """Calls from several threads at once each get their own answer; arguments that cannot
+    travel fail at the caller, and the process goes on."""
+    import concurrent.futures
+
+    from imflysim.console.process import ConsoleProcess
+
+    with ConsoleProcess() as console:
+        for k in range(8):
+            console.add_external(f"x{k}", "127.0.0.1", 9 + k, camp=f"c{k % 3}")
+        with concurrent.futures.ThreadPoolExecutor(8) as pool:
+            camps = list(pool.map(console.camp_of, [f"x{k}" for k in range(8)] * 5))
+        assert camps == [f"c{k % 3}" for k in range(8)] * 5
+        import pickle
+
+        with pytest.raises((pickle.PicklingError, AttributeError, TypeError)):
+            console.call("nodes", [lambda: None])  # a lambda does not pickle
+        assert console._pending == {}  # nothing left waiting for an answer that cannot come
+        with pytest.raises(AttributeError):
+            console.call("close")  # only the service's public operations
+        assert len(console.node_ids()) == 8 and console.alive

@@ -164,6 +164,9 @@ class ConsoleProcess:
             except (OSError, EOFError, ValueError):
                 self._pending.pop(rid, None)
                 raise ConsoleGone("the console process is not running") from None
+            except Exception:  # arguments that do not pickle: nothing was sent
+                self._pending.pop(rid, None)
+                raise
         return fut
 
     def call(self, name: str, *args, **kwargs):
