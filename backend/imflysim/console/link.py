@@ -58,7 +58,7 @@ class NodeLink:
         self.rx_messages = 0
         self.rx_malformed = 0
         self.tx_messages = 0
-        self._listeners: list[tuple[frozenset[str], asyncio.Queue]] = []
+        self._listeners: list[tuple[frozenset[str], Inbox]] = []
         self._tx = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
         self._locks: dict[str, asyncio.Lock] = {}
         self.closed = False
