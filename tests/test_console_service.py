@@ -234,8 +234,8 @@ def test_close_frees_the_thread():
     assert not console._thread.is_alive() and math.isfinite(1.0)
 
 
-def test_links_share_sockets_64_to_a_socket_and_every_node_is_heard():
-    """70 nodes at their own addresses: two console sockets, and each node's heartbeat,
+def test_links_share_sockets_and_every_node_is_heard():
+    """LINKS_PER_SOCKET + 6 nodes at their own addresses: two console sockets, and each node's heartbeat,
     sent back to whichever socket heard from it, reaches that node's link."""
     import socket
 
@@ -260,7 +260,7 @@ def test_links_share_sockets_64_to_a_socket_and_every_node_is_heard():
             consoles.add(console_addr)
             tx = mav.MAVLink(None, srcSystem=k + 1, srcComponent=1)
             s.sendto(encode(mav.MAVLink_heartbeat_message(2, mav.MAV_AUTOPILOT_PX4, 0, 0, 3, 3), tx), console_addr)
-        assert len(consoles) == 2  # 64 links on one socket, 6 on the next
+        assert len(consoles) == 2  # LINKS_PER_SOCKET links on one socket, 6 on the next
         assert console.wait_connected(timeout_s=10) == []
     finally:
         console.close()

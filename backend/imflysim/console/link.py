@@ -1,13 +1,13 @@
 """A console link: the ground station's MAVLink connection to one node.
 
-The console's links share a few UDP sockets (:class:`LinkSocket`, one per 64 links),
+The console's links share a few UDP sockets (:class:`LinkSocket`, one per 16 links),
 bound to ephemeral local ports on its host; a link sends through its socket to its
 node's address (a built-in node's GCS port 18570+i+offset, or any PX4 endpoint added
 by address), and each datagram that arrives goes to the link of its sender. PX4
 answers whoever sent to it last, so once the console's first heartbeat arrives the
 node's GCS stream comes to this socket, and the console never needs the shared port
-14550 (tests and several consoles run side by side). One socket for 64 nodes is one
-readiness event and one final empty read per wake-up, not 64.
+14550 (tests and several consoles run side by side). One socket for 16 nodes is one
+readiness event and one final empty read per wake-up, not 16.
 
 The link decodes everything it receives, keeps the node's :class:`Telemetry` up to
 date, and hands messages to operations that :meth:`NodeLink.listen` for them. Only

@@ -44,10 +44,12 @@ from imflysim.schema.console import (
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 HEARTBEAT_S = 1.0
-LINKS_PER_SOCKET = 64
+LINKS_PER_SOCKET = 16
 """Links per console socket: few sockets (one readiness event per wake-up for many nodes),
-and each its own receive buffer (kernels cap a socket's at net.core.rmem_max, often
-208 KiB: about a second of 64 nodes' telemetry)."""
+and each its own receive buffer. Kernels cap a socket's buffer at net.core.rmem_max,
+often 208 KiB, which holds ≈ 170 small datagrams (measured: the kernel counts each
+one's whole buffer): ≈ 0.65 s of 16 nodes' telemetry at PX4's ≈ 16 datagrams per node
+and second."""
 RCVBUF_BYTES = 4 << 20
 """Receive buffer asked for each console socket (the kernel caps it at net.core.rmem_max)."""
 
