@@ -11,7 +11,8 @@ each in parallel (the console's fan-out) and as the one-vehicle-at-a-time baseli
 ``--rounds`` alternating rounds; medians of the times and of the per-round ratios.
 The console runs in its own process, as the API server runs it.
 Targets: under 2 s and under 3 s wall, and ≥ 20× faster than the baseline.
-Usage: .venv/bin/python bench/console_push.py [--nodes 100] [--rounds 3] [--json FILE]
+Usage: .venv/bin/python bench/console_push.py [--nodes 100] [--rounds 3] [--what params mission]
+       [--link-delay-ms D] [--json FILE]   (D > 0: every node behind bench/ground_link.py)
 """
 
 from __future__ import annotations

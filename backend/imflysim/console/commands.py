@@ -30,7 +30,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mav
 
 from imflysim.autopilot.interface import FlightMode
-from imflysim.console.link import NodeLink, next_message
+from imflysim.console.link import NodeLink
 from imflysim.mavlink import px4
 from imflysim.schema.console import NodeCommandResult
 
@@ -170,7 +170,7 @@ async def send(link: NodeLink, p: Plan, *, timeout_s: float = 0.5, retries: int 
             for attempt in range(retries + 1):
                 link.send(_message(link, p, min(attempt, 255)))
                 while True:
-                    msg = await next_message(queue, timeout_s)
+                    msg = await queue.next(timeout_s)
                     if msg is None:
                         break
                     if msg.get_type() != "COMMAND_ACK" or msg.command != p.command:
@@ -187,7 +187,7 @@ async def send(link: NodeLink, p: Plan, *, timeout_s: float = 0.5, retries: int 
 async def _reason(queue) -> str:
     deadline = time.monotonic() + REASON_WAIT_S
     while (left := deadline - time.monotonic()) > 0:
-        msg = await next_message(queue, left)
+        msg = await queue.next(left)
         if msg is None:
             break
         if msg.get_type() == "STATUSTEXT":

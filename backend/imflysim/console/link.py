@@ -49,7 +49,6 @@ class NodeLink:
         self.system_id = system_id
         self.component_id = component_id
         self.telemetry = TelemetryState()
-        self.transport: asyncio.DatagramTransport | None = None
         self.socket: LinkSocket | None = None
         """The console socket this link sends through (set by :meth:`LinkSocket.attach`)."""
         self.param_types: dict[str, int] = {}
@@ -118,7 +117,8 @@ class NodeLink:
     # -- sending --------------------------------------------------------------------------
     def send(self, *msgs) -> None:
         """Send messages, packed into as few datagrams as fit (PX4 parses a byte stream)."""
-        if self.transport is None or self.closed:
+        transport = self.socket.transport if self.socket is not None else None
+        if transport is None or self.closed:
             return
         chunk: list[bytes] = []
         size = 0
@@ -126,12 +126,12 @@ class NodeLink:
             data = encode(msg, self._tx)
             self._tx.seq = (self._tx.seq + 1) % 256
             if chunk and size + len(data) > MAX_DATAGRAM:
-                self.transport.sendto(b"".join(chunk), self.address)
+                transport.sendto(b"".join(chunk), self.address)
                 chunk, size = [], 0
             chunk.append(data)
             size += len(data)
         if chunk:
-            self.transport.sendto(b"".join(chunk), self.address)
+            transport.sendto(b"".join(chunk), self.address)
         self.tx_messages += len(msgs)
 
     def send_heartbeat(self) -> None:
@@ -155,7 +155,7 @@ class NodeLink:
 
 
 class LinkSocket(asyncio.DatagramProtocol):
-    """The console's one UDP socket: every link sends through it, and each datagram
+    """One of the console's UDP sockets: its links send through it, and each datagram
     goes to the link whose address sent it (module docstring)."""
 
     def __init__(self):
@@ -190,12 +190,12 @@ class LinkSocket(asyncio.DatagramProtocol):
         """Route ``link.address``'s datagrams to ``link`` and let it send (one link per address:
         the service checks)."""
         self._by_address[link.address] = link
-        link.socket, link.transport = self, self.transport
+        link.socket = self
 
     def detach(self, link: NodeLink) -> None:
         if self._by_address.get(link.address) is link:
             del self._by_address[link.address]
-        link.socket = link.transport = None
+        link.socket = None
 
     def close(self) -> None:
         if self.transport is not None:
@@ -222,9 +222,6 @@ class Inbox:
         if waiter is not None and not waiter.done():
             waiter.set_result(None)
 
-    def empty(self) -> bool:
-        return not self._items
-
     async def next(self, timeout_s: float):
         """The next message, or ``None`` after ``timeout_s`` of silence."""
         if self._items:
@@ -243,8 +240,3 @@ class Inbox:
 def _expire(waiter: asyncio.Future) -> None:
     if not waiter.done():
         waiter.set_result(None)
-
-
-async def next_message(inbox: Inbox, timeout_s: float):
-    """The next message in ``inbox``, or ``None`` after ``timeout_s`` of silence."""
-    return await inbox.next(timeout_s)

@@ -19,7 +19,7 @@ import time
 from pymavlink.dialects.v20 import common as mav
 
 from imflysim.autopilot.interface import MissionItem
-from imflysim.console.link import NodeLink, next_message
+from imflysim.console.link import NodeLink
 from imflysim.console.params import exchange
 from imflysim.schema.console import NodeMissionResult
 
@@ -67,7 +67,7 @@ async def upload(link: NodeLink, items: list[MissionItem], *, timeout_s: float =
         silent = 0
         heard = False
         while True:
-            msg = await next_message(queue, timeout_s)
+            msg = await queue.next(timeout_s)
             if msg is None:
                 silent += 1
                 if silent > retries:
@@ -106,7 +106,7 @@ async def download(link: NodeLink, *, timeout_s: float = 0.5, retries: int = 3) 
         for _ in range(retries + 1):
             link.send(request_list)
             while True:
-                msg = await next_message(queue, timeout_s)
+                msg = await queue.next(timeout_s)
                 if msg is None:
                     break
                 if getattr(msg, "mission_type", MISSION) != MISSION:

@@ -24,7 +24,7 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
-from imflysim.console.link import NodeLink, next_message
+from imflysim.console.link import NodeLink
 from imflysim.mavlink import px4
 from imflysim.schema.console import NodeParamResult, NodeParamValues, ParamOutcome, ParamValue
 
@@ -60,7 +60,7 @@ async def exchange(link: NodeLink, queue, pending: dict, key_of: Callable, on_an
         attempts += 1
         link.send(*[make() for make in pending.values()])
         while pending:
-            msg = await next_message(queue, timeout_s)
+            msg = await queue.next(timeout_s)
             if msg is None:
                 break
             key = key_of(msg)
@@ -231,7 +231,7 @@ async def _read_all(link: NodeLink, queue, timeout_s: float, retries: int):
         attempts += 1
         link.send(request_list)
         while True:
-            msg = await next_message(queue, timeout_s)
+            msg = await queue.next(timeout_s)
             if msg is None:
                 break
             if msg.get_type() != "PARAM_VALUE":

@@ -11,8 +11,9 @@ offers the same methods; the API server holds one.
 Calls travel as pickles over a ``multiprocessing`` pipe: ``(id, method, args,
 kwargs)`` there, ``(id, ok, result or exception)`` back. The child runs each call on a
 pool thread (:data:`CALL_THREADS`), so a long push never holds up ``nodes()``; the
-parent's reader thread completes the caller's future. Blocking methods wait for the
-result; the ``*_async`` ones are awaitable from any event loop. If the child dies,
+parent's reader thread completes the caller's future. The named methods (and
+:meth:`ConsoleProcess.call`) wait for the result; :meth:`ConsoleProcess.acall` is
+awaitable from any event loop. If the child dies,
 every pending and later call raises :class:`ConsoleGone` (the API then starts a new
 console); the simulation is not affected.
 """
