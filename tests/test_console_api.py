@@ -138,6 +138,11 @@ def test_invalid_file_is_refused_with_line_and_field_and_nothing_is_pushed(clien
     assert client.get("/api/console/nodes/quad/mission?format=json").json()["items"] == before
     res = client.post("/api/console/files/params", json={"format": "txt", "content": "A=1\nB=x\n"})
     assert res.status_code == 422 and res.json()["detail"]["problems"][0]["path"] == "line 2, field value"
+    # the caller's name for the text is where the message says the problem is
+    res = client.post("/api/console/files/params", json={"format": "txt", "content": "B=x\n", "filename": "gains.txt"})
+    assert res.status_code == 422 and res.json()["detail"]["source"] == "gains.txt"
+    res = client.post("/api/console/files/mission", json={"format": "wpl", "content": bad, "filename": "square.waypoints"})
+    assert res.status_code == 422 and res.json()["detail"]["source"] == "square.waypoints"
 
 
 def test_plan_geofence_reported_ignored(client):

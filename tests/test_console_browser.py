@@ -137,6 +137,7 @@ def test_load_waypoints_push_to_selection_and_see_results(live, tmp_path):
             expect(page.locator("#sel-count")).to_contain_text("2 selected of 3")
             page.set_input_files("#mission-file", str(WAYPOINTS))
             expect(page.locator("#mission-table tbody tr")).to_have_count(5)  # 6 items, the speed folded into a row
+            expect(page.locator("#mission-table tbody tr").nth(1)).to_contain_text("waypoint 16")  # MAV_CMD by name
             # (4) while the push is in flight the page says so and the push button waits
             held = []
             page.route("**/api/console/mission", held.append)
@@ -172,6 +173,10 @@ def test_load_waypoints_push_to_selection_and_see_results(live, tmp_path):
 
             # parameters: type a set, push it to one node, see the per-node table
             page.locator("input.node-select[data-node=fw-2]").uncheck()
+            page.fill("#param-text", "NAV_ACC_RAD=8\nRTL_RETURN_ALT=high\n")  # typed text: the server's parser says where
+            page.click("#param-push")
+            expect(page.locator("#error")).to_contain_text("parameter editor")
+            expect(page.locator("#error")).to_contain_text("line 2, field value: 'high' is not a number")
             page.fill("#param-text", "NAV_ACC_RAD=8\nRTL_RETURN_ALT=9999\n")
             page.click("#param-push")
             expect(page.locator("#results tbody td.status-partial")).to_have_count(1, timeout=15_000)

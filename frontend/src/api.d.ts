@@ -446,6 +446,11 @@ export interface components {
             /** Content */
             content: string;
             /**
+             * Filename
+             * @description Where the text came from (a file's name), for error messages
+             */
+            filename?: string | null;
+            /**
              * Format
              * @enum {string}
              */
@@ -715,6 +720,11 @@ export interface components {
         ParamFileRequest: {
             /** Content */
             content: string;
+            /**
+             * Filename
+             * @description Where the text came from (a file's name), for error messages
+             */
+            filename?: string | null;
             /**
              * Format
              * @enum {string}

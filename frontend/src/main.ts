@@ -18,6 +18,13 @@ interface EditItem { item: MissionItem; speed: number | null; }
 interface NodeMission { points: LatLon[]; seqs: number[]; count: number | null; fetchedAt: number; }
 
 const CHANGE_SPEED = 178;
+const DO_JUMP = 177;
+/** MAV_CMD names of the mission commands a PX4 mission commonly holds (others show their number). */
+const COMMAND_NAMES: Record<number, string> = {
+  16: "waypoint", 17: "loiter", 18: "loiter turns", 19: "loiter time", 20: "return", 21: "land", 22: "takeoff",
+  84: "VTOL takeoff", 85: "VTOL land", 93: "delay", 112: "wait", 177: "jump", 178: "speed", 189: "land start",
+  195: "ROI", 197: "ROI off", 206: "camera distance", 2000: "photo", 2500: "video start", 2501: "video stop",
+};
 const CAMP_COLORS: Record<string, string> = { red: "#e03c31", blue: "#2f6fdf", green: "#2da44e", external: "#8250df" };
 const PALETTE = ["#bf8700", "#0a7ea4", "#d63384", "#57606a"];
 /** Nodes' missions are downloaded again when their mission_count changes, after a push, and at least this often. */
@@ -329,10 +336,15 @@ function renderMission(): void {
     const tr = document.createElement("tr");
     if (k === state.selectedPoint) tr.className = "focus";
     const pos = positioned(it);
-    tr.innerHTML = `<td>${k}</td><td>${esc(String(it.command))}</td><td>${pos ? (it.lat_deg as number).toFixed(6) : ""}</td>
-      <td>${pos ? (it.lon_deg as number).toFixed(6) : ""}</td>
-      <td><input type="number" step="1" data-k="${k}" data-f="alt" value="${it.alt_m ?? 0}"></td>
-      <td><input type="number" step="0.5" min="0" data-k="${k}" data-f="speed" value="${e.speed ?? ""}"></td>
+    const cmd = it.command ?? 16;
+    const name = COMMAND_NAMES[cmd] ? `${COMMAND_NAMES[cmd]} <span class="muted">${cmd}</span>` : String(cmd);
+    const where = pos ? `<td>${(it.lat_deg as number).toFixed(6)}</td><td>${(it.lon_deg as number).toFixed(6)}</td>`
+      : cmd === DO_JUMP ? `<td colspan="2">to #${it.param1 ?? 0}, ${(it.param2 ?? -1) < 0 ? "for ever" : `${it.param2}×`}</td>`
+      : `<td></td><td></td>`;
+    const alt = pos || cmd === 22 || cmd === 84 ? `<input type="number" step="1" data-k="${k}" data-f="alt" value="${it.alt_m ?? 0}">` : "";
+    tr.innerHTML = `<td>${k}</td><td>${name}</td>${where}
+      <td>${alt}</td>
+      <td>${pos ? `<input type="number" step="0.5" min="0" data-k="${k}" data-f="speed" value="${e.speed ?? ""}">` : ""}</td>
       <td><button data-del="${k}" title="delete">✕</button></td>`;
     body.appendChild(tr);
   });
@@ -365,7 +377,7 @@ async function loadMissionFile(file: File): Promise<void> {
   const format: MissionFormat = ext === "plan" ? "plan" : ext === "csv" ? "csv" : "wpl";
   ($("mission-format") as HTMLSelectElement).value = format;
   try {
-    const res = await api<S["MissionFile"]>("POST", "/api/console/files/mission", { format, content: await file.text() });
+    const res = await api<S["MissionFile"]>("POST", "/api/console/files/mission", { format, content: await file.text(), filename: file.name });
     state.mission = fromItems(res.items);
     state.selectedPoint = -1;
     $("mission-ignored").textContent = (res.ignored ?? []).join("; ");
@@ -423,17 +435,13 @@ async function missionFromNode(): Promise<void> {
 }
 
 // -- parameter editor ---------------------------------------------------------------------------
-function paramSet(): Record<string, number> {
-  const out: Record<string, number> = {};
-  ($("param-text") as HTMLTextAreaElement).value.split("\n").forEach((raw, k) => {
-    const line = raw.split("#")[0].trim();
-    if (!line) return;
-    const m = /^([A-Za-z0-9_]{1,16})\s*=\s*(\S+)$/.exec(line);
-    if (!m || !Number.isFinite(Number(m[2]))) throw new Error(`parameters line ${k + 1}: expected NAME=value, found ${JSON.stringify(line)}`);
-    out[m[1]] = Number(m[2]);
-  });
-  if (!Object.keys(out).length) throw new Error("no parameters: load a file or type NAME=value lines");
-  return out;
+/** The editor's NAME=value lines, parsed by the server's parser (one parser, one set of
+ * messages naming the line and field, as for a loaded file). */
+async function paramSet(): Promise<Record<string, number>> {
+  const content = ($("param-text") as HTMLTextAreaElement).value;
+  if (!content.split("\n").some(l => l.split("#")[0].trim())) throw new Error("no parameters: load a file or type NAME=value lines");
+  const res = await api<S["ParamFile"]>("POST", "/api/console/files/params", { format: "txt", content, filename: "parameter editor" });
+  return res.params;
 }
 
 async function loadParamFile(file: File): Promise<void> {
@@ -441,7 +449,7 @@ async function loadParamFile(file: File): Promise<void> {
   const ext = file.name.split(".").pop()?.toLowerCase() ?? "";
   const format: ParamFormat = ext === "params" ? "params" : ext === "yaml" || ext === "yml" ? "yaml" : "txt";
   try {
-    const res = await api<S["ParamFile"]>("POST", "/api/console/files/params", { format, content: await file.text() });
+    const res = await api<S["ParamFile"]>("POST", "/api/console/files/params", { format, content: await file.text(), filename: file.name });
     ($("param-text") as HTMLTextAreaElement).value = Object.entries(res.params).map(([n, v]) => `${n}=${v}`).join("\n");
   } catch (e) { showError(e); }
 }
@@ -449,7 +457,7 @@ async function loadParamFile(file: File): Promise<void> {
 async function diffParams(): Promise<void> {
   clearError();
   let set: Record<string, number>, nodes: string[];
-  try { set = paramSet(); nodes = selection(); } catch (e) { showError(e); return; }
+  try { nodes = selection(); set = await paramSet(); } catch (e) { showError(e); return; }
   await inFlight(`reading parameters of ${nodesText(nodes)}`, async () => {
     const res = await api<S["ParamReadResponse"]>("POST", "/api/console/params/read", { nodes, names: Object.keys(set) });
     const head = `<tr><th>param</th><th>set</th>${res.results.map(r => `<th>${esc(r.node_id)}</th>`).join("")}</tr>`;
@@ -472,7 +480,7 @@ async function diffParams(): Promise<void> {
 async function pushParams(): Promise<void> {
   clearError();
   let params: Record<string, number>, nodes: string[];
-  try { params = paramSet(); nodes = selection(); } catch (e) { showError(e); return; }
+  try { nodes = selection(); params = await paramSet(); } catch (e) { showError(e); return; }
   await inFlight(`pushing ${Object.keys(params).length} parameters to ${nodesText(nodes)}`, async () => {
     const res = await api<S["ParamPushResponse"]>("POST", "/api/console/params", { nodes, params });
     showResults(`parameters: ${res.ok_count}/${res.results.length} ok in ${res.elapsed_s.toFixed(2)} s`, res.results,
@@ -487,7 +495,7 @@ async function pushParams(): Promise<void> {
 async function saveParams(): Promise<void> {
   clearError();
   try {
-    const res = await api<S["FileText"]>("POST", "/api/console/files/params/export", { format: "params", params: paramSet() });
+    const res = await api<S["FileText"]>("POST", "/api/console/files/params/export", { format: "params", params: await paramSet() });
     download(res.filename, res.content);
   } catch (e) { showError(e); }
 }

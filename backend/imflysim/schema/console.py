@@ -177,6 +177,8 @@ class ParamFile(_Response):
 class ParamFileRequest(_Request):
     format: ParamFormat
     content: str = Field(max_length=5_000_000)
+    filename: str | None = Field(None, max_length=255,
+                                 description="Where the text came from (a file's name), for error messages")
 
 
 class ParamExportRequest(_Request):
@@ -281,6 +283,8 @@ class MissionPushResponse(_Response):
 class MissionFileRequest(_Request):
     format: MissionFormat
     content: str = Field(max_length=5_000_000)
+    filename: str | None = Field(None, max_length=255,
+                                 description="Where the text came from (a file's name), for error messages")
 
 
 class MissionFile(_Response):

@@ -218,7 +218,7 @@ async def command(body: CommandRequest, caller: CallerDep, conn: HTTPConnection)
 @router.post("/files/mission", summary="Parse a mission file (WPL, .plan, CSV) into items", response_model=MissionFile,
              responses={**AUTH, **ERRORS})
 def parse_mission_file(body: MissionFileRequest, caller: CallerDep) -> MissionFile:
-    items, ignored = mission_files.parse(body.format, body.content, f"<{body.format} file>")
+    items, ignored = mission_files.parse(body.format, body.content, body.filename or f"<{body.format} file>")
     return MissionFile(items=_models(items), ignored=ignored)
 
 
@@ -232,7 +232,7 @@ def export_mission_file(body: MissionExportRequest, caller: CallerDep) -> FileTe
 @router.post("/files/params", summary="Parse a parameter file (.params, NAME=value, YAML)", response_model=ParamFile,
              responses={**AUTH, **ERRORS})
 def parse_param_file(body: ParamFileRequest, caller: CallerDep) -> ParamFile:
-    values, types = param_files.parse(body.format, body.content, f"<{body.format} file>")
+    values, types = param_files.parse(body.format, body.content, body.filename or f"<{body.format} file>")
     return ParamFile(params=values, types=types)
 
 
