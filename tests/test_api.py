@@ -62,6 +62,8 @@ def test_landing_page_links_and_controls(api_client):
     for action in ("start", "pause", "resume", "reset"):
         assert f'data-action="{action}"' in page
     assert imflysim.__version__ in page and "{{version}}" not in page
+    icon = api_client.get("/favicon.ico")  # what every browser asks for: no 404 in its console or our log
+    assert icon.status_code == 200 and icon.headers["content-type"] == "image/svg+xml" and icon.text.startswith("<svg")
 
 
 def test_openapi_every_route_has_summary_and_typed_response(api_client):

@@ -131,6 +131,18 @@ def test_load_waypoints_push_to_selection_and_see_results(live, tmp_path):
             _pan_away(page)
             page.click("#fit")
             _expect_markers_inside_map(page)
+            labels = page.locator("#map g.node-marker text")
+            expect(labels).to_have_count(3)
+            # zoomed far out the markers crowd: labels that would overlap are left out, tooltips stay
+            box = page.locator("#map").bounding_box()
+            page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+            for _ in range(16):
+                page.mouse.wheel(0, 100)
+            page.wait_for_timeout(200)
+            assert 1 <= labels.count() < 3, labels.count()
+            assert sorted(page.locator("#map g.node-marker title").all_text_contents()) == ["fw-1", "fw-2", "quad"]
+            page.click("#fit")
+            expect(labels).to_have_count(3)
 
             page.locator("input.node-select[data-node=fw-1]").check()
             page.locator("input.node-select[data-node=fw-2]").check()

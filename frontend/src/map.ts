@@ -122,19 +122,46 @@ export class LocalMap {
     });
     parts.push(`</g>`);
 
-    // nodes
+    // nodes; a label that would overlap another is left out (the marker keeps its id as a tooltip)
+    const labelled = this.labelsThatFit(nodes);
     parts.push(`<g class="nodes">`);
     for (const n of [...nodes].sort((a, b) => Number(a.selected) - Number(b.selected))) {
       const [x, y] = this.toXY(n);
+      const label = labelled.has(n)
+        ? `<text x="8" y="-6" font-size="10" fill="#1b1f24" ${n.selected ? 'font-weight="bold"' : ""}>${esc(n.id)}</text>` : "";
       parts.push(`<g class="node-marker${n.selected ? " selected" : ""}" data-node="${esc(n.id)}"
-        transform="translate(${x.toFixed(1)},${y.toFixed(1)})">
+        transform="translate(${x.toFixed(1)},${y.toFixed(1)})"><title>${esc(n.id)}</title>
         <path d="M0,-9 L6,7 L0,3 L-6,7 Z" transform="rotate(${n.heading.toFixed(0)})" fill="${n.color}"
-          stroke="${n.selected ? "#000" : "#fff"}" stroke-width="${n.selected ? 2 : 1}"/>
-        <text x="8" y="-6" font-size="10" fill="#1b1f24" ${n.selected ? 'font-weight="bold"' : ""}>${esc(n.id)}</text></g>`);
+          stroke="${n.selected ? "#000" : "#fff"}" stroke-width="${n.selected ? 2 : 1}"/>${label}</g>`);
     }
     parts.push(`</g>`);
     parts.push(this.scale(w, h));
     this.el.innerHTML = parts.join("");
+  }
+
+  /** The nodes whose label can be drawn without overlapping another's: selected nodes
+   * first, then in list order; each label's box is checked against those already placed
+   * in the neighbouring cells of a coarse grid (a swarm of hundreds stays cheap). */
+  labelsThatFit(nodes: MapNode[]): Set<MapNode> {
+    const CELL = 64, out = new Set<MapNode>();
+    const grid = new Map<string, number[][]>();
+    for (const n of [...nodes].sort((a, b) => Number(b.selected) - Number(a.selected))) {
+      const [x, y] = this.toXY(n);
+      if (x < -CELL || y < -CELL || x > this.width + CELL || y > this.height + CELL) continue;
+      const box = [x + 7, y - 16, x + 9 + 6.2 * n.id.length, y - 3];
+      const cx0 = Math.floor(box[0] / CELL), cx1 = Math.floor(box[2] / CELL), cy = Math.floor(box[1] / CELL);
+      let free = true;
+      for (let i = cx0 - 1; i <= cx1 + 1 && free; i++) {
+        for (let j = cy - 1; j <= cy + 1 && free; j++) {
+          free = !(grid.get(`${i},${j}`) ?? []).some(b => b[0] < box[2] && box[0] < b[2] && b[1] < box[3] && box[1] < b[3]);
+        }
+      }
+      if (!free) continue;
+      out.add(n);
+      const key = `${cx0},${cy}`;
+      grid.set(key, [...(grid.get(key) ?? []), box]);
+    }
+    return out;
   }
 
   /** Index (into ``edit``) of the edit point under (x, y), or -1. */

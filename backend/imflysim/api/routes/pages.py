@@ -1,4 +1,5 @@
-"""``GET /``: the landing page (plain HTML, no build step) linking the referee, console and API."""
+"""``GET /``: the landing page (plain HTML, no build step) linking the referee, console and API;
+``GET /favicon.ico``: the site icon (SVG), which every browser asks for."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import html
 from pathlib import Path
 
 from fastapi import APIRouter
-from fastapi.responses import HTMLResponse
+from fastapi.responses import HTMLResponse, Response
 
 import imflysim
 
@@ -24,3 +25,13 @@ def landing_html() -> str:
             response_class=HTMLResponse)
 def landing() -> HTMLResponse:
     return HTMLResponse(landing_html())
+
+
+FAVICON = ('<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 32 32">'
+           '<rect width="32" height="32" rx="6" fill="#1b1f24"/>'
+           '<path d="M16 4 L25 26 L16 20 L7 26 Z" fill="#2f6fdf" stroke="#fff" stroke-width="1.5"/></svg>')
+
+
+@router.get("/favicon.ico", include_in_schema=False)
+def favicon() -> Response:
+    return Response(FAVICON, media_type="image/svg+xml", headers={"Cache-Control": "max-age=86400"})
