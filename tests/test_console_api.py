@@ -221,6 +221,18 @@ def test_auth_rules(api_settings, api_runtime, caplog):
         assert r.status_code == 403 and "quad" in r.json()["detail"]
         r = c.post("/api/console/command", headers=h, json={"nodes": "all", "command": "hold", "timeout_s": 0.2})
         assert [x["node_id"] for x in r.json()["results"]] == ["fw-1", "fw-2"]
+        # a camp by name: the caller's own, not another's; an unknown one is named in the 404
+        r = c.post("/api/console/command", headers=h, json={"nodes": {"camp": "blue"}, "command": "hold", "timeout_s": 0.2})
+        assert r.status_code == 200 and [x["node_id"] for x in r.json()["results"]] == ["fw-1", "fw-2"]
+        r = c.post("/api/console/command", headers=h, json={"nodes": {"camp": "red"}, "command": "hold"})
+        assert r.status_code == 403 and "red" in r.json()["detail"]
+        admin = {"Authorization": "Bearer admin-secret-1"}
+        r = c.post("/api/console/command", headers=admin, json={"nodes": {"camp": "red"}, "command": "hold", "timeout_s": 0.2})
+        assert r.status_code == 200 and [x["node_id"] for x in r.json()["results"]] == ["quad"]
+        r = c.post("/api/console/params", headers=admin, json={"nodes": {"camp": "green"}, "params": {"NAV_ACC_RAD": 3}})
+        assert r.status_code == 404 and "no camp 'green' (camps: blue, red)" in r.json()["detail"]
+        r = c.post("/api/console/command", headers=admin, json={"nodes": {"camp": "red", "x": 1}, "command": "hold"})
+        assert r.status_code == 422
         assert c.post("/api/console/nodes", headers=h, json={"node_id": "x", "port": 9}).status_code == 403
         assert c.get("/api/console/nodes/quad/mission", headers={"Authorization": "Bearer red-secret-3"}).status_code == 200
     for secret in ("admin-secret-1", "blue-secret-2", "red-secret-3"):

@@ -249,6 +249,14 @@ export type webhooks = Record<string, never>;
 export interface components {
     schemas: {
         /**
+         * CampSelection
+         * @description Every node of one camp (as the scenario's camps name them, or an external node's).
+         */
+        CampSelection: {
+            /** Camp */
+            camp: string;
+        };
+        /**
          * CommandRequest
          * @description A command to many nodes. ``args`` per command (docs/console.md):
          *
@@ -273,7 +281,7 @@ export interface components {
              */
             command: "arm" | "disarm" | "takeoff" | "mission_start" | "hold" | "continue" | "rtl" | "land" | "set_mode" | "goto";
             /** Nodes */
-            nodes: string[] | "all";
+            nodes: string[] | "all" | components["schemas"]["CampSelection"];
             /**
              * Retries
              * @default 3
@@ -527,7 +535,7 @@ export interface components {
             /** Items */
             items?: components["schemas"]["MissionItemModel"][] | null;
             /** Nodes */
-            nodes: string[] | "all";
+            nodes: string[] | "all" | components["schemas"]["CampSelection"];
             /**
              * Retries
              * @default 3
@@ -755,7 +763,7 @@ export interface components {
         /** ParamPushRequest */
         ParamPushRequest: {
             /** Nodes */
-            nodes: string[] | "all";
+            nodes: string[] | "all" | components["schemas"]["CampSelection"];
             /** Params */
             params: {
                 [key: string]: number;
@@ -791,7 +799,7 @@ export interface components {
             /** Names */
             names?: string[] | null;
             /** Nodes */
-            nodes: string[] | "all";
+            nodes: string[] | "all" | components["schemas"]["CampSelection"];
             /**
              * Retries
              * @default 3

@@ -98,10 +98,19 @@ def require_admin(caller: Caller) -> None:
 def select(caller: Caller, selection: Iterable[str] | str, camps: Mapping[str, str]) -> list[str]:
     """The node ids a request names, checked: unknown → 404, another camp's → 403.
 
-    ``"all"`` means every node the caller may see, in the console's order.
+    ``"all"`` means every node the caller may see, in the console's order; a selection
+    with a ``camp`` (``{"camp": "red"}``) every node of that camp.
     """
     if selection == "all":
         return [n for n, camp in camps.items() if caller.may_see(camp)]
+    wanted = getattr(selection, "camp", None)
+    if wanted is not None:
+        if wanted not in camps.values():
+            known = ", ".join(sorted(set(camps.values()))) or "none"
+            raise NotFoundError(f"no camp {wanted!r} (camps: {known})")
+        if not caller.may_see(wanted):
+            raise HTTPException(403, f"camp {wanted!r} is another camp")
+        return [n for n, camp in camps.items() if camp == wanted]
     ids = list(dict.fromkeys(selection))
     if not ids:
         raise IMFlySimError("no nodes selected")

@@ -12,8 +12,15 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-NodeSelection = list[Annotated[str, Field(min_length=1, max_length=64)]] | Literal["all"]
-"""Node ids, or ``"all"`` (every node the caller may see)."""
+class CampSelection(BaseModel):
+    """Every node of one camp (as the scenario's camps name them, or an external node's)."""
+
+    model_config = ConfigDict(extra="forbid")
+    camp: str = Field(min_length=1, max_length=64)
+
+
+NodeSelection = list[Annotated[str, Field(min_length=1, max_length=64)]] | Literal["all"] | CampSelection
+"""Node ids, ``"all"`` (every node the caller may see), or ``{"camp": name}``."""
 
 MissionFormat = Literal["wpl", "plan", "csv"]
 ParamFormat = Literal["params", "txt", "yaml"]
