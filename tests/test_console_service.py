@@ -97,6 +97,30 @@ def test_mission_push_is_verified_and_a_silent_node_fails_alone(swarm):
     assert [(i.command, i.alt_m) for i in console.download_mission("n4")] == [(i.command, i.alt_m) for i in items]
 
 
+def test_a_node_that_forgets_the_upload_midway_is_offered_the_mission_again(swarm, monkeypatch):
+    """A vehicle that reboots mid-upload (or a simulation reset) forgets the transfer and
+    ignores the items that follow; the console starts the upload over, once."""
+    from imflysim.mavlink import endpoint
+
+    console, autopilots = swarm
+    on_item = endpoint.HANDLERS["MISSION_ITEM_INT"]
+    forgot = []
+
+    def forgetful(ep, link, msg):
+        on_item(ep, link, msg)
+        if ep.index == 2 and not forgot and link.upload is not None and len(link.upload.items) == 5:
+            link.upload = None  # "rebooted": items 5… fall on deaf ears
+            forgot.append(msg.seq)
+
+    monkeypatch.setitem(endpoint.HANDLERS, "MISSION_ITEM_INT", forgetful)
+    items = _mission(20)
+    res = console.push_mission(["n1", "n2"], items, timeout_s=0.2, retries=1)
+    assert forgot == [4]
+    assert [r.status for r in res.results] == ["ok", "ok"], res.results
+    assert [(i.command, round(i.lat_deg * 1e7)) for i in autopilots[2].mission] == \
+        [(i.command, round(i.lat_deg * 1e7)) for i in items]
+
+
 def test_refused_mission_reports_the_ack(swarm):
     console, _ = swarm
     bad = [MissionItem(seq=0, command=16, lat_deg=47.0, lon_deg=8.0, alt_m=30), MissionItem(seq=1, command=31999)]

@@ -3,7 +3,9 @@
 Upload is node-driven (MAVLink mission protocol): MISSION_COUNT → the node asks for
 each item with MISSION_REQUEST_INT (or MISSION_REQUEST) → MISSION_ITEM_INT → … →
 MISSION_ACK. After ``timeout_s`` of silence the console sends its last message again
-(the count, or the item last asked for), up to ``retries`` times.
+(the count, or the item last asked for), up to ``retries`` times. A node that falls
+silent mid-upload is offered the whole mission once more (MISSION_COUNT): a vehicle that
+rebooted, or a simulation reset, forgets the transfer and ignores further items.
 
 Download is client-driven: MISSION_REQUEST_LIST → MISSION_COUNT, then the console asks
 for every item at once (pipelined; PX4 answers each request) and re-asks for the ones
@@ -61,19 +63,27 @@ def from_message(msg) -> MissionItem:
 async def upload(link: NodeLink, items: list[MissionItem], *, timeout_s: float = 0.5, retries: int = 3) -> None:
     """Upload ``items``; raises :class:`MissionError` (``refused`` / ``no_answer``)."""
     count = len(items)
-    last = mav.MAVLink_mission_count_message(link.target_system, link.component_id, count, MISSION)
+    announce = mav.MAVLink_mission_count_message(link.target_system, link.component_id, count, MISSION)
+    last = announce
     with link.listen("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK") as queue:
         link.send(last)
         silent = 0
-        heard = False
+        heard = restarted = False
         while True:
             msg = await queue.next(timeout_s)
             if msg is None:
                 silent += 1
                 if silent > retries:
+                    if heard and not restarted:
+                        # quiet mid-upload although the item went again and again: the node may have
+                        # restarted (a PX4 reboot, a simulation reset) and forgotten the transfer,
+                        # which it then ignores; offer the whole mission once more
+                        restarted, silent, last = True, 0, announce
+                        link.send(last)
+                        continue
                     if heard:
                         raise MissionError("no_answer", f"upload stalled: no request or ack for {timeout_s:g} s "
-                                                        f"× {retries + 1}")
+                                                        f"× {retries + 1}" + (", nor after starting again" if restarted else ""))
                     raise MissionError("no_answer", f"no answer from {link.address_text}")
                 link.send(last)
                 continue
