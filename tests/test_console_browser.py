@@ -213,3 +213,56 @@ def test_load_waypoints_push_to_selection_and_see_results(live, tmp_path):
             assert errors == []
         finally:
             browser.close()
+
+
+def test_add_a_vehicle_by_address_and_remove_it(live):
+    """An external MAVLink endpoint — a second simulator's quadrotor (JSBSim, autopilot, its
+    own endpoint), as a PX4 SITL instance would be — is added from the page by address,
+    links up, and is removed again."""
+    from console_stub import real_swarm
+    from playwright.sync_api import expect, sync_playwright
+
+    from imflysim.ports import node_ports
+    from imflysim.sim.scenarios import validate_scenario
+
+    base, _ = live
+    other = validate_scenario({"name": "elsewhere", "origin": {"lat_deg": 47.001, "lon_deg": 8.0, "alt_m": 400},
+                               "camps": [{"name": "green"}],
+                               "groups": [{"name": "sitl", "model": "imfly_quad", "camp": "green", "altitude_m": 0}]})
+    runner, endpoints, offset = real_swarm(other)
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+            try:
+                page = browser.new_page(viewport=VIEWPORT)
+                errors: list[str] = []
+                page.on("pageerror", lambda e: errors.append(str(e)))
+                page.goto(f"{base}/console/")
+                expect(page.locator("tr.node")).to_have_count(3, timeout=15_000)
+                page.click("#add-node summary")
+                page.fill("#add-id", "sitl-1")
+                page.fill("#add-port", str(node_ports(0, offset).gcs_local))
+                page.fill("#add-camp", "green")
+                page.click("#add-node-form button[type=submit]")
+                expect(page.locator("#result-title")).to_contain_text("added sitl-1", timeout=10_000)
+                row = page.locator("tr.node[data-node='sitl-1']")
+                expect(row.locator("td.link-connected")).to_have_count(1, timeout=15_000)
+                expect(page.locator("h4", has_text="green")).to_have_count(1)
+                # the same address twice is refused, and says why
+                page.fill("#add-id", "sitl-again")
+                page.click("#add-node-form button[type=submit]")
+                expect(page.locator("#error")).to_contain_text("sitl-1", timeout=10_000)
+                expect(page.locator("tr.node")).to_have_count(4)
+                # a scenario node has no remove button; the external one has
+                page.locator("tr.node[data-node=quad] td").nth(1).click()
+                expect(page.locator("#detail button[data-remove]")).to_have_count(0)
+                row.locator("td").nth(1).click()
+                page.click("#detail button[data-remove='sitl-1']")
+                expect(page.locator("tr.node")).to_have_count(3, timeout=10_000)
+                expect(page.locator("#result-title")).to_contain_text("removed sitl-1")
+                assert errors == []
+            finally:
+                browser.close()
+    finally:
+        endpoints.close()
+        runner.close()

@@ -137,13 +137,40 @@ function renderDetail(): void {
   const t = n.telemetry;
   box.innerHTML = `<h3>${esc(n.node_id)} <span class="muted">${esc(n.camp)}${n.external ? ", external" : ""}</span></h3>
     <div class="buttons"><button data-dl="mission">mission (.${($("mission-format") as HTMLSelectElement).value})</button>
-    <button data-dl="params">params (.params)</button></div>
+    <button data-dl="params">params (.params)</button>${n.external ? `<button data-remove="${esc(n.node_id)}">remove</button>` : ""}</div>
     <pre>link ${esc(n.link.state)} · ${esc(n.link.address)} · sysid ${n.link.system_id ?? "?"} · rx ${n.link.rx_messages} tx ${n.link.tx_messages}
 position ${fmt(t.lat_deg, 6)}, ${fmt(t.lon_deg, 6)} · ${fmt(t.alt_amsl_m)} m AMSL · ${fmt(t.alt_rel_m)} m rel
 heading ${fmt(t.heading_deg, 0)}° · ground ${fmt(t.groundspeed_mps)} m/s · air ${fmt(t.airspeed_mps)} m/s · climb ${fmt(t.climb_mps)} m/s
 mode ${esc(t.mode ?? "–")} · ${t.armed ? "armed" : "disarmed"} · ${esc(t.landed ?? "–")} · ${esc(t.system_status ?? "–")}
 battery ${fmt(t.battery_pct, 0)} % ${fmt(t.battery_v, 2)} V · mission item ${t.mission_current ?? "–"}${t.mission_count ? ` of ${t.mission_count}` : ""}
 ${esc((t.messages ?? []).join("\n"))}</pre>`;
+}
+
+/** Add an external MAVLink endpoint (a PX4 SITL instance, a vehicle) by address (admin). */
+async function addNode(): Promise<void> {
+  clearError();
+  const value = (id: string) => ($(id) as HTMLInputElement).value.trim();
+  const body: S["ExternalNodeRequest"] = { node_id: value("add-id"), host: value("add-host") || "127.0.0.1",
+    port: Number(value("add-port")), camp: value("add-camp") || "external" };
+  if (value("add-sysid")) body.system_id = Number(value("add-sysid"));
+  try {
+    const node = await api<ConsoleNode>("POST", "/api/console/nodes", body);
+    $("result-title").textContent = `added ${node.node_id} at ${node.link.address} (link ${node.link.state})`;
+    state.focus = node.node_id;
+    ($("add-id") as HTMLInputElement).value = "";
+    await refreshNodes();
+  } catch (e) { showError(e); }
+}
+
+async function removeNode(id: string): Promise<void> {
+  clearError();
+  try {
+    await api<ConsoleNode>("DELETE", `/api/console/nodes/${encodeURIComponent(id)}`);
+    state.selected.delete(id);
+    if (state.focus === id) state.focus = null;
+    $("result-title").textContent = `removed ${id}`;
+    await refreshNodes();
+  } catch (e) { showError(e); }
 }
 
 async function refreshNodes(): Promise<void> {
@@ -600,9 +627,11 @@ function setup(): void {
     if (tr) { state.focus = tr.dataset.node ?? null; renderNodes(); }
   });
   $("detail").addEventListener("click", ev => {
-    const kind = (ev.target as HTMLElement).dataset.dl;
-    if (kind) void downloadFromNode(kind);
+    const t = ev.target as HTMLElement;
+    if (t.dataset.dl) void downloadFromNode(t.dataset.dl);
+    if (t.dataset.remove) void removeNode(t.dataset.remove);
   });
+  $("add-node-form").addEventListener("submit", ev => { ev.preventDefault(); void addNode(); });
   $("commands").addEventListener("click", ev => {
     const name = (ev.target as HTMLElement).dataset.cmd;
     if (!name) return;
