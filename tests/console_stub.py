@@ -148,7 +148,8 @@ def free_stub_endpoints(count: int, vehicle_type: str = "multicopter"):
 def real_swarm(scenario, speed: float | None = 1.0):
     """Real nodes (JSBSim + autopilots) behind real endpoints: (runner, MavlinkService, port offset).
 
-    The runtime does not start MAVLink endpoints yet; this does what it will do.
+    What the runtime does with MAVLink on, at a free port block of its own (tests run side
+    by side, and a second simulator stands in for an external PX4 SITL instance).
     """
     import random
 
