@@ -239,6 +239,14 @@ def test_auth_rules(api_settings, api_runtime, caplog):
         assert secret not in caplog.text and secret not in repr(settings) and secret not in str(settings.model_dump())
 
 
+def test_map_tiles_are_a_setting_and_a_bad_template_is_refused(client):
+    assert client.get("/api/console/map").json() == {
+        "tiles_url": "https://tile.openstreetmap.org/{z}/{x}/{y}.png", "attribution": "© OpenStreetMap contributors"}
+    assert Settings(map_tiles_url="", referee_port=0).map_tiles_url == ""  # no tiles switch on the page
+    with pytest.raises(ValueError, match=r"map_tiles_url must contain .*\{y\} missing"):
+        Settings(map_tiles_url="http://tiles.local/{z}/{x}.png", referee_port=0)
+
+
 def test_open_console_only_on_loopback():
     assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost") and is_loopback("127.3.4.5")
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.5") and not is_loopback("example.org")

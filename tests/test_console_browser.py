@@ -266,3 +266,62 @@ def test_add_a_vehicle_by_address_and_remove_it(live):
     finally:
         endpoints.close()
         runner.close()
+
+
+PNG_1PX = bytes.fromhex("89504e470d0a1a0a0000000d4948445200000001000000010806000000"
+                        "1f15c4890000000d49444154789c6360f8cfc0f01f0005000201a1d3a3b80000000049454e44ae426082")
+
+
+def test_online_tiles_are_optional_and_line_up_with_the_nodes(live):
+    """Off at first (the map needs no network); switched on, the Web Mercator tiles under
+    the grid are the ones covering the view, and the tile holding a node lies under its
+    marker. The tile server is the test's (the browser never leaves the machine)."""
+    import json
+    import math
+
+    from playwright.sync_api import expect, sync_playwright
+
+    base, _ = live
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport=VIEWPORT)
+            asked: list[str] = []
+
+            def tile(route):
+                asked.append(route.request.url)
+                route.fulfill(status=200, content_type="image/png", body=PNG_1PX)
+
+            page.route("https://tile.openstreetmap.org/**", tile)
+            page.goto(f"{base}/console/")
+            markers = page.locator("#map g.node-marker")
+            expect(markers).to_have_count(3, timeout=15_000)
+            expect(page.locator("#tiles-switch")).to_be_visible()
+            page.wait_for_timeout(500)
+            assert page.locator("#map image.tile").count() == 0 and asked == []
+            page.check("#tiles")
+            expect(page.locator("#attribution")).to_contain_text("OpenStreetMap contributors")
+            images = page.locator("#map image.tile")
+            expect(images).not_to_have_count(0)
+            deadline = time.monotonic() + 10
+            while not asked and time.monotonic() < deadline:
+                page.wait_for_timeout(50)
+            z = int(re.search(r"/(\d+)/\d+/\d+\.png$", asked[0]).group(1))
+            assert all(f"/{z}/" in u for u in asked)
+            # the tile that holds the quad, at that zoom, is drawn under the quad's marker
+            quad = next(n for n in json.loads(urllib.request.urlopen(f"{base}/api/console/nodes", timeout=10).read())
+                        if n["node_id"] == "quad")
+            lat, lon = math.radians(quad["telemetry"]["lat_deg"]), quad["telemetry"]["lon_deg"]
+            tx = int((lon + 180) / 360 * 2 ** z)
+            ty = int((1 - math.log(math.tan(lat) + 1 / math.cos(lat)) / math.pi) / 2 * 2 ** z)
+            under = page.locator(f"#map image.tile[href$='/{z}/{tx}/{ty}.png']")
+            expect(under).to_have_count(1)
+            t = under.bounding_box()
+            m = page.locator("#map g.node-marker[data-node=quad] path").bounding_box()
+            cx, cy = m["x"] + m["width"] / 2, m["y"] + m["height"] / 2
+            assert t["x"] <= cx <= t["x"] + t["width"] and t["y"] <= cy <= t["y"] + t["height"], (t, m)
+            page.uncheck("#tiles")
+            expect(images).to_have_count(0)
+            expect(page.locator("#attribution")).to_be_hidden()
+        finally:
+            browser.close()

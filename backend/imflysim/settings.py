@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import Field, SecretStr
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from imflysim import ports
@@ -43,3 +43,16 @@ class Settings(BaseSettings):
     """Console referee/admin token (sees and commands every camp); docs/console.md."""
     operator_tokens: dict[str, SecretStr] = {}
     """Console operator tokens, camp → token (``IMFLYSIM_OPERATOR_TOKENS='{"red": "…"}'``)."""
+    map_tiles_url: str = Field("https://tile.openstreetmap.org/{z}/{x}/{y}.png", max_length=500)
+    """Online map tiles the console page can show under its offline grid (its **tiles**
+    switch, off until the operator turns it on): an XYZ template with ``{z}``, ``{x}``,
+    ``{y}``; a local tile server works offline; empty: no tiles switch."""
+    map_tiles_attribution: str = Field("© OpenStreetMap contributors", max_length=200)
+
+    @field_validator("map_tiles_url")
+    @classmethod
+    def _xyz_template(cls, value: str) -> str:
+        missing = [k for k in ("{z}", "{x}", "{y}") if value and k not in value]
+        if missing:
+            raise ValueError(f"map_tiles_url must contain {{z}}, {{x}} and {{y}}; {', '.join(missing)} missing")
+        return value

@@ -89,6 +89,23 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/console/map": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /** The page's map settings (optional online tiles) */
+        get: operations["map_config_api_console_map_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/console/mission": {
         parameters: {
             query?: never;
@@ -425,6 +442,16 @@ export interface components {
             system_id: number | null;
             /** Tx Messages */
             tx_messages: number;
+        };
+        /**
+         * MapConfig
+         * @description What the console page's map may show besides its offline grid.
+         */
+        MapConfig: {
+            /** Attribution */
+            attribution: string;
+            /** Tiles Url */
+            tiles_url: string | null;
         };
         /** MissionExportRequest */
         MissionExportRequest: {
@@ -1311,6 +1338,40 @@ export interface operations {
                 content: {
                     "application/json": components["schemas"]["ScenarioErrorResponse"];
                 };
+            };
+        };
+    };
+    map_config_api_console_map_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["MapConfig"];
+                };
+            };
+            /** @description No or a wrong console token */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Another camp's node */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
             };
         };
     };

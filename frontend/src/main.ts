@@ -146,6 +146,26 @@ battery ${fmt(t.battery_pct, 0)} % ${fmt(t.battery_v, 2)} V · mission item ${t.
 ${esc((t.messages ?? []).join("\n"))}</pre>`;
 }
 
+// -- optional online tiles -----------------------------------------------------------------------
+let tileConfig: S["MapConfig"] | null = null;
+
+/** The server's tile settings: with a template the map offers a tiles switch (off at first;
+ * the operator's choice is remembered in this browser). */
+async function mapConfig(): Promise<void> {
+  try { tileConfig = await api<S["MapConfig"]>("GET", "/api/console/map"); } catch { tileConfig = null; }
+  $("tiles-switch").hidden = !tileConfig?.tiles_url;
+  ($("tiles") as HTMLInputElement).checked = !!tileConfig?.tiles_url && localStorage.getItem("imflysim-console-tiles") === "on";
+  applyTiles(); draw();
+}
+
+function applyTiles(): void {
+  const on = ($("tiles") as HTMLInputElement).checked && !!tileConfig?.tiles_url;
+  if (tileConfig?.tiles_url) localStorage.setItem("imflysim-console-tiles", on ? "on" : "off");
+  map.tileUrl = on ? tileConfig?.tiles_url ?? null : null;
+  $("attribution").hidden = !on;
+  $("attribution").textContent = on ? `map tiles ${tileConfig?.attribution ?? ""}` : "";
+}
+
 /** Add an external MAVLink endpoint (a PX4 SITL instance, a vehicle) by address (admin). */
 async function addNode(): Promise<void> {
   clearError();
@@ -660,7 +680,9 @@ function setup(): void {
   $("param-push").addEventListener("click", () => void pushParams());
   $("param-save").addEventListener("click", () => void saveParams());
   $("fit").addEventListener("click", () => { state.autoFit = true; state.fitKey = ""; autoFit(); draw(); });
+  $("tiles").addEventListener("change", () => { applyTiles(); draw(); });
   setupMap();
+  void mapConfig();
   void whoami();
   void refreshNodes();
   setInterval(() => void refreshNodes(), 1000);

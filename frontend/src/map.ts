@@ -1,5 +1,6 @@
 // The offline 2D map: a local tangent plane (east/north metres about a centre) drawn
-// as SVG with a grid and a scale bar. No tiles, no network: it works anywhere. Every
+// as SVG with a grid and a scale bar. It needs no network and works anywhere; online
+// XYZ tiles (``tileUrl``) can be laid under the grid when the operator asks. Every
 // node marker and mission path is an element (g.node-marker, polyline.mission-path
 // with data-node), so the page's test can check what is on screen.
 
@@ -12,6 +13,10 @@ export interface MapMission { id: string; color: string; points: LatLon[]; selec
 const R = 6378137;
 /** A fit shows at least this much (m) across, so a small group that moves does not leave the frame at once. */
 const MIN_SPAN_M = 400;
+/** Tiles beyond this many for one view are not drawn (far zoomed out: the grid alone). */
+const MAX_TILES = 64;
+/** Web Mercator ground resolution at zoom 0 on the equator, m per pixel of a 256-pixel tile. */
+const MERCATOR_M_PER_PX = 156543.03392;
 
 const esc = (s: string) => s.replace(/[&<>"']/g, c => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c] as string);
 
@@ -21,6 +26,8 @@ export class LocalMap {
   metresPerPixel = 2;
   width = 800;
   height = 520;
+  /** An XYZ tile template (``{z}/{x}/{y}``) drawn under the grid, or null: the offline grid alone. */
+  tileUrl: string | null = null;
 
   constructor(el: SVGSVGElement) {
     this.el = el;
@@ -186,7 +193,36 @@ export class LocalMap {
     let d = "";
     for (let x = mod(cx); x < w; x += stepPx) d += `M${x.toFixed(1)},0V${h}`;
     for (let y = mod(cy); y < h; y += stepPx) d += `M0,${y.toFixed(1)}H${w}`;
-    return `<rect width="${w}" height="${h}" fill="#fbfcfd"/><path class="grid" d="${d}" stroke="#e6e9ed" stroke-width="1" fill="none"/>`;
+    return `<rect width="${w}" height="${h}" fill="#fbfcfd"/>${this.tiles(w, h)}<path class="grid" d="${d}" stroke="${this.tileUrl ? "#ffffff80" : "#e6e9ed"}" stroke-width="1" fill="none"/>`;
+  }
+
+  /** The Web Mercator tiles covering the view at the zoom whose pixels are nearest the
+   * map's (each placed by its corners, so it lines up with the local plane), as SVG images. */
+  private tiles(w: number, h: number): string {
+    if (!this.tileUrl) return "";
+    const z = Math.max(0, Math.min(19, Math.round(Math.log2(MERCATOR_M_PER_PX * Math.cos(this.center.lat * Math.PI / 180) / this.metresPerPixel))));
+    const n = 2 ** z;
+    const tileX = (lon: number) => (lon + 180) / 360 * n;
+    const tileY = (lat: number) => {
+      const r = Math.max(-85.05, Math.min(85.05, lat)) * Math.PI / 180;
+      return (1 - Math.log(Math.tan(r) + 1 / Math.cos(r)) / Math.PI) / 2 * n;
+    };
+    const corner = (x: number, y: number) => this.toXY({ lat: Math.atan(Math.sinh(Math.PI * (1 - 2 * y / n))) * 180 / Math.PI, lon: x / n * 360 - 180 });
+    const nw = this.toLatLon(0, 0), se = this.toLatLon(w, h);
+    const x0 = Math.floor(tileX(nw.lon)), x1 = Math.floor(tileX(se.lon));
+    const y0 = Math.max(0, Math.floor(tileY(nw.lat))), y1 = Math.min(n - 1, Math.floor(tileY(se.lat)));
+    if ((x1 - x0 + 1) * (y1 - y0 + 1) > MAX_TILES) return "";
+    const out: string[] = [`<g class="tiles">`];
+    for (let x = x0; x <= x1; x++) {
+      for (let y = y0; y <= y1; y++) {
+        const [ax, ay] = corner(x, y), [bx, by] = corner(x + 1, y + 1);
+        const url = this.tileUrl.replace("{z}", String(z)).replace("{x}", String(((x % n) + n) % n)).replace("{y}", String(y));
+        out.push(`<image class="tile" href="${esc(url)}" x="${ax.toFixed(1)}" y="${ay.toFixed(1)}" width="${(bx - ax).toFixed(1)}"
+          height="${(by - ay).toFixed(1)}" preserveAspectRatio="none"/>`);
+      }
+    }
+    out.push(`</g>`);
+    return out.join("");
   }
 
   private scale(w: number, h: number): string {

@@ -350,6 +350,14 @@ class CommandResponse(_Response):
 
 
 # -- who am I -----------------------------------------------------------------------
+class MapConfig(_Response):
+    """What the console page's map may show besides its offline grid."""
+
+    tiles_url: str | None
+    """An XYZ tile template (``{z}/{x}/{y}``), or ``null``: no online tiles."""
+    attribution: str
+
+
 class WhoAmI(_Response):
     role: Literal["admin", "operator"]
     camp: str | None

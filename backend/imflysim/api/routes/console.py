@@ -28,7 +28,7 @@ from imflysim.console.process import ConsoleProcess
 from imflysim.errors import FileFormatError, IMFlySimError, NotFoundError
 from imflysim.runtime import Runtime
 from imflysim.schema.console import (
-    CommandRequest, CommandResponse, ConsoleNode, ExternalNodeRequest, FileText, MissionExportRequest, MissionFile,
+    CommandRequest, CommandResponse, ConsoleNode, ExternalNodeRequest, FileText, MapConfig, MissionExportRequest, MissionFile,
     MissionFileRequest, MissionItemModel, MissionPushRequest, MissionPushResponse, NodeMission, NodeParamValues, ParamExportRequest,
     ParamFile, ParamFileRequest, ParamPushRequest, ParamPushResponse, ParamReadRequest, ParamReadResponse, WhoAmI,
 )
@@ -82,6 +82,13 @@ def _models(items: list[MissionItem]) -> list[MissionItemModel]:
 
 def _one(caller, svc: ConsoleProcess, node_id: str) -> str:
     return select(caller, [node_id], svc.camps())[0]
+
+
+@router.get("/map", summary="The page's map settings (optional online tiles)", response_model=MapConfig,
+            responses=AUTH)
+def map_config(caller: CallerDep, conn: HTTPConnection) -> MapConfig:
+    settings = conn.app.state.settings
+    return MapConfig(tiles_url=settings.map_tiles_url or None, attribution=settings.map_tiles_attribution)
 
 
 # -- nodes -------------------------------------------------------------------------------
