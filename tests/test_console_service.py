@@ -7,7 +7,6 @@ the node's refusal and reason; formation offsets move each node's copy.
 
 from __future__ import annotations
 
-import math
 import time
 
 import pytest
@@ -255,7 +254,22 @@ def test_one_address_one_link(swarm):
 def test_close_frees_the_thread():
     console = ConsoleService()
     console.close()
-    assert not console._thread.is_alive() and math.isfinite(1.0)
+    assert not console._thread.is_alive()
+
+
+def test_nodes_host_given_by_name_is_answered():
+    """Datagrams come back from a numeric address: a host name for the nodes is resolved first."""
+    endpoints, _, offset = free_stub_endpoints(1)
+    console = ConsoleService(port_offset=offset, node_host="localhost")
+    try:
+        console.sync_nodes([NodeSpec("n0", 0, "red")])
+        res = console.push_params(["n0"], {"NAV_ACC_RAD": 4.0}, timeout_s=0.3, retries=2)
+        assert res.results[0].status == "ok", res.results
+    finally:
+        console.close()
+        endpoints.close()
+    with pytest.raises(IMFlySimError, match="cannot resolve the nodes' host 'no-such-host.invalid'"):
+        ConsoleService(node_host="no-such-host.invalid")
 
 
 def test_links_share_sockets_and_every_node_is_heard():

@@ -85,8 +85,9 @@ class ConsoleService:
         self.port_offset = port_offset
         self.keep_gil = keep_gil
         """UDP calls that keep the GIL (``mavlink.udp``): for a console in the simulation's process."""
-        self.node_host = node_host
         self.bind_host = bind_host
+        self.node_host = self._numeric(node_host)
+        """The built-in nodes' host as a numeric address: datagrams come back from that."""
         self.heartbeat_s = heartbeat_s
         self.max_parallel = max_parallel
         self._links: dict[str, NodeLink] = {}
@@ -169,6 +170,13 @@ class ConsoleService:
         (await self._socket_with_room()).attach(link)
         link.send_heartbeat()
         return link
+
+    def _numeric(self, host: str) -> str:
+        family = socket.AF_INET6 if ":" in self.bind_host else socket.AF_INET
+        try:
+            return socket.getaddrinfo(host, None, family=family, type=socket.SOCK_DGRAM)[0][4][0]
+        except (OSError, UnicodeError) as exc:
+            raise IMFlySimError(f"console: cannot resolve the nodes' host {host!r}: {exc}") from None
 
     def sync_nodes(self, specs: Sequence[NodeSpec]) -> None:
         """Follow the scenario's nodes: open links to new ones, close those gone (externals stay)."""
