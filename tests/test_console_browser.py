@@ -82,14 +82,15 @@ def _ensure_built() -> None:
 
 
 @pytest.fixture
-def live(tmp_path):
+def live(tmp_path, request):
+    """(base URL, runtime); indirect parameters are more Settings (tokens, …)."""
     from imflysim.runtime import Runtime
 
     _ensure_built()
     (tmp_path / "console.yaml").write_text(CONSOLE_YAML)
     port = free_port()
     settings = Settings(port=port, scenario=tmp_path / "console.yaml", scenarios_dir=tmp_path, referee_port=0,
-                        mavlink=False)
+                        mavlink=False, **getattr(request, "param", {}))
     runtime = Runtime(settings, speed=1.0)
     _start_endpoints(runtime)
     runtime.start()
@@ -323,5 +324,32 @@ def test_online_tiles_are_optional_and_line_up_with_the_nodes(live):
             page.uncheck("#tiles")
             expect(images).to_have_count(0)
             expect(page.locator("#attribution")).to_be_hidden()
+        finally:
+            browser.close()
+
+
+@pytest.mark.parametrize("live", [{"admin_token": "admin-secret-1", "operator_tokens": {"red": "red-secret-3"}}],
+                         indirect=True)
+def test_an_operator_sees_its_camp_and_no_endpoint_form(live):
+    from playwright.sync_api import expect, sync_playwright
+
+    base, _ = live
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport=VIEWPORT)
+            page.goto(f"{base}/console/")
+            expect(page.locator("#whoami")).to_contain_text("not signed in")
+            page.fill("#token", "red-secret-3")
+            page.locator("#token").dispatch_event("change")
+            expect(page.locator("#whoami")).to_contain_text("operator of red")
+            expect(page.locator("tr.node")).to_have_count(1, timeout=15_000)  # the red quad only
+            expect(page.locator("tr.node[data-node=quad]")).to_have_count(1)
+            expect(page.locator("#add-node")).to_be_hidden()
+            page.fill("#token", "admin-secret-1")
+            page.locator("#token").dispatch_event("change")
+            expect(page.locator("#whoami")).to_contain_text("admin")
+            expect(page.locator("tr.node")).to_have_count(3, timeout=15_000)
+            expect(page.locator("#add-node")).to_be_visible()
         finally:
             browser.close()

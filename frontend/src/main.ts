@@ -278,7 +278,8 @@ async function whoami(): Promise<void> {
   try {
     const me = await api<S["WhoAmI"]>("GET", "/api/console/whoami");
     $("whoami").textContent = me.auth ? `${me.role}${me.camp ? " of " + me.camp : ""}` : "open console (loopback, no tokens)";
-  } catch (e) { $("whoami").textContent = "not signed in"; showError(e); }
+    $("add-node").hidden = me.role !== "admin";  // adding endpoints is the referee's/admin's
+  } catch (e) { $("whoami").textContent = "not signed in"; $("add-node").hidden = true; showError(e); }
 }
 
 // -- results ------------------------------------------------------------------------------
