@@ -1,4 +1,4 @@
-"""Shared by the browser tests: the API app served by uvicorn in a thread, and Chromium's flags."""
+"""Shared by the browser tests: the API app served by uvicorn in a thread, and a page in Chromium."""
 
 from __future__ import annotations
 
@@ -14,6 +14,23 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
 """Debian's Chromium, headless, with the background networking this machine refuses turned off."""
 WEBGL_ARGS = ["--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 """Software WebGL for the 3D referee."""
+
+
+@contextlib.contextmanager
+def chromium_page(viewport: dict, args: list[str] = CHROMIUM_ARGS) -> Iterator[tuple[object, list[str]]]:
+    """A page in Debian's headless Chromium (never a downloaded browser), and the list of
+    page errors (uncaught exceptions) it raises."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=args)
+        try:
+            page = browser.new_page(viewport=viewport)
+            errors: list[str] = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            yield page, errors
+        finally:
+            browser.close()
 
 
 def free_port() -> int:

@@ -18,7 +18,7 @@ import urllib.request
 from pathlib import Path
 
 import pytest
-from live_server import CHROMIUM_ARGS, free_port, serving
+from live_server import chromium_page, free_port, serving
 from test_console_api import CONSOLE_YAML, _start_endpoints
 
 from imflysim.settings import PROJECT_ROOT, Settings
@@ -101,127 +101,128 @@ def live(tmp_path, request):
         runtime.close()
 
 
-def test_load_waypoints_push_to_selection_and_see_results(live, tmp_path):
-    from playwright.sync_api import expect, sync_playwright
+@pytest.fixture
+def console_page(live):
+    """A page at the operator's size and its page errors (the test goes to the console
+    itself: it may route requests first)."""
+    with chromium_page(VIEWPORT) as page_and_errors:
+        yield page_and_errors
+
+
+def test_load_waypoints_push_to_selection_and_see_results(live, console_page, tmp_path):
+    from playwright.sync_api import expect
 
     base, runtime = live
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page(viewport=VIEWPORT)
-            errors: list[str] = []
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.goto(f"{base}/console/")
-            rows = page.locator("tr.node")
-            expect(rows).to_have_count(3, timeout=15_000)
-            expect(page.locator("tr.node[data-node=quad] td.link-connected")).to_have_count(1, timeout=15_000)
-            expect(page.locator("h4", has_text="blue")).to_have_count(1)
+    page, errors = console_page
+    page.goto(f"{base}/console/")
+    rows = page.locator("tr.node")
+    expect(rows).to_have_count(3, timeout=15_000)
+    expect(page.locator("tr.node[data-node=quad] td.link-connected")).to_have_count(1, timeout=15_000)
+    expect(page.locator("h4", has_text="blue")).to_have_count(1)
 
-            # (1) the map frames the whole swarm by itself once the nodes report positions
-            expect(page.locator("#map g.node-marker")).to_have_count(3, timeout=15_000)
-            _expect_markers_inside_map(page)
-            # (3) every column of the node list is on screen, inside the panel, at 1400 px wide
-            panel = page.locator("#nodes-panel").bounding_box()
-            assert _inside(panel, {"x": 0, "y": 0, **VIEWPORT})
-            for name in ("mode", "arm", "alt", "spd", "bat", "link", "GPS"):
-                for th in page.locator("#node-list table.nodes thead th").filter(has_text=name).all():
-                    assert _inside(th.bounding_box(), panel), f"column {name} is cut off: {th.bounding_box()} (panel {panel})"
-            for cell in page.locator("tr.node[data-node=quad] td").all():
-                assert _inside(cell.bounding_box(), panel), f"a cell of quad's row is cut off: {cell.bounding_box()}"
-            # the fit button brings them back after a pan
-            _pan_away(page)
-            page.click("#fit")
-            _expect_markers_inside_map(page)
-            labels = page.locator("#map g.node-marker text")
-            expect(labels).to_have_count(3)
-            # zoomed far out the markers crowd: labels that would overlap are left out, tooltips stay
-            box = page.locator("#map").bounding_box()
-            page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
-            for _ in range(16):
-                page.mouse.wheel(0, 100)
-            page.wait_for_timeout(200)
-            assert 1 <= labels.count() < 3, labels.count()
-            assert sorted(page.locator("#map g.node-marker title").all_text_contents()) == ["fw-1", "fw-2", "quad"]
-            page.click("#fit")
-            expect(labels).to_have_count(3)
+    # (1) the map frames the whole swarm by itself once the nodes report positions
+    expect(page.locator("#map g.node-marker")).to_have_count(3, timeout=15_000)
+    _expect_markers_inside_map(page)
+    # (3) every column of the node list is on screen, inside the panel, at 1400 px wide
+    panel = page.locator("#nodes-panel").bounding_box()
+    assert _inside(panel, {"x": 0, "y": 0, **VIEWPORT})
+    for name in ("mode", "arm", "alt", "spd", "bat", "link", "GPS"):
+        for th in page.locator("#node-list table.nodes thead th").filter(has_text=name).all():
+            assert _inside(th.bounding_box(), panel), f"column {name} is cut off: {th.bounding_box()} (panel {panel})"
+    for cell in page.locator("tr.node[data-node=quad] td").all():
+        assert _inside(cell.bounding_box(), panel), f"a cell of quad's row is cut off: {cell.bounding_box()}"
+    # the fit button brings them back after a pan
+    _pan_away(page)
+    page.click("#fit")
+    _expect_markers_inside_map(page)
+    labels = page.locator("#map g.node-marker text")
+    expect(labels).to_have_count(3)
+    # zoomed far out the markers crowd: labels that would overlap are left out, tooltips stay
+    box = page.locator("#map").bounding_box()
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    for _ in range(16):
+        page.mouse.wheel(0, 100)
+    page.wait_for_timeout(200)
+    assert 1 <= labels.count() < 3, labels.count()
+    assert sorted(page.locator("#map g.node-marker title").all_text_contents()) == ["fw-1", "fw-2", "quad"]
+    page.click("#fit")
+    expect(labels).to_have_count(3)
 
-            page.locator("input.node-select[data-node=fw-1]").check()
-            page.locator("input.node-select[data-node=fw-2]").check()
-            expect(page.locator("#sel-count")).to_contain_text("2 selected of 3")
-            page.set_input_files("#mission-file", str(WAYPOINTS))
-            expect(page.locator("#mission-table tbody tr")).to_have_count(5)  # 6 items, the speed folded into a row
-            expect(page.locator("#mission-table tbody tr").nth(1)).to_contain_text("waypoint 16")  # MAV_CMD by name
-            # (4) while the push is in flight the page says so and the push button waits
-            held = []
-            page.route("**/api/console/mission", held.append)
-            page.click("#mission-push")
-            expect(page.locator("#mission-push")).to_be_disabled()
-            expect(page.locator("#result-title")).to_contain_text("pushing mission to 2 nodes")
-            deadline = time.monotonic() + 10
-            while not held:
-                assert time.monotonic() < deadline, "the push request was not sent"
-                page.wait_for_timeout(50)
-            held[0].continue_()
-            page.unroute("**/api/console/mission")
-            expect(page.locator("#mission-push")).to_be_enabled(timeout=15_000)
-            results = page.locator("#results tbody tr")
-            expect(results).to_have_count(2, timeout=15_000)
-            expect(page.locator("#results tbody td.status-ok")).to_have_count(2)
-            expect(page.locator("#result-title")).to_contain_text("2/2 ok")
-            assert sorted(results.evaluate_all("rows => rows.map(r => r.dataset.node)")) == ["fw-1", "fw-2"]
-            # (2) each node's own mission, downloaded from the node, is on the map (selected: bolder)
-            for nid in ("fw-1", "fw-2"):
-                path = page.locator(f"#map g.mission-path.selected[data-node={nid}] polyline.mission-line")
-                expect(path).to_have_count(1, timeout=15_000)
-                expect(path).to_have_attribute("points", re.compile(r"^(\S+ ){3,}\S+$"))  # the square's 4+ waypoints
-            expect(page.locator("#mission-warning")).to_contain_text("km from the nearest selected node")
+    page.locator("input.node-select[data-node=fw-1]").check()
+    page.locator("input.node-select[data-node=fw-2]").check()
+    expect(page.locator("#sel-count")).to_contain_text("2 selected of 3")
+    page.set_input_files("#mission-file", str(WAYPOINTS))
+    expect(page.locator("#mission-table tbody tr")).to_have_count(5)  # 6 items, the speed folded into a row
+    expect(page.locator("#mission-table tbody tr").nth(1)).to_contain_text("waypoint 16")  # MAV_CMD by name
+    # (4) while the push is in flight the page says so and the push button waits
+    held = []
+    page.route("**/api/console/mission", held.append)
+    page.click("#mission-push")
+    expect(page.locator("#mission-push")).to_be_disabled()
+    expect(page.locator("#result-title")).to_contain_text("pushing mission to 2 nodes")
+    deadline = time.monotonic() + 10
+    while not held:
+        assert time.monotonic() < deadline, "the push request was not sent"
+        page.wait_for_timeout(50)
+    held[0].continue_()
+    page.unroute("**/api/console/mission")
+    expect(page.locator("#mission-push")).to_be_enabled(timeout=15_000)
+    results = page.locator("#results tbody tr")
+    expect(results).to_have_count(2, timeout=15_000)
+    expect(page.locator("#results tbody td.status-ok")).to_have_count(2)
+    expect(page.locator("#result-title")).to_contain_text("2/2 ok")
+    assert sorted(results.evaluate_all("rows => rows.map(r => r.dataset.node)")) == ["fw-1", "fw-2"]
+    # (2) each node's own mission, downloaded from the node, is on the map (selected: bolder)
+    for nid in ("fw-1", "fw-2"):
+        path = page.locator(f"#map g.mission-path.selected[data-node={nid}] polyline.mission-line")
+        expect(path).to_have_count(1, timeout=15_000)
+        expect(path).to_have_attribute("points", re.compile(r"^(\S+ ){3,}\S+$"))  # the square's 4+ waypoints
+    expect(page.locator("#mission-warning")).to_contain_text("km from the nearest selected node")
 
-            # the mission editor: click to add on the map, then delete it again
-            page.check("input[name=tool][value=edit]")
-            box = page.locator("#map").bounding_box()
-            page.mouse.click(box["x"] + 40, box["y"] + 40)
-            expect(page.locator("#mission-table tbody tr")).to_have_count(6)
-            page.locator("#mission-table button[data-del='5']").click()
-            expect(page.locator("#mission-table tbody tr")).to_have_count(5)
+    # the mission editor: click to add on the map, then delete it again
+    page.check("input[name=tool][value=edit]")
+    box = page.locator("#map").bounding_box()
+    page.mouse.click(box["x"] + 40, box["y"] + 40)
+    expect(page.locator("#mission-table tbody tr")).to_have_count(6)
+    page.locator("#mission-table button[data-del='5']").click()
+    expect(page.locator("#mission-table tbody tr")).to_have_count(5)
 
-            # parameters: type a set, push it to one node, see the per-node table
-            page.locator("input.node-select[data-node=fw-2]").uncheck()
-            page.fill("#param-text", "NAV_ACC_RAD=8\nRTL_RETURN_ALT=high\n")  # typed text: the server's parser says where
-            page.click("#param-push")
-            expect(page.locator("#error")).to_contain_text("parameter editor")
-            expect(page.locator("#error")).to_contain_text("line 2, field value: 'high' is not a number")
-            page.fill("#param-text", "NAV_ACC_RAD=8\nRTL_RETURN_ALT=9999\n")
-            page.click("#param-push")
-            expect(page.locator("#results tbody td.status-partial")).to_have_count(1, timeout=15_000)
-            expect(page.locator("#results tbody tr")).to_contain_text("RTL_RETURN_ALT refused")
+    # parameters: type a set, push it to one node, see the per-node table
+    page.locator("input.node-select[data-node=fw-2]").uncheck()
+    page.fill("#param-text", "NAV_ACC_RAD=8\nRTL_RETURN_ALT=high\n")  # typed text: the server's parser says where
+    page.click("#param-push")
+    expect(page.locator("#error")).to_contain_text("parameter editor")
+    expect(page.locator("#error")).to_contain_text("line 2, field value: 'high' is not a number")
+    page.fill("#param-text", "NAV_ACC_RAD=8\nRTL_RETURN_ALT=9999\n")
+    page.click("#param-push")
+    expect(page.locator("#results tbody td.status-partial")).to_have_count(1, timeout=15_000)
+    expect(page.locator("#results tbody tr")).to_contain_text("RTL_RETURN_ALT refused")
 
-            # what a vehicle says (STATUSTEXT, from any PX4 on the network) is shown as text, never as markup
-            sim = runtime.runner.simulation
-            sim.autopilot(next(n.index for n in sim.nodes if n.node_id == "fw-1"))._say(
-                '<img src=x onerror="window.__pwned=1">')
-            page.locator("tr.node[data-node=fw-1] td").nth(1).click()
-            expect(page.locator("#detail pre")).to_contain_text('<img src=x onerror="window.__pwned=1">',
-                                                               timeout=10_000)
-            assert page.locator("#detail img").count() == 0 and page.evaluate("window.__pwned") is None
+    # what a vehicle says (STATUSTEXT, from any PX4 on the network) is shown as text, never as markup
+    sim = runtime.runner.simulation
+    sim.autopilot(next(n.index for n in sim.nodes if n.node_id == "fw-1"))._say(
+        '<img src=x onerror="window.__pwned=1">')
+    page.locator("tr.node[data-node=fw-1] td").nth(1).click()
+    expect(page.locator("#detail pre")).to_contain_text('<img src=x onerror="window.__pwned=1">',
+                                                       timeout=10_000)
+    assert page.locator("#detail img").count() == 0 and page.evaluate("window.__pwned") is None
 
-            # a reset flies the same nodes afresh: the page says so and frames the swarm again, even after a pan
-            expect(page.locator("#sim-status")).to_contain_text("console · running")
-            _pan_away(page)
-            urllib.request.urlopen(urllib.request.Request(f"{base}/api/sim/reset", method="POST"), timeout=30).read()
-            expect(page.locator("#sim-status")).to_contain_text("reset 1×", timeout=10_000)
-            _expect_markers_inside_map(page)
-            page.screenshot(path=str(tmp_path / "console.png"))
-            assert errors == []
-        finally:
-            browser.close()
+    # a reset flies the same nodes afresh: the page says so and frames the swarm again, even after a pan
+    expect(page.locator("#sim-status")).to_contain_text("console · running")
+    _pan_away(page)
+    urllib.request.urlopen(urllib.request.Request(f"{base}/api/sim/reset", method="POST"), timeout=30).read()
+    expect(page.locator("#sim-status")).to_contain_text("reset 1×", timeout=10_000)
+    _expect_markers_inside_map(page)
+    page.screenshot(path=str(tmp_path / "console.png"))
+    assert errors == []
 
 
-def test_add_a_vehicle_by_address_and_remove_it(live):
+def test_add_a_vehicle_by_address_and_remove_it(live, console_page):
     """An external MAVLink endpoint — a second simulator's quadrotor (JSBSim, autopilot, its
     own endpoint), as a PX4 SITL instance would be — is added from the page by address,
     links up, and is removed again."""
     from console_stub import real_swarm
-    from playwright.sync_api import expect, sync_playwright
+    from playwright.sync_api import expect
 
     from imflysim.ports import node_ports
     from imflysim.sim.scenarios import validate_scenario
@@ -231,39 +232,32 @@ def test_add_a_vehicle_by_address_and_remove_it(live):
                                "camps": [{"name": "green"}],
                                "groups": [{"name": "sitl", "model": "imfly_quad", "camp": "green", "altitude_m": 0}]})
     runner, endpoints, offset = real_swarm(other)
+    page, errors = console_page
     try:
-        with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
-            try:
-                page = browser.new_page(viewport=VIEWPORT)
-                errors: list[str] = []
-                page.on("pageerror", lambda e: errors.append(str(e)))
-                page.goto(f"{base}/console/")
-                expect(page.locator("tr.node")).to_have_count(3, timeout=15_000)
-                page.click("#add-node summary")
-                page.fill("#add-id", "sitl-1")
-                page.fill("#add-port", str(node_ports(0, offset).gcs_local))
-                page.fill("#add-camp", "green")
-                page.click("#add-node-form button[type=submit]")
-                expect(page.locator("#result-title")).to_contain_text("added sitl-1", timeout=10_000)
-                row = page.locator("tr.node[data-node='sitl-1']")
-                expect(row.locator("td.link-connected")).to_have_count(1, timeout=15_000)
-                expect(page.locator("h4", has_text="green")).to_have_count(1)
-                # the same address twice is refused, and says why
-                page.fill("#add-id", "sitl-again")
-                page.click("#add-node-form button[type=submit]")
-                expect(page.locator("#error")).to_contain_text("sitl-1", timeout=10_000)
-                expect(page.locator("tr.node")).to_have_count(4)
-                # a scenario node has no remove button; the external one has
-                page.locator("tr.node[data-node=quad] td").nth(1).click()
-                expect(page.locator("#detail button[data-remove]")).to_have_count(0)
-                row.locator("td").nth(1).click()
-                page.click("#detail button[data-remove='sitl-1']")
-                expect(page.locator("tr.node")).to_have_count(3, timeout=10_000)
-                expect(page.locator("#result-title")).to_contain_text("removed sitl-1")
-                assert errors == []
-            finally:
-                browser.close()
+        page.goto(f"{base}/console/")
+        expect(page.locator("tr.node")).to_have_count(3, timeout=15_000)
+        page.click("#add-node summary")
+        page.fill("#add-id", "sitl-1")
+        page.fill("#add-port", str(node_ports(0, offset).gcs_local))
+        page.fill("#add-camp", "green")
+        page.click("#add-node-form button[type=submit]")
+        expect(page.locator("#result-title")).to_contain_text("added sitl-1", timeout=10_000)
+        row = page.locator("tr.node[data-node='sitl-1']")
+        expect(row.locator("td.link-connected")).to_have_count(1, timeout=15_000)
+        expect(page.locator("h4", has_text="green")).to_have_count(1)
+        # the same address twice is refused, and says why
+        page.fill("#add-id", "sitl-again")
+        page.click("#add-node-form button[type=submit]")
+        expect(page.locator("#error")).to_contain_text("sitl-1", timeout=10_000)
+        expect(page.locator("tr.node")).to_have_count(4)
+        # a scenario node has no remove button; the external one has
+        page.locator("tr.node[data-node=quad] td").nth(1).click()
+        expect(page.locator("#detail button[data-remove]")).to_have_count(0)
+        row.locator("td").nth(1).click()
+        page.click("#detail button[data-remove='sitl-1']")
+        expect(page.locator("tr.node")).to_have_count(3, timeout=10_000)
+        expect(page.locator("#result-title")).to_contain_text("removed sitl-1")
+        assert errors == []
     finally:
         endpoints.close()
         runner.close()
@@ -273,83 +267,75 @@ PNG_1PX = bytes.fromhex("89504e470d0a1a0a0000000d4948445200000001000000010806000
                         "1f15c4890000000d49444154789c6360f8cfc0f01f0005000201a1d3a3b80000000049454e44ae426082")
 
 
-def test_online_tiles_are_optional_and_line_up_with_the_nodes(live):
+def test_online_tiles_are_optional_and_line_up_with_the_nodes(live, console_page):
     """Off at first (the map needs no network); switched on, the Web Mercator tiles under
     the grid are the ones covering the view, and the tile holding a node lies under its
     marker. The tile server is the test's (the browser never leaves the machine)."""
     import json
     import math
 
-    from playwright.sync_api import expect, sync_playwright
+    from playwright.sync_api import expect
 
     base, _ = live
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page(viewport=VIEWPORT)
-            asked: list[str] = []
+    page, errors = console_page
+    asked: list[str] = []
 
-            def tile(route):
-                asked.append(route.request.url)
-                route.fulfill(status=200, content_type="image/png", body=PNG_1PX)
+    def tile(route):
+        asked.append(route.request.url)
+        route.fulfill(status=200, content_type="image/png", body=PNG_1PX)
 
-            page.route("https://tile.openstreetmap.org/**", tile)
-            page.goto(f"{base}/console/")
-            markers = page.locator("#map g.node-marker")
-            expect(markers).to_have_count(3, timeout=15_000)
-            expect(page.locator("#tiles-switch")).to_be_visible()
-            page.wait_for_timeout(500)
-            assert page.locator("#map image.tile").count() == 0 and asked == []
-            page.check("#tiles")
-            expect(page.locator("#attribution")).to_contain_text("OpenStreetMap contributors")
-            images = page.locator("#map image.tile")
-            expect(images).not_to_have_count(0)
-            deadline = time.monotonic() + 10
-            while not asked and time.monotonic() < deadline:
-                page.wait_for_timeout(50)
-            z = int(re.search(r"/(\d+)/\d+/\d+\.png$", asked[0]).group(1))
-            assert all(f"/{z}/" in u for u in asked)
-            # the tile that holds the quad, at that zoom, is drawn under the quad's marker
-            quad = next(n for n in json.loads(urllib.request.urlopen(f"{base}/api/console/nodes", timeout=10).read())
-                        if n["node_id"] == "quad")
-            lat, lon = math.radians(quad["telemetry"]["lat_deg"]), quad["telemetry"]["lon_deg"]
-            tx = int((lon + 180) / 360 * 2 ** z)
-            ty = int((1 - math.log(math.tan(lat) + 1 / math.cos(lat)) / math.pi) / 2 * 2 ** z)
-            under = page.locator(f"#map image.tile[href$='/{z}/{tx}/{ty}.png']")
-            expect(under).to_have_count(1)
-            t = under.bounding_box()
-            m = page.locator("#map g.node-marker[data-node=quad] path").bounding_box()
-            cx, cy = m["x"] + m["width"] / 2, m["y"] + m["height"] / 2
-            assert t["x"] <= cx <= t["x"] + t["width"] and t["y"] <= cy <= t["y"] + t["height"], (t, m)
-            page.uncheck("#tiles")
-            expect(images).to_have_count(0)
-            expect(page.locator("#attribution")).to_be_hidden()
-        finally:
-            browser.close()
+    page.route("https://tile.openstreetmap.org/**", tile)
+    page.goto(f"{base}/console/")
+    markers = page.locator("#map g.node-marker")
+    expect(markers).to_have_count(3, timeout=15_000)
+    expect(page.locator("#tiles-switch")).to_be_visible()
+    page.wait_for_timeout(500)
+    assert page.locator("#map image.tile").count() == 0 and asked == []
+    page.check("#tiles")
+    expect(page.locator("#attribution")).to_contain_text("OpenStreetMap contributors")
+    images = page.locator("#map image.tile")
+    expect(images).not_to_have_count(0)
+    deadline = time.monotonic() + 10
+    while not asked and time.monotonic() < deadline:
+        page.wait_for_timeout(50)
+    z = int(re.search(r"/(\d+)/\d+/\d+\.png$", asked[0]).group(1))
+    assert all(f"/{z}/" in u for u in asked)
+    # the tile that holds the quad, at that zoom, is drawn under the quad's marker
+    quad = next(n for n in json.loads(urllib.request.urlopen(f"{base}/api/console/nodes", timeout=10).read())
+                if n["node_id"] == "quad")
+    lat, lon = math.radians(quad["telemetry"]["lat_deg"]), quad["telemetry"]["lon_deg"]
+    tx = int((lon + 180) / 360 * 2 ** z)
+    ty = int((1 - math.log(math.tan(lat) + 1 / math.cos(lat)) / math.pi) / 2 * 2 ** z)
+    under = page.locator(f"#map image.tile[href$='/{z}/{tx}/{ty}.png']")
+    expect(under).to_have_count(1)
+    t = under.bounding_box()
+    m = page.locator("#map g.node-marker[data-node=quad] path").bounding_box()
+    cx, cy = m["x"] + m["width"] / 2, m["y"] + m["height"] / 2
+    assert t["x"] <= cx <= t["x"] + t["width"] and t["y"] <= cy <= t["y"] + t["height"], (t, m)
+    page.uncheck("#tiles")
+    expect(images).to_have_count(0)
+    expect(page.locator("#attribution")).to_be_hidden()
+    assert errors == []
 
 
 @pytest.mark.parametrize("live", [{"admin_token": "admin-secret-1", "operator_tokens": {"red": "red-secret-3"}}],
                          indirect=True)
-def test_an_operator_sees_its_camp_and_no_endpoint_form(live):
-    from playwright.sync_api import expect, sync_playwright
+def test_an_operator_sees_its_camp_and_no_endpoint_form(live, console_page):
+    from playwright.sync_api import expect
 
     base, _ = live
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page(viewport=VIEWPORT)
-            page.goto(f"{base}/console/")
-            expect(page.locator("#whoami")).to_contain_text("not signed in")
-            page.fill("#token", "red-secret-3")
-            page.locator("#token").dispatch_event("change")
-            expect(page.locator("#whoami")).to_contain_text("operator of red")
-            expect(page.locator("tr.node")).to_have_count(1, timeout=15_000)  # the red quad only
-            expect(page.locator("tr.node[data-node=quad]")).to_have_count(1)
-            expect(page.locator("#add-node")).to_be_hidden()
-            page.fill("#token", "admin-secret-1")
-            page.locator("#token").dispatch_event("change")
-            expect(page.locator("#whoami")).to_contain_text("admin")
-            expect(page.locator("tr.node")).to_have_count(3, timeout=15_000)
-            expect(page.locator("#add-node")).to_be_visible()
-        finally:
-            browser.close()
+    page, errors = console_page
+    page.goto(f"{base}/console/")
+    expect(page.locator("#whoami")).to_contain_text("not signed in")
+    page.fill("#token", "red-secret-3")
+    page.locator("#token").dispatch_event("change")
+    expect(page.locator("#whoami")).to_contain_text("operator of red")
+    expect(page.locator("tr.node")).to_have_count(1, timeout=15_000)  # the red quad only
+    expect(page.locator("tr.node[data-node=quad]")).to_have_count(1)
+    expect(page.locator("#add-node")).to_be_hidden()
+    page.fill("#token", "admin-secret-1")
+    page.locator("#token").dispatch_event("change")
+    expect(page.locator("#whoami")).to_contain_text("admin")
+    expect(page.locator("tr.node")).to_have_count(3, timeout=15_000)
+    expect(page.locator("#add-node")).to_be_visible()
+    assert errors == []

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from live_server import CHROMIUM_ARGS as BASE_CHROMIUM_ARGS
-from live_server import WEBGL_ARGS, free_port, serving
+from live_server import WEBGL_ARGS, chromium_page, free_port, serving
 
 from imflysim.runtime import Runtime
 from imflysim.settings import Settings
@@ -67,22 +67,15 @@ def live(tmp_path) -> Iterator[tuple[str, Runtime]]:
 
 @pytest.fixture
 def page(live):
-    from playwright.sync_api import sync_playwright
-
     base, runtime = live
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page(viewport=VIEWPORT)
-            page.goto(f"{base}/referee/")
-            deadline = time.monotonic() + 30
-            while not runtime.referee.server.get_clients():
-                assert time.monotonic() < deadline, "the page never connected to the referee"
-                time.sleep(0.1)
-            page.get_by_text("IMFlySim referee").first.wait_for(timeout=20_000)
-            yield page
-        finally:
-            browser.close()
+    with chromium_page(VIEWPORT, CHROMIUM_ARGS) as (page, _):
+        page.goto(f"{base}/referee/")
+        deadline = time.monotonic() + 30
+        while not runtime.referee.server.get_clients():
+            assert time.monotonic() < deadline, "the page never connected to the referee"
+            time.sleep(0.1)
+        page.get_by_text("IMFlySim referee").first.wait_for(timeout=20_000)
+        yield page
 
 
 def _project(points: np.ndarray, position, look_at, fov_rad: float, width: int, height: int) -> np.ndarray:
