@@ -12,15 +12,6 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-class CampSelection(BaseModel):
-    """Every node of one camp (as the scenario's camps name them, or an external node's)."""
-
-    model_config = ConfigDict(extra="forbid")
-    camp: str = Field(min_length=1, max_length=64)
-
-
-NodeSelection = list[Annotated[str, Field(min_length=1, max_length=64)]] | Literal["all"] | CampSelection
-"""Node ids, ``"all"`` (every node the caller may see), or ``{"camp": name}``."""
 
 MissionFormat = Literal["wpl", "plan", "csv"]
 ParamFormat = Literal["params", "txt", "yaml"]
@@ -41,6 +32,18 @@ class _Request(BaseModel):
 
 class _Response(BaseModel):
     model_config = ConfigDict(frozen=True)
+
+
+class CampSelection(_Request):
+    """Every node of one camp (as the scenario's camps name them, or an external node's)."""
+
+    camp: str = Field(min_length=1, max_length=64)
+
+
+NodeSelection = list[Annotated[str, Field(min_length=1, max_length=64)]] | Literal["all"] | CampSelection
+"""Node ids, ``"all"`` (every node the caller may see), or ``{"camp": name}``."""
+FileName = Annotated[str | None, Field(max_length=255, description="Where the text came from (a file's name), "
+                                                                    "for error messages")]
 
 
 # -- nodes -------------------------------------------------------------------------
@@ -184,8 +187,7 @@ class ParamFile(_Response):
 class ParamFileRequest(_Request):
     format: ParamFormat
     content: str = Field(max_length=5_000_000)
-    filename: str | None = Field(None, max_length=255,
-                                 description="Where the text came from (a file's name), for error messages")
+    filename: FileName = None
 
 
 class ParamExportRequest(_Request):
@@ -290,8 +292,7 @@ class MissionPushResponse(_Response):
 class MissionFileRequest(_Request):
     format: MissionFormat
     content: str = Field(max_length=5_000_000)
-    filename: str | None = Field(None, max_length=255,
-                                 description="Where the text came from (a file's name), for error messages")
+    filename: FileName = None
 
 
 class MissionFile(_Response):
@@ -349,7 +350,7 @@ class CommandResponse(_Response):
     elapsed_s: float
 
 
-# -- who am I -----------------------------------------------------------------------
+# -- the page's map -------------------------------------------------------------------
 class MapConfig(_Response):
     """What the console page's map may show besides its offline grid."""
 
@@ -358,6 +359,7 @@ class MapConfig(_Response):
     attribution: str
 
 
+# -- who am I -----------------------------------------------------------------------
 class WhoAmI(_Response):
     role: Literal["admin", "operator"]
     camp: str | None
