@@ -151,9 +151,18 @@ def test_load_waypoints_push_to_selection_and_see_results(live, console_page, tm
     page.locator("input.node-select[data-node=fw-1]").check()
     page.locator("input.node-select[data-node=fw-2]").check()
     expect(page.locator("#sel-count")).to_contain_text("2 selected of 3")
+    # every column of the mission table stays inside the panel, with the widest numbers too
+    far = "lat,lon,alt,speed\n-33.8675679,-151.2069902,120.5,12.5\n-33.8685679,-151.2079902,1250,15\n"
+    page.set_input_files("#mission-file", files=[{"name": "far.csv", "mimeType": "text/csv", "buffer": far.encode()}])
+    expect(page.locator("#mission-table tbody tr")).to_have_count(2)
+    ops = page.locator("#ops-panel").bounding_box()
+    for cell in page.locator("#mission-table tr > *").all():
+        assert _inside(cell.bounding_box(), ops), f"mission table cell {cell.inner_text()!r} is cut off: {cell.bounding_box()}"
     page.set_input_files("#mission-file", str(WAYPOINTS))
     expect(page.locator("#mission-table tbody tr")).to_have_count(5)  # 6 items, the speed folded into a row
-    expect(page.locator("#mission-table tbody tr").nth(1)).to_contain_text("waypoint 16")  # MAV_CMD by name
+    waypoint = page.locator("#mission-table tbody tr").nth(1).locator("td").nth(1)
+    expect(waypoint).to_have_text("waypoint")  # MAV_CMD by name, its number on hover
+    expect(waypoint.locator("span")).to_have_attribute("title", "MAV_CMD 16")
     # (4) while the push is in flight the page says so and the push button waits
     held = []
     page.route("**/api/console/mission", held.append)

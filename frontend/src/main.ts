@@ -385,7 +385,7 @@ function renderMission(): void {
     if (k === state.selectedPoint) tr.className = "focus";
     const pos = positioned(it);
     const cmd = it.command ?? 16;
-    const name = COMMAND_NAMES[cmd] ? `${COMMAND_NAMES[cmd]} <span class="muted">${cmd}</span>` : String(cmd);
+    const name = `<span title="MAV_CMD ${cmd}">${COMMAND_NAMES[cmd] ?? cmd}</span>`;
     const where = pos ? `<td>${(it.lat_deg as number).toFixed(6)}</td><td>${(it.lon_deg as number).toFixed(6)}</td>`
       : cmd === DO_JUMP ? `<td colspan="2">to #${it.param1 ?? 0}, ${(it.param2 ?? -1) < 0 ? "for ever" : `${it.param2}×`}</td>`
       : `<td></td><td></td>`;
