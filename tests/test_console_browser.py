@@ -206,6 +206,17 @@ def test_load_waypoints_push_to_selection_and_see_results(live, console_page, tm
     page.click("#param-push")
     expect(page.locator("#results tbody td.status-partial")).to_have_count(1, timeout=15_000)
     expect(page.locator("#results tbody tr")).to_contain_text("RTL_RETURN_ALT refused")
+    expect(page.locator("#results tbody tr")).to_contain_text("1 verified")
+    # the diff across a selection: who differs from the set, grouped by what they have
+    page.locator("input.node-select[data-node=fw-2]").check()
+    page.fill("#param-text", "NAV_ACC_RAD=8\n")
+    page.click("#param-read")
+    expect(page.locator("#result-title")).to_contain_text("parameters read from 2 nodes: 1 differ", timeout=15_000)
+    groups = page.locator("#param-diff td.groups .value-group")
+    expect(groups).to_have_count(2)
+    expect(groups.nth(0)).to_have_text("as set: fw-1")
+    expect(groups.nth(1)).to_have_class(re.compile(r"\bdiffers\b"))
+    expect(groups.nth(1)).to_contain_text(": fw-2")
 
     # what a vehicle says (STATUSTEXT, from any PX4 on the network) is shown as text, never as markup
     sim = runtime.runner.simulation

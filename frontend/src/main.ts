@@ -283,7 +283,8 @@ async function whoami(): Promise<void> {
 }
 
 // -- results ------------------------------------------------------------------------------
-function showResults(title: string, rows: Row[], extra?: (r: Row) => string): void {
+/** The per-node result table; ``describe`` words a row's message (default: the server's). */
+function showResults(title: string, rows: Row[], describe?: (r: Row) => string): void {
   $("result-title").textContent = title;
   const body = $("results").querySelector("tbody") as HTMLTableSectionElement;
   body.replaceChildren();
@@ -292,7 +293,7 @@ function showResults(title: string, rows: Row[], extra?: (r: Row) => string): vo
     const tr = document.createElement("tr");
     tr.dataset.node = r.node_id;
     tr.innerHTML = `<td>${esc(r.node_id)}</td><td class="status-${esc(r.status)}">${esc(r.status)}</td><td></td>`;
-    (tr.lastElementChild as HTMLElement).textContent = (r.message ?? "") + (extra ? extra(r) : "");
+    (tr.lastElementChild as HTMLElement).textContent = describe ? describe(r) : r.message ?? "";
     body.appendChild(tr);
   }
   $("results").scrollIntoView({ block: "nearest" });
@@ -508,19 +509,23 @@ async function diffParams(): Promise<void> {
   try { nodes = selection(); set = await paramSet(); } catch (e) { showError(e); return; }
   await inFlight(`reading parameters of ${nodesText(nodes)}`, async () => {
     const res = await api<S["ParamReadResponse"]>("POST", "/api/console/params/read", { nodes, names: Object.keys(set) });
-    const head = `<tr><th>param</th><th>set</th>${res.results.map(r => `<th>${esc(r.node_id)}</th>`).join("")}</tr>`;
+    const same = (v: number, want: number) => Math.abs(v - want) <= 1e-6 * Math.max(1, Math.abs(want));
+    // per parameter, the nodes grouped by what they have (a hundred nodes stay one line each)
     const rows = Object.entries(set).map(([name, want]) => {
-      const cells = res.results.map(r => {
+      const groups = new Map<string, string[]>();
+      for (const r of res.results) {
         const v = r.values?.[name];
-        if (!v) return `<td class="differs">–</td>`;
-        const same = Math.abs(v.value - want) <= 1e-6 * Math.max(1, Math.abs(want));
-        return `<td class="${same ? "" : "differs"}">${+v.value.toPrecision(7)}</td>`;
-      });
-      return `<tr><td>${esc(name)}</td><td>${esc(String(want))}</td>${cells.join("")}</tr>`;
+        const key = v ? (same(v.value, want) ? "as set" : String(+v.value.toPrecision(7)))
+          : r.status === "no_answer" ? "no answer" : "no such parameter";
+        groups.set(key, [...(groups.get(key) ?? []), r.node_id]);
+      }
+      const parts = [...groups].sort(([a], [b]) => Number(b === "as set") - Number(a === "as set")).map(([key, ids]) =>
+        `<div class="value-group${key === "as set" ? "" : " differs"}" title="${esc(ids.join(", "))}"><b>${esc(key)}</b>: ${esc(ids.length > 4 ? `${ids.length} nodes (${ids.slice(0, 3).join(", ")}, …)` : ids.join(", "))}</div>`);
+      return `<tr><td>${esc(name)}</td><td>${esc(String(want))}</td><td class="groups">${parts.join("")}</td></tr>`;
     });
-    const differing = res.results.filter(r => Object.entries(set).some(([n, w]) => !r.values?.[n] || Math.abs(r.values[n].value - w) > 1e-6 * Math.max(1, Math.abs(w))));
+    const differing = res.results.filter(r => Object.entries(set).some(([n, w]) => !r.values?.[n] || !same(r.values[n].value, w)));
     $("param-diff").innerHTML = `<p class="muted">${differing.length} of ${res.results.length} nodes differ from the set</p>
-      <table class="grid"><thead>${head}</thead><tbody>${rows.join("")}</tbody></table>`;
+      <table class="grid"><thead><tr><th>param</th><th>set</th><th>nodes</th></tr></thead><tbody>${rows.join("")}</tbody></table>`;
     $("result-title").textContent = `parameters read from ${nodesText(nodes)}: ${differing.length} differ`;
   });
 }
@@ -534,8 +539,10 @@ async function pushParams(): Promise<void> {
     showResults(`parameters: ${res.ok_count}/${res.results.length} ok in ${res.elapsed_s.toFixed(2)} s`, res.results,
       r => {
         const p = (r as S["NodeParamResult"]).params ?? [];
+        if (!p.length) return r.message ?? "";
         const bad = p.filter(o => o.status !== "ok").map(o => `${o.name} ${o.status}${o.value !== null && o.value !== undefined ? ` (node: ${o.value})` : ""}`);
-        return bad.length ? ` ${bad.join(", ")}` : ` ${p.length} verified`;
+        const verified = `${p.length - bad.length} verified`;
+        return bad.length ? `${bad.join(", ")}; ${verified}` : verified;
       });
   });
 }
