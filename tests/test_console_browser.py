@@ -318,20 +318,32 @@ def test_online_tiles_are_optional_and_line_up_with_the_nodes(live, console_page
     deadline = time.monotonic() + 10
     while not asked and time.monotonic() < deadline:
         page.wait_for_timeout(50)
-    z = int(re.search(r"/(\d+)/\d+/\d+\.png$", asked[0]).group(1))
-    assert all(f"/{z}/" in u for u in asked)
-    # the tile that holds the quad, at that zoom, is drawn under the quad's marker
+    assert asked and all(re.search(r"/\d+/\d+/\d+\.png$", u) for u in asked), asked
+    # a wheel notch: the operator's view, which the map keeps (it no longer re-frames flying nodes)
+    box = page.locator("#map").bounding_box()
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.mouse.wheel(0, -100)
+    page.wait_for_timeout(300)
+    # the tile that holds the quad, at the zoom drawn, lies under the quad's marker (both
+    # measured in one go: the map redraws every second)
     quad = next(n for n in json.loads(urllib.request.urlopen(f"{base}/api/console/nodes", timeout=10).read())
                 if n["node_id"] == "quad")
     lat, lon = math.radians(quad["telemetry"]["lat_deg"]), quad["telemetry"]["lon_deg"]
+    got = page.evaluate("""() => {
+        const href = document.querySelector("#map image.tile").getAttribute("href");
+        const z = Number(/\\/(\\d+)\\/\\d+\\/\\d+\\.png$/.exec(href)[1]);
+        const tiles = [...document.querySelectorAll("#map image.tile")].map(t => {
+            const r = t.getBoundingClientRect(); return { href: t.getAttribute("href"), x: r.x, y: r.y, w: r.width, h: r.height };
+        });
+        const m = document.querySelector("#map g.node-marker[data-node=quad] path").getBoundingClientRect();
+        return { z, tiles, cx: m.x + m.width / 2, cy: m.y + m.height / 2 };
+    }""")
+    z = got["z"]
+    assert all(f"/{z}/" in t["href"] for t in got["tiles"])
     tx = int((lon + 180) / 360 * 2 ** z)
     ty = int((1 - math.log(math.tan(lat) + 1 / math.cos(lat)) / math.pi) / 2 * 2 ** z)
-    under = page.locator(f"#map image.tile[href$='/{z}/{tx}/{ty}.png']")
-    expect(under).to_have_count(1)
-    t = under.bounding_box()
-    m = page.locator("#map g.node-marker[data-node=quad] path").bounding_box()
-    cx, cy = m["x"] + m["width"] / 2, m["y"] + m["height"] / 2
-    assert t["x"] <= cx <= t["x"] + t["width"] and t["y"] <= cy <= t["y"] + t["height"], (t, m)
+    (t,) = [t for t in got["tiles"] if t["href"].endswith(f"/{z}/{tx}/{ty}.png")]
+    assert t["x"] <= got["cx"] <= t["x"] + t["w"] and t["y"] <= got["cy"] <= t["y"] + t["h"], (t, got["cx"], got["cy"])
     page.uncheck("#tiles")
     expect(images).to_have_count(0)
     expect(page.locator("#attribution")).to_be_hidden()
