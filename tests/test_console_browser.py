@@ -41,14 +41,21 @@ def _inside(inner: dict | None, outer: dict | None, slack: float = 0.5) -> bool:
             and inner["y"] + inner["height"] <= outer["y"] + outer["height"] + slack)
 
 
+def _boxes(page, selector: str) -> list[dict]:
+    """Every element matching ``selector``: its box, text and ``data-node``, read in one go
+    (the page redraws its node list and map every second; boxes read one by one can fall
+    between two drawings)."""
+    return page.evaluate("""sel => [...document.querySelectorAll(sel)].map(e => {
+        const r = e.getBoundingClientRect();
+        return { x: r.x, y: r.y, width: r.width, height: r.height, text: e.textContent.trim(),
+                 node: e.closest("[data-node]")?.dataset.node ?? null };
+    })""", selector)
+
+
 def _markers_outside_map(page) -> list[str]:
     """Ids of node markers (their arrow) not wholly inside the map's visible box."""
     box = page.locator("#map").bounding_box()
-    out = []
-    for marker in page.locator("#map g.node-marker").all():
-        if not _inside(marker.locator("path").bounding_box(), box):
-            out.append(f"{marker.get_attribute('data-node')} at {marker.locator('path').bounding_box()} (map {box})")
-    return out
+    return [f"{b['node']} at {b} (map {box})" for b in _boxes(page, "#map g.node-marker path") if not _inside(b, box)]
 
 
 def _expect_markers_inside_map(page, timeout_s: float = 5.0) -> None:
@@ -126,11 +133,14 @@ def test_load_waypoints_push_to_selection_and_see_results(live, console_page, tm
     # (3) every column of the node list is on screen, inside the panel, at 1400 px wide
     panel = page.locator("#nodes-panel").bounding_box()
     assert _inside(panel, {"x": 0, "y": 0, **VIEWPORT})
-    for name in ("mode", "arm", "alt", "spd", "bat", "link", "GPS"):
-        for th in page.locator("#node-list table.nodes thead th").filter(has_text=name).all():
-            assert _inside(th.bounding_box(), panel), f"column {name} is cut off: {th.bounding_box()} (panel {panel})"
-    for cell in page.locator("tr.node[data-node=quad] td").all():
-        assert _inside(cell.bounding_box(), panel), f"a cell of quad's row is cut off: {cell.bounding_box()}"
+    heads = _boxes(page, "#node-list table.nodes thead th")
+    assert {"mode", "arm", "alt", "spd", "bat", "link", "GPS"} <= {h["text"] for h in heads}
+    for th in heads:
+        assert _inside(th, panel), f"column {th['text']!r} is cut off: {th} (panel {panel})"
+    cells = _boxes(page, "tr.node[data-node=quad] td")
+    assert len(cells) == 9
+    for cell in cells:
+        assert _inside(cell, panel), f"a cell of quad's row is cut off: {cell}"
     # the fit button brings them back after a pan
     _pan_away(page)
     page.click("#fit")
@@ -156,8 +166,8 @@ def test_load_waypoints_push_to_selection_and_see_results(live, console_page, tm
     page.set_input_files("#mission-file", files=[{"name": "far.csv", "mimeType": "text/csv", "buffer": far.encode()}])
     expect(page.locator("#mission-table tbody tr")).to_have_count(2)
     ops = page.locator("#ops-panel").bounding_box()
-    for cell in page.locator("#mission-table tr > *").all():
-        assert _inside(cell.bounding_box(), ops), f"mission table cell {cell.inner_text()!r} is cut off: {cell.bounding_box()}"
+    for cell in _boxes(page, "#mission-table tr > *"):
+        assert _inside(cell, ops), f"mission table cell {cell['text']!r} is cut off: {cell}"
     page.set_input_files("#mission-file", str(WAYPOINTS))
     expect(page.locator("#mission-table tbody tr")).to_have_count(5)  # 6 items, the speed folded into a row
     waypoint = page.locator("#mission-table tbody tr").nth(1).locator("td").nth(1)
