@@ -147,26 +147,31 @@ export class LocalMap {
   }
 
   /** The nodes whose label can be drawn without overlapping another's: selected nodes
-   * first, then in list order; each label's box is checked against those already placed
-   * in the neighbouring cells of a coarse grid (a swarm of hundreds stays cheap). */
+   * first, then in list order. Each placed label's box is filed under every cell of a
+   * coarse grid it touches, so a new box is checked against those in its own cells only
+   * (a swarm of hundreds stays cheap). */
   labelsThatFit(nodes: MapNode[]): Set<MapNode> {
     const CELL = 64, out = new Set<MapNode>();
     const grid = new Map<string, number[][]>();
+    const cells = (b: number[]) => {
+      const keys: string[] = [];
+      for (let i = Math.floor(b[0] / CELL); i <= Math.floor(b[2] / CELL); i++) {
+        for (let j = Math.floor(b[1] / CELL); j <= Math.floor(b[3] / CELL); j++) keys.push(`${i},${j}`);
+      }
+      return keys;
+    };
     for (const n of [...nodes].sort((a, b) => Number(b.selected) - Number(a.selected))) {
       const [x, y] = this.toXY(n);
       if (x < -CELL || y < -CELL || x > this.width + CELL || y > this.height + CELL) continue;
       const box = [x + 7, y - 16, x + 9 + 6.2 * n.id.length, y - 3];
-      const cx0 = Math.floor(box[0] / CELL), cx1 = Math.floor(box[2] / CELL), cy = Math.floor(box[1] / CELL);
-      let free = true;
-      for (let i = cx0 - 1; i <= cx1 + 1 && free; i++) {
-        for (let j = cy - 1; j <= cy + 1 && free; j++) {
-          free = !(grid.get(`${i},${j}`) ?? []).some(b => b[0] < box[2] && box[0] < b[2] && b[1] < box[3] && box[1] < b[3]);
-        }
-      }
-      if (!free) continue;
+      const keys = cells(box);
+      const taken = keys.some(k => (grid.get(k) ?? []).some(b => b[0] < box[2] && box[0] < b[2] && b[1] < box[3] && box[1] < b[3]));
+      if (taken) continue;
       out.add(n);
-      const key = `${cx0},${cy}`;
-      grid.set(key, [...(grid.get(key) ?? []), box]);
+      for (const k of keys) {
+        const list = grid.get(k);
+        if (list) list.push(box); else grid.set(k, [box]);
+      }
     }
     return out;
   }
