@@ -488,7 +488,6 @@ async function missionFromNode(): Promise<void> {
  * messages naming the line and field, as for a loaded file). */
 async function paramSet(): Promise<Record<string, number>> {
   const content = ($("param-text") as HTMLTextAreaElement).value;
-  if (!content.split("\n").some(l => l.split("#")[0].trim())) throw new Error("no parameters: load a file or type NAME=value lines");
   const res = await api<S["ParamFile"]>("POST", "/api/console/files/params", { format: "txt", content, filename: "parameter editor" });
   return res.params;
 }
@@ -511,22 +510,24 @@ async function diffParams(): Promise<void> {
     const res = await api<S["ParamReadResponse"]>("POST", "/api/console/params/read", { nodes, names: Object.keys(set) });
     const same = (v: number, want: number) => Math.abs(v - want) <= 1e-6 * Math.max(1, Math.abs(want));
     // per parameter, the nodes grouped by what they have (a hundred nodes stay one line each)
+    const differing = new Set<string>();
     const rows = Object.entries(set).map(([name, want]) => {
       const groups = new Map<string, string[]>();
       for (const r of res.results) {
         const v = r.values?.[name];
         const key = v ? (same(v.value, want) ? "as set" : String(+v.value.toPrecision(7)))
           : r.status === "no_answer" ? "no answer" : "no such parameter";
-        groups.set(key, [...(groups.get(key) ?? []), r.node_id]);
+        if (key !== "as set") differing.add(r.node_id);
+        const ids = groups.get(key);
+        if (ids) ids.push(r.node_id); else groups.set(key, [r.node_id]);
       }
       const parts = [...groups].sort(([a], [b]) => Number(b === "as set") - Number(a === "as set")).map(([key, ids]) =>
         `<div class="value-group${key === "as set" ? "" : " differs"}" title="${esc(ids.join(", "))}"><b>${esc(key)}</b>: ${esc(ids.length > 4 ? `${ids.length} nodes (${ids.slice(0, 3).join(", ")}, …)` : ids.join(", "))}</div>`);
       return `<tr><td>${esc(name)}</td><td>${esc(String(want))}</td><td class="groups">${parts.join("")}</td></tr>`;
     });
-    const differing = res.results.filter(r => Object.entries(set).some(([n, w]) => !r.values?.[n] || !same(r.values[n].value, w)));
-    $("param-diff").innerHTML = `<p class="muted">${differing.length} of ${res.results.length} nodes differ from the set</p>
+    $("param-diff").innerHTML = `<p class="muted">${differing.size} of ${res.results.length} nodes differ from the set</p>
       <table class="grid"><thead><tr><th>param</th><th>set</th><th>nodes</th></tr></thead><tbody>${rows.join("")}</tbody></table>`;
-    $("result-title").textContent = `parameters read from ${nodesText(nodes)}: ${differing.length} differ`;
+    $("result-title").textContent = `parameters read from ${nodesText(nodes)}: ${differing.size} differ`;
   });
 }
 
