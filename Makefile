@@ -29,6 +29,12 @@ run: setup
 test: setup
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
+# ruff (lint rules and the formatter, pyproject.toml [tool.ruff]) and mypy over backend/ ([tool.mypy]).
+lint: setup
+	$(BIN)/ruff check backend tests bench
+	$(BIN)/ruff format --check backend tests bench
+	$(BIN)/mypy
+
 bench: setup
 	$(BIN)/python bench/run_all.py
 

@@ -35,6 +35,13 @@ import statistics
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import uvicorn
+    from fastapi import FastAPI
+
+    from imflysim.runtime import Runtime
 
 ADMIN_TOKEN = "bench-admin-token"
 OPERATOR_TOKENS = {"red": "bench-red-token", "blue": "bench-blue-token"}
@@ -273,9 +280,9 @@ def _churn_clients(url: str, n: int, rounds: int, auth: bool, go, done) -> None:
 # -- the server --------------------------------------------------------------------------------
 @dataclass
 class _Server:
-    runtime: object
-    app: object
-    server: object
+    runtime: Runtime
+    app: FastAPI
+    server: uvicorn.Server
     thread: threading.Thread
     port: int
 
@@ -289,11 +296,12 @@ def _start_server(vehicles: int, auth: bool, referee: bool, mavlink: bool, strea
     from imflysim.sim.scenarios import validate_scenario
 
     scenario = validate_scenario(bench_scenario(vehicles))
-    tokens = {"admin_token": ADMIN_TOKEN, "operator_tokens": OPERATOR_TOKENS} if auth else {}
     for _ in range(8):  # other runs may hold a MAVLink port block: take another
         settings = Settings(port=_free_port(), referee_port=_free_port() if referee else 0, mavlink=mavlink,
                             mavlink_port_offset=random.Random().randrange(3000, 30000, 500),
-                            max_streams_per_client=streams_per_client, **tokens)
+                            max_streams_per_client=streams_per_client,
+                            admin_token=ADMIN_TOKEN if auth else None,
+                            operator_tokens=OPERATOR_TOKENS if auth else {})
         runtime = Runtime(settings, scenario, speed=1.0)
         if not mavlink or runtime.mavlink is not None:
             break

@@ -144,7 +144,7 @@ async def _handle(conn: HTTPConnection, exc: Exception) -> Response | None:
 
 
 def install_error_handlers(app: FastAPI) -> None:
-    app.add_exception_handler(IMFlySimError, _handle)
+    app.add_exception_handler(IMFlySimError, _handle)  # type: ignore[arg-type]  # Starlette routes websockets here too
 
 
 def responses(*errors: type[IMFlySimError]) -> dict[int | str, dict]:

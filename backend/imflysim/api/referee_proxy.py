@@ -176,11 +176,12 @@ async def _proxy(websocket: WebSocket, url: str) -> None:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await t
         for t in done:
-            exc = t.exception()
-            if isinstance(exc, IMFlySimError):
-                refused = exc
-            elif exc is not None and not isinstance(exc, (WebSocketDisconnect, websockets.exceptions.ConnectionClosed)):
-                log.warning("referee proxy: %r", exc)
+            failure = t.exception()
+            if isinstance(failure, IMFlySimError):
+                refused = failure
+            elif failure is not None and not isinstance(failure, (WebSocketDisconnect,
+                                                                  websockets.exceptions.ConnectionClosed)):
+                log.warning("referee proxy: %r", failure)
     finally:
         code = up.close_code if up.close_code not in (None, 1005, 1006) else 1000  # viser's, if it closed first
         # Close upstream even when this task is being cancelled (server shutdown, client gone).

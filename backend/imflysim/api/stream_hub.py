@@ -26,6 +26,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,6 +35,9 @@ from imflysim.api.limits import ClientSlots
 from imflysim.api.stream import Columns, columns, encode_frame, node_table
 from imflysim.errors import Forbidden, IMFlySimError, NotAuthenticated
 from imflysim.sim.snapshot import Snapshot
+
+if TYPE_CHECKING:
+    from imflysim.runtime import Runtime
 
 log = logging.getLogger(__name__)
 
@@ -111,13 +115,17 @@ class Subscriber:
         return outgoing
 
 
+
+def _no_runtime() -> Runtime:
+    raise RuntimeError("this stream hub serves frames it is given (no runtime to subscribe to)")
+
 class StreamHub:
     """Shared state of every stream connection of one app (event loop only).
 
     The node table id increases whenever the node set (or the local origin) changes; frames
     and tables are cached for the current snapshot, per view, so subscribers share them."""
 
-    def __init__(self, runtime_of: Callable[[], object] | None = None, access: AccessControl | None = None,
+    def __init__(self, runtime_of: Callable[[], Runtime] | None = None, access: AccessControl | None = None,
                  max_streams_per_client: int = 16):
         self.table_id = 0
         self._table_key: tuple | None = None
@@ -127,7 +135,7 @@ class StreamHub:
         self._tables: dict[tuple[int, View, float], str] = {}
         self._rows_key: tuple | None = None
         self._rows: dict[View, np.ndarray] = {}
-        self._runtime_of = runtime_of
+        self._runtime_of = runtime_of or _no_runtime
         self._access = access
         self._subscribers: dict[float, set[Subscriber]] = {}
         self._tickers: dict[float, asyncio.Task] = {}
@@ -227,8 +235,9 @@ class StreamHub:
         except Exception as exc:  # noqa: BLE001 - one subscriber's failure must not stop the others
             sub.end(failure=exc)
 
-    def _recheck_callers(self, runtime, subscribers: list[Subscriber]) -> None:
+    def _recheck_callers(self, runtime: Runtime, subscribers: list[Subscriber]) -> None:
         """After a policy change: each subscriber's token again (ended, or given its new view)."""
+        assert self._access is not None
         policy = self._access.policy(runtime)
         version = self._access.version
         for sub in subscribers:

@@ -254,7 +254,7 @@ def read_plan(text: str, source: str = "<plan>") -> MissionFileContent:
     elif not isinstance(data, dict) or data.get("fileType") != "Plan":
         raise MissionFileError(source, "fileType", "not a QGroundControl plan (fileType must be 'Plan')")
     else:
-        mission, prefix = data.get("mission"), "mission."
+        mission, prefix = data.get("mission"), "mission."  # type: ignore[assignment]  # checked just below
     if not isinstance(mission, dict) or not isinstance(mission.get("items"), list):
         raise MissionFileError(source, f"{prefix}items", "missing or not a list")
     notes: list[str] = []

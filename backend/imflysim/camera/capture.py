@@ -119,12 +119,13 @@ def capture(renderer: Renderer, source: SceneSource, snapshot: Snapshot, node_in
     world = source.world(snapshot)
     yaw = float(snapshot.states[node_index, FIELD_INDEX["yaw_rad"]])
     view = camera_view(spec, snapshot.ned_m[node_index], snapshot.quat_wxyz[node_index], yaw)
-    band = tuple(spec.ir.band_um) if spec.ir is not None else (7.5, 13.5)
+    band = spec.ir.band_um if spec.ir is not None else (7.5, 13.5)
     raw = renderer.render(view, world, spec.kind, exclude_index=node_index, band_um=band)
     index = camera_frame_index(spec, snapshot.time_s)
     radiometric = None
     if spec.kind is CameraKind.IR:
         rng = np.random.default_rng([source.scenario.seed, node_index, index, _KIND_SEED[spec.kind]])
+        assert spec.ir is not None, "an IR camera has its ir block (schema default)"
         sensed = thermal.sense(raw.picture, spec.ir, rng)
         image, radiometric = sensed.preview, sensed.radiometric_ck
     else:

@@ -21,12 +21,18 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 from imflysim import children
 from imflysim.camera.capture import CameraFrame, ImageKind, camera_frame_index, capture
 from imflysim.errors import CameraUnavailable, IMFlySimError
 from imflysim.schema.camera import CameraKind, CameraSpec
 from imflysim.schema.scenario import Scenario
 from imflysim.sim.snapshot import Snapshot
+
+if TYPE_CHECKING:
+    from imflysim.camera.renderer import Renderer
+    from imflysim.camera.scene import SceneSource
 
 log = logging.getLogger(__name__)
 
@@ -65,10 +71,10 @@ class _Child:
 
     def __init__(self, scenarios_dir: Path | None, aircraft_dir: Path):
         self.scenarios_dir, self.aircraft_dir = scenarios_dir, aircraft_dir
-        self.renderer = None
+        self.renderer: Renderer | None = None
         self.run: int | None = None
         self.scenario: Scenario | None = None
-        self.source = None
+        self.source: SceneSource | None = None
         self.frames: dict[tuple[int, CameraKind], CameraFrame] = {}
 
     def handle(self, request: RenderRequest) -> RenderReply:
@@ -87,6 +93,7 @@ class _Child:
         if frame is None or frame.camera_frame != index:
             if self.renderer is None:
                 self.renderer = Renderer()
+            assert self.source is not None, "the run's scene is made above"
             frame = capture(self.renderer, self.source, request.snapshot, request.node_index, request.spec)
             self.frames[key] = frame
             rendered = True

@@ -408,7 +408,7 @@ class Renderer:
         uniforms["u_view_proj"] = tuple(view_proj.T.astype("f4").ravel())
         uniforms["u_inv_view_proj"] = tuple(np.linalg.inv(view_proj).T.astype("f4").ravel())
         uniforms["u_camera_en"] = (float(view.position_enu_m[0]), float(view.position_enu_m[1]))
-        planck = self._planck_texture(tuple(band_um))
+        planck = self._planck_texture((band_um[0], band_um[1]))
         planck.use(location=0)
         self._map(world).use(location=1)
         uniforms["u_planck"], uniforms["u_map"] = 0, 1
@@ -427,6 +427,7 @@ class Renderer:
         ctx.depth_mask = True
 
         h, w = view.height_px, view.width_px
+        pic: np.ndarray
         if kind is CameraKind.EO:
             pic = np.frombuffer(fbo.read(components=3, attachment=0), dtype=np.uint8).reshape(h, w, 3)
         else:
@@ -440,7 +441,7 @@ class Renderer:
         heat = world.heat
         sky_k = heat.sky_effective_k
         env_k = (0.5 * sky_k**4 + 0.5 * heat.ground_k**4) ** 0.25
-        radiance = lambda t: float(thermal.band_radiance(t, tuple(band_um)))  # noqa: E731
+        radiance = lambda t: float(thermal.band_radiance(t, band_um))  # noqa: E731
         out: dict[str, object] = {
             "u_ir": kind is CameraKind.IR,
             "u_planck_range": (thermal.TABLE_MIN_K, thermal.TABLE_MAX_K),

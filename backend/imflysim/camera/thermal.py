@@ -200,7 +200,7 @@ def band_table(band_um: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
     temps = np.arange(TABLE_MIN_K, TABLE_MAX_K + TABLE_STEP_K / 2, TABLE_STEP_K)
     lam = np.linspace(band_um[0], band_um[1], 401) * 1e-6
     spectral = 2.0 * _H * _C**2 / lam[None, :] ** 5 / np.expm1(_H * _C / (lam[None, :] * _KB * temps[:, None]))
-    radiance = np.trapezoid(spectral, lam, axis=1)
+    radiance = np.asarray(np.trapezoid(spectral, lam, axis=1))
     temps.flags.writeable = radiance.flags.writeable = False
     return temps, radiance
 
@@ -250,7 +250,7 @@ class ThermalImage:
 
 def sense(radiance: np.ndarray, spec: InfraredSpec, rng: np.random.Generator) -> ThermalImage:
     """The sensor model: blur, NETD noise, brightness temperature, 16-bit radiometric image and 8-bit preview."""
-    band = tuple(spec.band_um)
+    band = spec.band_um
     signal = gaussian_blur(np.asarray(radiance, dtype=np.float32), spec.blur_sigma_px)
     if spec.netd_mk > 0:
         sigma = spec.netd_mk * 1e-3 * radiance_per_kelvin(REFERENCE_SCENE_K, band)

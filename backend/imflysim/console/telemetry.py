@@ -9,6 +9,7 @@ name; PX4 modes are decoded with :mod:`imflysim.mavlink.px4`.
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import dataclass, field, fields
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -30,21 +31,36 @@ def mode_name(custom_mode: int) -> str:
     return f"px4:{main}.{sub}"
 
 
+@dataclass
 class TelemetryState:
-    """Latest values, plain attributes (``None`` until heard)."""
+    """Latest values (``None`` until heard)."""
 
-    FIELDS = ("mode", "armed", "system_status", "landed", "vehicle_type", "lat_deg", "lon_deg", "alt_amsl_m",
-              "alt_rel_m", "heading_deg", "groundspeed_mps", "airspeed_mps", "climb_mps", "battery_pct",
-              "battery_v", "gps_fix_type", "satellites", "mission_current", "mission_count", "home_lat_deg",
-              "home_lon_deg", "home_alt_amsl_m")
-
-    def __init__(self):
-        for f in self.FIELDS:
-            setattr(self, f, None)
-        self.messages: deque[str] = deque(maxlen=MESSAGES_KEPT)
+    mode: str | None = None
+    armed: bool | None = None
+    system_status: str | None = None
+    landed: str | None = None
+    vehicle_type: str | None = None
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    alt_amsl_m: float | None = None
+    alt_rel_m: float | None = None
+    heading_deg: float | None = None
+    groundspeed_mps: float | None = None
+    airspeed_mps: float | None = None
+    climb_mps: float | None = None
+    battery_pct: float | None = None
+    battery_v: float | None = None
+    gps_fix_type: int | None = None
+    satellites: int | None = None
+    mission_current: int | None = None
+    mission_count: int | None = None
+    home_lat_deg: float | None = None
+    home_lon_deg: float | None = None
+    home_alt_amsl_m: float | None = None
+    messages: deque[str] = field(default_factory=lambda: deque(maxlen=MESSAGES_KEPT))
 
     def as_dict(self) -> dict:
-        out = {f: getattr(self, f) for f in self.FIELDS}
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "messages"}
         out["messages"] = list(self.messages)
         return out
 

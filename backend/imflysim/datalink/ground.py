@@ -154,6 +154,7 @@ class _Lane:
     def frame(self, size_bytes: int) -> tuple[float, float]:
         got = self.frames.get(size_bytes)
         if got is None:
+            assert self.radio is not None, "serve() comes first"
             got = self.frames[size_bytes] = self.radio.modem.units_and_airtime_scalar(size_bytes)
         return got
 
@@ -306,7 +307,7 @@ class GroundLink:
                                                 p.alt_amsl_m[members], d, radio.frequency_hz)
             gains = antenna_gain_dbi(st.radio.spec.antenna, dn, de, dd) + antenna_gain_dbi(radio.spec.antenna, -dn,
                                                                                             -de, -dd)
-            shadow = 0.0
+            shadow: float | np.ndarray = 0.0
             prop = self.propagation
             if prop.shadowing_sigma_db > 0 and prop.shadowing_correlation_s > 0:
                 shadow = prop.shadowing_sigma_db * correlated_normal_array(
@@ -435,6 +436,7 @@ class GroundLink:
         clean, los, jam = survive[0][node], survive[1][node], survive[2][node]
         prop = self.propagation
         if prop.shadowing_sigma_db > 0 and prop.shadowing_correlation_s == 0:
+            assert lane.radio is not None, "a lane sends only once served"
             shift = prop.shadowing_sigma_db * normal(combine(self._shadow_key, lane.key, seq))
             clean, los, jam = _log_survival(lane.radio.modem.curve,
                                             [levels[node] + shift for levels in self.levels_snr_db[direction]],

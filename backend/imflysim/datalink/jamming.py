@@ -45,7 +45,7 @@ class Jammer:
 
     def band_share(self, radio: Radio) -> float:
         """The share of the jammer's power inside the receiver's bandwidth."""
-        if self.frequency_hz is None:
+        if self.frequency_hz is None or self.bandwidth_hz is None:
             return 1.0
         lo = max(self.frequency_hz - self.bandwidth_hz / 2, radio.frequency_hz - radio.bandwidth_hz / 2)
         hi = min(self.frequency_hz + self.bandwidth_hz / 2, radio.frequency_hz + radio.bandwidth_hz / 2)
@@ -99,7 +99,7 @@ class JammingField:
             site = j.site
             dn, de, dd = north_m - site.north_m, east_m - site.east_m, down_m - site.down_m
             distance = np.sqrt(dn * dn + de * de + dd * dd)
-            if j.radius_m is not None:
+            if j.radius_m is not None and j.noise_rise_db is not None:  # a zone (the schema gives both or neither)
                 inside = distance <= j.radius_m
                 out[k] = np.where(inside, radio.noise_mw * (10.0 ** (j.noise_rise_db / 10.0) - 1.0) * share, 0.0)
                 continue
@@ -109,6 +109,7 @@ class JammingField:
                                                          np.full(distance.shape, site.lon_deg),
                                                          np.full(distance.shape, site.alt_amsl_m), lat_deg, lon_deg,
                                                          alt_amsl_m, distance, radio.frequency_hz)
+            assert j.eirp_dbm is not None, "a jammer is a zone or a transmitter (schema)"
             pattern = antenna_gain_dbi(j.antenna, dn, de, dd) - j.antenna.gain_dbi
             receive = antenna_gain_dbi(radio.spec.antenna, -dn, -de, -dd)
             level = j.eirp_dbm + pattern + receive - loss - obstruction.loss_db

@@ -109,7 +109,7 @@ class ErrorCurve:
 
 def _q(x: np.ndarray) -> np.ndarray:
     erfc = np.frompyfunc(math.erfc, 1, 1)
-    return 0.5 * erfc(np.asarray(x, dtype=float) / math.sqrt(2.0)).astype(float)
+    return 0.5 * np.asarray(erfc(np.asarray(x, dtype=float) / math.sqrt(2.0)), dtype=float)
 
 
 def _log(p: np.ndarray) -> np.ndarray:

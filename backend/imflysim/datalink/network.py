@@ -301,6 +301,7 @@ class DataLink:
     # -- 1, 2: queue and air --------------------------------------------------------------------------------------
 
     def _transmit(self, batch: MessageBatch, drops: list) -> None:
+        assert self.positions is not None and self.grid is not None, "update_positions() comes first"
         n = len(batch)
         order = np.lexsort((np.arange(n), batch.time_s, batch.sender))
         sender, kind = batch.sender[order], batch.kind[order]
@@ -435,6 +436,7 @@ class DataLink:
                 tx_key) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Received power (dBm, terrain loss included), terrain loss and blocking per hearer."""
         p = self.positions
+        assert p is not None, "update_positions() comes first"
         single = len(self.radios) == 1
         tx_radio = None if single else self.radio_of[tx]
         rx_radio = None if single or self.same_radios else self.radio_of[rx]
@@ -573,8 +575,8 @@ class DataLink:
         air.keep(waiting | (self._messages["end"][at] > horizon))
         self._own.keep(self._own["end"] > horizon)
         # payloads are kept in message order; drop those older than every message still wanted
-        wanted = [int(a.min()) for a in (air["uid"], self._outbox["uid"]) if a.size]
-        oldest = min(wanted) if wanted else self._next_uid
+        still_wanted = [int(a.min()) for a in (air["uid"], self._outbox["uid"]) if a.size]
+        oldest = min(still_wanted) if still_wanted else self._next_uid
         self._forget_messages(oldest)
 
     def _forget_messages(self, oldest: int) -> None:

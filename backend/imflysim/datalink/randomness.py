@@ -64,7 +64,7 @@ def mix_array(x: np.ndarray) -> np.ndarray:
 
 def combine_array(base: int, *keys: np.ndarray) -> np.ndarray:
     """:func:`combine` of a scalar base key and arrays of keys, element by element."""
-    h = mix_array(np.full(np.shape(keys[0]), base & MASK64, dtype=np.uint64)) if keys else None
+    h = mix_array(np.full(np.shape(keys[0]) if keys else (), base & MASK64, dtype=np.uint64))
     for k in keys:
         h = mix_array(h ^ np.asarray(k, dtype=np.uint64))
     return h

@@ -29,9 +29,10 @@ class SitePosition:
 
 def site_position(point: ZonePoint, height_m: float, origin: tuple[float, float, float], ground) -> SitePosition:
     """The antenna of a site ``height_m`` above the ground at ``point`` (``ground``: a heightmap)."""
-    if point.lat_deg is not None:
+    if point.lat_deg is not None and point.lon_deg is not None:
         lat, lon = point.lat_deg, point.lon_deg
     else:
+        assert point.north_m is not None and point.east_m is not None, "a zone point is one pair (schema)"
         lat, lon, _ = ned_to_geodetic(point.north_m, point.east_m, 0.0, *origin)
     lat, lon = float(lat), float(lon)
     ground_m = float(np.asarray(ground.height_amsl_m(np.array([lat]), np.array([lon])))[0])

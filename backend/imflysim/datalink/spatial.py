@@ -71,7 +71,7 @@ class SpatialGrid:
         cy = self._cy[sources][None, :] + offsets[:, 1:2]
         keys = self._key(self._channel[sources][None, :], cx, cy).ravel()
         keys = np.where(np.tile(ok, len(offsets)), keys, 0)  # a source without a position has no cell
-        if self._first is not None:
+        if self._first is not None and self._size is not None:
             lo, counts = self._first[keys], self._size[keys]
         else:
             lo = np.searchsorted(self._sorted_keys, keys, side="left")

@@ -108,8 +108,8 @@ class LineOfSight:
     def enabled(self) -> bool:
         return self.spec.mode != LineOfSightMode.OFF
 
-    def obstruction(self, lat_a: np.ndarray, lon_a: np.ndarray, alt_a: np.ndarray, lat_b: np.ndarray,
-                    lon_b: np.ndarray, alt_b: np.ndarray, distance_m: np.ndarray,
+    def obstruction(self, lat_a: np.ndarray | None, lon_a: np.ndarray | None, alt_a: np.ndarray,
+                    lat_b: np.ndarray | None, lon_b: np.ndarray | None, alt_b: np.ndarray, distance_m: np.ndarray,
                     frequency_hz) -> PathObstruction:
         """The obstruction of paths between points ``a`` and ``b`` (altitudes AMSL) at
         ``frequency_hz`` (one, or one per path)."""

@@ -7,6 +7,9 @@ gives.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
+_fast: Callable[[bytes, int], int] | None
 try:
     from fastcrc.crc16 import mcrf4xx as _fast
 except ImportError:  # pragma: no cover - fastcrc missing

@@ -22,7 +22,11 @@ import os
 import socket
 import struct
 import threading
+from typing import Any
 
+_sendto: Any  # libc's functions through ctypes, or None where there is no libc
+_send: Any
+_recvfrom: Any
 try:
     _libc = ctypes.PyDLL(None, use_errno=True)  # PyDLL: the GIL stays held during the call
     _sendto = _libc.sendto

@@ -112,7 +112,7 @@ def apply_edits(data: dict, edits: ScenarioEdits) -> dict:
         out["start_time"] = edits.start_time.strip()
     by_name = {g.name: g for g in edits.groups}
     for g in _sequence(out.get("groups")):
-        e = by_name.get(g.get("name")) if isinstance(g, dict) else None
+        e = by_name.get(str(g.get("name"))) if isinstance(g, dict) else None
         if e is None:
             continue
         g["model"] = e.model

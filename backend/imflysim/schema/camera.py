@@ -105,7 +105,7 @@ class CameraSpec(Strict):
         if not isinstance(data, dict):
             return data
         kind = data.get("kind")
-        defaults = _DEFAULTS.get(kind.value if isinstance(kind, CameraKind) else kind)
+        defaults = _DEFAULTS.get(kind.value if isinstance(kind, CameraKind) else str(kind))
         if defaults is None:
             return data  # the kind's own error says what is wrong
         data = {**defaults, **data}

@@ -41,13 +41,14 @@ class OutageZones:
         return bool(self.zones)
 
     def _point(self, p: ZonePoint) -> tuple[float, float]:
-        if p.north_m is not None:
+        if p.north_m is not None and p.east_m is not None:
             return p.north_m, p.east_m
+        assert p.lat_deg is not None and p.lon_deg is not None, "a zone point is one pair (schema)"
         n, e, _ = geodetic_to_ned(p.lat_deg, p.lon_deg, self.origin[2], *self.origin)
         return float(n), float(e)
 
     def _compile(self, spec: GpsOutageZone) -> _Zone:
-        points = [spec.circle.center] if spec.circle is not None else spec.polygon
+        points = [spec.circle.center] if spec.circle is not None else (spec.polygon or [])
         ne = np.array([self._point(p) for p in points])
         return _Zone(north_m=ne[:, 0], east_m=ne[:, 1],
                      radius_m=spec.circle.radius_m if spec.circle is not None else None,
