@@ -1,10 +1,15 @@
 """The real airframes (carbonz_t28, crazyflie21) have their own PX4 defaults and fly scenario missions on them."""
 
+import shutil
+from pathlib import Path
+
 import numpy as np
 import pytest
+import yaml
 
 from imflysim.autopilot.params import AIRFRAME_DEFAULTS, ParamStore
-from imflysim.physics.models import resolve_model
+from imflysim.errors import ModelError
+from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
 from imflysim.sim.scenarios import validate_scenario
 from imflysim.sim.simulation import Simulation
 from scenario_factory import scenario_dict
@@ -67,3 +72,24 @@ def test_the_carbon_z_t28_flies_a_mission_on_its_own_cruise():
     height = np.array([s["alt_agl_m"] for s in settled])
     assert np.abs(airspeed - 16.0).max() < 0.5
     assert np.abs(height - 100.0).max() < 1.0
+
+
+def _crazyflie_with(tmp_path: Path, **meta) -> Path:
+    shutil.copytree(DEFAULT_AIRCRAFT_DIR / "crazyflie21", tmp_path / "crazyflie21")
+    meta_file = tmp_path / "crazyflie21" / "imflysim.yaml"
+    meta_file.write_text(yaml.safe_dump({**yaml.safe_load(meta_file.read_text()), **meta}))
+    return meta_file
+
+
+def test_each_real_airframe_gives_the_battery_its_own_power_scale():
+    assert resolve_model("crazyflie21").electric_power_max_w == 9.0
+    assert resolve_model("carbonz_t28").electric_power_max_w == 1330.0
+    assert resolve_model("imfly_quad").electric_power_max_w is None  # the battery model's default for its type
+
+
+@pytest.mark.parametrize("bad", [-9.0, 0, "lots", True, float("nan")])
+def test_a_bad_power_scale_is_refused_naming_the_file_and_the_key(tmp_path, bad):
+    meta_file = _crazyflie_with(tmp_path, electric_power_max_w=bad)
+    with pytest.raises(ModelError, match="electric_power_max_w must be a positive number") as err:
+        resolve_model("crazyflie21", tmp_path)
+    assert str(meta_file) in str(err.value)

@@ -12,11 +12,12 @@ def test_a_quadrotor_facing_north_heads_east_to_an_east_waypoint_while_it_yaws()
     sim = one("imfly_quad", altitude_m=30.0, heading_deg=0.0, mission=mission)
     start = local(sim)
     moved = start
-    while True:
+    while sim.time_s < 30.0:  # a bound, not a threshold: a vehicle that never turns fails below
         snap = sim.step()
         if abs(np.degrees(snap.node_state(0)["euler_rad"]["yaw"])) > 45.0:
             break  # the first half of the turn
         moved = local(sim)
     north, east = (moved - start)[:2]
+    assert abs(np.degrees(snap.node_state(0)["euler_rad"]["yaw"])) > 45.0, "it never turned to face the waypoint"
     assert sim.time_s > 0.5
     assert east > 0.3 and abs(north) < 0.3 * east

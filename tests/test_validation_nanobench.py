@@ -67,7 +67,8 @@ def test_the_logged_pwm_is_after_the_firmware_battery_compensation(b2):
     assert ratio[late].mean() > ratio[early].mean()
     volts = vbat * ratio
     # the motor voltage moves less than half as much as the ratio would move it on a steady cell
-    assert abs(volts[late].mean() - volts[early].mean()) < 0.5 * (ratio[late].mean() - ratio[early].mean()) * vbat.mean()
+    ratio_rise = ratio[late].mean() - ratio[early].mean()
+    assert abs(volts[late].mean() - volts[early].mean()) < 0.5 * ratio_rise * vbat.mean()
 
 
 def test_identification_finds_the_thrust_the_drag_and_the_unexplained_moments(b2):

@@ -4,8 +4,8 @@ Current = power / voltage + avionics; the power is the airframe's from its throt
 multicopter rotors P = P_max·mean(u_i^1.5) (ideal induced power ∝ thrust^1.5, thrust
 ∝ u in our rotor model), fixed wing P = P_max·throttle (JSBSim's electric engine makes
 shaft power ∝ throttle). P_max is the model's ``electric_power_max_w`` (``imflysim.yaml``),
-or the default of its type (our F450-class quad's and 2 m trainer's). Voltage = n_cells·(V_empty + (V_charged − V_empty)·curve(soc))
-− I·R. Vectorised over a group; BAT1_* parameters per vehicle.
+or the default of its type (our F450-class quad's and 2 m trainer's).
+Voltage = n_cells·(V_empty + (V_charged − V_empty)·curve(soc)) − I·R. Vectorised over a group; BAT1_* parameters per vehicle.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ def lipo_curve(soc: np.ndarray) -> np.ndarray:
 
 
 def default_power_max_w(multicopter: bool) -> float:
+    """P_max of a model that does not give its own ``electric_power_max_w``: its vehicle type's."""
     return MC_POWER_MAX_W if multicopter else FW_POWER_MAX_W
 
 

@@ -10,6 +10,7 @@ simulator knows how to drive carry the same description here.
 from __future__ import annotations
 
 import functools
+import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -107,6 +108,16 @@ STOCK_MODELS: dict[str, dict] = {
 }
 
 
+def _positive_or_none(meta: dict, key: str, meta_file: Path) -> float | None:
+    """``meta[key]`` as a positive float, ``None`` if absent; anything else is a :class:`ModelError` naming both."""
+    value = meta.get(key)
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise ModelError(f"{meta_file}: {key} must be a positive number, got {value!r}")
+    return float(value)
+
+
 def _load_own(name: str, model_dir: Path) -> ModelSpec:
     meta_file = model_dir / "imflysim.yaml"
     try:
@@ -131,7 +142,7 @@ def _load_own(name: str, model_dir: Path) -> ModelSpec:
             hover_throttle=meta.get("hover_throttle"),
             max_descent_mps=float(meta.get("max_descent_mps", 3.0)),
             diagonal_m=meta.get("diagonal_m"),
-            electric_power_max_w=meta.get("electric_power_max_w"),
+            electric_power_max_w=_positive_or_none(meta, "electric_power_max_w", meta_file),
         )
     except (KeyError, TypeError) as exc:
         raise ModelError(f"{meta_file}: malformed model description: {exc!r}") from exc

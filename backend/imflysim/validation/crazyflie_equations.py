@@ -26,7 +26,8 @@ from imflysim.validation.nanobench import NanoBenchRun
 
 @dataclass(frozen=True)
 class RotorFit:
-    """The rotor and airframe numbers identified on a logged run (:func:`imflysim.validation.tuning.identify_crazyflie`).
+    """The rotor and airframe numbers identified on a logged run
+    (:func:`imflysim.validation.tuning.identify_crazyflie`).
 
     The crazyflie21 model file carries the fit of the tuned motor lag and delay; a replay
     given another fit (the tuner's grid) writes it over the file's values.

@@ -201,7 +201,8 @@ class SimCrazyflie:
 
     def rotor_fit(self) -> RotorFit:
         """The rotor numbers this vehicle flies with (the model file's, or the settings' fit), and its CG offset."""
-        return RotorFit(thrust_coef_n=self.fdm[THRUST_COEF_PROPERTY], thrust_exponent=self.fdm[THRUST_EXPONENT_PROPERTY],
+        return RotorFit(thrust_coef_n=self.fdm[THRUST_COEF_PROPERTY],
+                        thrust_exponent=self.fdm[THRUST_EXPONENT_PROPERTY],
                         drag_n_per_mps=self.fdm[DRAG_PROPERTY],
                         flapping_roll_nm_per_mps=self.fdm[FLAPPING_PROPERTIES[0]],
                         flapping_pitch_nm_per_mps=self.fdm[FLAPPING_PROPERTIES[1]],
