@@ -14,6 +14,7 @@ import pytest
 
 from autopilot_helpers import FRAME, one, wait_ready, wp
 from imflysim.autopilot.interface import FlightMode
+from imflysim.errors import ScenarioError
 from imflysim.sensors.noise import NodeStreams
 from imflysim.sim.simulation import Simulation
 from scenario_factory import make_scenario
@@ -137,6 +138,14 @@ def test_autostart_arms_once_the_estimate_has_converged():
         assert sim.time_s < 15.0
         sim.step()
     assert sim.latest.estimates.valid[0]
+
+
+def test_a_gps_latency_beyond_the_delayed_state_buffer_is_refused_at_the_group():
+    group = {"name": "v", "model": "imfly_quad", "camp": "red", "altitude_m": 0, "sensors": {"gps": {"latency_s": 3.0}}}
+    with pytest.raises(ScenarioError) as refused:
+        make_scenario(groups=[group])
+    assert "groups[0]" in str(refused.value) and "sensors.gps.latency_s 3.0 s" in str(refused.value)
+    assert make_scenario(groups=[dict(group, estimator="truth")]).groups[0].sensors.gps.latency_s == 3.0
 
 
 def test_estimator_truth_arms_at_once():

@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from imflysim.frames import LocalFrame
+from imflysim.schema.sensors import EKF_MAX_GPS_LATENCY_S
 
 G_MPS2 = 9.80665
 EARTH_RATE_RADPS = 7.2921159e-5
@@ -62,7 +63,7 @@ ALIGN_FILTER_S = 0.5
 this long and its magnitude is within :data:`ALIGN_G_TOLERANCE` of g (the vehicle is not being
 accelerated: settling on its gear, a hover, steady flight), as PX4 aligns on filtered accelerations."""
 ALIGN_G_TOLERANCE = 0.05
-BUFFER_S = 2.0
+BUFFER_S = EKF_MAX_GPS_LATENCY_S
 """How far back the delayed-state buffer reaches (the longest GPS latency it compensates)."""
 
 P, V, TH, BA, BG, W = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15), slice(15, 17)

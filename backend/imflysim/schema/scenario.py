@@ -18,7 +18,7 @@ from pydantic import Field, SecretStr, field_validator, model_validator
 from imflysim.schema.base import Strict as _Strict
 from imflysim.schema.camera import CameraSpec, check_cameras
 from imflysim.schema.datalink import DatalinkSpec
-from imflysim.schema.sensors import GpsOutageZone, SensorsSpec
+from imflysim.schema.sensors import EKF_MAX_GPS_LATENCY_S, GpsOutageZone, SensorsSpec
 
 _COLOR = re.compile(r"^#[0-9a-fA-F]{6}$")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,47}$")
@@ -340,6 +340,10 @@ class NodeGroup(_Strict):
             if off:
                 raise ValueError(f"estimator 'ekf' needs the GPS, IMU, barometer and magnetometer; "
                                  f"sensors.{', sensors.'.join(off)} disabled (or set estimator: truth)")
+            if self.sensors.gps.latency_s > EKF_MAX_GPS_LATENCY_S:
+                raise ValueError(f"sensors.gps.latency_s {self.sensors.gps.latency_s} s is longer than the EKF's "
+                                 f"delayed-state buffer compensates ({EKF_MAX_GPS_LATENCY_S} s); "
+                                 f"shorten it or set estimator: truth")
         ids = self.node_ids()
         for k, failure in enumerate(self.sensors.failures):
             unknown = [n for n in failure.nodes or [] if n not in ids]

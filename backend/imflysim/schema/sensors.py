@@ -111,6 +111,11 @@ class GpsLossSpec(Strict):
         return 0.0 if p_bad == 0.0 else self.bad_to_good_probability * p_bad / (1.0 - p_bad)
 
 
+EKF_MAX_GPS_LATENCY_S = 2.0
+"""The longest GPS latency the EKF's delayed-state buffer compensates (``autopilot/ekf.py``'s
+``BUFFER_S``); a group flying on the EKF may not configure a longer one (``estimator: truth`` may)."""
+
+
 class GpsSpec(Strict):
     """A u-blox M8/M9-class receiver (defaults: u-blox NEO-M8N data sheet, UBX-15031086)."""
 
