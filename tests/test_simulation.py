@@ -53,6 +53,8 @@ def test_same_scenario_and_seed_fly_identical_trajectories():
     for _ in range(60):
         sa, sb = a.step(), b.step()
         assert np.array_equal(sa.states, sb.states)
+        assert np.array_equal(sa.sensor_rows, sb.sensor_rows, equal_nan=True)  # samples and estimates too
+    assert not np.all(np.isnan(sa.sensor_rows))
 
 
 def test_turbulence_is_seeded():
@@ -95,6 +97,7 @@ def test_pause_resume_is_bit_for_bit_the_same_trajectory():
             sim.step()
         assert sim.frame == runner.latest.frame
         assert np.array_equal(sim.latest.states, runner.latest.states)
+        assert np.array_equal(sim.latest.sensor_rows, runner.latest.sensor_rows, equal_nan=True)
     finally:
         runner.close()
 
