@@ -1,7 +1,11 @@
 """Recording trajectories: snapshots accumulated in memory, written as Parquet per node.
 
-Columns: ``time_s``, every :data:`STATE_FIELDS` column, ``qw qx qy qz`` and
-``status``; file metadata carries the node's id, model, camp and the scenario name.
+Columns: ``time_s``, every :data:`STATE_FIELDS` column (ground truth), ``qw qx qy qz`` and
+``status``; beside truth the autopilot's estimate (``est_*``: what it flew on) and each
+sensor's latest sample (``gps_*``, ``imu_*``, ``baro_*``, ``mag_*``, ``airspeed_*``,
+``rangefinder_*``; NaN where the node has no such sensor): ``snapshot.SENSOR_FIELDS``, so
+estimate and truth can be plotted together. File metadata carries the node's id, model, camp and the
+scenario name.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from imflysim.physics.fdm import STATE_FIELDS
-from imflysim.sim.snapshot import Snapshot
+from imflysim.sim.snapshot import SENSOR_FIELDS, Snapshot
 
 
 class TrajectoryRecorder:
@@ -25,6 +29,7 @@ class TrajectoryRecorder:
         self._states: list[np.ndarray] = []
         self._quats: list[np.ndarray] = []
         self._status: list[np.ndarray] = []
+        self._sensors: list[np.ndarray] = []
         self._nodes = ()
 
     def add(self, snapshot: Snapshot) -> None:
@@ -33,6 +38,7 @@ class TrajectoryRecorder:
         self._states.append(snapshot.states)
         self._quats.append(snapshot.quat_wxyz)
         self._status.append(snapshot.status)
+        self._sensors.append(snapshot.sensor_rows)
 
     def __len__(self) -> int:
         return len(self._times)
@@ -47,6 +53,7 @@ class TrajectoryRecorder:
         states = np.stack(self._states)  # (T, N, F)
         quats = np.stack(self._quats)
         status = np.stack(self._status)
+        sensors = np.stack(self._sensors)
         paths = []
         for info in self._nodes:
             i = info.index
@@ -56,6 +63,8 @@ class TrajectoryRecorder:
             for k, name in enumerate(("qw", "qx", "qy", "qz")):
                 cols[name] = quats[:, i, k]
             cols["status"] = status[:, i]
+            for k, name in enumerate(SENSOR_FIELDS):
+                cols[name] = sensors[:, i, k]
             table = pa.table(cols)
             meta = {
                 "node_id": info.node_id, "model": info.model, "camp": info.camp, "group": info.group,
