@@ -74,7 +74,10 @@ def test_bench_rejects_bad_arguments(capsys):
 
 
 def test_bench_with_telemetry_streams_to_a_listening_gcs(capsys):
-    args = ["bench", "--vehicles", "2", "--model", "imfly_quad", "--seconds", "2", "--repeats", "1", "--telemetry"]
+    from test_mavlink_protocol import free_offset  # (moves to a helpers module with issue 11 §5)
+
+    args = ["bench", "--vehicles", "2", "--model", "imfly_quad", "--seconds", "2", "--repeats", "1", "--telemetry",
+            "--port-offset", str(free_offset())]
     assert main(args) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["ratio_core_with_telemetry_to_bare"] > 0

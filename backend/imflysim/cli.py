@@ -71,6 +71,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="with --telemetry: also stream it signed (MAVLink 2 signing), alternating with unsigned")
     b.add_argument("--sensors", action="store_true",
                    help="every node runs its sensor models and flies on the EKF (default: truth, no sensors)")
+    b.add_argument("--port-offset", type=int, default=None,
+                   help="with --telemetry: the MAVLink port offset of the nodes and the listening GCS (default 2000)")
     b.add_argument("--api-load", action="store_true",
                    help="the API server under load, the simulation flying at 1x in the same run (docs/benchmarks.md)")
     b.add_argument("--ws-clients", type=int, default=100, help="--api-load: stream clients at the full rate")
@@ -205,7 +207,7 @@ def _run(args) -> int:
 def _bench(args) -> int:
     if args.api_load:
         return _bench_api(args)
-    from imflysim.bench import run_bench
+    from imflysim.bench import TELEMETRY_PORT_OFFSET, run_bench
 
     args.vehicles = 14 if args.vehicles is None else args.vehicles
     args.seconds = 10.0 if args.seconds is None else args.seconds
@@ -220,7 +222,8 @@ def _bench(args) -> int:
         return EXIT_BAD_INPUT
     report = run_bench(args.vehicles, args.model, args.seconds, args.rounds, args.rate,
                        telemetry=args.telemetry, autopilot=not args.no_autopilot, signing=args.signing,
-                       sensors=args.sensors)
+                       sensors=args.sensors,
+                       port_offset=TELEMETRY_PORT_OFFSET if args.port_offset is None else args.port_offset)
     print(json.dumps(report, indent=2))
     return 0
 
