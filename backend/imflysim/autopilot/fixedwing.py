@@ -91,7 +91,7 @@ class FixedWingGroup(Group):
         was = self.ctl[k]
         self.ctl[k] = ctl
         if (was in (IDLE, GROUND_IDLE, ROLLOUT)) != (ctl in (IDLE, GROUND_IDLE, ROLLOUT)):
-            self.dirty[k] = True  # brakes
+            self.mark_dirty(k)  # brakes
 
     def set_airspeed(self, k: int, airspeed_mps: float) -> None:
         self.airspd_sp[k] = airspeed_mps
@@ -365,7 +365,7 @@ class FixedWingAutopilot(Autopilot):
         self._set_ctl(GROUND_IDLE)
         delay = self.params["COM_DISARM_LAND"]
         if delay >= 0:
-            self.group.w_time[self.k] = self.t + delay
+            self.group.watch_time(self.k, self.t + delay)
             self.phase = Phase.LANDED
 
     def _disarmed(self) -> None:
@@ -454,7 +454,7 @@ class FixedWingAutopilot(Autopilot):
         g, k, t = self.group, self.k, self.t
         p = self.params
         if self.phase is Phase.LANDED and t >= g.w_time[k]:
-            g.w_time[k] = math.inf
+            g.stop_timer(k)
             if self.armed and self.landed:
                 self._do_disarm("landed: auto-disarm")
             return
@@ -539,11 +539,11 @@ class FixedWingAutopilot(Autopilot):
                 self.phase = Phase.LOITER
                 return
             self.phase = Phase.WAIT
-            g.w_time[k] = t + delay
+            g.watch_time(k, t + delay)
             if delay == 0:
                 self._rtl_land()
         elif self.phase is Phase.WAIT and t >= g.w_time[k]:
-            g.w_time[k] = math.inf
+            g.stop_timer(k)
             self._rtl_land()
         elif self.phase is Phase.TO_APPROACH and self._reached():
             self._approach(self._land_entry, self.home_ned, self.home_ned[2])
@@ -594,7 +594,7 @@ class FixedWingAutopilot(Autopilot):
         if self.missions.done or it is None:
             return
         if self.item_phase is ItemPhase.DELAY and t >= g.w_time[k]:
-            g.w_time[k] = math.inf
+            g.stop_timer(k)
             self.missions.item_reached()
             return
         if self.item_phase is ItemPhase.GO:
@@ -604,7 +604,7 @@ class FixedWingAutopilot(Autopilot):
                 if it.param1 > 0:  # hold time: orbit the waypoint
                     self._loiter_at(g.tgt[k], g.tgt[k][2])
                     self.item_phase = ItemPhase.HOLD
-                    g.w_time[k] = t + it.param1
+                    g.watch_time(k, t + it.param1)
                     return
                 self.missions.item_reached()
             elif self._missed():
@@ -618,13 +618,13 @@ class FixedWingAutopilot(Autopilot):
                 self.missions.report_reached(self.missions.current)
             elif it.command == M.NAV_LOITER_TIME:
                 self.item_phase = ItemPhase.HOLD
-                g.w_time[k] = t + it.param1
+                g.watch_time(k, t + it.param1)
             else:
                 self.item_phase = ItemPhase.TURNS
                 g.watch_turns(k, g.loiter_c[k], 2 * math.pi * it.param1)
             return
         if self.item_phase is ItemPhase.HOLD and t >= g.w_time[k]:
-            g.w_time[k] = math.inf
+            g.stop_timer(k)
             self.missions.item_reached()
             return
         if self.item_phase is ItemPhase.TURNS and g.turn_acc[k] >= g.w_turns[k]:

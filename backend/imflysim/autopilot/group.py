@@ -218,6 +218,29 @@ class Group:
         self.w_turns[k] = math.nan
         self.w_of[k] = False
 
+    def watch_time(self, k: int, wake_t_s: float) -> None:
+        """Wake vehicle ``k`` at simulated time ``wake_t_s`` (one timer per vehicle: this replaces it)."""
+        self.w_time[k] = wake_t_s
+
+    def stop_timer(self, k: int) -> None:
+        self.w_time[k] = math.inf
+
+    def watch_offboard(self, k: int) -> None:
+        """Wake vehicle ``k`` when its offboard setpoints stop for longer than COM_OF_LOSS_T."""
+        self.w_of[k] = True
+
+    def offboard_heard(self, k: int, t_s: float) -> None:
+        """Vehicle ``k`` received an offboard setpoint at ``t_s`` (the loss watch counts from here)."""
+        self.of_last_t[k] = t_s
+
+    def reset_landed_timer(self, k: int) -> None:
+        """Restart the landed detector's count for vehicle ``k`` (it has just armed)."""
+        self.landed_t[k] = 0.0
+
+    def mark_dirty(self, k: int) -> None:
+        """Vehicle ``k``'s static outputs changed: rewrite them to JSBSim in the next outer step."""
+        self.dirty[k] = True
+
     def watch_reach(self, k: int, target: np.ndarray, acc_xy: float, acc_z: float) -> None:
         self.w_reach[k] = True
         self.tgt[k] = target

@@ -164,7 +164,7 @@ class MissionExecutor:
                 return
             if it.command == M.NAV_DELAY:
                 v._enter_hold_here()
-                g.w_time[k] = v.t + it.param1
+                g.watch_time(k, v.t + it.param1)
                 v.item_phase = ItemPhase.DELAY
                 return
             v._activate_nav_item(it)

@@ -338,7 +338,7 @@ class MulticopterAutopilot(Autopilot):
     def _arm_auto_disarm(self) -> None:
         delay = self.params["COM_DISARM_LAND"]
         if delay >= 0:
-            self.group.w_time[self.k] = self.t + delay
+            self.group.watch_time(self.k, self.t + delay)
             self.phase = Phase.LANDED
 
     def _disarmed(self) -> None:
@@ -410,7 +410,7 @@ class MulticopterAutopilot(Autopilot):
     def on_wake(self) -> None:
         g, k, t = self.group, self.k, self.t
         if self.phase is Phase.LANDED and t >= g.w_time[k]:
-            g.w_time[k] = math.inf
+            g.stop_timer(k)
             if self.armed and self.landed:
                 self._do_disarm("landed: auto-disarm")
             return
@@ -462,7 +462,7 @@ class MulticopterAutopilot(Autopilot):
                 self.phase = Phase.LOITER
                 return
             self.phase = Phase.WAIT
-            g.w_time[k] = t + delay
+            g.watch_time(k, t + delay)
             if delay == 0:
                 self._rtl_land()
         elif self.phase is Phase.WAIT and t >= g.w_time[k]:
@@ -506,7 +506,7 @@ class MulticopterAutopilot(Autopilot):
         if self.missions.done or it is None:
             return
         if self.item_phase is ItemPhase.DELAY and t >= g.w_time[k]:
-            g.w_time[k] = math.inf
+            g.stop_timer(k)
             self.missions.item_reached()
             return
         if self.item_phase is ItemPhase.GO and g.w_reach[k] and self._reached(k):
@@ -523,12 +523,12 @@ class MulticopterAutopilot(Autopilot):
                 return
             if hold > 0:
                 self.item_phase = ItemPhase.HOLD
-                g.w_time[k] = t + hold
+                g.watch_time(k, t + hold)
                 return
             self.missions.item_reached()
             return
         if self.item_phase is ItemPhase.HOLD and t >= g.w_time[k]:
-            g.w_time[k] = math.inf
+            g.stop_timer(k)
             self.missions.item_reached()
             return
         if self.item_phase is ItemPhase.APPROACH and g.w_reach[k] and self._reached(k):

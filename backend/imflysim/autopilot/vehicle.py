@@ -221,13 +221,13 @@ class Autopilot:
             g.passive[k] = True
         else:
             self._disarmed()
-        g.dirty[k] = True
+        g.mark_dirty(k)
 
     def apply_params_if_changed(self) -> None:
         if self._applied_version != self.params.version:
             self._applied_version = self.params.version
             self.apply_params()
-            self.group.dirty[self.k] = True
+            self.group.mark_dirty(self.k)
 
     def apply_params(self) -> None:  # subclasses copy parameters into the group arrays
         g, k, p = self.group, self.k, self.params
@@ -341,7 +341,7 @@ class Autopilot:
         self.armed = True
         self.group.set_armed(self.k, True)
         self._say("armed" + (" (forced)" if force else ""))
-        self.group.landed_t[self.k] = 0.0
+        self.group.reset_landed_timer(self.k)
         self._on_armed()
         return ACCEPTED
 
@@ -409,7 +409,7 @@ class Autopilot:
             self._set_mode(FlightMode.OFFBOARD)
             if self.armed:
                 self._apply_offboard(self.of_setpoint)
-            self.group.w_of[self.k] = True
+            self.group.watch_offboard(self.k)
             return ACCEPTED
         return CommandResult(Result.UNSUPPORTED, f"mode {mode.value} is not supported")
 
@@ -523,7 +523,7 @@ class Autopilot:
         self.of_setpoint = setpoint
         self.of_count += 1
         self.of_last_t = self.t
-        self.group.of_last_t[self.k] = self.t
+        self.group.offboard_heard(self.k, self.t)
         if self.mode is FlightMode.OFFBOARD and self.armed and not self.crashed:
             self._apply_offboard(setpoint)
 
