@@ -535,6 +535,8 @@ class MavlinkService:
         changed = np.zeros(len(table.mode), dtype=bool)
         for name in STATUS_CHANGE_COLUMNS:
             a, b = getattr(table, name), getattr(old, name)
+            if a is b:  # a column the shard shares between snapshots while nobody writes it
+                continue
             diff = a != b
             if a.dtype.kind == "f":
                 diff &= ~(np.isnan(a) & np.isnan(b))  # NaN (no home yet) stays NaN: no change
