@@ -65,6 +65,12 @@ def test_arming_checks_run_in_order_and_the_first_failing_one_is_the_reason():
     assert arming.reason(A.BATTERY_LOW, 0.1, FlightMode.HOLD) == "battery low (10 % ≤ BAT_LOW_THR)"
     assert arming.reason(A.MODE, 1.0, FlightMode.RTL) == "mode rtl is not armable"
     assert arming.reason(A.MISSION_INVALID, 1.0, FlightMode.MISSION, "too far") == "mission not valid: too far"
+    b = {k: v.copy() for k, v in ok.items()}
+    b["estimate_valid"][0] = False  # home set, the estimate not (yet) valid: the EKF aligning
+    b["estimate_valid"][1] = b["home_set"][1] = False  # no home either: that is said first
+    got = [arming.ArmCheck(c) for c in arming.checks(**b)]
+    assert got[:3] == [A.NOT_CONVERGED, A.NO_POSITION, A.READY]
+    assert arming.reason(A.NOT_CONVERGED, 1.0, FlightMode.HOLD).startswith("estimate not converged")
 
 
 def test_the_status_table_says_what_an_arm_command_answers():

@@ -25,11 +25,13 @@ from scenario_factory import make_scenario
 
 
 def _scenario():
+    """On ground truth: the commands act from frame 0 (on the EKF they would wait for its alignment;
+    the sensors' determinism is tests/test_estimator.py's and test_simulation.py's)."""
     return make_scenario(groups=[
         {"name": "wing", "count": 2, "model": "imfly_fw", "camp": "red", "altitude_m": 120,
-         "layout": {"type": "line", "spacing_m": 60}},
+         "layout": {"type": "line", "spacing_m": 60}, "estimator": "truth"},
         {"name": "quad", "count": 2, "model": "imfly_quad", "camp": "blue", "altitude_m": 0,
-         "layout": {"type": "line", "spacing_m": 20, "center": {"north_m": 200}}},
+         "layout": {"type": "line", "spacing_m": 20, "center": {"north_m": 200}}, "estimator": "truth"},
     ])
 
 
@@ -59,7 +61,8 @@ def _fly_headless(scenario, schedule, until_frame: int):
 def test_every_command_and_what_answers_it_is_plain_picklable_data():
     items = (wp(0, 10, 0, 10.0), wp(1, 20, 0, 10.0))
     sp = OffboardSetpoint(position_ned_m=(1.0, 2.0, -3.0), yaw_rad=0.5)
-    examples = [C.Arm(True), C.Disarm(), C.SetMode(FlightMode.MISSION), C.Takeoff(12.0), C.Land(), C.ReturnToLaunch(),
+    examples = [C.Arm(True), C.ArmWhenReady(), C.Disarm(), C.SetMode(FlightMode.MISSION), C.Takeoff(12.0), C.Land(),
+                C.ReturnToLaunch(),
                 C.Hold(), C.MissionStart(1), C.Reposition(47.0, 8.0, 420.0, 5.0), C.ChangeSpeed(3.0),
                 C.MissionUpload(items), C.MissionClear(), C.MissionSetCurrent(-1, True), C.ParamSet("NAV_ACC_RAD", 3.0),
                 C.Offboard(sp), C.SetBattery(None), C.ParamList(), C.ParamGet(4), C.MissionItems(),

@@ -8,7 +8,8 @@ checks, in order:
 
 1. the vehicle crashed;
 2. it is under direct actuator control (``Simulation.set_actuators``);
-3. no position estimate (no home yet, or the estimate is invalid), unless COM_ARM_WO_GPS;
+3. no position estimate (no home yet: ``NO_POSITION``; or the estimate has not converged:
+   ``NOT_CONVERGED``), unless COM_ARM_WO_GPS;
 4. the battery is at or below BAT_LOW_THR;
 5. the mode cannot be armed in (Return, Land, and the stick modes);
 6. Mission mode without a mission, or with one PX4's feasibility checks reject;
@@ -34,6 +35,8 @@ class ArmCheck(enum.IntEnum):
     NO_MISSION = 6
     MISSION_INVALID = 7
     IN_AIR = 8
+    NOT_CONVERGED = 9
+    """Home is set but the estimate is not valid (the EKF aligning); checked right after NO_POSITION."""
 
 
 NOT_ARMABLE = (FlightMode.RTL, FlightMode.LAND, FlightMode.MANUAL, FlightMode.STABILIZED, FlightMode.ALTCTL)
@@ -61,7 +64,8 @@ def checks(mode: np.ndarray, alive: np.ndarray, direct: np.ndarray, home_set: np
     failing = (
         (ArmCheck.CRASHED, ~alive),
         (ArmCheck.DIRECT, direct),
-        (ArmCheck.NO_POSITION, (~home_set | ~estimate_valid) & (arm_without_gps == 0)),
+        (ArmCheck.NO_POSITION, ~home_set & (arm_without_gps == 0)),
+        (ArmCheck.NOT_CONVERGED, ~estimate_valid & (arm_without_gps == 0)),
         (ArmCheck.BATTERY_LOW, battery_remaining <= battery_low),
         (ArmCheck.MODE, not_armable),
         (ArmCheck.NO_MISSION, mission_mode & (mission_count == 0)),
@@ -85,6 +89,8 @@ def reason(check: ArmCheck, battery_remaining: float, mode: FlightMode | int, mi
         return "under direct actuator control"
     if check is ArmCheck.NO_POSITION:
         return "no position estimate (home not set)"
+    if check is ArmCheck.NOT_CONVERGED:
+        return "estimate not converged (EKF: alignment, 3D fix, position, tilt and heading accuracy)"
     if check is ArmCheck.BATTERY_LOW:
         return f"battery low ({battery_remaining * 100:.0f} % ≤ BAT_LOW_THR)"
     if check is ArmCheck.MODE:

@@ -10,7 +10,7 @@ actor. A shard applies them at a snapshot boundary (``sim/boundary.py``) through
 ============================  ==========================================================
 command                       result
 ============================  ==========================================================
-:class:`Arm` … :class:`MissionSetCurrent`, :class:`SetBattery`
+:class:`Arm`, :class:`ArmWhenReady` … :class:`MissionSetCurrent`, :class:`SetBattery`
                               :class:`~imflysim.autopilot.interface.CommandResult`
 :class:`ParamSet`             :class:`ParamSetResult`
 :class:`Offboard`             ``None`` (a setpoint stream is not acknowledged)
@@ -41,6 +41,12 @@ from imflysim.autopilot.interface import (
 class Arm:
     force: bool = False
     """Skip the preflight checks (PX4's 21196)."""
+
+
+@dataclass(frozen=True)
+class ArmWhenReady:
+    """Arm as soon as the preflight checks pass (the estimate has converged): a scenario's autostart.
+    Answered ACCEPTED at once (armed now, or pending)."""
 
 
 @dataclass(frozen=True)
@@ -146,12 +152,12 @@ class MissionItems:
     pass
 
 
-AutopilotCommand = (Arm | Disarm | SetMode | Takeoff | Land | ReturnToLaunch | Hold | MissionStart | Reposition
+AutopilotCommand = (Arm | ArmWhenReady | Disarm | SetMode | Takeoff | Land | ReturnToLaunch | Hold | MissionStart | Reposition
                     | ChangeSpeed | MissionUpload | MissionClear | MissionSetCurrent | ParamSet | Offboard | SetBattery
                     | ParamList | ParamGet | MissionItems)
-AUTOPILOT_COMMANDS = (Arm, Disarm, SetMode, Takeoff, Land, ReturnToLaunch, Hold, MissionStart, Reposition, ChangeSpeed,
-                      MissionUpload, MissionClear, MissionSetCurrent, ParamSet, Offboard, SetBattery, ParamList,
-                      ParamGet, MissionItems)
+AUTOPILOT_COMMANDS = (Arm, ArmWhenReady, Disarm, SetMode, Takeoff, Land, ReturnToLaunch, Hold, MissionStart,
+                      Reposition, ChangeSpeed, MissionUpload, MissionClear, MissionSetCurrent, ParamSet, Offboard,
+                      SetBattery, ParamList, ParamGet, MissionItems)
 QUERIES = (ParamList, ParamGet, MissionItems)
 UNACKNOWLEDGED = (Offboard,)
 """Commands nobody waits an answer for (a setpoint stream)."""

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 from imflysim.autopilot.commands import (
     Arm,
+    ArmWhenReady,
     AutopilotCommand,
     ChangeSpeed,
     Disarm,
@@ -45,6 +46,8 @@ def execute(ap: Autopilot, command: AutopilotCommand):
             return ap.offboard_setpoint(sp)
         case Arm(force=force):
             return ap.arm(force)
+        case ArmWhenReady():
+            return ap.arm_when_ready()
         case Disarm(force=force):
             return ap.disarm(force)
         case SetMode(mode=mode):

@@ -93,6 +93,9 @@ class Autopilot:
         self.direct = False
         """Direct actuator control (``Simulation.set_actuators``): the autopilot is bypassed."""
         self.home: Home | None = None
+        self.planned_home: Home | None = None
+        """Where the vehicle stands before its estimator has aligned (a planner's home, as QGroundControl's
+        planned home): the feasibility checks use it until :attr:`home` is set."""
         self.home_ned = np.zeros(3)
         """Home in the group's frame."""
         self.home_yaw = 0.0
@@ -174,10 +177,10 @@ class Autopilot:
     def item_ned(self, it: MissionItem) -> np.ndarray:
         """The item's position in the group's frame; lat/lon 0 (land/takeoff "here") → current."""
         est, k = self.group.est, self.k
-        ground = float(est.alt_amsl_m[k] - est.agl[k])
-        home_alt = self.home.alt_amsl_m if self.home else ground
         here = it.lat_deg == 0.0 and it.lon_deg == 0.0
         lat, lon = (float(est.lat_deg[k]), float(est.lon_deg[k])) if here else (it.lat_deg, it.lon_deg)
+        ground = self.group.ground_alt_amsl_m(k, lat, lon)  # the terrain at the item (terrain-frame altitudes)
+        home_alt = self.home.alt_amsl_m if self.home else ground
         return self.global_to_ned(lat, lon, M.item_amsl(it, home_alt, ground))
 
     def global_to_ned(self, lat: float, lon: float, alt_amsl: float | None) -> np.ndarray:
@@ -214,10 +217,12 @@ class Autopilot:
         if airborne:
             # Spawned in the air: armed, in Manual with the start trim as the "sticks" (the
             # controllers stay out of the loop: trimmed free flight) until a command or a
-            # mission engages an automatic mode.
+            # mission engages an automatic mode. A mode asked for before the estimator aligned
+            # (a scenario's autostart mission) is kept, and engaged when the estimate converges.
             self.armed = True
             g.set_armed(k, True)
-            self._set_mode(FlightMode.MANUAL)
+            if self.mode is FlightMode.HOLD:  # a mode asked for before the estimator aligned is kept
+                self._set_mode(FlightMode.MANUAL)
             g.passive[k] = True
         else:
             self._disarmed()
@@ -267,6 +272,24 @@ class Autopilot:
 
     def on_wake(self) -> None:  # subclasses: react to reached / timer / landed watches
         pass
+
+    def on_position_lost(self) -> None:  # subclasses: the position-loss failsafe
+        pass
+
+    def on_position_regained(self) -> None:
+        pass
+
+    def _resume_navigation(self) -> None:
+        """After the position-loss failsafe: take up the mode where it stands (the mission at its item)."""
+        missions = self.missions
+        if self.mode is FlightMode.MISSION and not missions.done and missions.current < len(missions.items):
+            missions.run_item(missions.current)
+        elif self.mode is FlightMode.RTL:
+            self._enter_rtl()
+        elif self.mode is FlightMode.LAND:
+            self._enter_land()
+        else:
+            self._enter_hold()
 
     def _update_battery_watch(self) -> None:
         self.group.watch_battery(self.k, self.battery.next_threshold(self.params), self.battery.level)
@@ -344,6 +367,28 @@ class Autopilot:
         self.group.reset_landed_timer(self.k)
         self._on_armed()
         return ACCEPTED
+
+    def arm_when_ready(self) -> CommandResult:
+        """Arm as soon as the preflight checks pass (the estimate has converged): the scenario's
+        autostart, which otherwise would arm before the estimator has aligned."""
+        if self.armed:
+            return ACCEPTED
+        ok, _ = self._ready_to_arm()
+        if ok and self.home is not None:
+            return self.arm()
+        self.group.arm_pending[self.k] = True
+        return ACCEPTED
+
+    def arm_now_ready(self) -> None:
+        """The group saw the estimate converge for a pending arm (the shard's thread); a vehicle
+        spawned in the air is armed already: its requested mode is engaged."""
+        if self.armed:
+            if self.group.passive[self.k] and self.mode is not FlightMode.MANUAL:
+                self._on_armed()
+            return
+        result = self.arm()
+        if not result.ok:
+            self._say(result.reason, 4)
 
     def _on_armed(self) -> None:
         """Start what the mode asks for: takeoff, the mission, or hold (idle on the ground)."""

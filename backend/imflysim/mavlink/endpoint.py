@@ -26,18 +26,19 @@ from pymavlink.dialects.v20 import common as mav
 
 from imflysim.autopilot.interface import AutopilotStatus, Event, Home
 from imflysim.frames import FrameChange, LocalFrame
-from imflysim.mavlink import commands, ftp, missions, offboard, params, px4, telemetry, timesync
+from imflysim.mavlink import commands, ftp, missions, offboard, params, px4, signing, telemetry, timesync
 from imflysim.mavlink.link import Link
 from imflysim.mavlink.statustext import statustext
 from imflysim.mavlink.telemetry import View
 
 HANDLERS = {**params.HANDLERS, **missions.HANDLERS, **commands.HANDLERS, **offboard.HANDLERS, **timesync.HANDLERS,
-            **ftp.HANDLERS}
+            **ftp.HANDLERS, **signing.HANDLERS}
 _NO_TARGET = object()
 
 
 class NodeEndpoint:
-    def __init__(self, service, index: int, system_id: int, node, handle, links: tuple[Link, ...]):
+    def __init__(self, service, index: int, system_id: int, node, handle, links: tuple[Link, ...],
+                 signing_key: bytes | None = None):
         self.service = service
         self.index = index
         self.system_id = system_id
@@ -46,7 +47,26 @@ class NodeEndpoint:
             link.owner = self
         self.counters: collections.Counter = collections.Counter()
         self.pending_after_ack: list[str] = []
+        self.configured_key = signing_key
+        """The key the configuration (settings, scenario) gives this node."""
+        self.signing = signing.SigningState(signing_key)
+        """What the node checks incoming messages with: the configured key, or the one a
+        SETUP_SIGNING set since (it stays over resets while the configured key stays, as PX4's
+        key file stays over reboots)."""
         self.bind(node, handle)
+
+    # -- signing --------------------------------------------------------------------
+    def configure_signing(self, key: bytes | None) -> None:
+        """The configuration's key for this node (at start and after a reset): a changed one replaces
+        whatever the node signs with; an unchanged one leaves a key set by SETUP_SIGNING alone."""
+        if key != self.configured_key:
+            self.configured_key = key
+            self.set_signing_key(key)
+
+    def set_signing_key(self, key: bytes | None, initial_timestamp: int = 0) -> None:
+        """Sign and verify with ``key`` from now on (``None``: signing off); the streamer hears at once."""
+        self.signing.set_key(key, initial_timestamp)
+        self.service.signing_changed(self)
 
     def bind(self, node, handle) -> None:
         """Attach to a (new) node and its status source (``handle.status()``); the sockets and peers stay."""
@@ -62,11 +82,13 @@ class NodeEndpoint:
         a new node's links hear them afresh."""
         self._param_count: int | None = None
         self._status: AutopilotStatus | None = None
+        self.highres_times: dict[str, float] = {}
+        """The sample times the last HIGHRES_IMU carried (its ``fields_updated`` bits)."""
         node_id = getattr(node, "node_id", f"node{index_str(self.index)}")
         self.uid = (zlib.crc32(f"imflysim:{node_id}".encode()) << 16) | self.system_id  # MAVSDK tells systems apart by it
         for link in self.links:
             link.param_queue = []
-            link.upload = None
+            link.upload = link.uploaded = None  # a reset vehicle forgets its transfers
             link.download = None
 
     # -- state ------------------------------------------------------------------------
@@ -120,10 +142,15 @@ class NodeEndpoint:
         return frame.alt_m if frame is not None else 0.0
 
     def local_ned(self, v: View) -> tuple[float, float, float] | None:
-        """The node's position in its local frame (``None``: no local frame yet)."""
+        """The node's position in its local frame (``None``: no local frame yet): the estimate's, or the
+        simulated state's for a node without one."""
         frame = self.local_frame()
         if frame is None:
             return None
+        if v.estimated:
+            lat, lon, alt = v.nav()[:3]
+            n, e, d = frame.ned(lat, lon, alt)
+            return (float(n), float(e), float(d))
         origin = v.snapshot_origin
         cached = self._to_local
         if cached is None or cached[0] != origin or cached[1] != frame:

@@ -44,18 +44,20 @@ import selectors
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from imflysim.autopilot.interface import AutopilotStatus
 from imflysim.errors import IMFlySimError
 from imflysim.mavlink import missions, params, px4
+from imflysim.mavlink.signing import node_keys
 from imflysim.mavlink.endpoint import NodeEndpoint
 from imflysim.mavlink.link import CONSOLE_RELATCH_S, Link, LinkKind
 from imflysim.mavlink.streamer import STATUS_REFRESH_S, TX_COUNTERS, LinkSetup, StreamerClient, link_id
 from imflysim.mavlink.udp import receive_datagram
 from imflysim.physics.fdm import STATE_FIELDS
+from imflysim.sim.snapshot import SENSOR_FIELDS
 from imflysim.ports import DEFAULT_HOST, MavlinkPorts, node_ports
 
 log = logging.getLogger(__name__)
@@ -117,7 +119,9 @@ class MavlinkService:
 
     def __init__(self, simulation, host: str = DEFAULT_HOST, port_offset: int = 0, remote_host: str = "127.0.0.1",
                  start_unix_s: float = 0.0, gcs_rates_hz: dict[str, float] | None = None,
-                 offboard_rates_hz: dict[str, float] | None = None, console_rates_hz: dict[str, float] | None = None):
+                 offboard_rates_hz: dict[str, float] | None = None, console_rates_hz: dict[str, float] | None = None,
+                 signing_keys: Sequence[bytes | None] | None = None):
+        self._signing_keys = self._keys(signing_keys, len(simulation.nodes))
         self.host = host
         self.port_offset = port_offset
         self.remote_host = remote_host
@@ -166,8 +170,8 @@ class MavlinkService:
             served = self._served(self._simulation)
             for i, n in enumerate(self._nodes):
                 # a node without an autopilot has no MAVLink endpoint
-                self.endpoints.append(self._make_endpoint(i, n) if served[i] else None)
-            self._streamer = StreamerClient(len(self._nodes), len(STATE_FIELDS), self.start_unix_s)
+                self.endpoints.append(self._make_endpoint(i, n, self._signing_keys[i]) if served[i] else None)
+            self._streamer = StreamerClient(len(self._nodes), len(STATE_FIELDS) + len(SENSOR_FIELDS), self.start_unix_s)
         except Exception:
             self._close_sockets()
             raise
@@ -203,18 +207,22 @@ class MavlinkService:
         table = simulation.latest.autopilot
         return [table is not None and table.has_autopilot(i) for i in range(len(simulation.nodes))]
 
-    def rebind(self, simulation, start_unix_s: float | None = None) -> None:
+    def rebind(self, simulation, start_unix_s: float | None = None,
+               signing_keys: Sequence[bytes | None] | None = None) -> None:
         """Serve a new simulation's nodes (after a reset). Ports of nodes that stay keep their
         sockets, peers and stream settings; new ports are bound here, so a port error
-        raises in the caller; the switch itself happens on the I/O thread."""
+        raises in the caller; the switch itself happens on the I/O thread. ``signing_keys``
+        (per node, ``None``: no signing) are the configuration's; a node whose configured key
+        is unchanged keeps signing as it did (a key SETUP_SIGNING gave it stays)."""
         nodes = list(simulation.nodes)
         served = self._served(simulation)
+        keys = self._keys(signing_keys, len(nodes))
         old = list(self.endpoints)
         fresh: dict[int, NodeEndpoint] = {}
         try:
             for i, ok in enumerate(served):
                 if ok and (i >= len(old) or old[i] is None):
-                    fresh[i] = self._make_endpoint(i, nodes[i])
+                    fresh[i] = self._make_endpoint(i, nodes[i], keys[i])
         except Exception:
             for ep in fresh.values():
                 for link in ep.links:
@@ -245,12 +253,14 @@ class MavlinkService:
                         eps.append(None)
                 elif ep is not None:
                     ep.bind(nodes[i], SnapshotStatus(self, i))
+                    ep.configure_signing(keys[i])
                     kept[i] = nodes[i]
                     eps.append(ep)
                 else:
                     added.append(fresh[i])
                     eps.append(fresh[i])
             self.endpoints = eps
+            self._signing_keys = keys
             if self._streamer is not None:
                 self._streamer.set_nodes(kept, self.start_unix_s)
                 self._dirty_status.update(kept)
@@ -264,10 +274,14 @@ class MavlinkService:
             self._post(apply)
 
     @classmethod
-    def for_runner(cls, runner, host: str = DEFAULT_HOST, port_offset: int = 0, **kw) -> "MavlinkService":
-        """A started service on a ``SimRunner``'s simulation that follows its resets."""
+    def for_runner(cls, runner, host: str = DEFAULT_HOST, port_offset: int = 0, signing_defaults=None,
+                   **kw) -> "MavlinkService":
+        """A started service on a ``SimRunner``'s simulation that follows its resets. Each node's
+        signing key comes from the scenario's ``mavlink_signing`` section and ``signing_defaults``
+        (the settings' keys, a ``MavlinkSigning``), as ``signing.node_keys`` picks it."""
         sim = runner.simulation
         service = cls(sim, host=host, port_offset=port_offset, start_unix_s=runner.scenario.start_time.timestamp(),
+                      signing_keys=node_keys(sim.nodes, runner.scenario.mavlink_signing, signing_defaults),
                       **kw).start()
         bound = {"sim": sim}
 
@@ -275,7 +289,8 @@ class MavlinkService:
             current = runner.simulation
             if current is not bound["sim"]:
                 bound["sim"] = current
-                service.rebind(current, runner.scenario.start_time.timestamp())
+                keys = node_keys(current.nodes, runner.scenario.mavlink_signing, signing_defaults)
+                service.rebind(current, runner.scenario.start_time.timestamp(), keys)
 
         runner.add_listener(follow)
         return service
@@ -356,6 +371,12 @@ class MavlinkService:
                     total[k] = total.get(k, 0) + v
         return total
 
+    def signing(self, index: int) -> bool:
+        """Whether node ``index`` signs (and refuses unsigned commands) now."""
+        eps = self.endpoints
+        ep = eps[index] if 0 <= index < len(eps) else None
+        return ep is not None and ep.signing.active
+
     def status_changed(self, index: int) -> None:
         """Node ``index``'s autopilot status may have changed: the streamer gets it anew."""
         self._dirty_status.add(index)
@@ -406,6 +427,12 @@ class MavlinkService:
     def wants_tick(self, link: Link) -> None:
         self._pumping.add(link)
 
+    def signing_changed(self, ep: NodeEndpoint) -> None:
+        """Node ``ep``'s key changed (SETUP_SIGNING, a new configuration): its links' streamer
+        side signs with the new one from the next datagram on."""
+        for link in ep.links:
+            self._configure(link)
+
     def set_interval(self, link: Link, name: str, interval_us: float) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, else µs."""
         default = link.rates_hz.get(name)
@@ -418,7 +445,14 @@ class MavlinkService:
         self._configure(link)
 
     # -- internals -------------------------------------------------------------------------
-    def _make_endpoint(self, index: int, node) -> NodeEndpoint:
+    @staticmethod
+    def _keys(signing_keys: Sequence[bytes | None] | None, n: int) -> list[bytes | None]:
+        keys = [None] * n if signing_keys is None else list(signing_keys)
+        if len(keys) != n:
+            raise ValueError(f"{n} nodes but {len(keys)} signing keys")
+        return keys
+
+    def _make_endpoint(self, index: int, node, signing_key: bytes | None = None) -> NodeEndpoint:
         p = node_ports(index, self.port_offset)
         socks: list[socket.socket] = []
         try:
@@ -443,7 +477,7 @@ class MavlinkService:
             Link(LinkKind.CONSOLE, p.system_id, console_sock, p.console_local, None, self.console_rates_hz,
                  stream_before_peer=False, relatch_after_s=CONSOLE_RELATCH_S),
         )
-        ep = NodeEndpoint(self, index, p.system_id, node, SnapshotStatus(self, index), links)
+        ep = NodeEndpoint(self, index, p.system_id, node, SnapshotStatus(self, index), links, signing_key)
         phase = (index * GOLDEN) % 1.0
         for link in links:
             link.link_id = link_id(index, link.kind)
@@ -490,8 +524,9 @@ class MavlinkService:
 
     @staticmethod
     def _setup(link: Link) -> LinkSetup:
+        signing = link.owner.signing
         return LinkSetup(link.link_id, link.owner.index, link.kind, link.system_id, link.destination,
-                         dict(link.intervals_s), link.phase)
+                         dict(link.intervals_s), link.phase, signing.key, signing.timestamp)
 
     def _configure(self, link: Link) -> None:
         """Tell the streamer a link's current destination and message intervals."""
@@ -650,6 +685,15 @@ class MavlinkService:
             msgs = link.parse(data)
             if not msgs:
                 continue
+            signing = ep.signing
+            if signing.key is not None:  # the node signs: what is not signed with its key is refused
+                msgs, verified = signing.admit(msgs, link.counters)
+                if not msgs:
+                    continue
+                if not verified:  # an allowed unsigned message (HEARTBEAT) is handled but latches nothing
+                    for msg in msgs:
+                        ep.dispatch(link, msg)
+                    continue
             first = link.peer is None
             if link.latch(addr, time.monotonic()):  # its first client (or, on the console link, a new one)
                 if first and not link.stream_before_peer:

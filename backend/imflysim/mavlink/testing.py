@@ -320,8 +320,9 @@ class FakeShard:
                 table = AutopilotTable.from_statuses(statuses, time_s, self._param_counts, self._mission_versions)
                 if base is not None:
                     n = len(self.autopilots)
+                    whole = {} if n == len(base.states) else {"sensors": (), "estimates": None, "sensor_table": None}
                     self._latest = dataclasses.replace(base, nodes=self.nodes, states=base.states[:n],
-                                                       status=base.status[:n], autopilot=table, events=events)
+                                                       status=base.status[:n], autopilot=table, events=events, **whole)
                 else:
                     self._latest = Snapshot(0, 0.0, (), np.zeros((0, len(STATE_FIELDS))), np.zeros(0, np.int8), {},
                                             (0.0, 0.0, 0.0), table, events)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from imflysim.autopilot.commands import (
     Arm,
+    ArmWhenReady,
     ChangeSpeed,
     Disarm,
     Hold,
@@ -44,6 +45,7 @@ from imflysim.autopilot.interface import (
     OffboardSetpoint,
     ParamInfo,
 )
+from imflysim.autopilot.phases import PHASES, Phase
 
 
 class NodeClient:
@@ -87,8 +89,22 @@ class NodeClient:
         return self.status().armed
 
     @property
+    def landed(self) -> bool:
+        """The land detector's verdict (the autopilot's ``landed``)."""
+        return bool(self.target.latest.autopilot.landed[self.index])
+
+    @property
+    def phase(self) -> Phase:
+        return PHASES[int(self.target.latest.autopilot.phase[self.index])]
+
+    @property
     def home(self) -> Home | None:
         return self.status().home
+
+    @property
+    def mission_cur(self) -> int:
+        """The current mission item."""
+        return int(self.target.latest.autopilot.mission_current[self.index])
 
     @property
     def mission_done(self) -> bool:
@@ -101,6 +117,10 @@ class NodeClient:
     # -- commands ----------------------------------------------------------------------
     def arm(self, force: bool = False) -> CommandResult:
         return self._do(Arm(force))
+
+    def arm_when_ready(self) -> CommandResult:
+        """Arm once the preflight checks pass (the estimate has converged)."""
+        return self._do(ArmWhenReady())
 
     def disarm(self, force: bool = False) -> CommandResult:
         return self._do(Disarm(force))

@@ -4,7 +4,8 @@ Inline items (``schema.scenario.MissionItemSpec``) and mission files (QGC WPL 11
 ``.plan``, relative to the scenario file) become :class:`MissionItem` lists; with
 ``formation: true`` each node's copy is shifted by the node's offset from the group's
 layout centre. :func:`apply_missions` uploads them at simulation start, sets the
-group's parameters, and (``autostart``) switches to Mission and arms. North/east metres
+group's parameters, and (``autostart``) switches to Mission and arms as soon as the
+preflight checks pass (``arm_when_ready``: the estimate has converged, as PX4 waits). North/east metres
 are in the scenario's local frame (:class:`imflysim.frames.LocalFrame` about the origin),
 on the plane through the origin (down 0), as layouts are.
 """
@@ -16,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from imflysim.autopilot import mission as M
-from imflysim.autopilot.commands import Arm, MissionUpload, ParamSet, SetMode
+from imflysim.autopilot.commands import ArmWhenReady, MissionUpload, ParamSet, SetMode
 from imflysim.autopilot.interface import FlightMode, MissionItem
 from imflysim.autopilot.mission_files import MissionFileError, load_mission_file
 from imflysim.autopilot.params import ParamStore, is_known
@@ -156,9 +157,9 @@ def apply_missions(sim, base_dir: Path | None = None) -> None:
             result: list = []
             uploads.append((g.name, result))
             sim.submit(node, MissionUpload(tuple(mine)), result.append)
-            if g.mission.autostart:
+            if g.mission.autostart:  # arms once the preflight checks pass (the estimator has converged)
                 sim.submit(node, SetMode(FlightMode.MISSION))
-                sim.submit(node, Arm())
+                sim.submit(node, ArmWhenReady())
     sim.apply_pending()
     for name, (result,) in uploads:
         if not result.ok or result.warning:  # a scenario's mission must be one the node will fly

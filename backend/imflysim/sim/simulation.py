@@ -16,6 +16,7 @@ Same scenario, seed and command schedule ⇒ the same trajectories, bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import zlib
 from collections.abc import Callable
@@ -24,15 +25,18 @@ from pathlib import Path
 import numpy as np
 
 from imflysim.physics.environment import Environment
+from imflysim.physics.terrain import Heightmap, load_heightmap
 from imflysim.physics.fdm import STATE_FIELDS, InitialState
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
 from imflysim.frames import ned_to_geodetic
 from imflysim.schema.scenario import Scenario
 from imflysim.sim.layout import group_positions
 from imflysim.sim.node import NodeInfo, NodeSpec
+from imflysim.autopilot.fleet import EstimateTable
 from imflysim.autopilot.status import AutopilotTable
 from imflysim.sim.boundary import CommandQueue, Request, SetActuators
 from imflysim.sim.missions import apply_missions
+from imflysim.sim.sensing import SensorContext
 from imflysim.sim.shard import Shard, ShardSample
 from imflysim.sim.snapshot import Snapshot
 
@@ -46,18 +50,38 @@ def node_seed(scenario_seed: int, node_id: str) -> int:
     return zlib.crc32(f"{scenario_seed}:{node_id}".encode()) & 0x7FFFFFFF
 
 
-def build_node_specs(scenario: Scenario, aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR) -> list[NodeSpec]:
-    """Turn a scenario into one :class:`NodeSpec` per node, in node-index order."""
-    env_spec = scenario.environment
-    environment = Environment(
+def environment_of(scenario: Scenario, env_spec=None) -> Environment:
+    """The physics environment of a scenario's ``environment`` section (or of ``env_spec``, a new one)."""
+    env_spec = scenario.environment if env_spec is None else env_spec
+    wind = env_spec.wind
+    return Environment(
         terrain_elevation_m=scenario.terrain_elevation_m,
-        wind_speed_mps=env_spec.wind.speed_mps,
-        wind_from_deg=env_spec.wind.from_deg,
+        wind_speed_mps=wind.speed_mps,
+        wind_from_deg=wind.from_deg,
         turbulence=env_spec.turbulence.type,
         turbulence_severity=env_spec.turbulence.severity,
+        wind_profile=wind.profile.type,
+        wind_reference_height_m=wind.profile.reference_height_m,
+        wind_profile_exponent=wind.profile.exponent,
+        wind_roughness_m=wind.profile.roughness_m,
+        gust_amplitude_mps=wind.gusts.amplitude_mps,
+        gust_duration_s=wind.gusts.duration_s,
+        gust_interval_s=wind.gusts.interval_s,
     )
+
+
+def terrain_of(scenario: Scenario) -> Heightmap | None:
+    """The scenario's heightmap (``None``: flat terrain at ``terrain_elevation_m``)."""
+    spec = scenario.environment.terrain
+    return None if spec is None else load_heightmap(spec, scenario.terrain_elevation_m, None, scenario.name)
+
+
+def build_node_specs(scenario: Scenario, aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR) -> list[NodeSpec]:
+    """Turn a scenario into one :class:`NodeSpec` per node, in node-index order."""
+    environment = environment_of(scenario)
     colors = {c.name: c.color for c in scenario.camps}
     o = scenario.origin
+    terrain = terrain_of(scenario)
     specs: list[NodeSpec] = []
     for group in scenario.groups:
         model = resolve_model(group.model, aircraft_dir)
@@ -87,11 +111,14 @@ def build_node_specs(scenario: Scenario, aircraft_dir: Path = DEFAULT_AIRCRAFT_D
                         heading_deg=group.heading_deg,
                         airspeed_mps=airspeed if group.altitude_m > 0 else 0.0,
                     ),
-                    environment=environment,
+                    environment=environment if terrain is None else dataclasses.replace(
+                        environment, terrain_elevation_m=float(terrain.elevation_m(north, east))),
                     seed=node_seed(scenario.seed, node_id),
                     trim=group.trim,
                     aircraft_dir=aircraft_dir,
                     autopilot=group.autopilot,
+                    sensors=group.sensors,
+                    estimator=group.estimator,
                 )
             )
     return specs
@@ -108,7 +135,11 @@ class Simulation:
         specs = build_node_specs(scenario, aircraft_dir)
         self.nodes: tuple[NodeInfo, ...] = tuple(s.info for s in specs)
         self._origin = (scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.alt_m)
-        self.shards = [Shard(specs[i : i + shard_size], self.dt_s, self._origin) for i in range(0, len(specs), shard_size)]
+        context = SensorContext(scenario.physics.rate_hz, scenario.start_time, self._origin,
+                                tuple(scenario.environment.gps_outage_zones))
+        self.terrain = terrain_of(scenario)
+        self.shards = [Shard(specs[i : i + shard_size], self.dt_s, self._origin, self.snapshot_period_s, context,
+                             self.terrain) for i in range(0, len(specs), shard_size)]
         self._shard_of = np.concatenate([np.full(len(sh.indices), k, dtype=np.intp) for k, sh in enumerate(self.shards)]
                                         ) if self.shards else np.zeros(0, dtype=np.intp)
         self.commands = CommandQueue(len(self.nodes))
@@ -191,6 +222,19 @@ class Simulation:
 
     def _snapshot(self, samples: list[ShardSample]) -> Snapshot:
         n = len(self.nodes)
+        sensors = tuple((s.indices[rows], frame) for s in samples if s.sensors is not None
+                        for rows, frame in s.sensors.groups)
+        estimates = None
+        if any(s.estimates is not None for s in samples):
+            if len(samples) == 1:
+                estimates = samples[0].estimates
+            else:
+                cols = [np.array(a) for a in EstimateTable.empty(n).__dict__.values()]
+                for s in samples:
+                    if s.estimates is not None:
+                        for col, part in zip(cols, s.estimates.__dict__.values()):
+                            col[s.indices] = part
+                estimates = EstimateTable(*cols)
         if len(samples) == 1:
             states, status, reasons = samples[0].states, samples[0].status, samples[0].crash_reasons
             table = samples[0].autopilot
@@ -206,7 +250,20 @@ class Simulation:
             parts = [(s.indices, s.autopilot) for s in samples if s.autopilot is not None]
             table = AutopilotTable.gather(n, parts) if parts else None
             events = tuple(e for s in samples for e in s.events)
-        return Snapshot(self.frame, self.time_s, self.nodes, states, status, reasons, self._origin, table, events)
+        return Snapshot(self.frame, self.time_s, self.nodes, states, status, reasons, self._origin, table, events,
+                        sensors=sensors, estimates=estimates)
+
+    def set_weather(self, environment_spec) -> None:
+        """Change the weather (wind with its profile and gusts, turbulence) from the next snapshot on.
+
+        ``environment_spec`` is a :class:`~imflysim.schema.scenario.EnvironmentSpec` (already validated; a
+        ``weather`` preset in it is applied). Terrain and outage zones stay the scenario's."""
+        environment = environment_of(self.scenario, environment_spec)
+        for shard in self.shards:
+            shard.set_environment(environment)
+        self.scenario = self.scenario.model_copy(update={"environment": self.scenario.environment.model_copy(
+            update={"weather": environment_spec.weather, "wind": environment_spec.wind,
+                    "turbulence": environment_spec.turbulence})})
 
     def set_actuators(self, node_index: int, values) -> None:
         """Command one node's actuators (PX4 output order) from the next frame on (:meth:`command`)."""
