@@ -10,6 +10,7 @@ import yaml
 from imflysim.autopilot.params import AIRFRAME_DEFAULTS, ParamStore
 from imflysim.errors import ModelError
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
+from imflysim.sim.client import NodeClient
 from imflysim.sim.scenarios import validate_scenario
 from imflysim.sim.simulation import Simulation
 from scenario_factory import scenario_dict
@@ -64,7 +65,7 @@ def test_the_carbon_z_t28_flies_a_mission_on_its_own_cruise():
     scenario = scenario_dict(groups=[{"name": "t28", "model": "carbonz_t28", "camp": "red", "altitude_m": 100,
                                       "mission": mission}])
     sim, states, autopilot = _fly(scenario, 90.0)
-    h = sim.autopilot(0)
+    h = NodeClient(sim, 0)
     assert [h.param_get(n).value for n in ("FW_AIRSPD_TRIM", "FW_THR_TRIM", "BAT1_N_CELLS")] == [16.0, 0.13, 6]
     assert autopilot[-1]["mission_current"] >= 2
     settled = [s for s in states if s["time_s"] > 10.0]
