@@ -42,8 +42,10 @@ def test_the_crazyflie_flies_a_room_sized_mission_and_lands_at_home():
                          {"command": "waypoint", "north_m": 1.5, "east_m": 0.0, "alt_m": 1.5},
                          {"command": "waypoint", "north_m": 1.5, "east_m": 1.5, "alt_m": 1.5},
                          {"command": "land", "north_m": 0.0, "east_m": 0.0}]}
+    # estimator: truth — a room-sized flight navigates on motion capture (as NanoBench's were flown), not on a GPS
+    # whose own slow error is metres
     scenario = scenario_dict(groups=[{"name": "cf", "model": "crazyflie21", "camp": "red", "altitude_m": 0,
-                                      "mission": mission}],
+                                      "mission": mission, "estimator": "truth"}],
                              physics={"rate_hz": 500.0, "snapshot_hz": 100.0})  # a 27 g quad: physics at 500 Hz
     sim, states, autopilot = _fly(scenario, 20.0)
     ned = np.array([s["position_ned_m"] for s in states])
@@ -61,8 +63,9 @@ def test_the_carbon_z_t28_flies_a_mission_on_its_own_cruise():
     mission = {"items": [{"command": "waypoint", "north_m": 500.0, "east_m": 0.0, "alt_m": 100.0},
                          {"command": "waypoint", "north_m": 500.0, "east_m": 500.0, "alt_m": 100.0},
                          {"command": "waypoint", "north_m": 0.0, "east_m": 500.0, "alt_m": 100.0}]}
+    # estimator: truth — this is the TECS trim's test; the estimate's height error is tests/test_estimator.py's
     scenario = scenario_dict(groups=[{"name": "t28", "model": "carbonz_t28", "camp": "red", "altitude_m": 100,
-                                      "mission": mission}])
+                                      "mission": mission, "estimator": "truth"}])
     sim, states, autopilot = _fly(scenario, 90.0)
     h = sim.autopilot(0)
     assert [h.param_get(n).value for n in ("FW_AIRSPD_TRIM", "FW_THR_TRIM", "BAT1_N_CELLS")] == [16.0, 0.13, 6]

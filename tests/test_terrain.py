@@ -67,7 +67,10 @@ def test_a_quadrotor_mission_over_a_hill_keeps_its_agl_and_lands_on_the_slope():
     slope_n = HILL_N + HILL_SIGMA_M  # the steepest part of the hill's northern flank: back up to it, land there
     legs += [{"command": "waypoint", "north_m": slope_n, "east_m": 0, "alt_m": 20, "alt_frame": "terrain"},
              {"command": "land", "north_m": slope_n, "east_m": 0}]
-    group = {"name": "q", "model": "imfly_quad", "camp": "red", "altitude_m": 0, "mission": {"items": legs}}
+    # estimator: truth — the landing point is checked within 3 m of truth, and the default GPS's own slow error
+    # (τ = 60 s) is about that; the EKF's accuracy is tests/test_estimator.py's
+    group = {"name": "q", "model": "imfly_quad", "camp": "red", "altitude_m": 0, "mission": {"items": legs},
+             "estimator": "truth"}
     sim = Simulation(validate_scenario(scenario_dict(groups=[group], environment={"terrain": _terrain()})))
     h = sim.autopilot(0)
     frame = LocalFrame(*ORIGIN)
