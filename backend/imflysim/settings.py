@@ -7,6 +7,7 @@ the one object it is handed, never the environment directly.
 from __future__ import annotations
 
 import ipaddress
+from collections.abc import Iterable
 from pathlib import Path
 
 from pydantic import Field, SecretStr, field_validator, model_validator
@@ -17,6 +18,21 @@ from imflysim import ports
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 """The checkout (holds aircraft/, scenarios/, frontend/); valid for editable installs."""
 
+
+
+def check_distinct_tokens(named: Iterable[tuple[str, SecretStr | None]]) -> None:
+    """Every token given (``None``: not given) is non-blank and held by one role only; ValueError names the fields
+    (never the token itself)."""
+    seen: dict[str, str] = {}
+    for name, token in named:
+        if token is None:
+            continue
+        value = token.get_secret_value()
+        if not value.strip():
+            raise ValueError(f"{name} is empty: give it a token or leave it out")
+        if value in seen:
+            raise ValueError(f"{name} is the same token as {seen[value]}: every role needs a token of its own")
+        seen[value] = name
 
 class Settings(BaseSettings):
     """Server settings. Environment variables are ``IMFLYSIM_<NAME>``."""
@@ -71,16 +87,7 @@ class Settings(BaseSettings):
         named = [("admin_token", self.admin_token), ("observer_token", self.observer_token)]
         named += [(f"operator_tokens[{camp!r}]", t) for camp, t in self.operator_tokens.items()]
         named += [(f"observer_tokens[{camp!r}]", t) for camp, t in self.observer_tokens.items()]
-        seen: dict[str, str] = {}
-        for name, token in named:
-            if token is None:
-                continue
-            value = token.get_secret_value()
-            if not value.strip():
-                raise ValueError(f"{name} is empty: give it a token or leave it out")
-            if value in seen:  # never the token itself in the message
-                raise ValueError(f"{name} is the same token as {seen[value]}: every role needs a token of its own")
-            seen[value] = name
+        check_distinct_tokens(named)
         return self
 
     @property

@@ -16,6 +16,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, SecretStr, field_validator, model_validator
 
 from imflysim.schema.base import Strict as _Strict
+from imflysim.settings import check_distinct_tokens
 from imflysim.schema.camera import CameraSpec, check_cameras
 from imflysim.schema.datalink import DatalinkSpec
 from imflysim.schema.sensors import EKF_MAX_GPS_LATENCY_S, GpsOutageZone, SensorsSpec
@@ -385,14 +386,7 @@ class Access(_Strict):
 
     @model_validator(mode="after")
     def _distinct(self) -> "Access":
-        seen: dict[str, str] = {}
-        for name, token in self.tokens():
-            value = token.get_secret_value()
-            if not value.strip():
-                raise ValueError(f"{name} is empty: give it a token or leave it out")
-            if value in seen:  # never the token itself in the message
-                raise ValueError(f"{name} is the same token as {seen[value]}: every role needs a token of its own")
-            seen[value] = name
+        check_distinct_tokens(self.tokens())
         return self
 
 
