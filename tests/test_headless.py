@@ -6,6 +6,8 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from imflysim.autopilot.commands import ParamGet
+from imflysim.autopilot.interface import FlightMode
 from imflysim.cli import main
 from imflysim.sim.scenarios import load_scenario
 from imflysim.sim.simulation import Simulation
@@ -27,10 +29,10 @@ def test_every_shipped_scenario_flies_30_s(path):
         # trimmed flight holds its altitude within a few metres over 30 s (no autopilot yet)
         assert st["alt_agl_m"] == pytest.approx(start[i]["alt_agl_m"], abs=15.0), info.node_id
         if info.vehicle_type == "fixed_wing":
-            h = sim.autopilot(i)
-            flying_mission = h is not None and h.mode.value == "mission"
+            status = snap.autopilot_status(i)
+            flying_mission = status is not None and status.mode is FlightMode.MISSION
             # trimmed flight keeps its start airspeed; a mission is flown at FW_AIRSPD_TRIM (on the pitot)
-            expected = h.params["FW_AIRSPD_TRIM"] if flying_mission else start[i]["airspeed_mps"]
+            expected = sim.command(i, ParamGet("FW_AIRSPD_TRIM")).value if flying_mission else start[i]["airspeed_mps"]
             assert st["airspeed_mps"] == pytest.approx(expected, abs=3.0)
 
 

@@ -32,7 +32,7 @@ def flown():
 
 @pytest.fixture
 def link(flown):
-    svc = MavlinkService(flown.nodes, flown.autopilots(), lambda: flown.latest, port_offset=free_offset()).start()
+    svc = MavlinkService(flown, port_offset=free_offset()).start()
     clients = []
 
     def client(node: int) -> Client:

@@ -11,6 +11,7 @@ from imflysim.errors import ScenarioError
 from imflysim.frames import LocalFrame
 from imflysim.physics.terrain import Heightmap
 from imflysim.sim.scenarios import validate_scenario
+from imflysim.sim.client import NodeClient
 from imflysim.sim.simulation import Simulation
 from scenario_factory import BASE, scenario_dict
 
@@ -72,7 +73,7 @@ def test_a_quadrotor_mission_over_a_hill_keeps_its_agl_and_lands_on_the_slope():
     group = {"name": "q", "model": "imfly_quad", "camp": "red", "altitude_m": 0, "mission": {"items": legs},
              "estimator": "truth"}
     sim = Simulation(validate_scenario(scenario_dict(groups=[group], environment={"terrain": _terrain()})))
-    h = sim.autopilot(0)
+    h = NodeClient(sim, 0)
     frame = LocalFrame(*ORIGIN)
     reached_agl, agl_in_cruise = [], []
     while sim.time_s < 300 and not (h.mission_done and h.landed):

@@ -12,7 +12,7 @@ the Vicon attitude) and position (distance) are compared with the log there.
 - **Closed loop** (:attr:`ReplayMode.CLOSED_LOOP`): the logged position setpoints go
   through *our* multicopter controller (the PX4-style outer loops of
   ``autopilot/multicopter.py`` in Offboard mode, and imfly_quad's inner loops inside
-  JSBSim), reached through the autopilot handle as any offboard client would.
+  JSBSim), sent commands (``Fleet.execute``: ParamSet, SetMode, Offboard) as a shard applies them.
 
 :func:`follow` is the closed loop over the whole flying part (the trajectory a user sees).
 A replay *diverges* when the state goes non-finite or the vehicle goes through the floor
@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from imflysim.autopilot.commands import Offboard, ParamSet, SetMode
 from imflysim.autopilot.fleet import Fleet
 from imflysim.autopilot.group import Member
 from imflysim.autopilot.interface import FlightMode, OffboardSetpoint
@@ -321,15 +322,14 @@ class _Controller:
         self.status = np.zeros(1, dtype=np.int8)
         self.t_log0 = t0
         self.fleet.update(craft.row()[None, :], self.status, 0.0, 0.0)
-        handle = self.fleet.handle(0)
+        # this harness owns the fleet (it steps it): commands go in as a shard applies them
         for name, value in settings.controller:
-            ok, _, reason = handle.param_set(name, value)
-            if not ok:
-                raise ValueError(f"controller parameter {name}: {reason}")
-        self.handle = handle
+            answer = self.fleet.execute(0, ParamSet(name, value))
+            if not answer.accepted:
+                raise ValueError(f"controller parameter {name}: {answer.reason}")
         self._send(t0)
         self._send(t0)
-        result = handle.set_mode(FlightMode.OFFBOARD)
+        result = self.fleet.execute(0, SetMode(FlightMode.OFFBOARD))
         if not result.ok:
             raise RuntimeError(f"Offboard refused: {result}")
         self.fleet.update(craft.row()[None, :], self.status, 0.0, 0.0)
@@ -339,7 +339,7 @@ class _Controller:
         lat, lon, alt = VICON_FRAME.geodetic(n, e, d)
         yaw = float(_hold(self.run, self.run.setpoint_yaw_rad, t_log))
         setpoint = OffboardSetpoint(global_position=(float(lat), float(lon), float(alt)), yaw_rad=yaw)
-        self.handle.offboard_setpoint(setpoint)
+        self.fleet.execute(0, Offboard(setpoint))
 
     def step(self, t_log: float) -> None:
         self._send(t_log)
