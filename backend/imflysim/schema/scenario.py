@@ -2,8 +2,9 @@
 
 A scenario names its origin, time, physics rate, environment, camps and node groups.
 Unknown fields are errors. Each node group carries its ``sensors`` block
-(``schema/sensors.py``) and its ``cameras`` (``schema/camera.py``); the data link is the ``datalink``
-section (``schema/datalink.py``),
+(``schema/sensors.py``), its ``cameras`` (``schema/camera.py``), its ``onboard`` algorithm and
+``formation`` (``schema/swarm.py``); the data link is the ``datalink`` section (``schema/datalink.py``),
+the camps' weapons the ``engagement`` section (``schema/swarm.py``),
 so the schema grows in one place. See docs/scenarios.md.
 """
 
@@ -19,6 +20,7 @@ from imflysim.schema.base import Strict as _Strict
 from imflysim.schema.camera import CameraSpec, check_cameras
 from imflysim.schema.datalink import DatalinkSpec
 from imflysim.schema.sensors import GpsOutageZone, SensorsSpec
+from imflysim.schema.swarm import EngagementSpec, FormationSpec, OnboardSpec
 
 _COLOR = re.compile(r"^#[0-9a-fA-F]{6}$")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,47}$")
@@ -217,6 +219,10 @@ class NodeGroup(_Strict):
     """The group's sensor models and scheduled sensor failures (docs/sensors.md)."""
     cameras: list[CameraSpec] = Field(default_factory=list, max_length=2)
     """The cameras every node of the group carries, at most one ``eo`` and one ``ir`` (docs/camera.md)."""
+    onboard: OnboardSpec | None = None
+    """The algorithm every node's companion computer runs (docs/swarm.md)."""
+    formation: FormationSpec | None = None
+    """The formation the group flies (docs/swarm.md); without ``onboard`` the nodes run the formation follower."""
 
     @field_validator("cameras")
     @classmethod
@@ -237,6 +243,16 @@ class NodeGroup(_Strict):
         if self.mission is not None and not self.autopilot:
             raise ValueError("a mission needs the autopilot (autopilot: false flies without one)")
         ids = self.node_ids()
+        if self.formation is not None:
+            if self.count < 2:
+                raise ValueError("formation: a formation needs at least two nodes")
+            if not self.autopilot:
+                raise ValueError("formation: a formation needs the autopilot (autopilot: false flies without one)")
+            problems = self.formation.check_group(ids)
+            if problems:
+                raise ValueError("; ".join(f"formation.{path}: {msg}" for path, msg in problems))
+        if self.onboard is not None and not self.autopilot:
+            raise ValueError("onboard: an onboard algorithm flies through the autopilot (autopilot: false has none)")
         for k, failure in enumerate(self.sensors.failures):
             unknown = [n for n in failure.nodes or [] if n not in ids]
             if unknown:
@@ -303,6 +319,8 @@ class Scenario(_Strict):
     """Was the reserved top-level section; sensors are per group now (``groups[i].sensors``)."""
     datalink: DatalinkSpec | None = None
     """The radio links between nodes and to ground stations (docs/datalink.md); ``null``: ideal links."""
+    engagement: EngagementSpec | None = None
+    """Weapons and how engagements between camps are judged (docs/swarm.md); ``null``: no engagements."""
     access: Access | None = Field(None, exclude=True)
     """Access tokens for this scenario (never serialised; see :class:`Access`)."""
 
@@ -339,6 +357,10 @@ class Scenario(_Strict):
         if len(set(ids)) != len(ids):
             dupes = sorted({i for i in ids if ids.count(i) > 1})
             raise ValueError(f"node ids collide: {dupes}; give the groups distinct names")
+        if self.engagement is not None:
+            problems = self.engagement.check_camps(camps)
+            if problems:
+                raise ValueError("; ".join(problems))
         if self.datalink is not None:
             problems = self.datalink.check_references(camps, {g.name: g.camp for g in self.groups})
             if problems:
