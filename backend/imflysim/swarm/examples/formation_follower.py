@@ -1,0 +1,218 @@
+"""The formation follower: an onboard algorithm that keeps its node in its slot of the group's formation.
+
+Every member broadcasts a state beacon (``swarm/beacon.py``) at the formation's
+``beacon_rate_hz``. The leader (slot 0) flies whatever it was told (its mission, an
+operator's commands) and only beacons. A follower estimates the formation reference from
+the beacons delivered to it (``swarm/formation.py``: leader–follower or consensus), puts
+its slot there and flies it: a multirotor through position (or velocity) setpoints, a
+fixed wing through airspeed, course and altitude. It asks for Offboard once it has
+streamed two setpoints, at the start and after every re-join, and otherwise leaves the
+autopilot's mode alone: an operator who switches it out of Offboard keeps it out until a
+:class:`~imflysim.swarm.observation.Resume`. With no leader information for
+``lost_leader_timeout_s`` it asks for Hold (a multirotor hovers, a fixed wing loiters) and
+reports :attr:`FormationEvent.LEADER_LOST`; when information comes back it re-joins and
+reports :attr:`FormationEvent.REJOINED`. Shape changes come from the scenario's
+``formation.changes`` (at their times) or a :class:`~imflysim.swarm.observation.SetFormation`
+command; slots are reassigned from the old slots (``swarm/assignment.py``), so every member
+computes the same assignment without talking.
+
+Slots start in group order (the k-th node in slot k), the leader in slot 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+from pydantic import Field
+
+from imflysim.autopilot.interface import FlightMode
+from imflysim.schema.base import Strict
+from imflysim.schema.swarm import FormationControl, FormationShape, FormationSpec
+from imflysim.swarm.actions import Actions, NoticeLevel, Send, SetMode
+from imflysim.swarm.algorithm import OnboardAlgorithm, OnboardContext, VehicleKind
+from imflysim.swarm.assignment import assign_slots
+from imflysim.swarm.beacon import BeaconError, ReferenceEstimate, StateBeacon, decode, encode, is_beacon
+from imflysim.swarm.formation import (FixedWingLimits, FormationEvent, FormationNotice, MultirotorLimits,
+                                      MultirotorOutput, ReferenceTracker, fixed_wing_setpoint, formation_heading,
+                                      multirotor_setpoint, predict, slot_target, wrap)
+from imflysim.swarm.observation import Observation, Resume, SetFormation
+from imflysim.swarm.shapes import Slots, shape_slots
+
+_EPS_S = 1e-9
+MAX_TURN_RATE_RADPS = 2.0
+"""The turn-rate estimate is held within this (a heading that flips from yaw to course when a vehicle starts
+moving is not a turn)."""
+
+
+class FollowerConfig(Strict):
+    """Tuning of the formation follower (the formation itself is the group's ``formation`` block)."""
+
+    multirotor_output: MultirotorOutput = MultirotorOutput.POSITION
+    neighbour_timeout_s: float = Field(1.0, gt=0.0, le=60.0)
+    """Consensus: a neighbour's beacon older than this no longer counts."""
+    consensus_gain_per_s: float = Field(4.0, gt=0.0, le=100.0)
+    leader_weight: float = Field(4.0, gt=0.0, le=1000.0)
+    max_speed_mps: float = Field(12.0, gt=0.0, le=100.0)
+    max_climb_mps: float = Field(3.0, gt=0.0, le=50.0)
+    min_airspeed_mps: float = Field(14.0, gt=0.0, le=300.0)
+    max_airspeed_mps: float = Field(24.0, gt=0.0, le=300.0)
+    max_bank_deg: float = Field(35.0, gt=0.0, lt=90.0)
+    along_gain_per_s: float = Field(0.15, gt=0.0, le=10.0)
+    lookahead_s: float = Field(3.0, gt=0.0, le=60.0)
+    offboard_retry_s: float = Field(1.0, gt=0.0, le=60.0)
+    """How often to ask for Offboard again while the autopilot has not switched."""
+    turn_rate_tau_s: float = Field(0.5, gt=0.0, le=10.0)
+    """Leader: the time constant of its turn-rate estimate."""
+
+
+class FormationFollower(OnboardAlgorithm):
+    Config = FollowerConfig
+
+    def __init__(self, context: OnboardContext):
+        super().__init__(context)
+        spec = context.formation
+        if not isinstance(spec, FormationSpec):
+            raise ValueError("the formation follower needs the group's formation block (groups[i].formation)")
+        cfg: FollowerConfig = context.config if isinstance(context.config, FollowerConfig) else FollowerConfig()
+        if cfg.min_airspeed_mps >= cfg.max_airspeed_mps:
+            raise ValueError(f"min_airspeed_mps {cfg.min_airspeed_mps} must be below max_airspeed_mps "
+                             f"{cfg.max_airspeed_mps}")
+        self.cfg = cfg
+        self.spec = spec
+        self.members = context.group_node_ids
+        self.leader_id = spec.leader or self.members[0]
+        self.is_leader = context.node_id == self.leader_id
+        order = [self.leader_id] + [m for m in self.members if m != self.leader_id]
+        self.slot_of: dict[str, int] = {m: k for k, m in enumerate(order)}
+        self.shape = FormationShape(spec.shape)
+        self.spacing_m = spec.spacing_m
+        self.vertical_separation_m = spec.vertical_separation_m
+        self.user_slots = None if spec.slots is None else [(s.forward_m, s.right_m, s.down_m) for s in spec.slots]
+        self.slots: Slots = shape_slots(self.shape, len(self.members), self.spacing_m, self.vertical_separation_m,
+                                        self.user_slots)
+        self.pending_changes = list(spec.changes)
+        self.tracker = ReferenceTracker(self.leader_id, spec.control, spec.lost_leader_timeout_s,
+                                        cfg.neighbour_timeout_s, cfg.consensus_gain_per_s, cfg.leader_weight)
+        self.mr_limits = MultirotorLimits(cfg.max_speed_mps, cfg.max_climb_mps)
+        self.fw_limits = FixedWingLimits(cfg.min_airspeed_mps, (cfg.min_airspeed_mps + cfg.max_airspeed_mps) / 2,
+                                         cfg.max_airspeed_mps, cfg.max_bank_deg, cfg.along_gain_per_s, cfg.lookahead_s)
+        self.beacon_period_s = 1.0 / spec.beacon_rate_hz
+        self.next_beacon_s = -math.inf
+        self.holding = False
+        self.engage_pending = True
+        self.streamed = 0
+        self.last_offboard_request_s = -math.inf
+        self.bad_beacons = 0
+        self.heading_rad: float | None = None
+        self.heading_time_s = -math.inf
+        self.turn_rate_radps = 0.0
+        self.reference: ReferenceEstimate | None = None
+
+    @property
+    def slot(self) -> int:
+        return self.slot_of[self.context.node_id]
+
+    def step(self, obs: Observation) -> Actions:
+        t = obs.time_s
+        notices = []
+        while self.pending_changes and self.pending_changes[0].at_s <= t + _EPS_S:
+            change = self.pending_changes.pop(0)
+            slots = None if change.slots is None else tuple((s.forward_m, s.right_m, s.down_m) for s in change.slots)
+            notices.append(self._reshape(SetFormation(change.shape, change.spacing_m, change.vertical_separation_m,
+                                                      slots)))
+        for command in obs.commands:
+            match command:
+                case SetFormation():
+                    notices.append(self._reshape(command))
+                case Resume():
+                    if not self.is_leader and (self.holding or obs.own.mode is not FlightMode.OFFBOARD):
+                        notices.append(FormationNotice("resume: flying back to the slot", event=FormationEvent.REJOINED,
+                                                       slot=self.slot))
+                        self.holding = False
+                        self.engage_pending = True
+        for d in obs.messages:
+            if not is_beacon(d.payload) or d.sender not in self.slot_of:
+                continue
+            try:
+                self.tracker.hear(d.sender, decode(d.payload))
+            except BeaconError as exc:
+                self.bad_beacons += 1
+                if self.bad_beacons == 1:
+                    notices.append(FormationNotice(f"bad beacon from {d.sender}: {exc}", NoticeLevel.WARNING,
+                                                   event=FormationEvent.BAD_BEACON, slot=self.slot))
+        own = obs.own
+        self._track_heading(t, own)
+        if self.is_leader:
+            return Actions(messages=self._beacon(t, own), notices=tuple(notices))
+        ref = self.tracker.update(t)
+        self.reference = ref
+        commands = []
+        setpoint = None
+        if ref is None:
+            if not self.holding and self.tracker.lost(t):
+                self.holding = True
+                commands.append(SetMode(FlightMode.HOLD))
+                notices.append(FormationNotice(f"no leader information for {self.spec.lost_leader_timeout_s:g} s: "
+                                               "holding", NoticeLevel.WARNING, event=FormationEvent.LEADER_LOST,
+                                               slot=self.slot))
+                self.streamed = 0
+        else:
+            if self.holding:
+                self.holding = False
+                self.engage_pending = True
+                notices.append(FormationNotice("leader information again: re-joining", event=FormationEvent.REJOINED,
+                                               slot=self.slot))
+            target = slot_target(ref, self.slots.frd_m[self.slot])
+            if self.context.vehicle is VehicleKind.FIXED_WING:
+                setpoint = fixed_wing_setpoint(target, own.position_ned_m, self.fw_limits)
+            else:
+                setpoint = multirotor_setpoint(target, own.position_ned_m, self.cfg.multirotor_output,
+                                               self.mr_limits)
+            self.streamed += 1
+            if self.engage_pending:
+                if own.mode is FlightMode.OFFBOARD:
+                    self.engage_pending = False
+                elif self.streamed >= 2 and t - self.last_offboard_request_s >= self.cfg.offboard_retry_s - _EPS_S:
+                    commands.append(SetMode(FlightMode.OFFBOARD))
+                    self.last_offboard_request_s = t
+        return Actions(setpoint, tuple(commands), self._beacon(t, own), tuple(notices))
+
+    # -- inside
+    def _reshape(self, command: SetFormation) -> FormationNotice:
+        shape = FormationShape(command.shape) if command.shape is not None else self.shape
+        spacing = self.spacing_m if command.spacing_m is None else command.spacing_m
+        vsep = self.vertical_separation_m if command.vertical_separation_m is None else command.vertical_separation_m
+        user = self.user_slots if command.slots_frd_m is None else [tuple(s) for s in command.slots_frd_m]
+        new = shape_slots(shape, len(self.members), spacing, vsep, user if shape is FormationShape.USER else None)
+        moved = assign_slots(self.slots.frd_m, new.frd_m)
+        self.slot_of = {m: int(moved[k]) for m, k in self.slot_of.items()}
+        self.shape, self.spacing_m, self.vertical_separation_m, self.user_slots = shape, spacing, vsep, user
+        self.slots = new
+        self.engage_pending = not self.holding
+        return FormationNotice(f"formation {shape.value}, {spacing:g} m: slot {self.slot}",
+                               event=FormationEvent.SHAPE_CHANGED, slot=self.slot)
+
+    def _track_heading(self, t: float, own) -> None:
+        heading = formation_heading(own.velocity_ned_mps, own.yaw_rad)
+        if self.heading_rad is not None and t > self.heading_time_s:
+            dt = t - self.heading_time_s
+            rate = max(-MAX_TURN_RATE_RADPS, min(MAX_TURN_RATE_RADPS, wrap(heading - self.heading_rad) / dt))
+            a = 1.0 - math.exp(-dt / self.cfg.turn_rate_tau_s)
+            self.turn_rate_radps += a * (rate - self.turn_rate_radps)
+        self.heading_rad, self.heading_time_s = heading, t
+
+    def _beacon(self, t: float, own) -> tuple[Send, ...]:
+        if t < self.next_beacon_s - _EPS_S:
+            return ()
+        periods = math.floor(t / self.beacon_period_s + 1e-6) + 1
+        self.next_beacon_s = periods * self.beacon_period_s
+        reference = None
+        if self.spec.control is FormationControl.CONSENSUS:
+            if self.is_leader:
+                reference = ReferenceEstimate(own.position_ned_m, own.velocity_ned_mps, self.heading_rad,
+                                              self.turn_rate_radps, t, t)
+            elif self.reference is not None:
+                reference = predict(self.reference, t)
+        beacon = StateBeacon(t, own.position_ned_m, own.velocity_ned_mps, self.heading_rad, self.turn_rate_radps,
+                             self.is_leader, self.holding, reference)
+        return (Send(encode(beacon)),)

@@ -1,0 +1,251 @@
+"""Formations: shapes, slot assignment, the state beacon, and the control laws in closed loop on kinematic models.
+
+The closed loops (``swarm_helpers.fly_formation``) run the real ``OnboardRunner`` and
+``FormationFollower`` against point-mass multirotors and kinematic fixed wings in gusts,
+over a lossy, delayed link, with the leader flying a racetrack (turns included). Phase B
+flies the same laws on JSBSim nodes.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from imflysim.autopilot.interface import FlightMode
+from imflysim.schema.swarm import FormationShape
+from imflysim.swarm.algorithm import VehicleKind
+from imflysim.swarm.assignment import assign_slots, min_cost_assignment
+from imflysim.swarm.beacon import (BASE_SIZE, FULL_SIZE, BeaconError, ReferenceEstimate, StateBeacon, decode, encode)
+from imflysim.swarm.formation import FormationEvent, FormationNotice, predict
+from imflysim.swarm.metrics import FormationMetrics, rms, slot_errors_m
+from imflysim.swarm.observation import Resume
+from imflysim.swarm.shapes import shape_slots, slots_to_ned
+from swarm_helpers import OperatorMode, fly_formation
+
+MR, FW = VehicleKind.MULTIROTOR, VehicleKind.FIXED_WING
+
+
+# -- shapes
+def test_the_14_node_diamond_has_rows_1_2_3_4_3_1_on_a_45_degree_lattice():
+    s = shape_slots("diamond", 14, 10.0)
+    rows = [int((s.rank == r).sum()) for r in range(s.rank.max() + 1)]
+    assert rows == [1, 2, 3, 4, 3, 1]
+    assert np.allclose(s.frd_m[0], 0.0)
+    d = np.linalg.norm(s.frd_m[:, None, :] - s.frd_m[None, :, :], axis=2)
+    np.fill_diagonal(d, np.inf)
+    assert d.min() == pytest.approx(10.0)  # neighbours along the diagonals are `spacing` apart
+    assert np.allclose(s.frd_m[:13, 1].mean(), 0.0, atol=1e-9)  # the full rows: symmetric about the leader's track
+
+
+@pytest.mark.parametrize("shape", [s for s in FormationShape if s is not FormationShape.USER])
+@pytest.mark.parametrize("count", [2, 5, 14])
+def test_every_shape_puts_the_leader_at_the_origin_and_nobody_closer_than_the_spacing(shape, count):
+    s = shape_slots(shape, count, 20.0, vertical_separation_m=3.0)
+    assert len(s) == count and np.allclose(s.frd_m[0], 0.0) and s.rank[0] == 0
+    d = np.linalg.norm(s.frd_m[:, None, :2] - s.frd_m[None, :, :2], axis=2)
+    np.fill_diagonal(d, np.inf)
+    assert d.min() >= 20.0 * math.sqrt(2) / 2 - 1e-9
+    # every rank behind steps 3 m up (down is negative)
+    assert np.allclose(s.frd_m[:, 2], -3.0 * s.rank)
+
+
+def test_echelons_mirror_each_other_and_step_back_at_45_degrees():
+    right = shape_slots("echelon_right", 4, 10.0).frd_m
+    left = shape_slots("echelon_left", 4, 10.0).frd_m
+    assert np.allclose(right[:, 1], -left[:, 1]) and np.allclose(right[:, 0], left[:, 0])
+    step = right[1] - right[0]
+    assert step[0] < 0 < step[1] and math.hypot(step[0], step[1]) == pytest.approx(10.0)
+    assert math.degrees(math.atan2(step[1], -step[0])) == pytest.approx(45.0)
+
+
+def test_slots_turn_with_the_heading():
+    frd = np.array([[0.0, 0.0, 0.0], [-10.0, 5.0, -1.0]])
+    east = slots_to_ned(frd, math.pi / 2)  # heading east: forward is east, right is south
+    assert np.allclose(east[1], [-5.0, -10.0, -1.0])
+
+
+def test_user_slots_and_bad_shapes_are_refused_with_a_reason():
+    s = shape_slots("user", 3, 10.0, user_frd_m=[(0, 0, 0), (-5, 5, -1), (-5, -5, -1)])
+    assert np.allclose(s.frd_m[1], [-5, 5, -1])
+    with pytest.raises(ValueError, match="needs 3 slots, 2 given"):
+        shape_slots("user", 3, 10.0, user_frd_m=[(0, 0, 0), (1, 1, 1)])
+    with pytest.raises(ValueError, match="spacing_m must be positive"):
+        shape_slots("diamond", 3, 0.0)
+    with pytest.raises(ValueError):
+        shape_slots("triangle", 3, 10.0)
+
+
+# -- assignment
+def test_min_cost_assignment_is_optimal_against_brute_force():
+    rng = np.random.default_rng(4)
+    for n in range(1, 7):
+        for _ in range(5):
+            cost = rng.uniform(0, 10, (n, n))
+            col = min_cost_assignment(cost)
+            best = min(sum(cost[i, p[i]] for i in range(n)) for p in itertools.permutations(range(n)))
+            assert sorted(col) == list(range(n))
+            assert cost[np.arange(n), col].sum() == pytest.approx(best)
+
+
+def test_a_shape_change_keeps_the_leader_and_every_member_computes_the_same_assignment():
+    old = shape_slots("diamond", 14, 10.0).frd_m
+    new = shape_slots("echelon_right", 14, 10.0).frd_m
+    a, b = assign_slots(old, new), assign_slots(old.copy(), new.copy())
+    assert a[0] == 0 and sorted(a) == list(range(14)) and np.array_equal(a, b)
+    moved = np.linalg.norm(old - new[a], axis=1) ** 2
+    assert moved.sum() <= (np.linalg.norm(old - new, axis=1) ** 2).sum() + 1e-9  # no worse than slot k → slot k
+
+
+# -- beacon
+def test_a_beacon_round_trips_within_its_quantisation_and_is_small():
+    ref = ReferenceEstimate((100.0, -20.0, -50.0), (5.0, 1.0, -0.5), 0.3, 0.05, 12.3, 12.1)
+    b = StateBeacon(12.3, (1234.5, -6789.25, -120.0), (17.2, -3.05, 0.4), -2.9, -0.12, False, True, ref)
+    raw = encode(b)
+    assert len(raw) == FULL_SIZE == 52 and len(encode(StateBeacon(1.0, (0, 0, 0), (0, 0, 0), 0.0))) == BASE_SIZE == 28
+    got = decode(raw)
+    assert got.time_s == pytest.approx(12.3, abs=5e-4)
+    assert np.allclose(got.position_ned_m, b.position_ned_m, atol=1e-3)
+    assert np.allclose(got.velocity_ned_mps, b.velocity_ned_mps, atol=5e-3)
+    assert got.heading_rad == pytest.approx(-2.9, abs=5e-5) and got.turn_rate_radps == pytest.approx(-0.12, abs=5e-5)
+    assert got.holding and not got.leader
+    assert got.reference.info_time_s == pytest.approx(12.1, abs=1e-3)
+    assert np.allclose(got.reference.position_ned_m, ref.position_ned_m, atol=1e-3)
+
+
+def test_bad_beacons_are_refused_saying_what_is_wrong():
+    raw = encode(StateBeacon(1.0, (0, 0, 0), (0, 0, 0), 0.0))
+    with pytest.raises(BeaconError, match="28 or 52 bytes, not 27"):
+        decode(raw[:-1])
+    with pytest.raises(BeaconError, match="not a beacon"):
+        decode(b"\x00" + raw[1:])
+    with pytest.raises(BeaconError, match="finite"):
+        encode(StateBeacon(1.0, (math.nan, 0, 0), (0, 0, 0), 0.0))
+    with pytest.raises(BeaconError, match="velocity"):
+        encode(StateBeacon(1.0, (0, 0, 0), (400.0, 0, 0), 0.0))
+
+
+def test_prediction_follows_a_circle():
+    w, v = 0.1, 10.0
+    ref = ReferenceEstimate((0.0, 0.0, -50.0), (v, 0.0, 0.0), 0.0, w, 0.0, 0.0)
+    later = predict(ref, math.pi / w)  # half a circle of radius v/w, turning right (clockwise from above)
+    assert np.allclose(later.position_ned_m, (0.0, 2 * v / w, -50.0), atol=1e-9)
+    assert np.allclose(later.velocity_ned_mps, (-v, 0.0, 0.0), atol=1e-9)
+
+
+# -- metrics
+def test_slot_errors_are_measured_from_the_leaders_true_place_and_heading():
+    slots = shape_slots("column", 3, 10.0).frd_m
+    pos = np.array([[0.0, 0.0, -30.0], [0.0, -10.0, -30.0], [0.0, -17.0, -29.0]])  # flying east
+    e = slot_errors_m(pos, 0, (0.0, 5.0, 0.0), 0.0, np.array([1, 2]), slots[1:])
+    assert np.allclose(e, [0.0, math.sqrt(9 + 1)])
+    m = FormationMetrics(["b", "c"])
+    m.record(0.0, np.array([10.0, 10.0]))
+    m.record(1.0, e)
+    m.record(2.0, np.array([math.nan, 1.0]))  # b is out: its NaN is left out of the RMS
+    s = m.summary(after_s=1.0)
+    assert s.samples == 2 and s.rms_m == pytest.approx(rms(np.array([0.0, math.sqrt(10), 1.0])))
+    assert s.per_follower_rms_m["b"] == pytest.approx(0.0)
+
+
+# -- closed loop (kinematic models)
+def test_a_small_multirotor_diamond_forms_from_scattered_starts():
+    run = fly_formation(MR, count=6, duration_s=40.0, start_error_m=10.0)
+    assert run.rms_m[0] > 5.0  # it starts out of shape...
+    assert run.rms_after(20.0) < 1.0  # ...and forms
+    assert all(v.mode is FlightMode.OFFBOARD for n, v in run.vehicles.items() if n != "f-1")
+    assert not [e for e in run.events if type(e).__name__ == "OnboardFault"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("control", ["leader_follower", "consensus"])
+def test_14_multirotors_hold_the_diamond_and_tolerate_20_percent_loss(control):
+    ideal = fly_formation(MR, control=control, duration_s=90.0)
+    lossy = fly_formation(MR, control=control, duration_s=90.0, loss=0.2, latency_s=0.1)
+    assert lossy.link.lost > 0.15 * lossy.link.sent  # the loss is real
+    ideal_rms, lossy_rms = ideal.rms_after(30.0), lossy.rms_after(30.0)
+    assert ideal_rms < 2.0
+    assert lossy_rms < 2 * 2.0
+    assert ideal.metrics.summary(30.0).max_rms_m < 2.0  # through the racetrack's turns too
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("control", ["leader_follower", "consensus"])
+def test_14_fixed_wings_hold_the_diamond_within_their_limits_and_tolerate_20_percent_loss(control):
+    ideal = fly_formation(FW, control=control, duration_s=150.0, spacing_m=30.0, wind=(3.0, -2.0, 0.0))
+    lossy = fly_formation(FW, control=control, duration_s=150.0, spacing_m=30.0, wind=(3.0, -2.0, 0.0), loss=0.2,
+                          latency_s=0.1)
+    assert lossy.link.lost > 0.15 * lossy.link.sent
+    assert ideal.rms_after(60.0) < 10.0
+    assert lossy.rms_after(60.0) < 2 * 10.0
+    for run in (ideal, lossy):  # the laws asked only for what a fixed wing can fly
+        for runner in run.runners.values():
+            assert runner.state.value == "running"
+        for node, v in run.vehicles.items():
+            if node != "f-1":
+                assert 13.0 <= v.V <= 25.0
+
+
+@pytest.mark.slow
+def test_the_diamond_changes_to_the_diagonal_at_a_set_time_and_converges_again():
+    run = fly_formation(MR, duration_s=80.0, changes=[{"at_s": 35.0, "shape": "echelon_right"}])
+    before = run.metrics.summary(20.0)
+    t = np.array(run.times_s)
+    r = np.array(run.rms_m)
+    assert r[(t > 20) & (t < 35)].max() < 2.0  # diamond held
+    assert r[(t >= 35.0) & (t < 37.0)].max() > 5.0  # the new slots are far from the old ones
+    assert r[t > 65.0].max() < 2.0  # diagonal held
+    assert before.samples > 0
+    changed = [e for e in run.events if isinstance(getattr(e, "notice", None), FormationNotice)
+               and e.notice.event is FormationEvent.SHAPE_CHANGED]
+    assert len(changed) == 14 and {e.time_s for e in changed} == {35.0}
+    # the followers picked the same slots as the coordinator's assignment
+    for node, runner in run.runners.items():
+        assert runner.instance.slot == run.slot_of[node]
+
+
+def test_a_follower_that_loses_its_leader_holds_reports_it_and_rejoins_when_the_link_returns():
+    def reach(sender, receiver, t):  # the leader's beacons stop reaching f-3 between 10 s and 20 s
+        return not (sender == "f-1" and receiver == "f-3" and 10.0 <= t < 20.0)
+
+    run = fly_formation(MR, count=4, duration_s=45.0, reach=reach, lost_leader_timeout_s=2.0)
+    notices = [(e.node_id, e.time_s, e.notice.event) for e in run.events
+               if isinstance(getattr(e, "notice", None), FormationNotice)]
+    lost = [n for n in notices if n[2] is FormationEvent.LEADER_LOST]
+    back = [n for n in notices if n[2] is FormationEvent.REJOINED]
+    assert [n[0] for n in lost] == ["f-3"] and 12.0 <= lost[0][1] <= 12.3  # 2 s after the last beacon
+    assert [n[0] for n in back] == ["f-3"] and 20.0 <= back[0][1] <= 20.3
+    modes = run.vehicles["f-3"].mode_log
+    assert (FlightMode.HOLD in [m for t, m in modes if 12.0 <= t <= 12.3])
+    assert run.vehicles["f-3"].mode is FlightMode.OFFBOARD and run.rms_after(40.0) < 1.0
+    # the others never noticed
+    assert all(v.mode_log == run.vehicles["f-2"].mode_log for n, v in run.vehicles.items() if n in ("f-4",))
+
+
+def test_consensus_keeps_a_follower_in_formation_when_only_its_neighbours_hear_the_leader():
+    def reach(sender, receiver, t):  # f-3 never hears the leader directly
+        return not (sender == "f-1" and receiver == "f-3")
+
+    lf = fly_formation(MR, count=5, duration_s=40.0, reach=reach, control="leader_follower")
+    cons = fly_formation(MR, count=5, duration_s=40.0, reach=reach, control="consensus")
+    assert lf.vehicles["f-3"].mode is FlightMode.HOLD  # leader-follower: f-3 has no reference
+    assert cons.vehicles["f-3"].mode is FlightMode.OFFBOARD
+    assert cons.rms_after(20.0) < 1.5
+
+
+def test_an_operator_takes_a_follower_out_of_offboard_and_a_resume_command_rejoins_it():
+    run = fly_formation(MR, count=3, duration_s=40.0, commands=[(10.0, OperatorMode("f-2", FlightMode.HOLD)),
+                                                                (16.0, Resume())])
+    modes = run.vehicles["f-2"].mode_log
+    # the follower leaves the operator's choice alone until told to resume
+    assert [m for t, m in modes if 10.0 <= t < 16.0] == [FlightMode.HOLD]
+    assert [m for t, m in modes if t >= 16.0][:1] == [FlightMode.OFFBOARD]
+    t = np.array(run.times_s)
+    r = np.array(run.rms_m)
+    assert r[(t > 14.0) & (t < 16.0)].max() > 3.0  # f-2 hovered while the formation flew on
+    assert run.rms_after(32.0) < 1.0
+    resumed = [e for e in run.events if isinstance(getattr(e, "notice", None), FormationNotice)
+               and e.notice.event is FormationEvent.REJOINED]
+    assert {e.node_id for e in resumed} == {"f-2"}
