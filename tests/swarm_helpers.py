@@ -125,7 +125,10 @@ class PointMassMultirotor(Vehicle):
             self.yaw = self.yaw if sp.yaw_rad is None else sp.yaw_rad
         elif self.mode is FlightMode.OFFBOARD and isinstance(sp, VelocitySetpoint):
             vc = np.array(sp.velocity_ned_mps)
-            self.yaw = self.yaw if sp.yaw_rad is None else sp.yaw_rad
+            if sp.yaw_rad is not None:
+                self.yaw = sp.yaw_rad
+            elif sp.yaw_rate_radps is not None:
+                self.yaw = (self.yaw + sp.yaw_rate_radps * dt + math.pi) % (2 * math.pi) - math.pi
         else:  # Hold (and anything else here): stay at the hold point
             vc = self.kp * (self.hold_point - self.p)
         h = math.hypot(vc[0], vc[1])

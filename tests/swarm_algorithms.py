@@ -1,0 +1,107 @@
+"""Onboard algorithms for the tests: ones that misbehave in each way the runner must contain."""
+
+from __future__ import annotations
+
+import time
+
+from pydantic import Field
+
+from imflysim.schema.base import Strict
+from imflysim.swarm import Actions, OnboardAlgorithm, PositionSetpoint, Send
+
+
+class Echo(OnboardAlgorithm):
+    """Flies to a fixed point and sends back how many messages it got (a well-behaved algorithm)."""
+
+    class Config(Strict):
+        point_ned_m: tuple[float, float, float] = (0.0, 0.0, -30.0)
+        greeting: str = Field("hi", min_length=1)
+
+    def __init__(self, context):
+        super().__init__(context)
+        self.steps: list[float] = []
+        self.received: list[bytes] = []
+
+    def step(self, obs):
+        self.steps.append(obs.time_s)
+        self.received += [d.payload for d in obs.messages]
+        return Actions(PositionSetpoint(self.config.point_ned_m),
+                       messages=(Send(f"{self.config.greeting} {len(obs.messages)}".encode()),))
+
+
+class RaisesAt(OnboardAlgorithm):
+    """Raises a ZeroDivisionError at its third step."""
+
+    def __init__(self, context):
+        super().__init__(context)
+        self.count = 0
+
+    def step(self, obs):
+        self.count += 1
+        if self.count == 3:
+            return self._divide(1)
+        return Actions(PositionSetpoint((0.0, 0.0, -30.0)))
+
+    def _divide(self, x):
+        return x / 0
+
+
+class RaisesInInit(OnboardAlgorithm):
+    def __init__(self, context):
+        super().__init__(context)
+        raise RuntimeError("no calibration file")
+
+    def step(self, obs):
+        return None
+
+
+class BurnsCpu(OnboardAlgorithm):
+    """Computes for ``config['cpu_s']`` of CPU time at its second step."""
+
+    def __init__(self, context):
+        super().__init__(context)
+        self.count = 0
+
+    def step(self, obs):
+        self.count += 1
+        if self.count == 2:
+            start = time.thread_time()
+            while time.thread_time() - start < self.config["cpu_s"]:
+                pass
+        return None
+
+
+class Sleeps(OnboardAlgorithm):
+    """Blocks for ``config['sleep_s']`` at its first step (it must never block: the wall-clock limit catches it)."""
+
+    def step(self, obs):
+        time.sleep(self.config["sleep_s"])
+        return None
+
+
+class Spins(OnboardAlgorithm):
+    """An endless loop that swallows every Exception (only the trace watchdog can end it)."""
+
+    def __init__(self, context):
+        super().__init__(context)
+        self.loops = 0
+
+    def step(self, obs):
+        while True:
+            try:
+                self.loops += 1
+            except Exception:  # noqa: BLE001 - the point: it swallows what it can
+                pass
+
+
+class ReturnsJunk(OnboardAlgorithm):
+    def step(self, obs):
+        return {"setpoint": (0, 0, -30)}
+
+
+class NotAnAlgorithm:
+    pass
+
+
+class Incomplete(OnboardAlgorithm):
+    pass
