@@ -6,7 +6,7 @@ is a cone about its nose (the body x axis, from its attitude) with a half-angle 
 range (and a minimum range). A live, armed node with ammunition left *tracks* every live
 enemy inside its cone; once an enemy has stayed inside it without a break for the
 weapon's dwell time, the node fires one shot at it (one shot per node per step, at the
-enemy it has tracked longest), which kills with the weapon's probability of kill. A
+enemy it has tracked longest, the first by id among equals), which kills with the weapon's probability of kill. A
 shot uses one round and starts that pair's dwell over. A killed node is out: it can no
 longer shoot or be shot, and what it does next (land, or freeze and be removed) is the
 scenario's ``on_hit``, carried out by the simulation (phase B).
@@ -137,6 +137,8 @@ class Engagements:
         self.hostile = camp_index[:, None] != camp_index[None, :]
         self.in_cone_since_s = np.full((n, n), np.nan)
         """``[shooter, target]``: when the target entered the shooter's cone (NaN: not inside)."""
+        self.id_rank = np.argsort(np.argsort(np.array(node_ids, dtype=object)))
+        """Each node's place in the sorted node ids (the order-free tie-break)."""
         self.keys = np.array([randomness.key_of(i) for i in node_ids], dtype=np.uint64)
         self.events: list[EngagementEvent] = []
         self.over = False
@@ -182,8 +184,11 @@ class Engagements:
         ready = inside & (tracked_s >= self.dwell_s[:, None] - _EPS_S)
         shooters = np.nonzero(ready.any(axis=1))[0]
         if len(shooters):
-            # each shooter fires at the target it has tracked longest (the lowest index among equals)
-            targets = np.argmax(np.where(ready, tracked_s, -np.inf)[shooters], axis=1)
+            # each shooter fires at the target it has tracked longest (among equals, the first by node id, so the
+            # choice does not depend on the order of the nodes)
+            tracked = np.where(ready, tracked_s, -np.inf)[shooters]
+            longest = ready[shooters] & (tracked == tracked.max(axis=1)[:, None])
+            targets = np.argmin(np.where(longest, self.id_rank[None, :], len(self.node_ids)), axis=1)
             rounds = self.rounds_fired[shooters] + 1
             draw = randomness.uniform_array(randomness.combine_array(
                 randomness.combine(self.seed, _STREAM), self.keys[shooters], self.keys[targets],
@@ -191,7 +196,7 @@ class Engagements:
             killed = draw < self.pk[shooters]
             self.rounds_fired[shooters] = rounds
             self.rounds_left[shooters] -= 1
-            since[shooters, targets] = np.nan  # the next shot at it needs a new dwell
+            since[shooters, targets] = time_s  # the next shot at it needs a new dwell
             killers: dict[int, list[str]] = {}
             for s, t, r, k in zip(shooters.tolist(), targets.tolist(), rounds.tolist(), killed.tolist()):
                 off = math.degrees(math.acos(max(-1.0, min(1.0, float(cos_off[s, t])))))
