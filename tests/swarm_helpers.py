@@ -160,6 +160,10 @@ class KinematicFixedWing(Vehicle):
         self.hold_radius_m = 80.0
         self._ground()
 
+    def own(self, t: float) -> OwnState:
+        return OwnState(t, tuple(self.p), tuple(self.v), quat_from_yaw(self.yaw), airspeed_mps=self.V,
+                        mode=self.mode, armed=True)
+
     def _ground(self) -> None:
         w = self.wind_mean + self.gust
         self.v = np.array([self.V * math.cos(self.yaw) + w[0], self.V * math.sin(self.yaw) + w[1], self.v[2]])
@@ -249,7 +253,8 @@ def fly_formation(vehicle: VehicleKind, count: int = 14, shape: str = "diamond",
                   seed: int = 3, config: dict | None = None, changes: list[dict] | None = None, reach=None,
                   start_error_m: float = 8.0, leader_path: Racetrack | None = None, wind=(0.0, 0.0, 0.0),
                   vertical_separation_m: float = 0.0, lost_leader_timeout_s: float = 3.0,
-                  commands: list[tuple[float, object]] | None = None, dt: float = 1 / 30) -> FormationRun:
+                  commands: list[tuple[float, object]] | None = None, dt: float = 1 / 20,
+                  gust: float | None = None) -> FormationRun:
     """A closed-loop formation flight of kinematic vehicles under the real runner and follower."""
     ids = [f"f-{k + 1}" for k in range(count)]
     fixed_wing = vehicle is VehicleKind.FIXED_WING
@@ -270,9 +275,10 @@ def fly_formation(vehicle: VehicleKind, count: int = 14, shape: str = "diamond",
     for k, node in enumerate(ids):
         vrng = np.random.default_rng([seed, k])
         if fixed_wing:
-            vehicles[node] = KinematicFixedWing(start[k], chi0, 18.0, rng=vrng, wind=wind)
+            vehicles[node] = KinematicFixedWing(start[k], chi0, 18.0, rng=vrng, wind=wind,
+                                                gust_mps=1.0 if gust is None else gust)
         else:
-            vehicles[node] = PointMassMultirotor(start[k], chi0, rng=vrng)
+            vehicles[node] = PointMassMultirotor(start[k], chi0, rng=vrng, gust_mps2=0.5 if gust is None else gust)
         ctx = OnboardContext(node, "f", "red", vehicle, tuple(ids), 10.0, seed + k, cfg, formation=spec)
         runners[node] = OnboardRunner(cls, ctx, timeout_s=5.0)
     leader = vehicles[ids[0]]
@@ -321,7 +327,7 @@ def fly_formation(vehicle: VehicleKind, count: int = 14, shape: str = "diamond",
                     link.send(node, m.payload, t)
                 if node != ids[0]:
                     vehicles[node].apply(t, out.actions)
-        if i % 3 == 0:
+        if i % 2 == 0:
             positions = np.array([vehicles[m].p for m in ids])
             followers = ids[1:]
             errs = slot_errors_m(positions, 0, leader.v, leader.yaw, np.arange(1, count),

@@ -162,24 +162,27 @@ def test_a_small_multirotor_diamond_forms_from_scattered_starts():
 @pytest.mark.slow
 @pytest.mark.parametrize("control", ["leader_follower", "consensus"])
 def test_14_multirotors_hold_the_diamond_and_tolerate_20_percent_loss(control):
-    ideal = fly_formation(MR, control=control, duration_s=90.0)
-    lossy = fly_formation(MR, control=control, duration_s=90.0, loss=0.2, latency_s=0.1)
+    ideal = fly_formation(MR, control=control, duration_s=60.0)
+    lossy = fly_formation(MR, control=control, duration_s=60.0, loss=0.2, latency_s=0.1)
     assert lossy.link.lost > 0.15 * lossy.link.sent  # the loss is real
-    ideal_rms, lossy_rms = ideal.rms_after(30.0), lossy.rms_after(30.0)
+    ideal_rms, lossy_rms = ideal.rms_after(25.0), lossy.rms_after(25.0)
+    print(f"multirotor {control}: RMS slot error {ideal_rms:.2f} m ideal, {lossy_rms:.2f} m at 20 % loss")
     assert ideal_rms < 2.0
     assert lossy_rms < 2 * 2.0
-    assert ideal.metrics.summary(30.0).max_rms_m < 2.0  # through the racetrack's turns too
+    assert ideal.metrics.summary(25.0).max_rms_m < 2.0  # through the racetrack's turns too
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("control", ["leader_follower", "consensus"])
 def test_14_fixed_wings_hold_the_diamond_within_their_limits_and_tolerate_20_percent_loss(control):
-    ideal = fly_formation(FW, control=control, duration_s=150.0, spacing_m=30.0, wind=(3.0, -2.0, 0.0))
-    lossy = fly_formation(FW, control=control, duration_s=150.0, spacing_m=30.0, wind=(3.0, -2.0, 0.0), loss=0.2,
+    ideal = fly_formation(FW, control=control, duration_s=110.0, spacing_m=20.0, wind=(3.0, -2.0, 0.0))
+    lossy = fly_formation(FW, control=control, duration_s=110.0, spacing_m=20.0, wind=(3.0, -2.0, 0.0), loss=0.2,
                           latency_s=0.1)
     assert lossy.link.lost > 0.15 * lossy.link.sent
-    assert ideal.rms_after(60.0) < 10.0
-    assert lossy.rms_after(60.0) < 2 * 10.0
+    ideal_rms, lossy_rms = ideal.rms_after(50.0), lossy.rms_after(50.0)
+    print(f"fixed wing {control}: RMS slot error {ideal_rms:.2f} m ideal, {lossy_rms:.2f} m at 20 % loss")
+    assert ideal_rms < 10.0
+    assert lossy_rms < 2 * 10.0
     for run in (ideal, lossy):  # the laws asked only for what a fixed wing can fly
         for runner in run.runners.values():
             assert runner.state.value == "running"
@@ -190,17 +193,17 @@ def test_14_fixed_wings_hold_the_diamond_within_their_limits_and_tolerate_20_per
 
 @pytest.mark.slow
 def test_the_diamond_changes_to_the_diagonal_at_a_set_time_and_converges_again():
-    run = fly_formation(MR, duration_s=80.0, changes=[{"at_s": 35.0, "shape": "echelon_right"}])
+    run = fly_formation(MR, duration_s=70.0, changes=[{"at_s": 30.0, "shape": "echelon_right"}])
     before = run.metrics.summary(20.0)
     t = np.array(run.times_s)
     r = np.array(run.rms_m)
-    assert r[(t > 20) & (t < 35)].max() < 2.0  # diamond held
-    assert r[(t >= 35.0) & (t < 37.0)].max() > 5.0  # the new slots are far from the old ones
-    assert r[t > 65.0].max() < 2.0  # diagonal held
+    assert r[(t > 20) & (t < 30)].max() < 2.0  # diamond held
+    assert r[(t >= 30.0) & (t < 32.0)].max() > 5.0  # the new slots are far from the old ones
+    assert r[t > 60.0].max() < 2.0  # diagonal held
     assert before.samples > 0
     changed = [e for e in run.events if isinstance(getattr(e, "notice", None), FormationNotice)
                and e.notice.event is FormationEvent.SHAPE_CHANGED]
-    assert len(changed) == 14 and {e.time_s for e in changed} == {35.0}
+    assert len(changed) == 14 and {e.time_s for e in changed} == {30.0}
     # the followers picked the same slots as the coordinator's assignment
     for node, runner in run.runners.items():
         assert runner.instance.slot == run.slot_of[node]
@@ -249,3 +252,54 @@ def test_an_operator_takes_a_follower_out_of_offboard_and_a_resume_command_rejoi
     resumed = [e for e in run.events if isinstance(getattr(e, "notice", None), FormationNotice)
                and e.notice.event is FormationEvent.REJOINED]
     assert {e.node_id for e in resumed} == {"f-2"}
+
+
+# -- the follower's own bookkeeping
+def _follower(node="f-2", vehicle=MR, **formation):
+    from imflysim.schema.swarm import FormationSpec
+    from imflysim.swarm.algorithm import OnboardContext, load_algorithm, validate_config
+    from imflysim.swarm.runner import OnboardRunner
+
+    cls = load_algorithm("imflysim.swarm.examples.formation_follower:FormationFollower")
+    spec = FormationSpec.model_validate({"shape": "diamond", "spacing_m": 10.0, **formation})
+    ctx = OnboardContext(node, "f", "red", vehicle, ("f-1", "f-2", "f-3", "f-4"), 10.0, 1, validate_config(cls, {}),
+                         formation=spec)
+    return OnboardRunner(cls, ctx, timeout_s=5.0)
+
+
+def _own(t):
+    from imflysim.swarm.observation import OwnState
+
+    return OwnState(t, (0.0, 0.0, -30.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), mode=FlightMode.OFFBOARD)
+
+
+def test_a_scheduled_change_that_leaves_out_the_spacing_keeps_the_formations_spacing():
+    r = _follower(changes=[{"at_s": 1.0, "shape": "column"}])
+    for k in range(12):
+        r.step(k * 0.1, _own(k * 0.1))
+    f = r.instance
+    assert f.shape is FormationShape.COLUMN and f.spacing_m == 10.0
+    assert np.allclose(f.slots.frd_m, shape_slots("column", 4, 10.0).frd_m)
+
+
+def test_a_formation_command_that_cannot_be_made_changes_nothing_and_says_why():
+    from imflysim.swarm.observation import SetFormation
+    from imflysim.swarm.runner import RunnerState
+
+    r = _follower()
+    r.step(0.0, _own(0.0))
+    before = r.instance.slots.frd_m.copy()
+    r.command(SetFormation(shape="hexagon"))
+    r.command(SetFormation(shape="user"))  # user slots missing
+    out = r.step(0.1, _own(0.1))
+    refused = [e.notice for e in out.events if isinstance(getattr(e, "notice", None), FormationNotice)]
+    assert [n.event for n in refused] == [FormationEvent.CHANGE_REFUSED] * 2
+    assert "hexagon" in refused[0].text and "needs 4 slots" in refused[1].text
+    assert r.state is RunnerState.RUNNING and np.array_equal(r.instance.slots.frd_m, before)
+
+
+def test_a_fixed_wing_follower_estimates_the_wind_it_flies_in():
+    run = fly_formation(FW, count=3, duration_s=40.0, wind=(3.0, -2.0, 0.0), gust=0.0)
+    for node in ("f-2", "f-3"):
+        wn, we, _ = run.runners[node].instance.wind_ned_mps
+        assert abs(wn - 3.0) < 0.2 and abs(we + 2.0) < 0.2

@@ -131,10 +131,28 @@ class ShapeSpec(Strict):
         return self
 
 
-class FormationChange(ShapeSpec):
-    """A shape change at a set simulated time (the nodes reassign slots and re-form)."""
+class FormationChange(Strict):
+    """A shape change at a set simulated time (the nodes reassign slots and re-form); a field left out keeps
+    the formation's value at that time."""
 
     at_s: float = Field(ge=0.0, le=1e6)
+    shape: FormationShape | None = None
+    spacing_m: float | None = Field(None, gt=0.0, le=5000.0)
+    vertical_separation_m: float | None = Field(None, ge=-100.0, le=100.0)
+    slots: list[SlotSpec] | None = None
+    """Shape ``user``: one slot per node, the leader's first (at the origin)."""
+
+    @model_validator(mode="after")
+    def _user_slots(self) -> "FormationChange":
+        if self.slots is not None and self.shape != FormationShape.USER:
+            raise ValueError("slots go with shape 'user'")
+        if self.shape == FormationShape.USER and self.slots is None:
+            raise ValueError("shape 'user' needs slots")
+        if self.slots:
+            first = self.slots[0]
+            if (first.forward_m, first.right_m, first.down_m) != (0.0, 0.0, 0.0):
+                raise ValueError("slots[0] is the leader's and must be at the origin (0, 0, 0)")
+        return self
 
 
 class FormationSpec(ShapeSpec):

@@ -282,6 +282,8 @@ class FormationEvent(enum.StrEnum):
     REJOINED = "rejoined"
     """Leader information again (or a Resume command): the follower flies back to its slot."""
     SHAPE_CHANGED = "shape_changed"
+    CHANGE_REFUSED = "change_refused"
+    """A shape change that could not be made (an unknown shape, user slots missing): nothing changed."""
     BAD_BEACON = "bad_beacon"
     """A message claimed to be a beacon and was not a valid one (reported once)."""
 

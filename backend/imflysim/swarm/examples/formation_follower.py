@@ -61,6 +61,8 @@ class FollowerConfig(Strict):
     lookahead_s: float = Field(3.0, gt=0.0, le=60.0)
     offboard_retry_s: float = Field(1.0, gt=0.0, le=60.0)
     """How often to ask for Offboard again while the autopilot has not switched."""
+    wind_tau_s: float = Field(5.0, gt=0.0, le=600.0)
+    """Fixed wing: the time constant of the wind estimate (ground velocity minus airspeed along the heading)."""
     turn_rate_tau_s: float = Field(0.5, gt=0.0, le=10.0)
     """Leader: the time constant of its turn-rate estimate."""
 
@@ -107,6 +109,9 @@ class FormationFollower(OnboardAlgorithm):
         self.heading_time_s = -math.inf
         self.turn_rate_radps = 0.0
         self.reference: ReferenceEstimate | None = None
+        self.wind_ned_mps = (0.0, 0.0, 0.0)
+        """Fixed wing: the wind estimate the guidance turns groundspeed into airspeed with."""
+        self.wind_time_s = -math.inf
 
     @property
     def slot(self) -> int:
@@ -130,9 +135,12 @@ class FormationFollower(OnboardAlgorithm):
                                                        slot=self.slot))
                         self.holding = False
                         self.engage_pending = True
+        leader_only = self.spec.control is FormationControl.LEADER_FOLLOWER
         for d in obs.messages:
             if not is_beacon(d.payload) or d.sender not in self.slot_of:
                 continue
+            if leader_only and d.sender != self.leader_id:
+                continue  # leader-follower needs only the leader's beacons: the others are not decoded
             try:
                 self.tracker.hear(d.sender, decode(d.payload))
             except BeaconError as exc:
@@ -142,6 +150,7 @@ class FormationFollower(OnboardAlgorithm):
                                                    event=FormationEvent.BAD_BEACON, slot=self.slot))
         own = obs.own
         self._track_heading(t, own)
+        self._track_wind(t, own)
         if self.is_leader:
             return Actions(messages=self._beacon(t, own), notices=tuple(notices))
         ref = self.tracker.update(t)
@@ -164,7 +173,7 @@ class FormationFollower(OnboardAlgorithm):
                                                slot=self.slot))
             target = slot_target(ref, self.slots.frd_m[self.slot])
             if self.context.vehicle is VehicleKind.FIXED_WING:
-                setpoint = fixed_wing_setpoint(target, own.position_ned_m, self.fw_limits)
+                setpoint = fixed_wing_setpoint(target, own.position_ned_m, self.fw_limits, self.wind_ned_mps)
             else:
                 setpoint = multirotor_setpoint(target, own.position_ned_m, self.cfg.multirotor_output,
                                                self.mr_limits)
@@ -179,11 +188,19 @@ class FormationFollower(OnboardAlgorithm):
 
     # -- inside
     def _reshape(self, command: SetFormation) -> FormationNotice:
-        shape = FormationShape(command.shape) if command.shape is not None else self.shape
+        try:
+            shape = FormationShape(command.shape) if command.shape is not None else self.shape
+        except ValueError as exc:
+            return FormationNotice(f"formation change refused: {exc}", NoticeLevel.WARNING,
+                                   event=FormationEvent.CHANGE_REFUSED, slot=self.slot)
         spacing = self.spacing_m if command.spacing_m is None else command.spacing_m
         vsep = self.vertical_separation_m if command.vertical_separation_m is None else command.vertical_separation_m
         user = self.user_slots if command.slots_frd_m is None else [tuple(s) for s in command.slots_frd_m]
-        new = shape_slots(shape, len(self.members), spacing, vsep, user if shape is FormationShape.USER else None)
+        try:
+            new = shape_slots(shape, len(self.members), spacing, vsep, user if shape is FormationShape.USER else None)
+        except ValueError as exc:  # a bad command changes nothing
+            return FormationNotice(f"formation change refused: {exc}", NoticeLevel.WARNING,
+                                   event=FormationEvent.CHANGE_REFUSED, slot=self.slot)
         moved = assign_slots(self.slots.frd_m, new.frd_m)
         self.slot_of = {m: int(moved[k]) for m, k in self.slot_of.items()}
         self.shape, self.spacing_m, self.vertical_separation_m, self.user_slots = shape, spacing, vsep, user
@@ -191,6 +208,20 @@ class FormationFollower(OnboardAlgorithm):
         self.engage_pending = not self.holding
         return FormationNotice(f"formation {shape.value}, {spacing:g} m: slot {self.slot}",
                                event=FormationEvent.SHAPE_CHANGED, slot=self.slot)
+
+    def _track_wind(self, t: float, own) -> None:
+        """The wind as ground velocity minus air velocity (airspeed along the heading), low-passed; a node
+        without an airspeed reading keeps (0, 0)."""
+        if not math.isfinite(own.airspeed_mps):
+            return
+        yaw = own.yaw_rad
+        wn = own.velocity_ned_mps[0] - own.airspeed_mps * math.cos(yaw)
+        we = own.velocity_ned_mps[1] - own.airspeed_mps * math.sin(yaw)
+        dt = t - self.wind_time_s
+        a = 1.0 if not math.isfinite(dt) else 1.0 - math.exp(-max(0.0, dt) / self.cfg.wind_tau_s)
+        self.wind_ned_mps = (self.wind_ned_mps[0] + a * (wn - self.wind_ned_mps[0]),
+                             self.wind_ned_mps[1] + a * (we - self.wind_ned_mps[1]), 0.0)
+        self.wind_time_s = t
 
     def _track_heading(self, t: float, own) -> None:
         heading = formation_heading(own.velocity_ned_mps, own.yaw_rad)
