@@ -249,7 +249,8 @@ class FormationRun:
 
 
 def fly_formation(vehicle: VehicleKind, count: int = 14, shape: str = "diamond", spacing_m: float = 10.0,
-                  control: str = "leader_follower", loss: float = 0.0, latency_s: float = 0.02, duration_s: float = 90.0,
+                  control: str = "leader_follower", loss: float = 0.0, latency_s: float = 0.02,
+                  duration_s: float = 90.0,
                   seed: int = 3, config: dict | None = None, changes: list[dict] | None = None, reach=None,
                   start_error_m: float = 8.0, leader_path: Racetrack | None = None, wind=(0.0, 0.0, 0.0),
                   vertical_separation_m: float = 0.0, lost_leader_timeout_s: float = 3.0,

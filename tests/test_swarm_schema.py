@@ -55,8 +55,10 @@ def test_no_swarm_sections_mean_none():
      "groups[1].onboard", "config.max_speed_mps: Input should be greater than 0"),
     ({"onboard": {"class": "imflysim.swarm.examples.pursuit:Pursuit", "config": {"speed": 3}}},
      "groups[1].onboard", "config.speed: Extra inputs are not permitted"),
-    ({"onboard": {"class": "no_such_package.algo:Mine"}}, "groups[1].onboard", "module 'no_such_package.algo' not found"),
-    ({"onboard": {"class": "imflysim.swarm.examples.pursuit"}}, "groups[1].onboard.class", "is not 'package.module:ClassName'"),
+    ({"onboard": {"class": "no_such_package.algo:Mine"}}, "groups[1].onboard",
+     "module 'no_such_package.algo' not found"),
+    ({"onboard": {"class": "imflysim.swarm.examples.pursuit"}}, "groups[1].onboard.class",
+     "is not 'package.module:ClassName'"),
     ({"onboard": {"class": "imflysim.swarm.examples.pursuit:Pursuit", "rate_hz": 0}}, "groups[1].onboard.rate_hz",
      "greater than 0"),
     ({"onboard": {"class": "imflysim.swarm.examples.pursuit:Pursuit", "safe_mode": "land"}},
@@ -70,7 +72,8 @@ def test_no_swarm_sections_mean_none():
      "slots[0] is the leader's and must be at the origin"),
     ({"formation": {"changes": [{"at_s": 20, "shape": "column"}, {"at_s": 10, "shape": "v"}]}},
      "groups[1].formation", "changes must be in time order"),
-    ({"formation": {"changes": [{"at_s": 20, "shape": "hexagon"}]}}, "groups[1].formation.changes[0].shape", "'diamond'"),
+    ({"formation": {"changes": [{"at_s": 20, "shape": "hexagon"}]}}, "groups[1].formation.changes[0].shape",
+     "'diamond'"),
     ({"count": 1, "formation": {}}, "groups[1]", "a formation needs at least two nodes"),
 ])
 def test_bad_group_values_are_refused_at_their_field_path(quad, path, words):

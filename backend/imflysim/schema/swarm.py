@@ -179,7 +179,8 @@ class FormationSpec(ShapeSpec):
         """Problems (path under ``formation``, message) against the group's nodes."""
         problems = []
         if self.leader is not None and self.leader not in node_ids:
-            problems.append(("leader", f"{self.leader!r} is not a node of the group ({node_ids[0]} … {node_ids[-1]})"))
+            span = f"{node_ids[0]} … {node_ids[-1]}"
+            problems.append(("leader", f"{self.leader!r} is not a node of the group ({span})"))
         for path, spec in [("", self)] + [(f"changes.{k}.", c) for k, c in enumerate(self.changes)]:
             if spec.slots is not None and len(spec.slots) != len(node_ids):
                 problems.append((f"{path}slots", f"{len(spec.slots)} slots for {len(node_ids)} nodes"))

@@ -128,7 +128,8 @@ class Send:
         if not isinstance(self.payload, bytes):
             raise ValueError(f"payload must be bytes, not {type(self.payload).__name__}")
         if (self.kind is MessageKind.BROADCAST) != (self.destination is None):
-            raise ValueError(f"a {self.kind.name.lower()} message {'takes no' if self.kind is MessageKind.BROADCAST else 'needs a'} destination")
+            need = "takes no" if self.kind is MessageKind.BROADCAST else "needs a"
+            raise ValueError(f"a {self.kind.name.lower()} message {need} destination")
 
 
 class NoticeLevel(enum.IntEnum):

@@ -77,7 +77,7 @@ class OnboardAlgorithm(abc.ABC):
 
     @abc.abstractmethod
     def step(self, observation):
-        """One step at ``observation.time_s``: return :class:`~imflysim.swarm.actions.Actions` (or ``None``: nothing)."""
+        """One step at ``observation.time_s``: return :class:`~imflysim.swarm.actions.Actions` (``None``: nothing)."""
 
 
 class OnboardLoadError(ValueError):

@@ -147,14 +147,16 @@ def check_actions(out) -> tuple[Actions | None, str]:
     if not isinstance(out, Actions):
         return None, f"step returned {type(out).__name__}, not Actions"
     if out.setpoint is not None and not isinstance(out.setpoint, SETPOINTS):
-        return None, f"setpoint is a {type(out.setpoint).__name__}, not one of {', '.join(c.__name__ for c in SETPOINTS)}"
+        kinds = ", ".join(c.__name__ for c in SETPOINTS)
+        return None, f"setpoint is a {type(out.setpoint).__name__}, not one of {kinds}"
     for name, items, kinds in (("commands", out.commands, COMMANDS), ("messages", out.messages, (Send,)),
                                ("notices", out.notices, (Notice,))):
         if not isinstance(items, tuple):
             return None, f"{name} must be a tuple, not {type(items).__name__}"
         for k, item in enumerate(items):
             if not isinstance(item, kinds):
-                return None, f"{name}[{k}] is a {type(item).__name__}, not one of {', '.join(c.__name__ for c in kinds)}"
+                allowed = ", ".join(c.__name__ for c in kinds)
+                return None, f"{name}[{k}] is a {type(item).__name__}, not one of {allowed}"
     return out, ""
 
 
@@ -208,7 +210,8 @@ class OnboardRunner:
     def command(self, command: OnboardCommand) -> None:
         """Queue a ground command for the next step (``TypeError`` for anything else)."""
         if not isinstance(command, ONBOARD_COMMANDS):
-            raise TypeError(f"{command!r} is not an onboard command ({', '.join(c.__name__ for c in ONBOARD_COMMANDS)})")
+            allowed = ", ".join(c.__name__ for c in ONBOARD_COMMANDS)
+            raise TypeError(f"{command!r} is not an onboard command ({allowed})")
         self._commands.append(command)
 
     # -- stepping
@@ -252,7 +255,8 @@ class OnboardRunner:
         self._start(time_s)
 
     def stats(self) -> RunnerStats:
-        return RunnerStats(self.state, self._steps, self._total_cpu_s, self._max_cpu_s, self._last_cpu_s, self._inbox_dropped,
+        return RunnerStats(self.state, self._steps, self._total_cpu_s, self._max_cpu_s, self._last_cpu_s,
+                           self._inbox_dropped,
                            self._faults)
 
     # -- inside
