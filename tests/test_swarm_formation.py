@@ -303,3 +303,27 @@ def test_a_fixed_wing_follower_estimates_the_wind_it_flies_in():
     for node in ("f-2", "f-3"):
         wn, we, _ = run.runners[node].instance.wind_ned_mps
         assert abs(wn - 3.0) < 0.2 and abs(we + 2.0) < 0.2
+
+
+def test_a_formation_flight_is_the_same_bit_for_bit_when_flown_again():
+    a = fly_formation(MR, count=5, duration_s=15.0, loss=0.2, control="consensus")
+    b = fly_formation(MR, count=5, duration_s=15.0, loss=0.2, control="consensus")
+    assert a.rms_m == b.rms_m and a.link.lost == b.link.lost > 0
+    assert all(np.array_equal(a.vehicles[n].p, b.vehicles[n].p) for n in a.vehicles)
+
+
+def test_a_fixed_wing_that_loses_its_leader_loiters_and_rejoins():
+    def reach(sender, receiver, t):
+        return not (sender == "f-1" and 15.0 <= t < 30.0)  # nobody hears the leader for 15 s
+
+    run = fly_formation(FW, count=3, duration_s=150.0, reach=reach, lost_leader_timeout_s=3.0, spacing_m=20.0)
+    for node in ("f-2", "f-3"):
+        modes = run.vehicles[node].mode_log
+        assert [m for t, m in modes if 17.8 <= t <= 18.3] == [FlightMode.HOLD]  # 3 s after the last beacon; loiter
+        assert [m for t, m in modes if t >= 30.0][:1] == [FlightMode.OFFBOARD]
+    t = np.array(run.times_s)
+    r = np.array(run.rms_m)
+    assert r[(t > 25.0) & (t < 30.0)].min() > 20.0  # the formation flew on without them
+    # they catch up at the few m/s their airspeed limit leaves over the formation's speed (~6 m/s here)
+    assert r[(t > 60.0) & (t < 61.0)].max() < r[(t > 40.0) & (t < 41.0)].min()
+    assert run.rms_after(130.0) < 10.0  # back in their slots
