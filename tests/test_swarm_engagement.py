@@ -176,3 +176,21 @@ def test_bad_inputs_are_refused():
         e.step(0.5, np.zeros((2, 3)), np.tile(LEVEL, (2, 1)))
     with pytest.raises(ValueError, match="distinct"):
         Engagements(spec(), ["a", "a"], ["red", "blue"], seed=1)
+
+
+def test_an_engagement_pickled_mid_fight_carries_on_identically():
+    import pickle
+
+    angles = np.arange(8) * 2 * math.pi / 8
+    pos = np.stack([60 * np.cos(angles), 60 * np.sin(angles), np.full(8, -50.0)], 1)
+    quat = np.array([yaw_quat(a + math.pi) for a in angles])
+    spec_ = EngagementSpec.model_validate({"weapon": {"half_angle_deg": 30.0, "range_m": 200.0, "dwell_s": 0.5,
+                                                      "pk": 0.3, "ammunition": 6}})
+    e = Engagements(spec_, [f"red-{k}" for k in range(4)] + [f"blue-{k}" for k in range(4)],
+                    ["red"] * 4 + ["blue"] * 4, seed=8)
+    for k in range(7):
+        e.step(k * 0.1, pos, quat)
+    copy = pickle.loads(pickle.dumps(e))
+    a = [x for k in range(7, 60) for x in e.step(k * 0.1, pos, quat)]
+    b = [x for k in range(7, 60) for x in copy.step(k * 0.1, pos, quat)]
+    assert a == b and any(isinstance(x, Shot) for x in a)

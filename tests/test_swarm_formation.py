@@ -327,3 +327,37 @@ def test_a_fixed_wing_that_loses_its_leader_loiters_and_rejoins():
     # they catch up at the few m/s their airspeed limit leaves over the formation's speed (~6 m/s here)
     assert r[(t > 60.0) & (t < 61.0)].max() < r[(t > 40.0) & (t < 41.0)].min()
     assert run.rms_after(130.0) < 10.0  # back in their slots
+
+
+def test_multirotors_fly_their_slots_through_velocity_setpoints_too():
+    run = fly_formation(MR, count=6, duration_s=40.0, config={"multirotor_output": "velocity"})
+    assert all(type(v.setpoint).__name__ == "VelocitySetpoint" for n, v in run.vehicles.items() if n != "f-1")
+    assert run.rms_after(20.0) < 1.5
+
+
+def test_a_formation_command_reshapes_in_flight_and_every_member_agrees_on_the_slots():
+    from imflysim.swarm.observation import SetFormation
+
+    run = fly_formation(MR, count=6, duration_s=50.0, commands=[(15.0, SetFormation(shape="line_abreast"))])
+    t = np.array(run.times_s)
+    r = np.array(run.rms_m)
+    assert r[(t >= 15.0) & (t < 16.0)].max() > 5.0 and run.rms_after(35.0) < 1.0
+    assert {n: rr.instance.slot for n, rr in run.runners.items()} == run.slot_of
+    assert all(rr.instance.shape is FormationShape.LINE_ABREAST for rr in run.runners.values())
+
+
+def test_fixed_wing_guidance_stays_within_the_airspeed_limits_and_never_asks_for_a_tighter_turn_than_it_can_fly():
+    from imflysim.swarm.formation import FixedWingLimits, SlotTarget, fixed_wing_setpoint
+
+    limits = FixedWingLimits()
+    slot = SlotTarget((0.0, 0.0, -100.0), (18.0, 0.0, 0.0), 0.0)  # flying north at 18 m/s
+    radius = limits.turn_radius_m(18.0)
+    for north, east in [(-500.0, 0.0), (500.0, 0.0), (0.0, 300.0), (0.0, -300.0), (-40.0, 5.0)]:
+        sp = fixed_wing_setpoint(slot, (north, east, -90.0), limits)
+        assert limits.min_airspeed_mps <= sp.airspeed_mps <= limits.max_airspeed_mps
+        assert sp.down_m == -100.0
+        # the course offset is atan(cross / L) with L at least the turn radius
+        cross = -east
+        assert abs(sp.course_rad) <= math.atan2(abs(cross), radius) + 1e-12
+    assert fixed_wing_setpoint(slot, (-500.0, 0.0, -100.0), limits).airspeed_mps == limits.max_airspeed_mps
+    assert fixed_wing_setpoint(slot, (500.0, 0.0, -100.0), limits).airspeed_mps == limits.min_airspeed_mps
