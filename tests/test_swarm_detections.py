@@ -36,8 +36,10 @@ def test_a_vehicle_ahead_is_detected_at_its_bearing_elevation_and_range():
     assert d.bearing_rad[0] == pytest.approx(0.0, abs=1e-12)
     assert d.elevation_rad[0] == pytest.approx(math.atan2(10, 100))
     assert d.range_m[0] == pytest.approx(math.hypot(100, 10))
-    det = Detection("b", "blue", d.bearing_rad[0], d.elevation_rad[0], d.range_m[0])
+    [det] = d.observation(0, ["a", "b"], ["red", "blue"])
+    assert det == Detection("b", "blue", d.bearing_rad[0], d.elevation_rad[0], d.range_m[0])
     assert np.allclose(det.offset_ned_m(), (100.0, 0.0, -10.0))
+    assert d.observation(1, ["a", "b"], ["red", "blue"]) == ()
 
 
 @pytest.mark.parametrize("target, seen", [((100.0, 0.0, -50.0), True), ((-100.0, 0.0, -50.0), False),
@@ -118,9 +120,7 @@ def test_the_pursuit_finds_a_passing_enemy_closes_on_it_and_the_engagement_judge
         quat = np.array([quat_from_yaw(hunter.yaw), quat_from_yaw(0.0)])
         if runner.due(t):
             d = detect(pos, quat, np.array([0]), sensor, t, 5, keys, alive=fight.alive)
-            dets = tuple(Detection(ids[j], camps[j], b, e, r)
-                         for j, b, e, r in zip(d.target, d.bearing_rad, d.elevation_rad, d.range_m))
-            hunter.apply(t, runner.step(t, hunter.own(t), dets).actions)
+            hunter.apply(t, runner.step(t, hunter.own(t), d.observation(0, ids, camps)).actions)
         hunter.step(t, dt)
         closest = min(closest, float(np.linalg.norm(target - hunter.p)))
         if any(isinstance(e, NodeOut) for e in fight.step(t, pos, quat)):

@@ -25,6 +25,7 @@ import numpy as np
 
 from imflysim import frames
 from imflysim.datalink import randomness
+from imflysim.swarm.observation import Detection
 
 _STREAM = randomness.key_of("swarm.detections")
 
@@ -96,6 +97,13 @@ class Detections:
         m = self.observer == index
         return Detections(self.time_s, self.observer[m], self.target[m], self.bearing_rad[m], self.elevation_rad[m],
                           self.range_m[m])
+
+    def observation(self, index: int, node_ids, node_camps) -> tuple[Detection, ...]:
+        """What observer ``index`` is given in its :class:`~imflysim.swarm.observation.Observation`."""
+        m = np.nonzero(self.observer == index)[0]
+        return tuple(Detection(node_ids[t], node_camps[t], float(b), float(e), float(r))
+                     for t, b, e, r in zip(self.target[m].tolist(), self.bearing_rad[m], self.elevation_rad[m],
+                                           self.range_m[m]))
 
 
 def node_keys(node_ids) -> np.ndarray:
