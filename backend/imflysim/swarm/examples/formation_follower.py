@@ -21,6 +21,7 @@ Slots start in group order (the k-th node in slot k), the leader in slot 0.
 
 from __future__ import annotations
 
+import enum
 import math
 
 from pydantic import Field
@@ -42,6 +43,17 @@ _EPS_S = 1e-9
 MAX_TURN_RATE_RADPS = 2.0
 """The turn-rate estimate is held within this (a heading that flips from yaw to course when a vehicle starts
 moving is not a turn)."""
+
+
+class FollowerPhase(enum.StrEnum):
+    """Where a follower is; its transitions are all in :meth:`FormationFollower.step`."""
+
+    JOINING = "joining"
+    """Streaming setpoints to its slot and asking for Offboard (at the start, after a re-join or a shape change)."""
+    FLYING = "flying"
+    """In Offboard, flying its slot; an operator's mode change is left alone until a Resume."""
+    HOLDING = "holding"
+    """Lost its leader: in Hold (a multirotor hovers, a fixed wing loiters) until leader information comes back."""
 
 
 class FollowerConfig(Strict):
@@ -100,8 +112,7 @@ class FormationFollower(OnboardAlgorithm):
                                          cfg.max_airspeed_mps, cfg.max_bank_deg, cfg.along_gain_per_s, cfg.lookahead_s)
         self.beacon_period_s = 1.0 / spec.beacon_rate_hz
         self.next_beacon_s = -math.inf
-        self.holding = False
-        self.engage_pending = True
+        self.phase = FollowerPhase.JOINING
         self.streamed = 0
         self.last_offboard_request_s = -math.inf
         self.bad_beacons = 0
@@ -130,11 +141,11 @@ class FormationFollower(OnboardAlgorithm):
                 case SetFormation():
                     notices.append(self._reshape(command))
                 case Resume():
-                    if not self.is_leader and (self.holding or obs.own.mode is not FlightMode.OFFBOARD):
+                    if not self.is_leader and (self.phase is FollowerPhase.HOLDING
+                                               or obs.own.mode is not FlightMode.OFFBOARD):
                         notices.append(FormationNotice("resume: flying back to the slot", event=FormationEvent.REJOINED,
                                                        slot=self.slot))
-                        self.holding = False
-                        self.engage_pending = True
+                        self.phase = FollowerPhase.JOINING
         leader_only = self.spec.control is FormationControl.LEADER_FOLLOWER
         for d in obs.messages:
             if not is_beacon(d.payload) or d.sender not in self.slot_of:
@@ -158,17 +169,16 @@ class FormationFollower(OnboardAlgorithm):
         commands = []
         setpoint = None
         if ref is None:
-            if not self.holding and self.tracker.lost(t):
-                self.holding = True
+            if self.phase is not FollowerPhase.HOLDING and self.tracker.lost(t):
+                self.phase = FollowerPhase.HOLDING
                 commands.append(SetMode(FlightMode.HOLD))
                 notices.append(FormationNotice(f"no leader information for {self.spec.lost_leader_timeout_s:g} s: "
                                                "holding", NoticeLevel.WARNING, event=FormationEvent.LEADER_LOST,
                                                slot=self.slot))
                 self.streamed = 0
         else:
-            if self.holding:
-                self.holding = False
-                self.engage_pending = True
+            if self.phase is FollowerPhase.HOLDING:
+                self.phase = FollowerPhase.JOINING
                 notices.append(FormationNotice("leader information again: re-joining", event=FormationEvent.REJOINED,
                                                slot=self.slot))
             target = slot_target(ref, self.slots.frd_m[self.slot])
@@ -178,9 +188,9 @@ class FormationFollower(OnboardAlgorithm):
                 setpoint = multirotor_setpoint(target, own.position_ned_m, self.cfg.multirotor_output,
                                                self.mr_limits)
             self.streamed += 1
-            if self.engage_pending:
+            if self.phase is FollowerPhase.JOINING:
                 if own.mode is FlightMode.OFFBOARD:
-                    self.engage_pending = False
+                    self.phase = FollowerPhase.FLYING
                 elif self.streamed >= 2 and t - self.last_offboard_request_s >= self.cfg.offboard_retry_s - _EPS_S:
                     commands.append(SetMode(FlightMode.OFFBOARD))
                     self.last_offboard_request_s = t
@@ -205,7 +215,8 @@ class FormationFollower(OnboardAlgorithm):
         self.slot_of = {m: int(moved[k]) for m, k in self.slot_of.items()}
         self.shape, self.spacing_m, self.vertical_separation_m, self.user_slots = shape, spacing, vsep, user
         self.slots = new
-        self.engage_pending = not self.holding
+        if self.phase is FollowerPhase.FLYING:
+            self.phase = FollowerPhase.JOINING  # ask for Offboard again if an operator took it out
         return FormationNotice(f"formation {shape.value}, {spacing:g} m: slot {self.slot}",
                                event=FormationEvent.SHAPE_CHANGED, slot=self.slot)
 
@@ -245,5 +256,5 @@ class FormationFollower(OnboardAlgorithm):
             elif self.reference is not None:
                 reference = predict(self.reference, t)
         beacon = StateBeacon(t, own.position_ned_m, own.velocity_ned_mps, self.heading_rad, self.turn_rate_radps,
-                             self.is_leader, self.holding, reference)
+                             self.is_leader, self.phase is FollowerPhase.HOLDING, reference)
         return (Send(encode(beacon)),)
