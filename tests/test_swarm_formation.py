@@ -361,3 +361,19 @@ def test_fixed_wing_guidance_stays_within_the_airspeed_limits_and_never_asks_for
         assert abs(sp.course_rad) <= math.atan2(abs(cross), radius) + 1e-12
     assert fixed_wing_setpoint(slot, (-500.0, 0.0, -100.0), limits).airspeed_mps == limits.max_airspeed_mps
     assert fixed_wing_setpoint(slot, (500.0, 0.0, -100.0), limits).airspeed_mps == limits.min_airspeed_mps
+
+
+def test_a_follower_mid_flight_pickles_and_carries_on_identically():
+    import pickle
+
+    from imflysim.datalink.messages import Delivery
+
+    r = _follower(control="consensus")
+    beacon = encode(StateBeacon(0.0, (0.0, 0.0, -30.0), (5.0, 0.0, 0.0), 0.0, 0.02, leader=True))
+    for k in range(5):
+        r.deliver([Delivery("f-1", "f-2", beacon, 0.0, 0.01, -60.0, 30.0)])
+        r.step(k * 0.1, _own(k * 0.1))
+    copy = pickle.loads(pickle.dumps(r))
+    a = [r.step(0.5 + k * 0.1, _own(0.5 + k * 0.1)) for k in range(10)]
+    b = [copy.step(0.5 + k * 0.1, _own(0.5 + k * 0.1)) for k in range(10)]
+    assert a == b and any(o.actions.setpoint is not None for o in a)
