@@ -13,7 +13,7 @@ from imflysim.api.auth import GuardedRoute, Observer
 from imflysim.api.deps import NodeViewsDep, RuntimeDep
 from imflysim.api.errors import responses
 from imflysim.errors import Forbidden, NotFoundError
-from imflysim.schema.api import NodeDetail, NodeMavlink, NodeSummary
+from imflysim.schema.api import NodeDetail, NodeMavlink, NodeSensors, NodeSummary
 
 router = APIRouter(prefix="/nodes", tags=["nodes"], route_class=GuardedRoute)
 
@@ -45,3 +45,25 @@ async def get_node(caller: Observer, runtime: RuntimeDep, views: NodeViewsDep, n
     if not caller.may_see(snap.nodes[index].camp):
         raise Forbidden(f"node {node_id!r} belongs to another camp")
     return Response(views.node_detail(snap, index, _mavlink(runtime, index)), media_type="application/json")
+
+
+@router.get("/{node_id}/sensors", summary="One node's latest sensor samples and its estimate",
+            response_model=NodeSensors, responses=responses(NotFoundError))
+async def get_node_sensors(caller: Observer, runtime: RuntimeDep, node_id: str = NODE_ID) -> NodeSensors:
+    """Each fitted sensor's latest sample with its own ``time_s`` (SI units, the unit in the key), and the
+    estimate the autopilot flies on. Read from the latest snapshot; the node state (``GET /api/nodes/{id}``)
+    stays ground truth. The same camp rule as the node itself."""
+    snap = runtime.runner.latest
+    try:
+        index = snap.index_of(node_id)
+    except KeyError:
+        raise NotFoundError(f"no node {node_id!r} (GET /api/nodes lists them)") from None
+    if not caller.may_see(snap.nodes[index].camp):
+        raise Forbidden(f"node {node_id!r} belongs to another camp")
+    data = snap.node_sensors(index) or {}
+    estimate = data.pop("estimate", None)
+    if estimate is None and snap.estimates is not None:
+        estimate = snap.estimates.node(index)
+    if estimate is not None:
+        estimate = {**estimate, "time_s": snap.time_s}
+    return NodeSensors(node_id=node_id, time_s=snap.time_s, estimate=estimate, **data)
