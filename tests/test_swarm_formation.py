@@ -377,3 +377,33 @@ def test_a_follower_mid_flight_pickles_and_carries_on_identically():
     a = [r.step(0.5 + k * 0.1, _own(0.5 + k * 0.1)) for k in range(10)]
     b = [copy.step(0.5 + k * 0.1, _own(0.5 + k * 0.1)) for k in range(10)]
     assert a == b and any(o.actions.setpoint is not None for o in a)
+
+
+def test_a_consensus_follower_listens_to_its_nearest_slots_and_the_leader_only():
+    r = _follower(node="f-4", control="consensus")
+    cfg_k = r.instance.cfg.consensus_neighbours
+    assert cfg_k == 6
+    from imflysim.swarm.algorithm import OnboardContext, load_algorithm, validate_config
+    from imflysim.schema.swarm import FormationSpec
+    from imflysim.swarm.runner import OnboardRunner
+
+    cls = load_algorithm("imflysim.swarm.examples.formation_follower:FormationFollower")
+    ids = tuple(f"f-{k + 1}" for k in range(14))
+    spec = FormationSpec.model_validate({"shape": "column", "spacing_m": 10.0, "control": "consensus"})
+    ctx = OnboardContext("f-8", "f", "red", MR, ids, 10.0, 1, validate_config(cls, {"consensus_neighbours": 2}),
+                         formation=spec)
+    f = OnboardRunner(cls, ctx, timeout_s=5.0).instance
+    assert f.listen_to == {"f-7", "f-9", "f-1"}  # its two neighbours in the column, and the leader
+    lf = _follower(node="f-3").instance
+    assert lf.listen_to == {"f-1"}
+
+
+def test_consensus_over_a_neighbour_graph_keeps_the_tail_of_a_column_in_formation_without_the_leader():
+    def reach(sender, receiver, t):  # the leader's beacons reach only the first three behind it
+        return not (sender == "f-1" and receiver not in ("f-2", "f-3", "f-4"))
+
+    run = fly_formation(MR, count=10, shape="column", duration_s=40.0, reach=reach, control="consensus",
+                        config={"consensus_neighbours": 2})
+    assert all(v.mode is FlightMode.OFFBOARD for n, v in run.vehicles.items() if n != "f-1")
+    # 1.9 m measured (6.0 m when stale estimates were averaged in); the error grows down the chain, 0.4 → 3.7 m
+    assert run.rms_after(25.0) < 2.5

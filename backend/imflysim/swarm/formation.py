@@ -12,7 +12,8 @@ Followers know it only from beacons (``beacon.py``) the data link delivered:
   approach*, J. Guidance 27(1), 2004, and Ren, *Consensus strategies for cooperative
   control of vehicle formations*, IET CTA 1(2), 2007): every member broadcasts its own
   estimate of the reference; each one moves its estimate towards the weighted mean of the
-  fresh estimates it hears (the leader's own state weighing ``leader_weight``, the others 1),
+  fresh estimates it hears (the leader's own state weighing ``leader_weight``, the others 1;
+  only those resting on leader information within ``freshness_s`` of the freshest it has),
   ``ξ ← ξ + (1 − e^{−γ·dt})·(mean − ξ)``, after predicting all of them to now. The leader's
   information travels through every member, so a follower that misses the leader (loss,
   range) keeps the structure from its neighbours; it is lost only when the newest leader
@@ -101,7 +102,7 @@ class ReferenceTracker:
 
     def __init__(self, leader_id: str, control: FormationControl = FormationControl.LEADER_FOLLOWER,
                  lost_timeout_s: float = 3.0, neighbour_timeout_s: float = 1.0, consensus_gain_per_s: float = 4.0,
-                 leader_weight: float = 4.0):
+                 leader_weight: float = 4.0, freshness_s: float = 0.15):
         if not lost_timeout_s > 0 or not neighbour_timeout_s > 0:
             raise ValueError("lost_timeout_s and neighbour_timeout_s must be positive")
         self.leader_id = leader_id
@@ -110,6 +111,9 @@ class ReferenceTracker:
         self.neighbour_timeout_s = float(neighbour_timeout_s)
         self.consensus_gain_per_s = float(consensus_gain_per_s)
         self.leader_weight = float(leader_weight)
+        self.freshness_s = float(freshness_s)
+        """Consensus: estimates whose leader information is older than the freshest heard by more than this are
+        left out of the mean."""
         self.estimate: ReferenceEstimate | None = None
         """The latest estimate, whatever the age of its information."""
         self.started_s: float | None = None
@@ -164,7 +168,10 @@ class ReferenceTracker:
             sources.append((1.0, ref))  # the sender's estimate as of its send time
         if sources:
             info = max(r.info_time_s for _, r in sources)
-            target = _weighted_mean([(w, predict(r, time_s)) for w, r in sources], time_s, info)
+            # only the estimates resting on the freshest leader information count: an older one, predicted, lags
+            # in every change of speed or turn, and averaging it in would pass that lag down the graph
+            fresh = [(w, r) for w, r in sources if r.info_time_s >= info - self.freshness_s]
+            target = _weighted_mean([(w, predict(r, time_s)) for w, r in fresh], time_s, info)
             if self.estimate is None or time_s - self.estimate.info_time_s > self.lost_timeout_s:
                 self.estimate = target
             else:

@@ -63,6 +63,11 @@ class FollowerConfig(Strict):
     neighbour_timeout_s: float = Field(1.0, gt=0.0, le=60.0)
     """Consensus: a neighbour's beacon older than this no longer counts."""
     consensus_gain_per_s: float = Field(4.0, gt=0.0, le=100.0)
+    consensus_freshness_s: float = Field(0.15, ge=0.0, le=60.0)
+    """Consensus: estimates resting on leader information older than the freshest by more than this are left out."""
+    consensus_neighbours: int = Field(6, ge=1, le=10_000)
+    """Consensus: how many members, nearest to its slot, a follower listens to (the leader besides); the others'
+    beacons are not decoded, so a step costs the same in a group of 14 or 100 (docs/swarm.md)."""
     leader_weight: float = Field(4.0, gt=0.0, le=1000.0)
     max_speed_mps: float = Field(12.0, gt=0.0, le=100.0)
     max_climb_mps: float = Field(3.0, gt=0.0, le=50.0)
@@ -106,13 +111,17 @@ class FormationFollower(OnboardAlgorithm):
                                         self.user_slots)
         self.pending_changes = list(spec.changes)
         self.tracker = ReferenceTracker(self.leader_id, spec.control, spec.lost_leader_timeout_s,
-                                        cfg.neighbour_timeout_s, cfg.consensus_gain_per_s, cfg.leader_weight)
+                                        cfg.neighbour_timeout_s, cfg.consensus_gain_per_s, cfg.leader_weight,
+                                        cfg.consensus_freshness_s)
         self.mr_limits = MultirotorLimits(cfg.max_speed_mps, cfg.max_climb_mps)
         self.fw_limits = FixedWingLimits(cfg.min_airspeed_mps, (cfg.min_airspeed_mps + cfg.max_airspeed_mps) / 2,
                                          cfg.max_airspeed_mps, cfg.max_bank_deg, cfg.along_gain_per_s, cfg.lookahead_s)
         self.beacon_period_s = 1.0 / spec.beacon_rate_hz
         self.next_beacon_s = -math.inf
         self.phase = FollowerPhase.JOINING
+        self.listen_to: frozenset[str] = frozenset()
+        """The members whose beacons this node decodes (:meth:`_neighbours`)."""
+        self._neighbours()
         self.streamed = 0
         self.last_offboard_request_s = -math.inf
         self.bad_beacons = 0
@@ -146,12 +155,9 @@ class FormationFollower(OnboardAlgorithm):
                         notices.append(FormationNotice("resume: flying back to the slot", event=FormationEvent.REJOINED,
                                                        slot=self.slot))
                         self.phase = FollowerPhase.JOINING
-        leader_only = self.spec.control is FormationControl.LEADER_FOLLOWER
         for d in obs.messages:
-            if not is_beacon(d.payload) or d.sender not in self.slot_of:
-                continue
-            if leader_only and d.sender != self.leader_id:
-                continue  # leader-follower needs only the leader's beacons: the others are not decoded
+            if d.sender not in self.listen_to or not is_beacon(d.payload):
+                continue  # the others' beacons are not decoded (leader-follower: only the leader's)
             try:
                 self.tracker.hear(d.sender, decode(d.payload))
             except BeaconError as exc:
@@ -215,10 +221,22 @@ class FormationFollower(OnboardAlgorithm):
         self.slot_of = {m: int(moved[k]) for m, k in self.slot_of.items()}
         self.shape, self.spacing_m, self.vertical_separation_m, self.user_slots = shape, spacing, vsep, user
         self.slots = new
+        self._neighbours()
         if self.phase is FollowerPhase.FLYING:
             self.phase = FollowerPhase.JOINING  # ask for Offboard again if an operator took it out
         return FormationNotice(f"formation {shape.value}, {spacing:g} m: slot {self.slot}",
                                event=FormationEvent.SHAPE_CHANGED, slot=self.slot)
+
+    def _neighbours(self) -> None:
+        """Leader-follower: the leader. Consensus: the leader and the ``consensus_neighbours`` members whose slots
+        are nearest this node's (ties by slot number), so the graph follows the shape."""
+        if self.spec.control is FormationControl.LEADER_FOLLOWER or self.is_leader:
+            self.listen_to = frozenset([self.leader_id]) - {self.context.node_id}
+            return
+        own = self.slots.frd_m[self.slot]
+        others = [m for m in self.members if m != self.context.node_id]
+        others.sort(key=lambda m: (float(((self.slots.frd_m[self.slot_of[m]] - own) ** 2).sum()), self.slot_of[m]))
+        self.listen_to = frozenset(others[:self.cfg.consensus_neighbours]) | {self.leader_id}
 
     def _track_wind(self, t: float, own) -> None:
         """The wind as ground velocity minus air velocity (airspeed along the heading), low-passed; a node
