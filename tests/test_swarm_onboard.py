@@ -175,3 +175,18 @@ def test_actions_refuse_bad_values_when_made():
         Send("text")
     with pytest.raises(TypeError, match="not an onboard command"):
         runner("Echo").command("rejoin")
+
+
+def test_the_minimal_algorithm_of_docs_swarm_md_runs():
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "docs" / "swarm.md").read_text()
+    code = text.split("## The onboard algorithm", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+    namespace: dict = {}
+    exec(compile(code, "docs/swarm.md", "exec"), namespace)  # noqa: S102 - our own documentation
+    cls = namespace["Drift"]
+    ctx = OnboardContext("n-1", "g", "red", VehicleKind.MULTIROTOR, ("n-1",), 10.0, 1, validate_config(cls, {}))
+    r = OnboardRunner(cls, ctx)
+    out = r.step(0.0, OWN)
+    assert r.state is RunnerState.RUNNING
+    assert out.actions.setpoint.velocity_ned_mps == (0.0, 2.0, 0.0) and out.actions.messages == (Send(b"hello"),)
