@@ -14,6 +14,8 @@ is connected and counts the bytes viser sends. Reported per frame:
 * ``process_cpu_ms``: the whole server process's CPU per frame (adds viser's
   serialisation and websocket send on its event-loop thread);
 * ``bytes``: websocket bytes received by the client per frame;
+* ``labels_shown``: labels the declutter kept for the client's camera (the client reports the
+  referee's overview camera, as a browser does, so labels and the automatic size boost run);
 * ``mavlink_cpu_ms_per_frame`` (imfly): CPU of the MAVLink I/O thread in the same
   window (it streams telemetry for every node; included in ``process_cpu_ms``).
 
@@ -50,10 +52,12 @@ RATE_HZ = 20.0
 
 CLIENT = textwrap.dedent(
     """
-    import asyncio, sys, websockets
-    async def main(url, protocol):
+    import asyncio, json, sys, msgspec, websockets
+    async def main(url, protocol, camera):
         total = 0
         async with websockets.connect(url, subprotocols=[protocol], max_size=None, compression=None) as ws:
+            # Report a camera as a browser does, so labels and the automatic vehicle size work.
+            await ws.send(msgspec.msgpack.encode(dict(type="ViewerCameraMessage", **json.loads(camera))))
             async def count():
                 nonlocal total
                 async for m in ws:
@@ -68,9 +72,33 @@ CLIENT = textwrap.dedent(
                 await asyncio.sleep(0.3)  # let in-flight frames arrive
                 print(total, flush=True)
             task.cancel()
-    asyncio.run(main(sys.argv[1], sys.argv[2]))
+    asyncio.run(main(sys.argv[1], sys.argv[2], sys.argv[3]))
     """
 )
+
+
+def _wxyz(rotation) -> list[float]:
+    """Quaternion (w, x, y, z) of a rotation matrix."""
+    import numpy as np
+
+    m = np.asarray(rotation, float)
+    w = np.sqrt(max(0.0, 1.0 + m[0, 0] + m[1, 1] + m[2, 2])) / 2
+    x = np.copysign(np.sqrt(max(0.0, 1.0 + m[0, 0] - m[1, 1] - m[2, 2])) / 2, m[2, 1] - m[1, 2])
+    y = np.copysign(np.sqrt(max(0.0, 1.0 - m[0, 0] + m[1, 1] - m[2, 2])) / 2, m[0, 2] - m[2, 0])
+    z = np.copysign(np.sqrt(max(0.0, 1.0 - m[0, 0] - m[1, 1] + m[2, 2])) / 2, m[1, 0] - m[0, 1])
+    return [float(w), float(x), float(y), float(z)]
+
+
+def camera_message(referee) -> str:
+    """The referee's overview camera as a browser would report it (JSON for the client)."""
+    from imflysim.referee import camera as cam
+
+    initial = referee.server.initial_camera
+    view = cam.CameraView.looking(initial.position, initial.look_at, float(initial.fov))
+    return json.dumps(dict(wxyz=_wxyz(view.rotation), position=[float(v) for v in view.position],
+                           fov=view.fov_y_rad, near=float(initial.near), far=float(initial.far),
+                           image_height=view.height_px, image_width=view.width_px,
+                           look_at=[float(v) for v in initial.look_at], up_direction=[0.0, 0.0, 1.0]))
 
 
 def free_port() -> int:
@@ -131,7 +159,8 @@ def bench_size(n: int, frames: int, models: str = "stock", mavlink_offset: int =
     port = free_port()
     referee = RefereeService(runtime, port=port, start_thread=False)
     client = subprocess.Popen(
-        [sys.executable, "-c", CLIENT, f"ws://127.0.0.1:{port}", f"viser-v{viser.__version__}"],
+        [sys.executable, "-c", CLIENT, f"ws://127.0.0.1:{port}", f"viser-v{viser.__version__}",
+         camera_message(referee)],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
     )
     try:
@@ -173,7 +202,8 @@ def bench_size(n: int, frames: int, models: str = "stock", mavlink_offset: int =
         "mavlink_endpoints": endpoints,
         "frames": frames,
         "build_s": round(build_s, 2),
-        "labels_layer": n <= 100,
+        "labels_shown": sum(h.visible for h in referee.layers["labels"].handles),
+        "camera_reported": bool(referee.layers["labels"].view is not None),
         "update_ms_median": round(statistics.median(wall), 3),
         "update_ms_mean": round(statistics.fmean(wall), 3),
         "update_ms_p95": round(wall_sorted[int(0.95 * (len(wall) - 1))], 3),
@@ -208,7 +238,8 @@ def rtf_impact(n: int, seconds: float = 4.0, repeats: int = 3, speed: float | No
             port = free_port()
             referee = RefereeService(runtime, port=port)
             client = subprocess.Popen(
-                [sys.executable, "-c", CLIENT, f"ws://127.0.0.1:{port}", f"viser-v{viser.__version__}"],
+                [sys.executable, "-c", CLIENT, f"ws://127.0.0.1:{port}", f"viser-v{viser.__version__}",
+                 camera_message(referee)],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
             try:
                 assert client.stdout.readline().strip() == "connected"
