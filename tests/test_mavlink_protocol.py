@@ -40,7 +40,7 @@ def free_offset() -> int:
             ports = set()
             for i in range(3):
                 p = node_ports(i, off)
-                ports |= {p.gcs_local, p.offboard_local, p.offboard_remote, p.gcs_remote}
+                ports |= {p.gcs_local, p.offboard_local, p.offboard_remote, p.gcs_remote, p.console_local}
             for port in sorted(ports):
                 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 socks.append(s)
@@ -124,7 +124,8 @@ def rig(sim):
 
     def client(node: int = 0, link: str = "offboard", **kw) -> Client:
         p = svc.ports(node)
-        c = Client(p.offboard_local if link == "offboard" else p.gcs_local, target=p.system_id, **kw)
+        port = {"offboard": p.offboard_local, "gcs": p.gcs_local, "console": p.console_local}[link]
+        c = Client(port, target=p.system_id, **kw)
         clients.append(c)
         return c
 
@@ -217,6 +218,74 @@ def test_offboard_link_streams_onboard_set_once_a_client_talks(rig):
     att = sum(m.get_type() == "ATTITUDE" for m in msgs)
     assert 40 <= att <= 320  # 100 Hz nominal over ~2 s
     assert svc.stats()[0]["offboard"]["peer"] == c.sock.getsockname()
+
+
+def _heartbeat(c: Client) -> None:
+    c.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+
+
+@pytest.mark.parametrize("link", ["gcs", "offboard", "console"])
+def test_a_link_latches_onto_its_first_client_and_a_second_sender_does_not_steal_it(rig, link):
+    """PX4 (mavlink_receiver.cpp) latches a UDP link onto the first client that talks to it and keeps
+    it: a second sender's messages are handled, but every answer and the stream stay with the first."""
+    svc, _, client = rig
+    first, second = client(1, link), client(1, link)
+    _heartbeat(first)
+    assert first.wait("GLOBAL_POSITION_INT", cond=lambda m: m.get_srcSystem() == 2) is not None
+    for _ in range(5):  # the second client talks, and keeps talking
+        _heartbeat(second)
+        second.send(mav.MAVLink_param_request_read_message(2, 1, b"NAV_ACC_RAD", -1))
+        time.sleep(0.05)
+    _heartbeat(first)
+    got = first.collect(1.0)
+    assert sum(m.get_type() == "GLOBAL_POSITION_INT" for m in got) >= 2  # the stream stayed with the first
+    assert sum(m.get_type() == "PARAM_VALUE" for m in got) >= 1  # the second's requests were handled ...
+    assert second.collect(0.5) == []  # ... and answered to the first; nothing ever came to the second
+    stats = svc.stats()[1][link]
+    assert stats["peer"] == first.sock.getsockname() and stats["rx_other"] >= 10
+
+
+def test_the_console_link_passes_to_a_new_console_once_the_old_one_fell_silent(sim, monkeypatch):
+    """The server restarts a console that died, from new ports: its link gives a client that has been
+    silent for CONSOLE_RELATCH_S up to the next one (the GCS and offboard links never do, as PX4)."""
+    from imflysim.mavlink import service as mavlink_service
+
+    monkeypatch.setattr(mavlink_service, "CONSOLE_RELATCH_S", 0.5)
+    handles = [FakeAutopilot(n.vehicle_type) for n in sim.nodes]
+    svc = MavlinkService(sim.nodes, handles, lambda: sim.latest, port_offset=free_offset()).start()
+    p = svc.ports(0)
+    old, new, gcs_a, gcs_b = (Client(port, target=1) for port in (p.console_local, p.console_local, p.gcs_local,
+                                                                  p.gcs_local))
+    try:
+        for c in (old, gcs_a):
+            _heartbeat(c)
+            assert c.wait("HEARTBEAT") is not None
+        old.close()  # the console died
+        gcs_a.close()  # so did the GCS
+        time.sleep(0.7)
+        for c in (new, gcs_b):
+            _heartbeat(c)
+        assert new.wait("HEARTBEAT", timeout=2.0) is not None  # the console link took the new console
+        assert gcs_b.collect(1.0) == []  # the GCS link stays with its first client, as PX4's does
+        assert svc.stats()[0]["console"]["peer"] == new.sock.getsockname()
+    finally:
+        for c in (new, gcs_b):
+            c.close()
+        svc.close()
+
+
+def test_the_console_link_is_silent_until_a_client_talks(rig):
+    svc, _, client = rig
+    c = client(0, "console")
+    assert c.collect(1.2) == []  # no default remote: nothing is sent before the console's first message
+    _heartbeat(c)
+    msgs = c.collect(2.5)
+    names = {m.get_type() for m in msgs}
+    assert names == set(px4.CONSOLE_RATES_HZ)  # what the console reads, at PX4's GCS rates
+    assert not {"ATTITUDE", "LOCAL_POSITION_NED", "ALTITUDE"} & names  # it reads none of these
+    gpi = sum(m.get_type() == "GLOBAL_POSITION_INT" for m in msgs)
+    assert 0.4 * 5 * 2.5 <= gpi <= 1.6 * 5 * 2.5 + 2  # 5 Hz, as on the GCS link
+    assert svc.link_status(0)["console_peer"] and not svc.link_status(0)["gcs_peer"]
 
 
 def test_telemetry_content_matches_the_snapshot(rig, sim):
@@ -468,7 +537,7 @@ def test_bad_missions_are_refused_and_change_nothing(rig):
     before = handles[0].mission_items()
     assert _upload(c, _items(3, frame=mav.MAV_FRAME_LOCAL_NED)).type == mav.MAV_MISSION_UNSUPPORTED_FRAME
     assert _upload(c, _items(3, cmd=mav.MAV_CMD_DO_SET_SERVO)).type == mav.MAV_MISSION_INVALID
-    assert "mission refused" in c.wait("STATUSTEXT").text
+    assert "Mission rejected" in c.wait("STATUSTEXT").text  # PX4's words
     c.send(mav.MAVLink_mission_count_message(c.target, 1, 5000, 0))
     assert c.wait("MISSION_ACK").type == mav.MAV_MISSION_NO_SPACE
     # out of sequence
@@ -614,7 +683,136 @@ def test_autopilot_events_become_mission_item_reached_and_statustext(rig):
     handles[1].emit(Event("statustext", severity=4, text="Battery low"))
     assert c.wait("MISSION_ITEM_REACHED").seq == 2
     st = c.wait("STATUSTEXT")
-    assert st.text == "Battery low" and st.severity == 4
+    assert st.text == "Battery low" and st.severity == 4 and st.id == 0  # id 0: the only chunk
+
+
+def _texts(msgs) -> list[tuple[int, int, str]]:
+    """(id, severity, text) of every STATUSTEXT text in ``msgs``, chunks joined as the MAVLink
+    definition says: the chunks of one id in chunk_seq order, the last the one under 50 bytes."""
+    out, parts = [], {}
+    for m in msgs:
+        if m.get_type() != "STATUSTEXT":
+            continue
+        if m.id == 0:
+            out.append((0, m.severity, m.text))
+            continue
+        chunks = parts.setdefault(m.id, {})
+        assert m.chunk_seq not in chunks, "a chunk twice"
+        chunks[m.chunk_seq] = m.text
+        if len(m.text) < 50:
+            assert sorted(chunks) == list(range(len(chunks))), "a chunk missing"
+            out.append((m.id, m.severity, "".join(chunks[k] for k in sorted(chunks))))
+            del parts[m.id]
+    return out + [(i, -1, "".join(ch[k] for k in sorted(ch))) for i, ch in parts.items()]
+
+
+def test_a_long_statustext_goes_out_in_chunks_as_px4_sends_it(rig):
+    """PX4 sends a text longer than STATUSTEXT's 50 bytes as chunks sharing an id (chunk_seq 0, 1, …),
+    each full but the last; a client joins them. A text of exactly 100 bytes is two full chunks."""
+    svc, handles, client = rig
+    c = client(1)
+    _heartbeat(c)
+    c.wait("HEARTBEAT")
+    long_text = "Preflight Fail: " + "".join(f"sensor {k} inconsistent; " for k in range(5))
+    assert len(long_text) > 100
+    hundred = "x" * 99 + "!"
+    handles[1].emit(Event("statustext", severity=3, text=long_text))
+    handles[1].emit(Event("statustext", severity=6, text=hundred))
+    handles[1].emit(Event("statustext", severity=6, text="done"))
+    msgs = []
+    deadline = time.monotonic() + 3
+    while sum(m.get_type() == "STATUSTEXT" and m.text == "done" for m in msgs) == 0 and time.monotonic() < deadline:
+        msgs += c.collect(0.1)
+    texts = _texts(msgs)
+    ids = [i for i, _, _ in texts]
+    assert [t for _, _, t in texts] == [long_text, "done", hundred]  # the 100-byte one has no short chunk
+    assert texts[0][1] == 3 and ids[1] == 0 and ids[0] != 0 and ids[2] not in (0, ids[0])
+    chunks = [m for m in msgs if m.get_type() == "STATUSTEXT" and m.id == ids[0]]
+    assert [m.chunk_seq for m in chunks] == list(range(len(chunks))) and len(chunks) == len(long_text) // 50 + 1
+    assert all(len(m.text) == 50 for m in chunks[:-1])
+
+
+def test_a_refused_parameter_is_explained_whole_and_names_the_parameter_once():
+    """The real parameter table's reasons begin with the name: the STATUSTEXT says it once, however long."""
+    from console_stub import free_stub_endpoints
+
+    svc, autopilots, _ = free_stub_endpoints(1)
+    c = Client(svc.ports(0).offboard_local, target=1)
+    try:
+        for name, value in (("MPC_XY_VEL_MAX", 500.0), ("BAT1_N_CELLS", 2.5)):
+            c.inbox.clear()
+            c.send(mav.MAVLink_param_set_message(1, 1, name.encode(), value, mav.MAV_PARAM_TYPE_REAL32))
+            assert c.wait("PARAM_VALUE") is not None
+            msgs = c.collect(0.5)
+            texts = [t for _, _, t in _texts(msgs)]
+            reason = autopilots[0].params.check(name, value)
+            assert reason.startswith(name)
+            assert texts == [f"param {reason}"] and texts[0].count(name) == 1, texts
+        assert len(texts[0]) > 50  # "param BAT1_N_CELLS is an integer parameter; 2.5 is not an integer"
+    finally:
+        c.close()
+        svc.close()
+
+
+# -- MAVLink FTP ------------------------------------------------------------------------------------
+def _ftp(c: Client, opcode: int, data: bytes = b"", seq: int = 7, session: int = 3, offset: int = 0, size=None):
+    payload = struct.pack("<HBBBBBBI", seq, session, opcode, len(data) if size is None else size, 0, 0, 0, offset)
+    c.send(mav.MAVLink_file_transfer_protocol_message(0, c.target, 1, (payload + data).ljust(251, b"\0")))
+    m = c.wait("FILE_TRANSFER_PROTOCOL", timeout=2.0)
+    if m is None:
+        return None
+    reply = bytes(m.payload)
+    r_seq, r_session, r_opcode, r_size, r_req, _, _, r_offset = struct.unpack_from("<HBBBBBBI", reply)
+    assert (m.target_system, m.target_component) == (255, 190)  # to the sender
+    assert r_seq == (seq + 1) % 65536 and r_req == opcode and r_session == session and r_offset == offset
+    assert reply[12 + r_size:] == bytes(251 - 12 - r_size)
+    return r_opcode, reply[12:12 + r_size]
+
+
+def test_mavftp_requests_get_px4s_answers_for_an_empty_read_only_file_system(rig):
+    """PX4's FTP server (mavlink_ftp.cpp) answers every request at once: the request's header with
+    seq + 1 and req_opcode, ACK (128) or NAK (129) with the error in data[0]. Nothing exists here."""
+    _, _, client = rig
+    c = client(0)
+    ack, nak = 128, 129
+    assert _ftp(c, 3, b"/") == (nak, bytes([6]))  # ListDirectory of the root: empty, EOF
+    assert _ftp(c, 3, b"") == (nak, bytes([6]))
+    assert _ftp(c, 3, b"/fs/microsd/log\0") == (nak, bytes([10]))  # another directory: FileNotFound
+    assert _ftp(c, 4, b"/etc/extras/component_general.json.xz") == (nak, bytes([10]))  # OpenFileRO
+    assert _ftp(c, 4, b"@PARAM/param.pck", seq=65535) == (nak, bytes([10]))  # the sequence wraps
+    for opcode in (8, 10, 12, 13, 14):  # remove file / directory, truncate, rename, CRC32
+        assert _ftp(c, opcode, b"/x") == (nak, bytes([10])), opcode
+    for opcode in (6, 9, 11):  # create file, create directory, open for writing: write protected
+        assert _ftp(c, opcode, b"/x") == (nak, bytes([9])), opcode
+    for opcode in (1, 5, 7, 15):  # terminate, read, write, burst read: no session is open
+        assert _ftp(c, opcode, offset=512) == (nak, bytes([4])), opcode
+    assert _ftp(c, 2) == (ack, b"") and _ftp(c, 0) == (ack, b"")  # reset sessions, none
+    assert _ftp(c, 77) == (nak, bytes([7]))  # unknown command
+    assert _ftp(c, 4, b"/x", size=240) == (nak, bytes([3]))  # more data than a payload holds
+    assert _ftp(c, 4, b"/x", seq=9) == _ftp(c, 4, b"/x", seq=9)  # a repeated request, the same answer
+    assert _ftp(c, nak, bytes([10])) is None  # a reply is not answered
+
+
+def test_mavftp_client_of_pymavlink_and_mavproxy_gets_answers_not_timeouts(rig):
+    """pymavlink's MAVFTP (MAVProxy's ftp module): a listing of the root is empty, a missing file or
+    directory is FileNotFound, each answered — a timeout would be RemoteReplyTimeout."""
+    from pymavlink import mavutil
+    from pymavlink.mavftp import MAVFTP, FtpError
+
+    svc, _, _ = rig
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{svc.ports(1).offboard_local}", source_system=255,
+                                      source_component=190)
+    try:
+        conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        assert conn.wait_heartbeat(timeout=5) is not None
+        ftp = MAVFTP(conn, target_system=2, target_component=1)
+        listing = ftp.cmd_list(["/"])
+        assert listing.error_code == FtpError.Success and listing.directory_listing == []
+        assert ftp.cmd_list(["/fs/microsd/log"]).error_code == FtpError.FileNotFound
+        ftp.cmd_get(["@PARAM/param.pck"])  # what MAVProxy tries before PARAM_REQUEST_LIST
+        assert ftp.process_ftp_reply("OpenFileRO").error_code == FtpError.FileNotFound
+    finally:
+        conn.close()
 
 
 # -- robustness and lifecycle -------------------------------------------------------------------
@@ -665,7 +863,7 @@ def test_ports_are_freed_on_close_and_busy_ports_are_named(sim):
     with pytest.raises(MavlinkPortError, match=f"127.0.0.1:{p.gcs_local}.*in use"):
         MavlinkService(sim.nodes, handles, lambda: sim.latest, port_offset=off).start()
     svc.close()
-    for port in (p.gcs_local, p.offboard_local):
+    for port in (p.gcs_local, p.offboard_local, p.console_local):
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.bind(("127.0.0.1", port))  # free again
         s.close()
@@ -702,8 +900,17 @@ def test_rebind_swaps_handles_keeps_peers_and_resizes(sim):
 def test_nodes_past_254_use_the_next_port_block():
     assert node_ports(0).gcs_remote == 14550 and node_ports(253).system_id == 254
     p = node_ports(254)
-    assert p.system_id == 1 and p.gcs_remote == 15550 and p.offboard_local == 15580
+    assert p.system_id == 1 and p.gcs_remote == 15550 and p.offboard_local == 15580 and p.console_local == 16060
     assert node_ports(300, 7).offboard_remote == 14540 + 46 + 1000 + 7
+    assert node_ports(5, 7).console_local == 15060 + 5 + 7
+
+
+def test_console_ports_meet_no_other_port_of_any_node():
+    """Four MAVLink networks (1,016 nodes): a console port is no other link's local or remote port."""
+    ports = [node_ports(i) for i in range(4 * 254)]
+    console = [p.console_local for p in ports]
+    others = {q for p in ports for q in (p.gcs_local, p.offboard_local, p.offboard_remote, p.gcs_remote)}
+    assert len(set(console)) == len(console) and not set(console) & others
 
 
 def test_losing_the_streamer_process_leaves_the_simulation_flying(sim, caplog):
@@ -729,15 +936,16 @@ def test_losing_the_streamer_process_leaves_the_simulation_flying(sim, caplog):
 
 
 def test_the_streamer_reports_every_link_of_a_large_swarm():
-    """1,000 nodes: 2,000 sockets handed over in chunks, every link's counters reported."""
+    """1,000 nodes: 3,000 sockets (GCS, offboard and console links) handed over in chunks, every
+    link's counters reported."""
     from console_stub import free_stub_endpoints
 
     svc, _, _ = free_stub_endpoints(1000)
     try:
         deadline = time.monotonic() + 10
-        while len(svc._streamer.counters) < 2000 and time.monotonic() < deadline:
+        while len(svc._streamer.counters) < 3000 and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert len(svc._streamer.counters) == 2000
+        assert len(svc._streamer.counters) == 3000
         assert set(svc.totals()) >= {"tx_messages", "tx_datagrams", "tx_dropped", "rx_datagrams"}
         assert svc._thread.is_alive() and not svc._streamer.closed
     finally:

@@ -1,7 +1,8 @@
-"""The ``imflysim`` command line: ``serve``, ``run`` (headless) and ``bench``.
+"""The ``imflysim`` command line: ``serve``, ``run`` (headless), ``bench`` and ``validate``.
 
-Exit codes: 0 success, 2 bad input (scenario, arguments), 1 anything else. A bad
-scenario prints ``file: field.path: problem`` lines on stderr.
+Exit codes: 0 success, 2 bad input (scenario, arguments, a corrupted flight log), 1
+anything else (``validate``: a replay diverged). A bad scenario prints
+``file: field.path: problem`` lines on stderr.
 """
 
 from __future__ import annotations
@@ -52,11 +53,13 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, help="directory for per-node Parquet trajectories")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    b = sub.add_parser("bench", help="benchmark the core against bare JSBSim stepping (JSON)")
-    b.add_argument("--vehicles", type=int, default=14)
+    b = sub.add_parser("bench", help="benchmark the core against bare JSBSim stepping, or (--api-load) the API "
+                                     "server under load (JSON)")
+    b.add_argument("--vehicles", type=int, default=None, help="default 14 (100 with --api-load)")
     b.add_argument("--model", default="imfly_fw")
-    b.add_argument("--seconds", type=float, default=10.0,
-                   help="simulated seconds per variant, split over the rounds")
+    b.add_argument("--seconds", type=float, default=None,
+                   help="simulated seconds per variant, split over the rounds (default 10); with --api-load the "
+                        "load window in wall seconds (default 20)")
     b.add_argument("--rounds", "--repeats", dest="rounds", type=int, default=12,
                    help="alternating rounds (the ratio is the median of the per-round ratios)")
     b.add_argument("--rate", type=float, default=120.0, help="physics rate, Hz")
@@ -64,13 +67,32 @@ def _parser() -> argparse.ArgumentParser:
                    help="the simulation core alone: nodes without autopilots (bare JSBSim + snapshots)")
     b.add_argument("--telemetry", action="store_true",
                    help="also run with every node streaming MAVLink telemetry to a listening GCS")
+    b.add_argument("--api-load", action="store_true",
+                   help="the API server under load, the simulation flying at 1x in the same run (docs/benchmarks.md)")
+    b.add_argument("--ws-clients", type=int, default=100, help="--api-load: stream clients at the full rate")
+    b.add_argument("--rest-rps", type=float, default=200.0, help="--api-load: GET /api/nodes a second, open loop")
+    b.add_argument("--churn-clients", type=int, default=1000, help="--api-load: clients per connect/leave round")
+    b.add_argument("--churn-rounds", type=int, default=3)
+    b.add_argument("--slow-seconds", type=float, default=30.0, help="--api-load: how long the reading-nothing "
+                                                                    "client sits there")
+    b.add_argument("--open", action="store_true", help="--api-load: no tokens (default: admin and camp tokens)")
+
+    v = sub.add_parser("validate", help="replay real flights and compare (docs/validation.md)")
+    v.add_argument("target", choices=["alfa", "nanobench"], help="alfa: fixed wing (Carbon Z T-28); "
+                   "nanobench: multirotor (Crazyflie 2.1)")
+    v.add_argument("--segment", default="all", help="alfa: test (held out), tune, glide or all; nanobench: "
+                   "B3_figure8_fast_rep1 (reported), B2_circle_slow_rep1 (tuning) or all (default all)")
+    v.add_argument("--out", type=Path, help="report directory (default validation-report/TARGET)")
+    v.add_argument("--data", type=Path, help="directory of the flight's CSV files (default: the vendored copies)")
+    v.add_argument("--tune", action="store_true", help="run the tuning on the tuning data and print its result")
+    v.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return {"serve": _serve, "run": _run, "bench": _bench}[args.command](args)
+        return {"serve": _serve, "run": _run, "bench": _bench, "validate": _validate}[args.command](args)
     except ScenarioError as exc:
         print(f"error: invalid scenario\n{exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -88,7 +110,7 @@ def _exit_on_sigterm(signum, frame) -> None:
 def _serve(args) -> int:
     import uvicorn
 
-    from imflysim.api.app import create_app
+    from imflysim.api.app import create_app, server_config
     from imflysim.api.auth import check_bind
     from imflysim.runtime import Runtime
     from imflysim.settings import Settings
@@ -100,26 +122,27 @@ def _serve(args) -> int:
     if args.start:
         overrides["autostart"] = True
     settings = Settings(**overrides)
-    check_bind(settings)  # no open console on a network address (docs/console.md)
+    scenario = load_scenario(settings.scenario, settings.aircraft_dir)
+    check_bind(settings, scenario)  # nothing open on a network address (docs/api.md)
     if settings.referee_port:
         from imflysim.referee import RefereePortInUse, check_port_free
 
         try:  # fail with one clear line rather than a start-up traceback
-            check_port_free(settings.host, settings.referee_port)
+            check_port_free(settings.referee_host, settings.referee_port)
         except RefereePortInUse as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     # Build the runtime before uvicorn starts, so a bad scenario or a taken port is one
     # clear error (exit 2) rather than a start-up traceback; the CLI owns and closes it.
-    runtime = Runtime(settings, load_scenario(settings.scenario, settings.aircraft_dir))
+    runtime = Runtime(settings, scenario)
     # uvicorn shuts down on SIGTERM, then raises the signal again; with the default
     # handler that would end the process before the runtime is closed (docker stop).
     signal.signal(signal.SIGTERM, _exit_on_sigterm)
     try:
         app = create_app(settings, runtime)
         print(f"IMFlySim {__version__}: http://{settings.host}:{settings.port}/  (scenario {settings.scenario})")
-        uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level)
+        uvicorn.Server(server_config(app, settings, log_level=args.log_level)).run()
     finally:
         runtime.close()
     return 0
@@ -176,8 +199,12 @@ def _run(args) -> int:
 
 
 def _bench(args) -> int:
+    if args.api_load:
+        return _bench_api(args)
     from imflysim.bench import run_bench
 
+    args.vehicles = 14 if args.vehicles is None else args.vehicles
+    args.seconds = 10.0 if args.seconds is None else args.seconds
     if args.vehicles < 1 or args.seconds <= 0 or args.rounds < 1:
         print("error: --vehicles, --seconds and --rounds must be positive", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -188,6 +215,52 @@ def _bench(args) -> int:
                        telemetry=args.telemetry, autopilot=not args.no_autopilot)
     print(json.dumps(report, indent=2))
     return 0
+
+
+def _bench_api(args) -> int:
+    from imflysim.bench_load import run_load_bench, targets
+
+    vehicles = 100 if args.vehicles is None else args.vehicles
+    seconds = 20.0 if args.seconds is None else args.seconds
+    if min(vehicles, args.ws_clients, args.churn_clients, args.churn_rounds) < 1 or args.rest_rps <= 0 \
+            or seconds <= 0 or args.slow_seconds <= 0:
+        print("error: --vehicles, --ws-clients, --rest-rps, --churn-clients, --churn-rounds, --seconds and "
+              "--slow-seconds must be positive", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    report = run_load_bench(vehicles, args.ws_clients, args.rest_rps, seconds=seconds, slow_seconds=args.slow_seconds,
+                            churn_clients=args.churn_clients, churn_rounds=args.churn_rounds, auth=not args.open)
+    report["targets"] = {name: {"value": value, "met": met} for name, (value, met) in targets(report).items()}
+    print(json.dumps(report, indent=2))
+    return 0
+def _validate(args) -> int:
+    from imflysim.validation.tool import Target, segment_choices, tune, validate
+
+    target = Target(args.target)
+    if args.segment not in segment_choices(target):
+        print(f"error: --segment for {target.value} must be one of {', '.join(segment_choices(target))}, "
+              f"not {args.segment!r}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.tune:
+        return tune(target, args.data)
+    bars = []
+
+    def progress_factory(total_s: float, label: str):
+        if args.quiet:
+            return None
+        from tqdm import tqdm
+
+        bar = tqdm(total=round(total_s, 1), unit="sim s", file=sys.stderr, desc=label,
+                   bar_format="{desc}: {l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
+        bars.append(bar)
+        return bar.update
+
+    shown = sys.argv[2:] if len(sys.argv) > 2 else [target.value]
+    command = "imflysim validate " + " ".join(shown)
+    try:
+        return validate(target, args.segment, args.out, args.data, progress_factory=progress_factory, command=command)
+    finally:
+        for bar in bars:
+            bar.close()
 
 
 if __name__ == "__main__":

@@ -34,11 +34,14 @@ from imflysim.autopilot.interface import (
     LandedState,
     LocalOrigin,
     MissionItem,
+    MissionState,
     OffboardSetpoint,
     ParamInfo,
     Result,
 )
+from imflysim.autopilot.mission_state import MissionEvent, MissionProgress
 from imflysim.autopilot.params import ParamStore
+from imflysim import frames
 from imflysim.frames import FrameChange, LocalFrame
 
 MODE_CODES = {m: i for i, m in enumerate(FlightMode)}
@@ -48,6 +51,11 @@ latest younger than COM_OF_LOSS_T (simulated time)."""
 EVENT_QUEUE = 512
 
 ACCEPTED = CommandResult(Result.ACCEPTED)
+TAKEOFF_ALT_MAX_M = 10000.0
+"""A takeoff altitude above home beyond this is refused (a unit or frame mistake, not a flight)."""
+MANUAL_INPUT_MODES = {FlightMode.MANUAL: "Manual", FlightMode.STABILIZED: "Stabilized", FlightMode.ALTCTL: "Altitude",
+                      FlightMode.POSCTL: "Position"}
+"""Modes flown with sticks, by PX4's display name: refused, the simulation has no RC or MANUAL_CONTROL input."""
 
 
 def _denied(reason: str) -> CommandResult:
@@ -83,7 +91,10 @@ class Autopilot:
         self.mission_as_uploaded: list[MissionItem] = []
         """The items as they came (NaN params kept, as PX4 keeps them): what a download gives back."""
         self.mission_cur = 0
-        self.mission_done = False
+        self.mission_infeasible = ""
+        """Why PX4's feasibility checks will not fly the stored mission ("": they will); decided at upload."""
+        self.mission_progress = MissionProgress()
+        """Where the mission stands (MISSION_CURRENT's mission_state); changed only through :meth:`_progress`."""
         self._jump_left: dict[int, int] = {}
         self.phase = ""
         """Sub-state of the current mode (e.g. RTL "climb", "return", "descend", "land")."""
@@ -110,11 +121,36 @@ class Autopilot:
         self._event("statustext", severity=severity, text=text)
 
     def _set_mode(self, mode: FlightMode) -> None:
+        if self.mode is FlightMode.MISSION and mode is not FlightMode.MISSION:
+            self._progress(MissionEvent.SUSPENDED)
         self.mode = mode
         self.group.mode_code[self.k] = MODE_CODES[mode]
         if mode is not FlightMode.MANUAL and self.group.passive[self.k]:
             self.group.passive[self.k] = False  # an automatic mode engages the controllers
             self.group.dirty[self.k] = True
+
+    def _progress(self, event: MissionEvent) -> bool:
+        """Move the mission state machine; a change is reported at once (MISSION_CURRENT). True if it changed."""
+        if self.mission_progress.on(event):
+            self._event("mission_current", self.mission_cur)
+            return True
+        return False
+
+    def _report_reached(self, seq: int) -> None:
+        """Mission item ``seq`` is done: MISSION_ITEM_REACHED, and the mission is under way."""
+        self._event("mission_item_reached", seq)
+        self._progress(MissionEvent.ITEM_REACHED)
+
+    def _landed_on_land_item(self) -> None:
+        """Touchdown while the mission's current item is a land item: that item and the mission are done."""
+        if self.mode is FlightMode.MISSION and self.mission_cur < len(self.mission) \
+                and self.mission[self.mission_cur].command == M.NAV_LAND:
+            self._report_reached(self.mission_cur)
+            self._progress(MissionEvent.FINISHED)
+
+    @property
+    def mission_done(self) -> bool:
+        return self.mission_progress.state is MissionState.COMPLETE
 
     @property
     def landed(self) -> bool:
@@ -278,9 +314,9 @@ class Autopilot:
     # ------------------------------------------------------------------ mission execution (lock held)
     def _mission_start(self, first: int) -> None:
         self.mission_cur = first
-        self.mission_done = False
         self._jump_left = {}
         self._set_mode(FlightMode.MISSION)
+        self._progress(MissionEvent.STARTED)
         if self.landed:
             it = self.mission[first] if first < len(self.mission) else None
             alt = it.alt_m if it is not None and it.command == M.NAV_TAKEOFF else None
@@ -324,6 +360,9 @@ class Autopilot:
                 seq += 1
                 continue
             if it.command == M.NAV_RETURN_TO_LAUNCH:
+                # the mission ends here: Return takes over (MAVSDK then reads the mission as finished)
+                self._report_reached(seq)
+                self._progress(MissionEvent.FINISHED)
                 self._set_mode(FlightMode.RTL)
                 self._enter_rtl()
                 return
@@ -340,7 +379,7 @@ class Autopilot:
     def _item_reached(self) -> None:
         """The current navigation item is done: report it and go on to the next."""
         seq = self.mission_cur
-        self._event("mission_item_reached", seq)
+        self._report_reached(seq)
         it = self.mission[seq]
         if not it.autocontinue:
             self._enter_hold_here()
@@ -349,7 +388,7 @@ class Autopilot:
         self._run_item(seq + 1)
 
     def _mission_finished(self) -> None:
-        self.mission_done = True
+        self._progress(MissionEvent.FINISHED)
         self._say("mission finished")
         self.group.clear_watches(self.k)
         if self.armed and not self.landed:
@@ -389,6 +428,7 @@ class Autopilot:
                 mission_current=self.mission_cur,
                 time_boot_ms=int(round((self.t - self._boot_t) * 1000)),
                 local_origin=self.local_origin,
+                mission_state=self.mission_progress.state,
             )
 
     def _landed_state(self) -> LandedState:
@@ -431,6 +471,8 @@ class Autopilot:
             return False, f"mode {self.mode.value} is not armable"
         if self.mode is FlightMode.MISSION and not self.mission:
             return False, "no mission"
+        if self.mode is FlightMode.MISSION and self.mission_infeasible:
+            return False, f"mission not valid: {self.mission_infeasible}"
         if self.in_air:
             return False, "vehicle is in the air (landed-only check)"
         return True, ""
@@ -444,8 +486,7 @@ class Autopilot:
             if not force:
                 ok, reason = self._ready_to_arm()
                 if not ok:
-                    self._say(f"Arming denied: {reason}", 4)
-                    return _denied(reason)
+                    return _denied(f"Arming denied: {reason}")  # said once, by whoever asked (COMMAND_ACK + STATUSTEXT)
             self.armed = True
             self.group.armed[self.k] = True
             self.group.dirty[self.k] = True
@@ -458,8 +499,8 @@ class Autopilot:
         """Start what the mode asks for: takeoff, the mission, or hold (idle on the ground)."""
         if self.mode is FlightMode.TAKEOFF and self.landed:
             self._enter_takeoff(self._takeoff_alt or self.params["MIS_TAKEOFF_ALT"])
-        elif self.mode is FlightMode.MISSION and self.mission:
-            self._mission_start(self.mission_cur if self.mission_cur < len(self.mission) else 0)
+        elif self.mode is FlightMode.MISSION and self.mission and not self.mission_infeasible:
+            self._mission_start(self._resume_index())
         elif self.mode is FlightMode.OFFBOARD and self.of_setpoint is not None:
             self._apply_offboard(self.of_setpoint)
         elif self.landed:
@@ -496,10 +537,9 @@ class Autopilot:
     def _set_mode_locked(self, mode: FlightMode) -> CommandResult:
         if self.crashed:
             return _denied("vehicle crashed")
-        if mode in (FlightMode.MANUAL, FlightMode.STABILIZED, FlightMode.ALTCTL):
-            return _denied(f"{mode.value} needs manual control input (no RC in the simulation)")
-        if mode is FlightMode.POSCTL:
-            mode = FlightMode.HOLD  # position mode with centred sticks is a position hold
+        if mode in MANUAL_INPUT_MODES:
+            # PX4 refuses a mode whose requirements fail with TEMPORARILY_REJECTED; these need sticks
+            return _temp(f"Switching to {MANUAL_INPUT_MODES[mode]} is currently not possible: no manual control input")
         if mode is FlightMode.HOLD:
             self.group.clear_watches(self.k)
             self._set_mode(FlightMode.HOLD)
@@ -509,7 +549,7 @@ class Autopilot:
         if mode is FlightMode.TAKEOFF:
             return self._takeoff_locked(None)
         if mode is FlightMode.MISSION:
-            return self._mission_start_locked(self.mission_cur if self.mission_cur < len(self.mission) else 0)
+            return self._mission_mode_locked()
         if mode is FlightMode.RTL:
             return self._rtl_locked()
         if mode is FlightMode.LAND:
@@ -533,15 +573,23 @@ class Autopilot:
             return self._takeoff_locked(alt_m)
 
     def _takeoff_locked(self, alt_m: float | None) -> CommandResult:
+        """Take off to ``alt_m`` above home; like PX4, never lower than MIS_TAKEOFF_ALT (said when raised)."""
         if self.crashed:
             return _denied("vehicle crashed")
-        if alt_m is not None and not (math.isfinite(alt_m) and 0 <= alt_m <= 10000):
-            return _denied(f"takeoff altitude {alt_m} is not valid")
+        if alt_m is not None and not math.isfinite(alt_m):
+            alt_m = None  # NaN: "unset" (MAVSDK, QGroundControl)
+        if alt_m is not None and alt_m > TAKEOFF_ALT_MAX_M:
+            return _denied(f"takeoff altitude {alt_m:.1f} m above home is above the {TAKEOFF_ALT_MAX_M:.0f} m limit")
         if not self.landed:
             if self.mode is FlightMode.TAKEOFF:
                 return ACCEPTED
             return _denied("already flying")
-        alt = self.params["MIS_TAKEOFF_ALT"] if alt_m is None or alt_m <= 0 else alt_m
+        minimum = self.params["MIS_TAKEOFF_ALT"]
+        alt = minimum if alt_m is None else max(alt_m, minimum)
+        if alt_m is None:
+            self._say(f"Using minimum takeoff altitude: {minimum:.2f} m")
+        elif alt_m < minimum - 0.1:  # PX4 climbs to the minimum and says so (e.g. an AMSL altitude sent as relative)
+            self._say(f"Using minimum takeoff altitude: {minimum:.2f} m", 2)
         self.group.clear_watches(self.k)
         self._set_mode(FlightMode.TAKEOFF)
         self._takeoff_alt = alt
@@ -587,11 +635,30 @@ class Autopilot:
         with self._lock:
             return self._mission_start_locked(first)
 
+    def _resume_index(self) -> int:
+        """Where Mission mode picks the mission up: the current item, or the start of a mission that
+        was completed (PX4 restarts a finished mission once the vehicle has been on the ground)."""
+        if self.mission_progress.state is MissionState.COMPLETE or self.mission_cur >= len(self.mission):
+            return 0
+        return self.mission_cur
+
+    def _mission_mode_locked(self) -> CommandResult:
+        """A switch to Mission (no start item given): resume the mission where it stands."""
+        if self.mission_progress.state is MissionState.COMPLETE and self.armed and self.in_air and not self.crashed:
+            # nothing left to fly: PX4 stays in Mission and holds ("Mission finished, loitering")
+            self.group.clear_watches(self.k)
+            self._set_mode(FlightMode.MISSION)
+            self._enter_hold_here()
+            return ACCEPTED
+        return self._mission_start_locked(self._resume_index())
+
     def _mission_start_locked(self, first: int) -> CommandResult:
         if self.crashed:
             return _denied("vehicle crashed")
         if not self.mission:
             return _denied("no mission")
+        if self.mission_infeasible:
+            return _denied(f"No valid mission available: {self.mission_infeasible}")  # PX4's words
         if not 0 <= first < len(self.mission):
             return _denied(f"mission item {first} does not exist (0..{len(self.mission) - 1})")
         self.group.clear_watches(self.k)
@@ -631,22 +698,63 @@ class Autopilot:
 
     # -- missions
     def mission_upload(self, items: list[MissionItem]) -> CommandResult:
+        """Replace the mission if its items are valid (refused: nothing changes). The item flagged
+        ``current`` (QGroundControl and MAVSDK flag the first) becomes current, else item 0.
+
+        A mission PX4's feasibility checks reject is stored, as PX4 stores it, but not flown:
+        the result's ``warning`` says why, and starting it is refused with that reason."""
         uploaded = list(items)
         items = [M.nan_params_to_defaults(it) for it in items]
         reason = M.validate_mission(items)
         if reason:
             return _denied(reason)
         with self._lock:
+            feasibility = self._feasibility()
+            infeasible = M.check_feasibility(items, feasibility) if items and feasibility is not None else ""
             flying_mission = self.mode is FlightMode.MISSION and self.armed and not self.landed
+            current = next((it.seq for it in items if it.current), 0)
             self.mission = items
             self.mission_as_uploaded = uploaded
-            self.mission_cur = 0
-            self.group.mission_cur[self.k] = 0
+            self.mission_infeasible = infeasible
+            self.mission_cur = current
+            self.group.mission_cur[self.k] = current
             self._jump_left = {}
-            self._event("mission_current", 0)
-            if flying_mission:
-                self._run_item(0) if items else self._enter_hold()
-            return ACCEPTED
+            if not self._progress(MissionEvent.UPLOADED if items else MissionEvent.CLEARED):
+                self._event("mission_current", current)
+            if flying_mission and items and not infeasible:
+                self._run_item(current)
+            elif flying_mission:
+                self.group.clear_watches(self.k)
+                self._enter_hold_here()
+                if infeasible:
+                    self._say("No valid mission available, loitering", 2)  # PX4's words
+            return CommandResult(Result.ACCEPTED, warning=infeasible)
+
+    def _feasibility(self) -> M.Feasibility | None:
+        """What the feasibility checks need to know about this vehicle now (None before it has a home)."""
+        if self.home is None:
+            return None
+        g, k, p = self.group, self.k, self.params
+        home_ne = self.home_ned[:2].copy()
+
+        def offset_from_home_m(it: MissionItem) -> tuple[float, float]:
+            ned = self.item_ned(it)
+            return float(ned[0] - home_ne[0]), float(ned[1] - home_ne[1])
+
+        home = self.home
+
+        def distance_from_home_m(it: MissionItem) -> float:
+            if it.lat_deg == 0.0 and it.lon_deg == 0.0:  # "here"
+                return float(np.hypot(*offset_from_home_m(it)))
+            return frames.surface_distance_m(home.lat_deg, home.lon_deg, it.lat_deg, it.lon_deg)
+
+        fixed_wing = self.vehicle_type == "fixed_wing"
+        return M.Feasibility(
+            fixed_wing=fixed_wing, landed=self.landed, home_alt_amsl_m=self.home.alt_amsl_m,
+            ground_alt_amsl_m=float(g.est.alt_amsl_m[k] - g.est.agl[k]), first_wp_max_m=p["MIS_DIST_1WP"],
+            acceptance_radius_m=p["NAV_ACC_RAD"], land_angle_deg=p["FW_LND_ANG"] if fixed_wing else 0.0,
+            takeoff_land_req=int(p["MIS_TKO_LAND_REQ"]), offset_from_home_m=offset_from_home_m,
+            distance_from_home_m=distance_from_home_m)
 
     def mission_items(self) -> list[MissionItem]:
         with self._lock:
@@ -656,19 +764,30 @@ class Autopilot:
         with self._lock:
             self.mission = []
             self.mission_as_uploaded = []
+            self.mission_infeasible = ""
             self.mission_cur = 0
             self.group.mission_cur[self.k] = 0
+            if not self._progress(MissionEvent.CLEARED):
+                self._event("mission_current", 0)
             if self.mode is FlightMode.MISSION and self.armed and not self.landed:
                 self.group.clear_watches(self.k)
                 self._set_mode(FlightMode.HOLD)
                 self._enter_hold()
             return ACCEPTED
 
-    def mission_set_current(self, seq: int) -> CommandResult:
+    def mission_set_current(self, seq: int, reset: bool = False) -> CommandResult:
         with self._lock:
+            if seq == -1:
+                seq = self.mission_cur  # MAVLink: -1 keeps the current item (to reset only)
             if not 0 <= seq < len(self.mission):
-                return _denied(f"mission item {seq} does not exist")
-            if self.mode is FlightMode.MISSION and self.armed and not self.landed:
+                # MAVLink: FAILED when out of range, including when there is no mission
+                last = f" (0..{len(self.mission) - 1})" if self.mission else " (no mission)"
+                return CommandResult(Result.FAILED, f"mission item {seq} does not exist{last}")
+            if reset:
+                self._jump_left = {}
+                self._progress(MissionEvent.RESET)
+            if self.mode is FlightMode.MISSION and self.armed and not self.landed and not self.mission_infeasible:
+                self._progress(MissionEvent.STARTED)  # the mission runs on from seq (a finished one again)
                 self._run_item(seq)
             else:
                 self.mission_cur = seq

@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from imflysim.autopilot.interface import CommandResult, FlightMode, Result
 from imflysim.mavlink import px4, telemetry
-from imflysim.mavlink.params import statustext
+from imflysim.mavlink.statustext import statustext
 
 FORCE_MAGIC = 21196
 RESULTS = {
@@ -101,9 +101,13 @@ def mission_start(ep, link, a: Args) -> CommandResult:
 
 
 def set_mission_current(ep, link, a: Args) -> CommandResult:
-    if not _finite(a[1]):
+    """param1 the item (-1: keep the current one), param2 1 resets the mission (MAVLink MAV_BOOL)."""
+    if not _finite(a[1]) or a[1] < -1:
         return CommandResult(Result.DENIED, "no mission item given")
-    res = ep.handle.mission_set_current(int(a[1]))
+    reset = a[2] if _finite(a[2]) else 0.0  # NaN: unset
+    if reset not in (0.0, 1.0):
+        return CommandResult(Result.DENIED, f"reset flag (param2) {reset:g} is not 0 or 1")
+    res = ep.handle.mission_set_current(int(a[1]), reset=reset == 1.0)
     ep.send_now(link, "MISSION_CURRENT")
     return res
 
@@ -173,8 +177,8 @@ def on_command(ep, link, msg) -> None:
     link.send(mav.MAVLink_command_ack_message(a.command, RESULTS.get(res.result, mav.MAV_RESULT_FAILED), 0, 0,
                                               msg.get_srcSystem(), msg.get_srcComponent()))
     if not res.ok and res.reason:
-        link.send(statustext(res.reason[:50], mav.MAV_SEVERITY_WARNING if res.result is not Result.FAILED
-                             else mav.MAV_SEVERITY_ERROR))
+        link.send(*statustext(res.reason, mav.MAV_SEVERITY_WARNING if res.result is not Result.FAILED
+                              else mav.MAV_SEVERITY_ERROR))
     ep.flush_after_ack(link)
 
 
@@ -184,6 +188,8 @@ def on_set_mode(ep, link, msg) -> None:
     res = ep.handle.set_mode(mode) if mode is not None else UNSUPPORTED
     link.send(mav.MAVLink_command_ack_message(mav.MAV_CMD_DO_SET_MODE, RESULTS.get(res.result, mav.MAV_RESULT_FAILED),
                                               0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+    if not res.ok and res.reason:
+        link.send(*statustext(res.reason, mav.MAV_SEVERITY_WARNING))
 
 
 HANDLERS = {"COMMAND_LONG": on_command, "COMMAND_INT": on_command, "SET_MODE": on_set_mode}

@@ -1,9 +1,9 @@
-"""A node's MAVLink endpoint: its two links, and the microservices they speak.
+"""A node's MAVLink endpoint: its links (GCS, offboard, console), and the microservices they speak.
 
 :class:`NodeEndpoint` is what a PX4 instance's MAVLink module is to PX4: it answers
 HEARTBEAT-level identity (system id ``index + 1``, component 1, MAV_AUTOPILOT_PX4),
 routes each incoming message to its microservice (``params``, ``missions``,
-``commands``, ``offboard``, ``timesync``), builds streamed telemetry
+``commands``, ``offboard``, ``timesync``, ``ftp``), builds streamed telemetry
 (``telemetry``) from the latest snapshot and ``handle.status()``, and forwards the
 autopilot's events (MISSION_ITEM_REACHED, MISSION_CURRENT, STATUSTEXT) to its links.
 Local positions are in the node's local frame (``status().local_origin``): the
@@ -22,15 +22,17 @@ from pymavlink.dialects.v20 import common as mav
 
 from imflysim.autopilot.interface import AutopilotHandle, AutopilotStatus, Event, Home
 from imflysim.frames import FrameChange, LocalFrame
-from imflysim.mavlink import commands, missions, offboard, params, px4, telemetry, timesync
+from imflysim.mavlink import commands, ftp, missions, offboard, params, px4, telemetry, timesync
 from imflysim.mavlink.link import Link
+from imflysim.mavlink.statustext import statustext
 from imflysim.mavlink.telemetry import View
 
-HANDLERS = {**params.HANDLERS, **missions.HANDLERS, **commands.HANDLERS, **offboard.HANDLERS, **timesync.HANDLERS}
+HANDLERS = {**params.HANDLERS, **missions.HANDLERS, **commands.HANDLERS, **offboard.HANDLERS, **timesync.HANDLERS,
+            **ftp.HANDLERS}
 STATUS_NEUTRAL = frozenset({
     "HEARTBEAT", "TIMESYNC", "SYSTEM_TIME", "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "MISSION_REQUEST_LIST",
     "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ITEM_INT", "MISSION_ITEM", "SET_POSITION_TARGET_LOCAL_NED",
-    "SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET",
+    "SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET", "FILE_TRANSFER_PROTOCOL",
 })
 """Messages whose handling leaves the autopilot's status as it was, so a burst of them
 (a mission upload, a parameter download, offboard setpoints) sends the streamer no
@@ -39,7 +41,7 @@ _NO_TARGET = object()
 
 
 class NodeEndpoint:
-    def __init__(self, service, index: int, system_id: int, node, handle: AutopilotHandle, links: tuple[Link, Link]):
+    def __init__(self, service, index: int, system_id: int, node, handle: AutopilotHandle, links: tuple[Link, ...]):
         self.service = service
         self.index = index
         self.system_id = system_id
@@ -226,25 +228,22 @@ class NodeEndpoint:
             return
         live = [link for link in self.links if link.live]
         for ev in events:
-            msg = self._event_message(ev)
-            if msg is None:
-                continue
-            for link in live:
-                link.queue(msg)
+            for msg in self._event_messages(ev):
+                for link in live:
+                    link.queue(msg)
         for link in live:
             link.flush()
 
-    def _event_message(self, ev: Event):
+    def _event_messages(self, ev: Event) -> tuple:
         if ev.kind == "mission_item_reached":
-            return mav.MAVLink_mission_item_reached_message(max(0, min(65535, ev.seq)))
+            return (mav.MAVLink_mission_item_reached_message(max(0, min(65535, ev.seq))),)
         if ev.kind == "mission_current":
             self.invalidate()
             v = self.view()
-            return telemetry.mission_current(v) if v else None
+            return (telemetry.mission_current(v),) if v else ()
         if ev.kind == "statustext":
-            sev = max(0, min(7, int(ev.severity)))
-            return mav.MAVLink_statustext_message(sev, ev.text.encode("utf-8", "replace")[:50], 0, 0)
-        return None
+            return statustext(ev.text, max(0, min(7, int(ev.severity))))
+        return ()
 
 
 def index_str(index: int) -> str:

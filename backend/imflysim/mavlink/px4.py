@@ -23,7 +23,7 @@ import struct
 
 from pymavlink.dialects.v20 import common as mav
 
-from imflysim.autopilot.interface import AutopilotStatus, FlightMode
+from imflysim.autopilot.interface import AutopilotStatus, FlightMode, MissionState
 
 # -- modes ---------------------------------------------------------------------------
 MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = 1, 2, 3, 4, 5, 6, 7
@@ -140,6 +140,17 @@ def landed_state(status: AutopilotStatus) -> int:
     return LANDED_STATES.get(getattr(status.landed, "value", status.landed), mav.MAV_LANDED_STATE_UNDEFINED)
 
 
+MISSION_STATES = {
+    MissionState.NO_MISSION: mav.MISSION_STATE_NO_MISSION,
+    MissionState.NOT_STARTED: mav.MISSION_STATE_NOT_STARTED,
+    MissionState.ACTIVE: mav.MISSION_STATE_ACTIVE,
+    MissionState.PAUSED: mav.MISSION_STATE_PAUSED,
+    MissionState.COMPLETE: mav.MISSION_STATE_COMPLETE,
+}
+"""MISSION_CURRENT ``mission_state``. PX4 itself sends UNKNOWN where there is no mission; the
+MAVLink spec's NO_MISSION says the same thing and tells a client that states are reported."""
+
+
 VTOL_STATE = mav.MAV_VTOL_STATE_UNDEFINED
 """PX4 reports UNDEFINED for vehicles that are not VTOLs (all of ours)."""
 
@@ -218,6 +229,12 @@ NORMAL_RATES_HZ: dict[str, float] = {
     "MISSION_CURRENT": 1.0,  # PX4 sends it on change and with the mission feedback (≈1 Hz)
 }
 """The GCS link (PX4 "normal" mode). ATTITUDE_QUATERNION is off there, as in PX4."""
+
+CONSOLE_RATES_HZ: dict[str, float] = {name: hz for name, hz in NORMAL_RATES_HZ.items()
+                                      if name not in ("ATTITUDE", "LOCAL_POSITION_NED", "ALTITUDE", "GPS_GLOBAL_ORIGIN")}
+"""The built-in console's link (ours; no PX4 mode): the GCS set at its rates, less what the
+console does not read (``console/telemetry.py``; a test holds the two together): 18 messages
+a second per node instead of 35, about half the datagrams."""
 
 ONBOARD_RATES_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0,

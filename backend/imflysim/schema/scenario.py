@@ -2,7 +2,8 @@
 
 A scenario names its origin, time, physics rate, environment, camps and node groups.
 Unknown fields are errors. Each node group carries its ``sensors`` block
-(``schema/sensors.py``); later subsystems (datalink) have their reserved sections here
+(``schema/sensors.py``) and its ``cameras`` (``schema/camera.py``); the data link is the ``datalink``
+section (``schema/datalink.py``),
 so the schema grows in one place. See docs/scenarios.md.
 """
 
@@ -12,9 +13,11 @@ import re
 from datetime import datetime, timezone
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 
 from imflysim.schema.base import Strict as _Strict
+from imflysim.schema.camera import CameraSpec, check_cameras
+from imflysim.schema.datalink import DatalinkSpec
 from imflysim.schema.sensors import GpsOutageZone, SensorsSpec
 
 _COLOR = re.compile(r"^#[0-9a-fA-F]{6}$")
@@ -212,6 +215,14 @@ class NodeGroup(_Strict):
     bare JSBSim from the trimmed start, actuators only from the API (replays, validation)."""
     sensors: SensorsSpec = SensorsSpec()
     """The group's sensor models and scheduled sensor failures (docs/sensors.md)."""
+    cameras: list[CameraSpec] = Field(default_factory=list, max_length=2)
+    """The cameras every node of the group carries, at most one ``eo`` and one ``ir`` (docs/camera.md)."""
+
+    @field_validator("cameras")
+    @classmethod
+    def _one_camera_per_kind(cls, v: list[CameraSpec]) -> list[CameraSpec]:
+        check_cameras(v)
+        return v
 
     def node_ids(self) -> list[str]:
         """Ids of this group's nodes: ``<name>-1 … <name>-n``, or the name for one node."""
@@ -234,6 +245,49 @@ class NodeGroup(_Strict):
         return self
 
 
+class Access(_Strict):
+    """Access tokens this scenario brings, added to the settings' own (docs/api.md, "Who may do what").
+
+    Never sent back: ``GET /api/scenario`` and every other dump of a scenario leave this section out,
+    and no message names a token."""
+
+    admin_token: SecretStr | None = None
+    operator_tokens: dict[str, SecretStr] = {}
+    """Camp → the token of that camp's operator."""
+    observer_token: SecretStr | None = None
+    """Reads every camp."""
+    observer_tokens: dict[str, SecretStr] = {}
+    """Camp → a read-only token for that camp."""
+
+    def tokens(self) -> list[tuple[str, SecretStr]]:
+        """Every token with the field that holds it (``operator_tokens.red``)."""
+        out = [(name, t) for name, t in (("admin_token", self.admin_token), ("observer_token", self.observer_token))
+               if t is not None]
+        out += [(f"operator_tokens.{camp}", t) for camp, t in self.operator_tokens.items()]
+        out += [(f"observer_tokens.{camp}", t) for camp, t in self.observer_tokens.items()]
+        return out
+
+    def secret_data(self) -> dict:
+        """The section as plain data with the tokens in clear (to carry it into an edited copy of the scenario)."""
+        def clear(t: SecretStr | None) -> str | None:
+            return None if t is None else t.get_secret_value()
+        return {"admin_token": clear(self.admin_token), "observer_token": clear(self.observer_token),
+                "operator_tokens": {c: clear(t) for c, t in self.operator_tokens.items()},
+                "observer_tokens": {c: clear(t) for c, t in self.observer_tokens.items()}}
+
+    @model_validator(mode="after")
+    def _distinct(self) -> "Access":
+        seen: dict[str, str] = {}
+        for name, token in self.tokens():
+            value = token.get_secret_value()
+            if not value.strip():
+                raise ValueError(f"{name} is empty: give it a token or leave it out")
+            if value in seen:  # never the token itself in the message
+                raise ValueError(f"{name} is the same token as {seen[value]}: every role needs a token of its own")
+            seen[value] = name
+        return self
+
+
 class Scenario(_Strict):
     name: Annotated[str, Field(pattern=_NAME.pattern)]
     description: str = ""
@@ -247,8 +301,10 @@ class Scenario(_Strict):
     groups: list[NodeGroup] = Field(min_length=1)
     sensors: None = None
     """Was the reserved top-level section; sensors are per group now (``groups[i].sensors``)."""
-    datalink: dict[str, Any] | None = None
-    """Reserved for the data-link issue."""
+    datalink: DatalinkSpec | None = None
+    """The radio links between nodes and to ground stations (docs/datalink.md); ``null``: ideal links."""
+    access: Access | None = Field(None, exclude=True)
+    """Access tokens for this scenario (never serialised; see :class:`Access`)."""
 
     @field_validator("sensors", mode="before")
     @classmethod
@@ -274,10 +330,19 @@ class Scenario(_Strict):
         for g in self.groups:
             if g.camp not in camps:
                 raise ValueError(f"group {g.name!r} names camp {g.camp!r}, which is not in camps {camps}")
+        if self.access is not None:
+            for section in ("operator_tokens", "observer_tokens"):
+                for camp in getattr(self.access, section):
+                    if camp not in camps:
+                        raise ValueError(f"access.{section} names camp {camp!r}, which is not in camps {camps}")
         ids = [i for g in self.groups for i in g.node_ids()]
         if len(set(ids)) != len(ids):
             dupes = sorted({i for i in ids if ids.count(i) > 1})
             raise ValueError(f"node ids collide: {dupes}; give the groups distinct names")
+        if self.datalink is not None:
+            problems = self.datalink.check_references(camps, {g.name: g.camp for g in self.groups})
+            if problems:
+                raise ValueError("; ".join(problems))
         return self
 
     @property
