@@ -48,13 +48,17 @@ SCENARIO = {
     ],
 }
 CAMERA_POSITION, CAMERA_LOOK_AT = (0.0, -80.0, 110.0), (0.0, 0.0, 50.0)
+SHOT_TIMEOUT_MS = 180_000
+"""Software WebGL on a shared, loaded machine: a first frame of the full scene can take a while."""
+SETTLE_S = 240.0
+"""How long a test waits for the scene to arrive in the browser (patience, not a threshold)."""
 
 
 @pytest.fixture
 def live(tmp_path) -> Iterator[tuple[str, Runtime]]:
     """uvicorn serving the API app (with the referee proxy) in a thread."""
     port = free_port()
-    settings = Settings(port=port, referee_port=free_port(), scenarios_dir=tmp_path)
+    settings = Settings(port=port, referee_port=free_port(), scenarios_dir=tmp_path, mavlink=False)
     runtime = Runtime(settings, validate_scenario(SCENARIO), speed=1.0)
     referee = runtime.referee
     referee.set_vehicle_size(12.0)  # 0.45 m quads are specks at 100 m
@@ -75,12 +79,13 @@ def live(tmp_path) -> Iterator[tuple[str, Runtime]]:
 def page(live):
     base, runtime = live
     with chromium_page(VIEWPORT, CHROMIUM_ARGS) as (page, _):
+        page.set_default_timeout(SHOT_TIMEOUT_MS)  # clicks wait for a busy software-rendering page
         page.goto(f"{base}/referee/")
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + SETTLE_S
         while not runtime.referee.server.get_clients():
             assert time.monotonic() < deadline, "the page never connected to the referee"
             time.sleep(0.1)
-        page.get_by_text("IMFlySim referee").first.wait_for(timeout=20_000)
+        page.get_by_text("IMFlySim referee").first.wait_for()
         yield page
 
 
@@ -121,7 +126,7 @@ def test_page_renders_the_camps_where_they_are(page, live):
     camps = np.array([info.camp for info in snap.nodes])
     fov = np.deg2rad(75.0)  # viser's default vertical field of view
     client = next(iter(runtime.referee.server.get_clients().values()))
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + SETTLE_S
     while True:
         try:
             fov = client.camera.fov
@@ -131,7 +136,7 @@ def test_page_renders_the_camps_where_they_are(page, live):
             time.sleep(0.1)
     red = blue = None
     while time.monotonic() < deadline:
-        red, blue = _masks(page.screenshot())
+        red, blue = _masks(page.screenshot(timeout=SHOT_TIMEOUT_MS))
         if red.sum() > 50 and blue.sum() > 50:
             break
         time.sleep(0.5)
@@ -153,7 +158,7 @@ def _sim(base: str) -> dict:
     return httpx.get(f"{base}/api/sim", timeout=10).json()
 
 
-def _wait_state(base: str, state: str, timeout_s: float = 15.0) -> dict:
+def _wait_state(base: str, state: str, timeout_s: float = 60.0) -> dict:
     deadline = time.monotonic() + timeout_s
     while True:
         s = _sim(base)
@@ -190,7 +195,7 @@ def test_invalid_scenario_change_in_the_panel_changes_nothing(page, live):
     field.fill("yesterday")
     time.sleep(0.5)  # let the value reach the server
     page.get_by_role("button", name="Apply", exact=True).click()
-    page.get_by_text("not applied").first.wait_for(timeout=10_000)
+    page.get_by_text("not applied").first.wait_for()
     assert page.get_by_text("start_time").count() > 0
     after = _sim(base)
     assert (after["state"], after["time_s"], after["frame"], after["node_count"]) == (
@@ -200,8 +205,6 @@ def test_invalid_scenario_change_in_the_panel_changes_nothing(page, live):
 
 # -- the default scenario, as a new user first sees it ---------------------------------------------
 
-SHOT_TIMEOUT_MS = 180_000
-"""Software WebGL on a shared, loaded machine: a first frame of the full scene can take a while."""
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "default.yaml"
 
 
@@ -217,13 +220,14 @@ def default_live(tmp_path):
         with serving(settings, runtime) as base:
             with chromium_page(VIEWPORT, CHROMIUM_ARGS) as (page, errors):
                 page.goto(f"{base}/referee/")
-                page.get_by_text("IMFlySim referee").first.wait_for(timeout=30_000)
+                page.set_default_timeout(SHOT_TIMEOUT_MS)
+                page.get_by_text("IMFlySim referee").first.wait_for()
                 yield page, runtime, errors
     finally:
         runtime.close()
 
 
-def _client_view(runtime, timeout_s: float = 30.0):
+def _client_view(runtime, timeout_s: float = SETTLE_S):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         clients = list(runtime.referee.server.get_clients().values())
@@ -234,7 +238,7 @@ def _client_view(runtime, timeout_s: float = 30.0):
     raise AssertionError("the browser never reported its camera")
 
 
-def _settled_screenshot(page, runtime, timeout_s: float = 240.0):
+def _settled_screenshot(page, runtime, timeout_s: float = SETTLE_S):
     """A screenshot once the scene has arrived: camp-coloured pixels in the view and the labels placed."""
     deadline = time.monotonic() + timeout_s
     shot = None
@@ -328,7 +332,7 @@ def test_timeline_scrub_moves_the_vehicles_in_the_browser(default_live):
         runtime.referee.panel.layer_boxes[layer].value = False
     runtime.set_speed(4.0)
     runtime.start()
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + SETTLE_S
     while runtime.runner.latest.time_s < 12.0:
         assert time.monotonic() < deadline, "the simulation did not reach 12 s"
         time.sleep(0.2)
@@ -340,7 +344,7 @@ def test_timeline_scrub_moves_the_vehicles_in_the_browser(default_live):
     field = page.locator("xpath=//*[normalize-space(text())='Time (s)']/ancestor::*[.//input][1]//input").last
     field.fill("2")
     field.press("Enter")
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + SETTLE_S
     while runtime.referee.timeline.state.value != "paused" or abs(runtime.referee.timeline.cursor_s - 2.0) > 0.15:
         assert time.monotonic() < deadline, "the scrub never reached the referee"
         time.sleep(0.1)
