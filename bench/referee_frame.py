@@ -108,9 +108,10 @@ def free_port() -> int:
 
 
 MODELS = {"stock": ("c172x", "F450"), "imfly": ("imfly_fw", "imfly_quad")}
-PATROL = {"items": [{"command": "waypoint", "north_m": 1500, "east_m": 0, "alt_m": 300},
-                    {"command": "waypoint", "north_m": 1500, "east_m": 1500, "alt_m": 300},
-                    {"command": "waypoint", "north_m": 0, "east_m": 1500, "alt_m": 300},
+PATROL = {"items": [{"command": "waypoint", "north_m": 0, "east_m": 0, "alt_m": 300},  # the grid's centre:
+                    {"command": "waypoint", "north_m": 1500, "east_m": 0, "alt_m": 300},  # within MIS_DIST_1WP
+                    {"command": "waypoint", "north_m": 1500, "east_m": 1500, "alt_m": 300},  # (900 m) of
+                    {"command": "waypoint", "north_m": 0, "east_m": 1500, "alt_m": 300},  # every wing
                     {"command": "jump", "to": 0, "repeat": -1}]}
 
 
@@ -118,7 +119,7 @@ def scenario(n: int, models: str = "stock") -> dict:
     half = n // 2
     wing_model, quad_model = MODELS[models]
     wing = {"name": "wing", "count": half, "model": wing_model, "camp": "red", "altitude_m": 300,
-            "layout": {"type": "grid", "spacing_m": 80}}
+            "layout": {"type": "grid", "spacing_m": 50}}
     if models == "imfly":
         wing["mission"] = PATROL
     return {
