@@ -225,6 +225,29 @@ def test_status_table_columns(runtime, referee):
     assert "wing-1" in referee.panel.table_html.content and "up" in referee.panel.table_html.content
 
 
+def test_status_table_html_follows_changing_rows(runtime):
+    """Rows' HTML is reused while a row is unchanged; a changed value or camp colour shows at once."""
+    from imflysim.referee.status import StatusTable
+
+    snap = runtime.runner.latest
+    states = {"value": "ready"}
+    table = StatusTable([Column("node", "Node", lambda s: [i.node_id for i in s.nodes]),
+                         Column("camp", "Camp", lambda s: [i.camp for i in s.nodes]),
+                         Column("state", "State", lambda s: [states["value"]] * len(s.nodes))])
+    first = table.html(snap, {"red": "#e03c31"})
+    assert first == table.html(snap, {"red": "#e03c31"})
+    assert first.count("<tr>") == len(snap.nodes) + 1 and "color:#e03c31" in first and ">ready<" in first
+    states["value"] = "crashed"
+    crashed = table.html(snap, {"red": "#e03c31"})
+    assert ">ready<" not in crashed and crashed.count("color:#c00") == len(snap.nodes)
+    assert "color:#123456" in table.html(snap, {"red": "#123456"}) and "#e03c31" not in table.html(snap, {})
+    for _ in range(3):  # a cache that keeps every row ever seen would grow without bound
+        for k in range(40):
+            states["value"] = f"state {k}"
+            table.html(snap, {})
+    assert len(table._row_html) <= 4 * len(snap.nodes) + 64
+
+
 def test_panel_controls_go_through_the_runtime(runtime, referee):
     panel = referee.panel
     assert panel._do("started", runtime.start)

@@ -61,6 +61,8 @@ class StatusTable:
 
     def __init__(self, columns: list[Column] | None = None):
         self._columns: dict[str, Column] = {c.key: c for c in (columns or default_columns())}
+        self._row_html: dict[tuple, str] = {}
+        """Each distinct row's HTML (rows rarely change: a 1,000-node table is mostly cache hits)."""
 
     @property
     def columns(self) -> list[Column]:
@@ -69,6 +71,7 @@ class StatusTable:
     def set_column(self, column: Column) -> None:
         """Add a column, or replace the one with the same key (keeps its place)."""
         self._columns[column.key] = column
+        self._row_html.clear()
 
     def rows(self, snapshot: Snapshot) -> list[list[str]]:
         cols = []
@@ -84,19 +87,31 @@ class StatusTable:
         """A compact, scrollable HTML table (viser's GUI has no table widget)."""
         head = "".join(f"<th style='text-align:left;padding:0 6px'>{html.escape(c.title)}</th>" for c in self.columns)
         camp_col = next((k for k, c in enumerate(self.columns) if c.key == "camp"), None)
+        rows = self.rows(snapshot)
+        if len(self._row_html) > 4 * len(rows) + 64:  # bounded: forget rows no longer shown
+            self._row_html.clear()
         body = []
-        for row in self.rows(snapshot):
-            cells = []
-            for k, v in enumerate(row):
-                style = "padding:0 6px;white-space:nowrap"
-                if k == camp_col and colors and v in colors:
-                    style += f";color:{colors[v]};font-weight:600"
-                if v == "crashed":
-                    style += ";color:#c00;font-weight:600"
-                cells.append(f"<td style='{style}'>{html.escape(v)}</td>")
-            body.append("<tr>" + "".join(cells) + "</tr>")
+        for row in rows:
+            camp_color = colors.get(row[camp_col]) if camp_col is not None and colors else None
+            key = (*row, camp_color)
+            cached = self._row_html.get(key)
+            if cached is None:
+                cached = self._row_html[key] = self._format_row(row, camp_col, camp_color)
+            body.append(cached)
         return (
             "<div style='max-height:260px;overflow:auto;font-size:0.75em' class='imfly-status'>"
             f"<table style='border-collapse:collapse'><thead><tr>{head}</tr></thead>"
             f"<tbody>{''.join(body)}</tbody></table></div>"
         )
+
+    @staticmethod
+    def _format_row(row: list[str], camp_col: int | None, camp_color: str | None) -> str:
+        cells = []
+        for k, v in enumerate(row):
+            style = "padding:0 6px;white-space:nowrap"
+            if k == camp_col and camp_color is not None:
+                style += f";color:{camp_color};font-weight:600"
+            if v == "crashed":
+                style += ";color:#c00;font-weight:600"
+            cells.append(f"<td style='{style}'>{html.escape(v)}</td>")
+        return "<tr>" + "".join(cells) + "</tr>"
