@@ -60,6 +60,10 @@ class Client:
     def __init__(self, port: int, target: int = 1, bind_port: int = 0, sysid: int = 255, compid: int = 190):
         self.target = target
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:  # room for the streams of a flight flown without reading (HIGHRES_IMU alone is 50 datagrams/s)
+            self.sock.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), 8 << 20)
+        except OSError:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
         self.sock.bind(("127.0.0.1", bind_port))
         self.sock.settimeout(0.05)
         self.dest = ("127.0.0.1", port)
@@ -92,6 +96,19 @@ class Client:
             if time.monotonic() > deadline:
                 return None
             self._pull()
+
+    def drain(self) -> None:
+        """Drop what has queued up unread (a test that flew a while without reading: a full receive buffer
+        would drop the next answer — the offboard link streams HIGHRES_IMU at 50 Hz, as PX4's onboard mode)."""
+        self.sock.setblocking(False)
+        try:
+            while True:
+                self.sock.recv(65535)
+        except (BlockingIOError, OSError):
+            pass
+        finally:
+            self.sock.settimeout(0.05)
+        self.inbox = []
 
     def collect(self, seconds: float) -> list:
         end = time.monotonic() + seconds
@@ -540,12 +557,17 @@ def test_bad_missions_are_refused_and_change_nothing(rig):
     assert "Mission rejected" in c.wait("STATUSTEXT").text  # PX4's words
     c.send(mav.MAVLink_mission_count_message(c.target, 1, 5000, 0))
     assert c.wait("MISSION_ACK").type == mav.MAV_MISSION_NO_SPACE
-    # out of sequence
+    # out of sequence: ignored, as PX4 does (the item asked for is asked for again); then the client gives up
     items = _items(3)
     c.send(mav.MAVLink_mission_count_message(c.target, 1, 3, 0))
     assert c.wait("MISSION_REQUEST_INT").seq == 0
     c.send(items[2])
-    assert c.wait("MISSION_ACK").type == mav.MAV_MISSION_INVALID_SEQUENCE
+    again = c.wait(("MISSION_REQUEST_INT", "MISSION_ACK"))
+    assert again.get_type() == "MISSION_REQUEST_INT" and again.seq == 0
+    c.send(mav.MAVLink_mission_ack_message(c.target, 1, mav.MAV_MISSION_OPERATION_CANCELLED, 0))
+    c.send(mav.MAVLink_param_request_read_message(c.target, 1, b"NAV_ACC_RAD", -1))  # answered after the cancel
+    assert c.wait("PARAM_VALUE") is not None
+    assert c.wait(("MISSION_REQUEST_INT", "MISSION_ACK"), timeout=1.2) is None  # the transfer is over (PX4)
     assert handles[0].mission_items() == before
     # fence and rally: unsupported, never silently dropped
     for mt in (mav.MAV_MISSION_TYPE_FENCE, mav.MAV_MISSION_TYPE_RALLY):
@@ -569,8 +591,8 @@ def test_partial_upload_is_retried_then_cancelled(rig):
     c.send(items[0])
     seen = []
     ack = None
-    deadline = time.monotonic() + 6
-    while time.monotonic() < deadline:  # the client goes silent: requests for seq 1 repeat, then a cancel
+    deadline = time.monotonic() + 5 + 4
+    while time.monotonic() < deadline:  # the client goes silent: requests for seq 1 repeat, then a cancel (after 5 s)
         m = c.wait(("MISSION_REQUEST_INT", "MISSION_ACK"), timeout=1.5)
         if m is None:
             continue

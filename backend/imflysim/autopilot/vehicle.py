@@ -82,6 +82,9 @@ class Autopilot:
         self.direct = False
         """Direct actuator control (``Simulation.set_actuators``): the autopilot is bypassed."""
         self.home: Home | None = None
+        self.planned_home: Home | None = None
+        """Where the vehicle stands before its estimator has aligned (a planner's home, as QGroundControl's
+        planned home): the feasibility checks use it until :attr:`home` is set."""
         self.home_ned = np.zeros(3)
         """Home in the group's frame."""
         self.local_origin: LocalOrigin | None = None
@@ -172,10 +175,10 @@ class Autopilot:
     def item_ned(self, it: MissionItem) -> np.ndarray:
         """The item's position in the group's frame; lat/lon 0 (land/takeoff "here") → current."""
         est, k = self.group.est, self.k
-        ground = float(est.alt_amsl_m[k] - est.agl[k])
-        home_alt = self.home.alt_amsl_m if self.home else ground
         here = it.lat_deg == 0.0 and it.lon_deg == 0.0
         lat, lon = (float(est.lat_deg[k]), float(est.lon_deg[k])) if here else (it.lat_deg, it.lon_deg)
+        ground = self.group.ground_alt_amsl_m(k, lat, lon)  # the terrain at the item (terrain-frame altitudes)
+        home_alt = self.home.alt_amsl_m if self.home else ground
         return self.global_to_ned(lat, lon, M.item_amsl(it, home_alt, ground))
 
     def global_to_ned(self, lat: float, lon: float, alt_amsl: float | None) -> np.ndarray:
@@ -210,10 +213,12 @@ class Autopilot:
         if airborne:
             # Spawned in the air: armed, in Manual with the start trim as the "sticks" (the
             # controllers stay out of the loop: trimmed free flight) until a command or a
-            # mission engages an automatic mode.
+            # mission engages an automatic mode. A mode asked for before the estimator aligned
+            # (a scenario's autostart mission) is kept, and engaged when the estimate converges.
             self.armed = True
             g.armed[k] = True
-            self._set_mode(FlightMode.MANUAL)
+            if self.mode is FlightMode.HOLD:
+                self._set_mode(FlightMode.MANUAL)
             g.passive[k] = True
         else:
             self._disarmed()
@@ -256,6 +261,23 @@ class Autopilot:
 
     def on_wake(self) -> None:  # subclasses: react to reached / timer / landed watches
         pass
+
+    def on_position_lost(self) -> None:  # subclasses: the position-loss failsafe
+        pass
+
+    def on_position_regained(self) -> None:
+        pass
+
+    def _resume_navigation(self) -> None:
+        """After the position-loss failsafe: take up the mode where it stands (the mission at its item)."""
+        if self.mode is FlightMode.MISSION and not self.mission_done and self.mission_cur < len(self.mission):
+            self._run_item(self.mission_cur)
+        elif self.mode is FlightMode.RTL:
+            self._enter_rtl()
+        elif self.mode is FlightMode.LAND:
+            self._enter_land()
+        else:
+            self._enter_hold()
 
     def _update_battery_watch(self) -> None:
         p, lvl = self.params, self.battery_level
@@ -464,7 +486,9 @@ class Autopilot:
             return False, "under direct actuator control"
         if self.home is None or not bool(self.group.est.valid[self.k]):
             if not self.params["COM_ARM_WO_GPS"]:
-                return False, "no position estimate (home not set)"
+                if self.home is None:
+                    return False, "no position estimate (home not set)"
+                return False, "estimate not converged (EKF: alignment, 3D fix, position, tilt and heading accuracy)"
         if self.battery_remaining() <= self.params["BAT_LOW_THR"]:
             return False, f"battery low ({self.battery_remaining() * 100:.0f} % ≤ BAT_LOW_THR)"
         if self.mode in (FlightMode.RTL, FlightMode.LAND, FlightMode.MANUAL, FlightMode.STABILIZED, FlightMode.ALTCTL):
@@ -494,6 +518,29 @@ class Autopilot:
             self.group.landed_t[self.k] = 0.0
             self._on_armed()
             return ACCEPTED
+
+    def arm_when_ready(self) -> CommandResult:
+        """Arm as soon as the preflight checks pass (the estimate has converged): the scenario's
+        autostart, which otherwise would arm before the estimator has aligned."""
+        with self._lock:
+            if self.armed:
+                return ACCEPTED
+            ok, _ = self._ready_to_arm()
+            if ok and self.home is not None:
+                return self.arm()
+            self.group.arm_pending[self.k] = True
+            return ACCEPTED
+
+    def arm_now_ready(self) -> None:
+        """The group saw the estimate converge for a pending arm (sim thread, lock held); a vehicle
+        spawned in the air is armed already: its requested mode is engaged."""
+        if self.armed:
+            if self.group.passive[self.k] and self.mode is not FlightMode.MANUAL:
+                self._on_armed()
+            return
+        result = self.arm()
+        if not result.ok:
+            self._say(result.reason, 4)
 
     def _on_armed(self) -> None:
         """Start what the mode asks for: takeoff, the mission, or hold (idle on the ground)."""
@@ -732,16 +779,16 @@ class Autopilot:
 
     def _feasibility(self) -> M.Feasibility | None:
         """What the feasibility checks need to know about this vehicle now (None before it has a home)."""
-        if self.home is None:
+        home = self.home or self.planned_home
+        if home is None:
             return None
         g, k, p = self.group, self.k, self.params
-        home_ne = self.home_ned[:2].copy()
+        home_ne = self.home_ned[:2].copy() if self.home is not None else self.global_to_ned(
+            home.lat_deg, home.lon_deg, home.alt_amsl_m)[:2]
 
         def offset_from_home_m(it: MissionItem) -> tuple[float, float]:
             ned = self.item_ned(it)
             return float(ned[0] - home_ne[0]), float(ned[1] - home_ne[1])
-
-        home = self.home
 
         def distance_from_home_m(it: MissionItem) -> float:
             if it.lat_deg == 0.0 and it.lon_deg == 0.0:  # "here"
@@ -750,7 +797,7 @@ class Autopilot:
 
         fixed_wing = self.vehicle_type == "fixed_wing"
         return M.Feasibility(
-            fixed_wing=fixed_wing, landed=self.landed, home_alt_amsl_m=self.home.alt_amsl_m,
+            fixed_wing=fixed_wing, landed=self.landed, home_alt_amsl_m=home.alt_amsl_m,
             ground_alt_amsl_m=float(g.est.alt_amsl_m[k] - g.est.agl[k]), first_wp_max_m=p["MIS_DIST_1WP"],
             acceptance_radius_m=p["NAV_ACC_RAD"], land_angle_deg=p["FW_LND_ANG"] if fixed_wing else 0.0,
             takeoff_land_req=int(p["MIS_TKO_LAND_REQ"]), offset_from_home_m=offset_from_home_m,

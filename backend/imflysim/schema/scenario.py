@@ -18,7 +18,7 @@ from pydantic import Field, SecretStr, field_validator, model_validator
 from imflysim.schema.base import Strict as _Strict
 from imflysim.schema.camera import CameraSpec, check_cameras
 from imflysim.schema.datalink import DatalinkSpec
-from imflysim.schema.sensors import GpsOutageZone, SensorsSpec
+from imflysim.schema.sensors import EKF_MAX_GPS_LATENCY_S, GpsOutageZone, SensorsSpec
 
 _COLOR = re.compile(r"^#[0-9a-fA-F]{6}$")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,47}$")
@@ -46,15 +46,65 @@ class Physics(_Strict):
         return self
 
 
+class WindProfile(_Strict):
+    """How the mean wind grows with height above the terrain: ``uniform``, the ``power_law``
+    ``speed·(h/h_ref)^exponent`` (1/7 over open terrain: Hellmann; Counihan 1975) or the neutral ``log``
+    law ``speed·ln(h/z0)/ln(h_ref/z0)`` (roughness z0: 0.03 m open grass, 0.5 m suburbs, 1 m and more cities)."""
+
+    type: Literal["uniform", "power_law", "log"] = "uniform"
+    reference_height_m: float = Field(10.0, gt=0.0, le=1000.0)
+    """Where ``speed_mps`` is measured (10 m: the meteorological standard)."""
+    exponent: float = Field(1.0 / 7.0, gt=0.0, le=1.0)
+    roughness_m: float = Field(0.03, gt=0.0, le=5.0)
+
+
+class Gusts(_Strict):
+    """Discrete "1 − cos" gusts (MIL-F-8785C's discrete gust shape) along the mean wind: every
+    ``interval_s`` a gust of ``amplitude_mps`` peak builds up and dies away over ``duration_s``; each node
+    meets them at its own phase (from its seed). Random gusts are JSBSim's turbulence models."""
+
+    amplitude_mps: float = Field(0.0, ge=0.0, le=40.0)
+    duration_s: float = Field(3.0, gt=0.0, le=600.0)
+    interval_s: float = Field(20.0, gt=0.0, le=3600.0)
+
+    @model_validator(mode="after")
+    def _fits(self) -> "Gusts":
+        if self.duration_s > self.interval_s:
+            raise ValueError(f"duration_s ({self.duration_s}) must not exceed interval_s ({self.interval_s})")
+        return self
+
+
 class Wind(_Strict):
     speed_mps: float = Field(0.0, ge=0.0, le=40.0)
+    """Mean wind at the profile's reference height."""
     from_deg: float = Field(0.0, ge=0.0, lt=360.0)
     """Direction the wind blows from (meteorological), degrees true."""
+    profile: WindProfile = WindProfile()
+    gusts: Gusts = Gusts()
 
 
 class Turbulence(_Strict):
     type: Literal["none", "standard", "culp", "milspec", "tustin"] = "none"
     severity: Literal["none", "light", "moderate", "severe"] = "light"
+
+
+WeatherPreset = Literal["calm", "breezy", "windy", "gusty", "storm"]
+WEATHER_PRESETS: dict[str, dict] = {
+    # Beaufort scale at 10 m (WMO): 3 gentle breeze 3.4–5.4 m/s, 5 fresh breeze 8.0–10.7, 7 near gale 13.9–17.1
+    "calm": {"wind": {"speed_mps": 0.0}, "turbulence": {"type": "none"}},
+    "breezy": {"wind": {"speed_mps": 4.0, "profile": {"type": "power_law"}},
+               "turbulence": {"type": "milspec", "severity": "light"}},
+    "windy": {"wind": {"speed_mps": 9.0, "profile": {"type": "power_law"}},
+              "turbulence": {"type": "milspec", "severity": "moderate"}},
+    "gusty": {"wind": {"speed_mps": 7.0, "profile": {"type": "power_law"},
+                       "gusts": {"amplitude_mps": 5.0, "duration_s": 3.0, "interval_s": 20.0}},
+              "turbulence": {"type": "milspec", "severity": "moderate"}},
+    "storm": {"wind": {"speed_mps": 15.0, "profile": {"type": "power_law"},
+                       "gusts": {"amplitude_mps": 10.0, "duration_s": 4.0, "interval_s": 15.0}},
+              "turbulence": {"type": "milspec", "severity": "severe"}},
+}
+"""What ``environment.weather`` sets at once: the wind (with its profile and gusts) and the turbulence. Fields
+given next to a preset override it (``weather: windy`` with ``wind: {from_deg: 270}`` blows from the west)."""
 
 
 class MapImage(_Strict):
@@ -65,14 +115,67 @@ class MapImage(_Strict):
     height_m: float = Field(gt=0)
 
 
+class Offset(_Strict):
+    """A position in the local NED frame about the scenario origin, metres."""
+
+    north_m: float = 0.0
+    east_m: float = 0.0
+
+
+class TerrainSpec(_Strict):
+    """A heightmap under every node (physics/terrain.py): a ``file`` (NumPy ``.npy``, or a greyscale PNG whose
+    top row is the northern edge) or an inline ``grid`` (rows from south to north, columns west to east), in
+    metres above the field elevation (times ``scale_m``), ``resolution_m`` apart, its south-west post at
+    ``south_west`` in the scenario's local frame."""
+
+    file: str | None = None
+    grid: list[list[float]] | None = None
+    resolution_m: float = Field(gt=0.0, le=10_000.0)
+    south_west: Offset = Offset()
+    scale_m: float = Field(1.0, gt=0.0, le=10_000.0)
+    """Metres per unit of the file's values (a PNG's 0–255)."""
+
+    @model_validator(mode="after")
+    def _one_source(self) -> "TerrainSpec":
+        if (self.file is None) == (self.grid is None):
+            raise ValueError("give exactly one of file or grid")
+        if self.grid is not None:
+            widths = {len(row) for row in self.grid}
+            if len(self.grid) < 2 or len(widths) != 1 or min(widths) < 2:
+                raise ValueError("grid must be at least 2 rows of the same length (at least 2)")
+        return self
+
+
 class EnvironmentSpec(_Strict):
+    weather: WeatherPreset | None = None
+    """A preset for wind, gusts and turbulence at once (:data:`WEATHER_PRESETS`); explicit fields override."""
     wind: Wind = Wind()
     turbulence: Turbulence = Turbulence()
     terrain_elevation_m: float | None = None
     """Flat terrain height AMSL; defaults to the origin's ``alt_m``."""
     map: MapImage | None = None
+    terrain: TerrainSpec | None = None
+    """A heightmap under the nodes (the flat ``terrain_elevation_m`` is its base); docs/scenarios.md."""
     gps_outage_zones: list[GpsOutageZone] = Field(default_factory=list)
     """Where GPS receivers have no fix (urban canyon, jamming); see docs/sensors.md."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _apply_weather(cls, data: Any) -> Any:
+        if not isinstance(data, dict) or data.get("weather") is None:
+            return data
+        preset = WEATHER_PRESETS.get(data["weather"])
+        if preset is None:
+            return data  # the Literal reports the bad name
+        return _merged(preset, data)
+
+
+def _merged(base: dict, over: dict) -> dict:
+    """``over`` laid on ``base``, mappings merged key by key."""
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
 
 
 class Camp(_Strict):
@@ -85,13 +188,6 @@ class Camp(_Strict):
         if not _COLOR.match(v):
             raise ValueError(f"colour {v!r} is not #rrggbb")
         return v.lower()
-
-
-class Offset(_Strict):
-    """A position in the local NED frame about the scenario origin, metres."""
-
-    north_m: float = 0.0
-    east_m: float = 0.0
 
 
 LayoutKind = Literal["line", "column", "grid", "circle", "diamond", "echelon", "wedge"]
@@ -215,6 +311,9 @@ class NodeGroup(_Strict):
     bare JSBSim from the trimmed start, actuators only from the API (replays, validation)."""
     sensors: SensorsSpec = SensorsSpec()
     """The group's sensor models and scheduled sensor failures (docs/sensors.md)."""
+    estimator: Literal["ekf", "truth"] = "ekf"
+    """What the autopilots fly on: ``ekf`` (the navigation EKF on this group's sensors, as PX4's
+    EKF2) or ``truth`` (the simulated state, for experiments); docs/autopilot.md."""
     cameras: list[CameraSpec] = Field(default_factory=list, max_length=2)
     """The cameras every node of the group carries, at most one ``eo`` and one ``ir`` (docs/camera.md)."""
 
@@ -236,6 +335,15 @@ class NodeGroup(_Strict):
             raise ValueError("link 'hil' is not available yet (no HIL bridge); use 'sil'")
         if self.mission is not None and not self.autopilot:
             raise ValueError("a mission needs the autopilot (autopilot: false flies without one)")
+        if self.estimator == "ekf" and self.autopilot:
+            off = [name for name in ("gps", "imu", "baro", "mag") if not getattr(self.sensors, name).enabled]
+            if off:
+                raise ValueError(f"estimator 'ekf' needs the GPS, IMU, barometer and magnetometer; "
+                                 f"sensors.{', sensors.'.join(off)} disabled (or set estimator: truth)")
+            if self.sensors.gps.latency_s > EKF_MAX_GPS_LATENCY_S:
+                raise ValueError(f"sensors.gps.latency_s {self.sensors.gps.latency_s} s is longer than the EKF's "
+                                 f"delayed-state buffer compensates ({EKF_MAX_GPS_LATENCY_S} s); "
+                                 f"shorten it or set estimator: truth")
         ids = self.node_ids()
         for k, failure in enumerate(self.sensors.failures):
             unknown = [n for n in failure.nodes or [] if n not in ids]
@@ -288,6 +396,46 @@ class Access(_Strict):
         return self
 
 
+class MavlinkSigning(_Strict):
+    """MAVLink 2 message signing keys for the scenario's nodes (docs/mavlink.md, "Message signing").
+
+    A node with a key signs what it sends and refuses unsigned commands; a node without one
+    signs nothing and accepts everything (the default, as PX4 without a key). Each key is 64 hex
+    digits (the 32 bytes themselves) or a passphrase (its SHA-256 is the key, as QGroundControl
+    and MAVProxy derive one). The most specific key wins: ``nodes``, then ``groups``, then
+    ``camps``, then ``key``; at one level the scenario's before the settings'. Never sent back:
+    every dump of a scenario leaves this section out, and no message names a key."""
+
+    key: SecretStr | None = None
+    """Every node's key."""
+    camps: dict[str, SecretStr] = {}
+    """Camp → the key of its nodes."""
+    groups: dict[str, SecretStr] = {}
+    """Group → the key of its nodes."""
+    nodes: dict[str, SecretStr] = {}
+    """Node id → its key."""
+
+    def keys(self) -> list[tuple[str, SecretStr]]:
+        """Every key with the field that holds it (``camps.red``)."""
+        out = [("key", self.key)] if self.key is not None else []
+        for table in ("camps", "groups", "nodes"):
+            out += [(f"{table}.{name}", k) for name, k in getattr(self, table).items()]
+        return out
+
+    def secret_data(self) -> dict:
+        """The section as plain data with the keys in clear (to carry it into an edited copy of the scenario)."""
+        clear = {table: {n: k.get_secret_value() for n, k in getattr(self, table).items()}
+                 for table in ("camps", "groups", "nodes")}
+        return {"key": None if self.key is None else self.key.get_secret_value(), **clear}
+
+    @model_validator(mode="after")
+    def _not_blank(self) -> "MavlinkSigning":
+        for name, key in self.keys():
+            if not key.get_secret_value().strip():  # never the key itself in a message
+                raise ValueError(f"{name} is empty: give 64 hex digits or a passphrase, or leave it out")
+        return self
+
+
 class Scenario(_Strict):
     name: Annotated[str, Field(pattern=_NAME.pattern)]
     description: str = ""
@@ -305,6 +453,8 @@ class Scenario(_Strict):
     """The radio links between nodes and to ground stations (docs/datalink.md); ``null``: ideal links."""
     access: Access | None = Field(None, exclude=True)
     """Access tokens for this scenario (never serialised; see :class:`Access`)."""
+    mavlink_signing: MavlinkSigning | None = Field(None, exclude=True)
+    """MAVLink signing keys of the nodes (never serialised; see :class:`MavlinkSigning`)."""
 
     @field_validator("sensors", mode="before")
     @classmethod
@@ -339,6 +489,13 @@ class Scenario(_Strict):
         if len(set(ids)) != len(ids):
             dupes = sorted({i for i in ids if ids.count(i) > 1})
             raise ValueError(f"node ids collide: {dupes}; give the groups distinct names")
+        if self.mavlink_signing is not None:
+            names = {"camps": camps, "groups": groups, "nodes": ids}
+            for table, known in names.items():
+                unknown = sorted(set(getattr(self.mavlink_signing, table)) - set(known))
+                if unknown:
+                    raise ValueError(f"mavlink_signing.{table} names {unknown}, which are not {table} of this "
+                                     f"scenario")
         if self.datalink is not None:
             problems = self.datalink.check_references(camps, {g.name: g.camp for g in self.groups})
             if problems:
