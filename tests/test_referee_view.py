@@ -303,6 +303,38 @@ def test_hud_instruments_follow_the_attitude_and_show_the_estimate_hook(runtime,
     assert ">75 %<" in referee.hud.instruments_svg(snap, 0)
 
 
+def test_hud_compares_the_nodes_ekf_estimate_with_truth(tmp_path):
+    """With the sensors landed the HUD's default hook reads each node's EKF estimate from the snapshot."""
+    from imflysim import frames
+    from imflysim.referee.hud import Hud, snapshot_estimate
+    from imflysim.sim.snapshot import SENSOR_INDEX
+
+    scenario = {"name": "ekf-hud", "origin": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0},
+                "camps": [{"name": "red", "color": "#e03c31"}],
+                "groups": [{"name": "ekf", "count": 1, "model": "imfly_quad", "camp": "red", "altitude_m": 30},
+                           {"name": "truth", "count": 1, "model": "imfly_quad", "camp": "red", "altitude_m": 30,
+                            "estimator": "truth", "layout": {"type": "line", "center": {"east_m": 20}}}]}
+    rt = Runtime(Settings(scenarios_dir=tmp_path, referee_port=0, mavlink=False), validate_scenario(scenario),
+                 speed=None)
+    try:
+        snap = rt.runner.run_until(2.0)
+    finally:
+        rt.close()
+    ekf, truth = snap.index_of("ekf"), snap.index_of("truth")
+    est = snapshot_estimate(snap, ekf)
+    assert est is not None and snapshot_estimate(snap, truth) is None
+    row = snap.sensor_rows[ekf]
+    expect = frames.geodetic_to_enu(row[SENSOR_INDEX["est_lat_deg"]], row[SENSOR_INDEX["est_lon_deg"]],
+                                    row[SENSOR_INDEX["est_alt_amsl_m"]], *snap.origin)
+    assert est.position_enu_m == pytest.approx(tuple(float(v) for v in expect))
+    error_m = float(np.linalg.norm(np.asarray(est.position_enu_m) - enu_positions(snap)[ekf]))
+    assert error_m < 20.0  # an EKF on real sensors: close to truth, not truth itself
+    hud = Hud()
+    assert f"position error {error_m:.1f} m" in hud.markdown(snap, ekf)
+    assert "truth only (no EKF on this node)" in hud.markdown(snap, truth)
+    assert "estimate in table" in hud.instruments_svg(snap, ekf)
+
+
 # -- overlays ------------------------------------------------------------------------------------
 
 

@@ -10,11 +10,13 @@ more as text. Fields come from the snapshot where the simulation has them
 battery, link state) — ``n/a`` here; ``RefereeService`` registers
 ``live.NodeSources.hud_fields()`` with :meth:`Hud.set_field`.
 
-Hooks for work that has not landed:
+Hooks:
 
 * **estimate vs truth** — :attr:`Hud.estimate` (``(snapshot, index) →``
-  :class:`NodeEstimate` or None). Until the sensors/estimator work feeds it the
-  HUD shows truth only and says so; with an estimate it shows both and the error.
+  :class:`NodeEstimate` or None); by default :func:`snapshot_estimate`, the node's
+  EKF estimate from the snapshot's sensor rows. A node without an EKF (no autopilot,
+  or ``estimator: truth``) shows truth only and says so; with an estimate the HUD
+  shows the position and heading errors.
 * **link quality** — :attr:`Hud.link_quality` (``(snapshot, index) → 0..1`` or
   None), for the data-link model; None draws the bar as "n/a".
 """
@@ -28,9 +30,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from imflysim import frames
 from imflysim.physics.fdm import FIELD_INDEX
 from imflysim.sim.node import NodeStatus
-from imflysim.sim.snapshot import Snapshot
+from imflysim.sim.snapshot import SENSOR_INDEX, Snapshot
 
 FieldFn = Callable[[Snapshot, int], str]
 
@@ -107,8 +110,21 @@ EstimateFn = Callable[[Snapshot, int], "NodeEstimate | None"]
 LinkQualityFn = Callable[[Snapshot, int], "float | None"]
 
 
-def _no_estimate(snap: Snapshot, k: int) -> NodeEstimate | None:
-    return None
+EKF_SOURCE = 1
+"""``est_source`` of an EKF estimate (``sim/snapshot.py``: 0 none, 1 EKF, 2 truth)."""
+
+
+def snapshot_estimate(snap: Snapshot, k: int) -> NodeEstimate | None:
+    """Node ``k``'s EKF estimate from :attr:`Snapshot.sensor_rows` (ENU about the origin); None without an EKF."""
+    if snap.estimates is None:
+        return None
+    row = snap.sensor_rows[k]
+    if row[SENSOR_INDEX["est_source"]] != EKF_SOURCE:
+        return None
+    east, north, up = frames.geodetic_to_enu(row[SENSOR_INDEX["est_lat_deg"]], row[SENSOR_INDEX["est_lon_deg"]],
+                                             row[SENSOR_INDEX["est_alt_amsl_m"]], *snap.origin)
+    return NodeEstimate((float(east), float(north), float(up)), float(row[SENSOR_INDEX["est_roll_rad"]]),
+                        float(row[SENSOR_INDEX["est_pitch_rad"]]), float(row[SENSOR_INDEX["est_yaw_rad"]]))
 
 
 def _no_link_quality(snap: Snapshot, k: int) -> float | None:
@@ -118,7 +134,7 @@ def _no_link_quality(snap: Snapshot, k: int) -> float | None:
 class Hud:
     def __init__(self, fields: list[HudField] | None = None):
         self._fields = {f.key: f for f in (fields or default_fields())}
-        self.estimate: EstimateFn = _no_estimate
+        self.estimate: EstimateFn = snapshot_estimate
         """The estimate-vs-truth hook (see module docstring)."""
         self.link_quality: LinkQualityFn = _no_link_quality
         """The link-quality hook (see module docstring)."""
@@ -152,7 +168,7 @@ class Hud:
         except Exception:
             return "error"
         if est is None:
-            return "truth only (no estimator feed yet)"
+            return "truth only (no EKF on this node)"
         from imflysim.referee.scene import enu_positions
 
         err = np.asarray(est.position_enu_m, float) - enu_positions(snapshot)[index]
