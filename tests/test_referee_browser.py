@@ -277,14 +277,27 @@ def test_first_view_of_the_default_scenario_frames_every_node(default_live):
     assert (depth > 0).all()
     assert view.in_view(pos, region).all(), px[~view.in_view(pos, region)]
     # Each vehicle shows its camp's colour where it projects (the camp-coloured mission paths and
-    # homes are thin lines and dots; a vehicle drawn ≥ 20 px gives a blob).
-    red, blue = _camp_masks(png)
+    # homes are thin lines and dots; a vehicle drawn ≥ 20 px gives a blob). The automatic size
+    # reaches a loaded browser a little after the first frame: look again until the deadline.
     camps = np.array([info.camp for info in snap.nodes])
-    for camp, mask in (("red", red), ("blue", blue)):
-        assert mask.sum() > 30, f"no {camp} pixels"
-        for p in px[camps == camp]:
-            patch = mask[int(p[1]) - 10:int(p[1]) + 11, int(p[0]) - 10:int(p[0]) + 11]
-            assert patch.sum() >= 3, f"no {camp} vehicle drawn at {p}"
+
+    def missing(shot: bytes) -> list[str]:
+        red, blue = _camp_masks(shot)
+        out = []
+        for camp, mask in (("red", red), ("blue", blue)):
+            if mask.sum() <= 30:
+                out.append(f"no {camp} pixels")
+            for p in px[camps == camp]:
+                patch = mask[int(p[1]) - 10:int(p[1]) + 11, int(p[0]) - 10:int(p[0]) + 11]
+                if patch.sum() < 3:
+                    out.append(f"no {camp} vehicle drawn at {p}")
+        return out
+
+    deadline = time.monotonic() + SETTLE_S
+    while missing(png) and time.monotonic() < deadline:
+        time.sleep(1.0)
+        png = page.screenshot(timeout=SHOT_TIMEOUT_MS)
+    assert not missing(png), missing(png)
     # The ground reads as ground: no white void; the sky is above it.
     from PIL import Image
 
