@@ -16,7 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, SecretStr
 from imflysim.schema.scenario import Scenario
 
 RunStateName = Literal["ready", "running", "paused"]
-NodeStatusName = Literal["active", "crashed"]
+NodeStatusName = Literal["active", "crashed", "lost"]
 
 SPEED_MIN = 0.01
 SPEED_MAX = 1000.0

@@ -18,6 +18,7 @@ from pydantic import Field, SecretStr, field_validator, model_validator
 from imflysim.schema.base import Strict as _Strict
 from imflysim.schema.camera import CameraSpec, check_cameras
 from imflysim.schema.datalink import DatalinkSpec
+from imflysim.schema.px4 import AutopilotKind, Px4Spec
 from imflysim.schema.sensors import GpsOutageZone, SensorsSpec
 
 _COLOR = re.compile(r"^#[0-9a-fA-F]{6}$")
@@ -210,13 +211,21 @@ class NodeGroup(_Strict):
     """Software or hardware in the loop (HIL is reserved for the HIL bridge)."""
     mission: MissionSpec | None = None
     """A mission the group's autopilots fly (see docs/autopilot.md)."""
-    autopilot: bool = True
-    """Fly the nodes with the IMFlySim autopilot (when the model carries it). ``false``:
-    bare JSBSim from the trimmed start, actuators only from the API (replays, validation)."""
+    autopilot: AutopilotKind = AutopilotKind.BUILTIN
+    """Who flies the nodes: ``builtin`` (the IMFlySim autopilot, when the model carries it; ``true``),
+    ``px4`` (real PX4 firmware in the loop, docs/px4.md) or ``none`` (``false``: bare JSBSim from the
+    trimmed start, actuators only from the API: replays, validation)."""
+    px4: Px4Spec | None = None
+    """How the PX4 instances of an ``autopilot: px4`` group run (defaults when left out)."""
     sensors: SensorsSpec = SensorsSpec()
     """The group's sensor models and scheduled sensor failures (docs/sensors.md)."""
     cameras: list[CameraSpec] = Field(default_factory=list, max_length=2)
     """The cameras every node of the group carries, at most one ``eo`` and one ``ir`` (docs/camera.md)."""
+
+    @field_validator("autopilot", mode="before")
+    @classmethod
+    def _autopilot_kind(cls, v: Any) -> Any:
+        return AutopilotKind.parse(v)
 
     @field_validator("cameras")
     @classmethod
@@ -234,8 +243,14 @@ class NodeGroup(_Strict):
             raise ValueError(f"positions has {len(self.positions)} entries but count is {self.count}")
         if self.link == "hil":
             raise ValueError("link 'hil' is not available yet (no HIL bridge); use 'sil'")
-        if self.mission is not None and not self.autopilot:
-            raise ValueError("a mission needs the autopilot (autopilot: false flies without one)")
+        if self.mission is not None and self.autopilot is AutopilotKind.NONE:
+            raise ValueError("a mission needs the autopilot (autopilot: none flies without one)")
+        if self.mission is not None and self.autopilot is AutopilotKind.PX4:
+            raise ValueError("mission: a PX4 group gets its missions from a ground station over MAVLink "
+                             "(the console, QGroundControl, MAVSDK); leave the scenario's mission out")
+        if self.px4 is not None and self.autopilot is not AutopilotKind.PX4:
+            raise ValueError(f"px4: settings are given but autopilot is {self.autopilot.value!r}; "
+                             "set autopilot: px4 or drop the px4 block")
         ids = self.node_ids()
         for k, failure in enumerate(self.sensors.failures):
             unknown = [n for n in failure.nodes or [] if n not in ids]

@@ -1,0 +1,66 @@
+"""Which autopilot flies a node group, and the ``px4:`` block of a group flown by real PX4.
+
+``groups[i].autopilot`` is ``builtin`` (the IMFlySim autopilot; ``true`` means the same),
+``px4`` (PX4 firmware in the loop through its simulator interface, docs/px4.md) or
+``none`` (bare JSBSim; ``false`` means the same). A ``px4`` group's ``px4:`` block says
+which PX4 airframe the firmware runs, whether ``imflysim serve`` starts the PX4
+instances itself (``build_dir``) or waits for instances the user starts, and the
+lockstep timeouts.
+"""
+
+from __future__ import annotations
+
+import enum
+
+from pydantic import Field, field_validator, model_validator
+
+from imflysim.schema.base import Strict
+
+
+class AutopilotKind(enum.StrEnum):
+    BUILTIN = "builtin"
+    PX4 = "px4"
+    NONE = "none"
+
+    @classmethod
+    def parse(cls, value: object) -> object:
+        """``true``/``false`` (the older boolean field) → ``builtin``/``none``; anything else unchanged."""
+        if value is True:
+            return cls.BUILTIN
+        if value is False:
+            return cls.NONE
+        return value
+
+
+class Px4Spec(Strict):
+    """How the PX4 instances of a ``px4`` group are run and watched (docs/px4.md)."""
+
+    build_dir: str | None = None
+    """A PX4 SITL build folder (``PX4-Autopilot/build/px4_sitl_default``, holding ``bin/px4`` and
+    ``etc/``): ``imflysim serve`` starts one instance per node. ``null``: wait for instances the user
+    starts (``PX4_SIM_MODEL=… bin/px4 -i N``)."""
+    airframe: int = Field(10016, ge=1, le=99_999)
+    """PX4 airframe (``SYS_AUTOSTART``): it fixes PX4's output order, which the simulator maps to the
+    JSBSim model's actuators (``px4sim/airframes.yaml`` lists the supported ones)."""
+    tcp_port_base: int = Field(4560, ge=1024, le=65_000)
+    """Node ``i`` listens on TCP ``tcp_port_base + i`` (PX4 instance ``i`` connects to 4560 + i)."""
+    bind_host: str = "127.0.0.1"
+    """Address the simulator listens on (``0.0.0.0`` for PX4 on another machine, ``PX4_SIM_HOST_ADDR``)."""
+    stall_report_s: float = Field(0.5, gt=0.0, le=60.0)
+    """Wall time without HIL_ACTUATOR_CONTROLS after which a lockstepped node is reported stalled."""
+    lost_timeout_s: float = Field(5.0, gt=0.0, le=600.0)
+    """Wall time without HIL_ACTUATOR_CONTROLS after which the node is marked lost (the swarm goes on)."""
+
+    @field_validator("build_dir")
+    @classmethod
+    def _not_blank(cls, v: str | None) -> str | None:
+        if v is not None and not v.strip():
+            raise ValueError("build_dir is blank: give a PX4 build folder, or leave it out to wait for PX4")
+        return v
+
+    @model_validator(mode="after")
+    def _stall_before_lost(self) -> "Px4Spec":
+        if self.stall_report_s >= self.lost_timeout_s:
+            raise ValueError(f"stall_report_s ({self.stall_report_s}) must be below lost_timeout_s "
+                             f"({self.lost_timeout_s})")
+        return self
