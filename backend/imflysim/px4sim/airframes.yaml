@@ -1,0 +1,48 @@
+# PX4 airframes the simulator maps onto JSBSim models (docs/px4.md).
+#
+# HIL_ACTUATOR_CONTROLS.controls[ch] is PX4's output channel ch (= PWM_MAIN_FUNC<ch+1>), as
+# PX4's pwm_out_sim publishes it: motors 0..1, servos -1..1. Each of the model's actuators
+# (by name, in the model's PX4 output order, aircraft/*/imflysim.yaml) is
+#   offset + sum(gain * controls[ch] for ch, gain in channels)
+# and then clipped to the actuator's range. Channels an airframe does not list are ignored.
+10016:
+  name: none_iris
+  vehicle_type: multicopter
+  model: imfly_quad
+  source: >-
+    PX4-Autopilot ROMFS/px4fmu_common/init.d-posix/airframes/10016_none_iris: PWM_MAIN_FUNC1..4 =
+    Motor1..4 (101..104); CA_ROTOR0 front-right (KM +0.05, CCW), ROTOR1 rear-left (CCW), ROTOR2
+    front-left (KM -0.05, CW), ROTOR3 rear-right (CW): the order of aircraft/imfly_quad.
+  actuators:
+    motor1: {channels: {0: 1.0}}
+    motor2: {channels: {1: 1.0}}
+    motor3: {channels: {2: 1.0}}
+    motor4: {channels: {3: 1.0}}
+10015:
+  name: gazebo-classic_iris
+  vehicle_type: multicopter
+  model: imfly_quad
+  source: >-
+    PX4-Autopilot ROMFS/px4fmu_common/init.d-posix/airframes/10015_gazebo-classic_iris: the same
+    rotor geometry and PWM_MAIN_FUNC1..4 = Motor1..4 as 10016.
+  actuators:
+    motor1: {channels: {0: 1.0}}
+    motor2: {channels: {1: 1.0}}
+    motor3: {channels: {2: 1.0}}
+    motor4: {channels: {3: 1.0}}
+1030:
+  name: plane
+  vehicle_type: fixed_wing
+  model: imfly_fw
+  source: >-
+    PX4-Autopilot ROMFS/px4fmu_common/init.d-posix/airframes/1030_plane: PWM_MAIN_FUNC3 = Servo4
+    (CA_SV_CS3, rudder, TRQ_Y +1), FUNC4 = Servo5 (left flap), FUNC5 = Motor1, FUNC6 = Servo1
+    (CS0 left aileron, TRQ_R -0.5), FUNC7 = Servo2 (CS1 right aileron, TRQ_R +0.5), FUNC8 = Servo3
+    (CS2 elevator, TRQ_P +1), FUNC9 = Servo6 (right flap, PWM_MAIN_REV bit 8). PX4's positive
+    torques are roll right, pitch up, yaw right; the JSBSim model's aileron +1 rolls right,
+    elevator +1 pitches down, rudder +1 yaws left (aircraft/imfly_fw/imflysim.yaml).
+  actuators:
+    aileron: {channels: {5: -0.5, 6: 0.5}}
+    elevator: {channels: {7: -1.0}}
+    rudder: {channels: {2: -1.0}}
+    throttle: {channels: {4: 1.0}}
