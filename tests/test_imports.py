@@ -25,6 +25,8 @@ FORBIDDEN = {
                "imflysim.mavlink", "imflysim.autopilot", "imflysim.physics", "fastapi", "starlette"},
     "camera": {"imflysim.api", "imflysim.mavlink", "imflysim.runtime", "imflysim.referee", "imflysim.console",
                "fastapi"},
+    "px4sim": {"imflysim.api", "imflysim.referee", "imflysim.console", "imflysim.runtime", "imflysim.sim",
+               "imflysim.autopilot", "fastapi"},
     "validation": {"imflysim.api", "imflysim.referee", "imflysim.console", "imflysim.runtime", "imflysim.mavlink",
                    "imflysim.sim", "fastapi"},
 }

@@ -16,6 +16,7 @@ from pathlib import Path
 from imflysim import access
 from imflysim.camera.capture import ImageKind
 from imflysim.camera.service import CachedFrame, CameraService
+from imflysim.px4sim.launcher import Px4Launcher
 from imflysim.schema.camera import CameraKind
 from imflysim.schema.scenario import Scenario
 from imflysim.settings import Settings
@@ -62,6 +63,14 @@ class Runtime:
                 self.close()
                 raise
             self.add_service(self.referee)
+        self.px4 = Px4Launcher()
+        """PX4 SITL instances for the PX4 groups that name a build (docs/px4.md)."""
+        self.add_service(self.px4)
+        try:
+            self.px4.launch(scenario)
+        except BaseException:
+            self.close()
+            raise
         if settings.autostart:
             self.runner.start()
 
@@ -76,6 +85,7 @@ class Runtime:
         access.check_scenario(self.settings, scenario, source)
         with self._scenario_lock:
             self.runner.reset(scenario)
+            self.px4.relaunch(scenario)
             log.info("scenario %r loaded (%d nodes)", scenario.name, scenario.node_count)
             return scenario
 
@@ -99,7 +109,9 @@ class Runtime:
         self.runner.resume()
 
     def reset(self) -> None:
-        self.runner.reset()
+        with self._scenario_lock:
+            self.runner.reset()
+            self.px4.relaunch(self.runner.scenario)
 
     def set_speed(self, speed: float | None) -> None:
         self.runner.set_speed(speed)

@@ -3,7 +3,8 @@
 :class:`NodeSpec` is the plain, picklable description a shard builds a node from (so
 shards can live in worker processes later); :class:`NodeInfo` is the static part the
 API and the referee show. Later issues attach sensors, the autopilot and the MAVLink
-endpoint to the node.
+endpoint to the node. A node flown by real PX4 carries its :class:`~imflysim.px4sim.lockstep.Px4NodeSetup`
+(docs/px4.md); it is marked :attr:`NodeStatus.LOST` when its PX4 stops answering.
 """
 
 from __future__ import annotations
@@ -18,11 +19,14 @@ from imflysim.errors import ModelError
 from imflysim.physics.environment import Environment
 from imflysim.physics.fdm import STATE_SCALE, InitialState, JSBSimFDM
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
+from imflysim.px4sim.lockstep import Px4NodeSetup
 
 
 class NodeStatus(enum.IntEnum):
     ACTIVE = 0
     CRASHED = 1
+    LOST = 2
+    """Its PX4 stopped answering (lockstep timeout) or disconnected; frozen like a crashed node."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +56,8 @@ class NodeSpec:
     aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR
     autopilot: bool = True
     """Fly with the IMFlySim autopilot when the model carries its inner loops."""
+    px4: Px4NodeSetup | None = None
+    """Fly with real PX4 through its simulator interface (``autopilot`` is then False)."""
 
 
 class Node:
@@ -68,7 +74,7 @@ class Node:
         if not np.all(np.isfinite(initial)):
             raise ModelError(f"node {spec.info.node_id}: JSBSim gives a non-finite initial state for {spec.info.model!r}")
 
-    def crash(self, reason: str) -> None:
-        """Mark the node crashed; its shard stops stepping it and freezes its state."""
-        self.status = NodeStatus.CRASHED
+    def crash(self, reason: str, status: NodeStatus = NodeStatus.CRASHED) -> None:
+        """Mark the node crashed (or lost); its shard stops stepping it and freezes its state."""
+        self.status = status
         self.crash_reason = reason

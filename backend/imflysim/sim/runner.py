@@ -107,8 +107,10 @@ class SimRunner:
         scenario = scenario or self.scenario
         simulation = self._factory(scenario)
         with self._lock:
+            old = self.simulation
             self.scenario = scenario
             self.simulation = simulation
+            old.close()  # its PX4 links (the new simulation listens at its first step)
             self._state = RunState.READY
             self._rtf_window.clear()
             self.step_error = None
@@ -119,6 +121,7 @@ class SimRunner:
             self._stop = True
             self._wake.notify_all()
         self._thread.join(timeout=5)
+        self.simulation.close()
 
     def add_listener(self, fn: Callable[[Snapshot], None]) -> None:
         """Call ``fn(snapshot)`` from the sim thread after each step (keep it cheap)."""

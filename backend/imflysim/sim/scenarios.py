@@ -15,6 +15,9 @@ from pydantic import ValidationError
 
 from imflysim.errors import ModelError, ScenarioError
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
+from imflysim.px4sim.airframes import airframe
+from imflysim.px4sim.launcher import px4_executable
+from imflysim.schema.px4 import AutopilotKind, Px4Spec
 from imflysim.schema.scenario import Scenario
 from imflysim.sim.missions import check_missions
 
@@ -27,6 +30,22 @@ def _loc_to_path(loc: tuple) -> str:
         else:
             out += ("." if out else "") + str(part)
     return out
+
+
+def _px4_problems(i: int, group, model) -> list[tuple[str, str]]:
+    """A PX4 group's airframe must drive its model, and a named build must hold PX4's executable."""
+    spec = group.px4 or Px4Spec()
+    problems = []
+    try:
+        airframe(spec.airframe, f"group {group.name!r}").mapping_for(model, f"group {group.name!r}")
+    except ModelError as exc:
+        problems.append((f"groups[{i}].px4.airframe", str(exc)))
+    if spec.build_dir is not None:
+        try:
+            px4_executable(spec.build_dir)
+        except FileNotFoundError as exc:
+            problems.append((f"groups[{i}].px4.build_dir", str(exc)))
+    return problems
 
 
 def validate_scenario(data: Any, source: str = "<request>", aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR,
@@ -51,9 +70,12 @@ def validate_scenario(data: Any, source: str = "<request>", aircraft_dir: Path =
     problems = []
     for i, group in enumerate(scenario.groups):
         try:
-            resolve_model(group.model, aircraft_dir)
+            model = resolve_model(group.model, aircraft_dir)
         except ModelError as exc:
             problems.append((f"groups[{i}].model", str(exc)))
+            continue
+        if group.autopilot is AutopilotKind.PX4:
+            problems.extend(_px4_problems(i, group, model))
     if problems:
         raise ScenarioError(source, problems)
     if any(g.mission is not None for g in scenario.groups):

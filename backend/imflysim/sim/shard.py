@@ -12,6 +12,11 @@ whole shard at once:
 - the centre of gravity below the terrain.
 
 A crashed node is frozen: it is no longer stepped and keeps its last valid state.
+
+Nodes flown by real PX4 (``NodeSpec.px4``) make the shard step frame by frame: each
+frame the shard steps the nodes PX4 does not hold, then :class:`~imflysim.px4sim.lockstep.Px4Nodes`
+exchanges sensor data and actuator controls with every PX4 before the next frame
+(docs/px4.md). A PX4 node whose PX4 is lost is frozen with :attr:`NodeStatus.LOST`.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import numpy as np
 from imflysim.autopilot.fleet import AutopilotTable, Fleet, supports
 from imflysim.autopilot.group import Member
 from imflysim.physics.fdm import FIELD_INDEX, STATE_FIELDS, STATE_SCALE
+from imflysim.px4sim.lockstep import Px4Node, Px4Nodes
 from imflysim.sim.node import Node, NodeSpec, NodeStatus
 
 _VD, _WOW, _AGL = FIELD_INDEX["vel_d_mps"], FIELD_INDEX["on_ground"], FIELD_INDEX["alt_agl_m"]
@@ -56,6 +62,9 @@ class Shard:
         self._status = np.zeros(len(self.nodes), dtype=np.int8)
         self._reasons: dict[int, str] = {}
         self._refresh_active()
+        px4 = [Px4Node(k, n.spec.info.node_id, n.spec.seed, n.model, n.fdm, n.spec.px4, dt_s)
+               for k, n in enumerate(self.nodes) if n.spec.px4 is not None]
+        self.px4: Px4Nodes | None = Px4Nodes(px4) if px4 else None
         # the autopilots: every node whose model carries the IMFlySim inner loops
         members = [Member(k, n.spec.info.node_id, n.model, n.fdm, n.spec.initial.alt_agl_m > 0.5)
                    for k, n in enumerate(self.nodes) if n.spec.autopilot and supports(n.fdm)]
@@ -86,6 +95,8 @@ class Shard:
         """
         if frames < 1:
             return self.sample()
+        if self.px4 is not None:
+            return self._step_with_px4(frames)
         forward, backward = self._runs, self._runs_backward
         for j in range(frames - 1, 0, -1):
             for run in (backward if j & 1 else forward):
@@ -97,6 +108,36 @@ class Shard:
             extend([g() for g in getters])
         self.time_s += frames * self.dt_s
         return self.sample(outer_dt_s=frames * self.dt_s, raw=raw)
+
+    def _step_with_px4(self, frames: int) -> ShardSample:
+        """Frame by frame: step the nodes PX4 does not hold, then the PX4 exchange (lockstep)."""
+        px4 = self.px4
+        for _ in range(frames):
+            held = px4.before_frame()
+            advanced = set()
+            for k in self._active:
+                if k not in held:
+                    self.nodes[k].fdm.run()
+                    advanced.add(int(k))
+            lost = px4.after_frame(advanced)
+            if lost:
+                self._mark_lost(lost)
+        self.time_s += frames * self.dt_s
+        return self.sample(outer_dt_s=frames * self.dt_s)
+
+    def _mark_lost(self, lost: list[tuple[int, str]]) -> None:
+        status = self._status.copy()
+        for k, reason in lost:
+            self.nodes[k].crash(reason, NodeStatus.LOST)
+            status[k] = NodeStatus.LOST
+            self._reasons[int(self.indices[k])] = reason
+        self._status = status
+        self._refresh_active()
+
+    def close(self) -> None:
+        """Release what the nodes hold outside the process (PX4 links)."""
+        if self.px4 is not None:
+            self.px4.close()
 
     def sample(self, outer_dt_s: float | None = None, raw: list[float] | None = None) -> ShardSample:
         """Read the active nodes' states, run the crash checks, return plain data.

@@ -22,6 +22,8 @@ from imflysim.sim.layout import group_positions
 from imflysim.sim.node import NodeInfo, NodeSpec
 from imflysim.autopilot.fleet import AutopilotTable
 from imflysim.autopilot.vehicle import Autopilot
+from imflysim.px4sim.lockstep import Px4NodeSetup
+from imflysim.schema.px4 import AutopilotKind, Px4Spec
 from imflysim.sim.missions import apply_missions
 from imflysim.sim.shard import Shard
 from imflysim.sim.snapshot import Snapshot
@@ -79,10 +81,21 @@ def build_node_specs(scenario: Scenario, aircraft_dir: Path = DEFAULT_AIRCRAFT_D
                     seed=node_seed(scenario.seed, node_id),
                     trim=group.trim,
                     aircraft_dir=aircraft_dir,
-                    autopilot=group.autopilot,
+                    autopilot=group.autopilot is AutopilotKind.BUILTIN,
+                    px4=_px4_setup(scenario, group, len(specs)) if group.autopilot is AutopilotKind.PX4 else None,
                 )
             )
     return specs
+
+
+def _px4_setup(scenario: Scenario, group, index: int) -> Px4NodeSetup:
+    """Node ``index`` of a PX4 group: TCP port ``tcp_port_base + index``, system id ``index + 1`` (PX4 ``-i index``)."""
+    spec = group.px4 or Px4Spec()
+    o = scenario.origin
+    zones = tuple(scenario.environment.gps_outage_zones)
+    return Px4NodeSetup(spec=spec, sensors=group.sensors, group=group.name, tcp_port=spec.tcp_port_base + index,
+                        system_id=index + 1, start_time=scenario.start_time, origin=(o.lat_deg, o.lon_deg, o.alt_m),
+                        outage_zones=zones)
 
 
 class Simulation:
@@ -110,6 +123,11 @@ class Simulation:
     @property
     def snapshot_period_s(self) -> float:
         return self.frames_per_snapshot * self.dt_s
+
+    def close(self) -> None:
+        """Release the shards' outside resources (PX4 links); the simulation is not stepped again."""
+        for shard in self.shards:
+            shard.close()
 
     def step(self) -> Snapshot:
         """Advance one snapshot period (``frames_per_snapshot`` physics frames)."""
