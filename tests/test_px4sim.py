@@ -1,0 +1,287 @@
+"""PX4's simulator interface, tested against a peer that behaves as PX4's ``simulator_mavlink`` client.
+
+Real JSBSim physics, real TCP on loopback, pymavlink's MAVLink 2 framing on both ends.
+The peer (``imflysim.px4sim.peer``) connects and retries as PX4 does, answers each
+HIL_SENSOR with one HIL_ACTUATOR_CONTROLS and records what it received.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import time
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mav
+
+from px4_helpers import builtin_group, free_tcp_base, px4_group, px4_scenario
+from imflysim.errors import ScenarioError
+from imflysim.physics.fdm import FIELD_INDEX
+from imflysim.physics.models import resolve_model
+from imflysim.px4sim.airframes import _parse, airframe
+from imflysim.px4sim.link import LinkPhase
+from imflysim.px4sim.messages import SensorSource
+from imflysim.px4sim.peer import Px4Peer
+from imflysim.sim.node import NodeStatus
+from imflysim.sim.simulation import Simulation
+from scenario_factory import scenario_dict
+from imflysim.sim.scenarios import validate_scenario
+
+ALT = FIELD_INDEX["alt_agl_m"]
+
+
+def _px4_node(sim: Simulation, row: int = 0):
+    return sim.shards[0].px4.by_row[row]
+
+
+def _step_until_connected(sim: Simulation, rows=(0,), limit: int = 2000) -> None:
+    """Step until the peers of ``rows`` connected (the held nodes do not advance meanwhile)."""
+    for _ in range(limit):
+        sim.step()
+        if all(_px4_node(sim, r).link.phase is not LinkPhase.LISTENING for r in rows):
+            return
+        time.sleep(0.001)
+    raise AssertionError("the peer never connected")
+
+
+@pytest.fixture
+def closing():
+    sims, peers = [], []
+    yield sims, peers
+    for p in peers:
+        p.stop()
+    for s in sims:
+        s.close()
+
+
+def _run(closing, scenario, peers_kw: list[dict]):
+    sims, peers = closing
+    sim = Simulation(scenario)
+    sims.append(sim)
+    base = scenario.groups[0].px4.tcp_port_base
+    started = [Px4Peer(base + i, **kw).start() for i, kw in enumerate(peers_kw)]
+    peers.extend(started)
+    _step_until_connected(sim, rows=tuple(range(len(peers_kw))))
+    return sim, started
+
+
+# -- scenario schema ------------------------------------------------------------------
+def test_autopilot_kinds_and_px4_block_are_validated_with_clear_errors(tmp_path):
+    base = free_tcp_base(1)
+    ok = px4_scenario(px4_group(base))
+    assert ok.groups[0].autopilot == "px4" and ok.groups[0].px4.airframe == 10016
+    old = validate_scenario(scenario_dict(), "<t>")
+    assert {g.autopilot.value for g in old.groups} == {"builtin"}
+    as_bool = validate_scenario(scenario_dict(groups=[dict(builtin_group(), autopilot=False)]), "<t>")
+    assert as_bool.groups[0].autopilot == "none"
+
+    def problems(group: dict) -> list:
+        with pytest.raises(ScenarioError) as err:
+            validate_scenario(scenario_dict(groups=[group]), "<t>")
+        return err.value.problems
+
+    assert any("groups[0].autopilot" == p[0] for p in problems(dict(builtin_group(), autopilot="ardupilot")))
+    p = problems(dict(builtin_group(), px4={"airframe": 10016}))
+    assert "autopilot is 'builtin'" in p[0][1]
+    p = problems(px4_group(base, airframe=4242))
+    assert p[0][0] == "groups[0].px4.airframe" and "4242 is not supported" in p[0][1] and "10016" in p[0][1]
+    p = problems(px4_group(base, airframe=1030))  # a plane airframe on the quadrotor
+    assert p[0][0] == "groups[0].px4.airframe" and "fixed_wing" in p[0][1] and "imfly_quad" in p[0][1]
+    p = problems(px4_group(base, build_dir=str(tmp_path / "nope")))
+    assert p[0][0] == "groups[0].px4.build_dir" and "does not exist" in p[0][1]
+    p = problems(px4_group(base, stall_report_s=3.0, lost_timeout_s=2.0))
+    assert "stall_report_s" in p[0][1]
+    p = problems(dict(px4_group(base), mission={"items": [{"command": "waypoint", "north_m": 0, "east_m": 0, "alt_m": 10}]}))
+    assert any("ground station" in m for _, m in p)
+
+
+def test_airframe_table_maps_px4_outputs_onto_the_models():
+    quad = airframe(10016, "t").mapping_for(resolve_model("imfly_quad"), "t")
+    controls = np.zeros(16)
+    controls[:4] = (0.1, 0.2, 0.3, 0.4)
+    assert quad.actuators(controls).tolist() == pytest.approx([0.1, 0.2, 0.3, 0.4])
+    plane = airframe(1030, "t").mapping_for(resolve_model("imfly_fw"), "t")
+    roll_right = np.zeros(16)
+    roll_right[5], roll_right[6] = -0.4, 0.4  # PX4's allocation for a right roll: left aileron -, right +
+    aileron, elevator, rudder, throttle = plane.actuators(roll_right)
+    assert aileron == pytest.approx(0.4) and elevator == rudder == throttle == 0.0
+    pitch_up_yaw_right = np.zeros(16)
+    pitch_up_yaw_right[7], pitch_up_yaw_right[2], pitch_up_yaw_right[4] = 0.5, 0.3, 0.7
+    # JSBSim: elevator +1 = nose down, rudder +1 = nose left
+    assert plane.actuators(pitch_up_yaw_right).tolist() == pytest.approx([0.0, -0.5, -0.3, 0.7])
+    with pytest.raises(ValueError, match="airframe 7: actuator 'motor1' needs channels 0..15"):
+        _parse({7: {"name": "x", "vehicle_type": "multicopter", "model": "m",
+                    "actuators": {"motor1": {"channels": {16: 1.0}}}}}, "<t>")
+
+
+def test_fields_updated_bits_are_pymavlinks_and_grouped_as_px4_reads_them():
+    assert SensorSource.ACCEL == mav.HIL_SENSOR_UPDATED_XACC | mav.HIL_SENSOR_UPDATED_YACC | mav.HIL_SENSOR_UPDATED_ZACC
+    assert SensorSource.GYRO == (mav.HIL_SENSOR_UPDATED_XGYRO | mav.HIL_SENSOR_UPDATED_YGYRO
+                                 | mav.HIL_SENSOR_UPDATED_ZGYRO)
+    assert SensorSource.MAG == mav.HIL_SENSOR_UPDATED_XMAG | mav.HIL_SENSOR_UPDATED_YMAG | mav.HIL_SENSOR_UPDATED_ZMAG
+    assert SensorSource.BARO == (mav.HIL_SENSOR_UPDATED_ABS_PRESSURE | mav.HIL_SENSOR_UPDATED_PRESSURE_ALT
+                                 | mav.HIL_SENSOR_UPDATED_TEMPERATURE) == 0b1101000000000  # PX4's SensorSource::BARO
+    assert SensorSource.DIFF_PRESS == mav.HIL_SENSOR_UPDATED_DIFF_PRESSURE
+    assert SensorSource.RESET == mav.HIL_SENSOR_UPDATED_RESET
+
+
+# -- the protocol ----------------------------------------------------------------------
+def test_handshake_the_node_is_held_until_px4_connects_and_the_peer_retries(closing):
+    sims, peers = closing
+    base = free_tcp_base(1)
+    scenario = px4_scenario(px4_group(base, altitude_m=20.0, trim=False), builtin_group())
+    waiting = Simulation(scenario)
+    sims.append(waiting)
+    before = waiting.latest.states.copy()
+    for _ in range(5):
+        waiting.step()
+    # nobody connected: the PX4 node is held (not stepped: an untrimmed quadrotor would fall), the builtin flies
+    assert np.array_equal(waiting.latest.states[0], before[0])
+    assert not np.array_equal(waiting.latest.states[1], before[1])
+    assert _px4_node(waiting).frames == 0 and _px4_node(waiting).link.phase is LinkPhase.LISTENING
+    waiting.close()
+
+    peer = Px4Peer(base, policy="constant", constant=(0.514,) * 4).start()  # nothing listens: PX4 retries
+    peers.append(peer)
+    time.sleep(0.05)
+    assert peer.record.connect_attempts > 1
+    sim = Simulation(scenario)
+    sims.append(sim)
+    _step_until_connected(sim)
+    node = _px4_node(sim)
+    deadline = time.monotonic() + 10
+    while peer.record.counts["HIL_SENSOR"] < 5 and time.monotonic() < deadline:
+        sim.step()
+    rec = peer.record
+    # the node's clock starts with PX4: its first HIL_SENSOR is one physics step (4 ms) after the connection
+    assert rec.sensor_times_us[:3] == [4000, 8000, 12000]
+    assert rec.sensor_fields[0] & SensorSource.RESET and not any(f & SensorSource.RESET for f in rec.sensor_fields[1:])
+    assert node.link.state_interval_us == 5000 and node.link.heartbeats == 1
+    assert node.link.phase is LinkPhase.LOCKSTEP and rec.answers == node.frames
+
+
+def test_rates_times_and_field_bits(closing):
+    base = free_tcp_base(1)
+    sim, (peer,) = _run(closing, px4_scenario(px4_group(base)), [dict(policy="hover", target_alt_agl_m=0.0)])
+    node = _px4_node(sim)
+    while node.frames < 250 * 4:  # four seconds of the node's clock
+        sim.step()
+    rec = peer.record
+    n = len(rec.sensor_times_us)
+    assert n == node.frames == rec.answers
+    assert np.diff(rec.sensor_times_us).tolist() == [4000] * (n - 1)  # one HIL_SENSOR per 250 Hz physics step
+    fields = np.array(rec.sensor_fields, dtype=np.int64)
+    for group in (SensorSource.ACCEL, SensorSource.GYRO, SensorSource.MAG, SensorSource.BARO):
+        got = fields & int(group)
+        assert set(np.unique(got).tolist()) <= {0, int(group)}, f"{group!r}: bits set partially"
+    assert ((fields & SensorSource.ACCEL) == SensorSource.ACCEL).all()
+    assert ((fields & SensorSource.GYRO) == SensorSource.GYRO).all()
+    seconds = n / 250.0
+    baro = int(((fields & SensorSource.BARO) == SensorSource.BARO).sum())
+    mag = int(((fields & SensorSource.MAG) == SensorSource.MAG).sum())
+    assert baro / seconds == pytest.approx(50, rel=0.05)  # the baro model's 50 Hz
+    assert mag / seconds == pytest.approx(75, rel=0.1)  # the magnetometer's 75 Hz (on the 4 ms grid)
+    assert not (fields & SensorSource.DIFF_PRESS).any()  # no airspeed sensor on a quadrotor
+    # HIL_GPS at the GPS model's 5 Hz (less what its loss model drops), stamped with UTC
+    gps = rec.counts["HIL_GPS"]
+    assert 0.8 * 5 * seconds <= gps <= 5 * seconds + 1
+    utc0_us = int(sim.scenario.start_time.timestamp() * 1e6)
+    for t_gps, k in zip(rec.gps_times_usec, rec.gps_sensor_index):
+        assert t_gps == utc0_us + rec.sensor_times_us[k]  # sent just before that HIL_SENSOR
+    assert rec.last_gps.fix_type == 3 and rec.last_gps.satellites_visible > 0
+    # HIL_STATE_QUATERNION at the 5000 µs PX4 asked for; SYSTEM_TIME once a second
+    assert rec.counts["HIL_STATE_QUATERNION"] / seconds == pytest.approx(200, rel=0.02)
+    assert rec.counts["SYSTEM_TIME"] == pytest.approx(seconds, abs=1)
+    assert [boot_ms for _, boot_ms in rec.system_times[:3]] == [4, 1000, 2000]  # on the node's clock
+    assert all(utc == utc0_us + boot_ms * 1000 for utc, boot_ms in rec.system_times)
+
+
+def test_lockstep_advances_only_on_answers_and_a_stalled_px4_is_lost_while_builtin_nodes_fly_on(closing, caplog):
+    base = free_tcp_base(1)
+    scenario = px4_scenario(px4_group(base, stall_report_s=0.1, lost_timeout_s=0.5), builtin_group())
+    sim, (peer,) = _run(closing, scenario, [dict(policy="constant", constant=(0.514,) * 4, stall_after=40)])
+    node = _px4_node(sim)
+    with caplog.at_level(logging.WARNING, logger="imflysim.px4sim"):
+        while sim.latest.status[0] == NodeStatus.ACTIVE:
+            sim.step()
+    # 40 answered HIL_SENSOR, the 41st never answered: the node took exactly 41 steps
+    assert peer.record.answers == 40 and len(peer.record.sensor_times_us) == 41 and node.frames == 41
+    assert sim.latest.status[0] == NodeStatus.LOST
+    assert "PX4 lost: no HIL_ACTUATOR_CONTROLS for 0.5 s" in sim.latest.crash_reasons[0]
+    text = caplog.text
+    assert f"PX4 node px (TCP {base}): no answer to HIL_SENSOR at t = 0.164 s" in text
+    assert f"PX4 node px (TCP {base}): lost: no HIL_ACTUATOR_CONTROLS for 0.5 s" in text
+    frozen = sim.latest.states[0].copy()
+    t0, builtin_before = sim.time_s, sim.latest.states[1].copy()
+    for _ in range(10):
+        sim.step()
+    assert sim.time_s > t0
+    assert np.array_equal(sim.latest.states[0], frozen)  # the lost node is frozen
+    assert not np.array_equal(sim.latest.states[1], builtin_before)  # the builtin node flies on
+
+
+def test_hover_thrust_from_the_peer_flies_the_quadrotor_and_runs_are_bit_identical(closing):
+    def fly():
+        base = free_tcp_base(1)
+        sim, (peer,) = _run(closing, px4_scenario(px4_group(base, altitude_m=5.0)),
+                            [dict(policy="hover", target_alt_agl_m=5.0)])
+        node = _px4_node(sim)
+        while node.frames < 250 * 12:
+            snap = sim.step()
+        assert snap.status[0] == NodeStatus.ACTIVE and peer.record.answers == node.frames
+        return snap.states[0][ALT], peer.record.state_trace[:200 * 10]  # the first 10 s of truth at 200 Hz
+
+    (alt_a, trace_a), (alt_b, trace_b) = fly(), fly()
+    # real JSBSim physics held up by the peer's motor commands: from 5 m it climbed the peer's 5 m and stays
+    assert alt_a == pytest.approx(10.0, abs=1.0)
+    assert max(t[1] for t in trace_a) - trace_a[0][1] < 10_000
+    # a peer whose answers depend only on what it received: the same trajectory, bit for bit, by the node's clock
+    assert len(trace_a) == len(trace_b) == 2000 and trace_a == trace_b
+
+
+def test_bad_packets_are_refused_with_a_log_and_change_nothing(closing, caplog):
+    base = free_tcp_base(1)
+    sim, (peer,) = _run(closing, px4_scenario(px4_group(base)),
+                        [dict(policy="constant", constant=(0.6,) * 4, bad_answer_at=30)])
+    node = _px4_node(sim)
+    with caplog.at_level(logging.WARNING, logger="imflysim.px4sim"):
+        while node.frames < 60:
+            sim.step()
+            if node.frames >= 30 and node.link.refused:
+                break
+        # garbage on the wire: a MAVLink 2 header whose checksum is wrong
+        peer.sock.sendall(b"\xfd\x09\x00\x00\x07\x01\x01\x00\x00\x00" + b"\x55" * 11)
+        while node.frames < 90:
+            sim.step()
+    assert node.link.refused >= 2
+    assert "refused HIL_ACTUATOR_CONTROLS with controls outside -1..1" in caplog.text
+    assert "refused a packet that does not decode" in caplog.text and "PX4 node px" in caplog.text
+    assert node.link.phase is LinkPhase.LOCKSTEP and sim.latest.status[0] == NodeStatus.ACTIVE
+    # the motors still hold the last good command (0.6), not NaN nor 5.0 clipped to 1
+    assert [node.fdm[f"fcs/motor-cmd-norm[{k}]"] for k in range(4)] == pytest.approx([0.6] * 4)
+
+
+def test_a_px4_without_its_lockstep_flag_runs_free(closing):
+    base = free_tcp_base(1)
+    sim, (peer,) = _run(closing, px4_scenario(px4_group(base)), [dict(policy="constant", constant=(0.2,) * 4,
+                                                                       lockstep=False)])
+    node = _px4_node(sim)
+    deadline = time.monotonic() + 10
+    while node.link.phase is LinkPhase.STARTING and time.monotonic() < deadline:
+        sim.step()
+    assert node.link.phase is LinkPhase.FREE_RUNNING
+
+
+def test_port_in_use_is_a_clear_error():
+    base = free_tcp_base(1)
+    blocker = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    blocker.bind(("127.0.0.1", base))
+    blocker.listen(1)
+    sim = Simulation(px4_scenario(px4_group(base)))
+    try:
+        with pytest.raises(OSError, match=f"PX4 node px: cannot listen on TCP 127.0.0.1:{base}"):
+            sim.step()
+    finally:
+        sim.close()
+        blocker.close()
