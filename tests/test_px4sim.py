@@ -285,3 +285,53 @@ def test_port_in_use_is_a_clear_error():
     finally:
         sim.close()
         blocker.close()
+
+
+def test_hitl_over_a_serial_port_with_a_pseudo_terminal_pair(closing):
+    """HITL: the same messages over a serial port (pyserial on a pty's slave; the peer on its master side, answering
+    as a flight controller does: without the lockstep flag)."""
+    import os
+    import tty
+
+    sims, peers = closing
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    device = os.ttyname(slave)
+    group = dict(px4_group(0, name="fc"), link="hil")
+    group["px4"] = {"serial_port": device, "serial_baud": 921600, "stall_report_s": 0.5, "lost_timeout_s": 5.0}
+    try:
+        sim = Simulation(px4_scenario(group))
+        sims.append(sim)
+        sim.step()  # opens the port (pyserial drops what waited before)
+        peer = Px4Peer(0, policy="constant", constant=(0.55,) * 4, lockstep=False).start_on_fd(master)
+        peers.append(peer)
+        node = _px4_node(sim)
+        while node.frames < 100:
+            sim.step()
+        assert sim.nodes[0].link == "hil" and node.link.where == f"serial {device}"
+        assert node.link.phase is LinkPhase.FREE_RUNNING
+        rec = peer.record
+        assert rec.counts["HIL_SENSOR"] > 50 and rec.counts["HIL_STATE_QUATERNION"] > 0
+        assert np.diff(rec.sensor_times_us).tolist() == [4000] * (len(rec.sensor_times_us) - 1)
+        assert node.link.answers > 0 and node.link.refused == 0
+        assert [node.fdm[f"fcs/motor-cmd-norm[{k}]"] for k in range(4)] == pytest.approx([0.55] * 4)
+    finally:
+        for s in sims:
+            s.close()
+        os.close(master)
+        os.close(slave)
+
+
+def test_hitl_settings_are_checked():
+    def problems(group: dict) -> list:
+        with pytest.raises(ScenarioError) as err:
+            validate_scenario(scenario_dict(groups=[group]), "<t>")
+        return err.value.problems
+
+    base = free_tcp_base(1)
+    assert "link 'hil' needs autopilot: px4 with px4.serial_port" in problems(dict(builtin_group(), link="hil"))[0][1]
+    assert "set link: hil" in problems(px4_group(base, serial_port="/dev/ttyACM0"))[0][1]
+    many = dict(px4_group(base, count=2, serial_port="/dev/ttyACM0"), link="hil")
+    assert "one flight controller; this group has count 2" in problems(many)[0][1]
+    both = dict(px4_group(base, serial_port="/dev/ttyACM0", build_dir="/tmp"), link="hil")
+    assert "exclude each other" in problems(both)[0][1]

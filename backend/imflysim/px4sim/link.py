@@ -83,6 +83,11 @@ class Px4Link:
         self.sent_sensors = 0
         self.lost_reason = ""
 
+    @property
+    def where(self) -> str:
+        """The link's address, for log lines."""
+        return f"TCP {self.port}"
+
     # -- sockets ---------------------------------------------------------------------
     def open(self) -> None:
         """Start listening (OSError naming the node and port when the port is taken)."""
@@ -137,6 +142,10 @@ class Px4Link:
         if not data:
             self.lose("PX4 closed the connection")
             return
+        self.feed(data)
+
+    def feed(self, data: bytes) -> None:
+        """Parse bytes PX4 sent and handle each message."""
         try:
             messages = self.mav.parse_buffer(data) or []
         except Exception as exc:  # pymavlink raises on a few malformed headers even when robust
@@ -186,15 +195,15 @@ class Px4Link:
     def refuse(self, what: str) -> None:
         self.refused += 1
         if self.refused <= 10 or self.refused % 1000 == 0:
-            log.warning("PX4 node %s (TCP %d): refused %s; nothing changed (%d refused so far)",
-                        self.node_id, self.port, what, self.refused)
+            log.warning("PX4 node %s (%s): refused %s; nothing changed (%d refused so far)",
+                        self.node_id, self.where, what, self.refused)
 
     def lose(self, reason: str) -> None:
         if self.phase is LinkPhase.LOST:
             return
         self.phase = LinkPhase.LOST
         self.lost_reason = reason
-        log.error("PX4 node %s (TCP %d): lost: %s", self.node_id, self.port, reason)
+        log.error("PX4 node %s (%s): lost: %s", self.node_id, self.where, reason)
         if self.conn is not None:
             try:
                 self.conn.close()

@@ -34,6 +34,7 @@ from imflysim.physics.models import ModelSpec
 from imflysim.physics.truth_reader import TruthReader
 from imflysim.px4sim.airframes import ActuatorMapping, airframe
 from imflysim.px4sim.link import LinkPhase, Px4Link
+from imflysim.px4sim.serial_link import Px4SerialLink
 from imflysim.px4sim import messages as msgs
 from imflysim.schema.px4 import Px4Spec
 from imflysim.schema.sensors import GpsOutageZone, SensorsSpec
@@ -70,8 +71,12 @@ class Px4Node:
         self.fdm = fdm
         frame = airframe(setup.spec.airframe, f"group {setup.group!r}")
         self.mapping: ActuatorMapping = frame.mapping_for(model, f"group {setup.group!r}")
-        self.link = Px4Link(node_id, setup.system_id, setup.spec.bind_host, setup.tcp_port,
-                            self.mapping.used_channels)
+        spec = setup.spec
+        if spec.serial_port is not None:  # HITL
+            self.link: Px4Link = Px4SerialLink(node_id, setup.system_id, spec.serial_port, spec.serial_baud,
+                                               self.mapping.used_channels)
+        else:
+            self.link = Px4Link(node_id, setup.system_id, spec.bind_host, setup.tcp_port, self.mapping.used_channels)
         self.truth = TruthReader(fdm)
         self.sensors = GroupSensors(setup.sensors, [node_id], [seed], 1.0 / dt_s, setup.start_time, setup.origin,
                                     setup.outage_zones, fixed_wing=model.type == "fixed_wing")
@@ -234,8 +239,8 @@ class Px4Nodes:
                 if elapsed >= spec.stall_report_s and row not in reported:
                     reported.add(row)
                     self.stall_reports += 1
-                    log.warning("PX4 node %s (TCP %d): no answer to HIL_SENSOR at t = %.3f s for %.2f s; "
-                                "the swarm waits (lost after %g s)", n.node_id, n.link.port, n.time_us / 1e6,
+                    log.warning("PX4 node %s (%s): no answer to HIL_SENSOR at t = %.3f s for %.2f s; "
+                                "the swarm waits (lost after %g s)", n.node_id, n.link.where, n.time_us / 1e6,
                                 elapsed, spec.lost_timeout_s)
                 limit = spec.stall_report_s if row not in reported else spec.lost_timeout_s
                 deadline = limit if deadline is None else min(deadline, limit)

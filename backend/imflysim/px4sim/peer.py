@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import select
 import socket
 import threading
 import time
@@ -85,7 +87,8 @@ class Px4Peer:
 
     # -- lifecycle -------------------------------------------------------------------
     def start(self) -> "Px4Peer":
-        self._thread = threading.Thread(target=self._run_catching, name=f"px4-peer-{self.port}", daemon=True)
+        self._thread = threading.Thread(target=self._catching, args=(self.run,), name=f"px4-peer-{self.port}",
+                                        daemon=True)
         self._thread.start()
         return self
 
@@ -96,12 +99,6 @@ class Px4Peer:
         if self.sock is not None:
             self.sock.close()
             self.sock = None
-
-    def _run_catching(self) -> None:
-        try:
-            self.run()
-        except BaseException as exc:  # surfaced to the test through .error
-            self.error = exc
 
     def connect(self) -> None:
         """Connect as PX4 does: a new socket per attempt, every 0.5 ms, until the simulator listens."""
@@ -123,35 +120,43 @@ class Px4Peer:
             return
 
     def run(self) -> None:
+        """Connect over TCP as PX4 does, then serve the simulator."""
         self.connect()
-        if self.sock is None:
-            return
-        sock = self.sock
+        if self.sock is not None:
+            self.serve(_SocketStream(self.sock))
+
+    def run_on_fd(self, fd: int) -> None:
+        """Serve the simulator over a file descriptor (HITL tests: a pseudo-terminal's master side)."""
+        self.serve(_FdStream(fd))
+
+    def start_on_fd(self, fd: int) -> "Px4Peer":
+        self._thread = threading.Thread(target=self._catching, args=(self.run_on_fd, fd), daemon=True)
+        self._thread.start()
+        return self
+
+    def _catching(self, fn, *args) -> None:
+        try:
+            fn(*args)
+        except BaseException as exc:
+            self.error = exc
+
+    def serve(self, stream) -> None:
         heartbeat = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0, 0, 3)
         request = mav.MAVLink_command_long_message(0, 0, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                    mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, STATE_INTERVAL_US,
                                                    0, 0, 0, 0, 0)
-        sock.sendall(heartbeat.pack(self.mav) + request.pack(self.mav))
-        sock.settimeout(0.2)
+        stream.send(heartbeat.pack(self.mav) + request.pack(self.mav))
         while not self._stop.is_set():
-            try:
-                data = sock.recv(65536)
-            except socket.timeout:
-                continue
-            except OSError:
-                return
-            if not data:
+            data = stream.recv(0.2)
+            if data is None:
                 return
             out = b""
             for msg in self.mav.parse_buffer(data) or []:
                 answer = self._handle(msg)
                 if answer is not None:
                     out += answer
-            if out:
-                try:
-                    sock.sendall(out)
-                except OSError:
-                    return
+            if out and not stream.send(out):
+                return
 
     # -- messages --------------------------------------------------------------------
     def _handle(self, msg) -> bytes | None:
@@ -203,6 +208,51 @@ class Px4Peer:
         climb_mps = -state.vz / 100.0
         command = self.hover_command + 0.06 * (self.target_alt_agl_m - alt_agl_m) - 0.12 * climb_mps
         return min(max(command, 0.0), 1.0)
+
+
+class _SocketStream:
+    def __init__(self, sock: socket.socket):
+        self.sock = sock
+        sock.settimeout(0.2)
+
+    def recv(self, _timeout_s: float) -> bytes | None:
+        """Bytes (``b""`` when nothing came in time); ``None`` once the connection is gone."""
+        try:
+            data = self.sock.recv(65536)
+        except socket.timeout:
+            return b""
+        except OSError:
+            return None
+        return data or None
+
+    def send(self, data: bytes) -> bool:
+        try:
+            self.sock.sendall(data)
+        except OSError:
+            return False
+        return True
+
+
+class _FdStream:
+    def __init__(self, fd: int):
+        self.fd = fd
+
+    def recv(self, timeout_s: float) -> bytes | None:
+        readable, _, _ = select.select([self.fd], [], [], timeout_s)
+        if not readable:
+            return b""
+        try:
+            return os.read(self.fd, 65536) or None
+        except OSError:
+            return None
+
+    def send(self, data: bytes) -> bool:
+        try:
+            while data:
+                data = data[os.write(self.fd, data):]
+        except OSError:
+            return False
+        return True
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -46,6 +46,10 @@ class Px4Spec(Strict):
     """Node ``i`` listens on TCP ``tcp_port_base + i`` (PX4 instance ``i`` connects to 4560 + i)."""
     bind_host: str = "127.0.0.1"
     """Address the simulator listens on (``0.0.0.0`` for PX4 on another machine, ``PX4_SIM_HOST_ADDR``)."""
+    serial_port: str | None = None
+    """HITL: the serial device of a Pixhawk running PX4 with ``SYS_HITL`` = 1 (``/dev/ttyACM0``); the same
+    messages go over it instead of TCP. Needs ``link: hil`` and a group of one node; no ``build_dir``."""
+    serial_baud: int = Field(921_600, ge=9600, le=3_000_000)
     stall_report_s: float = Field(0.5, gt=0.0, le=60.0)
     """Wall time without HIL_ACTUATOR_CONTROLS after which a lockstepped node is reported stalled."""
     lost_timeout_s: float = Field(5.0, gt=0.0, le=600.0)
@@ -60,6 +64,9 @@ class Px4Spec(Strict):
 
     @model_validator(mode="after")
     def _stall_before_lost(self) -> "Px4Spec":
+        if self.serial_port is not None and self.build_dir is not None:
+            raise ValueError("serial_port (HITL: PX4 runs on the flight controller) and build_dir (SITL) exclude "
+                             "each other")
         if self.stall_report_s >= self.lost_timeout_s:
             raise ValueError(f"stall_report_s ({self.stall_report_s}) must be below lost_timeout_s "
                              f"({self.lost_timeout_s})")

@@ -208,7 +208,7 @@ class NodeGroup(_Strict):
     trim: bool = True
     """Start airborne nodes trimmed (fixed wing: JSBSim trim; multicopter: hover)."""
     link: Literal["sil", "hil"] = "sil"
-    """Software or hardware in the loop (HIL is reserved for the HIL bridge)."""
+    """Software or hardware in the loop (``hil``: PX4 on a flight controller over ``px4.serial_port``)."""
     mission: MissionSpec | None = None
     """A mission the group's autopilots fly (see docs/autopilot.md)."""
     autopilot: AutopilotKind = AutopilotKind.BUILTIN
@@ -241,8 +241,14 @@ class NodeGroup(_Strict):
     def _positions_match(self) -> "NodeGroup":
         if self.positions is not None and len(self.positions) != self.count:
             raise ValueError(f"positions has {len(self.positions)} entries but count is {self.count}")
-        if self.link == "hil":
-            raise ValueError("link 'hil' is not available yet (no HIL bridge); use 'sil'")
+        serial = self.autopilot is AutopilotKind.PX4 and self.px4 is not None and self.px4.serial_port is not None
+        if self.link == "hil" and not serial:
+            raise ValueError("link 'hil' needs autopilot: px4 with px4.serial_port (a flight controller in HITL "
+                             "mode, docs/px4.md); use 'sil'")
+        if serial and self.link != "hil":
+            raise ValueError("px4.serial_port is HITL: set link: hil")
+        if serial and self.count != 1:
+            raise ValueError(f"px4.serial_port connects one flight controller; this group has count {self.count}")
         if self.mission is not None and self.autopilot is AutopilotKind.NONE:
             raise ValueError("a mission needs the autopilot (autopilot: none flies without one)")
         if self.mission is not None and self.autopilot is AutopilotKind.PX4:
