@@ -65,6 +65,7 @@ def test_serve_starts_one_px4_per_node_in_its_own_working_dir_and_stops_them(tmp
                                      "IMFLYSIM_PX4_TCP_PORT": str(base + k)}
         # the stand-ins' hover answers lift both quadrotors (lockstep through real processes)
         while nodes[0].frames < 250 * 4:
+            assert (runtime.runner.latest.status == 0).all(), runtime.runner.latest.crash_reasons
             runtime.runner.run_until(sim.time_s + 0.2)
         alt = runtime.runner.latest.states[:, FIELD_INDEX["alt_agl_m"]]
         assert (alt > 7.0).all()  # from 5 m towards the stand-in's 10 m above the start

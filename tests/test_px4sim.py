@@ -45,6 +45,14 @@ def _step_until_connected(sim: Simulation, rows=(0,), limit: int = 2000) -> None
     raise AssertionError("the peer never connected")
 
 
+def _fly(sim: Simulation, frames: int, row: int = 0) -> None:
+    """Step until PX4 node ``row`` has taken ``frames`` physics steps (fails if it stops being active)."""
+    node = _px4_node(sim, row)
+    while node.frames < frames:
+        assert sim.latest.status[row] == NodeStatus.ACTIVE, sim.latest.crash_reasons
+        sim.step()
+
+
 @pytest.fixture
 def closing():
     sims, peers = [], []
@@ -165,8 +173,7 @@ def test_rates_times_and_field_bits(closing):
     base = free_tcp_base(1)
     sim, (peer,) = _run(closing, px4_scenario(px4_group(base)), [dict(policy="hover", target_alt_agl_m=0.0)])
     node = _px4_node(sim)
-    while node.frames < 250 * 4:  # four seconds of the node's clock
-        sim.step()
+    _fly(sim, 250 * 4)  # four seconds of the node's clock
     rec = peer.record
     n = len(rec.sensor_times_us)
     assert n == node.frames == rec.answers
@@ -203,7 +210,9 @@ def test_lockstep_advances_only_on_answers_and_a_stalled_px4_is_lost_while_built
     sim, (peer,) = _run(closing, scenario, [dict(policy="constant", constant=(0.514,) * 4, stall_after=40)])
     node = _px4_node(sim)
     with caplog.at_level(logging.WARNING, logger="imflysim.px4sim"):
-        while sim.latest.status[0] == NodeStatus.ACTIVE:
+        for _ in range(1000):
+            if sim.latest.status[0] != NodeStatus.ACTIVE:
+                break
             sim.step()
     # 40 answered HIL_SENSOR, the 41st never answered: the node took exactly 41 steps
     assert peer.record.answers == 40 and len(peer.record.sensor_times_us) == 41 and node.frames == 41
@@ -227,8 +236,8 @@ def test_hover_thrust_from_the_peer_flies_the_quadrotor_and_runs_are_bit_identic
         sim, (peer,) = _run(closing, px4_scenario(px4_group(base, altitude_m=5.0)),
                             [dict(policy="hover", target_alt_agl_m=5.0)])
         node = _px4_node(sim)
-        while node.frames < 250 * 12:
-            snap = sim.step()
+        _fly(sim, 250 * 12)
+        snap = sim.latest
         assert snap.status[0] == NodeStatus.ACTIVE and peer.record.answers == node.frames
         return snap.states[0][ALT], peer.record.state_trace[:200 * 10]  # the first 10 s of truth at 200 Hz
 
@@ -246,14 +255,10 @@ def test_bad_packets_are_refused_with_a_log_and_change_nothing(closing, caplog):
                         [dict(policy="constant", constant=(0.6,) * 4, bad_answer_at=30)])
     node = _px4_node(sim)
     with caplog.at_level(logging.WARNING, logger="imflysim.px4sim"):
-        while node.frames < 60:
-            sim.step()
-            if node.frames >= 30 and node.link.refused:
-                break
+        _fly(sim, 31)
         # garbage on the wire: a MAVLink 2 header whose checksum is wrong
         peer.sock.sendall(b"\xfd\x09\x00\x00\x07\x01\x01\x00\x00\x00" + b"\x55" * 11)
-        while node.frames < 90:
-            sim.step()
+        _fly(sim, 90)
     assert node.link.refused >= 2
     assert "refused HIL_ACTUATOR_CONTROLS with controls outside -1..1" in caplog.text
     assert "refused a packet that does not decode" in caplog.text and "PX4 node px" in caplog.text
@@ -306,8 +311,7 @@ def test_hitl_over_a_serial_port_with_a_pseudo_terminal_pair(closing):
         peer = Px4Peer(0, policy="constant", constant=(0.55,) * 4, lockstep=False).start_on_fd(master)
         peers.append(peer)
         node = _px4_node(sim)
-        while node.frames < 100:
-            sim.step()
+        _fly(sim, 100)
         assert sim.nodes[0].link == "hil" and node.link.where == f"serial {device}"
         assert node.link.phase is LinkPhase.FREE_RUNNING
         rec = peer.record
@@ -335,3 +339,17 @@ def test_hitl_settings_are_checked():
     assert "one flight controller; this group has count 2" in problems(many)[0][1]
     both = dict(px4_group(base, serial_port="/dev/ttyACM0", build_dir="/tmp"), link="hil")
     assert "exclude each other" in problems(both)[0][1]
+
+
+def test_a_px4_quadrotor_waits_disarmed_on_the_ground_at_250_hz(closing):
+    """PX4 boots and waits on the ground. The quadrotor spawns standing on its legs (CG 0.15 m up), not buried
+    in the ground: buried, the gear sprang it 0.4 m up and it came down beyond its descent limit (a crash)."""
+    base = free_tcp_base(1)
+    sim, (peer,) = _run(closing, px4_scenario(px4_group(base, altitude_m=0.0)), [dict(policy="disarmed")])
+    node = _px4_node(sim)
+    alts = []
+    while node.frames < 250 * 3 and sim.latest.status[0] == NodeStatus.ACTIVE:
+        alts.append(sim.step().states[0][ALT])
+    assert sim.latest.status[0] == NodeStatus.ACTIVE and sim.latest.crash_reasons == {}
+    assert max(alts) == pytest.approx(0.15, abs=0.01) and min(alts) > 0.1
+    assert peer.record.answers == node.frames and not node.link.latest.armed

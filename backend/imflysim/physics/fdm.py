@@ -172,11 +172,27 @@ class JSBSimFDM:
             fdm["ic/vt-kts"] = 0.0
         with _quiet_native_output():
             ok_ic = fdm.run_ic()
+        if ok_ic and not airborne and (gear_m := self.gear_height_m()) > max(initial.alt_agl_m, 0.0):
+            # on the ground: the CG at the height of the lowest contact point, so the gear touches the ground
+            # instead of starting buried in it (buried, the gear springs the vehicle up: at 250 Hz imfly_quad
+            # bounced 0.4 m and came down beyond its descent limit)
+            fdm["ic/h-agl-ft"] = gear_m * M_TO_FT
+            with _quiet_native_output():
+                ok_ic = fdm.run_ic()
         if not ok_ic:
             raise ModelError(f"JSBSim rejected the initial conditions of {self.spec.name!r}")
         trimmed = self.trim_flight() if trim and airborne else True
         self._enter_wind(environment.wind_ned_mps(), airborne)
         return trimmed
+
+    def gear_height_m(self) -> float:
+        """Height of the CG above the lowest contact point (structural frame, unloaded gear; valid after
+        ``run_ic``, which places the CG); 0 without gear."""
+        pm = self._pm
+        count = int(self.fdm["gear/num-units"]) if pm.hasNode("gear/num-units") else 0
+        depths = [self.fdm["inertia/cg-z-in"] - self.fdm[f"gear/unit[{k}]/z-position"] for k in range(count)
+                  if pm.hasNode(f"gear/unit[{k}]/z-position")]
+        return max(0.0, max(depths, default=0.0)) * 0.0254
 
     def _enter_wind(self, wind_ned_mps: tuple[float, float, float], airborne: bool) -> None:
         """Put the node in the mean wind without disturbing its (trimmed) air-relative state.
