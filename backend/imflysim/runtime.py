@@ -13,12 +13,16 @@ import logging
 import threading
 from pathlib import Path
 
+from pydantic import ValidationError
+
 from imflysim import access
 from imflysim.camera.capture import ImageKind
 from imflysim.camera.service import CachedFrame, CameraService
+from imflysim.errors import ScenarioError
+from imflysim.mavlink.signing import node_keys
 from imflysim.px4sim.launcher import Px4Launcher
 from imflysim.schema.camera import CameraKind
-from imflysim.schema.scenario import Scenario
+from imflysim.schema.scenario import MavlinkSigning, Scenario
 from imflysim.settings import Settings
 from imflysim.sim.runner import RunState, SimRunner
 from imflysim.sim.scenarios import load_scenario, parse_scenario, validate_scenario
@@ -40,6 +44,8 @@ class Runtime:
         aircraft_dir = settings.aircraft_dir
         self.runner = SimRunner(scenario, factory=lambda s: Simulation(s, aircraft_dir), speed=speed)
         self._services: list = []
+        self.signing_defaults = MavlinkSigning(key=settings.mavlink_signing_key, camps=settings.mavlink_signing_keys)
+        """The settings' MAVLink signing keys (a scenario's ``mavlink_signing`` section comes first)."""
         self.cameras = CameraService(settings.scenarios_dir, aircraft_dir)
         """Nodes' camera frames on request (renders nothing until asked; docs/camera.md)."""
         self.add_service(self.cameras)
@@ -49,7 +55,8 @@ class Runtime:
 
             try:  # a PX4-style MAVLink endpoint per node (docs/mavlink.md); follows resets
                 self.mavlink = MavlinkService.for_runner(self.runner, host=settings.host,
-                                                         port_offset=settings.mavlink_port_offset)
+                                                         port_offset=settings.mavlink_port_offset,
+                                                         signing_defaults=self.signing_defaults)
                 self.add_service(self.mavlink)
             except MavlinkPortError as exc:  # another server holds the ports: run without MAVLink
                 log.warning("MAVLink disabled: %s", exc)
@@ -78,6 +85,11 @@ class Runtime:
     @property
     def scenario(self) -> Scenario:
         return self.runner.scenario
+
+    def signing_keys(self, nodes) -> list[bytes | None]:
+        """The MAVLink signing key of each of ``nodes`` (``NodeInfo`` of the running scenario; ``None``:
+        it does not sign), from the scenario's ``mavlink_signing`` section and the settings."""
+        return node_keys(nodes, self.scenario.mavlink_signing, self.signing_defaults)
 
     def apply_scenario(self, scenario: Scenario, source: str = "<scenario>") -> Scenario:
         """Replace the scenario and reset. A scenario that fails to build changes nothing, and so does
@@ -112,6 +124,21 @@ class Runtime:
         with self._scenario_lock:
             self.runner.reset()
             self.px4.relaunch(self.runner.scenario)
+
+    def set_weather(self, data: dict) -> dict:
+        """Change the running simulation's weather (``environment``'s ``weather``, ``wind``, ``turbulence``);
+        bad data raises :class:`ScenarioError` and changes nothing. Returns the new environment section."""
+        from imflysim.schema.scenario import EnvironmentSpec
+
+        current = self.runner.simulation.scenario.environment
+        base = {"terrain_elevation_m": current.terrain_elevation_m}
+        try:
+            spec = EnvironmentSpec.model_validate({**base, **data})
+        except ValidationError as exc:
+            raise ScenarioError("<weather>", [(".".join(str(p) for p in e["loc"]), e["msg"])
+                                              for e in exc.errors(include_url=False)]) from None
+        self.runner.simulation.set_weather(spec)
+        return spec.model_dump(include={"weather", "wind", "turbulence"})
 
     def set_speed(self, speed: float | None) -> None:
         self.runner.set_speed(speed)

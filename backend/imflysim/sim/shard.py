@@ -13,6 +13,10 @@ whole shard at once:
 
 A crashed node is frozen: it is no longer stepped and keeps its last valid state.
 
+With sensors (``sim/sensing.py``) the shard also reads each node's IMU truth after every
+frame (six property reads a node) and, at each sample, steps the sensor models and gives
+their inputs to the autopilots' estimators; the samples travel in the :class:`ShardSample`.
+
 Nodes flown by real PX4 (``NodeSpec.px4``) make the shard step frame by frame: each
 frame the shard steps the nodes PX4 does not hold, then :class:`~imflysim.px4sim.lockstep.Px4Nodes`
 exchanges sensor data and actuator controls with every PX4 before the next frame
@@ -26,11 +30,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imflysim.autopilot.fleet import AutopilotTable, Fleet, supports
+from imflysim.autopilot.estimator import EstimatorKind
+from imflysim.frames import LocalFrame
+from imflysim.physics.terrain import Heightmap
+from imflysim.autopilot.fleet import AutopilotTable, EstimateTable, Fleet, supports
 from imflysim.autopilot.group import Member
-from imflysim.physics.fdm import FIELD_INDEX, STATE_FIELDS, STATE_SCALE
+from imflysim.physics.fdm import AIR_FIELDS, FIELD_INDEX, IMU_WIDTH, STATE_FIELDS, STATE_SCALE
 from imflysim.px4sim.lockstep import Px4Node, Px4Nodes
 from imflysim.sim.node import Node, NodeSpec, NodeStatus
+from imflysim.sim.sensing import SensorContext, SensorSample, ShardSensors
 
 _VD, _WOW, _AGL = FIELD_INDEX["vel_d_mps"], FIELD_INDEX["on_ground"], FIELD_INDEX["alt_agl_m"]
 BELOW_TERRAIN_M = -1.0
@@ -49,11 +57,20 @@ class ShardSample:
     crash_reasons: dict[int, str]
     autopilot: AutopilotTable | None = None
     """Autopilot status rows (same order as ``indices``), when the shard flies autopilots."""
+    sensors: SensorSample | None = None
+    """The sensor models' latest samples (group rows are shard rows), when the shard has sensors."""
+    estimates: EstimateTable | None = None
+    """The autopilots' estimates (same order as ``indices``)."""
 
 
 class Shard:
-    def __init__(self, specs: list[NodeSpec], dt_s: float, origin: tuple[float, float, float] | None = None):
+    def __init__(self, specs: list[NodeSpec], dt_s: float, origin: tuple[float, float, float] | None = None,
+                 outer_period_s: float | None = None, sensor_context: SensorContext | None = None,
+                 terrain: Heightmap | None = None):
         self.dt_s = dt_s
+        self.terrain = terrain
+        """The heightmap under the nodes (``None``: flat); each node's JSBSim terrain follows it per snapshot."""
+        self._terrain_frame = LocalFrame(*origin) if terrain is not None and origin is not None else None
         self.time_s = 0.0
         self.nodes = [Node(spec, dt_s) for spec in specs]
         self.indices = np.array([s.info.index for s in specs], dtype=np.int32)
@@ -61,18 +78,38 @@ class Shard:
         self._states = np.array([n.fdm.read_raw() for n in self.nodes]).reshape(-1, len(STATE_FIELDS)) * STATE_SCALE
         self._status = np.zeros(len(self.nodes), dtype=np.int8)
         self._reasons: dict[int, str] = {}
+        self._air: np.ndarray | None = None
+        """The last air-data rows of every node (JSBSim units)."""
+        self._pending_sensors: tuple[float, int, list | None, np.ndarray] | None = None
+        """(start time, frames, IMU reads, the nodes read) of the frames just flown, for the next :meth:`sample`."""
+        self.sensors: ShardSensors | None = None
+        if sensor_context is not None and any(s.sensors is not None for s in specs):
+            self.sensors = ShardSensors(specs, sensor_context)
+        self._reads_imu = self.sensors is not None and self.sensors.reads_imu
+        self._environments = [spec.environment for spec in specs]
+        """Each node's environment (a weather change while running replaces them)."""
+        self._gust_phase_s = np.array([e.gust_phase_s(s.seed) for e, s in zip(self._environments, specs)])
+        self._pending_environment = None
+        """A weather change to apply at the next step (set from any thread; read once by the sim thread)."""
+        self._wind_varies = any(e.varies for e in self._environments)
         self._refresh_active()
         px4 = [Px4Node(k, n.spec.info.node_id, n.spec.seed, n.model, n.fdm, n.spec.px4, dt_s)
                for k, n in enumerate(self.nodes) if n.spec.px4 is not None]
         self.px4: Px4Nodes | None = Px4Nodes(px4) if px4 else None
         # the autopilots: every node whose model carries the IMFlySim inner loops
-        members = [Member(k, n.spec.info.node_id, n.model, n.fdm, n.spec.initial.alt_agl_m > 0.5)
+        members = [Member(k, n.spec.info.node_id, n.model, n.fdm, n.spec.initial.alt_agl_m > 0.5,
+                          n.spec.estimator if n.spec.sensors is not None else EstimatorKind.TRUTH,
+                          n.spec.sensors.gps.latency_s if n.spec.sensors is not None else 0.0)
                    for k, n in enumerate(self.nodes) if n.spec.autopilot and supports(n.fdm)]
         self.fleet: Fleet | None = None
+        self._sensor_sample: SensorSample | None = None
+        if self.sensors is not None:
+            self._sensor_sample = self.sensors.sample(0.0, self._states, self._read_air(), np.zeros((0, 0, 6)), [])
         if members:
             ref = origin or (specs[0].initial.lat_deg, specs[0].initial.lon_deg, 0.0)
-            self.fleet = Fleet(members, len(self.nodes), ref)
-            self.fleet.update(self._states, self._status, 0.0, 0.0)
+            self.fleet = Fleet(members, len(self.nodes), ref, outer_period_s or 4 * dt_s, terrain)
+            self.fleet.update(self._states, self._status, 0.0, 0.0,
+                              None if self._sensor_sample is None else self._sensor_sample.inputs)
 
     def _refresh_active(self) -> None:
         self._active = np.array([k for k, n in enumerate(self.nodes) if n.status is NodeStatus.ACTIVE], dtype=np.intp)
@@ -82,6 +119,21 @@ class Shard:
         self._node_getters = [self.nodes[k].fdm.state_getters for k in self._active]
         # one flat list of property getters for the whole shard: a single comprehension per sample
         self._getters = [g for getters in self._node_getters for g in getters]
+        self._imu_getters = [g for k in self._active for g in self.nodes[k].fdm.imu_getters] if self._reads_imu else []
+        self._air_getters = [g for k in self._active for g in self.nodes[k].fdm.air_getters]
+
+    def _read_air(self) -> np.ndarray:
+        """Air data and mass of every node (JSBSim units; crashed nodes keep their last values)."""
+        width = len(AIR_FIELDS)
+        raw = np.array([g() for g in self._air_getters]).reshape(-1, width)
+        if self._all_active or self._air is None:
+            air = np.zeros((len(self.nodes), width)) if not self._all_active else raw
+        else:
+            air = self._air.copy()
+        if not self._all_active:
+            air[self._active] = raw
+        self._air = air
+        return air
 
     def step(self, frames: int) -> ShardSample:
         """Advance every active node ``frames`` physics steps, then sample.
@@ -95,23 +147,38 @@ class Shard:
         """
         if frames < 1:
             return self.sample()
+        pending, self._pending_environment = self._pending_environment, None
+        if pending is not None:
+            self._apply_environment(pending)
         if self.px4 is not None:
             return self._step_with_px4(frames)
         forward, backward = self._runs, self._runs_backward
+        imu: list[list[float]] | None = None
+        if self._reads_imu:
+            imu, imu_getters = [], self._imu_getters
         for j in range(frames - 1, 0, -1):
             for run in (backward if j & 1 else forward):
                 run()
+            if imu is not None:
+                imu.append([g() for g in imu_getters])
         raw: list[float] = []
         extend = raw.extend
         for run, getters in zip(forward, self._node_getters):
             run()
             extend([g() for g in getters])
+        if imu is not None:
+            imu.append([g() for g in imu_getters])
+        t0 = self.time_s
         self.time_s += frames * self.dt_s
+        if self.sensors is not None:
+            self._pending_sensors = (t0, frames, imu, self._active)
         return self.sample(outer_dt_s=frames * self.dt_s, raw=raw)
 
     def _step_with_px4(self, frames: int) -> ShardSample:
         """Frame by frame: step the nodes PX4 does not hold, then the PX4 exchange (lockstep)."""
         px4 = self.px4
+        imu: list[list[float]] | None = [] if self._reads_imu else None
+        read = self._active
         for _ in range(frames):
             held = px4.before_frame()
             advanced = set()
@@ -119,10 +186,16 @@ class Shard:
                 if k not in held:
                     self.nodes[k].fdm.run()
                     advanced.add(int(k))
+            if imu is not None:
+                imu.append([g() for g in self._imu_getters])
             lost = px4.after_frame(advanced)
             if lost:
                 self._mark_lost(lost)
+                imu = None  # the rows read changed: the sensors step once on the sample instead
+        t0 = self.time_s
         self.time_s += frames * self.dt_s
+        if self.sensors is not None:
+            self._pending_sensors = (t0, frames, imu, read)
         return self.sample(outer_dt_s=frames * self.dt_s)
 
     def _mark_lost(self, lost: list[tuple[int, str]]) -> None:
@@ -166,12 +239,67 @@ class Shard:
                 below = rows[:, _AGL] < BELOW_TERRAIN_M
                 finite = np.isfinite(rows).all(axis=1)
                 self._crash_checks(rows, finite, impact & finite, below & finite, descent)
-        table = None
+        pending = self._pending_sensors
+        if pending is not None and outer_dt_s is not None:
+            self._pending_sensors = None
+            t0, frames, imu, read = pending
+            n = len(self.nodes)
+            if imu is None:
+                imu_raw = np.zeros((0, n, IMU_WIDTH))
+            elif read.size == n:
+                imu_raw = np.array(imu).reshape(frames, n, IMU_WIDTH)
+            else:
+                imu_raw = np.zeros((frames, n, IMU_WIDTH))
+                imu_raw[:, read] = np.array(imu).reshape(frames, read.size, IMU_WIDTH)
+            times = [t0 + (j + 1) * self.dt_s for j in range(frames)] if imu is not None else []
+            self._sensor_sample = self.sensors.sample(self.time_s, self._states, self._read_air(), imu_raw, times)
+        if outer_dt_s is not None:
+            self._update_wind()
+            self._update_terrain()
+        table = estimates = None
         if self.fleet is not None:
             if outer_dt_s is not None:
-                self.fleet.update(self._states, self._status, self.time_s, outer_dt_s)
+                self.fleet.update(self._states, self._status, self.time_s, outer_dt_s,
+                                  None if self._sensor_sample is None else self._sensor_sample.inputs)
             table = self.fleet.table()
-        return ShardSample(self.indices, self._states, self._status, dict(self._reasons), table)
+            estimates = self.fleet.estimate_table()
+        return ShardSample(self.indices, self._states, self._status, dict(self._reasons), table,
+                           self._sensor_sample, estimates)
+
+    # -- the wind ---------------------------------------------------------------------
+    def _update_wind(self) -> None:
+        """Set a height- or time-dependent wind into each node's atmosphere for the next snapshot period."""
+        if not self._wind_varies:
+            return
+        agl = self._states[:, _AGL]
+        for k in self._active.tolist():
+            env = self._environments[k]
+            if env.varies:
+                wind = env.wind_ned_at(agl[k], self.time_s, self._gust_phase_s[k])
+                self.nodes[k].fdm.set_wind_ned((float(wind[0]), float(wind[1]), float(wind[2])))
+
+    def _update_terrain(self) -> None:
+        """Put each node's JSBSim terrain at the heightmap's height under it for the next snapshot period."""
+        if self.terrain is None or self._terrain_frame is None or not self._active.size:
+            return
+        st = self._states[self._active]
+        n, e, _ = self._terrain_frame.ned(st[:, 0], st[:, 1], st[:, 2])
+        heights = np.atleast_1d(self.terrain.elevation_m(n, e)).tolist()
+        for k, h in zip(self._active.tolist(), heights):
+            self.nodes[k].fdm.set_terrain_elevation(h)
+
+    def set_environment(self, environment) -> None:
+        """Change every node's weather (wind, its profile and gusts, turbulence) at the next step."""
+        self._pending_environment = environment
+
+    def _apply_environment(self, environment) -> None:
+        self._environments = [environment] * len(self.nodes)
+        self._wind_varies = environment.varies
+        agl = self._states[:, _AGL]
+        for k, node in enumerate(self.nodes):
+            node.fdm.set_turbulence(environment)
+            wind = environment.wind_ned_at(agl[k], self.time_s, self._gust_phase_s[k])
+            node.fdm.set_wind_ned((float(wind[0]), float(wind[1]), float(wind[2])))
 
     def _crash_checks(self, rows, finite, impact, below, descent) -> None:
         active = self._active
