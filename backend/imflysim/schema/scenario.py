@@ -20,6 +20,7 @@ from imflysim.schema.base import Strict as _Strict
 from imflysim.settings import check_distinct_tokens
 from imflysim.schema.camera import CameraSpec, check_cameras
 from imflysim.schema.datalink import DatalinkSpec
+from imflysim.schema.px4 import AutopilotKind, Px4Spec
 from imflysim.schema.sensors import EKF_MAX_GPS_LATENCY_S, GpsOutageZone, SensorsSpec
 from imflysim.schema.swarm import EngagementSpec, FormationSpec, OnboardSpec
 
@@ -306,12 +307,15 @@ class NodeGroup(_Strict):
     trim: bool = True
     """Start airborne nodes trimmed (fixed wing: JSBSim trim; multicopter: hover)."""
     link: Literal["sil", "hil"] = "sil"
-    """Software or hardware in the loop (HIL is reserved for the HIL bridge)."""
+    """Software or hardware in the loop (``hil``: PX4 on a flight controller over ``px4.serial_port``)."""
     mission: MissionSpec | None = None
     """A mission the group's autopilots fly (see docs/autopilot.md)."""
-    autopilot: bool = True
-    """Fly the nodes with the IMFlySim autopilot (when the model carries it). ``false``:
-    bare JSBSim from the trimmed start, actuators only from the API (replays, validation)."""
+    autopilot: AutopilotKind = AutopilotKind.BUILTIN
+    """Who flies the nodes: ``builtin`` (the IMFlySim autopilot, when the model carries it; ``true``),
+    ``px4`` (real PX4 firmware in the loop, docs/px4.md) or ``none`` (``false``: bare JSBSim from the
+    trimmed start, actuators only from the API: replays, validation)."""
+    px4: Px4Spec | None = None
+    """How the PX4 instances of an ``autopilot: px4`` group run (defaults when left out)."""
     sensors: SensorsSpec = SensorsSpec()
     """The group's sensor models and scheduled sensor failures (docs/sensors.md)."""
     estimator: Literal["ekf", "truth"] = "ekf"
@@ -323,6 +327,11 @@ class NodeGroup(_Strict):
     """The algorithm every node's companion computer runs (docs/swarm.md)."""
     formation: FormationSpec | None = None
     """The formation the group flies (docs/swarm.md); without ``onboard`` the nodes run the formation follower."""
+
+    @field_validator("autopilot", mode="before")
+    @classmethod
+    def _autopilot_kind(cls, v: Any) -> Any:
+        return AutopilotKind.parse(v)
 
     @field_validator("cameras")
     @classmethod
@@ -338,11 +347,23 @@ class NodeGroup(_Strict):
     def _positions_match(self) -> "NodeGroup":
         if self.positions is not None and len(self.positions) != self.count:
             raise ValueError(f"positions has {len(self.positions)} entries but count is {self.count}")
-        if self.link == "hil":
-            raise ValueError("link 'hil' is not available yet (no HIL bridge); use 'sil'")
-        if self.mission is not None and not self.autopilot:
-            raise ValueError("a mission needs the autopilot (autopilot: false flies without one)")
-        if self.estimator == "ekf" and self.autopilot:
+        serial = self.autopilot is AutopilotKind.PX4 and self.px4 is not None and self.px4.serial_port is not None
+        if self.link == "hil" and not serial:
+            raise ValueError("link 'hil' needs autopilot: px4 with px4.serial_port (a flight controller in HITL "
+                             "mode, docs/px4.md); use 'sil'")
+        if serial and self.link != "hil":
+            raise ValueError("px4.serial_port is HITL: set link: hil")
+        if serial and self.count != 1:
+            raise ValueError(f"px4.serial_port connects one flight controller; this group has count {self.count}")
+        if self.mission is not None and self.autopilot is AutopilotKind.NONE:
+            raise ValueError("a mission needs the autopilot (autopilot: none flies without one)")
+        if self.mission is not None and self.autopilot is AutopilotKind.PX4:
+            raise ValueError("mission: a PX4 group gets its missions from a ground station over MAVLink "
+                             "(the console, QGroundControl, MAVSDK); leave the scenario's mission out")
+        if self.px4 is not None and self.autopilot is not AutopilotKind.PX4:
+            raise ValueError(f"px4: settings are given but autopilot is {self.autopilot.value!r}; "
+                             "set autopilot: px4 or drop the px4 block")
+        if self.estimator == "ekf" and self.autopilot is AutopilotKind.BUILTIN:
             off = [name for name in ("gps", "imu", "baro", "mag") if not getattr(self.sensors, name).enabled]
             if off:
                 raise ValueError(f"estimator 'ekf' needs the GPS, IMU, barometer and magnetometer; "

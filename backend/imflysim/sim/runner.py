@@ -124,10 +124,12 @@ class SimRunner:
         scenario = scenario or self.scenario
         simulation = self._factory(scenario)
         with self._lock:
-            self.simulation.commands.on_submit = None
+            old = self.simulation
+            old.commands.on_submit = None
             self.scenario = scenario
             self.simulation = simulation
             simulation.commands.on_submit = self._command_submitted
+            old.close()  # its PX4 links (the new simulation listens at its first step)
             self._state = RunState.READY
             self._rtf_window.clear()
             self.step_error = None
@@ -139,6 +141,7 @@ class SimRunner:
             self._stop = True
         self._kick.set()
         self._thread.join(timeout=5)
+        self.simulation.close()
 
     def command(self, node_index: int, command, timeout_s: float = COMMAND_TIMEOUT_S):
         """Send node ``node_index`` ``command`` and wait for its result (any thread but the

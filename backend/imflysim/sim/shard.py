@@ -19,6 +19,11 @@ A crashed node is frozen: it is no longer stepped and keeps its last valid state
 With sensors (``sim/sensing.py``) the shard also reads each node's IMU truth after every
 frame (six property reads a node) and, at each sample, steps the sensor models and gives
 their inputs to the autopilots' estimators; the samples travel in the :class:`ShardSample`.
+
+Nodes flown by real PX4 (``NodeSpec.px4``) make the shard step frame by frame: each
+frame the shard steps the nodes PX4 does not hold, then :class:`~imflysim.px4sim.lockstep.Px4Nodes`
+exchanges sensor data and actuator controls with every PX4 before the next frame
+(docs/px4.md). A PX4 node whose PX4 is lost is frozen with :attr:`NodeStatus.LOST`.
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ from imflysim.autopilot.status import AutopilotTable
 from imflysim.frames import LocalFrame
 from imflysim.physics.fdm import AIR_FIELDS, FIELD_INDEX, IMU_WIDTH, STATE_FIELDS, STATE_SCALE
 from imflysim.physics.terrain import Heightmap
+from imflysim.px4sim.lockstep import Px4Node, Px4Nodes
 from imflysim.sim.boundary import NodeEvent, Reply, Request, SetActuators
 from imflysim.sim.node import Node, NodeSpec, NodeStatus
 from imflysim.sim.sensing import SensorContext, SensorSample, ShardSensors
@@ -104,6 +110,9 @@ class Shard:
         """A weather change to apply at the next step (set from any thread; read once by the sim thread)."""
         self._wind_varies = any(e.varies for e in self._environments)
         self._refresh_active()
+        px4 = [Px4Node(k, n.spec.info.node_id, n.spec.seed, n.model, n.fdm, n.spec.px4, dt_s)
+               for k, n in enumerate(self.nodes) if n.spec.px4 is not None]
+        self.px4: Px4Nodes | None = Px4Nodes(px4) if px4 else None
         # the autopilots: every node whose model carries the IMFlySim inner loops
         members = [Member(k, n.spec.info.node_id, n.model, n.fdm, n.spec.initial.alt_agl_m > 0.5,
                           n.spec.estimator if n.spec.sensors is not None else EstimatorKind.TRUTH,
@@ -160,6 +169,8 @@ class Shard:
         pending, self._pending_environment = self._pending_environment, None
         if pending is not None:
             self._apply_environment(pending)
+        if self.px4 is not None:
+            return self._step_with_px4(frames, replies)
         forward, backward = self._runs, self._runs_backward
         imu: list[list[float]] | None = None
         if self._reads_imu:
@@ -204,6 +215,45 @@ class Shard:
                 result = CommandResult(Result.FAILED, f"{type(exc).__name__}: {exc}")
             replies.append(Reply(request.request_id, request.node_index, self.frame, result))
         return tuple(replies)
+
+    def _step_with_px4(self, frames: int, replies: tuple[Reply, ...]) -> ShardSample:
+        """Frame by frame: step the nodes PX4 does not hold, then the PX4 exchange (lockstep)."""
+        px4 = self.px4
+        imu: list[list[float]] | None = [] if self._reads_imu else None
+        read = self._active
+        for _ in range(frames):
+            held = px4.before_frame()
+            advanced = set()
+            for k in self._active:
+                if k not in held:
+                    self.nodes[k].fdm.run()
+                    advanced.add(int(k))
+            if imu is not None:
+                imu.append([g() for g in self._imu_getters])
+            lost = px4.after_frame(advanced)
+            if lost:
+                self._mark_lost(lost)
+                imu = None  # the rows read changed: the sensors step once on the sample instead
+        t0 = self.time_s
+        self.time_s += frames * self.dt_s
+        if self.sensors is not None:
+            self._pending_sensors = (t0, frames, imu, read)
+        self.frame += frames
+        return self.sample(outer_dt_s=frames * self.dt_s, replies=replies)
+
+    def _mark_lost(self, lost: list[tuple[int, str]]) -> None:
+        status = self._status.copy()
+        for k, reason in lost:
+            self.nodes[k].crash(reason, NodeStatus.LOST)
+            status[k] = NodeStatus.LOST
+            self._reasons[int(self.indices[k])] = reason
+        self._status = status
+        self._refresh_active()
+
+    def close(self) -> None:
+        """Release what the nodes hold outside the process (PX4 links)."""
+        if self.px4 is not None:
+            self.px4.close()
 
     def sample(self, outer_dt_s: float | None = None, raw: list[float] | None = None,
                replies: tuple[Reply, ...] = ()) -> ShardSample:

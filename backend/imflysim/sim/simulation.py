@@ -34,6 +34,8 @@ from imflysim.sim.layout import group_positions
 from imflysim.sim.node import NodeInfo, NodeSpec
 from imflysim.autopilot.fleet import EstimateTable
 from imflysim.autopilot.status import AutopilotTable
+from imflysim.px4sim.lockstep import Px4NodeSetup
+from imflysim.schema.px4 import AutopilotKind, Px4Spec
 from imflysim.sim.boundary import CommandQueue, Request, SetActuators
 from imflysim.sim.missions import apply_missions
 from imflysim.sim.sensing import SensorContext
@@ -116,12 +118,23 @@ def build_node_specs(scenario: Scenario, aircraft_dir: Path = DEFAULT_AIRCRAFT_D
                     seed=node_seed(scenario.seed, node_id),
                     trim=group.trim,
                     aircraft_dir=aircraft_dir,
-                    autopilot=group.autopilot,
+                    autopilot=group.autopilot is AutopilotKind.BUILTIN,
+                    px4=_px4_setup(scenario, group, len(specs)) if group.autopilot is AutopilotKind.PX4 else None,
                     sensors=group.sensors,
                     estimator=group.estimator,
                 )
             )
     return specs
+
+
+def _px4_setup(scenario: Scenario, group, index: int) -> Px4NodeSetup:
+    """Node ``index`` of a PX4 group: TCP port ``tcp_port_base + index``, system id ``index + 1`` (PX4 ``-i index``)."""
+    spec = group.px4 or Px4Spec()
+    o = scenario.origin
+    zones = tuple(scenario.environment.gps_outage_zones)
+    return Px4NodeSetup(spec=spec, sensors=group.sensors, group=group.name, tcp_port=spec.tcp_port_base + index,
+                        system_id=index + 1, start_time=scenario.start_time, origin=(o.lat_deg, o.lon_deg, o.alt_m),
+                        outage_zones=zones)
 
 
 class Simulation:
@@ -164,6 +177,11 @@ class Simulation:
         it is applied at the next snapshot boundary and ``on_reply(result)`` is called then, on the
         stepping thread. Thread-safe; returns the request id. Bad input raises here and queues nothing."""
         return self.commands.submit(node_index, command, on_reply)
+
+    def close(self) -> None:
+        """Release the shards' outside resources (PX4 links); the simulation is not stepped again."""
+        for shard in self.shards:
+            shard.close()
 
     def command(self, node_index: int, command):
         """Apply ``command`` now and return its result: :meth:`submit` and :meth:`apply_pending`.
