@@ -25,6 +25,8 @@ FORBIDDEN = {
                "imflysim.mavlink", "imflysim.autopilot", "imflysim.physics", "fastapi", "starlette"},
     "camera": {"imflysim.api", "imflysim.mavlink", "imflysim.runtime", "imflysim.referee", "imflysim.console",
                "fastapi"},
+    "recording": {"imflysim.api", "imflysim.referee", "imflysim.runtime", "imflysim.console", "imflysim.mavlink",
+                  "fastapi"},
 }
 for leaf in LEAVES:
     FORBIDDEN[leaf] = {"imflysim." + p for p in FORBIDDEN} - {"imflysim." + x for x in LEAVES} | {"fastapi"}

@@ -1,0 +1,356 @@
+"""Replay: a recorded run read back as the snapshots it recorded, and a runner that plays them as if live.
+
+:class:`RecordedRun` opens a run folder (complete, or killed while recording) and gives
+its snapshots by position or by simulated time, rebuilt from the tables with the
+layouts in the manifest (``columns.py``): the same ``Snapshot`` objects, field for field
+and bit for bit, as the live run handed to the recorder. It reads blocks of
+:data:`BLOCK_SNAPSHOTS` snapshots at a time (Parquet row-group statistics on ``frame``
+skip the rest) and keeps a few, so a long run is not loaded whole. It is also a
+snapshot source for the referee's timeline (``span_s``, ``at``, ``between``).
+
+:class:`ReplayRunner` stands where a :class:`~imflysim.sim.runner.SimRunner` stands in
+the runtime: ``latest``, ``state``, ``speed``, ``start``/``pause``/``resume``/``reset``,
+listeners — so the REST API, the WebSocket stream and the referee serve a recording
+exactly as they serve a live run — plus :meth:`ReplayRunner.seek`. A thread publishes
+the next recorded snapshot when its simulated time is due at the chosen speed (or as
+fast as possible); at the end of the recording it pauses. A replay changes nothing:
+loading a scenario is refused.
+"""
+
+from __future__ import annotations
+
+import bisect
+import collections
+import dataclasses
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pyarrow.compute as pc
+import pyarrow.dataset as ds
+import yaml
+
+from imflysim.errors import IMFlySimError, SimStateError
+from imflysim.recording import columns, run, segments
+from imflysim.schema.scenario import Scenario
+from imflysim.sim.runner import MAX_LAG_S, RunState
+from imflysim.sim.snapshot import Snapshot
+
+log = logging.getLogger(__name__)
+
+BLOCK_SNAPSHOTS = 300
+"""Snapshots read from disk at a time (10 s at 30 Hz)."""
+CACHED_BLOCKS = 4
+
+
+class RecordedRun:
+    """A run folder's snapshots (see module docstring). Thread-safe."""
+
+    def __init__(self, run_dir: str | Path):
+        self.path = Path(run_dir)
+        self.manifest = run.read_manifest(self.path)
+        self.scenario = load_run_scenario(self.path)
+        self.nodes = self.manifest.nodes
+        """One tuple for every snapshot (readers tell node sets apart by identity)."""
+        self.origin = tuple(self.manifest.origin)
+        index = segments.read_table(self.path, run.SNAPSHOTS)
+        if index is None or index.num_rows == 0:
+            raise run.RunFormatError(f"{self.path}: the run has no snapshots on disk")
+        frames = index.column("frame").to_numpy()
+        order = np.argsort(frames, kind="stable")
+        self.frames = frames[order]
+        self.times_s = index.column("time_s").to_numpy()[order]
+        self.wall_unix_s = index.column("wall_unix_s").to_numpy()[order]
+        self._time_list = self.times_s.tolist()
+        self._layouts = [t for t in self.manifest.layouts.tables]
+        self._datasets: dict[str, ds.Dataset] = {}
+        for layout in self._layouts:
+            files = segments.table_files(self.path, layout.name)
+            if files:
+                self._datasets[layout.name] = ds.dataset([str(f) for f in files], format="parquet")
+        if columns.TRUTH not in self._datasets:
+            raise run.RunFormatError(f"{self.path}: the run has no truth table")
+        self._group_rows = {(t.field, t.group): t.row_indices() for t in self._layouts if t.rows is not None}
+        """Per-group tables' node indices, one array per group for the whole run (as the simulation holds them)."""
+        self._fields = {f.name for f in dataclasses.fields(Snapshot)}
+        self._lock = threading.Lock()
+        self._cache: collections.OrderedDict[int, list[Snapshot]] = collections.OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def snapshot_period_s(self) -> float:
+        return 1.0 / self.manifest.snapshot_hz
+
+    # -- by position and by time ---------------------------------------------------------
+    def snapshot(self, k: int) -> Snapshot:
+        """The ``k``-th recorded snapshot."""
+        if not 0 <= k < len(self.frames):
+            raise IndexError(f"snapshot {k} of {len(self.frames)}")
+        block = k // BLOCK_SNAPSHOTS
+        with self._lock:
+            got = self._cache.get(block)
+            if got is not None:
+                self._cache.move_to_end(block)
+                return got[k - block * BLOCK_SNAPSHOTS]
+        snaps = self._load(block)
+        with self._lock:
+            self._cache[block] = snaps
+            while len(self._cache) > CACHED_BLOCKS:
+                self._cache.popitem(last=False)
+        return snaps[k - block * BLOCK_SNAPSHOTS]
+
+    def index_at(self, time_s: float) -> int:
+        """The last snapshot at or before ``time_s`` (the first one when ``time_s`` is earlier)."""
+        return max(0, bisect.bisect_right(self._time_list, time_s + 1e-9) - 1)
+
+    def span_s(self) -> tuple[float, float] | None:
+        return float(self.times_s[0]), float(self.times_s[-1])
+
+    def at(self, time_s: float) -> Snapshot | None:
+        return self.snapshot(self.index_at(time_s))
+
+    def between(self, start_s: float, end_s: float, step_s: float) -> list[Snapshot]:
+        if end_s < start_s:
+            return []
+        out, next_t = [], -math.inf
+        k = max(0, bisect.bisect_left(self._time_list, start_s - 1e-9))
+        while k < len(self._time_list) and self._time_list[k] <= end_s + 1e-9:
+            if self._time_list[k] >= next_t - 1e-9:
+                out.append(self.snapshot(k))
+                next_t = self._time_list[k] + step_s
+            k += 1
+        return out
+
+    def __iter__(self):
+        for k in range(len(self.frames)):
+            yield self.snapshot(k)
+
+    # -- reading -----------------------------------------------------------------------------
+    def _load(self, block: int) -> list[Snapshot]:
+        lo = block * BLOCK_SNAPSHOTS
+        frames = self.frames[lo:lo + BLOCK_SNAPSHOTS]
+        f0, f1 = int(frames[0]), int(frames[-1])
+        wanted = (pc.field("frame") >= f0) & (pc.field("frame") <= f1)
+        per_table: dict[str, dict[int, object]] = {}
+        for layout in self._layouts:
+            dataset = self._datasets.get(layout.name)
+            if dataset is None:
+                continue
+            table = dataset.to_table(filter=wanted).sort_by([("frame", "ascending"), ("node", "ascending")])
+            if table.num_rows == 0:
+                continue
+            got_frames = table.column("frame").to_numpy()
+            unique, counts = np.unique(got_frames, return_counts=True)
+            m = len(self.nodes) if layout.rows is None else len(layout.rows)
+            if (counts != m).any():
+                raise run.RunFormatError(f"{self.path}: table {layout.name} has a snapshot with "
+                                         f"{int(counts[counts != m][0])} rows, not {m}")
+            objects = columns.decode(table, layout, len(unique))
+            per_table[layout.name] = dict(zip(unique.tolist(), objects))
+        truth = per_table.get(columns.TRUTH, {})
+        out = []
+        for frame, time_s in zip(frames.tolist(), self.times_s[lo:lo + BLOCK_SNAPSHOTS].tolist()):
+            own = truth.get(frame)
+            if own is None:
+                raise run.RunFormatError(f"{self.path}: frame {frame} is in the snapshot index but not in the truth "
+                                         f"table")
+            kwargs = {"frame": frame, "time_s": time_s, "nodes": self.nodes, "origin": self.origin, **own}
+            groups: dict[str, list] = {}
+            for layout in self._layouts:
+                if layout.name == columns.TRUTH:
+                    continue
+                obj = per_table.get(layout.name, {}).get(frame)
+                if layout.group is None:
+                    kwargs[layout.field] = obj
+                else:
+                    groups.setdefault(layout.field, []).append((layout.group, obj))
+            for name, parts in groups.items():
+                if all(obj is not None for _, obj in parts):
+                    kwargs[name] = tuple((self._group_rows[(name, k)], obj) for k, obj in sorted(parts, key=lambda p: p[0]))
+            out.append(Snapshot(**{k: v for k, v in kwargs.items() if k in self._fields}))
+        return out
+
+
+def load_run_scenario(run_dir: Path) -> Scenario:
+    """The run's scenario (validated by the schema; its access section was never written)."""
+    path = Path(run_dir) / run.SCENARIO_FILE
+    try:
+        data = yaml.safe_load(path.read_text())
+        return Scenario.model_validate(data)
+    except OSError as exc:
+        raise run.RunFormatError(f"{path}: cannot read the run's scenario ({exc.strerror or exc})") from None
+    except (yaml.YAMLError, ValueError) as exc:
+        raise run.RunFormatError(f"{path}: not a valid scenario ({exc})") from None
+
+
+class RecordedSimulation:
+    """What a runner's ``simulation`` is to its readers, for a recording: the node set and no autopilots
+    (a recorded run has none to talk to)."""
+
+    def __init__(self, recorded: RecordedRun):
+        self.nodes = recorded.nodes
+        self.snapshot_period_s = recorded.snapshot_period_s
+
+    def autopilots(self) -> list[None]:
+        return [None] * len(self.nodes)
+
+
+class ReplayRunner:
+    """Plays a :class:`RecordedRun` as a runner plays a simulation (see module docstring)."""
+
+    def __init__(self, recorded: RecordedRun, speed: float | None = 1.0):
+        self.recorded = recorded
+        self.scenario = recorded.scenario
+        self.simulation = RecordedSimulation(recorded)
+        self._lock = threading.RLock()
+        self._wake = threading.Condition(self._lock)
+        self._state = RunState.READY
+        self._speed = self._check_speed(speed)
+        self._stop = False
+        self._cursor = 0
+        self._anchor: tuple[float, float] | None = None
+        self._rtf_window: collections.deque[tuple[float, float]] = collections.deque(maxlen=64)
+        self.latest: Snapshot = recorded.snapshot(0)
+        self.step_error: str | None = None
+        self.at_end = len(recorded) == 1
+        self._listeners: list[Callable[[Snapshot], None]] = []
+        self._thread = threading.Thread(target=self._loop, name="imflysim-replay", daemon=True)
+        self._thread.start()
+
+    # -- the runner's face ---------------------------------------------------------------
+    @property
+    def state(self) -> RunState:
+        return self._state
+
+    @property
+    def speed(self) -> float | None:
+        return self._speed
+
+    @staticmethod
+    def _check_speed(speed: float | None) -> float | None:
+        if speed is not None and not (0.01 <= speed <= 1000.0):
+            raise SimStateError(f"speed {speed} is outside 0.01..1000 (or null for as fast as possible)")
+        return speed
+
+    def start(self) -> None:
+        with self._lock:
+            if self._state is not RunState.READY:
+                raise SimStateError(f"cannot start: the replay is {self._state.value} (reset first)")
+            self._play()
+
+    def pause(self) -> None:
+        with self._lock:
+            if self._state is not RunState.RUNNING:
+                raise SimStateError(f"cannot pause: the replay is {self._state.value}")
+            self._state = RunState.PAUSED
+            self._rtf_window.clear()
+
+    def resume(self) -> None:
+        with self._lock:
+            if self._state is not RunState.PAUSED:
+                raise SimStateError(f"cannot resume: the replay is {self._state.value}")
+            if self.at_end:
+                raise SimStateError("cannot resume: the replay is at the end of the recording (seek or reset)")
+            self._play()
+
+    def set_speed(self, speed: float | None) -> None:
+        with self._lock:
+            self._speed = self._check_speed(speed)
+            self._anchor = None
+            self._rtf_window.clear()
+            self._wake.notify_all()
+
+    def reset(self, scenario: Scenario | None = None) -> None:
+        """Back to the recording's first snapshot, ready (a replay cannot load another scenario)."""
+        if scenario is not None:
+            raise SimStateError("a replay plays a recorded run; load scenarios in a live server (imflysim serve)")
+        with self._lock:
+            self._state = RunState.READY
+            self._rtf_window.clear()
+            self._move(0)
+
+    def seek(self, time_s: float) -> Snapshot:
+        """Show the snapshot at simulated ``time_s`` (the last one at or before it); playing goes on from there."""
+        first, last = self.recorded.span_s()
+        if not math.isfinite(time_s) or not first - 1e-9 <= time_s <= last + 1e-9:
+            raise IMFlySimError(f"seek time {time_s} s is outside the recording ({first:.3f}..{last:.3f} s)")
+        with self._lock:
+            self._move(self.recorded.index_at(time_s))
+            self._anchor = None
+            self._wake.notify_all()
+            return self.latest
+
+    def close(self) -> None:
+        with self._lock:
+            self._stop = True
+            self._wake.notify_all()
+        self._thread.join(timeout=5)
+
+    def add_listener(self, fn: Callable[[Snapshot], None]) -> None:
+        self._listeners.append(fn)
+
+    @property
+    def achieved_rtf(self) -> float:
+        with self._lock:
+            window = list(self._rtf_window)
+        if self._state is not RunState.RUNNING or len(window) < 2:
+            return 0.0
+        (w0, s0), (w1, s1) = window[0], window[-1]
+        return (s1 - s0) / (w1 - w0) if w1 > w0 else 0.0
+
+    # -- playing ---------------------------------------------------------------------------
+    def _play(self) -> None:
+        if self.at_end:
+            self._move(0)
+        self._state = RunState.RUNNING
+        self._anchor = None
+        self._wake.notify_all()
+
+    def _move(self, k: int) -> None:
+        self._cursor = k
+        self.at_end = k >= len(self.recorded) - 1
+        self._publish(self.recorded.snapshot(k))
+
+    def _publish(self, snapshot: Snapshot) -> None:
+        self.latest = snapshot
+        for fn in self._listeners:
+            try:
+                fn(snapshot)
+            except Exception:
+                log.exception("snapshot listener failed")
+
+    def _loop(self) -> None:
+        while True:
+            with self._lock:
+                while not self._stop and self._state is not RunState.RUNNING:
+                    self._wake.wait()
+                if self._stop:
+                    return
+                if self.at_end:
+                    self._state = RunState.PAUSED
+                    continue
+                nxt = self._cursor + 1
+                t_now, t_next = float(self.recorded.times_s[self._cursor]), float(self.recorded.times_s[nxt])
+                speed = self._speed
+                now = time.perf_counter()
+                if speed is not None:
+                    if self._anchor is None or (now - self._anchor[0]) * speed - (t_now - self._anchor[1]) > MAX_LAG_S:
+                        self._anchor = (now, t_now)
+                    due = self._anchor[0] + (t_next - self._anchor[1]) / speed
+                    if due > now:
+                        self._wake.wait(due - now)
+                        continue
+                try:
+                    self._move(nxt)
+                except Exception as exc:  # a damaged file: report it, keep serving what was shown
+                    log.exception("replay read failed")
+                    self.step_error = f"{type(exc).__name__}: {exc}"
+                    self._state = RunState.PAUSED
+                    continue
+                self._rtf_window.append((time.perf_counter(), self.latest.time_s))

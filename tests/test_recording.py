@@ -1,0 +1,386 @@
+"""The data server (issue 17): the snapshot codec, segmented Parquet, the recorder, replay, export.
+
+Real simulations throughout (JSBSim, the autopilot's status table); the codec is also
+held to structures the snapshot does not carry yet (nested dataclasses, per-group
+tables, 2-D columns, row texts), so fields other subsystems add are recorded without
+new code. The kill -9, tlog and REST tests are in test_recording_server.py.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import textwrap
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+import pytest
+
+from imflysim.cli import main
+from imflysim.recording import columns, run, segments
+from imflysim.recording.events import EventKind
+from imflysim.recording.export import ExportError, export_run
+from imflysim.recording.recorder import Recorder
+from imflysim.recording.replay import RecordedRun, ReplayRunner
+from imflysim.sim.runner import RunState
+from imflysim.sim.scenarios import parse_scenario
+from imflysim.sim.simulation import Simulation
+from imflysim.sim.snapshot import STATE_FIELDS
+
+FLEET_YAML = textwrap.dedent(
+    """\
+    name: fleet
+    seed: 7
+    origin: {lat_deg: 32.5, lon_deg: 116.8, alt_m: 25}
+    camps:
+      - {name: blue, color: "#3070ff"}
+      - {name: red, color: "#ff3030"}
+    groups:
+      - {name: quad, count: 2, model: imfly_quad, camp: blue, altitude_m: 20}
+      - {name: wing, model: imfly_fw, camp: red, altitude_m: 150, layout: {center: {north_m: -300}}}
+    """
+)
+
+
+def assert_same(a, b, where: str = "snapshot") -> None:
+    """Field for field, bit for bit (NaN equals NaN), dtypes included."""
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        assert type(a) is type(b), where
+        for f in dataclasses.fields(a):
+            assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape, where
+        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), where
+    elif isinstance(a, (tuple, list)):
+        assert type(a) is type(b) and len(a) == len(b), where
+        for k, (x, y) in enumerate(zip(a, b)):
+            assert_same(x, y, f"{where}[{k}]")
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            assert_same(a[k], b[k], f"{where}[{k!r}]")
+    elif isinstance(a, float) and a != a:
+        assert b != b, where
+    else:
+        assert a == b and type(a) is type(b), (where, a, b)
+
+
+def fly(scenario, seconds: float, recorder: Recorder | None = None) -> list:
+    sim = Simulation(scenario)
+    live = [sim.latest]
+    if recorder is not None:
+        recorder.offer(sim.latest, scenario)
+    while sim.time_s < seconds - 1e-9:
+        snap = sim.step()
+        live.append(snap)
+        if recorder is not None:
+            recorder.offer(snap, scenario)
+    return live
+
+
+@pytest.fixture(scope="module")
+def fleet():
+    return parse_scenario(FLEET_YAML)
+
+
+@pytest.fixture(scope="module")
+def recorded(fleet, tmp_path_factory):
+    """A 12 s run of the fleet, recorded (and the live snapshots, kept by the test)."""
+    root = tmp_path_factory.mktemp("recordings")
+    recorder = Recorder(root)
+    recorder.record(EventKind.RUN, "start", source="test")
+    live = fly(fleet, 12.0, recorder)
+    (path,) = recorder.close()
+    assert recorder.error is None
+    return path, live
+
+
+# -- the codec -------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Fix:
+    lat_deg: np.ndarray
+    vel_ned_mps: np.ndarray
+    """(m, 3)"""
+    time_s: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Frame:
+    gps: Fix
+    baro: Fix | None
+    quality: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class Table:
+    mode: np.ndarray
+    home: np.ndarray
+    """(n, 3)"""
+    reasons: dict
+    counts: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class Unrecordable:
+    names: list
+
+
+@dataclasses.dataclass(frozen=True)
+class FutureSnapshot:
+    """A snapshot with the kinds of fields later subsystems add (recorded by the same code)."""
+
+    frame: int
+    time_s: float
+    nodes: tuple
+    origin: tuple
+    states: np.ndarray
+    status: np.ndarray
+    crash_reasons: dict
+    table: Table | None = None
+    sensors: tuple = ()
+    extra: Unrecordable | None = None
+    later: Table | None = None
+
+
+def _future(k: int, n: int = 4) -> FutureSnapshot:
+    rng = np.random.default_rng(k)
+    groups = ((np.array([0, 2], np.int32), Frame(Fix(rng.normal(size=2), rng.normal(size=(2, 3)), 0.5 * k), None,
+                                                  rng.integers(0, 9, 2).astype(np.uint8))),
+              (np.array([1, 3], np.int32), Frame(Fix(rng.normal(size=2), rng.normal(size=(2, 3)), 0.5 * k),
+                                                  Fix(rng.normal(size=2), np.full((2, 3), np.nan), 0.1 * k),
+                                                  rng.integers(0, 9, 2).astype(np.uint8))))
+    table = Table(np.arange(n, dtype=np.int8) - 1, rng.normal(size=(n, 3)), {1: f"reason {k}"} if k % 2 else {},
+                  np.arange(n, dtype=np.int64) * k)
+    return FutureSnapshot(k * 4, k / 30, ("a", "b", "c", "d"), (1.0, 2.0, 3.0), rng.normal(size=(n, len(STATE_FIELDS))),
+                          np.zeros(n, np.int8), {2: "hit the ground"} if k > 3 else {}, table, groups,
+                          Unrecordable(["x"]))
+
+
+def test_codec_records_fields_it_was_never_told_about_and_rebuilds_them():
+    snaps = [_future(k) for k in range(6)]
+    layouts = columns.describe(snaps[0])
+    assert [t.name for t in layouts.tables] == ["truth", "table", "sensors.0", "sensors.1"]
+    assert layouts.unrecorded == {"extra.names": "list"}  # said, not guessed at; `later` is None: absent
+    truth = layouts.table("truth")
+    assert truth.columns[:len(STATE_FIELDS)] == STATE_FIELDS and truth.columns[-2:] == ("status", "crash_reasons")
+    assert layouts.table("table").columns == ("mode", "home.0", "home.1", "home.2", "reasons", "counts")
+    assert layouts.table("sensors.1").columns == ("gps.lat_deg", "gps.vel_ned_mps.0", "gps.vel_ned_mps.1",
+                                                  "gps.vel_ned_mps.2", "gps.time_s", "baro.lat_deg",
+                                                  "baro.vel_ned_mps.0", "baro.vel_ned_mps.1", "baro.vel_ned_mps.2",
+                                                  "baro.time_s", "quality")
+    # through the manifest's JSON and back, as a replay reads it
+    layouts = run.Manifest.from_json(json.loads(json.dumps(run.Manifest(
+        "x", "s", 0, 120.0, 30.0, (1.0, 2.0, 3.0), (), layouts, 0.0).to_json())), "run.json").layouts
+    for layout in layouts.tables:
+        table = columns.encode(snaps, layout)
+        assert table.column_names[:3] == ["frame", "time_s", "node"]
+        rows = 4 if layout.rows is None else 2
+        assert table.num_rows == rows * len(snaps)
+        back = columns.decode(table, layout, len(snaps))
+        for snap, got in zip(snaps, back):
+            if layout.name == "truth":
+                assert_same({"states": snap.states, "status": snap.status, "crash_reasons": snap.crash_reasons}, got)
+            elif layout.group is None:
+                assert_same(getattr(snap, layout.field), got)
+            else:
+                indices, frame = snap.sensors[layout.group]
+                assert_same(frame, got)
+                assert_same(indices, layout.row_indices())
+
+
+def test_a_structure_change_within_a_run_is_refused_not_misrecorded():
+    snaps = [_future(k) for k in range(3)]
+    layout = columns.describe(snaps[0]).table("table")
+    changed = dataclasses.replace(snaps[2], table=dataclasses.replace(snaps[2].table, home=np.zeros((4, 2))))
+    with pytest.raises(columns.LayoutError, match="home changed shape"):
+        columns.encode([*snaps[:2], changed], layout)
+
+
+# -- segments ----------------------------------------------------------------------------------------
+def test_segments_compact_merge_and_a_kill_between_steps_counts_nothing_twice(tmp_path, monkeypatch):
+    import pyarrow as pa
+
+    monkeypatch.setattr(segments, "COMPACT_SEGMENTS", 3)
+    writer = segments.SegmentWriter(tmp_path, "t")
+    for k in range(7):
+        writer.write(pa.table({"frame": pa.array([k, k], pa.int64()), "text": pa.array([None, None], pa.string())
+                               if k == 0 else pa.array(["a", None])}))
+    names = sorted(p.name for p in (tmp_path / "t").iterdir())
+    assert names == ["chunk-00000001-00000003.parquet", "chunk-00000004-00000006.parquet", "seg-00000007.parquet"]
+    # a kill right after a chunk was renamed into place, before its segments were deleted
+    pq.write_table(pa.table({"frame": pa.array([4, 4], pa.int64()), "text": pa.array(["a", None])}),
+                   tmp_path / "t" / "seg-00000004.parquet")
+    frames = segments.read_table(tmp_path, "t").column("frame").to_pylist()
+    assert frames == [k for k in range(7) for _ in range(2)]
+    merged = writer.close()
+    assert merged == tmp_path / "t.parquet" and not (tmp_path / "t").exists()
+    assert pq.read_table(merged).column("frame").to_pylist() == frames
+    assert segments.table_files(tmp_path, "t") == [merged]
+
+
+# -- recorder and replay --------------------------------------------------------------------------------
+def test_replay_gives_the_live_runs_snapshots_bit_for_bit(recorded):
+    path, live = recorded
+    manifest = run.read_manifest(path)
+    assert manifest.state is run.RecordingState.COMPLETE and manifest.snapshots == len(live) == 361
+    assert (manifest.scenario, manifest.seed, manifest.nodes) == ("fleet", 7, live[0].nodes)
+    assert [t.name for t in manifest.layouts.tables] == ["truth", "autopilot"] and not manifest.layouts.unrecorded
+    assert sorted(p.name for p in path.iterdir()) == ["autopilot.parquet", "events.parquet", "run.json",
+                                                      "scenario.yaml", "snapshots.parquet", "truth.parquet"]
+    replayed = RecordedRun(path)
+    assert len(replayed) == len(live) and replayed.span_s() == (0.0, pytest.approx(12.0))
+    for k in [*range(len(live))][::-1]:  # backwards: blocks are read out of order too
+        assert_same(live[k], replayed.snapshot(k), f"snapshot {k}")
+    assert replayed.snapshot(5).nodes is replayed.snapshot(300).nodes  # one node set for the whole run
+    assert replayed.at(6.01).frame == 720 and replayed.at(-3).frame == 0
+    assert [s.frame for s in replayed.between(1.0, 2.0, 0.5)] == [120, 180, 240]
+    assert replayed.scenario.name == "fleet" and replayed.scenario.access is None
+    # the autopilot really flew: its status table changed within the run and was recorded as it was
+    assert live[-1].autopilot is not None and replayed.snapshot(360).autopilot.battery_pct[0] < 100.0
+
+
+def test_replay_runner_plays_the_recording_as_the_simulation_ran(recorded):
+    path, live = recorded
+    runner = ReplayRunner(RecordedRun(path), speed=None)
+    seen = []
+    runner.add_listener(seen.append)
+    try:
+        assert runner.state is RunState.READY and runner.latest.frame == 0
+        runner.start()
+        runner._thread.join(timeout=0.01)
+        for _ in range(2000):
+            if runner.state is RunState.PAUSED:
+                break
+            runner._thread.join(timeout=0.01)
+        assert runner.state is RunState.PAUSED and runner.at_end
+        assert [s.frame for s in seen] == [s.frame for s in live[1:]]
+        for k in (1, 100, 359):
+            assert_same(live[k + 1], seen[k])
+        runner.seek(3.0)
+        assert runner.latest.frame == 360 and seen[-1] is runner.latest
+        with pytest.raises(Exception, match="outside the recording"):
+            runner.seek(99.0)
+        with pytest.raises(Exception, match="a replay plays a recorded run"):
+            runner.reset(parse_scenario(FLEET_YAML))
+        runner.reset()
+        assert runner.state is RunState.READY and runner.latest.frame == 0
+    finally:
+        runner.close()
+
+
+def test_a_reset_starts_a_new_run_and_events_land_in_their_own_run(fleet, tmp_path):
+    recorder = Recorder(tmp_path)
+    sim = Simulation(fleet)
+    recorder.offer(sim.latest, fleet)
+    recorder.record(EventKind.RUN, "start", source="api:admin")
+    for _ in range(30):
+        recorder.offer(sim.step(), fleet)
+    recorder.record(EventKind.CONSOLE, "command", source="api:operator:blue", detail={"nodes": ["quad-1"]})
+    recorder.record(EventKind.RUN, "reset", source="api:admin")
+    other = parse_scenario(FLEET_YAML.replace("name: fleet", "name: second"))
+    sim2 = Simulation(other)
+    recorder.offer(sim2.latest, other)  # a reset publishes the new simulation's first snapshot
+    recorder.record(EventKind.RUN, "start", source="api:admin")
+    for _ in range(15):
+        recorder.offer(sim2.step(), other)
+    recorder.offer(Simulation(fleet).latest, fleet)  # a reset never started: no folder
+    runs = recorder.close()
+    assert [run.read_manifest(p).scenario for p in runs] == ["fleet", "second"]
+    assert [run.read_manifest(p).snapshots for p in runs] == [31, 16]
+    assert len(list(tmp_path.iterdir())) == 2
+    first = pq.read_table(runs[0] / "events.parquet").to_pylist()
+    assert [(e["kind"], e["name"], e["source"]) for e in first] == [
+        ("run", "start", "api:admin"), ("console", "command", "api:operator:blue"), ("run", "reset", "api:admin")]
+    assert json.loads(first[1]["detail"]) == {"nodes": ["quad-1"]} and first[1]["frame"] == 120
+    second = pq.read_table(runs[1] / "events.parquet").to_pylist()
+    assert [(e["kind"], e["name"]) for e in second] == [("run", "start")] and second[0]["frame"] == 0
+
+
+def test_a_crash_is_an_event(tmp_path):
+    scenario = parse_scenario(textwrap.dedent(
+        """\
+        name: drop
+        origin: {lat_deg: 47.0, lon_deg: 8.0, alt_m: 400}
+        camps: [{name: blue}]
+        groups:
+          - {name: brick, model: c172x, camp: blue, altitude_m: 40, airspeed_mps: 5, trim: false}
+        """))
+    recorder = Recorder(tmp_path)
+    live = fly(scenario, 10.0, recorder)
+    (path,) = recorder.close()
+    assert live[-1].crash_reasons, "the test needs a crash"
+    crashes = [e for e in pq.read_table(path / "events.parquet").to_pylist() if e["kind"] == "crash"]
+    assert [(e["node_id"], json.loads(e["detail"])["reason"]) for e in crashes] == [("brick", live[-1].crash_reasons[0])]
+    first = next(s for s in live if s.crash_reasons)
+    assert crashes[0]["frame"] == first.frame
+
+
+def test_an_unclosed_run_reads_back_and_is_listed_interrupted(fleet, tmp_path):
+    """What a kill leaves (the disk between two flushes): segments, a manifest saying `recording`."""
+    import shutil
+
+    recorder = Recorder(tmp_path / "live", flush_s=0.05)
+    live = fly(fleet, 2.0, recorder)
+    assert recorder.sync()
+    killed = tmp_path / "killed"
+    shutil.copytree(recorder.active_run, killed / recorder.active_run.name)  # the folder as a kill now would leave it
+    recorder.close()
+    path = killed / recorder.closed_runs[0].name
+    assert (path / "truth").is_dir() and not (path / "truth.parquet").exists()
+    (summary,) = run.list_runs(killed)
+    assert summary.state is run.RecordingState.INTERRUPTED and summary.duration_s == pytest.approx(2.0)
+    replayed = RecordedRun(path)
+    assert len(replayed) == len(live)
+    assert_same(live[-1], replayed.snapshot(len(live) - 1))
+    out = export_run(path, tmp_path / "out", "parquet")
+    assert pq.read_table(out[0]).num_rows == len(live) * 3
+
+
+# -- export -----------------------------------------------------------------------------------------------
+def test_export_round_trips_in_every_format_with_nodes_and_fields(recorded, tmp_path):
+    path, live = recorded
+    n = len(live)
+    expected = {("truth", "lat_deg"): np.stack([s.col("lat_deg")[[0, 1]] for s in live]).ravel(),
+                ("autopilot", "battery_pct"): np.stack([s.autopilot.battery_pct[[0, 1]] for s in live]).ravel()}
+    ids = ["quad-1", "quad-2"] * n
+    for fmt in ("parquet", "csv", "hdf5"):
+        out = export_run(path, tmp_path / fmt, fmt, nodes=["quad-*"], fields=["lat_deg", "battery_pct"])
+        for (table, field), values in expected.items():
+            if fmt == "parquet":
+                got = pq.read_table(tmp_path / fmt / f"{table}.parquet")
+                columns_, cols = got.column_names, {c: got.column(c).to_numpy(zero_copy_only=False) for c in got.column_names}
+            elif fmt == "csv":
+                got = pacsv.read_csv(tmp_path / fmt / f"{table}.csv")
+                columns_, cols = got.column_names, {c: got.column(c).to_numpy(zero_copy_only=False) for c in got.column_names}
+            else:
+                with h5py.File(out[0]) as f:
+                    columns_ = list(f[table])
+                    cols = {c: f[table][c][()] for c in columns_}
+                    cols["node_id"] = np.array([v.decode() for v in cols["node_id"]], dtype=object)
+                    assert json.loads(f.attrs["imflysim_manifest"])["name"] == path.name
+            assert set(columns_) == {"frame", "time_s", "node", "node_id", field}, (fmt, table)
+            assert np.array_equal(cols[field], values), (fmt, table)  # CSV prints doubles round-trip exact
+            assert list(cols["node_id"]) == ids and np.array_equal(cols["frame"], np.repeat([s.frame for s in live], 2))
+    with pytest.raises(ExportError, match=r"no node matches 'ghost-\*'.*quad-1, quad-2, wing"):
+        export_run(path, tmp_path / "bad", "csv", nodes=["ghost-*"])
+    with pytest.raises(ExportError, match="no column 'lat'.*truth: lat_deg"):
+        export_run(path, tmp_path / "bad", "csv", fields=["lat"])
+    with pytest.raises(ExportError, match="exists already"):
+        export_run(path, tmp_path / "parquet", "parquet", nodes=["quad-*"], fields=["lat_deg"])
+    assert not (tmp_path / "bad").exists()
+
+
+def test_export_cli_with_a_progress_bar(recorded, tmp_path, capsys):
+    path, live = recorded
+    assert main(["export", str(path), "--format", "csv", "--out", str(tmp_path / "csv"), "--nodes", "wing"]) == 0
+    captured = capsys.readouterr()
+    assert "100%" in captured.err and "rows" in captured.err
+    truth = pacsv.read_csv(tmp_path / "csv" / "truth.csv")
+    assert truth.num_rows == len(live) and set(truth.column("node_id").to_pylist()) == {"wing"}
+    events = pacsv.read_csv(tmp_path / "csv" / "events.csv").to_pylist()
+    assert [(e["kind"], e["name"], e["source"]) for e in events] == [("run", "start", "test")]
+    assert main(["export", str(tmp_path / "nowhere")]) == 2
+    assert "no such run folder" in capsys.readouterr().err
