@@ -22,6 +22,11 @@ The simulation thread is never involved: the service reads the latest snapshot
 through ``snapshot_source()`` and never waits for anything. A client that is slow,
 silent or gone costs at most a dropped datagram.
 
+While the runtime records, :meth:`MavlinkService.start_tlogs` has the streamer log every
+node's traffic (the I/O thread forwards what it receives; the streamer sees what is sent),
+and :meth:`MavlinkService.observe` reports chosen received messages (commands) to the
+recorder as they are handled.
+
 After a simulation reset the nodes and handles change: :meth:`MavlinkService.rebind`
 swaps them in (sockets, peers and stream settings stay; new nodes get new sockets,
 removed ones are closed). :meth:`MavlinkService.for_runner` does this by itself for a
@@ -118,6 +123,10 @@ class MavlinkService:
         self._thread: threading.Thread | None = None
         self._stop = False
         self._snapshot = None
+        self._tlogging = False
+        """Received datagrams go to the streamer for the tlogs (:meth:`start_tlogs`)."""
+        self._observed: frozenset[str] = frozenset()
+        self._observer: Callable[[int, LinkKind, tuple[str, int], object], None] | None = None
         self.cpu_s = 0.0
         """CPU seconds the I/O thread has used (``time.thread_time``), for benchmarks."""
         self.loops = 0
@@ -234,6 +243,31 @@ class MavlinkService:
 
         runner.add_listener(follow)
         return service
+
+    # -- recording -------------------------------------------------------------------------
+    def start_tlogs(self, directory, node_ids: dict[int, str]) -> None:
+        """Log every node's MAVLink traffic, sent and received, to ``directory/<node id>.tlog`` (any thread)."""
+        def apply() -> None:
+            if self._streamer is not None:
+                self._streamer.start_tlogs(str(directory), node_ids)
+                self._tlogging = True
+
+        self._post(apply)
+
+    def stop_tlogs(self) -> None:
+        """Close the tlogs (any thread); traffic after this is not logged."""
+        def apply() -> None:
+            self._tlogging = False
+            if self._streamer is not None:
+                self._streamer.stop_tlogs()
+
+        self._post(apply)
+
+    def observe(self, message_names: frozenset[str],
+                observer: Callable[[int, LinkKind, tuple[str, int], object], None] | None) -> None:
+        """Call ``observer(node index, link kind, sender address, message)`` on the I/O thread for every
+        received message named in ``message_names`` (before it is handled; keep it cheap). ``None`` stops."""
+        self._observed, self._observer = frozenset(message_names), observer
 
     # -- introspection -------------------------------------------------------------------
     def ports(self, index: int) -> MavlinkPorts:
@@ -543,12 +577,20 @@ class MavlinkService:
             msgs = link.parse(data)
             if not msgs:
                 continue
+            if self._tlogging:
+                self._streamer.received(link.link_id, time.time(), data)
             first = link.peer is None
             if link.latch(addr, time.monotonic()):  # its first client (or, on the console link, a new one)
                 if first and not link.stream_before_peer:
                     self._set_streams(link, link.rates_hz)
                 self._configure(link)
+            observer = self._observer
             for msg in msgs:
+                if observer is not None and msg.get_type() in self._observed:
+                    try:
+                        observer(ep.index, link.kind, addr, msg)
+                    except Exception:  # an observer must never stop the endpoint
+                        log.exception("MAVLink message observer failed")
                 ep.dispatch(link, msg)
 
     def _forward_events(self) -> None:

@@ -17,6 +17,11 @@ what it cannot know by itself:
   frame with the link's next sequence number (and its checksum) — a GCS sees one
   gap-free sequence per vehicle, as from PX4.
 
+- when the runtime records (docs/recording.md), a directory for the nodes' tlogs and the
+  datagrams the I/O thread received: the streamer appends everything each node's links
+  send and receive to ``<node>.tlog`` (``imflysim.recording.tlog``), flushed every
+  ``tlog.FLUSH_S``.
+
 The sockets stay the I/O thread's for receiving; the streamer gets duplicates of their
 descriptors (``socket.send_fds``) and only sends. Control messages travel over a Unix
 ``SOCK_SEQPACKET`` pair as pickles; the streamer reports its counters and CPU time back
@@ -42,8 +47,9 @@ from pymavlink.dialects.v20 import common as mav
 
 from imflysim import children
 from imflysim.mavlink.crc import crc16
-from imflysim.mavlink.link import LINK_KINDS, LinkKind
+from imflysim.mavlink.link import LINK_KINDS, Link, LinkKind
 from imflysim.mavlink.udp import send_message
+from imflysim.recording import tlog
 
 log = logging.getLogger(__name__)
 
@@ -224,6 +230,8 @@ class StreamerClient:
         self.board = SnapshotBoard(max(capacity, 1), width)
         self._outbox: list[tuple[int, bytes]] = []
         self._outbox_bytes = 0
+        self._received: list[tuple[int, float, bytes]] = []
+        """Datagrams the I/O thread received, for the tlogs (only while :meth:`start_tlogs` is on)."""
         self._ctl, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         ctx = children.context()
         self.process = ctx.Process(target=_child_main, args=(child, self.board.name, self.board.rows, width,
@@ -300,10 +308,27 @@ class StreamerClient:
             self.flush_sends()
 
     def flush_sends(self) -> None:
+        if self._received:
+            got, self._received = self._received, []
+            self._post_now(("rx", got))
         if not self._outbox:
             return
         batch, self._outbox, self._outbox_bytes = self._outbox, [], 0
         self._post_now(("send", batch))
+
+    def start_tlogs(self, directory: str, node_ids: dict[int, str]) -> None:
+        """Log every node's traffic to ``directory/<node id>.tlog`` from now on (a new directory replaces the old)."""
+        self._post(("tlog", directory, dict(node_ids)))
+
+    def stop_tlogs(self) -> None:
+        self._post(("tlog", None, {}))
+
+    def received(self, lid: int, wall_unix_s: float, data: bytes) -> None:
+        """A datagram link ``lid`` received (for the tlog; leaves with :meth:`flush_sends`)."""
+        self._received.append((lid, wall_unix_s, data))
+        self._outbox_bytes += len(data) + 24
+        if self._outbox_bytes > SEND_BATCH_BYTES:
+            self.flush_sends()
 
     def publish(self, snap) -> None:
         if len(snap.states) > self.board.rows:  # the swarm grew (a new scenario): a bigger board
@@ -359,14 +384,29 @@ class _StatusHandle:
         return self.current
 
 
+@dataclass(eq=False)
+class _LoggedLink(Link):
+    """The streamer's link: what it sends also goes to its node's tlog while one is open."""
+
+    tlog: tlog.TlogWriter | None = None
+    tlog_bits: int = 0
+
+    def flush(self) -> None:
+        writer = self.tlog
+        if writer is not None and self.out and self.destination is not None:
+            now = time.time()
+            for chunk in self.out:  # each entry is whole packets: one queued message, or a re-stamped answer
+                writer.write(now, self.tlog_bits, chunk)
+        super().flush()
+
+
 class _Streamer:
     """Runs in the child: the links, their schedule, the endpoints' telemetry builders."""
 
     def __init__(self, ctl: socket.socket, board: SnapshotBoard, start_unix_s: float):
         from imflysim.mavlink.endpoint import NodeEndpoint  # the builders live with the endpoint
-        from imflysim.mavlink.link import Link
 
-        self._NodeEndpoint, self._Link = NodeEndpoint, Link
+        self._NodeEndpoint = NodeEndpoint
         self.ctl = ctl
         self.board = board
         self.start_unix_s = start_unix_s
@@ -378,6 +418,9 @@ class _Streamer:
         self._snapshot = None
         self._version = -1.0
         self._nodes_meta: dict[int, SimpleNamespace] = {}
+        self.tlogs: dict[int, tlog.TlogWriter] = {}
+        """Node index → its tlog, while the runtime records."""
+        self._tlog_flush_at = 0.0
 
     # what NodeEndpoint's telemetry asks of its service
     def snapshot(self):
@@ -440,17 +483,55 @@ class _Streamer:
             self.board.close()
             self.board = SnapshotBoard(message[2], self.board.width, name=message[1])
             self._version = -1.0
+        elif kind == "rx":
+            for lid, wall_s, data in message[1]:
+                link = self.links.get(lid)
+                if link is not None and link.tlog is not None:
+                    link.tlog.write(wall_s, link.tlog_bits, data)
+        elif kind == "tlog":
+            self._set_tlogs(message[1], message[2])
         elif kind == "close":
             return False
         return True
+
+    def _set_tlogs(self, directory: str | None, node_ids: dict[int, str]) -> None:
+        self.close_tlogs()
+        if directory is not None:
+            for index, node_id in node_ids.items():
+                try:
+                    self.tlogs[index] = tlog.TlogWriter(os.path.join(directory, f"{node_id}.tlog"))
+                except OSError as exc:
+                    log.warning("tlog for %s: %s", node_id, exc)
+        for lid, link in self.links.items():
+            link.tlog = self.tlogs.get(link_index(lid))
+        self._tlog_flush_at = time.monotonic() + tlog.FLUSH_S
+
+    def close_tlogs(self) -> None:
+        for link in self.links.values():
+            link.tlog = None
+        for writer in self.tlogs.values():
+            try:
+                writer.close()
+            except OSError as exc:
+                log.warning("tlog %s: %s", writer.path, exc)
+        self.tlogs = {}
+
+    def flush_tlogs(self) -> None:
+        for writer in self.tlogs.values():
+            try:
+                writer.flush()
+            except OSError as exc:  # a full disk: the telemetry goes on
+                log.warning("tlog %s: %s", writer.path, exc)
 
     def _add(self, setups: list[LinkSetup], meta: dict[int, SimpleNamespace], fds: list[int]) -> None:
         self._nodes_meta.update(meta)
         pending: dict[int, list] = {}
         for setup, fd in zip(setups, fds):
             sock = socket.socket(fileno=fd)
-            link = self._Link(setup.kind, setup.system_id, sock, 0, setup.destination, {}, stream_before_peer=True)
+            link = _LoggedLink(setup.kind, setup.system_id, sock, 0, setup.destination, {}, stream_before_peer=True)
             link.link_id = setup.link_id
+            link.tlog_bits = tlog.LINK_BITS[setup.kind]
+            link.tlog = self.tlogs.get(setup.index)
             self.links[setup.link_id] = link
             pending.setdefault(setup.index, []).append((setup, link))
         for index, pairs in pending.items():
@@ -554,6 +635,8 @@ class _Streamer:
             if self.heap:
                 wait = min(wait, max(self.heap[0][0], last_fire + ROUND_S) - now)
             wait = min(wait, next_report - now)
+            if self.tlogs:
+                wait = min(wait, self._tlog_flush_at - now)
             readable, _, _ = select.select([ctl], [], [], max(wait, 0.0))
             if readable:
                 ctl.setblocking(False)
@@ -574,6 +657,9 @@ class _Streamer:
                 last_fire = now
                 self._refresh_snapshot()
                 self.fire(now)
+            if self.tlogs and now >= self._tlog_flush_at:
+                self._tlog_flush_at = now + tlog.FLUSH_S
+                self.flush_tlogs()
             if now >= next_report:
                 next_report = now + REPORT_S
                 try:
@@ -596,6 +682,7 @@ def _child_main(ctl: socket.socket, board_name: str, rows: int, width: int, star
     try:
         streamer.run()
     finally:
+        streamer.close_tlogs()  # what is buffered reaches the files, also when the server was killed
         for link in streamer.links.values():
             link.sock.close()
         streamer.board.close()
