@@ -1,4 +1,4 @@
-"""Headless runs: every shipped scenario flies 30 s; ``imflysim run`` writes Parquet; bench JSON."""
+"""Headless runs: every shipped scenario flies 30 s; ``imflysim run`` records a run folder; bench JSON."""
 
 import json
 from pathlib import Path
@@ -30,28 +30,37 @@ def test_every_shipped_scenario_flies_30_s(path):
             assert st["airspeed_mps"] == pytest.approx(start[i]["airspeed_mps"], abs=3.0)
 
 
-def test_run_writes_a_trajectory_per_node(tmp_path, capsys):
-    out = tmp_path / "run"
+def test_run_records_a_run_folder(tmp_path, capsys):
+    root = tmp_path / "recordings"
     scenario = Path(__file__).parents[1] / "scenarios" / "single-quadrotor.yaml"
-    assert main(["run", str(scenario), "--duration", "5", "--out", str(out), "--quiet"]) == 0
+    assert main(["run", str(scenario), "--duration", "5", "--record", str(root), "--quiet"]) == 0
     text = capsys.readouterr().out
     assert "real-time factor" in text and "quad" in text and "active" in text
-    files = sorted(out.glob("*.parquet"))
-    assert [f.name for f in files] == ["quad.parquet"]
-    table = pq.read_table(files[0])
-    assert table.num_rows == 5 * 30 + 1
-    cols = table.column_names
-    for c in ("time_s", "lat_deg", "lon_deg", "alt_amsl_m", "vel_d_mps", "qw", "status"):
-        assert c in cols
-    t = table.column("time_s").to_pylist()
+    (run_dir,) = root.iterdir()
+    assert f"recorded {run_dir}/" in text
+    manifest = json.loads((run_dir / "run.json").read_text())
+    assert manifest["state"] == "complete" and manifest["scenario"] == "single-quadrotor"
+    assert [n["node_id"] for n in manifest["nodes"]] == ["quad"] and manifest["nodes"][0]["model"] == "imfly_quad"
+    truth = pq.read_table(run_dir / "truth.parquet")
+    assert truth.num_rows == 5 * 30 + 1
+    for c in ("frame", "time_s", "node", "lat_deg", "lon_deg", "alt_amsl_m", "vel_d_mps", "roll_rad", "status"):
+        assert c in truth.column_names
+    t = truth.column("time_s").to_pylist()
     assert t[0] == 0.0 and t[-1] == pytest.approx(5.0)
-    meta = json.loads(table.schema.metadata[b"imflysim"])
-    assert meta["node_id"] == "quad" and meta["model"] == "imfly_quad"
+    events = pq.read_table(run_dir / "events.parquet").to_pylist()
+    assert [(e["kind"], e["name"], e["source"]) for e in events] == [("run", "start", "cli")]
+
+
+def test_run_without_recording_writes_nothing(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    scenario = Path(__file__).parents[1] / "scenarios" / "single-quadrotor.yaml"
+    assert main(["run", str(scenario), "--duration", "0.5", "--no-record", "--quiet"]) == 0
+    assert "recorded" not in capsys.readouterr().out and list(tmp_path.iterdir()) == []
 
 
 def test_run_at_a_paced_speed(tmp_path, capsys):
     scenario = Path(__file__).parents[1] / "scenarios" / "single-fixedwing.yaml"
-    assert main(["run", str(scenario), "--duration", "0.5", "--speed", "10", "--quiet"]) == 0
+    assert main(["run", str(scenario), "--duration", "0.5", "--speed", "10", "--quiet", "--no-record"]) == 0
     assert "sim time 0.50 s" in capsys.readouterr().out
 
 

@@ -1,4 +1,4 @@
-"""The ``imflysim`` command line: ``serve``, ``run`` (headless) and ``bench``.
+"""The ``imflysim`` command line: ``serve``, ``run`` (headless), ``replay``, ``export`` and ``bench``.
 
 Exit codes: 0 success, 2 bad input (scenario, arguments), 1 anything else. A bad
 scenario prints ``file: field.path: problem`` lines on stderr.
@@ -18,6 +18,7 @@ from imflysim import __version__
 from imflysim.errors import IMFlySimError, ScenarioError
 
 EXIT_BAD_INPUT = 2
+DEFAULT_RECORD_DIR = Path("recordings")
 
 
 def _speed(text: str) -> float | None:
@@ -43,14 +44,37 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--port", type=int, help="HTTP port (default 8000)")
     s.add_argument("--referee-port", type=int, help="viser's own port (default 8080; 0 disables the referee)")
     s.add_argument("--start", action="store_true", help="start the simulation at once")
+    s.add_argument("--record", nargs="?", type=Path, const=DEFAULT_RECORD_DIR, metavar="DIR",
+                   help=f"record every run into a run folder under DIR (default {DEFAULT_RECORD_DIR}/; "
+                        "docs/recording.md)")
     s.add_argument("--log-level", default="info")
 
-    r = sub.add_parser("run", help="fly a scenario headless and write trajectories")
+    r = sub.add_parser("run", help="fly a scenario headless, recorded into a run folder")
     r.add_argument("scenario", type=Path)
     r.add_argument("--duration", type=float, required=True, help="simulated seconds")
     r.add_argument("--speed", type=_speed, default=None, help="real-time multiplier or 'max' (default max)")
-    r.add_argument("--out", type=Path, help="directory for per-node Parquet trajectories")
+    r.add_argument("--record", type=Path, default=DEFAULT_RECORD_DIR, metavar="DIR",
+                   help=f"where the run folder goes (default {DEFAULT_RECORD_DIR}/)")
+    r.add_argument("--no-record", action="store_true", help="record nothing")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p_replay = sub.add_parser("replay", help="serve a recorded run to the referee, REST and the stream as if live")
+    p_replay.add_argument("run_dir", type=Path, metavar="RUN_DIR")
+    p_replay.add_argument("--host", help="bind address (default 127.0.0.1)")
+    p_replay.add_argument("--port", type=int, help="HTTP port (default 8000)")
+    p_replay.add_argument("--referee-port", type=int, help="viser's own port (default 8080; 0 disables the referee)")
+    p_replay.add_argument("--speed", type=_speed, default=1.0, help="playback speed: a multiplier or 'max' (default 1)")
+    p_replay.add_argument("--start", action="store_true", help="start playing at once")
+    p_replay.add_argument("--log-level", default="info")
+
+    e = sub.add_parser("export", help="write a recorded run as a dataset (Parquet, CSV, HDF5) or PX4 ULogs")
+    e.add_argument("run_dir", type=Path, metavar="RUN_DIR")
+    e.add_argument("--format", choices=["parquet", "csv", "hdf5", "ulog"], default="parquet")
+    e.add_argument("--nodes", nargs="+", metavar="NODE", help="node ids or shell patterns (default: every node)")
+    e.add_argument("--fields", nargs="+", metavar="FIELD", help="columns to keep (default: all)")
+    e.add_argument("--out", type=Path, help="output directory (default ./<run>-<format>/)")
+    e.add_argument("--overwrite", action="store_true", help="replace files that exist")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
 
     b = sub.add_parser("bench", help="benchmark the core against bare JSBSim stepping, or (--api-load) the API "
                                      "server under load (JSON)")
@@ -81,7 +105,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return {"serve": _serve, "run": _run, "bench": _bench}[args.command](args)
+        return {"serve": _serve, "run": _run, "replay": _replay, "export": _export, "bench": _bench}[args.command](args)
     except ScenarioError as exc:
         print(f"error: invalid scenario\n{exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -97,9 +121,6 @@ def _exit_on_sigterm(signum, frame) -> None:
 
 
 def _serve(args) -> int:
-    import uvicorn
-
-    from imflysim.api.app import create_app, server_config
     from imflysim.api.auth import check_bind
     from imflysim.runtime import Runtime
     from imflysim.settings import Settings
@@ -107,12 +128,24 @@ def _serve(args) -> int:
 
     overrides = {k: v for k, v in {
         "scenario": args.scenario, "host": args.host, "port": args.port, "referee_port": args.referee_port,
+        "record_dir": args.record,
     }.items() if v is not None}
     if args.start:
         overrides["autostart"] = True
     settings = Settings(**overrides)
     scenario = load_scenario(settings.scenario, settings.aircraft_dir)
     check_bind(settings, scenario)  # nothing open on a network address (docs/api.md)
+    what = f"scenario {settings.scenario}" + (f", recording into {settings.record_dir}/" if settings.record_dir else "")
+    return _serve_runtime(args, settings, lambda: Runtime(settings, scenario), what)
+
+
+def _serve_runtime(args, settings, make_runtime, what: str) -> int:
+    """Build the runtime (a bad scenario or a taken port is one clear error, exit 2), serve it until stopped,
+    close it: the CLI owns it."""
+    import uvicorn
+
+    from imflysim.api.app import create_app, server_config
+
     if settings.referee_port:
         from imflysim.referee import RefereePortInUse, check_port_free
 
@@ -122,23 +155,56 @@ def _serve(args) -> int:
             print(f"error: {exc}", file=sys.stderr)
             return 1
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    # Build the runtime before uvicorn starts, so a bad scenario or a taken port is one
-    # clear error (exit 2) rather than a start-up traceback; the CLI owns and closes it.
-    runtime = Runtime(settings, scenario)
+    runtime = make_runtime()
     # uvicorn shuts down on SIGTERM, then raises the signal again; with the default
     # handler that would end the process before the runtime is closed (docker stop).
     signal.signal(signal.SIGTERM, _exit_on_sigterm)
     try:
         app = create_app(settings, runtime)
-        print(f"IMFlySim {__version__}: http://{settings.host}:{settings.port}/  (scenario {settings.scenario})")
+        print(f"IMFlySim {__version__}: http://{settings.host}:{settings.port}/  ({what})", flush=True)
         uvicorn.Server(server_config(app, settings, log_level=args.log_level)).run()
     finally:
         runtime.close()
     return 0
 
 
+def _replay(args) -> int:
+    from imflysim.api.auth import check_bind
+    from imflysim.recording.replay import RecordedRun
+    from imflysim.runtime import Runtime
+    from imflysim.settings import Settings
+
+    recorded = RecordedRun(args.run_dir)  # a missing or damaged run folder: one clear error (exit 2)
+    overrides = {k: v for k, v in {"host": args.host, "port": args.port, "referee_port": args.referee_port}.items()
+                 if v is not None}
+    settings = Settings(**overrides, mavlink=False, autostart=False)
+    check_bind(settings, recorded.scenario)
+
+    def make_runtime():
+        runtime = Runtime(settings, speed=args.speed, replay=recorded)
+        if args.start:
+            runtime.start(source="cli")
+        return runtime
+
+    first, last = recorded.span_s()
+    return _serve_runtime(args, settings, make_runtime,
+                          f"replaying {args.run_dir}: {recorded.manifest.scenario}, {len(recorded.nodes)} nodes, "
+                          f"{first:.1f}–{last:.1f} s")
+
+
+def _export(args) -> int:
+    from imflysim.recording.export import export_run
+
+    out = args.out or Path(f"{args.run_dir.resolve().name}-{args.format}")
+    paths = export_run(args.run_dir, out, args.format, nodes=args.nodes, fields=args.fields,
+                       progress=not args.quiet, overwrite=args.overwrite)
+    print(f"wrote {len(paths)} file{'s' if len(paths) != 1 else ''} to {out}/")
+    return 0
+
+
 def _run(args) -> int:
-    from imflysim.sim.recording import TrajectoryRecorder
+    from imflysim.recording.events import EventKind
+    from imflysim.recording.recorder import Recorder
     from imflysim.sim.scenarios import load_scenario
     from imflysim.sim.simulation import Simulation
 
@@ -149,9 +215,10 @@ def _run(args) -> int:
     t_build = time.perf_counter()
     sim = Simulation(scenario)
     build_s = time.perf_counter() - t_build
-    recorder = TrajectoryRecorder() if args.out else None
+    recorder = None if args.no_record else Recorder(args.record)
     if recorder is not None:
-        recorder.add(sim.latest)
+        recorder.offer(sim.latest, scenario)
+        recorder.record(EventKind.RUN, "start", source="cli", detail={"duration_s": args.duration, "speed": args.speed})
     steps = int(round(args.duration / sim.snapshot_period_s))
     progress = None
     if not args.quiet:
@@ -163,7 +230,7 @@ def _run(args) -> int:
     for k in range(steps):
         snap = sim.step()
         if recorder is not None:
-            recorder.add(snap)
+            recorder.offer(snap, scenario)
         if args.speed is not None:
             ahead = t0 + snap.time_s / args.speed - time.perf_counter()
             if ahead > 0:
@@ -182,8 +249,12 @@ def _run(args) -> int:
         print(f"{info.node_id:<18}{info.model:<12}{info.camp:<8}{st['status']:<9}{st['alt_agl_m']:>10.1f}"
               f"{st['airspeed_mps']:>11.1f}{round(st['heading_deg']) % 360:>9d}" + (f"  {st['crash_reason']}" if st["crash_reason"] else ""))
     if recorder is not None:
-        paths = recorder.write_parquet(args.out, scenario.name)
-        print(f"wrote {len(paths)} trajectories to {args.out}/")
+        runs = recorder.close()
+        if recorder.error:
+            print(f"error: recording failed: {recorder.error}", file=sys.stderr)
+            return 1
+        for path in runs:
+            print(f"recorded {path}/ (imflysim replay {path}, imflysim export {path})")
     return 0
 
 

@@ -2,9 +2,17 @@
 
 One :class:`Runtime` per server process. It owns the :class:`SimRunner` and is the one
 command path for every control action — REST handlers and the referee call these
-methods, never the nodes. Later issues add the MAVLink endpoints, the console
-service and the data-link server here. Start-up and shut-down happen through the
-API's lifespan (``api/app.py``) or directly (tests, the headless CLI).
+methods, never the nodes. Later issues add the data-link server here. Start-up and
+shut-down happen through the API's lifespan (``api/app.py``) or directly (tests, the
+headless CLI).
+
+With ``settings.record_dir`` it records (docs/recording.md): a
+:class:`~imflysim.recording.recorder.Recorder` takes every snapshot from the sim thread
+(a reference, nothing more), control actions and MAVLink commands become events, and
+the MAVLink service writes each node's tlog into the open run's folder. Given a
+recorded run instead of a scenario (``replay``) it serves that run as if live: a
+:class:`~imflysim.recording.replay.ReplayRunner` stands in for the simulation, there are
+no MAVLink endpoints, and anything that would change the run is refused.
 """
 
 from __future__ import annotations
@@ -15,6 +23,10 @@ from pathlib import Path
 
 from imflysim import access
 from imflysim.camera.capture import ImageKind
+from imflysim.errors import SimStateError
+from imflysim.recording.events import COMMAND_MESSAGES, EventKind
+from imflysim.recording.recorder import Recorder
+from imflysim.recording.replay import RecordedRun, ReplayRunner
 from imflysim.camera.service import CachedFrame, CameraService
 from imflysim.schema.camera import CameraKind
 from imflysim.schema.scenario import Scenario
@@ -29,21 +41,33 @@ log = logging.getLogger(__name__)
 class Runtime:
     """Everything a running IMFlySim server holds."""
 
-    def __init__(self, settings: Settings, scenario: Scenario | None = None, speed: float | None = 1.0):
+    def __init__(self, settings: Settings, scenario: Scenario | None = None, speed: float | None = 1.0,
+                 replay: RecordedRun | None = None):
         self.settings = settings
-        source = "<scenario>" if scenario is not None else str(settings.scenario)
-        if scenario is None:
-            scenario = load_scenario(settings.scenario, settings.aircraft_dir)
-        access.check_scenario(settings, scenario, source)  # its tokens with the settings' (imflysim/access.py)
+        self.replay = replay
+        """The recorded run this runtime replays (``None``: a live simulation)."""
+        self.recorder: Recorder | None = None
+        """Records every run into ``settings.record_dir`` (``None``: not recording)."""
         self._scenario_lock = threading.Lock()
         aircraft_dir = settings.aircraft_dir
-        self.runner = SimRunner(scenario, factory=lambda s: Simulation(s, aircraft_dir), speed=speed)
+        if replay is not None:
+            self.runner: SimRunner | ReplayRunner = ReplayRunner(replay, speed=speed)
+        else:
+            source = "<scenario>" if scenario is not None else str(settings.scenario)
+            if scenario is None:
+                scenario = load_scenario(settings.scenario, settings.aircraft_dir)
+            access.check_scenario(settings, scenario, source)  # its tokens with the settings' (imflysim/access.py)
+            self.runner = SimRunner(scenario, factory=lambda s: Simulation(s, aircraft_dir), speed=speed)
         self._services: list = []
         self.cameras = CameraService(settings.scenarios_dir, aircraft_dir)
         """Nodes' camera frames on request (renders nothing until asked; docs/camera.md)."""
         self.add_service(self.cameras)
         self.mavlink = None
-        if settings.mavlink:
+        if replay is None and settings.record_dir is not None:
+            self.recorder = Recorder(settings.record_dir, tlog=settings.mavlink)
+            self.recorder.offer(self.runner.latest, self.runner.scenario)  # the run's first snapshot
+            self.runner.add_listener(self.recorder.listener(self.runner))
+        if settings.mavlink and replay is None:
             from imflysim.mavlink import MavlinkPortError, MavlinkService
 
             try:  # a PX4-style MAVLink endpoint per node (docs/mavlink.md); follows resets
@@ -52,6 +76,8 @@ class Runtime:
                 self.add_service(self.mavlink)
             except MavlinkPortError as exc:  # another server holds the ports: run without MAVLink
                 log.warning("MAVLink disabled: %s", exc)
+        if self.recorder is not None and self.mavlink is not None:
+            self._record_mavlink(self.recorder, self.mavlink)
         self.referee = None
         if settings.referee_port:  # viser on its own port; 0 disables (docs/referee.md)
             from imflysim.referee import RefereeService
@@ -63,51 +89,109 @@ class Runtime:
                 raise
             self.add_service(self.referee)
         if settings.autostart:
-            self.runner.start()
+            self.start(source="autostart")
+
+    def _record_mavlink(self, recorder: Recorder, service) -> None:
+        """Each run's tlogs in its folder; the commands the endpoints receive as events."""
+        recorder.on_run_open.append(
+            lambda path, nodes: service.start_tlogs(path / "tlog", {n.index: n.node_id for n in nodes}))
+        recorder.on_run_close.append(lambda path: service.stop_tlogs())
+
+        def command(index: int, link, addr, msg) -> None:
+            nodes = self.runner.latest.nodes
+            node_id = nodes[index].node_id if index < len(nodes) else ""
+            detail = msg.to_dict()
+            detail.pop("mavpackettype", None)
+            recorder.record(EventKind.MAVLINK_COMMAND, msg.get_type(), node=index, node_id=node_id,
+                            source=f"mavlink:{link} {addr[0]}:{addr[1]} sys {msg.get_srcSystem()}", detail=detail)
+
+        service.observe(COMMAND_MESSAGES, command)
+
+    # -- recording -------------------------------------------------------------
+    def record_event(self, kind: EventKind, name: str, **fields) -> None:
+        """An event of the running run (``recording.events``); nothing when not recording."""
+        if self.recorder is not None:
+            self.recorder.record(kind, name, **fields)
+
+    @property
+    def recordings_root(self):
+        """Where this server's run folders are: its record directory, or the replayed run's parent."""
+        if self.replay is not None:
+            return self.replay.path.parent
+        return self.settings.record_dir
+
+    def _live(self, action: str) -> None:
+        if self.replay is not None:
+            raise SimStateError(f"cannot {action}: this server replays a recorded run ({self.replay.path.name}); "
+                                f"it changes nothing (imflysim serve runs a live simulation)")
 
     # -- scenario --------------------------------------------------------------
     @property
     def scenario(self) -> Scenario:
         return self.runner.scenario
 
-    def apply_scenario(self, scenario: Scenario, source: str = "<scenario>") -> Scenario:
+    def apply_scenario(self, scenario: Scenario, source: str = "<scenario>", by: str = "local") -> Scenario:
         """Replace the scenario and reset. A scenario that fails to build changes nothing, and so does
         one whose ``access`` section the settings refuse (:func:`imflysim.access.check_scenario`)."""
+        self._live("load a scenario")
         access.check_scenario(self.settings, scenario, source)
         with self._scenario_lock:
             self.runner.reset(scenario)
             log.info("scenario %r loaded (%d nodes)", scenario.name, scenario.node_count)
+            self.record_event(EventKind.RUN, "scenario", source=by, detail={"scenario": scenario.name,
+                                                                             "from": source})
             return scenario
 
-    def apply_scenario_text(self, text: str, source: str = "<request>") -> Scenario:
-        return self.apply_scenario(parse_scenario(text, source, self.settings.aircraft_dir), source)
+    def apply_scenario_text(self, text: str, source: str = "<request>", by: str = "local") -> Scenario:
+        self._live("load a scenario")
+        return self.apply_scenario(parse_scenario(text, source, self.settings.aircraft_dir), source, by)
 
-    def apply_scenario_data(self, data: dict, source: str = "<request>") -> Scenario:
-        return self.apply_scenario(validate_scenario(data, source, self.settings.aircraft_dir), source)
+    def apply_scenario_data(self, data: dict, source: str = "<request>", by: str = "local") -> Scenario:
+        self._live("load a scenario")
+        return self.apply_scenario(validate_scenario(data, source, self.settings.aircraft_dir), source, by)
 
-    def apply_scenario_file(self, path: str | Path) -> Scenario:
-        return self.apply_scenario(load_scenario(path, self.settings.aircraft_dir), str(path))
+    def apply_scenario_file(self, path: str | Path, by: str = "local") -> Scenario:
+        self._live("load a scenario")
+        return self.apply_scenario(load_scenario(path, self.settings.aircraft_dir), str(path), by)
 
     # -- simulation control (the one command path) -------------------------------
-    def start(self) -> None:
+    # ``source`` says who acted (the API passes the caller's role and camp); it goes into the recording's events.
+    def start(self, source: str = "local") -> None:
         self.runner.start()
+        self.record_event(EventKind.RUN, "start", source=source)
 
-    def pause(self) -> None:
+    def pause(self, source: str = "local") -> None:
         self.runner.pause()
+        self.record_event(EventKind.RUN, "pause", source=source)
 
-    def resume(self) -> None:
+    def resume(self, source: str = "local") -> None:
         self.runner.resume()
+        self.record_event(EventKind.RUN, "resume", source=source)
 
-    def reset(self) -> None:
+    def reset(self, source: str = "local") -> None:
+        self.record_event(EventKind.RUN, "reset", source=source)  # the run it ends records it
         self.runner.reset()
 
-    def set_speed(self, speed: float | None) -> None:
+    def set_speed(self, speed: float | None, source: str = "local") -> None:
         self.runner.set_speed(speed)
+        self.record_event(EventKind.RUN, "speed", source=source, detail={"speed": speed})
+
+    def seek(self, time_s: float, source: str = "local") -> None:
+        """Show the recorded run at simulated ``time_s`` (replay only)."""
+        if self.replay is None:
+            raise SimStateError("seek needs a recorded run: start the server with imflysim replay RUN_DIR")
+        self.runner.seek(time_s)
 
     def status(self) -> dict:
         r = self.runner
         snap = r.latest
+        recording = self.recorder.active_run if self.recorder is not None else None
         return {
+            "mode": "replay" if self.replay is not None else "live",
+            "recording": recording.name if recording is not None else None,
+            "replay": None if self.replay is None else {
+                "run": self.replay.path.name, "first_time_s": self.replay.span_s()[0],
+                "last_time_s": self.replay.span_s()[1]},
             "state": r.state.value,
             "scenario": r.scenario.name,
             "time_s": snap.time_s,
@@ -140,3 +224,5 @@ class Runtime:
             except Exception:
                 log.exception("service %r failed to close", service)
         self.runner.close()
+        if self.recorder is not None:  # after the runner: nothing is offered any more; the open run is finished
+            self.recorder.close()

@@ -38,6 +38,8 @@ class Settings(BaseSettings):
     mavlink_port_offset: int = Field(0, ge=0, le=46_000)
     """Shift every MAVLink port (parallel servers or test runs on one machine); the
     highest port of the first 254 nodes must stay below 65536."""
+    record_dir: Path | None = None
+    """Record every run into a run folder under this directory (docs/recording.md); ``None``: no recording."""
     scenarios_dir: Path = PROJECT_ROOT / "scenarios"
     aircraft_dir: Path = PROJECT_ROOT / "aircraft"
     frontend_dir: Path = PROJECT_ROOT / "frontend"

@@ -893,6 +893,18 @@ export interface components {
             path: string;
         };
         /**
+         * ReplayInfo
+         * @description The recorded run a replay server plays.
+         */
+        ReplayInfo: {
+            /** First Time S */
+            first_time_s: number;
+            /** Last Time S */
+            last_time_s: number;
+            /** Run */
+            run: string;
+        };
+        /**
          * ScenarioErrorResponse
          * @description An invalid scenario (422): what is wrong and where; nothing was changed.
          */
@@ -919,10 +931,19 @@ export interface components {
             error?: string | null;
             /** Frame */
             frame: number;
+            /**
+             * Mode
+             * @default live
+             * @enum {string}
+             */
+            mode?: "live" | "replay";
             /** Node Count */
             node_count: number;
             /** Physics Rate Hz */
             physics_rate_hz: number;
+            /** Recording */
+            recording?: string | null;
+            replay?: components["schemas"]["ReplayInfo"] | null;
             /** Scenario */
             scenario: string;
             /** Speed */

@@ -38,7 +38,7 @@ from imflysim.settings import Settings, is_loopback
 __all__ = [
     "Admin", "Caller", "CallerDep", "Declared", "GuardedRoute", "Need", "Observer", "Operator", "PUBLIC", "Policy",
     "Requires", "Role", "UnsafeBindError", "auth_enabled", "check_bind", "check_routes", "is_loopback", "rule_of",
-    "select",
+    "select", "source_of",
 ]
 
 COOKIE = "imflysim_token"
@@ -142,6 +142,11 @@ _NEED_WORDS = {
 def _who(caller: Caller) -> str:
     camp = f" of camp {caller.camp}" if caller.camp else ""
     return f"{caller.role.value}{camp}"
+
+
+def source_of(caller: Caller) -> str:
+    """Who acted, as a recording's events name it: ``api:admin``, ``api:operator:red``."""
+    return f"api:{caller.role.value}" + (f":{caller.camp}" if caller.camp else "")
 
 
 # -- declaring and enforcing -------------------------------------------------------------------------

@@ -67,9 +67,24 @@ class SessionRequest(BaseModel):
 
 
 # -- simulation ---------------------------------------------------------------------
+class ReplayInfo(_Response):
+    """The recorded run a replay server plays."""
+
+    run: str
+    """The run folder's name."""
+    first_time_s: float
+    last_time_s: float
+    """Simulated time of the recording's first and last snapshot (``POST /api/sim/seek`` takes times in between)."""
+
+
 class SimStatus(_Response):
     """The simulation's state (``GET /api/sim`` and every control action)."""
 
+    mode: Literal["live", "replay"] = "live"
+    """``replay``: the server plays a recorded run (``imflysim replay``); nothing can change it."""
+    recording: str | None = None
+    """The run folder being recorded now (``null``: not recording, or no run open yet)."""
+    replay: ReplayInfo | None = None
     state: RunStateName
     scenario: str
     """Name of the loaded scenario."""
@@ -86,6 +101,14 @@ class SimStatus(_Response):
     physics_rate_hz: float
     error: str | None = None
     """Set when a physics step failed (the simulation was paused)."""
+
+
+class SeekRequest(BaseModel):
+    """``{"time_s": 12.5}``: show a replayed run at that simulated time."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    time_s: float = Field(allow_inf_nan=False)
 
 
 class SpeedRequest(BaseModel):
@@ -272,3 +295,30 @@ class StreamNodeTable(_Response):
     """float32 columns, in order, each ``node_count`` values."""
     camps: list[StreamCamp]
     nodes: list[StreamNode]
+
+
+# -- recordings ---------------------------------------------------------------------
+class RecordingSummary(_Response):
+    """One run folder (``GET /api/recordings``)."""
+
+    name: str
+    scenario: str
+    seed: int
+    state: Literal["recording", "complete", "interrupted"]
+    """``interrupted``: the server that wrote it stopped without closing it (killed); its files are still readable."""
+    started_unix_s: float
+    ended_unix_s: float | None
+    duration_s: float
+    """Simulated seconds recorded."""
+    node_count: int
+    size_bytes: int
+    tlog: bool
+    """Whether it holds a MAVLink tlog per node."""
+
+
+class RecordingList(_Response):
+    """The server's recordings, newest first."""
+
+    recording: bool
+    """Whether this server records its runs (``imflysim serve --record``)."""
+    runs: list[RecordingSummary]

@@ -6,7 +6,8 @@ the console process (:class:`~imflysim.console.process.ConsoleProcess`, a
 the scenario's node list (ids, camps, indices → ports). Who may do what
 (:mod:`imflysim.api.auth`): any token reads its camp's nodes and files; pushes and
 commands need a camp operator's or the admin's; external endpoints the admin's. Files that do not parse are refused (422, with line and
-field) before anything is sent.
+field) before anything is sent. When the server records, every push, command and endpoint change is an event of
+the run (who, what, each node's result: docs/recording.md); a replay server's console is read-only (409).
 """
 
 from __future__ import annotations
@@ -22,14 +23,17 @@ from fastapi.requests import HTTPConnection
 from fastapi.responses import HTMLResponse, PlainTextResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
-from imflysim.api.auth import PUBLIC, Admin, CallerDep, Declared, GuardedRoute, Need, Operator, policy_of, select
+from imflysim.api.auth import (
+    PUBLIC, Admin, CallerDep, Declared, GuardedRoute, Need, Operator, policy_of, select, source_of,
+)
 from imflysim.api.errors import responses
 from imflysim.api.limits import check_mission_size
 from imflysim.autopilot.interface import MissionItem
 from imflysim.console import NodeSpec, mission_files, param_files
 from imflysim.console.commands import CommandArgsError
 from imflysim.console.process import ConsoleProcess
-from imflysim.errors import FileFormatError, IMFlySimError, NotFoundError
+from imflysim.errors import FileFormatError, IMFlySimError, NotFoundError, SimStateError
+from imflysim.recording.events import EventKind
 from imflysim.runtime import Runtime
 from imflysim.schema.console import (
     CommandRequest, CommandResponse, ConsoleNode, ExternalNodeRequest, FileText, HomePosition, MapConfig,
@@ -75,6 +79,32 @@ def ensure_console(app) -> ConsoleProcess:
             svc.sync_nodes([NodeSpec(n.node_id, n.index, n.camp, n.group) for n in nodes])
             app.state.console_nodes = key
     return svc
+
+
+def _writable(conn: HTTPConnection) -> None:
+    """Refuse a push or command on a replay server (a recorded run has nobody to talk to, and changes nothing)."""
+    runtime = conn.app.state.runtime
+    if runtime is not None and runtime.replay is not None:
+        raise SimStateError("the console is read-only while the server replays a recorded run")
+
+
+RECORDED_TEXT_CHARS = 4096
+"""A request's file content longer than this is recorded by its length only (the events table stays small)."""
+
+
+def _record(conn: HTTPConnection, caller, action: str, ids: list[str], request: dict, response=None) -> None:
+    """The console action as an event of the recorded run: who, what, to whom, each node's result."""
+    runtime = conn.app.state.runtime
+    if runtime is None or runtime.recorder is None:
+        return
+    content = request.get("content")
+    if isinstance(content, str) and len(content) > RECORDED_TEXT_CHARS:
+        request = {**request, "content": f"<{len(content)} characters>"}
+    results = None
+    if response is not None and getattr(response, "results", None) is not None:
+        results = [{"node_id": r.node_id, "status": r.status, "message": r.message} for r in response.results]
+    runtime.record_event(EventKind.CONSOLE, action, source=source_of(caller),
+                         detail={"nodes": ids, "request": request, "results": results})
 
 
 def _items(models: list[MissionItemModel]) -> list[MissionItem]:
@@ -129,19 +159,23 @@ def get_node(node_id: str, caller: CallerDep, conn: HTTPConnection) -> ConsoleNo
 @router.post("/nodes", summary="Add an external MAVLink endpoint (e.g. PX4 SITL) by address (admin)",
              response_model=ConsoleNode, responses={**AUTH, **responses(IMFlySimError)})
 def add_node(body: ExternalNodeRequest, caller: Admin, conn: HTTPConnection) -> ConsoleNode:
+    _writable(conn)
     svc = console_of(conn)
     svc.add_external(body.node_id, body.host, body.port, body.camp, body.system_id)
+    _record(conn, caller, "add_node", [body.node_id], body.model_dump(mode="json"))
     return svc.nodes([body.node_id])[0]
 
 
 @router.delete("/nodes/{node_id}", summary="Remove an external endpoint (admin); answers its last state",
                response_model=ConsoleNode, responses={**AUTH, **responses(NotFoundError, IMFlySimError)})
 def remove_node(node_id: str, caller: Admin, conn: HTTPConnection) -> ConsoleNode:
+    _writable(conn)
     svc = console_of(conn)
     if not svc.identity(node_id).external:
         raise IMFlySimError(f"{node_id} is a scenario node; only external endpoints can be removed")
     last = svc.nodes([node_id])[0]
     svc.remove(node_id)
+    _record(conn, caller, "remove_node", [node_id], {"node_id": node_id})
     return last
 
 
@@ -149,10 +183,13 @@ def remove_node(node_id: str, caller: Admin, conn: HTTPConnection) -> ConsoleNod
 @router.post("/params", summary="Push parameters to many nodes in parallel, each value read back",
              response_model=ParamPushResponse, responses={**AUTH, **ERRORS})
 async def push_params(body: ParamPushRequest, caller: Operator, conn: HTTPConnection) -> ParamPushResponse:
+    _writable(conn)
     svc = console_of(conn)
     ids = select(caller, body.nodes, svc.camps())
-    return await svc.acall("push_params", ids, body.params, types=body.types, read_back=body.read_back,
-                           timeout_s=body.timeout_s, retries=body.retries)
+    result = await svc.acall("push_params", ids, body.params, types=body.types, read_back=body.read_back,
+                             timeout_s=body.timeout_s, retries=body.retries)
+    _record(conn, caller, "push_params", ids, body.model_dump(mode="json"), result)
+    return result
 
 
 @router.post("/params/read", summary="Read parameters (by name, or all) from many nodes",
@@ -185,6 +222,7 @@ async def download_params(node_id: str, caller: CallerDep, conn: HTTPConnection,
 @router.post("/mission", summary="Push one mission to many nodes in parallel (formation offsets optional)",
              response_model=MissionPushResponse, responses={**AUTH, **ERRORS})
 async def push_mission(body: MissionPushRequest, caller: Operator, conn: HTTPConnection) -> MissionPushResponse:
+    _writable(conn)
     svc = console_of(conn)
     ids = select(caller, body.nodes, svc.camps())
     ignored: list[str] = []
@@ -201,9 +239,11 @@ async def push_mission(body: MissionPushRequest, caller: Operator, conn: HTTPCon
         ignored = mission_files.stepped_over(items)
     else:
         raise IMFlySimError("send a mission: content (with format) or items")
-    return await svc.acall(
+    result = await svc.acall(
         "push_mission", ids, items, formation_=body.formation, altitude_separation_m=body.altitude_separation_m,
         verify=body.verify, timeout_s=body.timeout_s, retries=body.retries, ignored=ignored)
+    _record(conn, caller, "push_mission", ids, body.model_dump(mode="json"), result)
+    return result
 
 
 @router.get("/nodes/{node_id}/mission", summary="Download a node's mission as a file (or JSON)",
@@ -236,13 +276,16 @@ def _file(text: str, filename: str) -> Response:
 @router.post("/command", summary="A command to one node, a selection or a camp", response_model=CommandResponse,
              responses={**AUTH, **ERRORS})
 async def command(body: CommandRequest, caller: Operator, conn: HTTPConnection) -> CommandResponse:
+    _writable(conn)
     svc = console_of(conn)
     ids = select(caller, body.nodes, svc.camps())
     try:
-        return await svc.acall("command", ids, body.command, body.args, timeout_s=body.timeout_s,
-                               retries=body.retries)
+        result = await svc.acall("command", ids, body.command, body.args, timeout_s=body.timeout_s,
+                                 retries=body.retries)
     except CommandArgsError as exc:
         raise IMFlySimError(f"{body.command}: {exc}") from None
+    _record(conn, caller, "command", ids, body.model_dump(mode="json"), result)
+    return result
 
 
 # -- files (no nodes involved) -------------------------------------------------------------------

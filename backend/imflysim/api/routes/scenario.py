@@ -14,7 +14,7 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
-from imflysim.api.auth import Admin, GuardedRoute, Observer
+from imflysim.api.auth import Admin, GuardedRoute, Observer, source_of
 from imflysim.api.deps import RuntimeDep, SettingsDep
 from imflysim.api.errors import responses
 from imflysim.api.routes.sim import status
@@ -66,12 +66,13 @@ def shipped_file(settings: Settings, name: str) -> Path:
     return path
 
 
-def _apply(runtime: Runtime, settings: Settings, file: str | None, body: bytes, content_type: str) -> Scenario:
+def _apply(runtime: Runtime, settings: Settings, file: str | None, body: bytes, content_type: str,
+           by: str = "api") -> Scenario:
     """Parse and apply (runs in the thread pool: building nodes loads JSBSim models)."""
     if file is not None:
         if body.strip():
             raise IMFlySimError("send either a scenario body or ?file=, not both")
-        return runtime.apply_scenario_file(shipped_file(settings, file))
+        return runtime.apply_scenario_file(shipped_file(settings, file), by=by)
     if not body.strip():
         raise ScenarioError(SOURCE, [("", "empty body: send a scenario as JSON or YAML, or use ?file=NAME.yaml")])
     try:
@@ -83,8 +84,8 @@ def _apply(runtime: Runtime, settings: Settings, file: str | None, body: bytes, 
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise ScenarioError(SOURCE, [(f"line {exc.lineno}, column {exc.colno}", f"JSON syntax error: {exc.msg}")]) from None
-        return runtime.apply_scenario_data(data, SOURCE)
-    return runtime.apply_scenario_text(text, SOURCE)
+        return runtime.apply_scenario_data(data, SOURCE, by=by)
+    return runtime.apply_scenario_text(text, SOURCE, by=by)
 
 
 @router.put(
@@ -105,7 +106,7 @@ async def put_scenario(
     if content_type not in JSON_TYPES | YAML_TYPES:
         raise HTTPException(415, f"unsupported content type {content_type!r}: send application/json or application/yaml")
     body = await request.body()
-    scenario = await run_in_threadpool(_apply, runtime, settings, file, body, content_type)
+    scenario = await run_in_threadpool(_apply, runtime, settings, file, body, content_type, source_of(caller))
     return ScenarioApplied(scenario=scenario, status=await run_in_threadpool(status, runtime))
 
 

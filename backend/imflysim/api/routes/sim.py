@@ -3,19 +3,21 @@
 Every action returns the new :class:`SimStatus`; an action invalid in the current
 state is a :class:`SimStateError` (409). Any token may read the status; only the
 referee/admin controls the simulation. Handlers are plain ``def`` so they run in
-the thread pool: the runner's lock can be held for a physics step.
+the thread pool: the runner's lock can be held for a physics step. On a replay server
+(``imflysim replay``) the same routes play, pause, pace and rewind the recording, and
+``seek`` moves it to a time; each action is recorded with who did it when the server records.
 """
 
 from __future__ import annotations
 
 from fastapi import APIRouter
 
-from imflysim.api.auth import Admin, GuardedRoute, Observer
+from imflysim.api.auth import Admin, GuardedRoute, Observer, source_of
 from imflysim.api.deps import RuntimeDep
 from imflysim.api.errors import responses
-from imflysim.errors import SimStateError
+from imflysim.errors import IMFlySimError, SimStateError
 from imflysim.runtime import Runtime
-from imflysim.schema.api import SimStatus, SpeedRequest
+from imflysim.schema.api import SeekRequest, SimStatus, SpeedRequest
 
 router = APIRouter(prefix="/sim", tags=["simulation"], route_class=GuardedRoute)
 
@@ -31,31 +33,38 @@ def get_status(caller: Observer, runtime: RuntimeDep) -> SimStatus:
 
 @router.post("/start", summary="Start a ready simulation", response_model=SimStatus, responses=responses(SimStateError))
 def start(caller: Admin, runtime: RuntimeDep) -> SimStatus:
-    runtime.start()
+    runtime.start(source=source_of(caller))
     return status(runtime)
 
 
 @router.post("/pause", summary="Pause a running simulation", response_model=SimStatus, responses=responses(SimStateError))
 def pause(caller: Admin, runtime: RuntimeDep) -> SimStatus:
-    runtime.pause()
+    runtime.pause(source=source_of(caller))
     return status(runtime)
 
 
 @router.post("/resume", summary="Resume a paused simulation", response_model=SimStatus,
              responses=responses(SimStateError))
 def resume(caller: Admin, runtime: RuntimeDep) -> SimStatus:
-    runtime.resume()
+    runtime.resume(source=source_of(caller))
     return status(runtime)
 
 
 @router.post("/reset", summary="Rebuild every node of the scenario; state becomes ready", response_model=SimStatus)
 def reset(caller: Admin, runtime: RuntimeDep) -> SimStatus:
-    runtime.reset()
+    runtime.reset(source=source_of(caller))
     return status(runtime)
 
 
 @router.put("/speed", summary="Set the speed: ×k real time, or \"max\"/null for as fast as possible",
             response_model=SimStatus)
 def set_speed(caller: Admin, body: SpeedRequest, runtime: RuntimeDep) -> SimStatus:
-    runtime.set_speed(body.multiplier)
+    runtime.set_speed(body.multiplier, source=source_of(caller))
+    return status(runtime)
+
+
+@router.post("/seek", summary="Show a replayed run at a simulated time (replay servers only)", response_model=SimStatus,
+             responses=responses(SimStateError, IMFlySimError))
+def seek(caller: Admin, body: SeekRequest, runtime: RuntimeDep) -> SimStatus:
+    runtime.seek(body.time_s, source=source_of(caller))
     return status(runtime)
