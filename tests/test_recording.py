@@ -92,6 +92,8 @@ def recorded(fleet, tmp_path_factory):
     root = tmp_path_factory.mktemp("recordings")
     recorder = Recorder(root)
     recorder.record(EventKind.RUN, "start", source="test")
+    recorder.record(EventKind.CONSOLE, "command", node=0, node_id="quad-1", source="api:operator:blue",
+                    detail={"request": {"command": "arm"}})
     live = fly(fleet, 12.0, recorder)
     (path,) = recorder.close()
     assert recorder.error is None
@@ -373,6 +375,48 @@ def test_export_round_trips_in_every_format_with_nodes_and_fields(recorded, tmp_
     assert not (tmp_path / "bad").exists()
 
 
+def test_ulog_export_is_read_by_pyulog_with_px4s_topics_and_the_recorded_values(recorded, tmp_path):
+    from pyulog import ULog
+
+    from imflysim import frames
+
+    path, live = recorded
+    out = export_run(path, tmp_path, "ulog", nodes=["quad-1", "wing"])
+    assert [p.name for p in out] == ["quad-1.ulg", "wing.ulg"]
+    log = ULog(str(out[0]))
+    assert log.msg_info_dict["sys_name"] == "IMFlySim" and log.initial_parameters["MAV_SYS_ID"] == 1
+    assert {d.name for d in log.data_list} == {
+        "vehicle_attitude", "vehicle_global_position", "vehicle_local_position", "vehicle_attitude_groundtruth",
+        "vehicle_global_position_groundtruth", "vehicle_local_position_groundtruth", "vehicle_status",
+        "battery_status"}
+    t_us = np.round(np.array([s.time_s for s in live]) * 1e6).astype(np.uint64)
+    truth = log.get_dataset("vehicle_global_position_groundtruth").data
+    assert np.array_equal(truth["timestamp"], t_us)
+    assert np.array_equal(truth["lat"], [s.col("lat_deg")[0] for s in live])  # doubles, exactly
+    q = log.get_dataset("vehicle_attitude_groundtruth").data
+    assert np.allclose(np.stack([q[f"q[{k}]"] for k in range(4)], axis=1), [s.quat_wxyz[0] for s in live], atol=1e-6)
+    local = log.get_dataset("vehicle_local_position").data  # the autopilot flew on truth: the same values
+    first = live[0]
+    n, e, d = frames.geodetic_to_ned(live[-1].col("lat_deg")[0], live[-1].col("lon_deg")[0],
+                                     live[-1].col("alt_amsl_m")[0], first.col("lat_deg")[0], first.col("lon_deg")[0],
+                                     first.col("alt_amsl_m")[0])
+    assert (local["x"][-1], local["y"][-1], local["z"][-1]) == pytest.approx((n, e, d), abs=1e-3)
+    assert local["ref_lat"][0] == first.col("lat_deg")[0] and local["x"][0] == 0.0
+    status = log.get_dataset("vehicle_status").data
+    assert np.array_equal(status["arming_state"], [2 if s.autopilot.armed[0] else 1 for s in live])
+    modes = {s.autopilot.node(0)["mode"] for s in live}
+    from imflysim.recording.ulog import NAV_STATE
+    from imflysim.autopilot.interface import FlightMode
+    assert set(status["nav_state"].tolist()) == {NAV_STATE[FlightMode(m)] for m in modes}
+    remaining = log.get_dataset("battery_status").data["remaining"]
+    assert remaining == pytest.approx([s.autopilot.battery_pct[0] / 100 for s in live], rel=1e-6)
+    assert [m.message for m in log.logged_messages] == [
+        'console command by api:operator:blue: {"request": {"command": "arm"}}']
+    assert not ULog(str(out[1])).logged_messages
+    with pytest.raises(ExportError, match="exists already"):
+        export_run(path, tmp_path, "ulog", nodes=["wing"])
+
+
 def test_export_cli_with_a_progress_bar(recorded, tmp_path, capsys):
     path, live = recorded
     assert main(["export", str(path), "--format", "csv", "--out", str(tmp_path / "csv"), "--nodes", "wing"]) == 0
@@ -381,6 +425,6 @@ def test_export_cli_with_a_progress_bar(recorded, tmp_path, capsys):
     truth = pacsv.read_csv(tmp_path / "csv" / "truth.csv")
     assert truth.num_rows == len(live) and set(truth.column("node_id").to_pylist()) == {"wing"}
     events = pacsv.read_csv(tmp_path / "csv" / "events.csv").to_pylist()
-    assert [(e["kind"], e["name"], e["source"]) for e in events] == [("run", "start", "test")]
+    assert [(e["kind"], e["name"], e["source"]) for e in events] == [("run", "start", "test")]  # not quad-1's
     assert main(["export", str(tmp_path / "nowhere")]) == 2
     assert "no such run folder" in capsys.readouterr().err
