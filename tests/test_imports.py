@@ -27,6 +27,8 @@ FORBIDDEN = {
                "fastapi"},
     "recording": {"imflysim.api", "imflysim.referee", "imflysim.runtime", "imflysim.console", "imflysim.mavlink",
                   "fastapi"},
+    "validation": {"imflysim.api", "imflysim.referee", "imflysim.console", "imflysim.runtime", "imflysim.mavlink",
+                   "imflysim.sim", "fastapi"},
 }
 for leaf in LEAVES:
     FORBIDDEN[leaf] = {"imflysim." + p for p in FORBIDDEN} - {"imflysim." + x for x in LEAVES} | {"fastapi"}
