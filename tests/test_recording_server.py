@@ -381,3 +381,29 @@ def test_replay_cli_refuses_what_is_not_a_run(tmp_path, capsys):
     (tmp_path / "run.json").write_text("{\"format\": \"imflysim-run\", \"version\": 1")
     assert main(["replay", str(tmp_path)]) == 2
     assert "run.json: line 1" in capsys.readouterr().err
+
+
+def test_the_referee_draws_the_replayed_moment(recorded_run, tmp_path):
+    from imflysim.referee import RefereeService
+    from imflysim.referee.scene import enu_positions
+
+    path, live = recorded_run
+    settings = Settings(scenarios_dir=tmp_path, referee_port=0, mavlink=False)
+    runtime = Runtime(settings, speed=None, replay=RecordedRun(path))
+    referee = RefereeService(runtime, port=free_port(), start_thread=False)
+    try:
+        for time_s, k in ((3.0, 90), (0.5, 15), (6.0, 180)):
+            runtime.seek(time_s)
+            referee.frame()
+            batches = referee.vehicles
+            drawn = {}
+            for key, members in batches.members.items():
+                for j, index in enumerate(members):
+                    drawn[int(index)] = batches.handles[key].batched_positions[j]
+            want = enu_positions(live[k])
+            assert sorted(drawn) == [0, 1, 2]
+            for index, position in drawn.items():
+                assert np.allclose(position, want[index], atol=1e-3), (time_s, index)
+    finally:
+        referee.close()
+        runtime.close()

@@ -1,0 +1,227 @@
+"""What recording costs, and how fast a long run exports (docs/benchmarks.md §7).
+
+``cost``: N vehicles (default 100 fixed wings with their autopilots, snapshots at 30 Hz)
+fly as fast as possible, in short rounds that alternate the bare simulation and the
+simulation handing every snapshot to a :class:`~imflysim.recording.recorder.Recorder`
+(the writer thread writing Parquet segments meanwhile). A recording round's time runs
+until everything it produced is on disk (``Recorder.sync``), so writing that spills
+past the stepping is counted against recording. Reported: the median of the per-round
+throughput ratios (with quartiles), the writer thread's CPU and the bytes written.
+
+``tlog``: N vehicles' MAVLink endpoints stream their GCS telemetry to a listening
+socket (another process) while the simulation flies; rounds alternate tlogs on and
+off. Reported per round kind: the streamer process's CPU per wall second (it writes the
+tlogs), the I/O thread's CPU per wall second (it forwards what it receives), the
+simulation's throughput, and the tlog bytes per second.
+
+``export``: records a run of ``--minutes`` simulated minutes of N vehicles (``imflysim run``'s
+path: a Recorder on a headless simulation), then times ``imflysim export`` in each format
+(``--repeats`` times, alternating formats; medians), and the recorder's final merge.
+
+Every figure is printed with the machine's load average (a shared machine: compare
+within a run, not across runs). Usage:
+  .venv/bin/python bench/recording.py cost [--vehicles 100] [--rounds 10] [--seconds 60]
+  .venv/bin/python bench/recording.py tlog [--vehicles 100] [--rounds 6] [--seconds 8]
+  .venv/bin/python bench/recording.py export [--vehicles 100] [--minutes 10] [--repeats 3] [--keep DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import multiprocessing as mp
+import os
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from imflysim.bench import _gcs_listener, bench_scenario
+from imflysim.ports import node_ports
+from imflysim.recording.export import export_run
+from imflysim.recording.recorder import Recorder
+from imflysim.recording.run import folder_size
+from imflysim.sim.simulation import Simulation
+
+PORT_OFFSET = 2500
+
+
+def load() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def quartiles(values: list[float]) -> dict:
+    q = statistics.quantiles(values, n=4) if len(values) >= 2 else [values[0]] * 3
+    return {"median": statistics.median(values), "q1": q[0], "q3": q[2]}
+
+
+def cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
+    scenario = bench_scenario(vehicles, model)
+    sim = Simulation(scenario)
+    root = Path(tempfile.mkdtemp(prefix="imflysim-bench-rec-"))
+    recorder = Recorder(root)
+    recorder.offer(sim.latest, scenario)
+    steps = max(1, int(round(seconds / sim.snapshot_period_s / rounds)))
+    plain, recorded = [], []
+    load0 = load()
+    gc.collect()
+    try:
+        for r in range(rounds):
+            for kind in (("plain", "recorded") if r % 2 == 0 else ("recorded", "plain")):
+                t0 = time.perf_counter()
+                if kind == "plain":
+                    for _ in range(steps):
+                        sim.step()
+                    plain.append(time.perf_counter() - t0)
+                else:
+                    for _ in range(steps):
+                        recorder.offer(sim.step(), scenario)
+                    assert recorder.sync(120)
+                    recorded.append(time.perf_counter() - t0)
+        t_close = time.perf_counter()
+        (path,) = recorder.close()
+        close_s = time.perf_counter() - t_close
+        size = folder_size(path)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    ratios = [p / q for p, q in zip(plain, recorded)]  # throughput with recording / without, per round pair
+    snapshots = steps * rounds
+    return {
+        "what": "cost", "vehicles": vehicles, "model": model, "snapshot_hz": scenario.physics.snapshot_hz,
+        "rounds": rounds, "sim_seconds_per_round": steps * sim.snapshot_period_s,
+        "plain_rtf_median": statistics.median(steps * sim.snapshot_period_s / t for t in plain),
+        "recorded_rtf_median": statistics.median(steps * sim.snapshot_period_s / t for t in recorded),
+        "throughput_ratio_recorded_to_plain": quartiles(ratios),
+        "cost_percent_median": 100.0 * (1.0 - statistics.median(ratios)),
+        "writer_cpu_s": recorder.writer_cpu_s, "writer_cpu_s_per_recorded_wall_s": recorder.writer_cpu_s / sum(recorded),
+        "snapshots_recorded": snapshots, "bytes_on_disk": size, "bytes_per_snapshot": size / (snapshots + 1),
+        "final_merge_s": close_s, "load_before": load0, "load_after": load(),
+    }
+
+
+def tlog_cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
+    from imflysim.mavlink import MavlinkService
+
+    scenario = bench_scenario(vehicles, model)
+    sim = Simulation(scenario)
+    gcs_ports = sorted({node_ports(i, PORT_OFFSET).gcs_remote for i in range(vehicles)})
+    ready, stop, out = mp.Event(), mp.Event(), mp.Queue()
+    listener = mp.Process(target=_gcs_listener, args=(gcs_ports, ready, stop, out), daemon=True)
+    listener.start()
+    ready.wait(10)
+    root = Path(tempfile.mkdtemp(prefix="imflysim-bench-tlog-"))
+    service = MavlinkService(sim.nodes, sim.autopilots(), lambda: sim.latest, port_offset=PORT_OFFSET).start()
+    rows: dict[str, list[dict]] = {"off": [], "on": []}
+    steps = max(1, int(round(seconds / sim.snapshot_period_s)))
+    load0 = load()
+    try:
+        time.sleep(1.0)
+        for r in range(rounds):
+            for kind in (("off", "on") if r % 2 == 0 else ("on", "off")):
+                folder = root / f"r{r}"
+                if kind == "on":
+                    service.start_tlogs(folder, {i: n.node_id for i, n in enumerate(sim.nodes)})
+                time.sleep(0.6)  # the switch reaches the streamer; its next report starts clean
+                cpu0, scpu0 = service.cpu_s, service.streamer_cpu_s
+                w0 = time.perf_counter()
+                for _ in range(steps):
+                    sim.step()
+                wall = time.perf_counter() - w0
+                time.sleep(0.6)  # the streamer reports its CPU every 0.5 s
+                window = time.perf_counter() - w0
+                if kind == "on":
+                    service.stop_tlogs()
+                    time.sleep(0.3)
+                rows[kind].append({"rtf": steps * sim.snapshot_period_s / wall,
+                                   "streamer_cpu_s_per_s": (service.streamer_cpu_s - scpu0) / window,
+                                   "io_cpu_s_per_s": (service.cpu_s - cpu0) / wall,
+                                   "tlog_bytes_per_s": (folder_size(folder) / window) if folder.exists() else 0.0})
+    finally:
+        service.close()
+        stop.set()
+        received = out.get(timeout=10)
+        listener.join(5)
+        shutil.rmtree(root, ignore_errors=True)
+    summary = {k: {m: statistics.median(row[m] for row in v) for m in v[0]} for k, v in rows.items()}
+    return {"what": "tlog", "vehicles": vehicles, "model": model, "rounds": rounds, "sim_seconds_per_round":
+            steps * sim.snapshot_period_s, "medians": summary,
+            "rtf_ratio_on_to_off": quartiles([a["rtf"] / b["rtf"] for a, b in zip(rows["on"], rows["off"])]),
+            "gcs_datagrams_received": received, "load_before": load0, "load_after": load()}
+
+
+def export_bench(vehicles: int, minutes: float, repeats: int, model: str, keep: Path | None) -> dict:
+    scenario = bench_scenario(vehicles, model)
+    root = keep or Path(tempfile.mkdtemp(prefix="imflysim-bench-export-"))
+    existing = sorted(p for p in root.glob("*") if (p / "run.json").is_file()) if keep else []
+    load0 = load()
+    record = {}
+    if existing:
+        path = existing[-1]
+    else:
+        sim = Simulation(scenario)
+        recorder = Recorder(root)
+        recorder.offer(sim.latest, scenario)
+        t0 = time.perf_counter()
+        while sim.time_s < minutes * 60.0 - 1e-9:
+            recorder.offer(sim.step(), scenario)
+        fly_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        (path,) = recorder.close()
+        record = {"fly_and_record_s": fly_s, "close_and_merge_s": time.perf_counter() - t1,
+                  "writer_cpu_s": recorder.writer_cpu_s}
+    out = Path(tempfile.mkdtemp(prefix="imflysim-bench-export-out-"))
+    times: dict[str, list[float]] = {"parquet": [], "csv": [], "hdf5": [], "ulog": []}
+    sizes = {}
+    try:
+        for r in range(repeats):
+            names = list(times)
+            for fmt in names[r % len(names):] + names[:r % len(names)]:
+                target = out / fmt
+                t0 = time.perf_counter()
+                export_run(path, target, fmt, overwrite=True)
+                times[fmt].append(time.perf_counter() - t0)
+                sizes[fmt] = folder_size(target)
+        t0 = time.perf_counter()
+        export_run(path, out / "subset", "parquet", nodes=["v-1*"], fields=["lat_deg", "lon_deg", "alt_amsl_m"],
+                   overwrite=True)
+        subset_s = time.perf_counter() - t0
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+        if keep is None:
+            shutil.rmtree(root, ignore_errors=True)
+    from imflysim.recording.run import read_manifest
+
+    manifest = read_manifest(path) if path.exists() else None
+    return {"what": "export", "vehicles": vehicles, "model": model, "simulated_minutes": minutes,
+            "snapshots": manifest.snapshots if manifest else None, **record,
+            "run_bytes": folder_size(path) if path.exists() else None,
+            "export_s": {k: quartiles(v) for k, v in times.items()}, "export_bytes": sizes,
+            "subset_parquet_s": subset_s, "load_before": load0, "load_after": load()}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("what", choices=["cost", "tlog", "export"])
+    p.add_argument("--vehicles", type=int, default=100)
+    p.add_argument("--model", default="imfly_fw")
+    p.add_argument("--rounds", type=int, default=None)
+    p.add_argument("--seconds", type=float, default=None, help="simulated seconds (cost: in all; tlog: per round)")
+    p.add_argument("--minutes", type=float, default=10.0)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--keep", type=Path, help="export: record the run here (and reuse one found there)")
+    args = p.parse_args()
+    if args.what == "cost":
+        report = cost(args.vehicles, args.rounds or 10, args.seconds or 60.0, args.model)
+    elif args.what == "tlog":
+        report = tlog_cost(args.vehicles, args.rounds or 6, args.seconds or 8.0, args.model)
+    else:
+        report = export_bench(args.vehicles, args.minutes, args.repeats, args.model, args.keep)
+    json.dump(report, sys.stdout, indent=2)
+    print()
+
+
+if __name__ == "__main__":
+    main()
