@@ -89,6 +89,7 @@ def test_kill_minus_9_leaves_every_file_readable_to_within_a_second(tmp_path):
 
         (listed,) = wait_for(recorded_3_s, "3 s of recording")
         assert listed["state"] == "recording" and listed["tlog"] and listed["node_count"] == 3
+        time.sleep(1.7)  # kill at some moment between two flushes, not right after the one just seen
         sim_time_s = httpx.get(f"{base}/api/sim", timeout=5).json()["time_s"]  # the simulation is at least here
         wall_s = time.time()
         os.kill(server.pid, signal.SIGKILL)
