@@ -121,7 +121,7 @@ def tlog_cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
         time.sleep(1.0)
         for r in range(rounds):
             for kind in (("off", "on") if r % 2 == 0 else ("on", "off")):
-                folder = root / f"r{r}"
+                folder = root / f"r{r}-{kind}"
                 if kind == "on":
                     service.start_tlogs(folder, {i: n.node_id for i, n in enumerate(sim.nodes)})
                 time.sleep(0.6)  # the switch reaches the streamer; its next report starts clean

@@ -394,9 +394,9 @@ class _LoggedLink(Link):
     def flush(self) -> None:
         writer = self.tlog
         if writer is not None and self.out and self.destination is not None:
-            now = time.time()
-            for chunk in self.out:  # each entry is whole packets: one queued message, or a re-stamped answer
-                writer.write(now, self.tlog_bits, chunk)
+            if len(self.out) > 1:
+                self.out[:] = [b"".join(self.out)]  # the datagram, joined once (the send below takes it as it is)
+            writer.write(time.time(), self.tlog_bits, self.out[0])
         super().flush()
 
 

@@ -66,13 +66,14 @@ class TlogWriter:
 
     def write(self, wall_unix_s: float, link_bits: int, datagram: bytes) -> None:
         """Append every packet of ``datagram``, stamped ``wall_unix_s``."""
+        got = packets(datagram)
+        if not got:
+            return
         head = stamp(wall_unix_s, link_bits)
-        f = self._file
-        for packet in packets(datagram):
-            f.write(head)
-            f.write(packet)
-            self.packets += 1
-            self.bytes += 8 + len(packet)
+        entry = head + head.join(got)  # each packet after its own timestamp: one write per datagram
+        self._file.write(entry)
+        self.packets += len(got)
+        self.bytes += len(entry)
 
     def flush(self) -> None:
         self._file.flush()
