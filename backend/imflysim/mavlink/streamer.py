@@ -221,6 +221,21 @@ class LinkSetup:
     """Where in its interval a newly streamed message starts (0..1; spreads the nodes)."""
 
 
+@dataclass(frozen=True)
+class TlogControl:
+    """Log every node's traffic into ``directory/<node id>.tlog`` from now on; ``directory`` ``None``: stop."""
+
+    directory: str | None
+    node_ids: dict[int, str]
+
+
+@dataclass(frozen=True)
+class Received:
+    """Datagrams the I/O thread received, for the tlogs: ``(link id, wall time, bytes)`` each."""
+
+    datagrams: list[tuple[int, float, bytes]]
+
+
 # ----------------------------------------------------------------------------- parent side
 class StreamerClient:
     """The simulation process's handle on the streamer (MAVLink I/O thread only, except
@@ -310,7 +325,7 @@ class StreamerClient:
     def flush_sends(self) -> None:
         if self._received:
             got, self._received = self._received, []
-            self._post_now(("rx", got))
+            self._post_now(Received(got))
         if not self._outbox:
             return
         batch, self._outbox, self._outbox_bytes = self._outbox, [], 0
@@ -318,10 +333,10 @@ class StreamerClient:
 
     def start_tlogs(self, directory: str, node_ids: dict[int, str]) -> None:
         """Log every node's traffic to ``directory/<node id>.tlog`` from now on (a new directory replaces the old)."""
-        self._post(("tlog", directory, dict(node_ids)))
+        self._post(TlogControl(directory, dict(node_ids)))
 
     def stop_tlogs(self) -> None:
-        self._post(("tlog", None, {}))
+        self._post(TlogControl(None, {}))
 
     def received(self, lid: int, wall_unix_s: float, data: bytes) -> None:
         """A datagram link ``lid`` received (for the tlog; leaves with :meth:`flush_sends`)."""
@@ -443,6 +458,16 @@ class _Streamer:
 
     # control messages
     def handle(self, message, fds: list[int]) -> bool:
+        match message:
+            case Received(datagrams):
+                for lid, wall_s, data in datagrams:
+                    link = self.links.get(lid)
+                    if link is not None and link.tlog is not None:
+                        link.tlog.write(wall_s, link.tlog_bits, data)
+                return True
+            case TlogControl(directory, node_ids):
+                self._set_tlogs(directory, node_ids)
+                return True
         kind = message[0]
         if kind == "send":
             for lid, data in message[1]:
@@ -483,13 +508,6 @@ class _Streamer:
             self.board.close()
             self.board = SnapshotBoard(message[2], self.board.width, name=message[1])
             self._version = -1.0
-        elif kind == "rx":
-            for lid, wall_s, data in message[1]:
-                link = self.links.get(lid)
-                if link is not None and link.tlog is not None:
-                    link.tlog.write(wall_s, link.tlog_bits, data)
-        elif kind == "tlog":
-            self._set_tlogs(message[1], message[2])
         elif kind == "close":
             return False
         return True
