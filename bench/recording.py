@@ -96,7 +96,8 @@ def cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
         "recorded_rtf_median": statistics.median(steps * sim.snapshot_period_s / t for t in recorded),
         "throughput_ratio_recorded_to_plain": quartiles(ratios),
         "cost_percent_median": 100.0 * (1.0 - statistics.median(ratios)),
-        "writer_cpu_s": recorder.writer_cpu_s, "writer_cpu_s_per_recorded_wall_s": recorder.writer_cpu_s / sum(recorded),
+        "writer_cpu_s": recorder.writer_cpu_s,
+        "writer_cpu_s_per_recorded_wall_s": recorder.writer_cpu_s / sum(recorded),
         "snapshots_recorded": snapshots, "bytes_on_disk": size, "bytes_per_snapshot": size / (snapshots + 1),
         "final_merge_s": close_s, "load_before": load0, "load_after": load(),
     }

@@ -79,7 +79,8 @@ def test_openapi_every_route_has_summary_and_typed_response(api_client):
             continue
         content = op["responses"]["200"]["content"]
         # images: the camera; zips: a recording
-        schema = (content.get("application/json") or content.get("image/png") or content.get("application/zip"))["schema"]
+        body = content.get("application/json") or content.get("image/png") or content.get("application/zip")
+        schema = body["schema"]
         assert schema, f"{method} {path} has no response model"
     for code, model in (("409", "ErrorResponse"), ):
         assert spec["paths"]["/api/sim/start"]["post"]["responses"][code]["content"]["application/json"]["schema"]["$ref"].endswith(model)

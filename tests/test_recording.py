@@ -315,7 +315,8 @@ def test_a_crash_is_an_event(tmp_path):
     (path,) = recorder.close()
     assert live[-1].crash_reasons, "the test needs a crash"
     crashes = [e for e in pq.read_table(path / "events.parquet").to_pylist() if e["kind"] == "crash"]
-    assert [(e["node_id"], json.loads(e["detail"])["reason"]) for e in crashes] == [("brick", live[-1].crash_reasons[0])]
+    reasons = [(e["node_id"], json.loads(e["detail"])["reason"]) for e in crashes]
+    assert reasons == [("brick", live[-1].crash_reasons[0])]
     first = next(s for s in live if s.crash_reasons)
     assert crashes[0]["frame"] == first.frame
 
@@ -351,12 +352,11 @@ def test_export_round_trips_in_every_format_with_nodes_and_fields(recorded, tmp_
     for fmt in ("parquet", "csv", "hdf5"):
         out = export_run(path, tmp_path / fmt, fmt, nodes=["quad-*"], fields=["lat_deg", "battery_pct"])
         for (table, field), values in expected.items():
-            if fmt == "parquet":
-                got = pq.read_table(tmp_path / fmt / f"{table}.parquet")
-                columns_, cols = got.column_names, {c: got.column(c).to_numpy(zero_copy_only=False) for c in got.column_names}
-            elif fmt == "csv":
-                got = pacsv.read_csv(tmp_path / fmt / f"{table}.csv")
-                columns_, cols = got.column_names, {c: got.column(c).to_numpy(zero_copy_only=False) for c in got.column_names}
+            if fmt in ("parquet", "csv"):
+                got = pq.read_table(tmp_path / fmt / f"{table}.parquet") if fmt == "parquet" else \
+                    pacsv.read_csv(tmp_path / fmt / f"{table}.csv")
+                columns_ = got.column_names
+                cols = {c: got.column(c).to_numpy(zero_copy_only=False) for c in columns_}
             else:
                 with h5py.File(out[0]) as f:
                     columns_ = list(f[table])

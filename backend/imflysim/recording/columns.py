@@ -160,7 +160,8 @@ def _type_name(obj) -> str:
     return f"{cls.__module__}:{cls.__qualname__}"
 
 
-def _leaf(path: tuple[str, ...], value, rows: int, column_base: str, names: tuple[str, ...] | None = None) -> Leaf | None:
+def _leaf(path: tuple[str, ...], value, rows: int, column_base: str,
+          names: tuple[str, ...] | None = None) -> Leaf | None:
     if value is None:
         return Leaf(path, LeafKind.NONE, ())
     if isinstance(value, np.ndarray):

@@ -206,7 +206,7 @@ class Recorder:
         pending = self._pending
         if current is None and pending is not None and snap.nodes is pending.first.snapshot.nodes \
                 and snap.frame > pending.first.snapshot.frame:
-            opened = self._open_run(pending)
+            opened = self._open_run(pending, item.wall_unix_s)
             opened.batch.append(item)
             opened.last_frame = snap.frame
             return
@@ -226,16 +226,18 @@ class Recorder:
         else:  # before the first snapshot: it belongs to the run that comes
             self._early.append(item.event)
 
-    def _open_run(self, pending: _PendingRun) -> _OpenRun:
+    def _open_run(self, pending: _PendingRun, started_unix_s: float) -> _OpenRun:
+        """The run folder for ``pending``, which the simulation stepped past at ``started_unix_s`` (it is named and
+        dated by then, not by the reset that built it: a server may wait long for its start)."""
         first = pending.first
         snap, scenario = first.snapshot, first.scenario
-        started = dt.datetime.fromtimestamp(first.wall_unix_s)
+        started = dt.datetime.fromtimestamp(started_unix_s)
         path = run.create_run_dir(self.root, scenario.name, started)
         layouts = columns.describe(snap)
         manifest = run.Manifest(
             name=path.name, scenario=scenario.name, seed=scenario.seed, physics_rate_hz=scenario.physics.rate_hz,
             snapshot_hz=scenario.physics.snapshot_hz, origin=tuple(snap.origin), nodes=tuple(snap.nodes),
-            layouts=layouts, started_unix_s=first.wall_unix_s, tlog=self.tlog,
+            layouts=layouts, started_unix_s=started_unix_s, tlog=self.tlog,
         )
         (path / run.SCENARIO_FILE).write_text(run.scenario_text(scenario))
         run.write_manifest(path, manifest)

@@ -172,7 +172,8 @@ class RecordedRun:
                     groups.setdefault(layout.field, []).append((layout.group, obj))
             for name, parts in groups.items():
                 if all(obj is not None for _, obj in parts):
-                    kwargs[name] = tuple((self._group_rows[(name, k)], obj) for k, obj in sorted(parts, key=lambda p: p[0]))
+                    ordered = sorted(parts, key=lambda part: part[0])
+                    kwargs[name] = tuple((self._group_rows[(name, k)], obj) for k, obj in ordered)
             out.append(Snapshot(**{k: v for k, v in kwargs.items() if k in self._fields}))
         return out
 
