@@ -280,6 +280,7 @@ def test_a_reset_starts_a_new_run_and_events_land_in_their_own_run(fleet, tmp_pa
     recorder.record(EventKind.RUN, "start", source="api:admin")
     for _ in range(30):
         recorder.offer(sim.step(), fleet)
+    recorder.offer(sim.latest, fleet)  # the same moment published again (run_until with nothing to step)
     recorder.record(EventKind.CONSOLE, "command", source="api:operator:blue", detail={"nodes": ["quad-1"]})
     recorder.record(EventKind.RUN, "reset", source="api:admin")
     other = parse_scenario(FLEET_YAML.replace("name: fleet", "name: second"))

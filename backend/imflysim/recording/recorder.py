@@ -199,11 +199,17 @@ class Recorder:
     def _take(self, item: _Snap) -> None:
         snap = item.snapshot
         current = self._open
-        if current is not None and snap.nodes is current.nodes and snap.frame > current.last_frame:
-            current.batch.append(item)
-            current.last_frame = snap.frame
-            return
         pending = self._pending
+        if current is not None and snap.nodes is current.nodes:
+            if snap.frame > current.last_frame:
+                current.batch.append(item)
+                current.last_frame = snap.frame
+                return
+            if snap.frame == current.last_frame:
+                return  # the same moment published again (a runner's run_until that stepped nothing)
+        if current is None and pending is not None and snap.nodes is pending.first.snapshot.nodes \
+                and snap.frame == pending.first.snapshot.frame:
+            return
         if current is None and pending is not None and snap.nodes is pending.first.snapshot.nodes \
                 and snap.frame > pending.first.snapshot.frame:
             opened = self._open_run(pending, item.wall_unix_s)
