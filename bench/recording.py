@@ -98,6 +98,7 @@ def cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
         "cost_percent_median": 100.0 * (1.0 - statistics.median(ratios)),
         "writer_cpu_s": recorder.writer_cpu_s,
         "writer_cpu_s_per_recorded_wall_s": recorder.writer_cpu_s / sum(recorded),
+        "flush_s": quartiles(list(recorder.flush_s_recent)), "flush_s_max": max(recorder.flush_s_recent),
         "snapshots_recorded": snapshots, "bytes_on_disk": size, "bytes_per_snapshot": size / (snapshots + 1),
         "final_merge_s": close_s, "load_before": load0, "load_after": load(),
     }

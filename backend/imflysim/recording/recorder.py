@@ -114,6 +114,8 @@ class Recorder:
         """The last write error (the writer goes on; the simulation is never stopped by recording)."""
         self.write_s = 0.0
         """Wall seconds the writer thread spent writing (for benchmarks)."""
+        self.flush_s_recent: collections.deque[float] = collections.deque(maxlen=1000)
+        """Wall seconds of the recent flushes that wrote something (a kill loses at most FLUSH_S plus one of these)."""
         self.writer_cpu_s = 0.0
         """CPU seconds of the writer thread (``time.thread_time``)."""
         self.root.mkdir(parents=True, exist_ok=True)
@@ -168,6 +170,7 @@ class Recorder:
             self._wake.wait(self.flush_s)
             self._wake.clear()
             t0 = time.perf_counter()
+            wrote = bool(self._queue)
             try:
                 self._drain()
                 if self._stop:
@@ -176,7 +179,10 @@ class Recorder:
             except Exception as exc:  # never let recording stop anything else
                 log.exception("recording failed")
                 self.error = f"{type(exc).__name__}: {exc}"
-            self.write_s += time.perf_counter() - t0
+            spent = time.perf_counter() - t0
+            self.write_s += spent
+            if wrote and not self._stop:
+                self.flush_s_recent.append(spent)
             self.writer_cpu_s = time.thread_time() - t_cpu0
             if self._stop:
                 return
