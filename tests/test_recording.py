@@ -202,14 +202,20 @@ def test_a_structure_change_within_a_run_is_refused_not_misrecorded():
 
 
 # -- segments ----------------------------------------------------------------------------------------
-def test_segments_compact_merge_and_a_kill_between_steps_counts_nothing_twice(tmp_path, monkeypatch):
+@pytest.mark.parametrize("background", [False, True], ids=["inline", "compactor thread"])
+def test_segments_compact_merge_and_a_kill_between_steps_counts_nothing_twice(tmp_path, monkeypatch, background):
     import pyarrow as pa
 
     monkeypatch.setattr(segments, "COMPACT_SEGMENTS", 3)
-    writer = segments.SegmentWriter(tmp_path, "t")
+    compactor = segments.Compactor() if background else None
+    writer = segments.SegmentWriter(tmp_path, "t", compactor)
     for k in range(7):
         writer.write(pa.table({"frame": pa.array([k, k], pa.int64()), "text": pa.array([None, None], pa.string())
                                if k == 0 else pa.array(["a", None])}))
+    if compactor is not None:
+        compactor.wait()
+        compactor.close()
+        assert compactor.error is None
     names = sorted(p.name for p in (tmp_path / "t").iterdir())
     assert names == ["chunk-00000001-00000003.parquet", "chunk-00000004-00000006.parquet", "seg-00000007.parquet"]
     # a kill right after a chunk was renamed into place, before its segments were deleted

@@ -6,9 +6,9 @@ time. Events (:meth:`Recorder.record`, from any thread: REST handlers, the MAVLi
 I/O thread) go into the same queue, so each lands in the run that was open when it
 happened. A writer thread wakes every :data:`FLUSH_S`, turns what queued into
 columns (``columns.py``: every table the snapshots carry, found by walking them) and
-writes one Parquet segment per table (``segments.py``). A ``kill -9`` therefore loses
-at most the last flush period plus the time a flush takes, and every file on disk
-stays readable.
+writes one Parquet segment per table (``segments.py``; compaction of old segments runs
+on a thread of its own). A ``kill -9`` therefore loses at most the last flush period
+plus the time a flush takes, and every file on disk stays readable.
 
 Runs: a snapshot of a new node set (a reset, a new scenario) or an earlier frame
 ends the open run (its segments are merged, the manifest says ``complete``) and is
@@ -119,6 +119,8 @@ class Recorder:
         self.writer_cpu_s = 0.0
         """CPU seconds of the writer thread (``time.thread_time``)."""
         self.root.mkdir(parents=True, exist_ok=True)
+        self._compactor = segments.Compactor()
+        """Rewrites a minute of segments as one chunk off the writer thread, so flushes keep their pace."""
         self._thread = threading.Thread(target=self._loop, name="imflysim-recorder", daemon=True)
         self._thread.start()
 
@@ -161,6 +163,7 @@ class Recorder:
             self._stop = True
             self._wake.set()
             self._thread.join()
+            self._compactor.close()
         return list(self.closed_runs)
 
     # -- the writer thread ------------------------------------------------------------------
@@ -255,9 +258,9 @@ class Recorder:
         run.write_manifest(path, manifest)
         opened = _OpenRun(
             path=path, manifest=manifest, nodes=snap.nodes,
-            writers={t.name: segments.SegmentWriter(path, t.name) for t in layouts.tables},
-            snapshots_writer=segments.SegmentWriter(path, run.SNAPSHOTS),
-            events_writer=segments.SegmentWriter(path, run.EVENTS),
+            writers={t.name: segments.SegmentWriter(path, t.name, self._compactor) for t in layouts.tables},
+            snapshots_writer=segments.SegmentWriter(path, run.SNAPSHOTS, self._compactor),
+            events_writer=segments.SegmentWriter(path, run.EVENTS, self._compactor),
             last_frame=snap.frame, batch=[first], events=list(pending.events),
         )
         if layouts.unrecorded:

@@ -8,7 +8,9 @@ file of its own under ``<run>/<table>/``: written to ``*.tmp`` and renamed, so e
 count bounded, every :data:`COMPACT_SEGMENTS` segments are rewritten as one
 ``chunk-<first>-<last>.parquet`` (renamed into place, then the segments it covers are
 deleted; a reader ignores segments a chunk covers, so a kill between the two steps
-double-counts nothing). On close the chunks and segments become one
+double-counts nothing). Compaction rewrites a minute of rows, seconds of work on a
+loaded machine, so it runs on a :class:`Compactor` thread of its own: the next
+segments keep coming every flush meanwhile. On close the chunks and segments become one
 ``<run>/<table>.parquet`` (row groups of :data:`ROW_GROUP_ROWS`), and the directory
 goes.
 
@@ -18,12 +20,17 @@ goes.
 
 from __future__ import annotations
 
+import logging
 import os
+import queue
 import re
+import threading
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+log = logging.getLogger(__name__)
 
 COMPRESSION = "zstd"
 COMPACT_SEGMENTS = 120
@@ -70,17 +77,65 @@ def read_table(run_dir: Path, name: str, columns: list[str] | None = None) -> pa
     return pa.concat_tables(parts) if len(parts) > 1 else parts[0]
 
 
-class SegmentWriter:
-    """One table's stream of segments (see module docstring). Used by one thread."""
+def compact(folder: Path, numbers: list[int]) -> None:
+    """Rewrite segments ``numbers`` of ``folder`` as one chunk (renamed into place), then delete them."""
+    first, last = numbers[0], numbers[-1]
+    paths = [folder / f"seg-{k:08d}.parquet" for k in numbers]
+    parts = [pq.read_table(p) for p in paths]
+    schema = parts[0].schema
+    table = pa.concat_tables([p if p.schema.equals(schema) else p.cast(schema) for p in parts])
+    _write_atomic(table, folder / f"chunk-{first:08d}-{last:08d}.parquet", ROW_GROUP_ROWS)
+    for p in paths:
+        p.unlink(missing_ok=True)
 
-    def __init__(self, run_dir: Path, name: str):
+
+class Compactor:
+    """A thread that compacts segments in the background, one job at a time (see module docstring)."""
+
+    def __init__(self):
+        self._jobs: queue.Queue = queue.Queue()
+        self.error: str | None = None
+        self._thread = threading.Thread(target=self._loop, name="imflysim-compactor", daemon=True)
+        self._thread.start()
+
+    def submit(self, folder: Path, numbers: list[int]) -> None:
+        self._jobs.put((folder, list(numbers)))
+
+    def wait(self) -> None:
+        """Until every job submitted so far is done."""
+        self._jobs.join()
+
+    def close(self) -> None:
+        self._jobs.put(None)
+        self._thread.join()
+
+    def _loop(self) -> None:
+        while True:
+            job = self._jobs.get()
+            try:
+                if job is None:
+                    return
+                compact(*job)
+            except Exception as exc:  # the segments stay: readable, only more files
+                log.exception("compacting %s failed", job[0])
+                self.error = f"{type(exc).__name__}: {exc}"
+            finally:
+                self._jobs.task_done()
+
+
+class SegmentWriter:
+    """One table's stream of segments (see module docstring). Used by one thread; compaction goes to
+    ``compactor`` when given (else it runs inline)."""
+
+    def __init__(self, run_dir: Path, name: str, compactor: Compactor | None = None):
         self.run_dir = run_dir
         self.name = name
         self.folder = run_dir / name
         self.folder.mkdir(parents=True, exist_ok=True)
+        self.compactor = compactor
         self._next = 1
         self._pending: list[int] = []
-        """Segment numbers not yet in a chunk."""
+        """Segment numbers not yet handed to compaction."""
         self.rows = 0
         self.schema: pa.Schema | None = None
 
@@ -101,20 +156,20 @@ class SegmentWriter:
             self.compact()
 
     def compact(self) -> None:
-        """Rewrite the pending segments as one chunk, then delete them."""
+        """Rewrite the pending segments as one chunk, then delete them (on the compactor, when there is one)."""
         if len(self._pending) < 2:
             return
-        first, last = self._pending[0], self._pending[-1]
-        paths = [self.folder / f"seg-{k:08d}.parquet" for k in self._pending]
-        table = pa.concat_tables([pq.read_table(p) for p in paths])
-        _write_atomic(table, self.folder / f"chunk-{first:08d}-{last:08d}.parquet", ROW_GROUP_ROWS)
-        for p in paths:
-            p.unlink(missing_ok=True)
-        self._pending = []
+        numbers, self._pending = self._pending, []
+        if self.compactor is not None:
+            self.compactor.submit(self.folder, numbers)
+        else:
+            compact(self.folder, numbers)
 
     def close(self) -> Path | None:
         """Merge everything into ``<run>/<table>.parquet`` and remove the segment folder; the merged path
-        (``None``: no rows)."""
+        (``None``: no rows). Waits for the compactor's jobs first."""
+        if self.compactor is not None:
+            self.compactor.wait()
         return merge(self.run_dir, self.name)
 
 
