@@ -120,6 +120,8 @@ class Recorder:
         """CPU seconds of the writer thread (``time.thread_time``)."""
         self.root.mkdir(parents=True, exist_ok=True)
         self._compactor = segments.Compactor()
+        self._finishing: set[Path] = set()
+        self._finishing_lock = threading.Lock()
         """Rewrites a minute of segments as one chunk off the writer thread, so flushes keep their pace."""
         self._thread = threading.Thread(target=self._loop, name="imflysim-recorder", daemon=True)
         self._thread.start()
@@ -145,16 +147,27 @@ class Recorder:
         self._queue.append(_Ev(Event(kind, name, time.time(), frame, time_s, node, node_id, source, detail), nodes))
 
     def sync(self, timeout_s: float = 30.0) -> bool:
-        """Wait until everything queued before this call is on disk."""
+        """Wait until everything queued before this call is on disk (and runs that ended before it are merged)."""
         done = threading.Event()
         self._queue.append(_Sync(done))
         self._wake.set()
-        return done.wait(timeout_s)
+        if not done.wait(timeout_s):
+            return False
+        self._compactor.wait()
+        return True
 
     @property
     def active_run(self) -> Path | None:
         """The run folder being written now (``None``: none open)."""
         return self._active
+
+    @property
+    def active_runs(self) -> set[Path]:
+        """Run folders this recorder still writes: the open one, and finished ones whose files are being merged."""
+        with self._finishing_lock:
+            busy = set(self._finishing)
+        active = self._active
+        return busy | ({active} if active is not None else set())
 
     # -- lifecycle ------------------------------------------------------------------------
     def close(self) -> list[Path]:
@@ -322,6 +335,8 @@ class Recorder:
                                                 {"reason": reason}))
 
     def _close_run(self) -> None:
+        """Write the run's last rows now; merge its files on the compactor thread (seconds for a long run), so the
+        next run's flushes keep their pace."""
         current = self._open
         if current is None:
             return
@@ -331,13 +346,24 @@ class Recorder:
                 hook(current.path)
             except Exception:
                 log.exception("run-close hook failed")
-        for writer in [*current.writers.values(), current.snapshots_writer, current.events_writer]:
-            writer.close()
-        m = current.manifest
-        m.state = run.RecordingState.COMPLETE
-        m.ended_unix_s = time.time()
-        run.write_manifest(current.path, m)
-        self.closed_runs.append(current.path)
+        current.manifest.ended_unix_s = time.time()
+        path = current.path.resolve()
+        with self._finishing_lock:
+            self._finishing.add(path)
         self._open, self._active = None, None
-        log.info("recorded %s: %d snapshots, %.1f simulated s", current.path.name, m.snapshots,
-                 (m.last_time_s or 0.0) - (m.first_time_s or 0.0))
+        self._compactor.submit(lambda: self._finish(current, path))
+
+    def _finish(self, current: _OpenRun, path: Path) -> None:
+        try:
+            tables = [*current.writers, run.SNAPSHOTS, run.EVENTS]
+            for name in tables:
+                segments.merge(current.path, name)
+            m = current.manifest
+            m.state = run.RecordingState.COMPLETE
+            run.write_manifest(current.path, m)
+            self.closed_runs.append(current.path)
+            log.info("recorded %s: %d snapshots, %.1f simulated s", current.path.name, m.snapshots,
+                     (m.last_time_s or 0.0) - (m.first_time_s or 0.0))
+        finally:
+            with self._finishing_lock:
+                self._finishing.discard(path)

@@ -90,7 +90,8 @@ def compact(folder: Path, numbers: list[int]) -> None:
 
 
 class Compactor:
-    """A thread that compacts segments in the background, one job at a time (see module docstring)."""
+    """A thread that rewrites files in the background, one job at a time, in order (see module docstring):
+    compactions, and the recorder's merge of a finished run."""
 
     def __init__(self):
         self._jobs: queue.Queue = queue.Queue()
@@ -98,8 +99,9 @@ class Compactor:
         self._thread = threading.Thread(target=self._loop, name="imflysim-compactor", daemon=True)
         self._thread.start()
 
-    def submit(self, folder: Path, numbers: list[int]) -> None:
-        self._jobs.put((folder, list(numbers)))
+    def submit(self, job) -> None:
+        """Run ``job()`` after the jobs submitted before it."""
+        self._jobs.put(job)
 
     def wait(self) -> None:
         """Until every job submitted so far is done."""
@@ -115,9 +117,9 @@ class Compactor:
             try:
                 if job is None:
                     return
-                compact(*job)
+                job()
             except Exception as exc:  # the segments stay: readable, only more files
-                log.exception("compacting %s failed", job[0])
+                log.exception("background rewrite failed")
                 self.error = f"{type(exc).__name__}: {exc}"
             finally:
                 self._jobs.task_done()
@@ -161,7 +163,8 @@ class SegmentWriter:
             return
         numbers, self._pending = self._pending, []
         if self.compactor is not None:
-            self.compactor.submit(self.folder, numbers)
+            folder = self.folder
+            self.compactor.submit(lambda: compact(folder, numbers))
         else:
             compact(self.folder, numbers)
 

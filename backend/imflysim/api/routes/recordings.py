@@ -42,8 +42,7 @@ def _summary(s: run.RunSummary) -> RecordingSummary:
 
 
 def _active(runtime) -> set[Path]:
-    active = runtime.recorder.active_run if runtime.recorder is not None else None
-    return {active} if active is not None else set()
+    return runtime.recorder.active_runs if runtime.recorder is not None else set()
 
 
 @router.get("", summary="The server's recorded runs, newest first", response_model=RecordingList)
