@@ -69,12 +69,20 @@ def table_files(run_dir: Path, name: str) -> list[Path]:
 
 
 def read_table(run_dir: Path, name: str, columns: list[str] | None = None) -> pa.Table | None:
-    """Table ``name`` of a run, whole (``None`` when the run has no rows of it)."""
-    files = table_files(run_dir, name)
-    if not files:
-        return None
-    parts = [pq.read_table(p, columns=columns) for p in files]
-    return pa.concat_tables(parts) if len(parts) > 1 else parts[0]
+    """Table ``name`` of a run, whole (``None`` when the run has no rows of it). A run being recorded is read as
+    it stands: a segment compacted away between the listing and the read makes it list again."""
+    for attempt in range(3):
+        files = table_files(run_dir, name)
+        if not files:
+            return None
+        try:
+            parts = [pq.read_table(p, columns=columns) for p in files]
+        except FileNotFoundError:
+            if attempt == 2:
+                raise
+            continue
+        return pa.concat_tables(parts) if len(parts) > 1 else parts[0]
+    return None
 
 
 def compact(folder: Path, numbers: list[int]) -> None:
