@@ -23,11 +23,11 @@ from pathlib import Path
 
 from imflysim import access
 from imflysim.camera.capture import ImageKind
+from imflysim.camera.service import CachedFrame, CameraService
 from imflysim.errors import SimStateError
 from imflysim.recording.events import COMMAND_MESSAGES, EventKind
 from imflysim.recording.recorder import Recorder
 from imflysim.recording.replay import RecordedRun, ReplayRunner
-from imflysim.camera.service import CachedFrame, CameraService
 from imflysim.schema.camera import CameraKind
 from imflysim.schema.scenario import Scenario
 from imflysim.settings import Settings
@@ -76,8 +76,10 @@ class Runtime:
                 self.add_service(self.mavlink)
             except MavlinkPortError as exc:  # another server holds the ports: run without MAVLink
                 log.warning("MAVLink disabled: %s", exc)
-        if self.recorder is not None and self.mavlink is not None:
-            self._record_mavlink(self.recorder, self.mavlink)
+        if self.recorder is not None:
+            self.recorder.tlog = self.mavlink is not None  # (its ports may have been taken)
+            if self.mavlink is not None:
+                self._record_mavlink(self.recorder, self.mavlink)
         self.referee = None
         if settings.referee_port:  # viser on its own port; 0 disables (docs/referee.md)
             from imflysim.referee import RefereeService
