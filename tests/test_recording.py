@@ -9,6 +9,7 @@ new code. The kill -9, tlog and REST tests are in test_recording_server.py.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import json
 import textwrap
 from pathlib import Path
@@ -130,6 +131,24 @@ class Unrecordable:
     names: list
 
 
+class Kind(str, enum.Enum):
+    REACHED = "mission_item_reached"
+    TEXT = "statustext"
+
+
+@dataclasses.dataclass(frozen=True)
+class Happening:
+    kind: Kind
+    seq: int = -1
+    text: str = ""
+
+
+@dataclasses.dataclass(frozen=True)
+class NodeHappening:
+    node_index: int
+    what: Happening
+
+
 @dataclasses.dataclass(frozen=True)
 class FutureSnapshot:
     """A snapshot with the kinds of fields later subsystems add (recorded by the same code)."""
@@ -145,6 +164,7 @@ class FutureSnapshot:
     sensors: tuple = ()
     extra: Unrecordable | None = None
     later: Table | None = None
+    events: tuple = ()
 
 
 def _future(k: int, n: int = 4) -> FutureSnapshot:
@@ -156,16 +176,19 @@ def _future(k: int, n: int = 4) -> FutureSnapshot:
                                                   rng.integers(0, 9, 2).astype(np.uint8))))
     table = Table(np.arange(n, dtype=np.int8) - 1, rng.normal(size=(n, 3)), {1: f"reason {k}"} if k % 2 else {},
                   np.arange(n, dtype=np.int64) * k)
+    happened = tuple(NodeHappening(j % n, Happening(Kind.TEXT if j % 2 else Kind.REACHED, j, f"t{k}.{j}"))
+                     for j in range(k - 2)) if k > 2 else ()  # nothing at first; then more each snapshot
     return FutureSnapshot(k * 4, k / 30, ("a", "b", "c", "d"), (1.0, 2.0, 3.0), rng.normal(size=(n, len(STATE_FIELDS))),
                           np.zeros(n, np.int8), {2: "hit the ground"} if k > 3 else {}, table, groups,
-                          Unrecordable(["x"]))
+                          Unrecordable(["x"]), events=happened)
 
 
 def test_codec_records_fields_it_was_never_told_about_and_rebuilds_them():
     snaps = [_future(k) for k in range(6)]
     layouts = columns.describe(snaps[0])
     assert [t.name for t in layouts.tables] == ["truth", "table", "sensors.0", "sensors.1"]
-    assert layouts.unrecorded == {"extra.names": "list"}  # said, not guessed at; `later` is None: absent
+    assert layouts.unrecorded == {"extra.names": "list"}  # said, not guessed at
+    assert layouts.pending == ("later", "events")  # None or empty: described when they carry something
     truth = layouts.table("truth")
     assert truth.columns[:len(STATE_FIELDS)] == STATE_FIELDS and truth.columns[-2:] == ("status", "crash_reasons")
     assert layouts.table("table").columns == ("mode", "home.0", "home.1", "home.2", "reasons", "counts")
@@ -191,6 +214,49 @@ def test_codec_records_fields_it_was_never_told_about_and_rebuilds_them():
                 indices, frame = snap.sensors[layout.group]
                 assert_same(frame, got)
                 assert_same(indices, layout.row_indices())
+
+
+def test_records_that_appear_later_become_a_table_of_their_own():
+    """A tuple of dataclass records per snapshot (the autopilots' events travel so), empty at the run's start."""
+    snaps = [_future(k) for k in range(7)]
+    layouts = columns.describe(snaps[0])
+    assert layouts.pending == ("later", "events")  # nothing in them at the first snapshot
+    unrecorded: dict = {}
+    (layout,) = columns.describe_field("events", snaps[5].events, 4, unrecorded)
+    assert not unrecorded and layout.records and layout.name == "snapshot.events"  # `events` is the run's own table
+    assert layout.columns == ("node_index", "what.kind", "what.seq", "what.text")
+    table = columns.encode(snaps, layout)
+    assert table.column_names == ["frame", "time_s", "seq", "node_index", "what.kind", "what.seq", "what.text"]
+    assert table.num_rows == sum(len(s.events) for s in snaps) == 10
+    assert set(table.column("what.kind").to_pylist()) == {"mission_item_reached", "statustext"}
+    back = columns.decode_records(table, run.Manifest.from_json(json.loads(json.dumps(run.Manifest(
+        "x", "s", 0, 120.0, 30.0, (1.0, 2.0, 3.0), (), columns.Layouts((layout,), {}), 0.0).to_json())),
+        "run.json").layouts.tables[0])
+    for snap in snaps:
+        assert_same(snap.events, back.get(snap.frame, ()))
+    assert type(back[snaps[-1].frame][0].what.kind) is Kind
+
+
+def test_the_recorder_adds_a_table_when_a_field_first_carries_something(fleet, tmp_path):
+    from imflysim.sim.node import NodeInfo
+
+    infos = tuple(NodeInfo(i, f"n{i}", "g", "blue", "#3070ff", "F450", "multicopter", "sil", ()) for i in range(4))
+    snaps = [dataclasses.replace(_future(k), nodes=infos) for k in range(40)]
+    recorder = Recorder(tmp_path, flush_s=0.05)
+    for snap in snaps[:3]:  # the first flushes: no events yet
+        recorder.offer(snap, fleet)
+    assert recorder.sync()
+    path = recorder.active_run
+    assert run.read_manifest(path).layouts.pending == ("later", "events")
+    for snap in snaps[3:]:
+        recorder.offer(snap, fleet)
+    recorder.close()
+    manifest = run.read_manifest(path)
+    assert manifest.layouts.pending == ("later",) and "snapshot.events" in [t.name for t in manifest.layouts.tables]
+    layout = manifest.layouts.table("snapshot.events")
+    back = columns.decode_records(segments.read_table(path, "snapshot.events"), layout)
+    for snap in snaps:
+        assert_same(snap.events, back.get(snap.frame, ()))
 
 
 def test_a_structure_change_within_a_run_is_refused_not_misrecorded():

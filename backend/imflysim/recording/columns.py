@@ -17,16 +17,24 @@ What a field becomes, by what it holds:
   after the field; nested dataclasses become dotted column names (``gps.lat_deg``);
 - a tuple of ``(node indices, dataclass)`` pairs (per-group tables, such as sensor
   frames) → one table per group, ``<field>.<k>``, with those nodes' rows;
+- a tuple of dataclass records (what happened at that snapshot, such as the
+  autopilots' events) → a **records** table: one row per record, ``seq`` its place in
+  the tuple, the record's fields as columns;
 - leaves: a numpy array with one row per table row (``(m,)`` is one column, ``(m, k)``
   are columns ``name.0`` … ``name.k-1``), a dict ``row → text`` (a nullable string
-  column: only the rows it names have a value), a plain number or string (repeated per
-  row), ``None`` (nothing stored; ``None`` again on decode);
+  column: only the rows it names have a value), a plain number, string or enum member
+  (repeated per row in a per-node table; the member's value, rebuilt as the member),
+  ``None`` (nothing stored; ``None`` again on decode);
 - ``frame``, ``time_s``, ``nodes`` and ``origin`` are the run's index and manifest, not
   columns. Anything else is listed in :attr:`Layouts.unrecorded` (with its type) and
-  left out, never guessed at.
+  left out, never guessed at. A field that is ``None`` or empty at the run's first
+  snapshot is :attr:`Layouts.pending`: :func:`describe_field` describes it when it first
+  carries something (the recorder adds its table then; frames before have no rows).
 
-Every table row carries ``frame``, ``time_s`` and ``node`` (the node index), so a table
-is a plain long-format dataset too. Rows are in ``(frame, node)`` order.
+Every table row carries ``frame`` and ``time_s``; per-node tables ``node`` (the node
+index), records tables ``seq``; so a table is a plain long-format dataset too. Rows are
+in ``(frame, node)`` or ``(frame, seq)`` order. Table names ``snapshots`` and ``events`` are
+the run's own (``run.py``): a snapshot field of either name makes ``snapshot.<name>``.
 """
 
 from __future__ import annotations
@@ -45,6 +53,9 @@ from imflysim.physics.fdm import STATE_FIELDS
 TRUTH = "truth"
 """The table of the snapshot's own per-node fields."""
 INDEX_COLUMNS = ("frame", "time_s", "node")
+RECORD_INDEX_COLUMNS = ("frame", "time_s", "seq")
+RESERVED_TABLES = frozenset({"snapshots", "events"})
+"""The run's own tables (``run.SNAPSHOTS``, ``run.EVENTS``): a snapshot field of such a name is ``snapshot.<name>``."""
 SNAPSHOT_META_FIELDS = frozenset({"frame", "time_s", "nodes", "origin"})
 """Snapshot fields that are the run's index and manifest, not table columns."""
 NAMED_COLUMNS: dict[str, tuple[str, ...]] = {"states": STATE_FIELDS}
@@ -99,6 +110,8 @@ class TableLayout:
     """The dataclasses of the tree, the root first (the truth table's root is the snapshot: not rebuilt here)."""
     rows_dtype: str = "<i8"
     """numpy dtype of a per-group table's index array (rebuilt as it was)."""
+    records: bool = False
+    """A records table: a row per element of the field's tuple (``seq``), the root node the element's type."""
 
     def row_indices(self) -> np.ndarray | None:
         """A per-group table's node indices as the snapshot held them (``None``: every node)."""
@@ -121,7 +134,7 @@ class TableLayout:
             "leaves": [{"path": list(l.path), "kind": l.kind.value, "columns": list(l.columns), "dtype": l.dtype,
                         "shape": list(l.shape)} for l in self.leaves],
             "nodes": [{"path": list(n.path), "type": n.type_name, "fields": list(n.fields)} for n in self.nodes],
-            "rows_dtype": self.rows_dtype,
+            "rows_dtype": self.rows_dtype, "records": self.records,
         }
 
     @staticmethod
@@ -132,16 +145,18 @@ class TableLayout:
             leaves=tuple(Leaf(tuple(l["path"]), LeafKind(l["kind"]), tuple(l["columns"]), l["dtype"], tuple(l["shape"]))
                          for l in data["leaves"]),
             nodes=tuple(Node(tuple(n["path"]), n["type"], tuple(n["fields"])) for n in data["nodes"]),
-            rows_dtype=data.get("rows_dtype", "<i8"),
+            rows_dtype=data.get("rows_dtype", "<i8"), records=bool(data.get("records", False)),
         )
 
 
 @dataclass(frozen=True)
 class Layouts:
-    """Every table of a run, and the snapshot fields that are not recorded (name → type)."""
+    """Every table of a run, the snapshot fields that are not recorded (name → type), and those that carried
+    nothing yet (``None`` or empty at the run's first snapshot)."""
 
     tables: tuple[TableLayout, ...]
     unrecorded: dict[str, str]
+    pending: tuple[str, ...] = ()
 
     def table(self, name: str) -> TableLayout:
         for t in self.tables:
@@ -179,7 +194,11 @@ def _leaf(path: tuple[str, ...], value, rows: int, column_base: str,
     if isinstance(value, dict) and all(isinstance(k, (int, np.integer)) for k in value) and all(
             isinstance(v, str) for v in value.values()):
         return Leaf(path, LeafKind.ROW_TEXT, (column_base,))
-    if isinstance(value, (bool, int, float, str)) and not isinstance(value, enum.Enum):
+    if isinstance(value, enum.Enum):
+        if isinstance(value.value, (bool, int, float, str)):
+            return Leaf(path, LeafKind.SCALAR, (column_base,), "enum:" + _type_name(value))
+        return None
+    if isinstance(value, (bool, int, float, str)):
         return Leaf(path, LeafKind.SCALAR, (column_base,), type(value).__name__)
     return None
 
@@ -209,11 +228,66 @@ def _is_groups(value) -> bool:
         for g in value)
 
 
+def _is_records(value) -> bool:
+    return isinstance(value, tuple) and len(value) > 0 and all(
+        dataclasses.is_dataclass(r) and not isinstance(r, type) and type(r) is type(value[0]) for r in value)
+
+
+def table_name(field: str) -> str:
+    return f"snapshot.{field}" if field in RESERVED_TABLES else field
+
+
+def describe_field(name: str, value, n: int, unrecorded: dict[str, str]) -> list[TableLayout]:
+    """The tables snapshot field ``name`` makes, holding ``value`` (of a snapshot of ``n`` nodes); ``[]`` for a
+    value with no columnar form (named in ``unrecorded``) or one the truth table holds."""
+    base = table_name(name)
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        leaves: list[Leaf] = []
+        nodes: list[Node] = []
+        _walk(value, n, (), "", leaves, nodes, unrecorded, name)
+        if any(leaf.kind is not LeafKind.NONE for leaf in leaves):  # else: nothing to record (listed above)
+            return [TableLayout(base, name, None, None, tuple(leaves), tuple(nodes))]
+        return []
+    if _is_groups(value):
+        out = []
+        for k, (indices, obj) in enumerate(value):
+            leaves, nodes = [], []
+            _walk(obj, len(indices), (), "", leaves, nodes, unrecorded, f"{name}[{k}]")
+            out.append(TableLayout(f"{base}.{k}", name, k, tuple(int(i) for i in indices), tuple(leaves),
+                                   tuple(nodes), np.asarray(indices).dtype.str))
+        return out
+    if _is_records(value):
+        leaves, nodes = [], []
+        _walk_record(value[0], (), "", leaves, nodes, unrecorded, name)
+        return [TableLayout(base, name, None, None, tuple(leaves), tuple(nodes), records=True)]
+    unrecorded[name] = type(value).__name__
+    return []
+
+
+def _walk_record(obj, path: tuple[str, ...], prefix: str, leaves: list, nodes: list, unrecorded: dict,
+                 where: str) -> None:
+    """A record's leaves: scalars, enum members and nested dataclasses (one value per record)."""
+    fields = [f.name for f in dataclasses.fields(obj) if f.init]
+    nodes.append(Node(path, _type_name(obj), tuple(fields)))
+    for name in fields:
+        value = getattr(obj, name)
+        sub, column = path + (name,), f"{prefix}{name}"
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            _walk_record(value, sub, column + ".", leaves, nodes, unrecorded, f"{where}.{name}")
+            continue
+        leaf = _leaf(sub, value, 1, column) if not isinstance(value, np.ndarray) else None
+        if leaf is None or leaf.kind is not LeafKind.SCALAR:
+            unrecorded[f"{where}.{name}"] = type(value).__name__
+        else:
+            leaves.append(leaf)
+
+
 def describe(snapshot) -> Layouts:
     """The tables ``snapshot``'s fields make (see module docstring)."""
     n = len(snapshot.nodes)
     tables: list[TableLayout] = []
     unrecorded: dict[str, str] = {}
+    pending: list[str] = []
     truth_leaves: list[Leaf] = []
     for f in dataclasses.fields(snapshot):
         name = f.name
@@ -221,19 +295,10 @@ def describe(snapshot) -> Layouts:
             continue
         value = getattr(snapshot, name)
         if value is None or (isinstance(value, tuple) and not value):
-            continue  # not carried by this run's snapshots (a later branch's field, or no such subsystem)
-        if dataclasses.is_dataclass(value):
-            leaves: list[Leaf] = []
-            nodes: list[Node] = []
-            _walk(value, n, (), "", leaves, nodes, unrecorded, name)
-            if any(leaf.kind is not LeafKind.NONE for leaf in leaves):  # else: nothing to record (listed above)
-                tables.append(TableLayout(name, name, None, None, tuple(leaves), tuple(nodes)))
-        elif _is_groups(value):
-            for k, (indices, obj) in enumerate(value):
-                leaves, nodes = [], []
-                _walk(obj, len(indices), (), "", leaves, nodes, unrecorded, f"{name}[{k}]")
-                tables.append(TableLayout(f"{name}.{k}", name, k, tuple(int(i) for i in indices), tuple(leaves),
-                                          tuple(nodes), np.asarray(indices).dtype.str))
+            pending.append(name)  # nothing yet (no such subsystem, or nothing happened): described when it comes
+            continue
+        if (dataclasses.is_dataclass(value) and not isinstance(value, type)) or isinstance(value, tuple):
+            tables.extend(describe_field(name, value, n, unrecorded))
         else:
             leaf = _leaf((name,), value, n, name, NAMED_COLUMNS.get(name))
             if leaf is None or leaf.kind is LeafKind.NONE:
@@ -241,7 +306,7 @@ def describe(snapshot) -> Layouts:
             else:
                 truth_leaves.append(leaf)
     tables.insert(0, TableLayout(TRUTH, "", None, None, tuple(truth_leaves), ()))
-    return Layouts(tuple(tables), unrecorded)
+    return Layouts(tuple(tables), unrecorded, tuple(pending))
 
 
 # -- encoding ------------------------------------------------------------------------------------------
@@ -263,8 +328,40 @@ def _get(obj, path: tuple[str, ...]):
     return obj
 
 
+def _scalar_value(value, leaf: Leaf):
+    if leaf.dtype.startswith("enum:"):
+        return None if value is None else value.value
+    return value
+
+
+def encode_records(snapshots: Sequence, layout: TableLayout) -> pa.Table:
+    """A records table's rows for ``snapshots``: one per element of the field's tuple."""
+    frames, times, seqs = [], [], []
+    values: dict[str, list] = {leaf.columns[0]: [] for leaf in layout.leaves}
+    root_type = layout.nodes[0].type_name
+    for s in snapshots:
+        items = getattr(s, layout.field) or ()
+        for k, item in enumerate(items):
+            if _type_name(item) != root_type:
+                raise LayoutError(f"{layout.name}: a {_type_name(item)} among the {root_type} records")
+            frames.append(s.frame)
+            times.append(s.time_s)
+            seqs.append(k)
+            for leaf in layout.leaves:
+                values[leaf.columns[0]].append(_scalar_value(_get(item, leaf.path), leaf))
+    columns: dict[str, pa.Array] = {
+        "frame": pa.array(frames, pa.int64()), "time_s": pa.array(times, pa.float64()),
+        "seq": pa.array(seqs, pa.int32())}
+    for leaf in layout.leaves:  # typed even when empty (an enum's values give their own type)
+        arrow = {"bool": pa.bool_(), "int": pa.int64(), "float": pa.float64(), "str": pa.string()}.get(leaf.dtype)
+        columns[leaf.columns[0]] = pa.array(values[leaf.columns[0]], arrow)
+    return pa.table(columns)
+
+
 def encode(snapshots: Sequence, layout: TableLayout) -> pa.Table:
     """The rows of ``layout``'s table for ``snapshots`` (one run's, in order), as an Arrow table."""
+    if layout.records:
+        return encode_records(snapshots, layout)
     count = len(snapshots)
     rows = np.arange(len(snapshots[0].nodes)) if layout.rows is None else np.asarray(layout.rows)
     m = len(rows)
@@ -292,7 +389,7 @@ def encode(snapshots: Sequence, layout: TableLayout) -> pa.Table:
                     texts[j * m + int(row)] = text
             columns[leaf.columns[0]] = pa.array(texts, pa.string())
         else:  # SCALAR
-            columns[leaf.columns[0]] = pa.array(np.repeat(np.asarray(values), m))
+            columns[leaf.columns[0]] = pa.array(np.repeat(np.asarray([_scalar_value(v, leaf) for v in values]), m))
     return pa.table(columns)
 
 
@@ -319,9 +416,32 @@ def column_values(table: pa.Table, leaf: Leaf, count: int, m: int):
         return [{r: t for r, t in enumerate(texts[j * m:(j + 1) * m]) if t is not None} for j in range(count)]
     if leaf.kind is LeafKind.SCALAR:
         values = table.column(leaf.columns[0]).to_pylist()
-        cast = {"bool": bool, "int": int, "float": float, "str": str}[leaf.dtype]
+        cast = _scalar_cast(leaf)
         return [cast(values[j * m]) for j in range(count)]
     return [None] * count
+
+
+def _scalar_cast(leaf: Leaf):
+    if leaf.dtype.startswith("enum:"):
+        return _import(leaf.dtype.removeprefix("enum:"))
+    return {"bool": bool, "int": int, "float": float, "str": str}[leaf.dtype]
+
+
+def decode_records(table: pa.Table, layout: TableLayout) -> dict[int, tuple]:
+    """A records table's rows (in ``(frame, seq)`` order) → frame → the tuple of records it held (``{}`` when a
+    field of the record could not be recorded: :attr:`TableLayout.complete`)."""
+    if not layout.complete:
+        return {}
+    frames = table.column("frame").to_pylist()
+    columns = {leaf.path: (table.column(leaf.columns[0]).to_pylist(), _scalar_cast(leaf)) for leaf in layout.leaves}
+    out: dict[int, list] = {}
+    for j, frame in enumerate(frames):
+        def value_of(path: tuple[str, ...]):
+            got, cast = columns[path]
+            return None if got[j] is None else cast(got[j])
+
+        out.setdefault(frame, []).append(_build(layout, (), value_of))
+    return {frame: tuple(items) for frame, items in out.items()}
 
 
 def decode(table: pa.Table, layout: TableLayout, count: int) -> list:

@@ -288,10 +288,33 @@ class Recorder:
         log.info("recording into %s", path)
         return opened
 
+    def _discover(self, current: _OpenRun, snaps: list) -> None:
+        """Tables for fields that carried nothing at the run's start and carry something now (``columns.describe``)."""
+        layouts = current.manifest.layouts
+        found: list[columns.TableLayout] = []
+        still: list[str] = []
+        unrecorded = dict(layouts.unrecorded)
+        for name in layouts.pending:
+            carrier = next((s for s in snaps if getattr(s, name, None) not in (None, ())), None)
+            if carrier is None:
+                still.append(name)
+                continue
+            found.extend(columns.describe_field(name, getattr(carrier, name), len(carrier.nodes), unrecorded))
+        if len(still) == len(layouts.pending):
+            return
+        for t in found:
+            current.writers[t.name] = segments.SegmentWriter(current.path, t.name, self._compactor)
+        current.manifest.layouts = columns.Layouts(layouts.tables + tuple(found), unrecorded, tuple(still))
+        run.write_manifest(current.path, current.manifest)
+        log.info("recording %s: from frame %d also %s", current.path.name, snaps[0].frame,
+                 ", ".join(t.name for t in found) or "nothing recordable")
+
     def _flush(self, current: _OpenRun) -> None:
         batch, current.batch = current.batch, []
         if batch:
             snaps = [b.snapshot for b in batch]
+            if current.manifest.layouts.pending:
+                self._discover(current, snaps)
             for layout in current.manifest.layouts.tables:
                 writer = current.writers.get(layout.name)
                 if writer is None:

@@ -142,8 +142,12 @@ class RecordedRun:
             dataset = self._datasets.get(layout.name)
             if dataset is None:
                 continue
-            table = dataset.to_table(filter=wanted).sort_by([("frame", "ascending"), ("node", "ascending")])
+            order = "seq" if layout.records else "node"
+            table = dataset.to_table(filter=wanted).sort_by([("frame", "ascending"), (order, "ascending")])
             if table.num_rows == 0:
+                continue
+            if layout.records:
+                per_table[layout.name] = columns.decode_records(table, layout)
                 continue
             got_frames = table.column("frame").to_numpy()
             unique, counts = np.unique(got_frames, return_counts=True)
@@ -166,7 +170,9 @@ class RecordedRun:
                 if layout.name == columns.TRUTH:
                     continue
                 obj = per_table.get(layout.name, {}).get(frame)
-                if layout.group is None:
+                if layout.records:
+                    kwargs[layout.field] = obj if obj is not None else ()  # a snapshot where nothing happened
+                elif layout.group is None:
                     kwargs[layout.field] = obj
                 else:
                     groups.setdefault(layout.field, []).append((layout.group, obj))

@@ -117,7 +117,8 @@ class Manifest:
             "last_time_s": self.last_time_s, "snapshots": self.snapshots, "tlog": self.tlog,
             "nodes": [_node_json(n) for n in self.nodes],
             "tables": [t.to_json() for t in self.layouts.tables],
-            "unrecorded": dict(self.layouts.unrecorded), "dropped_tables": dict(self.dropped_tables),
+            "unrecorded": dict(self.layouts.unrecorded), "pending": list(self.layouts.pending),
+            "dropped_tables": dict(self.dropped_tables),
         }
 
     @staticmethod
@@ -133,7 +134,8 @@ class Manifest:
                 physics_rate_hz=float(data["physics_rate_hz"]), snapshot_hz=float(data["snapshot_hz"]),
                 origin=tuple(float(v) for v in data["origin"]),
                 nodes=tuple(_node_from_json(n) for n in data["nodes"]),
-                layouts=Layouts(tuple(TableLayout.from_json(t) for t in data["tables"]), dict(data["unrecorded"])),
+                layouts=Layouts(tuple(TableLayout.from_json(t) for t in data["tables"]), dict(data["unrecorded"]),
+                                tuple(data.get("pending", ()))),
                 started_unix_s=float(data["started_unix_s"]), state=RecordingState(data["state"]),
                 ended_unix_s=data["ended_unix_s"], first_frame=data["first_frame"], last_frame=data["last_frame"],
                 first_time_s=data["first_time_s"], last_time_s=data["last_time_s"], snapshots=int(data["snapshots"]),
