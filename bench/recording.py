@@ -1,4 +1,4 @@
-"""What recording costs, and how fast a long run exports (docs/benchmarks.md §7).
+"""What recording costs, and how fast a long run exports (docs/benchmarks.md §8).
 
 ``cost``: N vehicles (default 100 fixed wings with their autopilots, snapshots at 30 Hz)
 fly as fast as possible, in short rounds that alternate the bare simulation and the
@@ -17,17 +17,23 @@ simulation's throughput, and the tlog bytes per second.
 ``export``: records a run of ``--minutes`` simulated minutes of N vehicles (``imflysim run``'s
 path: a Recorder on a headless simulation), then times ``imflysim export`` in each format
 (``--repeats`` times, alternating formats; medians), and the recorder's final merge.
+With ``--from-run DIR`` the run is not flown: the recorded flight in DIR (read back with
+``RecordedRun``) is laid end to end until it lasts ``--minutes``, frames and times shifted,
+through a Recorder as the simulation would hand it over (for a loaded machine, where
+flying ten minutes of 100 vehicles takes most of an hour; the export's work is the same
+per row, and Parquet's pages, compressed one by one, are far shorter than one copy).
 
 Every figure is printed with the machine's load average (a shared machine: compare
 within a run, not across runs). Usage:
   .venv/bin/python bench/recording.py cost [--vehicles 100] [--rounds 10] [--seconds 60]
   .venv/bin/python bench/recording.py tlog [--vehicles 100] [--rounds 6] [--seconds 8]
-  .venv/bin/python bench/recording.py export [--vehicles 100] [--minutes 10] [--repeats 3] [--keep DIR]
+  .venv/bin/python bench/recording.py export [--vehicles 100] [--minutes 10] [--repeats 3] [--keep DIR] [--from-run DIR]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import json
 import multiprocessing as mp
@@ -43,6 +49,7 @@ from imflysim.bench import _gcs_listener, bench_scenario
 from imflysim.ports import node_ports
 from imflysim.recording.export import export_run
 from imflysim.recording.recorder import Recorder
+from imflysim.recording.replay import RecordedRun
 from imflysim.recording.run import folder_size
 from imflysim.sim.simulation import Simulation
 
@@ -154,7 +161,35 @@ def tlog_cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
             "gcs_datagrams_received": received, "load_before": load0, "load_after": load()}
 
 
-def export_bench(vehicles: int, minutes: float, repeats: int, model: str, keep: Path | None) -> dict:
+def lay_end_to_end(source: Path, root: Path, minutes: float) -> tuple[Path, dict]:
+    """Record ``source``'s flight again and again, frames and times shifted, until it lasts ``minutes``."""
+    recorded = RecordedRun(source)
+    frames_per_copy = int(recorded.frames[-1] - recorded.frames[0]) + int(recorded.frames[1] - recorded.frames[0])
+    seconds_per_copy = float(recorded.times_s[-1] - recorded.times_s[0]) + recorded.snapshot_period_s
+    copies = max(1, int(-(-minutes * 60.0 // seconds_per_copy)))
+    recorder = Recorder(root)
+    t0 = time.perf_counter()
+    offered = 0
+    for copy in range(copies):
+        for snapshot in recorded:
+            time_s = snapshot.time_s + copy * seconds_per_copy
+            if time_s > minutes * 60.0 + 1e-9:
+                break
+            recorder.offer(dataclasses.replace(snapshot, frame=snapshot.frame + copy * frames_per_copy,
+                                               time_s=time_s), recorded.scenario)
+            offered += 1
+            while recorder.queued > 2000:  # as fast as the writer takes them, never past its queue's bound
+                time.sleep(0.02)
+    offer_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    (path,) = recorder.close()
+    return path, {"laid_from": str(source), "source_snapshots": len(recorded), "copies": copies,
+                  "snapshots_offered": offered, "record_s": offer_s, "close_and_merge_s": time.perf_counter() - t1,
+                  "writer_cpu_s": recorder.writer_cpu_s, "dropped_snapshots": recorder.dropped_snapshots}
+
+
+def export_bench(vehicles: int, minutes: float, repeats: int, model: str, keep: Path | None,
+                 from_run: Path | None = None) -> dict:
     scenario = bench_scenario(vehicles, model)
     root = keep or Path(tempfile.mkdtemp(prefix="imflysim-bench-export-"))
     existing = sorted(p for p in root.glob("*") if (p / "run.json").is_file()) if keep else []
@@ -162,6 +197,8 @@ def export_bench(vehicles: int, minutes: float, repeats: int, model: str, keep: 
     record = {}
     if existing:
         path = existing[-1]
+    elif from_run is not None:
+        path, record = lay_end_to_end(from_run, root, minutes)
     else:
         sim = Simulation(scenario)
         recorder = Recorder(root)
@@ -176,15 +213,18 @@ def export_bench(vehicles: int, minutes: float, repeats: int, model: str, keep: 
                   "writer_cpu_s": recorder.writer_cpu_s}
     out = Path(tempfile.mkdtemp(prefix="imflysim-bench-export-out-"))
     times: dict[str, list[float]] = {"parquet": [], "csv": [], "hdf5": [], "ulog": []}
+    cpu_times: dict[str, list[float]] = {k: [] for k in times}
+    """Process CPU seconds of each export (on a loaded machine, what a core of its own would take in wall time)."""
     sizes = {}
     try:
         for r in range(repeats):
             names = list(times)
             for fmt in names[r % len(names):] + names[:r % len(names)]:
                 target = out / fmt
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 export_run(path, target, fmt, overwrite=True)
                 times[fmt].append(time.perf_counter() - t0)
+                cpu_times[fmt].append(time.process_time() - c0)
                 sizes[fmt] = folder_size(target)
         t0 = time.perf_counter()
         export_run(path, out / "subset", "parquet", nodes=["v-1*"], fields=["lat_deg", "lon_deg", "alt_amsl_m"],
@@ -200,7 +240,8 @@ def export_bench(vehicles: int, minutes: float, repeats: int, model: str, keep: 
     return {"what": "export", "vehicles": vehicles, "model": model, "simulated_minutes": minutes,
             "snapshots": manifest.snapshots if manifest else None, **record,
             "run_bytes": folder_size(path) if path.exists() else None,
-            "export_s": {k: quartiles(v) for k, v in times.items()}, "export_bytes": sizes,
+            "export_s": {k: quartiles(v) for k, v in times.items()},
+            "export_cpu_s": {k: quartiles(v) for k, v in cpu_times.items()}, "export_bytes": sizes,
             "subset_parquet_s": subset_s, "load_before": load0, "load_after": load()}
 
 
@@ -214,13 +255,14 @@ def main() -> None:
     p.add_argument("--minutes", type=float, default=10.0)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--keep", type=Path, help="export: record the run here (and reuse one found there)")
+    p.add_argument("--from-run", type=Path, help="export: lay this recorded flight end to end instead of flying")
     args = p.parse_args()
     if args.what == "cost":
         report = cost(args.vehicles, args.rounds or 10, args.seconds or 60.0, args.model)
     elif args.what == "tlog":
         report = tlog_cost(args.vehicles, args.rounds or 6, args.seconds or 8.0, args.model)
     else:
-        report = export_bench(args.vehicles, args.minutes, args.repeats, args.model, args.keep)
+        report = export_bench(args.vehicles, args.minutes, args.repeats, args.model, args.keep, args.from_run)
     json.dump(report, sys.stdout, indent=2)
     print()
 

@@ -19,7 +19,7 @@ writer thread) let the runtime start and stop the per-node tlogs with the run.
 
 The writer thread competes with the simulation for the GIL only while it runs Python:
 the columns are built with a few numpy calls per table per flush, and pyarrow writes
-and compresses without the GIL. docs/benchmarks.md §7 measures what it costs.
+and compresses without the GIL. docs/benchmarks.md §8 measures what it costs.
 """
 
 from __future__ import annotations
@@ -155,6 +155,11 @@ class Recorder:
             return False
         self._compactor.wait()
         return True
+
+    @property
+    def queued(self) -> int:
+        """Snapshots and events waiting for the writer thread (a fast producer paces itself on this)."""
+        return len(self._queue)
 
     @property
     def active_run(self) -> Path | None:
