@@ -39,6 +39,7 @@ import json
 import multiprocessing as mp
 import os
 import shutil
+import socket
 import statistics
 import sys
 import tempfile
@@ -53,7 +54,30 @@ from imflysim.recording.replay import RecordedRun
 from imflysim.recording.run import folder_size
 from imflysim.sim.simulation import Simulation
 
-PORT_OFFSET = 2500
+PORT_OFFSET_CANDIDATES = tuple(2500 + 400 * k for k in range(40))
+"""Port offsets tried in turn (a shared machine: other servers and tests hold some ports)."""
+
+
+def free_port_offset(vehicles: int) -> int:
+    """The first candidate offset whose every port for ``vehicles`` nodes can be bound now."""
+    for offset in PORT_OFFSET_CANDIDATES:
+        ports = set()
+        for i in range(vehicles):
+            p = node_ports(i, offset)
+            ports |= {p.gcs_local, p.gcs_remote, p.offboard_local, p.offboard_remote, p.console_local}
+        socks = []
+        try:
+            for port in sorted(ports):
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(sock)
+                sock.bind(("127.0.0.1", port))
+            return offset
+        except OSError:
+            continue
+        finally:
+            for sock in socks:
+                sock.close()
+    raise RuntimeError(f"no free MAVLink port block for {vehicles} nodes among offsets {PORT_OFFSET_CANDIDATES}")
 
 
 def load() -> list[float]:
@@ -116,13 +140,14 @@ def tlog_cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
 
     scenario = bench_scenario(vehicles, model)
     sim = Simulation(scenario)
-    gcs_ports = sorted({node_ports(i, PORT_OFFSET).gcs_remote for i in range(vehicles)})
+    port_offset = free_port_offset(vehicles)
+    gcs_ports = sorted({node_ports(i, port_offset).gcs_remote for i in range(vehicles)})
     ready, stop, out = mp.Event(), mp.Event(), mp.Queue()
     listener = mp.Process(target=_gcs_listener, args=(gcs_ports, ready, stop, out), daemon=True)
     listener.start()
     ready.wait(10)
     root = Path(tempfile.mkdtemp(prefix="imflysim-bench-tlog-"))
-    service = MavlinkService(sim.nodes, sim.autopilots(), lambda: sim.latest, port_offset=PORT_OFFSET).start()
+    service = MavlinkService(sim.nodes, sim.autopilots(), lambda: sim.latest, port_offset=port_offset).start()
     rows: dict[str, list[dict]] = {"off": [], "on": []}
     steps = max(1, int(round(seconds / sim.snapshot_period_s)))
     load0 = load()
