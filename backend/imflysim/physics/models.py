@@ -10,6 +10,7 @@ simulator knows how to drive carry the same description here.
 from __future__ import annotations
 
 import functools
+import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,6 +59,9 @@ class ModelSpec:
     stock: bool = False
     diagonal_m: float | None = None
     """Multicopters: motor-to-motor distance across the frame (``imflysim.yaml``; JSBSim has no such metric)."""
+    electric_power_max_w: float | None = None
+    """Electrical power the propulsion draws at full command (``imflysim.yaml``; the battery model's scale).
+    ``None``: the battery model's default for the vehicle type."""
 
     @property
     def control_names(self) -> tuple[str, ...]:
@@ -104,6 +108,16 @@ STOCK_MODELS: dict[str, dict] = {
 }
 
 
+def _positive_or_none(meta: dict, key: str, meta_file: Path) -> float | None:
+    """``meta[key]`` as a positive float, ``None`` if absent; anything else is a :class:`ModelError` naming both."""
+    value = meta.get(key)
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise ModelError(f"{meta_file}: {key} must be a positive number, got {value!r}")
+    return float(value)
+
+
 def _load_own(name: str, model_dir: Path) -> ModelSpec:
     meta_file = model_dir / "imflysim.yaml"
     try:
@@ -128,6 +142,7 @@ def _load_own(name: str, model_dir: Path) -> ModelSpec:
             hover_throttle=meta.get("hover_throttle"),
             max_descent_mps=float(meta.get("max_descent_mps", 3.0)),
             diagonal_m=meta.get("diagonal_m"),
+            electric_power_max_w=_positive_or_none(meta, "electric_power_max_w", meta_file),
         )
     except (KeyError, TypeError) as exc:
         raise ModelError(f"{meta_file}: malformed model description: {exc!r}") from exc

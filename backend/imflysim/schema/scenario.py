@@ -288,6 +288,46 @@ class Access(_Strict):
         return self
 
 
+class MavlinkSigning(_Strict):
+    """MAVLink 2 message signing keys for the scenario's nodes (docs/mavlink.md, "Message signing").
+
+    A node with a key signs what it sends and refuses unsigned commands; a node without one
+    signs nothing and accepts everything (the default, as PX4 without a key). Each key is 64 hex
+    digits (the 32 bytes themselves) or a passphrase (its SHA-256 is the key, as QGroundControl
+    and MAVProxy derive one). The most specific key wins: ``nodes``, then ``groups``, then
+    ``camps``, then ``key``; at one level the scenario's before the settings'. Never sent back:
+    every dump of a scenario leaves this section out, and no message names a key."""
+
+    key: SecretStr | None = None
+    """Every node's key."""
+    camps: dict[str, SecretStr] = {}
+    """Camp → the key of its nodes."""
+    groups: dict[str, SecretStr] = {}
+    """Group → the key of its nodes."""
+    nodes: dict[str, SecretStr] = {}
+    """Node id → its key."""
+
+    def keys(self) -> list[tuple[str, SecretStr]]:
+        """Every key with the field that holds it (``camps.red``)."""
+        out = [("key", self.key)] if self.key is not None else []
+        for table in ("camps", "groups", "nodes"):
+            out += [(f"{table}.{name}", k) for name, k in getattr(self, table).items()]
+        return out
+
+    def secret_data(self) -> dict:
+        """The section as plain data with the keys in clear (to carry it into an edited copy of the scenario)."""
+        clear = {table: {n: k.get_secret_value() for n, k in getattr(self, table).items()}
+                 for table in ("camps", "groups", "nodes")}
+        return {"key": None if self.key is None else self.key.get_secret_value(), **clear}
+
+    @model_validator(mode="after")
+    def _not_blank(self) -> "MavlinkSigning":
+        for name, key in self.keys():
+            if not key.get_secret_value().strip():  # never the key itself in a message
+                raise ValueError(f"{name} is empty: give 64 hex digits or a passphrase, or leave it out")
+        return self
+
+
 class Scenario(_Strict):
     name: Annotated[str, Field(pattern=_NAME.pattern)]
     description: str = ""
@@ -305,6 +345,8 @@ class Scenario(_Strict):
     """The radio links between nodes and to ground stations (docs/datalink.md); ``null``: ideal links."""
     access: Access | None = Field(None, exclude=True)
     """Access tokens for this scenario (never serialised; see :class:`Access`)."""
+    mavlink_signing: MavlinkSigning | None = Field(None, exclude=True)
+    """MAVLink signing keys of the nodes (never serialised; see :class:`MavlinkSigning`)."""
 
     @field_validator("sensors", mode="before")
     @classmethod
@@ -339,6 +381,13 @@ class Scenario(_Strict):
         if len(set(ids)) != len(ids):
             dupes = sorted({i for i in ids if ids.count(i) > 1})
             raise ValueError(f"node ids collide: {dupes}; give the groups distinct names")
+        if self.mavlink_signing is not None:
+            names = {"camps": camps, "groups": groups, "nodes": ids}
+            for table, known in names.items():
+                unknown = sorted(set(getattr(self.mavlink_signing, table)) - set(known))
+                if unknown:
+                    raise ValueError(f"mavlink_signing.{table} names {unknown}, which are not {table} of this "
+                                     f"scenario")
         if self.datalink is not None:
             problems = self.datalink.check_references(camps, {g.name: g.camp for g in self.groups})
             if problems:
