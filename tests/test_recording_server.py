@@ -30,6 +30,7 @@ from pymavlink.dialects.v20 import common as mav
 from imflysim.api import create_app
 from imflysim.api.stream import decode_frame, encode_frame
 from imflysim.mavlink import MavlinkService, node_ports
+from imflysim.mavlink.signing import IFLAG_SIGNED, key_from_text
 from imflysim.recording import run, segments, tlog
 from imflysim.recording.recorder import Recorder
 from imflysim.recording.replay import RecordedRun
@@ -192,6 +193,66 @@ def test_the_tlog_holds_exactly_what_the_endpoint_sent_and_received(tmp_path):
             (1, "PARAM_VALUE", 0), (255, "COMMAND_LONG", 0), (1, "HEARTBEAT", 1)} <= types
     assert abs(parsed[-1]._timestamp - time.time()) < 3600
     assert {t.stem for t in tmp_path.glob("*.tlog")} == {"quad-1", "quad-2", "wing"}
+
+
+def test_a_signing_nodes_tlog_holds_its_signed_frames_and_the_unsigned_commands_it_refused(tmp_path):
+    key = key_from_text("correct horse battery staple")
+    sim = Simulation(parse_scenario(FLEET_YAML))
+    offset = free_offset()
+    ports = node_ports(0, offset)
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # QGroundControl's port: the independent capture
+    gcs.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+    gcs.bind(("127.0.0.1", ports.gcs_remote))
+    gcs.settimeout(0.05)
+    captured: list[bytes] = []
+    stop = threading.Event()
+
+    def capture() -> None:
+        while not stop.is_set():
+            try:
+                captured.append(gcs.recv(65535))
+            except TimeoutError:
+                pass
+
+    client = mav.MAVLink(None, srcSystem=255, srcComponent=190)  # unsigned: node 0 refuses its commands
+    refused = mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    sent_by_client = [refused.pack(client)]
+    thread = threading.Thread(target=capture, daemon=True)
+    thread.start()
+    service = MavlinkService(sim.nodes, sim.autopilots(), lambda: sim.latest, port_offset=offset,
+                             signing_keys=[key, None, None]).start()
+    try:
+        wait_for(lambda: len(captured) >= 3, "the GCS stream")
+        service.start_tlogs(tmp_path, {i: n.node_id for i, n in enumerate(sim.nodes)})
+        wait_for(lambda: (tmp_path / "quad-1.tlog").exists(), "the tlog")
+        gcs.sendto(sent_by_client[0], ("127.0.0.1", ports.gcs_local))
+        wait_for(lambda: service.stats()[0]["gcs"]["rx_unsigned"] >= 1, "the unsigned command refused")
+        time.sleep(1.0)  # a second of signed telemetry
+        service.stop_tlogs()
+        wait_for(lambda: tlog.read_entries(tmp_path / "quad-1.tlog"), "the tlog")
+        time.sleep(0.5)
+    finally:
+        service.close()
+        stop.set()
+        thread.join(5)
+        gcs.close()
+    entries = tlog.read_entries(tmp_path / "quad-1.tlog")
+    gcs_link = [packet for usec, packet in entries if usec & 3 == tlog.LINK_BITS["gcs"]]
+    ours = [p for p in gcs_link if p[5] == 1]
+    assert [p for p in gcs_link if p[5] == 255] == sent_by_client, "what the node received, refused or not"
+    assert len(ours) > 20 and all(p[0] == 0xFD and p[2] & IFLAG_SIGNED for p in ours), "signed, as they were sent"
+    wire = [p for datagram in captured for p in tlog.packets(datagram) if p[5] == 1]
+    start = wire.index(ours[0])
+    assert ours == wire[start:start + len(ours)], "the signed frames, byte for byte (signature included)"
+    log = mavutil.mavlink_connection(str(tmp_path / "quad-1.tlog"))
+    log.mav.signing.secret_key = key  # pymavlink verifies the node's signatures as it reads the log
+    log.mav.signing.allow_unsigned_callback = lambda _mav, _msgid: True
+    parsed = []
+    while (msg := log.recv_match()) is not None:
+        parsed.append(msg)
+    log.close()
+    assert len(parsed) == len(entries) and log.mav.signing.badsig_count == 0
+    assert all(m._signed for m in parsed if m.get_srcSystem() == 1)
 
 
 # -- events from REST, the console and MAVLink; the listing and the zip ----------------------------------
