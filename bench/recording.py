@@ -1,4 +1,4 @@
-"""What recording costs, and how fast a long run exports (docs/benchmarks.md §8).
+"""What recording costs, and how fast a long run exports (docs/benchmarks.md §10).
 
 ``cost``: N vehicles (default 100 fixed wings with their autopilots, snapshots at 30 Hz)
 fly as fast as possible, in short rounds that alternate the bare simulation and the

@@ -21,10 +21,12 @@ import logging
 import threading
 from pathlib import Path
 
+from pydantic import ValidationError
+
 from imflysim import access
 from imflysim.camera.capture import ImageKind
 from imflysim.camera.service import CachedFrame, CameraService
-from imflysim.errors import SimStateError
+from imflysim.errors import ScenarioError, SimStateError
 from imflysim.mavlink.signing import node_keys
 from imflysim.recording.events import COMMAND_MESSAGES, EventKind
 from imflysim.recording.recorder import Recorder
@@ -182,6 +184,25 @@ class Runtime:
     def reset(self, source: str = "local") -> None:
         self.record_event(EventKind.RUN, "reset", source=source)  # the run it ends records it
         self.runner.reset()
+
+    def set_weather(self, data: dict, source: str = "local") -> dict:
+        """Change the running simulation's weather (``environment``'s ``weather``, ``wind``, ``turbulence``);
+        bad data raises :class:`ScenarioError` and changes nothing. Returns the new environment section."""
+        from imflysim.schema.scenario import EnvironmentSpec
+
+        self._live("change the weather")
+        current = self.runner.simulation.scenario.environment
+        base = {"terrain_elevation_m": current.terrain_elevation_m}
+        try:
+            spec = EnvironmentSpec.model_validate({**base, **data})
+        except ValidationError as exc:
+            raise ScenarioError("<weather>", [(".".join(str(p) for p in e["loc"]), e["msg"])
+                                              for e in exc.errors(include_url=False)]) from None
+        self.runner.simulation.set_weather(spec)
+        weather = spec.model_dump(include={"weather", "wind", "turbulence"})
+        self.record_event(EventKind.RUN, "weather", source=source, detail=spec.model_dump(
+            mode="json", include={"weather", "wind", "turbulence"}))
+        return weather
 
     def set_speed(self, speed: float | None, source: str = "local") -> None:
         self.runner.set_speed(speed)

@@ -15,9 +15,9 @@ from fastapi import APIRouter
 from imflysim.api.auth import Admin, GuardedRoute, Observer, source_of
 from imflysim.api.deps import RuntimeDep
 from imflysim.api.errors import responses
-from imflysim.errors import IMFlySimError, SimStateError
+from imflysim.errors import IMFlySimError, ScenarioError, SimStateError
 from imflysim.runtime import Runtime
-from imflysim.schema.api import SeekRequest, SimStatus, SpeedRequest
+from imflysim.schema.api import SeekRequest, SimStatus, SpeedRequest, WeatherRequest, WeatherState
 
 router = APIRouter(prefix="/sim", tags=["simulation"], route_class=GuardedRoute)
 
@@ -68,3 +68,12 @@ def set_speed(caller: Admin, body: SpeedRequest, runtime: RuntimeDep) -> SimStat
 def seek(caller: Admin, body: SeekRequest, runtime: RuntimeDep) -> SimStatus:
     runtime.seek(body.time_s, source=source_of(caller))
     return status(runtime)
+
+
+@router.put("/weather", summary="Change the weather while running: a preset, the wind (profile, gusts), turbulence",
+            response_model=WeatherState, responses=responses(ScenarioError))
+def set_weather(caller: Admin, body: WeatherRequest, runtime: RuntimeDep) -> WeatherState:
+    """Takes effect at the next snapshot for every node (the same fields as a scenario's ``environment``;
+    omitted ones take their defaults or the preset's). A bad value is refused and changes nothing."""
+    return WeatherState.model_validate(runtime.set_weather(body.model_dump(exclude_unset=True),
+                                                           source=source_of(caller)))
