@@ -301,9 +301,15 @@ def test_replay_gives_the_live_runs_snapshots_bit_for_bit(recorded):
     manifest = run.read_manifest(path)
     assert manifest.state is run.RecordingState.COMPLETE and manifest.snapshots == len(live) == 361
     assert (manifest.scenario, manifest.seed, manifest.nodes) == ("fleet", 7, live[0].nodes)
-    assert [t.name for t in manifest.layouts.tables] == ["truth", "autopilot"] and not manifest.layouts.unrecorded
-    assert sorted(p.name for p in path.iterdir()) == ["autopilot.parquet", "events.parquet", "run.json",
-                                                      "scenario.yaml", "snapshots.parquet", "truth.parquet"]
+    # the snapshot's tables as they come (truth, the autopilot table, a sensor table per sensor group, the
+    # estimates); the streamer's ready-made sensor_table is None in the simulation's snapshots: pending
+    groups = [f"sensors.{k}" for k in range(len(live[0].sensors))]
+    assert len(groups) >= 2 and live[0].estimates is not None
+    assert [t.name for t in manifest.layouts.tables] == ["truth", "autopilot", *groups, "estimates"]
+    assert not manifest.layouts.unrecorded and manifest.layouts.pending == ("sensor_table",)
+    assert sorted(p.name for p in path.iterdir()) == sorted(
+        ["autopilot.parquet", "estimates.parquet", "events.parquet", "run.json", "scenario.yaml",
+         "snapshots.parquet", "truth.parquet", *(f"{g}.parquet" for g in groups)])
     replayed = RecordedRun(path)
     assert len(replayed) == len(live) and replayed.span_s() == (0.0, pytest.approx(12.0))
     for k in [*range(len(live))][::-1]:  # backwards: blocks are read out of order too
@@ -468,13 +474,21 @@ def test_ulog_export_is_read_by_pyulog_with_px4s_topics_and_the_recorded_values(
     assert np.array_equal(truth["lat"], [s.col("lat_deg")[0] for s in live])  # doubles, exactly
     q = log.get_dataset("vehicle_attitude_groundtruth").data
     assert np.allclose(np.stack([q[f"q[{k}]"] for k in range(4)], axis=1), [s.quat_wxyz[0] for s in live], atol=1e-6)
-    local = log.get_dataset("vehicle_local_position").data  # the autopilot flew on truth: the same values
-    first = live[0]
-    n, e, d = frames.geodetic_to_ned(live[-1].col("lat_deg")[0], live[-1].col("lon_deg")[0],
-                                     live[-1].col("alt_amsl_m")[0], first.col("lat_deg")[0], first.col("lon_deg")[0],
-                                     first.col("alt_amsl_m")[0])
+    first, last = live[0], live[-1]
+    ref = (first.col("lat_deg")[0], first.col("lon_deg")[0], first.col("alt_amsl_m")[0])
+    true_local = log.get_dataset("vehicle_local_position_groundtruth").data
+    n, e, d = frames.geodetic_to_ned(last.col("lat_deg")[0], last.col("lon_deg")[0], last.col("alt_amsl_m")[0], *ref)
+    assert (true_local["x"][-1], true_local["y"][-1], true_local["z"][-1]) == pytest.approx((n, e, d), abs=1e-3)
+    assert true_local["ref_lat"][0] == ref[0] and true_local["x"][0] == 0.0
+    local = log.get_dataset("vehicle_local_position").data  # what the autopilot flew on: the EKF's estimate
+    est = last.estimates
+    assert est.kind[0] == 1
+    n, e, d = frames.geodetic_to_ned(est.lat_deg[0], est.lon_deg[0], est.alt_amsl_m[0], *ref)
     assert (local["x"][-1], local["y"][-1], local["z"][-1]) == pytest.approx((n, e, d), abs=1e-3)
-    assert local["ref_lat"][0] == first.col("lat_deg")[0] and local["x"][0] == 0.0
+    assert local["vz"][-1] == pytest.approx(est.vel_ned_mps[0, 2], abs=1e-5) and local["ref_lat"][0] == ref[0]
+    assert local["z"][-1] != true_local["z"][-1]  # an estimate, not the truth again
+    est_global = log.get_dataset("vehicle_global_position").data
+    assert np.array_equal(est_global["lat"], [s.estimates.lat_deg[0] for s in live])  # doubles, exactly
     status = log.get_dataset("vehicle_status").data
     assert np.array_equal(status["arming_state"], [2 if s.autopilot.armed[0] else 1 for s in live])
     modes = {s.autopilot.node(0)["mode"] for s in live}

@@ -279,6 +279,8 @@ def test_console_actions_and_mavlink_commands_are_events_of_the_run(recording_se
     wait_for(lambda: (path / "tlog" / "quad-1.tlog").is_file(), "the tlogs")
     wait_for(lambda: all(client.get(f"/api/console/nodes/{n}").json()["link"]["state"] == "connected"
                  for n in ("quad-1", "quad-2")), "the console's links")
+    wait_for(lambda: all(client.get(f"/api/nodes/{n}/sensors").json()["estimate"]["converged"]
+                         for n in ("quad-1", "quad-2")), "the EKF (arming waits for it, as in PX4)")
     body = client.post("/api/console/command", json={"nodes": ["quad-1", "quad-2"], "command": "arm"}).json()
     assert [r["status"] for r in body["results"]] == ["accepted", "accepted"]
     assert client.put("/api/sim/speed", json={"speed": 2}).status_code == 200
