@@ -4,9 +4,10 @@
 fly as fast as possible, in short rounds that alternate the bare simulation and the
 simulation handing every snapshot to a :class:`~imflysim.recording.recorder.Recorder`
 (the writer thread writing Parquet segments meanwhile). A recording round's time runs
-until everything it produced is on disk (``Recorder.sync``), so writing that spills
-past the stepping is counted against recording. Reported: the median of the per-round
-throughput ratios (with quartiles), the writer thread's CPU and the bytes written.
+until everything it produced is on disk (``Recorder.sync``, which also waits for a
+compaction under way), so writing that spills past the stepping is counted against
+recording; the stepping alone is reported beside it. Reported: the median of the
+per-round throughput ratios (with quartiles), the writer thread's CPU and the bytes written.
 
 ``tlog``: N vehicles' MAVLink endpoints stream their GCS telemetry to a listening
 socket (another process) while the simulation flies; rounds alternate tlogs on and
@@ -51,7 +52,7 @@ from imflysim.ports import node_ports
 from imflysim.recording.export import export_run
 from imflysim.recording.recorder import Recorder
 from imflysim.recording.replay import RecordedRun
-from imflysim.recording.run import folder_size
+from imflysim.recording.run import folder_size, read_manifest
 from imflysim.sim.simulation import Simulation
 
 PORT_OFFSET_CANDIDATES = tuple(2500 + 400 * k for k in range(40))
@@ -96,7 +97,7 @@ def cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
     recorder = Recorder(root)
     recorder.offer(sim.latest, scenario)
     steps = max(1, int(round(seconds / sim.snapshot_period_s / rounds)))
-    plain, recorded = [], []
+    plain, recorded, recorded_stepping = [], [], []
     load0 = load()
     gc.collect()
     try:
@@ -110,6 +111,7 @@ def cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
                 else:
                     for _ in range(steps):
                         recorder.offer(sim.step(), scenario)
+                    recorded_stepping.append(time.perf_counter() - t0)
                     assert recorder.sync(120)
                     recorded.append(time.perf_counter() - t0)
         t_close = time.perf_counter()
@@ -119,6 +121,7 @@ def cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
     finally:
         shutil.rmtree(root, ignore_errors=True)
     ratios = [p / q for p, q in zip(plain, recorded)]  # throughput with recording / without, per round pair
+    stepping_ratios = [p / q for p, q in zip(plain, recorded_stepping)]  # the same, the sync's wait left out
     snapshots = steps * rounds
     return {
         "what": "cost", "vehicles": vehicles, "model": model, "snapshot_hz": scenario.physics.snapshot_hz,
@@ -127,6 +130,8 @@ def cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
         "recorded_rtf_median": statistics.median(steps * sim.snapshot_period_s / t for t in recorded),
         "throughput_ratio_recorded_to_plain": quartiles(ratios),
         "cost_percent_median": 100.0 * (1.0 - statistics.median(ratios)),
+        "stepping_ratio_recorded_to_plain": quartiles(stepping_ratios),
+        "sync_wait_s": quartiles([r - s for r, s in zip(recorded, recorded_stepping)]),
         "writer_cpu_s": recorder.writer_cpu_s,
         "writer_cpu_s_per_recorded_wall_s": recorder.writer_cpu_s / sum(recorded),
         "flush_s": quartiles(list(recorder.flush_s_recent)), "flush_s_max": max(recorder.flush_s_recent),
@@ -255,16 +260,13 @@ def export_bench(vehicles: int, minutes: float, repeats: int, model: str, keep: 
         export_run(path, out / "subset", "parquet", nodes=["v-1*"], fields=["lat_deg", "lon_deg", "alt_amsl_m"],
                    overwrite=True)
         subset_s = time.perf_counter() - t0
+        snapshots, run_bytes = read_manifest(path).snapshots, folder_size(path)  # before a temporary run goes
     finally:
         shutil.rmtree(out, ignore_errors=True)
         if keep is None:
             shutil.rmtree(root, ignore_errors=True)
-    from imflysim.recording.run import read_manifest
-
-    manifest = read_manifest(path) if path.exists() else None
     return {"what": "export", "vehicles": vehicles, "model": model, "simulated_minutes": minutes,
-            "snapshots": manifest.snapshots if manifest else None, **record,
-            "run_bytes": folder_size(path) if path.exists() else None,
+            "snapshots": snapshots, **record, "run_bytes": run_bytes,
             "export_s": {k: quartiles(v) for k, v in times.items()},
             "export_cpu_s": {k: quartiles(v) for k, v in cpu_times.items()}, "export_bytes": sizes,
             "subset_parquet_s": subset_s, "load_before": load0, "load_after": load()}
