@@ -27,6 +27,8 @@ FORBIDDEN = {
                "fastapi"},
     "px4sim": {"imflysim.api", "imflysim.referee", "imflysim.console", "imflysim.runtime", "imflysim.sim",
                "imflysim.autopilot", "fastapi"},
+    "recording": {"imflysim.api", "imflysim.referee", "imflysim.runtime", "imflysim.console", "imflysim.mavlink",
+                  "fastapi"},
     "validation": {"imflysim.api", "imflysim.referee", "imflysim.console", "imflysim.runtime", "imflysim.mavlink",
                    "imflysim.sim", "fastapi"},
 }

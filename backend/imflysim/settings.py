@@ -54,6 +54,8 @@ class Settings(BaseSettings):
     mavlink_port_offset: int = Field(0, ge=0, le=46_000)
     """Shift every MAVLink port (parallel servers or test runs on one machine); the
     highest port of the first 254 nodes must stay below 65536."""
+    record_dir: Path | None = None
+    """Record every run into a run folder under this directory (docs/recording.md); ``None``: no recording."""
     mavlink_signing_key: SecretStr | None = None
     """MAVLink 2 signing key of every node (64 hex digits, or a passphrase whose SHA-256 is the
     key); unset: nodes do not sign, as PX4 without a key (docs/mavlink.md, "Message signing")."""
