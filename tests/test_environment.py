@@ -11,6 +11,7 @@ from fastapi.testclient import TestClient
 from imflysim.errors import ScenarioError
 from imflysim.physics.environment import Environment
 from imflysim.sim.scenarios import validate_scenario
+from imflysim.sim.client import NodeClient
 from imflysim.sim.simulation import Simulation
 from scenario_factory import make_scenario, scenario_dict
 
@@ -24,7 +25,7 @@ def _wind_test_sim(estimator: str = "ekf") -> Simulation:
 
 def test_fixed_wing_ground_velocity_minus_air_velocity_is_the_configured_wind():
     sim = _wind_test_sim()
-    h = sim.autopilot(0)
+    h = NodeClient(sim, 0)
     fdm = sim.shards[0].nodes[0].fdm
     for _ in range(150):
         sim.step()

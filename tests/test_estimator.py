@@ -16,6 +16,7 @@ from autopilot_helpers import FRAME, one, wait_ready, wp
 from imflysim.autopilot.interface import FlightMode
 from imflysim.errors import ScenarioError
 from imflysim.sensors.noise import NodeStreams
+from imflysim.sim.client import NodeClient
 from imflysim.sim.simulation import Simulation
 from scenario_factory import make_scenario
 
@@ -29,7 +30,7 @@ def _items(plan):
 
 
 def _fly_mission(sim: Simulation, until_s: float, on_step=None):
-    h = sim.autopilot(0)
+    h = NodeClient(sim, 0)
     while sim.time_s < until_s:
         snap = sim.step()
         assert snap.status[0] == 0, snap.crash_reasons
@@ -79,7 +80,7 @@ def _rms(values) -> float:
                                                   ("imfly_fw", FW_MISSION, 400.0)])
 def test_estimator_accuracy_over_a_mission_with_default_sensors(model, plan, until_s):
     sim = one(model, 0.0, estimator="ekf")
-    h = sim.autopilot(0)
+    h = NodeClient(sim, 0)
     assert h.mission_upload(_items(plan)).ok and h.set_mode(FlightMode.MISSION).ok
     assert h.arm_when_ready().ok
     errors, on_step = _errors(sim)
@@ -117,7 +118,7 @@ def test_missions_complete_with_300_ms_gps_latency_and_10_percent_loss(model, pl
 
 def test_arming_waits_for_a_converged_estimate_and_a_fix():
     sim = one("imfly_quad", 0.0, estimator="ekf")
-    h = sim.autopilot(0)
+    h = NodeClient(sim, 0)
     refused = h.arm()
     assert not refused.ok and "Arming denied" in refused.reason
     assert not h.status().ready_to_arm
@@ -132,7 +133,7 @@ def test_autostart_arms_once_the_estimate_has_converged():
     group = {"name": "v", "model": "imfly_quad", "camp": "red", "altitude_m": 0,
              "mission": {"items": [{"command": "takeoff", "alt_m": 10}, {"command": "land"}]}}
     sim = Simulation(make_scenario(groups=[group]))
-    h = sim.autopilot(0)
+    h = NodeClient(sim, 0)
     assert not h.armed and h.mode is FlightMode.MISSION
     while not h.armed:
         assert sim.time_s < 15.0
@@ -150,7 +151,7 @@ def test_a_gps_latency_beyond_the_delayed_state_buffer_is_refused_at_the_group()
 
 def test_estimator_truth_arms_at_once():
     sim = one("imfly_quad", 0.0, estimator="truth")
-    assert sim.autopilot(0).arm().ok
+    assert NodeClient(sim, 0).arm().ok
 
 
 @pytest.mark.slow
@@ -162,7 +163,7 @@ def test_gps_loss_degrades_the_estimate_without_a_jump_and_the_failsafe_holds_al
                                    {"command": "waypoint", "north_m": 300, "east_m": 0, "alt_m": 20},
                                    {"command": "land"}]}}
     sim = Simulation(make_scenario(groups=[group]))
-    h = sim.autopilot(0)
+    h = NodeClient(sim, 0)
     group_ap = sim.shards[0].fleet.groups[0]
     previous, jumps, alt_in_failsafe, texts, lost_at = None, [], [], [], []
     while sim.time_s < 70.0:

@@ -26,7 +26,7 @@ from imflysim.mavlink.signing import (
     MAX_STREAMS, NEW_STREAM_MAX_AGE, SigningKeyError, SigningState, Verdict, key_from_text, node_keys, timestamp_now,
 )
 from imflysim.mavlink.streamer import restamp
-from imflysim.mavlink.testing import FakeAutopilot
+from imflysim.mavlink.testing import FakeAutopilot, FakeShard
 from imflysim.schema.scenario import MavlinkSigning
 from imflysim.sim.scenarios import parse_scenario, validate_scenario
 from imflysim.sim.simulation import Simulation
@@ -204,8 +204,7 @@ def sim():
 def rig(sim):
     """Node 0 signs with KEY, nodes 1 and 2 do not (the default)."""
     handles = [FakeAutopilot(n.vehicle_type) for n in sim.nodes]
-    svc = MavlinkService(sim.nodes, handles, lambda: sim.latest, port_offset=free_offset(),
-                         signing_keys=[KEY, None, None]).start()
+    svc = MavlinkService(FakeShard(sim, handles), port_offset=free_offset(), signing_keys=[KEY, None, None]).start()
     clients: list[Client] = []
 
     def client(node: int = 0, link: str = "offboard", key: bytes | None = None, link_id: int = 0, **kw) -> Client:
@@ -366,9 +365,9 @@ def test_the_configured_key_survives_resets_unless_the_configuration_changes(rig
     keyed.send(mav.MAVLink_setup_signing_message(1, 1, list(OTHER_KEY), timestamp_now()))  # rotate node 0's key
     assert verifying(keyed, OTHER_KEY).wait("STATUSTEXT", cond=lambda m: "accepted" in m.text) is not None
     assert obeys(rig, 0, OTHER_KEY) and refuses(rig, 0, KEY, OTHER_KEY)
-    svc.rebind(sim.nodes, handles, signing_keys=[KEY, None, None])  # a reset with the same configuration:
+    svc.rebind(FakeShard(sim, handles), signing_keys=[KEY, None, None])  # a reset with the same configuration:
     assert obeys(rig, 0, OTHER_KEY) and refuses(rig, 0, KEY, OTHER_KEY)  # SETUP_SIGNING's key stays (PX4's file)
-    svc.rebind(sim.nodes, handles, signing_keys=[None, KEY, None])  # a new configuration replaces it
+    svc.rebind(FakeShard(sim, handles), signing_keys=[None, KEY, None])  # a new configuration replaces it
     assert obeys(rig, 0, None) and obeys(rig, 1, KEY) and refuses(rig, 1, None, KEY)
     assert not svc.signing(0) and svc.signing(1)
 

@@ -74,16 +74,20 @@ def test_node_sensors_route_gives_each_sample_with_its_time_and_the_estimate(sen
 
 
 def test_headless_recording_has_estimate_and_sensors_beside_truth(tmp_path, capsys):
-    out = tmp_path / "run"
     scenario = Path(__file__).parents[1] / "scenarios" / "single-quadrotor.yaml"
-    assert main(["run", str(scenario), "--duration", "6", "--out", str(out), "--quiet"]) == 0
-    table = pq.read_table(out / "quad.parquet").to_pydict()
-    for c in ("est_lat_deg", "est_alt_amsl_m", "est_yaw_rad", "est_converged", "gps_lat_deg", "gps_fix_type",
-              "imu_accel_z_mps2", "baro_pressure_pa", "mag_x_gauss"):
-        assert c in table
+    assert main(["run", str(scenario), "--duration", "6", "--record", str(tmp_path), "--quiet"]) == 0
+    (run_dir,) = [p for p in tmp_path.iterdir() if (p / "run.json").is_file()]
+    truth = pq.read_table(run_dir / "truth.parquet").to_pydict()
+    estimates = pq.read_table(run_dir / "estimates.parquet").to_pydict()  # the snapshot's tables, recorded as is
+    sensors = pq.read_table(run_dir / "sensors.0.parquet").to_pydict()
+    for c in ("lat_deg", "alt_amsl_m", "euler_rad.2", "valid"):
+        assert c in estimates
+    for c in ("gps.lat_deg", "gps.fix_type", "imu.accel_body_mps2.2", "baro.pressure_pa", "mag.field_body_gauss.0"):
+        assert c in sensors
     last = -1
-    assert table["est_converged"][last] == 1.0
-    assert table["est_lat_deg"][last] == pytest.approx(table["lat_deg"][last], abs=1e-4)
-    assert table["gps_lat_deg"][last] == pytest.approx(table["lat_deg"][last], abs=1e-4)
-    assert table["est_lat_deg"][last] != table["lat_deg"][last]
-    assert math.isnan(table["airspeed_indicated_mps"][last])  # a quadrotor has no pitot
+    assert estimates["frame"] == truth["frame"] == sensors["frame"]
+    assert estimates["kind"][last] == 1 and estimates["valid"][last]  # the EKF, converged
+    assert estimates["lat_deg"][last] == pytest.approx(truth["lat_deg"][last], abs=1e-4)
+    assert sensors["gps.lat_deg"][last] == pytest.approx(truth["lat_deg"][last], abs=1e-4)
+    assert estimates["lat_deg"][last] != truth["lat_deg"][last]
+    assert not any(c.startswith("airspeed.") for c in sensors)  # a quadrotor has no pitot

@@ -29,6 +29,7 @@ import statistics
 import time
 from pathlib import Path
 
+from imflysim.autopilot.commands import Hold
 from imflysim.physics.fdm import JSBSimFDM
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
 from imflysim.ports import node_ports
@@ -73,11 +74,17 @@ def engage_hold(sim: Simulation) -> float:
         if sim.time_s > CONVERGE_WITHIN_S:
             raise RuntimeError(f"estimates not converged after {CONVERGE_WITHIN_S} s")
         sim.step()
-    for handle in sim.autopilots():
-        if handle is not None:
-            result = handle.hold()
-            if not result.ok:
-                raise RuntimeError(f"{handle.node_id}: Hold refused: {result.reason}")
+    table = sim.latest.autopilot
+    results: list[tuple[str, list]] = []
+    for index, node in enumerate(sim.nodes):
+        if table is not None and table.has_autopilot(index):
+            answer: list = []
+            sim.submit(index, Hold(), answer.append)
+            results.append((node.node_id, answer))
+    sim.apply_pending()
+    for node_id, (result,) in results:
+        if not result.ok:
+            raise RuntimeError(f"{node_id}: Hold refused: {result.reason}")
     sim.step()
     return sim.time_s
 
@@ -180,8 +187,7 @@ def run_bench(vehicles: int, model: str, seconds: float, rounds: int = 12, rate_
         ready.wait(10)
 
     def time_telemetry(io: dict, keys: list | None) -> float:
-        service = MavlinkService(sim.nodes, sim.autopilots(), lambda: sim.latest, port_offset=port_offset,
-                                 signing_keys=keys).start()
+        service = MavlinkService(sim, port_offset=port_offset, signing_keys=keys).start()
         try:
             time.sleep(0.3)  # every stream settles into its phase
             totals0 = service.totals()

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from imflysim.autopilot.fleet import MODE_NAMES
+from imflysim.autopilot.status import MODE_NAMES
 from imflysim.schema.api import NodeAutopilot, NodeDetail, NodeMavlink, NodeState
 from imflysim.sim.node import NodeInfo, NodeStatus
 from imflysim.sim.snapshot import Snapshot

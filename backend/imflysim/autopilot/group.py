@@ -24,9 +24,13 @@ import math
 
 import numpy as np
 
+from imflysim.autopilot.arming import PARAMS as ARM_PARAMS
 from imflysim.autopilot.battery import BatteryBank, default_power_max_w
 from imflysim.autopilot.estimator import EkfEstimator, Estimate, EstimatorKind, SensorInputs, TruthEstimator
-from imflysim.autopilot.interface import Home
+from imflysim.autopilot.interface import MODE_CODES, Event, FlightMode, Home, LocalOrigin, MissionState
+from imflysim.autopilot.mission_state import MISSION_STATE_CODES
+from imflysim.autopilot.phases import ITEM_PHASE_CODES, PHASE_CODES, ItemPhase, Phase
+from imflysim.autopilot.status import VEHICLE_TYPES
 from imflysim.frames import LocalFrame
 from imflysim.physics.fdm import FIELD_INDEX as _F
 
@@ -46,7 +50,7 @@ class Group:
     vehicle_class: type = object
     multicopter = False
 
-    def __init__(self, members: list[Member], ref: tuple[float, float, float], lock, period_s: float = 1 / 30):
+    def __init__(self, members: list[Member], ref: tuple[float, float, float], period_s: float = 1 / 30):
         n = len(members)
         self.n = n
         self.members = members
@@ -55,7 +59,6 @@ class Group:
         self.ref = ref
         self.frame = LocalFrame(*ref)
         """The group's local frame: every position the controllers see (``est.pos``, targets)."""
-        self.lock = lock
         use_truth = [m.estimator is EstimatorKind.TRUTH for m in members]
         if all(use_truth):
             self.estimator = TruthEstimator(self.frame)
@@ -107,7 +110,31 @@ class Group:
         self.bat_next = np.full(n, -math.inf)
         self.bat_eff = np.ones(n)
         self.home_z = np.zeros(n)
-        self.vehicles = [self.vehicle_class(self, k, m.node_id, m.model.name, lock) for k, m in enumerate(members)]
+        # the status the snapshot carries (``status.AutopilotTable``), written through the command surface below
+        self.phase_code = np.zeros(n, dtype=np.int8)
+        self.item_phase_code = np.zeros(n, dtype=np.int8)
+        self.home_set = np.zeros(n, dtype=bool)
+        self.home_geo = np.full((n, 3), math.nan)
+        """Home: lat_deg, lon_deg, alt_amsl_m (NaN: none yet)."""
+        self.origin_geo = np.full((n, 4), math.nan)
+        """The node's local frame: lat_deg, lon_deg, alt_m and the simulated time it was set (NaN: none yet)."""
+        self.boot_t = np.zeros(n)
+        self.battery_level = np.zeros(n, dtype=np.int8)
+        self.mission_count = np.zeros(n, dtype=np.int32)
+        self.mission_state = np.zeros(n, dtype=np.int8)
+        self.mission_infeasible = np.zeros(n, dtype=bool)
+        self.mission_version = np.zeros(n, dtype=np.int32)
+        """Bumped on every upload and clear: a reader of the mission items knows to read them again."""
+        self.arm_params = {name: np.zeros(n) for name in ARM_PARAMS}
+        self.status_version = 0
+        """Bumped by every write to a status column that does not change each step (all of them go
+        through the command surface below): the fleet copies those columns only when it moved."""
+        self._infeasible: set[int] = set()
+        self.events: list[tuple[int, Event]] = []
+        """(vehicle, event) since the fleet last drained them (each snapshot)."""
+        self.vehicles = [self.vehicle_class(self, k, m.node_id, m.model.name) for k, m in enumerate(members)]
+        self._param_count = np.array([len(v.params.defs) for v in self.vehicles], dtype=np.int32)
+        self._vehicle_type = np.full(n, VEHICLE_TYPES.index(self.vehicles[0].vehicle_type) if n else 0, dtype=np.int8)
         self._setters: dict[str, list] = {}
 
     # -- JSBSim property access (sim thread only)
@@ -135,6 +162,71 @@ class Group:
     def write_one(self, prop: str, k: int, value: float) -> None:
         self.setters(prop)[k](float(value))
 
+    # -- the command surface: what a vehicle's mode logic changes besides its airframe's setpoints
+    def set_mode(self, k: int, mode: FlightMode) -> None:
+        self.mode_code[k] = MODE_CODES[mode]
+        self.status_version += 1
+
+    def set_phases(self, k: int, phase: Phase, item_phase: ItemPhase) -> None:
+        self.phase_code[k] = PHASE_CODES[phase]
+        self.item_phase_code[k] = ITEM_PHASE_CODES[item_phase]
+        self.status_version += 1
+
+    def set_armed(self, k: int, armed: bool) -> None:
+        self.armed[k] = armed
+        self.dirty[k] = True
+        self.status_version += 1
+
+    def set_passive(self, k: int, passive: bool) -> None:
+        """Manual with the start trim held (inner loops pass through) or not."""
+        self.passive[k] = passive
+        self.dirty[k] = True
+
+    def set_home(self, k: int, home: Home, home_ned: np.ndarray) -> None:
+        self.home_set[k] = True
+        self.home_geo[k] = (home.lat_deg, home.lon_deg, home.alt_amsl_m)
+        self.home_z[k] = home_ned[2]
+        self.status_version += 1
+
+    def set_local_origin(self, k: int, origin: LocalOrigin) -> None:
+        f = origin.frame
+        self.origin_geo[k] = (f.lat_deg, f.lon_deg, f.alt_m, origin.time_s)
+        self.status_version += 1
+
+    def set_boot_time(self, k: int, time_s: float) -> None:
+        self.boot_t[k] = time_s
+        self.status_version += 1
+
+    def set_arm_param(self, k: int, name: str, value: float) -> None:
+        self.arm_params[name][k] = value
+        self.status_version += 1
+
+    def set_mission_status(self, k: int, count: int, current: int, state: MissionState, infeasible: bool) -> None:
+        self.mission_count[k] = count
+        self.mission_cur[k] = current
+        self.mission_state[k] = MISSION_STATE_CODES[state]
+        self.mission_infeasible[k] = infeasible
+        if infeasible:
+            self._infeasible.add(k)
+        else:
+            self._infeasible.discard(k)
+        self.status_version += 1
+
+    def bump_mission_version(self, k: int) -> None:
+        self.mission_version[k] += 1
+        self.status_version += 1
+
+    def watch_battery(self, k: int, next_threshold: float, level: int) -> None:
+        """Wake vehicle ``k`` when its remaining charge falls to ``next_threshold`` (it is at ``level`` now)."""
+        self.bat_next[k] = next_threshold
+        self.w_battery[k] = True
+        self.battery_level[k] = level
+        self.status_version += 1
+
+    def battery_remaining(self) -> np.ndarray:
+        """Every vehicle's remaining charge (0..1), a fault injection's pinned value where there is one."""
+        return np.where(np.isnan(self.bat_override), self.battery.remaining, self.bat_override)
+
     # -- watches
     def clear_watches(self, k: int) -> None:
         self.w_reach[k] = False
@@ -146,6 +238,29 @@ class Group:
         self.w_ground[k] = False
         self.w_turns[k] = math.nan
         self.w_of[k] = False
+
+    def watch_time(self, k: int, wake_t_s: float) -> None:
+        """Wake vehicle ``k`` at simulated time ``wake_t_s`` (one timer per vehicle: this replaces it)."""
+        self.w_time[k] = wake_t_s
+
+    def stop_timer(self, k: int) -> None:
+        self.w_time[k] = math.inf
+
+    def watch_offboard(self, k: int) -> None:
+        """Wake vehicle ``k`` when its offboard setpoints stop for longer than COM_OF_LOSS_T."""
+        self.w_of[k] = True
+
+    def offboard_heard(self, k: int, t_s: float) -> None:
+        """Vehicle ``k`` received an offboard setpoint at ``t_s`` (the loss watch counts from here)."""
+        self.of_last_t[k] = t_s
+
+    def reset_landed_timer(self, k: int) -> None:
+        """Restart the landed detector's count for vehicle ``k`` (it has just armed)."""
+        self.landed_t[k] = 0.0
+
+    def mark_dirty(self, k: int) -> None:
+        """Vehicle ``k``'s static outputs changed: rewrite them to JSBSim in the next outer step."""
+        self.dirty[k] = True
 
     def watch_reach(self, k: int, target: np.ndarray, acc_xy: float, acc_z: float) -> None:
         self.w_reach[k] = True
@@ -257,7 +372,7 @@ class Group:
             with np.errstate(invalid="ignore"):
                 wake |= self.turn_acc >= self.w_turns
         wake |= self.w_of & (t - self.of_last_t > self.of_loss)
-        remaining = np.where(np.isnan(self.bat_override), self.battery.remaining, self.bat_override)
+        remaining = self.battery_remaining()
         self.bat_eff = remaining
         wake |= self.w_battery & (remaining <= self.bat_next)
         return wake & self.alive & ~self.direct
@@ -276,11 +391,40 @@ class Group:
     def set_direct(self, k: int) -> None:
         """Direct actuator control from now on: the inner loops pass commands through."""
         self.direct[k] = True
+        self.status_version += 1
         self.vehicles[k].direct = True
         self.write_one("ap/enable", k, 0.0)
 
-    def status_arrays(self):
-        return self.mode_code, self.armed, self.landed, self.mission_cur, self.bat_eff
+    # -- what the snapshot carries
+    def status_columns(self) -> dict[str, np.ndarray]:
+        """The group's rows of every :class:`~imflysim.autopilot.status.AutopilotTable` column (not copies)."""
+        return {**self.status_steady(), **self.status_moving()}
+
+    def status_moving(self) -> dict[str, np.ndarray]:
+        """The columns that change every outer step (land detector, crashes, estimate, battery)."""
+        b = self.battery
+        est = self.est
+        return {
+            "landed": self.landed, "alive": self.alive,
+            "estimate_valid": est.valid if est is not None else np.zeros(self.n, bool),
+            "battery": np.stack([b.voltage_v, b.current_a, self.battery_remaining(), b.consumed_mah], axis=1),
+        }
+
+    def status_steady(self) -> dict[str, np.ndarray]:
+        """The columns written only through the command surface (their changes bump :attr:`status_version`)."""
+        return {
+            "mode": self.mode_code, "vehicle_type": self._vehicle_type, "armed": self.armed, "direct": self.direct,
+            "phase": self.phase_code, "item_phase": self.item_phase_code,
+            "arm_without_gps": self.arm_params["COM_ARM_WO_GPS"], "battery_low": self.arm_params["BAT_LOW_THR"],
+            "battery_level": self.battery_level, "home": self.home_geo, "local_origin": self.origin_geo,
+            "mission_count": self.mission_count, "mission_current": self.mission_cur,
+            "mission_state": self.mission_state, "mission_infeasible": self.mission_infeasible,
+            "mission_version": self.mission_version, "boot_time_s": self.boot_t, "param_count": self._param_count,
+        }
+
+    def infeasible_reasons(self) -> dict[int, str]:
+        """Vehicle → why its stored mission will not be flown (only vehicles with such a mission)."""
+        return {k: self.vehicles[k].missions.infeasible for k in sorted(self._infeasible)}
 
 
 def _runs(rows: list[int]) -> list[tuple[int, int]]:

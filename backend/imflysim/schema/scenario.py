@@ -2,8 +2,9 @@
 
 A scenario names its origin, time, physics rate, environment, camps and node groups.
 Unknown fields are errors. Each node group carries its ``sensors`` block
-(``schema/sensors.py``) and its ``cameras`` (``schema/camera.py``); the data link is the ``datalink``
-section (``schema/datalink.py``),
+(``schema/sensors.py``), its ``cameras`` (``schema/camera.py``), its ``onboard`` algorithm and
+``formation`` (``schema/swarm.py``); the data link is the ``datalink`` section (``schema/datalink.py``),
+the camps' weapons the ``engagement`` section (``schema/swarm.py``),
 so the schema grows in one place. See docs/scenarios.md.
 """
 
@@ -16,9 +17,12 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, SecretStr, field_validator, model_validator
 
 from imflysim.schema.base import Strict as _Strict
+from imflysim.settings import check_distinct_tokens
 from imflysim.schema.camera import CameraSpec, check_cameras
 from imflysim.schema.datalink import DatalinkSpec
+from imflysim.schema.px4 import AutopilotKind, Px4Spec
 from imflysim.schema.sensors import EKF_MAX_GPS_LATENCY_S, GpsOutageZone, SensorsSpec
+from imflysim.schema.swarm import EngagementSpec, FormationSpec, OnboardSpec
 
 _COLOR = re.compile(r"^#[0-9a-fA-F]{6}$")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,47}$")
@@ -303,12 +307,15 @@ class NodeGroup(_Strict):
     trim: bool = True
     """Start airborne nodes trimmed (fixed wing: JSBSim trim; multicopter: hover)."""
     link: Literal["sil", "hil"] = "sil"
-    """Software or hardware in the loop (HIL is reserved for the HIL bridge)."""
+    """Software or hardware in the loop (``hil``: PX4 on a flight controller over ``px4.serial_port``)."""
     mission: MissionSpec | None = None
     """A mission the group's autopilots fly (see docs/autopilot.md)."""
-    autopilot: bool = True
-    """Fly the nodes with the IMFlySim autopilot (when the model carries it). ``false``:
-    bare JSBSim from the trimmed start, actuators only from the API (replays, validation)."""
+    autopilot: AutopilotKind = AutopilotKind.BUILTIN
+    """Who flies the nodes: ``builtin`` (the IMFlySim autopilot, when the model carries it; ``true``),
+    ``px4`` (real PX4 firmware in the loop, docs/px4.md) or ``none`` (``false``: bare JSBSim from the
+    trimmed start, actuators only from the API: replays, validation)."""
+    px4: Px4Spec | None = None
+    """How the PX4 instances of an ``autopilot: px4`` group run (defaults when left out)."""
     sensors: SensorsSpec = SensorsSpec()
     """The group's sensor models and scheduled sensor failures (docs/sensors.md)."""
     estimator: Literal["ekf", "truth"] = "ekf"
@@ -316,6 +323,15 @@ class NodeGroup(_Strict):
     EKF2) or ``truth`` (the simulated state, for experiments); docs/autopilot.md."""
     cameras: list[CameraSpec] = Field(default_factory=list, max_length=2)
     """The cameras every node of the group carries, at most one ``eo`` and one ``ir`` (docs/camera.md)."""
+    onboard: OnboardSpec | None = None
+    """The algorithm every node's companion computer runs (docs/swarm.md)."""
+    formation: FormationSpec | None = None
+    """The formation the group flies (docs/swarm.md); without ``onboard`` the nodes run the formation follower."""
+
+    @field_validator("autopilot", mode="before")
+    @classmethod
+    def _autopilot_kind(cls, v: Any) -> Any:
+        return AutopilotKind.parse(v)
 
     @field_validator("cameras")
     @classmethod
@@ -331,11 +347,23 @@ class NodeGroup(_Strict):
     def _positions_match(self) -> "NodeGroup":
         if self.positions is not None and len(self.positions) != self.count:
             raise ValueError(f"positions has {len(self.positions)} entries but count is {self.count}")
-        if self.link == "hil":
-            raise ValueError("link 'hil' is not available yet (no HIL bridge); use 'sil'")
-        if self.mission is not None and not self.autopilot:
-            raise ValueError("a mission needs the autopilot (autopilot: false flies without one)")
-        if self.estimator == "ekf" and self.autopilot:
+        serial = self.autopilot is AutopilotKind.PX4 and self.px4 is not None and self.px4.serial_port is not None
+        if self.link == "hil" and not serial:
+            raise ValueError("link 'hil' needs autopilot: px4 with px4.serial_port (a flight controller in HITL "
+                             "mode, docs/px4.md); use 'sil'")
+        if serial and self.link != "hil":
+            raise ValueError("px4.serial_port is HITL: set link: hil")
+        if serial and self.count != 1:
+            raise ValueError(f"px4.serial_port connects one flight controller; this group has count {self.count}")
+        if self.mission is not None and self.autopilot is AutopilotKind.NONE:
+            raise ValueError("a mission needs the autopilot (autopilot: none flies without one)")
+        if self.mission is not None and self.autopilot is AutopilotKind.PX4:
+            raise ValueError("mission: a PX4 group gets its missions from a ground station over MAVLink "
+                             "(the console, QGroundControl, MAVSDK); leave the scenario's mission out")
+        if self.px4 is not None and self.autopilot is not AutopilotKind.PX4:
+            raise ValueError(f"px4: settings are given but autopilot is {self.autopilot.value!r}; "
+                             "set autopilot: px4 or drop the px4 block")
+        if self.estimator == "ekf" and self.autopilot is AutopilotKind.BUILTIN:
             off = [name for name in ("gps", "imu", "baro", "mag") if not getattr(self.sensors, name).enabled]
             if off:
                 raise ValueError(f"estimator 'ekf' needs the GPS, IMU, barometer and magnetometer; "
@@ -345,6 +373,16 @@ class NodeGroup(_Strict):
                                  f"delayed-state buffer compensates ({EKF_MAX_GPS_LATENCY_S} s); "
                                  f"shorten it or set estimator: truth")
         ids = self.node_ids()
+        if self.formation is not None:
+            if self.count < 2:
+                raise ValueError("formation: a formation needs at least two nodes")
+            if not self.autopilot:
+                raise ValueError("formation: a formation needs the autopilot (autopilot: false flies without one)")
+            problems = self.formation.check_group(ids)
+            if problems:
+                raise ValueError("; ".join(f"formation.{path}: {msg}" for path, msg in problems))
+        if self.onboard is not None and not self.autopilot:
+            raise ValueError("onboard: an onboard algorithm flies through the autopilot (autopilot: false has none)")
         for k, failure in enumerate(self.sensors.failures):
             unknown = [n for n in failure.nodes or [] if n not in ids]
             if unknown:
@@ -385,14 +423,7 @@ class Access(_Strict):
 
     @model_validator(mode="after")
     def _distinct(self) -> "Access":
-        seen: dict[str, str] = {}
-        for name, token in self.tokens():
-            value = token.get_secret_value()
-            if not value.strip():
-                raise ValueError(f"{name} is empty: give it a token or leave it out")
-            if value in seen:  # never the token itself in the message
-                raise ValueError(f"{name} is the same token as {seen[value]}: every role needs a token of its own")
-            seen[value] = name
+        check_distinct_tokens(self.tokens())
         return self
 
 
@@ -451,6 +482,8 @@ class Scenario(_Strict):
     """Was the reserved top-level section; sensors are per group now (``groups[i].sensors``)."""
     datalink: DatalinkSpec | None = None
     """The radio links between nodes and to ground stations (docs/datalink.md); ``null``: ideal links."""
+    engagement: EngagementSpec | None = None
+    """Weapons and how engagements between camps are judged (docs/swarm.md); ``null``: no engagements."""
     access: Access | None = Field(None, exclude=True)
     """Access tokens for this scenario (never serialised; see :class:`Access`)."""
     mavlink_signing: MavlinkSigning | None = Field(None, exclude=True)
@@ -489,6 +522,10 @@ class Scenario(_Strict):
         if len(set(ids)) != len(ids):
             dupes = sorted({i for i in ids if ids.count(i) > 1})
             raise ValueError(f"node ids collide: {dupes}; give the groups distinct names")
+        if self.engagement is not None:
+            problems = self.engagement.check_camps(camps)
+            if problems:
+                raise ValueError("; ".join(problems))
         if self.mavlink_signing is not None:
             names = {"camps": camps, "groups": groups, "nodes": ids}
             for table, known in names.items():

@@ -3,7 +3,8 @@
 :class:`NodeSpec` is the plain, picklable description a shard builds a node from (so
 shards can live in worker processes later); :class:`NodeInfo` is the static part the
 API and the referee show. Later issues attach sensors, the autopilot and the MAVLink
-endpoint to the node.
+endpoint to the node. A node flown by real PX4 carries its :class:`~imflysim.px4sim.lockstep.Px4NodeSetup`
+(docs/px4.md); it is marked :attr:`NodeStatus.LOST` when its PX4 stops answering.
 """
 
 from __future__ import annotations
@@ -20,11 +21,14 @@ from imflysim.physics.environment import Environment
 from imflysim.physics.fdm import STATE_SCALE, InitialState, JSBSimFDM
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
 from imflysim.schema.sensors import SensorsSpec
+from imflysim.px4sim.lockstep import Px4NodeSetup
 
 
 class NodeStatus(enum.IntEnum):
     ACTIVE = 0
     CRASHED = 1
+    LOST = 2
+    """Its PX4 stopped answering (lockstep timeout) or disconnected; frozen like a crashed node."""
 
 
 @dataclass(frozen=True)
@@ -58,6 +62,8 @@ class NodeSpec:
     """The node's sensor models (its group's ``sensors`` block); ``None``: no sensors."""
     estimator: EstimatorKind = EstimatorKind.EKF
     """What the autopilot flies on (``truth``: ground truth; the EKF needs ``sensors``)."""
+    px4: Px4NodeSetup | None = None
+    """Fly with real PX4 through its simulator interface (``autopilot`` is then False)."""
 
 
 class Node:
@@ -74,7 +80,7 @@ class Node:
         if not np.all(np.isfinite(initial)):
             raise ModelError(f"node {spec.info.node_id}: JSBSim gives a non-finite initial state for {spec.info.model!r}")
 
-    def crash(self, reason: str) -> None:
-        """Mark the node crashed; its shard stops stepping it and freezes its state."""
-        self.status = NodeStatus.CRASHED
+    def crash(self, reason: str, status: NodeStatus = NodeStatus.CRASHED) -> None:
+        """Mark the node crashed (or lost); its shard stops stepping it and freezes its state."""
+        self.status = status
         self.crash_reason = reason
