@@ -26,23 +26,29 @@ def table(report: dict) -> str:
         f"| REST GET /api/nodes p50 / p99 / max | {load['rest']['p50_ms']:.1f} / {load['rest']['p99_ms']:.1f} / "
         f"{load['rest']['max_ms']:.1f} ms ({load['rest']['requests']} requests) | p99 < 50 ms |",
         f"| stream frames/s per client: min / median (of {frames['target_hz']:g}) | {frames['min']:.2f} / "
-        f"{frames['median']:.2f}; {frames['clients_at_95pct']}/{frames['clients']} clients ≥ 95 % | every client ≥ 95 % |",
+        f"{frames['median']:.2f}; {frames['clients_at_95pct']}/{frames['clients']} clients ≥ 95 % "
+        "| every client ≥ 95 % |",
         f"| with a client that reads nothing: others min / median | {others['min']:.2f} / {others['median']:.2f}; "
         f"{others['clients_at_95pct']}/{others['clients']} ≥ 95 %; RTF {slow['rtf']:.3f} | unchanged |",
     ]
     if slow["slow_client"]:
         first, last = slow["slow_client"][0], slow["slow_client"][-1]
-        rows.append(f"| the slow client: frames sent / dropped, server RSS over {slow['seconds']:g} s | "
-                    f"{first['sent']}→{last['sent']} / {first['dropped']}→{last['dropped']}; "
-                    f"{slow['rss_mb']['start']:.1f}→{slow['rss_mb']['end']:.1f} MB | dropped, memory flat |")
-    cpu = ", ".join(f"{name} {value:.2f}" for name, value in sorted(load["server_cpu_s_per_s"].items(),
-                                                                      key=lambda kv: -kv[1]))
+        rows.append(
+            f"| the slow client: frames sent / dropped, server RSS over {slow['seconds']:g} s | "
+            f"{first['sent']}→{last['sent']} / {first['dropped']}→{last['dropped']}; "
+            f"{slow['rss_mb']['start']:.1f}→{slow['rss_mb']['end']:.1f} MB | dropped, memory flat |"
+        )
+    cpu = ", ".join(
+        f"{name} {value:.2f}" for name, value in sorted(load["server_cpu_s_per_s"].items(), key=lambda kv: -kv[1])
+    )
     rows.append(f"| server CPU s/s by thread (load window) | {cpu} | |")
     base = churn["baseline"]
     for r in churn["rounds"]:
-        rows.append(f"| churn round {r['round'] + 1}: {churn['clients_per_round']} clients (failures {r['failures']}) "
-                    f"| fds {base['fds']}→{r['fds']}, tasks {base['tasks']}→{r['tasks']}, RSS {base['rss_mb']:.1f}→"
-                    f"{r['rss_mb']:.1f} MB, subscribers {r['subscribers']} | back to baseline |")
+        rows.append(
+            f"| churn round {r['round'] + 1}: {churn['clients_per_round']} clients (failures {r['failures']}) "
+            f"| fds {base['fds']}→{r['fds']}, tasks {base['tasks']}→{r['tasks']}, RSS {base['rss_mb']:.1f}→"
+            f"{r['rss_mb']:.1f} MB, subscribers {r['subscribers']} | back to baseline |"
+        )
     return "\n".join(rows)
 
 
@@ -60,9 +66,18 @@ def main() -> None:
     p.add_argument("--no-mavlink", action="store_true", help="no endpoints (and so no console)")
     p.add_argument("--json")
     args = p.parse_args()
-    report = run_load_bench(args.vehicles, args.ws_clients, args.rest_rps, args.seconds, args.slow_seconds,
-                            args.churn_clients, args.churn_rounds, auth=not args.open, referee=not args.no_referee,
-                            mavlink=not args.no_mavlink)
+    report = run_load_bench(
+        args.vehicles,
+        args.ws_clients,
+        args.rest_rps,
+        args.seconds,
+        args.slow_seconds,
+        args.churn_clients,
+        args.churn_rounds,
+        auth=not args.open,
+        referee=not args.no_referee,
+        mavlink=not args.no_mavlink,
+    )
     print(table(report))
     print()
     for name, (value, met) in targets(report).items():

@@ -47,15 +47,39 @@ def scenario(vehicles: int):
     wings, quads = positions[::2], positions[1::2]
     groups = [{"name": "cam", "model": "imfly_quad", "camp": "blue", "altitude_m": 40, "autopilot": False}]
     if wings:
-        groups.append({"name": "wing", "count": len(wings), "model": "imfly_fw", "camp": "red", "altitude_m": 46,
-                       "positions": wings, "autopilot": False})
+        groups.append(
+            {
+                "name": "wing",
+                "count": len(wings),
+                "model": "imfly_fw",
+                "camp": "red",
+                "altitude_m": 46,
+                "positions": wings,
+                "autopilot": False,
+            }
+        )
     if quads:
-        groups.append({"name": "quad", "count": len(quads), "model": "imfly_quad", "camp": "blue", "altitude_m": 36,
-                       "positions": quads, "autopilot": False})
-    return validate_scenario({"name": f"bench-camera-{vehicles}", "origin": {"lat_deg": 32.568, "lon_deg": 116.785,
-                              "alt_m": 25.0}, "start_time": "2025-06-01T03:00:00Z",
-                              "camps": [{"name": "red", "color": "#e03c31"}, {"name": "blue", "color": "#2f6fdf"}],
-                              "groups": groups}, "<bench>")
+        groups.append(
+            {
+                "name": "quad",
+                "count": len(quads),
+                "model": "imfly_quad",
+                "camp": "blue",
+                "altitude_m": 36,
+                "positions": quads,
+                "autopilot": False,
+            }
+        )
+    return validate_scenario(
+        {
+            "name": f"bench-camera-{vehicles}",
+            "origin": {"lat_deg": 32.568, "lon_deg": 116.785, "alt_m": 25.0},
+            "start_time": "2025-06-01T03:00:00Z",
+            "camps": [{"name": "red", "color": "#e03c31"}, {"name": "blue", "color": "#2f6fdf"}],
+            "groups": groups,
+        },
+        "<bench>",
+    )
 
 
 def run(rounds: int) -> dict:
@@ -78,12 +102,25 @@ def run(rounds: int) -> dict:
                     frame.png(ImageKind.PREVIEW)
                     png_times.append(time.perf_counter() - t1)
                     times.append(t1 - t0)
-                results.append({"vehicles": vehicles, "labelled": len(frame.labels), "kind": kind,
-                                "resolution": f"{width}x{height}", "ms_per_frame": 1e3 * statistics.median(times),
-                                "png_ms": 1e3 * statistics.median(png_times)})
+                results.append(
+                    {
+                        "vehicles": vehicles,
+                        "labelled": len(frame.labels),
+                        "kind": kind,
+                        "resolution": f"{width}x{height}",
+                        "ms_per_frame": 1e3 * statistics.median(times),
+                        "png_ms": 1e3 * statistics.median(png_times),
+                    }
+                )
                 print(results[-1], file=sys.stderr)
-    info = {"renderer": renderer.renderer_name, "load_average_1_5_15": os.getloadavg(), "cpus": os.cpu_count(),
-            "rounds": rounds, "results": results, "service": service_costs(rounds)}
+    info = {
+        "renderer": renderer.renderer_name,
+        "load_average_1_5_15": os.getloadavg(),
+        "cpus": os.cpu_count(),
+        "rounds": rounds,
+        "results": results,
+        "service": service_costs(rounds),
+    }
     renderer.close()
     return info
 
@@ -97,9 +134,12 @@ def service_costs(rounds: int) -> list[dict]:
         sim = Simulation(sc)
         snaps = [sim.step() for _ in range(rounds + 2)]  # 30 Hz snapshots: each is a new 30 Hz camera frame
         for kind, (w, h) in (("eo", (640, 480)), ("ir", (640, 480))):
-            groups = [g.model_copy(update={"cameras": [CameraSpec(kind=kind, width_px=w, height_px=h,
-                                                                  frame_rate_hz=30.0)]})
-                      if g.name == "cam" else g for g in sc.groups]
+            groups = [
+                g.model_copy(update={"cameras": [CameraSpec(kind=kind, width_px=w, height_px=h, frame_rate_hz=30.0)]})
+                if g.name == "cam"
+                else g
+                for g in sc.groups
+            ]
             scn = sc.model_copy(update={"groups": groups})
             service = CameraService()
             try:
@@ -110,9 +150,16 @@ def service_costs(rounds: int) -> list[dict]:
                     if k >= 2:
                         wall.append(time.perf_counter() - t0)
                         cpu.append(time.thread_time() - c0)
-                out.append({"vehicles": vehicles, "kind": kind, "resolution": f"{w}x{h}",
-                            "wall_ms": 1e3 * statistics.median(wall), "caller_cpu_ms": 1e3 * statistics.median(cpu),
-                            "renders": service.renders})
+                out.append(
+                    {
+                        "vehicles": vehicles,
+                        "kind": kind,
+                        "resolution": f"{w}x{h}",
+                        "wall_ms": 1e3 * statistics.median(wall),
+                        "caller_cpu_ms": 1e3 * statistics.median(cpu),
+                        "renders": service.renders,
+                    }
+                )
                 print(out[-1], file=sys.stderr)
             finally:
                 service.close()
@@ -129,8 +176,10 @@ def main() -> None:
     print("| vehicles (labelled) | kind | resolution | ms per frame | PNG ms |")
     print("|---|---|---|---|---|")
     for r in info["results"]:
-        print(f"| {r['vehicles']} ({r['labelled']}) | {r['kind']} | {r['resolution']} | {r['ms_per_frame']:.1f} | "
-              f"{r['png_ms']:.1f} |")
+        print(
+            f"| {r['vehicles']} ({r['labelled']}) | {r['kind']} | {r['resolution']} | {r['ms_per_frame']:.1f} | "
+            f"{r['png_ms']:.1f} |"
+        )
     print("\nthrough the camera process (CameraService, PNG included):")
     print("| vehicles | kind | resolution | wall ms per frame | caller CPU ms per frame |")
     print("|---|---|---|---|---|")

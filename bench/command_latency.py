@@ -87,7 +87,7 @@ class Client:
         while time.perf_counter() < deadline:
             try:
                 data, _ = self.sock.recvfrom(65535)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 continue
             for m in self.mav.parse_buffer(data) or []:
                 if m.get_type() == "PARAM_VALUE" and m.param_id == PARAM:
@@ -97,8 +97,7 @@ class Client:
 
 def summary(samples_s: list[float]) -> dict:
     ms = sorted(s * 1e3 for s in samples_s)
-    return {"n": len(ms), "median_ms": statistics.median(ms), "p90_ms": ms[int(0.9 * (len(ms) - 1))],
-            "max_ms": ms[-1]}
+    return {"n": len(ms), "median_ms": statistics.median(ms), "p90_ms": ms[int(0.9 * (len(ms) - 1))], "max_ms": ms[-1]}
 
 
 def measure(vehicles: int, speed: float | None, samples: int, direct: bool, seed: int) -> dict:
@@ -124,8 +123,10 @@ def measure(vehicles: int, speed: float | None, samples: int, direct: bool, seed
             if k % 2 == 0:
                 kind, msg = "param_read", mav.MAVLink_param_request_read_message(ports.system_id, 1, PARAM.encode(), -1)
             else:
-                kind, msg = "param_set", mav.MAVLink_param_set_message(ports.system_id, 1, PARAM.encode(), value,
-                                                                        mav.MAV_PARAM_TYPE_REAL32)
+                kind, msg = (
+                    "param_set",
+                    mav.MAVLink_param_set_message(ports.system_id, 1, PARAM.encode(), value, mav.MAV_PARAM_TYPE_REAL32),
+                )
             t0 = time.perf_counter()
             client.send(msg)
             if client.param_value() is None:
@@ -164,8 +165,7 @@ def main() -> None:
     parser.add_argument("--direct", action="store_true")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
-    rows = [measure(n, speed, args.samples, args.direct, args.seed)
-            for n in args.vehicles for speed in (1.0, None)]
+    rows = [measure(n, speed, args.samples, args.direct, args.seed) for n in args.vehicles for speed in (1.0, None)]
     print(json.dumps({"imflysim": imflysim.__file__, "rows": rows}))
 
 

@@ -58,8 +58,9 @@ class Swarm:
         return north, east, self.down, lat, lon, alt
 
 
-def routing_round(link: DataLink, frames: list, phase: np.ndarray, first_step: int, steps: int,
-                  rate_hz: float, size: int) -> tuple[float, int, int, Counter]:
+def routing_round(
+    link: DataLink, frames: list, phase: np.ndarray, first_step: int, steps: int, rate_hz: float, size: int
+) -> tuple[float, int, int, Counter]:
     """CPU seconds of ``steps`` snapshot periods, deliveries, beacons and drops by cause."""
     period = 1.0 / rate_hz
     payload = bytes(size)
@@ -72,9 +73,14 @@ def routing_round(link: DataLink, frames: list, phase: np.ndarray, first_step: i
         now = np.floor((t - phase) / period)
         senders = np.flatnonzero(now > before)
         times = phase[senders] + now[senders] * period
-        batch = MessageBatch(senders.astype(np.int64), np.full(senders.size, MessageKind.BROADCAST, dtype=np.int8),
-                             np.full(senders.size, -1, dtype=np.int64), np.full(senders.size, size, dtype=np.int64),
-                             times, (payload,) * senders.size)
+        batch = MessageBatch(
+            senders.astype(np.int64),
+            np.full(senders.size, MessageKind.BROADCAST, dtype=np.int8),
+            np.full(senders.size, -1, dtype=np.int64),
+            np.full(senders.size, size, dtype=np.int64),
+            times,
+            (payload,) * senders.size,
+        )
         frame = frames[step % len(frames)]
         start = time.process_time()
         link.update_positions(NodePositions.from_frames(*frame, GROUND))
@@ -99,8 +105,9 @@ def reference_ms() -> float:
 
 
 def bench_routing(args) -> dict:
-    spec = DatalinkSpec.model_validate({"inter_uav": {"radio": {"preset": "wifi_mesh_2g4",
-                                                                "max_range_m": args.range_m}}})
+    spec = DatalinkSpec.model_validate(
+        {"inter_uav": {"radio": {"preset": "wifi_mesh_2g4", "max_range_m": args.range_m}}}
+    )
     nodes = [DatalinkNode(f"n{k}", "red" if k % 2 else "blue", "swarm") for k in range(args.nodes)]
     link = DataLink(spec, nodes, ["red", "blue"], ORIGIN, 42, None, ORIGIN[2])
     swarm = Swarm(args.nodes, args.side_km * 1000.0)
@@ -120,13 +127,23 @@ def bench_routing(args) -> dict:
     beacons = sum(r[2] for r in timed)
     drops = sum((r[3] for r in timed), Counter())
     simulated = args.seconds * args.rounds
-    return {"nodes": args.nodes, "side_km": args.side_km, "range_m": args.range_m, "rate_hz": args.rate_hz,
-            "bytes": args.bytes, "sim_seconds_per_round": args.seconds, "rounds": args.rounds,
-            "cpu_s_per_sim_s_median": statistics.median(cpu_per_s), "cpu_s_per_sim_s_all": cpu_per_s,
-            "beacons_per_s": beacons / simulated, "deliveries_per_s": deliveries / simulated,
-            "drops_per_s": {cause: n / simulated for cause, n in sorted(drops.items())},
-            "receivers_per_beacon": (deliveries + sum(drops.values())) / beacons, "links": len(link.links),
-            "reference_ms_median": statistics.median(yardstick[1:])}
+    return {
+        "nodes": args.nodes,
+        "side_km": args.side_km,
+        "range_m": args.range_m,
+        "rate_hz": args.rate_hz,
+        "bytes": args.bytes,
+        "sim_seconds_per_round": args.seconds,
+        "rounds": args.rounds,
+        "cpu_s_per_sim_s_median": statistics.median(cpu_per_s),
+        "cpu_s_per_sim_s_all": cpu_per_s,
+        "beacons_per_s": beacons / simulated,
+        "deliveries_per_s": deliveries / simulated,
+        "drops_per_s": {cause: n / simulated for cause, n in sorted(drops.items())},
+        "receivers_per_beacon": (deliveries + sum(drops.values())) / beacons,
+        "links": len(link.links),
+        "reference_ms_median": statistics.median(yardstick[1:]),
+    }
 
 
 def bench_ground(args) -> dict:
@@ -148,8 +165,9 @@ def bench_ground(args) -> dict:
         start = time.process_time()
         link.update(time_s, where)
         update_us.append((time.process_time() - start) / count * 1e6)
-        sends = [(k, Direction.DOWN, 40, time_s + j / per_node_down) for k in range(count)
-                 for j in range(per_node_down)]
+        sends = [
+            (k, Direction.DOWN, 40, time_s + j / per_node_down) for k in range(count) for j in range(per_node_down)
+        ]
         sends += [(k, Direction.UP, 21, time_s + 0.5) for k in range(count) for _ in range(per_node_up)]
         start = time.process_time()
         for node, direction, size, at in sends:
@@ -158,9 +176,13 @@ def bench_ground(args) -> dict:
         time_s += 1.0
     rows = link.link_stats()
     delivered, sent = sum(r["delivered"] for r in rows), sum(r["sent"] for r in rows)
-    return {"nodes": count, "datagram_us_median": statistics.median(datagram_us[1:]), "datagram_us_all":
-            datagram_us[1:], "update_us_per_node_median": statistics.median(update_us[1:]),
-            "delivered_fraction": delivered / sent}
+    return {
+        "nodes": count,
+        "datagram_us_median": statistics.median(datagram_us[1:]),
+        "datagram_us_all": datagram_us[1:],
+        "update_us_per_node_median": statistics.median(update_us[1:]),
+        "delivered_fraction": delivered / sent,
+    }
 
 
 def main() -> None:
@@ -180,21 +202,29 @@ def main() -> None:
     ground = bench_ground(args)
     load_after = os.getloadavg()
     print(f"load average before {load[0]:.1f}, after {load_after[0]:.1f} ({os.cpu_count()} cores)")
-    print("| nodes | area | range | beacons/s | receptions per beacon | delivered/s | dropped/s by cause "
-          "| CPU per sim s (median) | share of one core | rounds |")
+    print(
+        "| nodes | area | range | beacons/s | receptions per beacon | delivered/s | dropped/s by cause "
+        "| CPU per sim s (median) | share of one core | rounds |"
+    )
     print("|---:|---:|---:|---:|---:|---:|---|---:|---:|---|")
     r = routing
     dropped = ", ".join(f"{cause} {n:.0f}" for cause, n in r["drops_per_s"].items())
-    print(f"| {r['nodes']} | {r['side_km']:g} × {r['side_km']:g} km | {r['range_m']:g} m | {r['beacons_per_s']:.0f} | "
-          f"{r['receivers_per_beacon']:.1f} | {r['deliveries_per_s']:.0f} | {dropped} | "
-          f"{r['cpu_s_per_sim_s_median'] * 1e3:.1f} ms | **{r['cpu_s_per_sim_s_median']:.1%}** | "
-          f"{', '.join(f'{x * 1e3:.0f}' for x in r['cpu_s_per_sim_s_all'])} ms |")
-    print(f"\nreference numpy workload (20 × log10, sqrt, argsort of 100,000 floats): "
-          f"{r['reference_ms_median']:.1f} ms CPU (median of the rounds)")
+    print(
+        f"| {r['nodes']} | {r['side_km']:g} × {r['side_km']:g} km | {r['range_m']:g} m | {r['beacons_per_s']:.0f} | "
+        f"{r['receivers_per_beacon']:.1f} | {r['deliveries_per_s']:.0f} | {dropped} | "
+        f"{r['cpu_s_per_sim_s_median'] * 1e3:.1f} ms | **{r['cpu_s_per_sim_s_median']:.1%}** | "
+        f"{', '.join(f'{x * 1e3:.0f}' for x in r['cpu_s_per_sim_s_all'])} ms |"
+    )
+    print(
+        f"\nreference numpy workload (20 × log10, sqrt, argsort of 100,000 floats): "
+        f"{r['reference_ms_median']:.1f} ms CPU (median of the rounds)"
+    )
     g = ground
-    print(f"\nground link: {g['datagram_us_median']:.2f} µs per datagram (median; rounds "
-          f"{', '.join(f'{x:.2f}' for x in g['datagram_us_all'])}), update {g['update_us_per_node_median']:.1f} µs "
-          f"per node per snapshot, {g['delivered_fraction']:.1%} delivered, {g['nodes']} nodes")
+    print(
+        f"\nground link: {g['datagram_us_median']:.2f} µs per datagram (median; rounds "
+        f"{', '.join(f'{x:.2f}' for x in g['datagram_us_all'])}), update {g['update_us_per_node_median']:.1f} µs "
+        f"per node per snapshot, {g['delivered_fraction']:.1%} delivered, {g['nodes']} nodes"
+    )
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"load_average": [load, load_after], "routing": routing, "ground": ground}, f, indent=2)

@@ -67,9 +67,18 @@ def main() -> None:
         [g() for g in getters]  # noqa: B018
     totals["imu truth reads (per frame)"] = time.perf_counter() - r0
     per_node = {k: v / sim_s / args.vehicles * 1e6 for k, v in sorted(totals.items())}
-    print(json.dumps({"vehicles": args.vehicles, "model": args.model, "sim_seconds": sim_s,
-                      "whole_step_us_per_node_per_sim_s": wall / sim_s / args.vehicles * 1e6,
-                      "us_per_node_per_sim_s": per_node}, indent=2))
+    print(
+        json.dumps(
+            {
+                "vehicles": args.vehicles,
+                "model": args.model,
+                "sim_seconds": sim_s,
+                "whole_step_us_per_node_per_sim_s": wall / sim_s / args.vehicles * 1e6,
+                "us_per_node_per_sim_s": per_node,
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

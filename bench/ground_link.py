@@ -51,17 +51,27 @@ class _Hop(asyncio.DatagramProtocol):
 def _relay_main(conn, node_ports: list[int], delay_s: float) -> None:
     loop = asyncio.new_event_loop()
     holds: list[float] = []
-    hops = [loop.run_until_complete(loop.create_datagram_endpoint(
-        lambda p=p: _Hop(loop, ("127.0.0.1", p), delay_s, holds), local_addr=("127.0.0.1", 0)))
-        for p in node_ports]
+    hops = [
+        loop.run_until_complete(
+            loop.create_datagram_endpoint(
+                lambda p=p: _Hop(loop, ("127.0.0.1", p), delay_s, holds), local_addr=("127.0.0.1", 0)
+            )
+        )
+        for p in node_ports
+    ]
     conn.send([t.get_extra_info("sockname")[1] for t, _ in hops])
     loop.add_reader(conn.fileno(), loop.stop)  # the parent says stop (or is gone)
     t_cpu = time.process_time()
     loop.run_forever()
     recent = holds[-200_000:]
-    conn.send({"datagrams": len(holds), "hold_median_ms": round(1e3 * statistics.median(recent), 3) if recent else None,
-               "hold_p90_ms": round(1e3 * statistics.quantiles(recent, n=10)[-1], 3) if len(recent) > 10 else None,
-               "cpu_s": round(time.process_time() - t_cpu, 2)})
+    conn.send(
+        {
+            "datagrams": len(holds),
+            "hold_median_ms": round(1e3 * statistics.median(recent), 3) if recent else None,
+            "hold_p90_ms": round(1e3 * statistics.quantiles(recent, n=10)[-1], 3) if len(recent) > 10 else None,
+            "cpu_s": round(time.process_time() - t_cpu, 2),
+        }
+    )
 
 
 class GroundLink:
@@ -70,8 +80,9 @@ class GroundLink:
     def __init__(self, node_ports: list[int], delay_s: float):
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
-        self.process = ctx.Process(target=_relay_main, args=(child, list(node_ports), delay_s), daemon=True,
-                                   name="ground-link")
+        self.process = ctx.Process(
+            target=_relay_main, args=(child, list(node_ports), delay_s), daemon=True, name="ground-link"
+        )
         self.process.start()
         child.close()
         self.ports: list[int] = self._conn.recv()

@@ -23,16 +23,31 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from px4_helpers import free_tcp_base, px4_group, px4_scenario  # noqa: E402
 from imflysim.px4sim.link import LinkPhase  # noqa: E402
 from imflysim.sim.simulation import Simulation  # noqa: E402
+from px4_helpers import free_tcp_base, px4_group, px4_scenario  # noqa: E402
 
 
 def measure(nodes: int, seconds: float, rounds: int) -> dict:
     base = free_tcp_base(nodes)
     sim = Simulation(px4_scenario(px4_group(base, count=nodes, lost_timeout_s=30.0, stall_report_s=10.0)))
-    peers = [subprocess.Popen([sys.executable, "-m", "imflysim.px4sim.peer", "--port", str(base + i), "--policy",
-                               "hover", "--target-alt", "0"], env=dict(os.environ)) for i in range(nodes)]
+    peers = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "imflysim.px4sim.peer",
+                "--port",
+                str(base + i),
+                "--policy",
+                "hover",
+                "--target-alt",
+                "0",
+            ],
+            env=dict(os.environ),
+        )
+        for i in range(nodes)
+    ]
     try:
         px4 = sim.shards[0].px4
         deadline = time.monotonic() + 60
@@ -50,9 +65,14 @@ def measure(nodes: int, seconds: float, rounds: int) -> dict:
             rates.append(frames_per_round / (time.perf_counter() - t0))
         physics_hz = 1.0 / sim.dt_s
         frames_s = statistics.median(rates)
-        return {"nodes": nodes, "lockstep_frames_per_s_median": frames_s, "real_time_factor_median": frames_s / physics_hz,
-                "rounds": [round(r, 1) for r in rates], "physics_hz": physics_hz,
-                "lost": int((sim.latest.status != 0).sum())}
+        return {
+            "nodes": nodes,
+            "lockstep_frames_per_s_median": frames_s,
+            "real_time_factor_median": frames_s / physics_hz,
+            "rounds": [round(r, 1) for r in rates],
+            "physics_hz": physics_hz,
+            "lost": int((sim.latest.status != 0).sum()),
+        }
     finally:
         for p in peers:
             p.terminate()

@@ -102,7 +102,7 @@ def cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
     gc.collect()
     try:
         for r in range(rounds):
-            for kind in (("plain", "recorded") if r % 2 == 0 else ("recorded", "plain")):
+            for kind in ("plain", "recorded") if r % 2 == 0 else ("recorded", "plain"):
                 t0 = time.perf_counter()
                 if kind == "plain":
                     for _ in range(steps):
@@ -124,8 +124,12 @@ def cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
     stepping_ratios = [p / q for p, q in zip(plain, recorded_stepping)]  # the same, the sync's wait left out
     snapshots = steps * rounds
     return {
-        "what": "cost", "vehicles": vehicles, "model": model, "snapshot_hz": scenario.physics.snapshot_hz,
-        "rounds": rounds, "sim_seconds_per_round": steps * sim.snapshot_period_s,
+        "what": "cost",
+        "vehicles": vehicles,
+        "model": model,
+        "snapshot_hz": scenario.physics.snapshot_hz,
+        "rounds": rounds,
+        "sim_seconds_per_round": steps * sim.snapshot_period_s,
         "plain_rtf_median": statistics.median(steps * sim.snapshot_period_s / t for t in plain),
         "recorded_rtf_median": statistics.median(steps * sim.snapshot_period_s / t for t in recorded),
         "throughput_ratio_recorded_to_plain": quartiles(ratios),
@@ -134,9 +138,14 @@ def cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
         "sync_wait_s": quartiles([r - s for r, s in zip(recorded, recorded_stepping)]),
         "writer_cpu_s": recorder.writer_cpu_s,
         "writer_cpu_s_per_recorded_wall_s": recorder.writer_cpu_s / sum(recorded),
-        "flush_s": quartiles(list(recorder.flush_s_recent)), "flush_s_max": max(recorder.flush_s_recent),
-        "snapshots_recorded": snapshots, "bytes_on_disk": size, "bytes_per_snapshot": size / (snapshots + 1),
-        "final_merge_s": close_s, "load_before": load0, "load_after": load(),
+        "flush_s": quartiles(list(recorder.flush_s_recent)),
+        "flush_s_max": max(recorder.flush_s_recent),
+        "snapshots_recorded": snapshots,
+        "bytes_on_disk": size,
+        "bytes_per_snapshot": size / (snapshots + 1),
+        "final_merge_s": close_s,
+        "load_before": load0,
+        "load_after": load(),
     }
 
 
@@ -159,7 +168,7 @@ def tlog_cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
     try:
         time.sleep(1.0)
         for r in range(rounds):
-            for kind in (("off", "on") if r % 2 == 0 else ("on", "off")):
+            for kind in ("off", "on") if r % 2 == 0 else ("on", "off"):
                 folder = root / f"r{r}-{kind}"
                 if kind == "on":
                     service.start_tlogs(folder, {i: n.node_id for i, n in enumerate(sim.nodes)})
@@ -174,10 +183,14 @@ def tlog_cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
                 if kind == "on":
                     service.stop_tlogs()
                     time.sleep(0.3)
-                rows[kind].append({"rtf": steps * sim.snapshot_period_s / wall,
-                                   "streamer_cpu_s_per_s": (service.streamer_cpu_s - scpu0) / window,
-                                   "io_cpu_s_per_s": (service.cpu_s - cpu0) / wall,
-                                   "tlog_bytes_per_s": (folder_size(folder) / window) if folder.exists() else 0.0})
+                rows[kind].append(
+                    {
+                        "rtf": steps * sim.snapshot_period_s / wall,
+                        "streamer_cpu_s_per_s": (service.streamer_cpu_s - scpu0) / window,
+                        "io_cpu_s_per_s": (service.cpu_s - cpu0) / wall,
+                        "tlog_bytes_per_s": (folder_size(folder) / window) if folder.exists() else 0.0,
+                    }
+                )
     finally:
         service.close()
         stop.set()
@@ -185,10 +198,18 @@ def tlog_cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
         listener.join(5)
         shutil.rmtree(root, ignore_errors=True)
     summary = {k: {m: statistics.median(row[m] for row in v) for m in v[0]} for k, v in rows.items()}
-    return {"what": "tlog", "vehicles": vehicles, "model": model, "rounds": rounds, "sim_seconds_per_round":
-            steps * sim.snapshot_period_s, "medians": summary,
-            "rtf_ratio_on_to_off": quartiles([a["rtf"] / b["rtf"] for a, b in zip(rows["on"], rows["off"])]),
-            "gcs_datagrams_received": received, "load_before": load0, "load_after": load()}
+    return {
+        "what": "tlog",
+        "vehicles": vehicles,
+        "model": model,
+        "rounds": rounds,
+        "sim_seconds_per_round": steps * sim.snapshot_period_s,
+        "medians": summary,
+        "rtf_ratio_on_to_off": quartiles([a["rtf"] / b["rtf"] for a, b in zip(rows["on"], rows["off"])]),
+        "gcs_datagrams_received": received,
+        "load_before": load0,
+        "load_after": load(),
+    }
 
 
 def lay_end_to_end(source: Path, root: Path, minutes: float) -> tuple[Path, dict]:
@@ -205,21 +226,31 @@ def lay_end_to_end(source: Path, root: Path, minutes: float) -> tuple[Path, dict
             time_s = snapshot.time_s + copy * seconds_per_copy
             if time_s > minutes * 60.0 + 1e-9:
                 break
-            recorder.offer(dataclasses.replace(snapshot, frame=snapshot.frame + copy * frames_per_copy,
-                                               time_s=time_s), recorded.scenario)
+            recorder.offer(
+                dataclasses.replace(snapshot, frame=snapshot.frame + copy * frames_per_copy, time_s=time_s),
+                recorded.scenario,
+            )
             offered += 1
             while recorder.queued > 2000:  # as fast as the writer takes them, never past its queue's bound
                 time.sleep(0.02)
     offer_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     (path,) = recorder.close()
-    return path, {"laid_from": str(source), "source_snapshots": len(recorded), "copies": copies,
-                  "snapshots_offered": offered, "record_s": offer_s, "close_and_merge_s": time.perf_counter() - t1,
-                  "writer_cpu_s": recorder.writer_cpu_s, "dropped_snapshots": recorder.dropped_snapshots}
+    return path, {
+        "laid_from": str(source),
+        "source_snapshots": len(recorded),
+        "copies": copies,
+        "snapshots_offered": offered,
+        "record_s": offer_s,
+        "close_and_merge_s": time.perf_counter() - t1,
+        "writer_cpu_s": recorder.writer_cpu_s,
+        "dropped_snapshots": recorder.dropped_snapshots,
+    }
 
 
-def export_bench(vehicles: int, minutes: float, repeats: int, model: str, keep: Path | None,
-                 from_run: Path | None = None) -> dict:
+def export_bench(
+    vehicles: int, minutes: float, repeats: int, model: str, keep: Path | None, from_run: Path | None = None
+) -> dict:
     scenario = bench_scenario(vehicles, model)
     root = keep or Path(tempfile.mkdtemp(prefix="imflysim-bench-export-"))
     existing = sorted(p for p in root.glob("*") if (p / "run.json").is_file()) if keep else []
@@ -239,8 +270,11 @@ def export_bench(vehicles: int, minutes: float, repeats: int, model: str, keep: 
         fly_s = time.perf_counter() - t0
         t1 = time.perf_counter()
         (path,) = recorder.close()
-        record = {"fly_and_record_s": fly_s, "close_and_merge_s": time.perf_counter() - t1,
-                  "writer_cpu_s": recorder.writer_cpu_s}
+        record = {
+            "fly_and_record_s": fly_s,
+            "close_and_merge_s": time.perf_counter() - t1,
+            "writer_cpu_s": recorder.writer_cpu_s,
+        }
     out = Path(tempfile.mkdtemp(prefix="imflysim-bench-export-out-"))
     times: dict[str, list[float]] = {"parquet": [], "csv": [], "hdf5": [], "ulog": []}
     cpu_times: dict[str, list[float]] = {k: [] for k in times}
@@ -249,7 +283,7 @@ def export_bench(vehicles: int, minutes: float, repeats: int, model: str, keep: 
     try:
         for r in range(repeats):
             names = list(times)
-            for fmt in names[r % len(names):] + names[:r % len(names)]:
+            for fmt in names[r % len(names) :] + names[: r % len(names)]:
                 target = out / fmt
                 t0, c0 = time.perf_counter(), time.process_time()
                 export_run(path, target, fmt, overwrite=True)
@@ -257,19 +291,30 @@ def export_bench(vehicles: int, minutes: float, repeats: int, model: str, keep: 
                 cpu_times[fmt].append(time.process_time() - c0)
                 sizes[fmt] = folder_size(target)
         t0 = time.perf_counter()
-        export_run(path, out / "subset", "parquet", nodes=["v-1*"], fields=["lat_deg", "lon_deg", "alt_amsl_m"],
-                   overwrite=True)
+        export_run(
+            path, out / "subset", "parquet", nodes=["v-1*"], fields=["lat_deg", "lon_deg", "alt_amsl_m"], overwrite=True
+        )
         subset_s = time.perf_counter() - t0
         snapshots, run_bytes = read_manifest(path).snapshots, folder_size(path)  # before a temporary run goes
     finally:
         shutil.rmtree(out, ignore_errors=True)
         if keep is None:
             shutil.rmtree(root, ignore_errors=True)
-    return {"what": "export", "vehicles": vehicles, "model": model, "simulated_minutes": minutes,
-            "snapshots": snapshots, **record, "run_bytes": run_bytes,
-            "export_s": {k: quartiles(v) for k, v in times.items()},
-            "export_cpu_s": {k: quartiles(v) for k, v in cpu_times.items()}, "export_bytes": sizes,
-            "subset_parquet_s": subset_s, "load_before": load0, "load_after": load()}
+    return {
+        "what": "export",
+        "vehicles": vehicles,
+        "model": model,
+        "simulated_minutes": minutes,
+        "snapshots": snapshots,
+        **record,
+        "run_bytes": run_bytes,
+        "export_s": {k: quartiles(v) for k, v in times.items()},
+        "export_cpu_s": {k: quartiles(v) for k, v in cpu_times.items()},
+        "export_bytes": sizes,
+        "subset_parquet_s": subset_s,
+        "load_before": load0,
+        "load_after": load(),
+    }
 
 
 def main() -> None:

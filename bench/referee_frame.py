@@ -95,10 +95,19 @@ def camera_message(referee) -> str:
 
     initial = referee.server.initial_camera
     view = cam.CameraView.looking(initial.position, initial.look_at, float(initial.fov))
-    return json.dumps(dict(wxyz=_wxyz(view.rotation), position=[float(v) for v in view.position],
-                           fov=view.fov_y_rad, near=float(initial.near), far=float(initial.far),
-                           image_height=view.height_px, image_width=view.width_px,
-                           look_at=[float(v) for v in initial.look_at], up_direction=[0.0, 0.0, 1.0]))
+    return json.dumps(
+        dict(
+            wxyz=_wxyz(view.rotation),
+            position=[float(v) for v in view.position],
+            fov=view.fov_y_rad,
+            near=float(initial.near),
+            far=float(initial.far),
+            image_height=view.height_px,
+            image_width=view.width_px,
+            look_at=[float(v) for v in initial.look_at],
+            up_direction=[0.0, 0.0, 1.0],
+        )
+    )
 
 
 def free_port() -> int:
@@ -108,18 +117,28 @@ def free_port() -> int:
 
 
 MODELS = {"stock": ("c172x", "F450"), "imfly": ("imfly_fw", "imfly_quad")}
-PATROL = {"items": [{"command": "waypoint", "north_m": 0, "east_m": 0, "alt_m": 300},  # the grid's centre:
-                    {"command": "waypoint", "north_m": 1500, "east_m": 0, "alt_m": 300},  # within MIS_DIST_1WP
-                    {"command": "waypoint", "north_m": 1500, "east_m": 1500, "alt_m": 300},  # (900 m) of
-                    {"command": "waypoint", "north_m": 0, "east_m": 1500, "alt_m": 300},  # every wing
-                    {"command": "jump", "to": 0, "repeat": -1}]}
+PATROL = {
+    "items": [
+        {"command": "waypoint", "north_m": 0, "east_m": 0, "alt_m": 300},  # the grid's centre:
+        {"command": "waypoint", "north_m": 1500, "east_m": 0, "alt_m": 300},  # within MIS_DIST_1WP
+        {"command": "waypoint", "north_m": 1500, "east_m": 1500, "alt_m": 300},  # (900 m) of
+        {"command": "waypoint", "north_m": 0, "east_m": 1500, "alt_m": 300},  # every wing
+        {"command": "jump", "to": 0, "repeat": -1},
+    ]
+}
 
 
 def scenario(n: int, models: str = "stock") -> dict:
     half = n // 2
     wing_model, quad_model = MODELS[models]
-    wing = {"name": "wing", "count": half, "model": wing_model, "camp": "red", "altitude_m": 300,
-            "layout": {"type": "grid", "spacing_m": 50}}
+    wing = {
+        "name": "wing",
+        "count": half,
+        "model": wing_model,
+        "camp": "red",
+        "altitude_m": 300,
+        "layout": {"type": "grid", "spacing_m": 50},
+    }
     if models == "imfly":
         wing["mission"] = PATROL
     return {
@@ -129,8 +148,14 @@ def scenario(n: int, models: str = "stock") -> dict:
         "camps": [{"name": "red", "color": "#e03c31"}, {"name": "blue", "color": "#2f6fdf"}],
         "groups": [
             wing,
-            {"name": "quad", "count": n - half, "model": quad_model, "camp": "blue", "altitude_m": 60,
-             "layout": {"type": "grid", "spacing_m": 10, "center": {"north_m": -3000}}},
+            {
+                "name": "quad",
+                "count": n - half,
+                "model": quad_model,
+                "camp": "blue",
+                "altitude_m": 60,
+                "layout": {"type": "grid", "spacing_m": 10, "center": {"north_m": -3000}},
+            },
         ],
     }
 
@@ -160,9 +185,17 @@ def bench_size(n: int, frames: int, models: str = "stock", mavlink_offset: int =
     port = free_port()
     referee = RefereeService(runtime, port=port, start_thread=False)
     client = subprocess.Popen(
-        [sys.executable, "-c", CLIENT, f"ws://127.0.0.1:{port}", f"viser-v{viser.__version__}",
-         camera_message(referee)],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-c",
+            CLIENT,
+            f"ws://127.0.0.1:{port}",
+            f"viser-v{viser.__version__}",
+            camera_message(referee),
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
     )
     try:
         assert client.stdout.readline().strip() == "connected"
@@ -215,8 +248,9 @@ def bench_size(n: int, frames: int, models: str = "stock", mavlink_offset: int =
     }
 
 
-def rtf_impact(n: int, seconds: float = 4.0, repeats: int = 3, speed: float | None = None,
-               models: str = "imfly") -> dict:
+def rtf_impact(
+    n: int, seconds: float = 4.0, repeats: int = 3, speed: float | None = None, models: str = "imfly"
+) -> dict:
     """Achieved real-time factor without and with a referee + connected client.
 
     One runtime; the phases alternate (without, with, without, …) ``repeats`` times and
@@ -239,9 +273,18 @@ def rtf_impact(n: int, seconds: float = 4.0, repeats: int = 3, speed: float | No
             port = free_port()
             referee = RefereeService(runtime, port=port)
             client = subprocess.Popen(
-                [sys.executable, "-c", CLIENT, f"ws://127.0.0.1:{port}", f"viser-v{viser.__version__}",
-                 camera_message(referee)],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                [
+                    sys.executable,
+                    "-c",
+                    CLIENT,
+                    f"ws://127.0.0.1:{port}",
+                    f"viser-v{viser.__version__}",
+                    camera_message(referee),
+                ],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                text=True,
+            )
             try:
                 assert client.stdout.readline().strip() == "connected"
                 with_.append(measure())
@@ -253,22 +296,42 @@ def rtf_impact(n: int, seconds: float = 4.0, repeats: int = 3, speed: float | No
     finally:
         runtime.close()
     a, b = statistics.median(without), statistics.median(with_)
-    return {"vehicles": n, "models": models, "speed": "max" if speed is None else speed,
-            "rtf_without_median": round(a, 2), "rtf_with_referee_median": round(b, 2),
-            "ratio_with_to_without": round(b / a, 3),
-            "rtf_without": [round(x, 2) for x in without], "rtf_with_referee": [round(x, 2) for x in with_]}
+    return {
+        "vehicles": n,
+        "models": models,
+        "speed": "max" if speed is None else speed,
+        "rtf_without_median": round(a, 2),
+        "rtf_with_referee_median": round(b, 2),
+        "ratio_with_to_without": round(b / a, 3),
+        "rtf_without": [round(x, 2) for x in without],
+        "rtf_with_referee": [round(x, 2) for x in with_],
+    }
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=200)
     p.add_argument("--sizes", type=int, nargs="+", default=[14, 100, 1000])
-    p.add_argument("--models", choices=sorted(MODELS), nargs="+", default=["stock"],
-                   help="stock: c172x/F450 (no autopilot); imfly: autopilots, missions and MAVLink endpoints")
-    p.add_argument("--mavlink-offset", type=int, default=2500,
-                   help="MAVLink port offset for --models imfly (keeps clear of a running server's ports)")
-    p.add_argument("--rtf-sizes", type=int, nargs="*", default=[100],
-                   help="also measure the sim's achieved speed at 'max' with and without a referee")
+    p.add_argument(
+        "--models",
+        choices=sorted(MODELS),
+        nargs="+",
+        default=["stock"],
+        help="stock: c172x/F450 (no autopilot); imfly: autopilots, missions and MAVLink endpoints",
+    )
+    p.add_argument(
+        "--mavlink-offset",
+        type=int,
+        default=2500,
+        help="MAVLink port offset for --models imfly (keeps clear of a running server's ports)",
+    )
+    p.add_argument(
+        "--rtf-sizes",
+        type=int,
+        nargs="*",
+        default=[100],
+        help="also measure the sim's achieved speed at 'max' with and without a referee",
+    )
     args = p.parse_args()
     results = [bench_size(n, args.frames, m, args.mavlink_offset) for m in args.models for n in args.sizes]
     rtf = [rtf_impact(n, speed=speed) for n in args.rtf_sizes for speed in (None, 1.0)]

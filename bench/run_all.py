@@ -34,8 +34,10 @@ def main() -> None:
     p.add_argument("--json")
     args = p.parse_args()
     rows = []
-    print("| model | vehicles | sim s | bare RTF | core RTF | core+MAVLink RTF | core/bare | core+MAVLink/bare "
-          "| datagrams/s | I/O thread CPU s/s | streamer CPU s/s |")
+    print(
+        "| model | vehicles | sim s | bare RTF | core RTF | core+MAVLink RTF | core/bare | core+MAVLink/bare "
+        "| datagrams/s | I/O thread CPU s/s | streamer CPU s/s |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
 
     def ratio(d: dict | None) -> str:
@@ -44,19 +46,28 @@ def main() -> None:
     for model in args.models.split(","):
         for n in map(int, args.vehicles.split(",")):
             seconds = max(2.0, args.budget / n)
-            r = run_bench(n, model, seconds, args.rounds, telemetry=not (args.no_telemetry or args.no_autopilot),
-                          autopilot=not args.no_autopilot)
+            r = run_bench(
+                n,
+                model,
+                seconds,
+                args.rounds,
+                telemetry=not (args.no_telemetry or args.no_autopilot),
+                autopilot=not args.no_autopilot,
+            )
             rows.append(r)
             tele = r.get("core_with_telemetry")
             io = r.get("telemetry", {})
-            print(f"| {model} | {n} | {r['sim_seconds']:.1f} | {r['bare_jsbsim']['real_time_factor']:.1f} | "
-                  f"{r['core']['real_time_factor']:.1f} | {tele['real_time_factor'] if tele else float('nan'):.1f} | "
-                  f"{ratio(r['ratio_core_to_bare_detail'])} | {ratio(r.get('ratio_core_with_telemetry_to_bare_detail'))} | "
-                  f"{io.get('datagrams_sent_per_s', 0):.0f} | {io.get('mavlink_io_cpu_s_per_s', 0):.3f} | "
-                  f"{io.get('streamer_cpu_s_per_s', 0):.3f} |", flush=True)
+            print(
+                f"| {model} | {n} | {r['sim_seconds']:.1f} | {r['bare_jsbsim']['real_time_factor']:.1f} | "
+                f"{r['core']['real_time_factor']:.1f} | {tele['real_time_factor'] if tele else float('nan'):.1f} | "
+                f"{ratio(r['ratio_core_to_bare_detail'])} | "
+                f"{ratio(r.get('ratio_core_with_telemetry_to_bare_detail'))} | "
+                f"{io.get('datagrams_sent_per_s', 0):.0f} | {io.get('mavlink_io_cpu_s_per_s', 0):.3f} | "
+                f"{io.get('streamer_cpu_s_per_s', 0):.3f} |",
+                flush=True,
+            )
     if args.api_load:
         from api_load import table  # bench/
-
         from imflysim.bench_load import run_load_bench, targets
 
         report = run_load_bench()

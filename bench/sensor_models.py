@@ -14,7 +14,7 @@ import argparse
 import dataclasses
 import statistics
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 import numpy as np
 
@@ -22,8 +22,7 @@ from imflysim.frames import STANDARD_GRAVITY_MPS2, euler_to_quat
 from imflysim.physics.environment import Environment
 from imflysim.physics.fdm import InitialState, JSBSimFDM
 from imflysim.physics.models import resolve_model
-from imflysim.schema.sensors import SensorsSpec
-from imflysim.schema.sensors import RangefinderSpec
+from imflysim.schema.sensors import RangefinderSpec, SensorsSpec
 from imflysim.sensors.airspeed import AirspeedModel
 from imflysim.sensors.baro import BaroModel
 from imflysim.sensors.gps import GpsModel
@@ -48,11 +47,20 @@ def truths(n: int, frames: int) -> list[GroundTruth]:
         q = np.stack(euler_to_quat(0.1 * np.sin(t), 0.05 * np.cos(t), yaw), axis=1)
         if base is None:
             base = GroundTruth(
-                time_s=t, lat_deg=lat, lon_deg=lon, alt_amsl_m=np.full(n, 125.0), alt_agl_m=np.full(n, 20.0),
-                vel_ned_mps=np.tile([10.0, 2.0, 0.0], (n, 1)), quat_wxyz=q, rates_body_radps=np.full((n, 3), 0.1),
+                time_s=t,
+                lat_deg=lat,
+                lon_deg=lon,
+                alt_amsl_m=np.full(n, 125.0),
+                alt_agl_m=np.full(n, 20.0),
+                vel_ned_mps=np.tile([10.0, 2.0, 0.0], (n, 1)),
+                quat_wxyz=q,
+                rates_body_radps=np.full((n, 3), 0.1),
                 specific_force_body_mps2=np.tile([0.0, 0.0, -STANDARD_GRAVITY_MPS2], (n, 1)),
-                true_airspeed_mps=np.full(n, 17.0), static_pressure_pa=np.full(n, 99_800.0),
-                temperature_k=np.full(n, 288.0), air_density_kgpm3=np.full(n, 1.2))
+                true_airspeed_mps=np.full(n, 17.0),
+                static_pressure_pa=np.full(n, 99_800.0),
+                temperature_k=np.full(n, 288.0),
+                air_density_kgpm3=np.full(n, 1.2),
+            )
         out.append(dataclasses.replace(base, time_s=t, quat_wxyz=q, lat_deg=lat + 1e-6 * k))
     return out
 
@@ -60,7 +68,7 @@ def truths(n: int, frames: int) -> list[GroundTruth]:
 def models(n: int) -> dict:
     spec = SensorsSpec()
     seeds = list(range(n))
-    date = datetime(2025, 6, 1, tzinfo=timezone.utc)
+    date = datetime(2025, 6, 1, tzinfo=UTC)
     return {
         "gps": lambda: GpsModel(spec.gps, seeds),
         "imu": lambda: ImuModel(spec.imu, seeds, PHYSICS_HZ),
@@ -111,8 +119,10 @@ def main() -> None:
         print(f"| {name} | {rate:.0f} | {s_med:.1f} | {s_med / n:.2f} | {ps_med:.1f} |")
     bare = statistics.median(bare_jsbsim_us_per_node_second(args.seconds / 4) for _ in range(args.rounds))
     print(f"| all six | | | | {total:.1f} |")
-    print(f"\nbare JSBSim imfly_quad at {PHYSICS_HZ:.0f} Hz: {bare:.0f} µs per node per sim s "
-          f"(the six models: {total / bare:.1%} of it)")
+    print(
+        f"\nbare JSBSim imfly_quad at {PHYSICS_HZ:.0f} Hz: {bare:.0f} µs per node per sim s "
+        f"(the six models: {total / bare:.1%} of it)"
+    )
 
 
 if __name__ == "__main__":

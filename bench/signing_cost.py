@@ -63,8 +63,9 @@ def time_encode(signed: bool, n: int) -> float:
 
 
 def time_restamp(signed: bool, n: int) -> float:
-    data = encode(mav.MAVLink_param_value_message(b"MPC_XY_CRUISE", 5.0, mav.MAV_PARAM_TYPE_REAL32, 1000, 17),
-                  sender(False))
+    data = encode(
+        mav.MAVLink_param_value_message(b"MPC_XY_CRUISE", 5.0, mav.MAV_PARAM_TYPE_REAL32, 1000, 17), sender(False)
+    )
     signing = sender(True).signing if signed else None
     seq = (k % 256 for k in range(1 << 30)).__next__
     t0 = time.thread_time()
@@ -93,8 +94,9 @@ def time_check(n: int) -> float:
     tx = sender(True)
     msgs = []
     for _ in range(n):
-        msgs.extend(decode_datagram(encode(mav.MAVLink_command_long_message(
-            1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0), tx)).messages)
+        msgs.extend(
+            decode_datagram(encode(mav.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0), tx)).messages
+        )
     state = SigningState(KEY)
     state.check(msgs.pop(0))  # the stream is known: what every later message costs
     t0 = time.thread_time()
@@ -116,9 +118,13 @@ def streamer(rounds: int, window_s: float, nodes: int = 100) -> dict:
     rows: dict[str, list[dict]] = {"unsigned": [], "signed": []}
     for r in range(rounds):
         for name in ("unsigned", "signed") if r % 2 == 0 else ("signed", "unsigned"):
-            service = MavlinkService(sim.nodes, [FakeAutopilot() for _ in range(nodes)], lambda: sim.latest,
-                                     port_offset=TELEMETRY_PORT_OFFSET,
-                                     signing_keys=keys if name == "signed" else None).start()
+            service = MavlinkService(
+                sim.nodes,
+                [FakeAutopilot() for _ in range(nodes)],
+                lambda: sim.latest,
+                port_offset=TELEMETRY_PORT_OFFSET,
+                signing_keys=keys if name == "signed" else None,
+            ).start()
             try:
                 time.sleep(1.0)  # every stream settles into its phase
                 t0, cpu0, w0 = service.totals(), service.streamer_cpu_s, time.monotonic()
@@ -128,11 +134,19 @@ def streamer(rounds: int, window_s: float, nodes: int = 100) -> dict:
                 service.close()
             cpu = cpu1 - cpu0
             msgs, grams = t1["tx_messages"] - t0["tx_messages"], t1["tx_datagrams"] - t0["tx_datagrams"]
-            rows[name].append({"cpu_s_per_s": cpu / wall, "us_per_message": 1e6 * cpu / msgs,
-                               "us_per_datagram": 1e6 * cpu / grams, "messages_per_s": msgs / wall})
+            rows[name].append(
+                {
+                    "cpu_s_per_s": cpu / wall,
+                    "us_per_message": 1e6 * cpu / msgs,
+                    "us_per_datagram": 1e6 * cpu / grams,
+                    "messages_per_s": msgs / wall,
+                }
+            )
     out = {name: {k: round(statistics.median(x[k] for x in v), 3) for k in v[0]} for name, v in rows.items()}
-    out["us_per_message_signed_minus_unsigned_round_median"] = round(statistics.median(
-        s["us_per_message"] - u["us_per_message"] for s, u in zip(rows["signed"], rows["unsigned"])), 3)
+    out["us_per_message_signed_minus_unsigned_round_median"] = round(
+        statistics.median(s["us_per_message"] - u["us_per_message"] for s, u in zip(rows["signed"], rows["unsigned"])),
+        3,
+    )
     return out
 
 

@@ -20,8 +20,15 @@ FRAME = LocalFrame(*ORIGIN)
 def one(model: str, altitude_m: float = 0.0, heading_deg: float = 0.0, estimator: str = "truth", **group) -> Simulation:
     """One vehicle. The autopilot's logic tests fly on ground truth (exact positions, arming at t = 0);
     ``estimator="ekf"`` flies the navigation EKF on the node's sensors (tests/test_estimator.py)."""
-    g = {"name": "v", "model": model, "camp": "red", "altitude_m": altitude_m, "heading_deg": heading_deg,
-         "estimator": estimator, **group}
+    g = {
+        "name": "v",
+        "model": model,
+        "camp": "red",
+        "altitude_m": altitude_m,
+        "heading_deg": heading_deg,
+        "estimator": estimator,
+        **group,
+    }
     return Simulation(make_scenario(groups=[g]))
 
 

@@ -14,7 +14,14 @@ from dataclasses import replace
 from types import SimpleNamespace
 
 from imflysim.autopilot.interface import (
-    AutopilotStatus, Battery, CommandResult, FlightMode, Home, LandedState, MissionItem, Result,
+    AutopilotStatus,
+    Battery,
+    CommandResult,
+    FlightMode,
+    Home,
+    LandedState,
+    MissionItem,
+    Result,
 )
 from imflysim.autopilot.mission import validate_mission
 from imflysim.autopilot.params import ParamStore
@@ -37,9 +44,20 @@ class StubAutopilot:
 
     def status(self) -> AutopilotStatus:
         with self._lock:
-            return AutopilotStatus(self.vehicle_type, self.mode, self.armed, LandedState.ON_GROUND, "standby",
-                                   not self.deny_arm, self.deny_arm, Battery(16.0, 1.0, 90.0, 100.0),
-                                   Home(47.0, 8.0, 400.0), len(self.mission), 0, 0)
+            return AutopilotStatus(
+                self.vehicle_type,
+                self.mode,
+                self.armed,
+                LandedState.ON_GROUND,
+                "standby",
+                not self.deny_arm,
+                self.deny_arm,
+                Battery(16.0, 1.0, 90.0, 100.0),
+                Home(47.0, 8.0, 400.0),
+                len(self.mission),
+                0,
+                0,
+            )
 
     def param_list(self):
         with self._lock:
@@ -127,8 +145,9 @@ def stub_endpoints(count: int, port_offset: int, vehicle_type: str = "multicopte
     (``signing_keys``: each node's MAVLink signing key, ``None`` for none)."""
     autopilots = [StubAutopilot(vehicle_type) for _ in range(count)]
     nodes = [SimpleNamespace(node_id=f"n{i}", vehicle_type=vehicle_type, control_names=()) for i in range(count)]
-    service = MavlinkService(FakeShard(None, autopilots, nodes=nodes), port_offset=port_offset,
-                             signing_keys=signing_keys).start()
+    service = MavlinkService(
+        FakeShard(None, autopilots, nodes=nodes), port_offset=port_offset, signing_keys=signing_keys
+    ).start()
     return service, autopilots
 
 

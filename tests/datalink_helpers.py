@@ -25,13 +25,15 @@ def nodes(*ids_camps: tuple[str, str]) -> list[DatalinkNode]:
     return [DatalinkNode(node_id, camp, camp + "-group") for node_id, camp in ids_camps]
 
 
-def datalink(spec_: DatalinkSpec, members: Sequence[DatalinkNode], camps=("red", "blue"), seed: int = 7,
-             heightmap=None) -> DataLink:
+def datalink(
+    spec_: DatalinkSpec, members: Sequence[DatalinkNode], camps=("red", "blue"), seed: int = 7, heightmap=None
+) -> DataLink:
     return DataLink(spec_, members, list(camps), ORIGIN, seed, heightmap, ORIGIN[2])
 
 
-def groundlink(spec_: DatalinkSpec, members: Sequence[DatalinkNode], camps=("red", "blue"), seed: int = 7,
-               heightmap=None) -> GroundLink:
+def groundlink(
+    spec_: DatalinkSpec, members: Sequence[DatalinkNode], camps=("red", "blue"), seed: int = 7, heightmap=None
+) -> GroundLink:
     return GroundLink(spec_, members, list(camps), ORIGIN, seed, heightmap, ORIGIN[2])
 
 

@@ -134,6 +134,8 @@ class FaultyLink:
 
 def message(mtype: str, **fields):
     """A ``when`` for :meth:`FaultyLink.hold`: the datagram carries a ``mtype`` message with these fields."""
+
     def when(msgs) -> bool:
         return any(m.get_type() == mtype and all(getattr(m, k) == v for k, v in fields.items()) for m in msgs)
+
     return when

@@ -32,17 +32,31 @@ def free_tcp_base(count: int) -> int:
 
 # PX4 groups start airborne (trimmed hover) in these tests: imfly_quad spawned on the ground at
 # 250 Hz bounces off its gear and trips the impact check (seen on main too, with autopilot: none).
-def px4_group(base: int, count: int = 1, name: str = "px", altitude_m: float = 20.0, trim: bool = True,
-              **px4) -> dict:
+def px4_group(base: int, count: int = 1, name: str = "px", altitude_m: float = 20.0, trim: bool = True, **px4) -> dict:
     spec = {"tcp_port_base": base, "stall_report_s": 0.2, "lost_timeout_s": 1.0}
     spec.update(px4)
-    return {"name": name, "count": count, "model": "imfly_quad", "camp": "blue", "altitude_m": altitude_m,
-            "trim": trim, "layout": {"type": "line", "spacing_m": 10}, "autopilot": "px4", "px4": spec}
+    return {
+        "name": name,
+        "count": count,
+        "model": "imfly_quad",
+        "camp": "blue",
+        "altitude_m": altitude_m,
+        "trim": trim,
+        "layout": {"type": "line", "spacing_m": 10},
+        "autopilot": "px4",
+        "px4": spec,
+    }
 
 
 def builtin_group(count: int = 1, name: str = "quad") -> dict:
-    return {"name": name, "count": count, "model": "imfly_quad", "camp": "red", "altitude_m": 30,
-            "layout": {"type": "line", "spacing_m": 20, "center": {"north_m": 200}}}
+    return {
+        "name": name,
+        "count": count,
+        "model": "imfly_quad",
+        "camp": "red",
+        "altitude_m": 30,
+        "layout": {"type": "line", "spacing_m": 20, "center": {"north_m": 200}},
+    }
 
 
 def px4_scenario(*groups: dict, rate_hz: float = 250.0, snapshot_hz: float = 50.0):

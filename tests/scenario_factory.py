@@ -13,10 +13,22 @@ BASE = {
     "origin": {"lat_deg": 32.568, "lon_deg": 116.785, "alt_m": 25.0},
     "camps": [{"name": "red", "color": "#e03c31"}, {"name": "blue", "color": "#2f6fdf"}],
     "groups": [
-        {"name": "wing", "count": 2, "model": "imfly_fw", "camp": "red", "altitude_m": 120,
-         "layout": {"type": "line", "spacing_m": 60}},
-        {"name": "quad", "count": 2, "model": "imfly_quad", "camp": "blue", "altitude_m": 30,
-         "layout": {"type": "line", "spacing_m": 20, "center": {"north_m": 200}}},
+        {
+            "name": "wing",
+            "count": 2,
+            "model": "imfly_fw",
+            "camp": "red",
+            "altitude_m": 120,
+            "layout": {"type": "line", "spacing_m": 60},
+        },
+        {
+            "name": "quad",
+            "count": 2,
+            "model": "imfly_quad",
+            "camp": "blue",
+            "altitude_m": 30,
+            "layout": {"type": "line", "spacing_m": 20, "center": {"north_m": 200}},
+        },
     ],
 }
 

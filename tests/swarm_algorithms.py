@@ -25,8 +25,10 @@ class Echo(OnboardAlgorithm):
     def step(self, obs):
         self.steps.append(obs.time_s)
         self.received += [d.payload for d in obs.messages]
-        return Actions(PositionSetpoint(self.config.point_ned_m),
-                       messages=(Send(f"{self.config.greeting} {len(obs.messages)}".encode()),))
+        return Actions(
+            PositionSetpoint(self.config.point_ned_m),
+            messages=(Send(f"{self.config.greeting} {len(obs.messages)}".encode()),),
+        )
 
 
 class RaisesAt(OnboardAlgorithm):

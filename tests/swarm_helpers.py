@@ -109,8 +109,18 @@ class Vehicle:
 
 
 class PointMassMultirotor(Vehicle):
-    def __init__(self, position, yaw=0.0, mode=FlightMode.HOLD, rng=None, gust_mps2=0.5, max_speed_mps=12.0,
-                 max_accel_mps2=4.0, tau_s=0.4, kp_per_s=0.95):
+    def __init__(
+        self,
+        position,
+        yaw=0.0,
+        mode=FlightMode.HOLD,
+        rng=None,
+        gust_mps2=0.5,
+        max_speed_mps=12.0,
+        max_accel_mps2=4.0,
+        tau_s=0.4,
+        kp_per_s=0.95,
+    ):
         super().__init__(position, yaw, mode)
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.gust_mps2 = gust_mps2
@@ -146,8 +156,19 @@ class PointMassMultirotor(Vehicle):
 
 
 class KinematicFixedWing(Vehicle):
-    def __init__(self, position, heading=0.0, airspeed=18.0, mode=FlightMode.HOLD, rng=None,
-                 wind=(0.0, 0.0, 0.0), gust_mps=1.0, max_bank_deg=35.0, min_airspeed=13.0, max_airspeed=25.0):
+    def __init__(
+        self,
+        position,
+        heading=0.0,
+        airspeed=18.0,
+        mode=FlightMode.HOLD,
+        rng=None,
+        wind=(0.0, 0.0, 0.0),
+        gust_mps=1.0,
+        max_bank_deg=35.0,
+        min_airspeed=13.0,
+        max_airspeed=25.0,
+    ):
         super().__init__(position, heading, mode)
         self.V = airspeed
         self.roll = 0.0
@@ -161,8 +182,9 @@ class KinematicFixedWing(Vehicle):
         self._ground()
 
     def own(self, t: float) -> OwnState:
-        return OwnState(t, tuple(self.p), tuple(self.v), quat_from_yaw(self.yaw), airspeed_mps=self.V,
-                        mode=self.mode, armed=True)
+        return OwnState(
+            t, tuple(self.p), tuple(self.v), quat_from_yaw(self.yaw), airspeed_mps=self.V, mode=self.mode, armed=True
+        )
 
     def _ground(self) -> None:
         w = self.wind_mean + self.gust
@@ -248,22 +270,43 @@ class FormationRun:
         return self.metrics.summary(after_s).rms_m
 
 
-def fly_formation(vehicle: VehicleKind, count: int = 14, shape: str = "diamond", spacing_m: float = 10.0,
-                  control: str = "leader_follower", loss: float = 0.0, latency_s: float = 0.02,
-                  duration_s: float = 90.0,
-                  seed: int = 3, config: dict | None = None, changes: list[dict] | None = None, reach=None,
-                  start_error_m: float = 8.0, leader_path: Racetrack | None = None, wind=(0.0, 0.0, 0.0),
-                  vertical_separation_m: float = 0.0, lost_leader_timeout_s: float = 3.0,
-                  commands: list[tuple[float, object]] | None = None, dt: float = 1 / 20,
-                  gust: float | None = None) -> FormationRun:
+def fly_formation(
+    vehicle: VehicleKind,
+    count: int = 14,
+    shape: str = "diamond",
+    spacing_m: float = 10.0,
+    control: str = "leader_follower",
+    loss: float = 0.0,
+    latency_s: float = 0.02,
+    duration_s: float = 90.0,
+    seed: int = 3,
+    config: dict | None = None,
+    changes: list[dict] | None = None,
+    reach=None,
+    start_error_m: float = 8.0,
+    leader_path: Racetrack | None = None,
+    wind=(0.0, 0.0, 0.0),
+    vertical_separation_m: float = 0.0,
+    lost_leader_timeout_s: float = 3.0,
+    commands: list[tuple[float, object]] | None = None,
+    dt: float = 1 / 20,
+    gust: float | None = None,
+) -> FormationRun:
     """A closed-loop formation flight of kinematic vehicles under the real runner and follower."""
     ids = [f"f-{k + 1}" for k in range(count)]
     fixed_wing = vehicle is VehicleKind.FIXED_WING
     if leader_path is None:
         leader_path = Racetrack(800.0, 400.0, 18.0, -120.0) if fixed_wing else Racetrack(150.0, 100.0, 5.0, -30.0)
-    spec = FormationSpec.model_validate({"shape": shape, "spacing_m": spacing_m, "control": control,
-                                         "vertical_separation_m": vertical_separation_m,
-                                         "lost_leader_timeout_s": lost_leader_timeout_s, "changes": changes or []})
+    spec = FormationSpec.model_validate(
+        {
+            "shape": shape,
+            "spacing_m": spacing_m,
+            "control": control,
+            "vertical_separation_m": vertical_separation_m,
+            "lost_leader_timeout_s": lost_leader_timeout_s,
+            "changes": changes or [],
+        }
+    )
     cls = load_algorithm(FOLLOWER)
     cfg = validate_config(cls, config or {})
     rng = np.random.default_rng(seed)
@@ -276,8 +319,9 @@ def fly_formation(vehicle: VehicleKind, count: int = 14, shape: str = "diamond",
     for k, node in enumerate(ids):
         vrng = np.random.default_rng([seed, k])
         if fixed_wing:
-            vehicles[node] = KinematicFixedWing(start[k], chi0, 18.0, rng=vrng, wind=wind,
-                                                gust_mps=1.0 if gust is None else gust)
+            vehicles[node] = KinematicFixedWing(
+                start[k], chi0, 18.0, rng=vrng, wind=wind, gust_mps=1.0 if gust is None else gust
+            )
         else:
             vehicles[node] = PointMassMultirotor(start[k], chi0, rng=vrng, gust_mps2=0.5 if gust is None else gust)
         ctx = OnboardContext(node, "f", "red", vehicle, tuple(ids), 10.0, seed + k, cfg, formation=spec)
@@ -297,8 +341,9 @@ def fly_formation(vehicle: VehicleKind, count: int = 14, shape: str = "diamond",
         # the coordinator's view of the slots (phase B: the same assignment from the same commands)
         while pending and pending[0]["at_s"] <= t + 1e-9:
             c = pending.pop(0)
-            new = shape_slots(c["shape"], count, c.get("spacing_m", spacing_m),
-                              c.get("vertical_separation_m", vertical_separation_m))
+            new = shape_slots(
+                c["shape"], count, c.get("spacing_m", spacing_m), c.get("vertical_separation_m", vertical_separation_m)
+            )
             moved = assign_slots(current.frd_m, new.frd_m)
             slot_of = {m: int(moved[s]) for m, s in slot_of.items()}
             current = new
@@ -310,9 +355,12 @@ def fly_formation(vehicle: VehicleKind, count: int = 14, shape: str = "diamond",
             for r in runners.values():
                 r.command(cmd)
             if isinstance(cmd, SetFormation) and cmd.shape is not None:
-                new = shape_slots(cmd.shape, count, cmd.spacing_m or spacing_m,
-                                  cmd.vertical_separation_m if cmd.vertical_separation_m is not None
-                                  else vertical_separation_m)
+                new = shape_slots(
+                    cmd.shape,
+                    count,
+                    cmd.spacing_m or spacing_m,
+                    cmd.vertical_separation_m if cmd.vertical_separation_m is not None else vertical_separation_m,
+                )
                 moved = assign_slots(current.frd_m, new.frd_m)
                 slot_of = {m: int(moved[s]) for m, s in slot_of.items()}
                 current = new
@@ -331,8 +379,9 @@ def fly_formation(vehicle: VehicleKind, count: int = 14, shape: str = "diamond",
         if i % 2 == 0:
             positions = np.array([vehicles[m].p for m in ids])
             followers = ids[1:]
-            errs = slot_errors_m(positions, 0, leader.v, leader.yaw, np.arange(1, count),
-                                 current.frd_m[[slot_of[m] for m in followers]])
+            errs = slot_errors_m(
+                positions, 0, leader.v, leader.yaw, np.arange(1, count), current.frd_m[[slot_of[m] for m in followers]]
+            )
             run.times_s.append(t)
             run.rms_m.append(metrics.record(t, errs))
         for node in ids[1:]:

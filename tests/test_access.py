@@ -23,7 +23,14 @@ from conftest import PAIR_YAML, TINY_YAML
 from imflysim.access import Need, Policy, Role
 from imflysim.api import create_app
 from imflysim.api.auth import (
-    COOKIE, GuardedRoute, Observer, UnsafeBindError, check_bind, check_routes, rule_of, served_routes,
+    COOKIE,
+    GuardedRoute,
+    Observer,
+    UnsafeBindError,
+    check_bind,
+    check_routes,
+    rule_of,
+    served_routes,
 )
 from imflysim.api.stream import decode_frame
 from imflysim.errors import ScenarioError
@@ -32,9 +39,19 @@ from imflysim.schema.scenario import Access
 from imflysim.settings import Settings
 from imflysim.sim.scenarios import parse_scenario
 
-ADMIN, OBSERVER, RED, BLUE, RED_OBSERVER = "admin-tok-0123", "observer-tok-4567", "red-tok-89ab", "blue-tok-cdef", "redobs-tok-1"
-TOKENS = {"admin_token": ADMIN, "observer_token": OBSERVER, "operator_tokens": {"red": RED, "blue": BLUE},
-          "observer_tokens": {"red": RED_OBSERVER}}
+ADMIN, OBSERVER, RED, BLUE, RED_OBSERVER = (
+    "admin-tok-0123",
+    "observer-tok-4567",
+    "red-tok-89ab",
+    "blue-tok-cdef",
+    "redobs-tok-1",
+)
+TOKENS = {
+    "admin_token": ADMIN,
+    "observer_token": OBSERVER,
+    "operator_tokens": {"red": RED, "blue": BLUE},
+    "observer_tokens": {"red": RED_OBSERVER},
+}
 CALLERS = {"none": None, "observer": OBSERVER, "red": RED, "blue": BLUE, "admin": ADMIN}
 """The matrix's rows: no token, an all-camps observer, the two camp operators, the admin."""
 ALL, BLUE_NODES, RED_NODES = ["fw-1", "fw-2", "quad"], ["fw-1", "fw-2"], ["quad"]
@@ -89,7 +106,9 @@ def test_every_route_in_the_openapi_and_every_websocket_declares_its_need(secure
     client, _ = secured
     app = client.app
     served = served_routes(app)
-    by_operation = {(path, method): route for path, route in served for method in (getattr(route, "methods", None) or ())}
+    by_operation = {
+        (path, method): route for path, route in served for method in (getattr(route, "methods", None) or ())
+    }
     spec = client.get("/openapi.json").json()
     operations = [(path, method.upper()) for path, item in spec["paths"].items() for method in item]
     assert len(operations) >= 30
@@ -115,6 +134,7 @@ def test_every_route_in_the_openapi_and_every_websocket_declares_its_need(secure
 def test_a_route_without_a_rule_is_refused():
     router = APIRouter(route_class=GuardedRoute)
     with pytest.raises(RuntimeError, match="declares no access rule"):
+
         @router.get("/open-by-mistake")
         def open_by_mistake() -> dict:
             return {}
@@ -208,8 +228,11 @@ def test_camp_isolation_over_rest(secured, who):
     if who == "none":
         assert r.status_code == 401
     else:
-        assert r.json() == {"role": {"observer": "observer", "admin": "admin"}.get(who, "operator"),
-                            "camp": who if who in ("red", "blue") else None, "auth": True}
+        assert r.json() == {
+            "role": {"observer": "observer", "admin": "admin"}.get(who, "operator"),
+            "camp": who if who in ("red", "blue") else None,
+            "auth": True,
+        }
     assert runtime.runner.state.value == "ready"
 
 
@@ -339,11 +362,14 @@ def test_a_token_for_two_roles_or_an_empty_token_is_refused_without_naming_it():
         Settings(referee_port=0, observer_token=" ")
 
 
-SCENARIO_WITH_TOKENS = TINY_YAML + """\
+SCENARIO_WITH_TOKENS = (
+    TINY_YAML
+    + """\
 access:
   admin_token: scen-admin-tok
   operator_tokens: {red: scen-red-tok}
 """
+)
 
 
 def test_scenario_tokens_add_to_the_settings_and_never_leave_the_server(api_settings, caplog):
@@ -359,7 +385,9 @@ def test_scenario_tokens_add_to_the_settings_and_never_leave_the_server(api_sett
             assert "access" not in r.json() and "scen-" not in r.text
             assert "scen-" not in runtime.scenario.model_dump_json() and "scen-" not in repr(runtime.scenario)
             # another scenario without the section: its tokens are gone with it
-            r = client.put("/api/scenario", content=TINY_YAML, headers={"content-type": "application/yaml", **bearer(ADMIN)})
+            r = client.put(
+                "/api/scenario", content=TINY_YAML, headers={"content-type": "application/yaml", **bearer(ADMIN)}
+            )
             assert r.status_code == 200
             assert client.get("/api/nodes", headers=bearer("scen-red-tok")).status_code == 401
     finally:
@@ -374,7 +402,10 @@ def test_a_scenario_token_that_is_another_roles_setting_is_refused_and_changes_n
     r = client.put("/api/scenario", content=clash, headers={"content-type": "application/yaml", **bearer(ADMIN)})
     assert r.status_code == 422
     problem = r.json()["detail"]["problems"][0]
-    assert problem["path"] == "access" and "scenario access.operator_tokens.blue is the same token as" in problem["message"]
+    assert (
+        problem["path"] == "access"
+        and "scenario access.operator_tokens.blue is the same token as" in problem["message"]
+    )
     assert RED not in r.text and runtime.scenario is before
     bad_camp = TINY_YAML + "access: {operator_tokens: {green: a-token}}\n"
     r = client.put("/api/scenario", content=bad_camp, headers={"content-type": "application/yaml", **bearer(ADMIN)})
@@ -448,7 +479,10 @@ def test_sign_in_refuses_a_malformed_or_oversized_token(secured):
     client, _ = secured
     assert client.post("/api/session", json={"token": "x" * 1025}).status_code == 422
     assert client.post("/api/session", json={"token": ""}).status_code == 422
-    assert client.post("/api/session", content=b"{not json", headers={"content-type": "application/json"}).status_code == 422
+    assert (
+        client.post("/api/session", content=b"{not json", headers={"content-type": "application/json"}).status_code
+        == 422
+    )
 
 
 def test_open_without_tokens(api_client):

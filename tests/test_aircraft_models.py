@@ -6,6 +6,7 @@ Load recipe (see aircraft/README.md):
     fdm.set_engine_path(<repo>/aircraft/imfly_fw/Engines)
     fdm.load_model('imfly_fw' | 'imfly_quad')
 """
+
 import math
 from pathlib import Path
 
@@ -39,6 +40,7 @@ def run(fdm, seconds):
 
 
 # ---------------------------------------------------------------- fixed wing
+
 
 def fw_set_ic(fdm, v_mps, gamma_deg=0.0, h_m=100.0):
     fdm["ic/h-agl-ft"] = h_m / FT
@@ -139,6 +141,7 @@ def test_fw_control_signs():
 
 # ---------------------------------------------------------------- quadrotor
 
+
 def quad_start(u, h_m=50.0):
     fdm = load("imfly_quad")
     fdm["ic/h-agl-ft"] = h_m / FT
@@ -158,8 +161,8 @@ def test_quad_rotor_equations():
         u = fdm[f"fcs/motor-pos-norm[{i}]"]
         f = ct * rho * n**2 * d**4 * u
         tau = cp * rho * n**2 * d**5 * u / (2 * math.pi)
-        assert fdm[f"rotors/motor{i+1}/thrust-N"] == pytest.approx(f, rel=1e-9)
-        assert fdm[f"rotors/motor{i+1}/torque-Nm"] == pytest.approx(tau, rel=1e-9)
+        assert fdm[f"rotors/motor{i + 1}/thrust-N"] == pytest.approx(f, rel=1e-9)
+        assert fdm[f"rotors/motor{i + 1}/torque-Nm"] == pytest.approx(tau, rel=1e-9)
     assert fdm["fcs/motor-pos-norm[3]"] == pytest.approx(1.0, abs=1e-4)  # lag settled
 
 
@@ -170,7 +173,7 @@ def test_quad_hover():
     hdot1 = fdm["velocities/h-dot-fps"] * FT
     run(fdm, 1.0)
     hdot2 = fdm["velocities/h-dot-fps"] * FT
-    assert abs(hdot2) < 0.5          # only the motor spin-up lag (~g*tau) is lost
+    assert abs(hdot2) < 0.5  # only the motor spin-up lag (~g*tau) is lost
     assert abs(hdot2 - hdot1) < 0.1  # vertical acceleration ~ 0
     for axis in "pqr":
         assert abs(fdm[f"velocities/{axis}-rad_sec"]) < 1e-6
@@ -227,6 +230,7 @@ def test_quad_drag_stops_drift():
 
 
 # ---------------------------------------------------------------- both
+
 
 @pytest.mark.parametrize("model", ["imfly_fw", "imfly_quad", "carbonz_t28", "crazyflie21"])
 def test_yaml_properties_exist(model):

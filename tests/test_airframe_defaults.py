@@ -36,18 +36,33 @@ def _fly(scenario: dict, seconds: float):
     return sim, states, autopilot
 
 
+@pytest.mark.slow
 def test_the_crazyflie_flies_a_room_sized_mission_and_lands_at_home():
     """Take off to 1.5 m, two waypoints 1.5 m apart, land at home: in 20 s, along the path (no loops while it turns
     to face the next waypoint), landed and disarmed, with most of its 250 mAh cell left."""
-    mission = {"items": [{"command": "takeoff", "alt_m": 1.5},
-                         {"command": "waypoint", "north_m": 1.5, "east_m": 0.0, "alt_m": 1.5},
-                         {"command": "waypoint", "north_m": 1.5, "east_m": 1.5, "alt_m": 1.5},
-                         {"command": "land", "north_m": 0.0, "east_m": 0.0}]}
+    mission = {
+        "items": [
+            {"command": "takeoff", "alt_m": 1.5},
+            {"command": "waypoint", "north_m": 1.5, "east_m": 0.0, "alt_m": 1.5},
+            {"command": "waypoint", "north_m": 1.5, "east_m": 1.5, "alt_m": 1.5},
+            {"command": "land", "north_m": 0.0, "east_m": 0.0},
+        ]
+    }
     # estimator: truth — a room-sized flight navigates on motion capture (as NanoBench's were flown), not on a GPS
     # whose own slow error is metres
-    scenario = scenario_dict(groups=[{"name": "cf", "model": "crazyflie21", "camp": "red", "altitude_m": 0,
-                                      "mission": mission, "estimator": "truth"}],
-                             physics={"rate_hz": 500.0, "snapshot_hz": 100.0})  # a 27 g quad: physics at 500 Hz
+    scenario = scenario_dict(
+        groups=[
+            {
+                "name": "cf",
+                "model": "crazyflie21",
+                "camp": "red",
+                "altitude_m": 0,
+                "mission": mission,
+                "estimator": "truth",
+            }
+        ],
+        physics={"rate_hz": 500.0, "snapshot_hz": 100.0},
+    )  # a 27 g quad: physics at 500 Hz
     sim, states, autopilot = _fly(scenario, 20.0)
     ned = np.array([s["position_ned_m"] for s in states])
     assert autopilot[-1]["mission_current"] == 3 and autopilot[-1]["landed"] and not autopilot[-1]["armed"]
@@ -57,16 +72,31 @@ def test_the_crazyflie_flies_a_room_sized_mission_and_lands_at_home():
     assert autopilot[-1]["battery_pct"] > 90.0
 
 
+@pytest.mark.slow
 def test_the_carbon_z_t28_flies_a_mission_on_its_own_cruise():
     """From 100 m: three waypoints 500 m apart, in 90 s, at its own cruise (ALFA's 16 m/s) and on height: the TECS
     feed-forward starts from the model's trim throttle (0.13), not PX4's 0.6, and holds the height within a metre
     (on PX4's defaults it strays 1.5 m)."""
-    mission = {"items": [{"command": "waypoint", "north_m": 500.0, "east_m": 0.0, "alt_m": 100.0},
-                         {"command": "waypoint", "north_m": 500.0, "east_m": 500.0, "alt_m": 100.0},
-                         {"command": "waypoint", "north_m": 0.0, "east_m": 500.0, "alt_m": 100.0}]}
+    mission = {
+        "items": [
+            {"command": "waypoint", "north_m": 500.0, "east_m": 0.0, "alt_m": 100.0},
+            {"command": "waypoint", "north_m": 500.0, "east_m": 500.0, "alt_m": 100.0},
+            {"command": "waypoint", "north_m": 0.0, "east_m": 500.0, "alt_m": 100.0},
+        ]
+    }
     # estimator: truth — this is the TECS trim's test; the estimate's height error is tests/test_estimator.py's
-    scenario = scenario_dict(groups=[{"name": "t28", "model": "carbonz_t28", "camp": "red", "altitude_m": 100,
-                                      "mission": mission, "estimator": "truth"}])
+    scenario = scenario_dict(
+        groups=[
+            {
+                "name": "t28",
+                "model": "carbonz_t28",
+                "camp": "red",
+                "altitude_m": 100,
+                "mission": mission,
+                "estimator": "truth",
+            }
+        ]
+    )
     sim, states, autopilot = _fly(scenario, 90.0)
     h = NodeClient(sim, 0)
     assert [h.param_get(n).value for n in ("FW_AIRSPD_TRIM", "FW_THR_TRIM", "BAT1_N_CELLS")] == [16.0, 0.13, 6]

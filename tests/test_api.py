@@ -5,43 +5,19 @@ from __future__ import annotations
 import json
 import math
 import textwrap
-import time
 
 import pytest
 import yaml
 from fastapi.testclient import TestClient
 
 import imflysim
+from api_helpers import sim, time_advances, wait_for
 from conftest import PAIR_YAML, TINY_YAML
 from imflysim.api import create_app
 from imflysim.api.errors import status_of
 from imflysim.errors import IMFlySimError, ModelError, NotFoundError, ScenarioError, SimStateError
 from imflysim.schema.api import NodeState
 from imflysim.schema.scenario import Scenario
-
-TIMEOUT_S = 60.0
-
-
-def wait_for(predicate, timeout_s: float = TIMEOUT_S, what: str = "condition"):
-    """Poll ``predicate`` until it returns something truthy (generous timeout, no timing asserts)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.01)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
-def sim(client) -> dict:
-    r = client.get("/api/sim")
-    assert r.status_code == 200
-    return r.json()
-
-
-def time_advances(client, after_s: float | None = None) -> float:
-    t0 = sim(client)["time_s"] if after_s is None else after_s
-    return wait_for(lambda: sim(client)["time_s"] > t0 and sim(client)["time_s"], what="sim time to advance")
 
 
 # -- health, pages, OpenAPI ------------------------------------------------------------
@@ -82,8 +58,10 @@ def test_openapi_every_route_has_summary_and_typed_response(api_client):
         body = content.get("application/json") or content.get("image/png") or content.get("application/zip")
         schema = body["schema"]
         assert schema, f"{method} {path} has no response model"
-    for code, model in (("409", "ErrorResponse"), ):
-        assert spec["paths"]["/api/sim/start"]["post"]["responses"][code]["content"]["application/json"]["schema"]["$ref"].endswith(model)
+    for code, model in (("409", "ErrorResponse"),):
+        assert spec["paths"]["/api/sim/start"]["post"]["responses"][code]["content"]["application/json"]["schema"][
+            "$ref"
+        ].endswith(model)
     put = spec["paths"]["/api/scenario"]["put"]
     assert put["responses"]["422"]["content"]["application/json"]["schema"]["$ref"].endswith("ScenarioErrorResponse")
     assert {"application/json", "application/yaml", "text/plain"} <= set(put["requestBody"]["content"])
@@ -127,8 +105,16 @@ def test_sim_lifecycle_and_409s(api_client):
     assert r.json()["node_count"] == 3
 
 
-@pytest.mark.parametrize("body, expected", [({"speed": 2.0}, 2.0), ({"speed": 1}, 1.0), ({"speed": 0.5}, 0.5),
-                                            ({"speed": "max"}, None), ({"speed": None}, None)])
+@pytest.mark.parametrize(
+    "body, expected",
+    [
+        ({"speed": 2.0}, 2.0),
+        ({"speed": 1}, 1.0),
+        ({"speed": 0.5}, 0.5),
+        ({"speed": "max"}, None),
+        ({"speed": None}, None),
+    ],
+)
 def test_set_speed(api_client, body, expected):
     api_client.put("/api/sim/speed", json={"speed": 3.0})
     r = api_client.put("/api/sim/speed", json=body)
@@ -137,8 +123,20 @@ def test_set_speed(api_client, body, expected):
     assert sim(api_client)["speed"] == expected
 
 
-@pytest.mark.parametrize("body", [{"speed": 0}, {"speed": -1}, {"speed": 1e6}, {"speed": "fast"}, {"speed": "2"},
-                                  {"speed": True}, {}, {"speed": 2, "extra": 1}, [2]])
+@pytest.mark.parametrize(
+    "body",
+    [
+        {"speed": 0},
+        {"speed": -1},
+        {"speed": 1e6},
+        {"speed": "fast"},
+        {"speed": "2"},
+        {"speed": True},
+        {},
+        {"speed": 2, "extra": 1},
+        [2],
+    ],
+)
 def test_set_speed_rejects_bad_values(api_client, body):
     api_client.put("/api/sim/speed", json={"speed": 4.0})
     r = api_client.put("/api/sim/speed", json=body)
@@ -169,8 +167,9 @@ def test_put_scenario_json(api_client):
     _check_pair_loaded(api_client, api_client.put("/api/scenario", json=data))
 
 
-@pytest.mark.parametrize("content_type", ["application/yaml", "text/yaml", "text/plain; charset=utf-8",
-                                          "application/x-yaml"])
+@pytest.mark.parametrize(
+    "content_type", ["application/yaml", "text/yaml", "text/plain; charset=utf-8", "application/x-yaml"]
+)
 def test_put_scenario_yaml(api_client, content_type):
     r = api_client.put("/api/scenario", content=PAIR_YAML, headers={"content-type": content_type})
     _check_pair_loaded(api_client, r)
@@ -188,9 +187,18 @@ def test_put_scenario_file(api_client):
     _check_pair_loaded(api_client, api_client.put("/api/scenario", params={"file": "pair.yaml"}))
 
 
-@pytest.mark.parametrize("name, status", [("../tiny.yaml", 422), ("..%2Ftiny.yaml", 422), ("/etc/passwd", 422),
-                                          ("sub/tiny.yaml", 422), ("tiny.txt", 422), (".hidden.yaml", 422),
-                                          ("missing.yaml", 404)])
+@pytest.mark.parametrize(
+    "name, status",
+    [
+        ("../tiny.yaml", 422),
+        ("..%2Ftiny.yaml", 422),
+        ("/etc/passwd", 422),
+        ("sub/tiny.yaml", 422),
+        ("tiny.txt", 422),
+        (".hidden.yaml", 422),
+        ("missing.yaml", 404),
+    ],
+)
 def test_put_scenario_file_refuses_traversal_and_missing(api_client, name, status):
     r = api_client.put("/api/scenario", params={"file": name})
     assert r.status_code == status
@@ -200,8 +208,9 @@ def test_put_scenario_file_refuses_traversal_and_missing(api_client, name, statu
 
 
 def test_put_scenario_file_and_body_is_400(api_client):
-    r = api_client.put("/api/scenario", params={"file": "pair.yaml"}, content=PAIR_YAML,
-                       headers={"content-type": "application/yaml"})
+    r = api_client.put(
+        "/api/scenario", params={"file": "pair.yaml"}, content=PAIR_YAML, headers={"content-type": "application/yaml"}
+    )
     assert r.status_code == 400 and "not both" in r.json()["detail"]
 
 
@@ -216,8 +225,12 @@ BAD_SCENARIOS = [
     ("application/json", '{"name": "x", ', "line 1", "JSON syntax error"),
     ("application/yaml", TINY_YAML.replace("model: c172x", "model: no_such_plane"), "groups[0].model", "no_such_plane"),
     ("application/yaml", TINY_YAML + "wings: 3\n", "wings", "unknown field"),
-    ("application/json", json.dumps({**yaml.safe_load(TINY_YAML), "origin": {"lat_deg": 95, "lon_deg": 0}}),
-     "origin.lat_deg", "less than or equal"),
+    (
+        "application/json",
+        json.dumps({**yaml.safe_load(TINY_YAML), "origin": {"lat_deg": 95, "lon_deg": 0}}),
+        "origin.lat_deg",
+        "less than or equal",
+    ),
     ("text/plain", "", "", "empty body"),
     ("application/json", "[1, 2]", "", "mapping"),
     ("application/yaml", TINY_YAML.replace("name: quad", "name: fw-1"), "", "collide"),
@@ -246,7 +259,9 @@ def test_list_scenarios(api_client):
     assert r.status_code == 200
     files = {f["file"]: f for f in r.json()}
     assert set(files) == {"broken.yaml", "pair.yaml", "tiny.yaml"}
-    assert files["tiny.yaml"]["valid"] and files["tiny.yaml"]["name"] == "tiny" and files["tiny.yaml"]["node_count"] == 3
+    assert (
+        files["tiny.yaml"]["valid"] and files["tiny.yaml"]["name"] == "tiny" and files["tiny.yaml"]["node_count"] == 3
+    )
     assert files["pair.yaml"]["node_count"] == 2
     assert not files["broken.yaml"]["valid"] and "groups" in files["broken.yaml"]["error"]
 
@@ -267,8 +282,19 @@ def test_list_nodes(api_client, api_runtime):
         assert all(math.isfinite(v) for v in n["state"].values())
         assert n["status"] == "active"
     fw, quad = nodes[0], nodes[2]
-    assert (fw["camp"], fw["color"], fw["model"], fw["vehicle_type"], fw["link"]) == ("blue", "#3070ff", "c172x", "fixed_wing", "sil")
-    assert (quad["camp"], quad["color"], quad["model"], quad["vehicle_type"]) == ("red", "#ff3030", "F450", "multicopter")
+    assert (fw["camp"], fw["color"], fw["model"], fw["vehicle_type"], fw["link"]) == (
+        "blue",
+        "#3070ff",
+        "c172x",
+        "fixed_wing",
+        "sil",
+    )
+    assert (quad["camp"], quad["color"], quad["model"], quad["vehicle_type"]) == (
+        "red",
+        "#ff3030",
+        "F450",
+        "multicopter",
+    )
     snap = api_runtime.runner.latest
     assert fw["state"]["lat_deg"] == snap.node_state(0)["lat_deg"]
     assert fw["state"]["alt_agl_m"] == pytest.approx(300.0, abs=5.0)
@@ -337,10 +363,11 @@ def test_node_detail_has_mode_armed_mission_progress_and_mavlink_ports(tmp_path)
     from imflysim.api import create_app
     from imflysim.runtime import Runtime
     from imflysim.settings import Settings
-    from test_mavlink_protocol import free_offset
+    from mavlink_client import free_offset
 
     scenario = tmp_path / "ap.yaml"
-    scenario.write_text(textwrap.dedent("""\
+    scenario.write_text(
+        textwrap.dedent("""\
         name: ap
         origin: {lat_deg: 47.0, lon_deg: 8.0, alt_m: 400}
         camps: [{name: blue}]
@@ -356,13 +383,15 @@ def test_node_detail_has_mode_armed_mission_progress_and_mavlink_ports(tmp_path)
                 - {command: waypoint, north_m: 40, east_m: 0, alt_m: 15}
                 - {command: waypoint, north_m: 40, east_m: 40, alt_m: 15}
                 - {command: land}
-        """))
+        """)
+    )
     offset = free_offset()
     settings = Settings(scenario=scenario, referee_port=0, mavlink_port_offset=offset)
     runtime = Runtime(settings, speed=5.0)  # paced: flat out, the whole mission is over between two polls
     try:
         with TestClient(create_app(settings, runtime)) as client:
             client.post("/api/sim/start")
+
             def flying_the_mission():
                 body = client.get("/api/nodes/quad-2").json()
                 return body if body["autopilot"]["mission_current"] >= 1 else None
@@ -371,8 +400,13 @@ def test_node_detail_has_mode_armed_mission_progress_and_mavlink_ports(tmp_path)
             client.post("/api/sim/pause")
             assert body["autopilot"]["armed"] is True and body["autopilot"]["mode"] == "mission"
             assert body["autopilot"]["mission_count"] == 4
-            assert body["mavlink"] == {"system_id": 2, "gcs_local_port": 18571 + offset, "gcs_remote_port": 14550 + offset,
-                                       "offboard_local_port": 14581 + offset, "offboard_remote_port": 14541 + offset}
+            assert body["mavlink"] == {
+                "system_id": 2,
+                "gcs_local_port": 18571 + offset,
+                "gcs_remote_port": 14550 + offset,
+                "offboard_local_port": 14581 + offset,
+                "offboard_remote_port": 14541 + offset,
+            }
             listed = {n["node_id"]: n for n in client.get("/api/nodes").json()}
             detail = client.get("/api/nodes/quad-1").json()["autopilot"]
             assert (listed["quad-1"]["mode"], listed["quad-1"]["armed"]) == (detail["mode"], detail["armed"])

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from autopilot_helpers import fly, local, node, one, start_mission, vehicle, wp
+from autopilot_helpers import fly, local, node, one, vehicle, wp
 from imflysim.autopilot.interface import FlightMode, MissionItem, OffboardSetpoint, Result
 
 
@@ -132,6 +132,7 @@ def test_reposition_and_change_speed():
     sim = one("imfly_quad", altitude_m=20)
     h = node(sim, 0)
     from autopilot_helpers import FRAME, ORIGIN
+
     lat, lon, _ = FRAME.geodetic(30.0, 0.0, 0.0)
     assert h.reposition(float(lat), float(lon), ORIGIN[2] + 20.0, speed_mps=3.0).ok
     f = fly(sim, 25.0)
@@ -140,6 +141,7 @@ def test_reposition_and_change_speed():
     assert h.change_speed(6.0).ok
 
 
+@pytest.mark.slow
 def test_fixed_wing_hold_orbits_at_nav_loiter_rad():
     sim = one("imfly_fw", altitude_m=100)
     h = node(sim, 0)
@@ -154,6 +156,7 @@ def test_fixed_wing_hold_orbits_at_nav_loiter_rad():
 
 def test_a_disarmed_vehicle_is_landed_so_it_can_be_armed_while_it_settles_on_its_gear():
     from imflysim.autopilot.interface import LandedState
+
     for model in ("imfly_quad", "imfly_fw"):
         sim = one(model)
         h = node(sim, 0)

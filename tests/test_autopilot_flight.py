@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from autopilot_helpers import fly, local, node, one, start_mission, wp
+from autopilot_helpers import fly, node, one, start_mission, wp
 from imflysim.autopilot.interface import FlightMode, LandedState, MissionItem, Result
 from imflysim.sim.simulation import Simulation
 
@@ -36,15 +36,20 @@ def _check_full_flight(f, items, alt, acc, landed_xy_tol):
 
 def local_target(it: MissionItem):
     from autopilot_helpers import FRAME
+
     n, e, _ = FRAME.ned(it.lat_deg, it.lon_deg, FRAME.alt_m)
     return float(n), float(e), it.alt_m
 
 
+@pytest.mark.slow
 def test_quadrotor_full_flight_takeoff_mission_return_land_disarm():
     sim = one("imfly_quad")
     alt = 20.0
-    items = [MissionItem(0, 22, alt_m=alt)] + [wp(k + 1, n, e, alt) for k, (n, e) in
-                                              enumerate([(60, 0), (60, 60), (0, 60), (-30, 20)])] + [MissionItem(5, RTL)]
+    items = (
+        [MissionItem(0, 22, alt_m=alt)]
+        + [wp(k + 1, n, e, alt) for k, (n, e) in enumerate([(60, 0), (60, 60), (0, 60), (-30, 20)])]
+        + [MissionItem(5, RTL)]
+    )
     h = start_mission(sim, items, RTL_RETURN_ALT=30.0)
     assert h.status().armed
     f = fly(sim, 160.0, stop=lambda h: not h.armed)
@@ -53,11 +58,14 @@ def test_quadrotor_full_flight_takeoff_mission_return_land_disarm():
     assert max(p[2] for p in f.pos) == pytest.approx(30.0, abs=2.0)  # RTL climbed to RTL_RETURN_ALT
 
 
+@pytest.mark.slow
 def test_fixed_wing_full_flight_runway_takeoff_mission_return_land_disarm():
     sim = one("imfly_fw")
     alt = 60.0
     pts = [(500, 0), (500, 450), (0, 450), (-250, 250)]
-    items = [MissionItem(0, 22, alt_m=alt)] + [wp(k + 1, n, e, alt) for k, (n, e) in enumerate(pts)] + [MissionItem(5, RTL)]
+    items = (
+        [MissionItem(0, 22, alt_m=alt)] + [wp(k + 1, n, e, alt) for k, (n, e) in enumerate(pts)] + [MissionItem(5, RTL)]
+    )
     h = start_mission(sim, items)
     f = fly(sim, 330.0, stop=lambda h: not h.armed)
     assert not h.armed and h.status().landed is LandedState.ON_GROUND
@@ -75,6 +83,7 @@ def _mission_time(cruise: float) -> float:
     return f.times[-1]
 
 
+@pytest.mark.slow
 def test_raising_mpc_xy_cruise_flies_the_mission_faster():
     slow, fast = _mission_time(4.0), _mission_time(10.0)
     assert fast < 0.7 * slow, (slow, fast)
@@ -83,11 +92,12 @@ def test_raising_mpc_xy_cruise_flies_the_mission_faster():
 def _cruise_airspeed(trim: float) -> float:
     sim = one("imfly_fw", altitude_m=80)
     items = [wp(0, 3000, 0, 80.0)]  # far out (past PX4's default MIS_DIST_1WP, 900 m): the check is off
-    h = start_mission(sim, items, FW_AIRSPD_TRIM=trim, MIS_DIST_1WP=0)
+    start_mission(sim, items, FW_AIRSPD_TRIM=trim, MIS_DIST_1WP=0)
     f = fly(sim, 45.0)
     return float(np.mean(f.airspeed[-150:]))
 
 
+@pytest.mark.slow
 def test_fw_airspd_trim_sets_the_cruise_airspeed():
     assert _cruise_airspeed(14.0) == pytest.approx(14.0, abs=0.8)
     assert _cruise_airspeed(21.0) == pytest.approx(21.0, abs=0.8)
@@ -100,6 +110,7 @@ def test_a_mission_flight_is_deterministic():
         for _ in range(300):
             snap = sim.step()
         return snap.states.copy()
+
     assert np.array_equal(run(), run())
 
 
@@ -114,6 +125,7 @@ def test_airborne_start_without_mission_is_trimmed_free_flight_until_commanded()
 
 def test_stock_models_have_no_autopilot():
     from scenario_factory import make_scenario
+
     sim = Simulation(make_scenario(groups=[{"name": "c", "model": "c172x", "camp": "red", "altitude_m": 300}]))
     assert not node(sim, 0).has_autopilot and sim.latest.autopilot_status(0) is None
     assert sim.latest.node_autopilot(0) is None

@@ -6,10 +6,10 @@ import textwrap
 
 import pytest
 
+from autopilot_helpers import node
 from imflysim.autopilot.mission_files import MissionFileError, format_wpl, parse_plan, parse_wpl
 from imflysim.errors import ScenarioError
 from imflysim.sim.scenarios import load_scenario, validate_scenario
-from autopilot_helpers import node
 from imflysim.sim.simulation import Simulation
 from scenario_factory import scenario_dict
 
@@ -44,14 +44,33 @@ def test_wpl_errors_name_the_line():
 
 
 def _plan(items):
-    return json.dumps({"fileType": "Plan", "version": 1, "groundStation": "QGroundControl",
-                       "mission": {"items": items, "plannedHomePosition": [32.568, 116.785, 25]}})
+    return json.dumps(
+        {
+            "fileType": "Plan",
+            "version": 1,
+            "groundStation": "QGroundControl",
+            "mission": {"items": items, "plannedHomePosition": [32.568, 116.785, 25]},
+        }
+    )
 
 
 def test_plan_parses_and_maps_do_jump_ids():
     items = [
-        {"type": "SimpleItem", "command": 22, "frame": 3, "params": [0, 0, 0, None, 0, 0, 20], "doJumpId": 1, "autoContinue": True},
-        {"type": "SimpleItem", "command": 16, "frame": 3, "params": [0, 0, 0, None, 32.5685, 116.785, 20], "doJumpId": 2},
+        {
+            "type": "SimpleItem",
+            "command": 22,
+            "frame": 3,
+            "params": [0, 0, 0, None, 0, 0, 20],
+            "doJumpId": 1,
+            "autoContinue": True,
+        },
+        {
+            "type": "SimpleItem",
+            "command": 16,
+            "frame": 3,
+            "params": [0, 0, 0, None, 32.5685, 116.785, 20],
+            "doJumpId": 2,
+        },
         {"type": "SimpleItem", "command": 177, "frame": 2, "params": [2, 3, 0, 0, 0, 0, 0], "doJumpId": 3},
     ]
     out = parse_plan(_plan(items), "m.plan")
@@ -70,8 +89,18 @@ def test_plan_errors_name_the_item_and_field():
 
 
 def _with_mission(mission, model="imfly_quad", altitude=30):
-    return scenario_dict(groups=[{"name": "q", "model": model, "camp": "red", "altitude_m": altitude, "mission": mission,
-                                  "estimator": "truth"}])
+    return scenario_dict(
+        groups=[
+            {
+                "name": "q",
+                "model": model,
+                "camp": "red",
+                "altitude_m": altitude,
+                "mission": mission,
+                "estimator": "truth",
+            }
+        ]
+    )
 
 
 def test_scenario_missions_are_validated_with_clear_errors(tmp_path):
@@ -97,6 +126,7 @@ def test_scenario_missions_are_validated_with_clear_errors(tmp_path):
 def test_a_scenario_mission_file_is_flown_from_the_start(tmp_path):
     (tmp_path / "m.waypoints").write_text(WPL)
     import yaml
+
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(_with_mission({"file": "m.waypoints"}, altitude=0)))
     sim = Simulation(load_scenario(tmp_path / "s.yaml"))
     h = node(sim, 0)
@@ -107,18 +137,23 @@ def test_a_scenario_mission_file_is_flown_from_the_start(tmp_path):
     assert sim.latest.node_autopilot(0)["mission_count"] == 4
 
 
+@pytest.mark.slow
 def test_default_scenario_flies_its_missions():
     from pathlib import Path
 
     from imflysim.autopilot.interface import MissionState
+
     sim = Simulation(load_scenario(Path(__file__).parents[1] / "scenarios" / "default.yaml"))
     while sim.time_s < 40:
         snap = sim.step()
     tab = snap.autopilot
     assert all(tab.node(i)["mode"] == "mission" and tab.node(i)["armed"] for i in range(len(snap.nodes)))
     # the quadrotors have reached items of their patrols (a looping mission is never complete)
-    assert all(node(sim, i).status().mission_state is MissionState.ACTIVE for i in range(len(snap.nodes))
-               if snap.nodes[i].vehicle_type == "multicopter")
+    assert all(
+        node(sim, i).status().mission_state is MissionState.ACTIVE
+        for i in range(len(snap.nodes))
+        if snap.nodes[i].vehicle_type == "multicopter"
+    )
     assert (snap.status == 0).all()
 
 
@@ -126,6 +161,7 @@ def test_default_scenario_flies_its_missions():
 def _refusal(h, items) -> str:
     """Why the vehicle will not fly ``items`` ("" if it will): stored as PX4 stores it, but not started."""
     from imflysim.autopilot.interface import FlightMode, Result
+
     r = h.mission_upload(items)
     assert r.ok and len(h.mission_items()) == len(items)
     if not r.warning:
@@ -138,7 +174,8 @@ def _refusal(h, items) -> str:
 
 
 def test_the_first_waypoint_may_be_no_farther_from_home_than_mis_dist_1wp():
-    from autopilot_helpers import one, wp, node
+    from autopilot_helpers import node, one, wp
+
     h = node(one("imfly_quad"), 0)
     assert re.fullmatch(r"First waypoint too far away: 1(199|200)m, 900 max", _refusal(h, [wp(0, 1200, 0, 20)]))
     assert _refusal(h, [wp(0, 850, 0, 20), wp(1, 3000, 0, 20)]) == ""  # only the first one
@@ -147,30 +184,36 @@ def test_the_first_waypoint_may_be_no_farther_from_home_than_mis_dist_1wp():
 
 
 def test_items_below_the_ground_are_refused_but_a_land_items_altitude_is_not_flown():
-    from autopilot_helpers import ORIGIN, one, wp, node
+    from autopilot_helpers import ORIGIN, node, one, wp
     from imflysim.autopilot.interface import MissionItem
+
     h = node(one("imfly_quad"), 0)
     assert "item 1 (NAV_WAYPOINT) is below the ground (20.0 m AMSL, ground 25.0 m)" in _refusal(
-        h, [wp(0, 10, 0, 10), wp(1, 20, 0, ORIGIN[2] - 5.0, frame=0)])
+        h, [wp(0, 10, 0, 10), wp(1, 20, 0, ORIGIN[2] - 5.0, frame=0)]
+    )
     assert "below the ground" in _refusal(h, [wp(0, 10, 0, -3.0)])
     land_amsl_0 = MissionItem(1, 21, frame=0, lat_deg=wp(0, 20, 0, 0).lat_deg, lon_deg=wp(0, 20, 0, 0).lon_deg)
     assert _refusal(h, [wp(0, 10, 0, 10), land_amsl_0]) == ""
 
 
 def test_takeoff_items_follow_px4s_rules():
-    from autopilot_helpers import one, wp, node
+    from autopilot_helpers import node, one, wp
     from imflysim.autopilot.interface import MissionItem
+
     h = node(one("imfly_quad"), 0)  # NAV_ACC_RAD 2 m (PX4's multicopter default)
-    assert _refusal(h, [MissionItem(0, 22, alt_m=2.5), wp(1, 10, 0, 10)]) == \
-        "Takeoff altitude too low! 2.5 m, minimum 3.0 m"
+    assert (
+        _refusal(h, [MissionItem(0, 22, alt_m=2.5), wp(1, 10, 0, 10)])
+        == "Takeoff altitude too low! 2.5 m, minimum 3.0 m"
+    )
     assert _refusal(h, [MissionItem(0, 22, alt_m=3.5), wp(1, 10, 0, 10)]) == ""
     assert _refusal(h, [wp(0, 10, 0, 10), MissionItem(1, 22, alt_m=10)]) == "takeoff not first waypoint item"
     assert _refusal(h, [MissionItem(0, 178, frame=2, param2=3), MissionItem(1, 22, alt_m=10)]) == ""  # a DO item first
 
 
 def test_a_mission_may_not_start_with_a_landing_on_the_ground_nor_for_a_fixed_wing():
-    from autopilot_helpers import one, node
+    from autopilot_helpers import node, one
     from imflysim.autopilot.interface import MissionItem
+
     land_here = [MissionItem(0, 21)]
     assert _refusal(node(one("imfly_quad"), 0), land_here) == "starts with landing"
     assert _refusal(node(one("imfly_quad", altitude_m=30), 0), land_here) == ""  # in the air: land now
@@ -178,20 +221,25 @@ def test_a_mission_may_not_start_with_a_landing_on_the_ground_nor_for_a_fixed_wi
 
 
 def test_fixed_wing_landing_approaches_follow_px4s_rules():
-    from autopilot_helpers import one, wp, node
+    from autopilot_helpers import node, one, wp
+
     h = node(one("imfly_fw", altitude_m=60), 0)
     land = wp(1, 1500, 0, 0, command=21)
     assert _refusal(h, [wp(0, 500, 0, 60), land]) == ""  # 60 m over 1000 m: 3.4°, FW_LND_ANG 5°
-    assert _refusal(h, [wp(0, 500, 0, 100), wp(1, 800, 0, 0, command=21)]) == \
-        "the landing glide slope is steeper than the vehicle setting of 5.0 degrees."
+    assert (
+        _refusal(h, [wp(0, 500, 0, 100), wp(1, 800, 0, 0, command=21)])
+        == "the landing glide slope is steeper than the vehicle setting of 5.0 degrees."
+    )
     assert _refusal(h, [wp(0, 500, 0, 0), land]) == "the approach waypoint must be above the landing point."
     assert _refusal(h, [wp(0, 500, 0, 60, command=19, param1=10), land]).startswith(
-        "unsupported landing approach entrance waypoint type")
+        "unsupported landing approach entrance waypoint type"
+    )
 
 
 def test_mis_tko_land_req_requires_takeoff_and_landing_items():
-    from autopilot_helpers import one, wp, node
+    from autopilot_helpers import node, one, wp
     from imflysim.autopilot.interface import MissionItem
+
     h = node(one("imfly_quad"), 0)
     takeoff, path, land = MissionItem(0, 22, alt_m=10), [wp(1, 10, 0, 10)], wp(2, 20, 0, 0, command=21)
     assert h.param_set("MIS_TKO_LAND_REQ", 1)[0]

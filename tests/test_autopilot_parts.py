@@ -33,19 +33,37 @@ def _landed_state_one(mode: FlightMode, phase: Phase, item_phase: ItemPhase, lan
 
 def test_the_landed_state_of_every_vehicle_at_once_is_the_one_vehicle_rule():
     combos = list(itertools.product(FLIGHT_MODES, Phase, ItemPhase, (False, True), (False, True)))
-    cols = [np.array(c) for c in zip(*[(MODE_CODES[m], PHASE_CODES[p], ITEM_PHASE_CODES[i], landed, armed)
-                                        for m, p, i, landed, armed in combos])]
-    got = landed_states(cols[0].astype(np.int8), cols[1].astype(np.int8), cols[2].astype(np.int8),
-                        cols[3].astype(bool), cols[4].astype(bool))
+    cols = [
+        np.array(c)
+        for c in zip(
+            *[(MODE_CODES[m], PHASE_CODES[p], ITEM_PHASE_CODES[i], landed, armed) for m, p, i, landed, armed in combos]
+        )
+    ]
+    got = landed_states(
+        cols[0].astype(np.int8),
+        cols[1].astype(np.int8),
+        cols[2].astype(np.int8),
+        cols[3].astype(bool),
+        cols[4].astype(bool),
+    )
     assert [LANDED_STATES[c] for c in got] == [_landed_state_one(*c) for c in combos]
 
 
 def test_arming_checks_run_in_order_and_the_first_failing_one_is_the_reason():
     n = 9
-    ok = dict(mode=np.full(n, MODE_CODES[FlightMode.HOLD], np.int8), alive=np.ones(n, bool), direct=np.zeros(n, bool),
-              home_set=np.ones(n, bool), estimate_valid=np.ones(n, bool), arm_without_gps=np.zeros(n),
-              battery_remaining=np.full(n, 0.9), battery_low=np.full(n, 0.15), mission_count=np.zeros(n, np.int32),
-              mission_infeasible=np.zeros(n, bool), landed=np.ones(n, bool))
+    ok = dict(
+        mode=np.full(n, MODE_CODES[FlightMode.HOLD], np.int8),
+        alive=np.ones(n, bool),
+        direct=np.zeros(n, bool),
+        home_set=np.ones(n, bool),
+        estimate_valid=np.ones(n, bool),
+        arm_without_gps=np.zeros(n),
+        battery_remaining=np.full(n, 0.9),
+        battery_low=np.full(n, 0.15),
+        mission_count=np.zeros(n, np.int32),
+        mission_infeasible=np.zeros(n, bool),
+        landed=np.ones(n, bool),
+    )
     a = {k: v.copy() for k, v in ok.items()}
     a["alive"][1] = False
     a["direct"][2] = a["direct"][1] = True
@@ -58,8 +76,17 @@ def test_arming_checks_run_in_order_and_the_first_failing_one_is_the_reason():
     a["landed"][8] = a["landed"][5] = False
     got = [arming.ArmCheck(c) for c in arming.checks(**a)]
     A = arming.ArmCheck
-    assert got == [A.READY, A.CRASHED, A.DIRECT, A.NO_POSITION, A.BATTERY_LOW, A.MODE, A.NO_MISSION,
-                   A.MISSION_INVALID, A.IN_AIR]
+    assert got == [
+        A.READY,
+        A.CRASHED,
+        A.DIRECT,
+        A.NO_POSITION,
+        A.BATTERY_LOW,
+        A.MODE,
+        A.NO_MISSION,
+        A.MISSION_INVALID,
+        A.IN_AIR,
+    ]
     a["arm_without_gps"][3] = 1.0  # COM_ARM_WO_GPS: the position check no longer holds it back
     assert arming.ArmCheck(arming.checks(**a)[3]) is A.BATTERY_LOW
     assert arming.reason(A.BATTERY_LOW, 0.1, FlightMode.HOLD) == "battery low (10 % ≤ BAT_LOW_THR)"
@@ -90,7 +117,12 @@ def test_the_status_table_says_what_an_arm_command_answers():
 def test_battery_failsafe_levels_and_what_each_action_does():
     params = {"BAT_LOW_THR": 0.15, "BAT_CRIT_THR": 0.07, "BAT_EMERGEN_THR": 0.05}
     assert [battery_level(r, params) for r in (0.5, 0.15, 0.07, 0.05, 0.0)] == [
-        BatteryLevel.OK, BatteryLevel.LOW, BatteryLevel.CRITICAL, BatteryLevel.EMERGENCY, BatteryLevel.EMERGENCY]
+        BatteryLevel.OK,
+        BatteryLevel.LOW,
+        BatteryLevel.CRITICAL,
+        BatteryLevel.EMERGENCY,
+        BatteryLevel.EMERGENCY,
+    ]
     f = BatteryFailsafe()
     assert f.next_threshold(params) == 0.15
     assert f.rise(0.5, params) is None and f.rise(0.1, params) is BatteryLevel.LOW and f.rise(0.12, params) is None
@@ -111,8 +143,12 @@ def test_phases_are_enums_and_a_vehicle_declares_all_its_state_when_made(model, 
     declared = set(vars(ap))
     h = node(sim, 0)
     alt = 30.0 if model == "imfly_fw" else 10.0
-    items = [MissionItem(0, 22, alt_m=alt), wp(1, side_m, 0, alt),
-             wp(2, side_m, side_m, alt, command=19, param1=2.0), MissionItem(3, 20, frame=2)]
+    items = [
+        MissionItem(0, 22, alt_m=alt),
+        wp(1, side_m, 0, alt),
+        wp(2, side_m, side_m, alt, command=19, param1=2.0),
+        MissionItem(3, 20, frame=2),
+    ]
     assert h.mission_upload(items).ok and h.set_mode(FlightMode.MISSION).ok and h.arm().ok
     phases, item_phases = set(), set()
 

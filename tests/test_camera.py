@@ -4,7 +4,7 @@ the sensor model, the sun, datasets — on real JSBSim snapshots and a real Open
 from __future__ import annotations
 
 import json
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta, timezone
 
 import numpy as np
 import pytest
@@ -16,7 +16,7 @@ from imflysim.camera.renderer import Renderer
 from imflysim.camera.scene import SceneSource
 from imflysim.camera.sun import sun_state
 from imflysim.camera.view import NED_TO_ENU, camera_view
-from imflysim.schema.camera import CameraKind, CameraSpec, InfraredSpec, Palette
+from imflysim.schema.camera import CameraSpec, InfraredSpec, Palette
 from imflysim.sim.simulation import Simulation
 from scenario_factory import make_scenario
 
@@ -49,15 +49,37 @@ CAMERA = {"name": "cam", "model": "imfly_quad", "camp": "blue", "altitude_m": 40
 
 
 def test_eo_frame_shows_each_vehicle_where_its_position_projects(renderer):
-    scenario, snap = snapshot_of([
-        CAMERA,
-        {"name": "wing", "count": 3, "model": "imfly_fw", "camp": "red", "altitude_m": 46, "autopilot": False,
-         "layout": {"type": "line", "spacing_m": 10, "center": {"north_m": 40}}},
-        {"name": "quad", "count": 2, "model": "imfly_quad", "camp": "blue", "altitude_m": 37, "autopilot": False,
-         "layout": {"type": "line", "spacing_m": 4, "center": {"north_m": 15}}},
-        {"name": "behind", "model": "imfly_quad", "camp": "red", "altitude_m": 40, "autopilot": False,
-         "positions": [{"north_m": -20}]},
-    ])
+    scenario, snap = snapshot_of(
+        [
+            CAMERA,
+            {
+                "name": "wing",
+                "count": 3,
+                "model": "imfly_fw",
+                "camp": "red",
+                "altitude_m": 46,
+                "autopilot": False,
+                "layout": {"type": "line", "spacing_m": 10, "center": {"north_m": 40}},
+            },
+            {
+                "name": "quad",
+                "count": 2,
+                "model": "imfly_quad",
+                "camp": "blue",
+                "altitude_m": 37,
+                "autopilot": False,
+                "layout": {"type": "line", "spacing_m": 4, "center": {"north_m": 15}},
+            },
+            {
+                "name": "behind",
+                "model": "imfly_quad",
+                "camp": "red",
+                "altitude_m": 40,
+                "autopilot": False,
+                "positions": [{"north_m": -20}],
+            },
+        ]
+    )
     frame, _ = shoot(renderer, scenario, snap, CameraSpec(kind="eo", width_px=640, height_px=480))
     seen = {label.node_id: label for label in frame.labels}
     assert set(seen) == {"wing-1", "wing-2", "wing-3", "quad-1", "quad-2"}  # not itself, not the one behind it
@@ -81,10 +103,22 @@ def test_eo_frame_shows_each_vehicle_where_its_position_projects(renderer):
 
 def test_labels_respect_occlusion(renderer):
     # both on one ray from the camera, 20.6° below the horizon: the near one hides the far one
-    far = {"name": "far", "model": "imfly_quad", "camp": "red", "altitude_m": 35.5, "autopilot": False,
-           "positions": [{"north_m": 12}]}
-    near = {"name": "near", "model": "imfly_quad", "camp": "red", "altitude_m": 38.5, "autopilot": False,
-            "positions": [{"north_m": 4}]}
+    far = {
+        "name": "far",
+        "model": "imfly_quad",
+        "camp": "red",
+        "altitude_m": 35.5,
+        "autopilot": False,
+        "positions": [{"north_m": 12}],
+    }
+    near = {
+        "name": "near",
+        "model": "imfly_quad",
+        "camp": "red",
+        "altitude_m": 38.5,
+        "autopilot": False,
+        "positions": [{"north_m": 4}],
+    }
     spec = CameraSpec(kind="eo", width_px=320, height_px=240, mount={"gimbal_pitch_deg": -20.6})
 
     scenario, snap = snapshot_of([CAMERA, far])
@@ -107,14 +141,27 @@ def test_labels_respect_occlusion(renderer):
 
 def test_ir_running_motor_hotter_than_airframe_hotter_than_night_sky(renderer):
     # the camera looks 60° up at a quadrotor against the night sky (a cold sky is the sky well above the horizon)
-    target = {"name": "target", "model": "imfly_quad", "camp": "red", "altitude_m": 42.0, "autopilot": False,
-              "positions": [{"north_m": 1.2}]}
+    target = {
+        "name": "target",
+        "model": "imfly_quad",
+        "camp": "red",
+        "altitude_m": 42.0,
+        "autopilot": False,
+        "positions": [{"north_m": 1.2}],
+    }
     scenario, snap = snapshot_of([CAMERA, target], start_time=NIGHT_UTC, steps=1)
-    spec = CameraSpec(kind="ir", width_px=640, height_px=512,
-                      mount={"gimbal_pitch_deg": 60.0}, ir={"netd_mk": 40.0})
+    spec = CameraSpec(kind="ir", width_px=640, height_px=512, mount={"gimbal_pitch_deg": 60.0}, ir={"netd_mk": 40.0})
     # the motors have run at hover throttle for two minutes when the frame is taken
-    late = type(snap)(frame=snap.frame + 14_400, time_s=120.0, nodes=snap.nodes, states=snap.states.copy(),
-                      status=snap.status.copy(), crash_reasons={}, origin=snap.origin, autopilot=snap.autopilot)
+    late = type(snap)(
+        frame=snap.frame + 14_400,
+        time_s=120.0,
+        nodes=snap.nodes,
+        states=snap.states.copy(),
+        status=snap.status.copy(),
+        crash_reasons={},
+        origin=snap.origin,
+        autopilot=snap.autopilot,
+    )
     frame, source = shoot(renderer, scenario, late, spec)
     assert frame.sun_elevation_deg < -30
     temps_k = frame.radiometric_ck.astype(float) / 100.0
@@ -143,8 +190,9 @@ def test_netd_noise_and_palettes():
     t = white.radiometric_ck.astype(float) / 100.0
     assert abs(t.mean() - 300.0) < 0.01
     assert 0.045 < t.std() < 0.055  # NETD is the 1σ temporal noise at 300 K
-    black = thermal.sense(scene, InfraredSpec(netd_mk=50.0, blur_sigma_px=0.0, palette=Palette.BLACK_HOT),
-                          np.random.default_rng(1))
+    black = thermal.sense(
+        scene, InfraredSpec(netd_mk=50.0, blur_sigma_px=0.0, palette=Palette.BLACK_HOT), np.random.default_rng(1)
+    )
     assert np.array_equal(black.preview, 255 - white.preview)
     blurred = thermal.sense(scene, InfraredSpec(netd_mk=50.0, blur_sigma_px=1.0), np.random.default_rng(1))
     assert abs(blurred.radiometric_ck.astype(float).std() / 100.0 - t.std()) < 0.005  # optics first: noise unblurred
@@ -166,9 +214,13 @@ def test_sun_position_matches_spa_worked_example():
     assert abs((90.0 - sun.elevation_deg) - 50.11162) < 0.02
     assert abs(sun.azimuth_deg - 194.34024) < 0.02
     assert 700 < sun.direct_normal_wpm2 < 1000
-    night = sun_state(datetime(2025, 6, 1, 16, 15, tzinfo=timezone.utc), 32.568, 116.785)
-    assert night.elevation_deg < -30 and night.direct_normal_wpm2 == 0.0 and abs(night.local_solar_hour - 24) < 0.3 \
+    night = sun_state(datetime(2025, 6, 1, 16, 15, tzinfo=UTC), 32.568, 116.785)
+    assert (
+        night.elevation_deg < -30
+        and night.direct_normal_wpm2 == 0.0
+        and abs(night.local_solar_hour - 24) < 0.3
         or night.local_solar_hour < 0.3
+    )
 
 
 def test_scenario_cameras_defaults_and_errors():
@@ -178,12 +230,14 @@ def test_scenario_cameras_defaults_and_errors():
     eo, ir = scenario.groups[0].cameras
     assert (eo.width_px, eo.height_px, eo.hfov_deg) == (640, 480, 62.2) and eo.ir is None
     assert (ir.width_px, ir.height_px, ir.ir.netd_mk, ir.ir.palette) == (320, 256, 50.0, Palette.WHITE_HOT)
-    for cameras, words in (([{"kind": "eo"}, {"kind": "eo"}], "a second eo camera"),
-                           ([{"kind": "eo", "ir": {}}], "only a camera of kind ir"),
-                           ([{"kind": "uv"}], "'eo' or 'ir'"),
-                           ([{"kind": "ir", "ir": {"palette": "rainbow"}}], "white-hot"),
-                           ([{"kind": "eo", "hfov_deg": 180}], "hfov_deg"),
-                           ([{"kind": "ir", "ir": {"band_um": [14, 8]}}], "band_um")):
+    for cameras, words in (
+        ([{"kind": "eo"}, {"kind": "eo"}], "a second eo camera"),
+        ([{"kind": "eo", "ir": {}}], "only a camera of kind ir"),
+        ([{"kind": "uv"}], "'eo' or 'ir'"),
+        ([{"kind": "ir", "ir": {"palette": "rainbow"}}], "white-hot"),
+        ([{"kind": "eo", "hfov_deg": 180}], "hfov_deg"),
+        ([{"kind": "ir", "ir": {"band_um": [14, 8]}}], "band_um"),
+    ):
         with pytest.raises(ScenarioError) as err:
             make_scenario(groups=[{**CAMERA, "cameras": cameras}])
         assert words in str(err.value) and "groups[0].cameras" in str(err.value), str(err.value)
@@ -202,9 +256,20 @@ def test_stabilised_gimbal_keeps_the_horizon_level_a_fixed_camera_rolls():
 
 @pytest.mark.parametrize("fmt", ["coco", "yolo"])
 def test_dataset_export(renderer, tmp_path, fmt):
-    scenario, snap = snapshot_of([
-        CAMERA, {"name": "quad", "count": 2, "model": "imfly_quad", "camp": "red", "altitude_m": 40,
-                 "autopilot": False, "layout": {"type": "line", "spacing_m": 4, "center": {"north_m": 12}}}])
+    scenario, snap = snapshot_of(
+        [
+            CAMERA,
+            {
+                "name": "quad",
+                "count": 2,
+                "model": "imfly_quad",
+                "camp": "red",
+                "altitude_m": 40,
+                "autopilot": False,
+                "layout": {"type": "line", "spacing_m": 4, "center": {"north_m": 12}},
+            },
+        ]
+    )
     frame, _ = shoot(renderer, scenario, snap, CameraSpec(kind="ir", width_px=320, height_px=256))
     with DatasetWriter(tmp_path, fmt, radiometric=True) as writer:
         name = writer.add(frame)

@@ -17,12 +17,25 @@ from scenario_factory import make_scenario
 
 @pytest.fixture
 def client(tmp_path):
-    scenario = make_scenario(groups=[
-        {"name": "cam", "model": "imfly_quad", "camp": "blue", "altitude_m": 40,
-         "cameras": [{"kind": "eo", "width_px": 320, "height_px": 240}, {"kind": "ir"}]},
-        {"name": "wing", "count": 2, "model": "imfly_fw", "camp": "red", "altitude_m": 46,
-         "layout": {"type": "line", "spacing_m": 10, "center": {"north_m": 40}}},
-    ])
+    scenario = make_scenario(
+        groups=[
+            {
+                "name": "cam",
+                "model": "imfly_quad",
+                "camp": "blue",
+                "altitude_m": 40,
+                "cameras": [{"kind": "eo", "width_px": 320, "height_px": 240}, {"kind": "ir"}],
+            },
+            {
+                "name": "wing",
+                "count": 2,
+                "model": "imfly_fw",
+                "camp": "red",
+                "altitude_m": 46,
+                "layout": {"type": "line", "spacing_m": 10, "center": {"north_m": 40}},
+            },
+        ]
+    )
     settings = Settings(referee_port=0, mavlink=False, scenarios_dir=tmp_path)
     runtime = Runtime(settings, scenario=scenario, speed=None)
     with TestClient(create_app(settings, runtime)) as c:

@@ -33,6 +33,7 @@ def test_serve_refuses_a_network_bind_without_console_tokens(capsys, monkeypatch
     assert "refusing to bind 0.0.0.0" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("to", ["server", "group"])
 def test_serve_closes_everything_on_sigterm(tmp_path, to):
     """docker stop sends SIGTERM: the server shuts down and closes the runtime (MAVLink
@@ -50,9 +51,14 @@ def test_serve_closes_everything_on_sigterm(tmp_path, to):
         port = s.getsockname()[1]
     scenario = Path(__file__).parents[1] / "scenarios" / "single-quadrotor.yaml"
     env = dict(os.environ, IMFLYSIM_MAVLINK_PORT_OFFSET="3700")
-    proc = subprocess.Popen([sys.executable, "-m", "imflysim.cli", "serve", str(scenario), "--port", str(port),
-                             "--referee-port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "imflysim.cli", "serve", str(scenario), "--port", str(port), "--referee-port", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+        text=True,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 60
         while True:
@@ -60,7 +66,9 @@ def test_serve_closes_everything_on_sigterm(tmp_path, to):
                 urllib.request.urlopen(f"http://127.0.0.1:{port}/api/health", timeout=1)
                 break
             except OSError:
-                assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.poll() else "timeout"
+                assert proc.poll() is None and time.monotonic() < deadline, (
+                    proc.stderr.read() if proc.poll() else "timeout"
+                )
                 time.sleep(0.2)
         if to == "group":
             os.killpg(proc.pid, signal.SIGTERM)
@@ -84,11 +92,27 @@ def test_bench_api_load_runs_its_three_phases_small(capsys):
     """The load benchmark end to end on a tiny load (its figures are docs/benchmarks.md's, not a test's)."""
     import json
 
-    args = ["bench", "--api-load", "--vehicles", "2", "--ws-clients", "3", "--rest-rps", "10", "--seconds", "1",
-            "--slow-seconds", "2", "--churn-clients", "5", "--churn-rounds", "2"]
+    args = [
+        "bench",
+        "--api-load",
+        "--vehicles",
+        "2",
+        "--ws-clients",
+        "3",
+        "--rest-rps",
+        "10",
+        "--seconds",
+        "1",
+        "--slow-seconds",
+        "2",
+        "--churn-clients",
+        "5",
+        "--churn-rounds",
+        "2",
+    ]
     assert main(args) == 0
     out = capsys.readouterr().out
-    report = json.loads(out[out.index("{"):])
+    report = json.loads(out[out.index("{") :])
     assert set(report) >= {"load", "slow", "churn", "targets"}
     assert report["load"]["rest"]["statuses"] == {"200": report["load"]["rest"]["statuses"]["200"]}
     assert report["load"]["ws_frames_per_s"]["clients"] == 3 and report["load"]["ws_errors"] == 0

@@ -8,8 +8,8 @@ import logging
 from pathlib import Path
 
 import pytest
-from console_stub import MavlinkService
 
+from console_helpers import CONSOLE_YAML, start_endpoints
 from imflysim.api.auth import UnsafeBindError, check_bind, is_loopback
 from imflysim.settings import PROJECT_ROOT, Settings
 
@@ -17,14 +17,6 @@ DATA = Path(__file__).parent / "data" / "console"
 SQUARE = (DATA / "square.waypoints").read_text()
 
 
-CONSOLE_YAML = """\
-name: console
-origin: {lat_deg: 47.0, lon_deg: 8.0, alt_m: 400}
-camps: [{name: blue}, {name: red}]
-groups:
-  - {name: fw, count: 2, model: imfly_fw, camp: blue, altitude_m: 120, estimator: truth}
-  - {name: quad, model: imfly_quad, camp: red, altitude_m: 0, layout: {center: {north_m: -100}}, estimator: truth}
-"""
 # estimator: truth — the console's answers are checked from t = 0 (home, ready to arm); the EKF's
 # alignment delay is tests/test_estimator.py's
 
@@ -45,33 +37,13 @@ def api_runtime(api_settings):
     runtime.close()
 
 
-def _start_endpoints(runtime):
-    """The runtime's MAVLink endpoints (``runtime.mavlink``), on a free port block (tests run side by side).
-
-    The settings of these tests turn the runtime's own endpoints off: two services on the
-    same autopilots would race for each autopilot's events (STATUSTEXT, mission progress)."""
-    assert runtime.mavlink is None, "turn the runtime's own endpoints off (Settings(mavlink=False))"
-    import random
-
-    from imflysim.mavlink.service import MavlinkPortError
-
-    for offset in random.Random().sample(range(3000, 9000, 300), 12):
-        try:
-            runtime.mavlink = MavlinkService.for_runner(runtime.runner, port_offset=offset)
-        except MavlinkPortError:
-            continue
-        runtime.add_service(runtime.mavlink)
-        return
-    raise RuntimeError("no free MAVLink port block")
-
-
 def _client(settings, runtime):
     from fastapi.testclient import TestClient
 
     from imflysim.api import create_app
 
     if getattr(runtime, "mavlink", None) is None:
-        _start_endpoints(runtime)
+        start_endpoints(runtime)
         runtime.set_speed(1.0)
         runtime.start()
     return TestClient(create_app(settings, runtime))
@@ -98,13 +70,19 @@ def test_nodes_show_link_and_telemetry(client):
 
 
 def test_params_push_and_downloads(client):
-    res = client.post("/api/console/params", json={"nodes": "all", "params": {"NAV_ACC_RAD": 5.5, "RTL_RETURN_ALT": 999}})
+    res = client.post(
+        "/api/console/params", json={"nodes": "all", "params": {"NAV_ACC_RAD": 5.5, "RTL_RETURN_ALT": 999}}
+    )
     assert res.status_code == 200
     body = res.json()
     assert [r["node_id"] for r in body["results"]] == ["fw-1", "fw-2", "quad"]
     for r in body["results"]:
         o = {p["name"]: p for p in r["params"]}
-        assert r["status"] == "partial" and o["NAV_ACC_RAD"]["status"] == "ok" and o["RTL_RETURN_ALT"]["status"] == "refused"
+        assert (
+            r["status"] == "partial"
+            and o["NAV_ACC_RAD"]["status"] == "ok"
+            and o["RTL_RETURN_ALT"]["status"] == "refused"
+        )
     for fmt, needle in (("params", "\tNAV_ACC_RAD\t5.5\t9"), ("txt", "NAV_ACC_RAD=5.5"), ("yaml", "NAV_ACC_RAD: 5.5")):
         r = client.get(f"/api/console/nodes/quad/params?format={fmt}")
         assert r.status_code == 200 and needle in r.text, (fmt, r.text[:300])
@@ -114,9 +92,16 @@ def test_params_push_and_downloads(client):
 
 
 def test_mission_push_from_file_and_download_in_each_format(client):
-    res = client.post("/api/console/mission", json={"nodes": ["fw-1", "fw-2"], "format": "wpl", "content": SQUARE,
-                                                    "formation": {"type": "pattern", "pattern": "echelon"},
-                                                    "altitude_separation_m": 5})
+    res = client.post(
+        "/api/console/mission",
+        json={
+            "nodes": ["fw-1", "fw-2"],
+            "format": "wpl",
+            "content": SQUARE,
+            "formation": {"type": "pattern", "pattern": "echelon"},
+            "altitude_separation_m": 5,
+        },
+    )
     assert res.status_code == 200, res.text
     body = res.json()
     assert body["ok_count"] == 2 and body["item_count"] == 6
@@ -144,7 +129,9 @@ def test_invalid_file_is_refused_with_line_and_field_and_nothing_is_pushed(clien
     # the caller's name for the text is where the message says the problem is
     res = client.post("/api/console/files/params", json={"format": "txt", "content": "B=x\n", "filename": "gains.txt"})
     assert res.status_code == 422 and res.json()["detail"]["source"] == "gains.txt"
-    res = client.post("/api/console/files/mission", json={"format": "wpl", "content": bad, "filename": "square.waypoints"})
+    res = client.post(
+        "/api/console/files/mission", json={"format": "wpl", "content": bad, "filename": "square.waypoints"}
+    )
     assert res.status_code == 422 and res.json()["detail"]["source"] == "square.waypoints"
 
 
@@ -153,36 +140,45 @@ def test_plan_geofence_reported_ignored(client):
     res = client.post("/api/console/files/mission", json={"format": "plan", "content": plan}).json()
     assert len(res["items"]) == 5 and any("geoFence" in s for s in res["ignored"])
     assert res["home"] == {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_amsl_m": 488}
-    out = client.post("/api/console/files/mission/export",
-                      json={"format": "plan", "items": res["items"], "home": res["home"]}).json()
+    out = client.post(
+        "/api/console/files/mission/export", json={"format": "plan", "items": res["items"], "home": res["home"]}
+    ).json()
     assert out["filename"] == "mission.plan" and '"fileType": "Plan"' in out["content"]
     assert json.loads(out["content"])["mission"]["plannedHomePosition"] == [47.397742, 8.545594, 488]
 
 
 def test_param_types_of_a_file_go_with_the_push_and_a_mismatch_is_refused(client):
     """A .params file's MAV_PARAM_TYPE reaches the push; the node's own type decides (QGC skips a mismatch)."""
-    text = ("1\t1\tNAV_ACC_RAD\t6.000000000000000000\t9\n"  # REAL32, whole-valued
-            "1\t1\tBAT1_N_CELLS\t4\t6\n"  # INT32
-            "1\t1\tMIS_TAKEOFF_ALT\t5\t6\n")  # the file says INT32; the node's is REAL32
+    text = (
+        "1\t1\tNAV_ACC_RAD\t6.000000000000000000\t9\n"  # REAL32, whole-valued
+        "1\t1\tBAT1_N_CELLS\t4\t6\n"  # INT32
+        "1\t1\tMIS_TAKEOFF_ALT\t5\t6\n"
+    )  # the file says INT32; the node's is REAL32
     parsed = client.post("/api/console/files/params", json={"format": "params", "content": text}).json()
     assert parsed["types"] == {"NAV_ACC_RAD": 9, "BAT1_N_CELLS": 6, "MIS_TAKEOFF_ALT": 6}
     before = client.post("/api/console/params/read", json={"nodes": ["quad"], "names": ["MIS_TAKEOFF_ALT"]}).json()
-    res = client.post("/api/console/params", json={"nodes": ["quad"], "params": parsed["params"],
-                                                   "types": parsed["types"]}).json()
+    res = client.post(
+        "/api/console/params", json={"nodes": ["quad"], "params": parsed["params"], "types": parsed["types"]}
+    ).json()
     out = {p["name"]: p for p in res["results"][0]["params"]}
     assert out["NAV_ACC_RAD"]["status"] == "ok" and out["NAV_ACC_RAD"]["value"] == 6.0
     assert out["BAT1_N_CELLS"]["status"] == "ok" and out["BAT1_N_CELLS"]["value"] == 4
     assert out["MIS_TAKEOFF_ALT"]["status"] == "refused"
-    assert out["MIS_TAKEOFF_ALT"]["message"] == \
-        "type mismatch: the file says INT32 (6), the node has REAL32 (9); not sent"
-    after = client.post("/api/console/params/read", json={"nodes": ["quad"], "names": ["MIS_TAKEOFF_ALT", "NAV_ACC_RAD",
-                                                                                        "BAT1_N_CELLS"]}).json()
+    assert (
+        out["MIS_TAKEOFF_ALT"]["message"] == "type mismatch: the file says INT32 (6), the node has REAL32 (9); not sent"
+    )
+    after = client.post(
+        "/api/console/params/read",
+        json={"nodes": ["quad"], "names": ["MIS_TAKEOFF_ALT", "NAV_ACC_RAD", "BAT1_N_CELLS"]},
+    ).json()
     values = after["results"][0]["values"]
     assert values["MIS_TAKEOFF_ALT"] == before["results"][0]["values"]["MIS_TAKEOFF_ALT"]  # unchanged
     assert (values["NAV_ACC_RAD"]["mav_type"], values["BAT1_N_CELLS"]["mav_type"]) == (9, 6)
     # export writes the file's codes, whole-valued REAL32 included; a node's download writes the node's
-    out = client.post("/api/console/files/params/export", json={"format": "params", "params": parsed["params"],
-                                                                "types": parsed["types"]}).json()["content"]
+    out = client.post(
+        "/api/console/files/params/export",
+        json={"format": "params", "params": parsed["params"], "types": parsed["types"]},
+    ).json()["content"]
     assert "\tNAV_ACC_RAD\t6.0\t9\n" in out and "\tBAT1_N_CELLS\t4\t6\n" in out and "\tMIS_TAKEOFF_ALT\t5\t6\n" in out
     node_file = client.get("/api/console/nodes/quad/params?format=params").text
     assert "\tNAV_ACC_RAD\t6.0\t9\n" in node_file and "\tBAT1_N_CELLS\t4\t6\n" in node_file
@@ -216,7 +212,8 @@ def test_a_real_plan_pushed_keeps_its_nan_yaw_says_what_is_stepped_over_and_down
     assert home == {"lat_deg": t["home_lat_deg"], "lon_deg": t["home_lon_deg"], "alt_amsl_m": t["home_alt_amsl_m"]}
     wpl = client.get("/api/console/nodes/quad/mission?format=wpl").text.splitlines()
     assert [float(x) for x in wpl[1].split("\t")[8:11]] == pytest.approx(
-        [home["lat_deg"], home["lon_deg"], home["alt_amsl_m"]], abs=1e-3)
+        [home["lat_deg"], home["lon_deg"], home["alt_amsl_m"]], abs=1e-3
+    )
     assert wpl[2].split("\t")[7] == "nan"
     plan_out = json.loads(client.get("/api/console/nodes/quad/mission?format=plan").text)
     assert plan_out["mission"]["plannedHomePosition"] == [home["lat_deg"], home["lon_deg"], home["alt_amsl_m"]]
@@ -237,8 +234,9 @@ def test_commands_per_node(client):
 def test_external_endpoint_by_address(client):
     res = client.post("/api/console/nodes", json={"node_id": "px4-sitl", "port": 9, "camp": "red", "system_id": 1})
     assert res.status_code == 200 and res.json()["external"] and res.json()["link"]["state"] == "waiting"
-    r = client.post("/api/console/command", json={"nodes": ["px4-sitl", "quad"], "command": "hold", "timeout_s": 0.1,
-                                                  "retries": 0}).json()
+    r = client.post(
+        "/api/console/command", json={"nodes": ["px4-sitl", "quad"], "command": "hold", "timeout_s": 0.1, "retries": 0}
+    ).json()
     assert [x["status"] for x in r["results"]][0] == "no_answer"
     assert client.delete("/api/console/nodes/px4-sitl").json()["node_id"] == "px4-sitl"
     assert client.delete("/api/console/nodes/quad").status_code == 400
@@ -270,14 +268,21 @@ def test_the_console_runs_in_its_own_process_and_a_dead_one_is_replaced(client):
 
 # -- auth -------------------------------------------------------------------------------------
 def _with_tokens(settings: Settings) -> Settings:
-    return Settings(scenario=settings.scenario, scenarios_dir=settings.scenarios_dir, referee_port=0, mavlink=False,
-                    admin_token="admin-secret-1", operator_tokens={"blue": "blue-secret-2", "red": "red-secret-3"})
+    return Settings(
+        scenario=settings.scenario,
+        scenarios_dir=settings.scenarios_dir,
+        referee_port=0,
+        mavlink=False,
+        admin_token="admin-secret-1",
+        operator_tokens={"blue": "blue-secret-2", "red": "red-secret-3"},
+    )
 
 
 def test_auth_rules(api_settings, api_runtime, caplog):
     caplog.set_level(logging.DEBUG)
     settings = _with_tokens(api_settings)
     with _client(settings, api_runtime) as c:
+
         def get(path, token=None):
             return c.get(path, headers={"Authorization": f"Bearer {token}"} if token else {})
 
@@ -295,26 +300,37 @@ def test_auth_rules(api_settings, api_runtime, caplog):
         r = c.post("/api/console/command", headers=h, json={"nodes": "all", "command": "hold", "timeout_s": 0.2})
         assert [x["node_id"] for x in r.json()["results"]] == ["fw-1", "fw-2"]
         # a camp by name: the caller's own, not another's; an unknown one is named in the 404
-        r = c.post("/api/console/command", headers=h, json={"nodes": {"camp": "blue"}, "command": "hold", "timeout_s": 0.2})
+        r = c.post(
+            "/api/console/command", headers=h, json={"nodes": {"camp": "blue"}, "command": "hold", "timeout_s": 0.2}
+        )
         assert r.status_code == 200 and [x["node_id"] for x in r.json()["results"]] == ["fw-1", "fw-2"]
         r = c.post("/api/console/command", headers=h, json={"nodes": {"camp": "red"}, "command": "hold"})
         assert r.status_code == 403 and "red" in r.json()["detail"]
         admin = {"Authorization": "Bearer admin-secret-1"}
-        r = c.post("/api/console/command", headers=admin, json={"nodes": {"camp": "red"}, "command": "hold", "timeout_s": 0.2})
+        r = c.post(
+            "/api/console/command", headers=admin, json={"nodes": {"camp": "red"}, "command": "hold", "timeout_s": 0.2}
+        )
         assert r.status_code == 200 and [x["node_id"] for x in r.json()["results"]] == ["quad"]
-        r = c.post("/api/console/params", headers=admin, json={"nodes": {"camp": "green"}, "params": {"NAV_ACC_RAD": 3}})
+        r = c.post(
+            "/api/console/params", headers=admin, json={"nodes": {"camp": "green"}, "params": {"NAV_ACC_RAD": 3}}
+        )
         assert r.status_code == 404 and "no camp 'green' (camps: blue, red)" in r.json()["detail"]
         r = c.post("/api/console/command", headers=admin, json={"nodes": {"camp": "red", "x": 1}, "command": "hold"})
         assert r.status_code == 422
         assert c.post("/api/console/nodes", headers=h, json={"node_id": "x", "port": 9}).status_code == 403
-        assert c.get("/api/console/nodes/quad/mission", headers={"Authorization": "Bearer red-secret-3"}).status_code == 200
+        assert (
+            c.get("/api/console/nodes/quad/mission", headers={"Authorization": "Bearer red-secret-3"}).status_code
+            == 200
+        )
     for secret in ("admin-secret-1", "blue-secret-2", "red-secret-3"):
         assert secret not in caplog.text and secret not in repr(settings) and secret not in str(settings.model_dump())
 
 
 def test_map_tiles_are_a_setting_and_a_bad_template_is_refused(client):
     assert client.get("/api/console/map").json() == {
-        "tiles_url": "https://tile.openstreetmap.org/{z}/{x}/{y}.png", "attribution": "© OpenStreetMap contributors"}
+        "tiles_url": "https://tile.openstreetmap.org/{z}/{x}/{y}.png",
+        "attribution": "© OpenStreetMap contributors",
+    }
     assert Settings(map_tiles_url="", referee_port=0).map_tiles_url == ""  # no tiles switch on the page
     with pytest.raises(ValueError, match=r"map_tiles_url must contain .*\{y\} missing"):
         Settings(map_tiles_url="http://tiles.local/{z}/{x}.png", referee_port=0)

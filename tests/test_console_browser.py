@@ -19,13 +19,14 @@ import urllib.request
 from pathlib import Path
 
 import pytest
-from live_server import chromium_page, free_port, serving
-from test_console_api import CONSOLE_YAML, _start_endpoints
 
+from console_helpers import CONSOLE_YAML, start_endpoints
 from imflysim.settings import PROJECT_ROOT, Settings
+from live_server import chromium_page, free_port, serving
 
 pytestmark = [
     pytest.mark.browser,
+    pytest.mark.slow,  # a real Chromium per test
     pytest.mark.skipif(not os.path.exists("/usr/bin/chromium"), reason="needs /usr/bin/chromium"),
 ]
 FRONTEND = PROJECT_ROOT / "frontend"
@@ -37,21 +38,30 @@ VIEWPORT = {"width": 1400, "height": 850}
 
 
 def _inside(inner: dict | None, outer: dict | None, slack: float = 0.5) -> bool:
-    return (inner is not None and outer is not None and inner["width"] > 0 and inner["height"] > 0
-            and inner["x"] >= outer["x"] - slack and inner["y"] >= outer["y"] - slack
-            and inner["x"] + inner["width"] <= outer["x"] + outer["width"] + slack
-            and inner["y"] + inner["height"] <= outer["y"] + outer["height"] + slack)
+    return (
+        inner is not None
+        and outer is not None
+        and inner["width"] > 0
+        and inner["height"] > 0
+        and inner["x"] >= outer["x"] - slack
+        and inner["y"] >= outer["y"] - slack
+        and inner["x"] + inner["width"] <= outer["x"] + outer["width"] + slack
+        and inner["y"] + inner["height"] <= outer["y"] + outer["height"] + slack
+    )
 
 
 def _boxes(page, selector: str) -> list[dict]:
     """Every element matching ``selector``: its box, text and ``data-node``, read in one go
     (the page redraws its node list and map every second; boxes read one by one can fall
     between two drawings)."""
-    return page.evaluate("""sel => [...document.querySelectorAll(sel)].map(e => {
+    return page.evaluate(
+        """sel => [...document.querySelectorAll(sel)].map(e => {
         const r = e.getBoundingClientRect();
         return { x: r.x, y: r.y, width: r.width, height: r.height, text: e.textContent.trim(),
                  node: e.closest("[data-node]")?.dataset.node ?? null };
-    })""", selector)
+    })""",
+        selector,
+    )
 
 
 def _markers_outside_map(page) -> list[str]:
@@ -98,10 +108,16 @@ def live(tmp_path, request):
     _ensure_built()
     (tmp_path / "console.yaml").write_text(CONSOLE_YAML)
     port = free_port()
-    settings = Settings(port=port, scenario=tmp_path / "console.yaml", scenarios_dir=tmp_path, referee_port=0,
-                        mavlink=False, **getattr(request, "param", {}))
+    settings = Settings(
+        port=port,
+        scenario=tmp_path / "console.yaml",
+        scenarios_dir=tmp_path,
+        referee_port=0,
+        mavlink=False,
+        **getattr(request, "param", {}),
+    )
     runtime = Runtime(settings, speed=1.0)
-    _start_endpoints(runtime)
+    start_endpoints(runtime)
     runtime.start()
     try:
         with serving(settings, runtime) as base:
@@ -237,10 +253,11 @@ def test_load_waypoints_push_to_selection_and_see_results(live, console_page, tm
     sim = runtime.runner.simulation
     fw1 = next(n.index for n in sim.nodes if n.node_id == "fw-1")
     # white box: an autopilot event as a snapshot brings it to the node's endpoint (which sends it on every link)
-    runtime.mavlink._events.append((NodeEvent(fw1, Event("statustext", text='<img src=x onerror="window.__pwned=1">')),))
+    runtime.mavlink._events.append(
+        (NodeEvent(fw1, Event("statustext", text='<img src=x onerror="window.__pwned=1">')),)
+    )
     page.locator("tr.node[data-node=fw-1] td").nth(1).click()
-    expect(page.locator("#detail pre")).to_contain_text('<img src=x onerror="window.__pwned=1">',
-                                                       timeout=10_000)
+    expect(page.locator("#detail pre")).to_contain_text('<img src=x onerror="window.__pwned=1">', timeout=10_000)
     assert page.locator("#detail img").count() == 0 and page.evaluate("window.__pwned") is None
 
     # a reset flies the same nodes afresh: the page says so and frames the swarm again, even after a pan
@@ -257,16 +274,21 @@ def test_add_a_vehicle_by_address_and_remove_it(live, console_page):
     """An external MAVLink endpoint — a second simulator's quadrotor (JSBSim, autopilot, its
     own endpoint), as a PX4 SITL instance would be — is added from the page by address,
     links up, and is removed again."""
-    from console_stub import real_swarm
     from playwright.sync_api import expect
 
+    from console_stub import real_swarm
     from imflysim.ports import node_ports
     from imflysim.sim.scenarios import validate_scenario
 
     base, _ = live
-    other = validate_scenario({"name": "elsewhere", "origin": {"lat_deg": 47.001, "lon_deg": 8.0, "alt_m": 400},
-                               "camps": [{"name": "green"}],
-                               "groups": [{"name": "sitl", "model": "imfly_quad", "camp": "green", "altitude_m": 0}]})
+    other = validate_scenario(
+        {
+            "name": "elsewhere",
+            "origin": {"lat_deg": 47.001, "lon_deg": 8.0, "alt_m": 400},
+            "camps": [{"name": "green"}],
+            "groups": [{"name": "sitl", "model": "imfly_quad", "camp": "green", "altitude_m": 0}],
+        }
+    )
     runner, endpoints, offset = real_swarm(other)
     page, errors = console_page
     try:
@@ -299,8 +321,10 @@ def test_add_a_vehicle_by_address_and_remove_it(live, console_page):
         runner.close()
 
 
-PNG_1PX = bytes.fromhex("89504e470d0a1a0a0000000d4948445200000001000000010806000000"
-                        "1f15c4890000000d49444154789c6360f8cfc0f01f0005000201a1d3a3b80000000049454e44ae426082")
+PNG_1PX = bytes.fromhex(
+    "89504e470d0a1a0a0000000d4948445200000001000000010806000000"
+    "1f15c4890000000d49444154789c6360f8cfc0f01f0005000201a1d3a3b80000000049454e44ae426082"
+)
 
 
 def test_online_tiles_are_optional_and_line_up_with_the_nodes(live, console_page):
@@ -342,22 +366,26 @@ def test_online_tiles_are_optional_and_line_up_with_the_nodes(live, console_page
     page.wait_for_timeout(300)
     # the tile that holds the quad, at the zoom drawn, lies under the quad's marker (both
     # measured in one go: the map redraws every second)
-    quad = next(n for n in json.loads(urllib.request.urlopen(f"{base}/api/console/nodes", timeout=10).read())
-                if n["node_id"] == "quad")
+    quad = next(
+        n
+        for n in json.loads(urllib.request.urlopen(f"{base}/api/console/nodes", timeout=10).read())
+        if n["node_id"] == "quad"
+    )
     lat, lon = math.radians(quad["telemetry"]["lat_deg"]), quad["telemetry"]["lon_deg"]
     got = page.evaluate("""() => {
         const href = document.querySelector("#map image.tile").getAttribute("href");
         const z = Number(/\\/(\\d+)\\/\\d+\\/\\d+\\.png$/.exec(href)[1]);
         const tiles = [...document.querySelectorAll("#map image.tile")].map(t => {
-            const r = t.getBoundingClientRect(); return { href: t.getAttribute("href"), x: r.x, y: r.y, w: r.width, h: r.height };
+            const r = t.getBoundingClientRect();
+            return { href: t.getAttribute("href"), x: r.x, y: r.y, w: r.width, h: r.height };
         });
         const m = document.querySelector("#map g.node-marker[data-node=quad] path").getBoundingClientRect();
         return { z, tiles, cx: m.x + m.width / 2, cy: m.y + m.height / 2 };
     }""")
     z = got["z"]
     assert all(f"/{z}/" in t["href"] for t in got["tiles"])
-    tx = int((lon + 180) / 360 * 2 ** z)
-    ty = int((1 - math.log(math.tan(lat) + 1 / math.cos(lat)) / math.pi) / 2 * 2 ** z)
+    tx = int((lon + 180) / 360 * 2**z)
+    ty = int((1 - math.log(math.tan(lat) + 1 / math.cos(lat)) / math.pi) / 2 * 2**z)
     (t,) = [t for t in got["tiles"] if t["href"].endswith(f"/{z}/{tx}/{ty}.png")]
     assert t["x"] <= got["cx"] <= t["x"] + t["w"] and t["y"] <= got["cy"] <= t["y"] + t["h"], (t, got["cx"], got["cy"])
     page.uncheck("#tiles")
@@ -366,8 +394,9 @@ def test_online_tiles_are_optional_and_line_up_with_the_nodes(live, console_page
     assert errors == []
 
 
-@pytest.mark.parametrize("live", [{"admin_token": "admin-secret-1", "operator_tokens": {"red": "red-secret-3"}}],
-                         indirect=True)
+@pytest.mark.parametrize(
+    "live", [{"admin_token": "admin-secret-1", "operator_tokens": {"red": "red-secret-3"}}], indirect=True
+)
 def test_an_operator_sees_its_camp_and_no_endpoint_form(live, console_page):
     from playwright.sync_api import expect
 
@@ -392,8 +421,9 @@ def test_an_operator_sees_its_camp_and_no_endpoint_form(live, console_page):
 def _posts(page, path: str) -> list[dict]:
     """The JSON bodies the page posts to ``path``, as they leave the page."""
     bodies: list[dict] = []
-    page.on("request", lambda r: bodies.append(r.post_data_json)
-            if r.method == "POST" and r.url.endswith(path) else None)
+    page.on(
+        "request", lambda r: bodies.append(r.post_data_json) if r.method == "POST" and r.url.endswith(path) else None
+    )
     return bodies
 
 
@@ -433,12 +463,16 @@ def test_the_mission_editor_leaves_unedited_items_as_they_came_and_saves_the_fil
 
     base, _ = live
     page, errors = console_page
-    parsed, exports, pushes = _answers(page, "/api/console/files/mission"), \
-        _posts(page, "/api/console/files/mission/export"), _posts(page, "/api/console/mission")
+    parsed, exports, pushes = (
+        _answers(page, "/api/console/files/mission"),
+        _posts(page, "/api/console/files/mission/export"),
+        _posts(page, "/api/console/mission"),
+    )
     page.goto(f"{base}/console/")
     expect(page.locator("tr.node")).to_have_count(3, timeout=15_000)
-    page.set_input_files("#mission-file", files=[{"name": "speeds.waypoints", "mimeType": "text/plain",
-                                                  "buffer": SPEEDS_WPL.encode()}])
+    page.set_input_files(
+        "#mission-file", files=[{"name": "speeds.waypoints", "mimeType": "text/plain", "buffer": SPEEDS_WPL.encode()}]
+    )
     expect(page.locator("#mission-table tbody tr")).to_have_count(6)  # 8 items: 2 speeds folded into their waypoints
     expect(page.locator("#mission-home")).to_contain_text("home 47.0010000, 8.0010000, 412.5 m AMSL")
     (items,) = [p["items"] for p in parsed]
@@ -487,16 +521,19 @@ def test_parameter_types_survive_load_edit_save_and_push_through_the_page(live, 
     expect(page.locator("#param-text")).to_have_value(re.compile(r"ASPD_FS_INTEG=5\n"))
     text = page.locator("#param-text").input_value().replace("ASPD_FS_INTEG=5\n", "ASPD_FS_INTEG=6\n")
     page.fill("#param-text", text)  # an edit: the value changes, the type does not
-    saved = {r[2]: r for r in (line.split("\t") for line in _saved(page, "#param-save").splitlines()
-                               if not line.startswith("#"))}
+    saved = {
+        r[2]: r
+        for r in (line.split("\t") for line in _saved(page, "#param-save").splitlines() if not line.startswith("#"))
+    }
     assert {n: r[4] for n, r in saved.items()} == {n: r[4] for n, r in rows.items()}
     assert sum(1 for r in saved.values() if r[4] == "9" and float(r[3]) == int(float(r[3]))) == 365
     assert saved["ASPD_FS_INTEG"][3:] == ["6.0", "9"] and saved["ASPD_BETA_GATE"][3:] == ["1", "6"]
     assert len(exports[-1]["types"]) == 710
 
     small = "1\t1\tNAV_ACC_RAD\t7.000000000000000000\t9\n1\t1\tBAT1_N_CELLS\t4\t6\n1\t1\tMIS_TAKEOFF_ALT\t5\t6\n"
-    page.set_input_files("#param-file", files=[{"name": "small.params", "mimeType": "text/plain",
-                                                "buffer": small.encode()}])
+    page.set_input_files(
+        "#param-file", files=[{"name": "small.params", "mimeType": "text/plain", "buffer": small.encode()}]
+    )
     expect(page.locator("#param-text")).to_have_value("NAV_ACC_RAD=7\nBAT1_N_CELLS=4\nMIS_TAKEOFF_ALT=5")
     page.locator("input.node-select[data-node=quad]").check()
     page.click("#param-push")

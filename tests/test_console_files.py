@@ -31,8 +31,21 @@ def _num(v: float):
 
 
 def _key(items):
-    return [(it.command, it.frame, round(it.lat_deg * 1e7), round(it.lon_deg * 1e7), _num(it.alt_m),
-             _num(it.param1), _num(it.param2), _num(it.param3), _num(it.param4), it.autocontinue) for it in items]
+    return [
+        (
+            it.command,
+            it.frame,
+            round(it.lat_deg * 1e7),
+            round(it.lon_deg * 1e7),
+            _num(it.alt_m),
+            _num(it.param1),
+            _num(it.param2),
+            _num(it.param3),
+            _num(it.param4),
+            it.autocontinue,
+        )
+        for it in items
+    ]
 
 
 def _refused(fmt: str, text: str) -> tuple[str, str]:
@@ -42,8 +55,9 @@ def _refused(fmt: str, text: str) -> tuple[str, str]:
     return problem
 
 
-@pytest.mark.parametrize("name, fmt, count", [("square.waypoints", "wpl", 6), ("survey.plan", "plan", 5),
-                                              ("route.csv", "csv", 6)])
+@pytest.mark.parametrize(
+    "name, fmt, count", [("square.waypoints", "wpl", 6), ("survey.plan", "plan", 5), ("route.csv", "csv", 6)]
+)
 def test_mission_files_round_trip(name, fmt, count):
     items, _ = mission_files.parse(fmt, _read(name))
     assert len(items) == count
@@ -112,12 +126,15 @@ def test_qgc_older_item_form_coordinate_and_four_params_is_read_as_qgc_converts_
         params = raw["params"] + raw["coordinate"]  # QGC's _convertJsonV2ToV3: p1..p4, then lat, lon, alt
         assert item.command == raw["command"] and item.frame == raw["frame"]
         assert [item.param1, item.param2, item.param3] == params[:3]
-        assert (math.isnan(item.param4) if params[3] is None else item.param4 == params[3])
+        assert math.isnan(item.param4) if params[3] is None else item.param4 == params[3]
         if item.command != 205:  # the mount control has no position: its 0, 0, 2 is not flown
             assert (item.lat_deg, item.lon_deg, item.alt_m) == tuple(params[4:])
     assert any("DO_MOUNT_CONTROL (205) at item 3" in s for s in ignored)
-    assert mission_files.read("plan", _real("qgroundcontrol/SectionTest.plan")).home == \
-        (47.633389756176875, -122.09076300000001, 20)
+    assert mission_files.read("plan", _real("qgroundcontrol/SectionTest.plan")).home == (
+        47.633389756176875,
+        -122.09076300000001,
+        20,
+    )
     bad = copy.deepcopy(plan)
     bad["mission"]["items"][1]["params"].append(0)
     where, message = _refused("plan", json.dumps(bad))
@@ -137,12 +154,15 @@ def test_a_wpl_seq_0_that_is_not_a_waypoint_is_said_in_ignored_and_read_as_home(
     assert mission_files.read("wpl", _real("mavsdk/mission_planner_sample.txt")).home == (47.3978101, 8.5455380, 15)
 
 
-@pytest.mark.parametrize("path, fmt, said", [
-    ("mavsdk/qgroundcontrol_sample.plan", "plan", "IMAGE_START_CAPTURE (2000) at item 2"),
-    ("mavsdk/qgroundcontrol_sample_with_digicam_control.plan", "plan", "DO_DIGICAM_CONTROL (203) at item 0"),
-    ("mavproxy/cmac-foamy-mission-ccw.txt", "wpl", "DO_LAND_START (189) at item 6"),
-    ("mavsdk/qgroundcontrol_sample_with_survey.plan", "plan", "DO_SET_CAM_TRIGG_DIST (206) at items 2, 4"),
-])
+@pytest.mark.parametrize(
+    "path, fmt, said",
+    [
+        ("mavsdk/qgroundcontrol_sample.plan", "plan", "IMAGE_START_CAPTURE (2000) at item 2"),
+        ("mavsdk/qgroundcontrol_sample_with_digicam_control.plan", "plan", "DO_DIGICAM_CONTROL (203) at item 0"),
+        ("mavproxy/cmac-foamy-mission-ccw.txt", "wpl", "DO_LAND_START (189) at item 6"),
+        ("mavsdk/qgroundcontrol_sample_with_survey.plan", "plan", "DO_SET_CAM_TRIGG_DIST (206) at items 2, 4"),
+    ],
+)
 def test_items_the_nodes_step_over_are_listed_in_ignored(path, fmt, said):
     ignored = mission_files.parse(fmt, _real(path))[1]
     assert any(s.startswith(said) and "step over" in s for s in ignored), ignored
@@ -153,8 +173,9 @@ def test_a_survey_is_flown_as_its_saved_items_and_scans_without_items_are_refuse
     saved = plan["mission"]["items"][1]["TransectStyleComplexItem"]["Items"]
     items, ignored = mission_files.parse("plan", _real("mavsdk/qgroundcontrol_sample_with_survey.plan"))
     assert [it.command for it in items[1:]] == [it["command"] for it in saved]
-    assert [(it.lat_deg, it.alt_m) for it in items[1:] if it.command == 16] == \
-        [(it["params"][4], it["params"][6]) for it in saved if it["command"] == 16]
+    assert [(it.lat_deg, it.alt_m) for it in items[1:] if it.command == 16] == [
+        (it["params"][4], it["params"][6]) for it in saved if it["command"] == 16
+    ]
     assert any(s.startswith("mission.items[1] (survey): flown as the 12 items") for s in ignored)
     where, message = _refused("plan", _real("mavsdk/qgroundcontrol_sample_with_survey_missing_items.plan"))
     assert where == "mission.items[1].TransectStyleComplexItem.Items" and "no saved items" in message
@@ -214,21 +235,36 @@ def test_csv_header_optional_and_speed_items():
     assert [(it.command, it.param2) for it in items if it.command == 178] == [(178, 5.0), (178, 8.0)]
 
 
-@pytest.mark.parametrize("fmt, text, where, words", [
-    ("wpl", "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47\t8\t400\t1\n1\t0\t3\t16\t0\t0\t0\t0\t47.1\tabc\t30\t1\n",
-     "line 3", "longitude 'abc' is not a number"),
-    ("wpl", "QGC WPL 100\n", "line 1", "unsupported WPL version"),
-    ("wpl", "QGC WPL 110\n1\t0\t3\t16\t0\t0\t47.1\t8.1\t30\t1\n", "line 2", "expected 12 fields"),
-    ("wpl", "QGC WPL 110\nnan\t0\t3\t16\t0\t0\t0\t0\t47.1\t8.1\t30\t1\n", "line 2", "seq must be an integer"),
-    ("plan", '{"fileType": "Plan", "mission": {"items": [{"command": 16, "params": [0, 0, 0, 0, 47, "x", 30]}]}}',
-     "mission.items[0].params[5]", "is not a number"),
-    ("plan", '{"fileType": "Plan", "mission": {"items": [{"command": 177, "params": [null, 1, 0, 0, 0, 0, 0]}]}}',
-     "mission.items[0].params[0]", "DO_JUMP target doJumpId nan does not exist"),
-    ("plan", '{"fileType": "Plan",\n "mission": ', "line 2, column 13", "JSON syntax error"),
-    ("csv", "lat,lon,alt\n47.1,8.1,30\n47.2,east,30\n", "line 3, field lon", "'east' is not a number"),
-    ("csv", "lat,lon,alt\n47.1,8.1,30\n95,8.1,30\n", "line 3, field lat", "outside -90..90"),
-    ("csv", "latitude,height\n", "line 1", "unknown column 'height'"),
-])
+@pytest.mark.parametrize(
+    "fmt, text, where, words",
+    [
+        (
+            "wpl",
+            "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47\t8\t400\t1\n1\t0\t3\t16\t0\t0\t0\t0\t47.1\tabc\t30\t1\n",
+            "line 3",
+            "longitude 'abc' is not a number",
+        ),
+        ("wpl", "QGC WPL 100\n", "line 1", "unsupported WPL version"),
+        ("wpl", "QGC WPL 110\n1\t0\t3\t16\t0\t0\t47.1\t8.1\t30\t1\n", "line 2", "expected 12 fields"),
+        ("wpl", "QGC WPL 110\nnan\t0\t3\t16\t0\t0\t0\t0\t47.1\t8.1\t30\t1\n", "line 2", "seq must be an integer"),
+        (
+            "plan",
+            '{"fileType": "Plan", "mission": {"items": [{"command": 16, "params": [0, 0, 0, 0, 47, "x", 30]}]}}',
+            "mission.items[0].params[5]",
+            "is not a number",
+        ),
+        (
+            "plan",
+            '{"fileType": "Plan", "mission": {"items": [{"command": 177, "params": [null, 1, 0, 0, 0, 0, 0]}]}}',
+            "mission.items[0].params[0]",
+            "DO_JUMP target doJumpId nan does not exist",
+        ),
+        ("plan", '{"fileType": "Plan",\n "mission": ', "line 2, column 13", "JSON syntax error"),
+        ("csv", "lat,lon,alt\n47.1,8.1,30\n47.2,east,30\n", "line 3, field lon", "'east' is not a number"),
+        ("csv", "lat,lon,alt\n47.1,8.1,30\n95,8.1,30\n", "line 3, field lat", "outside -90..90"),
+        ("csv", "latitude,height\n", "line 1", "unknown column 'height'"),
+    ],
+)
 def test_invalid_mission_files_say_line_and_field(fmt, text, where, words):
     got_where, message = _refused(fmt, text)
     assert got_where == where and words in message
@@ -237,11 +273,20 @@ def test_invalid_mission_files_say_line_and_field(fmt, text, where, words):
 # -- parameters ------------------------------------------------------------------------------
 def test_qgc_params_file_round_trips():
     values, types = param_files.parse("params", _read("quad.params"))
-    assert values == {"MIS_TAKEOFF_ALT": 2.5, "MPC_XY_CRUISE": 8.0, "MPC_LAND_SPEED": 0.7, "NAV_ACC_RAD": 3.0,
-                      "COM_DISARM_LAND": 2.0}
+    assert values == {
+        "MIS_TAKEOFF_ALT": 2.5,
+        "MPC_XY_CRUISE": 8.0,
+        "MPC_LAND_SPEED": 0.7,
+        "NAV_ACC_RAD": 3.0,
+        "COM_DISARM_LAND": 2.0,
+    }
     assert set(types.values()) == {9}
-    text = param_files.write("params", {n: (v, types[n]) for n, v in values.items()} | {"COM_RC_IN_MODE": (1, 6)},
-                             system_id=3, component_id=1)
+    text = param_files.write(
+        "params",
+        {n: (v, types[n]) for n, v in values.items()} | {"COM_RC_IN_MODE": (1, 6)},
+        system_id=3,
+        component_id=1,
+    )
     again, again_types = param_files.parse("params", text)
     assert again == values | {"COM_RC_IN_MODE": 1.0} and again_types == types | {"COM_RC_IN_MODE": 6}
     assert "3\t1\tCOM_RC_IN_MODE\t1\t6" in text and "3\t1\tMPC_XY_CRUISE\t8.0\t9" in text
@@ -261,22 +306,37 @@ def test_a_real_px4_export_keeps_every_type_through_write_and_read():
 
 
 def test_every_integer_type_code_stays_as_written():
-    text = ("1\t1\tSR0_PARAMS\t10\t1\n1\t1\tACRO_TRAINER\t2\t2\n1\t1\tBATT_CAPACITY\t3300\t3\n"
-            "1\t1\tANGLE_MAX\t4500\t4\n1\t1\tLOG_BITMASK\t176126\t5\n1\t1\tSYS_AUTOSTART\t1030\t6\n"
-            "1\t1\tWPNAV_SPEED\t500\t9\n")
+    text = (
+        "1\t1\tSR0_PARAMS\t10\t1\n1\t1\tACRO_TRAINER\t2\t2\n1\t1\tBATT_CAPACITY\t3300\t3\n"
+        "1\t1\tANGLE_MAX\t4500\t4\n1\t1\tLOG_BITMASK\t176126\t5\n1\t1\tSYS_AUTOSTART\t1030\t6\n"
+        "1\t1\tWPNAV_SPEED\t500\t9\n"
+    )
     values, types = param_files.parse("params", text)
-    assert types == {"SR0_PARAMS": 1, "ACRO_TRAINER": 2, "BATT_CAPACITY": 3, "ANGLE_MAX": 4, "LOG_BITMASK": 5,
-                     "SYS_AUTOSTART": 6, "WPNAV_SPEED": 9}
+    assert types == {
+        "SR0_PARAMS": 1,
+        "ACRO_TRAINER": 2,
+        "BATT_CAPACITY": 3,
+        "ANGLE_MAX": 4,
+        "LOG_BITMASK": 5,
+        "SYS_AUTOSTART": 6,
+        "WPNAV_SPEED": 9,
+    }
     written = param_files.write("params", {n: (values[n], types[n]) for n in values})
     assert param_files.parse("params", written) == (values, types)
     assert "\tSR0_PARAMS\t10\t1\n" in written and "\tBATT_CAPACITY\t3300\t3\n" in written
 
 
-@pytest.mark.parametrize("path, count, some", [
-    ("ardupilot/copter.parm", 78, {"EK2_ENABLE": 1, "FRAME_TYPE": 0, "FLTMODE6": 0, "RC1_MAX": 2000,
-                                   "MOT_THST_EXPO": 0.5}),
-    ("ardupilot/Holybro-S500.param", 33, {"ATC_ACCEL_P_MAX": 70000, "ATC_ANG_YAW_P": 7.2, "MOT_THST_HOVER": 0.25}),
-])
+@pytest.mark.parametrize(
+    "path, count, some",
+    [
+        (
+            "ardupilot/copter.parm",
+            78,
+            {"EK2_ENABLE": 1, "FRAME_TYPE": 0, "FLTMODE6": 0, "RC1_MAX": 2000, "MOT_THST_EXPO": 0.5},
+        ),
+        ("ardupilot/Holybro-S500.param", 33, {"ATC_ACCEL_P_MAX": 70000, "ATC_ANG_YAW_P": 7.2, "MOT_THST_HOVER": 0.25}),
+    ],
+)
 def test_ardupilot_parameter_files_are_read(path, count, some):
     values, types = param_files.parse("parm", _real(path), path)
     assert len(values) == count and types == {}
@@ -299,26 +359,29 @@ def test_plain_and_yaml_sets_round_trip(fmt):
     assert param_files.parse(fmt, text)[0] == values
 
 
-@pytest.mark.parametrize("fmt, text, where, words", [
-    ("params", "1\t1\tMPC_XY_CRUISE\tfast\t9\n", "line 1, field value", "'fast' is not a number"),
-    ("params", "# c\n1\t1\tMPC_XY_CRUISE\t5\n", "line 2", "expected 5 tab-separated fields"),
-    ("params", "1\t1\tCOM_RC_IN_MODE\t1.5\t6\n", "line 1, field value", "not whole, but the type is INT32"),
-    ("params", "1\t1\tSR0_PARAMS\t300\t1\n", "line 1, field value", "outside UINT8's range 0..255"),
-    ("params", "1\t1\tX\t1\t42\n", "line 1, field type", "42 is not a MAV_PARAM_TYPE"),
-    ("params", "1\t1\tX\t1\t10\n", "line 1, field type", "1 UINT8, 2 INT8"),
-    ("parm", "FRAME_CLASS 1\nFRAME_TYPE\n", "line 2", "expected NAME VALUE or NAME,VALUE"),
-    ("parm", "FRAME_CLASS 1 2\n", "line 1", "expected NAME VALUE or NAME,VALUE"),
-    ("parm", "FRAME_CLASS,1\nFRAME_CLASS,2\n", "line 2, field name", "appears twice"),
-    ("parm", "FRAME_CLASS,one\n", "line 1, field value", "'one' is not a number"),
-    ("txt", "MPC_XY_CRUISE=7\nNAV ACC=3\n", "line 2, field name", "is not a parameter name"),
-    ("txt", "MPC_XY_CRUISE 7\n", "line 1", "expected NAME=value"),
-    ("yaml", "MPC_XY_CRUISE: 7\nNAV_ACC_RAD: far\n", "line 2, field value", "'far' is not a number"),
-    ("yaml", "MPC_XY_CRUISE: [7\n", "line 2, column 1", "YAML syntax error"),
-    ("yaml", "- 1\n- 2\n", "line 1", "expected a mapping"),
-    ("txt", "# only a comment\n", "", "no parameters"),
-])
+@pytest.mark.parametrize(
+    "fmt, text, where, words",
+    [
+        ("params", "1\t1\tMPC_XY_CRUISE\tfast\t9\n", "line 1, field value", "'fast' is not a number"),
+        ("params", "# c\n1\t1\tMPC_XY_CRUISE\t5\n", "line 2", "expected 5 tab-separated fields"),
+        ("params", "1\t1\tCOM_RC_IN_MODE\t1.5\t6\n", "line 1, field value", "not whole, but the type is INT32"),
+        ("params", "1\t1\tSR0_PARAMS\t300\t1\n", "line 1, field value", "outside UINT8's range 0..255"),
+        ("params", "1\t1\tX\t1\t42\n", "line 1, field type", "42 is not a MAV_PARAM_TYPE"),
+        ("params", "1\t1\tX\t1\t10\n", "line 1, field type", "1 UINT8, 2 INT8"),
+        ("parm", "FRAME_CLASS 1\nFRAME_TYPE\n", "line 2", "expected NAME VALUE or NAME,VALUE"),
+        ("parm", "FRAME_CLASS 1 2\n", "line 1", "expected NAME VALUE or NAME,VALUE"),
+        ("parm", "FRAME_CLASS,1\nFRAME_CLASS,2\n", "line 2, field name", "appears twice"),
+        ("parm", "FRAME_CLASS,one\n", "line 1, field value", "'one' is not a number"),
+        ("txt", "MPC_XY_CRUISE=7\nNAV ACC=3\n", "line 2, field name", "is not a parameter name"),
+        ("txt", "MPC_XY_CRUISE 7\n", "line 1", "expected NAME=value"),
+        ("yaml", "MPC_XY_CRUISE: 7\nNAV_ACC_RAD: far\n", "line 2, field value", "'far' is not a number"),
+        ("yaml", "MPC_XY_CRUISE: [7\n", "line 2, column 1", "YAML syntax error"),
+        ("yaml", "- 1\n- 2\n", "line 1", "expected a mapping"),
+        ("txt", "# only a comment\n", "", "no parameters"),
+    ],
+)
 def test_invalid_param_files_say_line_and_field(fmt, text, where, words):
     with pytest.raises(FileFormatError) as err:
         param_files.parse(fmt, text)
-    (got_where, message), = err.value.problems
+    ((got_where, message),) = err.value.problems
     assert got_where == where and words in message

@@ -10,20 +10,35 @@ from __future__ import annotations
 import time
 
 import pytest
-from console_stub import real_swarm
 from pymavlink import mavutil
 
+from console_stub import real_swarm
 from imflysim.console import ConsoleService, NodeSpec, mission_files
 from imflysim.mavlink import px4
 from imflysim.mavlink.service import node_ports
 from imflysim.settings import PROJECT_ROOT
 from imflysim.sim.scenarios import load_scenario
 
-PARAMS = {"BAT1_CAPACITY": 4200.0, "BAT1_N_CELLS": 4, "BAT1_R_INTERNAL": 0.01, "BAT1_V_CHARGED": 4.1,
-          "BAT1_V_EMPTY": 3.5, "BAT_CRIT_THR": 0.08, "BAT_EMERGEN_THR": 0.06, "BAT_LOW_THR": 0.2,
-          "COM_ARM_WO_GPS": 1, "COM_DISARM_LAND": 3.0, "COM_LOW_BAT_ACT": 2, "COM_OF_LOSS_T": 2.0,
-          "MIS_TAKEOFF_ALT": 12.0, "NAV_ACC_RAD": 6.0, "RTL_DESCEND_ALT": 25.0, "RTL_LAND_DELAY": 1.0,
-          "RTL_RETURN_ALT": 70.0, "RTL_TYPE": 1}
+PARAMS = {
+    "BAT1_CAPACITY": 4200.0,
+    "BAT1_N_CELLS": 4,
+    "BAT1_R_INTERNAL": 0.01,
+    "BAT1_V_CHARGED": 4.1,
+    "BAT1_V_EMPTY": 3.5,
+    "BAT_CRIT_THR": 0.08,
+    "BAT_EMERGEN_THR": 0.06,
+    "BAT_LOW_THR": 0.2,
+    "COM_ARM_WO_GPS": 1,
+    "COM_DISARM_LAND": 3.0,
+    "COM_LOW_BAT_ACT": 2,
+    "COM_OF_LOSS_T": 2.0,
+    "MIS_TAKEOFF_ALT": 12.0,
+    "NAV_ACC_RAD": 6.0,
+    "RTL_DESCEND_ALT": 25.0,
+    "RTL_LAND_DELAY": 1.0,
+    "RTL_RETURN_ALT": 70.0,
+    "RTL_TYPE": 1,
+}
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +101,7 @@ def test_qgc_and_mavsdk_ports_stay_theirs_while_the_console_talks_to_every_node(
                 data, addr = sock.recvfrom(65535)
                 received[name].append((data, addr))
                 senders.add(addr)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 pass
             if time.monotonic() >= next_hb:
                 next_hb = time.monotonic() + 1.0
@@ -94,8 +109,10 @@ def test_qgc_and_mavsdk_ports_stay_theirs_while_the_console_talks_to_every_node(
                     sock.sendto(hb.pack(tx), addr)
                     tx.seq = (tx.seq + 1) % 256
 
-    threads = [threading.Thread(target=listen, args=("gcs", gcs, 255)),
-               threading.Thread(target=listen, args=("api", api, 245))]
+    threads = [
+        threading.Thread(target=listen, args=("gcs", gcs, 255)),
+        threading.Thread(target=listen, args=("api", api, 245)),
+    ]
     for t in threads:
         t.start()
     try:
@@ -198,7 +215,8 @@ def test_push_to_14_nodes_verified_independently(swarm):
                 assert _read_param(conn, sysid, name) == pytest.approx(PARAMS[name], rel=1e-6), (ids[index], name)
             got = _read_mission(conn, sysid)
             assert [(m.command, m.x, m.y, round(m.z, 2)) for m in got] == [
-                (it.command, round(it.lat_deg * 1e7), round(it.lon_deg * 1e7), round(it.alt_m, 2)) for it in items]
+                (it.command, round(it.lat_deg * 1e7), round(it.lon_deg * 1e7), round(it.alt_m, 2)) for it in items
+            ]
         finally:
             conn.close()
 
@@ -207,8 +225,9 @@ def test_silent_and_refusing_nodes_get_their_own_errors(swarm):
     console, ids, _ = swarm
     console.add_external("ghost", "127.0.0.1", 9, system_id=99)
     try:
-        res = console.push_params(ids[:4] + ["ghost"], {"NAV_ACC_RAD": 7.0, "RTL_RETURN_ALT": 9999.0},
-                                  timeout_s=0.2, retries=1)
+        res = console.push_params(
+            ids[:4] + ["ghost"], {"NAV_ACC_RAD": 7.0, "RTL_RETURN_ALT": 9999.0}, timeout_s=0.2, retries=1
+        )
     finally:
         console.remove("ghost")
     by = {r.node_id: r for r in res.results}
@@ -227,4 +246,3 @@ def test_telemetry_and_commands_over_mavlink(swarm):
     res = console.command(ids[:3], "hold")
     assert all(r.status in ("accepted", "denied", "temporarily_rejected") for r in res.results)
     assert res.ok_count >= 1
-

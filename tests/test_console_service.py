@@ -10,8 +10,8 @@ from __future__ import annotations
 import time
 
 import pytest
-from console_stub import free_stub_endpoints
 
+from console_stub import free_stub_endpoints
 from imflysim import frames
 from imflysim.autopilot.interface import FlightMode, MissionItem
 from imflysim.console import ConsoleService, NodeSpec
@@ -50,8 +50,12 @@ def test_refused_value_unknown_name_and_silent_node_get_their_own_results(swarm)
     console, autopilots = swarm
     autopilots[2].params.set("MPC_XY_VEL_MAX", 12.0)
     t0 = time.monotonic()
-    res = console.push_params(IDS[:3] + ["ghost"], {"MPC_XY_VEL_MAX": 500.0, "MPC_Z_VEL_MAX_UP": 2.5, "NO_SUCH_PARAM": 1},
-                              timeout_s=0.2, retries=1)
+    res = console.push_params(
+        IDS[:3] + ["ghost"],
+        {"MPC_XY_VEL_MAX": 500.0, "MPC_Z_VEL_MAX_UP": 2.5, "NO_SUCH_PARAM": 1},
+        timeout_s=0.2,
+        retries=1,
+    )
     assert time.monotonic() - t0 < 3.0
     by = {r.node_id: r for r in res.results}
     assert by["ghost"].status == "no_answer" and "127.0.0.1:9" in by["ghost"].message
@@ -78,8 +82,10 @@ def test_read_params_all_and_by_name(swarm):
 
 def _mission(n=12):
     items = [MissionItem(seq=0, command=22, lat_deg=47.0, lon_deg=8.0, alt_m=20.0)]
-    items += [MissionItem(seq=k, command=16, lat_deg=47.0 + 0.001 * k, lon_deg=8.0 + 0.0005 * (k % 3), alt_m=30.0 + k)
-              for k in range(1, n - 1)]
+    items += [
+        MissionItem(seq=k, command=16, lat_deg=47.0 + 0.001 * k, lon_deg=8.0 + 0.0005 * (k % 3), alt_m=30.0 + k)
+        for k in range(1, n - 1)
+    ]
     items.append(MissionItem(seq=n - 1, command=20, frame=2))
     return items
 
@@ -92,7 +98,9 @@ def test_mission_push_is_verified_and_a_silent_node_fails_alone(swarm):
     assert by["ghost"].status == "no_answer"
     assert all(by[n].status == "ok" for n in IDS), [by[n] for n in IDS]
     for ap in autopilots:
-        assert [(i.command, round(i.lat_deg * 1e7)) for i in ap.mission] == [(i.command, round(i.lat_deg * 1e7)) for i in items]
+        assert [(i.command, round(i.lat_deg * 1e7)) for i in ap.mission] == [
+            (i.command, round(i.lat_deg * 1e7)) for i in items
+        ]
     assert [(i.command, i.alt_m) for i in console.download_mission("n4")] == [(i.command, i.alt_m) for i in items]
 
 
@@ -116,8 +124,9 @@ def test_a_node_that_forgets_the_upload_midway_is_offered_the_mission_again(swar
     res = console.push_mission(["n1", "n2"], items, timeout_s=0.2, retries=1)
     assert forgot == [4]
     assert [r.status for r in res.results] == ["ok", "ok"], res.results
-    assert [(i.command, round(i.lat_deg * 1e7)) for i in autopilots[2].mission] == \
-        [(i.command, round(i.lat_deg * 1e7)) for i in items]
+    assert [(i.command, round(i.lat_deg * 1e7)) for i in autopilots[2].mission] == [
+        (i.command, round(i.lat_deg * 1e7)) for i in items
+    ]
 
 
 def test_refused_mission_reports_the_ack(swarm):
@@ -144,8 +153,10 @@ def test_formation_offsets_and_altitude_separation(swarm):
 def test_pattern_slots_turn_with_the_path():
     from imflysim.console.formation import per_node
 
-    east = [MissionItem(seq=0, command=16, lat_deg=47.0, lon_deg=8.0, alt_m=30),
-            MissionItem(seq=1, command=16, lat_deg=47.0, lon_deg=8.01, alt_m=30)]
+    east = [
+        MissionItem(seq=0, command=16, lat_deg=47.0, lon_deg=8.0, alt_m=30),
+        MissionItem(seq=1, command=16, lat_deg=47.0, lon_deg=8.01, alt_m=30),
+    ]
     out = per_node(east, ["a", "b", "c"], Formation(type="pattern", pattern="line", spacing_m=40.0))
     for k, side in (("b", 1), ("c", -1)):  # b right of the path, c left; flying east, right is south
         n, e, _ = frames.geodetic_to_ned(out[k][1].lat_deg, out[k][1].lon_deg, 0, 47.0, 8.01, 0)
@@ -195,9 +206,16 @@ def test_a_refusal_longer_than_one_statustext_reaches_the_console_whole(swarm):
     assert reason in console.nodes(["n1"])[0].telemetry.messages
 
 
-@pytest.mark.parametrize("command, args", [("goto", {"lat_deg": 47.0}), ("set_mode", {"mode": "acro"}),
-                                           ("arm", {"force": "yes"}), ("land", {"now": True}),
-                                           ("takeoff", {"alt_rel_m": -5})])
+@pytest.mark.parametrize(
+    "command, args",
+    [
+        ("goto", {"lat_deg": 47.0}),
+        ("set_mode", {"mode": "acro"}),
+        ("arm", {"force": "yes"}),
+        ("land", {"now": True}),
+        ("takeoff", {"alt_rel_m": -5}),
+    ],
+)
 def test_bad_command_arguments_are_refused_before_sending(swarm, command, args):
     console, _ = swarm
     with pytest.raises(CommandArgsError):

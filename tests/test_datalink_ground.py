@@ -38,8 +38,11 @@ def test_a_node_flown_out_of_range_loses_its_link_and_gets_it_back():
         if not reachable:
             assert {g.cause for g in got} == {DropCause.RANGE} and link.node_stats("uav")["station"] is None
         time_s += 10.0
-    assert [(e.time_s, e.state) for e in events] == [(0.0, LinkState.CONNECTED), (20.0, LinkState.LOST),
-                                                     (30.0, LinkState.CONNECTED)]
+    assert [(e.time_s, e.state) for e in events] == [
+        (0.0, LinkState.CONNECTED),
+        (20.0, LinkState.LOST),
+        (30.0, LinkState.CONNECTED),
+    ]
     assert delivered[0] == 40 and delivered[2] == 0 and delivered[3] == 40
     assert link.node_stats("uav")["unreachable"] == {"down": 20, "up": 20}
 
@@ -115,9 +118,11 @@ def test_radio_status_rssi_noise_and_errors_follow_the_firmware():
     edge_dbm = sik.noise_dbm + sik.modem.snr_for_packet_error(0.5, 30)
     power_dbm = 20.0 + edge_dbm - probe.node_stats("uav")["downlink"]["rssi_dbm"]
     weak = {"preset": "sik_915", "tx_power_dbm": power_dbm}
-    edge = _link(("uav", "red"), ground_link={"radio": weak, "propagation": {"model": "two_ray",
-                                                                                "shadowing_sigma_db": 0.0}},
-                 stations=({**STATION, "radio": weak},))
+    edge = _link(
+        ("uav", "red"),
+        ground_link={"radio": weak, "propagation": {"model": "two_ray", "shadowing_sigma_db": 0.0}},
+        stations=({**STATION, "radio": weak},),
+    )
     edge.update(0.0, positions([4000.0], 0.0, 100.0))
     got = [edge.transmit(0, Direction.DOWN, 30, 1.0 + 0.3 * k) for k in range(400)]
     lost = sum(not g.delivered for g in got)
@@ -126,8 +131,14 @@ def test_radio_status_rssi_noise_and_errors_follow_the_firmware():
 
 
 def test_jamming_cuts_the_ground_link_until_switched_off():
-    jammer = {"name": "spot", "position": {"north_m": 2000.0, "east_m": 0.0}, "height_m": 10.0, "eirp_dbm": 40.0,
-              "frequency_hz": 915e6, "bandwidth_hz": 500e3}
+    jammer = {
+        "name": "spot",
+        "position": {"north_m": 2000.0, "east_m": 0.0},
+        "height_m": 10.0,
+        "eirp_dbm": 40.0,
+        "frequency_hz": 915e6,
+        "bandwidth_hz": 500e3,
+    }
     link = _link(("uav", "red"), jammers=[jammer])
     assert link.update(0.0, positions([2500.0], 0.0, 100.0)) == []  # never connected, so nothing lost
     assert link.node_stats("uav")["connected"] is False
@@ -143,12 +154,14 @@ def test_terrain_between_station_and_node():
     lat0 = 32.568 + 1000.0 / 111_000.0
 
     def hill(lat, lon):
-        return 25.0 + 400.0 * np.exp(-(((lat - lat0) * 111_000.0) ** 2 + ((lon - 116.785) * 93_600.0) ** 2)
-                                     / (2 * 200.0 ** 2))
+        return 25.0 + 400.0 * np.exp(
+            -(((lat - lat0) * 111_000.0) ** 2 + ((lon - 116.785) * 93_600.0) ** 2) / (2 * 200.0**2)
+        )
 
     heightmap = CallableHeightmap(hill)
-    link = groundlink(spec(ground_stations=[STATION], line_of_sight={"mode": "block"}), nodes(("uav", "red")),
-                      heightmap=heightmap)
+    link = groundlink(
+        spec(ground_stations=[STATION], line_of_sight={"mode": "block"}), nodes(("uav", "red")), heightmap=heightmap
+    )
     link.update(0.0, positions([2000.0], 0.0, 80.0, ground=heightmap))
     got = [link.transmit(0, Direction.DOWN, 30, 0.5 + 0.01 * k) for k in range(10)]
     assert {g.cause for g in got} == {DropCause.LINE_OF_SIGHT}
@@ -157,9 +170,14 @@ def test_terrain_between_station_and_node():
 
 
 def test_stations_serve_their_camps():
-    link = _link(("r", "red"), ("b", "blue"), stations=({**STATION, "camps": ["red"]},
-                                                        {**STATION, "name": "far", "camps": ["blue"],
-                                                         "position": {"north_m": 50_000.0, "east_m": 0.0}}))
+    link = _link(
+        ("r", "red"),
+        ("b", "blue"),
+        stations=(
+            {**STATION, "camps": ["red"]},
+            {**STATION, "name": "far", "camps": ["blue"], "position": {"north_m": 50_000.0, "east_m": 0.0}},
+        ),
+    )
     link.update(0.0, positions([1000.0, 1000.0], 0.0, 100.0))
     assert link.node_stats("r")["station"] == "gcs" and link.node_stats("b")["station"] is None
     assert link.transmit(1, Direction.DOWN, 30, 0.5).cause == DropCause.RANGE
@@ -172,8 +190,10 @@ def test_stations_serve_their_camps():
 def test_the_same_draws_in_any_process_and_for_any_subset_of_nodes():
     members = [("a", "red"), ("b", "red"), ("c", "red")]
     where = positions([6000.0, 9000.0, 12_000.0], [0.0, 500.0, -500.0], [60.0, 80.0, 100.0])
-    weak = {"radio": {"preset": "sik_915", "tx_power_dbm": 5.0},  # b on the edge, a new shadowing per packet
-            "propagation": {"model": "two_ray", "shadowing_sigma_db": 6.0, "shadowing_correlation_s": 0.0}}
+    weak = {
+        "radio": {"preset": "sik_915", "tx_power_dbm": 5.0},  # b on the edge, a new shadowing per packet
+        "propagation": {"model": "two_ray", "shadowing_sigma_db": 6.0, "shadowing_correlation_s": 0.0},
+    }
     full = _link(*members, ground_link=weak)
     full.update(0.0, where)
     alone = _link(("b", "red"), ground_link=weak)
@@ -181,8 +201,10 @@ def test_the_same_draws_in_any_process_and_for_any_subset_of_nodes():
     copy = pickle.loads(pickle.dumps(full))  # a shard in another process
 
     def send(link, node):
-        return [(g.delivered, g.cause, g.arrival_time_s) for g in
-                (link.transmit(node, Direction(k % 2), 40 + k % 50, 1.0 + 0.05 * k) for k in range(300))]
+        return [
+            (g.delivered, g.cause, g.arrival_time_s)
+            for g in (link.transmit(node, Direction(k % 2), 40 + k % 50, 1.0 + 0.05 * k) for k in range(300))
+        ]
 
     ours = send(full, 1)
     assert ours == send(alone, 0) == send(copy, 1)

@@ -8,15 +8,29 @@ import math
 import numpy as np
 import pytest
 
+from imflysim.datalink import spatial
 from imflysim.datalink.modulation import LORA_SNR_LIMIT_DB, OFDM_RATES, Modem, orthogonal_noncoherent_ser
-from imflysim.datalink.propagation import (antenna_gain_dbi, free_space_loss_db, knife_edge_loss_db,
-                                           log_distance_loss_db, thermal_noise_dbm, two_ray_loss_db)
+from imflysim.datalink.propagation import (
+    antenna_gain_dbi,
+    free_space_loss_db,
+    knife_edge_loss_db,
+    log_distance_loss_db,
+    thermal_noise_dbm,
+    two_ray_loss_db,
+)
 from imflysim.datalink.radio import Radio
 from imflysim.datalink.randomness import correlated_normal_array, normal_array, uniform_array
-from imflysim.datalink import spatial
 from imflysim.datalink.sik import register_dbm, rssi_register, rssi_register_array, txbuf_percent
-from imflysim.schema.datalink import (AntennaPattern, AntennaSpec, GfskSpec, LoraSpec, OfdmSpec, RadioPreset, radio,
-                                      sik_tdm_timing)
+from imflysim.schema.datalink import (
+    AntennaPattern,
+    AntennaSpec,
+    GfskSpec,
+    LoraSpec,
+    OfdmSpec,
+    RadioPreset,
+    radio,
+    sik_tdm_timing,
+)
 
 
 def _snr_for_unit_error(modem: Modem, p: float) -> float:
@@ -30,8 +44,9 @@ def _snr_for_unit_error(modem: Modem, p: float) -> float:
 def test_free_space_and_log_distance_loss():
     # FSPL(1 km, 2.4 GHz) = 20·log10(4π·1000·2.4e9/c) = 100.05 dB
     assert free_space_loss_db(np.array([1000.0]), 2.4e9)[0] == pytest.approx(100.05, abs=0.01)
-    assert free_space_loss_db(np.array([2000.0]), 2.4e9)[0] - free_space_loss_db(np.array([1000.0]), 2.4e9)[0] \
-        == pytest.approx(6.02, abs=0.01)
+    assert free_space_loss_db(np.array([2000.0]), 2.4e9)[0] - free_space_loss_db(np.array([1000.0]), 2.4e9)[
+        0
+    ] == pytest.approx(6.02, abs=0.01)
     d = np.array([10.0, 100.0, 1000.0])
     loss = log_distance_loss_db(d, 915e6, 3.0, 10.0)
     assert loss[0] == pytest.approx(free_space_loss_db(np.array([10.0]), 915e6)[0])
@@ -59,9 +74,10 @@ def test_antenna_patterns():
     e = math.radians(45.0)
     assert at45 - 2.15 == pytest.approx(20 * math.log10(math.cos(math.pi / 2 * math.sin(e)) / math.cos(e)), abs=1e-9)
     sector = AntennaSpec(gain_dbi=14.0, pattern=AntennaPattern.SECTOR, azimuth_deg=90.0, beamwidth_deg=60.0)
-    east, half, behind = (antenna_gain_dbi(sector, np.array([n]), np.array([e]), np.array([0.0]))[0]
-                          for n, e in ((0.0, 1.0), (math.cos(math.radians(60)), math.sin(math.radians(60))),
-                                       (0.0, -1.0)))
+    east, half, behind = (
+        antenna_gain_dbi(sector, np.array([n]), np.array([e]), np.array([0.0]))[0]
+        for n, e in ((0.0, 1.0), (math.cos(math.radians(60)), math.sin(math.radians(60))), (0.0, -1.0))
+    )
     assert east == pytest.approx(14.0)
     assert half == pytest.approx(14.0 - 3.0, abs=1e-6)  # 12·(30/60)² = 3 dB at half the beamwidth off boresight
     assert behind == pytest.approx(14.0 - 25.0)
@@ -137,7 +153,7 @@ def test_a_frames_error_is_its_units_errors_compounded():
     p = np.array([curve.unit_error_scalar(x) for x in snr])
     assert curve.frame_error(snr, np.full(4, 912.0)) == pytest.approx(1 - (1 - p) ** 912, rel=1e-6, abs=1e-15)
     assert curve.frame_error(np.array([60.0]), np.array([8000.0]))[0] < 1e-290  # a perfect link
-    assert curve.frame_error(np.array([-60.0]), np.array([8.0]))[0] == pytest.approx(1 - 0.5 ** 8)
+    assert curve.frame_error(np.array([-60.0]), np.array([8.0]))[0] == pytest.approx(1 - 0.5**8)
 
 
 def test_sik_tdm_timing_is_the_firmwares():
@@ -218,9 +234,21 @@ def test_the_link_table_keeps_what_a_plain_loop_would():
         # the plain loop: every entry in order
         for key in sorted(set(zip(src.tolist(), dst.tolist()))):
             m = (src == key[0]) & (dst == key[1])
-            p = plain.setdefault(key, {"sent": 0, "delivered": 0, "bytes": 0, "dropped": [0] * len(DROP_CAUSES),
-                                       "latency": [], "rssi": np.nan, "snr": np.nan, "distance": np.nan,
-                                       "first": np.inf, "last": -np.inf})
+            p = plain.setdefault(
+                key,
+                {
+                    "sent": 0,
+                    "delivered": 0,
+                    "bytes": 0,
+                    "dropped": [0] * len(DROP_CAUSES),
+                    "latency": [],
+                    "rssi": np.nan,
+                    "snr": np.nan,
+                    "distance": np.nan,
+                    "first": np.inf,
+                    "last": -np.inf,
+                },
+            )
             p["sent"] += int(m.sum())
             p["first"], p["last"] = min(p["first"], times[m].min()), max(p["last"], times[m].max())
             known = distance[m][np.isfinite(distance[m])]
@@ -262,7 +290,7 @@ def test_the_link_shadowing_memo_gives_the_pure_functions_values():
     from imflysim.datalink.shadowing import LinkShadowing
 
     rng = np.random.default_rng(12)
-    keys = rng.integers(0, 2 ** 32, 50).astype(np.uint64)
+    keys = rng.integers(0, 2**32, 50).astype(np.uint64)
     memo = LinkShadowing(99, keys, 2.0)
     t = 0.0
     for _ in range(200):  # packets over 40 s: knots are crossed, links come and go, pairs repeat

@@ -37,9 +37,17 @@ def _run(link, messages, until_s: float, step_s: float = 1 / 30):
 
 
 def _quiet(sigma_db: float = 0.0, correlation_s: float = 2.0, **radio):
-    return spec(inter_uav={"radio": {**WIFI, **radio},
-                           "propagation": {"model": "log_distance", "exponent": 2.0, "shadowing_sigma_db": sigma_db,
-                                           "shadowing_correlation_s": correlation_s}})
+    return spec(
+        inter_uav={
+            "radio": {**WIFI, **radio},
+            "propagation": {
+                "model": "log_distance",
+                "exponent": 2.0,
+                "shadowing_sigma_db": sigma_db,
+                "shadowing_correlation_s": correlation_s,
+            },
+        }
+    )
 
 
 def test_delivery_ratio_against_distance_matches_the_model():
@@ -59,9 +67,12 @@ def test_delivery_ratio_against_distance_matches_the_model():
     units, _ = radio.units_and_airtime(np.array([100]))
     z, w = np.polynomial.hermite_e.hermegauss(60)
     w = w / w.sum()
-    expected = np.array([np.sum(w * (1.0 - radio.modem.packet_error(r + 3.0 * z - radio.noise_dbm,
-                                                                    np.full(z.size, units[0]))))
-                         for r in rssi])
+    expected = np.array(
+        [
+            np.sum(w * (1.0 - radio.modem.packet_error(r + 3.0 * z - radio.noise_dbm, np.full(z.size, units[0]))))
+            for r in rssi
+        ]
+    )
     assert expected.max() > 0.9 and expected.min() < 0.1  # the distances span the waterfall
     got = np.array([sum(d.receiver == f"rx{k}" for d in deliveries) / count for k in range(len(distances))])
     tolerance = 4.0 * np.sqrt(expected * (1 - expected) / count) + 0.01
@@ -73,8 +84,9 @@ def test_latency_is_queueing_airtime_propagation_and_base():
     link = datalink(_quiet(), members)
     link.update_positions(positions([0.0, 900.0], 0.0, 100.0))
     [only], _ = _run(link, [unicast("a", "b", 0.5)], 1.0)
-    assert only.receive_time_s - only.send_time_s == pytest.approx(AIRTIME_100B_S + BASE_S + 900.0 / SPEED_OF_LIGHT_MPS,
-                                                                   rel=1e-9)
+    assert only.receive_time_s - only.send_time_s == pytest.approx(
+        AIRTIME_100B_S + BASE_S + 900.0 / SPEED_OF_LIGHT_MPS, rel=1e-9
+    )
     # Poisson arrivals at half the radio's capacity: the mean wait is M/D/1's ρT / (2(1 − ρ))
     rng = np.random.default_rng(5)
     rho, count = 0.5, 16000
@@ -102,8 +114,11 @@ def test_a_saturated_queue_drops_what_does_not_fit():
     fifo = [(k + 1) * AIRTIME_100B_S + BASE_S + 300.0 / SPEED_OF_LIGHT_MPS for k in range(10)]
     for receiver in ("b", "c"):
         for burst_s in (0.5, 0.9):
-            got = sorted(d.receive_time_s - d.send_time_s for d in deliveries
-                         if d.receiver == receiver and d.send_time_s == burst_s)
+            got = sorted(
+                d.receive_time_s - d.send_time_s
+                for d in deliveries
+                if d.receiver == receiver and d.send_time_s == burst_s
+            )
             assert got == pytest.approx(fifo, rel=1e-9)
         assert sum(d.receiver == receiver and d.cause == DropCause.QUEUE for d in drops) == 30
     assert len(drops) == 60
@@ -156,7 +171,11 @@ def test_multicast_reaches_the_members_only():
     camp = OutgoingMessage("r2", b"rtl", 0.6, MessageKind.CAMP, "red")
     deliveries, _ = _run(link, [group, camp], 1.0)
     assert sorted((d.sender, d.receiver, d.payload) for d in deliveries) == [
-        ("r1", "r2", b"form up"), ("r1", "r3", b"form up"), ("r2", "r1", b"rtl"), ("r2", "r3", b"rtl")]
+        ("r1", "r2", b"form up"),
+        ("r1", "r3", b"form up"),
+        ("r2", "r1", b"rtl"),
+        ("r2", "r3", b"rtl"),
+    ]
     with pytest.raises(ValueError, match="camp 'blue' does not exist"):
         link.step(1.1, [OutgoingMessage("r1", b"x", 1.05, MessageKind.CAMP, "blue")])
     with pytest.raises(ValueError, match="unicast to 'ghost', which is not a node"):
@@ -167,8 +186,14 @@ def test_multicast_reaches_the_members_only():
 
 
 def test_a_jamming_zone_and_its_switch():
-    jammer = {"name": "box", "position": {"north_m": 1000.0, "east_m": 0.0}, "height_m": 75.0, "radius_m": 300.0,
-              "noise_rise_db": 40.0, "start_s": 2.0}
+    jammer = {
+        "name": "box",
+        "position": {"north_m": 1000.0, "east_m": 0.0},
+        "height_m": 75.0,
+        "radius_m": 300.0,
+        "noise_rise_db": 40.0,
+        "start_s": 2.0,
+    }
     members = nodes(("tx", "red"), ("inside", "red"), ("outside", "red"))
     link = datalink(spec(inter_uav={"radio": WIFI}, jammers=[jammer]), members)
     link.update_positions(positions([0.0, 1000.0, -1000.0], 0.0, 100.0))
@@ -192,8 +217,13 @@ def test_a_jamming_zone_and_its_switch():
 
 def test_a_jammer_hits_only_its_band():
     def jammer(frequency_hz: float) -> dict:
-        return {"name": "j", "position": {"north_m": 0.0, "east_m": 600.0}, "eirp_dbm": 50.0,
-                "frequency_hz": frequency_hz, "bandwidth_hz": 20e6}
+        return {
+            "name": "j",
+            "position": {"north_m": 0.0, "east_m": 600.0},
+            "eirp_dbm": 50.0,
+            "frequency_hz": frequency_hz,
+            "bandwidth_hz": 20e6,
+        }
 
     members = nodes(("tx", "red"), ("rx", "red"))
     for frequency_hz, jammed in ((915e6, False), (2.437e9, True)):
@@ -208,7 +238,7 @@ def _hill(height_m: float) -> CallableHeightmap:
 
     def ground(lat, lon):
         r2 = ((lat - lat0) * 111_000.0) ** 2 + ((lon - lon0) * 93_600.0) ** 2
-        return 25.0 + height_m * np.exp(-r2 / (2 * 150.0 ** 2))
+        return 25.0 + height_m * np.exp(-r2 / (2 * 150.0**2))
 
     return CallableHeightmap(ground)
 
@@ -250,8 +280,17 @@ def test_deterministic_per_seed_and_free_of_arrival_order():
         return out
 
     def flat(results) -> list:
-        return [(tuple(r.deliveries.sender), tuple(r.deliveries.receiver), tuple(r.deliveries.receive_time_s),
-                 tuple(r.deliveries.rssi_dbm), tuple(r.drops.cause), tuple(r.drops.receiver)) for r in results]
+        return [
+            (
+                tuple(r.deliveries.sender),
+                tuple(r.deliveries.receiver),
+                tuple(r.deliveries.receive_time_s),
+                tuple(r.deliveries.rssi_dbm),
+                tuple(r.drops.cause),
+                tuple(r.drops.receiver),
+            )
+            for r in results
+        ]
 
     first, again, shuffled, other = run(7), run(7), run(7, shuffle=True), run(8)
     assert flat(first) == flat(again) == flat(shuffled)
@@ -269,20 +308,43 @@ def test_ranges_positions_and_the_ideal_link():
     ideal = datalink(spec(enabled=False), members)
     result = ideal.step(0.5, [broadcast("a", 0.4), unicast("c", "b", 0.45)])
     assert sorted((d.sender, d.receiver, d.receive_time_s) for d in result.deliveries) == [
-        ("a", "b", 0.4), ("a", "c", 0.4), ("c", "b", 0.45)]
+        ("a", "b", 0.4),
+        ("a", "c", 0.4),
+        ("c", "b", 0.45),
+    ]
 
 
 def test_link_and_node_statistics_have_the_issue_shape():
     members = nodes(("r1", "red"), ("r2", "red"), ("b1", "blue"), ("b2", "blue"))
     link = datalink(spec(inter_uav={"radio": WIFI}), members)
     link.update_positions(positions([0.0, 500.0, 100.0, 700.0], 0.0, 100.0))
-    _run(link, [broadcast(s, 0.05 * k + 0.01 * j) for k in range(20) for j, s in enumerate(("r1", "r2", "b1", "b2"))]
-         + [unicast("r1", "b1", 1.2)], 1.5)
+    _run(
+        link,
+        [broadcast(s, 0.05 * k + 0.01 * j) for k in range(20) for j, s in enumerate(("r1", "r2", "b1", "b2"))]
+        + [unicast("r1", "b1", 1.2)],
+        1.5,
+    )
     rows = link.link_stats()
-    assert {(r["src"], r["dst"]) for r in rows} == {("r1", "r2"), ("r2", "r1"), ("b1", "b2"), ("b2", "b1"),
-                                                    ("r1", "b1")}
-    keys = {"src", "dst", "sent", "delivered", "dropped", "latency_ms_p50", "latency_ms_p95", "rssi_dbm", "snr_db",
-            "distance_m", "throughput_bps"}
+    assert {(r["src"], r["dst"]) for r in rows} == {
+        ("r1", "r2"),
+        ("r2", "r1"),
+        ("b1", "b2"),
+        ("b2", "b1"),
+        ("r1", "b1"),
+    }
+    keys = {
+        "src",
+        "dst",
+        "sent",
+        "delivered",
+        "dropped",
+        "latency_ms_p50",
+        "latency_ms_p95",
+        "rssi_dbm",
+        "snr_db",
+        "distance_m",
+        "throughput_bps",
+    }
     for row in rows:
         assert set(row) == keys
     r12 = next(r for r in rows if (r["src"], r["dst"]) == ("r1", "r2"))
@@ -292,8 +354,7 @@ def test_link_and_node_statistics_have_the_issue_shape():
     cross = next(r for r in rows if (r["src"], r["dst"]) == ("r1", "b1"))
     assert cross["dropped"] == {"channel": 1} and cross["latency_ms_p50"] is None
     assert {(r["src"], r["dst"]) for r in link.link_stats(node_id="b2")} == {("b1", "b2"), ("b2", "b1")}
-    assert {(r["src"], r["dst"]) for r in link.link_stats(camp="blue")} == {("b1", "b2"), ("b2", "b1"),
-                                                                            ("r1", "b1")}
+    assert {(r["src"], r["dst"]) for r in link.link_stats(camp="blue")} == {("b1", "b2"), ("b2", "b1"), ("r1", "b1")}
     node = link.node_stats("r1")
     assert node["messages_sent"] == 21 and node["out"]["links"] == 2 and node["in"]["links"] == 1
     assert node["channel"] == 0 and link.node_stats("b1")["channel"] == 1
@@ -320,15 +381,20 @@ def test_every_addressed_reception_is_decided_once():
         if kind == "b":
             messages.append(OutgoingMessage(sender, bytes([k % 256]) * size, t))
         elif kind == "u":
-            messages.append(OutgoingMessage(sender, bytes(size), t, MessageKind.UNICAST,
-                                            f"n{(int(sender[1:]) + 1 + rng.integers(0, 14)) % 15}"))
+            messages.append(
+                OutgoingMessage(
+                    sender, bytes(size), t, MessageKind.UNICAST, f"n{(int(sender[1:]) + 1 + rng.integers(0, 14)) % 15}"
+                )
+            )
         else:
             camp = "red" if kind == "c" else "blue-group"
-            messages.append(OutgoingMessage(sender, bytes(size), t,
-                                            MessageKind.CAMP if kind == "c" else MessageKind.GROUP, camp))
+            messages.append(
+                OutgoingMessage(sender, bytes(size), t, MessageKind.CAMP if kind == "c" else MessageKind.GROUP, camp)
+            )
     deliveries, drops = _run(link, messages, 4.0)
-    outcomes = [(d.sender, d.receiver, d.send_time_s) for d in deliveries] + \
-               [(d.sender, d.receiver, d.send_time_s) for d in drops]
+    outcomes = [(d.sender, d.receiver, d.send_time_s) for d in deliveries] + [
+        (d.sender, d.receiver, d.send_time_s) for d in drops
+    ]
     assert len(outcomes) == len(set(outcomes))  # nothing decided twice (send times are distinct)
     camp_of = {m.node_id: m.camp for m in members}
     expected = 0
@@ -338,10 +404,12 @@ def test_every_addressed_reception_is_decided_once():
         for r in range(15):
             if r == s:
                 continue
-            addressed = (m.kind == MessageKind.BROADCAST
-                         or (m.kind == MessageKind.UNICAST and m.destination == f"n{r}")
-                         or (m.kind == MessageKind.CAMP and camp_of[f"n{r}"] == m.destination)
-                         or (m.kind == MessageKind.GROUP and camp_of[f"n{r}"] + "-group" == m.destination))
+            addressed = (
+                m.kind == MessageKind.BROADCAST
+                or (m.kind == MessageKind.UNICAST and m.destination == f"n{r}")
+                or (m.kind == MessageKind.CAMP and camp_of[f"n{r}"] == m.destination)
+                or (m.kind == MessageKind.GROUP and camp_of[f"n{r}"] + "-group" == m.destination)
+            )
             same_channel = camp_of[f"n{r}"] == camp_of[m.sender]
             near = math.dist((north[s], east[s], down[s]), (north[r], east[r], down[r])) <= 3000.0
             expected += addressed and ((same_channel and near) or m.kind == MessageKind.UNICAST)

@@ -13,8 +13,15 @@ import yaml
 from imflysim.datalink.ground import GroundLink
 from imflysim.datalink.network import DataLink
 from imflysim.errors import ScenarioError
-from imflysim.schema.datalink import (RADIO_PRESETS, AntennaPattern, DatalinkSpec, ModulationKind, RadioPreset,
-                                      RadioSpec, radio)
+from imflysim.schema.datalink import (
+    RADIO_PRESETS,
+    AntennaPattern,
+    DatalinkSpec,
+    ModulationKind,
+    RadioPreset,
+    RadioSpec,
+    radio,
+)
 from imflysim.sim.scenarios import validate_scenario
 from scenario_factory import scenario_dict
 
@@ -71,29 +78,59 @@ def test_the_worked_example_validates_and_builds():
     assert not ground.ideal and len(ground.stations) == 2
 
 
-@pytest.mark.parametrize("mutate, path, words", [
-    (lambda d: d["datalink"]["inter_uav"]["radio"].update(tx_power_dbm=99), "datalink.inter_uav.radio.tx_power_dbm",
-     "less than or equal to 40"),
-    (lambda d: d["datalink"]["inter_uav"]["radio"].update(preset="nope"), "datalink.inter_uav.radio",
-     "unknown radio preset 'nope'"),
-    (lambda d: d["datalink"]["inter_uav"]["radio"].update(modulation={"data_rate_bps": 11e6}),
-     "datalink.inter_uav.radio.modulation.ofdm.data_rate_bps", "not an 802.11a/g rate"),
-    (lambda d: d["datalink"]["ground_link"]["radio"].update(modulation={"kind": "lora", "bandwidth_hz": 100e3}),
-     "datalink.ground_link.radio.modulation.lora.bandwidth_hz", "not a LoRa bandwidth"),
-    (lambda d: d["datalink"]["jammers"][0].update(radius_m=100), "datalink.jammers[0]", "either eirp_dbm"),
-    (lambda d: d["datalink"]["jammers"][0].update(end_s=10), "datalink.jammers[0]", "must be after start_s"),
-    (lambda d: d["datalink"]["jammers"][1].update(frequency_hz=2.4e9), "datalink.jammers[1]",
-     "frequency_hz and bandwidth_hz go together"),
-    (lambda d: d["datalink"]["ground_stations"].append(copy.deepcopy(d["datalink"]["ground_stations"][0])),
-     "datalink", "names must be unique"),
-    (lambda d: d["datalink"]["inter_uav"].update(radio={"preset": "sik_915"}), "datalink.inter_uav",
-     "tdm is the duplex of a radio pair"),
-    (lambda d: d["datalink"]["inter_uav"]["propagation"].update(model="okumura"),
-     "datalink.inter_uav.propagation.model", "free_space"),
-    (lambda d: d["datalink"]["line_of_sight"].update(k_factor=0), "datalink.line_of_sight.k_factor",
-     "greater than or equal to 0.5"),
-    (lambda d: d["datalink"].update(jamers=[]), "datalink.jamers", "unknown field"),
-])
+@pytest.mark.parametrize(
+    "mutate, path, words",
+    [
+        (
+            lambda d: d["datalink"]["inter_uav"]["radio"].update(tx_power_dbm=99),
+            "datalink.inter_uav.radio.tx_power_dbm",
+            "less than or equal to 40",
+        ),
+        (
+            lambda d: d["datalink"]["inter_uav"]["radio"].update(preset="nope"),
+            "datalink.inter_uav.radio",
+            "unknown radio preset 'nope'",
+        ),
+        (
+            lambda d: d["datalink"]["inter_uav"]["radio"].update(modulation={"data_rate_bps": 11e6}),
+            "datalink.inter_uav.radio.modulation.ofdm.data_rate_bps",
+            "not an 802.11a/g rate",
+        ),
+        (
+            lambda d: d["datalink"]["ground_link"]["radio"].update(modulation={"kind": "lora", "bandwidth_hz": 100e3}),
+            "datalink.ground_link.radio.modulation.lora.bandwidth_hz",
+            "not a LoRa bandwidth",
+        ),
+        (lambda d: d["datalink"]["jammers"][0].update(radius_m=100), "datalink.jammers[0]", "either eirp_dbm"),
+        (lambda d: d["datalink"]["jammers"][0].update(end_s=10), "datalink.jammers[0]", "must be after start_s"),
+        (
+            lambda d: d["datalink"]["jammers"][1].update(frequency_hz=2.4e9),
+            "datalink.jammers[1]",
+            "frequency_hz and bandwidth_hz go together",
+        ),
+        (
+            lambda d: d["datalink"]["ground_stations"].append(copy.deepcopy(d["datalink"]["ground_stations"][0])),
+            "datalink",
+            "names must be unique",
+        ),
+        (
+            lambda d: d["datalink"]["inter_uav"].update(radio={"preset": "sik_915"}),
+            "datalink.inter_uav",
+            "tdm is the duplex of a radio pair",
+        ),
+        (
+            lambda d: d["datalink"]["inter_uav"]["propagation"].update(model="okumura"),
+            "datalink.inter_uav.propagation.model",
+            "free_space",
+        ),
+        (
+            lambda d: d["datalink"]["line_of_sight"].update(k_factor=0),
+            "datalink.line_of_sight.k_factor",
+            "greater than or equal to 0.5",
+        ),
+        (lambda d: d["datalink"].update(jamers=[]), "datalink.jamers", "unknown field"),
+    ],
+)
 def test_bad_values_are_refused_at_their_path(mutate, path, words):
     data = _example()
     mutate(data)
@@ -102,19 +139,31 @@ def test_bad_values_are_refused_at_their_path(mutate, path, words):
     assert words in problems[path]
 
 
-@pytest.mark.parametrize("mutate, words", [
-    (lambda d: d["datalink"]["inter_uav"]["group_radios"].update(ghost={"preset": "wifi_mesh_2g4"}),
-     "datalink.inter_uav.group_radios: 'ghost' is not a group (scouts, relay, raiders)"),
-    (lambda d: d["datalink"]["ground_stations"][0].update(camps=["green"]),
-     "datalink.ground_stations[0].camps: 'green' is not a camp (red, blue)"),
-    (lambda d: d["datalink"]["ground_stations"].pop(1), "datalink.ground_stations: no station serves camp 'blue'"),
-    (lambda d: d["datalink"]["inter_uav"].update(camp_channels={"green": 2}),
-     "datalink.inter_uav.camp_channels: 'green' is not a camp"),
-    (lambda d: d["datalink"]["inter_uav"].update(
-        camp_channels={"red": 0, "blue": 0},
-        group_radios={"relay": {"preset": "wifi_mesh_2g4", "modulation": {"kind": "gfsk"}}}),
-     "share the channel at 2437 MHz but not a modulation their radios both decode"),
-])
+@pytest.mark.parametrize(
+    "mutate, words",
+    [
+        (
+            lambda d: d["datalink"]["inter_uav"]["group_radios"].update(ghost={"preset": "wifi_mesh_2g4"}),
+            "datalink.inter_uav.group_radios: 'ghost' is not a group (scouts, relay, raiders)",
+        ),
+        (
+            lambda d: d["datalink"]["ground_stations"][0].update(camps=["green"]),
+            "datalink.ground_stations[0].camps: 'green' is not a camp (red, blue)",
+        ),
+        (lambda d: d["datalink"]["ground_stations"].pop(1), "datalink.ground_stations: no station serves camp 'blue'"),
+        (
+            lambda d: d["datalink"]["inter_uav"].update(camp_channels={"green": 2}),
+            "datalink.inter_uav.camp_channels: 'green' is not a camp",
+        ),
+        (
+            lambda d: d["datalink"]["inter_uav"].update(
+                camp_channels={"red": 0, "blue": 0},
+                group_radios={"relay": {"preset": "wifi_mesh_2g4", "modulation": {"kind": "gfsk"}}},
+            ),
+            "share the channel at 2437 MHz but not a modulation their radios both decode",
+        ),
+    ],
+)
 def test_references_are_checked_and_named(mutate, words):
     data = _example()
     mutate(data)
@@ -125,8 +174,10 @@ def test_references_are_checked_and_named(mutate, words):
 def test_ofdm_rates_may_share_a_channel():
     data = _example()
     data["datalink"]["inter_uav"]["camp_channels"] = {"red": 0, "blue": 0}
-    data["datalink"]["inter_uav"]["group_radios"]["relay"] = {"preset": "wifi_mesh_2g4",
-                                                             "modulation": {"data_rate_bps": 24e6}}
+    data["datalink"]["inter_uav"]["group_radios"]["relay"] = {
+        "preset": "wifi_mesh_2g4",
+        "modulation": {"data_rate_bps": 24e6},
+    }
     assert validate_scenario(data, "s.yaml").datalink.channel_of_camp(["red", "blue"]) == {"red": 0, "blue": 0}
 
 

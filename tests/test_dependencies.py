@@ -29,5 +29,7 @@ def test_pymavlink_is_pinned_to_the_version_installed():
 
 def test_the_lock_pins_what_pyproject_pins():
     lock = (ROOT / "requirements.lock").read_text().splitlines()
-    pinned = {line.split("==")[0].lower(): line.split("==")[1] for line in lock if "==" in line and not line[0].isspace()}
+    pinned = {
+        line.split("==")[0].lower(): line.split("==")[1] for line in lock if "==" in line and not line[0].isspace()
+    }
     assert pinned["pymavlink"] == next(iter(_requirement("pymavlink").specifier)).version

@@ -10,8 +10,8 @@ from fastapi.testclient import TestClient
 
 from imflysim.errors import ScenarioError
 from imflysim.physics.environment import Environment
-from imflysim.sim.scenarios import validate_scenario
 from imflysim.sim.client import NodeClient
+from imflysim.sim.scenarios import validate_scenario
 from imflysim.sim.simulation import Simulation
 from scenario_factory import make_scenario, scenario_dict
 
@@ -23,6 +23,7 @@ def _wind_test_sim(estimator: str = "ekf") -> Simulation:
     return Simulation(make_scenario(groups=[group], environment={"wind": WEST_WIND}))
 
 
+@pytest.mark.slow
 def test_fixed_wing_ground_velocity_minus_air_velocity_is_the_configured_wind():
     sim = _wind_test_sim()
     h = NodeClient(sim, 0)
@@ -76,6 +77,7 @@ def test_weather_presets_set_wind_and_turbulence_and_fields_override():
         validate_scenario(scenario_dict(environment={"wind": {"gusts": {"duration_s": 30, "interval_s": 10}}}))
 
 
+@pytest.mark.slow
 def test_gusts_are_flown_and_deterministic():
     env = {"wind": {"speed_mps": 5.0, "gusts": {"amplitude_mps": 6.0, "duration_s": 2.0, "interval_s": 6.0}}}
     runs = []

@@ -21,8 +21,14 @@ from imflysim.sim.simulation import Simulation
 from scenario_factory import make_scenario
 
 QUAD_MISSION = [(0, 0, 20, 22), (150, 0, 20, 16), (150, 150, 30, 16), (0, 150, 20, 16), (0, 0, 0, 21)]
-FW_MISSION = [(300, 0, 40, 22), (700, 200, 50, 16), (500, 600, 50, 16), (0, 400, 50, 16), (-700, 0, 40, 16),
-              (0, 0, 0, 21)]
+FW_MISSION = [
+    (300, 0, 40, 22),
+    (700, 200, 50, 16),
+    (500, 600, 50, 16),
+    (0, 400, 50, 16),
+    (-700, 0, 40, 16),
+    (0, 0, 0, 21),
+]
 
 
 def _items(plan):
@@ -76,8 +82,7 @@ def _rms(values) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("model, plan, until_s", [("imfly_quad", QUAD_MISSION, 300.0),
-                                                  ("imfly_fw", FW_MISSION, 400.0)])
+@pytest.mark.parametrize("model, plan, until_s", [("imfly_quad", QUAD_MISSION, 300.0), ("imfly_fw", FW_MISSION, 400.0)])
 def test_estimator_accuracy_over_a_mission_with_default_sensors(model, plan, until_s):
     sim = one(model, 0.0, estimator="ekf")
     h = NodeClient(sim, 0)
@@ -101,14 +106,19 @@ def test_missions_complete_with_300_ms_gps_latency_and_10_percent_loss(model, pl
     items = []
     for n, e, alt, cmd in plan:
         name = {22: "takeoff", 16: "waypoint", 21: "land"}[cmd]
-        item = {"command": name, "alt_m": alt} if name != "land" else {"command": "land", "north_m": n,
-                                                                       "east_m": e}
+        item = {"command": name, "alt_m": alt} if name != "land" else {"command": "land", "north_m": n, "east_m": e}
         if name == "waypoint":
             item.update(north_m=n, east_m=e)
         items.append(item)
     sensors = {"gps": {"latency_s": 0.3, "loss": {"rate": 0.1, "mean_burst_samples": 3}}}
-    group = {"name": "v", "model": model, "camp": "red", "altitude_m": 0, "sensors": sensors,
-             "mission": {"items": items}}
+    group = {
+        "name": "v",
+        "model": model,
+        "camp": "red",
+        "altitude_m": 0,
+        "sensors": sensors,
+        "mission": {"items": items},
+    }
     sim = Simulation(make_scenario(groups=[group]))
     gps = sim.shards[0].sensors.groups[0][1].gps
     assert gps.spec.latency_s == 0.3 and sim.shards[0].fleet.groups[0].estimator.ekf.gps_delay_s[0] == 0.3
@@ -130,8 +140,13 @@ def test_arming_waits_for_a_converged_estimate_and_a_fix():
 
 
 def test_autostart_arms_once_the_estimate_has_converged():
-    group = {"name": "v", "model": "imfly_quad", "camp": "red", "altitude_m": 0,
-             "mission": {"items": [{"command": "takeoff", "alt_m": 10}, {"command": "land"}]}}
+    group = {
+        "name": "v",
+        "model": "imfly_quad",
+        "camp": "red",
+        "altitude_m": 0,
+        "mission": {"items": [{"command": "takeoff", "alt_m": 10}, {"command": "land"}]},
+    }
     sim = Simulation(make_scenario(groups=[group]))
     h = NodeClient(sim, 0)
     assert not h.armed and h.mode is FlightMode.MISSION
@@ -157,11 +172,20 @@ def test_estimator_truth_arms_at_once():
 @pytest.mark.slow
 def test_gps_loss_degrades_the_estimate_without_a_jump_and_the_failsafe_holds_altitude():
     failures = [{"sensor": "gps", "kind": "stop", "at_s": 40.0, "duration_s": 25.0}]
-    group = {"name": "v", "model": "imfly_quad", "camp": "red", "altitude_m": 0,
-             "sensors": {"failures": failures},
-             "mission": {"items": [{"command": "takeoff", "alt_m": 20},
-                                   {"command": "waypoint", "north_m": 300, "east_m": 0, "alt_m": 20},
-                                   {"command": "land"}]}}
+    group = {
+        "name": "v",
+        "model": "imfly_quad",
+        "camp": "red",
+        "altitude_m": 0,
+        "sensors": {"failures": failures},
+        "mission": {
+            "items": [
+                {"command": "takeoff", "alt_m": 20},
+                {"command": "waypoint", "north_m": 300, "east_m": 0, "alt_m": 20},
+                {"command": "land"},
+            ]
+        },
+    }
     sim = Simulation(make_scenario(groups=[group]))
     h = NodeClient(sim, 0)
     group_ap = sim.shards[0].fleet.groups[0]

@@ -7,9 +7,8 @@ import numpy as np
 import pymap3d
 import pytest
 
-from imflysim import frames
-
 import wgs84
+from imflysim import frames
 
 ORIGIN = (32.568, 116.785, 25.0)
 
@@ -38,11 +37,13 @@ def test_unit_constants():
 
 def _rot(q):
     w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _euler_matrix(roll, pitch, yaw):
@@ -117,7 +118,7 @@ def test_down_is_along_the_origins_vertical():
     # a point at the origin's altitude 600 m east lies d²/2N below the plane (N: prime-vertical radius)
     lat, lon, alt = wgs84.ned_to_geodetic(0.0, 600.0, 0.0, ZURICH.origin)
     n, e, d = ZURICH.ned(lat, lon, ZURICH.alt_m)
-    assert abs(e - 600.0) < 1e-3 and d == pytest.approx(600.0 ** 2 / (2 * 6_389_000), rel=0.01)
+    assert abs(e - 600.0) < 1e-3 and d == pytest.approx(600.0**2 / (2 * 6_389_000), rel=0.01)
 
 
 def test_frame_change_is_exact_and_inverts():

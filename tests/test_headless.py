@@ -15,6 +15,7 @@ from imflysim.sim.simulation import Simulation
 SCENARIOS = sorted((Path(__file__).parents[1] / "scenarios").glob("*.yaml"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.name)
 def test_every_shipped_scenario_flies_30_s(path):
     scenario = load_scenario(path)
@@ -85,10 +86,22 @@ def test_bench_rejects_bad_arguments(capsys):
 
 
 def test_bench_with_telemetry_streams_to_a_listening_gcs(capsys):
-    from test_mavlink_protocol import free_offset  # (moves to a helpers module with issue 11 §5)
+    from mavlink_client import free_offset
 
-    args = ["bench", "--vehicles", "2", "--model", "imfly_quad", "--seconds", "2", "--repeats", "1", "--telemetry",
-            "--port-offset", str(free_offset())]
+    args = [
+        "bench",
+        "--vehicles",
+        "2",
+        "--model",
+        "imfly_quad",
+        "--seconds",
+        "2",
+        "--repeats",
+        "1",
+        "--telemetry",
+        "--port-offset",
+        str(free_offset()),
+    ]
     assert main(args) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["ratio_core_with_telemetry_to_bare"] > 0

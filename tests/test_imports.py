@@ -8,10 +8,27 @@ PKG = Path(__file__).parents[1] / "backend" / "imflysim"
 LEAVES = {"frames", "errors", "settings", "ports"}
 # package → packages it must not import (ARCHITECTURE.md's table, plus "nothing above")
 FORBIDDEN = {
-    "schema": {"fastapi", "imflysim.api", "imflysim.sim", "imflysim.physics", "imflysim.runtime", "imflysim.referee",
-               "imflysim.console", "imflysim.mavlink", "imflysim.autopilot"},
-    "physics": {"imflysim.mavlink", "imflysim.api", "imflysim.referee", "imflysim.sim", "imflysim.runtime",
-                "imflysim.console", "imflysim.autopilot", "fastapi"},
+    "schema": {
+        "fastapi",
+        "imflysim.api",
+        "imflysim.sim",
+        "imflysim.physics",
+        "imflysim.runtime",
+        "imflysim.referee",
+        "imflysim.console",
+        "imflysim.mavlink",
+        "imflysim.autopilot",
+    },
+    "physics": {
+        "imflysim.mavlink",
+        "imflysim.api",
+        "imflysim.referee",
+        "imflysim.sim",
+        "imflysim.runtime",
+        "imflysim.console",
+        "imflysim.autopilot",
+        "fastapi",
+    },
     "sensors": {"imflysim.mavlink", "imflysim.api", "imflysim.runtime", "imflysim.referee", "imflysim.console"},
     "autopilot": {"imflysim.api", "imflysim.referee", "imflysim.runtime", "imflysim.console", "fastapi"},
     "mavlink": {"imflysim.api", "imflysim.referee", "imflysim.runtime", "imflysim.console", "fastapi"},
@@ -21,16 +38,52 @@ FORBIDDEN = {
     "console": {"imflysim.referee", "imflysim.api", "imflysim.runtime", "fastapi", "imflysim.sim"},
     "referee": {"imflysim.console", "imflysim.api", "fastapi"},
     "runtime": {"imflysim.api", "fastapi"},
-    "access": {"imflysim.api", "imflysim.runtime", "imflysim.referee", "imflysim.console", "imflysim.sim",
-               "imflysim.mavlink", "imflysim.autopilot", "imflysim.physics", "fastapi", "starlette"},
-    "camera": {"imflysim.api", "imflysim.mavlink", "imflysim.runtime", "imflysim.referee", "imflysim.console",
-               "fastapi"},
-    "px4sim": {"imflysim.api", "imflysim.referee", "imflysim.console", "imflysim.runtime", "imflysim.sim",
-               "imflysim.autopilot", "fastapi"},
-    "recording": {"imflysim.api", "imflysim.referee", "imflysim.runtime", "imflysim.console", "imflysim.mavlink",
-                  "fastapi"},
-    "validation": {"imflysim.api", "imflysim.referee", "imflysim.console", "imflysim.runtime", "imflysim.mavlink",
-                   "imflysim.sim", "fastapi"},
+    "access": {
+        "imflysim.api",
+        "imflysim.runtime",
+        "imflysim.referee",
+        "imflysim.console",
+        "imflysim.sim",
+        "imflysim.mavlink",
+        "imflysim.autopilot",
+        "imflysim.physics",
+        "fastapi",
+        "starlette",
+    },
+    "camera": {
+        "imflysim.api",
+        "imflysim.mavlink",
+        "imflysim.runtime",
+        "imflysim.referee",
+        "imflysim.console",
+        "fastapi",
+    },
+    "px4sim": {
+        "imflysim.api",
+        "imflysim.referee",
+        "imflysim.console",
+        "imflysim.runtime",
+        "imflysim.sim",
+        "imflysim.autopilot",
+        "fastapi",
+    },
+    "recording": {
+        "imflysim.api",
+        "imflysim.referee",
+        "imflysim.runtime",
+        "imflysim.console",
+        "imflysim.mavlink",
+        "fastapi",
+    },
+    "validation": {
+        "imflysim.api",
+        "imflysim.referee",
+        "imflysim.console",
+        "imflysim.runtime",
+        "imflysim.mavlink",
+        "imflysim.sim",
+        "fastapi",
+    },
 }
 for leaf in LEAVES:
     FORBIDDEN[leaf] = {"imflysim." + p for p in FORBIDDEN} - {"imflysim." + x for x in LEAVES} | {"fastapi"}
@@ -76,8 +129,12 @@ def test_no_module_imports_another_packages_private_names():
         owner = _owner(path)
         tree = ast.parse(path.read_text(), str(path))
         for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0 and node.module.startswith(
-                    "imflysim."):
+            if (
+                isinstance(node, ast.ImportFrom)
+                and node.module
+                and node.level == 0
+                and node.module.startswith("imflysim.")
+            ):
                 source = node.module.split(".")[1]
                 private = [a.name for a in node.names if a.name.startswith("_")]
                 if private and source != owner:

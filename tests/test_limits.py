@@ -42,8 +42,11 @@ def test_an_oversized_body_is_413_and_changes_nothing(api_settings):
             detail = r.json()["detail"]
             assert "PUT /api/scenario" in detail and "65536-byte limit" in detail and "nothing was changed" in detail
             # the same without a Content-Length (chunked): counted as it arrives
-            r = client.put("/api/scenario", content=(big[k:k + 4096].encode() for k in range(0, len(big), 4096)),
-                           headers={"content-type": "application/yaml"})
+            r = client.put(
+                "/api/scenario",
+                content=(big[k : k + 4096].encode() for k in range(0, len(big), 4096)),
+                headers={"content-type": "application/yaml"},
+            )
             assert r.status_code == 413 and "larger than the 65536-byte limit" in r.json()["detail"]
             assert _unchanged(runtime, scenario, snapshot)
             r = client.put("/api/scenario", content=PAIR_YAML, headers={"content-type": "application/yaml"})
@@ -71,11 +74,15 @@ def _csv_mission(n: int) -> str:
 
 
 def test_a_mission_file_with_more_items_than_a_node_takes_is_refused(api_client):
-    r = api_client.post("/api/console/files/mission", json={"format": "csv", "content": _csv_mission(MAX_MISSION_ITEMS + 1),
-                                                            "filename": "long.csv"})
+    r = api_client.post(
+        "/api/console/files/mission",
+        json={"format": "csv", "content": _csv_mission(MAX_MISSION_ITEMS + 1), "filename": "long.csv"},
+    )
     assert r.status_code == 422
     detail = r.json()["detail"]
-    assert detail["source"] == "long.csv" and f"{MAX_MISSION_ITEMS + 1} mission items" in detail["problems"][0]["message"]
+    assert (
+        detail["source"] == "long.csv" and f"{MAX_MISSION_ITEMS + 1} mission items" in detail["problems"][0]["message"]
+    )
     r = api_client.post("/api/console/files/mission", json={"format": "csv", "content": _csv_mission(3)})
     assert r.status_code == 200 and len(r.json()["items"]) == 3
 
@@ -151,7 +158,9 @@ def test_streams_per_client_are_limited_and_given_back(api_settings):
 
 @pytest.fixture
 def refereed(api_settings) -> Iterator[tuple[TestClient, Runtime]]:
-    settings = api_settings.model_copy(update={"referee_port": free_port(), "mavlink": False, "max_streams_per_client": 2})
+    settings = api_settings.model_copy(
+        update={"referee_port": free_port(), "mavlink": False, "max_streams_per_client": 2}
+    )
     runtime = Runtime(settings, speed=None)
     try:
         with TestClient(create_app(settings, runtime)) as client:
@@ -171,8 +180,10 @@ def test_referee_proxy_limits(refereed):
         while (message := ws.receive())["type"] != "websocket.close":
             pass
     assert message["code"] == 1009 and "/referee: a message of" in message["reason"]
-    with client.websocket_connect("/referee", subprotocols=protocol) as a, \
-            client.websocket_connect("/referee", subprotocols=protocol) as b:
+    with (
+        client.websocket_connect("/referee", subprotocols=protocol) as a,
+        client.websocket_connect("/referee", subprotocols=protocol) as b,
+    ):
         a.receive_bytes(), b.receive_bytes()
         with pytest.raises(WebSocketDenialResponse) as info:
             with client.websocket_connect("/referee", subprotocols=protocol):
@@ -186,8 +197,9 @@ def test_referee_proxy_limits(refereed):
 def test_selections_and_parameter_lists_are_held_to_their_limits(api_client):
     from imflysim.schema.console import MAX_SELECTION
 
-    r = api_client.post("/api/console/command", json={"nodes": [f"n{k}" for k in range(MAX_SELECTION + 1)],
-                                                      "command": "hold"})
+    r = api_client.post(
+        "/api/console/command", json={"nodes": [f"n{k}" for k in range(MAX_SELECTION + 1)], "command": "hold"}
+    )
     assert r.status_code == 422 and str(MAX_SELECTION) in r.text
     r = api_client.post("/api/console/params/read", json={"nodes": "all", "names": ["A"] * (MAX_SELECTION + 1)})
     assert r.status_code == 422

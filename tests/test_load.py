@@ -49,12 +49,25 @@ def _reference_summaries(snapshot) -> list[dict]:
     for info in snapshot.nodes:
         st = snapshot.node_state(info.index)
         ap = snapshot.node_autopilot(info.index)
-        out.append(NodeSummary(
-            node_id=info.node_id, index=info.index, group=info.group, camp=info.camp, color=info.color,
-            model=info.model, vehicle_type=info.vehicle_type, link=info.link, control_names=list(info.control_names),
-            status=st["status"], mode=ap["mode"] if ap else None, armed=ap["armed"] if ap else None,
-            state=CompactState(vel_d_mps=st["vel_ned_mps"][2], **{k: st[k] for k in CompactState.model_fields
-                                                                   if k != "vel_d_mps"})).model_dump(mode="json"))
+        out.append(
+            NodeSummary(
+                node_id=info.node_id,
+                index=info.index,
+                group=info.group,
+                camp=info.camp,
+                color=info.color,
+                model=info.model,
+                vehicle_type=info.vehicle_type,
+                link=info.link,
+                control_names=list(info.control_names),
+                status=st["status"],
+                mode=ap["mode"] if ap else None,
+                armed=ap["armed"] if ap else None,
+                state=CompactState(
+                    vel_d_mps=st["vel_ned_mps"][2], **{k: st[k] for k in CompactState.model_fields if k != "vel_d_mps"}
+                ),
+            ).model_dump(mode="json")
+        )
     return out
 
 
@@ -74,8 +87,9 @@ def test_the_node_list_is_serialised_once_per_snapshot_and_is_the_models_json(ap
 
 
 def test_a_camps_list_is_cut_from_the_same_serialisation(api_settings):
-    settings = api_settings.model_copy(update={"mavlink": False, "admin_token": SecretStr(ADMIN),
-                                               "operator_tokens": {"red": SecretStr(RED)}})
+    settings = api_settings.model_copy(
+        update={"mavlink": False, "admin_token": SecretStr(ADMIN), "operator_tokens": {"red": SecretStr(RED)}}
+    )
     runtime = Runtime(settings, speed=None)
     try:
         with TestClient(create_app(settings, runtime)) as client:
@@ -94,16 +108,21 @@ def test_a_camps_list_is_cut_from_the_same_serialisation(api_settings):
 
 # -- the stream: once per view --------------------------------------------------------------------------------
 def test_stream_frames_are_encoded_once_per_camp_view(api_settings):
-    settings = api_settings.model_copy(update={"mavlink": False, "admin_token": SecretStr(ADMIN),
-                                               "operator_tokens": {"red": SecretStr(RED)}})
+    settings = api_settings.model_copy(
+        update={"mavlink": False, "admin_token": SecretStr(ADMIN), "operator_tokens": {"red": SecretStr(RED)}}
+    )
     runtime = Runtime(settings, speed=None)
     try:
         with TestClient(create_app(settings, runtime)) as client:
             hub = client.app.state.stream_hub
             runtime.start()
             with contextlib.ExitStack() as stack:
-                sockets = [stack.enter_context(client.websocket_connect(
-                    "/api/stream?hz=60", headers={"Authorization": f"Bearer {token}"})) for token in [ADMIN, RED] * 3]
+                sockets = [
+                    stack.enter_context(
+                        client.websocket_connect("/api/stream?hz=60", headers={"Authorization": f"Bearer {token}"})
+                    )
+                    for token in [ADMIN, RED] * 3
+                ]
                 encodes_before = hub.encodes
                 for ws in sockets:
                     ws.receive_text()
@@ -143,8 +162,12 @@ def _handshake(port: int, path: str = "/api/stream?hz=60", rcvbuf: int = 4096) -
     s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
     s.connect(("127.0.0.1", port))
     key = base64.b64encode(os.urandom(16)).decode()
-    s.sendall((f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+    s.sendall(
+        (
+            f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n"
+        ).encode()
+    )
     head = b""
     while b"\r\n\r\n" not in head:
         head += s.recv(1)
@@ -172,18 +195,32 @@ def _transports_buffered() -> list[int]:
     from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
     gc.collect()
-    return [p.transport.get_write_buffer_size() for p in gc.get_objects()
-            if isinstance(p, WebSocketsSansIOProtocol) and p.transport is not None and not p.transport.is_closing()]
+    return [
+        p.transport.get_write_buffer_size()
+        for p in gc.get_objects()
+        if isinstance(p, WebSocketsSansIOProtocol) and p.transport is not None and not p.transport.is_closing()
+    ]
 
 
 SWARM = {
-    "name": "swarm", "origin": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0}, "camps": [{"name": "blue"}],
-    "groups": [{"name": "q", "count": 60, "model": "F450", "camp": "blue", "altitude_m": 30,
-                "layout": {"type": "grid", "spacing_m": 5}}],
+    "name": "swarm",
+    "origin": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0},
+    "camps": [{"name": "blue"}],
+    "groups": [
+        {
+            "name": "q",
+            "count": 60,
+            "model": "F450",
+            "camp": "blue",
+            "altitude_m": 30,
+            "layout": {"type": "grid", "spacing_m": 5},
+        }
+    ],
 }
 """60 quadcopters: frames of 5 kB, so a client that reads nothing fills its buffers within seconds."""
 
 
+@pytest.mark.slow
 def test_a_client_that_reads_nothing_loses_frames_not_the_others_and_is_held_to_one(api_settings):
     from websockets.sync.client import connect
 
@@ -194,8 +231,9 @@ def test_a_client_that_reads_nothing_loses_frames_not_the_others_and_is_held_to_
     try:
         with served(api_settings, runtime) as (app, port):
             hub = app.state.stream_hub
-            with connect(f"ws://127.0.0.1:{port}/api/stream?hz=60", open_timeout=TIMEOUT_S, compression=None,
-                         ping_interval=None) as fast:
+            with connect(
+                f"ws://127.0.0.1:{port}/api/stream?hz=60", open_timeout=TIMEOUT_S, compression=None, ping_interval=None
+            ) as fast:
                 received = [0]
                 stop = threading.Event()
 
@@ -226,8 +264,10 @@ def test_a_client_that_reads_nothing_loses_frames_not_the_others_and_is_held_to_
                     # and the server holds no more for the slow one than before: its transport buffer stopped
                     # growing (flow control's limit plus a frame), its mailbox holds one frame at most
                     buffered_late = max(_transports_buffered())
-                    assert buffered_late <= max(buffered_early, 64 * 1024) + frame_bytes, (buffered_early,
-                                                                                           buffered_late)
+                    assert buffered_late <= max(buffered_early, 64 * 1024) + frame_bytes, (
+                        buffered_early,
+                        buffered_late,
+                    )
                     assert slow.sent <= sent_slow + 1
                 finally:
                     slow_socket.close()
@@ -238,6 +278,7 @@ def test_a_client_that_reads_nothing_loses_frames_not_the_others_and_is_held_to_
         runtime.close()
 
 
+@pytest.mark.slow
 def test_clients_that_connect_and_leave_leave_nothing_behind(api_settings, api_runtime):
     import websockets.asyncio.client
     from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
@@ -254,10 +295,12 @@ def test_clients_that_connect_and_leave_leave_nothing_behind(api_settings, api_r
 
     async def round_of(port: int, n: int) -> None:
         async def one() -> None:
-            async with websockets.asyncio.client.connect(f"ws://127.0.0.1:{port}/api/stream?hz=30",
-                                                         compression=None, open_timeout=TIMEOUT_S) as ws:
+            async with websockets.asyncio.client.connect(
+                f"ws://127.0.0.1:{port}/api/stream?hz=30", compression=None, open_timeout=TIMEOUT_S
+            ) as ws:
                 json.loads(await ws.recv())
                 decode_frame(await ws.recv())
+
         await asyncio.gather(*(one() for _ in range(n)))
 
     with served(settings, api_runtime) as (app, port):
@@ -268,11 +311,15 @@ def test_clients_that_connect_and_leave_leave_nothing_behind(api_settings, api_r
         protocols, subscribers = live(WebSocketsSansIOProtocol), live(Subscriber)
         for _ in range(3):
             asyncio.run(round_of(port, 200))
-            wait_for(lambda: hub.subscriber_count == 0 and hub.ticker_count == 0 and hub.slots.held() == 0,
-                     "the round's clients to leave the hub")
+            wait_for(
+                lambda: hub.subscriber_count == 0 and hub.ticker_count == 0 and hub.slots.held() == 0,
+                "the round's clients to leave the hub",
+            )
             wait_for(lambda: len(os.listdir("/proc/self/fd")) <= fds, f"file descriptors back to {fds}")
-            wait_for(lambda: live(WebSocketsSansIOProtocol) <= protocols and live(Subscriber) <= subscribers,
-                     "connection objects to be freed")
+            wait_for(
+                lambda: live(WebSocketsSansIOProtocol) <= protocols and live(Subscriber) <= subscribers,
+                "connection objects to be freed",
+            )
 
 
 @pytest.mark.parametrize("hz", [60.0])

@@ -26,8 +26,14 @@ origin) is not the autopilot's reference."""
 
 
 def _airborne_quad() -> Simulation:
-    g = {"name": "q", "model": "imfly_quad", "camp": "red", "altitude_m": 30, "estimator": "truth",
-         "positions": [{"north_m": START[0], "east_m": START[1]}]}
+    g = {
+        "name": "q",
+        "model": "imfly_quad",
+        "camp": "red",
+        "altitude_m": 30,
+        "estimator": "truth",
+        "positions": [{"north_m": START[0], "east_m": START[1]}],
+    }
     return Simulation(make_scenario(groups=[g]))
 
 

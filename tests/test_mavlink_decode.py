@@ -48,8 +48,11 @@ def _assert_equal(ours, ref) -> None:
     assert ours.get_type() == ref.get_type()
     for name in ref.get_fieldnames():
         assert _same(getattr(ours, name), getattr(ref, name)), (ref.get_type(), name)
-    assert (ours.get_srcSystem(), ours.get_srcComponent(), ours.get_seq()) == \
-        (ref.get_srcSystem(), ref.get_srcComponent(), ref.get_seq())
+    assert (ours.get_srcSystem(), ours.get_srcComponent(), ours.get_seq()) == (
+        ref.get_srcSystem(),
+        ref.get_srcComponent(),
+        ref.get_seq(),
+    )
     assert ours.get_msgbuf() == ref.get_msgbuf() and ours.get_crc() == ref.get_crc()
 
 
@@ -60,7 +63,7 @@ def test_every_message_type_decodes_as_pymavlink_decodes_it(truncate):
         for _ in range(3):
             payload = bytes(rng.randrange(256) for _ in range(cls.unpacker.size))
             if truncate:
-                payload = payload[:rng.randrange(1, len(payload) + 1)]
+                payload = payload[: rng.randrange(1, len(payload) + 1)]
             frame = _v2_frame(msg_id, payload)
             ref = _reference(frame)
             got = decode_datagram(frame + frame)
@@ -106,7 +109,7 @@ def test_signed_frames_are_accepted_unverified_like_pymavlink():
 
 
 def test_real_messages_round_trip_strings_arrays_and_extensions():
-    from test_mavlink_wire import MESSAGES
+    from mavlink_samples import MESSAGES
 
     tx = mav.MAVLink(None, srcSystem=42, srcComponent=1)
     frames = [encode(m, tx) for m in MESSAGES]

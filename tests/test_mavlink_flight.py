@@ -1,6 +1,7 @@
 """Fly a real simulated quadrotor through MAVLink only: arm, take off, mission, reached.
 
-The simulation (JSBSim + the PX4-style autopilot) runs in a SimRunner at ×8 real time; the test talks to node 0's offboard port with pymavlink like a script
+The simulation (JSBSim + the PX4-style autopilot) runs in a SimRunner at ×8 real time; the test talks to node 0's
+offboard port with pymavlink like a script
 written for PX4 SITL would, and watches MISSION_ITEM_REACHED for every waypoint.
 """
 
@@ -15,8 +16,7 @@ from pymavlink.dialects.v20 import common as mav
 from imflysim.mavlink import MavlinkService
 from imflysim.sim.runner import SimRunner
 from imflysim.sim.scenarios import parse_scenario
-
-from test_mavlink_protocol import Client, free_offset
+from mavlink_client import Client, free_offset
 
 QUAD_YAML = textwrap.dedent(
     """\
@@ -44,6 +44,7 @@ def flying():
         runner.close()
 
 
+@pytest.mark.slow
 def test_arm_takeoff_mission_and_every_waypoint_reached(flying):
     runner, svc, c = flying
     runner.start()
@@ -55,13 +56,45 @@ def test_arm_takeoff_mission_and_every_waypoint_reached(flying):
     lat0, lon0 = home.latitude * 1e-7, home.longitude * 1e-7
     d = 0.0004  # ≈ 45 m
     pts = [(lat0 + d, lon0), (lat0 + d, lon0 + d * 1.4), (lat0, lon0 + d * 1.4), (lat0, lon0)]
-    items = [mav.MAVLink_mission_item_int_message(1, 1, 0, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                                  mav.MAV_CMD_NAV_TAKEOFF, 1, 1, 0, 0, 0, 0.0,
-                                                  int(lat0 * 1e7), int(lon0 * 1e7), 20.0, 0)]
+    items = [
+        mav.MAVLink_mission_item_int_message(
+            1,
+            1,
+            0,
+            mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            mav.MAV_CMD_NAV_TAKEOFF,
+            1,
+            1,
+            0,
+            0,
+            0,
+            0.0,
+            int(lat0 * 1e7),
+            int(lon0 * 1e7),
+            20.0,
+            0,
+        )
+    ]
     for k, (lat, lon) in enumerate(pts, start=1):
-        items.append(mav.MAVLink_mission_item_int_message(1, 1, k, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                                          mav.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 2.0, 0, 0.0,
-                                                          int(lat * 1e7), int(lon * 1e7), 20.0, 0))
+        items.append(
+            mav.MAVLink_mission_item_int_message(
+                1,
+                1,
+                k,
+                mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                mav.MAV_CMD_NAV_WAYPOINT,
+                0,
+                1,
+                0,
+                2.0,
+                0,
+                0.0,
+                int(lat * 1e7),
+                int(lon * 1e7),
+                20.0,
+                0,
+            )
+        )
     c.send(mav.MAVLink_mission_count_message(1, 1, len(items), 0))
     while True:
         m = c.wait(("MISSION_REQUEST_INT", "MISSION_ACK"), timeout=5)
@@ -71,8 +104,9 @@ def test_arm_takeoff_mission_and_every_waypoint_reached(flying):
         c.send(items[m.seq])
     assert m.type == mav.MAV_MISSION_ACCEPTED, c.wait("STATUSTEXT", timeout=1).text
 
-    ready = c.wait("SYS_STATUS", timeout=10,
-                   cond=lambda m: m.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK)
+    ready = c.wait(
+        "SYS_STATUS", timeout=10, cond=lambda m: m.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK
+    )
     assert ready is not None, "never ready to arm"  # what QGC shows as "Ready To Fly"
     ack = c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=5)
     assert ack.result == mav.MAV_RESULT_ACCEPTED, c.wait("STATUSTEXT", timeout=1).text
@@ -89,6 +123,11 @@ def test_arm_takeoff_mission_and_every_waypoint_reached(flying):
             reached.add(m.seq)
         else:
             max_alt = max(max_alt, m.relative_alt / 1000)
-    assert reached == set(range(len(items))), (reached, runner.simulation.time_s, runner.latest.autopilot_status(0), svc.stats()[0])
+    assert reached == set(range(len(items))), (
+        reached,
+        runner.simulation.time_s,
+        runner.latest.autopilot_status(0),
+        svc.stats()[0],
+    )
     assert 3.0 < max_alt < 30.0  # it climbed (telemetry is wall-clock paced, the sim runs ×8)
     assert svc.handler_errors == 0

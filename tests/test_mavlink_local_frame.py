@@ -18,14 +18,14 @@ import math
 import textwrap
 import time
 
+import pytest
 from pymavlink.dialects.v20 import common as mav
 
+import wgs84
 from imflysim.mavlink import MavlinkService
 from imflysim.sim.runner import SimRunner
 from imflysim.sim.scenarios import parse_scenario
-
-import wgs84
-from test_mavlink_protocol import Client, free_offset
+from mavlink_client import Client, free_offset
 
 SCENARIO = textwrap.dedent(
     """\
@@ -47,14 +47,18 @@ OFFBOARD = 6  # PX4 custom main mode
 
 
 def _send_setpoint(c: Client) -> None:
-    c.send(mav.MAVLink_set_position_target_local_ned_message(
-        0, 1, 1, mav.MAV_FRAME_LOCAL_NED, POS_ONLY, *TARGET, 0, 0, 0, 0, 0, 0, 0, 0))
+    c.send(
+        mav.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, mav.MAV_FRAME_LOCAL_NED, POS_ONLY, *TARGET, 0, 0, 0, 0, 0, 0, 0, 0
+        )
+    )
 
 
 def _dist(a, b) -> float:
     return math.dist(a, b)
 
 
+@pytest.mark.slow
 def test_offboard_local_target_600_m_away_is_where_local_and_global_position_say():
     runner = SimRunner(parse_scenario(SCENARIO, "local-frame"), speed=16.0)
     svc = MavlinkService.for_runner(runner, port_offset=free_offset())
@@ -66,14 +70,17 @@ def test_offboard_local_target_600_m_away_is_where_local_and_global_position_say
         assert origin_msg is not None, "no GPS_GLOBAL_ORIGIN"
         origin = (origin_msg.latitude * 1e-7, origin_msg.longitude * 1e-7, origin_msg.altitude * 1e-3)
         home = c.wait("HOME_POSITION", timeout=10)
-        for h, o in zip((home.latitude, home.longitude, home.altitude),
-                        (origin_msg.latitude, origin_msg.longitude, origin_msg.altitude)):
+        for h, o in zip(
+            (home.latitude, home.longitude, home.altitude),
+            (origin_msg.latitude, origin_msg.longitude, origin_msg.altitude),
+        ):
             assert abs(h - o) <= 1, (home, origin_msg)  # the local origin is home (HOME_POSITION truncates)
         # setpoints are checked in simulated time: at ×16 a hiccup of the test's loop must not read as a loss
         c.send(mav.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 20.0, mav.MAV_PARAM_TYPE_REAL32))
         assert c.wait("PARAM_VALUE", cond=lambda m: m.param_id == "COM_OF_LOSS_T").param_value == 20.0
-        ready = c.wait("SYS_STATUS", timeout=10,
-                       cond=lambda m: m.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK)
+        ready = c.wait(
+            "SYS_STATUS", timeout=10, cond=lambda m: m.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK
+        )
         assert ready is not None, "never ready to arm"  # (it settles on its gear first)
         ack = c.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
         assert ack.result == mav.MAV_RESULT_ACCEPTED, c.wait("STATUSTEXT", timeout=1).text

@@ -14,14 +14,13 @@ import time
 
 import pytest
 
+from conftest import TINY_YAML
 from imflysim.autopilot.interface import FlightMode
 from imflysim.mavlink import MavlinkService
 from imflysim.mavlink.testing import FakeAutopilot, FakeShard
 from imflysim.sim.scenarios import parse_scenario
 from imflysim.sim.simulation import Simulation
-
-from conftest import TINY_YAML
-from test_mavlink_protocol import free_offset
+from mavlink_client import free_offset
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
@@ -81,9 +80,24 @@ def test_mavsdk_sees_a_px4_vehicle_and_flies_the_microservices(vehicle):
     assert tel.armed()  # HEARTBEAT's SAFETY_ARMED, as MAVSDK reads it
 
     mission = MissionRaw(system)
-    items = [MissionItem(seq=k, frame=6, command=16, current=int(k == 0), autocontinue=1, param1=0.0, param2=5.0,
-                         param3=0.0, param4=math.nan, x=int((47.0 + 0.001 * k) * 1e7), y=80_000_000, z=30.0,
-                         mission_type=0) for k in range(4)]
+    items = [
+        MissionItem(
+            seq=k,
+            frame=6,
+            command=16,
+            current=int(k == 0),
+            autocontinue=1,
+            param1=0.0,
+            param2=5.0,
+            param3=0.0,
+            param4=math.nan,
+            x=int((47.0 + 0.001 * k) * 1e7),
+            y=80_000_000,
+            z=30.0,
+            mission_type=0,
+        )
+        for k in range(4)
+    ]
     mission.upload_mission(items)
     assert [it.lat_deg for it in h.mission_items()] == pytest.approx([47.0, 47.001, 47.002, 47.003])
     down = mission.download_mission()

@@ -77,8 +77,18 @@ def _free_offset(count: int) -> int:
 @pytest.mark.slow
 def test_300_nodes_are_reachable_over_mavlink_each_at_its_port_and_system_id():
     count = 300
-    scenario = make_scenario(groups=[{"name": "q", "count": count, "model": "imfly_quad", "camp": "blue",
-                                      "altitude_m": 0, "layout": {"type": "grid", "spacing_m": 10}}])
+    scenario = make_scenario(
+        groups=[
+            {
+                "name": "q",
+                "count": count,
+                "model": "imfly_quad",
+                "camp": "blue",
+                "altitude_m": 0,
+                "layout": {"type": "grid", "spacing_m": 10},
+            }
+        ]
+    )
     runner = SimRunner(scenario, factory=Simulation)  # not started: its thread answers the commands
     off = _free_offset(count)
     gcs_net1 = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # a QGroundControl on the second network
@@ -103,7 +113,7 @@ def test_300_nodes_are_reachable_over_mavlink_each_at_its_port_and_system_id():
         rx = mav.MAVLink(None)
         rx.robust_parsing = True
         answers: dict[tuple[int, int], float] = {}
-        for attempt in range(5):
+        for _attempt in range(5):
             for i in range(count):
                 p = node_ports(i, off)
                 if (p.offboard_local, p.system_id) in answers:
@@ -121,8 +131,9 @@ def test_300_nodes_are_reachable_over_mavlink_each_at_its_port_and_system_id():
                         answers[(port, m.get_srcSystem())] = m.param_value
             if len(answers) == count:
                 break
-        expected = {(node_ports(i, off).offboard_local, i % MAX_SYSTEMS_PER_NETWORK + 1): 2.0 + i * 0.01
-                    for i in range(count)}
+        expected = {
+            (node_ports(i, off).offboard_local, i % MAX_SYSTEMS_PER_NETWORK + 1): 2.0 + i * 0.01 for i in range(count)
+        }
         assert set(answers) == set(expected)  # 300 distinct (port, system id), every one answered
         assert all(abs(answers[k] - v) < 1e-4 for k, v in expected.items())  # ...by its own node
         # the second network's GCS link streams to that network's ground-station port
@@ -136,8 +147,10 @@ def test_300_nodes_are_reachable_over_mavlink_each_at_its_port_and_system_id():
             for m in rx.parse_buffer(data) or []:
                 if m.get_type() == "HEARTBEAT":
                     heard.add((port, m.get_srcSystem()))
-        assert heard == {(node_ports(i, off).gcs_local, i - MAX_SYSTEMS_PER_NETWORK + 1)
-                         for i in range(MAX_SYSTEMS_PER_NETWORK, count)}
+        assert heard == {
+            (node_ports(i, off).gcs_local, i - MAX_SYSTEMS_PER_NETWORK + 1)
+            for i in range(MAX_SYSTEMS_PER_NETWORK, count)
+        }
     finally:
         client.close()
         gcs_net1.close()

@@ -8,7 +8,6 @@ window and accept broad ranges — no wall-clock hard thresholds.
 
 from __future__ import annotations
 
-import itertools
 import os
 import pickle
 import socket
@@ -18,112 +17,15 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
+import wgs84
+from conftest import TINY_YAML
 from imflysim.autopilot.interface import Event, FlightMode, LocalOrigin
 from imflysim.frames import LocalFrame
 from imflysim.mavlink import MavlinkPortError, MavlinkService, node_ports, px4, telemetry
 from imflysim.mavlink.testing import FakeAutopilot, FakeShard
 from imflysim.sim.scenarios import parse_scenario
 from imflysim.sim.simulation import Simulation
-
-import wgs84
-from conftest import TINY_YAML
-
-_counter = itertools.count()
-
-
-def free_offset() -> int:
-    """A port offset whose whole block (3 nodes) is free now; distinct per process."""
-    for _ in range(200):
-        off = 10_000 + (((os.getpid() % 360) * 2 + next(_counter)) % 720) * 50
-        socks = []
-        try:
-            ports = set()
-            for i in range(3):
-                p = node_ports(i, off)
-                ports |= {p.gcs_local, p.offboard_local, p.offboard_remote, p.gcs_remote, p.console_local}
-            for port in sorted(ports):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", port))
-            return off
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port block")
-
-
-class Client:
-    """A MAVLink client on its own UDP socket, talking to one local port of a node."""
-
-    def __init__(self, port: int, target: int = 1, bind_port: int = 0, sysid: int = 255, compid: int = 190):
-        self.target = target
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:  # room for the streams of a flight flown without reading (HIGHRES_IMU alone is 50 datagrams/s)
-            self.sock.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), 8 << 20)
-        except OSError:
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
-        self.sock.bind(("127.0.0.1", bind_port))
-        self.sock.settimeout(0.05)
-        self.dest = ("127.0.0.1", port)
-        self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        self.mav.robust_parsing = True
-        self.inbox: list = []
-
-    def send(self, msg) -> None:
-        self.sock.sendto(msg.pack(self.mav), self.dest)
-        self.mav.seq = (self.mav.seq + 1) % 256
-
-    def raw(self, data: bytes) -> None:
-        self.sock.sendto(data, self.dest)
-
-    def _pull(self) -> None:
-        try:
-            data, _ = self.sock.recvfrom(65535)
-        except (TimeoutError, socket.timeout, BlockingIOError):
-            return
-        self.inbox.extend(self.mav.parse_buffer(data) or [])
-
-    def wait(self, mtype: str | tuple, timeout: float = 3.0, cond=lambda m: True):
-        types = (mtype,) if isinstance(mtype, str) else mtype
-        deadline = time.monotonic() + timeout
-        while True:
-            for k, m in enumerate(self.inbox):
-                if m.get_type() in types and cond(m):
-                    del self.inbox[: k + 1]
-                    return m
-            if time.monotonic() > deadline:
-                return None
-            self._pull()
-
-    def drain(self) -> None:
-        """Drop what has queued up unread (a test that flew a while without reading: a full receive buffer
-        would drop the next answer — the offboard link streams HIGHRES_IMU at 50 Hz, as PX4's onboard mode)."""
-        self.sock.setblocking(False)
-        try:
-            while True:
-                self.sock.recv(65535)
-        except (BlockingIOError, OSError):
-            pass
-        finally:
-            self.sock.settimeout(0.05)
-        self.inbox = []
-
-    def collect(self, seconds: float) -> list:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self._pull()
-        out, self.inbox = self.inbox, []
-        return out
-
-    def command(self, cmd: int, *params: float, target: int | None = None, timeout: float = 3.0):
-        p = list(params) + [0.0] * (7 - len(params))
-        self.send(mav.MAVLink_command_long_message(self.target if target is None else target, 1, cmd, 0, *p))
-        return self.wait("COMMAND_ACK", timeout, lambda m: m.command == cmd)
-
-    def close(self) -> None:
-        self.sock.close()
+from mavlink_client import Client, free_offset, mission_items, upload_mission
 
 
 @pytest.fixture(scope="module")
@@ -135,8 +37,9 @@ def sim():
 def rig(sim):
     handles = [FakeAutopilot(n.vehicle_type) for n in sim.nodes]
     off = free_offset()
-    svc = MavlinkService(FakeShard(sim, handles), port_offset=off,
-                         start_unix_s=sim.scenario.start_time.timestamp()).start()
+    svc = MavlinkService(
+        FakeShard(sim, handles), port_offset=off, start_unix_s=sim.scenario.start_time.timestamp()
+    ).start()
     clients: list[Client] = []
 
     def client(node: int = 0, link: str = "offboard", **kw) -> Client:
@@ -204,7 +107,7 @@ def test_gcs_link_streams_px4_normal_rates_to_a_listening_gcs(rig, sim):
         while time.monotonic() < end:
             try:
                 data, addr = gcs.recvfrom(65535)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 continue
             for m in parser.parse_buffer(data) or []:
                 key = (m.get_srcSystem(), m.get_type())
@@ -230,8 +133,16 @@ def test_offboard_link_streams_onboard_set_once_a_client_talks(rig):
     c.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
     msgs = c.collect(2.0)
     names = {m.get_type() for m in msgs}
-    assert {"ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "SYSTEM_TIME",
-            "ALTITUDE", "VFR_HUD", "SYS_STATUS"} <= names
+    assert {
+        "ATTITUDE",
+        "ATTITUDE_QUATERNION",
+        "LOCAL_POSITION_NED",
+        "GLOBAL_POSITION_INT",
+        "SYSTEM_TIME",
+        "ALTITUDE",
+        "VFR_HUD",
+        "SYS_STATUS",
+    } <= names
     att = sum(m.get_type() == "ATTITUDE" for m in msgs)
     assert 40 <= att <= 320  # 100 Hz nominal over ~2 s
     assert svc.stats()[0]["offboard"]["peer"] == c.sock.getsockname()
@@ -271,8 +182,9 @@ def test_the_console_link_passes_to_a_new_console_once_the_old_one_fell_silent(s
     handles = [FakeAutopilot(n.vehicle_type) for n in sim.nodes]
     svc = MavlinkService(FakeShard(sim, handles), port_offset=free_offset()).start()
     p = svc.ports(0)
-    old, new, gcs_a, gcs_b = (Client(port, target=1) for port in (p.console_local, p.console_local, p.gcs_local,
-                                                                  p.gcs_local))
+    old, new, gcs_a, gcs_b = (
+        Client(port, target=1) for port in (p.console_local, p.console_local, p.gcs_local, p.gcs_local)
+    )
     try:
         for c in (old, gcs_a):
             _heartbeat(c)
@@ -349,11 +261,15 @@ def test_set_message_interval_and_request_message(rig):
     assert ack.result == mav.MAV_RESULT_ACCEPTED
     ver = c.wait("AUTOPILOT_VERSION")
     caps = ver.capabilities
-    for bit in (mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT, mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
-                mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
-                mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
-                mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT,
-                mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET):
+    for bit in (
+        mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+        mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+        mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+        mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+        mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
+        mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT,
+        mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET,
+    ):
         assert caps & bit
     assert not caps & (mav.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | mav.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
     assert ver.flight_sw_version >> 24 == 1
@@ -361,10 +277,13 @@ def test_set_message_interval_and_request_message(rig):
     assert ack.result == mav.MAV_RESULT_ACCEPTED and c.wait("AUTOPILOT_VERSION").uid == ver.uid
     ack = c.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_HOME_POSITION)
     assert ack.result == mav.MAV_RESULT_ACCEPTED and c.wait("HOME_POSITION", timeout=1.0) is not None
-    assert c.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL).result == \
-        mav.MAV_RESULT_UNSUPPORTED
+    assert (
+        c.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL).result
+        == mav.MAV_RESULT_UNSUPPORTED
+    )
 
 
+@pytest.mark.slow
 def test_gps_global_origin_when_a_link_starts_on_change_and_on_request(rig, sim):
     """PX4's GPS_GLOBAL_ORIGIN stream: checked at 1 Hz, sent when a link starts streaming and
     when the origin moves; MAV_CMD_REQUEST_MESSAGE always gets it. LOCAL_POSITION_NED is
@@ -388,7 +307,7 @@ def test_gps_global_origin_when_a_link_starts_on_change_and_on_request(rig, sim)
         while time.monotonic() < end and not (until and any(until(m) for m in out)):
             try:
                 data, _ = gcs.recvfrom(65535)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 continue
             out.extend(m for m in gcs_parser.parse_buffer(data) or [] if m.get_srcSystem() == 2)
         return out
@@ -483,26 +402,12 @@ def test_param_list_read_set_with_bytewise_ints_and_refusals(rig):
 
 
 # -- missions --------------------------------------------------------------------------------
-def _items(n: int, lat=47.0, lon=8.0, frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd=mav.MAV_CMD_NAV_WAYPOINT,
-           target=1):
-    return [mav.MAVLink_mission_item_int_message(target, 1, k, frame, cmd, 0, 1, 0, 5.0, 0, float("nan"),
-                                                 int((lat + 0.001 * k) * 1e7), int(lon * 1e7), 30.0 + k, 0)
-            for k in range(n)]
-
-
-def _upload(c: Client, items, count=None, mission_type=0):
-    c.send(mav.MAVLink_mission_count_message(c.target, 1, len(items) if count is None else count, mission_type))
-    while True:
-        m = c.wait(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"))
-        if m is None or m.get_type() == "MISSION_ACK":
-            return m
-        c.send(items[m.seq])
 
 
 def test_mission_upload_download_clear_and_set_current(rig):
     svc, handles, client = rig
     c = client(2)
-    ack = _upload(c, _items(5, target=3))
+    ack = upload_mission(c, mission_items(5, target=3))
     assert ack.type == mav.MAV_MISSION_ACCEPTED and ack.target_system == 255
     stored = handles[2].mission_items()
     assert len(stored) == 5 and stored[3].lat_deg == pytest.approx(47.003) and stored[3].alt_m == 33.0
@@ -535,8 +440,26 @@ def test_mission_upload_download_clear_and_set_current(rig):
 def test_mission_upload_with_float_items(rig):
     svc, handles, client = rig
     c = client(1)
-    items = [mav.MAVLink_mission_item_message(c.target, 1, k, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_CMD_NAV_WAYPOINT,
-                                              0, 1, 0, 0, 0, 0, 47.0 + 0.01 * k, 8.0, 50.0, 0) for k in range(3)]
+    items = [
+        mav.MAVLink_mission_item_message(
+            c.target,
+            1,
+            k,
+            mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            mav.MAV_CMD_NAV_WAYPOINT,
+            0,
+            1,
+            0,
+            0,
+            0,
+            0,
+            47.0 + 0.01 * k,
+            8.0,
+            50.0,
+            0,
+        )
+        for k in range(3)
+    ]
     c.send(mav.MAVLink_mission_count_message(c.target, 1, 3, 0))
     first = c.wait(("MISSION_REQUEST_INT", "MISSION_REQUEST"))
     c.send(items[first.seq])
@@ -550,15 +473,15 @@ def test_mission_upload_with_float_items(rig):
 def test_bad_missions_are_refused_and_change_nothing(rig):
     svc, handles, client = rig
     c = client(0)
-    assert _upload(c, _items(2)).type == mav.MAV_MISSION_ACCEPTED
+    assert upload_mission(c, mission_items(2)).type == mav.MAV_MISSION_ACCEPTED
     before = handles[0].mission_items()
-    assert _upload(c, _items(3, frame=mav.MAV_FRAME_LOCAL_NED)).type == mav.MAV_MISSION_UNSUPPORTED_FRAME
-    assert _upload(c, _items(3, cmd=mav.MAV_CMD_DO_SET_SERVO)).type == mav.MAV_MISSION_INVALID
+    assert upload_mission(c, mission_items(3, frame=mav.MAV_FRAME_LOCAL_NED)).type == mav.MAV_MISSION_UNSUPPORTED_FRAME
+    assert upload_mission(c, mission_items(3, cmd=mav.MAV_CMD_DO_SET_SERVO)).type == mav.MAV_MISSION_INVALID
     assert "Mission rejected" in c.wait("STATUSTEXT").text  # PX4's words
     c.send(mav.MAVLink_mission_count_message(c.target, 1, 5000, 0))
     assert c.wait("MISSION_ACK").type == mav.MAV_MISSION_NO_SPACE
     # out of sequence: ignored, as PX4 does (the item asked for is asked for again); then the client gives up
-    items = _items(3)
+    items = mission_items(3)
     c.send(mav.MAVLink_mission_count_message(c.target, 1, 3, 0))
     assert c.wait("MISSION_REQUEST_INT").seq == 0
     c.send(items[2])
@@ -584,8 +507,8 @@ def test_bad_missions_are_refused_and_change_nothing(rig):
 def test_partial_upload_is_retried_then_cancelled(rig):
     svc, handles, client = rig
     c = client(0)
-    assert _upload(c, _items(2)).type == mav.MAV_MISSION_ACCEPTED
-    items = _items(4)
+    assert upload_mission(c, mission_items(2)).type == mav.MAV_MISSION_ACCEPTED
+    items = mission_items(4)
     c.send(mav.MAVLink_mission_count_message(c.target, 1, 4, 0))
     assert c.wait("MISSION_REQUEST_INT").seq == 0
     c.send(items[0])
@@ -617,8 +540,10 @@ def test_commands_are_acked_with_the_autopilot_result(rig):
     assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196).result == mav.MAV_RESULT_ACCEPTED
     assert h.calls[-1] == ("arm", True) and h.armed
     h.ready = True
-    assert c.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"), float("nan"), 420.0).result == \
-        mav.MAV_RESULT_ACCEPTED
+    assert (
+        c.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"), float("nan"), 420.0).result
+        == mav.MAV_RESULT_ACCEPTED
+    )
     assert h.calls[-1] == ("takeoff", pytest.approx(20.0))  # AMSL → above home
     assert c.command(mav.MAV_CMD_NAV_LAND).result == mav.MAV_RESULT_ACCEPTED and h.mode is FlightMode.LAND
     assert c.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == mav.MAV_RESULT_ACCEPTED and h.mode is FlightMode.RTL
@@ -630,11 +555,27 @@ def test_commands_are_acked_with_the_autopilot_result(rig):
     assert ack.result == mav.MAV_RESULT_DENIED
     assert c.command(mav.MAV_CMD_DO_CHANGE_SPEED, 1, 7.5).result == mav.MAV_RESULT_ACCEPTED
     assert h.calls[-1] == ("change_speed", 7.5)
-    assert c.command(mav.MAV_CMD_DO_REPOSITION, -1, 1, 0, float("nan"), 47.01, 8.02, 450).result == \
-        mav.MAV_RESULT_ACCEPTED
+    assert (
+        c.command(mav.MAV_CMD_DO_REPOSITION, -1, 1, 0, float("nan"), 47.01, 8.02, 450).result == mav.MAV_RESULT_ACCEPTED
+    )
     assert h.calls[-1] == ("reposition", pytest.approx(47.01), pytest.approx(8.02), 450.0, None)
-    c.send(mav.MAVLink_command_int_message(3, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_CMD_DO_REPOSITION,
-                                           0, 0, 6.0, 1, 0, float("nan"), 470100000, 80200000, 30.0))
+    c.send(
+        mav.MAVLink_command_int_message(
+            3,
+            1,
+            mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            mav.MAV_CMD_DO_REPOSITION,
+            0,
+            0,
+            6.0,
+            1,
+            0,
+            float("nan"),
+            470100000,
+            80200000,
+            30.0,
+        )
+    )
     assert c.wait("COMMAND_ACK", cond=lambda m: m.command == mav.MAV_CMD_DO_REPOSITION).result == 0
     assert h.calls[-1] == ("reposition", pytest.approx(47.01), pytest.approx(8.02), pytest.approx(430.0), 6.0)
     assert c.command(mav.MAV_CMD_DO_SET_ROI_LOCATION).result == mav.MAV_RESULT_UNSUPPORTED
@@ -656,17 +597,43 @@ def test_offboard_setpoints_are_forwarded_and_offboard_needs_a_stream(rig):
     ack = c.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
     assert ack.result == mav.MAV_RESULT_DENIED  # no setpoint stream yet (PX4's rule, enforced by the autopilot)
     pos_only = 0b100111111000  # position and yaw
-    c.send(mav.MAVLink_set_position_target_local_ned_message(0, 3, 1, mav.MAV_FRAME_LOCAL_NED, pos_only,
-                                                              10, -5, -20, 0, 0, 0, 0, 0, 0, 1.5, 0))
+    c.send(
+        mav.MAVLink_set_position_target_local_ned_message(
+            0, 3, 1, mav.MAV_FRAME_LOCAL_NED, pos_only, 10, -5, -20, 0, 0, 0, 0, 0, 0, 1.5, 0
+        )
+    )
     vel_alt = 0b110111100011  # vx, vy and z
-    c.send(mav.MAVLink_set_position_target_local_ned_message(0, 3, 1, mav.MAV_FRAME_LOCAL_NED, vel_alt,
-                                                              0, 0, -15, 2, 1, 0, 0, 0, 0, 0, 0))
-    c.send(mav.MAVLink_set_position_target_global_int_message(0, 3, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                                               pos_only, 470010000, 80020000, 25.0, 0, 0, 0, 0, 0,
-                                                               0, 0.5, 0))
+    c.send(
+        mav.MAVLink_set_position_target_local_ned_message(
+            0, 3, 1, mav.MAV_FRAME_LOCAL_NED, vel_alt, 0, 0, -15, 2, 1, 0, 0, 0, 0, 0, 0
+        )
+    )
+    c.send(
+        mav.MAVLink_set_position_target_global_int_message(
+            0,
+            3,
+            1,
+            mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            pos_only,
+            470010000,
+            80020000,
+            25.0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0.5,
+            0,
+        )
+    )
     c.send(mav.MAVLink_set_attitude_target_message(0, 3, 1, 0b00000111, [1, 0, 0, 0], 0, 0, 0, 0.6))
-    c.send(mav.MAVLink_set_position_target_local_ned_message(0, 3, 1, mav.MAV_FRAME_MISSION, pos_only,
-                                                              0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    c.send(
+        mav.MAVLink_set_position_target_local_ned_message(
+            0, 3, 1, mav.MAV_FRAME_MISSION, pos_only, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0
+        )
+    )
     deadline = time.monotonic() + 3
     while len(h.setpoints) < 4 and time.monotonic() < deadline:
         time.sleep(0.02)
@@ -787,8 +754,8 @@ def _ftp(c: Client, opcode: int, data: bytes = b"", seq: int = 7, session: int =
     r_seq, r_session, r_opcode, r_size, r_req, _, _, r_offset = struct.unpack_from("<HBBBBBBI", reply)
     assert (m.target_system, m.target_component) == (255, 190)  # to the sender
     assert r_seq == (seq + 1) % 65536 and r_req == opcode and r_session == session and r_offset == offset
-    assert reply[12 + r_size:] == bytes(251 - 12 - r_size)
-    return r_opcode, reply[12:12 + r_size]
+    assert reply[12 + r_size :] == bytes(251 - 12 - r_size)
+    return r_opcode, reply[12 : 12 + r_size]
 
 
 def test_mavftp_requests_get_px4s_answers_for_an_empty_read_only_file_system(rig):
@@ -815,6 +782,7 @@ def test_mavftp_requests_get_px4s_answers_for_an_empty_read_only_file_system(rig
     assert _ftp(c, nak, bytes([10])) is None  # a reply is not answered
 
 
+@pytest.mark.slow
 def test_mavftp_client_of_pymavlink_and_mavproxy_gets_answers_not_timeouts(rig):
     """pymavlink's MAVFTP (MAVProxy's ftp module): a listing of the root is empty, a missing file or
     directory is FileNotFound, each answered — a timeout would be RemoteReplyTimeout."""
@@ -822,8 +790,9 @@ def test_mavftp_client_of_pymavlink_and_mavproxy_gets_answers_not_timeouts(rig):
     from pymavlink.mavftp import MAVFTP, FtpError
 
     svc, _, _ = rig
-    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{svc.ports(1).offboard_local}", source_system=255,
-                                      source_component=190)
+    conn = mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{svc.ports(1).offboard_local}", source_system=255, source_component=190
+    )
     try:
         conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         assert conn.wait_heartbeat(timeout=5) is not None
@@ -857,16 +826,22 @@ def test_a_silent_or_closed_client_stalls_nothing(rig, sim):
     svc, handles, client = rig
     # a client that asks for everything, then vanishes (socket closed: ICMP unreachable on every send)
     gone = client(0)
-    for k in range(10):
-        gone.send(mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                                   mav.MAVLINK_MSG_ID_ATTITUDE, 1000, 0, 0, 0, 0, 0))
+    for _ in range(10):
+        gone.send(
+            mav.MAVLink_command_long_message(
+                1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mav.MAVLINK_MSG_ID_ATTITUDE, 1000, 0, 0, 0, 0, 0
+            )
+        )
     gone.send(mav.MAVLink_param_request_list_message(1, 1))
     gone.close()
     # a client that never reads (its receive buffer fills)
     deaf = client(1)
     deaf.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1024)
-    deaf.send(mav.MAVLink_command_long_message(2, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                               mav.MAVLINK_MSG_ID_ATTITUDE, 1000, 0, 0, 0, 0, 0))
+    deaf.send(
+        mav.MAVLink_command_long_message(
+            2, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mav.MAVLINK_MSG_ID_ATTITUDE, 1000, 0, 0, 0, 0, 0
+        )
+    )
     t0 = time.perf_counter()
     for _ in range(30):
         sim.step()
@@ -974,6 +949,7 @@ def test_the_streamer_reports_every_link_of_a_large_swarm():
         svc.close()
 
 
+@pytest.mark.slow
 def test_streamer_reports_fit_control_messages_and_never_wait():
     """Reports are split to fit a control message (an oversized one could not be read),
     and a report the parent has no room for is dropped rather than waited for."""
@@ -985,8 +961,10 @@ def test_streamer_reports_fit_control_messages_and_never_wait():
     ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     try:
         streamer = _Streamer(ours, board=None, start_unix_s=0.0)
-        streamer.links = {i: SimpleNamespace(counters=LinkCounters(tx_messages=i, tx_datagrams=i, tx_dropped=1))
-                          for i in range(10_000)}
+        streamer.links = {
+            i: SimpleNamespace(counters=LinkCounters(tx_messages=i, tx_datagrams=i, tx_dropped=1))
+            for i in range(10_000)
+        }
         streamer.report(1.5)
         theirs.setblocking(False)
         got: dict = {}
@@ -1034,4 +1012,3 @@ def test_a_swarm_that_grows_on_rebind_streams_from_every_node(sim):
         c.close()
     finally:
         svc.close()
-

@@ -13,9 +13,18 @@ from imflysim.mavlink import px4, telemetry
 
 @pytest.mark.parametrize(
     "mode, main, sub",
-    [(FlightMode.MANUAL, 1, 0), (FlightMode.ALTCTL, 2, 0), (FlightMode.POSCTL, 3, 0), (FlightMode.HOLD, 4, 3),
-     (FlightMode.TAKEOFF, 4, 2), (FlightMode.MISSION, 4, 4), (FlightMode.RTL, 4, 5), (FlightMode.LAND, 4, 6),
-     (FlightMode.OFFBOARD, 6, 0), (FlightMode.STABILIZED, 7, 0)],
+    [
+        (FlightMode.MANUAL, 1, 0),
+        (FlightMode.ALTCTL, 2, 0),
+        (FlightMode.POSCTL, 3, 0),
+        (FlightMode.HOLD, 4, 3),
+        (FlightMode.TAKEOFF, 4, 2),
+        (FlightMode.MISSION, 4, 4),
+        (FlightMode.RTL, 4, 5),
+        (FlightMode.LAND, 4, 6),
+        (FlightMode.OFFBOARD, 6, 0),
+        (FlightMode.STABILIZED, 7, 0),
+    ],
 )
 def test_px4_custom_modes_round_trip(mode, main, sub):
     cm = px4.custom_mode(mode)
@@ -62,8 +71,15 @@ def test_identity_and_capabilities():
     assert px4.AUTOPILOT == mav.MAV_AUTOPILOT_PX4 and px4.COMPONENT_ID == 1
     assert px4.mav_type("multicopter") == mav.MAV_TYPE_QUADROTOR
     assert px4.mav_type("fixed_wing") == mav.MAV_TYPE_FIXED_WING
-    for cap in ("MISSION_INT", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE", "SET_POSITION_TARGET_LOCAL_NED",
-                "SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET", "MAVLINK2"):
+    for cap in (
+        "MISSION_INT",
+        "COMMAND_INT",
+        "PARAM_ENCODE_BYTEWISE",
+        "SET_POSITION_TARGET_LOCAL_NED",
+        "SET_POSITION_TARGET_GLOBAL_INT",
+        "SET_ATTITUDE_TARGET",
+        "MAVLINK2",
+    ):
         assert px4.CAPABILITIES & getattr(mav, f"MAV_PROTOCOL_CAPABILITY_{cap}"), cap
     assert not px4.CAPABILITIES & mav.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
     assert not px4.CAPABILITIES & mav.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY

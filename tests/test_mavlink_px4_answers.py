@@ -17,7 +17,7 @@ from autopilot_helpers import ORIGIN, fly, node, one, wp
 from imflysim.autopilot.interface import FlightMode
 from imflysim.mavlink import MavlinkService, px4
 from imflysim.sim.runner import SimRunner
-from test_mavlink_protocol import Client, free_offset
+from mavlink_client import Client, free_offset
 
 ENABLED = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
@@ -57,15 +57,39 @@ def upload(c: Client, items: list) -> object:
         c.send(items[m.seq])
 
 
-def item_int(seq: int, lat: float, lon: float, alt: float, frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-             command=mav.MAV_CMD_NAV_WAYPOINT, current: int = 0):
-    return mav.MAVLink_mission_item_int_message(1, 1, seq, frame, command, current, 1, 0, 0, 0, float("nan"),
-                                                int(round(lat * 1e7)), int(round(lon * 1e7)), alt, 0)
+def item_int(
+    seq: int,
+    lat: float,
+    lon: float,
+    alt: float,
+    frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    command=mav.MAV_CMD_NAV_WAYPOINT,
+    current: int = 0,
+):
+    return mav.MAVLink_mission_item_int_message(
+        1,
+        1,
+        seq,
+        frame,
+        command,
+        current,
+        1,
+        0,
+        0,
+        0,
+        float("nan"),
+        int(round(lat * 1e7)),
+        int(round(lon * 1e7)),
+        alt,
+        0,
+    )
 
 
 def waypoints(n: int) -> list:
-    return [item_int(k, it.lat_deg, it.lon_deg, 10.0, current=int(k == 0))
-            for k, it in enumerate(wp(k, 10 * (k + 1), 0, 10.0) for k in range(n))]
+    return [
+        item_int(k, it.lat_deg, it.lon_deg, 10.0, current=int(k == 0))
+        for k, it in enumerate(wp(k, 10 * (k + 1), 0, 10.0) for k in range(n))
+    ]
 
 
 def test_do_set_mode_posctl_is_refused_as_px4_refuses_a_mode_it_cannot_fly(quad):
@@ -108,15 +132,17 @@ def test_a_mission_px4_would_not_fly_is_stored_but_refused_to_fly_with_px4s_mess
     ack = c.command(mav.MAV_CMD_MISSION_START, 0, 0)
     assert ack.result == mav.MAV_RESULT_DENIED
     assert c.wait("STATUSTEXT").text.startswith("No valid mission available: First waypoint too")
-    assert c.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 4).result == \
-        mav.MAV_RESULT_DENIED  # AUTO.MISSION
+    assert (
+        c.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 4).result == mav.MAV_RESULT_DENIED
+    )  # AUTO.MISSION
     assert h.mode is FlightMode.HOLD
     assert c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_ACCEPTED
     f = fly(sim, 10.0)
     assert h.mode is FlightMode.HOLD and max(p[2] for p in f.pos) < 0.5  # nothing flown
     # next to home but under the ground (AMSL below the field): the same
-    near_but_underground = waypoints(1) + [item_int(1, wp(1, 30, 0, 0).lat_deg, wp(1, 30, 0, 0).lon_deg,
-                                                    ORIGIN[2] - 10.0, frame=mav.MAV_FRAME_GLOBAL_INT)]
+    near_but_underground = waypoints(1) + [
+        item_int(1, wp(1, 30, 0, 0).lat_deg, wp(1, 30, 0, 0).lon_deg, ORIGIN[2] - 10.0, frame=mav.MAV_FRAME_GLOBAL_INT)
+    ]
     assert upload(c, near_but_underground).type == mav.MAV_MISSION_ACCEPTED
     assert c.wait("STATUSTEXT").text.startswith("Mission rejected: item 1 (NAV_WAYPOINT) is below")
     assert not h.mission_start().ok

@@ -14,15 +14,16 @@ from pymavlink.dialects.v20 import common as mav
 from imflysim.mavlink import MavlinkService
 from imflysim.sim.simulation import Simulation
 from imflysim.sim.snapshot import SENSOR_INDEX as S
+from mavlink_client import Client, free_offset
 from scenario_factory import make_scenario
-from test_mavlink_protocol import Client, free_offset
 
 
 @pytest.fixture(scope="module")
 def flown():
-    groups = [{"name": "quad", "model": "imfly_quad", "camp": "red", "altitude_m": 30},
-              {"name": "wing", "model": "imfly_fw", "camp": "red", "altitude_m": 120,
-               "layout": {"center": {"east_m": 300}}}]
+    groups = [
+        {"name": "quad", "model": "imfly_quad", "camp": "red", "altitude_m": 30},
+        {"name": "wing", "model": "imfly_fw", "camp": "red", "altitude_m": 120, "layout": {"center": {"east_m": 300}}},
+    ]
     sim = Simulation(make_scenario(groups=groups))
     while not sim.latest.estimates.valid.all():
         assert sim.time_s < 15.0
@@ -82,8 +83,12 @@ def test_navigation_messages_carry_the_estimate_and_status_its_health(link):
     assert status.flags & mav.ESTIMATOR_POS_HORIZ_ABS and status.flags & mav.ESTIMATOR_ATTITUDE
     assert status.pos_horiz_accuracy == pytest.approx(row[S["est_pos_h_std_m"]], rel=1e-5)
     sys = c.wait("SYS_STATUS", 5.0)
-    for bit in (mav.MAV_SYS_STATUS_SENSOR_GPS, mav.MAV_SYS_STATUS_SENSOR_3D_MAG, mav.MAV_SYS_STATUS_AHRS,
-                mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE):
+    for bit in (
+        mav.MAV_SYS_STATUS_SENSOR_GPS,
+        mav.MAV_SYS_STATUS_SENSOR_3D_MAG,
+        mav.MAV_SYS_STATUS_AHRS,
+        mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE,
+    ):
         assert sys.onboard_control_sensors_present & bit and sys.onboard_control_sensors_health & bit
     assert not sys.onboard_control_sensors_present & mav.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
     wing = client(1)

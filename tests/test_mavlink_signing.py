@@ -16,6 +16,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
+from conftest import TINY_YAML
 from imflysim.autopilot.interface import MissionItem
 from imflysim.errors import ScenarioError
 from imflysim.mavlink import MavlinkService, node_ports
@@ -23,17 +24,22 @@ from imflysim.mavlink.crc import crc16
 from imflysim.mavlink.decode import decode_datagram
 from imflysim.mavlink.link import encode
 from imflysim.mavlink.signing import (
-    MAX_STREAMS, NEW_STREAM_MAX_AGE, SigningKeyError, SigningState, Verdict, key_from_text, node_keys, timestamp_now,
+    MAX_STREAMS,
+    NEW_STREAM_MAX_AGE,
+    SigningKeyError,
+    SigningState,
+    Verdict,
+    key_from_text,
+    node_keys,
+    timestamp_now,
 )
 from imflysim.mavlink.streamer import restamp
 from imflysim.mavlink.testing import FakeAutopilot, FakeShard
 from imflysim.schema.scenario import MavlinkSigning
 from imflysim.sim.scenarios import parse_scenario, validate_scenario
 from imflysim.sim.simulation import Simulation
-
-from conftest import TINY_YAML
-from test_mavlink_protocol import Client, free_offset
-from test_mavlink_wire import MESSAGES
+from mavlink_client import Client, free_offset
+from mavlink_samples import MESSAGES
 
 KEY = key_from_text("correct horse battery staple")
 OTHER_KEY = key_from_text("not the key")
@@ -63,8 +69,10 @@ def decoded(data: bytes):
 @pytest.mark.parametrize("msg", MESSAGES, ids=lambda m: m.get_type())
 def test_signed_encode_is_pymavlinks_pack_byte_for_byte(msg):
     for seq, link_id, stamp in ((0, 0, 1), (77, 2, timestamp_now()), (255, 200, 2**48 - 5)):
-        ours, reference = signer(link_id=link_id, sysid=42, compid=1, timestamp=stamp), \
-            signer(link_id=link_id, sysid=42, compid=1, timestamp=stamp)
+        ours, reference = (
+            signer(link_id=link_id, sysid=42, compid=1, timestamp=stamp),
+            signer(link_id=link_id, sysid=42, compid=1, timestamp=stamp),
+        )
         ours.seq = reference.seq = seq
         data = encode(msg, ours)
         assert data == msg.pack(reference)
@@ -78,8 +86,10 @@ def test_the_streamer_signs_the_answers_it_restamps_as_pymavlink_would():
     """The I/O thread frames answers unsigned; the streamer gives them the link's sequence and signature."""
     unsigned = mav.MAVLink(None, srcSystem=3, srcComponent=1)
     data = b"".join(encode(m, unsigned) for m in MESSAGES)
-    ours, reference = signer(link_id=1, sysid=3, compid=1, timestamp=123456789), \
-        signer(link_id=1, sysid=3, compid=1, timestamp=123456789)
+    ours, reference = (
+        signer(link_id=1, sysid=3, compid=1, timestamp=123456789),
+        signer(link_id=1, sysid=3, compid=1, timestamp=123456789),
+    )
     seqs = iter(range(40, 60))
     got = restamp(data, lambda: next(seqs), ours.signing)
     want = b""
@@ -102,7 +112,7 @@ def tampered(data: bytes) -> bytes:
     out[12] ^= 0x40
     body_end = 10 + out[1]
     extra = mav.mavlink_map[out[7] | out[8] << 8 | out[9] << 16].crc_extra
-    out[body_end:body_end + 2] = struct.pack("<H", crc16(bytes(out[1:body_end]) + bytes((extra,))))
+    out[body_end : body_end + 2] = struct.pack("<H", crc16(bytes(out[1:body_end]) + bytes((extra,))))
     return bytes(out)
 
 
@@ -171,8 +181,10 @@ def test_keys_from_hex_or_passphrase():
 
 
 def test_the_most_specific_key_wins_and_the_scenario_before_the_settings():
-    scenario = validate_scenario(parse_scenario(TINY_YAML, "tiny").model_dump(mode="json") | {"mavlink_signing": {
-        "camps": {"blue": "blue-key"}, "nodes": {"fw-2": "fw2-key"}}})
+    scenario = validate_scenario(
+        parse_scenario(TINY_YAML, "tiny").model_dump(mode="json")
+        | {"mavlink_signing": {"camps": {"blue": "blue-key"}, "nodes": {"fw-2": "fw2-key"}}}
+    )
     nodes = Simulation(scenario).nodes  # fw-1, fw-2 (blue), quad (red)
     settings = MavlinkSigning(key="everyone", camps={"red": "red-key", "blue": "settings-blue"})
     k = key_from_text
@@ -267,8 +279,9 @@ def test_a_wrong_key_or_a_replayed_command_is_refused(rig):
     assert wrong.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=1.0) is None and not handles[0].armed
     assert svc.stats()[0]["offboard"]["rx_bad_signature"] == 1
     good = client(key=KEY)
-    captured = mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0,
-                                                0).pack(good.mav)  # what an eavesdropper records
+    captured = mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(
+        good.mav
+    )  # what an eavesdropper records
     good.raw(captured)
     assert good.wait("COMMAND_ACK") is not None and handles[0].armed
     assert good.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0) is not None and not handles[0].armed
@@ -290,8 +303,9 @@ def test_signed_parameters_and_missions_work(rig):
     for seq in range(2):
         req = c.wait("MISSION_REQUEST_INT", cond=lambda m, s=seq: m.seq == s)
         assert req is not None and req._signed
-        c.send(mav.MAVLink_mission_item_int_message(1, 1, seq, 3, 16, 0, 1, 0, 0, 0, 0, 470000000 + seq,
-                                                    80000000, 30.0, 0))
+        c.send(
+            mav.MAVLink_mission_item_int_message(1, 1, seq, 3, 16, 0, 1, 0, 0, 0, 0, 470000000 + seq, 80000000, 30.0, 0)
+        )
     ack = c.wait("MISSION_ACK")
     assert ack is not None and ack.type == mav.MAV_MISSION_ACCEPTED and len(handles[0].mission) == 2
 
@@ -304,8 +318,11 @@ def _toggle_arm(rig, node: int, key: bytes | None) -> bool:
     (``None``: unsigned); the state it asks for."""
     _, handles, client = rig
     want = not handles[node].armed
-    client(node, key=key).send(mav.MAVLink_command_long_message(node + 1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                                                float(want), 0, 0, 0, 0, 0, 0))
+    client(node, key=key).send(
+        mav.MAVLink_command_long_message(
+            node + 1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, float(want), 0, 0, 0, 0, 0, 0
+        )
+    )
     return want
 
 
@@ -327,8 +344,9 @@ def refuses(rig, node: int, key: bytes | None, good: bytes | None) -> bool:
     handles = rig[1]
     want = _toggle_arm(rig, node, key)
     value = 5.5 + 0.25 * (next(_marks) % 40)
-    rig[2](node, key=good).send(mav.MAVLink_param_set_message(node + 1, 1, b"MPC_XY_CRUISE", value,
-                                                              mav.MAV_PARAM_TYPE_REAL32))
+    rig[2](node, key=good).send(
+        mav.MAVLink_param_set_message(node + 1, 1, b"MPC_XY_CRUISE", value, mav.MAV_PARAM_TYPE_REAL32)
+    )
     deadline = time.monotonic() + 5.0
     while handles[node].params["MPC_XY_CRUISE"].value != value and time.monotonic() < deadline:
         time.sleep(0.01)
@@ -375,8 +393,9 @@ def test_the_configured_key_survives_resets_unless_the_configuration_changes(rig
 def test_mission_items_signed_by_the_node_reach_a_verifying_client_whole(rig):
     """A download through the node's signed answers, each verified."""
     svc, handles, client = rig
-    handles[0].mission = [MissionItem(seq=k, command=16, lat_deg=47.0 + k * 1e-4, lon_deg=8.0, alt_m=30.0)
-                          for k in range(5)]
+    handles[0].mission = [
+        MissionItem(seq=k, command=16, lat_deg=47.0 + k * 1e-4, lon_deg=8.0, alt_m=30.0) for k in range(5)
+    ]
     c = verifying(client(key=KEY))
     c.send(mav.MAVLink_mission_request_list_message(1, 1, 0))
     assert c.wait("MISSION_COUNT").count == 5
@@ -392,7 +411,6 @@ def test_the_console_pushes_to_nodes_that_sign():
     pushes a mission (read back), parameters (read back) and a command to all four. A console
     without the keys, taking the links over, is obeyed by the open node only."""
     from console_stub import free_stub_endpoints
-
     from imflysim.console import ConsoleService, NodeSpec
     from imflysim.console.link import SIGNING_LINK_ID
 
@@ -407,8 +425,10 @@ def test_the_console_pushes_to_nodes_that_sign():
         console.sync_nodes([NodeSpec(f"n{i}", i, "blue", signing_key=k) for i, k in enumerate(keys)])
         res = console.push_mission(ids, items)
         assert [r.status for r in res.results] == ["ok"] * 4, res.results
-        assert all([round(it.lat_deg * 1e7) for it in ap.mission] == [round(it.lat_deg * 1e7) for it in items]
-               for ap in autopilots)
+        assert all(
+            [round(it.lat_deg * 1e7) for it in ap.mission] == [round(it.lat_deg * 1e7) for it in items]
+            for ap in autopilots
+        )
         params = console.push_params(ids, {"MPC_XY_CRUISE": 8.5})
         assert [r.status for r in params.results] == ["ok"] * 4, params.results
         arm = console.command(ids, "arm")
@@ -457,8 +477,13 @@ def test_keys_from_settings_and_scenario_reach_the_nodes_and_the_console(tmp_pat
 
     (tmp_path / "signed.yaml").write_text(SIGNED_YAML)
     offset = free_offset()
-    settings = Settings(scenario=tmp_path / "signed.yaml", scenarios_dir=tmp_path, referee_port=0,
-                        mavlink_port_offset=offset, mavlink_signing_keys={"red": "red camp key"})
+    settings = Settings(
+        scenario=tmp_path / "signed.yaml",
+        scenarios_dir=tmp_path,
+        referee_port=0,
+        mavlink_port_offset=offset,
+        mavlink_signing_keys={"red": "red camp key"},
+    )
     runtime = Runtime(settings, speed=1.0)
     try:
         assert [runtime.mavlink.signing(i) for i in range(3)] == [False, True, True]
@@ -466,14 +491,17 @@ def test_keys_from_settings_and_scenario_reach_the_nodes_and_the_console(tmp_pat
         with TestClient(create_app(settings, runtime)) as api:
             api.get("/api/console/nodes")
             assert api.app.state.console.wait_connected(timeout_s=20) == []
-            items = [{"command": 22, "lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 30.0},
-                     {"command": 16, "lat_deg": 47.001, "lon_deg": 8.0, "alt_m": 40.0}]
+            items = [
+                {"command": 22, "lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 30.0},
+                {"command": 16, "lat_deg": 47.001, "lon_deg": 8.0, "alt_m": 40.0},
+            ]
             res = api.post("/api/console/mission", json={"nodes": "all", "items": items})
             assert res.status_code == 200, res.text
             assert [r["status"] for r in res.json()["results"]] == ["ok"] * 3, res.json()
         stats = runtime.mavlink.stats()
-        assert all(stats[i]["console"]["rx_unsigned"] == 0 and stats[i]["console"]["rx_bad_signature"] == 0
-                   for i in range(3))
+        assert all(
+            stats[i]["console"]["rx_unsigned"] == 0 and stats[i]["console"]["rx_bad_signature"] == 0 for i in range(3)
+        )
         for index, obeyed in ((0, True), (1, False), (2, False)):
             c = Client(node_ports(index, offset).offboard_local, target=index + 1)
             try:
@@ -502,8 +530,9 @@ def test_the_documented_pymavlink_example_commands_a_signing_node(rig, monkeypat
         conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=lambda mav, msgid: False)
         hb = conn.wait_heartbeat(timeout=5)
         assert hb is not None and hb._signed
-        conn.mav.command_long_send(conn.target_system, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                   1, 0, 0, 0, 0, 0, 0)
+        conn.mav.command_long_send(
+            conn.target_system, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+        )
         ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
         assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED and handles[0].armed
     finally:

@@ -20,7 +20,7 @@ import pytest
 from imflysim.mavlink import MavlinkService
 from imflysim.sim.runner import SimRunner
 from imflysim.sim.scenarios import parse_scenario
-from test_mavlink_protocol import free_offset
+from mavlink_client import free_offset
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
@@ -51,8 +51,12 @@ def box(home, side_m: float, alt_m: float, **item) -> list[MissionItem]:
     dlat = side_m / 111_320.0
     dlon = side_m / (111_320.0 * math.cos(math.radians(home.latitude_deg)))
     corners = [(dlat, 0.0), (dlat, dlon), (0.0, dlon), (0.0, 0.0)]
-    return [MissionItem(latitude_deg=home.latitude_deg + a, longitude_deg=home.longitude_deg + b,
-                        relative_altitude_m=alt_m, **item) for a, b in corners]
+    return [
+        MissionItem(
+            latitude_deg=home.latitude_deg + a, longitude_deg=home.longitude_deg + b, relative_altitude_m=alt_m, **item
+        )
+        for a, b in corners
+    ]
 
 
 def until(runner: SimRunner, done, sim_s: float) -> bool:
@@ -88,17 +92,22 @@ def px4_sitl_like():
         runner.close()
 
 
-@pytest.mark.parametrize("model, side_m, alt_m, flight_s, item", [
-    ("imfly_quad", 30.0, 10.0, 200.0, {}),
-    ("imfly_fw", 400.0, 40.0, 400.0, {"is_fly_through": True}),
-])
-def test_mavsdk_mission_plugin_reaches_total_of_total_then_return_and_disarm(px4_sitl_like, model, side_m,
-                                                                             alt_m, flight_s, item):
+@pytest.mark.parametrize(
+    "model, side_m, alt_m, flight_s, item",
+    [
+        ("imfly_quad", 30.0, 10.0, 200.0, {}),
+        ("imfly_fw", 400.0, 40.0, 400.0, {"is_fly_through": True}),
+    ],
+)
+def test_mavsdk_mission_plugin_reaches_total_of_total_then_return_and_disarm(
+    px4_sitl_like, model, side_m, alt_m, flight_s, item
+):
     runner, system = px4_sitl_like(model)
     tel, action, mission = Telemetry(system), Action(system), Mission(system)
     # what a careful script waits for: a position, a home and the autopilot's ready-to-arm (SYS_STATUS prearm bit)
-    assert until(runner, lambda: (h := tel.health()).is_home_position_ok and h.is_global_position_ok and h.is_armable,
-                 30.0)
+    assert until(
+        runner, lambda: (h := tel.health()).is_home_position_ok and h.is_global_position_ok and h.is_armable, 30.0
+    )
     progress: list[tuple[int, int]] = []
     mission.subscribe_mission_progress(lambda p, _: progress.append((p.current, p.total)))
     mission.upload_mission(MissionPlan(box(tel.home(), side_m, alt_m, **item)))

@@ -17,7 +17,7 @@ from imflysim.autopilot.interface import FlightMode, MissionItem, MissionState
 from imflysim.autopilot.mission_state import TRANSITIONS, MissionEvent, MissionProgress
 from imflysim.mavlink import MavlinkService
 from imflysim.sim.runner import SimRunner
-from test_mavlink_protocol import Client, free_offset
+from mavlink_client import Client, free_offset
 
 S, E = MissionState, MissionEvent
 BOX = [(20, 0), (20, 20), (0, 20), (0, 0)]
@@ -65,7 +65,9 @@ def test_mission_current_follows_px4_through_a_flight(quad):
     fly(sim, sim.simulation.time_s + 2.0)
     assert h.set_mode(FlightMode.MISSION).ok  # resume
     assert h.status().mission_state is S.ACTIVE and h.status().mission_current == 1
-    fly(sim, sim.simulation.time_s + 90.0, stop=lambda h: h.mission_done)  # (the endpoint drains the events: not read here)
+    fly(
+        sim, sim.simulation.time_s + 90.0, stop=lambda h: h.mission_done
+    )  # (the endpoint drains the events: not read here)
     st = h.status()
     assert st.mission_state is S.COMPLETE and st.mode is FlightMode.MISSION and st.mission_current == 3
     # PX4 after the last item: still in mission mode, the last item current, the mission COMPLETE
@@ -127,12 +129,22 @@ def test_a_finished_mission_restarts_from_the_first_item_after_landing():
 def test_the_transition_table():
     p = MissionProgress()
     assert p.state is S.NO_MISSION and not p.on(E.STARTED) and not p.on(E.ITEM_REACHED)
-    steps = [(E.UPLOADED, S.NOT_STARTED), (E.STARTED, S.NOT_STARTED), (E.ITEM_REACHED, S.ACTIVE),
-             (E.SUSPENDED, S.PAUSED), (E.STARTED, S.ACTIVE), (E.FINISHED, S.COMPLETE), (E.SUSPENDED, S.COMPLETE),
-             (E.ITEM_REACHED, S.COMPLETE), (E.RESET, S.PAUSED), (E.STARTED, S.ACTIVE), (E.FINISHED, S.COMPLETE),
-             (E.STARTED, S.NOT_STARTED), (E.CLEARED, S.NO_MISSION)]
+    steps = [
+        (E.UPLOADED, S.NOT_STARTED),
+        (E.STARTED, S.NOT_STARTED),
+        (E.ITEM_REACHED, S.ACTIVE),
+        (E.SUSPENDED, S.PAUSED),
+        (E.STARTED, S.ACTIVE),
+        (E.FINISHED, S.COMPLETE),
+        (E.SUSPENDED, S.COMPLETE),
+        (E.ITEM_REACHED, S.COMPLETE),
+        (E.RESET, S.PAUSED),
+        (E.STARTED, S.ACTIVE),
+        (E.FINISHED, S.COMPLETE),
+        (E.STARTED, S.NOT_STARTED),
+        (E.CLEARED, S.NO_MISSION),
+    ]
     for event, state in steps:
         p.on(event)
         assert p.state is state, (event, state)
-    assert all(TRANSITIONS[(s, E.UPLOADED)] is S.NOT_STARTED and TRANSITIONS[(s, E.CLEARED)] is S.NO_MISSION
-               for s in S)
+    assert all(TRANSITIONS[(s, E.UPLOADED)] is S.NOT_STARTED and TRANSITIONS[(s, E.CLEARED)] is S.NO_MISSION for s in S)

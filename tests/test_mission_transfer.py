@@ -16,22 +16,23 @@ from __future__ import annotations
 import time
 
 import pytest
-from console_stub import free_stub_endpoints
-from faulty_link import TO_CONSOLE, TO_NODE, FaultyLink, message
 from pymavlink.dialects.v20 import common as mav
 
+from console_stub import free_stub_endpoints
+from faulty_link import TO_CONSOLE, TO_NODE, FaultyLink, message
 from imflysim.autopilot.interface import MissionItem
 from imflysim.console import ConsoleService
 from imflysim.mavlink import missions as node_missions
 from imflysim.ports import node_ports
+from mavlink_client import Client
 
-from test_mavlink_protocol import Client
 
-
-def _items(n: int) -> list[MissionItem]:
+def mission_items(n: int) -> list[MissionItem]:
     out = [MissionItem(seq=0, command=22, lat_deg=47.0, lon_deg=8.0, alt_m=20.0)]
-    out += [MissionItem(seq=k, command=16, lat_deg=47.0 + 1e-4 * k, lon_deg=8.0 + 1e-4 * (k % 3), alt_m=30.0 + k)
-            for k in range(1, n)]
+    out += [
+        MissionItem(seq=k, command=16, lat_deg=47.0 + 1e-4 * k, lon_deg=8.0 + 1e-4 * (k % 3), alt_m=30.0 + k)
+        for k in range(1, n)
+    ]
     return out
 
 
@@ -63,7 +64,7 @@ def test_a_lag_spike_mid_upload_does_not_start_the_transfer_over(linked):
     three silent waits of 0.2 s). Before: the console sent MISSION_COUNT again, the node started
     over, the items in flight were ahead of it: MISSION_ACK INVALID_SEQUENCE."""
     console, relay, autopilot = linked
-    items = _items(12)
+    items = mission_items(12)
     relay.hold(TO_CONSOLE, 1.0, message("MISSION_REQUEST_INT", seq=5))
     res = console.push_mission(["n0"], items, timeout_s=0.2, retries=2)
     assert relay.spikes, "the spike never happened"
@@ -76,7 +77,7 @@ def test_a_lag_spike_in_the_verifying_download_is_waited_out(linked):
     """The node's items stop for a second as the download begins (the console's three silent waits
     of 0.2 s end before). Before: "items … never came"."""
     console, relay, autopilot = linked
-    items = _items(12)
+    items = mission_items(12)
     relay.hold(TO_CONSOLE, 1.0, message("MISSION_ITEM_INT", seq=0))
     res = console.push_mission(["n0"], items, timeout_s=0.2, retries=2)
     assert relay.spikes, "the spike never happened"
@@ -89,7 +90,7 @@ def test_a_link_that_sends_everything_twice_costs_twice_not_exponentially(linked
     each request was answered, so the copies multiplied by four per item; now the node ignores a
     duplicate item (PX4) and the copies stay a constant few."""
     console, relay, autopilot = linked
-    items = _items(12)
+    items = mission_items(12)
     relay.duplicate(TO_NODE)
     relay.duplicate(TO_CONSOLE)
     relay.limit = 5000  # before the fix the copies grow without bound: stop forwarding, fail the push
@@ -134,7 +135,7 @@ def _until_marker(c: Client) -> list:
     while time.monotonic() < deadline:
         for k, m in enumerate(c.inbox):
             if m.get_type() == "PARAM_VALUE":
-                before, c.inbox = c.inbox[:k], c.inbox[k + 1:]
+                before, c.inbox = c.inbox[:k], c.inbox[k + 1 :]
                 return before
         c._pull()
     raise AssertionError("the parameter read was never answered")

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import pytest
 
-from px4_helpers import free_tcp_base, px4_group, px4_scenario
 from imflysim.physics.fdm import FIELD_INDEX
 from imflysim.px4sim.link import LinkPhase
 from imflysim.runtime import Runtime
 from imflysim.settings import Settings
+from px4_helpers import free_tcp_base, px4_group, px4_scenario
 
 STAND_IN = """#!{python}
 import json, os, sys
@@ -61,8 +61,11 @@ def test_serve_starts_one_px4_per_node_in_its_own_working_dir_and_stops_them(tmp
             # as PX4's sitl_multiple_run.sh: bin/px4 -i N -d <build>/etc, in <build>/instance_N
             assert record["argv"] == [str(build / "bin" / "px4"), "-i", str(k), "-d", str(build / "etc")]
             assert Path(record["cwd"]) == build / f"instance_{k}"
-            assert record["env"] == {"PX4_SIM_MODEL": "none_iris", "PX4_SYS_AUTOSTART": "10016",
-                                     "IMFLYSIM_PX4_TCP_PORT": str(base + k)}
+            assert record["env"] == {
+                "PX4_SIM_MODEL": "none_iris",
+                "PX4_SYS_AUTOSTART": "10016",
+                "IMFLYSIM_PX4_TCP_PORT": str(base + k),
+            }
         # the stand-ins' hover answers lift both quadrotors (lockstep through real processes)
         while nodes[0].frames < 250 * 4:
             assert (runtime.runner.latest.status == 0).all(), runtime.runner.latest.crash_reasons
@@ -77,8 +80,8 @@ def test_serve_starts_one_px4_per_node_in_its_own_working_dir_and_stops_them(tmp
 
 def test_a_scenario_naming_a_folder_that_is_no_px4_build_is_refused(tmp_path):
     from imflysim.errors import ScenarioError
-    from scenario_factory import scenario_dict
     from imflysim.sim.scenarios import validate_scenario
+    from scenario_factory import scenario_dict
 
     (tmp_path / "bin").mkdir()
     base = free_tcp_base(1)

@@ -29,8 +29,16 @@ def _runtime(groups: list[dict]):
     from imflysim.settings import Settings
     from imflysim.sim.scenarios import validate_scenario
 
-    scenario = validate_scenario({"name": "px4-real", "origin": ORIGIN, "physics": {"rate_hz": 250, "snapshot_hz": 50},
-                                  "camps": [{"name": "blue"}], "groups": groups}, "<px4-real>")
+    scenario = validate_scenario(
+        {
+            "name": "px4-real",
+            "origin": ORIGIN,
+            "physics": {"rate_hz": 250, "snapshot_hz": 50},
+            "camps": [{"name": "blue"}],
+            "groups": groups,
+        },
+        "<px4-real>",
+    )
     runtime = Runtime(Settings(mavlink=False, referee_port=0, autostart=False), scenario=scenario, speed=SPEED)
     runtime.start()
     return runtime
@@ -56,9 +64,20 @@ def test_two_px4_quadrotors_fly_a_mavsdk_mission_rtl_and_land_with_a_console_par
 
     assert mavsdk is not None
     build = str(Path(BUILD).expanduser())
-    runtime = _runtime([{"name": "px4quad", "count": 2, "model": "imfly_quad", "camp": "blue", "altitude_m": 0,
-                         "layout": {"type": "line", "spacing_m": 5}, "autopilot": "px4",
-                         "px4": {"build_dir": build, "airframe": 10016}}])
+    runtime = _runtime(
+        [
+            {
+                "name": "px4quad",
+                "count": 2,
+                "model": "imfly_quad",
+                "camp": "blue",
+                "altitude_m": 0,
+                "layout": {"type": "line", "spacing_m": 5},
+                "autopilot": "px4",
+                "px4": {"build_dir": build, "airframe": 10016},
+            }
+        ]
+    )
     sdks = []
     try:
         with ConsoleProcess() as console:
@@ -81,18 +100,22 @@ def test_two_px4_quadrotors_fly_a_mavsdk_mission_rtl_and_land_with_a_console_par
             systems.append(system)
         for system in systems:
             tel, action, mission = Telemetry(system), Action(system), Mission(system)
-            assert _until(runtime, lambda: (h := tel.health()).is_home_position_ok and h.is_armable, 120.0)
+            assert _until(runtime, lambda tel=tel: (h := tel.health()).is_home_position_ok and h.is_armable, 120.0)
             home = tel.home()
             dlat = 20.0 / 111_320.0
             dlon = 20.0 / (111_320.0 * math.cos(math.radians(home.latitude_deg)))
-            items = [MissionItem(latitude_deg=home.latitude_deg + a, longitude_deg=home.longitude_deg + b,
-                                 relative_altitude_m=10.0) for a, b in ((dlat, 0), (dlat, dlon), (0, dlon), (0, 0))]
+            items = [
+                MissionItem(
+                    latitude_deg=home.latitude_deg + a, longitude_deg=home.longitude_deg + b, relative_altitude_m=10.0
+                )
+                for a, b in ((dlat, 0), (dlat, dlon), (0, dlon), (0, 0))
+            ]
             mission.upload_mission(MissionPlan(items))
             action.arm()
             mission.start_mission()
             assert _until(runtime, mission.is_mission_finished, 300.0)
             action.return_to_launch()
-            assert _until(runtime, lambda: not tel.armed(), 300.0)
+            assert _until(runtime, lambda tel=tel: not tel.armed(), 300.0)
         alt = runtime.runner.latest.states[:, 3]
         assert (alt < 1.0).all()
     finally:
@@ -108,8 +131,18 @@ def test_a_px4_fixed_wing_takes_off_and_loiters():
     from mavsdk.plugins.telemetry import Telemetry
 
     assert mavsdk is not None
-    runtime = _runtime([{"name": "px4wing", "model": "imfly_fw", "camp": "blue", "altitude_m": 0, "autopilot": "px4",
-                         "px4": {"build_dir": str(Path(BUILD).expanduser()), "airframe": 1030}}])
+    runtime = _runtime(
+        [
+            {
+                "name": "px4wing",
+                "model": "imfly_fw",
+                "camp": "blue",
+                "altitude_m": 0,
+                "autopilot": "px4",
+                "px4": {"build_dir": str(Path(BUILD).expanduser()), "airframe": 1030},
+            }
+        ]
+    )
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
         assert int(sdk.add_any_connection("udpin://127.0.0.1:14540")) == 0

@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
-from px4_helpers import builtin_group, free_tcp_base, px4_group, px4_scenario
 from imflysim.errors import ScenarioError
 from imflysim.physics.fdm import FIELD_INDEX
 from imflysim.physics.models import resolve_model
@@ -24,9 +23,10 @@ from imflysim.px4sim.link import LinkPhase
 from imflysim.px4sim.messages import SensorSource
 from imflysim.px4sim.peer import Px4Peer
 from imflysim.sim.node import NodeStatus
-from imflysim.sim.simulation import Simulation
-from scenario_factory import scenario_dict
 from imflysim.sim.scenarios import validate_scenario
+from imflysim.sim.simulation import Simulation
+from px4_helpers import builtin_group, free_tcp_base, px4_group, px4_scenario
+from scenario_factory import scenario_dict
 
 ALT = FIELD_INDEX["alt_agl_m"]
 
@@ -100,7 +100,9 @@ def test_autopilot_kinds_and_px4_block_are_validated_with_clear_errors(tmp_path)
     assert p[0][0] == "groups[0].px4.build_dir" and "does not exist" in p[0][1]
     p = problems(px4_group(base, stall_report_s=3.0, lost_timeout_s=2.0))
     assert "stall_report_s" in p[0][1]
-    p = problems(dict(px4_group(base), mission={"items": [{"command": "waypoint", "north_m": 0, "east_m": 0, "alt_m": 10}]}))
+    p = problems(
+        dict(px4_group(base), mission={"items": [{"command": "waypoint", "north_m": 0, "east_m": 0, "alt_m": 10}]})
+    )
     assert any("ground station" in m for _, m in p)
 
 
@@ -119,17 +121,34 @@ def test_airframe_table_maps_px4_outputs_onto_the_models():
     # JSBSim: elevator +1 = nose down, rudder +1 = nose left
     assert plane.actuators(pitch_up_yaw_right).tolist() == pytest.approx([0.0, -0.5, -0.3, 0.7])
     with pytest.raises(ValueError, match="airframe 7: actuator 'motor1' needs channels 0..15"):
-        _parse({7: {"name": "x", "vehicle_type": "multicopter", "model": "m",
-                    "actuators": {"motor1": {"channels": {16: 1.0}}}}}, "<t>")
+        _parse(
+            {
+                7: {
+                    "name": "x",
+                    "vehicle_type": "multicopter",
+                    "model": "m",
+                    "actuators": {"motor1": {"channels": {16: 1.0}}},
+                }
+            },
+            "<t>",
+        )
 
 
 def test_fields_updated_bits_are_pymavlinks_and_grouped_as_px4_reads_them():
     assert SensorSource.ACCEL == mav.HIL_SENSOR_UPDATED_XACC | mav.HIL_SENSOR_UPDATED_YACC | mav.HIL_SENSOR_UPDATED_ZACC
-    assert SensorSource.GYRO == (mav.HIL_SENSOR_UPDATED_XGYRO | mav.HIL_SENSOR_UPDATED_YGYRO
-                                 | mav.HIL_SENSOR_UPDATED_ZGYRO)
+    assert SensorSource.GYRO == (
+        mav.HIL_SENSOR_UPDATED_XGYRO | mav.HIL_SENSOR_UPDATED_YGYRO | mav.HIL_SENSOR_UPDATED_ZGYRO
+    )
     assert SensorSource.MAG == mav.HIL_SENSOR_UPDATED_XMAG | mav.HIL_SENSOR_UPDATED_YMAG | mav.HIL_SENSOR_UPDATED_ZMAG
-    assert SensorSource.BARO == (mav.HIL_SENSOR_UPDATED_ABS_PRESSURE | mav.HIL_SENSOR_UPDATED_PRESSURE_ALT
-                                 | mav.HIL_SENSOR_UPDATED_TEMPERATURE) == 0b1101000000000  # PX4's SensorSource::BARO
+    assert (
+        SensorSource.BARO
+        == (
+            mav.HIL_SENSOR_UPDATED_ABS_PRESSURE
+            | mav.HIL_SENSOR_UPDATED_PRESSURE_ALT
+            | mav.HIL_SENSOR_UPDATED_TEMPERATURE
+        )
+        == 0b1101000000000
+    )  # PX4's SensorSource::BARO
     assert SensorSource.DIFF_PRESS == mav.HIL_SENSOR_UPDATED_DIFF_PRESSURE
     assert SensorSource.RESET == mav.HIL_SENSOR_UPDATED_RESET
 
@@ -233,15 +252,16 @@ def test_lockstep_advances_only_on_answers_and_a_stalled_px4_is_lost_while_built
 def test_hover_thrust_from_the_peer_flies_the_quadrotor_and_runs_are_bit_identical(closing):
     def fly():
         base = free_tcp_base(1)
-        sim, (peer,) = _run(closing, px4_scenario(px4_group(base, altitude_m=5.0)),
-                            [dict(policy="hover", target_alt_agl_m=5.0)])
+        sim, (peer,) = _run(
+            closing, px4_scenario(px4_group(base, altitude_m=5.0)), [dict(policy="hover", target_alt_agl_m=5.0)]
+        )
         node = _px4_node(sim)
         _fly(sim, 250 * 12)
         snap = sim.latest
         assert snap.status[0] == NodeStatus.ACTIVE and peer.record.answers == node.frames
-        return snap.states[0][ALT], peer.record.state_trace[:200 * 10]  # the first 10 s of truth at 200 Hz
+        return snap.states[0][ALT], peer.record.state_trace[: 200 * 10]  # the first 10 s of truth at 200 Hz
 
-    (alt_a, trace_a), (alt_b, trace_b) = fly(), fly()
+    (alt_a, trace_a), (_, trace_b) = fly(), fly()
     # real JSBSim physics held up by the peer's motor commands: from 5 m it climbed the peer's 5 m and stays
     assert alt_a == pytest.approx(10.0, abs=1.0)
     assert max(t[1] for t in trace_a) - trace_a[0][1] < 10_000
@@ -251,8 +271,9 @@ def test_hover_thrust_from_the_peer_flies_the_quadrotor_and_runs_are_bit_identic
 
 def test_bad_packets_are_refused_with_a_log_and_change_nothing(closing, caplog):
     base = free_tcp_base(1)
-    sim, (peer,) = _run(closing, px4_scenario(px4_group(base)),
-                        [dict(policy="constant", constant=(0.6,) * 4, bad_answer_at=30)])
+    sim, (peer,) = _run(
+        closing, px4_scenario(px4_group(base)), [dict(policy="constant", constant=(0.6,) * 4, bad_answer_at=30)]
+    )
     node = _px4_node(sim)
     with caplog.at_level(logging.WARNING, logger="imflysim.px4sim"):
         _fly(sim, 31)
@@ -269,8 +290,9 @@ def test_bad_packets_are_refused_with_a_log_and_change_nothing(closing, caplog):
 
 def test_a_px4_without_its_lockstep_flag_runs_free(closing):
     base = free_tcp_base(1)
-    sim, (peer,) = _run(closing, px4_scenario(px4_group(base)), [dict(policy="constant", constant=(0.2,) * 4,
-                                                                       lockstep=False)])
+    sim, (peer,) = _run(
+        closing, px4_scenario(px4_group(base)), [dict(policy="constant", constant=(0.2,) * 4, lockstep=False)]
+    )
     node = _px4_node(sim)
     deadline = time.monotonic() + 10
     while node.link.phase is LinkPhase.STARTING and time.monotonic() < deadline:

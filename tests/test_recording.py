@@ -12,7 +12,6 @@ import dataclasses
 import enum
 import json
 import textwrap
-from pathlib import Path
 
 import h5py
 import numpy as np
@@ -30,20 +29,7 @@ from imflysim.sim.runner import RunState
 from imflysim.sim.scenarios import parse_scenario
 from imflysim.sim.simulation import Simulation
 from imflysim.sim.snapshot import STATE_FIELDS
-
-FLEET_YAML = textwrap.dedent(
-    """\
-    name: fleet
-    seed: 7
-    origin: {lat_deg: 32.5, lon_deg: 116.8, alt_m: 25}
-    camps:
-      - {name: blue, color: "#3070ff"}
-      - {name: red, color: "#ff3030"}
-    groups:
-      - {name: quad, count: 2, model: imfly_quad, camp: blue, altitude_m: 20}
-      - {name: wing, model: imfly_fw, camp: red, altitude_m: 150, layout: {center: {north_m: -300}}}
-    """
-)
+from recording_helpers import FLEET_YAML, fly
 
 
 def assert_same(a, b, where: str = "snapshot") -> None:
@@ -69,19 +55,6 @@ def assert_same(a, b, where: str = "snapshot") -> None:
         assert a == b and type(a) is type(b), (where, a, b)
 
 
-def fly(scenario, seconds: float, recorder: Recorder | None = None) -> list:
-    sim = Simulation(scenario)
-    live = [sim.latest]
-    if recorder is not None:
-        recorder.offer(sim.latest, scenario)
-    while sim.time_s < seconds - 1e-9:
-        snap = sim.step()
-        live.append(snap)
-        if recorder is not None:
-            recorder.offer(snap, scenario)
-    return live
-
-
 @pytest.fixture(scope="module")
 def fleet():
     return parse_scenario(FLEET_YAML)
@@ -93,8 +66,14 @@ def recorded(fleet, tmp_path_factory):
     root = tmp_path_factory.mktemp("recordings")
     recorder = Recorder(root)
     recorder.record(EventKind.RUN, "start", source="test")
-    recorder.record(EventKind.CONSOLE, "command", node=0, node_id="quad-1", source="api:operator:blue",
-                    detail={"request": {"command": "arm"}})
+    recorder.record(
+        EventKind.CONSOLE,
+        "command",
+        node=0,
+        node_id="quad-1",
+        source="api:operator:blue",
+        detail={"request": {"command": "arm"}},
+    )
     live = fly(fleet, 12.0, recorder)
     (path,) = recorder.close()
     assert recorder.error is None
@@ -169,18 +148,48 @@ class FutureSnapshot:
 
 def _future(k: int, n: int = 4) -> FutureSnapshot:
     rng = np.random.default_rng(k)
-    groups = ((np.array([0, 2], np.int32), Frame(Fix(rng.normal(size=2), rng.normal(size=(2, 3)), 0.5 * k), None,
-                                                  rng.integers(0, 9, 2).astype(np.uint8))),
-              (np.array([1, 3], np.int32), Frame(Fix(rng.normal(size=2), rng.normal(size=(2, 3)), 0.5 * k),
-                                                  Fix(rng.normal(size=2), np.full((2, 3), np.nan), 0.1 * k),
-                                                  rng.integers(0, 9, 2).astype(np.uint8))))
-    table = Table(np.arange(n, dtype=np.int8) - 1, rng.normal(size=(n, 3)), {1: f"reason {k}"} if k % 2 else {},
-                  np.arange(n, dtype=np.int64) * k)
-    happened = tuple(NodeHappening(j % n, Happening(Kind.TEXT if j % 2 else Kind.REACHED, j, f"t{k}.{j}"))
-                     for j in range(k - 2)) if k > 2 else ()  # nothing at first; then more each snapshot
-    return FutureSnapshot(k * 4, k / 30, ("a", "b", "c", "d"), (1.0, 2.0, 3.0), rng.normal(size=(n, len(STATE_FIELDS))),
-                          np.zeros(n, np.int8), {2: "hit the ground"} if k > 3 else {}, table, groups,
-                          Unrecordable(["x"]), events=happened)
+    groups = (
+        (
+            np.array([0, 2], np.int32),
+            Frame(
+                Fix(rng.normal(size=2), rng.normal(size=(2, 3)), 0.5 * k), None, rng.integers(0, 9, 2).astype(np.uint8)
+            ),
+        ),
+        (
+            np.array([1, 3], np.int32),
+            Frame(
+                Fix(rng.normal(size=2), rng.normal(size=(2, 3)), 0.5 * k),
+                Fix(rng.normal(size=2), np.full((2, 3), np.nan), 0.1 * k),
+                rng.integers(0, 9, 2).astype(np.uint8),
+            ),
+        ),
+    )
+    table = Table(
+        np.arange(n, dtype=np.int8) - 1,
+        rng.normal(size=(n, 3)),
+        {1: f"reason {k}"} if k % 2 else {},
+        np.arange(n, dtype=np.int64) * k,
+    )
+    happened = (
+        tuple(
+            NodeHappening(j % n, Happening(Kind.TEXT if j % 2 else Kind.REACHED, j, f"t{k}.{j}")) for j in range(k - 2)
+        )
+        if k > 2
+        else ()
+    )  # nothing at first; then more each snapshot
+    return FutureSnapshot(
+        k * 4,
+        k / 30,
+        ("a", "b", "c", "d"),
+        (1.0, 2.0, 3.0),
+        rng.normal(size=(n, len(STATE_FIELDS))),
+        np.zeros(n, np.int8),
+        {2: "hit the ground"} if k > 3 else {},
+        table,
+        groups,
+        Unrecordable(["x"]),
+        events=happened,
+    )
 
 
 def test_codec_records_fields_it_was_never_told_about_and_rebuilds_them():
@@ -190,15 +199,26 @@ def test_codec_records_fields_it_was_never_told_about_and_rebuilds_them():
     assert layouts.unrecorded == {"extra.names": "list"}  # said, not guessed at
     assert layouts.pending == ("later", "events")  # None or empty: described when they carry something
     truth = layouts.table("truth")
-    assert truth.columns[:len(STATE_FIELDS)] == STATE_FIELDS and truth.columns[-2:] == ("status", "crash_reasons")
+    assert truth.columns[: len(STATE_FIELDS)] == STATE_FIELDS and truth.columns[-2:] == ("status", "crash_reasons")
     assert layouts.table("table").columns == ("mode", "home.0", "home.1", "home.2", "reasons", "counts")
-    assert layouts.table("sensors.1").columns == ("gps.lat_deg", "gps.vel_ned_mps.0", "gps.vel_ned_mps.1",
-                                                  "gps.vel_ned_mps.2", "gps.time_s", "baro.lat_deg",
-                                                  "baro.vel_ned_mps.0", "baro.vel_ned_mps.1", "baro.vel_ned_mps.2",
-                                                  "baro.time_s", "quality")
+    assert layouts.table("sensors.1").columns == (
+        "gps.lat_deg",
+        "gps.vel_ned_mps.0",
+        "gps.vel_ned_mps.1",
+        "gps.vel_ned_mps.2",
+        "gps.time_s",
+        "baro.lat_deg",
+        "baro.vel_ned_mps.0",
+        "baro.vel_ned_mps.1",
+        "baro.vel_ned_mps.2",
+        "baro.time_s",
+        "quality",
+    )
     # through the manifest's JSON and back, as a replay reads it
-    layouts = run.Manifest.from_json(json.loads(json.dumps(run.Manifest(
-        "x", "s", 0, 120.0, 30.0, (1.0, 2.0, 3.0), (), layouts, 0.0).to_json())), "run.json").layouts
+    layouts = run.Manifest.from_json(
+        json.loads(json.dumps(run.Manifest("x", "s", 0, 120.0, 30.0, (1.0, 2.0, 3.0), (), layouts, 0.0).to_json())),
+        "run.json",
+    ).layouts
     for layout in layouts.tables:
         table = columns.encode(snaps, layout)
         assert table.column_names[:3] == ["frame", "time_s", "node"]
@@ -229,9 +249,19 @@ def test_records_that_appear_later_become_a_table_of_their_own():
     assert table.column_names == ["frame", "time_s", "seq", "node_index", "what.kind", "what.seq", "what.text"]
     assert table.num_rows == sum(len(s.events) for s in snaps) == 10
     assert set(table.column("what.kind").to_pylist()) == {"mission_item_reached", "statustext"}
-    back = columns.decode_records(table, run.Manifest.from_json(json.loads(json.dumps(run.Manifest(
-        "x", "s", 0, 120.0, 30.0, (1.0, 2.0, 3.0), (), columns.Layouts((layout,), {}), 0.0).to_json())),
-        "run.json").layouts.tables[0])
+    back = columns.decode_records(
+        table,
+        run.Manifest.from_json(
+            json.loads(
+                json.dumps(
+                    run.Manifest(
+                        "x", "s", 0, 120.0, 30.0, (1.0, 2.0, 3.0), (), columns.Layouts((layout,), {}), 0.0
+                    ).to_json()
+                )
+            ),
+            "run.json",
+        ).layouts.tables[0],
+    )
     for snap in snaps:
         assert_same(snap.events, back.get(snap.frame, ()))
     assert type(back[snaps[-1].frame][0].what.kind) is Kind
@@ -276,8 +306,14 @@ def test_segments_compact_merge_and_a_kill_between_steps_counts_nothing_twice(tm
     compactor = segments.Compactor() if background else None
     writer = segments.SegmentWriter(tmp_path, "t", compactor)
     for k in range(7):
-        writer.write(pa.table({"frame": pa.array([k, k], pa.int64()), "text": pa.array([None, None], pa.string())
-                               if k == 0 else pa.array(["a", None])}))
+        writer.write(
+            pa.table(
+                {
+                    "frame": pa.array([k, k], pa.int64()),
+                    "text": pa.array([None, None], pa.string()) if k == 0 else pa.array(["a", None]),
+                }
+            )
+        )
     if compactor is not None:
         compactor.wait()
         compactor.close()
@@ -285,8 +321,10 @@ def test_segments_compact_merge_and_a_kill_between_steps_counts_nothing_twice(tm
     names = sorted(p.name for p in (tmp_path / "t").iterdir())
     assert names == ["chunk-00000001-00000003.parquet", "chunk-00000004-00000006.parquet", "seg-00000007.parquet"]
     # a kill right after a chunk was renamed into place, before its segments were deleted
-    pq.write_table(pa.table({"frame": pa.array([4, 4], pa.int64()), "text": pa.array(["a", None])}),
-                   tmp_path / "t" / "seg-00000004.parquet")
+    pq.write_table(
+        pa.table({"frame": pa.array([4, 4], pa.int64()), "text": pa.array(["a", None])}),
+        tmp_path / "t" / "seg-00000004.parquet",
+    )
     frames = segments.read_table(tmp_path, "t").column("frame").to_pylist()
     assert frames == [k for k in range(7) for _ in range(2)]
     merged = writer.close()
@@ -310,8 +348,17 @@ def test_replay_gives_the_live_runs_snapshots_bit_for_bit(recorded):
     assert not manifest.layouts.unrecorded and set(manifest.layouts.pending) <= {"sensor_table", "events"}
     assert "sensor_table" in manifest.layouts.pending
     assert sorted(p.name for p in path.iterdir()) == sorted(
-        ["autopilot.parquet", "estimates.parquet", "events.parquet", "run.json", "scenario.yaml",
-         "snapshots.parquet", "truth.parquet", *(f"{g}.parquet" for g in groups)])
+        [
+            "autopilot.parquet",
+            "estimates.parquet",
+            "events.parquet",
+            "run.json",
+            "scenario.yaml",
+            "snapshots.parquet",
+            "truth.parquet",
+            *(f"{g}.parquet" for g in groups),
+        ]
+    )
     replayed = RecordedRun(path)
     assert len(replayed) == len(live) and replayed.span_s() == (0.0, pytest.approx(12.0))
     for k in [*range(len(live))][::-1]:  # backwards: blocks are read out of order too
@@ -376,21 +423,27 @@ def test_a_reset_starts_a_new_run_and_events_land_in_their_own_run(fleet, tmp_pa
     assert len(list(tmp_path.iterdir())) == 2
     first = pq.read_table(runs[0] / "events.parquet").to_pylist()
     assert [(e["kind"], e["name"], e["source"]) for e in first] == [
-        ("run", "start", "api:admin"), ("console", "command", "api:operator:blue"), ("run", "reset", "api:admin")]
+        ("run", "start", "api:admin"),
+        ("console", "command", "api:operator:blue"),
+        ("run", "reset", "api:admin"),
+    ]
     assert json.loads(first[1]["detail"]) == {"nodes": ["quad-1"]} and first[1]["frame"] == 120
     second = pq.read_table(runs[1] / "events.parquet").to_pylist()
     assert [(e["kind"], e["name"]) for e in second] == [("run", "start")] and second[0]["frame"] == 0
 
 
 def test_a_crash_is_an_event(tmp_path):
-    scenario = parse_scenario(textwrap.dedent(
-        """\
+    scenario = parse_scenario(
+        textwrap.dedent(
+            """\
         name: drop
         origin: {lat_deg: 47.0, lon_deg: 8.0, alt_m: 400}
         camps: [{name: blue}]
         groups:
           - {name: brick, model: c172x, camp: blue, altitude_m: 40, airspeed_mps: 5, trim: false}
-        """))
+        """
+        )
+    )
     recorder = Recorder(tmp_path)
     live = fly(scenario, 10.0, recorder)
     (path,) = recorder.close()
@@ -427,15 +480,20 @@ def test_an_unclosed_run_reads_back_and_is_listed_interrupted(fleet, tmp_path):
 def test_export_round_trips_in_every_format_with_nodes_and_fields(recorded, tmp_path):
     path, live = recorded
     n = len(live)
-    expected = {("truth", "lat_deg"): np.stack([s.col("lat_deg")[[0, 1]] for s in live]).ravel(),
-                ("autopilot", "battery.2"): np.stack([s.autopilot.battery[[0, 1], 2] for s in live]).ravel()}
+    expected = {
+        ("truth", "lat_deg"): np.stack([s.col("lat_deg")[[0, 1]] for s in live]).ravel(),
+        ("autopilot", "battery.2"): np.stack([s.autopilot.battery[[0, 1], 2] for s in live]).ravel(),
+    }
     ids = ["quad-1", "quad-2"] * n
     for fmt in ("parquet", "csv", "hdf5"):
         out = export_run(path, tmp_path / fmt, fmt, nodes=["quad-*"], fields=["lat_deg", "battery.2"])
         for (table, field), values in expected.items():
             if fmt in ("parquet", "csv"):
-                got = pq.read_table(tmp_path / fmt / f"{table}.parquet") if fmt == "parquet" else \
-                    pacsv.read_csv(tmp_path / fmt / f"{table}.csv")
+                got = (
+                    pq.read_table(tmp_path / fmt / f"{table}.parquet")
+                    if fmt == "parquet"
+                    else pacsv.read_csv(tmp_path / fmt / f"{table}.csv")
+                )
                 columns_ = got.column_names
                 cols = {c: got.column(c).to_numpy(zero_copy_only=False) for c in columns_}
             else:
@@ -467,9 +525,15 @@ def test_ulog_export_is_read_by_pyulog_with_px4s_topics_and_the_recorded_values(
     log = ULog(str(out[0]))
     assert log.msg_info_dict["sys_name"] == "IMFlySim" and log.initial_parameters["MAV_SYS_ID"] == 1
     assert {d.name for d in log.data_list} == {
-        "vehicle_attitude", "vehicle_global_position", "vehicle_local_position", "vehicle_attitude_groundtruth",
-        "vehicle_global_position_groundtruth", "vehicle_local_position_groundtruth", "vehicle_status",
-        "battery_status"}
+        "vehicle_attitude",
+        "vehicle_global_position",
+        "vehicle_local_position",
+        "vehicle_attitude_groundtruth",
+        "vehicle_global_position_groundtruth",
+        "vehicle_local_position_groundtruth",
+        "vehicle_status",
+        "battery_status",
+    }
     t_us = np.round(np.array([s.time_s for s in live]) * 1e6).astype(np.uint64)
     truth = log.get_dataset("vehicle_global_position_groundtruth").data
     assert np.array_equal(truth["timestamp"], t_us)
@@ -494,13 +558,15 @@ def test_ulog_export_is_read_by_pyulog_with_px4s_topics_and_the_recorded_values(
     status = log.get_dataset("vehicle_status").data
     assert np.array_equal(status["arming_state"], [2 if s.autopilot.armed[0] else 1 for s in live])
     modes = {s.autopilot.node(0)["mode"] for s in live}
-    from imflysim.recording.ulog import NAV_STATE
     from imflysim.autopilot.interface import FlightMode
+    from imflysim.recording.ulog import NAV_STATE
+
     assert set(status["nav_state"].tolist()) == {NAV_STATE[FlightMode(m)] for m in modes}
     remaining = log.get_dataset("battery_status").data["remaining"]
     assert remaining == pytest.approx([s.autopilot.battery[0, 2] for s in live], rel=1e-6)
     assert [m.message for m in log.logged_messages] == [
-        'console command by api:operator:blue: {"request": {"command": "arm"}}']
+        'console command by api:operator:blue: {"request": {"command": "arm"}}'
+    ]
     assert not ULog(str(out[1])).logged_messages
     with pytest.raises(ExportError, match="exists already"):
         export_run(path, tmp_path, "ulog", nodes=["wing"])

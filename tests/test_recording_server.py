@@ -12,7 +12,6 @@ import signal
 import socket
 import subprocess
 import sys
-import textwrap
 import threading
 import time
 import zipfile
@@ -39,8 +38,8 @@ from imflysim.settings import Settings
 from imflysim.sim.scenarios import parse_scenario
 from imflysim.sim.simulation import Simulation
 from live_server import free_port
-from test_mavlink_protocol import free_offset
-from test_recording import FLEET_YAML, assert_same, fly
+from mavlink_client import free_offset
+from recording_helpers import FLEET_YAML, fly
 
 VENV_BIN = Path(sys.executable).parent
 
@@ -75,11 +74,29 @@ def test_kill_minus_9_leaves_every_file_readable_to_within_a_second(tmp_path):
     env = {**os.environ, "IMFLYSIM_MAVLINK_PORT_OFFSET": str(free_mavlink_offset())}
     server_log = tmp_path / "server.log"
     with open(server_log, "wb") as log_file:
-        server = subprocess.Popen([str(VENV_BIN / "imflysim"), "serve", str(scenario), "--port", str(port),
-                                   "--referee-port", "0", "--record", str(root), "--start", "--log-level", "warning"],
-                                  env=env, stdout=subprocess.DEVNULL, stderr=log_file, start_new_session=True)
+        server = subprocess.Popen(
+            [
+                str(VENV_BIN / "imflysim"),
+                "serve",
+                str(scenario),
+                "--port",
+                str(port),
+                "--referee-port",
+                "0",
+                "--record",
+                str(root),
+                "--start",
+                "--log-level",
+                "warning",
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=log_file,
+            start_new_session=True,
+        )
     base = f"http://127.0.0.1:{port}"
     try:
+
         def recorded_3_s():
             try:
                 runs = httpx.get(f"{base}/api/recordings", timeout=5).json()["runs"]
@@ -201,7 +218,7 @@ def test_the_tlog_holds_exactly_what_the_endpoint_sent_and_received(tmp_path):
     assert theirs == sent_by_client, "every datagram the GCS sent, byte for byte, in order"
     wire = [p for datagram in captured for p in tlog.packets(datagram) if p[5] == 1]  # every node sends to 14550
     start = wire.index(ours[0])
-    assert len(ours) > 20 and ours == wire[start:start + len(ours)], "the tlog's GCS packets are what the GCS got"
+    assert len(ours) > 20 and ours == wire[start : start + len(ours)], "the tlog's GCS packets are what the GCS got"
     # pymavlink reads it as QGroundControl's and MAVProxy's tlogs: link number in the low bits, wall-clock stamps
     log = mavutil.mavlink_connection(str(tmp_path / "quad-1.tlog"))
     parsed = []
@@ -210,8 +227,15 @@ def test_the_tlog_holds_exactly_what_the_endpoint_sent_and_received(tmp_path):
     log.close()
     assert [bytes(m.get_msgbuf()) for m in parsed] == [p for _, p in entries]
     types = {(m.get_srcSystem(), m.get_type(), m._link) for m in parsed}
-    assert {(1, "HEARTBEAT", 0), (1, "ATTITUDE", 0), (1, "COMMAND_ACK", 0), (1, "AUTOPILOT_VERSION", 0),
-            (1, "PARAM_VALUE", 0), (255, "COMMAND_LONG", 0), (1, "HEARTBEAT", 1)} <= types
+    assert {
+        (1, "HEARTBEAT", 0),
+        (1, "ATTITUDE", 0),
+        (1, "COMMAND_ACK", 0),
+        (1, "AUTOPILOT_VERSION", 0),
+        (1, "PARAM_VALUE", 0),
+        (255, "COMMAND_LONG", 0),
+        (1, "HEARTBEAT", 1),
+    } <= types
     assert abs(parsed[-1]._timestamp - time.time()) < 3600
     assert {t.stem for t in tmp_path.glob("*.tlog")} == {"quad-1", "quad-2", "wing"}
 
@@ -240,8 +264,7 @@ def test_a_signing_nodes_tlog_holds_its_signed_frames_and_the_unsigned_commands_
     sent_by_client = [refused.pack(client)]
     thread = threading.Thread(target=capture, daemon=True)
     thread.start()
-    service = MavlinkService(sim, port_offset=offset,
-                             signing_keys=[key, None, None]).start()
+    service = MavlinkService(sim, port_offset=offset, signing_keys=[key, None, None]).start()
     try:
         wait_for(lambda: len(captured) >= 3, "the GCS stream")
         service.start_tlogs(tmp_path, {i: n.node_id for i, n in enumerate(sim.nodes)})
@@ -264,7 +287,7 @@ def test_a_signing_nodes_tlog_holds_its_signed_frames_and_the_unsigned_commands_
     assert len(ours) > 20 and all(p[0] == 0xFD and p[2] & IFLAG_SIGNED for p in ours), "signed, as they were sent"
     wire = [p for datagram in captured for p in tlog.packets(datagram) if p[5] == 1]
     start = wire.index(ours[0])
-    assert ours == wire[start:start + len(ours)], "the signed frames, byte for byte (signature included)"
+    assert ours == wire[start : start + len(ours)], "the signed frames, byte for byte (signature included)"
     log = mavutil.mavlink_connection(str(tmp_path / "quad-1.tlog"))
     log.mav.signing.secret_key = key  # pymavlink verifies the node's signatures as it reads the log
     log.mav.signing.allow_unsigned_callback = lambda _mav, _msgid: True
@@ -283,8 +306,13 @@ def recording_server(tmp_path) -> Iterator[tuple[TestClient, Runtime, Path]]:
     scenarios.mkdir()
     (scenarios / "fleet.yaml").write_text(FLEET_YAML)
     root = tmp_path / "recordings"
-    settings = Settings(scenario=scenarios / "fleet.yaml", scenarios_dir=scenarios, referee_port=0, record_dir=root,
-                        mavlink_port_offset=free_mavlink_offset())
+    settings = Settings(
+        scenario=scenarios / "fleet.yaml",
+        scenarios_dir=scenarios,
+        referee_port=0,
+        record_dir=root,
+        mavlink_port_offset=free_mavlink_offset(),
+    )
     runtime = Runtime(settings, speed=4.0)
     try:
         with TestClient(create_app(settings, runtime)) as client:
@@ -298,10 +326,18 @@ def test_console_actions_and_mavlink_commands_are_events_of_the_run(recording_se
     assert client.post("/api/sim/start").status_code == 200
     path = wait_for(lambda: runtime.recorder.active_run, "the run folder")
     wait_for(lambda: (path / "tlog" / "quad-1.tlog").is_file(), "the tlogs")
-    wait_for(lambda: all(client.get(f"/api/console/nodes/{n}").json()["link"]["state"] == "connected"
-                 for n in ("quad-1", "quad-2")), "the console's links")
-    wait_for(lambda: all(client.get(f"/api/nodes/{n}/sensors").json()["estimate"]["converged"]
-                         for n in ("quad-1", "quad-2")), "the EKF (arming waits for it, as in PX4)")
+    wait_for(
+        lambda: all(
+            client.get(f"/api/console/nodes/{n}").json()["link"]["state"] == "connected" for n in ("quad-1", "quad-2")
+        ),
+        "the console's links",
+    )
+    wait_for(
+        lambda: all(
+            client.get(f"/api/nodes/{n}/sensors").json()["estimate"]["converged"] for n in ("quad-1", "quad-2")
+        ),
+        "the EKF (arming waits for it, as in PX4)",
+    )
     body = client.post("/api/console/command", json={"nodes": ["quad-1", "quad-2"], "command": "arm"}).json()
     assert [r["status"] for r in body["results"]] == ["accepted", "accepted"]
     assert client.put("/api/sim/speed", json={"speed": 2}).status_code == 200
@@ -312,17 +348,24 @@ def test_console_actions_and_mavlink_commands_are_events_of_the_run(recording_se
     for e in events:
         by_kind.setdefault(e["kind"], []).append(e)
     assert [(e["name"], e["source"]) for e in by_kind["run"]] == [
-        ("start", "api:admin"), ("speed", "api:admin"), ("pause", "api:admin")]
+        ("start", "api:admin"),
+        ("speed", "api:admin"),
+        ("pause", "api:admin"),
+    ]
     (console,) = by_kind["console"]
     detail = json.loads(console["detail"])
     assert (console["name"], console["source"]) == ("command", "api:admin")
     assert detail["nodes"] == ["quad-1", "quad-2"] and detail["request"]["command"] == "arm"
     assert [(r["node_id"], r["status"]) for r in detail["results"]] == [("quad-1", "accepted"), ("quad-2", "accepted")]
-    arms = [e for e in by_kind["mavlink_command"] if e["name"] == "COMMAND_LONG"
-            and json.loads(e["detail"])["command"] == mav.MAV_CMD_COMPONENT_ARM_DISARM]
+    arms = [
+        e
+        for e in by_kind["mavlink_command"]
+        if e["name"] == "COMMAND_LONG" and json.loads(e["detail"])["command"] == mav.MAV_CMD_COMPONENT_ARM_DISARM
+    ]
     assert sorted(e["node_id"] for e in arms) == ["quad-1", "quad-2"]
     assert all(e["source"].startswith("mavlink:console 127.0.0.1:") for e in arms)
     assert json.loads(arms[0]["detail"])["param1"] == 1.0
+
     def tlog_has_the_exchange():  # the streamer flushes its tlogs every tlog.FLUSH_S
         log = mavutil.mavlink_connection(str(path / "tlog" / "quad-1.tlog"))
         seen = set()
@@ -343,8 +386,9 @@ def test_recordings_are_listed_and_downloaded_as_a_zip(recording_server):
     first = wait_for(lambda: runtime.recorder.active_run, "the first run")
     client.post("/api/sim/reset")
     client.post("/api/sim/start")
-    second = wait_for(lambda: runtime.recorder.active_run not in (None, first) and runtime.recorder.active_run,
-                      "the second run")
+    second = wait_for(
+        lambda: runtime.recorder.active_run not in (None, first) and runtime.recorder.active_run, "the second run"
+    )
     wait_for(lambda: runtime.status()["time_s"] > 0.5, "the second run to fly")
     client.post("/api/sim/pause")
     assert runtime.recorder.sync()
@@ -379,12 +423,20 @@ def test_recordings_follow_the_access_policy(tmp_path):
     scenarios = tmp_path / "scenarios"
     scenarios.mkdir()
     (scenarios / "fleet.yaml").write_text(FLEET_YAML)
-    settings = Settings(scenario=scenarios / "fleet.yaml", scenarios_dir=scenarios, referee_port=0, record_dir=root,
-                        mavlink=False, admin_token=SecretStr("adm-1"), observer_tokens={"red": SecretStr("obs-r")},
-                        operator_tokens={"blue": SecretStr("op-b")})
+    settings = Settings(
+        scenario=scenarios / "fleet.yaml",
+        scenarios_dir=scenarios,
+        referee_port=0,
+        record_dir=root,
+        mavlink=False,
+        admin_token=SecretStr("adm-1"),
+        observer_tokens={"red": SecretStr("obs-r")},
+        operator_tokens={"blue": SecretStr("op-b")},
+    )
     runtime = Runtime(settings, speed=None)
     try:
         with TestClient(create_app(settings, runtime)) as client:
+
             def get(url, token):
                 return client.get(url, headers={"Authorization": f"Bearer {token}"} if token else {})
 
@@ -418,7 +470,11 @@ def test_a_replay_server_serves_the_recording_as_if_live_and_changes_nothing(rec
         with TestClient(create_app(settings, runtime)) as client:
             status = client.get("/api/sim").json()
             assert (status["mode"], status["state"], status["scenario"], status["node_count"]) == (
-                "replay", "ready", "fleet", 3)
+                "replay",
+                "ready",
+                "fleet",
+                3,
+            )
             assert status["replay"] == {"run": path.name, "first_time_s": 0.0, "last_time_s": pytest.approx(6.0)}
             with client.websocket_connect("/api/stream?hz=60") as ws:
                 assert ws.receive()["text"]  # the node table
@@ -440,8 +496,10 @@ def test_a_replay_server_serves_the_recording_as_if_live_and_changes_nothing(rec
             want = live[60].node_state(1)
             assert node["state"]["lat_deg"] == want["lat_deg"] and node["state"]["alt_amsl_m"] == want["alt_amsl_m"]
             assert client.post("/api/sim/seek", json={"time_s": 60.0}).status_code == 400
-            refused = [client.put("/api/scenario?file=fleet.yaml"),
-                       client.post("/api/console/command", json={"nodes": ["quad-1"], "command": "arm"})]
+            refused = [
+                client.put("/api/scenario?file=fleet.yaml"),
+                client.post("/api/console/command", json={"nodes": ["quad-1"], "command": "arm"}),
+            ]
             assert [r.status_code for r in refused] == [409, 409]
             assert "replays a recorded run" in refused[0].json()["detail"]
             assert "read-only" in refused[1].json()["detail"]
@@ -463,7 +521,7 @@ def test_replay_cli_refuses_what_is_not_a_run(tmp_path, capsys):
 
     assert main(["replay", str(tmp_path)]) == 2
     assert "run.json" in capsys.readouterr().err
-    (tmp_path / "run.json").write_text("{\"format\": \"imflysim-run\", \"version\": 1")
+    (tmp_path / "run.json").write_text('{"format": "imflysim-run", "version": 1')
     assert main(["replay", str(tmp_path)]) == 2
     assert "run.json: line 1" in capsys.readouterr().err
 

@@ -14,8 +14,7 @@ import pytest
 
 from autopilot_helpers import node
 from imflysim import frames
-from imflysim.referee import RefereePortInUse, RefereeService, check_port_free
-from imflysim.referee import meshes
+from imflysim.referee import RefereePortInUse, RefereeService, check_port_free, meshes
 from imflysim.referee.scene import CRASHED_RGB, HIDDEN_SCALE, hex_to_rgb, scene_state
 from imflysim.referee.status import Column
 from imflysim.runtime import Runtime
@@ -23,26 +22,7 @@ from imflysim.settings import Settings
 from imflysim.sim.boundary import SetActuators
 from imflysim.sim.node import NodeStatus
 from imflysim.sim.scenarios import validate_scenario
-
-SCENARIO = {
-    "name": "referee-test",
-    "seed": 3,
-    "origin": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0},
-    "camps": [{"name": "red", "color": "#e03c31"}, {"name": "blue", "color": "#2f6fdf"}],
-    "groups": [
-        {"name": "wing", "count": 3, "model": "c172x", "camp": "red", "altitude_m": 300, "heading_deg": 90,
-         "layout": {"type": "line", "spacing_m": 60}},
-        {"name": "quad", "count": 2, "model": "F450", "camp": "blue", "altitude_m": 40,
-         "layout": {"type": "line", "spacing_m": 20, "center": {"north_m": 200}}},
-        {"name": "spy", "model": "F450", "camp": "red", "altitude_m": 60, "layout": {"center": {"east_m": -300}}},
-    ],
-}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from referee_helpers import SCENARIO, free_port
 
 
 @pytest.fixture
@@ -78,10 +58,13 @@ def _glb_camp_rgb(glb: bytes) -> tuple[int, int, int]:
     from imflysim.referee import meshes as m
 
     mesh = trimesh.load(trimesh.util.wrap_as_stream(glb), file_type="glb", force="mesh")
-    kind = m.VehicleKind.FIXED_WING if len(mesh.vertices) == len(m.vertices_faces("fixed_wing")[0]) else \
-        m.VehicleKind.QUADROTOR
+    kind = (
+        m.VehicleKind.FIXED_WING
+        if len(mesh.vertices) == len(m.vertices_faces("fixed_wing")[0])
+        else m.VehicleKind.QUADROTOR
+    )
     camp_part = [p for p in m.load_model(kind) if p.material is m.Material.CAMP][-1]
-    assert np.allclose(mesh.vertices[-len(camp_part.mesh.vertices):], camp_part.mesh.vertices, atol=1e-5)
+    assert np.allclose(mesh.vertices[-len(camp_part.mesh.vertices) :], camp_part.mesh.vertices, atol=1e-5)
     linear = np.asarray(mesh.visual.vertex_colors)[-1, :3] / 255.0
     srgb = [12.92 * c if c <= 0.0031308 else 1.055 * c ** (1 / 2.4) - 0.055 for c in linear]
     return tuple(int(round(255 * c)) for c in srgb)
@@ -110,7 +93,10 @@ def test_scene_matches_snapshot(runtime, referee):
     referee.frame()
     batches = referee.vehicles
     assert {k: len(v) for k, v in batches.members.items()} == {
-        ("fixed_wing", "red"): 3, ("multicopter", "blue"): 2, ("multicopter", "red"): 1}
+        ("fixed_wing", "red"): 3,
+        ("multicopter", "blue"): 2,
+        ("multicopter", "red"): 1,
+    }
     inst = _instances(referee)
     assert sorted(inst) == list(range(len(snap.nodes)))
     ned = snap.ned_m
@@ -205,8 +191,18 @@ def test_selection_hud_and_follow(runtime, referee):
     runtime.runner.run_until(0.5)
     referee.frame()
     md = referee.panel.hud_md.content
-    for word in ("wing-2", "Airspeed", "Altitude", "Heading", "Mode", "Armed", "Battery", "Link", "no autopilot",
-                 "no MAVLink endpoint"):  # stock c172x: no autopilot, so no endpoint
+    for word in (
+        "wing-2",
+        "Airspeed",
+        "Altitude",
+        "Heading",
+        "Mode",
+        "Armed",
+        "Battery",
+        "Link",
+        "no autopilot",
+        "no MAVLink endpoint",
+    ):  # stock c172x: no autopilot, so no endpoint
         assert word in md
     assert "m/s" in md
     assert "truth only" in md  # estimate vs truth: no estimator feed yet
@@ -233,9 +229,13 @@ def test_status_table_html_follows_changing_rows(runtime):
 
     snap = runtime.runner.latest
     states = {"value": "ready"}
-    table = StatusTable([Column("node", "Node", lambda s: [i.node_id for i in s.nodes]),
-                         Column("camp", "Camp", lambda s: [i.camp for i in s.nodes]),
-                         Column("state", "State", lambda s: [states["value"]] * len(s.nodes))])
+    table = StatusTable(
+        [
+            Column("node", "Node", lambda s: [i.node_id for i in s.nodes]),
+            Column("camp", "Camp", lambda s: [i.camp for i in s.nodes]),
+            Column("state", "State", lambda s: [states["value"]] * len(s.nodes)),
+        ]
+    )
     first = table.html(snap, {"red": "#e03c31"})
     assert first == table.html(snap, {"red": "#e03c31"})
     assert first.count("<tr>") == len(snap.nodes) + 1 and "color:#e03c31" in first and ">ready<" in first
@@ -416,13 +416,29 @@ AP_SCENARIO = {
     "origin": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0},
     "camps": [{"name": "red", "color": "#e03c31"}, {"name": "blue", "color": "#2f6fdf"}],
     "groups": [
-        {"name": "wing", "count": 2, "model": "imfly_fw", "camp": "red", "altitude_m": 120, "heading_deg": 90,
-         "layout": {"type": "line", "spacing_m": 60},
-         "mission": {"items": [{"command": "waypoint", "north_m": 0, "east_m": 400, "alt_m": 120},
-                               {"command": "waypoint", "north_m": 400, "east_m": 400, "alt_m": 130},
-                               {"command": "jump", "to": 0, "repeat": -1}]}},
-        {"name": "quad", "model": "imfly_quad", "camp": "blue", "altitude_m": 0,
-         "layout": {"center": {"north_m": 200}}},
+        {
+            "name": "wing",
+            "count": 2,
+            "model": "imfly_fw",
+            "camp": "red",
+            "altitude_m": 120,
+            "heading_deg": 90,
+            "layout": {"type": "line", "spacing_m": 60},
+            "mission": {
+                "items": [
+                    {"command": "waypoint", "north_m": 0, "east_m": 400, "alt_m": 120},
+                    {"command": "waypoint", "north_m": 400, "east_m": 400, "alt_m": 130},
+                    {"command": "jump", "to": 0, "repeat": -1},
+                ]
+            },
+        },
+        {
+            "name": "quad",
+            "model": "imfly_quad",
+            "camp": "blue",
+            "altitude_m": 0,
+            "layout": {"center": {"north_m": 200}},
+        },
     ],
 }
 for _group in AP_SCENARIO["groups"]:  # the referee's tables are checked from t = 0: fly on truth (no EKF alignment)
@@ -431,7 +447,7 @@ for _group in AP_SCENARIO["groups"]:  # the referee's tables are checked from t 
 
 def free_mavlink_offset() -> int:
     """A free MAVLink port block that Settings accepts (``mavlink_port_offset`` ≤ 40,000)."""
-    from test_mavlink_protocol import free_offset
+    from mavlink_client import free_offset
 
     for _ in range(800):
         off = free_offset()
@@ -474,7 +490,8 @@ def _wait(cond, timeout=3.0):
 
 def test_node_table_shows_mavlink_gcs_ready_armed_and_mode(ap_runtime, ap_referee):
     from pymavlink.dialects.v20 import common as mav
-    from test_mavlink_protocol import Client
+
+    from mavlink_client import Client
 
     rt, ref = ap_runtime, ap_referee
     snap = rt.runner.run_until(1.0)
@@ -484,8 +501,13 @@ def test_node_table_shows_mavlink_gcs_ready_armed_and_mode(ap_runtime, ap_refere
     assert rows["wing-1"][5:] == [f"up {ports[0].gcs_local}/{ports[0].offboard_local}", "no client", "armed", "mission"]
     assert rows["wing-2"][5] == f"up {ports[1].gcs_local}/{ports[1].offboard_local}"
     assert rows["quad"][5:] == [f"up {ports[2].gcs_local}/{ports[2].offboard_local}", "no client", "ready", "hold"]
-    assert rt.mavlink.link_status(2) == {"endpoint": True, "gcs_peer": False, "offboard_peer": False,
-                                         "console_peer": False, "last_rx_age_s": None}
+    assert rt.mavlink.link_status(2) == {
+        "endpoint": True,
+        "gcs_peer": False,
+        "offboard_peer": False,
+        "console_peer": False,
+        "last_rx_age_s": None,
+    }
 
     # A ground station and a console talk to the quad (its GCS and console ports), an offboard
     # script to wing-1's offboard port.
@@ -496,8 +518,13 @@ def test_node_table_shows_mavlink_gcs_ready_armed_and_mode(ap_runtime, ap_refere
         gcs.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
         off.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
         con.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
-        assert _wait(lambda: rt.mavlink.link_status(2)["gcs_peer"] and rt.mavlink.link_status(0)["offboard_peer"]
-                     and rt.mavlink.link_status(2)["console_peer"])
+        assert _wait(
+            lambda: (
+                rt.mavlink.link_status(2)["gcs_peer"]
+                and rt.mavlink.link_status(0)["offboard_peer"]
+                and rt.mavlink.link_status(2)["console_peer"]
+            )
+        )
     finally:
         gcs.close()
         off.close()
@@ -558,7 +585,7 @@ def test_labels_show_node_id_and_mode(ap_runtime, ap_referee):
 
 
 def test_missions_and_homes_come_from_the_autopilots(ap_runtime, ap_referee):
-    from test_mavlink_protocol import Client, _items, _upload
+    from mavlink_client import Client, mission_items, upload_mission
 
     rt, ref = ap_runtime, ap_referee
     snap = rt.runner.run_until(1.0)
@@ -578,13 +605,12 @@ def test_missions_and_homes_come_from_the_autopilots(ap_runtime, ap_referee):
     homes = ref.layers["homes"].points
     for i in range(3):
         home = rt.runner.latest.autopilot_status(i).home
-        assert np.allclose(homes[i], _enu(home.lat_deg, home.lon_deg, home.alt_amsl_m, origin) + (0, 0, 0.1),
-                           atol=0.05)
+        assert np.allclose(homes[i], _enu(home.lat_deg, home.lon_deg, home.alt_amsl_m, origin) + (0, 0, 0.1), atol=0.05)
 
     # A ground station uploads a mission to the quad over MAVLink: the layer follows.
     c = Client(rt.mavlink.ports(2).gcs_local, target=3)
     try:
-        ack = _upload(c, _items(4, target=3))
+        ack = upload_mission(c, mission_items(4, target=3))
         assert ack is not None and ack.type == 0
     finally:
         c.close()

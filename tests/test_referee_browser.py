@@ -18,18 +18,18 @@ import httpx
 import numpy as np
 import pytest
 
-from live_server import CHROMIUM_ARGS as BASE_CHROMIUM_ARGS
-from live_server import WEBGL_ARGS, chromium_page, free_port, serving
-
 from imflysim.referee import camera as cam
 from imflysim.referee.labels import label_box_px
 from imflysim.referee.scene import enu_positions
 from imflysim.runtime import Runtime
 from imflysim.settings import Settings
 from imflysim.sim.scenarios import validate_scenario
+from live_server import CHROMIUM_ARGS as BASE_CHROMIUM_ARGS
+from live_server import WEBGL_ARGS, chromium_page, free_port, serving
 
 pytestmark = [
     pytest.mark.browser,
+    pytest.mark.slow,  # a real Chromium per test
     pytest.mark.skipif(not os.path.exists("/usr/bin/chromium"), reason="needs /usr/bin/chromium"),
 ]
 
@@ -41,10 +41,22 @@ SCENARIO = {
     "origin": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0},
     "camps": [{"name": "red", "color": RED}, {"name": "blue", "color": BLUE}],
     "groups": [
-        {"name": "r", "count": 4, "model": "F450", "camp": "red", "altitude_m": 50,
-         "layout": {"type": "grid", "spacing_m": 6, "center": {"east_m": -25}}},
-        {"name": "b", "count": 4, "model": "F450", "camp": "blue", "altitude_m": 50,
-         "layout": {"type": "grid", "spacing_m": 6, "center": {"east_m": 25}}},
+        {
+            "name": "r",
+            "count": 4,
+            "model": "F450",
+            "camp": "red",
+            "altitude_m": 50,
+            "layout": {"type": "grid", "spacing_m": 6, "center": {"east_m": -25}},
+        },
+        {
+            "name": "b",
+            "count": 4,
+            "model": "F450",
+            "camp": "blue",
+            "altitude_m": 50,
+            "layout": {"type": "grid", "spacing_m": 6, "center": {"east_m": 25}},
+        },
     ],
 }
 CAMERA_POSITION, CAMERA_LOOK_AT = (0.0, -80.0, 110.0), (0.0, 0.0, 50.0)
@@ -199,7 +211,11 @@ def test_invalid_scenario_change_in_the_panel_changes_nothing(page, live):
     assert page.get_by_text("start_time").count() > 0
     after = _sim(base)
     assert (after["state"], after["time_s"], after["frame"], after["node_count"]) == (
-        before["state"], before["time_s"], before["frame"], before["node_count"])
+        before["state"],
+        before["time_s"],
+        before["frame"],
+        before["node_count"],
+    )
     assert httpx.get(f"{base}/api/scenario", timeout=10).json() == scenario_before
 
 
@@ -288,7 +304,7 @@ def test_first_view_of_the_default_scenario_frames_every_node(default_live):
             if mask.sum() <= 30:
                 out.append(f"no {camp} pixels")
             for p in px[camps == camp]:
-                patch = mask[int(p[1]) - 10:int(p[1]) + 11, int(p[0]) - 10:int(p[0]) + 11]
+                patch = mask[int(p[1]) - 10 : int(p[1]) + 11, int(p[0]) - 10 : int(p[0]) + 11]
                 if patch.sum() < 3:
                     out.append(f"no {camp} vehicle drawn at {p}")
         return out
@@ -319,11 +335,11 @@ def test_shown_labels_do_not_overlap(default_live):
     # Boxes from the projections of the shown labels' positions, viser's label size and anchor.
     boxes = []
     for text, position in shown:
-        (x, y), = view.project(position[None])[0]
+        ((x, y),) = view.project(position[None])[0]
         w, h = label_box_px(text)
         boxes.append((x - w / 2, y - h, x + w / 2, y))
     for i, a in enumerate(boxes):
-        for b in boxes[i + 1:]:
+        for b in boxes[i + 1 :]:
             assert not (a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]), (a, b)
     # The size model holds for what the browser drew: each label's white background lies inside its box.
     from PIL import Image
@@ -331,9 +347,9 @@ def test_shown_labels_do_not_overlap(default_live):
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
     whiteish = img.min(axis=2) > 225
     for (x0, y0, x1, y1), (text, _) in zip(boxes, shown):
-        inner = whiteish[int(y0) + 2:int(y1) - 2, int(x0) + 4:int(x1) - 4]
+        inner = whiteish[int(y0) + 2 : int(y1) - 2, int(x0) + 4 : int(x1) - 4]
         assert inner.mean() > 0.3, f"label {text!r} is not drawn in its box"
-        ring = np.concatenate([whiteish[int(y0) - 6, int(x0):int(x1)], whiteish[int(y1) + 6, int(x0):int(x1)]])
+        ring = np.concatenate([whiteish[int(y0) - 6, int(x0) : int(x1)], whiteish[int(y1) + 6, int(x0) : int(x1)]])
         assert ring.mean() < 0.5, f"label {text!r} is drawn bigger than its box"
 
 
@@ -375,6 +391,7 @@ def test_timeline_scrub_moves_the_vehicles_in_the_browser(default_live):
         expect = px[(camps == "red") & wings]
         near = np.min(np.hypot(xs[:, None] - expect[:, 0], ys[:, None] - expect[:, 1]), axis=0)
         assert np.median(near) < 25, "the red wings are not drawn where that moment has them"
-    moved = np.linalg.norm(view.project(enu_positions(live_snap))[0] - view.project(enu_positions(past_snap))[0],
-                           axis=1)
+    moved = np.linalg.norm(
+        view.project(enu_positions(live_snap))[0] - view.project(enu_positions(past_snap))[0], axis=1
+    )
     assert np.median(moved[wings]) > 40  # ~10 s of flight at 17 m/s, seen from ~1 km

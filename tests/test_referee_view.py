@@ -19,21 +19,29 @@ from imflysim.referee import RefereeService, ground, meshes
 from imflysim.referee import camera as cam
 from imflysim.referee.hud import NodeEstimate
 from imflysim.referee.labels import Priority, declutter, label_box_px
-from imflysim.referee.overlays import (FormationSlot, GroundStation, JammingZone, LinkEdge, Overlays, ScoreRow,
-                                      quality_rgb)
+from imflysim.referee.overlays import (
+    FormationSlot,
+    GroundStation,
+    JammingZone,
+    LinkEdge,
+    Overlays,
+    ScoreRow,
+    quality_rgb,
+)
 from imflysim.referee.scene import enu_positions, pick
 from imflysim.referee.service import AUTO_MIN_PX, auto_boost
 from imflysim.referee.timeline import Playback, RecentPast, Timeline, snapshot_bytes
 from imflysim.runtime import Runtime
 from imflysim.settings import Settings
 from imflysim.sim.scenarios import validate_scenario
-from test_referee import SCENARIO, free_port
+from referee_helpers import SCENARIO, free_port
 
 
 @pytest.fixture
 def runtime(tmp_path) -> Iterator[Runtime]:
-    rt = Runtime(Settings(scenarios_dir=tmp_path, referee_port=0, mavlink=False), validate_scenario(SCENARIO),
-                 speed=None)
+    rt = Runtime(
+        Settings(scenarios_dir=tmp_path, referee_port=0, mavlink=False), validate_scenario(SCENARIO), speed=None
+    )
     yield rt
     rt.close()
 
@@ -85,8 +93,12 @@ def test_camera_view_projects_like_a_pinhole_looking_at_its_target():
 
 def test_reframes_on_a_new_node_set(runtime, referee):
     first = referee.server.initial_camera.position.copy()
-    data = dict(SCENARIO, groups=[dict(SCENARIO["groups"][0], count=2, layout={"type": "line", "spacing_m": 60,
-                                                                              "center": {"east_m": 4000}})])
+    data = dict(
+        SCENARIO,
+        groups=[
+            dict(SCENARIO["groups"][0], count=2, layout={"type": "line", "spacing_m": 60, "center": {"east_m": 4000}})
+        ],
+    )
     runtime.apply_scenario_data(data)
     referee.frame()
     pose = referee.director.targets[cam.CameraPreset.OVERVIEW]
@@ -152,7 +164,7 @@ def test_declutter_never_overlaps_and_keeps_priority(n):
     assert placed and placed[0].index == sel  # the selected node's label comes first and always shows
     assert len(placed) <= 24
     for i, a in enumerate(placed):
-        for b in placed[i + 1:]:
+        for b in placed[i + 1 :]:
             assert not _boxes_overlap(a.box, b.box), (a, b)
     assert sum(p.index < k and p.index != sel for p in placed) <= 2  # the cluster shows one or two labels, not all
 
@@ -185,7 +197,8 @@ def test_recent_past_keeps_a_window_within_its_budget(runtime):
         tight.record(s)
     assert len(tight) <= 11 and tight.sample_period_s > 0.1
     assert [round(s.time_s, 2) for s in past.between(first, first + 1.0, 0.5)] == pytest.approx(
-        [first, first + 0.5, first + 1.0], abs=0.06)
+        [first, first + 0.5, first + 1.0], abs=0.06
+    )
     with pytest.raises(ValueError, match="window_s"):
         RecentPast(window_s=0)
 
@@ -243,7 +256,7 @@ def test_scrubbing_the_panel_slider_moves_the_vehicles(runtime, referee):
 def test_vehicle_assets_are_the_generated_gltf(kind):
     data = kind.asset.read_bytes()
     assert data[:4] == b"glTF" and struct.unpack("<I", data[4:8])[0] == 2
-    doc = json.loads(data[20:20 + struct.unpack("<I", data[12:16])[0]])
+    doc = json.loads(data[20 : 20 + struct.unpack("<I", data[12:16])[0]])
     assert {m["name"] for m in doc["materials"]} >= {"camp", "trim", "nav_red", "nav_green"}
     fresh = trimesh.load(trimesh.util.wrap_as_stream(meshes.asset_glb(kind)), file_type="glb", force="scene")
     stored = trimesh.load(kind.asset, file_type="glb", force="scene")
@@ -291,13 +304,15 @@ def test_hud_instruments_follow_the_attitude_and_show_the_estimate_hook(runtime,
     snap = runtime.runner.run_until(1.0)
     svg = referee.hud.instruments_svg(snap, 0)
     roll = float(svg.split("data-roll-deg='")[1].split("'")[0])
-    assert roll == pytest.approx(math.degrees(snap.states[0, FIELD_INDEX['roll_rad']]), abs=0.05)
-    exact = math.degrees(snap.states[0, FIELD_INDEX['roll_rad']])
+    assert roll == pytest.approx(math.degrees(snap.states[0, FIELD_INDEX["roll_rad"]]), abs=0.05)
+    exact = math.degrees(snap.states[0, FIELD_INDEX["roll_rad"]])
     assert f"rotate({-exact:.2f} " in svg  # the horizon turns against the roll
     assert "Link quality" in svg and ">n/a<" in svg  # no data-link model yet
     assert "truth only" in referee.hud.markdown(snap, 0)
     truth = enu_positions(snap)[0]
-    referee.hud.estimate = lambda s, i: NodeEstimate(tuple(truth + (3.0, 4.0, 0.0)), 0.0, 0.0, float(s.states[i, FIELD_INDEX['yaw_rad']]))
+    referee.hud.estimate = lambda s, i: NodeEstimate(
+        tuple(truth + (3.0, 4.0, 0.0)), 0.0, 0.0, float(s.states[i, FIELD_INDEX["yaw_rad"]])
+    )
     referee.hud.link_quality = lambda s, i: 0.75
     assert "position error 5.0 m" in referee.hud.markdown(snap, 0)
     assert ">75 %<" in referee.hud.instruments_svg(snap, 0)
@@ -309,13 +324,26 @@ def test_hud_compares_the_nodes_ekf_estimate_with_truth(tmp_path):
     from imflysim.referee.hud import Hud, snapshot_estimate
     from imflysim.sim.snapshot import SENSOR_INDEX
 
-    scenario = {"name": "ekf-hud", "origin": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0},
-                "camps": [{"name": "red", "color": "#e03c31"}],
-                "groups": [{"name": "ekf", "count": 1, "model": "imfly_quad", "camp": "red", "altitude_m": 30},
-                           {"name": "truth", "count": 1, "model": "imfly_quad", "camp": "red", "altitude_m": 30,
-                            "estimator": "truth", "layout": {"type": "line", "center": {"east_m": 20}}}]}
-    rt = Runtime(Settings(scenarios_dir=tmp_path, referee_port=0, mavlink=False), validate_scenario(scenario),
-                 speed=None)
+    scenario = {
+        "name": "ekf-hud",
+        "origin": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0},
+        "camps": [{"name": "red", "color": "#e03c31"}],
+        "groups": [
+            {"name": "ekf", "count": 1, "model": "imfly_quad", "camp": "red", "altitude_m": 30},
+            {
+                "name": "truth",
+                "count": 1,
+                "model": "imfly_quad",
+                "camp": "red",
+                "altitude_m": 30,
+                "estimator": "truth",
+                "layout": {"type": "line", "center": {"east_m": 20}},
+            },
+        ],
+    }
+    rt = Runtime(
+        Settings(scenarios_dir=tmp_path, referee_port=0, mavlink=False), validate_scenario(scenario), speed=None
+    )
     try:
         snap = rt.runner.run_until(2.0)
     finally:
@@ -324,8 +352,12 @@ def test_hud_compares_the_nodes_ekf_estimate_with_truth(tmp_path):
     est = snapshot_estimate(snap, ekf)
     assert est is not None and snapshot_estimate(snap, truth) is None
     row = snap.sensor_rows[ekf]
-    expect = frames.geodetic_to_enu(row[SENSOR_INDEX["est_lat_deg"]], row[SENSOR_INDEX["est_lon_deg"]],
-                                    row[SENSOR_INDEX["est_alt_amsl_m"]], *snap.origin)
+    expect = frames.geodetic_to_enu(
+        row[SENSOR_INDEX["est_lat_deg"]],
+        row[SENSOR_INDEX["est_lon_deg"]],
+        row[SENSOR_INDEX["est_alt_amsl_m"]],
+        *snap.origin,
+    )
     assert est.position_enu_m == pytest.approx(tuple(float(v) for v in expect))
     error_m = float(np.linalg.norm(np.asarray(est.position_enu_m) - enu_positions(snap)[ekf]))
     assert error_m < 20.0  # an EKF on real sensors: close to truth, not truth itself

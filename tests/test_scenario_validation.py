@@ -98,8 +98,10 @@ def test_hil_is_refused_until_it_exists():
 
 def test_cli_prints_file_field_and_problem_and_exits_2(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
-    bad.write_text("name: bad\norigin: {lat_deg: 32, lon_deg: 116}\ncamps: [{name: a}]\n"
-                   "groups: [{name: g, model: imfly_fw, camp: a, count: -3}]\n")
+    bad.write_text(
+        "name: bad\norigin: {lat_deg: 32, lon_deg: 116}\ncamps: [{name: a}]\n"
+        "groups: [{name: g, model: imfly_fw, camp: a, count: -3}]\n"
+    )
     assert main(["run", str(bad), "--duration", "1", "--quiet"]) == 2
     err = capsys.readouterr().err
     assert str(bad) in err and "groups[0].count" in err and "greater than or equal to 1" in err

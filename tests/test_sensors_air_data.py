@@ -28,29 +28,51 @@ def _series(model, n: int, steps: int, field: str, **fields) -> np.ndarray:
     return out
 
 
-@pytest.mark.parametrize("make, field, noise, walk", [
-    (lambda seeds: BaroModel(BaroSpec(), seeds), "pressure_pa", BaroSpec().noise_pa,
-     BaroSpec().bias_random_walk_pa_per_sqrt_s),
-    (lambda seeds: AirspeedModel(AirspeedSpec(), seeds), "diff_pressure_pa", AirspeedSpec().noise_pa,
-     AirspeedSpec().bias_random_walk_pa_per_sqrt_s),
-    (lambda seeds: AirspeedModel(AirspeedSpec(noise_pa=0.5, bias_random_walk_pa_per_sqrt_s=0.3), seeds),
-     "diff_pressure_pa", 0.5, 0.3),
-], ids=["baro-defaults", "airspeed-defaults", "airspeed-other"])
+@pytest.mark.parametrize(
+    "make, field, noise, walk",
+    [
+        (
+            lambda seeds: BaroModel(BaroSpec(), seeds),
+            "pressure_pa",
+            BaroSpec().noise_pa,
+            BaroSpec().bias_random_walk_pa_per_sqrt_s,
+        ),
+        (
+            lambda seeds: AirspeedModel(AirspeedSpec(), seeds),
+            "diff_pressure_pa",
+            AirspeedSpec().noise_pa,
+            AirspeedSpec().bias_random_walk_pa_per_sqrt_s,
+        ),
+        (
+            lambda seeds: AirspeedModel(AirspeedSpec(noise_pa=0.5, bias_random_walk_pa_per_sqrt_s=0.3), seeds),
+            "diff_pressure_pa",
+            0.5,
+            0.3,
+        ),
+    ],
+    ids=["baro-defaults", "airspeed-defaults", "airspeed-other"],
+)
 def test_noise_and_drift_are_recovered_by_allan_deviation(make, field, noise, walk):
     n, steps = 40, 20_000
     model = make(list(range(n)))
     data = _series(model, n, steps, field, true_airspeed_mps=20.0)
     rate = model.rate_hz
     taus, adev = allan_deviation(data, rate, np.logspace(np.log10(1.0 / rate), np.log10(steps / rate / 8), 30))
-    n_hat, k_hat = fit_white_and_random_walk(taus, np.sqrt(np.mean(adev ** 2, axis=1)))
+    n_hat, k_hat = fit_white_and_random_walk(taus, np.sqrt(np.mean(adev**2, axis=1)))
     assert n_hat == pytest.approx(noise / np.sqrt(rate), rel=0.10)  # white σ per sample = density · √rate
     assert k_hat == pytest.approx(walk, rel=0.10)
 
 
 def test_standard_atmosphere_matches_the_icao_table():
     # ICAO Doc 7488 / ISO 2533: pressure at geopotential altitude
-    table = {0.0: 101_325.0, 1000.0: 89_874.6, 3000.0: 70_108.5, 5000.0: 54_019.9, 11_000.0: 22_632.1,
-             15_000.0: 12_044.6}
+    table = {
+        0.0: 101_325.0,
+        1000.0: 89_874.6,
+        3000.0: 70_108.5,
+        5000.0: 54_019.9,
+        11_000.0: 22_632.1,
+        15_000.0: 12_044.6,
+    }
     for alt, p in table.items():
         assert standard_pressure_pa(alt) == pytest.approx(p, rel=2e-5)
         assert pressure_altitude_m(p) == pytest.approx(alt, abs=0.5)
@@ -67,8 +89,16 @@ def test_baro_altitude_from_jsbsim_atmosphere_pressure():
     pressure = fdm["atmosphere/P-psf"] * PSF_TO_PA
     alt = fdm["position/h-sl-ft"] * FT_TO_M
     assert pressure_altitude_m(pressure) == pytest.approx(alt, abs=1.0)
-    model = BaroModel(BaroSpec(noise_pa=0.0, bias_random_walk_pa_per_sqrt_s=0.0, turn_on_bias_sigma_pa=0.0,
-                               temperature_noise_c=0.0, temperature_offset_sigma_c=0.0), [1])
+    model = BaroModel(
+        BaroSpec(
+            noise_pa=0.0,
+            bias_random_walk_pa_per_sqrt_s=0.0,
+            turn_on_bias_sigma_pa=0.0,
+            temperature_noise_c=0.0,
+            temperature_offset_sigma_c=0.0,
+        ),
+        [1],
+    )
     s = model.step(truth(0.0, 1, static_pressure_pa=pressure, temperature_k=fdm["atmosphere/T-R"] * 5 / 9))
     assert s.alt_m[0] == pytest.approx(alt, abs=1.0)
     assert s.temperature_c[0] == pytest.approx(15.0 - 0.0065 * alt, abs=0.1)
@@ -106,8 +136,14 @@ def test_airspeed_is_dynamic_pressure_and_indicated_airspeed():
 def test_rangefinder_slant_range_limits_and_noise():
     spec = RangefinderSpec(enabled=True, noise_m=0.0, min_range_m=0.3, max_range_m=40.0)
     model = RangefinderModel(spec, [1, 2, 3, 4, 5])
-    q = np.stack(euler_to_quat(np.array([0.0, np.radians(30), 0.0, 0.0, np.radians(100)]),
-                               np.array([0.0, 0.0, np.radians(20), 0.0, 0.0]), np.zeros(5)), axis=1)
+    q = np.stack(
+        euler_to_quat(
+            np.array([0.0, np.radians(30), 0.0, 0.0, np.radians(100)]),
+            np.array([0.0, 0.0, np.radians(20), 0.0, 0.0]),
+            np.zeros(5),
+        ),
+        axis=1,
+    )
     s = model.step(truth(0.0, 5, quat_wxyz=q, alt_agl_m=(10.0, 10.0, 10.0, 50.0, 10.0)))
     assert s.distance_m[0] == pytest.approx(10.0)
     assert s.distance_m[1] == pytest.approx(10.0 / np.cos(np.radians(30)))

@@ -9,8 +9,8 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from api_helpers import time_advances, wait_for
 from imflysim.cli import main
-from test_api import time_advances, wait_for
 
 SENSOR_YAML = textwrap.dedent(
     """\
@@ -48,11 +48,22 @@ def test_node_sensors_route_gives_each_sample_with_its_time_and_the_estimate(sen
     client = sensing_client
     assert client.post("/api/sim/start").status_code in (200, 202)
     time_advances(client)
-    body = wait_for(lambda: (r := client.get("/api/nodes/quad/sensors").json())["estimate"]["converged"] and r,
-                    what="the quad's estimate to converge")
+    body = wait_for(
+        lambda: (r := client.get("/api/nodes/quad/sensors").json())["estimate"]["converged"] and r,
+        what="the quad's estimate to converge",
+    )
     gps = body["gps"]
-    assert set(gps) >= {"time_s", "lat_deg", "lon_deg", "alt_amsl_m", "vel_ned_mps", "fix_type", "satellites",
-                        "eph_m", "epv_m"}
+    assert set(gps) >= {
+        "time_s",
+        "lat_deg",
+        "lon_deg",
+        "alt_amsl_m",
+        "vel_ned_mps",
+        "fix_type",
+        "satellites",
+        "eph_m",
+        "epv_m",
+    }
     assert gps["fix_type"] == 3 and gps["satellites"] > 4 and gps["time_s"] <= body["time_s"] + 1e-9
     assert len(body["imu"]["accel_body_mps2"]) == 3 and len(body["imu"]["gyro_body_radps"]) == 3
     assert body["imu"]["accel_body_mps2"][2] == pytest.approx(-9.8, abs=1.5)  # hovering: −g along body z

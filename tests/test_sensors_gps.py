@@ -36,8 +36,14 @@ def _fly_static(spec: GpsSpec, n: int, epochs: int, seeds=None):
 
 
 def test_error_sigma_and_time_constant_are_recovered():
-    spec = GpsSpec(rate_hz=5.0, latency_s=0.0, horizontal_sigma_m=2.0, horizontal_time_constant_s=2.0,
-                   vertical_sigma_m=3.0, vertical_time_constant_s=4.0)
+    spec = GpsSpec(
+        rate_hz=5.0,
+        latency_s=0.0,
+        horizontal_sigma_m=2.0,
+        horizontal_time_constant_s=2.0,
+        vertical_sigma_m=3.0,
+        vertical_time_constant_s=4.0,
+    )
     n, epochs = 200, 3000
     _, samples = _fly_static(spec, n, epochs)
     lat = np.array([s.lat_deg for s in samples])
@@ -47,8 +53,8 @@ def test_error_sigma_and_time_constant_are_recovered():
     dt = 1.0 / spec.rate_hz
     for axes, sigma, tau in (([0, 1], 2.0, 2.0), ([2], 3.0, 4.0)):
         x = err[:, :, axes]
-        assert np.sqrt(np.mean(x ** 2)) == pytest.approx(sigma, rel=0.10)
-        rho = np.mean(x[1:] * x[:-1]) / np.mean(x ** 2)
+        assert np.sqrt(np.mean(x**2)) == pytest.approx(sigma, rel=0.10)
+        rho = np.mean(x[1:] * x[:-1]) / np.mean(x**2)
         assert -dt / math.log(rho) == pytest.approx(tau, rel=0.10)
     # the reported accuracy is the model's: eph per horizontal axis, HDOP over the UERE
     last = samples[-1]
@@ -74,6 +80,7 @@ def _track_north_m(t):
     return 80.0 * np.sin(0.37 * t) + 45.0 * np.sin(1.13 * t + 0.4) + 20.0 * np.sin(2.9 * t + 1.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("latency_s", [0.0, 0.2, 0.35, 1.0])
 def test_latency_is_recovered_by_cross_correlation(latency_s):
     spec = GpsSpec(rate_hz=5.0, latency_s=latency_s, horizontal_sigma_m=0.5, vertical_sigma_m=0.5)
@@ -119,8 +126,11 @@ def test_gilbert_loss_rate_and_burst_length():
 
 
 def test_gilbert_elliott_loss_in_both_states():
-    spec = GpsSpec(rate_hz=5.0, latency_s=0.0,
-                   loss=GpsLossSpec(rate=0.15, mean_burst_samples=10.0, loss_in_good=0.02, loss_in_bad=0.6))
+    spec = GpsSpec(
+        rate_hz=5.0,
+        latency_s=0.0,
+        loss=GpsLossSpec(rate=0.15, mean_burst_samples=10.0, loss_in_good=0.02, loss_in_bad=0.6),
+    )
     _, samples = _fly_static(spec, 100, 5000)
     lost = ~np.array([s.fresh for s in samples])
     assert lost.mean() == pytest.approx(0.15, rel=0.10)
@@ -135,18 +145,31 @@ def test_no_loss_delivers_every_fix():
 
 
 ZONES = [
-    GpsOutageZone.model_validate({"name": "canyon", "circle": {"center": {"north_m": 200.0, "east_m": -50.0},
-                                                               "radius_m": 120.0},
-                                  "alt_max_m": 50.0}),
-    GpsOutageZone.model_validate({"name": "jammer", "polygon": [
-        {"north_m": -300.0, "east_m": 100.0}, {"north_m": -300.0, "east_m": 350.0},
-        {"north_m": -80.0, "east_m": 220.0}],
-        "alt_min_m": 40.0, "alt_max_m": 500.0, "alt_frame": "amsl"}),
+    GpsOutageZone.model_validate(
+        {
+            "name": "canyon",
+            "circle": {"center": {"north_m": 200.0, "east_m": -50.0}, "radius_m": 120.0},
+            "alt_max_m": 50.0,
+        }
+    ),
+    GpsOutageZone.model_validate(
+        {
+            "name": "jammer",
+            "polygon": [
+                {"north_m": -300.0, "east_m": 100.0},
+                {"north_m": -300.0, "east_m": 350.0},
+                {"north_m": -80.0, "east_m": 220.0},
+            ],
+            "alt_min_m": 40.0,
+            "alt_max_m": 500.0,
+            "alt_frame": "amsl",
+        }
+    ),
 ]
 
 
 def _inside_expected(north, east, agl, amsl):
-    in_circle = ((north - 200.0) ** 2 + (east + 50.0) ** 2 <= 120.0 ** 2) & (agl <= 50.0)
+    in_circle = ((north - 200.0) ** 2 + (east + 50.0) ** 2 <= 120.0**2) & (agl <= 50.0)
     # triangle by barycentric coordinates (not the model's crossing-number test)
     a, b, c = np.array([-300.0, 100.0]), np.array([-300.0, 350.0]), np.array([-80.0, 220.0])
     v0, v1 = c - a, b - a
@@ -182,11 +205,23 @@ def test_zone_points_given_as_lat_lon_are_the_same_zone():
     corners_ll = [ned_to_geodetic(n, e, 0.0, *ORIGIN)[:2] for n, e in corners_ne]
     center_ll = ned_to_geodetic(200.0, -50.0, 0.0, *ORIGIN)[:2]
     by_lat_lon = [
-        GpsOutageZone.model_validate({"circle": {"center": {"lat_deg": float(center_ll[0]),
-                                                            "lon_deg": float(center_ll[1])}, "radius_m": 120.0},
-                                      "alt_max_m": 50.0}),
-        GpsOutageZone.model_validate({"polygon": [{"lat_deg": float(la), "lon_deg": float(lo)} for la, lo in corners_ll],
-                                      "alt_min_m": 40.0, "alt_max_m": 500.0, "alt_frame": "amsl"}),
+        GpsOutageZone.model_validate(
+            {
+                "circle": {
+                    "center": {"lat_deg": float(center_ll[0]), "lon_deg": float(center_ll[1])},
+                    "radius_m": 120.0,
+                },
+                "alt_max_m": 50.0,
+            }
+        ),
+        GpsOutageZone.model_validate(
+            {
+                "polygon": [{"lat_deg": float(la), "lon_deg": float(lo)} for la, lo in corners_ll],
+                "alt_min_m": 40.0,
+                "alt_max_m": 500.0,
+                "alt_frame": "amsl",
+            }
+        ),
     ]
     north, east = np.meshgrid(np.arange(-400.0, 400.0, 13.1) + 0.29, np.arange(-300.0, 450.0, 13.1) + 0.41)
     north, east = north.ravel(), east.ravel()
@@ -222,8 +257,17 @@ def test_a_vehicle_crossing_a_zone_loses_the_fix_for_its_time_inside_delayed_by_
 
 def test_failures_stop_freeze_bias_and_noise():
     n, rate = 6, 5.0
-    model = GpsModel(GpsSpec(rate_hz=rate, latency_s=0.0, horizontal_sigma_m=0.3, vertical_sigma_m=0.3,
-                             horizontal_time_constant_s=0.5, vertical_time_constant_s=0.5), list(range(n)))
+    model = GpsModel(
+        GpsSpec(
+            rate_hz=rate,
+            latency_s=0.0,
+            horizontal_sigma_m=0.3,
+            vertical_sigma_m=0.3,
+            horizontal_time_constant_s=0.5,
+            vertical_time_constant_s=0.5,
+        ),
+        list(range(n)),
+    )
     model.command(FailureCommand(SensorName.GPS, FailureKind.STOP, (0,), 10.0, 5.0))
     model.command(FailureCommand(SensorName.GPS, FailureKind.FREEZE, (1,), 10.0, 5.0))
     model.command(FailureCommand(SensorName.GPS, FailureKind.BIAS_STEP, (2,), 10.0, 5.0, bias=(30.0, -20.0, 5.0)))

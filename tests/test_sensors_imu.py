@@ -22,7 +22,7 @@ def test_allan_helper_recovers_known_white_noise_and_random_walk():
     white = n_density * np.sqrt(rate) * rng.standard_normal((steps, cols))
     walk = np.cumsum(k_density * np.sqrt(1.0 / rate) * rng.standard_normal((steps, cols)), axis=0)
     taus, adev = allan_deviation(white + walk, rate, np.logspace(-2, np.log10(40.0), 30))
-    n_hat, k_hat = fit_white_and_random_walk(taus, np.sqrt(np.mean(adev ** 2, axis=1)))
+    n_hat, k_hat = fit_white_and_random_walk(taus, np.sqrt(np.mean(adev**2, axis=1)))
     assert n_hat == pytest.approx(n_density, rel=0.05) and k_hat == pytest.approx(k_density, rel=0.10)
     # white noise alone: σ(τ) = N/√τ
     taus, adev = allan_deviation(white, rate, np.array([0.1, 1.0]))
@@ -40,28 +40,38 @@ def _record(spec: ImuSpec, n: int, steps: int, rate_hz: float, seeds=None, **fie
     return model, accel, gyro
 
 
+@pytest.mark.slow
 def test_default_noise_density_and_bias_random_walk_are_recovered_by_allan_deviation():
     spec = ImuSpec()  # the ICM-42688-P defaults
     rate, n, steps = 100.0, 30, 30_000
     _, accel, gyro = _record(spec, n, steps, rate)
     taus_wanted = np.logspace(np.log10(1.0 / rate), np.log10(steps / rate / 8), 30)
-    for data, density, walk in ((accel, spec.accel.noise_density_mps2_per_sqrt_hz,
-                                 spec.accel.bias_random_walk_mps3_per_sqrt_hz),
-                                (gyro, spec.gyro.noise_density_radps_per_sqrt_hz,
-                                 spec.gyro.bias_random_walk_radps2_per_sqrt_hz)):
+    for data, density, walk in (
+        (accel, spec.accel.noise_density_mps2_per_sqrt_hz, spec.accel.bias_random_walk_mps3_per_sqrt_hz),
+        (gyro, spec.gyro.noise_density_radps_per_sqrt_hz, spec.gyro.bias_random_walk_radps2_per_sqrt_hz),
+    ):
         taus, adev = allan_deviation(data.reshape(steps, -1), rate, taus_wanted)
-        n_hat, k_hat = fit_white_and_random_walk(taus, np.sqrt(np.mean(adev ** 2, axis=1)))
+        n_hat, k_hat = fit_white_and_random_walk(taus, np.sqrt(np.mean(adev**2, axis=1)))
         assert n_hat == pytest.approx(density, rel=0.10)
         assert k_hat == pytest.approx(walk, rel=0.10)
 
 
 def _quiet(**kw) -> ImuSpec:
-    zero = dict(noise_density_mps2_per_sqrt_hz=0.0, bias_random_walk_mps3_per_sqrt_hz=0.0,
-                turn_on_bias_sigma_mps2=0.0, scale_factor_sigma=0.0)
-    zero_g = dict(noise_density_radps_per_sqrt_hz=0.0, bias_random_walk_radps2_per_sqrt_hz=0.0,
-                  turn_on_bias_sigma_radps=0.0, scale_factor_sigma=0.0)
-    return ImuSpec(accel=AccelSpec(**{**zero, **kw.get("accel", {})}),
-                   gyro=GyroSpec(**{**zero_g, **kw.get("gyro", {})}))
+    zero = dict(
+        noise_density_mps2_per_sqrt_hz=0.0,
+        bias_random_walk_mps3_per_sqrt_hz=0.0,
+        turn_on_bias_sigma_mps2=0.0,
+        scale_factor_sigma=0.0,
+    )
+    zero_g = dict(
+        noise_density_radps_per_sqrt_hz=0.0,
+        bias_random_walk_radps2_per_sqrt_hz=0.0,
+        turn_on_bias_sigma_radps=0.0,
+        scale_factor_sigma=0.0,
+    )
+    return ImuSpec(
+        accel=AccelSpec(**{**zero, **kw.get("accel", {})}), gyro=GyroSpec(**{**zero_g, **kw.get("gyro", {})})
+    )
 
 
 def test_turn_on_bias_and_scale_factor_spread_over_vehicles():
@@ -77,8 +87,14 @@ def test_turn_on_bias_and_scale_factor_spread_over_vehicles():
 
 def test_outputs_saturate_at_full_scale():
     spec = _quiet()
-    _, accel, gyro = _record(spec, 2, 1, 100.0, specific_force_body_mps2=((200.0, -5.0, -G), (-300.0, 0.0, 0.0)),
-                             rates_body_radps=(50.0, -1.0, -60.0))
+    _, accel, gyro = _record(
+        spec,
+        2,
+        1,
+        100.0,
+        specific_force_body_mps2=((200.0, -5.0, -G), (-300.0, 0.0, 0.0)),
+        rates_body_radps=(50.0, -1.0, -60.0),
+    )
     assert accel[0, 0, 0] == spec.accel.range_mps2 and accel[0, 1, 0] == -spec.accel.range_mps2
     assert accel[0, 0, 1] == -5.0
     assert gyro[0, 0, 0] == spec.gyro.range_radps and gyro[0, 0, 2] == -spec.gyro.range_radps

@@ -4,7 +4,7 @@ NOAA's published calculator values; the body-frame reading rotated back is the N
 from __future__ import annotations
 
 import csv
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -18,9 +18,16 @@ from imflysim.sensors.magnetometer import MagModel
 from sensor_helpers import ORIGIN, truth
 
 DATA = Path(__file__).parent / "data" / "igrf_ncei" / "igrf_points.csv"
-PLACES = {"equator-atlantic": (0.0, -50.0), "equator-asia": (0.7, 100.3), "mid-china": ORIGIN[:2],
-          "mid-europe": (45.2, 10.1), "mid-south": (-35.3, 150.2), "high-alaska": (70.1, -150.4),
-          "high-svalbard": (78.2, 15.6), "high-antarctic": (-70.0, 140.0)}
+PLACES = {
+    "equator-atlantic": (0.0, -50.0),
+    "equator-asia": (0.7, 100.3),
+    "mid-china": ORIGIN[:2],
+    "mid-europe": (45.2, 10.1),
+    "mid-south": (-35.3, 150.2),
+    "high-alaska": (70.1, -150.4),
+    "high-svalbard": (78.2, 15.6),
+    "high-antarctic": (-70.0, 140.0),
+}
 DATES = [datetime(2015, 3, 1), datetime(2022, 7, 15), datetime(2029, 12, 1)]
 ALTITUDES_M = [0.0, 1500.0, 5000.0, 12_000.0]
 
@@ -49,6 +56,7 @@ def test_grid_interpolation_matches_ppigrf_direct(place):
     assert worst_mag < 0.005 and worst_dir < 0.005, (worst_mag, worst_dir)
 
 
+@pytest.mark.slow
 def test_field_agrees_with_noaa_calculator_values():
     """An independent evaluation: NOAA NCEI's geomagnetic calculator (IGRF, 5 km above the
     ellipsoid), as published with ppigrf's tests (tests/data/igrf_ncei/README.md)."""
@@ -85,7 +93,7 @@ def _attitudes(n: int, seed: int = 5) -> np.ndarray:
 
 def test_body_reading_rotated_back_is_the_ned_field():
     n = 500
-    model = MagModel(_spec(), list(range(n)), datetime(2025, 6, 1, tzinfo=timezone.utc), ORIGIN[:2])
+    model = MagModel(_spec(), list(range(n)), datetime(2025, 6, 1, tzinfo=UTC), ORIGIN[:2])
     q = _attitudes(n)
     s = model.step(truth(0.0, n, quat_wxyz=q))
     assert np.all(np.isfinite(s.field_body_gauss))
@@ -101,8 +109,7 @@ def test_hard_and_soft_iron_act_in_the_body_frame():
     n = 200
     soft = ((1.05, 0.02, -0.01), (0.02, 0.97, 0.03), (-0.01, 0.03, 1.01))
     hard = (0.08, -0.05, 0.12)
-    model = MagModel(_spec(soft_iron=soft, hard_iron_gauss=hard), list(range(n)), datetime(2025, 6, 1),
-                     ORIGIN[:2])
+    model = MagModel(_spec(soft_iron=soft, hard_iron_gauss=hard), list(range(n)), datetime(2025, 6, 1), ORIGIN[:2])
     q = _attitudes(n, 8)
     s = model.step(truth(0.0, n, quat_wxyz=q))
     body = np.linalg.solve(np.asarray(soft), (s.field_body_gauss - np.asarray(hard)).T).T

@@ -26,9 +26,16 @@ def _suite(scenario, group_index: int) -> GroupSensors:
     g = scenario.groups[group_index]
     ids = g.node_ids()
     o = scenario.origin
-    return GroupSensors(g.sensors, ids, [node_seed(scenario.seed, i) for i in ids], scenario.physics.rate_hz,
-                        scenario.start_time, (o.lat_deg, o.lon_deg, o.alt_m),
-                        scenario.environment.gps_outage_zones, fixed_wing=g.model == "imfly_fw")
+    return GroupSensors(
+        g.sensors,
+        ids,
+        [node_seed(scenario.seed, i) for i in ids],
+        scenario.physics.rate_hz,
+        scenario.start_time,
+        (o.lat_deg, o.lon_deg, o.alt_m),
+        scenario.environment.gps_outage_zones,
+        fixed_wing=g.model == "imfly_fw",
+    )
 
 
 def _fly(suite: GroupSensors, n: int, seconds: float, rate_hz: float = 120.0):
@@ -47,8 +54,17 @@ def test_defaults_fit_the_airspeed_sensor_to_fixed_wings_only():
     frame = _fly(wing, 2, 1.0)[-1]
     row = frame.row(1)
     assert set(row) == {"gps", "imu", "baro", "mag", "airspeed"}
-    assert set(row["gps"]) >= {"time_s", "lat_deg", "lon_deg", "alt_amsl_m", "vel_ned_mps", "fix_type", "satellites",
-                               "eph_m", "epv_m"}
+    assert set(row["gps"]) >= {
+        "time_s",
+        "lat_deg",
+        "lon_deg",
+        "alt_amsl_m",
+        "vel_ned_mps",
+        "fix_type",
+        "satellites",
+        "eph_m",
+        "epv_m",
+    }
     assert set(row["baro"]) == {"time_s", "pressure_pa", "temperature_c", "alt_m"}
     assert set(row["mag"]) == {"time_s", "field_body_gauss", "field_ned_gauss"}
     json.dumps(row, allow_nan=False)  # plain JSON: NaN became null
@@ -56,10 +72,12 @@ def test_defaults_fit_the_airspeed_sensor_to_fixed_wings_only():
 
 def test_the_scenario_schedule_fails_the_named_node_at_its_time():
     data = scenario_dict()
-    data["groups"][0]["sensors"] = {"failures": [
-        {"sensor": "gps", "kind": "stop", "at_s": 2.0, "duration_s": 1.5, "nodes": ["wing-2"]},
-        {"sensor": "baro", "kind": "bias_step", "at_s": 1.0, "bias": [-200.0]},
-    ]}
+    data["groups"][0]["sensors"] = {
+        "failures": [
+            {"sensor": "gps", "kind": "stop", "at_s": 2.0, "duration_s": 1.5, "nodes": ["wing-2"]},
+            {"sensor": "baro", "kind": "bias_step", "at_s": 1.0, "bias": [-200.0]},
+        ]
+    }
     suite = _suite(validate_scenario(data), 0)
     frames = _fly(suite, 2, 5.0)
     t = np.arange(len(frames)) / 120.0
@@ -76,8 +94,14 @@ def test_same_scenario_seed_same_samples_other_seed_other_samples():
     def run(seed):
         s = make_scenario(seed=seed)
         frames = _fly(_suite(s, 0), 2, 1.0)
-        return np.concatenate([frames[-1].gps.lat_deg, frames[-1].imu.accel_body_mps2.ravel(),
-                               frames[-1].mag.field_body_gauss.ravel(), frames[-1].baro.pressure_pa])
+        return np.concatenate(
+            [
+                frames[-1].gps.lat_deg,
+                frames[-1].imu.accel_body_mps2.ravel(),
+                frames[-1].mag.field_body_gauss.ravel(),
+                frames[-1].baro.pressure_pa,
+            ]
+        )
 
     np.testing.assert_array_equal(run(7), run(7))
     assert not np.array_equal(run(7), run(8))
@@ -109,27 +133,42 @@ def _problems(data) -> dict[str, str]:
     return dict(err.value.problems)
 
 
-@pytest.mark.parametrize("sensors, path, words", [
-    ({"gps": {"latency_s": -0.1}}, "groups[0].sensors.gps.latency_s", "greater than or equal to 0"),
-    ({"gps": {"rate_hz": 50}}, "groups[0].sensors.gps.rate_hz", "less than or equal to 25"),
-    ({"gps": {"loss": {"rate": 0.6}}}, "groups[0].sensors.gps.loss", "mean_burst_samples at least 1.5"),
-    ({"gps": {"loss": {"rate": 0.01, "loss_in_good": 0.05}}}, "groups[0].sensors.gps.loss", "between"),
-    ({"imu": {"accel": {"noise_density_mps2_per_sqrt_hz": -1}}},
-     "groups[0].sensors.imu.accel.noise_density_mps2_per_sqrt_hz", "greater than or equal to 0"),
-    ({"imu": {"gyro": {"range_dps": 100}}}, "groups[0].sensors.imu.gyro.range_dps", "unknown field"),
-    ({"mag": {"soft_iron": [[1, 0, 0], [0, 1, 0], [0, 0, 0]]}}, "groups[0].sensors.mag", "invertible"),
-    ({"mag": {"hard_iron_gauss": [0.1, 0.2]}}, "groups[0].sensors.mag.hard_iron_gauss[2]", "Field required"),
-    ({"mag": {"hard_iron_gauss": [0.1, float("nan"), 0.0]}}, "groups[0].sensors.mag", "finite"),
-    ({"rangefinder": {"min_range_m": 50}}, "groups[0].sensors.rangefinder", "below max_range_m"),
-    ({"failures": [{"sensor": "gps", "kind": "bias_step", "at_s": 3, "bias": [1, 2]}]},
-     "groups[0].sensors.failures[0]", "3 value(s) (m, north/east/down), not 2"),
-    ({"failures": [{"sensor": "sonar", "kind": "stop", "at_s": 3}]}, "groups[0].sensors.failures[0].sensor", "gps"),
-    ({"failures": [{"sensor": "baro", "kind": "noise_burst", "at_s": 3}]}, "groups[0].sensors.failures[0]",
-     "needs noise_factor"),
-    ({"failures": [{"sensor": "baro", "kind": "stop", "at_s": -1}]}, "groups[0].sensors.failures[0].at_s", ""),
-    ({"failures": [{"sensor": "baro", "kind": "stop", "at_s": 1, "nodes": ["wing-9"]}]}, "groups[0]",
-     "['wing-9'] are not nodes of group 'wing'"),
-])
+@pytest.mark.parametrize(
+    "sensors, path, words",
+    [
+        ({"gps": {"latency_s": -0.1}}, "groups[0].sensors.gps.latency_s", "greater than or equal to 0"),
+        ({"gps": {"rate_hz": 50}}, "groups[0].sensors.gps.rate_hz", "less than or equal to 25"),
+        ({"gps": {"loss": {"rate": 0.6}}}, "groups[0].sensors.gps.loss", "mean_burst_samples at least 1.5"),
+        ({"gps": {"loss": {"rate": 0.01, "loss_in_good": 0.05}}}, "groups[0].sensors.gps.loss", "between"),
+        (
+            {"imu": {"accel": {"noise_density_mps2_per_sqrt_hz": -1}}},
+            "groups[0].sensors.imu.accel.noise_density_mps2_per_sqrt_hz",
+            "greater than or equal to 0",
+        ),
+        ({"imu": {"gyro": {"range_dps": 100}}}, "groups[0].sensors.imu.gyro.range_dps", "unknown field"),
+        ({"mag": {"soft_iron": [[1, 0, 0], [0, 1, 0], [0, 0, 0]]}}, "groups[0].sensors.mag", "invertible"),
+        ({"mag": {"hard_iron_gauss": [0.1, 0.2]}}, "groups[0].sensors.mag.hard_iron_gauss[2]", "Field required"),
+        ({"mag": {"hard_iron_gauss": [0.1, float("nan"), 0.0]}}, "groups[0].sensors.mag", "finite"),
+        ({"rangefinder": {"min_range_m": 50}}, "groups[0].sensors.rangefinder", "below max_range_m"),
+        (
+            {"failures": [{"sensor": "gps", "kind": "bias_step", "at_s": 3, "bias": [1, 2]}]},
+            "groups[0].sensors.failures[0]",
+            "3 value(s) (m, north/east/down), not 2",
+        ),
+        ({"failures": [{"sensor": "sonar", "kind": "stop", "at_s": 3}]}, "groups[0].sensors.failures[0].sensor", "gps"),
+        (
+            {"failures": [{"sensor": "baro", "kind": "noise_burst", "at_s": 3}]},
+            "groups[0].sensors.failures[0]",
+            "needs noise_factor",
+        ),
+        ({"failures": [{"sensor": "baro", "kind": "stop", "at_s": -1}]}, "groups[0].sensors.failures[0].at_s", ""),
+        (
+            {"failures": [{"sensor": "baro", "kind": "stop", "at_s": 1, "nodes": ["wing-9"]}]},
+            "groups[0]",
+            "['wing-9'] are not nodes of group 'wing'",
+        ),
+    ],
+)
 def test_bad_sensor_values_are_reported_at_their_path(sensors, path, words):
     data = scenario_dict()
     data["groups"][0]["sensors"] = sensors
@@ -138,21 +177,42 @@ def test_bad_sensor_values_are_reported_at_their_path(sensors, path, words):
     assert words in problems[path]
 
 
-@pytest.mark.parametrize("zone, path, words", [
-    ({"polygon": [{"north_m": 0, "east_m": 0}, {"north_m": 10, "east_m": 0}]}, "environment.gps_outage_zones[0]",
-     "at least 3 vertices"),
-    ({"circle": {"center": {"north_m": 0}, "radius_m": 10}}, "environment.gps_outage_zones[0].circle.center",
-     "both north_m and east_m"),
-    ({"circle": {"center": {"north_m": 0, "east_m": 0, "lat_deg": 1}, "radius_m": 10}},
-     "environment.gps_outage_zones[0].circle.center", "not both"),
-    ({"circle": {"center": {"north_m": 0, "east_m": 0}, "radius_m": 0}},
-     "environment.gps_outage_zones[0].circle.radius_m", "greater than 0"),
-    ({"circle": {"center": {"north_m": 0, "east_m": 0}, "radius_m": 5}, "alt_min_m": 50, "alt_max_m": 10},
-     "environment.gps_outage_zones[0]", "must be below"),
-    ({"circle": {"center": {"north_m": 0, "east_m": 0}, "radius_m": 5}, "alt_frame": "agl2"},
-     "environment.gps_outage_zones[0].alt_frame", "agl"),
-    ({}, "environment.gps_outage_zones[0]", "exactly one of circle or polygon"),
-])
+@pytest.mark.parametrize(
+    "zone, path, words",
+    [
+        (
+            {"polygon": [{"north_m": 0, "east_m": 0}, {"north_m": 10, "east_m": 0}]},
+            "environment.gps_outage_zones[0]",
+            "at least 3 vertices",
+        ),
+        (
+            {"circle": {"center": {"north_m": 0}, "radius_m": 10}},
+            "environment.gps_outage_zones[0].circle.center",
+            "both north_m and east_m",
+        ),
+        (
+            {"circle": {"center": {"north_m": 0, "east_m": 0, "lat_deg": 1}, "radius_m": 10}},
+            "environment.gps_outage_zones[0].circle.center",
+            "not both",
+        ),
+        (
+            {"circle": {"center": {"north_m": 0, "east_m": 0}, "radius_m": 0}},
+            "environment.gps_outage_zones[0].circle.radius_m",
+            "greater than 0",
+        ),
+        (
+            {"circle": {"center": {"north_m": 0, "east_m": 0}, "radius_m": 5}, "alt_min_m": 50, "alt_max_m": 10},
+            "environment.gps_outage_zones[0]",
+            "must be below",
+        ),
+        (
+            {"circle": {"center": {"north_m": 0, "east_m": 0}, "radius_m": 5}, "alt_frame": "agl2"},
+            "environment.gps_outage_zones[0].alt_frame",
+            "agl",
+        ),
+        ({}, "environment.gps_outage_zones[0]", "exactly one of circle or polygon"),
+    ],
+)
 def test_bad_outage_zones_are_reported_at_their_path(zone, path, words):
     problems = _problems(scenario_dict(environment={"gps_outage_zones": [zone]}))
     assert path in problems, problems

@@ -27,19 +27,42 @@ from scenario_factory import make_scenario
 def _scenario():
     """On ground truth: the commands act from frame 0 (on the EKF they would wait for its alignment;
     the sensors' determinism is tests/test_estimator.py's and test_simulation.py's)."""
-    return make_scenario(groups=[
-        {"name": "wing", "count": 2, "model": "imfly_fw", "camp": "red", "altitude_m": 120,
-         "layout": {"type": "line", "spacing_m": 60}, "estimator": "truth"},
-        {"name": "quad", "count": 2, "model": "imfly_quad", "camp": "blue", "altitude_m": 0,
-         "layout": {"type": "line", "spacing_m": 20, "center": {"north_m": 200}}, "estimator": "truth"},
-    ])
+    return make_scenario(
+        groups=[
+            {
+                "name": "wing",
+                "count": 2,
+                "model": "imfly_fw",
+                "camp": "red",
+                "altitude_m": 120,
+                "layout": {"type": "line", "spacing_m": 60},
+                "estimator": "truth",
+            },
+            {
+                "name": "quad",
+                "count": 2,
+                "model": "imfly_quad",
+                "camp": "blue",
+                "altitude_m": 0,
+                "layout": {"type": "line", "spacing_m": 20, "center": {"north_m": 200}},
+                "estimator": "truth",
+            },
+        ]
+    )
 
 
 def _schedule():
     """(frame, node, command): take-offs, a return, offboard setpoints and a mode switch, a battery fault."""
     sp = OffboardSetpoint(velocity_ned_mps=(1.0, 0.5, -0.3), yaw_rad=0.2)
-    out = [(8, 2, C.Takeoff(15.0)), (8, 2, C.Arm()), (8, 3, C.Takeoff(None)), (12, 3, C.Arm()),
-           (40, 0, C.SetMode(FlightMode.HOLD)), (60, 1, C.ReturnToLaunch()), (80, 0, C.SetBattery(9.0))]
+    out = [
+        (8, 2, C.Takeoff(15.0)),
+        (8, 2, C.Arm()),
+        (8, 3, C.Takeoff(None)),
+        (12, 3, C.Arm()),
+        (40, 0, C.SetMode(FlightMode.HOLD)),
+        (60, 1, C.ReturnToLaunch()),
+        (80, 0, C.SetBattery(9.0)),
+    ]
     out += [(f, 3, C.Offboard(sp)) for f in range(200, 260, 8)]
     out += [(216, 3, C.SetMode(FlightMode.OFFBOARD)), (240, 2, C.Land())]
     return sorted(out, key=lambda e: e[0])
@@ -61,12 +84,29 @@ def _fly_headless(scenario, schedule, until_frame: int):
 def test_every_command_and_what_answers_it_is_plain_picklable_data():
     items = (wp(0, 10, 0, 10.0), wp(1, 20, 0, 10.0))
     sp = OffboardSetpoint(position_ned_m=(1.0, 2.0, -3.0), yaw_rad=0.5)
-    examples = [C.Arm(True), C.ArmWhenReady(), C.Disarm(), C.SetMode(FlightMode.MISSION), C.Takeoff(12.0), C.Land(),
-                C.ReturnToLaunch(),
-                C.Hold(), C.MissionStart(1), C.Reposition(47.0, 8.0, 420.0, 5.0), C.ChangeSpeed(3.0),
-                C.MissionUpload(items), C.MissionClear(), C.MissionSetCurrent(-1, True), C.ParamSet("NAV_ACC_RAD", 3.0),
-                C.Offboard(sp), C.SetBattery(None), C.ParamList(), C.ParamGet(4), C.MissionItems(),
-                SetActuators((0.1, 0.2, 0.3, 0.4))]
+    examples = [
+        C.Arm(True),
+        C.ArmWhenReady(),
+        C.Disarm(),
+        C.SetMode(FlightMode.MISSION),
+        C.Takeoff(12.0),
+        C.Land(),
+        C.ReturnToLaunch(),
+        C.Hold(),
+        C.MissionStart(1),
+        C.Reposition(47.0, 8.0, 420.0, 5.0),
+        C.ChangeSpeed(3.0),
+        C.MissionUpload(items),
+        C.MissionClear(),
+        C.MissionSetCurrent(-1, True),
+        C.ParamSet("NAV_ACC_RAD", 3.0),
+        C.Offboard(sp),
+        C.SetBattery(None),
+        C.ParamList(),
+        C.ParamGet(4),
+        C.MissionItems(),
+        SetActuators((0.1, 0.2, 0.3, 0.4)),
+    ]
     assert {type(c) for c in examples} == set(COMMANDS)
     for c in examples:
         assert pickle.loads(pickle.dumps(c)) == c
@@ -195,13 +235,31 @@ def test_the_status_table_a_snapshot_carries_is_the_autopilots_status_at_every_s
     shares the copies between snapshots; at every step the table must equal one built afresh."""
     from imflysim.autopilot.status import COLUMNS, AutopilotTable
 
-    scenario = make_scenario(groups=[{"name": "quad", "count": 3, "model": "imfly_quad", "camp": "blue",
-                                      "altitude_m": 0, "layout": {"type": "line", "spacing_m": 20}}])
+    scenario = make_scenario(
+        groups=[
+            {
+                "name": "quad",
+                "count": 3,
+                "model": "imfly_quad",
+                "camp": "blue",
+                "altitude_m": 0,
+                "layout": {"type": "line", "spacing_m": 20},
+            }
+        ]
+    )
     sim, _ = _fly_headless(scenario, [], 0)
     fleet = sim.shards[0].fleet
-    pending = [(8, 0, C.Takeoff(12.0)), (8, 0, C.Arm()), (12, 1, C.MissionUpload((wp(0, 20, 0, 10.0),))),
-               (12, 1, C.SetMode(FlightMode.MISSION)), (16, 1, C.Arm()), (40, 2, C.SetBattery(9.0)),
-               (60, 2, C.ParamSet("COM_ARM_WO_GPS", 1.0)), (120, 0, C.ReturnToLaunch()), (160, 2, SetActuators((0.2,) * 4))]
+    pending = [
+        (8, 0, C.Takeoff(12.0)),
+        (8, 0, C.Arm()),
+        (12, 1, C.MissionUpload((wp(0, 20, 0, 10.0),))),
+        (12, 1, C.SetMode(FlightMode.MISSION)),
+        (16, 1, C.Arm()),
+        (40, 2, C.SetBattery(9.0)),
+        (60, 2, C.ParamSet("COM_ARM_WO_GPS", 1.0)),
+        (120, 0, C.ReturnToLaunch()),
+        (160, 2, SetActuators((0.2,) * 4)),
+    ]
     earlier = []
     while sim.frame < 400:
         while pending and pending[0][0] <= sim.frame:
@@ -211,7 +269,10 @@ def test_the_status_table_a_snapshot_carries_is_the_autopilots_status_at_every_s
         g = fleet.groups[0]
         fresh = AutopilotTable.assemble(3, [(g.rows, g.status_columns(), g.infeasible_reasons())])
         for name in COLUMNS:
-            assert np.array_equal(getattr(snap.autopilot, name), getattr(fresh, name), equal_nan=True), (sim.frame, name)
+            assert np.array_equal(getattr(snap.autopilot, name), getattr(fresh, name), equal_nan=True), (
+                sim.frame,
+                name,
+            )
         earlier.append((snap.autopilot, {name: getattr(snap.autopilot, name).copy() for name in COLUMNS}))
     for table, copy in earlier:  # what a snapshot carried never changes afterwards
         assert all(np.array_equal(getattr(table, name), copy[name], equal_nan=True) for name in COLUMNS)

@@ -14,14 +14,14 @@ from collections.abc import Iterator
 
 import pytest
 
-from live_server import CHROMIUM_ARGS, WEBGL_ARGS, chromium_page, free_port, serving
-
 from imflysim.runtime import Runtime
 from imflysim.settings import Settings
 from imflysim.sim.scenarios import validate_scenario
+from live_server import CHROMIUM_ARGS, WEBGL_ARGS, chromium_page, free_port, serving
 
 pytestmark = [
     pytest.mark.browser,
+    pytest.mark.slow,  # a real Chromium per test
     pytest.mark.skipif(not os.path.exists("/usr/bin/chromium"), reason="needs /usr/bin/chromium"),
 ]
 
@@ -30,16 +30,30 @@ SCENARIO = {
     "name": "signin",
     "origin": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0},
     "camps": [{"name": "red"}, {"name": "blue"}],
-    "groups": [{"name": "r", "count": 2, "model": "F450", "camp": "red", "altitude_m": 20},
-               {"name": "b", "count": 2, "model": "F450", "camp": "blue", "altitude_m": 20,
-                "layout": {"center": {"east_m": 30}}}],
+    "groups": [
+        {"name": "r", "count": 2, "model": "F450", "camp": "red", "altitude_m": 20},
+        {
+            "name": "b",
+            "count": 2,
+            "model": "F450",
+            "camp": "blue",
+            "altitude_m": 20,
+            "layout": {"center": {"east_m": 30}},
+        },
+    ],
 }
 
 
 @pytest.fixture
 def live(tmp_path) -> Iterator[tuple[str, Runtime]]:
-    settings = Settings(port=free_port(), referee_port=free_port(), scenarios_dir=tmp_path, mavlink=False,
-                        admin_token=ADMIN, operator_tokens={"red": RED})
+    settings = Settings(
+        port=free_port(),
+        referee_port=free_port(),
+        scenarios_dir=tmp_path,
+        mavlink=False,
+        admin_token=ADMIN,
+        operator_tokens={"red": RED},
+    )
     runtime = Runtime(settings, validate_scenario(SCENARIO), speed=1.0)
     try:
         with serving(settings, runtime) as base:

@@ -6,11 +6,11 @@ import time
 import numpy as np
 import pytest
 
+from autopilot_helpers import node
+from imflysim.physics.fdm import STATE_SCALE
 from imflysim.sim.node import NodeStatus
 from imflysim.sim.runner import RunState, SimRunner
-from autopilot_helpers import node
 from imflysim.sim.simulation import Simulation
-from imflysim.physics.fdm import STATE_SCALE
 from scenario_factory import make_scenario, scenario_dict
 
 

@@ -75,13 +75,16 @@ def test_columns_are_aligned_for_typed_arrays(api_runtime):
     assert (HEADER.size + 8 * len(FIELDS_F64) * n) % 4 == 0
 
 
-@pytest.mark.parametrize("mangle, message", [
-    (lambda d: d[:10], "shorter"),
-    (lambda d: b"XXXX" + d[4:], "magic"),
-    (lambda d: d[:4] + (99).to_bytes(2, "little") + d[6:], "version"),
-    (lambda d: d[:-1], "header says"),
-    (lambda d: d + b"\0", "header says"),
-])
+@pytest.mark.parametrize(
+    "mangle, message",
+    [
+        (lambda d: d[:10], "shorter"),
+        (lambda d: b"XXXX" + d[4:], "magic"),
+        (lambda d: d[:4] + (99).to_bytes(2, "little") + d[6:], "version"),
+        (lambda d: d[:-1], "header says"),
+        (lambda d: d + b"\0", "header says"),
+    ],
+)
 def test_decode_rejects_malformed(api_runtime, mangle, message):
     data = encode_frame(api_runtime.runner.latest)
     with pytest.raises(ValueError, match=message):
@@ -139,7 +142,10 @@ def test_stream_starts_with_table_then_the_current_frame(api_client, api_runtime
         assert table.fields == list(FIELDS_F32) and table.fields_f64 == list(FIELDS_F64)
         assert [n.node_id for n in table.nodes] == ["fw-1", "fw-2", "quad"]
         assert [(n.camp, n.color, n.model) for n in table.nodes] == [
-            ("blue", "#3070ff", "c172x"), ("blue", "#3070ff", "c172x"), ("red", "#ff3030", "F450")]
+            ("blue", "#3070ff", "c172x"),
+            ("blue", "#3070ff", "c172x"),
+            ("red", "#ff3030", "F450"),
+        ]
         assert {c.name: c.color for c in table.camps} == {"blue": "#3070ff", "red": "#ff3030"}
         assert (table.origin.lat_deg, table.origin.lon_deg, table.origin.alt_m) == (47.0, 8.0, 400.0)
         frame = next_frame(ws)
@@ -174,8 +180,9 @@ def test_stream_while_flying(api_client, api_runtime):
         assert_frame_matches(frame, api_runtime.runner.latest)
 
 
-@pytest.mark.parametrize("query, hz", [("?hz=10", 10.0), ("?hz=1", 1.0), ("?hz=0", 1.0), ("?hz=1000", 60.0),
-                                       ("?hz=2.5", 2.5), ("", 20.0)])
+@pytest.mark.parametrize(
+    "query, hz", [("?hz=10", 10.0), ("?hz=1", 1.0), ("?hz=0", 1.0), ("?hz=1000", 60.0), ("?hz=2.5", 2.5), ("", 20.0)]
+)
 def test_stream_rate_parameter(api_client, query, hz):
     with api_client.websocket_connect(f"/api/stream{query}") as ws:
         kind, table = receive(ws)
@@ -233,8 +240,9 @@ def test_stream_over_a_real_server(api_settings, api_runtime, caplog):
     import uvicorn
     from websockets.sync.client import connect
 
-    config = uvicorn.Config(create_app(api_settings, api_runtime), host="127.0.0.1", port=0, log_level="warning",
-                            lifespan="on")
+    config = uvicorn.Config(
+        create_app(api_settings, api_runtime), host="127.0.0.1", port=0, log_level="warning", lifespan="on"
+    )
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()

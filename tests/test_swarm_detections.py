@@ -42,11 +42,18 @@ def test_a_vehicle_ahead_is_detected_at_its_bearing_elevation_and_range():
     assert d.observation(1, ["a", "b"], ["red", "blue"]) == ()
 
 
-@pytest.mark.parametrize("target, seen", [((100.0, 0.0, -50.0), True), ((-100.0, 0.0, -50.0), False),
-                                          ((501.0, 0.0, -50.0), False), ((499.0, 0.0, -50.0), True),
-                                          ((100.0, 100 * math.tan(math.radians(30.0)), -50.0), True),
-                                          ((100.0, 100 * math.tan(math.radians(32.0)), -50.0), False),
-                                          ((100.0, 0.0, -50.0 - 100 * math.tan(math.radians(25.0))), False)])
+@pytest.mark.parametrize(
+    "target, seen",
+    [
+        ((100.0, 0.0, -50.0), True),
+        ((-100.0, 0.0, -50.0), False),
+        ((501.0, 0.0, -50.0), False),
+        ((499.0, 0.0, -50.0), True),
+        ((100.0, 100 * math.tan(math.radians(30.0)), -50.0), True),
+        ((100.0, 100 * math.tan(math.radians(32.0)), -50.0), False),
+        ((100.0, 0.0, -50.0 - 100 * math.tan(math.radians(25.0))), False),
+    ],
+)
 def test_only_vehicles_inside_the_field_of_view_and_range_are_detected(target, seen):
     assert (len(one(target)) == 1) is seen  # 62.2° × 48.8°, 500 m
 
@@ -100,16 +107,29 @@ def test_dead_vehicles_are_not_seen_and_bad_arrays_are_refused():
 def test_the_pursuit_finds_a_passing_enemy_closes_on_it_and_the_engagement_judges_the_kill():
     """A multirotor pursuer (point mass) searching by turning; the target flies straight past at 4 m/s."""
     cls = load_algorithm("imflysim.swarm.examples.pursuit:Pursuit")
-    ctx = OnboardContext("red-1", "hunters", "red", VehicleKind.MULTIROTOR, ("red-1",), 10.0, 1,
-                         validate_config(cls, {"standoff_m": 25.0, "max_speed_mps": 8.0}))
+    ctx = OnboardContext(
+        "red-1",
+        "hunters",
+        "red",
+        VehicleKind.MULTIROTOR,
+        ("red-1",),
+        10.0,
+        1,
+        validate_config(cls, {"standoff_m": 25.0, "max_speed_mps": 8.0}),
+    )
     runner = OnboardRunner(cls, ctx, timeout_s=1.0)
     hunter = PointMassMultirotor((0.0, 0.0, -40.0), yaw=0.0, mode=FlightMode.HOLD, gust_mps2=0.0)
     sensor = DetectionSensor(max_range_m=300.0)
     keys = node_keys(["red-1", "blue-1"])
     ids, camps = ["red-1", "blue-1"], ["red", "blue"]
-    fight = Engagements(EngagementSpec.model_validate({"weapon": {"half_angle_deg": 15.0, "range_m": 60.0,
-                                                                  "dwell_s": 2.0, "pk": 1.0},
-                                                       "unarmed_camps": ["blue"]}), ids, camps, seed=2)
+    fight = Engagements(
+        EngagementSpec.model_validate(
+            {"weapon": {"half_angle_deg": 15.0, "range_m": 60.0, "dwell_s": 2.0, "pk": 1.0}, "unarmed_camps": ["blue"]}
+        ),
+        ids,
+        camps,
+        seed=2,
+    )
     dt = 1 / 30
     closest = math.inf
     out_at = None

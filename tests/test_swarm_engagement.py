@@ -74,8 +74,7 @@ def test_the_cone_is_about_the_shooters_nose():
     # the target is east; a shooter nosing north does not see it, one nosing east does
     assert duel(e, (0.0, 100.0, -50.0), 3.0) == []
     e2 = Engagements(spec(), ["red-1", "blue-1"], ["red", "blue"], seed=1)
-    assert any(isinstance(x, NodeOut) for x in duel(e2, (0.0, 100.0, -50.0), 3.0,
-                                                    quats=[yaw_quat(math.pi / 2), LEVEL]))
+    assert any(isinstance(x, NodeOut) for x in duel(e2, (0.0, 100.0, -50.0), 3.0, quats=[yaw_quat(math.pi / 2), LEVEL]))
 
 
 def test_ammunition_runs_out_and_each_shot_needs_its_own_dwell():
@@ -93,12 +92,18 @@ def test_pk_statistics_over_many_independent_shots():
     n = 400
     ids = [f"red-{k}" for k in range(n)] + [f"blue-{k}" for k in range(n)]
     camps = ["red"] * n + ["blue"] * n
-    e = Engagements(EngagementSpec.model_validate({"weapon": {"pk": 0.3, "dwell_s": 0.0, "ammunition": 1,
-                                                              "range_m": 150.0}, "unarmed_camps": ["blue"]}),
-                    ids, camps, seed=11)
+    e = Engagements(
+        EngagementSpec.model_validate(
+            {"weapon": {"pk": 0.3, "dwell_s": 0.0, "ammunition": 1, "range_m": 150.0}, "unarmed_camps": ["blue"]}
+        ),
+        ids,
+        camps,
+        seed=11,
+    )
     east = np.arange(n) * 1000.0
-    pos = np.concatenate([np.stack([np.zeros(n), east, np.full(n, -50.0)], 1),
-                          np.stack([np.full(n, 100.0), east, np.full(n, -50.0)], 1)])
+    pos = np.concatenate(
+        [np.stack([np.zeros(n), east, np.full(n, -50.0)], 1), np.stack([np.full(n, 100.0), east, np.full(n, -50.0)], 1)]
+    )
     quat = np.tile(LEVEL, (2 * n, 1))
     events = e.step(0.0, pos, quat)
     shots = [x for x in events if isinstance(x, Shot)]
@@ -117,8 +122,9 @@ def _melee(order: list[int], seed: int):
     angles = np.arange(8) * 2 * math.pi / 8
     pos = np.stack([60 * np.cos(angles), 60 * np.sin(angles), np.full(8, -50.0)], 1)
     quat = np.array([yaw_quat(a + math.pi) for a in angles])
-    spec_ = EngagementSpec.model_validate({"weapon": {"half_angle_deg": 30.0, "range_m": 200.0, "dwell_s": 0.5,
-                                                      "pk": 0.5, "ammunition": 3}})
+    spec_ = EngagementSpec.model_validate(
+        {"weapon": {"half_angle_deg": 30.0, "range_m": 200.0, "dwell_s": 0.5, "pk": 0.5, "ammunition": 3}}
+    )
     e = Engagements(spec_, [ids[k] for k in order], [camps[k] for k in order], seed=seed)
     events = []
     for step in range(60):
@@ -129,8 +135,19 @@ def _melee(order: list[int], seed: int):
 def test_adjudication_does_not_depend_on_node_order_and_follows_the_seed():
     e1, ev1 = _melee(list(range(8)), seed=5)
     e2, ev2 = _melee([5, 2, 7, 0, 3, 6, 1, 4], seed=5)
-    key = lambda ev: sorted((type(x).__name__, x.time_s, getattr(x, "shooter", getattr(x, "node", "")),  # noqa: E731
-                             getattr(x, "target", ""), getattr(x, "killed", None)) for x in ev)
+
+    def key(ev):
+        return sorted(
+            (
+                type(x).__name__,
+                x.time_s,
+                getattr(x, "shooter", getattr(x, "node", "")),
+                getattr(x, "target", ""),
+                getattr(x, "killed", None),
+            )
+            for x in ev
+        )
+
     assert key(ev1) == key(ev2) and len([x for x in ev1 if isinstance(x, Shot)]) > 4
     survivors = [{c: sorted(v) for c, v in e.result().survivors.items()} for e in (e1, e2)]
     assert survivors[0] == survivors[1]
@@ -139,8 +156,9 @@ def test_adjudication_does_not_depend_on_node_order_and_follows_the_seed():
 
 
 def test_simultaneous_shots_both_count_and_a_camp_with_no_nodes_left_loses():
-    spec_ = EngagementSpec.model_validate({"weapon": {"half_angle_deg": 10.0, "range_m": 150.0, "dwell_s": 1.0,
-                                                      "pk": 1.0, "ammunition": 1}})
+    spec_ = EngagementSpec.model_validate(
+        {"weapon": {"half_angle_deg": 10.0, "range_m": 150.0, "dwell_s": 1.0, "pk": 1.0, "ammunition": 1}}
+    )
     e = Engagements(spec_, ["red-1", "blue-1"], ["red", "blue"], seed=3)
     pos = np.array([[0.0, 0.0, -50.0], [100.0, 0.0, -50.0]])
     quat = np.array([LEVEL, yaw_quat(math.pi)])  # nose to nose
@@ -155,8 +173,9 @@ def test_simultaneous_shots_both_count_and_a_camp_with_no_nodes_left_loses():
 
 
 def test_the_time_limit_ends_it_and_the_camp_with_more_survivors_wins():
-    spec_ = EngagementSpec.model_validate({"time_limit_s": 5.0, "unarmed_camps": ["blue"],
-                                           "weapon": {"pk": 1.0, "dwell_s": 1.0}})
+    spec_ = EngagementSpec.model_validate(
+        {"time_limit_s": 5.0, "unarmed_camps": ["blue"], "weapon": {"pk": 1.0, "dwell_s": 1.0}}
+    )
     e = Engagements(spec_, ["red-1", "red-2", "blue-1"], ["red", "red", "blue"], seed=3)
     pos = np.array([[0.0, 0.0, -50.0], [0.0, 500.0, -50.0], [0.0, 1000.0, -50.0]])  # nobody in range
     events = []
@@ -184,10 +203,12 @@ def test_an_engagement_pickled_mid_fight_carries_on_identically():
     angles = np.arange(8) * 2 * math.pi / 8
     pos = np.stack([60 * np.cos(angles), 60 * np.sin(angles), np.full(8, -50.0)], 1)
     quat = np.array([yaw_quat(a + math.pi) for a in angles])
-    spec_ = EngagementSpec.model_validate({"weapon": {"half_angle_deg": 30.0, "range_m": 200.0, "dwell_s": 0.5,
-                                                      "pk": 0.3, "ammunition": 6}})
-    e = Engagements(spec_, [f"red-{k}" for k in range(4)] + [f"blue-{k}" for k in range(4)],
-                    ["red"] * 4 + ["blue"] * 4, seed=8)
+    spec_ = EngagementSpec.model_validate(
+        {"weapon": {"half_angle_deg": 30.0, "range_m": 200.0, "dwell_s": 0.5, "pk": 0.3, "ammunition": 6}}
+    )
+    e = Engagements(
+        spec_, [f"red-{k}" for k in range(4)] + [f"blue-{k}" for k in range(4)], ["red"] * 4 + ["blue"] * 4, seed=8
+    )
     for k in range(7):
         e.step(k * 0.1, pos, quat)
     copy = pickle.loads(pickle.dumps(e))

@@ -18,7 +18,7 @@ from imflysim.autopilot.interface import FlightMode
 from imflysim.schema.swarm import FormationShape
 from imflysim.swarm.algorithm import VehicleKind
 from imflysim.swarm.assignment import assign_slots, min_cost_assignment
-from imflysim.swarm.beacon import (BASE_SIZE, FULL_SIZE, BeaconError, ReferenceEstimate, StateBeacon, decode, encode)
+from imflysim.swarm.beacon import BASE_SIZE, FULL_SIZE, BeaconError, ReferenceEstimate, StateBeacon, decode, encode
 from imflysim.swarm.formation import FormationEvent, FormationNotice, predict
 from imflysim.swarm.metrics import FormationMetrics, rms, slot_errors_m
 from imflysim.swarm.observation import Resume
@@ -176,8 +176,9 @@ def test_14_multirotors_hold_the_diamond_and_tolerate_20_percent_loss(control):
 @pytest.mark.parametrize("control", ["leader_follower", "consensus"])
 def test_14_fixed_wings_hold_the_diamond_within_their_limits_and_tolerate_20_percent_loss(control):
     ideal = fly_formation(FW, control=control, duration_s=110.0, spacing_m=20.0, wind=(3.0, -2.0, 0.0))
-    lossy = fly_formation(FW, control=control, duration_s=110.0, spacing_m=20.0, wind=(3.0, -2.0, 0.0), loss=0.2,
-                          latency_s=0.1)
+    lossy = fly_formation(
+        FW, control=control, duration_s=110.0, spacing_m=20.0, wind=(3.0, -2.0, 0.0), loss=0.2, latency_s=0.1
+    )
     assert lossy.link.lost > 0.15 * lossy.link.sent
     ideal_rms, lossy_rms = ideal.rms_after(50.0), lossy.rms_after(50.0)
     print(f"fixed wing {control}: RMS slot error {ideal_rms:.2f} m ideal, {lossy_rms:.2f} m at 20 % loss")
@@ -201,8 +202,11 @@ def test_the_diamond_changes_to_the_diagonal_at_a_set_time_and_converges_again()
     assert r[(t >= 30.0) & (t < 32.0)].max() > 5.0  # the new slots are far from the old ones
     assert r[t > 60.0].max() < 2.0  # diagonal held
     assert before.samples > 0
-    changed = [e for e in run.events if isinstance(getattr(e, "notice", None), FormationNotice)
-               and e.notice.event is FormationEvent.SHAPE_CHANGED]
+    changed = [
+        e
+        for e in run.events
+        if isinstance(getattr(e, "notice", None), FormationNotice) and e.notice.event is FormationEvent.SHAPE_CHANGED
+    ]
     assert len(changed) == 14 and {e.time_s for e in changed} == {30.0}
     # the followers picked the same slots as the coordinator's assignment
     for node, runner in run.runners.items():
@@ -214,14 +218,17 @@ def test_a_follower_that_loses_its_leader_holds_reports_it_and_rejoins_when_the_
         return not (sender == "f-1" and receiver == "f-3" and 10.0 <= t < 20.0)
 
     run = fly_formation(MR, count=4, duration_s=45.0, reach=reach, lost_leader_timeout_s=2.0)
-    notices = [(e.node_id, e.time_s, e.notice.event) for e in run.events
-               if isinstance(getattr(e, "notice", None), FormationNotice)]
+    notices = [
+        (e.node_id, e.time_s, e.notice.event)
+        for e in run.events
+        if isinstance(getattr(e, "notice", None), FormationNotice)
+    ]
     lost = [n for n in notices if n[2] is FormationEvent.LEADER_LOST]
     back = [n for n in notices if n[2] is FormationEvent.REJOINED]
     assert [n[0] for n in lost] == ["f-3"] and 12.0 <= lost[0][1] <= 12.3  # 2 s after the last beacon
     assert [n[0] for n in back] == ["f-3"] and 20.0 <= back[0][1] <= 20.3
     modes = run.vehicles["f-3"].mode_log
-    assert (FlightMode.HOLD in [m for t, m in modes if 12.0 <= t <= 12.3])
+    assert FlightMode.HOLD in [m for t, m in modes if 12.0 <= t <= 12.3]
     assert run.vehicles["f-3"].mode is FlightMode.OFFBOARD and run.rms_after(40.0) < 1.0
     # the others never noticed
     assert all(v.mode_log == run.vehicles["f-2"].mode_log for n, v in run.vehicles.items() if n in ("f-4",))
@@ -239,8 +246,9 @@ def test_consensus_keeps_a_follower_in_formation_when_only_its_neighbours_hear_t
 
 
 def test_an_operator_takes_a_follower_out_of_offboard_and_a_resume_command_rejoins_it():
-    run = fly_formation(MR, count=3, duration_s=40.0, commands=[(10.0, OperatorMode("f-2", FlightMode.HOLD)),
-                                                                (16.0, Resume())])
+    run = fly_formation(
+        MR, count=3, duration_s=40.0, commands=[(10.0, OperatorMode("f-2", FlightMode.HOLD)), (16.0, Resume())]
+    )
     modes = run.vehicles["f-2"].mode_log
     # the follower leaves the operator's choice alone until told to resume
     assert [m for t, m in modes if 10.0 <= t < 16.0] == [FlightMode.HOLD]
@@ -249,8 +257,11 @@ def test_an_operator_takes_a_follower_out_of_offboard_and_a_resume_command_rejoi
     r = np.array(run.rms_m)
     assert r[(t > 14.0) & (t < 16.0)].max() > 3.0  # f-2 hovered while the formation flew on
     assert run.rms_after(32.0) < 1.0
-    resumed = [e for e in run.events if isinstance(getattr(e, "notice", None), FormationNotice)
-               and e.notice.event is FormationEvent.REJOINED]
+    resumed = [
+        e
+        for e in run.events
+        if isinstance(getattr(e, "notice", None), FormationNotice) and e.notice.event is FormationEvent.REJOINED
+    ]
     assert {e.node_id for e in resumed} == {"f-2"}
 
 
@@ -262,8 +273,9 @@ def _follower(node="f-2", vehicle=MR, **formation):
 
     cls = load_algorithm("imflysim.swarm.examples.formation_follower:FormationFollower")
     spec = FormationSpec.model_validate({"shape": "diamond", "spacing_m": 10.0, **formation})
-    ctx = OnboardContext(node, "f", "red", vehicle, ("f-1", "f-2", "f-3", "f-4"), 10.0, 1, validate_config(cls, {}),
-                         formation=spec)
+    ctx = OnboardContext(
+        node, "f", "red", vehicle, ("f-1", "f-2", "f-3", "f-4"), 10.0, 1, validate_config(cls, {}), formation=spec
+    )
     return OnboardRunner(cls, ctx, timeout_s=5.0)
 
 
@@ -383,15 +395,16 @@ def test_a_consensus_follower_listens_to_its_nearest_slots_and_the_leader_only()
     r = _follower(node="f-4", control="consensus")
     cfg_k = r.instance.cfg.consensus_neighbours
     assert cfg_k == 6
-    from imflysim.swarm.algorithm import OnboardContext, load_algorithm, validate_config
     from imflysim.schema.swarm import FormationSpec
+    from imflysim.swarm.algorithm import OnboardContext, load_algorithm, validate_config
     from imflysim.swarm.runner import OnboardRunner
 
     cls = load_algorithm("imflysim.swarm.examples.formation_follower:FormationFollower")
     ids = tuple(f"f-{k + 1}" for k in range(14))
     spec = FormationSpec.model_validate({"shape": "column", "spacing_m": 10.0, "control": "consensus"})
-    ctx = OnboardContext("f-8", "f", "red", MR, ids, 10.0, 1, validate_config(cls, {"consensus_neighbours": 2}),
-                         formation=spec)
+    ctx = OnboardContext(
+        "f-8", "f", "red", MR, ids, 10.0, 1, validate_config(cls, {"consensus_neighbours": 2}), formation=spec
+    )
     f = OnboardRunner(cls, ctx, timeout_s=5.0).instance
     assert f.listen_to == {"f-7", "f-9", "f-1"}  # its two neighbours in the column, and the leader
     lf = _follower(node="f-3").instance
@@ -402,8 +415,15 @@ def test_consensus_over_a_neighbour_graph_keeps_the_tail_of_a_column_in_formatio
     def reach(sender, receiver, t):  # the leader's beacons reach only the first three behind it
         return not (sender == "f-1" and receiver not in ("f-2", "f-3", "f-4"))
 
-    run = fly_formation(MR, count=10, shape="column", duration_s=40.0, reach=reach, control="consensus",
-                        config={"consensus_neighbours": 2})
+    run = fly_formation(
+        MR,
+        count=10,
+        shape="column",
+        duration_s=40.0,
+        reach=reach,
+        control="consensus",
+        config={"consensus_neighbours": 2},
+    )
     assert all(v.mode is FlightMode.OFFBOARD for n, v in run.vehicles.items() if n != "f-1")
     # 1.9 m measured (6.0 m when stale estimates were averaged in); the error grows down the chain, 0.4 → 3.7 m
     assert run.rms_after(25.0) < 2.5

@@ -26,8 +26,16 @@ OWN = OwnState(0.0, (0.0, 0.0, -30.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), mo
 
 def runner(name: str, config=None, **kw) -> OnboardRunner:
     cls = load_algorithm(f"swarm_algorithms:{name}")
-    ctx = OnboardContext("n-1", "g", "red", VehicleKind.MULTIROTOR, ("n-1", "n-2"), kw.pop("rate_hz", 10.0), 7,
-                         validate_config(cls, config))
+    ctx = OnboardContext(
+        "n-1",
+        "g",
+        "red",
+        VehicleKind.MULTIROTOR,
+        ("n-1", "n-2"),
+        kw.pop("rate_hz", 10.0),
+        7,
+        validate_config(cls, config),
+    )
     kw.setdefault("timeout_s", 1.0)
     return OnboardRunner(cls, ctx, **kw)
 
@@ -48,11 +56,13 @@ def faults(outputs) -> list[OnboardFault]:
 # -- loading and config
 def test_a_class_is_loaded_by_its_path_and_refused_with_the_reason():
     assert load_algorithm("swarm_algorithms:Echo").__name__ == "Echo"
-    for path, reason in [("swarm_algorithms.Echo", "is not 'package.module:ClassName'"),
-                         ("no_such_module:X", "module 'no_such_module' not found"),
-                         ("swarm_algorithms:Missing", "has no 'Missing'"),
-                         ("swarm_algorithms:NotAnAlgorithm", "is not a subclass of imflysim.swarm.OnboardAlgorithm"),
-                         ("swarm_algorithms:Incomplete", "does not implement step")]:
+    for path, reason in [
+        ("swarm_algorithms.Echo", "is not 'package.module:ClassName'"),
+        ("no_such_module:X", "module 'no_such_module' not found"),
+        ("swarm_algorithms:Missing", "has no 'Missing'"),
+        ("swarm_algorithms:NotAnAlgorithm", "is not a subclass of imflysim.swarm.OnboardAlgorithm"),
+        ("swarm_algorithms:Incomplete", "does not implement step"),
+    ]:
         with pytest.raises(OnboardLoadError, match=reason) as err:
             load_algorithm(path)
         assert err.value.problems[0][0] == "class"

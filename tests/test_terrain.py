@@ -10,8 +10,8 @@ import pytest
 from imflysim.errors import ScenarioError
 from imflysim.frames import LocalFrame
 from imflysim.physics.terrain import Heightmap
-from imflysim.sim.scenarios import validate_scenario
 from imflysim.sim.client import NodeClient
+from imflysim.sim.scenarios import validate_scenario
 from imflysim.sim.simulation import Simulation
 from scenario_factory import BASE, scenario_dict
 
@@ -25,7 +25,7 @@ def _hill_grid() -> list[list[float]]:
     north = -100.0 + RES_M * np.arange(61)
     east = -100.0 + RES_M * np.arange(21)
     nn, ee = np.meshgrid(north, east, indexing="ij")
-    return (HILL_HEIGHT_M * np.exp(-((nn - HILL_N) ** 2 + ee ** 2) / (2 * HILL_SIGMA_M ** 2))).round(3).tolist()
+    return (HILL_HEIGHT_M * np.exp(-((nn - HILL_N) ** 2 + ee**2) / (2 * HILL_SIGMA_M**2))).round(3).tolist()
 
 
 def _terrain() -> dict:
@@ -33,7 +33,7 @@ def _terrain() -> dict:
 
 
 def _hill_height(north: float, east: float = 0.0) -> float:
-    return HILL_HEIGHT_M * math.exp(-((north - HILL_N) ** 2 + east ** 2) / (2 * HILL_SIGMA_M ** 2))
+    return HILL_HEIGHT_M * math.exp(-((north - HILL_N) ** 2 + east**2) / (2 * HILL_SIGMA_M**2))
 
 
 def test_heightmap_interpolates_bilinearly_and_holds_its_edges():
@@ -54,8 +54,10 @@ def test_heightmap_files_npy_and_png(tmp_path):
     np.save(tmp_path / "hill.npy", grid.astype(float))
     Image.fromarray(grid[::-1]).save(tmp_path / "hill.png")  # image row 0 is the north edge
     for name, scale in (("hill.npy", 1.0), ("hill.png", 0.5)):
-        s = validate_scenario(scenario_dict(environment={"terrain": {"file": name, "resolution_m": 50,
-                                                                     "scale_m": scale}}), base_dir=tmp_path)
+        s = validate_scenario(
+            scenario_dict(environment={"terrain": {"file": name, "resolution_m": 50, "scale_m": scale}}),
+            base_dir=tmp_path,
+        )
         sim = Simulation(s)
         assert sim.terrain.elevation_m(25.0, 25.0) == pytest.approx(ORIGIN[2] + 87.5 * scale)  # mid-cell
 
@@ -63,15 +65,25 @@ def test_heightmap_files_npy_and_png(tmp_path):
 @pytest.mark.slow
 def test_a_quadrotor_mission_over_a_hill_keeps_its_agl_and_lands_on_the_slope():
     legs = [{"command": "takeoff", "alt_m": 20}]
-    legs += [{"command": "waypoint", "north_m": n, "east_m": 0, "alt_m": 20, "alt_frame": "terrain"}
-             for n in range(50, 401, 50)]
+    legs += [
+        {"command": "waypoint", "north_m": n, "east_m": 0, "alt_m": 20, "alt_frame": "terrain"}
+        for n in range(50, 401, 50)
+    ]
     slope_n = HILL_N + HILL_SIGMA_M  # the steepest part of the hill's northern flank: back up to it, land there
-    legs += [{"command": "waypoint", "north_m": slope_n, "east_m": 0, "alt_m": 20, "alt_frame": "terrain"},
-             {"command": "land", "north_m": slope_n, "east_m": 0}]
+    legs += [
+        {"command": "waypoint", "north_m": slope_n, "east_m": 0, "alt_m": 20, "alt_frame": "terrain"},
+        {"command": "land", "north_m": slope_n, "east_m": 0},
+    ]
     # estimator: truth — the landing point is checked within 3 m of truth, and the default GPS's own slow error
     # (τ = 60 s) is about that; the EKF's accuracy is tests/test_estimator.py's
-    group = {"name": "q", "model": "imfly_quad", "camp": "red", "altitude_m": 0, "mission": {"items": legs},
-             "estimator": "truth"}
+    group = {
+        "name": "q",
+        "model": "imfly_quad",
+        "camp": "red",
+        "altitude_m": 0,
+        "mission": {"items": legs},
+        "estimator": "truth",
+    }
     sim = Simulation(validate_scenario(scenario_dict(groups=[group], environment={"terrain": _terrain()})))
     h = NodeClient(sim, 0)
     frame = LocalFrame(*ORIGIN)

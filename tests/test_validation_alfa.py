@@ -85,8 +85,10 @@ def test_the_replay_flies_in_the_wind_estimate_as_it_was_logged(flight):
 
     def airspeed_jump(f, settings):
         r = replay(f, AlfaSegment.TEST, settings, span=span)
-        return float(np.interp(65.7, r.trace_time_s, r.trace["airspeed_mps"])
-                     - np.interp(64.9, r.trace_time_s, r.trace["airspeed_mps"]))
+        return float(
+            np.interp(65.7, r.trace_time_s, r.trace["airspeed_mps"])
+            - np.interp(64.9, r.trace_time_s, r.trace["airspeed_mps"])
+        )
 
     logged = alfa_replay.TUNED
     mean = replace(logged, wind=alfa_replay.WindModel.MEAN)
@@ -114,8 +116,10 @@ def test_the_tuning_objective_sees_the_first_half_only(flight):
     assert tuning.alfa_objective(scrambled, settings) == tuning.alfa_objective(flight, settings)
     # and the held-out statistics do move (the scrambling is real)
     span = TimeSpan(60.0, 64.0)
-    assert (replay(scrambled, AlfaSegment.TEST, settings, span=span).pitch_error
-            != replay(flight, AlfaSegment.TEST, settings, span=span).pitch_error)
+    assert (
+        replay(scrambled, AlfaSegment.TEST, settings, span=span).pitch_error
+        != replay(flight, AlfaSegment.TEST, settings, span=span).pitch_error
+    )
 
 
 def test_settings_outside_px4_ranges_are_refused():

@@ -6,7 +6,8 @@ import shutil
 import pytest
 
 from imflysim.cli import main
-from imflysim.validation import alfa, nanobench_replay as NR
+from imflysim.validation import alfa
+from imflysim.validation import nanobench_replay as NR
 from imflysim.validation.nanobench import REPORTED_RUN, TUNING_RUN, load_run, run_path
 from imflysim.validation.report import write_nanobench_report
 from imflysim.validation.tool import ALFA_DIR, NANOBENCH_DIR
@@ -22,8 +23,9 @@ def test_validate_alfa_prints_the_papers_statistics_and_writes_the_report(tmp_pa
     # the reported (held-out) segment comes first, with the line the issue asks for
     blocks = text.split("[")
     assert blocks[1].startswith("test] held-out second half")
-    assert re.search(r"^pitch error min: -?\d+\.\d\d deg, max: -?\d+\.\d\d deg, mean: [+-]\d\.\d{3} deg$",
-                     blocks[1], re.M)
+    assert re.search(
+        r"^pitch error min: -?\d+\.\d\d deg, max: -?\d+\.\d\d deg, mean: [+-]\d\.\d{3} deg$", blocks[1], re.M
+    )
     assert re.search(r"^pitch error variance: \d+\.\d{3} deg²$", blocks[1], re.M)
     assert "inputs at 19.1 Hz" in text and "measured attitude at 2.47 Hz" in text
     assert "glide sink rate: simulated" in text
@@ -52,6 +54,7 @@ def test_validate_exits_1_when_a_replay_diverges(tmp_path, capsys):
     assert (out / "report.md").is_file()  # the report still says what happened
 
 
+@pytest.mark.slow
 def test_the_nanobench_report_has_the_horizon_table_and_its_figures(tmp_path):
     runs = {name: load_run(run_path(NANOBENCH_DIR, name)) for name in (REPORTED_RUN, TUNING_RUN)}
     horizons = [NR.horizon_replay(run, mode, max_starts=4) for run in runs.values() for mode in NR.ReplayMode]
@@ -61,6 +64,9 @@ def test_the_nanobench_report_has_the_horizon_table_and_its_figures(tmp_path):
     assert "| B3_figure8_fast_rep1 | open-loop | 4 | 0.5 s |" in text
     assert "| B2_circle_slow_rep1 | closed-loop | 4 | 0.1 s |" in text
     assert "100.0 Hz" in text and "14.6°" in text
-    for name in ("nanobench_open-loop_attitude.png", "nanobench_closed-loop_attitude.png",
-                 f"nanobench_{REPORTED_RUN}_follow.png"):
+    for name in (
+        "nanobench_open-loop_attitude.png",
+        "nanobench_closed-loop_attitude.png",
+        f"nanobench_{REPORTED_RUN}_follow.png",
+    ):
         assert (tmp_path / name).stat().st_size > 10_000

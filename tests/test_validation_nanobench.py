@@ -53,7 +53,7 @@ def test_the_crazyflie_hovers_on_its_identified_thrust_at_the_yaml_hover_command
         craft.fdm.run()
     row = craft.row()
     assert abs(row[NR.FIELD_INDEX["vel_d_mps"]]) < 0.05  # 0.5 s: weight and thrust balance within 1 %
-    assert np.allclose(row[NR.FIELD_INDEX["p_radps"]:NR.FIELD_INDEX["r_radps"] + 1], 0.0, atol=1e-4)
+    assert np.allclose(row[NR.FIELD_INDEX["p_radps"] : NR.FIELD_INDEX["r_radps"] + 1], 0.0, atol=1e-4)
 
 
 def test_the_logged_pwm_is_after_the_firmware_battery_compensation(b2):
@@ -91,6 +91,7 @@ def test_identification_finds_the_thrust_the_drag_and_the_unexplained_moments(b2
     assert NR.TUNED.cg_offset_frd_m == pytest.approx(fit.cg_offset_frd_m, abs=1e-5)
 
 
+@pytest.mark.slow
 def test_a_start_puts_the_motors_where_the_logged_commands_had_driven_them(b3):
     """The motors' state at a start is the lag's response to the commands logged before it (here against a fine
     Euler integration), not the command logged at that instant; SimCrazyflie.start sets both."""
@@ -122,8 +123,9 @@ def test_the_moment_estimate_sees_only_the_log_before_a_start(b3):
     rng = np.random.default_rng(1)
 
     def cg_of(run):
-        left, total = EQ.unexplained_moments(run, craft.airframe(), craft.rotor_fit(), settings.motor_tau_s,
-                                             settings.command_delay_s)
+        left, total = EQ.unexplained_moments(
+            run, craft.airframe(), craft.rotor_fit(), settings.motor_tau_s, settings.command_delay_s
+        )
         return NR._cg_with_moments(run, left, total, t0, settings)
 
     def scrambled(rows):
@@ -165,8 +167,12 @@ def test_regression_horizon_errors_of_the_first_starts(b3):
             assert h.position_m.mean == pytest.approx(pinned_pos, rel=0.05, abs=0.002)
 
 
-PINNED = {("open-loop", 0.1): (0.964, 0.00240), ("open-loop", 0.5): (17.88, 0.06856),  # re-pinned 2026-12-18, TUNED
-          ("closed-loop", 0.1): (0.895, 0.00825), ("closed-loop", 0.5): (1.739, 0.1492)}
+PINNED = {
+    ("open-loop", 0.1): (0.964, 0.00240),
+    ("open-loop", 0.5): (17.88, 0.06856),  # re-pinned 2026-12-18, TUNED
+    ("closed-loop", 0.1): (0.895, 0.00825),
+    ("closed-loop", 0.5): (1.739, 0.1492),
+}
 
 
 def test_the_closed_loop_follows_the_setpoints_through_our_controller(b3):

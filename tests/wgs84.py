@@ -19,8 +19,11 @@ E2 = F * (2.0 - F)
 def to_ecef(lat_deg: float, lon_deg: float, h_m: float) -> tuple[float, float, float]:
     lat, lon = math.radians(lat_deg), math.radians(lon_deg)
     n = A_M / math.sqrt(1.0 - E2 * math.sin(lat) ** 2)
-    return ((n + h_m) * math.cos(lat) * math.cos(lon), (n + h_m) * math.cos(lat) * math.sin(lon),
-            (n * (1.0 - E2) + h_m) * math.sin(lat))
+    return (
+        (n + h_m) * math.cos(lat) * math.cos(lon),
+        (n + h_m) * math.cos(lat) * math.sin(lon),
+        (n * (1.0 - E2) + h_m) * math.sin(lat),
+    )
 
 
 def from_ecef(x: float, y: float, z: float) -> tuple[float, float, float]:

@@ -136,8 +136,13 @@ def scenario_policy_problems(settings: Settings, scenario: Scenario) -> list[tup
     except ValueError as exc:
         return [("access", str(exc))]
     if not policy.enabled and not is_loopback(settings.host):
-        return [("access", f"the server listens on {settings.host} and has no token left without this section; "
-                           "a network bind needs tokens (docs/api.md)")]
+        return [
+            (
+                "access",
+                f"the server listens on {settings.host} and has no token left without this section; "
+                "a network bind needs tokens (docs/api.md)",
+            )
+        ]
     return []
 
 
@@ -149,4 +154,6 @@ def check_scenario(settings: Settings, scenario: Scenario, source: str) -> None:
 
 def tokens_configured(settings: Settings, scenario: Scenario | None = None) -> bool:
     """Whether any token is configured (in the settings or the scenario's ``access`` section)."""
-    return settings.has_tokens or bool(scenario is not None and scenario.access is not None and scenario.access.tokens())
+    return settings.has_tokens or bool(
+        scenario is not None and scenario.access is not None and scenario.access.tokens()
+    )

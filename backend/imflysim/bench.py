@@ -44,8 +44,14 @@ SENSORS_OFF = {name: {"enabled": False} for name in ("gps", "imu", "baro", "mag"
 CONVERGE_WITHIN_S = 30.0
 
 
-def bench_scenario(vehicles: int, model: str, rate_hz: float = 120.0, aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR,
-                   autopilot: bool = True, sensors: bool = False) -> Scenario:
+def bench_scenario(
+    vehicles: int,
+    model: str,
+    rate_hz: float = 120.0,
+    aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR,
+    autopilot: bool = True,
+    sensors: bool = False,
+) -> Scenario:
     """The benchmark's swarm: ``vehicles`` of ``model`` on a grid, in the air. Without ``sensors`` the
     autopilots fly on truth with no sensor models (the simulation's cost without them); with ``sensors``
     every node runs its default sensors and the EKF."""
@@ -60,8 +66,16 @@ def bench_scenario(vehicles: int, model: str, rate_hz: float = 120.0, aircraft_d
             "physics": {"rate_hz": rate_hz, "snapshot_hz": 30.0 if rate_hz % 30 == 0 else rate_hz},
             "camps": [{"name": "blue", "color": "#3366ff"}],
             "groups": [
-                {"name": "v", "count": vehicles, "model": model, "camp": "blue", "altitude_m": altitude,
-                 "layout": {"type": "grid", "spacing_m": 60.0}, "autopilot": autopilot, **sensing}
+                {
+                    "name": "v",
+                    "count": vehicles,
+                    "model": model,
+                    "camp": "blue",
+                    "altitude_m": altitude,
+                    "layout": {"type": "grid", "spacing_m": 60.0},
+                    "autopilot": autopilot,
+                    **sensing,
+                }
             ],
         }
     )
@@ -133,10 +147,19 @@ def _paired(bare: list[float], other: list[float]) -> dict:
     return {"median": statistics.median(ratios), "q1": q[0], "q3": q[2], "of_totals": sum(bare) / sum(other)}
 
 
-def run_bench(vehicles: int, model: str, seconds: float, rounds: int = 12, rate_hz: float = 120.0,
-              aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR, telemetry: bool = False,
-              port_offset: int = TELEMETRY_PORT_OFFSET, autopilot: bool = True, signing: bool = False,
-              sensors: bool = False) -> dict:
+def run_bench(
+    vehicles: int,
+    model: str,
+    seconds: float,
+    rounds: int = 12,
+    rate_hz: float = 120.0,
+    aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR,
+    telemetry: bool = False,
+    port_offset: int = TELEMETRY_PORT_OFFSET,
+    autopilot: bool = True,
+    signing: bool = False,
+    sensors: bool = False,
+) -> dict:
     """Measure and return the report (a JSON-able dict).
 
     Every variant flies ``seconds`` simulated seconds in total, split over ``rounds``
@@ -173,8 +196,12 @@ def run_bench(vehicles: int, model: str, seconds: float, rounds: int = 12, rate_
 
     def side(times: list[float]) -> dict:
         total = sum(times)
-        return {"wall_seconds": total, "round_wall_seconds_median": statistics.median(times),
-                "real_time_factor": sim_s / total, "us_per_vehicle_step": total / (frames * rounds * vehicles) * 1e6}
+        return {
+            "wall_seconds": total,
+            "round_wall_seconds_median": statistics.median(times),
+            "real_time_factor": sim_s / total,
+            "us_per_vehicle_step": total / (frames * rounds * vehicles) * 1e6,
+        }
 
     listener = None
     if telemetry:
@@ -210,8 +237,15 @@ def run_bench(vehicles: int, model: str, seconds: float, rounds: int = 12, rate_
             service.close()
 
     def new_io() -> dict:
-        return {"wall": 0.0, "window": 0.0, "cpu": 0.0, "streamer_cpu": 0.0, "sent": 0, "messages": 0,
-                "streamer_cpu_per_s": []}
+        return {
+            "wall": 0.0,
+            "window": 0.0,
+            "cpu": 0.0,
+            "streamer_cpu": 0.0,
+            "sent": 0,
+            "messages": 0,
+            "streamer_cpu_per_s": [],
+        }
 
     variants = {"bare_jsbsim": lambda: _time_bare(bare_runs, frames), "core": lambda: _time_core(sim, steps)}
     io, signed_io = new_io(), new_io()
@@ -227,7 +261,7 @@ def run_bench(vehicles: int, model: str, seconds: float, rounds: int = 12, rate_
     gc.collect()
     try:
         for r in range(rounds):
-            order = names[r % len(names):] + names[: r % len(names)]
+            order = names[r % len(names) :] + names[: r % len(names)]
             for name in order:
                 times[name].append(variants[name]())
     finally:
@@ -252,6 +286,7 @@ def run_bench(vehicles: int, model: str, seconds: float, rounds: int = 12, rate_
         "ratio_core_to_bare_detail": core_ratio,
         "crashed_vehicles": int((sim.latest.status != 0).sum()),
     }
+
     def telemetry_report(io: dict) -> dict:
         window = io["window"] or 1.0
         return {
@@ -280,5 +315,6 @@ def run_bench(vehicles: int, model: str, seconds: float, rounds: int = 12, rate_
         report["signed_telemetry"] = telemetry_report(signed_io)
         streamer = [s / u for s, u in zip(signed_io["streamer_cpu_per_s"], io["streamer_cpu_per_s"]) if u > 0]
         report["signed_telemetry"]["streamer_cpu_signed_over_unsigned_round_median"] = (
-            statistics.median(streamer) if streamer else None)
+            statistics.median(streamer) if streamer else None
+        )
     return report

@@ -34,7 +34,7 @@ import socket
 import statistics
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -54,15 +54,26 @@ def bench_scenario(vehicles: int) -> dict:
     def group(name: str, count: int, camp: str, north_m: float) -> dict:
         box = [(north_m, -60.0), (north_m + 80.0, -60.0), (north_m + 80.0, 60.0), (north_m, 60.0)]
         items = [{"command": "waypoint", "north_m": n, "east_m": e, "alt_m": 30.0} for n, e in box]
-        return {"name": name, "count": count, "model": "imfly_quad", "camp": camp, "altitude_m": 30.0,
-                "layout": {"type": "grid", "spacing_m": 12.0, "center": {"north_m": north_m}},
-                "mission": {"items": [*items, {"command": "jump", "to": 0, "repeat": -1}]}}
+        return {
+            "name": name,
+            "count": count,
+            "model": "imfly_quad",
+            "camp": camp,
+            "altitude_m": 30.0,
+            "layout": {"type": "grid", "spacing_m": 12.0, "center": {"north_m": north_m}},
+            "mission": {"items": [*items, {"command": "jump", "to": 0, "repeat": -1}]},
+        }
 
     groups = [group("red-q", half, "red", -150.0)]
     if vehicles - half:
         groups.append(group("blue-q", vehicles - half, "blue", 150.0))
-    return {"name": f"api-load-{vehicles}", "seed": 7, "origin": {"lat_deg": 32.568, "lon_deg": 116.785, "alt_m": 25.0},
-            "camps": [{"name": "red", "color": "#e03c31"}, {"name": "blue", "color": "#2f6fdf"}], "groups": groups}
+    return {
+        "name": f"api-load-{vehicles}",
+        "seed": 7,
+        "origin": {"lat_deg": 32.568, "lon_deg": 116.785, "alt_m": 25.0},
+        "camps": [{"name": "red", "color": "#e03c31"}, {"name": "blue", "color": "#2f6fdf"}],
+        "groups": groups,
+    }
 
 
 def _free_port() -> int:
@@ -109,8 +120,11 @@ def _thread_cpu_s() -> dict[str, float]:
 
 
 def _cpu_per_s(before: dict[str, float], after: dict[str, float], wall_s: float) -> dict[str, float]:
-    return {name: round((after[name] - before.get(name, 0.0)) / wall_s, 3) for name in after
-            if after[name] - before.get(name, 0.0) > 0.005 * wall_s}
+    return {
+        name: round((after[name] - before.get(name, 0.0)) / wall_s, 3)
+        for name in after
+        if after[name] - before.get(name, 0.0) > 0.005 * wall_s
+    }
 
 
 def _raise_fd_limit() -> None:
@@ -146,8 +160,13 @@ def _ws_clients(url: str, n: int, auth: bool, windows: list[tuple[float, float]]
 
         async def one(k: int) -> None:
             async with websockets.asyncio.client.connect(
-                    url, additional_headers=_headers(k, auth), max_size=None,
-                    compression="deflate" if deflate else None, ping_interval=None, open_timeout=30) as ws:
+                url,
+                additional_headers=_headers(k, auth),
+                max_size=None,
+                compression="deflate" if deflate else None,
+                ping_interval=None,
+                open_timeout=30,
+            ) as ws:
                 while True:
                     remaining = end - time.time()
                     if remaining <= 0:
@@ -184,8 +203,9 @@ async def _read_response(reader: asyncio.StreamReader) -> tuple[int, int]:
     return status, len(body)
 
 
-def _rest_client(host: str, port: int, path: str, rps: float, connections: int, auth: bool,
-                 windows: list[tuple[float, float]], out) -> None:
+def _rest_client(
+    host: str, port: int, path: str, rps: float, connections: int, auth: bool, windows: list[tuple[float, float]], out
+) -> None:
     """Open-loop GETs at ``rps``: latency from each request's due time, per window."""
 
     async def main() -> None:
@@ -225,8 +245,15 @@ def _rest_client(host: str, port: int, path: str, rps: float, connections: int, 
             queue.put_nowait(None)
         results = await asyncio.gather(*workers, return_exceptions=True)
         errors = [repr(r) for r in results if isinstance(r, BaseException)]
-        out.put({"latencies": latencies, "statuses": statuses, "sent": k, "errors": errors,
-                 "mean_bytes": statistics.fmean(sizes) if sizes else 0})
+        out.put(
+            {
+                "latencies": latencies,
+                "statuses": statuses,
+                "sent": k,
+                "errors": errors,
+                "mean_bytes": statistics.fmean(sizes) if sizes else 0,
+            }
+        )
 
     asyncio.run(main())
 
@@ -240,8 +267,12 @@ def _slow_client(host: str, port: int, path: str, auth: bool, ready, stop) -> No
     s.connect((host, port))
     key = base64.b64encode(os.urandom(16)).decode()
     extra = "".join(f"{name}: {value}\r\n" for name, value in _headers(0, auth).items())
-    s.sendall((f"GET {path} HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n{extra}\r\n").encode())
+    s.sendall(
+        (
+            f"GET {path} HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n{extra}\r\n"
+        ).encode()
+    )
     head = b""
     while b"\r\n\r\n" not in head:
         head += s.recv(1)
@@ -264,12 +295,17 @@ def _churn_clients(url: str, n: int, rounds: int, auth: bool, go, done) -> None:
             async def one(k: int) -> None:
                 try:
                     async with websockets.asyncio.client.connect(
-                            url, additional_headers=_headers(k, auth), max_size=None, compression=None,
-                            ping_interval=None, open_timeout=60) as ws:
+                        url,
+                        additional_headers=_headers(k, auth),
+                        max_size=None,
+                        compression=None,
+                        ping_interval=None,
+                        open_timeout=60,
+                    ) as ws:
                         await ws.recv()  # the node table
                         await ws.recv()  # a frame
                 except Exception as exc:  # noqa: BLE001 - counted and reported
-                    failures.append(repr(exc))
+                    failures.append(repr(exc))  # noqa: B023 - awaited within this round
 
             await asyncio.gather(*(one(k) for k in range(n)))
             done.put({"round": r, "failures": len(failures), "first_failure": failures[0] if failures else None})
@@ -297,11 +333,15 @@ def _start_server(vehicles: int, auth: bool, referee: bool, mavlink: bool, strea
 
     scenario = validate_scenario(bench_scenario(vehicles))
     for _ in range(8):  # other runs may hold a MAVLink port block: take another
-        settings = Settings(port=_free_port(), referee_port=_free_port() if referee else 0, mavlink=mavlink,
-                            mavlink_port_offset=random.Random().randrange(3000, 30000, 500),
-                            max_streams_per_client=streams_per_client,
-                            admin_token=ADMIN_TOKEN if auth else None,
-                            operator_tokens=OPERATOR_TOKENS if auth else {})
+        settings = Settings(
+            port=_free_port(),
+            referee_port=_free_port() if referee else 0,
+            mavlink=mavlink,
+            mavlink_port_offset=random.Random().randrange(3000, 30000, 500),
+            max_streams_per_client=streams_per_client,
+            admin_token=ADMIN_TOKEN if auth else None,
+            operator_tokens=OPERATOR_TOKENS if auth else {},
+        )
         runtime = Runtime(settings, scenario, speed=1.0)
         if not mavlink or runtime.mavlink is not None:
             break
@@ -343,28 +383,54 @@ def _sample_rtf(srv: _Server, t0: float, t1: float) -> tuple[float, dict[str, fl
 
 def _rates(counts: list[list[int]], window: int, seconds: float, hz: float) -> dict:
     rates = [c[window] / seconds for c in counts]
-    return {"min": min(rates), "median": statistics.median(rates), "max": max(rates),
-            "clients_at_95pct": sum(r >= 0.95 * hz for r in rates), "clients": len(rates),
-            "target_hz": hz}
+    return {
+        "min": min(rates),
+        "median": statistics.median(rates),
+        "max": max(rates),
+        "clients_at_95pct": sum(r >= 0.95 * hz for r in rates),
+        "clients": len(rates),
+        "target_hz": hz,
+    }
 
 
 def _latency(values: list[float]) -> dict:
-    return {"requests": len(values), "p50_ms": 1e3 * _pct(values, 50), "p99_ms": 1e3 * _pct(values, 99),
-            "max_ms": 1e3 * max(values) if values else float("nan")}
+    return {
+        "requests": len(values),
+        "p50_ms": 1e3 * _pct(values, 50),
+        "p99_ms": 1e3 * _pct(values, 99),
+        "max_ms": 1e3 * max(values) if values else float("nan"),
+    }
 
 
-def run_load_bench(vehicles: int = 100, ws_clients: int = 100, rest_rps: float = 200.0, seconds: float = 20.0,
-                   slow_seconds: float = 30.0, churn_clients: int = 1000, churn_rounds: int = 3, auth: bool = True,
-                   referee: bool = True, mavlink: bool = True, rest_connections: int = 16) -> dict:
+def run_load_bench(
+    vehicles: int = 100,
+    ws_clients: int = 100,
+    rest_rps: float = 200.0,
+    seconds: float = 20.0,
+    slow_seconds: float = 30.0,
+    churn_clients: int = 1000,
+    churn_rounds: int = 3,
+    auth: bool = True,
+    referee: bool = True,
+    mavlink: bool = True,
+    rest_connections: int = 16,
+) -> dict:
     """The three phases (module docstring) against one server; returns the figures as a dict."""
     _raise_fd_limit()
     gc.collect()
     srv = _start_server(vehicles, auth, referee, mavlink, streams_per_client=churn_clients + ws_clients + 50)
     ctx = mp.get_context("spawn")
-    report: dict = {"vehicles": vehicles, "ws_clients": ws_clients, "rest_rps_offered": rest_rps, "auth": auth,
-                    "referee": referee, "mavlink": mavlink and srv.runtime.mavlink is not None,
-                    "stream_hz": srv.app.state.settings.stream_hz, "cpu_count": os.cpu_count(),
-                    "loadavg_before": os.getloadavg()}
+    report: dict = {
+        "vehicles": vehicles,
+        "ws_clients": ws_clients,
+        "rest_rps_offered": rest_rps,
+        "auth": auth,
+        "referee": referee,
+        "mavlink": mavlink and srv.runtime.mavlink is not None,
+        "stream_hz": srv.app.state.settings.stream_hz,
+        "cpu_count": os.cpu_count(),
+        "loadavg_before": os.getloadavg(),
+    }
     hz = srv.app.state.settings.stream_hz
     host, port = "127.0.0.1", srv.port
     url = f"ws://{host}:{port}/api/stream"
@@ -377,8 +443,9 @@ def run_load_bench(vehicles: int = 100, ws_clients: int = 100, rest_rps: float =
         windows = [(t_load, t_load + seconds), (t_load + seconds + 2.0, t_load + seconds + 2.0 + slow_seconds)]
         ws_out, rest_out = ctx.Queue(), ctx.Queue()
         ws_proc = ctx.Process(target=_ws_clients, args=(url, ws_clients, auth, windows, ws_out, True))
-        rest_proc = ctx.Process(target=_rest_client, args=(host, port, "/api/nodes", rest_rps, rest_connections, auth,
-                                                           windows, rest_out))
+        rest_proc = ctx.Process(
+            target=_rest_client, args=(host, port, "/api/nodes", rest_rps, rest_connections, auth, windows, rest_out)
+        )
         ws_proc.start()
         rest_proc.start()
         rss_start = _rss_bytes()
@@ -401,7 +468,9 @@ def run_load_bench(vehicles: int = 100, ws_clients: int = 100, rest_rps: float =
         while time.time() < t1:
             time.sleep(1.0)
             if slow_sub is not None:
-                slow_samples.append({"dropped": slow_sub.dropped, "sent": slow_sub.sent, "rss_mb": _rss_bytes() / 2**20})
+                slow_samples.append(
+                    {"dropped": slow_sub.dropped, "sent": slow_sub.sent, "rss_mb": _rss_bytes() / 2**20}
+                )
         rtf_slow = (srv.runtime.runner.latest.time_s - s0) / (time.time() - t0)
         rss_slow_end = _rss_bytes()
         ws_result = ws_out.get(timeout=120)
@@ -411,18 +480,28 @@ def run_load_bench(vehicles: int = 100, ws_clients: int = 100, rest_rps: float =
         slow_stop.set()
         slow_proc.join(30)
         report["load"] = {
-            "seconds": seconds, "rtf": rtf_load, "server_cpu_s_per_s": cpu_load,
-            "rest": {**_latency(rest_result["latencies"][0]), "statuses": rest_result["statuses"],
-                     "bytes_per_response": rest_result["mean_bytes"], "errors": rest_result["errors"]},
+            "seconds": seconds,
+            "rtf": rtf_load,
+            "server_cpu_s_per_s": cpu_load,
+            "rest": {
+                **_latency(rest_result["latencies"][0]),
+                "statuses": rest_result["statuses"],
+                "bytes_per_response": rest_result["mean_bytes"],
+                "errors": rest_result["errors"],
+            },
             "ws_frames_per_s": _rates(ws_result["counts"], 0, seconds, hz),
-            "ws_errors": ws_result["error_count"], "ws_first_errors": ws_result["errors"],
+            "ws_errors": ws_result["error_count"],
+            "ws_first_errors": ws_result["errors"],
             "rss_mb": {"start": rss_start / 2**20, "end": rss_load / 2**20},
         }
         report["slow"] = {
-            "seconds": slow_seconds, "handshake": slow_status, "rtf": rtf_slow,
+            "seconds": slow_seconds,
+            "handshake": slow_status,
+            "rtf": rtf_slow,
             "others_frames_per_s": _rates(ws_result["counts"], 1, slow_seconds, hz),
             "rest": _latency(rest_result["latencies"][1]),
-            "slow_client": slow_samples, "rss_mb": {"start": rss_slow_start / 2**20, "end": rss_slow_end / 2**20},
+            "slow_client": slow_samples,
+            "rss_mb": {"start": rss_slow_start / 2**20, "end": rss_slow_end / 2**20},
         }
         # -- churn ----------------------------------------------------------------------------------
         deadline = time.monotonic() + 60
@@ -432,8 +511,13 @@ def run_load_bench(vehicles: int = 100, ws_clients: int = 100, rest_rps: float =
         churn_proc = ctx.Process(target=_churn_clients, args=(url, churn_clients, churn_rounds, auth, go, done))
         churn_proc.start()  # before the baseline: its pipes to this process are the bench's, not the server's
         gc.collect()
-        baseline = {"fds": _open_fds(), "fd_kinds": _fd_kinds(), "rss_mb": _rss_bytes() / 2**20,
-                    "tasks": _loop_tasks(srv), "subscribers": hub.subscriber_count}
+        baseline = {
+            "fds": _open_fds(),
+            "fd_kinds": _fd_kinds(),
+            "rss_mb": _rss_bytes() / 2**20,
+            "tasks": _loop_tasks(srv),
+            "subscribers": hub.subscriber_count,
+        }
         rounds = []
         for _ in range(churn_rounds):
             go.put(True)
@@ -442,8 +526,16 @@ def run_load_bench(vehicles: int = 100, ws_clients: int = 100, rest_rps: float =
             while (hub.subscriber_count or hub.slots.held()) and time.monotonic() < deadline:
                 time.sleep(0.1)
             gc.collect()
-            rounds.append({**outcome, "fds": _open_fds(), "fd_kinds": _fd_kinds(), "rss_mb": _rss_bytes() / 2**20,
-                           "tasks": _loop_tasks(srv), "subscribers": hub.subscriber_count})
+            rounds.append(
+                {
+                    **outcome,
+                    "fds": _open_fds(),
+                    "fd_kinds": _fd_kinds(),
+                    "rss_mb": _rss_bytes() / 2**20,
+                    "tasks": _loop_tasks(srv),
+                    "subscribers": hub.subscriber_count,
+                }
+            )
         churn_proc.join(60)
         report["churn"] = {"clients_per_round": churn_clients, "baseline": baseline, "rounds": rounds}
         report["loadavg_after"] = os.getloadavg()
@@ -463,12 +555,16 @@ def targets(report: dict) -> dict:
     return {
         "rtf >= 0.98": (round(load["rtf"], 3), load["rtf"] >= 0.98),
         "REST p99 < 50 ms": (round(load["rest"]["p99_ms"], 1), load["rest"]["p99_ms"] < 50.0),
-        "every client >= 95 % of the frame rate": (f"{frames['clients_at_95pct']}/{frames['clients']}",
-                                                   frames["clients_at_95pct"] == frames["clients"]),
-        "slow client: others >= 95 %": (f"{report['slow']['others_frames_per_s']['clients_at_95pct']}/"
-                                        f"{report['slow']['others_frames_per_s']['clients']}",
-                                        report["slow"]["others_frames_per_s"]["clients_at_95pct"]
-                                        == report["slow"]["others_frames_per_s"]["clients"]),
+        "every client >= 95 % of the frame rate": (
+            f"{frames['clients_at_95pct']}/{frames['clients']}",
+            frames["clients_at_95pct"] == frames["clients"],
+        ),
+        "slow client: others >= 95 %": (
+            f"{report['slow']['others_frames_per_s']['clients_at_95pct']}/"
+            f"{report['slow']['others_frames_per_s']['clients']}",
+            report["slow"]["others_frames_per_s"]["clients_at_95pct"]
+            == report["slow"]["others_frames_per_s"]["clients"],
+        ),
         "churn: fds back": (f"{churn['baseline']['fds']} → {last['fds']}", last["fds"] <= churn["baseline"]["fds"]),
         "churn: no subscriber left": (last["subscribers"], last["subscribers"] == 0),
     }

@@ -14,8 +14,13 @@ from __future__ import annotations
 import multiprocessing as mp
 import signal
 
-PRELOAD = ["imflysim.mavlink.streamer", "imflysim.mavlink.endpoint", "imflysim.sim.snapshot",
-           "imflysim.console.service", "imflysim.camera.process"]
+PRELOAD = [
+    "imflysim.mavlink.streamer",
+    "imflysim.mavlink.endpoint",
+    "imflysim.sim.snapshot",
+    "imflysim.console.service",
+    "imflysim.camera.process",
+]
 
 
 def context():

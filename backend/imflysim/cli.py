@@ -45,17 +45,27 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--port", type=int, help="HTTP port (default 8000)")
     s.add_argument("--referee-port", type=int, help="viser's own port (default 8080; 0 disables the referee)")
     s.add_argument("--start", action="store_true", help="start the simulation at once")
-    s.add_argument("--record", nargs="?", type=Path, const=DEFAULT_RECORD_DIR, metavar="DIR",
-                   help=f"record every run into a run folder under DIR (default {DEFAULT_RECORD_DIR}/; "
-                        "docs/recording.md)")
+    s.add_argument(
+        "--record",
+        nargs="?",
+        type=Path,
+        const=DEFAULT_RECORD_DIR,
+        metavar="DIR",
+        help=f"record every run into a run folder under DIR (default {DEFAULT_RECORD_DIR}/; docs/recording.md)",
+    )
     s.add_argument("--log-level", default="info")
 
     r = sub.add_parser("run", help="fly a scenario headless, recorded into a run folder")
     r.add_argument("scenario", type=Path)
     r.add_argument("--duration", type=float, required=True, help="simulated seconds")
     r.add_argument("--speed", type=_speed, default=None, help="real-time multiplier or 'max' (default max)")
-    r.add_argument("--record", type=Path, default=DEFAULT_RECORD_DIR, metavar="DIR",
-                   help=f"where the run folder goes (default {DEFAULT_RECORD_DIR}/)")
+    r.add_argument(
+        "--record",
+        type=Path,
+        default=DEFAULT_RECORD_DIR,
+        metavar="DIR",
+        help=f"where the run folder goes (default {DEFAULT_RECORD_DIR}/)",
+    )
     r.add_argument("--no-record", action="store_true", help="record nothing")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -77,41 +87,80 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--overwrite", action="store_true", help="replace files that exist")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    b = sub.add_parser("bench", help="benchmark the core against bare JSBSim stepping, or (--api-load) the API "
-                                     "server under load (JSON)")
+    b = sub.add_parser(
+        "bench",
+        help="benchmark the core against bare JSBSim stepping, or (--api-load) the API server under load (JSON)",
+    )
     b.add_argument("--vehicles", type=int, default=None, help="default 14 (100 with --api-load)")
     b.add_argument("--model", default="imfly_fw")
-    b.add_argument("--seconds", type=float, default=None,
-                   help="simulated seconds per variant, split over the rounds (default 10); with --api-load the "
-                        "load window in wall seconds (default 20)")
-    b.add_argument("--rounds", "--repeats", dest="rounds", type=int, default=12,
-                   help="alternating rounds (the ratio is the median of the per-round ratios)")
+    b.add_argument(
+        "--seconds",
+        type=float,
+        default=None,
+        help="simulated seconds per variant, split over the rounds (default 10); with --api-load the "
+        "load window in wall seconds (default 20)",
+    )
+    b.add_argument(
+        "--rounds",
+        "--repeats",
+        dest="rounds",
+        type=int,
+        default=12,
+        help="alternating rounds (the ratio is the median of the per-round ratios)",
+    )
     b.add_argument("--rate", type=float, default=120.0, help="physics rate, Hz")
-    b.add_argument("--no-autopilot", action="store_true",
-                   help="the simulation core alone: nodes without autopilots (bare JSBSim + snapshots)")
-    b.add_argument("--telemetry", action="store_true",
-                   help="also run with every node streaming MAVLink telemetry to a listening GCS")
-    b.add_argument("--signing", action="store_true",
-                   help="with --telemetry: also stream it signed (MAVLink 2 signing), alternating with unsigned")
-    b.add_argument("--sensors", action="store_true",
-                   help="every node runs its sensor models and flies on the EKF (default: truth, no sensors)")
-    b.add_argument("--port-offset", type=int, default=None,
-                   help="with --telemetry: the MAVLink port offset of the nodes and the listening GCS (default 2000)")
-    b.add_argument("--api-load", action="store_true",
-                   help="the API server under load, the simulation flying at 1x in the same run (docs/benchmarks.md)")
+    b.add_argument(
+        "--no-autopilot",
+        action="store_true",
+        help="the simulation core alone: nodes without autopilots (bare JSBSim + snapshots)",
+    )
+    b.add_argument(
+        "--telemetry",
+        action="store_true",
+        help="also run with every node streaming MAVLink telemetry to a listening GCS",
+    )
+    b.add_argument(
+        "--signing",
+        action="store_true",
+        help="with --telemetry: also stream it signed (MAVLink 2 signing), alternating with unsigned",
+    )
+    b.add_argument(
+        "--sensors",
+        action="store_true",
+        help="every node runs its sensor models and flies on the EKF (default: truth, no sensors)",
+    )
+    b.add_argument(
+        "--port-offset",
+        type=int,
+        default=None,
+        help="with --telemetry: the MAVLink port offset of the nodes and the listening GCS (default 2000)",
+    )
+    b.add_argument(
+        "--api-load",
+        action="store_true",
+        help="the API server under load, the simulation flying at 1x in the same run (docs/benchmarks.md)",
+    )
     b.add_argument("--ws-clients", type=int, default=100, help="--api-load: stream clients at the full rate")
     b.add_argument("--rest-rps", type=float, default=200.0, help="--api-load: GET /api/nodes a second, open loop")
     b.add_argument("--churn-clients", type=int, default=1000, help="--api-load: clients per connect/leave round")
     b.add_argument("--churn-rounds", type=int, default=3)
-    b.add_argument("--slow-seconds", type=float, default=30.0, help="--api-load: how long the reading-nothing "
-                                                                    "client sits there")
+    b.add_argument(
+        "--slow-seconds", type=float, default=30.0, help="--api-load: how long the reading-nothing client sits there"
+    )
     b.add_argument("--open", action="store_true", help="--api-load: no tokens (default: admin and camp tokens)")
 
     v = sub.add_parser("validate", help="replay real flights and compare (docs/validation.md)")
-    v.add_argument("target", choices=["alfa", "nanobench"], help="alfa: fixed wing (Carbon Z T-28); "
-                   "nanobench: multirotor (Crazyflie 2.1)")
-    v.add_argument("--segment", default="all", help="alfa: test (held out), tune, glide or all; nanobench: "
-                   "B3_figure8_fast_rep1 (reported), B2_circle_slow_rep1 (tuning) or all (default all)")
+    v.add_argument(
+        "target",
+        choices=["alfa", "nanobench"],
+        help="alfa: fixed wing (Carbon Z T-28); nanobench: multirotor (Crazyflie 2.1)",
+    )
+    v.add_argument(
+        "--segment",
+        default="all",
+        help="alfa: test (held out), tune, glide or all; nanobench: "
+        "B3_figure8_fast_rep1 (reported), B2_circle_slow_rep1 (tuning) or all (default all)",
+    )
     v.add_argument("--out", type=Path, help="report directory (default validation-report/TARGET)")
     v.add_argument("--data", type=Path, help="directory of the flight's CSV files (default: the vendored copies)")
     v.add_argument("--tune", action="store_true", help="run the tuning on the tuning data and print its result")
@@ -122,8 +171,14 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        commands = {"serve": _serve, "run": _run, "replay": _replay, "export": _export, "bench": _bench,
-                    "validate": _validate}
+        commands = {
+            "serve": _serve,
+            "run": _run,
+            "replay": _replay,
+            "export": _export,
+            "bench": _bench,
+            "validate": _validate,
+        }
         return commands[args.command](args)
     except ScenarioError as exc:
         print(f"error: invalid scenario\n{exc}", file=sys.stderr)
@@ -145,10 +200,17 @@ def _serve(args) -> int:
     from imflysim.settings import Settings
     from imflysim.sim.scenarios import load_scenario
 
-    overrides = {k: v for k, v in {
-        "scenario": args.scenario, "host": args.host, "port": args.port, "referee_port": args.referee_port,
-        "record_dir": args.record,
-    }.items() if v is not None}
+    overrides = {
+        k: v
+        for k, v in {
+            "scenario": args.scenario,
+            "host": args.host,
+            "port": args.port,
+            "referee_port": args.referee_port,
+            "record_dir": args.record,
+        }.items()
+        if v is not None
+    }
     if args.start:
         overrides["autostart"] = True
     settings = Settings(**overrides)
@@ -194,8 +256,11 @@ def _replay(args) -> int:
     from imflysim.settings import Settings
 
     recorded = RecordedRun(args.run_dir)  # a missing or damaged run folder: one clear error (exit 2)
-    overrides = {k: v for k, v in {"host": args.host, "port": args.port, "referee_port": args.referee_port}.items()
-                 if v is not None}
+    overrides = {
+        k: v
+        for k, v in {"host": args.host, "port": args.port, "referee_port": args.referee_port}.items()
+        if v is not None
+    }
     settings = Settings(**overrides, mavlink=False, autostart=False)
     check_bind(settings, recorded.scenario)
 
@@ -206,17 +271,28 @@ def _replay(args) -> int:
         return runtime
 
     first, last = recorded.span_s()
-    return _serve_runtime(args, settings, make_runtime,
-                          f"replaying {args.run_dir}: {recorded.manifest.scenario}, {len(recorded.nodes)} nodes, "
-                          f"{first:.1f}–{last:.1f} s")
+    return _serve_runtime(
+        args,
+        settings,
+        make_runtime,
+        f"replaying {args.run_dir}: {recorded.manifest.scenario}, {len(recorded.nodes)} nodes, "
+        f"{first:.1f}–{last:.1f} s",
+    )
 
 
 def _export(args) -> int:
     from imflysim.recording.export import export_run
 
     out = args.out or Path(f"{args.run_dir.resolve().name}-{args.format}")
-    paths = export_run(args.run_dir, out, args.format, nodes=args.nodes, fields=args.fields,
-                       progress=not args.quiet, overwrite=args.overwrite)
+    paths = export_run(
+        args.run_dir,
+        out,
+        args.format,
+        nodes=args.nodes,
+        fields=args.fields,
+        progress=not args.quiet,
+        overwrite=args.overwrite,
+    )
     print(f"wrote {len(paths)} file{'s' if len(paths) != 1 else ''} to {out}/")
     return 0
 
@@ -243,10 +319,14 @@ def _run(args) -> int:
     if not args.quiet:
         from tqdm import tqdm
 
-        progress = tqdm(total=round(steps * sim.snapshot_period_s, 3), unit="sim s", file=sys.stderr,
-                        bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
+        progress = tqdm(
+            total=round(steps * sim.snapshot_period_s, 3),
+            unit="sim s",
+            file=sys.stderr,
+            bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]",
+        )
     t0 = time.perf_counter()
-    for k in range(steps):
+    for _ in range(steps):
         snap = sim.step()
         if recorder is not None:
             recorder.offer(snap, scenario)
@@ -261,12 +341,18 @@ def _run(args) -> int:
         progress.close()
     snap = sim.latest
     print(f"scenario {scenario.name}: {len(snap.nodes)} nodes, built in {build_s:.2f} s")
-    print(f"sim time {snap.time_s:.2f} s, wall time {wall:.2f} s, real-time factor {snap.time_s / wall if wall else float('inf'):.1f}")
+    print(
+        f"sim time {snap.time_s:.2f} s, wall time {wall:.2f} s, "
+        f"real-time factor {snap.time_s / wall if wall else float('inf'):.1f}"
+    )
     print(f"{'node':<18}{'model':<12}{'camp':<8}{'status':<9}{'alt AGL m':>10}{'airspd m/s':>11}{'hdg deg':>9}")
     for info in snap.nodes:
         st = snap.node_state(info.index)
-        print(f"{info.node_id:<18}{info.model:<12}{info.camp:<8}{st['status']:<9}{st['alt_agl_m']:>10.1f}"
-              f"{st['airspeed_mps']:>11.1f}{round(st['heading_deg']) % 360:>9d}" + (f"  {st['crash_reason']}" if st["crash_reason"] else ""))
+        print(
+            f"{info.node_id:<18}{info.model:<12}{info.camp:<8}{st['status']:<9}{st['alt_agl_m']:>10.1f}"
+            f"{st['airspeed_mps']:>11.1f}{round(st['heading_deg']) % 360:>9d}"
+            + (f"  {st['crash_reason']}" if st["crash_reason"] else "")
+        )
     if recorder is not None:
         runs = recorder.close()
         if recorder.error:
@@ -293,10 +379,18 @@ def _bench(args) -> int:
     if args.signing and not args.telemetry:
         print("error: --signing compares signed and unsigned telemetry: add --telemetry", file=sys.stderr)
         return EXIT_BAD_INPUT
-    report = run_bench(args.vehicles, args.model, args.seconds, args.rounds, args.rate,
-                       telemetry=args.telemetry, autopilot=not args.no_autopilot, signing=args.signing,
-                       sensors=args.sensors,
-                       port_offset=TELEMETRY_PORT_OFFSET if args.port_offset is None else args.port_offset)
+    report = run_bench(
+        args.vehicles,
+        args.model,
+        args.seconds,
+        args.rounds,
+        args.rate,
+        telemetry=args.telemetry,
+        autopilot=not args.no_autopilot,
+        signing=args.signing,
+        sensors=args.sensors,
+        port_offset=TELEMETRY_PORT_OFFSET if args.port_offset is None else args.port_offset,
+    )
     print(json.dumps(report, indent=2))
     return 0
 
@@ -306,23 +400,43 @@ def _bench_api(args) -> int:
 
     vehicles = 100 if args.vehicles is None else args.vehicles
     seconds = 20.0 if args.seconds is None else args.seconds
-    if min(vehicles, args.ws_clients, args.churn_clients, args.churn_rounds) < 1 or args.rest_rps <= 0 \
-            or seconds <= 0 or args.slow_seconds <= 0:
-        print("error: --vehicles, --ws-clients, --rest-rps, --churn-clients, --churn-rounds, --seconds and "
-              "--slow-seconds must be positive", file=sys.stderr)
+    if (
+        min(vehicles, args.ws_clients, args.churn_clients, args.churn_rounds) < 1
+        or args.rest_rps <= 0
+        or seconds <= 0
+        or args.slow_seconds <= 0
+    ):
+        print(
+            "error: --vehicles, --ws-clients, --rest-rps, --churn-clients, --churn-rounds, --seconds and "
+            "--slow-seconds must be positive",
+            file=sys.stderr,
+        )
         return EXIT_BAD_INPUT
-    report = run_load_bench(vehicles, args.ws_clients, args.rest_rps, seconds=seconds, slow_seconds=args.slow_seconds,
-                            churn_clients=args.churn_clients, churn_rounds=args.churn_rounds, auth=not args.open)
+    report = run_load_bench(
+        vehicles,
+        args.ws_clients,
+        args.rest_rps,
+        seconds=seconds,
+        slow_seconds=args.slow_seconds,
+        churn_clients=args.churn_clients,
+        churn_rounds=args.churn_rounds,
+        auth=not args.open,
+    )
     report["targets"] = {name: {"value": value, "met": met} for name, (value, met) in targets(report).items()}
     print(json.dumps(report, indent=2))
     return 0
+
+
 def _validate(args) -> int:
     from imflysim.validation.tool import Target, segment_choices, tune, validate
 
     target = Target(args.target)
     if args.segment not in segment_choices(target):
-        print(f"error: --segment for {target.value} must be one of {', '.join(segment_choices(target))}, "
-              f"not {args.segment!r}", file=sys.stderr)
+        print(
+            f"error: --segment for {target.value} must be one of {', '.join(segment_choices(target))}, "
+            f"not {args.segment!r}",
+            file=sys.stderr,
+        )
         return EXIT_BAD_INPUT
     if args.tune:
         return tune(target, args.data)
@@ -333,8 +447,13 @@ def _validate(args) -> int:
             return None
         from tqdm import tqdm
 
-        bar = tqdm(total=round(total_s, 1), unit="sim s", file=sys.stderr, desc=label,
-                   bar_format="{desc}: {l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
+        bar = tqdm(
+            total=round(total_s, 1),
+            unit="sim s",
+            file=sys.stderr,
+            desc=label,
+            bar_format="{desc}: {l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]",
+        )
         bars.append(bar)
         return bar.update
 

@@ -96,7 +96,7 @@ class LocalFrame:
         z = z0 + c * north_m + f * east_m + i * down_m
         return ecef2geodetic(x, y, z, _ELLIPSOID)
 
-    def change_to(self, other: "LocalFrame") -> "FrameChange":
+    def change_to(self, other: LocalFrame) -> FrameChange:
         """The exact map from NED in this frame to NED in ``other``."""
         src, dst = self._rows, other._rows
         # NED_other = R_other · (R_selfᵀ · NED_self + ECEF_self − ECEF_other)
@@ -117,8 +117,11 @@ class FrameChange:
     def apply(self, north_m, east_m, down_m):
         (a, b, c), (d, e, f), (g, h, i) = self.rotation
         tn, te, td = self.offset_m
-        return (a * north_m + b * east_m + c * down_m + tn, d * north_m + e * east_m + f * down_m + te,
-                g * north_m + h * east_m + i * down_m + td)
+        return (
+            a * north_m + b * east_m + c * down_m + tn,
+            d * north_m + e * east_m + f * down_m + te,
+            g * north_m + h * east_m + i * down_m + td,
+        )
 
     def rotate(self, north, east, down):
         """A vector (a velocity) re-expressed in the other frame's axes."""
@@ -141,15 +144,17 @@ def ned_offset_to_geodetic(north_m, east_m, down_m, lat_deg, lon_deg, alt_m):
     curvature at each point: it agrees with :func:`ned_to_geodetic` to micrometres for
     offsets of metres and to millimetres for tens of metres (the tangent plane leaves a
     parallel by d²·tan(lat)/2R), at a fraction of its cost (sensor errors)."""
-    a, e2 = _ELLIPSOID.semimajor_axis, _ELLIPSOID.eccentricity ** 2
+    a, e2 = _ELLIPSOID.semimajor_axis, _ELLIPSOID.eccentricity**2
     lat = np.radians(lat_deg)
     s = np.sin(lat)
     w = np.sqrt(1.0 - e2 * s * s)
     prime_vertical = a / w
     meridian = a * (1.0 - e2) / (w * w * w)
-    return (lat_deg + np.degrees(np.asarray(north_m) / (meridian + alt_m)),
-            lon_deg + np.degrees(np.asarray(east_m) / ((prime_vertical + alt_m) * np.cos(lat))),
-            alt_m - np.asarray(down_m))
+    return (
+        lat_deg + np.degrees(np.asarray(north_m) / (meridian + alt_m)),
+        lon_deg + np.degrees(np.asarray(east_m) / ((prime_vertical + alt_m) * np.cos(lat))),
+        alt_m - np.asarray(down_m),
+    )
 
 
 def surface_distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float) -> float:

@@ -78,6 +78,8 @@ def node_ports(index: int, port_offset: int = 0) -> MavlinkPorts:
     ports = mavlink_ports(local, port_offset + network * NETWORK_PORT_STRIDE)
     highest = max(ports.gcs_local, ports.gcs_remote, ports.offboard_local, ports.offboard_remote, ports.console_local)
     if highest > MAX_PORT:
-        raise ValueError(f"node {index} (system {ports.system_id} of MAVLink network {network}): port {highest} "
-                         f"is beyond {MAX_PORT} at port offset {port_offset}")
+        raise ValueError(
+            f"node {index} (system {ports.system_id} of MAVLink network {network}): port {highest} "
+            f"is beyond {MAX_PORT} at port offset {port_offset}"
+        )
     return ports

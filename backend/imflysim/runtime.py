@@ -45,8 +45,13 @@ log = logging.getLogger(__name__)
 class Runtime:
     """Everything a running IMFlySim server holds."""
 
-    def __init__(self, settings: Settings, scenario: Scenario | None = None, speed: float | None = 1.0,
-                 replay: RecordedRun | None = None):
+    def __init__(
+        self,
+        settings: Settings,
+        scenario: Scenario | None = None,
+        speed: float | None = 1.0,
+        replay: RecordedRun | None = None,
+    ):
         self.settings = settings
         self.replay = replay
         """The recorded run this runtime replays (``None``: a live simulation)."""
@@ -77,9 +82,12 @@ class Runtime:
             from imflysim.mavlink import MavlinkPortError, MavlinkService
 
             try:  # a PX4-style MAVLink endpoint per node (docs/mavlink.md); follows resets
-                self.mavlink = MavlinkService.for_runner(self.runner, host=settings.host,
-                                                         port_offset=settings.mavlink_port_offset,
-                                                         signing_defaults=self.signing_defaults)
+                self.mavlink = MavlinkService.for_runner(
+                    self.runner,
+                    host=settings.host,
+                    port_offset=settings.mavlink_port_offset,
+                    signing_defaults=self.signing_defaults,
+                )
                 self.add_service(self.mavlink)
             except MavlinkPortError as exc:  # another server holds the ports: run without MAVLink
                 log.warning("MAVLink disabled: %s", exc)
@@ -112,7 +120,8 @@ class Runtime:
     def _record_mavlink(self, recorder: Recorder, service) -> None:
         """Each run's tlogs in its folder; the commands the endpoints receive as events."""
         recorder.on_run_open.append(
-            lambda path, nodes: service.start_tlogs(path / "tlog", {n.index: n.node_id for n in nodes}))
+            lambda path, nodes: service.start_tlogs(path / "tlog", {n.index: n.node_id for n in nodes})
+        )
         recorder.on_run_close.append(lambda path: service.stop_tlogs())
 
         def command(index: int, link, addr, msg) -> None:
@@ -120,8 +129,14 @@ class Runtime:
             node_id = nodes[index].node_id if index < len(nodes) else ""
             detail = msg.to_dict()
             detail.pop("mavpackettype", None)
-            recorder.record(EventKind.MAVLINK_COMMAND, msg.get_type(), node=index, node_id=node_id,
-                            source=f"mavlink:{link} {addr[0]}:{addr[1]} sys {msg.get_srcSystem()}", detail=detail)
+            recorder.record(
+                EventKind.MAVLINK_COMMAND,
+                msg.get_type(),
+                node=index,
+                node_id=node_id,
+                source=f"mavlink:{link} {addr[0]}:{addr[1]} sys {msg.get_srcSystem()}",
+                detail=detail,
+            )
 
         service.observe(COMMAND_MESSAGES, command)
 
@@ -140,8 +155,10 @@ class Runtime:
 
     def _live(self, action: str) -> None:
         if self.replay is not None:
-            raise SimStateError(f"cannot {action}: this server replays a recorded run ({self.replay.path.name}); "
-                                f"it changes nothing (imflysim serve runs a live simulation)")
+            raise SimStateError(
+                f"cannot {action}: this server replays a recorded run ({self.replay.path.name}); "
+                f"it changes nothing (imflysim serve runs a live simulation)"
+            )
 
     # -- scenario --------------------------------------------------------------
     @property
@@ -162,8 +179,7 @@ class Runtime:
             self.runner.reset(scenario)
             self.px4.relaunch(scenario)
             log.info("scenario %r loaded (%d nodes)", scenario.name, scenario.node_count)
-            self.record_event(EventKind.RUN, "scenario", source=by, detail={"scenario": scenario.name,
-                                                                             "from": source})
+            self.record_event(EventKind.RUN, "scenario", source=by, detail={"scenario": scenario.name, "from": source})
             return scenario
 
     def apply_scenario_text(self, text: str, source: str = "<request>", by: str = "local") -> Scenario:
@@ -210,12 +226,17 @@ class Runtime:
         try:
             spec = EnvironmentSpec.model_validate({**base, **data})
         except ValidationError as exc:
-            raise ScenarioError("<weather>", [(".".join(str(p) for p in e["loc"]), e["msg"])
-                                              for e in exc.errors(include_url=False)]) from None
+            raise ScenarioError(
+                "<weather>", [(".".join(str(p) for p in e["loc"]), e["msg"]) for e in exc.errors(include_url=False)]
+            ) from None
         self.runner.simulation.set_weather(spec)
         weather = spec.model_dump(include={"weather", "wind", "turbulence"})
-        self.record_event(EventKind.RUN, "weather", source=source, detail=spec.model_dump(
-            mode="json", include={"weather", "wind", "turbulence"}))
+        self.record_event(
+            EventKind.RUN,
+            "weather",
+            source=source,
+            detail=spec.model_dump(mode="json", include={"weather", "wind", "turbulence"}),
+        )
         return weather
 
     def set_speed(self, speed: float | None, source: str = "local") -> None:
@@ -235,9 +256,13 @@ class Runtime:
         return {
             "mode": "replay" if self.replay is not None else "live",
             "recording": recording.name if recording is not None else None,
-            "replay": None if self.replay is None else {
-                "run": self.replay.path.name, "first_time_s": self.replay.span_s()[0],
-                "last_time_s": self.replay.span_s()[1]},
+            "replay": None
+            if self.replay is None
+            else {
+                "run": self.replay.path.name,
+                "first_time_s": self.replay.span_s()[0],
+                "last_time_s": self.replay.span_s()[1],
+            },
             "state": r.state.value,
             "scenario": r.scenario.name,
             "time_s": snap.time_s,

@@ -19,7 +19,6 @@ PROJECT_ROOT = Path(__file__).resolve().parents[2]
 """The checkout (holds aircraft/, scenarios/, frontend/); valid for editable installs."""
 
 
-
 def check_distinct_tokens(named: Iterable[tuple[str, SecretStr | None]]) -> None:
     """Every token given (``None``: not given) is non-blank and held by one role only; ValueError names the fields
     (never the token itself)."""
@@ -33,6 +32,7 @@ def check_distinct_tokens(named: Iterable[tuple[str, SecretStr | None]]) -> None
         if value in seen:
             raise ValueError(f"{name} is the same token as {seen[value]}: every role needs a token of its own")
         seen[value] = name
+
 
 class Settings(BaseSettings):
     """Server settings. Environment variables are ``IMFLYSIM_<NAME>``."""
@@ -85,7 +85,7 @@ class Settings(BaseSettings):
     map_tiles_attribution: str = Field("© OpenStreetMap contributors", max_length=200)
 
     @model_validator(mode="after")
-    def _tokens_distinct(self) -> "Settings":
+    def _tokens_distinct(self) -> Settings:
         named = [("admin_token", self.admin_token), ("observer_token", self.observer_token)]
         named += [(f"operator_tokens[{camp!r}]", t) for camp, t in self.operator_tokens.items()]
         named += [(f"observer_tokens[{camp!r}]", t) for camp, t in self.observer_tokens.items()]
@@ -95,8 +95,12 @@ class Settings(BaseSettings):
     @property
     def has_tokens(self) -> bool:
         """Whether any access token is configured here (the scenario may add more)."""
-        return (self.admin_token is not None or self.observer_token is not None or bool(self.operator_tokens)
-                or bool(self.observer_tokens))
+        return (
+            self.admin_token is not None
+            or self.observer_token is not None
+            or bool(self.operator_tokens)
+            or bool(self.observer_tokens)
+        )
 
     @property
     def referee_host(self) -> str:
@@ -109,7 +113,7 @@ class Settings(BaseSettings):
         return "::1" if ":" in self.host else "127.0.0.1"
 
     @model_validator(mode="after")
-    def _signing_keys_not_blank(self) -> "Settings":
+    def _signing_keys_not_blank(self) -> Settings:
         named = [("mavlink_signing_key", self.mavlink_signing_key)]
         named += [(f"mavlink_signing_keys[{camp!r}]", k) for camp, k in self.mavlink_signing_keys.items()]
         for name, key in named:

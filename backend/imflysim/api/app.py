@@ -37,8 +37,16 @@ TAGS = [
     {"name": "scenario", "description": "The loaded scenario; load another one (JSON, YAML or a shipped file)."},
     {"name": "nodes", "description": "The simulated UAVs and their latest state."},
     {"name": "stream", "description": "`WS /api/stream`: binary snapshot frames (docs/stream.md)."},
-    {"name": "camera", "description": "Nodes' EO and IR camera frames (PNG) and their ground-truth labels (docs/camera.md)."},
-    {"name": "console", "description": "Ground station over MAVLink: parameters, missions, commands; a result per node (docs/console.md)."},
+    {
+        "name": "camera",
+        "description": "Nodes' EO and IR camera frames (PNG) and their ground-truth labels (docs/camera.md).",
+    },
+    {
+        "name": "console",
+        "description": (
+            "Ground station over MAVLink: parameters, missions, commands; a result per node (docs/console.md)."
+        ),
+    },
     {"name": "recordings", "description": "Recorded runs: list them, download one as a zip (docs/recording.md)."},
 ]
 
@@ -96,5 +104,11 @@ def server_config(app: FastAPI, settings: Settings, log_level: str = "info"):
     all), websocket messages capped at :data:`~imflysim.api.limits.WS_MAX_BYTES`."""
     import uvicorn
 
-    return uvicorn.Config(app, host=settings.host, port=settings.port, log_level=log_level,
-                          ws_per_message_deflate=False, ws_max_size=WS_MAX_BYTES)
+    return uvicorn.Config(
+        app,
+        host=settings.host,
+        port=settings.port,
+        log_level=log_level,
+        ws_per_message_deflate=False,
+        ws_max_size=WS_MAX_BYTES,
+    )

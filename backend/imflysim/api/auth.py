@@ -36,9 +36,26 @@ from imflysim.schema.scenario import Scenario
 from imflysim.settings import Settings, is_loopback
 
 __all__ = [
-    "Admin", "Caller", "CallerDep", "Declared", "GuardedRoute", "Need", "Observer", "Operator", "PUBLIC", "Policy",
-    "Requires", "Role", "UnsafeBindError", "auth_enabled", "check_bind", "check_routes", "is_loopback", "rule_of",
-    "select", "source_of",
+    "Admin",
+    "Caller",
+    "CallerDep",
+    "Declared",
+    "GuardedRoute",
+    "Need",
+    "Observer",
+    "Operator",
+    "PUBLIC",
+    "Policy",
+    "Requires",
+    "Role",
+    "UnsafeBindError",
+    "auth_enabled",
+    "check_bind",
+    "check_routes",
+    "is_loopback",
+    "rule_of",
+    "select",
+    "source_of",
 ]
 
 COOKIE = "imflysim_token"
@@ -66,7 +83,8 @@ def check_bind(settings: Settings, scenario: Scenario | None = None, host: str |
         raise UnsafeBindError(
             f"refusing to bind {host}: the API, the stream and the referee would be open to the network. Set "
             f"IMFLYSIM_ADMIN_TOKEN (and IMFLYSIM_OPERATOR_TOKENS / IMFLYSIM_OBSERVER_TOKEN(S)) or a scenario "
-            f"access: section, or bind 127.0.0.1 (docs/api.md)")
+            f"access: section, or bind 127.0.0.1 (docs/api.md)"
+        )
 
 
 # -- the running app's policy ----------------------------------------------------------------------
@@ -123,8 +141,12 @@ def authorize(conn: HTTPConnection, need: Need) -> Caller:
     if caller is None:
         what = "the token is not valid" if token else "this needs a token"
         raise NotAuthenticated(f"{what}: send Authorization: Bearer <token>, or sign in at /signin")
-    if policy.enabled and from_cookie and (conn.scope["type"] == "websocket" or conn.scope.get("method") not in
-                                           SAFE_METHODS) and not same_origin(conn):
+    if (
+        policy.enabled
+        and from_cookie
+        and (conn.scope["type"] == "websocket" or conn.scope.get("method") not in SAFE_METHODS)
+        and not same_origin(conn)
+    ):
         raise Forbidden("a cross-origin request with a sign-in cookie is refused; send the token in a header")
     if not caller.reaches(need):
         raise Forbidden(f"{_NEED_WORDS[need]}; this token is {_who(caller)}")
@@ -188,15 +210,18 @@ class GuardedRoute(APIRoute):
         super().__init__(*args, **kwargs)  # builds the handler (get_route_handler), which reads the rule
         if self.need > Need.PUBLIC:
             self.responses.setdefault(401, {"description": "No token, or not a valid one"})
-            self.responses.setdefault(403, {"description": "The token's role does not reach this, or the node is "
-                                                           "another camp's"})
+            self.responses.setdefault(
+                403, {"description": "The token's role does not reach this, or the node is another camp's"}
+            )
 
     @property
     def need(self) -> Need:
         need = rule_of(self)
         if need is None:
-            raise RuntimeError(f"route {describe(self)} declares no access rule (auth.Requires: PUBLIC, Observer, "
-                               "Operator or Admin), or more than one")
+            raise RuntimeError(
+                f"route {describe(self)} declares no access rule (auth.Requires: PUBLIC, Observer, "
+                "Operator or Admin), or more than one"
+            )
         return need
 
     def get_route_handler(self):
@@ -247,7 +272,8 @@ def rule_of(route: BaseRoute) -> Need | None:
 
 def describe(route: BaseRoute) -> str:
     methods = ",".join(sorted(getattr(route, "methods", None) or [])) or (
-        "WS" if isinstance(route, (APIWebSocketRoute, WebSocketRoute)) else "MOUNT")
+        "WS" if isinstance(route, (APIWebSocketRoute, WebSocketRoute)) else "MOUNT"
+    )
     return f"{methods} {getattr(route, 'path', route)}"
 
 

@@ -36,8 +36,17 @@ from starlette.types import Receive, Scope, Send
 from starlette.websockets import WebSocket, WebSocketState
 
 from imflysim.errors import (
-    CameraUnavailable, FileFormatError, Forbidden, IMFlySimError, ModelError, NotAuthenticated, NotFoundError, ScenarioError, SimStateError,
-    TooLarge, TooMany,
+    CameraUnavailable,
+    FileFormatError,
+    Forbidden,
+    IMFlySimError,
+    ModelError,
+    NotAuthenticated,
+    NotFoundError,
+    ScenarioError,
+    SimStateError,
+    TooLarge,
+    TooMany,
 )
 from imflysim.schema.api import ErrorResponse, ScenarioErrorResponse
 

@@ -31,8 +31,17 @@ from imflysim.api.errors import refuse
 from imflysim.errors import FileFormatError, TooLarge, TooMany
 from imflysim.mavlink.missions import MAX_ITEMS as MAX_MISSION_ITEMS
 
-__all__ = ["BodyLimit", "ClientSlots", "MAX_MISSION_ITEMS", "MessageBudget", "MessageLimit", "REFEREE_MESSAGES",
-           "STREAM_MESSAGES", "WS_MAX_BYTES", "check_mission_size"]
+__all__ = [
+    "BodyLimit",
+    "ClientSlots",
+    "MAX_MISSION_ITEMS",
+    "MessageBudget",
+    "MessageLimit",
+    "REFEREE_MESSAGES",
+    "STREAM_MESSAGES",
+    "WS_MAX_BYTES",
+    "check_mission_size",
+]
 
 WS_MAX_BYTES = (1 << 20) + 4096
 """uvicorn's ``ws_max_size``: no websocket message past this reaches the app (the protocol closes with 1009)."""
@@ -68,8 +77,9 @@ class MessageBudget:
 
     def spend(self, nbytes: int) -> None:
         if nbytes > self.limit.max_bytes:
-            raise TooLarge(f"{self.surface}: a message of {nbytes} bytes is larger than the "
-                           f"{self.limit.max_bytes}-byte limit")
+            raise TooLarge(
+                f"{self.surface}: a message of {nbytes} bytes is larger than the {self.limit.max_bytes}-byte limit"
+            )
         now = self._clock()
         self._tokens = min(self.limit.burst, self._tokens + (now - self._last) * self.limit.per_s)
         self._last = now
@@ -97,8 +107,10 @@ class ClientSlots:
     def take(self, client: str) -> None:
         held = self._held.get(client, 0)
         if held >= self.limit:
-            raise TooMany(f"{self.surface}: {client} already holds {held} streams (the limit is {self.limit}; "
-                          "settings.max_streams_per_client)")
+            raise TooMany(
+                f"{self.surface}: {client} already holds {held} streams (the limit is {self.limit}; "
+                "settings.max_streams_per_client)"
+            )
         self._held[client] = held + 1
 
     def give_back(self, client: str) -> None:
@@ -115,8 +127,16 @@ class ClientSlots:
 def check_mission_size(count: int, source: str) -> None:
     """A parsed mission file with more items than a node takes is refused like any bad file (422)."""
     if count > MAX_MISSION_ITEMS:
-        raise FileFormatError(source, [("", f"{count} mission items; a node takes at most {MAX_MISSION_ITEMS} "
-                                            "(PX4's limit); nothing was pushed")])
+        raise FileFormatError(
+            source,
+            [
+                (
+                    "",
+                    f"{count} mission items; a node takes at most {MAX_MISSION_ITEMS} "
+                    "(PX4's limit); nothing was pushed",
+                )
+            ],
+        )
 
 
 class BodyLimit:
@@ -130,8 +150,10 @@ class BodyLimit:
         self.max_bytes = max_bytes
 
     def _error(self, scope: Scope, size: str) -> TooLarge:
-        return TooLarge(f"{scope.get('method', '')} {scope.get('path', '')}: the request body ({size}) is larger "
-                        f"than the {self.max_bytes}-byte limit (settings.max_body_bytes); nothing was changed")
+        return TooLarge(
+            f"{scope.get('method', '')} {scope.get('path', '')}: the request body ({size}) is larger "
+            f"than the {self.max_bytes}-byte limit (settings.max_body_bytes); nothing was changed"
+        )
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":

@@ -23,8 +23,16 @@ from imflysim.schema.api import NodeAutopilot, NodeDetail, NodeMavlink, NodeStat
 from imflysim.sim.node import NodeInfo, NodeStatus
 from imflysim.sim.snapshot import Snapshot
 
-COMPACT_FIELDS = ("lat_deg", "lon_deg", "alt_amsl_m", "alt_agl_m", "heading_deg", "groundspeed_mps", "airspeed_mps",
-                  "vel_d_mps")
+COMPACT_FIELDS = (
+    "lat_deg",
+    "lon_deg",
+    "alt_amsl_m",
+    "alt_agl_m",
+    "heading_deg",
+    "groundspeed_mps",
+    "airspeed_mps",
+    "vel_d_mps",
+)
 """``CompactState``'s fields, in its order."""
 STATUS_NAMES = {int(s): s.name.lower() for s in NodeStatus}
 
@@ -94,8 +102,11 @@ class NodeViews:
         self._current(snapshot)
         body = self._lists.get(camp)
         if body is None:
-            parts = self._summaries if camp is None else [
-                part for info, part in zip(snapshot.nodes, self._summaries) if info.camp == camp]
+            parts = (
+                self._summaries
+                if camp is None
+                else [part for info, part in zip(snapshot.nodes, self._summaries) if info.camp == camp]
+            )
             body = self._lists[camp] = b"[" + b",".join(parts) + b"]"
         return body
 
@@ -106,8 +117,13 @@ class NodeViews:
         if body is None:
             ap = snapshot.node_autopilot(index)
             code = int(snapshot.status[index])
-            detail = NodeDetail(**info_fields(snapshot.nodes[index]), status=STATUS_NAMES[code], frame=snapshot.frame,
-                                state=NodeState.model_validate(snapshot.node_state(index)),
-                                autopilot=NodeAutopilot(**ap) if ap else None, mavlink=mavlink)
+            detail = NodeDetail(
+                **info_fields(snapshot.nodes[index]),
+                status=STATUS_NAMES[code],
+                frame=snapshot.frame,
+                state=NodeState.model_validate(snapshot.node_state(index)),
+                autopilot=NodeAutopilot(**ap) if ap else None,
+                mavlink=mavlink,
+            )
             body = self._details[index] = detail.model_dump_json().encode()
         return body

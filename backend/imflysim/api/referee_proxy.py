@@ -136,10 +136,15 @@ async def _proxy(websocket: WebSocket, url: str) -> None:
     offered = list(websocket.scope.get("subprotocols") or [])
     try:
         up = await websockets.asyncio.client.connect(
-            url, subprotocols=offered or None, max_size=None, compression=None, open_timeout=10, close_timeout=2,
+            url,
+            subprotocols=offered or None,
+            max_size=None,
+            compression=None,
+            open_timeout=10,
+            close_timeout=2,
             ping_interval=None,
         )
-    except (OSError, websockets.exceptions.WebSocketException, asyncio.TimeoutError) as exc:
+    except (TimeoutError, OSError, websockets.exceptions.WebSocketException) as exc:
         log.warning("referee proxy: upstream %s refused: %s", url, exc)
         await websocket.close(code=1011, reason="referee unreachable")
         return
@@ -166,8 +171,11 @@ async def _proxy(websocket: WebSocket, url: str) -> None:
             else:
                 await websocket.send_text(data)
 
-    tasks = [asyncio.create_task(browser_to_viser()), asyncio.create_task(viser_to_browser()),
-             asyncio.create_task(_watch_policy(websocket))]
+    tasks = [
+        asyncio.create_task(browser_to_viser()),
+        asyncio.create_task(viser_to_browser()),
+        asyncio.create_task(_watch_policy(websocket)),
+    ]
     try:
         done, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
         for t in pending:
@@ -179,8 +187,9 @@ async def _proxy(websocket: WebSocket, url: str) -> None:
             failure = t.exception()
             if isinstance(failure, IMFlySimError):
                 refused = failure
-            elif failure is not None and not isinstance(failure, (WebSocketDisconnect,
-                                                                  websockets.exceptions.ConnectionClosed)):
+            elif failure is not None and not isinstance(
+                failure, (WebSocketDisconnect, websockets.exceptions.ConnectionClosed)
+            ):
                 log.warning("referee proxy: %r", failure)
     finally:
         code = up.close_code if up.close_code not in (None, 1005, 1006) else 1000  # viser's, if it closed first

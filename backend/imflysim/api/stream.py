@@ -28,12 +28,23 @@ assert HEADER.size == 32
 
 FIELDS_F64: tuple[str, ...] = ("lat_deg", "lon_deg")
 FIELDS_F32: tuple[str, ...] = (
-    "north_m", "east_m", "down_m",
-    "alt_amsl_m", "alt_agl_m",
-    "vel_n_mps", "vel_e_mps", "vel_d_mps",
-    "quat_w", "quat_x", "quat_y", "quat_z",
-    "roll_rad", "pitch_rad", "yaw_rad",
-    "airspeed_mps", "groundspeed_mps",
+    "north_m",
+    "east_m",
+    "down_m",
+    "alt_amsl_m",
+    "alt_agl_m",
+    "vel_n_mps",
+    "vel_e_mps",
+    "vel_d_mps",
+    "quat_w",
+    "quat_x",
+    "quat_y",
+    "quat_z",
+    "roll_rad",
+    "pitch_rad",
+    "yaw_rad",
+    "airspeed_mps",
+    "groundspeed_mps",
 )
 """The float32 columns, in frame order (also listed in the node table's ``fields``)."""
 
@@ -82,15 +93,28 @@ def columns(snapshot: Snapshot) -> Columns:
     return Columns(f64, _f32_columns(snapshot).astype("<f4", copy=False), np.asarray(snapshot.status).astype(np.uint8))
 
 
-def encode_frame(snapshot: Snapshot, state: str = "ready", table_id: int = 0, rows: np.ndarray | None = None,
-                 cols: Columns | None = None) -> bytes:
+def encode_frame(
+    snapshot: Snapshot,
+    state: str = "ready",
+    table_id: int = 0,
+    rows: np.ndarray | None = None,
+    cols: Columns | None = None,
+) -> bytes:
     """One binary frame for ``snapshot`` (see docs/stream.md): every node, or the node ``rows`` (in that order)."""
     cols = cols or columns(snapshot)
     f64, f32, status = cols.f64, cols.f32, cols.status
     if rows is not None:
         f64, f32, status = f64[:, rows], f32[:, rows], status[rows]
-    header = HEADER.pack(MAGIC, FORMAT_VERSION, STATE_CODES[state] & FLAG_STATE_MASK, snapshot.frame,
-                         snapshot.time_s, int(status.shape[0]), len(FIELDS_F32), table_id & 0xFFFF)
+    header = HEADER.pack(
+        MAGIC,
+        FORMAT_VERSION,
+        STATE_CODES[state] & FLAG_STATE_MASK,
+        snapshot.frame,
+        snapshot.time_s,
+        int(status.shape[0]),
+        len(FIELDS_F32),
+        table_id & 0xFFFF,
+    )
     return b"".join((header, f64.tobytes(), f32.tobytes(), status.tobytes()))
 
 
@@ -146,8 +170,9 @@ def decode_frame(data: bytes) -> Frame:
     return Frame(version, flags, frame, time_s, table_id, f64, f32, status)
 
 
-def node_table(snapshot: Snapshot, scenario: Scenario, table_id: int, hz: float,
-               camp: str | None = None) -> StreamNodeTable:
+def node_table(
+    snapshot: Snapshot, scenario: Scenario, table_id: int, hz: float, camp: str | None = None
+) -> StreamNodeTable:
     """The JSON node table that goes with ``snapshot``'s frames: every node, or ``camp``'s only."""
     lat, lon, alt = snapshot.origin
     return StreamNodeTable(
@@ -160,8 +185,17 @@ def node_table(snapshot: Snapshot, scenario: Scenario, table_id: int, hz: float,
         fields=list(FIELDS_F32),
         camps=[StreamCamp(name=c.name, color=c.color) for c in scenario.camps if camp is None or c.name == camp],
         nodes=[
-            StreamNode(index=i.index, node_id=i.node_id, group=i.group, camp=i.camp, color=i.color,
-                       model=i.model, vehicle_type=i.vehicle_type, link=i.link)
-            for i in snapshot.nodes if camp is None or i.camp == camp
+            StreamNode(
+                index=i.index,
+                node_id=i.node_id,
+                group=i.group,
+                camp=i.camp,
+                color=i.color,
+                model=i.model,
+                vehicle_type=i.vehicle_type,
+                link=i.link,
+            )
+            for i in snapshot.nodes
+            if camp is None or i.camp == camp
         ],
     )

@@ -115,9 +115,9 @@ class Subscriber:
         return outgoing
 
 
-
 def _no_runtime() -> Runtime:
     raise RuntimeError("this stream hub serves frames it is given (no runtime to subscribe to)")
+
 
 class StreamHub:
     """Shared state of every stream connection of one app (event loop only).
@@ -125,8 +125,12 @@ class StreamHub:
     The node table id increases whenever the node set (or the local origin) changes; frames
     and tables are cached for the current snapshot, per view, so subscribers share them."""
 
-    def __init__(self, runtime_of: Callable[[], Runtime] | None = None, access: AccessControl | None = None,
-                 max_streams_per_client: int = 16):
+    def __init__(
+        self,
+        runtime_of: Callable[[], Runtime] | None = None,
+        access: AccessControl | None = None,
+        max_streams_per_client: int = 16,
+    ):
         self.table_id = 0
         self._table_key: tuple | None = None
         self._frames_key: tuple | None = None
@@ -179,8 +183,9 @@ class StreamHub:
         if frame is None:
             if self._columns is None:
                 self._columns = columns(snapshot)
-            frame = self._frames[view] = encode_frame(snapshot, state, table_id, self.rows(snapshot, view),
-                                                      self._columns)
+            frame = self._frames[view] = encode_frame(
+                snapshot, state, table_id, self.rows(snapshot, view), self._columns
+            )
             self.encodes += 1
         return frame
 

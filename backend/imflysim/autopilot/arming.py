@@ -48,13 +48,34 @@ PARAMS = ("COM_ARM_WO_GPS", "BAT_LOW_THR")
 
 def evaluate(g) -> np.ndarray:
     """Every vehicle's first failing :class:`ArmCheck` of group ``g`` (after its first outer step)."""
-    return checks(g.mode_code, g.alive, g.direct, g.home_set, g.est.valid, g.arm_params["COM_ARM_WO_GPS"],
-                  g.battery_remaining(), g.arm_params["BAT_LOW_THR"], g.mission_count, g.mission_infeasible, g.landed)
+    return checks(
+        g.mode_code,
+        g.alive,
+        g.direct,
+        g.home_set,
+        g.est.valid,
+        g.arm_params["COM_ARM_WO_GPS"],
+        g.battery_remaining(),
+        g.arm_params["BAT_LOW_THR"],
+        g.mission_count,
+        g.mission_infeasible,
+        g.landed,
+    )
 
 
-def checks(mode: np.ndarray, alive: np.ndarray, direct: np.ndarray, home_set: np.ndarray, estimate_valid: np.ndarray,
-           arm_without_gps: np.ndarray, battery_remaining: np.ndarray, battery_low: np.ndarray,
-           mission_count: np.ndarray, mission_infeasible: np.ndarray, landed: np.ndarray) -> np.ndarray:
+def checks(
+    mode: np.ndarray,
+    alive: np.ndarray,
+    direct: np.ndarray,
+    home_set: np.ndarray,
+    estimate_valid: np.ndarray,
+    arm_without_gps: np.ndarray,
+    battery_remaining: np.ndarray,
+    battery_low: np.ndarray,
+    mission_count: np.ndarray,
+    mission_infeasible: np.ndarray,
+    landed: np.ndarray,
+) -> np.ndarray:
     """The first failing :class:`ArmCheck` of each row (int8; ``READY``: may arm), from plain arrays:
     the group's (an ARM command) or a status table's (what the snapshot reports)."""
     not_armable = np.zeros(len(mode), dtype=bool)

@@ -5,7 +5,8 @@ multicopter rotors P = P_max·mean(u_i^1.5) (ideal induced power ∝ thrust^1.5,
 ∝ u in our rotor model), fixed wing P = P_max·throttle (JSBSim's electric engine makes
 shaft power ∝ throttle). P_max is the model's ``electric_power_max_w`` (``imflysim.yaml``),
 or the default of its type (our F450-class quad's and 2 m trainer's).
-Voltage = n_cells·(V_empty + (V_charged − V_empty)·curve(soc)) − I·R. Vectorised over a group; BAT1_* parameters per vehicle.
+Voltage = n_cells·(V_empty + (V_charged − V_empty)·curve(soc)) − I·R. Vectorised over a group; BAT1_* parameters
+per vehicle.
 """
 
 from __future__ import annotations
@@ -44,8 +45,11 @@ def default_power_max_w(multicopter: bool) -> float:
 class BatteryBank:
     def __init__(self, n: int, multicopter: bool, power_max_w: np.ndarray | None = None):
         self.multicopter = multicopter
-        self.power_max_w = (np.full(n, default_power_max_w(multicopter)) if power_max_w is None
-                            else np.asarray(power_max_w, dtype=float))
+        self.power_max_w = (
+            np.full(n, default_power_max_w(multicopter))
+            if power_max_w is None
+            else np.asarray(power_max_w, dtype=float)
+        )
         self.consumed_mah = np.zeros(n)
         self.current_a = np.zeros(n)
         self.voltage_v = np.zeros(n)
@@ -60,7 +64,7 @@ class BatteryBank:
     def update(self, controls: np.ndarray, armed: np.ndarray, dt_s: float) -> None:
         if self.multicopter:
             u = np.clip(controls, 0.0, 1.0)
-            power = self.power_max_w * np.mean(u ** 1.5, axis=1)
+            power = self.power_max_w * np.mean(u**1.5, axis=1)
         else:
             power = self.power_max_w * np.clip(controls[:, 3], 0.0, 1.0)
         power = np.where(armed, power, 0.0)

@@ -152,12 +152,50 @@ class MissionItems:
     pass
 
 
-AutopilotCommand = (Arm | ArmWhenReady | Disarm | SetMode | Takeoff | Land | ReturnToLaunch | Hold | MissionStart | Reposition
-                    | ChangeSpeed | MissionUpload | MissionClear | MissionSetCurrent | ParamSet | Offboard | SetBattery
-                    | ParamList | ParamGet | MissionItems)
-AUTOPILOT_COMMANDS = (Arm, ArmWhenReady, Disarm, SetMode, Takeoff, Land, ReturnToLaunch, Hold, MissionStart,
-                      Reposition, ChangeSpeed, MissionUpload, MissionClear, MissionSetCurrent, ParamSet, Offboard,
-                      SetBattery, ParamList, ParamGet, MissionItems)
+AutopilotCommand = (
+    Arm
+    | ArmWhenReady
+    | Disarm
+    | SetMode
+    | Takeoff
+    | Land
+    | ReturnToLaunch
+    | Hold
+    | MissionStart
+    | Reposition
+    | ChangeSpeed
+    | MissionUpload
+    | MissionClear
+    | MissionSetCurrent
+    | ParamSet
+    | Offboard
+    | SetBattery
+    | ParamList
+    | ParamGet
+    | MissionItems
+)
+AUTOPILOT_COMMANDS = (
+    Arm,
+    ArmWhenReady,
+    Disarm,
+    SetMode,
+    Takeoff,
+    Land,
+    ReturnToLaunch,
+    Hold,
+    MissionStart,
+    Reposition,
+    ChangeSpeed,
+    MissionUpload,
+    MissionClear,
+    MissionSetCurrent,
+    ParamSet,
+    Offboard,
+    SetBattery,
+    ParamList,
+    ParamGet,
+    MissionItems,
+)
 QUERIES = (ParamList, ParamGet, MissionItems)
 UNACKNOWLEDGED = (Offboard,)
 """Commands nobody waits an answer for (a setpoint stream)."""

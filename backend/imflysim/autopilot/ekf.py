@@ -138,8 +138,15 @@ def _skew(v: np.ndarray) -> np.ndarray:
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     aw, ax, ay, az = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
     bw, bx, by, bz = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=1)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=1,
+    )
 
 
 def quat_from_rotvec(v: np.ndarray) -> np.ndarray:
@@ -167,16 +174,29 @@ def rotation_matrix(q: np.ndarray) -> np.ndarray:
 
 def euler_from_matrix(r: np.ndarray) -> np.ndarray:
     """(n, 3) roll, pitch, yaw (3-2-1) of rotation matrices ``r``."""
-    return np.stack([np.arctan2(r[:, 2, 1], r[:, 2, 2]), -np.arcsin(np.clip(r[:, 2, 0], -1.0, 1.0)),
-                     np.arctan2(r[:, 1, 0], r[:, 0, 0])], axis=1)
+    return np.stack(
+        [
+            np.arctan2(r[:, 2, 1], r[:, 2, 2]),
+            -np.arcsin(np.clip(r[:, 2, 0], -1.0, 1.0)),
+            np.arctan2(r[:, 1, 0], r[:, 0, 0]),
+        ],
+        axis=1,
+    )
 
 
 def quat_from_euler(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     cr, sr = np.cos(roll / 2), np.sin(roll / 2)
     cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
     cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-                     cr * cp * sy - sr * sp * cy], axis=1)
+    return np.stack(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ],
+        axis=1,
+    )
 
 
 def mag_heading_rad(mag_body: np.ndarray, roll: np.ndarray, pitch: np.ndarray, declination: np.ndarray) -> np.ndarray:
@@ -195,8 +215,15 @@ def _wrap(a):
 class NavigationEkf:
     """The filter of ``count`` vehicles in ``frame``; ``gps_delay_s`` per vehicle; wind states if ``wind``."""
 
-    def __init__(self, frame: LocalFrame, count: int, gps_delay_s: np.ndarray, period_s: float,
-                 wind: bool = False, tuning: EkfTuning = EkfTuning()):
+    def __init__(
+        self,
+        frame: LocalFrame,
+        count: int,
+        gps_delay_s: np.ndarray,
+        period_s: float,
+        wind: bool = False,
+        tuning: EkfTuning = EkfTuning(),
+    ):
         self.frame = frame
         self.count = n = count
         self.wind = wind
@@ -232,12 +259,12 @@ class NavigationEkf:
         self._earth_rate_ned = np.array([math.cos(lat0), 0.0, -math.sin(lat0)]) * EARTH_RATE_RADPS
         t = tuning
         q = np.zeros(self.dim)
-        q[V] = t.accel_noise_mps2_per_sqrt_hz ** 2
-        q[TH] = t.gyro_noise_radps_per_sqrt_hz ** 2
-        q[BA] = t.accel_bias_walk_mps3_per_sqrt_hz ** 2
-        q[BG] = t.gyro_bias_walk_radps2_per_sqrt_hz ** 2
+        q[V] = t.accel_noise_mps2_per_sqrt_hz**2
+        q[TH] = t.gyro_noise_radps_per_sqrt_hz**2
+        q[BA] = t.accel_bias_walk_mps3_per_sqrt_hz**2
+        q[BG] = t.gyro_bias_walk_radps2_per_sqrt_hz**2
         if wind:
-            q[W] = t.wind_walk_mps_per_sqrt_s ** 2
+            q[W] = t.wind_walk_mps_per_sqrt_s**2
         q[P] = 1e-6
         self._q_density = q
 
@@ -245,9 +272,14 @@ class NavigationEkf:
     @property
     def converged(self) -> np.ndarray:
         d = np.diagonal(self.cov, axis1=1, axis2=2)
-        return (self.aligned & (self.time_s - self.aligned_s >= CONVERGE_S) & self.pos_valid
-                & (np.sqrt(d[:, 0] + d[:, 1]) < MAX_POS_STD_M) & (np.sqrt(d[:, 6] + d[:, 7]) < MAX_TILT_STD_RAD)
-                & (np.sqrt(d[:, 8]) < MAX_YAW_STD_RAD))
+        return (
+            self.aligned
+            & (self.time_s - self.aligned_s >= CONVERGE_S)
+            & self.pos_valid
+            & (np.sqrt(d[:, 0] + d[:, 1]) < MAX_POS_STD_M)
+            & (np.sqrt(d[:, 6] + d[:, 7]) < MAX_TILT_STD_RAD)
+            & (np.sqrt(d[:, 8]) < MAX_YAW_STD_RAD)
+        )
 
     @property
     def pos_valid(self) -> np.ndarray:
@@ -309,9 +341,17 @@ class NavigationEkf:
 
     def _align(self, imu: ImuDelta, aid: AidingInputs, dt: float) -> None:
         g_err = np.abs(np.sqrt((self.force_lp * self.force_lp).sum(axis=1)) / G_MPS2 - 1.0)
-        ready = (~self.aligned & aid.gps_fresh & aid.gps_3d & imu.valid & aid.mag_fresh & aid.baro_fresh
-                 & np.isfinite(aid.gps_ned_m).all(axis=1) & (self.force_lp_s >= ALIGN_FILTER_S)
-                 & (g_err < ALIGN_G_TOLERANCE))
+        ready = (
+            ~self.aligned
+            & aid.gps_fresh
+            & aid.gps_3d
+            & imu.valid
+            & aid.mag_fresh
+            & aid.baro_fresh
+            & np.isfinite(aid.gps_ned_m).all(axis=1)
+            & (self.force_lp_s >= ALIGN_FILTER_S)
+            & (g_err < ALIGN_G_TOLERANCE)
+        )
         if dt <= 0 or not ready.any():
             return
         rows = np.nonzero(ready)[0]
@@ -330,15 +370,15 @@ class NavigationEkf:
         self.baro_offset_m[rows] = aid.baro_alt_m[rows] - alt
         p0 = np.zeros(self.dim)
         eph = np.maximum(aid.gps_eph_m[rows], self.tuning.gps_pos_min_m)
-        p0[V] = 0.5 ** 2
+        p0[V] = 0.5**2
         p0[TH] = (math.radians(2.0) ** 2, math.radians(2.0) ** 2, math.radians(10.0) ** 2)
-        p0[BA] = 0.2 ** 2
+        p0[BA] = 0.2**2
         p0[BG] = math.radians(0.5) ** 2
         if self.wind:
-            p0[W] = 3.0 ** 2
+            p0[W] = 3.0**2
         cov = np.zeros((len(rows), self.dim, self.dim))
         diag = np.tile(p0, (len(rows), 1))
-        diag[:, 0] = diag[:, 1] = eph ** 2
+        diag[:, 0] = diag[:, 1] = eph**2
         diag[:, 2] = 1.0
         cov[:, np.arange(self.dim), np.arange(self.dim)] = diag
         self.cov[rows] = cov
@@ -372,7 +412,7 @@ class NavigationEkf:
             r_pos = np.maximum(np.nan_to_num(aid.gps_eph_m, nan=1e3), t.gps_pos_min_m) ** 2
             for axis in range(3):
                 y = np.where(gps, aid.gps_vel_ned_mps[:, axis] - v_then[:, axis], 0.0)
-                cov = self._fuse_state(cov, dx, 3 + axis, y, t.gps_vel_noise_mps ** 2, gps)
+                cov = self._fuse_state(cov, dx, 3 + axis, y, t.gps_vel_noise_mps**2, gps)
             for axis in range(2):
                 y = np.where(gps, aid.gps_ned_m[:, axis] - p_then[:, axis], 0.0)
                 cov = self._fuse_state(cov, dx, axis, y, r_pos, gps)
@@ -380,7 +420,7 @@ class NavigationEkf:
         baro = aid.baro_fresh & self.aligned & np.isfinite(aid.baro_alt_m)
         if baro.any():
             z = self._down_of_altitude(aid.baro_alt_m - self.baro_offset_m)
-            cov = self._fuse_state(cov, dx, 2, np.where(baro, z - self.p[:, 2], 0.0), t.baro_noise_m ** 2, baro)
+            cov = self._fuse_state(cov, dx, 2, np.where(baro, z - self.p[:, 2], 0.0), t.baro_noise_m**2, baro)
         r = rotation_matrix(self.q)
         mag = aid.mag_fresh & self.aligned & np.isfinite(aid.mag_body_gauss).all(axis=1)
         if mag.any():
@@ -391,8 +431,9 @@ class NavigationEkf:
             h[:, 0] = -r[:, 2, 0] * r[:, 0, 0] / d
             h[:, 1] = -r[:, 2, 0] * r[:, 1, 0] / d
             h[:, 2] = 1.0
-            cov = self._fuse_row(cov, dx, TH, h, np.where(mag, _wrap(psi_m - e[:, 2]), 0.0), t.heading_noise_rad ** 2,
-                                 mag)
+            cov = self._fuse_row(
+                cov, dx, TH, h, np.where(mag, _wrap(psi_m - e[:, 2]), 0.0), t.heading_noise_rad**2, mag
+            )
         if self.wind:
             tas = aid.indicated_airspeed_mps * np.sqrt(1.225 / np.maximum(aid.air_density_kgpm3, 0.1))
             air = aid.airspeed_fresh & self.aligned & np.isfinite(tas) & (tas > t.airspeed_min_mps)
@@ -403,8 +444,9 @@ class NavigationEkf:
                 h = np.zeros((n, dim))
                 h[:, V] = rel / speed[:, None]
                 h[:, W] = -rel[:, :2] / speed[:, None]
-                cov = self._fuse_row(cov, dx, slice(0, dim), h, np.where(air, tas - speed, 0.0),
-                                     t.airspeed_noise_mps ** 2, air)
+                cov = self._fuse_row(
+                    cov, dx, slice(0, dim), h, np.where(air, tas - speed, 0.0), t.airspeed_noise_mps**2, air
+                )
         self.cov = cov
         self._inject(dx)
 

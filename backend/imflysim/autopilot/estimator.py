@@ -88,10 +88,14 @@ class SensorInputs:
     airspeed_fresh: np.ndarray
     indicated_airspeed_mps: np.ndarray
 
-    def take(self, rows: np.ndarray) -> "SensorInputs":
+    def take(self, rows: np.ndarray) -> SensorInputs:
         """These inputs for ``rows`` only (a group of the shard)."""
-        return SensorInputs(**{f.name: (getattr(self, f.name) if f.name == "imu_dt_s" else getattr(self, f.name)[rows])
-                               for f in fields(self)})
+        return SensorInputs(
+            **{
+                f.name: (getattr(self, f.name) if f.name == "imu_dt_s" else getattr(self, f.name)[rows])
+                for f in fields(self)
+            }
+        )
 
 
 class Estimator(Protocol):
@@ -112,15 +116,17 @@ class TruthEstimator:
         pos = np.stack(self.frame.ned(lat, lon, alt), axis=1)
         return Estimate(
             time_s=time_s,
-            lat_deg=lat, lon_deg=lon, alt_amsl_m=alt,
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_amsl_m=alt,
             pos=pos,
-            vel=states[:, _F["vel_n_mps"]:_F["vel_d_mps"] + 1],
-            euler=states[:, _F["roll_rad"]:_F["yaw_rad"] + 1],
-            rates=states[:, _F["p_radps"]:_F["r_radps"] + 1],
+            vel=states[:, _F["vel_n_mps"] : _F["vel_d_mps"] + 1],
+            euler=states[:, _F["roll_rad"] : _F["yaw_rad"] + 1],
+            rates=states[:, _F["p_radps"] : _F["r_radps"] + 1],
             airspeed=states[:, _F["airspeed_mps"]],
             agl=states[:, _F["alt_agl_m"]],
             on_ground=states[:, _F["on_ground"]] > 0.5,
-            controls=states[:, _F["ctrl0"]:_F["ctrl3"] + 1],
+            controls=states[:, _F["ctrl0"] : _F["ctrl3"] + 1],
             valid=np.isfinite(pos).all(axis=1),
             pos_valid=np.ones(len(lat), dtype=bool),
             initialised=np.ones(len(lat), dtype=bool),
@@ -156,12 +162,27 @@ class EkfEstimator:
             else:
                 gps_ned = lla
             dt = inputs.imu_dt_s
-            ekf.step(time_s, dt, ImuDelta(inputs.imu_dtheta_rad, inputs.imu_dvel_mps, inputs.imu_gyro_radps,
-                                          inputs.imu_valid),
-                     AidingInputs(inputs.gps_fresh, inputs.gps_time_s, gps_ned, inputs.gps_vel_ned_mps,
-                                  inputs.gps_eph_m, inputs.gps_3d, inputs.baro_fresh, inputs.baro_alt_m,
-                                  inputs.air_density_kgpm3, inputs.mag_fresh, inputs.mag_body_gauss,
-                                  inputs.declination_rad, inputs.airspeed_fresh, inputs.indicated_airspeed_mps))
+            ekf.step(
+                time_s,
+                dt,
+                ImuDelta(inputs.imu_dtheta_rad, inputs.imu_dvel_mps, inputs.imu_gyro_radps, inputs.imu_valid),
+                AidingInputs(
+                    inputs.gps_fresh,
+                    inputs.gps_time_s,
+                    gps_ned,
+                    inputs.gps_vel_ned_mps,
+                    inputs.gps_eph_m,
+                    inputs.gps_3d,
+                    inputs.baro_fresh,
+                    inputs.baro_alt_m,
+                    inputs.air_density_kgpm3,
+                    inputs.mag_fresh,
+                    inputs.mag_body_gauss,
+                    inputs.declination_rad,
+                    inputs.airspeed_fresh,
+                    inputs.indicated_airspeed_mps,
+                ),
+            )
             fresh_air = inputs.airspeed_fresh & np.isfinite(inputs.indicated_airspeed_mps)
             self.airspeed_mps = np.where(fresh_air, inputs.indicated_airspeed_mps, self.airspeed_mps)
             has_air = np.isfinite(inputs.indicated_airspeed_mps)
@@ -170,18 +191,31 @@ class EkfEstimator:
             has_air = np.zeros(n, dtype=bool)
         aligned_now = ekf.aligned & (ekf.aligned_s == time_s) & truth.on_ground
         if aligned_now.any():
-            self.terrain_datum_m = np.where(aligned_now, ekf.altitude_amsl_m() - truth.alt_amsl_m,
-                                            self.terrain_datum_m)
+            self.terrain_datum_m = np.where(aligned_now, ekf.altitude_amsl_m() - truth.alt_amsl_m, self.terrain_datum_m)
         pos = ekf.p.copy()
-        lat, lon, alt = (np.asarray(c, dtype=float).reshape(n) for c in self.frame.geodetic(pos[:, 0], pos[:, 1],
-                                                                                             pos[:, 2]))
+        lat, lon, alt = (
+            np.asarray(c, dtype=float).reshape(n) for c in self.frame.geodetic(pos[:, 0], pos[:, 1], pos[:, 2])
+        )
         # the terrain under the vehicle (the autopilot's terrain map), on the estimate's altitude datum
         ground = truth.alt_amsl_m - truth.agl + self.terrain_datum_m
         airspeed = np.where(has_air, self.airspeed_mps, np.hypot(ekf.v[:, 0], ekf.v[:, 1]))
         est = Estimate(
-            time_s=time_s, lat_deg=lat, lon_deg=lon, alt_amsl_m=alt, pos=pos, vel=ekf.v.copy(), euler=ekf.euler(),
-            rates=ekf.rates.copy(), airspeed=airspeed, agl=alt - ground, on_ground=truth.on_ground,
-            controls=truth.controls, valid=ekf.converged, pos_valid=ekf.pos_valid, initialised=ekf.aligned.copy())
+            time_s=time_s,
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_amsl_m=alt,
+            pos=pos,
+            vel=ekf.v.copy(),
+            euler=ekf.euler(),
+            rates=ekf.rates.copy(),
+            airspeed=airspeed,
+            agl=alt - ground,
+            on_ground=truth.on_ground,
+            controls=truth.controls,
+            valid=ekf.converged,
+            pos_valid=ekf.pos_valid,
+            initialised=ekf.aligned.copy(),
+        )
         if self.use_truth.any():
             m = self.use_truth
             for name in ("lat_deg", "lon_deg", "alt_amsl_m", "airspeed", "agl", "valid", "pos_valid", "initialised"):

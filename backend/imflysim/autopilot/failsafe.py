@@ -29,8 +29,11 @@ class BatteryLevel(enum.IntEnum):
 
 
 LEVEL_NAMES = {BatteryLevel.LOW: "low", BatteryLevel.CRITICAL: "critical", BatteryLevel.EMERGENCY: "emergency"}
-_THRESHOLDS = ((BatteryLevel.EMERGENCY, "BAT_EMERGEN_THR"), (BatteryLevel.CRITICAL, "BAT_CRIT_THR"),
-               (BatteryLevel.LOW, "BAT_LOW_THR"))
+_THRESHOLDS = (
+    (BatteryLevel.EMERGENCY, "BAT_EMERGEN_THR"),
+    (BatteryLevel.CRITICAL, "BAT_CRIT_THR"),
+    (BatteryLevel.LOW, "BAT_LOW_THR"),
+)
 _NEXT = {BatteryLevel.OK: "BAT_LOW_THR", BatteryLevel.LOW: "BAT_CRIT_THR", BatteryLevel.CRITICAL: "BAT_EMERGEN_THR"}
 
 

@@ -43,18 +43,46 @@ RUNWAY_STEER_GAIN = 2.0
 PTCH_DAMP_SCALE = 10.0
 """FW_T_PTCH_DAMP acts on the energy-balance-rate error in PX4's normalisation; this maps it to ours."""
 
-_PARAM_ARRAYS = ("NAV_L1_PERIOD", "NAV_L1_DAMPING", "FW_R_LIM", "FW_P_LIM_MAX", "FW_P_LIM_MIN", "FW_THR_TRIM",
-                 "FW_THR_MAX", "FW_THR_MIN", "FW_T_CLMB_MAX", "FW_T_SINK_MAX", "FW_T_SINK_MIN", "FW_T_ALT_TC",
-                 "FW_T_TAS_TC", "FW_T_THR_DAMP", "FW_T_I_GAIN_THR", "FW_T_I_GAIN_PIT", "FW_T_PTCH_DAMP",
-                 "FW_T_SPDWEIGHT", "FW_AIRSPD_MIN", "FW_AIRSPD_MAX", "FW_TKO_PITCH_MIN", "FW_LND_ANG")
+_PARAM_ARRAYS = (
+    "NAV_L1_PERIOD",
+    "NAV_L1_DAMPING",
+    "FW_R_LIM",
+    "FW_P_LIM_MAX",
+    "FW_P_LIM_MIN",
+    "FW_THR_TRIM",
+    "FW_THR_MAX",
+    "FW_THR_MIN",
+    "FW_T_CLMB_MAX",
+    "FW_T_SINK_MAX",
+    "FW_T_SINK_MIN",
+    "FW_T_ALT_TC",
+    "FW_T_TAS_TC",
+    "FW_T_THR_DAMP",
+    "FW_T_I_GAIN_THR",
+    "FW_T_I_GAIN_PIT",
+    "FW_T_PTCH_DAMP",
+    "FW_T_SPDWEIGHT",
+    "FW_AIRSPD_MIN",
+    "FW_AIRSPD_MAX",
+    "FW_TKO_PITCH_MIN",
+    "FW_LND_ANG",
+)
 
 INNER_LOOP_GAINS: tuple[tuple[str, str, float], ...] = (
-    ("ap/fw/r-tc-s", "FW_R_TC", 1.0), ("ap/fw/p-tc-s", "FW_P_TC", 1.0),
-    ("ap/fw/rr-p", "FW_RR_P", 1.0), ("ap/fw/rr-i", "FW_RR_I", 1.0), ("ap/fw/rr-ff", "FW_RR_FF", 1.0),
-    ("ap/fw/pr-p", "FW_PR_P", 1.0), ("ap/fw/pr-i", "FW_PR_I", 1.0), ("ap/fw/pr-ff", "FW_PR_FF", 1.0),
-    ("ap/fw/yr-p", "FW_YR_P", 1.0), ("ap/fw/yr-ff", "FW_YR_FF", 1.0),
-    ("ap/fw/r-rmax-radps", "FW_R_RMAX", math.pi / 180), ("ap/fw/p-rmax-pos-radps", "FW_P_RMAX_POS", math.pi / 180),
-    ("ap/fw/p-rmax-neg-radps", "FW_P_RMAX_NEG", math.pi / 180), ("ap/fw/airspd-trim-mps", "FW_AIRSPD_TRIM", 1.0),
+    ("ap/fw/r-tc-s", "FW_R_TC", 1.0),
+    ("ap/fw/p-tc-s", "FW_P_TC", 1.0),
+    ("ap/fw/rr-p", "FW_RR_P", 1.0),
+    ("ap/fw/rr-i", "FW_RR_I", 1.0),
+    ("ap/fw/rr-ff", "FW_RR_FF", 1.0),
+    ("ap/fw/pr-p", "FW_PR_P", 1.0),
+    ("ap/fw/pr-i", "FW_PR_I", 1.0),
+    ("ap/fw/pr-ff", "FW_PR_FF", 1.0),
+    ("ap/fw/yr-p", "FW_YR_P", 1.0),
+    ("ap/fw/yr-ff", "FW_YR_FF", 1.0),
+    ("ap/fw/r-rmax-radps", "FW_R_RMAX", math.pi / 180),
+    ("ap/fw/p-rmax-pos-radps", "FW_P_RMAX_POS", math.pi / 180),
+    ("ap/fw/p-rmax-neg-radps", "FW_P_RMAX_NEG", math.pi / 180),
+    ("ap/fw/airspd-trim-mps", "FW_AIRSPD_TRIM", 1.0),
 )
 """The PX4 parameters imfly_fw's inner loops (``aircraft/imfly_fw/Systems/imfly_fw_autopilot.xml``, inside JSBSim)
 take: ``(JSBSim property, PX4 name, scale)``, property value = parameter value × scale. The one table: the
@@ -119,7 +147,8 @@ class FixedWingGroup(Group):
         self.course[k] = course_rad
 
     def set_approach(self, k: int, a: np.ndarray, land_point: np.ndarray, ground_z: float, start_z: float) -> None:
-        """A straight-in approach a → land point, its glide slope down to ``ground_z`` from no higher than ``start_z``."""
+        """A straight-in approach a → land point, its glide slope down to ``ground_z`` from no higher than
+        ``start_z``."""
         self.prev[k], self.nxt[k] = a[:2], land_point[:2]
         self.land_z[k] = ground_z
         self.start_z[k] = start_z
@@ -138,8 +167,11 @@ class FixedWingGroup(Group):
         cand = est.on_ground & (est.airspeed < 8.0) & (np.abs(est.vel[:, 2]) < 1.0)
         self.landed_t = np.where(cand, self.landed_t + dt, 0.0)
         ground_ctl = np.isin(self.ctl, ON_GROUND)
-        self.landed = np.where(est.on_ground & ground_ctl & (self.ctl != RUNWAY) & (self.ctl != ROLLOUT), True,
-                               (self.landed & est.on_ground) | (self.landed_t >= LANDED_TRIGGER_S))
+        self.landed = np.where(
+            est.on_ground & ground_ctl & (self.ctl != RUNWAY) & (self.ctl != ROLLOUT),
+            True,
+            (self.landed & est.on_ground) | (self.landed_t >= LANDED_TRIGGER_S),
+        )
         self.landed &= est.on_ground | (self.ctl == IDLE)
 
     # -- lateral guidance
@@ -157,7 +189,7 @@ class FixedWingGroup(Group):
         ap = pos - a
         along = ap[:, 0] * u[:, 0] + ap[:, 1] * u[:, 1]
         xt = _cross(u, ap)
-        ahead = np.sqrt(np.maximum(l1 ** 2 - xt ** 2, 0.0))
+        ahead = np.sqrt(np.maximum(l1**2 - xt**2, 0.0))
         point = a + (along + ahead)[:, None] * u
         dist_a = np.hypot(ap[:, 0], ap[:, 1])
         behind = (dist_a > l1) & (along < -0.7071 * dist_a)
@@ -166,7 +198,7 @@ class FixedWingGroup(Group):
         lp = point - pos
         eta = np.arctan2(_cross(v, lp), v[:, 0] * lp[:, 0] + v[:, 1] * lp[:, 1])
         eta = np.clip(eta, -math.pi / 2, math.pi / 2)
-        return k_l1 * gs ** 2 / l1 * np.sin(eta)
+        return k_l1 * gs**2 / l1 * np.sin(eta)
 
     def _loiter(self, pos, v, gs, p):
         c, r, d = self.loiter_c, self.loiter_r, self.loiter_dir
@@ -178,8 +210,11 @@ class FixedWingGroup(Group):
         v_rad = v[:, 0] * uc[:, 0] + v[:, 1] * uc[:, 1]
         v_tan = v[:, 0] * tangent[:, 0] + v[:, 1] * tangent[:, 1]
         omega = 2 * math.pi / p["NAV_L1_PERIOD"]
-        acc = d * (np.maximum(v_tan, 0.0) ** 2 / np.maximum(0.5 * r, r + xt) + omega ** 2 * xt
-                   + 2 * p["NAV_L1_DAMPING"] * omega * v_rad)
+        acc = d * (
+            np.maximum(v_tan, 0.0) ** 2 / np.maximum(0.5 * r, r + xt)
+            + omega**2 * xt
+            + 2 * p["NAV_L1_DAMPING"] * omega * v_rad
+        )
         # far outside: head for the tangent point
         ratio = p["NAV_L1_DAMPING"] * p["NAV_L1_PERIOD"] / math.pi
         l1 = np.maximum(ratio * gs, 10.0)
@@ -190,7 +225,7 @@ class FixedWingGroup(Group):
             tp = c + r[:, None] * np.stack([uc[:, 0] * ca - uc[:, 1] * sa, uc[:, 0] * sa + uc[:, 1] * ca], axis=1)
             lp = tp - pos
             eta = np.clip(np.arctan2(_cross(v, lp), v[:, 0] * lp[:, 0] + v[:, 1] * lp[:, 1]), -math.pi / 2, math.pi / 2)
-            acc = np.where(far, 4.0 * p["NAV_L1_DAMPING"] ** 2 * gs ** 2 / l1 * np.sin(eta), acc)
+            acc = np.where(far, 4.0 * p["NAV_L1_DAMPING"] ** 2 * gs**2 / l1 * np.sin(eta), acc)
         return acc
 
     def control(self, est, dt):
@@ -214,7 +249,7 @@ class FixedWingGroup(Group):
         # -- vertical: TECS
         h = -est.pos[:, 2]
         h_sp = -self.alt_z
-        app = (ctl == APPROACH)
+        app = ctl == APPROACH
         on_slope = np.zeros(self.n, dtype=bool)
         if app.any():
             u = self.nxt - self.prev
@@ -232,7 +267,9 @@ class FixedWingGroup(Group):
         hdot_sp = np.clip((h_sp - h) / p["FW_T_ALT_TC"], -p["FW_T_SINK_MAX"], p["FW_T_CLMB_MAX"])
         # on the glide slope: its sink rate as feed-forward (PX4's height-rate feed-forward)
         slope_rate = gs * np.tan(np.radians(p["FW_LND_ANG"]))
-        hdot_sp = np.where(on_slope, np.clip(-slope_rate + (h_sp - h) / p["FW_T_ALT_TC"], -p["FW_T_SINK_MAX"], 0.5), hdot_sp)
+        hdot_sp = np.where(
+            on_slope, np.clip(-slope_rate + (h_sp - h) / p["FW_T_ALT_TC"], -p["FW_T_SINK_MAX"], 0.5), hdot_sp
+        )
         v_sp = np.clip(self.airspd_sp, p["FW_AIRSPD_MIN"], p["FW_AIRSPD_MAX"])
         vdot_sp = np.clip((v_sp - est.airspeed) / p["FW_T_TAS_TC"], -2.0, 2.0)
         ste_sp = G * hdot_sp + V * vdot_sp
@@ -242,18 +279,24 @@ class FixedWingGroup(Group):
         seb = G * hdot * (2.0 - w) - V * self.vdot * w
         ste_max, ste_min = G * p["FW_T_CLMB_MAX"], -G * p["FW_T_SINK_MIN"]
         trim = p["FW_THR_TRIM"]
-        thr_ff = np.where(ste_sp >= 0, trim + ste_sp / ste_max * (p["FW_THR_MAX"] - trim),
-                          trim + ste_sp / -ste_min * (trim - p["FW_THR_MIN"]))
+        thr_ff = np.where(
+            ste_sp >= 0,
+            trim + ste_sp / ste_max * (p["FW_THR_MAX"] - trim),
+            trim + ste_sp / -ste_min * (trim - p["FW_THR_MIN"]),
+        )
         to_thr = (p["FW_THR_MAX"] - p["FW_THR_MIN"]) / (ste_max - ste_min)
         ste_err = ste_sp - ste
         gps_fail = ctl == GPS_FAIL
         flying = self.armed & ((ctl == PATH) | loit | app | gps_fail)
-        self.thr_int = np.where(flying, np.clip(self.thr_int + ste_err * p["FW_T_I_GAIN_THR"] * to_thr * dt, -0.3, 0.3), self.thr_int)
+        self.thr_int = np.where(
+            flying, np.clip(self.thr_int + ste_err * p["FW_T_I_GAIN_THR"] * to_thr * dt, -0.3, 0.3), self.thr_int
+        )
         thr = np.clip(thr_ff + ste_err * p["FW_T_THR_DAMP"] * to_thr + self.thr_int, p["FW_THR_MIN"], p["FW_THR_MAX"])
         seb_err = seb_sp - seb
         to_pitch = 1.0 / (V * G)
-        self.pitch_int = np.where(flying, np.clip(self.pitch_int + seb_err * p["FW_T_I_GAIN_PIT"] * to_pitch * dt, -0.3, 0.3),
-                                  self.pitch_int)
+        self.pitch_int = np.where(
+            flying, np.clip(self.pitch_int + seb_err * p["FW_T_I_GAIN_PIT"] * to_pitch * dt, -0.3, 0.3), self.pitch_int
+        )
         pitch = (seb_sp + seb_err * p["FW_T_PTCH_DAMP"] * PTCH_DAMP_SCALE) * to_pitch + self.pitch_int
         pitch = np.clip(pitch, np.radians(p["FW_P_LIM_MIN"]), np.radians(p["FW_P_LIM_MAX"]))
         # -- phases outside TECS
@@ -351,8 +394,9 @@ class FixedWingAutopilot(Autopilot):
         self._set_ctl(PATH)
 
     def _loiter_at(self, center: np.ndarray, z: float, radius: float | None = None, direction: float = 1.0) -> None:
-        self.group.set_loiter(self.k, center, z, max(radius or self.params["NAV_LOITER_RAD"], 20.0),
-                              1.0 if direction >= 0 else -1.0)
+        self.group.set_loiter(
+            self.k, center, z, max(radius or self.params["NAV_LOITER_RAD"], 20.0), 1.0 if direction >= 0 else -1.0
+        )
         self._set_ctl(LOITER)
 
     def _ahead(self, distance: float) -> np.ndarray:
@@ -661,7 +705,12 @@ class FixedWingAutopilot(Autopilot):
             return "no offboard setpoint"
         if sp.body_rates_radps is not None and sp.attitude_wxyz is None:
             return "fixed wing offboard does not take body rates (send an attitude, position or velocity)"
-        if sp.position_ned_m is None and sp.velocity_ned_mps is None and sp.global_position is None and sp.attitude_wxyz is None:
+        if (
+            sp.position_ned_m is None
+            and sp.velocity_ned_mps is None
+            and sp.global_position is None
+            and sp.attitude_wxyz is None
+        ):
             return "offboard setpoint has no position, velocity or attitude"
         return ""
 
@@ -669,9 +718,12 @@ class FixedWingAutopilot(Autopilot):
         self.phase = Phase.OFFBOARD
         if sp.attitude_wxyz is not None:
             w, x, y, z = sp.attitude_wxyz
-            self.group.set_attitude(self.k, math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
-                                    math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
-                                    self.params["FW_THR_TRIM"] if sp.thrust is None else sp.thrust)
+            self.group.set_attitude(
+                self.k,
+                math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+                math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
+                self.params["FW_THR_TRIM"] if sp.thrust is None else sp.thrust,
+            )
             self._set_ctl(ATT)
             return ""
         pos = None

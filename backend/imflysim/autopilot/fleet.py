@@ -55,26 +55,46 @@ class EstimateTable:
             a.flags.writeable = False
 
     @staticmethod
-    def empty(n: int) -> "EstimateTable":
-        return EstimateTable(np.zeros(n, np.int8), np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan),
-                             np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.zeros(n, bool), np.zeros(n, bool),
-                             np.full(n, np.nan), np.full(n, np.nan))
+    def empty(n: int) -> EstimateTable:
+        return EstimateTable(
+            np.zeros(n, np.int8),
+            np.full(n, np.nan),
+            np.full(n, np.nan),
+            np.full(n, np.nan),
+            np.full((n, 3), np.nan),
+            np.full((n, 3), np.nan),
+            np.zeros(n, bool),
+            np.zeros(n, bool),
+            np.full(n, np.nan),
+            np.full(n, np.nan),
+        )
 
     def node(self, index: int) -> dict | None:
         """One node's estimate for the REST API (``None``: no autopilot)."""
         if self.kind[index] == 0:
             return None
         nan_none = lambda v: None if not np.isfinite(v) else float(v)  # noqa: E731
-        return {"source": self.KINDS[int(self.kind[index])], "lat_deg": nan_none(self.lat_deg[index]),
-                "lon_deg": nan_none(self.lon_deg[index]), "alt_amsl_m": nan_none(self.alt_amsl_m[index]),
-                "vel_ned_mps": [nan_none(v) for v in self.vel_ned_mps[index]],
-                "euler_deg": [nan_none(np.degrees(v)) for v in self.euler_rad[index]],
-                "converged": bool(self.valid[index]), "position_valid": bool(self.pos_valid[index])}
+        return {
+            "source": self.KINDS[int(self.kind[index])],
+            "lat_deg": nan_none(self.lat_deg[index]),
+            "lon_deg": nan_none(self.lon_deg[index]),
+            "alt_amsl_m": nan_none(self.alt_amsl_m[index]),
+            "vel_ned_mps": [nan_none(v) for v in self.vel_ned_mps[index]],
+            "euler_deg": [nan_none(np.degrees(v)) for v in self.euler_rad[index]],
+            "converged": bool(self.valid[index]),
+            "position_valid": bool(self.pos_valid[index]),
+        }
 
 
 class Fleet:
-    def __init__(self, members: list[Member], n_rows: int, ref: tuple[float, float, float], period_s: float = 1 / 30,
-                 terrain=None):
+    def __init__(
+        self,
+        members: list[Member],
+        n_rows: int,
+        ref: tuple[float, float, float],
+        period_s: float = 1 / 30,
+        terrain=None,
+    ):
         self.n_rows = n_rows
         mc = [m for m in members if m.model.type == "multicopter"]
         fw = [m for m in members if m.model.type == "fixed_wing"]
@@ -89,8 +109,11 @@ class Fleet:
         for g in self.groups:
             for k, row in enumerate(g.rows.tolist()):
                 self._by_row[row] = (g, k)
-        self._whole = len(self.groups) == 1 and self.groups[0].n == n_rows and bool(
-            (self.groups[0].rows == np.arange(n_rows)).all())
+        self._whole = (
+            len(self.groups) == 1
+            and self.groups[0].n == n_rows
+            and bool((self.groups[0].rows == np.arange(n_rows)).all())
+        )
         """One group holding every row in order: its columns are the shard's table as they are."""
         self._steady: dict[str, np.ndarray] = {}
         self._steady_version = -1
@@ -157,8 +180,11 @@ class Fleet:
             if g.status_version != self._steady_version:  # copied only when written (snapshots share them)
                 self._steady = {name: column.copy() for name, column in g.status_steady().items()}
                 self._steady_version = g.status_version
-            return AutopilotTable(**self._steady, **{name: column.copy() for name, column in g.status_moving().items()},
-                                  infeasible_reasons=g.infeasible_reasons())
-        return AutopilotTable.assemble(self.n_rows, [(g.rows, g.status_columns(), g.infeasible_reasons())
-                                                     for g in self.groups])
-
+            return AutopilotTable(
+                **self._steady,
+                **{name: column.copy() for name, column in g.status_moving().items()},
+                infeasible_reasons=g.infeasible_reasons(),
+            )
+        return AutopilotTable.assemble(
+            self.n_rows, [(g.rows, g.status_columns(), g.infeasible_reasons()) for g in self.groups]
+        )

@@ -38,8 +38,16 @@ from imflysim.physics.fdm import FIELD_INDEX as _F
 class Member:
     """What the group needs to know about one vehicle (plain data from the shard)."""
 
-    def __init__(self, row: int, node_id: str, model, fdm, airborne: bool,
-                 estimator: EstimatorKind = EstimatorKind.TRUTH, gps_delay_s: float = 0.0):
+    def __init__(
+        self,
+        row: int,
+        node_id: str,
+        model,
+        fdm,
+        airborne: bool,
+        estimator: EstimatorKind = EstimatorKind.TRUTH,
+        gps_delay_s: float = 0.0,
+    ):
         self.row, self.node_id, self.model, self.fdm, self.airborne = row, node_id, model, fdm, airborne
         self.estimator = EstimatorKind(estimator)
         """``ekf`` needs the node's sensors (the shard only says so when it has them)."""
@@ -63,8 +71,9 @@ class Group:
         if all(use_truth):
             self.estimator = TruthEstimator(self.frame)
         else:
-            self.estimator = EkfEstimator(self.frame, [m.gps_delay_s for m in members], period_s, use_truth,
-                                          wind=not self.multicopter)
+            self.estimator = EkfEstimator(
+                self.frame, [m.gps_delay_s for m in members], period_s, use_truth, wind=not self.multicopter
+            )
         self.t = 0.0
         self.started = np.zeros(n, dtype=bool)
         """Vehicles whose estimate has aligned: home and local origin are set (``Autopilot.start``)."""
@@ -104,8 +113,11 @@ class Group:
         self.of_last_t = np.full(n, -math.inf)
         self.of_loss = np.full(n, 1.0)
         self.w_battery = np.zeros(n, dtype=bool)
-        self.battery = BatteryBank(n, self.multicopter, np.array(
-            [m.model.electric_power_max_w or default_power_max_w(self.multicopter) for m in members]))
+        self.battery = BatteryBank(
+            n,
+            self.multicopter,
+            np.array([m.model.electric_power_max_w or default_power_max_w(self.multicopter) for m in members]),
+        )
         self.bat_override = np.full(n, math.nan)
         self.bat_next = np.full(n, -math.inf)
         self.bat_eff = np.ones(n)
@@ -296,12 +308,13 @@ class Group:
         """
         runs = self._row_runs
         if len(runs) == 1:
-            return table[runs[0][0]:runs[0][1]].copy()
+            return table[runs[0][0] : runs[0][1]].copy()
         return np.concatenate([table[a:b] for a, b in runs])
 
     # -- the outer step
-    def step(self, states: np.ndarray, t: float, dt: float, alive: np.ndarray,
-             inputs: SensorInputs | None = None) -> None:
+    def step(
+        self, states: np.ndarray, t: float, dt: float, alive: np.ndarray, inputs: SensorInputs | None = None
+    ) -> None:
         self.t = t
         est = self.estimator.estimate(states, t, None if inputs is None else inputs.take(self.rows))
         self.est = est
@@ -310,8 +323,11 @@ class Group:
             for k, v in enumerate(vehicles):
                 if v.planned_home is None:
                     row = states[k]
-                    v.planned_home = Home(float(row[_F["lat_deg"]]), float(row[_F["lon_deg"]]),
-                                          float(row[_F["alt_amsl_m"]] - row[_F["alt_agl_m"]]))
+                    v.planned_home = Home(
+                        float(row[_F["lat_deg"]]),
+                        float(row[_F["lon_deg"]]),
+                        float(row[_F["alt_amsl_m"]] - row[_F["alt_agl_m"]]),
+                    )
         begin = ~self.started & est.initialised
         if begin.any():
             self.started |= begin
@@ -405,7 +421,8 @@ class Group:
         b = self.battery
         est = self.est
         return {
-            "landed": self.landed, "alive": self.alive,
+            "landed": self.landed,
+            "alive": self.alive,
             "estimate_valid": est.valid if est is not None else np.zeros(self.n, bool),
             "battery": np.stack([b.voltage_v, b.current_a, self.battery_remaining(), b.consumed_mah], axis=1),
         }
@@ -413,13 +430,24 @@ class Group:
     def status_steady(self) -> dict[str, np.ndarray]:
         """The columns written only through the command surface (their changes bump :attr:`status_version`)."""
         return {
-            "mode": self.mode_code, "vehicle_type": self._vehicle_type, "armed": self.armed, "direct": self.direct,
-            "phase": self.phase_code, "item_phase": self.item_phase_code,
-            "arm_without_gps": self.arm_params["COM_ARM_WO_GPS"], "battery_low": self.arm_params["BAT_LOW_THR"],
-            "battery_level": self.battery_level, "home": self.home_geo, "local_origin": self.origin_geo,
-            "mission_count": self.mission_count, "mission_current": self.mission_cur,
-            "mission_state": self.mission_state, "mission_infeasible": self.mission_infeasible,
-            "mission_version": self.mission_version, "boot_time_s": self.boot_t, "param_count": self._param_count,
+            "mode": self.mode_code,
+            "vehicle_type": self._vehicle_type,
+            "armed": self.armed,
+            "direct": self.direct,
+            "phase": self.phase_code,
+            "item_phase": self.item_phase_code,
+            "arm_without_gps": self.arm_params["COM_ARM_WO_GPS"],
+            "battery_low": self.arm_params["BAT_LOW_THR"],
+            "battery_level": self.battery_level,
+            "home": self.home_geo,
+            "local_origin": self.origin_geo,
+            "mission_count": self.mission_count,
+            "mission_current": self.mission_cur,
+            "mission_state": self.mission_state,
+            "mission_infeasible": self.mission_infeasible,
+            "mission_version": self.mission_version,
+            "boot_time_s": self.boot_t,
+            "param_count": self._param_count,
         }
 
     def infeasible_reasons(self) -> dict[int, str]:

@@ -49,18 +49,34 @@ SUPPORTED = NAV_COMMANDS | {NAV_RETURN_TO_LAUNCH, NAV_DELAY, DO_JUMP, DO_CHANGE_
 IGNORED = {
     176,  # DO_SET_MODE
     179,  # DO_SET_HOME
-    183, 184,  # DO_SET_SERVO, DO_REPEAT_SERVO
+    183,
+    184,  # DO_SET_SERVO, DO_REPEAT_SERVO
     189,  # DO_LAND_START
-    201, 203, 205, 206,  # DO_SET_ROI, DO_DIGICAM_CONTROL, DO_MOUNT_CONTROL, DO_SET_CAM_TRIGG_DIST
+    201,
+    203,
+    205,
+    206,  # DO_SET_ROI, DO_DIGICAM_CONTROL, DO_MOUNT_CONTROL, DO_SET_CAM_TRIGG_DIST
     214,  # DO_SET_CAM_TRIGG_INTERVAL
     530,  # SET_CAMERA_MODE (QGroundControl's surveys start with one)
-    2000, 2001, 2500, 2501,  # image / video capture
+    2000,
+    2001,
+    2500,
+    2501,  # image / video capture
 }
 """Accepted and stepped over (no payloads or gimbals in the simulation yet)."""
 
-NAMES = {NAV_WAYPOINT: "NAV_WAYPOINT", NAV_LOITER_UNLIM: "NAV_LOITER_UNLIM", NAV_LOITER_TURNS: "NAV_LOITER_TURNS",
-         NAV_LOITER_TIME: "NAV_LOITER_TIME", NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH", NAV_LAND: "NAV_LAND",
-         NAV_TAKEOFF: "NAV_TAKEOFF", NAV_DELAY: "NAV_DELAY", DO_JUMP: "DO_JUMP", DO_CHANGE_SPEED: "DO_CHANGE_SPEED"}
+NAMES = {
+    NAV_WAYPOINT: "NAV_WAYPOINT",
+    NAV_LOITER_UNLIM: "NAV_LOITER_UNLIM",
+    NAV_LOITER_TURNS: "NAV_LOITER_TURNS",
+    NAV_LOITER_TIME: "NAV_LOITER_TIME",
+    NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH",
+    NAV_LAND: "NAV_LAND",
+    NAV_TAKEOFF: "NAV_TAKEOFF",
+    NAV_DELAY: "NAV_DELAY",
+    DO_JUMP: "DO_JUMP",
+    DO_CHANGE_SPEED: "DO_CHANGE_SPEED",
+}
 COMMAND_IDS = {v: k for k, v in NAMES.items()}
 
 FRAME_GLOBAL = {0, 5}  # AMSL
@@ -100,7 +116,9 @@ def validate_mission(items: list[MissionItem]) -> str:
                 return f"{describe(it)}: repeat count {it.param2:g} must be -1 (forever) or ≥ 0"
         if it.command == DO_CHANGE_SPEED and not (math.isfinite(it.param2)):
             return f"{describe(it)}: speed is not finite"
-        if it.command in (NAV_LOITER_TIME, NAV_LOITER_TURNS, NAV_DELAY) and not (math.isfinite(it.param1) and it.param1 >= 0):
+        if it.command in (NAV_LOITER_TIME, NAV_LOITER_TURNS, NAV_DELAY) and not (
+            math.isfinite(it.param1) and it.param1 >= 0
+        ):
             return f"{describe(it)}: param1 must be ≥ 0"
     return ""
 
@@ -122,7 +140,6 @@ def item_amsl(item: MissionItem, home_alt_amsl_m: float, ground_alt_amsl_m: floa
     if item.frame in FRAME_TERRAIN:
         return ground_alt_amsl_m + item.alt_m
     return home_alt_amsl_m + item.alt_m
-
 
 
 TAKEOFF_LAND_REQUIRED = {

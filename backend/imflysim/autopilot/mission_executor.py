@@ -76,8 +76,13 @@ class MissionExecutor:
 
     def _publish(self) -> None:
         v = self.vehicle
-        v.group.set_mission_status(v.k, count=len(self.items), current=self.current, state=self.progress.state,
-                                   infeasible=bool(self.infeasible))
+        v.group.set_mission_status(
+            v.k,
+            count=len(self.items),
+            current=self.current,
+            state=self.progress.state,
+            infeasible=bool(self.infeasible),
+        )
 
     def _set_current(self, seq: int) -> None:
         """Make ``seq`` the current item (reported: MISSION_CURRENT)."""
@@ -118,8 +123,10 @@ class MissionExecutor:
             alt = it.alt_m if it is not None and it.command == M.NAV_TAKEOFF else None
             if alt is None:
                 nav = next((i for i in self.items[first:] if i.command in M.NAV_COMMANDS), None)
-                alt = max(v.params["MIS_TAKEOFF_ALT"],
-                          (nav.alt_m if nav is not None and nav.frame in M.FRAME_RELATIVE else 0.0))
+                alt = max(
+                    v.params["MIS_TAKEOFF_ALT"],
+                    (nav.alt_m if nav is not None and nav.frame in M.FRAME_RELATIVE else 0.0),
+                )
             v._enter_takeoff(alt, then_mission=True)
             if it is not None and it.command == M.NAV_TAKEOFF:
                 v._event("mission_current", first)
@@ -247,11 +254,17 @@ class MissionExecutor:
 
         fixed_wing = v.vehicle_type == "fixed_wing"
         return M.Feasibility(
-            fixed_wing=fixed_wing, landed=v.landed, home_alt_amsl_m=home.alt_amsl_m,
-            ground_alt_amsl_m=float(g.est.alt_amsl_m[k] - g.est.agl[k]), first_wp_max_m=p["MIS_DIST_1WP"],
-            acceptance_radius_m=p["NAV_ACC_RAD"], land_angle_deg=p["FW_LND_ANG"] if fixed_wing else 0.0,
-            takeoff_land_req=int(p["MIS_TKO_LAND_REQ"]), offset_from_home_m=offset_from_home_m,
-            distance_from_home_m=distance_from_home_m)
+            fixed_wing=fixed_wing,
+            landed=v.landed,
+            home_alt_amsl_m=home.alt_amsl_m,
+            ground_alt_amsl_m=float(g.est.alt_amsl_m[k] - g.est.agl[k]),
+            first_wp_max_m=p["MIS_DIST_1WP"],
+            acceptance_radius_m=p["NAV_ACC_RAD"],
+            land_angle_deg=p["FW_LND_ANG"] if fixed_wing else 0.0,
+            takeoff_land_req=int(p["MIS_TKO_LAND_REQ"]),
+            offset_from_home_m=offset_from_home_m,
+            distance_from_home_m=distance_from_home_m,
+        )
 
     def clear(self) -> CommandResult:
         v = self.vehicle

@@ -73,10 +73,18 @@ def _position(value: float, command: int, index: int, source: str, where: str, g
     if math.isfinite(value):
         return value
     if command in NAV_COMMANDS or math.isinf(value):
-        why = ("QGroundControl writes null for a value it could not compute, e.g. an altitude above terrain "
-               "without terrain data" if given == "null" else "it is not a number")
-        raise MissionFileError(source, where, f"{POSITION_FIELDS[index]} is {given} in a {command_name(command)} "
-                                              f"item, which flies to that position ({why}); give the value")
+        why = (
+            "QGroundControl writes null for a value it could not compute, e.g. an altitude above terrain "
+            "without terrain data"
+            if given == "null"
+            else "it is not a number"
+        )
+        raise MissionFileError(
+            source,
+            where,
+            f"{POSITION_FIELDS[index]} is {given} in a {command_name(command)} "
+            f"item, which flies to that position ({why}); give the value",
+        )
     return value if index == 2 else 0.0  # unused by this command: lat/lon travel as integers, altitude as a float
 
 
@@ -87,8 +95,20 @@ def _param(value: float, source: str, where: str) -> float:
 
 
 # -- WPL ------------------------------------------------------------------------------------
-_WPL_FIELDS = ("seq", "current", "frame", "command", "param1", "param2", "param3", "param4",
-               "latitude", "longitude", "altitude", "autocontinue")
+_WPL_FIELDS = (
+    "seq",
+    "current",
+    "frame",
+    "command",
+    "param1",
+    "param2",
+    "param3",
+    "param4",
+    "latitude",
+    "longitude",
+    "altitude",
+    "autocontinue",
+)
 
 
 def _num(text: str, source: str, where: str, name: str) -> float:
@@ -127,18 +147,34 @@ def read_wpl(text: str, source: str = "<waypoints>") -> MissionFileContent:
             if all(math.isfinite(x) for x in (lat, lon, alt)) and not (lat == 0 and lon == 0):
                 home = (lat, lon, alt)
             if command != NAV_WAYPOINT:
-                notes.append(f"{where} (seq 0, {command_name(command)}) is read as the planned home position, as "
-                             f"QGroundControl and Mission Planner read a WPL file's seq 0; it is not flown")
+                notes.append(
+                    f"{where} (seq 0, {command_name(command)}) is read as the planned home position, as "
+                    f"QGroundControl and Mission Planner read a WPL file's seq 0; it is not flown"
+                )
             continue
         for idx in range(4, 8):
             v[idx] = _param(v[idx], source, f"{where}, field {_WPL_FIELDS[idx]}")
-        lat, lon, alt = (_position(v[8 + k], command, k, source, f"{where}, field {POSITION_FIELDS[k]}", fields[8 + k])
-                         for k in range(3))
+        lat, lon, alt = (
+            _position(v[8 + k], command, k, source, f"{where}, field {POSITION_FIELDS[k]}", fields[8 + k])
+            for k in range(3)
+        )
         if command == DO_JUMP and home_line_seen:
             v[4] -= 1  # jump targets count the home line; the items start after it
-        items.append(MissionItem(seq=len(items), command=command, frame=int(v[2]), param1=v[4], param2=v[5],
-                                 param3=v[6], param4=v[7], lat_deg=lat, lon_deg=lon, alt_m=alt,
-                                 autocontinue=bool(int(v[11]))))
+        items.append(
+            MissionItem(
+                seq=len(items),
+                command=command,
+                frame=int(v[2]),
+                param1=v[4],
+                param2=v[5],
+                param3=v[6],
+                param4=v[7],
+                lat_deg=lat,
+                lon_deg=lon,
+                alt_m=alt,
+                autocontinue=bool(int(v[11])),
+            )
+        )
     _check(items, source)
     return MissionFileContent(items, home, notes)
 
@@ -164,16 +200,23 @@ def _plan_params(it: dict, source: str, where: str) -> list[tuple[object, str]]:
         if not isinstance(coordinate, list) or len(coordinate) != 3:
             raise MissionFileError(source, f"{where}.coordinate", "must be a list [lat, lon, alt]")
         if not isinstance(params, list) or len(params) != 4:
-            raise MissionFileError(source, f"{where}.params", "with a coordinate, params must be a list of 4 numbers "
-                                                              "[p1, p2, p3, p4] (QGroundControl's older item form)")
+            raise MissionFileError(
+                source,
+                f"{where}.params",
+                "with a coordinate, params must be a list of 4 numbers "
+                "[p1, p2, p3, p4] (QGroundControl's older item form)",
+            )
         paths = [f"{where}.params[{j}]" for j in range(4)] + [f"{where}.coordinate[{j}]" for j in range(3)]
         return list(zip(params + coordinate, paths))
     if "params" not in it:
         raise MissionFileError(source, f"{where}.params", "missing")
     params = it["params"]
     if not isinstance(params, list) or len(params) != 7:
-        raise MissionFileError(source, f"{where}.params", "must be a list of 7 numbers [p1, p2, p3, p4, lat, lon, alt] "
-                                                          "(or 4, with a coordinate [lat, lon, alt])")
+        raise MissionFileError(
+            source,
+            f"{where}.params",
+            "must be a list of 7 numbers [p1, p2, p3, p4, lat, lon, alt] (or 4, with a coordinate [lat, lon, alt])",
+        )
     return [(p, f"{where}.params[{j}]") for j, p in enumerate(params)]
 
 
@@ -198,9 +241,19 @@ def _simple_item(it, source: str, where: str, seq: int) -> Parsed:
     jump_id = it.get("doJumpId")
     if jump_id is not None and (not isinstance(jump_id, int) or isinstance(jump_id, bool)):
         raise MissionFileError(source, f"{where}.doJumpId", f"{jump_id!r} is not an integer")
-    item = MissionItem(seq=seq, command=cmd, frame=frame, param1=vals[0], param2=vals[1], param3=vals[2],
-                       param4=vals[3], lat_deg=vals[4], lon_deg=vals[5], alt_m=vals[6],
-                       autocontinue=bool(it.get("autoContinue", True)))
+    item = MissionItem(
+        seq=seq,
+        command=cmd,
+        frame=frame,
+        param1=vals[0],
+        param2=vals[1],
+        param3=vals[2],
+        param4=vals[3],
+        lat_deg=vals[4],
+        lon_deg=vals[5],
+        alt_m=vals[6],
+        autocontinue=bool(it.get("autoContinue", True)),
+    )
     return item, jump_id, where
 
 
@@ -210,18 +263,28 @@ def _complex_items(it: dict, source: str, where: str, first_seq: int, notes: lis
     transect = it.get("TransectStyleComplexItem")
     saved = transect.get("Items") if isinstance(transect, dict) else None
     if isinstance(saved, list):
-        out = [_simple_item(sub, source, f"{where}.TransectStyleComplexItem.Items[{j}]", first_seq + j)
-               for j, sub in enumerate(saved)]
-        notes.append(f"{where} ({kind}): flown as the {len(out)} items QGroundControl saved with it "
-                     f"(TransectStyleComplexItem.Items); its polygon and camera settings are not read")
+        out = [
+            _simple_item(sub, source, f"{where}.TransectStyleComplexItem.Items[{j}]", first_seq + j)
+            for j, sub in enumerate(saved)
+        ]
+        notes.append(
+            f"{where} ({kind}): flown as the {len(out)} items QGroundControl saved with it "
+            f"(TransectStyleComplexItem.Items); its polygon and camera settings are not read"
+        )
         return out
     if isinstance(transect, dict):
-        raise MissionFileError(source, f"{where}.TransectStyleComplexItem.Items",
-                               f"missing: this {kind} has no saved items (QGroundControl saves them with the plan; "
-                               f"open and save it again in QGroundControl)")
-    raise MissionFileError(source, f"{where}.complexItemType",
-                           f"{kind} is not supported: QGroundControl saves only its settings, no items to fly "
-                           f"(convert it to waypoints in QGroundControl)")
+        raise MissionFileError(
+            source,
+            f"{where}.TransectStyleComplexItem.Items",
+            f"missing: this {kind} has no saved items (QGroundControl saves them with the plan; "
+            f"open and save it again in QGroundControl)",
+        )
+    raise MissionFileError(
+        source,
+        f"{where}.complexItemType",
+        f"{kind} is not supported: QGroundControl saves only its settings, no items to fly "
+        f"(convert it to waypoints in QGroundControl)",
+    )
 
 
 def _plan_home(mission: dict, source: str, prefix: str) -> Home | None:
@@ -244,12 +307,18 @@ def read_plan(text: str, source: str = "<plan>") -> MissionFileContent:
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise MissionFileError(source, f"line {exc.lineno}, column {exc.colno}", f"JSON syntax error: {exc.msg}") from None
+        raise MissionFileError(
+            source, f"line {exc.lineno}, column {exc.colno}", f"JSON syntax error: {exc.msg}"
+        ) from None
     if isinstance(data, dict) and "fileType" not in data and "items" in data:
         # a pre-.plan QGroundControl .mission file: the mission object itself
         if data.get("version") != 2:
-            raise MissionFileError(source, "version", f"QGroundControl .mission version {data.get('version')!r} is "
-                                                      f"not supported (2 is; open it in QGroundControl, save as .plan)")
+            raise MissionFileError(
+                source,
+                "version",
+                f"QGroundControl .mission version {data.get('version')!r} is "
+                f"not supported (2 is; open it in QGroundControl, save as .plan)",
+            )
         mission, prefix = data, ""
     elif not isinstance(data, dict) or data.get("fileType") != "Plan":
         raise MissionFileError(source, "fileType", "not a QGroundControl plan (fileType must be 'Plan')")
@@ -314,7 +383,23 @@ def format_wpl(items: list[MissionItem], home: Home) -> str:
     out = ["QGC WPL 110", f"0\t1\t0\t16\t0\t0\t0\t0\t{lat:.8f}\t{lon:.8f}\t{alt:.3f}\t1"]
     for it in items:
         p1 = it.param1 + 1 if it.command == DO_JUMP else it.param1  # jump targets count the home line
-        out.append("\t".join(str(x) for x in (it.seq + 1, 0, it.frame, it.command, p1, it.param2, it.param3,
-                                              it.param4, f"{it.lat_deg:.8f}", f"{it.lon_deg:.8f}", f"{it.alt_m:.3f}",
-                                              int(it.autocontinue))))
+        out.append(
+            "\t".join(
+                str(x)
+                for x in (
+                    it.seq + 1,
+                    0,
+                    it.frame,
+                    it.command,
+                    p1,
+                    it.param2,
+                    it.param3,
+                    it.param4,
+                    f"{it.lat_deg:.8f}",
+                    f"{it.lon_deg:.8f}",
+                    f"{it.alt_m:.3f}",
+                    int(it.autocontinue),
+                )
+            )
+        )
     return "\n".join(out) + "\n"

@@ -19,12 +19,12 @@ import math
 
 import numpy as np
 
-from imflysim.frames import wrap_pi
 from imflysim.autopilot import mission as M
 from imflysim.autopilot.group import Group
 from imflysim.autopilot.interface import FlightMode, MissionItem, OffboardSetpoint
 from imflysim.autopilot.phases import ItemPhase, Phase
 from imflysim.autopilot.vehicle import Autopilot
+from imflysim.frames import wrap_pi
 
 G = 9.80665
 
@@ -34,19 +34,47 @@ IDLE_THRUST = 0.05
 """Motor idle when armed on the ground (PX4 spins the motors at idle when armed)."""
 LANDED_TRIGGER_S = 0.5
 
-_PARAM_ARRAYS = ("MPC_XY_P", "MPC_Z_P", "MPC_XY_VEL_P_ACC", "MPC_XY_VEL_I_ACC", "MPC_XY_VEL_D_ACC", "MPC_Z_VEL_P_ACC",
-                 "MPC_Z_VEL_I_ACC", "MPC_Z_VEL_D_ACC", "MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN",
-                 "MPC_TKO_SPEED", "MPC_LAND_SPEED", "MPC_LAND_ALT1", "MPC_LAND_ALT2", "MPC_THR_HOVER", "MPC_THR_MIN",
-                 "MPC_THR_MAX", "MPC_TILTMAX_AIR", "MPC_ACC_HOR", "MPC_YAWRAUTO_MAX", "MC_YAW_P", "LNDMC_Z_VEL_MAX",
-                 "LNDMC_XY_VEL_MAX", "MC_YAWRATE_MAX")
+_PARAM_ARRAYS = (
+    "MPC_XY_P",
+    "MPC_Z_P",
+    "MPC_XY_VEL_P_ACC",
+    "MPC_XY_VEL_I_ACC",
+    "MPC_XY_VEL_D_ACC",
+    "MPC_Z_VEL_P_ACC",
+    "MPC_Z_VEL_I_ACC",
+    "MPC_Z_VEL_D_ACC",
+    "MPC_XY_VEL_MAX",
+    "MPC_Z_VEL_MAX_UP",
+    "MPC_Z_VEL_MAX_DN",
+    "MPC_TKO_SPEED",
+    "MPC_LAND_SPEED",
+    "MPC_LAND_ALT1",
+    "MPC_LAND_ALT2",
+    "MPC_THR_HOVER",
+    "MPC_THR_MIN",
+    "MPC_THR_MAX",
+    "MPC_TILTMAX_AIR",
+    "MPC_ACC_HOR",
+    "MPC_YAWRAUTO_MAX",
+    "MC_YAW_P",
+    "LNDMC_Z_VEL_MAX",
+    "LNDMC_XY_VEL_MAX",
+    "MC_YAWRATE_MAX",
+)
 
 _GAIN_PROPERTIES = (  # (JSBSim property, parameter, scale)
-    ("ap/mc/roll-p", "MC_ROLL_P", 1.0), ("ap/mc/pitch-p", "MC_PITCH_P", 1.0),
-    ("ap/mc/rollrate-p", "MC_ROLLRATE_P", 1.0), ("ap/mc/rollrate-i", "MC_ROLLRATE_I", 1.0),
-    ("ap/mc/rollrate-d", "MC_ROLLRATE_D", 1.0), ("ap/mc/pitchrate-p", "MC_PITCHRATE_P", 1.0),
-    ("ap/mc/pitchrate-i", "MC_PITCHRATE_I", 1.0), ("ap/mc/pitchrate-d", "MC_PITCHRATE_D", 1.0),
-    ("ap/mc/yawrate-p", "MC_YAWRATE_P", 1.0), ("ap/mc/yawrate-i", "MC_YAWRATE_I", 1.0),
-    ("ap/mc/rollrate-max-radps", "MC_ROLLRATE_MAX", math.pi / 180), ("ap/mc/pitchrate-max-radps", "MC_PITCHRATE_MAX", math.pi / 180),
+    ("ap/mc/roll-p", "MC_ROLL_P", 1.0),
+    ("ap/mc/pitch-p", "MC_PITCH_P", 1.0),
+    ("ap/mc/rollrate-p", "MC_ROLLRATE_P", 1.0),
+    ("ap/mc/rollrate-i", "MC_ROLLRATE_I", 1.0),
+    ("ap/mc/rollrate-d", "MC_ROLLRATE_D", 1.0),
+    ("ap/mc/pitchrate-p", "MC_PITCHRATE_P", 1.0),
+    ("ap/mc/pitchrate-i", "MC_PITCHRATE_I", 1.0),
+    ("ap/mc/pitchrate-d", "MC_PITCHRATE_D", 1.0),
+    ("ap/mc/yawrate-p", "MC_YAWRATE_P", 1.0),
+    ("ap/mc/yawrate-i", "MC_YAWRATE_I", 1.0),
+    ("ap/mc/rollrate-max-radps", "MC_ROLLRATE_MAX", math.pi / 180),
+    ("ap/mc/pitchrate-max-radps", "MC_PITCHRATE_MAX", math.pi / 180),
 )
 
 
@@ -80,8 +108,10 @@ class MulticopterGroup(Group):
         key = tuple(id(self.p[n]) for n in ("MPC_XY_VEL_P_ACC",)) + (self._gain_version,)
         if self._gains_key != key:
             p = self.p
-            self._gains = tuple(np.stack([p[f"MPC_XY_VEL_{g}_ACC"], p[f"MPC_XY_VEL_{g}_ACC"], p[f"MPC_Z_VEL_{g}_ACC"]], axis=1)
-                                for g in ("P", "I", "D"))
+            self._gains = tuple(
+                np.stack([p[f"MPC_XY_VEL_{g}_ACC"], p[f"MPC_XY_VEL_{g}_ACC"], p[f"MPC_Z_VEL_{g}_ACC"]], axis=1)
+                for g in ("P", "I", "D")
+            )
             self._gains_key = key
         return self._gains
 
@@ -250,10 +280,14 @@ class MulticopterGroup(Group):
         byz = bzx * bxy - bzy * bxx
         roll = np.arctan2(byz, bzz)
         pitch = -np.arcsin(np.clip(bxz, -1.0, 1.0))
-        yawrate = np.clip(p["MC_YAW_P"] * wrap_pi(yaw_sp - yaw), -np.radians(p["MPC_YAWRAUTO_MAX"]),
-                          np.radians(p["MPC_YAWRAUTO_MAX"]))
-        yawrate = np.where(np.isnan(self.yawrate_cmd), yawrate,
-                           np.clip(self.yawrate_cmd, -np.radians(p["MC_YAWRATE_MAX"]), np.radians(p["MC_YAWRATE_MAX"])))
+        yawrate = np.clip(
+            p["MC_YAW_P"] * wrap_pi(yaw_sp - yaw), -np.radians(p["MPC_YAWRAUTO_MAX"]), np.radians(p["MPC_YAWRAUTO_MAX"])
+        )
+        yawrate = np.where(
+            np.isnan(self.yawrate_cmd),
+            yawrate,
+            np.clip(self.yawrate_cmd, -np.radians(p["MC_YAWRATE_MAX"]), np.radians(p["MC_YAWRATE_MAX"])),
+        )
         # -- modes that bypass the cascade
         roll = np.where(is_att, self.att_cmd[:, 0], roll)
         pitch = np.where(is_att, self.att_cmd[:, 1], pitch)
@@ -568,8 +602,13 @@ class MulticopterAutopilot(Autopilot):
     def _check_offboard(self, sp: OffboardSetpoint | None) -> str:
         if sp is None:
             return "no offboard setpoint"
-        if (sp.position_ned_m is None and sp.velocity_ned_mps is None and sp.global_position is None
-                and sp.attitude_wxyz is None and sp.body_rates_radps is None):
+        if (
+            sp.position_ned_m is None
+            and sp.velocity_ned_mps is None
+            and sp.global_position is None
+            and sp.attitude_wxyz is None
+            and sp.body_rates_radps is None
+        ):
             return "offboard setpoint has no position, velocity, attitude or rates"
         return ""
 

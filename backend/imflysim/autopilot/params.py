@@ -41,24 +41,95 @@ def _i(name, default, lo, hi, desc, group=COMMON):
 
 PARAMS: tuple[ParamDef, ...] = (
     # -- navigator / mission / return (common) ------------------------------------------
-    _f("NAV_ACC_RAD", 10.0, 0.05, 200.0, "m", "Acceptance radius: horizontal distance at which a waypoint counts as reached (a waypoint's param2 overrides it)"),
+    _f(
+        "NAV_ACC_RAD",
+        10.0,
+        0.05,
+        200.0,
+        "m",
+        "Acceptance radius: horizontal distance at which a waypoint counts as reached "
+        "(a waypoint's param2 overrides it)",
+    ),
     _f("NAV_MC_ALT_RAD", 0.8, 0.05, 200.0, "m", "Multicopter altitude acceptance radius", MC),
     _f("NAV_FW_ALT_RAD", 10.0, 0.05, 200.0, "m", "Fixed-wing altitude acceptance radius", FW),
-    _f("NAV_LOITER_RAD", 80.0, 25.0, 1000.0, "m", "Loiter radius (fixed wing): Hold, Return and loiter items without a radius", FW),
+    _f(
+        "NAV_LOITER_RAD",
+        80.0,
+        25.0,
+        1000.0,
+        "m",
+        "Loiter radius (fixed wing): Hold, Return and loiter items without a radius",
+        FW,
+    ),
     _f("NAV_L1_PERIOD", 20.0, 7.0, 50.0, "s", "L1 period: the path-following controller's response time", FW),
     _f("NAV_L1_DAMPING", 0.75, 0.6, 0.9, "", "L1 damping", FW),
-    _f("MIS_TAKEOFF_ALT", 2.5, 0.0, 80.0, "m", "Minimum take-off altitude above home (Takeoff mode; missions started on the ground without takeoff)"),
+    _f(
+        "MIS_TAKEOFF_ALT",
+        2.5,
+        0.0,
+        80.0,
+        "m",
+        "Minimum take-off altitude above home (Takeoff mode; missions started on the ground without takeoff)",
+    ),
     _f("MIS_DIST_1WP", 900.0, 0.0, 10000.0, "m", "Farthest first waypoint from home; farther: not flown (0: off)"),
     _i("MIS_TKO_LAND_REQ", 0, 0, 4, "Mission needs 0 nothing, 1 a takeoff, 2 a landing, 3 both, 4 both or neither"),
-    _f("RTL_RETURN_ALT", 60.0, 0.0, 150.0, "m", "Return altitude above home: the vehicle climbs to it (if lower) before flying home"),
-    _f("RTL_DESCEND_ALT", 30.0, 2.0, 100.0, "m", "Return descend altitude above home: loiter/hover altitude before landing"),
-    _f("RTL_LAND_DELAY", 0.0, -1.0, 300.0, "s", "Return: time to wait at RTL_DESCEND_ALT before landing (-1: wait forever)"),
-    _i("RTL_TYPE", 0, 0, 1, "Return type (fixed wing): 0 return home and land straight in along the take-off direction (or loiter when RTL_LAND_DELAY is -1), 1 return home and loiter"),
+    _f(
+        "RTL_RETURN_ALT",
+        60.0,
+        0.0,
+        150.0,
+        "m",
+        "Return altitude above home: the vehicle climbs to it (if lower) before flying home",
+    ),
+    _f(
+        "RTL_DESCEND_ALT",
+        30.0,
+        2.0,
+        100.0,
+        "m",
+        "Return descend altitude above home: loiter/hover altitude before landing",
+    ),
+    _f(
+        "RTL_LAND_DELAY",
+        0.0,
+        -1.0,
+        300.0,
+        "s",
+        "Return: time to wait at RTL_DESCEND_ALT before landing (-1: wait forever)",
+    ),
+    _i(
+        "RTL_TYPE",
+        0,
+        0,
+        1,
+        "Return type (fixed wing): 0 return home and land straight in along the take-off direction "
+        "(or loiter when RTL_LAND_DELAY is -1), 1 return home and loiter",
+    ),
     _f("COM_DISARM_LAND", 2.0, -1.0, 20.0, "s", "Time after landing before the vehicle disarms itself (-1: never)"),
-    _f("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "Offboard loss timeout: no setpoint for this long (simulated time) switches to Hold"),
+    _f(
+        "COM_OF_LOSS_T",
+        1.0,
+        0.0,
+        60.0,
+        "s",
+        "Offboard loss timeout: no setpoint for this long (simulated time) switches to Hold",
+    ),
     _i("COM_ARM_WO_GPS", 0, 0, 1, "Allow arming without a position estimate (0: refuse)"),
-    _i("COM_LOW_BAT_ACT", 0, 0, 3, "Low-battery action: 0 warn, 2 land at critical, 3 return at critical and land at emergency"),
-    _f("BAT_LOW_THR", 0.15, 0.12, 0.5, "", "Battery low threshold (fraction remaining): warning, and arming is refused below it"),
+    _i(
+        "COM_LOW_BAT_ACT",
+        0,
+        0,
+        3,
+        "Low-battery action: 0 warn, 2 land at critical, 3 return at critical and land at emergency",
+    ),
+    _f(
+        "BAT_LOW_THR",
+        0.15,
+        0.12,
+        0.5,
+        "",
+        "Battery low threshold (fraction remaining): warning, and arming is refused below it",
+    ),
     _f("BAT_CRIT_THR", 0.07, 0.05, 0.25, "", "Battery critical threshold (fraction remaining)"),
     _f("BAT_EMERGEN_THR", 0.05, 0.03, 0.1, "", "Battery emergency threshold (fraction remaining)"),
     _f("BAT1_CAPACITY", 5000.0, -1.0, 100000.0, "mAh", "Battery capacity"),
@@ -76,12 +147,28 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("MPC_Z_VEL_I_ACC", 2.0, 0.2, 3.0, "1/s²", "Vertical velocity I gain", MC),
     _f("MPC_Z_VEL_D_ACC", 0.0, 0.0, 2.0, "", "Vertical velocity D gain", MC),
     _f("MPC_XY_CRUISE", 5.0, 3.0, 20.0, "m/s", "Horizontal cruise speed in missions and Return", MC),
-    _f("MPC_XY_VEL_MAX", 12.0, 0.0, 20.0, "m/s", "Maximum horizontal speed (bounds every horizontal velocity setpoint)", MC),
+    _f(
+        "MPC_XY_VEL_MAX",
+        12.0,
+        0.0,
+        20.0,
+        "m/s",
+        "Maximum horizontal speed (bounds every horizontal velocity setpoint)",
+        MC,
+    ),
     _f("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "m/s", "Maximum climb rate", MC),
     _f("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "m/s", "Maximum descent rate", MC),
     _f("MPC_TKO_SPEED", 1.5, 1.0, 5.0, "m/s", "Take-off climb rate", MC),
     _f("MPC_LAND_SPEED", 0.7, 0.6, 3.0, "m/s", "Landing descent rate (below MPC_LAND_ALT2)", MC),
-    _f("MPC_LAND_ALT1", 10.0, 0.0, 122.0, "m", "Altitude above home below which the descent slows towards MPC_LAND_SPEED", MC),
+    _f(
+        "MPC_LAND_ALT1",
+        10.0,
+        0.0,
+        122.0,
+        "m",
+        "Altitude above home below which the descent slows towards MPC_LAND_SPEED",
+        MC,
+    ),
     _f("MPC_LAND_ALT2", 5.0, 0.0, 122.0, "m", "Altitude above home below which the descent is MPC_LAND_SPEED", MC),
     _f("MPC_THR_HOVER", 0.5, 0.1, 0.8, "", "Hover thrust (normalised collective)", MC),
     _f("MPC_THR_MIN", 0.12, 0.05, 0.5, "", "Minimum collective thrust in flight", MC),
@@ -144,42 +231,84 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("FW_LND_AIRSPD", 12.0, 0.5, 40.0, "m/s", "Landing approach airspeed", FW),
     _f("FW_TKO_PITCH_MIN", 10.0, 0.0, 45.0, "deg", "Take-off climb-out pitch", FW),
     _f("FW_TKO_AIRSPD", 12.0, 0.5, 40.0, "m/s", "Take-off rotation airspeed (runway)", FW),
-    _f("FW_CLMBOUT_DIFF", 10.0, 0.0, 150.0, "m", "Climb-out altitude above the runway with the pitch held at FW_TKO_PITCH_MIN", FW),
+    _f(
+        "FW_CLMBOUT_DIFF",
+        10.0,
+        0.0,
+        150.0,
+        "m",
+        "Climb-out altitude above the runway with the pitch held at FW_TKO_PITCH_MIN",
+        FW,
+    ),
 )
 
 _BY_NAME = {p.name: p for p in PARAMS}
 
 AIRFRAME_DEFAULTS: dict[str, dict[str, float]] = {
     # tuned to the models in aircraft/ (aircraft/README.md): cruise, stall, climb, trim throttle
-    "imfly_fw": {"FW_AIRSPD_TRIM": 17.0, "FW_AIRSPD_MIN": 12.0, "FW_AIRSPD_MAX": 24.0, "FW_AIRSPD_STALL": 10.0,
-                 "FW_THR_TRIM": 0.33, "FW_T_CLMB_MAX": 3.0, "FW_T_SINK_MIN": 2.0, "FW_LND_AIRSPD": 13.0,
-                 "FW_TKO_AIRSPD": 12.0, "MIS_TAKEOFF_ALT": 30.0, "BAT1_N_CELLS": 4, "BAT1_CAPACITY": 5000.0},
-    "imfly_quad": {"MPC_THR_HOVER": 0.51, "BAT1_N_CELLS": 3, "BAT1_CAPACITY": 4000.0,
-                   "NAV_ACC_RAD": 2.0},  # PX4's multicopter default (ROMFS rc.mc_defaults)
+    "imfly_fw": {
+        "FW_AIRSPD_TRIM": 17.0,
+        "FW_AIRSPD_MIN": 12.0,
+        "FW_AIRSPD_MAX": 24.0,
+        "FW_AIRSPD_STALL": 10.0,
+        "FW_THR_TRIM": 0.33,
+        "FW_T_CLMB_MAX": 3.0,
+        "FW_T_SINK_MIN": 2.0,
+        "FW_LND_AIRSPD": 13.0,
+        "FW_TKO_AIRSPD": 12.0,
+        "MIS_TAKEOFF_ALT": 30.0,
+        "BAT1_N_CELLS": 4,
+        "BAT1_CAPACITY": 5000.0,
+    },
+    "imfly_quad": {
+        "MPC_THR_HOVER": 0.51,
+        "BAT1_N_CELLS": 3,
+        "BAT1_CAPACITY": 4000.0,
+        "NAV_ACC_RAD": 2.0,
+    },  # PX4's multicopter default (ROMFS rc.mc_defaults)
     # the ALFA airframe (aircraft/README.md "carbonz_t28"): speeds and throttle measured on the model, ALFA's cruise
-    "carbonz_t28": {"FW_AIRSPD_TRIM": 16.0,  # ALFA's commanded cruise airspeed
-                    "FW_AIRSPD_STALL": 10.5,  # the model's 1 g stall, 10.3 m/s (CLmax 1.30)
-                    "FW_AIRSPD_MIN": 13.0,  # 1.25 x stall
-                    "FW_AIRSPD_MAX": 22.0,  # the model's fastest level trim
-                    "FW_THR_TRIM": 0.13,  # the model's level trim at 16 m/s
-                    "FW_T_CLMB_MAX": 5.0, "FW_T_SINK_MIN": 2.0,  # the model: idle glide at 16 m/s sinks 2.0 m/s
-                    "FW_TKO_AIRSPD": 12.0, "FW_LND_AIRSPD": 13.0,  # 1.15 and 1.25 x stall
-                    "MIS_TAKEOFF_ALT": 30.0,
-                    "BAT1_N_CELLS": 6, "BAT1_CAPACITY": 5000.0},  # E-flite's 6S 5000 mAh pack
+    "carbonz_t28": {
+        "FW_AIRSPD_TRIM": 16.0,  # ALFA's commanded cruise airspeed
+        "FW_AIRSPD_STALL": 10.5,  # the model's 1 g stall, 10.3 m/s (CLmax 1.30)
+        "FW_AIRSPD_MIN": 13.0,  # 1.25 x stall
+        "FW_AIRSPD_MAX": 22.0,  # the model's fastest level trim
+        "FW_THR_TRIM": 0.13,  # the model's level trim at 16 m/s
+        "FW_T_CLMB_MAX": 5.0,
+        "FW_T_SINK_MIN": 2.0,  # the model: idle glide at 16 m/s sinks 2.0 m/s
+        "FW_TKO_AIRSPD": 12.0,
+        "FW_LND_AIRSPD": 13.0,  # 1.15 and 1.25 x stall
+        "MIS_TAKEOFF_ALT": 30.0,
+        "BAT1_N_CELLS": 6,
+        "BAT1_CAPACITY": 5000.0,
+    },  # E-flite's 6S 5000 mAh pack
     # the NanoBench airframe (aircraft/README.md "crazyflie21"): a 27 g quadrotor flown in a motion-capture room
-    "crazyflie21": {"MPC_THR_HOVER": 0.8,  # PX4's maximum; the model hovers at 0.797 on 3.7 V
-                    # PX4's rate gains (an F450's, as imfly_quad's) over the Crazyflie's ~3.6 x larger angular
-                    # acceleration per unit of normalised torque: derived, not tuned
-                    "MC_ROLLRATE_P": 0.04, "MC_ROLLRATE_I": 0.05, "MC_ROLLRATE_D": 0.0008,
-                    "MC_PITCHRATE_P": 0.04, "MC_PITCHRATE_I": 0.05, "MC_PITCHRATE_D": 0.0008,
-                    "MC_YAWRATE_P": 0.05, "MC_YAWRATE_I": 0.02,
-                    "MPC_XY_P": 2.0, "MPC_XY_VEL_P_ACC": 4.5,  # tuned on NanoBench B2 (docs/validation.md)
-                    "MPC_XY_CRUISE": 3.0,  # PX4's minimum; the model's thrust/weight is 1.5 on a 3.7 V cell
-                    "MPC_Z_VEL_MAX_UP": 1.0, "MPC_Z_VEL_MAX_DN": 0.5, "MPC_TKO_SPEED": 1.0, "MPC_LAND_SPEED": 0.6,
-                    "MPC_LAND_ALT1": 1.0, "MPC_LAND_ALT2": 0.5,  # a room, not a field
-                    "MIS_TAKEOFF_ALT": 1.0,  # NanoBench's flights are at 1 m
-                    "NAV_ACC_RAD": 0.2, "NAV_MC_ALT_RAD": 0.1,
-                    "BAT1_N_CELLS": 1, "BAT1_CAPACITY": 250.0},  # Bitcraze's 250 mAh 1S LiPo
+    "crazyflie21": {
+        "MPC_THR_HOVER": 0.8,  # PX4's maximum; the model hovers at 0.797 on 3.7 V
+        # PX4's rate gains (an F450's, as imfly_quad's) over the Crazyflie's ~3.6 x larger angular
+        # acceleration per unit of normalised torque: derived, not tuned
+        "MC_ROLLRATE_P": 0.04,
+        "MC_ROLLRATE_I": 0.05,
+        "MC_ROLLRATE_D": 0.0008,
+        "MC_PITCHRATE_P": 0.04,
+        "MC_PITCHRATE_I": 0.05,
+        "MC_PITCHRATE_D": 0.0008,
+        "MC_YAWRATE_P": 0.05,
+        "MC_YAWRATE_I": 0.02,
+        "MPC_XY_P": 2.0,
+        "MPC_XY_VEL_P_ACC": 4.5,  # tuned on NanoBench B2 (docs/validation.md)
+        "MPC_XY_CRUISE": 3.0,  # PX4's minimum; the model's thrust/weight is 1.5 on a 3.7 V cell
+        "MPC_Z_VEL_MAX_UP": 1.0,
+        "MPC_Z_VEL_MAX_DN": 0.5,
+        "MPC_TKO_SPEED": 1.0,
+        "MPC_LAND_SPEED": 0.6,
+        "MPC_LAND_ALT1": 1.0,
+        "MPC_LAND_ALT2": 0.5,  # a room, not a field
+        "MIS_TAKEOFF_ALT": 1.0,  # NanoBench's flights are at 1 m
+        "NAV_ACC_RAD": 0.2,
+        "NAV_MC_ALT_RAD": 0.1,
+        "BAT1_N_CELLS": 1,
+        "BAT1_CAPACITY": 250.0,
+    },  # Bitcraze's 250 mAh 1S LiPo
 }
 
 
@@ -221,8 +350,16 @@ class ParamStore:
             if i is None:
                 return None
             d = self.defs[i]
-        return ParamInfo(d.name, d.type, self.values[d.name], self.defaults[d.name], d.min, d.max,
-                         d.description + (f" [{d.unit}]" if d.unit else ""), self._index[d.name])
+        return ParamInfo(
+            d.name,
+            d.type,
+            self.values[d.name],
+            self.defaults[d.name],
+            d.min,
+            d.max,
+            d.description + (f" [{d.unit}]" if d.unit else ""),
+            self._index[d.name],
+        )
 
     def list(self) -> list[ParamInfo]:
         return [self.info(i) for i in range(len(self.defs))]

@@ -78,8 +78,9 @@ LANDED_STATES = (LandedState.ON_GROUND, LandedState.IN_AIR, LandedState.TAKEOFF,
 """:func:`landed_states` codes → states."""
 
 
-def landed_states(mode_code: np.ndarray, phase_code: np.ndarray, item_phase_code: np.ndarray, landed: np.ndarray,
-                  armed: np.ndarray) -> np.ndarray:
+def landed_states(
+    mode_code: np.ndarray, phase_code: np.ndarray, item_phase_code: np.ndarray, landed: np.ndarray, armed: np.ndarray
+) -> np.ndarray:
     """MAV_LANDED_STATE of every vehicle, as :data:`LANDED_STATES` codes.
 
     On the ground: TAKEOFF when armed in Takeoff (about to lift off), else ON_GROUND. In the
@@ -87,8 +88,11 @@ def landed_states(mode_code: np.ndarray, phase_code: np.ndarray, item_phase_code
     while Takeoff climbs, else IN_AIR.
     """
     takeoff_mode = mode_code == MODE_CODES[FlightMode.TAKEOFF]
-    landing = ((mode_code == MODE_CODES[FlightMode.LAND]) | (phase_code == PHASE_CODES[Phase.LAND])
-               | (item_phase_code == ITEM_PHASE_CODES[ItemPhase.LAND]))
+    landing = (
+        (mode_code == MODE_CODES[FlightMode.LAND])
+        | (phase_code == PHASE_CODES[Phase.LAND])
+        | (item_phase_code == ITEM_PHASE_CODES[ItemPhase.LAND])
+    )
     air = np.where(landing, 3, np.where(takeoff_mode & (phase_code == PHASE_CODES[Phase.CLIMB]), 2, 1))
     ground = np.where(armed & takeoff_mode, 2, 0)
     return np.where(landed, ground, air).astype(np.int8)

@@ -97,18 +97,19 @@ class AutopilotTable:
 
     # -- building -------------------------------------------------------------------------
     @staticmethod
-    def empty(n: int) -> "AutopilotTable":
+    def empty(n: int) -> AutopilotTable:
         """``n`` nodes, none with an autopilot."""
         return AutopilotTable(**{f.name: default(n) for f, default in zip(_ARRAY_FIELDS, _DEFAULTS)})
 
     @staticmethod
-    def gather(n: int, parts: list[tuple[np.ndarray, "AutopilotTable"]]) -> "AutopilotTable":
+    def gather(n: int, parts: list[tuple[np.ndarray, AutopilotTable]]) -> AutopilotTable:
         """The table of ``n`` rows from ``(rows, table)`` parts (the shards of a swarm)."""
-        return AutopilotTable.assemble(n, [(rows, {name: getattr(t, name) for name in COLUMNS}, t.infeasible_reasons)
-                                           for rows, t in parts])
+        return AutopilotTable.assemble(
+            n, [(rows, {name: getattr(t, name) for name in COLUMNS}, t.infeasible_reasons) for rows, t in parts]
+        )
 
     @staticmethod
-    def assemble(n: int, parts: list[tuple[np.ndarray, dict[str, np.ndarray], dict[int, str]]]) -> "AutopilotTable":
+    def assemble(n: int, parts: list[tuple[np.ndarray, dict[str, np.ndarray], dict[int, str]]]) -> AutopilotTable:
         """The table of ``n`` rows from ``(rows, columns, infeasible reasons by part row)`` parts (copied)."""
         columns = {f.name: default(n) for f, default in zip(_ARRAY_FIELDS, _DEFAULTS)}
         reasons: dict[int, str] = {}
@@ -120,8 +121,12 @@ class AutopilotTable:
         return AutopilotTable(**columns, infeasible_reasons=reasons)
 
     @staticmethod
-    def from_statuses(statuses: list[AutopilotStatus | None], time_s: float, param_counts: list[int] | None = None,
-                      mission_versions: list[int] | None = None) -> "AutopilotTable":
+    def from_statuses(
+        statuses: list[AutopilotStatus | None],
+        time_s: float,
+        param_counts: list[int] | None = None,
+        mission_versions: list[int] | None = None,
+    ) -> AutopilotTable:
         """A table that reports the given statuses (``None``: no autopilot) — for doubles of an autopilot
         (``mavlink/testing.py``). The derived columns are taken from the statuses, not derived."""
         n = len(statuses)
@@ -153,8 +158,11 @@ class AutopilotTable:
             cols["param_count"][i] = param_counts[i] if param_counts else 0
             cols["mission_version"][i] = mission_versions[i] if mission_versions else 0
         table = AutopilotTable(**cols)
-        for name, column in (("landed_state", landed_state), ("system_status", system_status),
-                             ("arm_check", arm_check)):
+        for name, column in (
+            ("landed_state", landed_state),
+            ("system_status", system_status),
+            ("arm_check", arm_check),
+        ):
             column.flags.writeable = False
             object.__setattr__(table, name, column)  # in place of the cached derivation
         return table
@@ -171,17 +179,28 @@ class AutopilotTable:
     def system_status(self) -> np.ndarray:
         """int8 index into :data:`SYSTEM_STATUSES`: emergency once crashed, critical from the
         critical battery level, active when armed, else standby."""
-        out = np.where(~self.alive, 3, np.where(self.battery_level >= _CRITICAL_LEVEL, 2,
-                                                np.where(self.armed, 1, 0))).astype(np.int8)
+        out = np.where(
+            ~self.alive, 3, np.where(self.battery_level >= _CRITICAL_LEVEL, 2, np.where(self.armed, 1, 0))
+        ).astype(np.int8)
         out.flags.writeable = False
         return out
 
     @functools.cached_property
     def arm_check(self) -> np.ndarray:
         """int8 ``arming.ArmCheck``: the first preflight check that fails (0: ready to arm)."""
-        out = arming.checks(self.mode, self.alive, self.direct, ~np.isnan(self.home[:, 0]), self.estimate_valid,
-                            self.arm_without_gps, self.battery[:, 2], self.battery_low, self.mission_count,
-                            self.mission_infeasible, self.landed)
+        out = arming.checks(
+            self.mode,
+            self.alive,
+            self.direct,
+            ~np.isnan(self.home[:, 0]),
+            self.estimate_valid,
+            self.arm_without_gps,
+            self.battery[:, 2],
+            self.battery_low,
+            self.mission_count,
+            self.mission_infeasible,
+            self.landed,
+        )
         out.flags.writeable = False
         return out
 
@@ -199,8 +218,12 @@ class AutopilotTable:
 
     def not_ready_reason(self, index: int) -> str:
         check = int(self.arm_check[index])
-        return arming.reason(arming.ArmCheck(check), float(self.battery[index, 2]), int(self.mode[index]),
-                             self.infeasible_reasons.get(index, ""))
+        return arming.reason(
+            arming.ArmCheck(check),
+            float(self.battery[index, 2]),
+            int(self.mode[index]),
+            self.infeasible_reasons.get(index, ""),
+        )
 
     def status(self, index: int, time_s: float) -> AutopilotStatus | None:
         """Node ``index``'s status at simulated time ``time_s`` (``None``: no autopilot)."""
@@ -249,16 +272,27 @@ def _as_slice(indices: np.ndarray):
 
 _ARRAY_FIELDS = [f for f in dataclasses.fields(AutopilotTable) if f.name != "infeasible_reasons"]
 _DEFAULTS = {
-    "mode": lambda n: np.full(n, -1, np.int8), "vehicle_type": lambda n: np.zeros(n, np.int8),
-    "armed": lambda n: np.zeros(n, bool), "landed": lambda n: np.ones(n, bool), "alive": lambda n: np.ones(n, bool),
-    "direct": lambda n: np.zeros(n, bool), "phase": lambda n: np.zeros(n, np.int8),
-    "item_phase": lambda n: np.zeros(n, np.int8), "estimate_valid": lambda n: np.zeros(n, bool),
-    "arm_without_gps": lambda n: np.zeros(n), "battery_low": lambda n: np.zeros(n),
-    "battery_level": lambda n: np.zeros(n, np.int8), "battery": lambda n: np.full((n, 4), math.nan),
-    "home": lambda n: np.full((n, 3), math.nan), "local_origin": lambda n: np.full((n, 4), math.nan),
-    "mission_count": lambda n: np.zeros(n, np.int32), "mission_current": lambda n: np.zeros(n, np.int32),
-    "mission_state": lambda n: np.zeros(n, np.int8), "mission_infeasible": lambda n: np.zeros(n, bool),
-    "mission_version": lambda n: np.zeros(n, np.int32), "boot_time_s": lambda n: np.zeros(n),
+    "mode": lambda n: np.full(n, -1, np.int8),
+    "vehicle_type": lambda n: np.zeros(n, np.int8),
+    "armed": lambda n: np.zeros(n, bool),
+    "landed": lambda n: np.ones(n, bool),
+    "alive": lambda n: np.ones(n, bool),
+    "direct": lambda n: np.zeros(n, bool),
+    "phase": lambda n: np.zeros(n, np.int8),
+    "item_phase": lambda n: np.zeros(n, np.int8),
+    "estimate_valid": lambda n: np.zeros(n, bool),
+    "arm_without_gps": lambda n: np.zeros(n),
+    "battery_low": lambda n: np.zeros(n),
+    "battery_level": lambda n: np.zeros(n, np.int8),
+    "battery": lambda n: np.full((n, 4), math.nan),
+    "home": lambda n: np.full((n, 3), math.nan),
+    "local_origin": lambda n: np.full((n, 4), math.nan),
+    "mission_count": lambda n: np.zeros(n, np.int32),
+    "mission_current": lambda n: np.zeros(n, np.int32),
+    "mission_state": lambda n: np.zeros(n, np.int8),
+    "mission_infeasible": lambda n: np.zeros(n, bool),
+    "mission_version": lambda n: np.zeros(n, np.int32),
+    "boot_time_s": lambda n: np.zeros(n),
     "param_count": lambda n: np.zeros(n, np.int32),
 }
 _DEFAULTS = [_DEFAULTS[f.name] for f in _ARRAY_FIELDS]

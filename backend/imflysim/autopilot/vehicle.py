@@ -61,8 +61,12 @@ latest younger than COM_OF_LOSS_T (simulated time)."""
 ACCEPTED = CommandResult(Result.ACCEPTED)
 TAKEOFF_ALT_MAX_M = 10000.0
 """A takeoff altitude above home beyond this is refused (a unit or frame mistake, not a flight)."""
-MANUAL_INPUT_MODES = {FlightMode.MANUAL: "Manual", FlightMode.STABILIZED: "Stabilized", FlightMode.ALTCTL: "Altitude",
-                      FlightMode.POSCTL: "Position"}
+MANUAL_INPUT_MODES = {
+    FlightMode.MANUAL: "Manual",
+    FlightMode.STABILIZED: "Stabilized",
+    FlightMode.ALTCTL: "Altitude",
+    FlightMode.POSCTL: "Position",
+}
 """Modes flown with sticks, by PX4's display name: refused, the simulation has no RC or MANUAL_CONTROL input."""
 CRUISE_PARAMS = ("MPC_XY_CRUISE", "FW_AIRSPD_TRIM")
 """Parameters whose change re-applies the cruise speed at once."""
@@ -299,8 +303,10 @@ class Autopilot:
         if level is None:
             return
         self._update_battery_watch()
-        self._say(f"battery {LEVEL_NAMES[level]}: {self.battery_remaining() * 100:.0f} % remaining",
-                  4 if level is BatteryLevel.LOW else 2)
+        self._say(
+            f"battery {LEVEL_NAMES[level]}: {self.battery_remaining() * 100:.0f} % remaining",
+            4 if level is BatteryLevel.LOW else 2,
+        )
         if not self.armed or self.landed:
             return
         mode = battery_action(level, int(self.params["COM_LOW_BAT_ACT"]), self.mode)
@@ -318,16 +324,35 @@ class Autopilot:
         return float(g.battery.remaining[k])
 
     # ------------------------------------------------------------------ airframe behaviours
-    def _enter_hold(self) -> None: raise NotImplementedError
-    def _enter_takeoff(self, alt_rel_m: float, then_mission: bool = False) -> None: raise NotImplementedError
-    def _enter_land(self) -> None: raise NotImplementedError
-    def _enter_rtl(self) -> None: raise NotImplementedError
-    def _disarmed(self) -> None: raise NotImplementedError
-    def _apply_offboard(self, sp: OffboardSetpoint) -> str: raise NotImplementedError
-    def _activate_nav_item(self, it: MissionItem) -> None: raise NotImplementedError
-    def _reposition(self, target: np.ndarray, speed: float | None) -> None: raise NotImplementedError
-    def _cruise_speed_default(self) -> float: raise NotImplementedError
-    def _idle_on_ground(self) -> None: raise NotImplementedError
+    def _enter_hold(self) -> None:
+        raise NotImplementedError
+
+    def _enter_takeoff(self, alt_rel_m: float, then_mission: bool = False) -> None:
+        raise NotImplementedError
+
+    def _enter_land(self) -> None:
+        raise NotImplementedError
+
+    def _enter_rtl(self) -> None:
+        raise NotImplementedError
+
+    def _disarmed(self) -> None:
+        raise NotImplementedError
+
+    def _apply_offboard(self, sp: OffboardSetpoint) -> str:
+        raise NotImplementedError
+
+    def _activate_nav_item(self, it: MissionItem) -> None:
+        raise NotImplementedError
+
+    def _reposition(self, target: np.ndarray, speed: float | None) -> None:
+        raise NotImplementedError
+
+    def _cruise_speed_default(self) -> float:
+        raise NotImplementedError
+
+    def _idle_on_ground(self) -> None:
+        raise NotImplementedError
 
     def _enter_hold_here(self) -> None:
         """Hold where the vehicle is without leaving the current mode."""
@@ -349,8 +374,9 @@ class Autopilot:
     # -- arming
     def _ready_to_arm(self) -> tuple[bool, str]:
         check = arming.ArmCheck(int(arming.evaluate(self.group)[self.k]))
-        return check is arming.ArmCheck.READY, arming.reason(check, self.battery_remaining(), self.mode,
-                                                             self.missions.infeasible)
+        return check is arming.ArmCheck.READY, arming.reason(
+            check, self.battery_remaining(), self.mode, self.missions.infeasible
+        )
 
     def arm(self, force: bool = False) -> CommandResult:
         if self.armed:
@@ -520,8 +546,9 @@ class Autopilot:
     def mission_start(self, first: int = 0) -> CommandResult:
         return self.missions.start_command(first)
 
-    def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float | None,
-                   speed_mps: float | None = None) -> CommandResult:
+    def reposition(
+        self, lat_deg: float, lon_deg: float, alt_amsl_m: float | None, speed_mps: float | None = None
+    ) -> CommandResult:
         if self.crashed:
             return _denied("vehicle crashed")
         if not (math.isfinite(lat_deg) and math.isfinite(lon_deg) and -90 <= lat_deg <= 90 and -180 <= lon_deg <= 180):
@@ -556,8 +583,11 @@ class Autopilot:
 
     # -- offboard
     def _offboard_stream_ok(self) -> bool:
-        return (self.of_setpoint is not None and self.of_count >= OFFBOARD_MIN_SETPOINTS
-                and not offboard_lost(self.t, self.of_last_t, self.params))
+        return (
+            self.of_setpoint is not None
+            and self.of_count >= OFFBOARD_MIN_SETPOINTS
+            and not offboard_lost(self.t, self.of_last_t, self.params)
+        )
 
     def _check_offboard(self, sp: OffboardSetpoint | None) -> str:
         return "" if sp is not None else "no offboard setpoint"

@@ -113,8 +113,9 @@ def camera_frame_index(spec: CameraSpec, time_s: float) -> int:
 _KIND_SEED = {CameraKind.EO: 0, CameraKind.IR: 1}
 
 
-def capture(renderer: Renderer, source: SceneSource, snapshot: Snapshot, node_index: int,
-            spec: CameraSpec) -> CameraFrame:
+def capture(
+    renderer: Renderer, source: SceneSource, snapshot: Snapshot, node_index: int, spec: CameraSpec
+) -> CameraFrame:
     """Render ``spec`` on node ``node_index`` at ``snapshot`` (its own vehicle is not drawn)."""
     world = source.world(snapshot)
     yaw = float(snapshot.states[node_index, FIELD_INDEX["yaw_rad"]])
@@ -131,6 +132,16 @@ def capture(renderer: Renderer, source: SceneSource, snapshot: Snapshot, node_in
     else:
         image = raw.picture
     labels = labels_from_ids(raw.ids, view, world, snapshot.nodes)
-    return CameraFrame(node_id=snapshot.nodes[node_index].node_id, kind=spec.kind, frame=snapshot.frame,
-                       time_s=snapshot.time_s, camera_frame=index, view=view, image=image, radiometric_ck=radiometric,
-                       range_m=raw.range_m, labels=tuple(labels), sun_elevation_deg=world.sun.elevation_deg)
+    return CameraFrame(
+        node_id=snapshot.nodes[node_index].node_id,
+        kind=spec.kind,
+        frame=snapshot.frame,
+        time_s=snapshot.time_s,
+        camera_frame=index,
+        view=view,
+        image=image,
+        radiometric_ck=radiometric,
+        range_m=raw.range_m,
+        labels=tuple(labels),
+        sun_elevation_deg=world.sun.elevation_deg,
+    )

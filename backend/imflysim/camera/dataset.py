@@ -48,7 +48,7 @@ class DatasetWriter:
         self.images: list[dict] = []
         self.annotations: list[dict] = []
 
-    def __enter__(self) -> "DatasetWriter":
+    def __enter__(self) -> DatasetWriter:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -61,31 +61,62 @@ class DatasetWriter:
         if self.radiometric and frame.kind is CameraKind.IR:
             (self.folder / "images" / f"{name}_ck.png").write_bytes(frame.png(ImageKind.RADIOMETRIC))
         image_id = len(self.images) + 1
-        self.images.append({"id": image_id, "file_name": f"images/{name}.png", "width": frame.width_px,
-                            "height": frame.height_px, "node_id": frame.node_id, "kind": frame.kind.value,
-                            "frame": frame.frame, "time_s": frame.time_s})
+        self.images.append(
+            {
+                "id": image_id,
+                "file_name": f"images/{name}.png",
+                "width": frame.width_px,
+                "height": frame.height_px,
+                "node_id": frame.node_id,
+                "kind": frame.kind.value,
+                "frame": frame.frame,
+                "time_s": frame.time_s,
+            }
+        )
         lines = []
         for label in frame.labels:
             x0, y0, x1, y1 = label.bbox_px
             w, h = x1 - x0, y1 - y0
             category = CATEGORIES.index(label.vehicle_type) if label.vehicle_type in CATEGORIES else 0
-            self.annotations.append({"id": len(self.annotations) + 1, "image_id": image_id,
-                                     "category_id": category + 1, "bbox": [x0, y0, w, h], "area": w * h,
-                                     "iscrowd": 0, "node_id": label.node_id, "camp": label.camp,
-                                     "visible_px": label.visible_px})
-            lines.append(f"{category} {(x0 + w / 2) / frame.width_px:.6f} {(y0 + h / 2) / frame.height_px:.6f} "
-                         f"{w / frame.width_px:.6f} {h / frame.height_px:.6f}")
+            self.annotations.append(
+                {
+                    "id": len(self.annotations) + 1,
+                    "image_id": image_id,
+                    "category_id": category + 1,
+                    "bbox": [x0, y0, w, h],
+                    "area": w * h,
+                    "iscrowd": 0,
+                    "node_id": label.node_id,
+                    "camp": label.camp,
+                    "visible_px": label.visible_px,
+                }
+            )
+            lines.append(
+                f"{category} {(x0 + w / 2) / frame.width_px:.6f} {(y0 + h / 2) / frame.height_px:.6f} "
+                f"{w / frame.width_px:.6f} {h / frame.height_px:.6f}"
+            )
         if self.format is DatasetFormat.YOLO:
             (self.folder / "labels" / f"{name}.txt").write_text("".join(line + "\n" for line in lines))
         return f"{name}.png"
 
     def close(self) -> None:
         if self.format is DatasetFormat.COCO:
-            body = {"info": {"description": "IMFlySim camera frames with ground-truth labels"},
-                    "images": self.images, "annotations": self.annotations,
-                    "categories": [{"id": k + 1, "name": n, "supercategory": "uav"} for k, n in enumerate(CATEGORIES)]}
+            body = {
+                "info": {"description": "IMFlySim camera frames with ground-truth labels"},
+                "images": self.images,
+                "annotations": self.annotations,
+                "categories": [{"id": k + 1, "name": n, "supercategory": "uav"} for k, n in enumerate(CATEGORIES)],
+            }
             (self.folder / "annotations.json").write_text(json.dumps(body, indent=1))
         else:
-            (self.folder / "data.yaml").write_text(yaml.safe_dump(
-                {"path": str(self.folder.resolve()), "train": "images", "val": "images",
-                 "names": {k: n for k, n in enumerate(CATEGORIES)}}, sort_keys=False))
+            (self.folder / "data.yaml").write_text(
+                yaml.safe_dump(
+                    {
+                        "path": str(self.folder.resolve()),
+                        "train": "images",
+                        "val": "images",
+                        "names": {k: n for k, n in enumerate(CATEGORIES)},
+                    },
+                    sort_keys=False,
+                )
+            )

@@ -62,7 +62,16 @@ def labels_from_ids(ids: np.ndarray, view: CameraView, world: World, nodes: tupl
     for k, i in enumerate(indices):
         info = nodes[int(i)]
         centre = None if not np.all(np.isfinite(uv[k])) else (float(uv[k, 0]), float(uv[k, 1]))
-        out.append(VehicleLabel(node_id=info.node_id, index=int(i), camp=info.camp, vehicle_type=info.vehicle_type,
-                                bbox_px=(int(x_min[k]), int(y_min[k]), int(x_max[k]) + 1, int(y_max[k]) + 1),
-                                visible_px=int(counts[k]), center_px=centre, range_m=float(ranges[k])))
+        out.append(
+            VehicleLabel(
+                node_id=info.node_id,
+                index=int(i),
+                camp=info.camp,
+                vehicle_type=info.vehicle_type,
+                bbox_px=(int(x_min[k]), int(y_min[k]), int(x_max[k]) + 1, int(y_max[k]) + 1),
+                visible_px=int(counts[k]),
+                center_px=centre,
+                range_m=float(ranges[k]),
+            )
+        )
     return out

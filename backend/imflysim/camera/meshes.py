@@ -96,7 +96,8 @@ def quadrotor(diagonal_m: float = BASE_QUAD_DIAGONAL_M) -> VehicleMesh:
     """An X-frame quadrotor: body, two crossed arms, four motors and rotor discs, a nose marker."""
     arm_len = BASE_QUAD_DIAGONAL_M
     parts: list[tuple[trimesh.Trimesh, Material, int]] = [
-        (_box((0.14, 0.10, 0.06), (0.0, 0.0, 0.0)), Material.AIRFRAME, NO_SLOT)]
+        (_box((0.14, 0.10, 0.06), (0.0, 0.0, 0.0)), Material.AIRFRAME, NO_SLOT)
+    ]
     for angle in (math.pi / 4, -math.pi / 4):
         arm = trimesh.creation.box(extents=(arm_len, 0.025, 0.02))
         arm.apply_transform(trimesh.transformations.rotation_matrix(angle, (0, 0, 1)))

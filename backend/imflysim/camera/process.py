@@ -20,7 +20,6 @@ import pickle
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
-
 from typing import TYPE_CHECKING
 
 from imflysim import children
@@ -97,8 +96,9 @@ class _Child:
             frame = capture(self.renderer, self.source, request.snapshot, request.node_index, request.spec)
             self.frames[key] = frame
             rendered = True
-        return RenderReply(describe=frame.describe(), png={which: frame.png(which) for which in request.images},
-                           rendered=rendered)
+        return RenderReply(
+            describe=frame.describe(), png={which: frame.png(which) for which in request.images}, rendered=rendered
+        )
 
     def close(self) -> None:
         if self.renderer is not None:
@@ -146,8 +146,9 @@ class CameraProcess:
     def __init__(self, scenarios_dir: Path | None, aircraft_dir: Path):
         ctx = children.context()
         self._conn, child = ctx.Pipe(duplex=True)
-        self.process = ctx.Process(target=_child_main, args=(child, scenarios_dir, aircraft_dir),
-                                   name="imflysim-camera", daemon=True)
+        self.process = ctx.Process(
+            target=_child_main, args=(child, scenarios_dir, aircraft_dir), name="imflysim-camera", daemon=True
+        )
         self.process.start()
         child.close()
         self._lock = threading.Lock()
@@ -166,8 +167,9 @@ class CameraProcess:
                 reply = self._conn.recv()
             except (OSError, EOFError) as exc:
                 self.closed = True
-                raise CameraUnavailable(f"the camera process ended ({exc or 'no reply'}); the next request starts "
-                                        "another") from None
+                raise CameraUnavailable(
+                    f"the camera process ended ({exc or 'no reply'}); the next request starts another"
+                ) from None
         if isinstance(reply, BaseException):
             raise reply
         return reply

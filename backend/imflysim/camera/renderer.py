@@ -31,7 +31,6 @@ from imflysim.camera.view import CameraView
 from imflysim.errors import CameraUnavailable
 from imflysim.schema.camera import CameraKind
 
-
 _COMMON = """
 #version 330
 uniform bool u_ir;
@@ -78,7 +77,9 @@ out vec2 v_ndc;
 void main() { v_ndc = in_ndc; gl_Position = vec4(in_ndc, 1.0, 1.0); }  // on the far plane: only where nothing is
 """
 
-_SKY_FS = _COMMON + """
+_SKY_FS = (
+    _COMMON
+    + """
 uniform mat4 u_inv_view_proj;
 in vec2 v_ndc;
 layout(location = 0) out vec4 out_color;
@@ -104,6 +105,7 @@ void main() {
     out_color = vec4(tone(sky), 1.0);
 }
 """
+)
 
 _GROUND_VS = """
 #version 330
@@ -119,7 +121,9 @@ void main() {
 }
 """
 
-_GROUND_FS = _COMMON + """
+_GROUND_FS = (
+    _COMMON
+    + """
 uniform bool u_has_map;
 uniform sampler2D u_map;
 uniform vec2 u_map_size_m;
@@ -174,6 +178,7 @@ void main() {
     }
 }
 """
+)
 
 _VEHICLE_VS = """
 #version 330
@@ -210,7 +215,9 @@ void main() {
 }
 """
 
-_VEHICLE_FS = _COMMON + """
+_VEHICLE_FS = (
+    _COMMON
+    + """
 uniform vec3 u_emissivity;
 in vec3 v_rel;
 in vec3 v_normal;
@@ -235,6 +242,7 @@ void main() {
     }
 }
 """
+)
 
 _INSTANCE_FLOATS = 22
 GROUND_RINGS = 56
@@ -267,10 +275,16 @@ def _daylight(world: World) -> dict[str, object]:
     horizon = horizon * (1 - 0.5 * dusk) + np.array([0.6, 0.35, 0.2]) * 0.5 * dusk * day
     ambient = 0.6 * zenith + 0.4 * horizon
     ground = 0.15 * (sun_rgb * max(math.sin(math.radians(el)), 0.0) + ambient)
-    return {"u_sun_dir": tuple(float(v) for v in sun.direction_enu), "u_sun_rgb": tuple(sun_rgb),
-            "u_sky_ambient_rgb": tuple(ambient), "u_ground_ambient_rgb": tuple(ground),
-            "u_horizon_rgb": tuple(horizon), "u_zenith_rgb": tuple(zenith),
-            "u_haze_per_m": 3.912 / 30_000.0, "u_exposure": 1.4}
+    return {
+        "u_sun_dir": tuple(float(v) for v in sun.direction_enu),
+        "u_sun_rgb": tuple(sun_rgb),
+        "u_sky_ambient_rgb": tuple(ambient),
+        "u_ground_ambient_rgb": tuple(ground),
+        "u_horizon_rgb": tuple(horizon),
+        "u_zenith_rgb": tuple(zenith),
+        "u_haze_per_m": 3.912 / 30_000.0,
+        "u_exposure": 1.4,
+    }
 
 
 class Renderer:
@@ -286,7 +300,8 @@ class Renderer:
         except Exception as exc:
             raise CameraUnavailable(
                 f"no headless OpenGL 3.3 context (EGL): {exc}. On Debian/Ubuntu install libegl1 libgl1 libegl-mesa0 "
-                "libgl1-mesa-dri (docs/camera.md)") from exc
+                "libgl1-mesa-dri (docs/camera.md)"
+            ) from exc
         self.moderngl = moderngl
         ctx = self.ctx
         self.renderer_name = ctx.info.get("GL_RENDERER", "?")
@@ -346,11 +361,23 @@ class Renderer:
             mesh = mesh_for(vehicle_type, key[1])
             vbo = self.ctx.buffer(mesh.vertices.tobytes())
             ibo = self.ctx.buffer(reserve=_INSTANCE_FLOATS * 4 * 16, dynamic=True)
-            vao = self.ctx.vertex_array(self.vehicle, [
-                (vbo, "3f 3f 1f 1f", "in_pos", "in_normal", "in_material", "in_slot"),
-                (ibo, "4f 4f 4f 3f 1f 4f 2f/i", "i_row0", "i_row1", "i_row2", "i_color", "i_id", "i_motor_k",
-                 "i_airframe_prop_k"),
-            ])
+            vao = self.ctx.vertex_array(
+                self.vehicle,
+                [
+                    (vbo, "3f 3f 1f 1f", "in_pos", "in_normal", "in_material", "in_slot"),
+                    (
+                        ibo,
+                        "4f 4f 4f 3f 1f 4f 2f/i",
+                        "i_row0",
+                        "i_row1",
+                        "i_row2",
+                        "i_color",
+                        "i_id",
+                        "i_motor_k",
+                        "i_airframe_prop_k",
+                    ),
+                ],
+            )
             self._meshes[key] = (vbo, ibo, vao, len(mesh.vertices))
         return self._meshes[key]
 
@@ -393,8 +420,14 @@ class Renderer:
             if name in program:
                 program[name].value = value
 
-    def render(self, view: CameraView, world: World, kind: CameraKind, exclude_index: int | None = None,
-               band_um: tuple[float, float] = (7.5, 13.5)) -> RawFrame:
+    def render(
+        self,
+        view: CameraView,
+        world: World,
+        kind: CameraKind,
+        exclude_index: int | None = None,
+        band_um: tuple[float, float] = (7.5, 13.5),
+    ) -> RawFrame:
         """Draw ``world`` as ``view`` sees it; ``exclude_index`` is the camera's own vehicle (not drawn)."""
         ctx, mgl = self.ctx, self.moderngl
         fbo, picture, ids, rng, _ = self._target(view, kind)
@@ -434,8 +467,9 @@ class Renderer:
             pic = np.frombuffer(fbo.read(components=1, attachment=0, dtype="f4"), dtype=np.float32).reshape(h, w)
         id_buf = np.frombuffer(fbo.read(components=1, attachment=1, dtype="f4"), dtype=np.float32).reshape(h, w)
         range_m = np.frombuffer(fbo.read(components=1, attachment=2, dtype="f4"), dtype=np.float32).reshape(h, w)
-        return RawFrame(picture=pic[::-1].copy(), ids=np.rint(id_buf[::-1]).astype(np.int32),
-                        range_m=range_m[::-1].copy())
+        return RawFrame(
+            picture=pic[::-1].copy(), ids=np.rint(id_buf[::-1]).astype(np.int32), range_m=range_m[::-1].copy()
+        )
 
     def _uniforms(self, world: World, kind: CameraKind, band_um: tuple[float, float]) -> dict[str, object]:
         heat = world.heat

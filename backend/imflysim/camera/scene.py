@@ -97,7 +97,7 @@ class World:
 
 
 def srgb_to_linear(hex_color: str) -> np.ndarray:
-    c = np.array([int(hex_color[k:k + 2], 16) for k in (1, 3, 5)]) / 255.0
+    c = np.array([int(hex_color[k : k + 2], 16) for k in (1, 3, 5)]) / 255.0
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
@@ -130,8 +130,14 @@ def load_map(scenario: Scenario, scenarios_dir: Path | None) -> MapTexture | Non
 class SceneSource:
     """One scenario's static scene and each node's motor heat; :meth:`world` for each frame."""
 
-    def __init__(self, scenario: Scenario, nodes: tuple[NodeInfo, ...], scenarios_dir: Path | None = None,
-                 aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR, terrain: Terrain | None = None):
+    def __init__(
+        self,
+        scenario: Scenario,
+        nodes: tuple[NodeInfo, ...],
+        scenarios_dir: Path | None = None,
+        aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR,
+        terrain: Terrain | None = None,
+    ):
         self.scenario = scenario
         self.nodes = nodes
         self.node_ids = tuple(n.node_id for n in nodes)
@@ -158,13 +164,19 @@ class SceneSource:
         heat = thermal.thermal_environment(sun, sc.terrain_elevation_m, sc.environment.wind.speed_mps)
         states = snapshot.states
         ctrl = states[:, [FIELD_INDEX[f"ctrl{k}"] for k in range(4)]]
-        throttle = np.stack([throttle_per_slot(info, ctrl[info.index]) for info in snapshot.nodes]) \
-            if snapshot.nodes else np.zeros((0, 4))
+        throttle = (
+            np.stack([throttle_per_slot(info, ctrl[info.index]) for info in snapshot.nodes])
+            if snapshot.nodes
+            else np.zeros((0, 4))
+        )
         if self._heat_time_s != snapshot.time_s:  # several cameras of one instant share one update
             self._motor_k = self.motor_heat.update(snapshot.time_s, self.node_ids, throttle, self.full_rise_k)
             self._heat_time_s = snapshot.time_s
-        speed = np.where(self.multicopter, np.maximum(states[:, FIELD_INDEX["tas_mps"]], thermal.ROTOR_DOWNWASH_MPS),
-                         states[:, FIELD_INDEX["tas_mps"]])
+        speed = np.where(
+            self.multicopter,
+            np.maximum(states[:, FIELD_INDEX["tas_mps"]], thermal.ROTOR_DOWNWASH_MPS),
+            states[:, FIELD_INDEX["tas_mps"]],
+        )
         chord = np.where(self.multicopter, 0.1 * self.span_m / 0.45, 0.125 * self.span_m)  # a wing's mean chord
         alt = states[:, FIELD_INDEX["alt_amsl_m"]]
         airframe_k = thermal.airframe_temperature_k(heat, alt, speed, chord)
@@ -172,13 +184,28 @@ class SceneSource:
         motor_k = airframe_k[:, None] + np.where(running[:, None], self._motor_k, 0.0)
         propeller_k = np.asarray(thermal.air_temperature_k(alt, sun.local_solar_hour))
         rot = NED_TO_ENU @ rotation_ned_from_frd(snapshot.quat_wxyz)
-        vehicles = Vehicles(index=np.arange(len(snapshot.nodes)), position_enu_m=snapshot.ned_m @ NED_TO_ENU.T,
-                            rotation_enu_from_frd=rot, color_rgb=self.color_rgb,
-                            vehicle_type=tuple(n.vehicle_type for n in snapshot.nodes), span_m=self.span_m,
-                            airframe_k=airframe_k, motor_k=motor_k, propeller_k=propeller_k)
-        return World(time_s=snapshot.time_s, frame=snapshot.frame, sun=sun, heat=heat, terrain=self.terrain,
-                     origin_alt_m=sc.origin.alt_m, terrain_alt_m=sc.terrain_elevation_m, map=self.map,
-                     vehicles=vehicles)
+        vehicles = Vehicles(
+            index=np.arange(len(snapshot.nodes)),
+            position_enu_m=snapshot.ned_m @ NED_TO_ENU.T,
+            rotation_enu_from_frd=rot,
+            color_rgb=self.color_rgb,
+            vehicle_type=tuple(n.vehicle_type for n in snapshot.nodes),
+            span_m=self.span_m,
+            airframe_k=airframe_k,
+            motor_k=motor_k,
+            propeller_k=propeller_k,
+        )
+        return World(
+            time_s=snapshot.time_s,
+            frame=snapshot.frame,
+            sun=sun,
+            heat=heat,
+            terrain=self.terrain,
+            origin_alt_m=sc.origin.alt_m,
+            terrain_alt_m=sc.terrain_elevation_m,
+            map=self.map,
+            vehicles=vehicles,
+        )
 
 
 def ground_drop_m(east_m: np.ndarray, north_m: np.ndarray) -> np.ndarray:

@@ -37,8 +37,10 @@ def camera_of(scenario: Scenario, snapshot: Snapshot, node_id: str, kind: Camera
         if spec.kind is kind:
             return index, spec
     have = ", ".join(c.kind.value for c in cameras) or "none"
-    raise NotFoundError(f"node {node_id!r} has no {kind.value} camera (its group {group!r} carries: {have}; "
-                        f"scenario groups[].cameras, docs/camera.md)")
+    raise NotFoundError(
+        f"node {node_id!r} has no {kind.value} camera (its group {group!r} carries: {have}; "
+        f"scenario groups[].cameras, docs/camera.md)"
+    )
 
 
 @dataclass
@@ -69,8 +71,9 @@ class CameraService:
         """How many frames the camera process drew (the rest came from a cache)."""
         self._closed = False
 
-    def frame(self, scenario: Scenario, snapshot: Snapshot, node_id: str, kind: CameraKind,
-              image: ImageKind | None = None) -> CachedFrame:
+    def frame(
+        self, scenario: Scenario, snapshot: Snapshot, node_id: str, kind: CameraKind, image: ImageKind | None = None
+    ) -> CachedFrame:
         """The frame of ``node_id``'s ``kind`` camera at ``snapshot`` (its labels, and ``image`` encoded if asked)."""
         index, spec = camera_of(scenario, snapshot, node_id, kind)
         with self._lock:
@@ -79,15 +82,24 @@ class CameraService:
             self._follow_run(scenario, snapshot)
             cached = self._cache.get((node_id, kind))
             wanted = camera_frame_index(spec, snapshot.time_s)
-            if cached is not None and cached.run == self._run and cached.camera_frame == wanted and \
-                    (image is None or image in cached.png):
+            if (
+                cached is not None
+                and cached.run == self._run
+                and cached.camera_frame == wanted
+                and (image is None or image in cached.png)
+            ):
                 return cached
             if self._process is None or not self._process.alive:
                 self._process = CameraProcess(self.scenarios_dir, self.aircraft_dir)
                 self._scenario_sent = False
-            request = RenderRequest(run=self._run, scenario=None if self._scenario_sent else scenario,
-                                    snapshot=snapshot, node_index=index, spec=spec,
-                                    images=() if image is None else (image,))
+            request = RenderRequest(
+                run=self._run,
+                scenario=None if self._scenario_sent else scenario,
+                snapshot=snapshot,
+                node_index=index,
+                spec=spec,
+                images=() if image is None else (image,),
+            )
             reply = self._process.render(request)
             self._scenario_sent = True
             self.renders += int(reply.rendered)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
 SOLAR_CONSTANT_WPM2 = 1353.0
 """The solar constant in Meinel's formula."""
@@ -49,8 +49,8 @@ class SunState:
 
 
 def _julian_day(when: datetime) -> float:
-    when = when.astimezone(timezone.utc)
-    j2000 = datetime(2000, 1, 1, 12, tzinfo=timezone.utc)
+    when = when.astimezone(UTC)
+    j2000 = datetime(2000, 1, 1, 12, tzinfo=UTC)
     return 2451545.0 + (when - j2000) / timedelta(days=1)
 
 
@@ -79,14 +79,17 @@ def air_mass(zenith_deg: float) -> float:
 def sun_state(when: datetime, lat_deg: float, lon_deg: float) -> SunState:
     """The sun at ``when`` (a timezone-aware datetime; naive means UTC) seen from ``lat_deg``, ``lon_deg``."""
     if when.tzinfo is None:
-        when = when.replace(tzinfo=timezone.utc)
+        when = when.replace(tzinfo=UTC)
     jc = (_julian_day(when) - 2451545.0) / 36525.0
     mean_long = (280.46646 + jc * (36000.76983 + jc * 0.0003032)) % 360.0
     mean_anom = 357.52911 + jc * (35999.05029 - 0.0001537 * jc)
     ecc = 0.016708634 - jc * (0.000042037 + 0.0000001267 * jc)
     m = math.radians(mean_anom)
-    centre = (math.sin(m) * (1.914602 - jc * (0.004817 + 0.000014 * jc)) + math.sin(2 * m) * (0.019993 - 0.000101 * jc)
-              + math.sin(3 * m) * 0.000289)
+    centre = (
+        math.sin(m) * (1.914602 - jc * (0.004817 + 0.000014 * jc))
+        + math.sin(2 * m) * (0.019993 - 0.000101 * jc)
+        + math.sin(3 * m) * 0.000289
+    )
     omega = math.radians(125.04 - 1934.136 * jc)
     apparent_long = math.radians(mean_long + centre - 0.00569 - 0.00478 * math.sin(omega))
     mean_obliq = 23.0 + (26.0 + (21.448 - jc * (46.815 + jc * (0.00059 - jc * 0.001813))) / 60.0) / 60.0
@@ -94,10 +97,14 @@ def sun_state(when: datetime, lat_deg: float, lon_deg: float) -> SunState:
     decl = math.asin(math.sin(obliq) * math.sin(apparent_long))
     y = math.tan(obliq / 2.0) ** 2
     l0 = math.radians(mean_long)
-    eq_time_min = 4.0 * math.degrees(y * math.sin(2 * l0) - 2 * ecc * math.sin(m)
-                                     + 4 * ecc * y * math.sin(m) * math.cos(2 * l0)
-                                     - 0.5 * y * y * math.sin(4 * l0) - 1.25 * ecc * ecc * math.sin(2 * m))
-    utc = when.astimezone(timezone.utc)
+    eq_time_min = 4.0 * math.degrees(
+        y * math.sin(2 * l0)
+        - 2 * ecc * math.sin(m)
+        + 4 * ecc * y * math.sin(m) * math.cos(2 * l0)
+        - 0.5 * y * y * math.sin(4 * l0)
+        - 1.25 * ecc * ecc * math.sin(2 * m)
+    )
+    utc = when.astimezone(UTC)
     minutes = utc.hour * 60.0 + utc.minute + (utc.second + utc.microsecond * 1e-6) / 60.0
     solar_min = (minutes + eq_time_min + 4.0 * lon_deg) % 1440.0
     hour_angle = math.radians(solar_min / 4.0 - 180.0)
@@ -115,5 +122,6 @@ def sun_state(when: datetime, lat_deg: float, lon_deg: float) -> SunState:
     elevation = true_elevation + refraction_deg(true_elevation)
     am = air_mass(90.0 - elevation)
     dni = 0.0 if not math.isfinite(am) else SOLAR_CONSTANT_WPM2 * 0.7 ** (am**0.678)
-    return SunState(elevation_deg=elevation, azimuth_deg=azimuth, direct_normal_wpm2=dni,
-                    local_solar_hour=solar_min / 60.0)
+    return SunState(
+        elevation_deg=elevation, azimuth_deg=azimuth, direct_normal_wpm2=dni, local_solar_hour=solar_min / 60.0
+    )

@@ -103,8 +103,9 @@ def convection_wpm2k(speed_mps: np.ndarray, length_m: np.ndarray) -> np.ndarray:
     return np.maximum(forced, _NATURAL_CONVECTION_WPM2K)
 
 
-def surface_temperature_k(absorbed_wpm2, emissivity, sky_k, sky_view, ground_k, air_k, h_wpm2k,
-                          conductance_wpm2k=0.0, deep_k=None):
+def surface_temperature_k(
+    absorbed_wpm2, emissivity, sky_k, sky_view, ground_k, air_k, h_wpm2k, conductance_wpm2k=0.0, deep_k=None
+):
     """Steady temperature of a surface: ``absorbed + ε σ (F_sky T_sky⁴ + F_gnd T_gnd⁴) + h T_air + k T_deep
     = ε σ T⁴ + (h + k) T``, solved by Newton's method (arrays broadcast)."""
     absorbed = np.asarray(absorbed_wpm2, dtype=float)
@@ -144,19 +145,29 @@ def thermal_environment(sun: SunState, terrain_alt_m: float, wind_speed_mps: flo
     def ground(albedo: float) -> float:
         t = air
         for _ in range(3):  # the ground sees only the sky; its own emission is in the balance
-            t = float(surface_temperature_k((1.0 - albedo) * shortwave, GROUND_EMISSIVITY, sky, 1.0, t, air, h,
-                                            SOIL_CONDUCTANCE_WPM2K, mean_air))
+            t = float(
+                surface_temperature_k(
+                    (1.0 - albedo) * shortwave, GROUND_EMISSIVITY, sky, 1.0, t, air, h, SOIL_CONDUCTANCE_WPM2K, mean_air
+                )
+            )
         return t
 
     t_ref = ground(GROUND_ALBEDO)
     slope = (ground(GROUND_ALBEDO + 0.1) - t_ref) / 0.1
-    return ThermalEnvironment(air_ground_k=air, sky_zenith_emissivity=(sky / air) ** 4, sky_effective_k=sky,
-                              ground_k=t_ref, ground_k_per_albedo=slope, direct_normal_wpm2=sun.direct_normal_wpm2,
-                              solar_hour=sun.local_solar_hour)
+    return ThermalEnvironment(
+        air_ground_k=air,
+        sky_zenith_emissivity=(sky / air) ** 4,
+        sky_effective_k=sky,
+        ground_k=t_ref,
+        ground_k_per_albedo=slope,
+        direct_normal_wpm2=sun.direct_normal_wpm2,
+        solar_hour=sun.local_solar_hour,
+    )
 
 
-def airframe_temperature_k(env: ThermalEnvironment, alt_amsl_m: np.ndarray, airspeed_mps: np.ndarray,
-                           length_m: np.ndarray) -> np.ndarray:
+def airframe_temperature_k(
+    env: ThermalEnvironment, alt_amsl_m: np.ndarray, airspeed_mps: np.ndarray, length_m: np.ndarray
+) -> np.ndarray:
     """Skin temperature of airframes at their altitudes and airspeeds (near ambient plus solar load)."""
     air = air_temperature_k(alt_amsl_m, env.solar_hour)
     absorbed = AIRFRAME_ABSORPTIVITY * env.direct_normal_wpm2 * (0.25 + 0.5 * DIFFUSE_FRACTION)
@@ -177,8 +188,9 @@ class MotorHeat:
         self.rise_k: np.ndarray = np.zeros((0, 4))
         self.node_ids: tuple[str, ...] = ()
 
-    def update(self, time_s: float, node_ids: tuple[str, ...], throttle: np.ndarray,
-               full_rise_k: np.ndarray) -> np.ndarray:
+    def update(
+        self, time_s: float, node_ids: tuple[str, ...], throttle: np.ndarray, full_rise_k: np.ndarray
+    ) -> np.ndarray:
         """``throttle`` (n, 4) per motor slot in 0..1, ``full_rise_k`` (n,) → the (n, 4) rise now, kelvin."""
         target = full_rise_k[:, None] * np.clip(throttle, 0.0, 1.0) ** 2
         if self.time_s is None or time_s < self.time_s or node_ids != self.node_ids:
@@ -217,7 +229,7 @@ def brightness_temperature_k(radiance, band_um: tuple[float, float]) -> np.ndarr
 
 
 def radiance_per_kelvin(temperature_k: float, band_um: tuple[float, float]) -> float:
-    return float((band_radiance(temperature_k + 0.5, band_um) - band_radiance(temperature_k - 0.5, band_um)))
+    return float(band_radiance(temperature_k + 0.5, band_um) - band_radiance(temperature_k - 0.5, band_um))
 
 
 # -- the sensor -----------------------------------------------------------------------------------------
@@ -235,7 +247,7 @@ def gaussian_blur(image: np.ndarray, sigma_px: float) -> np.ndarray:
         acc = np.zeros_like(out)
         n = out.shape[axis]
         for k, w in enumerate(kernel):
-            acc += w * (padded[k:k + n] if axis == 0 else padded[:, k:k + n])
+            acc += w * (padded[k : k + n] if axis == 0 else padded[:, k : k + n])
         out = acc
     return out
 

@@ -28,11 +28,14 @@ def rotation_ned_from_frd(quat_wxyz: np.ndarray) -> np.ndarray:
     """(…, 3, 3) rotation matrices body(FRD)→NED from (…, 4) quaternions, w first."""
     q = np.asarray(quat_wxyz, dtype=float)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=-2)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+        ],
+        axis=-2,
+    )
 
 
 def _rot_z(angle: float) -> np.ndarray:
@@ -113,5 +116,11 @@ def camera_view(spec: CameraSpec, position_ned_m: np.ndarray, quat_wxyz: np.ndar
     optical_ned = np.asarray(position_ned_m, dtype=float) + body @ np.asarray(spec.mount.offset_body_m, dtype=float)
     look = mount_rotation_ned(spec.mount, quat_wxyz, yaw_rad)  # columns: forward, right, down (NED)
     axes_enu = NED_TO_ENU @ look[:, [1, 2, 0]]
-    return CameraView(width_px=spec.width_px, height_px=spec.height_px, hfov_deg=spec.hfov_deg,
-                      position_enu_m=NED_TO_ENU @ optical_ned, axes_enu=axes_enu, max_range_m=spec.max_range_m)
+    return CameraView(
+        width_px=spec.width_px,
+        height_px=spec.height_px,
+        hfov_deg=spec.hfov_deg,
+        position_enu_m=NED_TO_ENU @ optical_ned,
+        axes_enu=axes_enu,
+        max_range_m=spec.max_range_m,
+    )

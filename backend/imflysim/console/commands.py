@@ -80,8 +80,9 @@ def _only(args: dict, allowed: set[str], command: str) -> None:
 
 def _mode(mode: FlightMode) -> Plan:
     main, sub = px4.MODE_TO_PX4[mode]
-    return Plan(mav.MAV_CMD_DO_SET_MODE, (float(mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main), float(sub),
-                                         0, 0, 0, 0))
+    return Plan(
+        mav.MAV_CMD_DO_SET_MODE, (float(mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main), float(sub), 0, 0, 0, 0)
+    )
 
 
 def plan(command: str, args: dict[str, Any]) -> Plan:
@@ -92,8 +93,10 @@ def plan(command: str, args: dict[str, Any]) -> Plan:
         force = args.get("force", False)
         if not isinstance(force, bool):
             raise CommandArgsError("force must be true or false")
-        return Plan(mav.MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if command == "arm" else 0.0,
-                                                       float(FORCE_MAGIC) if force else 0.0, 0, 0, 0, 0, 0))
+        return Plan(
+            mav.MAV_CMD_COMPONENT_ARM_DISARM,
+            (1.0 if command == "arm" else 0.0, float(FORCE_MAGIC) if force else 0.0, 0, 0, 0, 0, 0),
+        )
     if command == "takeoff":
         _only(args, {"alt_amsl_m", "alt_rel_m"}, command)
         if "alt_amsl_m" in args and "alt_rel_m" in args:
@@ -122,7 +125,9 @@ def plan(command: str, args: dict[str, Any]) -> Plan:
         try:
             mode = FlightMode(args.get("mode"))
         except ValueError:
-            raise CommandArgsError(f"mode must be one of {[m.value for m in FlightMode]}, not {args.get('mode')!r}") from None
+            raise CommandArgsError(
+                f"mode must be one of {[m.value for m in FlightMode]}, not {args.get('mode')!r}"
+            ) from None
         return _mode(mode)
     if command == "goto":
         _only(args, {"lat_deg", "lon_deg", "alt_amsl_m", "speed_mps"}, command)
@@ -132,18 +137,33 @@ def plan(command: str, args: dict[str, Any]) -> Plan:
             raise CommandArgsError("goto needs lat_deg and lon_deg")
         alt = _num(args, "alt_amsl_m", NAN, lo=-500, hi=20000)
         speed = _num(args, "speed_mps", -1.0, lo=0, hi=300)
-        return Plan(mav.MAV_CMD_DO_REPOSITION, (speed, float(mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), 0, NAN,
-                                                lat, lon, alt), frame=mav.MAV_FRAME_GLOBAL)
+        return Plan(
+            mav.MAV_CMD_DO_REPOSITION,
+            (speed, float(mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), 0, NAN, lat, lon, alt),
+            frame=mav.MAV_FRAME_GLOBAL,
+        )
     raise CommandArgsError(f"unknown command {command!r}")
 
 
 def _message(link: NodeLink, p: Plan, confirmation: int):
     a = p.params
     if p.frame is None:
-        return mav.MAVLink_command_long_message(link.target_system, link.component_id, p.command, confirmation,
-                                                *a)
-    return mav.MAVLink_command_int_message(link.target_system, link.component_id, p.frame, p.command, 0, 0,
-                                           a[0], a[1], a[2], a[3], int(round(a[4] * 1e7)), int(round(a[5] * 1e7)), a[6])
+        return mav.MAVLink_command_long_message(link.target_system, link.component_id, p.command, confirmation, *a)
+    return mav.MAVLink_command_int_message(
+        link.target_system,
+        link.component_id,
+        p.frame,
+        p.command,
+        0,
+        0,
+        a[0],
+        a[1],
+        a[2],
+        a[3],
+        int(round(a[4] * 1e7)),
+        int(round(a[5] * 1e7)),
+        a[6],
+    )
 
 
 def for_node(link: NodeLink, p: Plan, args: dict[str, Any]) -> Plan:
@@ -162,8 +182,13 @@ async def send(link: NodeLink, p: Plan, *, timeout_s: float = 0.5, retries: int 
     t0 = time.monotonic()
 
     def result(status: str, message: str = "") -> NodeCommandResult:
-        return NodeCommandResult(node_id=link.node_id, status=status, ok=status == "accepted", message=message,
-                                 elapsed_s=round(time.monotonic() - t0, 4))
+        return NodeCommandResult(
+            node_id=link.node_id,
+            status=status,
+            ok=status == "accepted",
+            message=message,
+            elapsed_s=round(time.monotonic() - t0, 4),
+        )
 
     async with link.lock("command"):
         with link.listen("COMMAND_ACK", "STATUSTEXT") as queue:

@@ -99,13 +99,17 @@ def offset_slot(items: list[MissionItem], slot: SlotOffset) -> list[MissionItem]
 def separate(items: list[MissionItem], dz_m: float) -> list[MissionItem]:
     if dz_m == 0:
         return items
-    return [replace(it, alt_m=it.alt_m + dz_m)
-            if it.frame in GLOBAL_FRAMES and it.command <= NAV_LAST and it.command not in (RTL, LAND) else it
-            for it in items]
+    return [
+        replace(it, alt_m=it.alt_m + dz_m)
+        if it.frame in GLOBAL_FRAMES and it.command <= NAV_LAST and it.command not in (RTL, LAND)
+        else it
+        for it in items
+    ]
 
 
-def per_node(items: list[MissionItem], node_ids: list[str], formation: Formation | None,
-             altitude_separation_m: float = 0.0) -> dict[str, list[MissionItem]]:
+def per_node(
+    items: list[MissionItem], node_ids: list[str], formation: Formation | None, altitude_separation_m: float = 0.0
+) -> dict[str, list[MissionItem]]:
     """The mission each node flies."""
     out = {}
     for k, node_id in enumerate(node_ids):

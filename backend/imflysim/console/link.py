@@ -52,8 +52,17 @@ with the same GCS ids (255/190), so the console's stream stays apart from theirs
 class NodeLink:
     """The console's link to one node (see module docstring)."""
 
-    def __init__(self, node_id: str, camp: str, address: tuple[str, int], system_id: int | None = None,
-                 component_id: int = 1, group: str = "", external: bool = False, signing_key: bytes | None = None):
+    def __init__(
+        self,
+        node_id: str,
+        camp: str,
+        address: tuple[str, int],
+        system_id: int | None = None,
+        component_id: int = 1,
+        group: str = "",
+        external: bool = False,
+        signing_key: bytes | None = None,
+    ):
         self.node_id = node_id
         self.camp = camp
         self.group = group
@@ -173,11 +182,12 @@ class NodeLink:
         self.tx_messages += len(msgs)
 
     def send_heartbeat(self) -> None:
-        self.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                mav.MAV_STATE_ACTIVE, 3))
+        self.send(
+            mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE, 3)
+        )
 
     @contextlib.contextmanager
-    def listen(self, *types: str) -> Iterator["Inbox"]:
+    def listen(self, *types: str) -> Iterator[Inbox]:
         """Messages of ``types`` from the node, from now until the block ends."""
         entry = (frozenset(types), Inbox())
         self._listeners.append(entry)

@@ -39,10 +39,18 @@ WAYPOINT, CHANGE_SPEED, DO_JUMP = M.NAV_WAYPOINT, M.DO_CHANGE_SPEED, M.DO_JUMP
 FRAME_RELATIVE = 3
 EXTENSIONS = {"wpl": "waypoints", "plan": "plan", "csv": "csv"}
 _COLUMNS = {
-    "lat": "lat", "latitude": "lat", "lat_deg": "lat",
-    "lon": "lon", "lng": "lon", "longitude": "lon", "lon_deg": "lon",
-    "alt": "alt", "altitude": "alt", "alt_m": "alt",
-    "speed": "speed", "speed_mps": "speed",
+    "lat": "lat",
+    "latitude": "lat",
+    "lat_deg": "lat",
+    "lon": "lon",
+    "lng": "lon",
+    "longitude": "lon",
+    "lon_deg": "lon",
+    "alt": "alt",
+    "altitude": "alt",
+    "alt_m": "alt",
+    "speed": "speed",
+    "speed_mps": "speed",
 }
 
 
@@ -76,9 +84,11 @@ def stepped_over(items: list[MissionItem]) -> list[str]:
     for it in items:
         if it.command in M.IGNORED:
             seqs.setdefault(it.command, []).append(it.seq)
-    return [f"{command_name(cmd)} at item{'s' if len(at) > 1 else ''} {', '.join(map(str, at))}: kept in the mission, "
-            f"but the simulated vehicles step over it (no camera, gimbal, servo or landing sequence to act on)"
-            for cmd, at in seqs.items()]
+    return [
+        f"{command_name(cmd)} at item{'s' if len(at) > 1 else ''} {', '.join(map(str, at))}: kept in the mission, "
+        f"but the simulated vehicles step over it (no camera, gimbal, servo or landing sequence to act on)"
+        for cmd, at in seqs.items()
+    ]
 
 
 def plan_ignored(content: str) -> list[str]:
@@ -100,15 +110,20 @@ def _number(text: str, source: str, lineno: int, field: str, lo: float, hi: floa
     try:
         v = float(text)
     except ValueError:
-        raise FileFormatError(source, [(f"line {lineno}, field {field}", f"{text.strip()!r} is not a number")]) from None
+        raise FileFormatError(
+            source, [(f"line {lineno}, field {field}", f"{text.strip()!r} is not a number")]
+        ) from None
     if not math.isfinite(v) or not lo <= v <= hi:
         raise FileFormatError(source, [(f"line {lineno}, field {field}", f"{v:g} outside {lo:g}..{hi:g}")])
     return v
 
 
 def parse_csv(content: str, source: str = "<csv file>") -> list[MissionItem]:
-    rows = [(n, r) for n, r in enumerate(csv.reader(io.StringIO(content)), start=1)
-            if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
+    rows = [
+        (n, r)
+        for n, r in enumerate(csv.reader(io.StringIO(content)), start=1)
+        if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")
+    ]
     if not rows:
         raise FileFormatError(source, [("", "no waypoints (expected lines of lat,lon,alt[,speed])")])
     columns = ["lat", "lon", "alt", "speed"]
@@ -116,7 +131,9 @@ def parse_csv(content: str, source: str = "<csv file>") -> list[MissionItem]:
     if any(c and not _is_number(c) for c in first):
         unknown = [c for c in first if c not in _COLUMNS]
         if unknown:
-            raise FileFormatError(source, [(f"line {rows[0][0]}", f"unknown column {unknown[0]!r} (lat, lon, alt, speed)")])
+            raise FileFormatError(
+                source, [(f"line {rows[0][0]}", f"unknown column {unknown[0]!r} (lat, lon, alt, speed)")]
+            )
         columns = [_COLUMNS[c] for c in first]
         missing = {"lat", "lon", "alt"} - set(columns)
         if missing:
@@ -128,8 +145,16 @@ def parse_csv(content: str, source: str = "<csv file>") -> list[MissionItem]:
     for lineno, row in rows:
         cells = [c.strip() for c in row]
         if len(cells) < 3 or len(cells) > len(columns):
-            raise FileFormatError(source, [(f"line {lineno}", f"expected {', '.join(columns[:3])}"
-                                                              f"{'[, speed]' if 'speed' in columns else ''}, found {len(cells)} fields")])
+            raise FileFormatError(
+                source,
+                [
+                    (
+                        f"line {lineno}",
+                        f"expected {', '.join(columns[:3])}"
+                        f"{'[, speed]' if 'speed' in columns else ''}, found {len(cells)} fields",
+                    )
+                ],
+            )
         v = {}
         for col, cell in zip(columns, cells):
             if col == "speed" and cell == "":
@@ -137,9 +162,19 @@ def parse_csv(content: str, source: str = "<csv file>") -> list[MissionItem]:
             v[col] = _number(cell, source, lineno, col, *limits[col])
         if "speed" in v and v["speed"] != speed:
             speed = v["speed"]
-            items.append(MissionItem(seq=len(items), command=CHANGE_SPEED, frame=2, param1=1.0, param2=speed, param3=-1.0))
-        items.append(MissionItem(seq=len(items), command=WAYPOINT, frame=FRAME_RELATIVE, lat_deg=v["lat"],
-                                 lon_deg=v["lon"], alt_m=v["alt"]))
+            items.append(
+                MissionItem(seq=len(items), command=CHANGE_SPEED, frame=2, param1=1.0, param2=speed, param3=-1.0)
+            )
+        items.append(
+            MissionItem(
+                seq=len(items),
+                command=WAYPOINT,
+                frame=FRAME_RELATIVE,
+                lat_deg=v["lat"],
+                lon_deg=v["lon"],
+                alt_m=v["alt"],
+            )
+        )
     return items
 
 
@@ -152,8 +187,10 @@ def _is_number(text: str) -> bool:
 
 
 # -- writers -------------------------------------------------------------------------
-NO_HOME = ("no home position to write (WPL's seq 0, a .plan's plannedHomePosition): load a file that has one, "
-           "or take the mission from a node that has reported its home")
+NO_HOME = (
+    "no home position to write (WPL's seq 0, a .plan's plannedHomePosition): load a file that has one, "
+    "or take the mission from a node that has reported its home"
+)
 
 
 def write(fmt: str, items: list[MissionItem], home: Home | None = None) -> str:
@@ -182,16 +219,32 @@ def write_plan(items: list[MissionItem], home: Home) -> str:
     out_items = []
     for k, it in enumerate(items):
         p1 = float(it.param1 + 1) if it.command == DO_JUMP else it.param1  # DO_JUMP names a doJumpId
-        out_items.append({
-            "type": "SimpleItem", "autoContinue": bool(it.autocontinue), "command": int(it.command),
-            "doJumpId": k + 1, "frame": int(it.frame),
-            "params": [_json_number(x) for x in (p1, it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.alt_m)],
-        })
+        out_items.append(
+            {
+                "type": "SimpleItem",
+                "autoContinue": bool(it.autocontinue),
+                "command": int(it.command),
+                "doJumpId": k + 1,
+                "frame": int(it.frame),
+                "params": [
+                    _json_number(x) for x in (p1, it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.alt_m)
+                ],
+            }
+        )
     lat, lon, alt = home
     plan = {
-        "fileType": "Plan", "groundStation": "IMFlySim", "version": 1,
-        "mission": {"version": 2, "firmwareType": 12, "vehicleType": 2, "cruiseSpeed": 15, "hoverSpeed": 5,
-                    "plannedHomePosition": [lat, lon, alt], "items": out_items},
+        "fileType": "Plan",
+        "groundStation": "IMFlySim",
+        "version": 1,
+        "mission": {
+            "version": 2,
+            "firmwareType": 12,
+            "vehicleType": 2,
+            "cruiseSpeed": 15,
+            "hoverSpeed": 5,
+            "plannedHomePosition": [lat, lon, alt],
+            "items": out_items,
+        },
         "geoFence": {"version": 2, "polygons": [], "circles": []},
         "rallyPoints": {"version": 2, "points": []},
     }

@@ -36,9 +36,11 @@ from imflysim.console.params import exchange
 from imflysim.schema.console import NodeMissionResult
 
 MISSION = mav.MAV_MISSION_TYPE_MISSION
-_SAME_FRAME = {mav.MAV_FRAME_GLOBAL_INT: mav.MAV_FRAME_GLOBAL,
-               mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-               mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mav.MAV_FRAME_GLOBAL_TERRAIN_ALT}
+_SAME_FRAME = {
+    mav.MAV_FRAME_GLOBAL_INT: mav.MAV_FRAME_GLOBAL,
+    mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mav.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+}
 
 
 class MissionError(Exception):
@@ -54,9 +56,22 @@ def ack_name(result: int) -> str:
 
 def item_message(link: NodeLink, item: MissionItem, seq: int):
     return mav.MAVLink_mission_item_int_message(
-        link.target_system, link.component_id, seq, item.frame, item.command, 0, int(item.autocontinue),
-        item.param1, item.param2, item.param3, item.param4, int(round(item.lat_deg * 1e7)),
-        int(round(item.lon_deg * 1e7)), item.alt_m, MISSION)
+        link.target_system,
+        link.component_id,
+        seq,
+        item.frame,
+        item.command,
+        0,
+        int(item.autocontinue),
+        item.param1,
+        item.param2,
+        item.param3,
+        item.param4,
+        int(round(item.lat_deg * 1e7)),
+        int(round(item.lon_deg * 1e7)),
+        item.alt_m,
+        MISSION,
+    )
 
 
 def from_message(msg) -> MissionItem:
@@ -65,9 +80,20 @@ def from_message(msg) -> MissionItem:
         lat, lon = msg.x * 1e-7, msg.y * 1e-7
     else:
         lat, lon = float(msg.x), float(msg.y)
-    return MissionItem(seq=int(msg.seq), command=int(msg.command), frame=int(msg.frame), param1=float(msg.param1),
-                       param2=float(msg.param2), param3=float(msg.param3), param4=float(msg.param4), lat_deg=lat,
-                       lon_deg=lon, alt_m=float(msg.z), autocontinue=bool(msg.autocontinue), current=bool(msg.current))
+    return MissionItem(
+        seq=int(msg.seq),
+        command=int(msg.command),
+        frame=int(msg.frame),
+        param1=float(msg.param1),
+        param2=float(msg.param2),
+        param3=float(msg.param3),
+        param4=float(msg.param4),
+        lat_deg=lat,
+        lon_deg=lon,
+        alt_m=float(msg.z),
+        autocontinue=bool(msg.autocontinue),
+        current=bool(msg.current),
+    )
 
 
 class Patience:
@@ -84,7 +110,7 @@ class Patience:
     def wait_s(self) -> float:
         if not self.answered_once:
             return self.timeout_s
-        return self.timeout_s * 2 ** self.silent_waits
+        return self.timeout_s * 2**self.silent_waits
 
     def silence(self) -> bool:
         """A wait ended in silence: whether to send again and wait once more."""
@@ -118,8 +144,11 @@ async def upload(link: NodeLink, items: list[MissionItem], *, timeout_s: float =
                     link.send(last)  # the count before the first request, else the item last sent: both harmless
                     continue
                 if heard:
-                    raise MissionError("no_answer", f"upload stalled: no request or ack for {patience.waited_s:g} s"
-                                                    + (" after starting over" if restarted else ""))
+                    raise MissionError(
+                        "no_answer",
+                        f"upload stalled: no request or ack for {patience.waited_s:g} s"
+                        + (" after starting over" if restarted else ""),
+                    )
                 raise MissionError("no_answer", f"no answer from {link.address_text}")
             if getattr(msg, "mission_type", MISSION) != MISSION:
                 continue
@@ -144,15 +173,30 @@ async def upload(link: NodeLink, items: list[MissionItem], *, timeout_s: float =
             if msg.get_type() == "MISSION_REQUEST":
                 it = items[seq]
                 last = mav.MAVLink_mission_item_message(
-                    link.target_system, link.component_id, seq, it.frame, it.command, 0, int(it.autocontinue),
-                    it.param1, it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.alt_m, MISSION)
+                    link.target_system,
+                    link.component_id,
+                    seq,
+                    it.frame,
+                    it.command,
+                    0,
+                    int(it.autocontinue),
+                    it.param1,
+                    it.param2,
+                    it.param3,
+                    it.param4,
+                    it.lat_deg,
+                    it.lon_deg,
+                    it.alt_m,
+                    MISSION,
+                )
             else:
                 last = item_message(link, items[seq], seq)
             link.send(last)
 
 
-async def download(link: NodeLink, *, timeout_s: float = 0.5, retries: int = 3,
-                   answered: bool = False) -> list[MissionItem]:
+async def download(
+    link: NodeLink, *, timeout_s: float = 0.5, retries: int = 3, answered: bool = False
+) -> list[MissionItem]:
     """The node's mission; raises :class:`MissionError`. ``answered``: the node answered just before
     (a verifying download after an upload): be patient from the start."""
     request_list = mav.MAVLink_mission_request_list_message(link.target_system, link.component_id, MISSION)
@@ -184,12 +228,21 @@ async def download(link: NodeLink, *, timeout_s: float = 0.5, retries: int = 3,
             return None
 
         pending = {seq: request(seq) for seq in range(count)}
-        missing = await exchange(link, queue, pending, key_of, lambda m, seq: got.__setitem__(seq, from_message(m)),
-                                 timeout_s, retries, backoff=True)  # it told the count: it answers
+        missing = await exchange(
+            link,
+            queue,
+            pending,
+            key_of,
+            lambda m, seq: got.__setitem__(seq, from_message(m)),
+            timeout_s,
+            retries,
+            backoff=True,
+        )  # it told the count: it answers
         if missing:
             raise MissionError("no_answer", f"items {sorted(missing)[:10]} never came")
-        link.send(mav.MAVLink_mission_ack_message(link.target_system, link.component_id, mav.MAV_MISSION_ACCEPTED,
-                                                  MISSION))
+        link.send(
+            mav.MAVLink_mission_ack_message(link.target_system, link.component_id, mav.MAV_MISSION_ACCEPTED, MISSION)
+        )
     return [got[seq] for seq in range(count)]
 
 
@@ -219,8 +272,9 @@ def _close(a: float, b: float, tol: float) -> bool:
     return abs(a - b) <= tol * max(1.0, abs(a))
 
 
-async def push(link: NodeLink, items: list[MissionItem], *, verify: bool = True, timeout_s: float = 0.5,
-               retries: int = 3) -> NodeMissionResult:
+async def push(
+    link: NodeLink, items: list[MissionItem], *, verify: bool = True, timeout_s: float = 0.5, retries: int = 3
+) -> NodeMissionResult:
     t0 = time.monotonic()
     try:
         async with link.lock("mission"):
@@ -228,14 +282,28 @@ async def push(link: NodeLink, items: list[MissionItem], *, verify: bool = True,
             if verify:
                 diff = differences(items, await download(link, timeout_s=timeout_s, retries=retries, answered=True))
                 if diff:
-                    return NodeMissionResult(node_id=link.node_id, status="mismatch", message="; ".join(diff[:5]),
-                                             item_count=len(items), elapsed_s=round(time.monotonic() - t0, 4))
+                    return NodeMissionResult(
+                        node_id=link.node_id,
+                        status="mismatch",
+                        message="; ".join(diff[:5]),
+                        item_count=len(items),
+                        elapsed_s=round(time.monotonic() - t0, 4),
+                    )
     except MissionError as exc:
-        return NodeMissionResult(node_id=link.node_id, status=exc.status, message=exc.message, item_count=len(items),
-                                 elapsed_s=round(time.monotonic() - t0, 4))
-    return NodeMissionResult(node_id=link.node_id, status="ok", item_count=len(items),
-                             message="uploaded and read back" if verify else "uploaded",
-                             elapsed_s=round(time.monotonic() - t0, 4))
+        return NodeMissionResult(
+            node_id=link.node_id,
+            status=exc.status,
+            message=exc.message,
+            item_count=len(items),
+            elapsed_s=round(time.monotonic() - t0, 4),
+        )
+    return NodeMissionResult(
+        node_id=link.node_id,
+        status="ok",
+        item_count=len(items),
+        message="uploaded and read back" if verify else "uploaded",
+        elapsed_s=round(time.monotonic() - t0, 4),
+    )
 
 
 async def fetch(link: NodeLink, *, timeout_s: float = 0.5, retries: int = 3) -> list[MissionItem]:

@@ -72,7 +72,9 @@ def default_type(value: float) -> int:
 
 def _name(text: str, source: str, where: str) -> str:
     if not NAME.match(text):
-        raise FileFormatError(source, [(f"{where}, field name", f"{text!r} is not a parameter name (A-Z, 0-9, _; ≤ 16)")])
+        raise FileFormatError(
+            source, [(f"{where}, field name", f"{text!r} is not a parameter name (A-Z, 0-9, _; ≤ 16)")]
+        )
     return text
 
 
@@ -92,14 +94,16 @@ def check_typed(value: float, code: int, source: str, where: str, text: str | No
     """Refuse a value its MAV_PARAM_TYPE cannot hold (not whole, out of range)."""
     t = PARAM_TYPES.get(code)
     if t is None:
-        raise FileFormatError(source, [(f"{where}, field type", f"{code} is not a MAV_PARAM_TYPE a file can carry "
-                                                                f"({_KNOWN})")])
+        raise FileFormatError(
+            source, [(f"{where}, field type", f"{code} is not a MAV_PARAM_TYPE a file can carry ({_KNOWN})")]
+        )
     shown = text if text is not None else f"{value:g}"
     if t.integer and value != int(value):
         raise FileFormatError(source, [(f"{where}, field value", f"{shown} is not whole, but the type is {t.name}")])
     if not t.lo <= value <= t.hi:
-        raise FileFormatError(source, [(f"{where}, field value", f"{shown} is outside {t.name}'s range "
-                                                                 f"{t.lo:g}..{t.hi:g}")])
+        raise FileFormatError(
+            source, [(f"{where}, field value", f"{shown} is outside {t.name}'s range {t.lo:g}..{t.hi:g}")]
+        )
 
 
 def parse(fmt: str, content: str, source: str | None = None) -> tuple[dict[str, float], dict[str, int]]:
@@ -136,15 +140,24 @@ def parse_params(content: str, source: str = "<params file>") -> tuple[dict[str,
         where = f"line {lineno}"
         fields = _split(line)
         if len(fields) != 5:
-            raise FileFormatError(source, [(where, f"expected 5 tab-separated fields (vehicle id, component id, name, "
-                                                   f"value, type), found {len(fields)}")])
+            raise FileFormatError(
+                source,
+                [
+                    (
+                        where,
+                        f"expected 5 tab-separated fields (vehicle id, component id, name, "
+                        f"value, type), found {len(fields)}",
+                    )
+                ],
+            )
         for k, field in ((0, "vehicle id"), (1, "component id"), (4, "type")):
             if not fields[k].isdigit():
                 raise FileFormatError(source, [(f"{where}, field {field}", f"{fields[k]!r} is not a whole number")])
         code = int(fields[4])
         if code not in PARAM_TYPES:
-            raise FileFormatError(source, [(f"{where}, field type", f"{code} is not a MAV_PARAM_TYPE a node can take "
-                                                                    f"({_KNOWN})")])
+            raise FileFormatError(
+                source, [(f"{where}, field type", f"{code} is not a MAV_PARAM_TYPE a node can take ({_KNOWN})")]
+            )
         name = _name(fields[2], source, where)
         value = _value(fields[3], source, where)
         check_typed(value, code, source, where, fields[3])
@@ -236,15 +249,20 @@ def _fmt(value: float, code: int) -> str:
     return repr(float(value))  # the shortest text that reads back as the same number
 
 
-def write(fmt: str, values: dict[str, tuple[float, int]], system_id: int = 1, component_id: int = 1,
-          title: str = "") -> str:
+def write(
+    fmt: str, values: dict[str, tuple[float, int]], system_id: int = 1, component_id: int = 1, title: str = ""
+) -> str:
     """``values``: name → (value, MAV_PARAM_TYPE code), written as given."""
     names = sorted(values)
     for n in names:
         check_typed(values[n][0], values[n][1], "<export>", n)
     if fmt == "params":
-        head = ["# Onboard parameters for Vehicle " + str(system_id) + (f" ({title})" if title else ""), "#",
-                "# Stack: PX4 Pro", "# Vehicle-Id Component-Id Name Value Type"]
+        head = [
+            "# Onboard parameters for Vehicle " + str(system_id) + (f" ({title})" if title else ""),
+            "#",
+            "# Stack: PX4 Pro",
+            "# Vehicle-Id Component-Id Name Value Type",
+        ]
         lines = [f"{system_id}\t{component_id}\t{n}\t{_fmt(*values[n])}\t{values[n][1]}" for n in names]
         return "\n".join(head + lines) + "\n"
     if fmt == "parm":

@@ -50,8 +50,16 @@ def same_value(requested: float, value: float, mav_type: int) -> bool:
     return abs(as_f32 - value) <= 1e-6 * max(1.0, abs(requested))
 
 
-async def exchange(link: NodeLink, queue, pending: dict, key_of: Callable, on_answer: Callable,
-                   timeout_s: float, retries: int, backoff: bool = False) -> dict:
+async def exchange(
+    link: NodeLink,
+    queue,
+    pending: dict,
+    key_of: Callable,
+    on_answer: Callable,
+    timeout_s: float,
+    retries: int,
+    backoff: bool = False,
+) -> dict:
     """Send every request in ``pending`` (key → message factory), collect answers, resend the rest.
 
     An attempt ends after ``timeout_s`` of silence (``backoff``: twice as long as the one before,
@@ -98,8 +106,9 @@ def _read_request(link: NodeLink, name: str):
     return lambda: mav.MAVLink_param_request_read_message(link.target_system, link.component_id, px4.param_id(name), -1)
 
 
-async def read_by_name(link: NodeLink, queue, names, timeout_s: float, retries: int,
-                       unknown: set[str] | None = None) -> dict[str, tuple[float, int]]:
+async def read_by_name(
+    link: NodeLink, queue, names, timeout_s: float, retries: int, unknown: set[str] | None = None
+) -> dict[str, tuple[float, int]]:
     """``{name: (value, MAV_PARAM_TYPE)}`` for the names the node answered; ``unknown`` collects
     the names the node said it does not have."""
     got: dict[str, tuple[float, int]] = {}
@@ -118,16 +127,25 @@ async def read_by_name(link: NodeLink, queue, names, timeout_s: float, retries: 
     return got
 
 
-async def push(link: NodeLink, params: dict[str, float], *, types: dict[str, int] | None = None,
-               read_back: bool = True, timeout_s: float = 0.5, retries: int = 3) -> NodeParamResult:
+async def push(
+    link: NodeLink,
+    params: dict[str, float],
+    *,
+    types: dict[str, int] | None = None,
+    read_back: bool = True,
+    timeout_s: float = 0.5,
+    retries: int = 3,
+) -> NodeParamResult:
     """Set ``params`` on one node, verify, and say per parameter what happened.
 
     ``types``: the MAV_PARAM_TYPE each parameter has in its file; one the node holds with
     another type is refused here, not sent."""
     types = types or {}
     t0 = time.monotonic()
-    outcomes: dict[str, dict] = {n: {"name": n, "requested": float(v), "value": None, "previous": None,
-                                     "status": "no_answer", "message": ""} for n, v in params.items()}
+    outcomes: dict[str, dict] = {
+        n: {"name": n, "requested": float(v), "value": None, "previous": None, "status": "no_answer", "message": ""}
+        for n, v in params.items()
+    }
     heard = False
     async with link.lock("param"):
         with link.listen("PARAM_VALUE", "STATUSTEXT") as queue:
@@ -149,18 +167,24 @@ async def push(link: NodeLink, params: dict[str, float], *, types: dict[str, int
                 if mtype is None:
                     continue
                 if name in types and types[name] != mtype:
-                    outcomes[name].update(status="refused", message=f"type mismatch: the file says "
-                                          f"{type_label(types[name])}, the node has {type_label(mtype)}; not sent")
+                    outcomes[name].update(
+                        status="refused",
+                        message=f"type mismatch: the file says "
+                        f"{type_label(types[name])}, the node has {type_label(mtype)}; not sent",
+                    )
                     continue
                 if mtype in INT_TYPES and float(value) != round(value):
-                    outcomes[name].update(status="refused", message=f"{name} is an integer parameter; {value} is not whole")
+                    outcomes[name].update(
+                        status="refused", message=f"{name} is an integer parameter; {value} is not whole"
+                    )
                     continue
                 to_set[name] = (value, mtype)
 
             def set_request(name, value, mtype):
                 wire = px4.encode_param(value, type_name(mtype))
-                return lambda: mav.MAVLink_param_set_message(link.target_system, link.component_id,
-                                                             px4.param_id(name), wire, mtype)
+                return lambda: mav.MAVLink_param_set_message(
+                    link.target_system, link.component_id, px4.param_id(name), wire, mtype
+                )
 
             echoed: dict[str, float] = {}
             reasons: dict[str, str] = {}
@@ -215,8 +239,9 @@ def _node_result(link: NodeLink, outcomes: dict[str, dict], t0: float) -> NodePa
         status, message = "partial", f"not set: {', '.join(bad)}"
     else:
         status, message = "refused", "no value was taken"
-    return NodeParamResult(node_id=link.node_id, status=status, message=message, params=items,
-                           elapsed_s=round(time.monotonic() - t0, 4))
+    return NodeParamResult(
+        node_id=link.node_id, status=status, message=message, params=items, elapsed_s=round(time.monotonic() - t0, 4)
+    )
 
 
 async def read(link: NodeLink, names: list[str] | None, *, timeout_s: float = 0.5, retries: int = 3) -> NodeParamValues:
@@ -232,8 +257,12 @@ async def read(link: NodeLink, names: list[str] | None, *, timeout_s: float = 0.
     if not values and (missing or names is None):
         return NodeParamValues(node_id=link.node_id, status="no_answer", message=f"no answer from {link.address_text}")
     if missing:
-        return NodeParamValues(node_id=link.node_id, status="partial", values=values,
-                               message=f"no answer for {', '.join(map(str, missing[:10]))}")
+        return NodeParamValues(
+            node_id=link.node_id,
+            status="partial",
+            values=values,
+            message=f"no answer for {', '.join(map(str, missing[:10]))}",
+        )
     return NodeParamValues(node_id=link.node_id, status="ok", values=values)
 
 
@@ -267,7 +296,17 @@ async def _read_all(link: NodeLink, queue, timeout_s: float, retries: int):
         by_index[i] = (name, value, mtype)
 
     pending = {i: index_request(i) for i in range(count) if i not in by_index}
-    missing = await exchange(link, queue, pending, lambda m: int(m.param_index) if m.get_type() == "PARAM_VALUE" else None, on_answer, timeout_s, retries)
-    values = {name: ParamValue(value=value, type=type_name(mtype), mav_type=mtype)
-              for _, (name, value, mtype) in sorted(by_index.items())}
+    missing = await exchange(
+        link,
+        queue,
+        pending,
+        lambda m: int(m.param_index) if m.get_type() == "PARAM_VALUE" else None,
+        on_answer,
+        timeout_s,
+        retries,
+    )
+    values = {
+        name: ParamValue(value=value, type=type_name(mtype), mav_type=mtype)
+        for _, (name, value, mtype) in sorted(by_index.items())
+    }
     return values, sorted(missing)

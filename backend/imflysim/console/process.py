@@ -34,10 +34,24 @@ from imflysim.errors import IMFlySimError
 
 log = logging.getLogger(__name__)
 CALL_THREADS = 8
-METHODS = frozenset({
-    "sync_nodes", "add_external", "remove", "node_ids", "camps", "camp_of", "nodes", "identity", "wait_connected",
-    "push_params", "read_params", "push_mission", "download_mission", "command",
-})
+METHODS = frozenset(
+    {
+        "sync_nodes",
+        "add_external",
+        "remove",
+        "node_ids",
+        "camps",
+        "camp_of",
+        "nodes",
+        "identity",
+        "wait_connected",
+        "push_params",
+        "read_params",
+        "push_mission",
+        "download_mission",
+        "command",
+    }
+)
 """What a client may call (ConsoleService's public, picklable-in-and-out methods)."""
 
 
@@ -193,7 +207,7 @@ class ConsoleProcess:
         self._gone("closed")
         self._conn.close()
 
-    def __enter__(self) -> "ConsoleProcess":
+    def __enter__(self) -> ConsoleProcess:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -203,8 +217,15 @@ class ConsoleProcess:
     def sync_nodes(self, specs: Sequence) -> None:
         self.call("sync_nodes", list(specs))
 
-    def add_external(self, node_id: str, host: str, port: int, camp: str = "external",
-                     system_id: int | None = None, signing_key: bytes | None = None) -> None:
+    def add_external(
+        self,
+        node_id: str,
+        host: str,
+        port: int,
+        camp: str = "external",
+        system_id: int | None = None,
+        signing_key: bytes | None = None,
+    ) -> None:
         self.call("add_external", node_id, host, port, camp, system_id, signing_key)
 
     def remove(self, node_id: str) -> None:

@@ -38,8 +38,18 @@ from imflysim.errors import IMFlySimError, NotFoundError
 from imflysim.mavlink.udp import open_datagram_endpoint
 from imflysim.ports import node_ports
 from imflysim.schema.console import (
-    CommandResponse, ConsoleNode, Formation, LinkInfo, MissionPushResponse, NodeCommandResult, NodeMissionResult,
-    NodeParamResult, NodeParamValues, ParamPushResponse, ParamReadResponse, Telemetry,
+    CommandResponse,
+    ConsoleNode,
+    Formation,
+    LinkInfo,
+    MissionPushResponse,
+    NodeCommandResult,
+    NodeMissionResult,
+    NodeParamResult,
+    NodeParamValues,
+    ParamPushResponse,
+    ParamReadResponse,
+    Telemetry,
 )
 
 log = logging.getLogger(__name__)
@@ -84,8 +94,16 @@ class NodeSpec:
 class ConsoleService:
     """Links to every node and parallel MAVLink operations on them (module docstring)."""
 
-    def __init__(self, *, port_offset: int = 0, node_host: str = "127.0.0.1", bind_host: str = "127.0.0.1",
-                 heartbeat_s: float = HEARTBEAT_S, max_parallel: int | None = None, keep_gil: bool = True):
+    def __init__(
+        self,
+        *,
+        port_offset: int = 0,
+        node_host: str = "127.0.0.1",
+        bind_host: str = "127.0.0.1",
+        heartbeat_s: float = HEARTBEAT_S,
+        max_parallel: int | None = None,
+        keep_gil: bool = True,
+    ):
         self.port_offset = port_offset
         self.keep_gil = keep_gil
         """UDP calls that keep the GIL (``mavlink.udp``): for a console in the simulation's process."""
@@ -146,7 +164,7 @@ class ConsoleService:
             self._loop.call_soon_threadsafe(self._loop.stop)
             self._thread.join(timeout=5)
 
-    def __enter__(self) -> "ConsoleService":
+    def __enter__(self) -> ConsoleService:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -158,8 +176,9 @@ class ConsoleService:
         for sock in self._sockets:
             if sock.link_count < LINKS_PER_SOCKET:
                 return sock
-        transport, sock = await open_datagram_endpoint(LinkSocket, local_addr=(self.bind_host, 0),
-                                                       keep_gil=self.keep_gil)
+        transport, sock = await open_datagram_endpoint(
+            LinkSocket, local_addr=(self.bind_host, 0), keep_gil=self.keep_gil
+        )
         with contextlib.suppress(OSError):  # room for the nodes' telemetry while the loop is busy
             transport.get_extra_info("socket").setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         self._sockets.append(sock)
@@ -169,8 +188,9 @@ class ConsoleService:
         for sock in self._sockets:
             other = sock.link_at(link.address)
             if other is not None:
-                raise IMFlySimError(f"node {link.node_id!r}: {link.address_text} is the address of "
-                                    f"{other.node_id!r} already")
+                raise IMFlySimError(
+                    f"node {link.node_id!r}: {link.address_text} is the address of {other.node_id!r} already"
+                )
         (await self._socket_with_room()).attach(link)
         link.send_heartbeat()
         return link
@@ -204,11 +224,19 @@ class ConsoleService:
                     link.set_signing_key(spec[0].signing_key)
         for node_id, (s, address, sysid) in wanted.items():
             if node_id not in self._links:
-                self._links[node_id] = await self._open(NodeLink(node_id, s.camp, address, sysid, group=s.group,
-                                                                 signing_key=s.signing_key))
+                self._links[node_id] = await self._open(
+                    NodeLink(node_id, s.camp, address, sysid, group=s.group, signing_key=s.signing_key)
+                )
 
-    def add_external(self, node_id: str, host: str, port: int, camp: str = "external",
-                     system_id: int | None = None, signing_key: bytes | None = None) -> None:
+    def add_external(
+        self,
+        node_id: str,
+        host: str,
+        port: int,
+        camp: str = "external",
+        system_id: int | None = None,
+        signing_key: bytes | None = None,
+    ) -> None:
         """Add any MAVLink endpoint (e.g. a PX4 SITL instance) by address (``signing_key``: it signs)."""
         self.call(self._add_external, node_id, host, port, camp, system_id, signing_key)
 
@@ -222,7 +250,8 @@ class ConsoleService:
             raise IMFlySimError(f"node {node_id!r}: cannot resolve host {host!r}: {exc}") from None
         address = tuple(infos[0][4][:2])
         self._links[node_id] = await self._open(
-            NodeLink(node_id, camp, address, system_id, external=True, group="external", signing_key=signing_key))
+            NodeLink(node_id, camp, address, system_id, external=True, group="external", signing_key=signing_key)
+        )
 
     def remove(self, node_id: str) -> None:
         async def _remove():
@@ -230,6 +259,7 @@ class ConsoleService:
             if link is None:
                 raise NotFoundError(f"no console node {node_id!r}")
             link.close()
+
         self.call(_remove)
 
     def node_ids(self) -> list[str]:
@@ -262,12 +292,25 @@ class ConsoleService:
         """Link state and telemetry (read from the links; cheap, no MAVLink traffic)."""
         now = time.monotonic()
         links = list(self._links.values()) if node_ids is None else [self._link(n) for n in node_ids]
-        return [ConsoleNode(
-            node_id=link.node_id, camp=link.camp, group=link.group, external=link.external,
-            link=LinkInfo(state=link.link_state(now), address=link.address_text, system_id=link.system_id,
-                          heartbeat_age_s=link.heartbeat_age_s(now), rx_messages=link.rx_messages,
-                          rx_malformed=link.rx_malformed, tx_messages=link.tx_messages),
-            telemetry=Telemetry(**link.telemetry.as_dict())) for link in links]
+        return [
+            ConsoleNode(
+                node_id=link.node_id,
+                camp=link.camp,
+                group=link.group,
+                external=link.external,
+                link=LinkInfo(
+                    state=link.link_state(now),
+                    address=link.address_text,
+                    system_id=link.system_id,
+                    heartbeat_age_s=link.heartbeat_age_s(now),
+                    rx_messages=link.rx_messages,
+                    rx_malformed=link.rx_malformed,
+                    tx_messages=link.tx_messages,
+                ),
+                telemetry=Telemetry(**link.telemetry.as_dict()),
+            )
+            for link in links
+        ]
 
     def link(self, node_id: str) -> NodeLink:
         """The link itself (console loop only: tests and this process's operations)."""
@@ -280,8 +323,13 @@ class ConsoleService:
         return NodeIdentity(link.node_id, link.camp, link.external, link.system_id, link.component_id, home)
 
     # -- fan-out -------------------------------------------------------------------------
-    async def _fan_out(self, node_ids: Sequence[str], op: Callable[[NodeLink], Awaitable[T]],
-                       on_error: Callable[[str, Exception], T], max_parallel: int | None) -> list[T]:
+    async def _fan_out(
+        self,
+        node_ids: Sequence[str],
+        op: Callable[[NodeLink], Awaitable[T]],
+        on_error: Callable[[str, Exception], T],
+        max_parallel: int | None,
+    ) -> list[T]:
         links = [self._link(n) for n in node_ids]
         limit = max_parallel if max_parallel is not None else self.max_parallel
         gate = asyncio.Semaphore(limit) if limit else None
@@ -298,54 +346,118 @@ class ConsoleService:
 
         return list(await asyncio.gather(*(one(link) for link in links)))
 
-    def push_params(self, node_ids: Sequence[str], values: dict[str, float], *, types: dict[str, int] | None = None,
-                    read_back: bool = True, timeout_s: float = 0.5, retries: int = 3,
-                    max_parallel: int | None = None) -> ParamPushResponse:
-        return self.submit(self.push_params_async(node_ids, values, types=types, read_back=read_back,
-                                                  timeout_s=timeout_s, retries=retries,
-                                                  max_parallel=max_parallel)).result()
+    def push_params(
+        self,
+        node_ids: Sequence[str],
+        values: dict[str, float],
+        *,
+        types: dict[str, int] | None = None,
+        read_back: bool = True,
+        timeout_s: float = 0.5,
+        retries: int = 3,
+        max_parallel: int | None = None,
+    ) -> ParamPushResponse:
+        return self.submit(
+            self.push_params_async(
+                node_ids,
+                values,
+                types=types,
+                read_back=read_back,
+                timeout_s=timeout_s,
+                retries=retries,
+                max_parallel=max_parallel,
+            )
+        ).result()
 
-    async def push_params_async(self, node_ids, values, *, types=None, read_back=True, timeout_s=0.5, retries=3,
-                                max_parallel=None) -> ParamPushResponse:
+    async def push_params_async(
+        self, node_ids, values, *, types=None, read_back=True, timeout_s=0.5, retries=3, max_parallel=None
+    ) -> ParamPushResponse:
         t0 = time.monotonic()
         results = await self._fan_out(
-            node_ids, lambda link: params.push(link, values, types=types, read_back=read_back, timeout_s=timeout_s,
-                                               retries=retries),
-            lambda n, e: NodeParamResult(node_id=n, status="error", message=f"{type(e).__name__}: {e}"), max_parallel)
-        return ParamPushResponse(results=results, ok_count=sum(r.status == "ok" for r in results),
-                                 elapsed_s=round(time.monotonic() - t0, 4))
+            node_ids,
+            lambda link: params.push(
+                link, values, types=types, read_back=read_back, timeout_s=timeout_s, retries=retries
+            ),
+            lambda n, e: NodeParamResult(node_id=n, status="error", message=f"{type(e).__name__}: {e}"),
+            max_parallel,
+        )
+        return ParamPushResponse(
+            results=results, ok_count=sum(r.status == "ok" for r in results), elapsed_s=round(time.monotonic() - t0, 4)
+        )
 
-    def read_params(self, node_ids: Sequence[str], names: list[str] | None = None, *, timeout_s: float = 0.5,
-                    retries: int = 3) -> ParamReadResponse:
+    def read_params(
+        self, node_ids: Sequence[str], names: list[str] | None = None, *, timeout_s: float = 0.5, retries: int = 3
+    ) -> ParamReadResponse:
         return self.submit(self.read_params_async(node_ids, names, timeout_s=timeout_s, retries=retries)).result()
 
     async def read_params_async(self, node_ids, names=None, *, timeout_s=0.5, retries=3) -> ParamReadResponse:
         t0 = time.monotonic()
         results = await self._fan_out(
-            node_ids, lambda link: params.read(link, names, timeout_s=timeout_s, retries=retries),
-            lambda n, e: NodeParamValues(node_id=n, status="error", message=f"{type(e).__name__}: {e}"), None)
+            node_ids,
+            lambda link: params.read(link, names, timeout_s=timeout_s, retries=retries),
+            lambda n, e: NodeParamValues(node_id=n, status="error", message=f"{type(e).__name__}: {e}"),
+            None,
+        )
         return ParamReadResponse(results=results, elapsed_s=round(time.monotonic() - t0, 4))
 
-    def push_mission(self, node_ids: Sequence[str], items: list[MissionItem], *, formation_: Formation | None = None,
-                     altitude_separation_m: float = 0.0, verify: bool = True, timeout_s: float = 0.5,
-                     retries: int = 3, max_parallel: int | None = None, ignored: list[str] | None = None
-                     ) -> MissionPushResponse:
-        return self.submit(self.push_mission_async(
-            node_ids, items, formation_=formation_, altitude_separation_m=altitude_separation_m, verify=verify,
-            timeout_s=timeout_s, retries=retries, max_parallel=max_parallel, ignored=ignored)).result()
+    def push_mission(
+        self,
+        node_ids: Sequence[str],
+        items: list[MissionItem],
+        *,
+        formation_: Formation | None = None,
+        altitude_separation_m: float = 0.0,
+        verify: bool = True,
+        timeout_s: float = 0.5,
+        retries: int = 3,
+        max_parallel: int | None = None,
+        ignored: list[str] | None = None,
+    ) -> MissionPushResponse:
+        return self.submit(
+            self.push_mission_async(
+                node_ids,
+                items,
+                formation_=formation_,
+                altitude_separation_m=altitude_separation_m,
+                verify=verify,
+                timeout_s=timeout_s,
+                retries=retries,
+                max_parallel=max_parallel,
+                ignored=ignored,
+            )
+        ).result()
 
-    async def push_mission_async(self, node_ids, items, *, formation_=None, altitude_separation_m=0.0, verify=True,
-                                 timeout_s=0.5, retries=3, max_parallel=None, ignored=None) -> MissionPushResponse:
+    async def push_mission_async(
+        self,
+        node_ids,
+        items,
+        *,
+        formation_=None,
+        altitude_separation_m=0.0,
+        verify=True,
+        timeout_s=0.5,
+        retries=3,
+        max_parallel=None,
+        ignored=None,
+    ) -> MissionPushResponse:
         t0 = time.monotonic()
         node_ids = list(node_ids)
         per_node = formation.per_node(items, node_ids, formation_, altitude_separation_m)
         results = await self._fan_out(
-            node_ids, lambda link: missions.push(link, per_node[link.node_id], verify=verify, timeout_s=timeout_s,
-                                                 retries=retries),
-            lambda n, e: NodeMissionResult(node_id=n, status="error", message=f"{type(e).__name__}: {e}"), max_parallel)
-        return MissionPushResponse(results=results, ok_count=sum(r.status == "ok" for r in results),
-                                   item_count=len(items), ignored=list(ignored or []),
-                                   elapsed_s=round(time.monotonic() - t0, 4))
+            node_ids,
+            lambda link: missions.push(
+                link, per_node[link.node_id], verify=verify, timeout_s=timeout_s, retries=retries
+            ),
+            lambda n, e: NodeMissionResult(node_id=n, status="error", message=f"{type(e).__name__}: {e}"),
+            max_parallel,
+        )
+        return MissionPushResponse(
+            results=results,
+            ok_count=sum(r.status == "ok" for r in results),
+            item_count=len(items),
+            ignored=list(ignored or []),
+            elapsed_s=round(time.monotonic() - t0, 4),
+        )
 
     def download_mission(self, node_id: str, *, timeout_s: float = 0.5, retries: int = 3) -> list[MissionItem]:
         """One node's mission; raises IMFlySimError when it cannot be read."""
@@ -355,8 +467,15 @@ class ConsoleService:
         except missions.MissionError as exc:
             raise IMFlySimError(f"{node_id}: mission download failed: {exc.message}") from None
 
-    def command(self, node_ids: Sequence[str], command: str, args: dict[str, Any] | None = None, *,
-                timeout_s: float = 0.5, retries: int = 3) -> CommandResponse:
+    def command(
+        self,
+        node_ids: Sequence[str],
+        command: str,
+        args: dict[str, Any] | None = None,
+        *,
+        timeout_s: float = 0.5,
+        retries: int = 3,
+    ) -> CommandResponse:
         return self.submit(self.command_async(node_ids, command, args, timeout_s=timeout_s, retries=retries)).result()
 
     async def command_async(self, node_ids, command, args=None, *, timeout_s=0.5, retries=3) -> CommandResponse:
@@ -372,7 +491,12 @@ class ConsoleService:
                 return NodeCommandResult(node_id=link.node_id, status="error", ok=False, message=str(exc))
             return await commands.send(link, mine, timeout_s=timeout_s, retries=retries)
 
-        results = await self._fan_out(node_ids, op, lambda n, e: NodeCommandResult(
-            node_id=n, status="error", ok=False, message=f"{type(e).__name__}: {e}"), None)
-        return CommandResponse(results=results, ok_count=sum(r.ok for r in results),
-                               elapsed_s=round(time.monotonic() - t0, 4))
+        results = await self._fan_out(
+            node_ids,
+            op,
+            lambda n, e: NodeCommandResult(node_id=n, status="error", ok=False, message=f"{type(e).__name__}: {e}"),
+            None,
+        )
+        return CommandResponse(
+            results=results, ok_count=sum(r.ok for r in results), elapsed_s=round(time.monotonic() - t0, 4)
+        )

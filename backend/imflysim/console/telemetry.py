@@ -17,8 +17,12 @@ from imflysim.mavlink import px4
 
 _STATES = {v: k for k, v in px4.MAV_STATES.items()}
 _LANDED = {v: k for k, v in px4.LANDED_STATES.items()}
-_VEHICLE = {mav.MAV_TYPE_QUADROTOR: "multicopter", mav.MAV_TYPE_HEXAROTOR: "multicopter",
-            mav.MAV_TYPE_OCTOROTOR: "multicopter", mav.MAV_TYPE_FIXED_WING: "fixed_wing"}
+_VEHICLE = {
+    mav.MAV_TYPE_QUADROTOR: "multicopter",
+    mav.MAV_TYPE_HEXAROTOR: "multicopter",
+    mav.MAV_TYPE_OCTOROTOR: "multicopter",
+    mav.MAV_TYPE_FIXED_WING: "fixed_wing",
+}
 MESSAGES_KEPT = 8
 
 

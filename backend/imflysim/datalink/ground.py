@@ -54,7 +54,7 @@ from imflysim.schema.datalink import DatalinkSpec, DropCause, LineOfSightMode
 _SNR, _LOS, _JAM = CAUSE_CODE[DropCause.SNR], CAUSE_CODE[DropCause.LINE_OF_SIGHT], CAUSE_CODE[DropCause.JAMMING]
 _QUEUE, _RANGE = CAUSE_CODE[DropCause.QUEUE], CAUSE_CODE[DropCause.RANGE]
 _HEARTBEAT_BYTES = 21  # a MAVLink 2 HEARTBEAT datagram: what "connected" is judged by
-_TO_UNIT = 2.0 ** -53
+_TO_UNIT = 2.0**-53
 _CONNECTED_BELOW_PER = 0.5
 
 
@@ -167,16 +167,25 @@ class _NodeLink:
         self.camp = camp
         self.radio = radio
         self.key = key_of(node.node_id)
-        self.lanes = (_Lane(Direction.DOWN, combine(per_key, self.key, int(Direction.DOWN))),
-                      _Lane(Direction.UP, combine(per_key, self.key, int(Direction.UP))))
+        self.lanes = (
+            _Lane(Direction.DOWN, combine(per_key, self.key, int(Direction.DOWN))),
+            _Lane(Direction.UP, combine(per_key, self.key, int(Direction.UP))),
+        )
 
 
 class GroundLink:
     """The ground links of some (or all) nodes of a scenario (:meth:`from_scenario`)."""
 
-    def __init__(self, spec: DatalinkSpec, nodes: Sequence[DatalinkNode], camps: Sequence[str],
-                 origin: tuple[float, float, float], seed: int, heightmap: Heightmap | None = None,
-                 flat_elevation_m: float | None = None):
+    def __init__(
+        self,
+        spec: DatalinkSpec,
+        nodes: Sequence[DatalinkNode],
+        camps: Sequence[str],
+        origin: tuple[float, float, float],
+        seed: int,
+        heightmap: Heightmap | None = None,
+        flat_elevation_m: float | None = None,
+    ):
         self.spec = spec
         self.ideal = not spec.models_ground_link
         self.origin = origin
@@ -196,16 +205,23 @@ class GroundLink:
             return radios[key]
 
         self.stations = tuple(
-            GroundStation(s.name, site_position(s.position, s.antenna_height_m, origin, self.line_of_sight.ground),
-                          built(s.radio or spec.ground_link.radio),
-                          frozenset(range(len(self.camps))) if s.camps is None else
-                          frozenset(self.camps.index(c) for c in s.camps), key_of(s.name))
-            for s in spec.ground_stations)
+            GroundStation(
+                s.name,
+                site_position(s.position, s.antenna_height_m, origin, self.line_of_sight.ground),
+                built(s.radio or spec.ground_link.radio),
+                frozenset(range(len(self.camps)))
+                if s.camps is None
+                else frozenset(self.camps.index(c) for c in s.camps),
+                key_of(s.name),
+            )
+            for s in spec.ground_stations
+        )
         base = combine(int(seed) & MASK64, key_of("datalink"), key_of("ground"))
         self._per_key = combine(base, key_of("per"))
         self._shadow_key = combine(base, key_of("shadowing"))
-        self.nodes = [_NodeLink(n, self.camps.index(n.camp), built(spec.ground_radio(n.group)), self._per_key)
-                      for n in nodes]
+        self.nodes = [
+            _NodeLink(n, self.camps.index(n.camp), built(spec.ground_radio(n.group)), self._per_key) for n in nodes
+        ]
         self.time_s = 0.0
         self.station_jamming_mw = np.zeros(len(self.stations))
         self.station_noise_dbm = np.array([s.radio.noise_dbm for s in self.stations])
@@ -213,8 +229,9 @@ class GroundLink:
         self.station_radios = list(dict.fromkeys(s.radio for s in self.stations))
         self.station_radio_of = np.array([self.station_radios.index(s.radio) for s in self.stations], dtype=np.int64)
         self.station_base_latency_s = np.array([s.radio.spec.base_latency_s for s in self.stations])
-        self.station_heartbeat_units = np.array([s.radio.modem.units_and_airtime_scalar(_HEARTBEAT_BYTES)[0]
-                                                 for s in self.stations])
+        self.station_heartbeat_units = np.array(
+            [s.radio.modem.units_and_airtime_scalar(_HEARTBEAT_BYTES)[0] for s in self.stations]
+        )
         n = len(self.nodes)
         # what update() finds, per node (plain lists: transmit reads them one datagram at a time)
         self.station_of = [-1] * n
@@ -236,8 +253,9 @@ class GroundLink:
         """Per RadioSide: the SiK figures of the nodes' radios (air) and of their stations' (ground)."""
 
     @staticmethod
-    def from_scenario(scenario, node_ids: Sequence[str] | None = None,
-                      heightmap: Heightmap | None = None) -> "GroundLink":
+    def from_scenario(
+        scenario, node_ids: Sequence[str] | None = None, heightmap: Heightmap | None = None
+    ) -> GroundLink:
         """The ground links of a scenario's nodes (or of ``node_ids``, e.g. one shard's)."""
         spec = scenario.datalink if scenario.datalink is not None else DatalinkSpec(enabled=False)
         nodes = [DatalinkNode(i, g.camp, g.name) for g in scenario.groups for i in g.node_ids()]
@@ -248,8 +266,15 @@ class GroundLink:
                 raise ValueError(f"no nodes {unknown} in scenario {scenario.name!r}")
             nodes = [n for n in nodes if n.node_id in wanted]
         o = scenario.origin
-        return GroundLink(spec, nodes, [c.name for c in scenario.camps], (o.lat_deg, o.lon_deg, o.alt_m),
-                          scenario.seed, heightmap, scenario.terrain_elevation_m)
+        return GroundLink(
+            spec,
+            nodes,
+            [c.name for c in scenario.camps],
+            (o.lat_deg, o.lon_deg, o.alt_m),
+            scenario.seed,
+            heightmap,
+            scenario.terrain_elevation_m,
+        )
 
     def switch_jammer(self, name: str, active: bool | None) -> None:
         self.jamming.switch(name, active)
@@ -268,9 +293,16 @@ class GroundLink:
         for k, st in enumerate(self.stations):
             if active.any():
                 s = st.site
-                power = self.jamming.power_mw(st.radio, np.array([s.north_m]), np.array([s.east_m]),
-                                              np.array([s.down_m]), np.array([s.lat_deg]), np.array([s.lon_deg]),
-                                              np.array([s.alt_amsl_m]), np.array([s.height_agl_m]))[:, 0]
+                power = self.jamming.power_mw(
+                    st.radio,
+                    np.array([s.north_m]),
+                    np.array([s.east_m]),
+                    np.array([s.down_m]),
+                    np.array([s.lat_deg]),
+                    np.array([s.lon_deg]),
+                    np.array([s.alt_amsl_m]),
+                    np.array([s.height_agl_m]),
+                )[:, 0]
                 self.station_jamming_mw[k] = float(power[active].sum())
             else:
                 self.station_jamming_mw[k] = 0.0
@@ -300,19 +332,36 @@ class GroundLink:
             s = st.site
             dn, de, dd = north - s.north_m, east - s.east_m, down - s.down_m
             d = np.sqrt(dn * dn + de * de + dd * dd)
-            loss = path_loss_db(self.propagation, radio.frequency_hz, d, np.sqrt(dn * dn + de * de),
-                                np.full(d.shape, s.height_agl_m), p.height_agl_m[members])
-            ob = self.line_of_sight.obstruction(np.full(d.shape, s.lat_deg), np.full(d.shape, s.lon_deg),
-                                                np.full(d.shape, s.alt_amsl_m), p.lat_deg[members], p.lon_deg[members],
-                                                p.alt_amsl_m[members], d, radio.frequency_hz)
-            gains = antenna_gain_dbi(st.radio.spec.antenna, dn, de, dd) + antenna_gain_dbi(radio.spec.antenna, -dn,
-                                                                                            -de, -dd)
+            loss = path_loss_db(
+                self.propagation,
+                radio.frequency_hz,
+                d,
+                np.sqrt(dn * dn + de * de),
+                np.full(d.shape, s.height_agl_m),
+                p.height_agl_m[members],
+            )
+            ob = self.line_of_sight.obstruction(
+                np.full(d.shape, s.lat_deg),
+                np.full(d.shape, s.lon_deg),
+                np.full(d.shape, s.alt_amsl_m),
+                p.lat_deg[members],
+                p.lon_deg[members],
+                p.alt_amsl_m[members],
+                d,
+                radio.frequency_hz,
+            )
+            gains = antenna_gain_dbi(st.radio.spec.antenna, dn, de, dd) + antenna_gain_dbi(
+                radio.spec.antenna, -dn, -de, -dd
+            )
             shadow: float | np.ndarray = 0.0
             prop = self.propagation
             if prop.shadowing_sigma_db > 0 and prop.shadowing_correlation_s > 0:
                 shadow = prop.shadowing_sigma_db * correlated_normal_array(
-                    self._shadow_key, pair_key(keys, np.full(keys.shape, st.key, dtype=np.uint64)),
-                    np.full(keys.shape, self.time_s), prop.shadowing_correlation_s)
+                    self._shadow_key,
+                    pair_key(keys, np.full(keys.shape, st.key, dtype=np.uint64)),
+                    np.full(keys.shape, self.time_s),
+                    prop.shadowing_correlation_s,
+                )
             common = gains - loss - ob.loss_db + shadow
             serves = np.array([c in st.camps for c in camps]) & valid
             reach = serves & (d <= min(radio.max_range_m, st.radio.max_range_m))
@@ -324,8 +373,16 @@ class GroundLink:
         has = np.isfinite(rssi[Direction.DOWN][best, cols]) if n_st else np.zeros(len(members), dtype=bool)
         jam_node = np.zeros(len(members))
         if active.any():
-            jam = self.jamming.power_mw(radio, north, east, down, p.lat_deg[members], p.lon_deg[members],
-                                        p.alt_amsl_m[members], p.height_agl_m[members])
+            jam = self.jamming.power_mw(
+                radio,
+                north,
+                east,
+                down,
+                p.lat_deg[members],
+                p.lon_deg[members],
+                p.alt_amsl_m[members],
+                p.height_agl_m[members],
+            )
             jam_node = np.nan_to_num(jam[active].sum(axis=0))
         # the chosen station's levels, vectorised over the nodes
         pick = best, cols
@@ -333,9 +390,12 @@ class GroundLink:
         blocked_now = blocked[pick] & (self.line_of_sight.spec.mode == LineOfSightMode.BLOCK)
         st_noise_dbm = self.station_noise_dbm[best] if n_st else np.zeros(len(members))
         st_noise_mw = self.station_noise_mw[best] if n_st else np.zeros(len(members))
-        rise = {Direction.UP: mw_to_dbm(radio.noise_mw + jam_node) - radio.noise_dbm,
-                Direction.DOWN: (mw_to_dbm(st_noise_mw + self.station_jamming_mw[best]) - st_noise_dbm) if n_st
-                else np.zeros(len(members))}
+        rise = {
+            Direction.UP: mw_to_dbm(radio.noise_mw + jam_node) - radio.noise_dbm,
+            Direction.DOWN: (mw_to_dbm(st_noise_mw + self.station_jamming_mw[best]) - st_noise_dbm)
+            if n_st
+            else np.zeros(len(members)),
+        }
         columns = {}
         for d in Direction:
             level = np.where(has, rssi[d][pick], -300.0)  # (no station: the row is not used)
@@ -349,10 +409,13 @@ class GroundLink:
                 survive[m] = sender.modem.curve.log_survival_at(levels[m])
                 survive[m & blocked_now, 1:] = -np.inf
             columns[d] = (level, levels, survive)
-        heartbeat = [np.full(len(members), radio.modem.units_and_airtime_scalar(_HEARTBEAT_BYTES)[0]),
-                     self.station_heartbeat_units[best] if n_st else np.zeros(len(members))]
-        connected = has & np.all([-np.expm1(heartbeat[d] * columns[d][2][:, 2]) < _CONNECTED_BELOW_PER
-                                  for d in Direction], axis=0)
+        heartbeat = [
+            np.full(len(members), radio.modem.units_and_airtime_scalar(_HEARTBEAT_BYTES)[0]),
+            self.station_heartbeat_units[best] if n_st else np.zeros(len(members)),
+        ]
+        connected = has & np.all(
+            [-np.expm1(heartbeat[d] * columns[d][2][:, 2]) < _CONNECTED_BELOW_PER for d in Direction], axis=0
+        )
         # SiK figures of both ends: noise readings; RSSI while the link is up (TDM packets both ways)
         receiving = {Direction.DOWN: RadioSide.GROUND, Direction.UP: RadioSide.AIR}
         for d in Direction:
@@ -370,15 +433,26 @@ class GroundLink:
             self.station_of[:], self.distance_m[:] = station.tolist(), distance_m.tolist()
             self.blocked[:], self.connected[:] = blocked_now.tolist(), connected.tolist()
         else:
-            for i, k, dist, blk, now in zip(members.tolist(), station.tolist(), distance_m.tolist(),
-                                            blocked_now.tolist(), connected.tolist()):
+            for i, k, dist, blk, now in zip(
+                members.tolist(), station.tolist(), distance_m.tolist(), blocked_now.tolist(), connected.tolist()
+            ):
                 self.station_of[i], self.distance_m[i], self.blocked[i], self.connected[i] = k, dist, blk, now
         for d in Direction:
             level, levels, survive = columns[d]
-            sender_base = (np.full(len(members), radio.spec.base_latency_s) if d == Direction.DOWN
-                           else self.station_base_latency_s[best] if n_st else np.zeros(len(members)))
-            values = (level.tolist(), levels[:, 2].tolist(), *levels.T.tolist(), *survive.T.tolist(),
-                      (distance_m / SPEED_OF_LIGHT_MPS + sender_base).tolist())
+            sender_base = (
+                np.full(len(members), radio.spec.base_latency_s)
+                if d == Direction.DOWN
+                else self.station_base_latency_s[best]
+                if n_st
+                else np.zeros(len(members))
+            )
+            values = (
+                level.tolist(),
+                levels[:, 2].tolist(),
+                *levels.T.tolist(),
+                *survive.T.tolist(),
+                (distance_m / SPEED_OF_LIGHT_MPS + sender_base).tolist(),
+            )
             tables = (self.rssi_dbm[d], self.snr_db[d], *self.levels_snr_db[d], *self.log_survive[d], self.delay_s[d])
             whole = len(members) == len(self.nodes)  # one radio for every node: members are 0 … n−1
             for table, column in zip(tables, values):
@@ -391,8 +465,14 @@ class GroundLink:
         for col in np.flatnonzero(connected != was).tolist():
             i = int(members[col])
             k = self.station_of[i]
-            events.append(LinkEvent(self.time_s, self.nodes[i].node_id, self.stations[k].name if k >= 0 else None,
-                                    LinkState.CONNECTED if self.connected[i] else LinkState.LOST))
+            events.append(
+                LinkEvent(
+                    self.time_s,
+                    self.nodes[i].node_id,
+                    self.stations[k].name if k >= 0 else None,
+                    LinkState.CONNECTED if self.connected[i] else LinkState.LOST,
+                )
+            )
         return events
 
     # ----------------------------------------------------------------------------------------------------------
@@ -438,13 +518,22 @@ class GroundLink:
         if prop.shadowing_sigma_db > 0 and prop.shadowing_correlation_s == 0:
             assert lane.radio is not None, "a lane sends only once served"
             shift = prop.shadowing_sigma_db * normal(combine(self._shadow_key, lane.key, seq))
-            clean, los, jam = _log_survival(lane.radio.modem.curve,
-                                            [levels[node] + shift for levels in self.levels_snr_db[direction]],
-                                            self.blocked[node])
+            clean, los, jam = _log_survival(
+                lane.radio.modem.curve,
+                [levels[node] + shift for levels in self.levels_snr_db[direction]],
+                self.blocked[node],
+            )
         if u >= -math.expm1(units * jam):  # the PER with everything; the levels below only for a loss
             latency = end + self.delay_s[direction][node] - time_s
-            counters.record(time_s, -1, size_bytes, latency, self.rssi_dbm[direction][node],
-                            self.snr_db[direction][node], distance_m)
+            counters.record(
+                time_s,
+                -1,
+                size_bytes,
+                latency,
+                self.rssi_dbm[direction][node],
+                self.snr_db[direction][node],
+                distance_m,
+            )
             return GroundTransfer(True, time_s + latency, None, lane.station_name)
         cause = _SNR if u < -math.expm1(units * clean) else _LOS if u < -math.expm1(units * los) else _JAM
         counters.record(time_s, cause, size_bytes, math.nan, math.nan, math.nan, distance_m)
@@ -495,14 +584,16 @@ class GroundLink:
 
         rssi = [level(self.rssi_dbm[d][i]) if k >= 0 else None for d in Direction]
         snr = [level(self.snr_db[d][i]) if k >= 0 else None for d in Direction]
-        return {"node_id": node_id, "station": self.stations[k].name if k >= 0 else None,
-                "connected": self.connected[i],
-                "distance_m": level(self.distance_m[i]) if k >= 0 else None,
-                "downlink": {"rssi_dbm": rssi[Direction.DOWN], "snr_db": snr[Direction.DOWN]},
-                "uplink": {"rssi_dbm": rssi[Direction.UP], "snr_db": snr[Direction.UP]},
-                "unreachable": {"down": down.unreachable, "up": up.unreachable},
-                "radio_status": {side.name.lower(): vars(self.radio_status(i, side, self.time_s))
-                                 for side in RadioSide}}
+        return {
+            "node_id": node_id,
+            "station": self.stations[k].name if k >= 0 else None,
+            "connected": self.connected[i],
+            "distance_m": level(self.distance_m[i]) if k >= 0 else None,
+            "downlink": {"rssi_dbm": rssi[Direction.DOWN], "snr_db": snr[Direction.DOWN]},
+            "uplink": {"rssi_dbm": rssi[Direction.UP], "snr_db": snr[Direction.UP]},
+            "unreachable": {"down": down.unreachable, "up": up.unreachable},
+            "radio_status": {side.name.lower(): vars(self.radio_status(i, side, self.time_s)) for side in RadioSide},
+        }
 
 
 def _tdm_finish(begin_s: float, airtime_s: float, window_s: float, period_s: float, offset_s: float) -> float:

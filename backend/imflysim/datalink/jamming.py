@@ -55,16 +55,33 @@ class Jammer:
 class JammingField:
     """The scenario's jammers about its origin, with their run-time switches."""
 
-    def __init__(self, specs: Sequence[JammerSpec], origin: tuple[float, float, float], line_of_sight: LineOfSight,
-                 propagation: PropagationSpec):
+    def __init__(
+        self,
+        specs: Sequence[JammerSpec],
+        origin: tuple[float, float, float],
+        line_of_sight: LineOfSight,
+        propagation: PropagationSpec,
+    ):
         self.origin = origin
         self.line_of_sight = line_of_sight
         self.propagation = propagation
         jammers = []
         for spec in specs:
             site = site_position(spec.position, spec.height_m, origin, line_of_sight.ground)
-            jammers.append(Jammer(spec.name, site, spec.eirp_dbm, spec.antenna, spec.radius_m, spec.noise_rise_db,
-                                  spec.frequency_hz, spec.bandwidth_hz, spec.start_s, spec.end_s))
+            jammers.append(
+                Jammer(
+                    spec.name,
+                    site,
+                    spec.eirp_dbm,
+                    spec.antenna,
+                    spec.radius_m,
+                    spec.noise_rise_db,
+                    spec.frequency_hz,
+                    spec.bandwidth_hz,
+                    spec.start_s,
+                    spec.end_s,
+                )
+            )
         self.jammers: tuple[Jammer, ...] = tuple(jammers)
         self.overrides: dict[str, bool | None] = {j.name: None for j in self.jammers}
 
@@ -83,12 +100,25 @@ class JammingField:
 
     def active(self, time_s: float) -> np.ndarray:
         """Which jammers are on at ``time_s`` (one flag per jammer)."""
-        return np.array([self.overrides[j.name] if self.overrides[j.name] is not None else j.scheduled(time_s)
-                         for j in self.jammers], dtype=bool)
+        return np.array(
+            [
+                self.overrides[j.name] if self.overrides[j.name] is not None else j.scheduled(time_s)
+                for j in self.jammers
+            ],
+            dtype=bool,
+        )
 
-    def power_mw(self, radio: Radio, north_m: np.ndarray, east_m: np.ndarray, down_m: np.ndarray,
-                 lat_deg: np.ndarray, lon_deg: np.ndarray, alt_amsl_m: np.ndarray,
-                 height_agl_m: np.ndarray) -> np.ndarray:
+    def power_mw(
+        self,
+        radio: Radio,
+        north_m: np.ndarray,
+        east_m: np.ndarray,
+        down_m: np.ndarray,
+        lat_deg: np.ndarray,
+        lon_deg: np.ndarray,
+        alt_amsl_m: np.ndarray,
+        height_agl_m: np.ndarray,
+    ) -> np.ndarray:
         """Jamming power (mW) each jammer puts into ``radio`` at each position: ``(jammers, points)``,
         whether or not the jammer is on (see :meth:`active`)."""
         out = np.zeros((len(self.jammers), np.size(north_m)))
@@ -103,12 +133,24 @@ class JammingField:
                 inside = distance <= j.radius_m
                 out[k] = np.where(inside, radio.noise_mw * (10.0 ** (j.noise_rise_db / 10.0) - 1.0) * share, 0.0)
                 continue
-            loss = path_loss_db(self.propagation, radio.frequency_hz, distance, np.hypot(dn, de),
-                                np.full(distance.shape, site.height_agl_m), height_agl_m)
-            obstruction = self.line_of_sight.obstruction(np.full(distance.shape, site.lat_deg),
-                                                         np.full(distance.shape, site.lon_deg),
-                                                         np.full(distance.shape, site.alt_amsl_m), lat_deg, lon_deg,
-                                                         alt_amsl_m, distance, radio.frequency_hz)
+            loss = path_loss_db(
+                self.propagation,
+                radio.frequency_hz,
+                distance,
+                np.hypot(dn, de),
+                np.full(distance.shape, site.height_agl_m),
+                height_agl_m,
+            )
+            obstruction = self.line_of_sight.obstruction(
+                np.full(distance.shape, site.lat_deg),
+                np.full(distance.shape, site.lon_deg),
+                np.full(distance.shape, site.alt_amsl_m),
+                lat_deg,
+                lon_deg,
+                alt_amsl_m,
+                distance,
+                radio.frequency_hz,
+            )
             assert j.eirp_dbm is not None, "a jammer is a zone or a transmitter (schema)"
             pattern = antenna_gain_dbi(j.antenna, dn, de, dd) - j.antenna.gain_dbi
             receive = antenna_gain_dbi(radio.spec.antenna, -dn, -de, -dd)

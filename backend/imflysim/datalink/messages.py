@@ -66,7 +66,7 @@ class MessageBatch:
         return len(self.payloads)
 
     @staticmethod
-    def empty() -> "MessageBatch":
+    def empty() -> MessageBatch:
         z = np.zeros(0, dtype=np.int64)
         return MessageBatch(z, z.astype(np.int8), z, z, z.astype(float), ())
 
@@ -101,21 +101,35 @@ class Deliveries:
         return len(self.sender)
 
     def __getitem__(self, i: int) -> Delivery:
-        return Delivery(self.node_ids[self.sender[i]], self.node_ids[self.receiver[i]], self.payloads[self.payload[i]],
-                        float(self.send_time_s[i]), float(self.receive_time_s[i]), float(self.rssi_dbm[i]),
-                        float(self.snr_db[i]))
+        return Delivery(
+            self.node_ids[self.sender[i]],
+            self.node_ids[self.receiver[i]],
+            self.payloads[self.payload[i]],
+            float(self.send_time_s[i]),
+            float(self.receive_time_s[i]),
+            float(self.rssi_dbm[i]),
+            float(self.snr_db[i]),
+        )
 
     def __iter__(self) -> Iterator[Delivery]:
         return (self[i] for i in range(len(self)))
 
-    def for_receiver(self, node_index: int) -> "Deliveries":
+    def for_receiver(self, node_index: int) -> Deliveries:
         """The rows received by one node (what its shard hands its onboard algorithm)."""
         return self.select(self.receiver == node_index)
 
-    def select(self, mask: np.ndarray) -> "Deliveries":
-        return Deliveries(self.node_ids, self.sender[mask], self.receiver[mask], self.payload[mask],
-                          self.send_time_s[mask], self.receive_time_s[mask], self.rssi_dbm[mask], self.snr_db[mask],
-                          self.payloads)
+    def select(self, mask: np.ndarray) -> Deliveries:
+        return Deliveries(
+            self.node_ids,
+            self.sender[mask],
+            self.receiver[mask],
+            self.payload[mask],
+            self.send_time_s[mask],
+            self.receive_time_s[mask],
+            self.rssi_dbm[mask],
+            self.snr_db[mask],
+            self.payloads,
+        )
 
 
 @dataclass(frozen=True)
@@ -142,8 +156,13 @@ class Drops:
         return len(self.sender)
 
     def __getitem__(self, i: int) -> Drop:
-        return Drop(self.node_ids[self.sender[i]], self.node_ids[self.receiver[i]], float(self.send_time_s[i]),
-                    float(self.time_s[i]), DROP_CAUSES[self.cause[i]])
+        return Drop(
+            self.node_ids[self.sender[i]],
+            self.node_ids[self.receiver[i]],
+            float(self.send_time_s[i]),
+            float(self.time_s[i]),
+            DROP_CAUSES[self.cause[i]],
+        )
 
     def __iter__(self) -> Iterator[Drop]:
         return (self[i] for i in range(len(self)))

@@ -52,10 +52,14 @@ OFDM_STANDARD_NOISE_FIGURE_DB = 10.0
 # IEEE 802.11-2016 Table 17-18 (20 MHz): rate → (bits per subcarrier, code rate, data bits per symbol,
 # minimum sensitivity dBm at PER 10 % for a 1000-octet PSDU).
 OFDM_RATES: dict[float, tuple[int, float, int, float]] = {
-    6e6: (1, 1 / 2, 24, -82.0), 9e6: (1, 3 / 4, 36, -81.0),
-    12e6: (2, 1 / 2, 48, -79.0), 18e6: (2, 3 / 4, 72, -77.0),
-    24e6: (4, 1 / 2, 96, -74.0), 36e6: (4, 3 / 4, 144, -70.0),
-    48e6: (6, 2 / 3, 192, -66.0), 54e6: (6, 3 / 4, 216, -65.0),
+    6e6: (1, 1 / 2, 24, -82.0),
+    9e6: (1, 3 / 4, 36, -81.0),
+    12e6: (2, 1 / 2, 48, -79.0),
+    18e6: (2, 3 / 4, 72, -77.0),
+    24e6: (4, 1 / 2, 96, -74.0),
+    36e6: (4, 3 / 4, 144, -70.0),
+    48e6: (6, 2 / 3, 192, -66.0),
+    54e6: (6, 3 / 4, 216, -65.0),
 }
 OFDM_BANDWIDTH_HZ = 20e6
 _OFDM_SUBCARRIER_GAIN = 64.0 / 52.0 * 0.8
@@ -116,7 +120,7 @@ def _log(p: np.ndarray) -> np.ndarray:
     return np.log(np.maximum(p, 1e-300))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _gfsk_curve(bandwidth_over_rate: float) -> ErrorCurve:
     eb_n0 = np.power(10.0, _GRID_DB / 10.0) * bandwidth_over_rate
     return ErrorCurve(math.log(0.5) - eb_n0 / 2.0)
@@ -146,9 +150,9 @@ def orthogonal_noncoherent_ser(m: int, es_n0) -> np.ndarray:
     return np.clip(1.0 - correct, 0.0, 1.0 - 1.0 / m)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _lora_curve(spreading_factor: int) -> ErrorCurve:
-    m = 2 ** spreading_factor
+    m = 2**spreading_factor
     coarse_db = np.arange(-45.0, 0.0 + 1e-9, 0.2)
     log_ser = _log(orthogonal_noncoherent_ser(m, m * np.power(10.0, coarse_db / 10.0)))
     # resampled once onto the common grid; below the range: chance (1 − 1/M); above: the last slope
@@ -163,11 +167,11 @@ def _lora_curve(spreading_factor: int) -> ErrorCurve:
 def _qam_ber(bits_per_symbol: int, es_n0: np.ndarray) -> np.ndarray:
     if bits_per_symbol == 1:
         return _q(np.sqrt(2.0 * es_n0))
-    m = 2 ** bits_per_symbol
+    m = 2**bits_per_symbol
     return (4.0 / bits_per_symbol) * (1.0 - 1.0 / math.sqrt(m)) * _q(np.sqrt(3.0 * es_n0 / (m - 1)))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def ofdm_alignment_db(data_rate_bps: float) -> float:
     """The shift (dB) that puts the uncoded curve of a rate on the standard's sensitivity point."""
     bits, _, _, sensitivity_dbm = OFDM_RATES[data_rate_bps]
@@ -182,7 +186,7 @@ def ofdm_alignment_db(data_rate_bps: float) -> float:
     return 0.5 * (lo + hi) - reference_snr_db
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _ofdm_curve(data_rate_bps: float) -> ErrorCurve:
     bits = OFDM_RATES[data_rate_bps][0]
     shifted_db = _GRID_DB + ofdm_alignment_db(data_rate_bps)
@@ -193,7 +197,7 @@ def _ofdm_curve(data_rate_bps: float) -> ErrorCurve:
 def lora_payload_symbols(spec: LoraSpec, payload_bytes: np.ndarray) -> np.ndarray:
     """Payload symbols (with the 8 header symbols) of LoRa packets: SX1276 data sheet §4.1.1.7."""
     sf = spec.spreading_factor
-    low_rate_optimize = 1 if (2 ** sf) / spec.bandwidth_hz > 0.016 else 0
+    low_rate_optimize = 1 if (2**sf) / spec.bandwidth_hz > 0.016 else 0
     implicit = 0 if spec.explicit_header else 1
     numerator = 8 * np.asarray(payload_bytes) - 4 * sf + 28 + 16 * int(spec.crc) - 20 * implicit
     blocks = np.ceil(np.maximum(numerator, 0) / (4 * (sf - 2 * low_rate_optimize)))
@@ -212,8 +216,9 @@ class Modem:
     detect_bytes: int
 
     @staticmethod
-    def build(spec: ModulationSpec, frame_overhead_bytes: int, max_frame_payload_bytes: int,
-              detect_bytes: int) -> "Modem":
+    def build(
+        spec: ModulationSpec, frame_overhead_bytes: int, max_frame_payload_bytes: int, detect_bytes: int
+    ) -> Modem:
         if isinstance(spec, GfskSpec):
             curve, bandwidth = _gfsk_curve(spec.bandwidth_hz / spec.data_rate_bps), spec.bandwidth_hz
         elif isinstance(spec, LoraSpec):
@@ -235,7 +240,7 @@ class Modem:
         spec = self.spec
         if isinstance(spec, LoraSpec):
             symbols = lora_payload_symbols(spec, frame_bytes)
-            symbol_s = 2 ** spec.spreading_factor / spec.bandwidth_hz
+            symbol_s = 2**spec.spreading_factor / spec.bandwidth_hz
             return symbols, (spec.preamble_symbols + 4.25 + symbols) * symbol_s
         bits = 8.0 * (np.asarray(frame_bytes) + self.frame_overhead_bytes)
         if isinstance(spec, GfskSpec):
@@ -268,10 +273,10 @@ class Modem:
         spec = self.spec
         if isinstance(spec, LoraSpec):
             sf = spec.spreading_factor
-            low_rate_optimize = 1 if (2 ** sf) / spec.bandwidth_hz > 0.016 else 0
+            low_rate_optimize = 1 if (2**sf) / spec.bandwidth_hz > 0.016 else 0
             numerator = 8 * frame_bytes - 4 * sf + 28 + 16 * int(spec.crc) - 20 * (0 if spec.explicit_header else 1)
             symbols = 8 + math.ceil(max(numerator, 0) / (4 * (sf - 2 * low_rate_optimize))) * (spec.coding_rate + 4)
-            return float(symbols), (spec.preamble_symbols + 4.25 + symbols) * (2 ** sf / spec.bandwidth_hz)
+            return float(symbols), (spec.preamble_symbols + 4.25 + symbols) * (2**sf / spec.bandwidth_hz)
         bits = 8.0 * (frame_bytes + self.frame_overhead_bytes)
         if isinstance(spec, GfskSpec):
             return bits, bits / spec.data_rate_bps

@@ -42,8 +42,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from imflysim.datalink.jamming import JammingField
-from imflysim.datalink.messages import (CAUSE_CODE, Deliveries, Drops, MessageBatch, MessageKind, OutgoingMessage,
-                                        StepResult)
+from imflysim.datalink.messages import (
+    CAUSE_CODE,
+    Deliveries,
+    Drops,
+    MessageBatch,
+    MessageKind,
+    OutgoingMessage,
+    StepResult,
+)
 from imflysim.datalink.positions import NodePositions
 from imflysim.datalink.propagation import SPEED_OF_LIGHT_MPS, dbm_to_mw, mw_to_dbm, path_loss_db, pattern_db
 from imflysim.datalink.radio import Radio
@@ -54,8 +61,9 @@ from imflysim.datalink.statistics import LinkTable
 from imflysim.datalink.terrain import Heightmap, LineOfSight
 from imflysim.schema.datalink import AntennaPattern, DatalinkSpec, DropCause, LineOfSightMode
 
-_SNR, _LOS, _JAM, _COLLISION = (CAUSE_CODE[c] for c in (DropCause.SNR, DropCause.LINE_OF_SIGHT, DropCause.JAMMING,
-                                                       DropCause.COLLISION))
+_SNR, _LOS, _JAM, _COLLISION = (
+    CAUSE_CODE[c] for c in (DropCause.SNR, DropCause.LINE_OF_SIGHT, DropCause.JAMMING, DropCause.COLLISION)
+)
 _QUEUE, _RANGE, _CHANNEL = CAUSE_CODE[DropCause.QUEUE], CAUSE_CODE[DropCause.RANGE], CAUSE_CODE[DropCause.CHANNEL]
 _TIME_EPS_S = 1e-9
 
@@ -102,9 +110,16 @@ class _Columns:
 class DataLink:
     """The radio between the nodes of a scenario (built with :meth:`from_scenario`)."""
 
-    def __init__(self, spec: DatalinkSpec, nodes: Sequence[DatalinkNode], camps: Sequence[str],
-                 origin: tuple[float, float, float], seed: int, heightmap: Heightmap | None = None,
-                 flat_elevation_m: float | None = None):
+    def __init__(
+        self,
+        spec: DatalinkSpec,
+        nodes: Sequence[DatalinkNode],
+        camps: Sequence[str],
+        origin: tuple[float, float, float],
+        seed: int,
+        heightmap: Heightmap | None = None,
+        flat_elevation_m: float | None = None,
+    ):
         if not nodes:
             raise ValueError("a data link needs at least one node")
         self.spec = spec
@@ -138,8 +153,15 @@ class DataLink:
             radio_of.append(radio_keys[key])
         self.radio_of = np.array(radio_of, dtype=np.int64)
         self.max_range_m = np.array([r.max_range_m for r in self.radios])
-        self.same_radios = len({(r.spec.tx_power_dbm, r.spec.antenna, r.noise_mw, r.max_range_m, r.spec.base_latency_s)
-                                for r in self.radios}) == 1
+        self.same_radios = (
+            len(
+                {
+                    (r.spec.tx_power_dbm, r.spec.antenna, r.noise_mw, r.max_range_m, r.spec.base_latency_s)
+                    for r in self.radios
+                }
+            )
+            == 1
+        )
         """Radios that differ only in channel: their parameters are scalars on the hot path."""
         self.frequency_hz = np.array([r.frequency_hz for r in self.radios])
         self.gain_dbi = np.array([r.spec.antenna.gain_dbi for r in self.radios])
@@ -168,8 +190,11 @@ class DataLink:
         self._shadow_key = combine(base, key_of("shadowing"))
         self._message_key = combine(base, key_of("message"))
         correlation_s = self.propagation.shadowing_correlation_s
-        self.shadowing = (LinkShadowing(self._shadow_key, self.node_keys, correlation_s)
-                          if self.propagation.shadowing_sigma_db > 0 and correlation_s > 0 else None)
+        self.shadowing = (
+            LinkShadowing(self._shadow_key, self.node_keys, correlation_s)
+            if self.propagation.shadowing_sigma_db > 0 and correlation_s > 0
+            else None
+        )
         """Each link's shadowing, smooth in time; ``None``: none, or a new draw per packet."""
         self.time_s = 0.0
         self.positions: NodePositions | None = None
@@ -182,17 +207,27 @@ class DataLink:
         self._payloads: list[bytes] = []
         """Payloads of messages ``_payload_base …`` in uid order (old ones are dropped from the front)."""
         self._payload_base = 0
-        self._messages = _Columns(tx=np.int64, start=float, end=float, send=float, size=np.int64, units=float,
-                                  tx_key=np.uint64)
+        self._messages = _Columns(
+            tx=np.int64, start=float, end=float, send=float, size=np.int64, units=float, tx_key=np.uint64
+        )
         """What each message on the air (uid ``_payload_base …``) is: sender, times, size, error units, key."""
         self._next_uid = 0
-        self._air = _Columns(uid=np.int64, rx=np.int64, rssi_dbm=float, addressed=bool, los_loss_db=float,
-                             blocked=bool, distance=float)
+        self._air = _Columns(
+            uid=np.int64, rx=np.int64, rssi_dbm=float, addressed=bool, los_loss_db=float, blocked=bool, distance=float
+        )
         """Receptions on the air (decided or not) that can still overlap an undecided one."""
         self._own = _Columns(rx=np.int64, start=float, end=float)
         """The senders' own transmissions, for half duplex."""
-        self._outbox = _Columns(uid=np.int64, tx=np.int64, rx=np.int64, send=float, receive=float, rssi_dbm=float,
-                                snr_db=float, seq=np.int64)
+        self._outbox = _Columns(
+            uid=np.int64,
+            tx=np.int64,
+            rx=np.int64,
+            send=float,
+            receive=float,
+            rssi_dbm=float,
+            snr_db=float,
+            seq=np.int64,
+        )
         self.links = LinkTable(self.node_ids)
         self.messages_sent = np.zeros(self.count, dtype=np.int64)
         self.bytes_sent = np.zeros(self.count, dtype=np.int64)
@@ -203,13 +238,20 @@ class DataLink:
     # building
 
     @staticmethod
-    def from_scenario(scenario, heightmap: Heightmap | None = None) -> "DataLink":
+    def from_scenario(scenario, heightmap: Heightmap | None = None) -> DataLink:
         """The data link of a validated :class:`~imflysim.schema.scenario.Scenario`."""
         spec = scenario.datalink if scenario.datalink is not None else DatalinkSpec(enabled=False)
         nodes = [DatalinkNode(i, g.camp, g.name) for g in scenario.groups for i in g.node_ids()]
         o = scenario.origin
-        return DataLink(spec, nodes, [c.name for c in scenario.camps], (o.lat_deg, o.lon_deg, o.alt_m), scenario.seed,
-                        heightmap, scenario.terrain_elevation_m)
+        return DataLink(
+            spec,
+            nodes,
+            [c.name for c in scenario.camps],
+            (o.lat_deg, o.lon_deg, o.alt_m),
+            scenario.seed,
+            heightmap,
+            scenario.terrain_elevation_m,
+        )
 
     def batch(self, messages: Sequence[OutgoingMessage]) -> MessageBatch:
         """Resolve messages into a :class:`MessageBatch` (ValueError naming the bad one)."""
@@ -259,9 +301,16 @@ class DataLink:
             jam = np.zeros((len(self.jamming.jammers), self.count))
             for r, radio in enumerate(self.radios):
                 m = self.radio_of == r
-                jam[:, m] = self.jamming.power_mw(radio, positions.north_m[m], positions.east_m[m],
-                                                  positions.down_m[m], positions.lat_deg[m], positions.lon_deg[m],
-                                                  positions.alt_amsl_m[m], positions.height_agl_m[m])
+                jam[:, m] = self.jamming.power_mw(
+                    radio,
+                    positions.north_m[m],
+                    positions.east_m[m],
+                    positions.down_m[m],
+                    positions.lat_deg[m],
+                    positions.lon_deg[m],
+                    positions.alt_amsl_m[m],
+                    positions.height_agl_m[m],
+                )
             self.jamming_mw = np.nan_to_num(jam)
 
     def switch_jammer(self, name: str, active: bool | None) -> None:
@@ -285,8 +334,10 @@ class DataLink:
             bad = np.flatnonzero(early | late | ~np.isfinite(batch.time_s))
             if bad.size:
                 k = int(bad[0])
-                raise ValueError(f"message {k} from {self.node_ids[batch.sender[k]]!r}: send time {batch.time_s[k]} s "
-                                 f"is outside this step ({self.time_s} s … {time_s} s)")
+                raise ValueError(
+                    f"message {k} from {self.node_ids[batch.sender[k]]!r}: send time {batch.time_s[k]} s "
+                    f"is outside this step ({self.time_s} s … {time_s} s)"
+                )
         prev = self.time_s
         self.time_s = float(time_s)
         if self.ideal:
@@ -359,11 +410,18 @@ class DataLink:
                 other_channel = self.channel_of[target] != self.channel_of[sender[missing]]
                 cause = np.where(other_channel, _CHANNEL, _RANGE)
                 tp = np.isfinite(p.north_m[target])
-                far = np.where(tp, np.sqrt((p.north_m[target] - p.north_m[sender[missing]]) ** 2
-                                           + (p.east_m[target] - p.east_m[sender[missing]]) ** 2
-                                           + (p.down_m[target] - p.down_m[sender[missing]]) ** 2), np.nan)
-                self._record_drops(drops, sender[missing], target, send[missing], send[missing], cause,
-                                   size[missing], far)
+                far = np.where(
+                    tp,
+                    np.sqrt(
+                        (p.north_m[target] - p.north_m[sender[missing]]) ** 2
+                        + (p.east_m[target] - p.east_m[sender[missing]]) ** 2
+                        + (p.down_m[target] - p.down_m[sender[missing]]) ** 2
+                    ),
+                    np.nan,
+                )
+                self._record_drops(
+                    drops, sender[missing], target, send[missing], send[missing], cause, size[missing], far
+                )
         on_air = hear
         if not all_accepted:
             # queue drops: every addressed hearer of a message that never went on the air
@@ -371,8 +429,9 @@ class DataLink:
             lost = hear & ~went if addressed_all is None else hear & addressed_all & ~went
             if lost.any():
                 r = rows[lost]
-                self._record_drops(drops, sender[r], node[lost], send[r], send[r], np.full(r.size, _QUEUE), size[r],
-                                   distance[lost])
+                self._record_drops(
+                    drops, sender[r], node[lost], send[r], send[r], np.full(r.size, _QUEUE), size[r], distance[lost]
+                )
             on_air = hear & went
         keep = np.flatnonzero(on_air)
         rows, node, dn, de, dd, distance = (a[keep] for a in (rows, node, dn, de, dd, distance))
@@ -382,8 +441,15 @@ class DataLink:
         else:
             rssi = los_loss = np.zeros(0)
             blocked = np.zeros(0, dtype=bool)
-        self._air.append(uid=uid[rows], rx=node, rssi_dbm=rssi, addressed=addressed, los_loss_db=los_loss,
-                         blocked=blocked, distance=distance)
+        self._air.append(
+            uid=uid[rows],
+            rx=node,
+            rssi_dbm=rssi,
+            addressed=addressed,
+            los_loss_db=los_loss,
+            blocked=blocked,
+            distance=distance,
+        )
         self._messages.append(tx=sender, start=start, end=end, send=send, size=size, units=units, tx_key=tx_key)
         # the senders' own transmissions (half duplex: a node hears nothing while it transmits)
         own = np.flatnonzero(accepted & valid)
@@ -394,12 +460,15 @@ class DataLink:
         """Whether each hearer is an addressee of its message."""
         if not (kind != MessageKind.BROADCAST).any():
             return np.ones(node.size, dtype=bool)
-        return np.select([kind == MessageKind.BROADCAST, kind == MessageKind.CAMP, kind == MessageKind.GROUP],
-                         [np.ones(node.size, dtype=bool), self.camp_of[node] == dest, self.group_of[node] == dest],
-                         node == dest)
+        return np.select(
+            [kind == MessageKind.BROADCAST, kind == MessageKind.CAMP, kind == MessageKind.GROUP],
+            [np.ones(node.size, dtype=bool), self.camp_of[node] == dest, self.group_of[node] == dest],
+            node == dest,
+        )
 
-    def _schedule(self, sender: np.ndarray, send: np.ndarray, size: np.ndarray, airtime: np.ndarray,
-                  per_sender: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _schedule(
+        self, sender: np.ndarray, send: np.ndarray, size: np.ndarray, airtime: np.ndarray, per_sender: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Start times and acceptance by each sender's FIFO transmit queue (messages sorted by
         sender, then time). A lone message to an idle radio starts at once (vectorised); the
         rest go through the sender's queue of ``(end time, bytes)`` not yet sent."""
@@ -432,8 +501,9 @@ class DataLink:
 
     # -- 3: link budget -----------------------------------------------------------------------------------------
 
-    def _budget(self, tx: np.ndarray, rx: np.ndarray, dn, de, dd, distance, start_s,
-                tx_key) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _budget(
+        self, tx: np.ndarray, rx: np.ndarray, dn, de, dd, distance, start_s, tx_key
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Received power (dBm, terrain loss included), terrain loss and blocking per hearer."""
         p = self.positions
         assert p is not None, "update_positions() comes first"
@@ -442,8 +512,7 @@ class DataLink:
         rx_radio = None if single or self.same_radios else self.radio_of[rx]
         frequency = self.frequency_hz[0] if single else self.frequency_hz[tx_radio]
         horizontal = np.sqrt(dn * dn + de * de)
-        loss = path_loss_db(self.propagation, frequency, distance, horizontal, p.height_agl_m[tx],
-                            p.height_agl_m[rx])
+        loss = path_loss_db(self.propagation, frequency, distance, horizontal, p.height_agl_m[tx], p.height_agl_m[rx])
         if self.same_radios:
             rssi = (self.tx_power_dbm[0] + 2.0 * self.gain_dbi[0]) - loss
         else:
@@ -458,10 +527,14 @@ class DataLink:
         blocked = np.zeros(tx.size, dtype=bool)
         if self.line_of_sight.enabled:
             # over flat ground the profile needs heights only
-            lat_a, lon_a, lat_b, lon_b = ((p.lat_deg[tx], p.lon_deg[tx], p.lat_deg[rx], p.lon_deg[rx])
-                                          if self.line_of_sight.heightmap is not None else (None,) * 4)
-            ob = self.line_of_sight.obstruction(lat_a, lon_a, p.alt_amsl_m[tx], lat_b, lon_b, p.alt_amsl_m[rx],
-                                                distance, frequency)
+            lat_a, lon_a, lat_b, lon_b = (
+                (p.lat_deg[tx], p.lon_deg[tx], p.lat_deg[rx], p.lon_deg[rx])
+                if self.line_of_sight.heightmap is not None
+                else (None,) * 4
+            )
+            ob = self.line_of_sight.obstruction(
+                lat_a, lon_a, p.alt_amsl_m[tx], lat_b, lon_b, p.alt_amsl_m[rx], distance, frequency
+            )
             los_loss, blocked = ob.loss_db, ob.blocked
         sigma = self.propagation.shadowing_sigma_db
         if sigma > 0:
@@ -496,11 +569,13 @@ class DataLink:
             return
         due = slice(None) if ready.all() else np.flatnonzero(ready)
         own = self._own
-        interference = _overlap_interference(np.concatenate((air["rx"], own["rx"])),
-                                             np.concatenate((start_all, own["start"])),
-                                             np.concatenate((end_all, own["end"])),
-                                             np.concatenate((air["rssi_dbm"], np.full(len(own), np.inf))))
-        interference = interference[:len(air)][due]
+        interference = _overlap_interference(
+            np.concatenate((air["rx"], own["rx"])),
+            np.concatenate((start_all, own["start"])),
+            np.concatenate((end_all, own["end"])),
+            np.concatenate((air["rssi_dbm"], np.full(len(own), np.inf))),
+        )
+        interference = interference[: len(air)][due]
         m = at[due]
         tx, rx = msg["tx"][m], air["rx"][due]
         rssi = air["rssi_dbm"][due]
@@ -532,8 +607,11 @@ class DataLink:
                 per_los = np.where(blocked[k], 1.0, per_los)
                 per_jam = np.where(blocked[k], 1.0, per_jam)
             uk = u[k]
-            cause[k] = np.select([uk < self._packet_error(tx[k], clean, units[k]), uk < per_los, uk < per_jam],
-                                 [_SNR, _LOS, _JAM], _COLLISION)
+            cause[k] = np.select(
+                [uk < self._packet_error(tx[k], clean, units[k]), uk < per_los, uk < per_jam],
+                [_SNR, _LOS, _JAM],
+                _COLLISION,
+            )
         delivered = cause < 0
         distance = air["distance"][due]
         base = self.base_latency_s[0] if self.same_radios else self.base_latency_s[self.radio_of[tx]]
@@ -546,8 +624,16 @@ class DataLink:
         if lost.any():
             drops.append((tx[lost], rx[lost], send[lost], end[lost], cause[lost]))
         ok = delivered
-        self._outbox.append(uid=air["uid"][due][ok], tx=tx[ok], rx=rx[ok], send=send[ok], receive=receive[ok],
-                            rssi_dbm=rssi[ok], snr_db=sinr[ok], seq=air["uid"][due][ok])
+        self._outbox.append(
+            uid=air["uid"][due][ok],
+            tx=tx[ok],
+            rx=rx[ok],
+            send=send[ok],
+            receive=receive[ok],
+            rssi_dbm=rssi[ok],
+            snr_db=sinr[ok],
+            seq=air["uid"][due][ok],
+        )
         air["addressed"] = air["addressed"] & ~ready
 
     def _packet_error(self, tx: np.ndarray, snr_db: np.ndarray, units: np.ndarray) -> np.ndarray:
@@ -570,8 +656,7 @@ class DataLink:
             return
         waiting = air["addressed"]
         at = air["uid"] - self._payload_base
-        horizon = min(float(self._messages["start"][at[waiting]].min()) if waiting.any() else self.time_s,
-                      self.time_s)
+        horizon = min(float(self._messages["start"][at[waiting]].min()) if waiting.any() else self.time_s, self.time_s)
         air.keep(waiting | (self._messages["end"][at] > horizon))
         self._own.keep(self._own["end"] > horizon)
         # payloads are kept in message order; drop those older than every message still wanted
@@ -593,9 +678,18 @@ class DataLink:
         uids = box["uid"][rows]
         first = int(uids.min()) if uids.size else self._payload_base
         last = int(uids.max()) + 1 if uids.size else first
-        payloads = tuple(self._payloads[first - self._payload_base:last - self._payload_base])
-        out = Deliveries(self.node_ids, box["tx"][rows], box["rx"][rows], uids - first, box["send"][rows],
-                         box["receive"][rows], box["rssi_dbm"][rows], box["snr_db"][rows], payloads)
+        payloads = tuple(self._payloads[first - self._payload_base : last - self._payload_base])
+        out = Deliveries(
+            self.node_ids,
+            box["tx"][rows],
+            box["rx"][rows],
+            uids - first,
+            box["send"][rows],
+            box["receive"][rows],
+            box["rssi_dbm"][rows],
+            box["snr_db"][rows],
+            payloads,
+        )
         np.add.at(self.messages_received, out.receiver, 1)
         box.keep(~due)
         return out
@@ -622,10 +716,28 @@ class DataLink:
         nan = np.full(rows.size, np.nan)
         np.add.at(self.messages_sent, batch.sender, 1)
         np.add.at(self.messages_received, node, 1)
-        self.links.record(batch.sender[rows], node, batch.time_s[rows], np.full(rows.size, -1),
-                          batch.size_bytes[rows], np.zeros(rows.size), nan, nan, nan)
-        deliveries = Deliveries(self.node_ids, batch.sender[rows], node, rows.astype(np.int64), batch.time_s[rows],
-                                batch.time_s[rows], nan, nan, batch.payloads)
+        self.links.record(
+            batch.sender[rows],
+            node,
+            batch.time_s[rows],
+            np.full(rows.size, -1),
+            batch.size_bytes[rows],
+            np.zeros(rows.size),
+            nan,
+            nan,
+            nan,
+        )
+        deliveries = Deliveries(
+            self.node_ids,
+            batch.sender[rows],
+            node,
+            rows.astype(np.int64),
+            batch.time_s[rows],
+            batch.time_s[rows],
+            nan,
+            nan,
+            batch.payloads,
+        )
         return StepResult(self.time_s, deliveries, self._drops([]))
 
     # ----------------------------------------------------------------------------------------------------------
@@ -654,10 +766,17 @@ class DataLink:
             raise KeyError(f"no node {node_id!r}")
         k = self.index[node_id]
         radio = self.radios[self.radio_of[k]]
-        return {"node_id": node_id, "camp": self.camps[self.camp_of[k]], "channel": int(self.channel_of[k]),
-                "frequency_hz": radio.frequency_hz, "messages_sent": int(self.messages_sent[k]),
-                "bytes_sent": int(self.bytes_sent[k]), "queue_drops": int(self.queue_drops[k]),
-                "messages_received": int(self.messages_received[k]), **self.links.endpoint_summary(k)}
+        return {
+            "node_id": node_id,
+            "camp": self.camps[self.camp_of[k]],
+            "channel": int(self.channel_of[k]),
+            "frequency_hz": radio.frequency_hz,
+            "messages_sent": int(self.messages_sent[k]),
+            "bytes_sent": int(self.bytes_sent[k]),
+            "queue_drops": int(self.queue_drops[k]),
+            "messages_received": int(self.messages_received[k]),
+            **self.links.endpoint_summary(k),
+        }
 
 
 def _overlap_interference(rx: np.ndarray, start: np.ndarray, end: np.ndarray, level_dbm: np.ndarray) -> np.ndarray:

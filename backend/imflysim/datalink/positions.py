@@ -37,7 +37,7 @@ class NodePositions:
         return len(self.north_m)
 
     @staticmethod
-    def from_geodetic(lat_deg, lon_deg, alt_amsl_m, origin: tuple[float, float, float], ground) -> "NodePositions":
+    def from_geodetic(lat_deg, lon_deg, alt_amsl_m, origin: tuple[float, float, float], ground) -> NodePositions:
         """Positions from WGS-84 ``lat/lon/alt`` (``ground``: anything with ``height_amsl_m(lat, lon)``)."""
         lat, lon, alt = (np.asarray(v, dtype=float) for v in (lat_deg, lon_deg, alt_amsl_m))
         if not lat.shape == lon.shape == alt.shape:
@@ -47,7 +47,7 @@ class NodePositions:
         return NodePositions(*(_column(v) for v in (north, east, down, lat, lon, alt, agl)))
 
     @staticmethod
-    def from_frames(north_m, east_m, down_m, lat_deg, lon_deg, alt_amsl_m, ground) -> "NodePositions":
+    def from_frames(north_m, east_m, down_m, lat_deg, lon_deg, alt_amsl_m, ground) -> NodePositions:
         """Positions given in both frames (a snapshot has both: ``Snapshot.ned_m`` and its
         lat/lon/alt columns), so nothing is converted."""
         columns = [np.asarray(v, dtype=float) for v in (north_m, east_m, down_m, lat_deg, lon_deg, alt_amsl_m)]
@@ -57,7 +57,7 @@ class NodePositions:
         return NodePositions(*(_column(v) for v in (*columns, agl)))
 
     @staticmethod
-    def from_ned(north_m, east_m, down_m, origin: tuple[float, float, float], ground) -> "NodePositions":
+    def from_ned(north_m, east_m, down_m, origin: tuple[float, float, float], ground) -> NodePositions:
         """Positions from local NED metres about ``origin``."""
         north, east, down = (np.asarray(v, dtype=float) for v in (north_m, east_m, down_m))
         if not north.shape == east.shape == down.shape:

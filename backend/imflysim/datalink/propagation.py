@@ -41,8 +41,9 @@ def free_space_loss_db(distance_m: np.ndarray, frequency_hz) -> np.ndarray:
     return 20.0 * np.log10(d) + 20.0 * np.log10(4.0 * math.pi / wavelength_m(frequency_hz))
 
 
-def log_distance_loss_db(distance_m: np.ndarray, frequency_hz, exponent: float,
-                         reference_distance_m: float) -> np.ndarray:
+def log_distance_loss_db(
+    distance_m: np.ndarray, frequency_hz, exponent: float, reference_distance_m: float
+) -> np.ndarray:
     d = np.maximum(distance_m, _MIN_DISTANCE_M)
     d0 = reference_distance_m
     at_d0 = 20.0 * np.log10(4.0 * math.pi * d0 / wavelength_m(frequency_hz))
@@ -52,8 +53,9 @@ def log_distance_loss_db(distance_m: np.ndarray, frequency_hz, exponent: float,
     return np.where(d < d0, free_space_loss_db(d, frequency_hz), beyond)
 
 
-def two_ray_loss_db(horizontal_m: np.ndarray, height_a_m: np.ndarray, height_b_m: np.ndarray,
-                    frequency_hz) -> np.ndarray:
+def two_ray_loss_db(
+    horizontal_m: np.ndarray, height_a_m: np.ndarray, height_b_m: np.ndarray, frequency_hz
+) -> np.ndarray:
     """Two-ray path loss between antennas ``height_*`` above flat ground, ``horizontal_m`` apart."""
     lam = wavelength_m(frequency_hz)
     ha = np.maximum(height_a_m, 0.0)
@@ -62,13 +64,19 @@ def two_ray_loss_db(horizontal_m: np.ndarray, height_a_m: np.ndarray, height_b_m
     reflected = np.maximum(np.hypot(horizontal_m, ha + hb), _MIN_DISTANCE_M)
     phase = 2.0 * math.pi * (reflected - direct) / lam
     # |1/d1 − e^{−jφ}/d2|² = 1/d1² + 1/d2² − 2cos(φ)/(d1 d2)
-    magnitude2 = 1.0 / direct ** 2 + 1.0 / reflected ** 2 - 2.0 * np.cos(phase) / (direct * reflected)
-    magnitude2 = np.maximum(magnitude2, 1e-6 / direct ** 2)  # a deep null is 60 dB, not −∞
+    magnitude2 = 1.0 / direct**2 + 1.0 / reflected**2 - 2.0 * np.cos(phase) / (direct * reflected)
+    magnitude2 = np.maximum(magnitude2, 1e-6 / direct**2)  # a deep null is 60 dB, not −∞
     return -10.0 * np.log10((lam / (4.0 * math.pi)) ** 2 * magnitude2)
 
 
-def path_loss_db(spec: PropagationSpec, frequency_hz, distance_m: np.ndarray, horizontal_m: np.ndarray,
-                 height_a_m: np.ndarray, height_b_m: np.ndarray) -> np.ndarray:
+def path_loss_db(
+    spec: PropagationSpec,
+    frequency_hz,
+    distance_m: np.ndarray,
+    horizontal_m: np.ndarray,
+    height_a_m: np.ndarray,
+    height_b_m: np.ndarray,
+) -> np.ndarray:
     """Median path loss of links by ``spec``'s model (shadowing is added by the caller)."""
     if spec.model == PropagationModel.FREE_SPACE:
         return free_space_loss_db(distance_m, frequency_hz)
@@ -77,8 +85,14 @@ def path_loss_db(spec: PropagationSpec, frequency_hz, distance_m: np.ndarray, ho
     return two_ray_loss_db(horizontal_m, height_a_m, height_b_m, frequency_hz)
 
 
-def pattern_db(spec: AntennaSpec, north_m: np.ndarray, east_m: np.ndarray, down_m: np.ndarray,
-               horizontal_m: np.ndarray, distance_m: np.ndarray) -> np.ndarray:
+def pattern_db(
+    spec: AntennaSpec,
+    north_m: np.ndarray,
+    east_m: np.ndarray,
+    down_m: np.ndarray,
+    horizontal_m: np.ndarray,
+    distance_m: np.ndarray,
+) -> np.ndarray:
     """Gain relative to the peak (dB, ≤ 0) towards the NED directions ``(north, east, down)``,
     whose horizontal and total lengths are given."""
     if spec.pattern == AntennaPattern.OMNI:

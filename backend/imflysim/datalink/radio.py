@@ -29,12 +29,18 @@ class Radio:
     modem: Modem
 
     @staticmethod
-    def build(spec: RadioSpec, channel: int = 0) -> "Radio":
-        modem = Modem.build(spec.modulation, spec.frame_overhead_bytes, spec.max_frame_payload_bytes,
-                            spec.detect_bytes)
+    def build(spec: RadioSpec, channel: int = 0) -> Radio:
+        modem = Modem.build(spec.modulation, spec.frame_overhead_bytes, spec.max_frame_payload_bytes, spec.detect_bytes)
         noise = thermal_noise_dbm(modem.bandwidth_hz, spec.noise_figure_db)
-        return Radio(spec=spec, channel=channel, frequency_hz=spec.frequency_hz + channel * spec.channel_spacing_hz,
-                     bandwidth_hz=modem.bandwidth_hz, noise_dbm=noise, noise_mw=float(dbm_to_mw(noise)), modem=modem)
+        return Radio(
+            spec=spec,
+            channel=channel,
+            frequency_hz=spec.frequency_hz + channel * spec.channel_spacing_hz,
+            bandwidth_hz=modem.bandwidth_hz,
+            noise_dbm=noise,
+            noise_mw=float(dbm_to_mw(noise)),
+            modem=modem,
+        )
 
     @property
     def max_range_m(self) -> float:

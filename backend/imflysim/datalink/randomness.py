@@ -24,8 +24,8 @@ _M1 = 0xBF58476D1CE4E5B9
 _M2 = 0x94D049BB133111EB
 _U_GOLDEN, _U_M1, _U_M2 = np.uint64(_GOLDEN), np.uint64(_M1), np.uint64(_M2)
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
-_TO_UNIT = 2.0 ** -53
-_TO_UNIT_32 = 2.0 ** -32
+_TO_UNIT = 2.0**-53
+_TO_UNIT_32 = 2.0**-32
 
 
 def key_of(name: str) -> int:

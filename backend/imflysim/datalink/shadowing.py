@@ -28,8 +28,8 @@ class LinkShadowing:
         self.node_keys = np.asarray(node_keys, dtype=np.uint64)
         self.correlation_s = float(correlation_s)
         self.count = len(self.node_keys)
-        self.memo = self.count ** 2 <= DENSE_PAIRS
-        self._slot = np.full(self.count ** 2 if self.memo else 0, -1, dtype=np.int32)
+        self.memo = self.count**2 <= DENSE_PAIRS
+        self._slot = np.full(self.count**2 if self.memo else 0, -1, dtype=np.int32)
         self._knot = np.zeros(0, dtype=np.int64)
         self._first = np.zeros(0)
         self._second = np.zeros(0)
@@ -38,8 +38,9 @@ class LinkShadowing:
     def __call__(self, a: np.ndarray, b: np.ndarray, time_s: np.ndarray) -> np.ndarray:
         """The shadowing of links ``a``–``b`` (node indices) at ``time_s``."""
         if not self.memo:
-            return correlated_normal_array(self.base_key, pair_key(self.node_keys[a], self.node_keys[b]), time_s,
-                                           self.correlation_s)
+            return correlated_normal_array(
+                self.base_key, pair_key(self.node_keys[a], self.node_keys[b]), time_s, self.correlation_s
+            )
         pair = np.minimum(a, b) * self.count + np.maximum(a, b)
         x = np.asarray(time_s, dtype=float) / self.correlation_s
         knot = np.floor(x)
@@ -76,5 +77,5 @@ class LinkShadowing:
         for name, fill in (("_knot", np.iinfo(np.int64).min), ("_first", 0.0), ("_second", 0.0)):
             old = getattr(self, name)
             new = np.full(size, fill, dtype=old.dtype)
-            new[:len(old)] = old
+            new[: len(old)] = old
             setattr(self, name, new)

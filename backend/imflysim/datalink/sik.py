@@ -109,7 +109,7 @@ class SikRadios:
     def sample_noise(self, rows: np.ndarray, reading: np.ndarray) -> None:
         self.average_noise[rows] = noise_average(self.average_noise[rows], reading)
 
-    def learn_remote(self, rows: np.ndarray, other: "SikRadios") -> None:
+    def learn_remote(self, rows: np.ndarray, other: SikRadios) -> None:
         """The other end's figures, as its packets carry them (they go stale when none arrive)."""
         self.remote_rssi[rows] = other.average_rssi[rows]
         self.remote_noise[rows] = other.average_noise[rows]
@@ -123,6 +123,12 @@ class SikRadios:
         the channel, so ``rssi`` reads the noise."""
         noise = int(self.average_noise[i])
         stale = time_s - self.last_heard_s[i] > _STALE_S
-        return RadioStatus(rssi=noise if stale else int(self.average_rssi[i]), remrssi=int(self.remote_rssi[i]),
-                           txbuf=txbuf, noise=noise, remnoise=int(self.remote_noise[i]), rxerrors=self.rx_errors[i],
-                           fixed=self.corrected_packets[i])
+        return RadioStatus(
+            rssi=noise if stale else int(self.average_rssi[i]),
+            remrssi=int(self.remote_rssi[i]),
+            txbuf=txbuf,
+            noise=noise,
+            remnoise=int(self.remote_noise[i]),
+            rxerrors=self.rx_errors[i],
+            fixed=self.corrected_packets[i],
+        )

@@ -16,6 +16,7 @@ import numpy as np
 DENSE_CELLS = 1 << 22
 """Largest key space given a dense cell table (32 MB); sparser swarms fall back to ``searchsorted``."""
 
+
 class SpatialGrid:
     """The nodes of one position update binned by ``(channel, cell)``; nodes with a NaN
     position are left out."""

@@ -31,18 +31,35 @@ def _json_float(value: float, digits: int) -> float | None:
     return None if not np.isfinite(value) else round(value, digits)
 
 
-def link_row(src: str, dst: str, sent: int, delivered: int, dropped: Sequence[int], latencies_s, rssi_dbm: float,
-             snr_db: float, distance_m: float, bytes_delivered: int, first_time_s: float, last_time_s: float) -> dict:
+def link_row(
+    src: str,
+    dst: str,
+    sent: int,
+    delivered: int,
+    dropped: Sequence[int],
+    latencies_s,
+    rssi_dbm: float,
+    snr_db: float,
+    distance_m: float,
+    bytes_delivered: int,
+    first_time_s: float,
+    last_time_s: float,
+) -> dict:
     """One link in the shape of ``GET /api/datalink/links`` (latency percentiles over ``latencies_s``)."""
     window = np.asarray(latencies_s, dtype=float)
     window = window[np.isfinite(window)]
     p50, p95 = (np.percentile(window, [50, 95]) * 1e3) if window.size else (np.nan, np.nan)
     span = last_time_s - first_time_s
     return {
-        "src": src, "dst": dst, "sent": int(sent), "delivered": int(delivered),
+        "src": src,
+        "dst": dst,
+        "sent": int(sent),
+        "delivered": int(delivered),
         "dropped": {c.value: int(n) for c, n in zip(DROP_CAUSES, dropped) if n},
-        "latency_ms_p50": _json_float(p50, 3), "latency_ms_p95": _json_float(p95, 3),
-        "rssi_dbm": _json_float(rssi_dbm, 2), "snr_db": _json_float(snr_db, 2),
+        "latency_ms_p50": _json_float(p50, 3),
+        "latency_ms_p95": _json_float(p95, 3),
+        "rssi_dbm": _json_float(rssi_dbm, 2),
+        "snr_db": _json_float(snr_db, 2),
         "distance_m": _json_float(distance_m, 1),
         "throughput_bps": _json_float(8.0 * bytes_delivered / span if span > 0 else np.nan, 1),
     }
@@ -63,8 +80,16 @@ class LinkCounters:
         self.first_time_s = float("inf")
         self.last_time_s = -float("inf")
 
-    def record(self, time_s: float, cause: int, size_bytes: int, latency_s: float, rssi_dbm: float, snr_db: float,
-               distance_m: float) -> None:
+    def record(
+        self,
+        time_s: float,
+        cause: int,
+        size_bytes: int,
+        latency_s: float,
+        rssi_dbm: float,
+        snr_db: float,
+        distance_m: float,
+    ) -> None:
         self.sent += 1
         self.first_time_s = min(self.first_time_s, time_s)
         self.last_time_s = max(self.last_time_s, time_s)
@@ -82,8 +107,20 @@ class LinkCounters:
             self.snr_db += EWMA_WEIGHT * (snr_db - self.snr_db)
 
     def row(self, src: str, dst: str) -> dict:
-        return link_row(src, dst, self.sent, self.delivered, self.dropped, list(self.latencies_s), self.rssi_dbm,
-                        self.snr_db, self.distance_m, self.bytes_delivered, self.first_time_s, self.last_time_s)
+        return link_row(
+            src,
+            dst,
+            self.sent,
+            self.delivered,
+            self.dropped,
+            list(self.latencies_s),
+            self.rssi_dbm,
+            self.snr_db,
+            self.distance_m,
+            self.bytes_delivered,
+            self.first_time_s,
+            self.last_time_s,
+        )
 
 
 DENSE_LINKS = 1 << 22
@@ -102,10 +139,18 @@ class LinkTable:
     counts and sums add, the latency ring takes the last deliveries, and the RSSI/SNR
     means are the per-delivery exponentially weighted means, computed in closed form."""
 
-    _COLUMNS = {"keys": (np.int64, 0), "sent": (np.int64, 0), "delivered": (np.int64, 0),
-                "bytes_delivered": (np.int64, 0), "latency_count": (np.int64, 0), "rssi_dbm": (float, np.nan),
-                "snr_db": (float, np.nan), "distance_m": (float, np.nan), "first_time_s": (float, np.inf),
-                "last_time_s": (float, -np.inf)}
+    _COLUMNS = {
+        "keys": (np.int64, 0),
+        "sent": (np.int64, 0),
+        "delivered": (np.int64, 0),
+        "bytes_delivered": (np.int64, 0),
+        "latency_count": (np.int64, 0),
+        "rssi_dbm": (float, np.nan),
+        "snr_db": (float, np.nan),
+        "distance_m": (float, np.nan),
+        "first_time_s": (float, np.inf),
+        "last_time_s": (float, -np.inf),
+    }
 
     def __init__(self, names: Sequence[str]):
         self.names = tuple(names)
@@ -124,7 +169,7 @@ class LinkTable:
         self.last_time_s = np.full(self.capacity, -np.inf)
         self.dropped = np.zeros((self.capacity, len(DROP_CAUSES)), dtype=np.int64)
         self.latency_s = np.full((self.capacity, LATENCY_WINDOW), np.nan, dtype=np.float32)
-        self._dense = np.full(self.size * self.size, -1, dtype=np.int32) if self.size ** 2 <= DENSE_LINKS else None
+        self._dense = np.full(self.size * self.size, -1, dtype=np.int32) if self.size**2 <= DENSE_LINKS else None
         self._index_keys = np.zeros(0, dtype=np.int64)
         self._index_rows = np.zeros(0, dtype=np.int64)
         self._pending: list[tuple[np.ndarray, ...]] = []
@@ -147,12 +192,12 @@ class LinkTable:
         for name, (dtype, fill) in self._COLUMNS.items():
             old = getattr(self, name)
             new = np.full(capacity, fill, dtype=dtype)
-            new[:self.capacity] = old
+            new[: self.capacity] = old
             setattr(self, name, new)
         dropped = np.zeros((capacity, len(DROP_CAUSES)), dtype=np.int64)
-        dropped[:self.capacity] = self.dropped
+        dropped[: self.capacity] = self.dropped
         latency = np.full((capacity, LATENCY_WINDOW), np.nan, dtype=np.float32)
-        latency[:self.capacity] = self.latency_s
+        latency[: self.capacity] = self.latency_s
         self.dropped, self.latency_s, self.capacity = dropped, latency, capacity
 
     def _rows(self, keys: np.ndarray) -> np.ndarray:
@@ -163,7 +208,7 @@ class LinkTable:
             if missing.any():
                 new = np.unique(keys[missing])
                 self._ensure(self._count + len(new))
-                self.keys[self._count:self._count + len(new)] = new
+                self.keys[self._count : self._count + len(new)] = new
                 self._dense[new] = np.arange(self._count, self._count + len(new), dtype=np.int32)
                 self._count += len(new)
                 rows = self._dense[keys]
@@ -185,17 +230,35 @@ class LinkTable:
             at = np.searchsorted(self._index_keys, keys)
         return self._index_rows[at]
 
-    def record(self, src: np.ndarray, dst: np.ndarray, time_s: np.ndarray, cause: np.ndarray, size_bytes: np.ndarray,
-               latency_s: np.ndarray, rssi_dbm: np.ndarray, snr_db: np.ndarray, distance_m: np.ndarray) -> None:
+    def record(
+        self,
+        src: np.ndarray,
+        dst: np.ndarray,
+        time_s: np.ndarray,
+        cause: np.ndarray,
+        size_bytes: np.ndarray,
+        latency_s: np.ndarray,
+        rssi_dbm: np.ndarray,
+        snr_db: np.ndarray,
+        distance_m: np.ndarray,
+    ) -> None:
         """Record receptions, in time order across calls: ``cause`` −1 = delivered (then latency,
         RSSI and SNR count), else the index of the drop cause. Distances may be NaN (unknown)."""
         if len(src) == 0:
             return
         key = np.asarray(src, dtype=np.int64) * self.size + np.asarray(dst, dtype=np.int64)
-        self._pending.append((key, np.asarray(time_s, dtype=float), np.asarray(cause, dtype=np.int64),
-                              np.asarray(size_bytes, dtype=np.int64), np.asarray(latency_s, dtype=float),
-                              np.asarray(rssi_dbm, dtype=float), np.asarray(snr_db, dtype=float),
-                              np.asarray(distance_m, dtype=float)))
+        self._pending.append(
+            (
+                key,
+                np.asarray(time_s, dtype=float),
+                np.asarray(cause, dtype=np.int64),
+                np.asarray(size_bytes, dtype=np.int64),
+                np.asarray(latency_s, dtype=float),
+                np.asarray(rssi_dbm, dtype=float),
+                np.asarray(snr_db, dtype=float),
+                np.asarray(distance_m, dtype=float),
+            )
+        )
         self._pending_entries += len(key)
         if self._pending_entries >= FOLD_ENTRIES:
             self._fold()
@@ -209,8 +272,11 @@ class LinkTable:
         row = self._rows(key)
         n = len(row)
         # by link, in recording order within a link (a radix sort while the rows fit 16 bits)
-        order = (np.argsort(row.astype(np.uint16), kind="stable") if self._count <= 0xFFFF
-                 else np.argsort(row * n + np.arange(n)))
+        order = (
+            np.argsort(row.astype(np.uint16), kind="stable")
+            if self._count <= 0xFFFF
+            else np.argsort(row * n + np.arange(n))
+        )
         r = row[order]
         starts = np.flatnonzero(np.concatenate(([True], r[1:] != r[:-1])))
         ends = np.append(starts[1:], n)
@@ -264,7 +330,7 @@ class LinkTable:
 
     def endpoints(self) -> tuple[np.ndarray, np.ndarray]:
         """Source and destination index of each link (row order)."""
-        keys = self.keys[:self.count]
+        keys = self.keys[: self.count]
         return keys // self.size, keys % self.size
 
     def links(self, mask: np.ndarray | None = None) -> list[dict]:
@@ -272,9 +338,23 @@ class LinkTable:
         latency p50/p95 (ms, over the last deliveries), RSSI, SNR, distance, throughput."""
         src, dst = self.endpoints()
         rows = np.flatnonzero(mask) if mask is not None else np.arange(self.count)
-        return [link_row(self.names[src[r]], self.names[dst[r]], self.sent[r], self.delivered[r], self.dropped[r],
-                         self.latency_s[r], self.rssi_dbm[r], self.snr_db[r], self.distance_m[r],
-                         self.bytes_delivered[r], self.first_time_s[r], self.last_time_s[r]) for r in rows]
+        return [
+            link_row(
+                self.names[src[r]],
+                self.names[dst[r]],
+                self.sent[r],
+                self.delivered[r],
+                self.dropped[r],
+                self.latency_s[r],
+                self.rssi_dbm[r],
+                self.snr_db[r],
+                self.distance_m[r],
+                self.bytes_delivered[r],
+                self.first_time_s[r],
+                self.last_time_s[r],
+            )
+            for r in rows
+        ]
 
     def endpoint_summary(self, index: int) -> dict:
         """Totals over an endpoint's outgoing and incoming links."""
@@ -283,9 +363,12 @@ class LinkTable:
         summary = {}
         for name, mask in (("out", src == index), ("in", dst == index)):
             dropped = self.dropped[:n][mask].sum(axis=0)
-            summary[name] = {"links": int(mask.sum()), "sent": int(self.sent[:n][mask].sum()),
-                             "delivered": int(self.delivered[:n][mask].sum()),
-                             "dropped": {c.value: int(k) for c, k in zip(DROP_CAUSES, dropped) if k}}
+            summary[name] = {
+                "links": int(mask.sum()),
+                "sent": int(self.sent[:n][mask].sum()),
+                "delivered": int(self.delivered[:n][mask].sum()),
+                "dropped": {c.value: int(k) for c, k in zip(DROP_CAUSES, dropped) if k},
+            }
         incoming = dst == index
         window = self.latency_s[:n][incoming].ravel()
         window = window[np.isfinite(window)]

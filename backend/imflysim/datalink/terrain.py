@@ -58,8 +58,9 @@ class GridHeightmap:
     ``heights_m[i, j]`` is at ``(south_lat_deg + i·step_lat_deg, west_lon_deg + j·step_lon_deg)``.
     """
 
-    def __init__(self, south_lat_deg: float, west_lon_deg: float, step_lat_deg: float, step_lon_deg: float,
-                 heights_m: np.ndarray):
+    def __init__(
+        self, south_lat_deg: float, west_lon_deg: float, step_lat_deg: float, step_lon_deg: float, heights_m: np.ndarray
+    ):
         heights = np.array(heights_m, dtype=float)
         if heights.ndim != 2 or min(heights.shape) < 2:
             raise ValueError(f"a grid heightmap needs a 2-D array of at least 2 × 2 heights, not {heights.shape}")
@@ -108,9 +109,17 @@ class LineOfSight:
     def enabled(self) -> bool:
         return self.spec.mode != LineOfSightMode.OFF
 
-    def obstruction(self, lat_a: np.ndarray | None, lon_a: np.ndarray | None, alt_a: np.ndarray,
-                    lat_b: np.ndarray | None, lon_b: np.ndarray | None, alt_b: np.ndarray, distance_m: np.ndarray,
-                    frequency_hz) -> PathObstruction:
+    def obstruction(
+        self,
+        lat_a: np.ndarray | None,
+        lon_a: np.ndarray | None,
+        alt_a: np.ndarray,
+        lat_b: np.ndarray | None,
+        lon_b: np.ndarray | None,
+        alt_b: np.ndarray,
+        distance_m: np.ndarray,
+        frequency_hz,
+    ) -> PathObstruction:
         """The obstruction of paths between points ``a`` and ``b`` (altitudes AMSL) at
         ``frequency_hz`` (one, or one per path)."""
         n = np.shape(distance_m)

@@ -201,16 +201,26 @@ def on_command(ep, link, msg) -> None:
     _acknowledge(ep, link, a.command, peer, res)
 
 
-def _acknowledge(ep, link, command: int, peer: tuple[int, int], res: CommandResult, then: Callable | None = None,
-                 refusal_severity: int | None = None) -> None:
+def _acknowledge(
+    ep,
+    link,
+    command: int,
+    peer: tuple[int, int],
+    res: CommandResult,
+    then: Callable | None = None,
+    refusal_severity: int | None = None,
+) -> None:
     """COMMAND_ACK with the verdict (after ``then``), a STATUSTEXT with the reason of a refusal, then
     whatever the command asked to be sent after its ACK."""
     if then is not None:
         then(ep, link)
     link.send(mav.MAVLink_command_ack_message(command, RESULTS.get(res.result, mav.MAV_RESULT_FAILED), 0, 0, *peer))
     if not res.ok and res.reason:
-        severity = refusal_severity if refusal_severity is not None else (
-            mav.MAV_SEVERITY_WARNING if res.result is not Result.FAILED else mav.MAV_SEVERITY_ERROR)
+        severity = (
+            refusal_severity
+            if refusal_severity is not None
+            else (mav.MAV_SEVERITY_WARNING if res.result is not Result.FAILED else mav.MAV_SEVERITY_ERROR)
+        )
         link.send(*statustext(res.reason, severity))
     ep.flush_after_ack(link)
 
@@ -222,8 +232,12 @@ def on_set_mode(ep, link, msg) -> None:
     if mode is None:
         _acknowledge(ep, link, mav.MAV_CMD_DO_SET_MODE, peer, UNSUPPORTED, refusal_severity=mav.MAV_SEVERITY_WARNING)
         return
-    ep.submit(C.SetMode(mode), lambda result: _acknowledge(ep, link, mav.MAV_CMD_DO_SET_MODE, peer, result,
-                                                           refusal_severity=mav.MAV_SEVERITY_WARNING))
+    ep.submit(
+        C.SetMode(mode),
+        lambda result: _acknowledge(
+            ep, link, mav.MAV_CMD_DO_SET_MODE, peer, result, refusal_severity=mav.MAV_SEVERITY_WARNING
+        ),
+    )
 
 
 HANDLERS = {"COMMAND_LONG": on_command, "COMMAND_INT": on_command, "SET_MODE": on_set_mode}

@@ -66,7 +66,7 @@ class _Layout:
     def build(self, payload: bytes):
         if len(payload) < self.size:
             payload = payload + bytes(self.size - len(payload))
-        values = self.unpack(payload[:self.size] if len(payload) > self.size else payload)
+        values = self.unpack(payload[: self.size] if len(payload) > self.size else payload)
         if self.plain:
             return self.cls(*[values[order] for order, _, _ in self.args])
         out = []
@@ -75,7 +75,7 @@ class _Layout:
             if isinstance(v, bytes):
                 v = v.rstrip(b"\0")
             elif n > 1:
-                v = list(values[start:start + n])
+                v = list(values[start : start + n])
             out.append(v)
         return self.cls(*out)
 
@@ -133,12 +133,12 @@ def decode_datagram(data: bytes) -> Decoded:
             i = frame_end
             continue
         body_end = i + header + length
-        crc, = _CRC.unpack_from(data, body_end)
-        if crc16(layout.crc_extra, crc16(data[i + 1:body_end])) != crc:
+        (crc,) = _CRC.unpack_from(data, body_end)
+        if crc16(layout.crc_extra, crc16(data[i + 1 : body_end])) != crc:
             out.malformed += 1
             i = _next_magic(data, i + 1)
             continue
-        payload = data[i + header:body_end]
+        payload = data[i + header : body_end]
         try:
             msg = layout.build(payload)
         except Exception:  # a payload the dialect's class refuses (pymavlink: MAVError)

@@ -31,14 +31,29 @@ from imflysim.mavlink.link import Link
 from imflysim.mavlink.statustext import statustext
 from imflysim.mavlink.telemetry import View
 
-HANDLERS = {**params.HANDLERS, **missions.HANDLERS, **commands.HANDLERS, **offboard.HANDLERS, **timesync.HANDLERS,
-            **ftp.HANDLERS, **signing.HANDLERS}
+HANDLERS = {
+    **params.HANDLERS,
+    **missions.HANDLERS,
+    **commands.HANDLERS,
+    **offboard.HANDLERS,
+    **timesync.HANDLERS,
+    **ftp.HANDLERS,
+    **signing.HANDLERS,
+}
 _NO_TARGET = object()
 
 
 class NodeEndpoint:
-    def __init__(self, service, index: int, system_id: int, node, handle, links: tuple[Link, ...],
-                 signing_key: bytes | None = None):
+    def __init__(
+        self,
+        service,
+        index: int,
+        system_id: int,
+        node,
+        handle,
+        links: tuple[Link, ...],
+        signing_key: bytes | None = None,
+    ):
         self.service = service
         self.index = index
         self.system_id = system_id
@@ -85,7 +100,9 @@ class NodeEndpoint:
         self.highres_times: dict[str, float] = {}
         """The sample times the last HIGHRES_IMU carried (its ``fields_updated`` bits)."""
         node_id = getattr(node, "node_id", f"node{index_str(self.index)}")
-        self.uid = (zlib.crc32(f"imflysim:{node_id}".encode()) << 16) | self.system_id  # MAVSDK tells systems apart by it
+        self.uid = (
+            zlib.crc32(f"imflysim:{node_id}".encode()) << 16
+        ) | self.system_id  # MAVSDK tells systems apart by it
         for link in self.links:
             link.param_queue = []
             link.upload = link.uploaded = None  # a reset vehicle forgets its transfers
@@ -248,8 +265,19 @@ class NodeEndpoint:
 
     def autopilot_version(self):
         return mav.MAVLink_autopilot_version_message(
-            px4.CAPABILITIES, px4.flight_sw_version(), 0, 0, 0, bytes(8), bytes(8), bytes(8),
-            0, 0, self.uid & 0xFFFFFFFFFFFFFFFF, bytes(18))
+            px4.CAPABILITIES,
+            px4.flight_sw_version(),
+            0,
+            0,
+            0,
+            bytes(8),
+            bytes(8),
+            bytes(8),
+            0,
+            0,
+            self.uid & 0xFFFFFFFFFFFFFFFF,
+            bytes(18),
+        )
 
     def forward_events(self, events: list[Event]) -> None:
         """Send the autopilot's events (from the snapshots since the last call) on every live link."""

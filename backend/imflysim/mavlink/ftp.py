@@ -125,15 +125,14 @@ def answer(request: bytes) -> bytes | None:
 
 
 def _path(request: bytes, size: int) -> str:
-    data = request[HEADER.size:HEADER.size + size]
+    data = request[HEADER.size : HEADER.size + size]
     return data.split(b"\0", 1)[0].decode("utf-8", "replace")
 
 
 def on_file_transfer(ep, link, msg) -> None:
     reply = answer(bytes(msg.payload))
     if reply is not None:
-        link.send(mav.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(),
-                                                             reply))
+        link.send(mav.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(), reply))
 
 
 HANDLERS = {"FILE_TRANSFER_PROTOCOL": on_file_transfer}

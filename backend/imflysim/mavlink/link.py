@@ -60,8 +60,9 @@ def encode(msg, mav_link: mav.MAVLink) -> bytes:
 
     def frame(_mav, crc_extra, payload, force_mavlink1=False):
         payload = payload.rstrip(b"\0") or payload[:1]
-        head = _HEADER.pack(0xFD, len(payload), incompat, 0, seq, src_system, src_component, msg_id & 0xFFFF,
-                            msg_id >> 16)
+        head = _HEADER.pack(
+            0xFD, len(payload), incompat, 0, seq, src_system, src_component, msg_id & 0xFFFF, msg_id >> 16
+        )
         body = head[1:] + payload
         data = head[:1] + body + _CRC.pack(crc16(body + bytes((crc_extra,))))
         return sign_frame(data, signing) if signed else data

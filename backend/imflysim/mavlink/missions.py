@@ -169,10 +169,20 @@ def _item_from(msg, is_int: bool) -> MissionItem | None:
         frame = GLOBAL_FRAMES[frame]
     else:
         lat, lon = float(msg.x), float(msg.y)
-    return MissionItem(seq=int(msg.seq), command=int(msg.command), frame=frame, param1=float(msg.param1),
-                       param2=float(msg.param2), param3=float(msg.param3), param4=float(msg.param4),
-                       lat_deg=float(lat), lon_deg=float(lon), alt_m=float(msg.z),
-                       autocontinue=bool(msg.autocontinue), current=bool(msg.current))
+    return MissionItem(
+        seq=int(msg.seq),
+        command=int(msg.command),
+        frame=frame,
+        param1=float(msg.param1),
+        param2=float(msg.param2),
+        param3=float(msg.param3),
+        param4=float(msg.param4),
+        lat_deg=float(lat),
+        lon_deg=float(lon),
+        alt_m=float(msg.z),
+        autocontinue=bool(msg.autocontinue),
+        current=bool(msg.current),
+    )
 
 
 def on_item(ep, link, msg) -> None:
@@ -242,6 +252,7 @@ def pump(link) -> bool:
 def _read_items(ep, link, then) -> None:
     """Read the node's stored mission (a query through the shard boundary), keep it on the link as
     the client's download, then ``then(items)``."""
+
     def got(items: tuple[MissionItem, ...]) -> None:
         link.download = Download(ep.service.mission_version(ep.index), items)
         then(items)
@@ -267,8 +278,23 @@ def _item_msg(item: MissionItem, peer, as_int: bool, current_seq: int):
         cls = mav.MAVLink_mission_item_int_message
     else:
         cls = mav.MAVLink_mission_item_message
-    return cls(peer[0], peer[1], item.seq, frame, item.command, int(item.seq == current_seq), int(item.autocontinue),
-               item.param1, item.param2, item.param3, item.param4, x, y, item.alt_m, 0)
+    return cls(
+        peer[0],
+        peer[1],
+        item.seq,
+        frame,
+        item.command,
+        int(item.seq == current_seq),
+        int(item.autocontinue),
+        item.param1,
+        item.param2,
+        item.param3,
+        item.param4,
+        x,
+        y,
+        item.alt_m,
+        0,
+    )
 
 
 def on_request(ep, link, msg) -> None:
@@ -294,8 +320,12 @@ def on_ack(ep, link, msg) -> None:
     """The client's ACK: at the end of a download nothing to do; OPERATION_CANCELLED from the client
     of an upload ends it (PX4), the stored mission stays."""
     up: Upload | None = link.upload
-    if (up is not None and msg.type == mav.MAV_MISSION_OPERATION_CANCELLED and _peer(msg) == up.peer
-            and _mission_type(msg) == mav.MAV_MISSION_TYPE_MISSION):
+    if (
+        up is not None
+        and msg.type == mav.MAV_MISSION_OPERATION_CANCELLED
+        and _peer(msg) == up.peer
+        and _mission_type(msg) == mav.MAV_MISSION_TYPE_MISSION
+    ):
         link.upload = None
 
 

@@ -1,7 +1,8 @@
 """Offboard microservice: SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT, SET_ATTITUDE_TARGET.
 
 Each setpoint becomes an :class:`OffboardSetpoint`, sent to the autopilot as an
-``Offboard`` command (no answer: a stream); the autopilot applies PX4's rules (a stream of setpoints must exist before OFFBOARD
+``Offboard`` command (no answer: a stream); the autopilot applies PX4's rules (a stream of setpoints must exist
+before OFFBOARD
 is accepted; when it stops the vehicle falls back to hold). ``type_mask`` bits mark
 ignored fields: a position or velocity triple is passed when all three components are used;
 a partial velocity has its ignored components as 0; a partial position (e.g. PX4's
@@ -88,8 +89,12 @@ def on_local_ned(ep, link, msg) -> None:
 
 def on_global_int(ep, link, msg) -> None:
     mask, frame = int(msg.type_mask), int(msg.coordinate_frame)
-    if frame not in (mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_FRAME_GLOBAL,
-                     mav.MAV_FRAME_GLOBAL_RELATIVE_ALT):
+    if frame not in (
+        mav.MAV_FRAME_GLOBAL_INT,
+        mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        mav.MAV_FRAME_GLOBAL,
+        mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    ):
         ep.counters["offboard_rejected"] += 1
         return
     glob = _triple(mask, POS_IGNORE, (msg.lat_int * 1e-7, msg.lon_int * 1e-7, msg.alt))

@@ -25,8 +25,9 @@ PARAMS_PER_TICK = 25
 
 
 def param_value(info: ParamInfo, count: int):
-    return mav.MAVLink_param_value_message(px4.param_id(info.name), px4.encode_param(info.value, info.type),
-                                           px4.param_type(info.type), count, info.index)
+    return mav.MAVLink_param_value_message(
+        px4.param_id(info.name), px4.encode_param(info.value, info.type), px4.param_type(info.type), count, info.index
+    )
 
 
 def on_request_list(ep, link, msg) -> None:
@@ -66,7 +67,7 @@ def on_set(ep, link, msg) -> None:
 
 
 def refusal_text(name: str, reason: str) -> str:
-    """"param NAME: why" for a refused PARAM_SET, the name said once (the autopilot's reasons
+    """ "param NAME: why" for a refused PARAM_SET, the name said once (the autopilot's reasons
     begin with it: "MPC_XY_VEL_MAX: 100 is above the maximum 20")."""
     if not reason:
         return f"param {name}: refused"

@@ -173,8 +173,14 @@ def encode_param(value: float, type_name: str) -> float:
 
 def decode_param(wire: float, mav_param_type: int) -> float:
     """The value a PARAM_SET carries: int32 types are bytewise, others plain floats."""
-    if mav_param_type in (mav.MAV_PARAM_TYPE_INT32, mav.MAV_PARAM_TYPE_UINT32, mav.MAV_PARAM_TYPE_INT16,
-                          mav.MAV_PARAM_TYPE_UINT16, mav.MAV_PARAM_TYPE_INT8, mav.MAV_PARAM_TYPE_UINT8):
+    if mav_param_type in (
+        mav.MAV_PARAM_TYPE_INT32,
+        mav.MAV_PARAM_TYPE_UINT32,
+        mav.MAV_PARAM_TYPE_INT16,
+        mav.MAV_PARAM_TYPE_UINT16,
+        mav.MAV_PARAM_TYPE_INT8,
+        mav.MAV_PARAM_TYPE_UINT8,
+    ):
         return float(_INT.unpack(_FLOAT.pack(wire))[0])
     return float(wire)
 
@@ -232,9 +238,12 @@ NORMAL_RATES_HZ: dict[str, float] = {
 }
 """The GCS link (PX4 "normal" mode). ATTITUDE_QUATERNION is off there, as in PX4."""
 
-CONSOLE_RATES_HZ: dict[str, float] = {name: hz for name, hz in NORMAL_RATES_HZ.items()
-                                      if name not in ("ATTITUDE", "LOCAL_POSITION_NED", "ALTITUDE", "GPS_GLOBAL_ORIGIN",
-                                                      "SCALED_PRESSURE", "ESTIMATOR_STATUS")}
+CONSOLE_RATES_HZ: dict[str, float] = {
+    name: hz
+    for name, hz in NORMAL_RATES_HZ.items()
+    if name
+    not in ("ATTITUDE", "LOCAL_POSITION_NED", "ALTITUDE", "GPS_GLOBAL_ORIGIN", "SCALED_PRESSURE", "ESTIMATOR_STATUS")
+}
 """The built-in console's link (ours; no PX4 mode): the GCS set at its rates, less what the
 console does not read (``console/telemetry.py``; a test holds the two together): 18 messages
 a second per node instead of 35, about half the datagrams."""

@@ -56,14 +56,14 @@ import numpy as np
 from imflysim.autopilot.interface import AutopilotStatus
 from imflysim.errors import IMFlySimError
 from imflysim.mavlink import missions, params, px4
-from imflysim.mavlink.signing import node_keys
 from imflysim.mavlink.endpoint import NodeEndpoint
 from imflysim.mavlink.link import CONSOLE_RELATCH_S, Link, LinkKind
+from imflysim.mavlink.signing import node_keys
 from imflysim.mavlink.streamer import STATUS_REFRESH_S, TX_COUNTERS, LinkSetup, StreamerClient, link_id
 from imflysim.mavlink.udp import receive_datagram
 from imflysim.physics.fdm import STATE_FIELDS
-from imflysim.sim.snapshot import SENSOR_FIELDS
 from imflysim.ports import DEFAULT_HOST, MavlinkPorts, node_ports
+from imflysim.sim.snapshot import SENSOR_FIELDS
 
 log = logging.getLogger(__name__)
 
@@ -86,9 +86,22 @@ GOLDEN = 0.6180339887498949
 PEER_TIMEOUT_S = 5.0
 """A client counts as connected to a link while it has sent something within this long
 (QGroundControl and MAVSDK send HEARTBEAT at 1 Hz)."""
-STATUS_CHANGE_COLUMNS = ("mode", "armed", "landed", "phase", "item_phase", "alive", "direct", "battery_level",
-                         "home", "local_origin", "mission_count", "mission_current", "mission_state",
-                         "mission_infeasible")
+STATUS_CHANGE_COLUMNS = (
+    "mode",
+    "armed",
+    "landed",
+    "phase",
+    "item_phase",
+    "alive",
+    "direct",
+    "battery_level",
+    "home",
+    "local_origin",
+    "mission_count",
+    "mission_current",
+    "mission_state",
+    "mission_infeasible",
+)
 """Status table columns whose change sends the node's status to the streamer at once (the
 battery readings and the arming checks follow within STATUS_REFRESH_S)."""
 
@@ -112,7 +125,7 @@ def _bind(host: str, port: int) -> socket.socket:
 class SnapshotStatus:
     """Where a node's endpoint reads its autopilot status: the service's current snapshot."""
 
-    def __init__(self, service: "MavlinkService", index: int):
+    def __init__(self, service: MavlinkService, index: int):
         self.service, self.index = service, index
 
     def status(self) -> AutopilotStatus | None:
@@ -122,10 +135,18 @@ class SnapshotStatus:
 class MavlinkService:
     """PX4-compatible MAVLink endpoints for the nodes of a simulation (see module docstring)."""
 
-    def __init__(self, simulation, host: str = DEFAULT_HOST, port_offset: int = 0, remote_host: str = "127.0.0.1",
-                 start_unix_s: float = 0.0, gcs_rates_hz: dict[str, float] | None = None,
-                 offboard_rates_hz: dict[str, float] | None = None, console_rates_hz: dict[str, float] | None = None,
-                 signing_keys: Sequence[bytes | None] | None = None):
+    def __init__(
+        self,
+        simulation,
+        host: str = DEFAULT_HOST,
+        port_offset: int = 0,
+        remote_host: str = "127.0.0.1",
+        start_unix_s: float = 0.0,
+        gcs_rates_hz: dict[str, float] | None = None,
+        offboard_rates_hz: dict[str, float] | None = None,
+        console_rates_hz: dict[str, float] | None = None,
+        signing_keys: Sequence[bytes | None] | None = None,
+    ):
         self._signing_keys = self._keys(signing_keys, len(simulation.nodes))
         self.host = host
         self.port_offset = port_offset
@@ -166,7 +187,7 @@ class MavlinkService:
         self.handler_errors = 0
 
     # -- lifecycle -------------------------------------------------------------------------
-    def start(self) -> "MavlinkService":
+    def start(self) -> MavlinkService:
         """Bind every node's ports and start the I/O thread. Raises :class:`MavlinkPortError`."""
         if self._thread is not None:
             raise RuntimeError("MavlinkService already started")
@@ -204,7 +225,7 @@ class MavlinkService:
             self._streamer = None
         self._close_sockets()
 
-    def __enter__(self) -> "MavlinkService":
+    def __enter__(self) -> MavlinkService:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -216,8 +237,9 @@ class MavlinkService:
         table = simulation.latest.autopilot
         return [table is not None and table.has_autopilot(i) for i in range(len(simulation.nodes))]
 
-    def rebind(self, simulation, start_unix_s: float | None = None,
-               signing_keys: Sequence[bytes | None] | None = None) -> None:
+    def rebind(
+        self, simulation, start_unix_s: float | None = None, signing_keys: Sequence[bytes | None] | None = None
+    ) -> None:
         """Serve a new simulation's nodes (after a reset). Ports of nodes that stay keep their
         sockets, peers and stream settings; new ports are bound here, so a port error
         raises in the caller; the switch itself happens on the I/O thread. ``signing_keys``
@@ -283,15 +305,21 @@ class MavlinkService:
             self._post(apply)
 
     @classmethod
-    def for_runner(cls, runner, host: str = DEFAULT_HOST, port_offset: int = 0, signing_defaults=None,
-                   **kw) -> "MavlinkService":
+    def for_runner(
+        cls, runner, host: str = DEFAULT_HOST, port_offset: int = 0, signing_defaults=None, **kw
+    ) -> MavlinkService:
         """A started service on a ``SimRunner``'s simulation that follows its resets. Each node's
         signing key comes from the scenario's ``mavlink_signing`` section and ``signing_defaults``
         (the settings' keys, a ``MavlinkSigning``), as ``signing.node_keys`` picks it."""
         sim = runner.simulation
-        service = cls(sim, host=host, port_offset=port_offset, start_unix_s=runner.scenario.start_time.timestamp(),
-                      signing_keys=node_keys(sim.nodes, runner.scenario.mavlink_signing, signing_defaults),
-                      **kw).start()
+        service = cls(
+            sim,
+            host=host,
+            port_offset=port_offset,
+            start_unix_s=runner.scenario.start_time.timestamp(),
+            signing_keys=node_keys(sim.nodes, runner.scenario.mavlink_signing, signing_defaults),
+            **kw,
+        ).start()
         bound = {"sim": sim}
 
         def follow(_snapshot) -> None:
@@ -307,6 +335,7 @@ class MavlinkService:
     # -- recording -------------------------------------------------------------------------
     def start_tlogs(self, directory, node_ids: dict[int, str]) -> None:
         """Log every node's MAVLink traffic, sent and received, to ``directory/<node id>.tlog`` (any thread)."""
+
         def apply() -> None:
             if self._streamer is not None:
                 self._streamer.start_tlogs(str(directory), node_ids)
@@ -316,6 +345,7 @@ class MavlinkService:
 
     def stop_tlogs(self) -> None:
         """Close the tlogs (any thread); traffic after this is not logged."""
+
         def apply() -> None:
             self._tlogging = False
             if self._streamer is not None:
@@ -323,8 +353,9 @@ class MavlinkService:
 
         self._post(apply)
 
-    def observe(self, message_names: frozenset[str],
-                observer: Callable[[int, LinkKind, tuple[str, int], object], None] | None) -> None:
+    def observe(
+        self, message_names: frozenset[str], observer: Callable[[int, LinkKind, tuple[str, int], object], None] | None
+    ) -> None:
         """Call ``observer(node index, link kind, sender address, message)`` on the I/O thread for every
         received message named in ``message_names`` (before it is handled; keep it cheap). ``None`` stops."""
         self._observed, self._observer = frozenset(message_names), observer
@@ -499,17 +530,39 @@ class MavlinkService:
         gcs_sock, off_sock, console_sock = socks
         links = (
             # QGroundControl listens on 14550 and never speaks first: stream to it from the start
-            Link(LinkKind.GCS, p.system_id, gcs_sock, p.gcs_local, (self.remote_host, p.gcs_remote),
-                 self.gcs_rates_hz, stream_before_peer=True),
+            Link(
+                LinkKind.GCS,
+                p.system_id,
+                gcs_sock,
+                p.gcs_local,
+                (self.remote_host, p.gcs_remote),
+                self.gcs_rates_hz,
+                stream_before_peer=True,
+            ),
             # MAVSDK finds a vehicle by its heartbeat, then speaks: the full set only after that. Node 10's
             # remote, 14540+10, is the GCS port: no heartbeat there (a second link of system 11 in QGC;
             # PX4 SITL sends instances past 9 to 14549 instead)
-            Link(LinkKind.OFFBOARD, p.system_id, off_sock, p.offboard_local, (self.remote_host, p.offboard_remote),
-                 self.offboard_rates_hz, stream_before_peer=False,
-                 heartbeat_before_peer=p.offboard_remote != p.gcs_remote),
+            Link(
+                LinkKind.OFFBOARD,
+                p.system_id,
+                off_sock,
+                p.offboard_local,
+                (self.remote_host, p.offboard_remote),
+                self.offboard_rates_hz,
+                stream_before_peer=False,
+                heartbeat_before_peer=p.offboard_remote != p.gcs_remote,
+            ),
             # the built-in console speaks first; a restarted console comes from new ports
-            Link(LinkKind.CONSOLE, p.system_id, console_sock, p.console_local, None, self.console_rates_hz,
-                 stream_before_peer=False, relatch_after_s=CONSOLE_RELATCH_S),
+            Link(
+                LinkKind.CONSOLE,
+                p.system_id,
+                console_sock,
+                p.console_local,
+                None,
+                self.console_rates_hz,
+                stream_before_peer=False,
+                relatch_after_s=CONSOLE_RELATCH_S,
+            ),
         )
         ep = NodeEndpoint(self, index, p.system_id, node, SnapshotStatus(self, index), links, signing_key)
         phase = (index * GOLDEN) % 1.0
@@ -539,8 +592,11 @@ class MavlinkService:
             self._own_ports.add(link.local_port)
             self._selector.register(link.sock, selectors.EVENT_READ, (link.owner, link))
         if self._streamer is not None and links:
-            self._streamer.add_links([self._setup(link) for link in links], [link.sock for link in links],
-                                     {ep.index: ep.node for ep in endpoints})
+            self._streamer.add_links(
+                [self._setup(link) for link in links],
+                [link.sock for link in links],
+                {ep.index: ep.node for ep in endpoints},
+            )
             self._dirty_status.update(ep.index for ep in endpoints)
             self._push_statuses()
 
@@ -559,8 +615,17 @@ class MavlinkService:
     @staticmethod
     def _setup(link: Link) -> LinkSetup:
         signing = link.owner.signing
-        return LinkSetup(link.link_id, link.owner.index, link.kind, link.system_id, link.destination,
-                         dict(link.intervals_s), link.phase, signing.key, signing.timestamp)
+        return LinkSetup(
+            link.link_id,
+            link.owner.index,
+            link.kind,
+            link.system_id,
+            link.destination,
+            dict(link.intervals_s),
+            link.phase,
+            signing.key,
+            signing.timestamp,
+        )
 
     def _configure(self, link: Link) -> None:
         """Tell the streamer a link's current destination and message intervals."""
@@ -612,8 +677,9 @@ class MavlinkService:
             changed |= diff.any(axis=1) if diff.ndim > 1 else diff
         if changed.any():
             endpoints = self.endpoints
-            self._dirty_status.update(i for i in np.nonzero(changed)[0].tolist()
-                                      if i < len(endpoints) and endpoints[i] is not None)
+            self._dirty_status.update(
+                i for i in np.nonzero(changed)[0].tolist() if i < len(endpoints) and endpoints[i] is not None
+            )
 
     def _close_sockets(self) -> None:
         for ep in self.endpoints:
@@ -769,4 +835,3 @@ class MavlinkService:
                 done.append(link)
         for link in done:
             self._pumping.discard(link)
-

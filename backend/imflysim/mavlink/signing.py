@@ -216,7 +216,7 @@ class SigningState:
         if not hmac.compare_digest(h.digest()[:6], frame[-6:]):
             return Verdict.BAD_SIGNATURE
         link_id = frame[-13]
-        stamp, = _TIMESTAMP.unpack(frame[-12:-6] + b"\0\0")
+        (stamp,) = _TIMESTAMP.unpack(frame[-12:-6] + b"\0\0")
         stream = (link_id, header.srcSystem, header.srcComponent)
         last = self.streams.get(stream)
         if last is None:

@@ -33,8 +33,10 @@ def statustext(text: str, severity: int = mav.MAV_SEVERITY_WARNING) -> tuple:
     if len(data) <= CHUNK_BYTES:
         return (mav.MAVLink_statustext_message(severity, data, 0, 0),)
     text_id = next(_ids) % 65535 + 1  # 1..65535
-    return tuple(mav.MAVLink_statustext_message(severity, data[k:k + CHUNK_BYTES], text_id, seq)
-                 for seq, k in enumerate(range(0, len(data), CHUNK_BYTES)))
+    return tuple(
+        mav.MAVLink_statustext_message(severity, data[k : k + CHUNK_BYTES], text_id, seq)
+        for seq, k in enumerate(range(0, len(data), CHUNK_BYTES))
+    )
 
 
 class StatustextAssembler:

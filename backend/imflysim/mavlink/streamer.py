@@ -117,7 +117,7 @@ def restamp(data: bytes, next_seq, signing=None) -> bytes:
             if sign:
                 out[i + 2] = incompat | IFLAG_SIGNED  # the checksum covers the flag
             body_end = i + _HEADER_LEN + plen
-            crc = crc16(bytes(out[i + 1:body_end]) + bytes((extra,)))
+            crc = crc16(bytes(out[i + 1 : body_end]) + bytes((extra,)))
             out[body_end] = crc & 0xFF
             out[body_end + 1] = crc >> 8
             if sign:
@@ -151,7 +151,7 @@ class SnapshotBoard:
             self.owner = False
         buf = np.ndarray((self._HEAD + rows * width,), dtype=np.float64, buffer=self.shm.buf)
         self._head = buf[: self._HEAD]
-        self._states = buf[self._HEAD:].reshape(rows, width)
+        self._states = buf[self._HEAD :].reshape(rows, width)
         if self.owner:
             self._head[:] = 0.0
 
@@ -276,9 +276,12 @@ class StreamerClient:
         """Datagrams the I/O thread received, for the tlogs (only while :meth:`start_tlogs` is on)."""
         self._ctl, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         ctx = children.context()
-        self.process = ctx.Process(target=_child_main, args=(child, self.board.name, self.board.rows, width,
-                                                             start_unix_s),
-                                   name="imflysim-telemetry", daemon=True)
+        self.process = ctx.Process(
+            target=_child_main,
+            args=(child, self.board.name, self.board.rows, width, start_unix_s),
+            name="imflysim-telemetry",
+            daemon=True,
+        )
         self.process.start()
         child.close()
         self.counters: dict[int, tuple[int, int, int]] = {}
@@ -321,8 +324,8 @@ class StreamerClient:
     # -- what the I/O thread tells it
     def add_links(self, setups: list[LinkSetup], socks: list[socket.socket], nodes: dict[int, object]) -> None:
         for start in range(0, len(setups), MAX_FDS_PER_MESSAGE):
-            part = setups[start:start + MAX_FDS_PER_MESSAGE]
-            fds = [s.fileno() for s in socks[start:start + MAX_FDS_PER_MESSAGE]]
+            part = setups[start : start + MAX_FDS_PER_MESSAGE]
+            fds = [s.fileno() for s in socks[start : start + MAX_FDS_PER_MESSAGE]]
             meta = {s.index: _node_meta(nodes[s.index]) for s in part}
             self._post(("add", part, meta), fds)
 
@@ -338,7 +341,7 @@ class StreamerClient:
     def statuses(self, statuses: dict[int, object]) -> None:
         items = list(statuses.items())
         for start in range(0, len(items), STATUSES_PER_MESSAGE):
-            self._post(("status", dict(items[start:start + STATUSES_PER_MESSAGE])))
+            self._post(("status", dict(items[start : start + STATUSES_PER_MESSAGE])))
 
     def send(self, lid: int, data: bytes) -> None:
         """Queue a datagram for link ``lid``; it leaves with :meth:`flush_sends` (the I/O
@@ -411,8 +414,11 @@ class StreamerClient:
 
 
 def _node_meta(node) -> SimpleNamespace:
-    return SimpleNamespace(node_id=getattr(node, "node_id", ""), vehicle_type=getattr(node, "vehicle_type", "multicopter"),
-                           control_names=tuple(getattr(node, "control_names", ()) or ()))
+    return SimpleNamespace(
+        node_id=getattr(node, "node_id", ""),
+        vehicle_type=getattr(node, "vehicle_type", "multicopter"),
+        control_names=tuple(getattr(node, "control_names", ()) or ()),
+    )
 
 
 # ----------------------------------------------------------------------------- child side
@@ -478,11 +484,20 @@ class _Streamer:
             return
         version, frame, time_s, rows, origin = got
         n = len(rows)
-        nodes = tuple(self._nodes_meta.get(i, SimpleNamespace(node_id="", vehicle_type="", control_names=()))
-                      for i in range(n))
+        nodes = tuple(
+            self._nodes_meta.get(i, SimpleNamespace(node_id="", vehicle_type="", control_names=())) for i in range(n)
+        )
         k = len(STATE_FIELDS)
-        self._snapshot = Snapshot(frame, time_s, nodes, rows[:, :k], np.zeros(n, dtype=np.int8), {}, origin,
-                                  sensor_table=rows[:, k:] if rows.shape[1] > k else None)
+        self._snapshot = Snapshot(
+            frame,
+            time_s,
+            nodes,
+            rows[:, :k],
+            np.zeros(n, dtype=np.int8),
+            {},
+            origin,
+            sensor_table=rows[:, k:] if rows.shape[1] > k else None,
+        )
         self._version = version
 
     # control messages
@@ -669,10 +684,12 @@ class _Streamer:
         """Send counters and CPU time, in chunks that fit a control message. Never waits:
         a report the parent has no room for is dropped (the next one supersedes it), so the
         streamer keeps reading what the parent sends whatever the parent is doing."""
-        items = [(lid, (c.tx_messages, c.tx_datagrams, c.tx_dropped))
-                 for lid, c in ((lid, link.counters) for lid, link in self.links.items())]
+        items = [
+            (lid, (c.tx_messages, c.tx_datagrams, c.tx_dropped))
+            for lid, c in ((lid, link.counters) for lid, link in self.links.items())
+        ]
         for start in range(0, max(len(items), 1), REPORT_LINKS_PER_MESSAGE):
-            message = ("report", dict(items[start:start + REPORT_LINKS_PER_MESSAGE]), cpu_s)
+            message = ("report", dict(items[start : start + REPORT_LINKS_PER_MESSAGE]), cpu_s)
             if not send_message(self.ctl, pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)):
                 return
 

@@ -40,26 +40,40 @@ CAS, GS = _I["airspeed_mps"], _I["groundspeed_mps"]
 CTRL0 = _I["ctrl0"]
 
 SENSORS = (
-    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
-    | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_GPS
-    | mav.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | mav.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-    | mav.MAV_SYS_STATUS_SENSOR_YAW_POSITION | mav.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-    | mav.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-    | mav.MAV_SYS_STATUS_AHRS | mav.MAV_SYS_STATUS_SENSOR_BATTERY
+    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mav.MAV_SYS_STATUS_SENSOR_GPS
+    | mav.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | mav.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mav.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | mav.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | mav.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mav.MAV_SYS_STATUS_AHRS
+    | mav.MAV_SYS_STATUS_SENSOR_BATTERY
 )
 PREARM = mav.MAV_SYS_STATUS_PREARM_CHECK
 _SENSOR_BITS = {  # SYS_STATUS bit: the sensor_rows column that says the sensor is fitted
-    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO: "imu_time_s", mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL: "imu_time_s",
-    mav.MAV_SYS_STATUS_SENSOR_3D_MAG: "mag_time_s", mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE: "baro_time_s",
-    mav.MAV_SYS_STATUS_SENSOR_GPS: "gps_time_s", mav.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE: "airspeed_time_s",
+    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO: "imu_time_s",
+    mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL: "imu_time_s",
+    mav.MAV_SYS_STATUS_SENSOR_3D_MAG: "mag_time_s",
+    mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE: "baro_time_s",
+    mav.MAV_SYS_STATUS_SENSOR_GPS: "gps_time_s",
+    mav.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE: "airspeed_time_s",
     mav.MAV_SYS_STATUS_SENSOR_LASER_POSITION: "rangefinder_distance_m",
 }
 SENSOR_STALE_S = 0.5
 """A fitted sensor whose latest sample is older than this is reported unhealthy (stopped, or lost)."""
 GPS_FIX_TYPES = {0: mav.GPS_FIX_TYPE_NO_FIX, 2: mav.GPS_FIX_TYPE_2D_FIX, 3: mav.GPS_FIX_TYPE_3D_FIX}
 """The receiver's fix type (u-blox / PX4 numbering) as GPS_RAW_INT's; a node without a receiver sends NO_GPS."""
-HIGHRES_BITS = {"imu_time_s": 0b111111, "mag_time_s": 0b111000000, "baro_time_s": 0b1101000000000,
-                "airspeed_time_s": 0b10000000000}
+HIGHRES_BITS = {
+    "imu_time_s": 0b111111,
+    "mag_time_s": 0b111000000,
+    "baro_time_s": 0b1101000000000,
+    "airspeed_time_s": 0b10000000000,
+}
 """HIGHRES_IMU ``fields_updated`` bits per sensor: accel+gyro, mag, abs pressure + pressure alt + temperature,
 diff pressure."""
 U16_MAX, I16_MAX = 65535, 32767
@@ -107,9 +121,20 @@ class View:
         """lat, lon, alt AMSL, vn, ve, vd, roll, pitch, yaw: the estimate, or the state without one."""
         if self.estimated:
             s = self.sensor
-            return tuple(s[_S[k]] for k in ("est_lat_deg", "est_lon_deg", "est_alt_amsl_m", "est_vel_n_mps",
-                                             "est_vel_e_mps", "est_vel_d_mps", "est_roll_rad", "est_pitch_rad",
-                                             "est_yaw_rad"))
+            return tuple(
+                s[_S[k]]
+                for k in (
+                    "est_lat_deg",
+                    "est_lon_deg",
+                    "est_alt_amsl_m",
+                    "est_vel_n_mps",
+                    "est_vel_e_mps",
+                    "est_vel_d_mps",
+                    "est_roll_rad",
+                    "est_pitch_rad",
+                    "est_yaw_rad",
+                )
+            )
         r = self.row
         return r[LAT], r[LON], r[ALT], r[VN], r[VE], r[VD], r[ROLL], r[PITCH], r[YAW]
 
@@ -155,9 +180,13 @@ class View:
 def heartbeat(v: View):
     s = v.status
     return mav.MAVLink_heartbeat_message(
-        px4.mav_type(s.vehicle_type), px4.AUTOPILOT,
+        px4.mav_type(s.vehicle_type),
+        px4.AUTOPILOT,
         px4.base_mode(s.mode, s.armed, s.vehicle_type != "fixed_wing"),
-        px4.custom_mode(s.mode), px4.mav_state(s.system_status), 3)
+        px4.custom_mode(s.mode),
+        px4.mav_state(s.system_status),
+        3,
+    )
 
 
 def sensor_bits(v: View) -> tuple[int, int]:
@@ -166,9 +195,13 @@ def sensor_bits(v: View) -> tuple[int, int]:
     sens = v.sensor
     if not any(math.isfinite(sens[_S[c]]) for c in _SENSOR_BITS.values()):
         return SENSORS, SENSORS  # no sensor models (a node without them): reported as PX4 SITL reports its own
-    present = SENSORS & ~(mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                          | mav.MAV_SYS_STATUS_SENSOR_3D_MAG | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-                          | mav.MAV_SYS_STATUS_SENSOR_GPS)
+    present = SENSORS & ~(
+        mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
+        | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+        | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
+        | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+        | mav.MAV_SYS_STATUS_SENSOR_GPS
+    )
     healthy = present & ~mav.MAV_SYS_STATUS_AHRS
     for bit, column in _SENSOR_BITS.items():
         t = sens[_S[column]]
@@ -196,9 +229,23 @@ def sys_status(v: View):
     present, healthy = sensor_bits(v)
     health = healthy | (PREARM if s.ready_to_arm else 0)
     return mav.MAVLink_sys_status_message(
-        present | PREARM, present | PREARM, health, 100,
-        _clamp_i(b.voltage_v * 1000, 0, 65534), _clamp_i(b.current_a * 100, -1, 32767),
-        _clamp_i(b.remaining_pct, -1, 100), 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        present | PREARM,
+        present | PREARM,
+        health,
+        100,
+        _clamp_i(b.voltage_v * 1000, 0, 65534),
+        _clamp_i(b.current_a * 100, -1, 32767),
+        _clamp_i(b.remaining_pct, -1, 100),
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+    )
 
 
 def extended_sys_state(v: View):
@@ -208,10 +255,16 @@ def extended_sys_state(v: View):
 def global_position_int(v: View):
     lat, lon, alt, vn, ve, vd, _, _, yaw = v.nav()
     return mav.MAVLink_global_position_int_message(
-        v.time_boot_ms, int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
+        v.time_boot_ms,
+        int(lat * 1e7),
+        int(lon * 1e7),
+        int(alt * 1000),
         int((alt - v.home_alt()) * 1000),
-        _clamp_i(vn * 100, -32768, 32767), _clamp_i(ve * 100, -32768, 32767),
-        _clamp_i(vd * 100, -32768, 32767), int(math.degrees(yaw) % 360.0 * 100) % 36000)
+        _clamp_i(vn * 100, -32768, 32767),
+        _clamp_i(ve * 100, -32768, 32767),
+        _clamp_i(vd * 100, -32768, 32767),
+        int(math.degrees(yaw) % 360.0 * 100) % 36000,
+    )
 
 
 def local_position_ned(v: View):
@@ -228,8 +281,12 @@ def gps_global_origin(v: View):
     if origin is None:
         return None
     f = origin.frame
-    return mav.MAVLink_gps_global_origin_message(int(round(f.lat_deg * 1e7)), int(round(f.lon_deg * 1e7)),
-                                                 int(round(f.alt_m * 1000)), int(round(origin.time_s * 1e6)))
+    return mav.MAVLink_gps_global_origin_message(
+        int(round(f.lat_deg * 1e7)),
+        int(round(f.lon_deg * 1e7)),
+        int(round(f.alt_m * 1000)),
+        int(round(origin.time_s * 1e6)),
+    )
 
 
 def attitude(v: View):
@@ -253,8 +310,9 @@ def vfr_hud(v: View):
     _, _, alt, vn, ve, vd, _, _, yaw = v.nav()
     airspeed = v.sensor[_S["airspeed_indicated_mps"]] if v.has("airspeed_indicated_mps") else r[CAS]
     groundspeed = math.hypot(vn, ve) if v.estimated else r[GS]
-    return mav.MAVLink_vfr_hud_message(airspeed, groundspeed, int(math.degrees(yaw) % 360.0) % 360,
-                                       _clamp_i(v.ep.throttle(r) * 100, 0, 100), alt, -vd)
+    return mav.MAVLink_vfr_hud_message(
+        airspeed, groundspeed, int(math.degrees(yaw) % 360.0) % 360, _clamp_i(v.ep.throttle(r) * 100, 0, 100), alt, -vd
+    )
 
 
 def gps_raw_int(v: View):
@@ -262,8 +320,9 @@ def gps_raw_int(v: View):
     h_acc/v_acc the receiver's accuracy in mm. A node without a receiver: NO_GPS."""
     s = v.sensor
     if not v.has("gps_time_s"):
-        return mav.MAVLink_gps_raw_int_message(v.time_usec, mav.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, U16_MAX, U16_MAX,
-                                               U16_MAX, U16_MAX, 0)
+        return mav.MAVLink_gps_raw_int_message(
+            v.time_usec, mav.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, U16_MAX, U16_MAX, U16_MAX, U16_MAX, 0
+        )
     fix = GPS_FIX_TYPES.get(int(s[_S["gps_fix_type"]]), mav.GPS_FIX_TYPE_NO_FIX)
     time_usec = int(s[_S["gps_time_s"]] * 1e6)
     if fix < mav.GPS_FIX_TYPE_2D_FIX:
@@ -273,11 +332,23 @@ def gps_raw_int(v: View):
     cog = math.degrees(math.atan2(ve, vn)) % 360.0 if speed > 0.2 else 0.0
     alt_mm = int(s[_S["gps_alt_amsl_m"]] * 1000)
     return mav.MAVLink_gps_raw_int_message(
-        time_usec, fix, int(s[_S["gps_lat_deg"]] * 1e7), int(s[_S["gps_lon_deg"]] * 1e7), alt_mm,
-        _clamp_i(s[_S["gps_hdop"]] * 100, 0, 65534), _clamp_i(s[_S["gps_vdop"]] * 100, 0, 65534),
-        _clamp_i(speed * 100, 0, 65534), int(cog * 100) % 36000, int(s[_S["gps_satellites"]]), alt_mm,
-        _clamp_i(s[_S["gps_eph_m"]] * 1000, 0, 2**31 - 1), _clamp_i(s[_S["gps_epv_m"]] * 1000, 0, 2**31 - 1),
-        100, 0, 0)
+        time_usec,
+        fix,
+        int(s[_S["gps_lat_deg"]] * 1e7),
+        int(s[_S["gps_lon_deg"]] * 1e7),
+        alt_mm,
+        _clamp_i(s[_S["gps_hdop"]] * 100, 0, 65534),
+        _clamp_i(s[_S["gps_vdop"]] * 100, 0, 65534),
+        _clamp_i(speed * 100, 0, 65534),
+        int(cog * 100) % 36000,
+        int(s[_S["gps_satellites"]]),
+        alt_mm,
+        _clamp_i(s[_S["gps_eph_m"]] * 1000, 0, 2**31 - 1),
+        _clamp_i(s[_S["gps_epv_m"]] * 1000, 0, 2**31 - 1),
+        100,
+        0,
+        0,
+    )
 
 
 def _value(v: View, column: str, scale: float = 1.0, default: float = 0.0) -> float:
@@ -297,11 +368,23 @@ def highres_imu(v: View):
             updated |= bits
             last[column] = t
     return mav.MAVLink_highres_imu_message(
-        v.time_usec, _value(v, "imu_accel_x_mps2"), _value(v, "imu_accel_y_mps2"), _value(v, "imu_accel_z_mps2"),
-        _value(v, "imu_gyro_x_radps"), _value(v, "imu_gyro_y_radps"), _value(v, "imu_gyro_z_radps"),
-        _value(v, "mag_x_gauss"), _value(v, "mag_y_gauss"), _value(v, "mag_z_gauss"),
-        _value(v, "baro_pressure_pa", 0.01), _value(v, "airspeed_diff_pressure_pa", 0.01), _value(v, "baro_alt_m"),
-        _value(v, "baro_temperature_c"), updated, 0)
+        v.time_usec,
+        _value(v, "imu_accel_x_mps2"),
+        _value(v, "imu_accel_y_mps2"),
+        _value(v, "imu_accel_z_mps2"),
+        _value(v, "imu_gyro_x_radps"),
+        _value(v, "imu_gyro_y_radps"),
+        _value(v, "imu_gyro_z_radps"),
+        _value(v, "mag_x_gauss"),
+        _value(v, "mag_y_gauss"),
+        _value(v, "mag_z_gauss"),
+        _value(v, "baro_pressure_pa", 0.01),
+        _value(v, "airspeed_diff_pressure_pa", 0.01),
+        _value(v, "baro_alt_m"),
+        _value(v, "baro_temperature_c"),
+        updated,
+        0,
+    )
 
 
 def scaled_imu(v: View):
@@ -309,11 +392,12 @@ def scaled_imu(v: View):
     g = 1000.0 / 9.80665
     lim = (-32768, 32767)
     return mav.MAVLink_scaled_imu_message(
-        v.time_boot_ms, *(_clamp_i(_value(v, c, g), *lim) for c in ("imu_accel_x_mps2", "imu_accel_y_mps2",
-                                                                    "imu_accel_z_mps2")),
+        v.time_boot_ms,
+        *(_clamp_i(_value(v, c, g), *lim) for c in ("imu_accel_x_mps2", "imu_accel_y_mps2", "imu_accel_z_mps2")),
         *(_clamp_i(_value(v, c, 1000.0), *lim) for c in ("imu_gyro_x_radps", "imu_gyro_y_radps", "imu_gyro_z_radps")),
         *(_clamp_i(_value(v, c, 1000.0), *lim) for c in ("mag_x_gauss", "mag_y_gauss", "mag_z_gauss")),
-        _clamp_i(_value(v, "baro_temperature_c", 100.0), *lim))
+        _clamp_i(_value(v, "baro_temperature_c", 100.0), *lim),
+    )
 
 
 def scaled_pressure(v: View):
@@ -321,13 +405,24 @@ def scaled_pressure(v: View):
     if not v.has("baro_time_s"):
         return None
     return mav.MAVLink_scaled_pressure_message(
-        v.time_boot_ms, _value(v, "baro_pressure_pa", 0.01), _value(v, "airspeed_diff_pressure_pa", 0.01),
-        _clamp_i(_value(v, "baro_temperature_c", 100.0), -32768, 32767), 0)
+        v.time_boot_ms,
+        _value(v, "baro_pressure_pa", 0.01),
+        _value(v, "airspeed_diff_pressure_pa", 0.01),
+        _clamp_i(_value(v, "baro_temperature_c", 100.0), -32768, 32767),
+        0,
+    )
 
 
-ESTIMATOR_SOLUTION = (mav.ESTIMATOR_ATTITUDE | mav.ESTIMATOR_VELOCITY_HORIZ | mav.ESTIMATOR_VELOCITY_VERT
-                      | mav.ESTIMATOR_POS_HORIZ_REL | mav.ESTIMATOR_POS_HORIZ_ABS | mav.ESTIMATOR_POS_VERT_ABS
-                      | mav.ESTIMATOR_PRED_POS_HORIZ_REL | mav.ESTIMATOR_PRED_POS_HORIZ_ABS)
+ESTIMATOR_SOLUTION = (
+    mav.ESTIMATOR_ATTITUDE
+    | mav.ESTIMATOR_VELOCITY_HORIZ
+    | mav.ESTIMATOR_VELOCITY_VERT
+    | mav.ESTIMATOR_POS_HORIZ_REL
+    | mav.ESTIMATOR_POS_HORIZ_ABS
+    | mav.ESTIMATOR_POS_VERT_ABS
+    | mav.ESTIMATOR_PRED_POS_HORIZ_REL
+    | mav.ESTIMATOR_PRED_POS_HORIZ_ABS
+)
 """ESTIMATOR_STATUS flags of a converged GPS-aided solution (PX4 sets these from its EKF's status)."""
 DEAD_RECKONING = mav.ESTIMATOR_ATTITUDE | mav.ESTIMATOR_VELOCITY_VERT | mav.ESTIMATOR_POS_VERT_ABS
 """What is left once the horizontal position is invalid (GPS lost past EKF2_NOAID_TOUT)."""
@@ -347,7 +442,8 @@ def estimator_status(v: View):
     if v.has("gps_time_s") and s[_S["gps_fix_type"]] < 3:
         flags |= mav.ESTIMATOR_GPS_GLITCH
     return mav.MAVLink_estimator_status_message(
-        v.time_usec, flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, _value(v, "est_pos_h_std_m"), _value(v, "est_pos_v_std_m"))
+        v.time_usec, flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, _value(v, "est_pos_h_std_m"), _value(v, "est_pos_v_std_m")
+    )
 
 
 def battery_status(v: View):
@@ -355,9 +451,21 @@ def battery_status(v: View):
     cells = [U16_MAX] * 10
     cells[0] = _clamp_i(b.voltage_v * 1000, 0, 65534)
     return mav.MAVLink_battery_status_message(
-        0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, I16_MAX, cells,
-        _clamp_i(b.current_a * 100, -1, 32767), _clamp_i(b.consumed_mah, -1, 2**31 - 1), -1,
-        _clamp_i(b.remaining_pct, -1, 100), 0, mav.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0)
+        0,
+        mav.MAV_BATTERY_FUNCTION_ALL,
+        mav.MAV_BATTERY_TYPE_LIPO,
+        I16_MAX,
+        cells,
+        _clamp_i(b.current_a * 100, -1, 32767),
+        _clamp_i(b.consumed_mah, -1, 2**31 - 1),
+        -1,
+        _clamp_i(b.remaining_pct, -1, 100),
+        0,
+        mav.MAV_BATTERY_CHARGE_STATE_OK,
+        [0, 0, 0, 0],
+        0,
+        0,
+    )
 
 
 def altitude(v: View):
@@ -365,8 +473,9 @@ def altitude(v: View):
     local = v.ep.local_ned(v)
     alt = v.nav()[2]
     terrain = r[ALT] - r[AGL]
-    return mav.MAVLink_altitude_message(v.time_usec, alt, alt, -local[2] if local else math.nan,
-                                        alt - v.home_alt(), terrain, alt - terrain)
+    return mav.MAVLink_altitude_message(
+        v.time_usec, alt, alt, -local[2] if local else math.nan, alt - v.home_alt(), terrain, alt - terrain
+    )
 
 
 def home_position(v: View):
@@ -375,8 +484,18 @@ def home_position(v: View):
         return None
     x, y, z = v.ep.home_local_ned(home)
     return mav.MAVLink_home_position_message(
-        int(home.lat_deg * 1e7), int(home.lon_deg * 1e7), int(home.alt_amsl_m * 1000), x, y, z,
-        _HOME_Q, 0.0, 0.0, 0.0, v.time_usec)
+        int(home.lat_deg * 1e7),
+        int(home.lon_deg * 1e7),
+        int(home.alt_amsl_m * 1000),
+        x,
+        y,
+        z,
+        _HOME_Q,
+        0.0,
+        0.0,
+        0.0,
+        v.time_usec,
+    )
 
 
 def mission_current(v: View):
@@ -384,9 +503,12 @@ def mission_current(v: View):
     autopilot's mission state and whether it is in mission mode (1) or suspended (2)."""
     s = v.status
     total = s.mission_count if s.mission_count > 0 else U16_MAX
-    return mav.MAVLink_mission_current_message(max(0, min(65535, s.mission_current)), total,
-                                               px4.MISSION_STATES[s.mission_state],
-                                               1 if s.mode is FlightMode.MISSION else 2)
+    return mav.MAVLink_mission_current_message(
+        max(0, min(65535, s.mission_current)),
+        total,
+        px4.MISSION_STATES[s.mission_state],
+        1 if s.mode is FlightMode.MISSION else 2,
+    )
 
 
 def system_time(v: View):

@@ -17,12 +17,22 @@ from dataclasses import replace
 
 import numpy as np
 
-from imflysim.autopilot.interface import (
-    AutopilotStatus, Battery, CommandResult, Event, FlightMode, Home, LandedState, LocalOrigin, MissionItem,
-    MissionState,
-    OffboardSetpoint, ParamInfo, Result,
-)
 from imflysim.autopilot import commands as C
+from imflysim.autopilot.interface import (
+    AutopilotStatus,
+    Battery,
+    CommandResult,
+    Event,
+    FlightMode,
+    Home,
+    LandedState,
+    LocalOrigin,
+    MissionItem,
+    MissionState,
+    OffboardSetpoint,
+    ParamInfo,
+    Result,
+)
 from imflysim.autopilot.status import AutopilotTable
 from imflysim.frames import LocalFrame
 from imflysim.physics.fdm import STATE_FIELDS
@@ -41,18 +51,26 @@ _PARAMS = [
 ]
 
 
+DEFAULT_HOME = Home(47.0, 8.0, 400.0)
+"""Where a fake autopilot's home is unless told."""
+
+
 class FakeAutopilot:
-    def __init__(self, vehicle_type: str = "multicopter", home: Home | None = Home(47.0, 8.0, 400.0)):
+    def __init__(self, vehicle_type: str = "multicopter", home: Home | None = DEFAULT_HOME):
         self._lock = threading.Lock()
         self.vehicle_type = vehicle_type
         self.mode = FlightMode.HOLD
         self.armed = False
         self.home = home
-        self.local_origin = None if home is None else LocalOrigin(LocalFrame(home.lat_deg, home.lon_deg, home.alt_amsl_m), 0.0)
+        self.local_origin = (
+            None if home is None else LocalOrigin(LocalFrame(home.lat_deg, home.lon_deg, home.alt_amsl_m), 0.0)
+        )
         """The local frame's origin: home, as the real autopilot's (settable)."""
         self.ready = True
-        self.params = {name: ParamInfo(name, t, float(d), float(d), lo, hi, desc, i)
-                       for i, (name, t, d, lo, hi, desc) in enumerate(_PARAMS)}
+        self.params = {
+            name: ParamInfo(name, t, float(d), float(d), lo, hi, desc, i)
+            for i, (name, t, d, lo, hi, desc) in enumerate(_PARAMS)
+        }
         self.mission: list[MissionItem] = []
         self.current = 0
         self.setpoints: list[OffboardSetpoint] = []
@@ -66,13 +84,21 @@ class FakeAutopilot:
     def status(self) -> AutopilotStatus:
         with self._lock:
             return AutopilotStatus(
-                vehicle_type=self.vehicle_type, mode=self.mode, armed=self.armed,
+                vehicle_type=self.vehicle_type,
+                mode=self.mode,
+                armed=self.armed,
                 landed=LandedState.IN_AIR if self.armed else LandedState.ON_GROUND,
-                system_status="active" if self.armed else "standby", ready_to_arm=self.ready,
-                not_ready_reason="" if self.ready else "not ready", battery=Battery(16.2, 3.5, 87.0, 120.0),
-                home=self.home, mission_count=len(self.mission), mission_current=self.current,
-                time_boot_ms=int((time.monotonic() - self.t0) * 1000), local_origin=self.local_origin,
-                mission_state=MissionState.NOT_STARTED if self.mission else MissionState.NO_MISSION)
+                system_status="active" if self.armed else "standby",
+                ready_to_arm=self.ready,
+                not_ready_reason="" if self.ready else "not ready",
+                battery=Battery(16.2, 3.5, 87.0, 120.0),
+                home=self.home,
+                mission_count=len(self.mission),
+                mission_current=self.current,
+                time_boot_ms=int((time.monotonic() - self.t0) * 1000),
+                local_origin=self.local_origin,
+                mission_state=MissionState.NOT_STARTED if self.mission else MissionState.NO_MISSION,
+            )
 
     # -- parameters -------------------------------------------------------------------
     def param_list(self) -> list[ParamInfo]:
@@ -275,7 +301,7 @@ class FakeShard:
             raise ValueError(f"{len(autopilots)} autopilots for {len(simulation.nodes)} nodes")
         self.simulation = simulation
         self.autopilots = list(autopilots)
-        self.nodes = tuple(nodes if nodes is not None else simulation.nodes[:len(self.autopilots)])
+        self.nodes = tuple(nodes if nodes is not None else simulation.nodes[: len(self.autopilots)])
         self._param_counts = [len(f.param_list()) if f is not None else 0 for f in self.autopilots]
         self._mission_versions = [0] * len(self.autopilots)
         self._lock = threading.RLock()
@@ -310,10 +336,16 @@ class FakeShard:
         with self._lock:
             base = self.simulation.latest if self.simulation is not None else None
             now = time.monotonic()
-            events = tuple(NodeEvent(i, e) for i, f in enumerate(self.autopilots) if f is not None
-                           for e in f.drain_events())
-            if (self._latest is None or base is not self._base or self._dirty or events
-                    or now - self._built_at >= self.REFRESH_S):
+            events = tuple(
+                NodeEvent(i, e) for i, f in enumerate(self.autopilots) if f is not None for e in f.drain_events()
+            )
+            if (
+                self._latest is None
+                or base is not self._base
+                or self._dirty
+                or events
+                or now - self._built_at >= self.REFRESH_S
+            ):
                 self._base, self._built_at, self._dirty = base, now, False
                 statuses = [f.status() if f is not None else None for f in self.autopilots]
                 time_s = base.time_s if base is not None else 0.0
@@ -321,11 +353,27 @@ class FakeShard:
                 if base is not None:
                     n = len(self.autopilots)
                     whole = {} if n == len(base.states) else {"sensors": (), "estimates": None, "sensor_table": None}
-                    self._latest = dataclasses.replace(base, nodes=self.nodes, states=base.states[:n],
-                                                       status=base.status[:n], autopilot=table, events=events, **whole)
+                    self._latest = dataclasses.replace(
+                        base,
+                        nodes=self.nodes,
+                        states=base.states[:n],
+                        status=base.status[:n],
+                        autopilot=table,
+                        events=events,
+                        **whole,
+                    )
                 else:
-                    self._latest = Snapshot(0, 0.0, (), np.zeros((0, len(STATE_FIELDS))), np.zeros(0, np.int8), {},
-                                            (0.0, 0.0, 0.0), table, events)
+                    self._latest = Snapshot(
+                        0,
+                        0.0,
+                        (),
+                        np.zeros((0, len(STATE_FIELDS))),
+                        np.zeros(0, np.int8),
+                        {},
+                        (0.0, 0.0, 0.0),
+                        table,
+                        events,
+                    )
                 for fn in list(self._listeners):
                     fn(self._latest)
             return self._latest

@@ -30,18 +30,24 @@ _recvfrom: Any
 try:
     _libc = ctypes.PyDLL(None, use_errno=True)  # PyDLL: the GIL stays held during the call
     _sendto = _libc.sendto
-    _sendto.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_char_p,
-                        ctypes.c_uint32]
+    _sendto.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint32]
     _sendto.restype = ctypes.c_ssize_t
     _send = _libc.send
     _send.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int]
     _send.restype = ctypes.c_ssize_t
     _recvfrom = _libc.recvfrom
-    _recvfrom.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_char_p,
-                          ctypes.POINTER(ctypes.c_uint32)]
+    _recvfrom.argtypes = [
+        ctypes.c_int,
+        ctypes.c_char_p,
+        ctypes.c_size_t,
+        ctypes.c_int,
+        ctypes.c_char_p,
+        ctypes.POINTER(ctypes.c_uint32),
+    ]
     _recvfrom.restype = ctypes.c_ssize_t
 except (OSError, AttributeError):  # pragma: no cover - non-POSIX platforms
     _sendto = _send = _recvfrom = None
+
 
 def _error() -> OSError:
     """The failed call's errno as the exception the socket module would raise
@@ -105,8 +111,11 @@ def _rx_buffers():
     """This thread's receive buffers (each thread that receives has its own)."""
     bufs = getattr(_local, "buffers", None)
     if bufs is None:
-        bufs = _local.buffers = (ctypes.create_string_buffer(_RX_SIZE), ctypes.create_string_buffer(16),
-                                 ctypes.c_uint32(16))
+        bufs = _local.buffers = (
+            ctypes.create_string_buffer(_RX_SIZE),
+            ctypes.create_string_buffer(16),
+            ctypes.c_uint32(16),
+        )
     return bufs
 
 
@@ -163,8 +172,13 @@ class DatagramTransport(asyncio.DatagramTransport):
 
     RX_BURST = 256
 
-    def __init__(self, loop: asyncio.AbstractEventLoop, sock: socket.socket, protocol: asyncio.DatagramProtocol,
-                 keep_gil: bool = True):
+    def __init__(
+        self,
+        loop: asyncio.AbstractEventLoop,
+        sock: socket.socket,
+        protocol: asyncio.DatagramProtocol,
+        keep_gil: bool = True,
+    ):
         super().__init__()
         self._loop, self._sock, self._protocol = loop, sock, protocol
         self._receive = receive_datagram if keep_gil else _receive_plain

@@ -54,8 +54,12 @@ SLUG_FT3_TO_KGPM3 = 515.3788
 # What an IMU feels, read every physics frame (sensors.truth.JSBSIM_PROPERTIES): the total
 # non-gravitational force (lbf; ÷ mass = specific force, ft/s²) and the inertial body rates.
 _IMU_PROPERTIES: tuple[tuple[str, str], ...] = (
-    ("fx", "forces/fbx-total-lbs"), ("fy", "forces/fby-total-lbs"), ("fz", "forces/fbz-total-lbs"),
-    ("p", "velocities/pi-rad_sec"), ("q", "velocities/qi-rad_sec"), ("r", "velocities/ri-rad_sec"),
+    ("fx", "forces/fbx-total-lbs"),
+    ("fy", "forces/fby-total-lbs"),
+    ("fz", "forces/fbz-total-lbs"),
+    ("p", "velocities/pi-rad_sec"),
+    ("q", "velocities/qi-rad_sec"),
+    ("r", "velocities/ri-rad_sec"),
 )
 IMU_WIDTH = len(_IMU_PROPERTIES)
 # Air data and mass, read once per snapshot: (field, property, scale to SI).
@@ -75,6 +79,8 @@ def imu_si(raw: np.ndarray, mass_slugs: np.ndarray) -> np.ndarray:
     out = np.array(raw, dtype=float)
     out[..., 0:3] *= (_LBF_PER_SLUG_TO_MPS2 / mass_slugs)[:, None]
     return out
+
+
 STATE_SCALE = np.array([s for _, _, s in _STATE_PROPERTIES])
 N_CONTROLS = 4
 FIELD_INDEX = {name: i for i, name in enumerate(STATE_FIELDS)}
@@ -224,8 +230,11 @@ class JSBSimFDM:
         ``run_ic``, which places the CG); 0 without gear."""
         pm = self._pm
         count = int(self.fdm["gear/num-units"]) if pm.hasNode("gear/num-units") else 0
-        depths = [self.fdm["inertia/cg-z-in"] - self.fdm[f"gear/unit[{k}]/z-position"] for k in range(count)
-                  if pm.hasNode(f"gear/unit[{k}]/z-position")]
+        depths = [
+            self.fdm["inertia/cg-z-in"] - self.fdm[f"gear/unit[{k}]/z-position"]
+            for k in range(count)
+            if pm.hasNode(f"gear/unit[{k}]/z-position")
+        ]
         return max(0.0, max(depths, default=0.0)) * 0.0254
 
     def _enter_wind(self, wind_ned_mps: tuple[float, float, float], airborne: bool) -> None:

@@ -30,9 +30,14 @@ class MassProperties:
 def mass_properties(fdm: JSBSimFDM) -> MassProperties:
     """Mass and principal inertia of an initialised model (after ``initialize``/``run_ic``)."""
     f = fdm.fdm
-    return MassProperties(f["inertia/mass-slugs"] * SLUG_TO_KG,
-                          (f["inertia/ixx-slugs_ft2"] * SLUGFT2_TO_KGM2, f["inertia/iyy-slugs_ft2"] * SLUGFT2_TO_KGM2,
-                           f["inertia/izz-slugs_ft2"] * SLUGFT2_TO_KGM2))
+    return MassProperties(
+        f["inertia/mass-slugs"] * SLUG_TO_KG,
+        (
+            f["inertia/ixx-slugs_ft2"] * SLUGFT2_TO_KGM2,
+            f["inertia/iyy-slugs_ft2"] * SLUGFT2_TO_KGM2,
+            f["inertia/izz-slugs_ft2"] * SLUGFT2_TO_KGM2,
+        ),
+    )
 
 
 def force_location_frd_m(fdm: JSBSimFDM, force_name: str) -> tuple[float, float, float]:

@@ -84,10 +84,24 @@ _FIXED_WING_STOCK = dict(
 )
 
 STOCK_MODELS: dict[str, dict] = {
-    "c172x": dict(type="fixed_wing", description="JSBSim Cessna 172 (stock)", mass_kg=1100.0,
-                  cruise_airspeed_mps=55.0, stall_airspeed_mps=25.0, max_descent_mps=4.0, **_FIXED_WING_STOCK),
-    "J3Cub": dict(type="fixed_wing", description="JSBSim Piper J-3 Cub (stock)", mass_kg=550.0,
-                  cruise_airspeed_mps=33.0, stall_airspeed_mps=17.0, max_descent_mps=3.0, **_FIXED_WING_STOCK),
+    "c172x": dict(
+        type="fixed_wing",
+        description="JSBSim Cessna 172 (stock)",
+        mass_kg=1100.0,
+        cruise_airspeed_mps=55.0,
+        stall_airspeed_mps=25.0,
+        max_descent_mps=4.0,
+        **_FIXED_WING_STOCK,
+    ),
+    "J3Cub": dict(
+        type="fixed_wing",
+        description="JSBSim Piper J-3 Cub (stock)",
+        mass_kg=550.0,
+        cruise_airspeed_mps=33.0,
+        stall_airspeed_mps=17.0,
+        max_descent_mps=3.0,
+        **_FIXED_WING_STOCK,
+    ),
     "F450": dict(
         type="multicopter",
         description="JSBSim DJI F450 quadcopter (stock); driven through its own FCS mixer",
@@ -148,7 +162,7 @@ def _load_own(name: str, model_dir: Path) -> ModelSpec:
         raise ModelError(f"{meta_file}: malformed model description: {exc!r}") from exc
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def resolve_model(name: str, aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR) -> ModelSpec:
     """The :class:`ModelSpec` for ``name``: ours under ``aircraft_dir`` first, then stock.
 
@@ -170,9 +184,13 @@ def resolve_model(name: str, aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR) -> Model
 
 
 EngineKind = Literal["electric", "piston", "turbine", "rocket", "none"]
-_ENGINE_KINDS: dict[str, EngineKind] = {"electric_engine": "electric", "brushless_dc_motor": "electric",
-                                        "piston_engine": "piston", "turbine_engine": "turbine",
-                                        "rocket_engine": "rocket"}
+_ENGINE_KINDS: dict[str, EngineKind] = {
+    "electric_engine": "electric",
+    "brushless_dc_motor": "electric",
+    "piston_engine": "piston",
+    "turbine_engine": "turbine",
+    "rocket_engine": "rocket",
+}
 """JSBSim engine file root elements."""
 _FT_PER_UNIT = {"FT": 1.0, "M": 1.0 / 0.3048, "IN": 1.0 / 12.0}
 
@@ -208,9 +226,10 @@ def airframe(spec: ModelSpec) -> Airframe:
     return _airframe(spec.name, spec.type, spec.aircraft_path, spec.engine_path, spec.diagonal_m)
 
 
-@functools.lru_cache(maxsize=None)
-def _airframe(name: str, kind: VehicleType, aircraft_path: Path, engine_path: Path,
-              diagonal_m: float | None) -> Airframe:
+@functools.cache
+def _airframe(
+    name: str, kind: VehicleType, aircraft_path: Path, engine_path: Path, diagonal_m: float | None
+) -> Airframe:
     model_dir = aircraft_path / name
     root = _xml(model_dir / f"{name}.xml")
     metrics = _included(root.find("metrics"), model_dir)
@@ -240,5 +259,9 @@ def _airframe(name: str, kind: VehicleType, aircraft_path: Path, engine_path: Pa
 
 def available_models(aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR) -> list[str]:
     """Names that :func:`resolve_model` accepts."""
-    own = sorted(p.name for p in aircraft_dir.glob("*") if (p / "imflysim.yaml").is_file()) if aircraft_dir.is_dir() else []
+    own = (
+        sorted(p.name for p in aircraft_dir.glob("*") if (p / "imflysim.yaml").is_file())
+        if aircraft_dir.is_dir()
+        else []
+    )
     return own + sorted(STOCK_MODELS)

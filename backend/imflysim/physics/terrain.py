@@ -80,8 +80,9 @@ def load_heightmap(spec, base_alt_m: float, base_dir: Path | None, source: str =
         except (OSError, ValueError) as exc:
             raise ScenarioError(source, [(f"{where}.file", f"cannot read {path}: {exc}")]) from None
     if heights.ndim != 2 or min(heights.shape) < 2:
-        raise ScenarioError(source, [(where, f"a heightmap is a 2-D grid of at least 2 × 2 posts, "
-                                             f"not {heights.shape}")])
+        raise ScenarioError(
+            source, [(where, f"a heightmap is a 2-D grid of at least 2 × 2 posts, not {heights.shape}")]
+        )
     if heights.size > MAX_POSTS:
         raise ScenarioError(source, [(where, f"{heights.size} posts is more than {MAX_POSTS}")])
     heights = heights.astype(float) * spec.scale_m

@@ -22,10 +22,16 @@ SLUG_FT3_TO_KGPM3 = 515.3788
 
 # (JSBSim property, scale to SI) read besides the state row, in this order
 _EXTRA_PROPERTIES: tuple[tuple[str, float], ...] = (
-    ("velocities/pi-rad_sec", 1.0), ("velocities/qi-rad_sec", 1.0), ("velocities/ri-rad_sec", 1.0),
-    ("forces/fbx-total-lbs", 1.0), ("forces/fby-total-lbs", 1.0), ("forces/fbz-total-lbs", 1.0),
+    ("velocities/pi-rad_sec", 1.0),
+    ("velocities/qi-rad_sec", 1.0),
+    ("velocities/ri-rad_sec", 1.0),
+    ("forces/fbx-total-lbs", 1.0),
+    ("forces/fby-total-lbs", 1.0),
+    ("forces/fbz-total-lbs", 1.0),
     ("inertia/mass-slugs", 1.0),
-    ("atmosphere/P-psf", PSF_TO_PA), ("atmosphere/T-R", RANKINE_TO_K), ("atmosphere/rho-slugs_ft3", SLUG_FT3_TO_KGPM3),
+    ("atmosphere/P-psf", PSF_TO_PA),
+    ("atmosphere/T-R", RANKINE_TO_K),
+    ("atmosphere/rho-slugs_ft3", SLUG_FT3_TO_KGPM3),
 )
 _F = FIELD_INDEX
 
@@ -45,13 +51,22 @@ class TruthReader:
         ex = np.array([g() for g in self._extra_getters]) * self._extra_scale
         mass = ex[6] if ex[6] > 0 else 1.0
         force = ex[3:6] * FT_TO_M / mass  # lbf / slug = ft/s²
-        quat = np.array(frames.euler_to_quat(st[_F["roll_rad"]], st[_F["pitch_rad"]], st[_F["yaw_rad"]]),
-                        dtype=float).reshape(1, 4)
+        quat = np.array(
+            frames.euler_to_quat(st[_F["roll_rad"]], st[_F["pitch_rad"]], st[_F["yaw_rad"]]), dtype=float
+        ).reshape(1, 4)
         truth = GroundTruth(
-            time_s=time_s, lat_deg=st[_F["lat_deg"]:_F["lat_deg"] + 1], lon_deg=st[_F["lon_deg"]:_F["lon_deg"] + 1],
-            alt_amsl_m=st[_F["alt_amsl_m"]:_F["alt_amsl_m"] + 1], alt_agl_m=st[_F["alt_agl_m"]:_F["alt_agl_m"] + 1],
-            vel_ned_mps=st[_F["vel_n_mps"]:_F["vel_d_mps"] + 1].reshape(1, 3), quat_wxyz=quat,
-            rates_body_radps=ex[0:3].reshape(1, 3), specific_force_body_mps2=force.reshape(1, 3),
-            true_airspeed_mps=st[_F["tas_mps"]:_F["tas_mps"] + 1], static_pressure_pa=ex[7:8],
-            temperature_k=ex[8:9], air_density_kgpm3=ex[9:10])
+            time_s=time_s,
+            lat_deg=st[_F["lat_deg"] : _F["lat_deg"] + 1],
+            lon_deg=st[_F["lon_deg"] : _F["lon_deg"] + 1],
+            alt_amsl_m=st[_F["alt_amsl_m"] : _F["alt_amsl_m"] + 1],
+            alt_agl_m=st[_F["alt_agl_m"] : _F["alt_agl_m"] + 1],
+            vel_ned_mps=st[_F["vel_n_mps"] : _F["vel_d_mps"] + 1].reshape(1, 3),
+            quat_wxyz=quat,
+            rates_body_radps=ex[0:3].reshape(1, 3),
+            specific_force_body_mps2=force.reshape(1, 3),
+            true_airspeed_mps=st[_F["tas_mps"] : _F["tas_mps"] + 1],
+            static_pressure_pa=ex[7:8],
+            temperature_k=ex[8:9],
+            air_density_kgpm3=ex[9:10],
+        )
         return truth, float(st[_F["airspeed_mps"]])

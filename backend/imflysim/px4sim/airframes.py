@@ -37,24 +37,29 @@ class Px4Airframe:
     """Actuator name → {PX4 output channel: gain}."""
     offsets: dict[str, float]
 
-    def mapping_for(self, model: ModelSpec, where: str) -> "ActuatorMapping":
+    def mapping_for(self, model: ModelSpec, where: str) -> ActuatorMapping:
         """The matrix form of this airframe for ``model`` (``where`` names the group in errors)."""
         if model.type != self.vehicle_type:
-            raise ModelError(f"{where}: PX4 airframe {self.airframe_id} ({self.name}) is a {self.vehicle_type}, "
-                             f"but model {model.name!r} is a {model.type}")
+            raise ModelError(
+                f"{where}: PX4 airframe {self.airframe_id} ({self.name}) is a {self.vehicle_type}, "
+                f"but model {model.name!r} is a {model.type}"
+            )
         names = [a.name for a in model.actuators]
         missing = [n for n in self.actuators if n not in names]
         if missing:
-            raise ModelError(f"{where}: PX4 airframe {self.airframe_id} ({self.name}) drives actuators {missing}, "
-                             f"which model {model.name!r} does not have (it has {names})")
+            raise ModelError(
+                f"{where}: PX4 airframe {self.airframe_id} ({self.name}) drives actuators {missing}, "
+                f"which model {model.name!r} does not have (it has {names})"
+            )
         gains = np.zeros((len(names), HIL_CONTROL_CHANNELS))
         offsets = np.zeros(len(names))
         for row, name in enumerate(names):
             for channel, gain in self.actuators.get(name, {}).items():
                 gains[row, channel] = gain
             offsets[row] = self.offsets.get(name, 0.0)
-        return ActuatorMapping(self.airframe_id, gains, offsets, tuple(sorted({c for m in self.actuators.values()
-                                                                                 for c in m})))
+        return ActuatorMapping(
+            self.airframe_id, gains, offsets, tuple(sorted({c for m in self.actuators.values() for c in m}))
+        )
 
 
 @dataclass(frozen=True)
@@ -87,12 +92,14 @@ def _parse(raw: object, source: Path) -> dict[int, Px4Airframe]:
             channels = spec.get("channels", {})
             bad = [c for c in channels if not isinstance(c, int) or not 0 <= c < HIL_CONTROL_CHANNELS]
             if bad or not channels:
-                raise ValueError(f"{where}: actuator {name!r} needs channels 0..{HIL_CONTROL_CHANNELS - 1}, got "
-                                 f"{list(channels)}")
+                raise ValueError(
+                    f"{where}: actuator {name!r} needs channels 0..{HIL_CONTROL_CHANNELS - 1}, got {list(channels)}"
+                )
             actuators[name] = {int(c): float(g) for c, g in channels.items()}
             offsets[name] = float(spec.get("offset", 0.0))
-        out[key] = Px4Airframe(key, str(entry["name"]), str(entry["vehicle_type"]), str(entry["model"]), actuators,
-                               offsets)
+        out[key] = Px4Airframe(
+            key, str(entry["name"]), str(entry["vehicle_type"]), str(entry["model"]), actuators, offsets
+        )
     return out
 
 

@@ -34,8 +34,10 @@ def px4_executable(build_dir: str | Path) -> Path:
     root = Path(build_dir).expanduser()
     exe = root / "bin" / "px4"
     if not root.is_dir():
-        raise FileNotFoundError(f"PX4 build folder {root} does not exist (build PX4 with `make px4_sitl_default` "
-                                f"and name PX4-Autopilot/build/px4_sitl_default)")
+        raise FileNotFoundError(
+            f"PX4 build folder {root} does not exist (build PX4 with `make px4_sitl_default` "
+            f"and name PX4-Autopilot/build/px4_sitl_default)"
+        )
     if not exe.is_file() or not os.access(exe, os.X_OK):
         raise FileNotFoundError(f"{exe} is missing or not executable: {root} is not a PX4 SITL build folder")
     return exe
@@ -84,15 +86,25 @@ class Px4Launcher:
         cwd = root / f"instance_{instance}"
         cwd.mkdir(parents=True, exist_ok=True)
         argv = (str(exe), "-i", str(instance), "-d", str(root / "etc"))
-        env = dict(os.environ, PX4_SIM_MODEL=frame.name, PX4_SYS_AUTOSTART=str(frame.airframe_id),
-                   IMFLYSIM_PX4_TCP_PORT=str(spec.tcp_port_base + instance))
+        env = dict(
+            os.environ,
+            PX4_SIM_MODEL=frame.name,
+            PX4_SYS_AUTOSTART=str(frame.airframe_id),
+            IMFLYSIM_PX4_TCP_PORT=str(spec.tcp_port_base + instance),
+        )
         if spec.tcp_port_base != PX4_DEFAULT_TCP_PORT:
-            log.warning("node %s: the simulator listens on TCP %d, but PX4 instance %d connects to %d "
-                        "(tcp_port_base other than 4560 is for stand-ins of PX4)", node_id,
-                        spec.tcp_port_base + instance, instance, PX4_DEFAULT_TCP_PORT + instance)
+            log.warning(
+                "node %s: the simulator listens on TCP %d, but PX4 instance %d connects to %d "
+                "(tcp_port_base other than 4560 is for stand-ins of PX4)",
+                node_id,
+                spec.tcp_port_base + instance,
+                instance,
+                PX4_DEFAULT_TCP_PORT + instance,
+            )
         with open(cwd / "out.log", "ab") as out, open(cwd / "err.log", "ab") as err:
-            process = subprocess.Popen(argv, cwd=cwd, env=env, stdin=subprocess.DEVNULL, stdout=out, stderr=err,
-                                       start_new_session=True)
+            process = subprocess.Popen(
+                argv, cwd=cwd, env=env, stdin=subprocess.DEVNULL, stdout=out, stderr=err, start_new_session=True
+            )
         log.info("node %s: started PX4 instance %d (pid %d) in %s", node_id, instance, process.pid, cwd)
         return Px4Instance(node_id, instance, argv, cwd, process)
 

@@ -97,8 +97,9 @@ class Px4Link:
             sock.bind((self.host, self.port))
         except OSError as exc:
             sock.close()
-            raise OSError(exc.errno, f"PX4 node {self.node_id}: cannot listen on TCP {self.host}:{self.port} "
-                                     f"({exc.strerror})") from None
+            raise OSError(
+                exc.errno, f"PX4 node {self.node_id}: cannot listen on TCP {self.host}:{self.port} ({exc.strerror})"
+            ) from None
         sock.listen(1)
         sock.setblocking(False)
         self.listener = sock
@@ -173,30 +174,48 @@ class Px4Link:
         elif kind == "HEARTBEAT":
             self.heartbeats += 1
         elif kind == "COMMAND_LONG":
-            if msg.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL and int(msg.param1) == mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+            if (
+                msg.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL
+                and int(msg.param1) == mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+            ):
                 self.state_interval_us = int(msg.param2)
         elif kind == "HIL_ACTUATOR_CONTROLS":
             self.answers += 1
             controls = np.array(msg.controls, dtype=float)
             used = controls[list(self.used_channels)]
             if not np.isfinite(used).all() or (np.abs(used) > 1.0 + 1e-6).any():
-                bad = {c: float(controls[c]) for c in self.used_channels
-                       if not np.isfinite(controls[c]) or abs(controls[c]) > 1.0 + 1e-6}
+                bad = {
+                    c: float(controls[c])
+                    for c in self.used_channels
+                    if not np.isfinite(controls[c]) or abs(controls[c]) > 1.0 + 1e-6
+                }
                 self.refuse(f"HIL_ACTUATOR_CONTROLS with controls outside -1..1 on channels {bad}")
                 return
             armed = bool(msg.mode & MODE_FLAG_ARMED)
-            self.latest = Px4Controls(int(msg.time_usec), controls if armed else np.zeros_like(controls), armed,
-                                      bool(msg.flags & FLAG_LOCKSTEP))
+            self.latest = Px4Controls(
+                int(msg.time_usec),
+                controls if armed else np.zeros_like(controls),
+                armed,
+                bool(msg.flags & FLAG_LOCKSTEP),
+            )
             if self.phase is LinkPhase.STARTING:
                 self.phase = LinkPhase.LOCKSTEP if self.latest.lockstep else LinkPhase.FREE_RUNNING
-                log.info("PX4 node %s: first actuator controls (%s)", self.node_id,
-                         "lockstep" if self.latest.lockstep else "no lockstep flag: free running")
+                log.info(
+                    "PX4 node %s: first actuator controls (%s)",
+                    self.node_id,
+                    "lockstep" if self.latest.lockstep else "no lockstep flag: free running",
+                )
 
     def refuse(self, what: str) -> None:
         self.refused += 1
         if self.refused <= 10 or self.refused % 1000 == 0:
-            log.warning("PX4 node %s (%s): refused %s; nothing changed (%d refused so far)",
-                        self.node_id, self.where, what, self.refused)
+            log.warning(
+                "PX4 node %s (%s): refused %s; nothing changed (%d refused so far)",
+                self.node_id,
+                self.where,
+                what,
+                self.refused,
+            )
 
     def lose(self, reason: str) -> None:
         if self.phase is LinkPhase.LOST:

@@ -32,10 +32,10 @@ from datetime import datetime
 from imflysim.physics.fdm import JSBSimFDM
 from imflysim.physics.models import ModelSpec
 from imflysim.physics.truth_reader import TruthReader
+from imflysim.px4sim import messages as msgs
 from imflysim.px4sim.airframes import ActuatorMapping, airframe
 from imflysim.px4sim.link import LinkPhase, Px4Link
 from imflysim.px4sim.serial_link import Px4SerialLink
-from imflysim.px4sim import messages as msgs
 from imflysim.schema.px4 import Px4Spec
 from imflysim.schema.sensors import GpsOutageZone, SensorsSpec
 from imflysim.sensors.suite import GroupSensors, SensorFrame
@@ -63,8 +63,9 @@ class Px4NodeSetup:
 class Px4Node:
     """One PX4 node of a shard: its link, its sensors, its clock and its actuator mapping."""
 
-    def __init__(self, row: int, node_id: str, seed: int, model: ModelSpec, fdm: JSBSimFDM, setup: Px4NodeSetup,
-                 dt_s: float):
+    def __init__(
+        self, row: int, node_id: str, seed: int, model: ModelSpec, fdm: JSBSimFDM, setup: Px4NodeSetup, dt_s: float
+    ):
         self.row = row
         self.node_id = node_id
         self.setup = setup
@@ -73,13 +74,22 @@ class Px4Node:
         self.mapping: ActuatorMapping = frame.mapping_for(model, f"group {setup.group!r}")
         spec = setup.spec
         if spec.serial_port is not None:  # HITL
-            self.link: Px4Link = Px4SerialLink(node_id, setup.system_id, spec.serial_port, spec.serial_baud,
-                                               self.mapping.used_channels)
+            self.link: Px4Link = Px4SerialLink(
+                node_id, setup.system_id, spec.serial_port, spec.serial_baud, self.mapping.used_channels
+            )
         else:
             self.link = Px4Link(node_id, setup.system_id, spec.bind_host, setup.tcp_port, self.mapping.used_channels)
         self.truth = TruthReader(fdm)
-        self.sensors = GroupSensors(setup.sensors, [node_id], [seed], 1.0 / dt_s, setup.start_time, setup.origin,
-                                    setup.outage_zones, fixed_wing=model.type == "fixed_wing")
+        self.sensors = GroupSensors(
+            setup.sensors,
+            [node_id],
+            [seed],
+            1.0 / dt_s,
+            setup.start_time,
+            setup.origin,
+            setup.outage_zones,
+            fixed_wing=model.type == "fixed_wing",
+        )
         self.dt_s = dt_s
         self.frames = 0
         """Physics steps this node has taken since PX4 connected: its clock (``frames × dt``)."""
@@ -129,8 +139,14 @@ def _new_samples(frame: SensorFrame, previous: SensorFrame | None) -> SensorFram
         sample = getattr(frame, name)
         return None if sample is getattr(previous, name) else sample
 
-    return SensorFrame(gps=new("gps"), imu=new("imu"), baro=new("baro"), mag=new("mag"), airspeed=new("airspeed"),
-                       rangefinder=new("rangefinder"))
+    return SensorFrame(
+        gps=new("gps"),
+        imu=new("imu"),
+        baro=new("baro"),
+        mag=new("mag"),
+        airspeed=new("airspeed"),
+        rangefinder=new("rangefinder"),
+    )
 
 
 class Px4Nodes:
@@ -199,8 +215,11 @@ class Px4Nodes:
 
     def _drain_unawaited(self) -> None:
         """Read whatever the booting or free-running PX4s sent (never blocks)."""
-        socks = {n.link.conn: n for n in self.nodes
-                 if n.link.conn is not None and n.link.phase in (LinkPhase.STARTING, LinkPhase.FREE_RUNNING)}
+        socks = {
+            n.link.conn: n
+            for n in self.nodes
+            if n.link.conn is not None and n.link.phase in (LinkPhase.STARTING, LinkPhase.FREE_RUNNING)
+        }
         while socks:
             readable, _, _ = select.select(list(socks), [], [], 0.0)
             if not readable:
@@ -216,8 +235,11 @@ class Px4Nodes:
         start = time.monotonic()
         reported: set[int] = set()
         while waiting:
-            for row in [r for r, (n, before) in waiting.items() if n.link.answers > before
-                        or n.link.phase in (LinkPhase.LOST, LinkPhase.FREE_RUNNING)]:
+            for row in [
+                r
+                for r, (n, before) in waiting.items()
+                if n.link.answers > before or n.link.phase in (LinkPhase.LOST, LinkPhase.FREE_RUNNING)
+            ]:
                 del waiting[row]
             if not waiting:
                 return
@@ -227,21 +249,33 @@ class Px4Nodes:
             for row, (n, _) in list(waiting.items()):
                 spec = n.setup.spec
                 if n.link.phase is LinkPhase.STARTING and elapsed >= spec.stall_report_s:
-                    log.info("PX4 node %s: no answer to the first HIL_SENSOR within %g s: PX4 is booting; frames "
-                             "are not awaited until its first answer", n.node_id, spec.stall_report_s)
+                    log.info(
+                        "PX4 node %s: no answer to the first HIL_SENSOR within %g s: PX4 is booting; frames "
+                        "are not awaited until its first answer",
+                        n.node_id,
+                        spec.stall_report_s,
+                    )
                     del waiting[row]
                     continue
                 if elapsed >= spec.lost_timeout_s:
-                    n.link.lose(f"no HIL_ACTUATOR_CONTROLS for {spec.lost_timeout_s:g} s (lockstep timeout) "
-                                f"after HIL_SENSOR at t = {n.time_us / 1e6:.3f} s")
+                    n.link.lose(
+                        f"no HIL_ACTUATOR_CONTROLS for {spec.lost_timeout_s:g} s (lockstep timeout) "
+                        f"after HIL_SENSOR at t = {n.time_us / 1e6:.3f} s"
+                    )
                     del waiting[row]
                     continue
                 if elapsed >= spec.stall_report_s and row not in reported:
                     reported.add(row)
                     self.stall_reports += 1
-                    log.warning("PX4 node %s (%s): no answer to HIL_SENSOR at t = %.3f s for %.2f s; "
-                                "the swarm waits (lost after %g s)", n.node_id, n.link.where, n.time_us / 1e6,
-                                elapsed, spec.lost_timeout_s)
+                    log.warning(
+                        "PX4 node %s (%s): no answer to HIL_SENSOR at t = %.3f s for %.2f s; "
+                        "the swarm waits (lost after %g s)",
+                        n.node_id,
+                        n.link.where,
+                        n.time_us / 1e6,
+                        elapsed,
+                        spec.lost_timeout_s,
+                    )
                 limit = spec.stall_report_s if row not in reported else spec.lost_timeout_s
                 deadline = limit if deadline is None else min(deadline, limit)
             if not waiting:

@@ -81,8 +81,9 @@ def hil_sensor(time_usec: int, frame: SensorFrame, row: int, first: bool) -> mav
         bits |= SensorSource.DIFF_PRESS
     if first:
         bits |= SensorSource.RESET
-    return mav.MAVLink_hil_sensor_message(time_usec, *acc, *gyro, *mag, abs_pressure_hpa, diff_pressure_hpa,
-                                          pressure_alt_m, temperature_c, int(bits), 0)
+    return mav.MAVLink_hil_sensor_message(
+        time_usec, *acc, *gyro, *mag, abs_pressure_hpa, diff_pressure_hpa, pressure_alt_m, temperature_c, int(bits), 0
+    )
 
 
 def hil_gps(utc_usec: int, frame: SensorFrame, row: int) -> mav.MAVLink_hil_gps_message | None:
@@ -97,28 +98,56 @@ def hil_gps(utc_usec: int, frame: SensorFrame, row: int) -> mav.MAVLink_hil_gps_
     lon = int(round(float(gps.lon_deg[row]) * 1e7)) if has_fix else 0
     alt_mm = int(round(float(gps.alt_amsl_m[row]) * 1000.0)) if has_fix else 0
     ground_mps = math.hypot(float(vel[0]), float(vel[1])) if np.isfinite(vel).all() else math.nan
-    cog_cdeg = (math.degrees(math.atan2(float(vel[1]), float(vel[0]))) % 360.0) * 100.0 \
-        if math.isfinite(ground_mps) and ground_mps > 0.1 else math.nan
+    cog_cdeg = (
+        (math.degrees(math.atan2(float(vel[1]), float(vel[0]))) % 360.0) * 100.0
+        if math.isfinite(ground_mps) and ground_mps > 0.1
+        else math.nan
+    )
     return mav.MAVLink_hil_gps_message(
-        utc_usec, fix, lat, lon, alt_mm, _u16(float(gps.eph_m[row]) * 100.0), _u16(float(gps.epv_m[row]) * 100.0),
-        _u16(ground_mps * 100.0), _i16(float(vel[0]) * 100.0), _i16(float(vel[1]) * 100.0),
-        _i16(float(vel[2]) * 100.0), _u16(cog_cdeg), int(gps.satellites[row]), 0, 0)
+        utc_usec,
+        fix,
+        lat,
+        lon,
+        alt_mm,
+        _u16(float(gps.eph_m[row]) * 100.0),
+        _u16(float(gps.epv_m[row]) * 100.0),
+        _u16(ground_mps * 100.0),
+        _i16(float(vel[0]) * 100.0),
+        _i16(float(vel[1]) * 100.0),
+        _i16(float(vel[2]) * 100.0),
+        _u16(cog_cdeg),
+        int(gps.satellites[row]),
+        0,
+        0,
+    )
 
 
-def hil_state_quaternion(time_usec: int, truth: GroundTruth, row: int, indicated_airspeed_mps: float
-                         ) -> mav.MAVLink_hil_state_quaternion_message:
+def hil_state_quaternion(
+    time_usec: int, truth: GroundTruth, row: int, indicated_airspeed_mps: float
+) -> mav.MAVLink_hil_state_quaternion_message:
     """Ground truth of vehicle ``row``: attitude, inertial body rates, position, velocity, specific force."""
     q = [float(v) for v in truth.quat_wxyz[row]]
     rates = truth.rates_body_radps[row]
     vel = truth.vel_ned_mps[row]
     acc_mg = truth.specific_force_body_mps2[row] / STANDARD_GRAVITY_MPS2 * 1000.0
     return mav.MAVLink_hil_state_quaternion_message(
-        time_usec, q, float(rates[0]), float(rates[1]), float(rates[2]),
-        int(round(float(truth.lat_deg[row]) * 1e7)), int(round(float(truth.lon_deg[row]) * 1e7)),
+        time_usec,
+        q,
+        float(rates[0]),
+        float(rates[1]),
+        float(rates[2]),
+        int(round(float(truth.lat_deg[row]) * 1e7)),
+        int(round(float(truth.lon_deg[row]) * 1e7)),
         int(round(float(truth.alt_amsl_m[row]) * 1000.0)),
-        _i16(float(vel[0]) * 100.0), _i16(float(vel[1]) * 100.0), _i16(float(vel[2]) * 100.0),
-        _u16(indicated_airspeed_mps * 100.0), _u16(float(truth.true_airspeed_mps[row]) * 100.0),
-        _i16(float(acc_mg[0])), _i16(float(acc_mg[1])), _i16(float(acc_mg[2])))
+        _i16(float(vel[0]) * 100.0),
+        _i16(float(vel[1]) * 100.0),
+        _i16(float(vel[2]) * 100.0),
+        _u16(indicated_airspeed_mps * 100.0),
+        _u16(float(truth.true_airspeed_mps[row]) * 100.0),
+        _i16(float(acc_mg[0])),
+        _i16(float(acc_mg[1])),
+        _i16(float(acc_mg[2])),
+    )
 
 
 def system_time(utc_usec: int, boot_ms: int) -> mav.MAVLink_system_time_message:

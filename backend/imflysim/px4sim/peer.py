@@ -62,10 +62,20 @@ class PeerRecord:
 class Px4Peer:
     """A PX4 ``simulator_mavlink`` stand-in (run it in a thread with :meth:`start`, or :meth:`run`)."""
 
-    def __init__(self, port: int, host: str = "127.0.0.1", policy: str = "hover", system_id: int = 1,
-                 target_alt_agl_m: float = 10.0, hover_command: float = 0.514, constant: tuple[float, ...] = (),
-                 lockstep: bool = True, stall_after: int | None = None, bad_answer_at: int | None = None,
-                 connect_timeout_s: float = 30.0):
+    def __init__(
+        self,
+        port: int,
+        host: str = "127.0.0.1",
+        policy: str = "hover",
+        system_id: int = 1,
+        target_alt_agl_m: float = 10.0,
+        hover_command: float = 0.514,
+        constant: tuple[float, ...] = (),
+        lockstep: bool = True,
+        stall_after: int | None = None,
+        bad_answer_at: int | None = None,
+        connect_timeout_s: float = 30.0,
+    ):
         if policy not in ("disarmed", "hover", "constant"):
             raise ValueError(f"unknown policy {policy!r} (disarmed, hover, constant)")
         self.host, self.port, self.policy = host, port, policy
@@ -86,9 +96,10 @@ class Px4Peer:
         self._thread: threading.Thread | None = None
 
     # -- lifecycle -------------------------------------------------------------------
-    def start(self) -> "Px4Peer":
-        self._thread = threading.Thread(target=self._catching, args=(self.run,), name=f"px4-peer-{self.port}",
-                                        daemon=True)
+    def start(self) -> Px4Peer:
+        self._thread = threading.Thread(
+            target=self._catching, args=(self.run,), name=f"px4-peer-{self.port}", daemon=True
+        )
         self._thread.start()
         return self
 
@@ -112,8 +123,9 @@ class Px4Peer:
             except OSError:
                 sock.close()
                 if time.monotonic() > deadline:
-                    raise TimeoutError(f"no simulator on TCP {self.host}:{self.port} after "
-                                       f"{self.connect_timeout_s} s") from None
+                    raise TimeoutError(
+                        f"no simulator on TCP {self.host}:{self.port} after {self.connect_timeout_s} s"
+                    ) from None
                 time.sleep(CONNECT_RETRY_S)
                 continue
             self.sock = sock
@@ -129,7 +141,7 @@ class Px4Peer:
         """Serve the simulator over a file descriptor (HITL tests: a pseudo-terminal's master side)."""
         self.serve(_FdStream(fd))
 
-    def start_on_fd(self, fd: int) -> "Px4Peer":
+    def start_on_fd(self, fd: int) -> Px4Peer:
         self._thread = threading.Thread(target=self._catching, args=(self.run_on_fd, fd), daemon=True)
         self._thread.start()
         return self
@@ -142,9 +154,19 @@ class Px4Peer:
 
     def serve(self, stream) -> None:
         heartbeat = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0, 0, 3)
-        request = mav.MAVLink_command_long_message(0, 0, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                                   mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, STATE_INTERVAL_US,
-                                                   0, 0, 0, 0, 0)
+        request = mav.MAVLink_command_long_message(
+            0,
+            0,
+            mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+            0,
+            mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
+            STATE_INTERVAL_US,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
         stream.send(heartbeat.pack(self.mav) + request.pack(self.mav))
         while not self._stop.is_set():
             data = stream.recv(0.2)
@@ -219,7 +241,7 @@ class _SocketStream:
         """Bytes (``b""`` when nothing came in time); ``None`` once the connection is gone."""
         try:
             data = self.sock.recv(65536)
-        except socket.timeout:
+        except TimeoutError:
             return b""
         except OSError:
             return None
@@ -249,7 +271,7 @@ class _FdStream:
     def send(self, data: bytes) -> bool:
         try:
             while data:
-                data = data[os.write(self.fd, data):]
+                data = data[os.write(self.fd, data) :]
         except OSError:
             return False
         return True

@@ -36,8 +36,9 @@ class Px4SerialLink(Px4Link):
         try:
             port = serial.Serial(self.device, self.baud, timeout=0, write_timeout=2.0)
         except (serial.SerialException, OSError) as exc:
-            raise OSError(f"PX4 node {self.node_id}: cannot open serial port {self.device} at {self.baud} baud "
-                          f"({exc})") from None
+            raise OSError(
+                f"PX4 node {self.node_id}: cannot open serial port {self.device} at {self.baud} baud ({exc})"
+            ) from None
         self.conn = port
         self.phase = LinkPhase.STARTING
         log.info("PX4 node %s: HITL on serial %s at %d baud", self.node_id, self.device, self.baud)

@@ -129,23 +129,39 @@ class TableLayout:
 
     def to_json(self) -> dict:
         return {
-            "name": self.name, "field": self.field, "group": self.group,
+            "name": self.name,
+            "field": self.field,
+            "group": self.group,
             "rows": None if self.rows is None else list(self.rows),
-            "leaves": [{"path": list(l.path), "kind": l.kind.value, "columns": list(l.columns), "dtype": l.dtype,
-                        "shape": list(l.shape)} for l in self.leaves],
+            "leaves": [
+                {
+                    "path": list(leaf.path),
+                    "kind": leaf.kind.value,
+                    "columns": list(leaf.columns),
+                    "dtype": leaf.dtype,
+                    "shape": list(leaf.shape),
+                }
+                for leaf in self.leaves
+            ],
             "nodes": [{"path": list(n.path), "type": n.type_name, "fields": list(n.fields)} for n in self.nodes],
-            "rows_dtype": self.rows_dtype, "records": self.records,
+            "rows_dtype": self.rows_dtype,
+            "records": self.records,
         }
 
     @staticmethod
-    def from_json(data: dict) -> "TableLayout":
+    def from_json(data: dict) -> TableLayout:
         return TableLayout(
-            name=data["name"], field=data["field"], group=data["group"],
+            name=data["name"],
+            field=data["field"],
+            group=data["group"],
             rows=None if data["rows"] is None else tuple(data["rows"]),
-            leaves=tuple(Leaf(tuple(l["path"]), LeafKind(l["kind"]), tuple(l["columns"]), l["dtype"], tuple(l["shape"]))
-                         for l in data["leaves"]),
+            leaves=tuple(
+                Leaf(tuple(d["path"]), LeafKind(d["kind"]), tuple(d["columns"]), d["dtype"], tuple(d["shape"]))
+                for d in data["leaves"]
+            ),
             nodes=tuple(Node(tuple(n["path"]), n["type"], tuple(n["fields"])) for n in data["nodes"]),
-            rows_dtype=data.get("rows_dtype", "<i8"), records=bool(data.get("records", False)),
+            rows_dtype=data.get("rows_dtype", "<i8"),
+            records=bool(data.get("records", False)),
         )
 
 
@@ -175,8 +191,9 @@ def _type_name(obj) -> str:
     return f"{cls.__module__}:{cls.__qualname__}"
 
 
-def _leaf(path: tuple[str, ...], value, rows: int, column_base: str,
-          names: tuple[str, ...] | None = None) -> Leaf | None:
+def _leaf(
+    path: tuple[str, ...], value, rows: int, column_base: str, names: tuple[str, ...] | None = None
+) -> Leaf | None:
     if value is None:
         return Leaf(path, LeafKind.NONE, ())
     if isinstance(value, np.ndarray):
@@ -191,8 +208,11 @@ def _leaf(path: tuple[str, ...], value, rows: int, column_base: str,
         else:
             columns = tuple(f"{column_base}.{k}" for k in range(width))
         return Leaf(path, LeafKind.ARRAY, columns, value.dtype.str, shape)
-    if isinstance(value, dict) and all(isinstance(k, (int, np.integer)) for k in value) and all(
-            isinstance(v, str) for v in value.values()):
+    if (
+        isinstance(value, dict)
+        and all(isinstance(k, (int, np.integer)) for k in value)
+        and all(isinstance(v, str) for v in value.values())
+    ):
         return Leaf(path, LeafKind.ROW_TEXT, (column_base,))
     if isinstance(value, enum.Enum):
         if isinstance(value.value, (bool, int, float, str)):
@@ -203,8 +223,9 @@ def _leaf(path: tuple[str, ...], value, rows: int, column_base: str,
     return None
 
 
-def _walk(obj, rows: int, path: tuple[str, ...], prefix: str, leaves: list, nodes: list, unrecorded: dict,
-          where: str) -> None:
+def _walk(
+    obj, rows: int, path: tuple[str, ...], prefix: str, leaves: list, nodes: list, unrecorded: dict, where: str
+) -> None:
     """Leaves and dataclass nodes of ``obj`` (a dataclass), depth first."""
     fields = [f.name for f in dataclasses.fields(obj) if f.init]
     nodes.append(Node(path, _type_name(obj), tuple(fields)))
@@ -223,14 +244,22 @@ def _walk(obj, rows: int, path: tuple[str, ...], prefix: str, leaves: list, node
 
 
 def _is_groups(value) -> bool:
-    return isinstance(value, tuple) and len(value) > 0 and all(
-        isinstance(g, tuple) and len(g) == 2 and isinstance(g[0], np.ndarray) and dataclasses.is_dataclass(g[1])
-        for g in value)
+    return (
+        isinstance(value, tuple)
+        and len(value) > 0
+        and all(
+            isinstance(g, tuple) and len(g) == 2 and isinstance(g[0], np.ndarray) and dataclasses.is_dataclass(g[1])
+            for g in value
+        )
+    )
 
 
 def _is_records(value) -> bool:
-    return isinstance(value, tuple) and len(value) > 0 and all(
-        dataclasses.is_dataclass(r) and not isinstance(r, type) and type(r) is type(value[0]) for r in value)
+    return (
+        isinstance(value, tuple)
+        and len(value) > 0
+        and all(dataclasses.is_dataclass(r) and not isinstance(r, type) and type(r) is type(value[0]) for r in value)
+    )
 
 
 def table_name(field: str) -> str:
@@ -253,8 +282,17 @@ def describe_field(name: str, value, n: int, unrecorded: dict[str, str]) -> list
         for k, (indices, obj) in enumerate(value):
             leaves, nodes = [], []
             _walk(obj, len(indices), (), "", leaves, nodes, unrecorded, f"{name}[{k}]")
-            out.append(TableLayout(f"{base}.{k}", name, k, tuple(int(i) for i in indices), tuple(leaves),
-                                   tuple(nodes), np.asarray(indices).dtype.str))
+            out.append(
+                TableLayout(
+                    f"{base}.{k}",
+                    name,
+                    k,
+                    tuple(int(i) for i in indices),
+                    tuple(leaves),
+                    tuple(nodes),
+                    np.asarray(indices).dtype.str,
+                )
+            )
         return out
     if _is_records(value):
         leaves, nodes = [], []
@@ -264,8 +302,9 @@ def describe_field(name: str, value, n: int, unrecorded: dict[str, str]) -> list
     return []
 
 
-def _walk_record(obj, path: tuple[str, ...], prefix: str, leaves: list, nodes: list, unrecorded: dict,
-                 where: str) -> None:
+def _walk_record(
+    obj, path: tuple[str, ...], prefix: str, leaves: list, nodes: list, unrecorded: dict, where: str
+) -> None:
     """A record's leaves: scalars, enum members and nested dataclasses (one value per record)."""
     fields = [f.name for f in dataclasses.fields(obj) if f.init]
     nodes.append(Node(path, _type_name(obj), tuple(fields)))
@@ -350,8 +389,10 @@ def encode_records(snapshots: Sequence, layout: TableLayout) -> pa.Table:
             for leaf in layout.leaves:
                 values[leaf.columns[0]].append(_scalar_value(_get(item, leaf.path), leaf))
     columns: dict[str, pa.Array] = {
-        "frame": pa.array(frames, pa.int64()), "time_s": pa.array(times, pa.float64()),
-        "seq": pa.array(seqs, pa.int32())}
+        "frame": pa.array(frames, pa.int64()),
+        "time_s": pa.array(times, pa.float64()),
+        "seq": pa.array(seqs, pa.int32()),
+    }
     for leaf in layout.leaves:  # typed even when empty (an enum's values give their own type)
         arrow = {"bool": pa.bool_(), "int": pa.int64(), "float": pa.float64(), "str": pa.string()}.get(leaf.dtype)
         columns[leaf.columns[0]] = pa.array(values[leaf.columns[0]], arrow)
@@ -413,7 +454,7 @@ def column_values(table: pa.Table, leaf: Leaf, count: int, m: int):
         return block.reshape((count, m) + leaf.shape)
     if leaf.kind is LeafKind.ROW_TEXT:
         texts = table.column(leaf.columns[0]).to_pylist()
-        return [{r: t for r, t in enumerate(texts[j * m:(j + 1) * m]) if t is not None} for j in range(count)]
+        return [{r: t for r, t in enumerate(texts[j * m : (j + 1) * m]) if t is not None} for j in range(count)]
     if leaf.kind is LeafKind.SCALAR:
         values = table.column(leaf.columns[0]).to_pylist()
         cast = _scalar_cast(leaf)
@@ -436,7 +477,8 @@ def decode_records(table: pa.Table, layout: TableLayout) -> dict[int, tuple]:
     columns = {leaf.path: (table.column(leaf.columns[0]).to_pylist(), _scalar_cast(leaf)) for leaf in layout.leaves}
     out: dict[int, list] = {}
     for j, frame in enumerate(frames):
-        def value_of(path: tuple[str, ...]):
+
+        def value_of(path: tuple[str, ...], j: int = j):
             got, cast = columns[path]
             return None if got[j] is None else cast(got[j])
 
@@ -457,7 +499,8 @@ def decode(table: pa.Table, layout: TableLayout, count: int) -> list:
     complete = layout.complete
     out = []
     for j in range(count):
-        def value_of(path: tuple[str, ...]):
+
+        def value_of(path: tuple[str, ...], j: int = j):
             got = values[path]
             item = got[j]
             return np.array(item) if isinstance(got, np.ndarray) else item

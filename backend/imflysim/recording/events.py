@@ -34,10 +34,17 @@ class EventKind(str, enum.Enum):
     """Reserved for the swarm issue's engagement rules."""
 
 
-COMMAND_MESSAGES = frozenset({
-    "COMMAND_LONG", "COMMAND_INT", "SET_MODE", "PARAM_SET", "MISSION_COUNT", "MISSION_CLEAR_ALL",
-    "MISSION_SET_CURRENT",
-})
+COMMAND_MESSAGES = frozenset(
+    {
+        "COMMAND_LONG",
+        "COMMAND_INT",
+        "SET_MODE",
+        "PARAM_SET",
+        "MISSION_COUNT",
+        "MISSION_CLEAR_ALL",
+        "MISSION_SET_CURRENT",
+    }
+)
 """Received MAVLink messages recorded as :attr:`EventKind.MAVLINK_COMMAND` events (everything else a client
 sends, setpoint streams included, is in the node's tlog)."""
 
@@ -55,30 +62,53 @@ class Event:
     detail: dict | None = None
 
 
-SCHEMA = pa.schema([
-    ("frame", pa.int64()), ("time_s", pa.float64()), ("wall_unix_s", pa.float64()),
-    ("kind", pa.string()), ("name", pa.string()), ("node", pa.int32()), ("node_id", pa.string()),
-    ("source", pa.string()), ("detail", pa.string()),
-])
+SCHEMA = pa.schema(
+    [
+        ("frame", pa.int64()),
+        ("time_s", pa.float64()),
+        ("wall_unix_s", pa.float64()),
+        ("kind", pa.string()),
+        ("name", pa.string()),
+        ("node", pa.int32()),
+        ("node_id", pa.string()),
+        ("source", pa.string()),
+        ("detail", pa.string()),
+    ]
+)
 
 
 def encode(events: Sequence[Event]) -> pa.Table:
-    return pa.table({
-        "frame": pa.array([e.frame for e in events], pa.int64()),
-        "time_s": pa.array([e.time_s for e in events], pa.float64()),
-        "wall_unix_s": pa.array([e.wall_unix_s for e in events], pa.float64()),
-        "kind": pa.array([e.kind.value for e in events], pa.string()),
-        "name": pa.array([e.name for e in events], pa.string()),
-        "node": pa.array([e.node for e in events], pa.int32()),
-        "node_id": pa.array([e.node_id for e in events], pa.string()),
-        "source": pa.array([e.source for e in events], pa.string()),
-        "detail": pa.array([None if e.detail is None else json.dumps(e.detail, default=str) for e in events],
-                           pa.string()),
-    }, schema=SCHEMA)
+    return pa.table(
+        {
+            "frame": pa.array([e.frame for e in events], pa.int64()),
+            "time_s": pa.array([e.time_s for e in events], pa.float64()),
+            "wall_unix_s": pa.array([e.wall_unix_s for e in events], pa.float64()),
+            "kind": pa.array([e.kind.value for e in events], pa.string()),
+            "name": pa.array([e.name for e in events], pa.string()),
+            "node": pa.array([e.node for e in events], pa.int32()),
+            "node_id": pa.array([e.node_id for e in events], pa.string()),
+            "source": pa.array([e.source for e in events], pa.string()),
+            "detail": pa.array(
+                [None if e.detail is None else json.dumps(e.detail, default=str) for e in events], pa.string()
+            ),
+        },
+        schema=SCHEMA,
+    )
 
 
 def decode(table: pa.Table) -> list[Event]:
     rows = table.to_pylist()
-    return [Event(kind=EventKind(r["kind"]), name=r["name"], wall_unix_s=r["wall_unix_s"], frame=r["frame"],
-                  time_s=r["time_s"], node=r["node"], node_id=r["node_id"], source=r["source"],
-                  detail=None if r["detail"] is None else json.loads(r["detail"])) for r in rows]
+    return [
+        Event(
+            kind=EventKind(r["kind"]),
+            name=r["name"],
+            wall_unix_s=r["wall_unix_s"],
+            frame=r["frame"],
+            time_s=r["time_s"],
+            node=r["node"],
+            node_id=r["node_id"],
+            source=r["source"],
+            detail=None if r["detail"] is None else json.loads(r["detail"]),
+        )
+        for r in rows
+    ]

@@ -70,8 +70,9 @@ def select_nodes(manifest: run.Manifest, patterns: Sequence[str] | None) -> list
             unknown.append(pattern)
         chosen.update(hits)
     if unknown:
-        raise ExportError(f"--nodes: no node matches {', '.join(map(repr, unknown))}; the run's nodes: "
-                          f"{', '.join(ids)}")
+        raise ExportError(
+            f"--nodes: no node matches {', '.join(map(repr, unknown))}; the run's nodes: {', '.join(ids)}"
+        )
     return sorted(manifest.nodes[k].index for k in chosen)
 
 
@@ -92,10 +93,12 @@ class Plan:
         known = {c for cols in available.values() for c in cols}
         unknown = sorted(wanted - known - set(INDEX_COLUMNS))
         if unknown:
-            listing = "; ".join(f"{t}: {', '.join(c for c in cols if c not in INDEX_COLUMNS)}"
-                                for t, cols in available.items())
-            raise ExportError(f"--fields: no column {', '.join(map(repr, unknown))} in the run; columns by table: "
-                              f"{listing}")
+            listing = "; ".join(
+                f"{t}: {', '.join(c for c in cols if c not in INDEX_COLUMNS)}" for t, cols in available.items()
+            )
+            raise ExportError(
+                f"--fields: no column {', '.join(map(repr, unknown))} in the run; columns by table: {listing}"
+            )
         for name, cols in available.items():
             keep = [c for c in cols if c in INDEX_COLUMNS or not wanted or c in wanted]
             if wanted and not any(c in wanted for c in keep):
@@ -142,9 +145,15 @@ def _check_out(targets: list[Path], overwrite: bool) -> None:
         raise ExportError(f"{existing[0]} exists already (pass --overwrite to replace it)")
 
 
-def export_run(run_dir: str | Path, out: str | Path, fmt: ExportFormat | str = ExportFormat.PARQUET,
-               nodes: Sequence[str] | None = None, fields: Sequence[str] | None = None, progress: bool = False,
-               overwrite: bool = False) -> list[Path]:
+def export_run(
+    run_dir: str | Path,
+    out: str | Path,
+    fmt: ExportFormat | str = ExportFormat.PARQUET,
+    nodes: Sequence[str] | None = None,
+    fields: Sequence[str] | None = None,
+    progress: bool = False,
+    overwrite: bool = False,
+) -> list[Path]:
     """Write the dataset (see module docstring); the files written."""
     fmt = ExportFormat(fmt)
     run_dir, out = Path(run_dir), Path(out)
@@ -163,8 +172,13 @@ def export_run(run_dir: str | Path, out: str | Path, fmt: ExportFormat | str = E
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=sum(plan.rows(n) for n in plan.tables), unit=" rows", unit_scale=True, file=sys.stderr,
-                   desc=f"export {fmt.value}")
+        bar = tqdm(
+            total=sum(plan.rows(n) for n in plan.tables),
+            unit=" rows",
+            unit_scale=True,
+            file=sys.stderr,
+            desc=f"export {fmt.value}",
+        )
     try:
         if fmt is ExportFormat.HDF5:
             _write_hdf5(plan, targets[0], bar)
@@ -235,12 +249,19 @@ def _write_hdf5(plan: Plan, target: Path, bar) -> None:
                         dtype = values.dtype
                     ds_ = datasets.get(column)
                     if ds_ is None:
-                        ds_ = group.create_dataset(column, shape=(0,), maxshape=(None,), dtype=dtype,
-                                                   chunks=(min(BATCH_ROWS, 64 * 1024),), compression="gzip",
-                                                   compression_opts=1, shuffle=True)
+                        ds_ = group.create_dataset(
+                            column,
+                            shape=(0,),
+                            maxshape=(None,),
+                            dtype=dtype,
+                            chunks=(min(BATCH_ROWS, 64 * 1024),),
+                            compression="gzip",
+                            compression_opts=1,
+                            shuffle=True,
+                        )
                         datasets[column] = ds_
                     ds_.resize((size + len(values),))
-                    ds_[size:size + len(values)] = values
+                    ds_[size : size + len(values)] = values
                 size += got
                 _advance(bar, got)
             group.attrs["rows"] = size

@@ -139,8 +139,16 @@ class Recorder:
         """A snapshot listener for ``runner`` (``SimRunner.add_listener``): offers each snapshot with its scenario."""
         return lambda snapshot: self.offer(snapshot, runner.scenario)
 
-    def record(self, kind: EventKind, name: str, *, node: int = -1, node_id: str = "", source: str = "",
-               detail: dict | None = None) -> None:
+    def record(
+        self,
+        kind: EventKind,
+        name: str,
+        *,
+        node: int = -1,
+        node_id: str = "",
+        source: str = "",
+        detail: dict | None = None,
+    ) -> None:
         """Queue an event of the current run (thread-safe, O(1))."""
         snap = self._newest
         frame, time_s, nodes = (snap.frame, snap.time_s, snap.nodes) if snap is not None else (-1, float("nan"), None)
@@ -234,11 +242,19 @@ class Recorder:
                 return
             if snap.frame == current.last_frame:
                 return  # the same moment published again (a runner's run_until that stepped nothing)
-        if current is None and pending is not None and snap.nodes is pending.first.snapshot.nodes \
-                and snap.frame == pending.first.snapshot.frame:
+        if (
+            current is None
+            and pending is not None
+            and snap.nodes is pending.first.snapshot.nodes
+            and snap.frame == pending.first.snapshot.frame
+        ):
             return
-        if current is None and pending is not None and snap.nodes is pending.first.snapshot.nodes \
-                and snap.frame > pending.first.snapshot.frame:
+        if (
+            current is None
+            and pending is not None
+            and snap.nodes is pending.first.snapshot.nodes
+            and snap.frame > pending.first.snapshot.frame
+        ):
             opened = self._open_run(pending, item.wall_unix_s)
             opened.batch.append(item)
             opened.last_frame = snap.frame
@@ -268,22 +284,36 @@ class Recorder:
         path = run.create_run_dir(self.root, scenario.name, started)
         layouts = columns.describe(snap)
         manifest = run.Manifest(
-            name=path.name, scenario=scenario.name, seed=scenario.seed, physics_rate_hz=scenario.physics.rate_hz,
-            snapshot_hz=scenario.physics.snapshot_hz, origin=tuple(snap.origin), nodes=tuple(snap.nodes),
-            layouts=layouts, started_unix_s=started_unix_s, tlog=self.tlog,
+            name=path.name,
+            scenario=scenario.name,
+            seed=scenario.seed,
+            physics_rate_hz=scenario.physics.rate_hz,
+            snapshot_hz=scenario.physics.snapshot_hz,
+            origin=tuple(snap.origin),
+            nodes=tuple(snap.nodes),
+            layouts=layouts,
+            started_unix_s=started_unix_s,
+            tlog=self.tlog,
         )
         (path / run.SCENARIO_FILE).write_text(run.scenario_text(scenario))
         run.write_manifest(path, manifest)
         opened = _OpenRun(
-            path=path, manifest=manifest, nodes=snap.nodes,
+            path=path,
+            manifest=manifest,
+            nodes=snap.nodes,
             writers={t.name: segments.SegmentWriter(path, t.name, self._compactor) for t in layouts.tables},
             snapshots_writer=segments.SegmentWriter(path, run.SNAPSHOTS, self._compactor),
             events_writer=segments.SegmentWriter(path, run.EVENTS, self._compactor),
-            last_frame=snap.frame, batch=[first], events=list(pending.events),
+            last_frame=snap.frame,
+            batch=[first],
+            events=list(pending.events),
         )
         if layouts.unrecorded:
-            log.warning("recording %s: not recorded (no columnar form): %s", path.name,
-                        ", ".join(f"{k} ({v})" for k, v in layouts.unrecorded.items()))
+            log.warning(
+                "recording %s: not recorded (no columnar form): %s",
+                path.name,
+                ", ".join(f"{k} ({v})" for k, v in layouts.unrecorded.items()),
+            )
         self._open, self._pending, self._active = opened, None, path.resolve()
         for hook in self.on_run_open:
             try:
@@ -311,8 +341,12 @@ class Recorder:
             current.writers[t.name] = segments.SegmentWriter(current.path, t.name, self._compactor)
         current.manifest.layouts = columns.Layouts(layouts.tables + tuple(found), unrecorded, tuple(still))
         run.write_manifest(current.path, current.manifest)
-        log.info("recording %s: from frame %d also %s", current.path.name, snaps[0].frame,
-                 ", ".join(t.name for t in found) or "nothing recordable")
+        log.info(
+            "recording %s: from frame %d also %s",
+            current.path.name,
+            snaps[0].frame,
+            ", ".join(t.name for t in found) or "nothing recordable",
+        )
 
     def _flush(self, current: _OpenRun) -> None:
         batch, current.batch = current.batch, []
@@ -333,11 +367,15 @@ class Recorder:
                     del current.writers[layout.name]
                     continue
                 writer.write(table)
-            current.snapshots_writer.write(pa.table({
-                "frame": pa.array(np.fromiter((s.frame for s in snaps), np.int64, len(snaps))),
-                "time_s": pa.array(np.fromiter((s.time_s for s in snaps), np.float64, len(snaps))),
-                "wall_unix_s": pa.array(np.fromiter((b.wall_unix_s for b in batch), np.float64, len(batch))),
-            }))
+            current.snapshots_writer.write(
+                pa.table(
+                    {
+                        "frame": pa.array(np.fromiter((s.frame for s in snaps), np.int64, len(snaps))),
+                        "time_s": pa.array(np.fromiter((s.time_s for s in snaps), np.float64, len(snaps))),
+                        "wall_unix_s": pa.array(np.fromiter((b.wall_unix_s for b in batch), np.float64, len(batch))),
+                    }
+                )
+            )
             self._crash_events(current, batch)
             m = current.manifest
             if m.first_frame is None:
@@ -358,9 +396,19 @@ class Recorder:
                 if index not in current.crashed:
                     current.crashed.add(index)
                     info = current.nodes[index]
-                    current.events.append(Event(EventKind.CRASH, "crash", b.wall_unix_s, b.snapshot.frame,
-                                                b.snapshot.time_s, index, info.node_id, "simulation",
-                                                {"reason": reason}))
+                    current.events.append(
+                        Event(
+                            EventKind.CRASH,
+                            "crash",
+                            b.wall_unix_s,
+                            b.snapshot.frame,
+                            b.snapshot.time_s,
+                            index,
+                            info.node_id,
+                            "simulation",
+                            {"reason": reason},
+                        )
+                    )
 
     def _close_run(self) -> None:
         """Write the run's last rows now; merge its files on the compactor thread (seconds for a long run), so the
@@ -390,8 +438,12 @@ class Recorder:
             m.state = run.RecordingState.COMPLETE
             run.write_manifest(current.path, m)
             self.closed_runs.append(current.path)
-            log.info("recorded %s: %d snapshots, %.1f simulated s", current.path.name, m.snapshots,
-                     (m.last_time_s or 0.0) - (m.first_time_s or 0.0))
+            log.info(
+                "recorded %s: %d snapshots, %.1f simulated s",
+                current.path.name,
+                m.snapshots,
+                (m.last_time_s or 0.0) - (m.first_time_s or 0.0),
+            )
         finally:
             with self._finishing_lock:
                 self._finishing.discard(path)

@@ -135,7 +135,7 @@ class RecordedRun:
     # -- reading -----------------------------------------------------------------------------
     def _load(self, block: int) -> list[Snapshot]:
         lo = block * BLOCK_SNAPSHOTS
-        frames = self.frames[lo:lo + BLOCK_SNAPSHOTS]
+        frames = self.frames[lo : lo + BLOCK_SNAPSHOTS]
         f0, f1 = int(frames[0]), int(frames[-1])
         wanted = (pc.field("frame") >= f0) & (pc.field("frame") <= f1)
         per_table: dict[str, dict[int, object]] = {}
@@ -154,17 +154,19 @@ class RecordedRun:
             unique, counts = np.unique(got_frames, return_counts=True)
             m = len(self.nodes) if layout.rows is None else len(layout.rows)
             if (counts != m).any():
-                raise run.RunFormatError(f"{self.path}: table {layout.name} has a snapshot with "
-                                         f"{int(counts[counts != m][0])} rows, not {m}")
+                raise run.RunFormatError(
+                    f"{self.path}: table {layout.name} has a snapshot with {int(counts[counts != m][0])} rows, not {m}"
+                )
             objects = columns.decode(table, layout, len(unique))
             per_table[layout.name] = dict(zip(unique.tolist(), objects))
         truth = per_table.get(columns.TRUTH, {})
         out = []
-        for frame, time_s in zip(frames.tolist(), self.times_s[lo:lo + BLOCK_SNAPSHOTS].tolist()):
+        for frame, time_s in zip(frames.tolist(), self.times_s[lo : lo + BLOCK_SNAPSHOTS].tolist()):
             own = truth.get(frame)
             if own is None:
-                raise run.RunFormatError(f"{self.path}: frame {frame} is in the snapshot index but not in the truth "
-                                         f"table")
+                raise run.RunFormatError(
+                    f"{self.path}: frame {frame} is in the snapshot index but not in the truth table"
+                )
             kwargs = {"frame": frame, "time_s": time_s, "nodes": self.nodes, "origin": self.origin, **own}
             groups: dict[str, list] = {}
             for layout in self._layouts:

@@ -109,37 +109,63 @@ class Manifest:
 
     def to_json(self) -> dict:
         return {
-            "format": FORMAT, "version": FORMAT_VERSION, "imflysim": self.imflysim_version, "name": self.name,
-            "scenario": self.scenario, "seed": self.seed, "state": self.state.value,
-            "physics_rate_hz": self.physics_rate_hz, "snapshot_hz": self.snapshot_hz, "origin": list(self.origin),
-            "started_unix_s": self.started_unix_s, "ended_unix_s": self.ended_unix_s,
-            "first_frame": self.first_frame, "last_frame": self.last_frame, "first_time_s": self.first_time_s,
-            "last_time_s": self.last_time_s, "snapshots": self.snapshots, "tlog": self.tlog,
+            "format": FORMAT,
+            "version": FORMAT_VERSION,
+            "imflysim": self.imflysim_version,
+            "name": self.name,
+            "scenario": self.scenario,
+            "seed": self.seed,
+            "state": self.state.value,
+            "physics_rate_hz": self.physics_rate_hz,
+            "snapshot_hz": self.snapshot_hz,
+            "origin": list(self.origin),
+            "started_unix_s": self.started_unix_s,
+            "ended_unix_s": self.ended_unix_s,
+            "first_frame": self.first_frame,
+            "last_frame": self.last_frame,
+            "first_time_s": self.first_time_s,
+            "last_time_s": self.last_time_s,
+            "snapshots": self.snapshots,
+            "tlog": self.tlog,
             "nodes": [_node_json(n) for n in self.nodes],
             "tables": [t.to_json() for t in self.layouts.tables],
-            "unrecorded": dict(self.layouts.unrecorded), "pending": list(self.layouts.pending),
+            "unrecorded": dict(self.layouts.unrecorded),
+            "pending": list(self.layouts.pending),
             "dropped_tables": dict(self.dropped_tables),
         }
 
     @staticmethod
-    def from_json(data: dict, where: str) -> "Manifest":
+    def from_json(data: dict, where: str) -> Manifest:
         if not isinstance(data, dict) or data.get("format") != FORMAT:
-            raise RunFormatError(f"{where}: not an IMFlySim run manifest (no \"format\": \"{FORMAT}\")")
+            raise RunFormatError(f'{where}: not an IMFlySim run manifest (no "format": "{FORMAT}")')
         if data.get("version") != FORMAT_VERSION:
-            raise RunFormatError(f"{where}: run format version {data.get('version')!r}; this IMFlySim reads "
-                                 f"version {FORMAT_VERSION}")
+            raise RunFormatError(
+                f"{where}: run format version {data.get('version')!r}; this IMFlySim reads version {FORMAT_VERSION}"
+            )
         try:
             return Manifest(
-                name=data["name"], scenario=data["scenario"], seed=int(data["seed"]),
-                physics_rate_hz=float(data["physics_rate_hz"]), snapshot_hz=float(data["snapshot_hz"]),
+                name=data["name"],
+                scenario=data["scenario"],
+                seed=int(data["seed"]),
+                physics_rate_hz=float(data["physics_rate_hz"]),
+                snapshot_hz=float(data["snapshot_hz"]),
                 origin=tuple(float(v) for v in data["origin"]),
                 nodes=tuple(_node_from_json(n) for n in data["nodes"]),
-                layouts=Layouts(tuple(TableLayout.from_json(t) for t in data["tables"]), dict(data["unrecorded"]),
-                                tuple(data.get("pending", ()))),
-                started_unix_s=float(data["started_unix_s"]), state=RecordingState(data["state"]),
-                ended_unix_s=data["ended_unix_s"], first_frame=data["first_frame"], last_frame=data["last_frame"],
-                first_time_s=data["first_time_s"], last_time_s=data["last_time_s"], snapshots=int(data["snapshots"]),
-                dropped_tables=dict(data.get("dropped_tables", {})), tlog=bool(data.get("tlog", False)),
+                layouts=Layouts(
+                    tuple(TableLayout.from_json(t) for t in data["tables"]),
+                    dict(data["unrecorded"]),
+                    tuple(data.get("pending", ())),
+                ),
+                started_unix_s=float(data["started_unix_s"]),
+                state=RecordingState(data["state"]),
+                ended_unix_s=data["ended_unix_s"],
+                first_frame=data["first_frame"],
+                last_frame=data["last_frame"],
+                first_time_s=data["first_time_s"],
+                last_time_s=data["last_time_s"],
+                snapshots=int(data["snapshots"]),
+                dropped_tables=dict(data.get("dropped_tables", {})),
+                tlog=bool(data.get("tlog", False)),
                 imflysim_version=str(data.get("imflysim", "")),
             )
         except (KeyError, TypeError, ValueError) as exc:
@@ -159,8 +185,9 @@ def read_manifest(run_dir: Path) -> Manifest:
     try:
         text = path.read_text()
     except OSError as exc:
-        raise RunFormatError(f"{path}: cannot read the run manifest ({exc.strerror or exc}); is {run_dir} a run "
-                             f"folder?") from None
+        raise RunFormatError(
+            f"{path}: cannot read the run manifest ({exc.strerror or exc}); is {run_dir} a run folder?"
+        ) from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -228,8 +255,19 @@ def summarize(run_dir: Path, active: set[Path] | frozenset = frozenset()) -> Run
     if state is RecordingState.RECORDING and Path(run_dir).resolve() not in active:
         state = RecordingState.INTERRUPTED
     span = recorded_span_s(run_dir, m)
-    return RunSummary(m.name, Path(run_dir), m.scenario, m.seed, state, m.started_unix_s, m.ended_unix_s,
-                      0.0 if span is None else span[1] - span[0], len(m.nodes), folder_size(run_dir), m.tlog)
+    return RunSummary(
+        m.name,
+        Path(run_dir),
+        m.scenario,
+        m.seed,
+        state,
+        m.started_unix_s,
+        m.ended_unix_s,
+        0.0 if span is None else span[1] - span[0],
+        len(m.nodes),
+        folder_size(run_dir),
+        m.tlog,
+    )
 
 
 def list_runs(root: Path, active: set[Path] | frozenset = frozenset()) -> list[RunSummary]:

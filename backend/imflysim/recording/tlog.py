@@ -90,7 +90,7 @@ def read_entries(path: Path) -> list[tuple[int, bytes]]:
     i, n = 0, len(data)
     while i + 8 < n:
         (usec,) = _STAMP.unpack_from(data, i)
-        got = packets(data[i + 8:i + 8 + 280])
+        got = packets(data[i + 8 : i + 8 + 280])
         if not got:
             break
         out.append((usec, got[0]))

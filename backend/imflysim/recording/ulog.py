@@ -42,8 +42,8 @@ import pyarrow.dataset as ds
 
 import imflysim
 from imflysim import frames
-from imflysim.autopilot.status import MODE_NAMES
 from imflysim.autopilot.interface import FlightMode
+from imflysim.autopilot.status import MODE_NAMES
 from imflysim.errors import IMFlySimError
 from imflysim.recording import run, segments
 
@@ -52,8 +52,15 @@ VERSION = 1
 SYNC = bytes((0x2F, 0x73, 0x13, 0x20, 0x25, 0x0C, 0xBB, 0x12))
 NAV_STATE: dict[FlightMode, int] = {
     # PX4 vehicle_status.nav_state (msg/versioned/VehicleStatus.msg NAVIGATION_STATE_*)
-    FlightMode.MANUAL: 0, FlightMode.ALTCTL: 1, FlightMode.POSCTL: 2, FlightMode.MISSION: 3, FlightMode.HOLD: 4,
-    FlightMode.RTL: 5, FlightMode.OFFBOARD: 14, FlightMode.STABILIZED: 15, FlightMode.TAKEOFF: 17,
+    FlightMode.MANUAL: 0,
+    FlightMode.ALTCTL: 1,
+    FlightMode.POSCTL: 2,
+    FlightMode.MISSION: 3,
+    FlightMode.HOLD: 4,
+    FlightMode.RTL: 5,
+    FlightMode.OFFBOARD: 14,
+    FlightMode.STABILIZED: 15,
+    FlightMode.TAKEOFF: 17,
     FlightMode.LAND: 18,
 }
 ARMING_STATE_DISARMED, ARMING_STATE_ARMED = 1, 2
@@ -61,8 +68,16 @@ VEHICLE_TYPE = {"multicopter": 1, "fixed_wing": 2}
 """vehicle_status.vehicle_type: VEHICLE_TYPE_ROTARY_WING, VEHICLE_TYPE_FIXED_WING."""
 MAV_TYPE = {"multicopter": 2, "fixed_wing": 1}
 LOG_LEVEL_INFO = ord("6")
-_NP = {"uint64_t": "<u8", "uint32_t": "<u4", "uint16_t": "<u2", "uint8_t": "u1", "int32_t": "<i4", "float": "<f4",
-       "double": "<f8", "bool": "u1"}
+_NP = {
+    "uint64_t": "<u8",
+    "uint32_t": "<u4",
+    "uint16_t": "<u2",
+    "uint8_t": "u1",
+    "int32_t": "<i4",
+    "float": "<f4",
+    "double": "<f8",
+    "bool": "u1",
+}
 
 
 @dataclass(frozen=True)
@@ -83,18 +98,51 @@ class Topic:
 
 
 ATTITUDE = (("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"), ("float[4]", "q"))
-GLOBAL = (("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"), ("double", "lat"), ("double", "lon"),
-          ("float", "alt"), ("bool", "lat_lon_valid"), ("bool", "alt_valid"))
-LOCAL = (("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"), ("uint64_t", "ref_timestamp"),
-         ("double", "ref_lat"), ("double", "ref_lon"), ("float", "x"), ("float", "y"), ("float", "z"),
-         ("float", "vx"), ("float", "vy"), ("float", "vz"), ("float", "heading"), ("float", "ref_alt"),
-         ("bool", "xy_valid"), ("bool", "z_valid"), ("bool", "v_xy_valid"), ("bool", "v_z_valid"),
-         ("bool", "xy_global"), ("bool", "z_global"))
-STATUS = Topic("vehicle_status", (("uint64_t", "timestamp"), ("uint8_t", "arming_state"), ("uint8_t", "nav_state"),
-                                  ("uint8_t", "vehicle_type"), ("uint8_t", "system_type"), ("uint8_t", "system_id"),
-                                  ("uint8_t", "component_id")))
-BATTERY = Topic("battery_status", (("uint64_t", "timestamp"), ("float", "remaining"), ("uint8_t", "id"),
-                                   ("bool", "connected")))
+GLOBAL = (
+    ("uint64_t", "timestamp"),
+    ("uint64_t", "timestamp_sample"),
+    ("double", "lat"),
+    ("double", "lon"),
+    ("float", "alt"),
+    ("bool", "lat_lon_valid"),
+    ("bool", "alt_valid"),
+)
+LOCAL = (
+    ("uint64_t", "timestamp"),
+    ("uint64_t", "timestamp_sample"),
+    ("uint64_t", "ref_timestamp"),
+    ("double", "ref_lat"),
+    ("double", "ref_lon"),
+    ("float", "x"),
+    ("float", "y"),
+    ("float", "z"),
+    ("float", "vx"),
+    ("float", "vy"),
+    ("float", "vz"),
+    ("float", "heading"),
+    ("float", "ref_alt"),
+    ("bool", "xy_valid"),
+    ("bool", "z_valid"),
+    ("bool", "v_xy_valid"),
+    ("bool", "v_z_valid"),
+    ("bool", "xy_global"),
+    ("bool", "z_global"),
+)
+STATUS = Topic(
+    "vehicle_status",
+    (
+        ("uint64_t", "timestamp"),
+        ("uint8_t", "arming_state"),
+        ("uint8_t", "nav_state"),
+        ("uint8_t", "vehicle_type"),
+        ("uint8_t", "system_type"),
+        ("uint8_t", "system_id"),
+        ("uint8_t", "component_id"),
+    ),
+)
+BATTERY = Topic(
+    "battery_status", (("uint64_t", "timestamp"), ("float", "remaining"), ("uint8_t", "id"), ("bool", "connected"))
+)
 
 
 class UlogError(IMFlySimError):
@@ -185,8 +233,13 @@ def _rows(table, index: int) -> dict[str, np.ndarray] | None:
     return {c: part.column(c).to_numpy(zero_copy_only=False) for c in part.column_names}
 
 
-def export_ulogs(run_dir: str | Path, out: str | Path, nodes: Sequence[str] | None = None, progress: bool = False,
-                 overwrite: bool = False) -> list[Path]:
+def export_ulogs(
+    run_dir: str | Path,
+    out: str | Path,
+    nodes: Sequence[str] | None = None,
+    progress: bool = False,
+    overwrite: bool = False,
+) -> list[Path]:
     """One ``<out>/<node id>.ulg`` per selected node; the files written."""
     from imflysim.recording.export import ExportError, select_nodes
 
@@ -197,12 +250,40 @@ def export_ulogs(run_dir: str | Path, out: str | Path, nodes: Sequence[str] | No
     existing = [p for p in targets if p.exists()]
     if existing and not overwrite:
         raise ExportError(f"{existing[0]} exists already (pass --overwrite to replace it)")
-    truth = _read(run_dir, "truth", ["frame", "time_s", "node", "lat_deg", "lon_deg", "alt_amsl_m", "vel_n_mps",
-                                      "vel_e_mps", "vel_d_mps", "roll_rad", "pitch_rad", "yaw_rad"])
+    truth = _read(
+        run_dir,
+        "truth",
+        [
+            "frame",
+            "time_s",
+            "node",
+            "lat_deg",
+            "lon_deg",
+            "alt_amsl_m",
+            "vel_n_mps",
+            "vel_e_mps",
+            "vel_d_mps",
+            "roll_rad",
+            "pitch_rad",
+            "yaw_rad",
+        ],
+    )
     if truth is None:
         raise ExportError(f"{run_dir}: the run has no truth table")
-    estimate_cols = ["frame", "time_s", "node", "lat_deg", "lon_deg", "alt_amsl_m", "vel_ned_mps.0", "vel_ned_mps.1",
-                     "vel_ned_mps.2", "euler_rad.0", "euler_rad.1", "euler_rad.2"]
+    estimate_cols = [
+        "frame",
+        "time_s",
+        "node",
+        "lat_deg",
+        "lon_deg",
+        "alt_amsl_m",
+        "vel_ned_mps.0",
+        "vel_ned_mps.1",
+        "vel_ned_mps.2",
+        "euler_rad.0",
+        "euler_rad.1",
+        "euler_rad.2",
+    ]
     estimates = _read(run_dir, "estimates", estimate_cols)
     if estimates is not None and estimates.num_columns < len(estimate_cols):
         estimates = None  # not the estimate table this export knows: fly-on-truth topics come from the truth
@@ -218,14 +299,21 @@ def export_ulogs(run_dir: str | Path, out: str | Path, nodes: Sequence[str] | No
         iterator = tqdm(iterator, unit=" node", file=sys.stderr, desc="export ulog")
     for index, target in iterator:
         info = manifest.nodes[index]
-        writer = _node_log(manifest, info, _rows(truth, index), _rows(estimates, index), _rows(autopilot, index),
-                           [e for e in event_rows if e["node"] == index])
+        writer = _node_log(
+            manifest,
+            info,
+            _rows(truth, index),
+            _rows(estimates, index),
+            _rows(autopilot, index),
+            [e for e in event_rows if e["node"] == index],
+        )
         writer.save(target)
     return targets
 
 
-def _node_log(manifest: run.Manifest, info, truth: dict, estimate: dict | None, autopilot: dict | None,
-              events: list[dict]) -> UlogWriter:
+def _node_log(
+    manifest: run.Manifest, info, truth: dict, estimate: dict | None, autopilot: dict | None, events: list[dict]
+) -> UlogWriter:
     t_us = np.round(truth["time_s"] * 1e6).astype(np.uint64)
     writer = UlogWriter(int(t_us[0]) if len(t_us) else 0)
     writer.info_text("sys_name", "IMFlySim")
@@ -233,20 +321,48 @@ def _node_log(manifest: run.Manifest, info, truth: dict, estimate: dict | None, 
     writer.info_text("ver_sw", imflysim.__version__)
     writer.info_text("sys_os_name", "Linux")
     writer.info_text("sys_uuid", f"imflysim:{manifest.name}:{info.node_id}")
-    writer.info_text("imflysim_node", json.dumps({"node_id": info.node_id, "model": info.model, "camp": info.camp,
-                                                  "group": info.group, "scenario": manifest.scenario,
-                                                  "seed": manifest.seed}))
+    writer.info_text(
+        "imflysim_node",
+        json.dumps(
+            {
+                "node_id": info.node_id,
+                "model": info.model,
+                "camp": info.camp,
+                "group": info.group,
+                "scenario": manifest.scenario,
+                "seed": manifest.seed,
+            }
+        ),
+    )
     writer.info("int32_t", "time_ref_utc", struct.pack("<i", 0))
     writer.parameter("MAV_SYS_ID", info.index + 1)
     writer.parameter("MAV_TYPE", MAV_TYPE.get(info.vehicle_type, 0))
-    flown = estimate if estimate is not None else {
-        "lat_deg": truth["lat_deg"], "lon_deg": truth["lon_deg"], "alt_amsl_m": truth["alt_amsl_m"],
-        "vel_ned_mps.0": truth["vel_n_mps"], "vel_ned_mps.1": truth["vel_e_mps"], "vel_ned_mps.2": truth["vel_d_mps"],
-        "euler_rad.0": truth["roll_rad"], "euler_rad.1": truth["pitch_rad"], "euler_rad.2": truth["yaw_rad"]}
-    true = {"lat_deg": truth["lat_deg"], "lon_deg": truth["lon_deg"], "alt_amsl_m": truth["alt_amsl_m"],
-            "vel_ned_mps.0": truth["vel_n_mps"], "vel_ned_mps.1": truth["vel_e_mps"],
-            "vel_ned_mps.2": truth["vel_d_mps"], "euler_rad.0": truth["roll_rad"], "euler_rad.1": truth["pitch_rad"],
-            "euler_rad.2": truth["yaw_rad"]}
+    flown = (
+        estimate
+        if estimate is not None
+        else {
+            "lat_deg": truth["lat_deg"],
+            "lon_deg": truth["lon_deg"],
+            "alt_amsl_m": truth["alt_amsl_m"],
+            "vel_ned_mps.0": truth["vel_n_mps"],
+            "vel_ned_mps.1": truth["vel_e_mps"],
+            "vel_ned_mps.2": truth["vel_d_mps"],
+            "euler_rad.0": truth["roll_rad"],
+            "euler_rad.1": truth["pitch_rad"],
+            "euler_rad.2": truth["yaw_rad"],
+        }
+    )
+    true = {
+        "lat_deg": truth["lat_deg"],
+        "lon_deg": truth["lon_deg"],
+        "alt_amsl_m": truth["alt_amsl_m"],
+        "vel_ned_mps.0": truth["vel_n_mps"],
+        "vel_ned_mps.1": truth["vel_e_mps"],
+        "vel_ned_mps.2": truth["vel_d_mps"],
+        "euler_rad.0": truth["roll_rad"],
+        "euler_rad.1": truth["pitch_rad"],
+        "euler_rad.2": truth["yaw_rad"],
+    }
     topics: list[tuple[Topic, np.ndarray]] = []
     ref = (float(truth["lat_deg"][0]), float(truth["lon_deg"][0]), float(truth["alt_amsl_m"][0]))
     for suffix, source in (("", flown), ("_groundtruth", true)):

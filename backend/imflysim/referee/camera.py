@@ -78,17 +78,23 @@ class CameraPose:
     far_m: float = 5000.0
 
     def lerp(self, other: CameraPose, t: float) -> CameraPose:
-        return CameraPose(self.position + (other.position - self.position) * t,
-                          self.look_at + (other.look_at - self.look_at) * t, other.near_m, other.far_m)
+        return CameraPose(
+            self.position + (other.position - self.position) * t,
+            self.look_at + (other.look_at - self.look_at) * t,
+            other.near_m,
+            other.far_m,
+        )
 
 
 def _quat_to_matrix(wxyz: np.ndarray) -> np.ndarray:
     w, x, y, z = (float(c) for c in wxyz)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 @dataclass(frozen=True)
@@ -115,8 +121,9 @@ class CameraView:
         return cls(position, _quat_to_matrix(wxyz), fov, width, height)
 
     @classmethod
-    def looking(cls, position, look_at, fov_y_rad: float = DEFAULT_FOV_RAD,
-                size: tuple[int, int] = DEFAULT_IMAGE_SIZE) -> CameraView:
+    def looking(
+        cls, position, look_at, fov_y_rad: float = DEFAULT_FOV_RAD, size: tuple[int, int] = DEFAULT_IMAGE_SIZE
+    ) -> CameraView:
         """The view of a camera at ``position`` looking at ``look_at`` with +z up (as viser orients it)."""
         position, look_at = np.asarray(position, float), np.asarray(look_at, float)
         forward = look_at - position
@@ -129,9 +136,14 @@ class CameraView:
         return cls(position, np.stack([right, down, forward], axis=1), fov_y_rad, size[0], size[1])
 
     def same_as(self, other: CameraView | None) -> bool:
-        return (other is not None and self.width_px == other.width_px and self.height_px == other.height_px
-                and self.fov_y_rad == other.fov_y_rad and float(np.abs(self.position - other.position).max()) < 1e-3
-                and float(np.abs(self.rotation - other.rotation).max()) < 1e-6)
+        return (
+            other is not None
+            and self.width_px == other.width_px
+            and self.height_px == other.height_px
+            and self.fov_y_rad == other.fov_y_rad
+            and float(np.abs(self.position - other.position).max()) < 1e-3
+            and float(np.abs(self.rotation - other.rotation).max()) < 1e-6
+        )
 
     @property
     def focal_px(self) -> float:
@@ -146,8 +158,10 @@ class CameraView:
         c = self.to_camera(points)
         z = c[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            px = np.stack([self.width_px / 2 + self.focal_px * c[:, 0] / z,
-                           self.height_px / 2 + self.focal_px * c[:, 1] / z], axis=1)
+            px = np.stack(
+                [self.width_px / 2 + self.focal_px * c[:, 0] / z, self.height_px / 2 + self.focal_px * c[:, 1] / z],
+                axis=1,
+            )
         px[z <= 1e-6] = np.nan
         return px, z
 
@@ -182,11 +196,17 @@ def clip_planes(distance_m: float, scene_radius_m: float) -> tuple[float, float]
     return near, far
 
 
-def frame_points(points: np.ndarray, azimuth_deg: float = OVERVIEW_AZIMUTH_DEG,
-                 elevation_deg: float = OVERVIEW_ELEVATION_DEG, fov_y_rad: float = DEFAULT_FOV_RAD,
-                 size: tuple[int, int] = DEFAULT_IMAGE_SIZE, region: tuple[float, float, float, float] | None = None,
-                 margin: float = FRAME_MARGIN, min_distance_m: float = MIN_FRAMING_DISTANCE_M,
-                 scene_radius_m: float = 0.0) -> CameraPose:
+def frame_points(
+    points: np.ndarray,
+    azimuth_deg: float = OVERVIEW_AZIMUTH_DEG,
+    elevation_deg: float = OVERVIEW_ELEVATION_DEG,
+    fov_y_rad: float = DEFAULT_FOV_RAD,
+    size: tuple[int, int] = DEFAULT_IMAGE_SIZE,
+    region: tuple[float, float, float, float] | None = None,
+    margin: float = FRAME_MARGIN,
+    min_distance_m: float = MIN_FRAMING_DISTANCE_M,
+    scene_radius_m: float = 0.0,
+) -> CameraPose:
     """The closest camera looking along (azimuth, elevation) that sees every point inside ``region``.
 
     ``region`` defaults to :func:`free_region`; ``margin`` of it stays empty on each side.
@@ -300,8 +320,14 @@ class CameraDirector:
             if pose is not None:
                 self._moves[client.client_id] = _Move(pose, now)
 
-    def update(self, node_pos: np.ndarray | None, node_yaw_rad: float | None, node_size_m: float,
-               scene_radius_m: float, now: float | None = None) -> None:
+    def update(
+        self,
+        node_pos: np.ndarray | None,
+        node_yaw_rad: float | None,
+        node_size_m: float,
+        scene_radius_m: float,
+        now: float | None = None,
+    ) -> None:
         """One referee frame: advance moves in progress, follow or chase the node."""
         now = time.monotonic() if now is None else now
         with self._lock:
@@ -331,12 +357,15 @@ class CameraDirector:
                 current = _client_pose(client.camera)
                 if current is not None:
                     delta = node_pos - self._last_node_pos
-                    self._send(client, CameraPose(current.position + delta, current.look_at + delta,
-                                                  target.near_m, target.far_m))
+                    self._send(
+                        client,
+                        CameraPose(current.position + delta, current.look_at + delta, target.near_m, target.far_m),
+                    )
         self._last_node_pos = None if node_pos is None else np.array(node_pos, float)
 
-    def _node_target(self, preset: CameraPreset, node_pos: np.ndarray, yaw: float | None, size_m: float,
-                     scene_radius_m: float) -> CameraPose:
+    def _node_target(
+        self, preset: CameraPreset, node_pos: np.ndarray, yaw: float | None, size_m: float, scene_radius_m: float
+    ) -> CameraPose:
         if preset is CameraPreset.CHASE:
             yaw = 0.0 if yaw is None or not math.isfinite(yaw) else yaw
             if self._chase_yaw is None:

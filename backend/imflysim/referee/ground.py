@@ -91,8 +91,13 @@ def terrain_mesh(heightmap: Heightmap, texture: np.ndarray | None = None) -> tri
 
         mesh.visual = trimesh.visual.TextureVisuals(
             uv=np.stack([uu.ravel(), vv.ravel()], axis=1),
-            material=PBRMaterial(name="terrain", baseColorTexture=Image.fromarray(np.asarray(texture, np.uint8)),
-                                 metallicFactor=0.0, roughnessFactor=1.0))
+            material=PBRMaterial(
+                name="terrain",
+                baseColorTexture=Image.fromarray(np.asarray(texture, np.uint8)),
+                metallicFactor=0.0,
+                roughnessFactor=1.0,
+            ),
+        )
     return mesh
 
 
@@ -116,8 +121,9 @@ def field_texture(size_px: int = FIELD_TEXTURE_PX, seed: int = 7, cells: int = 1
         return out * amplitude
 
     # fields: a patchwork of rectangles in a few crop colours
-    palette = np.array([(112, 140, 80), (132, 152, 86), (96, 124, 70), (150, 140, 96), (124, 134, 78),
-                        (104, 132, 88)], float)
+    palette = np.array(
+        [(112, 140, 80), (132, 152, 86), (96, 124, 70), (150, 140, 96), (124, 134, 78), (104, 132, 88)], float
+    )
     edges = np.sort(rng.choice(np.arange(1, n), cells - 1, replace=False))
     col_edges = np.sort(rng.choice(np.arange(1, n), cells - 1, replace=False))
     row_of = np.searchsorted(edges, np.arange(n), side="right")
@@ -129,9 +135,9 @@ def field_texture(size_px: int = FIELD_TEXTURE_PX, seed: int = 7, cells: int = 1
     img += shade[..., None]
     # field boundaries and a few tracks: slightly darker lines
     for e in edges:
-        img[max(0, e - 1):e + 1, :] *= 0.9
+        img[max(0, e - 1) : e + 1, :] *= 0.9
     for e in col_edges:
-        img[:, max(0, e - 1):e + 1] *= 0.9
+        img[:, max(0, e - 1) : e + 1] *= 0.9
     return np.clip(img, 0, 255).astype(np.uint8)
 
 

@@ -23,9 +23,9 @@ Hooks:
 
 from __future__ import annotations
 
-from collections.abc import Callable
 import html
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -121,10 +121,18 @@ def snapshot_estimate(snap: Snapshot, k: int) -> NodeEstimate | None:
     row = snap.sensor_rows[k]
     if row[SENSOR_INDEX["est_source"]] != EKF_SOURCE:
         return None
-    east, north, up = frames.geodetic_to_enu(row[SENSOR_INDEX["est_lat_deg"]], row[SENSOR_INDEX["est_lon_deg"]],
-                                             row[SENSOR_INDEX["est_alt_amsl_m"]], *snap.origin)
-    return NodeEstimate((float(east), float(north), float(up)), float(row[SENSOR_INDEX["est_roll_rad"]]),
-                        float(row[SENSOR_INDEX["est_pitch_rad"]]), float(row[SENSOR_INDEX["est_yaw_rad"]]))
+    east, north, up = frames.geodetic_to_enu(
+        row[SENSOR_INDEX["est_lat_deg"]],
+        row[SENSOR_INDEX["est_lon_deg"]],
+        row[SENSOR_INDEX["est_alt_amsl_m"]],
+        *snap.origin,
+    )
+    return NodeEstimate(
+        (float(east), float(north), float(up)),
+        float(row[SENSOR_INDEX["est_roll_rad"]]),
+        float(row[SENSOR_INDEX["est_pitch_rad"]]),
+        float(row[SENSOR_INDEX["est_yaw_rad"]]),
+    )
 
 
 def _no_link_quality(snap: Snapshot, k: int) -> float | None:
@@ -214,25 +222,32 @@ def _tape(x: float, value: float, unit: str, step: float, label: str, align_righ
             major = abs((v / step) % 2) < 1e-6
             tx = x + 46 if align_right else x
             dx = -8 if align_right else 8
-            out.append(f"<line x1='{tx}' y1='{y:.1f}' x2='{tx + (dx if major else dx / 2)}' y2='{y:.1f}' "
-                       f"stroke='{INK}' stroke-width='1'/>")
+            out.append(
+                f"<line x1='{tx}' y1='{y:.1f}' x2='{tx + (dx if major else dx / 2)}' y2='{y:.1f}' "
+                f"stroke='{INK}' stroke-width='1'/>"
+            )
             if major:
                 anchor = "end" if align_right else "start"
                 lx = x + 36 if align_right else x + 10
-                out.append(f"<text x='{lx}' y='{y + 3:.1f}' font-size='9' fill='{INK}' "
-                           f"text-anchor='{anchor}'>{v:g}</text>")
+                out.append(
+                    f"<text x='{lx}' y='{y + 3:.1f}' font-size='9' fill='{INK}' text-anchor='{anchor}'>{v:g}</text>"
+                )
         v += step
     out.append(f"<rect x='{x - 2}' y='{mid - 9}' width='50' height='18' fill='#000' stroke='{INK}' rx='2'/>")
-    out.append(f"<text x='{x + 23}' y='{mid + 4}' font-size='11' font-weight='700' fill='{INK}' "
-               f"text-anchor='middle'>{value:.0f}</text>")
+    out.append(
+        f"<text x='{x + 23}' y='{mid + 4}' font-size='11' font-weight='700' fill='{INK}' "
+        f"text-anchor='middle'>{value:.0f}</text>"
+    )
     out.append(f"<text x='{x + 23}' y='{top - 6}' font-size='9' fill='#333' text-anchor='middle'>{label} {unit}</text>")
     return "".join(out)
 
 
 def _bar(x: float, y: float, label: str, fraction: float | None, text: str) -> str:
     w = 90.0
-    out = [f"<text x='{x}' y='{y - 3}' font-size='9' fill='#333'>{html.escape(label)}</text>",
-           f"<rect x='{x}' y='{y}' width='{w}' height='8' fill='#ddd' rx='2'/>"]
+    out = [
+        f"<text x='{x}' y='{y - 3}' font-size='9' fill='#333'>{html.escape(label)}</text>",
+        f"<rect x='{x}' y='{y}' width='{w}' height='8' fill='#ddd' rx='2'/>",
+    ]
     if fraction is not None:
         f = min(max(fraction, 0.0), 1.0)
         color = "#2fa84f" if f > 0.5 else "#e0a020" if f > 0.2 else "#d03030"
@@ -241,22 +256,34 @@ def _bar(x: float, y: float, label: str, fraction: float | None, text: str) -> s
     return "".join(out)
 
 
-def instruments_svg(snapshot: Snapshot, index: int, *, mode: str = "n/a", battery_pct: float | None = None,
-                    link_quality: float | None = None, estimate: NodeEstimate | None = None) -> str:
+def instruments_svg(
+    snapshot: Snapshot,
+    index: int,
+    *,
+    mode: str = "n/a",
+    battery_pct: float | None = None,
+    link_quality: float | None = None,
+    estimate: NodeEstimate | None = None,
+) -> str:
     """An SVG (300 × 240 px): attitude indicator, speed and altitude tapes, heading, mode, bars."""
     roll, pitch = _get("roll_rad")(snapshot, index), _get("pitch_rad")(snapshot, index)
     yaw_deg = math.degrees(_get("yaw_rad")(snapshot, index)) % 360.0
-    airspeed, alt, agl = (_get("airspeed_mps")(snapshot, index), _get("alt_amsl_m")(snapshot, index),
-                          _get("alt_agl_m")(snapshot, index))
+    airspeed, alt, agl = (
+        _get("airspeed_mps")(snapshot, index),
+        _get("alt_amsl_m")(snapshot, index),
+        _get("alt_agl_m")(snapshot, index),
+    )
     cx, cy, r = 150.0, 100.0, 72.0
     px_per_deg = r / 30.0
     shift = math.degrees(pitch) * px_per_deg
     roll_deg = math.degrees(roll)
     # The horizon turns opposite to the roll; pitch up moves it down.
-    horizon = [f"<g transform='rotate({-roll_deg:.2f} {cx} {cy}) translate(0 {shift:.2f})'>",
-               f"<rect x='{cx - 3 * r}' y='{cy - 3 * r}' width='{6 * r}' height='{3 * r}' fill='{SKY}'/>",
-               f"<rect x='{cx - 3 * r}' y='{cy}' width='{6 * r}' height='{3 * r}' fill='{EARTH}'/>",
-               f"<line x1='{cx - 3 * r}' y1='{cy}' x2='{cx + 3 * r}' y2='{cy}' stroke='{INK}' stroke-width='1.5'/>"]
+    horizon = [
+        f"<g transform='rotate({-roll_deg:.2f} {cx} {cy}) translate(0 {shift:.2f})'>",
+        f"<rect x='{cx - 3 * r}' y='{cy - 3 * r}' width='{6 * r}' height='{3 * r}' fill='{SKY}'/>",
+        f"<rect x='{cx - 3 * r}' y='{cy}' width='{6 * r}' height='{3 * r}' fill='{EARTH}'/>",
+        f"<line x1='{cx - 3 * r}' y1='{cy}' x2='{cx + 3 * r}' y2='{cy}' stroke='{INK}' stroke-width='1.5'/>",
+    ]
     for deg in (-20, -10, 10, 20):
         y = cy - deg * px_per_deg
         half = 18 if deg % 20 == 0 else 10
@@ -267,32 +294,46 @@ def instruments_svg(snapshot: Snapshot, index: int, *, mode: str = "n/a", batter
     for deg in (-60, -45, -30, -20, -10, 0, 10, 20, 30, 45, 60):
         a = math.radians(deg - 90)
         r0, r1 = r - (10 if deg % 30 == 0 else 6), r
-        ticks.append(f"<line x1='{cx + r0 * math.cos(a):.1f}' y1='{cy + r0 * math.sin(a):.1f}' "
-                     f"x2='{cx + r1 * math.cos(a):.1f}' y2='{cy + r1 * math.sin(a):.1f}' stroke='{INK}'/>")
-    pointer = (f"<g transform='rotate({-roll_deg:.2f} {cx} {cy})'><polygon points='{cx},{cy - r + 12} "
-               f"{cx - 5},{cy - r + 21} {cx + 5},{cy - r + 21}' fill='#ffd400'/></g>")
-    aircraft = (f"<path d='M {cx - 40} {cy} h 26 l 8 8 l 6 -8 h 26' fill='none' stroke='#ffd400' stroke-width='3'/>"
-                f"<circle cx='{cx}' cy='{cy}' r='2.5' fill='#ffd400'/>")
-    parts = [f"<svg class='imfly-hud' xmlns='http://www.w3.org/2000/svg' width='300' height='240' "
-             f"viewBox='0 0 300 240' font-family='sans-serif' role='img' "
-             f"data-roll-deg='{roll_deg:.1f}' data-pitch-deg='{math.degrees(pitch):.1f}'>",
-             f"<defs><clipPath id='imfly-adi'><circle cx='{cx}' cy='{cy}' r='{r}'/></clipPath></defs>",
-             f"<g clip-path='url(#imfly-adi)'>{''.join(horizon)}</g>",
-             f"<circle cx='{cx}' cy='{cy}' r='{r}' fill='none' stroke='#1b1f27' stroke-width='3'/>",
-             "".join(ticks), pointer, aircraft,
-             _tape(6.0, airspeed, "m/s", 2.0, "IAS", align_right=False),
-             _tape(248.0, alt, "m", 10.0, "ALT", align_right=True),
-             f"<text x='271' y='190' font-size='9' fill='#333' text-anchor='middle'>AGL {agl:.0f}</text>",
-             f"<rect x='{cx - 24}' y='2' width='48' height='16' fill='#1b1f27' rx='3'/>",
-             f"<text x='{cx}' y='14' font-size='11' font-weight='700' fill='{INK}' "
-             f"text-anchor='middle'>HDG {yaw_deg:03.0f}</text>",
-             f"<text x='{cx}' y='{cy + r + 14}' font-size='11' font-weight='700' fill='#1b1f27' "
-             f"text-anchor='middle'>{html.escape(mode.upper())}</text>",
-             _bar(10, 212, "Battery", None if battery_pct is None else battery_pct / 100.0,
-                  "n/a" if battery_pct is None else f"{battery_pct:.0f} %"),
-             _bar(160, 212, "Link quality", link_quality,
-                  "n/a" if link_quality is None else f"{100 * link_quality:.0f} %"),
-             f"<text x='10' y='236' font-size='8' fill='#666'>"
-             f"{'truth' if estimate is None else 'truth · estimate in table'}</text>",
-             "</svg>"]
+        ticks.append(
+            f"<line x1='{cx + r0 * math.cos(a):.1f}' y1='{cy + r0 * math.sin(a):.1f}' "
+            f"x2='{cx + r1 * math.cos(a):.1f}' y2='{cy + r1 * math.sin(a):.1f}' stroke='{INK}'/>"
+        )
+    pointer = (
+        f"<g transform='rotate({-roll_deg:.2f} {cx} {cy})'><polygon points='{cx},{cy - r + 12} "
+        f"{cx - 5},{cy - r + 21} {cx + 5},{cy - r + 21}' fill='#ffd400'/></g>"
+    )
+    aircraft = (
+        f"<path d='M {cx - 40} {cy} h 26 l 8 8 l 6 -8 h 26' fill='none' stroke='#ffd400' stroke-width='3'/>"
+        f"<circle cx='{cx}' cy='{cy}' r='2.5' fill='#ffd400'/>"
+    )
+    parts = [
+        f"<svg class='imfly-hud' xmlns='http://www.w3.org/2000/svg' width='300' height='240' "
+        f"viewBox='0 0 300 240' font-family='sans-serif' role='img' "
+        f"data-roll-deg='{roll_deg:.1f}' data-pitch-deg='{math.degrees(pitch):.1f}'>",
+        f"<defs><clipPath id='imfly-adi'><circle cx='{cx}' cy='{cy}' r='{r}'/></clipPath></defs>",
+        f"<g clip-path='url(#imfly-adi)'>{''.join(horizon)}</g>",
+        f"<circle cx='{cx}' cy='{cy}' r='{r}' fill='none' stroke='#1b1f27' stroke-width='3'/>",
+        "".join(ticks),
+        pointer,
+        aircraft,
+        _tape(6.0, airspeed, "m/s", 2.0, "IAS", align_right=False),
+        _tape(248.0, alt, "m", 10.0, "ALT", align_right=True),
+        f"<text x='271' y='190' font-size='9' fill='#333' text-anchor='middle'>AGL {agl:.0f}</text>",
+        f"<rect x='{cx - 24}' y='2' width='48' height='16' fill='#1b1f27' rx='3'/>",
+        f"<text x='{cx}' y='14' font-size='11' font-weight='700' fill='{INK}' "
+        f"text-anchor='middle'>HDG {yaw_deg:03.0f}</text>",
+        f"<text x='{cx}' y='{cy + r + 14}' font-size='11' font-weight='700' fill='#1b1f27' "
+        f"text-anchor='middle'>{html.escape(mode.upper())}</text>",
+        _bar(
+            10,
+            212,
+            "Battery",
+            None if battery_pct is None else battery_pct / 100.0,
+            "n/a" if battery_pct is None else f"{battery_pct:.0f} %",
+        ),
+        _bar(160, 212, "Link quality", link_quality, "n/a" if link_quality is None else f"{100 * link_quality:.0f} %"),
+        f"<text x='10' y='236' font-size='8' fill='#666'>"
+        f"{'truth' if estimate is None else 'truth · estimate in table'}</text>",
+        "</svg>",
+    ]
     return "".join(parts)

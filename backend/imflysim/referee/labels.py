@@ -95,9 +95,16 @@ class PlacedLabel:
     """(x0, y0, x1, y1) pixels, margin not included."""
 
 
-def declutter(anchor_px: np.ndarray, depth_m: np.ndarray, widths_px: np.ndarray, height_px: float,
-              priority: np.ndarray, region: tuple[float, float, float, float], max_labels: int,
-              margin_px: float = BOX_MARGIN_PX) -> list[PlacedLabel]:
+def declutter(
+    anchor_px: np.ndarray,
+    depth_m: np.ndarray,
+    widths_px: np.ndarray,
+    height_px: float,
+    priority: np.ndarray,
+    region: tuple[float, float, float, float],
+    max_labels: int,
+    margin_px: float = BOX_MARGIN_PX,
+) -> list[PlacedLabel]:
     """The labels to show: greedy by (priority, depth), no two boxes (with margin) overlapping.
 
     ``anchor_px`` is where each label's bottom centre goes (NaN: behind the camera).
@@ -110,8 +117,14 @@ def declutter(anchor_px: np.ndarray, depth_m: np.ndarray, widths_px: np.ndarray,
     ax, ay = anchor_px[:, 0], anchor_px[:, 1]
     half = widths_px / 2
     with np.errstate(invalid="ignore"):
-        inside = ((depth_m > 0) & np.isfinite(ax) & (ax - half >= x0r) & (ax + half <= x1r)
-                  & (ay - height_px >= y0r) & (ay <= y1r))
+        inside = (
+            (depth_m > 0)
+            & np.isfinite(ax)
+            & (ax - half >= x0r)
+            & (ax + half <= x1r)
+            & (ay - height_px >= y0r)
+            & (ay <= y1r)
+        )
     inside |= (priority == Priority.SELECTED) & (depth_m > 0) & np.isfinite(ax)
     candidates = np.nonzero(inside)[0]
     if len(candidates) == 0:
@@ -132,8 +145,12 @@ def declutter(anchor_px: np.ndarray, depth_m: np.ndarray, widths_px: np.ndarray,
     for i in order:
         b = np.array([ax[i] - half[i], ay[i] - height_px, ax[i] + half[i], ay[i]])
         if len(boxes):
-            hit = ((boxes[:, 0] < b[2] + margin_px) & (boxes[:, 2] + margin_px > b[0])
-                   & (boxes[:, 1] < b[3] + margin_px) & (boxes[:, 3] + margin_px > b[1]))
+            hit = (
+                (boxes[:, 0] < b[2] + margin_px)
+                & (boxes[:, 2] + margin_px > b[0])
+                & (boxes[:, 1] < b[3] + margin_px)
+                & (boxes[:, 3] + margin_px > b[1])
+            )
             if hit.any():
                 continue
         placed.append(PlacedLabel(int(i), tuple(float(v) for v in b)))
@@ -233,8 +250,15 @@ class LabelsLayer:
             if now - self._last_declutter_s >= 1.0 / self.declutter_hz or reselect or not view.same_as(self.view):
                 self._last_declutter_s = now
                 widths = self._widths(texts)
-                self.placed = declutter(px, depth, widths, label_box_px("")[1], prio,
-                                        free_region(view.width_px, view.height_px), self.max_labels)
+                self.placed = declutter(
+                    px,
+                    depth,
+                    widths,
+                    label_box_px("")[1],
+                    prio,
+                    free_region(view.width_px, view.height_px),
+                    self.max_labels,
+                )
                 self._assign(ctx.server.scene, [p.index for p in self.placed], texts, anchors_world)
                 self.view = view
             self._move(anchors_world, depth, view, prio, texts)
@@ -254,8 +278,13 @@ class LabelsLayer:
             if free:
                 keep[i] = free.pop(0)
             else:
-                handle = scene.add_label(f"/labels/slot-{len(self.handles)}", texts[i], position=anchors_world[i],
-                                         anchor="bottom-center", font_screen_scale=FONT_SCREEN_SCALE)
+                handle = scene.add_label(
+                    f"/labels/slot-{len(self.handles)}",
+                    texts[i],
+                    position=anchors_world[i],
+                    anchor="bottom-center",
+                    font_screen_scale=FONT_SCREEN_SCALE,
+                )
                 self.handles.append(handle)
                 self._texts.append(texts[i])
                 self._sent_pos.append(np.array(anchors_world[i], float))
@@ -267,8 +296,9 @@ class LabelsLayer:
                 self.sends += 1
         self.shown = keep
 
-    def _move(self, anchors_world: np.ndarray, depth: np.ndarray, view: CameraView, prio: np.ndarray,
-              texts: list[str]) -> None:
+    def _move(
+        self, anchors_world: np.ndarray, depth: np.ndarray, view: CameraView, prio: np.ndarray, texts: list[str]
+    ) -> None:
         for i, s in self.shown.items():
             if i >= len(anchors_world):
                 continue

@@ -148,25 +148,46 @@ class GroundLayer(Layer):
         scene = ctx.server.scene
         if ctx.heightmap is not None:
             mesh = ground.terrain_mesh(ctx.heightmap, ground.field_texture())
-            self._nodes.append(scene.add_mesh_trimesh("/ground/terrain", mesh, cast_shadow=False,
-                                                      receive_shadow=False, visible=self.visible))
+            self._nodes.append(
+                scene.add_mesh_trimesh(
+                    "/ground/terrain", mesh, cast_shadow=False, receive_shadow=False, visible=self.visible
+                )
+            )
         else:
             # An unlit image plane: a lit, fogged full-screen surface is what a software-rendering
             # browser spends its time on.
             cells = max(4, int(round(2 * self.half_width_m / ground.FIELD_PATCH_M)))
             field = ground.field_texture(ground.FIELD_TEXTURE_PX, cells=cells)
             side = 2 * self.half_width_m
-            self._nodes.append(scene.add_image("/ground/field", field, side, side, format="jpeg", jpeg_quality=85,
-                                               position=(0.0, 0.0, z - self.FIELD_DROP_M), cast_shadow=False,
-                                               receive_shadow=False, visible=self.visible))
+            self._nodes.append(
+                scene.add_image(
+                    "/ground/field",
+                    field,
+                    side,
+                    side,
+                    format="jpeg",
+                    jpeg_quality=85,
+                    position=(0.0, 0.0, z - self.FIELD_DROP_M),
+                    cast_shadow=False,
+                    receive_shadow=False,
+                    visible=self.visible,
+                )
+            )
         map_spec = ctx.scenario.environment.map
         if map_spec is not None:
             image = _load_image(ctx.scenarios_dir / map_spec.image)
             if image is not None:
                 self._nodes.append(
-                    scene.add_image("/ground/map", image, map_spec.width_m, map_spec.height_m,
-                                    position=(0.0, 0.0, z - self.FIELD_DROP_M / 2), cast_shadow=False,
-                                    receive_shadow=False, visible=self.visible)
+                    scene.add_image(
+                        "/ground/map",
+                        image,
+                        map_spec.width_m,
+                        map_spec.height_m,
+                        position=(0.0, 0.0, z - self.FIELD_DROP_M / 2),
+                        cast_shadow=False,
+                        receive_shadow=False,
+                        visible=self.visible,
+                    )
                 )
         scene.set_background_image(ground.sky_gradient(), format="png")
 
@@ -206,11 +227,20 @@ class GridLayer(Layer):
         half = _nice_size(_swarm_extent_m(snapshot)) / 2
         z = ctx.ground_z_m
         scene = ctx.server.scene
-        self._nodes.append(scene.add_line_segments("/ground/grid", self.lines(half, z + 0.05), self.RGB, thickness=1.0,
-                                                   thickness_units="screen", visible=self.visible))
         self._nodes.append(
-            scene.add_frame("/ground/origin", axes_length=20.0, axes_radius=0.5, position=(0.0, 0.0, z),
-                            visible=self.visible)
+            scene.add_line_segments(
+                "/ground/grid",
+                self.lines(half, z + 0.05),
+                self.RGB,
+                thickness=1.0,
+                thickness_units="screen",
+                visible=self.visible,
+            )
+        )
+        self._nodes.append(
+            scene.add_frame(
+                "/ground/origin", axes_length=20.0, axes_radius=0.5, position=(0.0, 0.0, z), visible=self.visible
+            )
         )
 
 
@@ -299,8 +329,15 @@ class TrailsLayer(Layer):
     def compute(self, past: SnapshotSource | None, snapshot: Snapshot) -> tuple[np.ndarray, np.ndarray]:
         """The trails ending at ``snapshot``: (points (m, 2, 3), colours (m, 2, 3))."""
         t = snapshot.time_s
-        samples = [] if past is None else [s for s in past.between(t - self.seconds, t, self.sample_period_s)
-                                           if s.nodes is snapshot.nodes and s.time_s < t - 1e-9]
+        samples = (
+            []
+            if past is None
+            else [
+                s
+                for s in past.between(t - self.seconds, t, self.sample_period_s)
+                if s.nodes is snapshot.nodes and s.time_s < t - 1e-9
+            ]
+        )
         samples.append(snapshot)
         c = len(samples)
         n = len(snapshot.nodes)
@@ -376,8 +413,11 @@ class MissionsLayer(Layer):
         """Node index → (k, 3) ENU path vertices in order, and optionally node index →
         (m, 3) waypoint markers (default: the path's vertices); replaces what is shown."""
         self._paths = {int(i): np.asarray(p, np.float32).reshape(-1, 3) for i, p in paths.items()}
-        self._waypoints = None if waypoints is None else {
-            int(i): np.asarray(p, np.float32).reshape(-1, 3) for i, p in waypoints.items()}
+        self._waypoints = (
+            None
+            if waypoints is None
+            else {int(i): np.asarray(p, np.float32).reshape(-1, 3) for i, p in waypoints.items()}
+        )
         self._dirty = True
 
     def rebuild(self, ctx: SceneContext, snapshot: Snapshot) -> None:
@@ -396,21 +436,35 @@ class MissionsLayer(Layer):
         if not paths:
             return
         segs = [np.stack([p[:-1], p[1:]], axis=1) for p in paths.values() if len(p) > 1]
-        seg_colors = [np.repeat(self._colors[i][None, None], len(p) - 1, 0).repeat(2, 1)
-                      for i, p in paths.items() if len(p) > 1]
+        seg_colors = [
+            np.repeat(self._colors[i][None, None], len(p) - 1, 0).repeat(2, 1) for i, p in paths.items() if len(p) > 1
+        ]
         scene = ctx.server.scene
         if segs:
-            self._nodes.append(scene.add_line_segments(
-                "/missions/paths", np.concatenate(segs), np.concatenate(seg_colors),
-                thickness=1.5, thickness_units="screen", visible=self.visible))
-        marks = paths if self._waypoints is None else {
-            i: p for i, p in self._waypoints.items() if 0 <= i < len(self._colors) and len(p)}
+            self._nodes.append(
+                scene.add_line_segments(
+                    "/missions/paths",
+                    np.concatenate(segs),
+                    np.concatenate(seg_colors),
+                    thickness=1.5,
+                    thickness_units="screen",
+                    visible=self.visible,
+                )
+            )
+        marks = (
+            paths
+            if self._waypoints is None
+            else {i: p for i, p in self._waypoints.items() if 0 <= i < len(self._colors) and len(p)}
+        )
         if not marks:
             return
         points = np.concatenate(list(marks.values()))
         colors = np.concatenate([np.repeat(self._colors[i][None], len(p), 0) for i, p in marks.items()])
-        self._nodes.append(scene.add_point_cloud(
-            "/missions/waypoints", points, colors, point_size=3.0, point_shape="diamond", visible=self.visible))
+        self._nodes.append(
+            scene.add_point_cloud(
+                "/missions/waypoints", points, colors, point_size=3.0, point_shape="diamond", visible=self.visible
+            )
+        )
 
 
 # -- homes ---------------------------------------------------------------------------
@@ -461,13 +515,25 @@ class HomesLayer(Layer):
         self._dirty = False
         if len(pos):
             self.handle = ctx.server.scene.add_point_cloud(
-                "/homes", pos, camp_colors(snapshot.nodes), point_size=1.5, point_shape="circle",
-                visible=self.visible)
+                "/homes", pos, camp_colors(snapshot.nodes), point_size=1.5, point_shape="circle", visible=self.visible
+            )
 
 
 def default_layers(overlays: Overlays | None = None) -> LayerList:
     """The stock layers, in drawing-list order; the overlay layers read ``overlays``."""
     overlays = overlays if overlays is not None else Overlays()
-    return LayerList([GroundLayer(), GridLayer(), VehiclesLayer(), LabelsLayer(), TrailsLayer(), MissionsLayer(),
-                      HomesLayer(), GroundStationsLayer(overlays), JammingLayer(overlays), DataLinksLayer(overlays),
-                      FormationLayer(overlays)])
+    return LayerList(
+        [
+            GroundLayer(),
+            GridLayer(),
+            VehiclesLayer(),
+            LabelsLayer(),
+            TrailsLayer(),
+            MissionsLayer(),
+            HomesLayer(),
+            GroundStationsLayer(overlays),
+            JammingLayer(overlays),
+            DataLinksLayer(overlays),
+            FormationLayer(overlays),
+        ]
+    )

@@ -184,8 +184,9 @@ class NodeSources:
             sim.submit(i, MissionItems(), lambda items, i=i, v=version: self._arrived.append((i, v, list(items))))
 
     # -- for the layers ---------------------------------------------------------------------
-    def mission_paths(self, origin: tuple[float, float, float], ground_amsl_m: float
-                      ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    def mission_paths(
+        self, origin: tuple[float, float, float], ground_amsl_m: float
+    ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         """Node index → (path, waypoints) ENU for every node with a mission; only the
         missions that changed since the last call are converted again."""
         dirty, self._dirty_missions = self._dirty_missions, set()
@@ -198,8 +199,9 @@ class NodeSources:
         self._paths.update({i: pw for i, pw in fresh.items() if len(pw[0])})
         return dict(self._paths)
 
-    def mission_enu(self, indices, origin: tuple[float, float, float], ground_amsl_m: float
-                    ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    def mission_enu(
+        self, indices, origin: tuple[float, float, float], ground_amsl_m: float
+    ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         """Node index → (path (k, 3), waypoints (m, 3)) in ENU for the given nodes' missions."""
         geo: list[tuple[float, float, float]] = []
         shapes: dict[int, tuple[list[int], list[int]]] = {}
@@ -313,8 +315,9 @@ class NodeSources:
 def _peers(st: dict) -> str:
     if not st["endpoint"]:
         return NONE
-    kinds = [k for k, key in (("GCS", "gcs_peer"), ("offboard", "offboard_peer"), ("console", "console_peer"))
-             if st[key]]
+    kinds = [
+        k for k, key in (("GCS", "gcs_peer"), ("offboard", "offboard_peer"), ("console", "console_peer")) if st[key]
+    ]
     return " + ".join(kinds) if kinds else "no client"
 
 
@@ -351,6 +354,6 @@ def mission_polyline(items, home, ground_amsl_m: float) -> tuple[list[tuple[floa
             if target is not None:
                 back = path[-1]
                 path.append(path[target])
-                if any(later.command in M.NAV_COMMANDS for later in items[seq + 1:]):
+                if any(later.command in M.NAV_COMMANDS for later in items[seq + 1 :]):
                     path.append(back)
     return path, wps

@@ -103,8 +103,13 @@ def _prism(bottom: np.ndarray, top: np.ndarray) -> trimesh.Trimesh:
     return mesh
 
 
-def _panel(root_le: tuple[float, float, float], tip_le: tuple[float, float, float], root_chord: float,
-           tip_chord: float, thickness: float) -> trimesh.Trimesh:
+def _panel(
+    root_le: tuple[float, float, float],
+    tip_le: tuple[float, float, float],
+    root_chord: float,
+    tip_chord: float,
+    thickness: float,
+) -> trimesh.Trimesh:
     """A tapered flat panel (wing, tailplane) from its root and tip leading edges (x forward)."""
     r, t = np.array(root_le, float), np.array(tip_le, float)
     quad = np.array([r, r - (root_chord, 0, 0), t - (tip_chord, 0, 0), t])
@@ -114,8 +119,14 @@ def _panel(root_le: tuple[float, float, float], tip_le: tuple[float, float, floa
     return _prism(quad - half, quad + half)
 
 
-def _fin(root_le: tuple[float, float, float], height: float, root_chord: float, tip_chord: float, sweep: float,
-         thickness: float) -> trimesh.Trimesh:
+def _fin(
+    root_le: tuple[float, float, float],
+    height: float,
+    root_chord: float,
+    tip_chord: float,
+    sweep: float,
+    thickness: float,
+) -> trimesh.Trimesh:
     """A vertical fin: a tapered panel standing on the x–z plane."""
     r = np.array(root_le, float)
     quad = np.array([r, r - (root_chord, 0, 0), r + (-sweep - tip_chord, 0, height), r + (-sweep, 0, height)])
@@ -156,13 +167,27 @@ def fixed_wing_parts() -> list[Part]:
     half_span = FIXED_WING_SPAN_M / 2
     dihedral = math.tan(math.radians(4.0)) * half_span
     wing_z, wing_le_x = 0.06, 0.16
-    fuselage = _fuselage([(-0.64, 0.0), (-0.60, 0.022), (-0.35, 0.035), (-0.05, 0.062), (0.20, 0.07), (0.42, 0.062),
-                          (0.52, 0.045), (0.56, 0.0)])
-    wing = trimesh.util.concatenate([
-        _panel((wing_le_x, 0.0, wing_z), (wing_le_x - 0.05, side * half_span, wing_z + dihedral), 0.24, 0.15, 0.028)
-        for side in (1.0, -1.0)])
-    tail = trimesh.util.concatenate([
-        _panel((-0.46, 0.0, 0.02), (-0.50, side * 0.32, 0.02), 0.16, 0.10, 0.016) for side in (1.0, -1.0)])
+    fuselage = _fuselage(
+        [
+            (-0.64, 0.0),
+            (-0.60, 0.022),
+            (-0.35, 0.035),
+            (-0.05, 0.062),
+            (0.20, 0.07),
+            (0.42, 0.062),
+            (0.52, 0.045),
+            (0.56, 0.0),
+        ]
+    )
+    wing = trimesh.util.concatenate(
+        [
+            _panel((wing_le_x, 0.0, wing_z), (wing_le_x - 0.05, side * half_span, wing_z + dihedral), 0.24, 0.15, 0.028)
+            for side in (1.0, -1.0)
+        ]
+    )
+    tail = trimesh.util.concatenate(
+        [_panel((-0.46, 0.0, 0.02), (-0.50, side * 0.32, 0.02), 0.16, 0.10, 0.016) for side in (1.0, -1.0)]
+    )
     fin = _fin((-0.44, 0.0, 0.03), 0.22, 0.18, 0.09, 0.08, 0.014)
     spinner = trimesh.creation.cone(radius=0.028, height=0.06, sections=12)
     _along_x(spinner).apply_translation((0.56, 0.0, 0.0))
@@ -172,10 +197,15 @@ def fixed_wing_parts() -> list[Part]:
     canopy.apply_translation((0.28, 0.0, 0.06))
     tip = half_span - 0.02
     lights = [(Material.NAV_LEFT, +tip), (Material.NAV_RIGHT, -tip)]
-    parts = [Part("fuselage", fuselage, Material.CAMP), Part("wing", wing, Material.CAMP),
-             Part("tailplane", tail, Material.CAMP), Part("fin", fin, Material.CAMP),
-             Part("spinner", spinner, Material.TRIM), Part("propeller", prop, Material.TRIM),
-             Part("canopy", canopy, Material.TRIM)]
+    parts = [
+        Part("fuselage", fuselage, Material.CAMP),
+        Part("wing", wing, Material.CAMP),
+        Part("tailplane", tail, Material.CAMP),
+        Part("fin", fin, Material.CAMP),
+        Part("spinner", spinner, Material.TRIM),
+        Part("propeller", prop, Material.TRIM),
+        Part("canopy", canopy, Material.TRIM),
+    ]
     for material, y in lights:
         light = trimesh.creation.icosphere(subdivisions=1, radius=0.025)
         light.apply_translation((wing_le_x - 0.09, y, wing_z + dihedral * abs(y) / half_span))
@@ -186,10 +216,14 @@ def fixed_wing_parts() -> list[Part]:
 def quadrotor_parts() -> list[Part]:
     """An X-frame quadrotor: body plate, arms, motors, rotor discs, canopy, camera, legs, nav lights."""
     r = QUAD_DIAGONAL_M / 2
-    body = trimesh.util.concatenate([
-        _prism(np.array([(-0.08, -0.055, -0.02), (0.08, -0.055, -0.02), (0.08, 0.055, -0.02), (-0.08, 0.055, -0.02)]),
-               np.array([(-0.08, -0.055, 0.02), (0.08, -0.055, 0.02), (0.08, 0.055, 0.02), (-0.08, 0.055, 0.02)])),
-    ])
+    body = trimesh.util.concatenate(
+        [
+            _prism(
+                np.array([(-0.08, -0.055, -0.02), (0.08, -0.055, -0.02), (0.08, 0.055, -0.02), (-0.08, 0.055, -0.02)]),
+                np.array([(-0.08, -0.055, 0.02), (0.08, -0.055, 0.02), (0.08, 0.055, 0.02), (-0.08, 0.055, 0.02)]),
+            ),
+        ]
+    )
     arms, motors, rotors = [], [], []
     for k in range(4):
         a = math.pi / 4 + k * math.pi / 2  # front-left, rear-left, rear-right, front-right
@@ -202,12 +236,19 @@ def quadrotor_parts() -> list[Part]:
     canopy.apply_translation((0.0, 0.0, 0.025))
     camera = trimesh.creation.icosphere(subdivisions=1, radius=0.025)
     camera.apply_translation((0.10, 0.0, -0.025))  # gimbal under the nose: which way is forward
-    legs = trimesh.util.concatenate([_rod((0.0, s * 0.05, -0.02), (0.0, s * 0.09, -0.12), 0.006) for s in (1, -1)]
-                                    + [_rod((-0.08, s * 0.09, -0.12), (0.08, s * 0.09, -0.12), 0.006) for s in (1, -1)])
-    parts = [Part("body", body, Material.CAMP), Part("arms", trimesh.util.concatenate(arms), Material.CAMP),
-             Part("rotors", trimesh.util.concatenate(rotors), Material.CAMP_LIGHT),
-             Part("motors", trimesh.util.concatenate(motors), Material.TRIM), Part("canopy", canopy, Material.TRIM),
-             Part("camera", camera, Material.TRIM), Part("legs", legs, Material.TRIM)]
+    legs = trimesh.util.concatenate(
+        [_rod((0.0, s * 0.05, -0.02), (0.0, s * 0.09, -0.12), 0.006) for s in (1, -1)]
+        + [_rod((-0.08, s * 0.09, -0.12), (0.08, s * 0.09, -0.12), 0.006) for s in (1, -1)]
+    )
+    parts = [
+        Part("body", body, Material.CAMP),
+        Part("arms", trimesh.util.concatenate(arms), Material.CAMP),
+        Part("rotors", trimesh.util.concatenate(rotors), Material.CAMP_LIGHT),
+        Part("motors", trimesh.util.concatenate(motors), Material.TRIM),
+        Part("canopy", canopy, Material.TRIM),
+        Part("camera", camera, Material.TRIM),
+        Part("legs", legs, Material.TRIM),
+    ]
     for material, y in ((Material.NAV_LEFT, 1.0), (Material.NAV_RIGHT, -1.0)):
         light = trimesh.creation.icosphere(subdivisions=1, radius=0.012)
         light.apply_translation((r * math.cos(math.pi / 4), y * r * math.sin(math.pi / 4), -0.012))
@@ -238,9 +279,14 @@ def srgb_to_linear(rgb: tuple[int, int, int]) -> list[float]:
 def _pbr(material: Material, rgb: tuple[int, int, int]) -> PBRMaterial:
     linear = srgb_to_linear(rgb)
     emissive = [c * 0.6 for c in linear] if material in (Material.NAV_LEFT, Material.NAV_RIGHT) else None
-    return PBRMaterial(name=material.value, baseColorFactor=[*linear, 1.0], metallicFactor=0.0,
-                       roughnessFactor=0.9, emissiveFactor=emissive,
-                       doubleSided=True)
+    return PBRMaterial(
+        name=material.value,
+        baseColorFactor=[*linear, 1.0],
+        metallicFactor=0.0,
+        roughnessFactor=0.9,
+        emissiveFactor=emissive,
+        doubleSided=True,
+    )
 
 
 def _scene(parts: list[Part], colors: dict[Material, tuple[int, int, int]], transform: np.ndarray) -> trimesh.Scene:
@@ -270,15 +316,16 @@ def write_assets(directory: Path = ASSETS_DIR) -> list[Path]:
     return out
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def load_model(kind: VehicleKind) -> tuple[Part, ...]:
     """The model's parts read from its glTF file, in FLU metres."""
     path = kind.asset
     try:
         scene = trimesh.load(path, file_type="glb", force="scene")
     except Exception as exc:
-        raise FileNotFoundError(f"vehicle model {path} cannot be read ({exc}); regenerate it with "
-                                "`python -m imflysim.referee.meshes`") from exc
+        raise FileNotFoundError(
+            f"vehicle model {path} cannot be read ({exc}); regenerate it with `python -m imflysim.referee.meshes`"
+        ) from exc
     parts = []
     for name, mesh in _named_meshes(scene):
         material = Material(mesh.visual.material.name)
@@ -344,7 +391,7 @@ def true_scale(kind: VehicleKind, size_m: float | None) -> float:
     return float(size_m) / kind.reference_size_m
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def aircraft_size_m(model: str, aircraft_dir: Path | None = None) -> float | None:
     """The real span (fixed wing) or motor-to-motor diagonal (multicopter) of an aircraft model.
 

@@ -111,8 +111,9 @@ class Overlays:
             if not s.name or s.name in names:
                 raise ValueError(f"ground station [{k}]: name {s.name!r} is empty or used twice")
             names.add(s.name)
-            checked.append(GroundStation(s.name, _finite3(s.position_enu_m, f"ground station {s.name!r} position"),
-                                         s.camp))
+            checked.append(
+                GroundStation(s.name, _finite3(s.position_enu_m, f"ground station {s.name!r} position"), s.camp)
+            )
         with self._lock:
             self.stations = tuple(checked)
             self.version += 1
@@ -127,8 +128,15 @@ class Overlays:
                 v = getattr(z, field)
                 if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                     raise ValueError(f"{where}: {field} must be a positive number of metres, got {v!r}")
-            checked.append(JammingZone(z.name, _finite3(z.center_enu_m, f"{where} centre"), float(z.radius_m),
-                                       float(z.ceiling_m), _unit(z.strength, f"{where} strength")))
+            checked.append(
+                JammingZone(
+                    z.name,
+                    _finite3(z.center_enu_m, f"{where} centre"),
+                    float(z.radius_m),
+                    float(z.ceiling_m),
+                    _unit(z.strength, f"{where} strength"),
+                )
+            )
         with self._lock:
             self.jamming = tuple(checked)
             self.version += 1
@@ -244,14 +252,31 @@ class GroundStationsLayer(_OverlayLayer):
         mesh = _station_mesh()
         pos = np.array([s.position_enu_m for s in stations], np.float32)
         colors = np.array([self._camp_rgb(ctx, s.camp) for s in stations], np.uint8)
-        self.handles.append(ctx.server.scene.add_batched_meshes_simple(
-            "/overlays/stations", np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.uint32),
-            batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(pos), 1)).astype(np.float32), batched_positions=pos,
-            batched_colors=colors, lod="off", cast_shadow=False, receive_shadow=False, visible=self.visible))
+        self.handles.append(
+            ctx.server.scene.add_batched_meshes_simple(
+                "/overlays/stations",
+                np.asarray(mesh.vertices, np.float32),
+                np.asarray(mesh.faces, np.uint32),
+                batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(pos), 1)).astype(np.float32),
+                batched_positions=pos,
+                batched_colors=colors,
+                lod="off",
+                cast_shadow=False,
+                receive_shadow=False,
+                visible=self.visible,
+            )
+        )
         for s in stations:
-            self.handles.append(ctx.server.scene.add_label(
-                f"/overlays/station-labels/{s.name}", s.name, position=np.array(s.position_enu_m) + (0, 0, 8.0),
-                anchor="bottom-center", font_screen_scale=0.8, visible=self.visible))
+            self.handles.append(
+                ctx.server.scene.add_label(
+                    f"/overlays/station-labels/{s.name}",
+                    s.name,
+                    position=np.array(s.position_enu_m) + (0, 0, 8.0),
+                    anchor="bottom-center",
+                    font_screen_scale=0.8,
+                    visible=self.visible,
+                )
+            )
 
 
 class JammingLayer(_OverlayLayer):
@@ -265,10 +290,21 @@ class JammingLayer(_OverlayLayer):
         for k, z in enumerate(self.overlays.jamming):
             zone = trimesh.creation.cylinder(radius=z.radius_m, height=z.ceiling_m, sections=48)
             zone.apply_translation((0, 0, z.ceiling_m / 2))
-            self.handles.append(ctx.server.scene.add_mesh_simple(
-                f"/overlays/jamming/{k}", np.asarray(zone.vertices, np.float32), np.asarray(zone.faces, np.uint32),
-                color=(230, 60, 60), opacity=0.08 + 0.22 * z.strength, side="double", flat_shading=False,
-                cast_shadow=False, receive_shadow=False, position=z.center_enu_m, visible=self.visible))
+            self.handles.append(
+                ctx.server.scene.add_mesh_simple(
+                    f"/overlays/jamming/{k}",
+                    np.asarray(zone.vertices, np.float32),
+                    np.asarray(zone.faces, np.uint32),
+                    color=(230, 60, 60),
+                    opacity=0.08 + 0.22 * z.strength,
+                    side="double",
+                    flat_shading=False,
+                    cast_shadow=False,
+                    receive_shadow=False,
+                    position=z.center_enu_m,
+                    visible=self.visible,
+                )
+            )
 
 
 class DataLinksLayer(_OverlayLayer):
@@ -316,9 +352,16 @@ class DataLinksLayer(_OverlayLayer):
             self._colors = np.repeat(rgb[:, None, :], 2, axis=1)
             self._clear()
             if len(self._ends):
-                self.handles.append(ctx.server.scene.add_line_segments(
-                    "/overlays/links", self.segments(pos), self._colors, thickness=2.5, thickness_units="screen",
-                    visible=self.visible))
+                self.handles.append(
+                    ctx.server.scene.add_line_segments(
+                        "/overlays/links",
+                        self.segments(pos),
+                        self._colors,
+                        thickness=2.5,
+                        thickness_units="screen",
+                        visible=self.visible,
+                    )
+                )
             return
         if self.handles and self.visible:
             self.handles[0].points = self.segments(pos)
@@ -344,12 +387,26 @@ class FormationLayer(_OverlayLayer):
             self._clear()
             if len(slots):
                 colors = self._node_colors[self._slot_nodes]
-                self.handles.append(ctx.server.scene.add_point_cloud(
-                    "/overlays/formation/slots", self._slot_pos, colors, point_size=6.0, point_shape="circle",
-                    visible=self.visible))
-                self.handles.append(ctx.server.scene.add_line_segments(
-                    "/overlays/formation/errors", self._errors(pos), np.repeat(colors[:, None], 2, 1),
-                    thickness=1.0, thickness_units="screen", visible=self.visible))
+                self.handles.append(
+                    ctx.server.scene.add_point_cloud(
+                        "/overlays/formation/slots",
+                        self._slot_pos,
+                        colors,
+                        point_size=6.0,
+                        point_shape="circle",
+                        visible=self.visible,
+                    )
+                )
+                self.handles.append(
+                    ctx.server.scene.add_line_segments(
+                        "/overlays/formation/errors",
+                        self._errors(pos),
+                        np.repeat(colors[:, None], 2, 1),
+                        thickness=1.0,
+                        thickness_units="screen",
+                        visible=self.visible,
+                    )
+                )
             return
         if len(self.handles) == 2 and self.visible:
             self.handles[1].points = self._errors(pos)
@@ -373,9 +430,13 @@ def scoreboard_html(snapshot, scenario, scores: tuple[ScoreRow, ...]) -> str:
         r = by_score.get(camp.name)
         score = "—" if r is None else f"{r.score:g}"
         note = "" if r is None else html.escape(r.note)
-        rows.append(f"<tr><td style='color:{camp.color};font-weight:700;padding:0 6px'>{html.escape(camp.name)}</td>"
-                    f"<td style='padding:0 6px'>{len(idx) - lost}</td><td style='padding:0 6px'>{lost}</td>"
-                    f"<td style='padding:0 6px;font-weight:700'>{score}</td><td style='padding:0 6px'>{note}</td></tr>")
+        rows.append(
+            f"<tr><td style='color:{camp.color};font-weight:700;padding:0 6px'>{html.escape(camp.name)}</td>"
+            f"<td style='padding:0 6px'>{len(idx) - lost}</td><td style='padding:0 6px'>{lost}</td>"
+            f"<td style='padding:0 6px;font-weight:700'>{score}</td><td style='padding:0 6px'>{note}</td></tr>"
+        )
     head = "".join(f"<th style='text-align:left;padding:0 6px'>{h}</th>" for h in ("Camp", "Up", "Lost", "Score", ""))
-    return (f"<div class='imfly-scoreboard' style='font-size:0.8em'><table style='border-collapse:collapse'>"
-            f"<thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table></div>")
+    return (
+        f"<div class='imfly-scoreboard' style='font-size:0.8em'><table style='border-collapse:collapse'>"
+        f"<thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table></div>"
+    )

@@ -146,16 +146,18 @@ class RefereePanel:
             self.start_button = gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY)
             self.pause_button = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
             self.resume_button = gui.add_button("Resume", icon=viser.Icon.PLAYER_PLAY)
-            self.restart_button = gui.add_button("Restart", icon=viser.Icon.REFRESH,
-                                                 hint="Back to t = 0 (same scenario and seed) and run")
+            self.restart_button = gui.add_button(
+                "Restart", icon=viser.Icon.REFRESH, hint="Back to t = 0 (same scenario and seed) and run"
+            )
             self.speed = gui.add_dropdown("Speed", tuple(SPEEDS), initial_value=speed_label(runtime.runner.speed))
             self.message = gui.add_markdown("")
         self.start_button.on_click(lambda _: self._do("started", runtime.start))
         self.pause_button.on_click(lambda _: self._do("paused", runtime.pause))
         self.resume_button.on_click(lambda _: self._do("resumed", runtime.resume))
         self.restart_button.on_click(lambda _: self._do("restarted", self._restart))
-        self.speed.on_update(_user(lambda _: self._do(f"speed {self.speed.value}",
-                                                      lambda: runtime.set_speed(SPEEDS[self.speed.value]))))
+        self.speed.on_update(
+            _user(lambda _: self._do(f"speed {self.speed.value}", lambda: runtime.set_speed(SPEEDS[self.speed.value])))
+        )
 
         with gui.add_folder("Scenario", order=1, expand_by_default=False):
             self.file = gui.add_dropdown("Scenario", self._file_options(), initial_value=CURRENT)
@@ -175,9 +177,12 @@ class RefereePanel:
         with gui.add_folder("View", order=2):
             self.camera = gui.add_button_group("Camera", tuple(p.value for p in CameraPreset))
             self.camera.on_click(lambda _: self._camera(self.camera.value))
-            self.vehicle_size = gui.add_dropdown("Vehicle size", tuple(VEHICLE_SIZES), initial_value=AUTO_SIZE,
-                                                 hint="True size is the aircraft's real span; auto enlarges far "
-                                                      "vehicles so each stays visible")
+            self.vehicle_size = gui.add_dropdown(
+                "Vehicle size",
+                tuple(VEHICLE_SIZES),
+                initial_value=AUTO_SIZE,
+                hint="True size is the aircraft's real span; auto enlarges far vehicles so each stays visible",
+            )
             self.vehicle_size.on_update(lambda _: set_vehicle_size(VEHICLE_SIZES[self.vehicle_size.value]))
             self.node = gui.add_dropdown("Node", (NO_NODE,), initial_value=NO_NODE)
             self.node.on_update(_user(lambda _: self._select(self.node.value)))
@@ -187,18 +192,27 @@ class RefereePanel:
 
         with gui.add_folder("Timeline", order=3):
             self.timeline_md = gui.add_markdown("**LIVE**")
-            self.time_slider = gui.add_slider("Time (s)", min=0.0, max=1.0, step=0.1, initial_value=0.0,
-                                              hint="Scrub the recent past (the view pauses there)")
+            self.time_slider = gui.add_slider(
+                "Time (s)",
+                min=0.0,
+                max=1.0,
+                step=0.1,
+                initial_value=0.0,
+                hint="Scrub the recent past (the view pauses there)",
+            )
             self.time_slider.on_update(_user(lambda _: self._scrub(self.time_slider.value)))
-            self.play_button = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY,
-                                              hint="Play the recent past from the moment shown")
+            self.play_button = gui.add_button(
+                "Play", icon=viser.Icon.PLAYER_PLAY, hint="Play the recent past from the moment shown"
+            )
             self.hold_button = gui.add_button("Hold", icon=viser.Icon.PLAYER_PAUSE, hint="Hold the moment shown")
-            self.live_button = gui.add_button("Live", color="red", icon=viser.Icon.BROADCAST,
-                                              hint="Back to the live run")
+            self.live_button = gui.add_button(
+                "Live", color="red", icon=viser.Icon.BROADCAST, hint="Back to the live run"
+            )
             self.timeline_speed = gui.add_dropdown("Playback speed", tuple(TIMELINE_SPEEDS), initial_value="1×")
         self.play_button.on_click(lambda _: self._timeline_action(self._timeline.play))
-        self.hold_button.on_click(lambda _: self._timeline_action(
-            lambda: self._timeline.pause(self._runtime.runner.latest)))
+        self.hold_button.on_click(
+            lambda _: self._timeline_action(lambda: self._timeline.pause(self._runtime.runner.latest))
+        )
         self.live_button.on_click(lambda _: self._timeline_action(self._timeline.go_live))
         self.timeline_speed.on_update(lambda _: self._timeline.set_speed(TIMELINE_SPEEDS[self.timeline_speed.value]))
 
@@ -273,7 +287,8 @@ class RefereePanel:
         self.wind_from.value = edits.wind_from_deg
         self.turb_type.value = edits.turbulence_type if edits.turbulence_type in se.TURBULENCE_TYPES else "none"
         self.turb_severity.value = (
-            edits.turbulence_severity if edits.turbulence_severity in se.TURBULENCE_SEVERITIES else "light")
+            edits.turbulence_severity if edits.turbulence_severity in se.TURBULENCE_SEVERITIES else "light"
+        )
         self.start_time.value = edits.start_time
         for _, *handles, extra in self._group_widgets:
             for h in [*handles, *extra]:
@@ -287,9 +302,12 @@ class RefereePanel:
                 options = tuple(models if g.model in models else [g.model, *models])
                 model = gui.add_dropdown(f"{g.name} model", options, initial_value=g.model)
                 count = gui.add_number(f"{g.name} count", g.count, min=1, max=5000, step=1)
-                link = gui.add_dropdown(f"{g.name} link", se.LINK_OPTIONS,
-                                        initial_value=g.link if g.link in se.LINK_OPTIONS else "sil",
-                                        hint="HIL is unavailable until the HIL bridge exists")
+                link = gui.add_dropdown(
+                    f"{g.name} link",
+                    se.LINK_OPTIONS,
+                    initial_value=g.link if g.link in se.LINK_OPTIONS else "sil",
+                    hint="HIL is unavailable until the HIL bridge exists",
+                )
                 self._group_widgets.append((g, model, count, link, [title]))
 
     def edits(self) -> se.ScenarioEdits:
@@ -300,8 +318,10 @@ class RefereePanel:
             turbulence_type=self.turb_type.value,
             turbulence_severity=self.turb_severity.value,
             start_time=self.start_time.value,
-            groups=[se.GroupEdit(g.name, g.camp, model.value, int(count.value), link.value)
-                    for g, model, count, link, _ in self._group_widgets],
+            groups=[
+                se.GroupEdit(g.name, g.camp, model.value, int(count.value), link.value)
+                for g, model, count, link, _ in self._group_widgets
+            ],
         )
 
     def apply(self) -> bool:
@@ -318,8 +338,7 @@ class RefereePanel:
             scenario = self._runtime.apply_scenario_data(data, source=source)
         except ScenarioError as exc:
             lines = "<br>".join(f"{p or '(scenario)'}: {m}" for p, m in exc.problems)
-            self.setup_message.content = (
-                f"<span style='color:#c00'>⚠ not applied — {exc.source}:<br>{lines}</span>")
+            self.setup_message.content = f"<span style='color:#c00'>⚠ not applied — {exc.source}:<br>{lines}</span>"
             return False
         except Exception as exc:
             log.exception("applying a scenario from the referee failed")
@@ -364,8 +383,9 @@ class RefereePanel:
             text = f"**LIVE** · t = {latest.time_s:.1f} s"
         else:
             speed = f" at {self._timeline.speed:g}×" if state is Playback.PLAYING else ""
-            text = (f"**{state.value.upper()}**{speed} · t = {self._timeline.cursor_s:.1f} s · "
-                    f"{behind:.1f} s behind live")
+            text = (
+                f"**{state.value.upper()}**{speed} · t = {self._timeline.cursor_s:.1f} s · {behind:.1f} s behind live"
+            )
         if span is not None:
             text += f"  \nrecent past: {span[0]:.1f}–{span[1]:.1f} s"
         if text != self.timeline_md.content:

@@ -118,18 +118,17 @@ def _model_scale(model: str, kind: meshes.VehicleKind) -> float:
 
 def true_scales(nodes: tuple[NodeInfo, ...]) -> np.ndarray:
     """(n,) scale that draws each node's model at its aircraft's real size."""
-    return np.array([_model_scale(info.model, meshes.VehicleKind.of(info.vehicle_type)) for info in nodes],
-                    np.float32)
+    return np.array([_model_scale(info.model, meshes.VehicleKind.of(info.vehicle_type)) for info in nodes], np.float32)
 
 
 def drawn_sizes_m(nodes: tuple[NodeInfo, ...]) -> np.ndarray:
     """(n,) real span / diagonal of each node's aircraft, metres."""
-    return np.array([meshes.VehicleKind.of(info.vehicle_type).reference_size_m for info in nodes],
-                    np.float32) * true_scales(nodes)
+    return np.array(
+        [meshes.VehicleKind.of(info.vehicle_type).reference_size_m for info in nodes], np.float32
+    ) * true_scales(nodes)
 
 
-def pick(positions_enu: np.ndarray, radii_m: np.ndarray, ray_origin, ray_direction,
-         min_angle_rad: float) -> int | None:
+def pick(positions_enu: np.ndarray, radii_m: np.ndarray, ray_origin, ray_direction, min_angle_rad: float) -> int | None:
     """The vehicle a click ray hits: the nearest along the ray of those passing within their drawn
     radius, or within ``min_angle_rad`` of the ray (small or far vehicles), else None.
 
@@ -226,8 +225,9 @@ class VehicleBatches:
             )
         self._status = np.array(snapshot.status)
 
-    def update(self, snapshot: Snapshot, positions_enu: np.ndarray | None = None,
-               wxyz_enu: np.ndarray | None = None) -> None:
+    def update(
+        self, snapshot: Snapshot, positions_enu: np.ndarray | None = None, wxyz_enu: np.ndarray | None = None
+    ) -> None:
         """Move every vehicle to ``snapshot`` (poses; who is a wreck only when a status changed).
 
         Call inside ``server.atomic()`` so a frame lands in the browser at once.

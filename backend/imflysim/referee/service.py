@@ -15,7 +15,8 @@ autopilot handles. A frame with no new snapshot (paused) sends nothing but the
 panel's status — and the mission/home layers when an autopilot's mission or home
 changed. viser has no authentication: its own port listens on loopback unless the
 server's host is loopback itself (``settings.referee_host``); browsers elsewhere reach
-the referee through the API origin's proxy, under the access policy. The port is checked before viser starts, because viser would silently move
+the referee through the API origin's proxy, under the access policy. The port is checked before viser starts,
+because viser would silently move
 to the next free port: a taken port raises :class:`RefereePortInUse`. ``close()``
 stops the thread and the server and frees the port.
 
@@ -66,8 +67,10 @@ class RefereePortInUse(IMFlySimError):
 
     def __init__(self, host: str, port: int, detail: str = ""):
         self.host, self.port = host, port
-        msg = (f"referee port {port} on {host} is already in use{': ' + detail if detail else ''}; "
-               "stop whatever holds it or choose another with --referee-port P (0 disables the referee)")
+        msg = (
+            f"referee port {port} on {host} is already in use{': ' + detail if detail else ''}; "
+            "stop whatever holds it or choose another with --referee-port P (0 disables the referee)"
+        )
         super().__init__(msg)
 
 
@@ -96,14 +99,15 @@ BOOST_STEP = 1.15
 """Automatic boosts are rounded to powers of this, so small camera moves send nothing."""
 
 
-def auto_boost(view: cam.CameraView, positions_enu: np.ndarray, sizes_m: np.ndarray,
-               min_px: float = AUTO_MIN_PX) -> np.ndarray:
+def auto_boost(
+    view: cam.CameraView, positions_enu: np.ndarray, sizes_m: np.ndarray, min_px: float = AUTO_MIN_PX
+) -> np.ndarray:
     """(n,) boost over true size so each vehicle spans at least ``min_px`` on ``view`` (≥ 1, quantised)."""
     depth = np.maximum(view.to_camera(positions_enu)[:, 2], 1e-3)
     true_px = sizes_m * view.focal_px / depth
     boost = np.clip(min_px / np.maximum(true_px, 1e-9), 1.0, AUTO_MAX_BOOST)
     steps = np.ceil(np.log(boost) / np.log(BOOST_STEP))
-    return np.minimum(BOOST_STEP ** steps, AUTO_MAX_BOOST).astype(np.float32)
+    return np.minimum(BOOST_STEP**steps, AUTO_MAX_BOOST).astype(np.float32)
 
 
 class RefereeService:
@@ -166,8 +170,16 @@ class RefereeService:
         self._scene_radius_m = 1000.0
         self._camera_stamps: dict[int, float] = {}
         self.panel = RefereePanel(
-            self.server, runtime, self.layers, self.focus, self.status_table, self.hud, self.timeline,
-            set_vehicle_size=self.set_vehicle_size, go_camera=self.go_camera, frame_stats=self.frame_ms_median,
+            self.server,
+            runtime,
+            self.layers,
+            self.focus,
+            self.status_table,
+            self.hud,
+            self.timeline,
+            set_vehicle_size=self.set_vehicle_size,
+            go_camera=self.go_camera,
+            frame_stats=self.frame_ms_median,
         )
         self.panel.scoreboard = lambda snap: scoreboard_html(snap, self.runtime.scenario, self.overlays.scores)
         self.server.scene.on_click()(self._scene_clicked)
@@ -193,8 +205,13 @@ class RefereeService:
         return layer if isinstance(layer, LabelsLayer) else None
 
     def _context(self) -> SceneContext:
-        return SceneContext(self.server, self.runtime.scenario, self.runtime.settings.scenarios_dir,
-                            past=self.timeline.source, heightmap=self.heightmap)
+        return SceneContext(
+            self.server,
+            self.runtime.scenario,
+            self.runtime.settings.scenarios_dir,
+            past=self.timeline.source,
+            heightmap=self.heightmap,
+        )
 
     def _forget_client(self, client) -> None:
         with self._lock:
@@ -249,8 +266,9 @@ class RefereeService:
         half_width = ground_layer.half_width_m if isinstance(ground_layer, GroundLayer) else 3000.0
         self._scene_radius_m = float(half_width)
         overview = cam.frame_points(pos, scene_radius_m=half_width)
-        top = cam.frame_points(pos, azimuth_deg=0.0, elevation_deg=cam.TOP_DOWN_ELEVATION_DEG,
-                               scene_radius_m=half_width)
+        top = cam.frame_points(
+            pos, azimuth_deg=0.0, elevation_deg=cam.TOP_DOWN_ELEVATION_DEG, scene_radius_m=half_width
+        )
         self.director.set_targets(overview, top)
         self.director.apply_initial(overview)
         distance = float(np.linalg.norm(overview.look_at - overview.position))
@@ -342,7 +360,7 @@ class RefereeService:
                         for layer in fed:
                             layer.update(ctx, shown)
                     else:
-                        for layer in (self.layers if new_frame else fed):
+                        for layer in self.layers if new_frame else fed:
                             if layer.name != "labels":
                                 layer.update(ctx, shown)
                 pos = enu_positions(shown)

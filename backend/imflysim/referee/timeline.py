@@ -91,8 +91,10 @@ class RecentPast:
                 capacity = max(2, self.budget_bytes // per)
                 self.sample_period_s = 0.0 if capacity * 0.05 >= self.window_s else self.window_s / capacity
                 self.generation += 1
-            if self._times and (snapshot.time_s <= self._times[-1] + 1e-9
-                                or snapshot.time_s < self._times[-1] + self.sample_period_s - 1e-9):
+            if self._times and (
+                snapshot.time_s <= self._times[-1] + 1e-9
+                or snapshot.time_s < self._times[-1] + self.sample_period_s - 1e-9
+            ):
                 return False
             self._snapshots.append(snapshot)
             self._times.append(snapshot.time_s)

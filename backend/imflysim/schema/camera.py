@@ -52,7 +52,7 @@ class CameraMount(Strict):
     and pitch do not move the picture). ``false``: a camera fixed to the airframe."""
 
     @model_validator(mode="after")
-    def _finite_offset(self) -> "CameraMount":
+    def _finite_offset(self) -> CameraMount:
         if any(abs(v) > 100.0 for v in self.offset_body_m):
             raise ValueError(f"offset_body_m {self.offset_body_m} is more than 100 m from the centre of gravity")
         return self
@@ -70,7 +70,7 @@ class InfraredSpec(Strict):
     """Optical blur: the standard deviation of a Gaussian point-spread function, pixels."""
 
     @model_validator(mode="after")
-    def _band(self) -> "InfraredSpec":
+    def _band(self) -> InfraredSpec:
         lo, hi = self.band_um
         if not 1.0 <= lo < hi <= 20.0:
             raise ValueError(f"band_um {self.band_um} must be (low, high) with 1 ≤ low < high ≤ 20 µm")
@@ -114,7 +114,7 @@ class CameraSpec(Strict):
         return data
 
     @model_validator(mode="after")
-    def _ir_block(self) -> "CameraSpec":
+    def _ir_block(self) -> CameraSpec:
         if self.kind is CameraKind.EO and self.ir is not None:
             raise ValueError("ir: only a camera of kind ir takes an ir block")
         return self
@@ -125,8 +125,10 @@ def check_cameras(cameras: list[CameraSpec]) -> None:
     seen: dict[CameraKind, int] = {}
     for k, camera in enumerate(cameras):
         if camera.kind in seen:
-            raise ValueError(f"cameras[{k}]: a second {camera.kind.value} camera (cameras[{seen[camera.kind]}] is "
-                             f"one); a group carries at most one camera of each kind")
+            raise ValueError(
+                f"cameras[{k}]: a second {camera.kind.value} camera (cameras[{seen[camera.kind]}] is "
+                f"one); a group carries at most one camera of each kind"
+            )
         seen[camera.kind] = k
 
 

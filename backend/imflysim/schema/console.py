@@ -13,7 +13,6 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-
 MissionFormat = Literal["wpl", "plan", "csv"]
 ParamFormat = Literal["params", "parm", "txt", "yaml"]
 """``params``: QGC/PX4 ``.params`` (tab separated: vehicle id, component id, name, value, type);
@@ -26,7 +25,9 @@ ParamName = Annotated[str, Field(min_length=1, max_length=16, pattern=r"^[A-Za-z
 LinkState = Literal["waiting", "connected", "lost"]
 """``waiting``: no heartbeat yet; ``connected``: a heartbeat within the last 3 s; ``lost``: heard before, silent now."""
 
-CommandName = Literal["arm", "disarm", "takeoff", "mission_start", "hold", "continue", "rtl", "land", "set_mode", "goto"]
+CommandName = Literal[
+    "arm", "disarm", "takeoff", "mission_start", "hold", "continue", "rtl", "land", "set_mode", "goto"
+]
 
 TIMEOUT_DOC = "Seconds of silence before a request is sent again (each exchange is retried `retries` times)."
 
@@ -47,11 +48,15 @@ class CampSelection(_Request):
 
 MAX_SELECTION = 10_000
 """Node ids one request may name (docs/api.md, "Limits")."""
-NodeSelection = (Annotated[list[Annotated[str, Field(min_length=1, max_length=64)]], Field(max_length=MAX_SELECTION)]
-                 | Literal["all"] | CampSelection)
+NodeSelection = (
+    Annotated[list[Annotated[str, Field(min_length=1, max_length=64)]], Field(max_length=MAX_SELECTION)]
+    | Literal["all"]
+    | CampSelection
+)
 """Node ids, ``"all"`` (every node the caller may see), or ``{"camp": name}``."""
-FileName = Annotated[str | None, Field(max_length=255, description="Where the text came from (a file's name), "
-                                                                    "for error messages")]
+FileName = Annotated[
+    str | None, Field(max_length=255, description="Where the text came from (a file's name), for error messages")
+]
 
 
 # -- nodes -------------------------------------------------------------------------
@@ -158,7 +163,8 @@ class ParamOutcome(_Response):
 class NodeParamResult(_Response):
     node_id: str
     status: Literal["ok", "refused", "no_answer", "partial", "error"]
-    """``ok``: every value verified; ``refused``/``partial``: some values were not taken; ``no_answer``: the node never answered."""
+    """``ok``: every value verified; ``refused``/``partial``: some values were not taken; ``no_answer``: the node
+    never answered."""
     message: str = ""
     params: list[ParamOutcome] = []
     elapsed_s: float = 0.0
@@ -219,7 +225,7 @@ class ParamExportRequest(_Request):
 
 
 # -- missions ----------------------------------------------------------------------
-NAN_DOC = "``null``: NaN, MAVLink's \"default / unchanged\" (QGroundControl writes null for it too)."
+NAN_DOC = '``null``: NaN, MAVLink\'s "default / unchanged" (QGroundControl writes null for it too).'
 
 
 class MissionItemModel(BaseModel):
@@ -237,8 +243,11 @@ class MissionItemModel(BaseModel):
     param4: float | None = Field(0.0, description=NAN_DOC)
     lat_deg: float = Field(0.0, ge=-90, le=90)
     lon_deg: float = Field(0.0, ge=-180, le=180)
-    alt_m: float | None = Field(0.0, description="Metres in the item's frame; " + NAN_DOC + " Only an item "
-                                "without a position (a camera command) may have it.")
+    alt_m: float | None = Field(
+        0.0,
+        description="Metres in the item's frame; " + NAN_DOC + " Only an item "
+        "without a position (a camera command) may have it.",
+    )
     autocontinue: bool = True
 
     @field_validator("param1", "param2", "param3", "param4", "alt_m")
@@ -383,7 +392,9 @@ class CommandRequest(_Request):
 
 class NodeCommandResult(_Response):
     node_id: str
-    status: Literal["accepted", "denied", "temporarily_rejected", "unsupported", "failed", "in_progress", "no_answer", "error"]
+    status: Literal[
+        "accepted", "denied", "temporarily_rejected", "unsupported", "failed", "in_progress", "no_answer", "error"
+    ]
     ok: bool
     message: str = ""
     elapsed_s: float = 0.0
@@ -411,4 +422,3 @@ class WhoAmI(_Response):
     """The operator's (or a camp observer's) camp; ``null`` for the referee/admin and an all-camps observer."""
     auth: bool
     """Whether tokens are configured (false: an open console on a loopback bind)."""
-

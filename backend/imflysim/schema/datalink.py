@@ -86,8 +86,18 @@ class DropCause(enum.StrEnum):
     """The addressee listens on another channel (a camp's own channel)."""
 
 
-LORA_BANDWIDTHS_HZ = (7_800.0, 10_400.0, 15_600.0, 20_800.0, 31_250.0, 41_700.0, 62_500.0, 125_000.0,
-                      250_000.0, 500_000.0)
+LORA_BANDWIDTHS_HZ = (
+    7_800.0,
+    10_400.0,
+    15_600.0,
+    20_800.0,
+    31_250.0,
+    41_700.0,
+    62_500.0,
+    125_000.0,
+    250_000.0,
+    500_000.0,
+)
 OFDM_RATES_BPS = (6e6, 9e6, 12e6, 18e6, 24e6, 36e6, 48e6, 54e6)
 
 
@@ -185,51 +195,51 @@ def sik_tdm_timing(air_rate_bps: float, max_window_ms: int = 131) -> dict[str, f
 RADIO_PRESETS: dict[RadioPreset, dict[str, Any]] = {
     RadioPreset.SIK_915: {
         # 3DR / Holybro SiK telemetry radio (HopeRF HM-TRP: Si1000 = Si4432 radio), SiK firmware defaults.
-        "frequency_hz": 915e6,            # the 915 MHz ISM band (SiK MIN_FREQ 915000 kHz)
+        "frequency_hz": 915e6,  # the 915 MHz ISM band (SiK MIN_FREQ 915000 kHz)
         "channel_spacing_hz": 500e3,
-        "tx_power_dbm": 20.0,             # SiK TXPOWER default 20 (100 mW)
+        "tx_power_dbm": 20.0,  # SiK TXPOWER default 20 (100 mW)
         "antenna": {"gain_dbi": 2.15, "pattern": "dipole"},  # the stock whip: a half-wave dipole
-        "noise_figure_db": 9.1,           # fitted: Si4432 sensitivity (BER 0.1 %): −108 dBm at 40, −104 at 100 kbps
+        "noise_figure_db": 9.1,  # fitted: Si4432 sensitivity (BER 0.1 %): −108 dBm at 40, −104 at 100 kbps
         "modulation": {"kind": "gfsk", "data_rate_bps": 64_000.0, "bandwidth_hz": 64_000.0},  # AIR_SPEED 64
-        "frame_overhead_bytes": 14,       # preamble 5, sync 2, header 2, length 1, TDM trailer 2, CRC 2
-        "max_frame_payload_bytes": 250,   # MAX_PACKET_LENGTH 252 − the 2-byte trailer
-        "detect_bytes": 2,                # a packet is seen (and can count as an rx error) once its sync word is
-        "queue_limit_bytes": 1850,        # the serial receive buffer (serial.c RX_BUFF_MAX)
+        "frame_overhead_bytes": 14,  # preamble 5, sync 2, header 2, length 1, TDM trailer 2, CRC 2
+        "max_frame_payload_bytes": 250,  # MAX_PACKET_LENGTH 252 − the 2-byte trailer
+        "detect_bytes": 2,  # a packet is seen (and can count as an rx error) once its sync word is
+        "queue_limit_bytes": 1850,  # the serial receive buffer (serial.c RX_BUFF_MAX)
         "base_latency_s": 0.0,
         "tdm": sik_tdm_timing(64_000.0),  # tdm.c at 64 kbps: 114 ms windows, 4.2 ms silences
-        "max_range_m": 40_000.0,          # beyond two-ray reach (25 km at PER 50 %, 2 m mast, UAV at 100 m) by 3σ
+        "max_range_m": 40_000.0,  # beyond two-ray reach (25 km at PER 50 %, 2 m mast, UAV at 100 m) by 3σ
     },
     RadioPreset.WIFI_MESH_2G4: {
         # An 802.11g/s mesh radio on 2.4 GHz channel 6; broadcasts at the 6 Mbps basic rate.
         "frequency_hz": 2.437e9,
-        "channel_spacing_hz": 25e6,       # channels 1, 6, 11 do not overlap
+        "channel_spacing_hz": 25e6,  # channels 1, 6, 11 do not overlap
         "tx_power_dbm": 20.0,
         "antenna": {"gain_dbi": 2.15, "pattern": "dipole"},
-        "noise_figure_db": 10.0,          # IEEE 802.11's sensitivity assumptions (NF 10 dB + 5 dB margin)
+        "noise_figure_db": 10.0,  # IEEE 802.11's sensitivity assumptions (NF 10 dB + 5 dB margin)
         "modulation": {"kind": "ofdm", "data_rate_bps": 6e6},
-        "frame_overhead_bytes": 64,       # MAC header 24, LLC/SNAP 8, FCS 4, IPv4 20, UDP 8
+        "frame_overhead_bytes": 64,  # MAC header 24, LLC/SNAP 8, FCS 4, IPv4 20, UDP 8
         "max_frame_payload_bytes": 1472,  # a 1500-byte MTU less IPv4 and UDP
         "detect_bytes": 0,
-        "queue_limit_bytes": 1_500_000,   # Linux txqueuelen 1000 frames of 1500 bytes
-        "base_latency_s": 95.5e-6,        # DIFS 28 µs + mean backoff 7.5 slots × 9 µs (ERP, short slot)
+        "queue_limit_bytes": 1_500_000,  # Linux txqueuelen 1000 frames of 1500 bytes
+        "base_latency_s": 95.5e-6,  # DIFS 28 µs + mean backoff 7.5 slots × 9 µs (ERP, short slot)
         "tdm": None,
-        "max_range_m": 5_000.0,           # beyond free-space reach (2.6 km at PER 50 %) by 2.9σ of shadowing
+        "max_range_m": 5_000.0,  # beyond free-space reach (2.6 km at PER 50 %) by 2.9σ of shadowing
     },
     RadioPreset.LORA_868: {
         # Semtech SX1276 at 868.1 MHz (EU868), LoRaWAN-style SF9 / 125 kHz / CR 4/5.
         "frequency_hz": 868.1e6,
-        "channel_spacing_hz": 200e3,      # EU868 868.1 / 868.3 / 868.5 MHz
-        "tx_power_dbm": 14.0,             # with 2.15 dBi: 16.15 dBm EIRP, the EU868 limit (LoRaWAN RP002)
+        "channel_spacing_hz": 200e3,  # EU868 868.1 / 868.3 / 868.5 MHz
+        "tx_power_dbm": 14.0,  # with 2.15 dBi: 16.15 dBm EIRP, the EU868 limit (LoRaWAN RP002)
         "antenna": {"gain_dbi": 2.15, "pattern": "dipole"},
-        "noise_figure_db": 6.0,           # Semtech AN1200.22: sensitivity = −174 + 10·log10(BW) + NF + SNR
+        "noise_figure_db": 6.0,  # Semtech AN1200.22: sensitivity = −174 + 10·log10(BW) + NF + SNR
         "modulation": {"kind": "lora", "spreading_factor": 9, "bandwidth_hz": 125_000.0, "coding_rate": 1},
-        "frame_overhead_bytes": 0,        # header and CRC are in the time-on-air formula
+        "frame_overhead_bytes": 0,  # header and CRC are in the time-on-air formula
         "max_frame_payload_bytes": 255,
         "detect_bytes": 0,
-        "queue_limit_bytes": 256,         # the SX1276 FIFO
+        "queue_limit_bytes": 256,  # the SX1276 FIFO
         "base_latency_s": 0.0,
         "tdm": None,
-        "max_range_m": 60_000.0,          # past the radio horizon of a UAV at 150 m over a 2 m mast (56 km)
+        "max_range_m": 60_000.0,  # past the radio horizon of a UAV at 150 m over a 2 m mast (56 km)
     },
 }
 """The radio presets. Where each number comes from is written next to it and in docs/datalink.md."""
@@ -287,8 +297,10 @@ class RadioSpec(Strict):
         except ValueError:
             names = ", ".join(p.value for p in RadioPreset)
             raise ValueError(f"unknown radio preset {data['preset']!r}; presets: {names}") from None
-        return {**_deep_merge(RADIO_PRESETS[preset], {k: v for k, v in data.items() if k != "preset"}),
-                "preset": preset}
+        return {
+            **_deep_merge(RADIO_PRESETS[preset], {k: v for k, v in data.items() if k != "preset"}),
+            "preset": preset,
+        }
 
     @field_validator("frequency_hz", "tx_power_dbm", "noise_figure_db", "max_range_m")
     @classmethod
@@ -298,7 +310,7 @@ class RadioSpec(Strict):
         return v
 
     @model_validator(mode="after")
-    def _consistent(self) -> "RadioSpec":
+    def _consistent(self) -> RadioSpec:
         if isinstance(self.modulation, OfdmSpec) and self.frequency_hz < 2e9 and self.modulation.erp_signal_extension:
             raise ValueError("erp_signal_extension is for 2.4 GHz (ERP-OFDM); set it false below 2 GHz")
         if self.detect_bytes > self.frame_overhead_bytes + self.max_frame_payload_bytes:
@@ -355,11 +367,12 @@ class InterUavSpec(Strict):
         return v
 
     @model_validator(mode="after")
-    def _no_tdm(self) -> "InterUavSpec":
+    def _no_tdm(self) -> InterUavSpec:
         for where, spec in [("radio", self.radio), *((f"group_radios.{g}", r) for g, r in self.group_radios.items())]:
             if spec.tdm is not None:
-                raise ValueError(f"{where}: tdm is the duplex of a radio pair (the ground link); "
-                                 "between UAVs give tdm: null")
+                raise ValueError(
+                    f"{where}: tdm is the duplex of a radio pair (the ground link); between UAVs give tdm: null"
+                )
         return self
 
 
@@ -407,7 +420,7 @@ class JammerSpec(Strict):
     end_s: float | None = Field(None, gt=0.0, le=1e7)
 
     @model_validator(mode="after")
-    def _one_kind(self) -> "JammerSpec":
+    def _one_kind(self) -> JammerSpec:
         zone = self.radius_m is not None or self.noise_rise_db is not None
         if (self.eirp_dbm is not None) == zone:
             raise ValueError("give either eirp_dbm (a transmitter) or radius_m with noise_rise_db (a zone)")
@@ -443,9 +456,11 @@ class DatalinkSpec(Strict):
     line_of_sight: LineOfSightSpec = LineOfSightSpec()
 
     @model_validator(mode="after")
-    def _unique_names(self) -> "DatalinkSpec":
-        for what, names in (("ground_stations", [s.name for s in self.ground_stations]),
-                            ("jammers", [j.name for j in self.jammers])):
+    def _unique_names(self) -> DatalinkSpec:
+        for what, names in (
+            ("ground_stations", [s.name for s in self.ground_stations]),
+            ("jammers", [j.name for j in self.jammers]),
+        ):
             dupes = sorted({n for n in names if names.count(n) > 1})
             if dupes:
                 raise ValueError(f"{what}: names must be unique, {dupes} repeat")
@@ -466,8 +481,10 @@ class DatalinkSpec(Strict):
         a channel but not a modulation, as ``path: message`` lines. ``group_camps``: group → camp."""
         groups = list(group_camps)
         problems = []
-        for where, table in (("inter_uav.group_radios", self.inter_uav.group_radios),
-                             ("ground_link.group_radios", self.ground_link.group_radios)):
+        for where, table in (
+            ("inter_uav.group_radios", self.inter_uav.group_radios),
+            ("ground_link.group_radios", self.ground_link.group_radios),
+        ):
             for name in table:
                 if name not in groups:
                     problems.append(f"datalink.{where}: {name!r} is not a group ({', '.join(groups)})")
@@ -477,8 +494,7 @@ class DatalinkSpec(Strict):
         for k, station in enumerate(self.ground_stations):
             for camp in station.camps or []:
                 if camp not in camps:
-                    problems.append(f"datalink.ground_stations[{k}].camps: {camp!r} is not a camp "
-                                    f"({', '.join(camps)})")
+                    problems.append(f"datalink.ground_stations[{k}].camps: {camp!r} is not a camp ({', '.join(camps)})")
         for camp in camps:
             if self.ground_stations and not any(s.camps is None or camp in s.camps for s in self.ground_stations):
                 problems.append(f"datalink.ground_stations: no station serves camp {camp!r}")
@@ -491,12 +507,17 @@ class DatalinkSpec(Strict):
                 first = on_air.setdefault(frequency_hz, (group, spec.modulation))
                 other = first[1]
                 # 802.11 receivers decode every rate; LoRa and GFSK receivers only their own settings
-                compatible = (other == spec.modulation if other.kind != ModulationKind.OFDM
-                              else spec.modulation.kind == ModulationKind.OFDM)
+                compatible = (
+                    other == spec.modulation
+                    if other.kind != ModulationKind.OFDM
+                    else spec.modulation.kind == ModulationKind.OFDM
+                )
                 if not compatible:
-                    problems.append(f"datalink.inter_uav: groups {first[0]!r} and {group!r} share the channel at "
-                                    f"{frequency_hz / 1e6:g} MHz but not a modulation their radios both decode; "
-                                    "give them the same modulation or separate channels")
+                    problems.append(
+                        f"datalink.inter_uav: groups {first[0]!r} and {group!r} share the channel at "
+                        f"{frequency_hz / 1e6:g} MHz but not a modulation their radios both decode; "
+                        "give them the same modulation or separate channels"
+                    )
         return problems
 
     def channel_of_camp(self, camps: list[str]) -> dict[str, int]:

@@ -63,11 +63,13 @@ class Px4Spec(Strict):
         return v
 
     @model_validator(mode="after")
-    def _stall_before_lost(self) -> "Px4Spec":
+    def _stall_before_lost(self) -> Px4Spec:
         if self.serial_port is not None and self.build_dir is not None:
-            raise ValueError("serial_port (HITL: PX4 runs on the flight controller) and build_dir (SITL) exclude "
-                             "each other")
+            raise ValueError(
+                "serial_port (HITL: PX4 runs on the flight controller) and build_dir (SITL) exclude each other"
+            )
         if self.stall_report_s >= self.lost_timeout_s:
-            raise ValueError(f"stall_report_s ({self.stall_report_s}) must be below lost_timeout_s "
-                             f"({self.lost_timeout_s})")
+            raise ValueError(
+                f"stall_report_s ({self.stall_report_s}) must be below lost_timeout_s ({self.lost_timeout_s})"
+            )
         return self

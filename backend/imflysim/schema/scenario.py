@@ -11,18 +11,18 @@ so the schema grows in one place. See docs/scenarios.md.
 from __future__ import annotations
 
 import re
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Annotated, Any, Literal
 
 from pydantic import Field, SecretStr, field_validator, model_validator
 
 from imflysim.schema.base import Strict as _Strict
-from imflysim.settings import check_distinct_tokens
 from imflysim.schema.camera import CameraSpec, check_cameras
 from imflysim.schema.datalink import DatalinkSpec
 from imflysim.schema.px4 import AutopilotKind, Px4Spec
 from imflysim.schema.sensors import EKF_MAX_GPS_LATENCY_S, GpsOutageZone, SensorsSpec
 from imflysim.schema.swarm import EngagementSpec, FormationSpec, OnboardSpec
+from imflysim.settings import check_distinct_tokens
 
 _COLOR = re.compile(r"^#[0-9a-fA-F]{6}$")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,47}$")
@@ -43,7 +43,7 @@ class Physics(_Strict):
     """Rate at which node states are sampled into snapshots (and crash checks run)."""
 
     @model_validator(mode="after")
-    def _divides(self) -> "Physics":
+    def _divides(self) -> Physics:
         ratio = self.rate_hz / self.snapshot_hz
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f"snapshot_hz ({self.snapshot_hz}) must divide rate_hz ({self.rate_hz})")
@@ -72,7 +72,7 @@ class Gusts(_Strict):
     interval_s: float = Field(20.0, gt=0.0, le=3600.0)
 
     @model_validator(mode="after")
-    def _fits(self) -> "Gusts":
+    def _fits(self) -> Gusts:
         if self.duration_s > self.interval_s:
             raise ValueError(f"duration_s ({self.duration_s}) must not exceed interval_s ({self.interval_s})")
         return self
@@ -96,16 +96,30 @@ WeatherPreset = Literal["calm", "breezy", "windy", "gusty", "storm"]
 WEATHER_PRESETS: dict[str, dict] = {
     # Beaufort scale at 10 m (WMO): 3 gentle breeze 3.4–5.4 m/s, 5 fresh breeze 8.0–10.7, 7 near gale 13.9–17.1
     "calm": {"wind": {"speed_mps": 0.0}, "turbulence": {"type": "none"}},
-    "breezy": {"wind": {"speed_mps": 4.0, "profile": {"type": "power_law"}},
-               "turbulence": {"type": "milspec", "severity": "light"}},
-    "windy": {"wind": {"speed_mps": 9.0, "profile": {"type": "power_law"}},
-              "turbulence": {"type": "milspec", "severity": "moderate"}},
-    "gusty": {"wind": {"speed_mps": 7.0, "profile": {"type": "power_law"},
-                       "gusts": {"amplitude_mps": 5.0, "duration_s": 3.0, "interval_s": 20.0}},
-              "turbulence": {"type": "milspec", "severity": "moderate"}},
-    "storm": {"wind": {"speed_mps": 15.0, "profile": {"type": "power_law"},
-                       "gusts": {"amplitude_mps": 10.0, "duration_s": 4.0, "interval_s": 15.0}},
-              "turbulence": {"type": "milspec", "severity": "severe"}},
+    "breezy": {
+        "wind": {"speed_mps": 4.0, "profile": {"type": "power_law"}},
+        "turbulence": {"type": "milspec", "severity": "light"},
+    },
+    "windy": {
+        "wind": {"speed_mps": 9.0, "profile": {"type": "power_law"}},
+        "turbulence": {"type": "milspec", "severity": "moderate"},
+    },
+    "gusty": {
+        "wind": {
+            "speed_mps": 7.0,
+            "profile": {"type": "power_law"},
+            "gusts": {"amplitude_mps": 5.0, "duration_s": 3.0, "interval_s": 20.0},
+        },
+        "turbulence": {"type": "milspec", "severity": "moderate"},
+    },
+    "storm": {
+        "wind": {
+            "speed_mps": 15.0,
+            "profile": {"type": "power_law"},
+            "gusts": {"amplitude_mps": 10.0, "duration_s": 4.0, "interval_s": 15.0},
+        },
+        "turbulence": {"type": "milspec", "severity": "severe"},
+    },
 }
 """What ``environment.weather`` sets at once: the wind (with its profile and gusts) and the turbulence. Fields
 given next to a preset override it (``weather: windy`` with ``wind: {from_deg: 270}`` blows from the west)."""
@@ -140,7 +154,7 @@ class TerrainSpec(_Strict):
     """Metres per unit of the file's values (a PNG's 0–255)."""
 
     @model_validator(mode="after")
-    def _one_source(self) -> "TerrainSpec":
+    def _one_source(self) -> TerrainSpec:
         if (self.file is None) == (self.grid is None):
             raise ValueError("give exactly one of file or grid")
         if self.grid is not None:
@@ -205,8 +219,9 @@ class Layout(_Strict):
     center: Offset = Offset()
 
 
-MissionCommand = Literal["takeoff", "waypoint", "loiter_unlim", "loiter_time", "loiter_turns", "rtl", "land",
-                         "change_speed", "jump", "delay"]
+MissionCommand = Literal[
+    "takeoff", "waypoint", "loiter_unlim", "loiter_time", "loiter_turns", "rtl", "land", "change_speed", "jump", "delay"
+]
 _NEEDS_POSITION = {"waypoint", "loiter_unlim", "loiter_time", "loiter_turns"}
 
 
@@ -238,7 +253,7 @@ class MissionItemSpec(_Strict):
     """jump: how many times (-1 forever)."""
 
     @model_validator(mode="after")
-    def _consistent(self) -> "MissionItemSpec":
+    def _consistent(self) -> MissionItemSpec:
         has_ll = self.lat_deg is not None or self.lon_deg is not None
         has_ne = self.north_m is not None or self.east_m is not None
         if has_ll and has_ne:
@@ -276,7 +291,7 @@ class MissionSpec(_Strict):
     """PX4 parameters set on every node of the group before the mission starts."""
 
     @model_validator(mode="after")
-    def _one_source(self) -> "MissionSpec":
+    def _one_source(self) -> MissionSpec:
         if (self.items is None) == (self.file is None):
             raise ValueError("give exactly one of items or file")
         if self.items is not None:
@@ -344,13 +359,15 @@ class NodeGroup(_Strict):
         return [f"{self.name}-{k + 1}" for k in range(self.count)] if self.count > 1 else [self.name]
 
     @model_validator(mode="after")
-    def _positions_match(self) -> "NodeGroup":
+    def _positions_match(self) -> NodeGroup:
         if self.positions is not None and len(self.positions) != self.count:
             raise ValueError(f"positions has {len(self.positions)} entries but count is {self.count}")
         serial = self.autopilot is AutopilotKind.PX4 and self.px4 is not None and self.px4.serial_port is not None
         if self.link == "hil" and not serial:
-            raise ValueError("link 'hil' needs autopilot: px4 with px4.serial_port (a flight controller in HITL "
-                             "mode, docs/px4.md); use 'sil'")
+            raise ValueError(
+                "link 'hil' needs autopilot: px4 with px4.serial_port (a flight controller in HITL "
+                "mode, docs/px4.md); use 'sil'"
+            )
         if serial and self.link != "hil":
             raise ValueError("px4.serial_port is HITL: set link: hil")
         if serial and self.count != 1:
@@ -358,20 +375,28 @@ class NodeGroup(_Strict):
         if self.mission is not None and self.autopilot is AutopilotKind.NONE:
             raise ValueError("a mission needs the autopilot (autopilot: none flies without one)")
         if self.mission is not None and self.autopilot is AutopilotKind.PX4:
-            raise ValueError("mission: a PX4 group gets its missions from a ground station over MAVLink "
-                             "(the console, QGroundControl, MAVSDK); leave the scenario's mission out")
+            raise ValueError(
+                "mission: a PX4 group gets its missions from a ground station over MAVLink "
+                "(the console, QGroundControl, MAVSDK); leave the scenario's mission out"
+            )
         if self.px4 is not None and self.autopilot is not AutopilotKind.PX4:
-            raise ValueError(f"px4: settings are given but autopilot is {self.autopilot.value!r}; "
-                             "set autopilot: px4 or drop the px4 block")
+            raise ValueError(
+                f"px4: settings are given but autopilot is {self.autopilot.value!r}; "
+                "set autopilot: px4 or drop the px4 block"
+            )
         if self.estimator == "ekf" and self.autopilot is AutopilotKind.BUILTIN:
             off = [name for name in ("gps", "imu", "baro", "mag") if not getattr(self.sensors, name).enabled]
             if off:
-                raise ValueError(f"estimator 'ekf' needs the GPS, IMU, barometer and magnetometer; "
-                                 f"sensors.{', sensors.'.join(off)} disabled (or set estimator: truth)")
+                raise ValueError(
+                    f"estimator 'ekf' needs the GPS, IMU, barometer and magnetometer; "
+                    f"sensors.{', sensors.'.join(off)} disabled (or set estimator: truth)"
+                )
             if self.sensors.gps.latency_s > EKF_MAX_GPS_LATENCY_S:
-                raise ValueError(f"sensors.gps.latency_s {self.sensors.gps.latency_s} s is longer than the EKF's "
-                                 f"delayed-state buffer compensates ({EKF_MAX_GPS_LATENCY_S} s); "
-                                 f"shorten it or set estimator: truth")
+                raise ValueError(
+                    f"sensors.gps.latency_s {self.sensors.gps.latency_s} s is longer than the EKF's "
+                    f"delayed-state buffer compensates ({EKF_MAX_GPS_LATENCY_S} s); "
+                    f"shorten it or set estimator: truth"
+                )
         ids = self.node_ids()
         if self.formation is not None:
             if self.count < 2:
@@ -386,8 +411,10 @@ class NodeGroup(_Strict):
         for k, failure in enumerate(self.sensors.failures):
             unknown = [n for n in failure.nodes or [] if n not in ids]
             if unknown:
-                raise ValueError(f"sensors.failures[{k}].nodes: {unknown} are not nodes of group {self.name!r} "
-                                 f"({ids[0]} … {ids[-1]})")
+                raise ValueError(
+                    f"sensors.failures[{k}].nodes: {unknown} are not nodes of group {self.name!r} "
+                    f"({ids[0]} … {ids[-1]})"
+                )
         return self
 
 
@@ -407,22 +434,30 @@ class Access(_Strict):
 
     def tokens(self) -> list[tuple[str, SecretStr]]:
         """Every token with the field that holds it (``operator_tokens.red``)."""
-        out = [(name, t) for name, t in (("admin_token", self.admin_token), ("observer_token", self.observer_token))
-               if t is not None]
+        out = [
+            (name, t)
+            for name, t in (("admin_token", self.admin_token), ("observer_token", self.observer_token))
+            if t is not None
+        ]
         out += [(f"operator_tokens.{camp}", t) for camp, t in self.operator_tokens.items()]
         out += [(f"observer_tokens.{camp}", t) for camp, t in self.observer_tokens.items()]
         return out
 
     def secret_data(self) -> dict:
         """The section as plain data with the tokens in clear (to carry it into an edited copy of the scenario)."""
+
         def clear(t: SecretStr | None) -> str | None:
             return None if t is None else t.get_secret_value()
-        return {"admin_token": clear(self.admin_token), "observer_token": clear(self.observer_token),
-                "operator_tokens": {c: clear(t) for c, t in self.operator_tokens.items()},
-                "observer_tokens": {c: clear(t) for c, t in self.observer_tokens.items()}}
+
+        return {
+            "admin_token": clear(self.admin_token),
+            "observer_token": clear(self.observer_token),
+            "operator_tokens": {c: clear(t) for c, t in self.operator_tokens.items()},
+            "observer_tokens": {c: clear(t) for c, t in self.observer_tokens.items()},
+        }
 
     @model_validator(mode="after")
-    def _distinct(self) -> "Access":
+    def _distinct(self) -> Access:
         check_distinct_tokens(self.tokens())
         return self
 
@@ -455,12 +490,14 @@ class MavlinkSigning(_Strict):
 
     def secret_data(self) -> dict:
         """The section as plain data with the keys in clear (to carry it into an edited copy of the scenario)."""
-        clear = {table: {n: k.get_secret_value() for n, k in getattr(self, table).items()}
-                 for table in ("camps", "groups", "nodes")}
+        clear = {
+            table: {n: k.get_secret_value() for n, k in getattr(self, table).items()}
+            for table in ("camps", "groups", "nodes")
+        }
         return {"key": None if self.key is None else self.key.get_secret_value(), **clear}
 
     @model_validator(mode="after")
-    def _not_blank(self) -> "MavlinkSigning":
+    def _not_blank(self) -> MavlinkSigning:
         for name, key in self.keys():
             if not key.get_secret_value().strip():  # never the key itself in a message
                 raise ValueError(f"{name} is empty: give 64 hex digits or a passphrase, or leave it out")
@@ -472,7 +509,7 @@ class Scenario(_Strict):
     description: str = ""
     seed: int = Field(0, ge=0, le=2**31 - 1)
     origin: Origin
-    start_time: datetime = datetime(2025, 6, 1, 10, 0, tzinfo=timezone.utc)
+    start_time: datetime = datetime(2025, 6, 1, 10, 0, tzinfo=UTC)
     """Simulated wall-clock time at t = 0 (UTC); used by sensors (sun, geomagnetism)."""
     physics: Physics = Physics()
     environment: EnvironmentSpec = EnvironmentSpec()
@@ -493,17 +530,18 @@ class Scenario(_Strict):
     @classmethod
     def _sensors_belong_to_groups(cls, v: Any) -> None:
         if v is not None:
-            raise ValueError("sensors are configured per node group: move this block to groups[i].sensors "
-                             "(docs/sensors.md)")
+            raise ValueError(
+                "sensors are configured per node group: move this block to groups[i].sensors (docs/sensors.md)"
+            )
         return None
 
     @field_validator("start_time")
     @classmethod
     def _utc(cls, v: datetime) -> datetime:
-        return v if v.tzinfo else v.replace(tzinfo=timezone.utc)
+        return v if v.tzinfo else v.replace(tzinfo=UTC)
 
     @model_validator(mode="after")
-    def _references(self) -> "Scenario":
+    def _references(self) -> Scenario:
         camps = [c.name for c in self.camps]
         if len(set(camps)) != len(camps):
             raise ValueError(f"camp names must be unique: {camps}")
@@ -531,8 +569,7 @@ class Scenario(_Strict):
             for table, known in names.items():
                 unknown = sorted(set(getattr(self.mavlink_signing, table)) - set(known))
                 if unknown:
-                    raise ValueError(f"mavlink_signing.{table} names {unknown}, which are not {table} of this "
-                                     f"scenario")
+                    raise ValueError(f"mavlink_signing.{table} names {unknown}, which are not {table} of this scenario")
         if self.datalink is not None:
             problems = self.datalink.check_references(camps, {g.name: g.camp for g in self.groups})
             if problems:

@@ -79,19 +79,23 @@ class GpsLossSpec(Strict):
     loss_in_bad: float = Field(1.0, ge=0.0, le=1.0)
 
     @model_validator(mode="after")
-    def _reachable(self) -> "GpsLossSpec":
+    def _reachable(self) -> GpsLossSpec:
         if self.rate == 0.0:
             return self
         if self.loss_in_bad <= self.loss_in_good:
             raise ValueError(f"loss_in_bad ({self.loss_in_bad}) must exceed loss_in_good ({self.loss_in_good})")
         if not self.loss_in_good <= self.rate <= self.loss_in_bad:
-            raise ValueError(f"rate {self.rate} must lie between loss_in_good ({self.loss_in_good}) "
-                             f"and loss_in_bad ({self.loss_in_bad})")
+            raise ValueError(
+                f"rate {self.rate} must lie between loss_in_good ({self.loss_in_good}) "
+                f"and loss_in_bad ({self.loss_in_bad})"
+            )
         p_bad = self.bad_fraction
         if self.good_to_bad_probability > 1.0:
-            raise ValueError(f"rate {self.rate} with mean_burst_samples {self.mean_burst_samples} needs the channel "
-                             f"Bad {p_bad:.0%} of the time with bursts that short: make mean_burst_samples at least "
-                             f"{p_bad / (1.0 - p_bad):.3g}")
+            raise ValueError(
+                f"rate {self.rate} with mean_burst_samples {self.mean_burst_samples} needs the channel "
+                f"Bad {p_bad:.0%} of the time with bursts that short: make mean_burst_samples at least "
+                f"{p_bad / (1.0 - p_bad):.3g}"
+            )
         return self
 
     @property
@@ -211,18 +215,24 @@ class MagSpec(Strict):
     hard_iron_gauss: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """Constant body-frame offset from magnetised parts near the sensor (vehicle dependent)."""
     soft_iron: tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]] = (
-        (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+        (1.0, 0.0, 0.0),
+        (0.0, 1.0, 0.0),
+        (0.0, 0.0, 1.0),
+    )
     """3 × 3 matrix applied to the body-frame field (vehicle dependent; identity = none)."""
     range_gauss: float = Field(8.0, gt=0.0, le=100.0)
     """Full scale ±8 G."""
 
     @model_validator(mode="after")
-    def _invertible(self) -> "MagSpec":
+    def _invertible(self) -> MagSpec:
         if not all(math.isfinite(v) for v in (*self.hard_iron_gauss, *(x for row in self.soft_iron for x in row))):
             raise ValueError("hard_iron_gauss and soft_iron must be finite numbers")
         a = self.soft_iron
-        det = (a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
-               + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]))
+        det = (
+            a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
+            - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+            + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
+        )
         if abs(det) < 1e-6:
             raise ValueError(f"soft_iron must be invertible (its determinant is {det:.3g})")
         return self
@@ -259,7 +269,7 @@ class RangefinderSpec(Strict):
     """Range 0–40 m (70 % reflective target)."""
 
     @model_validator(mode="after")
-    def _ordered(self) -> "RangefinderSpec":
+    def _ordered(self) -> RangefinderSpec:
         if self.min_range_m >= self.max_range_m:
             raise ValueError(f"min_range_m ({self.min_range_m}) must be below max_range_m ({self.max_range_m})")
         return self
@@ -281,7 +291,7 @@ class SensorFailureSpec(Strict):
     """``noise_burst``: what the noise is multiplied by."""
 
     @model_validator(mode="after")
-    def _fits_kind(self) -> "SensorFailureSpec":
+    def _fits_kind(self) -> SensorFailureSpec:
         axes, unit = BIAS_AXES[self.sensor]
         if self.kind == FailureKind.BIAS_STEP:
             if self.bias is None:
@@ -324,7 +334,7 @@ class ZonePoint(Strict):
     lon_deg: float | None = Field(None, ge=-180.0, le=180.0)
 
     @model_validator(mode="after")
-    def _one_pair(self) -> "ZonePoint":
+    def _one_pair(self) -> ZonePoint:
         ne = (self.north_m is not None, self.east_m is not None)
         ll = (self.lat_deg is not None, self.lon_deg is not None)
         if any(ne) and any(ll):
@@ -365,7 +375,7 @@ class GpsOutageZone(Strict):
     """Whether the band is above the terrain (``agl``) or above mean sea level (``amsl``)."""
 
     @model_validator(mode="after")
-    def _one_shape(self) -> "GpsOutageZone":
+    def _one_shape(self) -> GpsOutageZone:
         if (self.circle is None) == (self.polygon is None):
             raise ValueError("give exactly one of circle or polygon")
         if self.polygon is not None and len(self.polygon) < 3:

@@ -71,7 +71,7 @@ class OnboardSpec(Strict):
         return v
 
     @model_validator(mode="after")
-    def _loads(self) -> "OnboardSpec":
+    def _loads(self) -> OnboardSpec:
         """The class imports, is an ``OnboardAlgorithm`` and takes ``config`` (``swarm/algorithm.py``)."""
         from imflysim.swarm.algorithm import OnboardLoadError, load_algorithm, validate_config
 
@@ -121,7 +121,7 @@ class ShapeSpec(Strict):
     """Shape ``user``: one slot per node, the leader's first (at the origin)."""
 
     @model_validator(mode="after")
-    def _user_slots(self) -> "ShapeSpec":
+    def _user_slots(self) -> ShapeSpec:
         if (self.shape == FormationShape.USER) != (self.slots is not None):
             raise ValueError("slots go with shape 'user' (and shape 'user' needs slots)")
         if self.slots:
@@ -143,7 +143,7 @@ class FormationChange(Strict):
     """Shape ``user``: one slot per node, the leader's first (at the origin)."""
 
     @model_validator(mode="after")
-    def _user_slots(self) -> "FormationChange":
+    def _user_slots(self) -> FormationChange:
         if self.slots is not None and self.shape != FormationShape.USER:
             raise ValueError("slots go with shape 'user'")
         if self.shape == FormationShape.USER and self.slots is None:
@@ -169,7 +169,7 @@ class FormationSpec(ShapeSpec):
     """Shape changes at set times, in order."""
 
     @model_validator(mode="after")
-    def _changes_in_order(self) -> "FormationSpec":
+    def _changes_in_order(self) -> FormationSpec:
         times = [c.at_s for c in self.changes]
         if times != sorted(times):
             raise ValueError(f"changes must be in time order, not at {times} s")
@@ -208,7 +208,7 @@ class WeaponSpec(Strict):
     """Shots per node."""
 
     @model_validator(mode="after")
-    def _ranges(self) -> "WeaponSpec":
+    def _ranges(self) -> WeaponSpec:
         if self.min_range_m >= self.range_m:
             raise ValueError(f"min_range_m ({self.min_range_m}) must be below range_m ({self.range_m})")
         return self

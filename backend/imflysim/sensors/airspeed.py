@@ -58,8 +58,9 @@ class AirspeedModel(PeriodicSensor):
             white = white * table.noise_factor
             offset = offset + table.bias[:, 0]
         tas = truth.true_airspeed_mps
-        dp = np.minimum(np.maximum(0.5 * truth.air_density_kgpm3 * tas * tas + offset + white, -spec.range_pa),
-                        spec.range_pa)
+        dp = np.minimum(
+            np.maximum(0.5 * truth.air_density_kgpm3 * tas * tas + offset + white, -spec.range_pa), spec.range_pa
+        )
         dp, times, fresh = hold_failed(table, dp, self.latest.diff_pressure_pa, truth.time_s, self.latest.time_s)
         ias = np.sqrt(2.0 * np.maximum(dp, 0.0) / SEA_LEVEL_DENSITY_KGPM3)
         self.latest = AirspeedSample(read_only(times), read_only(dp), read_only(ias), read_only(fresh))

@@ -48,7 +48,8 @@ def standard_pressure_pa(alt_m):
     """ICAO standard-atmosphere static pressure at a pressure altitude (inverse of the above)."""
     h = np.asarray(alt_m, dtype=float)
     low = ISA_SEA_LEVEL_PRESSURE_PA * (1.0 - ISA_LAPSE_RATE_K_PER_M * h / ISA_SEA_LEVEL_TEMPERATURE_K) ** (
-        1.0 / _EXPONENT)
+        1.0 / _EXPONENT
+    )
     high = _P_TROPOPAUSE_PA * np.exp(-_G0 * (h - ISA_TROPOPAUSE_M) / (_R_AIR * _T_TROPOPAUSE_K))
     return np.where(h <= ISA_TROPOPAUSE_M, low, high)
 
@@ -75,14 +76,13 @@ class BaroModel(PeriodicSensor):
         self.bias_pa = spec.turn_on_bias_sigma_pa * draws[:, 0]
         """Turn-on offset plus the drift so far."""
         self.temperature_offset_c = spec.temperature_offset_sigma_c * draws[:, 1]
-        self.latest = BaroSample(nan_rows(n), nan_rows(n), nan_rows(n), nan_rows(n),
-                                 read_only(np.zeros(n, dtype=bool)))
+        self.latest = BaroSample(nan_rows(n), nan_rows(n), nan_rows(n), nan_rows(n), read_only(np.zeros(n, dtype=bool)))
 
     def step(self, truth: GroundTruth) -> BaroSample:
         dt = self.due(truth.time_s)
         if dt is None:
             return self.latest
-        spec, n = self.spec, self.count
+        spec = self.spec
         normal = self.noise.normals()
         self.bias_pa = self.bias_pa + spec.bias_random_walk_pa_per_sqrt_s * np.sqrt(dt) * normal[:, 1]
         table = self.failures[SensorName.BARO]
@@ -97,6 +97,11 @@ class BaroModel(PeriodicSensor):
         if table.active:
             temperature, _, _ = hold_failed(table, temperature, previous.temperature_c, truth.time_s, previous.time_s)
         pressure, times, fresh = hold_failed(table, pressure, previous.pressure_pa, truth.time_s, previous.time_s)
-        self.latest = BaroSample(read_only(times), read_only(pressure), read_only(temperature),
-                                 read_only(pressure_altitude_m(pressure)), read_only(fresh))
+        self.latest = BaroSample(
+            read_only(times),
+            read_only(pressure),
+            read_only(temperature),
+            read_only(pressure_altitude_m(pressure)),
+            read_only(fresh),
+        )
         return self.latest

@@ -51,8 +51,15 @@ def row_value(value) -> object:
 class PeriodicSensor:
     """Base of the sensor models: clock, failure channels and generator of one group."""
 
-    def __init__(self, node_seeds: Sequence[int], rate_hz: float, channels: Sequence[SensorName], stream: str,
-                 normals_per_sample: int, uniforms_per_sample: int = 0):
+    def __init__(
+        self,
+        node_seeds: Sequence[int],
+        rate_hz: float,
+        channels: Sequence[SensorName],
+        stream: str,
+        normals_per_sample: int,
+        uniforms_per_sample: int = 0,
+    ):
         if not node_seeds:
             raise ValueError(f"a {stream} model needs at least one vehicle")
         if not (rate_hz > 0 and math.isfinite(rate_hz)):
@@ -94,8 +101,9 @@ class PeriodicSensor:
         return dt
 
 
-def hold_failed(table: FailureTable, values: np.ndarray, previous: np.ndarray, time_s: float,
-                previous_time_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def hold_failed(
+    table: FailureTable, values: np.ndarray, previous: np.ndarray, time_s: float, previous_time_s: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Apply a channel's stop and freeze to fresh ``values`` (bias and noise factor are the
     model's to apply): stopped rows keep their previous value and time, frozen rows their
     previous value with the new time. Returns ``(values, time_s per row, fresh rows)``."""

@@ -36,13 +36,19 @@ class FailureCommand:
         return self.start_s + self.duration_s
 
     @classmethod
-    def from_spec(cls, spec: SensorFailureSpec, node_ids: list[str]) -> "FailureCommand":
+    def from_spec(cls, spec: SensorFailureSpec, node_ids: list[str]) -> FailureCommand:
         """The command of a scenario schedule entry (``nodes`` are ids of the group ``node_ids``)."""
         names = spec.nodes if spec.nodes is not None else node_ids
         rows = tuple(node_ids.index(n) for n in names)
-        return cls(sensor=spec.sensor, kind=spec.kind, rows=rows, start_s=spec.at_s,
-                   duration_s=math.inf if spec.duration_s is None else spec.duration_s,
-                   bias=tuple(spec.bias or ()), noise_factor=1.0 if spec.noise_factor is None else spec.noise_factor)
+        return cls(
+            sensor=spec.sensor,
+            kind=spec.kind,
+            rows=rows,
+            start_s=spec.at_s,
+            duration_s=math.inf if spec.duration_s is None else spec.duration_s,
+            bias=tuple(spec.bias or ()),
+            noise_factor=1.0 if spec.noise_factor is None else spec.noise_factor,
+        )
 
 
 class FailureTable:
@@ -121,5 +127,10 @@ class FailureTable:
 
 def _without_rows(command: FailureCommand, rows: set[int]) -> FailureCommand:
     kept = tuple(r for r in command.rows if r not in rows)
-    return command if len(kept) == len(command.rows) else FailureCommand(
-        command.sensor, command.kind, kept, command.start_s, command.duration_s, command.bias, command.noise_factor)
+    return (
+        command
+        if len(kept) == len(command.rows)
+        else FailureCommand(
+            command.sensor, command.kind, kept, command.start_s, command.duration_s, command.bias, command.noise_factor
+        )
+    )

@@ -15,7 +15,7 @@ changes the field by parts in a million).
 from __future__ import annotations
 
 import functools
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 import numpy as np
 import ppigrf
@@ -29,7 +29,7 @@ _MAX_GRID_LAT_DEG = 89.5
 
 
 def _naive_utc(date: datetime) -> datetime:
-    return date.astimezone(timezone.utc).replace(tzinfo=None) if date.tzinfo else date
+    return date.astimezone(UTC).replace(tzinfo=None) if date.tzinfo else date
 
 
 def igrf_ned_nt(lat_deg, lon_deg, alt_m, date: datetime) -> np.ndarray:
@@ -71,8 +71,14 @@ class GeomagneticGrid:
         fi = (lat - self.lats_deg[0]) / GRID_SPACING_DEG
         fj = (dlon - self.dlons_deg[0]) / GRID_SPACING_DEG
         nlat, nlon, nalt = self.shape
-        inside = (fi >= 0) & (fi <= nlat - 1) & (fj >= 0) & (fj <= nlon - 1) & (alt >= self.alts_m[0]) & (
-            alt <= self.alts_m[-1])
+        inside = (
+            (fi >= 0)
+            & (fi <= nlat - 1)
+            & (fj >= 0)
+            & (fj <= nlon - 1)
+            & (alt >= self.alts_m[0])
+            & (alt <= self.alts_m[-1])
+        )
         i = np.clip(np.floor(fi), 0, nlat - 2).astype(np.intp)
         j = np.clip(np.floor(fj), 0, nlon - 2).astype(np.intp)
         k = np.clip(np.searchsorted(self.alts_m, alt, side="right") - 1, 0, nalt - 2)

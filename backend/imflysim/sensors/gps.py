@@ -64,9 +64,22 @@ class GpsSample:
     """Rows delivered when this sample was made (a step with nothing new returns the same object)."""
 
     def row(self, i: int) -> dict:
-        return {k: row_value(getattr(self, k)[i]) for k in (
-            "time_s", "lat_deg", "lon_deg", "alt_amsl_m", "vel_ned_mps", "fix_type", "satellites", "eph_m", "epv_m",
-            "hdop", "vdop")}
+        return {
+            k: row_value(getattr(self, k)[i])
+            for k in (
+                "time_s",
+                "lat_deg",
+                "lon_deg",
+                "alt_amsl_m",
+                "vel_ned_mps",
+                "fix_type",
+                "satellites",
+                "eph_m",
+                "epv_m",
+                "hdop",
+                "vdop",
+            )
+        }
 
 
 @dataclass(frozen=True)
@@ -79,16 +92,31 @@ class _Fix:
     """Rows whose message the channel does not lose."""
 
 
-_FIELDS = ("lat_deg", "lon_deg", "alt_amsl_m", "vel_ned_mps", "fix_type", "satellites", "eph_m", "epv_m", "hdop",
-           "vdop")
+_FIELDS = (
+    "lat_deg",
+    "lon_deg",
+    "alt_amsl_m",
+    "vel_ned_mps",
+    "fix_type",
+    "satellites",
+    "eph_m",
+    "epv_m",
+    "hdop",
+    "vdop",
+)
 
 
 class GpsModel(PeriodicSensor):
     """GPS receivers of ``len(node_seeds)`` vehicles; :meth:`step` with every physics (or
     snapshot) step's ground truth, at least as often as ``rate_hz``."""
 
-    def __init__(self, spec: GpsSpec, node_seeds: Sequence[int], zones: Sequence[GpsOutageZone] = (),
-                 origin: tuple[float, float, float] | None = None):
+    def __init__(
+        self,
+        spec: GpsSpec,
+        node_seeds: Sequence[int],
+        zones: Sequence[GpsOutageZone] = (),
+        origin: tuple[float, float, float] | None = None,
+    ):
         super().__init__(node_seeds, spec.rate_hz, (SensorName.GPS,), "gps", 6, 2)
         if zones and origin is None:
             raise ValueError("GPS outage zones need the scenario origin")
@@ -99,8 +127,9 @@ class GpsModel(PeriodicSensor):
         self.error_ned_m = normal * np.array([spec.horizontal_sigma_m, spec.horizontal_sigma_m, spec.vertical_sigma_m])
         """The Gauss–Markov position errors (started in their stationary distribution)."""
         self._sigma = np.array([spec.horizontal_sigma_m, spec.horizontal_sigma_m, spec.vertical_sigma_m])
-        self._tau = np.array([spec.horizontal_time_constant_s, spec.horizontal_time_constant_s,
-                              spec.vertical_time_constant_s])
+        self._tau = np.array(
+            [spec.horizontal_time_constant_s, spec.horizontal_time_constant_s, spec.vertical_time_constant_s]
+        )
         loss = spec.loss
         self._p_good_to_bad = loss.good_to_bad_probability
         self._p_bad_to_good = loss.bad_to_good_probability
@@ -109,10 +138,19 @@ class GpsModel(PeriodicSensor):
         """Gilbert–Elliott state of each vehicle's channel (started stationary)."""
         self.delay_line: collections.deque[_Fix] = collections.deque()
         self.latest = GpsSample(
-            time_s=nan_rows(n), lat_deg=nan_rows(n), lon_deg=nan_rows(n), alt_amsl_m=nan_rows(n),
-            vel_ned_mps=nan_rows(n, 3), fix_type=read_only(np.zeros(n, dtype=np.int8)),
-            satellites=read_only(np.zeros(n, dtype=np.int16)), eph_m=nan_rows(n), epv_m=nan_rows(n),
-            hdop=nan_rows(n), vdop=nan_rows(n), fresh=read_only(np.zeros(n, dtype=bool)))
+            time_s=nan_rows(n),
+            lat_deg=nan_rows(n),
+            lon_deg=nan_rows(n),
+            alt_amsl_m=nan_rows(n),
+            vel_ned_mps=nan_rows(n, 3),
+            fix_type=read_only(np.zeros(n, dtype=np.int8)),
+            satellites=read_only(np.zeros(n, dtype=np.int16)),
+            eph_m=nan_rows(n),
+            epv_m=nan_rows(n),
+            hdop=nan_rows(n),
+            vdop=nan_rows(n),
+            fresh=read_only(np.zeros(n, dtype=bool)),
+        )
 
     def step(self, truth: GroundTruth) -> GpsSample:
         """Measure if an epoch is due, deliver what has waited ``latency_s``; the latest fixes."""
@@ -140,8 +178,9 @@ class GpsModel(PeriodicSensor):
                 values[k] = np.where(mask, fix.values[k], values[k])
             times = np.where(rows, now, times)
             fresh |= rows
-        self.latest = GpsSample(time_s=read_only(times), fresh=read_only(fresh),
-                                **{k: read_only(v) for k, v in values.items()})
+        self.latest = GpsSample(
+            time_s=read_only(times), fresh=read_only(fresh), **{k: read_only(v) for k, v in values.items()}
+        )
         return self.latest
 
     def _measure(self, truth: GroundTruth, dt_s: float) -> _Fix:
@@ -156,16 +195,22 @@ class GpsModel(PeriodicSensor):
             factor = table.noise_factor
             error = error * factor[:, None] + table.bias
             vel_noise = vel_noise * factor[:, None]
-        lat, lon, alt = ned_offset_to_geodetic(error[:, 0], error[:, 1], error[:, 2], truth.lat_deg, truth.lon_deg,
-                                               truth.alt_amsl_m)
+        lat, lon, alt = ned_offset_to_geodetic(
+            error[:, 0], error[:, 1], error[:, 2], truth.lat_deg, truth.lon_deg, truth.alt_amsl_m
+        )
         eph = spec.horizontal_sigma_m * factor
         epv = spec.vertical_sigma_m * factor
         values = {
-            "lat_deg": np.asarray(lat, dtype=float), "lon_deg": np.asarray(lon, dtype=float),
-            "alt_amsl_m": np.asarray(alt, dtype=float), "vel_ned_mps": truth.vel_ned_mps + vel_noise,
+            "lat_deg": np.asarray(lat, dtype=float),
+            "lon_deg": np.asarray(lon, dtype=float),
+            "alt_amsl_m": np.asarray(alt, dtype=float),
+            "vel_ned_mps": truth.vel_ned_mps + vel_noise,
             "fix_type": np.full(n, GpsFixType.FIX_3D, dtype=np.int8),
             "satellites": np.full(n, spec.satellites, dtype=np.int16),
-            "eph_m": eph, "epv_m": epv, "hdop": eph / spec.uere_m, "vdop": epv / spec.uere_m,
+            "eph_m": eph,
+            "epv_m": epv,
+            "hdop": eph / spec.uere_m,
+            "vdop": epv / spec.uere_m,
         }
         if self.zones is not None:
             no_fix = self.zones.contains(truth.lat_deg, truth.lon_deg, truth.alt_amsl_m, truth.alt_agl_m)
@@ -180,4 +225,3 @@ class GpsModel(PeriodicSensor):
         lost = uniform[:, 0] < np.where(bad, self._loss_in[1], self._loss_in[0])
         self.channel_bad = np.where(bad, uniform[:, 1] >= self._p_bad_to_good, uniform[:, 1] < self._p_good_to_bad)
         return _Fix(deliver_s=truth.time_s + spec.latency_s, values=values, delivered=~lost)
-

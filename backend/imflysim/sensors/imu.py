@@ -38,9 +38,13 @@ class ImuSample:
 
     def row(self, i: int) -> dict:
         times = [t for t in (self.accel_time_s[i], self.gyro_time_s[i]) if not np.isnan(t)]
-        return {"time_s": max(times) if times else None, "accel_time_s": row_value(self.accel_time_s[i]),
-                "gyro_time_s": row_value(self.gyro_time_s[i]), "accel_body_mps2": row_value(self.accel_body_mps2[i]),
-                "gyro_body_radps": row_value(self.gyro_body_radps[i])}
+        return {
+            "time_s": max(times) if times else None,
+            "accel_time_s": row_value(self.accel_time_s[i]),
+            "gyro_time_s": row_value(self.gyro_time_s[i]),
+            "accel_body_mps2": row_value(self.accel_body_mps2[i]),
+            "gyro_body_radps": row_value(self.gyro_body_radps[i]),
+        }
 
 
 @dataclass(frozen=True)
@@ -71,14 +75,24 @@ class ImuModel(PeriodicSensor):
         """(n, 6) accel (m/s²) and gyro (rad/s) biases: turn-on plus the random walk so far."""
         self.scale = 1.0 + np.repeat([a.scale_factor_sigma, g.scale_factor_sigma], 3) * draws[:, 6:12]
         """(n, 6) per-axis ``1 + scale factor error`` (fixed)."""
-        self._white = np.repeat([white_sigma(a.noise_density_mps2_per_sqrt_hz, self.rate_hz),
-                                 white_sigma(g.noise_density_radps_per_sqrt_hz, self.rate_hz)], 3)
+        self._white = np.repeat(
+            [
+                white_sigma(a.noise_density_mps2_per_sqrt_hz, self.rate_hz),
+                white_sigma(g.noise_density_radps_per_sqrt_hz, self.rate_hz),
+            ],
+            3,
+        )
         self._walk = np.repeat([a.bias_random_walk_mps3_per_sqrt_hz, g.bias_random_walk_radps2_per_sqrt_hz], 3)
         self._full_scale = np.repeat([a.range_mps2, g.range_radps], 3)
         self._truth = np.empty((n, 6))
-        self.latest = ImuSample(accel_time_s=nan_rows(n), accel_body_mps2=nan_rows(n, 3), gyro_time_s=nan_rows(n),
-                                gyro_body_radps=nan_rows(n, 3), accel_fresh=read_only(np.zeros(n, dtype=bool)),
-                                gyro_fresh=read_only(np.zeros(n, dtype=bool)))
+        self.latest = ImuSample(
+            accel_time_s=nan_rows(n),
+            accel_body_mps2=nan_rows(n, 3),
+            gyro_time_s=nan_rows(n),
+            gyro_body_radps=nan_rows(n, 3),
+            accel_fresh=read_only(np.zeros(n, dtype=bool)),
+            gyro_fresh=read_only(np.zeros(n, dtype=bool)),
+        )
         self._all_fresh = read_only(np.ones(n, dtype=bool))
 
     @property
@@ -89,8 +103,9 @@ class ImuModel(PeriodicSensor):
     def gyro_bias_radps(self) -> np.ndarray:
         return self.bias[:, 3:6]
 
-    def step_frames(self, times_s, specific_force_mps2: np.ndarray, rates_radps: np.ndarray
-                    ) -> tuple[ImuSample, np.ndarray, np.ndarray]:
+    def step_frames(
+        self, times_s, specific_force_mps2: np.ndarray, rates_radps: np.ndarray
+    ) -> tuple[ImuSample, np.ndarray, np.ndarray]:
         """Step through ``len(times_s)`` physics frames at once (truth ``(frames, n, 3)`` each): the
         shard's way, one call per snapshot. Returns the latest sample and the delta velocity and
         delta angle (``(n, 3)``, body) of the samples taken: each output times the sample period."""
@@ -122,13 +137,20 @@ class ImuModel(PeriodicSensor):
         value = np.minimum(np.maximum(self.scale * true_value + bias + self._white * normal[:, :, 0:6], -full), full)
         last = value[-1]
         t = np.full(n, float(times_s[due[-1]]))
-        self.latest = ImuSample(read_only(t), read_only(last[:, 0:3].copy()), read_only(t.copy()),
-                                read_only(last[:, 3:6].copy()), self._all_fresh, self._all_fresh)
+        self.latest = ImuSample(
+            read_only(t),
+            read_only(last[:, 0:3].copy()),
+            read_only(t.copy()),
+            read_only(last[:, 3:6].copy()),
+            self._all_fresh,
+            self._all_fresh,
+        )
         total = value.sum(axis=0) * self.period_s
         return self.latest, total[:, 0:3], total[:, 3:6]
 
-    def _sample(self, time_s: float, dt: float, specific_force: np.ndarray, rates: np.ndarray,
-                normal: np.ndarray) -> None:
+    def _sample(
+        self, time_s: float, dt: float, specific_force: np.ndarray, rates: np.ndarray, normal: np.ndarray
+    ) -> None:
         truth = _FrameTruth(time_s, specific_force, rates)
         self._step_with(truth, dt, normal)
 
@@ -148,8 +170,13 @@ class ImuModel(PeriodicSensor):
         accel_table, gyro_table = self.failures[SensorName.ACCEL], self.failures[SensorName.GYRO]
         failing = accel_table.active or gyro_table.active
         if failing:
-            factor = np.concatenate([np.repeat(accel_table.noise_factor[:, None], 3, axis=1),
-                                     np.repeat(gyro_table.noise_factor[:, None], 3, axis=1)], axis=1)
+            factor = np.concatenate(
+                [
+                    np.repeat(accel_table.noise_factor[:, None], 3, axis=1),
+                    np.repeat(gyro_table.noise_factor[:, None], 3, axis=1),
+                ],
+                axis=1,
+            )
             white = white * factor
             bias = bias + np.concatenate([accel_table.bias, gyro_table.bias], axis=1)
         full = self._full_scale
@@ -158,13 +185,21 @@ class ImuModel(PeriodicSensor):
         now = truth.time_s
         if failing:
             previous = self.latest
-            accel, accel_t, accel_fresh = hold_failed(accel_table, accel, previous.accel_body_mps2, now,
-                                                      previous.accel_time_s)
-            gyro, gyro_t, gyro_fresh = hold_failed(gyro_table, gyro, previous.gyro_body_radps, now,
-                                                   previous.gyro_time_s)
+            accel, accel_t, accel_fresh = hold_failed(
+                accel_table, accel, previous.accel_body_mps2, now, previous.accel_time_s
+            )
+            gyro, gyro_t, gyro_fresh = hold_failed(
+                gyro_table, gyro, previous.gyro_body_radps, now, previous.gyro_time_s
+            )
         else:
             accel_t = gyro_t = np.full(self.count, now)
             accel_fresh = gyro_fresh = self._all_fresh
-        self.latest = ImuSample(read_only(accel_t), read_only(accel), read_only(gyro_t), read_only(gyro),
-                                read_only(accel_fresh), read_only(gyro_fresh))
+        self.latest = ImuSample(
+            read_only(accel_t),
+            read_only(accel),
+            read_only(gyro_t),
+            read_only(gyro),
+            read_only(accel_fresh),
+            read_only(gyro_fresh),
+        )
         return self.latest

@@ -80,7 +80,8 @@ class MagModel(PeriodicSensor):
             reading = reading + table.bias
         full = self.spec.range_gauss
         reading = np.minimum(np.maximum(reading + white, -full), full)
-        reading, times, fresh = hold_failed(table, reading, self.latest.field_body_gauss, truth.time_s,
-                                            self.latest.time_s)
+        reading, times, fresh = hold_failed(
+            table, reading, self.latest.field_body_gauss, truth.time_s, self.latest.time_s
+        )
         self.latest = MagSample(read_only(times), read_only(reading), self.field_ned_gauss, read_only(fresh))
         return self.latest

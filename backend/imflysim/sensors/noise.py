@@ -19,7 +19,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-
 BLOCK_SAMPLES = 64
 """Samples drawn per node and refill (a refill is one generator call per node)."""
 
@@ -85,7 +84,7 @@ class NodeStreams:
             if self._next >= BLOCK_SAMPLES:
                 self._refill()
             take = min(left, BLOCK_SAMPLES - self._next)
-            parts.append(self._normals[:, self._next:self._next + take])
+            parts.append(self._normals[:, self._next : self._next + take])
             self._next += take
             left -= take
         block = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)

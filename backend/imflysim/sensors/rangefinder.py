@@ -41,8 +41,9 @@ class RangefinderModel(PeriodicSensor):
         super().__init__(node_seeds, spec.rate_hz, (SensorName.RANGEFINDER,), "rangefinder", 1)
         self.spec = spec
         n = self.count
-        self.latest = RangefinderSample(nan_rows(n), nan_rows(n), read_only(np.zeros(n, dtype=bool)),
-                                        read_only(np.zeros(n, dtype=bool)))
+        self.latest = RangefinderSample(
+            nan_rows(n), nan_rows(n), read_only(np.zeros(n, dtype=bool)), read_only(np.zeros(n, dtype=bool))
+        )
 
     def step(self, truth: GroundTruth) -> RangefinderSample:
         if self.due(truth.time_s) is None:

@@ -13,8 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
 
-from imflysim.schema.sensors import GpsOutageZone, SensorName
-from imflysim.schema.sensors import SensorsSpec
+from imflysim.schema.sensors import GpsOutageZone, SensorName, SensorsSpec
 from imflysim.sensors.airspeed import AirspeedModel, AirspeedSample
 from imflysim.sensors.baro import BaroModel, BaroSample
 from imflysim.sensors.base import PeriodicSensor
@@ -50,9 +49,17 @@ class SensorFrame:
 class GroupSensors:
     """The sensor models of one group of ``len(node_ids)`` vehicles."""
 
-    def __init__(self, spec: SensorsSpec, node_ids: Sequence[str], node_seeds: Sequence[int],
-                 physics_rate_hz: float, date: datetime, origin: tuple[float, float, float],
-                 outage_zones: Sequence[GpsOutageZone] = (), fixed_wing: bool = False):
+    def __init__(
+        self,
+        spec: SensorsSpec,
+        node_ids: Sequence[str],
+        node_seeds: Sequence[int],
+        physics_rate_hz: float,
+        date: datetime,
+        origin: tuple[float, float, float],
+        outage_zones: Sequence[GpsOutageZone] = (),
+        fixed_wing: bool = False,
+    ):
         if len(node_ids) != len(node_seeds):
             raise ValueError(f"{len(node_ids)} node ids but {len(node_seeds)} seeds")
         self.node_ids = list(node_ids)

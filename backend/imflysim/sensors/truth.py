@@ -25,8 +25,12 @@ JSBSIM_PROPERTIES: dict[str, tuple[str, ...]] = {
     # Specific force at the centre of gravity: the total non-gravitational force over mass
     # (lbf / slug = ft/s²). At rest on the ground or in a hover it is (0, 0, −g) in FRD.
     # accelerations/a-pilot-{x,y,z}-ft_sec2 is the same at the pilot's eye point.
-    "specific_force_body_mps2": ("forces/fbx-total-lbs", "forces/fby-total-lbs", "forces/fbz-total-lbs",
-                                 "inertia/mass-slugs"),
+    "specific_force_body_mps2": (
+        "forces/fbx-total-lbs",
+        "forces/fby-total-lbs",
+        "forces/fbz-total-lbs",
+        "inertia/mass-slugs",
+    ),
     "true_airspeed_mps": ("velocities/vt-fps",),
     "static_pressure_pa": ("atmosphere/P-psf",),
     "temperature_k": ("atmosphere/T-R",),
@@ -66,10 +70,20 @@ class GroundTruth:
     def check(self) -> None:
         """Raise ValueError naming the first field whose shape does not fit ``count`` rows."""
         n = self.count
-        for name, cols in (("lat_deg", 0), ("lon_deg", 0), ("alt_amsl_m", 0), ("alt_agl_m", 0),
-                           ("vel_ned_mps", 3), ("quat_wxyz", 4), ("rates_body_radps", 3),
-                           ("specific_force_body_mps2", 3), ("true_airspeed_mps", 0), ("static_pressure_pa", 0),
-                           ("temperature_k", 0), ("air_density_kgpm3", 0)):
+        for name, cols in (
+            ("lat_deg", 0),
+            ("lon_deg", 0),
+            ("alt_amsl_m", 0),
+            ("alt_agl_m", 0),
+            ("vel_ned_mps", 3),
+            ("quat_wxyz", 4),
+            ("rates_body_radps", 3),
+            ("specific_force_body_mps2", 3),
+            ("true_airspeed_mps", 0),
+            ("static_pressure_pa", 0),
+            ("temperature_k", 0),
+            ("air_density_kgpm3", 0),
+        ):
             want = (n, cols) if cols else (n,)
             got = np.shape(getattr(self, name))
             if got != want:

@@ -50,14 +50,18 @@ class OutageZones:
     def _compile(self, spec: GpsOutageZone) -> _Zone:
         points = [spec.circle.center] if spec.circle is not None else (spec.polygon or [])
         ne = np.array([self._point(p) for p in points])
-        return _Zone(north_m=ne[:, 0], east_m=ne[:, 1],
-                     radius_m=spec.circle.radius_m if spec.circle is not None else None,
-                     alt_min_m=-np.inf if spec.alt_min_m is None else spec.alt_min_m,
-                     alt_max_m=np.inf if spec.alt_max_m is None else spec.alt_max_m,
-                     agl=spec.alt_frame == ZoneAltitudeFrame.AGL)
+        return _Zone(
+            north_m=ne[:, 0],
+            east_m=ne[:, 1],
+            radius_m=spec.circle.radius_m if spec.circle is not None else None,
+            alt_min_m=-np.inf if spec.alt_min_m is None else spec.alt_min_m,
+            alt_max_m=np.inf if spec.alt_max_m is None else spec.alt_max_m,
+            agl=spec.alt_frame == ZoneAltitudeFrame.AGL,
+        )
 
-    def contains(self, lat_deg: np.ndarray, lon_deg: np.ndarray, alt_amsl_m: np.ndarray,
-                 alt_agl_m: np.ndarray) -> np.ndarray:
+    def contains(
+        self, lat_deg: np.ndarray, lon_deg: np.ndarray, alt_amsl_m: np.ndarray, alt_agl_m: np.ndarray
+    ) -> np.ndarray:
         """Which vehicles are inside some zone (shape and altitude band), as a bool array."""
         inside = np.zeros(np.shape(lat_deg), dtype=bool)
         if not self.zones:
@@ -68,7 +72,7 @@ class OutageZones:
             alt = alt_agl_m if z.agl else alt_amsl_m
             in_band = (alt >= z.alt_min_m) & (alt <= z.alt_max_m)
             if z.radius_m is not None:
-                in_shape = (north - z.north_m[0]) ** 2 + (east - z.east_m[0]) ** 2 <= z.radius_m ** 2
+                in_shape = (north - z.north_m[0]) ** 2 + (east - z.east_m[0]) ** 2 <= z.radius_m**2
             else:
                 in_shape = _in_polygon(north, east, z.north_m, z.east_m)
             inside |= in_band & in_shape

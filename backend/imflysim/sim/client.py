@@ -143,8 +143,9 @@ class NodeClient:
     def mission_start(self, first: int = 0) -> CommandResult:
         return self._do(MissionStart(first))
 
-    def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float | None,
-                   speed_mps: float | None = None) -> CommandResult:
+    def reposition(
+        self, lat_deg: float, lon_deg: float, alt_amsl_m: float | None, speed_mps: float | None = None
+    ) -> CommandResult:
         return self._do(Reposition(lat_deg, lon_deg, alt_amsl_m, speed_mps))
 
     def change_speed(self, speed_mps: float) -> CommandResult:

@@ -27,9 +27,18 @@ from imflysim.schema.scenario import MissionItemSpec, NodeGroup, Scenario
 
 DEFAULT_SCENARIOS_DIR = DEFAULT_AIRCRAFT_DIR.parent / "scenarios"
 
-_COMMANDS = {"takeoff": M.NAV_TAKEOFF, "waypoint": M.NAV_WAYPOINT, "loiter_unlim": M.NAV_LOITER_UNLIM,
-             "loiter_time": M.NAV_LOITER_TIME, "loiter_turns": M.NAV_LOITER_TURNS, "rtl": M.NAV_RETURN_TO_LAUNCH,
-             "land": M.NAV_LAND, "change_speed": M.DO_CHANGE_SPEED, "jump": M.DO_JUMP, "delay": M.NAV_DELAY}
+_COMMANDS = {
+    "takeoff": M.NAV_TAKEOFF,
+    "waypoint": M.NAV_WAYPOINT,
+    "loiter_unlim": M.NAV_LOITER_UNLIM,
+    "loiter_time": M.NAV_LOITER_TIME,
+    "loiter_turns": M.NAV_LOITER_TURNS,
+    "rtl": M.NAV_RETURN_TO_LAUNCH,
+    "land": M.NAV_LAND,
+    "change_speed": M.DO_CHANGE_SPEED,
+    "jump": M.DO_JUMP,
+    "delay": M.NAV_DELAY,
+}
 _FRAMES = {"relative": 3, "amsl": 0, "terrain": 10}
 
 
@@ -52,9 +61,22 @@ def spec_to_item(seq: int, s: MissionItemSpec, origin: tuple[float, float, float
         p1, p2 = 1.0, s.speed_mps
     elif cmd == M.DO_JUMP:
         p1, p2 = float(s.to), float(1 if s.repeat is None else s.repeat)
-    frame = M.FRAME_MISSION if cmd in (M.DO_CHANGE_SPEED, M.DO_JUMP, M.NAV_DELAY, M.NAV_RETURN_TO_LAUNCH) else _FRAMES[s.alt_frame]
-    return MissionItem(seq=seq, command=cmd, frame=frame, param1=p1, param2=p2, param3=p3,
-                       lat_deg=lat or 0.0, lon_deg=lon or 0.0, alt_m=s.alt_m or 0.0)
+    frame = (
+        M.FRAME_MISSION
+        if cmd in (M.DO_CHANGE_SPEED, M.DO_JUMP, M.NAV_DELAY, M.NAV_RETURN_TO_LAUNCH)
+        else _FRAMES[s.alt_frame]
+    )
+    return MissionItem(
+        seq=seq,
+        command=cmd,
+        frame=frame,
+        param1=p1,
+        param2=p2,
+        param3=p3,
+        lat_deg=lat or 0.0,
+        lon_deg=lon or 0.0,
+        alt_m=s.alt_m or 0.0,
+    )
 
 
 def resolve_file(name: str, base_dir: Path | None) -> Path:
@@ -64,7 +86,9 @@ def resolve_file(name: str, base_dir: Path | None) -> Path:
     return (base_dir or DEFAULT_SCENARIOS_DIR) / path
 
 
-def group_items(group: NodeGroup, origin: tuple[float, float, float], base_dir: Path | None = None) -> list[MissionItem]:
+def group_items(
+    group: NodeGroup, origin: tuple[float, float, float], base_dir: Path | None = None
+) -> list[MissionItem]:
     m = group.mission
     if m is None:
         return []
@@ -73,8 +97,9 @@ def group_items(group: NodeGroup, origin: tuple[float, float, float], base_dir: 
     return [spec_to_item(k, s, origin) for k, s in enumerate(m.items)]
 
 
-def shift_items(items: list[MissionItem], d_north: float, d_east: float,
-                origin: tuple[float, float, float]) -> list[MissionItem]:
+def shift_items(
+    items: list[MissionItem], d_north: float, d_east: float, origin: tuple[float, float, float]
+) -> list[MissionItem]:
     frame = LocalFrame(*origin)
     out = []
     for it in items:
@@ -114,7 +139,9 @@ def check_missions(scenario: Scenario, base_dir: Path | None) -> tuple[Scenario,
         store = ParamStore(vtype, g.model)
         for name, value in m.params.items():
             if not is_known(name) or name not in store:
-                problems.append((f"{where}.params.{name}", f"unknown parameter for a {vtype.replace('_', '-')} vehicle"))
+                problems.append(
+                    (f"{where}.params.{name}", f"unknown parameter for a {vtype.replace('_', '-')} vehicle")
+                )
                 continue
             why = store.check(name, value)
             if why:

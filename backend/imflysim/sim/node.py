@@ -20,8 +20,8 @@ from imflysim.errors import ModelError
 from imflysim.physics.environment import Environment
 from imflysim.physics.fdm import STATE_SCALE, InitialState, JSBSimFDM
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
-from imflysim.schema.sensors import SensorsSpec
 from imflysim.px4sim.lockstep import Px4NodeSetup
+from imflysim.schema.sensors import SensorsSpec
 
 
 class NodeStatus(enum.IntEnum):
@@ -78,7 +78,9 @@ class Node:
         self.crash_reason = ""
         initial = np.asarray(self.fdm.read_raw()) * STATE_SCALE
         if not np.all(np.isfinite(initial)):
-            raise ModelError(f"node {spec.info.node_id}: JSBSim gives a non-finite initial state for {spec.info.model!r}")
+            raise ModelError(
+                f"node {spec.info.node_id}: JSBSim gives a non-finite initial state for {spec.info.model!r}"
+            )
 
     def crash(self, reason: str, status: NodeStatus = NodeStatus.CRASHED) -> None:
         """Mark the node crashed (or lost); its shard stops stepping it and freezes its state."""

@@ -15,11 +15,11 @@ from pydantic import ValidationError
 
 from imflysim.errors import ModelError, ScenarioError
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
+from imflysim.physics.terrain import load_heightmap
 from imflysim.px4sim.airframes import airframe
 from imflysim.px4sim.launcher import px4_executable
 from imflysim.schema.px4 import AutopilotKind, Px4Spec
 from imflysim.schema.scenario import Scenario
-from imflysim.physics.terrain import load_heightmap
 from imflysim.sim.missions import DEFAULT_SCENARIOS_DIR, check_missions
 
 
@@ -49,8 +49,9 @@ def _px4_problems(i: int, group, model) -> list[tuple[str, str]]:
     return problems
 
 
-def validate_scenario(data: Any, source: str = "<request>", aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR,
-                      base_dir: Path | None = None) -> Scenario:
+def validate_scenario(
+    data: Any, source: str = "<request>", aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR, base_dir: Path | None = None
+) -> Scenario:
     """Validate already-parsed data (a dict) into a :class:`Scenario`.
 
     Mission files are resolved against ``base_dir`` (default: the directory of ``source``
@@ -85,8 +86,9 @@ def validate_scenario(data: Any, source: str = "<request>", aircraft_dir: Path =
     if terrain is not None:
         if terrain.file is not None and not Path(terrain.file).is_absolute():
             terrain = terrain.model_copy(update={"file": str((base_dir or DEFAULT_SCENARIOS_DIR) / terrain.file)})
-            scenario = scenario.model_copy(update={"environment": scenario.environment.model_copy(
-                update={"terrain": terrain})})
+            scenario = scenario.model_copy(
+                update={"environment": scenario.environment.model_copy(update={"terrain": terrain})}
+            )
         load_heightmap(terrain, scenario.terrain_elevation_m, None, source)  # a bad file is refused here
     if any(g.mission is not None for g in scenario.groups):
         scenario, problems = check_missions(scenario, base_dir)

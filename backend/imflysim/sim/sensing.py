@@ -64,9 +64,16 @@ class ShardSensors:
         self.groups: list[tuple[np.ndarray, GroupSensors]] = []
         for rows in by_group.values():
             first = specs[rows[0]]
-            suite = GroupSensors(first.sensors, [specs[k].info.node_id for k in rows], [specs[k].seed for k in rows],
-                                 context.physics_rate_hz, context.date, context.origin, context.outage_zones,
-                                 fixed_wing=first.info.vehicle_type == "fixed_wing")
+            suite = GroupSensors(
+                first.sensors,
+                [specs[k].info.node_id for k in rows],
+                [specs[k].seed for k in rows],
+                context.physics_rate_hz,
+                context.date,
+                context.origin,
+                context.outage_zones,
+                fixed_wing=first.info.vehicle_type == "fixed_wing",
+            )
             self.groups.append((np.array(rows, dtype=np.intp), suite))
         self.sensing = np.zeros(self.count, dtype=bool)
         for rows, _ in self.groups:
@@ -89,8 +96,9 @@ class ShardSensors:
                 return int(hit[0]), suite
         return None
 
-    def sample(self, time_s: float, states: np.ndarray, air_raw: np.ndarray, imu_raw: np.ndarray,
-               frame_times_s: list[float]) -> SensorSample:
+    def sample(
+        self, time_s: float, states: np.ndarray, air_raw: np.ndarray, imu_raw: np.ndarray, frame_times_s: list[float]
+    ) -> SensorSample:
         """Step every model to ``time_s``. ``states``: SI state rows of every shard node; ``air_raw``
         ``(n, len(AIR_FIELDS))`` JSBSim units; ``imu_raw`` ``(frames, n, 6)`` the IMU truth read after
         each of ``frame_times_s`` (JSBSim units)."""
@@ -102,19 +110,29 @@ class ShardSensors:
         self._last_time_s = time_s
         inputs = _Inputs(n)
         frames_out = []
-        quat = np.stack(frames.euler_to_quat(states[:, _F["roll_rad"]], states[:, _F["pitch_rad"]],
-                                             states[:, _F["yaw_rad"]]), axis=1).reshape(n, 4)
+        quat = np.stack(
+            frames.euler_to_quat(states[:, _F["roll_rad"]], states[:, _F["pitch_rad"]], states[:, _F["yaw_rad"]]),
+            axis=1,
+        ).reshape(n, 4)
         last_force = imu[-1, :, 0:3] if len(imu) else np.tile([0.0, 0.0, -9.80665], (n, 1))
-        last_rates = imu[-1, :, 3:6] if len(imu) else states[:, _F["p_radps"]:_F["r_radps"] + 1]
+        last_rates = imu[-1, :, 3:6] if len(imu) else states[:, _F["p_radps"] : _F["r_radps"] + 1]
         for g, (rows, suite) in enumerate(self.groups):
             st = states[rows]
             truth = GroundTruth(
-                time_s=time_s, lat_deg=st[:, _F["lat_deg"]], lon_deg=st[:, _F["lon_deg"]],
-                alt_amsl_m=st[:, _F["alt_amsl_m"]], alt_agl_m=st[:, _F["alt_agl_m"]],
-                vel_ned_mps=st[:, _F["vel_n_mps"]:_F["vel_d_mps"] + 1], quat_wxyz=quat[rows],
-                rates_body_radps=last_rates[rows], specific_force_body_mps2=last_force[rows],
-                true_airspeed_mps=st[:, _F["tas_mps"]], static_pressure_pa=air[rows, 0],
-                temperature_k=air[rows, 1], air_density_kgpm3=air[rows, 2])
+                time_s=time_s,
+                lat_deg=st[:, _F["lat_deg"]],
+                lon_deg=st[:, _F["lon_deg"]],
+                alt_amsl_m=st[:, _F["alt_amsl_m"]],
+                alt_agl_m=st[:, _F["alt_agl_m"]],
+                vel_ned_mps=st[:, _F["vel_n_mps"] : _F["vel_d_mps"] + 1],
+                quat_wxyz=quat[rows],
+                rates_body_radps=last_rates[rows],
+                specific_force_body_mps2=last_force[rows],
+                true_airspeed_mps=st[:, _F["tas_mps"]],
+                static_pressure_pa=air[rows, 0],
+                temperature_k=air[rows, 1],
+                air_density_kgpm3=air[rows, 2],
+            )
             imu_sample = None
             if suite.imu is not None:
                 if len(frame_times_s):
@@ -128,19 +146,22 @@ class ShardSensors:
                 inputs.imu_gyro[rows] = imu_sample.gyro_body_radps
                 inputs.imu_valid[rows] = np.isfinite(dv).all(axis=1) & (dt > 0)
             frame = SensorFrame(
-                gps=None if suite.gps is None else suite.gps.step(truth), imu=imu_sample,
+                gps=None if suite.gps is None else suite.gps.step(truth),
+                imu=imu_sample,
                 baro=None if suite.baro is None else suite.baro.step(truth),
                 mag=None if suite.mag is None else suite.mag.step(truth),
                 airspeed=None if suite.airspeed is None else suite.airspeed.step(truth),
-                rangefinder=None if suite.rangefinder is None else suite.rangefinder.step(truth))
+                rangefinder=None if suite.rangefinder is None else suite.rangefinder.step(truth),
+            )
             frames_out.append((rows, frame))
             self._fill(inputs, rows, frame, suite, self._previous[g])
             self._previous[g] = frame
         inputs.imu_dt_s = dt
         return SensorSample(tuple(frames_out), inputs.freeze(self._declination))
 
-    def _fill(self, inputs: "_Inputs", rows: np.ndarray, frame: SensorFrame, suite: GroupSensors,
-              previous: SensorFrame | None) -> None:
+    def _fill(
+        self, inputs: _Inputs, rows: np.ndarray, frame: SensorFrame, suite: GroupSensors, previous: SensorFrame | None
+    ) -> None:
         def new(name: str) -> bool:
             return previous is None or getattr(previous, name) is not getattr(frame, name)
 
@@ -150,7 +171,10 @@ class ShardSensors:
             inputs.gps_fresh[rows] = gps.fresh & gps_new
             inputs.gps_time_s[rows] = gps.time_s
             inputs.gps_lla[rows, 0], inputs.gps_lla[rows, 1], inputs.gps_lla[rows, 2] = (
-                gps.lat_deg, gps.lon_deg, gps.alt_amsl_m)
+                gps.lat_deg,
+                gps.lon_deg,
+                gps.alt_amsl_m,
+            )
             inputs.gps_vel[rows] = gps.vel_ned_mps
             inputs.gps_eph[rows] = gps.eph_m
             inputs.gps_3d[rows] = gps.fix_type >= GpsFixType.FIX_3D
@@ -200,10 +224,23 @@ class _Inputs:
 
     def freeze(self, declination: np.ndarray) -> SensorInputs:
         return SensorInputs(
-            imu_dtheta_rad=self.imu_dtheta, imu_dvel_mps=self.imu_dvel, imu_gyro_radps=self.imu_gyro,
-            imu_valid=self.imu_valid, imu_dt_s=self.imu_dt_s, gps_fresh=self.gps_fresh, gps_time_s=self.gps_time_s,
-            gps_lla=self.gps_lla, gps_vel_ned_mps=self.gps_vel, gps_eph_m=self.gps_eph, gps_3d=self.gps_3d,
-            baro_fresh=self.baro_fresh, baro_alt_m=self.baro_alt, air_density_kgpm3=self.air_density,
-            mag_fresh=self.mag_fresh, mag_body_gauss=self.mag_body, declination_rad=declination.copy(),
-            airspeed_fresh=self.airspeed_fresh, indicated_airspeed_mps=self.ias)
-
+            imu_dtheta_rad=self.imu_dtheta,
+            imu_dvel_mps=self.imu_dvel,
+            imu_gyro_radps=self.imu_gyro,
+            imu_valid=self.imu_valid,
+            imu_dt_s=self.imu_dt_s,
+            gps_fresh=self.gps_fresh,
+            gps_time_s=self.gps_time_s,
+            gps_lla=self.gps_lla,
+            gps_vel_ned_mps=self.gps_vel,
+            gps_eph_m=self.gps_eph,
+            gps_3d=self.gps_3d,
+            baro_fresh=self.baro_fresh,
+            baro_alt_m=self.baro_alt,
+            air_density_kgpm3=self.air_density,
+            mag_fresh=self.mag_fresh,
+            mag_body_gauss=self.mag_body,
+            declination_rad=declination.copy(),
+            airspeed_fresh=self.airspeed_fresh,
+            indicated_airspeed_mps=self.ias,
+        )

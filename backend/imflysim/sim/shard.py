@@ -79,9 +79,15 @@ class ShardSample:
 
 
 class Shard:
-    def __init__(self, specs: list[NodeSpec], dt_s: float, origin: tuple[float, float, float] | None = None,
-                 outer_period_s: float | None = None, sensor_context: SensorContext | None = None,
-                 terrain: Heightmap | None = None):
+    def __init__(
+        self,
+        specs: list[NodeSpec],
+        dt_s: float,
+        origin: tuple[float, float, float] | None = None,
+        outer_period_s: float | None = None,
+        sensor_context: SensorContext | None = None,
+        terrain: Heightmap | None = None,
+    ):
         self.dt_s = dt_s
         self.terrain = terrain
         """The heightmap under the nodes (``None``: flat); each node's JSBSim terrain follows it per snapshot."""
@@ -110,14 +116,26 @@ class Shard:
         """A weather change to apply at the next step (set from any thread; read once by the sim thread)."""
         self._wind_varies = any(e.varies for e in self._environments)
         self._refresh_active()
-        px4 = [Px4Node(k, n.spec.info.node_id, n.spec.seed, n.model, n.fdm, n.spec.px4, dt_s)
-               for k, n in enumerate(self.nodes) if n.spec.px4 is not None]
+        px4 = [
+            Px4Node(k, n.spec.info.node_id, n.spec.seed, n.model, n.fdm, n.spec.px4, dt_s)
+            for k, n in enumerate(self.nodes)
+            if n.spec.px4 is not None
+        ]
         self.px4: Px4Nodes | None = Px4Nodes(px4) if px4 else None
         # the autopilots: every node whose model carries the IMFlySim inner loops
-        members = [Member(k, n.spec.info.node_id, n.model, n.fdm, n.spec.initial.alt_agl_m > 0.5,
-                          n.spec.estimator if n.spec.sensors is not None else EstimatorKind.TRUTH,
-                          n.spec.sensors.gps.latency_s if n.spec.sensors is not None else 0.0)
-                   for k, n in enumerate(self.nodes) if n.spec.autopilot and supports(n.fdm)]
+        members = [
+            Member(
+                k,
+                n.spec.info.node_id,
+                n.model,
+                n.fdm,
+                n.spec.initial.alt_agl_m > 0.5,
+                n.spec.estimator if n.spec.sensors is not None else EstimatorKind.TRUTH,
+                n.spec.sensors.gps.latency_s if n.spec.sensors is not None else 0.0,
+            )
+            for k, n in enumerate(self.nodes)
+            if n.spec.autopilot and supports(n.fdm)
+        ]
         self.fleet: Fleet | None = None
         self._sensor_sample: SensorSample | None = None
         if self.sensors is not None:
@@ -125,8 +143,13 @@ class Shard:
         if members:
             ref = origin or (specs[0].initial.lat_deg, specs[0].initial.lon_deg, 0.0)
             self.fleet = Fleet(members, len(self.nodes), ref, outer_period_s or 4 * dt_s, terrain)
-            self.fleet.update(self._states, self._status, 0.0, 0.0,
-                              None if self._sensor_sample is None else self._sensor_sample.inputs)
+            self.fleet.update(
+                self._states,
+                self._status,
+                0.0,
+                0.0,
+                None if self._sensor_sample is None else self._sensor_sample.inputs,
+            )
 
     def _refresh_active(self) -> None:
         self._active = np.array([k for k, n in enumerate(self.nodes) if n.status is NodeStatus.ACTIVE], dtype=np.intp)
@@ -176,7 +199,7 @@ class Shard:
         if self._reads_imu:
             imu, imu_getters = [], self._imu_getters
         for j in range(frames - 1, 0, -1):
-            for run in (backward if j & 1 else forward):
+            for run in backward if j & 1 else forward:
                 run()
             if imu is not None:
                 imu.append([g() for g in imu_getters])
@@ -255,8 +278,9 @@ class Shard:
         if self.px4 is not None:
             self.px4.close()
 
-    def sample(self, outer_dt_s: float | None = None, raw: list[float] | None = None,
-               replies: tuple[Reply, ...] = ()) -> ShardSample:
+    def sample(
+        self, outer_dt_s: float | None = None, raw: list[float] | None = None, replies: tuple[Reply, ...] = ()
+    ) -> ShardSample:
         """Read the active nodes' states, run the crash checks, return plain data.
 
         Arrays handed out are never written again (snapshots stay immutable). With
@@ -273,8 +297,12 @@ class Shard:
             # the common case, checked on the raw values in plain Python (a dozen numpy
             # calls cost more than the reads here): all airborne and finite, above the
             # terrain — nobody can have crashed
-            if (self._all_active and math.isfinite(sum(raw)) and max(raw[_WOW::_WIDTH]) < 0.5
-                    and min(raw[_AGL::_WIDTH]) >= _BELOW_TERRAIN_FT):
+            if (
+                self._all_active
+                and math.isfinite(sum(raw))
+                and max(raw[_WOW::_WIDTH]) < 0.5
+                and min(raw[_AGL::_WIDTH]) >= _BELOW_TERRAIN_FT
+            ):
                 self._states = rows
             else:
                 previous = self._states if self._all_active else self._states[active]
@@ -304,16 +332,30 @@ class Shard:
         events: tuple[NodeEvent, ...] = ()
         if self.fleet is not None:
             if outer_dt_s is not None:
-                self.fleet.update(self._states, self._status, self.time_s, outer_dt_s,
-                                  None if self._sensor_sample is None else self._sensor_sample.inputs)
+                self.fleet.update(
+                    self._states,
+                    self._status,
+                    self.time_s,
+                    outer_dt_s,
+                    None if self._sensor_sample is None else self._sensor_sample.inputs,
+                )
             table = self.fleet.table()
             estimates = self.fleet.estimate_table()
             drained = self.fleet.drain_events()
             if drained:
                 indices = self.indices
                 events = tuple(NodeEvent(int(indices[row]), ev) for row, ev in drained)
-        return ShardSample(self.indices, self._states, self._status, dict(self._reasons), table,
-                           replies=replies, events=events, sensors=self._sensor_sample, estimates=estimates)
+        return ShardSample(
+            self.indices,
+            self._states,
+            self._status,
+            dict(self._reasons),
+            table,
+            replies=replies,
+            events=events,
+            sensors=self._sensor_sample,
+            estimates=estimates,
+        )
 
     # -- the wind ---------------------------------------------------------------------
     def _update_wind(self) -> None:

@@ -24,20 +24,20 @@ from pathlib import Path
 
 import numpy as np
 
-from imflysim.physics.environment import Environment
-from imflysim.physics.terrain import Heightmap, load_heightmap
-from imflysim.physics.fdm import STATE_FIELDS, InitialState
-from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
-from imflysim.frames import ned_to_geodetic
-from imflysim.schema.scenario import Scenario
-from imflysim.sim.layout import group_positions
-from imflysim.sim.node import NodeInfo, NodeSpec
 from imflysim.autopilot.fleet import EstimateTable
 from imflysim.autopilot.status import AutopilotTable
+from imflysim.frames import ned_to_geodetic
+from imflysim.physics.environment import Environment
+from imflysim.physics.fdm import STATE_FIELDS, InitialState
+from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
+from imflysim.physics.terrain import Heightmap, load_heightmap
 from imflysim.px4sim.lockstep import Px4NodeSetup
 from imflysim.schema.px4 import AutopilotKind, Px4Spec
+from imflysim.schema.scenario import Scenario
 from imflysim.sim.boundary import CommandQueue, Request, SetActuators
+from imflysim.sim.layout import group_positions
 from imflysim.sim.missions import apply_missions
+from imflysim.sim.node import NodeInfo, NodeSpec
 from imflysim.sim.sensing import SensorContext
 from imflysim.sim.shard import Shard, ShardSample
 from imflysim.sim.snapshot import Snapshot
@@ -113,8 +113,9 @@ def build_node_specs(scenario: Scenario, aircraft_dir: Path = DEFAULT_AIRCRAFT_D
                         heading_deg=group.heading_deg,
                         airspeed_mps=airspeed if group.altitude_m > 0 else 0.0,
                     ),
-                    environment=environment if terrain is None else dataclasses.replace(
-                        environment, terrain_elevation_m=float(terrain.elevation_m(north, east))),
+                    environment=environment
+                    if terrain is None
+                    else dataclasses.replace(environment, terrain_elevation_m=float(terrain.elevation_m(north, east))),
                     seed=node_seed(scenario.seed, node_id),
                     trim=group.trim,
                     aircraft_dir=aircraft_dir,
@@ -132,29 +133,43 @@ def _px4_setup(scenario: Scenario, group, index: int) -> Px4NodeSetup:
     spec = group.px4 or Px4Spec()
     o = scenario.origin
     zones = tuple(scenario.environment.gps_outage_zones)
-    return Px4NodeSetup(spec=spec, sensors=group.sensors, group=group.name, tcp_port=spec.tcp_port_base + index,
-                        system_id=index + 1, start_time=scenario.start_time, origin=(o.lat_deg, o.lon_deg, o.alt_m),
-                        outage_zones=zones)
+    return Px4NodeSetup(
+        spec=spec,
+        sensors=group.sensors,
+        group=group.name,
+        tcp_port=spec.tcp_port_base + index,
+        system_id=index + 1,
+        start_time=scenario.start_time,
+        origin=(o.lat_deg, o.lon_deg, o.alt_m),
+        outage_zones=zones,
+    )
 
 
 class Simulation:
     """All nodes of a scenario, stepped in lockstep at a fixed physics rate."""
 
-    def __init__(self, scenario: Scenario, aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR,
-                 shard_size: int = DEFAULT_SHARD_SIZE):
+    def __init__(
+        self, scenario: Scenario, aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR, shard_size: int = DEFAULT_SHARD_SIZE
+    ):
         self.scenario = scenario
         self.dt_s = 1.0 / scenario.physics.rate_hz
         self.frames_per_snapshot = int(round(scenario.physics.rate_hz / scenario.physics.snapshot_hz))
         specs = build_node_specs(scenario, aircraft_dir)
         self.nodes: tuple[NodeInfo, ...] = tuple(s.info for s in specs)
         self._origin = (scenario.origin.lat_deg, scenario.origin.lon_deg, scenario.origin.alt_m)
-        context = SensorContext(scenario.physics.rate_hz, scenario.start_time, self._origin,
-                                tuple(scenario.environment.gps_outage_zones))
+        context = SensorContext(
+            scenario.physics.rate_hz, scenario.start_time, self._origin, tuple(scenario.environment.gps_outage_zones)
+        )
         self.terrain = terrain_of(scenario)
-        self.shards = [Shard(specs[i : i + shard_size], self.dt_s, self._origin, self.snapshot_period_s, context,
-                             self.terrain) for i in range(0, len(specs), shard_size)]
-        self._shard_of = np.concatenate([np.full(len(sh.indices), k, dtype=np.intp) for k, sh in enumerate(self.shards)]
-                                        ) if self.shards else np.zeros(0, dtype=np.intp)
+        self.shards = [
+            Shard(specs[i : i + shard_size], self.dt_s, self._origin, self.snapshot_period_s, context, self.terrain)
+            for i in range(0, len(specs), shard_size)
+        ]
+        self._shard_of = (
+            np.concatenate([np.full(len(sh.indices), k, dtype=np.intp) for k, sh in enumerate(self.shards)])
+            if self.shards
+            else np.zeros(0, dtype=np.intp)
+        )
         self.commands = CommandQueue(len(self.nodes))
         """Commands waiting for the next boundary (:meth:`submit` puts them there)."""
         self._listeners: list[Callable[[Snapshot], None]] = []
@@ -240,8 +255,9 @@ class Simulation:
 
     def _snapshot(self, samples: list[ShardSample]) -> Snapshot:
         n = len(self.nodes)
-        sensors = tuple((s.indices[rows], frame) for s in samples if s.sensors is not None
-                        for rows, frame in s.sensors.groups)
+        sensors = tuple(
+            (s.indices[rows], frame) for s in samples if s.sensors is not None for rows, frame in s.sensors.groups
+        )
         estimates = None
         if any(s.estimates is not None for s in samples):
             if len(samples) == 1:
@@ -268,8 +284,19 @@ class Simulation:
             parts = [(s.indices, s.autopilot) for s in samples if s.autopilot is not None]
             table = AutopilotTable.gather(n, parts) if parts else None
             events = tuple(e for s in samples for e in s.events)
-        return Snapshot(self.frame, self.time_s, self.nodes, states, status, reasons, self._origin, table, events,
-                        sensors=sensors, estimates=estimates)
+        return Snapshot(
+            self.frame,
+            self.time_s,
+            self.nodes,
+            states,
+            status,
+            reasons,
+            self._origin,
+            table,
+            events,
+            sensors=sensors,
+            estimates=estimates,
+        )
 
     def set_weather(self, environment_spec) -> None:
         """Change the weather (wind with its profile and gusts, turbulence) from the next snapshot on.
@@ -279,9 +306,17 @@ class Simulation:
         environment = environment_of(self.scenario, environment_spec)
         for shard in self.shards:
             shard.set_environment(environment)
-        self.scenario = self.scenario.model_copy(update={"environment": self.scenario.environment.model_copy(
-            update={"weather": environment_spec.weather, "wind": environment_spec.wind,
-                    "turbulence": environment_spec.turbulence})})
+        self.scenario = self.scenario.model_copy(
+            update={
+                "environment": self.scenario.environment.model_copy(
+                    update={
+                        "weather": environment_spec.weather,
+                        "wind": environment_spec.wind,
+                        "turbulence": environment_spec.turbulence,
+                    }
+                )
+            }
+        )
 
     def set_actuators(self, node_index: int, values) -> None:
         """Command one node's actuators (PX4 output order) from the next frame on (:meth:`command`)."""

@@ -16,36 +16,59 @@ import numpy as np
 from imflysim import frames
 from imflysim.autopilot.fleet import EstimateTable
 from imflysim.autopilot.status import AutopilotTable
-from imflysim.sim.boundary import NodeEvent
 from imflysim.physics.fdm import FIELD_INDEX, STATE_FIELDS
+from imflysim.sim.boundary import NodeEvent
 from imflysim.sim.node import NodeInfo, NodeStatus
 
 __all__ = ["Snapshot", "STATE_FIELDS", "FIELD_INDEX", "SENSOR_FIELDS", "SENSOR_INDEX"]
 
 _ESTIMATE_SOURCES: dict[str, tuple[str, int | None]] = {
     # column: (EstimateTable field, component)
-    "est_source": ("kind", None), "est_lat_deg": ("lat_deg", None), "est_lon_deg": ("lon_deg", None),
-    "est_alt_amsl_m": ("alt_amsl_m", None), "est_vel_n_mps": ("vel_ned_mps", 0), "est_vel_e_mps": ("vel_ned_mps", 1),
-    "est_vel_d_mps": ("vel_ned_mps", 2), "est_roll_rad": ("euler_rad", 0), "est_pitch_rad": ("euler_rad", 1),
-    "est_yaw_rad": ("euler_rad", 2), "est_converged": ("valid", None), "est_position_valid": ("pos_valid", None),
-    "est_pos_h_std_m": ("pos_h_std_m", None), "est_pos_v_std_m": ("pos_v_std_m", None),
+    "est_source": ("kind", None),
+    "est_lat_deg": ("lat_deg", None),
+    "est_lon_deg": ("lon_deg", None),
+    "est_alt_amsl_m": ("alt_amsl_m", None),
+    "est_vel_n_mps": ("vel_ned_mps", 0),
+    "est_vel_e_mps": ("vel_ned_mps", 1),
+    "est_vel_d_mps": ("vel_ned_mps", 2),
+    "est_roll_rad": ("euler_rad", 0),
+    "est_pitch_rad": ("euler_rad", 1),
+    "est_yaw_rad": ("euler_rad", 2),
+    "est_converged": ("valid", None),
+    "est_position_valid": ("pos_valid", None),
+    "est_pos_h_std_m": ("pos_h_std_m", None),
+    "est_pos_v_std_m": ("pos_v_std_m", None),
 }
 _SENSOR_SOURCES: dict[str, tuple[str, str, int | None]] = {
     # column: (sensor, sample field, component)
-    "gps_time_s": ("gps", "time_s", None), "gps_lat_deg": ("gps", "lat_deg", None),
-    "gps_lon_deg": ("gps", "lon_deg", None), "gps_alt_amsl_m": ("gps", "alt_amsl_m", None),
-    "gps_vel_n_mps": ("gps", "vel_ned_mps", 0), "gps_vel_e_mps": ("gps", "vel_ned_mps", 1),
-    "gps_vel_d_mps": ("gps", "vel_ned_mps", 2), "gps_fix_type": ("gps", "fix_type", None),
-    "gps_satellites": ("gps", "satellites", None), "gps_eph_m": ("gps", "eph_m", None),
-    "gps_epv_m": ("gps", "epv_m", None), "gps_hdop": ("gps", "hdop", None), "gps_vdop": ("gps", "vdop", None),
+    "gps_time_s": ("gps", "time_s", None),
+    "gps_lat_deg": ("gps", "lat_deg", None),
+    "gps_lon_deg": ("gps", "lon_deg", None),
+    "gps_alt_amsl_m": ("gps", "alt_amsl_m", None),
+    "gps_vel_n_mps": ("gps", "vel_ned_mps", 0),
+    "gps_vel_e_mps": ("gps", "vel_ned_mps", 1),
+    "gps_vel_d_mps": ("gps", "vel_ned_mps", 2),
+    "gps_fix_type": ("gps", "fix_type", None),
+    "gps_satellites": ("gps", "satellites", None),
+    "gps_eph_m": ("gps", "eph_m", None),
+    "gps_epv_m": ("gps", "epv_m", None),
+    "gps_hdop": ("gps", "hdop", None),
+    "gps_vdop": ("gps", "vdop", None),
     "imu_time_s": ("imu", "accel_time_s", None),
-    "imu_accel_x_mps2": ("imu", "accel_body_mps2", 0), "imu_accel_y_mps2": ("imu", "accel_body_mps2", 1),
-    "imu_accel_z_mps2": ("imu", "accel_body_mps2", 2), "imu_gyro_x_radps": ("imu", "gyro_body_radps", 0),
-    "imu_gyro_y_radps": ("imu", "gyro_body_radps", 1), "imu_gyro_z_radps": ("imu", "gyro_body_radps", 2),
-    "baro_time_s": ("baro", "time_s", None), "baro_pressure_pa": ("baro", "pressure_pa", None),
-    "baro_temperature_c": ("baro", "temperature_c", None), "baro_alt_m": ("baro", "alt_m", None),
-    "mag_time_s": ("mag", "time_s", None), "mag_x_gauss": ("mag", "field_body_gauss", 0),
-    "mag_y_gauss": ("mag", "field_body_gauss", 1), "mag_z_gauss": ("mag", "field_body_gauss", 2),
+    "imu_accel_x_mps2": ("imu", "accel_body_mps2", 0),
+    "imu_accel_y_mps2": ("imu", "accel_body_mps2", 1),
+    "imu_accel_z_mps2": ("imu", "accel_body_mps2", 2),
+    "imu_gyro_x_radps": ("imu", "gyro_body_radps", 0),
+    "imu_gyro_y_radps": ("imu", "gyro_body_radps", 1),
+    "imu_gyro_z_radps": ("imu", "gyro_body_radps", 2),
+    "baro_time_s": ("baro", "time_s", None),
+    "baro_pressure_pa": ("baro", "pressure_pa", None),
+    "baro_temperature_c": ("baro", "temperature_c", None),
+    "baro_alt_m": ("baro", "alt_m", None),
+    "mag_time_s": ("mag", "time_s", None),
+    "mag_x_gauss": ("mag", "field_body_gauss", 0),
+    "mag_y_gauss": ("mag", "field_body_gauss", 1),
+    "mag_z_gauss": ("mag", "field_body_gauss", 2),
     "airspeed_time_s": ("airspeed", "time_s", None),
     "airspeed_diff_pressure_pa": ("airspeed", "diff_pressure_pa", None),
     "airspeed_indicated_mps": ("airspeed", "indicated_airspeed_mps", None),
@@ -117,7 +140,7 @@ class Snapshot:
             for c, (field, comp) in enumerate(_ESTIMATE_SOURCES.values()):
                 values = np.asarray(getattr(e, field), dtype=float)
                 out[:, c] = values if comp is None else values[:, comp]
-            out[e.kind == 0, :len(_ESTIMATE_SOURCES)] = np.nan
+            out[e.kind == 0, : len(_ESTIMATE_SOURCES)] = np.nan
         base = len(_ESTIMATE_SOURCES)
         for indices, frame in self.sensors:
             for c, (sensor, field, comp) in enumerate(_SENSOR_SOURCES.values()):

@@ -101,8 +101,13 @@ def _wrap(a: float) -> float:
 
 def encode(beacon: StateBeacon) -> bytes:
     """The beacon's bytes (raises :class:`BeaconError` for a value that does not fit or is not finite)."""
-    values = (beacon.time_s, *beacon.position_ned_m, *beacon.velocity_ned_mps, beacon.heading_rad,
-              beacon.turn_rate_radps)
+    values = (
+        beacon.time_s,
+        *beacon.position_ned_m,
+        *beacon.velocity_ned_mps,
+        beacon.heading_rad,
+        beacon.turn_rate_radps,
+    )
     if not all(math.isfinite(v) for v in values):
         raise BeaconError(f"a beacon needs finite values: {beacon}")
     if beacon.time_s < 0 or beacon.time_s * 1000.0 >= 2**32:
@@ -115,8 +120,15 @@ def encode(beacon: StateBeacon) -> bytes:
     if beacon.reference is not None:
         flags |= BeaconFlag.REFERENCE
     vel = [_cm(v, "velocity") for v in beacon.velocity_ned_mps]
-    out = _BASE.pack(MAGIC, int(flags), round(beacon.time_s * 1000.0), *beacon.position_ned_m, *vel,
-                     _ang(_wrap(beacon.heading_rad), "heading"), _ang(beacon.turn_rate_radps, "turn rate"))
+    out = _BASE.pack(
+        MAGIC,
+        int(flags),
+        round(beacon.time_s * 1000.0),
+        *beacon.position_ned_m,
+        *vel,
+        _ang(_wrap(beacon.heading_rad), "heading"),
+        _ang(beacon.turn_rate_radps, "turn rate"),
+    )
     ref = beacon.reference
     if ref is None:
         return out
@@ -124,9 +136,13 @@ def encode(beacon: StateBeacon) -> bytes:
     if not all(math.isfinite(v) for v in ref_values):
         raise BeaconError(f"a beacon's reference needs finite values: {ref}")
     age_ms = min(_MAX_AGE_MS, max(0, round((beacon.time_s - ref.info_time_s) * 1000.0)))
-    return out + _REF.pack(*ref.position_ned_m, *[_cm(v, "reference velocity") for v in ref.velocity_ned_mps],
-                           _ang(_wrap(ref.heading_rad), "reference heading"),
-                           _ang(ref.turn_rate_radps, "reference turn rate"), age_ms)
+    return out + _REF.pack(
+        *ref.position_ned_m,
+        *[_cm(v, "reference velocity") for v in ref.velocity_ned_mps],
+        _ang(_wrap(ref.heading_rad), "reference heading"),
+        _ang(ref.turn_rate_radps, "reference turn rate"),
+        age_ms,
+    )
 
 
 def is_beacon(payload: bytes) -> bool:
@@ -144,8 +160,10 @@ def decode(payload: bytes) -> StateBeacon:
     flags = BeaconFlag(flags & 7)
     has_ref = bool(flags & BeaconFlag.REFERENCE)
     if has_ref != (len(payload) == FULL_SIZE):
-        raise BeaconError(f"the reference flag says {'with' if has_ref else 'without'} a reference, "
-                          f"but the beacon is {len(payload)} bytes")
+        raise BeaconError(
+            f"the reference flag says {'with' if has_ref else 'without'} a reference, "
+            f"but the beacon is {len(payload)} bytes"
+        )
     if not all(math.isfinite(x) for x in (n, e, d)):
         raise BeaconError("a beacon's position is not finite")
     time_s = ms / 1000.0
@@ -154,7 +172,21 @@ def decode(payload: bytes) -> StateBeacon:
         rn, re_, rd, rvn, rve, rvd, rh, rr, age = _REF.unpack_from(payload, BASE_SIZE)
         if not all(math.isfinite(x) for x in (rn, re_, rd)):
             raise BeaconError("a beacon's reference position is not finite")
-        reference = ReferenceEstimate((rn, re_, rd), (rvn / 100.0, rve / 100.0, rvd / 100.0), rh * _ANGLE,
-                                      rr * _ANGLE, time_s, -math.inf if age == _MAX_AGE_MS else time_s - age / 1000.0)
-    return StateBeacon(time_s, (n, e, d), (vn / 100.0, ve / 100.0, vd / 100.0), hdg * _ANGLE, rate * _ANGLE,
-                       bool(flags & BeaconFlag.LEADER), bool(flags & BeaconFlag.HOLDING), reference)
+        reference = ReferenceEstimate(
+            (rn, re_, rd),
+            (rvn / 100.0, rve / 100.0, rvd / 100.0),
+            rh * _ANGLE,
+            rr * _ANGLE,
+            time_s,
+            -math.inf if age == _MAX_AGE_MS else time_s - age / 1000.0,
+        )
+    return StateBeacon(
+        time_s,
+        (n, e, d),
+        (vn / 100.0, ve / 100.0, vd / 100.0),
+        hdg * _ANGLE,
+        rate * _ANGLE,
+        bool(flags & BeaconFlag.LEADER),
+        bool(flags & BeaconFlag.HOLDING),
+        reference,
+    )

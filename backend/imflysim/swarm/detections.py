@@ -68,13 +68,20 @@ class DetectionSensor:
             raise ValueError("detection sensor: " + "; ".join(problems))
 
     @staticmethod
-    def from_camera(camera, max_range_m: float = 500.0, **noise) -> "DetectionSensor":
+    def from_camera(camera, max_range_m: float = 500.0, **noise) -> DetectionSensor:
         """The detector of a scenario camera (``schema.camera.CameraSpec``): its fields of view and mount."""
         half_h = math.radians(camera.hfov_deg) / 2
         vfov = math.degrees(2 * math.atan(math.tan(half_h) * camera.height_px / camera.width_px))
         m = camera.mount
-        return DetectionSensor(camera.hfov_deg, vfov, min(max_range_m, camera.max_range_m), m.gimbal_pitch_deg,
-                               m.gimbal_yaw_deg, m.stabilized, **noise)
+        return DetectionSensor(
+            camera.hfov_deg,
+            vfov,
+            min(max_range_m, camera.max_range_m),
+            m.gimbal_pitch_deg,
+            m.gimbal_yaw_deg,
+            m.stabilized,
+            **noise,
+        )
 
 
 @dataclass(frozen=True)
@@ -93,17 +100,19 @@ class Detections:
     def __len__(self) -> int:
         return len(self.observer)
 
-    def for_observer(self, index: int) -> "Detections":
+    def for_observer(self, index: int) -> Detections:
         m = self.observer == index
-        return Detections(self.time_s, self.observer[m], self.target[m], self.bearing_rad[m], self.elevation_rad[m],
-                          self.range_m[m])
+        return Detections(
+            self.time_s, self.observer[m], self.target[m], self.bearing_rad[m], self.elevation_rad[m], self.range_m[m]
+        )
 
     def observation(self, index: int, node_ids, node_camps) -> tuple[Detection, ...]:
         """What observer ``index`` is given in its :class:`~imflysim.swarm.observation.Observation`."""
         m = np.nonzero(self.observer == index)[0]
-        return tuple(Detection(node_ids[t], node_camps[t], float(b), float(e), float(r))
-                     for t, b, e, r in zip(self.target[m].tolist(), self.bearing_rad[m], self.elevation_rad[m],
-                                           self.range_m[m]))
+        return tuple(
+            Detection(node_ids[t], node_camps[t], float(b), float(e), float(r))
+            for t, b, e, r in zip(self.target[m].tolist(), self.bearing_rad[m], self.elevation_rad[m], self.range_m[m])
+        )
 
 
 def node_keys(node_ids) -> np.ndarray:
@@ -115,8 +124,16 @@ def _time_key(time_s: float) -> int:
     return round(time_s * 1e6) & randomness.MASK64
 
 
-def detect(positions_ned_m: np.ndarray, quat_wxyz: np.ndarray, observers: np.ndarray, sensor: DetectionSensor,
-           time_s: float, seed: int, keys: np.ndarray, alive: np.ndarray | None = None) -> Detections:
+def detect(
+    positions_ned_m: np.ndarray,
+    quat_wxyz: np.ndarray,
+    observers: np.ndarray,
+    sensor: DetectionSensor,
+    time_s: float,
+    seed: int,
+    keys: np.ndarray,
+    alive: np.ndarray | None = None,
+) -> Detections:
     """Detections of every node by each of ``observers`` (node indices) at ``time_s``.
 
     ``positions_ned_m`` (n, 3) and ``quat_wxyz`` (n, 4, body FRD → NED) are every node's (a
@@ -128,8 +145,9 @@ def detect(positions_ned_m: np.ndarray, quat_wxyz: np.ndarray, observers: np.nda
     obs = np.asarray(observers, dtype=np.int64)
     n = len(pos)
     if pos.shape != (n, 3) or quat.shape != (n, 4) or len(keys) != n:
-        raise ValueError(f"positions (n, 3), quaternions (n, 4) and keys (n,) must agree: {pos.shape}, "
-                         f"{quat.shape}, {len(keys)}")
+        raise ValueError(
+            f"positions (n, 3), quaternions (n, 4) and keys (n,) must agree: {pos.shape}, {quat.shape}, {len(keys)}"
+        )
     if len(obs) and (obs.min() < 0 or obs.max() >= n):
         raise ValueError(f"observer indices outside 0..{n - 1}")
     empty = np.zeros(0)
@@ -162,9 +180,11 @@ def detect(positions_ned_m: np.ndarray, quat_wxyz: np.ndarray, observers: np.nda
     observer, target = obs[oi], ti.astype(np.int64)
     dn, de, dd = d[oi, ti, 0], d[oi, ti, 1], d[oi, ti, 2]
     r = rng[oi, ti]
-    pair = randomness.combine_array(randomness.combine(seed, _STREAM, _time_key(time_s)),
-                                    np.asarray(keys, dtype=np.uint64)[observer],
-                                    np.asarray(keys, dtype=np.uint64)[target])
+    pair = randomness.combine_array(
+        randomness.combine(seed, _STREAM, _time_key(time_s)),
+        np.asarray(keys, dtype=np.uint64)[observer],
+        np.asarray(keys, dtype=np.uint64)[target],
+    )
     if sensor.detection_probability < 1.0:
         kept = randomness.uniform_array(pair ^ np.uint64(0x5EED)) < sensor.detection_probability
         observer, target, dn, de, dd, r, pair = (a[kept] for a in (observer, target, dn, de, dd, r, pair))
@@ -172,7 +192,8 @@ def detect(positions_ned_m: np.ndarray, quat_wxyz: np.ndarray, observers: np.nda
     z2 = randomness.normal_array(pair ^ np.uint64(2))
     z3 = randomness.normal_array(pair ^ np.uint64(3))
     bearing = frames.wrap_pi(np.arctan2(de, dn) + math.radians(sensor.bearing_sigma_deg) * z1)
-    elevation = np.clip(np.arctan2(-dd, np.hypot(dn, de)) + math.radians(sensor.elevation_sigma_deg) * z2,
-                        -math.pi / 2, math.pi / 2)
+    elevation = np.clip(
+        np.arctan2(-dd, np.hypot(dn, de)) + math.radians(sensor.elevation_sigma_deg) * z2, -math.pi / 2, math.pi / 2
+    )
     measured = np.maximum(r * (1.0 + sensor.range_sigma_fraction * z3), 0.0)
     return Detections(time_s, observer, target, np.asarray(bearing, dtype=float), elevation, measured)

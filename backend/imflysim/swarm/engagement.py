@@ -174,9 +174,15 @@ class Engagements:
         along = (d * nose[:, None, :]).sum(axis=2)
         cos_off = np.divide(along, rng, out=np.full_like(rng, -1.0), where=rng > 0)
         can_shoot = self.alive & self.armed & (self.rounds_left > 0)
-        inside = (can_shoot[:, None] & self.alive[None, :] & self.hostile & (rng > 0)
-                  & (rng <= self.range_m[:, None]) & (rng >= self.min_range_m[:, None])
-                  & (cos_off >= self.cos_half[:, None]))
+        inside = (
+            can_shoot[:, None]
+            & self.alive[None, :]
+            & self.hostile
+            & (rng > 0)
+            & (rng <= self.range_m[:, None])
+            & (rng >= self.min_range_m[:, None])
+            & (cos_off >= self.cos_half[:, None])
+        )
         since = self.in_cone_since_s
         since[~inside] = np.nan
         since[inside & np.isnan(since)] = time_s
@@ -190,9 +196,14 @@ class Engagements:
             longest = ready[shooters] & (tracked == tracked.max(axis=1)[:, None])
             targets = np.argmin(np.where(longest, self.id_rank[None, :], len(self.node_ids)), axis=1)
             rounds = self.rounds_fired[shooters] + 1
-            draw = randomness.uniform_array(randomness.combine_array(
-                randomness.combine(self.seed, _STREAM), self.keys[shooters], self.keys[targets],
-                rounds.astype(np.uint64)))
+            draw = randomness.uniform_array(
+                randomness.combine_array(
+                    randomness.combine(self.seed, _STREAM),
+                    self.keys[shooters],
+                    self.keys[targets],
+                    rounds.astype(np.uint64),
+                )
+            )
             killed = draw < self.pk[shooters]
             self.rounds_fired[shooters] = rounds
             self.rounds_left[shooters] -= 1
@@ -200,15 +211,27 @@ class Engagements:
             killers: dict[int, list[str]] = {}
             for s, t, r, k in zip(shooters.tolist(), targets.tolist(), rounds.tolist(), killed.tolist()):
                 off = math.degrees(math.acos(max(-1.0, min(1.0, float(cos_off[s, t])))))
-                out.append(Shot(self.time_s, self.node_ids[s], self.node_camps[s], self.node_ids[t],
-                                self.node_camps[t], float(rng[s, t]), off, r, k))
+                out.append(
+                    Shot(
+                        self.time_s,
+                        self.node_ids[s],
+                        self.node_camps[s],
+                        self.node_ids[t],
+                        self.node_camps[t],
+                        float(rng[s, t]),
+                        off,
+                        r,
+                        k,
+                    )
+                )
                 if k:
                     self.kills[s] += 1
                     killers.setdefault(t, []).append(self.node_ids[s])
             for t in sorted(killers):
                 self.remove(self.node_ids[t])
-                out.append(NodeOut(self.time_s, self.node_ids[t], self.node_camps[t], tuple(killers[t]),
-                                   self.spec.on_hit))
+                out.append(
+                    NodeOut(self.time_s, self.node_ids[t], self.node_camps[t], tuple(killers[t]), self.spec.on_hit)
+                )
         out += self._check_end()
         self.events += out
         return tuple(out)
@@ -247,13 +270,28 @@ class Engagements:
         out = []
         for camp in self.camps:
             members = np.array([c == camp for c in self.node_camps])
-            out.append(CampScore(camp, int(members.sum()), int((members & self.alive).sum()),
-                                 int(self.rounds_fired[members].sum()), int(self.kills[members].sum()),
-                                 int((members & ~self.alive).sum()), int(self.rounds_left[members].sum())))
+            out.append(
+                CampScore(
+                    camp,
+                    int(members.sum()),
+                    int((members & self.alive).sum()),
+                    int(self.rounds_fired[members].sum()),
+                    int(self.kills[members].sum()),
+                    int((members & ~self.alive).sum()),
+                    int(self.rounds_left[members].sum()),
+                )
+            )
         return tuple(out)
 
     def result(self) -> EngagementResult:
         shots = [e for e in self.events if isinstance(e, Shot)]
-        return EngagementResult(self.time_s, self.over, self.winner, self.reason,
-                                {c: self._survivors(c) for c in self.camps}, self.scoreboard(), len(shots),
-                                sum(1 for s in shots if s.killed))
+        return EngagementResult(
+            self.time_s,
+            self.over,
+            self.winner,
+            self.reason,
+            {c: self._survivors(c) for c in self.camps},
+            self.scoreboard(),
+            len(shots),
+            sum(1 for s in shots if s.killed),
+        )

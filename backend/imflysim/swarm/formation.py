@@ -87,22 +87,41 @@ def predict(ref: ReferenceEstimate, time_s: float) -> ReferenceEstimate:
         de = (ve * s + vn * (1 - c)) / w
     c, s = math.cos(a), math.sin(a)
     n, e, d = ref.position_ned_m
-    return ReferenceEstimate((n + dn, e + de, d + vd * dt), (c * vn - s * ve, s * vn + c * ve, vd),
-                             wrap(ref.heading_rad + a), w, time_s, ref.info_time_s)
+    return ReferenceEstimate(
+        (n + dn, e + de, d + vd * dt),
+        (c * vn - s * ve, s * vn + c * ve, vd),
+        wrap(ref.heading_rad + a),
+        w,
+        time_s,
+        ref.info_time_s,
+    )
 
 
 def leader_reference(beacon: StateBeacon) -> ReferenceEstimate:
     """The reference a leader's beacon gives (the leader sits at slot 0), as of its send time."""
-    return ReferenceEstimate(beacon.position_ned_m, beacon.velocity_ned_mps, beacon.heading_rad,
-                             beacon.turn_rate_radps, beacon.time_s, beacon.time_s)
+    return ReferenceEstimate(
+        beacon.position_ned_m,
+        beacon.velocity_ned_mps,
+        beacon.heading_rad,
+        beacon.turn_rate_radps,
+        beacon.time_s,
+        beacon.time_s,
+    )
 
 
 class ReferenceTracker:
     """One follower's view of its formation's reference, from the beacons it hears."""
 
-    def __init__(self, leader_id: str, control: FormationControl = FormationControl.LEADER_FOLLOWER,
-                 lost_timeout_s: float = 3.0, neighbour_timeout_s: float = 1.0, consensus_gain_per_s: float = 4.0,
-                 leader_weight: float = 4.0, freshness_s: float = 0.15):
+    def __init__(
+        self,
+        leader_id: str,
+        control: FormationControl = FormationControl.LEADER_FOLLOWER,
+        lost_timeout_s: float = 3.0,
+        neighbour_timeout_s: float = 1.0,
+        consensus_gain_per_s: float = 4.0,
+        leader_weight: float = 4.0,
+        freshness_s: float = 0.15,
+    ):
         if not lost_timeout_s > 0 or not neighbour_timeout_s > 0:
             raise ValueError("lost_timeout_s and neighbour_timeout_s must be positive")
         self.leader_id = leader_id
@@ -230,8 +249,12 @@ class MultirotorLimits:
     """Velocity mode: the position error's gain (PX4 MPC_XY_P)."""
 
 
-def multirotor_setpoint(target: SlotTarget, position_ned_m, output: MultirotorOutput = MultirotorOutput.POSITION,
-                        limits: MultirotorLimits = MultirotorLimits()) -> PositionSetpoint | VelocitySetpoint:
+def multirotor_setpoint(
+    target: SlotTarget,
+    position_ned_m,
+    output: MultirotorOutput = MultirotorOutput.POSITION,
+    limits: MultirotorLimits = MultirotorLimits(),
+) -> PositionSetpoint | VelocitySetpoint:
     """The setpoint that flies a multirotor to and with its slot."""
     if output is MultirotorOutput.POSITION:
         return PositionSetpoint(target.position_ned_m, target.velocity_ned_mps, target.heading_rad)
@@ -258,11 +281,12 @@ class FixedWingLimits:
     """The cross-track look-ahead, in seconds of flight (never shorter than the turn radius)."""
 
     def turn_radius_m(self, airspeed_mps: float) -> float:
-        return airspeed_mps ** 2 / (GRAVITY_MPS2 * math.tan(math.radians(self.max_bank_deg)))
+        return airspeed_mps**2 / (GRAVITY_MPS2 * math.tan(math.radians(self.max_bank_deg)))
 
 
-def fixed_wing_setpoint(target: SlotTarget, position_ned_m, limits: FixedWingLimits = FixedWingLimits(),
-                        wind_ned_mps=(0.0, 0.0, 0.0)) -> GuidanceSetpoint:
+def fixed_wing_setpoint(
+    target: SlotTarget, position_ned_m, limits: FixedWingLimits = FixedWingLimits(), wind_ned_mps=(0.0, 0.0, 0.0)
+) -> GuidanceSetpoint:
     """The airspeed, course and altitude that fly a fixed wing to and with its slot."""
     tvn, tve = target.velocity_ned_mps[0], target.velocity_ned_mps[1]
     slot_speed = math.hypot(tvn, tve)

@@ -19,8 +19,14 @@ from imflysim.swarm.formation import formation_heading
 from imflysim.swarm.shapes import slots_to_ned
 
 
-def slot_errors_m(positions_ned_m: np.ndarray, leader_index: int, leader_velocity_ned_mps, leader_yaw_rad: float,
-                  follower_index: np.ndarray, follower_slot_frd_m: np.ndarray) -> np.ndarray:
+def slot_errors_m(
+    positions_ned_m: np.ndarray,
+    leader_index: int,
+    leader_velocity_ned_mps,
+    leader_yaw_rad: float,
+    follower_index: np.ndarray,
+    follower_slot_frd_m: np.ndarray,
+) -> np.ndarray:
     """Each follower's distance from its slot (rows of ``positions_ned_m`` by index), metres."""
     pos = np.asarray(positions_ned_m, dtype=float)
     heading = formation_heading(leader_velocity_ned_mps, leader_yaw_rad)

@@ -73,8 +73,11 @@ class Detection:
     def offset_ned_m(self) -> tuple[float, float, float]:
         """Where the measurement puts the target, relative to the node."""
         h = self.range_m * math.cos(self.elevation_rad)
-        return (h * math.cos(self.bearing_rad), h * math.sin(self.bearing_rad),
-                -self.range_m * math.sin(self.elevation_rad))
+        return (
+            h * math.cos(self.bearing_rad),
+            h * math.sin(self.bearing_rad),
+            -self.range_m * math.sin(self.elevation_rad),
+        )
 
 
 @dataclass(frozen=True)

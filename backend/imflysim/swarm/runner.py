@@ -149,8 +149,11 @@ def check_actions(out) -> tuple[Actions | None, str]:
     if out.setpoint is not None and not isinstance(out.setpoint, SETPOINTS):
         kinds = ", ".join(c.__name__ for c in SETPOINTS)
         return None, f"setpoint is a {type(out.setpoint).__name__}, not one of {kinds}"
-    for name, items, kinds in (("commands", out.commands, COMMANDS), ("messages", out.messages, (Send,)),
-                               ("notices", out.notices, (Notice,))):
+    for name, items, kinds in (
+        ("commands", out.commands, COMMANDS),
+        ("messages", out.messages, (Send,)),
+        ("notices", out.notices, (Notice,)),
+    ):
         if not isinstance(items, tuple):
             return None, f"{name} must be a tuple, not {type(items).__name__}"
         for k, item in enumerate(items):
@@ -163,9 +166,16 @@ def check_actions(out) -> tuple[Actions | None, str]:
 class OnboardRunner:
     """Runs one node's onboard algorithm (see the module docstring)."""
 
-    def __init__(self, algorithm: type[OnboardAlgorithm], context: OnboardContext, timeout_s: float = 0.05,
-                 watchdog: Watchdog = Watchdog.BUDGET, safe_mode: SafeMode = SafeMode.HOLD, start_time_s: float = 0.0,
-                 wall_timeout_s: float | None = None):
+    def __init__(
+        self,
+        algorithm: type[OnboardAlgorithm],
+        context: OnboardContext,
+        timeout_s: float = 0.05,
+        watchdog: Watchdog = Watchdog.BUDGET,
+        safe_mode: SafeMode = SafeMode.HOLD,
+        start_time_s: float = 0.0,
+        wall_timeout_s: float | None = None,
+    ):
         if not (timeout_s > 0 and math.isfinite(timeout_s)):
             raise ValueError(f"timeout_s must be positive, not {timeout_s}")
         wall_timeout_s = max(WALL_FLOOR_S, WALL_FACTOR * timeout_s) if wall_timeout_s is None else wall_timeout_s
@@ -219,8 +229,14 @@ class OnboardRunner:
         """Whether a step is due at ``time_s`` (at the first call, then on the multiples of the period after it)."""
         return time_s >= self._next_step_s - _EPS_S
 
-    def step(self, time_s: float, own: OwnState, detections: tuple[Detection, ...] = (),
-             sensors: SensorFrame | None = None, sensor_row: int = 0) -> RunnerOutput:
+    def step(
+        self,
+        time_s: float,
+        own: OwnState,
+        detections: tuple[Detection, ...] = (),
+        sensors: SensorFrame | None = None,
+        sensor_row: int = 0,
+    ) -> RunnerOutput:
         """Run one step at ``time_s`` (call when :meth:`due`); returns the actions and the events."""
         if self._first_step_s is None:
             self._first_step_s = time_s
@@ -255,9 +271,15 @@ class OnboardRunner:
         self._start(time_s)
 
     def stats(self) -> RunnerStats:
-        return RunnerStats(self.state, self._steps, self._total_cpu_s, self._max_cpu_s, self._last_cpu_s,
-                           self._inbox_dropped,
-                           self._faults)
+        return RunnerStats(
+            self.state,
+            self._steps,
+            self._total_cpu_s,
+            self._max_cpu_s,
+            self._last_cpu_s,
+            self._inbox_dropped,
+            self._faults,
+        )
 
     # -- inside
     def _start(self, time_s: float) -> None:
@@ -280,8 +302,7 @@ class OnboardRunner:
         self.instance = None
         self._fallback_due = True
         self._faults += 1
-        self.last_fault = OnboardFault(self.node_id, time_s, kind, message, trace, cpu_s, wall_s,
-                                       self.safe_mode)
+        self.last_fault = OnboardFault(self.node_id, time_s, kind, message, trace, cpu_s, wall_s, self.safe_mode)
         self._events.append(self.last_fault)
 
     def _call(self, fn, arg):
@@ -295,10 +316,12 @@ class OnboardRunner:
 
             def tracer(frame, event, _arg):
                 # the wall clock is cheap to read: only past the budget in wall time is the CPU time read
-                if time.perf_counter() > check_after and (time.thread_time() - c0 > self.timeout_s
-                                                          or time.perf_counter() - w0 > self.wall_timeout_s):
+                if time.perf_counter() > check_after and (
+                    time.thread_time() - c0 > self.timeout_s or time.perf_counter() - w0 > self.wall_timeout_s
+                ):
                     raise OnboardTimeout(f"interrupted at its {self.timeout_s * 1e3:.0f} ms budget")
                 return tracer
+
         try:
             if tracing:
                 sys.settrace(tracer)
@@ -315,11 +338,28 @@ class OnboardRunner:
             return None, cpu, wall, (FaultKind.EXCEPTION, f"{type(exc).__name__}: {exc}", traceback.format_exc())
         cpu, wall = self._timed(c0, w0)
         if cpu > self.timeout_s:
-            return None, cpu, wall, (FaultKind.TIMEOUT, f"step used {cpu * 1e3:.1f} ms of CPU, over its "
-                                                        f"{self.timeout_s * 1e3:.0f} ms budget", "")
+            return (
+                None,
+                cpu,
+                wall,
+                (
+                    FaultKind.TIMEOUT,
+                    f"step used {cpu * 1e3:.1f} ms of CPU, over its {self.timeout_s * 1e3:.0f} ms budget",
+                    "",
+                ),
+            )
         if wall > self.wall_timeout_s:
-            return None, cpu, wall, (FaultKind.TIMEOUT, f"step blocked for {wall * 1e3:.0f} ms, over its "
-                                                        f"{self.wall_timeout_s * 1e3:.0f} ms wall-clock limit", "")
+            return (
+                None,
+                cpu,
+                wall,
+                (
+                    FaultKind.TIMEOUT,
+                    f"step blocked for {wall * 1e3:.0f} ms, over its "
+                    f"{self.wall_timeout_s * 1e3:.0f} ms wall-clock limit",
+                    "",
+                ),
+            )
         return result, cpu, wall, None
 
     def _timed(self, c0: float, w0: float) -> tuple[float, float]:

@@ -109,8 +109,13 @@ def _offsets(shape: FormationShape, count: int, spacing_m: float) -> list[tuple[
     raise ValueError(f"shape {shape!r} has no generator (user slots are given, not generated)")
 
 
-def shape_slots(shape: FormationShape | str, count: int, spacing_m: float, vertical_separation_m: float = 0.0,
-                user_frd_m: list[tuple[float, float, float]] | None = None) -> Slots:
+def shape_slots(
+    shape: FormationShape | str,
+    count: int,
+    spacing_m: float,
+    vertical_separation_m: float = 0.0,
+    user_frd_m: list[tuple[float, float, float]] | None = None,
+) -> Slots:
     """The ``count`` slots of ``shape``. ``user`` takes ``user_frd_m`` (at least ``count`` slots; the
     first ``count`` are used, and shifted so the first is at the origin)."""
     shape = FormationShape(shape)

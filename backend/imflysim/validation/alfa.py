@@ -59,8 +59,17 @@ COLUMNS = {
     "roll": (TIME, "field.commanded", "field.measured"),
     "airspeed": (TIME, "field.commanded", "field.measured"),
     "velocity": (TIME, "field.meas_x", "field.meas_y", "field.meas_z"),
-    "imu": (TIME, STAMP, "field.orientation.x", "field.orientation.y", "field.orientation.z", "field.orientation.w",
-            "field.angular_velocity.x", "field.angular_velocity.y", "field.angular_velocity.z"),
+    "imu": (
+        TIME,
+        STAMP,
+        "field.orientation.x",
+        "field.orientation.y",
+        "field.orientation.z",
+        "field.orientation.w",
+        "field.angular_velocity.x",
+        "field.angular_velocity.y",
+        "field.angular_velocity.z",
+    ),
     "position": (TIME, "field.latitude", "field.longitude"),
     "hud": (TIME, "field.airspeed", "field.groundspeed", "field.throttle", "field.altitude", "field.climb"),
     "rel_alt": (TIME, "field.data"),
@@ -141,8 +150,10 @@ def quat_enu_flu_to_euler_ned_frd(x, y, z, w):
 def load_alfa(directory: Path) -> AlfaFlight:
     """Read an ALFA sequence directory (the CSV files in :data:`FILES`)."""
     directory = Path(directory)
-    cols = {key: read_columns(directory / name, COLUMNS[key], time_column=TIME, min_rows=1 if key == "engine" else 2)
-            for key, name in FILES.items()}
+    cols = {
+        key: read_columns(directory / name, COLUMNS[key], time_column=TIME, min_rows=1 if key == "engine" else 2)
+        for key, name in FILES.items()
+    }
     t0 = cols["pitch"][TIME][0]
 
     def t(key: str) -> np.ndarray:
@@ -156,12 +167,15 @@ def load_alfa(directory: Path) -> AlfaFlight:
     back = np.nonzero(np.diff(stamp) <= 0)[0]
     if back.size:
         k = int(back[0]) + 1
-        raise FlightLogError(str(directory / FILES["imu"]), [(f"row {k + 2}, column {STAMP}",
-                                                             "attitude stamps do not increase")])
-    roll, pitch, yaw = quat_enu_flu_to_euler_ned_frd(imu["field.orientation.x"], imu["field.orientation.y"],
-                                                     imu["field.orientation.z"], imu["field.orientation.w"])
-    rates = np.stack([imu["field.angular_velocity.x"], -imu["field.angular_velocity.y"],
-                      -imu["field.angular_velocity.z"]], axis=1)
+        raise FlightLogError(
+            str(directory / FILES["imu"]), [(f"row {k + 2}, column {STAMP}", "attitude stamps do not increase")]
+        )
+    roll, pitch, yaw = quat_enu_flu_to_euler_ned_frd(
+        imu["field.orientation.x"], imu["field.orientation.y"], imu["field.orientation.z"], imu["field.orientation.w"]
+    )
+    rates = np.stack(
+        [imu["field.angular_velocity.x"], -imu["field.angular_velocity.y"], -imu["field.angular_velocity.z"]], axis=1
+    )
     vel = cols["velocity"]
     wind = cols["wind"]
     deg = math.pi / 180
@@ -172,18 +186,24 @@ def load_alfa(directory: Path) -> AlfaFlight:
         airspeed_cmd_mps=series("airspeed", "field.commanded"),
         airspeed_mps=series("airspeed", "field.measured"),
         attitude_time_s=stamp,
-        roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw,
+        roll_rad=roll,
+        pitch_rad=pitch,
+        yaw_rad=yaw,
         body_rates_radps=rates,
-        vel_ned_mps=Series(t("velocity"),
-                           np.stack([vel["field.meas_x"], vel["field.meas_y"], vel["field.meas_z"]], axis=1)),
+        vel_ned_mps=Series(
+            t("velocity"), np.stack([vel["field.meas_x"], vel["field.meas_y"], vel["field.meas_z"]], axis=1)
+        ),
         lat_deg=series("position", "field.latitude"),
         lon_deg=series("position", "field.longitude"),
         alt_amsl_m=series("hud", "field.altitude"),
-        home_alt_amsl_m=float(np.interp(t("rel_alt")[0], t("hud"), cols["hud"]["field.altitude"])
-                              - cols["rel_alt"]["field.data"][0]),
+        home_alt_amsl_m=float(
+            np.interp(t("rel_alt")[0], t("hud"), cols["hud"]["field.altitude"]) - cols["rel_alt"]["field.data"][0]
+        ),
         climb_mps=series("hud", "field.climb"),
         throttle=series("hud", "field.throttle"),
-        wind_ned_mps=Series(t("wind"), np.stack([-wind["field.twist.linear.y"], wind["field.twist.linear.x"],
-                                                 np.zeros(len(wind[TIME]))], axis=1)),
+        wind_ned_mps=Series(
+            t("wind"),
+            np.stack([-wind["field.twist.linear.y"], wind["field.twist.linear.x"], np.zeros(len(wind[TIME]))], axis=1),
+        ),
         engine_cut_s=float(t("engine")[0]),
     )

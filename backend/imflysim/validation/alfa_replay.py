@@ -113,7 +113,7 @@ class ReplaySettings:
     def param(self, name: str) -> float:
         return dict(self.loop_params).get(name, _PX4_DEFAULTS[name])
 
-    def with_params(self, **values: float) -> "ReplaySettings":
+    def with_params(self, **values: float) -> ReplaySettings:
         merged = dict(self.loop_params) | values
         return replace(self, loop_params=tuple(sorted(merged.items())))
 
@@ -124,9 +124,12 @@ UNTUNED = ReplaySettings()
 """PX4's defaults (and a generic speed loop): the starting point of the tuning."""
 
 TUNED = replace(
-    UNTUNED.with_params(FW_R_TC=0.8169, FW_P_TC=0.7794, FW_RR_P=0.005, FW_RR_FF=0.5845, FW_PR_P=0.2861, FW_PR_FF=0.1,
-                        FW_PR_I=0.9956),
-    speed_p_per_mps=0.3, pitch_offset_deg=0.8846)
+    UNTUNED.with_params(
+        FW_R_TC=0.8169, FW_P_TC=0.7794, FW_RR_P=0.005, FW_RR_FF=0.5845, FW_PR_P=0.2861, FW_PR_FF=0.1, FW_PR_I=0.9956
+    ),
+    speed_p_per_mps=0.3,
+    pitch_offset_deg=0.8846,
+)
 """Tuned on the first half of the normal flight only (``imflysim validate alfa --tune``, 401 evaluations; the values
 as it prints them). docs/validation.md says what changed and by how much."""
 
@@ -166,16 +169,25 @@ def initial_state(flight: AlfaFlight, t_s: float, wind_ned_mps: tuple[float, flo
     k = int(np.searchsorted(flight.attitude_time_s, t_s))
     vel = tuple(float(np.interp(t_s, flight.vel_ned_mps.time_s, flight.vel_ned_mps.values[:, j])) for j in range(3))
     return FlightState(
-        lat_deg=float(flight.lat_deg.interp(t_s)), lon_deg=float(flight.lon_deg.interp(t_s)),
+        lat_deg=float(flight.lat_deg.interp(t_s)),
+        lon_deg=float(flight.lon_deg.interp(t_s)),
         alt_amsl_m=float(flight.alt_amsl_m.interp(t_s)),
-        roll_rad=float(flight.roll_rad[k]), pitch_rad=float(flight.pitch_rad[k]), yaw_rad=float(flight.yaw_rad[k]),
-        vel_ned_mps=vel, body_rates_radps=tuple(float(x) for x in flight.body_rates_radps[k]),
+        roll_rad=float(flight.roll_rad[k]),
+        pitch_rad=float(flight.pitch_rad[k]),
+        yaw_rad=float(flight.yaw_rad[k]),
+        vel_ned_mps=vel,
+        body_rates_radps=tuple(float(x) for x in flight.body_rates_radps[k]),
         wind_ned_mps=wind_ned_mps,
     )
 
 
-def replay(flight: AlfaFlight, segment: AlfaSegment, settings: ReplaySettings = TUNED,
-           span: TimeSpan | None = None, progress: Callable[[float], None] | None = None) -> AlfaReplay:
+def replay(
+    flight: AlfaFlight,
+    segment: AlfaSegment,
+    settings: ReplaySettings = TUNED,
+    span: TimeSpan | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> AlfaReplay:
     """Fly the segment (or ``span`` within the log) and compare the simulated pitch with the measured one.
 
     ``progress`` is called with the simulated seconds done since its last call.
@@ -267,8 +279,10 @@ def replay(flight: AlfaFlight, segment: AlfaSegment, settings: ReplaySettings = 
         worst_p = float(np.max(np.abs(sim_p - meas_p)))
         worst_r = float(np.max(np.abs(_wrap_deg(sim_r - meas_r))))
         if max(worst_p, worst_r) > DIVERGED_ERROR_DEG:
-            diverged = (f"the simulated attitude left the measured one by more than {DIVERGED_ERROR_DEG:.0f}° "
-                        f"(pitch {worst_p:.1f}°, roll {worst_r:.1f}°)")
+            diverged = (
+                f"the simulated attitude left the measured one by more than {DIVERGED_ERROR_DEG:.0f}° "
+                f"(pitch {worst_p:.1f}°, roll {worst_r:.1f}°)"
+            )
     trace_t = np.array([t for t, _ in trace_rows])
     rows = np.array([r for _, r in trace_rows])
     trace = {
@@ -295,12 +309,20 @@ def replay(flight: AlfaFlight, segment: AlfaSegment, settings: ReplaySettings = 
         }
     enough = cmp_t.size >= 2
     return AlfaReplay(
-        segment=segment, span=span, start_s=start, trace_time_s=trace_t, trace=trace,
-        compare_time_s=cmp_t, measured_pitch_deg=meas_p, simulated_pitch_deg=sim_p,
-        measured_roll_deg=meas_r, simulated_roll_deg=sim_r,
+        segment=segment,
+        span=span,
+        start_s=start,
+        trace_time_s=trace_t,
+        trace=trace,
+        compare_time_s=cmp_t,
+        measured_pitch_deg=meas_p,
+        simulated_pitch_deg=sim_p,
+        measured_roll_deg=meas_r,
+        simulated_roll_deg=sim_r,
         pitch_error=ErrorStats.of(sim_p - meas_p) if enough else None,
         roll_error=ErrorStats.of(_wrap_deg(sim_r - meas_r)) if enough else None,
-        diverged=diverged, glide=glide_stats,
+        diverged=diverged,
+        glide=glide_stats,
     )
 
 
@@ -313,8 +335,18 @@ def _build(flight: AlfaFlight, state0: FlightState) -> JSBSimFDM:
     fdm = JSBSimFDM(resolve_model(MODEL, DEFAULT_AIRCRAFT_DIR), DT_S)
     airspeed = float(np.hypot(*np.subtract(state0.vel_ned_mps[:2], state0.wind_ned_mps[:2])))
     env = Environment(terrain_elevation_m=flight.home_alt_amsl_m)
-    fdm.initialize(InitialState(state0.lat_deg, state0.lon_deg, state0.alt_amsl_m - flight.home_alt_amsl_m,
-                                math.degrees(state0.yaw_rad), airspeed), env, seed=0, trim=True)
+    fdm.initialize(
+        InitialState(
+            state0.lat_deg,
+            state0.lon_deg,
+            state0.alt_amsl_m - flight.home_alt_amsl_m,
+            math.degrees(state0.yaw_rad),
+            airspeed,
+        ),
+        env,
+        seed=0,
+        trim=True,
+    )
     return fdm
 
 

@@ -61,9 +61,13 @@ class Airframe:
 def ned_to_body(quat_wxyz: np.ndarray, v_ned: np.ndarray) -> np.ndarray:
     """Vectors (n, 3) in NED expressed in the body frame of attitudes (n, 4) (body FRD → NED quaternions)."""
     w, x, y, z = quat_wxyz.T
-    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])  # (3, 3, n): body → NED
+    r = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )  # (3, 3, n): body → NED
     return np.einsum("jin,nj->ni", r, v_ned)
 
 
@@ -96,11 +100,12 @@ def motor_voltages(run: NanoBenchRun, tau_s: float, delay_s: float) -> np.ndarra
 
 def rotor_thrusts(voltages: np.ndarray, fit: RotorFit) -> np.ndarray:
     """Thrust per motor (N) at the given motor voltages."""
-    return fit.thrust_coef_n * voltages ** fit.thrust_exponent
+    return fit.thrust_coef_n * voltages**fit.thrust_exponent
 
 
-def unexplained_moments(run: NanoBenchRun, airframe: Airframe, fit: RotorFit, tau_s: float,
-                        delay_s: float) -> tuple[np.ndarray, np.ndarray]:
+def unexplained_moments(
+    run: NanoBenchRun, airframe: Airframe, fit: RotorFit, tau_s: float, delay_s: float
+) -> tuple[np.ndarray, np.ndarray]:
     """(n, 2) roll and pitch moments (N m) the model leaves unexplained at each row, and (n,) the total thrust.
 
     ``I ω̇`` (the gyro's central-difference derivative) minus the moments of the rotors'

@@ -21,8 +21,9 @@ import numpy as np
 from imflysim.errors import FlightLogError
 
 
-def read_columns(path: Path, columns: Sequence[str], time_column: str | None = None,
-                 min_rows: int = 2) -> dict[str, np.ndarray]:
+def read_columns(
+    path: Path, columns: Sequence[str], time_column: str | None = None, min_rows: int = 2
+) -> dict[str, np.ndarray]:
     """The named columns of a CSV file as float arrays (one entry per data row).
 
     ``time_column`` (one of ``columns``) must not decrease from row to row. Raises
@@ -50,8 +51,9 @@ def read_columns(path: Path, columns: Sequence[str], time_column: str | None = N
         if not fields:  # a blank line (e.g. a final newline twice) carries nothing
             continue
         if len(fields) < width:
-            raise FlightLogError(source, [(f"row {r}", f"{len(fields)} fields, the header has {width} "
-                                                        "(truncated row)")])
+            raise FlightLogError(
+                source, [(f"row {r}", f"{len(fields)} fields, the header has {width} (truncated row)")]
+            )
         for j, (name, i) in enumerate(zip(columns, index)):
             text = fields[i]
             try:
@@ -70,8 +72,15 @@ def read_columns(path: Path, columns: Sequence[str], time_column: str | None = N
         back = np.nonzero(np.diff(t) < 0)[0]
         if back.size:
             k = int(back[0])
-            raise FlightLogError(source, [(f"row {_row_of(rows, k + 1)}, column {time_column}",
-                                           f"time goes backwards ({t[k + 1]!r} after {t[k]!r})")])
+            raise FlightLogError(
+                source,
+                [
+                    (
+                        f"row {_row_of(rows, k + 1)}, column {time_column}",
+                        f"time goes backwards ({t[k + 1]!r} after {t[k]!r})",
+                    )
+                ],
+            )
     return out
 
 

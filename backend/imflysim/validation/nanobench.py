@@ -41,9 +41,31 @@ G_MPS2 = 9.80665
 """The accelerometer's unit (g)."""
 MOTOR_COLUMNS = ("motor_motor_m1", "motor_motor_m3", "motor_motor_m4", "motor_motor_m2")
 """The Crazyflie's motors in PX4 output order (motor1..motor4)."""
-COLUMNS = ("t", "px", "py", "pz", "qx", "qy", "qz", "qw", "vx", "vy", "vz",
-           "imu_gyro_x", "imu_gyro_y", "imu_gyro_z", "imu_acc_x", "imu_acc_y", "imu_acc_z", *MOTOR_COLUMNS,
-           "sp_ctrltarget_x", "sp_ctrltarget_y", "sp_ctrltarget_z", "sp_ctrltarget_yaw", "pwr_pm_vbat")
+COLUMNS = (
+    "t",
+    "px",
+    "py",
+    "pz",
+    "qx",
+    "qy",
+    "qz",
+    "qw",
+    "vx",
+    "vy",
+    "vz",
+    "imu_gyro_x",
+    "imu_gyro_y",
+    "imu_gyro_z",
+    "imu_acc_x",
+    "imu_acc_y",
+    "imu_acc_z",
+    *MOTOR_COLUMNS,
+    "sp_ctrltarget_x",
+    "sp_ctrltarget_y",
+    "sp_ctrltarget_z",
+    "sp_ctrltarget_yaw",
+    "pwr_pm_vbat",
+)
 """The columns read (a vendored copy keeps exactly these, plus ``roll``/``pitch`` for the unit check)."""
 
 
@@ -94,8 +116,15 @@ def euler_to_quat(roll, pitch, yaw) -> np.ndarray:
     cr, sr = np.cos(roll / 2), np.sin(roll / 2)
     cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
     cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], axis=-1)
+    return np.stack(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ],
+        axis=-1,
+    )
 
 
 def rotation_angle_deg(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
@@ -113,7 +142,9 @@ def load_run(path: Path) -> NanoBenchRun:
     quat = np.stack([c["qw"], c["qx"], -c["qy"], -c["qz"]], axis=1)
     quat /= np.linalg.norm(quat, axis=1, keepdims=True)
     return NanoBenchRun(
-        name=path.stem, source=path, time_s=t,
+        name=path.stem,
+        source=path,
+        time_s=t,
         pos_ned_m=np.stack([c["px"], -c["py"], -c["pz"]], axis=1),
         quat_wxyz=quat,
         vel_ned_mps=np.stack([c["vx"], -c["vy"], -c["vz"]], axis=1),
@@ -128,4 +159,3 @@ def load_run(path: Path) -> NanoBenchRun:
 
 def run_path(directory: Path, name: str) -> Path:
     return Path(directory) / f"{name}.csv"
-

@@ -38,8 +38,13 @@ from imflysim.physics.environment import Environment
 from imflysim.physics.fdm import FIELD_INDEX, STATE_SCALE, FlightState, InitialState, JSBSimFDM
 from imflysim.physics.mass_properties import force_location_frd_m, mass_properties
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
-from imflysim.validation.crazyflie_equations import (Airframe, RotorFit, motor_state_at, motor_states,
-                                                     unexplained_moments)
+from imflysim.validation.crazyflie_equations import (
+    Airframe,
+    RotorFit,
+    motor_state_at,
+    motor_states,
+    unexplained_moments,
+)
 from imflysim.validation.nanobench import NanoBenchRun, euler_to_quat, quat_to_euler, rotation_angle_deg
 from imflysim.validation.stats import ErrorStats
 
@@ -109,8 +114,9 @@ UNTUNED = CrazyflieSettings(controller=(("MPC_XY_P", 0.95), ("MPC_XY_VEL_P_ACC",
 """The model file as it is (its rotor numbers identified on the tuning run), the estimated motor lag, no command
 delay, the centre of gravity at the rotors' centre, no moment estimate, and the crazyflie21 airframe defaults
 (autopilot/params.py: derived rate gains, MPC_THR_HOVER 0.8) with PX4's position and velocity gains."""
-TUNED = CrazyflieSettings(motor_tau_s=0.03, command_delay_s=0.02, cg_offset_frd_m=(0.00133, -0.00065),
-                          moment_window_s=0.25)
+TUNED = CrazyflieSettings(
+    motor_tau_s=0.03, command_delay_s=0.02, cg_offset_frd_m=(0.00133, -0.00065), moment_window_s=0.25
+)
 """Tuned on the tuning run only (``imflysim validate nanobench --tune``; the values as it prints them): the motor
 lag, delay, CG offset and moment window here, the rotor numbers in the model file, MPC_XY_P and MPC_XY_VEL_P_ACC
 in the crazyflie21 airframe defaults (autopilot/params.py). docs/validation.md says what changed and by how much."""
@@ -176,9 +182,16 @@ class SimCrazyflie:
         n, e, d = run.pos_ned_m[i]
         lat, lon, alt = VICON_FRAME.geodetic(n, e, d)
         roll, pitch, yaw = quat_to_euler(run.quat_wxyz[i])
-        return FlightState(float(lat), float(lon), float(alt), float(roll), float(pitch), float(yaw),
-                           tuple(float(v) for v in run.vel_ned_mps[i]),
-                           tuple(float(v) for v in run.body_rates_radps[i]))
+        return FlightState(
+            float(lat),
+            float(lon),
+            float(alt),
+            float(roll),
+            float(pitch),
+            float(yaw),
+            tuple(float(v) for v in run.vel_ned_mps[i]),
+            tuple(float(v) for v in run.body_rates_radps[i]),
+        )
 
     def start(self, run: NanoBenchRun, i: int, command: np.ndarray, motor_state: np.ndarray) -> None:
         """Put the vehicle in the logged state of row ``i``: the motors commanded ``command`` and turning at
@@ -196,18 +209,25 @@ class SimCrazyflie:
         """The model's rotor positions and spins, yaw arm, mass and inertia (what the equations of motion need)."""
         mp = mass_properties(self.fdm)
         where = np.array([force_location_frd_m(self.fdm, name) for name in THRUST_FORCES])
-        return Airframe(x_fwd_m=where[:, 0], y_right_m=where[:, 1], spin=np.array(QUAD_X_SPIN),
-                        yaw_arm_m=self.fdm[YAW_ARM_PROPERTY], mass_kg=mp.mass_kg,
-                        inertia_kgm2=tuple(float(i) for i in mp.inertia_kgm2))
+        return Airframe(
+            x_fwd_m=where[:, 0],
+            y_right_m=where[:, 1],
+            spin=np.array(QUAD_X_SPIN),
+            yaw_arm_m=self.fdm[YAW_ARM_PROPERTY],
+            mass_kg=mp.mass_kg,
+            inertia_kgm2=tuple(float(i) for i in mp.inertia_kgm2),
+        )
 
     def rotor_fit(self) -> RotorFit:
         """The rotor numbers this vehicle flies with (the model file's, or the settings' fit), and its CG offset."""
-        return RotorFit(thrust_coef_n=self.fdm[THRUST_COEF_PROPERTY],
-                        thrust_exponent=self.fdm[THRUST_EXPONENT_PROPERTY],
-                        drag_n_per_mps=self.fdm[DRAG_PROPERTY],
-                        flapping_roll_nm_per_mps=self.fdm[FLAPPING_PROPERTIES[0]],
-                        flapping_pitch_nm_per_mps=self.fdm[FLAPPING_PROPERTIES[1]],
-                        cg_offset_frd_m=tuple(self.settings.cg_offset_frd_m))
+        return RotorFit(
+            thrust_coef_n=self.fdm[THRUST_COEF_PROPERTY],
+            thrust_exponent=self.fdm[THRUST_EXPONENT_PROPERTY],
+            drag_n_per_mps=self.fdm[DRAG_PROPERTY],
+            flapping_roll_nm_per_mps=self.fdm[FLAPPING_PROPERTIES[0]],
+            flapping_pitch_nm_per_mps=self.fdm[FLAPPING_PROPERTIES[1]],
+            cg_offset_frd_m=tuple(self.settings.cg_offset_frd_m),
+        )
 
     def set_cg_offset(self, cg_offset_frd_m: tuple[float, float]) -> None:
         for prop, offset in zip(CG_OFFSET_PROPERTIES, cg_offset_frd_m):
@@ -229,8 +249,11 @@ def start_indices(run: NanoBenchRun, horizon_s: float = max(HORIZONS_S)) -> np.n
     if idx.size == 0:
         return idx
     first, last = idx[0], idx[-1]
-    ok = [i for i in range(first, last + 1)
-          if fly[i] and t[i] + horizon_s <= t[last] and fly[np.searchsorted(t, t[i] + horizon_s)]]
+    ok = [
+        i
+        for i in range(first, last + 1)
+        if fly[i] and t[i] + horizon_s <= t[last] and fly[np.searchsorted(t, t[i] + horizon_s)]
+    ]
     starts, next_t = [], -math.inf
     for i in ok:
         if t[i] >= next_t - 1e-9:
@@ -244,8 +267,13 @@ def _hold(run: NanoBenchRun, values: np.ndarray, t_s: float) -> np.ndarray:
     return values[min(max(i, 0), len(values) - 1)]
 
 
-def horizon_replay(run: NanoBenchRun, mode: ReplayMode, settings: CrazyflieSettings = TUNED,
-                   progress: Callable[[float], None] | None = None, max_starts: int | None = None) -> HorizonReplay:
+def horizon_replay(
+    run: NanoBenchRun,
+    mode: ReplayMode,
+    settings: CrazyflieSettings = TUNED,
+    progress: Callable[[float], None] | None = None,
+    max_starts: int | None = None,
+) -> HorizonReplay:
     """The horizon errors of one run and replay mode (the first ``max_starts`` start points if given)."""
     starts = start_indices(run)[:max_starts]
     if starts.size < 2:
@@ -265,8 +293,9 @@ def horizon_replay(run: NanoBenchRun, mode: ReplayMode, settings: CrazyflieSetti
         t0 = float(run.time_s[i])
         if estimate_moments:
             craft.set_cg_offset(_cg_with_moments(run, left, total, t0, settings))
-        craft.start(run, i, _hold(run, run.motors, t0 - delay),
-                    motor_state_at(run, states, t0 - delay, settings.motor_tau_s))
+        craft.start(
+            run, i, _hold(run, run.motors, t0 - delay), motor_state_at(run, states, t0 - delay, settings.motor_tau_s)
+        )
         ctl = _Controller(craft, run, t0, settings) if mode is ReplayMode.CLOSED_LOOP else None
         for k in range(1, last + 1):
             t = t0 + k * DT_S
@@ -293,15 +322,25 @@ def horizon_replay(run: NanoBenchRun, mode: ReplayMode, settings: CrazyflieSetti
             break
         if progress is not None:
             progress(max(HORIZONS_S))
-    horizons = tuple(HorizonErrors(h, ErrorStats.of(att[h], "deg"), ErrorStats.of(pos[h], "m"))
-                     for h in HORIZONS_S if len(att[h]) >= 2)
-    return HorizonReplay(run=run.name, mode=mode, starts_s=run.time_s[starts[:len(att[HORIZONS_S[0]])]],
-                         horizons=horizons, attitude_deg={h: np.array(v) for h, v in att.items()},
-                         position_m={h: np.array(v) for h, v in pos.items()}, diverged=diverged)
+    horizons = tuple(
+        HorizonErrors(h, ErrorStats.of(att[h], "deg"), ErrorStats.of(pos[h], "m"))
+        for h in HORIZONS_S
+        if len(att[h]) >= 2
+    )
+    return HorizonReplay(
+        run=run.name,
+        mode=mode,
+        starts_s=run.time_s[starts[: len(att[HORIZONS_S[0]])]],
+        horizons=horizons,
+        attitude_deg={h: np.array(v) for h, v in att.items()},
+        position_m={h: np.array(v) for h, v in pos.items()},
+        diverged=diverged,
+    )
 
 
-def _cg_with_moments(run: NanoBenchRun, left: np.ndarray, total: np.ndarray, t0: float,
-                     settings: CrazyflieSettings) -> tuple[float, float]:
+def _cg_with_moments(
+    run: NanoBenchRun, left: np.ndarray, total: np.ndarray, t0: float, settings: CrazyflieSettings
+) -> tuple[float, float]:
     """The CG offset that also makes the mean unexplained moment of the window before ``t0`` (roll L = y_c T,
     pitch M = −x_c T, T the total thrust). The window's rows end before ``t0``: their angular accelerations
     (central differences) reach the start row itself, the logged state the horizon starts from, and no further."""
@@ -346,8 +385,12 @@ class _Controller:
         self.fleet.update(self.craft.row()[None, :], self.status, t_log - self.t_log0, OUTER_STEPS * DT_S)
 
 
-def follow(run: NanoBenchRun, settings: CrazyflieSettings = TUNED,
-           progress: Callable[[float], None] | None = None, max_duration_s: float | None = None) -> FollowReplay:
+def follow(
+    run: NanoBenchRun,
+    settings: CrazyflieSettings = TUNED,
+    progress: Callable[[float], None] | None = None,
+    max_duration_s: float | None = None,
+) -> FollowReplay:
     """Closed loop over the whole flying part (its first ``max_duration_s`` if given), from its first logged state."""
     fly = np.nonzero(run.flying())[0]
     if fly.size < 2:
@@ -357,8 +400,9 @@ def follow(run: NanoBenchRun, settings: CrazyflieSettings = TUNED,
     t0, t1 = float(run.time_s[i0]), float(run.time_s[i1])
     if max_duration_s is not None:
         t1 = min(t1, t0 + max_duration_s)
-    craft.start(run, i0, run.motors[i0], motor_state_at(run, motor_states(run, settings.motor_tau_s), t0,
-                                                        settings.motor_tau_s))
+    craft.start(
+        run, i0, run.motors[i0], motor_state_at(run, motor_states(run, settings.motor_tau_s), t0, settings.motor_tau_s)
+    )
     ctl = _Controller(craft, run, t0, settings)
     n_outer = int((t1 - t0) / (OUTER_STEPS * DT_S))
     ts, sim_p, sim_q = [], [], []
@@ -390,9 +434,19 @@ def follow(run: NanoBenchRun, settings: CrazyflieSettings = TUNED,
     if not diverged and pos_err.size and pos_err[-1] > DIVERGED_POSITION_M:
         diverged = f"{run.name}: the closed loop ended {pos_err[-1]:.2f} m from the logged position"
     track = np.linalg.norm(sim_p_a - run.setpoint_ned_m[j], axis=1)
-    return FollowReplay(run=run.name, time_s=ts_a, sim_pos_ned_m=sim_p_a, log_pos_ned_m=run.pos_ned_m[j],
-                        setpoint_ned_m=run.setpoint_ned_m[j], position_error=ErrorStats.of(pos_err, "m"),
-                        attitude_error=ErrorStats.of(att_err, "deg"), diverged=diverged,
-                        extra={"sim_setpoint_rms_m": float(np.sqrt(np.mean(track ** 2))),
-                               "log_setpoint_rms_m": float(np.sqrt(np.mean(
-                                   np.linalg.norm(run.pos_ned_m[j] - run.setpoint_ned_m[j], axis=1) ** 2)))})
+    return FollowReplay(
+        run=run.name,
+        time_s=ts_a,
+        sim_pos_ned_m=sim_p_a,
+        log_pos_ned_m=run.pos_ned_m[j],
+        setpoint_ned_m=run.setpoint_ned_m[j],
+        position_error=ErrorStats.of(pos_err, "m"),
+        attitude_error=ErrorStats.of(att_err, "deg"),
+        diverged=diverged,
+        extra={
+            "sim_setpoint_rms_m": float(np.sqrt(np.mean(track**2))),
+            "log_setpoint_rms_m": float(
+                np.sqrt(np.mean(np.linalg.norm(run.pos_ned_m[j] - run.setpoint_ned_m[j], axis=1) ** 2))
+            ),
+        },
+    )

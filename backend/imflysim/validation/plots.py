@@ -50,8 +50,14 @@ def histogram(path: Path, title: str, xlabel: str, errors: np.ndarray, bins: int
     return path
 
 
-def bars(path: Path, title: str, ylabel: str, groups: list[str], series: dict[str, list[float]],
-         reference: tuple[str, float] | None = None) -> Path:
+def bars(
+    path: Path,
+    title: str,
+    ylabel: str,
+    groups: list[str],
+    series: dict[str, list[float]],
+    reference: tuple[str, float] | None = None,
+) -> Path:
     """Grouped bars (e.g. horizon errors per replay), with an optional reference line."""
     fig, ax = plt.subplots(figsize=(6.5, 3.6))
     width = 0.8 / max(len(series), 1)

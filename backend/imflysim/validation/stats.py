@@ -26,13 +26,27 @@ class ErrorStats:
     unit: str = "deg"
 
     @staticmethod
-    def of(errors, unit: str = "deg") -> "ErrorStats":
+    def of(errors, unit: str = "deg") -> ErrorStats:
         e = np.asarray(errors, dtype=float)
         if e.size < 2:
             raise ValueError(f"error statistics need at least 2 samples, got {e.size}")
-        return ErrorStats(n=int(e.size), min=float(e.min()), max=float(e.max()), mean=float(e.mean()),
-                          variance=float(e.var(ddof=1)), rms=float(np.sqrt(np.mean(e * e))), unit=unit)
+        return ErrorStats(
+            n=int(e.size),
+            min=float(e.min()),
+            max=float(e.max()),
+            mean=float(e.mean()),
+            variance=float(e.var(ddof=1)),
+            rms=float(np.sqrt(np.mean(e * e))),
+            unit=unit,
+        )
 
     def as_dict(self) -> dict[str, float | int | str]:
-        return {"n": self.n, "min": self.min, "max": self.max, "mean": self.mean, "variance": self.variance,
-                "rms": self.rms, "unit": self.unit}
+        return {
+            "n": self.n,
+            "min": self.min,
+            "max": self.max,
+            "mean": self.mean,
+            "variance": self.variance,
+            "rms": self.rms,
+            "unit": self.unit,
+        }

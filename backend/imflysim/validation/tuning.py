@@ -19,8 +19,8 @@ import numpy as np
 from imflysim.validation import nanobench_replay as NR
 from imflysim.validation.alfa import AlfaFlight
 from imflysim.validation.alfa_replay import AlfaSegment, ReplaySettings, replay
-from imflysim.validation.nanobench import TUNING_RUN, NanoBenchRun
 from imflysim.validation.crazyflie_equations import RotorFit, motor_voltages, ned_to_body, rotor_thrusts
+from imflysim.validation.nanobench import TUNING_RUN, NanoBenchRun
 
 SPEED_P, SPEED_I = "speed_p_per_mps", "speed_i_per_m"
 PITCH_OFFSET = "pitch_offset_deg"
@@ -74,11 +74,16 @@ def alfa_objective(flight: AlfaFlight, settings: ReplaySettings) -> float:
     r = replay(flight, AlfaSegment.TUNE, settings)
     if r.diverged or r.pitch_error is None or r.roll_error is None:
         return math.inf
-    return r.pitch_error.rms ** 2 + ROLL_WEIGHT * r.roll_error.rms ** 2
+    return r.pitch_error.rms**2 + ROLL_WEIGHT * r.roll_error.rms**2
 
 
-def tune_alfa(flight: AlfaFlight, start: ReplaySettings, knobs: Sequence[str] = tuple(ALFA_KNOBS),
-              max_evaluations: int = 400, progress: Callable[[int, float], None] | None = None) -> TuningResult:
+def tune_alfa(
+    flight: AlfaFlight,
+    start: ReplaySettings,
+    knobs: Sequence[str] = tuple(ALFA_KNOBS),
+    max_evaluations: int = 400,
+    progress: Callable[[int, float], None] | None = None,
+) -> TuningResult:
     """Minimise :func:`alfa_objective` over ``knobs`` (bounded by :data:`ALFA_KNOBS`) from ``start``."""
     names = list(knobs)
     lo = np.array([ALFA_KNOBS[n][0] for n in names])
@@ -103,13 +108,24 @@ def tune_alfa(flight: AlfaFlight, start: ReplaySettings, knobs: Sequence[str] = 
     u_best, f_best = nelder_mead(f, u_best, f0=f_best, step=0.08, max_evaluations=max_evaluations - count)
     x_best = lo + np.clip(u_best, 0.0, 1.0) * (hi - lo)
     after_values = {n: float(v) for n, v in zip(names, x_best)}
-    return TuningResult(settings=_set(start, after_values), objective_before=before, objective_after=f_best,
-                        evaluations=count, values_before={n: float(v) for n, v in zip(names, x0)},
-                        values_after=after_values)
+    return TuningResult(
+        settings=_set(start, after_values),
+        objective_before=before,
+        objective_after=f_best,
+        evaluations=count,
+        values_before={n: float(v) for n, v in zip(names, x0)},
+        values_after=after_values,
+    )
 
 
-def nelder_mead(f: Callable[[np.ndarray], float], x0: np.ndarray, f0: float | None = None, step: float = 0.1,
-                max_evaluations: int = 200, tol: float = 1e-4) -> tuple[np.ndarray, float]:
+def nelder_mead(
+    f: Callable[[np.ndarray], float],
+    x0: np.ndarray,
+    f0: float | None = None,
+    step: float = 0.1,
+    max_evaluations: int = 200,
+    tol: float = 1e-4,
+) -> tuple[np.ndarray, float]:
     """A plain Nelder–Mead simplex minimiser (standard coefficients); returns (x, f(x))."""
     n = x0.size
     simplex = [x0.astype(float)]
@@ -152,6 +168,7 @@ def nelder_mead(f: Callable[[np.ndarray], float], x0: np.ndarray, f0: float | No
 
 
 # ---------------------------------------------------------------------------------- Crazyflie
+
 
 @dataclass(frozen=True)
 class CrazyflieIdentification:
@@ -199,7 +216,7 @@ def identify_crazyflie(run: NanoBenchRun, motor_tau_s: float, command_delay_s: f
     total = -m * run.specific_force_frd_mps2[sel, 2]
     best = None
     for n in THRUST_EXPONENTS:
-        basis = (v ** n).sum(axis=1)
+        basis = (v**n).sum(axis=1)
         k = float(np.dot(basis, total) / np.dot(basis, basis))
         rms = float(np.sqrt(np.mean((k * basis - total) ** 2)))
         if best is None or rms < best[0]:
@@ -220,8 +237,14 @@ def identify_crazyflie(run: NanoBenchRun, motor_tau_s: float, command_delay_s: f
     pitch_left = iyy * accel[:, 1] - (thrust * x).sum(axis=1)
     y_c, k_roll = np.linalg.lstsq(np.column_stack([total_model, -body_vel[:, 1]]), roll_left, rcond=None)[0]
     minus_x_c, k_pitch = np.linalg.lstsq(np.column_stack([total_model, body_vel[:, 0]]), pitch_left, rcond=None)[0]
-    fit = RotorFit(thrust_coef_n=k, thrust_exponent=n, drag_n_per_mps=drag, flapping_roll_nm_per_mps=float(k_roll),
-                   flapping_pitch_nm_per_mps=float(k_pitch), cg_offset_frd_m=(float(-minus_x_c), float(y_c)))
+    fit = RotorFit(
+        thrust_coef_n=k,
+        thrust_exponent=n,
+        drag_n_per_mps=drag,
+        flapping_roll_nm_per_mps=float(k_roll),
+        flapping_pitch_nm_per_mps=float(k_pitch),
+        cg_offset_frd_m=(float(-minus_x_c), float(y_c)),
+    )
     return CrazyflieIdentification(fit=fit, thrust_rms_n=thrust_rms, rows=rows)
 
 
@@ -273,8 +296,14 @@ def tune_crazyflie(run: NanoBenchRun, base, progress: Callable[[str], None] | No
     for tau in CRAZYFLIE_TAUS_S:
         for delay in CRAZYFLIE_DELAYS_S:
             ident = identify_crazyflie(run, tau, delay)
-            s = replace(base, motor_tau_s=tau, command_delay_s=delay, rotor_fit=ident.fit,
-                        cg_offset_frd_m=ident.fit.cg_offset_frd_m, moment_window_s=0.0)
+            s = replace(
+                base,
+                motor_tau_s=tau,
+                command_delay_s=delay,
+                rotor_fit=ident.fit,
+                cg_offset_frd_m=ident.fit.cg_offset_frd_m,
+                moment_window_s=0.0,
+            )
             short, long = _open_loop_errors(run, s)
             table.append((tau, delay, short, long))
             say(f"tau {tau:.3f} s, delay {delay:.3f} s: {short:.3f} deg at 0.1 s, {long:.2f} deg at 0.5 s")
@@ -302,6 +331,10 @@ def tune_crazyflie(run: NanoBenchRun, base, progress: Callable[[str], None] | No
             say(f"{names[0]} {a}, {names[1]} {b}: closed-loop position error {score:.3f} m")
             if best_ctl is None or score < best_ctl[0]:
                 best_ctl = (score, ctl)
-    return CrazyflieTuning(settings=replace(settings, controller=best_ctl[1]), identification=ident,
-                           open_loop_table=tuple(table), window_table=tuple(windows),
-                           controller_table=tuple(ctl_table))
+    return CrazyflieTuning(
+        settings=replace(settings, controller=best_ctl[1]),
+        identification=ident,
+        open_loop_table=tuple(table),
+        window_table=tuple(windows),
+        controller_table=tuple(ctl_table),
+    )

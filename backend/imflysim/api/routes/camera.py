@@ -43,20 +43,37 @@ def _check_camp(caller, runtime, node_id: str) -> None:
 
 def _headers(frame: CachedFrame) -> dict[str, str]:
     d = frame.describe
-    return {"X-IMFlySim-Frame": str(d["frame"]), "X-IMFlySim-Camera-Frame": str(d["camera_frame"]),
-            "X-IMFlySim-Time-S": repr(d["time_s"]), "Cache-Control": "no-store"}
+    return {
+        "X-IMFlySim-Frame": str(d["frame"]),
+        "X-IMFlySim-Camera-Frame": str(d["camera_frame"]),
+        "X-IMFlySim-Time-S": repr(d["time_s"]),
+        "Cache-Control": "no-store",
+    }
 
 
-@router.get("/{node_id}/camera", summary="A node's camera frame as PNG (rendered from the latest snapshot)",
-            response_class=Response,
-            responses={200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
-                             "description": "8-bit RGB (eo) or grey (ir preview); 16-bit grey for `radiometric` "
-                                            "(centikelvin) and `depth` (decimetres)"},
-                       **responses(NotFoundError, IMFlySimError, Forbidden, CameraUnavailable)})
-def get_camera_image(node_id: str, caller: Observer, runtime: RuntimeDep, kind: KindQuery,
-                     image: Annotated[ImageKind, Query(description="`preview` (what a person sees), `radiometric` "
-                                                                   "(ir: temperatures), `depth` (range)")]
-                     = ImageKind.PREVIEW) -> Response:
+@router.get(
+    "/{node_id}/camera",
+    summary="A node's camera frame as PNG (rendered from the latest snapshot)",
+    response_class=Response,
+    responses={
+        200: {
+            "content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
+            "description": "8-bit RGB (eo) or grey (ir preview); 16-bit grey for `radiometric` "
+            "(centikelvin) and `depth` (decimetres)",
+        },
+        **responses(NotFoundError, IMFlySimError, Forbidden, CameraUnavailable),
+    },
+)
+def get_camera_image(
+    node_id: str,
+    caller: Observer,
+    runtime: RuntimeDep,
+    kind: KindQuery,
+    image: Annotated[
+        ImageKind,
+        Query(description="`preview` (what a person sees), `radiometric` (ir: temperatures), `depth` (range)"),
+    ] = ImageKind.PREVIEW,
+) -> Response:
     _check_camp(caller, runtime, node_id)
     if image is ImageKind.RADIOMETRIC and kind is not CameraKind.IR:
         raise IMFlySimError(f"image=radiometric needs kind=ir (an {kind.value} camera measures no temperature)")
@@ -64,19 +81,29 @@ def get_camera_image(node_id: str, caller: Observer, runtime: RuntimeDep, kind: 
     return Response(frame.png[image], media_type="image/png", headers=_headers(frame))
 
 
-@router.get("/{node_id}/camera/labels",
-            summary="The labels of a node's camera frame (vehicles seen, boxes, ids, camps)",
-            response_model=CameraFrameLabels, responses=responses(NotFoundError, SimStateError, Forbidden, CameraUnavailable))
-def get_camera_labels(node_id: str, caller: Observer, runtime: RuntimeDep, kind: KindQuery,
-                      camera_frame: Annotated[int | None, Query(ge=0, description="The `X-IMFlySim-Camera-Frame` of "
-                                                                                  "a PNG: its labels, or 409")]
-                      = None) -> CameraFrameLabels:
+@router.get(
+    "/{node_id}/camera/labels",
+    summary="The labels of a node's camera frame (vehicles seen, boxes, ids, camps)",
+    response_model=CameraFrameLabels,
+    responses=responses(NotFoundError, SimStateError, Forbidden, CameraUnavailable),
+)
+def get_camera_labels(
+    node_id: str,
+    caller: Observer,
+    runtime: RuntimeDep,
+    kind: KindQuery,
+    camera_frame: Annotated[
+        int | None, Query(ge=0, description="The `X-IMFlySim-Camera-Frame` of a PNG: its labels, or 409")
+    ] = None,
+) -> CameraFrameLabels:
     _check_camp(caller, runtime, node_id)
     frame = runtime.camera_frame(node_id, kind)
     if camera_frame is not None and camera_frame != frame.camera_frame:
         cached = runtime.cameras.cached(node_id, kind)
         if cached is None or cached.camera_frame != camera_frame:
-            raise SimStateError(f"camera frame {camera_frame} of {node_id!r} ({kind.value}) is gone; the newest is "
-                                f"{frame.camera_frame} (ask for the PNG and its labels within one camera period)")
+            raise SimStateError(
+                f"camera frame {camera_frame} of {node_id!r} ({kind.value}) is gone; the newest is "
+                f"{frame.camera_frame} (ask for the PNG and its labels within one camera period)"
+            )
         frame = cached
     return CameraFrameLabels.model_validate(frame.describe)

@@ -5,7 +5,8 @@ the console process (:class:`~imflysim.console.process.ConsoleProcess`, a
 :class:`~imflysim.console.ConsoleService` over MAVLink); the runtime is read only for
 the scenario's node list (ids, camps, indices → ports). Who may do what
 (:mod:`imflysim.api.auth`): any token reads its camp's nodes and files; pushes and
-commands need a camp operator's or the admin's; external endpoints the admin's. Files that do not parse are refused (422, with line and
+commands need a camp operator's or the admin's; external endpoints the admin's. Files that do not parse are refused
+(422, with line and
 field) before anything is sent. When the server records, every push, command and endpoint change is an event of
 the run (who, what, each node's result: docs/recording.md); a replay server's console is read-only (409).
 """
@@ -24,7 +25,16 @@ from fastapi.responses import HTMLResponse, PlainTextResponse, RedirectResponse,
 from fastapi.staticfiles import StaticFiles
 
 from imflysim.api.auth import (
-    PUBLIC, Admin, CallerDep, Declared, GuardedRoute, Need, Operator, policy_of, select, source_of,
+    PUBLIC,
+    Admin,
+    CallerDep,
+    Declared,
+    GuardedRoute,
+    Need,
+    Operator,
+    policy_of,
+    select,
+    source_of,
 )
 from imflysim.api.errors import responses
 from imflysim.api.limits import check_mission_size
@@ -36,10 +46,29 @@ from imflysim.errors import FileFormatError, IMFlySimError, NotFoundError, SimSt
 from imflysim.recording.events import EventKind
 from imflysim.runtime import Runtime
 from imflysim.schema.console import (
-    CommandRequest, CommandResponse, ConsoleNode, ExternalNodeRequest, FileText, HomePosition, MapConfig,
-    MissionExportRequest, MissionFile, MissionFileRequest, MissionItemModel, MissionPushRequest, MissionPushResponse,
-    NodeMission, NodeParamValues, ParamExportRequest, ParamFile, ParamFileRequest, ParamPushRequest, ParamPushResponse,
-    ParamReadRequest, ParamReadResponse, WhoAmI,
+    CommandRequest,
+    CommandResponse,
+    ConsoleNode,
+    ExternalNodeRequest,
+    FileText,
+    HomePosition,
+    MapConfig,
+    MissionExportRequest,
+    MissionFile,
+    MissionFileRequest,
+    MissionItemModel,
+    MissionPushRequest,
+    MissionPushResponse,
+    NodeMission,
+    NodeParamValues,
+    ParamExportRequest,
+    ParamFile,
+    ParamFileRequest,
+    ParamPushRequest,
+    ParamPushResponse,
+    ParamReadRequest,
+    ParamReadResponse,
+    WhoAmI,
 )
 from imflysim.settings import Settings
 
@@ -104,8 +133,12 @@ def _record(conn: HTTPConnection, caller, action: str, ids: list[str], request: 
     results = None
     if response is not None and getattr(response, "results", None) is not None:
         results = [{"node_id": r.node_id, "status": r.status, "message": r.message} for r in response.results]
-    runtime.record_event(EventKind.CONSOLE, action, source=source_of(caller),
-                         detail={"nodes": ids, "request": request, "results": results})
+    runtime.record_event(
+        EventKind.CONSOLE,
+        action,
+        source=source_of(caller),
+        detail={"nodes": ids, "request": request, "results": results},
+    )
 
 
 def _items(models: list[MissionItemModel]) -> list[MissionItem]:
@@ -113,9 +146,21 @@ def _items(models: list[MissionItemModel]) -> list[MissionItem]:
 
 
 def _models(items: list[MissionItem]) -> list[MissionItemModel]:
-    return [MissionItemModel(command=it.command, frame=it.frame, param1=it.param1, param2=it.param2, param3=it.param3,
-                             param4=it.param4, lat_deg=it.lat_deg, lon_deg=it.lon_deg, alt_m=it.alt_m,
-                             autocontinue=it.autocontinue) for it in items]
+    return [
+        MissionItemModel(
+            command=it.command,
+            frame=it.frame,
+            param1=it.param1,
+            param2=it.param2,
+            param3=it.param3,
+            param4=it.param4,
+            lat_deg=it.lat_deg,
+            lon_deg=it.lon_deg,
+            alt_m=it.alt_m,
+            autocontinue=it.autocontinue,
+        )
+        for it in items
+    ]
 
 
 def _home_model(home: tuple[float, float, float] | None) -> HomePosition | None:
@@ -130,8 +175,7 @@ def _one(caller, svc: ConsoleProcess, node_id: str) -> str:
     return select(caller, [node_id], svc.camps())[0]
 
 
-@router.get("/map", summary="The page's map settings (optional online tiles)", response_model=MapConfig,
-            responses=AUTH)
+@router.get("/map", summary="The page's map settings (optional online tiles)", response_model=MapConfig, responses=AUTH)
 def map_config(caller: CallerDep, conn: HTTPConnection) -> MapConfig:
     settings = conn.app.state.settings
     return MapConfig(tiles_url=settings.map_tiles_url or None, attribution=settings.map_tiles_attribution)
@@ -143,22 +187,34 @@ def whoami(caller: CallerDep, conn: HTTPConnection) -> WhoAmI:
     return WhoAmI(role=caller.role.value, camp=caller.camp, auth=policy_of(conn).enabled)
 
 
-@router.get("/nodes", summary="Link state and telemetry of every node the caller may see",
-            response_model=list[ConsoleNode], responses=AUTH)
+@router.get(
+    "/nodes",
+    summary="Link state and telemetry of every node the caller may see",
+    response_model=list[ConsoleNode],
+    responses=AUTH,
+)
 def list_nodes(caller: CallerDep, conn: HTTPConnection) -> list[ConsoleNode]:
     svc = console_of(conn)
     return [n for n in svc.nodes() if caller.may_see(n.camp)]
 
 
-@router.get("/nodes/{node_id}", summary="One node's link and telemetry", response_model=ConsoleNode,
-            responses={**AUTH, **responses(NotFoundError)})
+@router.get(
+    "/nodes/{node_id}",
+    summary="One node's link and telemetry",
+    response_model=ConsoleNode,
+    responses={**AUTH, **responses(NotFoundError)},
+)
 def get_node(node_id: str, caller: CallerDep, conn: HTTPConnection) -> ConsoleNode:
     svc = console_of(conn)
     return svc.nodes([_one(caller, svc, node_id)])[0]
 
 
-@router.post("/nodes", summary="Add an external MAVLink endpoint (e.g. PX4 SITL) by address (admin)",
-             response_model=ConsoleNode, responses={**AUTH, **responses(IMFlySimError)})
+@router.post(
+    "/nodes",
+    summary="Add an external MAVLink endpoint (e.g. PX4 SITL) by address (admin)",
+    response_model=ConsoleNode,
+    responses={**AUTH, **responses(IMFlySimError)},
+)
 def add_node(body: ExternalNodeRequest, caller: Admin, conn: HTTPConnection) -> ConsoleNode:
     _writable(conn)
     svc = console_of(conn)
@@ -167,8 +223,12 @@ def add_node(body: ExternalNodeRequest, caller: Admin, conn: HTTPConnection) -> 
     return svc.nodes([body.node_id])[0]
 
 
-@router.delete("/nodes/{node_id}", summary="Remove an external endpoint (admin); answers its last state",
-               response_model=ConsoleNode, responses={**AUTH, **responses(NotFoundError, IMFlySimError)})
+@router.delete(
+    "/nodes/{node_id}",
+    summary="Remove an external endpoint (admin); answers its last state",
+    response_model=ConsoleNode,
+    responses={**AUTH, **responses(NotFoundError, IMFlySimError)},
+)
 def remove_node(node_id: str, caller: Admin, conn: HTTPConnection) -> ConsoleNode:
     _writable(conn)
     svc = console_of(conn)
@@ -181,31 +241,60 @@ def remove_node(node_id: str, caller: Admin, conn: HTTPConnection) -> ConsoleNod
 
 
 # -- parameters ---------------------------------------------------------------------------
-@router.post("/params", summary="Push parameters to many nodes in parallel, each value read back",
-             response_model=ParamPushResponse, responses={**AUTH, **ERRORS})
+@router.post(
+    "/params",
+    summary="Push parameters to many nodes in parallel, each value read back",
+    response_model=ParamPushResponse,
+    responses={**AUTH, **ERRORS},
+)
 async def push_params(body: ParamPushRequest, caller: Operator, conn: HTTPConnection) -> ParamPushResponse:
     _writable(conn)
     svc = console_of(conn)
     ids = select(caller, body.nodes, svc.camps())
-    result = await svc.acall("push_params", ids, body.params, types=body.types, read_back=body.read_back,
-                             timeout_s=body.timeout_s, retries=body.retries)
+    result = await svc.acall(
+        "push_params",
+        ids,
+        body.params,
+        types=body.types,
+        read_back=body.read_back,
+        timeout_s=body.timeout_s,
+        retries=body.retries,
+    )
     _record(conn, caller, "push_params", ids, body.model_dump(mode="json"), result)
     return result
 
 
-@router.post("/params/read", summary="Read parameters (by name, or all) from many nodes",
-             response_model=ParamReadResponse, responses={**AUTH, **ERRORS})
+@router.post(
+    "/params/read",
+    summary="Read parameters (by name, or all) from many nodes",
+    response_model=ParamReadResponse,
+    responses={**AUTH, **ERRORS},
+)
 async def read_params(body: ParamReadRequest, caller: CallerDep, conn: HTTPConnection) -> ParamReadResponse:
     svc = console_of(conn)
     ids = select(caller, body.nodes, svc.camps())
     return await svc.acall("read_params", ids, body.names, timeout_s=body.timeout_s, retries=body.retries)
 
 
-@router.get("/nodes/{node_id}/params", summary="Download a node's parameters as a file (or JSON)",
-            responses={**AUTH, **ERRORS, 200: {"model": NodeParamValues, "description": "The file (text) or, with "
-                       "format=json, the values", "content": {"text/plain": {"schema": {"type": "string"}}}}})
-async def download_params(node_id: str, caller: CallerDep, conn: HTTPConnection,
-                          format: Literal["params", "parm", "txt", "yaml", "json"] = Query("params")) -> Response:
+@router.get(
+    "/nodes/{node_id}/params",
+    summary="Download a node's parameters as a file (or JSON)",
+    responses={
+        **AUTH,
+        **ERRORS,
+        200: {
+            "model": NodeParamValues,
+            "description": "The file (text) or, with format=json, the values",
+            "content": {"text/plain": {"schema": {"type": "string"}}},
+        },
+    },
+)
+async def download_params(
+    node_id: str,
+    caller: CallerDep,
+    conn: HTTPConnection,
+    format: Literal["params", "parm", "txt", "yaml", "json"] = Query("params"),
+) -> Response:
     svc = console_of(conn)
     nid = _one(caller, svc, node_id)
     res = (await svc.acall("read_params", [nid], None)).results[0]
@@ -220,8 +309,12 @@ async def download_params(node_id: str, caller: CallerDep, conn: HTTPConnection,
 
 
 # -- missions -------------------------------------------------------------------------------
-@router.post("/mission", summary="Push one mission to many nodes in parallel (formation offsets optional)",
-             response_model=MissionPushResponse, responses={**AUTH, **ERRORS})
+@router.post(
+    "/mission",
+    summary="Push one mission to many nodes in parallel (formation offsets optional)",
+    response_model=MissionPushResponse,
+    responses={**AUTH, **ERRORS},
+)
 async def push_mission(body: MissionPushRequest, caller: Operator, conn: HTTPConnection) -> MissionPushResponse:
     _writable(conn)
     svc = console_of(conn)
@@ -241,17 +334,36 @@ async def push_mission(body: MissionPushRequest, caller: Operator, conn: HTTPCon
     else:
         raise IMFlySimError("send a mission: content (with format) or items")
     result = await svc.acall(
-        "push_mission", ids, items, formation_=body.formation, altitude_separation_m=body.altitude_separation_m,
-        verify=body.verify, timeout_s=body.timeout_s, retries=body.retries, ignored=ignored)
+        "push_mission",
+        ids,
+        items,
+        formation_=body.formation,
+        altitude_separation_m=body.altitude_separation_m,
+        verify=body.verify,
+        timeout_s=body.timeout_s,
+        retries=body.retries,
+        ignored=ignored,
+    )
     _record(conn, caller, "push_mission", ids, body.model_dump(mode="json"), result)
     return result
 
 
-@router.get("/nodes/{node_id}/mission", summary="Download a node's mission as a file (or JSON)",
-            responses={**AUTH, **ERRORS, 200: {"model": NodeMission, "description": "The file (text) or, with "
-                       "format=json, the items", "content": {"text/plain": {"schema": {"type": "string"}}}}})
-async def download_mission(node_id: str, caller: CallerDep, conn: HTTPConnection,
-                           format: Literal["wpl", "plan", "csv", "json"] = Query("wpl")) -> Response:
+@router.get(
+    "/nodes/{node_id}/mission",
+    summary="Download a node's mission as a file (or JSON)",
+    responses={
+        **AUTH,
+        **ERRORS,
+        200: {
+            "model": NodeMission,
+            "description": "The file (text) or, with format=json, the items",
+            "content": {"text/plain": {"schema": {"type": "string"}}},
+        },
+    },
+)
+async def download_mission(
+    node_id: str, caller: CallerDep, conn: HTTPConnection, format: Literal["wpl", "plan", "csv", "json"] = Query("wpl")
+) -> Response:
     svc = console_of(conn)
     nid = _one(caller, svc, node_id)
     items = await svc.acall("download_mission", nid)  # IMFlySimError when it cannot be read
@@ -261,11 +373,15 @@ async def download_mission(node_id: str, caller: CallerDep, conn: HTTPConnection
         await asyncio.sleep(0.1)
         home = svc.identity(nid).home
     if format == "json":
-        return Response(NodeMission(node_id=nid, items=_models(items), home=_home_model(home)).model_dump_json(),
-                        media_type="application/json")
+        return Response(
+            NodeMission(node_id=nid, items=_models(items), home=_home_model(home)).model_dump_json(),
+            media_type="application/json",
+        )
     if home is None and format in ("wpl", "plan"):
-        raise IMFlySimError(f"{nid} has not reported its home position (HOME_POSITION) yet, and a {format} file "
-                            f"needs it; try again in a few seconds")
+        raise IMFlySimError(
+            f"{nid} has not reported its home position (HOME_POSITION) yet, and a {format} file "
+            f"needs it; try again in a few seconds"
+        )
     return _file(mission_files.write(format, items, home), f"{nid}.{mission_files.EXTENSIONS[format]}")
 
 
@@ -274,15 +390,20 @@ def _file(text: str, filename: str) -> Response:
 
 
 # -- commands -----------------------------------------------------------------------------------
-@router.post("/command", summary="A command to one node, a selection or a camp", response_model=CommandResponse,
-             responses={**AUTH, **ERRORS})
+@router.post(
+    "/command",
+    summary="A command to one node, a selection or a camp",
+    response_model=CommandResponse,
+    responses={**AUTH, **ERRORS},
+)
 async def command(body: CommandRequest, caller: Operator, conn: HTTPConnection) -> CommandResponse:
     _writable(conn)
     svc = console_of(conn)
     ids = select(caller, body.nodes, svc.camps())
     try:
-        result = await svc.acall("command", ids, body.command, body.args, timeout_s=body.timeout_s,
-                                 retries=body.retries)
+        result = await svc.acall(
+            "command", ids, body.command, body.args, timeout_s=body.timeout_s, retries=body.retries
+        )
     except CommandArgsError as exc:
         raise IMFlySimError(f"{body.command}: {exc}") from None
     _record(conn, caller, "command", ids, body.model_dump(mode="json"), result)
@@ -290,35 +411,48 @@ async def command(body: CommandRequest, caller: Operator, conn: HTTPConnection) 
 
 
 # -- files (no nodes involved) -------------------------------------------------------------------
-@router.post("/files/mission", summary="Parse a mission file (WPL, .plan, CSV) into items", response_model=MissionFile,
-             responses={**AUTH, **ERRORS})
+@router.post(
+    "/files/mission",
+    summary="Parse a mission file (WPL, .plan, CSV) into items",
+    response_model=MissionFile,
+    responses={**AUTH, **ERRORS},
+)
 def parse_mission_file(body: MissionFileRequest, caller: CallerDep) -> MissionFile:
     got = mission_files.read(body.format, body.content, body.filename or f"<{body.format} file>")
     check_mission_size(len(got.items), body.filename or f"<{body.format} file>")
     return MissionFile(items=_models(got.items), home=_home_model(got.home), ignored=got.notes)
 
 
-@router.post("/files/mission/export", summary="Write items as a mission file", response_model=FileText,
-             responses={**AUTH, **ERRORS})
+@router.post(
+    "/files/mission/export",
+    summary="Write items as a mission file",
+    response_model=FileText,
+    responses={**AUTH, **ERRORS},
+)
 def export_mission_file(body: MissionExportRequest, caller: CallerDep) -> FileText:
     text = mission_files.write(body.format, _items(body.items), _home(body.home))
     return FileText(content=text, filename=f"mission.{mission_files.EXTENSIONS[body.format]}")
 
 
-@router.post("/files/params", summary="Parse a parameter file (.params, .parm/.param, NAME=value, YAML)",
-             response_model=ParamFile,
-             responses={**AUTH, **ERRORS})
+@router.post(
+    "/files/params",
+    summary="Parse a parameter file (.params, .parm/.param, NAME=value, YAML)",
+    response_model=ParamFile,
+    responses={**AUTH, **ERRORS},
+)
 def parse_param_file(body: ParamFileRequest, caller: CallerDep) -> ParamFile:
     values, types = param_files.parse(body.format, body.content, body.filename or f"<{body.format} file>")
     return ParamFile(params=values, types=types)
 
 
-@router.post("/files/params/export", summary="Write parameters as a file", response_model=FileText,
-             responses={**AUTH, **ERRORS})
+@router.post(
+    "/files/params/export", summary="Write parameters as a file", response_model=FileText, responses={**AUTH, **ERRORS}
+)
 def export_param_file(body: ParamExportRequest, caller: CallerDep) -> FileText:
     values = {n: (v, body.types.get(n) or param_files.default_type(v)) for n, v in body.params.items()}
-    return FileText(content=param_files.write(body.format, values),
-                    filename=f"params.{param_files.EXTENSIONS[body.format]}")
+    return FileText(
+        content=param_files.write(body.format, values), filename=f"params.{param_files.EXTENSIONS[body.format]}"
+    )
 
 
 # -- the page -------------------------------------------------------------------------------------
@@ -338,6 +472,7 @@ def install_page(app: FastAPI, settings: Settings) -> None:
     if (dist / "index.html").is_file():
         app.mount("/console", Declared(StaticFiles(directory=dist, html=True), Need.PUBLIC), name="console")
     else:
+
         @app.get("/console/", include_in_schema=False, dependencies=[PUBLIC])
         def console_not_built() -> HTMLResponse:
             return HTMLResponse(NOT_BUILT, status_code=503)

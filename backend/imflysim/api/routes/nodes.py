@@ -30,12 +30,21 @@ def _mavlink(runtime, index: int) -> NodeMavlink | None:
     if service is None or not service.has_endpoint(index):
         return None
     p = service.ports(index)
-    return NodeMavlink(system_id=p.system_id, gcs_local_port=p.gcs_local, gcs_remote_port=p.gcs_remote,
-                       offboard_local_port=p.offboard_local, offboard_remote_port=p.offboard_remote)
+    return NodeMavlink(
+        system_id=p.system_id,
+        gcs_local_port=p.gcs_local,
+        gcs_remote_port=p.gcs_remote,
+        offboard_local_port=p.offboard_local,
+        offboard_remote_port=p.offboard_remote,
+    )
 
 
-@router.get("/{node_id}", summary="One node: what it is and its latest full state", response_model=NodeDetail,
-            responses=responses(NotFoundError))
+@router.get(
+    "/{node_id}",
+    summary="One node: what it is and its latest full state",
+    response_model=NodeDetail,
+    responses=responses(NotFoundError),
+)
 async def get_node(caller: Observer, runtime: RuntimeDep, views: NodeViewsDep, node_id: str = NODE_ID) -> Response:
     snap = runtime.runner.latest
     try:
@@ -47,8 +56,12 @@ async def get_node(caller: Observer, runtime: RuntimeDep, views: NodeViewsDep, n
     return Response(views.node_detail(snap, index, _mavlink(runtime, index)), media_type="application/json")
 
 
-@router.get("/{node_id}/sensors", summary="One node's latest sensor samples and its estimate",
-            response_model=NodeSensors, responses=responses(NotFoundError))
+@router.get(
+    "/{node_id}/sensors",
+    summary="One node's latest sensor samples and its estimate",
+    response_model=NodeSensors,
+    responses=responses(NotFoundError),
+)
 async def get_node_sensors(caller: Observer, runtime: RuntimeDep, node_id: str = NODE_ID) -> NodeSensors:
     """Each fitted sensor's latest sample with its own ``time_s`` (SI units, the unit in the key), and the
     estimate the autopilot flies on. Read from the latest snapshot; the node state (``GET /api/nodes/{id}``)

@@ -29,21 +29,27 @@ def landing_html() -> str:
     return page_html("index.html")
 
 
-@router.get("/", summary="Landing page: links to the referee, the console and the API docs",
-            response_class=HTMLResponse)
+@router.get(
+    "/", summary="Landing page: links to the referee, the console and the API docs", response_class=HTMLResponse
+)
 def landing() -> HTMLResponse:
     return HTMLResponse(landing_html())
 
 
-@router.get("/signin", summary="Sign-in page: a token kept as this browser's cookie (for the referee and the pages)",
-            response_class=HTMLResponse)
+@router.get(
+    "/signin",
+    summary="Sign-in page: a token kept as this browser's cookie (for the referee and the pages)",
+    response_class=HTMLResponse,
+)
 def signin() -> HTMLResponse:
     return HTMLResponse(page_html("signin.html"))
 
 
-FAVICON = ('<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 32 32">'
-           '<rect width="32" height="32" rx="6" fill="#1b1f24"/>'
-           '<path d="M16 4 L25 26 L16 20 L7 26 Z" fill="#2f6fdf" stroke="#fff" stroke-width="1.5"/></svg>')
+FAVICON = (
+    '<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 32 32">'
+    '<rect width="32" height="32" rx="6" fill="#1b1f24"/>'
+    '<path d="M16 4 L25 26 L16 20 L7 26 Z" fill="#2f6fdf" stroke="#fff" stroke-width="1.5"/></svg>'
+)
 
 
 @router.get("/favicon.ico", include_in_schema=False)

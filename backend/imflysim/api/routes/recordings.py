@@ -30,15 +30,27 @@ from imflysim.schema.api import RecordingList, RecordingSummary
 
 router = APIRouter(prefix="/recordings", tags=["recordings"], route_class=GuardedRoute)
 
-RUN_NAME = PathParam(max_length=128, pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$",
-                     description="A run folder's name from `GET /api/recordings`")
+RUN_NAME = PathParam(
+    max_length=128,
+    pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$",
+    description="A run folder's name from `GET /api/recordings`",
+)
 ZIP_CHUNK_BYTES = 1 << 20
 
 
 def _summary(s: run.RunSummary) -> RecordingSummary:
-    return RecordingSummary(name=s.name, scenario=s.scenario, seed=s.seed, state=s.state.value,
-                            started_unix_s=s.started_unix_s, ended_unix_s=s.ended_unix_s, duration_s=s.duration_s,
-                            node_count=s.node_count, size_bytes=s.size_bytes, tlog=s.tlog)
+    return RecordingSummary(
+        name=s.name,
+        scenario=s.scenario,
+        seed=s.seed,
+        state=s.state.value,
+        started_unix_s=s.started_unix_s,
+        ended_unix_s=s.ended_unix_s,
+        duration_s=s.duration_s,
+        node_count=s.node_count,
+        size_bytes=s.size_bytes,
+        tlog=s.tlog,
+    )
 
 
 def _active(runtime) -> set[Path]:
@@ -103,15 +115,25 @@ def _info(path: Path, arcname: str, kind: int) -> zipfile.ZipInfo:
     return info
 
 
-@router.get("/{name}/zip", summary="Download a recorded run as a zip (admin)",
-            responses={**responses(NotFoundError), 200: {
-                "content": {"application/zip": {"schema": {"type": "string", "format": "binary"}}},
-                "description": "The run folder, zipped"}},
-            response_class=StreamingResponse)
+@router.get(
+    "/{name}/zip",
+    summary="Download a recorded run as a zip (admin)",
+    responses={
+        **responses(NotFoundError),
+        200: {
+            "content": {"application/zip": {"schema": {"type": "string", "format": "binary"}}},
+            "description": "The run folder, zipped",
+        },
+    },
+    response_class=StreamingResponse,
+)
 def download_recording(caller: Admin, runtime: RuntimeDep, name: str = RUN_NAME) -> StreamingResponse:
     root = runtime.recordings_root
     if root is None:
         raise NotFoundError("this server records nothing (start it with imflysim serve --record)")
     folder = run.find_run(Path(root), name)
-    return StreamingResponse(zip_stream(folder), media_type="application/zip",
-                             headers={"Content-Disposition": f'attachment; filename="{name}.zip"'})
+    return StreamingResponse(
+        zip_stream(folder),
+        media_type="application/zip",
+        headers={"Content-Disposition": f'attachment; filename="{name}.zip"'},
+    )

@@ -50,8 +50,12 @@ _BODY_DOC = {
 def get_scenario(caller: Observer, runtime: RuntimeDep) -> Response:
     scenario = runtime.scenario
     if caller.camp is not None:  # a view, not a scenario to load: a camp may have no groups
-        scenario = scenario.model_copy(update={"camps": [c for c in scenario.camps if c.name == caller.camp],
-                                               "groups": [g for g in scenario.groups if g.camp == caller.camp]})
+        scenario = scenario.model_copy(
+            update={
+                "camps": [c for c in scenario.camps if c.name == caller.camp],
+                "groups": [g for g in scenario.groups if g.camp == caller.camp],
+            }
+        )
     return Response(scenario.model_dump_json(), media_type="application/json")  # never the access section
 
 
@@ -66,8 +70,9 @@ def shipped_file(settings: Settings, name: str) -> Path:
     return path
 
 
-def _apply(runtime: Runtime, settings: Settings, file: str | None, body: bytes, content_type: str,
-           by: str = "api") -> Scenario:
+def _apply(
+    runtime: Runtime, settings: Settings, file: str | None, body: bytes, content_type: str, by: str = "api"
+) -> Scenario:
     """Parse and apply (runs in the thread pool: building nodes loads JSBSim models)."""
     if file is not None:
         if body.strip():
@@ -83,7 +88,9 @@ def _apply(runtime: Runtime, settings: Settings, file: str | None, body: bytes, 
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
-            raise ScenarioError(SOURCE, [(f"line {exc.lineno}, column {exc.colno}", f"JSON syntax error: {exc.msg}")]) from None
+            raise ScenarioError(
+                SOURCE, [(f"line {exc.lineno}, column {exc.colno}", f"JSON syntax error: {exc.msg}")]
+            ) from None
         return runtime.apply_scenario_data(data, SOURCE, by=by)
     return runtime.apply_scenario_text(text, SOURCE, by=by)
 
@@ -100,11 +107,15 @@ async def put_scenario(
     request: Request,
     runtime: RuntimeDep,
     settings: SettingsDep,
-    file: str | None = Query(None, pattern=FILE_PATTERN, description="A shipped scenario file name, e.g. `default.yaml`"),
+    file: str | None = Query(
+        None, pattern=FILE_PATTERN, description="A shipped scenario file name, e.g. `default.yaml`"
+    ),
 ) -> ScenarioApplied:
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if content_type not in JSON_TYPES | YAML_TYPES:
-        raise HTTPException(415, f"unsupported content type {content_type!r}: send application/json or application/yaml")
+        raise HTTPException(
+            415, f"unsupported content type {content_type!r}: send application/json or application/yaml"
+        )
     body = await request.body()
     scenario = await run_in_threadpool(_apply, runtime, settings, file, body, content_type, source_of(caller))
     return ScenarioApplied(scenario=scenario, status=await run_in_threadpool(status, runtime))
@@ -115,11 +126,16 @@ def _describe(path: Path, settings: Settings) -> ScenarioFileInfo:
         sc = load_scenario(path, settings.aircraft_dir)
     except IMFlySimError as exc:
         return ScenarioFileInfo(file=path.name, valid=False, error=str(exc))
-    return ScenarioFileInfo(file=path.name, name=sc.name, description=sc.description, node_count=sc.node_count, valid=True)
+    return ScenarioFileInfo(
+        file=path.name, name=sc.name, description=sc.description, node_count=sc.node_count, valid=True
+    )
 
 
-@router.get("/scenarios", summary="Shipped scenario files (load one with PUT /api/scenario?file=)",
-            response_model=list[ScenarioFileInfo])
+@router.get(
+    "/scenarios",
+    summary="Shipped scenario files (load one with PUT /api/scenario?file=)",
+    response_model=list[ScenarioFileInfo],
+)
 def list_scenarios(caller: Admin, settings: SettingsDep) -> list[ScenarioFileInfo]:
     root = settings.scenarios_dir
     if not root.is_dir():

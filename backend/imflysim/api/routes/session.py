@@ -29,8 +29,13 @@ def whoami(caller: Observer, request: Request) -> WhoAmI:
     return who(caller, policy_of(request).enabled)
 
 
-@router.post("", summary="Sign in: check a token and keep it in this browser's cookie", response_model=WhoAmI,
-             dependencies=[PUBLIC], responses={401: {"description": "The token is not valid; nothing was set"}})
+@router.post(
+    "",
+    summary="Sign in: check a token and keep it in this browser's cookie",
+    response_model=WhoAmI,
+    dependencies=[PUBLIC],
+    responses={401: {"description": "The token is not valid; nothing was set"}},
+)
 def sign_in(body: SessionRequest, request: Request) -> JSONResponse:
     policy = policy_of(request)
     token = body.token.get_secret_value()
@@ -39,8 +44,9 @@ def sign_in(body: SessionRequest, request: Request) -> JSONResponse:
         raise NotAuthenticated("the token is not valid (nothing was set)")
     response = JSONResponse(who(caller, policy.enabled).model_dump())
     if policy.enabled:
-        response.set_cookie(COOKIE, token, httponly=True, samesite="strict", secure=request.url.scheme == "https",
-                            path="/")
+        response.set_cookie(
+            COOKIE, token, httponly=True, samesite="strict", secure=request.url.scheme == "https", path="/"
+        )
     return response
 
 

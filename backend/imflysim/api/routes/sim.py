@@ -37,14 +37,17 @@ def start(caller: Admin, runtime: RuntimeDep) -> SimStatus:
     return status(runtime)
 
 
-@router.post("/pause", summary="Pause a running simulation", response_model=SimStatus, responses=responses(SimStateError))
+@router.post(
+    "/pause", summary="Pause a running simulation", response_model=SimStatus, responses=responses(SimStateError)
+)
 def pause(caller: Admin, runtime: RuntimeDep) -> SimStatus:
     runtime.pause(source=source_of(caller))
     return status(runtime)
 
 
-@router.post("/resume", summary="Resume a paused simulation", response_model=SimStatus,
-             responses=responses(SimStateError))
+@router.post(
+    "/resume", summary="Resume a paused simulation", response_model=SimStatus, responses=responses(SimStateError)
+)
 def resume(caller: Admin, runtime: RuntimeDep) -> SimStatus:
     runtime.resume(source=source_of(caller))
     return status(runtime)
@@ -56,24 +59,34 @@ def reset(caller: Admin, runtime: RuntimeDep) -> SimStatus:
     return status(runtime)
 
 
-@router.put("/speed", summary="Set the speed: ×k real time, or \"max\"/null for as fast as possible",
-            response_model=SimStatus)
+@router.put(
+    "/speed", summary='Set the speed: ×k real time, or "max"/null for as fast as possible', response_model=SimStatus
+)
 def set_speed(caller: Admin, body: SpeedRequest, runtime: RuntimeDep) -> SimStatus:
     runtime.set_speed(body.multiplier, source=source_of(caller))
     return status(runtime)
 
 
-@router.post("/seek", summary="Show a replayed run at a simulated time (replay servers only)", response_model=SimStatus,
-             responses=responses(SimStateError, IMFlySimError))
+@router.post(
+    "/seek",
+    summary="Show a replayed run at a simulated time (replay servers only)",
+    response_model=SimStatus,
+    responses=responses(SimStateError, IMFlySimError),
+)
 def seek(caller: Admin, body: SeekRequest, runtime: RuntimeDep) -> SimStatus:
     runtime.seek(body.time_s, source=source_of(caller))
     return status(runtime)
 
 
-@router.put("/weather", summary="Change the weather while running: a preset, the wind (profile, gusts), turbulence",
-            response_model=WeatherState, responses=responses(ScenarioError))
+@router.put(
+    "/weather",
+    summary="Change the weather while running: a preset, the wind (profile, gusts), turbulence",
+    response_model=WeatherState,
+    responses=responses(ScenarioError),
+)
 def set_weather(caller: Admin, body: WeatherRequest, runtime: RuntimeDep) -> WeatherState:
     """Takes effect at the next snapshot for every node (the same fields as a scenario's ``environment``;
     omitted ones take their defaults or the preset's). A bad value is refused and changes nothing."""
-    return WeatherState.model_validate(runtime.set_weather(body.model_dump(exclude_unset=True),
-                                                           source=source_of(caller)))
+    return WeatherState.model_validate(
+        runtime.set_weather(body.model_dump(exclude_unset=True), source=source_of(caller))
+    )

@@ -70,7 +70,9 @@ async def stream(
     caller: Observer,
     settings: SettingsDep,
     hub: StreamHubDep,
-    hz: float | None = Query(None, allow_inf_nan=False, description="Frame rate, clamped to 1..60; default settings.stream_hz"),
+    hz: float | None = Query(
+        None, allow_inf_nan=False, description="Frame rate, clamped to 1..60; default settings.stream_hz"
+    ),
 ) -> None:
     """Snapshot stream: a JSON node table, then binary frames (docs/stream.md)."""
     rate = clamp_hz(settings.stream_hz if hz is None else hz)

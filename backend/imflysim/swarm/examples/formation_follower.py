@@ -33,9 +33,20 @@ from imflysim.swarm.actions import Actions, NoticeLevel, Send, SetMode
 from imflysim.swarm.algorithm import OnboardAlgorithm, OnboardContext, VehicleKind
 from imflysim.swarm.assignment import assign_slots
 from imflysim.swarm.beacon import BeaconError, ReferenceEstimate, StateBeacon, decode, encode, is_beacon
-from imflysim.swarm.formation import (FixedWingLimits, FormationEvent, FormationNotice, MultirotorLimits,
-                                      MultirotorOutput, ReferenceTracker, fixed_wing_setpoint, formation_heading,
-                                      multirotor_setpoint, predict, slot_target, wrap)
+from imflysim.swarm.formation import (
+    FixedWingLimits,
+    FormationEvent,
+    FormationNotice,
+    MultirotorLimits,
+    MultirotorOutput,
+    ReferenceTracker,
+    fixed_wing_setpoint,
+    formation_heading,
+    multirotor_setpoint,
+    predict,
+    slot_target,
+    wrap,
+)
 from imflysim.swarm.observation import Observation, Resume, SetFormation
 from imflysim.swarm.shapes import Slots, shape_slots
 
@@ -94,8 +105,9 @@ class FormationFollower(OnboardAlgorithm):
             raise ValueError("the formation follower needs the group's formation block (groups[i].formation)")
         cfg: FollowerConfig = context.config if isinstance(context.config, FollowerConfig) else FollowerConfig()
         if cfg.min_airspeed_mps >= cfg.max_airspeed_mps:
-            raise ValueError(f"min_airspeed_mps {cfg.min_airspeed_mps} must be below max_airspeed_mps "
-                             f"{cfg.max_airspeed_mps}")
+            raise ValueError(
+                f"min_airspeed_mps {cfg.min_airspeed_mps} must be below max_airspeed_mps {cfg.max_airspeed_mps}"
+            )
         self.cfg = cfg
         self.spec = spec
         self.members = context.group_node_ids
@@ -107,15 +119,28 @@ class FormationFollower(OnboardAlgorithm):
         self.spacing_m = spec.spacing_m
         self.vertical_separation_m = spec.vertical_separation_m
         self.user_slots = None if spec.slots is None else [(s.forward_m, s.right_m, s.down_m) for s in spec.slots]
-        self.slots: Slots = shape_slots(self.shape, len(self.members), self.spacing_m, self.vertical_separation_m,
-                                        self.user_slots)
+        self.slots: Slots = shape_slots(
+            self.shape, len(self.members), self.spacing_m, self.vertical_separation_m, self.user_slots
+        )
         self.pending_changes = list(spec.changes)
-        self.tracker = ReferenceTracker(self.leader_id, spec.control, spec.lost_leader_timeout_s,
-                                        cfg.neighbour_timeout_s, cfg.consensus_gain_per_s, cfg.leader_weight,
-                                        cfg.consensus_freshness_s)
+        self.tracker = ReferenceTracker(
+            self.leader_id,
+            spec.control,
+            spec.lost_leader_timeout_s,
+            cfg.neighbour_timeout_s,
+            cfg.consensus_gain_per_s,
+            cfg.leader_weight,
+            cfg.consensus_freshness_s,
+        )
         self.mr_limits = MultirotorLimits(cfg.max_speed_mps, cfg.max_climb_mps)
-        self.fw_limits = FixedWingLimits(cfg.min_airspeed_mps, (cfg.min_airspeed_mps + cfg.max_airspeed_mps) / 2,
-                                         cfg.max_airspeed_mps, cfg.max_bank_deg, cfg.along_gain_per_s, cfg.lookahead_s)
+        self.fw_limits = FixedWingLimits(
+            cfg.min_airspeed_mps,
+            (cfg.min_airspeed_mps + cfg.max_airspeed_mps) / 2,
+            cfg.max_airspeed_mps,
+            cfg.max_bank_deg,
+            cfg.along_gain_per_s,
+            cfg.lookahead_s,
+        )
         self.beacon_period_s = 1.0 / spec.beacon_rate_hz
         self.next_beacon_s = -math.inf
         self.phase = FollowerPhase.JOINING
@@ -143,17 +168,22 @@ class FormationFollower(OnboardAlgorithm):
         while self.pending_changes and self.pending_changes[0].at_s <= t + _EPS_S:
             change = self.pending_changes.pop(0)
             slots = None if change.slots is None else tuple((s.forward_m, s.right_m, s.down_m) for s in change.slots)
-            notices.append(self._reshape(SetFormation(change.shape, change.spacing_m, change.vertical_separation_m,
-                                                      slots)))
+            notices.append(
+                self._reshape(SetFormation(change.shape, change.spacing_m, change.vertical_separation_m, slots))
+            )
         for command in obs.commands:
             match command:
                 case SetFormation():
                     notices.append(self._reshape(command))
                 case Resume():
-                    if not self.is_leader and (self.phase is FollowerPhase.HOLDING
-                                               or obs.own.mode is not FlightMode.OFFBOARD):
-                        notices.append(FormationNotice("resume: flying back to the slot", event=FormationEvent.REJOINED,
-                                                       slot=self.slot))
+                    if not self.is_leader and (
+                        self.phase is FollowerPhase.HOLDING or obs.own.mode is not FlightMode.OFFBOARD
+                    ):
+                        notices.append(
+                            FormationNotice(
+                                "resume: flying back to the slot", event=FormationEvent.REJOINED, slot=self.slot
+                            )
+                        )
                         self.phase = FollowerPhase.JOINING
         for d in obs.messages:
             if d.sender not in self.listen_to or not is_beacon(d.payload):
@@ -163,8 +193,14 @@ class FormationFollower(OnboardAlgorithm):
             except BeaconError as exc:
                 self.bad_beacons += 1
                 if self.bad_beacons == 1:
-                    notices.append(FormationNotice(f"bad beacon from {d.sender}: {exc}", NoticeLevel.WARNING,
-                                                   event=FormationEvent.BAD_BEACON, slot=self.slot))
+                    notices.append(
+                        FormationNotice(
+                            f"bad beacon from {d.sender}: {exc}",
+                            NoticeLevel.WARNING,
+                            event=FormationEvent.BAD_BEACON,
+                            slot=self.slot,
+                        )
+                    )
         own = obs.own
         self._track_heading(t, own)
         self._track_wind(t, own)
@@ -178,21 +214,28 @@ class FormationFollower(OnboardAlgorithm):
             if self.phase is not FollowerPhase.HOLDING and self.tracker.lost(t):
                 self.phase = FollowerPhase.HOLDING
                 commands.append(SetMode(FlightMode.HOLD))
-                notices.append(FormationNotice(f"no leader information for {self.spec.lost_leader_timeout_s:g} s: "
-                                               "holding", NoticeLevel.WARNING, event=FormationEvent.LEADER_LOST,
-                                               slot=self.slot))
+                notices.append(
+                    FormationNotice(
+                        f"no leader information for {self.spec.lost_leader_timeout_s:g} s: holding",
+                        NoticeLevel.WARNING,
+                        event=FormationEvent.LEADER_LOST,
+                        slot=self.slot,
+                    )
+                )
                 self.streamed = 0
         else:
             if self.phase is FollowerPhase.HOLDING:
                 self.phase = FollowerPhase.JOINING
-                notices.append(FormationNotice("leader information again: re-joining", event=FormationEvent.REJOINED,
-                                               slot=self.slot))
+                notices.append(
+                    FormationNotice(
+                        "leader information again: re-joining", event=FormationEvent.REJOINED, slot=self.slot
+                    )
+                )
             target = slot_target(ref, self.slots.frd_m[self.slot])
             if self.context.vehicle is VehicleKind.FIXED_WING:
                 setpoint = fixed_wing_setpoint(target, own.position_ned_m, self.fw_limits, self.wind_ned_mps)
             else:
-                setpoint = multirotor_setpoint(target, own.position_ned_m, self.cfg.multirotor_output,
-                                               self.mr_limits)
+                setpoint = multirotor_setpoint(target, own.position_ned_m, self.cfg.multirotor_output, self.mr_limits)
             self.streamed += 1
             if self.phase is FollowerPhase.JOINING:
                 if own.mode is FlightMode.OFFBOARD:
@@ -207,16 +250,24 @@ class FormationFollower(OnboardAlgorithm):
         try:
             shape = FormationShape(command.shape) if command.shape is not None else self.shape
         except ValueError as exc:
-            return FormationNotice(f"formation change refused: {exc}", NoticeLevel.WARNING,
-                                   event=FormationEvent.CHANGE_REFUSED, slot=self.slot)
+            return FormationNotice(
+                f"formation change refused: {exc}",
+                NoticeLevel.WARNING,
+                event=FormationEvent.CHANGE_REFUSED,
+                slot=self.slot,
+            )
         spacing = self.spacing_m if command.spacing_m is None else command.spacing_m
         vsep = self.vertical_separation_m if command.vertical_separation_m is None else command.vertical_separation_m
         user = self.user_slots if command.slots_frd_m is None else [tuple(s) for s in command.slots_frd_m]
         try:
             new = shape_slots(shape, len(self.members), spacing, vsep, user if shape is FormationShape.USER else None)
         except ValueError as exc:  # a bad command changes nothing
-            return FormationNotice(f"formation change refused: {exc}", NoticeLevel.WARNING,
-                                   event=FormationEvent.CHANGE_REFUSED, slot=self.slot)
+            return FormationNotice(
+                f"formation change refused: {exc}",
+                NoticeLevel.WARNING,
+                event=FormationEvent.CHANGE_REFUSED,
+                slot=self.slot,
+            )
         moved = assign_slots(self.slots.frd_m, new.frd_m)
         self.slot_of = {m: int(moved[k]) for m, k in self.slot_of.items()}
         self.shape, self.spacing_m, self.vertical_separation_m, self.user_slots = shape, spacing, vsep, user
@@ -224,8 +275,11 @@ class FormationFollower(OnboardAlgorithm):
         self._neighbours()
         if self.phase is FollowerPhase.FLYING:
             self.phase = FollowerPhase.JOINING  # ask for Offboard again if an operator took it out
-        return FormationNotice(f"formation {shape.value}, {spacing:g} m: slot {self.slot}",
-                               event=FormationEvent.SHAPE_CHANGED, slot=self.slot)
+        return FormationNotice(
+            f"formation {shape.value}, {spacing:g} m: slot {self.slot}",
+            event=FormationEvent.SHAPE_CHANGED,
+            slot=self.slot,
+        )
 
     def _neighbours(self) -> None:
         """Leader-follower: the leader. Consensus: the leader and the ``consensus_neighbours`` members whose slots
@@ -236,7 +290,7 @@ class FormationFollower(OnboardAlgorithm):
         own = self.slots.frd_m[self.slot]
         others = [m for m in self.members if m != self.context.node_id]
         others.sort(key=lambda m: (float(((self.slots.frd_m[self.slot_of[m]] - own) ** 2).sum()), self.slot_of[m]))
-        self.listen_to = frozenset(others[:self.cfg.consensus_neighbours]) | {self.leader_id}
+        self.listen_to = frozenset(others[: self.cfg.consensus_neighbours]) | {self.leader_id}
 
     def _track_wind(self, t: float, own) -> None:
         """The wind as ground velocity minus air velocity (airspeed along the heading), low-passed; a node
@@ -248,8 +302,11 @@ class FormationFollower(OnboardAlgorithm):
         we = own.velocity_ned_mps[1] - own.airspeed_mps * math.sin(yaw)
         dt = t - self.wind_time_s
         a = 1.0 if not math.isfinite(dt) else 1.0 - math.exp(-max(0.0, dt) / self.cfg.wind_tau_s)
-        self.wind_ned_mps = (self.wind_ned_mps[0] + a * (wn - self.wind_ned_mps[0]),
-                             self.wind_ned_mps[1] + a * (we - self.wind_ned_mps[1]), 0.0)
+        self.wind_ned_mps = (
+            self.wind_ned_mps[0] + a * (wn - self.wind_ned_mps[0]),
+            self.wind_ned_mps[1] + a * (we - self.wind_ned_mps[1]),
+            0.0,
+        )
         self.wind_time_s = t
 
     def _track_heading(self, t: float, own) -> None:
@@ -269,10 +326,19 @@ class FormationFollower(OnboardAlgorithm):
         reference = None
         if self.spec.control is FormationControl.CONSENSUS:
             if self.is_leader:
-                reference = ReferenceEstimate(own.position_ned_m, own.velocity_ned_mps, self.heading_rad,
-                                              self.turn_rate_radps, t, t)
+                reference = ReferenceEstimate(
+                    own.position_ned_m, own.velocity_ned_mps, self.heading_rad, self.turn_rate_radps, t, t
+                )
             elif self.reference is not None:
                 reference = predict(self.reference, t)
-        beacon = StateBeacon(t, own.position_ned_m, own.velocity_ned_mps, self.heading_rad, self.turn_rate_radps,
-                             self.is_leader, self.phase is FollowerPhase.HOLDING, reference)
+        beacon = StateBeacon(
+            t,
+            own.position_ned_m,
+            own.velocity_ned_mps,
+            self.heading_rad,
+            self.turn_rate_radps,
+            self.is_leader,
+            self.phase is FollowerPhase.HOLDING,
+            reference,
+        )
         return (Send(encode(beacon)),)

@@ -53,8 +53,9 @@ class Pursuit(OnboardAlgorithm):
         super().__init__(context)
         cfg = context.config if isinstance(context.config, PursuitConfig) else PursuitConfig()
         if cfg.min_airspeed_mps >= cfg.max_airspeed_mps:
-            raise ValueError(f"min_airspeed_mps {cfg.min_airspeed_mps} must be below max_airspeed_mps "
-                             f"{cfg.max_airspeed_mps}")
+            raise ValueError(
+                f"min_airspeed_mps {cfg.min_airspeed_mps} must be below max_airspeed_mps {cfg.max_airspeed_mps}"
+            )
         self.cfg = cfg
         self.target_id: str | None = None
         self.target_ned_m: tuple[float, float, float] | None = None
