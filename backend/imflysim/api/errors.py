@@ -36,8 +36,17 @@ from starlette.types import Receive, Scope, Send
 from starlette.websockets import WebSocket, WebSocketState
 
 from imflysim.errors import (
-    CameraUnavailable, FileFormatError, Forbidden, IMFlySimError, ModelError, NotAuthenticated, NotFoundError, ScenarioError, SimStateError,
-    TooLarge, TooMany,
+    CameraUnavailable,
+    FileFormatError,
+    Forbidden,
+    IMFlySimError,
+    ModelError,
+    NotAuthenticated,
+    NotFoundError,
+    ScenarioError,
+    SimStateError,
+    TooLarge,
+    TooMany,
 )
 from imflysim.schema.api import ErrorResponse, ScenarioErrorResponse
 
@@ -144,7 +153,7 @@ async def _handle(conn: HTTPConnection, exc: Exception) -> Response | None:
 
 
 def install_error_handlers(app: FastAPI) -> None:
-    app.add_exception_handler(IMFlySimError, _handle)
+    app.add_exception_handler(IMFlySimError, _handle)  # type: ignore[arg-type]  # Starlette routes websockets here too
 
 
 def responses(*errors: type[IMFlySimError]) -> dict[int | str, dict]:

@@ -113,23 +113,35 @@ def camera_frame_index(spec: CameraSpec, time_s: float) -> int:
 _KIND_SEED = {CameraKind.EO: 0, CameraKind.IR: 1}
 
 
-def capture(renderer: Renderer, source: SceneSource, snapshot: Snapshot, node_index: int,
-            spec: CameraSpec) -> CameraFrame:
+def capture(
+    renderer: Renderer, source: SceneSource, snapshot: Snapshot, node_index: int, spec: CameraSpec
+) -> CameraFrame:
     """Render ``spec`` on node ``node_index`` at ``snapshot`` (its own vehicle is not drawn)."""
     world = source.world(snapshot)
     yaw = float(snapshot.states[node_index, FIELD_INDEX["yaw_rad"]])
     view = camera_view(spec, snapshot.ned_m[node_index], snapshot.quat_wxyz[node_index], yaw)
-    band = tuple(spec.ir.band_um) if spec.ir is not None else (7.5, 13.5)
+    band = spec.ir.band_um if spec.ir is not None else (7.5, 13.5)
     raw = renderer.render(view, world, spec.kind, exclude_index=node_index, band_um=band)
     index = camera_frame_index(spec, snapshot.time_s)
     radiometric = None
     if spec.kind is CameraKind.IR:
         rng = np.random.default_rng([source.scenario.seed, node_index, index, _KIND_SEED[spec.kind]])
+        assert spec.ir is not None, "an IR camera has its ir block (schema default)"
         sensed = thermal.sense(raw.picture, spec.ir, rng)
         image, radiometric = sensed.preview, sensed.radiometric_ck
     else:
         image = raw.picture
     labels = labels_from_ids(raw.ids, view, world, snapshot.nodes)
-    return CameraFrame(node_id=snapshot.nodes[node_index].node_id, kind=spec.kind, frame=snapshot.frame,
-                       time_s=snapshot.time_s, camera_frame=index, view=view, image=image, radiometric_ck=radiometric,
-                       range_m=raw.range_m, labels=tuple(labels), sun_elevation_deg=world.sun.elevation_deg)
+    return CameraFrame(
+        node_id=snapshot.nodes[node_index].node_id,
+        kind=spec.kind,
+        frame=snapshot.frame,
+        time_s=snapshot.time_s,
+        camera_frame=index,
+        view=view,
+        image=image,
+        radiometric_ck=radiometric,
+        range_m=raw.range_m,
+        labels=tuple(labels),
+        sun_elevation_deg=world.sun.elevation_deg,
+    )

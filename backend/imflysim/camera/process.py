@@ -20,6 +20,7 @@ import pickle
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from imflysim import children
 from imflysim.camera.capture import CameraFrame, ImageKind, camera_frame_index, capture
@@ -27,6 +28,10 @@ from imflysim.errors import CameraUnavailable, IMFlySimError
 from imflysim.schema.camera import CameraKind, CameraSpec
 from imflysim.schema.scenario import Scenario
 from imflysim.sim.snapshot import Snapshot
+
+if TYPE_CHECKING:
+    from imflysim.camera.renderer import Renderer
+    from imflysim.camera.scene import SceneSource
 
 log = logging.getLogger(__name__)
 
@@ -65,10 +70,10 @@ class _Child:
 
     def __init__(self, scenarios_dir: Path | None, aircraft_dir: Path):
         self.scenarios_dir, self.aircraft_dir = scenarios_dir, aircraft_dir
-        self.renderer = None
+        self.renderer: Renderer | None = None
         self.run: int | None = None
         self.scenario: Scenario | None = None
-        self.source = None
+        self.source: SceneSource | None = None
         self.frames: dict[tuple[int, CameraKind], CameraFrame] = {}
 
     def handle(self, request: RenderRequest) -> RenderReply:
@@ -87,11 +92,13 @@ class _Child:
         if frame is None or frame.camera_frame != index:
             if self.renderer is None:
                 self.renderer = Renderer()
+            assert self.source is not None, "the run's scene is made above"
             frame = capture(self.renderer, self.source, request.snapshot, request.node_index, request.spec)
             self.frames[key] = frame
             rendered = True
-        return RenderReply(describe=frame.describe(), png={which: frame.png(which) for which in request.images},
-                           rendered=rendered)
+        return RenderReply(
+            describe=frame.describe(), png={which: frame.png(which) for which in request.images}, rendered=rendered
+        )
 
     def close(self) -> None:
         if self.renderer is not None:
@@ -139,8 +146,9 @@ class CameraProcess:
     def __init__(self, scenarios_dir: Path | None, aircraft_dir: Path):
         ctx = children.context()
         self._conn, child = ctx.Pipe(duplex=True)
-        self.process = ctx.Process(target=_child_main, args=(child, scenarios_dir, aircraft_dir),
-                                   name="imflysim-camera", daemon=True)
+        self.process = ctx.Process(
+            target=_child_main, args=(child, scenarios_dir, aircraft_dir), name="imflysim-camera", daemon=True
+        )
         self.process.start()
         child.close()
         self._lock = threading.Lock()
@@ -159,8 +167,9 @@ class CameraProcess:
                 reply = self._conn.recv()
             except (OSError, EOFError) as exc:
                 self.closed = True
-                raise CameraUnavailable(f"the camera process ended ({exc or 'no reply'}); the next request starts "
-                                        "another") from None
+                raise CameraUnavailable(
+                    f"the camera process ended ({exc or 'no reply'}); the next request starts another"
+                ) from None
         if isinstance(reply, BaseException):
             raise reply
         return reply

@@ -24,8 +24,8 @@ _M1 = 0xBF58476D1CE4E5B9
 _M2 = 0x94D049BB133111EB
 _U_GOLDEN, _U_M1, _U_M2 = np.uint64(_GOLDEN), np.uint64(_M1), np.uint64(_M2)
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
-_TO_UNIT = 2.0 ** -53
-_TO_UNIT_32 = 2.0 ** -32
+_TO_UNIT = 2.0**-53
+_TO_UNIT_32 = 2.0**-32
 
 
 def key_of(name: str) -> int:
@@ -64,7 +64,7 @@ def mix_array(x: np.ndarray) -> np.ndarray:
 
 def combine_array(base: int, *keys: np.ndarray) -> np.ndarray:
     """:func:`combine` of a scalar base key and arrays of keys, element by element."""
-    h = mix_array(np.full(np.shape(keys[0]), base & MASK64, dtype=np.uint64)) if keys else None
+    h = mix_array(np.full(np.shape(keys[0]) if keys else (), base & MASK64, dtype=np.uint64))
     for k in keys:
         h = mix_array(h ^ np.asarray(k, dtype=np.uint64))
     return h

@@ -16,6 +16,7 @@ import numpy as np
 DENSE_CELLS = 1 << 22
 """Largest key space given a dense cell table (32 MB); sparser swarms fall back to ``searchsorted``."""
 
+
 class SpatialGrid:
     """The nodes of one position update binned by ``(channel, cell)``; nodes with a NaN
     position are left out."""
@@ -71,7 +72,7 @@ class SpatialGrid:
         cy = self._cy[sources][None, :] + offsets[:, 1:2]
         keys = self._key(self._channel[sources][None, :], cx, cy).ravel()
         keys = np.where(np.tile(ok, len(offsets)), keys, 0)  # a source without a position has no cell
-        if self._first is not None:
+        if self._first is not None and self._size is not None:
             lo, counts = self._first[keys], self._size[keys]
         else:
             lo = np.searchsorted(self._sorted_keys, keys, side="left")
