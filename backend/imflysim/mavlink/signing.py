@@ -122,7 +122,7 @@ def timestamp_now(now_unix_s: float | None = None) -> int:
     return max(0, int((now - EPOCH_UNIX_S) * TICKS_PER_S))
 
 
-_PREFIXES: dict[bytes, object] = {}
+_PREFIXES: dict[bytes, hashlib._Hash] = {}
 
 
 def _keyed(key: bytes):

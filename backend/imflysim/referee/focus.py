@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 
+from imflysim.sim.node import NodeInfo
 from imflysim.sim.snapshot import Snapshot
 
 
@@ -17,7 +18,7 @@ class Focus:
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self.selected: int | None = None
-        self._nodes = None
+        self._nodes: tuple[NodeInfo, ...] | None = None
 
     def select(self, index: int | None) -> None:
         with self._lock:

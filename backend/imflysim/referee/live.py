@@ -36,6 +36,7 @@ from imflysim.autopilot.commands import MissionItems
 from imflysim.autopilot.status import MODE_NAMES
 from imflysim.referee.hud import HudField
 from imflysim.referee.status import NOT_AVAILABLE, Column
+from imflysim.sim.node import NodeInfo
 from imflysim.sim.snapshot import Snapshot
 
 if TYPE_CHECKING:
@@ -62,8 +63,9 @@ class NodeSources:
         self.runtime = runtime
         self.rate_hz = rate_hz
         self.max_per_frame = max_per_frame
-        self._nodes = None
-        self._simulation = None
+        self._nodes: tuple[NodeInfo, ...] | None = None
+        self._simulation: object | None = None
+        """The runner's simulation while its node set is the one shown (commands go to it)."""
         self._table = None
         self.homes: list = []
         """Per node: the autopilot's :class:`~imflysim.autopilot.interface.Home`, or None."""

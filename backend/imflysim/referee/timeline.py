@@ -25,6 +25,7 @@ import time
 from typing import Protocol
 
 from imflysim.autopilot.status import COLUMNS as STATUS_COLUMNS
+from imflysim.sim.node import NodeInfo
 from imflysim.sim.snapshot import Snapshot
 
 DEFAULT_WINDOW_S = 120.0
@@ -74,7 +75,7 @@ class RecentPast:
         self._lock = threading.Lock()
         self._snapshots: collections.deque[Snapshot] = collections.deque()
         self._times: collections.deque[float] = collections.deque()
-        self._nodes = None
+        self._nodes: tuple[NodeInfo, ...] | None = None
         self.sample_period_s = 0.0
         """Simulated seconds between kept snapshots (0: every one the referee saw)."""
         self.generation = 0
