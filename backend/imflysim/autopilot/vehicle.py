@@ -478,7 +478,7 @@ class Autopilot:
                 return _denied(reason)
             self.group.clear_watches(self.k)
             self._set_mode(FlightMode.OFFBOARD)
-            if self.armed:
+            if self.armed and self.of_setpoint is not None:
                 self._apply_offboard(self.of_setpoint)
             self.group.watch_offboard(self.k)
             return ACCEPTED

@@ -298,7 +298,7 @@ class MissionSpec(_Strict):
             if not self.items:
                 raise ValueError("items is empty")
             for k, it in enumerate(self.items):
-                if it.command == "jump":
+                if it.command == "jump" and it.to is not None:  # (an item without ``to`` is refused above)
                     if it.to >= len(self.items):
                         raise ValueError(f"items[{k}]: jump target {it.to} does not exist (0..{len(self.items) - 1})")
                     if it.to == k:

@@ -121,7 +121,7 @@ class GpsModel(PeriodicSensor):
         if zones and origin is None:
             raise ValueError("GPS outage zones need the scenario origin")
         self.spec = spec
-        self.zones = OutageZones(zones, origin) if zones else None
+        self.zones = OutageZones(zones, origin) if zones and origin is not None else None
         n = self.count
         normal, start_uniform = self.noise.initial(3, 1)
         self.error_ned_m = normal * np.array([spec.horizontal_sigma_m, spec.horizontal_sigma_m, spec.vertical_sigma_m])

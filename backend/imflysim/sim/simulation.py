@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from imflysim.autopilot.estimator import EstimatorKind
 from imflysim.autopilot.fleet import EstimateTable
 from imflysim.autopilot.status import AutopilotTable
 from imflysim.frames import ned_to_geodetic
@@ -122,7 +123,7 @@ def build_node_specs(scenario: Scenario, aircraft_dir: Path = DEFAULT_AIRCRAFT_D
                     autopilot=group.autopilot is AutopilotKind.BUILTIN,
                     px4=_px4_setup(scenario, group, len(specs)) if group.autopilot is AutopilotKind.PX4 else None,
                     sensors=group.sensors,
-                    estimator=group.estimator,
+                    estimator=EstimatorKind(group.estimator),
                 )
             )
     return specs
