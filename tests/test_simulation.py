@@ -78,6 +78,7 @@ def _wait(predicate, timeout=20.0):
     return False
 
 
+@pytest.mark.slow
 def test_pause_resume_is_bit_for_bit_the_same_trajectory():
     runner = SimRunner(make_scenario(), speed=None)
     try:
