@@ -208,7 +208,8 @@ def run_bench(
         from imflysim.mavlink import MavlinkService
 
         gcs_ports = sorted({node_ports(i, port_offset).gcs_remote for i in range(vehicles)})
-        ready, stop, out = mp.Event(), mp.Event(), mp.Queue()
+        ready, stop = mp.Event(), mp.Event()
+        out: mp.Queue = mp.Queue()
         listener = mp.Process(target=_gcs_listener, args=(gcs_ports, ready, stop, out), daemon=True)
         listener.start()
         ready.wait(10)

@@ -110,11 +110,15 @@ def on_global_int(ep, link, msg) -> None:
 
 def on_attitude_target(ep, link, msg) -> None:
     mask = int(msg.type_mask)
-    att = None if mask & ATT_IGNORE else tuple(float(v) for v in msg.q)
-    rates = None
+    att: tuple[float, float, float, float] | None = None
+    if not mask & ATT_IGNORE:
+        w, x, y, z = (float(v) for v in msg.q)
+        att = (w, x, y, z)
+    rates: tuple[float, float, float] | None = None
     if not all(mask & b for b in ATT_RATE_IGNORE):
         vals = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
-        rates = tuple(0.0 if mask & b else float(v) for b, v in zip(ATT_RATE_IGNORE, vals))
+        p, q, r = (0.0 if mask & b else float(v) for b, v in zip(ATT_RATE_IGNORE, vals))
+        rates = (p, q, r)
     thrust = None if mask & ATT_THRUST_IGNORE else float(msg.thrust)
     ep.submit(Offboard(OffboardSetpoint(attitude_wxyz=att, body_rates_radps=rates, thrust=thrust)))
     ep.counters["offboard_setpoints"] += 1

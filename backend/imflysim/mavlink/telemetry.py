@@ -117,7 +117,7 @@ class View:
         s = self.sensor
         return s[_S["est_source"]] >= 1 and math.isfinite(s[_S["est_lat_deg"]])
 
-    def nav(self) -> tuple[float, float, float, float, float, float, float, float, float]:
+    def nav(self) -> tuple[float, ...]:
         """lat, lon, alt AMSL, vn, ve, vd, roll, pitch, yaw: the estimate, or the state without one."""
         if self.estimated:
             s = self.sensor

@@ -80,6 +80,7 @@ class Px4Launcher:
         return started
 
     def _start(self, spec: Px4Spec, node_id: str, instance: int) -> Px4Instance:
+        assert spec.build_dir is not None, "launch() starts only the groups that name a build"
         exe = px4_executable(spec.build_dir)
         root = exe.parent.parent
         frame = airframe(spec.airframe, f"node {node_id}")

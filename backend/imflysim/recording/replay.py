@@ -110,7 +110,8 @@ class RecordedRun:
         """The last snapshot at or before ``time_s`` (the first one when ``time_s`` is earlier)."""
         return max(0, bisect.bisect_right(self._time_list, time_s + 1e-9) - 1)
 
-    def span_s(self) -> tuple[float, float] | None:
+    def span_s(self) -> tuple[float, float]:
+        """(first, last) simulated time recorded (a run folder holds at least one snapshot)."""
         return float(self.times_s[0]), float(self.times_s[-1])
 
     def at(self, time_s: float) -> Snapshot | None:

@@ -336,6 +336,7 @@ class CameraDirector:
             targets = dict(self.targets)
         if pending:
             self._begin(now)
+        target: CameraPose | None
         if preset.needs_node:
             if node_pos is None:
                 return

@@ -76,8 +76,8 @@ class ShardSensors:
             )
             self.groups.append((np.array(rows, dtype=np.intp), suite))
         self.sensing = np.zeros(self.count, dtype=bool)
-        for rows, _ in self.groups:
-            self.sensing[rows] = True
+        for group_rows, _ in self.groups:
+            self.sensing[group_rows] = True
         self.reads_imu = any(suite.imu is not None for _, suite in self.groups)
         self._declination = np.zeros(self.count)
         self._last_time_s: float | None = None
