@@ -380,7 +380,11 @@ def test_timeline_scrub_moves_the_vehicles_in_the_browser(default_live):
     time.sleep(1.5)
     past_png = page.screenshot(timeout=SHOT_TIMEOUT_MS)
     past_snap = runtime.referee._shown
-    assert past_snap.time_s == pytest.approx(2.0, abs=0.15) and live_snap.time_s > 11.0
+    # the moment shown is the recent past's snapshot at or before 2 s: the buffer holds the moments the referee
+    # drew, at 4x about 0.2 s of simulated time apart, so it can be that much earlier
+    kept = runtime.referee.past.at(2.0)
+    assert kept is not None and past_snap.time_s == kept.time_s and 1.5 < past_snap.time_s <= 2.0 + 1e-9
+    assert live_snap.time_s > 11.0
     # The vehicles moved on screen: each camp's colour centroid follows the projected positions.
     camps = np.array([info.camp for info in live_snap.nodes])
     wings = np.array(["wing" in info.group for info in live_snap.nodes])
