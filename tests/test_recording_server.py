@@ -162,23 +162,43 @@ def _apply_commands_in_background(sim: Simulation):
     return stop
 
 
+class _GcsCapture:
+    """QGroundControl's port, bound by the test: every datagram the nodes send there, captured on a thread
+    (the independent record a tlog is checked against); :meth:`send` speaks to node 0's GCS link."""
+
+    def __init__(self, ports):
+        self.local = ("127.0.0.1", ports.gcs_local)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        self.sock.bind(("127.0.0.1", ports.gcs_remote))
+        self.sock.settimeout(0.05)
+        self.captured: list[bytes] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._capture, daemon=True)
+        self._thread.start()
+
+    def _capture(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.captured.append(self.sock.recv(65535))
+            except TimeoutError:
+                pass
+
+    def send(self, data: bytes) -> None:
+        self.sock.sendto(data, self.local)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        self.sock.close()
+
+
 def test_the_tlog_holds_exactly_what_the_endpoint_sent_and_received(tmp_path):
     sim = Simulation(parse_scenario(FLEET_YAML))
     offset = free_offset()
     ports = node_ports(0, offset)
-    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # QGroundControl's port: the independent capture
-    gcs.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-    gcs.bind(("127.0.0.1", ports.gcs_remote))
-    gcs.settimeout(0.05)
-    captured: list[bytes] = []
-    stop = threading.Event()
-
-    def capture() -> None:
-        while not stop.is_set():
-            try:
-                captured.append(gcs.recv(65535))
-            except TimeoutError:
-                pass
+    gcs = _GcsCapture(ports)
+    captured = gcs.captured
 
     client = mav.MAVLink(None, srcSystem=255, srcComponent=190)
     sent_by_client: list[bytes] = []
@@ -187,10 +207,8 @@ def test_the_tlog_holds_exactly_what_the_endpoint_sent_and_received(tmp_path):
         data = msg.pack(client)
         client.seq = (client.seq + 1) % 256
         sent_by_client.append(data)
-        gcs.sendto(data, ("127.0.0.1", ports.gcs_local))
+        gcs.send(data)
 
-    thread = threading.Thread(target=capture, daemon=True)
-    thread.start()
     service = MavlinkService(sim, port_offset=offset).start()
     stop_applying = _apply_commands_in_background(sim)
     try:
@@ -208,8 +226,6 @@ def test_the_tlog_holds_exactly_what_the_endpoint_sent_and_received(tmp_path):
     finally:
         stop_applying()
         service.close()
-        stop.set()
-        thread.join(5)
         gcs.close()
     entries = tlog.read_entries(tmp_path / "quad-1.tlog")
     gcs_link = [packet for usec, packet in entries if usec & 3 == tlog.LINK_BITS["gcs"]]
@@ -245,31 +261,18 @@ def test_a_signing_nodes_tlog_holds_its_signed_frames_and_the_unsigned_commands_
     sim = Simulation(parse_scenario(FLEET_YAML))
     offset = free_offset()
     ports = node_ports(0, offset)
-    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # QGroundControl's port: the independent capture
-    gcs.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-    gcs.bind(("127.0.0.1", ports.gcs_remote))
-    gcs.settimeout(0.05)
-    captured: list[bytes] = []
-    stop = threading.Event()
-
-    def capture() -> None:
-        while not stop.is_set():
-            try:
-                captured.append(gcs.recv(65535))
-            except TimeoutError:
-                pass
+    gcs = _GcsCapture(ports)
+    captured = gcs.captured
 
     client = mav.MAVLink(None, srcSystem=255, srcComponent=190)  # unsigned: node 0 refuses its commands
     refused = mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     sent_by_client = [refused.pack(client)]
-    thread = threading.Thread(target=capture, daemon=True)
-    thread.start()
     service = MavlinkService(sim, port_offset=offset, signing_keys=[key, None, None]).start()
     try:
         wait_for(lambda: len(captured) >= 3, "the GCS stream")
         service.start_tlogs(tmp_path, {i: n.node_id for i, n in enumerate(sim.nodes)})
         wait_for(lambda: (tmp_path / "quad-1.tlog").exists(), "the tlog")
-        gcs.sendto(sent_by_client[0], ("127.0.0.1", ports.gcs_local))
+        gcs.send(sent_by_client[0])
         wait_for(lambda: service.stats()[0]["gcs"]["rx_unsigned"] >= 1, "the unsigned command refused")
         time.sleep(1.0)  # a second of signed telemetry
         service.stop_tlogs()
@@ -277,8 +280,6 @@ def test_a_signing_nodes_tlog_holds_its_signed_frames_and_the_unsigned_commands_
         time.sleep(0.5)
     finally:
         service.close()
-        stop.set()
-        thread.join(5)
         gcs.close()
     entries = tlog.read_entries(tmp_path / "quad-1.tlog")
     gcs_link = [packet for usec, packet in entries if usec & 3 == tlog.LINK_BITS["gcs"]]
