@@ -109,7 +109,6 @@ def streamer(rounds: int, window_s: float, nodes: int = 100) -> dict:
     """The streamer's CPU with every node streaming its GCS set, signed against unsigned (module docstring)."""
     from imflysim.bench import TELEMETRY_PORT_OFFSET, bench_scenario
     from imflysim.mavlink import MavlinkService
-    from imflysim.mavlink.testing import FakeAutopilot
     from imflysim.sim.simulation import Simulation
 
     sim = Simulation(bench_scenario(nodes, "imfly_quad"))
@@ -119,9 +118,7 @@ def streamer(rounds: int, window_s: float, nodes: int = 100) -> dict:
     for r in range(rounds):
         for name in ("unsigned", "signed") if r % 2 == 0 else ("signed", "unsigned"):
             service = MavlinkService(
-                sim.nodes,
-                [FakeAutopilot() for _ in range(nodes)],
-                lambda: sim.latest,
+                sim,
                 port_offset=TELEMETRY_PORT_OFFSET,
                 signing_keys=keys if name == "signed" else None,
             ).start()
