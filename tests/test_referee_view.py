@@ -203,6 +203,35 @@ def test_recent_past_keeps_a_window_within_its_budget(runtime):
         RecentPast(window_s=0)
 
 
+def test_snapshot_bytes_counts_what_a_snapshot_with_sensors_holds():
+    """The recent past's budget rests on this estimate; it must count the estimates, the sensor frames and the
+    derived columns (an earlier field list counted a third of a sensor-flown snapshot's memory)."""
+    import gc
+    import tracemalloc
+
+    from imflysim.bench import bench_scenario
+    from imflysim.sim.simulation import Simulation
+
+    sim = Simulation(bench_scenario(20, "imfly_quad", sensors=True))
+    for _ in range(10):
+        sim.step()
+    kept = []
+    gc.collect()
+    tracemalloc.start()
+    try:
+        for _ in range(30):
+            snapshot = sim.step()
+            derived = (snapshot.quat_wxyz, snapshot.ned_m, snapshot.sensor_rows)  # what readers derive
+            assert all(column.size for column in derived)
+            kept.append(snapshot)
+        gc.collect()
+        held_per_snapshot = tracemalloc.get_traced_memory()[0] / len(kept)
+    finally:
+        tracemalloc.stop()
+    assert kept[-1].estimates is not None and kept[-1].sensors
+    assert snapshot_bytes(kept[-1]) == pytest.approx(held_per_snapshot, rel=0.3)
+
+
 def test_timeline_scrub_play_and_back_to_live(runtime):
     snaps = [runtime.runner.run_until(t) for t in np.arange(0.1, 3.01, 0.1)]
     past = RecentPast()
