@@ -36,7 +36,9 @@ def table(report: dict) -> str:
         rows.append(
             f"| the slow client: frames sent / dropped, server RSS over {slow['seconds']:g} s | "
             f"{first['sent']}→{last['sent']} / {first['dropped']}→{last['dropped']}; "
-            f"{slow['rss_mb']['start']:.1f}→{slow['rss_mb']['end']:.1f} MB | dropped, memory flat |"
+            f"{slow['rss_mb']['start']:.1f}→{slow['rss_mb']['end']:.1f} MB (the referee's recent past "
+            f"{slow['referee_past_mb']['start']:.1f}→{slow['referee_past_mb']['end']:.1f} MB of it, bounded) "
+            "| dropped, memory flat |"
         )
     cpu = ", ".join(
         f"{name} {value:.2f}" for name, value in sorted(load["server_cpu_s_per_s"].items(), key=lambda kv: -kv[1])

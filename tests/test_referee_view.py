@@ -196,6 +196,7 @@ def test_recent_past_keeps_a_window_within_its_budget(runtime):
     for s in snaps:
         tight.record(s)
     assert len(tight) <= 11 and tight.sample_period_s > 0.1
+    assert 0 < tight.held_bytes() <= tight.budget_bytes + tight.snapshot_bytes
     assert [round(s.time_s, 2) for s in past.between(first, first + 1.0, 0.5)] == pytest.approx(
         [first, first + 0.5, first + 1.0], abs=0.06
     )

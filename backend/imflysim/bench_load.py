@@ -87,6 +87,12 @@ def _rss_bytes() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+def _referee_past_bytes(srv: _Server) -> int:
+    """What the referee's recent past holds (it fills to its budget over its window, by design: docs/referee.md)."""
+    referee = srv.runtime.referee
+    return referee.past.held_bytes() if referee is not None else 0
+
+
 def _open_fds() -> int:
     return len(os.listdir("/proc/self/fd"))
 
@@ -461,7 +467,7 @@ def run_load_bench(
         while time.time() < windows[1][0]:
             slow_sub = slow_sub or next((s for s in list(hub.subscribers()) if s not in known), None)
             time.sleep(0.05)
-        rss_slow_start = _rss_bytes()
+        rss_slow_start, past_slow_start = _rss_bytes(), _referee_past_bytes(srv)
         slow_samples = []
         t0, t1 = windows[1]
         s0 = srv.runtime.runner.latest.time_s
@@ -472,7 +478,7 @@ def run_load_bench(
                     {"dropped": slow_sub.dropped, "sent": slow_sub.sent, "rss_mb": _rss_bytes() / 2**20}
                 )
         rtf_slow = (srv.runtime.runner.latest.time_s - s0) / (time.time() - t0)
-        rss_slow_end = _rss_bytes()
+        rss_slow_end, past_slow_end = _rss_bytes(), _referee_past_bytes(srv)
         ws_result = ws_out.get(timeout=120)
         rest_result = rest_out.get(timeout=120)
         ws_proc.join(30)
@@ -502,6 +508,7 @@ def run_load_bench(
             "rest": _latency(rest_result["latencies"][1]),
             "slow_client": slow_samples,
             "rss_mb": {"start": rss_slow_start / 2**20, "end": rss_slow_end / 2**20},
+            "referee_past_mb": {"start": past_slow_start / 2**20, "end": past_slow_end / 2**20},
         }
         # -- churn ----------------------------------------------------------------------------------
         deadline = time.monotonic() + 60

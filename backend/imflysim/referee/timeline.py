@@ -122,6 +122,8 @@ class RecentPast:
         self._nodes: tuple[NodeInfo, ...] | None = None
         self.sample_period_s = 0.0
         """Simulated seconds between kept snapshots (0: every one the referee saw)."""
+        self.snapshot_bytes = 0
+        """What one kept snapshot of the current node set holds (:func:`snapshot_bytes` of the first)."""
         self.generation = 0
         """Bumped when the buffer starts over (new node set, reset to an earlier time)."""
 
@@ -132,7 +134,7 @@ class RecentPast:
                 self._snapshots.clear()
                 self._times.clear()
                 self._nodes = snapshot.nodes
-                per = snapshot_bytes(snapshot)
+                per = self.snapshot_bytes = snapshot_bytes(snapshot)
                 capacity = max(2, self.budget_bytes // per)
                 self.sample_period_s = 0.0 if capacity * 0.05 >= self.window_s else self.window_s / capacity
                 self.generation += 1
@@ -150,6 +152,10 @@ class RecentPast:
 
     def __len__(self) -> int:
         return len(self._snapshots)
+
+    def held_bytes(self) -> int:
+        """Memory the kept snapshots hold, about (their count × :attr:`snapshot_bytes`); at most the budget."""
+        return len(self._snapshots) * self.snapshot_bytes
 
     def span_s(self) -> tuple[float, float] | None:
         with self._lock:
