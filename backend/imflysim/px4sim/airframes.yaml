@@ -1,7 +1,8 @@
 # PX4 airframes the simulator maps onto JSBSim models (docs/px4.md).
 #
 # HIL_ACTUATOR_CONTROLS.controls[ch] is PX4's output channel ch (= PWM_MAIN_FUNC<ch+1>), as
-# PX4's pwm_out_sim publishes it: motors 0..1, servos -1..1. Each of the model's actuators
+# PX4's pwm_out_sim publishes it: motors 0..1, servos -1..1 (PWMSim::updateOutputs; a reversible
+# motor would be -1..1, none is here; docs/px4.md). Each of the model's actuators
 # (by name, in the model's PX4 output order, aircraft/*/imflysim.yaml) is
 #   offset + sum(gain * controls[ch] for ch, gain in channels)
 # and then clipped to the actuator's range. Channels an airframe does not list are ignored.
