@@ -94,6 +94,9 @@ def test_autopilot_kinds_and_px4_block_are_validated_with_clear_errors(tmp_path)
     assert "autopilot is 'builtin'" in p[0][1]
     p = problems(px4_group(base, airframe=4242))
     assert p[0][0] == "groups[0].px4.airframe" and "4242 is not supported" in p[0][1] and "10016" in p[0][1]
+    p = problems(px4_group(base, airframe=4001))  # a known airframe PX4 flies through Gazebo, not simulator_mavlink
+    assert p[0][0] == "groups[0].px4.airframe" and "gz_x500" in p[0][1] and "SIM_GZ_EC_FUNC" in p[0][1]
+    assert "use 10016" in p[0][1] and "4001 (gz_x500)" not in p[0][1].split("supported:")[1]
     p = problems(px4_group(base, airframe=1030))  # a plane airframe on the quadrotor
     assert p[0][0] == "groups[0].px4.airframe" and "fixed_wing" in p[0][1] and "imfly_quad" in p[0][1]
     p = problems(px4_group(base, build_dir=str(tmp_path / "nope")))

@@ -36,6 +36,8 @@ class Px4Airframe:
     actuators: dict[str, dict[int, float]]
     """Actuator name → {PX4 output channel: gain}."""
     offsets: dict[str, float]
+    refused: str | None = None
+    """Why a known PX4 airframe cannot be flown here (``refused:`` in the table); None for a supported one."""
 
     def mapping_for(self, model: ModelSpec, where: str) -> ActuatorMapping:
         """The matrix form of this airframe for ``model`` (``where`` names the group in errors)."""
@@ -83,6 +85,11 @@ def _parse(raw: object, source: Path) -> dict[int, Px4Airframe]:
         where = f"{source}: airframe {key}"
         if not isinstance(key, int) or not isinstance(entry, dict):
             raise ValueError(f"{where}: ids are integers and entries mappings")
+        if "refused" in entry:  # a known airframe PX4 cannot fly through simulator_mavlink: why, for the error
+            if "name" not in entry or not str(entry["refused"]).strip():
+                raise ValueError(f"{where}: a refused airframe needs a 'name' and a non-empty 'refused' reason")
+            out[key] = Px4Airframe(key, str(entry["name"]), "", "", {}, {}, refused=str(entry["refused"]).strip())
+            continue
         for field in ("name", "vehicle_type", "model", "actuators"):
             if field not in entry:
                 raise ValueError(f"{where}: missing {field!r}")
@@ -112,7 +119,9 @@ def load_airframes(path: Path = AIRFRAMES_FILE) -> dict[int, Px4Airframe]:
 def airframe(airframe_id: int, where: str) -> Px4Airframe:
     """One airframe of the table; ModelError listing the supported ones when it is not there."""
     table = load_airframes()
-    if airframe_id not in table:
-        known = ", ".join(f"{k} ({a.name})" for k, a in sorted(table.items()))
-        raise ModelError(f"{where}: PX4 airframe {airframe_id} is not supported; supported: {known}")
-    return table[airframe_id]
+    found = table.get(airframe_id)
+    if found is None or found.refused is not None:
+        known = ", ".join(f"{k} ({a.name})" for k, a in sorted(table.items()) if a.refused is None)
+        why = f" ({found.name}): {found.refused}" if found is not None else ""
+        raise ModelError(f"{where}: PX4 airframe {airframe_id}{why} is not supported; supported: {known}")
+    return found

@@ -47,3 +47,13 @@
     elevator: {channels: {7: -1.0}}
     rudder: {channels: {2: -1.0}}
     throttle: {channels: {4: 1.0}}
+4001:
+  name: gz_x500
+  source: >-
+    PX4-Autopilot ROMFS/px4fmu_common/init.d-posix/airframes/4001_gz_x500 (read 2026-12-18): it sets
+    PX4_SIMULATOR=gz and SIM_GZ_EN 1, and maps its motors through SIM_GZ_EC_FUNC1..4 (101..104,
+    MIN 150, MAX 1000) of PX4's Gazebo bridge; it sets no PWM_MAIN_FUNCn.
+  refused: >-
+    it runs PX4's Gazebo bridge (PX4_SIMULATOR=gz, SIM_GZ_EN 1), not simulator_mavlink, and maps its motors
+    through SIM_GZ_EC_FUNC1..4, which simulator_mavlink never reads; use 10016 (none_iris), the quadrotor
+    airframe PX4 flies through simulator_mavlink
