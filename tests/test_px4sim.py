@@ -378,3 +378,70 @@ def test_a_px4_quadrotor_waits_disarmed_on_the_ground_at_250_hz(closing):
     assert sim.latest.status[0] == NodeStatus.ACTIVE and sim.latest.crash_reasons == {}
     assert max(alts) == pytest.approx(0.15, abs=0.01) and min(alts) > 0.1
     assert peer.record.answers == node.frames and not node.link.latest.armed
+
+
+def test_rc_channels_go_to_px4_at_their_rate_and_move_on_command(closing):
+    """PX4's simulator_mavlink reads RC from RC_CHANNELS (handle_message_rc_channels → input_rc): a group's
+    transmitter is sent at its rate on the node's clock, and SetRcChannels moves it from the next frame."""
+    from imflysim.sim.boundary import SetRcChannels
+
+    base = free_tcp_base(1)
+    rc = {"channels": [1500, 1500, 1000, 1500, 1100], "rate_hz": 50, "rssi": 200}
+    scenario = px4_scenario(px4_group(base, rc=rc), builtin_group())
+    sim, (peer,) = _run(closing, scenario, [dict(policy="hover", target_alt_agl_m=0.0)])
+    _fly(sim, 250 * 2)
+    got = list(peer.record.rc)
+    assert len(got) == pytest.approx(2 * 50, abs=2)  # 50 Hz of the node's 2 s
+    assert {channels for _, channels, _ in got} == {(1500, 1500, 1000, 1500, 1100)}
+    assert {rssi for *_, rssi in got} == {200}
+    times_ms = [t for t, _, _ in got]
+    assert times_ms[:3] == [4, 20, 40] and np.diff(times_ms[1:]).tolist() == [20] * (len(got) - 2)  # node's clock
+    moved = (1600, 1450, 1300, 1500, 1900)
+    assert sim.command(0, SetRcChannels(moved)).ok
+    _fly(sim, 250 * 3)
+    assert peer.record.rc[-1][1] == moved
+    # refused, and nothing changes: another channel count, a node PX4 does not fly, pulses out of range
+    refused = sim.command(0, SetRcChannels((1500, 1500)))
+    assert not refused.ok and "5 channels" in refused.reason
+    builtin = sim.command(1, SetRcChannels(moved))
+    assert not builtin.ok and "not flown by PX4" in builtin.reason
+    with pytest.raises(ValueError, match=r"channel 2: 2500"):
+        SetRcChannels((1500, 2500))
+    _fly(sim, 250 * 3 + 50)
+    assert peer.record.rc[-1][1] == moved
+
+
+def test_rc_block_and_route_refuse_bad_input_with_where_and_what(closing, api_settings):
+    from fastapi.testclient import TestClient
+
+    from imflysim.api import create_app
+    from imflysim.runtime import Runtime
+
+    base = free_tcp_base(1)
+    with pytest.raises(ScenarioError) as err:
+        validate_scenario(scenario_dict(groups=[px4_group(base, rc={"channels": [1500, 3000]})]), "<t>")
+    path, message = err.value.problems[0]
+    assert path.startswith("groups[0].px4.rc.channels") and "channel 2: 3000" in message
+
+    rc = {"channels": [1500, 1500, 1000, 1500]}
+    data = scenario_dict(groups=[px4_group(base, rc=rc), builtin_group()])
+    path = api_settings.scenarios_dir / "rc.yaml"
+    import yaml
+
+    path.write_text(yaml.safe_dump(data))
+    settings = api_settings.model_copy(update={"scenario": path, "mavlink": False})
+    runtime = Runtime(settings, speed=None)
+    try:
+        with TestClient(create_app(settings, runtime)) as client:
+            px4_id, builtin_id = (n["node_id"] for n in client.get("/api/nodes").json())
+            ok = client.put(f"/api/nodes/{px4_id}/rc", json={"channels": [1500, 1600, 1200, 1500]})
+            assert ok.status_code == 200 and ok.json() == {"node_id": px4_id, "channels": [1500, 1600, 1200, 1500]}
+            bad = client.put(f"/api/nodes/{px4_id}/rc", json={"channels": [1500, 99]})
+            assert bad.status_code == 422 and "channels" in str(bad.json())
+            wrong_count = client.put(f"/api/nodes/{px4_id}/rc", json={"channels": [1500]})
+            assert wrong_count.status_code == 400 and "4 channels" in wrong_count.json()["detail"]
+            builtin = client.put(f"/api/nodes/{builtin_id}/rc", json={"channels": [1500] * 4})
+            assert builtin.status_code == 400 and "not flown by PX4" in builtin.json()["detail"]
+            assert client.put("/api/nodes/nope/rc", json={"channels": [1500]}).status_code == 404
+    finally:
+        runtime.close()

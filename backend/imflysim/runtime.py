@@ -24,6 +24,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from imflysim import access
+from imflysim.autopilot.interface import CommandResult
 from imflysim.camera.capture import ImageKind
 from imflysim.camera.service import CachedFrame, CameraService
 from imflysim.errors import ScenarioError, SimStateError
@@ -35,6 +36,7 @@ from imflysim.recording.replay import RecordedRun, ReplayRunner
 from imflysim.schema.camera import CameraKind
 from imflysim.schema.scenario import MavlinkSigning, Scenario
 from imflysim.settings import Settings
+from imflysim.sim.boundary import SetRcChannels
 from imflysim.sim.runner import RunState, SimRunner
 from imflysim.sim.scenarios import load_scenario, parse_scenario, validate_scenario
 from imflysim.sim.simulation import Simulation
@@ -238,6 +240,18 @@ class Runtime:
             detail=spec.model_dump(mode="json", include={"weather", "wind", "turbulence"}),
         )
         return weather
+
+    def set_rc(self, node_index: int, channels: tuple[int, ...], source: str = "local") -> CommandResult:
+        """Move the RC transmitter of a PX4 node (``px4.rc``): a :class:`SetRcChannels` command through the
+        shard boundary; returns its result (FAILED, changing nothing, for a node without one)."""
+        self._live("move an RC transmitter")
+        assert isinstance(self.runner, SimRunner)  # _live: not a replay
+        result = self.runner.command(node_index, SetRcChannels(channels))
+        if result.ok:
+            node_id = self.runner.latest.nodes[node_index].node_id
+            detail = {"node_id": node_id, "channels": list(channels)}
+            self.record_event(EventKind.RUN, "rc", source=source, detail=detail)
+        return result
 
     def set_speed(self, speed: float | None, source: str = "local") -> None:
         self.runner.set_speed(speed)

@@ -98,6 +98,24 @@ class Px4Node:
         self.first_sensor = True
         self.previous_frame: SensorFrame | None = None
         self._utc0_us = int(round(setup.start_time.timestamp() * 1e6))
+        rc = setup.spec.rc
+        self.rc_channels: tuple[int, ...] | None = tuple(rc.channels) if rc is not None else None
+        """The RC transmitter's pulse widths (µs) sent as RC_CHANNELS; None: the group has no RC."""
+        self._rc_interval_us = int(round(1e6 / rc.rate_hz)) if rc is not None else 0
+        self._rc_rssi = rc.rssi if rc is not None else 255
+        self.next_rc_us = 0
+
+    def set_rc(self, channels: tuple[int, ...]) -> None:
+        """Move the RC transmitter's sticks and switches: the next RC_CHANNELS carry ``channels`` (µs)."""
+        if self.rc_channels is None:
+            raise ValueError(
+                f"node {self.node_id!r}: its group has no RC transmitter (add px4.rc with the channel count)"
+            )
+        if len(channels) != len(self.rc_channels):
+            raise ValueError(
+                f"node {self.node_id!r}: its transmitter has {len(self.rc_channels)} channels, got {len(channels)}"
+            )
+        self.rc_channels = tuple(int(v) for v in channels)
 
     @property
     def time_us(self) -> int:
@@ -121,6 +139,9 @@ class Px4Node:
         if t_us >= self.next_system_time_us:
             out.append(msgs.system_time(self._utc0_us + t_us, t_us // 1000))
             self.next_system_time_us += SYSTEM_TIME_INTERVAL_US
+        if self.rc_channels is not None and t_us >= self.next_rc_us:
+            out.append(msgs.rc_channels(t_us // 1000, self.rc_channels, self._rc_rssi))
+            self.next_rc_us = max(self.next_rc_us + self._rc_interval_us, t_us - self._rc_interval_us)
         gps = msgs.hil_gps(self._utc0_us + t_us, new, 0)
         if gps is not None:
             out.append(gps)

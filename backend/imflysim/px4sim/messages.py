@@ -9,7 +9,9 @@ One vehicle's row of the sensor models (``sensors/``) becomes, in PX4's units:
 - HIL_GPS (when the GPS model delivers a fix, after its latency; lost fixes are not sent).
   PX4 copies ``time_usec`` into ``time_utc_usec``, so it is the UTC time of the fix;
 - HIL_STATE_QUATERNION (truth, PX4's ``*_groundtruth`` topics) at the interval PX4 asks;
-- SYSTEM_TIME (UTC and boot time).
+- SYSTEM_TIME (UTC and boot time);
+- RC_CHANNELS (when the group has an RC transmitter, ``px4.rc``): PX4's ``simulator_mavlink`` reads RC from
+  this message (``handle_message_rc_channels`` → ``input_rc``), not from HIL_RC_INPUTS_RAW.
 
 Messages are pymavlink's MAVLink 2 classes of the common dialect.
 """
@@ -152,3 +154,9 @@ def hil_state_quaternion(
 
 def system_time(utc_usec: int, boot_ms: int) -> mav.MAVLink_system_time_message:
     return mav.MAVLink_system_time_message(utc_usec, boot_ms & 0xFFFFFFFF)
+
+
+def rc_channels(boot_ms: int, channels: tuple[int, ...], rssi: int) -> mav.MAVLink_rc_channels_message:
+    """RC_CHANNELS with ``channels`` (µs, channel 1 first); the channels not given are UINT16_MAX (unused)."""
+    raw = list(channels) + [_U16_UNKNOWN] * (18 - len(channels))
+    return mav.MAVLink_rc_channels_message(boot_ms & 0xFFFFFFFF, len(channels), *raw, rssi)

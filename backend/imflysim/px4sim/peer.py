@@ -57,6 +57,8 @@ class PeerRecord:
     bad_data: int = 0
     last_state: object = None
     last_gps: object = None
+    rc: list[tuple[int, tuple[int, ...], int]] = field(default_factory=list)
+    """Every RC_CHANNELS: (time_boot_ms, the chancount channels, rssi), as PX4 publishes them to input_rc."""
 
 
 class Px4Peer:
@@ -197,6 +199,9 @@ class Px4Peer:
             rec.last_state = msg
             if self.ground_alt_mm is None:
                 self.ground_alt_mm = msg.alt
+        elif kind == "RC_CHANNELS":
+            raw = tuple(getattr(msg, f"chan{k}_raw") for k in range(1, 19))
+            rec.rc.append((msg.time_boot_ms, raw[: msg.chancount], msg.rssi))
         elif kind == "SYSTEM_TIME":
             rec.system_times.append((msg.time_unix_usec, msg.time_boot_ms))
         elif kind == "HIL_SENSOR" and msg.id == 0:

@@ -13,6 +13,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, SecretStr
 
+from imflysim.schema.px4 import RC_CHANNELS_MAX, RC_PULSE_MAX_US, RC_PULSE_MIN_US
 from imflysim.schema.scenario import Scenario, Turbulence, WeatherPreset, Wind
 
 RunStateName = Literal["ready", "running", "paused"]
@@ -406,6 +407,23 @@ class RecordingList(_Response):
     recording: bool
     """Whether this server records its runs (``imflysim serve --record``)."""
     runs: list[RecordingSummary]
+
+
+# -- RC input to PX4 nodes -----------------------------------------------------------
+class RcRequest(BaseModel):
+    """``PUT /api/nodes/{id}/rc``: the pulse widths (µs, channel 1 first) of a PX4 node's RC transmitter
+    (``px4.rc``), as many as it has; they go to PX4 as RC_CHANNELS from the next frame on."""
+
+    model_config = {"extra": "forbid"}
+    channels: list[Annotated[int, Field(ge=RC_PULSE_MIN_US, le=RC_PULSE_MAX_US)]] = Field(
+        min_length=1, max_length=RC_CHANNELS_MAX
+    )
+
+
+class RcState(_Response):
+    node_id: str
+    channels: list[int]
+    """What the transmitter sends now."""
 
 
 # -- weather ------------------------------------------------------------------------

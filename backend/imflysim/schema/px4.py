@@ -4,8 +4,9 @@
 ``px4`` (PX4 firmware in the loop through its simulator interface, docs/px4.md) or
 ``none`` (bare JSBSim; ``false`` means the same). A ``px4`` group's ``px4:`` block says
 which PX4 airframe the firmware runs, whether ``imflysim serve`` starts the PX4
-instances itself (``build_dir``) or waits for instances the user starts, and the
-lockstep timeouts.
+instances itself (``build_dir``) or waits for instances the user starts, the
+lockstep timeouts, and an optional RC transmitter (``rc:``) whose channels the
+simulator sends PX4 as RC_CHANNELS.
 """
 
 from __future__ import annotations
@@ -32,6 +33,35 @@ class AutopilotKind(enum.StrEnum):
         return value
 
 
+RC_CHANNELS_MAX = 18
+"""RC_CHANNELS carries 18 channels (MAVLink common); PX4's ``input_rc`` takes the first 18."""
+RC_PULSE_MIN_US, RC_PULSE_MAX_US = 800, 2200
+"""The pulse widths accepted, µs (PX4's RC calibration spans about 1000–2000; RCn_MIN/MAX default 1000/2000)."""
+
+
+class Px4RcSpec(Strict):
+    """An RC transmitter for a PX4 node: the channels the simulator sends PX4 as RC_CHANNELS on its simulator
+    link (PX4's ``simulator_mavlink`` publishes them as ``input_rc``), at ``rate_hz`` of the node's clock.
+
+    PX4 maps channels to sticks and switches with its own ``RC_MAP_*`` parameters (unset in SITL), and takes
+    RC only when ``COM_RC_IN_MODE`` allows it; set both in PX4 (docs/px4.md). ``PUT /api/nodes/{id}/rc`` moves
+    the sticks while the simulation runs."""
+
+    channels: list[int] = Field(min_length=1, max_length=RC_CHANNELS_MAX)
+    """Pulse widths in µs, channel 1 first."""
+    rate_hz: float = Field(50.0, gt=0.0, le=500.0)
+    rssi: int = Field(255, ge=0, le=255)
+    """RC_CHANNELS ``rssi`` (0–254; 255: unknown, as PX4 reads it)."""
+
+    @field_validator("channels")
+    @classmethod
+    def _pulses(cls, v: list[int]) -> list[int]:
+        bad = [f"channel {k + 1}: {us}" for k, us in enumerate(v) if not RC_PULSE_MIN_US <= us <= RC_PULSE_MAX_US]
+        if bad:
+            raise ValueError(f"RC pulse widths are {RC_PULSE_MIN_US}..{RC_PULSE_MAX_US} µs; got {', '.join(bad)}")
+        return v
+
+
 class Px4Spec(Strict):
     """How the PX4 instances of a ``px4`` group are run and watched (docs/px4.md)."""
 
@@ -54,6 +84,8 @@ class Px4Spec(Strict):
     """Wall time without HIL_ACTUATOR_CONTROLS after which a lockstepped node is reported stalled."""
     lost_timeout_s: float = Field(5.0, gt=0.0, le=600.0)
     """Wall time without HIL_ACTUATOR_CONTROLS after which the node is marked lost (the swarm goes on)."""
+    rc: Px4RcSpec | None = None
+    """An RC transmitter whose channels go to PX4 as RC_CHANNELS (none: PX4 gets no RC, as in PX4 SITL)."""
 
     @field_validator("build_dir")
     @classmethod

@@ -2,8 +2,8 @@
 
 Nothing outside a shard holds an object inside it (ARCHITECTURE.md, "The shard
 boundary"). A caller — the MAVLink endpoint, REST, the referee, a scenario's missions,
-a script — sends a node a command (``autopilot/commands.py``, or :class:`SetActuators`
-here) with :meth:`CommandQueue.submit`; the command waits in the queue until the next
+a script — sends a node a command (``autopilot/commands.py``, or :class:`SetActuators` and
+:class:`SetRcChannels` here) with :meth:`CommandQueue.submit`; the command waits in the queue until the next
 snapshot boundary, where the shard applies it (before the physics frames of the next
 period, or at once while the simulation is not stepping) and answers with a
 :class:`Reply`; the queue hands each result to the caller's callback. Everything a
@@ -45,7 +45,29 @@ class SetActuators:
     values: tuple[float, ...]
 
 
-NODE_COMMANDS = (SetActuators,)
+@dataclass(frozen=True)
+class SetRcChannels:
+    """Move the RC transmitter of a node flown by PX4 (``px4.rc``): the pulse widths (µs, channel 1 first) its
+    simulator link sends PX4 as RC_CHANNELS from the next frame on. Result: a ``CommandResult`` (FAILED for a
+    node without PX4 or without a transmitter, or another channel count)."""
+
+    channels: tuple[int, ...]
+
+    def __post_init__(self):
+        from imflysim.schema.px4 import RC_CHANNELS_MAX, RC_PULSE_MAX_US, RC_PULSE_MIN_US
+
+        if not 1 <= len(self.channels) <= RC_CHANNELS_MAX:
+            raise ValueError(f"RC channels: 1..{RC_CHANNELS_MAX} of them, got {len(self.channels)}")
+        bad = [
+            f"channel {k + 1}: {us!r}"
+            for k, us in enumerate(self.channels)
+            if not isinstance(us, int) or isinstance(us, bool) or not RC_PULSE_MIN_US <= us <= RC_PULSE_MAX_US
+        ]
+        if bad:
+            raise ValueError(f"RC pulse widths are integers {RC_PULSE_MIN_US}..{RC_PULSE_MAX_US} µs; {', '.join(bad)}")
+
+
+NODE_COMMANDS = (SetActuators, SetRcChannels)
 COMMANDS = AUTOPILOT_COMMANDS + NODE_COMMANDS
 """Every command type a shard applies."""
 

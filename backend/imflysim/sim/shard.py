@@ -45,7 +45,7 @@ from imflysim.frames import LocalFrame
 from imflysim.physics.fdm import AIR_FIELDS, FIELD_INDEX, IMU_WIDTH, STATE_FIELDS, STATE_SCALE
 from imflysim.physics.terrain import Heightmap
 from imflysim.px4sim.lockstep import Px4Node, Px4Nodes
-from imflysim.sim.boundary import NodeEvent, Reply, Request, SetActuators
+from imflysim.sim.boundary import NodeEvent, Reply, Request, SetActuators, SetRcChannels
 from imflysim.sim.node import Node, NodeSpec, NodeStatus
 from imflysim.sim.sensing import SensorContext, SensorSample, ShardSensors
 
@@ -229,6 +229,8 @@ class Shard:
                     case SetActuators(values=values):
                         self.set_actuators(row, values)
                         result = None
+                    case SetRcChannels(channels=channels):
+                        result = self._set_rc(row, channels)
                     case _ if self.fleet is None:
                         result = no_autopilot_answer(command)
                     case _:
@@ -415,6 +417,16 @@ class Shard:
             self._reasons[int(self.indices[k])] = reason
         self._status = status
         self._refresh_active()
+
+    def _set_rc(self, row: int, channels: tuple[int, ...]) -> CommandResult:
+        node = self.px4.by_row.get(row) if self.px4 is not None else None
+        if node is None:
+            return CommandResult(Result.FAILED, "not flown by PX4: RC input goes to PX4 nodes (autopilot: px4)")
+        try:
+            node.set_rc(channels)
+        except ValueError as exc:
+            return CommandResult(Result.FAILED, str(exc))
+        return CommandResult(Result.ACCEPTED)
 
     def set_actuators(self, local_index: int, values) -> None:
         """Command one node's actuators (PX4 output order); its autopilot stops driving them."""

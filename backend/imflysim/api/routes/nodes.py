@@ -2,6 +2,8 @@
 
 Both answer bytes serialised once per snapshot (:mod:`imflysim.api.node_views`); a camp's
 operator or observer sees its camp's nodes only (another camp's node is 403).
+``PUT /api/nodes/{id}/rc`` moves a PX4 node's RC transmitter: a command through the
+shard boundary, like every other change to a node.
 """
 
 from __future__ import annotations
@@ -9,11 +11,11 @@ from __future__ import annotations
 from fastapi import APIRouter, Path
 from fastapi.responses import Response
 
-from imflysim.api.auth import GuardedRoute, Observer
+from imflysim.api.auth import GuardedRoute, Observer, Operator, source_of
 from imflysim.api.deps import NodeViewsDep, RuntimeDep
 from imflysim.api.errors import responses
-from imflysim.errors import Forbidden, NotFoundError
-from imflysim.schema.api import NodeDetail, NodeMavlink, NodeSensors, NodeSummary
+from imflysim.errors import Forbidden, IMFlySimError, NotFoundError
+from imflysim.schema.api import NodeDetail, NodeMavlink, NodeSensors, NodeSummary, RcRequest, RcState
 
 router = APIRouter(prefix="/nodes", tags=["nodes"], route_class=GuardedRoute)
 
@@ -80,3 +82,26 @@ async def get_node_sensors(caller: Observer, runtime: RuntimeDep, node_id: str =
     if estimate is not None:
         estimate = {**estimate, "time_s": snap.time_s}
     return NodeSensors(node_id=node_id, time_s=snap.time_s, estimate=estimate, **data)
+
+
+@router.put(
+    "/{node_id}/rc",
+    summary="Move a PX4 node's RC transmitter: the channels PX4 gets as RC_CHANNELS",
+    response_model=RcState,
+    responses=responses(NotFoundError, IMFlySimError),
+)
+def set_rc(caller: Operator, body: RcRequest, runtime: RuntimeDep, node_id: str = NODE_ID) -> RcState:
+    """For a node of an ``autopilot: px4`` group with ``px4.rc``; as many channels as its transmitter has.
+    The camp rule of the console: an operator moves its camp's nodes only."""
+    snap = runtime.runner.latest
+    try:
+        index = snap.index_of(node_id)
+    except KeyError:
+        raise NotFoundError(f"no node {node_id!r} (GET /api/nodes lists them)") from None
+    if not caller.may_see(snap.nodes[index].camp):
+        raise Forbidden(f"node {node_id!r} belongs to another camp")
+    channels = tuple(body.channels)
+    result = runtime.set_rc(index, channels, source=source_of(caller))
+    if not result.ok:
+        raise IMFlySimError(f"node {node_id!r}: {result.reason}")
+    return RcState(node_id=node_id, channels=list(channels))
