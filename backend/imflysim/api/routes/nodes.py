@@ -14,7 +14,7 @@ from fastapi.responses import Response
 from imflysim.api.auth import GuardedRoute, Observer, Operator, source_of
 from imflysim.api.deps import NodeViewsDep, RuntimeDep
 from imflysim.api.errors import responses
-from imflysim.errors import Forbidden, IMFlySimError, NotFoundError
+from imflysim.errors import Forbidden, IMFlySimError, NotFoundError, SimStateError
 from imflysim.schema.api import NodeDetail, NodeMavlink, NodeSensors, NodeSummary, RcRequest, RcState
 
 router = APIRouter(prefix="/nodes", tags=["nodes"], route_class=GuardedRoute)
@@ -88,7 +88,7 @@ async def get_node_sensors(caller: Observer, runtime: RuntimeDep, node_id: str =
     "/{node_id}/rc",
     summary="Move a PX4 node's RC transmitter: the channels PX4 gets as RC_CHANNELS",
     response_model=RcState,
-    responses=responses(NotFoundError, IMFlySimError),
+    responses=responses(NotFoundError, IMFlySimError, SimStateError),
 )
 def set_rc(caller: Operator, body: RcRequest, runtime: RuntimeDep, node_id: str = NODE_ID) -> RcState:
     """For a node of an ``autopilot: px4`` group with ``px4.rc``; as many channels as its transmitter has.
