@@ -27,6 +27,17 @@ async def list_nodes(caller: Observer, runtime: RuntimeDep, views: NodeViewsDep)
     return Response(views.node_list(runtime.runner.latest, caller.camp), media_type="application/json")
 
 
+def _visible_index(caller, snap, node_id: str) -> int:
+    """The node's index in ``snap``: 404 for an unknown id, 403 for a node of a camp the caller may not see."""
+    try:
+        index = snap.index_of(node_id)
+    except KeyError:
+        raise NotFoundError(f"no node {node_id!r} (GET /api/nodes lists them)") from None
+    if not caller.may_see(snap.nodes[index].camp):
+        raise Forbidden(f"node {node_id!r} belongs to another camp")
+    return index
+
+
 def _mavlink(runtime, index: int) -> NodeMavlink | None:
     service = runtime.mavlink
     if service is None or not service.has_endpoint(index):
@@ -49,12 +60,7 @@ def _mavlink(runtime, index: int) -> NodeMavlink | None:
 )
 async def get_node(caller: Observer, runtime: RuntimeDep, views: NodeViewsDep, node_id: str = NODE_ID) -> Response:
     snap = runtime.runner.latest
-    try:
-        index = snap.index_of(node_id)
-    except KeyError:
-        raise NotFoundError(f"no node {node_id!r} (GET /api/nodes lists them)") from None
-    if not caller.may_see(snap.nodes[index].camp):
-        raise Forbidden(f"node {node_id!r} belongs to another camp")
+    index = _visible_index(caller, snap, node_id)
     return Response(views.node_detail(snap, index, _mavlink(runtime, index)), media_type="application/json")
 
 
@@ -69,12 +75,7 @@ async def get_node_sensors(caller: Observer, runtime: RuntimeDep, node_id: str =
     estimate the autopilot flies on. Read from the latest snapshot; the node state (``GET /api/nodes/{id}``)
     stays ground truth. The same camp rule as the node itself."""
     snap = runtime.runner.latest
-    try:
-        index = snap.index_of(node_id)
-    except KeyError:
-        raise NotFoundError(f"no node {node_id!r} (GET /api/nodes lists them)") from None
-    if not caller.may_see(snap.nodes[index].camp):
-        raise Forbidden(f"node {node_id!r} belongs to another camp")
+    index = _visible_index(caller, snap, node_id)
     data = snap.node_sensors(index) or {}
     estimate = data.pop("estimate", None)
     if estimate is None and snap.estimates is not None:
@@ -94,12 +95,7 @@ def set_rc(caller: Operator, body: RcRequest, runtime: RuntimeDep, node_id: str 
     """For a node of an ``autopilot: px4`` group with ``px4.rc``; as many channels as its transmitter has.
     The camp rule of the console: an operator moves its camp's nodes only."""
     snap = runtime.runner.latest
-    try:
-        index = snap.index_of(node_id)
-    except KeyError:
-        raise NotFoundError(f"no node {node_id!r} (GET /api/nodes lists them)") from None
-    if not caller.may_see(snap.nodes[index].camp):
-        raise Forbidden(f"node {node_id!r} belongs to another camp")
+    index = _visible_index(caller, snap, node_id)
     channels = tuple(body.channels)
     result = runtime.set_rc(index, channels, source=source_of(caller))
     if not result.ok:
