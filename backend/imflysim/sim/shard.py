@@ -42,6 +42,7 @@ from imflysim.autopilot.group import Member
 from imflysim.autopilot.interface import CommandResult, Result
 from imflysim.autopilot.status import AutopilotTable
 from imflysim.frames import LocalFrame
+from imflysim.physics.environment import Environment
 from imflysim.physics.fdm import AIR_FIELDS, FIELD_INDEX, IMU_WIDTH, STATE_FIELDS, STATE_SCALE
 from imflysim.physics.terrain import Heightmap
 from imflysim.px4sim.lockstep import Px4Node, Px4Nodes
@@ -112,8 +113,8 @@ class Shard:
         self._environments = [spec.environment for spec in specs]
         """Each node's environment (a weather change while running replaces them)."""
         self._gust_phase_s = np.array([e.gust_phase_s(s.seed) for e, s in zip(self._environments, specs)])
-        self._pending_environment = None
-        """A weather change to apply at the next step (set from any thread; read once by the sim thread)."""
+        self._pending_environment: Environment | None = None
+        """A weather change to apply at the next step that flies frames (:meth:`step`'s ``environment``)."""
         self._wind_varies = any(e.varies for e in self._environments)
         self._refresh_active()
         px4 = [
@@ -175,9 +176,13 @@ class Shard:
         self._air = air
         return air
 
-    def step(self, frames: int, requests: Sequence[Request] = ()) -> ShardSample:
+    def step(
+        self, frames: int, requests: Sequence[Request] = (), environment: Environment | None = None
+    ) -> ShardSample:
         """Apply the boundary's ``requests`` (in order), advance every active node ``frames``
         physics steps, then sample. ``frames`` 0: apply and sample only (a paused simulation).
+        ``environment``: a weather change for every node, applied at this boundary (before the
+        frames; with ``frames`` 0 it waits for the next step that flies).
 
         Frames sweep the nodes backwards and forwards in turn, ending forwards: the node
         stepped last is stepped first in the next frame, while its memory is still in
@@ -186,6 +191,8 @@ class Shard:
         each node's state is read right after its step, while it is hot. Nodes are
         independent within a frame, so the order changes no result.
         """
+        if environment is not None:
+            self._pending_environment = environment
         replies = self._apply(requests) if requests else ()
         if frames < 1:
             return self.sample(replies=replies)
@@ -379,11 +386,7 @@ class Shard:
         for k, h in zip(self._active.tolist(), heights):
             self.nodes[k].fdm.set_terrain_elevation(h)
 
-    def set_environment(self, environment) -> None:
-        """Change every node's weather (wind, its profile and gusts, turbulence) at the next step."""
-        self._pending_environment = environment
-
-    def _apply_environment(self, environment) -> None:
+    def _apply_environment(self, environment: Environment) -> None:
         self._environments = [environment] * len(self.nodes)
         self._wind_varies = environment.varies
         agl = self._states[:, _AGL]

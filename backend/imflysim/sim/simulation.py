@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import threading
 import zlib
 from collections.abc import Callable
 from pathlib import Path
@@ -36,6 +37,17 @@ from imflysim.px4sim.lockstep import Px4NodeSetup
 from imflysim.schema.px4 import AutopilotKind, Px4Spec
 from imflysim.schema.scenario import Scenario
 from imflysim.sim.boundary import CommandQueue, Request, SetActuators
+from imflysim.sim.hosting import (
+    DEFAULT_BARRIER_TIMEOUT_S,
+    FaultKind,
+    HostFault,
+    HostInfo,
+    InProcessHost,
+    ShardHost,
+    ShardSetup,
+    host_factory,
+    place,
+)
 from imflysim.sim.layout import group_positions
 from imflysim.sim.missions import apply_missions
 from imflysim.sim.node import NodeInfo, NodeSpec
@@ -150,8 +162,20 @@ class Simulation:
     """All nodes of a scenario, stepped in lockstep at a fixed physics rate."""
 
     def __init__(
-        self, scenario: Scenario, aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR, shard_size: int = DEFAULT_SHARD_SIZE
+        self,
+        scenario: Scenario,
+        aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR,
+        shard_size: int = DEFAULT_SHARD_SIZE,
+        workers: int = 1,
+        host_kind: str | None = None,
+        barrier_timeout_s: float = DEFAULT_BARRIER_TIMEOUT_S,
     ):
+        """``workers`` > 1 places the nodes in that many shards (a group kept together where it can,
+        ``hosting.place``), each hosted by ``host_kind`` (default ``worker``: a worker process); 1 keeps
+        them in this process in shards of ``shard_size``. ``barrier_timeout_s``: how long a step waits
+        for one shard before it is reported and dropped (``hosting.py``)."""
+        if workers < 1:
+            raise ValueError(f"workers must be 1 or more, not {workers}")
         self.scenario = scenario
         self.dt_s = 1.0 / scenario.physics.rate_hz
         self.frames_per_snapshot = int(round(scenario.physics.rate_hz / scenario.physics.snapshot_hz))
@@ -162,22 +186,89 @@ class Simulation:
             scenario.physics.rate_hz, scenario.start_time, self._origin, tuple(scenario.environment.gps_outage_zones)
         )
         self.terrain = terrain_of(scenario)
-        self.shards = [
-            Shard(specs[i : i + shard_size], self.dt_s, self._origin, self.snapshot_period_s, context, self.terrain)
-            for i in range(0, len(specs), shard_size)
-        ]
-        self._shard_of = (
-            np.concatenate([np.full(len(sh.indices), k, dtype=np.intp) for k, sh in enumerate(self.shards)])
-            if self.shards
-            else np.zeros(0, dtype=np.intp)
+        kind = host_kind or ("worker" if workers > 1 else "in-process")
+        factory = host_factory(kind)
+        self.host_kind = kind
+        parts = (
+            place(specs, workers)
+            if workers > 1
+            else [specs[i : i + shard_size] for i in range(0, len(specs), shard_size)]
         )
+        self.hosts: list[ShardHost] = []
+        """The shards' hosts (``sim/hosting.py``); nothing outside them holds a shard."""
+        try:
+            for k, part in enumerate(p for p in parts if p):
+                setup = ShardSetup(tuple(part), self.dt_s, self._origin, self.snapshot_period_s, context, self.terrain)
+                host = factory(k, setup, barrier_timeout_s)
+                host.on_fault = self._host_fault
+                self.hosts.append(host)
+            initial = [h.sample() for h in self.hosts]
+        except BaseException:
+            for host in self.hosts:
+                host.close()
+            raise
+        self._shard_of = np.zeros(len(specs), dtype=np.intp)
+        for k, host in enumerate(self.hosts):
+            self._shard_of[host.indices] = k
         self.commands = CommandQueue(len(self.nodes))
         """Commands waiting for the next boundary (:meth:`submit` puts them there)."""
         self._listeners: list[Callable[[Snapshot], None]] = []
+        self._pending_environment: Environment | None = None
+        """A weather change for the shards at the next step (:meth:`set_weather`, any thread)."""
+        self._weather_lock = threading.Lock()
+        self.faults: list[HostFault] = []
+        """What happened to the hosts (a worker died, missed the barrier, was restarted), in order."""
+        self._faults_lock = threading.Lock()
+        self.fault_seen = threading.Event()
+        """Set when a host fault has not been shown in a snapshot yet (:meth:`refresh` clears it)."""
+        self.on_fault: Callable[[HostFault], None] | None = None
+        """Told of every host fault, on the thread that saw it (the runner wakes its thread)."""
         self.frame = 0
-        self.latest = self._snapshot([s.sample() for s in self.shards])
+        self._samples = initial
+        self.latest = self._snapshot(initial)
         if any(g.mission is not None for g in scenario.groups):
             apply_missions(self)
+
+    @property
+    def shards(self) -> list[Shard]:
+        """The shards, when every host runs in this process (tests and benches look inside them)."""
+        shards = [h.shard for h in self.hosts if isinstance(h, InProcessHost)]
+        if len(shards) != len(self.hosts):
+            raise AttributeError(f"the shards live in {self.host_kind} hosts, not in this process")
+        return shards
+
+    # -- the hosts ------------------------------------------------------------------------------
+    def _host_fault(self, fault: HostFault) -> None:
+        with self._faults_lock:
+            self.faults.append(fault)
+        self.fault_seen.set()
+        hook = self.on_fault
+        if hook is not None:
+            hook(fault)
+
+    def host_infos(self) -> list[HostInfo]:
+        """Every host: id, kind, pid, machine, nodes, state, the last step's cost."""
+        return [h.info() for h in self.hosts]
+
+    def refresh(self) -> Snapshot:
+        """Publish a snapshot at the current frame with the hosts' current state (a lost worker's
+        nodes LOST at once, while paused too); stepping thread only."""
+        self.fault_seen.clear()
+        samples = [h.sample() if not h.alive else s for h, s in zip(self.hosts, self._samples)]
+        return self._publish(samples)
+
+    def restart_host(self, host_id: int) -> Snapshot:
+        """Rebuild shard ``host_id`` (a lost worker) from its nodes' specs, joined at the current frame;
+        its nodes fly again from their scenario start. Stepping thread only."""
+        if not 0 <= host_id < len(self.hosts):
+            raise IndexError(f"no shard host {host_id} (0..{len(self.hosts) - 1})")
+        host = self.hosts[host_id]
+        sample = host.restart(self.frame)
+        self._host_fault(HostFault(host_id, FaultKind.RESTARTED, self.frame, f"shard {host_id} restarted"))
+        self.fault_seen.clear()
+        samples = list(self._samples)
+        samples[host_id] = sample
+        return self._publish(samples)
 
     @property
     def time_s(self) -> float:
@@ -196,8 +287,8 @@ class Simulation:
 
     def close(self) -> None:
         """Release the shards' outside resources (PX4 links); the simulation is not stepped again."""
-        for shard in self.shards:
-            shard.close()
+        for host in self.hosts:
+            host.close()
 
     def command(self, node_index: int, command):
         """Apply ``command`` now and return its result: :meth:`submit` and :meth:`apply_pending`.
@@ -213,7 +304,7 @@ class Simulation:
         requests = self.commands.take()
         if not requests:
             return self.latest
-        return self._publish([shard.step(0, part) for shard, part in zip(self.shards, self._split(requests))])
+        return self._publish(self._step_hosts(0, self._split(requests)))
 
     def add_listener(self, fn: Callable[[Snapshot], None]) -> None:
         """Call ``fn(snapshot)`` with every snapshot this simulation makes (a step, or commands applied),
@@ -227,9 +318,9 @@ class Simulation:
     def _split(self, requests: list[Request]) -> list[list[Request]]:
         """The requests per shard (submission order kept); logged with the frame they are applied at."""
         self.commands.record(self.frame, requests)
-        if len(self.shards) == 1:
+        if len(self.hosts) == 1:
             return [requests]
-        parts: list[list[Request]] = [[] for _ in self.shards]
+        parts: list[list[Request]] = [[] for _ in self.hosts]
         for r in requests:
             parts[int(self._shard_of[r.node_index])].append(r)
         return parts
@@ -237,12 +328,23 @@ class Simulation:
     def step(self) -> Snapshot:
         """Apply the waiting commands, then advance one snapshot period (``frames_per_snapshot`` physics frames)."""
         requests = self.commands.take()
-        parts = self._split(requests) if requests else [()] * len(self.shards)
-        samples = [shard.step(self.frames_per_snapshot, part) for shard, part in zip(self.shards, parts)]
+        parts = self._split(requests) if requests else [[] for _ in self.hosts]
+        extra = {}
+        with self._weather_lock:
+            if self._pending_environment is not None:
+                extra["environment"], self._pending_environment = self._pending_environment, None
+        samples = self._step_hosts(self.frames_per_snapshot, parts, **extra)
         self.frame += self.frames_per_snapshot
         return self._publish(samples)
 
+    def _step_hosts(self, frames: int, parts: list[list[Request]], **extra) -> list[ShardSample]:
+        """Every host begins its step, then the barrier: each one's sample, in host order."""
+        for host, part in zip(self.hosts, parts):
+            host.begin_step(frames, part, **extra)
+        return [host.end_step() for host in self.hosts]
+
     def _publish(self, samples: list[ShardSample]) -> Snapshot:
+        self._samples = samples
         self.latest = snapshot = self._snapshot(samples)
         for s in samples:
             if s.replies:
@@ -305,8 +407,8 @@ class Simulation:
         ``environment_spec`` is a :class:`~imflysim.schema.scenario.EnvironmentSpec` (already validated; a
         ``weather`` preset in it is applied). Terrain and outage zones stay the scenario's."""
         environment = environment_of(self.scenario, environment_spec)
-        for shard in self.shards:
-            shard.set_environment(environment)
+        with self._weather_lock:
+            self._pending_environment = environment
         self.scenario = self.scenario.model_copy(
             update={
                 "environment": self.scenario.environment.model_copy(
