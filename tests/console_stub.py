@@ -167,8 +167,9 @@ def free_stub_endpoints(count: int, vehicle_type: str = "multicopter", signing_k
     raise RuntimeError("no free MAVLink port block for the stub endpoints")
 
 
-def real_swarm(scenario, speed: float | None = 1.0):
-    """Real nodes (JSBSim + autopilots) behind real endpoints: (runner, MavlinkService, port offset).
+def real_swarm(scenario, speed: float | None = 1.0, workers: int = 1):
+    """Real nodes (JSBSim + autopilots) behind real endpoints: (runner, MavlinkService, port offset);
+    ``workers`` > 1: the shards in that many worker processes.
 
     What the runtime does with MAVLink on, at a free port block of its own (tests run side
     by side, and a second simulator stands in for an external PX4 SITL instance).
@@ -177,8 +178,9 @@ def real_swarm(scenario, speed: float | None = 1.0):
 
     from imflysim.mavlink.service import MavlinkPortError
     from imflysim.sim.runner import SimRunner
+    from imflysim.sim.simulation import Simulation
 
-    runner = SimRunner(scenario, speed=speed)
+    runner = SimRunner(scenario, factory=lambda s: Simulation(s, workers=workers), speed=speed)
     try:
         for offset in random.Random().sample(range(3000, 9000, 300), 12):
             try:

@@ -52,15 +52,24 @@ def fresh_swarm():
     yield from _swarm()
 
 
-def _swarm():
+@pytest.fixture
+def swarm_in_two_workers():
+    """The default scenario's nodes in two worker processes, and a console."""
+    yield from _swarm(workers=2)
+
+
+def _swarm(workers: int = 1):
     scenario = load_scenario(PROJECT_ROOT / "scenarios" / "default.yaml")
-    runner, endpoints, offset = real_swarm(scenario)
+    runner, endpoints, offset = real_swarm(scenario, workers=workers)
     console = ConsoleService(port_offset=offset)
     nodes = runner.latest.nodes
     console.sync_nodes([NodeSpec(n.node_id, n.index, n.camp, n.group) for n in nodes])
     try:
         assert console.wait_connected(timeout_s=10) == []
-        yield console, [n.node_id for n in nodes], offset
+        if workers == 1:
+            yield console, [n.node_id for n in nodes], offset
+        else:
+            yield console, [n.node_id for n in nodes], offset, runner
     finally:
         console.close()
         endpoints.close()
@@ -217,6 +226,28 @@ def test_push_to_14_nodes_verified_independently(swarm):
             assert [(m.command, m.x, m.y, round(m.z, 2)) for m in got] == [
                 (it.command, round(it.lat_deg * 1e7), round(it.lon_deg * 1e7), round(it.alt_m, 2)) for it in items
             ]
+        finally:
+            conn.close()
+
+
+@pytest.mark.slow
+def test_push_to_nodes_across_two_worker_processes(swarm_in_two_workers):
+    """One push to every node, their shards in two worker processes: each node answers for itself and reads
+    back what was pushed (checked on its own port, not through the console)."""
+    console, ids, offset, runner = swarm_in_two_workers
+    hosts = runner.simulation.host_infos()
+    assert [h.kind for h in hosts] == ["worker", "worker"] and all(h.nodes for h in hosts)
+    res = console.push_params(ids, PARAMS)
+    assert [r.status for r in res.results] == ["ok"] * len(ids), [r for r in res.results if r.status != "ok"]
+    text = (PROJECT_ROOT / "tests" / "data" / "console" / "square.waypoints").read_text()
+    items, _ = mission_files.parse("wpl", text)
+    mres = console.push_mission(ids, items)
+    assert [r.status for r in mres.results] == ["ok"] * len(ids), [r for r in mres.results if r.status != "ok"]
+    for index in (hosts[0].nodes[0], hosts[1].nodes[-1]):  # one node in each worker
+        conn, sysid = _independent(index, offset)
+        try:
+            assert _read_param(conn, sysid, "NAV_ACC_RAD") == pytest.approx(PARAMS["NAV_ACC_RAD"], rel=1e-6)
+            assert len(_read_mission(conn, sysid)) == len(items)
         finally:
             conn.close()
 

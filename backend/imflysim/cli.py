@@ -34,6 +34,46 @@ def _speed(text: str) -> float | None:
     return value
 
 
+def _workers(text: str) -> int:
+    from imflysim.bench_workers import resolve_workers
+
+    try:
+        return resolve_workers(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _add_hosting(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--workers",
+        type=_workers,
+        default=None,
+        metavar="N|auto",
+        help="run the shards in N worker processes (auto: one per core; default 1: in this process)",
+    )
+    parser.add_argument(
+        "--ray",
+        metavar="ADDRESS|auto",
+        default=None,
+        help="run the shards as Ray actors on the cluster at ADDRESS (auto: a local Ray instance); needs ray",
+    )
+
+
+def _hosting(args) -> dict:
+    """The Simulation keywords of ``--workers`` / ``--ray`` (``host_kind`` ``ray`` when ``--ray`` is given)."""
+    out: dict = {}
+    workers = getattr(args, "workers", None)
+    if workers is not None:
+        out["workers"] = workers
+    if getattr(args, "ray", None):
+        import os
+
+        os.environ["IMFLYSIM_RAY_ADDRESS"] = args.ray  # the ray host kind reads it (docs/architecture.md)
+        out["host_kind"] = "ray"
+        out.setdefault("workers", 2)
+    return out
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="imflysim", description="IMFlySim: a simulation platform for UAV swarms.")
     p.add_argument("--version", action="version", version=f"imflysim {__version__}")
@@ -54,6 +94,7 @@ def _parser() -> argparse.ArgumentParser:
         help=f"record every run into a run folder under DIR (default {DEFAULT_RECORD_DIR}/; docs/recording.md)",
     )
     s.add_argument("--log-level", default="info")
+    _add_hosting(s)
 
     r = sub.add_parser("run", help="fly a scenario headless, recorded into a run folder")
     r.add_argument("scenario", type=Path)
@@ -68,6 +109,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--no-record", action="store_true", help="record nothing")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_hosting(r)
 
     p_replay = sub.add_parser("replay", help="serve a recorded run to the referee, REST and the stream as if live")
     p_replay.add_argument("run_dir", type=Path, metavar="RUN_DIR")
@@ -140,6 +182,7 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="the API server under load, the simulation flying at 1x in the same run (docs/benchmarks.md)",
     )
+    _add_hosting(b)
     b.add_argument("--ws-clients", type=int, default=100, help="--api-load: stream clients at the full rate")
     b.add_argument("--rest-rps", type=float, default=200.0, help="--api-load: GET /api/nodes a second, open loop")
     b.add_argument("--churn-clients", type=int, default=1000, help="--api-load: clients per connect/leave round")
@@ -213,6 +256,7 @@ def _serve(args) -> int:
     }
     if args.start:
         overrides["autostart"] = True
+    overrides.update(_hosting(args))
     settings = Settings(**overrides)
     scenario = load_scenario(settings.scenario, settings.aircraft_dir)
     check_bind(settings, scenario)  # nothing open on a network address (docs/api.md)
@@ -298,8 +342,7 @@ def _export(args) -> int:
 
 
 def _run(args) -> int:
-    from imflysim.recording.events import EventKind
-    from imflysim.recording.recorder import Recorder
+    from imflysim.sim.hosting import HostError
     from imflysim.sim.scenarios import load_scenario
     from imflysim.sim.simulation import Simulation
 
@@ -308,8 +351,22 @@ def _run(args) -> int:
         return EXIT_BAD_INPUT
     scenario = load_scenario(args.scenario)
     t_build = time.perf_counter()
-    sim = Simulation(scenario)
+    try:
+        sim = Simulation(scenario, **_hosting(args))
+    except HostError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     build_s = time.perf_counter() - t_build
+    try:
+        return _fly(args, scenario, sim, build_s)
+    finally:
+        sim.close()
+
+
+def _fly(args, scenario, sim, build_s: float) -> int:
+    from imflysim.recording.events import EventKind
+    from imflysim.recording.recorder import Recorder
+
     recorder = None if args.no_record else Recorder(args.record)
     if recorder is not None:
         recorder.offer(sim.latest, scenario)
@@ -379,6 +436,27 @@ def _bench(args) -> int:
     if args.signing and not args.telemetry:
         print("error: --signing compares signed and unsigned telemetry: add --telemetry", file=sys.stderr)
         return EXIT_BAD_INPUT
+    hosting = _hosting(args)
+    if hosting:
+        if args.signing or args.no_autopilot:
+            print("error: --workers/--ray bench the autopilots (drop --signing and --no-autopilot)", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        from imflysim.bench_workers import run_workers_bench
+
+        report = run_workers_bench(
+            args.vehicles,
+            [hosting.get("workers", 1)],
+            args.seconds,
+            args.rounds,
+            args.model,
+            args.rate,
+            telemetry=args.telemetry,
+            sensors=args.sensors,
+            port_offset=TELEMETRY_PORT_OFFSET if args.port_offset is None else args.port_offset,
+            host_kind=hosting.get("host_kind"),
+        )
+        print(json.dumps(report, indent=2))
+        return 0
     report = run_bench(
         args.vehicles,
         args.model,

@@ -26,7 +26,7 @@ from pydantic import ValidationError
 from imflysim import access
 from imflysim.camera.capture import ImageKind
 from imflysim.camera.service import CachedFrame, CameraService
-from imflysim.errors import ScenarioError, SimStateError
+from imflysim.errors import NotFoundError, ScenarioError, SimStateError
 from imflysim.mavlink.signing import node_keys
 from imflysim.px4sim.launcher import Px4Launcher
 from imflysim.recording.events import COMMAND_MESSAGES, EventKind
@@ -35,6 +35,7 @@ from imflysim.recording.replay import RecordedRun, ReplayRunner
 from imflysim.schema.camera import CameraKind
 from imflysim.schema.scenario import MavlinkSigning, Scenario
 from imflysim.settings import Settings
+from imflysim.sim.hosting import FaultKind, HostFault
 from imflysim.sim.runner import RunState, SimRunner
 from imflysim.sim.scenarios import load_scenario, parse_scenario, validate_scenario
 from imflysim.sim.simulation import Simulation
@@ -66,8 +67,22 @@ class Runtime:
             if scenario is None:
                 scenario = load_scenario(settings.scenario, settings.aircraft_dir)
             access.check_scenario(settings, scenario, source)  # its tokens with the settings' (imflysim/access.py)
-            self.runner = SimRunner(scenario, factory=lambda s: Simulation(s, aircraft_dir), speed=speed)
+            self.runner = SimRunner(
+                scenario,
+                factory=lambda s: Simulation(
+                    s,
+                    aircraft_dir,
+                    workers=settings.workers,
+                    host_kind=settings.host_kind,
+                    barrier_timeout_s=settings.barrier_timeout_s,
+                ),
+                speed=speed,
+            )
         self._services: list = []
+        self._places_key: tuple = ()
+        self._places: tuple[dict, ...] = ()
+        if replay is None:
+            self.runner.fault_listeners.append(self._host_fault)
         self.signing_defaults = MavlinkSigning(key=settings.mavlink_signing_key, camps=settings.mavlink_signing_keys)
         """The settings' MAVLink signing keys (a scenario's ``mavlink_signing`` section comes first)."""
         self.cameras = CameraService(settings.scenarios_dir, aircraft_dir)
@@ -238,6 +253,89 @@ class Runtime:
             detail=spec.model_dump(mode="json", include={"weather", "wind", "turbulence"}),
         )
         return weather
+
+    def node_places(self, snapshot) -> tuple[dict, ...]:
+        """Per node of ``snapshot``: its shard host and machine, its MAVLink endpoint's address and ports
+        (``GET /api/nodes``). The same tuple while nothing changed (the node views key their cache on it)."""
+        if self.replay is not None:
+            return ()
+        sim = self.runner.simulation
+        service = self.mavlink
+        endpoints = 0 if service is None else sum(1 for e in service.endpoints if e is not None)
+        key = (id(sim), len(sim.faults), id(service), endpoints, len(snapshot.nodes))
+        if key == self._places_key:
+            return self._places
+        places: list[dict] = [{} for _ in snapshot.nodes]
+        for info in sim.host_infos():
+            for i in info.nodes:
+                if i < len(places):
+                    places[i] = {"shard": info.id, "shard_host": info.host}
+        for i, place in enumerate(places):
+            if service is not None and service.has_endpoint(i):
+                p = service.ports(i)
+                place["host"] = service.host
+                place["mavlink"] = {
+                    "system_id": p.system_id,
+                    "gcs_local_port": p.gcs_local,
+                    "gcs_remote_port": p.gcs_remote,
+                    "offboard_local_port": p.offboard_local,
+                    "offboard_remote_port": p.offboard_remote,
+                }
+        self._places_key, self._places = key, tuple(places)
+        return self._places
+
+    def workers(self) -> dict:
+        """The shard hosts (``GET /api/sim/workers``) and what happened to them."""
+        self._live("list the workers")
+        sim = self.runner.simulation
+        nodes = self.runner.latest.nodes
+        return {
+            "host_kind": sim.host_kind,
+            "workers": [
+                {
+                    "id": h.id,
+                    "kind": h.kind,
+                    "pid": h.pid,
+                    "host": h.host,
+                    "nodes": [nodes[i].node_id for i in h.nodes],
+                    "alive": h.alive,
+                    "state": h.state.value,
+                    "step_cost_ms": 1e3 * h.step_cost_s,
+                    "round_trip_ms": 1e3 * h.round_trip_s,
+                    "lost_reason": h.lost_reason or None,
+                }
+                for h in sim.host_infos()
+            ],
+            "faults": [
+                {
+                    "worker": f.host_id,
+                    "kind": f.kind.value,
+                    "frame": f.frame,
+                    "detail": f.detail,
+                    "wall_time": f.wall_time,
+                }
+                for f in list(sim.faults)
+            ],
+        }
+
+    def restart_worker(self, worker_id: int, source: str = "local") -> dict:
+        """Rebuild lost (or any) shard host ``worker_id``: its nodes fly again from their scenario start."""
+        self._live("restart a worker")
+        try:
+            self.runner.restart_worker(worker_id)
+        except IndexError as exc:
+            raise NotFoundError(str(exc)) from None
+        self.record_event(EventKind.RUN, "worker_restart", source=source, detail={"worker": worker_id})
+        return self.workers()
+
+    def _host_fault(self, fault: HostFault) -> None:
+        if fault.kind is not FaultKind.RESTARTED:  # a restart is recorded with who asked for it
+            self.record_event(
+                EventKind.RUN,
+                f"worker_{fault.kind.value}",
+                source="simulation",
+                detail={"worker": fault.host_id, "detail": fault.detail},
+            )
 
     def set_speed(self, speed: float | None, source: str = "local") -> None:
         self.runner.set_speed(speed)

@@ -83,6 +83,13 @@ class Settings(BaseSettings):
     switch, off until the operator turns it on): an XYZ template with ``{z}``, ``{x}``,
     ``{y}``; a local tile server works offline; empty: no tiles switch."""
     map_tiles_attribution: str = Field("© OpenStreetMap contributors", max_length=200)
+    workers: int = Field(1, ge=1, le=1024)
+    """Shards in that many worker processes (``--workers``; 1: every shard in the server process)."""
+    host_kind: str | None = Field(None, max_length=40)
+    """The shard host kind by name (``sim/hosting.py``: ``worker``, ``ray``); default ``worker`` when
+    ``workers`` > 1."""
+    barrier_timeout_s: float = Field(10.0, gt=0, le=3600)
+    """How long a step waits for one shard before reporting it slow and dropping its nodes (lost)."""
 
     @model_validator(mode="after")
     def _tokens_distinct(self) -> Settings:

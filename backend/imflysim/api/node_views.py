@@ -56,8 +56,9 @@ def _finite(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def summaries(snapshot: Snapshot) -> list[bytes]:
-    """One ``NodeSummary`` JSON object per node of ``snapshot``, in node order."""
+def summaries(snapshot: Snapshot, places: tuple[dict, ...] = ()) -> list[bytes]:
+    """One ``NodeSummary`` JSON object per node of ``snapshot``, in node order; ``places[i]``: node ``i``'s
+    ``shard``, ``shard_host``, ``host`` and ``mavlink`` fields (``Runtime.node_places``), when given."""
     columns = {name: snapshot.col(name) for name in COMPACT_FIELDS if name != "heading_deg"}
     columns["heading_deg"] = np.degrees(snapshot.col("yaw_rad")) % 360.0
     rows = zip(*(columns[name].tolist() for name in COMPACT_FIELDS))
@@ -74,6 +75,8 @@ def summaries(snapshot: Snapshot) -> list[bytes]:
         node["state"] = {name: _finite(v) for name, v in zip(COMPACT_FIELDS, values)}
         node["mode"] = MODE_NAMES[modes[i]] if has_autopilot else None
         node["armed"] = bool(armed[i]) if has_autopilot else None
+        if i < len(places):
+            node.update(places[i])
         out.append(json.dumps(node, separators=(",", ":"), allow_nan=False).encode())
     return out
 
@@ -83,23 +86,27 @@ class NodeViews:
 
     def __init__(self) -> None:
         self._snapshot: Snapshot | None = None
+        self._places: tuple[dict, ...] = ()
         self._summaries: list[bytes] = []
         self._lists: dict[str | None, bytes] = {}
         self._details: dict[int, bytes] = {}
         self.builds = 0
         """Node lists serialised so far (one per snapshot that was asked for)."""
 
-    def _current(self, snapshot: Snapshot) -> None:
-        if snapshot is not self._snapshot:
+    def _current(self, snapshot: Snapshot, places: tuple[dict, ...] | None = None) -> None:
+        if snapshot is not self._snapshot or (places is not None and places is not self._places):
             self._snapshot = snapshot
-            self._summaries = summaries(snapshot)
+            if places is not None:
+                self._places = places
+            self._summaries = summaries(snapshot, self._places)
             self._lists.clear()
             self._details.clear()
             self.builds += 1
 
-    def node_list(self, snapshot: Snapshot, camp: str | None) -> bytes:
-        """The JSON list of ``snapshot``'s nodes of ``camp`` (``None``: every node)."""
-        self._current(snapshot)
+    def node_list(self, snapshot: Snapshot, camp: str | None, places: tuple[dict, ...] | None = None) -> bytes:
+        """The JSON list of ``snapshot``'s nodes of ``camp`` (``None``: every node); ``places``: where each
+        node runs and answers (kept until other places are given)."""
+        self._current(snapshot, places)
         body = self._lists.get(camp)
         if body is None:
             parts = (

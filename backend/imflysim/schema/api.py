@@ -175,12 +175,33 @@ class CompactState(_Response):
     vel_d_mps: float
 
 
+class NodeMavlink(_Response):
+    """The node's MAVLink endpoint (PX4 SITL port layout, docs/mavlink.md)."""
+
+    system_id: int
+    gcs_local_port: int
+    """The node sends its GCS stream from this UDP port (answers the first client that talks to it)."""
+    gcs_remote_port: int
+    """… to this one (QGroundControl listens on 14550)."""
+    offboard_local_port: int
+    offboard_remote_port: int
+    """MAVSDK / offboard scripts listen here (``udpin://0.0.0.0:14540`` for node 0)."""
+
+
 class NodeSummary(NodeInfoModel):
     status: NodeStatusName
     state: CompactState
     mode: str | None = None
     """Autopilot flight mode (``null``: no autopilot)."""
     armed: bool | None = None
+    shard: int | None = None
+    """The shard host it flies in (``GET /api/sim/workers``; ``null`` on a replay)."""
+    shard_host: str | None = None
+    """The machine its shard runs on."""
+    host: str | None = None
+    """The address its MAVLink endpoint answers on (``null``: no endpoint)."""
+    mavlink: NodeMavlink | None = None
+    """Its MAVLink ports and system id (``null``: no endpoint: no autopilot, or MAVLink disabled)."""
 
 
 class EulerRad(_Response):
@@ -225,19 +246,6 @@ class NodeAutopilot(_Response):
     """Index of the mission item being flown."""
     mission_count: int
     battery_pct: float
-
-
-class NodeMavlink(_Response):
-    """The node's MAVLink endpoint (PX4 SITL port layout, docs/mavlink.md)."""
-
-    system_id: int
-    gcs_local_port: int
-    """The node sends its GCS stream from this UDP port (answers the first client that talks to it)."""
-    gcs_remote_port: int
-    """… to this one (QGroundControl listens on 14550)."""
-    offboard_local_port: int
-    offboard_remote_port: int
-    """MAVSDK / offboard scripts listen here (``udpin://0.0.0.0:14540`` for node 0)."""
 
 
 class GpsReading(_Response):
@@ -422,3 +430,42 @@ class WeatherState(_Response):
     weather: WeatherPreset | None
     wind: Wind
     turbulence: Turbulence
+
+
+# -- shard hosts (``/api/sim/workers``) ----------------------------------------------
+class WorkerView(_Response):
+    """One shard host: where a shard of the swarm runs (docs/architecture.md, "Shard hosting")."""
+
+    id: int
+    kind: str
+    """``in-process`` (the server's own process), ``worker`` (a worker process), ``ray`` (a Ray actor)."""
+    pid: int
+    host: str
+    """The machine's host name."""
+    nodes: list[str]
+    """The node ids of its shard."""
+    alive: bool
+    state: Literal["alive", "lost", "closed"]
+    step_cost_ms: float
+    """The shard's own time for its last step (inside the host)."""
+    round_trip_ms: float
+    """The coordinator's time for the last step, sent to answered."""
+    lost_reason: str | None = None
+
+
+class WorkerFaultView(_Response):
+    worker: int
+    kind: Literal["died", "slow", "restarted"]
+    frame: int
+    """The coordinator's frame when it happened."""
+    detail: str
+    wall_time: float
+    """Unix time."""
+
+
+class WorkerList(_Response):
+    """``GET /api/sim/workers``: the shard hosts and what happened to them, in order."""
+
+    host_kind: str
+    workers: list[WorkerView]
+    faults: list[WorkerFaultView]

@@ -25,6 +25,7 @@ from collections.abc import Callable
 
 from imflysim.errors import IMFlySimError, SimStateError
 from imflysim.schema.scenario import Scenario
+from imflysim.sim.hosting import HostFault
 from imflysim.sim.simulation import Simulation
 from imflysim.sim.snapshot import Snapshot
 
@@ -61,7 +62,7 @@ class SimRunner:
         it waits on this outside the lock, so whoever sets it never waits for a step."""
         self.scenario = scenario
         self.simulation = factory(scenario)
-        self.simulation.commands.on_submit = self._command_submitted
+        self._attach(self.simulation)
         self._state = RunState.READY
         self._speed = self._check_speed(speed)
         self._stop = False
@@ -70,6 +71,9 @@ class SimRunner:
         self.latest: Snapshot = self.simulation.latest
         self.step_error: str | None = None
         self._listeners: list[Callable[[Snapshot], None]] = []
+        self.fault_listeners: list[Callable[[HostFault], None]] = []
+        """Told of every shard-host fault (a worker died, missed the barrier, was restarted), on the thread
+        that saw it; keep them short."""
         self._thread = threading.Thread(target=self._loop, name="imflysim-sim", daemon=True)
         self._thread.start()
 
@@ -126,9 +130,10 @@ class SimRunner:
         with self._lock:
             old = self.simulation
             old.commands.on_submit = None
+            old.on_fault = None
             self.scenario = scenario
             self.simulation = simulation
-            simulation.commands.on_submit = self._command_submitted
+            self._attach(simulation)
             old.close()  # its PX4 links (the new simulation listens at its first step)
             self._state = RunState.READY
             self._rtf_window.clear()
@@ -157,6 +162,29 @@ class SimRunner:
         if not done.wait(timeout_s):
             raise CommandTimeout(f"node {node_index}: no answer to {type(command).__name__} within {timeout_s:g} s")
         return box[0]
+
+    def _attach(self, simulation: Simulation) -> None:
+        simulation.commands.on_submit = self._command_submitted
+        simulation.on_fault = self._host_fault
+
+    def _host_fault(self, fault: HostFault) -> None:
+        """A shard host failed (a watcher thread, or the stepping one): wake the simulation thread, which
+        publishes the lost nodes at once (paused too). Takes no lock."""
+        self._kick.set()
+        for fn in self.fault_listeners:
+            try:
+                fn(fault)
+            except Exception:
+                log.exception("fault listener failed")
+
+    def restart_worker(self, host_id: int) -> Snapshot:
+        """Rebuild a lost shard host (``Simulation.restart_host``) and publish the snapshot; thread-safe.
+        ``IndexError`` for an unknown host id."""
+        with self._lock:
+            snapshot = self.simulation.restart_host(host_id)
+            self._publish(snapshot)
+        self._kick.set()
+        return snapshot
 
     def _command_submitted(self) -> None:
         """A command was queued (any thread): one that waits for its answer wakes the simulation
@@ -220,6 +248,8 @@ class SimRunner:
     def _work(self) -> float | None:
         """One turn of the simulation thread (lock held): answer waiting commands, or step, or say how
         long to wait (``None``: until kicked; 0: go on at once)."""
+        if self.simulation.fault_seen.is_set():  # a shard host was lost: show its nodes lost now
+            self._publish(self.simulation.refresh())
         if self._apply_commands():
             return 0.0
         if self._state is not RunState.RUNNING:

@@ -19,8 +19,10 @@ from __future__ import annotations
 import dataclasses
 import logging
 import threading
+import time
 import zlib
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -158,6 +160,43 @@ def _px4_setup(scenario: Scenario, group, index: int) -> Px4NodeSetup:
     )
 
 
+def _quiet(sample: ShardSample) -> ShardSample:
+    """A sample published again: its replies were settled and its events told already."""
+    return dataclasses.replace(sample, replies=(), events=()) if sample.replies or sample.events else sample
+
+
+@dataclass
+class StepTiming:
+    """Totals over the steps so far (seconds): what ``imflysim bench`` reports per part."""
+
+    steps: int = 0
+    wall_s: float = 0.0
+    """Every host's step, from the first ``begin_step`` to the last sample in hand."""
+    shard_max_s: float = 0.0
+    """The slowest shard's own step time (inside its host), summed over the steps."""
+    shard_min_s: float = 0.0
+    """The fastest shard's."""
+    assembly_s: float = 0.0
+    """Building the snapshot from the samples (and applied commands' snapshots)."""
+
+    def add(self, wall_s: float, shard_max_s: float, shard_min_s: float) -> None:
+        self.steps += 1
+        self.wall_s += wall_s
+        self.shard_max_s += shard_max_s
+        self.shard_min_s += shard_min_s
+
+    def per_step_ms(self) -> dict[str, float]:
+        """Per step, in ms: stepping (slowest shard), imbalance (slowest − fastest), transfer (the rest of
+        the barrier: messages, pickling, wake-ups) and assembly."""
+        n = max(1, self.steps)
+        return {
+            "stepping_ms": 1e3 * self.shard_max_s / n,
+            "barrier_imbalance_ms": 1e3 * (self.shard_max_s - self.shard_min_s) / n,
+            "transfer_ms": 1e3 * (self.wall_s - self.shard_max_s) / n,
+            "assembly_ms": 1e3 * self.assembly_s / n,
+        }
+
+
 class Simulation:
     """All nodes of a scenario, stepped in lockstep at a fixed physics rate."""
 
@@ -223,6 +262,8 @@ class Simulation:
         """Set when a host fault has not been shown in a snapshot yet (:meth:`refresh` clears it)."""
         self.on_fault: Callable[[HostFault], None] | None = None
         """Told of every host fault, on the thread that saw it (the runner wakes its thread)."""
+        self.timing = StepTiming()
+        """Where the steps' time went (benchmarks read it)."""
         self.frame = 0
         self._samples = initial
         self.latest = self._snapshot(initial)
@@ -254,7 +295,7 @@ class Simulation:
         """Publish a snapshot at the current frame with the hosts' current state (a lost worker's
         nodes LOST at once, while paused too); stepping thread only."""
         self.fault_seen.clear()
-        samples = [h.sample() if not h.alive else s for h, s in zip(self.hosts, self._samples)]
+        samples = [h.sample() if not h.alive else _quiet(s) for h, s in zip(self.hosts, self._samples)]
         return self._publish(samples)
 
     def restart_host(self, host_id: int) -> Snapshot:
@@ -266,7 +307,7 @@ class Simulation:
         sample = host.restart(self.frame)
         self._host_fault(HostFault(host_id, FaultKind.RESTARTED, self.frame, f"shard {host_id} restarted"))
         self.fault_seen.clear()
-        samples = list(self._samples)
+        samples = [_quiet(s) for s in self._samples]
         samples[host_id] = sample
         return self._publish(samples)
 
@@ -339,13 +380,20 @@ class Simulation:
 
     def _step_hosts(self, frames: int, parts: list[list[Request]], **extra) -> list[ShardSample]:
         """Every host begins its step, then the barrier: each one's sample, in host order."""
+        t0 = time.perf_counter()
         for host, part in zip(self.hosts, parts):
             host.begin_step(frames, part, **extra)
-        return [host.end_step() for host in self.hosts]
+        samples = [host.end_step() for host in self.hosts]
+        if frames:
+            costs = [h.step_cost_s for h in self.hosts]
+            self.timing.add(time.perf_counter() - t0, max(costs), min(costs))
+        return samples
 
     def _publish(self, samples: list[ShardSample]) -> Snapshot:
+        t0 = time.perf_counter()
         self._samples = samples
         self.latest = snapshot = self._snapshot(samples)
+        self.timing.assembly_s += time.perf_counter() - t0
         for s in samples:
             if s.replies:
                 self.commands.settle(s.replies)

@@ -22,7 +22,10 @@ NODE_ID = Path(max_length=64, description="A node id from `GET /api/nodes`")
 
 @router.get("", summary="Every node (the caller may see) with a compact state", response_model=list[NodeSummary])
 async def list_nodes(caller: Observer, runtime: RuntimeDep, views: NodeViewsDep) -> Response:
-    return Response(views.node_list(runtime.runner.latest, caller.camp), media_type="application/json")
+    """Each node with where it runs (``shard``, ``shard_host``) and where its MAVLink endpoint answers (``host``,
+    ``mavlink`` ports), so a ground station reaches it like any PX4 endpoint."""
+    snap = runtime.runner.latest
+    return Response(views.node_list(snap, caller.camp, runtime.node_places(snap)), media_type="application/json")
 
 
 def _mavlink(runtime, index: int) -> NodeMavlink | None:

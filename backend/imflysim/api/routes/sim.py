@@ -10,14 +10,14 @@ the thread pool: the runner's lock can be held for a physics step. On a replay s
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Path
 
 from imflysim.api.auth import Admin, GuardedRoute, Observer, source_of
 from imflysim.api.deps import RuntimeDep
 from imflysim.api.errors import responses
-from imflysim.errors import IMFlySimError, ScenarioError, SimStateError
+from imflysim.errors import IMFlySimError, NotFoundError, ScenarioError, SimStateError
 from imflysim.runtime import Runtime
-from imflysim.schema.api import SeekRequest, SimStatus, SpeedRequest, WeatherRequest, WeatherState
+from imflysim.schema.api import SeekRequest, SimStatus, SpeedRequest, WeatherRequest, WeatherState, WorkerList
 
 router = APIRouter(prefix="/sim", tags=["simulation"], route_class=GuardedRoute)
 
@@ -90,3 +90,29 @@ def set_weather(caller: Admin, body: WeatherRequest, runtime: RuntimeDep) -> Wea
     return WeatherState.model_validate(
         runtime.set_weather(body.model_dump(exclude_unset=True), source=source_of(caller))
     )
+
+
+@router.get(
+    "/workers",
+    summary="The shard hosts (worker processes): id, pid, host, nodes, alive, step cost; and their faults",
+    response_model=WorkerList,
+    responses=responses(SimStateError),
+)
+def get_workers(caller: Observer, runtime: RuntimeDep) -> WorkerList:
+    """A worker that died or missed the barrier is ``alive: false`` with its reason, its nodes ``lost`` in
+    ``GET /api/nodes``; ``faults`` lists what happened, in order."""
+    return WorkerList.model_validate(runtime.workers())
+
+
+@router.post(
+    "/workers/{worker_id}/restart",
+    summary="Rebuild a shard host (a lost worker): its nodes fly again from their scenario start",
+    response_model=WorkerList,
+    responses=responses(NotFoundError, SimStateError),
+)
+def restart_worker(
+    caller: Admin, runtime: RuntimeDep, worker_id: int = Path(ge=0, le=100_000, description="A worker id")
+) -> WorkerList:
+    """The shard is built again from its nodes' specs in a new worker, its clock joined at the current
+    frame; the rest of the swarm is untouched. ``POST /api/sim/reset`` rebuilds every worker."""
+    return WorkerList.model_validate(runtime.restart_worker(worker_id, source=source_of(caller)))

@@ -1,0 +1,149 @@
+"""``imflysim bench --workers W``: real-time factor and per-part cost of a swarm whose shards run in W workers.
+
+For each worker count asked for, one :class:`~imflysim.sim.simulation.Simulation` of the
+bench swarm (``bench.bench_scenario``: N vehicles in Hold under their autopilots) is built
+(``--workers 1``: in this process; W > 1: W worker processes) and flown in short rounds,
+the worker counts alternating round by round, so a ratio between them compares timings
+taken moments apart on a shared machine. With ``telemetry`` every node's MAVLink endpoint
+(in this process: ``docs/architecture.md``, "Shard hosting") streams PX4's default
+telemetry to a listening GCS process during the timed rounds, as in ``imflysim bench
+--telemetry``.
+
+The report gives per worker count the real-time factor and where a step's time went
+(``Simulation.timing``): stepping (the slowest shard's own step), barrier imbalance
+(slowest − fastest shard), transfer (the rest of the barrier: messages, pickling,
+wake-ups) and assembly (the snapshot), in ms per snapshot period; and the throughput
+ratio of each count to the first (per round, median).
+"""
+
+from __future__ import annotations
+
+import gc
+import multiprocessing as mp
+import os
+import statistics
+import time
+from pathlib import Path
+
+from imflysim.bench import TELEMETRY_PORT_OFFSET, _gcs_listener, bench_scenario, engage_hold
+from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR
+from imflysim.ports import node_ports
+from imflysim.sim.simulation import Simulation, StepTiming
+
+
+def resolve_workers(text: str | int) -> int:
+    """``--workers``: a count ≥ 1, or ``auto`` (one per core). A clear ``ValueError`` otherwise."""
+    if text == "auto":
+        return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    try:
+        count = int(text)
+    except (TypeError, ValueError):
+        raise ValueError(f"--workers takes a count or 'auto', not {text!r}") from None
+    if count < 1:
+        raise ValueError(f"--workers must be 1 or more, not {count}")
+    return count
+
+
+def run_workers_bench(
+    vehicles: int,
+    workers: list[int],
+    seconds: float = 10.0,
+    rounds: int = 6,
+    model: str = "imfly_quad",
+    rate_hz: float = 120.0,
+    telemetry: bool = True,
+    sensors: bool = False,
+    port_offset: int = TELEMETRY_PORT_OFFSET,
+    aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR,
+    host_kind: str | None = None,
+) -> dict:
+    """Measure and return the report (a JSON-able dict); ``workers``: the counts to compare, alternating."""
+    scenario = bench_scenario(vehicles, model, rate_hz, aircraft_dir, True, sensors)
+    sims: dict[int, Simulation] = {}
+    build_s: dict[int, float] = {}
+    listener = None
+    try:
+        for w in dict.fromkeys(workers):
+            t0 = time.perf_counter()
+            sims[w] = Simulation(scenario, aircraft_dir, workers=w, host_kind=host_kind if w > 1 else None)
+            build_s[w] = time.perf_counter() - t0
+            engage_hold(sims[w])
+        any_sim = next(iter(sims.values()))
+        steps = max(1, int(round(seconds / any_sim.snapshot_period_s / rounds)))
+        sim_s_round = steps * any_sim.snapshot_period_s
+        if telemetry:
+            gcs_ports = sorted({node_ports(i, port_offset).gcs_remote for i in range(vehicles)})
+            ready, stop = mp.Event(), mp.Event()
+            out: mp.Queue = mp.Queue()
+            listener = mp.Process(target=_gcs_listener, args=(gcs_ports, ready, stop, out), daemon=True)
+            listener.start()
+            ready.wait(10)
+        times: dict[int, list[float]] = {w: [] for w in sims}
+        timings: dict[int, StepTiming] = {w: StepTiming() for w in sims}
+        order = list(sims)
+        gc.collect()
+        for r in range(rounds):
+            for w in order[r % len(order) :] + order[: r % len(order)]:
+                times[w].append(_timed_round(sims[w], steps, timings[w], telemetry, port_offset))
+        load = os.getloadavg()
+        report: dict = {
+            "vehicles": vehicles,
+            "model": model,
+            "physics_rate_hz": rate_hz,
+            "telemetry": telemetry,
+            "sensors": sensors,
+            "rounds": rounds,
+            "sim_seconds_per_round": sim_s_round,
+            "load_average": [round(x, 2) for x in load],
+            "cores": os.cpu_count(),
+            "by_workers": {},
+        }
+        first = order[0]
+        for w in order:
+            total = sum(times[w])
+            entry = {
+                "build_seconds": build_s[w],
+                "real_time_factor": sim_s_round * rounds / total,
+                "real_time_factor_round_median": statistics.median(sim_s_round / t for t in times[w]),
+                "per_period": timings[w].per_step_ms(),
+                "crashed_or_lost": int((sims[w].latest.status != 0).sum()),
+                "hosts": [{"id": h.id, "kind": h.kind, "nodes": len(h.nodes)} for h in sims[w].host_infos()],
+            }
+            if w != first:
+                ratios = [a / b for a, b in zip(times[first], times[w])]
+                entry[f"throughput_over_{first}_workers_round_median"] = statistics.median(ratios)
+            report["by_workers"][str(w)] = entry
+        return report
+    finally:
+        if listener is not None:
+            stop.set()
+            listener.join(5)
+            if listener.is_alive():
+                listener.kill()
+        for sim in sims.values():
+            sim.close()
+
+
+def _timed_round(sim: Simulation, steps: int, into: StepTiming, telemetry: bool, port_offset: int) -> float:
+    service = None
+    if telemetry:
+        from imflysim.mavlink import MavlinkService
+
+        service = MavlinkService(sim, port_offset=port_offset).start()
+        time.sleep(0.3)  # every stream settles into its phase
+    try:
+        before = StepTiming(**vars(sim.timing))
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sim.step()
+        wall = time.perf_counter() - t0
+        after = sim.timing
+        into.steps += after.steps - before.steps
+        into.wall_s += after.wall_s - before.wall_s
+        into.shard_max_s += after.shard_max_s - before.shard_max_s
+        into.shard_min_s += after.shard_min_s - before.shard_min_s
+        into.assembly_s += after.assembly_s - before.assembly_s
+        return wall
+    finally:
+        if service is not None:
+            service.close()

@@ -1,0 +1,73 @@
+"""Shards in worker processes: RTF against vehicles for 1 and 2 workers, and the worker host's overhead.
+
+Table mode (default): for each ``--vehicles`` count, ``imflysim bench --workers`` for the
+worker counts of ``--workers`` in the same run, alternating round by round (the 2/1
+throughput ratio compares timings moments apart); autopilots in Hold and, unless
+``--no-telemetry``, every node streaming MAVLink telemetry to a listening GCS. One JSON
+report per line on stdout.
+
+``--overhead``: the per-period cost of the worker host itself — one shard in one worker
+process (``host_kind="worker"``, ``workers=1``), the step's round trip seen by the
+coordinator minus the shard's own step time inside the worker (pipe, pickling, wake-ups),
+for each ``--vehicles`` count, without telemetry.
+
+    .venv/bin/python bench/workers.py --vehicles 14 100 200 300 400 --workers 1 2
+    .venv/bin/python bench/workers.py --overhead --vehicles 1 14 100 300
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+
+from imflysim.bench import bench_scenario, engage_hold
+from imflysim.bench_workers import run_workers_bench
+from imflysim.sim.simulation import Simulation, StepTiming
+
+
+def overhead(vehicles: int, steps: int, rounds: int) -> dict:
+    sim = Simulation(bench_scenario(vehicles, "imfly_quad"), workers=1, host_kind="worker")
+    try:
+        engage_hold(sim)
+        per_round = []
+        for _ in range(rounds):
+            sim.timing = StepTiming()
+            for _ in range(steps):
+                sim.step()
+            per_round.append(sim.timing.per_step_ms())
+        transfer = [r["transfer_ms"] for r in per_round]
+        return {
+            "vehicles": vehicles,
+            "host": sim.hosts[0].kind,
+            "steps_per_round": steps,
+            "transfer_ms_per_period_median": statistics.median(transfer),
+            "transfer_ms_per_period_rounds": sorted(round(t, 3) for t in transfer),
+            "shard_step_ms_median": statistics.median(r["stepping_ms"] for r in per_round),
+            "assembly_ms_median": statistics.median(r["assembly_ms"] for r in per_round),
+            "load_average": [round(x, 2) for x in os.getloadavg()],
+        }
+    finally:
+        sim.close()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--vehicles", type=int, nargs="+", default=[14, 100, 200, 300, 400])
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--seconds", type=float, default=12.0, help="simulated seconds per worker count")
+    parser.add_argument("--rounds", type=int, default=6)
+    parser.add_argument("--no-telemetry", action="store_true")
+    parser.add_argument("--overhead", action="store_true", help="the worker host's per-period overhead")
+    args = parser.parse_args()
+    for n in args.vehicles:
+        if args.overhead:
+            report = overhead(n, steps=60, rounds=args.rounds)
+        else:
+            report = run_workers_bench(n, args.workers, args.seconds, args.rounds, telemetry=not args.no_telemetry)
+        print(json.dumps(report), flush=True)
+
+
+if __name__ == "__main__":
+    main()
