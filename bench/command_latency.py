@@ -8,6 +8,8 @@ requests land anywhere in a period), two round trips that both reach the autopil
 - ``param_read``: PARAM_REQUEST_READ → PARAM_VALUE (a query);
 - ``param_set``: PARAM_SET (to the value it has) → PARAM_VALUE (a change, applied and echoed).
 
+With ``--workers 1 2`` each row runs with the shards in this process and in two worker
+processes (the endpoints stay in this process and reach their nodes through the boundary).
 With ``--direct`` it also times ``SimRunner.command(ParamGet)`` (the boundary alone, no
 UDP), where the runner has it. It runs paced at 1× and as fast as possible, and reports the
 median, the 90th percentile and the maximum in milliseconds, with the runner's mean wall
@@ -100,8 +102,14 @@ def summary(samples_s: list[float]) -> dict:
     return {"n": len(ms), "median_ms": statistics.median(ms), "p90_ms": ms[int(0.9 * (len(ms) - 1))], "max_ms": ms[-1]}
 
 
-def measure(vehicles: int, speed: float | None, samples: int, direct: bool, seed: int) -> dict:
-    runner = SimRunner(bench_scenario(vehicles, "imfly_quad"), speed=speed)
+def measure(vehicles: int, speed: float | None, samples: int, direct: bool, seed: int, workers: int = 1) -> dict:
+    if workers == 1:
+        runner = SimRunner(bench_scenario(vehicles, "imfly_quad"), speed=speed)
+    else:  # the shards in worker processes, the endpoints here (docs/architecture.md, "Shard hosting")
+        from imflysim.sim.simulation import Simulation
+
+        factory = lambda s: Simulation(s, workers=workers)  # noqa: E731
+        runner = SimRunner(bench_scenario(vehicles, "imfly_quad"), factory=factory, speed=speed)
     service = MavlinkService.for_runner(runner, port_offset=free_offset(vehicles))
     rng = random.Random(seed)
     node = vehicles // 2
@@ -109,7 +117,7 @@ def measure(vehicles: int, speed: float | None, samples: int, direct: bool, seed
     client = Client(ports.offboard_local, ports.system_id)
     steps: list[tuple[float, float]] = []
     runner.add_listener(lambda s: steps.append((time.perf_counter(), s.time_s)))
-    out: dict = {"vehicles": vehicles, "speed": "max" if speed is None else speed}
+    out: dict = {"vehicles": vehicles, "workers": workers, "speed": "max" if speed is None else speed}
     try:
         runner.start()
         time.sleep(1.0)
@@ -164,8 +172,14 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=200)
     parser.add_argument("--direct", action="store_true")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--workers", type=int, nargs="+", default=[1], help="worker processes (1: in-process)")
     args = parser.parse_args()
-    rows = [measure(n, speed, args.samples, args.direct, args.seed) for n in args.vehicles for speed in (1.0, None)]
+    rows = [
+        measure(n, speed, args.samples, args.direct, args.seed, w)
+        for n in args.vehicles
+        for speed in (1.0, None)
+        for w in args.workers
+    ]
     print(json.dumps({"imflysim": imflysim.__file__, "rows": rows}))
 
 

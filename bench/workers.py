@@ -60,12 +60,22 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=6)
     parser.add_argument("--no-telemetry", action="store_true")
     parser.add_argument("--overhead", action="store_true", help="the worker host's per-period overhead")
+    parser.add_argument(
+        "--in-process-shards", type=int, default=0, help="with W > 1: the first shards stay in the coordinator"
+    )
     args = parser.parse_args()
     for n in args.vehicles:
         if args.overhead:
             report = overhead(n, steps=60, rounds=args.rounds)
         else:
-            report = run_workers_bench(n, args.workers, args.seconds, args.rounds, telemetry=not args.no_telemetry)
+            report = run_workers_bench(
+                n,
+                args.workers,
+                args.seconds,
+                args.rounds,
+                telemetry=not args.no_telemetry,
+                in_process_shards=args.in_process_shards,
+            )
         print(json.dumps(report), flush=True)
 
 

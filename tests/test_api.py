@@ -277,8 +277,9 @@ def test_list_nodes(api_client, api_runtime):
     assert [n["node_id"] for n in nodes] == ["fw-1", "fw-2", "quad"]
     assert [n["index"] for n in nodes] == [0, 1, 2]
     for n in nodes:
-        assert INFO_KEYS | {"state", "mode", "armed"} == set(n)
+        assert INFO_KEYS | {"state", "mode", "armed", "shard", "shard_host", "host", "mavlink"} == set(n)
         assert n["mode"] is None and n["armed"] is None  # stock models fly without our autopilot
+        assert n["shard"] == 0 and n["mavlink"] is None  # one shard in the server; no autopilot, no endpoint
         assert all(math.isfinite(v) for v in n["state"].values())
         assert n["status"] == "active"
     fw, quad = nodes[0], nodes[2]

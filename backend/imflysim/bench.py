@@ -118,7 +118,7 @@ def _time_bare(runs: list, frames: int) -> float:
     return time.perf_counter() - t0
 
 
-def _gcs_listener(ports: list[int], ready, stop, out) -> None:
+def gcs_listener(ports: list[int], ready, stop, out) -> None:
     """A GCS that only listens (QGroundControl on 14550): reads and counts datagrams."""
     socks = []
     for port in ports:
@@ -138,6 +138,9 @@ def _gcs_listener(ports: list[int], ready, stop, out) -> None:
             except (TimeoutError, BlockingIOError):
                 pass
     out.put(datagrams)
+
+
+_gcs_listener = gcs_listener  # the name bench/recording.py imports
 
 
 def _paired(bare: list[float], other: list[float]) -> dict:
@@ -210,7 +213,7 @@ def run_bench(
         gcs_ports = sorted({node_ports(i, port_offset).gcs_remote for i in range(vehicles)})
         ready, stop = mp.Event(), mp.Event()
         out: mp.Queue = mp.Queue()
-        listener = mp.Process(target=_gcs_listener, args=(gcs_ports, ready, stop, out), daemon=True)
+        listener = mp.Process(target=gcs_listener, args=(gcs_ports, ready, stop, out), daemon=True)
         listener.start()
         ready.wait(10)
 

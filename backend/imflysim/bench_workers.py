@@ -25,7 +25,7 @@ import statistics
 import time
 from pathlib import Path
 
-from imflysim.bench import TELEMETRY_PORT_OFFSET, _gcs_listener, bench_scenario, engage_hold
+from imflysim.bench import TELEMETRY_PORT_OFFSET, bench_scenario, engage_hold, gcs_listener
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR
 from imflysim.ports import node_ports
 from imflysim.sim.simulation import Simulation, StepTiming
@@ -56,6 +56,7 @@ def run_workers_bench(
     port_offset: int = TELEMETRY_PORT_OFFSET,
     aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR,
     host_kind: str | None = None,
+    in_process_shards: int = 0,
 ) -> dict:
     """Measure and return the report (a JSON-able dict); ``workers``: the counts to compare, alternating."""
     scenario = bench_scenario(vehicles, model, rate_hz, aircraft_dir, True, sensors)
@@ -65,7 +66,13 @@ def run_workers_bench(
     try:
         for w in dict.fromkeys(workers):
             t0 = time.perf_counter()
-            sims[w] = Simulation(scenario, aircraft_dir, workers=w, host_kind=host_kind if w > 1 else None)
+            sims[w] = Simulation(
+                scenario,
+                aircraft_dir,
+                workers=w,
+                host_kind=host_kind if w > 1 else None,
+                in_process_shards=in_process_shards if w > 1 else 0,
+            )
             build_s[w] = time.perf_counter() - t0
             engage_hold(sims[w])
         any_sim = next(iter(sims.values()))
@@ -75,7 +82,7 @@ def run_workers_bench(
             gcs_ports = sorted({node_ports(i, port_offset).gcs_remote for i in range(vehicles)})
             ready, stop = mp.Event(), mp.Event()
             out: mp.Queue = mp.Queue()
-            listener = mp.Process(target=_gcs_listener, args=(gcs_ports, ready, stop, out), daemon=True)
+            listener = mp.Process(target=gcs_listener, args=(gcs_ports, ready, stop, out), daemon=True)
             listener.start()
             ready.wait(10)
         times: dict[int, list[float]] = {w: [] for w in sims}
@@ -95,6 +102,7 @@ def run_workers_bench(
             "rounds": rounds,
             "sim_seconds_per_round": sim_s_round,
             "load_average": [round(x, 2) for x in load],
+            "in_process_shards": in_process_shards,
             "cores": os.cpu_count(),
             "by_workers": {},
         }

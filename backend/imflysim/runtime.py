@@ -269,7 +269,7 @@ class Runtime:
         for info in sim.host_infos():
             for i in info.nodes:
                 if i < len(places):
-                    places[i] = {"shard": info.id, "shard_host": info.host}
+                    places[i] = {"shard": info.id, "shard_host": info.host, "host": None, "mavlink": None}
         for i, place in enumerate(places):
             if service is not None and service.has_endpoint(i):
                 p = service.ports(i)

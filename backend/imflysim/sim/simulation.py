@@ -208,11 +208,13 @@ class Simulation:
         workers: int = 1,
         host_kind: str | None = None,
         barrier_timeout_s: float = DEFAULT_BARRIER_TIMEOUT_S,
+        in_process_shards: int = 0,
     ):
         """``workers`` > 1 places the nodes in that many shards (a group kept together where it can,
         ``hosting.place``), each hosted by ``host_kind`` (default ``worker``: a worker process); 1 keeps
         them in this process in shards of ``shard_size``. ``barrier_timeout_s``: how long a step waits
-        for one shard before it is reported and dropped (``hosting.py``)."""
+        for one shard before it is reported and dropped (``hosting.py``). ``in_process_shards``: the first
+        that many of the ``workers`` shards stay in this process (it steps them while the others fly)."""
         if workers < 1:
             raise ValueError(f"workers must be 1 or more, not {workers}")
         self.scenario = scenario
@@ -238,7 +240,8 @@ class Simulation:
         try:
             for k, part in enumerate(p for p in parts if p):
                 setup = ShardSetup(tuple(part), self.dt_s, self._origin, self.snapshot_period_s, context, self.terrain)
-                host = factory(k, setup, barrier_timeout_s)
+                make = InProcessHost if k < in_process_shards else factory
+                host = make(k, setup, barrier_timeout_s)
                 host.on_fault = self._host_fault
                 self.hosts.append(host)
             initial = [h.sample() for h in self.hosts]
