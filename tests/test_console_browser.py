@@ -13,6 +13,7 @@ import json
 import os
 import re
 import shutil
+import socket
 import subprocess
 import time
 import urllib.request
@@ -259,6 +260,12 @@ def test_load_waypoints_push_to_selection_and_see_results(live, console_page, tm
     page.locator("tr.node[data-node=fw-1] td").nth(1).click()
     expect(page.locator("#detail pre")).to_contain_text('<img src=x onerror="window.__pwned=1">', timeout=10_000)
     assert page.locator("#detail img").count() == 0 and page.evaluate("window.__pwned") is None
+    # where the node runs (its shard, on this machine) and the ports a ground station reaches it on
+    ports = runtime.mavlink.ports(fw1)
+    expect(page.locator("#detail pre")).to_contain_text(
+        f"shard 0 on {socket.gethostname()} · GCS {ports.gcs_local}→{ports.gcs_remote} · "
+        f"offboard {ports.offboard_local}→{ports.offboard_remote}"
+    )
 
     # a reset flies the same nodes afresh: the page says so and frames the swarm again, even after a pan
     expect(page.locator("#sim-status")).to_contain_text("console · running")

@@ -335,8 +335,13 @@ export interface components {
              */
             group?: string;
             link: components["schemas"]["LinkInfo"];
+            mavlink?: components["schemas"]["NodeMavlink"] | null;
             /** Node Id */
             node_id: string;
+            /** Shard */
+            shard?: number | null;
+            /** Shard Host */
+            shard_host?: string | null;
             telemetry: components["schemas"]["Telemetry"];
         };
         /**
@@ -654,6 +659,22 @@ export interface components {
              * @enum {string}
              */
             status: "accepted" | "denied" | "temporarily_rejected" | "unsupported" | "failed" | "in_progress" | "no_answer" | "error";
+        };
+        /**
+         * NodeMavlink
+         * @description The node's MAVLink endpoint (PX4 SITL port layout, docs/mavlink.md).
+         */
+        NodeMavlink: {
+            /** Gcs Local Port */
+            gcs_local_port: number;
+            /** Gcs Remote Port */
+            gcs_remote_port: number;
+            /** Offboard Local Port */
+            offboard_local_port: number;
+            /** Offboard Remote Port */
+            offboard_remote_port: number;
+            /** System Id */
+            system_id: number;
         };
         /** NodeMission */
         NodeMission: {

@@ -139,6 +139,14 @@ function renderNodes(): void {
   renderDetail();
 }
 
+/** Where the simulation runs a node (its shard and machine) and its MAVLink ports, on a line of its own. */
+function placement(n: S["ConsoleNode"]): string {
+  if (n.shard == null) return "";
+  const m = n.mavlink;
+  const ports = m ? ` · GCS ${m.gcs_local_port}→${m.gcs_remote_port} · offboard ${m.offboard_local_port}→${m.offboard_remote_port}` : "";
+  return `\nshard ${n.shard} on ${esc(n.shard_host ?? "?")}${ports}`;
+}
+
 function renderDetail(): void {
   const n = state.nodes.find(x => x.node_id === state.focus);
   const box = $("detail");
@@ -147,7 +155,7 @@ function renderDetail(): void {
   box.innerHTML = `<h3>${esc(n.node_id)} <span class="muted">${esc(n.camp)}${n.external ? ", external" : ""}</span></h3>
     <div class="buttons"><button data-dl="mission">mission (.${($("mission-format") as HTMLSelectElement).value})</button>
     <button data-dl="params">params (.params)</button>${n.external ? `<button data-remove="${esc(n.node_id)}">remove</button>` : ""}</div>
-    <pre>link ${esc(n.link.state)} · ${esc(n.link.address)} · sysid ${n.link.system_id ?? "?"} · rx ${n.link.rx_messages} tx ${n.link.tx_messages}
+    <pre>link ${esc(n.link.state)} · ${esc(n.link.address)} · sysid ${n.link.system_id ?? "?"} · rx ${n.link.rx_messages} tx ${n.link.tx_messages}${placement(n)}
 position ${fmt(t.lat_deg, 6)}, ${fmt(t.lon_deg, 6)} · ${fmt(t.alt_amsl_m)} m AMSL · ${fmt(t.alt_rel_m)} m rel
 heading ${fmt(t.heading_deg, 0)}° · ground ${fmt(t.groundspeed_mps)} m/s · air ${fmt(t.airspeed_mps)} m/s · climb ${fmt(t.climb_mps)} m/s
 mode ${esc(t.mode ?? "–")} · ${t.armed ? "armed" : "disarmed"} · ${esc(t.landed ?? "–")} · ${esc(t.system_status ?? "–")}

@@ -13,6 +13,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from imflysim.schema.api import NodeMavlink
+
 MissionFormat = Literal["wpl", "plan", "csv"]
 ParamFormat = Literal["params", "parm", "txt", "yaml"]
 """``params``: QGC/PX4 ``.params`` (tab separated: vehicle id, component id, name, value, type);
@@ -114,6 +116,12 @@ class ConsoleNode(_Response):
     """Added by address (an external PX4 SITL or vehicle), not a node of the scenario."""
     link: LinkInfo
     telemetry: Telemetry
+    shard: int | None = None
+    """The shard host the node flies in (``GET /api/sim/workers``); ``null`` for an external endpoint."""
+    shard_host: str | None = None
+    """The machine its shard runs on."""
+    mavlink: NodeMavlink | None = None
+    """Its MAVLink endpoint's ports (PX4 SITL layout) for QGroundControl and MAVSDK; ``null``: external."""
 
 
 class ExternalNodeRequest(_Request):

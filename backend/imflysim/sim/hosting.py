@@ -173,6 +173,8 @@ class ShardHost(abc.ABC):
         self.state = HostState.ALIVE
         self.lost_reason = ""
         self.step_cost_s = 0.0
+        self.step_cpu_s = 0.0
+        """The CPU time of the last step (the shard's thread), where the host measures it."""
         self.round_trip_s = 0.0
         self.on_fault: Callable[[HostFault], None] | None = None
         """Told of every fault (from the thread that saw it: the stepping thread or a watcher)."""
@@ -243,9 +245,10 @@ class InProcessHost(ShardHost):
         if call is None:
             raise HostError(f"shard {self.id}: end_step without begin_step")
         frames, requests, extra = call
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         sample = self.shard.step(frames, requests, **extra)
         self.step_cost_s = self.round_trip_s = time.perf_counter() - t0
+        self.step_cpu_s = time.thread_time() - c0
         return sample
 
     def sample(self) -> ShardSample:
@@ -293,7 +296,9 @@ class Ready:
 class StepDone:
     sample: ShardSample
     cost_s: float
-    """The shard's own time for the step, in the worker."""
+    """The shard's own time for the step, in the worker (wall)."""
+    cpu_s: float = 0.0
+    """The CPU time the worker's thread spent on it (less than ``cost_s`` when the machine is loaded)."""
 
 
 @dataclass(frozen=True)
@@ -332,9 +337,9 @@ def worker_main(conn: Connection, setup: ShardSetup) -> None:
             try:
                 match call:
                     case StepCall(frames=frames, requests=requests, extra=extra):
-                        t0 = time.perf_counter()
+                        t0, c0 = time.perf_counter(), time.thread_time()
                         sample = shard.step(frames, requests, **extra)
-                        _send(conn, StepDone(sample, time.perf_counter() - t0))
+                        _send(conn, StepDone(sample, time.perf_counter() - t0, time.thread_time() - c0))
                     case SampleCall():
                         _send(conn, StepDone(shard.sample(), 0.0))
                     case CloseCall():
@@ -471,7 +476,7 @@ class WorkerHost(ShardHost):
                 assert isinstance(message, StepDone)
                 self.round_trip_s = time.perf_counter() - t0
                 if what == "a step":
-                    self.step_cost_s = message.cost_s
+                    self.step_cost_s, self.step_cpu_s = message.cost_s, message.cpu_s
                 self._last = message.sample
                 return message.sample
         self._last = lost_sample(self._last, self.lost_reason, requests, frame)

@@ -178,9 +178,12 @@ class StepTiming:
     """The fastest shard's."""
     assembly_s: float = 0.0
     """Building the snapshot from the samples (and applied commands' snapshots)."""
+    shard_cpu_s: float = 0.0
+    """The CPU time of every shard's step, summed (on a loaded machine, less than their wall time)."""
 
-    def add(self, wall_s: float, shard_max_s: float, shard_min_s: float) -> None:
+    def add(self, wall_s: float, shard_max_s: float, shard_min_s: float, shard_cpu_s: float = 0.0) -> None:
         self.steps += 1
+        self.shard_cpu_s += shard_cpu_s
         self.wall_s += wall_s
         self.shard_max_s += shard_max_s
         self.shard_min_s += shard_min_s
@@ -194,6 +197,7 @@ class StepTiming:
             "barrier_imbalance_ms": 1e3 * (self.shard_max_s - self.shard_min_s) / n,
             "transfer_ms": 1e3 * (self.wall_s - self.shard_max_s) / n,
             "assembly_ms": 1e3 * self.assembly_s / n,
+            "shards_cpu_ms": 1e3 * self.shard_cpu_s / n,
         }
 
 
@@ -389,7 +393,7 @@ class Simulation:
         samples = [host.end_step() for host in self.hosts]
         if frames:
             costs = [h.step_cost_s for h in self.hosts]
-            self.timing.add(time.perf_counter() - t0, max(costs), min(costs))
+            self.timing.add(time.perf_counter() - t0, max(costs), min(costs), sum(h.step_cpu_s for h in self.hosts))
         return samples
 
     def _publish(self, samples: list[ShardSample]) -> Snapshot:

@@ -45,6 +45,7 @@ from imflysim.console.process import ConsoleProcess
 from imflysim.errors import FileFormatError, IMFlySimError, NotFoundError, SimStateError
 from imflysim.recording.events import EventKind
 from imflysim.runtime import Runtime
+from imflysim.schema.api import NodeMavlink
 from imflysim.schema.console import (
     CommandRequest,
     CommandResponse,
@@ -195,7 +196,27 @@ def whoami(caller: CallerDep, conn: HTTPConnection) -> WhoAmI:
 )
 def list_nodes(caller: CallerDep, conn: HTTPConnection) -> list[ConsoleNode]:
     svc = console_of(conn)
-    return [n for n in svc.nodes() if caller.may_see(n.camp)]
+    return _placed(conn, [n for n in svc.nodes() if caller.may_see(n.camp)])
+
+
+def _placed(conn: HTTPConnection, nodes: list[ConsoleNode]) -> list[ConsoleNode]:
+    """The nodes with where the simulation runs them: shard host, machine, MAVLink ports (``GET /api/nodes``)."""
+    runtime = conn.app.state.runtime
+    snap = runtime.runner.latest
+    places = runtime.node_places(snap)
+    if not places:
+        return nodes
+    index = {n.node_id: n.index for n in snap.nodes}
+    out = []
+    for n in nodes:
+        i = index.get(n.node_id) if not n.external else None
+        if i is None or i >= len(places) or not places[i]:
+            out.append(n)
+            continue
+        p = places[i]
+        mavlink = NodeMavlink(**p["mavlink"]) if p.get("mavlink") else None
+        out.append(n.model_copy(update={"shard": p["shard"], "shard_host": p["shard_host"], "mavlink": mavlink}))
+    return out
 
 
 @router.get(
@@ -206,7 +227,7 @@ def list_nodes(caller: CallerDep, conn: HTTPConnection) -> list[ConsoleNode]:
 )
 def get_node(node_id: str, caller: CallerDep, conn: HTTPConnection) -> ConsoleNode:
     svc = console_of(conn)
-    return svc.nodes([_one(caller, svc, node_id)])[0]
+    return _placed(conn, svc.nodes([_one(caller, svc, node_id)]))[0]
 
 
 @router.post(
