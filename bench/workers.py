@@ -1,8 +1,10 @@
 """Shards in worker processes: RTF against vehicles for 1 and 2 workers, and the worker host's overhead.
 
 Table mode (default): for each ``--vehicles`` count, ``imflysim bench --workers`` for the
-worker counts of ``--workers`` in the same run, alternating round by round (the 2/1
-throughput ratio compares timings moments apart); autopilots in Hold and, unless
+setups of ``--workers`` in the same run, alternating round by round (the 2/1 throughput
+ratio compares timings moments apart): ``1`` (one shard in this process), ``2`` (two
+worker processes, the coordinator only assembles), ``2:1`` (two shards, one of them in the
+coordinator's process, which steps it while the worker flies the other); autopilots in Hold and, unless
 ``--no-telemetry``, every node streaming MAVLink telemetry to a listening GCS. One JSON
 report per line on stdout.
 
@@ -11,7 +13,7 @@ process (``host_kind="worker"``, ``workers=1``), the step's round trip seen by t
 coordinator minus the shard's own step time inside the worker (pipe, pickling, wake-ups),
 for each ``--vehicles`` count, without telemetry.
 
-    .venv/bin/python bench/workers.py --vehicles 14 100 200 300 400 --workers 1 2
+    .venv/bin/python bench/workers.py --vehicles 14 100 200 300 400 --workers 1 2 2:1
     .venv/bin/python bench/workers.py --overhead --vehicles 1 14 100 300
 """
 
@@ -55,14 +57,16 @@ def overhead(vehicles: int, steps: int, rounds: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--vehicles", type=int, nargs="+", default=[14, 100, 200, 300, 400])
-    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument(
+        "--workers",
+        nargs="+",
+        default=["1", "2", "2:1"],
+        help="setups to compare: W (W worker processes; 1: in-process) or W:K (K of the W shards in the coordinator)",
+    )
     parser.add_argument("--seconds", type=float, default=12.0, help="simulated seconds per worker count")
     parser.add_argument("--rounds", type=int, default=6)
     parser.add_argument("--no-telemetry", action="store_true")
     parser.add_argument("--overhead", action="store_true", help="the worker host's per-period overhead")
-    parser.add_argument(
-        "--in-process-shards", type=int, default=0, help="with W > 1: the first shards stay in the coordinator"
-    )
     args = parser.parse_args()
     for n in args.vehicles:
         if args.overhead:
@@ -74,7 +78,6 @@ def main() -> None:
                 args.seconds,
                 args.rounds,
                 telemetry=not args.no_telemetry,
-                in_process_shards=args.in_process_shards,
             )
         print(json.dumps(report), flush=True)
 

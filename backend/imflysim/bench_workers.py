@@ -44,9 +44,20 @@ def resolve_workers(text: str | int) -> int:
     return count
 
 
+def variant(label: str | int) -> tuple[int, int]:
+    """A compared setup: ``W`` (W shards, in W worker processes; 1: in this process) or ``W:K`` (W shards,
+    the first K of them in this process, the coordinator's)."""
+    text = str(label)
+    workers, _, local = text.partition(":")
+    w, k = resolve_workers(workers), int(local or 0)
+    if not 0 <= k <= w or (w == 1 and k not in (0, 1)):
+        raise ValueError(f"variant {text!r}: K shards in this process must be within 0..{w}")
+    return w, k
+
+
 def run_workers_bench(
     vehicles: int,
-    workers: list[int],
+    workers: list,
     seconds: float = 10.0,
     rounds: int = 6,
     model: str = "imfly_quad",
@@ -56,25 +67,26 @@ def run_workers_bench(
     port_offset: int = TELEMETRY_PORT_OFFSET,
     aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR,
     host_kind: str | None = None,
-    in_process_shards: int = 0,
 ) -> dict:
-    """Measure and return the report (a JSON-able dict); ``workers``: the counts to compare, alternating."""
+    """Measure and return the report (a JSON-able dict); ``workers``: the setups to compare, alternating
+    round by round (:func:`variant`: ``1``, ``2``, ``2:1`` …)."""
     scenario = bench_scenario(vehicles, model, rate_hz, aircraft_dir, True, sensors)
-    sims: dict[int, Simulation] = {}
-    build_s: dict[int, float] = {}
+    sims: dict[str, Simulation] = {}
+    build_s: dict[str, float] = {}
     listener = None
     try:
-        for w in dict.fromkeys(workers):
+        for label in dict.fromkeys(str(w) for w in workers):
+            count, local = variant(label)
             t0 = time.perf_counter()
-            sims[w] = Simulation(
+            sims[label] = Simulation(
                 scenario,
                 aircraft_dir,
-                workers=w,
-                host_kind=host_kind if w > 1 else None,
-                in_process_shards=in_process_shards if w > 1 else 0,
+                workers=count,
+                host_kind=host_kind if count > 1 else None,
+                in_process_shards=local if count > 1 else 0,
             )
-            build_s[w] = time.perf_counter() - t0
-            engage_hold(sims[w])
+            build_s[label] = time.perf_counter() - t0
+            engage_hold(sims[label])
         any_sim = next(iter(sims.values()))
         steps = max(1, int(round(seconds / any_sim.snapshot_period_s / rounds)))
         sim_s_round = steps * any_sim.snapshot_period_s
@@ -85,8 +97,8 @@ def run_workers_bench(
             listener = mp.Process(target=gcs_listener, args=(gcs_ports, ready, stop, out), daemon=True)
             listener.start()
             ready.wait(10)
-        times: dict[int, list[float]] = {w: [] for w in sims}
-        timings: dict[int, StepTiming] = {w: StepTiming() for w in sims}
+        times: dict[str, list[float]] = {w: [] for w in sims}
+        timings: dict[str, StepTiming] = {w: StepTiming() for w in sims}
         order = list(sims)
         gc.collect()
         for r in range(rounds):
@@ -102,7 +114,6 @@ def run_workers_bench(
             "rounds": rounds,
             "sim_seconds_per_round": sim_s_round,
             "load_average": [round(x, 2) for x in load],
-            "in_process_shards": in_process_shards,
             "cores": os.cpu_count(),
             "by_workers": {},
         }
@@ -119,8 +130,8 @@ def run_workers_bench(
             }
             if w != first:
                 ratios = [a / b for a, b in zip(times[first], times[w])]
-                entry[f"throughput_over_{first}_workers_round_median"] = statistics.median(ratios)
-            report["by_workers"][str(w)] = entry
+                entry[f"throughput_over_{first}_round_median"] = statistics.median(ratios)
+            report["by_workers"][w] = entry
         return report
     finally:
         if listener is not None:

@@ -52,6 +52,13 @@ def _add_hosting(parser: argparse.ArgumentParser) -> None:
         help="run the shards in N worker processes (auto: one per core; default 1: in this process)",
     )
     parser.add_argument(
+        "--in-process-shards",
+        type=int,
+        default=None,
+        metavar="K",
+        help="with --workers N: K of the N shards stay in this process, which steps them while the workers fly",
+    )
+    parser.add_argument(
         "--ray",
         metavar="ADDRESS|auto",
         default=None,
@@ -65,6 +72,8 @@ def _hosting(args) -> dict:
     workers = getattr(args, "workers", None)
     if workers is not None:
         out["workers"] = workers
+    if getattr(args, "in_process_shards", None) is not None:
+        out["in_process_shards"] = args.in_process_shards
     if getattr(args, "ray", None):
         import os
 
@@ -445,7 +454,7 @@ def _bench(args) -> int:
 
         report = run_workers_bench(
             args.vehicles,
-            [hosting.get("workers", 1)],
+            [f"{hosting.get('workers', 1)}:{hosting.get('in_process_shards', 0)}"],
             args.seconds,
             args.rounds,
             args.model,

@@ -75,6 +75,7 @@ class Runtime:
                     workers=settings.workers,
                     host_kind=settings.host_kind,
                     barrier_timeout_s=settings.barrier_timeout_s,
+                    in_process_shards=settings.in_process_shards,
                 ),
                 speed=speed,
             )

@@ -88,6 +88,8 @@ class Settings(BaseSettings):
     host_kind: str | None = Field(None, max_length=40)
     """The shard host kind by name (``sim/hosting.py``: ``worker``, ``ray``); default ``worker`` when
     ``workers`` > 1."""
+    in_process_shards: int = Field(0, ge=0, le=1024)
+    """Of the ``workers`` shards, this many stay in the server process (it steps them while the workers fly)."""
     barrier_timeout_s: float = Field(10.0, gt=0, le=3600)
     """How long a step waits for one shard before reporting it slow and dropping its nodes (lost)."""
 
