@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -153,3 +154,59 @@ def test_unknown_host_kind_is_a_clear_error():
     with pytest.raises(HostError, match="unknown shard host kind"):
         Simulation(make_scenario(), workers=2, host_kind="nope")
     assert host_factory("worker") is WorkerHost
+
+
+def test_the_referee_shows_lost_nodes_as_lost():
+    """A worker's nodes lost: the referee's labels say so, rank them first, and the scoreboard counts them out."""
+    import dataclasses
+
+    from imflysim.referee.labels import Priority, label_text, priorities
+    from imflysim.referee.overlays import scoreboard_html
+
+    scenario = make_scenario()
+    sim = Simulation(scenario)
+    snap = sim.latest
+    status = np.array(snap.status)
+    quad = next(n.index for n in snap.nodes if n.group == "quad")
+    status[quad] = NodeStatus.LOST
+    lost = dataclasses.replace(snap, status=status)
+    assert label_text(lost, quad).endswith(" (lost)") and "(lost)" not in label_text(snap, quad)
+    assert priorities(lost, None)[quad] == Priority.CRASHED
+    board = scoreboard_html(lost, scenario, ())
+    blue = board[board.index(">blue<") :]
+    assert blue.startswith(">blue</td><td style='padding:0 6px'>1</td><td style='padding:0 6px'>1</td>"), blue[:120]
+
+
+def test_imflysim_run_records_the_same_states_with_two_workers(tmp_path, capsys):
+    """``imflysim run --workers 2``: the recorded truth (sensors, EKF on) is the in-process run's, bit for bit."""
+    import pyarrow.parquet as pq
+    import yaml
+
+    from imflysim.cli import main
+    from scenario_factory import scenario_dict
+
+    path = tmp_path / "two.yaml"
+    path.write_text(yaml.safe_dump(scenario_dict()))
+    tables = {}
+    for workers in ("1", "2"):
+        root = tmp_path / f"rec{workers}"
+        args = ["run", str(path), "--duration", "3", "--record", str(root), "--quiet", "--workers", workers]
+        assert main(args) == 0, capsys.readouterr().err
+        (run_dir,) = root.iterdir()
+        tables[workers] = pq.read_table(run_dir / "truth.parquet")
+    assert tables["1"].num_rows == 4 * (3 * 30 + 1)  # four nodes, 30 snapshots a second
+    assert tables["1"].equals(tables["2"])
+
+
+def test_bad_workers_and_an_unknown_host_kind_are_clear_errors(tmp_path, capsys):
+    from imflysim.cli import main
+
+    scenario = str(Path(__file__).parents[1] / "scenarios" / "single-quadrotor.yaml")
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", scenario, "--duration", "1", "--workers", "0"])
+    assert exit_.value.code == 2 and "--workers must be 1 or more, not 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["run", scenario, "--duration", "1", "--workers", "many"])
+    assert "--workers takes a count or 'auto', not 'many'" in capsys.readouterr().err
+    assert main(["run", scenario, "--duration", "1", "--ray", "auto", "--no-record", "--quiet"]) == 2
+    assert "shard host kind 'ray' needs" in capsys.readouterr().err

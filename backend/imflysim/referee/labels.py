@@ -64,6 +64,8 @@ def label_text(snapshot: Snapshot, index: int) -> str:
         text += f" · {MODE_NAMES[int(table.mode[index])]}"
     if snapshot.status[index] == NodeStatus.CRASHED:
         text += " (crashed)"
+    elif snapshot.status[index] == NodeStatus.LOST:
+        text += " (lost)"  # its PX4 or its worker process is gone; frozen where it was last seen
     return text
 
 
@@ -82,7 +84,7 @@ def priorities(snapshot: Snapshot, selected: int | None) -> np.ndarray:
         if info.group not in seen:
             seen.add(info.group)
             out[info.index] = Priority.LEADER
-    out[np.asarray(snapshot.status) == NodeStatus.CRASHED] = Priority.CRASHED
+    out[np.asarray(snapshot.status) != NodeStatus.ACTIVE] = Priority.CRASHED  # crashed or lost
     if selected is not None and 0 <= selected < n:
         out[selected] = Priority.SELECTED
     return out
