@@ -15,6 +15,7 @@ for each ``--vehicles`` count, without telemetry.
 
     .venv/bin/python bench/workers.py --vehicles 14 100 200 300 400 --workers 1 2 2:1
     .venv/bin/python bench/workers.py --overhead --vehicles 1 14 100 300
+    .venv/bin/python bench/workers.py --kill 10 --vehicles 14
 """
 
 from __future__ import annotations
@@ -54,6 +55,40 @@ def overhead(vehicles: int, steps: int, rounds: int) -> dict:
         sim.close()
 
 
+def detection(vehicles: int, kills: int) -> dict:
+    """``kill -9`` a worker of an idle simulation ``kills`` times: SIGKILL sent → the fault reported (the host's
+    watcher thread, on the process sentinel), then a restart."""
+    import signal
+    import threading
+    import time
+
+    sim = Simulation(bench_scenario(vehicles, "imfly_quad"), workers=2)
+    seen = threading.Event()
+    at: list[float] = []
+    sim.on_fault = lambda fault: (at.append(time.perf_counter()), seen.set())
+    latencies_ms = []
+    try:
+        for _ in range(kills):
+            seen.clear()
+            at.clear()
+            t0 = time.perf_counter()
+            os.kill(sim.hosts[1].pid, signal.SIGKILL)
+            if not seen.wait(10.0):
+                raise RuntimeError("no fault reported within 10 s")
+            latencies_ms.append((at[0] - t0) * 1e3)
+            sim.restart_host(1)
+    finally:
+        sim.close()
+    return {
+        "vehicles": vehicles,
+        "kills": kills,
+        "detection_ms_median": statistics.median(latencies_ms),
+        "detection_ms_max": max(latencies_ms),
+        "detection_ms": sorted(round(x, 3) for x in latencies_ms),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--vehicles", type=int, nargs="+", default=[14, 100, 200, 300, 400])
@@ -67,9 +102,12 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=6)
     parser.add_argument("--no-telemetry", action="store_true")
     parser.add_argument("--overhead", action="store_true", help="the worker host's per-period overhead")
+    parser.add_argument("--kill", type=int, default=0, metavar="K", help="time K kill -9 detections instead")
     args = parser.parse_args()
     for n in args.vehicles:
-        if args.overhead:
+        if args.kill:
+            report = detection(n, args.kill)
+        elif args.overhead:
             report = overhead(n, steps=60, rounds=args.rounds)
         else:
             report = run_workers_bench(
