@@ -210,3 +210,16 @@ def test_bad_workers_and_an_unknown_host_kind_are_clear_errors(tmp_path, capsys)
     assert "--workers takes a count or 'auto', not 'many'" in capsys.readouterr().err
     assert main(["run", scenario, "--duration", "1", "--ray", "auto", "--no-record", "--quiet"]) == 2
     assert "shard host kind 'ray' needs" in capsys.readouterr().err
+
+
+def test_a_shard_the_worker_cannot_build_is_a_clear_error(tmp_path):
+    """The worker builds its shard from the specs; when it cannot, the host says why (the worker's traceback)."""
+    import dataclasses
+
+    from imflysim.sim.hosting import ShardSetup
+
+    spec = build_node_specs(make_scenario())[0]
+    broken = dataclasses.replace(spec, aircraft_dir=tmp_path / "no-aircraft-here")
+    message = r"shard 0: the worker could not build its shard: ModelError: unknown aircraft model 'imfly_fw'"
+    with pytest.raises(HostError, match=message):
+        WorkerHost(0, ShardSetup((broken,), 1 / 120)).sample()

@@ -24,7 +24,7 @@ actor host, adds its own with :func:`register_host_kind`):
   (multiprocessing, ``forkserver`` start method: never ``fork`` with threads alive)
   from its setup; typed frozen messages travel over a pipe (pickle protocol 5: numpy
   rows travel as arrays). Measured per-period overhead of the pipe round trip:
-  ``bench/workers.py --overhead`` (docs/benchmarks.md §8).
+  ``bench/workers.py --overhead`` (docs/benchmarks.md §13).
 
 Faults: a worker that dies (``kill -9``, a crash) is seen at once — the host's watcher
 thread blocks on the process sentinel, and the barrier waits on the pipe and the
@@ -303,9 +303,18 @@ class StepDone:
 
 @dataclass(frozen=True)
 class Failed:
-    """The worker could not build its shard or carry out a call (the traceback, as text)."""
+    """The worker could not build its shard or carry out a call: what went wrong, and the traceback."""
 
     error: str
+    """``Type: message`` of the exception."""
+    traceback: str = ""
+
+
+def _failed() -> Failed:
+    import sys
+
+    exc = sys.exc_info()[1]
+    return Failed(f"{type(exc).__name__}: {exc}", traceback.format_exc())
 
 
 def _send(conn: Connection, message: Any) -> None:
@@ -326,7 +335,7 @@ def worker_main(conn: Connection, setup: ShardSetup) -> None:
         shard = setup.build()
         _send(conn, Ready(os.getpid(), _hostname(), shard.sample()))
     except BaseException:
-        _send(conn, Failed(traceback.format_exc()))
+        _send(conn, _failed())
         return
     try:
         while True:
@@ -349,7 +358,7 @@ def worker_main(conn: Connection, setup: ShardSetup) -> None:
             except (BrokenPipeError, EOFError):
                 return
             except Exception:
-                _send(conn, Failed(traceback.format_exc()))
+                _send(conn, _failed())
     finally:
         shard.close()
 
@@ -390,10 +399,15 @@ class WorkerHost(ShardHost):
     def _await_ready(self) -> None:
         if self._ready:
             return
-        message = self._receive(WORKER_START_TIMEOUT_S, "starting")
+        try:
+            message = self._receive(WORKER_START_TIMEOUT_S, "starting")
+        except _Gone as gone:
+            self._stop_process()
+            raise HostError(f"shard {self.id}: the worker did not start: {gone.reason}") from None
         if isinstance(message, Failed):
             self._process.join(timeout=5)
-            raise HostError(f"shard {self.id}: the worker could not build its shard:\n{message.error}")
+            log.debug("shard %d: the worker's traceback:\n%s", self.id, message.traceback)
+            raise HostError(f"shard {self.id}: the worker could not build its shard: {message.error}")
         assert isinstance(message, Ready)
         self._pid, self._host, self._last = message.pid, message.host, message.sample
         self._ready = True
@@ -472,7 +486,8 @@ class WorkerHost(ShardHost):
                 self._stop_process()
             else:
                 if isinstance(message, Failed):
-                    raise HostError(f"shard {self.id}: {what} failed in the worker:\n{message.error}")
+                    log.error("shard %d: %s failed in the worker:\n%s", self.id, what, message.traceback)
+                    raise HostError(f"shard {self.id}: {what} failed in the worker: {message.error}")
                 assert isinstance(message, StepDone)
                 self.round_trip_s = time.perf_counter() - t0
                 if what == "a step":
