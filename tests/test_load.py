@@ -43,8 +43,9 @@ def wait_for(predicate, what: str, timeout_s: float = TIMEOUT_S):
 
 
 # -- REST: once per snapshot --------------------------------------------------------------------
-def _reference_summaries(snapshot) -> list[dict]:
-    """The node list built the way the route used to: a NodeSummary model per node, from node_state."""
+def _reference_summaries(snapshot, places: tuple[dict, ...] = ()) -> list[dict]:
+    """The node list built the way the route used to: a NodeSummary model per node, from node_state, with
+    ``places`` (where each node runs and answers: ``Runtime.node_places``, checked in tests/test_workers_api.py)."""
     out = []
     for info in snapshot.nodes:
         st = snapshot.node_state(info.index)
@@ -66,6 +67,7 @@ def _reference_summaries(snapshot) -> list[dict]:
                 state=CompactState(
                     vel_d_mps=st["vel_ned_mps"][2], **{k: st[k] for k in CompactState.model_fields if k != "vel_d_mps"}
                 ),
+                **(places[info.index] if info.index < len(places) else {}),
             ).model_dump(mode="json")
         )
     return out
@@ -80,9 +82,12 @@ def test_the_node_list_is_serialised_once_per_snapshot_and_is_the_models_json(ap
     assert views.builds == builds + 1, "five requests, one snapshot: one serialisation"
     assert len(set(bodies)) == 1
     listed = TypeAdapter(list[NodeSummary]).validate_json(bodies[0])  # the schema the OpenAPI promises
-    assert [n.model_dump(mode="json") for n in listed] == _reference_summaries(snapshot)
+    places = api_runtime.node_places(snapshot)
+    assert [p["shard"] for p in places] == [0] * len(snapshot.nodes)
+    assert [n.model_dump(mode="json") for n in listed] == _reference_summaries(snapshot, places)
     api_runtime.runner.run_until(1.5)
-    assert api_client.get("/api/nodes").json() == _reference_summaries(api_runtime.runner.latest)
+    latest = api_runtime.runner.latest
+    assert api_client.get("/api/nodes").json() == _reference_summaries(latest, api_runtime.node_places(latest))
     assert views.builds == builds + 2
 
 
