@@ -44,6 +44,33 @@ def resolve_workers(text: str | int) -> int:
     return count
 
 
+def free_port_offset(vehicles: int, start: int = TELEMETRY_PORT_OFFSET) -> int:
+    """The first port offset from ``start`` (steps of 1,000) whose MAVLink ports for ``vehicles`` nodes and
+    their GCS are all free now (other benchmarks may hold the default block)."""
+    import random
+    import socket
+
+    offsets = [start] + random.Random().sample(range(start + 1000, 40_000, 1000), 20)
+    for offset in offsets:
+        ports = set()
+        for i in range(vehicles):
+            p = node_ports(i, offset)
+            ports |= {p.gcs_local, p.offboard_local, p.offboard_remote, p.gcs_remote, p.console_local}
+        sockets = []
+        try:
+            for port in sorted(ports):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                sockets.append(s)
+                s.bind(("127.0.0.1", port))
+            return offset
+        except OSError:
+            continue
+        finally:
+            for s in sockets:
+                s.close()
+    raise RuntimeError(f"no free MAVLink port block for {vehicles} nodes")
+
+
 def variant(label: str | int) -> tuple[int, int]:
     """A compared setup: ``W`` (W shards, in W worker processes; 1: in this process) or ``W:K`` (W shards,
     the first K of them in this process, the coordinator's)."""
@@ -64,7 +91,7 @@ def run_workers_bench(
     rate_hz: float = 120.0,
     telemetry: bool = True,
     sensors: bool = False,
-    port_offset: int = TELEMETRY_PORT_OFFSET,
+    port_offset: int | None = None,
     aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR,
     host_kind: str | None = None,
 ) -> dict:
@@ -91,6 +118,7 @@ def run_workers_bench(
         steps = max(1, int(round(seconds / any_sim.snapshot_period_s / rounds)))
         sim_s_round = steps * any_sim.snapshot_period_s
         if telemetry:
+            port_offset = free_port_offset(vehicles) if port_offset is None else port_offset
             gcs_ports = sorted({node_ports(i, port_offset).gcs_remote for i in range(vehicles)})
             ready, stop = mp.Event(), mp.Event()
             out: mp.Queue = mp.Queue()
@@ -103,7 +131,7 @@ def run_workers_bench(
         gc.collect()
         for r in range(rounds):
             for w in order[r % len(order) :] + order[: r % len(order)]:
-                times[w].append(_timed_round(sims[w], steps, timings[w], telemetry, port_offset))
+                times[w].append(_timed_round(sims[w], steps, timings[w], telemetry, port_offset or 0))
         load = os.getloadavg()
         report: dict = {
             "vehicles": vehicles,
@@ -113,6 +141,7 @@ def run_workers_bench(
             "sensors": sensors,
             "rounds": rounds,
             "sim_seconds_per_round": sim_s_round,
+            "port_offset": port_offset,
             "load_average": [round(x, 2) for x in load],
             "cores": os.cpu_count(),
             "by_workers": {},

@@ -461,7 +461,7 @@ def _bench(args) -> int:
             args.rate,
             telemetry=args.telemetry,
             sensors=args.sensors,
-            port_offset=TELEMETRY_PORT_OFFSET if args.port_offset is None else args.port_offset,
+            port_offset=args.port_offset,
             host_kind=hosting.get("host_kind"),
         )
         print(json.dumps(report, indent=2))
