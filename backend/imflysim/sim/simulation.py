@@ -12,6 +12,13 @@ events). :meth:`Simulation.apply_pending` applies the waiting commands without
 stepping (a paused simulation answers at once); :meth:`Simulation.command` is the
 synchronous form for whoever steps the simulation itself (headless scripts, tests).
 Same scenario, seed and command schedule ⇒ the same trajectories, bit for bit.
+
+The shards run where their hosts run them (``sim/hosting.py``): in this process
+(default), in worker processes (``workers``), or wherever a registered host kind puts
+them; a step begins every host's step, then waits for each (the barrier), so the shards
+fly at the same time. A host that dies or misses the barrier is reported
+(:attr:`Simulation.faults`, :attr:`Simulation.on_fault`) and its nodes are LOST until
+:meth:`Simulation.restart_host`; the results do not depend on the hosts.
 """
 
 from __future__ import annotations
