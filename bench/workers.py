@@ -10,8 +10,10 @@ report per line on stdout.
 
 ``--overhead``: the per-period cost of the worker host itself — one shard in one worker
 process (``host_kind="worker"``, ``workers=1``), the step's round trip seen by the
-coordinator minus the shard's own step time inside the worker (pipe, pickling, wake-ups),
-for each ``--vehicles`` count, without telemetry.
+coordinator minus the shard's own step time inside the worker (pipe, pickling, wake-ups:
+wall time, which a loaded machine inflates with waiting for a core), and the CPU time the
+messages cost both sides (pickling, unpickling, the pipe's system calls: what it costs a
+quiet machine), for each ``--vehicles`` count, without telemetry.
 
     .venv/bin/python bench/workers.py --vehicles 14 100 200 300 400 --workers 1 2 2:1
     .venv/bin/python bench/workers.py --overhead --vehicles 1 14 100 300
@@ -47,7 +49,9 @@ def overhead(vehicles: int, steps: int, rounds: int) -> dict:
             "steps_per_round": steps,
             "transfer_ms_per_period_median": statistics.median(transfer),
             "transfer_ms_per_period_rounds": sorted(round(t, 3) for t in transfer),
+            "messages_cpu_ms_per_period_median": statistics.median(r["messages_cpu_ms"] for r in per_round),
             "shard_step_ms_median": statistics.median(r["stepping_ms"] for r in per_round),
+            "shard_cpu_ms_median": statistics.median(r["shards_cpu_ms"] for r in per_round),
             "assembly_ms_median": statistics.median(r["assembly_ms"] for r in per_round),
             "load_average": [round(x, 2) for x in os.getloadavg()],
         }

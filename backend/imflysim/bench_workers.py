@@ -192,6 +192,7 @@ def _timed_round(sim: Simulation, steps: int, into: StepTiming, telemetry: bool,
         into.shard_min_s += after.shard_min_s - before.shard_min_s
         into.assembly_s += after.assembly_s - before.assembly_s
         into.shard_cpu_s += after.shard_cpu_s - before.shard_cpu_s
+        into.messages_cpu_s += after.messages_cpu_s - before.messages_cpu_s
         return wall
     finally:
         if service is not None:

@@ -175,6 +175,8 @@ class ShardHost(abc.ABC):
         self.step_cost_s = 0.0
         self.step_cpu_s = 0.0
         """The CPU time of the last step (the shard's thread), where the host measures it."""
+        self.message_cpu_s = 0.0
+        """The host's CPU time for its messages of a step, on its side (a worker: unpickling, pickling)."""
         self.round_trip_s = 0.0
         self.on_fault: Callable[[HostFault], None] | None = None
         """Told of every fault (from the thread that saw it: the stepping thread or a watcher)."""
@@ -299,6 +301,9 @@ class StepDone:
     """The shard's own time for the step, in the worker (wall)."""
     cpu_s: float = 0.0
     """The CPU time the worker's thread spent on it (less than ``cost_s`` when the machine is loaded)."""
+    message_cpu_s: float = 0.0
+    """The worker's CPU time for the previous step's messages (the call read after it arrived, the sample
+    pickled and sent): what the pipe costs the worker."""
 
 
 @dataclass(frozen=True)
@@ -337,18 +342,23 @@ def worker_main(conn: Connection, setup: ShardSetup) -> None:
     except BaseException:
         _send(conn, _failed())
         return
+    message_cpu_s = 0.0
     try:
         while True:
             try:
                 call = _recv(conn)
             except EOFError:
                 return
+            c_in = time.thread_time()
             try:
                 match call:
                     case StepCall(frames=frames, requests=requests, extra=extra):
                         t0, c0 = time.perf_counter(), time.thread_time()
                         sample = shard.step(frames, requests, **extra)
-                        _send(conn, StepDone(sample, time.perf_counter() - t0, time.thread_time() - c0))
+                        c1 = time.thread_time()
+                        done = StepDone(sample, time.perf_counter() - t0, c1 - c0, message_cpu_s)
+                        _send(conn, done)
+                        message_cpu_s = (c0 - c_in) + (time.thread_time() - c1)
                     case SampleCall():
                         _send(conn, StepDone(shard.sample(), 0.0))
                     case CloseCall():
@@ -492,6 +502,7 @@ class WorkerHost(ShardHost):
                 self.round_trip_s = time.perf_counter() - t0
                 if what == "a step":
                     self.step_cost_s, self.step_cpu_s = message.cost_s, message.cpu_s
+                    self.message_cpu_s = message.message_cpu_s
                 self._last = message.sample
                 return message.sample
         self._last = lost_sample(self._last, self.lost_reason, requests, frame)

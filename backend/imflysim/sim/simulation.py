@@ -187,10 +187,21 @@ class StepTiming:
     """Building the snapshot from the samples (and applied commands' snapshots)."""
     shard_cpu_s: float = 0.0
     """The CPU time of every shard's step, summed (on a loaded machine, less than their wall time)."""
+    messages_cpu_s: float = 0.0
+    """The CPU time the hosts' messages cost: the coordinator's (sending, waiting aside, unpickling) and the
+    workers' (unpickling the call, pickling the sample; a step late). Load-proof, unlike ``transfer``."""
 
-    def add(self, wall_s: float, shard_max_s: float, shard_min_s: float, shard_cpu_s: float = 0.0) -> None:
+    def add(
+        self,
+        wall_s: float,
+        shard_max_s: float,
+        shard_min_s: float,
+        shard_cpu_s: float = 0.0,
+        messages_cpu_s: float = 0.0,
+    ) -> None:
         self.steps += 1
         self.shard_cpu_s += shard_cpu_s
+        self.messages_cpu_s += messages_cpu_s
         self.wall_s += wall_s
         self.shard_max_s += shard_max_s
         self.shard_min_s += shard_min_s
@@ -205,6 +216,7 @@ class StepTiming:
             "transfer_ms": 1e3 * (self.wall_s - self.shard_max_s) / n,
             "assembly_ms": 1e3 * self.assembly_s / n,
             "shards_cpu_ms": 1e3 * self.shard_cpu_s / n,
+            "messages_cpu_ms": 1e3 * self.messages_cpu_s / n,
         }
 
 
@@ -394,13 +406,21 @@ class Simulation:
 
     def _step_hosts(self, frames: int, parts: list[list[Request]], **extra) -> list[ShardSample]:
         """Every host begins its step, then the barrier: each one's sample, in host order."""
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         for host, part in zip(self.hosts, parts):
             host.begin_step(frames, part, **extra)
         samples = [host.end_step() for host in self.hosts]
         if frames:
-            costs = [h.step_cost_s for h in self.hosts]
-            self.timing.add(time.perf_counter() - t0, max(costs), min(costs), sum(h.step_cpu_s for h in self.hosts))
+            hosts = self.hosts
+            costs = [h.step_cost_s for h in hosts]
+            local_cpu = sum(h.step_cpu_s for h in hosts if isinstance(h, InProcessHost))
+            self.timing.add(
+                time.perf_counter() - t0,
+                max(costs),
+                min(costs),
+                sum(h.step_cpu_s for h in hosts),
+                time.thread_time() - c0 - local_cpu + sum(h.message_cpu_s for h in hosts),
+            )
         return samples
 
     def _publish(self, samples: list[ShardSample]) -> Snapshot:
