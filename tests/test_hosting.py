@@ -223,3 +223,18 @@ def test_a_shard_the_worker_cannot_build_is_a_clear_error(tmp_path):
     message = r"shard 0: the worker could not build its shard: ModelError: unknown aircraft model 'imfly_fw'"
     with pytest.raises(HostError, match=message):
         WorkerHost(0, ShardSetup((broken,), 1 / 120)).sample()
+
+
+def test_a_terrain_scenario_in_two_workers_is_the_in_process_run():
+    """The heightmap travels to the workers with the shard's setup; the nodes fly over it the same."""
+    from test_terrain import _terrain
+
+    scenario = make_scenario(environment={"terrain": _terrain()})
+    local, workers = Simulation(scenario), Simulation(scenario, workers=2)
+    try:
+        for _ in range(20):
+            a, b = local.step(), workers.step()
+        assert np.array_equal(a.states, b.states) and np.array_equal(a.status, b.status)
+    finally:
+        workers.close()
+        local.close()
