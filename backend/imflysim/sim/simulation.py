@@ -371,7 +371,14 @@ class Simulation:
         requests = self.commands.take()
         if not requests:
             return self.latest
-        return self._publish(self._step_hosts(0, self._split(requests)))
+        parts = self._split(requests)
+        asked = [k for k, part in enumerate(parts) if part]  # only the shards with commands (no frames flown)
+        for k in asked:
+            self.hosts[k].begin_step(0, parts[k])
+        samples = [_quiet(s) for s in self._samples]
+        for k in asked:
+            samples[k] = self.hosts[k].end_step()
+        return self._publish(samples)
 
     def add_listener(self, fn: Callable[[Snapshot], None]) -> None:
         """Call ``fn(snapshot)`` with every snapshot this simulation makes (a step, or commands applied),
