@@ -227,9 +227,10 @@ def test_a_shard_the_worker_cannot_build_is_a_clear_error(tmp_path):
 
 def test_a_terrain_scenario_in_two_workers_is_the_in_process_run():
     """The heightmap travels to the workers with the shard's setup; the nodes fly over it the same."""
-    from test_terrain import _terrain
-
-    scenario = make_scenario(environment={"terrain": _terrain()})
+    north, east = np.meshgrid(-300.0 + 20.0 * np.arange(41), -300.0 + 20.0 * np.arange(31), indexing="ij")
+    hill = (40.0 * np.exp(-((north - 100.0) ** 2 + east**2) / (2 * 80.0**2))).round(3).tolist()  # under the quads
+    terrain = {"grid": hill, "resolution_m": 20.0, "south_west": {"north_m": -300, "east_m": -300}}
+    scenario = make_scenario(environment={"terrain": terrain})
     local, workers = Simulation(scenario), Simulation(scenario, workers=2)
     try:
         for _ in range(20):
