@@ -18,7 +18,7 @@ import pytest
 from autopilot_helpers import node, wp
 from imflysim.autopilot import commands as C
 from imflysim.autopilot.interface import CommandResult, FlightMode, OffboardSetpoint, Result
-from imflysim.sim.boundary import COMMANDS, NodeEvent, Reply, Request, SetActuators
+from imflysim.sim.boundary import COMMANDS, NodeEvent, Reply, Request, SetActuators, SetRcChannels
 from imflysim.sim.runner import SimRunner
 from imflysim.sim.simulation import Simulation
 from scenario_factory import make_scenario
@@ -106,6 +106,7 @@ def test_every_command_and_what_answers_it_is_plain_picklable_data():
         C.ParamGet(4),
         C.MissionItems(),
         SetActuators((0.1, 0.2, 0.3, 0.4)),
+        SetRcChannels((1500, 1500, 1000, 1500)),
     ]
     assert {type(c) for c in examples} == set(COMMANDS)
     for c in examples:
