@@ -551,3 +551,52 @@ def test_the_referee_draws_the_replayed_moment(recorded_run, tmp_path):
     finally:
         referee.close()
         runtime.close()
+
+
+def test_the_referee_timeline_of_a_replay_spans_the_recording_and_drives_the_runner(recorded_run, tmp_path):
+    """Scrub, play, hold and speed on the referee's timeline are the runtime's seek/start/pause/speed:
+    the replay runner (what REST and the stream read) moves, and the view shows its moment."""
+    from imflysim.referee import RefereeService
+    from imflysim.referee.timeline import Playback
+
+    path, live = recorded_run
+    settings = Settings(scenarios_dir=tmp_path, referee_port=0, mavlink=False)
+    runtime = Runtime(settings, speed=1.0, replay=RecordedRun(path))
+    referee = RefereeService(runtime, port=free_port(), start_thread=False)
+    panel, timeline = referee.panel, referee.timeline
+    try:
+        referee.frame()
+        assert (panel.time_slider.min, panel.time_slider.max) == (0.0, pytest.approx(6.0))  # the whole recording
+        assert timeline.source.span_s() == runtime.replay.span_s() and not panel.live_button.visible
+        with TestClient(create_app(settings, runtime)) as client:
+            panel._scrub(4.0)  # what the slider's callback does
+            referee.frame()
+            assert client.get("/api/sim").json()["frame"] == live[120].frame == referee._shown.frame
+            assert referee._context().past is runtime.replay  # the trails come from the recording
+            assert timeline.state is Playback.PAUSED and client.get("/api/sim").json()["state"] == "ready"
+            timeline.set_speed(8.0)
+            assert client.get("/api/sim").json()["speed"] == 8.0
+            panel._refresh_timeline()
+            assert panel.timeline_speed.value == "8×"
+            timeline.play()
+            assert client.get("/api/sim").json()["state"] == "running"
+            wait_for(lambda: client.get("/api/sim").json()["time_s"] > 4.5, "the replay playing on from 4 s")
+            panel._scrub(1.0)  # a scrub while playing holds the replay there
+            status = client.get("/api/sim").json()
+            assert (status["state"], status["frame"]) == ("paused", live[30].frame)
+            timeline.play()
+            wait_for(lambda: client.get("/api/sim").json()["state"] == "paused", "the end of the recording")
+            assert client.get("/api/sim").json()["frame"] == live[-1].frame
+            timeline.play()  # at the end: plays again from the first snapshot
+            assert client.get("/api/sim").json()["state"] == "running"
+            timeline.pause()
+            assert client.get("/api/sim").json()["state"] == "paused"
+            client.post("/api/sim/seek", json={"time_s": 2.0})  # REST moves the referee's timeline too
+            referee.frame()
+            panel._refresh_timeline(force=True)
+            assert referee._shown.frame == live[60].frame and panel.time_slider.value == 2.0
+            panel._scrub(float("nan"))
+            assert "must be finite" in panel.message.content and referee._shown.frame == live[60].frame
+    finally:
+        referee.close()
+        runtime.close()

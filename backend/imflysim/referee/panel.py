@@ -12,7 +12,8 @@ Sections:
   wind, turbulence, start time, per-group model / count / SIL-HIL; Apply validates.
   *View* — camera presets (overview, top-down, follow node, chase node), vehicle
   size, node selection, the selected node's HUD (instruments and table).
-  *Timeline* — the moment shown: live, or the recent past (scrub, play, speed).
+  *Timeline* — the moment shown: live, or the recent past (scrub, play, speed); in a
+  replay, the whole recording, and its controls drive the replay (``timeline.ReplayTimeline``).
   *Layers* — one checkbox per layer.
   *Scoreboard* — per camp: nodes up and lost, and the swarm work's score.
   *Nodes* — the node status table (``status.py``).
@@ -38,7 +39,7 @@ from imflysim.referee.focus import Focus
 from imflysim.referee.hud import Hud
 from imflysim.referee.layers import LayerList
 from imflysim.referee.status import StatusTable
-from imflysim.referee.timeline import PLAYBACK_SPEEDS, Playback, Timeline
+from imflysim.referee.timeline import PLAYBACK_SPEEDS, Playback, ReplayTimeline, Timeline
 from imflysim.sim.snapshot import Snapshot
 
 if TYPE_CHECKING:
@@ -113,7 +114,7 @@ class RefereePanel:
         focus: Focus,
         status_table: StatusTable,
         hud: Hud,
-        timeline: Timeline,
+        timeline: Timeline | ReplayTimeline,
         set_vehicle_size,
         go_camera,
         frame_stats,
@@ -209,12 +210,23 @@ class RefereePanel:
                 "Live", color="red", icon=viser.Icon.BROADCAST, hint="Back to the live run"
             )
             self.timeline_speed = gui.add_dropdown("Playback speed", tuple(TIMELINE_SPEEDS), initial_value="1×")
-        self.play_button.on_click(lambda _: self._timeline_action(self._timeline.play))
+        if not timeline.live_available:  # a replay: the slider spans the recording; no live end
+            self.time_slider.hint = "Scrub the recording (the replay holds there; REST and the stream follow)"
+            self.play_button.hint = "Play the recording from the moment shown"
+            self.live_button.visible = False
+        self.play_button.on_click(lambda _: self._timeline_action(self._timeline.play, "play"))
         self.hold_button.on_click(
-            lambda _: self._timeline_action(lambda: self._timeline.pause(self._runtime.runner.latest))
+            lambda _: self._timeline_action(lambda: self._timeline.pause(self._runtime.runner.latest), "hold")
         )
-        self.live_button.on_click(lambda _: self._timeline_action(self._timeline.go_live))
-        self.timeline_speed.on_update(lambda _: self._timeline.set_speed(TIMELINE_SPEEDS[self.timeline_speed.value]))
+        self.live_button.on_click(lambda _: self._timeline_action(self._timeline.go_live, "live"))
+        self.timeline_speed.on_update(
+            _user(
+                lambda _: self._timeline_action(
+                    lambda: self._timeline.set_speed(TIMELINE_SPEEDS[self.timeline_speed.value]),
+                    f"playback speed {self.timeline_speed.value}",
+                )
+            )
+        )
 
         with gui.add_folder("Layers", order=4, expand_by_default=False):
             self.layer_boxes = {}
@@ -367,33 +379,33 @@ class RefereePanel:
         self._go_camera(preset)
 
     def _scrub(self, value: float) -> None:
-        self._timeline.scrub(float(value))
-        self._refresh_timeline(force=True)
+        self._timeline_action(lambda: self._timeline.scrub(float(value)), f"scrub to {float(value):g} s")
 
-    def _timeline_action(self, action) -> None:
-        action()
+    def _timeline_action(self, action, what: str = "timeline") -> None:
+        """A timeline control; in a replay it drives the runtime, so a refusal shows in the panel."""
+        try:
+            action()
+        except (IMFlySimError, ValueError) as exc:
+            self.message.content = f"<span style='color:#c00'>⚠ {what}: {exc}</span>"
         self._refresh_timeline(force=True)
+        if not self._timeline.live_available:
+            self._refresh_status()
 
     def _refresh_timeline(self, force: bool = False) -> None:
         latest = self._runtime.runner.latest
         span = self._timeline.source.span_s()
         state = self._timeline.state
-        behind = self._timeline.behind_live_s(latest)
-        if state is Playback.LIVE:
-            text = f"**LIVE** · t = {latest.time_s:.1f} s"
-        else:
-            speed = f" at {self._timeline.speed:g}×" if state is Playback.PLAYING else ""
-            text = (
-                f"**{state.value.upper()}**{speed} · t = {self._timeline.cursor_s:.1f} s · {behind:.1f} s behind live"
-            )
-        if span is not None:
-            text += f"  \nrecent past: {span[0]:.1f}–{span[1]:.1f} s"
+        text = self._timeline.status_text(latest)
         if text != self.timeline_md.content:
             self.timeline_md.content = text
+        speed_label = next((k for k, v in TIMELINE_SPEEDS.items() if v == self._timeline.speed), None)
+        if speed_label is not None and self.timeline_speed.value != speed_label:
+            with _muted():  # a replay's speed is the runner's: set from REST or the Simulation folder too
+                self.timeline_speed.value = speed_label
         if span is None:
             return
         lo, hi = float(span[0]), max(float(span[1]), float(span[0]) + 0.1)
-        shown = latest.time_s if state is Playback.LIVE else self._timeline.cursor_s
+        shown = self._timeline.shown_time_s(latest)
         with _muted():
             if self.time_slider.min != lo:
                 self.time_slider.min = lo

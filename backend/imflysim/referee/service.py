@@ -3,7 +3,8 @@
 :class:`RefereeService` owns a :class:`viser.ViserServer` and one thread that reads
 ``runtime.runner.latest`` at :attr:`rate_hz` (20 Hz), keeps it in the timeline's
 recent past (``timeline.py``) and draws the moment the timeline shows — live, or a
-scrubbed or replayed past; it never steps JSBSim and never touches nodes; control
+scrubbed or replayed past; in a replay the timeline is the replay runner's (the whole
+recording, driven through the runtime like the REST routes); it never steps JSBSim and never touches nodes; control
 goes through the Runtime (see ``panel.py``). Every frame it also advances the
 camera moves (``camera.py``), declutters each browser's labels (``labels.py``)
 and, with the automatic vehicle size, keeps far vehicles :data:`AUTO_MIN_PX` big
@@ -40,6 +41,7 @@ import viser
 
 from imflysim.errors import IMFlySimError
 from imflysim.physics.fdm import FIELD_INDEX
+from imflysim.recording.replay import ReplayRunner
 from imflysim.referee import camera as cam
 from imflysim.referee import ground
 from imflysim.referee.focus import Focus
@@ -51,7 +53,7 @@ from imflysim.referee.overlays import Overlays, scoreboard_html
 from imflysim.referee.panel import RefereePanel
 from imflysim.referee.scene import drawn_sizes_m, enu_positions, pick
 from imflysim.referee.status import StatusTable
-from imflysim.referee.timeline import RecentPast, Timeline
+from imflysim.referee.timeline import RecentPast, ReplayTimeline, Timeline
 from imflysim.sim.snapshot import Snapshot
 
 if TYPE_CHECKING:
@@ -151,8 +153,12 @@ class RefereeService:
         self.focus = Focus()
         self.director = cam.CameraDirector(self.server)
         self.past = RecentPast()
-        """The live run's recent past (the timeline's source until a replay source replaces it)."""
-        self.timeline = Timeline(self.past)
+        """The live run's recent past (the live timeline's source; unused in a replay)."""
+        runner = runtime.runner
+        self.timeline: Timeline | ReplayTimeline = (
+            ReplayTimeline(runtime, runner) if isinstance(runner, ReplayRunner) else Timeline(self.past)
+        )
+        """Which moment is shown: the live run or its recent past, or (a replay) the replay runner's moment."""
         self.status_table = StatusTable()
         self.hud = Hud()
         self.heightmap: ground.Heightmap | None = None
@@ -333,7 +339,8 @@ class RefereeService:
         latest = snapshot or self.runtime.runner.latest
         with self._lock:
             t0 = time.perf_counter()
-            self.past.record(latest)
+            if self.timeline.live_available:
+                self.past.record(latest)
             shown = self.timeline.current(latest)
             self._shown = shown
             rebuilt = shown.nodes is not self._nodes

@@ -12,6 +12,12 @@ the newest snapshot; **paused** holds a moment; **playing** moves through the pa
 at a speed (0.25×–8×) and returns to live when it catches up. ``scrub(t)`` pauses at
 ``t`` (clamped to what the source holds). The referee calls :meth:`Timeline.current`
 once per frame and draws what it returns.
+
+In a replay (``imflysim replay RUN_DIR``) the moment shown is the replay runner's:
+:class:`ReplayTimeline` has the same face, spans the whole recording (the recorded run is
+its source, so the trails come from it too) and turns scrub, play, hold and speed into the
+runtime's ``seek``/``start``/``resume``/``pause``/``set_speed`` — the calls the REST routes
+make — so the referee, REST and the stream always show the same moment.
 """
 
 from __future__ import annotations
@@ -22,11 +28,16 @@ import enum
 import math
 import threading
 import time
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from imflysim.autopilot.status import COLUMNS as STATUS_COLUMNS
 from imflysim.sim.node import NodeInfo
+from imflysim.sim.runner import RunState
 from imflysim.sim.snapshot import Snapshot
+
+if TYPE_CHECKING:
+    from imflysim.recording.replay import RecordedRun, ReplayRunner
+    from imflysim.runtime import Runtime
 
 DEFAULT_WINDOW_S = 120.0
 DEFAULT_BUDGET_BYTES = 128 * 1024 * 1024
@@ -137,6 +148,8 @@ class RecentPast:
 class Timeline:
     """Which snapshot the view shows (see module docstring); thread-safe."""
 
+    live_available = True
+
     def __init__(self, source: SnapshotSource, clock=time.monotonic):
         self.source = source
         self._clock = clock
@@ -208,3 +221,106 @@ class Timeline:
         """How far the shown moment lags the live run (0 when live)."""
         with self._lock:
             return 0.0 if self.state is Playback.LIVE else max(0.0, latest.time_s - self.cursor_s)
+
+    def shown_time_s(self, latest: Snapshot) -> float:
+        """The simulated time of the moment shown (the slider's position)."""
+        with self._lock:
+            return latest.time_s if self.state is Playback.LIVE else self.cursor_s
+
+    def status_text(self, latest: Snapshot) -> str:
+        """The panel's line about the moment shown (markdown)."""
+        span = self.source.span_s()
+        state = self.state
+        if state is Playback.LIVE:
+            text = f"**LIVE** · t = {latest.time_s:.1f} s"
+        else:
+            speed = f" at {self.speed:g}×" if state is Playback.PLAYING else ""
+            behind = self.behind_live_s(latest)
+            text = f"**{state.value.upper()}**{speed} · t = {self.cursor_s:.1f} s · {behind:.1f} s behind live"
+        if span is not None:
+            text += f"  \nrecent past: {span[0]:.1f}–{span[1]:.1f} s"
+        return text
+
+
+class ReplayTimeline:
+    """The timeline of a replay: the replay runner's moment, driven through the runtime (see module docstring).
+
+    Same face as :class:`Timeline`; never live (a recording has no live end). ``scrub``
+    seeks and holds there, ``play`` starts or resumes (from the first snapshot when at the
+    end), ``pause`` holds, ``set_speed`` sets the replay's speed. Errors are the runtime's
+    (:class:`~imflysim.errors.IMFlySimError`), raised to the caller; nothing changes then.
+    """
+
+    live_available = False
+
+    def __init__(self, runtime: Runtime, runner: ReplayRunner):
+        self.runtime = runtime
+        """The command path (the REST routes' too): every control goes through it."""
+        self.runner = runner
+        """The runtime's replay runner: what is shown, and its state (read only here)."""
+        self.source: RecordedRun = runner.recorded
+        """The whole recording: the slider's span and the trails' past."""
+
+    @property
+    def state(self) -> Playback:
+        return Playback.PLAYING if self.runner.state is RunState.RUNNING else Playback.PAUSED
+
+    @property
+    def cursor_s(self) -> float:
+        return self.runner.latest.time_s
+
+    @property
+    def speed(self) -> float | None:
+        return self.runner.speed
+
+    def scrub(self, time_s: float) -> None:
+        """Seek the replay to ``time_s`` (clamped to the recording) and hold it there."""
+        if not math.isfinite(time_s):
+            raise ValueError(f"timeline scrub time must be finite, got {time_s}")
+        first, last = self.source.span_s()
+        if self.runner.state is RunState.RUNNING:
+            self.runtime.pause()
+        self.runtime.seek(min(max(float(time_s), first), last))
+
+    def play(self) -> None:
+        state = self.runner.state
+        if state is RunState.RUNNING:
+            return
+        if state is RunState.READY:
+            self.runtime.start()
+            return
+        if self.runner.at_end:
+            self.runtime.seek(self.source.span_s()[0])
+        self.runtime.resume()
+
+    def pause(self, latest: Snapshot | None = None) -> None:
+        if self.runner.state is RunState.RUNNING:
+            self.runtime.pause()
+
+    def go_live(self) -> None:
+        """A recording has no live end: nothing to go back to."""
+
+    def set_speed(self, speed: float) -> None:
+        if not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"timeline speed must be a positive number, got {speed}")
+        self.runtime.set_speed(float(speed))
+
+    def current(self, latest: Snapshot) -> Snapshot:
+        """The replay runner publishes the moment shown: ``latest`` is it."""
+        return latest
+
+    def behind_live_s(self, latest: Snapshot) -> float:
+        return 0.0
+
+    def shown_time_s(self, latest: Snapshot) -> float:
+        return latest.time_s
+
+    def status_text(self, latest: Snapshot) -> str:
+        first, last = self.source.span_s()
+        speed = self.speed
+        rate = "max" if speed is None else f"{speed:g}×"
+        state = "PLAYING" if self.runner.state is RunState.RUNNING else self.runner.state.value.upper()
+        return (
+            f"**REPLAY · {state}** at {rate} · t = {latest.time_s:.1f} s  \n"
+            f"recording {self.source.path.name}: {first:.1f}–{last:.1f} s"
+        )
