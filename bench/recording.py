@@ -24,11 +24,16 @@ through a Recorder as the simulation would hand it over (for a loaded machine, w
 flying ten minutes of 100 vehicles takes most of an hour; the export's work is the same
 per row, and Parquet's pages, compressed one by one, are far shorter than one copy).
 
+``export-compare``: the same run folder exported by this tree and by another commit's code (``--baseline``: its
+``backend/`` folder), each export in a fresh process, alternating; the CPU ratio per repeat says what a change
+bought on a loaded machine.
+
 Every figure is printed with the machine's load average (a shared machine: compare
 within a run, not across runs). Usage:
   .venv/bin/python bench/recording.py cost [--vehicles 100] [--rounds 10] [--seconds 60]
   .venv/bin/python bench/recording.py tlog [--vehicles 100] [--rounds 6] [--seconds 8]
   .venv/bin/python bench/recording.py export [--vehicles 100] [--minutes 10] [--repeats 3] [--keep DIR] [--from-run DIR]
+  .venv/bin/python bench/recording.py export-compare RUN_DIR --baseline OLD/backend [--formats csv hdf5] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ import os
 import shutil
 import socket
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -317,9 +323,55 @@ def export_bench(
     }
 
 
+def export_once(run_dir: Path, fmt: str, out: Path) -> dict:
+    """One export of ``run_dir`` in ``fmt`` to ``out`` (replaced), timed: wall and process CPU seconds."""
+    shutil.rmtree(out, ignore_errors=True)
+    t0, c0 = time.perf_counter(), time.process_time()
+    export_run(run_dir, out, fmt, overwrite=True)
+    return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "bytes": folder_size(out)}
+
+
+def compare_export(run_dir: Path, baseline: Path, formats: list[str], repeats: int) -> dict:
+    """Each format exported by this tree's code and by ``baseline`` (another commit's ``backend/`` folder, e.g.
+    from ``git archive``), each in a fresh process, alternating within every repeat (the order rotating);
+    reported: per format the medians and the median of the per-repeat CPU ratios baseline / this."""
+    here = Path(__file__).resolve().parents[1] / "backend"
+    out_root = Path(tempfile.mkdtemp(prefix="imflysim-bench-export-cmp-"))
+    runs: dict[str, dict[str, list[dict]]] = {f: {"this": [], "baseline": []} for f in formats}
+    load0 = load()
+    try:
+        for r in range(repeats):
+            for fmt in formats:
+                order = [("this", here), ("baseline", baseline)]
+                for which, tree in order if r % 2 == 0 else order[::-1]:
+                    env = {**os.environ, "PYTHONPATH": str(tree)}
+                    cmd = [sys.executable, __file__, "export-once", str(run_dir), "--format", fmt]
+                    cmd += ["--out", str(out_root / f"{fmt}-{which}")]
+                    got = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+                    runs[fmt][which].append(json.loads(got.stdout))
+    finally:
+        shutil.rmtree(out_root, ignore_errors=True)
+    report: dict = {"what": "export-compare", "run": str(run_dir), "baseline": str(baseline), "repeats": repeats}
+    for fmt, by in runs.items():
+        report[fmt] = {
+            which: {m: quartiles([row[m] for row in rows]) for m in ("wall_s", "cpu_s")} | {"bytes": rows[-1]["bytes"]}
+            for which, rows in by.items()
+        }
+        ratios = [b["cpu_s"] / t["cpu_s"] for b, t in zip(by["baseline"], by["this"])]
+        report[fmt]["cpu_ratio_baseline_to_this"] = quartiles(ratios)
+    report["snapshots"] = read_manifest(run_dir).snapshots
+    report["load_before"], report["load_after"] = load0, load()
+    return report
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
-    p.add_argument("what", choices=["cost", "tlog", "export"])
+    p.add_argument("what", choices=["cost", "tlog", "export", "export-compare", "export-once"])
+    p.add_argument("run_dir", nargs="?", type=Path, help="export-compare, export-once: the run folder")
+    p.add_argument("--baseline", type=Path, help="export-compare: another commit's backend/ folder")
+    p.add_argument("--formats", nargs="+", default=["csv", "hdf5"], help="export-compare: the formats")
+    p.add_argument("--format", default="csv", help="export-once: the format")
+    p.add_argument("--out", type=Path, help="export-once: the output folder")
     p.add_argument("--vehicles", type=int, default=100)
     p.add_argument("--model", default="imfly_fw")
     p.add_argument("--rounds", type=int, default=None)
@@ -329,7 +381,14 @@ def main() -> None:
     p.add_argument("--keep", type=Path, help="export: record the run here (and reuse one found there)")
     p.add_argument("--from-run", type=Path, help="export: lay this recorded flight end to end instead of flying")
     args = p.parse_args()
-    if args.what == "cost":
+    if args.what == "export-once":
+        json.dump(export_once(args.run_dir, args.format, args.out), sys.stdout)
+        return
+    if args.what == "export-compare":
+        if args.run_dir is None or args.baseline is None:
+            p.error("export-compare needs RUN_DIR and --baseline BACKEND_DIR")
+        report = compare_export(args.run_dir, args.baseline, args.formats, args.repeats)
+    elif args.what == "cost":
         report = cost(args.vehicles, args.rounds or 10, args.seconds or 60.0, args.model)
     elif args.what == "tlog":
         report = tlog_cost(args.vehicles, args.rounds or 6, args.seconds or 8.0, args.model)

@@ -15,6 +15,7 @@ import textwrap
 
 import h5py
 import numpy as np
+import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
@@ -512,6 +513,46 @@ def test_export_round_trips_in_every_format_with_nodes_and_fields(recorded, tmp_
     with pytest.raises(ExportError, match="exists already"):
         export_run(path, tmp_path / "parquet", "parquet", nodes=["quad-*"], fields=["lat_deg"])
     assert not (tmp_path / "bad").exists()
+
+
+def test_csv_and_hdf5_exports_hold_exactly_what_the_parquet_export_holds(recorded, tmp_path):
+    """Every table, every column, every row: CSV read back with the Parquet export's types, and HDF5's datasets,
+    equal the Parquet export (doubles bit for bit, NaN as NaN, nulls as nulls, text with commas and quotes)."""
+    path, _ = recorded
+    tables = [p.stem for p in export_run(path, tmp_path / "parquet", "parquet")]
+    export_run(path, tmp_path / "csv", "csv")
+    (h5,) = export_run(path, tmp_path / "hdf5", "hdf5")
+    assert {"truth", "autopilot", "events", "snapshots"} <= set(tables)
+    with h5py.File(h5) as f:
+        assert sorted(f) == sorted(tables)
+        for table in tables:
+            want = pq.read_table(tmp_path / "parquet" / f"{table}.parquet")
+            options = pacsv.ConvertOptions(
+                column_types=want.schema, null_values=[""], strings_can_be_null=True, quoted_strings_can_be_null=False
+            )
+            from_csv = pacsv.read_csv(tmp_path / "csv" / f"{table}.csv", convert_options=options)
+            assert from_csv.column_names == want.column_names and sorted(f[table]) == sorted(want.column_names), table
+            assert f[table].attrs["rows"] == want.num_rows == from_csv.num_rows, table
+            for column in want.column_names:
+                expected = want.column(column)
+                read = from_csv.column(column)
+                if pa.types.is_floating(expected.type):  # NaN is not equal to itself: compare NaN-aware, nulls apart
+                    assert read.null_count == expected.null_count == 0, (table, column)
+                    a, b = read.to_numpy(), expected.to_numpy()
+                    assert np.array_equal(a, b, equal_nan=True) and (np.signbit(a) == np.signbit(b)).all()
+                else:
+                    assert read.equals(expected), (table, column)
+                got = f[table][column][()]
+                if pa.types.is_string(expected.type):
+                    text = [v if v is not None else "" for v in expected.to_pylist()]
+                    assert [v.decode() for v in got] == text, (table, column)
+                else:
+                    values = expected.to_numpy(zero_copy_only=False)
+                    assert got.dtype == values.dtype and np.array_equal(got, values, equal_nan=True), (table, column)
+        truth = pq.read_table(tmp_path / "parquet" / "truth.parquet")
+        assert truth.column("lat_deg").to_numpy().std() > 0  # a flight, not a constant
+        events = pq.read_table(tmp_path / "parquet" / "events.parquet").column("detail").to_pylist()
+        assert any(d and '"' in d for d in events)  # JSON text: its quotes went through the CSV quoting
 
 
 def test_ulog_export_is_read_by_pyulog_with_px4s_topics_and_the_recorded_values(recorded, tmp_path):

@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.csv as pacsv
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
@@ -119,14 +118,20 @@ class Plan:
         dataset, wanted = self._dataset(name)
         return dataset.count_rows(filter=wanted)
 
-    def batches(self, name: str):
-        """Record batches of table ``name``: the selected nodes' rows and the kept columns, ``node_id`` added."""
+    def adds_node_ids(self, name: str) -> bool:
+        """Whether the export adds ``node_id`` to table ``name`` (from ``node``; the events carry their own)."""
+        names = pq.read_schema(self.tables[name][0][0]).names
+        return "node" in names and "node_id" not in names
+
+    def batches(self, name: str, with_ids: bool = True):
+        """Record batches of table ``name``: the selected nodes' rows and the kept columns, ``node_id`` added
+        (``with_ids=False``: left out, for a writer that makes it itself)."""
         keep = self.tables[name][1]
         dataset, wanted_filter = self._dataset(name)
         has_node = "node" in dataset.schema.names
         columns = [c for c in keep if c != "node_id"]
         scanner = dataset.scanner(columns=columns, filter=wanted_filter, batch_size=BATCH_ROWS)
-        add_ids = has_node and "node_id" not in dataset.schema.names
+        add_ids = with_ids and has_node and "node_id" not in dataset.schema.names
         for batch in scanner.to_batches():
             if batch.num_rows == 0:
                 continue
@@ -197,71 +202,117 @@ def _advance(bar, got: int) -> None:
 
 
 def _write_table(plan: Plan, name: str, target: Path, fmt: ExportFormat, bar) -> None:
+    if fmt is ExportFormat.CSV:
+        _write_csv(plan, name, target, bar)
+        return
     tmp = target.with_name(target.name + ".tmp")
     writer = None
     meta = {b"imflysim": json.dumps(plan.manifest.to_json()).encode()}
     try:
         for batch, got in plan.batches(name):
             if writer is None:
-                if fmt is ExportFormat.PARQUET:
-                    writer = pq.ParquetWriter(tmp, batch.schema.with_metadata(meta), compression=segments.COMPRESSION)
-                else:
-                    writer = pacsv.CSVWriter(tmp, batch.schema)
-            writer.write_batch(batch if fmt is ExportFormat.CSV else batch.replace_schema_metadata(meta))
+                writer = pq.ParquetWriter(tmp, batch.schema.with_metadata(meta), compression=segments.COMPRESSION)
+            writer.write_batch(batch.replace_schema_metadata(meta))
             _advance(bar, got)
     finally:
         if writer is not None:
             writer.close()
-    if writer is None:  # no rows for these nodes: an empty file with the header still says what the table holds
-        files, keep = plan.tables[name]
-        schema = pq.read_schema(files[0])
-        empty = schema.empty_table().select([c for c in keep if c in schema.names]).replace_schema_metadata(meta)
-        if fmt is ExportFormat.PARQUET:
-            pq.write_table(empty, tmp)
-        else:
-            pacsv.write_csv(empty, tmp)
+    if writer is None:  # no rows for these nodes: an empty file with the schema still says what the table holds
+        pq.write_table(_empty(plan, name).replace_schema_metadata(meta), tmp)
     tmp.replace(target)
     if bar is not None:
         bar.set_postfix_str(target.name)
 
 
+def _empty(plan: Plan, name: str) -> pa.Table:
+    files, keep = plan.tables[name]
+    schema = pq.read_schema(files[0])
+    return schema.empty_table().select([c for c in keep if c in schema.names])
+
+
+def _polars(data: pa.RecordBatch | pa.Table):
+    """``data`` as a polars DataFrame (the columns' buffers are shared, not copied)."""
+    import polars as pl
+
+    frame = pl.from_arrow(data)
+    if not isinstance(frame, pl.DataFrame):  # a single column comes back as a Series
+        frame = frame.to_frame()
+    return frame
+
+
+def _write_csv(plan: Plan, name: str, target: Path, bar) -> None:
+    """Table ``name`` as CSV, a batch at a time, through polars' writer (doubles in their shortest text that reads
+    back exactly, at less than half the CPU of pyarrow's writer: docs/benchmarks.md §12). Quoting where
+    needed (RFC 4180); a null is an empty cell; a double always has a point or an exponent (``0.0``), so a reader
+    takes the column as doubles."""
+    tmp = target.with_name(target.name + ".tmp")
+    header = True
+    with open(tmp, "wb") as out:
+        for batch, got in plan.batches(name):
+            _polars(batch).write_csv(out, include_header=header, quote_style="necessary")
+            header = False
+            _advance(bar, got)
+        if header:  # no rows for these nodes: the header still says what the table holds
+            _polars(_empty(plan, name)).write_csv(out, include_header=True, quote_style="necessary")
+    tmp.replace(target)
+    if bar is not None:
+        bar.set_postfix_str(target.name)
+
+
+def _hdf5_values(array: pa.Array, text) -> tuple[np.ndarray, object]:
+    """A batch's column as what h5py writes (no per-row Python): numbers as they are, text as UTF-8 objects."""
+    if pa.types.is_string(array.type) or pa.types.is_large_string(array.type):
+        return pc.fill_null(array, "").to_numpy(zero_copy_only=False), text
+    values = array.to_numpy(zero_copy_only=False)
+    return values, values.dtype
+
+
 def _write_hdf5(plan: Plan, target: Path, bar) -> None:
+    """One group per table, one dataset per column, each created at the table's full length (chunked, gzip-1 with
+    shuffle) and filled a batch at a time. ``node_id`` is fixed-length UTF-8, built from the run's few ids by index
+    (a variable-length string per row costs HDF5 a heap object each); other text is variable-length UTF-8."""
     import h5py
 
     tmp = target.with_name(target.name + ".tmp")
+    text = h5py.string_dtype("utf-8")
+    encoded = [n.node_id.encode() for n in plan.manifest.nodes]
+    id_dtype = h5py.string_dtype("utf-8", max(1, max((len(e) for e in encoded), default=1)))
+    ids = np.array(encoded, dtype=id_dtype)
     with h5py.File(tmp, "w") as f:
         f.attrs["imflysim_manifest"] = json.dumps(plan.manifest.to_json())
         scenario = plan.run_dir / run.SCENARIO_FILE
         if scenario.is_file():
             f.attrs["scenario_yaml"] = scenario.read_text()
-        text = h5py.string_dtype("utf-8")
         for name in plan.tables:
             group = f.create_group(name)
+            total = plan.rows(name)
+            adds_ids = plan.adds_node_ids(name)
             datasets: dict[str, h5py.Dataset] = {}
             size = 0
-            for batch, got in plan.batches(name):
-                for column, array in zip(batch.schema.names, batch.columns):
-                    if pa.types.is_string(array.type) or pa.types.is_large_string(array.type):
-                        values = np.array([v if v is not None else "" for v in array.to_pylist()], dtype=object)
-                        dtype = text
+            for batch, got in plan.batches(name, with_ids=False):
+                names, arrays = list(batch.schema.names), list(batch.columns)
+                if adds_ids:  # node_id right after node, as the other formats have it
+                    at = names.index("node") + 1
+                    names.insert(at, "node_id")
+                    arrays.insert(at, None)
+                for column, array in zip(names, arrays):
+                    if array is None:
+                        values, dtype = ids[batch.column("node").to_numpy()], id_dtype
                     else:
-                        values = array.to_numpy(zero_copy_only=False)
-                        dtype = values.dtype
+                        values, dtype = _hdf5_values(array, text)
                     ds_ = datasets.get(column)
                     if ds_ is None:
                         ds_ = group.create_dataset(
                             column,
-                            shape=(0,),
-                            maxshape=(None,),
+                            shape=(total,),
                             dtype=dtype,
-                            chunks=(min(BATCH_ROWS, 64 * 1024),),
+                            chunks=(max(1, min(total, 64 * 1024)),),
                             compression="gzip",
                             compression_opts=1,
                             shuffle=True,
                         )
                         datasets[column] = ds_
-                    ds_.resize((size + len(values),))
-                    ds_[size : size + len(values)] = values
+                    ds_[size : size + got] = values
                 size += got
                 _advance(bar, got)
             group.attrs["rows"] = size
