@@ -27,19 +27,22 @@ without and with the referee (and a connected client) running — the referee's
 thread shares the GIL with the simulation thread.
 
 Run: ``.venv/bin/python bench/referee_frame.py [--frames 200] [--sizes 14 100 1000]``;
-prints JSON.
+prints JSON. ``--baseline OLD/backend [--rounds 2]`` measures this tree and another commit's code (a
+``git archive`` of it) in fresh processes, alternating, and reports both (frame wall and CPU, median and p95).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import socket
 import statistics
 import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import viser
 
@@ -242,6 +245,8 @@ def bench_size(n: int, frames: int, models: str = "stock", mavlink_offset: int =
         "update_ms_mean": round(statistics.fmean(wall), 3),
         "update_ms_p95": round(wall_sorted[int(0.95 * (len(wall) - 1))], 3),
         "update_cpu_ms_median": round(statistics.median(cpu), 3),
+        "update_cpu_ms_p95": round(sorted(cpu)[int(0.95 * (len(cpu) - 1))], 3),
+        "update_cpu_ms_max": round(max(cpu), 3),
         "process_cpu_ms_per_frame": round(process_cpu_ms, 3),
         "mavlink_cpu_ms_per_frame": None if mavlink_cpu_ms is None else round(mavlink_cpu_ms, 3),
         "bytes_per_frame": round((bytes1 - bytes0) / frames),
@@ -308,6 +313,35 @@ def rtf_impact(
     }
 
 
+def compare(baseline: Path, sizes: list[int], frames: int, models: list[str], rounds: int) -> dict:
+    """This tree against ``baseline`` (another commit's ``backend/``), each measurement in a fresh process with
+    the tree on PYTHONPATH, alternating (the order flips every round); the load average beside each."""
+    here = Path(__file__).resolve().parents[1] / "backend"
+    rows: dict[str, list[dict]] = {}
+    for r in range(rounds):
+        for m in models:
+            for n in sizes:
+                order = [("this", here), ("baseline", baseline)]
+                for which, tree in order if r % 2 == 0 else order[::-1]:
+                    cmd = [sys.executable, __file__, "--sizes", str(n), "--frames", str(frames), "--models", m]
+                    env = {**os.environ, "PYTHONPATH": str(tree)}
+                    got = subprocess.run(cmd + ["--rtf-sizes"], env=env, capture_output=True, text=True, check=True)
+                    (result,) = json.loads(got.stdout)["results"]
+                    result["load_1min"] = round(os.getloadavg()[0], 2)
+                    rows.setdefault(f"{m} {n} {which}", []).append(result)
+    keys = ("update_ms_median", "update_ms_p95", "update_cpu_ms_median", "update_cpu_ms_p95", "update_cpu_ms_max")
+    return {
+        "baseline": str(baseline),
+        "rounds": rounds,
+        "medians_over_rounds": {
+            name: {k: statistics.median(row[k] for row in got if row.get(k) is not None) for k in keys}
+            | {"load_1min": [row["load_1min"] for row in got]}
+            for name, got in rows.items()
+        },
+        "runs": rows,
+    }
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=200)
@@ -332,7 +366,17 @@ def main() -> None:
         default=[100],
         help="also measure the sim's achieved speed at 'max' with and without a referee",
     )
+    p.add_argument(
+        "--baseline",
+        type=Path,
+        help="compare with another commit's backend/ folder (git archive): each size in fresh processes, "
+        "this tree and the baseline alternating for --rounds rounds",
+    )
+    p.add_argument("--rounds", type=int, default=2, help="--baseline: rounds")
     args = p.parse_args()
+    if args.baseline is not None:
+        print(json.dumps(compare(args.baseline, args.sizes, args.frames, args.models, args.rounds), indent=2))
+        return
     results = [bench_size(n, args.frames, m, args.mavlink_offset) for m in args.models for n in args.sizes]
     rtf = [rtf_impact(n, speed=speed) for n in args.rtf_sizes for speed in (None, 1.0)]
     print(json.dumps({"rate_hz": RATE_HZ, "results": results, "rtf_at_max_speed": rtf}, indent=2))

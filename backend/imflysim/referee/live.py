@@ -25,6 +25,7 @@ from __future__ import annotations
 import collections
 import math
 import time
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -35,7 +36,7 @@ from imflysim.autopilot.arming import ArmCheck
 from imflysim.autopilot.commands import MissionItems
 from imflysim.autopilot.status import MODE_NAMES
 from imflysim.referee.hud import HudField
-from imflysim.referee.status import NOT_AVAILABLE, Column
+from imflysim.referee.status import NOT_AVAILABLE, Column, column
 from imflysim.sim.node import NodeInfo
 from imflysim.sim.snapshot import Snapshot
 
@@ -234,10 +235,10 @@ class NodeSources:
     # -- table columns and HUD fields ---------------------------------------------------------
     def columns(self) -> list[Column]:
         return [
-            Column("mavlink", "MAVLink", self._col_mavlink),
-            Column("gcs", "GCS", self._col_gcs),
-            Column("armed", "Ready/armed", self._col_armed),
-            Column("mode", "Mode", self._col_mode),
+            column("mavlink", "MAVLink", self._col_mavlink),
+            column("gcs", "GCS", self._col_gcs),
+            column("armed", "Ready/armed", self._col_armed),
+            column("mode", "Mode", self._col_mode),
         ]
 
     def hud_fields(self) -> list[HudField]:
@@ -248,13 +249,13 @@ class NodeSources:
             HudField("link", "Link", self._hud_link),
         ]
 
-    def _col_mavlink(self, snap: Snapshot) -> list[str]:
+    def _col_mavlink(self, snap: Snapshot, indices: Sequence[int]) -> list[str]:
         links = self.links()
         if links is None:
-            return ["off"] * len(snap.nodes)
+            return ["off"] * len(indices)
         service = self.mavlink
         out = []
-        for i in range(len(snap.nodes)):
+        for i in indices:
             if i < len(links) and links[i]["endpoint"]:
                 p = service.ports(i)
                 out.append(f"up {p.gcs_local}/{p.offboard_local}")
@@ -262,21 +263,19 @@ class NodeSources:
                 out.append(NONE)
         return out
 
-    def _col_gcs(self, snap: Snapshot) -> list[str]:
+    def _col_gcs(self, snap: Snapshot, indices: Sequence[int]) -> list[str]:
         links = self.links()
         if links is None:
-            return [NOT_AVAILABLE] * len(snap.nodes)
-        return [_peers(links[i]) if i < len(links) else NONE for i in range(len(snap.nodes))]
+            return [NOT_AVAILABLE] * len(indices)
+        return [_peers(links[i]) if i < len(links) else NONE for i in indices]
 
-    def _col_armed(self, snap: Snapshot) -> list[str]:
-        table = snap.autopilot
-        n = len(snap.nodes)
-        if table is None:
-            return [NONE] * n
-        return [self._armed_text(snap, i, short=True) for i in range(n)]
+    def _col_armed(self, snap: Snapshot, indices: Sequence[int]) -> list[str]:
+        if snap.autopilot is None:
+            return [NONE] * len(indices)
+        return [self._armed_text(snap, i, short=True) for i in indices]
 
-    def _col_mode(self, snap: Snapshot) -> list[str]:
-        return [mode_name(snap, i) or NONE for i in range(len(snap.nodes))]
+    def _col_mode(self, snap: Snapshot, indices: Sequence[int]) -> list[str]:
+        return [mode_name(snap, i) or NONE for i in indices]
 
     @staticmethod
     def _armed_text(snap: Snapshot, i: int, short: bool) -> str:

@@ -16,7 +16,7 @@ Sections:
   replay, the whole recording, and its controls drive the replay (``timeline.ReplayTimeline``).
   *Layers* — one checkbox per layer.
   *Scoreboard* — per camp: nodes up and lost, and the swarm work's score.
-  *Nodes* — the node status table (``status.py``).
+  *Nodes* — the node status table (``status.py``), a page of ``status.PAGE_ROWS`` rows at a time.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ import yaml
 from imflysim.errors import IMFlySimError, ScenarioError
 from imflysim.physics.models import available_models
 from imflysim.referee import scenario_edit as se
+from imflysim.referee import status as st
 from imflysim.referee.camera import CameraPreset
 from imflysim.referee.focus import Focus
 from imflysim.referee.hud import Hud
@@ -134,6 +135,9 @@ class RefereePanel:
         self.scoreboard = None
         """``(snapshot) -> html`` for the scoreboard (the service sets it)."""
         self._table_html = ""
+        self._page = 0
+        """The node table's page (``status.page_indices``)."""
+        self._page_labels: tuple[str, ...] = ()
         self._node_ids: list[str] = []
         self._base_name = CURRENT
         self._base_data: dict = {}
@@ -239,7 +243,12 @@ class RefereePanel:
             self.scoreboard_html = gui.add_html("")
 
         with gui.add_folder("Nodes", order=6):
+            self.table_page = gui.add_dropdown(
+                "Rows", (st.page_label(0, 0),), hint=f"The table shows {st.PAGE_ROWS} nodes at a time"
+            )
+            self.table_page.visible = False
             self.table_html = gui.add_html("")
+        self.table_page.on_update(_user(lambda _: self._show_page(self.table_page.value)))
 
         self._revert()
 
@@ -422,8 +431,21 @@ class RefereePanel:
         with _muted():
             self.node.options = (NO_NODE, *self._node_ids)
             self.node.value = self._node_ids[selected] if selected is not None else NO_NODE
+        self._page_labels = tuple(
+            st.page_label(k, len(self._node_ids)) for k in range(st.page_count(len(self._node_ids)))
+        )
+        self._page = 0
+        with _muted():
+            self.table_page.options = self._page_labels
+            self.table_page.value = self._page_labels[0]
+            self.table_page.visible = len(self._node_ids) > st.PAGE_ROWS
         if self._base_name == CURRENT:
             self._revert()
+
+    def _show_page(self, label: str) -> None:
+        if label in self._page_labels:
+            self._page = self._page_labels.index(label)
+            self.refresh(self._runtime.runner.latest, force=True)
 
     # -- periodic refresh (from the referee thread) -------------------------------------
     def refresh(self, snapshot: Snapshot, force: bool = False) -> None:
@@ -448,7 +470,7 @@ class RefereePanel:
         if force or now - self._last["table"] >= 1.0:
             self._last["table"] = now
             colors = {c.name: c.color for c in self._runtime.scenario.camps}
-            table = self._table.html(snapshot, colors)
+            table = self._table.html(snapshot, colors, st.page_indices(self._page, len(snapshot.nodes)))
             if table != self._table_html:
                 self._table_html = table
                 self.table_html.content = table

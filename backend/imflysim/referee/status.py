@@ -2,8 +2,11 @@
 
 The paper's referee watches every node come up during initialisation. Columns are
 providers — ``values(snapshot) -> one string per node`` — replaced by key with
-``table.set_column(...)``. The defaults here know only the snapshot; the service
-installs MAVLink, GCS, Ready/armed and Mode from ``live.NodeSources`` (the MAVLink
+``table.set_column(...)``. The panel shows a **page** of at most :data:`PAGE_ROWS` rows
+(a 1,000-row table rebuilt every second was the referee's slowest frame): a column
+that can give only some nodes' values (``values_at(snapshot, indices)``) is asked for
+the page's; one that cannot gives all and the page is cut from them. The defaults here
+know only the snapshot; the service installs MAVLink, GCS, Ready/armed and Mode from ``live.NodeSources`` (the MAVLink
 service's link state and the autopilots). The referee reads those through the
 provider; it never asks a node.
 """
@@ -11,15 +14,18 @@ provider; it never asks a node.
 from __future__ import annotations
 
 import html
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from imflysim.sim.node import NodeStatus
 from imflysim.sim.snapshot import Snapshot
 
 NOT_AVAILABLE = "n/a"
+PAGE_ROWS = 50
+"""Rows the panel's node table shows at a time (the Nodes folder pages through the rest)."""
 
 ValuesFn = Callable[[Snapshot], list[str]]
+ValuesAtFn = Callable[[Snapshot, Sequence[int]], list[str]]
 
 
 @dataclass(frozen=True)
@@ -27,29 +33,40 @@ class Column:
     key: str
     title: str
     values: ValuesFn
+    values_at: ValuesAtFn | None = None
+    """The values of some nodes only, in the order given (None: the table cuts them from ``values``)."""
 
 
-def _static(attr: str, transform=str) -> ValuesFn:
-    return lambda snap: [transform(getattr(info, attr)) for info in snap.nodes]
+def _static_at(attr: str, transform=str) -> ValuesAtFn:
+    return lambda snap, indices: [transform(getattr(snap.nodes[i], attr)) for i in indices]
+
+
+def _all(values_at: ValuesAtFn) -> ValuesFn:
+    return lambda snap: values_at(snap, range(len(snap.nodes)))
 
 
 def not_available(snap: Snapshot) -> list[str]:
     return [NOT_AVAILABLE] * len(snap.nodes)
 
 
-def _state(snap: Snapshot) -> list[str]:
-    return [NodeStatus(int(s)).name.lower() for s in snap.status]
+def _state_at(snap: Snapshot, indices: Sequence[int]) -> list[str]:
+    return [NodeStatus(int(snap.status[i])).name.lower() for i in indices]
+
+
+def column(key: str, title: str, values_at: ValuesAtFn) -> Column:
+    """A column from a provider of some nodes' values (``values`` gives every node's)."""
+    return Column(key, title, _all(values_at), values_at)
 
 
 def default_columns() -> list[Column]:
     """Node, model, camp, SIL/HIL, state; MAVLink endpoint, GCS, ready/armed are n/a
     here — ``RefereeService`` replaces them with ``live.NodeSources.columns()``."""
     return [
-        Column("node", "Node", _static("node_id")),
-        Column("model", "Model", _static("model")),
-        Column("camp", "Camp", _static("camp")),
-        Column("link", "SIL/HIL", _static("link", str.upper)),
-        Column("state", "State", _state),
+        column("node", "Node", _static_at("node_id")),
+        column("model", "Model", _static_at("model")),
+        column("camp", "Camp", _static_at("camp")),
+        column("link", "SIL/HIL", _static_at("link", str.upper)),
+        column("state", "State", _state_at),
         Column("mavlink", "MAVLink", not_available),
         Column("gcs", "GCS", not_available),
         Column("armed", "Ready/armed", not_available),
@@ -73,21 +90,32 @@ class StatusTable:
         self._columns[column.key] = column
         self._row_html.clear()
 
-    def rows(self, snapshot: Snapshot) -> list[list[str]]:
+    def rows(self, snapshot: Snapshot, indices: Sequence[int] | None = None) -> list[list[str]]:
+        """The rows of the nodes ``indices`` (default: every node), in that order."""
+        wanted = range(len(snapshot.nodes)) if indices is None else indices
         cols = []
         for c in self.columns:
             try:
-                values = c.values(snapshot)
+                if indices is None:
+                    values = c.values(snapshot)
+                elif c.values_at is not None:
+                    values = c.values_at(snapshot, wanted)
+                else:
+                    every = c.values(snapshot)
+                    values = [every[i] for i in wanted]
             except Exception:  # a failing provider shows as such, the table stays up
-                values = ["error"] * len(snapshot.nodes)
+                values = ["error"] * len(wanted)
             cols.append(values)
         return [list(r) for r in zip(*cols)] if cols else []
 
-    def html(self, snapshot: Snapshot, colors: dict[str, str] | None = None) -> str:
-        """A compact, scrollable HTML table (viser's GUI has no table widget)."""
+    def html(
+        self, snapshot: Snapshot, colors: dict[str, str] | None = None, indices: Sequence[int] | None = None
+    ) -> str:
+        """A compact, scrollable HTML table (viser's GUI has no table widget) of the nodes ``indices``
+        (default: every node)."""
         head = "".join(f"<th style='text-align:left;padding:0 6px'>{html.escape(c.title)}</th>" for c in self.columns)
         camp_col = next((k for k, c in enumerate(self.columns) if c.key == "camp"), None)
-        rows = self.rows(snapshot)
+        rows = self.rows(snapshot, indices)
         if len(self._row_html) > 4 * len(rows) + 64:  # bounded: forget rows no longer shown
             self._row_html.clear()
         body = []
@@ -115,3 +143,19 @@ class StatusTable:
                 style += ";color:#c00;font-weight:600"
             cells.append(f"<td style='{style}'>{html.escape(v)}</td>")
         return "<tr>" + "".join(cells) + "</tr>"
+
+
+def page_label(page: int, node_count: int, page_rows: int = PAGE_ROWS) -> str:
+    """The pager's name for page ``page`` (0-based): ``"51–100 of 1000"``."""
+    first = page * page_rows
+    return f"{first + 1}–{min(node_count, first + page_rows)} of {node_count}"
+
+
+def page_count(node_count: int, page_rows: int = PAGE_ROWS) -> int:
+    return max(1, -(-node_count // page_rows))
+
+
+def page_indices(page: int, node_count: int, page_rows: int = PAGE_ROWS) -> range:
+    """The node indices page ``page`` shows (clamped to the pages there are)."""
+    page = min(max(0, page), page_count(node_count, page_rows) - 1)
+    return range(page * page_rows, min(node_count, (page + 1) * page_rows))
