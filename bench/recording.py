@@ -91,7 +91,9 @@ def load() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
 
-def quartiles(values: list[float]) -> dict:
+def quartiles(values: list[float]) -> dict | None:
+    if not values:  # e.g. export --repeats 0: the run is only recorded (and kept)
+        return None
     q = statistics.quantiles(values, n=4) if len(values) >= 2 else [values[0]] * 3
     return {"median": statistics.median(values), "q1": q[0], "q3": q[2]}
 

@@ -58,6 +58,8 @@ def test_the_node_table_shows_a_page_of_rows_and_pages_through_the_rest(referee)
     assert _shown_nodes(panel) == ids[st.PAGE_ROWS :]
     panel.table_page.value = panel.table_page.options[0]
     assert _shown_nodes(panel) == ids[: st.PAGE_ROWS]
+    panel.node.value = ids[-1]  # selecting a node turns the table to its page
+    assert panel.table_page.value == panel.table_page.options[1] and ids[-1] in _shown_nodes(panel)
 
 
 def test_a_column_is_asked_for_the_page_only_when_it_can_be(referee):

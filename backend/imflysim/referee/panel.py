@@ -377,6 +377,10 @@ class RefereePanel:
     def _select(self, value: str) -> None:
         index = self._node_ids.index(value) if value in self._node_ids else None
         self._focus.select(index)
+        if index is not None and index // st.PAGE_ROWS < len(self._page_labels):  # the node table shows its row
+            self._page = index // st.PAGE_ROWS
+            with _muted():
+                self.table_page.value = self._page_labels[self._page]
         self.refresh(self._runtime.runner.latest, force=True)
 
     def _camera(self, value: str) -> None:
