@@ -326,8 +326,10 @@ def compare(baseline: Path, sizes: list[int], frames: int, models: list[str], ro
                     cmd = [sys.executable, __file__, "--sizes", str(n), "--frames", str(frames), "--models", m]
                     env = {**os.environ, "PYTHONPATH": str(tree)}
                     got = subprocess.run(cmd + ["--rtf-sizes"], env=env, capture_output=True, text=True, check=True)
-                    (result,) = json.loads(got.stdout)["results"]
+                    report = got.stdout[got.stdout.index('{\n  "rate_hz"') :]  # viser and JSBSim print too
+                    (result,) = json.loads(report)["results"]
                     result["load_1min"] = round(os.getloadavg()[0], 2)
+                    print(which, json.dumps(result), file=sys.stderr, flush=True)  # as it comes: a long run
                     rows.setdefault(f"{m} {n} {which}", []).append(result)
     keys = ("update_ms_median", "update_ms_p95", "update_cpu_ms_median", "update_cpu_ms_p95", "update_cpu_ms_max")
     return {
