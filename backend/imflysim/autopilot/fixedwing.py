@@ -703,6 +703,8 @@ class FixedWingAutopilot(Autopilot):
     def _check_offboard(self, sp: OffboardSetpoint | None) -> str:
         if sp is None:
             return "no offboard setpoint"
+        if sp.guidance is not None:
+            return ""
         if sp.body_rates_radps is not None and sp.attitude_wxyz is None:
             return "fixed wing offboard does not take body rates (send an attitude, position or velocity)"
         if (
@@ -716,6 +718,15 @@ class FixedWingAutopilot(Autopilot):
 
     def _apply_offboard(self, sp: OffboardSetpoint) -> str:
         self.phase = Phase.OFFBOARD
+        if sp.guidance is not None:  # ours (no PX4 counterpart): a path along the course, TECS on speed and height
+            guide = sp.guidance
+            c = guide.course_rad
+            here = self.pos()
+            ahead = here + np.array([math.cos(c), math.sin(c), 0.0]) * 5000.0
+            self._path(here, ahead, guide.down_m)
+            self.cruise_override = guide.airspeed_mps
+            self._apply_cruise()
+            return ""
         if sp.attitude_wxyz is not None:
             w, x, y, z = sp.attitude_wxyz
             self.group.set_attitude(

@@ -157,11 +157,24 @@ class ParamInfo:
 
 
 @dataclass(frozen=True)
+class FixedWingGuidance:
+    """A fixed wing's outer-loop targets: airspeed, course over ground and altitude (``down_m`` about the
+    scenario origin: the swarm's common frame, which is the autopilots' group frame). IMFlySim's own, with no MAVLink counterpart (PX4's fixed-wing offboard takes positions,
+    velocities and attitudes only): the onboard slot's ``GuidanceSetpoint`` reaches the controller this way
+    (docs/swarm.md)."""
+
+    airspeed_mps: float
+    course_rad: float
+    down_m: float
+
+
+@dataclass(frozen=True)
 class OffboardSetpoint:
     """An offboard setpoint; unset fields are ``None`` (MAVLink type_mask semantics).
 
     Local positions are NED in the node's local frame (:attr:`AutopilotStatus.local_origin`),
-    velocities NED; global positions carry lat/lon/alt_amsl.
+    velocities NED; global positions carry lat/lon/alt_amsl. ``guidance`` (fixed wing only) comes from the
+    onboard slot, never from MAVLink.
     """
 
     position_ned_m: tuple[float, float, float] | None = None
@@ -172,6 +185,7 @@ class OffboardSetpoint:
     attitude_wxyz: tuple[float, float, float, float] | None = None
     body_rates_radps: tuple[float, float, float] | None = None
     thrust: float | None = None  # 0..1
+    guidance: FixedWingGuidance | None = None
 
 
 @dataclass(frozen=True)

@@ -602,6 +602,8 @@ class MulticopterAutopilot(Autopilot):
     def _check_offboard(self, sp: OffboardSetpoint | None) -> str:
         if sp is None:
             return "no offboard setpoint"
+        if sp.guidance is not None:
+            return "a multicopter takes no fixed-wing guidance (send a position, velocity or attitude)"
         if (
             sp.position_ned_m is None
             and sp.velocity_ned_mps is None

@@ -410,6 +410,7 @@ class Autopilot:
         spawned in the air is armed already: its requested mode is engaged."""
         if self.armed:
             if self.group.passive[self.k] and self.mode is not FlightMode.MANUAL:
+                self.group.set_passive(self.k, False)  # the controllers engage (Offboard sets no mode to do it)
                 self._on_armed()
             return
         result = self.arm()

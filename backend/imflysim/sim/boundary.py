@@ -33,6 +33,7 @@ from typing import Any
 
 from imflysim.autopilot.commands import AUTOPILOT_COMMANDS, UNACKNOWLEDGED
 from imflysim.autopilot.interface import Event
+from imflysim.sim.onboard import ONBOARD_BOUNDARY_COMMANDS
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +46,16 @@ class SetActuators:
     values: tuple[float, ...]
 
 
-NODE_COMMANDS = (SetActuators,)
+@dataclass(frozen=True)
+class Freeze:
+    """Freeze a node where it is (no longer stepped; status ``OUT``): an engagement's ``on_hit: remove``.
+    Result: ``None``."""
+
+    reason: str
+
+
+NODE_COMMANDS = (SetActuators, Freeze, *ONBOARD_BOUNDARY_COMMANDS)
+"""Commands to the node itself (its actuators; its onboard computer: ``sim/onboard.py``)."""
 COMMANDS = AUTOPILOT_COMMANDS + NODE_COMMANDS
 """Every command type a shard applies."""
 

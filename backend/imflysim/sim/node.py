@@ -22,6 +22,7 @@ from imflysim.physics.fdm import STATE_SCALE, InitialState, JSBSimFDM
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
 from imflysim.px4sim.lockstep import Px4NodeSetup
 from imflysim.schema.sensors import SensorsSpec
+from imflysim.swarm.setup import OnboardSetup
 
 
 class NodeStatus(enum.IntEnum):
@@ -29,6 +30,8 @@ class NodeStatus(enum.IntEnum):
     CRASHED = 1
     LOST = 2
     """Its PX4 stopped answering (lockstep timeout) or disconnected; frozen like a crashed node."""
+    OUT = 3
+    """Taken out by an engagement (``on_hit: remove``) and frozen; the referee removes it from the scene."""
 
 
 @dataclass(frozen=True)
@@ -64,6 +67,8 @@ class NodeSpec:
     """What the autopilot flies on (``truth``: ground truth; the EKF needs ``sensors``)."""
     px4: Px4NodeSetup | None = None
     """Fly with real PX4 through its simulator interface (``autopilot`` is then False)."""
+    onboard: OnboardSetup | None = None
+    """The node's onboard algorithm (``swarm/setup.py``; run in its shard by ``sim/onboard.py``)."""
 
 
 class Node:

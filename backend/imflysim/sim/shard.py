@@ -28,6 +28,7 @@ exchanges sensor data and actuator controls with every PX4 before the next frame
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections.abc import Sequence
@@ -45,8 +46,9 @@ from imflysim.frames import LocalFrame
 from imflysim.physics.fdm import AIR_FIELDS, FIELD_INDEX, IMU_WIDTH, STATE_FIELDS, STATE_SCALE
 from imflysim.physics.terrain import Heightmap
 from imflysim.px4sim.lockstep import Px4Node, Px4Nodes
-from imflysim.sim.boundary import NodeEvent, Reply, Request, SetActuators
+from imflysim.sim.boundary import Freeze, NodeEvent, Reply, Request, SetActuators
 from imflysim.sim.node import Node, NodeSpec, NodeStatus
+from imflysim.sim.onboard import ONBOARD_BOUNDARY_COMMANDS, OnboardStatus, ShardOnboard
 from imflysim.sim.sensing import SensorContext, SensorSample, ShardSensors
 
 log = logging.getLogger(__name__)
@@ -76,6 +78,12 @@ class ShardSample:
     """The sensor models' latest samples (group rows are shard rows), when the shard has sensors."""
     estimates: EstimateTable | None = None
     """The autopilots' estimates (same order as ``indices``)."""
+    outbox: tuple = ()
+    """Data-link messages (``OutgoingMessage``) the onboard algorithms sent at this boundary."""
+    onboard_events: tuple = ()
+    """(node index, ``OnboardFault`` / ``OnboardNotice`` / ``OnboardRestarted``) of this boundary."""
+    onboard: tuple[OnboardStatus, ...] = ()
+    """Each onboard runner's state and statistics."""
 
 
 class Shard:
@@ -140,6 +148,10 @@ class Shard:
         self._sensor_sample: SensorSample | None = None
         if self.sensors is not None:
             self._sensor_sample = self.sensors.sample(0.0, self._states, self._read_air(), np.zeros((0, 0, 6)), [])
+        self.onboard: ShardOnboard | None = None
+        """The nodes' onboard algorithms (``sim/onboard.py``), when any node runs one."""
+        if any(s.onboard is not None for s in specs):
+            self.onboard = ShardOnboard(specs, origin or (specs[0].initial.lat_deg, specs[0].initial.lon_deg, 0.0))
         if members:
             ref = origin or (specs[0].initial.lat_deg, specs[0].initial.lon_deg, 0.0)
             self.fleet = Fleet(members, len(self.nodes), ref, outer_period_s or 4 * dt_s, terrain)
@@ -175,9 +187,13 @@ class Shard:
         self._air = air
         return air
 
-    def step(self, frames: int, requests: Sequence[Request] = ()) -> ShardSample:
+    def step(
+        self, frames: int, requests: Sequence[Request] = (), inbox=None, detections: dict | None = None
+    ) -> ShardSample:
         """Apply the boundary's ``requests`` (in order), advance every active node ``frames``
         physics steps, then sample. ``frames`` 0: apply and sample only (a paused simulation).
+        After the frames the onboard algorithms that are due step (``sim/onboard.py``) with ``inbox``
+        (data-link deliveries to the shard's nodes) and ``detections`` (node index → its detections).
 
         Frames sweep the nodes backwards and forwards in turn, ending forwards: the node
         stepped last is stepped first in the next frame, while its memory is still in
@@ -193,7 +209,7 @@ class Shard:
         if pending is not None:
             self._apply_environment(pending)
         if self.px4 is not None:
-            return self._step_with_px4(frames, replies)
+            return self._step_onboard(self._step_with_px4(frames, replies), inbox, detections)
         forward, backward = self._runs, self._runs_backward
         imu: list[list[float]] | None = None
         if self._reads_imu:
@@ -215,7 +231,26 @@ class Shard:
         if self.sensors is not None:
             self._pending_sensors = (t0, frames, imu, self._active)
         self.frame += frames
-        return self.sample(outer_dt_s=frames * self.dt_s, raw=raw, replies=replies)
+        return self._step_onboard(self.sample(outer_dt_s=frames * self.dt_s, raw=raw, replies=replies), inbox, detections)
+
+    def _step_onboard(self, sample: ShardSample, inbox, detections) -> ShardSample:
+        """Step the due onboard algorithms on ``sample``; apply their commands now; add their messages and events."""
+        onboard = self.onboard
+        if onboard is None:
+            return sample
+        out = onboard.step(
+            self.time_s, self._states, sample.estimates, sample.autopilot, self._sensor_sample, inbox, detections
+        )
+        for row, command in out.commands:
+            if self.fleet is None or self.nodes[row].status is not NodeStatus.ACTIVE:
+                continue
+            try:
+                self.fleet.execute(row, command)
+            except Exception:  # a bad setpoint from user code must not stop the shard
+                log.exception("node %d: onboard %r failed", int(self.indices[row]), command)
+        return dataclasses.replace(
+            sample, outbox=out.outbox, onboard_events=out.events, onboard=onboard.statuses()
+        )
 
     def _apply(self, requests: Sequence[Request]) -> tuple[Reply, ...]:
         """Apply each request to its node at this frame; a command that fails answers FAILED (the others
@@ -229,6 +264,15 @@ class Shard:
                     case SetActuators(values=values):
                         self.set_actuators(row, values)
                         result = None
+                    case Freeze(reason=reason):
+                        self._mark_lost([(row, reason)], NodeStatus.OUT)
+                        result = None
+                    case _ if isinstance(command, ONBOARD_BOUNDARY_COMMANDS):
+                        result = (
+                            CommandResult(Result.DENIED, "the node runs no onboard algorithm")
+                            if self.onboard is None
+                            else self.onboard.command(request.node_index, command)
+                        )
                     case _ if self.fleet is None:
                         result = no_autopilot_answer(command)
                     case _:
@@ -264,11 +308,11 @@ class Shard:
         self.frame += frames
         return self.sample(outer_dt_s=frames * self.dt_s, replies=replies)
 
-    def _mark_lost(self, lost: list[tuple[int, str]]) -> None:
+    def _mark_lost(self, lost: list[tuple[int, str]], how: NodeStatus = NodeStatus.LOST) -> None:
         status = self._status.copy()
         for k, reason in lost:
-            self.nodes[k].crash(reason, NodeStatus.LOST)
-            status[k] = NodeStatus.LOST
+            self.nodes[k].crash(reason, how)
+            status[k] = how
             self._reasons[int(self.indices[k])] = reason
         self._status = status
         self._refresh_active()

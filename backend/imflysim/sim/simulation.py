@@ -39,9 +39,11 @@ from imflysim.sim.boundary import CommandQueue, Request, SetActuators
 from imflysim.sim.layout import group_positions
 from imflysim.sim.missions import apply_missions
 from imflysim.sim.node import NodeInfo, NodeSpec
+from imflysim.sim.onboard import attach_onboard
 from imflysim.sim.sensing import SensorContext
 from imflysim.sim.shard import Shard, ShardSample
 from imflysim.sim.snapshot import Snapshot
+from imflysim.sim.swarm import SwarmCoordinator
 
 log = logging.getLogger(__name__)
 
@@ -126,7 +128,7 @@ def build_node_specs(scenario: Scenario, aircraft_dir: Path = DEFAULT_AIRCRAFT_D
                     estimator=EstimatorKind(group.estimator),
                 )
             )
-    return specs
+    return attach_onboard(scenario, specs)
 
 
 def _px4_setup(scenario: Scenario, group, index: int) -> Px4NodeSetup:
@@ -174,6 +176,8 @@ class Simulation:
         self.commands = CommandQueue(len(self.nodes))
         """Commands waiting for the next boundary (:meth:`submit` puts them there)."""
         self._listeners: list[Callable[[Snapshot], None]] = []
+        self.swarm = SwarmCoordinator(scenario, self.nodes, self.submit, self.terrain)
+        """Messages, detections, engagements and formation metrics (``sim/swarm.py``)."""
         self.frame = 0
         self.latest = self._snapshot([s.sample() for s in self.shards])
         if any(g.mission is not None for g in scenario.groups):
@@ -238,12 +242,22 @@ class Simulation:
         """Apply the waiting commands, then advance one snapshot period (``frames_per_snapshot`` physics frames)."""
         requests = self.commands.take()
         parts = self._split(requests) if requests else [()] * len(self.shards)
-        samples = [shard.step(self.frames_per_snapshot, part) for shard, part in zip(self.shards, parts)]
+        if self.swarm.active:
+            inputs = self.swarm.shard_inputs([sh.indices for sh in self.shards])
+            samples = [
+                shard.step(self.frames_per_snapshot, part, inbox, detections)
+                for shard, part, (inbox, detections) in zip(self.shards, parts, inputs)
+            ]
+        else:
+            samples = [shard.step(self.frames_per_snapshot, part) for shard, part in zip(self.shards, parts)]
         self.frame += self.frames_per_snapshot
         return self._publish(samples)
 
     def _publish(self, samples: list[ShardSample]) -> Snapshot:
-        self.latest = snapshot = self._snapshot(samples)
+        snapshot = self._snapshot(samples)
+        if self.swarm.active:
+            snapshot = dataclasses.replace(snapshot, swarm_events=self.swarm.observe(snapshot, samples))
+        self.latest = snapshot
         for s in samples:
             if s.replies:
                 self.commands.settle(s.replies)

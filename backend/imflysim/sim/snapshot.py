@@ -106,6 +106,9 @@ class Snapshot:
     """Per-node autopilot estimates (what the autopilot flies on), if any."""
     sensor_table: np.ndarray | None = None
     """:attr:`sensor_rows` given ready-made (the telemetry streamer's copy from shared memory)."""
+    swarm_events: tuple = ()
+    """The swarm layer's events of this boundary (``sim/swarm.py``): onboard faults, notices and restarts,
+    shots, nodes out, the engagement's end, formation changes."""
 
     def __post_init__(self):
         self.states.flags.writeable = False
