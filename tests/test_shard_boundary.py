@@ -18,7 +18,8 @@ import pytest
 from autopilot_helpers import node, wp
 from imflysim.autopilot import commands as C
 from imflysim.autopilot.interface import CommandResult, FlightMode, OffboardSetpoint, Result
-from imflysim.sim.boundary import COMMANDS, NodeEvent, Reply, Request, SetActuators
+from imflysim.datalink.messages import MessageKind
+from imflysim.sim.boundary import COMMANDS, NodeEvent, Reply, Request, SendMessage, SetActuators
 from imflysim.sim.runner import SimRunner
 from imflysim.sim.simulation import Simulation
 from scenario_factory import make_scenario
@@ -105,6 +106,7 @@ def test_every_command_and_what_answers_it_is_plain_picklable_data():
         C.ParamList(),
         C.ParamGet(4),
         C.MissionItems(),
+        SendMessage(b"beacon", MessageKind.CAMP, "red"),
         SetActuators((0.1, 0.2, 0.3, 0.4)),
     ]
     assert {type(c) for c in examples} == set(COMMANDS)
@@ -120,6 +122,7 @@ def test_every_command_and_what_answers_it_is_plain_picklable_data():
     assert all(isinstance(e, NodeEvent) for e in back.events) and back.events
     assert np.array_equal(back.states, sample.states) and np.array_equal(back.autopilot.mode, sample.autopilot.mode)
     assert back.autopilot.status(2, 1.0) == sample.autopilot.status(2, 1.0)
+    assert back.outbox == sample.outbox and [m.payload for m in back.outbox] == [b"beacon"]
 
 
 def test_the_same_command_schedule_gives_the_same_run_bit_for_bit():

@@ -100,6 +100,11 @@ class Deliveries:
     def __len__(self) -> int:
         return len(self.sender)
 
+    @staticmethod
+    def empty(node_ids: tuple[str, ...] = ()) -> Deliveries:
+        z = np.zeros(0, dtype=np.int64)
+        return Deliveries(node_ids, z, z, z, z.astype(float), z.astype(float), z.astype(float), z.astype(float), ())
+
     def __getitem__(self, i: int) -> Delivery:
         return Delivery(
             self.node_ids[self.sender[i]],

@@ -33,6 +33,7 @@ from typing import Any
 
 from imflysim.autopilot.commands import AUTOPILOT_COMMANDS, UNACKNOWLEDGED
 from imflysim.autopilot.interface import Event
+from imflysim.datalink.messages import MessageKind
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +46,20 @@ class SetActuators:
     values: tuple[float, ...]
 
 
-NODE_COMMANDS = (SetActuators,)
+@dataclass(frozen=True)
+class SendMessage:
+    """Make the node send a data-link message at the boundary (as its onboard algorithm would):
+    it goes out with the shard's outbox and reaches its addressees through the data link
+    (``sim/datalink.py``). Result: ``None``. ``destination``: a node id (unicast), a camp or a
+    group name (multicast), ``None`` (broadcast); ``size_bytes`` on the air (``None``: the payload's)."""
+
+    payload: bytes
+    kind: MessageKind = MessageKind.BROADCAST
+    destination: str | None = None
+    size_bytes: int | None = None
+
+
+NODE_COMMANDS = (SetActuators, SendMessage)
 COMMANDS = AUTOPILOT_COMMANDS + NODE_COMMANDS
 """Every command type a shard applies."""
 

@@ -41,11 +41,12 @@ from imflysim.autopilot.fleet import EstimateTable, Fleet, supports
 from imflysim.autopilot.group import Member
 from imflysim.autopilot.interface import CommandResult, Result
 from imflysim.autopilot.status import AutopilotTable
+from imflysim.datalink.messages import Deliveries, OutgoingMessage
 from imflysim.frames import LocalFrame
 from imflysim.physics.fdm import AIR_FIELDS, FIELD_INDEX, IMU_WIDTH, STATE_FIELDS, STATE_SCALE
 from imflysim.physics.terrain import Heightmap
 from imflysim.px4sim.lockstep import Px4Node, Px4Nodes
-from imflysim.sim.boundary import NodeEvent, Reply, Request, SetActuators
+from imflysim.sim.boundary import NodeEvent, Reply, Request, SendMessage, SetActuators
 from imflysim.sim.node import Node, NodeSpec, NodeStatus
 from imflysim.sim.sensing import SensorContext, SensorSample, ShardSensors
 
@@ -76,6 +77,8 @@ class ShardSample:
     """The sensor models' latest samples (group rows are shard rows), when the shard has sensors."""
     estimates: EstimateTable | None = None
     """The autopilots' estimates (same order as ``indices``)."""
+    outbox: tuple[OutgoingMessage, ...] = ()
+    """The data-link messages the shard's nodes sent since the previous sample, in send order."""
 
 
 class Shard:
@@ -115,6 +118,11 @@ class Shard:
         self._pending_environment = None
         """A weather change to apply at the next step (set from any thread; read once by the sim thread)."""
         self._wind_varies = any(e.varies for e in self._environments)
+        self._outbox: list[OutgoingMessage] = []
+        """Data-link messages sent since the last sample (they leave with it)."""
+        self.inbox: Deliveries = Deliveries.empty()
+        """The data-link messages delivered to this shard's nodes at the last boundary (receiver: node
+        index); :meth:`deliveries_for` is one node's share."""
         self._refresh_active()
         px4 = [
             Px4Node(k, n.spec.info.node_id, n.spec.seed, n.model, n.fdm, n.spec.px4, dt_s)
@@ -175,8 +183,9 @@ class Shard:
         self._air = air
         return air
 
-    def step(self, frames: int, requests: Sequence[Request] = ()) -> ShardSample:
-        """Apply the boundary's ``requests`` (in order), advance every active node ``frames``
+    def step(self, frames: int, requests: Sequence[Request] = (), inbox: Deliveries | None = None) -> ShardSample:
+        """Take the data-link messages delivered to the nodes by the last boundary (``inbox``; ``None``:
+        none), apply the boundary's ``requests`` (in order), advance every active node ``frames``
         physics steps, then sample. ``frames`` 0: apply and sample only (a paused simulation).
 
         Frames sweep the nodes backwards and forwards in turn, ending forwards: the node
@@ -186,6 +195,8 @@ class Shard:
         each node's state is read right after its step, while it is hot. Nodes are
         independent within a frame, so the order changes no result.
         """
+        if inbox is not None:
+            self.inbox = inbox
         replies = self._apply(requests) if requests else ()
         if frames < 1:
             return self.sample(replies=replies)
@@ -229,6 +240,9 @@ class Shard:
                     case SetActuators(values=values):
                         self.set_actuators(row, values)
                         result = None
+                    case SendMessage():
+                        self.send(row, command)
+                        result = None
                     case _ if self.fleet is None:
                         result = no_autopilot_answer(command)
                     case _:
@@ -238,6 +252,21 @@ class Shard:
                 result = CommandResult(Result.FAILED, f"{type(exc).__name__}: {exc}")
             replies.append(Reply(request.request_id, request.node_index, self.frame, result))
         return tuple(replies)
+
+    # -- the data link ------------------------------------------------------------------
+    def send(self, row: int, message: SendMessage) -> None:
+        """Node ``row`` (of this shard) sends ``message`` now; it leaves with the next sample's outbox."""
+        node_id = self.nodes[row].spec.info.node_id
+        self._outbox.append(
+            OutgoingMessage(
+                node_id, bytes(message.payload), self.time_s, message.kind, message.destination, message.size_bytes
+            )
+        )
+
+    def deliveries_for(self, row: int) -> Deliveries:
+        """What node ``row`` (of this shard) received at the last boundary (sender, payload, send and
+        receive time, RSSI, SNR): what its onboard algorithm reads."""
+        return self.inbox.for_receiver(int(self.indices[row]))
 
     def _step_with_px4(self, frames: int, replies: tuple[Reply, ...]) -> ShardSample:
         """Frame by frame: step the nodes PX4 does not hold, then the PX4 exchange (lockstep)."""
@@ -345,6 +374,9 @@ class Shard:
             if drained:
                 indices = self.indices
                 events = tuple(NodeEvent(int(indices[row]), ev) for row, ev in drained)
+        outbox: tuple[OutgoingMessage, ...] = ()
+        if self._outbox:
+            outbox, self._outbox = tuple(self._outbox), []
         return ShardSample(
             self.indices,
             self._states,
@@ -355,6 +387,7 @@ class Shard:
             events=events,
             sensors=self._sensor_sample,
             estimates=estimates,
+            outbox=outbox,
         )
 
     # -- the wind ---------------------------------------------------------------------

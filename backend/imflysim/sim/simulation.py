@@ -35,7 +35,8 @@ from imflysim.physics.terrain import Heightmap, load_heightmap
 from imflysim.px4sim.lockstep import Px4NodeSetup
 from imflysim.schema.px4 import AutopilotKind, Px4Spec
 from imflysim.schema.scenario import Scenario
-from imflysim.sim.boundary import CommandQueue, Request, SetActuators
+from imflysim.sim.boundary import CommandQueue, Request, SendMessage, SetActuators
+from imflysim.sim.datalink import SimulationLink
 from imflysim.sim.layout import group_positions
 from imflysim.sim.missions import apply_missions
 from imflysim.sim.node import NodeInfo, NodeSpec
@@ -175,6 +176,8 @@ class Simulation:
         """Commands waiting for the next boundary (:meth:`submit` puts them there)."""
         self._listeners: list[Callable[[Snapshot], None]] = []
         self.frame = 0
+        self.datalink = SimulationLink(scenario, [s.indices for s in self.shards], self.terrain) if specs else None
+        """The data link between the nodes (``sim/datalink.py``): the shards' outboxes in, their inboxes out."""
         self.latest = self._snapshot([s.sample() for s in self.shards])
         if any(g.mission is not None for g in scenario.groups):
             apply_missions(self)
@@ -192,6 +195,8 @@ class Simulation:
         """Queue ``command`` (``autopilot.commands``, ``boundary.SetActuators``) for node ``node_index``;
         it is applied at the next snapshot boundary and ``on_reply(result)`` is called then, on the
         stepping thread. Thread-safe; returns the request id. Bad input raises here and queues nothing."""
+        if isinstance(command, SendMessage) and self.datalink is not None and 0 <= node_index < len(self.nodes):
+            self.datalink.check(node_index, command)
         return self.commands.submit(node_index, command, on_reply)
 
     def close(self) -> None:
@@ -238,12 +243,21 @@ class Simulation:
         """Apply the waiting commands, then advance one snapshot period (``frames_per_snapshot`` physics frames)."""
         requests = self.commands.take()
         parts = self._split(requests) if requests else [()] * len(self.shards)
-        samples = [shard.step(self.frames_per_snapshot, part) for shard, part in zip(self.shards, parts)]
+        inboxes = self.datalink.inboxes if self.datalink is not None else [None] * len(self.shards)
+        samples = [
+            shard.step(self.frames_per_snapshot, part, inbox) for shard, part, inbox in zip(self.shards, parts, inboxes)
+        ]
         self.frame += self.frames_per_snapshot
-        return self._publish(samples)
+        return self._publish(samples, route=True)
 
-    def _publish(self, samples: list[ShardSample]) -> Snapshot:
+    def _publish(self, samples: list[ShardSample], route: bool = False) -> Snapshot:
         self.latest = snapshot = self._snapshot(samples)
+        if self.datalink is not None:
+            # the data link: the shards' outboxes are routed at a stepping boundary, the arrivals wait
+            # for the shards' next step (a paused simulation's messages wait for the next step)
+            self.datalink.collect([s.outbox for s in samples])
+            if route:
+                self.datalink.route(self.time_s, snapshot)
         for s in samples:
             if s.replies:
                 self.commands.settle(s.replies)
