@@ -42,11 +42,12 @@ from imflysim.autopilot.fleet import EstimateTable, Fleet, supports
 from imflysim.autopilot.group import Member
 from imflysim.autopilot.interface import CommandResult, Result
 from imflysim.autopilot.status import AutopilotTable
+from imflysim.datalink.messages import Deliveries, OutgoingMessage
 from imflysim.frames import LocalFrame
 from imflysim.physics.fdm import AIR_FIELDS, FIELD_INDEX, IMU_WIDTH, STATE_FIELDS, STATE_SCALE
 from imflysim.physics.terrain import Heightmap
 from imflysim.px4sim.lockstep import Px4Node, Px4Nodes
-from imflysim.sim.boundary import Freeze, NodeEvent, Reply, Request, SetActuators
+from imflysim.sim.boundary import Freeze, NodeEvent, Reply, Request, SendMessage, SetActuators
 from imflysim.sim.node import Node, NodeSpec, NodeStatus
 from imflysim.sim.onboard import ONBOARD_BOUNDARY_COMMANDS, OnboardStatus, ShardOnboard
 from imflysim.sim.sensing import SensorContext, SensorSample, ShardSensors
@@ -78,8 +79,8 @@ class ShardSample:
     """The sensor models' latest samples (group rows are shard rows), when the shard has sensors."""
     estimates: EstimateTable | None = None
     """The autopilots' estimates (same order as ``indices``)."""
-    outbox: tuple = ()
-    """Data-link messages (``OutgoingMessage``) the onboard algorithms sent at this boundary."""
+    outbox: tuple[OutgoingMessage, ...] = ()
+    """The data-link messages the shard's nodes sent since the previous sample, in send order."""
     onboard_events: tuple = ()
     """(node index, ``OnboardFault`` / ``OnboardNotice`` / ``OnboardRestarted``) of this boundary."""
     onboard: tuple[OnboardStatus, ...] = ()
@@ -123,6 +124,11 @@ class Shard:
         self._pending_environment = None
         """A weather change to apply at the next step (set from any thread; read once by the sim thread)."""
         self._wind_varies = any(e.varies for e in self._environments)
+        self._outbox: list[OutgoingMessage] = []
+        """Data-link messages sent since the last sample (they leave with it)."""
+        self.inbox: Deliveries = Deliveries.empty()
+        """The data-link messages delivered to this shard's nodes at the last boundary (receiver: node
+        index); :meth:`deliveries_for` is one node's share."""
         self._refresh_active()
         px4 = [
             Px4Node(k, n.spec.info.node_id, n.spec.seed, n.model, n.fdm, n.spec.px4, dt_s)
@@ -188,9 +194,14 @@ class Shard:
         return air
 
     def step(
-        self, frames: int, requests: Sequence[Request] = (), inbox=None, detections: dict | None = None
+        self,
+        frames: int,
+        requests: Sequence[Request] = (),
+        inbox: Deliveries | None = None,
+        detections: dict | None = None,
     ) -> ShardSample:
-        """Apply the boundary's ``requests`` (in order), advance every active node ``frames``
+        """Take the data-link messages delivered to the nodes by the last boundary (``inbox``; ``None``:
+        none), apply the boundary's ``requests`` (in order), advance every active node ``frames``
         physics steps, then sample. ``frames`` 0: apply and sample only (a paused simulation).
         After the frames the onboard algorithms that are due step (``sim/onboard.py``) with ``inbox``
         (data-link deliveries to the shard's nodes) and ``detections`` (node index → its detections).
@@ -202,6 +213,8 @@ class Shard:
         each node's state is read right after its step, while it is hot. Nodes are
         independent within a frame, so the order changes no result.
         """
+        if inbox is not None:
+            self.inbox = inbox
         replies = self._apply(requests) if requests else ()
         if frames < 1:
             return self.sample(replies=replies)
@@ -231,7 +244,9 @@ class Shard:
         if self.sensors is not None:
             self._pending_sensors = (t0, frames, imu, self._active)
         self.frame += frames
-        return self._step_onboard(self.sample(outer_dt_s=frames * self.dt_s, raw=raw, replies=replies), inbox, detections)
+        return self._step_onboard(
+            self.sample(outer_dt_s=frames * self.dt_s, raw=raw, replies=replies), inbox, detections
+        )
 
     def _step_onboard(self, sample: ShardSample, inbox, detections) -> ShardSample:
         """Step the due onboard algorithms on ``sample``; apply their commands now; add their messages and events."""
@@ -249,7 +264,7 @@ class Shard:
             except Exception:  # a bad setpoint from user code must not stop the shard
                 log.exception("node %d: onboard %r failed", int(self.indices[row]), command)
         return dataclasses.replace(
-            sample, outbox=out.outbox, onboard_events=out.events, onboard=onboard.statuses()
+            sample, outbox=sample.outbox + out.outbox, onboard_events=out.events, onboard=onboard.statuses()
         )
 
     def _apply(self, requests: Sequence[Request]) -> tuple[Reply, ...]:
@@ -263,6 +278,9 @@ class Shard:
                 match command:
                     case SetActuators(values=values):
                         self.set_actuators(row, values)
+                        result = None
+                    case SendMessage():
+                        self.send(row, command)
                         result = None
                     case Freeze(reason=reason):
                         self._mark_lost([(row, reason)], NodeStatus.OUT)
@@ -282,6 +300,21 @@ class Shard:
                 result = CommandResult(Result.FAILED, f"{type(exc).__name__}: {exc}")
             replies.append(Reply(request.request_id, request.node_index, self.frame, result))
         return tuple(replies)
+
+    # -- the data link ------------------------------------------------------------------
+    def send(self, row: int, message: SendMessage) -> None:
+        """Node ``row`` (of this shard) sends ``message`` now; it leaves with the next sample's outbox."""
+        node_id = self.nodes[row].spec.info.node_id
+        self._outbox.append(
+            OutgoingMessage(
+                node_id, bytes(message.payload), self.time_s, message.kind, message.destination, message.size_bytes
+            )
+        )
+
+    def deliveries_for(self, row: int) -> Deliveries:
+        """What node ``row`` (of this shard) received at the last boundary (sender, payload, send and
+        receive time, RSSI, SNR): what its onboard algorithm reads."""
+        return self.inbox.for_receiver(int(self.indices[row]))
 
     def _step_with_px4(self, frames: int, replies: tuple[Reply, ...]) -> ShardSample:
         """Frame by frame: step the nodes PX4 does not hold, then the PX4 exchange (lockstep)."""
@@ -389,6 +422,9 @@ class Shard:
             if drained:
                 indices = self.indices
                 events = tuple(NodeEvent(int(indices[row]), ev) for row, ev in drained)
+        outbox: tuple[OutgoingMessage, ...] = ()
+        if self._outbox:
+            outbox, self._outbox = tuple(self._outbox), []
         return ShardSample(
             self.indices,
             self._states,
@@ -399,6 +435,7 @@ class Shard:
             events=events,
             sensors=self._sensor_sample,
             estimates=estimates,
+            outbox=outbox,
         )
 
     # -- the wind ---------------------------------------------------------------------

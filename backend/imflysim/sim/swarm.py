@@ -3,9 +3,6 @@
 :class:`SwarmCoordinator` lives with the :class:`~imflysim.sim.simulation.Simulation` (never in a
 shard) and reads only snapshots and the shards' plain samples:
 
-- **Messages.** The onboard algorithms' outgoing messages (``ShardSample.outbox``) go through the
-  scenario's data link (``datalink.network.DataLink``: ideal when the scenario has no ``datalink``
-  model) at the snapshot's time; what arrives is handed to the receivers' shards with the next step.
 - **Detections.** Every onboard node with a camera (its group's first, ``DetectionSensor.from_camera``)
   or, without one, the default detector, gets the vehicles in its field of view and range from the
   snapshot (``swarm/detections.py``), handed to its shard with the next step (one snapshot old).
@@ -32,16 +29,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from imflysim.autopilot import commands as ap
-from imflysim.datalink.messages import Deliveries
-from imflysim.datalink.network import DataLink
-from imflysim.datalink.positions import NodePositions
-from imflysim.schema.swarm import FormationShape, OnHit
 from imflysim.physics.fdm import FIELD_INDEX
+from imflysim.schema.swarm import FormationShape, OnHit
 from imflysim.sim.boundary import Freeze
 from imflysim.sim.node import NodeStatus
 from imflysim.sim.onboard import ToOnboard
 from imflysim.swarm.assignment import assign_slots
-from imflysim.swarm.detections import DetectionSensor, Detections, detect, node_keys
+from imflysim.swarm.detections import Detections, DetectionSensor, detect, node_keys
 from imflysim.swarm.engagement import Engagements, NodeOut
 from imflysim.swarm.metrics import FormationMetrics, rms, slot_errors_m
 from imflysim.swarm.observation import SetFormation
@@ -151,7 +145,7 @@ def _num(x) -> float | None:
 class SwarmCoordinator:
     """See the module docstring. ``submit(node_index, command)`` queues a command at the next boundary."""
 
-    def __init__(self, scenario, nodes, submit, terrain=None):
+    def __init__(self, scenario, nodes, submit):
         self.scenario = scenario
         self.nodes = nodes
         self.submit = submit
@@ -160,7 +154,6 @@ class SwarmCoordinator:
         self.keys = node_keys(self.node_ids)
         self._lock = threading.Lock()
         self.onboard_indices = np.array([], dtype=np.int64)
-        self.link: DataLink | None = None
         self.formations: dict[str, FormationTrack] = {}
         self.engagements: Engagements | None = None
         self.events: list = []
@@ -170,7 +163,6 @@ class SwarmCoordinator:
         self.faults: dict[int, object] = {}
         """Node index → its latest ``OnboardFault``."""
         self._out: set[int] = set()
-        self.pending_inbox: Deliveries | None = None
         self.pending_detections: dict[int, tuple] = {}
         index = {n.node_id: n.index for n in nodes}
         onboard_groups = []
@@ -189,28 +181,25 @@ class SwarmCoordinator:
         self.detectors = sensors
         if onboard_groups:
             self.onboard_indices = np.concatenate([m for m, _ in sensors])
-            self.link = DataLink.from_scenario(scenario, terrain)
         if scenario.engagement is not None:
             self.engagements = Engagements(scenario.engagement, self.node_ids, self.node_camps, scenario.seed)
 
     @property
     def active(self) -> bool:
-        return self.link is not None or self.engagements is not None
+        return len(self.onboard_indices) > 0 or self.engagements is not None
 
     # -- the step's inputs
-    def shard_inputs(self, shard_indices: list[np.ndarray]) -> list[tuple[Deliveries | None, dict | None]]:
-        """(inbox, detections) for each shard (its node indices), from the previous snapshot."""
-        inbox, detections = self.pending_inbox, self.pending_detections
-        self.pending_inbox, self.pending_detections = None, {}
-        out = []
+    def detections_for(self, shard_indices: list[np.ndarray]) -> list[dict | None]:
+        """Node index → its detections (from the previous snapshot), for each shard (its node indices)."""
+        detections, self.pending_detections = self.pending_detections, {}
+        if not detections:
+            return [None] * len(shard_indices)
+        if len(shard_indices) == 1:
+            return [detections]
+        out: list[dict | None] = []
         for indices in shard_indices:
-            part_inbox = None
-            if inbox is not None and len(inbox):
-                mask = np.isin(inbox.receiver, indices)
-                if mask.any():
-                    part_inbox = inbox.select(mask)
-            part_det = {i: d for i, d in detections.items() if i in set(indices.tolist())} if detections else None
-            out.append((part_inbox, part_det))
+            mine = set(np.asarray(indices).tolist())
+            out.append({i: d for i, d in detections.items() if i in mine} or None)
         return out
 
     # -- after each snapshot
@@ -225,24 +214,7 @@ class SwarmCoordinator:
                     self.faults[index] = event
             for status in s.onboard:
                 self.onboard_state[status.node_index] = status.stats
-        if self.link is not None:
-            outbox = [m for s in samples for m in s.outbox]
-            if not self.link.ideal:
-                ned = snapshot.ned_m
-                self.link.update_positions(
-                    NodePositions.from_frames(
-                        ned[:, 0],
-                        ned[:, 1],
-                        ned[:, 2],
-                        snapshot.col("lat_deg"),
-                        snapshot.col("lon_deg"),
-                        snapshot.col("alt_amsl_m"),
-                        self.link.line_of_sight.ground,
-                    )
-                )
-            if outbox or t > self.link.time_s:
-                result = self.link.step(t, outbox)
-                self.pending_inbox = result.deliveries if len(result.deliveries) else None
+        if len(self.onboard_indices):
             self.pending_detections = self._detections(snapshot)
         with self._lock:
             for track in self.formations.values():
@@ -283,7 +255,14 @@ class SwarmCoordinator:
         out: dict[int, tuple] = {}
         for members, sensor in self.detectors:
             found: Detections = detect(
-                snapshot.ned_m, snapshot.quat_wxyz, members, sensor, snapshot.time_s, self.scenario.seed, self.keys, alive
+                snapshot.ned_m,
+                snapshot.quat_wxyz,
+                members,
+                sensor,
+                snapshot.time_s,
+                self.scenario.seed,
+                self.keys,
+                alive,
             )
             if len(found):
                 for i in np.unique(found.observer).tolist():
@@ -318,7 +297,9 @@ class SwarmCoordinator:
 
     def formations_view(self, snapshot, after_s: float = 0.0, groups=None) -> list[dict]:
         with self._lock:
-            return [t.view(snapshot, after_s) for name, t in self.formations.items() if groups is None or name in groups]
+            return [
+                t.view(snapshot, after_s) for name, t in self.formations.items() if groups is None or name in groups
+            ]
 
     def formation_summary(self, after_s: float) -> dict[str, float]:
         """Group → RMS slot error over followers and time since ``after_s`` (the run summary's figure)."""
