@@ -1,7 +1,9 @@
 # The default scenario (`make run`): 14 nodes, mixed fixed-wing and quadrotor, red vs blue.
 # After the paper's formation experiment: fixed wings in diamond and diagonal (echelon)
 # formation; each camp also has a quadrotor group. Every group arms and flies its
-# mission (a patrol box, for ever) from the start. Site: Shou County, Huainan.
+# mission (a patrol box, for ever) from the start; in the wing groups only the leader flies it,
+# and the followers hold their slots through the swarm layer (the formation follower on their
+# companion computers, on the beacons the data link delivers: docs/swarm.md). Site: Shou County, Huainan.
 name: default
 description: "14 nodes in two camps: fixed-wing diamond and echelon formations, quadrotor groups"
 seed: 42
@@ -22,7 +24,9 @@ groups:
     layout: {type: diamond, spacing_m: 40, center: {north_m: -300, east_m: -500}}
     altitude_m: 120
     heading_deg: 90
-    mission:   # a patrol box flown for ever, each node keeping its place in the diamond
+    formation: {shape: diamond, spacing_m: 40}
+    mission:   # a patrol box flown for ever by the leader (red-wing-1); the others fly their slots
+      formation: false
       items:
         - {command: waypoint, north_m: -300, east_m: 300, alt_m: 120}
         - {command: waypoint, north_m: -700, east_m: 300, alt_m: 120}
@@ -53,7 +57,9 @@ groups:
     layout: {type: echelon, spacing_m: 40, center: {north_m: 300, east_m: 500}}
     altitude_m: 150
     heading_deg: 270
+    formation: {shape: echelon_right, spacing_m: 40}
     mission:
+      formation: false
       items:
         - {command: waypoint, north_m: 300, east_m: -300, alt_m: 150}
         - {command: waypoint, north_m: 700, east_m: -300, alt_m: 150}

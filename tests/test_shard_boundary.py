@@ -19,9 +19,11 @@ from autopilot_helpers import node, wp
 from imflysim.autopilot import commands as C
 from imflysim.autopilot.interface import CommandResult, FlightMode, OffboardSetpoint, Result
 from imflysim.datalink.messages import MessageKind
-from imflysim.sim.boundary import COMMANDS, NodeEvent, Reply, Request, SendMessage, SetActuators
+from imflysim.sim.boundary import COMMANDS, Freeze, NodeEvent, Reply, Request, SendMessage, SetActuators
+from imflysim.sim.onboard import RestartOnboard, ToOnboard
 from imflysim.sim.runner import SimRunner
 from imflysim.sim.simulation import Simulation
+from imflysim.swarm.observation import SetFormation
 from scenario_factory import make_scenario
 
 
@@ -107,6 +109,9 @@ def test_every_command_and_what_answers_it_is_plain_picklable_data():
         C.ParamGet(4),
         C.MissionItems(),
         SendMessage(b"beacon", MessageKind.CAMP, "red"),
+        ToOnboard(SetFormation("column", 12.0)),
+        RestartOnboard(),
+        Freeze("hit by blue-1"),
         SetActuators((0.1, 0.2, 0.3, 0.4)),
     ]
     assert {type(c) for c in examples} == set(COMMANDS)
@@ -123,6 +128,11 @@ def test_every_command_and_what_answers_it_is_plain_picklable_data():
     assert np.array_equal(back.states, sample.states) and np.array_equal(back.autopilot.mode, sample.autopilot.mode)
     assert back.autopilot.status(2, 1.0) == sample.autopilot.status(2, 1.0)
     assert back.outbox == sample.outbox and [m.payload for m in back.outbox] == [b"beacon"]
+    onboard = [
+        r.result for r in back.replies if isinstance(requests[r.request_id - 1].command, (ToOnboard, RestartOnboard))
+    ]
+    assert [r.result for r in onboard] == [Result.DENIED] * 2  # this node runs no onboard algorithm
+    assert back.status[2] == 3 and "blue-1" in back.crash_reasons[2]  # frozen: NodeStatus.OUT
 
 
 def test_the_same_command_schedule_gives_the_same_run_bit_for_bit():

@@ -158,10 +158,12 @@ class ParamInfo:
 
 @dataclass(frozen=True)
 class FixedWingGuidance:
-    """A fixed wing's outer-loop targets: airspeed, course over ground and altitude (``down_m`` about the
-    scenario origin: the swarm's common frame, which is the autopilots' group frame). IMFlySim's own, with no MAVLink counterpart (PX4's fixed-wing offboard takes positions,
-    velocities and attitudes only): the onboard slot's ``GuidanceSetpoint`` reaches the controller this way
-    (docs/swarm.md)."""
+    """A fixed wing's outer-loop targets: airspeed, course over ground and altitude.
+
+    ``down_m`` is about the scenario origin (the swarm's common frame, which is the autopilots'
+    group frame). IMFlySim's own, with no MAVLink counterpart (PX4's fixed-wing offboard takes
+    positions, velocities and attitudes only): the onboard slot's ``GuidanceSetpoint`` reaches the
+    controller this way (docs/swarm.md)."""
 
     airspeed_mps: float
     course_rad: float

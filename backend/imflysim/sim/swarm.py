@@ -36,7 +36,7 @@ from imflysim.sim.node import NodeStatus
 from imflysim.sim.onboard import ToOnboard
 from imflysim.swarm.assignment import assign_slots
 from imflysim.swarm.detections import Detections, DetectionSensor, detect, node_keys
-from imflysim.swarm.engagement import Engagements, NodeOut
+from imflysim.swarm.engagement import EngagementOver, Engagements, NodeOut
 from imflysim.swarm.metrics import FormationMetrics, rms, slot_errors_m
 from imflysim.swarm.observation import SetFormation
 from imflysim.swarm.runner import OnboardFault
@@ -306,13 +306,22 @@ class SwarmCoordinator:
         with self._lock:
             return {name: t.metrics.summary(after_s).rms_m for name, t in self.formations.items()}
 
-    def score(self, camps=None) -> dict | None:
-        """``GET /api/referee/score``: the scoreboard and the result so far (``None``: no engagement)."""
+    def score(self, camp: str | None = None) -> dict | None:
+        """``GET /api/referee/score``: the scoreboard and the result so far (``None``: no engagement). With
+        ``camp``, the event log holds only the shots and losses that camp's nodes took part in."""
         e = self.engagements
         if e is None:
             return None
         result = e.result()
-        board = [s.__dict__ for s in e.scoreboard() if camps is None or s.camp in camps]
+        events = e.events
+        if camp is not None:
+            events = [
+                ev
+                for ev in events
+                if camp
+                in (getattr(ev, "shooter_camp", None), getattr(ev, "target_camp", None), getattr(ev, "camp", None))
+                or isinstance(ev, EngagementOver)
+            ]
         return {
             "over": result.over,
             "winner": result.winner,
@@ -320,9 +329,9 @@ class SwarmCoordinator:
             "time_s": result.time_s,
             "shots": result.shots,
             "kills": result.kills,
-            "survivors": {c: list(v) for c, v in result.survivors.items() if camps is None or c in camps},
-            "camps": board,
-            "events": [event_json(ev) for ev in e.events[-200:]],
+            "survivors": {c: list(v) for c, v in result.survivors.items()},
+            "camps": [dict(s.__dict__) for s in e.scoreboard()],
+            "events": [event_json(ev) for ev in events[-200:]],
         }
 
 
