@@ -302,6 +302,7 @@ def _run(args) -> int:
     from imflysim.recording.recorder import Recorder
     from imflysim.sim.scenarios import load_scenario
     from imflysim.sim.simulation import Simulation
+    from imflysim.sim.swarm import run_summary
 
     if args.duration <= 0:
         print("error: --duration must be positive", file=sys.stderr)
@@ -353,6 +354,8 @@ def _run(args) -> int:
             f"{st['airspeed_mps']:>11.1f}{round(st['heading_deg']) % 360:>9d}"
             + (f"  {st['crash_reason']}" if st["crash_reason"] else "")
         )
+    for line in run_summary(sim.swarm, snap.time_s):
+        print(line)
     if recorder is not None:
         runs = recorder.close()
         if recorder.error:

@@ -31,7 +31,10 @@ class EventKind(str, enum.Enum):
     DATALINK = "datalink"
     """Reserved for the data-link server (link up/down, jamming)."""
     ENGAGEMENT = "engagement"
-    """Reserved for the swarm issue's engagement rules."""
+    """A shot, a node out, the engagement's end (``name``: ``Shot``, ``NodeOut``, ``EngagementOver``)."""
+    SWARM = "swarm"
+    """The swarm layer: an onboard algorithm's fault, notice or restart; a formation change; a formation
+    metrics sample (``FormationSample``: the RMS and each follower's slot error)."""
 
 
 COMMAND_MESSAGES = frozenset(

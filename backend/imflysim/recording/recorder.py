@@ -377,6 +377,7 @@ class Recorder:
                 )
             )
             self._crash_events(current, batch)
+            self._swarm_events(current, batch)
             m = current.manifest
             if m.first_frame is None:
                 m.first_frame, m.first_time_s = snaps[0].frame, snaps[0].time_s
@@ -409,6 +410,33 @@ class Recorder:
                             {"reason": reason},
                         )
                     )
+
+    @staticmethod
+    def _swarm_events(current: _OpenRun, batch: list[_Snap]) -> None:
+        """The swarm layer's events (``Snapshot.swarm_events``): shots, nodes out and the engagement's end as
+        :attr:`EventKind.ENGAGEMENT`; onboard faults, notices, formation changes and samples as ``SWARM``."""
+        from imflysim.sim.swarm import ENGAGEMENT_EVENTS, event_json
+
+        ids = {info.node_id: info.index for info in current.nodes}
+        for b in batch:
+            for ev in getattr(b.snapshot, "swarm_events", ()):
+                detail = event_json(ev)
+                name = detail.pop("type")
+                node_id = detail.get("node_id") or detail.get("node") or detail.get("shooter") or ""
+                kind = EventKind.ENGAGEMENT if isinstance(ev, ENGAGEMENT_EVENTS) else EventKind.SWARM
+                current.events.append(
+                    Event(
+                        kind,
+                        name,
+                        b.wall_unix_s,
+                        b.snapshot.frame,
+                        b.snapshot.time_s,
+                        ids.get(node_id, -1),
+                        node_id if isinstance(node_id, str) else "",
+                        "simulation",
+                        detail,
+                    )
+                )
 
     def _close_run(self) -> None:
         """Write the run's last rows now; merge its files on the compactor thread (seconds for a long run), so the

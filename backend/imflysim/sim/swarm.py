@@ -21,6 +21,8 @@ they travel in :attr:`Snapshot.swarm_events` to the stream, the recording and RE
 
 from __future__ import annotations
 
+import dataclasses
+import enum
 import logging
 import math
 import threading
@@ -36,7 +38,7 @@ from imflysim.sim.node import NodeStatus
 from imflysim.sim.onboard import ToOnboard
 from imflysim.swarm.assignment import assign_slots
 from imflysim.swarm.detections import Detections, DetectionSensor, detect, node_keys
-from imflysim.swarm.engagement import EngagementOver, Engagements, NodeOut
+from imflysim.swarm.engagement import EngagementOver, Engagements, NodeOut, Shot
 from imflysim.swarm.metrics import FormationMetrics, rms, slot_errors_m
 from imflysim.swarm.observation import SetFormation
 from imflysim.swarm.runner import OnboardFault
@@ -58,6 +60,20 @@ class FormationChanged:
     spacing_m: float
     vertical_separation_m: float
     source: str
+
+
+@dataclass(frozen=True)
+class FormationSample:
+    """Event: one formation-metrics sample (every :data:`METRICS_PERIOD_S`): the RMS and each follower's error."""
+
+    time_s: float
+    group: str
+    rms_m: float
+    errors_m: tuple[float, ...]
+    followers: tuple[str, ...]
+
+
+ENGAGEMENT_EVENTS = (Shot, NodeOut, EngagementOver)
 
 
 class FormationTrack:
@@ -226,6 +242,10 @@ class SwarmCoordinator:
                 if t >= track.next_sample_s - 1e-9:
                     track.next_sample_s = t + METRICS_PERIOD_S
                     track.sample(t, snapshot)
+                    errors = tuple(float(e) for e in track.latest_errors_m)
+                    events.append(
+                        FormationSample(t, track.group, rms(track.latest_errors_m), errors, tuple(track.followers))
+                    )
         if self.engagements is not None and not self.engagements.over:
             for k in np.nonzero(snapshot.status != NodeStatus.ACTIVE)[0].tolist():
                 if k not in self._out and self.engagements.alive[k]:
@@ -335,21 +355,49 @@ class SwarmCoordinator:
         }
 
 
-def _event_json(event) -> dict:
-    out = {"type": type(event).__name__}
-    for k, v in event.__dict__.items():
-        if isinstance(v, (str, int, float, bool)) or v is None:
-            out[k] = v.value if hasattr(v, "value") else v
-        elif isinstance(v, tuple):
-            out[k] = list(v)
-        else:
-            out[k] = getattr(v, "value", str(v))
-    return out
+def _plain(v):
+    if isinstance(v, enum.Enum):
+        return v.value
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, (str, int, bool)) or v is None:
+        return v
+    if isinstance(v, tuple | list):
+        return [_plain(x) for x in v]
+    if dataclasses.is_dataclass(v):
+        return {k: _plain(x) for k, x in v.__dict__.items()}
+    return str(v)
 
 
 def event_json(event) -> dict:
-    """A swarm event as JSON data (the stream's and the recording's form)."""
-    out = _event_json(event)
-    if out["type"] == "OnboardNotice":
-        out["notice"] = {"text": event.notice.text, "level": int(event.notice.level)}
+    """A swarm event as JSON data (``type``: its class name; the stream's, REST's and the recording's form)."""
+    out = {"type": type(event).__name__}
+    out.update({k: _plain(v) for k, v in event.__dict__.items()})
     return out
+
+
+def run_summary(swarm: SwarmCoordinator, time_s: float) -> list[str]:
+    """The swarm lines of ``imflysim run``'s summary: per formation its RMS slot error over the second half of
+    the run (after convergence), the engagement's result, the onboard faults."""
+    lines = []
+    for name, track in swarm.formations.items():
+        after = time_s / 2
+        rms_m = track.metrics.summary(after).rms_m
+        shown = f"{rms_m:.2f} m" if math.isfinite(rms_m) else "n/a"
+        lines.append(
+            f"formation RMS slot error: {shown} (group {name}, {track.shape.value}, "
+            f"{len(track.followers)} followers, {after:.0f}–{time_s:.0f} s)"
+        )
+    if swarm.engagements is not None:
+        swarm.finish(time_s)
+        r = swarm.engagements.result()
+        survivors = ", ".join(f"{s.camp} {s.survivors}/{s.nodes}" for s in swarm.engagements.scoreboard())
+        winner = r.winner or ("draw" if r.over else "undecided")
+        lines.append(
+            f"engagement: winner {winner}; survivors {survivors}; {r.shots} shots, {r.kills} kills; "
+            f"at {r.time_s:.1f} s ({r.reason or 'running'})"
+        )
+    faults = len(swarm.faults)
+    if swarm.onboard_state:
+        lines.append(f"onboard algorithms: {len(swarm.onboard_state)} nodes, {faults} faulted")
+    return lines
