@@ -239,6 +239,22 @@ class Runtime:
         )
         return weather
 
+    @property
+    def datalink(self):
+        """The running simulation's data link (``sim/datalink.py``); ``None`` on a replay or without nodes."""
+        if not isinstance(self.runner, SimRunner):
+            return None
+        return self.runner.simulation.datalink
+
+    def switch_jammer(self, name: str, active: bool | None, source: str = "local") -> None:
+        """Force jammer ``name`` on or off, or back to its schedule (``None``); KeyError if there is none such."""
+        self._live("switch a jammer")
+        link = self.datalink
+        if link is None:
+            raise KeyError(name)
+        link.switch_jammer(name, active, self.runner.latest.time_s)
+        self.record_event(EventKind.DATALINK, "jammer", source=source, detail={"jammer": name, "active": active})
+
     def set_speed(self, speed: float | None, source: str = "local") -> None:
         self.runner.set_speed(speed)
         self.record_event(EventKind.RUN, "speed", source=source, detail={"speed": speed})

@@ -23,7 +23,19 @@ from imflysim.api import auth, referee_proxy
 from imflysim.api.errors import install_error_handlers
 from imflysim.api.limits import WS_MAX_BYTES, BodyLimit, ClientSlots
 from imflysim.api.node_views import NodeViews
-from imflysim.api.routes import camera, console, health, nodes, pages, recordings, scenario, session, sim, stream
+from imflysim.api.routes import (
+    camera,
+    console,
+    datalink,
+    health,
+    nodes,
+    pages,
+    recordings,
+    scenario,
+    session,
+    sim,
+    stream,
+)
 from imflysim.api.stream_hub import StreamHub
 from imflysim.runtime import Runtime
 from imflysim.settings import Settings
@@ -48,6 +60,10 @@ TAGS = [
         ),
     },
     {"name": "recordings", "description": "Recorded runs: list them, download one as a zip (docs/recording.md)."},
+    {
+        "name": "datalink",
+        "description": "The radio links as they run: figures per link and node, jammers (docs/datalink.md).",
+    },
 ]
 
 
@@ -88,7 +104,7 @@ def create_app(settings: Settings, runtime: Runtime | None = None) -> FastAPI:
     app.state.node_views = NodeViews()
     app.state.referee_slots = ClientSlots(settings.max_streams_per_client, "/referee")
     install_error_handlers(app)
-    for module in (health, session, sim, scenario, nodes, camera, stream, console, recordings):
+    for module in (health, session, sim, scenario, nodes, camera, stream, console, recordings, datalink):
         app.include_router(module.router, prefix="/api")
     app.include_router(pages.router)
     console.install_page(app, settings)

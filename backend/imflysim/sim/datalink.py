@@ -10,9 +10,21 @@ shards' next step (their ``inbox``). With no data-link model (no ``datalink`` se
 ``enabled: false``) delivery is ideal: every addressed node gets the message at the next
 boundary.
 
-Timing is quantised to the snapshot period: a message sent during a period is routed at
-its end with the positions of that boundary's snapshot, and what arrived by a boundary is
-in the receivers' inbox during the next period (docs/datalink.md).
+Timing is quantised to the snapshot period: a message is routed at the first boundary
+after it goes on the air, with the positions of that boundary's snapshot, and what arrived
+by a boundary is in the receivers' inbox during the next period (docs/datalink.md). With a
+radio model, a message sent at a boundary goes on the air at a point of the following
+snapshot period drawn for it (uniform, counter-based: sender and sequence number): the
+nodes' radios are not synchronised to the simulation's boundaries, and without the spread
+every message of a boundary would overlap every other on the air (ALOHA: all collide).
+
+It also keeps the scenario's **ground link** state as the coordinator sees it (a
+:class:`~imflysim.datalink.ground.GroundLink` updated from the snapshots every
+:data:`GROUND_UPDATE_S` of simulated time): which station each node is paired with, the
+levels both ways, connected or lost. Its changes, and jammers switched at run time, are
+the data link's **events** (:meth:`SimulationLink.events_after`: the WebSocket stream and the
+referee read them). The datagrams themselves pass through the MAVLink service's own ground
+links (``mavlink/ground.py``), built from the same scenario and positions, so they agree.
 
 The router is used on the stepping thread; readers on other threads (REST) go through
 :meth:`SimulationLink.read`, which holds the same lock.
@@ -20,16 +32,20 @@ The router is used on the stepping thread; readers on other threads (REST) go th
 
 from __future__ import annotations
 
+import collections
 import logging
 import threading
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import TypeVar
 
 import numpy as np
 
+from imflysim.datalink.ground import GroundLink, LinkEvent
 from imflysim.datalink.messages import Deliveries, OutgoingMessage, StepResult
 from imflysim.datalink.network import DataLink
 from imflysim.datalink.positions import NodePositions
+from imflysim.datalink.randomness import combine, key_of, uniform
 from imflysim.datalink.terrain import CallableHeightmap, FlatTerrain
 from imflysim.datalink.terrain import Heightmap as DatalinkHeightmap
 from imflysim.frames import geodetic_to_ned
@@ -40,6 +56,23 @@ from imflysim.sim.boundary import SendMessage
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
+
+GROUND_UPDATE_S = 0.1
+"""Simulated seconds between two updates of the ground links' levels (they change slowly)."""
+EVENT_LOG = 512
+"""Data-link events kept for readers that poll (:meth:`SimulationLink.events_after`)."""
+
+
+@dataclass(frozen=True)
+class JammerSwitched:
+    """A jammer forced on or off, or back to its schedule (``active`` ``None``), at ``time_s``."""
+
+    time_s: float
+    jammer: str
+    active: bool | None
+
+
+DatalinkEvent = LinkEvent | JammerSwitched
 
 
 def ground_of(terrain: Heightmap | None, origin: tuple[float, float, float], elevation_m: float) -> DatalinkHeightmap:
@@ -58,7 +91,13 @@ def ground_of(terrain: Heightmap | None, origin: tuple[float, float, float], ele
 class SimulationLink:
     """The scenario's data link, run by the lockstep coordinator (``Simulation``)."""
 
-    def __init__(self, scenario: Scenario, shard_indices: Sequence[np.ndarray], terrain: Heightmap | None):
+    def __init__(
+        self,
+        scenario: Scenario,
+        shard_indices: Sequence[np.ndarray],
+        terrain: Heightmap | None,
+        snapshot_period_s: float,
+    ):
         o = scenario.origin
         self.origin = (o.lat_deg, o.lon_deg, o.alt_m)
         self.ground = ground_of(terrain, self.origin, scenario.terrain_elevation_m)
@@ -66,13 +105,31 @@ class SimulationLink:
         self.node_ids = self.router.node_ids
         self._shard_indices = [np.asarray(ix, dtype=np.int64) for ix in shard_indices]
         self._lock = threading.Lock()
+        self.snapshot_period_s = float(snapshot_period_s)
         self._unsent: list[OutgoingMessage] = []
         """Messages from the shards' samples not routed yet (those of ``apply_pending`` wait for the next step)."""
+        self._on_air: list[OutgoingMessage] = []
+        """Messages given their time on the air, waiting for the boundary after it."""
+        self._spread_key = combine(int(scenario.seed) & 0xFFFFFFFFFFFFFFFF, key_of("datalink"), key_of("send time"))
+        self._node_keys = [key_of(i) for i in self.node_ids]
+        self._sequence = [0] * len(self.node_ids)
         self._empty = Deliveries.empty(self.node_ids)
         self.inboxes: list[Deliveries] = [self._empty] * len(self._shard_indices)
         """What each shard's nodes get at its next step."""
         self.last: StepResult | None = None
         """The router's result at the latest boundary."""
+        self.ground_link = GroundLink.from_scenario(scenario, None, None if terrain is None else self.ground)
+        """The nodes' ground links as the coordinator sees them (levels, pairing, connection)."""
+        self._ground_due_s = 0.0
+        self._events: collections.deque[tuple[int, DatalinkEvent]] = collections.deque(maxlen=EVENT_LOG)
+        self._event_seq = 0
+        self.on_jammer: list[Callable[[str, bool | None], None]] = []
+        """Told of every jammer switch (the MAVLink service's ground links follow)."""
+
+    @property
+    def modelled(self) -> bool:
+        """Whether any part of the data link is modelled (inter-UAV radio or ground link)."""
+        return not self.router.ideal or not self.ground_link.ideal
 
     def check(self, node_index: int, message: SendMessage) -> None:
         """Raise ValueError (saying what and where) if node ``node_index`` cannot send ``message``."""
@@ -98,12 +155,21 @@ class SimulationLink:
         and split what arrived by then into :attr:`inboxes`. A failure is logged and drops this
         boundary's messages; the simulation goes on."""
         messages, self._unsent = self._unsent, []
+        if not self.router.ideal and (messages or self._on_air):
+            messages = self._due(time_s, messages)
         try:
             with self._lock:
+                positions = None
                 if messages and not self.router.ideal:
-                    self.router.update_positions(self.positions(snapshot))
+                    positions = self.positions(snapshot)
+                    self.router.update_positions(positions)
                 result = self.router.step(time_s, messages)
                 self.last = result
+                if not self.ground_link.ideal and time_s >= self._ground_due_s:
+                    self._ground_due_s = time_s + GROUND_UPDATE_S
+                    where = positions if positions is not None else self.positions(snapshot)
+                    for event in self.ground_link.update(time_s, where):
+                        self._log(event)
         except Exception:  # a routing bug must not stop the simulation
             log.exception("data link: routing %d messages at %.3f s failed", len(messages), time_s)
             self.inboxes = [self._empty] * len(self._shard_indices)
@@ -116,6 +182,22 @@ class SimulationLink:
         else:
             self.inboxes = [deliveries.select(np.isin(deliveries.receiver, ix)) for ix in self._shard_indices]
         return result
+
+    def _due(self, time_s: float, messages: list[OutgoingMessage]) -> list[OutgoingMessage]:
+        """Give each new message its time on the air (``send time + u·period``); the ones on the air
+        by ``time_s``, in order, and keep the others for a later boundary."""
+        index, keys, seq, period = self.router.index, self._node_keys, self._sequence, self.snapshot_period_s
+        waiting = self._on_air
+        for m in messages:
+            k = index[m.sender]
+            u = uniform(combine(self._spread_key, keys[k], seq[k]))
+            seq[k] += 1
+            waiting.append(
+                OutgoingMessage(m.sender, m.payload, m.time_s + u * period, m.kind, m.destination, m.size_bytes)
+            )
+        due = [m for m in waiting if m.time_s <= time_s]
+        self._on_air = [m for m in waiting if m.time_s > time_s] if len(due) < len(waiting) else []
+        return due
 
     def positions(self, snapshot) -> NodePositions:
         """The nodes' positions of ``snapshot`` (crashed and lost nodes included: they still have a radio)."""
@@ -131,6 +213,79 @@ class SimulationLink:
         )
 
     def read(self, fn: Callable[[DataLink], T]) -> T:
-        """``fn(router)`` under the router's lock (statistics for REST, switching a jammer)."""
+        """``fn(router)`` under the router's lock (statistics for REST)."""
         with self._lock:
             return fn(self.router)
+
+    def read_ground(self, fn: Callable[[GroundLink], T]) -> T:
+        """``fn(ground link)`` under the lock."""
+        with self._lock:
+            return fn(self.ground_link)
+
+    @property
+    def jammer_names(self) -> list[str]:
+        return self.router.jamming.names
+
+    def jammers(self, time_s: float) -> list[dict]:
+        """Each jammer: where, its kind, its reach, whether it is on at ``time_s`` and whether it is forced."""
+        with self._lock:
+            field = self.router.jamming
+            active = field.active(time_s)
+            return [
+                {
+                    "name": j.name,
+                    "kind": "zone" if j.radius_m is not None else "transmitter",
+                    "lat_deg": j.site.lat_deg,
+                    "lon_deg": j.site.lon_deg,
+                    "alt_amsl_m": j.site.alt_amsl_m,
+                    "north_m": j.site.north_m,
+                    "east_m": j.site.east_m,
+                    "down_m": j.site.down_m,
+                    "radius_m": j.radius_m,
+                    "eirp_dbm": j.eirp_dbm,
+                    "active": bool(on),
+                    "forced": field.overrides[j.name],
+                }
+                for j, on in zip(field.jammers, active)
+            ]
+
+    def stations(self) -> list[dict]:
+        """Each ground station: name, where its antenna is, the camps it serves."""
+        camps = self.ground_link.camps
+        return [
+            {
+                "name": st.name,
+                "lat_deg": st.site.lat_deg,
+                "lon_deg": st.site.lon_deg,
+                "alt_amsl_m": st.site.alt_amsl_m,
+                "north_m": st.site.north_m,
+                "east_m": st.site.east_m,
+                "down_m": st.site.down_m,
+                "camps": sorted(camps[c] for c in st.camps),
+            }
+            for st in self.ground_link.stations
+        ]
+
+    def switch_jammer(self, name: str, active: bool | None, time_s: float) -> None:
+        """Force jammer ``name`` on or off, or back to its schedule (``None``), for the inter-UAV
+        radio and the ground links alike; KeyError (naming the jammers) if there is none such."""
+        with self._lock:
+            self.router.switch_jammer(name, active)  # raises first: nothing changes for an unknown name
+            self.ground_link.switch_jammer(name, active)
+            self._ground_due_s = 0.0  # the levels follow at the next boundary
+            self._log(JammerSwitched(time_s, name, active))
+        for fn in list(self.on_jammer):
+            try:
+                fn(name, active)
+            except Exception:  # a follower's bug must not undo the switch
+                log.exception("data link: jammer switch listener failed")
+
+    # -- events ---------------------------------------------------------------------------------
+    def _log(self, event: DatalinkEvent) -> None:
+        self._event_seq += 1
+        self._events.append((self._event_seq, event))
+
+    def events_after(self, seq: int) -> tuple[int, list[DatalinkEvent]]:
+        """The events logged after sequence number ``seq`` (the oldest may have gone) and the latest number."""
+        with self._lock:
+            return self._event_seq, [e for k, e in self._events if k > seq]

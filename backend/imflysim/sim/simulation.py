@@ -176,7 +176,11 @@ class Simulation:
         """Commands waiting for the next boundary (:meth:`submit` puts them there)."""
         self._listeners: list[Callable[[Snapshot], None]] = []
         self.frame = 0
-        self.datalink = SimulationLink(scenario, [s.indices for s in self.shards], self.terrain) if specs else None
+        self.datalink = (
+            SimulationLink(scenario, [s.indices for s in self.shards], self.terrain, self.snapshot_period_s)
+            if specs
+            else None
+        )
         """The data link between the nodes (``sim/datalink.py``): the shards' outboxes in, their inboxes out."""
         self.latest = self._snapshot([s.sample() for s in self.shards])
         if any(g.mission is not None for g in scenario.groups):
