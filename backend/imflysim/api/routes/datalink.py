@@ -60,8 +60,8 @@ def overview(caller: Observer, runtime: RuntimeDep) -> DatalinkOverview:
         time_s=time_s,
         inter_uav_modelled=not link.router.ideal,
         ground_link_modelled=not link.ground_link.ideal,
-        ground_stations=stations,  # type: ignore[arg-type]
-        jammers=link.jammers(time_s),  # type: ignore[arg-type]
+        ground_stations=stations,
+        jammers=link.jammers(time_s),
     )
 
 
