@@ -140,3 +140,41 @@ def test_switching_a_jammer_is_the_referees_and_an_unknown_one_changes_nothing(l
     assert r.json()["active"] is False and r.json()["forced"] is None
     seq, events = runtime.datalink.events_after(0)
     assert [(e.jammer, e.active) for e in events if hasattr(e, "jammer")] == [("valley", True), ("valley", None)]
+
+
+def _stream_events(ws, want: int) -> list[dict]:
+    """Read the stream until ``want`` data-link events came (frames and tables are skipped)."""
+    import json
+
+    events: list[dict] = []
+    for _ in range(200):
+        message = ws.receive()
+        text = message.get("text")
+        if text is not None and json.loads(text).get("type") == "datalink_events":
+            events += json.loads(text)["events"]
+            if len(events) >= want:
+                return events
+    raise AssertionError(f"only {events} came")
+
+
+def test_link_events_on_the_stream_by_camp(linked):
+    client, runtime = linked
+    with (
+        client.websocket_connect("/api/stream?hz=30", headers=_auth(ADMIN)) as admin,
+        client.websocket_connect("/api/stream?hz=30", headers=_auth(RED)) as red,
+    ):
+        for ws in (admin, red):
+            ws.receive()  # the node table
+            ws.receive()  # the first frame
+        runtime.runner.run_until(0.5)  # the ground links come up at the first update
+        client.put("/api/datalink/jammers/valley", json={"active": True}, headers=_auth(ADMIN))
+        runtime.runner.run_until(1.0)
+        seen = _stream_events(admin, 4)
+        assert sorted((e["node_id"], e["station"], e["state"]) for e in seen if e["kind"] == "link") == [
+            ("fw-1", "blue-gcs", "connected"),
+            ("fw-2", "blue-gcs", "connected"),
+            ("quad", "red-gcs", "connected"),
+        ]
+        assert [(e["jammer"], e["active"]) for e in seen if e["kind"] == "jammer"] == [("valley", True)]
+        (only,) = _stream_events(red, 1)
+        assert only["kind"] == "link" and only["node_id"] == "quad"

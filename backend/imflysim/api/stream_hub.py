@@ -11,7 +11,11 @@ So a client that reads nothing costs one frame reference and the transport's bou
 buffer, never a queue, and never slows the ticker or the other clients.
 
 The node table (JSON text, per view and rate) goes before the first frame and again when
-the node set changes; frames carry its ``table_id``. When the access policy changes (a
+the node set changes; frames carry its ``table_id``. The data link's events (a node's
+ground link lost or regained, a jammer switched: ``sim/datalink.py``) go to each subscriber
+of the view they concern as a JSON text message before its next frame; unlike frames they
+are not replaced by newer ones (at most :data:`MAX_PENDING_EVENTS` wait; older ones are
+dropped and counted). When the access policy changes (a
 scenario with other tokens), every subscriber's token is resolved again: one that no
 longer reaches the stream is ended (closed 1008), one whose camp changed gets its new
 view and a new table. A ticker with no subscribers left ends. Event loop only, no locks;
@@ -33,13 +37,18 @@ import numpy as np
 from imflysim.api.auth import AccessControl, Caller, Need
 from imflysim.api.limits import ClientSlots
 from imflysim.api.stream import Columns, columns, encode_frame, node_table
+from imflysim.datalink.ground import LinkEvent
 from imflysim.errors import Forbidden, IMFlySimError, NotAuthenticated
+from imflysim.sim.datalink import event_row
 from imflysim.sim.snapshot import Snapshot
 
 if TYPE_CHECKING:
     from imflysim.runtime import Runtime
 
 log = logging.getLogger(__name__)
+
+MAX_PENDING_EVENTS = 256
+"""Data-link events waiting for a subscriber that does not read; beyond, the oldest go."""
 
 View = str | None
 """A camp name, or ``None`` for every node."""
@@ -82,6 +91,9 @@ class Subscriber:
         self.offered = 0
         self.sent = 0
         self.dropped = 0
+        self.events: list[dict] = []
+        """Data-link events waiting to be sent (before the next frame)."""
+        self.events_dropped = 0
         self._wake = asyncio.Event()
 
     @property
@@ -94,6 +106,16 @@ class Subscriber:
         self.pending = outgoing
         self.offered += 1
         self._wake.set()
+
+    def add_events(self, events: list[dict]) -> None:
+        self.events.extend(events)
+        if len(self.events) > MAX_PENDING_EVENTS:
+            self.events_dropped += len(self.events) - MAX_PENDING_EVENTS
+            del self.events[: len(self.events) - MAX_PENDING_EVENTS]
+
+    def take_events(self) -> list[dict]:
+        events, self.events = self.events, []
+        return events
 
     def end(self, reason: IMFlySimError | None = None, failure: BaseException | None = None) -> None:
         self.ended = reason
@@ -146,6 +168,8 @@ class StreamHub:
         self.slots = ClientSlots(max_streams_per_client, "/api/stream")
         self.encodes = 0
         """Frames encoded so far (one per new snapshot or run state, per view in use)."""
+        self._events_from: tuple[object, int] | None = None
+        """(the data link, the last event number handed out)."""
 
     # -- caches ------------------------------------------------------------------------------
     def current_table_id(self, snapshot: Snapshot) -> int:
@@ -271,6 +295,7 @@ class StreamHub:
                 snapshot, state = runtime.runner.latest, runtime.runner.state.value
                 if last is None or last[0] is not snapshot or last[1] != state:
                     scenario = runtime.scenario
+                    self._hand_out_events(runtime, snapshot, subscribers)
                     for sub in subscribers:
                         if not sub.over:
                             self._offer(sub, snapshot, state, scenario)
@@ -281,6 +306,25 @@ class StreamHub:
                     sub.end(failure=exc)
             due = next_tick(due, period, time.monotonic())
             await asyncio.sleep(max(0.0, due - time.monotonic()))
+
+    def _hand_out_events(self, runtime: Runtime, snapshot: Snapshot, subscribers: list[Subscriber]) -> None:
+        """The data link's new events to the subscribers whose view they concern (a link event: its
+        node's camp and the all-camps views; a jammer switch: the all-camps views)."""
+        link = runtime.datalink
+        if link is None:
+            return
+        if self._events_from is None or self._events_from[0] is not link:
+            self._events_from = (link, 0)
+        seq, events = link.events_after(self._events_from[1])
+        self._events_from = (link, seq)
+        if not events:
+            return
+        camp_of = {info.node_id: info.camp for info in snapshot.nodes}
+        rows = [(event_row(e), camp_of.get(e.node_id) if isinstance(e, LinkEvent) else None) for e in events]
+        for sub in subscribers:
+            mine = [row for row, camp in rows if sub.view is None or (camp is not None and camp == sub.view)]
+            if mine:
+                sub.add_events(mine)
 
     async def close(self) -> None:
         """Stop every ticker (the app is shutting down)."""

@@ -75,6 +75,22 @@ class JammerSwitched:
 DatalinkEvent = LinkEvent | JammerSwitched
 
 
+def event_row(event: DatalinkEvent) -> dict:
+    """An event as the stream sends it (JSON): ``kind`` ``link`` or ``jammer``."""
+    match event:
+        case LinkEvent():
+            return {
+                "kind": "link",
+                "time_s": event.time_s,
+                "node_id": event.node_id,
+                "station": event.station,
+                "state": event.state.value,
+            }
+        case JammerSwitched():
+            return {"kind": "jammer", "time_s": event.time_s, "jammer": event.jammer, "active": event.active}
+    raise TypeError(f"not a data-link event: {event!r}")
+
+
 def ground_of(terrain: Heightmap | None, origin: tuple[float, float, float], elevation_m: float) -> DatalinkHeightmap:
     """The ground under the radios as the data link reads it (heights by lat/lon): the scenario's
     heightmap (NED about ``origin``) or flat ground at ``elevation_m``."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 
 import anyio
@@ -52,6 +53,9 @@ async def _send_loop(ws: WebSocket, sub: Subscriber) -> None:
         if outgoing.table_id != sub.table_sent:
             await ws.send_text(outgoing.table)
             sub.table_sent = outgoing.table_id
+        events = sub.take_events()
+        if events:
+            await ws.send_text(json.dumps({"type": "datalink_events", "events": events}))
         await ws.send_bytes(outgoing.frame)
         sub.sent += 1
     if sub.failed is not None:
