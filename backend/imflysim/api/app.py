@@ -26,6 +26,7 @@ from imflysim.api.node_views import NodeViews
 from imflysim.api.routes import (
     camera,
     console,
+    datalink,
     health,
     nodes,
     pages,
@@ -60,6 +61,10 @@ TAGS = [
         ),
     },
     {"name": "recordings", "description": "Recorded runs: list them, download one as a zip (docs/recording.md)."},
+    {
+        "name": "datalink",
+        "description": "The radio links as they run: figures per link and node, jammers (docs/datalink.md).",
+    },
     {
         "name": "swarm",
         "description": "Formations (slots, errors, shape changes), onboard algorithms, the score (docs/swarm.md).",
@@ -104,7 +109,7 @@ def create_app(settings: Settings, runtime: Runtime | None = None) -> FastAPI:
     app.state.node_views = NodeViews()
     app.state.referee_slots = ClientSlots(settings.max_streams_per_client, "/referee")
     install_error_handlers(app)
-    for module in (health, session, sim, scenario, nodes, camera, stream, console, recordings, swarm):
+    for module in (health, session, sim, scenario, nodes, camera, stream, console, recordings, datalink, swarm):
         app.include_router(module.router, prefix="/api")
     app.include_router(pages.router)
     console.install_page(app, settings)

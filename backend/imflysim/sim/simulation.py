@@ -180,7 +180,11 @@ class Simulation:
         self.swarm = SwarmCoordinator(scenario, self.nodes, self.submit)
         """Detections, engagements and formation metrics (``sim/swarm.py``)."""
         self.frame = 0
-        self.datalink = SimulationLink(scenario, [s.indices for s in self.shards], self.terrain) if specs else None
+        self.datalink = (
+            SimulationLink(scenario, [s.indices for s in self.shards], self.terrain, self.snapshot_period_s)
+            if specs
+            else None
+        )
         """The data link between the nodes (``sim/datalink.py``): the shards' outboxes in, their inboxes out."""
         self.latest = self._snapshot([s.sample() for s in self.shards])
         if any(g.mission is not None for g in scenario.groups):
