@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 from pydantic import Field
 
+from imflysim.datalink import randomness
 from imflysim.schema.base import Strict
 from imflysim.swarm import Actions, OnboardAlgorithm, PositionSetpoint, Send
+from imflysim.swarm.examples.formation_follower import FollowerConfig, FormationFollower
 
 
 class Echo(OnboardAlgorithm):
@@ -107,3 +110,46 @@ class NotAnAlgorithm:
 
 class Incomplete(OnboardAlgorithm):
     pass
+
+
+class Listener(OnboardAlgorithm):
+    """Broadcasts its node id at every step and keeps who it heard from and what it detected (camp isolation)."""
+
+    def __init__(self, context):
+        super().__init__(context)
+        self.heard_from: set[str] = set()
+        self.detected: set[str] = set()
+
+    def step(self, obs):
+        self.heard_from |= {d.sender for d in obs.messages}
+        self.detected |= {d.target_id for d in obs.detections}
+        return Actions(messages=(Send(self.context.node_id.encode()),))
+
+
+class LossyConfig(FollowerConfig):
+    loss: float = Field(0.2, ge=0.0, lt=1.0)
+    """The fraction of deliveries dropped (a counter-based draw of the node, the sender and the send time)."""
+
+
+class LossyFollower(FormationFollower):
+    """The formation follower behind a link that loses ``loss`` of what it would deliver, independently per
+    reception: the issue's "20 % message loss" on top of whatever the data link delivers."""
+
+    Config = LossyConfig
+
+    def __init__(self, context):
+        super().__init__(context)
+        self.dropped = 0
+        self._key = randomness.key_of(f"loss:{context.node_id}")
+
+    def step(self, obs):
+        kept = tuple(
+            d
+            for d in obs.messages
+            if randomness.uniform(
+                randomness.combine(self._key, randomness.key_of(d.sender), round(d.send_time_s * 1e6))
+            )
+            >= self.config.loss
+        )
+        self.dropped += len(obs.messages) - len(kept)
+        return super().step(dataclasses.replace(obs, messages=kept))

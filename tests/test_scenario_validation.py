@@ -15,6 +15,27 @@ SCENARIOS = sorted((Path(__file__).parents[1] / "scenarios").glob("*.yaml"))
 def test_the_required_scenarios_ship():
     names = {p.name for p in SCENARIOS}
     assert {"default.yaml", "single-fixedwing.yaml", "single-quadrotor.yaml"} <= names
+    assert {"formation-diamond-quadrotor.yaml", "formation-diamond-fixedwing.yaml", "red-vs-blue.yaml"} <= names
+
+
+def test_the_formation_experiments_fly_14_nodes_diamond_then_diagonal():
+    for name in ("formation-diamond-quadrotor.yaml", "formation-diamond-fixedwing.yaml"):
+        s = load_scenario(Path(__file__).parents[1] / "scenarios" / name)
+        (group,) = s.groups
+        assert group.count == 14 and group.formation.shape == "diamond"
+        assert [c.shape for c in group.formation.changes] == ["echelon_right"]
+
+
+def test_red_vs_blue_has_formations_on_both_sides_and_engagement_rules():
+    s = load_scenario(Path(__file__).parents[1] / "scenarios" / "red-vs-blue.yaml")
+    assert {g.camp for g in s.groups if g.formation is not None} == {"red", "blue"}
+    assert s.engagement is not None and s.engagement.weapon.dwell_s > 0
+
+
+def test_the_default_scenarios_wing_groups_fly_their_formations_through_the_swarm_layer():
+    s = load_scenario(Path(__file__).parents[1] / "scenarios" / "default.yaml")
+    shapes = {g.name: g.formation.shape.value for g in s.groups if g.formation is not None}
+    assert shapes == {"red-wing": "diamond", "blue-wing": "echelon_right"}
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.name)

@@ -20,7 +20,7 @@ from imflysim.autopilot import commands as C
 from imflysim.autopilot.interface import CommandResult, FlightMode, OffboardSetpoint, Result
 from imflysim.datalink.messages import MessageKind
 from imflysim.sim.boundary import COMMANDS, Freeze, NodeEvent, Reply, Request, SendMessage, SetActuators
-from imflysim.sim.onboard import RestartOnboard, ToOnboard
+from imflysim.sim.onboard import HaltOnboard, RestartOnboard, ToOnboard
 from imflysim.sim.runner import SimRunner
 from imflysim.sim.simulation import Simulation
 from imflysim.swarm.observation import SetFormation
@@ -111,6 +111,7 @@ def test_every_command_and_what_answers_it_is_plain_picklable_data():
         SendMessage(b"beacon", MessageKind.CAMP, "red"),
         ToOnboard(SetFormation("column", 12.0)),
         RestartOnboard(),
+        HaltOnboard(),
         Freeze("hit by blue-1"),
         SetActuators((0.1, 0.2, 0.3, 0.4)),
     ]
@@ -129,9 +130,11 @@ def test_every_command_and_what_answers_it_is_plain_picklable_data():
     assert back.autopilot.status(2, 1.0) == sample.autopilot.status(2, 1.0)
     assert back.outbox == sample.outbox and [m.payload for m in back.outbox] == [b"beacon"]
     onboard = [
-        r.result for r in back.replies if isinstance(requests[r.request_id - 1].command, (ToOnboard, RestartOnboard))
+        r.result
+        for r in back.replies
+        if isinstance(requests[r.request_id - 1].command, (ToOnboard, RestartOnboard, HaltOnboard))
     ]
-    assert [r.result for r in onboard] == [Result.DENIED] * 2  # this node runs no onboard algorithm
+    assert [r.result for r in onboard] == [Result.DENIED] * 3  # this node runs no onboard algorithm
     assert back.status[2] == 3 and "blue-1" in back.crash_reasons[2]  # frozen: NodeStatus.OUT
 
 

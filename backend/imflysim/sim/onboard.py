@@ -74,7 +74,13 @@ class RestartOnboard:
     """Boundary command: a fresh instance of the node's algorithm (after a fault). Result as :class:`ToOnboard`."""
 
 
-ONBOARD_BOUNDARY_COMMANDS = (ToOnboard, RestartOnboard)
+@dataclass(frozen=True)
+class HaltOnboard:
+    """Boundary command: switch the node's onboard computer off for good (a node out of an engagement: it
+    no longer steps, beacons or commands). Result as :class:`ToOnboard`."""
+
+
+ONBOARD_BOUNDARY_COMMANDS = (ToOnboard, RestartOnboard, HaltOnboard)
 
 
 @dataclass(frozen=True)
@@ -110,6 +116,8 @@ class ShardOnboard:
         """Row → (local origin, the change from the common frame to it)."""
         self.time_s = 0.0
         """The latest boundary's simulated time."""
+        self.halted: set[int] = set()
+        """Rows whose onboard computer is off (:class:`HaltOnboard`)."""
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -123,8 +131,10 @@ class ShardOnboard:
         match command:
             case ToOnboard(command=inner):
                 runner.command(inner)
-            case RestartOnboard():
+            case RestartOnboard() if row not in self.halted:
                 runner.restart(self.time_s)
+            case HaltOnboard():
+                self.halted.add(row)
         return ACCEPTED
 
     # -- the boundary's step
@@ -142,7 +152,7 @@ class ShardOnboard:
         self.time_s = time_s
         if inbox is not None and len(inbox):
             self._deliver(inbox)
-        due = [k for k in self.rows if self.runners[k].due(time_s)]
+        due = [k for k in self.rows if k not in self.halted and self.runners[k].due(time_s)]
         if not due:
             return OnboardStep((), (), ())
         own = self._own_states(due, time_s, states, estimates, table)

@@ -35,7 +35,7 @@ from imflysim.physics.fdm import FIELD_INDEX
 from imflysim.schema.swarm import FormationShape, OnHit
 from imflysim.sim.boundary import Freeze
 from imflysim.sim.node import NodeStatus
-from imflysim.sim.onboard import ToOnboard
+from imflysim.sim.onboard import HaltOnboard, ToOnboard
 from imflysim.swarm.assignment import assign_slots
 from imflysim.swarm.detections import Detections, DetectionSensor, detect, node_keys
 from imflysim.swarm.engagement import EngagementOver, Engagements, NodeOut, Shot
@@ -293,6 +293,7 @@ class SwarmCoordinator:
         k = self.node_ids.index(event.node)
         self._out.add(k)
         try:
+            self.submit(k, HaltOnboard())  # its companion computer is out with it: no more beacons
             if event.on_hit is OnHit.LAND:
                 self.submit(k, ap.Land())
             else:

@@ -1,0 +1,135 @@
+"""100 nodes in formation with onboard algorithms at 10 Hz and the data link: the real-time factor (issue 16).
+
+Builds ``--groups`` quadrotor groups of ``--nodes / --groups`` nodes, each a diamond whose leader flies a
+box mission and whose followers run the formation follower (``onboard.rate_hz`` ``--rate``, beacons at
+10 Hz) on the beacons the data link delivers (the radio model with per-camp channels; ``--ideal``: no
+model), on the EKF (``--estimator``), and flies it headless for ``--seconds`` after ``--warmup`` seconds.
+It reports the real-time factor (simulated over wall time of the measured span), the CPU time of the
+process, the onboard runners' CPU, the messages routed, the formation RMS slot error over the measured
+span, and the load average (the machine is shared: figures under load are marked with it).
+
+Usage: .venv/bin/python bench/swarm_formation.py [--nodes 100] [--groups 4] [--seconds 20] [--warmup 5]
+       [--rate 10] [--ideal] [--estimator ekf|truth] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from imflysim.sim.scenarios import validate_scenario  # noqa: E402
+from imflysim.sim.simulation import Simulation  # noqa: E402
+
+
+def scenario(nodes: int, groups: int, rate_hz: float, ideal: bool, estimator: str) -> dict:
+    per = nodes // groups
+    out = []
+    for g in range(groups):
+        east = g * 400.0
+        out.append(
+            {
+                "name": f"g{g}",
+                "count": per + (nodes - per * groups if g == groups - 1 else 0),
+                "model": "imfly_quad",
+                "camp": "red",
+                "altitude_m": 30 + 10 * g,
+                "heading_deg": 0,
+                "estimator": estimator,
+                "sensors": {"gps": {"horizontal_sigma_m": 0.02, "vertical_sigma_m": 0.03}},
+                "layout": {"type": "diamond", "spacing_m": 10, "center": {"north_m": 0, "east_m": east}},
+                "formation": {"shape": "diamond", "spacing_m": 10},
+                "onboard": {
+                    "class": "imflysim.swarm.examples.formation_follower:FormationFollower",
+                    "rate_hz": rate_hz,
+                },
+                "mission": {
+                    "formation": False,
+                    "items": [
+                        {"command": "waypoint", "north_m": 300, "east_m": east, "alt_m": 30 + 10 * g},
+                        {"command": "waypoint", "north_m": 300, "east_m": east + 200, "alt_m": 30 + 10 * g},
+                        {"command": "waypoint", "north_m": 0, "east_m": east + 200, "alt_m": 30 + 10 * g},
+                        {"command": "waypoint", "north_m": 0, "east_m": east, "alt_m": 30 + 10 * g},
+                        {"command": "jump", "to": 0, "repeat": -1},
+                    ],
+                },
+            }
+        )
+    data = {
+        "name": "bench-swarm-formation",
+        "seed": 16,
+        "origin": {"lat_deg": 32.568, "lon_deg": 116.785, "alt_m": 25.0},
+        "physics": {"rate_hz": 120, "snapshot_hz": 30},
+        "camps": [{"name": "red", "color": "#e03c31"}],
+        "groups": out,
+    }
+    if not ideal:
+        data["datalink"] = {}
+    return data
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--nodes", type=int, default=100)
+    ap.add_argument("--groups", type=int, default=4)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--warmup", type=float, default=5.0)
+    ap.add_argument("--rate", type=float, default=10.0)
+    ap.add_argument("--ideal", action="store_true", help="no data-link model (ideal delivery)")
+    ap.add_argument("--estimator", choices=["ekf", "truth"], default="ekf")
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args()
+    s = validate_scenario(scenario(args.nodes, args.groups, args.rate, args.ideal, args.estimator), "<bench>")
+    t_build = time.perf_counter()
+    sim = Simulation(s)
+    build_s = time.perf_counter() - t_build
+    while sim.time_s < args.warmup - 1e-9:
+        sim.step()
+    load_before = os.getloadavg()
+    w0, c0 = time.perf_counter(), time.process_time()
+    t0 = sim.time_s
+    cpu0 = sum(st.total_cpu_s for st in sim.swarm.onboard_state.values())
+    sent0 = sum(int(sh.onboard.runners[k].stats().steps) for sh in sim.shards for k in sh.onboard.rows)
+    while sim.time_s < t0 + args.seconds - 1e-9:
+        sim.step()
+    wall = time.perf_counter() - w0
+    cpu = time.process_time() - c0
+    sim_s = sim.time_s - t0
+    onboard_cpu = sum(st.total_cpu_s for st in sim.swarm.onboard_state.values()) - cpu0
+    steps = sum(int(sh.onboard.runners[k].stats().steps) for sh in sim.shards for k in sh.onboard.rows) - sent0
+    rms = {g: sim.swarm.formations[g].metrics.summary(t0).rms_m for g in sim.swarm.formations}
+    link = sim.datalink.router if sim.datalink is not None else None
+    report = {
+        "nodes": len(sim.nodes),
+        "groups": args.groups,
+        "onboard_rate_hz": args.rate,
+        "datalink": "ideal" if args.ideal else "radio model",
+        "estimator": args.estimator,
+        "build_s": round(build_s, 2),
+        "sim_s": round(sim_s, 2),
+        "wall_s": round(wall, 2),
+        "real_time_factor": round(sim_s / wall, 3),
+        "process_cpu_per_sim_s": round(cpu / sim_s, 3),
+        "onboard_cpu_per_sim_s": round(onboard_cpu / sim_s, 4),
+        "onboard_steps": steps,
+        "messages_sent": None if link is None else int(np.sum(link.messages_sent)),
+        "messages_received": None if link is None else int(np.sum(link.messages_received)),
+        "formation_rms_m": {g: round(float(v), 3) for g, v in rms.items()},
+        "load_average_before": [round(x, 2) for x in load_before],
+        "load_average_after": [round(x, 2) for x in os.getloadavg()],
+    }
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.json:
+        args.json.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
