@@ -254,3 +254,35 @@ def test_the_fixed_wing_diamond_converges():
     rms = _rms_between(sim, "w", 55.0, 75.0)
     print(f"fixed-wing diamond {rms:.2f} m")
     assert rms < 10.0
+
+
+def test_shots_nodes_out_and_formation_samples_are_in_the_recording(tmp_path):
+    from imflysim.recording.recorder import Recorder
+    from imflysim.recording.segments import read_table
+    from recording_helpers import fly
+
+    scenario = _duel("land").scenario
+    scenario = scenario.model_copy(
+        update={"groups": [*scenario.groups[:2], *make_scenario(groups=[_formation_pair()]).groups]}
+    )
+    recorder = Recorder(tmp_path)
+    fly(scenario, 1.5, recorder)
+    (run_dir,) = recorder.close()
+    table = read_table(run_dir, "events").to_pylist()
+    engagement = [(e["name"], e["node_id"]) for e in table if e["kind"] == "engagement"]
+    assert engagement == [("Shot", "red-a"), ("NodeOut", "blue-a")]
+    samples = [e for e in table if e["kind"] == "swarm" and e["name"] == "FormationSample"]
+    assert samples and all('"group": "pair"' in e["detail"] for e in samples)
+
+
+def _formation_pair() -> dict:
+    return {
+        "name": "pair",
+        "count": 2,
+        "model": "imfly_quad",
+        "camp": "red",
+        "altitude_m": 30,
+        "estimator": "truth",
+        "layout": {"type": "line", "spacing_m": 10, "center": {"north_m": 0, "east_m": 600}},
+        "formation": {"shape": "column", "spacing_m": 10},
+    }

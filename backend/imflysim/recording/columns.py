@@ -58,6 +58,9 @@ RESERVED_TABLES = frozenset({"snapshots", "events"})
 """The run's own tables (``run.SNAPSHOTS``, ``run.EVENTS``): a snapshot field of such a name is ``snapshot.<name>``."""
 SNAPSHOT_META_FIELDS = frozenset({"frame", "time_s", "nodes", "origin"})
 """Snapshot fields that are the run's index and manifest, not table columns."""
+EVENT_FIELDS = frozenset({"swarm_events"})
+"""Snapshot fields of mixed event records the recorder writes to the run's ``events`` table (``engagement`` and
+``swarm`` kinds, ``recorder._swarm_events``), not as tables of their own; a replayed snapshot has them empty."""
 NAMED_COLUMNS: dict[str, tuple[str, ...]] = {"states": STATE_FIELDS}
 """Per-column names of the truth table's 2-D arrays (others get ``name.k``)."""
 
@@ -330,7 +333,7 @@ def describe(snapshot) -> Layouts:
     truth_leaves: list[Leaf] = []
     for f in dataclasses.fields(snapshot):
         name = f.name
-        if name in SNAPSHOT_META_FIELDS:
+        if name in SNAPSHOT_META_FIELDS or name in EVENT_FIELDS:
             continue
         value = getattr(snapshot, name)
         if value is None or (isinstance(value, tuple) and not value):

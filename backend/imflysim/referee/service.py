@@ -51,6 +51,7 @@ from imflysim.referee.overlays import Overlays, scoreboard_html
 from imflysim.referee.panel import RefereePanel
 from imflysim.referee.scene import drawn_sizes_m, enu_positions, pick
 from imflysim.referee.status import StatusTable
+from imflysim.referee.swarm_feed import SwarmFeed
 from imflysim.referee.timeline import RecentPast, Timeline
 from imflysim.sim.snapshot import Snapshot
 
@@ -147,6 +148,8 @@ class RefereeService:
         self.server.scene.set_up_direction("+z")
         self.overlays = Overlays()
         """Inputs other subsystems feed (``overlays.py``): stations, jamming, links, slots, scores."""
+        self.swarm_feed = SwarmFeed(self.overlays)
+        """Formation slots and the scoreboard from the swarm layer (``swarm_feed.py``)."""
         self.layers = layers or default_layers(self.overlays)
         self.focus = Focus()
         self.director = cam.CameraDirector(self.server)
@@ -345,6 +348,8 @@ class RefereeService:
             sources_changed = self._sources_version() != self._applied_sources
             cameras_moved = self._cameras_moved()
             changed = rebuilt or new_frame or sources_changed
+            if new_frame:
+                self.swarm_feed.update(self.runtime, shown, latest)
             ctx = self._context()
             with self.server.atomic():
                 if changed:

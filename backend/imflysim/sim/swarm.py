@@ -4,8 +4,8 @@
 shard) and reads only snapshots and the shards' plain samples:
 
 - **Detections.** Every onboard node with a camera (its group's first, ``DetectionSensor.from_camera``)
-  or, without one, the default detector, gets the vehicles in its field of view and range from the
-  snapshot (``swarm/detections.py``), handed to its shard with the next step (one snapshot old).
+  gets the vehicles in its field of view and range from the snapshot (``swarm/detections.py``),
+  handed to its shard with the next step (one snapshot old).
 - **Engagements.** With an ``engagement`` section, :class:`~imflysim.swarm.engagement.Engagements`
   judges shots from the snapshot's truth in simulated time; a node hit is commanded to land
   (``on_hit: land``) or frozen and removed (``on_hit: remove``, the boundary's ``Freeze``) through the
@@ -39,10 +39,11 @@ from imflysim.sim.onboard import HaltOnboard, ToOnboard
 from imflysim.swarm.assignment import assign_slots
 from imflysim.swarm.detections import Detections, DetectionSensor, detect, node_keys
 from imflysim.swarm.engagement import EngagementOver, Engagements, NodeOut, Shot
+from imflysim.swarm.formation import formation_heading
 from imflysim.swarm.metrics import FormationMetrics, rms, slot_errors_m
 from imflysim.swarm.observation import SetFormation
 from imflysim.swarm.runner import OnboardFault
-from imflysim.swarm.shapes import shape_slots
+from imflysim.swarm.shapes import shape_slots, slots_to_ned
 
 log = logging.getLogger(__name__)
 
@@ -126,6 +127,14 @@ class FormationTrack:
         self.latest_errors_m = errors
         self.metrics.record(time_s, errors)
 
+    def slot_positions_ned(self, snapshot) -> tuple[list[str], np.ndarray]:
+        """The followers and where their slots are now (placed from the leader's true position and heading)."""
+        v = snapshot.states[self.leader]
+        vel = (v[FIELD_INDEX["vel_n_mps"]], v[FIELD_INDEX["vel_e_mps"]], v[FIELD_INDEX["vel_d_mps"]])
+        heading = formation_heading(vel, float(v[FIELD_INDEX["yaw_rad"]]))
+        frd = np.array([self.slots.frd_m[self.slot_of[m]] for m in self.followers]).reshape(-1, 3)
+        return list(self.followers), snapshot.ned_m[self.leader] + slots_to_ned(frd, heading)
+
     def view(self, snapshot, after_s: float = 0.0) -> dict:
         """``GET /api/swarm/formations`` of this group."""
         summary = self.metrics.summary(after_s)
@@ -191,12 +200,11 @@ class SwarmCoordinator:
             members = [index[i] for i in ids]
             if g.formation is not None:
                 self.formations[g.name] = FormationTrack(g.name, members, ids, g.formation)
-            cams = [c for c in g.cameras]
-            sensor = DetectionSensor.from_camera(cams[0]) if cams else DetectionSensor()
-            sensors.append((np.array(members, dtype=np.int64), sensor))
+            if g.cameras:  # a group without a camera detects nothing
+                sensors.append((np.array(members, dtype=np.int64), DetectionSensor.from_camera(g.cameras[0])))
         self.detectors = sensors
         if onboard_groups:
-            self.onboard_indices = np.concatenate([m for m, _ in sensors])
+            self.onboard_indices = np.array([index[i] for g in onboard_groups for i in g.node_ids()], dtype=np.int64)
         if scenario.engagement is not None:
             self.engagements = Engagements(scenario.engagement, self.node_ids, self.node_camps, scenario.seed)
 
@@ -230,7 +238,7 @@ class SwarmCoordinator:
                     self.faults[index] = event
             for status in s.onboard:
                 self.onboard_state[status.node_index] = status.stats
-        if len(self.onboard_indices):
+        if self.detectors:
             self.pending_detections = self._detections(snapshot)
         with self._lock:
             for track in self.formations.values():

@@ -1,7 +1,7 @@
 """The formation follower: an onboard algorithm that keeps its node in its slot of the group's formation.
 
-Every member broadcasts a state beacon (``swarm/beacon.py``) at the formation's
-``beacon_rate_hz``. The leader (slot 0) flies whatever it was told (its mission, an
+Every member sends a state beacon (``swarm/beacon.py``) to its group (a group multicast) at the
+formation's ``beacon_rate_hz``. The leader (slot 0) flies whatever it was told (its mission, an
 operator's commands) and only beacons. A follower estimates the formation reference from
 the beacons delivered to it (``swarm/formation.py``: leader–follower or consensus), puts
 its slot there and flies it: a multirotor through position (or velocity) setpoints, a
@@ -27,6 +27,7 @@ import math
 from pydantic import Field
 
 from imflysim.autopilot.interface import FlightMode
+from imflysim.datalink.messages import MessageKind
 from imflysim.schema.base import Strict
 from imflysim.schema.swarm import FormationControl, FormationShape, FormationSpec
 from imflysim.swarm.actions import Actions, NoticeLevel, Send, SetMode
@@ -341,4 +342,5 @@ class FormationFollower(OnboardAlgorithm):
             self.phase is FollowerPhase.HOLDING,
             reference,
         )
-        return (Send(encode(beacon)),)
+        # to the group only: no one else decodes them (and a broadcast would reach every node on the channel)
+        return (Send(encode(beacon), MessageKind.GROUP, self.context.group),)
