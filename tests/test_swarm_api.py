@@ -144,3 +144,35 @@ def test_the_score(swarm_api):
 def test_no_engagement_no_score(api_client):
     r = api_client.get("/api/referee/score")
     assert r.status_code == 404 and "no engagement" in r.text
+
+
+def _swarm_events(ws, want) -> list[dict]:
+    """Read the stream until an event for which ``want(event)`` came (frames and tables are skipped)."""
+    import json
+
+    events: list[dict] = []
+    for _ in range(300):
+        text = ws.receive().get("text")
+        if text is not None and json.loads(text).get("type") == "swarm_events":
+            events += json.loads(text)["events"]
+            if any(want(e) for e in events):
+                return events
+    raise AssertionError(f"only {events} came")
+
+
+def test_swarm_events_on_the_stream_by_camp(swarm_api):
+    client, runtime = swarm_api
+    with (
+        client.websocket_connect("/api/stream?hz=30", headers=bearer(RED)) as red,
+        client.websocket_connect("/api/stream?hz=30", headers=bearer(BLUE)) as blue,
+    ):
+        # the faults of the fixture's flight come first (before the first frame)
+        seen_red = _swarm_events(red, lambda e: e["type"] == "OnboardFault")
+        client.post("/api/swarm/formation", json={"group": "bq", "shape": "column"}, headers=bearer(BLUE))
+        runtime.runner.run_until(1.0)
+        seen_blue = _swarm_events(blue, lambda e: e["type"] == "FormationChanged")
+        assert [(e["group"], e["shape"]) for e in seen_blue if e["type"] == "FormationChanged"] == [("bq", "column")]
+        assert not [e for e in seen_blue if e["type"] == "OnboardFault"]  # red's faults are red's
+        faults = sorted(e["node_id"] for e in seen_red if e["type"] == "OnboardFault")
+        assert faults == ["rq-1", "rq-2", "rq-3"] and "ZeroDivisionError" in seen_red[0]["message"]
+        assert not [e for e in seen_red if e["type"] == "FormationChanged"]

@@ -15,7 +15,9 @@ the node set changes; frames carry its ``table_id``. The data link's events (a n
 ground link lost or regained, a jammer switched: ``sim/datalink.py``) go to each subscriber
 of the view they concern as a JSON text message before its next frame; unlike frames they
 are not replaced by newer ones (at most :data:`MAX_PENDING_EVENTS` wait; older ones are
-dropped and counted). When the access policy changes (a
+dropped and counted). The swarm layer's events (``sim/swarm.py``: shots, nodes out, the engagement's
+end, onboard faults, formation changes) go the same way, as their own JSON message, to the camps they
+concern and the all-camps views. When the access policy changes (a
 scenario with other tokens), every subscriber's token is resolved again: one that no
 longer reaches the stream is ended (closed 1008), one whose camp changed gets its new
 view and a new table. A ticker with no subscribers left ends. Event loop only, no locks;
@@ -41,6 +43,7 @@ from imflysim.datalink.ground import LinkEvent
 from imflysim.errors import Forbidden, IMFlySimError, NotAuthenticated
 from imflysim.sim.datalink import event_row
 from imflysim.sim.snapshot import Snapshot
+from imflysim.sim.swarm import event_camps, event_json, streamed
 
 if TYPE_CHECKING:
     from imflysim.runtime import Runtime
@@ -94,6 +97,8 @@ class Subscriber:
         self.events: list[dict] = []
         """Data-link events waiting to be sent (before the next frame)."""
         self.events_dropped = 0
+        self.swarm_events: list[dict] = []
+        """Swarm events waiting to be sent (before the next frame; ``sim/swarm.py``)."""
         self._wake = asyncio.Event()
 
     @property
@@ -115,6 +120,16 @@ class Subscriber:
 
     def take_events(self) -> list[dict]:
         events, self.events = self.events, []
+        return events
+
+    def add_swarm_events(self, events: list[dict]) -> None:
+        self.swarm_events.extend(events)
+        if len(self.swarm_events) > MAX_PENDING_EVENTS:
+            self.events_dropped += len(self.swarm_events) - MAX_PENDING_EVENTS
+            del self.swarm_events[: len(self.swarm_events) - MAX_PENDING_EVENTS]
+
+    def take_swarm_events(self) -> list[dict]:
+        events, self.swarm_events = self.swarm_events, []
         return events
 
     def end(self, reason: IMFlySimError | None = None, failure: BaseException | None = None) -> None:
@@ -169,6 +184,8 @@ class StreamHub:
         self.encodes = 0
         """Frames encoded so far (one per new snapshot or run state, per view in use)."""
         self._events_from: tuple[object, int] | None = None
+        self._swarm_from: tuple[object, int] | None = None
+        """(the swarm coordinator, how many of its events were handed out)."""
         """(the data link, the last event number handed out)."""
 
     # -- caches ------------------------------------------------------------------------------
@@ -296,6 +313,7 @@ class StreamHub:
                 if last is None or last[0] is not snapshot or last[1] != state:
                     scenario = runtime.scenario
                     self._hand_out_events(runtime, snapshot, subscribers)
+                    self._hand_out_swarm_events(runtime, snapshot, subscribers)
                     for sub in subscribers:
                         if not sub.over:
                             self._offer(sub, snapshot, state, scenario)
@@ -325,6 +343,26 @@ class StreamHub:
             mine = [row for row, camp in rows if sub.view is None or (camp is not None and camp == sub.view)]
             if mine:
                 sub.add_events(mine)
+
+    def _hand_out_swarm_events(self, runtime: Runtime, snapshot: Snapshot, subscribers: list[Subscriber]) -> None:
+        """The swarm layer's new events (shots, nodes out, onboard faults, formation changes; not the metrics
+        samples, which REST has) to the subscribers of the camps they concern and the all-camps views."""
+        swarm = getattr(getattr(runtime.runner, "simulation", None), "swarm", None)
+        if swarm is None:
+            return
+        if self._swarm_from is None or self._swarm_from[0] is not swarm:
+            self._swarm_from = (swarm, 0)
+        seq, events = swarm.events_after(self._swarm_from[1])
+        self._swarm_from = (swarm, seq)
+        if not events:
+            return
+        camp_of = {info.node_id: info.camp for info in snapshot.nodes}
+        groups = {g.name: g.camp for g in runtime.scenario.groups}
+        rows = [(event_json(e), event_camps(e, camp_of, groups)) for e in events if streamed(e)]
+        for sub in subscribers:
+            mine = [row for row, camps in rows if sub.view is None or camps is None or sub.view in camps]
+            if mine:
+                sub.add_swarm_events(mine)
 
     async def close(self) -> None:
         """Stop every ticker (the app is shutting down)."""

@@ -270,6 +270,11 @@ class SwarmCoordinator:
             self.events.extend(events)
         return tuple(events)
 
+    def events_after(self, seq: int) -> tuple[int, list]:
+        """The events after the first ``seq`` of the run, and how many there are now (the stream's cursor)."""
+        events = self.events[seq:]
+        return seq + len(events), events
+
     def finish(self, time_s: float) -> tuple:
         """The end of a run: judge the engagement if it is still open."""
         if self.engagements is None or self.engagements.over:
@@ -383,6 +388,26 @@ def event_json(event) -> dict:
     out = {"type": type(event).__name__}
     out.update({k: _plain(v) for k, v in event.__dict__.items()})
     return out
+
+
+def streamed(event) -> bool:
+    """Whether the stream sends ``event`` (the metrics samples are REST's: ``GET /api/swarm/formations``)."""
+    return not isinstance(event, FormationSample)
+
+
+def event_camps(event, camp_of_node: dict[str, str], camp_of_group: dict[str, str]) -> set[str] | None:
+    """The camps an event concerns (``None``: every view, such as the engagement's end)."""
+    match event:
+        case Shot():
+            return {event.shooter_camp, event.target_camp}
+        case NodeOut():
+            return {event.camp}
+        case FormationChanged() | FormationSample():
+            return {camp_of_group.get(event.group, "")}
+        case EngagementOver():
+            return None
+    node_id = getattr(event, "node_id", None)
+    return {camp_of_node.get(node_id, "")} if node_id is not None else None
 
 
 def run_summary(swarm: SwarmCoordinator, time_s: float) -> list[str]:

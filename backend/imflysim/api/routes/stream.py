@@ -56,6 +56,9 @@ async def _send_loop(ws: WebSocket, sub: Subscriber) -> None:
         events = sub.take_events()
         if events:
             await ws.send_text(json.dumps({"type": "datalink_events", "events": events}))
+        swarm_events = sub.take_swarm_events()
+        if swarm_events:
+            await ws.send_text(json.dumps({"type": "swarm_events", "events": swarm_events}))
         await ws.send_bytes(outgoing.frame)
         sub.sent += 1
     if sub.failed is not None:
