@@ -426,7 +426,7 @@ def scoreboard_html(snapshot, scenario, scores: tuple[ScoreRow, ...]) -> str:
         idx = [info.index for info in snapshot.nodes if info.camp == camp.name]
         if not idx and camp.name not in by_score:
             continue
-        lost = int(np.sum(status[idx] == NodeStatus.CRASHED)) if idx else 0
+        lost = int(np.sum(status[idx] != NodeStatus.ACTIVE)) if idx else 0  # crashed, lost, out
         r = by_score.get(camp.name)
         score = "—" if r is None else f"{r.score:g}"
         note = "" if r is None else html.escape(r.note)

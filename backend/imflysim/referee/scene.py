@@ -249,9 +249,10 @@ class VehicleBatches:
         if self._status is None:
             return
         crashed = self._status == NodeStatus.CRASHED
+        gone = crashed | (self._status == NodeStatus.OUT)  # out of an engagement ("remove"): off the scene
         scales = self.scales()
         for key, idx in self.members.items():
-            self.handles[key].batched_scales = np.where(crashed[idx], HIDDEN_SCALE, scales[idx]).astype(np.float32)
+            self.handles[key].batched_scales = np.where(gone[idx], HIDDEN_SCALE, scales[idx]).astype(np.float32)
         for vehicle_type, idx in self.wreck_members.items():
             wreck = self.wrecks[vehicle_type]
             if pos is not None and quat is not None:
