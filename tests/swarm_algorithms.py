@@ -7,9 +7,10 @@ import time
 
 from pydantic import Field
 
+from imflysim.autopilot.interface import FlightMode
 from imflysim.datalink import randomness
 from imflysim.schema.base import Strict
-from imflysim.swarm import Actions, OnboardAlgorithm, PositionSetpoint, Send
+from imflysim.swarm import Actions, OnboardAlgorithm, PositionSetpoint, Send, SetMode
 from imflysim.swarm.examples.formation_follower import FollowerConfig, FormationFollower
 
 
@@ -153,3 +154,17 @@ class LossyFollower(FormationFollower):
         )
         self.dropped += len(obs.messages) - len(kept)
         return super().step(dataclasses.replace(obs, messages=kept))
+
+
+class GoTo(OnboardAlgorithm):
+    """Streams a position setpoint (``config['point_ned_m']``) and asks for Offboard from its third step on,
+    as a companion computer does; from the first instant, before the autopilot's estimator has aligned."""
+
+    def __init__(self, context):
+        super().__init__(context)
+        self.count = 0
+
+    def step(self, obs):
+        self.count += 1
+        ask = (SetMode(FlightMode.OFFBOARD),) if self.count >= 3 and obs.own.mode is not FlightMode.OFFBOARD else ()
+        return Actions(PositionSetpoint(tuple(self.config["point_ned_m"])), commands=ask)

@@ -135,6 +135,19 @@ def test_a_raising_algorithm_is_contained_and_its_node_goes_to_its_safe_mode():
     assert snap.status.tolist() == [NodeStatus.ACTIVE, NodeStatus.ACTIVE]
 
 
+def test_offboard_asked_for_before_the_estimator_aligned_flies_once_it_has():
+    """An airborne node is passive (trimmed free flight) until its EKF converges; an onboard computer's
+    Offboard, asked for before that, must engage the controllers then (they stayed out of the loop)."""
+    goto = {"class": "swarm_algorithms:GoTo", "config": {"point_ned_m": [0.0, 0.0, -30.0]}}
+    node = {**_quad("q", "red", 25, 0, onboard=goto), "estimator": "ekf"}
+    sim = Simulation(make_scenario(groups=[node]))
+    _fly(sim, 0.5)
+    assert sim.latest.autopilot_status(0).mode is FlightMode.OFFBOARD and not sim.latest.estimates.valid[0]
+    _fly(sim, 12.0)
+    north, east, _ = sim.latest.ned_m[0]
+    assert math.hypot(north, east) < 5.0  # it flew the 25 m to the setpoint (without the fix: still at 25 m)
+
+
 def _duel(on_hit: str) -> Simulation:
     """red-a has blue-a 50 m ahead on its nose; red-b has blue-b 50 m ahead, 12° off a 10° cone."""
     off = 50 * math.tan(math.radians(12.0))

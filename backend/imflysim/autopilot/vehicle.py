@@ -228,6 +228,8 @@ class Autopilot:
             if self.mode is FlightMode.HOLD:  # a mode asked for before the estimator aligned is kept
                 self._set_mode(FlightMode.MANUAL)
             g.passive[k] = True
+            if self.mode is not FlightMode.MANUAL:
+                g.arm_pending[k] = True  # and engaged when the estimate converges (arm_now_ready)
         else:
             self._disarmed()
         g.mark_dirty(k)
