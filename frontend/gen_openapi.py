@@ -1,5 +1,6 @@
 """Write frontend/openapi.json: the console's part of the server's OpenAPI schema
-(``/api/console/…``, and ``GET /api/sim`` for the simulation's state).
+(``/api/console/…``, ``/api/swarm/…`` for the formation panel, and ``GET /api/sim`` for the
+simulation's state).
 
 The console's TypeScript types (src/api.d.ts) are generated from it with
 openapi-typescript (`npm run gen` runs both steps); tests/test_console_api.py fails
@@ -21,7 +22,7 @@ def console_schema() -> dict:
     from imflysim.settings import Settings
 
     full = create_app(Settings(referee_port=0)).openapi()
-    paths = {p: v for p, v in full["paths"].items() if p.startswith("/api/console")}
+    paths = {p: v for p, v in full["paths"].items() if p.startswith(("/api/console", "/api/swarm"))}
     paths["/api/sim"] = {"get": full["paths"]["/api/sim"]["get"]}
     schemas = full.get("components", {}).get("schemas", {})
     keep: set[str] = set()

@@ -261,6 +261,74 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/swarm/formation": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /** Change a group's formation (shape, spacing, vertical separation) */
+        post: operations["post_formation_api_swarm_formation_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/swarm/formations": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /** Formations: slots, each follower's slot error, RMS over time */
+        get: operations["get_formations_api_swarm_formations_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/swarm/onboard": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /** Each node's onboard algorithm: state, steps, CPU time, latest fault */
+        get: operations["get_onboard_api_swarm_onboard_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/swarm/onboard/{node_id}/restart": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /** Restart a node's onboard algorithm (a fresh instance) */
+        post: operations["restart_onboard_api_swarm_onboard__node_id__restart_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
 }
 export type webhooks = Record<string, never>;
 export interface components {
@@ -417,6 +485,87 @@ export interface components {
              * @enum {string}
              */
             type: "ned" | "slots" | "pattern";
+        };
+        /** FormationChangeResult */
+        FormationChangeResult: {
+            /** Group */
+            group: string;
+            /** Shape */
+            shape: string;
+            /** Spacing M */
+            spacing_m: number;
+            /** Time S */
+            time_s: number;
+            /** Vertical Separation M */
+            vertical_separation_m: number;
+        };
+        /**
+         * FormationRequest
+         * @description ``POST /api/swarm/formation``: fly ``group`` in this formation from now on (a field left out keeps
+         *     the formation's current value). Every member reassigns its slot (``swarm/assignment.py``) and re-forms.
+         */
+        FormationRequest: {
+            /** Group */
+            group: string;
+            shape?: components["schemas"]["FormationShape"] | null;
+            /** Slots */
+            slots?: components["schemas"]["SlotSpec"][] | null;
+            /** Spacing M */
+            spacing_m?: number | null;
+            /** Vertical Separation M */
+            vertical_separation_m?: number | null;
+        };
+        /**
+         * FormationShape
+         * @description The shapes of ``swarm/shapes.py``.
+         * @enum {string}
+         */
+        FormationShape: "diamond" | "echelon_right" | "echelon_left" | "line_abreast" | "column" | "v" | "circle" | "grid" | "user";
+        /** FormationSlotView */
+        FormationSlotView: {
+            /** Frd M */
+            frd_m: number[];
+            /** Node */
+            node: string;
+            /** Slot */
+            slot: number;
+        };
+        /** FormationSummaryView */
+        FormationSummaryView: {
+            /** After S */
+            after_s: number;
+            /** Max Rms M */
+            max_rms_m: number | null;
+            /** Rms M */
+            rms_m: number | null;
+            /** Samples */
+            samples: number;
+        };
+        /** FormationView */
+        FormationView: {
+            /** Control */
+            control: string;
+            /** Errors M */
+            errors_m: {
+                [key: string]: number | null;
+            };
+            /** Group */
+            group: string;
+            /** Leader */
+            leader: string;
+            /** Rms M */
+            rms_m: number | null;
+            /** Rms Series */
+            rms_series: (number | null)[][];
+            /** Shape */
+            shape: string;
+            /** Slots */
+            slots: components["schemas"]["FormationSlotView"][];
+            /** Spacing M */
+            spacing_m: number;
+            summary: components["schemas"]["FormationSummaryView"];
+            /** Vertical Separation M */
+            vertical_separation_m: number;
         };
         /** HTTPValidationError */
         HTTPValidationError: {
@@ -735,6 +884,44 @@ export interface components {
                 [key: string]: components["schemas"]["ParamValue"];
             };
         };
+        /** OnboardFaultView */
+        OnboardFaultView: {
+            /** Kind */
+            kind: string;
+            /** Message */
+            message: string;
+            /** Safe Mode */
+            safe_mode: string;
+            /** Time S */
+            time_s: number;
+            /** Traceback */
+            traceback: string;
+        };
+        /** OnboardNodeView */
+        OnboardNodeView: {
+            /** Faults */
+            faults: number;
+            /** Inbox Dropped */
+            inbox_dropped: number;
+            last_fault: components["schemas"]["OnboardFaultView"] | null;
+            /** Max Cpu S */
+            max_cpu_s: number;
+            /** Node */
+            node: string;
+            /** State */
+            state: string;
+            /** Steps */
+            steps: number;
+            /** Total Cpu S */
+            total_cpu_s: number;
+        };
+        /** OnboardRestartResult */
+        OnboardRestartResult: {
+            /** Node */
+            node: string;
+            /** Restart */
+            restart: string;
+        };
         /** ParamExportRequest */
         ParamExportRequest: {
             /**
@@ -961,6 +1148,27 @@ export interface components {
          * @description A formation slot in the leader's frame: ahead along the path, to the right, below.
          */
         SlotOffset: {
+            /**
+             * Down M
+             * @default 0
+             */
+            down_m?: number;
+            /**
+             * Forward M
+             * @default 0
+             */
+            forward_m?: number;
+            /**
+             * Right M
+             * @default 0
+             */
+            right_m?: number;
+        };
+        /**
+         * SlotSpec
+         * @description A user slot in the formation's frame, about the leader's: forward, right, down (metres).
+         */
+        SlotSpec: {
             /**
              * Down M
              * @default 0
@@ -2024,6 +2232,208 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content?: never;
+            };
+        };
+    };
+    post_formation_api_swarm_formation_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["FormationRequest"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["FormationChangeResult"];
+                };
+            };
+            /** @description Base class of every error IMFlySim raises on purpose. */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description No token, or not a valid one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description The caller's role does not reach this action, or the node is another camp's. */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description A node or other named object does not exist. */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    get_formations_api_swarm_formations_get: {
+        parameters: {
+            query?: {
+                after_s?: number;
+            };
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["FormationView"][];
+                };
+            };
+            /** @description No token, or not a valid one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description The token's role does not reach this, or the node is another camp's */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    get_onboard_api_swarm_onboard_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["OnboardNodeView"][];
+                };
+            };
+            /** @description No token, or not a valid one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description The token's role does not reach this, or the node is another camp's */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+        };
+    };
+    restart_onboard_api_swarm_onboard__node_id__restart_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                node_id: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["OnboardRestartResult"];
+                };
+            };
+            /** @description No token, or not a valid one */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description The caller's role does not reach this action, or the node is another camp's. */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description A node or other named object does not exist. */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorResponse"];
+                };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
             };
         };
     };

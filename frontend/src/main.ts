@@ -13,6 +13,8 @@ type MissionItem = S["MissionItemModel"];
 type MissionFormat = S["MissionFileRequest"]["format"];
 type ParamFormat = S["ParamFileRequest"]["format"];
 type HomePosition = S["HomePosition"];
+type FormationView = S["FormationView"];
+type FormationChangeResult = S["FormationChangeResult"];
 /** MAV_PARAM_TYPE (6 INT32, 9 REAL32, …), as a file or a node says. */
 type ParamTypeCode = NonNullable<S["ParamFile"]["types"]>[string];
 interface Row { node_id: string; status: string; message?: string; }
@@ -628,6 +630,51 @@ async function downloadFromNode(kind: string): Promise<void> {
 }
 
 // -- map ------------------------------------------------------------------------------------------
+// -- formations (the swarm layer: POST /api/swarm/formation reaches the onboard computers) --------
+let formations: FormationView[] = [];
+
+async function refreshFormations(): Promise<void> {
+  try { formations = await api<FormationView[]>("GET", "/api/swarm/formations"); } catch { formations = []; }
+  $("formation-panel").hidden = formations.length === 0;
+  const select = $("fm-group") as HTMLSelectElement;
+  const chosen = select.value;
+  const names = formations.map(f => f.group);
+  if (select.options.length !== names.length || names.some((n, k) => select.options[k].value !== n)) {
+    select.innerHTML = names.map(n => `<option>${esc(n)}</option>`).join("");
+    if (names.includes(chosen)) select.value = chosen;
+    fillFormationForm();
+  }
+  const fmt = (v: number | null | undefined) => (v === null || v === undefined ? "—" : v.toFixed(2));
+  ($("fm-table").querySelector("tbody") as HTMLElement).innerHTML = formations.map(f => {
+    const worst = Object.entries(f.errors_m).filter(([, e]) => e !== null).sort((a, b) => (b[1] as number) - (a[1] as number))[0];
+    return `<tr data-group="${esc(f.group)}"><td>${esc(f.group)}</td><td>${esc(f.shape)}</td><td>${f.spacing_m}</td>` +
+      `<td class="fm-rms">${fmt(f.rms_m)}</td><td>${worst ? `${esc(worst[0])} ${fmt(worst[1])}` : "—"}</td></tr>`;
+  }).join("");
+}
+
+function fillFormationForm(): void {
+  const f = formations.find(f => f.group === ($("fm-group") as HTMLSelectElement).value);
+  if (!f) return;
+  ($("fm-shape") as HTMLSelectElement).value = f.shape;
+  ($("fm-spacing") as HTMLInputElement).value = String(f.spacing_m);
+  ($("fm-vsep") as HTMLInputElement).value = String(f.vertical_separation_m);
+}
+
+async function changeFormation(): Promise<void> {
+  clearError();
+  const body = {
+    group: ($("fm-group") as HTMLSelectElement).value,
+    shape: ($("fm-shape") as HTMLSelectElement).value,
+    spacing_m: Number(($("fm-spacing") as HTMLInputElement).value),
+    vertical_separation_m: Number(($("fm-vsep") as HTMLInputElement).value),
+  };
+  try {
+    const r = await api<FormationChangeResult>("POST", "/api/swarm/formation", body);
+    showResults(`formation ${r.group}`, [{ node_id: r.group, status: "accepted", message: `${r.shape}, ${r.spacing_m} m at ${r.time_s.toFixed(1)} s` }]);
+    await refreshFormations();
+  } catch (e) { showError(e); }
+}
+
 function tool(): string { return (document.querySelector("input[name=tool]:checked") as HTMLInputElement).value; }
 
 function draw(): void {
@@ -753,11 +800,15 @@ function setup(): void {
   $("param-save").addEventListener("click", () => void saveParams());
   $("fit").addEventListener("click", () => { state.autoFit = true; state.fitKey = ""; autoFit(); draw(); });
   $("tiles").addEventListener("change", () => { applyTiles(); draw(); });
+  $("fm-group").addEventListener("change", () => fillFormationForm());
+  $("fm-apply").addEventListener("click", () => void changeFormation());
   setupMap();
   void mapConfig();
   void whoami();
   void refreshNodes();
+  void refreshFormations();
   setInterval(() => void refreshNodes(), 1000);
+  setInterval(() => void refreshFormations(), 1000);
 }
 
 setup();

@@ -422,3 +422,89 @@ class WeatherState(_Response):
     weather: WeatherPreset | None
     wind: Wind
     turbulence: Turbulence
+
+
+# -- swarm (``/api/swarm``, ``/api/referee/score``; docs/api.md, "Swarm") ----------------------------------
+class FormationSlotView(_Response):
+    node: str
+    slot: int
+    frd_m: list[float]
+    """The slot's offset from the leader: forward, right, down (metres)."""
+
+
+class FormationSummaryView(_Response):
+    samples: int
+    rms_m: float | None
+    max_rms_m: float | None
+    after_s: float
+
+
+class FormationView(_Response):
+    group: str
+    shape: str
+    spacing_m: float
+    vertical_separation_m: float
+    control: str
+    leader: str
+    slots: list[FormationSlotView]
+    errors_m: dict[str, float | None]
+    """Each follower's distance from its slot at the latest sample (``null``: out)."""
+    rms_m: float | None
+    summary: FormationSummaryView
+    rms_series: list[list[float | None]]
+    """``[time_s, rms_m]``, the latest 600 samples (every 0.5 s)."""
+
+
+class FormationChangeResult(_Response):
+    group: str
+    shape: str
+    spacing_m: float
+    vertical_separation_m: float
+    time_s: float
+
+
+class OnboardFaultView(_Response):
+    time_s: float
+    kind: str
+    message: str
+    traceback: str
+    safe_mode: str
+
+
+class OnboardNodeView(_Response):
+    node: str
+    state: str
+    steps: int
+    total_cpu_s: float
+    max_cpu_s: float
+    faults: int
+    inbox_dropped: int
+    last_fault: OnboardFaultView | None
+
+
+class OnboardRestartResult(_Response):
+    node: str
+    restart: str
+
+
+class CampScoreView(_Response):
+    camp: str
+    nodes: int
+    survivors: int
+    shots: int
+    kills: int
+    losses: int
+    rounds_left: int
+
+
+class ScoreView(_Response):
+    over: bool
+    winner: str | None
+    reason: str
+    time_s: float
+    shots: int
+    kills: int
+    survivors: dict[str, list[str]]
+    camps: list[CampScoreView]
+    events: list[dict]
+    """``Shot``, ``NodeOut``, ``EngagementOver`` as JSON (``type``: the event's name)."""

@@ -23,6 +23,13 @@ from imflysim.api.auth import GuardedRoute, Observer, Operator, source_of
 from imflysim.api.deps import RuntimeDep
 from imflysim.api.errors import responses
 from imflysim.errors import Forbidden, IMFlySimError, NotFoundError, SimStateError
+from imflysim.schema.api import (
+    FormationChangeResult,
+    FormationView,
+    OnboardNodeView,
+    OnboardRestartResult,
+    ScoreView,
+)
 from imflysim.schema.swarm import FormationRequest
 from imflysim.sim.onboard import RestartOnboard
 from imflysim.swarm.observation import SetFormation
@@ -42,7 +49,11 @@ def _group_camps(runtime) -> dict[str, str]:
     return {g.name: g.camp for g in runtime.scenario.groups}
 
 
-@router.get("/swarm/formations", summary="Formations: slots, each follower's slot error, RMS over time")
+@router.get(
+    "/swarm/formations",
+    summary="Formations: slots, each follower's slot error, RMS over time",
+    response_model=list[FormationView],
+)
 def get_formations(caller: Observer, runtime: RuntimeDep, after_s: float = 0.0) -> list[dict]:
     sim = _simulation(runtime)
     camps = _group_camps(runtime)
@@ -53,6 +64,7 @@ def get_formations(caller: Observer, runtime: RuntimeDep, after_s: float = 0.0) 
 @router.post(
     "/swarm/formation",
     summary="Change a group's formation (shape, spacing, vertical separation)",
+    response_model=FormationChangeResult,
     responses=responses(NotFoundError, Forbidden, IMFlySimError),
 )
 def post_formation(body: FormationRequest, caller: Operator, runtime: RuntimeDep) -> dict:
@@ -86,7 +98,11 @@ def post_formation(body: FormationRequest, caller: Operator, runtime: RuntimeDep
     }
 
 
-@router.get("/swarm/onboard", summary="Each node's onboard algorithm: state, steps, CPU time, latest fault")
+@router.get(
+    "/swarm/onboard",
+    summary="Each node's onboard algorithm: state, steps, CPU time, latest fault",
+    response_model=list[OnboardNodeView],
+)
 def get_onboard(caller: Observer, runtime: RuntimeDep) -> list[dict]:
     sim = _simulation(runtime)
     snap = runtime.runner.latest
@@ -122,6 +138,7 @@ def get_onboard(caller: Observer, runtime: RuntimeDep) -> list[dict]:
 @router.post(
     "/swarm/onboard/{node_id}/restart",
     summary="Restart a node's onboard algorithm (a fresh instance)",
+    response_model=OnboardRestartResult,
     responses=responses(NotFoundError, Forbidden),
 )
 def restart_onboard(node_id: str, caller: Operator, runtime: RuntimeDep) -> dict:
@@ -142,6 +159,7 @@ def restart_onboard(node_id: str, caller: Operator, runtime: RuntimeDep) -> dict
 @router.get(
     "/referee/score",
     summary="The engagement's scoreboard and result so far",
+    response_model=ScoreView,
     responses=responses(NotFoundError),
 )
 def get_score(caller: Observer, runtime: RuntimeDep) -> dict:
