@@ -103,6 +103,7 @@ def test_every_command_and_what_answers_it_is_plain_picklable_data():
         C.ParamSet("NAV_ACC_RAD", 3.0),
         C.Offboard(sp),
         C.SetBattery(None),
+        C.GcsHeartbeat(),
         C.ParamList(),
         C.ParamGet(4),
         C.MissionItems(),

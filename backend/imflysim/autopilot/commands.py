@@ -137,6 +137,12 @@ class SetBattery:
 
 
 @dataclass(frozen=True)
+class GcsHeartbeat:
+    """A ground station's HEARTBEAT (``MAV_TYPE_GCS``) reached the node (sent by its MAVLink endpoint):
+    the data-link-loss failsafe (``NAV_DLL_ACT`` after ``COM_DL_LOSS_T``) counts from the latest one."""
+
+
+@dataclass(frozen=True)
 class ParamList:
     pass
 
@@ -170,6 +176,7 @@ AutopilotCommand = (
     | ParamSet
     | Offboard
     | SetBattery
+    | GcsHeartbeat
     | ParamList
     | ParamGet
     | MissionItems
@@ -192,13 +199,14 @@ AUTOPILOT_COMMANDS = (
     ParamSet,
     Offboard,
     SetBattery,
+    GcsHeartbeat,
     ParamList,
     ParamGet,
     MissionItems,
 )
 QUERIES = (ParamList, ParamGet, MissionItems)
-UNACKNOWLEDGED = (Offboard,)
-"""Commands nobody waits an answer for (a setpoint stream)."""
+UNACKNOWLEDGED = (Offboard, GcsHeartbeat)
+"""Commands nobody waits an answer for (a setpoint stream, the ground station's heartbeats)."""
 
 
 @dataclass(frozen=True)
@@ -222,7 +230,7 @@ def no_autopilot_answer(command: AutopilotCommand):
             return None
         case ParamSet():
             return ParamSetResult(False, None, "the node has no autopilot")
-        case Offboard():
+        case Offboard() | GcsHeartbeat():
             return None
         case _:
             return NO_AUTOPILOT

@@ -15,6 +15,7 @@ from imflysim.autopilot.commands import (
     AutopilotCommand,
     ChangeSpeed,
     Disarm,
+    GcsHeartbeat,
     Hold,
     Land,
     MissionClear,
@@ -77,6 +78,8 @@ def execute(ap: Autopilot, command: AutopilotCommand):
             return ParamSetResult(accepted, info, reason)
         case SetBattery(remaining_pct=pct):
             return ap.set_battery(pct)
+        case GcsHeartbeat():
+            return ap.gcs_heartbeat()
         case ParamList():
             return tuple(ap.params.list())
         case ParamGet(key=key):

@@ -112,6 +112,13 @@ class Group:
         self.w_of = np.zeros(n, dtype=bool)
         self.of_last_t = np.full(n, -math.inf)
         self.of_loss = np.full(n, 1.0)
+        self.dl_heard = np.zeros(n, dtype=bool)
+        """A ground station's HEARTBEAT has reached the vehicle (the data-link-loss failsafe is armed)."""
+        self.dl_last_t = np.full(n, -math.inf)
+        self.dl_loss = np.full(n, 10.0)
+        """COM_DL_LOSS_T per vehicle."""
+        self.dl_lost = np.zeros(n, dtype=bool)
+        """The data link is lost (no GCS heartbeat for COM_DL_LOSS_T) and not yet regained."""
         self.w_battery = np.zeros(n, dtype=bool)
         self.battery = BatteryBank(
             n,
@@ -266,6 +273,11 @@ class Group:
         """Vehicle ``k`` received an offboard setpoint at ``t_s`` (the loss watch counts from here)."""
         self.of_last_t[k] = t_s
 
+    def gcs_heard(self, k: int, t_s: float) -> None:
+        """Vehicle ``k`` heard a ground station's HEARTBEAT at ``t_s`` (the data-link loss counts from here)."""
+        self.dl_heard[k] = True
+        self.dl_last_t[k] = t_s
+
     def reset_landed_timer(self, k: int) -> None:
         """Restart the landed detector's count for vehicle ``k`` (it has just armed)."""
         self.landed_t[k] = 0.0
@@ -359,6 +371,11 @@ class Group:
             for k in np.nonzero(wake)[0].tolist():
                 if self.alive[k]:
                     vehicles[k].wake()
+        if self.dl_heard.any():  # PX4 commander's dataLinkCheck: no GCS heartbeat for COM_DL_LOSS_T
+            dl_lost = self.dl_heard & ~self.dl_lost & (self.t - self.dl_last_t > self.dl_loss) & self.alive
+            for k in np.nonzero(dl_lost)[0].tolist():
+                self.dl_lost[k] = True
+                vehicles[k].on_datalink_lost()
         for v in vehicles:
             if v._applied_version != v.params.version:
                 v.apply_params_if_changed()

@@ -116,6 +116,20 @@ PARAMS: tuple[ParamDef, ...] = (
     ),
     _i("COM_ARM_WO_GPS", 0, 0, 1, "Allow arming without a position estimate (0: refuse)"),
     _i(
+        "COM_DL_LOSS_T",
+        10,
+        5,
+        300,
+        "GCS connection loss time: no ground-station HEARTBEAT for this long (simulated s) is a data-link loss",
+    ),
+    _i(
+        "NAV_DLL_ACT",
+        0,
+        0,
+        6,
+        "Data-link loss action: 0 disabled, 1 Hold, 2 Return, 3 Land, 5 terminate (disarm), 6 disarm",
+    ),
+    _i(
         "COM_LOW_BAT_ACT",
         0,
         0,

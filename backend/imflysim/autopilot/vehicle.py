@@ -245,6 +245,7 @@ class Autopilot:
         g.battery.v_charged[k] = p["BAT1_V_CHARGED"]
         g.battery.v_empty[k] = p["BAT1_V_EMPTY"]
         g.battery.r_int[k] = p["BAT1_R_INTERNAL"]
+        self.group.dl_loss[self.k] = p["COM_DL_LOSS_T"]
         self._sync_arming_params()
 
     def _sync_arming_params(self) -> None:
@@ -601,6 +602,35 @@ class Autopilot:
         self.group.offboard_heard(self.k, self.t)
         if self.mode is FlightMode.OFFBOARD and self.armed and not self.crashed:
             self._apply_offboard(setpoint)
+
+    # -- the data link to the ground station
+    def gcs_heartbeat(self) -> None:
+        """A ground station's HEARTBEAT reached the vehicle: the loss timer restarts; a lost link is regained."""
+        g, k = self.group, self.k
+        g.gcs_heard(k, self.t)
+        if g.dl_lost[k]:
+            g.dl_lost[k] = False
+            self._say("Data link regained", 6)
+
+    def on_datalink_lost(self) -> None:
+        """No ground-station HEARTBEAT for COM_DL_LOSS_T: say so, and in the air take NAV_DLL_ACT
+        (1 Hold, 2 Return, 3 Land, 5 terminate and 6 disarm: the motors stop; 0 and 4 only warn)."""
+        self._say("Connection to ground station lost", 4)
+        if not self.armed or self.landed or self.crashed:
+            return
+        action = int(self.params["NAV_DLL_ACT"])
+        if action == 1 and self.mode is not FlightMode.HOLD:
+            self.group.clear_watches(self.k)
+            self._set_mode(FlightMode.HOLD)
+            self._enter_hold()
+        elif action == 2 and self.mode not in (FlightMode.RTL, FlightMode.LAND):
+            self._set_mode(FlightMode.RTL)
+            self._enter_rtl()
+        elif action == 3 and self.mode is not FlightMode.LAND:
+            self._set_mode(FlightMode.LAND)
+            self._enter_land()
+        elif action in (5, 6):
+            self._do_disarm("data link lost: " + ("flight termination" if action == 5 else "disarmed"))
 
     # -- simulation-only extras (not part of the MAVLink surface)
     def set_battery(self, remaining_pct: float | None) -> CommandResult:
