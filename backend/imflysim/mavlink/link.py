@@ -110,6 +110,10 @@ class LinkCounters:
     """Signed messages refused: not signed with the node's key, or altered."""
     rx_replayed: int = 0
     """Signed messages refused for their timestamp (replayed, a stale new stream, too many streams)."""
+    rx_radio_dropped: int = 0
+    """Datagrams from the ground the ground link lost (``mavlink/ground.py``; the streamer counts the other way)."""
+    tx_radio_dropped: int = 0
+    """Datagrams to the ground the ground link lost (counted by the streamer, which sends)."""
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)

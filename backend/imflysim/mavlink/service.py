@@ -29,6 +29,12 @@ command's answer arrives when the shard has applied it (at the next snapshot
 boundary), and the client's own timeout and retry cover a late one. A client that is
 slow, silent or gone costs at most a dropped datagram.
 
+With the ground link modelled (``mavlink/ground.py``), every datagram a ground station
+sends a node passes this thread's :class:`~imflysim.mavlink.ground.GroundGate` before it is
+parsed (dropped, or held until its simulated arrival), and the streamer passes what the
+node sends through its own; a ground station's HEARTBEAT that gets through tells the
+autopilot (``GcsHeartbeat``: PX4's data-link-loss failsafe counts from it).
+
 While the runtime records, :meth:`MavlinkService.start_tlogs` has the streamer log every
 node's traffic (the I/O thread forwards what it receives; the streamer sees what is sent),
 and :meth:`MavlinkService.observe` reports chosen received messages (commands) to the
@@ -45,6 +51,7 @@ from __future__ import annotations
 import collections
 import errno
 import logging
+import math
 import selectors
 import socket
 import threading
@@ -52,11 +59,15 @@ import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mav
 
+from imflysim.autopilot.commands import GcsHeartbeat
 from imflysim.autopilot.interface import AutopilotStatus
+from imflysim.datalink.ground import Direction
 from imflysim.errors import IMFlySimError
 from imflysim.mavlink import missions, params, px4
 from imflysim.mavlink.endpoint import NodeEndpoint
+from imflysim.mavlink.ground import GroundGate, GroundSetup
 from imflysim.mavlink.link import CONSOLE_RELATCH_S, Link, LinkKind
 from imflysim.mavlink.signing import node_keys
 from imflysim.mavlink.streamer import STATUS_REFRESH_S, TX_COUNTERS, LinkSetup, StreamerClient, link_id
@@ -83,6 +94,8 @@ MAX_WAIT_S = 0.1
 RX_BURST = 64
 """Datagrams read from one socket per wake-up before the others get their turn."""
 GOLDEN = 0.6180339887498949
+GCS_HEARD_EVERY_S = 0.5
+"""A ground station's HEARTBEATs reach a node's autopilot at most this often (they come at 1 Hz per link)."""
 PEER_TIMEOUT_S = 5.0
 """A client counts as connected to a link while it has sent something within this long
 (QGroundControl and MAVSDK send HEARTBEAT at 1 Hz)."""
@@ -146,8 +159,15 @@ class MavlinkService:
         offboard_rates_hz: dict[str, float] | None = None,
         console_rates_hz: dict[str, float] | None = None,
         signing_keys: Sequence[bytes | None] | None = None,
+        ground: GroundSetup | None = None,
     ):
         self._signing_keys = self._keys(signing_keys, len(simulation.nodes))
+        self._ground_setup = ground
+        self._ground: GroundGate | None = GroundGate(ground, Direction.UP) if ground is not None else None
+        """What ground stations send the nodes, through the ground link (``None``: ideal)."""
+        self._ground_snapshot = None
+        self._gcs_heard_s: dict[int, float] = {}
+        """Per node, when (monotonic) a ground station's HEARTBEAT last went to its autopilot."""
         self.host = host
         self.port_offset = port_offset
         self.remote_host = remote_host
@@ -206,6 +226,7 @@ class MavlinkService:
             self._close_sockets()
             raise
         self._selector.register(self._streamer, selectors.EVENT_READ, "streamer")
+        self._streamer.set_ground(self._ground_setup)
         self._register([ep for ep in self.endpoints if ep is not None])
         self._simulation.add_listener(self._on_snapshot)
         self._thread = threading.Thread(target=self._run, name="imflysim-mavlink", daemon=True)
@@ -238,7 +259,11 @@ class MavlinkService:
         return [table is not None and table.has_autopilot(i) for i in range(len(simulation.nodes))]
 
     def rebind(
-        self, simulation, start_unix_s: float | None = None, signing_keys: Sequence[bytes | None] | None = None
+        self,
+        simulation,
+        start_unix_s: float | None = None,
+        signing_keys: Sequence[bytes | None] | None = None,
+        ground: GroundSetup | None = None,
     ) -> None:
         """Serve a new simulation's nodes (after a reset). Ports of nodes that stay keep their
         sockets, peers and stream settings; new ports are bound here, so a port error
@@ -260,9 +285,15 @@ class MavlinkService:
                     link.sock.close()
             raise
 
+        gate = GroundGate(ground, Direction.UP) if ground is not None else None
+
         def apply() -> None:
             self._simulation.remove_listener(self._on_snapshot)
             self._simulation = simulation
+            self._ground_setup, self._ground, self._ground_snapshot = ground, gate, None
+            self._gcs_heard_s = {}
+            if self._streamer is not None:
+                self._streamer.set_ground(ground)
             self._nodes = nodes
             self._events.clear()
             self._snapshot = None
@@ -318,6 +349,7 @@ class MavlinkService:
             port_offset=port_offset,
             start_unix_s=runner.scenario.start_time.timestamp(),
             signing_keys=node_keys(sim.nodes, runner.scenario.mavlink_signing, signing_defaults),
+            ground=GroundSetup.of(runner.scenario),
             **kw,
         ).start()
         bound = {"sim": sim}
@@ -327,7 +359,7 @@ class MavlinkService:
             if current is not bound["sim"]:
                 bound["sim"] = current
                 keys = node_keys(current.nodes, runner.scenario.mavlink_signing, signing_defaults)
-                service.rebind(current, runner.scenario.start_time.timestamp(), keys)
+                service.rebind(current, runner.scenario.start_time.timestamp(), keys, GroundSetup.of(runner.scenario))
 
         runner.add_listener(follow)
         return service
@@ -383,8 +415,35 @@ class MavlinkService:
         """A link's counters: received here, sent by the streamer (which sends everything)."""
         counts = link.counters.as_dict()
         sent = self._streamer.counters.get(link.link_id) if self._streamer is not None else None
-        counts.update(zip(TX_COUNTERS, sent or (0, 0, 0)))
+        counts.update(zip(TX_COUNTERS, sent or (0,) * len(TX_COUNTERS)))
         return counts
+
+    def ground_link_rows(self, node_id: str | None = None, camp: str | None = None) -> list[dict]:
+        """The ground link's datagram figures as ``GET /api/datalink/links`` rows: station → node from this
+        thread's gate, node → station as the streamer last reported (any thread; empty when ideal)."""
+        gate = self._ground
+        if gate is None:
+            return []
+        for _ in range(3):  # the I/O thread may add a link while we read (a node paired with another station)
+            try:
+                up = gate.rows()
+                break
+            except RuntimeError:
+                continue
+        else:
+            up = []
+        rows = up + (list(self._streamer.ground_rows) if self._streamer is not None else [])
+        if node_id is not None:
+            rows = [r for r in rows if node_id in (r["src"], r["dst"])]
+        if camp is not None:
+            link = gate.link
+            mine = {link.node_ids[k] for k, n in enumerate(link.nodes) if link.camps[n.camp] == camp}
+            rows = [r for r in rows if r["src"] in mine or r["dst"] in mine]
+        return rows
+
+    @property
+    def ground_modelled(self) -> bool:
+        return self._ground is not None
 
     @property
     def streamer_cpu_s(self) -> float:
@@ -721,6 +780,8 @@ class MavlinkService:
                 if snap is not self._snapshot:
                     self._snapshot = snap
                     self._statuses = {}
+                if self._ground is not None:
+                    self._ground_tick(snap)
                 for key, _ in ready:
                     if key.data is None:
                         self._drain_wake()
@@ -769,6 +830,7 @@ class MavlinkService:
 
     def _receive(self, ep: NodeEndpoint, link: Link) -> None:
         sock = link.sock
+        gate = self._ground
         for _ in range(RX_BURST):
             try:
                 got = receive_datagram(sock)
@@ -782,33 +844,69 @@ class MavlinkService:
                 # 14540+i+40 is node i's local 14580+i): never talk to ourselves
                 link.counters.rx_own += 1
                 continue
-            msgs = link.parse(data)
+            if gate is not None:  # over the air from the ground station (mavlink/ground.py)
+                arrival = gate.send(ep.index, len(data))
+                if arrival is None:
+                    link.counters.rx_radio_dropped += 1
+                    continue
+                if arrival > gate.time_s:
+                    gate.hold(arrival, (ep, link, data, addr))
+                    continue
+            self._handle(ep, link, data, addr)
+
+    def _ground_tick(self, snap) -> None:
+        """The UP gate follows the snapshots; what has arrived by now is handled."""
+        gate = self._ground
+        assert gate is not None
+        if snap is not None and snap is not self._ground_snapshot and len(snap.nodes):
+            self._ground_snapshot = snap
+            gate.update(snap.time_s, snap.col("lat_deg"), snap.col("lon_deg"), snap.col("alt_amsl_m"))
+        if gate.waiting:
+            endpoints = self.endpoints
+            for ep, link, data, addr in gate.release():
+                if ep.index < len(endpoints) and endpoints[ep.index] is ep:  # not a node a reset removed
+                    self._handle(ep, link, data, addr)
+
+    def _gcs_heartbeat(self, ep: NodeEndpoint) -> None:
+        """A ground station's HEARTBEAT reached node ``ep``: its autopilot hears of it (at most twice a second)."""
+        now = time.monotonic()
+        if now - self._gcs_heard_s.get(ep.index, -math.inf) >= GCS_HEARD_EVERY_S:
+            self._gcs_heard_s[ep.index] = now
+            self.submit(ep.index, GcsHeartbeat())
+
+    def _handle(self, ep: NodeEndpoint, link: Link, data: bytes, addr: tuple[str, int]) -> None:
+        """One datagram that reached node ``ep``'s ``link`` from ``addr``: parse, check, latch, dispatch."""
+        msgs = link.parse(data)
+        if not msgs:
+            return
+        if self._tlogging:
+            self._streamer.received(link.link_id, time.time(), data)
+        for msg in msgs:
+            if msg.get_type() == "HEARTBEAT" and msg.type == mav.MAV_TYPE_GCS:
+                self._gcs_heartbeat(ep)
+                break
+        signing = ep.signing
+        if signing.key is not None:  # the node signs: what is not signed with its key is refused
+            msgs, verified = signing.admit(msgs, link.counters)
             if not msgs:
-                continue
-            if self._tlogging:
-                self._streamer.received(link.link_id, time.time(), data)
-            signing = ep.signing
-            if signing.key is not None:  # the node signs: what is not signed with its key is refused
-                msgs, verified = signing.admit(msgs, link.counters)
-                if not msgs:
-                    continue
-                if not verified:  # an allowed unsigned message (HEARTBEAT) is handled but latches nothing
-                    for msg in msgs:
-                        ep.dispatch(link, msg)
-                    continue
-            first = link.peer is None
-            if link.latch(addr, time.monotonic()):  # its first client (or, on the console link, a new one)
-                if first and not link.stream_before_peer:
-                    self._set_streams(link, link.rates_hz)
-                self._configure(link)
-            observer = self._observer
-            for msg in msgs:
-                if observer is not None and msg.get_type() in self._observed:
-                    try:
-                        observer(ep.index, link.kind, addr, msg)
-                    except Exception:  # an observer must never stop the endpoint
-                        log.exception("MAVLink message observer failed")
-                ep.dispatch(link, msg)
+                return
+            if not verified:  # an allowed unsigned message (HEARTBEAT) is handled but latches nothing
+                for msg in msgs:
+                    ep.dispatch(link, msg)
+                return
+        first = link.peer is None
+        if link.latch(addr, time.monotonic()):  # its first client (or, on the console link, a new one)
+            if first and not link.stream_before_peer:
+                self._set_streams(link, link.rates_hz)
+            self._configure(link)
+        observer = self._observer
+        for msg in msgs:
+            if observer is not None and msg.get_type() in self._observed:
+                try:
+                    observer(ep.index, link.kind, addr, msg)
+                except Exception:  # an observer must never stop the endpoint
+                    log.exception("MAVLink message observer failed")
+            ep.dispatch(link, msg)
 
     def _forward_events(self) -> None:
         by_node: dict[int, list] = {}

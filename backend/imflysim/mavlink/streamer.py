@@ -49,10 +49,12 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from imflysim import children
+from imflysim.datalink.ground import Direction
 from imflysim.mavlink.crc import crc16
-from imflysim.mavlink.link import LINK_KINDS, Link, LinkKind
+from imflysim.mavlink.ground import SIK_COMPONENT_ID, SIK_SYSTEM_ID, GroundGate, GroundSetup, radio_status_message
+from imflysim.mavlink.link import LINK_KINDS, Link, LinkKind, encode
 from imflysim.mavlink.signing import IFLAG_SIGNED, SIGNATURE_LEN, configure_outgoing, keep_up, sign_frame
-from imflysim.mavlink.udp import send_message
+from imflysim.mavlink.udp import send_datagram, send_message
 from imflysim.physics.fdm import STATE_FIELDS
 from imflysim.recording import tlog
 
@@ -72,18 +74,23 @@ MAX_FDS_PER_MESSAGE = 99
 travel together."""
 STATUSES_PER_MESSAGE = 50
 REPORT_LINKS_PER_MESSAGE = 1000
-TX_COUNTERS = ("tx_messages", "tx_datagrams", "tx_dropped")
+TX_COUNTERS = ("tx_messages", "tx_datagrams", "tx_dropped", "tx_radio_dropped")
 """What the streamer reports per link (it sends everything; the I/O thread receives)."""
 MAX_MESSAGE = 1 << 16
 """Control messages stay below this (one receive buffer of it: under malloc's mmap
 threshold, so a receive costs microseconds); big batches are split."""
 SEND_BATCH_BYTES = 32 * 1024
 """Queued datagrams are posted once they add up to this much (well below MAX_MESSAGE)."""
+GROUND_ROWS_PER_MESSAGE = 100
+"""Ground-link rows (``GroundGate.rows``) per report message (each ≈ 300 bytes pickled)."""
+RADIO_STATUS_S = 1.0
+"""The ground radio's RADIO_STATUS period (SiK sends one per heartbeat it sees, about 1 Hz)."""
 _CRC_EXTRA = {msg_id: cls.crc_extra for msg_id, cls in mav.mavlink_map.items()}
 _HEADER_LEN = 10
 
 
 _KIND_SLOT = {kind: k for k, kind in enumerate(LINK_KINDS)}
+_LAT, _LON, _ALT = (STATE_FIELDS.index(name) for name in ("lat_deg", "lon_deg", "alt_amsl_m"))
 
 
 def link_id(index: int, kind: LinkKind) -> int:
@@ -284,7 +291,10 @@ class StreamerClient:
         )
         self.process.start()
         child.close()
-        self.counters: dict[int, tuple[int, int, int]] = {}
+        self.counters: dict[int, tuple[int, ...]] = {}
+        self.ground_rows: list[dict] = []
+        """The DOWN ground-link rows as the streamer last reported them (``mavlink/ground.py``)."""
+        self._ground_parts: list[dict] = []
         """Per link id, the streamer's last reported :data:`TX_COUNTERS`."""
         self.cpu_s = 0.0
         self.closed = False
@@ -337,6 +347,11 @@ class StreamerClient:
 
     def configure(self, setup: LinkSetup) -> None:
         self._post(("configure", setup))
+
+    def set_ground(self, setup: GroundSetup | None) -> None:
+        """Pass what the nodes send through the scenario's ground link (``None``: ideal)."""
+        self.ground_rows = []
+        self._post(("ground", setup))
 
     def statuses(self, statuses: dict[int, object]) -> None:
         items = list(statuses.items())
@@ -399,6 +414,11 @@ class StreamerClient:
             if message[0] == "report":
                 self.counters.update(message[1])
                 self.cpu_s = message[2]
+            elif message[0] == "ground_rows":
+                _, part, parts, rows = message
+                self._ground_parts = rows if part == 0 else self._ground_parts + rows
+                if part == parts - 1:
+                    self.ground_rows = self._ground_parts
 
     def close(self) -> None:
         if self._ctl.fileno() < 0:
@@ -438,14 +458,40 @@ class _LoggedLink(Link):
 
     tlog: tlog.TlogWriter | None = None
     tlog_bits: int = 0
+    gate: GroundGate | None = None
+    """The DOWN gate (``mavlink/ground.py``) while the ground link is modelled."""
+    index: int = -1
 
     def flush(self) -> None:
+        gate = self.gate
+        if gate is not None and self.out and self.destination is not None:
+            data = b"".join(self.out) if len(self.out) > 1 else self.out[0]
+            self.out.clear()
+            self.out_len = 0
+            arrival = gate.send(self.index, len(data))
+            if arrival is None:
+                self.counters.tx_radio_dropped += 1
+                return
+            if arrival > gate.time_s:
+                gate.hold(arrival, (self, data))
+                return
+            self.out.append(data)
+        self.send_out()
+
+    def send_out(self) -> None:
+        """Send what is queued (past the ground link), logging it to the tlog."""
         writer = self.tlog
         if writer is not None and self.out and self.destination is not None:
             if len(self.out) > 1:
                 self.out[:] = [b"".join(self.out)]  # the datagram, joined once (the send below takes it as it is)
             writer.write(time.time(), self.tlog_bits, self.out[0])
         super().flush()
+
+    def arrive(self, data: bytes) -> None:
+        """A datagram the ground link held has arrived: out now."""
+        self.out.append(data)
+        self.out_len += len(data)
+        self.send_out()
 
 
 class _Streamer:
@@ -469,6 +515,11 @@ class _Streamer:
         self.tlogs: dict[int, tlog.TlogWriter] = {}
         """Node index → its tlog, while the runtime records."""
         self._tlog_flush_at = 0.0
+        self.ground: GroundGate | None = None
+        """What the nodes send, through the ground link (``None``: ideal)."""
+        self._radio_tx: dict[int, mav.MAVLink] = {}
+        """Per link, the ground radio's own MAVLink sender (SiK's ids and sequence)."""
+        self._radio_status_at = 0.0
 
     # what NodeEndpoint's telemetry asks of its service
     def snapshot(self):
@@ -488,6 +539,8 @@ class _Streamer:
             self._nodes_meta.get(i, SimpleNamespace(node_id="", vehicle_type="", control_names=())) for i in range(n)
         )
         k = len(STATE_FIELDS)
+        if self.ground is not None and n:
+            self.ground.update(time_s, rows[:, _LAT], rows[:, _LON], rows[:, _ALT])
         self._snapshot = Snapshot(
             frame,
             time_s,
@@ -528,6 +581,12 @@ class _Streamer:
                         ep.invalidate(changed=False)
         elif kind == "configure":
             self._configure(message[1])
+        elif kind == "ground":
+            self.ground = GroundGate(message[1], Direction.DOWN) if message[1] is not None else None
+            self._radio_tx = {}
+            for link in self.links.values():
+                link.gate = self.ground
+            self._version = -1.0  # the new gate hears the current positions
         elif kind == "add":
             self._add(message[1], message[2], fds)
         elif kind == "remove":
@@ -594,6 +653,7 @@ class _Streamer:
             link.link_id = setup.link_id
             link.tlog_bits = tlog.LINK_BITS[setup.kind]
             link.tlog = self.tlogs.get(setup.index)
+            link.gate, link.index = self.ground, setup.index
             self.links[setup.link_id] = link
             pending.setdefault(setup.index, []).append((setup, link))
         for index, pairs in pending.items():
@@ -685,13 +745,46 @@ class _Streamer:
         a report the parent has no room for is dropped (the next one supersedes it), so the
         streamer keeps reading what the parent sends whatever the parent is doing."""
         items = [
-            (lid, (c.tx_messages, c.tx_datagrams, c.tx_dropped))
+            (lid, (c.tx_messages, c.tx_datagrams, c.tx_dropped, c.tx_radio_dropped))
             for lid, c in ((lid, link.counters) for lid, link in self.links.items())
         ]
         for start in range(0, max(len(items), 1), REPORT_LINKS_PER_MESSAGE):
             message = ("report", dict(items[start : start + REPORT_LINKS_PER_MESSAGE]), cpu_s)
             if not send_message(self.ctl, pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)):
                 return
+        if self.ground is not None:
+            rows = self.ground.rows()
+            parts = max(1, -(-len(rows) // GROUND_ROWS_PER_MESSAGE))
+            for part in range(parts):
+                chunk = rows[part * GROUND_ROWS_PER_MESSAGE : (part + 1) * GROUND_ROWS_PER_MESSAGE]
+                message = ("ground_rows", part, parts, chunk)
+                if not send_message(self.ctl, pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)):
+                    return
+
+    def ground_tick(self, now: float) -> None:
+        """What the ground link held and has now arrived goes out; every RADIO_STATUS_S the ground
+        radios' RADIO_STATUS (on the GCS link, and the console link once a console talks to it)."""
+        gate = self.ground
+        if gate is None:
+            return
+        for link, data in gate.release():
+            if link.link_id in self.links:
+                link.arrive(data)
+        if now < self._radio_status_at:
+            return
+        self._radio_status_at = now + RADIO_STATUS_S
+        for lid, link in self.links.items():
+            if link.kind is LinkKind.OFFBOARD or link.destination is None or not link.configured:
+                continue
+            tx = self._radio_tx.get(lid)
+            if tx is None:
+                tx = self._radio_tx[lid] = mav.MAVLink(None, srcSystem=SIK_SYSTEM_ID, srcComponent=SIK_COMPONENT_ID)
+            try:
+                data = encode(radio_status_message(gate, link.index), tx)
+                tx.seq = (tx.seq + 1) % 256
+                send_datagram(link.sock, data, link.destination)  # the ground radio's serial port: not over the air
+            except Exception as exc:  # noqa: BLE001 - one link's failure must not stop the others
+                log.debug("RADIO_STATUS on link %d: %s", lid, exc)
 
     def run(self) -> None:
         t_cpu0 = time.process_time()
@@ -726,6 +819,9 @@ class _Streamer:
                 last_fire = now
                 self._refresh_snapshot()
                 self.fire(now)
+            if self.ground is not None:
+                self._refresh_snapshot()
+                self.ground_tick(now)
             if self.tlogs and now >= self._tlog_flush_at:
                 self._tlog_flush_at = now + tlog.FLUSH_S
                 self.flush_tlogs()

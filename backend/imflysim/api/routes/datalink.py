@@ -85,6 +85,9 @@ def links(
         _check_node(link, caller, node)
     router = link.router
     rows = [dict(r, kind="inter_uav") for r in link.read(lambda r: r.link_stats(node, camp))]
+    service = runtime.mavlink
+    if service is not None:
+        rows += [dict(r, kind="ground") for r in service.ground_link_rows(node, camp)]
     if caller.camp is not None:
         mine = caller.camp
 
