@@ -2,6 +2,9 @@
 # After the paper's formation experiment: fixed wings in diamond and diagonal (echelon)
 # formation; each camp also has a quadrotor group. Every group arms and flies its
 # mission (a patrol box, for ever) from the start. Site: Shou County, Huainan.
+# The data link is on (docs/datalink.md): a Wi-Fi mesh between the UAVs (a channel per
+# camp) and each camp's ground station with a SiK pair per vehicle under every MAVLink
+# link (GCS port, console, offboard). `datalink: null` switches it off (every link ideal).
 name: default
 description: "14 nodes in two camps: fixed-wing diamond and echelon formations, quadrotor groups"
 seed: 42
@@ -74,3 +77,18 @@ groups:
         - {command: waypoint, north_m: 120, east_m: 60, alt_m: 30}
         - {command: waypoint, north_m: 80, east_m: 60, alt_m: 30}
         - {command: jump, to: 0, repeat: -1}
+datalink:
+  inter_uav:
+    radio: {preset: wifi_mesh_2g4}
+    channels: per_camp
+  ground_link:
+    # SiK at AIR_SPEED 250 (its fastest): room for PX4's GCS streams, the console's and an
+    # offboard client's on one pair (at the default 64 kbps an offboard client's 50-100 Hz
+    # streams would fill the radio's buffer). Still 10+ km of range at these heights.
+    radio:
+      preset: sik_915
+      modulation: {kind: gfsk, data_rate_bps: 250000, bandwidth_hz: 250000}
+      tdm: {window_s: 0.038496, silence_s: 0.001664}   # SiK tdm.c at 250 kbps (schema.datalink.sik_tdm_timing)
+  ground_stations:   # both near the middle of the patrol areas (every node is within 1.2 km)
+    - {name: red-gcs, position: {north_m: -150, east_m: -150}, antenna_height_m: 3, camps: [red]}
+    - {name: blue-gcs, position: {north_m: 150, east_m: 150}, antenna_height_m: 3, camps: [blue]}

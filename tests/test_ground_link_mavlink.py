@@ -138,3 +138,32 @@ def test_out_of_ground_range_the_console_loses_the_link_px4_returns_and_the_link
         console.close()
         service.close()
         runner.close()
+
+
+@pytest.mark.slow
+def test_a_jammer_switched_on_at_the_station_cuts_the_console_link_and_off_restores_it():
+    scenario = _scenario(200.0).model_copy(deep=True)
+    data = scenario.model_dump(mode="json", exclude_none=True)
+    data["datalink"]["jammers"] = [
+        {"name": "noise", "position": {"north_m": 0, "east_m": 0}, "radius_m": 3000, "noise_rise_db": 80, "start_s": 1e6}
+    ]
+    scenario = make_scenario(**{k: v for k, v in data.items() if k in ("groups", "datalink")})
+    runner, service, offset = real_swarm(scenario)
+    console = ConsoleService(port_offset=offset)
+    try:
+        console.sync_nodes([NodeSpec("scout", 0, "red", "scout")])
+        assert console.wait_connected(timeout_s=10) == []
+
+        def state() -> str:
+            return console.nodes(["scout"])[0].link.state
+
+        service.switch_jammer("noise", True)
+        _wait(lambda: state() == "lost", 30, "the jammed link to be lost")
+        rows = {(r["src"], r["dst"]): r for r in service.ground_link_rows()}
+        assert rows[("gcs", "scout")]["dropped"].get("jamming", 0) > 0
+        service.switch_jammer("noise", None)  # back to its schedule: off
+        _wait(lambda: state() == "connected", 30, "the link to come back")
+    finally:
+        console.close()
+        service.close()
+        runner.close()

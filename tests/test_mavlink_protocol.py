@@ -977,7 +977,7 @@ def test_streamer_reports_fit_control_messages_and_never_wait():
             kind, counters, cpu = pickle.loads(data)
             assert kind == "report" and cpu == 1.5
             got.update(counters)
-        assert len(got) == 10_000 and got[7] == (7, 7, 1)
+        assert len(got) == 10_000 and got[7] == (7, 7, 1, 0)
         for _ in range(200):  # nobody reads: the socket fills up, and report() still returns at once
             streamer.report(2.0)
     finally:

@@ -253,6 +253,8 @@ class Runtime:
         if link is None:
             raise KeyError(name)
         link.switch_jammer(name, active, self.runner.latest.time_s)
+        if self.mavlink is not None:
+            self.mavlink.switch_jammer(name, active)  # the datagrams' gates follow
         self.record_event(EventKind.DATALINK, "jammer", source=source, detail={"jammer": name, "active": active})
 
     def set_speed(self, speed: float | None, source: str = "local") -> None:

@@ -441,6 +441,17 @@ class MavlinkService:
             rows = [r for r in rows if r["src"] in mine or r["dst"] in mine]
         return rows
 
+    def switch_jammer(self, name: str, active: bool | None) -> None:
+        """Force a jammer on or off, or back to its schedule (``None``), in both gates (any thread)."""
+
+        def apply() -> None:
+            if self._ground is not None:
+                self._ground.link.switch_jammer(name, active)
+            if self._streamer is not None:
+                self._streamer.switch_jammer(name, active)
+
+        self._post(apply)
+
     @property
     def ground_modelled(self) -> bool:
         return self._ground is not None

@@ -348,6 +348,9 @@ class StreamerClient:
     def configure(self, setup: LinkSetup) -> None:
         self._post(("configure", setup))
 
+    def switch_jammer(self, name: str, active: bool | None) -> None:
+        self._post(("jammer", name, active))
+
     def set_ground(self, setup: GroundSetup | None) -> None:
         """Pass what the nodes send through the scenario's ground link (``None``: ideal)."""
         self.ground_rows = []
@@ -581,6 +584,9 @@ class _Streamer:
                         ep.invalidate(changed=False)
         elif kind == "configure":
             self._configure(message[1])
+        elif kind == "jammer":
+            if self.ground is not None:
+                self.ground.link.switch_jammer(message[1], message[2])
         elif kind == "ground":
             self.ground = GroundGate(message[1], Direction.DOWN) if message[1] is not None else None
             self._radio_tx = {}
