@@ -142,10 +142,10 @@ def test_out_of_ground_range_the_console_loses_the_link_px4_returns_and_the_link
 
 @pytest.mark.slow
 def test_a_jammer_switched_on_at_the_station_cuts_the_console_link_and_off_restores_it():
-    scenario = _scenario(200.0).model_copy(deep=True)
-    data = scenario.model_dump(mode="json", exclude_none=True)
+    data = _scenario(200.0).model_dump(mode="json", exclude_none=True)
     data["datalink"]["jammers"] = [
-        {"name": "noise", "position": {"north_m": 0, "east_m": 0}, "radius_m": 3000, "noise_rise_db": 80, "start_s": 1e6}
+        {"name": "noise", "position": {"north_m": 0, "east_m": 0}, "radius_m": 3000, "noise_rise_db": 80}
+        | {"start_s": 1e6}
     ]
     scenario = make_scenario(**{k: v for k, v in data.items() if k in ("groups", "datalink")})
     runner, service, offset = real_swarm(scenario)
