@@ -48,12 +48,17 @@ def swarm():
 
 @pytest.fixture
 def fresh_swarm():
-    """The default scenario's nodes and a console, for one test (no client has talked to them yet)."""
-    yield from _swarm()
+    """The default scenario's nodes and a console, for one test (no client has talked to them yet), with
+    the data link off: the test holds the port layout and gap-free sequences of an ideal link (the radio
+    may lose a datagram: tests/test_ground_link_mavlink.py)."""
+    yield from _swarm(datalink=False)
 
 
-def _swarm():
+def _swarm(datalink: bool = True):
     scenario = load_scenario(PROJECT_ROOT / "scenarios" / "default.yaml")
+    assert scenario.datalink is not None and scenario.datalink.models_ground_link  # the default flies with it on
+    if not datalink:
+        scenario = scenario.model_copy(update={"datalink": None})
     runner, endpoints, offset = real_swarm(scenario)
     console = ConsoleService(port_offset=offset)
     nodes = runner.latest.nodes
