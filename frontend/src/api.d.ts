@@ -441,6 +441,7 @@ export interface components {
             address: string;
             /** Heartbeat Age S */
             heartbeat_age_s: number | null;
+            radio?: components["schemas"]["RadioInfo"] | null;
             /** Rx Malformed */
             rx_malformed: number;
             /** Rx Messages */
@@ -891,6 +892,29 @@ export interface components {
             message: string;
             /** Path */
             path: string;
+        };
+        /**
+         * RadioInfo
+         * @description The node's telemetry radio as its ground radio reports it (SiK RADIO_STATUS, system 51), in dBm
+         *     by SiK's scale (``dBm = register/1.9 − 127``, as QGroundControl shows it).
+         */
+        RadioInfo: {
+            /** Age S */
+            age_s: number;
+            /** Margin Db */
+            margin_db: number;
+            /** Noise Dbm */
+            noise_dbm: number;
+            /** Remote Noise Dbm */
+            remote_noise_dbm: number;
+            /** Remote Rssi Dbm */
+            remote_rssi_dbm: number;
+            /** Rssi Dbm */
+            rssi_dbm: number;
+            /** Rxerrors */
+            rxerrors: number;
+            /** Txbuf Pct */
+            txbuf_pct: number;
         };
         /**
          * ReplayInfo

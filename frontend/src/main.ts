@@ -102,6 +102,17 @@ function campColor(camp: string): string {
 const LINK_LABEL: Record<string, string> = { connected: "ok", waiting: "wait", lost: "LOST" };
 const fmt = (v: number | null | undefined, digits = 1) => (v === null || v === undefined ? "–" : v.toFixed(digits));
 
+type RadioInfo = S["RadioInfo"];
+
+/** The ground link's quality cell: the weaker direction's margin over the noise (SiK RADIO_STATUS). */
+function radioCell(radio: RadioInfo | null | undefined): string {
+  if (!radio) return `<td class="radio" title="no telemetry radio reports (an ideal link)">–</td>`;
+  const grade = radio.margin_db >= 20 ? "good" : radio.margin_db >= 10 ? "fair" : "poor";
+  const title = `RSSI ${radio.rssi_dbm} dBm (node → ground), ${radio.remote_rssi_dbm} dBm (ground → node); ` +
+    `noise ${radio.noise_dbm} / ${radio.remote_noise_dbm} dBm; txbuf ${radio.txbuf_pct} %; rx errors ${radio.rxerrors}`;
+  return `<td class="radio radio-${grade}" title="${esc(title)}">${radio.margin_db.toFixed(0)} dB</td>`;
+}
+
 function renderNodes(): void {
   const byCamp = new Map<string, ConsoleNode[]>();
   for (const n of state.nodes) byCamp.set(n.camp, [...(byCamp.get(n.camp) ?? []), n]);
@@ -116,7 +127,8 @@ function renderNodes(): void {
     const table = document.createElement("table");
     table.className = "grid nodes";
     table.innerHTML = `<thead><tr><th></th><th>node</th><th>mode</th><th title="armed">arm</th><th title="altitude above home, m">alt</th>
-      <th title="ground speed, m/s">spd</th><th title="battery, %">bat</th><th>link</th><th>GPS</th></tr></thead>`;
+      <th title="ground speed, m/s">spd</th><th title="battery, %">bat</th><th>link</th>
+      <th title="ground link: the weaker direction's signal above the noise, dB (the telemetry radio's RADIO_STATUS)">radio</th><th>GPS</th></tr></thead>`;
     const body = document.createElement("tbody");
     for (const n of nodes) {
       const t = n.telemetry;
@@ -127,6 +139,7 @@ function renderNodes(): void {
         <td>${esc(n.node_id)}</td><td>${esc(t.mode ?? "–")}</td><td>${t.armed === null || t.armed === undefined ? "–" : t.armed ? "yes" : "no"}</td>
         <td>${fmt(t.alt_rel_m)}</td><td>${fmt(t.groundspeed_mps)}</td><td>${fmt(t.battery_pct, 0)}</td>
         <td class="link-${esc(n.link.state)}" title="${n.link.heartbeat_age_s === null ? "no heartbeat yet" : `last heartbeat ${n.link.heartbeat_age_s.toFixed(1)} s ago`}">${esc(LINK_LABEL[n.link.state] ?? n.link.state)}</td>
+        ${radioCell(n.link.radio)}
         <td>${t.gps_fix_type === null || t.gps_fix_type === undefined ? "–" : `${t.gps_fix_type >= 3 ? "3D" : t.gps_fix_type === 2 ? "2D" : "none"} ${t.satellites ?? ""}`}</td>`;
       body.appendChild(tr);
     }

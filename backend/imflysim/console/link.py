@@ -39,6 +39,8 @@ from imflysim.mavlink.link import encode
 from imflysim.mavlink.signing import GCS_UNSIGNED_ALLOWED, SigningCounters, SigningState, configure_outgoing, keep_up
 from imflysim.mavlink.statustext import StatustextAssembler
 
+SIK_SYSTEM_ID = 51
+"""The system id SiK telemetry radios send RADIO_STATUS with (``'3'``)."""
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = mav.MAV_COMP_ID_MISSIONPLANNER  # 190, as QGroundControl
 MAX_DATAGRAM = 1400
@@ -76,6 +78,8 @@ class NodeLink:
         self.param_types: dict[str, int] = {}
         """MAV_PARAM_TYPE of every parameter seen, so sets are encoded right (PX4: int32 bytewise)."""
         self.last_heartbeat: float | None = None
+        self.radio: tuple[float, object] | None = None
+        """(monotonic time, RADIO_STATUS) the ground radio last reported for this node (SiK's system id)."""
         self.rx_messages = 0
         self.rx_malformed = 0
         self.tx_messages = 0
@@ -133,6 +137,9 @@ class NodeLink:
 
     def _receive(self, msg, mtype: str) -> None:
         src = msg.get_srcSystem()
+        if mtype == "RADIO_STATUS" and src == SIK_SYSTEM_ID:  # the telemetry radio, not the vehicle
+            self.radio = (time.monotonic(), msg)
+            return
         if mtype == "HEARTBEAT":
             if msg.autopilot == mav.MAV_AUTOPILOT_INVALID:
                 return  # another GCS or a peripheral, not the vehicle

@@ -49,6 +49,7 @@ from imflysim.schema.console import (
     NodeParamValues,
     ParamPushResponse,
     ParamReadResponse,
+    RadioInfo,
     Telemetry,
 )
 
@@ -89,6 +90,28 @@ class NodeSpec:
     signing_key: bytes | None = field(default=None, repr=False)
     """The node's MAVLink signing key: the console signs with it and accepts only what the node
     signs (``None``: the node does not sign)."""
+
+
+def radio_info(reading, now: float) -> RadioInfo | None:
+    """A node's last RADIO_STATUS from its telemetry radio, in dBm (SiK: ``register/1.9 − 127``)."""
+    if reading is None:
+        return None
+    at, msg = reading
+
+    def dbm(register: int) -> float:
+        return round(register / 1.9 - 127.0, 1)
+
+    up, down = dbm(msg.rssi) - dbm(msg.noise), dbm(msg.remrssi) - dbm(msg.remnoise)
+    return RadioInfo(
+        rssi_dbm=dbm(msg.rssi),
+        remote_rssi_dbm=dbm(msg.remrssi),
+        noise_dbm=dbm(msg.noise),
+        remote_noise_dbm=dbm(msg.remnoise),
+        margin_db=round(min(up, down), 1),
+        txbuf_pct=int(msg.txbuf),
+        rxerrors=int(msg.rxerrors),
+        age_s=round(max(0.0, now - at), 2),
+    )
 
 
 class ConsoleService:
@@ -306,6 +329,7 @@ class ConsoleService:
                     rx_messages=link.rx_messages,
                     rx_malformed=link.rx_malformed,
                     tx_messages=link.tx_messages,
+                    radio=radio_info(link.radio, now),
                 ),
                 telemetry=Telemetry(**link.telemetry.as_dict()),
             )

@@ -42,6 +42,7 @@ from imflysim.errors import IMFlySimError
 from imflysim.physics.fdm import FIELD_INDEX
 from imflysim.referee import camera as cam
 from imflysim.referee import ground
+from imflysim.referee.datalink_feed import DatalinkFeed
 from imflysim.referee.focus import Focus
 from imflysim.referee.hud import Hud
 from imflysim.referee.labels import LabelsLayer
@@ -148,6 +149,8 @@ class RefereeService:
         self.overlays = Overlays()
         """Inputs other subsystems feed (``overlays.py``): stations, jamming, links, slots, scores."""
         self.layers = layers or default_layers(self.overlays)
+        self.datalink_feed = DatalinkFeed()
+        """The running data link into :attr:`overlays` (stations, jamming zones, links by quality)."""
         self.focus = Focus()
         self.director = cam.CameraDirector(self.server)
         self.past = RecentPast()
@@ -331,6 +334,10 @@ class RefereeService:
         Returns whether anything in the scene changed. Safe to call from any thread.
         """
         latest = snapshot or self.runtime.runner.latest
+        try:
+            self.datalink_feed.feed(self.overlays, self.runtime.datalink, latest.time_s)
+        except Exception:  # the data link's view must never stop the referee
+            log.exception("referee: data-link feed failed")
         with self._lock:
             t0 = time.perf_counter()
             self.past.record(latest)

@@ -60,6 +60,24 @@ FileName = Annotated[
 
 
 # -- nodes -------------------------------------------------------------------------
+class RadioInfo(_Response):
+    """The node's telemetry radio as its ground radio reports it (SiK RADIO_STATUS, system 51), in dBm
+    by SiK's scale (``dBm = register/1.9 − 127``, as QGroundControl shows it)."""
+
+    rssi_dbm: float
+    """What the ground radio hears from the node's radio."""
+    remote_rssi_dbm: float
+    """What the node's radio hears from the ground radio."""
+    noise_dbm: float
+    remote_noise_dbm: float
+    margin_db: float
+    """The weaker direction's signal above its noise: the link's quality (below ~10 dB packets start to go)."""
+    txbuf_pct: int
+    rxerrors: int
+    age_s: float
+    """Seconds since the ground radio last reported (about 1 Hz; it reports while the air link is down too)."""
+
+
 class LinkInfo(_Response):
     state: LinkState
     address: str
@@ -71,6 +89,8 @@ class LinkInfo(_Response):
     rx_messages: int
     rx_malformed: int
     tx_messages: int
+    radio: RadioInfo | None = None
+    """The ground link's radio figures, when a telemetry radio reports them (the data link modelled)."""
 
 
 class Telemetry(_Response):
