@@ -12,6 +12,9 @@
    sending 40-byte datagrams down and 21-byte heartbeats up at the rates of PX4's telemetry;
    µs of CPU per ``GroundLink.transmit`` (median of rounds), and per node of the per-snapshot
    ``update``.
+3. **The MAVLink gate.** The same traffic through ``mavlink/ground.GroundGate`` as the MAVLink
+   I/O thread and the streamer use it (built from a scenario; ``send`` per datagram, and
+   ``update`` per snapshot from the snapshot's lat/lon/alt columns): µs of CPU per datagram.
 Usage: .venv/bin/python bench/datalink.py [--nodes 1000] [--side-km 20] [--range-m 2000]
        [--seconds 5] [--rounds 5] [--json FILE]
 """
@@ -185,6 +188,59 @@ def bench_ground(args) -> dict:
     }
 
 
+def bench_gate(args) -> dict:
+    """µs per datagram through the MAVLink gate (both directions), ``--ground-nodes`` nodes within 3 km."""
+    from imflysim.mavlink.ground import GroundGate, GroundSetup
+    from imflysim.sim.scenarios import validate_scenario
+
+    count = args.ground_nodes
+    scenario = validate_scenario(
+        {
+            "name": "gate-bench",
+            "origin": {"lat_deg": ORIGIN[0], "lon_deg": ORIGIN[1], "alt_m": ORIGIN[2]},
+            "camps": [{"name": "red"}],
+            "groups": [{"name": "n", "count": count, "model": "imfly_quad", "camp": "red", "altitude_m": 100}],
+            "datalink": {"ground_stations": [{"name": "gcs", "position": {"north_m": 0, "east_m": 0}}]},
+        },
+        "<bench>",
+    )
+    setup = GroundSetup.of(scenario)
+    assert setup is not None
+    down, up = GroundGate(setup, Direction.DOWN), GroundGate(setup, Direction.UP)
+    rng = np.random.default_rng(3)
+    north, east = rng.uniform(-3000, 3000, count), rng.uniform(-3000, 3000, count)
+    lat, lon, alt = ned_to_geodetic(north, east, -rng.uniform(50, 150, count), *ORIGIN)
+    per_snapshot_us, datagram_us = [], []
+    for r in range(args.rounds + 1):
+        cpu = 0.0
+        sent = 0
+        for step in range(30):  # one simulated second at 30 snapshots a second
+            t = r + step / 30.0
+            start = time.process_time()
+            down.update(t, lat, lon, alt)
+            up.update(t, lat, lon, alt)
+            per_snapshot_us.append((time.process_time() - start) * 1e6)
+            start = time.process_time()
+            for k in range(count):  # ≈ 16 datagrams down and 1 up a node a second
+                if step % 2 == 0:
+                    down.send(k, 40)
+                    sent += 1
+                if step == 15:
+                    up.send(k, 21)
+                    sent += 1
+            cpu += time.process_time() - start
+        datagram_us.append(cpu / sent * 1e6)
+    return {
+        "nodes": count,
+        "datagram_us_median": statistics.median(datagram_us[1:]),
+        "datagram_us_all": datagram_us[1:],
+        "update_us_per_snapshot_mean": statistics.fmean(per_snapshot_us[30:]),
+        # (the gates update their levels every 0.1 s of simulated time; other snapshots move the clock only)
+        "dropped": down.dropped + up.dropped,
+        "passed": down.passed + up.passed,
+    }
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--nodes", type=int, default=1000)
@@ -200,6 +256,7 @@ def main() -> None:
     load = os.getloadavg()
     routing = bench_routing(args)
     ground = bench_ground(args)
+    gate = bench_gate(args)
     load_after = os.getloadavg()
     print(f"load average before {load[0]:.1f}, after {load_after[0]:.1f} ({os.cpu_count()} cores)")
     print(
@@ -225,9 +282,15 @@ def main() -> None:
         f"{', '.join(f'{x:.2f}' for x in g['datagram_us_all'])}), update {g['update_us_per_node_median']:.1f} µs "
         f"per node per snapshot, {g['delivered_fraction']:.1%} delivered, {g['nodes']} nodes"
     )
+    print(
+        f"MAVLink gate: {gate['datagram_us_median']:.2f} µs per datagram (median; rounds "
+        f"{', '.join(f'{x:.2f}' for x in gate['datagram_us_all'])}), both gates' update "
+        f"{gate['update_us_per_snapshot_mean']:.0f} µs per snapshot (mean; levels every 0.1 s), {gate['nodes']} nodes"
+    )
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"load_average": [load, load_after], "routing": routing, "ground": ground}, f, indent=2)
+            data = {"load_average": [load, load_after], "routing": routing, "ground": ground, "gate": gate}
+            json.dump(data, f, indent=2)
 
 
 if __name__ == "__main__":
