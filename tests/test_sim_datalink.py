@@ -167,3 +167,27 @@ def test_what_crosses_the_shard_boundary_pickles():
     a, b = copied[0], inbox[0]
     assert (a.sender, a.receiver, a.payload, a.send_time_s) == (b.sender, b.receiver, b.payload, b.send_time_s)
     assert a.receiver == "quad-1"
+
+
+def _delivered_run(shard_size: int) -> tuple[list, list]:
+    """Every node broadcasts every boundary for a second; each boundary's deliveries as plain rows."""
+    sim = Simulation(_scenario(WIFI | {"inter_uav": {**WIFI["inter_uav"], "channels": "shared"}}), shard_size=shard_size)
+    seen, stats = [], []
+    for step in range(30):
+        for i in range(len(sim.nodes)):
+            sim.submit(i, SendMessage(bytes([i, step]) * 20))
+        sim.step()
+        result = sim.datalink.last
+        seen.append(
+            sorted((d.sender, d.receiver, d.payload, d.receive_time_s, d.rssi_dbm) for d in result.deliveries)
+        )
+        stats.append(sorted((d.sender, d.receiver, d.cause) for d in result.drops))
+    return seen, stats
+
+
+def test_same_seed_same_deliveries_whatever_the_sharding():
+    one, one_drops = _delivered_run(10_000)
+    again, again_drops = _delivered_run(10_000)
+    split, split_drops = _delivered_run(1)  # every node in its own shard: outboxes arrive shard by shard
+    assert one == again == split and one_drops == again_drops == split_drops
+    assert sum(len(s) for s in one) > 100  # they did hear each other
