@@ -171,16 +171,14 @@ def test_what_crosses_the_shard_boundary_pickles():
 
 def _delivered_run(shard_size: int) -> tuple[list, list]:
     """Every node broadcasts every boundary for a second; each boundary's deliveries as plain rows."""
-    sim = Simulation(_scenario(WIFI | {"inter_uav": {**WIFI["inter_uav"], "channels": "shared"}}), shard_size=shard_size)
+    sim = Simulation(_scenario(WIFI), shard_size=shard_size)  # WIFI: camps share one channel
     seen, stats = [], []
     for step in range(30):
         for i in range(len(sim.nodes)):
             sim.submit(i, SendMessage(bytes([i, step]) * 20))
         sim.step()
         result = sim.datalink.last
-        seen.append(
-            sorted((d.sender, d.receiver, d.payload, d.receive_time_s, d.rssi_dbm) for d in result.deliveries)
-        )
+        seen.append(sorted((d.sender, d.receiver, d.payload, d.receive_time_s, d.rssi_dbm) for d in result.deliveries))
         stats.append(sorted((d.sender, d.receiver, d.cause) for d in result.drops))
     return seen, stats
 
