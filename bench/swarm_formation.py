@@ -9,7 +9,7 @@ process, the onboard runners' CPU, the messages routed, the formation RMS slot e
 span, and the load average (the machine is shared: figures under load are marked with it).
 
 Usage: .venv/bin/python bench/swarm_formation.py [--nodes 100] [--groups 4] [--seconds 20] [--warmup 5]
-       [--rate 10] [--ideal] [--estimator ekf|truth] [--json FILE]
+       [--rate 10] [--ideal] [--estimator ekf|truth] [--no-swarm] [--json FILE]
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from imflysim.sim.scenarios import validate_scenario  # noqa: E402
 from imflysim.sim.simulation import Simulation  # noqa: E402
 
 
-def scenario(nodes: int, groups: int, rate_hz: float, ideal: bool, estimator: str) -> dict:
+def scenario(nodes: int, groups: int, rate_hz: float, ideal: bool, estimator: str, swarm: bool = True) -> dict:
     per = nodes // groups
     out = []
     for g in range(groups):
@@ -70,9 +70,16 @@ def scenario(nodes: int, groups: int, rate_hz: float, ideal: bool, estimator: st
         "camps": [{"name": "red", "color": "#e03c31"}],
         "groups": out,
     }
+    if not swarm:  # the baseline: the same nodes and missions, no formation, no onboard algorithms
+        for g in out:
+            del g["formation"], g["onboard"]
     if not ideal:
         data["datalink"] = {}
     return data
+
+
+def _steps(sim) -> int:
+    return sum(int(sh.onboard.runners[k].stats().steps) for sh in sim.shards if sh.onboard for k in sh.onboard.rows)
 
 
 def main() -> None:
@@ -84,9 +91,12 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=10.0)
     ap.add_argument("--ideal", action="store_true", help="no data-link model (ideal delivery)")
     ap.add_argument("--estimator", choices=["ekf", "truth"], default="ekf")
+    ap.add_argument("--no-swarm", action="store_true", help="the baseline: no formations, no onboard algorithms")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
-    s = validate_scenario(scenario(args.nodes, args.groups, args.rate, args.ideal, args.estimator), "<bench>")
+    s = validate_scenario(
+        scenario(args.nodes, args.groups, args.rate, args.ideal, args.estimator, not args.no_swarm), "<bench>"
+    )
     t_build = time.perf_counter()
     sim = Simulation(s)
     build_s = time.perf_counter() - t_build
@@ -96,20 +106,21 @@ def main() -> None:
     w0, c0 = time.perf_counter(), time.process_time()
     t0 = sim.time_s
     cpu0 = sum(st.total_cpu_s for st in sim.swarm.onboard_state.values())
-    sent0 = sum(int(sh.onboard.runners[k].stats().steps) for sh in sim.shards for k in sh.onboard.rows)
+    sent0 = _steps(sim)
     while sim.time_s < t0 + args.seconds - 1e-9:
         sim.step()
     wall = time.perf_counter() - w0
     cpu = time.process_time() - c0
     sim_s = sim.time_s - t0
     onboard_cpu = sum(st.total_cpu_s for st in sim.swarm.onboard_state.values()) - cpu0
-    steps = sum(int(sh.onboard.runners[k].stats().steps) for sh in sim.shards for k in sh.onboard.rows) - sent0
+    steps = _steps(sim) - sent0
     rms = {g: sim.swarm.formations[g].metrics.summary(t0).rms_m for g in sim.swarm.formations}
     link = sim.datalink.router if sim.datalink is not None else None
     report = {
         "nodes": len(sim.nodes),
         "groups": args.groups,
         "onboard_rate_hz": args.rate,
+        "swarm": not args.no_swarm,
         "datalink": "ideal" if args.ideal else "radio model",
         "estimator": args.estimator,
         "build_s": round(build_s, 2),

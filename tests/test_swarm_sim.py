@@ -112,7 +112,7 @@ def test_node_specs_carry_picklable_onboard_setups_and_the_shard_builds_the_runn
     assert sorted(m.sender for m in sample.outbox) == ["f-1", "f-2", "f-3"]
 
 
-def test_a_raising_algorithm_is_contained_and_its_node_goes_to_its_safe_mode():
+def test_a_raising_algorithm_is_contained_and_its_node_goes_to_its_safe_mode(caplog):
     scenario = make_scenario(
         groups=[
             _quad("bad", "red", 0, 0, onboard={"class": "swarm_algorithms:RaisesAt", "rate_hz": 10}),
@@ -133,6 +133,8 @@ def test_a_raising_algorithm_is_contained_and_its_node_goes_to_its_safe_mode():
     good = sim.swarm.onboard_state[1]
     assert good.state is RunnerState.RUNNING and good.steps == 10  # 10 Hz: the other node flies on
     assert snap.status.tolist() == [NodeStatus.ACTIVE, NodeStatus.ACTIVE]
+    logged = [r for r in caplog.records if r.name == "imflysim.sim.swarm" and "bad: onboard algorithm" in r.message]
+    assert len(logged) == 1 and "_divide" in logged[0].message  # the log has the traceback too
 
 
 def test_offboard_asked_for_before_the_estimator_aligned_flies_once_it_has():

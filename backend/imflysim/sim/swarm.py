@@ -236,6 +236,15 @@ class SwarmCoordinator:
                 events.append(event)
                 if isinstance(event, OnboardFault):
                     self.faults[index] = event
+                    log.warning(
+                        "%s: onboard algorithm %s at %.2f s: %s; the node goes to %s\n%s",
+                        event.node_id,
+                        event.kind.value,
+                        event.time_s,
+                        event.message,
+                        event.safe_mode.value,
+                        event.traceback,
+                    )
             for status in s.onboard:
                 self.onboard_state[status.node_index] = status.stats
         if self.detectors:
