@@ -43,7 +43,7 @@ from imflysim.datalink.ground import LinkEvent
 from imflysim.errors import Forbidden, IMFlySimError, NotAuthenticated
 from imflysim.sim.datalink import event_row
 from imflysim.sim.snapshot import Snapshot
-from imflysim.sim.swarm import event_camps, event_json, streamed
+from imflysim.sim.swarm import SwarmCoordinator, event_camps, event_json, streamed
 
 if TYPE_CHECKING:
     from imflysim.runtime import Runtime
@@ -184,7 +184,7 @@ class StreamHub:
         self.encodes = 0
         """Frames encoded so far (one per new snapshot or run state, per view in use)."""
         self._events_from: tuple[object, int] | None = None
-        self._swarm_from: tuple[object, int] | None = None
+        self._swarm_from: tuple[SwarmCoordinator, int] | None = None
         """(the swarm coordinator, how many of its events were handed out)."""
         """(the data link, the last event number handed out)."""
 

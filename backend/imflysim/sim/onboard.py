@@ -38,6 +38,7 @@ from imflysim.autopilot.interface import FLIGHT_MODES, CommandResult, FixedWingG
 from imflysim.datalink.messages import Deliveries, Delivery, OutgoingMessage
 from imflysim.frames import FrameChange, LocalFrame, euler_to_quat
 from imflysim.physics.fdm import FIELD_INDEX
+from imflysim.sensors.suite import SensorFrame
 from imflysim.swarm.actions import (
     Actions,
     AttitudeSetpoint,
@@ -162,7 +163,10 @@ class ShardOnboard:
         events: list[tuple[int, OnboardEvent]] = []
         for k, state in zip(due, own):
             index = self.node_index[k]
-            frame, srow = sensor_rows.get(k, (None, 0))
+            frame: SensorFrame | None = None
+            srow = 0
+            if k in sensor_rows:
+                frame, srow = sensor_rows[k]
             seen = () if detections is None else detections.get(index, ())
             out = self.runners[k].step(time_s, state, seen, frame, srow)
             events.extend((index, e) for e in out.events)
@@ -281,11 +285,11 @@ class ShardOnboard:
         return None
 
 
-def _sensor_rows(sensors) -> dict[int, tuple[object, int]]:
+def _sensor_rows(sensors) -> dict[int, tuple[SensorFrame, int]]:
     """Shard row → (its group's latest ``SensorFrame``, its row in it)."""
     if sensors is None:
         return {}
-    out: dict[int, tuple[object, int]] = {}
+    out: dict[int, tuple[SensorFrame, int]] = {}
     for rows, frame in sensors.groups:
         for j, k in enumerate(np.asarray(rows).tolist()):
             out[int(k)] = (frame, j)

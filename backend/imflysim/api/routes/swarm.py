@@ -82,7 +82,9 @@ def post_formation(body: FormationRequest, caller: Operator, runtime: RuntimeDep
         raise IMFlySimError(f"slots: {len(slots)} slots for the {len(track.order_ids)} nodes of {body.group!r}")
     shape = track.shape if body.shape is None else body.shape
     try:
-        shape_slots(shape, len(track.order_ids), body.spacing_m or track.spacing_m, 0.0, slots)
+        shape_slots(
+            shape, len(track.order_ids), body.spacing_m or track.spacing_m, 0.0, None if slots is None else list(slots)
+        )
     except ValueError as exc:
         raise IMFlySimError(f"formation {shape.value}: {exc}") from None
     command = SetFormation(
