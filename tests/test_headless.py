@@ -11,6 +11,8 @@ from imflysim.autopilot.interface import FlightMode
 from imflysim.cli import main
 from imflysim.sim.scenarios import load_scenario
 from imflysim.sim.simulation import Simulation
+from imflysim.swarm.engagement import NodeOut
+from imflysim.swarm.examples.formation_follower import FollowerConfig
 
 SCENARIOS = sorted((Path(__file__).parents[1] / "scenarios").glob("*.yaml"))
 
@@ -22,15 +24,23 @@ def test_every_shipped_scenario_flies_30_s(path):
     sim = Simulation(scenario)
     assert all(n.trimmed for shard in sim.shards for n in shard.nodes), "every airborne node starts trimmed"
     start = {i: sim.latest.node_state(i) for i in range(len(sim.nodes))}
+    out: set[str] = set()  # taken out by an engagement (red-vs-blue): they land
     while sim.time_s < 30.0:
         snap = sim.step()
+        out |= {e.node for e in snap.swarm_events if isinstance(e, NodeOut)}
     assert (snap.status == 0).all(), snap.crash_reasons
+    limits = FollowerConfig()
     for i, info in enumerate(snap.nodes):
         st = snap.node_state(i)
+        if info.node_id in out:
+            continue
         # trimmed flight holds its altitude within a few metres over 30 s (no autopilot yet)
         assert st["alt_agl_m"] == pytest.approx(start[i]["alt_agl_m"], abs=15.0), info.node_id
         if info.vehicle_type == "fixed_wing":
             status = snap.autopilot_status(i)
+            if status is not None and status.mode is FlightMode.OFFBOARD:  # a formation follower: its own speed
+                assert limits.min_airspeed_mps - 3.0 <= st["airspeed_mps"] <= limits.max_airspeed_mps + 3.0
+                continue
             flying_mission = status is not None and status.mode is FlightMode.MISSION
             # trimmed flight keeps its start airspeed; a mission is flown at FW_AIRSPD_TRIM (on the pitot)
             expected = sim.command(i, ParamGet("FW_AIRSPD_TRIM")).value if flying_mission else start[i]["airspeed_mps"]

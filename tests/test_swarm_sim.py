@@ -301,3 +301,18 @@ def _formation_pair() -> dict:
         "layout": {"type": "line", "spacing_m": 10, "center": {"north_m": 0, "east_m": 600}},
         "formation": {"shape": "column", "spacing_m": 10},
     }
+
+
+def test_imflysim_run_ends_with_the_formation_error_and_the_engagement(capsys):
+    from pathlib import Path
+
+    from imflysim.cli import main
+
+    scenario = Path(__file__).parents[1] / "scenarios" / "red-vs-blue.yaml"
+    assert main(["run", str(scenario), "--duration", "2", "--quiet", "--no-record"]) == 0
+    out = capsys.readouterr().out
+    lines = [line for line in out.splitlines() if line.startswith("formation RMS slot error: ")]
+    assert len(lines) == 2 and "group red, diamond, 4 followers" in lines[0]
+    assert float(lines[0].split(": ")[1].split(" m")[0]) >= 0.0
+    assert "engagement: winner draw; survivors red 5/5, blue 5/5; 0 shots, 0 kills; at 2.0 s (end of the run)" in out
+    assert "onboard algorithms: 10 nodes, 0 faulted" in out
