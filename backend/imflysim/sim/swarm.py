@@ -267,10 +267,11 @@ class SwarmCoordinator:
             for k in np.nonzero(snapshot.status != NodeStatus.ACTIVE)[0].tolist():
                 if k not in self._out and self.engagements.alive[k]:
                     self.engagements.remove(self.node_ids[k])
-            judged = self.engagements.step(t, snapshot.ned_m, snapshot.quat_wxyz)
-            limit = self.scenario.engagement.time_limit_s
-            if limit is not None and t >= limit and not self.engagements.over:
-                judged += self.engagements.finish(t)
+            with self._lock:  # REST reads the scoreboard from another thread
+                judged = self.engagements.step(t, snapshot.ned_m, snapshot.quat_wxyz)
+                limit = self.scenario.engagement.time_limit_s
+                if limit is not None and t >= limit and not self.engagements.over:
+                    judged += self.engagements.finish(t)
             for e in judged:
                 if isinstance(e, NodeOut):
                     self._take_out(e)
@@ -355,8 +356,10 @@ class SwarmCoordinator:
         e = self.engagements
         if e is None:
             return None
-        result = e.result()
-        events = e.events
+        with self._lock:
+            result = e.result()
+            board = e.scoreboard()
+            events = list(e.events)
         if camp is not None:
             events = [
                 ev
@@ -373,7 +376,7 @@ class SwarmCoordinator:
             "shots": result.shots,
             "kills": result.kills,
             "survivors": {c: list(v) for c, v in result.survivors.items()},
-            "camps": [dict(s.__dict__) for s in e.scoreboard()],
+            "camps": [dict(s.__dict__) for s in board],
             "events": [event_json(ev) for ev in events[-200:]],
         }
 
