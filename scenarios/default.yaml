@@ -82,13 +82,22 @@ datalink:
     radio: {preset: wifi_mesh_2g4}
     channels: per_camp
   ground_link:
-    # SiK at AIR_SPEED 250 (its fastest): room for PX4's GCS streams, the console's and an
-    # offboard client's on one pair (at the default 64 kbps an offboard client's 50-100 Hz
-    # streams would fill the radio's buffer). Still 10+ km of range at these heights.
-    radio:
-      preset: sik_915
-      modulation: {kind: gfsk, data_rate_bps: 250000, bandwidth_hz: 250000}
-      tdm: {window_s: 0.038496, silence_s: 0.001664}   # SiK tdm.c at 250 kbps (schema.datalink.sik_tdm_timing)
+    # an IP radio on 2.4 GHz (Wi-Fi OFDM, 6 Mbps): room for PX4's GCS streams, the console's and an
+    # offboard client's 50-100 Hz onboard streams on every vehicle at once (a SiK pair, even at its
+    # 250 kbps, fills up under an offboard client: PX4 then slows every stream). Range: the stations
+    # sit in the middle of the patrol areas, every node within 1.2 km.
+    radio: {preset: wifi_mesh_2g4, tx_power_dbm: 30}   # 1 W, as long-range IP radios (Microhard pMDDL class)
+    # over open farmland with masts a few metres up: log-distance (n = 2) and 3 dB of shadowing; the
+    # default two-ray model's ground-reflection nulls would lose a few % of the big datagrams at 2.4 GHz
+    propagation: {model: log_distance, exponent: 2.0, shadowing_sigma_db: 3}
   ground_stations:   # both near the middle of the patrol areas (every node is within 1.2 km)
-    - {name: red-gcs, position: {north_m: -150, east_m: -150}, antenna_height_m: 3, camps: [red]}
-    - {name: blue-gcs, position: {north_m: 150, east_m: 150}, antenna_height_m: 3, camps: [blue]}
+    - name: red-gcs
+      position: {north_m: -150, east_m: -150}
+      antenna_height_m: 5
+      radio: {preset: wifi_mesh_2g4, tx_power_dbm: 30, antenna: {gain_dbi: 6.0}}
+      camps: [red]
+    - name: blue-gcs
+      position: {north_m: 150, east_m: 150}
+      antenna_height_m: 5
+      radio: {preset: wifi_mesh_2g4, tx_power_dbm: 30, antenna: {gain_dbi: 6.0}}
+      camps: [blue]

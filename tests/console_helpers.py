@@ -14,6 +14,26 @@ groups:
 """
 
 
+def ensure_frontend_built() -> None:
+    """frontend/dist, built when missing (npm ci first when there are no node modules)."""
+    import shutil
+    import subprocess
+
+    import pytest
+
+    from imflysim.settings import PROJECT_ROOT
+
+    frontend = PROJECT_ROOT / "frontend"
+    if (frontend / "dist" / "index.html").is_file():
+        return
+    npm = shutil.which("npm")
+    if npm is None:
+        pytest.fail("frontend/dist is missing and npm is not installed (make frontend builds it)")
+    if not (frontend / "node_modules").is_dir():
+        subprocess.run([npm, "ci", "--no-audit", "--no-fund"], cwd=frontend, check=True)
+    subprocess.run([npm, "run", "build"], cwd=frontend, check=True)
+
+
 def start_endpoints(runtime):
     """The runtime's MAVLink endpoints (``runtime.mavlink``), on a free port block (tests run side by side).
 

@@ -12,15 +12,13 @@ from __future__ import annotations
 import json
 import os
 import re
-import shutil
-import subprocess
 import time
 import urllib.request
 from pathlib import Path
 
 import pytest
 
-from console_helpers import CONSOLE_YAML, start_endpoints
+from console_helpers import CONSOLE_YAML, ensure_frontend_built, start_endpoints
 from imflysim.settings import PROJECT_ROOT, Settings
 from live_server import chromium_page, free_port, serving
 
@@ -89,15 +87,7 @@ def _pan_away(page) -> None:
     assert _markers_outside_map(page) != []
 
 
-def _ensure_built() -> None:
-    if (FRONTEND / "dist" / "index.html").is_file():
-        return
-    npm = shutil.which("npm")
-    if npm is None:
-        pytest.fail("frontend/dist is missing and npm is not installed (make frontend builds it)")
-    if not (FRONTEND / "node_modules").is_dir():
-        subprocess.run([npm, "ci", "--no-audit", "--no-fund"], cwd=FRONTEND, check=True)
-    subprocess.run([npm, "run", "build"], cwd=FRONTEND, check=True)
+_ensure_built = ensure_frontend_built
 
 
 @pytest.fixture
@@ -152,11 +142,11 @@ def test_load_waypoints_push_to_selection_and_see_results(live, console_page, tm
     panel = page.locator("#nodes-panel").bounding_box()
     assert _inside(panel, {"x": 0, "y": 0, **VIEWPORT})
     heads = _boxes(page, "#node-list table.nodes thead th")
-    assert {"mode", "arm", "alt", "spd", "bat", "link", "GPS"} <= {h["text"] for h in heads}
+    assert {"mode", "arm", "alt", "spd", "bat", "link", "radio", "GPS"} <= {h["text"] for h in heads}
     for th in heads:
         assert _inside(th, panel), f"column {th['text']!r} is cut off: {th} (panel {panel})"
     cells = _boxes(page, "tr.node[data-node=quad] td")
-    assert len(cells) == 9
+    assert len(cells) == 10
     for cell in cells:
         assert _inside(cell, panel), f"a cell of quad's row is cut off: {cell}"
     # the fit button brings them back after a pan

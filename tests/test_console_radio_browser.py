@@ -16,10 +16,9 @@ import urllib.request
 
 import pytest
 
-from console_helpers import CONSOLE_YAML, start_endpoints
+from console_helpers import CONSOLE_YAML, ensure_frontend_built, start_endpoints
 from imflysim.settings import Settings
 from live_server import chromium_page, free_port, serving
-from test_console_browser import VIEWPORT, _ensure_built
 
 pytestmark = [
     pytest.mark.browser,
@@ -27,6 +26,8 @@ pytestmark = [
     pytest.mark.skipif(not os.path.exists("/usr/bin/chromium"), reason="needs /usr/bin/chromium"),
 ]
 
+VIEWPORT = {"width": 1400, "height": 850}
+"""The operator's screen (test_console_browser.py's)."""
 LINKED_YAML = (
     CONSOLE_YAML
     + """\
@@ -40,7 +41,7 @@ datalink:
 def test_each_nodes_ground_link_quality_is_in_the_node_list(tmp_path):
     from imflysim.runtime import Runtime
 
-    _ensure_built()
+    ensure_frontend_built()
     (tmp_path / "linked.yaml").write_text(LINKED_YAML)
     settings = Settings(
         port=free_port(), scenario=tmp_path / "linked.yaml", scenarios_dir=tmp_path, referee_port=0, mavlink=False

@@ -116,16 +116,17 @@ CHROMIUM_ARGS = BASE_CHROMIUM_ARGS + WEBGL_ARGS
 VIEWPORT = {"width": 1280, "height": 800}
 SHOT_TIMEOUT_MS = 180_000
 """A software-rendered frame on a loaded machine can take minutes (test_referee_browser.py's figure)."""
-SETTLE_S = 240.0
+SETTLE_S = 120.0
 
 
 def _green(png: bytes) -> int:
-    """Pixels of a good link's colour (quality 1: rgb 40, 200, 80) in the 3D view."""
+    """Pixels of a good link's colour in the 3D view (quality 1 is rgb 40, 200, 80; drawn over the
+    ground it shows pale, ≈ 156, 212, 171 under software WebGL; the ground imagery is below g 160)."""
     from PIL import Image
 
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    mask = (g > 150) & (g - r > 90) & (g - b > 60)
+    mask = (g > 190) & (g - r > 40) & (g - b > 20)
     mask[:160] = False  # not the panel, the notice or the gizmo
     mask[:, :80] = False
     mask[:, 860:] = False
@@ -145,11 +146,15 @@ def test_links_show_in_the_browser_and_the_data_links_box_hides_them(tmp_path):
             page.get_by_text("IMFlySim referee").first.wait_for()
             shown = 0
             deadline = time.monotonic() + SETTLE_S
-            while time.monotonic() < deadline and shown < 40:
+            while time.monotonic() < deadline and shown < 200:
                 time.sleep(0.5)
                 shown = _green(page.screenshot(timeout=SHOT_TIMEOUT_MS))
-            assert shown >= 40, f"the ground links never showed green ({shown} px)"
-            page.get_by_label("Data links").uncheck()
+            assert shown >= 200, f"the ground links never showed green ({shown} px)"
+            page.get_by_text("Layers", exact=True).first.click()  # open the panel's (collapsed) Layers folder
+            page.get_by_text("Data links", exact=True).click()
+            deadline = time.monotonic() + SETTLE_S
+            while runtime.referee.layers["links"].visible and time.monotonic() < deadline:
+                time.sleep(0.2)
             hidden = shown
             deadline = time.monotonic() + SETTLE_S
             while time.monotonic() < deadline and hidden > shown // 10:

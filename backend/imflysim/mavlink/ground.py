@@ -19,7 +19,10 @@ levels and connection agree with the coordinator's (``sim/datalink.py``); the dr
 keyed per node, direction and datagram, so which process decides changes nothing.
 
 The ground radio's RADIO_STATUS (what a SiK radio puts on its serial port, ids 51/68) is
-sent by the streamer from its gate's figures (:func:`radio_status_message`).
+sent by the streamer from its gate's figures (:func:`radio_status_message`). The node's own
+radio reports to its autopilot the same way, and PX4 slows its streams while that radio's
+buffer fills (:func:`px4_rate_mult`): the streamer scales every stream of the node's links
+but HEARTBEAT (PX4's constant-rate stream) by it, once a second.
 """
 
 from __future__ import annotations
@@ -134,6 +137,24 @@ class GroundGate:
         src_is_node = self.direction == Direction.DOWN
         node_ids = set(self.link.node_ids)
         return [r for r in self.link.link_stats() if (r["src"] in node_ids) == src_is_node]
+
+
+RADIO_BUFFER_CRITICAL_LOW_PERCENTAGE = 25
+RADIO_BUFFER_LOW_PERCENTAGE = 35
+RADIO_BUFFER_HALF_PERCENTAGE = 50
+"""PX4's thresholds on a radio's ``txbuf`` (``mavlink_main.h``)."""
+
+
+def px4_rate_mult(mult: float, txbuf_pct: int) -> float:
+    """PX4's stream-rate multiplier after one RADIO_STATUS (``Mavlink::update_radio_status``): −20 %
+    below the critical level, −2.5 % below the low one, +2.5 % above half, kept in 0.01…1."""
+    if txbuf_pct < RADIO_BUFFER_CRITICAL_LOW_PERCENTAGE:
+        mult *= 0.80
+    elif txbuf_pct < RADIO_BUFFER_LOW_PERCENTAGE:
+        mult *= 0.975
+    elif txbuf_pct > RADIO_BUFFER_HALF_PERCENTAGE:
+        mult *= 1.025
+    return min(max(mult, 0.01), 1.0)
 
 
 def radio_status_message(gate: GroundGate, node: int) -> mav.MAVLink_radio_status_message:

@@ -50,8 +50,16 @@ from pymavlink.dialects.v20 import common as mav
 
 from imflysim import children
 from imflysim.datalink.ground import Direction
+from imflysim.datalink.sik import RadioSide
 from imflysim.mavlink.crc import crc16
-from imflysim.mavlink.ground import SIK_COMPONENT_ID, SIK_SYSTEM_ID, GroundGate, GroundSetup, radio_status_message
+from imflysim.mavlink.ground import (
+    SIK_COMPONENT_ID,
+    SIK_SYSTEM_ID,
+    GroundGate,
+    GroundSetup,
+    px4_rate_mult,
+    radio_status_message,
+)
 from imflysim.mavlink.link import LINK_KINDS, Link, LinkKind, encode
 from imflysim.mavlink.signing import IFLAG_SIGNED, SIGNATURE_LEN, configure_outgoing, keep_up, sign_frame
 from imflysim.mavlink.udp import send_datagram, send_message
@@ -464,6 +472,8 @@ class _LoggedLink(Link):
     gate: GroundGate | None = None
     """The DOWN gate (``mavlink/ground.py``) while the ground link is modelled."""
     index: int = -1
+    rate_mult: float = 1.0
+    """PX4's stream-rate multiplier from the node's radio's RADIO_STATUS (``ground.px4_rate_mult``)."""
 
     def flush(self) -> None:
         gate = self.gate
@@ -740,9 +750,11 @@ class _Streamer:
                     log.warning("telemetry failed: %s: %s", type(exc).__name__, exc)
                 link.flush()
                 intervals = link.intervals_s
+                mult = link.rate_mult
                 for name in names:
-                    nxt = due[name] + intervals[name]
-                    due[name] = nxt if nxt > now else now + intervals[name]
+                    iv = intervals[name] if mult == 1.0 or name == "HEARTBEAT" else intervals[name] / mult
+                    nxt = due[name] + iv
+                    due[name] = nxt if nxt > now else now + iv
             link.next_due = min(due.values())
             heapq.heappush(heap, (link.next_due, next(self._tie), link))
 
@@ -779,6 +791,14 @@ class _Streamer:
         if now < self._radio_status_at:
             return
         self._radio_status_at = now + RADIO_STATUS_S
+        mults: dict[int, float] = {}
+        for link in self.links.values():  # the node's radio to its autopilot: PX4 paces its streams by it
+            if not 0 <= link.index < len(gate.link.nodes):
+                continue
+            if link.index not in mults:
+                txbuf = gate.link.radio_status(link.index, RadioSide.AIR, gate.time_s).txbuf
+                mults[link.index] = px4_rate_mult(link.rate_mult, txbuf)
+            link.rate_mult = mults[link.index]
         for lid, link in self.links.items():
             if link.kind is LinkKind.OFFBOARD or link.destination is None or not link.configured:
                 continue

@@ -44,7 +44,10 @@ class DatalinkFeed:
 
     def feed(self, overlays: Overlays, link, time_s: float) -> bool:
         """Replace the overlays' data-link inputs from ``link`` (a :class:`~imflysim.sim.datalink.SimulationLink`,
-        or ``None``: nothing to show) when due. Returns whether it fed."""
+        or ``None``: nothing to show) when due. Returns whether it fed. A data link with nothing modelled
+        (ideal) feeds nothing: the overlays stay free for other feeders."""
+        if link is not None and not link.modelled:
+            link = None
         if link is not self._link:  # another simulation (a reset, another scenario): start over
             self._link, self._due_s, self._previous = link, -math.inf, {}
             if link is None:
