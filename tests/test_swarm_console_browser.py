@@ -10,12 +10,12 @@ import re
 
 import pytest
 
+from console_helpers import ensure_frontend_built
 from imflysim.runtime import Runtime
 from imflysim.settings import Settings
 from imflysim.sim.scenarios import validate_scenario
 from live_server import chromium_page, free_port, serving
 from scenario_factory import scenario_dict
-from test_console_browser import _ensure_built
 
 pytestmark = [
     pytest.mark.browser,
@@ -42,7 +42,7 @@ SCENARIO = scenario_dict(
 def test_the_formation_panel_shows_the_error_and_changes_the_shape(tmp_path):
     from playwright.sync_api import expect
 
-    _ensure_built()
+    ensure_frontend_built()
     settings = Settings(port=free_port(), referee_port=0, scenarios_dir=tmp_path, mavlink=False)
     runtime = Runtime(settings, validate_scenario(SCENARIO), speed=1.0)
     runtime.start()
