@@ -48,8 +48,10 @@ def swarm():
 
 @pytest.fixture
 def fresh_swarm():
-    """The default scenario's nodes and a console, for one test (no client has talked to them yet)."""
-    yield from _swarm()
+    """The default scenario's nodes and a console, for one test (no client has talked to them yet), with
+    the data link off: the test holds the port layout and gap-free sequences of an ideal link (the radio
+    may lose a datagram: tests/test_ground_link_mavlink.py)."""
+    yield from _swarm(datalink=False)
 
 
 @pytest.fixture
@@ -58,8 +60,11 @@ def swarm_in_two_workers():
     yield from _swarm(workers=2)
 
 
-def _swarm(workers: int = 1):
+def _swarm(workers: int = 1, datalink: bool = True):
     scenario = load_scenario(PROJECT_ROOT / "scenarios" / "default.yaml")
+    assert scenario.datalink is not None and scenario.datalink.models_ground_link  # the default flies with it on
+    if not datalink:
+        scenario = scenario.model_copy(update={"datalink": None})
     runner, endpoints, offset = real_swarm(scenario, workers=workers)
     console = ConsoleService(port_offset=offset)
     nodes = runner.latest.nodes

@@ -18,9 +18,12 @@ import pytest
 from autopilot_helpers import node, wp
 from imflysim.autopilot import commands as C
 from imflysim.autopilot.interface import CommandResult, FlightMode, OffboardSetpoint, Result
-from imflysim.sim.boundary import COMMANDS, NodeEvent, Reply, Request, SetActuators, SetRcChannels
+from imflysim.datalink.messages import MessageKind
+from imflysim.sim.boundary import COMMANDS, Freeze, NodeEvent, Reply, Request, SendMessage, SetActuators, SetRcChannels
+from imflysim.sim.onboard import HaltOnboard, RestartOnboard, ToOnboard
 from imflysim.sim.runner import SimRunner
 from imflysim.sim.simulation import Simulation
+from imflysim.swarm.observation import SetFormation
 from scenario_factory import make_scenario
 
 
@@ -102,9 +105,15 @@ def test_every_command_and_what_answers_it_is_plain_picklable_data():
         C.ParamSet("NAV_ACC_RAD", 3.0),
         C.Offboard(sp),
         C.SetBattery(None),
+        C.GcsHeartbeat(),
         C.ParamList(),
         C.ParamGet(4),
         C.MissionItems(),
+        SendMessage(b"beacon", MessageKind.CAMP, "red"),
+        ToOnboard(SetFormation("column", 12.0)),
+        RestartOnboard(),
+        HaltOnboard(),
+        Freeze("hit by blue-1"),
         SetActuators((0.1, 0.2, 0.3, 0.4)),
         SetRcChannels((1500, 1500, 1000, 1500)),
     ]
@@ -121,6 +130,14 @@ def test_every_command_and_what_answers_it_is_plain_picklable_data():
     assert all(isinstance(e, NodeEvent) for e in back.events) and back.events
     assert np.array_equal(back.states, sample.states) and np.array_equal(back.autopilot.mode, sample.autopilot.mode)
     assert back.autopilot.status(2, 1.0) == sample.autopilot.status(2, 1.0)
+    assert back.outbox == sample.outbox and [m.payload for m in back.outbox] == [b"beacon"]
+    onboard = [
+        r.result
+        for r in back.replies
+        if isinstance(requests[r.request_id - 1].command, (ToOnboard, RestartOnboard, HaltOnboard))
+    ]
+    assert [r.result for r in onboard] == [Result.DENIED] * 3  # this node runs no onboard algorithm
+    assert back.status[2] == 3 and "blue-1" in back.crash_reasons[2]  # frozen: NodeStatus.OUT
 
 
 def test_the_same_command_schedule_gives_the_same_run_bit_for_bit():

@@ -375,6 +375,7 @@ def _run(args) -> int:
 def _fly(args, scenario, sim, build_s: float) -> int:
     from imflysim.recording.events import EventKind
     from imflysim.recording.recorder import Recorder
+    from imflysim.sim.swarm import run_summary
 
     recorder = None if args.no_record else Recorder(args.record)
     if recorder is not None:
@@ -419,6 +420,8 @@ def _fly(args, scenario, sim, build_s: float) -> int:
             f"{st['airspeed_mps']:>11.1f}{round(st['heading_deg']) % 360:>9d}"
             + (f"  {st['crash_reason']}" if st["crash_reason"] else "")
         )
+    for line in run_summary(sim.swarm, snap.time_s):
+        print(line)
     if recorder is not None:
         runs = recorder.close()
         if recorder.error:

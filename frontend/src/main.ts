@@ -13,6 +13,8 @@ type MissionItem = S["MissionItemModel"];
 type MissionFormat = S["MissionFileRequest"]["format"];
 type ParamFormat = S["ParamFileRequest"]["format"];
 type HomePosition = S["HomePosition"];
+type FormationView = S["FormationView"];
+type FormationChangeResult = S["FormationChangeResult"];
 /** MAV_PARAM_TYPE (6 INT32, 9 REAL32, …), as a file or a node says. */
 type ParamTypeCode = NonNullable<S["ParamFile"]["types"]>[string];
 interface Row { node_id: string; status: string; message?: string; }
@@ -102,6 +104,17 @@ function campColor(camp: string): string {
 const LINK_LABEL: Record<string, string> = { connected: "ok", waiting: "wait", lost: "LOST" };
 const fmt = (v: number | null | undefined, digits = 1) => (v === null || v === undefined ? "–" : v.toFixed(digits));
 
+type RadioInfo = S["RadioInfo"];
+
+/** The ground link's quality cell: the weaker direction's margin over the noise (SiK RADIO_STATUS). */
+function radioCell(radio: RadioInfo | null | undefined): string {
+  if (!radio) return `<td class="radio" title="no telemetry radio reports (an ideal link)">–</td>`;
+  const grade = radio.margin_db >= 20 ? "good" : radio.margin_db >= 10 ? "fair" : "poor";
+  const title = `RSSI ${radio.rssi_dbm} dBm (node → ground), ${radio.remote_rssi_dbm} dBm (ground → node); ` +
+    `noise ${radio.noise_dbm} / ${radio.remote_noise_dbm} dBm; txbuf ${radio.txbuf_pct} %; rx errors ${radio.rxerrors}`;
+  return `<td class="radio radio-${grade}" title="${esc(title)}">${radio.margin_db.toFixed(0)} dB</td>`;
+}
+
 function renderNodes(): void {
   const byCamp = new Map<string, ConsoleNode[]>();
   for (const n of state.nodes) byCamp.set(n.camp, [...(byCamp.get(n.camp) ?? []), n]);
@@ -116,7 +129,8 @@ function renderNodes(): void {
     const table = document.createElement("table");
     table.className = "grid nodes";
     table.innerHTML = `<thead><tr><th></th><th>node</th><th>mode</th><th title="armed">arm</th><th title="altitude above home, m">alt</th>
-      <th title="ground speed, m/s">spd</th><th title="battery, %">bat</th><th>link</th><th>GPS</th></tr></thead>`;
+      <th title="ground speed, m/s">spd</th><th title="battery, %">bat</th><th>link</th>
+      <th title="ground link: the weaker direction's signal above the noise, dB (the telemetry radio's RADIO_STATUS)">radio</th><th>GPS</th></tr></thead>`;
     const body = document.createElement("tbody");
     for (const n of nodes) {
       const t = n.telemetry;
@@ -127,6 +141,7 @@ function renderNodes(): void {
         <td>${esc(n.node_id)}</td><td>${esc(t.mode ?? "–")}</td><td>${t.armed === null || t.armed === undefined ? "–" : t.armed ? "yes" : "no"}</td>
         <td>${fmt(t.alt_rel_m)}</td><td>${fmt(t.groundspeed_mps)}</td><td>${fmt(t.battery_pct, 0)}</td>
         <td class="link-${esc(n.link.state)}" title="${n.link.heartbeat_age_s === null ? "no heartbeat yet" : `last heartbeat ${n.link.heartbeat_age_s.toFixed(1)} s ago`}">${esc(LINK_LABEL[n.link.state] ?? n.link.state)}</td>
+        ${radioCell(n.link.radio)}
         <td>${t.gps_fix_type === null || t.gps_fix_type === undefined ? "–" : `${t.gps_fix_type >= 3 ? "3D" : t.gps_fix_type === 2 ? "2D" : "none"} ${t.satellites ?? ""}`}</td>`;
       body.appendChild(tr);
     }
@@ -636,6 +651,51 @@ async function downloadFromNode(kind: string): Promise<void> {
 }
 
 // -- map ------------------------------------------------------------------------------------------
+// -- formations (the swarm layer: POST /api/swarm/formation reaches the onboard computers) --------
+let formations: FormationView[] = [];
+
+async function refreshFormations(): Promise<void> {
+  try { formations = await api<FormationView[]>("GET", "/api/swarm/formations"); } catch { formations = []; }
+  $("formation-panel").hidden = formations.length === 0;
+  const select = $("fm-group") as HTMLSelectElement;
+  const chosen = select.value;
+  const names = formations.map(f => f.group);
+  if (select.options.length !== names.length || names.some((n, k) => select.options[k].value !== n)) {
+    select.innerHTML = names.map(n => `<option>${esc(n)}</option>`).join("");
+    if (names.includes(chosen)) select.value = chosen;
+    fillFormationForm();
+  }
+  const fmt = (v: number | null | undefined) => (v === null || v === undefined ? "—" : v.toFixed(2));
+  ($("fm-table").querySelector("tbody") as HTMLElement).innerHTML = formations.map(f => {
+    const worst = Object.entries(f.errors_m).filter(([, e]) => e !== null).sort((a, b) => (b[1] as number) - (a[1] as number))[0];
+    return `<tr data-group="${esc(f.group)}"><td>${esc(f.group)}</td><td>${esc(f.shape)}</td><td>${f.spacing_m}</td>` +
+      `<td class="fm-rms">${fmt(f.rms_m)}</td><td>${worst ? `${esc(worst[0])} ${fmt(worst[1])}` : "—"}</td></tr>`;
+  }).join("");
+}
+
+function fillFormationForm(): void {
+  const f = formations.find(f => f.group === ($("fm-group") as HTMLSelectElement).value);
+  if (!f) return;
+  ($("fm-shape") as HTMLSelectElement).value = f.shape;
+  ($("fm-spacing") as HTMLInputElement).value = String(f.spacing_m);
+  ($("fm-vsep") as HTMLInputElement).value = String(f.vertical_separation_m);
+}
+
+async function changeFormation(): Promise<void> {
+  clearError();
+  const body = {
+    group: ($("fm-group") as HTMLSelectElement).value,
+    shape: ($("fm-shape") as HTMLSelectElement).value,
+    spacing_m: Number(($("fm-spacing") as HTMLInputElement).value),
+    vertical_separation_m: Number(($("fm-vsep") as HTMLInputElement).value),
+  };
+  try {
+    const r = await api<FormationChangeResult>("POST", "/api/swarm/formation", body);
+    showResults(`formation ${r.group}`, [{ node_id: r.group, status: "accepted", message: `${r.shape}, ${r.spacing_m} m at ${r.time_s.toFixed(1)} s` }]);
+    await refreshFormations();
+  } catch (e) { showError(e); }
+}
+
 function tool(): string { return (document.querySelector("input[name=tool]:checked") as HTMLInputElement).value; }
 
 function draw(): void {
@@ -761,11 +821,15 @@ function setup(): void {
   $("param-save").addEventListener("click", () => void saveParams());
   $("fit").addEventListener("click", () => { state.autoFit = true; state.fitKey = ""; autoFit(); draw(); });
   $("tiles").addEventListener("change", () => { applyTiles(); draw(); });
+  $("fm-group").addEventListener("change", () => fillFormationForm());
+  $("fm-apply").addEventListener("click", () => void changeFormation());
   setupMap();
   void mapConfig();
   void whoami();
   void refreshNodes();
+  void refreshFormations();
   setInterval(() => void refreshNodes(), 1000);
+  setInterval(() => void refreshFormations(), 1000);
 }
 
 setup();

@@ -44,6 +44,7 @@ from imflysim.physics.fdm import FIELD_INDEX
 from imflysim.recording.replay import ReplayRunner
 from imflysim.referee import camera as cam
 from imflysim.referee import ground
+from imflysim.referee.datalink_feed import DatalinkFeed
 from imflysim.referee.focus import Focus
 from imflysim.referee.hud import Hud
 from imflysim.referee.labels import LabelsLayer
@@ -53,6 +54,7 @@ from imflysim.referee.overlays import Overlays, scoreboard_html
 from imflysim.referee.panel import RefereePanel
 from imflysim.referee.scene import drawn_sizes_m, enu_positions, pick
 from imflysim.referee.status import StatusTable
+from imflysim.referee.swarm_feed import SwarmFeed
 from imflysim.referee.timeline import RecentPast, ReplayTimeline, Timeline
 from imflysim.sim.snapshot import Snapshot
 
@@ -149,7 +151,11 @@ class RefereeService:
         self.server.scene.set_up_direction("+z")
         self.overlays = Overlays()
         """Inputs other subsystems feed (``overlays.py``): stations, jamming, links, slots, scores."""
+        self.swarm_feed = SwarmFeed(self.overlays)
+        """Formation slots and the scoreboard from the swarm layer (``swarm_feed.py``)."""
         self.layers = layers or default_layers(self.overlays)
+        self.datalink_feed = DatalinkFeed()
+        """The running data link into :attr:`overlays` (stations, jamming zones, links by quality)."""
         self.focus = Focus()
         self.director = cam.CameraDirector(self.server)
         self.past = RecentPast()
@@ -337,6 +343,10 @@ class RefereeService:
         Returns whether anything in the scene changed. Safe to call from any thread.
         """
         latest = snapshot or self.runtime.runner.latest
+        try:
+            self.datalink_feed.feed(self.overlays, self.runtime.datalink, latest.time_s)
+        except Exception:  # the data link's view must never stop the referee
+            log.exception("referee: data-link feed failed")
         with self._lock:
             t0 = time.perf_counter()
             if self.timeline.live_available:
@@ -352,6 +362,8 @@ class RefereeService:
             sources_changed = self._sources_version() != self._applied_sources
             cameras_moved = self._cameras_moved()
             changed = rebuilt or new_frame or sources_changed
+            if new_frame:
+                self.swarm_feed.update(self.runtime, shown, latest)
             ctx = self._context()
             with self.server.atomic():
                 if changed:

@@ -33,6 +33,8 @@ from typing import Any
 
 from imflysim.autopilot.commands import AUTOPILOT_COMMANDS, UNACKNOWLEDGED
 from imflysim.autopilot.interface import Event
+from imflysim.datalink.messages import MessageKind
+from imflysim.sim.onboard import ONBOARD_BOUNDARY_COMMANDS
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +69,29 @@ class SetRcChannels:
             raise ValueError(f"RC pulse widths are integers {RC_PULSE_MIN_US}..{RC_PULSE_MAX_US} µs; {', '.join(bad)}")
 
 
-NODE_COMMANDS = (SetActuators, SetRcChannels)
+@dataclass(frozen=True)
+class Freeze:
+    """Freeze a node where it is (no longer stepped; status ``OUT``): an engagement's ``on_hit: remove``.
+    Result: ``None``."""
+
+    reason: str
+
+
+@dataclass(frozen=True)
+class SendMessage:
+    """Make the node send a data-link message at the boundary (as its onboard algorithm would):
+    it goes out with the shard's outbox and reaches its addressees through the data link
+    (``sim/datalink.py``). Result: ``None``. ``destination``: a node id (unicast), a camp or a
+    group name (multicast), ``None`` (broadcast); ``size_bytes`` on the air (``None``: the payload's)."""
+
+    payload: bytes
+    kind: MessageKind = MessageKind.BROADCAST
+    destination: str | None = None
+    size_bytes: int | None = None
+
+
+NODE_COMMANDS = (SetActuators, SetRcChannels, SendMessage, Freeze, *ONBOARD_BOUNDARY_COMMANDS)
+"""Commands to the node itself (its actuators, its radio; its onboard computer: ``sim/onboard.py``)."""
 COMMANDS = AUTOPILOT_COMMANDS + NODE_COMMANDS
 """Every command type a shard applies."""
 

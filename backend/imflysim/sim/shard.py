@@ -28,6 +28,7 @@ exchanges sensor data and actuator controls with every PX4 before the next frame
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections.abc import Sequence
@@ -41,13 +42,15 @@ from imflysim.autopilot.fleet import EstimateTable, Fleet, supports
 from imflysim.autopilot.group import Member
 from imflysim.autopilot.interface import CommandResult, Result
 from imflysim.autopilot.status import AutopilotTable
+from imflysim.datalink.messages import Deliveries, OutgoingMessage
 from imflysim.frames import LocalFrame
 from imflysim.physics.environment import Environment
 from imflysim.physics.fdm import AIR_FIELDS, FIELD_INDEX, IMU_WIDTH, STATE_FIELDS, STATE_SCALE
 from imflysim.physics.terrain import Heightmap
 from imflysim.px4sim.lockstep import Px4Node, Px4Nodes
-from imflysim.sim.boundary import NodeEvent, Reply, Request, SetActuators, SetRcChannels
+from imflysim.sim.boundary import Freeze, NodeEvent, Reply, Request, SendMessage, SetActuators, SetRcChannels
 from imflysim.sim.node import Node, NodeSpec, NodeStatus
+from imflysim.sim.onboard import ONBOARD_BOUNDARY_COMMANDS, OnboardStatus, ShardOnboard
 from imflysim.sim.sensing import SensorContext, SensorSample, ShardSensors
 
 log = logging.getLogger(__name__)
@@ -77,6 +80,12 @@ class ShardSample:
     """The sensor models' latest samples (group rows are shard rows), when the shard has sensors."""
     estimates: EstimateTable | None = None
     """The autopilots' estimates (same order as ``indices``)."""
+    outbox: tuple[OutgoingMessage, ...] = ()
+    """The data-link messages the shard's nodes sent since the previous sample, in send order."""
+    onboard_events: tuple = ()
+    """(node index, ``OnboardFault`` / ``OnboardNotice`` / ``OnboardRestarted``) of this boundary."""
+    onboard: tuple[OnboardStatus, ...] = ()
+    """Each onboard runner's state and statistics."""
 
 
 class Shard:
@@ -116,6 +125,11 @@ class Shard:
         self._pending_environment: Environment | None = None
         """A weather change to apply at the next step that flies frames (:meth:`step`'s ``environment``)."""
         self._wind_varies = any(e.varies for e in self._environments)
+        self._outbox: list[OutgoingMessage] = []
+        """Data-link messages sent since the last sample (they leave with it)."""
+        self.inbox: Deliveries = Deliveries.empty()
+        """The data-link messages delivered to this shard's nodes at the last boundary (receiver: node
+        index); :meth:`deliveries_for` is one node's share."""
         self._refresh_active()
         px4 = [
             Px4Node(k, n.spec.info.node_id, n.spec.seed, n.model, n.fdm, n.spec.px4, dt_s)
@@ -141,6 +155,10 @@ class Shard:
         self._sensor_sample: SensorSample | None = None
         if self.sensors is not None:
             self._sensor_sample = self.sensors.sample(0.0, self._states, self._read_air(), np.zeros((0, 0, 6)), [])
+        self.onboard: ShardOnboard | None = None
+        """The nodes' onboard algorithms (``sim/onboard.py``), when any node runs one."""
+        if any(s.onboard is not None for s in specs):
+            self.onboard = ShardOnboard(specs, origin or (specs[0].initial.lat_deg, specs[0].initial.lon_deg, 0.0))
         if members:
             ref = origin or (specs[0].initial.lat_deg, specs[0].initial.lon_deg, 0.0)
             self.fleet = Fleet(members, len(self.nodes), ref, outer_period_s or 4 * dt_s, terrain)
@@ -177,10 +195,18 @@ class Shard:
         return air
 
     def step(
-        self, frames: int, requests: Sequence[Request] = (), environment: Environment | None = None
+        self,
+        frames: int,
+        requests: Sequence[Request] = (),
+        inbox: Deliveries | None = None,
+        detections: dict | None = None,
+        environment: Environment | None = None,
     ) -> ShardSample:
-        """Apply the boundary's ``requests`` (in order), advance every active node ``frames``
+        """Take the data-link messages delivered to the nodes by the last boundary (``inbox``; ``None``:
+        none), apply the boundary's ``requests`` (in order), advance every active node ``frames``
         physics steps, then sample. ``frames`` 0: apply and sample only (a paused simulation).
+        After the frames the onboard algorithms that are due step (``sim/onboard.py``) with ``inbox``
+        (data-link deliveries to the shard's nodes) and ``detections`` (node index → its detections).
         ``environment``: a weather change for every node, applied at this boundary (before the
         frames; with ``frames`` 0 it waits for the next step that flies).
 
@@ -191,6 +217,8 @@ class Shard:
         each node's state is read right after its step, while it is hot. Nodes are
         independent within a frame, so the order changes no result.
         """
+        if inbox is not None:
+            self.inbox = inbox
         if environment is not None:
             self._pending_environment = environment
         replies = self._apply(requests) if requests else ()
@@ -200,7 +228,7 @@ class Shard:
         if pending is not None:
             self._apply_environment(pending)
         if self.px4 is not None:
-            return self._step_with_px4(frames, replies)
+            return self._step_onboard(self._step_with_px4(frames, replies), inbox, detections)
         forward, backward = self._runs, self._runs_backward
         imu: list[list[float]] | None = None
         if self._reads_imu:
@@ -222,7 +250,28 @@ class Shard:
         if self.sensors is not None:
             self._pending_sensors = (t0, frames, imu, self._active)
         self.frame += frames
-        return self.sample(outer_dt_s=frames * self.dt_s, raw=raw, replies=replies)
+        return self._step_onboard(
+            self.sample(outer_dt_s=frames * self.dt_s, raw=raw, replies=replies), inbox, detections
+        )
+
+    def _step_onboard(self, sample: ShardSample, inbox, detections) -> ShardSample:
+        """Step the due onboard algorithms on ``sample``; apply their commands now; add their messages and events."""
+        onboard = self.onboard
+        if onboard is None:
+            return sample
+        out = onboard.step(
+            self.time_s, self._states, sample.estimates, sample.autopilot, self._sensor_sample, inbox, detections
+        )
+        for row, command in out.commands:
+            if self.fleet is None or self.nodes[row].status is not NodeStatus.ACTIVE:
+                continue
+            try:
+                self.fleet.execute(row, command)
+            except Exception:  # a bad setpoint from user code must not stop the shard
+                log.exception("node %d: onboard %r failed", int(self.indices[row]), command)
+        return dataclasses.replace(
+            sample, outbox=sample.outbox + out.outbox, onboard_events=out.events, onboard=onboard.statuses()
+        )
 
     def _apply(self, requests: Sequence[Request]) -> tuple[Reply, ...]:
         """Apply each request to its node at this frame; a command that fails answers FAILED (the others
@@ -238,6 +287,18 @@ class Shard:
                         result = None
                     case SetRcChannels(channels=channels):
                         result = self._set_rc(row, channels)
+                    case SendMessage():
+                        self.send(row, command)
+                        result = None
+                    case Freeze(reason=reason):
+                        self._mark_lost([(row, reason)], NodeStatus.OUT)
+                        result = None
+                    case _ if isinstance(command, ONBOARD_BOUNDARY_COMMANDS):
+                        result = (
+                            CommandResult(Result.DENIED, "the node runs no onboard algorithm")
+                            if self.onboard is None
+                            else self.onboard.command(request.node_index, command)
+                        )
                     case _ if self.fleet is None:
                         result = no_autopilot_answer(command)
                     case _:
@@ -247,6 +308,21 @@ class Shard:
                 result = CommandResult(Result.FAILED, f"{type(exc).__name__}: {exc}")
             replies.append(Reply(request.request_id, request.node_index, self.frame, result))
         return tuple(replies)
+
+    # -- the data link ------------------------------------------------------------------
+    def send(self, row: int, message: SendMessage) -> None:
+        """Node ``row`` (of this shard) sends ``message`` now; it leaves with the next sample's outbox."""
+        node_id = self.nodes[row].spec.info.node_id
+        self._outbox.append(
+            OutgoingMessage(
+                node_id, bytes(message.payload), self.time_s, message.kind, message.destination, message.size_bytes
+            )
+        )
+
+    def deliveries_for(self, row: int) -> Deliveries:
+        """What node ``row`` (of this shard) received at the last boundary (sender, payload, send and
+        receive time, RSSI, SNR): what its onboard algorithm reads."""
+        return self.inbox.for_receiver(int(self.indices[row]))
 
     def _step_with_px4(self, frames: int, replies: tuple[Reply, ...]) -> ShardSample:
         """Frame by frame: step the nodes PX4 does not hold, then the PX4 exchange (lockstep)."""
@@ -273,11 +349,11 @@ class Shard:
         self.frame += frames
         return self.sample(outer_dt_s=frames * self.dt_s, replies=replies)
 
-    def _mark_lost(self, lost: list[tuple[int, str]]) -> None:
+    def _mark_lost(self, lost: list[tuple[int, str]], how: NodeStatus = NodeStatus.LOST) -> None:
         status = self._status.copy()
         for k, reason in lost:
-            self.nodes[k].crash(reason, NodeStatus.LOST)
-            status[k] = NodeStatus.LOST
+            self.nodes[k].crash(reason, how)
+            status[k] = how
             self._reasons[int(self.indices[k])] = reason
         self._status = status
         self._refresh_active()
@@ -354,6 +430,9 @@ class Shard:
             if drained:
                 indices = self.indices
                 events = tuple(NodeEvent(int(indices[row]), ev) for row, ev in drained)
+        outbox: tuple[OutgoingMessage, ...] = ()
+        if self._outbox:
+            outbox, self._outbox = tuple(self._outbox), []
         return ShardSample(
             self.indices,
             self._states,
@@ -364,6 +443,7 @@ class Shard:
             events=events,
             sensors=self._sensor_sample,
             estimates=estimates,
+            outbox=outbox,
         )
 
     # -- the wind ---------------------------------------------------------------------

@@ -45,7 +45,8 @@ from imflysim.physics.terrain import Heightmap, load_heightmap
 from imflysim.px4sim.lockstep import Px4NodeSetup
 from imflysim.schema.px4 import AutopilotKind, Px4Spec
 from imflysim.schema.scenario import Scenario
-from imflysim.sim.boundary import CommandQueue, Request, SetActuators
+from imflysim.sim.boundary import CommandQueue, Request, SendMessage, SetActuators
+from imflysim.sim.datalink import SimulationLink
 from imflysim.sim.hosting import (
     DEFAULT_BARRIER_TIMEOUT_S,
     FaultKind,
@@ -60,9 +61,11 @@ from imflysim.sim.hosting import (
 from imflysim.sim.layout import group_positions
 from imflysim.sim.missions import apply_missions
 from imflysim.sim.node import NodeInfo, NodeSpec
+from imflysim.sim.onboard import attach_onboard
 from imflysim.sim.sensing import SensorContext
 from imflysim.sim.shard import Shard, ShardSample
 from imflysim.sim.snapshot import Snapshot
+from imflysim.sim.swarm import SwarmCoordinator
 
 log = logging.getLogger(__name__)
 
@@ -147,7 +150,7 @@ def build_node_specs(scenario: Scenario, aircraft_dir: Path = DEFAULT_AIRCRAFT_D
                     estimator=EstimatorKind(group.estimator),
                 )
             )
-    return specs
+    return attach_onboard(scenario, specs)
 
 
 def _px4_setup(scenario: Scenario, group, index: int) -> Px4NodeSetup:
@@ -168,8 +171,10 @@ def _px4_setup(scenario: Scenario, group, index: int) -> Px4NodeSetup:
 
 
 def _quiet(sample: ShardSample) -> ShardSample:
-    """A sample published again: its replies were settled and its events told already."""
-    return dataclasses.replace(sample, replies=(), events=()) if sample.replies or sample.events else sample
+    """A sample published again: its replies were settled, its events told and its messages sent already."""
+    if sample.replies or sample.events or sample.outbox or sample.onboard_events:
+        return dataclasses.replace(sample, replies=(), events=(), outbox=(), onboard_events=())
+    return sample
 
 
 @dataclass
@@ -290,7 +295,15 @@ class Simulation:
         """Told of every host fault, on the thread that saw it (the runner wakes its thread)."""
         self.timing = StepTiming()
         """Where the steps' time went (benchmarks read it)."""
+        self.swarm = SwarmCoordinator(scenario, self.nodes, self.submit)
+        """Detections, engagements and formation metrics (``sim/swarm.py``)."""
         self.frame = 0
+        self.datalink = (
+            SimulationLink(scenario, [h.indices for h in self.hosts], self.terrain, self.snapshot_period_s)
+            if specs
+            else None
+        )
+        """The data link between the nodes (``sim/datalink.py``): the shards' outboxes in, their inboxes out."""
         self._samples = initial
         self.latest = self._snapshot(initial)
         if any(g.mission is not None for g in scenario.groups):
@@ -350,6 +363,8 @@ class Simulation:
         """Queue ``command`` (``autopilot.commands``, ``boundary.SetActuators``) for node ``node_index``;
         it is applied at the next snapshot boundary and ``on_reply(result)`` is called then, on the
         stepping thread. Thread-safe; returns the request id. Bad input raises here and queues nothing."""
+        if isinstance(command, SendMessage) and self.datalink is not None and 0 <= node_index < len(self.nodes):
+            self.datalink.check(node_index, command)
         return self.commands.submit(node_index, command, on_reply)
 
     def close(self) -> None:
@@ -407,15 +422,20 @@ class Simulation:
         with self._weather_lock:
             if self._pending_environment is not None:
                 extra["environment"], self._pending_environment = self._pending_environment, None
-        samples = self._step_hosts(self.frames_per_snapshot, parts, **extra)
+        inboxes = self.datalink.inboxes if self.datalink is not None else [None] * len(self.hosts)
+        detections = self.swarm.detections_for([h.indices for h in self.hosts])
+        samples = self._step_hosts(self.frames_per_snapshot, parts, inboxes, detections, **extra)
         self.frame += self.frames_per_snapshot
-        return self._publish(samples)
+        return self._publish(samples, route=True)
 
-    def _step_hosts(self, frames: int, parts: list[list[Request]], **extra) -> list[ShardSample]:
-        """Every host begins its step, then the barrier: each one's sample, in host order."""
+    def _step_hosts(
+        self, frames: int, parts: list[list[Request]], inboxes: list, detections: list, **extra
+    ) -> list[ShardSample]:
+        """Every host begins its step (with its shard's data-link deliveries and detections), then the barrier:
+        each one's sample, in host order."""
         t0, c0 = time.perf_counter(), time.thread_time()
-        for host, part in zip(self.hosts, parts):
-            host.begin_step(frames, part, **extra)
+        for host, part, inbox, seen in zip(self.hosts, parts, inboxes, detections):
+            host.begin_step(frames, part, inbox=inbox, detections=seen, **extra)
         samples = [host.end_step() for host in self.hosts]
         if frames:
             hosts = self.hosts
@@ -430,11 +450,20 @@ class Simulation:
             )
         return samples
 
-    def _publish(self, samples: list[ShardSample]) -> Snapshot:
+    def _publish(self, samples: list[ShardSample], route: bool = False) -> Snapshot:
         t0 = time.perf_counter()
         self._samples = samples
-        self.latest = snapshot = self._snapshot(samples)
+        snapshot = self._snapshot(samples)
         self.timing.assembly_s += time.perf_counter() - t0
+        if self.swarm.active:
+            snapshot = dataclasses.replace(snapshot, swarm_events=self.swarm.observe(snapshot, samples))
+        self.latest = snapshot
+        if self.datalink is not None:
+            # the data link: the shards' outboxes are routed at a stepping boundary, the arrivals wait
+            # for the shards' next step (a paused simulation's messages wait for the next step)
+            self.datalink.collect([s.outbox for s in samples])
+            if route:
+                self.datalink.route(self.time_s, snapshot)
         for s in samples:
             if s.replies:
                 self.commands.settle(s.replies)
