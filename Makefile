@@ -40,7 +40,7 @@ bench: setup
 
 lock:
 	$(BIN)/python -m pip install -q uv
-	$(BIN)/uv pip compile pyproject.toml --extra test -o requirements.lock --python-version 3.11
+	$(BIN)/uv pip compile pyproject.toml --extra test --extra ray -o requirements.lock --python-version 3.11
 
 clean:
 	rm -rf $(VENV) frontend/node_modules frontend/dist
