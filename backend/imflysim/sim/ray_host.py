@@ -1,0 +1,356 @@
+"""Ray actors as shard hosts: each shard of a simulation lives in one Ray actor, on any machine of a Ray cluster.
+
+The host kind ``ray`` (``--ray ADDRESS|auto``) of ``sim/hosting.py``. The coordinator
+(:class:`~imflysim.sim.simulation.Simulation`) stays in the server process; a shard is built inside its
+actor, on the actor's machine, from its :class:`~imflysim.sim.hosting.ShardSetup` (the shard's
+:class:`~imflysim.sim.node.NodeSpec` list: plain, picklable data that Ray pickles to the actor). The step
+is split so that every shard flies at once: :meth:`RayHost.begin_step` sends ``actor.step.remote(...)``
+and returns; :meth:`RayHost.end_step` waits for the :class:`~imflysim.sim.shard.ShardSample` with
+``ray.get`` up to the barrier timeout. The same :class:`~imflysim.sim.shard.Shard` code runs in the actor
+as in this process, with the same requests at the same frames, so a run on Ray is bit-identical to the
+run in-process.
+
+Placement: an actor asks for :data:`ACTOR_CPUS` CPU and never spans machines, so a shard — which holds
+whole scenario groups where it can (``hosting.place``) — is on one machine. Shards of a group too large
+for one shard follow the group's first shard to its machine (soft node affinity: Ray takes another
+machine when that one is full); a shard of other groups goes where Ray's ``SPREAD`` strategy puts it
+(the least loaded machine), so shards spread over the cluster.
+
+Faults, as the worker host's: the actor runs a *watch* call in a concurrency group of its own that
+returns only when the shard is closed, and a thread here waits on it, so an actor whose process dies
+(``kill -9``, its machine leaving the cluster) is reported at once (``FaultKind.DIED``), also while
+paused; a step that misses the barrier timeout is reported ``SLOW`` and its actor killed. Either way
+the host answers from then on with its nodes LOST and their commands FAILED (``hosting.lost_sample``),
+the other shards fly on, and :meth:`RayHost.restart` builds a new actor.
+
+Ray is optional (``pip install imflysim[ray]``): ``sim/hosting.py`` imports this module the first time
+the ``ray`` kind is asked for. :func:`connect` starts a local Ray instance (``auto``) or joins a cluster
+(an address), once per process; the first host connects with :data:`DEFAULT_ADDRESS` if nobody did.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import ray
+from ray.exceptions import GetTimeoutError, RayActorError
+from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+from imflysim.sim.boundary import Request
+from imflysim.sim.hosting import (
+    DEFAULT_BARRIER_TIMEOUT_S,
+    WORKER_START_TIMEOUT_S,
+    FaultKind,
+    HostError,
+    HostFault,
+    HostState,
+    ShardHost,
+    ShardSetup,
+    lost_sample,
+    register_host_kind,
+)
+from imflysim.sim.shard import ShardSample
+
+log = logging.getLogger(__name__)
+
+LOCAL = "auto"
+"""The ``--ray`` value that starts a local Ray instance in this process (Ray's own ``address="local"``)."""
+DEFAULT_ADDRESS = LOCAL
+"""What the first Ray host connects to when :func:`connect` was not called."""
+ACTOR_CPUS = 1.0
+"""The CPUs a shard's actor asks Ray for (one core steps one shard)."""
+KIND = "ray"
+
+
+@dataclass(frozen=True)
+class ActorPlace:
+    """Where a shard's actor runs."""
+
+    hostname: str
+    ip: str
+    pid: int
+    ray_node_id: str
+
+
+@dataclass(frozen=True)
+class ActorStep:
+    """An actor's answer to a step: the sample and the shard's own time for it (no transfer, no waiting)."""
+
+    sample: ShardSample
+    cost_s: float
+
+
+@ray.remote(concurrency_groups={"watch": 1})
+class ShardActor:
+    """The body of a shard's Ray actor: a :class:`Shard` built here from its setup, stepped on request.
+
+    Calls in the default concurrency group run one at a time, in the order sent; :meth:`watch` runs in
+    a thread of its own and returns only when the shard is closed."""
+
+    def __init__(self, setup: ShardSetup):
+        self._shard = setup.build()
+        self._closed = threading.Event()
+
+    def step(self, frames: int, requests: Sequence[Request] = (), extra: dict[str, Any] | None = None) -> ActorStep:
+        t0 = time.perf_counter()
+        sample = self._shard.step(frames, requests, **(extra or {}))
+        return ActorStep(sample, time.perf_counter() - t0)
+
+    def sample(self) -> ShardSample:
+        return self._shard.sample()
+
+    def place(self) -> ActorPlace:
+        node_id = ray.get_runtime_context().get_node_id()
+        return ActorPlace(socket.gethostname(), ray.util.get_node_ip_address(), os.getpid(), node_id)
+
+    def close(self) -> None:
+        self._shard.close()
+        self._closed.set()
+
+    @ray.method(concurrency_group="watch")
+    def watch(self) -> None:
+        """Return when the shard is closed: a caller waiting on it learns of the actor's death at once."""
+        self._closed.wait()
+
+
+def connect(address: str = DEFAULT_ADDRESS) -> None:
+    """Start a local Ray instance (``auto``) or join the cluster at ``address`` (``host:port`` of its head,
+    ``ray://host:10001`` for Ray Client), unless this process is connected to Ray already (then that
+    connection stays, whatever ``address``). Raises :class:`HostError` when Ray cannot be reached."""
+    if ray.is_initialized():
+        return
+    try:
+        if address == LOCAL:
+            ray.init(address="local", include_dashboard=False, log_to_driver=False, configure_logging=False)
+        else:
+            ray.init(address=address, log_to_driver=False, configure_logging=False)
+    except (ConnectionError, ValueError, RuntimeError) as exc:
+        raise HostError(f"--ray {address}: cannot connect to Ray: {exc}") from exc
+
+
+class Placement:
+    """Where this process's Ray shards go: the CPUs their actors hold, and the Ray node each scenario
+    group's first shard went to (the soft affinity of the group's other shards)."""
+
+    def __init__(self) -> None:
+        self._node_of: dict[str, str] = {}
+        self.reserved_cpus = 0.0
+        """The CPUs this process's live shard actors ask for."""
+        self._lock = threading.Lock()
+
+    def reserve(self, host_id: int, setup: ShardSetup) -> NodeAffinitySchedulingStrategy | str:
+        """Room for one more actor (a clear :class:`HostError` when the cluster has too few CPUs: Ray would
+        otherwise keep the actor pending for ever), and the scheduling strategy it goes with."""
+        total = ray.cluster_resources().get("CPU", 0.0)
+        with self._lock:
+            if self.reserved_cpus + ACTOR_CPUS > total:
+                shards = int(self.reserved_cpus / ACTOR_CPUS) + 1
+                raise HostError(
+                    f"shard {host_id}: the Ray cluster has {total:g} CPUs and {shards} shards need "
+                    f"{shards * ACTOR_CPUS:g} ({ACTOR_CPUS:g} each): add machines to it, or ask for fewer --workers"
+                )
+            self.reserved_cpus += ACTOR_CPUS
+            for spec in setup.specs:
+                node = self._node_of.get(spec.info.group)
+                if node is not None:
+                    # soft and spilling: another machine when that one is gone or has no CPU free (soft alone
+                    # would wait there for ever while the machine exists)
+                    return NodeAffinitySchedulingStrategy(node, soft=True, _spill_on_unavailable=True)
+        return "SPREAD"
+
+    def placed(self, setup: ShardSetup, place: ActorPlace) -> None:
+        with self._lock:
+            for spec in setup.specs:
+                self._node_of.setdefault(spec.info.group, place.ray_node_id)
+
+    def release(self) -> None:
+        with self._lock:
+            self.reserved_cpus = max(0.0, self.reserved_cpus - ACTOR_CPUS)
+
+    def forget_groups(self) -> None:
+        with self._lock:
+            self._node_of.clear()
+
+
+PLACEMENT = Placement()
+"""This process's Ray shards; the groups' machines are forgotten when a simulation builds its first host (id 0)."""
+
+
+class RayHost(ShardHost):
+    """One shard in one Ray actor, on whichever machine of the cluster Ray places it."""
+
+    kind = KIND
+
+    def __init__(self, host_id: int, setup: ShardSetup, barrier_timeout_s: float = DEFAULT_BARRIER_TIMEOUT_S):
+        super().__init__(host_id, setup)
+        self.barrier_timeout_s = barrier_timeout_s
+        self._lock = threading.Lock()
+        self._actor: Any = None
+        self._place: ActorPlace | None = None
+        self._last: ShardSample | None = None
+        self._pending: tuple[float, tuple[Request, ...], int, ray.ObjectRef] | None = None
+        """The step in flight: (begin time, its requests, the frame it ends at, the answer's ref)."""
+        self._frame = setup.start_frame
+        self._watcher: threading.Thread | None = None
+        if host_id == 0:
+            PLACEMENT.forget_groups()
+        self._start()
+
+    # -- the actor -------------------------------------------------------------------------
+    def _start(self) -> None:
+        connect()
+        strategy = PLACEMENT.reserve(self.id, self.setup)
+        actor = ShardActor.options(  # type: ignore[attr-defined]
+            num_cpus=ACTOR_CPUS, max_restarts=0, scheduling_strategy=strategy
+        ).remote(self.setup)
+        try:
+            place = ray.get(actor.place.remote(), timeout=WORKER_START_TIMEOUT_S)
+            sample = ray.get(actor.sample.remote(), timeout=WORKER_START_TIMEOUT_S)
+        except (GetTimeoutError, RayActorError) as exc:
+            ray.kill(actor)
+            PLACEMENT.release()
+            raise HostError(f"shard {self.id}: its Ray actor did not start: {exc}") from exc
+        PLACEMENT.placed(self.setup, place)
+        self._actor, self._place, self._last = actor, place, sample
+        self._watcher = threading.Thread(
+            target=self._watch, args=(actor, actor.watch.remote()), name=f"imflysim-ray-shard-{self.id}", daemon=True
+        )
+        self._watcher.start()
+
+    def _watch(self, actor, watch_ref) -> None:
+        """Wait on the actor's watch call (no polling): its death is reported the moment Ray sees it."""
+        try:
+            ray.get(watch_ref)
+            return  # the shard was closed
+        except RayActorError as exc:
+            reason = f"Ray actor of shard {self.id} died ({type(exc).__name__})"
+        except Exception as exc:  # Ray shutting down under us
+            log.debug("shard %d watcher: %r", self.id, exc)
+            return
+        with self._lock:
+            current = actor is self._actor and self.state is HostState.ALIVE
+        if current:
+            self._lose(FaultKind.DIED, reason)
+
+    def _lose(self, kind: FaultKind, reason: str) -> None:
+        with self._lock:
+            if self.state is not HostState.ALIVE:
+                return
+            self.state = HostState.LOST
+            self.lost_reason = reason
+        log.warning("shard %d lost: %s", self.id, reason)
+        hook = self.on_fault
+        if hook is not None:
+            try:
+                hook(HostFault(self.id, kind, self._frame, reason))
+            except Exception:
+                log.exception("fault hook failed")
+
+    def _kill_actor(self) -> None:
+        actor, self._actor = self._actor, None
+        if actor is not None:
+            PLACEMENT.release()
+            try:
+                ray.kill(actor)
+            except Exception as exc:  # already gone, or Ray shut down
+                log.debug("shard %d: ray.kill: %r", self.id, exc)
+
+    # -- the interface ---------------------------------------------------------------------
+    @property
+    def pid(self) -> int:
+        return 0 if self._place is None else self._place.pid
+
+    @property
+    def place(self) -> ActorPlace | None:
+        """Where the actor runs (``None`` before it started)."""
+        return self._place
+
+    def info(self):
+        host = "" if self._place is None else f"{self._place.hostname} ({self._place.ip})"
+        return replace(super().info(), host=host)
+
+    def begin_step(self, frames: int, requests: Sequence[Request] = (), **extra: Any) -> None:
+        requests = tuple(requests)
+        self._frame += frames
+        ref = self._actor.step.remote(frames, requests, extra) if self.alive and self._actor is not None else None
+        self._pending = (time.perf_counter(), requests, self._frame, ref)
+
+    def end_step(self) -> ShardSample:
+        pending, self._pending = self._pending, None
+        if pending is None:
+            raise HostError(f"shard {self.id}: end_step without begin_step")
+        t0, requests, frame, ref = pending
+        answer = self._answer(ref, requests, frame, "a step")
+        if isinstance(answer, ActorStep):
+            self.round_trip_s = time.perf_counter() - t0
+            self.step_cost_s = answer.cost_s
+            self._last = answer.sample
+        return self._last_or_lost(requests, frame)
+
+    def sample(self) -> ShardSample:
+        ref = self._actor.sample.remote() if self.alive and self._actor is not None else None
+        answer = self._answer(ref, (), self._frame, "a sample")
+        if isinstance(answer, ShardSample):
+            self._last = answer
+        return self._last_or_lost((), self._frame)
+
+    def _answer(self, ref, requests: tuple[Request, ...], frame: int, what: str) -> ActorStep | ShardSample | None:
+        """The actor's answer to ``ref``, or ``None`` once the actor is lost (now or before)."""
+        if ref is None or not self.alive:
+            return None
+        try:
+            return ray.get(ref, timeout=self.barrier_timeout_s)
+        except GetTimeoutError:
+            self._lose(FaultKind.SLOW, f"shard {self.id} gave no answer within {self.barrier_timeout_s:g} s ({what})")
+            self._kill_actor()
+        except RayActorError as exc:
+            self._lose(FaultKind.DIED, f"Ray actor of shard {self.id} died ({type(exc).__name__})")
+            self._kill_actor()
+        return None
+
+    def _last_or_lost(self, requests: tuple[Request, ...], frame: int) -> ShardSample:
+        assert self._last is not None
+        if self.alive:
+            return self._last
+        self._last = lost_sample(self._last, self.lost_reason, requests, frame)
+        return self._last
+
+    def close(self) -> None:
+        with self._lock:
+            self.state = HostState.CLOSED
+        actor = self._actor
+        if actor is not None:
+            try:
+                ray.get(actor.close.remote(), timeout=self.barrier_timeout_s)
+            except (GetTimeoutError, RayActorError):
+                pass
+        self._kill_actor()
+
+    def restart(self, frame: int) -> ShardSample:
+        with self._lock:
+            self.state = HostState.CLOSED  # the old actor's death is no fault now
+        self._kill_actor()
+        self.setup = replace(self.setup, start_frame=frame)
+        self._frame = frame
+        self._start()
+        with self._lock:
+            self.state = HostState.ALIVE
+            self.lost_reason = ""
+        assert self._last is not None
+        return self._last
+
+    def kill(self) -> None:
+        """Kill the actor's process (SIGKILL), as a crash would (tests and drills); this process must be on
+        the actor's machine."""
+        if self._place is not None:
+            os.kill(self._place.pid, 9)
+
+
+register_host_kind(KIND, RayHost)
