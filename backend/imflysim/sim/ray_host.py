@@ -11,10 +11,11 @@ as in this process, with the same requests at the same frames, so a run on Ray i
 run in-process.
 
 Placement: an actor asks for :data:`ACTOR_CPUS` CPU and never spans machines, so a shard — which holds
-whole scenario groups where it can (``hosting.place``) — is on one machine. Shards of a group too large
-for one shard follow the group's first shard to its machine (soft node affinity: Ray takes another
-machine when that one is full); a shard of other groups goes where Ray's ``SPREAD`` strategy puts it
-(the least loaded machine), so shards spread over the cluster.
+whole scenario groups where it can (``hosting.place``) — is on one machine. The shards of a group too
+large for one shard follow the group's first shard to its machine (soft node affinity that spills to
+another machine when that one has no CPU free); a shard of other groups goes where Ray's ``SPREAD``
+strategy puts it, so shards spread over the cluster's machines. A cluster with fewer CPUs than shards
+is a clear :class:`~imflysim.sim.hosting.HostError` at build time (Ray would keep the actor pending).
 
 Faults, as the worker host's: the actor runs a *watch* call in a concurrency group of its own that
 returns only when the shard is closed, and a thread here waits on it, so an actor whose process dies
@@ -25,7 +26,8 @@ the other shards fly on, and :meth:`RayHost.restart` builds a new actor.
 
 Ray is optional (``pip install imflysim[ray]``): ``sim/hosting.py`` imports this module the first time
 the ``ray`` kind is asked for. :func:`connect` starts a local Ray instance (``auto``) or joins a cluster
-(an address), once per process; the first host connects with :data:`DEFAULT_ADDRESS` if nobody did.
+(an address), once per process; the first host connects to ``--ray``'s address (:data:`ADDRESS_ENV`) if
+nobody did.
 """
 
 from __future__ import annotations
@@ -62,8 +64,10 @@ log = logging.getLogger(__name__)
 
 LOCAL = "auto"
 """The ``--ray`` value that starts a local Ray instance in this process (Ray's own ``address="local"``)."""
+ADDRESS_ENV = "IMFLYSIM_RAY_ADDRESS"
+"""Where ``--ray ADDRESS`` leaves the address for the first host (``cli.py``)."""
 DEFAULT_ADDRESS = LOCAL
-"""What the first Ray host connects to when :func:`connect` was not called."""
+"""What the first Ray host connects to when :func:`connect` was not called and :data:`ADDRESS_ENV` is unset."""
 ACTOR_CPUS = 1.0
 """The CPUs a shard's actor asks Ray for (one core steps one shard)."""
 KIND = "ray"
@@ -85,9 +89,11 @@ class ActorStep:
 
     sample: ShardSample
     cost_s: float
+    cpu_s: float
+    """The CPU time the actor's thread spent on it (less than ``cost_s`` when its machine is loaded)."""
 
 
-@ray.remote(concurrency_groups={"watch": 1})
+@ray.remote(concurrency_groups={"watch": 1})  # type: ignore[call-overload]  # (a keyword its stubs miss)
 class ShardActor:
     """The body of a shard's Ray actor: a :class:`Shard` built here from its setup, stepped on request.
 
@@ -99,9 +105,9 @@ class ShardActor:
         self._closed = threading.Event()
 
     def step(self, frames: int, requests: Sequence[Request] = (), extra: dict[str, Any] | None = None) -> ActorStep:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         sample = self._shard.step(frames, requests, **(extra or {}))
-        return ActorStep(sample, time.perf_counter() - t0)
+        return ActorStep(sample, time.perf_counter() - t0, time.thread_time() - c0)
 
     def sample(self) -> ShardSample:
         return self._shard.sample()
@@ -120,12 +126,15 @@ class ShardActor:
         self._closed.wait()
 
 
-def connect(address: str = DEFAULT_ADDRESS) -> None:
+def connect(address: str | None = None) -> None:
     """Start a local Ray instance (``auto``) or join the cluster at ``address`` (``host:port`` of its head,
     ``ray://host:10001`` for Ray Client), unless this process is connected to Ray already (then that
-    connection stays, whatever ``address``). Raises :class:`HostError` when Ray cannot be reached."""
+    connection stays, whatever ``address``); ``None``: :data:`ADDRESS_ENV`, else :data:`DEFAULT_ADDRESS`.
+    Raises :class:`HostError` when Ray cannot be reached."""
     if ray.is_initialized():
         return
+    if address is None:
+        address = os.environ.get(ADDRESS_ENV) or DEFAULT_ADDRESS
     try:
         if address == LOCAL:
             ray.init(address="local", include_dashboard=False, log_to_driver=False, configure_logging=False)
@@ -195,7 +204,7 @@ class RayHost(ShardHost):
         self._actor: Any = None
         self._place: ActorPlace | None = None
         self._last: ShardSample | None = None
-        self._pending: tuple[float, tuple[Request, ...], int, ray.ObjectRef] | None = None
+        self._pending: tuple[float, tuple[Request, ...], int, ray.ObjectRef | None] | None = None
         """The step in flight: (begin time, its requests, the frame it ends at, the answer's ref)."""
         self._frame = setup.start_frame
         self._watcher: threading.Thread | None = None
@@ -290,7 +299,7 @@ class RayHost(ShardHost):
         answer = self._answer(ref, requests, frame, "a step")
         if isinstance(answer, ActorStep):
             self.round_trip_s = time.perf_counter() - t0
-            self.step_cost_s = answer.cost_s
+            self.step_cost_s, self.step_cpu_s = answer.cost_s, answer.cpu_s
             self._last = answer.sample
         return self._last_or_lost(requests, frame)
 
