@@ -282,8 +282,7 @@ class RayHost(ShardHost):
         return self._place
 
     def info(self):
-        host = "" if self._place is None else f"{self._place.hostname} ({self._place.ip})"
-        return replace(super().info(), host=host)
+        return replace(super().info(), host="" if self._place is None else self._place.hostname)
 
     def begin_step(self, frames: int, requests: Sequence[Request] = (), **extra: Any) -> None:
         requests = tuple(requests)

@@ -1,0 +1,140 @@
+"""Ray actors as shard hosts against worker processes, in the same run: per-period overhead and real-time factor.
+
+Overhead mode (default): for each ``--vehicles`` count, one shard of the bench quadrotors (Hold, on truth,
+no telemetry) in one worker process (``host_kind="worker"``) and the same shard in one Ray actor of a local
+Ray instance (``host_kind="ray"``), stepped in alternating rounds; per snapshot period the coordinator's
+round trip minus the shard's own step time inside its host (``StepTiming``'s ``transfer_ms``: the messages,
+pickling, wake-ups; for Ray also its scheduler and object transfer), median over the rounds, and the Ray
+host's extra over the worker host's.
+
+``--rtf``: the swarm in ``--workers`` shards, on worker processes and on Ray actors, alternating round by
+round; the real-time factor and where a period's time went, for each.
+
+    .venv/bin/python bench/ray_hosts.py --vehicles 1 14 100 300
+    .venv/bin/python bench/ray_hosts.py --rtf --vehicles 14 100 300 --workers 2
+
+One JSON report per line on stdout. Needs the ``[ray]`` extra; Ray's local instance starts once (its start-up
+time is reported) and stops at exit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+
+from imflysim.bench import bench_scenario, engage_hold
+from imflysim.sim.simulation import Simulation, StepTiming
+
+KINDS = ("worker", "ray")
+
+
+def ray_startup() -> dict:
+    """Start the local Ray instance the Ray hosts will use, timed (import, ``ray.init``), and time an empty actor
+    call (``ray.get(actor.echo.remote(None))``: Ray's own round trip, without a shard)."""
+    t0 = time.perf_counter()
+    import ray
+
+    from imflysim.sim import ray_host
+
+    t1 = time.perf_counter()
+    ray_host.connect("auto")
+    t2 = time.perf_counter()
+
+    @ray.remote(num_cpus=0)
+    class Echo:
+        def echo(self, value):
+            return value
+
+    echo = Echo.remote()  # type: ignore[attr-defined]
+    ray.get(echo.echo.remote(None))
+    calls = []
+    for _ in range(200):
+        c0 = time.perf_counter()
+        ray.get(echo.echo.remote(None))
+        calls.append(time.perf_counter() - c0)
+    ray.kill(echo)
+    return {
+        "ray_version": ray.__version__,
+        "empty_actor_call_ms_median": round(1e3 * statistics.median(calls), 3),
+        "import_s": round(t1 - t0, 3),
+        "init_s": round(t2 - t1, 3),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
+def compare(vehicles: int, workers: int, steps: int, rounds: int) -> dict:
+    """``vehicles`` quadrotors in ``workers`` shards, on each host kind, stepped in alternating rounds."""
+    scenario = bench_scenario(vehicles, "imfly_quad")
+    sims: dict[str, Simulation] = {}
+    build_s: dict[str, float] = {}
+    try:
+        for kind in KINDS:
+            t0 = time.perf_counter()
+            sims[kind] = Simulation(scenario, workers=workers, host_kind=kind)
+            build_s[kind] = time.perf_counter() - t0
+            engage_hold(sims[kind])
+        per_round: dict[str, list[dict[str, float]]] = {k: [] for k in KINDS}
+        walls: dict[str, list[float]] = {k: [] for k in KINDS}
+        for r in range(rounds):
+            for kind in KINDS[r % 2 :] + KINDS[: r % 2]:
+                sim = sims[kind]
+                sim.timing = StepTiming()
+                t0 = time.perf_counter()
+                for _ in range(steps):
+                    sim.step()
+                walls[kind].append(time.perf_counter() - t0)
+                per_round[kind].append(sim.timing.per_step_ms())
+        period_s = sims[KINDS[0]].snapshot_period_s
+        report: dict = {
+            "vehicles": vehicles,
+            "shards": workers,
+            "steps_per_round": steps,
+            "rounds": rounds,
+            "snapshot_period_ms": round(period_s * 1e3, 3),
+            "load_average": [round(x, 2) for x in os.getloadavg()],
+            "cores": os.cpu_count(),
+        }
+        for kind in KINDS:
+            rows = per_round[kind]
+            report[kind] = {
+                "build_seconds": round(build_s[kind], 2),
+                "real_time_factor": steps * rounds * period_s / sum(walls[kind]),
+                "transfer_ms_per_period_median": statistics.median(r["transfer_ms"] for r in rows),
+                "transfer_ms_per_period_rounds": sorted(round(r["transfer_ms"], 3) for r in rows),
+                "stepping_ms_median": statistics.median(r["stepping_ms"] for r in rows),
+                "assembly_ms_median": statistics.median(r["assembly_ms"] for r in rows),
+                "lost": int((sims[kind].latest.status != 0).sum()),
+                "machines": sorted({h.host for h in sims[kind].host_infos()}),
+            }
+        extra = [
+            a["transfer_ms"] - b["transfer_ms"] for a, b in zip(per_round["ray"], per_round["worker"], strict=True)
+        ]
+        # with one shard (overhead mode) this is the Ray host's extra cost per shard per period
+        report["ray_extra_transfer_ms_per_period_median"] = statistics.median(extra)
+        report["ray_over_worker_throughput_round_median"] = statistics.median(
+            w / r for w, r in zip(walls["worker"], walls["ray"], strict=True)
+        )
+        return report
+    finally:
+        for sim in sims.values():
+            sim.close()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--vehicles", type=int, nargs="+", default=[1, 14, 100, 300])
+    parser.add_argument("--rtf", action="store_true", help="the real-time factor of --workers shards on each kind")
+    parser.add_argument("--workers", type=int, default=2, help="--rtf: shards (worker processes, Ray actors)")
+    parser.add_argument("--steps", type=int, default=60, help="snapshot periods per round")
+    parser.add_argument("--rounds", type=int, default=6)
+    args = parser.parse_args()
+    print(json.dumps({"ray_startup": ray_startup()}), flush=True)
+    for n in args.vehicles:
+        print(json.dumps(compare(n, args.workers if args.rtf else 1, args.steps, args.rounds)), flush=True)
+
+
+if __name__ == "__main__":
+    main()
