@@ -2,10 +2,10 @@
 
 Overhead mode (default): for each ``--vehicles`` count, one shard of the bench quadrotors (Hold, on truth,
 no telemetry) in one worker process (``host_kind="worker"``) and the same shard in one Ray actor of a local
-Ray instance (``host_kind="ray"``), stepped in alternating rounds; per snapshot period the coordinator's
-round trip minus the shard's own step time inside its host (``StepTiming``'s ``transfer_ms``: the messages,
-pickling, wake-ups; for Ray also its scheduler and object transfer), median over the rounds, and the Ray
-host's extra over the worker host's.
+Ray instance (``host_kind="ray"``), stepped in alternating rounds; per snapshot period and shard the
+coordinator's round trip minus the shard's own step time inside its host (the messages, pickling, wake-ups;
+for Ray also its core worker's RPCs and object transfer): 10th percentile, median and 90th percentile over
+every period, and the Ray host's extra over the worker host's (the medians' difference).
 
 ``--rtf``: the swarm in ``--workers`` shards, on worker processes and on Ray actors, alternating round by
 round; the real-time factor and where a period's time went, for each.
@@ -78,13 +78,17 @@ def compare(vehicles: int, workers: int, steps: int, rounds: int) -> dict:
             engage_hold(sims[kind])
         per_round: dict[str, list[dict[str, float]]] = {k: [] for k in KINDS}
         walls: dict[str, list[float]] = {k: [] for k in KINDS}
+        per_shard_ms: dict[str, list[float]] = {k: [] for k in KINDS}
+        """Each shard's overhead in each period: its round trip seen here minus its own step in its host."""
         for r in range(rounds):
             for kind in KINDS[r % 2 :] + KINDS[: r % 2]:
                 sim = sims[kind]
                 sim.timing = StepTiming()
+                overhead = per_shard_ms[kind]
                 t0 = time.perf_counter()
                 for _ in range(steps):
                     sim.step()
+                    overhead.extend(1e3 * (h.round_trip_s - h.step_cost_s) for h in sim.hosts)
                 walls[kind].append(time.perf_counter() - t0)
                 per_round[kind].append(sim.timing.per_step_ms())
         period_s = sims[KINDS[0]].snapshot_period_s
@@ -102,6 +106,7 @@ def compare(vehicles: int, workers: int, steps: int, rounds: int) -> dict:
             report[kind] = {
                 "build_seconds": round(build_s[kind], 2),
                 "real_time_factor": steps * rounds * period_s / sum(walls[kind]),
+                "overhead_ms_per_period_per_shard": _percentiles(per_shard_ms[kind]),
                 "transfer_ms_per_period_median": statistics.median(r["transfer_ms"] for r in rows),
                 "transfer_ms_per_period_rounds": sorted(round(r["transfer_ms"], 3) for r in rows),
                 "stepping_ms_median": statistics.median(r["stepping_ms"] for r in rows),
@@ -109,11 +114,9 @@ def compare(vehicles: int, workers: int, steps: int, rounds: int) -> dict:
                 "lost": int((sims[kind].latest.status != 0).sum()),
                 "machines": sorted({h.host for h in sims[kind].host_infos()}),
             }
-        extra = [
-            a["transfer_ms"] - b["transfer_ms"] for a, b in zip(per_round["ray"], per_round["worker"], strict=True)
-        ]
-        # with one shard (overhead mode) this is the Ray host's extra cost per shard per period
-        report["ray_extra_transfer_ms_per_period_median"] = statistics.median(extra)
+        report["ray_extra_ms_per_period_per_shard_median"] = statistics.median(per_shard_ms["ray"]) - statistics.median(
+            per_shard_ms["worker"]
+        )
         report["ray_over_worker_throughput_round_median"] = statistics.median(
             w / r for w, r in zip(walls["worker"], walls["ray"], strict=True)
         )
@@ -121,6 +124,11 @@ def compare(vehicles: int, workers: int, steps: int, rounds: int) -> dict:
     finally:
         for sim in sims.values():
             sim.close()
+
+
+def _percentiles(values: list[float]) -> dict[str, float]:
+    q = statistics.quantiles(values, n=10)
+    return {"p10": round(q[0], 3), "median": round(statistics.median(values), 3), "p90": round(q[-1], 3)}
 
 
 def main() -> None:

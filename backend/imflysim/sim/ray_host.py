@@ -68,6 +68,8 @@ ADDRESS_ENV = "IMFLYSIM_RAY_ADDRESS"
 """Where ``--ray ADDRESS`` leaves the address for the first host (``cli.py``)."""
 DEFAULT_ADDRESS = LOCAL
 """What the first Ray host connects to when :func:`connect` was not called and :data:`ADDRESS_ENV` is unset."""
+WAIT_CPUS_ENV = "IMFLYSIM_RAY_WAIT_S"
+"""Seconds a simulation's build waits for the cluster to offer a CPU per shard (machines still joining; default 0)."""
 ACTOR_CPUS = 1.0
 """The CPUs a shard's actor asks Ray for (one core steps one shard)."""
 KIND = "ray"
@@ -155,9 +157,14 @@ class Placement:
         self._lock = threading.Lock()
 
     def reserve(self, host_id: int, setup: ShardSetup) -> NodeAffinitySchedulingStrategy | str:
-        """Room for one more actor (a clear :class:`HostError` when the cluster has too few CPUs: Ray would
-        otherwise keep the actor pending for ever), and the scheduling strategy it goes with."""
+        """Room for one more actor (a clear :class:`HostError` when the cluster has too few CPUs, after
+        waiting up to :data:`WAIT_CPUS_ENV` seconds for machines to join: Ray would otherwise keep the actor
+        pending for ever), and the scheduling strategy it goes with."""
+        deadline = time.monotonic() + float(os.environ.get(WAIT_CPUS_ENV) or 0.0)
         total = ray.cluster_resources().get("CPU", 0.0)
+        while self.reserved_cpus + ACTOR_CPUS > total and time.monotonic() < deadline:
+            time.sleep(1.0)  # machines joining the cluster (a compose profile starting)
+            total = ray.cluster_resources().get("CPU", 0.0)
         with self._lock:
             if self.reserved_cpus + ACTOR_CPUS > total:
                 shards = int(self.reserved_cpus / ACTOR_CPUS) + 1
