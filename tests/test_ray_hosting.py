@@ -185,3 +185,25 @@ def test_more_shards_than_the_cluster_has_cpus_is_a_clear_error_and_leaves_no_ac
         assert all(h.alive for h in sim.hosts) and sim.step().frame == sim.frames_per_snapshot
     finally:
         sim.close()
+
+
+def test_imflysim_run_with_ray_joins_the_cluster_at_its_address(cluster, tmp_path):
+    import subprocess
+    import sys
+
+    import yaml
+
+    c, nodes, actor_pids = cluster
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(yaml.safe_dump(scenario_dict()))
+    out = subprocess.run(
+        [sys.executable, "-m", "imflysim.cli", "run", str(scenario), "--duration", "2", "--ray", c.address]
+        + ["--no-record", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "4 nodes" in out.stdout and "real-time factor" in out.stdout
+    table = [line.split() for line in out.stdout.splitlines() if line.startswith(("wing-", "quad-"))]
+    assert len(table) == 4 and all(row[3] == "active" for row in table), out.stdout
