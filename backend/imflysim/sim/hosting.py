@@ -24,7 +24,7 @@ actor host, adds its own with :func:`register_host_kind`):
   (multiprocessing, ``forkserver`` start method: never ``fork`` with threads alive)
   from its setup; typed frozen messages travel over a pipe (pickle protocol 5: numpy
   rows travel as arrays). Measured per-period overhead of the pipe round trip:
-  ``bench/workers.py --overhead`` (docs/benchmarks.md §8).
+  ``bench/workers.py --overhead`` (docs/benchmarks.md §13).
 
 Faults: a worker that dies (``kill -9``, a crash) is seen at once — the host's watcher
 thread blocks on the process sentinel, and the barrier waits on the pipe and the
@@ -175,6 +175,8 @@ class ShardHost(abc.ABC):
         self.step_cost_s = 0.0
         self.step_cpu_s = 0.0
         """The CPU time of the last step (the shard's thread), where the host measures it."""
+        self.message_cpu_s = 0.0
+        """The host's CPU time for its messages of a step, on its side (a worker: unpickling, pickling)."""
         self.round_trip_s = 0.0
         self.on_fault: Callable[[HostFault], None] | None = None
         """Told of every fault (from the thread that saw it: the stepping thread or a watcher)."""
@@ -299,13 +301,25 @@ class StepDone:
     """The shard's own time for the step, in the worker (wall)."""
     cpu_s: float = 0.0
     """The CPU time the worker's thread spent on it (less than ``cost_s`` when the machine is loaded)."""
+    message_cpu_s: float = 0.0
+    """The worker's CPU time for the previous step's messages (the call read after it arrived, the sample
+    pickled and sent): what the pipe costs the worker."""
 
 
 @dataclass(frozen=True)
 class Failed:
-    """The worker could not build its shard or carry out a call (the traceback, as text)."""
+    """The worker could not build its shard or carry out a call: what went wrong, and the traceback."""
 
     error: str
+    """``Type: message`` of the exception."""
+    traceback: str = ""
+
+
+def _failed() -> Failed:
+    import sys
+
+    exc = sys.exc_info()[1]
+    return Failed(f"{type(exc).__name__}: {exc}", traceback.format_exc())
 
 
 def _send(conn: Connection, message: Any) -> None:
@@ -326,20 +340,25 @@ def worker_main(conn: Connection, setup: ShardSetup) -> None:
         shard = setup.build()
         _send(conn, Ready(os.getpid(), _hostname(), shard.sample()))
     except BaseException:
-        _send(conn, Failed(traceback.format_exc()))
+        _send(conn, _failed())
         return
+    message_cpu_s = 0.0
     try:
         while True:
             try:
                 call = _recv(conn)
             except EOFError:
                 return
+            c_in = time.thread_time()
             try:
                 match call:
                     case StepCall(frames=frames, requests=requests, extra=extra):
                         t0, c0 = time.perf_counter(), time.thread_time()
                         sample = shard.step(frames, requests, **extra)
-                        _send(conn, StepDone(sample, time.perf_counter() - t0, time.thread_time() - c0))
+                        c1 = time.thread_time()
+                        done = StepDone(sample, time.perf_counter() - t0, c1 - c0, message_cpu_s)
+                        _send(conn, done)
+                        message_cpu_s = (c0 - c_in) + (time.thread_time() - c1)
                     case SampleCall():
                         _send(conn, StepDone(shard.sample(), 0.0))
                     case CloseCall():
@@ -349,7 +368,7 @@ def worker_main(conn: Connection, setup: ShardSetup) -> None:
             except (BrokenPipeError, EOFError):
                 return
             except Exception:
-                _send(conn, Failed(traceback.format_exc()))
+                _send(conn, _failed())
     finally:
         shard.close()
 
@@ -390,10 +409,15 @@ class WorkerHost(ShardHost):
     def _await_ready(self) -> None:
         if self._ready:
             return
-        message = self._receive(WORKER_START_TIMEOUT_S, "starting")
+        try:
+            message = self._receive(WORKER_START_TIMEOUT_S, "starting")
+        except _Gone as gone:
+            self._stop_process()
+            raise HostError(f"shard {self.id}: the worker did not start: {gone.reason}") from None
         if isinstance(message, Failed):
             self._process.join(timeout=5)
-            raise HostError(f"shard {self.id}: the worker could not build its shard:\n{message.error}")
+            log.debug("shard %d: the worker's traceback:\n%s", self.id, message.traceback)
+            raise HostError(f"shard {self.id}: the worker could not build its shard: {message.error}")
         assert isinstance(message, Ready)
         self._pid, self._host, self._last = message.pid, message.host, message.sample
         self._ready = True
@@ -472,11 +496,13 @@ class WorkerHost(ShardHost):
                 self._stop_process()
             else:
                 if isinstance(message, Failed):
-                    raise HostError(f"shard {self.id}: {what} failed in the worker:\n{message.error}")
+                    log.error("shard %d: %s failed in the worker:\n%s", self.id, what, message.traceback)
+                    raise HostError(f"shard {self.id}: {what} failed in the worker: {message.error}")
                 assert isinstance(message, StepDone)
                 self.round_trip_s = time.perf_counter() - t0
                 if what == "a step":
                     self.step_cost_s, self.step_cpu_s = message.cost_s, message.cpu_s
+                    self.message_cpu_s = message.message_cpu_s
                 self._last = message.sample
                 return message.sample
         self._last = lost_sample(self._last, self.lost_reason, requests, frame)
