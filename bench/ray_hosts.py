@@ -5,7 +5,11 @@ no telemetry) in one worker process (``host_kind="worker"``) and the same shard 
 Ray instance (``host_kind="ray"``), stepped in alternating rounds; per snapshot period and shard the
 coordinator's round trip minus the shard's own step time inside its host (the messages, pickling, wake-ups;
 for Ray also its core worker's RPCs and object transfer): 10th percentile, median and 90th percentile over
-every period, and the Ray host's extra over the worker host's (the medians' difference).
+every period, and the Ray host's extra over the worker host's (the medians' difference). Load-proof, in CPU
+time: ``messages_cpu_ms`` (``StepTiming``: the coordinator's stepping thread outside the shards, plus the
+host's side — a worker's pickling and unpickling, an actor process's CPU between its steps) and this
+process's CPU per period (every thread, Ray's own included; the shards run elsewhere, so it is the
+coordinator's whole cost).
 
 ``--rtf``: the swarm in ``--workers`` shards, on worker processes and on Ray actors, alternating round by
 round; the real-time factor and where a period's time went, for each.
@@ -78,6 +82,8 @@ def compare(vehicles: int, workers: int, steps: int, rounds: int) -> dict:
             engage_hold(sims[kind])
         per_round: dict[str, list[dict[str, float]]] = {k: [] for k in KINDS}
         walls: dict[str, list[float]] = {k: [] for k in KINDS}
+        driver_cpu: dict[str, float] = {k: 0.0 for k in KINDS}
+        """This process's CPU time (every thread: Ray's own too) over the timed rounds."""
         per_shard_ms: dict[str, list[float]] = {k: [] for k in KINDS}
         """Each shard's overhead in each period: its round trip seen here minus its own step in its host."""
         for r in range(rounds):
@@ -85,11 +91,12 @@ def compare(vehicles: int, workers: int, steps: int, rounds: int) -> dict:
                 sim = sims[kind]
                 sim.timing = StepTiming()
                 overhead = per_shard_ms[kind]
-                t0 = time.perf_counter()
+                t0, p0 = time.perf_counter(), time.process_time()
                 for _ in range(steps):
                     sim.step()
                     overhead.extend(1e3 * (h.round_trip_s - h.step_cost_s) for h in sim.hosts)
                 walls[kind].append(time.perf_counter() - t0)
+                driver_cpu[kind] += time.process_time() - p0
                 per_round[kind].append(sim.timing.per_step_ms())
         period_s = sims[KINDS[0]].snapshot_period_s
         report: dict = {
@@ -108,6 +115,9 @@ def compare(vehicles: int, workers: int, steps: int, rounds: int) -> dict:
                 "real_time_factor": steps * rounds * period_s / sum(walls[kind]),
                 "overhead_ms_per_period_per_shard": _percentiles(per_shard_ms[kind]),
                 "transfer_ms_per_period_median": statistics.median(r["transfer_ms"] for r in rows),
+                # load-proof: CPU, not wall time
+                "messages_cpu_ms_per_period_median": statistics.median(r["messages_cpu_ms"] for r in rows),
+                "coordinator_process_cpu_ms_per_period": 1e3 * driver_cpu[kind] / (steps * rounds),
                 "transfer_ms_per_period_rounds": sorted(round(r["transfer_ms"], 3) for r in rows),
                 "stepping_ms_median": statistics.median(r["stepping_ms"] for r in rows),
                 "assembly_ms_median": statistics.median(r["assembly_ms"] for r in rows),

@@ -93,6 +93,9 @@ class ActorStep:
     cost_s: float
     cpu_s: float
     """The CPU time the actor's thread spent on it (less than ``cost_s`` when its machine is loaded)."""
+    message_cpu_s: float = 0.0
+    """The actor process's CPU time between its previous step and this one (Ray's side of the messages: the
+    previous sample serialised and sent, this call received, Ray's own threads), a step late as the worker's."""
 
 
 @ray.remote(concurrency_groups={"watch": 1})  # type: ignore[call-overload]  # (a keyword its stubs miss)
@@ -105,11 +108,19 @@ class ShardActor:
     def __init__(self, setup: ShardSetup):
         self._shard = setup.build()
         self._closed = threading.Event()
+        self._process_cpu_after_step: float | None = None
+        """The process's CPU time when the previous step's shard work ended (``None`` before the first step)."""
 
     def step(self, frames: int, requests: Sequence[Request] = (), extra: dict[str, Any] | None = None) -> ActorStep:
+        p0 = time.process_time()
+        previous, message_cpu_s = self._process_cpu_after_step, 0.0
+        if previous is not None:
+            message_cpu_s = p0 - previous
         t0, c0 = time.perf_counter(), time.thread_time()
         sample = self._shard.step(frames, requests, **(extra or {}))
-        return ActorStep(sample, time.perf_counter() - t0, time.thread_time() - c0)
+        c1 = time.thread_time()
+        self._process_cpu_after_step = time.process_time()
+        return ActorStep(sample, time.perf_counter() - t0, c1 - c0, message_cpu_s)
 
     def sample(self) -> ShardSample:
         return self._shard.sample()
@@ -306,6 +317,7 @@ class RayHost(ShardHost):
         if isinstance(answer, ActorStep):
             self.round_trip_s = time.perf_counter() - t0
             self.step_cost_s, self.step_cpu_s = answer.cost_s, answer.cpu_s
+            self.message_cpu_s = answer.message_cpu_s
             self._last = answer.sample
         return self._last_or_lost(requests, frame)
 
