@@ -11,11 +11,15 @@ host's side — a worker's pickling and unpickling, an actor process's CPU betwe
 process's CPU per period (every thread, Ray's own included; the shards run elsewhere, so it is the
 coordinator's whole cost).
 
+``--kill K``: ``kill -9`` a shard actor's process K times, the time until the fault is reported, and the
+restart's.
+
 ``--rtf``: the swarm in ``--workers`` shards, on worker processes and on Ray actors, alternating round by
 round; the real-time factor and where a period's time went, for each.
 
     .venv/bin/python bench/ray_hosts.py --vehicles 1 14 100 300
     .venv/bin/python bench/ray_hosts.py --rtf --vehicles 14 100 300 --workers 2
+    .venv/bin/python bench/ray_hosts.py --kill 10 --vehicles 14
 
 One JSON report per line on stdout. Needs the ``[ray]`` extra; Ray's local instance starts once (its start-up
 time is reported) and stops at exit.
@@ -136,6 +140,41 @@ def compare(vehicles: int, workers: int, steps: int, rounds: int) -> dict:
             sim.close()
 
 
+def detection(vehicles: int, kills: int) -> dict:
+    """``kill -9`` the process of a Ray shard actor of an idle simulation ``kills`` times: SIGKILL sent → the
+    fault reported (the host's watcher thread, waiting on the actor's watch call), then a restart."""
+    import signal
+    import threading
+
+    sim = Simulation(bench_scenario(vehicles, "imfly_quad"), workers=2, host_kind="ray")
+    seen = threading.Event()
+    at: list[float] = []
+    sim.on_fault = lambda fault: (at.append(time.perf_counter()), seen.set())
+    latencies_ms, restarts_s = [], []
+    try:
+        for _ in range(kills):
+            seen.clear()
+            at.clear()
+            t0 = time.perf_counter()
+            os.kill(sim.hosts[1].pid, signal.SIGKILL)
+            if not seen.wait(30.0):
+                raise RuntimeError("no fault reported within 30 s")
+            latencies_ms.append((at[0] - t0) * 1e3)
+            r0 = time.perf_counter()
+            sim.restart_host(1)
+            restarts_s.append(time.perf_counter() - r0)
+    finally:
+        sim.close()
+    return {
+        "vehicles": vehicles,
+        "kills": kills,
+        "detection_ms_median": statistics.median(latencies_ms),
+        "detection_ms": sorted(round(x, 1) for x in latencies_ms),
+        "restart_s_median": round(statistics.median(restarts_s), 2),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
 def _percentiles(values: list[float]) -> dict[str, float]:
     q = statistics.quantiles(values, n=10)
     return {"p10": round(q[0], 3), "median": round(statistics.median(values), 3), "p90": round(q[-1], 3)}
@@ -148,10 +187,15 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2, help="--rtf: shards (worker processes, Ray actors)")
     parser.add_argument("--steps", type=int, default=60, help="snapshot periods per round")
     parser.add_argument("--rounds", type=int, default=6)
+    parser.add_argument("--kill", type=int, default=0, metavar="K", help="time K kill -9 detections instead")
     args = parser.parse_args()
     print(json.dumps({"ray_startup": ray_startup()}), flush=True)
     for n in args.vehicles:
-        print(json.dumps(compare(n, args.workers if args.rtf else 1, args.steps, args.rounds)), flush=True)
+        if args.kill:
+            report = detection(n, args.kill)
+        else:
+            report = compare(n, args.workers if args.rtf else 1, args.steps, args.rounds)
+        print(json.dumps(report), flush=True)
 
 
 if __name__ == "__main__":
