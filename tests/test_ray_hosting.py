@@ -207,3 +207,58 @@ def test_imflysim_run_with_ray_joins_the_cluster_at_its_address(cluster, tmp_pat
     assert "4 nodes" in out.stdout and "real-time factor" in out.stdout
     table = [line.split() for line in out.stdout.splitlines() if line.startswith(("wing-", "quad-"))]
     assert len(table) == 4 and all(row[3] == "active" for row in table), out.stdout
+
+
+def test_the_server_on_ray_shows_a_killed_actor_lost_on_rest_and_the_stream_and_restarts_it(cluster, tmp_path):
+    import yaml
+    from fastapi.testclient import TestClient
+
+    from api_helpers import wait_for
+    from imflysim.api import create_app
+    from imflysim.api.stream import decode_frame
+    from imflysim.runtime import Runtime
+    from imflysim.settings import Settings
+    from mavlink_client import free_offset
+
+    c, nodes, actor_pids = cluster
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(yaml.safe_dump(scenario_dict()))
+    offset = free_offset()
+    settings = Settings(scenario=scenario, referee_port=0, mavlink_port_offset=offset, workers=2, host_kind="ray")
+    runtime = Runtime(settings, speed=2.0)
+    try:
+        with TestClient(create_app(settings, runtime)) as client:
+            listed = client.get("/api/sim/workers").json()
+            assert listed["host_kind"] == "ray" and all(w["kind"] == "ray" for w in listed["workers"])
+            actor_pids.extend(w["pid"] for w in listed["workers"])
+            victim = next(w for w in listed["workers"] if w["nodes"] == ["quad-1", "quad-2"])
+            by_node = {n["node_id"]: n for n in client.get("/api/nodes").json()}
+            assert by_node["quad-1"]["shard"] == victim["id"] and by_node["quad-1"]["shard_host"] == victim["host"]
+            assert by_node["quad-1"]["host"] == "127.0.0.1", "the endpoints stay in the server process"
+            with client.websocket_connect("/api/stream") as ws:
+                assert ws.receive()["text"]  # the node table
+                os.kill(victim["pid"], signal.SIGKILL)  # ready, not stepping: only the watcher can see it
+
+                def lost():
+                    status = {n["node_id"]: n["status"] for n in client.get("/api/nodes").json()}
+                    return status if status["quad-1"] == "lost" else None
+
+                status = wait_for(lost, what="the killed actor's nodes to be lost", timeout_s=60)
+                assert status == {"wing-1": "active", "wing-2": "active", "quad-1": "lost", "quad-2": "lost"}
+                quad = by_node["quad-1"]["index"]
+                while True:  # the stream (the referee and the console read the same snapshot) shows them lost
+                    frame = decode_frame(ws.receive()["bytes"])
+                    if frame.status[quad] == NodeStatus.LOST:
+                        break
+                assert frame.frame == 0, "seen without a step"
+            dead = next(w for w in client.get("/api/sim/workers").json()["workers"] if w["id"] == victim["id"])
+            assert dead["alive"] is False and "died" in dead["lost_reason"]
+            restarted = client.post(f"/api/sim/workers/{victim['id']}/restart")
+            assert restarted.status_code == 200, restarted.text
+            back = next(w for w in restarted.json()["workers"] if w["id"] == victim["id"])
+            actor_pids.append(back["pid"])
+            assert back["alive"] and back["pid"] != victim["pid"]
+            assert [f["kind"] for f in restarted.json()["faults"]] == ["died", "restarted"]
+            assert {n["status"] for n in client.get("/api/nodes").json()} == {"active"}
+    finally:
+        runtime.close()
