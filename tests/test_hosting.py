@@ -198,8 +198,9 @@ def test_imflysim_run_records_the_same_states_with_two_workers(tmp_path, capsys)
     assert tables["1"].equals(tables["2"])
 
 
-def test_bad_workers_and_an_unknown_host_kind_are_clear_errors(tmp_path, capsys):
+def test_bad_workers_and_an_unknown_host_kind_are_clear_errors(tmp_path, capsys, monkeypatch):
     from imflysim.cli import main
+    from imflysim.sim import hosting
 
     scenario = str(Path(__file__).parents[1] / "scenarios" / "single-quadrotor.yaml")
     with pytest.raises(SystemExit) as exit_:
@@ -208,6 +209,9 @@ def test_bad_workers_and_an_unknown_host_kind_are_clear_errors(tmp_path, capsys)
     with pytest.raises(SystemExit):
         main(["run", scenario, "--duration", "1", "--workers", "many"])
     assert "--workers takes a count or 'auto', not 'many'" in capsys.readouterr().err
+    # a host kind whose module cannot load (ray without the [ray] extra) is one clear error
+    monkeypatch.delitem(hosting.HOST_KINDS, "ray", raising=False)
+    monkeypatch.setitem(hosting.HOST_KIND_MODULES, "ray", "imflysim.sim.no_such_host_module")
     assert main(["run", scenario, "--duration", "1", "--ray", "auto", "--no-record", "--quiet"]) == 2
     assert "shard host kind 'ray' needs" in capsys.readouterr().err
 
