@@ -1,0 +1,202 @@
+"""Ray actors as shard hosts against worker processes, in the same run: per-period overhead and real-time factor.
+
+Overhead mode (default): for each ``--vehicles`` count, one shard of the bench quadrotors (Hold, on truth,
+no telemetry) in one worker process (``host_kind="worker"``) and the same shard in one Ray actor of a local
+Ray instance (``host_kind="ray"``), stepped in alternating rounds; per snapshot period and shard the
+coordinator's round trip minus the shard's own step time inside its host (the messages, pickling, wake-ups;
+for Ray also its core worker's RPCs and object transfer): 10th percentile, median and 90th percentile over
+every period, and the Ray host's extra over the worker host's (the medians' difference). Load-proof, in CPU
+time: ``messages_cpu_ms`` (``StepTiming``: the coordinator's stepping thread outside the shards, plus the
+host's side — a worker's pickling and unpickling, an actor process's CPU between its steps) and this
+process's CPU per period (every thread, Ray's own included; the shards run elsewhere, so it is the
+coordinator's whole cost).
+
+``--kill K``: ``kill -9`` a shard actor's process K times, the time until the fault is reported, and the
+restart's.
+
+``--rtf``: the swarm in ``--workers`` shards, on worker processes and on Ray actors, alternating round by
+round; the real-time factor and where a period's time went, for each.
+
+    .venv/bin/python bench/ray_hosts.py --vehicles 1 14 100 300
+    .venv/bin/python bench/ray_hosts.py --rtf --vehicles 14 100 300 --workers 2
+    .venv/bin/python bench/ray_hosts.py --kill 10 --vehicles 14
+
+One JSON report per line on stdout. Needs the ``[ray]`` extra; Ray's local instance starts once (its start-up
+time is reported) and stops at exit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+
+from imflysim.bench import bench_scenario, engage_hold
+from imflysim.sim.simulation import Simulation, StepTiming
+
+KINDS = ("worker", "ray")
+
+
+def ray_startup() -> dict:
+    """Start the local Ray instance the Ray hosts will use, timed (import, ``ray.init``), and time an empty actor
+    call (``ray.get(actor.echo.remote(None))``: Ray's own round trip, without a shard)."""
+    t0 = time.perf_counter()
+    import ray
+
+    from imflysim.sim import ray_host
+
+    t1 = time.perf_counter()
+    ray_host.connect("auto")
+    t2 = time.perf_counter()
+
+    @ray.remote(num_cpus=0)
+    class Echo:
+        def echo(self, value):
+            return value
+
+    echo = Echo.remote()  # type: ignore[attr-defined]
+    ray.get(echo.echo.remote(None))
+    calls = []
+    for _ in range(200):
+        c0 = time.perf_counter()
+        ray.get(echo.echo.remote(None))
+        calls.append(time.perf_counter() - c0)
+    ray.kill(echo)
+    return {
+        "ray_version": ray.__version__,
+        "empty_actor_call_ms_median": round(1e3 * statistics.median(calls), 3),
+        "import_s": round(t1 - t0, 3),
+        "init_s": round(t2 - t1, 3),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
+def compare(vehicles: int, workers: int, steps: int, rounds: int) -> dict:
+    """``vehicles`` quadrotors in ``workers`` shards, on each host kind, stepped in alternating rounds."""
+    scenario = bench_scenario(vehicles, "imfly_quad")
+    sims: dict[str, Simulation] = {}
+    build_s: dict[str, float] = {}
+    try:
+        for kind in KINDS:
+            t0 = time.perf_counter()
+            sims[kind] = Simulation(scenario, workers=workers, host_kind=kind)
+            build_s[kind] = time.perf_counter() - t0
+            engage_hold(sims[kind])
+        per_round: dict[str, list[dict[str, float]]] = {k: [] for k in KINDS}
+        walls: dict[str, list[float]] = {k: [] for k in KINDS}
+        driver_cpu: dict[str, float] = {k: 0.0 for k in KINDS}
+        """This process's CPU time (every thread: Ray's own too) over the timed rounds."""
+        per_shard_ms: dict[str, list[float]] = {k: [] for k in KINDS}
+        """Each shard's overhead in each period: its round trip seen here minus its own step in its host."""
+        for r in range(rounds):
+            for kind in KINDS[r % 2 :] + KINDS[: r % 2]:
+                sim = sims[kind]
+                sim.timing = StepTiming()
+                overhead = per_shard_ms[kind]
+                t0, p0 = time.perf_counter(), time.process_time()
+                for _ in range(steps):
+                    sim.step()
+                    overhead.extend(1e3 * (h.round_trip_s - h.step_cost_s) for h in sim.hosts)
+                walls[kind].append(time.perf_counter() - t0)
+                driver_cpu[kind] += time.process_time() - p0
+                per_round[kind].append(sim.timing.per_step_ms())
+        period_s = sims[KINDS[0]].snapshot_period_s
+        report: dict = {
+            "vehicles": vehicles,
+            "shards": workers,
+            "steps_per_round": steps,
+            "rounds": rounds,
+            "snapshot_period_ms": round(period_s * 1e3, 3),
+            "load_average": [round(x, 2) for x in os.getloadavg()],
+            "cores": os.cpu_count(),
+        }
+        for kind in KINDS:
+            rows = per_round[kind]
+            report[kind] = {
+                "build_seconds": round(build_s[kind], 2),
+                "real_time_factor": steps * rounds * period_s / sum(walls[kind]),
+                "overhead_ms_per_period_per_shard": _percentiles(per_shard_ms[kind]),
+                "transfer_ms_per_period_median": statistics.median(r["transfer_ms"] for r in rows),
+                # load-proof: CPU, not wall time
+                "messages_cpu_ms_per_period_median": statistics.median(r["messages_cpu_ms"] for r in rows),
+                "coordinator_process_cpu_ms_per_period": 1e3 * driver_cpu[kind] / (steps * rounds),
+                "transfer_ms_per_period_rounds": sorted(round(r["transfer_ms"], 3) for r in rows),
+                "stepping_ms_median": statistics.median(r["stepping_ms"] for r in rows),
+                "assembly_ms_median": statistics.median(r["assembly_ms"] for r in rows),
+                "lost": int((sims[kind].latest.status != 0).sum()),
+                "machines": sorted({h.host for h in sims[kind].host_infos()}),
+            }
+        report["ray_extra_ms_per_period_per_shard_median"] = statistics.median(per_shard_ms["ray"]) - statistics.median(
+            per_shard_ms["worker"]
+        )
+        report["ray_over_worker_throughput_round_median"] = statistics.median(
+            w / r for w, r in zip(walls["worker"], walls["ray"], strict=True)
+        )
+        return report
+    finally:
+        for sim in sims.values():
+            sim.close()
+
+
+def detection(vehicles: int, kills: int) -> dict:
+    """``kill -9`` the process of a Ray shard actor of an idle simulation ``kills`` times: SIGKILL sent → the
+    fault reported (the host's watcher thread, waiting on the actor's watch call), then a restart."""
+    import signal
+    import threading
+
+    sim = Simulation(bench_scenario(vehicles, "imfly_quad"), workers=2, host_kind="ray")
+    seen = threading.Event()
+    at: list[float] = []
+    sim.on_fault = lambda fault: (at.append(time.perf_counter()), seen.set())
+    latencies_ms, restarts_s = [], []
+    try:
+        for _ in range(kills):
+            seen.clear()
+            at.clear()
+            t0 = time.perf_counter()
+            os.kill(sim.hosts[1].pid, signal.SIGKILL)
+            if not seen.wait(30.0):
+                raise RuntimeError("no fault reported within 30 s")
+            latencies_ms.append((at[0] - t0) * 1e3)
+            r0 = time.perf_counter()
+            sim.restart_host(1)
+            restarts_s.append(time.perf_counter() - r0)
+    finally:
+        sim.close()
+    return {
+        "vehicles": vehicles,
+        "kills": kills,
+        "detection_ms_median": statistics.median(latencies_ms),
+        "detection_ms": sorted(round(x, 1) for x in latencies_ms),
+        "restart_s_median": round(statistics.median(restarts_s), 2),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
+def _percentiles(values: list[float]) -> dict[str, float]:
+    q = statistics.quantiles(values, n=10)
+    return {"p10": round(q[0], 3), "median": round(statistics.median(values), 3), "p90": round(q[-1], 3)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--vehicles", type=int, nargs="+", default=[1, 14, 100, 300])
+    parser.add_argument("--rtf", action="store_true", help="the real-time factor of --workers shards on each kind")
+    parser.add_argument("--workers", type=int, default=2, help="--rtf: shards (worker processes, Ray actors)")
+    parser.add_argument("--steps", type=int, default=60, help="snapshot periods per round")
+    parser.add_argument("--rounds", type=int, default=6)
+    parser.add_argument("--kill", type=int, default=0, metavar="K", help="time K kill -9 detections instead")
+    args = parser.parse_args()
+    print(json.dumps({"ray_startup": ray_startup()}), flush=True)
+    for n in args.vehicles:
+        if args.kill:
+            report = detection(n, args.kill)
+        else:
+            report = compare(n, args.workers if args.rtf else 1, args.steps, args.rounds)
+        print(json.dumps(report), flush=True)
+
+
+if __name__ == "__main__":
+    main()
