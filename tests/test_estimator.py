@@ -170,7 +170,7 @@ def test_estimator_truth_arms_at_once():
 
 
 @pytest.mark.slow
-def test_gps_loss_degrades_the_estimate_without_a_jump_and_the_failsafe_holds_altitude():
+def test_gps_loss_degrades_the_estimate_without_a_jump_and_the_failsafe_descends_until_gps_returns():
     failures = [{"sensor": "gps", "kind": "stop", "at_s": 40.0, "duration_s": 25.0}]
     group = {
         "name": "v",
@@ -189,7 +189,7 @@ def test_gps_loss_degrades_the_estimate_without_a_jump_and_the_failsafe_holds_al
     sim = Simulation(make_scenario(groups=[group]))
     h = NodeClient(sim, 0)
     group_ap = sim.shards[0].fleet.groups[0]
-    previous, jumps, alt_in_failsafe, texts, lost_at = None, [], [], [], []
+    previous, jumps, in_failsafe, texts, lost_at = None, [], [], [], []
     while sim.time_s < 70.0:
         snap = sim.step()
         assert snap.status[0] == 0, snap.crash_reasons
@@ -200,14 +200,20 @@ def test_gps_loss_degrades_the_estimate_without_a_jump_and_the_failsafe_holds_al
         previous = p
         if group_ap.nav_lost[0]:
             lost_at.append(sim.time_s)
-            alt_in_failsafe.append(float(snap.states[0, 2]))
+            in_failsafe.append((sim.time_s, float(snap.states[0, 2]), h.mode))
     # dead reckoning: the estimate moves on by what the vehicle flies in a step, never a jump
     assert max(jumps) < 0.6
-    # after EKF2_NOAID_TOUT without GPS the failsafe holds altitude (baro), and it ends when GPS returns
+    # after EKF2_NOAID_TOUT without GPS PX4's failsafe descends (Descend: MPC_LAND_SPEED, on the baro); GPS back
+    # in the air, the mission goes on
     assert lost_at and 44.5 < lost_at[0] < 46.0 and lost_at[-1] < 66.0
-    assert any("Failsafe" in t for t in texts)
-    assert np.ptp(alt_in_failsafe) < 3.0
+    assert any("switching to Descend" in t for t in texts)
+    assert all(mode is FlightMode.DESCEND for _, _, mode in in_failsafe)
+    t, alt, _ = zip(*in_failsafe[90:], strict=True)
+    sink = -np.polyfit(t, alt, 1)[0]
+    assert sink == pytest.approx(group_ap.vehicles[0].params["MPC_LAND_SPEED"], rel=0.1)
     assert not group_ap.nav_lost[0] and group_ap.est.pos_valid[0]
+    assert h.mode is FlightMode.MISSION and h.armed and not h.landed
+    assert any("Horizontal position estimate regained" in t for t in texts)
 
 
 def test_a_nodes_noise_does_not_depend_on_its_group():

@@ -8,6 +8,16 @@
   (``SetBattery``) re-arms the lower thresholds.
 - **Offboard loss** (``COM_OF_LOSS_T``): in Offboard, no setpoint for this long (simulated
   time) switches to Hold.
+- **Position loss** (the estimator's horizontal position invalid: GPS lost past EKF2_NOAID_TOUT):
+  PX4's commander falls back from a mode that needs a position through Return and Land to the first
+  mode that runs without one, Descend (``failsafe.cpp`` ``checkModeFallback``, ``framework.cpp``),
+  reported as AUTO.LAND and announced "Failsafe activated: Autopilot disengaged, switching to
+  Descend". A multicopter descends level at MPC_LAND_SPEED, heading held (``FlightTaskDescend``),
+  until its land detector and COM_DISARM_LAND; a fixed wing circles at FW_GPSF_R holding its
+  altitude for FW_GPSF_LT, then sinks at :data:`FW_GPSF_SINK_MPS` on the same bank
+  (``control_auto_fixed_bank_alt_hold`` / ``control_auto_descend``). A position back in the air
+  takes the intended mode up again. (COM_POSCTL_NAVL only changes Position mode's fallback, a stick
+  mode this simulation refuses.)
 
 :class:`BatteryFailsafe` holds one vehicle's level; :func:`offboard_lost` is the one test
 of the offboard timeout.
@@ -19,6 +29,13 @@ import enum
 import math
 
 from imflysim.autopilot.interface import FlightMode
+
+POSITION_LOSS_MODE = FlightMode.DESCEND
+"""Where PX4's mode fallback ends without a horizontal position (NAVIGATION_STATE_DESCEND)."""
+POSITION_LOSS_TEXT = "Failsafe activated: Autopilot disengaged, switching to Descend"
+"""PX4's event ``commander_failsafe_enter_autopilot_disengaged`` for Descend, sent as STATUSTEXT (CRITICAL)."""
+FW_GPSF_SINK_MPS = 0.5
+"""PX4's fixed-wing Descend sink rate, hard-coded in ``control_auto_descend`` (not a parameter)."""
 
 
 class BatteryLevel(enum.IntEnum):
@@ -47,6 +64,8 @@ def battery_level(remaining: float, params) -> BatteryLevel:
 
 def battery_action(level: BatteryLevel, action: int, mode: FlightMode) -> FlightMode | None:
     """The mode COM_LOW_BAT_ACT ``action`` switches to on reaching ``level`` in ``mode`` (None: none)."""
+    if mode is POSITION_LOSS_MODE:  # Return and Land cannot run without a position: Descend goes on
+        return None
     if action == 2 and level >= BatteryLevel.CRITICAL and mode is not FlightMode.LAND:
         return FlightMode.LAND
     if action == 3 and level == BatteryLevel.CRITICAL and mode not in (FlightMode.RTL, FlightMode.LAND):

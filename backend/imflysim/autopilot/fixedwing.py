@@ -27,15 +27,16 @@ import math
 import numpy as np
 
 from imflysim.autopilot import mission as M
+from imflysim.autopilot.failsafe import FW_GPSF_SINK_MPS, POSITION_LOSS_MODE
 from imflysim.autopilot.group import Group
 from imflysim.autopilot.interface import FlightMode, MissionItem, OffboardSetpoint
 from imflysim.autopilot.phases import ItemPhase, Phase
 from imflysim.autopilot.vehicle import Autopilot
 
 G = 9.80665
-IDLE, PATH, LOITER, RUNWAY, CLIMBOUT, APPROACH, FLARE, ROLLOUT, ATT, GROUND_IDLE, GPS_FAIL = range(11)
-GPS_FAIL_ROLL_RAD = math.radians(15.0)
-"""PX4 FW_GPSF_R: the constant bank of the fixed-wing GPS-failure loiter (altitude held on the baro)."""
+IDLE, PATH, LOITER, RUNWAY, CLIMBOUT, APPROACH, FLARE, ROLLOUT, ATT, GROUND_IDLE, GPS_FAIL, GPS_FAIL_DESCEND = range(12)
+"""Control kinds; GPS_FAIL and GPS_FAIL_DESCEND are Descend without a position: a constant bank (FW_GPSF_R), the
+altitude held on the baro for FW_GPSF_LT, then a sink at FW_GPSF_SINK_MPS (PX4's fixed-bank loiter and descend)."""
 ON_GROUND = (IDLE, RUNWAY, ROLLOUT, GROUND_IDLE)
 LANDED_TRIGGER_S = 1.0
 FLARE_SINK_MPS = 0.4
@@ -66,6 +67,7 @@ _PARAM_ARRAYS = (
     "FW_AIRSPD_MAX",
     "FW_TKO_PITCH_MIN",
     "FW_LND_ANG",
+    "FW_GPSF_R",
 )
 
 INNER_LOOP_GAINS: tuple[tuple[str, str, float], ...] = (
@@ -265,6 +267,8 @@ class FixedWingGroup(Group):
             self.vdot += (vdot_raw - self.vdot) * min(1.0, dt / 0.3)
         self.prev_v = est.airspeed.copy()
         hdot_sp = np.clip((h_sp - h) / p["FW_T_ALT_TC"], -p["FW_T_SINK_MAX"], p["FW_T_CLMB_MAX"])
+        gps_fail_descend = ctl == GPS_FAIL_DESCEND
+        hdot_sp = np.where(gps_fail_descend, -FW_GPSF_SINK_MPS, hdot_sp)
         # on the glide slope: its sink rate as feed-forward (PX4's height-rate feed-forward)
         slope_rate = gs * np.tan(np.radians(p["FW_LND_ANG"]))
         hdot_sp = np.where(
@@ -286,7 +290,7 @@ class FixedWingGroup(Group):
         )
         to_thr = (p["FW_THR_MAX"] - p["FW_THR_MIN"]) / (ste_max - ste_min)
         ste_err = ste_sp - ste
-        gps_fail = ctl == GPS_FAIL
+        gps_fail = (ctl == GPS_FAIL) | gps_fail_descend
         flying = self.armed & ((ctl == PATH) | loit | app | gps_fail)
         self.thr_int = np.where(
             flying, np.clip(self.thr_int + ste_err * p["FW_T_I_GAIN_THR"] * to_thr * dt, -0.3, 0.3), self.thr_int
@@ -311,7 +315,7 @@ class FixedWingGroup(Group):
         pitch = np.where(rw, 0.0, pitch)
         pitch = np.where(co, np.radians(p["FW_TKO_PITCH_MIN"]), pitch)
         roll = np.where(rw | ro | ground, 0.0, roll)
-        roll = np.where(gps_fail, GPS_FAIL_ROLL_RAD, roll)
+        roll = np.where(gps_fail, np.radians(p["FW_GPSF_R"]), roll)
         if fl.any():
             sink = est.vel[:, 2]
             flare_pitch = np.clip(0.06 + 0.12 * (sink - FLARE_SINK_MPS), -0.02, np.radians(12.0))
@@ -501,18 +505,24 @@ class FixedWingAutopilot(Autopilot):
         self._loiter_at(target, target[2])
         self.phase = Phase.REPOSITION
 
-    # -- position loss
-    def on_position_lost(self) -> None:
+    # -- position loss: PX4's fixed-bank loiter (FW_GPSF_LT), then its descent
+    def _enter_descend(self) -> None:
         g, k = self.group, self.k
         g.alt_z[k] = self.pos()[2]
-        self._set_ctl(GPS_FAIL)
-        self._say("Failsafe: no horizontal position estimate, circling at constant bank", 2)
-
-    def on_position_regained(self) -> None:
-        if self.group.ctl[self.k] != GPS_FAIL:
+        self.phase = Phase.HOLD
+        loiter_s = self.params["FW_GPSF_LT"]
+        if loiter_s <= 0:
+            self._gps_fail_descend()
             return
-        self._say("Horizontal position estimate regained", 4)
-        self._resume_navigation()
+        self._set_ctl(GPS_FAIL)
+        g.watch_time(k, self.t + loiter_s)
+        self._say("Start loiter with fixed bank angle", 2)
+
+    def _gps_fail_descend(self) -> None:
+        self.group.stop_timer(self.k)
+        self._set_ctl(GPS_FAIL_DESCEND)
+        self.phase = Phase.LAND
+        self._say("Start descending", 2)
 
     # -- wake
     def on_wake(self) -> None:
@@ -522,6 +532,10 @@ class FixedWingAutopilot(Autopilot):
             g.stop_timer(k)
             if self.armed and self.landed:
                 self._do_disarm("landed: auto-disarm")
+            return
+        if self.mode is POSITION_LOSS_MODE:  # the fixed-bank loiter's time is up: descend
+            if g.ctl[k] == GPS_FAIL and t >= g.w_time[k]:
+                self._gps_fail_descend()
             return
         # take-off phases
         if self.phase is Phase.RUNWAY and g.est.airspeed[k] >= g.w_speed_above[k]:

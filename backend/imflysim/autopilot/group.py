@@ -354,7 +354,7 @@ class Group:
         self.battery.update(est.controls, self.armed, dt)
         self.detect_landed(est, dt)
         self.landed |= ~self.armed & ~self.direct  # PX4's land detectors: a disarmed vehicle is landed
-        wake = self._watches(est) & ~self.nav_lost  # in the failsafe nothing is "reached"
+        wake = self._watches(est) & (~self.nav_lost | (self.t >= self.w_time))  # in the failsafe only its timer
         if wake.any():
             for k in np.nonzero(wake)[0].tolist():
                 if self.alive[k]:

@@ -34,6 +34,7 @@ class FlightMode(str, enum.Enum):
     RTL = "rtl"  # AUTO.RTL
     LAND = "land"  # AUTO.LAND
     OFFBOARD = "offboard"
+    DESCEND = "descend"  # PX4's failsafe without a position estimate (NAVIGATION_STATE_DESCEND); MAVLink: AUTO.LAND
 
 
 FLIGHT_MODES = tuple(FlightMode)

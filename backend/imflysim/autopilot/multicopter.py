@@ -28,8 +28,8 @@ from imflysim.frames import wrap_pi
 
 G = 9.80665
 
-IDLE, POS, VEL, TAKEOFF, LAND, ATT, RATES, SPOOLDOWN, ALTHOLD = range(9)
-"""Outer-loop control kinds; ALTHOLD is the position-loss failsafe: altitude held, attitude level."""
+IDLE, POS, VEL, TAKEOFF, LAND, ATT, RATES, SPOOLDOWN, DESCEND = range(9)
+"""Outer-loop control kinds; DESCEND is the position-loss failsafe (PX4's Descend): level, down at MPC_LAND_SPEED."""
 IDLE_THRUST = 0.05
 """Motor idle when armed on the ground (PX4 spins the motors at idle when armed)."""
 LANDED_TRIGGER_S = 0.5
@@ -144,10 +144,9 @@ class MulticopterGroup(Group):
         self.yaw_sp[k] = yaw_rad
         self.yawrate_cmd[k] = math.nan
 
-    def hold_altitude(self, k: int, alt_z: float, yaw_rad: float) -> None:
-        """The position-loss failsafe: altitude ``alt_z`` (NED z) held, level, heading held."""
-        self.ctl[k] = ALTHOLD
-        self.pos_sp[k, 2] = alt_z
+    def descend(self, k: int, yaw_rad: float) -> None:
+        """The position-loss failsafe (PX4's FlightTaskDescend): level, heading held, down at MPC_LAND_SPEED."""
+        self.ctl[k] = DESCEND
         self.yaw_auto[k] = False
         self.yaw_sp[k] = yaw_rad
         self.yawrate_cmd[k] = math.nan
@@ -195,7 +194,10 @@ class MulticopterGroup(Group):
     def detect_landed(self, est, dt):
         vz = np.abs(est.vel[:, 2])
         vxy = np.hypot(est.vel[:, 0], est.vel[:, 1])
-        cand = est.on_ground & (vz < self.p["LNDMC_Z_VEL_MAX"]) & (vxy < self.p["LNDMC_XY_VEL_MAX"])
+        # without a horizontal position the horizontal velocity is no evidence either way (PX4's land detector skips its
+        # horizontal-movement check when the local position's v_xy is not valid): Descend must end on the ground
+        still_xy = (vxy < self.p["LNDMC_XY_VEL_MAX"]) | ~est.pos_valid
+        cand = est.on_ground & (vz < self.p["LNDMC_Z_VEL_MAX"]) & still_xy
         # taking off: no longer landed as soon as the legs leave the ground
         self.landed_t = np.where(cand, self.landed_t + dt, 0.0)
         leaving = self.landed & ~est.on_ground
@@ -226,23 +228,25 @@ class MulticopterGroup(Group):
             frac = np.clip((h - a2) / np.maximum(a1 - a2, 1e-6), 0.0, 1.0)
             land_v = p["MPC_LAND_SPEED"] + frac * np.maximum(dn - p["MPC_LAND_SPEED"], 0.0)
             vsp[:, 2] = np.where(land, land_v, vsp[:, 2])
+        descend = ctl == DESCEND
+        if descend.any():
+            vsp[:, 2] = np.where(descend, p["MPC_LAND_SPEED"], vsp[:, 2])
         vsp[:, 2] = np.clip(vsp[:, 2], -up, dn)
         # -- velocity → acceleration (PID, D on the measured acceleration)
         verr = vsp - vel
-        althold = ctl == ALTHOLD
-        flying = self.armed & ~self.landed & ((ctl == POS) | is_vel | (ctl == TAKEOFF) | land | althold)
+        flying = self.armed & ~self.landed & ((ctl == POS) | is_vel | (ctl == TAKEOFF) | land | descend)
         acc_meas = (vel - self.prev_vel) / max(dt, 1e-6)
         self.prev_vel = vel.copy()
         kp, ki, kd = self._vel_gains()
-        integrate = self.armed & ((ctl == POS) | is_vel | (ctl == TAKEOFF) | land | althold)
+        integrate = self.armed & ((ctl == POS) | is_vel | (ctl == TAKEOFF) | land | descend)
         self.vel_int = np.where(integrate[:, None], self.vel_int + verr * dt, 0.0)
-        if althold.any():  # no horizontal position or velocity to trust: level, the vertical loop only
-            self.vel_int[althold, :2] = 0.0
+        if descend.any():  # no horizontal position or velocity to trust: level, the vertical loop only
+            self.vel_int[descend, :2] = 0.0
         self.vel_int[:, :2] = np.clip(self.vel_int[:, :2], -3.0, 3.0)
         self.vel_int[:, 2] = np.clip(self.vel_int[:, 2], -4.0, 4.0)
         acc = kp * verr + ki * self.vel_int - kd * np.where(flying[:, None], acc_meas, 0.0)
-        if althold.any():
-            acc[althold, :2] = 0.0
+        if descend.any():
+            acc[descend, :2] = 0.0
         # -- acceleration → thrust vector (PX4: thr = acc·hover/g, z − hover), tilt limit
         tilt_max = np.radians(p["MPC_TILTMAX_AIR"])
         acc_xy_max = G * np.tan(tilt_max)
@@ -458,16 +462,9 @@ class MulticopterAutopilot(Autopilot):
         self._fly_to(target)
 
     # -- position loss (the estimator's horizontal position is invalid: GPS lost past EKF2_NOAID_TOUT)
-    def on_position_lost(self) -> None:
-        self.group.hold_altitude(self.k, self.pos()[2], self.yaw())
-        self._say("Failsafe: no horizontal position estimate, holding altitude", 2)
-
-    def on_position_regained(self) -> None:
-        g, k = self.group, self.k
-        if g.ctl[k] != ALTHOLD:
-            return
-        self._say("Horizontal position estimate regained", 4)
-        self._resume_navigation()
+    def _enter_descend(self) -> None:
+        self.group.descend(self.k, self.yaw())
+        self.phase = Phase.LAND
 
     # -- wake: what fired?
     def on_wake(self) -> None:
@@ -476,6 +473,8 @@ class MulticopterAutopilot(Autopilot):
             g.stop_timer(k)
             if self.armed and self.landed:
                 self._do_disarm("landed: auto-disarm")
+            return
+        if self.mode is FlightMode.DESCEND:  # nothing to reach; the touchdown ends the failsafe (on_position_regained)
             return
         if g.w_landed[k] and self.landed:
             g.clear_watches(k)

@@ -231,6 +231,24 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("FW_LND_AIRSPD", 12.0, 0.5, 40.0, "m/s", "Landing approach airspeed", FW),
     _f("FW_TKO_PITCH_MIN", 10.0, 0.0, 45.0, "deg", "Take-off climb-out pitch", FW),
     _f("FW_TKO_AIRSPD", 12.0, 0.5, 40.0, "m/s", "Take-off rotation airspeed (runway)", FW),
+    _i(
+        "FW_GPSF_LT",
+        30,
+        0,
+        3600,
+        "GPS failure loiter time (s): circling at FW_GPSF_R holding altitude without a position, before descending "
+        "(0: descend at once)",
+        FW,
+    ),
+    _f(
+        "FW_GPSF_R",
+        15.0,
+        0.0,
+        30.0,
+        "deg",
+        "GPS failure fixed roll angle (the loiter and descent without a position)",
+        FW,
+    ),
     _f(
         "FW_CLMBOUT_DIFF",
         10.0,

@@ -36,7 +36,15 @@ import numpy as np
 
 from imflysim.autopilot import arming
 from imflysim.autopilot import mission as M
-from imflysim.autopilot.failsafe import LEVEL_NAMES, BatteryFailsafe, BatteryLevel, battery_action, offboard_lost
+from imflysim.autopilot.failsafe import (
+    LEVEL_NAMES,
+    POSITION_LOSS_MODE,
+    POSITION_LOSS_TEXT,
+    BatteryFailsafe,
+    BatteryLevel,
+    battery_action,
+    offboard_lost,
+)
 from imflysim.autopilot.interface import (
     CommandResult,
     Event,
@@ -117,6 +125,9 @@ class Autopilot:
         self._takeoff_then_mission = False
         """The take-off in progress is a mission's (Mission mode goes on with the mission after it)."""
         self._boot_t = 0.0
+        self.intended_mode = FlightMode.HOLD
+        """The mode the position-loss failsafe took over from (PX4's user-intended mode): taken up again when the
+        position estimate returns in the air, reported again once the vehicle has landed and disarmed."""
         self._set_mode(FlightMode.HOLD)
 
     # ------------------------------------------------------------------ the mode machine's state
@@ -277,23 +288,53 @@ class Autopilot:
     def on_wake(self) -> None:  # subclasses: react to reached / timer / landed watches
         pass
 
-    def on_position_lost(self) -> None:  # subclasses: the position-loss failsafe
-        pass
+    # -- the position-loss failsafe (docs/autopilot.md, "GPS loss")
+    def on_position_lost(self) -> None:
+        """The horizontal position went invalid in flight. PX4's commander falls back from a mode that needs a
+        position (Mission, Hold, Return, Land, Takeoff, Offboard) through Return and Land to the first that can
+        run without one: Descend (``failsafe.POSITION_LOSS_MODE``)."""
+        self.intended_mode = self.mode
+        self.group.clear_watches(self.k)
+        self._set_mode(POSITION_LOSS_MODE)
+        self._say(POSITION_LOSS_TEXT, 2)
+        self._enter_descend()
+
+    def _enter_descend(self) -> None:  # subclasses: what the airframe flies in Descend
+        raise NotImplementedError
 
     def on_position_regained(self) -> None:
-        pass
+        """The group's position-loss condition ended: GPS back in the air, or the vehicle down in Descend."""
+        if self.mode is not POSITION_LOSS_MODE or self.crashed or not self.armed:
+            return
+        if self.landed:  # touched down in Descend: PX4's land detector, then COM_DISARM_LAND
+            self.group.clear_watches(self.k)
+            self._say("landing detected")
+            self._idle_on_ground()
+            return
+        self._say("Horizontal position estimate regained", 4)
+        self._resume_navigation()
 
     def _resume_navigation(self) -> None:
-        """After the position-loss failsafe: take up the mode where it stands (the mission at its item)."""
-        missions = self.missions
-        if self.mode is FlightMode.MISSION and not missions.done and missions.current < len(missions.items):
-            missions.run_item(missions.current)
-        elif self.mode is FlightMode.RTL:
+        """After the position-loss failsafe: take up the intended mode where it stands (the mission at its item)."""
+        intended, missions = self.intended_mode, self.missions
+        if intended is FlightMode.MISSION and not missions.done and missions.current < len(missions.items):
+            missions.start(missions.current)
+        elif intended is FlightMode.RTL:
+            self._set_mode(FlightMode.RTL)
             self._enter_rtl()
-        elif self.mode is FlightMode.LAND:
+        elif intended is FlightMode.LAND:
+            self._set_mode(FlightMode.LAND)
             self._enter_land()
-        else:
+        else:  # Hold, a finished mission, a take-off; Offboard needs its stream again first
+            self._set_mode(FlightMode.HOLD)
             self._enter_hold()
+
+    def _refused_without_position(self) -> CommandResult | None:
+        """A mode that needs a position is refused while the position-loss failsafe holds (PX4's mode requirements:
+        "Switching to … is currently not possible")."""
+        if self.mode is POSITION_LOSS_MODE and self.group.nav_lost[self.k]:
+            return _temp("Switching is currently not possible: no horizontal position estimate")
+        return None
 
     def _update_battery_watch(self) -> None:
         self.group.watch_battery(self.k, self.battery.next_threshold(self.params), self.battery.level)
@@ -438,6 +479,8 @@ class Autopilot:
         return ACCEPTED
 
     def _do_disarm(self, text: str) -> None:
+        if self.mode is POSITION_LOSS_MODE:  # disarmed, PX4 reports the user-intended mode again
+            self._set_mode(self.intended_mode)
         self.armed = False
         self.group.set_armed(self.k, False)
         self.group.clear_watches(self.k)
@@ -453,6 +496,11 @@ class Autopilot:
     def _set_mode_checked(self, mode: FlightMode) -> CommandResult:
         if self.crashed:
             return _denied("vehicle crashed")
+        if mode is POSITION_LOSS_MODE:
+            return _denied("Descend is the position-loss failsafe's mode, entered by the vehicle only")
+        refused = self._refused_without_position()
+        if refused is not None:
+            return refused
         if mode in MANUAL_INPUT_MODES:
             # PX4 refuses a mode whose requirements fail with TEMPORARILY_REJECTED; these need sticks
             return _temp(f"Switching to {MANUAL_INPUT_MODES[mode]} is currently not possible: no manual control input")
@@ -518,6 +566,9 @@ class Autopilot:
     def _land(self) -> CommandResult:
         if self.crashed:
             return _denied("vehicle crashed")
+        refused = self._refused_without_position()
+        if refused is not None:
+            return refused
         if not self.armed or self.landed:
             return _denied("vehicle is landed")
         self.group.clear_watches(self.k)
@@ -531,6 +582,9 @@ class Autopilot:
     def _rtl(self) -> CommandResult:
         if self.crashed:
             return _denied("vehicle crashed")
+        refused = self._refused_without_position()
+        if refused is not None:
+            return refused
         if self.home is None:
             return _denied("no home position")
         if not self.armed or self.landed:
@@ -544,6 +598,9 @@ class Autopilot:
         return self._set_mode_checked(FlightMode.HOLD)
 
     def mission_start(self, first: int = 0) -> CommandResult:
+        refused = self._refused_without_position()
+        if refused is not None:
+            return refused
         return self.missions.start_command(first)
 
     def reposition(
@@ -557,6 +614,9 @@ class Autopilot:
             alt_amsl_m = None
         if not self.armed or self.landed:
             return _temp("vehicle is landed (take off first)")
+        refused = self._refused_without_position()
+        if refused is not None:
+            return refused
         target = self.global_to_ned(lat_deg, lon_deg, alt_amsl_m)
         self.group.clear_watches(self.k)
         self._set_mode(FlightMode.HOLD)

@@ -40,8 +40,10 @@ MODE_TO_PX4: dict[FlightMode, tuple[int, int]] = {
     FlightMode.RTL: (MAIN_AUTO, SUB_RTL),
     FlightMode.LAND: (MAIN_AUTO, SUB_LAND),
     FlightMode.OFFBOARD: (MAIN_OFFBOARD, 0),
+    FlightMode.DESCEND: (MAIN_AUTO, SUB_LAND),  # PX4 reports its Descend failsafe as AUTO.LAND
 }
-_PX4_TO_MODE = {v: k for k, v in MODE_TO_PX4.items()}
+_PX4_TO_MODE = {v: k for k, v in MODE_TO_PX4.items() if k is not FlightMode.DESCEND}
+"""A ground station asking for AUTO.LAND gets Land (Descend is entered by the failsafe only)."""
 
 
 def custom_mode(mode: FlightMode) -> int:
@@ -89,6 +91,7 @@ _MODE_FLAGS = {
     FlightMode.RTL: _AUTO | _STAB | _GUIDED,
     FlightMode.LAND: _AUTO | _STAB | _GUIDED,
     FlightMode.OFFBOARD: _AUTO | _STAB | _GUIDED,
+    FlightMode.DESCEND: _AUTO | _STAB | _GUIDED,
 }
 
 

@@ -62,6 +62,7 @@ NAV_STATE: dict[FlightMode, int] = {
     FlightMode.STABILIZED: 15,
     FlightMode.TAKEOFF: 17,
     FlightMode.LAND: 18,
+    FlightMode.DESCEND: 12,
 }
 ARMING_STATE_DISARMED, ARMING_STATE_ARMED = 1, 2
 VEHICLE_TYPE = {"multicopter": 1, "fixed_wing": 2}
