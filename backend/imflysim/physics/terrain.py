@@ -4,7 +4,8 @@ A :class:`Heightmap` is a regular grid of heights (metres, row 0 the southern ed
 column 0 the western edge) with its south-west corner at ``(north_m, east_m)`` of the
 scenario's local frame and ``resolution_m`` between posts; heights are above the
 scenario's field elevation, so a grid of zeros is the flat terrain. It is read from a
-NumPy ``.npy`` file, a greyscale PNG (value × ``scale_m``) or given inline, and
+NumPy ``.npy`` file, a greyscale PNG (value × ``scale_m``), a GeoTIFF DEM (georeferenced,
+resampled about the scenario origin: physics/geotiff.py) or given inline, and
 interpolated bilinearly; outside the grid the terrain keeps the nearest edge's height.
 The shard sets each node's JSBSim terrain elevation from it once per snapshot (the
 ground contact, ``alt_agl_m`` and the rangefinder follow); the autopilot looks up the
@@ -56,15 +57,42 @@ class Heightmap:
         return self.base_alt_m + top * (1 - ti) + bottom * ti
 
 
-def load_heightmap(spec, base_alt_m: float, base_dir: Path | None, source: str = "<scenario>") -> Heightmap:
-    """The heightmap of a scenario's ``environment.terrain`` (``schema.scenario.TerrainSpec``)."""
+GEOTIFF_SUFFIXES = (".tif", ".tiff")
+
+
+def load_heightmap(
+    spec,
+    base_alt_m: float,
+    base_dir: Path | None,
+    source: str = "<scenario>",
+    origin: tuple[float, float, float] | None = None,
+) -> Heightmap:
+    """The heightmap of a scenario's ``environment.terrain`` (``schema.scenario.TerrainSpec``); a GeoTIFF needs the
+    scenario ``origin`` (lat, lon, alt) it is resampled about."""
     where = "environment.terrain"
+    geotiff = spec.file is not None and Path(spec.file).suffix.lower() in GEOTIFF_SUFFIXES
+    if spec.size_m is not None and not geotiff:
+        raise ScenarioError(source, [(f"{where}.size_m", "size_m is for a GeoTIFF DEM (a grid has its own size)")])
     if spec.grid is not None:
         heights = np.asarray(spec.grid, dtype=float)
     else:
         path = Path(spec.file)
         if not path.is_absolute() and base_dir is not None:
             path = base_dir / path
+        if geotiff:
+            if "south_west" in spec.model_fields_set:
+                raise ScenarioError(
+                    source, [(f"{where}.south_west", f"{path.name}: a GeoTIFF places itself (its georeferencing)")]
+                )
+            if origin is None:
+                raise ValueError("a GeoTIFF terrain is resampled about the scenario origin: pass origin")
+            if not path.is_file():
+                raise ScenarioError(source, [(f"{where}.file", f"cannot read {path}: no such file")])
+            from imflysim.physics.geotiff import heightmap_from_geotiff
+
+            return heightmap_from_geotiff(
+                path, origin, spec.resolution_m, spec.size_m, spec.scale_m, base_alt_m, MAX_POSTS, where, source
+            )
         try:
             if path.suffix.lower() == ".npy":
                 heights = np.load(path, allow_pickle=False)
@@ -74,7 +102,9 @@ def load_heightmap(spec, base_alt_m: float, base_dir: Path | None, source: str =
                 with Image.open(path) as image:
                     heights = np.asarray(image.convert("F"), dtype=float)[::-1]  # image row 0 is the north edge
             else:
-                raise ScenarioError(source, [(f"{where}.file", f"{path.name}: not a .npy or .png heightmap")])
+                raise ScenarioError(
+                    source, [(f"{where}.file", f"{path.name}: not a .npy, .png or GeoTIFF (.tif) heightmap")]
+                )
         except ScenarioError:
             raise
         except (OSError, ValueError) as exc:

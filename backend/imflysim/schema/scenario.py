@@ -144,7 +144,8 @@ class TerrainSpec(_Strict):
     """A heightmap under every node (physics/terrain.py): a ``file`` (NumPy ``.npy``, or a greyscale PNG whose
     top row is the northern edge) or an inline ``grid`` (rows from south to north, columns west to east), in
     metres above the field elevation (times ``scale_m``), ``resolution_m`` apart, its south-west post at
-    ``south_west`` in the scenario's local frame."""
+    ``south_west`` in the scenario's local frame. A GeoTIFF DEM (``.tif``, elevations AMSL) is georeferenced:
+    it is resampled at ``resolution_m`` into a ``size_m`` square about the scenario origin."""
 
     file: str | None = None
     grid: list[list[float]] | None = None
@@ -152,6 +153,8 @@ class TerrainSpec(_Strict):
     south_west: Offset = Offset()
     scale_m: float = Field(1.0, gt=0.0, le=10_000.0)
     """Metres per unit of the file's values (a PNG's 0–255)."""
+    size_m: float | None = Field(None, gt=0.0, le=1_000_000.0)
+    """GeoTIFF only: the side of the square resampled about the origin (default: the largest inside the DEM)."""
 
     @model_validator(mode="after")
     def _one_source(self) -> TerrainSpec:

@@ -89,7 +89,9 @@ def validate_scenario(
             scenario = scenario.model_copy(
                 update={"environment": scenario.environment.model_copy(update={"terrain": terrain})}
             )
-        load_heightmap(terrain, scenario.terrain_elevation_m, None, source)  # a bad file is refused here
+        o = scenario.origin
+        origin = (o.lat_deg, o.lon_deg, o.alt_m)
+        load_heightmap(terrain, scenario.terrain_elevation_m, None, source, origin)  # a bad file is refused here
     if any(g.mission is not None for g in scenario.groups):
         scenario, problems = check_missions(scenario, base_dir)
         if problems:

@@ -76,7 +76,10 @@ def environment_of(scenario: Scenario, env_spec=None) -> Environment:
 def terrain_of(scenario: Scenario) -> Heightmap | None:
     """The scenario's heightmap (``None``: flat terrain at ``terrain_elevation_m``)."""
     spec = scenario.environment.terrain
-    return None if spec is None else load_heightmap(spec, scenario.terrain_elevation_m, None, scenario.name)
+    if spec is None:
+        return None
+    o = scenario.origin
+    return load_heightmap(spec, scenario.terrain_elevation_m, None, scenario.name, (o.lat_deg, o.lon_deg, o.alt_m))
 
 
 def build_node_specs(scenario: Scenario, aircraft_dir: Path = DEFAULT_AIRCRAFT_DIR) -> list[NodeSpec]:
