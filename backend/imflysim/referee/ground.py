@@ -3,10 +3,12 @@
 The ground is a textured surface at the terrain height: the scenario's map image
 (``environment.map``, centred on the origin) laid on a wider generated field
 texture, so the view never ends at an image's edge; a light grid (10 m cells,
-100 m sections) on top gives scale. When a terrain heightmap exists (the sensors
-work brings its schema) the same textures drape a mesh of it instead of the plane:
-:class:`Heightmap` is the input, :func:`terrain_mesh` the mesh, and
-``SceneContext.heightmap`` the hook the ground layer reads.
+100 m sections) on top gives scale. When the scenario has a terrain heightmap
+(``environment.terrain``, physics/terrain.py) the field texture drapes a mesh of it,
+lit (so its slopes are shaded), over the flat field laid below its lowest point:
+:func:`from_terrain` decimates the simulation's heightmap (at most
+:data:`MAX_TERRAIN_POSTS` a side) into a :class:`Heightmap` in ENU, :func:`terrain_mesh`
+makes the mesh, and ``SceneContext.heightmap`` is what the ground layer reads.
 
 The sky is viser's background image — a vertical gradient from a pale horizon haze
 to a deeper blue — and the scene's fog fades the far ground into the same haze, so
@@ -32,6 +34,8 @@ FIELD_TEXTURE_PX = 1024
 FIELD_PATCH_M = 400.0
 """Typical side of one generated field patch."""
 MIN_GROUND_HALF_WIDTH_M = 3000.0
+MAX_TERRAIN_POSTS = 257
+"""Posts a side of the drawn terrain mesh at most (≈ 131 k triangles): finer heightmaps are decimated."""
 
 
 @dataclass(frozen=True)
@@ -71,6 +75,22 @@ class Heightmap:
         top = h[r0, c0] * (1 - fx) + h[r0, c0 + 1] * fx
         bottom = h[r0 + 1, c0] * (1 - fx) + h[r0 + 1, c0 + 1] * fx
         return float(top * (1 - fy) + bottom * fy)
+
+
+def from_terrain(terrain, origin_alt_m: float, max_posts: int = MAX_TERRAIN_POSTS) -> Heightmap:
+    """The referee's view of the simulation's terrain (a ``physics.terrain.Heightmap``: rows from the south,
+    heights above its ``base_alt_m``): every ``k``-th post so at most ``max_posts`` a side remain, rows from the
+    north, heights in the ENU frame (z = 0 at ``origin_alt_m``)."""
+    h = np.asarray(terrain.heights_m, float)
+    rows, cols = h.shape
+    step = max(1, math.ceil((max(rows, cols) - 1) / (max_posts - 1)))
+    kept = h[::step, ::step]
+    kept_rows, kept_cols = kept.shape
+    width = (kept_cols - 1) * step * terrain.resolution_m
+    height = (kept_rows - 1) * step * terrain.resolution_m
+    z = kept[::-1] + (terrain.base_alt_m - origin_alt_m)
+    center = (terrain.east_m + width / 2, terrain.north_m + height / 2)
+    return Heightmap(np.ascontiguousarray(z), width, height, center)
 
 
 def terrain_mesh(heightmap: Heightmap, texture: np.ndarray | None = None) -> trimesh.Trimesh:

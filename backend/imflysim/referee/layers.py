@@ -123,8 +123,8 @@ def _nice_size(extent_m: float) -> float:
 
 
 class GroundLayer(Layer):
-    """The ground: a generated field texture (tiled) under the scenario's map image, or the
-    terrain heightmap textured when ``ctx.heightmap`` is set; the sky and the haze (fog)."""
+    """The ground: a generated field texture (tiled) under the scenario's map image, and the terrain
+    heightmap textured over it when ``ctx.heightmap`` is set; the sky and the haze (fog)."""
 
     name, label = "ground", "Ground & map"
     FIELD_DROP_M = 0.6
@@ -153,26 +153,26 @@ class GroundLayer(Layer):
                     "/ground/terrain", mesh, cast_shadow=False, receive_shadow=False, visible=self.visible
                 )
             )
-        else:
-            # An unlit image plane: a lit, fogged full-screen surface is what a software-rendering
-            # browser spends its time on.
-            cells = max(4, int(round(2 * self.half_width_m / ground.FIELD_PATCH_M)))
-            field = ground.field_texture(ground.FIELD_TEXTURE_PX, cells=cells)
-            side = 2 * self.half_width_m
-            self._nodes.append(
-                scene.add_image(
-                    "/ground/field",
-                    field,
-                    side,
-                    side,
-                    format="jpeg",
-                    jpeg_quality=85,
-                    position=(0.0, 0.0, z - self.FIELD_DROP_M),
-                    cast_shadow=False,
-                    receive_shadow=False,
-                    visible=self.visible,
-                )
+            z = min(z, float(np.min(ctx.heightmap.heights_m)))  # the flat field beyond it, below its lowest point
+        # An unlit image plane: a lit, fogged full-screen surface is what a software-rendering
+        # browser spends its time on.
+        cells = max(4, int(round(2 * self.half_width_m / ground.FIELD_PATCH_M)))
+        field = ground.field_texture(ground.FIELD_TEXTURE_PX, cells=cells)
+        side = 2 * self.half_width_m
+        self._nodes.append(
+            scene.add_image(
+                "/ground/field",
+                field,
+                side,
+                side,
+                format="jpeg",
+                jpeg_quality=85,
+                position=(0.0, 0.0, z - self.FIELD_DROP_M),
+                cast_shadow=False,
+                receive_shadow=False,
+                visible=self.visible,
             )
+        )
         map_spec = ctx.scenario.environment.map
         if map_spec is not None:
             image = _load_image(ctx.scenarios_dir / map_spec.image)
@@ -510,7 +510,10 @@ class HomesLayer(Layer):
             self.handle.remove()
             self.handle = None
         pos = enu_positions(snapshot).astype(np.float32)
-        pos[:, 2] = ctx.ground_z_m + self.LIFT_M
+        if ctx.heightmap is None:
+            pos[:, 2] = ctx.ground_z_m + self.LIFT_M
+        else:
+            pos[:, 2] = [ctx.heightmap.height_at(float(e), float(n)) + self.LIFT_M for e, n in pos[:, :2]]
         self.points = pos
         self._dirty = False
         if len(pos):

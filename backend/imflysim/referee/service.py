@@ -52,6 +52,8 @@ from imflysim.referee.panel import RefereePanel
 from imflysim.referee.scene import drawn_sizes_m, enu_positions, pick
 from imflysim.referee.status import StatusTable
 from imflysim.referee.timeline import RecentPast, Timeline
+from imflysim.schema.scenario import Scenario
+from imflysim.sim.simulation import terrain_of
 from imflysim.sim.snapshot import Snapshot
 
 if TYPE_CHECKING:
@@ -156,7 +158,9 @@ class RefereeService:
         self.status_table = StatusTable()
         self.hud = Hud()
         self.heightmap: ground.Heightmap | None = None
-        """The scenario's terrain, when one exists (hook for the sensors work); None: flat ground."""
+        """Drawn as the ground when set; None: the scenario's terrain heightmap, if it has one (else flat ground)."""
+        self._terrain: tuple[Scenario | None, ground.Heightmap | None] = (None, None)
+        """The scenario whose terrain was drawn last, and its decimated heightmap (read once per scenario)."""
         self.sources = NodeSources(runtime, rate_hz=rate_hz)
         """Autopilot and MAVLink state (``live.py``): table columns, HUD fields, missions, homes."""
         for column in self.sources.columns():
@@ -210,8 +214,17 @@ class RefereeService:
             self.runtime.scenario,
             self.runtime.settings.scenarios_dir,
             past=self.timeline.source,
-            heightmap=self.heightmap,
+            heightmap=self.heightmap if self.heightmap is not None else self._scenario_terrain(),
         )
+
+    def _scenario_terrain(self) -> ground.Heightmap | None:
+        """The runtime's scenario's heightmap as the referee draws it (``None``: flat terrain)."""
+        scenario = self.runtime.scenario
+        if self._terrain[0] is not scenario:
+            terrain = terrain_of(scenario)
+            drawn = None if terrain is None else ground.from_terrain(terrain, scenario.origin.alt_m)
+            self._terrain = (scenario, drawn)
+        return self._terrain[1]
 
     def _forget_client(self, client) -> None:
         with self._lock:
