@@ -136,6 +136,8 @@ def test_a_quadrotor_resting_on_a_hill_is_drawn_on_the_hill(tmp_path):
                         break
                     previous = earth if red.sum() > 30 else None
                     time.sleep(1.0)
+                clients = list(referee.server.get_clients().values())
+                view = cam.CameraView.of_client(clients[0].camera) if clients else view  # as the shot was taken
                 vehicle = enu_positions(runtime.runner.latest)[0]
     finally:
         runtime.close()

@@ -26,6 +26,7 @@ import numpy as np
 import viser
 
 from imflysim.referee import ground
+from imflysim.referee.ghost import EstimateGhostLayer
 from imflysim.referee.labels import LabelsLayer
 from imflysim.referee.overlays import DataLinksLayer, FormationLayer, GroundStationsLayer, JammingLayer, Overlays
 from imflysim.referee.scene import VehicleBatches, camp_colors, enu_positions
@@ -530,6 +531,8 @@ def default_layers(overlays: Overlays | None = None) -> LayerList:
             GroundLayer(),
             GridLayer(),
             VehiclesLayer(),
+            EstimateGhostLayer(),
+            EstimateGhostLayer(all_nodes=True),
             LabelsLayer(),
             TrailsLayer(),
             MissionsLayer(),

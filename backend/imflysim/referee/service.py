@@ -43,6 +43,7 @@ from imflysim.physics.fdm import FIELD_INDEX
 from imflysim.referee import camera as cam
 from imflysim.referee import ground
 from imflysim.referee.focus import Focus
+from imflysim.referee.ghost import EstimateGhostLayer
 from imflysim.referee.hud import Hud
 from imflysim.referee.labels import LabelsLayer
 from imflysim.referee.layers import GroundLayer, LayerList, SceneContext, VehiclesLayer, default_layers
@@ -360,6 +361,7 @@ class RefereeService:
             changed = rebuilt or new_frame or sources_changed
             ctx = self._context()
             with self.server.atomic():
+                self._feed_ghosts(ctx, shown, refresh=not changed)
                 if changed:
                     if rebuilt:
                         for layer in self.layers:
@@ -398,6 +400,21 @@ class RefereeService:
                 self.panel.on_rebuild(shown)
             self.panel.refresh(shown)
             return changed
+
+    def _feed_ghosts(self, ctx: SceneContext, snapshot: Snapshot, refresh: bool) -> None:
+        """The estimate ghosts follow the selected node and the vehicles' drawn size; a new selection is drawn
+        at once (``refresh``: no new snapshot would redraw them this frame)."""
+        batches = self.vehicles
+        for name in ("ghost", "ghosts"):
+            layer = self.layers[name] if name in self.layers.names() else None
+            if not isinstance(layer, EstimateGhostLayer):
+                continue
+            if batches is not None:
+                layer.scales = batches.scales()
+            moved = layer.selected != self.focus.selected
+            layer.selected = self.focus.selected
+            if moved and refresh:
+                layer.update(ctx, snapshot)
 
     def _sources_version(self) -> tuple[int, int]:
         return self.sources.missions_version, self.sources.homes_version
