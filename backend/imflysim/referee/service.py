@@ -53,6 +53,7 @@ from imflysim.referee.panel import RefereePanel
 from imflysim.referee.scene import drawn_sizes_m, enu_positions, pick
 from imflysim.referee.status import StatusTable
 from imflysim.referee.timeline import RecentPast, Timeline
+from imflysim.referee.weather import WeatherPanel
 from imflysim.schema.scenario import Scenario
 from imflysim.sim.simulation import terrain_of
 from imflysim.sim.snapshot import Snapshot
@@ -187,6 +188,8 @@ class RefereeService:
             frame_stats=self.frame_ms_median,
         )
         self.panel.scoreboard = lambda snap: scoreboard_html(snap, self.runtime.scenario, self.overlays.scores)
+        self.weather = WeatherPanel(self.server.gui, runtime)
+        """The Weather folder: the running simulation's wind, gusts and turbulence (``weather.py``)."""
         self.server.scene.on_click()(self._scene_clicked)
         self.server.on_client_disconnect(self._forget_client)
         self.frame()
@@ -399,6 +402,7 @@ class RefereeService:
             if rebuilt:
                 self.panel.on_rebuild(shown)
             self.panel.refresh(shown)
+            self.weather.refresh()
             return changed
 
     def _feed_ghosts(self, ctx: SceneContext, snapshot: Snapshot, refresh: bool) -> None:
