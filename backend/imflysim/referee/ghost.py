@@ -128,6 +128,9 @@ class EstimateGhostLayer:
         n = len(snapshot.nodes)
         if len(self.shown) != n:
             return
+        wanted = self.visible and (self.all_nodes or (self.selected is not None and 0 <= self.selected < n))
+        if not wanted and not self.shown.any():
+            return  # nothing to draw now or to hide: no conversion, nothing sent
         has, pos, wxyz = estimates_enu(snapshot)
         want = has.copy() if self.all_nodes else np.zeros(n, bool)
         if not self.all_nodes and self.selected is not None and 0 <= self.selected < n:
