@@ -186,6 +186,28 @@ def _fill_holes(heights: np.ndarray) -> np.ndarray:
 
 
 _RING = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
+COARSE_CELLS = 128
+"""Posts are projected exactly on at most this many cells a side and interpolated between (the map from the local
+frame to a DEM's pixels is smooth: over a 10 km square the interpolation is off by far less than a millimetre)."""
+
+
+def _post_pixels(projection: _Projection, frame: LocalFrame, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The DEM's fractional (row, col) under every post of the square grid ``axis × axis`` (north, east)."""
+    n = len(axis)
+    step = max(1, math.ceil((n - 1) / COARSE_CELLS))
+    coarse = np.unique(np.r_[np.arange(0, n, step), n - 1])
+    cn, ce = np.meshgrid(axis[coarse], axis[coarse], indexing="ij")
+    lat, lon, _ = frame.geodetic(cn, ce, 0.0)
+    row_c, col_c = projection.pixel(lat, lon)
+    t = np.interp(np.arange(n), coarse, np.arange(len(coarse), dtype=float))
+    i0 = np.minimum(np.floor(t).astype(np.intp), len(coarse) - 2)
+    f = t - i0
+
+    def fine(values: np.ndarray) -> np.ndarray:
+        rows = values[i0] * (1 - f)[:, None] + values[i0 + 1] * f[:, None]
+        return rows[:, i0] * (1 - f)[None, :] + rows[:, i0 + 1] * f[None, :]
+
+    return fine(np.asarray(row_c, float)), fine(np.asarray(col_c, float))
 
 
 def heightmap_from_geotiff(
@@ -257,9 +279,7 @@ def heightmap_from_geotiff(
         raise ScenarioError(source, [(where, f"{n * n} posts is more than {max_posts}")])
     south_west = -(n - 1) * resolution_m / 2
     axis = south_west + np.arange(n) * resolution_m
-    post_north, post_east = np.meshgrid(axis, axis, indexing="ij")
-    lat, lon, _ = frame.geodetic(post_north, post_east, 0.0)
-    row, col = projection.pixel(lat, lon)
+    row, col = _post_pixels(projection, frame, axis)
     heights = _bilinear_valid(dem.elevations_m, row, col)
     if np.isnan(heights).all():
         raise ScenarioError(source, [(where, f"{path.name}: only nodata about the scenario origin")])
