@@ -46,6 +46,7 @@ from imflysim.referee import camera as cam
 from imflysim.referee import ground
 from imflysim.referee.datalink_feed import DatalinkFeed
 from imflysim.referee.focus import Focus
+from imflysim.referee.ghost import EstimateGhostLayer
 from imflysim.referee.hud import Hud
 from imflysim.referee.labels import LabelsLayer
 from imflysim.referee.layers import GroundLayer, LayerList, SceneContext, VehiclesLayer, default_layers
@@ -56,6 +57,9 @@ from imflysim.referee.scene import drawn_sizes_m, enu_positions, pick
 from imflysim.referee.status import StatusTable
 from imflysim.referee.swarm_feed import SwarmFeed
 from imflysim.referee.timeline import RecentPast, ReplayTimeline, Timeline
+from imflysim.referee.weather import WeatherPanel
+from imflysim.schema.scenario import Scenario
+from imflysim.sim.simulation import terrain_of
 from imflysim.sim.snapshot import Snapshot
 
 if TYPE_CHECKING:
@@ -168,7 +172,9 @@ class RefereeService:
         self.status_table = StatusTable()
         self.hud = Hud()
         self.heightmap: ground.Heightmap | None = None
-        """The scenario's terrain, when one exists (hook for the sensors work); None: flat ground."""
+        """Drawn as the ground when set; None: the scenario's terrain heightmap, if it has one (else flat ground)."""
+        self._terrain: tuple[Scenario | None, ground.Heightmap | None] = (None, None)
+        """The scenario whose terrain was drawn last, and its decimated heightmap (read once per scenario)."""
         self.sources = NodeSources(runtime, rate_hz=rate_hz)
         """Autopilot and MAVLink state (``live.py``): table columns, HUD fields, missions, homes."""
         for column in self.sources.columns():
@@ -194,6 +200,8 @@ class RefereeService:
             frame_stats=self.frame_ms_median,
         )
         self.panel.scoreboard = lambda snap: scoreboard_html(snap, self.runtime.scenario, self.overlays.scores)
+        self.weather = WeatherPanel(self.server.gui, runtime)
+        """The Weather folder: the running simulation's wind, gusts and turbulence (``weather.py``)."""
         self.server.scene.on_click()(self._scene_clicked)
         self.server.on_client_disconnect(self._forget_client)
         self.frame()
@@ -222,8 +230,17 @@ class RefereeService:
             self.runtime.scenario,
             self.runtime.settings.scenarios_dir,
             past=self.timeline.source,
-            heightmap=self.heightmap,
+            heightmap=self.heightmap if self.heightmap is not None else self._scenario_terrain(),
         )
+
+    def _scenario_terrain(self) -> ground.Heightmap | None:
+        """The runtime's scenario's heightmap as the referee draws it (``None``: flat terrain)."""
+        scenario = self.runtime.scenario
+        if self._terrain[0] is not scenario:
+            terrain = terrain_of(scenario)
+            drawn = None if terrain is None else ground.from_terrain(terrain, scenario.origin.alt_m)
+            self._terrain = (scenario, drawn)
+        return self._terrain[1]
 
     def _forget_client(self, client) -> None:
         with self._lock:
@@ -366,6 +383,7 @@ class RefereeService:
                 self.swarm_feed.update(self.runtime, shown, latest)
             ctx = self._context()
             with self.server.atomic():
+                self._feed_ghosts(ctx, shown, refresh=not changed)
                 if changed:
                     if rebuilt:
                         for layer in self.layers:
@@ -403,7 +421,23 @@ class RefereeService:
             if rebuilt:
                 self.panel.on_rebuild(shown)
             self.panel.refresh(shown)
+            self.weather.refresh()
             return changed
+
+    def _feed_ghosts(self, ctx: SceneContext, snapshot: Snapshot, refresh: bool) -> None:
+        """The estimate ghosts follow the selected node and the vehicles' drawn size; a new selection is drawn
+        at once (``refresh``: no new snapshot would redraw them this frame)."""
+        batches = self.vehicles
+        for name in ("ghost", "ghosts"):
+            layer = self.layers[name] if name in self.layers.names() else None
+            if not isinstance(layer, EstimateGhostLayer):
+                continue
+            if batches is not None:
+                layer.scales = batches.scales()
+            moved = layer.selected != self.focus.selected
+            layer.selected = self.focus.selected
+            if moved and refresh:
+                layer.update(ctx, snapshot)
 
     def _sources_version(self) -> tuple[int, int]:
         return self.sources.missions_version, self.sources.homes_version
