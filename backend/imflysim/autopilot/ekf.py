@@ -250,6 +250,10 @@ class NavigationEkf:
         self.force_lp_s = np.zeros(n)
         self.time_s = 0.0
         self._eye = np.eye(self.dim)
+        self._diag = np.arange(self.dim)
+        self._f = np.tile(self._eye, (n, 1, 1))
+        """The state transition's buffer: the identity, and the blocks :meth:`_predict` writes every step
+        (the rest never changes; a fresh identity stack a step cost more than the product it feeds)."""
         depth = int(math.ceil(BUFFER_S / period_s)) + 2
         self._buf_p = np.zeros((depth, n, 3))
         self._buf_v = np.zeros((depth, n, 3))
@@ -328,13 +332,12 @@ class NavigationEkf:
         q /= np.sqrt((q * q).sum(axis=1))[:, None]
         self.q = np.where(ok, q, self.q)
         self.rates = np.where(imu.valid[:, None], imu.gyro_radps - self.bg, self.rates)
-        f = np.broadcast_to(self._eye, self.cov.shape).copy()
+        f = self._f
         f[:, 0, 3] = f[:, 1, 4] = f[:, 2, 5] = dt
         f[:, V, TH] = -_skew(dv_ned)
-        f[:, V, BA] = -r * dt
-        f[:, TH, BG] = -r * dt
+        f[:, V, BA] = f[:, TH, BG] = -r * dt
         cov = f @ self.cov @ f.transpose(0, 2, 1)
-        idx = np.arange(self.dim)
+        idx = self._diag
         cov[:, idx, idx] += self._q_density * dt
         cov = 0.5 * (cov + cov.transpose(0, 2, 1))
         self.cov = cov if self.aligned.all() else np.where(self.aligned[:, None, None], cov, self.cov)
@@ -405,7 +408,7 @@ class NavigationEkf:
         t = self.tuning
         n, dim = self.count, self.dim
         dx = np.zeros((n, dim))
-        cov = self.cov
+        cov = self.cov  # updated in place, as the alignment does (the filter's own array: nobody else holds it)
         gps = aid.gps_fresh & aid.gps_3d & self.aligned & np.isfinite(aid.gps_ned_m).all(axis=1)
         if gps.any():
             p_then, v_then = self._delayed(aid.gps_time_s - self.gps_delay_s)
@@ -452,25 +455,29 @@ class NavigationEkf:
 
     @staticmethod
     def _fuse_state(cov, dx, i: int, y, r, mask):
-        """Sequential scalar update of a direct state measurement (H = e_i); ``dx`` accumulates."""
+        """Sequential scalar update of a direct state measurement (H = e_i); ``dx`` accumulates, ``cov`` is
+        updated in place (and returned)."""
         ph = cov[:, :, i]
         s = ph[:, i] + r
         k = ph / s[:, None]
         k[~mask] = 0.0
         resid = y - dx[:, i]
         dx += k * resid[:, None]
-        return cov - k[:, :, None] * ph[:, None, :]
+        cov -= k[:, :, None] * ph[:, None, :]
+        return cov
 
     @staticmethod
     def _fuse_row(cov, dx, cols: slice, h, y, r, mask):
-        """Sequential scalar update with ``H`` nonzero on the states ``cols`` only (``h``: those entries)."""
+        """Sequential scalar update with ``H`` nonzero on the states ``cols`` only (``h``: those entries);
+        ``cov`` is updated in place (and returned)."""
         ph = (cov[:, :, cols] @ h[:, :, None])[:, :, 0]
         s = (h * ph[:, cols]).sum(axis=1) + r
         k = ph / s[:, None]
         k[~mask] = 0.0
         resid = y - (h * dx[:, cols]).sum(axis=1)
         dx += k * resid[:, None]
-        return cov - k[:, :, None] * ph[:, None, :]
+        cov -= k[:, :, None] * ph[:, None, :]
+        return cov
 
     def _inject(self, dx: np.ndarray) -> None:
         self.p = self.p + dx[:, P]

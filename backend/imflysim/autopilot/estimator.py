@@ -151,10 +151,15 @@ class EkfEstimator:
         estimate on the ground), so AGL, home and landing agree with the estimated altitude."""
 
     def estimate(self, states: np.ndarray, time_s: float, inputs: SensorInputs | None = None) -> Estimate:
-        truth = self.truth.estimate(states, time_s)
-        if self.use_truth.all():
+        some_truth = bool(self.use_truth.any())
+        truth = self.truth.estimate(states, time_s) if some_truth else None
+        if truth is not None and self.use_truth.all():
             return truth
         ekf, n = self.ekf, len(states)
+        # what the autopilot reads from the state rows whatever it flies on (the projection of the true
+        # position is made only when some row flies on truth: 2 pymap3d calls a step, docs/benchmarks.md §9)
+        on_ground = states[:, _F["on_ground"]] > 0.5
+        alt_amsl_m, agl_m = states[:, _F["alt_amsl_m"]], states[:, _F["alt_agl_m"]]
         if inputs is not None:
             lla = inputs.gps_lla
             if inputs.gps_fresh.any():  # the fix in the filter's frame (only when there is a new one)
@@ -189,15 +194,15 @@ class EkfEstimator:
         else:
             ekf.time_s = time_s
             has_air = np.zeros(n, dtype=bool)
-        aligned_now = ekf.aligned & (ekf.aligned_s == time_s) & truth.on_ground
+        aligned_now = ekf.aligned & (ekf.aligned_s == time_s) & on_ground
         if aligned_now.any():
-            self.terrain_datum_m = np.where(aligned_now, ekf.altitude_amsl_m() - truth.alt_amsl_m, self.terrain_datum_m)
+            self.terrain_datum_m = np.where(aligned_now, ekf.altitude_amsl_m() - alt_amsl_m, self.terrain_datum_m)
         pos = ekf.p.copy()
         lat, lon, alt = (
             np.asarray(c, dtype=float).reshape(n) for c in self.frame.geodetic(pos[:, 0], pos[:, 1], pos[:, 2])
         )
         # the terrain under the vehicle (the autopilot's terrain map), on the estimate's altitude datum
-        ground = truth.alt_amsl_m - truth.agl + self.terrain_datum_m
+        ground = alt_amsl_m - agl_m + self.terrain_datum_m
         airspeed = np.where(has_air, self.airspeed_mps, np.hypot(ekf.v[:, 0], ekf.v[:, 1]))
         est = Estimate(
             time_s=time_s,
@@ -210,13 +215,13 @@ class EkfEstimator:
             rates=ekf.rates.copy(),
             airspeed=airspeed,
             agl=alt - ground,
-            on_ground=truth.on_ground,
-            controls=truth.controls,
+            on_ground=on_ground,
+            controls=states[:, _F["ctrl0"] : _F["ctrl3"] + 1],
             valid=ekf.converged,
             pos_valid=ekf.pos_valid,
             initialised=ekf.aligned.copy(),
         )
-        if self.use_truth.any():
+        if truth is not None:
             m = self.use_truth
             for name in ("lat_deg", "lon_deg", "alt_amsl_m", "airspeed", "agl", "valid", "pos_valid", "initialised"):
                 getattr(est, name)[m] = getattr(truth, name)[m]

@@ -110,10 +110,10 @@ class ShardSensors:
         self._last_time_s = time_s
         inputs = _Inputs(n)
         frames_out = []
-        quat = np.stack(
-            frames.euler_to_quat(states[:, _F["roll_rad"]], states[:, _F["pitch_rad"]], states[:, _F["yaw_rad"]]),
-            axis=1,
-        ).reshape(n, 4)
+        quat = np.empty((n, 4))  # written column by column (an np.stack of the four costs twice as much)
+        quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3] = frames.euler_to_quat(
+            states[:, _F["roll_rad"]], states[:, _F["pitch_rad"]], states[:, _F["yaw_rad"]]
+        )
         last_force = imu[-1, :, 0:3] if len(imu) else np.tile([0.0, 0.0, -9.80665], (n, 1))
         last_rates = imu[-1, :, 3:6] if len(imu) else states[:, _F["p_radps"] : _F["r_radps"] + 1]
         for g, (rows, suite) in enumerate(self.groups):
