@@ -56,6 +56,8 @@ BELOW_TERRAIN_M = -1.0
 """A CG this far below the terrain means the FDM went through the ground."""
 _BELOW_TERRAIN_FT = float(BELOW_TERRAIN_M / STATE_SCALE[_AGL])  # the same limit in the raw (JSBSim) unit
 _WIDTH = len(STATE_FIELDS)
+_READ_WIDTH = _WIDTH + IMU_WIDTH + len(AIR_FIELDS)
+"""What :meth:`Shard.step`'s last sweep reads of a sensing node: its state row, IMU truth and air data."""
 
 
 @dataclass(frozen=True)
@@ -156,22 +158,38 @@ class Shard:
         self._all_active = self._active.size == len(self.nodes)
         self._runs = [self.nodes[k].fdm.run for k in self._active]
         self._runs_backward = self._runs[::-1]
-        self._node_getters = [self.nodes[k].fdm.state_getters for k in self._active]
+        fdms = [self.nodes[k].fdm for k in self._active]
         # one flat list of property getters for the whole shard: a single comprehension per sample
-        self._getters = [g for getters in self._node_getters for g in getters]
-        self._imu_getters = [g for k in self._active for g in self.nodes[k].fdm.imu_getters] if self._reads_imu else []
-        self._air_getters = [g for k in self._active for g in self.nodes[k].fdm.air_getters]
+        self._getters = [g for fdm in fdms for g in fdm.state_getters]
+        self._imu_getters = [g for fdm in fdms for g in fdm.imu_getters] if self._reads_imu else []
+        self._air_getters = [g for fdm in fdms for g in fdm.air_getters]
+        # What the last sweep reads of each node right after its step, while it is in the CPU caches: its state
+        # row and, when the shard senses, its IMU truth and air data too (``_READ_WIDTH`` values a node).
+        # Read later, after the whole sweep, each node's memory has to come back from the caches' far end:
+        # docs/benchmarks.md §9 ("Per-vehicle cost").
+        if self._reads_imu:
+            self._node_getters = [fdm.state_getters + fdm.imu_getters + fdm.air_getters for fdm in fdms]
+            # the other sweeps read the IMU truth node by node too; a backward sweep reads each node's getters
+            # in reverse, so that its frame is the forward frame reversed (one ``list.reverse``)
+            self._node_imu_getters = [fdm.imu_getters for fdm in fdms]
+            self._node_imu_getters_backward = [fdm.imu_getters[::-1] for fdm in reversed(fdms)]
+        else:
+            self._node_getters = [fdm.state_getters for fdm in fdms]
+            self._node_imu_getters = self._node_imu_getters_backward = []
 
-    def _read_air(self) -> np.ndarray:
-        """Air data and mass of every node (JSBSim units; crashed nodes keep their last values)."""
+    def _read_air(self, raw: np.ndarray | None = None, rows: np.ndarray | None = None) -> np.ndarray:
+        """Air data and mass of every node (JSBSim units; crashed nodes keep their last values); ``raw``: the
+        rows ``rows`` when :meth:`step` has read them already (the nodes active then)."""
         width = len(AIR_FIELDS)
-        raw = np.array([g() for g in self._air_getters]).reshape(-1, width)
-        if self._all_active or self._air is None:
-            air = np.zeros((len(self.nodes), width)) if not self._all_active else raw
+        if raw is None or rows is None:
+            raw, rows = np.array([g() for g in self._air_getters]).reshape(-1, width), self._active
+        everyone = rows.size == len(self.nodes)
+        if everyone or self._air is None:
+            air = raw if everyone else np.zeros((len(self.nodes), width))
         else:
             air = self._air.copy()
-        if not self._all_active:
-            air[self._active] = raw
+        if not everyone:
+            air[rows] = raw
         self._air = air
         return air
 
@@ -182,9 +200,10 @@ class Shard:
         Frames sweep the nodes backwards and forwards in turn, ending forwards: the node
         stepped last is stepped first in the next frame, while its memory is still in
         the CPU caches (a dozen JSBSim models just fill a core's L2; going round in one
-        direction evicts each model just before it is needed again). In the last sweep
-        each node's state is read right after its step, while it is hot. Nodes are
-        independent within a frame, so the order changes no result.
+        direction evicts each model just before it is needed again). Each node's reads
+        come right after its step, while it is hot: its IMU truth in every sweep (when the
+        shard senses), its state row (and air data) in the last. Nodes are independent
+        within a frame, so the order changes no result.
         """
         replies = self._apply(requests) if requests else ()
         if frames < 1:
@@ -197,19 +216,29 @@ class Shard:
         forward, backward = self._runs, self._runs_backward
         imu: list[list[float]] | None = None
         if self._reads_imu:
-            imu, imu_getters = [], self._imu_getters
-        for j in range(frames - 1, 0, -1):
-            for run in backward if j & 1 else forward:
-                run()
-            if imu is not None:
-                imu.append([g() for g in imu_getters])
+            imu = []
+            for j in range(frames - 1, 0, -1):
+                frame: list[float] = []
+                add = frame.extend
+                if j & 1:
+                    for run, getters in zip(backward, self._node_imu_getters_backward):
+                        run()
+                        add([g() for g in getters])
+                    frame.reverse()
+                else:
+                    for run, getters in zip(forward, self._node_imu_getters):
+                        run()
+                        add([g() for g in getters])
+                imu.append(frame)
+        else:
+            for j in range(frames - 1, 0, -1):
+                for run in backward if j & 1 else forward:
+                    run()
         raw: list[float] = []
         extend = raw.extend
         for run, getters in zip(forward, self._node_getters):
             run()
             extend([g() for g in getters])
-        if imu is not None:
-            imu.append([g() for g in imu_getters])
         t0 = self.time_s
         self.time_s += frames * self.dt_s
         if self.sensors is not None:
@@ -289,19 +318,28 @@ class Shard:
         made (the active nodes' rows, JSBSim units, concatenated).
         """
         active = self._active
+        last_imu = last_air = None
+        stride = _WIDTH
         if active.size:
             if raw is None:
                 raw = [g() for g in self._getters]
-            rows = np.array(raw).reshape(active.size, _WIDTH)
-            rows *= STATE_SCALE
+            elif self._reads_imu:  # step's read: each node's state row, its last frame's IMU truth, its air data
+                stride = _READ_WIDTH
+            if stride == _WIDTH:
+                rows = np.array(raw).reshape(active.size, _WIDTH)
+                rows *= STATE_SCALE
+            else:
+                block = np.array(raw).reshape(active.size, _READ_WIDTH)
+                rows = block[:, :_WIDTH] * STATE_SCALE
+                last_imu, last_air = block[:, _WIDTH : _WIDTH + IMU_WIDTH], block[:, _WIDTH + IMU_WIDTH :]
             # the common case, checked on the raw values in plain Python (a dozen numpy
             # calls cost more than the reads here): all airborne and finite, above the
             # terrain — nobody can have crashed
             if (
                 self._all_active
-                and math.isfinite(sum(raw))
-                and max(raw[_WOW::_WIDTH]) < 0.5
-                and min(raw[_AGL::_WIDTH]) >= _BELOW_TERRAIN_FT
+                and math.isfinite(sum(raw))  # (with step's IMU and air values too: a NaN there takes the long way)
+                and max(raw[_WOW::stride]) < 0.5
+                and min(raw[_AGL::stride]) >= _BELOW_TERRAIN_FT
             ):
                 self._states = rows
             else:
@@ -316,15 +354,23 @@ class Shard:
             self._pending_sensors = None
             t0, frames, imu, read = pending
             n = len(self.nodes)
+            if imu is not None and last_imu is not None:  # step's frames: the last one came with the state rows
+                imu_read = np.empty((frames, read.size, IMU_WIDTH))
+                if frames > 1:
+                    imu_read[:-1] = np.array(imu).reshape(frames - 1, read.size, IMU_WIDTH)
+                imu_read[-1] = last_imu
+            elif imu is not None:
+                imu_read = np.array(imu).reshape(frames, read.size, IMU_WIDTH)
             if imu is None:
                 imu_raw = np.zeros((0, n, IMU_WIDTH))
             elif read.size == n:
-                imu_raw = np.array(imu).reshape(frames, n, IMU_WIDTH)
+                imu_raw = imu_read
             else:
                 imu_raw = np.zeros((frames, n, IMU_WIDTH))
-                imu_raw[:, read] = np.array(imu).reshape(frames, read.size, IMU_WIDTH)
+                imu_raw[:, read] = imu_read
             times = [t0 + (j + 1) * self.dt_s for j in range(frames)] if imu is not None else []
-            self._sensor_sample = self.sensors.sample(self.time_s, self._states, self._read_air(), imu_raw, times)
+            air = self._read_air(last_air, read)
+            self._sensor_sample = self.sensors.sample(self.time_s, self._states, air, imu_raw, times)
         if outer_dt_s is not None:
             self._update_wind()
             self._update_terrain()
