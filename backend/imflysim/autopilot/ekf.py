@@ -409,7 +409,9 @@ class NavigationEkf:
         n, dim = self.count, self.dim
         dx = np.zeros((n, dim))
         cov = self.cov  # updated in place, as the alignment does (the filter's own array: nobody else holds it)
-        gps = aid.gps_fresh & aid.gps_3d & self.aligned & np.isfinite(aid.gps_ned_m).all(axis=1)
+        gps = aid.gps_fresh & aid.gps_3d & self.aligned
+        if gps.any():
+            gps &= np.isfinite(aid.gps_ned_m).all(axis=1)
         if gps.any():
             p_then, v_then = self._delayed(aid.gps_time_s - self.gps_delay_s)
             r_pos = np.maximum(np.nan_to_num(aid.gps_eph_m, nan=1e3), t.gps_pos_min_m) ** 2
@@ -424,9 +426,9 @@ class NavigationEkf:
         if baro.any():
             z = self._down_of_altitude(aid.baro_alt_m - self.baro_offset_m)
             cov = self._fuse_state(cov, dx, 2, np.where(baro, z - self.p[:, 2], 0.0), t.baro_noise_m**2, baro)
-        r = rotation_matrix(self.q)
         mag = aid.mag_fresh & self.aligned & np.isfinite(aid.mag_body_gauss).all(axis=1)
         if mag.any():
+            r = rotation_matrix(self.q)
             e = euler_from_matrix(r)
             psi_m = mag_heading_rad(aid.mag_body_gauss, e[:, 0], e[:, 1], aid.declination_rad)
             d = np.maximum(r[:, 0, 0] ** 2 + r[:, 1, 0] ** 2, 1e-6)

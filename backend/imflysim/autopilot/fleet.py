@@ -127,6 +127,8 @@ class Fleet:
         return row in self._by_row
 
     def estimate_table(self) -> EstimateTable:
+        if self._whole and self.groups[0].est is not None:
+            return self._whole_estimate_table(self.groups[0])
         t = EstimateTable.empty(self.n_rows)
         arrays = [np.array(a) for a in t.__dict__.values()]
         for g in self.groups:
@@ -150,6 +152,34 @@ class Fleet:
                 arrays[8][r] = np.where(use_truth, 0.0, np.sqrt(d[:, 0] + d[:, 1]))
                 arrays[9][r] = np.where(use_truth, 0.0, np.sqrt(d[:, 2]))
         return EstimateTable(*arrays)
+
+    @staticmethod
+    def _whole_estimate_table(g: Group) -> EstimateTable:
+        """The table of one group holding every row in order: its columns as they are (copies), the same values
+        :meth:`estimate_table` assembles row by row in ~40 numpy calls (docs/benchmarks.md §9)."""
+        est = g.est
+        assert est is not None
+        use_truth = getattr(g.estimator, "use_truth", None)
+        kind = np.full(g.n, 2, np.int8) if use_truth is None else np.where(use_truth, 2, 1).astype(np.int8)
+        ekf = getattr(g.estimator, "ekf", None)
+        if ekf is None:
+            h_std, v_std = np.zeros(g.n), np.zeros(g.n)
+        else:
+            d = np.diagonal(ekf.cov, axis1=1, axis2=2)
+            h_std = np.where(use_truth, 0.0, np.sqrt(d[:, 0] + d[:, 1]))
+            v_std = np.where(use_truth, 0.0, np.sqrt(d[:, 2]))
+        return EstimateTable(
+            kind,
+            np.array(est.lat_deg, dtype=float),
+            np.array(est.lon_deg, dtype=float),
+            np.array(est.alt_amsl_m, dtype=float),
+            np.array(est.vel, dtype=float),
+            np.array(est.euler, dtype=float),
+            np.array(est.valid, dtype=bool),
+            np.array(est.pos_valid, dtype=bool),
+            h_std,
+            v_std,
+        )
 
     def execute(self, row: int, command: AutopilotCommand):
         """Apply ``command`` to the autopilot of shard row ``row`` and return its result."""

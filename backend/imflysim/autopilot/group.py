@@ -316,7 +316,9 @@ class Group:
         self, states: np.ndarray, t: float, dt: float, alive: np.ndarray, inputs: SensorInputs | None = None
     ) -> None:
         self.t = t
-        est = self.estimator.estimate(states, t, None if inputs is None else inputs.take(self.rows))
+        if inputs is not None and self._row_runs != [(0, len(inputs.imu_valid))]:
+            inputs = inputs.take(self.rows)  # (a group of every shard row in order reads the shard's as they are)
+        est = self.estimator.estimate(states, t, inputs)
         self.est = est
         vehicles = self.vehicles
         if t == 0.0:  # before any estimate: where each vehicle stands, for the feasibility checks of a planner

@@ -1,0 +1,108 @@
+"""Per-vehicle cost of each part of the simulation core, in CPU time (docs/benchmarks.md §9, "Per-vehicle cost").
+
+``--vehicles`` vehicles of one model in Hold (``imflysim.bench.engage_hold``), every node with its default
+sensors and the EKF, as ``imflysim bench --sensors`` flies them. Each part's method is wrapped in place and
+timed with ``time.thread_time`` (the stepping thread's CPU time: a loaded machine inflates it less than wall
+time) over ``--steps`` snapshot periods; the property reads are timed apart (the same getters, called as the
+shard calls them). Figures are µs per vehicle-step (one vehicle, one physics frame) and µs per snapshot
+period; parts nest (the indentation), the first row is the whole ``Simulation.step``. Run it alternately on
+two checkouts (``PYTHONPATH=<copy>/backend``) to compare them; ``--json`` prints one JSON line.
+
+Usage: .venv/bin/python bench/core_costs.py [--vehicles 100] [--model imfly_quad] [--steps 240] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import time
+
+from imflysim.bench import bench_scenario, engage_hold
+from imflysim.sim.simulation import Simulation
+
+
+def _timed(obj, name: str, totals: dict, key: str) -> None:
+    inner = getattr(obj, name)
+
+    def wrapper(*args, **kwargs):
+        t0 = time.thread_time()
+        try:
+            return inner(*args, **kwargs)
+        finally:
+            totals[key] += time.thread_time() - t0
+
+    setattr(obj, name, wrapper)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--vehicles", type=int, default=100)
+    ap.add_argument("--model", default="imfly_quad")
+    ap.add_argument("--steps", type=int, default=240)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    sim = Simulation(bench_scenario(args.vehicles, args.model, sensors=True))
+    engage_hold(sim)
+    totals: dict[str, float] = collections.defaultdict(float)
+    for shard in sim.shards:
+        _timed(shard, "sample", totals, "shard sample (all below)")
+        if shard.sensors is not None:
+            _timed(shard.sensors, "sample", totals, " sensors")
+            for _, suite in shard.sensors.groups:
+                for name in ("gps", "baro", "mag", "airspeed", "rangefinder"):
+                    model = getattr(suite, name)
+                    if model is not None:
+                        _timed(model, "step", totals, f"  {name}")
+                if suite.imu is not None:
+                    _timed(suite.imu, "step_frames", totals, "  imu")
+        if shard.fleet is not None:
+            _timed(shard.fleet, "update", totals, " autopilots (all below)")
+            _timed(shard.fleet, "table", totals, " status table")
+            _timed(shard.fleet, "estimate_table", totals, " estimate table")
+            for group in shard.fleet.groups:
+                _timed(group.estimator, "estimate", totals, "  estimator (EKF + estimate)")
+                ekf = getattr(group.estimator, "ekf", None)
+                if ekf is not None:
+                    _timed(ekf, "step", totals, "   EKF step")
+                _timed(group, "control", totals, "  controllers")
+                _timed(group.battery, "update", totals, "  battery")
+                _timed(group, "detect_landed", totals, "  land detector")
+                _timed(group, "_watches", totals, "  mode watches")
+    for _ in range(10):
+        sim.step()
+    t0 = time.thread_time()
+    for _ in range(args.steps):
+        sim.step()
+    whole_s = time.thread_time() - t0
+    # the reads, timed apart: the same getters as the shard's, as often as it calls them
+    for shard in sim.shards:
+        state, imu = shard._getters, shard._imu_getters
+        t1 = time.thread_time()
+        for _ in range(args.steps):
+            [g() for g in state]
+        totals["(state reads, timed apart)"] += time.thread_time() - t1
+        t1 = time.thread_time()
+        for _ in range(args.steps * sim.frames_per_snapshot):
+            [g() for g in imu]
+        totals["(IMU truth reads, timed apart)"] += time.thread_time() - t1
+    vehicle_steps = args.steps * sim.frames_per_snapshot * args.vehicles
+    rows = {"Simulation.step": whole_s, **totals}
+    report = {
+        "vehicles": args.vehicles,
+        "model": args.model,
+        "steps": args.steps,
+        "us_per_vehicle_step": {k.strip(): v / vehicle_steps * 1e6 for k, v in rows.items()},
+        "us_per_step": {k.strip(): v / args.steps * 1e6 for k, v in rows.items()},
+    }
+    if args.json:
+        print(json.dumps(report))
+        return
+    print(f"{args.vehicles} × {args.model}, {args.steps} snapshot periods; CPU µs (thread_time)")
+    print(f"{'part':<36} {'per vehicle-step':>17} {'per step':>10}")
+    for key, value in rows.items():
+        print(f"{key:<36} {value / vehicle_steps * 1e6:>17.2f} {value / args.steps * 1e6:>10.0f}")
+
+
+if __name__ == "__main__":
+    main()
