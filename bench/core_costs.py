@@ -3,8 +3,9 @@
 ``--vehicles`` vehicles of one model in Hold (``imflysim.bench.engage_hold``), every node with its default
 sensors and the EKF, as ``imflysim bench --sensors`` flies them. Each part's method is wrapped in place and
 timed with ``time.thread_time`` (the stepping thread's CPU time: a loaded machine inflates it less than wall
-time) over ``--steps`` snapshot periods; the property reads are timed apart (the same getters, called as the
-shard calls them). Figures are µs per vehicle-step (one vehicle, one physics frame) and µs per snapshot
+time) over ``--steps`` snapshot periods; the property reads and the JSBSim steps are timed apart afterwards
+(the same getters and models, called back to back: what the step's share of them costs when nothing else
+runs between them). Figures are µs per vehicle-step (one vehicle, one physics frame) and µs per snapshot
 period; parts nest (the indentation), the first row is the whole ``Simulation.step``. Run it alternately on
 two checkouts (``PYTHONPATH=<copy>/backend``) to compare them; ``--json`` prints one JSON line.
 
@@ -86,6 +87,14 @@ def main() -> None:
         for _ in range(args.steps * sim.frames_per_snapshot):
             [g() for g in imu]
         totals["(IMU truth reads, timed apart)"] += time.thread_time() - t1
+    # JSBSim alone: the same models stepped back to back, after the measurement (it flies them on unsteered)
+    for shard in sim.shards:
+        runs = shard._runs
+        t1 = time.thread_time()
+        for _ in range(args.steps * sim.frames_per_snapshot):
+            for run in runs:
+                run()
+        totals["(JSBSim run(), timed apart)"] += time.thread_time() - t1
     vehicle_steps = args.steps * sim.frames_per_snapshot * args.vehicles
     rows = {"Simulation.step": whole_s, **totals}
     report = {
