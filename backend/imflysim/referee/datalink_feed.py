@@ -108,6 +108,8 @@ class DatalinkFeed:
                 down = ground.log_survive[Direction.DOWN][2][i]
                 up = ground.log_survive[Direction.UP][2][i]
                 quality = math.exp(units * (down + up))  # P(a heartbeat gets through) down × up
+                if not math.isfinite(quality):  # no level (a node without a position): drawn lost
+                    quality = 0.0
                 edges.append(LinkEdge(ground.node_ids[i], ground.stations[k].name, min(max(quality, 0.0), 1.0)))
             return edges
 
