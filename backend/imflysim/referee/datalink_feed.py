@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 from imflysim.datalink.ground import Direction
+from imflysim.datalink.radio import Radio
 from imflysim.referee.overlays import GroundStation, JammingZone, LinkEdge, Overlays
 
 FEED_S = 0.5
@@ -73,15 +74,16 @@ class DatalinkFeed:
 
     @staticmethod
     def _zones(link, time_s: float) -> list[JammingZone]:
-        radio = link.ground_link.spec.ground_link.radio
-        wavelength_m = SPEED_OF_LIGHT_MPS / radio.frequency_hz
-        noise_dbm = -174.0 + 10.0 * math.log10(radio.modulation.bandwidth_hz) + radio.noise_figure_db
         zones = []
+        radio = None
         for j in link.jammers(time_s):
             if j["radius_m"] is not None:
                 radius = float(j["radius_m"])
-            else:  # free space: EIRP + G_rx − 20·log10(4πd/λ) = noise floor
-                margin_db = j["eirp_dbm"] + radio.antenna.gain_dbi - noise_dbm
+            else:  # free space: EIRP + G_rx − 20·log10(4πd/λ) = the ground-link radio's noise floor
+                if radio is None:
+                    radio = Radio.build(link.ground_link.spec.ground_link.radio)
+                wavelength_m = SPEED_OF_LIGHT_MPS / radio.frequency_hz
+                margin_db = j["eirp_dbm"] + radio.spec.antenna.gain_dbi - radio.noise_dbm
                 radius = wavelength_m / (4 * math.pi) * 10 ** (margin_db / 20)
             radius = min(max(radius, 1.0), 1e6)
             zones.append(
