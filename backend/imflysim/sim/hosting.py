@@ -373,19 +373,43 @@ def worker_main(conn: Connection, setup: ShardSetup) -> None:
         shard.close()
 
 
-class WorkerHost(ShardHost):
-    """The shard in a worker process of this machine, built there from its setup."""
-
-    kind = "worker"
+class RemoteHost(ShardHost):
+    """A shard that runs elsewhere (a worker process, a Ray actor): its barrier timeout, its clock as the
+    coordinator counts it, and how it is lost (once, told to ``on_fault``, from whichever thread saw it)."""
 
     def __init__(self, host_id: int, setup: ShardSetup, barrier_timeout_s: float = DEFAULT_BARRIER_TIMEOUT_S):
         super().__init__(host_id, setup)
         self.barrier_timeout_s = barrier_timeout_s
         self._lock = threading.Lock()
+        self._frame = setup.start_frame
+        """The frame the shard's last step ends at (as sent)."""
+
+    def _lose(self, kind: FaultKind, reason: str) -> None:
+        """Mark the host lost (once) and report it."""
+        with self._lock:
+            if self.state is not HostState.ALIVE:
+                return
+            self.state = HostState.LOST
+            self.lost_reason = reason
+        log.warning("shard %d lost: %s", self.id, reason)
+        hook = self.on_fault
+        if hook is not None:
+            try:
+                hook(HostFault(self.id, kind, self._frame, reason))
+            except Exception:
+                log.exception("fault hook failed")
+
+
+class WorkerHost(RemoteHost):
+    """The shard in a worker process of this machine, built there from its setup."""
+
+    kind = "worker"
+
+    def __init__(self, host_id: int, setup: ShardSetup, barrier_timeout_s: float = DEFAULT_BARRIER_TIMEOUT_S):
+        super().__init__(host_id, setup, barrier_timeout_s)
         self._last: ShardSample | None = None
         self._pending: tuple[float, tuple[Request, ...], int] | None = None
         """The step in flight: (begin time, its requests, the frame it ends at)."""
-        self._frame = setup.start_frame
         self._pid = 0
         self._host = _hostname()
         self._start()
@@ -429,20 +453,6 @@ class WorkerHost(ShardHost):
             current = process is self._process and self.state is HostState.ALIVE
         if current:
             self._lose(FaultKind.DIED, f"worker {self.id} (pid {process.pid}) died (exit code {process.exitcode})")
-
-    def _lose(self, kind: FaultKind, reason: str) -> None:
-        with self._lock:
-            if self.state is not HostState.ALIVE:
-                return
-            self.state = HostState.LOST
-            self.lost_reason = reason
-        log.warning("shard %d lost: %s", self.id, reason)
-        hook = self.on_fault
-        if hook is not None:
-            try:
-                hook(HostFault(self.id, kind, self._frame, reason))
-            except Exception:
-                log.exception("fault hook failed")
 
     def _receive(self, timeout_s: float, what: str) -> Any:
         """The worker's next message; raises :class:`_Gone` when it died or did not answer in time."""

@@ -51,9 +51,8 @@ from imflysim.sim.hosting import (
     WORKER_START_TIMEOUT_S,
     FaultKind,
     HostError,
-    HostFault,
     HostState,
-    ShardHost,
+    RemoteHost,
     ShardSetup,
     lost_sample,
     register_host_kind,
@@ -210,21 +209,18 @@ PLACEMENT = Placement()
 """This process's Ray shards; the groups' machines are forgotten when a simulation builds its first host (id 0)."""
 
 
-class RayHost(ShardHost):
+class RayHost(RemoteHost):
     """One shard in one Ray actor, on whichever machine of the cluster Ray places it."""
 
     kind = KIND
 
     def __init__(self, host_id: int, setup: ShardSetup, barrier_timeout_s: float = DEFAULT_BARRIER_TIMEOUT_S):
-        super().__init__(host_id, setup)
-        self.barrier_timeout_s = barrier_timeout_s
-        self._lock = threading.Lock()
+        super().__init__(host_id, setup, barrier_timeout_s)
         self._actor: Any = None
         self._place: ActorPlace | None = None
         self._last: ShardSample | None = None
         self._pending: tuple[float, tuple[Request, ...], int, ray.ObjectRef | None] | None = None
         """The step in flight: (begin time, its requests, the frame it ends at, the answer's ref)."""
-        self._frame = setup.start_frame
         self._watcher: threading.Thread | None = None
         if host_id == 0:
             PLACEMENT.forget_groups()
@@ -265,20 +261,6 @@ class RayHost(ShardHost):
             current = actor is self._actor and self.state is HostState.ALIVE
         if current:
             self._lose(FaultKind.DIED, reason)
-
-    def _lose(self, kind: FaultKind, reason: str) -> None:
-        with self._lock:
-            if self.state is not HostState.ALIVE:
-                return
-            self.state = HostState.LOST
-            self.lost_reason = reason
-        log.warning("shard %d lost: %s", self.id, reason)
-        hook = self.on_fault
-        if hook is not None:
-            try:
-                hook(HostFault(self.id, kind, self._frame, reason))
-            except Exception:
-                log.exception("fault hook failed")
 
     def _kill_actor(self) -> None:
         actor, self._actor = self._actor, None

@@ -12,9 +12,9 @@ from fastapi import APIRouter, Path
 from fastapi.responses import Response
 
 from imflysim.api.auth import GuardedRoute, Observer, Operator, source_of
-from imflysim.api.deps import NodeViewsDep, RuntimeDep
+from imflysim.api.deps import NodeViewsDep, RuntimeDep, visible_node_index
 from imflysim.api.errors import responses
-from imflysim.errors import Forbidden, IMFlySimError, NotFoundError, SimStateError
+from imflysim.errors import IMFlySimError, NotFoundError, SimStateError
 from imflysim.schema.api import NodeDetail, NodeMavlink, NodeSensors, NodeSummary, RcRequest, RcState
 
 router = APIRouter(prefix="/nodes", tags=["nodes"], route_class=GuardedRoute)
@@ -28,17 +28,6 @@ async def list_nodes(caller: Observer, runtime: RuntimeDep, views: NodeViewsDep)
     ``mavlink`` ports), so a ground station reaches it like any PX4 endpoint."""
     snap = runtime.runner.latest
     return Response(views.node_list(snap, caller.camp, runtime.node_places(snap)), media_type="application/json")
-
-
-def _visible_index(caller, snap, node_id: str) -> int:
-    """The node's index in ``snap``: 404 for an unknown id, 403 for a node of a camp the caller may not see."""
-    try:
-        index = snap.index_of(node_id)
-    except KeyError:
-        raise NotFoundError(f"no node {node_id!r} (GET /api/nodes lists them)") from None
-    if not caller.may_see(snap.nodes[index].camp):
-        raise Forbidden(f"node {node_id!r} belongs to another camp")
-    return index
 
 
 def _mavlink(runtime, index: int) -> NodeMavlink | None:
@@ -63,7 +52,7 @@ def _mavlink(runtime, index: int) -> NodeMavlink | None:
 )
 async def get_node(caller: Observer, runtime: RuntimeDep, views: NodeViewsDep, node_id: str = NODE_ID) -> Response:
     snap = runtime.runner.latest
-    index = _visible_index(caller, snap, node_id)
+    index = visible_node_index(caller, snap, node_id)
     return Response(views.node_detail(snap, index, _mavlink(runtime, index)), media_type="application/json")
 
 
@@ -78,7 +67,7 @@ async def get_node_sensors(caller: Observer, runtime: RuntimeDep, node_id: str =
     estimate the autopilot flies on. Read from the latest snapshot; the node state (``GET /api/nodes/{id}``)
     stays ground truth. The same camp rule as the node itself."""
     snap = runtime.runner.latest
-    index = _visible_index(caller, snap, node_id)
+    index = visible_node_index(caller, snap, node_id)
     data = snap.node_sensors(index) or {}
     estimate = data.pop("estimate", None)
     if estimate is None and snap.estimates is not None:
@@ -98,7 +87,7 @@ def set_rc(caller: Operator, body: RcRequest, runtime: RuntimeDep, node_id: str 
     """For a node of an ``autopilot: px4`` group with ``px4.rc``; as many channels as its transmitter has.
     The camp rule of the console: an operator moves its camp's nodes only."""
     snap = runtime.runner.latest
-    index = _visible_index(caller, snap, node_id)
+    index = visible_node_index(caller, snap, node_id)
     channels = tuple(body.channels)
     result = runtime.set_rc(index, channels, source=source_of(caller))
     if not result.ok:

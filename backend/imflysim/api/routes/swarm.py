@@ -20,7 +20,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from imflysim.api.auth import GuardedRoute, Observer, Operator, source_of
-from imflysim.api.deps import RuntimeDep
+from imflysim.api.deps import RuntimeDep, visible_node_index
 from imflysim.api.errors import responses
 from imflysim.errors import Forbidden, IMFlySimError, NotFoundError, SimStateError
 from imflysim.schema.api import (
@@ -146,12 +146,7 @@ def get_onboard(caller: Observer, runtime: RuntimeDep) -> list[dict]:
 def restart_onboard(node_id: str, caller: Operator, runtime: RuntimeDep) -> dict:
     sim = _simulation(runtime)
     snap = runtime.runner.latest
-    try:
-        index = snap.index_of(node_id)
-    except KeyError:
-        raise NotFoundError(f"no node {node_id!r} (GET /api/nodes lists them)") from None
-    if not caller.may_see(snap.nodes[index].camp):
-        raise Forbidden(f"node {node_id!r} belongs to another camp")
+    index = visible_node_index(caller, snap, node_id)
     if index not in sim.swarm.onboard_state:
         raise NotFoundError(f"node {node_id!r} runs no onboard algorithm")
     sim.submit(index, RestartOnboard())
