@@ -147,7 +147,16 @@ def test_default_scenario_flies_its_missions():
     while sim.time_s < 40:
         snap = sim.step()
     tab = snap.autopilot
-    assert all(tab.node(i)["mode"] == "mission" and tab.node(i)["armed"] for i in range(len(snap.nodes)))
+    # the wing groups' leaders fly their missions, their followers hold their formation slots in Offboard
+    # (the swarm layer, docs/swarm.md); the quadrotor groups fly their missions
+    in_formation = {g.name for g in sim.scenario.groups if g.formation is not None}
+    followers = {
+        i
+        for i, n in enumerate(snap.nodes)
+        if n.group in in_formation and i != min(k for k, m in enumerate(snap.nodes) if m.group == n.group)
+    }
+    assert followers and all(tab.node(i)["armed"] for i in range(len(snap.nodes)))
+    assert all(tab.node(i)["mode"] == ("offboard" if i in followers else "mission") for i in range(len(snap.nodes)))
     # the quadrotors have reached items of their patrols (a looping mission is never complete)
     assert all(
         node(sim, i).status().mission_state is MissionState.ACTIVE
