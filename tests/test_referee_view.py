@@ -443,3 +443,23 @@ def test_overlay_layers_draw_and_links_follow_the_vehicles(runtime, referee):
     referee.panel.refresh(runtime.runner.latest, force=True)
     board = referee.panel.scoreboard_html.content
     assert ">red<" in board and ">3<" in board and "2 hits" in board
+
+
+def test_a_layer_toggled_while_its_scene_nodes_are_replaced_skips_the_removed_ones():
+    """viser's GUI thread toggles a layer while the referee thread replaces its nodes: a node removed meanwhile
+    must not raise (viser refuses writes to a removed handle) nor stop the toggle for the others."""
+    import viser
+
+    from imflysim.referee.layers import MissionsLayer
+
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        layer = MissionsLayer()
+        gone = server.scene.add_point_cloud("/t/gone", np.zeros((1, 3)), np.zeros((1, 3), np.uint8))
+        kept = server.scene.add_point_cloud("/t/kept", np.zeros((1, 3)), np.zeros((1, 3), np.uint8))
+        gone.remove()
+        layer._nodes = [gone, kept]
+        layer.set_visible(False)
+        assert layer.visible is False and kept.visible is False
+    finally:
+        server.stop()

@@ -77,8 +77,14 @@ class Layer:
         self._apply_visible()
 
     def _apply_visible(self) -> None:
-        for handle in self._handles():
-            handle.visible = self.visible
+        """Show or hide the layer's scene nodes. Called from viser's GUI thread while the referee thread may be
+        replacing them: a node removed meanwhile is skipped (its replacement is made with :attr:`visible`,
+        which is already set)."""
+        for handle in list(self._handles()):
+            try:
+                handle.visible = self.visible
+            except RuntimeError:  # viser: "Cannot assign to 'visible' on a removed …Handle"
+                continue
 
     def _handles(self) -> list:
         return []
@@ -430,9 +436,9 @@ class MissionsLayer(Layer):
         if not self._dirty:
             return
         self._dirty = False
-        for h in self._nodes:
+        old, self._nodes = self._nodes, []  # the GUI thread sees the new list from here on
+        for h in old:
             h.remove()
-        self._nodes = []
         paths = {i: p for i, p in self._paths.items() if 0 <= i < len(self._colors) and len(p)}
         if not paths:
             return
