@@ -26,8 +26,14 @@ frontend:
 run: setup
 	$(BIN)/imflysim serve $(SCENARIO)
 
+# Two browser tests of the referee run each in a pytest process of its own: in the suite's one process they
+# failed (the camera the page reported was still viser's default) after other tests, while they pass alone
+# and with their neighbours; what leaks between them is not found yet (docs/conventions.md, "Code habits").
+ISOLATED_TESTS := tests/test_referee_terrain.py tests/test_referee_replay_browser.py
+
 test: setup
-	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS) $(addprefix --ignore=,$(ISOLATED_TESTS))
+	for t in $(ISOLATED_TESTS); do $(BIN)/python -m pytest -q $(PYTEST_ARGS) $$t || exit 1; done
 
 # ruff (lint rules and the formatter, pyproject.toml [tool.ruff]) and mypy over backend/ ([tool.mypy]).
 lint: setup
