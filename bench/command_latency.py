@@ -32,7 +32,8 @@ from pymavlink.dialects.v20 import common as mav
 
 import imflysim
 from imflysim.bench import bench_scenario
-from imflysim.mavlink import MavlinkService, node_ports
+from imflysim.mavlink import MavlinkService
+from imflysim.ports import port_block_free
 from imflysim.sim.runner import SimRunner
 
 PARAM = "MPC_XY_CRUISE"
@@ -41,22 +42,8 @@ PARAM = "MPC_XY_CRUISE"
 def free_offset(vehicles: int) -> int:
     """A port offset whose ports for ``vehicles`` nodes are all free now."""
     for offset in range(3000, 30000, 700):
-        ports = set()
-        for i in range(vehicles):
-            p = node_ports(i, offset)
-            ports |= {p.gcs_local, p.offboard_local, p.offboard_remote, p.gcs_remote, p.console_local}
-        sockets = []
-        try:
-            for port in sorted(ports):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                sockets.append(s)
-                s.bind(("127.0.0.1", port))
+        if port_block_free(vehicles, offset):
             return offset
-        except OSError:
-            continue
-        finally:
-            for s in sockets:
-                s.close()
     raise RuntimeError("no free port block")
 
 

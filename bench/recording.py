@@ -45,7 +45,6 @@ import json
 import multiprocessing as mp
 import os
 import shutil
-import socket
 import statistics
 import subprocess
 import sys
@@ -54,7 +53,7 @@ import time
 from pathlib import Path
 
 from imflysim.bench import _gcs_listener, bench_scenario
-from imflysim.ports import node_ports
+from imflysim.ports import node_ports, port_block_free
 from imflysim.recording.export import export_run
 from imflysim.recording.recorder import Recorder
 from imflysim.recording.replay import RecordedRun
@@ -68,22 +67,8 @@ PORT_OFFSET_CANDIDATES = tuple(2500 + 400 * k for k in range(40))
 def free_port_offset(vehicles: int) -> int:
     """The first candidate offset whose every port for ``vehicles`` nodes can be bound now."""
     for offset in PORT_OFFSET_CANDIDATES:
-        ports = set()
-        for i in range(vehicles):
-            p = node_ports(i, offset)
-            ports |= {p.gcs_local, p.gcs_remote, p.offboard_local, p.offboard_remote, p.console_local}
-        socks = []
-        try:
-            for port in sorted(ports):
-                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(sock)
-                sock.bind(("127.0.0.1", port))
+        if port_block_free(vehicles, offset):
             return offset
-        except OSError:
-            continue
-        finally:
-            for sock in socks:
-                sock.close()
     raise RuntimeError(f"no free MAVLink port block for {vehicles} nodes among offsets {PORT_OFFSET_CANDIDATES}")
 
 

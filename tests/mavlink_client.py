@@ -9,7 +9,7 @@ import time
 
 from pymavlink.dialects.v20 import common as mav
 
-from imflysim.mavlink import node_ports
+from imflysim.ports import port_block_free
 
 _counter = itertools.count()
 
@@ -18,22 +18,8 @@ def free_offset() -> int:
     """A port offset whose whole block (3 nodes) is free now; distinct per process."""
     for _ in range(200):
         off = 10_000 + (((os.getpid() % 360) * 2 + next(_counter)) % 720) * 50
-        socks = []
-        try:
-            ports = set()
-            for i in range(3):
-                p = node_ports(i, off)
-                ports |= {p.gcs_local, p.offboard_local, p.offboard_remote, p.gcs_remote, p.console_local}
-            for port in sorted(ports):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", port))
+        if port_block_free(3, off):
             return off
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
     raise RuntimeError("no free port block")
 
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from imflysim.bench import TELEMETRY_PORT_OFFSET, bench_scenario, engage_hold, gcs_listener
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR
-from imflysim.ports import node_ports
+from imflysim.ports import node_ports, port_block_free
 from imflysim.sim.simulation import Simulation, StepTiming
 
 
@@ -48,26 +48,11 @@ def free_port_offset(vehicles: int, start: int = TELEMETRY_PORT_OFFSET) -> int:
     """The first port offset from ``start`` (steps of 1,000) whose MAVLink ports for ``vehicles`` nodes and
     their GCS are all free now (other benchmarks may hold the default block)."""
     import random
-    import socket
 
     offsets = [start] + random.Random().sample(range(start + 1000, 40_000, 1000), 20)
     for offset in offsets:
-        ports = set()
-        for i in range(vehicles):
-            p = node_ports(i, offset)
-            ports |= {p.gcs_local, p.offboard_local, p.offboard_remote, p.gcs_remote, p.console_local}
-        sockets = []
-        try:
-            for port in sorted(ports):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                sockets.append(s)
-                s.bind(("127.0.0.1", port))
+        if port_block_free(vehicles, offset):
             return offset
-        except OSError:
-            continue
-        finally:
-            for s in sockets:
-                s.close()
     raise RuntimeError(f"no free MAVLink port block for {vehicles} nodes")
 
 

@@ -83,3 +83,26 @@ def node_ports(index: int, port_offset: int = 0) -> MavlinkPorts:
             f"is beyond {MAX_PORT} at port offset {port_offset}"
         )
     return ports
+
+
+def port_block_free(nodes: int, port_offset: int, host: str = "127.0.0.1") -> bool:
+    """Whether every UDP port of ``nodes`` nodes' endpoints at ``port_offset`` (GCS, offboard, console;
+    :func:`node_ports`) can be bound on ``host`` now: what benches and tests ask before taking a block."""
+    import socket
+
+    ports: set[int] = set()
+    for i in range(nodes):
+        p = node_ports(i, port_offset)
+        ports |= {p.gcs_local, p.gcs_remote, p.offboard_local, p.offboard_remote, p.console_local}
+    sockets = []
+    try:
+        for port in sorted(ports):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sockets.append(s)
+            s.bind((host, port))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in sockets:
+            s.close()
