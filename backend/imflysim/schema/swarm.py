@@ -131,11 +131,10 @@ class ShapeSpec(Strict):
         return self
 
 
-class FormationChange(Strict):
-    """A shape change at a set simulated time (the nodes reassign slots and re-form); a field left out keeps
-    the formation's value at that time."""
+class _FormationUpdate(Strict):
+    """What a shape change may set (a field left out keeps the formation's value), checked alike wherever it
+    comes from: a scenario's schedule (:class:`FormationChange`) or REST (:class:`FormationRequest`)."""
 
-    at_s: float = Field(ge=0.0, le=1e6)
     shape: FormationShape | None = None
     spacing_m: float | None = Field(None, gt=0.0, le=5000.0)
     vertical_separation_m: float | None = Field(None, ge=-100.0, le=100.0)
@@ -143,7 +142,7 @@ class FormationChange(Strict):
     """Shape ``user``: one slot per node, the leader's first (at the origin)."""
 
     @model_validator(mode="after")
-    def _user_slots(self) -> FormationChange:
+    def _user_slots(self):
         if self.slots is not None and self.shape != FormationShape.USER:
             raise ValueError("slots go with shape 'user'")
         if self.shape == FormationShape.USER and self.slots is None:
@@ -153,6 +152,13 @@ class FormationChange(Strict):
             if (first.forward_m, first.right_m, first.down_m) != (0.0, 0.0, 0.0):
                 raise ValueError("slots[0] is the leader's and must be at the origin (0, 0, 0)")
         return self
+
+
+class FormationChange(_FormationUpdate):
+    """A shape change at a set simulated time (the nodes reassign slots and re-form); a field left out keeps
+    the formation's value at that time."""
+
+    at_s: float = Field(ge=0.0, le=1e6)
 
 
 class FormationSpec(ShapeSpec):
@@ -251,27 +257,14 @@ class EngagementSpec(Strict):
         return self.camp_weapons.get(camp, self.weapon)
 
 
-class FormationRequest(Strict):
+class FormationRequest(_FormationUpdate):
     """``POST /api/swarm/formation``: fly ``group`` in this formation from now on (a field left out keeps
     the formation's current value). Every member reassigns its slot (``swarm/assignment.py``) and re-forms."""
 
     group: str
-    shape: FormationShape | None = None
-    spacing_m: float | None = Field(None, gt=0.0, le=5000.0)
-    vertical_separation_m: float | None = Field(None, ge=-100.0, le=100.0)
-    slots: list[SlotSpec] | None = None
-    """Shape ``user``: one slot per node, the leader's first (at the origin)."""
 
     @model_validator(mode="after")
-    def _user_slots(self) -> FormationRequest:
-        if self.slots is not None and self.shape != FormationShape.USER:
-            raise ValueError("slots go with shape 'user'")
-        if self.shape == FormationShape.USER and self.slots is None:
-            raise ValueError("shape 'user' needs slots")
-        if self.slots:
-            first = self.slots[0]
-            if (first.forward_m, first.right_m, first.down_m) != (0.0, 0.0, 0.0):
-                raise ValueError("slots[0] is the leader's and must be at the origin (0, 0, 0)")
+    def _something_to_change(self) -> FormationRequest:
         if self.shape is None and self.spacing_m is None and self.vertical_separation_m is None:
             raise ValueError("give at least one of shape, spacing_m, vertical_separation_m")
         return self
