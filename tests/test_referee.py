@@ -118,6 +118,19 @@ def test_scene_matches_snapshot(runtime, referee):
     assert referee.frame_ms_median() is not None
 
 
+def test_a_chosen_vehicle_size_survives_a_scenario_change(runtime, referee):
+    # The panel's "20× true size" (or a script's set_vehicle_size) holds for the next scenario's vehicles too,
+    # whatever their number; before, a rebuild for another node count drew them at true size again.
+    referee.frame()
+    referee.set_vehicle_size(10.0)
+    runtime.apply_scenario_data(dict(SCENARIO, groups=[dict(SCENARIO["groups"][1], count=4)]))
+    referee.frame()
+    batches = referee.vehicles
+    assert len(batches.true_scales) == 4 and np.all(batches.boost == 10.0)
+    for key, idx in batches.members.items():
+        np.testing.assert_allclose(batches.handles[key].batched_scales, 10.0 * batches.true_scales[idx], rtol=1e-6)
+
+
 def test_frames_only_send_when_the_snapshot_changes(runtime, referee):
     runtime.runner.run_until(0.5)
     assert referee.frame() is True

@@ -100,6 +100,27 @@ def test_the_ghost_follows_the_selected_nodes_estimate_and_all_nodes_on_request(
         runtime.close()
 
 
+def test_a_paused_referee_redraws_the_ghost_for_a_new_size_or_selection(tmp_path):
+    settings = Settings(referee_port=0, scenarios_dir=tmp_path, mavlink=False)
+    runtime = Runtime(settings, validate_scenario(SCENARIO))
+    referee = RefereeService(runtime, port=free_port(), start_thread=False)
+    try:
+        snap = runtime.runner.run_until(RUN_S)
+        referee.frame(snap)
+        ghost = referee.layers["ghost"]
+        handle = next(iter(ghost.handles.values()))
+        referee.focus.select(0)
+        referee.frame(snap)  # the same snapshot (paused): the selection alone draws the ghost
+        assert ghost.shown.tolist() == [True, False]
+        referee.set_vehicle_size(10.0)
+        referee.frame(snap)  # still paused: the ghost takes the vehicles' new size
+        assert handle.batched_scales[0] == pytest.approx(referee.vehicles.scales()[0], rel=1e-5)
+        assert referee.vehicles.scales()[0] == pytest.approx(10.0 * referee.vehicles.true_scales[0], rel=1e-5)
+    finally:
+        referee.close()
+        runtime.close()
+
+
 def test_estimates_enu_rotates_the_estimated_attitude_like_the_vehicles(tmp_path):
     runtime = Runtime(Settings(scenarios_dir=tmp_path, referee_port=0, mavlink=False), validate_scenario(SCENARIO))
     try:

@@ -383,15 +383,18 @@ class RefereeService:
                 self.swarm_feed.update(self.runtime, shown, latest)
             ctx = self._context()
             with self.server.atomic():
-                self._feed_ghosts(ctx, shown, refresh=not changed)
+                if rebuilt:
+                    for layer in self.layers:
+                        layer.rebuild(ctx, shown)
+                    self.focus.rebuild(shown)
+                    self._nodes = shown.nodes
+                    self._sizes_m = drawn_sizes_m(shown.nodes)
+                    if self._fixed_boost is not None and self.vehicles is not None:
+                        self.vehicles.set_boost(self._fixed_boost)  # the chosen size holds for a new node set
+                    self._reframe(shown)
+                # else (a new snapshot, no rebuild) every layer's update below draws the ghosts
+                self._feed_ghosts(ctx, shown, redraw=rebuilt or not new_frame)
                 if changed:
-                    if rebuilt:
-                        for layer in self.layers:
-                            layer.rebuild(ctx, shown)
-                        self.focus.rebuild(shown)
-                        self._nodes = shown.nodes
-                        self._sizes_m = drawn_sizes_m(shown.nodes)
-                        self._reframe(shown)
                     fed = self._apply_sources(ctx, shown)
                     if rebuilt:
                         for layer in fed:
@@ -424,19 +427,20 @@ class RefereeService:
             self.weather.refresh()
             return changed
 
-    def _feed_ghosts(self, ctx: SceneContext, snapshot: Snapshot, refresh: bool) -> None:
-        """The estimate ghosts follow the selected node and the vehicles' drawn size; a new selection is drawn
-        at once (``refresh``: no new snapshot would redraw them this frame)."""
+    def _feed_ghosts(self, ctx: SceneContext, snapshot: Snapshot, redraw: bool) -> None:
+        """The estimate ghosts follow the selected node and the vehicles' drawn size. A new selection or size
+        is drawn at once when ``redraw`` (this frame's layer updates will not draw the ghosts: a rebuild, or no
+        new snapshot), so a paused referee, or a frame that only changed a mission, still shows it."""
         batches = self.vehicles
         for name in ("ghost", "ghosts"):
             layer = self.layers[name] if name in self.layers.names() else None
             if not isinstance(layer, EstimateGhostLayer):
                 continue
-            if batches is not None:
-                layer.scales = batches.scales()
-            moved = layer.selected != self.focus.selected
+            scales = batches.scales() if batches is not None else layer.scales
+            moved = layer.selected != self.focus.selected or not np.array_equal(scales, layer.scales)
+            layer.scales = scales
             layer.selected = self.focus.selected
-            if moved and refresh:
+            if moved and redraw:
                 layer.update(ctx, snapshot)
 
     def _sources_version(self) -> tuple[int, int]:
