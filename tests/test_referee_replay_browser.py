@@ -129,25 +129,29 @@ def _scrub_in_browser(page, runtime, base: str, time_s: float, want) -> None:
         time.sleep(0.1)
 
 
-def _drawn_where_recorded(page, view, snapshot) -> list[str]:
-    """What is missing from a screenshot: each vehicle's camp colour where ``snapshot`` has it."""
+def _drawn_where_recorded(page, runtime, snapshot) -> tuple[list[str], cam.CameraView]:
+    """What is missing from a screenshot: each vehicle's camp colour where ``snapshot`` has it, projected with
+    the camera the browser reports as the shot is taken (its first report can be viser's default pose, from
+    before the page applied the initial camera)."""
     png = page.screenshot(timeout=SHOT_TIMEOUT_MS)
+    view = _client_view(runtime)
     red, blue = _camp_masks(png)
     px, depth = view.project(enu_positions(snapshot))
-    assert (depth > 0).all() and view.in_view(enu_positions(snapshot)).all()
+    if not ((depth > 0).all() and view.in_view(enu_positions(snapshot)).all()):
+        return [f"the browser's camera {view.position.round(1)} does not see the recorded vehicles"], view
     out = []
     for info, p in zip(snapshot.nodes, px):
         mask = red if info.camp == "red" else blue
         patch = mask[int(p[1]) - 8 : int(p[1]) + 9, int(p[0]) - 8 : int(p[0]) + 9]
         if patch.sum() < 3:
             out.append(f"{info.node_id} not drawn at {p.round(1)} (t = {snapshot.time_s:.3f} s)")
-    return out
+    return out, view
 
 
 def test_scrubbing_the_referee_timeline_seeks_the_replay(replay_page):
     page, base, runtime, live, errors = replay_page
     panel = runtime.referee.panel
-    view = _client_view(runtime)
+    _client_view(runtime)  # the page is up
     # The timeline spans the whole recording, not what the referee has drawn so far.
     assert (panel.time_slider.min, panel.time_slider.max) == (0.0, pytest.approx(RECORD_S))
     assert httpx.get(f"{base}/api/sim", timeout=10).json()["state"] == "ready"
@@ -161,10 +165,10 @@ def test_scrubbing_the_referee_timeline_seeks_the_replay(replay_page):
         node = httpx.get(f"{base}/api/nodes/{live[0].nodes[1].node_id}", timeout=10).json()
         assert node["state"]["lat_deg"] == want.node_state(1)["lat_deg"]
         deadline = time.monotonic() + SETTLE_S
-        missing = _drawn_where_recorded(page, view, want)
+        missing, view = _drawn_where_recorded(page, runtime, want)
         while missing and time.monotonic() < deadline:
             time.sleep(1.0)
-            missing = _drawn_where_recorded(page, view, want)
+            missing, view = _drawn_where_recorded(page, runtime, want)
         assert not missing, missing
         shown[time_s] = want
     moved = np.linalg.norm(
