@@ -125,15 +125,50 @@ def test_out_of_ground_range_the_console_loses_the_link_px4_returns_and_the_link
             ned = runner.latest.ned_m[0]
             return float((ned[0] ** 2 + ned[1] ** 2) ** 0.5)
 
-        _wait(lambda: state() == "lost", 90, "the console to lose the link")
+        modes: list[FlightMode] = []
+
+        def mode() -> FlightMode:
+            m = runner.latest.autopilot_status(0).mode
+            if not modes or modes[-1] is not m:
+                modes.append(m)
+            return m
+
+        # the autopilot's loss (COM_DL_LOSS_T, simulated) can come before the console's (3 s of wall time)
+        _wait(lambda: mode() is not None and state() == "lost", 90, "the console to lose the link")
         assert distance_m() > RANGE_M * 0.9, "the link went only once the node was out of range"
-        _wait(lambda: runner.latest.autopilot_status(0).mode is FlightMode.RTL, 30, "NAV_DLL_ACT 2: Return")
+        _wait(lambda: mode() is FlightMode.RTL, 30, "NAV_DLL_ACT 2: Return")
+        assert modes[-3:] == [FlightMode.MISSION, FlightMode.HOLD, FlightMode.RTL], modes  # COM_FAIL_ACT_T: Hold first
         lost_at = runner.latest.time_s
         _wait(lambda: state() == "connected", 120, "the link to come back")
         assert distance_m() < RANGE_M * 1.1 and runner.latest.time_s > lost_at
         assert console.nodes(["scout"])[0].telemetry.mode == "rtl"  # read over MAVLink again
         rows = {(r["src"], r["dst"]): r for r in service.ground_link_rows()}
         assert rows[("scout", "gcs")]["dropped"].get("range", 0) > 0 or service.totals()["tx_radio_dropped"] > 0
+    finally:
+        console.close()
+        service.close()
+        runner.close()
+
+
+@pytest.mark.slow
+def test_out_of_ground_range_with_the_mission_exception_bit_the_node_flies_its_mission_on():
+    """COM_DLL_EXCEPT bit 0 (Mission): PX4 takes no data-link-loss action in a mission; it flies on out of contact."""
+    scenario = _scenario(3000.0, {"NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 5, "COM_DLL_EXCEPT": 1})
+    runner, service, offset = real_swarm(scenario, speed=4.0)
+    console = ConsoleService(port_offset=offset)
+    try:
+        console.sync_nodes([NodeSpec("scout", 0, "red", "scout")])
+        assert console.wait_connected(timeout_s=10) == []
+        _wait(lambda: console.nodes(["scout"])[0].link.state == "lost", 90, "the console to lose the link")
+        lost_at = runner.latest.time_s
+        item_at_loss = runner.latest.autopilot_status(0).mission_current
+        # past COM_DL_LOSS_T + COM_FAIL_ACT_T and then some: no Hold, no Return, the mission goes on
+        _wait(lambda: runner.latest.time_s > lost_at + 20.0, 60, "20 simulated seconds out of contact")
+        status = runner.latest.autopilot_status(0)
+        assert status.mode is FlightMode.MISSION
+        assert status.mission_current > item_at_loss
+        ned = runner.latest.ned_m[0]
+        assert float((ned[0] ** 2 + ned[1] ** 2) ** 0.5) > RANGE_M * 1.5
     finally:
         console.close()
         service.close()

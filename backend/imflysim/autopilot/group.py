@@ -119,6 +119,8 @@ class Group:
         """COM_DL_LOSS_T per vehicle."""
         self.dl_lost = np.zeros(n, dtype=bool)
         """The data link is lost (no GCS heartbeat for COM_DL_LOSS_T) and not yet regained."""
+        self.dl_check_t = np.full(n, math.inf)
+        """When the vehicle's data-link-loss failsafe looks again (its delay ends, or its mode changed while lost)."""
         self.w_battery = np.zeros(n, dtype=bool)
         self.battery = BatteryBank(
             n,
@@ -378,6 +380,10 @@ class Group:
             for k in np.nonzero(dl_lost)[0].tolist():
                 self.dl_lost[k] = True
                 vehicles[k].on_datalink_lost()
+            due = self.dl_check_t <= self.t
+            if due.any():
+                for k in np.nonzero(due)[0].tolist():
+                    vehicles[k].datalink_check()
         for v in vehicles:
             if v._applied_version != v.params.version:
                 v.apply_params_if_changed()

@@ -130,6 +130,23 @@ PARAMS: tuple[ParamDef, ...] = (
         "Data-link loss action: 0 disabled, 1 Hold, 2 Return, 3 Land, 5 terminate (disarm), 6 disarm",
     ),
     _i(
+        "COM_DLL_EXCEPT",
+        0,
+        0,
+        31,
+        "Data-link loss exceptions (bitmask): modes in which a data-link loss takes no action; "
+        "1 Mission, 2 auto modes (Hold, Takeoff, Land, Return, Descend), 4 Offboard, 8 external modes, "
+        "16 Altitude Cruise",
+    ),
+    _f(
+        "COM_FAIL_ACT_T",
+        5.0,
+        0.0,
+        25.0,
+        "s",
+        "Failsafe delay: hold this long before a data-link-loss Hold, Return or Land (0: none; simulated time)",
+    ),
+    _i(
         "COM_LOW_BAT_ACT",
         0,
         0,

@@ -42,7 +42,12 @@ from imflysim.autopilot.failsafe import (
     POSITION_LOSS_TEXT,
     BatteryFailsafe,
     BatteryLevel,
+    DatalinkFailsafe,
+    DatalinkPhase,
+    DllAction,
     battery_action,
+    dll_action,
+    dll_ignored,
     offboard_lost,
 )
 from imflysim.autopilot.interface import (
@@ -121,6 +126,8 @@ class Autopilot:
         self.of_count = 0
         self.of_last_t = -math.inf
         self.battery = BatteryFailsafe()
+        self.dll = DatalinkFailsafe()
+        """The data-link-loss failsafe (NAV_DLL_ACT after COM_FAIL_ACT_T, COM_DLL_EXCEPT's modes excepted)."""
         self._takeoff_alt: float | None = None
         self._takeoff_then_mission = False
         """The take-off in progress is a mission's (Mission mode goes on with the mission after it)."""
@@ -157,6 +164,8 @@ class Autopilot:
             self.missions.on(MissionEvent.SUSPENDED)
         self.mode = mode
         self.group.set_mode(self.k, mode)
+        if self.dll.phase is DatalinkPhase.IDLE and self.group.dl_lost[self.k]:
+            self.group.dl_check_t[self.k] = self.t  # the link is lost: the new mode may not be excepted
         if mode is not FlightMode.MANUAL and self.group.passive[self.k]:
             self.group.set_passive(self.k, False)  # an automatic mode engages the controllers
 
@@ -259,6 +268,8 @@ class Autopilot:
         g.battery.v_empty[k] = p["BAT1_V_EMPTY"]
         g.battery.r_int[k] = p["BAT1_R_INTERNAL"]
         self.group.dl_loss[self.k] = p["COM_DL_LOSS_T"]
+        if self.dll.phase is not DatalinkPhase.DELAY:
+            self.dll.configure(p["COM_FAIL_ACT_T"])
         self._sync_arming_params()
 
     def _sync_arming_params(self) -> None:
@@ -483,6 +494,8 @@ class Autopilot:
         return ACCEPTED
 
     def _do_disarm(self, text: str) -> None:
+        self.dll.reset(self.t)
+        self.group.dl_check_t[self.k] = math.inf
         if self.mode is POSITION_LOSS_MODE:  # disarmed, PX4 reports the user-intended mode again
             self._set_mode(self.intended_mode)
         self.armed = False
@@ -495,7 +508,11 @@ class Autopilot:
 
     # -- modes
     def set_mode(self, mode: FlightMode) -> CommandResult:
-        return self._set_mode_checked(FlightMode(mode))
+        result = self._set_mode_checked(FlightMode(mode))
+        if result.ok and self.dll.phase is DatalinkPhase.DELAY:
+            self.dll.end_delay(self.t)  # the user switched modes during the failsafe's hold: a takeover
+            self.group.dl_check_t[self.k] = math.inf
+        return result
 
     def _set_mode_checked(self, mode: FlightMode) -> CommandResult:
         if self.crashed:
@@ -674,26 +691,69 @@ class Autopilot:
         if g.dl_lost[k]:
             g.dl_lost[k] = False
             self._say("Data link regained", 6)
+            if self.dll.phase is DatalinkPhase.DONE:
+                self.dll.reset(self.t)  # a delay still running goes on to its action (PX4 keeps it)
+            if self.dll.phase is DatalinkPhase.IDLE:
+                g.dl_check_t[k] = math.inf
 
     def on_datalink_lost(self) -> None:
-        """No ground-station HEARTBEAT for COM_DL_LOSS_T: say so, and in the air take NAV_DLL_ACT
-        (1 Hold, 2 Return, 3 Land, 5 terminate and 6 disarm: the motors stop; 0 and 4 only warn)."""
+        """No ground-station HEARTBEAT for COM_DL_LOSS_T: say so, and see whether the failsafe acts."""
         self._say("Connection to ground station lost", 4)
+        self.datalink_check()
+
+    def datalink_check(self) -> None:
+        """The data-link-loss failsafe (failsafe.py): with the link lost, in the air, armed and in a mode
+        COM_DLL_EXCEPT does not except, NAV_DLL_ACT after holding COM_FAIL_ACT_T (terminate and disarm
+        at once); a delay that has run out takes its action. The group calls it at ``dl_check_t``."""
+        g, k, dll = self.group, self.k, self.dll
+        g.dl_check_t[k] = math.inf
+        if dll.phase is DatalinkPhase.DELAY:
+            if self.t >= dll.action_at_s:
+                action = dll.action
+                dll.end_delay(self.t)
+                self._take_dll_action(action)
+                if not g.dl_lost[k]:
+                    dll.reset(self.t)  # regained during the delay: the action was the last of it
+            else:
+                g.dl_check_t[k] = dll.action_at_s
+            return
+        if dll.phase is not DatalinkPhase.IDLE or not g.dl_lost[k]:
+            return
         if not self.armed or self.landed or self.crashed:
             return
-        action = int(self.params["NAV_DLL_ACT"])
-        if action == 1 and self.mode is not FlightMode.HOLD:
+        action = dll_action(self.params["NAV_DLL_ACT"])
+        if action is DllAction.DISABLED or dll_ignored(self.mode, self.params["COM_DLL_EXCEPT"]):
+            return
+        delay_s = dll.start(self.t, action, self.params["COM_FAIL_ACT_T"])
+        if delay_s <= 0.0:
+            self._take_dll_action(action)
+            return
+        # PX4's framework: Hold for the delay ("Failsafe activated: entering Hold for N seconds"), then the action
+        self._say(f"Failsafe activated: entering Hold for {int(delay_s + 0.5)} seconds", 2)
+        if self.mode is not FlightMode.HOLD:
+            g.clear_watches(k)
+            self._set_mode(FlightMode.HOLD)
+            self._enter_hold()
+        g.dl_check_t[k] = dll.action_at_s
+
+    def _take_dll_action(self, action: DllAction) -> None:
+        """NAV_DLL_ACT: 1 Hold, 2 Return, 3 Land, 5 terminate and 6 disarm (the motors stop)."""
+        if not self.armed or self.crashed:
+            return
+        if action is DllAction.HOLD and self.mode is not FlightMode.HOLD:
             self.group.clear_watches(self.k)
             self._set_mode(FlightMode.HOLD)
             self._enter_hold()
-        elif action == 2 and self.mode not in (FlightMode.RTL, FlightMode.LAND):
+        elif action is DllAction.RETURN and self.mode not in (FlightMode.RTL, FlightMode.LAND):
             self._set_mode(FlightMode.RTL)
             self._enter_rtl()
-        elif action == 3 and self.mode is not FlightMode.LAND:
+        elif action is DllAction.LAND and self.mode is not FlightMode.LAND:
             self._set_mode(FlightMode.LAND)
             self._enter_land()
-        elif action in (5, 6):
-            self._do_disarm("data link lost: " + ("flight termination" if action == 5 else "disarmed"))
+        elif action in (DllAction.TERMINATE, DllAction.DISARM):
+            self._do_disarm(
+                "data link lost: " + ("flight termination" if action is DllAction.TERMINATE else "disarmed")
+            )
 
     # -- simulation-only extras (not part of the MAVLink surface)
     def set_battery(self, remaining_pct: float | None) -> CommandResult:
