@@ -12,7 +12,9 @@ What it does is given per direction (:data:`TO_NODE`, :data:`TO_CONSOLE`):
   in that direction, that datagram and everything after it in that direction wait until
   ``seconds`` after it arrived, then go on in their order (a lag spike);
 - ``delay(direction, seconds)``: every datagram waits ``seconds`` (a slow link);
-- ``duplicate(direction)``: every datagram is sent twice.
+- ``duplicate(direction)``: every datagram is sent twice;
+- ``drop(direction, count, when)``: the next ``count`` datagrams for which ``when(messages)`` is
+  true are lost (a lossy link, on cue).
 
 It counts the MAVLink messages it forwarded per type and direction (:attr:`counts`), and stops
 forwarding beyond :attr:`limit`.
@@ -47,6 +49,10 @@ class FaultyLink:
         self._held_until = {TO_NODE: 0.0, TO_CONSOLE: 0.0}
         self._delay = {TO_NODE: 0.0, TO_CONSOLE: 0.0}
         self._copies = {TO_NODE: 1, TO_CONSOLE: 1}
+        self._drops: dict[str, list[list]] = {TO_NODE: [], TO_CONSOLE: []}
+        """Per direction, ``[datagrams left to drop, when]``."""
+        self.dropped = {TO_NODE: 0, TO_CONSOLE: 0}
+        """Datagrams dropped per direction."""
         self._queue: list = []  # (release time, order, direction, data)
         self._order = itertools.count()
         self._last_release = {TO_NODE: 0.0, TO_CONSOLE: 0.0}
@@ -72,6 +78,10 @@ class FaultyLink:
         with self._lock:
             self._copies[direction] = copies
 
+    def drop(self, direction: str, count: int, when) -> None:
+        with self._lock:
+            self._drops[direction].append([count, when])
+
     def total(self) -> int:
         """MAVLink messages forwarded, both directions."""
         return sum(sum(c.values()) for c in self.counts.values())
@@ -82,6 +92,11 @@ class FaultyLink:
         if self.limit is not None and self.total() >= self.limit:
             return
         with self._lock:
+            for rule in self._drops[direction]:
+                if rule[0] > 0 and rule[1](msgs):
+                    rule[0] -= 1
+                    self.dropped[direction] += 1
+                    return
             for k, (seconds, when) in enumerate(self._holds[direction]):
                 if when(msgs):
                     del self._holds[direction][k]

@@ -7,11 +7,17 @@ one go, packed into as few datagrams as fit) and retried for what went unanswere
    by name): the type decides the wire encoding (PX4: int32 bytewise), and the value
    is the ``previous`` one in the result;
 2. **set** (PARAM_SET, with the node's MAV_PARAM_TYPE) and check the PARAM_VALUE echo —
-   a node that refuses a value echoes the value it kept. A parameter whose file gave
+   a node that refuses a value echoes the value it kept. As QGroundControl does
+   (``ParameterManager``: the write is resent until its PARAM_VALUE comes, a bounded number
+   of times), a PARAM_SET without an echo is sent again. A parameter whose file gave
    another type than the node's is not sent but refused as a type mismatch (as
    QGroundControl skips it when it loads a file);
 3. **read back** every value by name and compare it with the request. A parameter
-   whose echo never came is read back before it is called failed.
+   whose echo never came is read back before it is called failed: if the node has the
+   requested value the echo was lost and the set is ``ok``; if it still has another value
+   the PARAM_SET was lost on the way (a refusal is echoed), so it is set again, up to
+   :data:`SET_ROUNDS` rounds of tries, and only then reported ``no_answer`` — never
+   ``refused``, which is what the node says.
 
 "Silence" is the timeout: an attempt ends after ``timeout_s`` without a relevant
 message, so a busy node that keeps answering is never cut off.
@@ -32,6 +38,9 @@ from imflysim.mavlink import px4
 from imflysim.schema.console import NodeParamResult, NodeParamValues, ParamOutcome, ParamValue
 
 _F32 = struct.Struct("<f")
+SET_ROUNDS = 2
+"""Rounds of PARAM_SET tries (each ``1 + retries`` sends until the echo) for a parameter whose read-back
+shows the set never arrived: the read-back proves the link carries, so the set is worth another round."""
 
 
 def type_name(mav_type: int) -> str:
@@ -202,20 +211,40 @@ async def push(
                 if msg.get_type() == "PARAM_VALUE":
                     echoed[name] = decode(msg)[1]
 
-            pending = {n: set_request(n, v, t) for n, (v, t) in to_set.items()}
-            await exchange(link, queue, pending, key_of, on_echo, timeout_s, retries)
-            verify = list(to_set) if read_back else [n for n in to_set if n not in echoed]
-            final = dict(echoed)
-            if verify:
-                got = await read_by_name(link, queue, verify, timeout_s, retries)
-                heard = heard or bool(got)
-                final.update({n: v for n, (v, _) in got.items()})
+            final: dict[str, float] = {}
+            unset: set[str] = set()
+            """Parameters without an echo whose read-back shows another value: their PARAM_SET was lost."""
+            to_send = dict(to_set)
+            for round_ in range(1, SET_ROUNDS + 1):
+                pending = {n: set_request(n, v, t) for n, (v, t) in to_send.items()}
+                await exchange(link, queue, pending, key_of, on_echo, timeout_s, retries)
+                verify = list(to_send) if read_back else [n for n in to_send if n not in echoed]
+                final.update({n: echoed[n] for n in to_send if n in echoed})
+                if verify:
+                    got = await read_by_name(link, queue, verify, timeout_s, retries)
+                    heard = heard or bool(got)
+                    final.update({n: v for n, (v, _) in got.items()})
+                unset = {
+                    n
+                    for n in to_send
+                    if n not in echoed and n in final and not same_value(to_send[n][0], final[n], to_send[n][1])
+                }
+                if not unset or round_ == SET_ROUNDS:
+                    break
+                to_send = {n: to_set[n] for n in unset}
+            tries = SET_ROUNDS * (retries + 1)
             for name, (value, mtype) in to_set.items():
                 out = outcomes[name]
                 if name not in final:
                     out.update(status="no_answer", message="no echo and no answer to the read-back")
                     continue
                 out["value"] = final[name]
+                if name in unset:
+                    out.update(
+                        status="no_answer",
+                        message=f"no echo to {tries} PARAM_SETs; the node still has {final[name]:g}",
+                    )
+                    continue
                 if same_value(value, final[name], mtype):
                     out.update(status="ok", message="")
                 else:
