@@ -34,12 +34,12 @@ from imflysim.datalink.ground import Direction, GroundLink
 from imflysim.datalink.messages import DROP_CAUSES, MessageBatch, MessageKind
 from imflysim.datalink.network import DataLink, DatalinkNode
 from imflysim.datalink.positions import NodePositions
-from imflysim.datalink.terrain import FlatTerrain
+from imflysim.datalink.terrain import Ground
 from imflysim.frames import ned_to_geodetic
 from imflysim.schema.datalink import DatalinkSpec
 
 ORIGIN = (32.568, 116.785, 25.0)
-GROUND = FlatTerrain(ORIGIN[2])
+GROUND = Ground(None, ORIGIN[2])
 SNAPSHOT_HZ = 30.0
 SPEED_MPS = 15.0
 

@@ -9,11 +9,10 @@ import pickle
 import numpy as np
 import pytest
 
-from datalink_helpers import groundlink, nodes, positions, spec
+from datalink_helpers import groundlink, hill, nodes, positions, spec
 from imflysim.datalink.ground import Direction, LinkState
 from imflysim.datalink.propagation import SPEED_OF_LIGHT_MPS
 from imflysim.datalink.sik import SIK_COMPONENT_ID, SIK_SYSTEM_ID, RadioSide, rssi_register, txbuf_percent
-from imflysim.datalink.terrain import CallableHeightmap
 from imflysim.schema.datalink import DropCause, sik_tdm_timing
 
 STATION = {"name": "gcs", "position": {"north_m": 0.0, "east_m": 0.0}, "antenna_height_m": 2.0}
@@ -151,14 +150,7 @@ def test_jamming_cuts_the_ground_link_until_switched_off():
 
 
 def test_terrain_between_station_and_node():
-    lat0 = 32.568 + 1000.0 / 111_000.0
-
-    def hill(lat, lon):
-        return 25.0 + 400.0 * np.exp(
-            -(((lat - lat0) * 111_000.0) ** 2 + ((lon - 116.785) * 93_600.0) ** 2) / (2 * 200.0**2)
-        )
-
-    heightmap = CallableHeightmap(hill)
+    heightmap = hill(1000.0, 0.0, 400.0, 200.0)
     link = groundlink(
         spec(ground_stations=[STATION], line_of_sight={"mode": "block"}), nodes(("uav", "red")), heightmap=heightmap
     )

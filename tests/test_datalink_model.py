@@ -303,20 +303,21 @@ def test_the_link_shadowing_memo_gives_the_pure_functions_values():
         t += 0.2
 
 
-def test_a_grid_heightmap_interpolates_and_its_ridge_blocks_a_path():
-    from imflysim.datalink.terrain import GridHeightmap, LineOfSight
+def test_the_simulations_heightmap_under_the_radios_its_ridge_blocks_a_path():
+    """The data link's line of sight reads the physics Heightmap (the one under the nodes' ground contact)."""
+    from imflysim.datalink.terrain import Ground, LineOfSight
+    from imflysim.physics.terrain import Heightmap
     from imflysim.schema.datalink import LineOfSightSpec
 
-    heights = np.full((3, 4), 20.0)
-    heights[1, :] = 320.0  # an east–west ridge along the middle row
-    grid = GridHeightmap(32.0, 116.0, 0.01, 0.01, heights)
-    assert grid.height_amsl_m(np.array([32.005]), np.array([116.0]))[0] == pytest.approx(170.0)  # half-way up
-    assert grid.height_amsl_m(np.array([31.0, 33.0]), np.array([115.0, 117.0])).tolist() == [20.0, 20.0]  # clamped
-    los = LineOfSight(LineOfSightSpec(mode="block"), grid, 20.0)
-    lat_a, lat_b, lon = np.array([32.0]), np.array([32.02]), np.array([116.015])
-    low = los.obstruction(lat_a, lon, np.array([120.0]), lat_b, lon, np.array([120.0]), np.array([2224.0]), 915e6)
-    high = los.obstruction(lat_a, lon, np.array([600.0]), lat_b, lon, np.array([600.0]), np.array([2224.0]), 915e6)
+    heights = np.zeros((3, 4))
+    heights[1, :] = 300.0  # an east–west ridge along the middle row (1 km north)
+    terrain = Heightmap(heights, 0.0, -1500.0, 1000.0, 20.0)
+    ground = Ground(terrain, 20.0)
+    assert ground.elevation_m(np.array([500.0]), np.array([0.0]))[0] == pytest.approx(170.0)  # half-way up
+    assert ground.elevation_m(np.array([-5e3, 5e3]), np.array([0.0, 0.0])).tolist() == [20.0, 20.0]  # edges held
+    assert Ground(None, 20.0).elevation_m(np.array([500.0]), np.array([0.0])).tolist() == [20.0]
+    los = LineOfSight(LineOfSightSpec(mode="block"), terrain, 20.0)
+    n_a, n_b, e = np.array([0.0]), np.array([2000.0]), np.array([0.0])
+    low = los.obstruction(n_a, e, np.array([120.0]), n_b, e, np.array([120.0]), np.array([2000.0]), 915e6)
+    high = los.obstruction(n_a, e, np.array([600.0]), n_b, e, np.array([600.0]), np.array([2000.0]), 915e6)
     assert low.blocked[0] and not high.blocked[0]
-    for bad in (np.zeros(3), np.array([[1.0, np.nan], [0.0, 0.0]])):
-        with pytest.raises(ValueError):
-            GridHeightmap(32.0, 116.0, 0.01, 0.01, bad)

@@ -9,10 +9,10 @@ import pickle
 import numpy as np
 import pytest
 
-from datalink_helpers import broadcast, datalink, nodes, positions, spec, unicast
+from datalink_helpers import broadcast, datalink, hill, nodes, positions, spec, unicast
 from imflysim.datalink.messages import MessageKind, OutgoingMessage
 from imflysim.datalink.propagation import SPEED_OF_LIGHT_MPS, free_space_loss_db
-from imflysim.datalink.terrain import CallableHeightmap
+from imflysim.physics.terrain import Heightmap
 from imflysim.schema.datalink import DropCause
 
 WIFI = {"preset": "wifi_mesh_2g4"}
@@ -233,14 +233,8 @@ def test_a_jammer_hits_only_its_band():
         assert (len(deliveries), {d.cause for d in drops}) == ((0, {DropCause.JAMMING}) if jammed else (5, set()))
 
 
-def _hill(height_m: float) -> CallableHeightmap:
-    lat0, lon0 = 32.568 + 600.0 / 111_000.0, 116.785
-
-    def ground(lat, lon):
-        r2 = ((lat - lat0) * 111_000.0) ** 2 + ((lon - lon0) * 93_600.0) ** 2
-        return 25.0 + height_m * np.exp(-r2 / (2 * 150.0**2))
-
-    return CallableHeightmap(ground)
+def _hill(height_m: float) -> Heightmap:
+    return hill(600.0, 0.0, height_m, 150.0)
 
 
 @pytest.mark.parametrize("mode", ["block", "diffraction"])

@@ -139,6 +139,27 @@ def test_the_mongon_aster_dem_is_read_in_utm_17s_and_a_quadrotor_stands_on_it():
     assert snap.states[0, 3] < 0.5 and NodeClient(sim, 0).landed
 
 
+def test_the_data_link_reads_the_same_geotiff_terrain_as_the_physics():
+    """One heightmap: the radios' line of sight, the stations' and the nodes' heights come from the simulation's."""
+    group = {"name": "q", "model": "imfly_quad", "camp": "red", "altitude_m": 0, "layout": {"center": {"north_m": 300}}}
+    datalink = {
+        "line_of_sight": {"mode": "block"},
+        "ground_stations": [{"name": "gcs", "position": {"north_m": 0, "east_m": 0}, "antenna_height_m": 5.0}],
+    }
+    data = _terrain_scenario(MONGON, MONGON_CENTRE, resolution_m=10.0) | {"groups": [group], "datalink": datalink}
+    sim = Simulation(validate_scenario(data))
+    link = sim.datalink
+    assert link is not None and link.ground.heightmap is sim.terrain
+    assert link.router.line_of_sight.heightmap is sim.terrain
+    assert link.ground_link.line_of_sight.heightmap is sim.terrain
+    station = link.ground_link.stations[0].site
+    assert station.alt_amsl_m == pytest.approx(float(sim.terrain.elevation_m(0.0, 0.0)) + 5.0)
+    for _ in range(30):
+        snap = sim.step()
+    positions = link.positions(snap)
+    assert positions.height_agl_m[0] == pytest.approx(float(snap.states[0, 3]), abs=0.05)  # the physics' AGL
+
+
 def _problem(data: dict) -> str:
     with pytest.raises(ScenarioError) as refused:
         validate_scenario(data)

@@ -48,7 +48,8 @@ from imflysim.datalink.randomness import MASK64, combine, correlated_normal_arra
 from imflysim.datalink.sik import RadioSide, RadioStatus, SikRadios, rssi_register_array, txbuf_percent
 from imflysim.datalink.sites import SitePosition, site_position
 from imflysim.datalink.statistics import LinkCounters
-from imflysim.datalink.terrain import Heightmap, LineOfSight
+from imflysim.datalink.terrain import LineOfSight
+from imflysim.physics.terrain import Heightmap
 from imflysim.schema.datalink import DatalinkSpec, DropCause, LineOfSightMode
 
 _SNR, _LOS, _JAM = CAUSE_CODE[DropCause.SNR], CAUSE_CODE[DropCause.LINE_OF_SIGHT], CAUSE_CODE[DropCause.JAMMING]
@@ -341,11 +342,11 @@ class GroundLink:
                 p.height_agl_m[members],
             )
             ob = self.line_of_sight.obstruction(
-                np.full(d.shape, s.lat_deg),
-                np.full(d.shape, s.lon_deg),
+                np.full(d.shape, s.north_m),
+                np.full(d.shape, s.east_m),
                 np.full(d.shape, s.alt_amsl_m),
-                p.lat_deg[members],
-                p.lon_deg[members],
+                p.north_m[members],
+                p.east_m[members],
                 p.alt_amsl_m[members],
                 d,
                 radio.frequency_hz,

@@ -142,11 +142,11 @@ class JammingField:
                 height_agl_m,
             )
             obstruction = self.line_of_sight.obstruction(
-                np.full(distance.shape, site.lat_deg),
-                np.full(distance.shape, site.lon_deg),
+                np.full(distance.shape, site.north_m),
+                np.full(distance.shape, site.east_m),
                 np.full(distance.shape, site.alt_amsl_m),
-                lat_deg,
-                lon_deg,
+                north_m,
+                east_m,
                 alt_amsl_m,
                 distance,
                 radio.frequency_hz,

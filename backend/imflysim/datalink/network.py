@@ -58,7 +58,8 @@ from imflysim.datalink.randomness import combine, combine_array, key_of, normal_
 from imflysim.datalink.shadowing import LinkShadowing
 from imflysim.datalink.spatial import SpatialGrid
 from imflysim.datalink.statistics import LinkTable
-from imflysim.datalink.terrain import Heightmap, LineOfSight
+from imflysim.datalink.terrain import LineOfSight
+from imflysim.physics.terrain import Heightmap
 from imflysim.schema.datalink import AntennaPattern, DatalinkSpec, DropCause, LineOfSightMode
 
 _SNR, _LOS, _JAM, _COLLISION = (
@@ -239,7 +240,8 @@ class DataLink:
 
     @staticmethod
     def from_scenario(scenario, heightmap: Heightmap | None = None) -> DataLink:
-        """The data link of a validated :class:`~imflysim.schema.scenario.Scenario`."""
+        """The data link of a validated :class:`~imflysim.schema.scenario.Scenario` over the scenario's
+        terrain (``heightmap``: the simulation's; ``None``: flat at its terrain elevation)."""
         spec = scenario.datalink if scenario.datalink is not None else DatalinkSpec(enabled=False)
         nodes = [DatalinkNode(i, g.camp, g.name) for g in scenario.groups for i in g.node_ids()]
         o = scenario.origin
@@ -527,13 +529,13 @@ class DataLink:
         blocked = np.zeros(tx.size, dtype=bool)
         if self.line_of_sight.enabled:
             # over flat ground the profile needs heights only
-            lat_a, lon_a, lat_b, lon_b = (
-                (p.lat_deg[tx], p.lon_deg[tx], p.lat_deg[rx], p.lon_deg[rx])
+            north_a, east_a, north_b, east_b = (
+                (p.north_m[tx], p.east_m[tx], p.north_m[rx], p.east_m[rx])
                 if self.line_of_sight.heightmap is not None
                 else (None,) * 4
             )
             ob = self.line_of_sight.obstruction(
-                lat_a, lon_a, p.alt_amsl_m[tx], lat_b, lon_b, p.alt_amsl_m[rx], distance, frequency
+                north_a, east_a, p.alt_amsl_m[tx], north_b, east_b, p.alt_amsl_m[rx], distance, frequency
             )
             los_loss, blocked = ob.loss_db, ob.blocked
         sigma = self.propagation.shadowing_sigma_db

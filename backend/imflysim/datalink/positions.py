@@ -2,7 +2,7 @@
 antenna height above the ground.
 
 :class:`NodePositions` is built from either frame (``frames`` conversions about the
-scenario origin) and the terrain (a heightmap or flat ground): NED for distances and
+scenario origin) and the ground (``terrain.Ground``: the scenario's heightmap or flat ground): NED for distances and
 directions (pymap3d's NED is an affine map of ECEF, so these are true straight-line
 distances), geodetic for the terrain profile, height above ground for the two-ray model.
 A node with a NaN position (crashed, not placed) neither sends nor hears.
@@ -38,12 +38,12 @@ class NodePositions:
 
     @staticmethod
     def from_geodetic(lat_deg, lon_deg, alt_amsl_m, origin: tuple[float, float, float], ground) -> NodePositions:
-        """Positions from WGS-84 ``lat/lon/alt`` (``ground``: anything with ``height_amsl_m(lat, lon)``)."""
+        """Positions from WGS-84 ``lat/lon/alt`` (``ground``: a ``terrain.Ground``, heights at local north/east)."""
         lat, lon, alt = (np.asarray(v, dtype=float) for v in (lat_deg, lon_deg, alt_amsl_m))
         if not lat.shape == lon.shape == alt.shape:
             raise ValueError(f"lat/lon/alt shapes differ: {lat.shape}, {lon.shape}, {alt.shape}")
         north, east, down = geodetic_to_ned(lat, lon, alt, *origin)
-        agl = alt - np.asarray(ground.height_amsl_m(np.nan_to_num(lat), np.nan_to_num(lon)))
+        agl = alt - np.asarray(ground.elevation_m(np.nan_to_num(north), np.nan_to_num(east)))
         return NodePositions(*(_column(v) for v in (north, east, down, lat, lon, alt, agl)))
 
     @staticmethod
@@ -53,7 +53,7 @@ class NodePositions:
         columns = [np.asarray(v, dtype=float) for v in (north_m, east_m, down_m, lat_deg, lon_deg, alt_amsl_m)]
         if len({c.shape for c in columns}) != 1:
             raise ValueError(f"position columns differ in shape: {[c.shape for c in columns]}")
-        agl = columns[5] - np.asarray(ground.height_amsl_m(np.nan_to_num(columns[3]), np.nan_to_num(columns[4])))
+        agl = columns[5] - np.asarray(ground.elevation_m(np.nan_to_num(columns[0]), np.nan_to_num(columns[1])))
         return NodePositions(*(_column(v) for v in (*columns, agl)))
 
     @staticmethod
@@ -64,5 +64,5 @@ class NodePositions:
             raise ValueError(f"north/east/down shapes differ: {north.shape}, {east.shape}, {down.shape}")
         lat, lon, alt = ned_to_geodetic(north, east, down, *origin)
         lat, lon, alt = (np.asarray(v, dtype=float) for v in (lat, lon, alt))
-        agl = alt - np.asarray(ground.height_amsl_m(np.nan_to_num(lat), np.nan_to_num(lon)))
+        agl = alt - np.asarray(ground.elevation_m(np.nan_to_num(north), np.nan_to_num(east)))
         return NodePositions(*(_column(v) for v in (north, east, down, lat, lon, alt, agl)))

@@ -9,11 +9,15 @@ the terrain under it; :func:`site_position` places the antenna in both frames
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from imflysim.frames import geodetic_to_ned, ned_to_geodetic
 from imflysim.schema.sensors import ZonePoint
+
+if TYPE_CHECKING:
+    from imflysim.datalink.terrain import Ground
 
 
 @dataclass(frozen=True)
@@ -27,15 +31,19 @@ class SitePosition:
     down_m: float
 
 
-def site_position(point: ZonePoint, height_m: float, origin: tuple[float, float, float], ground) -> SitePosition:
-    """The antenna of a site ``height_m`` above the ground at ``point`` (``ground``: a heightmap)."""
+def site_position(
+    point: ZonePoint, height_m: float, origin: tuple[float, float, float], ground: Ground
+) -> SitePosition:
+    """The antenna of a site ``height_m`` above the ground at ``point``."""
     if point.lat_deg is not None and point.lon_deg is not None:
         lat, lon = point.lat_deg, point.lon_deg
+        north0, east0, _ = geodetic_to_ned(lat, lon, 0.0, *origin)
     else:
         assert point.north_m is not None and point.east_m is not None, "a zone point is one pair (schema)"
+        north0, east0 = point.north_m, point.east_m
         lat, lon, _ = ned_to_geodetic(point.north_m, point.east_m, 0.0, *origin)
     lat, lon = float(lat), float(lon)
-    ground_m = float(np.asarray(ground.height_amsl_m(np.array([lat]), np.array([lon])))[0])
+    ground_m = float(np.asarray(ground.elevation_m(np.array([float(north0)]), np.array([float(east0)])))[0])
     alt = ground_m + height_m
     north, east, down = geodetic_to_ned(lat, lon, alt, *origin)
     return SitePosition(lat, lon, alt, float(height_m), float(north), float(east), float(down))

@@ -1,14 +1,14 @@
 """Line of sight over terrain: does the ground (or the Earth's bulge) get between two radios?
 
-The heightmap is an injected dependency: anything with ``height_amsl_m(lat_deg, lon_deg)``
-vectorised over numpy arrays (:class:`Heightmap`; a plain function can be wrapped in
-:class:`CallableHeightmap`; :class:`GridHeightmap` interpolates a regular grid). Without
-one the ground is flat at the scenario's terrain elevation.
+The terrain is the simulation's own: :class:`~imflysim.physics.terrain.Heightmap` (the one
+under every node's ground contact, read from a ``.npy``, a PNG or a GeoTIFF DEM, in the
+scenario's local frame), or flat ground at the scenario's terrain elevation without one.
+:class:`Ground` is that choice, with heights at local north/east.
 
 A path is profiled as ITU-R P.452 does: the ray's height above the ground at a fraction
 ``s`` of the way is ``lerp(h_a, h_b, s) − s(1−s)d²/(2kR)`` on an Earth of radius ``kR``
 (k = 4/3 for standard refraction), sampled every ``sample_spacing_m`` over a heightmap
-(lat/lon interpolated linearly between the ends) or, over flat ground, at the bulge's
+(north/east interpolated linearly between the ends) or, over flat ground, at the bulge's
 highest point in closed form. The worst obstacle gives the Fresnel–Kirchhoff ν and the
 knife-edge loss J(ν) (``diffraction`` mode), or blocks the path if it reaches the ray
 (``block`` mode). Beyond the radio horizon the bulge itself is the obstacle.
@@ -16,74 +16,29 @@ knife-edge loss J(ν) (``diffraction`` mode), or blocks the path if it reaches t
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
 from imflysim.datalink.propagation import SPEED_OF_LIGHT_MPS, fresnel_nu, knife_edge_loss_db
+from imflysim.physics.terrain import Heightmap
 from imflysim.schema.datalink import LineOfSightMode, LineOfSightSpec
 
 EARTH_RADIUS_M = 6_371_000.0
 
 
-class Heightmap(Protocol):
-    def height_amsl_m(self, lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
-        """Ground height above mean sea level at each point."""
-        ...
+@dataclass(frozen=True, eq=False)
+class Ground:
+    """The ground under the radios: the scenario's heightmap, or flat at ``flat_elevation_m`` (AMSL) without one."""
 
+    heightmap: Heightmap | None
+    flat_elevation_m: float
 
-@dataclass(frozen=True)
-class FlatTerrain:
-    elevation_m: float
-
-    def height_amsl_m(self, lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
-        return np.full(np.shape(lat_deg), self.elevation_m)
-
-
-@dataclass(frozen=True)
-class CallableHeightmap:
-    """A heightmap from a function ``f(lat_deg, lon_deg) -> heights`` (vectorised)."""
-
-    function: Callable[[np.ndarray, np.ndarray], np.ndarray]
-
-    def height_amsl_m(self, lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
-        return np.asarray(self.function(np.asarray(lat_deg), np.asarray(lon_deg)), dtype=float)
-
-
-class GridHeightmap:
-    """Heights on a regular latitude/longitude grid, bilinear in between, clamped at the edges.
-
-    ``heights_m[i, j]`` is at ``(south_lat_deg + i·step_lat_deg, west_lon_deg + j·step_lon_deg)``.
-    """
-
-    def __init__(
-        self, south_lat_deg: float, west_lon_deg: float, step_lat_deg: float, step_lon_deg: float, heights_m: np.ndarray
-    ):
-        heights = np.array(heights_m, dtype=float)
-        if heights.ndim != 2 or min(heights.shape) < 2:
-            raise ValueError(f"a grid heightmap needs a 2-D array of at least 2 × 2 heights, not {heights.shape}")
-        if not np.isfinite(heights).all():
-            raise ValueError("grid heights must be finite")
-        if not (step_lat_deg > 0 and step_lon_deg > 0):
-            raise ValueError("grid steps must be positive")
-        self.south_lat_deg, self.west_lon_deg = float(south_lat_deg), float(west_lon_deg)
-        self.step_lat_deg, self.step_lon_deg = float(step_lat_deg), float(step_lon_deg)
-        self.heights_m = heights
-        self.heights_m.flags.writeable = False
-
-    def height_amsl_m(self, lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
-        rows, cols = self.heights_m.shape
-        y = np.clip((np.asarray(lat_deg) - self.south_lat_deg) / self.step_lat_deg, 0.0, rows - 1.0)
-        x = np.clip((np.asarray(lon_deg) - self.west_lon_deg) / self.step_lon_deg, 0.0, cols - 1.0)
-        i = np.minimum(y.astype(np.int64), rows - 2)
-        j = np.minimum(x.astype(np.int64), cols - 2)
-        fy, fx = y - i, x - j
-        flat = self.heights_m.ravel()
-        h00, h01 = flat[i * cols + j], flat[i * cols + j + 1]
-        h10, h11 = flat[(i + 1) * cols + j], flat[(i + 1) * cols + j + 1]
-        return (1 - fy) * ((1 - fx) * h00 + fx * h01) + fy * ((1 - fx) * h10 + fx * h11)
+    def elevation_m(self, north_m, east_m) -> np.ndarray:
+        """Ground altitude AMSL at local points (vectorised)."""
+        if self.heightmap is None:
+            return np.full(np.shape(north_m), float(self.flat_elevation_m))
+        return self.heightmap.elevation_m(north_m, east_m)
 
 
 @dataclass(frozen=True)
@@ -101,7 +56,7 @@ class LineOfSight:
     def __init__(self, spec: LineOfSightSpec, heightmap: Heightmap | None, flat_elevation_m: float):
         self.spec = spec
         self.heightmap = heightmap
-        self.ground: Heightmap = heightmap if heightmap is not None else FlatTerrain(flat_elevation_m)
+        self.ground = Ground(heightmap, float(flat_elevation_m))
         self.flat_elevation_m = float(flat_elevation_m)
         self.effective_radius_m = spec.k_factor * EARTH_RADIUS_M
 
@@ -111,17 +66,17 @@ class LineOfSight:
 
     def obstruction(
         self,
-        lat_a: np.ndarray | None,
-        lon_a: np.ndarray | None,
+        north_a: np.ndarray | None,
+        east_a: np.ndarray | None,
         alt_a: np.ndarray,
-        lat_b: np.ndarray | None,
-        lon_b: np.ndarray | None,
+        north_b: np.ndarray | None,
+        east_b: np.ndarray | None,
         alt_b: np.ndarray,
         distance_m: np.ndarray,
         frequency_hz,
     ) -> PathObstruction:
-        """The obstruction of paths between points ``a`` and ``b`` (altitudes AMSL) at
-        ``frequency_hz`` (one, or one per path)."""
+        """The obstruction of paths between points ``a`` and ``b`` (local north/east, altitudes AMSL)
+        at ``frequency_hz`` (one, or one per path); over flat ground the north/east are not needed."""
         n = np.shape(distance_m)
         if not self.enabled or n == (0,):
             zeros = np.zeros(n)
@@ -142,9 +97,9 @@ class LineOfSight:
             return out
         count = int(min(self.spec.max_samples, max(2, np.ceil(d.max() / self.spec.sample_spacing_m))))
         s = (np.arange(1, count + 1) / (count + 1))[None, :]
-        lat = np.asarray(lat_a)[:, None] + s * (np.asarray(lat_b) - np.asarray(lat_a))[:, None]  # (given with a map)
-        lon = np.asarray(lon_a)[:, None] + s * (np.asarray(lon_b) - np.asarray(lon_a))[:, None]
-        return self._profile(alt_a, alt_b, d, (s, self.heightmap.height_amsl_m(lat, lon)), frequency_hz)
+        north = np.asarray(north_a)[:, None] + s * (np.asarray(north_b) - np.asarray(north_a))[:, None]
+        east = np.asarray(east_a)[:, None] + s * (np.asarray(east_b) - np.asarray(east_a))[:, None]
+        return self._profile(alt_a, alt_b, d, (s, self.heightmap.elevation_m(north, east)), frequency_hz)
 
     def _profile(self, alt_a: np.ndarray, alt_b: np.ndarray, d: np.ndarray, samples, frequency_hz: np.ndarray):
         """Worst obstacle of paths: over ``samples`` (fractions, ground heights) or, over flat

@@ -39,6 +39,7 @@ from pymavlink.dialects.v20 import common as mav
 from imflysim.datalink.ground import Direction, GroundLink
 from imflysim.datalink.positions import NodePositions
 from imflysim.datalink.sik import RadioSide
+from imflysim.datalink.terrain import Ground
 from imflysim.schema.scenario import Scenario
 
 SIK_SYSTEM_ID = 51
@@ -62,16 +63,13 @@ class GroundSetup:
             return None
         return GroundSetup(scenario)
 
-    def build(self) -> tuple[GroundLink, Any]:
-        """The ground link of every node of the scenario, and the ground under it (the data link's heightmap)."""
-        from imflysim.sim.datalink import ground_of
+    def build(self) -> tuple[GroundLink, Ground]:
+        """The ground link of every node of the scenario, and the ground under it (the simulation's heightmap)."""
         from imflysim.sim.simulation import terrain_of
 
         scenario = self.scenario
         terrain = terrain_of(scenario)
-        o = scenario.origin
-        ground = ground_of(terrain, (o.lat_deg, o.lon_deg, o.alt_m), scenario.terrain_elevation_m)
-        return GroundLink.from_scenario(scenario, None, None if terrain is None else ground), ground
+        return GroundLink.from_scenario(scenario, None, terrain), Ground(terrain, scenario.terrain_elevation_m)
 
 
 class GroundGate:

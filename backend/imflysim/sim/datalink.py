@@ -46,9 +46,7 @@ from imflysim.datalink.messages import Deliveries, OutgoingMessage, StepResult
 from imflysim.datalink.network import DataLink
 from imflysim.datalink.positions import NodePositions
 from imflysim.datalink.randomness import combine, key_of, uniform
-from imflysim.datalink.terrain import CallableHeightmap, FlatTerrain
-from imflysim.datalink.terrain import Heightmap as DatalinkHeightmap
-from imflysim.frames import geodetic_to_ned
+from imflysim.datalink.terrain import Ground
 from imflysim.physics.terrain import Heightmap
 from imflysim.schema.scenario import Scenario
 from imflysim.sim.boundary import SendMessage
@@ -91,19 +89,6 @@ def event_row(event: DatalinkEvent) -> dict:
     raise TypeError(f"not a data-link event: {event!r}")
 
 
-def ground_of(terrain: Heightmap | None, origin: tuple[float, float, float], elevation_m: float) -> DatalinkHeightmap:
-    """The ground under the radios as the data link reads it (heights by lat/lon): the scenario's
-    heightmap (NED about ``origin``) or flat ground at ``elevation_m``."""
-    if terrain is None:
-        return FlatTerrain(elevation_m)
-
-    def height_amsl_m(lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
-        north, east, _ = geodetic_to_ned(lat_deg, lon_deg, np.zeros(np.shape(lat_deg)), *origin)
-        return np.asarray(terrain.elevation_m(north, east), dtype=float)
-
-    return CallableHeightmap(height_amsl_m)
-
-
 class SimulationLink:
     """The scenario's data link, run by the lockstep coordinator (``Simulation``)."""
 
@@ -116,8 +101,9 @@ class SimulationLink:
     ):
         o = scenario.origin
         self.origin = (o.lat_deg, o.lon_deg, o.alt_m)
-        self.ground = ground_of(terrain, self.origin, scenario.terrain_elevation_m)
-        self.router = DataLink.from_scenario(scenario, None if terrain is None else self.ground)
+        self.ground = Ground(terrain, scenario.terrain_elevation_m)
+        """The ground under the radios: the simulation's own heightmap (GeoTIFF, PNG, .npy) or flat."""
+        self.router = DataLink.from_scenario(scenario, terrain)
         self.node_ids = self.router.node_ids
         self._shard_indices = [np.asarray(ix, dtype=np.int64) for ix in shard_indices]
         self._lock = threading.Lock()
@@ -134,7 +120,7 @@ class SimulationLink:
         """What each shard's nodes get at its next step."""
         self.last: StepResult | None = None
         """The router's result at the latest boundary."""
-        self.ground_link = GroundLink.from_scenario(scenario, None, None if terrain is None else self.ground)
+        self.ground_link = GroundLink.from_scenario(scenario, None, terrain)
         """The nodes' ground links as the coordinator sees them (levels, pairing, connection)."""
         self._ground_due_s = 0.0
         self._events: collections.deque[tuple[int, DatalinkEvent]] = collections.deque(maxlen=EVENT_LOG)
