@@ -100,6 +100,31 @@ def test_in_range_every_link_works_and_the_ground_radio_reports_radio_status():
         runner.close()
 
 
+def test_the_ground_radios_txbuf_is_its_real_fill_while_the_ground_station_sends_a_burst():
+    """The ground radio's queue is the MAVLink service's (its UP gate); the streamer sends RADIO_STATUS. Before, the
+    streamer's copy of that queue stayed empty: ``txbuf`` read 100 % (all free) whatever was waiting."""
+    scenario = _scenario(200.0)
+    runner, service, offset = real_swarm(scenario)
+    gcs = _gcs_socket(offset)
+    try:
+        ports = node_ports(0, offset)
+        heartbeat = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+        datagram = heartbeat.pack(mav.MAVLink(None, srcSystem=255, srcComponent=190)) * 8  # ≈ 170 bytes
+        quiet = [m.txbuf for m in _messages(gcs, 2.5) if m.get_type() == "RADIO_STATUS"]
+        assert quiet and min(quiet) >= 90  # a ground station that sends little: the buffer is free
+        busy = []
+        end = time.monotonic() + 4.0
+        while time.monotonic() < end:
+            for _ in range(4):  # ≈ 700 bytes every 50 ms of wall time: more than a 64 kbps SiK pair carries
+                gcs.sendto(datagram, ("127.0.0.1", ports.gcs_local))
+            busy += [m.txbuf for m in _messages(gcs, 0.05) if m.get_type() == "RADIO_STATUS"]
+        assert busy and min(busy) < 50, busy  # the queue the ground radio really holds
+    finally:
+        gcs.close()
+        service.close()
+        runner.close()
+
+
 def _wait(predicate, timeout_s: float, what: str) -> None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:

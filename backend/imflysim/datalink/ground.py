@@ -545,6 +545,26 @@ class GroundLink:
     # ----------------------------------------------------------------------------------------------------------
     # figures
 
+    def queue_of(self, node: int, direction: Direction, time_s: float) -> tuple[tuple[float, int], ...]:
+        """What one direction's sending radio still holds at ``time_s``: ``(end time, bytes)`` per datagram."""
+        lane = self.nodes[node].lanes[direction]
+        queue = lane.queue
+        while queue and queue[0][0] <= time_s:
+            lane.backlog_bytes -= queue.popleft()[1]
+        return tuple(queue)
+
+    def mirror_queue(self, node: int, direction: Direction, entries: tuple[tuple[float, int], ...]) -> None:
+        """Take another copy's queue of one direction (:meth:`queue_of`) for this one's figures: a copy
+        that never sends that way (the MAVLink side of the other direction) reports the real buffer fill."""
+        link = self.nodes[node]
+        lane = link.lanes[direction]
+        station = self.station_of[node]
+        if station >= 0 and lane.station != station:
+            st = self.stations[station]
+            lane.serve(station, st.name, link.radio if direction == Direction.DOWN else st.radio)
+        lane.queue = deque((float(end), int(size)) for end, size in entries)
+        lane.backlog_bytes = sum(size for _, size in lane.queue)
+
     def radio_status(self, node: int, side: RadioSide, time_s: float) -> RadioStatus:
         """RADIO_STATUS of one end of a node's ground link at ``time_s`` (SiK scaling, ``sik.py``)."""
         link = self.nodes[node]

@@ -88,6 +88,8 @@ class GroundGate:
         self.passed = 0
         self.dropped = 0
         self.delayed = 0
+        self._reported: dict[int, tuple[tuple[float, int], ...]] = {}
+        """Per node, the queue :meth:`queues` last reported."""
 
     def update(self, time_s: float, lat_deg: np.ndarray, lon_deg: np.ndarray, alt_amsl_m: np.ndarray) -> None:
         """A new snapshot at ``time_s`` (the nodes' positions): the gate's clock, and every
@@ -129,6 +131,23 @@ class GroundGate:
 
     def connected(self, node: int) -> bool:
         return 0 <= node < len(self.link.nodes) and self.link.connected[node]
+
+    def queues(self) -> dict[int, tuple[tuple[float, int], ...]]:
+        """This direction's radio queues that changed since the last call (empty ones that were not):
+        what the other process's gate mirrors (:meth:`mirror`) for the RADIO_STATUS ``txbuf``."""
+        changed = {}
+        for node in range(len(self.link.nodes)):
+            entries = self.link.queue_of(node, self.direction, self.time_s)
+            if entries != self._reported.get(node, ()):
+                changed[node] = entries
+                self._reported[node] = entries
+        return changed
+
+    def mirror(self, direction: Direction, queues: dict[int, tuple[tuple[float, int], ...]]) -> None:
+        """The other gate's queues (:meth:`queues`), so this side's RADIO_STATUS reports that radio's fill."""
+        for node, entries in queues.items():
+            if 0 <= node < len(self.link.nodes):
+                self.link.mirror_queue(node, direction, entries)
 
     def rows(self) -> list[dict]:
         """This direction's rows of ``GET /api/datalink/links`` (the other direction's lanes are unused here)."""

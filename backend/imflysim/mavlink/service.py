@@ -97,6 +97,8 @@ GOLDEN = 0.6180339887498949
 GCS_HEARD_EVERY_S = 0.5
 """A ground station's HEARTBEATs reach a node's autopilot at most this often (they come at 1 Hz per link)."""
 PEER_TIMEOUT_S = 5.0
+QUEUE_REPORT_S = 0.5
+"""Simulated seconds between reports of the ground radios' queues to the streamer (its RADIO_STATUS ``txbuf``)."""
 """A client counts as connected to a link while it has sent something within this long
 (QGroundControl and MAVSDK send HEARTBEAT at 1 Hz)."""
 STATUS_CHANGE_COLUMNS = (
@@ -166,6 +168,8 @@ class MavlinkService:
         self._ground: GroundGate | None = GroundGate(ground, Direction.UP) if ground is not None else None
         """What ground stations send the nodes, through the ground link (``None``: ideal)."""
         self._ground_snapshot = None
+        self._queues_due_s = -math.inf
+        """When the UP gate's radio queues next go to the streamer (simulated time)."""
         self._gcs_heard_s: dict[int, float] = {}
         """Per node, when (monotonic) a ground station's HEARTBEAT last went to its autopilot."""
         self.host = host
@@ -291,6 +295,7 @@ class MavlinkService:
             self._simulation.remove_listener(self._on_snapshot)
             self._simulation = simulation
             self._ground_setup, self._ground, self._ground_snapshot = ground, gate, None
+            self._queues_due_s = -math.inf
             self._gcs_heard_s = {}
             if self._streamer is not None:
                 self._streamer.set_ground(ground)
@@ -872,6 +877,12 @@ class MavlinkService:
         if snap is not None and snap is not self._ground_snapshot and len(snap.nodes):
             self._ground_snapshot = snap
             gate.update(snap.time_s, snap.col("lat_deg"), snap.col("lon_deg"), snap.col("alt_amsl_m"))
+            if self._streamer is not None and snap.time_s >= self._queues_due_s:
+                # the ground radios' queues are this side's: the streamer's RADIO_STATUS reports their fill
+                self._queues_due_s = snap.time_s + QUEUE_REPORT_S
+                changed = gate.queues()
+                if changed:
+                    self._streamer.mirror_queues(Direction.UP, changed)
         if gate.waiting:
             endpoints = self.endpoints
             for ep, link, data, addr in gate.release():

@@ -359,6 +359,10 @@ class StreamerClient:
     def switch_jammer(self, name: str, active: bool | None) -> None:
         self._post(("jammer", name, active))
 
+    def mirror_queues(self, direction: Direction, queues: dict) -> None:
+        """The other gate's radio queues (``GroundGate.queues``): the RADIO_STATUS ``txbuf`` of that radio."""
+        self._post(("queues", direction, queues))
+
     def set_ground(self, setup: GroundSetup | None) -> None:
         """Pass what the nodes send through the scenario's ground link (``None``: ideal)."""
         self.ground_rows = []
@@ -597,6 +601,9 @@ class _Streamer:
         elif kind == "jammer":
             if self.ground is not None:
                 self.ground.link.switch_jammer(message[1], message[2])
+        elif kind == "queues":
+            if self.ground is not None:
+                self.ground.mirror(message[1], message[2])
         elif kind == "ground":
             self.ground = GroundGate(message[1], Direction.DOWN) if message[1] is not None else None
             self._radio_tx = {}
