@@ -14,7 +14,7 @@ changes), arming and disarming, and the commands. It delegates to its parts:
 
 - ``mission_executor.py`` — the stored mission, its current item and state machine;
 - ``arming.py`` — the preflight checks (the same vectorised checks fill the status table);
-- ``failsafe.py`` — the battery levels and the offboard-loss timeout;
+- ``failsafe.py`` — the battery levels, the offboard-loss timeout and the data-link-loss failsafe;
 - ``params.py`` — the PX4 parameters.
 
 Threading: none. Nothing outside the shard holds an autopilot: its commands arrive as
