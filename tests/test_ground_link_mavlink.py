@@ -100,6 +100,31 @@ def test_in_range_every_link_works_and_the_ground_radio_reports_radio_status():
         runner.close()
 
 
+def test_the_ground_radios_txbuf_is_its_real_fill_while_the_ground_station_sends_a_burst():
+    """The ground radio's queue is the MAVLink service's (its UP gate); the streamer sends RADIO_STATUS. Before, the
+    streamer's copy of that queue stayed empty: ``txbuf`` read 100 % (all free) whatever was waiting."""
+    scenario = _scenario(200.0)
+    runner, service, offset = real_swarm(scenario)
+    gcs = _gcs_socket(offset)
+    try:
+        ports = node_ports(0, offset)
+        heartbeat = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+        datagram = heartbeat.pack(mav.MAVLink(None, srcSystem=255, srcComponent=190)) * 8  # ≈ 170 bytes
+        quiet = [m.txbuf for m in _messages(gcs, 2.5) if m.get_type() == "RADIO_STATUS"]
+        assert quiet and min(quiet) >= 90  # a ground station that sends little: the buffer is free
+        busy = []
+        end = time.monotonic() + 4.0
+        while time.monotonic() < end:
+            for _ in range(4):  # ≈ 700 bytes every 50 ms of wall time: more than a 64 kbps SiK pair carries
+                gcs.sendto(datagram, ("127.0.0.1", ports.gcs_local))
+            busy += [m.txbuf for m in _messages(gcs, 0.05) if m.get_type() == "RADIO_STATUS"]
+        assert busy and min(busy) < 50, busy  # the queue the ground radio really holds
+    finally:
+        gcs.close()
+        service.close()
+        runner.close()
+
+
 def _wait(predicate, timeout_s: float, what: str) -> None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
@@ -125,15 +150,50 @@ def test_out_of_ground_range_the_console_loses_the_link_px4_returns_and_the_link
             ned = runner.latest.ned_m[0]
             return float((ned[0] ** 2 + ned[1] ** 2) ** 0.5)
 
-        _wait(lambda: state() == "lost", 90, "the console to lose the link")
+        modes: list[FlightMode] = []
+
+        def mode() -> FlightMode:
+            m = runner.latest.autopilot_status(0).mode
+            if not modes or modes[-1] is not m:
+                modes.append(m)
+            return m
+
+        # the autopilot's loss (COM_DL_LOSS_T, simulated) can come before the console's (3 s of wall time)
+        _wait(lambda: mode() is not None and state() == "lost", 90, "the console to lose the link")
         assert distance_m() > RANGE_M * 0.9, "the link went only once the node was out of range"
-        _wait(lambda: runner.latest.autopilot_status(0).mode is FlightMode.RTL, 30, "NAV_DLL_ACT 2: Return")
+        _wait(lambda: mode() is FlightMode.RTL, 30, "NAV_DLL_ACT 2: Return")
+        assert modes[-3:] == [FlightMode.MISSION, FlightMode.HOLD, FlightMode.RTL], modes  # COM_FAIL_ACT_T: Hold first
         lost_at = runner.latest.time_s
         _wait(lambda: state() == "connected", 120, "the link to come back")
         assert distance_m() < RANGE_M * 1.1 and runner.latest.time_s > lost_at
         assert console.nodes(["scout"])[0].telemetry.mode == "rtl"  # read over MAVLink again
         rows = {(r["src"], r["dst"]): r for r in service.ground_link_rows()}
         assert rows[("scout", "gcs")]["dropped"].get("range", 0) > 0 or service.totals()["tx_radio_dropped"] > 0
+    finally:
+        console.close()
+        service.close()
+        runner.close()
+
+
+@pytest.mark.slow
+def test_out_of_ground_range_with_the_mission_exception_bit_the_node_flies_its_mission_on():
+    """COM_DLL_EXCEPT bit 0 (Mission): PX4 takes no data-link-loss action in a mission; it flies on out of contact."""
+    scenario = _scenario(3000.0, {"NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 5, "COM_DLL_EXCEPT": 1})
+    runner, service, offset = real_swarm(scenario, speed=4.0)
+    console = ConsoleService(port_offset=offset)
+    try:
+        console.sync_nodes([NodeSpec("scout", 0, "red", "scout")])
+        assert console.wait_connected(timeout_s=10) == []
+        _wait(lambda: console.nodes(["scout"])[0].link.state == "lost", 90, "the console to lose the link")
+        lost_at = runner.latest.time_s
+        item_at_loss = runner.latest.autopilot_status(0).mission_current
+        # past COM_DL_LOSS_T + COM_FAIL_ACT_T and then some: no Hold, no Return, the mission goes on
+        _wait(lambda: runner.latest.time_s > lost_at + 20.0, 60, "20 simulated seconds out of contact")
+        status = runner.latest.autopilot_status(0)
+        assert status.mode is FlightMode.MISSION
+        assert status.mission_current > item_at_loss
+        ned = runner.latest.ned_m[0]
+        assert float((ned[0] ** 2 + ned[1] ** 2) ** 0.5) > RANGE_M * 1.5
     finally:
         console.close()
         service.close()

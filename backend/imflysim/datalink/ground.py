@@ -48,7 +48,8 @@ from imflysim.datalink.randomness import MASK64, combine, correlated_normal_arra
 from imflysim.datalink.sik import RadioSide, RadioStatus, SikRadios, rssi_register_array, txbuf_percent
 from imflysim.datalink.sites import SitePosition, site_position
 from imflysim.datalink.statistics import LinkCounters
-from imflysim.datalink.terrain import Heightmap, LineOfSight
+from imflysim.datalink.terrain import LineOfSight
+from imflysim.physics.terrain import Heightmap
 from imflysim.schema.datalink import DatalinkSpec, DropCause, LineOfSightMode
 
 _SNR, _LOS, _JAM = CAUSE_CODE[DropCause.SNR], CAUSE_CODE[DropCause.LINE_OF_SIGHT], CAUSE_CODE[DropCause.JAMMING]
@@ -341,11 +342,11 @@ class GroundLink:
                 p.height_agl_m[members],
             )
             ob = self.line_of_sight.obstruction(
-                np.full(d.shape, s.lat_deg),
-                np.full(d.shape, s.lon_deg),
+                np.full(d.shape, s.north_m),
+                np.full(d.shape, s.east_m),
                 np.full(d.shape, s.alt_amsl_m),
-                p.lat_deg[members],
-                p.lon_deg[members],
+                p.north_m[members],
+                p.east_m[members],
                 p.alt_amsl_m[members],
                 d,
                 radio.frequency_hz,
@@ -543,6 +544,26 @@ class GroundLink:
 
     # ----------------------------------------------------------------------------------------------------------
     # figures
+
+    def queue_of(self, node: int, direction: Direction, time_s: float) -> tuple[tuple[float, int], ...]:
+        """What one direction's sending radio still holds at ``time_s``: ``(end time, bytes)`` per datagram."""
+        lane = self.nodes[node].lanes[direction]
+        queue = lane.queue
+        while queue and queue[0][0] <= time_s:
+            lane.backlog_bytes -= queue.popleft()[1]
+        return tuple(queue)
+
+    def mirror_queue(self, node: int, direction: Direction, entries: tuple[tuple[float, int], ...]) -> None:
+        """Take another copy's queue of one direction (:meth:`queue_of`) for this one's figures: a copy
+        that never sends that way (the MAVLink side of the other direction) reports the real buffer fill."""
+        link = self.nodes[node]
+        lane = link.lanes[direction]
+        station = self.station_of[node]
+        if station >= 0 and lane.station != station:
+            st = self.stations[station]
+            lane.serve(station, st.name, link.radio if direction == Direction.DOWN else st.radio)
+        lane.queue = deque((float(end), int(size)) for end, size in entries)
+        lane.backlog_bytes = sum(size for _, size in lane.queue)
 
     def radio_status(self, node: int, side: RadioSide, time_s: float) -> RadioStatus:
         """RADIO_STATUS of one end of a node's ground link at ``time_s`` (SiK scaling, ``sik.py``)."""
