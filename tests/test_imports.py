@@ -75,6 +75,7 @@ FORBIDDEN = {
         "imflysim.mavlink",
         "fastapi",
     },
+    "envs": {"imflysim.api", "imflysim.referee", "imflysim.console", "imflysim.runtime", "fastapi"},
     "validation": {
         "imflysim.api",
         "imflysim.referee",

@@ -1,0 +1,202 @@
+"""A flight: the real simulation of a scenario with some of its nodes as agents, one control period a step.
+
+What both environments stand on. :meth:`Flight.reset` rebuilds the :class:`~imflysim.sim.simulation.Simulation`
+from the scenario with the seed it is given (every noise generator derives from it, so one seed gives one
+trajectory, bit for bit), then *warms up*: each agent is sent a setpoint that holds its start velocity every
+period and asked into Offboard, until every agent's estimator has converged and its autopilot flies Offboard.
+:meth:`Flight.step` sends each agent's setpoint through the shard boundary (``autopilot.commands.Offboard``,
+as a MAVLink setpoint stream would) and advances one snapshot period, which is the control period: the
+scenario's ``snapshot_hz`` is set to ``control_hz``. No pacing: as fast as the machine goes. The other nodes
+fly what the scenario gives them (missions, onboard algorithms).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from imflysim.autopilot.commands import Arm, Offboard, SetMode
+from imflysim.autopilot.interface import FLIGHT_MODES, MODE_CODES, FlightMode, OffboardSetpoint
+from imflysim.envs.config import DEFAULT_SCENARIO, EnvConfig
+from imflysim.errors import SimStateError
+from imflysim.frames import LocalFrame
+from imflysim.schema.px4 import AutopilotKind
+from imflysim.schema.scenario import Physics, Scenario
+from imflysim.sim.node import NodeInfo, NodeStatus
+from imflysim.sim.scenarios import load_scenario, validate_scenario
+from imflysim.sim.simulation import Simulation, build_node_specs
+from imflysim.sim.snapshot import FIELD_INDEX, Snapshot
+
+_OFFBOARD = MODE_CODES[FlightMode.OFFBOARD]
+_VEL = [FIELD_INDEX["vel_n_mps"], FIELD_INDEX["vel_e_mps"], FIELD_INDEX["vel_d_mps"]]
+_ASK_EVERY = 25
+"""Warm-up: periods between two requests for Offboard to a node not in it yet."""
+
+
+def scenario_for(config: EnvConfig) -> Scenario:
+    """The config's scenario with its snapshot rate set to the control rate (and the physics rate to a multiple)."""
+    source = config.scenario
+    if source is None:
+        scenario = validate_scenario(DEFAULT_SCENARIO, "<envs default scenario>")
+    elif isinstance(source, Scenario):
+        scenario = source
+    elif isinstance(source, str | Path):
+        scenario = load_scenario(source)
+    else:
+        raise ValueError(f"EnvConfig.scenario: a Scenario, a scenario file or None, not {type(source).__name__}")
+    rate = config.physics_hz
+    if rate is None:
+        rate = config.control_hz * max(math.ceil(scenario.physics.rate_hz / config.control_hz - 1e-9), 1)
+        while rate < 30.0:
+            rate += config.control_hz
+    try:
+        physics = Physics(rate_hz=rate, snapshot_hz=config.control_hz)
+    except ValueError as exc:
+        raise ValueError(f"EnvConfig: physics {rate} Hz with control {config.control_hz} Hz: {exc}") from None
+    groups = scenario.groups
+    if config.estimator is not None:
+        groups = [g.model_copy(update={"estimator": config.estimator}) for g in groups]
+    return scenario.model_copy(update={"physics": physics, "groups": groups})
+
+
+def agent_nodes(
+    scenario: Scenario, nodes: tuple[NodeInfo, ...], wanted: Sequence[str] | None, where: str
+) -> np.ndarray:
+    """The node indices of the agents: ``wanted`` (node ids) or every node with the built-in autopilot.
+
+    An unknown id, a repeated one or a node without the built-in autopilot is a ``ValueError`` naming it."""
+    builtin = {g.name for g in scenario.groups if g.autopilot is AutopilotKind.BUILTIN}
+    by_id = {n.node_id: n for n in nodes}
+    if wanted is None:
+        chosen = [n.index for n in nodes if n.group in builtin]
+    else:
+        chosen = []
+        for node_id in wanted:
+            if node_id not in by_id:
+                raise ValueError(f"{where}: no node {node_id!r} in scenario {scenario.name!r} (nodes: {sorted(by_id)})")
+            info = by_id[node_id]
+            if info.group not in builtin:
+                raise ValueError(f"{where}: node {node_id!r} has no built-in autopilot to fly Offboard")
+            if info.index in chosen:
+                raise ValueError(f"{where}: node {node_id!r} named twice")
+            chosen.append(info.index)
+    if not chosen:
+        raise ValueError(f"{where}: scenario {scenario.name!r} has no node with the built-in autopilot")
+    return np.array(chosen, np.intp)
+
+
+class Flight:
+    """The simulation under the agents (see module docstring)."""
+
+    def __init__(self, config: EnvConfig, wanted: Sequence[str] | None, where: str, single: bool = False):
+        """``wanted``: the agents' node ids (``None``: every node with the built-in autopilot; ``single``: the
+        first of them); ``where`` names the environment in errors."""
+        self.config = config
+        self.scenario = scenario = scenario_for(config)
+        self.dt_s = 1.0 / config.control_hz
+        specs = build_node_specs(scenario)
+        self.nodes: tuple[NodeInfo, ...] = tuple(s.info for s in specs)
+        indices = agent_nodes(scenario, self.nodes, wanted, where)
+        self.indices = indices[:1] if single else indices
+        """The agents' node indices, in the agents' order."""
+        o = scenario.origin
+        self.frame = LocalFrame(o.lat_deg, o.lon_deg, o.alt_m)
+        """The scenario frame: every position the environments compare is in it."""
+        lat = np.array([s.initial.lat_deg for s in specs])
+        lon = np.array([s.initial.lon_deg for s in specs])
+        alt = np.array([s.environment.terrain_elevation_m + s.initial.alt_agl_m for s in specs])
+        n, e, d = self.frame.ned(lat, lon, alt)
+        self.start_ned_m = np.stack([np.asarray(n), np.asarray(e), np.asarray(d)], axis=1).reshape(-1, 3)
+        """Every node's start (the scenario's layout), scenario frame."""
+        self.simulation: Simulation | None = None
+        self.snapshot: Snapshot | None = None
+        self.node_frames: tuple[LocalFrame, ...] = ()
+        """The agents' local frames (their autopilots' local origins), set by the warm-up."""
+        self.steps = 0
+        """Control periods since the warm-up ended."""
+        self.warmup_steps = 0
+
+    def reset(self, seed: int) -> Snapshot:
+        """Rebuild the simulation with scenario seed ``seed`` and warm up (module docstring)."""
+        self.close()
+        self.simulation = Simulation(self.scenario.model_copy(update={"seed": int(seed)}))
+        self.snapshot = self._warm_up(self.simulation)
+        table = self.snapshot.autopilot
+        assert table is not None
+        frames = []
+        for i in self.indices:
+            origin = table.local_origin_of(int(i))
+            frames.append(self.frame if origin is None else origin.frame)
+        self.node_frames = tuple(frames)
+        self.steps = 0
+        return self.snapshot
+
+    def _warm_up(self, sim: Simulation) -> Snapshot:
+        snapshot = sim.latest
+        hold = []
+        for i in self.indices:
+            n, e, d = (float(v) for v in snapshot.states[i, _VEL])
+            hold.append(OffboardSetpoint(velocity_ned_mps=(n, e, d)))
+        replies: dict[int, object] = {}
+        limit = max(2, math.ceil(self.config.warmup_limit_s * self.config.control_hz))
+        for k in range(limit):
+            for i, setpoint in zip(self.indices, hold):
+                sim.submit(int(i), Offboard(setpoint))
+            snapshot = sim.step()
+            crashed = snapshot.status[self.indices] != NodeStatus.ACTIVE
+            if crashed.any():
+                bad = self.indices[crashed][0]
+                raise SimStateError(
+                    f"warm-up: node {self.nodes[bad].node_id!r} is {NodeStatus(int(snapshot.status[bad])).name.lower()}"
+                    f" at t={snapshot.time_s:.2f} s ({snapshot.crash_reasons.get(int(bad), '')})"
+                )
+            table = snapshot.autopilot
+            assert table is not None
+            offboard = table.mode[self.indices] == _OFFBOARD
+            ready = offboard & table.estimate_valid[self.indices]
+            if ready.all():
+                self.warmup_steps = k + 1
+                return snapshot
+            if k >= 1 and (k - 1) % _ASK_EVERY == 0:
+                for i in self.indices[~offboard]:
+                    node = int(i)
+                    if not table.armed[node]:
+                        sim.submit(node, Arm())
+                    sim.submit(node, SetMode(FlightMode.OFFBOARD), lambda r, node=node: replies.__setitem__(node, r))
+        table = snapshot.autopilot
+        assert table is not None
+        late = [
+            f"{self.nodes[i].node_id} (mode {FLIGHT_MODES[int(table.mode[i])].value}, estimate "
+            f"{'converged' if table.estimate_valid[i] else 'not converged'}, last answer {replies.get(int(i))})"
+            for i in self.indices
+            if not (table.mode[i] == _OFFBOARD and table.estimate_valid[i])
+        ]
+        raise SimStateError(
+            f"warm-up: after {self.config.warmup_limit_s} s these agents do not fly Offboard on a converged estimate: "
+            + "; ".join(late)
+        )
+
+    def step(self, setpoints: Sequence[OffboardSetpoint], nodes: Sequence[int] | None = None) -> Snapshot:
+        """Send each agent its setpoint and advance one control period; ``nodes``: the node indices the
+        setpoints are for (default: every agent, in order)."""
+        sim = self.simulation
+        if sim is None:
+            raise SimStateError("step() before reset(): the environment has no simulation yet")
+        submit = sim.submit
+        for i, setpoint in zip(self.indices if nodes is None else nodes, setpoints):
+            submit(int(i), Offboard(setpoint))
+        self.snapshot = sim.step()
+        self.steps += 1
+        return self.snapshot
+
+    def truth_ned(self, snapshot: Snapshot) -> np.ndarray:
+        """(k, 3) the agents' true positions, scenario frame."""
+        return snapshot.ned_m[self.indices]
+
+    def close(self) -> None:
+        if self.simulation is not None:
+            self.simulation.close()
+            self.simulation = None
