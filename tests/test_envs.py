@@ -113,7 +113,7 @@ def test_formation_reference_is_the_slot_beside_the_group_leader():
     env = NodeEnv(scenario=scenario, node_id="wing-3", task="formation", estimator="truth", episode_s=4.0)
     obs, info = env.reset(seed=0)
     assert info["distance_m"] < 0.5  # it starts in its slot: 16 m east of the leader (a line across the heading)
-    np.testing.assert_allclose(env.roles.slot_offsets_ned_m[0], [0.0, 16.0, 0.0], atol=1e-3)
+    np.testing.assert_allclose(env.flight.roles.slot_offsets_ned_m[0], [0.0, 16.0, 0.0], atol=1e-3)
     for _ in range(100):  # fly away from the slot: the reward says so
         obs, reward, *_, info = env.step(np.array([1.0, 0.0, 0.0], np.float32))
     assert info["distance_m"] > 5.0
@@ -148,12 +148,12 @@ def test_pursuit_reference_is_the_nearest_node_of_another_camp():
 def test_each_action_kind_moves_the_node_its_way(action_kind, action, axis, sign):
     env = NodeEnv(action=action_kind, estimator="truth", episode_s=3.0)
     env.reset(seed=0)
-    before = env.flight.truth_ned(env.flight.snapshot)[0].copy()
+    before = env.flight.look(env.flight.snapshot).truth_ned_m[0].copy()
     assert env.action_space.shape == (len(action),)
     for _ in range(75):
         _, _, terminated, _, _ = env.step(np.array(action, np.float32))
         assert not terminated
-    moved = env.flight.truth_ned(env.flight.snapshot)[0] - before
+    moved = env.flight.look(env.flight.snapshot).truth_ned_m[0] - before
     env.close()
     assert sign * moved[axis] > 1.0
 

@@ -14,13 +14,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from imflysim.autopilot.commands import Arm, Offboard, SetMode
 from imflysim.autopilot.interface import FLIGHT_MODES, MODE_CODES, FlightMode, OffboardSetpoint
-from imflysim.envs.config import DEFAULT_SCENARIO, EnvConfig
+from imflysim.envs.actions import to_setpoint
+from imflysim.envs.config import DEFAULT_SCENARIO, ActionKind, EnvConfig
+from imflysim.envs.observations import estimated_ned, observe
+from imflysim.envs.tasks import assign_roles, draw_targets, references, rewards
 from imflysim.errors import SimStateError
 from imflysim.frames import LocalFrame
 from imflysim.schema.px4 import AutopilotKind
@@ -32,6 +36,9 @@ from imflysim.sim.snapshot import FIELD_INDEX, Snapshot
 
 _OFFBOARD = MODE_CODES[FlightMode.OFFBOARD]
 _VEL = [FIELD_INDEX["vel_n_mps"], FIELD_INDEX["vel_e_mps"], FIELD_INDEX["vel_d_mps"]]
+_LAT, _LON, _ALT = FIELD_INDEX["lat_deg"], FIELD_INDEX["lon_deg"], FIELD_INDEX["alt_amsl_m"]
+SCENARIO_SEED_LIMIT = 2**31 - 1
+"""Scenario seeds are drawn below this (the scenario schema's bound)."""
 _ASK_EVERY = 25
 """Warm-up: periods between two requests for Offboard to a node not in it yet."""
 
@@ -111,6 +118,11 @@ class Flight:
         n, e, d = self.frame.ned(lat, lon, alt)
         self.start_ned_m = np.stack([np.asarray(n), np.asarray(e), np.asarray(d)], axis=1).reshape(-1, 3)
         """Every node's start (the scenario's layout), scenario frame."""
+        self._every_node = np.arange(len(self.nodes))
+        self.roles = assign_roles(config, self.nodes, self.indices, self.start_ned_m, where)
+        """The agents' roles in the task (``envs/tasks.py``)."""
+        self.targets_ned_m = np.zeros((len(self.indices), 3))
+        """The waypoints drawn at the last reset (scenario frame)."""
         self.simulation: Simulation | None = None
         self.snapshot: Snapshot | None = None
         self.node_frames: tuple[LocalFrame, ...] = ()
@@ -119,10 +131,12 @@ class Flight:
         """Control periods since the warm-up ended."""
         self.warmup_steps = 0
 
-    def reset(self, seed: int) -> Snapshot:
-        """Rebuild the simulation with scenario seed ``seed`` and warm up (module docstring)."""
+    def reset(self, rng: np.random.Generator) -> Snapshot:
+        """Draw the scenario seed and the waypoints from ``rng``, rebuild the simulation and warm up."""
         self.close()
-        self.simulation = Simulation(self.scenario.model_copy(update={"seed": int(seed)}))
+        seed = int(rng.integers(0, SCENARIO_SEED_LIMIT))
+        self.targets_ned_m = draw_targets(self.config, self.start_ned_m[self.indices], rng)
+        self.simulation = Simulation(self.scenario.model_copy(update={"seed": seed}))
         self.snapshot = self._warm_up(self.simulation)
         table = self.snapshot.autopilot
         assert table is not None
@@ -179,24 +193,69 @@ class Flight:
             + "; ".join(late)
         )
 
-    def step(self, setpoints: Sequence[OffboardSetpoint], nodes: Sequence[int] | None = None) -> Snapshot:
-        """Send each agent its setpoint and advance one control period; ``nodes``: the node indices the
-        setpoints are for (default: every agent, in order)."""
+    def step(self, actions: Sequence[np.ndarray], agents: Sequence[int] | None = None) -> Snapshot:
+        """Send agents ``agents`` (positions in the agents' order; default: all) the setpoints of their checked
+        ``actions`` (``envs/actions.py``) and advance one control period."""
         sim = self.simulation
-        if sim is None:
+        if sim is None or self.snapshot is None:
             raise SimStateError("step() before reset(): the environment has no simulation yet")
+        chosen = range(len(self.indices)) if agents is None else agents
+        est_local = None
+        if self.config.action is ActionKind.POSITION:
+            est_local = {
+                j: estimated_ned(self.snapshot, self.indices[j : j + 1], self.node_frames[j])[0] for j in chosen
+            }
         submit = sim.submit
-        for i, setpoint in zip(self.indices if nodes is None else nodes, setpoints):
-            submit(int(i), Offboard(setpoint))
+        for j, action in zip(chosen, actions):
+            setpoint = to_setpoint(action, self.config, None if est_local is None else est_local[j])
+            submit(int(self.indices[j]), Offboard(setpoint))
         self.snapshot = sim.step()
         self.steps += 1
         return self.snapshot
 
-    def truth_ned(self, snapshot: Snapshot) -> np.ndarray:
-        """(k, 3) the agents' true positions, scenario frame."""
-        return snapshot.ned_m[self.indices]
+    def look(self, snapshot: Snapshot) -> View:
+        """What the agents see and earn at ``snapshot`` (one geodetic → NED conversion for truth and estimates)."""
+        k = len(self.indices)
+        truth_rows = self._every_node if self.roles.needs_others else self.indices
+        states = snapshot.states
+        lat, lon, alt = states[truth_rows, _LAT], states[truth_rows, _LON], states[truth_rows, _ALT]
+        e = snapshot.estimates
+        if e is not None:
+            i = self.indices
+            lat = np.concatenate([lat, e.lat_deg[i]])
+            lon = np.concatenate([lon, e.lon_deg[i]])
+            alt = np.concatenate([alt, e.alt_amsl_m[i]])
+        n, east, d = self.frame.ned(lat, lon, alt)
+        ned = np.stack([np.asarray(n), np.asarray(east), np.asarray(d)], axis=1).reshape(-1, 3)
+        m = len(truth_rows)
+        truth = ned[:m]
+        est = ned[m:] if e is not None else np.full((k, 3), np.nan)
+        agents = truth[self.indices] if self.roles.needs_others else truth
+        ref, ref_vel = references(snapshot, self.roles, agents, self.targets_ned_m, truth)
+        distance = np.linalg.norm(ref - agents, axis=1)
+        crashed = snapshot.status[self.indices] != NodeStatus.ACTIVE
+        reward = rewards(self.roles, distance, self.dt_s) - np.where(crashed, self.config.crash_penalty, 0.0)
+        obs = observe(snapshot, self.indices, est, ref, ref_vel, self.config.sensors)
+        return View(obs, reward, distance, crashed, agents)
 
     def close(self) -> None:
         if self.simulation is not None:
             self.simulation.close()
             self.simulation = None
+            self.snapshot = None
+
+
+@dataclass(frozen=True)
+class View:
+    """The agents at one snapshot, one row each (agents' order)."""
+
+    observations: np.ndarray
+    """(k, len(observation_fields)) float32."""
+    rewards: np.ndarray
+    """(k,) this control period's rewards, the crash penalty taken off (``envs/tasks.py``)."""
+    distance_m: np.ndarray
+    """(k,) from each agent's true position to its reference."""
+    crashed: np.ndarray
+    """(k,) the agent is no longer active (crashed, lost, out)."""
+    truth_ned_m: np.ndarray
+    """(k, 3) the agents' true positions, scenario frame."""

@@ -3,8 +3,8 @@
 Observation: the node's estimate and its task's reference (``envs/observations.py``); action: one
 Offboard setpoint per step, normalised (``envs/actions.py``); reward: the task's (``envs/tasks.py``).
 An episode ends *terminated* when the node crashes and *truncated* after ``episode_s`` of flight.
-``reset(seed=s)`` rebuilds the scenario with a scenario seed drawn from the environment's generator
-seeded with ``s``, and draws the waypoint from it: two resets with one seed fly one trajectory.
+``reset(seed=s)`` seeds the environment's generator with ``s`` and draws the scenario seed and the
+waypoint from it (``envs/flight.py``): two resets with one seed fly one trajectory.
 """
 
 from __future__ import annotations
@@ -14,15 +14,10 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from imflysim.envs.actions import action_space, checked_action, to_setpoint
-from imflysim.envs.config import ActionKind, EnvConfig
-from imflysim.envs.flight import Flight
-from imflysim.envs.observations import estimated_ned, observation_fields, observation_space, observe
-from imflysim.envs.tasks import assign_roles, draw_targets, references, rewards
-from imflysim.sim.node import NodeStatus
-
-_SEED_LIMIT = 2**31 - 1
-"""Scenario seeds are drawn below this (the scenario schema's bound)."""
+from imflysim.envs.actions import action_space, checked_action
+from imflysim.envs.config import EnvConfig
+from imflysim.envs.flight import Flight, View
+from imflysim.envs.observations import observation_fields, observation_space
 
 
 class NodeEnv(gymnasium.Env):
@@ -38,55 +33,33 @@ class NodeEnv(gymnasium.Env):
         wanted = None if self.config.node_id is None else (self.config.node_id,)
         self.flight = Flight(self.config, wanted, "NodeEnv", single=True)
         self.node = self.flight.nodes[int(self.flight.indices[0])]
-        self.roles = assign_roles(
-            self.config, self.flight.nodes, self.flight.indices, self.flight.start_ned_m, "NodeEnv"
-        )
         self.observation_space = observation_space(self.config.sensors)
         self.action_space = action_space(self.config.action)
         self.observation_fields = observation_fields(self.config.sensors)
-        self.targets_ned_m = np.zeros((1, 3))
-        """The waypoint drawn at the last reset (scenario frame)."""
-        self._agent_ned_m = np.zeros((1, 3))
-        self._ref_ned_m = np.zeros((1, 3))
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        rng = self.np_random
-        scenario_seed = int(rng.integers(0, _SEED_LIMIT))
-        self.targets_ned_m = draw_targets(self.config, self.flight.start_ned_m[self.flight.indices], rng)
-        snapshot = self.flight.reset(scenario_seed)
-        obs, distance = self._observe(snapshot)
-        return obs, self._info(snapshot, distance)
+        snapshot = self.flight.reset(self.np_random)
+        view = self.flight.look(snapshot)
+        return view.observations[0], self._info(snapshot.time_s, view)
 
     def step(self, action):
         flight = self.flight
-        a = checked_action(action, self.config.action, "NodeEnv.step")
-        snapshot = flight.snapshot
-        if snapshot is None:
+        if flight.snapshot is None:
             raise gymnasium.error.ResetNeeded("NodeEnv.step() before reset()")
-        est_local = None
-        if self.config.action is ActionKind.POSITION:
-            est_local = estimated_ned(snapshot, flight.indices, flight.node_frames[0])[0]
-        snapshot = flight.step((to_setpoint(a, self.config, est_local),))
-        obs, distance = self._observe(snapshot)
-        reward = float(rewards(self.roles, self._agent_ned_m, self._ref_ned_m, flight.dt_s)[0])
-        terminated = bool(snapshot.status[flight.indices[0]] != NodeStatus.ACTIVE)
-        if terminated:
-            reward -= self.config.crash_penalty
+        snapshot = flight.step((checked_action(action, self.config.action, "NodeEnv.step"),))
+        view = flight.look(snapshot)
+        terminated = bool(view.crashed[0])
         truncated = not terminated and flight.steps >= self.config.episode_steps
-        return obs, reward, terminated, truncated, self._info(snapshot, distance)
+        return view.observations[0], float(view.rewards[0]), terminated, truncated, self._info(snapshot.time_s, view)
 
-    def _observe(self, snapshot) -> tuple[np.ndarray, float]:
-        flight = self.flight
-        self._agent_ned_m = flight.truth_ned(snapshot)
-        ref, ref_vel = references(snapshot, self.roles, self._agent_ned_m, self.targets_ned_m)
-        self._ref_ned_m = ref
-        est = estimated_ned(snapshot, flight.indices, flight.frame)
-        obs = observe(snapshot, flight.indices, est, ref, ref_vel, self.config.sensors)[0]
-        return obs, float(np.linalg.norm(ref[0] - self._agent_ned_m[0]))
+    def _info(self, time_s: float, view: View) -> dict[str, Any]:
+        return {"time_s": time_s, "distance_m": float(view.distance_m[0]), "node_id": self.node.node_id}
 
-    def _info(self, snapshot, distance_m: float) -> dict[str, Any]:
-        return {"time_s": snapshot.time_s, "distance_m": distance_m, "node_id": self.node.node_id}
+    @property
+    def targets_ned_m(self) -> np.ndarray:
+        """The waypoint drawn at the last reset (scenario frame), one row."""
+        return self.flight.targets_ned_m
 
     def close(self) -> None:
         self.flight.close()

@@ -48,6 +48,11 @@ class AgentRoles:
     opponents: tuple[np.ndarray, ...]
     """Per agent, the node indices it pursues or evades (empty: none)."""
 
+    signs: np.ndarray
+    """(k,) +1 for an evader, −1 for the others: the sign of the distance in the reward."""
+    needs_others: bool
+    """Whether a reference is another node (a leader, an opponent): then every node's position is needed."""
+
 
 def assign_roles(
     config: EnvConfig, nodes: tuple[NodeInfo, ...], indices: np.ndarray, start_ned_m: np.ndarray, where: str
@@ -90,7 +95,8 @@ def assign_roles(
                 raise ValueError(
                     f"{where}: task pursuit: node {nodes[i].node_id!r} has no node of another camp to face"
                 )
-    return AgentRoles(roles, leaders, offsets, tuple(opponents))
+    signs = np.where(roles == Role.EVADER, 1.0, -1.0)
+    return AgentRoles(roles, leaders, offsets, tuple(opponents), signs, bool((roles != Role.WAYPOINT).any()))
 
 
 def draw_targets(config: EnvConfig, start_ned_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -104,14 +110,17 @@ def draw_targets(config: EnvConfig, start_ned_m: np.ndarray, rng: np.random.Gene
 
 
 def references(
-    snapshot: Snapshot, roles: AgentRoles, agent_ned_m: np.ndarray, targets_ned_m: np.ndarray
+    snapshot: Snapshot, roles: AgentRoles, agent_ned_m: np.ndarray, targets_ned_m: np.ndarray, truth: np.ndarray | None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Each agent's reference point and its velocity (ground truth, scenario frame): ``(k, 3)`` each.
 
-    ``agent_ned_m``: where the agents are (the nearest opponent is chosen from there)."""
+    ``agent_ned_m``: where the agents are (the nearest opponent is chosen from there); ``truth``: every node's
+    true position, needed unless every agent flies to a waypoint (:attr:`AgentRoles.needs_others`)."""
     ref = targets_ned_m.copy()
     vel = np.zeros_like(ref)
-    truth = snapshot.ned_m
+    if not roles.needs_others:
+        return ref, vel
+    assert truth is not None
     for j, role in enumerate(roles.roles):
         if role == Role.FOLLOWER:
             leader = roles.leaders[j]
@@ -128,8 +137,6 @@ def references(
     return ref, vel
 
 
-def rewards(roles: AgentRoles, agent_ned_m: np.ndarray, ref_ned_m: np.ndarray, dt_s: float) -> np.ndarray:
-    """(k,) ``−distance · dt`` (evaders ``+``) from the agents' true positions to their references."""
-    distance = np.linalg.norm(ref_ned_m - agent_ned_m, axis=1)
-    sign = np.where(roles.roles == Role.EVADER, 1.0, -1.0)
-    return sign * distance * dt_s
+def rewards(roles: AgentRoles, distance_m: np.ndarray, dt_s: float) -> np.ndarray:
+    """(k,) ``−distance · dt`` (evaders ``+``), ``distance_m`` from the agents' true positions to their references."""
+    return roles.signs * distance_m * dt_s

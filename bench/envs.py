@@ -1,0 +1,124 @@
+"""Environment steps per second: :class:`NodeEnv` (one node) and :class:`SwarmEnv` (``--swarm`` nodes).
+
+Each environment is reset once and stepped ``--steps`` control periods a round (resets between rounds, not
+timed), ``--rounds`` rounds, the variants alternating round by round so a loaded machine weighs on all alike.
+Per round: wall-clock steps per second and the stepping thread's CPU time per step (``time.thread_time``,
+less sensitive to load), split into the simulation's own step (``Simulation.step``: the shards, the
+autopilots, the sensors, the snapshot) and the environment's part (actions → setpoints, observations,
+rewards). Prints a Markdown table (medians, quartiles) and, with ``--json``, the rounds.
+Usage: .venv/bin/python bench/envs.py [--steps 400] [--rounds 7] [--swarm 14] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+from imflysim.envs import EnvConfig, NodeEnv, SwarmEnv
+from imflysim.sim.scenarios import validate_scenario
+
+
+def swarm_scenario(n: int):
+    """``n`` quadrotors on a grid 10 m apart, 20 m up, one camp."""
+    return validate_scenario(
+        {
+            "name": f"env-bench-{n}",
+            "origin": {"lat_deg": 32.568, "lon_deg": 116.785, "alt_m": 25.0},
+            "camps": [{"name": "blue"}],
+            "groups": [
+                {
+                    "name": "quad",
+                    "count": n,
+                    "model": "imfly_quad",
+                    "camp": "blue",
+                    "altitude_m": 20,
+                    "layout": {"type": "grid", "spacing_m": 10},
+                }
+            ],
+        }
+    )
+
+
+class Timed:
+    """Wraps one simulation's ``step`` to sum its CPU time (the environment's simulation is rebuilt per reset)."""
+
+    def __init__(self):
+        self.cpu_s = 0.0
+
+    def attach(self, simulation) -> None:
+        inner = simulation.step
+
+        def step():
+            c0 = time.thread_time()
+            out = inner()
+            self.cpu_s += time.thread_time() - c0
+            return out
+
+        simulation.step = step
+
+
+def one_round(env, steps: int, seed: int, swarm: bool) -> dict:
+    env.reset(seed=seed)
+    timer = Timed()
+    timer.attach(env.flight.simulation)
+    action = np.zeros(
+        env.action_space.shape if not swarm else env.action_space(env.possible_agents[0]).shape, np.float32
+    )
+    w0, c0 = time.perf_counter(), time.thread_time()
+    for _ in range(steps):
+        if swarm:
+            env.step({a: action for a in env.agents})
+        else:
+            env.step(action)
+    wall_s, cpu_s = time.perf_counter() - w0, time.thread_time() - c0
+    return {
+        "steps_per_s": steps / wall_s,
+        "cpu_us_per_step": 1e6 * cpu_s / steps,
+        "simulation_cpu_us_per_step": 1e6 * timer.cpu_s / steps,
+        "env_cpu_us_per_step": 1e6 * (cpu_s - timer.cpu_s) / steps,
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=400)
+    p.add_argument("--rounds", type=int, default=7)
+    p.add_argument("--swarm", type=int, default=14)
+    p.add_argument("--json")
+    args = p.parse_args()
+    long = args.steps / 50.0 + 1.0
+    variants = {
+        "NodeEnv, 1 quadrotor, EKF": NodeEnv(EnvConfig(episode_s=long)),
+        "NodeEnv, 1 quadrotor, estimator truth": NodeEnv(EnvConfig(episode_s=long, estimator="truth")),
+        f"SwarmEnv, {args.swarm} quadrotors, EKF": SwarmEnv(
+            EnvConfig(scenario=swarm_scenario(args.swarm), episode_s=long)
+        ),
+    }
+    rounds: dict[str, list[dict]] = {k: [] for k in variants}
+    for r in range(args.rounds):
+        for name, env in variants.items():
+            rounds[name].append(one_round(env, args.steps, seed=r, swarm=isinstance(env, SwarmEnv)))
+    load = os.getloadavg()
+    print(f"load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}; {args.rounds} rounds of {args.steps} steps, 50 Hz")
+    print("| environment | steps/s [q1–q3] | CPU µs/step | of which Simulation.step | of which the env's own |")
+    print("|---|---:|---:|---:|---:|")
+    for name, rows in rounds.items():
+        q = {k: np.percentile([row[k] for row in rows], [25, 50, 75]) for k in rows[0]}
+        s = q["steps_per_s"]
+        print(
+            f"| {name} | {s[1]:,.0f} [{s[0]:,.0f}–{s[2]:,.0f}] | {q['cpu_us_per_step'][1]:,.0f} "
+            f"| {q['simulation_cpu_us_per_step'][1]:,.0f} | {q['env_cpu_us_per_step'][1]:,.0f} |"
+        )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"load_average": load, "steps": args.steps, "rounds": rounds}, f, indent=1)
+    for env in variants.values():
+        env.close()
+
+
+if __name__ == "__main__":
+    main()
