@@ -223,3 +223,39 @@ def test_sensor_values_join_the_observation_on_request():
         assert fields[name] == np.float32(rows[SENSOR_INDEX[name]])
     assert fields["baro_alt_m"] > 30.0  # the pressure altitude of a node 20 m above a field at 25 m
     env.close()
+
+
+@pytest.mark.slow
+def test_a_swarm_in_worker_processes_flies_as_in_one_process():
+    scenario = _scenario([_quad("b", count=4)])
+    runs = []
+    for workers in (1, 2):
+        env = SwarmEnv(scenario=scenario, workers=workers, episode_s=2.0)
+        obs, _ = env.reset(seed=5)
+        rows = [np.stack([obs[a] for a in env.possible_agents])]
+        for _ in range(20):
+            obs, *_ = env.step({a: np.array([0.5, -0.3, 0.1 * j], np.float32) for j, a in enumerate(env.agents)})
+            rows.append(np.stack([obs[a] for a in env.possible_agents]))
+        runs.append(np.stack(rows))
+        assert len(env.flight.simulation.hosts) == workers
+        env.close()
+    assert np.array_equal(runs[0], runs[1])
+
+
+def test_the_camera_frame_joins_the_observation_and_sees_another_vehicle():
+    camera = {"kind": "eo", "width_px": 160, "height_px": 120, "hfov_deg": 60.0, "frame_rate_hz": 50.0}
+    scenario = _scenario([_quad("eye", cameras=[camera]), _quad("other", "red", north_m=8.0)])
+    env = NodeEnv(scenario=scenario, node_id="eye", camera="eo", estimator="truth", episode_s=1.0)
+    assert env.observation_space["camera"].shape == (120, 160, 3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    assert obs["camera"].dtype == np.uint8 and obs["camera"].shape == (120, 160, 3)
+    assert obs["state"].shape == (len(BASE_FIELDS),)
+    cached = env.camera.service.cached("eye", env.camera.kind)
+    labels = cached.describe["labels"]
+    assert [label["node_id"] for label in labels] == ["other"]  # 8 m ahead, in view
+    env.close()
+    with pytest.raises(ValueError, match="node 'other' has no ir camera"):
+        NodeEnv(scenario=scenario, node_id="other", camera="ir")

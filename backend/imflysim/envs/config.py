@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+from imflysim.schema.camera import CameraKind
 from imflysim.schema.scenario import Scenario
 
 
@@ -72,6 +73,9 @@ class EnvConfig:
     """Simulated seconds after the warm-up until the episode is truncated."""
     sensors: bool = False
     """Append the latest IMU (gyro, accelerometer) and barometer samples to the observation."""
+    camera: CameraKind | None = None
+    """:class:`NodeEnv`: add the node's ``eo`` or ``ir`` camera frame; the observation is then a Dict of
+    ``state`` (the vector) and ``camera`` (a uint8 image; ``envs/camera_feed.py``)."""
     estimator: str | None = None
     """Override every group's estimator (``ekf`` or ``truth``); ``None``: the scenario's (default EKF)."""
     max_speed_mps: float = 5.0
@@ -92,14 +96,23 @@ class EnvConfig:
     """Pursuit in a swarm: the camp that pursues (default: the first camp); the other camps evade."""
     warmup_limit_s: float = 30.0
     """How long a reset may wait for the estimators to converge and Offboard to engage."""
+    workers: int = 1
+    """Shards of the simulation (``Simulation(workers=...)``): more than 1 flies them in worker processes, or
+    wherever ``host_kind`` puts them (``ray``: Ray actors, docs/cluster.md). For a large swarm."""
+    host_kind: str | None = None
+    """The shards' host kind with ``workers`` > 1 (default ``worker``: a process per shard)."""
 
     def __post_init__(self):
         object.__setattr__(self, "action", _enum(ActionKind, self.action, "action"))
         object.__setattr__(self, "task", _enum(TaskKind, self.task, "task"))
+        if self.camera is not None:
+            object.__setattr__(self, "camera", _enum(CameraKind, self.camera, "camera"))
         if self.agents is not None:
             if isinstance(self.agents, str) or not all(isinstance(a, str) for a in self.agents):
                 raise ValueError(f"EnvConfig.agents: a sequence of node ids, not {self.agents!r}")
             object.__setattr__(self, "agents", tuple(self.agents))
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
+            raise ValueError(f"EnvConfig.workers: a whole number of shards, 1 or more, not {self.workers!r}")
         if self.estimator not in (None, "ekf", "truth"):
             raise ValueError(f"EnvConfig.estimator: 'ekf', 'truth' or None, not {self.estimator!r}")
         positive = [f.name for f in fields(self) if f.name.endswith(("_hz", "_s", "_mps", "_m", "_rad"))]
@@ -129,7 +142,7 @@ class EnvConfig:
         return max(1, round(self.episode_s * self.control_hz))
 
 
-def _enum(kind: type[enum.StrEnum], value, name: str):
+def _enum(kind, value, name: str):
     try:
         return kind(value)
     except ValueError:

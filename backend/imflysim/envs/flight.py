@@ -136,7 +136,10 @@ class Flight:
         self.close()
         seed = int(rng.integers(0, SCENARIO_SEED_LIMIT))
         self.targets_ned_m = draw_targets(self.config, self.start_ned_m[self.indices], rng)
-        self.simulation = Simulation(self.scenario.model_copy(update={"seed": seed}))
+        config = self.config
+        self.simulation = Simulation(
+            self.scenario.model_copy(update={"seed": seed}), workers=config.workers, host_kind=config.host_kind
+        )
         self.snapshot = self._warm_up(self.simulation)
         table = self.snapshot.autopilot
         assert table is not None

@@ -1,6 +1,7 @@
 """A Gymnasium environment for one node: :class:`NodeEnv`.
 
-Observation: the node's estimate and its task's reference (``envs/observations.py``); action: one
+Observation: the node's estimate and its task's reference (``envs/observations.py``), with ``camera`` a Dict
+of that and the node's camera frame (``envs/camera_feed.py``); action: one
 Offboard setpoint per step, normalised (``envs/actions.py``); reward: the task's (``envs/tasks.py``).
 An episode ends *terminated* when the node crashes and *truncated* after ``episode_s`` of flight.
 ``reset(seed=s)`` seeds the environment's generator with ``s`` and draws the scenario seed and the
@@ -15,6 +16,7 @@ import gymnasium
 import numpy as np
 
 from imflysim.envs.actions import action_space, checked_action
+from imflysim.envs.camera_feed import CameraFeed
 from imflysim.envs.config import EnvConfig
 from imflysim.envs.flight import Flight, View
 from imflysim.envs.observations import observation_fields, observation_space
@@ -33,15 +35,21 @@ class NodeEnv(gymnasium.Env):
         wanted = None if self.config.node_id is None else (self.config.node_id,)
         self.flight = Flight(self.config, wanted, "NodeEnv", single=True)
         self.node = self.flight.nodes[int(self.flight.indices[0])]
-        self.observation_space = observation_space(self.config.sensors)
-        self.action_space = action_space(self.config.action)
         self.observation_fields = observation_fields(self.config.sensors)
+        self.camera: CameraFeed | None = None
+        """The node's camera frames (``config.camera``), else ``None``."""
+        state_space = observation_space(self.config.sensors)
+        self.observation_space: gymnasium.spaces.Space = state_space
+        if self.config.camera is not None:
+            self.camera = CameraFeed(self.flight.scenario, self.node, self.config.camera, "NodeEnv")
+            self.observation_space = gymnasium.spaces.Dict({"state": state_space, "camera": self.camera.space})
+        self.action_space = action_space(self.config.action)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         snapshot = self.flight.reset(self.np_random)
         view = self.flight.look(snapshot)
-        return view.observations[0], self._info(snapshot.time_s, view)
+        return self._observation(view), self._info(snapshot.time_s, view)
 
     def step(self, action):
         flight = self.flight
@@ -51,7 +59,15 @@ class NodeEnv(gymnasium.Env):
         view = flight.look(snapshot)
         terminated = bool(view.crashed[0])
         truncated = not terminated and flight.steps >= self.config.episode_steps
-        return view.observations[0], float(view.rewards[0]), terminated, truncated, self._info(snapshot.time_s, view)
+        obs = self._observation(view)
+        return obs, float(view.rewards[0]), terminated, truncated, self._info(snapshot.time_s, view)
+
+    def _observation(self, view: View):
+        if self.camera is None:
+            return view.observations[0]
+        sim, snapshot = self.flight.simulation, self.flight.snapshot
+        assert sim is not None and snapshot is not None
+        return {"state": view.observations[0], "camera": self.camera.frame(sim.scenario, snapshot)}
 
     def _info(self, time_s: float, view: View) -> dict[str, Any]:
         return {"time_s": time_s, "distance_m": float(view.distance_m[0]), "node_id": self.node.node_id}
@@ -63,3 +79,5 @@ class NodeEnv(gymnasium.Env):
 
     def close(self) -> None:
         self.flight.close()
+        if self.camera is not None:
+            self.camera.close()
