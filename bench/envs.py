@@ -6,7 +6,9 @@ Per round: wall-clock steps per second and the stepping thread's CPU time per st
 less sensitive to load), split into the simulation's own step (``Simulation.step``: the shards, the
 autopilots, the sensors, the snapshot) and the environment's part (actions → setpoints, observations,
 rewards). Prints a Markdown table (medians, quartiles) and, with ``--json``, the rounds.
-Usage: .venv/bin/python bench/envs.py [--steps 400] [--rounds 7] [--swarm 14] [--json FILE]
+With ``--camera`` a fourth variant adds an EO camera frame to every observation (rendered in the camera
+process: its CPU is not in this process's figures, the wall-clock steps per second include it).
+Usage: .venv/bin/python bench/envs.py [--steps 400] [--rounds 7] [--swarm 14] [--camera] [--json FILE]
 """
 
 from __future__ import annotations
@@ -20,6 +22,28 @@ import numpy as np
 
 from imflysim.envs import EnvConfig, NodeEnv, SwarmEnv
 from imflysim.sim.scenarios import validate_scenario
+
+
+def camera_scenario(width_px: int, height_px: int):
+    """One quadrotor with an EO camera of that size, a second one 8 m ahead in its view."""
+    camera = {"kind": "eo", "width_px": width_px, "height_px": height_px, "hfov_deg": 60.0, "frame_rate_hz": 50.0}
+    return validate_scenario(
+        {
+            "name": "env-bench-camera",
+            "origin": {"lat_deg": 32.568, "lon_deg": 116.785, "alt_m": 25.0},
+            "camps": [{"name": "blue"}],
+            "groups": [
+                {"name": "eye", "model": "imfly_quad", "camp": "blue", "altitude_m": 20, "cameras": [camera]},
+                {
+                    "name": "other",
+                    "model": "imfly_quad",
+                    "camp": "blue",
+                    "altitude_m": 20,
+                    "layout": {"center": {"north_m": 8.0}},
+                },
+            ],
+        }
+    )
 
 
 def swarm_scenario(n: int):
@@ -88,6 +112,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=400)
     p.add_argument("--rounds", type=int, default=7)
     p.add_argument("--swarm", type=int, default=14)
+    p.add_argument("--camera", action="store_true", help="also NodeEnv with a 160×120 EO camera at 50 Hz")
     p.add_argument("--json")
     args = p.parse_args()
     long = args.steps / 50.0 + 1.0
@@ -98,6 +123,9 @@ def main() -> None:
             EnvConfig(scenario=swarm_scenario(args.swarm), episode_s=long)
         ),
     }
+    if args.camera:
+        config = EnvConfig(scenario=camera_scenario(160, 120), node_id="eye", camera="eo", episode_s=long)
+        variants["NodeEnv, 1 quadrotor, EKF, EO camera 160×120 at 50 Hz"] = NodeEnv(config)
     rounds: dict[str, list[dict]] = {k: [] for k in variants}
     for r in range(args.rounds):
         for name, env in variants.items():
