@@ -259,3 +259,21 @@ def test_the_camera_frame_joins_the_observation_and_sees_another_vehicle():
     env.close()
     with pytest.raises(ValueError, match="node 'other' has no ir camera"):
         NodeEnv(scenario=scenario, node_id="other", camera="ir")
+
+
+@pytest.mark.slow
+def test_the_cem_example_trains_and_writes_its_learning_curve(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).parents[1] / "examples" / "train_waypoint_cem.py"
+    out = tmp_path / "cem.json"
+    args = ["--generations", "2", "--population", "2", "--elite", "1", "--episodes", "1", "--test-seeds", "1"]
+    args += ["--envs", "2", "--episode-s", "0.4", "--estimator", "truth", "--json", str(out)]
+    subprocess.run([sys.executable, str(script), *args], check=True, capture_output=True, timeout=240)
+    result = json.loads(out.read_text())
+    assert [row["generation"] for row in result["curve"]] == [1, 2]
+    assert all(np.isfinite(row["test_return"]) and row["test_return"] < 0 for row in result["curve"])
+    assert len(result["policy"]) == 3 * len(BASE_FIELDS) + 3
