@@ -277,3 +277,15 @@ def test_the_cem_example_trains_and_writes_its_learning_curve(tmp_path):
     assert [row["generation"] for row in result["curve"]] == [1, 2]
     assert all(np.isfinite(row["test_return"]) and row["test_return"] < 0 for row in result["curve"])
     assert len(result["policy"]) == 3 * len(BASE_FIELDS) + 3
+
+
+def test_without_the_learn_extra_the_import_says_what_to_install():
+    import subprocess
+    import sys
+
+    code = "import sys; sys.modules['pettingzoo'] = None; import imflysim.envs"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode != 0
+    assert "imflysim.envs needs gymnasium and pettingzoo (pettingzoo is missing): pip install 'imflysim[learn]'" in (
+        done.stderr
+    )

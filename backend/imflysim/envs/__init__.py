@@ -10,7 +10,13 @@ rebuilds the scenario from the seed, so one seed gives one trajectory (docs/lear
 
 from __future__ import annotations
 
-import gymnasium
+try:
+    import gymnasium
+    import pettingzoo  # noqa: F401  (SwarmEnv's base)
+except ImportError as exc:  # the optional extra is missing: say which and how to get it
+    raise ImportError(
+        f"imflysim.envs needs gymnasium and pettingzoo ({exc.name} is missing): pip install 'imflysim[learn]'"
+    ) from exc
 
 from imflysim.envs.config import ActionKind, EnvConfig, TaskKind
 from imflysim.envs.node_env import NodeEnv
