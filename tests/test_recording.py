@@ -8,6 +8,7 @@ new code. The kill -9, tlog and REST tests are in test_recording_server.py.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import enum
 import json
@@ -454,6 +455,34 @@ def test_a_crash_is_an_event(tmp_path):
     assert reasons == [("brick", live[-1].crash_reasons[0])]
     first = next(s for s in live if s.crash_reasons)
     assert crashes[0]["frame"] == first.frame
+
+
+def test_a_close_that_lands_mid_turn_of_the_writer_still_closes_the_run(fleet, tmp_path):
+    """close() sets the stop flag and wakes the writer. Landing mid-turn — after the writer looked at the flag to
+    decide whether to close the run, before it looked again to decide whether to return — it used to make the
+    writer return without closing the run: no run listed, the manifest left ``recording`` (seen in the suite on
+    a loaded machine). The landing is made exact here: the turn's bookkeeping sets the flag."""
+    live = fly(fleet, 0.2)  # a run opens at its second snapshot
+    recorder = Recorder(tmp_path)
+    landed: list[bool] = []
+
+    class CloseLandsHere(collections.deque):
+        def append(self, value) -> None:
+            super().append(value)
+            if not landed:
+                landed.append(True)
+                recorder._stop = True  # what close() does first; then it wakes the writer
+                recorder._wake.set()
+
+    recorder.flush_s_recent = CloseLandsHere(recorder.flush_s_recent, maxlen=recorder.flush_s_recent.maxlen)
+    for snapshot in live:
+        recorder.offer(snapshot, fleet)
+    recorder._thread.join(30)
+    assert landed and not recorder._thread.is_alive()
+    recorder._compactor.wait()  # the run's merge
+    (path,) = recorder.closed_runs or [None]
+    assert path is not None, "the writer returned without closing the run"
+    assert run.read_manifest(path).state is run.RecordingState.COMPLETE and recorder.error is None
 
 
 def test_an_unclosed_run_reads_back_and_is_listed_interrupted(fleet, tmp_path):

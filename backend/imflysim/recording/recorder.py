@@ -198,11 +198,12 @@ class Recorder:
         while True:
             self._wake.wait(self.flush_s)
             self._wake.clear()
+            stop = self._stop  # once: a close() that lands mid-turn is seen by the next turn, which closes the run
             t0 = time.perf_counter()
             wrote = bool(self._queue)
             try:
                 self._drain()
-                if self._stop:
+                if stop:
                     self._drain()
                     self._close_run()
             except Exception as exc:  # never let recording stop anything else
@@ -210,10 +211,10 @@ class Recorder:
                 self.error = f"{type(exc).__name__}: {exc}"
             spent = time.perf_counter() - t0
             self.write_s += spent
-            if wrote and not self._stop:
+            if wrote and not stop:
                 self.flush_s_recent.append(spent)
             self.writer_cpu_s = time.thread_time() - t_cpu0
-            if self._stop:
+            if stop:
                 return
 
     def _drain(self) -> None:
