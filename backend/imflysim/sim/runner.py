@@ -12,6 +12,11 @@ thread is between steps (paused, ready, or waiting for the pacing clock) — at 
 the current frame, so a command's answer never waits for the pacing clock (the extra
 latency is measured in docs/architecture.md). :meth:`SimRunner.command` is the
 synchronous form for other threads.
+
+:class:`Runner` is the control surface every runner shares — the live one here and the
+replay's (``recording/replay.py``): state and speed, start/pause/resume/set_speed/close,
+snapshot listeners, the achieved real-time factor, and one thread that does a turn of
+work (:meth:`Runner._work`) and waits, outside the lock, for the pacing clock or a kick.
 """
 
 from __future__ import annotations
@@ -51,30 +56,32 @@ class RunState(str, enum.Enum):
 SimulationFactory = Callable[[Scenario], Simulation]
 
 
-class SimRunner:
-    """Drives a :class:`Simulation` in a background thread."""
+class Runner:
+    """The control surface and the paced thread of a runner (see module docstring); thread-safe.
 
-    def __init__(self, scenario: Scenario, factory: SimulationFactory = Simulation, speed: float | None = 1.0):
-        self._factory = factory
+    A subclass sets what it runs, then calls :meth:`_launch`; its thread calls :meth:`_work` (lock held) in a
+    loop. ``subject`` names what runs in the control errors ("cannot pause: simulation is ready").
+    """
+
+    subject = "simulation"
+
+    def __init__(self, latest: Snapshot, speed: float | None, thread_name: str):
         self._lock = threading.RLock()
         self._kick = threading.Event()
-        """Set when the simulation thread has something to look at (a control action, a command to answer);
+        """Set when the runner's thread has something to look at (a control action, a command to answer);
         it waits on this outside the lock, so whoever sets it never waits for a step."""
-        self.scenario = scenario
-        self.simulation = factory(scenario)
-        self._attach(self.simulation)
         self._state = RunState.READY
         self._speed = self._check_speed(speed)
         self._stop = False
         self._anchor: tuple[float, float] | None = None  # (wall, sim) pacing anchor
         self._rtf_window: collections.deque[tuple[float, float]] = collections.deque(maxlen=64)
-        self.latest: Snapshot = self.simulation.latest
+        self.latest: Snapshot = latest
         self.step_error: str | None = None
         self._listeners: list[Callable[[Snapshot], None]] = []
-        self.fault_listeners: list[Callable[[HostFault], None]] = []
-        """Told of every shard-host fault (a worker died, missed the barrier, was restarted), on the thread
-        that saw it; keep them short."""
-        self._thread = threading.Thread(target=self._loop, name="imflysim-sim", daemon=True)
+        self._thread = threading.Thread(target=self._loop, name=thread_name, daemon=True)
+
+    def _launch(self) -> None:
+        """Start the runner's thread (the subclass's state is all set)."""
         self._thread.start()
 
     # -- control (thread-safe) -------------------------------------------------
@@ -96,21 +103,25 @@ class SimRunner:
     def start(self) -> None:
         with self._lock:
             if self._state is not RunState.READY:
-                raise SimStateError(f"cannot start: simulation is {self._state.value} (reset first)")
+                raise SimStateError(f"cannot start: {self.subject} is {self._state.value} (reset first)")
             self._set_running()
 
     def pause(self) -> None:
         with self._lock:
             if self._state is not RunState.RUNNING:
-                raise SimStateError(f"cannot pause: simulation is {self._state.value}")
+                raise SimStateError(f"cannot pause: {self.subject} is {self._state.value}")
             self._state = RunState.PAUSED
             self._rtf_window.clear()
 
     def resume(self) -> None:
         with self._lock:
             if self._state is not RunState.PAUSED:
-                raise SimStateError(f"cannot resume: simulation is {self._state.value}")
+                raise SimStateError(f"cannot resume: {self.subject} is {self._state.value}")
+            self._check_resumable()
             self._set_running()
+
+    def _check_resumable(self) -> None:
+        """Raise :class:`SimStateError` when a paused runner cannot go on (lock held)."""
 
     def set_speed(self, speed: float | None) -> None:
         with self._lock:
@@ -118,6 +129,83 @@ class SimRunner:
             self._anchor = None
             self._rtf_window.clear()
         self._kick.set()
+
+    def close(self) -> None:
+        with self._lock:
+            self._stop = True
+        self._kick.set()
+        self._thread.join(timeout=5)
+
+    def add_listener(self, fn: Callable[[Snapshot], None]) -> None:
+        """Call ``fn(snapshot)`` from the runner's thread after each step (keep it cheap)."""
+        self._listeners.append(fn)
+
+    @property
+    def achieved_rtf(self) -> float:
+        """Simulated seconds per wall second over the last couple of seconds."""
+        with self._lock:
+            window = list(self._rtf_window)
+        if self._state is not RunState.RUNNING or len(window) < 2:
+            return 0.0
+        (w0, s0), (w1, s1) = window[0], window[-1]
+        return (s1 - s0) / (w1 - w0) if w1 > w0 else 0.0
+
+    # -- the runner's thread ----------------------------------------------------------
+    def _set_running(self) -> None:
+        self._state = RunState.RUNNING
+        self._anchor = None
+        self._kick.set()
+
+    def _publish(self, snapshot: Snapshot) -> None:
+        self.latest = snapshot
+        for fn in self._listeners:
+            try:
+                fn(snapshot)
+            except Exception:  # a listener must never stop the simulation
+                log.exception("snapshot listener failed")
+
+    def _due_in_s(self, now_time_s: float, next_time_s: float) -> float:
+        """Wall seconds until the snapshot at simulated ``next_time_s`` is due, the one shown being at
+        ``now_time_s``, at the chosen speed (0: due now, or as fast as possible). A runner further behind than
+        :data:`MAX_LAG_S` drops the debt: the pacing anchor moves to now."""
+        speed = self._speed
+        if speed is None:
+            return 0.0
+        now = time.perf_counter()
+        if self._anchor is None or (now - self._anchor[0]) * speed - (now_time_s - self._anchor[1]) > MAX_LAG_S:
+            self._anchor = (now, now_time_s)
+        due = self._anchor[0] + (next_time_s - self._anchor[1]) / speed
+        return due - now if due > now else 0.0
+
+    def _loop(self) -> None:
+        while True:
+            self._kick.clear()  # before looking: a kick from now on is seen by the wait below
+            with self._lock:
+                if self._stop:
+                    return
+                wait_s = self._work()
+            if wait_s != 0.0:
+                self._kick.wait(wait_s)
+
+    def _work(self) -> float | None:
+        """One turn of the runner's thread (lock held): do what is due, or say how long to wait (``None``:
+        until kicked; 0: go on at once)."""
+        raise NotImplementedError
+
+
+class SimRunner(Runner):
+    """Drives a :class:`Simulation` in a background thread."""
+
+    def __init__(self, scenario: Scenario, factory: SimulationFactory = Simulation, speed: float | None = 1.0):
+        self._factory = factory
+        self.scenario = scenario
+        self.simulation = factory(scenario)
+        super().__init__(self.simulation.latest, speed, thread_name="imflysim-sim")
+        self.fault_listeners: list[Callable[[HostFault], None]] = []
+        """Told of every shard-host fault (a worker died, missed the barrier, was restarted), on the thread
+        that saw it; keep them short."""
+        self._attach(self.simulation)
+        self._launch()
 
     def reset(self, scenario: Scenario | None = None) -> None:
         """Rebuild every node from ``scenario`` (or the current one); state becomes ready.
@@ -142,10 +230,7 @@ class SimRunner:
         self._kick.set()
 
     def close(self) -> None:
-        with self._lock:
-            self._stop = True
-        self._kick.set()
-        self._thread.join(timeout=5)
+        super().close()
         self.simulation.close()
 
     def command(self, node_index: int, command, timeout_s: float = COMMAND_TIMEOUT_S):
@@ -192,34 +277,7 @@ class SimRunner:
         if self.simulation.commands.answer_due:
             self._kick.set()
 
-    def add_listener(self, fn: Callable[[Snapshot], None]) -> None:
-        """Call ``fn(snapshot)`` from the sim thread after each step (keep it cheap)."""
-        self._listeners.append(fn)
-
-    @property
-    def achieved_rtf(self) -> float:
-        """Simulated seconds per wall second over the last couple of seconds."""
-        with self._lock:
-            window = list(self._rtf_window)
-        if self._state is not RunState.RUNNING or len(window) < 2:
-            return 0.0
-        (w0, s0), (w1, s1) = window[0], window[-1]
-        return (s1 - s0) / (w1 - w0) if w1 > w0 else 0.0
-
     # -- the sim thread -----------------------------------------------------------
-    def _set_running(self) -> None:
-        self._state = RunState.RUNNING
-        self._anchor = None
-        self._kick.set()
-
-    def _publish(self, snapshot: Snapshot) -> None:
-        self.latest = snapshot
-        for fn in self._listeners:
-            try:
-                fn(snapshot)
-            except Exception:  # a listener must never stop the simulation
-                log.exception("snapshot listener failed")
-
     def _apply_commands(self, all_pending: bool = False) -> bool:
         """Between steps: apply the waiting commands at the current frame if one waits for its answer
         (or any, with ``all_pending``); True if they were applied."""
@@ -235,16 +293,6 @@ class SimRunner:
         self._publish(snapshot)
         return True
 
-    def _loop(self) -> None:
-        while True:
-            self._kick.clear()  # before looking: a kick from now on is seen by the wait below
-            with self._lock:
-                if self._stop:
-                    return
-                wait_s = self._work()
-            if wait_s != 0.0:
-                self._kick.wait(wait_s)
-
     def _work(self) -> float | None:
         """One turn of the simulation thread (lock held): answer waiting commands, or step, or say how
         long to wait (``None``: until kicked; 0: go on at once)."""
@@ -257,14 +305,10 @@ class SimRunner:
                 self._apply_commands(all_pending=True)
                 return IDLE_BATCH_S
             return None
-        sim, speed = self.simulation, self._speed
-        now = time.perf_counter()
-        if speed is not None:
-            if self._anchor is None or (now - self._anchor[0]) * speed - (sim.time_s - self._anchor[1]) > MAX_LAG_S:
-                self._anchor = (now, sim.time_s)
-            due = self._anchor[0] + (sim.time_s + sim.snapshot_period_s - self._anchor[1]) / speed
-            if due > now:
-                return due - now  # the lock is released while waiting: controls and commands stay responsive
+        sim = self.simulation
+        wait_s = self._due_in_s(sim.time_s, sim.time_s + sim.snapshot_period_s)
+        if wait_s > 0.0:
+            return wait_s  # the lock is released while waiting: controls and commands stay responsive
         try:
             snapshot = sim.step()
         except Exception as exc:  # keep the server alive; report through the API
