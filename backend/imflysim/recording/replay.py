@@ -9,8 +9,9 @@ skip the rest) and keeps a few, so a long run is not loaded whole. It is also a
 snapshot source for the referee's timeline (``span_s``, ``at``, ``between``).
 
 :class:`ReplayRunner` stands where a :class:`~imflysim.sim.runner.SimRunner` stands in
-the runtime: ``latest``, ``state``, ``speed``, ``start``/``pause``/``resume``/``reset``,
-listeners — so the REST API, the WebSocket stream and the referee serve a recording
+the runtime: it is a :class:`~imflysim.sim.runner.Runner` (``latest``, ``state``,
+``speed``, ``start``/``pause``/``resume``/``set_speed``, listeners, the paced thread), with
+its own ``reset`` — so the REST API, the WebSocket stream and the referee serve a recording
 exactly as they serve a live run — plus :meth:`ReplayRunner.seek`. A thread publishes
 the next recorded snapshot when its simulated time is due at the chosen speed (or as
 fast as possible); at the end of the recording it pauses. A replay changes nothing:
@@ -38,14 +39,15 @@ from imflysim.autopilot.commands import no_autopilot_answer
 from imflysim.errors import IMFlySimError, SimStateError
 from imflysim.recording import columns, run, segments
 from imflysim.schema.scenario import Scenario
-from imflysim.sim.runner import MAX_LAG_S, RunState
+from imflysim.sim.runner import Runner, RunState
 from imflysim.sim.snapshot import Snapshot
 
 log = logging.getLogger(__name__)
 
 BLOCK_SNAPSHOTS = 300
 """Snapshots read from disk at a time (10 s at 30 Hz)."""
-CACHED_BLOCKS = 4
+CACHED_BLOCKS = 6
+"""Blocks kept in memory: a trail window's (30 s at 30 Hz touches up to four), the moment shown's and the next."""
 
 
 class RecordedRun:
@@ -80,6 +82,19 @@ class RecordedRun:
         self._fields = {f.name for f in dataclasses.fields(Snapshot)}
         self._lock = threading.Lock()
         self._cache: collections.OrderedDict[int, list[Snapshot]] = collections.OrderedDict()
+        self._reading: set[int] = set()
+        """Blocks being read now (by any thread): a second reader waits for the first instead of reading again."""
+        self._read_done = threading.Condition(self._lock)
+        self._wanted: collections.deque[int] = collections.deque()
+        """Blocks asked for by :meth:`prefetch`, in order, for the loader thread."""
+        self._loader: threading.Thread | None = None
+        """The loader thread while it has blocks to read (it ends when none is left)."""
+        self.blocks_read = 0
+        """Blocks read from disk so far (a bench's and a test's count)."""
+
+    pending = False
+    """As a ``SnapshotSource`` (referee/timeline.py): :meth:`between` reads what it needs on the caller's thread,
+    so nothing is ever left pending (:class:`PrefetchedPast` is the view that does not wait)."""
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -90,21 +105,80 @@ class RecordedRun:
 
     # -- by position and by time ---------------------------------------------------------
     def snapshot(self, k: int) -> Snapshot:
-        """The ``k``-th recorded snapshot."""
+        """The ``k``-th recorded snapshot (its block is read on this thread if it is not in memory)."""
+        if not 0 <= k < len(self.frames):
+            raise IndexError(f"snapshot {k} of {len(self.frames)}")
+        block = k // BLOCK_SNAPSHOTS
+        return self._block(block)[k - block * BLOCK_SNAPSHOTS]
+
+    def cached(self, k: int) -> Snapshot | None:
+        """The ``k``-th snapshot if its block is in memory, else ``None`` (never reads the disk)."""
         if not 0 <= k < len(self.frames):
             raise IndexError(f"snapshot {k} of {len(self.frames)}")
         block = k // BLOCK_SNAPSHOTS
         with self._lock:
             got = self._cache.get(block)
+            if got is None:
+                return None
+            self._cache.move_to_end(block)
+            return got[k - block * BLOCK_SNAPSHOTS]
+
+    @property
+    def block_count(self) -> int:
+        return -(-len(self.frames) // BLOCK_SNAPSHOTS)
+
+    def prefetch(self, blocks) -> None:
+        """Read ``blocks`` (block numbers, in the order given) on the loader thread, those not in memory, being
+        read or asked for already; returns at once. Blocks outside the run are ignored."""
+        with self._lock:
+            for block in blocks:
+                if (
+                    0 <= block < self.block_count
+                    and block not in self._cache
+                    and block not in self._reading
+                    and block not in self._wanted
+                ):
+                    self._wanted.append(block)
+            if self._wanted and self._loader is None:
+                self._loader = threading.Thread(target=self._load_wanted, name="imflysim-replay-loader", daemon=True)
+                self._loader.start()
+
+    def _load_wanted(self) -> None:
+        while True:
+            with self._lock:
+                if not self._wanted:
+                    self._loader = None
+                    return
+                block = self._wanted.popleft()
+            try:
+                self._block(block)
+            except Exception:  # a damaged file: whoever reads the block itself meets the error
+                log.exception("replay prefetch of block %d failed", block)
+
+    def _block(self, block: int) -> list[Snapshot]:
+        """Block ``block``'s snapshots: from memory, or read (once, whichever thread asks first)."""
+        with self._lock:
+            while (got := self._cache.get(block)) is None and block in self._reading:
+                self._read_done.wait()
             if got is not None:
                 self._cache.move_to_end(block)
-                return got[k - block * BLOCK_SNAPSHOTS]
-        snaps = self._load(block)
+                return got
+            self._reading.add(block)
+        try:
+            snaps = self._load(block)
+        except BaseException:
+            with self._lock:
+                self._reading.discard(block)
+                self._read_done.notify_all()
+            raise
         with self._lock:
+            self._reading.discard(block)
+            self.blocks_read += 1
             self._cache[block] = snaps
             while len(self._cache) > CACHED_BLOCKS:
                 self._cache.popitem(last=False)
-        return snaps[k - block * BLOCK_SNAPSHOTS]
+            self._read_done.notify_all()
+        return snaps
 
     def index_at(self, time_s: float) -> int:
         """The last snapshot at or before ``time_s`` (the first one when ``time_s`` is earlier)."""
@@ -118,13 +192,19 @@ class RecordedRun:
         return self.snapshot(self.index_at(time_s))
 
     def between(self, start_s: float, end_s: float, step_s: float) -> list[Snapshot]:
+        """The snapshots from ``start_s`` to ``end_s``, one every ``step_s`` at most (their blocks read here)."""
+        return [self.snapshot(k) for k in self.indices_between(start_s, end_s, step_s)]
+
+    def indices_between(self, start_s: float, end_s: float, step_s: float) -> list[int]:
+        """The positions :meth:`between` gives the snapshots of."""
         if end_s < start_s:
             return []
-        out, next_t = [], -math.inf
+        out: list[int] = []
+        next_t = -math.inf
         k = max(0, bisect.bisect_left(self._time_list, start_s - 1e-9))
         while k < len(self._time_list) and self._time_list[k] <= end_s + 1e-9:
             if self._time_list[k] >= next_t - 1e-9:
-                out.append(self.snapshot(k))
+                out.append(k)
                 next_t = self._time_list[k] + step_s
             k += 1
         return out
@@ -200,6 +280,51 @@ def load_run_scenario(run_dir: Path) -> Scenario:
         raise run.RunFormatError(f"{path}: not a valid scenario ({exc})") from None
 
 
+class PrefetchedPast:
+    """A recording as the referee's past (a ``SnapshotSource``, referee/timeline.py) that never reads the disk on
+    the caller's thread for :meth:`between`: it gives the snapshots whose blocks are in memory and asks the
+    recording's loader thread for the others, newest first (a trail grows back from the moment shown). While
+    blocks it asked for are still coming, :attr:`pending` is true; :attr:`version` counts the reads that ended."""
+
+    def __init__(self, recorded: RecordedRun):
+        self.recorded = recorded
+        self.path = recorded.path
+        self._asked: set[int] = set()
+        """Blocks :meth:`between` found missing and asked for (until they are in memory)."""
+
+    def span_s(self) -> tuple[float, float]:
+        return self.recorded.span_s()
+
+    def at(self, time_s: float) -> Snapshot | None:
+        """The snapshot at ``time_s`` (one block at most, read on this thread if it is not in memory)."""
+        return self.recorded.at(time_s)
+
+    def between(self, start_s: float, end_s: float, step_s: float) -> list[Snapshot]:
+        recorded = self.recorded
+        out: list[Snapshot] = []
+        missing: list[int] = []
+        for k in recorded.indices_between(start_s, end_s, step_s):
+            snapshot = recorded.cached(k)
+            if snapshot is None:
+                if not missing or missing[-1] != k // BLOCK_SNAPSHOTS:
+                    missing.append(k // BLOCK_SNAPSHOTS)
+            else:
+                out.append(snapshot)
+        self._asked = set(missing)
+        if missing:
+            recorded.prefetch(reversed(missing))
+        return out
+
+    @property
+    def pending(self) -> bool:
+        """Whether blocks the last :meth:`between` asked for are not in memory yet."""
+        return any(self.recorded.cached(block * BLOCK_SNAPSHOTS) is None for block in self._asked)
+
+    @property
+    def version(self) -> int:
+        return self.recorded.blocks_read
+
+
 class RecordedSimulation:
     """What a runner's ``simulation`` is to its readers, for a recording: the node set and no autopilots
     (a recorded run has none to talk to)."""
@@ -216,71 +341,23 @@ class RecordedSimulation:
         return 0
 
 
-class ReplayRunner:
-    """Plays a :class:`RecordedRun` as a runner plays a simulation (see module docstring)."""
+class ReplayRunner(Runner):
+    """Plays a :class:`RecordedRun` as a runner plays a simulation (see module docstring): the control surface
+    and the paced thread are :class:`~imflysim.sim.runner.Runner`'s, the turn of work is publishing the next
+    recorded snapshot."""
+
+    subject = "the replay"
 
     def __init__(self, recorded: RecordedRun, speed: float | None = 1.0):
         self.recorded = recorded
         self.scenario = recorded.scenario
         self.simulation = RecordedSimulation(recorded)
-        self._lock = threading.RLock()
-        self._wake = threading.Condition(self._lock)
-        self._state = RunState.READY
-        self._speed = self._check_speed(speed)
-        self._stop = False
+        super().__init__(recorded.snapshot(0), speed, thread_name="imflysim-replay")
         self._cursor = 0
-        self._anchor: tuple[float, float] | None = None
-        self._rtf_window: collections.deque[tuple[float, float]] = collections.deque(maxlen=64)
-        self.latest: Snapshot = recorded.snapshot(0)
-        self.step_error: str | None = None
         self.at_end = len(recorded) == 1
-        self._listeners: list[Callable[[Snapshot], None]] = []
-        self._thread = threading.Thread(target=self._loop, name="imflysim-replay", daemon=True)
-        self._thread.start()
+        self._launch()
 
-    # -- the runner's face ---------------------------------------------------------------
-    @property
-    def state(self) -> RunState:
-        return self._state
-
-    @property
-    def speed(self) -> float | None:
-        return self._speed
-
-    @staticmethod
-    def _check_speed(speed: float | None) -> float | None:
-        if speed is not None and not (0.01 <= speed <= 1000.0):
-            raise SimStateError(f"speed {speed} is outside 0.01..1000 (or null for as fast as possible)")
-        return speed
-
-    def start(self) -> None:
-        with self._lock:
-            if self._state is not RunState.READY:
-                raise SimStateError(f"cannot start: the replay is {self._state.value} (reset first)")
-            self._play()
-
-    def pause(self) -> None:
-        with self._lock:
-            if self._state is not RunState.RUNNING:
-                raise SimStateError(f"cannot pause: the replay is {self._state.value}")
-            self._state = RunState.PAUSED
-            self._rtf_window.clear()
-
-    def resume(self) -> None:
-        with self._lock:
-            if self._state is not RunState.PAUSED:
-                raise SimStateError(f"cannot resume: the replay is {self._state.value}")
-            if self.at_end:
-                raise SimStateError("cannot resume: the replay is at the end of the recording (seek or reset)")
-            self._play()
-
-    def set_speed(self, speed: float | None) -> None:
-        with self._lock:
-            self._speed = self._check_speed(speed)
-            self._anchor = None
-            self._rtf_window.clear()
-            self._wake.notify_all()
-
+    # -- what only a replay has -------------------------------------------------------------
     def reset(self, scenario: Scenario | None = None) -> None:
         """Back to the recording's first snapshot, ready (a replay cannot load another scenario)."""
         if scenario is not None:
@@ -298,74 +375,43 @@ class ReplayRunner:
         with self._lock:
             self._move(self.recorded.index_at(time_s))
             self._anchor = None
-            self._wake.notify_all()
-            return self.latest
+            snapshot = self.latest
+        self._kick.set()
+        return snapshot
 
-    def close(self) -> None:
-        with self._lock:
-            self._stop = True
-            self._wake.notify_all()
-        self._thread.join(timeout=5)
-
-    def add_listener(self, fn: Callable[[Snapshot], None]) -> None:
-        self._listeners.append(fn)
-
-    @property
-    def achieved_rtf(self) -> float:
-        with self._lock:
-            window = list(self._rtf_window)
-        if self._state is not RunState.RUNNING or len(window) < 2:
-            return 0.0
-        (w0, s0), (w1, s1) = window[0], window[-1]
-        return (s1 - s0) / (w1 - w0) if w1 > w0 else 0.0
+    def _check_resumable(self) -> None:
+        if self.at_end:
+            raise SimStateError("cannot resume: the replay is at the end of the recording (seek or reset)")
 
     # -- playing ---------------------------------------------------------------------------
-    def _play(self) -> None:
+    def _set_running(self) -> None:
         if self.at_end:
             self._move(0)
-        self._state = RunState.RUNNING
-        self._anchor = None
-        self._wake.notify_all()
+        super()._set_running()
 
     def _move(self, k: int) -> None:
         self._cursor = k
         self.at_end = k >= len(self.recorded) - 1
         self._publish(self.recorded.snapshot(k))
+        self.recorded.prefetch([k // BLOCK_SNAPSHOTS + 1])  # playing on, the next block is read before it is due
 
-    def _publish(self, snapshot: Snapshot) -> None:
-        self.latest = snapshot
-        for fn in self._listeners:
-            try:
-                fn(snapshot)
-            except Exception:
-                log.exception("snapshot listener failed")
-
-    def _loop(self) -> None:
-        while True:
-            with self._lock:
-                while not self._stop and self._state is not RunState.RUNNING:
-                    self._wake.wait()
-                if self._stop:
-                    return
-                if self.at_end:
-                    self._state = RunState.PAUSED
-                    continue
-                nxt = self._cursor + 1
-                t_now, t_next = float(self.recorded.times_s[self._cursor]), float(self.recorded.times_s[nxt])
-                speed = self._speed
-                now = time.perf_counter()
-                if speed is not None:
-                    if self._anchor is None or (now - self._anchor[0]) * speed - (t_now - self._anchor[1]) > MAX_LAG_S:
-                        self._anchor = (now, t_now)
-                    due = self._anchor[0] + (t_next - self._anchor[1]) / speed
-                    if due > now:
-                        self._wake.wait(due - now)
-                        continue
-                try:
-                    self._move(nxt)
-                except Exception as exc:  # a damaged file: report it, keep serving what was shown
-                    log.exception("replay read failed")
-                    self.step_error = f"{type(exc).__name__}: {exc}"
-                    self._state = RunState.PAUSED
-                    continue
-                self._rtf_window.append((time.perf_counter(), self.latest.time_s))
+    def _work(self) -> float | None:
+        """Publish the next recorded snapshot when it is due (lock held); pause at the end of the recording."""
+        if self._state is not RunState.RUNNING:
+            return None
+        if self.at_end:
+            self._state = RunState.PAUSED
+            return None
+        nxt = self._cursor + 1
+        wait_s = self._due_in_s(float(self.recorded.times_s[self._cursor]), float(self.recorded.times_s[nxt]))
+        if wait_s > 0.0:
+            return wait_s
+        try:
+            self._move(nxt)
+        except Exception as exc:  # a damaged file: report it, keep serving what was shown
+            log.exception("replay read failed")
+            self.step_error = f"{type(exc).__name__}: {exc}"
+            self._state = RunState.PAUSED
+            return None
+        self._rtf_window.append((time.perf_counter(), self.latest.time_s))
+        return 0.0

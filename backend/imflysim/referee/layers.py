@@ -72,6 +72,11 @@ class Layer:
     def update(self, ctx: SceneContext, snapshot: Snapshot) -> None:
         """A new snapshot (called inside ``server.atomic()``)."""
 
+    def stale(self, ctx: SceneContext) -> bool:
+        """Whether the layer wants :meth:`update` again for the moment already drawn (what it drew from was still
+        arriving then and has arrived since)."""
+        return False
+
     def set_visible(self, visible: bool) -> None:
         self.visible = bool(visible)
         self._apply_visible()
@@ -298,7 +303,9 @@ class TrailsLayer(Layer):
     of sim time, so a scrubbed view shows the trails of that moment; segments fade
     from the camp colour towards the horizon haze with age. The whole layer is one
     line-segment node, redrawn at most :attr:`redraw_hz` times a wall second (at once
-    when the moment shown jumps, e.g. a scrub).
+    when the moment shown jumps, e.g. a scrub). A replay's past reads its blocks off the
+    referee thread (``recording/replay.py`` PrefetchedPast): the trails drawn while some are
+    still coming are partial, and the layer is :meth:`stale` until they have come.
     """
 
     name, label = "trails", "Trails"
@@ -311,6 +318,8 @@ class TrailsLayer(Layer):
         self.redraw_hz = redraw_hz
         self._last_draw = -1e9
         self._drawn_time_s: float | None = None
+        self._drew_partial = False
+        """The last draw lacked samples the past was still reading."""
         self._colors = np.zeros((0, 3), np.uint8)
         self._points = np.zeros((0, 2, 3), np.float32)
         self._seg_colors = np.zeros((0, 2, 3), np.uint8)
@@ -328,6 +337,9 @@ class TrailsLayer(Layer):
         self._seg_colors = np.zeros((0, 2, 3), np.uint8)
         self._drawn_time_s = None
         self._last_draw = -1e9
+
+    def stale(self, ctx: SceneContext) -> bool:
+        return self.visible and self._drew_partial and not (ctx.past is not None and ctx.past.pending)
 
     def segments(self) -> tuple[np.ndarray, np.ndarray]:
         """``(points (m, 2, 3), colors (m, 2, 3))`` of the trails last drawn."""
@@ -363,13 +375,15 @@ class TrailsLayer(Layer):
             return
         now = time.monotonic()
         jumped = self._drawn_time_s is None or abs(snapshot.time_s - self._drawn_time_s) > 2 * self.sample_period_s
-        if not jumped and now - self._last_draw < 1.0 / self.redraw_hz:
+        completing = self.stale(ctx)
+        if not jumped and not completing and now - self._last_draw < 1.0 / self.redraw_hz:
             return
-        if self._drawn_time_s is not None and abs(snapshot.time_s - self._drawn_time_s) < 1e-9:
+        if not completing and self._drawn_time_s is not None and abs(snapshot.time_s - self._drawn_time_s) < 1e-9:
             return
         self._last_draw = now
         self._drawn_time_s = snapshot.time_s
         self._points, self._seg_colors = self.compute(ctx.past, snapshot)
+        self._drew_partial = ctx.past is not None and ctx.past.pending
         points, colors = self._points, self._seg_colors
         if len(points) == 0:
             if self.handle is not None:

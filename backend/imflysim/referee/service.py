@@ -49,7 +49,7 @@ from imflysim.referee.focus import Focus
 from imflysim.referee.ghost import EstimateGhostLayer
 from imflysim.referee.hud import Hud
 from imflysim.referee.labels import LabelsLayer
-from imflysim.referee.layers import GroundLayer, LayerList, SceneContext, VehiclesLayer, default_layers
+from imflysim.referee.layers import GroundLayer, Layer, LayerList, SceneContext, VehiclesLayer, default_layers
 from imflysim.referee.live import NodeSources
 from imflysim.referee.overlays import Overlays, scoreboard_html
 from imflysim.referee.panel import RefereePanel
@@ -400,6 +400,9 @@ class RefereeService:
                         for layer in self.layers if new_frame else fed:
                             if layer.name != "labels":
                                 layer.update(ctx, shown)
+                for layer in self.layers:  # what a layer drew from was still arriving: it draws the moment again
+                    if isinstance(layer, Layer) and layer.stale(ctx):
+                        layer.update(ctx, shown)
                 pos = enu_positions(shown)
                 view = self._primary_view()
                 if changed or cameras_moved:

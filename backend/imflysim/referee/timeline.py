@@ -33,12 +33,13 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from imflysim.recording.replay import PrefetchedPast
 from imflysim.sim.node import NodeInfo
 from imflysim.sim.runner import RunState
 from imflysim.sim.snapshot import SENSOR_FIELDS, Snapshot
 
 if TYPE_CHECKING:
-    from imflysim.recording.replay import RecordedRun, ReplayRunner
+    from imflysim.recording.replay import ReplayRunner
     from imflysim.runtime import Runtime
 
 DEFAULT_WINDOW_S = 120.0
@@ -63,6 +64,11 @@ class SnapshotSource(Protocol):
 
     def between(self, start_s: float, end_s: float, step_s: float) -> list[Snapshot]:
         """Snapshots from ``start_s`` to ``end_s``, about ``step_s`` apart, in time order."""
+
+    @property
+    def pending(self) -> bool:
+        """Whether snapshots the last :meth:`between` left out are still being read (a replay's past reads off
+        the caller's thread); a later call gives them."""
 
 
 _OBJECT_BYTES = 64
@@ -119,6 +125,9 @@ def snapshot_bytes(snapshot: Snapshot) -> int:
 
 class RecentPast:
     """Ring buffer of the live run's snapshots (see module docstring); thread-safe."""
+
+    pending = False
+    """In memory: :meth:`between` gives everything at once."""
 
     def __init__(self, window_s: float = DEFAULT_WINDOW_S, budget_bytes: int = DEFAULT_BUDGET_BYTES):
         if not window_s > 0:
@@ -308,8 +317,8 @@ class ReplayTimeline:
         """The command path (the REST routes' too): every control goes through it."""
         self.runner = runner
         """The runtime's replay runner: what is shown, and its state (read only here)."""
-        self.source: RecordedRun = runner.recorded
-        """The whole recording: the slider's span and the trails' past."""
+        self.source = PrefetchedPast(runner.recorded)
+        """The whole recording: the slider's span and the trails' past, its blocks read off the referee thread."""
 
     @property
     def state(self) -> Playback:
