@@ -572,7 +572,7 @@ def test_the_referee_timeline_of_a_replay_spans_the_recording_and_drives_the_run
             panel._scrub(4.0)  # what the slider's callback does
             referee.frame()
             assert client.get("/api/sim").json()["frame"] == live[120].frame == referee._shown.frame
-            assert referee._context().past is runtime.replay  # the trails come from the recording
+            assert referee._context().past.recorded is runtime.replay  # the trails: the recording, read off the thread
             assert timeline.state is Playback.PAUSED and client.get("/api/sim").json()["state"] == "ready"
             timeline.set_speed(8.0)
             assert client.get("/api/sim").json()["speed"] == 8.0
