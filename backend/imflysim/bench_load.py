@@ -18,6 +18,11 @@ at 1× real time. The load comes from other processes, so their CPU is not the s
   times; after each round the server's open file descriptors, resident memory, asyncio tasks and the stream
   hub's connection count — they must come back to where they started.
 
+``workers`` (and ``in_process_shards``) host the shards as ``imflysim serve --workers N`` does (the same
+settings fields, :class:`~imflysim.settings.Settings`): with ``workers`` > 1 JSBSim and the autopilots fly in
+worker processes and the server process keeps the API, the referee, the MAVLink I/O and the lockstep
+coordination. The workers' CPU is read from ``/proc`` with the server's threads' (``worker <id>``).
+
 Figures and their targets are in docs/benchmarks.md; ``bench/api_load.py`` prints them as a table.
 """
 
@@ -108,8 +113,16 @@ def _fd_kinds() -> dict[str, int]:
     return kinds
 
 
-def _thread_cpu_s() -> dict[str, float]:
-    """CPU seconds (user + system) so far of each thread of this process, by thread name."""
+def _process_cpu_s(pid: int | str) -> float:
+    """CPU seconds (user + system) so far of process ``pid`` (``self``: this one)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _thread_cpu_s(workers: dict[str, int] | None = None) -> dict[str, float]:
+    """CPU seconds (user + system) so far of each thread of this process, by thread name, and of each worker
+    process in ``workers`` (name → pid)."""
     tick = os.sysconf("SC_CLK_TCK")
     out: dict[str, float] = {}
     for thread in threading.enumerate():
@@ -119,10 +132,17 @@ def _thread_cpu_s() -> dict[str, float]:
                 fields = f.read().rsplit(")", 1)[1].split()
             name = thread.name if not thread.name.startswith("AnyIO worker") else "AnyIO workers"
             out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / tick
-    with open("/proc/self/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    out["(process)"] = (int(fields[11]) + int(fields[12])) / tick
+    out["(process)"] = _process_cpu_s("self")
+    for name, pid in (workers or {}).items():
+        with contextlib.suppress(OSError):  # a worker that died is not counted
+            out[name] = _process_cpu_s(pid)
     return out
+
+
+def _worker_pids(srv: _Server) -> dict[str, int]:
+    """The shard hosts that are processes of their own (``GET /api/sim/workers``): name → pid."""
+    own = os.getpid()
+    return {f"worker {w['id']}": w["pid"] for w in srv.runtime.workers()["workers"] if w["pid"] not in (0, own)}
 
 
 def _cpu_per_s(before: dict[str, float], after: dict[str, float], wall_s: float) -> dict[str, float]:
@@ -329,7 +349,15 @@ class _Server:
     port: int
 
 
-def _start_server(vehicles: int, auth: bool, referee: bool, mavlink: bool, streams_per_client: int) -> _Server:
+def _start_server(
+    vehicles: int,
+    auth: bool,
+    referee: bool,
+    mavlink: bool,
+    streams_per_client: int,
+    workers: int = 1,
+    in_process_shards: int = 0,
+) -> _Server:
     import uvicorn
 
     from imflysim.api.app import create_app, server_config
@@ -347,6 +375,8 @@ def _start_server(vehicles: int, auth: bool, referee: bool, mavlink: bool, strea
             max_streams_per_client=streams_per_client,
             admin_token=ADMIN_TOKEN if auth else None,
             operator_tokens=OPERATOR_TOKENS if auth else {},
+            workers=workers,  # as `imflysim serve --workers N --in-process-shards K` sets them (cli._hosting)
+            in_process_shards=in_process_shards,
         )
         runtime = Runtime(settings, scenario, speed=1.0)
         if not mavlink or runtime.mavlink is not None:
@@ -378,12 +408,13 @@ def _loop_tasks(srv: _Server) -> int:
 def _sample_rtf(srv: _Server, t0: float, t1: float) -> tuple[float, dict[str, float]]:
     """Simulated seconds per wall second between the wall times ``t0`` and ``t1`` (waits for them), and the
     CPU seconds per wall second of each of the server's threads meanwhile."""
+    workers = _worker_pids(srv)
     while time.time() < t0:
         time.sleep(0.005)
-    s0, w0, c0 = srv.runtime.runner.latest.time_s, time.time(), _thread_cpu_s()
+    s0, w0, c0 = srv.runtime.runner.latest.time_s, time.time(), _thread_cpu_s(workers)
     while time.time() < t1:
         time.sleep(0.05)
-    s1, w1, c1 = srv.runtime.runner.latest.time_s, time.time(), _thread_cpu_s()
+    s1, w1, c1 = srv.runtime.runner.latest.time_s, time.time(), _thread_cpu_s(workers)
     return (s1 - s0) / (w1 - w0), _cpu_per_s(c0, c1, w1 - w0)
 
 
@@ -420,11 +451,22 @@ def run_load_bench(
     referee: bool = True,
     mavlink: bool = True,
     rest_connections: int = 16,
+    workers: int = 1,
+    in_process_shards: int = 0,
 ) -> dict:
-    """The three phases (module docstring) against one server; returns the figures as a dict."""
+    """The three phases (module docstring) against one server; returns the figures as a dict. ``churn_rounds``
+    0 skips the churn phase (its baseline is still taken)."""
     _raise_fd_limit()
     gc.collect()
-    srv = _start_server(vehicles, auth, referee, mavlink, streams_per_client=churn_clients + ws_clients + 50)
+    srv = _start_server(
+        vehicles,
+        auth,
+        referee,
+        mavlink,
+        streams_per_client=churn_clients + ws_clients + 50,
+        workers=workers,
+        in_process_shards=in_process_shards,
+    )
     ctx = mp.get_context("spawn")
     report: dict = {
         "vehicles": vehicles,
@@ -434,6 +476,8 @@ def run_load_bench(
         "referee": referee,
         "mavlink": mavlink and srv.runtime.mavlink is not None,
         "stream_hz": srv.app.state.settings.stream_hz,
+        "workers": workers,
+        "in_process_shards": in_process_shards,
         "cpu_count": os.cpu_count(),
         "loadavg_before": os.getloadavg(),
     }

@@ -502,6 +502,10 @@ def _bench_api(args) -> int:
             file=sys.stderr,
         )
         return EXIT_BAD_INPUT
+    hosting = _hosting(args)
+    if hosting.get("host_kind"):
+        print("error: --api-load hosts its shards in worker processes (--workers N), not on Ray", file=sys.stderr)
+        return EXIT_BAD_INPUT
     report = run_load_bench(
         vehicles,
         args.ws_clients,
@@ -511,6 +515,8 @@ def _bench_api(args) -> int:
         churn_clients=args.churn_clients,
         churn_rounds=args.churn_rounds,
         auth=not args.open,
+        workers=hosting.get("workers", 1),  # as `imflysim serve --workers N` hosts them
+        in_process_shards=hosting.get("in_process_shards", 0),
     )
     report["targets"] = {name: {"value": value, "met": met} for name, (value, met) in targets(report).items()}
     print(json.dumps(report, indent=2))
