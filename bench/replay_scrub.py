@@ -38,6 +38,16 @@ from imflysim.recording.run import folder_size
 from imflysim.sim.simulation import Simulation
 from recording import lay_end_to_end, load  # bench/
 
+FIGURES = (
+    "seek_ms",
+    "seek_cpu_ms",
+    "trails_blocking_ms",
+    "trails_blocking_cpu_ms",
+    "trails_prefetched_wait_ms",
+    "trails_prefetched_wait_cpu_ms",
+    "trails_prefetched_complete_ms",
+)
+"""Wall milliseconds, and the CPU milliseconds of the thread that waited (``_cpu_ms``: its own work)."""
 TRAIL_SECONDS = 30.0
 TRAIL_SAMPLE_S = 1.0
 """The referee's trails layer's defaults (referee/layers.py TrailsLayer)."""
@@ -69,9 +79,10 @@ def scrub_once(path: Path, time_s: float) -> dict:
     recorded = RecordedRun(path)
     runner = ReplayRunner(recorded)
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         runner.seek(time_s)
         out["seek_ms"] = 1e3 * (time.perf_counter() - t0)
+        out["seek_cpu_ms"] = 1e3 * (time.thread_time() - c0)
     finally:
         runner.close()
     shown = recorded.at(time_s)
@@ -80,16 +91,18 @@ def scrub_once(path: Path, time_s: float) -> dict:
     out["trail_blocks"] = _blocks(recorded, start, shown.time_s)
 
     cold = RecordedRun(path)  # nothing in memory: what the referee thread read itself before
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     blocking = cold.between(start, shown.time_s, TRAIL_SAMPLE_S)
     out["trails_blocking_ms"] = 1e3 * (time.perf_counter() - t0)
+    out["trails_blocking_cpu_ms"] = 1e3 * (time.thread_time() - c0)
 
     cold = RecordedRun(path)
     past = PrefetchedPast(cold)
     cold.snapshot(cold.index_at(time_s))  # the seek read the shown moment's block (on the scrubbing thread)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     first = past.between(start, shown.time_s, TRAIL_SAMPLE_S)
     out["trails_prefetched_wait_ms"] = 1e3 * (time.perf_counter() - t0)
+    out["trails_prefetched_wait_cpu_ms"] = 1e3 * (time.thread_time() - c0)
     out["trails_prefetched_first_samples"] = len(first)
     while len(got := past.between(start, shown.time_s, TRAIL_SAMPLE_S)) < len(blocking):
         time.sleep(0.002)
@@ -140,7 +153,7 @@ def main() -> None:
         rng = random.Random(11)
         scrubs = [scrub_once(path, rng.uniform(first + TRAIL_SECONDS, last)) for _ in range(args.scrubs)]
         report["scrubs"] = scrubs
-        for name in ("seek_ms", "trails_blocking_ms", "trails_prefetched_wait_ms", "trails_prefetched_complete_ms"):
+        for name in FIGURES:
             report[name] = _summary([s[name] for s in scrubs])
         report["load_after"] = load()
     finally:
@@ -150,9 +163,9 @@ def main() -> None:
         f"{report['vehicles']} nodes, {report['snapshots']} snapshots ({report['span_s'][1]:.1f} s), "
         f"{report['bytes_on_disk'] / 2**20:.1f} MB; load average {report['load_before']} → {report['load_after']}"
     )
-    print("| figure (ms, over the scrubs) | median | max |")
+    print("| figure (ms over the scrubs; _cpu: the waiting thread's CPU) | median | max |")
     print("|---|---:|---:|")
-    for name in ("seek_ms", "trails_blocking_ms", "trails_prefetched_wait_ms", "trails_prefetched_complete_ms"):
+    for name in FIGURES:
         print(f"| {name} | {report[name]['median']:.1f} | {report[name]['max']:.1f} |")
     print(f"blocks per trail window: {[s['trail_blocks'] for s in scrubs]}")
     if args.json:
