@@ -46,8 +46,9 @@ log = logging.getLogger(__name__)
 
 BLOCK_SNAPSHOTS = 300
 """Snapshots read from disk at a time (10 s at 30 Hz)."""
-CACHED_BLOCKS = 6
-"""Blocks kept in memory: a trail window's (30 s at 30 Hz touches up to four), the moment shown's and the next."""
+CACHED_BLOCKS = 5
+"""Blocks kept in memory: a trail window's (30 s at 30 Hz touches up to four; the moment shown is in the newest)
+and the next one, read ahead while playing. Least recently used goes first: the block a playing window has left."""
 
 
 class RecordedRun:
