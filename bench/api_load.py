@@ -68,6 +68,9 @@ def comparison(reports: list[dict]) -> str:
         "|---:|---:|---:|---:|---:|---:|---|",
     ]
     for k, r in enumerate(reports):
+        if "failed" in r:
+            rows.append(f"| {k + 1} | {r['workers']} | {r['loadavg_before'][0]:.2f} | failed: {r['failed']} | | | |")
+            continue
         load = r["load"]
         cpu = load["server_cpu_s_per_s"]
         workers_cpu = ", ".join(f"{cpu[n]:.2f}" for n in sorted(cpu) if n.startswith("worker ")) or "–"
@@ -127,20 +130,28 @@ def main() -> None:
     counts = [args.workers] if args.compare_workers is None else args.compare_workers * args.repeats
     reports = []
     for workers in counts:
-        report = run_load_bench(
-            args.vehicles,
-            args.ws_clients,
-            args.rest_rps,
-            args.seconds,
-            args.slow_seconds,
-            args.churn_clients,
-            args.churn_rounds,
-            auth=not args.open,
-            referee=not args.no_referee,
-            mavlink=not args.no_mavlink,
-            workers=workers,
-            in_process_shards=args.in_process_shards if workers > 1 else 0,
-        )
+        loadavg = os.getloadavg()
+        try:
+            report = run_load_bench(
+                args.vehicles,
+                args.ws_clients,
+                args.rest_rps,
+                args.seconds,
+                args.slow_seconds,
+                args.churn_clients,
+                args.churn_rounds,
+                auth=not args.open,
+                referee=not args.no_referee,
+                mavlink=not args.no_mavlink,
+                workers=workers,
+                in_process_shards=args.in_process_shards if workers > 1 else 0,
+            )
+        except Exception as exc:  # noqa: BLE001 - one run that fails (a loaded machine's timeout) ends no other
+            if len(counts) == 1:
+                raise
+            print(f"### {workers} worker(s): the run failed: {type(exc).__name__}: {exc}", flush=True)
+            reports.append({"workers": workers, "loadavg_before": loadavg, "failed": f"{type(exc).__name__}"})
+            continue
         reports.append(report)
         print(f"### {workers} worker(s): load average before {report['loadavg_before']}")
         print(table(report))

@@ -506,7 +506,7 @@ def run_load_bench(
         slow_proc = ctx.Process(target=_slow_client, args=(host, port, "/api/stream", auth, slow_ready, slow_stop))
         known = set(hub.subscribers())
         slow_proc.start()
-        slow_status = slow_ready.get(timeout=60)
+        slow_status = slow_ready.get(timeout=180)  # a loaded machine takes its time
         slow_sub = None
         while time.time() < windows[1][0]:
             slow_sub = slow_sub or next((s for s in list(hub.subscribers()) if s not in known), None)
