@@ -460,8 +460,9 @@ def test_a_crash_is_an_event(tmp_path):
 def test_a_close_that_lands_mid_turn_of_the_writer_still_closes_the_run(fleet, tmp_path):
     """close() sets the stop flag and wakes the writer. Landing mid-turn — after the writer looked at the flag to
     decide whether to close the run, before it looked again to decide whether to return — it used to make the
-    writer return without closing the run: no run listed, the manifest left ``recording`` (seen in the suite on
-    a loaded machine). The landing is made exact here: the turn's bookkeeping sets the flag."""
+    writer return without closing the run: no run listed, the manifest left ``recording`` (recording fixtures found
+    no run twice on a loaded machine; this is one way to get there). The landing is made exact here: the turn's
+    bookkeeping sets the flag."""
     live = fly(fleet, 0.2)  # a run opens at its second snapshot
     recorder = Recorder(tmp_path)
     landed: list[bool] = []
