@@ -171,6 +171,10 @@ class FormationSpec(ShapeSpec):
     """A follower with no leader information for this long holds (multirotor) or loiters (fixed wing)."""
     beacon_rate_hz: float = Field(10.0, gt=0.0, le=50.0)
     """State beacons per second from every member."""
+    rotation_speed_mps: float | None = Field(None, gt=0.0, le=100.0)
+    """The fastest a slot moves about the leader when the formation turns: the slots' heading follows the leader's
+    at most at this over the farthest slot's distance (docs/swarm.md, "Turning formations"). Default: 3 m/s for
+    fixed wings (a 90° corner is then flown without breaking up), rigid for multirotors."""
     changes: list[FormationChange] = Field(default_factory=list)
     """Shape changes at set times, in order."""
 

@@ -39,10 +39,12 @@ from imflysim.sim.onboard import HaltOnboard, ToOnboard
 from imflysim.swarm.assignment import assign_slots
 from imflysim.swarm.detections import Detections, DetectionSensor, detect, node_keys
 from imflysim.swarm.engagement import EngagementOver, Engagements, NodeOut, Shot
-from imflysim.swarm.formation import formation_heading
+from imflysim.swarm.formation import FormationHeading, formation_heading, rotation_rate_limit_radps, rotation_speed_of
 from imflysim.swarm.metrics import FormationMetrics, rms, slot_errors_m
 from imflysim.swarm.observation import SetFormation
 from imflysim.swarm.runner import OnboardFault
+from imflysim.swarm.algorithm import VehicleKind
+from imflysim.swarm.setup import VEHICLE_KINDS
 from imflysim.swarm.shapes import shape_slots, slots_to_ned
 
 log = logging.getLogger(__name__)
@@ -80,7 +82,7 @@ ENGAGEMENT_EVENTS = (Shot, NodeOut, EngagementOver)
 class FormationTrack:
     """One group's formation as the referee sees it: members, slots, the metrics series."""
 
-    def __init__(self, group: str, members: list[int], member_ids: list[str], spec):
+    def __init__(self, group: str, members: list[int], member_ids: list[str], spec, fixed_wing: bool = False):
         self.group = group
         self.spec = spec
         leader_id = spec.leader or member_ids[0]
@@ -97,6 +99,10 @@ class FormationTrack:
         self.vertical_separation_m = float(spec.vertical_separation_m)
         self.user_slots = None if spec.slots is None else [(s.forward_m, s.right_m, s.down_m) for s in spec.slots]
         self.slots = shape_slots(self.shape, len(order), self.spacing_m, self.vertical_separation_m, self.user_slots)
+        self.rotation_speed_mps = rotation_speed_of(spec.rotation_speed_mps, fixed_wing)
+        self.heading = FormationHeading(rotation_rate_limit_radps(self.slots.frd_m, self.rotation_speed_mps))
+        """The heading the slots are placed with, as the followers place them (``formation.py``, "Turning
+        formations"), followed from the leader's truth at every sample."""
         self.pending = list(spec.changes)
         self.followers = [m for m in order if m != leader_id]
         self.metrics = FormationMetrics(self.followers)
@@ -114,15 +120,17 @@ class FormationTrack:
         self.slot_of = {m: int(moved[k]) for m, k in self.slot_of.items()}
         self.slots, self.shape, self.spacing_m, self.vertical_separation_m = new, shape, spacing, vsep
         self.user_slots = user
+        self.heading.max_rate_radps = rotation_rate_limit_radps(new.frd_m, self.rotation_speed_mps)
 
     def sample(self, time_s: float, snapshot) -> None:
         pos = snapshot.ned_m
         v = snapshot.states[self.leader]
         vel = (v[FIELD_INDEX["vel_n_mps"]], v[FIELD_INDEX["vel_e_mps"]], v[FIELD_INDEX["vel_d_mps"]])
         yaw = float(v[FIELD_INDEX["yaw_rad"]])
+        heading = self.heading.update(time_s, formation_heading(vel, yaw))
         idx = np.array([self.index_of[m] for m in self.followers])
         slots = np.array([self.slots.frd_m[self.slot_of[m]] for m in self.followers])
-        errors = slot_errors_m(pos, self.leader, vel, yaw, idx, slots)
+        errors = slot_errors_m(pos, self.leader, vel, yaw, idx, slots, heading)
         errors[snapshot.status[idx] != NodeStatus.ACTIVE] = math.nan
         self.latest_errors_m = errors
         self.metrics.record(time_s, errors)
@@ -131,7 +139,9 @@ class FormationTrack:
         """The followers and where their slots are now (placed from the leader's true position and heading)."""
         v = snapshot.states[self.leader]
         vel = (v[FIELD_INDEX["vel_n_mps"]], v[FIELD_INDEX["vel_e_mps"]], v[FIELD_INDEX["vel_d_mps"]])
-        heading = formation_heading(vel, float(v[FIELD_INDEX["yaw_rad"]]))
+        heading = self.heading.heading_rad
+        if heading is None:
+            heading = formation_heading(vel, float(v[FIELD_INDEX["yaw_rad"]]))
         frd = np.array([self.slots.frd_m[self.slot_of[m]] for m in self.followers]).reshape(-1, 3)
         return list(self.followers), snapshot.ned_m[self.leader] + slots_to_ned(frd, heading)
 
@@ -199,7 +209,8 @@ class SwarmCoordinator:
             onboard_groups.append(g)
             members = [index[i] for i in ids]
             if g.formation is not None:
-                self.formations[g.name] = FormationTrack(g.name, members, ids, g.formation)
+                fixed_wing = VEHICLE_KINDS.get(nodes[members[0]].vehicle_type) is VehicleKind.FIXED_WING
+                self.formations[g.name] = FormationTrack(g.name, members, ids, g.formation, fixed_wing)
             if g.cameras:  # a group without a camera detects nothing
                 sensors.append((np.array(members, dtype=np.int64), DetectionSensor.from_camera(g.cameras[0])))
         self.detectors = sensors

@@ -22,6 +22,16 @@ Followers know it only from beacons (``beacon.py``) the data link delivered:
 **Slot targets.** Slot ``s`` (forward, right, down) is at ``p* = p_r + R(ψ)·s`` moving at
 ``v* = v_r + ω ẑ × R(ψ)·s``.
 
+**Turning formations** (:class:`FormationHeading`). A rigid formation that turns with its leader moves a slot at
+distance ``r`` from the leader at ``ω·r`` on top of the leader's velocity: a fixed wing's 90° mission corner
+(≈ 0.35 rad/s) swings a slot 390 m back along a 14-node echelon at 136 m/s, seven times what a follower can fly,
+and the formation breaks up. So the heading ``ψ`` the slots are placed with follows the leader's at most at
+``ω_max = rotation_speed / r_max`` (``r_max``: the farthest slot from the leader): no slot ever moves about the
+leader faster than ``rotation_speed`` (``formation.rotation_speed_mps``; fixed wings by default
+:data:`FIXED_WING_ROTATION_SPEED_MPS`, multirotors rigid). Through a corner the formation is carried along by
+its leader, every follower turning where it is, and then turns about the leader to the new heading at a rate
+every slot can fly. The metrics (``metrics.py``) place the slots with the same heading.
+
 **Laws.** A multirotor flies a :class:`~imflysim.swarm.actions.PositionSetpoint` (``p*``
 with ``v*`` as feed-forward; its autopilot closes the loop) or a velocity setpoint
 ``v* + k_p (p* − p)`` within its speed limits. A fixed wing flies a
@@ -47,6 +57,10 @@ from imflysim.swarm.beacon import ReferenceEstimate, StateBeacon
 GRAVITY_MPS2 = 9.80665
 MOVING_MPS = 1.0
 """Above this groundspeed a formation's heading is its leader's course, below it the leader's yaw."""
+FIXED_WING_ROTATION_SPEED_MPS = 3.0
+"""The default ``rotation_speed_mps`` of a fixed-wing formation: the follower's default airspeeds (14–24 m/s,
+18 cruise) leave 4 m/s below and 6 m/s above the formation's speed; 3 m/s keeps the rest for the wind and the
+along-track correction."""
 
 
 class MultirotorOutput(enum.StrEnum):
@@ -221,6 +235,52 @@ def _blend(a: ReferenceEstimate, b: ReferenceEstimate, beta: float, info_s: floa
     return ReferenceEstimate(p, v, h, rate, a.time_s, info_s)
 
 
+def rotation_speed_of(rotation_speed_mps: float | None, fixed_wing: bool) -> float | None:
+    """The formation's rotation speed: the scenario's, or the vehicle's default (``None``: rigid)."""
+    if rotation_speed_mps is not None:
+        return float(rotation_speed_mps)
+    return FIXED_WING_ROTATION_SPEED_MPS if fixed_wing else None
+
+
+def rotation_rate_limit_radps(slots_frd_m, rotation_speed_mps: float | None) -> float:
+    """How fast the formation may turn about its leader (rad/s) so that no slot moves faster than
+    ``rotation_speed_mps`` about it (``inf``: rigid, or every slot at the leader's place)."""
+    if rotation_speed_mps is None:
+        return math.inf
+    frd = np.asarray(slots_frd_m, dtype=float).reshape(-1, 3)
+    reach_m = float(np.max(np.hypot(frd[:, 0], frd[:, 1]))) if len(frd) else 0.0
+    return math.inf if reach_m < 1e-6 else float(rotation_speed_mps) / reach_m
+
+
+class FormationHeading:
+    """The heading a formation's slots are placed with: the leader's formation heading, followed at most at
+    ``max_rate_radps`` (module docstring, "Turning formations"). With ``inf`` it is the leader's, exactly."""
+
+    def __init__(self, max_rate_radps: float = math.inf):
+        self.max_rate_radps = float(max_rate_radps)
+        self.heading_rad: float | None = None
+        self.rate_radps = 0.0
+        """How fast the slots turn about the leader now."""
+        self.time_s = -math.inf
+
+    def update(self, time_s: float, leader_heading_rad: float, leader_turn_rate_radps: float = 0.0) -> float:
+        """The heading at ``time_s``, the leader's being ``leader_heading_rad`` (turning at the given rate)."""
+        limit = self.max_rate_radps
+        if self.heading_rad is None or not math.isfinite(limit):
+            self.heading_rad, self.rate_radps = leader_heading_rad, leader_turn_rate_radps
+        else:
+            reach = limit * max(0.0, time_s - self.time_s)
+            behind = wrap(leader_heading_rad - self.heading_rad)
+            if abs(behind) <= reach:
+                self.heading_rad = leader_heading_rad
+                self.rate_radps = max(-limit, min(limit, leader_turn_rate_radps))
+            else:
+                self.heading_rad = wrap(self.heading_rad + math.copysign(reach, behind))
+                self.rate_radps = math.copysign(limit, behind)
+        self.time_s = time_s
+        return self.heading_rad
+
+
 @dataclass(frozen=True)
 class SlotTarget:
     position_ned_m: tuple[float, float, float]
@@ -228,15 +288,19 @@ class SlotTarget:
     heading_rad: float
 
 
-def slot_target(ref: ReferenceEstimate, slot_frd_m) -> SlotTarget:
-    """Where slot ``slot_frd_m`` is, and how it moves, for reference ``ref``."""
+def slot_target(
+    ref: ReferenceEstimate, slot_frd_m, heading_rad: float | None = None, rotation_rate_radps: float | None = None
+) -> SlotTarget:
+    """Where slot ``slot_frd_m`` is, and how it moves, for reference ``ref`` (the slots placed with
+    ``heading_rad`` turning at ``rotation_rate_radps``, a :class:`FormationHeading`'s; default the reference's)."""
     f, r, d = slot_frd_m
-    c, s = math.cos(ref.heading_rad), math.sin(ref.heading_rad)
+    heading = ref.heading_rad if heading_rad is None else heading_rad
+    c, s = math.cos(heading), math.sin(heading)
     on, oe = c * f - s * r, s * f + c * r
     n, e, dd = ref.position_ned_m
     vn, ve, vd = ref.velocity_ned_mps
-    w = ref.turn_rate_radps
-    return SlotTarget((n + on, e + oe, dd + d), (vn - w * oe, ve + w * on, vd), ref.heading_rad)
+    w = ref.turn_rate_radps if rotation_rate_radps is None else rotation_rate_radps
+    return SlotTarget((n + on, e + oe, dd + d), (vn - w * oe, ve + w * on, vd), heading)
 
 
 @dataclass(frozen=True)

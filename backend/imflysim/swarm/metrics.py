@@ -26,10 +26,12 @@ def slot_errors_m(
     leader_yaw_rad: float,
     follower_index: np.ndarray,
     follower_slot_frd_m: np.ndarray,
+    heading_rad: float | None = None,
 ) -> np.ndarray:
-    """Each follower's distance from its slot (rows of ``positions_ned_m`` by index), metres."""
+    """Each follower's distance from its slot (rows of ``positions_ned_m`` by index), metres; the slots placed with
+    ``heading_rad`` (a turning formation's ``FormationHeading``), by default the leader's formation heading."""
     pos = np.asarray(positions_ned_m, dtype=float)
-    heading = formation_heading(leader_velocity_ned_mps, leader_yaw_rad)
+    heading = formation_heading(leader_velocity_ned_mps, leader_yaw_rad) if heading_rad is None else heading_rad
     slots = pos[leader_index] + slots_to_ned(follower_slot_frd_m, heading)
     d = pos[np.asarray(follower_index, dtype=np.int64)] - slots
     return np.sqrt((d * d).sum(axis=1))

@@ -37,6 +37,7 @@ from imflysim.swarm.beacon import BeaconError, ReferenceEstimate, StateBeacon, d
 from imflysim.swarm.formation import (
     FixedWingLimits,
     FormationEvent,
+    FormationHeading,
     FormationNotice,
     MultirotorLimits,
     MultirotorOutput,
@@ -45,6 +46,8 @@ from imflysim.swarm.formation import (
     formation_heading,
     multirotor_setpoint,
     predict,
+    rotation_rate_limit_radps,
+    rotation_speed_of,
     slot_target,
     wrap,
 )
@@ -124,6 +127,9 @@ class FormationFollower(OnboardAlgorithm):
             self.shape, len(self.members), self.spacing_m, self.vertical_separation_m, self.user_slots
         )
         self.pending_changes = list(spec.changes)
+        self.rotation_speed_mps = rotation_speed_of(spec.rotation_speed_mps, context.vehicle is VehicleKind.FIXED_WING)
+        self.formation_heading = FormationHeading(rotation_rate_limit_radps(self.slots.frd_m, self.rotation_speed_mps))
+        """The heading the slots are placed with (``formation.py``, "Turning formations")."""
         self.tracker = ReferenceTracker(
             self.leader_id,
             spec.control,
@@ -232,7 +238,8 @@ class FormationFollower(OnboardAlgorithm):
                         "leader information again: re-joining", event=FormationEvent.REJOINED, slot=self.slot
                     )
                 )
-            target = slot_target(ref, self.slots.frd_m[self.slot])
+            heading = self.formation_heading.update(t, ref.heading_rad, ref.turn_rate_radps)
+            target = slot_target(ref, self.slots.frd_m[self.slot], heading, self.formation_heading.rate_radps)
             if self.context.vehicle is VehicleKind.FIXED_WING:
                 setpoint = fixed_wing_setpoint(target, own.position_ned_m, self.fw_limits, self.wind_ned_mps)
             else:
@@ -273,6 +280,7 @@ class FormationFollower(OnboardAlgorithm):
         self.slot_of = {m: int(moved[k]) for m, k in self.slot_of.items()}
         self.shape, self.spacing_m, self.vertical_separation_m, self.user_slots = shape, spacing, vsep, user
         self.slots = new
+        self.formation_heading.max_rate_radps = rotation_rate_limit_radps(new.frd_m, self.rotation_speed_mps)
         self._neighbours()
         if self.phase is FollowerPhase.FLYING:
             self.phase = FollowerPhase.JOINING  # ask for Offboard again if an operator took it out
