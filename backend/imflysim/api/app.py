@@ -25,6 +25,7 @@ from imflysim.api.limits import WS_MAX_BYTES, BodyLimit, ClientSlots
 from imflysim.api.node_views import NodeViews
 from imflysim.api.routes import (
     camera,
+    companion,
     console,
     datalink,
     health,
@@ -69,6 +70,10 @@ TAGS = [
         "name": "swarm",
         "description": "Formations (slots, errors, shape changes), onboard algorithms, the score (docs/swarm.md).",
     },
+    {
+        "name": "companion",
+        "description": "A node's outside companion computer: data-link messages and detections (docs/swarm.md).",
+    },
 ]
 
 
@@ -108,8 +113,10 @@ def create_app(settings: Settings, runtime: Runtime | None = None) -> FastAPI:
     app.state.stream_hub = StreamHub(lambda: app.state.runtime, app.state.access, settings.max_streams_per_client)
     app.state.node_views = NodeViews()
     app.state.referee_slots = ClientSlots(settings.max_streams_per_client, "/referee")
+    app.state.companion_slots = ClientSlots(settings.max_streams_per_client, "/api/nodes/{node_id}/companion")
     install_error_handlers(app)
-    for module in (health, session, sim, scenario, nodes, camera, stream, console, recordings, datalink, swarm):
+    routers = (health, session, sim, scenario, nodes, camera, stream, console, recordings, datalink, swarm, companion)
+    for module in routers:
         app.include_router(module.router, prefix="/api")
     app.include_router(pages.router)
     console.install_page(app, settings)

@@ -11,6 +11,7 @@ node ids, parameters in one request    10,000 (``schema/console.MAX_SELECTION``)
 a websocket message (any surface)      :data:`WS_MAX_BYTES` at the protocol            close 1009
 a message to ``/api/stream``           :data:`STREAM_MESSAGES` (4 KiB, 20/s)           close 1009 / 1008
 a message to the referee (proxied)     :data:`REFEREE_MESSAGES` (1 MiB, 400/s)         close 1009 / 1008
+a message to a node's companion WS     :data:`COMPANION_MESSAGES` (128 KiB, 100/s)     close 1009 / 1008
 open streams per client address        ``settings.max_streams_per_client`` (16),       429 at the handshake
                                        each surface counted apart
 =====================================  ==============================================  ==========================
@@ -33,6 +34,7 @@ from imflysim.mavlink.missions import MAX_ITEMS as MAX_MISSION_ITEMS
 
 __all__ = [
     "BodyLimit",
+    "COMPANION_MESSAGES",
     "ClientSlots",
     "MAX_MISSION_ITEMS",
     "MessageBudget",
@@ -63,6 +65,8 @@ STREAM_MESSAGES = MessageLimit(max_bytes=4096, per_s=20.0)
 """``/api/stream`` reads client messages only to refuse abuse (they are reserved)."""
 REFEREE_MESSAGES = MessageLimit(max_bytes=1 << 20, per_s=400.0)
 """The referee's browser → viser messages (GUI values, camera moves) through the proxy."""
+COMPANION_MESSAGES = MessageLimit(max_bytes=128 << 10, per_s=100.0)
+"""``WS /api/nodes/{id}/companion``: data-link sends (a 64 KiB payload in base64 fits)."""
 
 
 class MessageBudget:

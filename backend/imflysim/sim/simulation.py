@@ -46,6 +46,7 @@ from imflysim.px4sim.lockstep import Px4NodeSetup
 from imflysim.schema.px4 import AutopilotKind, Px4Spec
 from imflysim.schema.scenario import Scenario
 from imflysim.sim.boundary import CommandQueue, Request, SendMessage, SetActuators
+from imflysim.sim.companion import CompanionBoard
 from imflysim.sim.datalink import SimulationLink
 from imflysim.sim.hosting import (
     DEFAULT_BARRIER_TIMEOUT_S,
@@ -300,6 +301,8 @@ class Simulation:
         """Where the steps' time went (benchmarks read it)."""
         self.swarm = SwarmCoordinator(scenario, self.nodes, self.submit)
         """Detections, engagements and formation metrics (``sim/swarm.py``)."""
+        self.companion = CompanionBoard(scenario, self.nodes)
+        """The nodes' inboxes and detections for outside companion computers (``sim/companion.py``, REST/WS)."""
         self.frame = 0
         self.datalink = (
             SimulationLink(scenario, [h.indices for h in self.hosts], self.terrain, self.snapshot_period_s)
@@ -466,7 +469,9 @@ class Simulation:
             # for the shards' next step (a paused simulation's messages wait for the next step)
             self.datalink.collect([s.outbox for s in samples])
             if route:
-                self.datalink.route(self.time_s, snapshot)
+                routed = self.datalink.route(self.time_s, snapshot)
+                if self.companion.any_open:
+                    self.companion.record(None if routed is None else routed.deliveries, snapshot)
         for s in samples:
             if s.replies:
                 self.commands.settle(s.replies)
