@@ -8,8 +8,13 @@ It reports the real-time factor (simulated over wall time of the measured span),
 process, the onboard runners' CPU, the messages routed, the formation RMS slot error over the measured
 span, and the load average (the machine is shared: figures under load are marked with it).
 
+``--workers N`` hosts the shards in N worker processes (``Simulation(workers=N)``; the onboard runners run
+in the workers' shards, the data link and the swarm coordinator stay in this process). ``--baseline`` runs
+the same nodes and missions without formations or onboard algorithms in the same invocation, right after,
+and reports both and their RTF ratio (a same-run baseline on a loaded machine).
+
 Usage: .venv/bin/python bench/swarm_formation.py [--nodes 100] [--groups 4] [--seconds 20] [--warmup 5]
-       [--rate 10] [--ideal] [--estimator ekf|truth] [--no-swarm] [--json FILE]
+       [--rate 10] [--ideal] [--estimator ekf|truth] [--no-swarm] [--workers N] [--baseline] [--json FILE]
 """
 
 from __future__ import annotations
@@ -79,7 +84,59 @@ def scenario(nodes: int, groups: int, rate_hz: float, ideal: bool, estimator: st
 
 
 def _steps(sim) -> int:
-    return sum(int(sh.onboard.runners[k].stats().steps) for sh in sim.shards if sh.onboard for k in sh.onboard.rows)
+    """Onboard steps so far, from the runners' statistics in the shards' samples (wherever the shards run)."""
+    return sum(int(st.steps) for st in sim.swarm.onboard_state.values())
+
+
+def measure(args, swarm: bool) -> dict:
+    """Build, warm up and fly the scenario for ``args.seconds``; the report of the measured span."""
+    s = validate_scenario(scenario(args.nodes, args.groups, args.rate, args.ideal, args.estimator, swarm), "<bench>")
+    t_build = time.perf_counter()
+    sim = Simulation(s, workers=args.workers)
+    build_s = time.perf_counter() - t_build
+    try:
+        while sim.time_s < args.warmup - 1e-9:
+            sim.step()
+        load_before = os.getloadavg()
+        w0, c0 = time.perf_counter(), time.process_time()
+        t0 = sim.time_s
+        cpu0 = sum(st.total_cpu_s for st in sim.swarm.onboard_state.values())
+        sent0 = _steps(sim)
+        while sim.time_s < t0 + args.seconds - 1e-9:
+            sim.step()
+        wall = time.perf_counter() - w0
+        cpu = time.process_time() - c0
+        sim_s = sim.time_s - t0
+        onboard_cpu = sum(st.total_cpu_s for st in sim.swarm.onboard_state.values()) - cpu0
+        steps = _steps(sim) - sent0
+        rms = {g: sim.swarm.formations[g].metrics.summary(t0).rms_m for g in sim.swarm.formations}
+        link = sim.datalink.router if sim.datalink is not None else None
+        nodes = len(sim.nodes)
+        hosts = sim.host_kind
+    finally:
+        sim.close()
+    return {
+        "nodes": nodes,
+        "groups": args.groups,
+        "workers": args.workers,
+        "hosts": hosts,
+        "onboard_rate_hz": args.rate,
+        "swarm": swarm,
+        "datalink": "ideal" if args.ideal else "radio model",
+        "estimator": args.estimator,
+        "build_s": round(build_s, 2),
+        "sim_s": round(sim_s, 2),
+        "wall_s": round(wall, 2),
+        "real_time_factor": round(sim_s / wall, 3),
+        "coordinator_cpu_per_sim_s": round(cpu / sim_s, 3),
+        "onboard_cpu_per_sim_s": round(onboard_cpu / sim_s, 4),
+        "onboard_steps": steps,
+        "messages_sent": None if link is None else int(np.sum(link.messages_sent)),
+        "messages_received": None if link is None else int(np.sum(link.messages_received)),
+        "formation_rms_m": {g: round(float(v), 3) for g, v in rms.items()},
+        "load_average_before": [round(x, 2) for x in load_before],
+        "load_average_after": [round(x, 2) for x in os.getloadavg()],
+    }
 
 
 def main() -> None:
@@ -92,50 +149,18 @@ def main() -> None:
     ap.add_argument("--ideal", action="store_true", help="no data-link model (ideal delivery)")
     ap.add_argument("--estimator", choices=["ekf", "truth"], default="ekf")
     ap.add_argument("--no-swarm", action="store_true", help="the baseline: no formations, no onboard algorithms")
+    ap.add_argument("--workers", type=int, default=1, help="shards in this many worker processes (1: in-process)")
+    ap.add_argument("--baseline", action="store_true", help="then the same without the swarm layer, same run")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
-    s = validate_scenario(
-        scenario(args.nodes, args.groups, args.rate, args.ideal, args.estimator, not args.no_swarm), "<bench>"
-    )
-    t_build = time.perf_counter()
-    sim = Simulation(s)
-    build_s = time.perf_counter() - t_build
-    while sim.time_s < args.warmup - 1e-9:
-        sim.step()
-    load_before = os.getloadavg()
-    w0, c0 = time.perf_counter(), time.process_time()
-    t0 = sim.time_s
-    cpu0 = sum(st.total_cpu_s for st in sim.swarm.onboard_state.values())
-    sent0 = _steps(sim)
-    while sim.time_s < t0 + args.seconds - 1e-9:
-        sim.step()
-    wall = time.perf_counter() - w0
-    cpu = time.process_time() - c0
-    sim_s = sim.time_s - t0
-    onboard_cpu = sum(st.total_cpu_s for st in sim.swarm.onboard_state.values()) - cpu0
-    steps = _steps(sim) - sent0
-    rms = {g: sim.swarm.formations[g].metrics.summary(t0).rms_m for g in sim.swarm.formations}
-    link = sim.datalink.router if sim.datalink is not None else None
-    report = {
-        "nodes": len(sim.nodes),
-        "groups": args.groups,
-        "onboard_rate_hz": args.rate,
-        "swarm": not args.no_swarm,
-        "datalink": "ideal" if args.ideal else "radio model",
-        "estimator": args.estimator,
-        "build_s": round(build_s, 2),
-        "sim_s": round(sim_s, 2),
-        "wall_s": round(wall, 2),
-        "real_time_factor": round(sim_s / wall, 3),
-        "process_cpu_per_sim_s": round(cpu / sim_s, 3),
-        "onboard_cpu_per_sim_s": round(onboard_cpu / sim_s, 4),
-        "onboard_steps": steps,
-        "messages_sent": None if link is None else int(np.sum(link.messages_sent)),
-        "messages_received": None if link is None else int(np.sum(link.messages_received)),
-        "formation_rms_m": {g: round(float(v), 3) for g, v in rms.items()},
-        "load_average_before": [round(x, 2) for x in load_before],
-        "load_average_after": [round(x, 2) for x in os.getloadavg()],
-    }
+    report: dict = measure(args, not args.no_swarm)
+    if args.baseline:
+        base = measure(args, False)
+        report = {
+            "formation": report,
+            "baseline": base,
+            "rtf_ratio_formation_to_baseline": round(report["real_time_factor"] / base["real_time_factor"], 3),
+        }
     text = json.dumps(report, indent=2)
     print(text)
     if args.json:

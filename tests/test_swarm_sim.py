@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from imflysim.autopilot.interface import FlightMode
+from imflysim.physics.fdm import FIELD_INDEX
 from imflysim.sim.node import NodeStatus
 from imflysim.sim.shard import Shard
 from imflysim.sim.simulation import Simulation, build_node_specs
@@ -269,6 +270,59 @@ def test_the_fixed_wing_diamond_converges():
     rms = _rms_between(sim, "w", 55.0, 75.0)
     print(f"fixed-wing diamond {rms:.2f} m")
     assert rms < 10.0
+
+
+@pytest.mark.slow
+def test_a_fixed_wing_echelon_keeps_its_shape_through_a_90_degree_corner():
+    """14 fixed wings in echelon right (30 m spacing: the last slot 390 m from the leader), the leader turning 90°
+    left at a mission corner, so every follower is outside the turn. Slots that turned with the leader at once
+    swung the outer ones at ~7x a follower's top speed: over 300 m RMS after the corner, 85 s to come back under
+    10 m (docs/swarm.md). The formation's heading now turns at the rate its farthest slot can fly."""
+    scenario = make_scenario(
+        groups=[
+            {
+                "name": "w",
+                "count": 14,
+                "model": "imfly_fw",
+                "camp": "red",
+                "altitude_m": 120,
+                "heading_deg": 0,
+                "sensors": RTK,
+                "layout": {"type": "echelon", "spacing_m": 30},
+                "formation": {"shape": "echelon_right", "spacing_m": 30},
+                "mission": {
+                    "items": [
+                        {"command": "waypoint", "north_m": 800, "east_m": 0, "alt_m": 120},
+                        {"command": "waypoint", "north_m": 800, "east_m": -3000, "alt_m": 120},
+                    ],
+                    "formation": False,
+                },
+            }
+        ],
+        environment={"wind": {"speed_mps": 3.0, "from_deg": 270}},
+    )
+    sim = Simulation(scenario)
+    track = sim.swarm.formations["w"]
+    leader = track.leader
+    corner_s = None
+    while corner_s is None or sim.time_s < corner_s + 35.0 - 1e-9:
+        snap = sim.step()
+        vn, ve = snap.states[leader][[FIELD_INDEX["vel_n_mps"], FIELD_INDEX["vel_e_mps"]]]
+        if corner_s is None and math.atan2(ve, vn) < -math.radians(45):  # the leader is half way round
+            corner_s = sim.time_s
+        assert sim.time_s < 90.0, "the leader never turned"
+    before = _rms_between(sim, "w", corner_s - 10.0, corner_s - 3.0)
+    worst = max(r for t, r in track.metrics.rms_series() if t >= corner_s - 3.0)
+    after = _rms_between(sim, "w", corner_s + 20.0, corner_s + 35.0)
+    print(f"echelon through a corner at {corner_s:.1f} s: {before:.2f} m before, worst {worst:.1f} m, {after:.2f} m after")
+    assert before < 10.0
+    assert worst < 60.0
+    assert after < 10.0
+    # and the shape does turn to the new heading, at the farthest slot's rotation speed
+    limit = track.heading.max_rate_radps
+    assert limit == pytest.approx(3.0 / 390.0, rel=1e-6)
+    turned = -track.heading.heading_rad
+    assert limit * 30.0 < turned < limit * 40.0 + math.radians(10)
 
 
 def test_shots_nodes_out_and_formation_samples_are_in_the_recording(tmp_path):
