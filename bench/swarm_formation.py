@@ -4,9 +4,11 @@ Builds ``--groups`` quadrotor groups of ``--nodes / --groups`` nodes, each a dia
 box mission and whose followers run the formation follower (``onboard.rate_hz`` ``--rate``, beacons at
 10 Hz) on the beacons the data link delivers (the radio model with per-camp channels; ``--ideal``: no
 model), on the EKF (``--estimator``), and flies it headless for ``--seconds`` after ``--warmup`` seconds.
-It reports the real-time factor (simulated over wall time of the measured span), the CPU time of the
-process, the onboard runners' CPU, the messages routed, the formation RMS slot error over the measured
-span, and the load average (the machine is shared: figures under load are marked with it).
+It reports the real-time factor (simulated over wall time of the measured span), the CPU time of this
+process (the coordinator; with in-process shards it includes them), the shards' step CPU (wherever they
+run), the total CPU per simulated second (what the figure needs of the cores: load-proof), the onboard
+runners' CPU, the messages routed, the formation RMS slot error over the measured span, and the load
+average (the machine is shared: figures under load are marked with it).
 
 ``--workers N`` hosts the shards in N worker processes (``Simulation(workers=N)``; the onboard runners run
 in the workers' shards, the data link and the swarm coordinator stay in this process). ``--baseline`` runs
@@ -102,6 +104,7 @@ def measure(args, swarm: bool) -> dict:
         t0 = sim.time_s
         cpu0 = sum(st.total_cpu_s for st in sim.swarm.onboard_state.values())
         sent0 = _steps(sim)
+        shard_cpu0 = sim.timing.shard_cpu_s
         while sim.time_s < t0 + args.seconds - 1e-9:
             sim.step()
         wall = time.perf_counter() - w0
@@ -109,6 +112,7 @@ def measure(args, swarm: bool) -> dict:
         sim_s = sim.time_s - t0
         onboard_cpu = sum(st.total_cpu_s for st in sim.swarm.onboard_state.values()) - cpu0
         steps = _steps(sim) - sent0
+        shard_cpu = sim.timing.shard_cpu_s - shard_cpu0
         rms = {g: sim.swarm.formations[g].metrics.summary(t0).rms_m for g in sim.swarm.formations}
         link = sim.datalink.router if sim.datalink is not None else None
         nodes = len(sim.nodes)
@@ -129,6 +133,8 @@ def measure(args, swarm: bool) -> dict:
         "wall_s": round(wall, 2),
         "real_time_factor": round(sim_s / wall, 3),
         "coordinator_cpu_per_sim_s": round(cpu / sim_s, 3),
+        "shards_cpu_per_sim_s": round(shard_cpu / sim_s, 3),
+        "total_cpu_per_sim_s": round((cpu + (shard_cpu if hosts != "in-process" else 0.0)) / sim_s, 3),
         "onboard_cpu_per_sim_s": round(onboard_cpu / sim_s, 4),
         "onboard_steps": steps,
         "messages_sent": None if link is None else int(np.sum(link.messages_sent)),

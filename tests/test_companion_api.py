@@ -80,8 +80,11 @@ def test_a_posted_message_reaches_its_addressee_through_the_data_link_and_the_in
     first = client.get("/api/nodes/a-2/messages", headers=bearer(RED)).json()
     assert first == {"node": "a-2", "cursor": 0, "missed": 0, "messages": []}
     client.get("/api/nodes/b/messages", headers=bearer(BLUE))  # b's inbox is open too
-    r = client.post("/api/nodes/a-1/messages", json={"text": "hello a-2", "kind": "unicast", "destination": "a-2"},
-                    headers=bearer(RED))
+    r = client.post(
+        "/api/nodes/a-1/messages",
+        json={"text": "hello a-2", "kind": "unicast", "destination": "a-2"},
+        headers=bearer(RED),
+    )
     assert r.status_code == 200, r.text
     assert r.json() == {"node": "a-1", "bytes": 9, "kind": "unicast", "destination": "a-2", "status": "queued"}
     r = client.post("/api/nodes/a-1/messages", json={"payload_b64": "AAEC/w=="}, headers=bearer(ADMIN))
@@ -109,8 +112,9 @@ def test_the_inbox_is_bounded_and_says_how_many_a_reader_missed(companion_api, m
     monkeypatch.setattr(companion_module, "INBOX_LIMIT", 3)
     client.get("/api/nodes/a-2/messages", headers=bearer(RED))
     for k in range(5):  # one a boundary: they arrive in order
-        client.post("/api/nodes/a-1/messages", json={"text": f"m{k}", "kind": "group", "destination": "a"},
-                    headers=bearer(RED))
+        client.post(
+            "/api/nodes/a-1/messages", json={"text": f"m{k}", "kind": "group", "destination": "a"}, headers=bearer(RED)
+        )
         _step(runtime, 1)
     _step(runtime, 5)
     page = client.get("/api/nodes/a-2/messages", params={"since": 0}, headers=bearer(RED)).json()
@@ -189,7 +193,12 @@ def test_the_websocket_pushes_deliveries_and_detections_and_takes_sends(companio
         assert hello == {"type": "hello", "node": "a-1", "camera": True, "messages_cursor": 0, "detections_cursor": 0}
         ws.send_text(json.dumps({"type": "send", "id": 7, "text": "ping", "kind": "unicast", "destination": "a-2"}))
         assert json.loads(ws.receive_text()) == {
-            "type": "sent", "id": 7, "node": "a-1", "bytes": 4, "kind": "unicast", "destination": "a-2",
+            "type": "sent",
+            "id": 7,
+            "node": "a-1",
+            "bytes": 4,
+            "kind": "unicast",
+            "destination": "a-2",
             "status": "queued",
         }
         ws.send_text(json.dumps({"type": "send", "id": 8, "text": "x", "kind": "unicast", "destination": "nobody"}))
@@ -197,8 +206,11 @@ def test_the_websocket_pushes_deliveries_and_detections_and_takes_sends(companio
         assert error["type"] == "error" and error["id"] == 8 and error["detail"][0]["loc"] == ["body", "destination"]
         ws.send_text("not json")
         assert json.loads(ws.receive_text())["type"] == "error"
-        r = client.post("/api/nodes/a-2/messages", json={"text": "pong", "kind": "unicast", "destination": "a-1"},
-                        headers=bearer(RED))
+        r = client.post(
+            "/api/nodes/a-2/messages",
+            json={"text": "pong", "kind": "unicast", "destination": "a-1"},
+            headers=bearer(RED),
+        )
         assert r.status_code == 200
         _step(runtime, 6)
         frames: dict[str, dict] = {}

@@ -273,6 +273,7 @@ def test_the_fixed_wing_diamond_converges():
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1200)
 def test_a_fixed_wing_echelon_keeps_its_shape_through_a_90_degree_corner():
     """14 fixed wings in echelon right (30 m spacing: the last slot 390 m from the leader), the leader turning 90°
     left at a mission corner, so every follower is outside the turn. Slots that turned with the leader at once
@@ -287,13 +288,14 @@ def test_a_fixed_wing_echelon_keeps_its_shape_through_a_90_degree_corner():
                 "camp": "red",
                 "altitude_m": 120,
                 "heading_deg": 0,
-                "sensors": RTK,
-                "layout": {"type": "echelon", "spacing_m": 30},
+                "estimator": "truth",  # the guidance is the subject here, not the EKF (and it halves the cost)
+                "layout": {"type": "echelon", "spacing_m": 30, "center": {"north_m": 200, "east_m": 0}},
                 "formation": {"shape": "echelon_right", "spacing_m": 30},
                 "mission": {
-                    "items": [
+                    "items": [  # the first waypoint within MIS_DIST_1WP (900 m) of every node
                         {"command": "waypoint", "north_m": 800, "east_m": 0, "alt_m": 120},
-                        {"command": "waypoint", "north_m": 800, "east_m": -3000, "alt_m": 120},
+                        {"command": "waypoint", "north_m": 1050, "east_m": 0, "alt_m": 120},
+                        {"command": "waypoint", "north_m": 1050, "east_m": -3000, "alt_m": 120},
                     ],
                     "formation": False,
                 },
@@ -314,7 +316,9 @@ def test_a_fixed_wing_echelon_keeps_its_shape_through_a_90_degree_corner():
     before = _rms_between(sim, "w", corner_s - 10.0, corner_s - 3.0)
     worst = max(r for t, r in track.metrics.rms_series() if t >= corner_s - 3.0)
     after = _rms_between(sim, "w", corner_s + 20.0, corner_s + 35.0)
-    print(f"echelon through a corner at {corner_s:.1f} s: {before:.2f} m before, worst {worst:.1f} m, {after:.2f} m after")
+    print(
+        f"echelon through a corner at {corner_s:.1f} s: {before:.2f} m before, worst {worst:.1f} m, {after:.2f} m after"
+    )
     assert before < 10.0
     assert worst < 60.0
     assert after < 10.0

@@ -36,6 +36,7 @@ from imflysim.schema.swarm import FormationShape, OnHit
 from imflysim.sim.boundary import Freeze
 from imflysim.sim.node import NodeStatus
 from imflysim.sim.onboard import HaltOnboard, ToOnboard
+from imflysim.swarm.algorithm import VehicleKind
 from imflysim.swarm.assignment import assign_slots
 from imflysim.swarm.detections import Detections, DetectionSensor, detect, node_keys
 from imflysim.swarm.engagement import EngagementOver, Engagements, NodeOut, Shot
@@ -43,7 +44,6 @@ from imflysim.swarm.formation import FormationHeading, formation_heading, rotati
 from imflysim.swarm.metrics import FormationMetrics, rms, slot_errors_m
 from imflysim.swarm.observation import SetFormation
 from imflysim.swarm.runner import OnboardFault
-from imflysim.swarm.algorithm import VehicleKind
 from imflysim.swarm.setup import VEHICLE_KINDS
 from imflysim.swarm.shapes import shape_slots, slots_to_ned
 
