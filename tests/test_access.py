@@ -120,7 +120,12 @@ def test_every_route_in_the_openapi_and_every_websocket_declares_its_need(secure
         if need > Need.PUBLIC:  # and says so in its description
             assert {"401", "403"} <= set(spec["paths"][path][method.lower()]["responses"]), f"{method} {path}"
     websockets = [(path, route) for path, route in served if isinstance(route, APIWebSocketRoute)]
-    assert {path for path, _ in websockets} == {"/api/stream", "/referee", "/referee/{path:path}"}
+    assert {path for path, _ in websockets} == {
+        "/api/stream",
+        "/api/nodes/{node_id}/companion",
+        "/referee",
+        "/referee/{path:path}",
+    }
     for path, route in websockets:
         assert rule_of(route) is not None, f"WS {path} declares no access rule"
     for path, route in served:  # and the rest (pages, the console's static files, the referee's assets)
@@ -129,6 +134,7 @@ def test_every_route_in_the_openapi_and_every_websocket_declares_its_need(secure
     assert needs["/api/health"] is Need.PUBLIC and needs["/api/sim/start"] is Need.ADMIN
     assert needs["/api/console/command"] is Need.OPERATE and needs["/api/nodes"] is Need.OBSERVE
     assert needs["/referee/{path:path}"] is Need.ADMIN and needs["/api/stream"] is Need.OBSERVE
+    assert needs["/api/nodes/{node_id}/companion"] is Need.OPERATE and needs["/api/nodes/{node_id}/detections"] is Need.OBSERVE
 
 
 def test_a_route_without_a_rule_is_refused():

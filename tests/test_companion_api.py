@@ -16,7 +16,6 @@ from starlette.testclient import WebSocketDenialResponse
 
 from imflysim.api import create_app
 from imflysim.runtime import Runtime
-from imflysim.sim import companion as companion_module
 from scenario_factory import make_scenario
 
 ADMIN, OBSERVER, RED, BLUE = "admin-tok-cmp", "observer-tok-cmp", "red-tok-cmp", "blue-tok-cmp"
@@ -109,7 +108,7 @@ def test_a_posted_message_reaches_its_addressee_through_the_data_link_and_the_in
 
 def test_the_inbox_is_bounded_and_says_how_many_a_reader_missed(companion_api, monkeypatch):
     client, runtime = companion_api
-    monkeypatch.setattr(companion_module, "INBOX_LIMIT", 3)
+    monkeypatch.setattr("imflysim.sim.companion.INBOX_LIMIT", 3)
     client.get("/api/nodes/a-2/messages", headers=bearer(RED))
     for k in range(5):  # one a boundary: they arrive in order
         client.post(

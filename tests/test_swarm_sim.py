@@ -306,12 +306,13 @@ def test_a_fixed_wing_echelon_keeps_its_shape_through_a_90_degree_corner():
     sim = Simulation(scenario)
     track = sim.swarm.formations["w"]
     leader = track.leader
-    corner_s = None
+    corner_s = heading_at_corner = None
     while corner_s is None or sim.time_s < corner_s + 35.0 - 1e-9:
         snap = sim.step()
         vn, ve = snap.states[leader][[FIELD_INDEX["vel_n_mps"], FIELD_INDEX["vel_e_mps"]]]
         if corner_s is None and math.atan2(ve, vn) < -math.radians(45):  # the leader is half way round
             corner_s = sim.time_s
+            heading_at_corner = track.heading.heading_rad
         assert sim.time_s < 90.0, "the leader never turned"
     before = _rms_between(sim, "w", corner_s - 10.0, corner_s - 3.0)
     worst = max(r for t, r in track.metrics.rms_series() if t >= corner_s - 3.0)
@@ -319,14 +320,14 @@ def test_a_fixed_wing_echelon_keeps_its_shape_through_a_90_degree_corner():
     print(
         f"echelon through a corner at {corner_s:.1f} s: {before:.2f} m before, worst {worst:.1f} m, {after:.2f} m after"
     )
+    assert worst < 60.0  # rigid slots: 359 m
+    assert after < 10.0  # rigid slots: 133 m
     assert before < 10.0
-    assert worst < 60.0
-    assert after < 10.0
-    # and the shape does turn to the new heading, at the farthest slot's rotation speed
+    # and the shape does turn towards the new heading, at the farthest slot's rotation speed (3 m/s over 390 m)
     limit = track.heading.max_rate_radps
     assert limit == pytest.approx(3.0 / 390.0, rel=1e-6)
-    turned = -track.heading.heading_rad
-    assert limit * 30.0 < turned < limit * 40.0 + math.radians(10)
+    turned = heading_at_corner - track.heading.heading_rad
+    assert turned == pytest.approx(limit * 35.0, abs=limit * 1.0)
 
 
 def test_shots_nodes_out_and_formation_samples_are_in_the_recording(tmp_path):
