@@ -134,7 +134,8 @@ def test_every_route_in_the_openapi_and_every_websocket_declares_its_need(secure
     assert needs["/api/health"] is Need.PUBLIC and needs["/api/sim/start"] is Need.ADMIN
     assert needs["/api/console/command"] is Need.OPERATE and needs["/api/nodes"] is Need.OBSERVE
     assert needs["/referee/{path:path}"] is Need.ADMIN and needs["/api/stream"] is Need.OBSERVE
-    assert needs["/api/nodes/{node_id}/companion"] is Need.OPERATE and needs["/api/nodes/{node_id}/detections"] is Need.OBSERVE
+    assert needs["/api/nodes/{node_id}/companion"] is Need.OPERATE
+    assert needs["/api/nodes/{node_id}/detections"] is Need.OBSERVE
 
 
 def test_a_route_without_a_rule_is_refused():
