@@ -140,7 +140,7 @@ class FormationTrack:
         v = snapshot.states[self.leader]
         vel = (v[FIELD_INDEX["vel_n_mps"]], v[FIELD_INDEX["vel_e_mps"]], v[FIELD_INDEX["vel_d_mps"]])
         heading = self.heading.heading_rad
-        if heading is None:
+        if heading is None or not math.isfinite(self.heading.max_rate_radps):  # rigid: the leader's heading now
             heading = formation_heading(vel, float(v[FIELD_INDEX["yaw_rad"]]))
         frd = np.array([self.slots.frd_m[self.slot_of[m]] for m in self.followers]).reshape(-1, 3)
         return list(self.followers), snapshot.ned_m[self.leader] + slots_to_ned(frd, heading)
