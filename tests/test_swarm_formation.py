@@ -427,3 +427,55 @@ def test_consensus_over_a_neighbour_graph_keeps_the_tail_of_a_column_in_formatio
     assert all(v.mode is FlightMode.OFFBOARD for n, v in run.vehicles.items() if n != "f-1")
     # 1.9 m measured (6.0 m when stale estimates were averaged in); the error grows down the chain, 0.4 → 3.7 m
     assert run.rms_after(25.0) < 2.5
+
+
+# -- turning formations (a fixed wing's mission corner) ------------------------------------------------
+def test_the_formation_heading_follows_the_leader_at_most_at_its_rate_limit():
+    from imflysim.swarm.formation import FormationHeading
+
+    rigid = FormationHeading()
+    assert rigid.update(0.0, 0.3, 0.2) == 0.3 and rigid.rate_radps == 0.2
+    assert rigid.update(0.1, -1.5, 0.35) == -1.5 and rigid.rate_radps == 0.35
+    limited = FormationHeading(0.1)
+    assert limited.update(0.0, 0.0) == 0.0
+    headings = [limited.update(0.5 * k, -math.pi / 2, -0.35) for k in range(1, 40)]
+    assert headings[:3] == pytest.approx([-0.05, -0.1, -0.15]) and limited.rate_radps == -0.1
+    assert headings[-1] == -math.pi / 2  # caught up after π/2 ÷ 0.1 rad/s
+    assert limited.update(20.0, -math.pi / 2 + 0.01, 0.02) == -math.pi / 2 + 0.01 and limited.rate_radps == 0.02
+    assert limited.update(20.5, math.pi - 0.01) == pytest.approx(-math.pi / 2 - 0.04)  # the short way round
+
+
+def test_no_slot_of_a_turning_fixed_wing_echelon_moves_about_its_leader_faster_than_the_rotation_speed():
+    """A 90° corner (0.35 rad/s at 18 m/s): rigid slots swing the last of 14 (390 m out) at 136 m/s over the
+    leader's speed; slots placed with the rate-limited heading move at most 3 m/s faster or slower."""
+    from imflysim.swarm.formation import (
+        FIXED_WING_ROTATION_SPEED_MPS,
+        FormationHeading,
+        rotation_rate_limit_radps,
+        rotation_speed_of,
+        slot_target,
+    )
+
+    slots = shape_slots(FormationShape.ECHELON_RIGHT, 14, 30.0).frd_m
+    assert rotation_speed_of(None, fixed_wing=True) == FIXED_WING_ROTATION_SPEED_MPS == 3.0
+    assert rotation_speed_of(None, fixed_wing=False) is None and rotation_speed_of(5.0, fixed_wing=False) == 5.0
+    limit = rotation_rate_limit_radps(slots, 3.0)
+    assert limit == pytest.approx(3.0 / 390.0)
+    assert rotation_rate_limit_radps(slots, None) == math.inf
+    heading = FormationHeading(limit)
+    speed, rate = 18.0, 0.35
+    for k in range(60):  # the leader turns 90° in 4.5 s, then flies on west
+        t = 0.1 * k
+        psi = max(-math.pi / 2, -rate * t)
+        turning = psi > -math.pi / 2
+        ref = ReferenceEstimate(
+            (0.0, 0.0, -120.0), (speed * math.cos(psi), speed * math.sin(psi), 0.0), psi, -rate if turning else 0.0, t, t
+        )
+        placed = heading.update(t, ref.heading_rad, ref.turn_rate_radps)
+        for slot in slots:
+            limited = slot_target(ref, slot, placed, heading.rate_radps)
+            excess = math.hypot(*limited.velocity_ned_mps[:2]) - speed
+            assert abs(excess) <= 3.0 + 1e-9
+        if turning and k > 0:
+            rigid = slot_target(ref, slots[-1])
+            assert math.hypot(*rigid.velocity_ned_mps[:2]) - speed > 100.0

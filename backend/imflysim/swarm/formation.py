@@ -267,7 +267,8 @@ class FormationHeading:
         """The heading at ``time_s``, the leader's being ``leader_heading_rad`` (turning at the given rate)."""
         limit = self.max_rate_radps
         if self.heading_rad is None or not math.isfinite(limit):
-            self.heading_rad, self.rate_radps = leader_heading_rad, leader_turn_rate_radps
+            self.heading_rad = leader_heading_rad
+            self.rate_radps = max(-limit, min(limit, leader_turn_rate_radps))
         else:
             reach = limit * max(0.0, time_s - self.time_s)
             behind = wrap(leader_heading_rad - self.heading_rad)
