@@ -469,7 +469,12 @@ def test_no_slot_of_a_turning_fixed_wing_echelon_moves_about_its_leader_faster_t
         psi = max(-math.pi / 2, -rate * t)
         turning = psi > -math.pi / 2
         ref = ReferenceEstimate(
-            (0.0, 0.0, -120.0), (speed * math.cos(psi), speed * math.sin(psi), 0.0), psi, -rate if turning else 0.0, t, t
+            (0.0, 0.0, -120.0),
+            (speed * math.cos(psi), speed * math.sin(psi), 0.0),
+            psi,
+            -rate if turning else 0.0,
+            t,
+            t,
         )
         placed = heading.update(t, ref.heading_rad, ref.turn_rate_radps)
         for slot in slots:

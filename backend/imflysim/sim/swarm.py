@@ -122,12 +122,21 @@ class FormationTrack:
         self.user_slots = user
         self.heading.max_rate_radps = rotation_rate_limit_radps(new.frd_m, self.rotation_speed_mps)
 
+    def follow_heading(self, time_s: float, snapshot) -> float:
+        """Follow the leader's formation heading at this snapshot (every snapshot, as often as the followers
+        do from the beacons: a rate-limited heading followed only at the metrics' samples drifts from theirs)."""
+        v = snapshot.states[self.leader]
+        vel = (v[FIELD_INDEX["vel_n_mps"]], v[FIELD_INDEX["vel_e_mps"]], v[FIELD_INDEX["vel_d_mps"]])
+        return self.heading.update(time_s, formation_heading(vel, float(v[FIELD_INDEX["yaw_rad"]])))
+
     def sample(self, time_s: float, snapshot) -> None:
         pos = snapshot.ned_m
         v = snapshot.states[self.leader]
         vel = (v[FIELD_INDEX["vel_n_mps"]], v[FIELD_INDEX["vel_e_mps"]], v[FIELD_INDEX["vel_d_mps"]])
         yaw = float(v[FIELD_INDEX["yaw_rad"]])
-        heading = self.heading.update(time_s, formation_heading(vel, yaw))
+        heading = self.heading.heading_rad
+        if heading is None or self.heading.time_s < time_s:
+            heading = self.follow_heading(time_s, snapshot)
         idx = np.array([self.index_of[m] for m in self.followers])
         slots = np.array([self.slots.frd_m[self.slot_of[m]] for m in self.followers])
         errors = slot_errors_m(pos, self.leader, vel, yaw, idx, slots, heading)
@@ -267,6 +276,8 @@ class SwarmCoordinator:
                     slots = None if c.slots is None else [(s.forward_m, s.right_m, s.down_m) for s in c.slots]
                     track.change(c.shape, c.spacing_m, c.vertical_separation_m, slots)
                     events.append(self._changed(t, track, "scenario"))
+                if math.isfinite(track.heading.max_rate_radps):
+                    track.follow_heading(t, snapshot)
                 if t >= track.next_sample_s - 1e-9:
                     track.next_sample_s = t + METRICS_PERIOD_S
                     track.sample(t, snapshot)
