@@ -192,7 +192,7 @@ class EkfEstimator:
             self.airspeed_mps = np.where(fresh_air, inputs.indicated_airspeed_mps, self.airspeed_mps)
             has_air = np.isfinite(inputs.indicated_airspeed_mps)
         else:
-            ekf.time_s = time_s
+            ekf.refresh(time_s)
             has_air = np.zeros(n, dtype=bool)
         aligned_now = ekf.aligned & (ekf.aligned_s == time_s) & on_ground
         if aligned_now.any():
@@ -211,14 +211,14 @@ class EkfEstimator:
             alt_amsl_m=alt,
             pos=pos,
             vel=ekf.v.copy(),
-            euler=ekf.euler(),
+            euler=ekf.euler.copy(),
             rates=ekf.rates.copy(),
             airspeed=airspeed,
             agl=alt - ground,
             on_ground=on_ground,
             controls=states[:, _F["ctrl0"] : _F["ctrl3"] + 1],
-            valid=ekf.converged,
-            pos_valid=ekf.pos_valid,
+            valid=ekf.converged.copy(),
+            pos_valid=ekf.pos_valid.copy(),
             initialised=ekf.aligned.copy(),
         )
         if truth is not None:

@@ -1,0 +1,149 @@
+"""The EKF's compiled kernel (autopilot/ekf_kernel.py): its algebra against the dense textbook forms, row
+independence (what makes sharding change no estimate), and its on-disk cache (a worker process does not compile).
+
+The filter's behaviour in flight (accuracy, latency, loss, arming, GPS loss) is tests/test_estimator.py's.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from imflysim.autopilot import ekf_kernel
+from imflysim.autopilot.ekf import AidingInputs, ImuDelta, NavigationEkf
+from imflysim.frames import LocalFrame
+
+FRAME = LocalFrame(32.5, 116.8, 80.0)
+
+
+def _spd(rng: np.random.Generator, dim: int) -> np.ndarray:
+    a = rng.normal(size=(dim, dim))
+    return a @ a.T + dim * np.eye(dim)
+
+
+def _rotation(rng: np.random.Generator) -> np.ndarray:
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    r = np.empty((3, 3))
+    ekf_kernel._rotation(q, r)
+    return r
+
+
+@pytest.mark.parametrize("dim", [15, 17])
+def test_the_sparse_covariance_prediction_equals_the_dense_f_p_ft_plus_q(dim):
+    rng = np.random.default_rng(7)
+    cov, dt = _spd(rng, dim), 1 / 30
+    dv_ned, r, q_density = rng.normal(size=3), _rotation(rng), rng.uniform(1e-6, 1e-2, dim)
+    f = np.eye(dim)
+    f[0:3, 3:6] = dt * np.eye(3)
+    f[3:6, 6:9] = -np.array([[0, -dv_ned[2], dv_ned[1]], [dv_ned[2], 0, -dv_ned[0]], [-dv_ned[1], dv_ned[0], 0]])
+    f[3:6, 9:12] = f[6:9, 12:15] = -r * dt
+    dense = f @ cov @ f.T + np.diag(q_density * dt)
+    out = cov.copy()
+    ekf_kernel._predict_cov(out, dt, dv_ned, r, q_density)
+    np.testing.assert_allclose(out, 0.5 * (dense + dense.T), rtol=1e-12, atol=1e-12)
+    assert np.array_equal(out, out.T)
+
+
+def test_a_scalar_update_equals_the_dense_kalman_update():
+    rng = np.random.default_rng(3)
+    dim = 17
+    cov, dx = _spd(rng, dim), rng.normal(size=dim) * 0.1
+    h = np.zeros(dim)
+    h[[3, 4, 5, 15, 16]] = rng.normal(size=5)
+    y, noise = 0.7, 1.4**2
+    k = cov @ h / (h @ cov @ h + noise)
+    want_dx = dx + k * (y - h @ dx)
+    want_cov = cov - np.outer(k, h @ cov)
+    got_cov, got_dx = cov.copy(), dx.copy()
+    ekf_kernel._fuse_scalar(got_cov, got_dx, h, y, noise, np.empty(dim))
+    np.testing.assert_allclose(got_cov, want_cov, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(got_dx, want_dx, rtol=1e-12, atol=1e-12)
+    direct = cov.copy(), dx.copy()
+    ekf_kernel._fuse_state(direct[0], direct[1], 4, y, noise)
+    e4 = np.zeros(dim)
+    e4[4] = 1.0
+    k4 = cov @ e4 / (cov[4, 4] + noise)
+    np.testing.assert_allclose(direct[0], cov - np.outer(k4, e4 @ cov), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(direct[1], dx + k4 * (y - dx[4]), rtol=1e-12, atol=1e-12)
+
+
+def _inputs(rng: np.random.Generator, n: int, time_s: float):
+    """A level vehicle at rest near the origin with a fresh 3D fix, baro and magnetometer (noisy)."""
+    dt = 1 / 30
+    imu = ImuDelta(
+        dtheta_rad=rng.normal(scale=1e-4, size=(n, 3)),
+        dvel_mps=np.array([0.0, 0.0, -9.80665 * dt]) + rng.normal(scale=1e-3, size=(n, 3)),
+        gyro_radps=rng.normal(scale=1e-3, size=(n, 3)),
+        valid=np.ones(n, dtype=bool),
+    )
+    aid = AidingInputs(
+        gps_fresh=np.ones(n, dtype=bool),
+        gps_time_s=np.full(n, time_s),
+        gps_ned_m=rng.normal(scale=0.5, size=(n, 3)),
+        gps_vel_ned_mps=rng.normal(scale=0.1, size=(n, 3)),
+        gps_eph_m=np.full(n, 1.5),
+        gps_3d=np.ones(n, dtype=bool),
+        baro_fresh=np.ones(n, dtype=bool),
+        baro_alt_m=80.0 + rng.normal(scale=0.5, size=n),
+        air_density_kgpm3=np.full(n, 1.2),
+        mag_fresh=np.ones(n, dtype=bool),
+        mag_body_gauss=np.array([0.3, 0.05, 0.4]) + rng.normal(scale=0.005, size=(n, 3)),
+        declination_rad=np.full(n, -0.08),
+        airspeed_fresh=np.ones(n, dtype=bool),
+        indicated_airspeed_mps=np.full(n, 12.0) + rng.normal(scale=0.3, size=n),
+    )
+    return imu, aid
+
+
+def _take(obj, rows):
+    return type(obj)(**{k: v[rows] for k, v in vars(obj).items()})
+
+
+@pytest.mark.parametrize("wind", [False, True])
+def test_a_rows_estimate_does_not_depend_on_the_rows_beside_it(wind):
+    """Row 2 of a five-vehicle filter and the same vehicle in a filter of its own agree bit for bit (the
+    sharding and worker determinism tests rest on it)."""
+    rng = np.random.default_rng(11)
+    together = NavigationEkf(FRAME, 5, np.full(5, 0.2), 1 / 30, wind=wind)
+    alone = NavigationEkf(FRAME, 1, np.full(1, 0.2), 1 / 30, wind=wind)
+    for step in range(1, 90):
+        t = step / 30
+        imu, aid = _inputs(rng, 5, t - 0.2)
+        together.step(t, 1 / 30, imu, aid)
+        alone.step(t, 1 / 30, _take(imu, [2]), _take(aid, [2]))
+    assert together.aligned.all() and together.converged.all()
+    for name in ("p", "v", "q", "ba", "bg", "w", "cov", "euler", "rates"):
+        assert np.array_equal(getattr(together, name)[2], getattr(alone, name)[0]), name
+
+
+_CACHE_PROBE = """
+import numpy as np
+from imflysim.autopilot.ekf import AidingInputs, ImuDelta, NavigationEkf
+from imflysim.autopilot.ekf_kernel import ekf_step
+from imflysim.frames import LocalFrame
+ekf = NavigationEkf(LocalFrame(32.5, 116.8, 80.0), 2, np.zeros(2), 1 / 30)
+z, yes, no, nan = np.zeros((2, 3)), np.ones(2, bool), np.zeros(2, bool), np.full(2, np.nan)
+ekf.step(0.1, 1 / 30, ImuDelta(z, z, z, yes), AidingInputs(no, nan, z, z, nan, no, no, nan, yes + 0.2, no, z,
+         np.zeros(2), no, nan))
+print(sum(ekf_step.stats.cache_hits.values()), sum(ekf_step.stats.cache_misses.values()))
+"""
+
+
+@pytest.mark.slow
+def test_a_second_process_loads_the_compiled_kernel_from_the_cache(tmp_path):
+    """Worker processes (and every run after the first) load the kernel from numba's on-disk cache instead
+    of compiling it again; the cache directory is whatever NUMBA_CACHE_DIR names (CI, read-only trees)."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+
+    def probe() -> tuple[int, int]:
+        out = subprocess.run([sys.executable, "-c", _CACHE_PROBE], env=env, capture_output=True, text=True, check=True)
+        hits, misses = out.stdout.split()
+        return int(hits), int(misses)
+
+    assert probe() == (0, 1)  # an empty cache directory: the first process compiles (NUMBA_CACHE_DIR comes first)
+    assert probe() == (1, 0)  # the next one loads it
