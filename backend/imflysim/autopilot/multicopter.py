@@ -22,45 +22,23 @@ import numpy as np
 from imflysim.autopilot import mission as M
 from imflysim.autopilot.group import Group
 from imflysim.autopilot.interface import FlightMode, MissionItem, OffboardSetpoint
+from imflysim.autopilot.multicopter_kernel import (
+    ATT,
+    DESCEND,
+    IDLE,
+    LAND,
+    PARAM_COLUMNS,
+    POS,
+    RATES,
+    SPOOLDOWN,
+    TAKEOFF,
+    VEL,
+    position_control,
+)
 from imflysim.autopilot.phases import ItemPhase, Phase
 from imflysim.autopilot.vehicle import Autopilot
-from imflysim.frames import wrap_pi
 
-G = 9.80665
-
-IDLE, POS, VEL, TAKEOFF, LAND, ATT, RATES, SPOOLDOWN, DESCEND = range(9)
-"""Outer-loop control kinds; DESCEND is the position-loss failsafe (PX4's Descend): level, down at MPC_LAND_SPEED."""
-IDLE_THRUST = 0.05
-"""Motor idle when armed on the ground (PX4 spins the motors at idle when armed)."""
 LANDED_TRIGGER_S = 0.5
-
-_PARAM_ARRAYS = (
-    "MPC_XY_P",
-    "MPC_Z_P",
-    "MPC_XY_VEL_P_ACC",
-    "MPC_XY_VEL_I_ACC",
-    "MPC_XY_VEL_D_ACC",
-    "MPC_Z_VEL_P_ACC",
-    "MPC_Z_VEL_I_ACC",
-    "MPC_Z_VEL_D_ACC",
-    "MPC_XY_VEL_MAX",
-    "MPC_Z_VEL_MAX_UP",
-    "MPC_Z_VEL_MAX_DN",
-    "MPC_TKO_SPEED",
-    "MPC_LAND_SPEED",
-    "MPC_LAND_ALT1",
-    "MPC_LAND_ALT2",
-    "MPC_THR_HOVER",
-    "MPC_THR_MIN",
-    "MPC_THR_MAX",
-    "MPC_TILTMAX_AIR",
-    "MPC_ACC_HOR",
-    "MPC_YAWRAUTO_MAX",
-    "MC_YAW_P",
-    "LNDMC_Z_VEL_MAX",
-    "LNDMC_XY_VEL_MAX",
-    "MC_YAWRATE_MAX",
-)
 
 _GAIN_PROPERTIES = (  # (JSBSim property, parameter, scale)
     ("ap/mc/roll-p", "MC_ROLL_P", 1.0),
@@ -96,24 +74,15 @@ class MulticopterGroup(Group):
         self.thrust_cmd = np.zeros(n)
         self.vel_int = np.zeros((n, 3))
         self.prev_vel = np.zeros((n, 3))
-        self.p = {name: np.zeros(n) for name in _PARAM_ARRAYS}
+        self.param_table = np.zeros((n, len(PARAM_COLUMNS)))
+        """The outer loops' parameters, one row per vehicle (columns: ``PARAM_COLUMNS``), as the kernel reads them."""
+        self.p = {name: self.param_table[:, j] for j, name in enumerate(PARAM_COLUMNS)}
+        """Each parameter's column of :attr:`param_table` (a view: writing a vehicle's entry writes the table)."""
         self.rate_mode = np.zeros(n)
         self.last_thrust = np.zeros(n)
-        self._gain_version = 0
-        self._gains_key: tuple | None = None
-        self._gains: tuple = ()
+        self._setpoints = np.zeros((5, n))
+        """The kernel's outputs: roll, pitch, yaw-rate, thrust setpoints and the rate loops' integrator trigger."""
         super().__init__(members, ref, period_s)
-
-    def _vel_gains(self):
-        key = tuple(id(self.p[n]) for n in ("MPC_XY_VEL_P_ACC",)) + (self._gain_version,)
-        if self._gains_key != key:
-            p = self.p
-            self._gains = tuple(
-                np.stack([p[f"MPC_XY_VEL_{g}_ACC"], p[f"MPC_XY_VEL_{g}_ACC"], p[f"MPC_Z_VEL_{g}_ACC"]], axis=1)
-                for g in ("P", "I", "D")
-            )
-            self._gains_key = key
-        return self._gains
 
     # -- the command surface: what the mode logic asks the outer loops to fly (vehicle k)
     def fly_to(self, k: int, target: np.ndarray, yaw_auto: bool) -> None:
@@ -205,106 +174,15 @@ class MulticopterGroup(Group):
         self.landed &= est.on_ground | (self.ctl == IDLE)
 
     def control(self, est, dt):
-        p = self.p
-        pos, vel = est.pos, est.vel
         ctl = self.ctl
-        err = self.pos_sp - pos
-        # -- position → velocity
-        vsp = np.empty_like(vel)
-        vsp[:, :2] = p["MPC_XY_P"][:, None] * err[:, :2] + self.vel_ff[:, :2]
-        vsp[:, 2] = p["MPC_Z_P"] * err[:, 2] + self.vel_ff[:, 2]
-        is_vel = ctl == VEL
-        vsp[is_vel] = self.vel_cmd[is_vel]
-        lim = np.minimum(np.where(is_vel, np.inf, self.speed_xy), p["MPC_XY_VEL_MAX"])
-        nxy = np.hypot(vsp[:, 0], vsp[:, 1])
-        scale = np.minimum(1.0, lim / np.maximum(nxy, 1e-9))
-        vsp[:, :2] *= scale[:, None]
-        up = np.where(ctl == TAKEOFF, p["MPC_TKO_SPEED"], p["MPC_Z_VEL_MAX_UP"])
-        dn = p["MPC_Z_VEL_MAX_DN"]
-        land = ctl == LAND
-        if land.any():
-            h = self.home_z - pos[:, 2]
-            a1, a2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]
-            frac = np.clip((h - a2) / np.maximum(a1 - a2, 1e-6), 0.0, 1.0)
-            land_v = p["MPC_LAND_SPEED"] + frac * np.maximum(dn - p["MPC_LAND_SPEED"], 0.0)
-            vsp[:, 2] = np.where(land, land_v, vsp[:, 2])
-        descend = ctl == DESCEND
-        if descend.any():
-            vsp[:, 2] = np.where(descend, p["MPC_LAND_SPEED"], vsp[:, 2])
-        vsp[:, 2] = np.clip(vsp[:, 2], -up, dn)
-        # -- velocity → acceleration (PID, D on the measured acceleration)
-        verr = vsp - vel
-        flying = self.armed & ~self.landed & ((ctl == POS) | is_vel | (ctl == TAKEOFF) | land | descend)
-        acc_meas = (vel - self.prev_vel) / max(dt, 1e-6)
-        self.prev_vel = vel.copy()
-        kp, ki, kd = self._vel_gains()
-        integrate = self.armed & ((ctl == POS) | is_vel | (ctl == TAKEOFF) | land | descend)
-        self.vel_int = np.where(integrate[:, None], self.vel_int + verr * dt, 0.0)
-        if descend.any():  # no horizontal position or velocity to trust: level, the vertical loop only
-            self.vel_int[descend, :2] = 0.0
-        self.vel_int[:, :2] = np.clip(self.vel_int[:, :2], -3.0, 3.0)
-        self.vel_int[:, 2] = np.clip(self.vel_int[:, 2], -4.0, 4.0)
-        acc = kp * verr + ki * self.vel_int - kd * np.where(flying[:, None], acc_meas, 0.0)
-        if descend.any():
-            acc[descend, :2] = 0.0
-        # -- acceleration → thrust vector (PX4: thr = acc·hover/g, z − hover), tilt limit
-        tilt_max = np.radians(p["MPC_TILTMAX_AIR"])
-        acc_xy_max = G * np.tan(tilt_max)
-        nxy = np.hypot(acc[:, 0], acc[:, 1])
-        acc[:, :2] *= np.minimum(1.0, acc_xy_max / np.maximum(nxy, 1e-9))[:, None]
-        hover = p["MPC_THR_HOVER"]
-        thr = acc * (hover / G)[:, None]
-        thr[:, 2] -= hover
-        thr[:, 2] = np.minimum(thr[:, 2], -p["MPC_THR_MIN"])  # always some upward thrust in flight
-        # horizontal thrust limited so the tilt stays within MPC_TILTMAX_AIR
-        txy = np.hypot(thr[:, 0], thr[:, 1])
-        txy_max = -thr[:, 2] * np.tan(tilt_max)
-        thr[:, :2] *= np.minimum(1.0, txy_max / np.maximum(txy, 1e-9))[:, None]
-        mag = np.linalg.norm(thr, axis=1)
-        collective = np.clip(mag, p["MPC_THR_MIN"], p["MPC_THR_MAX"])
-        bz = -thr / np.maximum(mag, 1e-9)[:, None]
-        # -- yaw
-        yaw = est.euler[:, 2]
-        dxy = np.hypot(err[:, 0], err[:, 1])
-        face = self.yaw_auto & (dxy > 2.0)
-        if face.any():
-            self.yaw_sp = np.where(face, np.arctan2(err[:, 1], err[:, 0]), self.yaw_sp)
-        yaw_sp = self.yaw_sp
-        is_att = (ctl == ATT) | (ctl == RATES)
-        yaw_sp = np.where(is_att, self.att_cmd[:, 2], yaw_sp)
-        # the tilt is taken about the heading the vehicle has, not the one it turns to: the inner loops hold roll
-        # and pitch angles and a yaw rate, so a roll/pitch made for yaw_sp would point the thrust elsewhere while the
-        # yaw catches up (PX4's attitude control gets there by giving the thrust direction priority over yaw)
-        # body x = y_C × body z (y_C: the heading's right-hand axis), body y = z × x
-        sy, cy = np.sin(yaw), np.cos(yaw)
-        bzx, bzy, bzz = bz[:, 0], bz[:, 1], bz[:, 2]
-        bxx, bxy, bxz = cy * bzz, sy * bzz, -(sy * bzy + cy * bzx)
-        nb = np.maximum(np.sqrt(bxx * bxx + bxy * bxy + bxz * bxz), 1e-9)
-        bxx, bxy, bxz = bxx / nb, bxy / nb, bxz / nb
-        byz = bzx * bxy - bzy * bxx
-        roll = np.arctan2(byz, bzz)
-        pitch = -np.arcsin(np.clip(bxz, -1.0, 1.0))
-        yawrate = np.clip(
-            p["MC_YAW_P"] * wrap_pi(yaw_sp - yaw), -np.radians(p["MPC_YAWRAUTO_MAX"]), np.radians(p["MPC_YAWRAUTO_MAX"])
-        )
-        yawrate = np.where(
-            np.isnan(self.yawrate_cmd),
-            yawrate,
-            np.clip(self.yawrate_cmd, -np.radians(p["MC_YAWRATE_MAX"]), np.radians(p["MC_YAWRATE_MAX"])),
-        )
-        # -- modes that bypass the cascade
-        roll = np.where(is_att, self.att_cmd[:, 0], roll)
-        pitch = np.where(is_att, self.att_cmd[:, 1], pitch)
-        collective = np.where(is_att, self.thrust_cmd, collective)
-        ground = (ctl == IDLE) | (ctl == SPOOLDOWN) | (self.landed & (ctl != TAKEOFF) & ~is_att & ~is_vel)
-        # before lift-off in takeoff, hold the attitude level (no horizontal correction on the ground)
-        preflight = (ctl == TAKEOFF) & self.landed
-        roll = np.where(ground | preflight, 0.0, roll)
-        pitch = np.where(ground | preflight, 0.0, pitch)
-        yawrate = np.where(ground | preflight, 0.0, yawrate)
-        collective = np.where(ground, IDLE_THRUST, collective)
-        collective = np.where(self.armed, collective, 0.0)
-        self.last_thrust = collective
+        roll, pitch, yawrate, collective, trig = self._setpoints
+        position_control(
+            dt, self.param_table, ctl, self.armed, self.landed, self.home_z, _f64(est.pos), _f64(est.vel),
+            _f64(est.euler), self.pos_sp, self.vel_ff, self.vel_cmd, self.speed_xy, self.yaw_auto, self.yawrate_cmd,
+            self.att_cmd, self.thrust_cmd, self.yaw_sp, self.vel_int, self.prev_vel,
+            roll, pitch, yawrate, collective, trig,
+        )  # fmt: skip
+        self.last_thrust = collective.copy()
         self.write("ap/roll-sp-rad", roll)
         self.write("ap/pitch-sp-rad", pitch)
         self.write("ap/yawrate-sp-radps", yawrate)
@@ -317,8 +195,6 @@ class MulticopterGroup(Group):
             self.write("ap/pitchrate-sp-radps", self.rates_cmd[:, 1], rm)
             yr = np.where(rm, self.rates_cmd[:, 2], yawrate)
             self.write("ap/yawrate-sp-radps", yr, rm)
-        # integrators of the rate loops: reset on the ground, run in the air
-        trig = np.where(ground | preflight | ~self.armed, -1.0, 0.0)
         self.write("ap/mc/i-trigger", trig)
 
     def write_static(self, k):
@@ -344,10 +220,9 @@ class MulticopterAutopilot(Autopilot):
     def apply_params(self):
         super().apply_params()
         g, k = self.group, self.k
-        for name in _PARAM_ARRAYS:
+        for name in PARAM_COLUMNS:
             g.p[name][k] = self.params[name]
         g.of_loss[k] = self.params["COM_OF_LOSS_T"]
-        g._gain_version += 1
         self._apply_cruise()
 
     def _cruise_speed_default(self) -> float:
@@ -642,3 +517,8 @@ class MulticopterAutopilot(Autopilot):
 
 
 MulticopterGroup.vehicle_class = MulticopterAutopilot
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    """``a`` as the kernel takes it: C-contiguous float64 (no copy when it already is)."""
+    return np.ascontiguousarray(a, dtype=np.float64)
