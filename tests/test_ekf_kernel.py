@@ -122,28 +122,26 @@ def test_a_rows_estimate_does_not_depend_on_the_rows_beside_it(wind):
 
 
 _CACHE_PROBE = """
-import numpy as np
-from imflysim.autopilot.ekf import AidingInputs, ImuDelta, NavigationEkf
-from imflysim.autopilot.ekf_kernel import ekf_step
-from imflysim.frames import LocalFrame
-ekf = NavigationEkf(LocalFrame(32.5, 116.8, 80.0), 2, np.zeros(2), 1 / 30)
-z, yes, no, nan = np.zeros((2, 3)), np.ones(2, bool), np.zeros(2, bool), np.full(2, np.nan)
-ekf.step(0.1, 1 / 30, ImuDelta(z, z, z, yes), AidingInputs(no, nan, z, z, nan, no, no, nan, yes + 0.2, no, z,
-         np.zeros(2), no, nan))
-print(sum(ekf_step.stats.cache_hits.values()), sum(ekf_step.stats.cache_misses.values()))
+from imflysim.autopilot.ekf_kernel import ekf_status, ekf_step
+from imflysim.autopilot.multicopter_kernel import position_control
+from imflysim.bench import bench_scenario
+from imflysim.sim.simulation import Simulation
+sim = Simulation(bench_scenario(2, "imfly_quad", sensors=True))
+for _ in range(40):
+    sim.step()
+for kernel in (ekf_step, ekf_status, position_control):
+    print(sum(kernel.stats.cache_hits.values()), sum(kernel.stats.cache_misses.values()))
 """
 
 
 @pytest.mark.slow
-def test_a_second_process_loads_the_compiled_kernel_from_the_cache(tmp_path):
-    """Worker processes (and every run after the first) load the kernel from numba's on-disk cache instead
-    of compiling it again; the cache directory is whatever NUMBA_CACHE_DIR names (CI, read-only trees)."""
+def test_setup_compiles_the_kernels_a_simulation_then_loads_from_the_cache(tmp_path):
+    """``python -m imflysim.autopilot.kernels`` (what ``make setup`` and the Docker image run) compiles every
+    kernel for the argument types the simulation passes: a simulation started after it (a worker process, a
+    test run) loads each kernel from numba's disk cache and compiles none. The cache is whatever
+    NUMBA_CACHE_DIR names (it comes before the cache beside the sources: CI, read-only trees)."""
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
-
-    def probe() -> tuple[int, int]:
-        out = subprocess.run([sys.executable, "-c", _CACHE_PROBE], env=env, capture_output=True, text=True, check=True)
-        hits, misses = out.stdout.split()
-        return int(hits), int(misses)
-
-    assert probe() == (0, 1)  # an empty cache directory: the first process compiles (NUMBA_CACHE_DIR comes first)
-    assert probe() == (1, 0)  # the next one loads it
+    subprocess.run([sys.executable, "-m", "imflysim.autopilot.kernels"], env=env, check=True, capture_output=True)
+    out = subprocess.run([sys.executable, "-c", _CACHE_PROBE], env=env, capture_output=True, text=True, check=True)
+    counts = [tuple(int(x) for x in line.split()) for line in out.stdout.split("\n") if line.strip()]
+    assert len(counts) == 3 and all(hits >= 1 and misses == 0 for hits, misses in counts), counts

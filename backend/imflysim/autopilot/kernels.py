@@ -1,0 +1,57 @@
+"""The autopilot's compiled kernels, compiled ahead: ``python -m imflysim.autopilot.kernels`` (``make setup`` runs it).
+
+The EKF (:mod:`~imflysim.autopilot.ekf_kernel`) and the multicopter outer loops
+(:mod:`~imflysim.autopilot.multicopter_kernel`) are numba functions with ``cache=True``: the first process
+that calls one compiles it (tens of seconds of CPU, docs/benchmarks.md §9) and writes it to numba's disk
+cache, every later process (a worker, a test run) loads it in well under a second. :func:`compile_all`
+calls each once on a small input of the types the simulation passes, so that cost is paid at setup,
+not by the first simulation or test. Prints the seconds each took (a cache hit is the short one).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from imflysim.autopilot import multicopter_kernel
+from imflysim.autopilot.ekf import AidingInputs, ImuDelta, NavigationEkf
+from imflysim.frames import LocalFrame
+
+
+def _ekf_once() -> None:
+    n = 2
+    ekf = NavigationEkf(LocalFrame(0.0, 0.0, 0.0), n, np.zeros(n), 1 / 30)
+    z, yes, no, nan = np.zeros((n, 3)), np.ones(n, dtype=bool), np.zeros(n, dtype=bool), np.full(n, np.nan)
+    ekf.step(
+        1 / 30,
+        1 / 30,
+        ImuDelta(z, z, z, yes),
+        AidingInputs(no, nan, z, z, nan, no, no, nan, np.ones(n), no, z, np.zeros(n), no, nan),
+    )
+
+
+def _multicopter_once() -> None:
+    n = 2
+    f1, f3, b = np.zeros(n), np.zeros((n, 3)), np.zeros(n, dtype=bool)
+    params = np.ones((n, len(multicopter_kernel.PARAM_COLUMNS)))
+    out = np.zeros((5, n))
+    multicopter_kernel.position_control(
+        1 / 30, params, np.zeros(n, dtype=np.int8), b, b, f1, f3, f3, f3, f3, f3, f3, f1, b, f1, f3, f1,
+        f1.copy(), f3.copy(), f3.copy(), *out,
+    )  # fmt: skip
+
+
+def compile_all() -> dict[str, float]:
+    """Compile (or load from the cache) every kernel; seconds each took."""
+    took = {}
+    for name, call in (("ekf", _ekf_once), ("multicopter", _multicopter_once)):
+        t0 = time.perf_counter()
+        call()
+        took[name] = time.perf_counter() - t0
+    return took
+
+
+if __name__ == "__main__":
+    for kernel, seconds in compile_all().items():
+        print(f"{kernel} kernel ready in {seconds:.2f} s")
