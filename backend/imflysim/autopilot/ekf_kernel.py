@@ -11,11 +11,15 @@ only implementation.
 Why compiled: the vectorised numpy filter made ≈ 150 numpy calls a step on arrays of 100–22,500
 elements, and numpy's per-call overhead, not arithmetic, was its cost (docs/benchmarks.md §9,
 "The compiled kernel"). Here the covariance prediction uses the transition's sparsity (identity plus
-four 3×3 blocks) instead of two dense 15×15 products.
+four 3×3 blocks) instead of two dense 15×15 products. Measured (bench/core_costs.py, 100 quadrotors in Hold
+with sensors, the numpy filter and this kernel in the same minutes, load 15–20): the EKF step 4.2 → 0.9 µs per
+vehicle-step (one vehicle, one physics frame; ×400 for the swarm's snapshot period).
 
 The kernel is compiled on first use and cached on disk (``cache=True``: numba's cache next to this
 file, or under ``NUMBA_CACHE_DIR`` / the user's cache directory where the tree is read-only); the
-first-call cost is in docs/benchmarks.md §9.
+first-call cost is in docs/benchmarks.md §9 (``python -m imflysim.autopilot.kernels`` pays it ahead). The
+entry points release the GIL while they run (``nogil``): they touch only the filter's own arrays, and the
+MAVLink I/O thread runs meanwhile.
 """
 
 from __future__ import annotations
@@ -208,7 +212,7 @@ def _fuse_state(cov: np.ndarray, dx: np.ndarray, i: int, y: float, r: float) -> 
             cov[a, b] -= k * ph[b]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def ekf_step(
     time_s: float,
     dt: float,
@@ -447,7 +451,7 @@ def ekf_step(
     return head
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def ekf_status(
     time_s: float,
     q: np.ndarray,
