@@ -18,8 +18,8 @@ vehicle-step (one vehicle, one physics frame; ×400 for the swarm's snapshot per
 The kernel is compiled on first use and cached on disk (``cache=True``: numba's cache next to this
 file, or under ``NUMBA_CACHE_DIR`` / the user's cache directory where the tree is read-only); the
 first-call cost is in docs/benchmarks.md §9 (``python -m imflysim.autopilot.kernels`` pays it ahead). The
-entry points release the GIL while they run (``nogil``): they touch only the filter's own arrays, and the
-MAVLink I/O thread runs meanwhile.
+kernels hold the GIL (no ``nogil``): a group of a few vehicles would release it for microseconds per snapshot,
+the short release docs/architecture.md ("No short GIL releases on the sim thread") forbids.
 """
 
 from __future__ import annotations
@@ -212,7 +212,7 @@ def _fuse_state(cov: np.ndarray, dx: np.ndarray, i: int, y: float, r: float) -> 
             cov[a, b] -= k * ph[b]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def ekf_step(
     time_s: float,
     dt: float,
@@ -451,7 +451,7 @@ def ekf_step(
     return head
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def ekf_status(
     time_s: float,
     q: np.ndarray,

@@ -11,8 +11,8 @@ this is its only implementation. The group writes the setpoints into JSBSim's in
 Why compiled: the numpy cascade was ≈ 120 numpy calls a step on (n,)/(n, 3) arrays, its cost numpy's
 per-call overhead (docs/benchmarks.md §9, "The compiled kernels"): the controllers' part of the step fell from
 2.1 to 1.2 µs per vehicle-step (bench/core_costs.py, 100 quadrotors, load 15–20), the rest being the five
-setpoint writes a vehicle into JSBSim. Cached on disk and GIL-free while it
-runs, as ekf_kernel.py is.
+setpoint writes a vehicle into JSBSim. Cached on disk and holding the GIL, as
+ekf_kernel.py is.
 """
 
 from __future__ import annotations
@@ -95,7 +95,7 @@ def _clip(a: float, lo: float, hi: float) -> float:
     return a
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def position_control(
     dt: float,
     params: np.ndarray,
