@@ -445,3 +445,25 @@ def test_rc_block_and_route_refuse_bad_input_with_where_and_what(closing, api_se
             assert client.put("/api/nodes/nope/rc", json={"channels": [1500]}).status_code == 404
     finally:
         runtime.close()
+
+
+def test_a_node_says_which_autopilot_flies_it_and_a_run_manifest_keeps_it():
+    import json
+
+    from imflysim.recording.run import _node_from_json, _node_json
+    from imflysim.schema.px4 import AutopilotKind
+
+    base = free_tcp_base(1)
+    scenario = px4_scenario(px4_group(base), builtin_group(), dict(builtin_group(name="glider"), autopilot="none"))
+    sim = Simulation(scenario)
+    try:
+        infos = sim.nodes
+    finally:
+        sim.close()
+    assert [i.autopilot for i in infos] == [AutopilotKind.PX4, AutopilotKind.BUILTIN, AutopilotKind.NONE]
+    for info in infos:  # a recording's manifest: JSON and back
+        assert _node_from_json(json.loads(json.dumps(_node_json(info)))) == info
+    older = {k: v for k, v in _node_json(infos[0]).items() if k != "autopilot"}  # recorded before the field
+    assert _node_from_json(older).autopilot is AutopilotKind.BUILTIN
+    with pytest.raises(ValueError, match="ardupilot"):
+        _node_from_json(dict(_node_json(infos[0]), autopilot="ardupilot"))  # Manifest.from_json: damaged manifest

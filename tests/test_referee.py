@@ -216,7 +216,7 @@ def test_status_table_columns(runtime, referee):
     titles = [c.title for c in referee.status_table.columns]
     assert titles == ["Node", "Model", "Camp", "SIL/HIL", "State", "MAVLink", "GCS", "Ready/armed", "Mode"]
     # stock JSBSim models fly without an autopilot, so they have no MAVLink endpoint either
-    assert rows[0] == ["wing-1", "c172x", "red", "SIL", "active", "—", "—", "—", "—"]
+    assert rows[0] == ["wing-1", "c172x", "red", "none", "active", "—", "—", "—", "—"]
     referee.status_table.set_column(Column("mavlink", "MAVLink", lambda s: ["up"] * len(s.nodes)))
     assert referee.status_table.rows(snap)[0][5] == "up"
     referee.panel.refresh(snap, force=True)

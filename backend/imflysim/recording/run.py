@@ -36,6 +36,7 @@ import imflysim
 from imflysim.errors import IMFlySimError, NotFoundError
 from imflysim.recording import segments
 from imflysim.recording.columns import Layouts, TableLayout
+from imflysim.schema.px4 import AutopilotKind
 from imflysim.schema.scenario import Scenario
 from imflysim.sim.node import NodeInfo
 
@@ -72,8 +73,12 @@ def _node_json(info: NodeInfo) -> dict:
 def _node_from_json(data: dict) -> NodeInfo:
     kwargs = {}
     for f in dataclasses.fields(NodeInfo):
+        if f.name not in data and f.default is not dataclasses.MISSING:
+            continue  # a run recorded before the field existed: its default
         value = data[f.name]
         kwargs[f.name] = tuple(value) if isinstance(value, list) else value
+    if "autopilot" in kwargs:
+        kwargs["autopilot"] = AutopilotKind(kwargs["autopilot"])
     return NodeInfo(**kwargs)
 
 

@@ -17,10 +17,14 @@ import html
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from imflysim.sim.node import NodeStatus
+from imflysim.schema.px4 import AutopilotKind
+from imflysim.sim.node import NodeInfo, NodeStatus
 from imflysim.sim.snapshot import Snapshot
 
 NOT_AVAILABLE = "n/a"
+LOST = NodeStatus.LOST.name.lower()
+"""The State column's value for a lost node (its PX4 or its worker is gone); the table greys its row."""
+LOST_ROW_COLOR = "#999"
 PAGE_ROWS = 50
 """Rows the panel's node table shows at a time (the Nodes folder pages through the rest)."""
 
@@ -53,19 +57,42 @@ def _state_at(snap: Snapshot, indices: Sequence[int]) -> list[str]:
     return [NodeStatus(int(snap.status[i])).name.lower() for i in indices]
 
 
+FLOWN_BY = {
+    (AutopilotKind.BUILTIN, "sil"): "built-in",
+    (AutopilotKind.PX4, "sil"): "PX4 SITL",
+    (AutopilotKind.PX4, "hil"): "PX4 HIL",
+    (AutopilotKind.NONE, "sil"): "none",
+}
+"""The SIL/HIL column: which autopilot flies a node, by (the group's ``autopilot``, its ``link``)."""
+
+
+def flown_by(info: NodeInfo, builtin_flies: bool) -> str:
+    """The SIL/HIL column's value for a node; ``builtin_flies``: the built-in autopilot runs on it (a group's
+    ``autopilot: builtin`` on a model without the IMFlySim inner loops, stock c172x, flies with none)."""
+    kind = info.autopilot
+    if kind is AutopilotKind.BUILTIN and not builtin_flies:
+        kind = AutopilotKind.NONE
+    return FLOWN_BY.get((kind, info.link), f"{kind.value} {info.link.upper()}")
+
+
+def _flown_by_at(snap: Snapshot, indices: Sequence[int]) -> list[str]:
+    table = snap.autopilot
+    return [flown_by(snap.nodes[i], table is not None and table.has_autopilot(i)) for i in indices]
+
+
 def column(key: str, title: str, values_at: ValuesAtFn) -> Column:
     """A column from a provider of some nodes' values (``values`` gives every node's)."""
     return Column(key, title, _all(values_at), values_at)
 
 
 def default_columns() -> list[Column]:
-    """Node, model, camp, SIL/HIL, state; MAVLink endpoint, GCS, ready/armed are n/a
+    """Node, model, camp, SIL/HIL (:data:`FLOWN_BY`), state; MAVLink endpoint, GCS, ready/armed are n/a
     here — ``RefereeService`` replaces them with ``live.NodeSources.columns()``."""
     return [
         column("node", "Node", _static_at("node_id")),
         column("model", "Model", _static_at("model")),
         column("camp", "Camp", _static_at("camp")),
-        column("link", "SIL/HIL", _static_at("link", str.upper)),
+        column("link", "SIL/HIL", _flown_by_at),
         column("state", "State", _state_at),
         Column("mavlink", "MAVLink", not_available),
         Column("gcs", "GCS", not_available),
@@ -115,6 +142,7 @@ class StatusTable:
         (default: every node)."""
         head = "".join(f"<th style='text-align:left;padding:0 6px'>{html.escape(c.title)}</th>" for c in self.columns)
         camp_col = next((k for k, c in enumerate(self.columns) if c.key == "camp"), None)
+        state_col = next((k for k, c in enumerate(self.columns) if c.key == "state"), None)
         rows = self.rows(snapshot, indices)
         if len(self._row_html) > 4 * len(rows) + 64:  # bounded: forget rows no longer shown
             self._row_html.clear()
@@ -124,7 +152,8 @@ class StatusTable:
             key = (*row, camp_color)
             cached = self._row_html.get(key)
             if cached is None:
-                cached = self._row_html[key] = self._format_row(row, camp_col, camp_color)
+                lost = state_col is not None and row[state_col] == LOST
+                cached = self._row_html[key] = self._format_row(row, camp_col, None if lost else camp_color, lost)
             body.append(cached)
         return (
             "<div style='max-height:260px;overflow:auto;font-size:0.75em' class='imfly-status'>"
@@ -133,7 +162,8 @@ class StatusTable:
         )
 
     @staticmethod
-    def _format_row(row: list[str], camp_col: int | None, camp_color: str | None) -> str:
+    def _format_row(row: list[str], camp_col: int | None, camp_color: str | None, lost: bool = False) -> str:
+        """One ``<tr>``; a lost node's row greyed (``class='imfly-lost'``), its camp in grey too."""
         cells = []
         for k, v in enumerate(row):
             style = "padding:0 6px;white-space:nowrap"
@@ -142,7 +172,8 @@ class StatusTable:
             if v == "crashed":
                 style += ";color:#c00;font-weight:600"
             cells.append(f"<td style='{style}'>{html.escape(v)}</td>")
-        return "<tr>" + "".join(cells) + "</tr>"
+        opening = f"<tr class='imfly-lost' style='color:{LOST_ROW_COLOR}'>" if lost else "<tr>"
+        return opening + "".join(cells) + "</tr>"
 
 
 def page_label(page: int, node_count: int, page_rows: int = PAGE_ROWS) -> str:

@@ -21,6 +21,7 @@ from imflysim.physics.environment import Environment
 from imflysim.physics.fdm import STATE_SCALE, InitialState, JSBSimFDM
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
 from imflysim.px4sim.lockstep import Px4NodeSetup
+from imflysim.schema.px4 import AutopilotKind
 from imflysim.schema.sensors import SensorsSpec
 from imflysim.swarm.setup import OnboardSetup
 
@@ -47,6 +48,8 @@ class NodeInfo:
     vehicle_type: str
     link: str
     control_names: tuple[str, ...]
+    autopilot: AutopilotKind = AutopilotKind.BUILTIN
+    """What flies it: the built-in autopilot, real PX4 (SITL, or HIL when ``link`` is ``hil``), or none."""
 
 
 @dataclass(frozen=True)

@@ -130,6 +130,7 @@ def build_node_specs(scenario: Scenario, aircraft_dir: Path = DEFAULT_AIRCRAFT_D
                 vehicle_type=model.type,
                 link=group.link,
                 control_names=model.control_names,
+                autopilot=group.autopilot,
             )
             specs.append(
                 NodeSpec(
