@@ -24,6 +24,18 @@ ORIGIN = {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_m": 488.0}  # PX4 SITL
 SPEED = 4.0
 
 
+def test_every_airframe_of_the_table_is_an_airframe_file_of_the_build():
+    """``PX4_SIM_MODEL`` is the airframe's name: PX4's rcS finds ``etc/init.d-posix/airframes/<id>_<name>``."""
+    from imflysim.px4sim.airframes import load_airframes
+
+    folder = Path(BUILD).expanduser() / "etc" / "init.d-posix" / "airframes"
+    files = {p.name for p in folder.iterdir()}
+    missing = [
+        f"{a.airframe_id}_{a.name}" for a in load_airframes().values() if f"{a.airframe_id}_{a.name}" not in files
+    ]
+    assert not missing, f"not airframes of {folder}: {missing}"
+
+
 def _runtime(groups: list[dict]):
     from imflysim.runtime import Runtime
     from imflysim.settings import Settings

@@ -32,11 +32,12 @@
     motor3: {channels: {2: 1.0}}
     motor4: {channels: {3: 1.0}}
 1030:
-  name: plane
+  name: gazebo-classic_plane
   vehicle_type: fixed_wing
   model: imfly_fw
   source: >-
-    PX4-Autopilot ROMFS/px4fmu_common/init.d-posix/airframes/1030_plane: PWM_MAIN_FUNC3 = Servo4
+    PX4-Autopilot ROMFS/px4fmu_common/init.d-posix/airframes/1030_gazebo-classic_plane (1030_plane
+    before PX4 v1.14): PWM_MAIN_FUNC3 = Servo4
     (CA_SV_CS3, rudder, TRQ_Y +1), FUNC4 = Servo5 (left flap), FUNC5 = Motor1, FUNC6 = Servo1
     (CS0 left aileron, TRQ_R -0.5), FUNC7 = Servo2 (CS1 right aileron, TRQ_R +0.5), FUNC8 = Servo3
     (CS2 elevator, TRQ_P +1), FUNC9 = Servo6 (right flap, PWM_MAIN_REV bit 8). PX4's positive
