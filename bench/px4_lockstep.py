@@ -45,7 +45,16 @@ def measure(nodes: int, seconds: float, rounds: int, px4_build: str | None = Non
         return _measure(nodes, seconds, rounds)
     from imflysim.px4sim.launcher import PX4_DEFAULT_TCP_PORT, Px4Launcher
 
-    group = px4_group(PX4_DEFAULT_TCP_PORT, count=nodes, lost_timeout_s=60.0, stall_report_s=10.0, build_dir=px4_build)
+    # on the ground, untrimmed: a disarmed PX4 holds its motors at 0, so a quadrotor spawned in the air falls
+    group = px4_group(
+        PX4_DEFAULT_TCP_PORT,
+        count=nodes,
+        altitude_m=0.0,
+        trim=False,
+        lost_timeout_s=60.0,
+        stall_report_s=0.5,
+        build_dir=px4_build,
+    )
     scenario = px4_scenario(group)
     launcher = Px4Launcher()
     sim = Simulation(scenario)
@@ -56,7 +65,7 @@ def measure(nodes: int, seconds: float, rounds: int, px4_build: str | None = Non
             sim.close()
             raise
         pids = [inst.process.pid for inst in launcher.instances]
-        return _measure(nodes, seconds, rounds, sim=sim, px4_pids=pids, boot_timeout_s=300.0)  # closes sim
+        return _measure(nodes, seconds, rounds, sim=sim, px4_pids=pids, boot_timeout_s=120.0)  # closes sim
     finally:
         launcher.close()
 
@@ -118,7 +127,7 @@ def _measure(
             "real_time_factor_median": frames_s / physics_hz,
             "rounds": [round(r, 1) for r in rates],
             "physics_hz": physics_hz,
-            "lost": int((sim.latest.status != 0).sum()),
+            "not_active": int((sim.latest.status != 0).sum()),  # crashed or lost: their frames are not measured
             "to_lockstep_wall_s": round(boot_wall_s, 2),
             "to_lockstep_sim_s": round(boot_sim_s, 2),
         }

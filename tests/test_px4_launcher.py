@@ -89,3 +89,34 @@ def test_a_scenario_naming_a_folder_that_is_no_px4_build_is_refused(tmp_path):
         validate_scenario(scenario_dict(groups=[px4_group(base, build_dir=str(tmp_path))]), "<t>")
     where, what = err.value.problems[0]
     assert where == "groups[0].px4.build_dir" and "bin/px4 is missing or not executable" in what
+
+
+def test_close_stops_every_instance_when_one_is_not_gone_in_time(tmp_path, monkeypatch, caplog):
+    """Seen with four real PX4 instances at a load average of 127: instance 0, killed, was not reaped within the
+    grace period; the launcher raised and left instances 1-3 running. Now it logs that one and stops the others."""
+    import logging
+    import subprocess
+
+    from imflysim.px4sim.launcher import Px4Launcher
+
+    build = _fake_build(tmp_path / "px4_sitl_default")
+    scenario = px4_scenario(px4_group(free_tcp_base(3), count=3, build_dir=str(build)))
+    launcher = Px4Launcher()
+    instances = launcher.launch(scenario)
+    stuck = instances[0].process
+    real_wait = subprocess.Popen.wait
+
+    def wait(self, timeout=None):
+        if self is stuck:
+            raise subprocess.TimeoutExpired(self.args, timeout)
+        return real_wait(self, timeout)
+
+    monkeypatch.setattr(subprocess.Popen, "wait", wait)
+    with caplog.at_level(logging.INFO, logger="imflysim.px4sim.launcher"):
+        launcher.close()
+    monkeypatch.undo()
+    assert [i.process.poll() is not None for i in instances[1:]] == [True, True]
+    assert "PX4 instance 0" in caplog.text and "killed but not gone" in caplog.text
+    assert launcher.instances == []
+    stuck.wait(10)  # it was killed: reaped now
+    assert stuck.returncode is not None

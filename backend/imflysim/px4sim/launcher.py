@@ -110,7 +110,8 @@ class Px4Launcher:
         return Px4Instance(node_id, instance, argv, cwd, process)
 
     def close(self) -> None:
-        """Stop every instance this launcher started (SIGTERM, then SIGKILL after a grace period)."""
+        """Stop every instance this launcher started (SIGTERM, then SIGKILL after a grace period); one that
+        does not exit in time is logged and the others are stopped all the same."""
         for inst in self.instances:
             _stop(inst)
         self.instances = []
@@ -130,5 +131,15 @@ def _stop(inst: Px4Instance) -> None:
         process.wait(timeout=STOP_GRACE_S)
     except subprocess.TimeoutExpired:
         process.kill()
-        process.wait(timeout=STOP_GRACE_S)
+        try:
+            process.wait(timeout=STOP_GRACE_S)
+        except subprocess.TimeoutExpired:  # seen with 4 real PX4 at a load average of 127: killed, not yet reaped
+            log.error(
+                "node %s: PX4 instance %d (pid %d) killed but not gone after %g s; stopping the others",
+                inst.node_id,
+                inst.instance,
+                process.pid,
+                2 * STOP_GRACE_S,
+            )
+            return
     log.info("node %s: stopped PX4 instance %d", inst.node_id, inst.instance)
