@@ -95,12 +95,13 @@ def test_two_px4_quadrotors_fly_a_mavsdk_mission_rtl_and_land_with_a_console_par
         with ConsoleProcess() as console:
             for i in range(2):
                 console.add_external(f"px4quad-{i + 1}", "127.0.0.1", 18570 + i, camp="blue", system_id=i + 1)
-            assert sorted(console.wait_connected(timeout_s=60.0)) == ["px4quad-1", "px4quad-2"]
+            assert console.wait_connected(timeout_s=60.0) == []  # the nodes still not connected
             pushed = console.push_params(["px4quad-1", "px4quad-2"], {"MPC_XY_CRUISE": 6.5, "NAV_ACC_RAD": 3.0})
             assert [r.status for r in pushed.results] == ["ok", "ok"]
             read = console.read_params(["px4quad-1", "px4quad-2"], ["MPC_XY_CRUISE", "NAV_ACC_RAD"])
             for result in read.results:
-                values = {p.name: p.value for p in result.params}
+                assert result.status == "ok", result.message
+                values = {name: p.value for name, p in result.values.items()}
                 assert values == {"MPC_XY_CRUISE": pytest.approx(6.5), "NAV_ACC_RAD": pytest.approx(3.0)}
         systems = []
         for i in range(2):
