@@ -24,6 +24,18 @@ ORIGIN = {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_m": 488.0}  # PX4 SITL
 SPEED = 4.0
 
 
+def test_every_airframe_of_the_table_is_an_airframe_file_of_the_build():
+    """``PX4_SIM_MODEL`` is the airframe's name: PX4's rcS finds ``etc/init.d-posix/airframes/<id>_<name>``."""
+    from imflysim.px4sim.airframes import load_airframes
+
+    folder = Path(BUILD).expanduser() / "etc" / "init.d-posix" / "airframes"
+    files = {p.name for p in folder.iterdir()}
+    missing = [
+        f"{a.airframe_id}_{a.name}" for a in load_airframes().values() if f"{a.airframe_id}_{a.name}" not in files
+    ]
+    assert not missing, f"not airframes of {folder}: {missing}"
+
+
 def _runtime(groups: list[dict]):
     from imflysim.runtime import Runtime
     from imflysim.settings import Settings
@@ -83,12 +95,13 @@ def test_two_px4_quadrotors_fly_a_mavsdk_mission_rtl_and_land_with_a_console_par
         with ConsoleProcess() as console:
             for i in range(2):
                 console.add_external(f"px4quad-{i + 1}", "127.0.0.1", 18570 + i, camp="blue", system_id=i + 1)
-            assert sorted(console.wait_connected(timeout_s=60.0)) == ["px4quad-1", "px4quad-2"]
+            assert console.wait_connected(timeout_s=60.0) == []  # the nodes still not connected
             pushed = console.push_params(["px4quad-1", "px4quad-2"], {"MPC_XY_CRUISE": 6.5, "NAV_ACC_RAD": 3.0})
             assert [r.status for r in pushed.results] == ["ok", "ok"]
             read = console.read_params(["px4quad-1", "px4quad-2"], ["MPC_XY_CRUISE", "NAV_ACC_RAD"])
             for result in read.results:
-                values = {p.name: p.value for p in result.params}
+                assert result.status == "ok", result.message
+                values = {name: p.value for name, p in result.values.items()}
                 assert values == {"MPC_XY_CRUISE": pytest.approx(6.5), "NAV_ACC_RAD": pytest.approx(3.0)}
         systems = []
         for i in range(2):
