@@ -371,8 +371,12 @@ class NavigationEkf:
         self.w[rows] = 0.0
         alt = self.altitude_amsl_m()[rows]
         self.baro_offset_m[rows] = aid.baro_alt_m[rows] - alt
-        p0 = np.zeros(self.dim)
         eph = np.maximum(aid.gps_eph_m[rows], self.tuning.gps_pos_min_m)
+        self._aligned(rows, eph, self.time_s)
+
+    def _aligned(self, rows: np.ndarray, eph_m: np.ndarray, aligned_s: float) -> None:
+        """Mark ``rows`` aligned at ``aligned_s`` with the alignment's covariance (``eph_m``: horizontal std)."""
+        p0 = np.zeros(self.dim)
         p0[V] = 0.5**2
         p0[TH] = (math.radians(2.0) ** 2, math.radians(2.0) ** 2, math.radians(10.0) ** 2)
         p0[BA] = 0.2**2
@@ -381,15 +385,41 @@ class NavigationEkf:
             p0[W] = 3.0**2
         cov = np.zeros((len(rows), self.dim, self.dim))
         diag = np.tile(p0, (len(rows), 1))
-        diag[:, 0] = diag[:, 1] = eph**2
+        diag[:, 0] = diag[:, 1] = eph_m**2
         diag[:, 2] = 1.0
         cov[:, np.arange(self.dim), np.arange(self.dim)] = diag
         self.cov[rows] = cov
         self.aligned[rows] = True
-        self.aligned_s[rows] = self.time_s
+        self.aligned_s[rows] = aligned_s
         self.last_gps_s[rows] = self.time_s
         self._buf_p[:, rows] = self.p[rows]
         self._buf_v[:, rows] = self.v[rows]
+
+    def align_at(
+        self,
+        rows: np.ndarray,
+        pos_ned_m: np.ndarray,
+        vel_ned_mps: np.ndarray,
+        euler_rad: np.ndarray,
+        baro_offset_m: np.ndarray,
+        wind_ne_mps: np.ndarray,
+        time_s: float,
+    ) -> None:
+        """Align ``rows`` on a given state at ``time_s``, converged at once: a restarted shard's nodes take up
+        their flight where the last snapshot had them (``sim/restore.py``). Biases start at zero (they are not
+        in the snapshot); the covariance is the alignment's."""
+        rows = np.asarray(rows, dtype=np.intp)
+        self.time_s = time_s
+        self.p[rows] = pos_ned_m
+        self.v[rows] = vel_ned_mps
+        e = np.asarray(euler_rad, dtype=float).reshape(-1, 3)
+        self.q[rows] = quat_from_euler(e[:, 0], e[:, 1], e[:, 2])
+        self.ba[rows] = self.bg[rows] = 0.0
+        self.w[rows] = wind_ne_mps if self.wind else 0.0
+        self.rates[rows] = 0.0
+        self.baro_offset_m[rows] = baro_offset_m
+        self.force_lp_s[rows] = 0.0
+        self._aligned(rows, np.full(len(rows), self.tuning.gps_pos_min_m), time_s - CONVERGE_S)
 
     def _push_buffer(self, time_s: float) -> None:
         self._head = (self._head + 1) % len(self._buf_t)

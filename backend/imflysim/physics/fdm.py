@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import os
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import jsbsim
@@ -282,6 +283,37 @@ class JSBSimFDM:
         if not ok:
             raise ModelError(f"JSBSim rejected the state given to {self.spec.name!r}: {state}")
         self.set_wind_ned(state.wind_ned_mps)
+
+    def actuators_at(self, positions: Sequence[float]) -> list[float]:
+        """The actuator commands (PX4 order) that hold the control positions ``positions`` (the state row's
+        ``ctrl0..3``, in :attr:`ModelSpec.positions` order): an actuator named there takes its position, the
+        others keep their present command."""
+        names = list(self.spec.positions)[:N_CONTROLS]
+        out = []
+        for act in self.spec.actuators:
+            if act.name in names and names.index(act.name) < len(positions):
+                out.append(float(positions[names.index(act.name)]))
+            else:
+                out.append(self.fdm[act.property] if self._pm.hasNode(act.property) else 0.0)
+        return out
+
+    def resume_flight(self, state: FlightState, actuators: Sequence[float], engines_running: bool) -> None:
+        """Put the vehicle in ``state`` with its actuators at ``actuators`` (PX4 order) and, with
+        ``engines_running``, its engines running at that command: a restarted shard's node takes up its
+        flight (``sim/restore.py``). A propeller starts from 0 rpm in JSBSim and its rpm survives ``run_ic``,
+        so it is spun up at the command for half a second (in ``state``, then ``state`` again), as the trim
+        does; rotors modelled in the FCS start at their command with the initial condition."""
+        self.set_actuators(actuators)
+        fdm = self.fdm
+        if engines_running and self.spec.type == "fixed_wing":  # (as :meth:`initialize` starts them)
+            fdm["propulsion/set-running"] = -1
+            if self._pm.hasNode("fcs/mixture-cmd-norm"):
+                fdm["fcs/mixture-cmd-norm"] = 1.0
+            self.set_state(state)
+            with _quiet_native_output():
+                for _ in range(int(round(0.5 / self.dt_s))):
+                    fdm.run()
+        self.set_state(state)
 
     def set_wind_ned(self, wind_ned_mps: tuple[float, float, float]) -> None:
         """Set the mean wind (NED velocity of the air mass, m/s) from now on."""

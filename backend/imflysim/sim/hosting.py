@@ -34,7 +34,8 @@ commands sent to them ``FAILED``. A worker that does not answer the barrier with
 ``barrier_timeout_s`` is reported (:class:`HostFault` ``SLOW``), stopped and its nodes
 marked lost the same way, so one stuck worker never holds the swarm. A lost shard comes
 back with :meth:`ShardHost.restart` (its nodes rebuilt from their specs, joined at the
-coordinator's frame) or with a reset of the whole simulation.
+coordinator's frame, and put back where the last live sample had them by the restore records
+the coordinator sends: ``sim/restore.py``) or with a reset of the whole simulation.
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ from imflysim.errors import IMFlySimError
 from imflysim.physics.terrain import Heightmap
 from imflysim.sim.boundary import Reply, Request
 from imflysim.sim.node import NodeSpec, NodeStatus
+from imflysim.sim.restore import NodeRestore, resume_shard
 from imflysim.sim.sensing import SensorContext
 from imflysim.sim.shard import Shard, ShardSample
 
@@ -113,6 +115,8 @@ class ShardSetup:
     terrain: Heightmap | None = None
     start_frame: int = 0
     """The frame the shard's clock starts at (a restarted shard joins the running coordinator there)."""
+    restore: tuple[NodeRestore, ...] = ()
+    """Where the nodes resume (a restarted shard: ``sim/restore.py``); empty: from their specs' start."""
 
     @property
     def indices(self) -> np.ndarray:
@@ -123,6 +127,8 @@ class ShardSetup:
         if self.start_frame:
             shard.frame = self.start_frame
             shard.time_s = self.start_frame * self.dt_s
+        if self.restore:
+            resume_shard(shard, self.restore)
         return shard
 
 
@@ -178,6 +184,8 @@ class ShardHost(abc.ABC):
         self.message_cpu_s = 0.0
         """The host's CPU time for its messages of a step, on its side (a worker: unpickling, pickling)."""
         self.round_trip_s = 0.0
+        self.last_live: ShardSample | None = None
+        """The last sample the shard itself gave (not one made up for its lost nodes): what a restart resumes."""
         self.on_fault: Callable[[HostFault], None] | None = None
         """Told of every fault (from the thread that saw it: the stepping thread or a watcher)."""
 
@@ -203,8 +211,9 @@ class ShardHost(abc.ABC):
         """Release the shard (and its process); the host is not used again."""
 
     @abc.abstractmethod
-    def restart(self, frame: int) -> ShardSample:
-        """Rebuild the shard from its specs, its clock at ``frame``; the host is alive again."""
+    def restart(self, frame: int, restore: tuple[NodeRestore, ...] = ()) -> ShardSample:
+        """Rebuild the shard from its specs, its clock at ``frame``, its nodes resumed at ``restore``
+        (``sim/restore.py``; empty: from their start); the host is alive again."""
 
     @property
     def pid(self) -> int:
@@ -251,22 +260,25 @@ class InProcessHost(ShardHost):
         sample = self.shard.step(frames, requests, **extra)
         self.step_cost_s = self.round_trip_s = time.perf_counter() - t0
         self.step_cpu_s = time.thread_time() - c0
+        self.last_live = sample
         return sample
 
     def sample(self) -> ShardSample:
-        return self.shard.sample()
+        self.last_live = self.shard.sample()
+        return self.last_live
 
     def close(self) -> None:
         self.shard.close()
         self.state = HostState.CLOSED
 
-    def restart(self, frame: int) -> ShardSample:
+    def restart(self, frame: int, restore: tuple[NodeRestore, ...] = ()) -> ShardSample:
+        setup = replace(self.setup, start_frame=frame, restore=restore)
+        shard = setup.build()  # (a record the shard cannot take raises here: the old shard is left as it was)
         self.shard.close()
-        self.setup = replace(self.setup, start_frame=frame)
-        self.shard = self.setup.build()
+        self.setup, self.shard = setup, shard
         self.state = HostState.ALIVE
         self.lost_reason = ""
-        return self.shard.sample()
+        return self.sample()
 
 
 # -- the worker process -----------------------------------------------------------------------
@@ -444,6 +456,7 @@ class WorkerHost(RemoteHost):
             raise HostError(f"shard {self.id}: the worker could not build its shard: {message.error}")
         assert isinstance(message, Ready)
         self._pid, self._host, self._last = message.pid, message.host, message.sample
+        self.last_live = message.sample
         self._ready = True
 
     def _watch(self, process) -> None:
@@ -513,7 +526,7 @@ class WorkerHost(RemoteHost):
                 if what == "a step":
                     self.step_cost_s, self.step_cpu_s = message.cost_s, message.cpu_s
                     self.message_cpu_s = message.message_cpu_s
-                self._last = message.sample
+                self._last = self.last_live = message.sample
                 return message.sample
         self._last = lost_sample(self._last, self.lost_reason, requests, frame)
         return self._last
@@ -545,17 +558,26 @@ class WorkerHost(RemoteHost):
             self._process.join(timeout=5)
         self._stop_process()
 
-    def restart(self, frame: int) -> ShardSample:
+    def restart(self, frame: int, restore: tuple[NodeRestore, ...] = ()) -> ShardSample:
         with self._lock:
             self.state = HostState.CLOSED  # the old process's death is no fault now
         self._stop_process()
-        self.setup = replace(self.setup, start_frame=frame)
+        self.setup = replace(self.setup, start_frame=frame, restore=restore)
         self._frame = frame
         self._start()
         with self._lock:
             self.state = HostState.ALIVE
             self.lost_reason = ""
-        self._await_ready()
+        try:
+            self._await_ready()
+        except HostError as exc:  # its nodes stay lost, with why; the steps answer for them as for a dead worker
+            with self._lock:
+                self.state = HostState.LOST
+                self.lost_reason = str(exc)
+            self._ready = True
+            if self._process.is_alive() or not self._conn.closed:
+                self._stop_process()
+            raise
         assert self._last is not None
         return self._last
 

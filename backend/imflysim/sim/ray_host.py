@@ -57,6 +57,7 @@ from imflysim.sim.hosting import (
     lost_sample,
     register_host_kind,
 )
+from imflysim.sim.restore import NodeRestore
 from imflysim.sim.shard import ShardSample
 
 log = logging.getLogger(__name__)
@@ -242,6 +243,7 @@ class RayHost(RemoteHost):
             raise HostError(f"shard {self.id}: its Ray actor did not start: {exc}") from exc
         PLACEMENT.placed(self.setup, place)
         self._actor, self._place, self._last = actor, place, sample
+        self.last_live = sample
         self._watcher = threading.Thread(
             target=self._watch, args=(actor, actor.watch.remote()), name=f"imflysim-ray-shard-{self.id}", daemon=True
         )
@@ -300,14 +302,14 @@ class RayHost(RemoteHost):
             self.round_trip_s = time.perf_counter() - t0
             self.step_cost_s, self.step_cpu_s = answer.cost_s, answer.cpu_s
             self.message_cpu_s = answer.message_cpu_s
-            self._last = answer.sample
+            self._last = self.last_live = answer.sample
         return self._last_or_lost(requests, frame)
 
     def sample(self) -> ShardSample:
         ref = self._actor.sample.remote() if self.alive and self._actor is not None else None
         answer = self._answer(ref, (), self._frame, "a sample")
         if isinstance(answer, ShardSample):
-            self._last = answer
+            self._last = self.last_live = answer
         return self._last_or_lost((), self._frame)
 
     def _answer(self, ref, requests: tuple[Request, ...], frame: int, what: str) -> ActorStep | ShardSample | None:
@@ -342,11 +344,11 @@ class RayHost(RemoteHost):
                 pass
         self._kill_actor()
 
-    def restart(self, frame: int) -> ShardSample:
+    def restart(self, frame: int, restore: tuple[NodeRestore, ...] = ()) -> ShardSample:
         with self._lock:
             self.state = HostState.CLOSED  # the old actor's death is no fault now
         self._kill_actor()
-        self.setup = replace(self.setup, start_frame=frame)
+        self.setup = replace(self.setup, start_frame=frame, restore=restore)
         self._frame = frame
         self._start()
         with self._lock:

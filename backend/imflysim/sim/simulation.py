@@ -18,7 +18,9 @@ The shards run where their hosts run them (``sim/hosting.py``): in this process
 them; a step begins every host's step, then waits for each (the barrier), so the shards
 fly at the same time. A host that dies or misses the barrier is reported
 (:attr:`Simulation.faults`, :attr:`Simulation.on_fault`) and its nodes are LOST until
-:meth:`Simulation.restart_host`; the results do not depend on the hosts.
+:meth:`Simulation.restart_host`, which resumes them where the host's last live sample had them
+(``sim/restore.py``: the coordinator keeps a :class:`~imflysim.sim.restore.CommandJournal` of
+what it routed to every node for that); the results do not depend on the hosts.
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ from imflysim.sim.layout import group_positions
 from imflysim.sim.missions import apply_missions
 from imflysim.sim.node import NodeInfo, NodeSpec
 from imflysim.sim.onboard import attach_onboard
+from imflysim.sim.restore import CommandJournal, restore_records
 from imflysim.sim.sensing import SensorContext
 from imflysim.sim.shard import Shard, ShardSample
 from imflysim.sim.snapshot import Snapshot
@@ -285,6 +288,9 @@ class Simulation:
             self._shard_of[host.indices] = k
         self.commands = CommandQueue(len(self.nodes))
         """Commands waiting for the next boundary (:meth:`submit` puts them there)."""
+        self.journal = CommandJournal()
+        """What was routed to each node that the snapshot does not carry (missions, parameters, offboard):
+        a restarted host's nodes resume with it (:meth:`restart_host`)."""
         self._listeners: list[Callable[[Snapshot], None]] = []
         self._pending_environment: Environment | None = None
         """A weather change for the shards at the next step (:meth:`set_weather`, any thread)."""
@@ -340,13 +346,17 @@ class Simulation:
         samples = [h.sample() if not h.alive else _quiet(s) for h, s in zip(self.hosts, self._samples)]
         return self._publish(samples)
 
-    def restart_host(self, host_id: int) -> Snapshot:
-        """Rebuild shard ``host_id`` (a lost worker) from its nodes' specs, joined at the current frame;
-        its nodes fly again from their scenario start. Stepping thread only."""
+    def restart_host(self, host_id: int, resume: bool = True) -> Snapshot:
+        """Rebuild shard ``host_id`` (a lost worker) from its nodes' specs, joined at the current frame; with
+        ``resume`` its nodes take up their flight where the host's last live sample had them (states,
+        autopilots, missions: ``sim/restore.py``), else they fly again from their scenario start. Stepping
+        thread only."""
         if not 0 <= host_id < len(self.hosts):
             raise IndexError(f"no shard host {host_id} (0..{len(self.hosts) - 1})")
         host = self.hosts[host_id]
-        sample = host.restart(self.frame)
+        last = host.last_live
+        restore = restore_records(last, self.journal) if resume and last is not None and self.frame else ()
+        sample = host.restart(self.frame, restore)
         self._host_fault(HostFault(host_id, FaultKind.RESTARTED, self.frame, f"shard {host_id} restarted"))
         self.fault_seen.clear()
         samples = [_quiet(s) for s in self._samples]
@@ -410,6 +420,7 @@ class Simulation:
     def _split(self, requests: list[Request]) -> list[list[Request]]:
         """The requests per shard (submission order kept); logged with the frame they are applied at."""
         self.commands.record(self.frame, requests)
+        self.journal.routed(requests)
         if len(self.hosts) == 1:
             return [requests]
         parts: list[list[Request]] = [[] for _ in self.hosts]
@@ -469,6 +480,7 @@ class Simulation:
                 self.datalink.route(self.time_s, snapshot)
         for s in samples:
             if s.replies:
+                self.journal.answered(s.replies)
                 self.commands.settle(s.replies)
         for fn in self._listeners:
             try:
