@@ -36,7 +36,21 @@ import time
 from imflysim.bench import bench_scenario, engage_hold
 from imflysim.sim.simulation import Simulation, StepTiming
 
-KINDS = ("worker", "ray")
+KINDS = ("worker", "ray", "ray-compiled")
+"""The setups compared: the worker-process host, the Ray host (plain actor calls) and the Ray host stepping each
+actor through a compiled graph (``IMFLYSIM_RAY_COMPILED=1``: ``sim/ray_host.py``)."""
+
+
+def _build(scenario, workers: int, kind: str) -> Simulation:
+    if kind != "ray-compiled":
+        return Simulation(scenario, workers=workers, host_kind=kind)
+    from imflysim.sim.ray_host import COMPILED_ENV
+
+    os.environ[COMPILED_ENV] = "1"
+    try:
+        return Simulation(scenario, workers=workers, host_kind="ray")
+    finally:
+        del os.environ[COMPILED_ENV]
 
 
 def ray_startup() -> dict:
@@ -81,7 +95,7 @@ def compare(vehicles: int, workers: int, steps: int, rounds: int) -> dict:
     try:
         for kind in KINDS:
             t0 = time.perf_counter()
-            sims[kind] = Simulation(scenario, workers=workers, host_kind=kind)
+            sims[kind] = _build(scenario, workers, kind)
             build_s[kind] = time.perf_counter() - t0
             engage_hold(sims[kind])
         per_round: dict[str, list[dict[str, float]]] = {k: [] for k in KINDS}
@@ -91,7 +105,7 @@ def compare(vehicles: int, workers: int, steps: int, rounds: int) -> dict:
         per_shard_ms: dict[str, list[float]] = {k: [] for k in KINDS}
         """Each shard's overhead in each period: its round trip seen here minus its own step in its host."""
         for r in range(rounds):
-            for kind in KINDS[r % 2 :] + KINDS[: r % 2]:
+            for kind in KINDS[r % len(KINDS) :] + KINDS[: r % len(KINDS)]:
                 sim = sims[kind]
                 sim.timing = StepTiming()
                 overhead = per_shard_ms[kind]
@@ -127,13 +141,17 @@ def compare(vehicles: int, workers: int, steps: int, rounds: int) -> dict:
                 "assembly_ms_median": statistics.median(r["assembly_ms"] for r in rows),
                 "lost": int((sims[kind].latest.status != 0).sum()),
                 "machines": sorted({h.host for h in sims[kind].host_infos()}),
+                "compiled_graphs": [bool(getattr(h, "compiled", False)) for h in sims[kind].hosts],
             }
-        report["ray_extra_ms_per_period_per_shard_median"] = statistics.median(per_shard_ms["ray"]) - statistics.median(
-            per_shard_ms["worker"]
-        )
-        report["ray_over_worker_throughput_round_median"] = statistics.median(
-            w / r for w, r in zip(walls["worker"], walls["ray"], strict=True)
-        )
+        worker_median = statistics.median(per_shard_ms["worker"])
+        for kind in ("ray", "ray-compiled"):
+            key = kind.replace("-", "_")
+            report[f"{key}_extra_ms_per_period_per_shard_median"] = (
+                statistics.median(per_shard_ms[kind]) - worker_median
+            )
+            report[f"{key}_over_worker_throughput_round_median"] = statistics.median(
+                w / r for w, r in zip(walls["worker"], walls[kind], strict=True)
+            )
         return report
     finally:
         for sim in sims.values():

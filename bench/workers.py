@@ -16,6 +16,7 @@ messages cost both sides (pickling, unpickling, the pipe's system calls: what it
 quiet machine), for each ``--vehicles`` count, without telemetry.
 
     .venv/bin/python bench/workers.py --vehicles 14 100 200 300 400 --workers 1 2 2:1
+    .venv/bin/python bench/workers.py --vehicles 100 200 300 500 1000 --workers 1 2 2:1 --seconds 6 --rounds 3
     .venv/bin/python bench/workers.py --overhead --vehicles 1 14 100 300
     .venv/bin/python bench/workers.py --kill 10 --vehicles 14
 """

@@ -172,6 +172,44 @@ def test_a_killed_actor_loses_its_nodes_the_rest_fly_on_and_a_restart_brings_the
         sim.close()
 
 
+def test_the_compiled_graph_path_flies_the_same_run_and_sees_a_killed_actor(cluster, monkeypatch):
+    """IMFLYSIM_RAY_COMPILED=1: each actor stepped through a Ray compiled graph (channels instead of task calls):
+    the states of the in-process run bit for bit, a killed actor lost at once, and a restart (a new actor and a
+    new graph) resumes its nodes where they were."""
+    from imflysim.sim.ray_host import COMPILED_ENV
+
+    c, nodes, actor_pids = cluster
+    scenario = _scenario()
+    local = Simulation(scenario)
+    expected, _ = _flight(local, 40)
+    local.close()
+    monkeypatch.setenv(COMPILED_ENV, "1")
+    sim = Simulation(scenario, workers=2, host_kind="ray")
+    try:
+        actor_pids.extend(h.place.pid for h in sim.hosts)
+        assert [h.compiled for h in sim.hosts] == [True, True]
+        got, _ = _flight(sim, 40)
+        for (frame, states, *_), (frame_e, states_e, *_) in zip(got, expected, strict=True):
+            assert frame == frame_e and np.array_equal(states, states_e), f"frame {frame}: states differ"
+        victim = next(h for h in sim.hosts if sim.nodes[int(h.indices[0])].group == "wing")
+        lost = [int(i) for i in victim.indices]
+        before = sim.latest.states[lost].copy()
+        os.kill(victim.place.pid, signal.SIGKILL)
+        assert sim.fault_seen.wait(60), "the actor's death was not reported"
+        snap = sim.step()
+        assert all(snap.status[i] == NodeStatus.LOST for i in lost)
+        snap = sim.restart_host(victim.id)
+        actor_pids.append(victim.place.pid)
+        assert victim.compiled and all(snap.status[i] == NodeStatus.ACTIVE for i in lost)
+        assert np.abs(snap.states[lost, 2] - before[:, 2]).max() < 0.5, "the wings resume at their altitude"
+        for _ in range(3):
+            snap = sim.step()
+        assert all(snap.status[i] == NodeStatus.ACTIVE for i in lost)
+        assert (snap.states[lost, 3] > 50).all(), "in the air"
+    finally:
+        sim.close()
+
+
 def test_more_shards_than_the_cluster_has_cpus_is_a_clear_error_and_leaves_no_actor(cluster):
     from imflysim.sim import ray_host
 

@@ -24,6 +24,11 @@ paused; a step that misses the barrier timeout is reported ``SLOW`` and its acto
 the host answers from then on with its nodes LOST and their commands FAILED (``hosting.lost_sample``),
 the other shards fly on, and :meth:`RayHost.restart` builds a new actor.
 
+The per-period step is a plain actor call; with :data:`COMPILED_ENV` ``1`` it goes through a Ray compiled
+graph per actor instead (``ray.dag``, ``experimental_compile``: shared-memory channels), which the host tears
+down with its actor. Off by default: measured on the shared 2-core machine, its polling channels cost more
+CPU than they saved (docs/benchmarks.md §15).
+
 Ray is optional (``pip install imflysim[ray]``): ``sim/hosting.py`` imports this module the first time
 the ``ray`` kind is asked for. :func:`connect` starts a local Ray instance (``auto``) or joins a cluster
 (an address), once per process; the first host connects to ``--ray``'s address (:data:`ADDRESS_ENV`) if
@@ -32,6 +37,7 @@ nobody did.
 
 from __future__ import annotations
 
+import copy
 import logging
 import os
 import socket
@@ -42,7 +48,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import ray
-from ray.exceptions import GetTimeoutError, RayActorError
+from ray.exceptions import GetTimeoutError, RayActorError, RayChannelError, RayChannelTimeoutError
+from ray.experimental.compiled_dag_ref import CompiledDAGRef
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from imflysim.sim.boundary import Request
@@ -73,6 +80,9 @@ WAIT_CPUS_ENV = "IMFLYSIM_RAY_WAIT_S"
 ACTOR_CPUS = 1.0
 """The CPUs a shard's actor asks Ray for (one core steps one shard)."""
 KIND = "ray"
+COMPILED_ENV = "IMFLYSIM_RAY_COMPILED"
+"""``1``: step each actor through a Ray compiled graph instead of plain actor calls. Off by default: on the shared
+2-core machine the graph's channels cost more CPU than the calls they replace (docs/benchmarks.md §15)."""
 
 
 @dataclass(frozen=True)
@@ -122,6 +132,11 @@ class ShardActor:
         self._process_cpu_after_step = time.process_time()
         return ActorStep(sample, time.perf_counter() - t0, c1 - c0, message_cpu_s)
 
+    def step_call(self, call: tuple[int, tuple[Request, ...], dict[str, Any]]) -> ActorStep:
+        """:meth:`step` with its arguments in one tuple: the node of the host's compiled graph (one input)."""
+        frames, requests, extra = copy.deepcopy(call)  # (its arrays live in the channel's buffer: the shard keeps them)
+        return self.step(frames, requests, extra)
+
     def sample(self) -> ShardSample:
         return self._shard.sample()
 
@@ -137,6 +152,27 @@ class ShardActor:
     def watch(self) -> None:
         """Return when the shard is closed: a caller waiting on it learns of the actor's death at once."""
         self._closed.wait()
+
+
+def _compile_step(actor, host_id: int):
+    """The actor's per-period step as a Ray compiled graph (``ray.dag``: one input, the step's arguments; the
+    call and its answer travel over channels, in shared memory between the coordinator and an actor of the
+    same machine, instead of a task submission and an object-store round trip each period) when
+    :data:`COMPILED_ENV` is ``1``; ``None`` (plain actor calls) otherwise, or where Ray refuses to compile it
+    (said in the log)."""
+    if os.environ.get(COMPILED_ENV, "0") != "1":
+        return None
+    try:
+        from ray.dag import InputNode
+
+        with InputNode() as call:
+            node = actor.step_call.bind(call)
+        return node.experimental_compile()
+    except Exception as exc:  # Ray's compiled graphs are beta: any refusal falls back to plain calls
+        log.warning(
+            "shard %d: Ray refused a compiled graph (%s: %s); plain actor calls", host_id, type(exc).__name__, exc
+        )
+        return None
 
 
 def connect(address: str | None = None) -> None:
@@ -220,8 +256,11 @@ class RayHost(RemoteHost):
         self._actor: Any = None
         self._place: ActorPlace | None = None
         self._last: ShardSample | None = None
-        self._pending: tuple[float, tuple[Request, ...], int, ray.ObjectRef | None] | None = None
-        """The step in flight: (begin time, its requests, the frame it ends at, the answer's ref)."""
+        self._pending: tuple[float, tuple[Request, ...], int, Any] | None = None
+        """The step in flight: (begin time, its requests, the frame it ends at, the answer's ref: an ``ObjectRef``
+        or a compiled graph's ``CompiledDAGRef``)."""
+        self._graph: Any = None
+        """The actor's compiled graph for the step (``None``: plain actor calls, where Ray refused to compile)."""
         self._watcher: threading.Thread | None = None
         if host_id == 0:
             PLACEMENT.forget_groups()
@@ -244,6 +283,7 @@ class RayHost(RemoteHost):
         PLACEMENT.placed(self.setup, place)
         self._actor, self._place, self._last = actor, place, sample
         self.last_live = sample
+        self._graph = _compile_step(actor, self.id)
         self._watcher = threading.Thread(
             target=self._watch, args=(actor, actor.watch.remote()), name=f"imflysim-ray-shard-{self.id}", daemon=True
         )
@@ -264,7 +304,26 @@ class RayHost(RemoteHost):
         if current:
             self._lose(FaultKind.DIED, reason)
 
+    def _teardown_graph(self, actor_dead: bool = False) -> None:
+        """Tear the compiled graph down (``actor_dead``: its actor is killed already, so Ray's cancelling of the
+        actor's loop fails at once, which it logs as an error: kept out of the log)."""
+        graph, self._graph = self._graph, None
+        if graph is None:
+            return
+        ray_log = logging.getLogger("ray.dag.compiled_dag_node")
+        level = ray_log.level
+        if actor_dead:
+            ray_log.setLevel(logging.CRITICAL)
+        try:
+            graph.teardown()
+        except Exception as exc:  # the actor died: the graph shut itself down
+            log.debug("shard %d: compiled graph teardown: %r", self.id, exc)
+        finally:
+            ray_log.setLevel(level)
+
     def _kill_actor(self) -> None:
+        """Kill the actor, then tear its graph down (a graph's teardown waits up to 30 s for a live but stuck
+        actor's loop: a stopped process never answers)."""
         actor, self._actor = self._actor, None
         if actor is not None:
             PLACEMENT.release()
@@ -272,11 +331,17 @@ class RayHost(RemoteHost):
                 ray.kill(actor)
             except Exception as exc:  # already gone, or Ray shut down
                 log.debug("shard %d: ray.kill: %r", self.id, exc)
+        self._teardown_graph(actor_dead=True)
 
     # -- the interface ---------------------------------------------------------------------
     @property
     def pid(self) -> int:
         return 0 if self._place is None else self._place.pid
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the steps go through the actor's compiled graph (else plain actor calls)."""
+        return self._graph is not None
 
     @property
     def place(self) -> ActorPlace | None:
@@ -289,7 +354,16 @@ class RayHost(RemoteHost):
     def begin_step(self, frames: int, requests: Sequence[Request] = (), **extra: Any) -> None:
         requests = tuple(requests)
         self._frame += frames
-        ref = self._actor.step.remote(frames, requests, extra) if self.alive and self._actor is not None else None
+        ref = None
+        if self.alive and self._actor is not None:
+            if self._graph is not None:
+                try:
+                    ref = self._graph.execute((frames, requests, extra))
+                except RayChannelError as exc:  # the graph shut down: its actor died
+                    self._lose(FaultKind.DIED, f"Ray actor of shard {self.id} died ({type(exc).__name__})")
+                    self._kill_actor()
+            else:
+                ref = self._actor.step.remote(frames, requests, extra)
         self._pending = (time.perf_counter(), requests, self._frame, ref)
 
     def end_step(self) -> ShardSample:
@@ -317,11 +391,14 @@ class RayHost(RemoteHost):
         if ref is None or not self.alive:
             return None
         try:
+            if isinstance(ref, CompiledDAGRef):
+                # a channel's numpy arrays are read in place, in a buffer the next step writes: a copy is kept
+                return copy.deepcopy(ref.get(timeout=self.barrier_timeout_s))
             return ray.get(ref, timeout=self.barrier_timeout_s)
-        except GetTimeoutError:
+        except (GetTimeoutError, RayChannelTimeoutError):
             self._lose(FaultKind.SLOW, f"shard {self.id} gave no answer within {self.barrier_timeout_s:g} s ({what})")
             self._kill_actor()
-        except RayActorError as exc:
+        except (RayActorError, RayChannelError) as exc:
             self._lose(FaultKind.DIED, f"Ray actor of shard {self.id} died ({type(exc).__name__})")
             self._kill_actor()
         return None
