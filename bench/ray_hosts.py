@@ -37,16 +37,16 @@ from imflysim.bench import bench_scenario, engage_hold
 from imflysim.sim.simulation import Simulation, StepTiming
 
 KINDS = ("worker", "ray", "ray-compiled")
-"""The setups compared: the worker-process host, the Ray host (plain actor calls) and the Ray host stepping each
-actor through a compiled graph (``IMFLYSIM_RAY_COMPILED=1``: ``sim/ray_host.py``)."""
+"""The setups compared: the worker-process host, the Ray host on plain actor calls (``IMFLYSIM_RAY_COMPILED=0``)
+and the Ray host stepping each actor through a compiled graph (its default: ``sim/ray_host.py``)."""
 
 
 def _build(scenario, workers: int, kind: str) -> Simulation:
-    if kind != "ray-compiled":
+    if kind == "worker":
         return Simulation(scenario, workers=workers, host_kind=kind)
     from imflysim.sim.ray_host import COMPILED_ENV
 
-    os.environ[COMPILED_ENV] = "1"
+    os.environ[COMPILED_ENV] = "1" if kind == "ray-compiled" else "0"
     try:
         return Simulation(scenario, workers=workers, host_kind="ray")
     finally:

@@ -126,9 +126,14 @@ def test_a_run_on_two_ray_nodes_is_bit_identical_to_the_run_in_process(cluster):
     assert got[-1][1][2, 2] - got[0][1][2, 2] > 1.0, "quadrotor 2 did not climb"
 
 
-def test_a_killed_actor_loses_its_nodes_the_rest_fly_on_and_a_restart_brings_them_back(cluster):
+def test_a_killed_actor_loses_its_nodes_the_rest_fly_on_and_a_restart_brings_them_back(cluster, monkeypatch):
+    """On plain actor calls (``IMFLYSIM_RAY_COMPILED=0``; the other tests fly the default, a compiled graph)."""
+    from imflysim.sim.ray_host import COMPILED_ENV
+
     c, nodes, actor_pids = cluster
+    monkeypatch.setenv(COMPILED_ENV, "0")
     sim = Simulation(_scenario(), workers=2, host_kind="ray")
+    assert [h.compiled for h in sim.hosts] == [False, False]
     faults = []
     sim.on_fault = faults.append
     try:
@@ -173,7 +178,7 @@ def test_a_killed_actor_loses_its_nodes_the_rest_fly_on_and_a_restart_brings_the
 
 
 def test_the_compiled_graph_path_flies_the_same_run_and_sees_a_killed_actor(cluster, monkeypatch):
-    """IMFLYSIM_RAY_COMPILED=1: each actor stepped through a Ray compiled graph (channels instead of task calls):
+    """Each actor stepped through a Ray compiled graph (the default; channels instead of task calls):
     the states of the in-process run bit for bit, a killed actor lost at once, and a restart (a new actor and a
     new graph) resumes its nodes where they were."""
     from imflysim.sim.ray_host import COMPILED_ENV

@@ -24,10 +24,11 @@ paused; a step that misses the barrier timeout is reported ``SLOW`` and its acto
 the host answers from then on with its nodes LOST and their commands FAILED (``hosting.lost_sample``),
 the other shards fly on, and :meth:`RayHost.restart` builds a new actor.
 
-The per-period step is a plain actor call; with :data:`COMPILED_ENV` ``1`` it goes through a Ray compiled
-graph per actor instead (``ray.dag``, ``experimental_compile``: shared-memory channels), which the host tears
-down with its actor. Off by default: measured on the shared 2-core machine, its polling channels cost more
-CPU than they saved (docs/benchmarks.md §15).
+The per-period step goes through a Ray compiled graph per actor (``ray.dag``, ``experimental_compile``:
+shared-memory channels), which the host tears down with its actor; plain actor calls where Ray refuses to
+compile it (said in the log) or with :data:`COMPILED_ENV` ``0``. Measured (docs/benchmarks.md §15): under 1 ms
+of overhead per shard and period on a quiet machine, where plain calls take 1.0–1.3 ms more than the worker
+host; its polling channels cost more CPU, which loses on a machine with no core to spare.
 
 Ray is optional (``pip install imflysim[ray]``): ``sim/hosting.py`` imports this module the first time
 the ``ray`` kind is asked for. :func:`connect` starts a local Ray instance (``auto``) or joins a cluster
@@ -81,8 +82,8 @@ ACTOR_CPUS = 1.0
 """The CPUs a shard's actor asks Ray for (one core steps one shard)."""
 KIND = "ray"
 COMPILED_ENV = "IMFLYSIM_RAY_COMPILED"
-"""``1``: step each actor through a Ray compiled graph instead of plain actor calls. Off by default: on the shared
-2-core machine the graph's channels cost more CPU than the calls they replace (docs/benchmarks.md §15)."""
+"""``0``: step the actors with plain actor calls instead of a Ray compiled graph each (the default: it cuts Ray's
+per-period overhead under 1 ms on a quiet machine, at a higher CPU cost: docs/benchmarks.md §15)."""
 
 
 @dataclass(frozen=True)
@@ -157,10 +158,9 @@ class ShardActor:
 def _compile_step(actor, host_id: int):
     """The actor's per-period step as a Ray compiled graph (``ray.dag``: one input, the step's arguments; the
     call and its answer travel over channels, in shared memory between the coordinator and an actor of the
-    same machine, instead of a task submission and an object-store round trip each period) when
-    :data:`COMPILED_ENV` is ``1``; ``None`` (plain actor calls) otherwise, or where Ray refuses to compile it
-    (said in the log)."""
-    if os.environ.get(COMPILED_ENV, "0") != "1":
+    same machine, instead of a task submission and an object-store round trip each period); ``None`` (plain
+    actor calls) where :data:`COMPILED_ENV` is ``0`` or Ray refuses to compile it (said in the log)."""
+    if os.environ.get(COMPILED_ENV, "1") == "0":
         return None
     try:
         from ray.dag import InputNode
