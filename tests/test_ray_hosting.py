@@ -126,9 +126,14 @@ def test_a_run_on_two_ray_nodes_is_bit_identical_to_the_run_in_process(cluster):
     assert got[-1][1][2, 2] - got[0][1][2, 2] > 1.0, "quadrotor 2 did not climb"
 
 
-def test_a_killed_actor_loses_its_nodes_the_rest_fly_on_and_a_restart_brings_them_back(cluster):
+def test_a_killed_actor_loses_its_nodes_the_rest_fly_on_and_a_restart_brings_them_back(cluster, monkeypatch):
+    """On plain actor calls (``IMFLYSIM_RAY_COMPILED=0``; the other tests fly the default, a compiled graph)."""
+    from imflysim.sim.ray_host import COMPILED_ENV
+
     c, nodes, actor_pids = cluster
+    monkeypatch.setenv(COMPILED_ENV, "0")
     sim = Simulation(_scenario(), workers=2, host_kind="ray")
+    assert [h.compiled for h in sim.hosts] == [False, False]
     faults = []
     sim.on_fault = faults.append
     try:
@@ -168,6 +173,44 @@ def test_a_killed_actor_loses_its_nodes_the_rest_fly_on_and_a_restart_brings_the
         assert snap.frame == frame + 3 * sim.frames_per_snapshot
         assert all(snap.status[i] == NodeStatus.ACTIVE for i in lost + flying)
         assert not np.array_equal(snap.states[lost], before[lost]), "the restarted nodes fly again"
+    finally:
+        sim.close()
+
+
+def test_the_compiled_graph_path_flies_the_same_run_and_sees_a_killed_actor(cluster, monkeypatch):
+    """Each actor stepped through a Ray compiled graph (the default; channels instead of task calls):
+    the states of the in-process run bit for bit, a killed actor lost at once, and a restart (a new actor and a
+    new graph) resumes its nodes where they were."""
+    from imflysim.sim.ray_host import COMPILED_ENV
+
+    c, nodes, actor_pids = cluster
+    scenario = _scenario()
+    local = Simulation(scenario)
+    expected, _ = _flight(local, 40)
+    local.close()
+    monkeypatch.setenv(COMPILED_ENV, "1")
+    sim = Simulation(scenario, workers=2, host_kind="ray")
+    try:
+        actor_pids.extend(h.place.pid for h in sim.hosts)
+        assert [h.compiled for h in sim.hosts] == [True, True]
+        got, _ = _flight(sim, 40)
+        for (frame, states, *_), (frame_e, states_e, *_) in zip(got, expected, strict=True):
+            assert frame == frame_e and np.array_equal(states, states_e), f"frame {frame}: states differ"
+        victim = next(h for h in sim.hosts if sim.nodes[int(h.indices[0])].group == "wing")
+        lost = [int(i) for i in victim.indices]
+        before = sim.latest.states[lost].copy()
+        os.kill(victim.place.pid, signal.SIGKILL)
+        assert sim.fault_seen.wait(60), "the actor's death was not reported"
+        snap = sim.step()
+        assert all(snap.status[i] == NodeStatus.LOST for i in lost)
+        snap = sim.restart_host(victim.id)
+        actor_pids.append(victim.place.pid)
+        assert victim.compiled and all(snap.status[i] == NodeStatus.ACTIVE for i in lost)
+        assert np.abs(snap.states[lost, 2] - before[:, 2]).max() < 0.5, "the wings resume at their altitude"
+        for _ in range(3):
+            snap = sim.step()
+        assert all(snap.status[i] == NodeStatus.ACTIVE for i in lost)
+        assert (snap.states[lost, 3] > 50).all(), "in the air"
     finally:
         sim.close()
 

@@ -49,7 +49,7 @@ import numpy as np
 
 from imflysim.autopilot import ekf_kernel
 from imflysim.autopilot.ekf_kernel import EARTH_RADIUS_M, ekf_status, ekf_step
-from imflysim.frames import LocalFrame
+from imflysim.frames import LocalFrame, euler_to_quat
 from imflysim.schema.sensors import EKF_MAX_GPS_LATENCY_S
 
 EARTH_RATE_RADPS = 7.2921159e-5
@@ -239,6 +239,39 @@ class NavigationEkf:
             _bool(aid.airspeed_fresh), _f64(aid.indicated_airspeed_mps),
             self.euler, self.converged, self.pos_valid,
         )  # fmt: skip
+
+    def align_at(
+        self,
+        rows: np.ndarray,
+        pos_ned_m: np.ndarray,
+        vel_ned_mps: np.ndarray,
+        euler_rad: np.ndarray,
+        baro_offset_m: np.ndarray,
+        wind_ne_mps: np.ndarray,
+        time_s: float,
+    ) -> None:
+        """Align ``rows`` on a given state at ``time_s``, converged at once: a restarted shard's nodes take up
+        their flight where the last snapshot had them (``sim/restore.py``). Biases start at zero (they are not
+        in the snapshot); the covariance is the kernel's alignment covariance at the smallest GPS deviation."""
+        rows = np.asarray(rows, dtype=np.intp)
+        self.p[rows] = pos_ned_m
+        self.v[rows] = vel_ned_mps
+        e = np.asarray(euler_rad, dtype=float).reshape(-1, 3)
+        self.q[rows] = np.stack(euler_to_quat(e[:, 0], e[:, 1], e[:, 2]), axis=1)
+        self.ba[rows] = 0.0
+        self.bg[rows] = 0.0
+        self.w[rows] = wind_ne_mps if self.wind else 0.0
+        self.rates[rows] = 0.0
+        self.baro_offset_m[rows] = baro_offset_m
+        self.force_lp_s[rows] = 0.0
+        for k in rows:
+            ekf_kernel.alignment_covariance(self.cov[k], self.tuning.gps_pos_min_m, self.wind)
+        self.aligned[rows] = True
+        self.aligned_s[rows] = time_s - CONVERGE_S
+        self.last_gps_s[rows] = time_s
+        self._buf_p[:, rows] = self.p[rows]
+        self._buf_v[:, rows] = self.v[rows]
+        self.refresh(time_s)
 
 
 def _f64(a: np.ndarray) -> np.ndarray:

@@ -213,6 +213,25 @@ def _fuse_state(cov: np.ndarray, dx: np.ndarray, i: int, y: float, r: float) -> 
 
 
 @numba.njit(cache=True)
+def alignment_covariance(c: np.ndarray, eph_m: float, wind: bool) -> None:
+    """Write the covariance a row starts with once aligned into ``c`` (dim × dim): ``eph_m`` horizontal
+    position std, 1 m vertical, 0.5 m/s velocity, 2°/2°/10° tilt and heading, the bias and wind priors."""
+    c[:, :] = 0.0
+    c[0, 0] = c[1, 1] = eph_m**2
+    c[2, 2] = 1.0
+    for i in range(3, 6):
+        c[i, i] = 0.5**2
+    c[6, 6] = c[7, 7] = math.radians(2.0) ** 2
+    c[8, 8] = math.radians(10.0) ** 2
+    for i in range(9, 12):
+        c[i, i] = 0.2**2
+    for i in range(12, 15):
+        c[i, i] = math.radians(0.5) ** 2
+    if wind:
+        c[15, 15] = c[16, 16] = 3.0**2
+
+
+@numba.njit(cache=True)
 def ekf_step(
     time_s: float,
     dt: float,
@@ -357,21 +376,7 @@ def ekf_step(
             w[k, 0] = w[k, 1] = 0.0
             alt = frame_alt_m - p[k, 2] + (p[k, 0] ** 2 + p[k, 1] ** 2) / (2 * EARTH_RADIUS_M)
             baro_offset_m[k] = baro_alt[k] - alt
-            eph = _maximum(gps_eph[k], tuning[T_GPS_POS_MIN])
-            c = cov[k]
-            c[:, :] = 0.0
-            c[0, 0] = c[1, 1] = eph**2
-            c[2, 2] = 1.0
-            for i in range(3, 6):
-                c[i, i] = 0.5**2
-            c[6, 6] = c[7, 7] = math.radians(2.0) ** 2
-            c[8, 8] = math.radians(10.0) ** 2
-            for i in range(9, 12):
-                c[i, i] = 0.2**2
-            for i in range(12, 15):
-                c[i, i] = math.radians(0.5) ** 2
-            if wind:
-                c[15, 15] = c[16, 16] = 3.0**2
+            alignment_covariance(cov[k], _maximum(gps_eph[k], tuning[T_GPS_POS_MIN]), wind)
             aligned[k] = True
             aligned_s[k] = time_s
             last_gps_s[k] = time_s

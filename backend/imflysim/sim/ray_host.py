@@ -24,6 +24,12 @@ paused; a step that misses the barrier timeout is reported ``SLOW`` and its acto
 the host answers from then on with its nodes LOST and their commands FAILED (``hosting.lost_sample``),
 the other shards fly on, and :meth:`RayHost.restart` builds a new actor.
 
+The per-period step goes through a Ray compiled graph per actor (``ray.dag``, ``experimental_compile``:
+shared-memory channels), which the host tears down with its actor; plain actor calls where Ray refuses to
+compile it (said in the log) or with :data:`COMPILED_ENV` ``0``. Measured (docs/benchmarks.md §15): under 1 ms
+of overhead per shard and period on a quiet machine, where plain calls take 1.0–1.3 ms more than the worker
+host; its polling channels cost more CPU, which loses on a machine with no core to spare.
+
 Ray is optional (``pip install imflysim[ray]``): ``sim/hosting.py`` imports this module the first time
 the ``ray`` kind is asked for. :func:`connect` starts a local Ray instance (``auto``) or joins a cluster
 (an address), once per process; the first host connects to ``--ray``'s address (:data:`ADDRESS_ENV`) if
@@ -32,6 +38,7 @@ nobody did.
 
 from __future__ import annotations
 
+import copy
 import logging
 import os
 import socket
@@ -42,7 +49,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import ray
-from ray.exceptions import GetTimeoutError, RayActorError
+from ray.exceptions import GetTimeoutError, RayActorError, RayChannelError, RayChannelTimeoutError
+from ray.experimental.compiled_dag_ref import CompiledDAGRef
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from imflysim.sim.boundary import Request
@@ -57,6 +65,7 @@ from imflysim.sim.hosting import (
     lost_sample,
     register_host_kind,
 )
+from imflysim.sim.restore import NodeRestore
 from imflysim.sim.shard import ShardSample
 
 log = logging.getLogger(__name__)
@@ -72,6 +81,9 @@ WAIT_CPUS_ENV = "IMFLYSIM_RAY_WAIT_S"
 ACTOR_CPUS = 1.0
 """The CPUs a shard's actor asks Ray for (one core steps one shard)."""
 KIND = "ray"
+COMPILED_ENV = "IMFLYSIM_RAY_COMPILED"
+"""``0``: step the actors with plain actor calls instead of a Ray compiled graph each (the default: it cuts Ray's
+per-period overhead under 1 ms on a quiet machine, at a higher CPU cost: docs/benchmarks.md §15)."""
 
 
 @dataclass(frozen=True)
@@ -121,6 +133,11 @@ class ShardActor:
         self._process_cpu_after_step = time.process_time()
         return ActorStep(sample, time.perf_counter() - t0, c1 - c0, message_cpu_s)
 
+    def step_call(self, call: tuple[int, tuple[Request, ...], dict[str, Any]]) -> ActorStep:
+        """:meth:`step` with its arguments in one tuple: the node of the host's compiled graph (one input)."""
+        frames, requests, extra = copy.deepcopy(call)  # (its arrays live in the channel's buffer: the shard keeps them)
+        return self.step(frames, requests, extra)
+
     def sample(self) -> ShardSample:
         return self._shard.sample()
 
@@ -136,6 +153,26 @@ class ShardActor:
     def watch(self) -> None:
         """Return when the shard is closed: a caller waiting on it learns of the actor's death at once."""
         self._closed.wait()
+
+
+def _compile_step(actor, host_id: int):
+    """The actor's per-period step as a Ray compiled graph (``ray.dag``: one input, the step's arguments; the
+    call and its answer travel over channels, in shared memory between the coordinator and an actor of the
+    same machine, instead of a task submission and an object-store round trip each period); ``None`` (plain
+    actor calls) where :data:`COMPILED_ENV` is ``0`` or Ray refuses to compile it (said in the log)."""
+    if os.environ.get(COMPILED_ENV, "1") == "0":
+        return None
+    try:
+        from ray.dag import InputNode
+
+        with InputNode() as call:
+            node = actor.step_call.bind(call)
+        return node.experimental_compile()
+    except Exception as exc:  # Ray's compiled graphs are beta: any refusal falls back to plain calls
+        log.warning(
+            "shard %d: Ray refused a compiled graph (%s: %s); plain actor calls", host_id, type(exc).__name__, exc
+        )
+        return None
 
 
 def connect(address: str | None = None) -> None:
@@ -219,8 +256,11 @@ class RayHost(RemoteHost):
         self._actor: Any = None
         self._place: ActorPlace | None = None
         self._last: ShardSample | None = None
-        self._pending: tuple[float, tuple[Request, ...], int, ray.ObjectRef | None] | None = None
-        """The step in flight: (begin time, its requests, the frame it ends at, the answer's ref)."""
+        self._pending: tuple[float, tuple[Request, ...], int, Any] | None = None
+        """The step in flight: (begin time, its requests, the frame it ends at, the answer's ref: an ``ObjectRef``
+        or a compiled graph's ``CompiledDAGRef``)."""
+        self._graph: Any = None
+        """The actor's compiled graph for the step (``None``: plain actor calls, where Ray refused to compile)."""
         self._watcher: threading.Thread | None = None
         if host_id == 0:
             PLACEMENT.forget_groups()
@@ -242,6 +282,8 @@ class RayHost(RemoteHost):
             raise HostError(f"shard {self.id}: its Ray actor did not start: {exc}") from exc
         PLACEMENT.placed(self.setup, place)
         self._actor, self._place, self._last = actor, place, sample
+        self.last_live = sample
+        self._graph = _compile_step(actor, self.id)
         self._watcher = threading.Thread(
             target=self._watch, args=(actor, actor.watch.remote()), name=f"imflysim-ray-shard-{self.id}", daemon=True
         )
@@ -262,7 +304,26 @@ class RayHost(RemoteHost):
         if current:
             self._lose(FaultKind.DIED, reason)
 
+    def _teardown_graph(self, actor_dead: bool = False) -> None:
+        """Tear the compiled graph down (``actor_dead``: its actor is killed already, so Ray's cancelling of the
+        actor's loop fails at once, which it logs as an error: kept out of the log)."""
+        graph, self._graph = self._graph, None
+        if graph is None:
+            return
+        ray_log = logging.getLogger("ray.dag.compiled_dag_node")
+        level = ray_log.level
+        if actor_dead:
+            ray_log.setLevel(logging.CRITICAL)
+        try:
+            graph.teardown()
+        except Exception as exc:  # the actor died: the graph shut itself down
+            log.debug("shard %d: compiled graph teardown: %r", self.id, exc)
+        finally:
+            ray_log.setLevel(level)
+
     def _kill_actor(self) -> None:
+        """Kill the actor, then tear its graph down (a graph's teardown waits up to 30 s for a live but stuck
+        actor's loop: a stopped process never answers)."""
         actor, self._actor = self._actor, None
         if actor is not None:
             PLACEMENT.release()
@@ -270,11 +331,17 @@ class RayHost(RemoteHost):
                 ray.kill(actor)
             except Exception as exc:  # already gone, or Ray shut down
                 log.debug("shard %d: ray.kill: %r", self.id, exc)
+        self._teardown_graph(actor_dead=True)
 
     # -- the interface ---------------------------------------------------------------------
     @property
     def pid(self) -> int:
         return 0 if self._place is None else self._place.pid
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the steps go through the actor's compiled graph (else plain actor calls)."""
+        return self._graph is not None
 
     @property
     def place(self) -> ActorPlace | None:
@@ -287,7 +354,16 @@ class RayHost(RemoteHost):
     def begin_step(self, frames: int, requests: Sequence[Request] = (), **extra: Any) -> None:
         requests = tuple(requests)
         self._frame += frames
-        ref = self._actor.step.remote(frames, requests, extra) if self.alive and self._actor is not None else None
+        ref = None
+        if self.alive and self._actor is not None:
+            if self._graph is not None:
+                try:
+                    ref = self._graph.execute((frames, requests, extra))
+                except RayChannelError as exc:  # the graph shut down: its actor died
+                    self._lose(FaultKind.DIED, f"Ray actor of shard {self.id} died ({type(exc).__name__})")
+                    self._kill_actor()
+            else:
+                ref = self._actor.step.remote(frames, requests, extra)
         self._pending = (time.perf_counter(), requests, self._frame, ref)
 
     def end_step(self) -> ShardSample:
@@ -300,14 +376,14 @@ class RayHost(RemoteHost):
             self.round_trip_s = time.perf_counter() - t0
             self.step_cost_s, self.step_cpu_s = answer.cost_s, answer.cpu_s
             self.message_cpu_s = answer.message_cpu_s
-            self._last = answer.sample
+            self._last = self.last_live = answer.sample
         return self._last_or_lost(requests, frame)
 
     def sample(self) -> ShardSample:
         ref = self._actor.sample.remote() if self.alive and self._actor is not None else None
         answer = self._answer(ref, (), self._frame, "a sample")
         if isinstance(answer, ShardSample):
-            self._last = answer
+            self._last = self.last_live = answer
         return self._last_or_lost((), self._frame)
 
     def _answer(self, ref, requests: tuple[Request, ...], frame: int, what: str) -> ActorStep | ShardSample | None:
@@ -315,11 +391,14 @@ class RayHost(RemoteHost):
         if ref is None or not self.alive:
             return None
         try:
+            if isinstance(ref, CompiledDAGRef):
+                # a channel's numpy arrays are read in place, in a buffer the next step writes: a copy is kept
+                return copy.deepcopy(ref.get(timeout=self.barrier_timeout_s))
             return ray.get(ref, timeout=self.barrier_timeout_s)
-        except GetTimeoutError:
+        except (GetTimeoutError, RayChannelTimeoutError):
             self._lose(FaultKind.SLOW, f"shard {self.id} gave no answer within {self.barrier_timeout_s:g} s ({what})")
             self._kill_actor()
-        except RayActorError as exc:
+        except (RayActorError, RayChannelError) as exc:
             self._lose(FaultKind.DIED, f"Ray actor of shard {self.id} died ({type(exc).__name__})")
             self._kill_actor()
         return None
@@ -342,11 +421,11 @@ class RayHost(RemoteHost):
                 pass
         self._kill_actor()
 
-    def restart(self, frame: int) -> ShardSample:
+    def restart(self, frame: int, restore: tuple[NodeRestore, ...] = ()) -> ShardSample:
         with self._lock:
             self.state = HostState.CLOSED  # the old actor's death is no fault now
         self._kill_actor()
-        self.setup = replace(self.setup, start_frame=frame)
+        self.setup = replace(self.setup, start_frame=frame, restore=restore)
         self._frame = frame
         self._start()
         with self._lock:
