@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import gc
 import time
 
 from pydantic import Field
@@ -168,3 +169,27 @@ class GoTo(OnboardAlgorithm):
         self.count += 1
         ask = (SetMode(FlightMode.OFFBOARD),) if self.count >= 3 and obs.own.mode is not FlightMode.OFFBOARD else ()
         return Actions(PositionSetpoint(tuple(self.config["point_ned_m"])), commands=ask)
+
+
+class Allocates(OnboardAlgorithm):
+    """Makes many small containers in every step (enough to pass the collector's thresholds many times over) and
+    records, through ``gc.callbacks``, whether a collection ran while its step did."""
+
+    def __init__(self, context):
+        super().__init__(context)
+        self.in_step = False
+        self.collections_in_step = 0
+        gc.callbacks.append(self._collected)
+
+    def _collected(self, phase, info):
+        if phase == "start" and self.in_step:
+            self.collections_in_step += 1
+
+    def step(self, obs):
+        self.in_step = True
+        try:
+            garbage = [[k] for k in range(int(self.config.get("containers", 20_000)))]
+            del garbage
+        finally:
+            self.in_step = False
+        return Actions()

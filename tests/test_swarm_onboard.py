@@ -7,6 +7,7 @@ blocks far above its wall-clock limit), and a well-behaved one is far below.
 
 from __future__ import annotations
 
+import gc
 import math
 import pickle
 import sys
@@ -144,6 +145,23 @@ def test_a_step_over_its_cpu_budget_faults_as_a_timeout():
     assert fault.kind is FaultKind.TIMEOUT and fault.time_s == pytest.approx(0.1)
     assert fault.cpu_s >= 0.25 and "of CPU, over its 50 ms budget" in fault.message
     assert r.state is RunnerState.FAULTED
+
+
+def test_no_garbage_collection_runs_inside_a_step():
+    # A collection is charged to whichever step allocates when the thresholds pass; in a long-lived process one
+    # costs hundreds of ms. The runner turns the collector off for the step and back on after it.
+    r = runner("Allocates", {"containers": 20_000})
+    try:
+        fly(r, 0.3)
+        assert r.state is RunnerState.RUNNING
+        assert r.instance.collections_in_step == 0
+        assert gc.isenabled()  # back on after every step
+        r.instance.in_step = True  # and collections still run outside steps
+        [[k] for k in range(20_000)]
+        r.instance.in_step = False
+        assert r.instance.collections_in_step > 0
+    finally:
+        gc.callbacks.remove(r.instance._collected)
 
 
 def test_a_step_that_blocks_past_its_wall_clock_limit_faults():

@@ -34,11 +34,19 @@ it is for algorithms under development. Neither can cut a long C call short (a b
 numpy operation, ``time.sleep``): the budgets catch those when they return. An
 algorithm well inside its budget runs the same, bit for bit, on every machine; one near
 it may fault on a slower machine and not on another.
+
+**The garbage collector is off during a step** (and back on after it): an automatic collection
+runs when allocations pass a threshold, whoever made them, and in a process that holds a large
+heap (a long test session, a big swarm) one collection costs hundreds of milliseconds of CPU,
+which would be charged to whichever algorithm's step happened to allocate next (a trivial
+step of a test was seen faulting at 657 ms of CPU against its 50 ms budget). An algorithm that
+makes cyclic garbage has it collected after its step.
 """
 
 from __future__ import annotations
 
 import enum
+import gc
 import math
 import sys
 import time
@@ -306,7 +314,17 @@ class OnboardRunner:
         self._events.append(self.last_fault)
 
     def _call(self, fn, arg):
-        """``(result, cpu_s, wall_s, None)`` or ``(None, cpu_s, wall_s, (kind, message, traceback))``."""
+        """``(result, cpu_s, wall_s, None)`` or ``(None, cpu_s, wall_s, (kind, message, traceback))``; the
+        garbage collector off during the call (module docstring)."""
+        collecting = gc.isenabled()
+        gc.disable()
+        try:
+            return self._timed_call(fn, arg)
+        finally:
+            if collecting:
+                gc.enable()
+
+    def _timed_call(self, fn, arg):
         tracing = self.watchdog is Watchdog.TRACE
         previous = sys.gettrace()
         w0 = time.perf_counter()
