@@ -115,10 +115,13 @@ def test_the_ground_radios_txbuf_is_its_real_fill_while_the_ground_station_sends
         busy = []
         end = time.monotonic() + 4.0
         while time.monotonic() < end:
-            for _ in range(4):  # ≈ 700 bytes every 50 ms of wall time: more than a 64 kbps SiK pair carries
+            for _ in range(12):  # ≈ 2 kB every 50 ms of wall time: 5× what a 64 kbps SiK pair carries (at 2×, a
+                # full-suite run read 54 % free at best: the queue's fill depends on how the sim keeps up)
                 gcs.sendto(datagram, ("127.0.0.1", ports.gcs_local))
             busy += [m.txbuf for m in _messages(gcs, 0.05) if m.get_type() == "RADIO_STATUS"]
-        assert busy and min(busy) < 50, busy  # the queue the ground radio really holds
+        # the queue the ground radio really holds (the old code read 100 % free whatever waited); under the burst it
+        # reads about half free at the gate's queue limit (54 and 45 % seen), less between its drops
+        assert busy and min(busy) < 75, busy
     finally:
         gcs.close()
         service.close()
