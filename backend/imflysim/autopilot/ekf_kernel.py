@@ -29,6 +29,8 @@ import math
 import numba
 import numpy as np
 
+from imflysim.autopilot.kernel_scalars import clip
+
 G_MPS2 = 9.80665
 EARTH_RADIUS_M = 6_371_000.0
 
@@ -55,16 +57,6 @@ def _maximum(a: float, b: float) -> float:
     if a != a or b != b:
         return math.nan
     return a if a > b else b
-
-
-@numba.njit(cache=True)
-def _clip(a: float, lo: float, hi: float) -> float:
-    """np.clip's semantics (a NaN stays NaN)."""
-    if a < lo:
-        return lo
-    if a > hi:
-        return hi
-    return a
 
 
 @numba.njit(cache=True)
@@ -397,7 +389,7 @@ def ekf_step(
                 if gps_fresh[k] and gps_3d[k] and _finite3(gps_ned[k]):
                     measured = gps_time_s[k] - gps_delay_s[k]
                     steps = np.rint((time_s - measured) / period_s)
-                    steps = 0.0 if steps != steps else _clip(steps, 0.0, depth - 1.0)
+                    steps = 0.0 if steps != steps else clip(steps, 0.0, depth - 1.0)
                     idx = (head - int(steps)) % depth
                     eph = gps_eph[k]
                     eph = 1e3 if eph != eph else min(eph, 1.7976931348623157e308)  # np.nan_to_num's
@@ -417,7 +409,7 @@ def ekf_step(
                 if mag_fresh[k] and _finite3(mag_body[k]):
                     _rotation(q[k], r)
                     roll = math.atan2(r[2, 1], r[2, 2])
-                    pitch = -math.asin(_clip(r[2, 0], -1.0, 1.0))
+                    pitch = -math.asin(clip(r[2, 0], -1.0, 1.0))
                     yaw = math.atan2(r[1, 0], r[0, 0])
                     psi_m = _mag_heading(mag_body[k], roll, pitch, declination[k])
                     d = max(r[0, 0] ** 2 + r[1, 0] ** 2, 1e-6)
@@ -440,8 +432,8 @@ def ekf_step(
             for i in range(3):
                 p[k, i] += dx[i]
                 v[k, i] += dx[3 + i]
-                ba[k, i] = _clip(ba[k, i] + dx[9 + i], -1.0, 1.0)
-                bg[k, i] = _clip(bg[k, i] + dx[12 + i], -0.1, 0.1)
+                ba[k, i] = clip(ba[k, i] + dx[9 + i], -1.0, 1.0)
+                bg[k, i] = clip(bg[k, i] + dx[12 + i], -0.1, 0.1)
             _quat_from_rotvec(dx[6], dx[7], dx[8], dq)
             _quat_multiply_normalised(dq, q[k], q[k])
             if wind:
@@ -475,7 +467,7 @@ def ekf_status(
     for k in range(q.shape[0]):
         _rotation(q[k], r)
         euler_out[k, 0] = math.atan2(r[2, 1], r[2, 2])
-        euler_out[k, 1] = -math.asin(_clip(r[2, 0], -1.0, 1.0))
+        euler_out[k, 1] = -math.asin(clip(r[2, 0], -1.0, 1.0))
         euler_out[k, 2] = math.atan2(r[1, 0], r[0, 0])
         pos_valid = aligned[k] and time_s - last_gps_s[k] <= limits[L_NOAID_TIMEOUT_S]
         pos_valid_out[k] = pos_valid

@@ -22,6 +22,8 @@ import math
 import numba
 import numpy as np
 
+from imflysim.autopilot.kernel_scalars import clip
+
 G_MPS2 = 9.80665
 IDLE, POS, VEL, TAKEOFF, LAND, ATT, RATES, SPOOLDOWN, DESCEND = range(9)
 """Outer-loop control kinds; DESCEND is the position-loss failsafe (PX4's Descend): level, down at MPC_LAND_SPEED."""
@@ -86,16 +88,6 @@ PARAM_COLUMNS = (
 
 
 @numba.njit(cache=True)
-def _clip(a: float, lo: float, hi: float) -> float:
-    """np.clip's semantics (a NaN stays NaN)."""
-    if a < lo:
-        return lo
-    if a > hi:
-        return hi
-    return a
-
-
-@numba.njit(cache=True)
 def position_control(
     dt: float,
     params: np.ndarray,
@@ -153,11 +145,11 @@ def position_control(
         if c == LAND:
             h = home_z[k] - pos[k, 2]
             a1, a2 = p[LAND_ALT1], p[LAND_ALT2]
-            frac = _clip((h - a2) / max(a1 - a2, 1e-6), 0.0, 1.0)
+            frac = clip((h - a2) / max(a1 - a2, 1e-6), 0.0, 1.0)
             vsp[2] = p[LAND_SPEED] + frac * max(dn - p[LAND_SPEED], 0.0)
         elif c == DESCEND:
             vsp[2] = p[LAND_SPEED]
-        vsp[2] = _clip(vsp[2], -up, dn)
+        vsp[2] = clip(vsp[2], -up, dn)
         # -- velocity → acceleration (PID, D on the measured acceleration)
         flying = armed[k] and not landed[k] and active
         integrate = armed[k] and active
@@ -171,7 +163,7 @@ def position_control(
             vi = vel_int[k, i] + verr * dt if integrate else 0.0
             if c == DESCEND and i < 2:
                 vi = 0.0
-            vi = _clip(vi, -4.0, 4.0) if i == 2 else _clip(vi, -3.0, 3.0)
+            vi = clip(vi, -4.0, 4.0) if i == 2 else clip(vi, -3.0, 3.0)
             vel_int[k, i] = vi
             acc[i] = kp * verr + ki * vi - kd * acc_meas
         if c == DESCEND:  # no horizontal position or velocity to trust: level, the vertical loop only
@@ -190,7 +182,7 @@ def position_control(
         thr[0] *= scale
         thr[1] *= scale
         mag = math.sqrt(thr[0] * thr[0] + thr[1] * thr[1] + thr[2] * thr[2])
-        collective = _clip(mag, p[THR_MIN], p[THR_MAX])
+        collective = clip(mag, p[THR_MIN], p[THR_MAX])
         inv_mag = 1.0 / max(mag, 1e-9)
         bzx, bzy, bzz = -thr[0] * inv_mag, -thr[1] * inv_mag, -thr[2] * inv_mag
         # -- yaw
@@ -207,14 +199,14 @@ def position_control(
         nb = max(math.sqrt(bxx * bxx + bxy * bxy + bxz * bxz), 1e-9)
         bxx, bxy, bxz = bxx / nb, bxy / nb, bxz / nb
         roll = math.atan2(bzx * bxy - bzy * bxx, bzz)
-        pitch = -math.asin(_clip(bxz, -1.0, 1.0))
+        pitch = -math.asin(clip(bxz, -1.0, 1.0))
         if yawrate_cmd[k] != yawrate_cmd[k]:  # NaN: no yaw-rate command, follow the heading
             turn = (target_yaw - yaw + math.pi) % (2 * math.pi) - math.pi
             limit = math.radians(p[YAWRAUTO_MAX])
-            yawrate = _clip(p[YAW_P] * turn, -limit, limit)
+            yawrate = clip(p[YAW_P] * turn, -limit, limit)
         else:
             limit = math.radians(p[YAWRATE_MAX])
-            yawrate = _clip(yawrate_cmd[k], -limit, limit)
+            yawrate = clip(yawrate_cmd[k], -limit, limit)
         # -- modes that bypass the cascade
         if is_att:
             roll, pitch, collective = att_cmd[k, 0], att_cmd[k, 1], thrust_cmd[k]
