@@ -23,6 +23,7 @@ forwarding beyond :attr:`limit`.
 from __future__ import annotations
 
 import collections
+import contextlib
 import heapq
 import itertools
 import select
@@ -30,7 +31,10 @@ import socket
 import threading
 import time
 
+from console_stub import free_stub_endpoints
+from imflysim.console import ConsoleService
 from imflysim.mavlink.decode import decode_datagram
+from imflysim.ports import node_ports
 
 TO_NODE, TO_CONSOLE = "to_node", "to_console"
 
@@ -154,3 +158,18 @@ def message(mtype: str, **fields):
         return any(m.get_type() == mtype and all(getattr(m, k) == v for k, v in fields.items()) for m in msgs)
 
     return when
+
+
+@contextlib.contextmanager
+def console_through_relay():
+    """One stub node, the console reaching it through a :class:`FaultyLink`: yields (console, relay, autopilot)."""
+    endpoints, autopilots, offset = free_stub_endpoints(1)
+    relay = FaultyLink(node_ports(0, offset).console_local)
+    console = ConsoleService(port_offset=offset)
+    try:
+        console.add_external("n0", "127.0.0.1", relay.port, camp="blue", system_id=1)
+        yield console, relay, autopilots[0]
+    finally:
+        console.close()
+        relay.close()
+        endpoints.close()

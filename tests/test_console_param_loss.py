@@ -11,11 +11,10 @@ from __future__ import annotations
 
 import pytest
 
-from console_stub import free_stub_endpoints, real_swarm
-from faulty_link import TO_NODE, FaultyLink
+from console_stub import real_swarm
+from faulty_link import TO_NODE, console_through_relay
 from imflysim.console import ConsoleService, NodeSpec
 from imflysim.console.params import SET_ROUNDS
-from imflysim.ports import node_ports
 from scenario_factory import make_scenario
 
 
@@ -31,16 +30,8 @@ def _param_set(name: str):
 @pytest.fixture
 def linked():
     """One stub node, the console reaching it through a faulty link: (console, relay, autopilot)."""
-    endpoints, autopilots, offset = free_stub_endpoints(1)
-    relay = FaultyLink(node_ports(0, offset).console_local)
-    console = ConsoleService(port_offset=offset)
-    try:
-        console.add_external("n0", "127.0.0.1", relay.port, camp="blue", system_id=1)
-        yield console, relay, autopilots[0]
-    finally:
-        console.close()
-        relay.close()
-        endpoints.close()
+    with console_through_relay() as parts:
+        yield parts
 
 
 def test_a_param_set_lost_on_every_try_of_a_round_is_sent_again_not_called_refused(linked):

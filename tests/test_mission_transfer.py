@@ -19,9 +19,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from console_stub import free_stub_endpoints
-from faulty_link import TO_CONSOLE, TO_NODE, FaultyLink, message
+from faulty_link import TO_CONSOLE, TO_NODE, console_through_relay, message
 from imflysim.autopilot.interface import MissionItem
-from imflysim.console import ConsoleService
 from imflysim.mavlink import missions as node_missions
 from imflysim.ports import node_ports
 from mavlink_client import Client
@@ -39,16 +38,8 @@ def mission_items(n: int) -> list[MissionItem]:
 @pytest.fixture
 def linked():
     """One stub node, the console reaching it through a faulty link: (console, relay, autopilot)."""
-    endpoints, autopilots, offset = free_stub_endpoints(1)
-    relay = FaultyLink(node_ports(0, offset).console_local)
-    console = ConsoleService(port_offset=offset)
-    try:
-        console.add_external("n0", "127.0.0.1", relay.port, camp="blue", system_id=1)
-        yield console, relay, autopilots[0]
-    finally:
-        console.close()
-        relay.close()
-        endpoints.close()
+    with console_through_relay() as parts:
+        yield parts
 
 
 def _stored(autopilot) -> list[tuple]:
