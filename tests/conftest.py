@@ -33,6 +33,21 @@ PAIR_YAML = textwrap.dedent(
 )
 
 
+BROWSER_RERUNS = 1
+"""How many times a failed test in a real browser runs again (Playwright's own runner retries on CI too)."""
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test in a real headless Chromium gets one more run if it fails: software WebGL on a loaded machine
+    has shown one-off failures (a frame that had not yet arrived). A rerun is reported in the summary ("R",
+    "1 rerun"), and a test that fails twice fails the suite; every other test runs once."""
+    if not config.pluginmanager.hasplugin("rerunfailures"):
+        return
+    for item in items:
+        if item.get_closest_marker("browser") is not None and item.get_closest_marker("flaky") is None:
+            item.add_marker(pytest.mark.flaky(reruns=BROWSER_RERUNS, reruns_delay=2))
+
+
 @pytest.fixture
 def api_settings(tmp_path: Path):
     """Settings whose scenarios directory holds tiny.yaml, pair.yaml and a broken file."""

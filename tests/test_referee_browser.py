@@ -286,7 +286,7 @@ def test_first_view_of_the_default_scenario_frames_every_node(default_live):
     client, view = _client_view(runtime)
     assert view.same_as(runtime.referee.layers["labels"].view)  # the camera the screenshot was taken with
     snap = runtime.runner.latest
-    pos = enu_positions(snap)
+    pos = runtime.referee.vehicles.drawn_positions(snap)  # a vehicle resting on the ground is drawn standing on it
     # Every node projects inside the viewport, through the camera pose and fov the browser reports.
     region = cam.free_region(view.width_px, view.height_px)
     px, depth = view.project(pos)

@@ -136,8 +136,9 @@ def _drawn_where_recorded(page, runtime, snapshot) -> tuple[list[str], cam.Camer
     png = page.screenshot(timeout=SHOT_TIMEOUT_MS)
     view = _client_view(runtime)
     red, blue = _camp_masks(png)
-    px, depth = view.project(enu_positions(snapshot))
-    if not ((depth > 0).all() and view.in_view(enu_positions(snapshot)).all()):
+    drawn = runtime.referee.vehicles.drawn_positions(snapshot)  # a vehicle on the ground stands on it at any size
+    px, depth = view.project(drawn)
+    if not ((depth > 0).all() and view.in_view(drawn).all()):
         return [f"the browser's camera {view.position.round(1)} does not see the recorded vehicles"], view
     out = []
     for info, p in zip(snapshot.nodes, px):

@@ -18,7 +18,7 @@ import pytest
 from imflysim.physics.terrain import Heightmap as TerrainMap
 from imflysim.referee import camera as cam
 from imflysim.referee import ground
-from imflysim.referee.scene import enu_positions
+from imflysim.referee.scene import enu_positions, ground_lifts_m
 from imflysim.referee.service import RefereeService
 from imflysim.runtime import Runtime
 from imflysim.settings import Settings
@@ -138,12 +138,15 @@ def test_a_quadrotor_resting_on_a_hill_is_drawn_on_the_hill(tmp_path):
                     time.sleep(1.0)
                 clients = list(referee.server.get_clients().values())
                 view = cam.CameraView.of_client(clients[0].camera) if clients else view  # as the shot was taken
-                vehicle = enu_positions(runtime.runner.latest)[0]
+                vehicle = referee.vehicles.drawn_positions(runtime.runner.latest)[0]  # standing on the hill
     finally:
         runtime.close()
     if os.environ.get("IMFLYSIM_SAVE_SHOTS"):
         (tmp_path / "hill.png").write_bytes(shot)
-    assert red is not None and sky is not None and earth is not None and red.sum() > 30, "the vehicle never showed"
+    assert red is not None and sky is not None and earth is not None and red.sum() > 30, (
+        f"the vehicle never showed: {int(red.sum()) if red is not None else None} red px in the view, "
+        f"camera {None if view is None else view.position.round(1)}, vehicle drawn at {vehicle.round(2)}"
+    )
     assert view is not None
     u, v = view.project(vehicle[None, :])[0][0]
     ys, xs = np.nonzero(red)
@@ -157,3 +160,43 @@ def test_a_quadrotor_resting_on_a_hill_is_drawn_on_the_hill(tmp_path):
     # and the hill's flank reaches down to the flat ground's horizon, which is well below the vehicle
     horizon_v = view.project(np.array([[0.0, 1e5, HILL_M - 15.0]]))[0][0][1]
     assert horizon_v - bottom > 60
+
+
+def test_a_boosted_vehicle_resting_on_the_hill_stands_on_it_and_one_in_the_air_is_not_moved(tmp_path):
+    # drawn 12x its size about its centre of gravity, a resting quadrotor's model would reach 1.5 m into the hill
+    runtime = Runtime(Settings(scenarios_dir=tmp_path, referee_port=0, mavlink=False), validate_scenario(SCENARIO))
+    referee = RefereeService(runtime, port=free_port(), start_thread=False)
+    try:
+        snap = runtime.runner.run_until(3.0)
+        referee.set_vehicle_size(12.0)
+        referee.frame(snap)
+        batches = referee.vehicles
+        handle = next(iter(batches.handles.values()))
+        vehicle = enu_positions(snap)[0]
+        agl = float(snap.col("alt_agl_m")[0])
+        depth = float(batches.depths_m[0])
+        assert 0.05 < depth < 0.5 and 0.0 < agl < 0.5  # the quad's model reaches below its CG; it rests on its gear
+        drawn_z = float(handle.batched_positions[0][2])
+        bottom = drawn_z - 12.0 * depth
+        assert bottom == pytest.approx(vehicle[2] - agl, abs=0.01)  # the model's lowest point is on the ground
+        assert drawn_z - vehicle[2] > 1.0
+        drawn = referee._context().heightmap
+        assert drawn is not None and bottom == pytest.approx(drawn.height_at(vehicle[0], vehicle[1]), abs=0.4)
+        ghost_lift = referee.layers["ghost"].lifts_m
+        assert ghost_lift[0] == pytest.approx(drawn_z - vehicle[2], abs=1e-4)  # an estimate ghost stands beside it
+        # true size: nothing to lift
+        referee.set_vehicle_size(1.0)
+        referee.frame(snap)
+        assert float(handle.batched_positions[0][2]) == pytest.approx(vehicle[2], abs=1e-4)
+    finally:
+        referee.close()
+        runtime.close()
+
+
+def test_ground_lifts_raise_only_what_would_sink_and_never_more_than_the_growth():
+    depth = np.array([0.126, 0.126, 0.126, 0.126], np.float32)
+    boost = np.array([12.0, 12.0, 12.0, 1.0], np.float32)
+    agl = np.array([0.15, 40.0, -3.0, 0.0], np.float32)  # resting, flying, below the ground (a wreck), true size
+    lifts = ground_lifts_m(depth, boost, agl)
+    np.testing.assert_allclose(lifts, [12 * 0.126 - 0.15, 0.0, 11 * 0.126, 0.0], atol=1e-5)
+    assert ground_lifts_m(depth[:1], boost[:1], np.array([1.0], np.float32))[0] == pytest.approx(12 * 0.126 - 1.0)

@@ -65,8 +65,8 @@ def _model_mesh(kind: meshes.VehicleKind) -> tuple[np.ndarray, np.ndarray]:
 class EstimateGhostLayer:
     """Translucent vehicles at the EKF's estimates; a :class:`~imflysim.referee.layers.Layer`.
 
-    The referee sets :attr:`selected` (the focus) and :attr:`scales` (the vehicles' drawn scales)
-    before each update.
+    The referee sets :attr:`selected` (the focus), :attr:`scales` (the vehicles' drawn scales) and
+    :attr:`lifts_m` (their ground lifts) before each update.
     """
 
     def __init__(self, all_nodes: bool = False):
@@ -77,6 +77,8 @@ class EstimateGhostLayer:
         self.visible = self.default_visible
         self.selected: int | None = None
         self.scales = np.zeros(0, np.float32)
+        self.lifts_m = np.zeros(0, np.float32)
+        """Per node: how far its vehicle is drawn above its position (the ghost is raised as much)."""
         self.handles: dict[meshes.VehicleKind, viser.BatchedMeshHandle] = {}
         self.members: dict[meshes.VehicleKind, np.ndarray] = {}
         self.shown = np.zeros(0, bool)
@@ -139,6 +141,9 @@ class EstimateGhostLayer:
         if not want.any() and not self.shown.any():
             return  # nothing drawn before or now: send nothing
         scales = self.scales if len(self.scales) == n else np.ones(n, np.float32)
+        if len(self.lifts_m) == n:
+            pos = pos.copy()
+            pos[:, 2] += self.lifts_m
         for kind, idx in self.members.items():
             handle = self.handles[kind]
             handle.batched_positions = pos[idx].astype(np.float32)

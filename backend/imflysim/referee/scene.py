@@ -12,7 +12,10 @@ its batch's model; a crashed node is hidden in its camp's batch and shown in the
 kind's wreck batch (:data:`CRASHED_RGB`), where it stays where it came down.
 Each instance is scaled to its aircraft model's real size (``meshes.true_scale``)
 times a size boost (``VehicleBatches.set_boost``: 1 = true size; the service's
-automatic boost keeps far vehicles a few pixels big). :func:`scene_state` is the
+automatic boost keeps far vehicles a few pixels big). A boosted vehicle near the
+ground is raised so that its model does not sink into it (:func:`ground_lifts_m`):
+a quadrotor resting on a field or a hilltop stands on it at any drawn size, while
+one in the air is drawn about its centre of gravity. :func:`scene_state` is the
 pure part (numpy only) and is what the tests compare with the snapshots.
 """
 
@@ -27,7 +30,9 @@ import viser
 from imflysim import frames
 from imflysim.referee import meshes
 from imflysim.sim.node import NodeInfo, NodeStatus
-from imflysim.sim.snapshot import Snapshot
+from imflysim.sim.snapshot import FIELD_INDEX, Snapshot
+
+_AGL = FIELD_INDEX["alt_agl_m"]
 
 CRASHED_RGB = (70, 70, 70)
 """Dark grey: a crashed or destroyed vehicle."""
@@ -116,6 +121,34 @@ def _model_scale(model: str, kind: meshes.VehicleKind) -> float:
     return meshes.true_scale(kind, meshes.aircraft_size_m(model))
 
 
+@functools.lru_cache(maxsize=8)
+def _depth_below_cg(kind: meshes.VehicleKind) -> float:
+    """How far the model as built reaches below its centre of gravity (m, ≥ 0)."""
+    return max(0.0, -float(meshes.bounds_flu(kind)[0, 2]))
+
+
+def depths_below_cg_m(nodes: tuple[NodeInfo, ...]) -> np.ndarray:
+    """(n,) how far each node's model at true size reaches below its centre of gravity, metres."""
+    return np.array(
+        [_depth_below_cg(meshes.VehicleKind.of(info.vehicle_type)) for info in nodes], np.float32
+    ) * true_scales(nodes)
+
+
+def ground_lifts_m(depth_below_cg_m: np.ndarray, boost: np.ndarray, alt_agl_m: np.ndarray) -> np.ndarray:
+    """(n,) how far to raise each drawn vehicle so that its boosted model stays above the ground.
+
+    A model drawn ``boost`` × its true size about its centre of gravity reaches ``boost × depth``
+    below it; at ``alt_agl_m`` above the ground that sinks ``boost × depth − alt_agl_m`` into it.
+    The lift is that, and never more than the growth of the part below the centre
+    (``(boost − 1) × depth``): a vehicle resting on the ground (its gear's height above it)
+    stands on it at any size, one in the air above its boosted depth is not moved, and one
+    that is below the ground (a wreck) is not raised out of it.
+    """
+    grown = np.asarray(boost, np.float32) * depth_below_cg_m
+    agl = np.nan_to_num(np.asarray(alt_agl_m, np.float32), nan=np.inf)
+    return np.clip(grown - agl, 0.0, np.maximum(grown - depth_below_cg_m, 0.0)).astype(np.float32)
+
+
 def true_scales(nodes: tuple[NodeInfo, ...]) -> np.ndarray:
     """(n,) scale that draws each node's model at its aircraft's real size."""
     return np.array([_model_scale(info.model, meshes.VehicleKind.of(info.vehicle_type)) for info in nodes], np.float32)
@@ -169,6 +202,13 @@ class VehicleBatches:
         self.true_scales = np.zeros(0, np.float32)
         self.boost = np.zeros(0, np.float32)
         """Per node: size boost over true size (1 = true size)."""
+        self.depths_m = np.zeros(0, np.float32)
+        """Per node: how far the true-size model reaches below its centre of gravity (m)."""
+        self._positions_enu = np.zeros((0, 3), np.float32)
+        """Per node: the true (centre of gravity) position drawn last."""
+        self._wxyz_enu = np.zeros((0, 4), np.float32)
+        self._agl_m = np.zeros(0, np.float32)
+        """Per node: the height above the ground drawn last (what the ground lift is computed from)."""
         self._visible = True
 
     @property
@@ -179,15 +219,40 @@ class VehicleBatches:
         """(n,) instance scale: true size × boost."""
         return self.true_scales * self.boost
 
+    def lifts_m(self, snapshot: Snapshot | None = None) -> np.ndarray:
+        """(n,) how far each vehicle is (or, at ``snapshot``, will be) drawn above its true position
+        (:func:`ground_lifts_m`)."""
+        if snapshot is not None and len(snapshot.nodes) == len(self.depths_m):
+            return ground_lifts_m(self.depths_m, self.boost, snapshot.states[:, _AGL])
+        return ground_lifts_m(self.depths_m, self.boost, self._agl_m)
+
+    def drawn_positions(self, snapshot: Snapshot | None = None) -> np.ndarray:
+        """(n, 3) where each vehicle's model is (or, at ``snapshot``, will be) drawn (ENU m): its
+        position, raised by its ground lift."""
+        if snapshot is not None and len(snapshot.nodes) == len(self.depths_m):
+            drawn = np.array(enu_positions(snapshot), np.float64)
+        else:
+            drawn = self._positions_enu.astype(np.float64)
+        drawn[:, 2] += self.lifts_m(snapshot)
+        return drawn
+
+    def _keep_pose(self, snapshot: Snapshot, pos: np.ndarray, quat: np.ndarray) -> None:
+        self._positions_enu = np.asarray(pos, np.float32)
+        self._wxyz_enu = np.asarray(quat, np.float32)
+        self._agl_m = np.asarray(snapshot.states[:, _AGL], np.float32)
+
     def rebuild(self, snapshot: Snapshot) -> None:
         """(Re)create the batches for a new node set (a new or reset scenario)."""
         self.clear()
         self._nodes = snapshot.nodes
         self.members = batch_members(snapshot.nodes)
         self.true_scales = true_scales(snapshot.nodes)
+        self.depths_m = depths_below_cg_m(snapshot.nodes)
         if len(self.boost) != len(snapshot.nodes):
             self.boost = np.ones(len(snapshot.nodes), np.float32)
         state = scene_state(snapshot)
+        self._keep_pose(snapshot, state.positions_enu, state.wxyz_enu)
+        drawn = self.drawn_positions()
         crashed = np.asarray(snapshot.status) == NodeStatus.CRASHED
         scales = self.scales()
         camp_rgb = {info.camp: hex_to_rgb(info.color) for info in snapshot.nodes}
@@ -198,7 +263,7 @@ class VehicleBatches:
                 f"{self.ROOT}/{_slug(vehicle_type)}-{_slug(camp)}",
                 meshes.camp_glb(kind, camp_rgb[camp]),
                 batched_wxyzs=state.wxyz_enu[idx],
-                batched_positions=state.positions_enu[idx],
+                batched_positions=drawn[idx],
                 batched_scales=np.where(crashed[idx], HIDDEN_SCALE, scales[idx]).astype(np.float32),
                 lod="auto",  # "off" leaves the bounding sphere unset and a clickable batch throws in the browser
                 cast_shadow=False,
@@ -216,7 +281,7 @@ class VehicleBatches:
                 f"{self.ROOT}/wrecks-{_slug(vehicle_type)}",
                 meshes.camp_glb(meshes.VehicleKind.of(vehicle_type), CRASHED_RGB),
                 batched_wxyzs=state.wxyz_enu[idx],
-                batched_positions=state.positions_enu[idx],
+                batched_positions=drawn[idx],
                 batched_scales=np.where(crashed[idx], scales[idx], HIDDEN_SCALE).astype(np.float32),
                 lod="auto",  # "off" leaves the bounding sphere unset and a clickable batch throws in the browser
                 cast_shadow=False,
@@ -237,27 +302,34 @@ class VehicleBatches:
             return
         pos = (enu_positions(snapshot) if positions_enu is None else positions_enu).astype(np.float32)
         quat = (enu_quats(snapshot) if wxyz_enu is None else wxyz_enu).astype(np.float32)
+        self._keep_pose(snapshot, pos, quat)
+        drawn = self.drawn_positions()
         for key, idx in self.members.items():
             handle = self.handles[key]
-            handle.batched_positions = pos[idx]
+            handle.batched_positions = drawn[idx]
             handle.batched_wxyzs = quat[idx]
         if self._status is None or not np.array_equal(self._status, snapshot.status):
             self._status = np.array(snapshot.status)
-            self._apply_scales(pos, quat)
+            self._apply_scales(wrecks_moved=True)
 
-    def _apply_scales(self, pos: np.ndarray | None = None, quat: np.ndarray | None = None) -> None:
+    def _apply_scales(self, wrecks_moved: bool = False) -> None:
+        """Draw every instance at its size; a new size also moves it (its ground lift follows the size)."""
         if self._status is None:
             return
+        drawn = self.drawn_positions()
         crashed = self._status == NodeStatus.CRASHED
         gone = crashed | (self._status == NodeStatus.OUT)  # out of an engagement ("remove"): off the scene
         scales = self.scales()
         for key, idx in self.members.items():
-            self.handles[key].batched_scales = np.where(gone[idx], HIDDEN_SCALE, scales[idx]).astype(np.float32)
+            handle = self.handles[key]
+            if not wrecks_moved:  # a new size (update() has just drawn the poses otherwise)
+                handle.batched_positions = drawn[idx]
+            handle.batched_scales = np.where(gone[idx], HIDDEN_SCALE, scales[idx]).astype(np.float32)
         for vehicle_type, idx in self.wreck_members.items():
             wreck = self.wrecks[vehicle_type]
-            if pos is not None and quat is not None:
-                wreck.batched_positions = pos[idx]
-                wreck.batched_wxyzs = quat[idx]
+            if wrecks_moved or crashed[idx].any():
+                wreck.batched_positions = drawn[idx]
+                wreck.batched_wxyzs = self._wxyz_enu[idx]
             wreck.batched_scales = np.where(crashed[idx], scales[idx], HIDDEN_SCALE).astype(np.float32)
 
     def set_boost(self, boost) -> None:

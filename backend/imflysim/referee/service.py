@@ -281,7 +281,7 @@ class RefereeService:
             radii = 0.5 * self._sizes_m * batches.boost
             view = cam.CameraView.of_client(event.client.camera)
             tolerance = math.atan(PICK_TOLERANCE_PX / view.focal_px) if view is not None else math.radians(1.0)
-            index = pick(enu_positions(shown), radii, event.ray_origin, event.ray_direction, tolerance)
+            index = pick(batches.drawn_positions(), radii, event.ray_origin, event.ray_direction, tolerance)
         if index is not None:
             self._clicked(index)
 
@@ -415,7 +415,7 @@ class RefereeService:
                     labels.selected = self.focus.selected
                     batches = self.vehicles
                     if batches is not None and len(batches.boost) == len(self._sizes_m):
-                        labels.lift_m = 0.6 * self._sizes_m * batches.boost + 0.5
+                        labels.lift_m = 0.6 * self._sizes_m * batches.boost + 0.5 + batches.lifts_m(shown)
                     if changed or cameras_moved:
                         labels.update(ctx, shown, view)
                 node_pos, yaw, size = self._selected_state(shown, pos)
@@ -440,8 +440,13 @@ class RefereeService:
             if not isinstance(layer, EstimateGhostLayer):
                 continue
             scales = batches.scales() if batches is not None else layer.scales
-            moved = layer.selected != self.focus.selected or not np.array_equal(scales, layer.scales)
-            layer.scales = scales
+            lifts = batches.lifts_m(snapshot) if batches is not None else layer.lifts_m
+            moved = (
+                layer.selected != self.focus.selected
+                or not np.array_equal(scales, layer.scales)
+                or not np.array_equal(lifts, layer.lifts_m)
+            )
+            layer.scales, layer.lifts_m = scales, lifts
             layer.selected = self.focus.selected
             if moved and redraw:
                 layer.update(ctx, snapshot)
