@@ -30,10 +30,11 @@ from imflysim.referee.overlays import (
 )
 from imflysim.referee.scene import enu_positions, pick
 from imflysim.referee.service import AUTO_MIN_PX, auto_boost
-from imflysim.referee.timeline import Playback, RecentPast, Timeline, snapshot_bytes
+from imflysim.referee.timeline import Playback, RecentPast, Timeline
 from imflysim.runtime import Runtime
 from imflysim.settings import Settings
 from imflysim.sim.scenarios import validate_scenario
+from imflysim.sim.snapshot_size import snapshot_bytes
 from referee_helpers import SCENARIO, free_port
 
 

@@ -140,3 +140,28 @@ def test_the_referee_redraws_a_replays_trails_when_their_blocks_have_arrived(rec
     finally:
         referee.close()
         runtime.close()
+
+
+def test_the_block_cache_keeps_what_its_byte_budget_holds_and_never_fewer_than_two_blocks(recording, small_blocks):
+    path, live = recording
+    one_block = RecordedRun(path)
+    one_block.snapshot(0)
+    block_bytes = one_block.cached_bytes()
+    assert block_bytes > 0
+    # room for two and a half blocks: reading all seven keeps the last two and the one-snapshot seventh,
+    # least recently used gone first
+    three = RecordedRun(path, cache_budget_bytes=int(2.5 * block_bytes))
+    for k in range(0, len(three), SMALL_BLOCK):
+        three.snapshot(k)
+    assert three.cached_blocks() == [4, 5, 6] and three.cached_bytes() <= three.cache_budget_bytes
+    three.snapshot(5 * SMALL_BLOCK)  # block 5 used again: block 4 is the next to go
+    three.snapshot(0)
+    assert three.cached_blocks() == [6, 5, 0]
+    # a budget below one block still keeps the moment shown and the next one
+    tiny = RecordedRun(path, cache_budget_bytes=1)
+    for k in range(0, len(tiny), SMALL_BLOCK):
+        tiny.snapshot(k)
+    assert tiny.cached_blocks() == [5, 6] and tiny.blocks_read == 7
+    assert tiny.snapshot(6 * SMALL_BLOCK).frame == live[6 * SMALL_BLOCK].frame and tiny.blocks_read == 7  # kept
+    with pytest.raises(ValueError, match="cache_budget_bytes must be positive"):
+        RecordedRun(path, cache_budget_bytes=0)

@@ -34,6 +34,16 @@ def _speed(text: str) -> float | None:
     return value
 
 
+def _positive_mb(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a size in MB must be a number, not {text!r}") from None
+    if not (value > 0 and value < 1e7):
+        raise argparse.ArgumentTypeError(f"a size in MB must be positive, got {text!r}")
+    return value
+
+
 def _workers(text: str) -> int:
     from imflysim.bench_workers import resolve_workers
 
@@ -127,6 +137,12 @@ def _parser() -> argparse.ArgumentParser:
     p_replay.add_argument("--referee-port", type=int, help="viser's own port (default 8080; 0 disables the referee)")
     p_replay.add_argument("--speed", type=_speed, default=1.0, help="playback speed: a multiplier or 'max' (default 1)")
     p_replay.add_argument("--start", action="store_true", help="start playing at once")
+    p_replay.add_argument(
+        "--cache-mb",
+        type=_positive_mb,
+        default=None,
+        help="memory the recording's blocks read into memory may hold (default 512; at least two blocks are kept)",
+    )
     p_replay.add_argument("--log-level", default="info")
 
     e = sub.add_parser("export", help="write a recorded run as a dataset (Parquet, CSV, HDF5) or PX4 ULogs")
@@ -308,7 +324,8 @@ def _replay(args) -> int:
     from imflysim.runtime import Runtime
     from imflysim.settings import Settings
 
-    recorded = RecordedRun(args.run_dir)  # a missing or damaged run folder: one clear error (exit 2)
+    budget = {} if args.cache_mb is None else {"cache_budget_bytes": int(args.cache_mb * 2**20)}
+    recorded = RecordedRun(args.run_dir, **budget)  # a missing or damaged run folder: one clear error (exit 2)
     overrides = {
         k: v
         for k, v in {"host": args.host, "port": args.port, "referee_port": args.referee_port}.items()

@@ -41,6 +41,7 @@ from imflysim.recording import columns, run, segments
 from imflysim.schema.scenario import Scenario
 from imflysim.sim.runner import Runner, RunState
 from imflysim.sim.snapshot import Snapshot
+from imflysim.sim.snapshot_size import snapshot_bytes
 
 log = logging.getLogger(__name__)
 
@@ -49,12 +50,22 @@ BLOCK_SNAPSHOTS = 300
 CACHED_BLOCKS = 5
 """Blocks kept in memory: a trail window's (30 s at 30 Hz touches up to four; the moment shown is in the newest)
 and the next one, read ahead while playing. Least recently used goes first: the block a playing window has left."""
+CACHE_BUDGET_BYTES = 512 * 2**20
+"""Memory the kept blocks may hold (:func:`~imflysim.sim.snapshot_size.snapshot_bytes` of their snapshots): with
+many nodes fewer than :data:`CACHED_BLOCKS` are kept (a 1,000-node block with sensors holds about 250 MB), but never
+fewer than :data:`MIN_CACHED_BLOCKS`."""
+MIN_CACHED_BLOCKS = 2
+"""Blocks kept whatever they hold: the moment shown and the next one, read ahead while playing."""
 
 
 class RecordedRun:
     """A run folder's snapshots (see module docstring). Thread-safe."""
 
-    def __init__(self, run_dir: str | Path):
+    def __init__(self, run_dir: str | Path, cache_budget_bytes: int = CACHE_BUDGET_BYTES):
+        if not cache_budget_bytes > 0:
+            raise ValueError(f"replay cache_budget_bytes must be positive, got {cache_budget_bytes!r}")
+        self.cache_budget_bytes = int(cache_budget_bytes)
+        """Memory the kept blocks may hold (at least :data:`MIN_CACHED_BLOCKS` are kept whatever they hold)."""
         self.path = Path(run_dir)
         self.manifest = run.read_manifest(self.path)
         self.scenario = load_run_scenario(self.path)
@@ -83,6 +94,8 @@ class RecordedRun:
         self._fields = {f.name for f in dataclasses.fields(Snapshot)}
         self._lock = threading.Lock()
         self._cache: collections.OrderedDict[int, list[Snapshot]] = collections.OrderedDict()
+        self._cache_bytes: dict[int, int] = {}
+        """Per kept block: what its snapshots hold (counted once, when it is read)."""
         self._reading: set[int] = set()
         """Blocks being read now (by any thread): a second reader waits for the first instead of reading again."""
         self._read_done = threading.Condition(self._lock)
@@ -176,10 +189,23 @@ class RecordedRun:
             self._reading.discard(block)
             self.blocks_read += 1
             self._cache[block] = snaps
-            while len(self._cache) > CACHED_BLOCKS:
-                self._cache.popitem(last=False)
+            self._cache_bytes[block] = len(snaps) * snapshot_bytes(snaps[0]) if snaps else 0
+            while len(self._cache) > CACHED_BLOCKS or (
+                len(self._cache) > MIN_CACHED_BLOCKS and self.cached_bytes() > self.cache_budget_bytes
+            ):
+                dropped, _ = self._cache.popitem(last=False)
+                del self._cache_bytes[dropped]
             self._read_done.notify_all()
         return snaps
+
+    def cached_bytes(self) -> int:
+        """What the kept blocks hold, about (each block: its snapshot count × the first one's size)."""
+        return sum(self._cache_bytes.values())
+
+    def cached_blocks(self) -> list[int]:
+        """The blocks in memory, least recently used first."""
+        with self._lock:
+            return list(self._cache)
 
     def index_at(self, time_s: float) -> int:
         """The last snapshot at or before ``time_s`` (the first one when ``time_s`` is earlier)."""
