@@ -128,7 +128,7 @@ def main() -> None:
     p.add_argument("--json")
     args = p.parse_args()
     if min(args.vehicles, args.scrubs) < 1 or args.fly_seconds <= 0 or args.seconds < 2 * TRAIL_SECONDS / 1.5:
-        p.error("--vehicles and --scrubs must be positive, --fly-seconds > 0, --seconds ≥ 20")
+        p.error(f"--vehicles and --scrubs must be positive, --fly-seconds > 0, --seconds ≥ {2 * TRAIL_SECONDS / 1.5:g}")
     report: dict = {"load_before": load(), "block_snapshots": BLOCK_SNAPSHOTS, "cached_blocks": replay.CACHED_BLOCKS}
     root = Path(tempfile.mkdtemp(prefix="imflysim-bench-scrub-")) if args.keep is None else args.keep
     try:

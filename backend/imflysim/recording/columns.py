@@ -42,7 +42,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import importlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -479,13 +479,14 @@ def decode_records(table: pa.Table, layout: TableLayout) -> dict[int, tuple]:
     frames = table.column("frame").to_pylist()
     columns = {leaf.path: (table.column(leaf.columns[0]).to_pylist(), _scalar_cast(leaf)) for leaf in layout.leaves}
     out: dict[int, list] = {}
+    plan = build_plan(layout)
     for j, frame in enumerate(frames):
 
         def value_of(path: tuple[str, ...], j: int = j):
             got, cast = columns[path]
             return None if got[j] is None else cast(got[j])
 
-        out.setdefault(frame, []).append(_build(layout, (), value_of))
+        out.setdefault(frame, []).append(_build(plan, value_of))
     return {frame: tuple(items) for frame, items in out.items()}
 
 
@@ -500,6 +501,7 @@ def decode(table: pa.Table, layout: TableLayout, count: int) -> list:
         raise LayoutError(f"{layout.name}: {len(table)} rows are not {count} snapshots of whole rows")
     values = {leaf.path: column_values(table, leaf, count, m) for leaf in layout.leaves}
     complete = layout.complete
+    plan = build_plan(layout) if layout.nodes and complete else None
     out = []
     for j in range(count):
 
@@ -510,20 +512,39 @@ def decode(table: pa.Table, layout: TableLayout, count: int) -> list:
 
         if not layout.nodes:  # the truth table: the snapshot's own fields
             out.append({leaf.path[0]: value_of(leaf.path) for leaf in layout.leaves})
-        elif complete:
-            out.append(_build(layout, (), value_of))
+        elif plan is not None:
+            out.append(_build(plan, value_of))
         else:
             out.append(None)
     return out
 
 
-def _build(layout: TableLayout, path: tuple[str, ...], value_of):
-    node = next(n for n in layout.nodes if n.path == path)
-    kwargs = {}
-    for name in node.fields:
-        sub = path + (name,)
-        if any(n.path == sub for n in layout.nodes):
-            kwargs[name] = _build(layout, sub, value_of)
-        else:
-            kwargs[name] = value_of(sub)
-    return _import(node.type_name)(**kwargs)
+@dataclass(frozen=True)
+class _BuildPlan:
+    """How to rebuild one dataclass of a layout: its type, and per field a nested plan or the leaf's path.
+
+    Made once per decoded table (:func:`build_plan`), not per row: looking the layout's nodes up and importing
+    their types for every snapshot was about half of a replay block's decode."""
+
+    make: Callable[..., object]
+    fields: tuple[tuple[str, _BuildPlan | tuple[str, ...]], ...]
+
+
+def build_plan(layout: TableLayout, path: tuple[str, ...] = ()) -> _BuildPlan:
+    """The :class:`_BuildPlan` of ``layout``'s dataclass at ``path`` (the root: the field's own object)."""
+    by_path = {node.path: node for node in layout.nodes}
+
+    def plan(at: tuple[str, ...]) -> _BuildPlan:
+        node = by_path[at]
+        return _BuildPlan(
+            _import(node.type_name),
+            tuple((name, plan(at + (name,)) if at + (name,) in by_path else at + (name,)) for name in node.fields),
+        )
+
+    return plan(path)
+
+
+def _build(plan: _BuildPlan, value_of):
+    return plan.make(
+        **{name: _build(sub, value_of) if isinstance(sub, _BuildPlan) else value_of(sub) for name, sub in plan.fields}
+    )
