@@ -23,6 +23,7 @@ import multiprocessing as mp
 import os
 import statistics
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from imflysim.bench import TELEMETRY_PORT_OFFSET, bench_scenario, engage_hold, gcs_listener
@@ -112,11 +113,12 @@ def run_workers_bench(
             ready.wait(10)
         times: dict[str, list[float]] = {w: [] for w in sims}
         timings: dict[str, StepTiming] = {w: StepTiming() for w in sims}
+        cpus: dict[str, ProcessCpu] = {w: ProcessCpu() for w in sims}
         order = list(sims)
         gc.collect()
         for r in range(rounds):
             for w in order[r % len(order) :] + order[: r % len(order)]:
-                times[w].append(_timed_round(sims[w], steps, timings[w], telemetry, port_offset or 0))
+                times[w].append(_timed_round(sims[w], steps, timings[w], telemetry, port_offset or 0, cpus[w]))
         load = os.getloadavg()
         report: dict = {
             "vehicles": vehicles,
@@ -139,6 +141,7 @@ def run_workers_bench(
                 "real_time_factor": sim_s_round * rounds / total,
                 "real_time_factor_round_median": statistics.median(sim_s_round / t for t in times[w]),
                 "per_period": timings[w].per_step_ms(),
+                "cores_needed_at_1x": cpus[w].cores_at_1x(),
                 "crashed_or_lost": int((sims[w].latest.status != 0).sum()),
                 "hosts": [{"id": h.id, "kind": h.kind, "nodes": len(h.nodes)} for h in sims[w].host_infos()],
             }
@@ -157,7 +160,48 @@ def run_workers_bench(
             sim.close()
 
 
-def _timed_round(sim: Simulation, steps: int, into: StepTiming, telemetry: bool, port_offset: int) -> float:
+def process_cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) process ``pid`` has used so far, from ``/proc`` (0 where it cannot be read)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+@dataclass
+class ProcessCpu:
+    """CPU seconds per process over the timed rounds, for the CPU arithmetic of real time: the shards' and the
+    stepping thread's work grows with simulated time, the telemetry's with wall time (its rates are wall-clock
+    Hz), so at 1x the cores needed are (stepping CPU) / sim s + (telemetry CPU) / wall s."""
+
+    coordinator_s: float = 0.0
+    """This process: the stepping thread (with any in-process shard), the MAVLink I/O thread, the rest."""
+    mavlink_io_s: float = 0.0
+    """Of :attr:`coordinator_s`, the MAVLink service's I/O thread."""
+    workers_s: float = 0.0
+    """The worker processes (their shards' steps and their side of the pipe)."""
+    streamer_s: float = 0.0
+    """The telemetry streamer process (encoding and sending every node's streams)."""
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+
+    def cores_at_1x(self) -> dict[str, float]:
+        sim, wall = max(self.sim_s, 1e-9), max(self.wall_s, 1e-9)
+        parts = {
+            "coordinator_stepping": (self.coordinator_s - self.mavlink_io_s) / sim,
+            "coordinator_mavlink_io": self.mavlink_io_s / wall,
+            "workers": self.workers_s / sim,
+            "telemetry_streamer": self.streamer_s / wall,
+        }
+        parts["total"] = sum(parts.values())
+        return parts
+
+
+def _timed_round(
+    sim: Simulation, steps: int, into: StepTiming, telemetry: bool, port_offset: int, cpu: ProcessCpu | None = None
+) -> float:
     service = None
     if telemetry:
         from imflysim.mavlink import MavlinkService
@@ -166,10 +210,22 @@ def _timed_round(sim: Simulation, steps: int, into: StepTiming, telemetry: bool,
         time.sleep(0.3)  # every stream settles into its phase
     try:
         before = StepTiming(**vars(sim.timing))
+        worker_pids = [h.pid for h in sim.host_infos() if h.kind != "in-process"]
+        streamer_pid = service.streamer_pid if service is not None else 0
+        c0, io0 = time.process_time(), service.cpu_s if service is not None else 0.0
+        w0 = sum(process_cpu_s(p) for p in worker_pids)
+        s0 = process_cpu_s(streamer_pid) if streamer_pid else 0.0
         t0 = time.perf_counter()
         for _ in range(steps):
             sim.step()
         wall = time.perf_counter() - t0
+        if cpu is not None:
+            cpu.coordinator_s += time.process_time() - c0
+            cpu.mavlink_io_s += (service.cpu_s if service is not None else 0.0) - io0
+            cpu.workers_s += sum(process_cpu_s(p) for p in worker_pids) - w0
+            cpu.streamer_s += (process_cpu_s(streamer_pid) - s0) if streamer_pid else 0.0
+            cpu.sim_s += steps * sim.snapshot_period_s
+            cpu.wall_s += wall
         after = sim.timing
         into.steps += after.steps - before.steps
         into.wall_s += after.wall_s - before.wall_s

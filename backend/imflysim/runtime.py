@@ -29,6 +29,7 @@ from imflysim.camera.capture import ImageKind
 from imflysim.camera.service import CachedFrame, CameraService
 from imflysim.errors import NotFoundError, ScenarioError, SimStateError
 from imflysim.mavlink.signing import node_keys
+from imflysim.ports import MavlinkPorts, node_ports
 from imflysim.px4sim.launcher import Px4Launcher
 from imflysim.recording.events import COMMAND_MESSAGES, EventKind
 from imflysim.recording.recorder import Recorder
@@ -37,12 +38,24 @@ from imflysim.schema.camera import CameraKind
 from imflysim.schema.scenario import MavlinkSigning, Scenario
 from imflysim.settings import Settings
 from imflysim.sim.boundary import SetRcChannels
+from imflysim.sim.host_mavlink import HostMavlink
 from imflysim.sim.hosting import FaultKind, HostFault
 from imflysim.sim.runner import RunState, SimRunner
 from imflysim.sim.scenarios import load_scenario, parse_scenario, validate_scenario
 from imflysim.sim.simulation import Simulation
 
 log = logging.getLogger(__name__)
+
+
+def _mavlink_place(p: MavlinkPorts) -> dict:
+    """A node's MAVLink system id and ports as ``GET /api/nodes`` gives them."""
+    return {
+        "system_id": p.system_id,
+        "gcs_local_port": p.gcs_local,
+        "gcs_remote_port": p.gcs_remote,
+        "offboard_local_port": p.offboard_local,
+        "offboard_remote_port": p.offboard_remote,
+    }
 
 
 class Runtime:
@@ -78,6 +91,7 @@ class Runtime:
                     host_kind=settings.host_kind,
                     barrier_timeout_s=settings.barrier_timeout_s,
                     in_process_shards=settings.in_process_shards,
+                    host_mavlink=self._host_mavlink(settings, s),
                 ),
                 speed=speed,
             )
@@ -134,6 +148,24 @@ class Runtime:
             raise
         if settings.autostart:
             self.start(source="autostart")
+
+    def _host_mavlink(self, settings: Settings, scenario: Scenario) -> HostMavlink | None:
+        """How shard hosts in other processes bind their nodes' MAVLink endpoints (``None``: the server does):
+        ``mavlink_in_hosts``, auto: a Ray actor binds its own (its machine may be another), a worker process
+        not (docs/architecture.md, "Where a node's MAVLink endpoint lives")."""
+        kind = settings.host_kind or ("worker" if settings.workers > 1 else "in-process")
+        wanted = settings.mavlink_in_hosts if settings.mavlink_in_hosts is not None else kind == "ray"
+        if not settings.mavlink or not wanted:
+            return None
+        return HostMavlink(
+            nodes=(),
+            port_offset=settings.mavlink_port_offset,
+            start_unix_s=scenario.start_time.timestamp(),
+            signing=(
+                scenario.mavlink_signing,
+                MavlinkSigning(key=settings.mavlink_signing_key, camps=settings.mavlink_signing_keys),
+            ),
+        )
 
     def _record_mavlink(self, recorder: Recorder, service) -> None:
         """Each run's tlogs in its folder; the commands the endpoints receive as events."""
@@ -269,6 +301,18 @@ class Runtime:
             self.record_event(EventKind.RUN, "rc", source=source, detail=detail)
         return result
 
+    def endpoint_hosts(self, nodes) -> list[str | None]:
+        """Per node of ``nodes``, the address of its MAVLink endpoint when its shard's host binds it (a Ray
+        actor's machine: ``sim/host_mavlink.py``); ``None``: the server binds it (or nobody does)."""
+        out: list[str | None] = [None] * len(nodes)
+        if self.replay is not None:
+            return out
+        for info in self.runner.simulation.host_infos():
+            for i in info.nodes:
+                if info.mavlink_host and i < len(out):
+                    out[i] = info.mavlink_host
+        return out
+
     def node_places(self, snapshot) -> tuple[dict, ...]:
         """Per node of ``snapshot``: its shard host and machine, its MAVLink endpoint's address and ports
         (``GET /api/nodes``). The same tuple while nothing changed (the node views key their cache on it)."""
@@ -285,17 +329,16 @@ class Runtime:
             for i in info.nodes:
                 if i < len(places):
                     places[i] = {"shard": info.id, "shard_host": info.host, "host": None, "mavlink": None}
+        for info in sim.host_infos():
+            if info.mavlink_host:  # the host binds its nodes' endpoints, on its machine (sim/host_mavlink.py)
+                for i in info.nodes:
+                    if i < len(places):
+                        places[i]["host"] = info.mavlink_host
+                        places[i]["mavlink"] = _mavlink_place(node_ports(i, self.settings.mavlink_port_offset))
         for i, place in enumerate(places):
             if service is not None and service.has_endpoint(i):
-                p = service.ports(i)
                 place["host"] = service.host
-                place["mavlink"] = {
-                    "system_id": p.system_id,
-                    "gcs_local_port": p.gcs_local,
-                    "gcs_remote_port": p.gcs_remote,
-                    "offboard_local_port": p.offboard_local,
-                    "offboard_remote_port": p.offboard_remote,
-                }
+                place["mavlink"] = _mavlink_place(service.ports(i))
         self._places_key, self._places = key, tuple(places)
         return self._places
 

@@ -92,6 +92,9 @@ class Settings(BaseSettings):
     """Of the ``workers`` shards, this many stay in the server process (it steps them while the workers fly)."""
     barrier_timeout_s: float = Field(10.0, gt=0, le=3600)
     """How long a step waits for one shard before reporting it slow and dropping its nodes (lost)."""
+    mavlink_in_hosts: bool | None = None
+    """Whether a shard host in another process binds its nodes' MAVLink endpoints itself, on its machine
+    (``sim/host_mavlink.py``); ``None`` (auto): Ray actors do, worker processes leave them to the server."""
 
     @model_validator(mode="after")
     def _tokens_distinct(self) -> Settings:

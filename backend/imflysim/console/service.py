@@ -90,6 +90,9 @@ class NodeSpec:
     signing_key: bytes | None = field(default=None, repr=False)
     """The node's MAVLink signing key: the console signs with it and accepts only what the node
     signs (``None``: the node does not sign)."""
+    host: str | None = None
+    """Where its endpoint answers when its shard's host binds it (a Ray actor's machine: ``sim/host_mavlink.py``);
+    ``None``: the built-in nodes' host."""
 
 
 def radio_info(reading, now: float) -> RadioInfo | None:
@@ -233,7 +236,8 @@ class ConsoleService:
         wanted = {}
         for s in specs:
             p = node_ports(s.index, self.port_offset)
-            wanted[s.node_id] = (s, (self.node_host, p.console_local), p.system_id)
+            host = self.node_host if s.host is None else self._numeric(s.host)
+            wanted[s.node_id] = (s, (host, p.console_local), p.system_id)
         for node_id, link in list(self._links.items()):
             if link.external:
                 continue

@@ -260,7 +260,12 @@ class MavlinkService:
     def _served(simulation) -> list[bool]:
         """Per node, whether it gets an endpoint (it has an autopilot)."""
         table = simulation.latest.autopilot
-        return [table is not None and table.has_autopilot(i) for i in range(len(simulation.nodes))]
+        # nodes whose shard's host binds their endpoints itself (``Simulation.endpoints_elsewhere``; a simulation
+        # double without the attribute has none there)
+        elsewhere = getattr(simulation, "endpoints_elsewhere", frozenset())
+        return [
+            table is not None and table.has_autopilot(i) and i not in elsewhere for i in range(len(simulation.nodes))
+        ]
 
     def rebind(
         self,
@@ -460,6 +465,11 @@ class MavlinkService:
     @property
     def ground_modelled(self) -> bool:
         return self._ground is not None
+
+    @property
+    def streamer_pid(self) -> int:
+        """The telemetry streamer process's id (0: not started), for benchmarks that read its CPU time."""
+        return self._streamer.process.pid or 0 if self._streamer is not None else 0
 
     @property
     def streamer_cpu_s(self) -> float:

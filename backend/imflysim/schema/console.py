@@ -140,6 +140,8 @@ class ConsoleNode(_Response):
     """The shard host the node flies in (``GET /api/sim/workers``); ``null`` for an external endpoint."""
     shard_host: str | None = None
     """The machine its shard runs on."""
+    host: str | None = None
+    """The address its MAVLink endpoint answers on (``null``: external, or no endpoint)."""
     mavlink: NodeMavlink | None = None
     """Its MAVLink endpoint's ports (PX4 SITL layout) for QGroundControl and MAVSDK; ``null``: external."""
 

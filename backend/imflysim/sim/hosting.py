@@ -60,6 +60,7 @@ from imflysim.autopilot.interface import CommandResult, Result
 from imflysim.errors import IMFlySimError
 from imflysim.physics.terrain import Heightmap
 from imflysim.sim.boundary import Reply, Request
+from imflysim.sim.host_mavlink import EndpointPlace, HostMavlink, endpoint_place, open_endpoints, step_hosted
 from imflysim.sim.node import NodeSpec, NodeStatus
 from imflysim.sim.restore import NodeRestore, resume_shard
 from imflysim.sim.sensing import SensorContext
@@ -117,6 +118,9 @@ class ShardSetup:
     """The frame the shard's clock starts at (a restarted shard joins the running coordinator there)."""
     restore: tuple[NodeRestore, ...] = ()
     """Where the nodes resume (a restarted shard: ``sim/restore.py``); empty: from their specs' start."""
+    mavlink: HostMavlink | None = None
+    """The host binds its nodes' MAVLink endpoints itself, where it runs (``sim/host_mavlink.py``); ``None``:
+    the server process binds them."""
 
     @property
     def indices(self) -> np.ndarray:
@@ -147,6 +151,9 @@ class HostInfo:
     round_trip_s: float
     """The coordinator's time from ``begin_step`` to the sample in hand, last step."""
     lost_reason: str = ""
+    mavlink_host: str = ""
+    """Where its nodes' MAVLink endpoints answer when the host binds them (its machine's address); empty: in
+    the server process."""
 
     @property
     def alive(self) -> bool:
@@ -184,6 +191,11 @@ class ShardHost(abc.ABC):
         self.message_cpu_s = 0.0
         """The host's CPU time for its messages of a step, on its side (a worker: unpickling, pickling)."""
         self.round_trip_s = 0.0
+        self.applied_here: tuple[Request, ...] = ()
+        """The commands the host's own MAVLink endpoints had applied in the last step, after the coordinator's
+        (``sim/host_mavlink.py``: the coordinator logs and journals them)."""
+        self.endpoints_at: EndpointPlace | None = None
+        """Where the host's own MAVLink endpoints answer (``None``: the host binds none)."""
         self.last_live: ShardSample | None = None
         """The last sample the shard itself gave (not one made up for its lost nodes): what a restart resumes."""
         self.on_fault: Callable[[HostFault], None] | None = None
@@ -230,6 +242,7 @@ class ShardHost(abc.ABC):
             self.step_cost_s,
             self.round_trip_s,
             self.lost_reason,
+            "" if self.endpoints_at is None else self.endpoints_at.address,
         )
 
     def step(self, frames: int, requests: Sequence[Request] = (), **extra: Any) -> ShardSample:
@@ -304,6 +317,8 @@ class Ready:
     pid: int
     host: str
     sample: ShardSample
+    endpoints_at: EndpointPlace | None = None
+    """Where the worker's own MAVLink endpoints answer (``None``: it binds none)."""
 
 
 @dataclass(frozen=True)
@@ -316,6 +331,8 @@ class StepDone:
     message_cpu_s: float = 0.0
     """The worker's CPU time for the previous step's messages (the call read after it arrived, the sample
     pickled and sent): what the pipe costs the worker."""
+    applied: tuple[Request, ...] = ()
+    """What the worker's own MAVLink endpoints had applied with the step (``sim/host_mavlink.py``)."""
 
 
 @dataclass(frozen=True)
@@ -350,7 +367,12 @@ def worker_main(conn: Connection, setup: ShardSetup) -> None:
     """The worker process: build the shard from ``setup``, then answer calls until closed (or the pipe closes)."""
     try:
         shard = setup.build()
-        _send(conn, Ready(os.getpid(), _hostname(), shard.sample()))
+        try:
+            endpoints = open_endpoints(setup.mavlink, shard, setup.indices)
+        except BaseException:
+            shard.close()
+            raise
+        _send(conn, Ready(os.getpid(), _hostname(), shard.sample(), endpoint_place(setup.mavlink)))
     except BaseException:
         _send(conn, _failed())
         return
@@ -366,9 +388,9 @@ def worker_main(conn: Connection, setup: ShardSetup) -> None:
                 match call:
                     case StepCall(frames=frames, requests=requests, extra=extra):
                         t0, c0 = time.perf_counter(), time.thread_time()
-                        sample = shard.step(frames, requests, **extra)
+                        hosted = step_hosted(shard, endpoints, frames, requests, extra)
                         c1 = time.thread_time()
-                        done = StepDone(sample, time.perf_counter() - t0, c1 - c0, message_cpu_s)
+                        done = StepDone(hosted.sample, time.perf_counter() - t0, c1 - c0, message_cpu_s, hosted.applied)
                         _send(conn, done)
                         message_cpu_s = (c0 - c_in) + (time.thread_time() - c1)
                     case SampleCall():
@@ -382,6 +404,8 @@ def worker_main(conn: Connection, setup: ShardSetup) -> None:
             except Exception:
                 _send(conn, _failed())
     finally:
+        if endpoints is not None:
+            endpoints.close()
         shard.close()
 
 
@@ -432,7 +456,12 @@ class WorkerHost(RemoteHost):
         parent, child = ctx.Pipe(duplex=True)
         self._conn = parent
         self._process = ctx.Process(
-            target=worker_main, args=(child, self.setup), name=f"imflysim-shard-{self.id}", daemon=True
+            target=worker_main,
+            args=(child, self.setup),
+            name=f"imflysim-shard-{self.id}",
+            # a worker that binds MAVLink endpoints starts their telemetry streamer: a daemon may have no child
+            # (it still ends with the server: its pipe closes, and close() stops it)
+            daemon=self.setup.mavlink is None,
         )
         self._process.start()
         child.close()
@@ -456,6 +485,7 @@ class WorkerHost(RemoteHost):
             raise HostError(f"shard {self.id}: the worker could not build its shard: {message.error}")
         assert isinstance(message, Ready)
         self._pid, self._host, self._last = message.pid, message.host, message.sample
+        self.endpoints_at = message.endpoints_at
         self.last_live = message.sample
         self._ready = True
 
@@ -495,6 +525,7 @@ class WorkerHost(RemoteHost):
         requests = tuple(requests)
         self._frame += frames
         self._pending = (time.perf_counter(), requests, self._frame)
+        self.applied_here = ()
         if not self.alive:
             return
         try:
@@ -526,6 +557,7 @@ class WorkerHost(RemoteHost):
                 if what == "a step":
                     self.step_cost_s, self.step_cpu_s = message.cost_s, message.cpu_s
                     self.message_cpu_s = message.message_cpu_s
+                    self.applied_here = message.applied
                 self._last = self.last_live = message.sample
                 return message.sample
         self._last = lost_sample(self._last, self.lost_reason, requests, frame)

@@ -54,6 +54,7 @@ from ray.experimental.compiled_dag_ref import CompiledDAGRef
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from imflysim.sim.boundary import Request
+from imflysim.sim.host_mavlink import EndpointPlace, endpoint_place, open_endpoints, step_hosted
 from imflysim.sim.hosting import (
     DEFAULT_BARRIER_TIMEOUT_S,
     WORKER_START_TIMEOUT_S,
@@ -94,6 +95,8 @@ class ActorPlace:
     ip: str
     pid: int
     ray_node_id: str
+    endpoints_at: EndpointPlace | None = None
+    """Where the actor's own MAVLink endpoints answer (``None``: it binds none: ``sim/host_mavlink.py``)."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +110,8 @@ class ActorStep:
     message_cpu_s: float = 0.0
     """The actor process's CPU time between its previous step and this one (Ray's side of the messages: the
     previous sample serialised and sent, this call received, Ray's own threads), a step late as the worker's."""
+    applied: tuple[Request, ...] = ()
+    """What the actor's own MAVLink endpoints had applied with the step (``sim/host_mavlink.py``)."""
 
 
 @ray.remote(concurrency_groups={"watch": 1})  # type: ignore[call-overload]  # (a keyword its stubs miss)
@@ -118,6 +123,12 @@ class ShardActor:
 
     def __init__(self, setup: ShardSetup):
         self._shard = setup.build()
+        self._setup_mavlink = setup.mavlink
+        try:
+            self._endpoints = open_endpoints(setup.mavlink, self._shard, setup.indices)
+        except BaseException:
+            self._shard.close()
+            raise
         self._closed = threading.Event()
         self._process_cpu_after_step: float | None = None
         """The process's CPU time when the previous step's shard work ended (``None`` before the first step)."""
@@ -128,10 +139,10 @@ class ShardActor:
         if previous is not None:
             message_cpu_s = p0 - previous
         t0, c0 = time.perf_counter(), time.thread_time()
-        sample = self._shard.step(frames, requests, **(extra or {}))
+        hosted = step_hosted(self._shard, self._endpoints, frames, requests, extra or {})
         c1 = time.thread_time()
         self._process_cpu_after_step = time.process_time()
-        return ActorStep(sample, time.perf_counter() - t0, c1 - c0, message_cpu_s)
+        return ActorStep(hosted.sample, time.perf_counter() - t0, c1 - c0, message_cpu_s, hosted.applied)
 
     def step_call(self, call: tuple[int, tuple[Request, ...], dict[str, Any]]) -> ActorStep:
         """:meth:`step` with its arguments in one tuple: the node of the host's compiled graph (one input)."""
@@ -143,9 +154,12 @@ class ShardActor:
 
     def place(self) -> ActorPlace:
         node_id = ray.get_runtime_context().get_node_id()
-        return ActorPlace(socket.gethostname(), ray.util.get_node_ip_address(), os.getpid(), node_id)
+        ip = ray.util.get_node_ip_address()
+        return ActorPlace(socket.gethostname(), ip, os.getpid(), node_id, endpoint_place(self._setup_mavlink, ip))
 
     def close(self) -> None:
+        if self._endpoints is not None:
+            self._endpoints.close()
         self._shard.close()
         self._closed.set()
 
@@ -282,6 +296,7 @@ class RayHost(RemoteHost):
             raise HostError(f"shard {self.id}: its Ray actor did not start: {exc}") from exc
         PLACEMENT.placed(self.setup, place)
         self._actor, self._place, self._last = actor, place, sample
+        self.endpoints_at = place.endpoints_at
         self.last_live = sample
         self._graph = _compile_step(actor, self.id)
         self._watcher = threading.Thread(
@@ -354,6 +369,7 @@ class RayHost(RemoteHost):
     def begin_step(self, frames: int, requests: Sequence[Request] = (), **extra: Any) -> None:
         requests = tuple(requests)
         self._frame += frames
+        self.applied_here = ()
         ref = None
         if self.alive and self._actor is not None:
             if self._graph is not None:
@@ -376,6 +392,7 @@ class RayHost(RemoteHost):
             self.round_trip_s = time.perf_counter() - t0
             self.step_cost_s, self.step_cpu_s = answer.cost_s, answer.cpu_s
             self.message_cpu_s = answer.message_cpu_s
+            self.applied_here = answer.applied
             self._last = self.last_live = answer.sample
         return self._last_or_lost(requests, frame)
 

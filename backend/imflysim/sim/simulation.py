@@ -30,7 +30,7 @@ import logging
 import threading
 import time
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,6 +50,7 @@ from imflysim.schema.scenario import Scenario
 from imflysim.sim.boundary import CommandQueue, Request, SendMessage, SetActuators
 from imflysim.sim.companion import CompanionBoard
 from imflysim.sim.datalink import SimulationLink
+from imflysim.sim.host_mavlink import HostMavlink
 from imflysim.sim.hosting import (
     DEFAULT_BARRIER_TIMEOUT_S,
     FaultKind,
@@ -245,12 +246,16 @@ class Simulation:
         host_kind: str | None = None,
         barrier_timeout_s: float = DEFAULT_BARRIER_TIMEOUT_S,
         in_process_shards: int = 0,
+        host_mavlink: HostMavlink | None = None,
     ):
         """``workers`` > 1 places the nodes in that many shards (a group kept together where it can,
         ``hosting.place``), each hosted by ``host_kind`` (default ``worker``: a worker process); 1 keeps
         them in this process in shards of ``shard_size``. ``barrier_timeout_s``: how long a step waits
         for one shard before it is reported and dropped (``hosting.py``). ``in_process_shards``: the first
-        that many of the ``workers`` shards stay in this process (it steps them while the others fly)."""
+        that many of the ``workers`` shards stay in this process (it steps them while the others fly).
+        ``host_mavlink``: the shards in other processes (worker, Ray actor) bind their nodes' MAVLink endpoints
+        there, as it says (``sim/host_mavlink.py``; its ``nodes`` are filled in here); the server's MAVLink
+        service leaves those nodes (:attr:`endpoints_elsewhere`) to them."""
         if workers < 1:
             raise ValueError(f"workers must be 1 or more, not {workers}")
         self.scenario = scenario
@@ -273,10 +278,19 @@ class Simulation:
         )
         self.hosts: list[ShardHost] = []
         """The shards' hosts (``sim/hosting.py``); nothing outside them holds a shard."""
+        hosted = (
+            None
+            if host_mavlink is None or kind == "in-process"
+            else dataclasses.replace(host_mavlink, nodes=self.nodes, origin=self._origin)
+        )
+        elsewhere: set[int] = set()
         try:
             for k, part in enumerate(p for p in parts if p):
                 setup = ShardSetup(tuple(part), self.dt_s, self._origin, self.snapshot_period_s, context, self.terrain)
                 make = InProcessHost if k < in_process_shards else factory
+                if hosted is not None and make is not InProcessHost:
+                    setup = dataclasses.replace(setup, mavlink=hosted)
+                    elsewhere.update(int(i) for i in setup.indices)
                 host = make(k, setup, barrier_timeout_s)
                 host.on_fault = self._host_fault
                 self.hosts.append(host)
@@ -285,6 +299,8 @@ class Simulation:
             for host in self.hosts:
                 host.close()
             raise
+        self.endpoints_elsewhere: frozenset[int] = frozenset(elsewhere)
+        """The nodes whose MAVLink endpoints their shard's host binds (the server's service binds the others)."""
         self._shard_of = np.zeros(len(specs), dtype=np.intp)
         for k, host in enumerate(self.hosts):
             self._shard_of[host.indices] = k
@@ -410,6 +426,7 @@ class Simulation:
         samples = [_quiet(s) for s in self._samples]
         for k in asked:
             samples[k] = self.hosts[k].end_step()
+        self._hosts_applied([self.hosts[k] for k in asked])
         return self._publish(samples)
 
     def add_listener(self, fn: Callable[[Snapshot], None]) -> None:
@@ -455,6 +472,7 @@ class Simulation:
         for host, part, inbox, seen in zip(self.hosts, parts, inboxes, detections):
             host.begin_step(frames, part, inbox=inbox, detections=seen, **extra)
         samples = [host.end_step() for host in self.hosts]
+        self._hosts_applied(self.hosts)
         if frames:
             hosts = self.hosts
             costs = [h.step_cost_s for h in hosts]
@@ -467,6 +485,14 @@ class Simulation:
                 time.thread_time() - c0 - local_cpu + sum(h.message_cpu_s for h in hosts),
             )
         return samples
+
+    def _hosts_applied(self, hosts: Sequence[ShardHost]) -> None:
+        """What the hosts' own MAVLink endpoints applied at this boundary: logged at its frame and journalled,
+        as if routed from here (``sim/host_mavlink.py``), so the log replays the run in one process."""
+        for host in hosts:
+            if host.applied_here:
+                self.commands.record(self.frame, list(host.applied_here))
+                self.journal.routed(host.applied_here)
 
     def _publish(self, samples: list[ShardSample], route: bool = False) -> Snapshot:
         t0 = time.perf_counter()

@@ -105,9 +105,10 @@ def ensure_console(app) -> ConsoleProcess:
             app.state.console, app.state.console_runtime, app.state.console_nodes = svc, runtime, None
         nodes = runtime.runner.latest.nodes
         keys = runtime.signing_keys(nodes)  # the console signs with each node's key
-        key = tuple((n.node_id, n.index, n.camp, k) for n, k in zip(nodes, keys))
+        hosts = runtime.endpoint_hosts(nodes)  # a node whose shard's host binds its endpoint: that machine
+        key = tuple((n.node_id, n.index, n.camp, k, h) for n, k, h in zip(nodes, keys, hosts))
         if key != app.state.console_nodes:
-            svc.sync_nodes([NodeSpec(n.node_id, n.index, n.camp, n.group, k) for n, k in zip(nodes, keys)])
+            svc.sync_nodes([NodeSpec(n.node_id, n.index, n.camp, n.group, k, h) for n, k, h in zip(nodes, keys, hosts)])
             app.state.console_nodes = key
     return svc
 
@@ -215,7 +216,8 @@ def _placed(conn: HTTPConnection, nodes: list[ConsoleNode]) -> list[ConsoleNode]
             continue
         p = places[i]
         mavlink = NodeMavlink(**p["mavlink"]) if p.get("mavlink") else None
-        out.append(n.model_copy(update={"shard": p["shard"], "shard_host": p["shard_host"], "mavlink": mavlink}))
+        update = {"shard": p["shard"], "shard_host": p["shard_host"], "host": p.get("host"), "mavlink": mavlink}
+        out.append(n.model_copy(update=update))
     return out
 
 

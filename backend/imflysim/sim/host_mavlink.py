@@ -1,0 +1,212 @@
+"""A shard's MAVLink endpoints bound where the shard runs: in its worker process or its Ray actor.
+
+By default every node's endpoint binds in the server process (``mavlink/service.py`` serves the
+coordinator). With :class:`HostMavlink` in a shard's :class:`~imflysim.sim.hosting.ShardSetup`, the
+process that hosts the shard binds its nodes' endpoints instead — on its own machine, which is what a
+Ray actor on another machine needs: a ground station talks to the node at the actor's address, the way
+it talks to a real PX4 there. The same :class:`~imflysim.mavlink.service.MavlinkService` serves them; what
+it is given as its simulation is a :class:`ShardEndpoints`, the shard seen from its own process:
+
+- ``nodes`` are every node of the simulation (indices stay global: a node keeps its ports and system id
+  whatever shard it is in), and ``latest`` is a snapshot whose rows outside the shard have no autopilot,
+  so the service binds endpoints for this shard's nodes only;
+- ``submit`` queues a command for the shard's next boundary: the host applies the queued commands *after*
+  the coordinator's requests of the same boundary (:func:`step_hosted`), and the service's callback gets
+  the reply there. Their request ids are negative, so they never meet the coordinator's;
+- what the host applied this way goes back to the coordinator with the sample (``HostStep.applied``): the
+  coordinator logs it at its frame (``CommandQueue.log``) and journals it (``sim/restore.py``) as if it had
+  routed it, so one log still replays the run bit for bit in one process.
+
+Between steps (a paused simulation) nothing is applied: a command sent to an endpoint in a host waits for the
+next step (the client's timeout and retry cover it). Not served by the host's endpoints (they are the server
+service's, which keeps them for the nodes it binds): the modelled ground link (the host's links are ideal),
+tlogs of the run and the recorder's command events.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from imflysim.autopilot.status import AutopilotTable
+from imflysim.ports import MavlinkPorts, node_ports
+from imflysim.sim.boundary import CommandQueue, Reply, Request
+from imflysim.sim.node import NodeInfo
+from imflysim.sim.shard import Shard, ShardSample
+from imflysim.sim.snapshot import STATE_FIELDS, Snapshot
+
+log = logging.getLogger(__name__)
+
+ANY_ADDRESS = "0.0.0.0"
+
+
+@dataclass(frozen=True)
+class HostMavlink:
+    """How a shard host binds its nodes' MAVLink endpoints (plain data: it travels in the ``ShardSetup``)."""
+
+    nodes: tuple[NodeInfo, ...]
+    """Every node of the simulation (a node's index gives its ports and system id: ``ports.node_ports``)."""
+    bind_host: str = ANY_ADDRESS
+    """The address the endpoints bind on, on the host's machine (default: every interface)."""
+    port_offset: int = 0
+    remote_host: str = "127.0.0.1"
+    """Where a node's GCS link sends before a client latched onto it (PX4 SITL's 14550 target)."""
+    start_unix_s: float = 0.0
+    """The scenario's start (UTC, s): SYSTEM_TIME and the messages' timestamps."""
+    signing: tuple[Any, ...] = ()
+    """The signing configurations, most specific first (the scenario's ``mavlink_signing``, the settings'
+    ``MavlinkSigning``; ``None`` entries skipped), as ``mavlink.signing.node_keys`` takes them."""
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def ports(self, index: int) -> MavlinkPorts:
+        return node_ports(index, self.port_offset)
+
+
+@dataclass(frozen=True)
+class EndpointPlace:
+    """Where a host's endpoints answer (``GET /api/nodes``: ``host``)."""
+
+    address: str
+    """The machine's address a client reaches the endpoints at (its IP; the bound address when not any)."""
+    hostname: str
+
+
+class ShardEndpoints:
+    """The shard seen from the process that hosts it: what its :class:`MavlinkService` serves.
+
+    Thread-safe where the service needs it: the I/O thread submits and reads :attr:`latest`; the
+    stepping thread takes the queued requests and publishes each sample (:meth:`publish`)."""
+
+    def __init__(self, setup: HostMavlink, indices: np.ndarray, shard: Shard, first: ShardSample):
+        from imflysim.mavlink.service import MavlinkService
+        from imflysim.mavlink.signing import node_keys
+
+        self.setup = setup
+        self.nodes = setup.nodes
+        self.indices = np.asarray(indices, dtype=np.intp)
+        self._mine = frozenset(int(i) for i in self.indices)
+        self._queue = CommandQueue(len(self.nodes))
+        self._listeners: list[Callable[[Snapshot], None]] = []
+        self._lock = threading.Lock()
+        self.endpoints_elsewhere: frozenset[int] = frozenset()
+        """(The service's question: no node of this view has its endpoint elsewhere.)"""
+        self.latest = self._snapshot(shard, first)
+        self.service = MavlinkService(
+            self,
+            host=setup.bind_host,
+            port_offset=setup.port_offset,
+            remote_host=setup.remote_host,
+            start_unix_s=setup.start_unix_s,
+            signing_keys=node_keys(self.nodes, *setup.signing) if setup.signing else None,
+        ).start()
+
+    # -- what the service asks ------------------------------------------------------------------
+    def submit(self, node_index: int, command, on_reply: Callable | None = None) -> int:
+        if node_index not in self._mine:
+            raise IndexError(f"node {node_index} is not in this shard (its endpoint is not here)")
+        return self._queue.submit(node_index, command, on_reply)
+
+    def add_listener(self, fn: Callable[[Snapshot], None]) -> None:
+        with self._lock:
+            self._listeners.append(fn)
+
+    def remove_listener(self, fn: Callable[[Snapshot], None]) -> None:
+        with self._lock:
+            if fn in self._listeners:
+                self._listeners.remove(fn)
+
+    # -- what the host does ---------------------------------------------------------------------
+    def take(self) -> list[Request]:
+        """The commands the endpoints queued since the last step, with negative request ids."""
+        return [Request(-r.request_id, r.node_index, r.command) for r in self._queue.take()]
+
+    def publish(self, shard: Shard, sample: ShardSample) -> None:
+        """The shard stepped: its replies to the endpoints' callbacks, the new snapshot to the service."""
+        mine = [Reply(-r.request_id, r.node_index, r.frame, r.result) for r in sample.replies if r.request_id < 0]
+        self.latest = self._snapshot(shard, sample)
+        if mine:
+            self._queue.settle(mine)
+        with self._lock:
+            listeners = list(self._listeners)
+        for fn in listeners:
+            try:
+                fn(self.latest)
+            except Exception:
+                log.exception("snapshot listener failed")
+
+    def close(self) -> None:
+        self.service.close()
+
+    def _snapshot(self, shard: Shard, sample: ShardSample) -> Snapshot:
+        n = len(self.nodes)
+        states = np.zeros((n, len(STATE_FIELDS)))
+        status = np.zeros(n, dtype=np.int8)
+        states[self.indices] = sample.states
+        status[self.indices] = sample.status
+        table = AutopilotTable.gather(n, [(self.indices, sample.autopilot)]) if sample.autopilot is not None else None
+        return Snapshot(
+            shard.frame,
+            shard.time_s,
+            self.nodes,
+            states,
+            status,
+            dict(sample.crash_reasons),
+            self.setup.origin,
+            table,
+            sample.events,
+        )
+
+
+@dataclass(frozen=True)
+class HostStep:
+    """A hosted step's outcome: the sample and what the host's own endpoints had applied with it."""
+
+    sample: ShardSample
+    applied: tuple[Request, ...] = ()
+    """The endpoints' commands applied at this boundary, after the coordinator's (negative request ids)."""
+
+
+def step_hosted(
+    shard: Shard, endpoints: ShardEndpoints | None, frames: int, requests: Sequence[Request], extra: dict[str, Any]
+) -> HostStep:
+    """One step of a hosted shard: the coordinator's ``requests`` first, then its endpoints' commands."""
+    if endpoints is None:
+        return HostStep(shard.step(frames, requests, **extra))
+    local = endpoints.take()
+    sample = shard.step(frames, [*requests, *local], **extra) if local else shard.step(frames, requests, **extra)
+    endpoints.publish(shard, sample)
+    # the endpoints' replies stay in the sample: the coordinator journals them with ``applied`` (its queue
+    # knows no negative id, so it settles only its own)
+    return HostStep(sample, tuple(local))
+
+
+def open_endpoints(setup: HostMavlink | None, shard: Shard, indices: np.ndarray) -> ShardEndpoints | None:
+    """The host's endpoints for ``shard`` (``None`` without ``setup``); raises ``MavlinkPortError`` when a port
+    is taken."""
+    if setup is None:
+        return None
+    return ShardEndpoints(setup, indices, shard, shard.sample())
+
+
+def endpoint_place(setup: HostMavlink | None, machine_address: str | None = None) -> EndpointPlace | None:
+    """Where this process's endpoints answer (``None`` without ``setup``): the bound address, or when bound on
+    every interface ``machine_address`` (a Ray node's IP), else this machine's name resolved."""
+    if setup is None:
+        return None
+    import socket
+
+    hostname = socket.gethostname()
+    if setup.bind_host not in (ANY_ADDRESS, ""):
+        return EndpointPlace(setup.bind_host, hostname)
+    if machine_address:
+        return EndpointPlace(machine_address, hostname)
+    try:
+        address = socket.gethostbyname(hostname)
+    except OSError:
+        address = "127.0.0.1"
+    return EndpointPlace(address, hostname)
