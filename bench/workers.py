@@ -19,6 +19,7 @@ quiet machine), for each ``--vehicles`` count, without telemetry.
     .venv/bin/python bench/workers.py --vehicles 100 200 300 500 1000 --workers 1 2 2:1 --seconds 6 --rounds 3
     .venv/bin/python bench/workers.py --overhead --vehicles 1 14 100 300
     .venv/bin/python bench/workers.py --kill 10 --vehicles 14
+    PATH=.venv/bin:$PATH .venv/bin/python bench/workers.py --profile 20 --vehicles 300 --workers 2  # py-spy
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import argparse
 import json
 import os
 import statistics
+import time
 
 from imflysim.bench import bench_scenario, engage_hold
 from imflysim.bench_workers import run_workers_bench
@@ -57,6 +59,79 @@ def overhead(vehicles: int, steps: int, rounds: int) -> dict:
             "load_average": [round(x, 2) for x in os.getloadavg()],
         }
     finally:
+        sim.close()
+
+
+def profile(vehicles: int, seconds: float, workers: int, rate_hz: int = 50) -> dict:
+    """Where each process's time goes: ``workers`` worker processes flying ``vehicles`` bench quadrotors as fast
+    as they go, every node streaming telemetry to a listening GCS, while py-spy (``pip install py-spy``: not a
+    dependency of the project) samples the coordinator, each worker and the telemetry streamer for ``seconds``;
+    per process the functions with the most samples where they were on top of the stack (self time), and the
+    share of each in that process's samples. The stepping thread is the coordinator's main thread."""
+    import collections
+    import multiprocessing as mp
+    import subprocess
+    import tempfile
+
+    from imflysim.bench import gcs_listener
+    from imflysim.bench_workers import free_port_offset
+    from imflysim.mavlink import MavlinkService
+    from imflysim.ports import node_ports
+
+    sim = Simulation(bench_scenario(vehicles, "imfly_quad"), workers=workers)
+    offset = free_port_offset(vehicles)
+    ready, stop, out = mp.Event(), mp.Event(), mp.Queue()
+    ports = sorted({node_ports(i, offset).gcs_remote for i in range(vehicles)})
+    listener = mp.Process(target=gcs_listener, args=(ports, ready, stop, out), daemon=True)
+    listener.start()
+    ready.wait(10)
+    service = None
+    report: dict = {"vehicles": vehicles, "workers": workers, "seconds": seconds, "processes": {}}
+    try:
+        engage_hold(sim)
+        service = MavlinkService(sim, port_offset=offset).start()
+        pids = {"coordinator": os.getpid(), "telemetry_streamer": service.streamer_pid}
+        pids.update({f"worker-{h.id}": h.pid for h in sim.host_infos() if h.kind != "in-process"})
+        folder = tempfile.mkdtemp(prefix="imflysim-profile-")
+        spies = {
+            name: subprocess.Popen(
+                ["py-spy", "record", "-p", str(pid), "-d", str(int(seconds)), "-r", str(rate_hz), "-f", "raw"]
+                + ["-o", f"{folder}/{name}.txt", "--nonblocking"],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+            for name, pid in pids.items()
+        }
+        t0, f0 = time.perf_counter(), sim.frame
+        while any(p.poll() is None for p in spies.values()):
+            sim.step()
+        wall = time.perf_counter() - t0
+        report["real_time_factor"] = (sim.frame - f0) * sim.dt_s / wall
+        for name in pids:
+            own: collections.Counter = collections.Counter()
+            total = 0
+            try:
+                lines = open(f"{folder}/{name}.txt").read().splitlines()
+            except OSError:
+                lines = []
+            for line in lines:
+                stack, _, count = line.rpartition(" ")
+                if not stack or not count.isdigit():
+                    continue
+                top = stack.split(";")[-1]
+                own[top] += int(count)
+                total += int(count)
+            report["processes"][name] = {
+                "samples": total,
+                "top_self": [[frame, round(100 * n / max(total, 1), 1)] for frame, n in own.most_common(15)],
+            }
+        report["load_average"] = [round(x, 2) for x in os.getloadavg()]
+        return report
+    finally:
+        if service is not None:
+            service.close()
+        stop.set()
+        listener.join(5)
         sim.close()
 
 
@@ -108,9 +183,18 @@ def main() -> None:
     parser.add_argument("--no-telemetry", action="store_true")
     parser.add_argument("--overhead", action="store_true", help="the worker host's per-period overhead")
     parser.add_argument("--kill", type=int, default=0, metavar="K", help="time K kill -9 detections instead")
+    parser.add_argument(
+        "--profile",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="py-spy each process (coordinator, workers, streamer) for S seconds with the first --workers count",
+    )
     args = parser.parse_args()
     for n in args.vehicles:
-        if args.kill:
+        if args.profile:
+            report = profile(n, args.profile, int(args.workers[0]))
+        elif args.kill:
             report = detection(n, args.kill)
         elif args.overhead:
             report = overhead(n, steps=60, rounds=args.rounds)

@@ -277,7 +277,8 @@ def test_the_server_on_ray_shows_a_killed_actor_lost_on_rest_and_the_stream_and_
             victim = next(w for w in listed["workers"] if w["nodes"] == ["quad-1", "quad-2"])
             by_node = {n["node_id"]: n for n in client.get("/api/nodes").json()}
             assert by_node["quad-1"]["shard"] == victim["id"] and by_node["quad-1"]["shard_host"] == victim["host"]
-            assert by_node["quad-1"]["host"] == "127.0.0.1", "the endpoints stay in the server process"
+            place = next(h.place for h in runtime.runner.simulation.hosts if h.id == victim["id"])
+            assert by_node["quad-1"]["host"] == place.ip, "the actor binds its nodes' endpoints, on its machine"
             with client.websocket_connect("/api/stream") as ws:
                 assert ws.receive()["text"]  # the node table
                 os.kill(victim["pid"], signal.SIGKILL)  # ready, not stepping: only the watcher can see it

@@ -402,6 +402,8 @@ export interface components {
              * @default
              */
             group?: string;
+            /** Host */
+            host?: string | null;
             link: components["schemas"]["LinkInfo"];
             mavlink?: components["schemas"]["NodeMavlink"] | null;
             /** Node Id */

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -43,6 +44,9 @@ from imflysim.sim.snapshot import STATE_FIELDS, Snapshot
 log = logging.getLogger(__name__)
 
 ANY_ADDRESS = "0.0.0.0"
+PORTS_FREED_WAIT_S = 10.0
+"""How long a host starting (a restart) waits for its nodes' ports to be freed by the host it replaces (a killed
+host's telemetry streamer sees its parent gone and exits, closing its copies of the sockets)."""
 
 
 @dataclass(frozen=True)
@@ -190,7 +194,16 @@ def open_endpoints(setup: HostMavlink | None, shard: Shard, indices: np.ndarray)
     is taken."""
     if setup is None:
         return None
-    return ShardEndpoints(setup, indices, shard, shard.sample())
+    from imflysim.mavlink.service import MavlinkPortError
+
+    deadline = time.monotonic() + PORTS_FREED_WAIT_S
+    while True:
+        try:
+            return ShardEndpoints(setup, indices, shard, shard.sample())
+        except MavlinkPortError:
+            if time.monotonic() >= deadline:
+                raise
+            time.sleep(0.2)  # a killed host's streamer still holds its copies of the sockets, for a moment
 
 
 def endpoint_place(setup: HostMavlink | None, machine_address: str | None = None) -> EndpointPlace | None:
