@@ -3,7 +3,7 @@
 A pymavlink client on real UDP hears a node's HEARTBEAT from the host's process (not the server's), arms it
 there, and the coordinator logs the host's command at its frame, so a replay of the log in one process flies the
 same run bit for bit. On a local Ray instance ``GET /api/nodes`` names the actor's address and the node's ports,
-and a client sent there arms the node."""
+and a client sent there arms the node; the console reads a parameter from a node in each actor."""
 
 from __future__ import annotations
 
@@ -187,6 +187,14 @@ def test_on_ray_the_endpoints_bind_in_the_actors_and_api_nodes_names_their_addre
 
             nodes = wait_for(armed, what="quad-2 armed on /api/nodes", timeout_s=30)
             assert nodes["quad-1"]["armed"] is False
+            # the console's links go to each node's actor too: a parameter read answered by both actors
+            read = api.post(
+                "/api/console/params/read",
+                json={"nodes": ["quad-1", "quad-2"], "names": ["MPC_XY_CRUISE"], "timeout_s": 3, "retries": 5},
+            )
+            assert read.status_code == 200, read.text
+            values = {r["node_id"]: r["values"].get("MPC_XY_CRUISE") for r in read.json()["results"]}
+            assert set(values) == {"quad-1", "quad-2"} and all(v is not None for v in values.values()), values
     finally:
         if client is not None:
             client.close()

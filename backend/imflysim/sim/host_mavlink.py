@@ -56,7 +56,8 @@ class HostMavlink:
     nodes: tuple[NodeInfo, ...]
     """Every node of the simulation (a node's index gives its ports and system id: ``ports.node_ports``)."""
     bind_host: str = ANY_ADDRESS
-    """The address the endpoints bind on, on the host's machine (default: every interface)."""
+    """The address the endpoints bind on, on the host's machine (default: every interface; a Ray actor binds
+    on its Ray node's IP instead, the address ``GET /api/nodes`` names, so answers come from there)."""
     port_offset: int = 0
     remote_host: str = "127.0.0.1"
     """Where a node's GCS link sends before a client latched onto it (PX4 SITL's 14550 target)."""
@@ -206,20 +207,13 @@ def open_endpoints(setup: HostMavlink | None, shard: Shard, indices: np.ndarray)
             time.sleep(0.2)  # a killed host's streamer still holds its copies of the sockets, for a moment
 
 
-def endpoint_place(setup: HostMavlink | None, machine_address: str | None = None) -> EndpointPlace | None:
-    """Where this process's endpoints answer (``None`` without ``setup``): the bound address, or when bound on
-    every interface ``machine_address`` (a Ray node's IP), else this machine's name resolved."""
+def endpoint_place(setup: HostMavlink | None) -> EndpointPlace | None:
+    """Where this process's endpoints answer (``None`` without ``setup``): the address they are bound on; bound
+    on every interface, 127.0.0.1 (a worker process of the server's machine: a datagram sent to loopback is
+    answered from loopback, so a client that checks where answers come from — the console — gets them)."""
     if setup is None:
         return None
     import socket
 
-    hostname = socket.gethostname()
-    if setup.bind_host not in (ANY_ADDRESS, ""):
-        return EndpointPlace(setup.bind_host, hostname)
-    if machine_address:
-        return EndpointPlace(machine_address, hostname)
-    try:
-        address = socket.gethostbyname(hostname)
-    except OSError:
-        address = "127.0.0.1"
-    return EndpointPlace(address, hostname)
+    address = "127.0.0.1" if setup.bind_host in (ANY_ADDRESS, "") else setup.bind_host
+    return EndpointPlace(address, socket.gethostname())

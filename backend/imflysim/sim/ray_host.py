@@ -54,7 +54,7 @@ from ray.experimental.compiled_dag_ref import CompiledDAGRef
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from imflysim.sim.boundary import Request
-from imflysim.sim.host_mavlink import EndpointPlace, endpoint_place, open_endpoints, step_hosted
+from imflysim.sim.host_mavlink import ANY_ADDRESS, EndpointPlace, endpoint_place, open_endpoints, step_hosted
 from imflysim.sim.hosting import (
     DEFAULT_BARRIER_TIMEOUT_S,
     WORKER_START_TIMEOUT_S,
@@ -123,9 +123,13 @@ class ShardActor:
 
     def __init__(self, setup: ShardSetup):
         self._shard = setup.build()
-        self._setup_mavlink = setup.mavlink
+        mavlink = setup.mavlink
+        if mavlink is not None and mavlink.bind_host in (ANY_ADDRESS, ""):
+            # on the Ray node's address: what GET /api/nodes names, and where the answers then come from
+            mavlink = replace(mavlink, bind_host=ray.util.get_node_ip_address())
+        self._setup_mavlink = mavlink
         try:
-            self._endpoints = open_endpoints(setup.mavlink, self._shard, setup.indices)
+            self._endpoints = open_endpoints(mavlink, self._shard, setup.indices)
         except BaseException:
             self._shard.close()
             raise
@@ -155,7 +159,7 @@ class ShardActor:
     def place(self) -> ActorPlace:
         node_id = ray.get_runtime_context().get_node_id()
         ip = ray.util.get_node_ip_address()
-        return ActorPlace(socket.gethostname(), ip, os.getpid(), node_id, endpoint_place(self._setup_mavlink, ip))
+        return ActorPlace(socket.gethostname(), ip, os.getpid(), node_id, endpoint_place(self._setup_mavlink))
 
     def close(self) -> None:
         if self._endpoints is not None:
