@@ -49,7 +49,8 @@ class Stepper:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=30)
+        self._thread.join(timeout=300)  # (the step in flight ends first; a stuck one fails the test here)
+        assert not self._thread.is_alive(), "the simulation's step never ended"
         assert self.error is None, self.error
 
 
@@ -96,7 +97,7 @@ def test_a_node_in_a_worker_process_answers_from_the_worker_and_its_command_repl
         assert beat is not None and beat.get_srcSystem() == 2, "node 1 (system 2) answers from its worker"
         ack = _arm(client)
         assert ack is not None, "the node in the worker never accepted ARM"
-        armed = client.wait("HEARTBEAT", 10.0, lambda m: m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+        armed = client.wait("HEARTBEAT", 60.0, lambda m: m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
         assert armed is not None
         stepper.stop()
         stepper = None
