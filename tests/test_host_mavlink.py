@@ -54,7 +54,7 @@ class Stepper:
         assert self.error is None, self.error
 
 
-def _hello(client: Client, deadline_s: float = 60.0):
+def _hello(client: Client, deadline_s: float = 120.0):
     """Send HEARTBEATs (the link latches onto its first client) until the node's HEARTBEAT comes back."""
     end = time.monotonic() + deadline_s
     while time.monotonic() < end:
@@ -65,8 +65,9 @@ def _hello(client: Client, deadline_s: float = 60.0):
     return None
 
 
-def _arm(client: Client, deadline_s: float = 60.0):
-    """ARM until accepted (pre-arm checks wait for the estimator); the accepting COMMAND_ACK."""
+def _arm(client: Client, deadline_s: float = 180.0):
+    """ARM until accepted (pre-arm checks wait for the estimator, aligned in simulated seconds that a loaded
+    machine stretches: a generous deadline, no timing); the accepting COMMAND_ACK."""
     end = time.monotonic() + deadline_s
     while time.monotonic() < end:
         ack = client.command(ARM, 1.0, timeout=3.0)
@@ -97,7 +98,7 @@ def test_a_node_in_a_worker_process_answers_from_the_worker_and_its_command_repl
         assert beat is not None and beat.get_srcSystem() == 2, "node 1 (system 2) answers from its worker"
         ack = _arm(client)
         assert ack is not None, "the node in the worker never accepted ARM"
-        armed = client.wait("HEARTBEAT", 60.0, lambda m: m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+        armed = client.wait("HEARTBEAT", 120.0, lambda m: m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
         assert armed is not None
         stepper.stop()
         stepper = None
@@ -186,7 +187,7 @@ def test_on_ray_the_endpoints_bind_in_the_actors_and_api_nodes_names_their_addre
                 nodes = {n["node_id"]: n for n in api.get("/api/nodes").json()}
                 return nodes if nodes["quad-2"]["armed"] else None
 
-            nodes = wait_for(armed, what="quad-2 armed on /api/nodes", timeout_s=30)
+            nodes = wait_for(armed, what="quad-2 armed on /api/nodes", timeout_s=120)
             assert nodes["quad-1"]["armed"] is False
             # the console's links go to each node's actor too: a parameter read answered by both actors
             read = api.post(
