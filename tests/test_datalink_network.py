@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import math
 import pickle
+import zlib
 
 import numpy as np
 import pytest
 
 from datalink_helpers import broadcast, datalink, hill, nodes, positions, spec, unicast
-from imflysim.datalink.messages import MessageKind, OutgoingMessage
+from imflysim.datalink.messages import DROP_CAUSES, MessageKind, OutgoingMessage
 from imflysim.datalink.propagation import SPEED_OF_LIGHT_MPS, free_space_loss_db
 from imflysim.physics.terrain import Heightmap
 from imflysim.schema.datalink import DropCause
@@ -413,3 +414,58 @@ def test_every_addressed_reception_is_decided_once():
         assert row["sent"] == row["delivered"] + sum(row["dropped"].values())
     assert sum(r["sent"] for r in link.link_stats()) == expected
     assert link._air.data["uid"].size == 0 and len(link._payloads) == 0  # nothing left behind
+
+
+def _swarm_run():
+    """A swarm of 60 nodes in two camps (one shared channel, so the camps collide), moving, each sending a
+    beacon at 10 Hz for 4.5 s (past two shadowing knots) with a jamming zone switched on halfway, a hill in
+    block mode and some unicasts: what every part of the router decides. Integer outcomes only."""
+    n = 60
+    rng = np.random.default_rng(11)
+    members = nodes(*((f"n{k}", "red" if k % 2 else "blue") for k in range(n)))
+    jammer = {
+        "name": "box",
+        "position": {"north_m": 400.0, "east_m": -300.0},
+        "height_m": 100.0,
+        "radius_m": 600.0,
+        "noise_rise_db": 25.0,
+        "start_s": 2.0,
+    }
+    datalink_spec = spec(
+        inter_uav={
+            "radio": {**WIFI, "max_range_m": 2500.0},
+            "propagation": {"model": "log_distance", "exponent": 2.2, "shadowing_sigma_db": 4.0},
+            "channels": "shared",
+        },
+        jammers=[jammer],
+        line_of_sight={"mode": "block"},
+    )
+    terrain = hill(0.0, 0.0, 120.0, 150.0, resolution_m=40.0)
+    link = datalink(datalink_spec, members, heightmap=terrain)
+    north0, east0 = rng.uniform(-1500, 1500, n), rng.uniform(-1500, 1500, n)
+    height, heading = rng.uniform(40, 150, n), rng.uniform(0, 2 * np.pi, n)
+    phase = rng.uniform(0, 0.1, n)
+    delivered, drops, pairs = 0, {}, []
+    for step in range(1, 136):
+        t_prev, t = (step - 1) / 30, step / 30
+        link.update_positions(
+            positions(north0 + 15 * t * np.cos(heading), east0 + 15 * t * np.sin(heading), height, terrain)
+        )
+        fire = np.flatnonzero(np.floor((t - phase) / 0.1) > np.floor((t_prev - phase) / 0.1))
+        times = phase[fire] + np.floor((t - phase[fire]) / 0.1) * 0.1
+        batch = [broadcast(f"n{k}", float(s)) for k, s in zip(fire.tolist(), times.tolist())]
+        batch += [unicast(f"n{k}", f"n{(k * 7 + 3) % n}", float(s)) for k, s in zip(fire[:3].tolist(), times[:3])]
+        result = link.step(t, batch)
+        delivered += len(result.deliveries)
+        pairs += list(zip(result.deliveries.sender.tolist(), result.deliveries.receiver.tolist()))
+        for c in result.drops.cause.tolist():
+            drops[DROP_CAUSES[c].value] = drops.get(DROP_CAUSES[c].value, 0) + 1
+    return delivered, drops, zlib.crc32(np.array(pairs, dtype=np.int64).tobytes())
+
+
+def test_the_compiled_router_decides_what_the_numpy_router_decided():
+    # pinned from the numpy implementation (before the kernels of datalink/kernels.py): the same receptions,
+    # the same fates, the same order of deliveries
+    delivered, drops, crc = _swarm_run()
+    assert (delivered, crc) == (43088, 2066558405)
+    assert drops == {"snr": 72400, "collision": 13163, "line_of_sight": 1119, "range": 45, "jamming": 4322}

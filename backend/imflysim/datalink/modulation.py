@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from imflysim.datalink.kernels import log_survival_array
 from imflysim.schema.datalink import GfskSpec, LoraSpec, ModulationSpec, OfdmSpec
 
 SNR_MIN_DB = -60.0
@@ -83,11 +84,9 @@ class ErrorCurve:
         self._log_survival_list = self.log_survival.tolist()
 
     def log_survival_at(self, snr_db: np.ndarray) -> np.ndarray:
-        """``log(1 − p(snr))`` for arrays (interpolated in that form)."""
-        x = np.clip((np.asarray(snr_db, dtype=float) - SNR_MIN_DB) * (1.0 / SNR_STEP_DB), 0.0, self._last + 1.0)
-        i = np.minimum(x.astype(np.int64), self._last)
-        lo = self.log_survival[i]
-        return lo + (x - i) * (self.log_survival[i + 1] - lo)
+        """``log(1 − p(snr))`` for arrays (interpolated in that form: ``kernels.log_survival``)."""
+        snr = np.asarray(snr_db, dtype=float)
+        return log_survival_array(self.log_survival, snr.ravel(), SNR_MIN_DB, 1.0 / SNR_STEP_DB).reshape(snr.shape)
 
     def log_survival_scalar(self, snr_db: float) -> float:
         """:meth:`log_survival_at` of one SNR, in plain Python."""

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from imflysim.datalink.jamming import JammingField
+from imflysim.datalink.kernels import decide_receptions, hearers, overlap_power_mw
 from imflysim.datalink.messages import (
     CAUSE_CODE,
     Deliveries,
@@ -51,8 +52,9 @@ from imflysim.datalink.messages import (
     OutgoingMessage,
     StepResult,
 )
+from imflysim.datalink.modulation import SNR_MIN_DB, SNR_STEP_DB
 from imflysim.datalink.positions import NodePositions
-from imflysim.datalink.propagation import SPEED_OF_LIGHT_MPS, dbm_to_mw, mw_to_dbm, path_loss_db, pattern_db
+from imflysim.datalink.propagation import SPEED_OF_LIGHT_MPS, path_loss_db, pattern_db
 from imflysim.datalink.radio import Radio
 from imflysim.datalink.randomness import combine, combine_array, key_of, normal_array, uniform_array
 from imflysim.datalink.shadowing import LinkShadowing
@@ -66,6 +68,8 @@ _SNR, _LOS, _JAM, _COLLISION = (
     CAUSE_CODE[c] for c in (DropCause.SNR, DropCause.LINE_OF_SIGHT, DropCause.JAMMING, DropCause.COLLISION)
 )
 _QUEUE, _RANGE, _CHANNEL = CAUSE_CODE[DropCause.QUEUE], CAUSE_CODE[DropCause.RANGE], CAUSE_CODE[DropCause.CHANNEL]
+_DECIDE_CAUSES = np.array([_SNR, _LOS, _JAM, _COLLISION], dtype=np.int64)
+"""The causes of a loss in the order they are tried (``kernels.decide_receptions``)."""
 _TIME_EPS_S = 1e-9
 
 
@@ -178,6 +182,8 @@ class DataLink:
         self.curves = list(dict.fromkeys(curves))
         """The distinct error curves (the modulations on the air)."""
         self.curve_of = np.array([self.curves.index(c) for c in curves], dtype=np.int64)
+        self._curve_tables = np.stack([c.log_survival for c in self.curves])
+        """Each curve's ``log(1 − p)`` table, a row per curve (what ``kernels.decide_receptions`` reads)."""
         self.noise_mw = np.array([r.noise_mw for r in self.radios])
         self.tx_power_dbm = np.array([r.spec.tx_power_dbm for r in self.radios])
         self.base_latency_s = np.array([r.spec.base_latency_s for r in self.radios])
@@ -388,24 +394,22 @@ class DataLink:
             np.add.at(self.queue_drops, sender, ~accepted)
         # hearers: same channel, within the sender's range (senders without a position send into the void)
         placed = np.flatnonzero(valid)
-        rows, node = self.grid.candidates(sender[placed])
+        p = self.positions
+        placed_senders = sender[placed]
+        reach = np.full(placed.size, self.max_range_m[0]) if self.same_radios else self.max_range_m[radio[placed]]
+        lo, counts = self.grid.runs(placed_senders)
+        rows, node, dn, de, dd, distance = hearers(
+            lo, counts, self.grid.members, placed_senders, p.north_m, p.east_m, p.down_m, reach, False
+        )
         if placed.size < n:
             rows = placed[rows]
-        p = self.positions
-        src = sender[rows]
-        dn = p.north_m[node] - p.north_m[src]
-        de = p.east_m[node] - p.east_m[src]
-        dd = p.down_m[node] - p.down_m[src]
-        distance = np.sqrt(dn * dn + de * de + dd * dd)
-        reach = self.max_range_m[0] if self.same_radios else self.max_range_m[radio[rows]]
-        hear = (node != src) & (distance <= reach)
         broadcast_only = not (kind != MessageKind.BROADCAST).any()
         addressed_all = None if broadcast_only else self._addressed(kind[rows], dest[rows], node)
         # unicast addressees that do not hear it
         uni = np.flatnonzero((kind == MessageKind.UNICAST) & valid)
         if uni.size:
             heard = np.zeros(n, dtype=bool)
-            heard[rows[hear & addressed_all & (kind[rows] == MessageKind.UNICAST)]] = True
+            heard[rows[addressed_all & (kind[rows] == MessageKind.UNICAST)]] = True
             missing = uni[~heard[uni]]
             if missing.size:
                 target = dest[missing]
@@ -424,20 +428,20 @@ class DataLink:
                 self._record_drops(
                     drops, sender[missing], target, send[missing], send[missing], cause, size[missing], far
                 )
-        on_air = hear
+        addressed = np.ones(rows.size, dtype=bool) if addressed_all is None else addressed_all
         if not all_accepted:
             # queue drops: every addressed hearer of a message that never went on the air
             went = accepted[rows]
-            lost = hear & ~went if addressed_all is None else hear & addressed_all & ~went
+            lost = ~went if addressed_all is None else addressed_all & ~went
             if lost.any():
                 r = rows[lost]
                 self._record_drops(
                     drops, sender[r], node[lost], send[r], send[r], np.full(r.size, _QUEUE), size[r], distance[lost]
                 )
-            on_air = hear & went
-        keep = np.flatnonzero(on_air)
-        rows, node, dn, de, dd, distance = (a[keep] for a in (rows, node, dn, de, dd, distance))
-        addressed = np.ones(keep.size, dtype=bool) if addressed_all is None else addressed_all[keep]
+            keep = np.flatnonzero(went)
+            rows, node, dn, de, dd, distance, addressed = (
+                a[keep] for a in (rows, node, dn, de, dd, distance, addressed)
+            )
         if rows.size:
             rssi, los_loss, blocked = self._budget(sender[rows], node, dn, de, dd, distance, start[rows], tx_key[rows])
         else:
@@ -583,37 +587,28 @@ class DataLink:
         rssi = air["rssi_dbm"][due]
         n_due = len(tx)
         thermal = np.full(n_due, self.noise_mw[0]) if self.same_radios else self.noise_mw[self.radio_of[rx]]
-        noise_dbm = mw_to_dbm(self.noise_mw[0]) if self.same_radios else None
         active = self.jamming.active(self.time_s) if self.jamming else np.zeros(0, dtype=bool)
         jam = (active[:, None] * self.jamming_mw[:, rx]).sum(axis=0) if active.any() else np.zeros(n_due)
         u = uniform_array(combine_array(self._per_key, msg["tx_key"][m], self.node_keys[rx]))
         units = msg["units"][m]
-        blocked = air["blocked"][due] if self.line_of_sight.spec.mode == LineOfSightMode.BLOCK else None
-        extra = jam + interference
-        sinr = rssi - (noise_dbm if noise_dbm is not None else mw_to_dbm(thermal))
-        noisier = np.flatnonzero(extra > 0.0)  # log only where jammers or overlaps add to the noise
-        sinr[noisier] = rssi[noisier] - mw_to_dbm(thermal[noisier] + extra[noisier])
-        cause = np.full(n_due, -1, dtype=np.int64)
-        lost = u < self._packet_error(tx, sinr, units)
-        if blocked is not None:
-            lost |= blocked
-        if lost.any():
-            # the first impairment that loses it: thermal noise, terrain, jamming, other transmissions
-            k = np.flatnonzero(lost)
-            clean = rssi[k] + air["los_loss_db"][due][k] - mw_to_dbm(thermal[k])
-            los = rssi[k] - mw_to_dbm(thermal[k])
-            jammed = rssi[k] - mw_to_dbm(thermal[k] + jam[k])
-            per_los = self._packet_error(tx[k], los, units[k])
-            per_jam = self._packet_error(tx[k], jammed, units[k])
-            if blocked is not None:
-                per_los = np.where(blocked[k], 1.0, per_los)
-                per_jam = np.where(blocked[k], 1.0, per_jam)
-            uk = u[k]
-            cause[k] = np.select(
-                [uk < self._packet_error(tx[k], clean, units[k]), uk < per_los, uk < per_jam],
-                [_SNR, _LOS, _JAM],
-                _COLLISION,
-            )
+        block_mode = self.line_of_sight.spec.mode == LineOfSightMode.BLOCK
+        blocked = air["blocked"][due] if block_mode else np.zeros(n_due, dtype=bool)
+        curve = np.zeros(n_due, dtype=np.int64) if len(self.curves) == 1 else self.curve_of[self.radio_of[tx]]
+        sinr, cause = decide_receptions(
+            rssi,
+            air["los_loss_db"][due],
+            thermal,
+            jam,
+            interference,
+            u,
+            units,
+            blocked,
+            curve,
+            self._curve_tables,
+            SNR_MIN_DB,
+            1.0 / SNR_STEP_DB,
+            _DECIDE_CAUSES,
+        )
         delivered = cause < 0
         distance = air["distance"][due]
         base = self.base_latency_s[0] if self.same_radios else self.base_latency_s[self.radio_of[tx]]
@@ -637,17 +632,6 @@ class DataLink:
             seq=air["uid"][due][ok],
         )
         air["addressed"] = air["addressed"] & ~ready
-
-    def _packet_error(self, tx: np.ndarray, snr_db: np.ndarray, units: np.ndarray) -> np.ndarray:
-        """PER of frames by their senders' error curves (the channel's modulation)."""
-        if len(self.curves) == 1:
-            return self.curves[0].frame_error(snr_db, units)
-        out = np.empty(snr_db.size)
-        curve = self.curve_of[self.radio_of[tx]]
-        for c in np.unique(curve):
-            m = curve == c
-            out[m] = self.curves[c].frame_error(snr_db[m], units[m])
-        return out
 
     def _prune(self, prev_time_s: float) -> None:
         air = self._air
@@ -787,27 +771,14 @@ def _overlap_interference(rx: np.ndarray, start: np.ndarray, end: np.ndarray, le
 
     Entries are sorted by (receiver, start) — one float key, ``rx · span + start``, with
     ``span`` longer than the times involved — and the entries after ``i`` that overlap it are
-    a contiguous run (they start before ``i`` ends), so one pass per offset finds all pairs;
-    powers are computed for the overlapping ones only."""
+    a contiguous run (they start before ``i`` ends): one compiled pass over the runs
+    (``kernels.overlap_power_mw``) finds all pairs and computes powers for those only."""
     n = len(rx)
     if n == 0:
         return np.zeros(0)
     t0 = float(start.min())
     span = float(end.max()) - t0 + 1.0
     order = np.argsort(rx * span + (start - t0))
-    r, a, b, level = rx[order], start[order], end[order], level_dbm[order]
-    total = np.zeros(n)
-    i = np.arange(n - 1)
-    offset = 1
-    while i.size:
-        j = i + offset
-        keep = j < n
-        i, j = i[keep], j[keep]
-        hit = (r[j] == r[i]) & (a[j] < b[i])
-        i, j = i[hit], j[hit]
-        total[i] += dbm_to_mw(level[j])
-        total[j] += dbm_to_mw(level[i])
-        offset += 1
     out = np.empty(n)
-    out[order] = total
+    out[order] = overlap_power_mw(rx[order], start[order], end[order], level_dbm[order])
     return out

@@ -5,13 +5,15 @@ standard normal per unordered pair of nodes that moves smoothly between independ
 draws at knots ``correlation_s`` apart. With 10 Hz beacons and 2 s knots a link carries
 some forty packets between two knots, so :class:`LinkShadowing` keeps each link's two
 knot values (in a table indexed through a dense pair map) and draws them again only when
-a packet falls past the knot. The values are the pure function's, whatever was cached.
+a packet falls past the knot; the lookup is a compiled pass (``kernels.shadowing_slots``).
+The values are the pure function's, whatever was cached.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from imflysim.datalink.kernels import shadowing_slots
 from imflysim.datalink.randomness import blend_knots, correlated_normal_array, knot_normal_array, pair_key
 
 DENSE_PAIRS = 1 << 22
@@ -41,20 +43,19 @@ class LinkShadowing:
             return correlated_normal_array(
                 self.base_key, pair_key(self.node_keys[a], self.node_keys[b]), time_s, self.correlation_s
             )
-        pair = np.minimum(a, b) * self.count + np.maximum(a, b)
         x = np.asarray(time_s, dtype=float) / self.correlation_s
         knot = np.floor(x)
         frac = x - knot
         knot = knot.astype(np.int64)
-        slot = self._slot[pair]
-        fresh = slot < 0
-        if fresh.any():
-            new = np.unique(pair[fresh])
+        slot, current = shadowing_slots(a, b, self.count, self._slot, self._knot, knot)
+        if (slot < 0).any():
+            pair = np.minimum(a, b) * self.count + np.maximum(a, b)
+            new = np.unique(pair[slot < 0])
             self._grow(self._slots + len(new))
             self._slot[new] = np.arange(self._slots, self._slots + len(new), dtype=np.int32)
             self._slots += len(new)
-            slot = self._slot[pair]
-        stale = np.flatnonzero(self._knot[slot] != knot)
+            slot, current = shadowing_slots(a, b, self.count, self._slot, self._knot, knot)
+        stale = np.flatnonzero(~current)
         if stale.size:  # a packet past its link's knot: draw that interval's two knots
             keys = pair_key(self.node_keys[a[stale]], self.node_keys[b[stale]])
             self._first[slot[stale]] = knot_normal_array(self.base_key, keys, knot[stale])

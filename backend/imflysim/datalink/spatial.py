@@ -6,12 +6,15 @@ about it. With cells half the largest hard range and ``reach`` 2 the candidates 
 6.25 r² for the π r² that can hear (3 × 3 cells of a whole range: 9 r²). The bins are
 one sorted key array with, for swarms that fit (up to :data:`DENSE_CELLS` cells), a dense
 table of each cell's first member and count, so a query for many transmitters is a few
-vectorised gathers (``searchsorted`` beyond) and an expansion — no Python loop over nodes.
+vectorised gathers (``searchsorted`` beyond) and a compiled expansion (``kernels.hearers``, which
+for the router also keeps only the nodes within range) — no Python loop over nodes.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from imflysim.datalink.kernels import hearers
 
 DENSE_CELLS = 1 << 22
 """Largest key space given a dense cell table (32 MB); sparser swarms fall back to ``searchsorted``."""
@@ -60,12 +63,9 @@ class SpatialGrid:
         r = self.reach
         return (channel * (self._width + 2 * r) + (cx - self._x0 + r)) * (self._height + 2 * r) + (cy - self._y0 + r)
 
-    def candidates(self, sources: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """For each source node (an array of node indices, repeats allowed), the nodes on its
-        channel in the cells about it, itself included: ``(row into sources, node)``."""
-        sources = np.asarray(sources, dtype=np.int64)
-        if sources.size == 0 or self._members.size == 0:
-            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    def runs(self, sources: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The cells about each source (an array of node indices) as runs of :attr:`members`: ``(first,
+        count)`` per (cell offset, source), offset-major; a source without a position has empty runs."""
         ok = self._valid[sources]
         offsets = self._offsets
         cx = self._cx[sources][None, :] + offsets[:, 0:1]
@@ -77,9 +77,22 @@ class SpatialGrid:
         else:
             lo = np.searchsorted(self._sorted_keys, keys, side="left")
             counts = np.searchsorted(self._sorted_keys, keys, side="right") - lo
-        counts = np.where(np.tile(ok, len(offsets)), counts, 0)
-        total = int(counts.sum())
-        rows = np.repeat(np.tile(np.arange(sources.size), len(offsets)), counts)
-        # the k-th candidate of a cell run is sorted position lo + k: arange(total) shifted per run
-        shift = np.repeat(lo - (np.cumsum(counts) - counts), counts)
-        return rows, self._members[np.arange(total) + shift]
+        return lo, np.where(np.tile(ok, len(offsets)), counts, 0)
+
+    @property
+    def members(self) -> np.ndarray:
+        """The placed nodes sorted by (channel, cell): what :meth:`runs` index."""
+        return self._members
+
+    def candidates(self, sources: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For each source node (an array of node indices, repeats allowed), the nodes on its
+        channel in the cells about it, itself included: ``(row into sources, node)``."""
+        sources = np.asarray(sources, dtype=np.int64)
+        if sources.size == 0 or self._members.size == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        lo, counts = self.runs(sources)
+        zero = np.zeros(self.count)
+        rows, node, *_ = hearers(
+            lo, counts, self._members, sources, zero, zero, zero, np.full(sources.size, np.inf), True
+        )
+        return rows, node

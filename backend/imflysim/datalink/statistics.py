@@ -5,8 +5,8 @@ sent and delivered, drops by cause, bytes delivered, the latency of the last
 :data:`LATENCY_WINDOW` deliveries (for p50/p95), RSSI and SNR as exponentially weighted
 means (weight 1/16 per delivery), the latest distance, and the times of the first and latest
 receptions recorded.
-Receptions are buffered and folded in vectorised (one sort by link, sums per run), so a
-swarm's hundred thousand receptions a second cost a few operations each; a link appears
+Receptions are folded in by a compiled loop (``kernels.fold_receptions``: one pass in recording
+order), so a swarm's hundred thousand receptions a second cost a few operations each; a link appears
 when it first carries (or loses) a message. :meth:`LinkTable.links` renders rows as JSON-ready dicts
 (NaN → ``None``). :class:`LinkCounters` keeps the same figures for one link, updated one
 datagram at a time in plain Python (the ground link's per-datagram path).
@@ -19,6 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from imflysim.datalink.kernels import fold_receptions
 from imflysim.datalink.messages import DROP_CAUSES
 
 LATENCY_WINDOW = 32
@@ -125,19 +126,16 @@ class LinkCounters:
 
 DENSE_LINKS = 1 << 22
 """Largest ``endpoints²`` given a dense link → row map (16 MB); more endpoints use a sorted index."""
-FOLD_ENTRIES = 65_536
-"""Receptions buffered before they are folded into the table (a query folds at once)."""
 
 
 class LinkTable:
     """Statistics of directed links between ``len(names)`` endpoints (nodes, stations).
 
-    ``record`` only buffers a step's receptions; they are folded in when the buffer is full
-    or the table is read, so the per-link work is done once per fold, not once per step.
-    Rows are appended when a link first appears (capacity doubles), found through a dense
-    map (or a sorted index for very many endpoints). Folding is exact whatever its size:
-    counts and sums add, the latency ring takes the last deliveries, and the RSSI/SNR
-    means are the per-delivery exponentially weighted means, computed in closed form."""
+    ``record`` folds a step's receptions in at once: one compiled pass over them in recording order
+    (``kernels.fold_receptions``: counts and sums add, the latency ring takes the last deliveries, the
+    RSSI/SNR means are the per-delivery exponentially weighted means). Rows are appended when a link
+    first appears (capacity doubles), found through a dense map (or a sorted index for very many
+    endpoints)."""
 
     _COLUMNS = {
         "keys": (np.int64, 0),
@@ -172,17 +170,13 @@ class LinkTable:
         self._dense = np.full(self.size * self.size, -1, dtype=np.int32) if self.size**2 <= DENSE_LINKS else None
         self._index_keys = np.zeros(0, dtype=np.int64)
         self._index_rows = np.zeros(0, dtype=np.int64)
-        self._pending: list[tuple[np.ndarray, ...]] = []
-        self._pending_entries = 0
 
     def __len__(self) -> int:
-        self._fold()
         return self._count
 
     @property
     def count(self) -> int:
         """Links recorded so far."""
-        self._fold()
         return self._count
 
     def _ensure(self, rows: int) -> None:
@@ -247,86 +241,28 @@ class LinkTable:
         if len(src) == 0:
             return
         key = np.asarray(src, dtype=np.int64) * self.size + np.asarray(dst, dtype=np.int64)
-        self._pending.append(
-            (
-                key,
-                np.asarray(time_s, dtype=float),
-                np.asarray(cause, dtype=np.int64),
-                np.asarray(size_bytes, dtype=np.int64),
-                np.asarray(latency_s, dtype=float),
-                np.asarray(rssi_dbm, dtype=float),
-                np.asarray(snr_db, dtype=float),
-                np.asarray(distance_m, dtype=float),
-            )
+        fold_receptions(
+            self._rows(key),
+            np.asarray(time_s, dtype=float),
+            np.asarray(cause, dtype=np.int64),
+            np.asarray(size_bytes, dtype=np.int64),
+            np.asarray(latency_s, dtype=float),
+            np.asarray(rssi_dbm, dtype=float),
+            np.asarray(snr_db, dtype=float),
+            np.asarray(distance_m, dtype=float),
+            EWMA_WEIGHT,
+            self.sent,
+            self.delivered,
+            self.bytes_delivered,
+            self.latency_count,
+            self.rssi_dbm,
+            self.snr_db,
+            self.distance_m,
+            self.first_time_s,
+            self.last_time_s,
+            self.dropped,
+            self.latency_s,
         )
-        self._pending_entries += len(key)
-        if self._pending_entries >= FOLD_ENTRIES:
-            self._fold()
-
-    def _fold(self) -> None:
-        if not self._pending:
-            return
-        columns = [np.concatenate(c) for c in zip(*self._pending)] if len(self._pending) > 1 else self._pending[0]
-        self._pending, self._pending_entries = [], 0
-        key, time_s, cause, size_bytes, latency_s, rssi_dbm, snr_db, distance_m = columns
-        row = self._rows(key)
-        n = len(row)
-        # by link, in recording order within a link (a radix sort while the rows fit 16 bits)
-        order = (
-            np.argsort(row.astype(np.uint16), kind="stable")
-            if self._count <= 0xFFFF
-            else np.argsort(row * n + np.arange(n))
-        )
-        r = row[order]
-        starts = np.flatnonzero(np.concatenate(([True], r[1:] != r[:-1])))
-        ends = np.append(starts[1:], n)
-        counts = ends - starts
-        links = r[starts]
-        cause = cause[order]
-        ok = cause == _NO_CAUSE
-        self.sent[links] += counts
-        first, last = order[starts], order[ends - 1]  # each link's first and latest reception of the fold
-        self.first_time_s[links] = np.minimum(self.first_time_s[links], time_s[first])
-        self.last_time_s[links] = np.maximum(self.last_time_s[links], time_s[last])
-        # the latest known distance of each link
-        if np.isfinite(distance_m).all():
-            self.distance_m[links] = distance_m[last]
-        else:
-            distance = distance_m[order]
-            last_known = np.maximum.reduceat(np.where(np.isfinite(distance), np.arange(n), -1), starts)
-            has = last_known >= 0
-            self.distance_m[links[has]] = distance[last_known[has]]
-        if not ok.all():
-            np.add.at(self.dropped.reshape(-1), r[~ok] * len(DROP_CAUSES) + cause[~ok], 1)
-        if not ok.any():
-            return
-        delivered = np.add.reduceat(ok.astype(np.int64), starts)
-        got = delivered > 0
-        self.delivered[links] += delivered
-        took = order[ok]  # the delivered entries, by link, in recording order
-        link_of = r[ok]
-        runs = np.flatnonzero(np.concatenate(([True], link_of[1:] != link_of[:-1])))  # one per link that got some
-        self.bytes_delivered[links[got]] += np.add.reduceat(size_bytes[took], runs)
-        # the delivered entries' rank within their link, and how many follow them
-        running = np.cumsum(ok)
-        rank = (running - np.repeat(running[starts] - ok[starts], counts) - 1)[ok]
-        in_link = np.repeat(delivered, counts)[ok]
-        keep = rank >= in_link - LATENCY_WINDOW
-        position = (self.latency_count[link_of] + rank) % LATENCY_WINDOW
-        flat = self.latency_s.reshape(-1)
-        flat[(link_of * LATENCY_WINDOW + position)[keep]] = latency_s[took[keep]]
-        self.latency_count[links] += delivered
-        # per-delivery EWMA in closed form: m ← (1−w)^k·m + Σ w(1−w)^(k−j)·v_j; an empty mean
-        # starts at its first value, which then weighs (1−w)^(k−1). RSSI and SNR are set together,
-        # so one set of weights serves both.
-        log_keep = np.log1p(-EWMA_WEIGHT)
-        empty = np.repeat(np.isnan(self.rssi_dbm[links]), counts)[ok]
-        weight = np.where(empty & (rank == 0), 1.0, EWMA_WEIGHT) * np.exp((in_link - rank - 1) * log_keep)
-        decay = np.exp(delivered[got] * log_keep)
-        for table, values in ((self.rssi_dbm, rssi_dbm), (self.snr_db, snr_db)):
-            summed = np.add.reduceat(weight * values[took], runs)
-            prior = table[links[got]]
-            table[links[got]] = np.where(np.isnan(prior), summed, decay * prior + summed)
 
     def endpoints(self) -> tuple[np.ndarray, np.ndarray]:
         """Source and destination index of each link (row order)."""
