@@ -13,8 +13,8 @@
    µs of CPU per ``GroundLink.transmit`` (median of rounds), and per node of the per-snapshot
    ``update``.
 3. **The MAVLink gate.** The same traffic through ``mavlink/ground.GroundGate`` as the MAVLink
-   I/O thread and the streamer use it (built from a scenario; ``send`` per datagram, and
-   ``update`` per snapshot from the snapshot's lat/lon/alt columns): µs of CPU per datagram.
+   I/O thread and the streamer use it (built from a scenario; ``send`` per datagram; per snapshot
+   the clock and the coordinator's ground-link state, ``tick`` and ``follow``): µs of CPU per datagram.
 Usage: .venv/bin/python bench/datalink.py [--nodes 1000] [--side-km 20] [--range-m 2000]
        [--seconds 5] [--rounds 5] [--json FILE]
 """
@@ -206,19 +206,23 @@ def bench_gate(args) -> dict:
     )
     setup = GroundSetup.of(scenario)
     assert setup is not None
+    owner = setup.build()  # the coordinator's ground link: the one that updates the state
     down, up = GroundGate(setup, Direction.DOWN), GroundGate(setup, Direction.UP)
     rng = np.random.default_rng(3)
     north, east = rng.uniform(-3000, 3000, count), rng.uniform(-3000, 3000, count)
-    lat, lon, alt = ned_to_geodetic(north, east, -rng.uniform(50, 150, count), *ORIGIN)
+    where = NodePositions.from_ned(north, east, -rng.uniform(50, 150, count), ORIGIN, GROUND)
     per_snapshot_us, datagram_us = [], []
     for r in range(args.rounds + 1):
         cpu = 0.0
         sent = 0
         for step in range(30):  # one simulated second at 30 snapshots a second
             t = r + step / 30.0
+            if step % 3 == 0:  # the coordinator updates every 0.1 s (not timed: the gates' cost is)
+                owner.update(t, where)
             start = time.process_time()
-            down.update(t, lat, lon, alt)
-            up.update(t, lat, lon, alt)
+            for gate in (down, up):
+                gate.tick(t)
+                gate.follow(owner.state)
             per_snapshot_us.append((time.process_time() - start) * 1e6)
             start = time.process_time()
             for k in range(count):  # ≈ 16 datagrams down and 1 up a node a second
@@ -235,7 +239,7 @@ def bench_gate(args) -> dict:
         "datagram_us_median": statistics.median(datagram_us[1:]),
         "datagram_us_all": datagram_us[1:],
         "update_us_per_snapshot_mean": statistics.fmean(per_snapshot_us[30:]),
-        # (the gates update their levels every 0.1 s of simulated time; other snapshots move the clock only)
+        # (the gates take the coordinator's state: they compute no levels)
         "dropped": down.dropped + up.dropped,
         "passed": down.passed + up.passed,
     }

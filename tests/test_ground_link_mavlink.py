@@ -220,11 +220,12 @@ def test_a_jammer_switched_on_at_the_station_cuts_the_console_link_and_off_resto
         def state() -> str:
             return console.nodes(["scout"])[0].link.state
 
-        service.switch_jammer("noise", True)
+        link = runner.simulation.datalink  # the jammer is switched where the ground link's one state is kept
+        link.switch_jammer("noise", True, runner.latest.time_s)
         _wait(lambda: state() == "lost", 30, "the jammed link to be lost")
         rows = {(r["src"], r["dst"]): r for r in service.ground_link_rows()}
         assert rows[("gcs", "scout")]["dropped"].get("jamming", 0) > 0
-        service.switch_jammer("noise", None)  # back to its schedule: off
+        link.switch_jammer("noise", None, runner.latest.time_s)  # back to its schedule: off
         _wait(lambda: state() == "connected", 30, "the link to come back")
     finally:
         console.close()

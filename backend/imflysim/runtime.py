@@ -365,9 +365,7 @@ class Runtime:
         link = self.datalink
         if link is None:
             raise KeyError(name)
-        link.switch_jammer(name, active, self.runner.latest.time_s)
-        if self.mavlink is not None:
-            self.mavlink.switch_jammer(name, active)  # the datagrams' gates follow
+        link.switch_jammer(name, active, self.runner.latest.time_s)  # the MAVLink gates follow its ground link
         self.record_event(EventKind.DATALINK, "jammer", source=source, detail={"jammer": name, "active": active})
 
     def set_speed(self, speed: float | None, source: str = "local") -> None:

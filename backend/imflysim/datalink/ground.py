@@ -45,7 +45,7 @@ from imflysim.datalink.positions import NodePositions
 from imflysim.datalink.propagation import SPEED_OF_LIGHT_MPS, antenna_gain_dbi, mw_to_dbm, path_loss_db
 from imflysim.datalink.radio import Radio
 from imflysim.datalink.randomness import MASK64, combine, correlated_normal_array, key_of, mix, normal, pair_key
-from imflysim.datalink.sik import RadioSide, RadioStatus, SikRadios, rssi_register_array, txbuf_percent
+from imflysim.datalink.sik import RadioSide, RadioStatus, SikFigures, SikRadios, rssi_register_array, txbuf_percent
 from imflysim.datalink.sites import SitePosition, site_position
 from imflysim.datalink.statistics import LinkCounters
 from imflysim.datalink.terrain import LineOfSight
@@ -92,6 +92,108 @@ class GroundTransfer:
 
 
 _UNREACHABLE = GroundTransfer(False, math.nan, DropCause.RANGE, None)
+
+_PER_NODE = {
+    "station_of": 0,
+    "distance_m": 0,
+    "connected": 0,
+    "blocked": 0,
+    "rssi_dbm": 1,
+    "snr_db": 1,
+    "levels_snr_db": 2,
+    "log_survive": 2,
+    "delay_s": 1,
+}
+"""The per-node columns of :class:`GroundLinkState` and how deep each is nested (per direction, per level)."""
+
+
+def _cut(column, depth: int, lo: int, hi: int):
+    return column[lo:hi] if depth == 0 else tuple(_cut(c, depth - 1, lo, hi) for c in column)
+
+
+def _glue(columns: list, depth: int):
+    return sum(columns, ()) if depth == 0 else tuple(_glue(list(c), depth - 1) for c in zip(*columns))
+
+
+def _frozen(column, depth: int):
+    return tuple(column) if depth == 0 else tuple(_frozen(c, depth - 1) for c in column)
+
+
+@dataclass(frozen=True)
+class GroundLinkState:
+    """Every node's ground link after one :meth:`GroundLink.update` by its one owner (the coordinator's):
+    the station each node is paired with, the distance, the levels both ways (per direction: the level at
+    the receiving end, the SNR with jamming, the three counterfactual SNRs and their per-unit
+    ``log(1 − p)``: thermal noise only, with terrain, with jamming too), the delay, whether the link is
+    up, and both ends' SiK filters. Read-only and picklable: a new one per update, which every other
+    copy (the MAVLink gates, in the I/O thread and in the streamer process) takes as it is
+    (:meth:`GroundLink.follow`), so no copy can see another pairing, level or connection. A long state
+    travels in :meth:`part` s of nodes ``first_node …`` (control messages have a size limit) and is put
+    back together with :meth:`join`."""
+
+    sequence: int
+    """The owner's update number (0: before the first update)."""
+    time_s: float
+    station_of: tuple[int, ...]
+    distance_m: tuple[float, ...]
+    connected: tuple[bool, ...]
+    blocked: tuple[bool, ...]
+    rssi_dbm: tuple[tuple[float, ...], ...]
+    snr_db: tuple[tuple[float, ...], ...]
+    levels_snr_db: tuple[tuple[tuple[float, ...], ...], ...]
+    log_survive: tuple[tuple[tuple[float, ...], ...], ...]
+    delay_s: tuple[tuple[float, ...], ...]
+    sik: tuple[SikFigures, SikFigures]
+    """Per :class:`~imflysim.datalink.sik.RadioSide`: the nodes' radios (air) and their stations' (ground)."""
+    first_node: int = 0
+    """The first node of a :meth:`part` (0 for a whole state)."""
+
+    def __len__(self) -> int:
+        return len(self.station_of)
+
+    def part(self, lo: int, hi: int) -> GroundLinkState:
+        """Nodes ``lo … hi−1`` of this state."""
+        columns = {name: _cut(getattr(self, name), depth, lo, hi) for name, depth in _PER_NODE.items()}
+        sik = (self.sik[0].part(lo, hi), self.sik[1].part(lo, hi))
+        return GroundLinkState(self.sequence, self.time_s, **columns, sik=sik, first_node=self.first_node + lo)
+
+    @staticmethod
+    def join(parts: Sequence[GroundLinkState]) -> GroundLinkState:
+        """One state from its parts, in node order (ValueError if they are not one update's, end to end)."""
+        parts = list(parts)
+        if not parts or any(p.sequence != parts[0].sequence for p in parts):
+            raise ValueError("the parts of a ground-link state come from one update")
+        at = 0
+        for p in parts:
+            if p.first_node != at:
+                raise ValueError(f"ground-link state part at node {p.first_node}, expected {at}")
+            at += len(p)
+        columns = {name: _glue([getattr(p, name) for p in parts], depth) for name, depth in _PER_NODE.items()}
+        sik = (SikFigures.join([p.sik[0] for p in parts]), SikFigures.join([p.sik[1] for p in parts]))
+        return GroundLinkState(parts[0].sequence, parts[0].time_s, **columns, sik=sik)
+
+
+class _Levels:
+    """An update's working copy of the state's per-node columns (lists), frozen into the next state."""
+
+    def __init__(self, state: GroundLinkState):
+        self.station_of: list[int] = list(state.station_of)
+        self.distance_m: list[float] = list(state.distance_m)
+        self.connected: list[bool] = list(state.connected)
+        self.blocked: list[bool] = list(state.blocked)
+        self.rssi_dbm: tuple[list[float], ...] = tuple(list(c) for c in state.rssi_dbm)
+        self.snr_db: tuple[list[float], ...] = tuple(list(c) for c in state.snr_db)
+        self.levels_snr_db: tuple[tuple[list[float], ...], ...] = tuple(
+            tuple(list(c) for c in d) for d in state.levels_snr_db
+        )
+        self.log_survive: tuple[tuple[list[float], ...], ...] = tuple(
+            tuple(list(c) for c in d) for d in state.log_survive
+        )
+        self.delay_s: tuple[list[float], ...] = tuple(list(c) for c in state.delay_s)
+
+    def freeze(self, sequence: int, time_s: float, sik: tuple[SikFigures, SikFigures]) -> GroundLinkState:
+        columns = {name: _frozen(getattr(self, name), depth) for name, depth in _PER_NODE.items()}
+        return GroundLinkState(sequence, time_s, **columns, sik=sik)
 
 
 @dataclass(frozen=True)
@@ -234,24 +336,80 @@ class GroundLink:
             [s.radio.modem.units_and_airtime_scalar(_HEARTBEAT_BYTES)[0] for s in self.stations]
         )
         n = len(self.nodes)
-        # what update() finds, per node (plain lists: transmit reads them one datagram at a time)
-        self.station_of = [-1] * n
-        self.distance_m = [math.nan] * n
-        self.connected = [False] * n
-        self.blocked = [False] * n
-        self.rssi_dbm = ([math.nan] * n, [math.nan] * n)
-        """Per direction: the level at the receiving end."""
-        self.snr_db = ([math.nan] * n, [math.nan] * n)
-        """Per direction: the SNR with jamming at the receiving end."""
-        self.levels_snr_db = tuple(tuple([math.nan] * n for _ in range(3)) for _ in Direction)
-        """Per direction, per level (thermal noise only, with terrain, with jamming too): the SNR."""
-        self.log_survive = tuple(tuple([0.0] * n for _ in range(3)) for _ in Direction)
-        """Per direction, per level: log(1 − unit error)."""
-        self.delay_s = ([0.0] * n, [0.0] * n)
-        """Per direction: propagation plus the sending radio's base latency."""
         node_noise = rssi_register_array(np.array([link.radio.noise_dbm for link in self.nodes]))
         self.sik = (SikRadios(node_noise), SikRadios(node_noise))
-        """Per RadioSide: the SiK figures of the nodes' radios (air) and of their stations' (ground)."""
+        """Per RadioSide: the SiK figures of the nodes' radios (air) and of their stations' (ground): the
+        filters (the owner's, run by :meth:`update`) and the receive errors of the datagrams decided here."""
+        nan, zero = (math.nan,) * n, (0.0,) * n
+        self.state = GroundLinkState(
+            0,
+            0.0,
+            (-1,) * n,
+            nan,
+            (False,) * n,
+            (False,) * n,
+            (nan, nan),
+            (nan, nan),
+            ((nan,) * 3, (nan,) * 3),
+            ((zero,) * 3, (zero,) * 3),
+            (zero, zero),
+            (self.sik[0].figures(), self.sik[1].figures()),
+        )
+        """The links as the latest update left them: this copy's own (:meth:`update`), or its owner's
+        (:meth:`follow`). Read-only: what every datagram is decided by (plain tuples, read one at a time)."""
+
+    # the state's columns, as this copy sees them
+    @property
+    def station_of(self) -> tuple[int, ...]:
+        return self.state.station_of
+
+    @property
+    def distance_m(self) -> tuple[float, ...]:
+        return self.state.distance_m
+
+    @property
+    def connected(self) -> tuple[bool, ...]:
+        return self.state.connected
+
+    @property
+    def blocked(self) -> tuple[bool, ...]:
+        return self.state.blocked
+
+    @property
+    def rssi_dbm(self) -> tuple[tuple[float, ...], ...]:
+        """Per direction: the level at the receiving end."""
+        return self.state.rssi_dbm
+
+    @property
+    def snr_db(self) -> tuple[tuple[float, ...], ...]:
+        """Per direction: the SNR with jamming at the receiving end."""
+        return self.state.snr_db
+
+    @property
+    def levels_snr_db(self) -> tuple[tuple[tuple[float, ...], ...], ...]:
+        """Per direction, per level (thermal noise only, with terrain, with jamming too): the SNR."""
+        return self.state.levels_snr_db
+
+    @property
+    def log_survive(self) -> tuple[tuple[tuple[float, ...], ...], ...]:
+        """Per direction, per level: log(1 − unit error)."""
+        return self.state.log_survive
+
+    @property
+    def delay_s(self) -> tuple[tuple[float, ...], ...]:
+        """Per direction: propagation plus the sending radio's base latency."""
+        return self.state.delay_s
+
+    def follow(self, state: GroundLinkState) -> None:
+        """Take the owner's state (a copy that decides datagrams but does not update: the MAVLink gates).
+        ValueError, changing nothing, if it is not a whole state of this link's nodes."""
+        if state.first_node != 0 or len(state) != len(self.nodes):
+            raise ValueError(
+                f"a ground-link state of nodes {state.first_node}…{state.first_node + len(state) - 1}, "
+                f"this ground link has {len(self.nodes)}"
+            )
+        self.state = state
+        self.time_s = state.time_s
 
     @staticmethod
     def from_scenario(
@@ -311,11 +469,15 @@ class GroundLink:
         by_radio: dict[int, list[int]] = {}
         for i, link in enumerate(self.nodes):
             by_radio.setdefault(id(link.radio), []).append(i)
+        w = _Levels(self.state)
         for members in by_radio.values():
-            events += self._update_group(np.array(members), positions, active)
+            events += self._update_group(w, np.array(members), positions, active)
+        self.state = w.freeze(self.state.sequence + 1, self.time_s, (self.sik[0].figures(), self.sik[1].figures()))
         return events
 
-    def _update_group(self, members: np.ndarray, positions: NodePositions, active: np.ndarray) -> list[LinkEvent]:
+    def _update_group(
+        self, w: _Levels, members: np.ndarray, positions: NodePositions, active: np.ndarray
+    ) -> list[LinkEvent]:
         """Nodes sharing one ground radio: their levels to every station, the best station each."""
         radio = self.nodes[members[0]].radio
         p = positions
@@ -428,16 +590,16 @@ class GroundLink:
             self.sik[receiving[d]].hear(up, rssi_register_array(columns[d][0][connected]), self.time_s)
         self.sik[RadioSide.AIR].learn_remote(up, self.sik[RadioSide.GROUND])
         self.sik[RadioSide.GROUND].learn_remote(up, self.sik[RadioSide.AIR])
-        was = np.array([self.connected[i] for i in members.tolist()])
+        was = np.array([w.connected[i] for i in members.tolist()])
         station = np.where(has, best, -1)
         if len(members) == len(self.nodes):
-            self.station_of[:], self.distance_m[:] = station.tolist(), distance_m.tolist()
-            self.blocked[:], self.connected[:] = blocked_now.tolist(), connected.tolist()
+            w.station_of[:], w.distance_m[:] = station.tolist(), distance_m.tolist()
+            w.blocked[:], w.connected[:] = blocked_now.tolist(), connected.tolist()
         else:
             for i, k, dist, blk, now in zip(
                 members.tolist(), station.tolist(), distance_m.tolist(), blocked_now.tolist(), connected.tolist()
             ):
-                self.station_of[i], self.distance_m[i], self.blocked[i], self.connected[i] = k, dist, blk, now
+                w.station_of[i], w.distance_m[i], w.blocked[i], w.connected[i] = k, dist, blk, now
         for d in Direction:
             level, levels, survive = columns[d]
             sender_base = (
@@ -454,7 +616,7 @@ class GroundLink:
                 *survive.T.tolist(),
                 (distance_m / SPEED_OF_LIGHT_MPS + sender_base).tolist(),
             )
-            tables = (self.rssi_dbm[d], self.snr_db[d], *self.levels_snr_db[d], *self.log_survive[d], self.delay_s[d])
+            tables = (w.rssi_dbm[d], w.snr_db[d], *w.levels_snr_db[d], *w.log_survive[d], w.delay_s[d])
             whole = len(members) == len(self.nodes)  # one radio for every node: members are 0 … n−1
             for table, column in zip(tables, values):
                 if whole:
@@ -465,13 +627,13 @@ class GroundLink:
         events = []
         for col in np.flatnonzero(connected != was).tolist():
             i = int(members[col])
-            k = self.station_of[i]
+            k = w.station_of[i]
             events.append(
                 LinkEvent(
                     self.time_s,
                     self.nodes[i].node_id,
                     self.stations[k].name if k >= 0 else None,
-                    LinkState.CONNECTED if self.connected[i] else LinkState.LOST,
+                    LinkState.CONNECTED if w.connected[i] else LinkState.LOST,
                 )
             )
         return events
@@ -486,7 +648,8 @@ class GroundLink:
             return GroundTransfer(True, time_s, None, None)
         link = self.nodes[node]
         lane = link.lanes[direction]
-        station = self.station_of[node]
+        state = self.state
+        station = state.station_of[node]
         if station < 0:
             lane.unreachable += 1
             return _UNREACHABLE
@@ -497,7 +660,7 @@ class GroundLink:
         while queue and queue[0][0] <= time_s:
             lane.backlog_bytes -= queue.popleft()[1]
         counters = lane.counters or lane.new_counters()
-        distance_m = self.distance_m[node]
+        distance_m = state.distance_m[node]
         if lane.backlog_bytes + size_bytes > lane.queue_limit_bytes:
             counters.record(time_s, _QUEUE, size_bytes, math.nan, math.nan, math.nan, distance_m)
             return GroundTransfer(False, math.nan, DropCause.QUEUE, lane.station_name)
@@ -513,7 +676,7 @@ class GroundLink:
         seq = lane.sequence
         lane.sequence = seq + 1
         u = (mix(lane.key ^ seq) >> 11) * _TO_UNIT
-        survive = self.log_survive[direction]
+        survive = state.log_survive[direction]
         clean, los, jam = survive[0][node], survive[1][node], survive[2][node]
         prop = self.propagation
         if prop.shadowing_sigma_db > 0 and prop.shadowing_correlation_s == 0:
@@ -521,18 +684,18 @@ class GroundLink:
             shift = prop.shadowing_sigma_db * normal(combine(self._shadow_key, lane.key, seq))
             clean, los, jam = _log_survival(
                 lane.radio.modem.curve,
-                [levels[node] + shift for levels in self.levels_snr_db[direction]],
-                self.blocked[node],
+                [levels[node] + shift for levels in state.levels_snr_db[direction]],
+                state.blocked[node],
             )
         if u >= -math.expm1(units * jam):  # the PER with everything; the levels below only for a loss
-            latency = end + self.delay_s[direction][node] - time_s
+            latency = end + state.delay_s[direction][node] - time_s
             counters.record(
                 time_s,
                 -1,
                 size_bytes,
                 latency,
-                self.rssi_dbm[direction][node],
-                self.snr_db[direction][node],
+                state.rssi_dbm[direction][node],
+                state.snr_db[direction][node],
                 distance_m,
             )
             return GroundTransfer(True, time_s + latency, None, lane.station_name)
@@ -558,7 +721,7 @@ class GroundLink:
         that never sends that way (the MAVLink side of the other direction) reports the real buffer fill."""
         link = self.nodes[node]
         lane = link.lanes[direction]
-        station = self.station_of[node]
+        station = self.state.station_of[node]
         if station >= 0 and lane.station != station:
             st = self.stations[station]
             lane.serve(station, st.name, link.radio if direction == Direction.DOWN else st.radio)
@@ -574,7 +737,8 @@ class GroundLink:
             lane.backlog_bytes -= queue.popleft()[1]
         radio = lane.radio if lane.radio is not None else link.radio
         txbuf = txbuf_percent(lane.backlog_bytes, radio.spec.queue_limit_bytes)
-        return self.sik[side].status(node, txbuf, time_s)
+        errors = self.sik[side]
+        return self.state.sik[side].status(node, txbuf, errors.rx_errors[node], errors.corrected_packets[node], time_s)
 
     def link_stats(self, node_id: str | None = None, camp: str | None = None) -> list[dict]:
         """Ground links as ``GET /api/datalink/links`` rows (down: node → station, up: station → node)."""

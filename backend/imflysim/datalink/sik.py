@@ -83,13 +83,49 @@ class RadioStatus:
     fixed: int
 
 
+@dataclass(frozen=True)
+class SikFigures:
+    """The SiK filters of the radios at one end of many nodes' links after one ground-link update (per
+    node): what every copy of the link reports RADIO_STATUS from. Receive errors are counted where the
+    datagrams are decided, so they are not here."""
+
+    average_rssi: tuple[int, ...]
+    average_noise: tuple[int, ...]
+    remote_rssi: tuple[int, ...]
+    remote_noise: tuple[int, ...]
+    last_heard_s: tuple[float, ...]
+
+    def part(self, lo: int, hi: int) -> SikFigures:
+        return SikFigures(*(column[lo:hi] for column in vars(self).values()))
+
+    @staticmethod
+    def join(parts: list[SikFigures]) -> SikFigures:
+        return SikFigures(*(sum((vars(p)[name] for p in parts), ()) for name in vars(parts[0])))
+
+    def status(self, i: int, txbuf: int, rxerrors: int, fixed: int, time_s: float) -> RadioStatus:
+        """RADIO_STATUS of radio ``i`` at ``time_s``; after a second without packets it hears only
+        the channel, so ``rssi`` reads the noise."""
+        noise = self.average_noise[i]
+        stale = time_s - self.last_heard_s[i] > _STALE_S
+        return RadioStatus(
+            rssi=noise if stale else self.average_rssi[i],
+            remrssi=self.remote_rssi[i],
+            txbuf=txbuf,
+            noise=noise,
+            remnoise=self.remote_noise[i],
+            rxerrors=rxerrors,
+            fixed=fixed,
+        )
+
+
 class SikRadios:
     """The SiK figures of the radios at one end (air or ground) of many nodes' links, as arrays.
 
     SiK's two radios exchange packets every TDM round whether or not there is user data,
     so each keeps hearing the other while the link holds: :meth:`hear` runs the RSSI filter
     once per ground-link update for the links that are up, and each end learns the other's
-    figures then. Receive errors count per datagram (:meth:`corrupted`)."""
+    figures then (:meth:`figures`: frozen, what RADIO_STATUS is read from). Receive errors count per
+    datagram (:meth:`corrupted`), in the copy that decides them."""
 
     def __init__(self, noise_register: np.ndarray):
         n = len(noise_register)
@@ -118,17 +154,12 @@ class SikRadios:
         """A packet seen (its sync word) whose CRC failed."""
         self.rx_errors[i] = min(self.rx_errors[i] + 1, _SATURATE)
 
-    def status(self, i: int, txbuf: int, time_s: float) -> RadioStatus:
-        """RADIO_STATUS of radio ``i`` at ``time_s``; after a second without packets it hears only
-        the channel, so ``rssi`` reads the noise."""
-        noise = int(self.average_noise[i])
-        stale = time_s - self.last_heard_s[i] > _STALE_S
-        return RadioStatus(
-            rssi=noise if stale else int(self.average_rssi[i]),
-            remrssi=int(self.remote_rssi[i]),
-            txbuf=txbuf,
-            noise=noise,
-            remnoise=int(self.remote_noise[i]),
-            rxerrors=self.rx_errors[i],
-            fixed=self.corrected_packets[i],
+    def figures(self) -> SikFigures:
+        """The filters now, frozen (the ground link's state carries them to every copy)."""
+        return SikFigures(
+            tuple(self.average_rssi.tolist()),
+            tuple(self.average_noise.tolist()),
+            tuple(self.remote_rssi.tolist()),
+            tuple(self.remote_noise.tolist()),
+            tuple(self.last_heard_s.tolist()),
         )

@@ -12,11 +12,18 @@ there, so delays follow simulated time (×k runs keep the same latency in simula
 
 Two gates, one per direction, each where its datagrams are: the MAVLink I/O thread's for
 what ground stations send the node (``UP``), the telemetry streamer's (another process)
-for what the node sends (``DOWN``). Each builds its own ground link from the scenario
-(:class:`GroundSetup`, plain picklable data) and updates it from the same snapshots (every
-:data:`~imflysim.sim.datalink.GROUND_UPDATE_S` of simulated time), so their pairing,
-levels and connection agree with the coordinator's (``sim/datalink.py``); the draws are
-keyed per node, direction and datagram, so which process decides changes nothing.
+for what the node sends (``DOWN``). The ground link's state — pairing, distance, levels both
+ways, connection, both radios' SiK filters — has one owner, the coordinator
+(``sim/datalink.py``), which updates it every :data:`~imflysim.sim.datalink.GROUND_UPDATE_S`
+of simulated time; each update is a frozen
+:class:`~imflysim.datalink.ground.GroundLinkState` that the snapshot carries
+(``Snapshot.ground_link``). The UP gate follows the snapshot's (:meth:`GroundGate.follow`) and
+posts it on to the streamer in parts of :data:`STATE_PART_NODES` nodes
+(:meth:`GroundGate.follow_part`), so no gate computes a level of its own and none can call a
+link up that the coordinator has lost. What each gate owns is its direction's radio queue,
+sequence numbers and counters (built from the scenario: :class:`GroundSetup`, plain picklable
+data); the draws are keyed per node, direction and datagram, so which process decides
+changes nothing.
 
 The ground radio's RADIO_STATUS (what a SiK radio puts on its serial port, ids 51/68) is
 sent by the streamer from its gate's figures (:func:`radio_status_message`). The node's own
@@ -29,25 +36,22 @@ from __future__ import annotations
 
 import heapq
 import itertools
-import math
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from imflysim.datalink.ground import Direction, GroundLink
-from imflysim.datalink.positions import NodePositions
+from imflysim.datalink.ground import Direction, GroundLink, GroundLinkState
 from imflysim.datalink.sik import RadioSide
-from imflysim.datalink.terrain import Ground
 from imflysim.schema.scenario import Scenario
 
 SIK_SYSTEM_ID = 51
 """SiK's RADIO_STATUS system id (``'3'``), as QGroundControl recognises it."""
 SIK_COMPONENT_ID = 68
 """SiK's RADIO_STATUS component id (``'D'``)."""
-UPDATE_S = 0.1
-"""Simulated seconds between two updates of a gate's levels (the coordinator's GROUND_UPDATE_S)."""
+STATE_PART_NODES = 100
+"""Nodes per part of a ground-link state posted to the streamer (≈ 300 bytes a node pickled: a part stays
+well below the control channel's 64 KB message)."""
 
 
 @dataclass(frozen=True)
@@ -63,26 +67,22 @@ class GroundSetup:
             return None
         return GroundSetup(scenario)
 
-    def build(self) -> tuple[GroundLink, Ground]:
-        """The ground link of every node of the scenario, and the ground under it (the simulation's heightmap)."""
+    def build(self) -> GroundLink:
+        """The ground link of every node of the scenario (its stations, radios and lanes; its state comes from
+        the owner, :meth:`GroundGate.follow`)."""
         from imflysim.sim.simulation import terrain_of
 
-        scenario = self.scenario
-        terrain = terrain_of(scenario)
-        return GroundLink.from_scenario(scenario, None, terrain), Ground(terrain, scenario.terrain_elevation_m)
+        return GroundLink.from_scenario(self.scenario, None, terrain_of(self.scenario))
 
 
 class GroundGate:
-    """One direction of every node's MAVLink datagrams through the ground link."""
+    """One direction of the nodes' MAVLink datagrams through the ground link: the owner's state, this side's queues."""
 
     def __init__(self, setup: GroundSetup, direction: Direction):
-        self.link, self.ground = setup.build()
+        self.link = setup.build()
         self.direction = direction
-        o = setup.scenario.origin
-        self.origin = (o.lat_deg, o.lon_deg, o.alt_m)
         self.time_s = 0.0
         """The simulated time of the latest snapshot the gate has seen."""
-        self._due_s = -math.inf
         self._held: list[tuple[float, int, Any]] = []
         self._tie = itertools.count()
         self.passed = 0
@@ -90,17 +90,32 @@ class GroundGate:
         self.delayed = 0
         self._reported: dict[int, tuple[tuple[float, int], ...]] = {}
         """Per node, the queue :meth:`queues` last reported."""
+        self._parts: list[GroundLinkState] = []
+        """The parts of a state still coming (:meth:`follow_part`)."""
 
-    def update(self, time_s: float, lat_deg: np.ndarray, lon_deg: np.ndarray, alt_amsl_m: np.ndarray) -> None:
-        """A new snapshot at ``time_s`` (the nodes' positions): the gate's clock, and every
-        :data:`UPDATE_S` the links' levels."""
+    def tick(self, time_s: float) -> None:
+        """A new snapshot at ``time_s``: the gate's clock (held datagrams and queues follow it)."""
         self.time_s = float(time_s)
-        if time_s < self._due_s:
-            return
-        self._due_s = time_s + UPDATE_S
-        n = len(self.link.nodes)
-        positions = NodePositions.from_geodetic(lat_deg[:n], lon_deg[:n], alt_amsl_m[:n], self.origin, self.ground)
-        self.link.update(time_s, positions)
+
+    @property
+    def state(self) -> GroundLinkState:
+        """The owner's state the gate decides by (the initial, unconnected one before the first)."""
+        return self.link.state
+
+    def follow(self, state: GroundLinkState | None) -> None:
+        """The owner's latest state (``Snapshot.ground_link``): this gate decides every datagram by it from now on."""
+        if state is not None and state is not self.link.state:
+            self.link.follow(state)
+
+    def follow_part(self, part: GroundLinkState) -> None:
+        """A part of the owner's state (the streamer's gate gets them over its control channel, in node order):
+        followed once the last part of its update has come. Parts of an update left incomplete are dropped."""
+        if self._parts and (part.sequence != self._parts[0].sequence or part.first_node == 0):
+            self._parts = []  # a new update began: the old one's parts will not be completed
+        self._parts.append(part)
+        if part.first_node + len(part) == len(self.link.nodes):
+            parts, self._parts = self._parts, []
+            self.link.follow(GroundLinkState.join(parts))
 
     def send(self, node: int, size_bytes: int) -> float | None:
         """A datagram of node ``node`` now: its arrival time (simulated s), or ``None`` if it is lost."""

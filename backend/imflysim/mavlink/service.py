@@ -446,17 +446,6 @@ class MavlinkService:
             rows = [r for r in rows if r["src"] in mine or r["dst"] in mine]
         return rows
 
-    def switch_jammer(self, name: str, active: bool | None) -> None:
-        """Force a jammer on or off, or back to its schedule (``None``), in both gates (any thread)."""
-
-        def apply() -> None:
-            if self._ground is not None:
-                self._ground.link.switch_jammer(name, active)
-            if self._streamer is not None:
-                self._streamer.switch_jammer(name, active)
-
-        self._post(apply)
-
     @property
     def ground_modelled(self) -> bool:
         return self._ground is not None
@@ -876,7 +865,12 @@ class MavlinkService:
         assert gate is not None
         if snap is not None and snap is not self._ground_snapshot and len(snap.nodes):
             self._ground_snapshot = snap
-            gate.update(snap.time_s, snap.col("lat_deg"), snap.col("lon_deg"), snap.col("alt_amsl_m"))
+            gate.tick(snap.time_s)
+            state = snap.ground_link
+            if state is not None and state is not gate.state and len(state) == len(gate.link.nodes):
+                gate.follow(state)  # the coordinator's state: this gate and the streamer's decide by it
+                if self._streamer is not None:
+                    self._streamer.follow_ground(state)
             if self._streamer is not None and snap.time_s >= self._queues_due_s:
                 # the ground radios' queues are this side's: the streamer's RADIO_STATUS reports their fill
                 self._queues_due_s = snap.time_s + QUEUE_REPORT_S

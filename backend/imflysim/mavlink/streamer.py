@@ -49,12 +49,13 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from imflysim import children
-from imflysim.datalink.ground import Direction
+from imflysim.datalink.ground import Direction, GroundLinkState
 from imflysim.datalink.sik import RadioSide
 from imflysim.mavlink.crc import crc16
 from imflysim.mavlink.ground import (
     SIK_COMPONENT_ID,
     SIK_SYSTEM_ID,
+    STATE_PART_NODES,
     GroundGate,
     GroundSetup,
     px4_rate_mult,
@@ -98,7 +99,6 @@ _HEADER_LEN = 10
 
 
 _KIND_SLOT = {kind: k for k, kind in enumerate(LINK_KINDS)}
-_LAT, _LON, _ALT = (STATE_FIELDS.index(name) for name in ("lat_deg", "lon_deg", "alt_amsl_m"))
 
 
 def link_id(index: int, kind: LinkKind) -> int:
@@ -356,8 +356,10 @@ class StreamerClient:
     def configure(self, setup: LinkSetup) -> None:
         self._post(("configure", setup))
 
-    def switch_jammer(self, name: str, active: bool | None) -> None:
-        self._post(("jammer", name, active))
+    def follow_ground(self, state: GroundLinkState) -> None:
+        """The coordinator's ground-link state (``Snapshot.ground_link``), in parts: the DOWN gate decides by it."""
+        for lo in range(0, max(len(state), 1), STATE_PART_NODES):
+            self._post(("ground_state", state.part(lo, min(lo + STATE_PART_NODES, len(state)))))
 
     def mirror_queues(self, direction: Direction, queues: dict) -> None:
         """The other gate's radio queues (``GroundGate.queues``): the RADIO_STATUS ``txbuf`` of that radio."""
@@ -556,8 +558,8 @@ class _Streamer:
             self._nodes_meta.get(i, SimpleNamespace(node_id="", vehicle_type="", control_names=())) for i in range(n)
         )
         k = len(STATE_FIELDS)
-        if self.ground is not None and n:
-            self.ground.update(time_s, rows[:, _LAT], rows[:, _LON], rows[:, _ALT])
+        if self.ground is not None:
+            self.ground.tick(time_s)  # (its levels: the coordinator's state, posted by the I/O thread)
         self._snapshot = Snapshot(
             frame,
             time_s,
@@ -598,9 +600,9 @@ class _Streamer:
                         ep.invalidate(changed=False)
         elif kind == "configure":
             self._configure(message[1])
-        elif kind == "jammer":
-            if self.ground is not None:
-                self.ground.link.switch_jammer(message[1], message[2])
+        elif kind == "ground_state":
+            if self.ground is not None and message[1].first_node + len(message[1]) <= len(self.ground.link.nodes):
+                self.ground.follow_part(message[1])
         elif kind == "queues":
             if self.ground is not None:
                 self.ground.mirror(message[1], message[2])

@@ -18,13 +18,15 @@ snapshot period drawn for it (uniform, counter-based: sender and sequence number
 nodes' radios are not synchronised to the simulation's boundaries, and without the spread
 every message of a boundary would overlap every other on the air (ALOHA: all collide).
 
-It also keeps the scenario's **ground link** state as the coordinator sees it (a
+It also owns the scenario's **ground link** state, the one copy of it (a
 :class:`~imflysim.datalink.ground.GroundLink` updated from the snapshots every
 :data:`GROUND_UPDATE_S` of simulated time): which station each node is paired with, the
-levels both ways, connected or lost. Its changes, and jammers switched at run time, are
-the data link's **events** (:meth:`SimulationLink.events_after`: the WebSocket stream and the
-referee read them). The datagrams themselves pass through the MAVLink service's own ground
-links (``mavlink/ground.py``), built from the same scenario and positions, so they agree.
+levels both ways, connected or lost, both radios' SiK filters. Each update is a frozen
+:class:`~imflysim.datalink.ground.GroundLinkState` that the snapshot carries
+(``Snapshot.ground_link``) to the MAVLink service, whose gates decide the datagrams by it
+(``mavlink/ground.py``): they never compute levels of their own, so no side can report a link
+up that another has lost. Its changes, and jammers switched at run time, are the data link's
+**events** (:meth:`SimulationLink.events_after`: the WebSocket stream and the referee read them).
 
 The router is used on the stepping thread; readers on other threads (REST) go through
 :meth:`SimulationLink.read`, which holds the same lock.
@@ -41,7 +43,7 @@ from typing import TypeVar
 
 import numpy as np
 
-from imflysim.datalink.ground import GroundLink, LinkEvent
+from imflysim.datalink.ground import GroundLink, GroundLinkState, LinkEvent
 from imflysim.datalink.messages import Deliveries, OutgoingMessage, StepResult
 from imflysim.datalink.network import DataLink
 from imflysim.datalink.positions import NodePositions
@@ -127,6 +129,12 @@ class SimulationLink:
         self._event_seq = 0
         self.on_jammer: list[Callable[[str, bool | None], None]] = []
         """Told of every jammer switch (the MAVLink service's ground links follow)."""
+
+    @property
+    def ground_state(self) -> GroundLinkState | None:
+        """The ground links' latest state (``None`` when not modelled): one frozen record per update, which
+        the snapshot carries to the MAVLink gates, so every side sees the same pairing, levels and connection."""
+        return None if self.ground_link.ideal else self.ground_link.state
 
     @property
     def modelled(self) -> bool:

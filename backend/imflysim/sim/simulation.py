@@ -475,7 +475,6 @@ class Simulation:
         self.timing.assembly_s += time.perf_counter() - t0
         if self.swarm.active:
             snapshot = dataclasses.replace(snapshot, swarm_events=self.swarm.observe(snapshot, samples))
-        self.latest = snapshot
         if self.datalink is not None:
             # the data link: the shards' outboxes are routed at a stepping boundary, the arrivals wait
             # for the shards' next step (a paused simulation's messages wait for the next step)
@@ -484,6 +483,9 @@ class Simulation:
                 routed = self.datalink.route(self.time_s, snapshot)
                 if self.companion.any_open:
                     self.companion.record(None if routed is None else routed.deliveries, snapshot)
+            if self.datalink.ground_state is not None:  # the ground links' one state goes with the snapshot
+                snapshot = dataclasses.replace(snapshot, ground_link=self.datalink.ground_state)
+        self.latest = snapshot
         for s in samples:
             if s.replies:
                 self.journal.answered(s.replies)

@@ -16,6 +16,7 @@ import numpy as np
 from imflysim import frames
 from imflysim.autopilot.fleet import EstimateTable
 from imflysim.autopilot.status import AutopilotTable
+from imflysim.datalink.ground import GroundLinkState
 from imflysim.physics.fdm import FIELD_INDEX, STATE_FIELDS
 from imflysim.sim.boundary import NodeEvent
 from imflysim.sim.node import NodeInfo, NodeStatus
@@ -109,6 +110,9 @@ class Snapshot:
     swarm_events: tuple = ()
     """The swarm layer's events of this boundary (``sim/swarm.py``): onboard faults, notices and restarts,
     shots, nodes out, the engagement's end, formation changes."""
+    ground_link: GroundLinkState | None = None
+    """The ground links' state as its one owner (the coordinator's data link) last updated it: what the
+    MAVLink gates decide datagrams by (``mavlink/ground.py``); ``None`` when the ground link is not modelled."""
 
     def __post_init__(self):
         self.states.flags.writeable = False
