@@ -12,7 +12,7 @@ import pickle
 import pytest
 
 from imflysim.datalink.ground import Direction, GroundLinkState, LinkState
-from imflysim.mavlink.ground import STATE_PART_NODES, GroundGate, GroundSetup
+from imflysim.mavlink.ground import STATE_PART_NODES, GroundGate, GroundSetup, RadioReport
 from imflysim.sim.simulation import Simulation
 from scenario_factory import make_scenario
 
@@ -120,3 +120,30 @@ def test_a_gate_refuses_a_state_that_is_not_its_links_and_keeps_its_own():
         GroundLinkState.join([state.part(2, 4)])
     assert gate.state is before
     assert _same(GroundLinkState.join([state.part(0, 1), state.part(1, 4)]), state)
+
+
+def test_each_directions_queue_and_receive_errors_have_one_owner_the_other_gate_mirrors_them():
+    scenario = _scenario()
+    sim = Simulation(scenario)
+    setup = GroundSetup.of(scenario)
+    assert setup is not None
+    gates = _Gates(setup)
+    snap = sim.step()
+    gates.feed(snap)
+    node = 0  # a wing at the station: in range both ways
+    for _ in range(40):  # a burst the ground station sends: the ground radio's queue (the UP gate's) fills
+        gates.up.send(node, 120)
+    for _ in range(5):
+        gates.down.send(node, 40)
+    up_own = gates.up.radio_status(node)
+    assert up_own["ground"]["txbuf"] < 50  # 40 × 120 bytes against the 1850-byte serial buffer
+    assert gates.down.radio_status(node)["ground"]["txbuf"] == 100  # not mirrored yet: the streamer's copy is empty
+    [report] = gates.up.reports()
+    gates.down.mirror(pickle.loads(pickle.dumps(report)))  # over the control channel
+    assert gates.down.radio_status(node)["ground"] == up_own["ground"]
+    for report in gates.down.reports():  # and back: the node radio's queue is the streamer's
+        gates.up.mirror(report)
+    assert gates.up.radio_status(node)["air"]["txbuf"] == gates.down.radio_status(node)["air"]["txbuf"] < 100
+    assert gates.up.reports() == []  # nothing changed since
+    with pytest.raises(ValueError, match="not its own"):
+        gates.up.mirror(RadioReport(Direction.UP, (), ()))  # a gate's own radios are not mirrored

@@ -728,15 +728,20 @@ class GroundLink:
         lane.queue = deque((float(end), int(size)) for end, size in entries)
         lane.backlog_bytes = sum(size for _, size in lane.queue)
 
-    def radio_status(self, node: int, side: RadioSide, time_s: float) -> RadioStatus:
-        """RADIO_STATUS of one end of a node's ground link at ``time_s`` (SiK scaling, ``sik.py``)."""
+    def radio_status(self, node: int, side: RadioSide, time_s: float, drain: bool = True) -> RadioStatus:
+        """RADIO_STATUS of one end of a node's ground link at ``time_s`` (SiK scaling, ``sik.py``);
+        ``drain`` False: the queue is read, not changed (a reader on another thread)."""
         link = self.nodes[node]
         lane = link.lanes[Direction.DOWN if side == RadioSide.AIR else Direction.UP]  # what this end sends
         queue = lane.queue
-        while queue and queue[0][0] <= time_s:
-            lane.backlog_bytes -= queue.popleft()[1]
+        if drain:
+            while queue and queue[0][0] <= time_s:
+                lane.backlog_bytes -= queue.popleft()[1]
+            backlog = lane.backlog_bytes
+        else:
+            backlog = sum(size for end, size in queue if end > time_s)
         radio = lane.radio if lane.radio is not None else link.radio
-        txbuf = txbuf_percent(lane.backlog_bytes, radio.spec.queue_limit_bytes)
+        txbuf = txbuf_percent(backlog, radio.spec.queue_limit_bytes)
         errors = self.sik[side]
         return self.state.sik[side].status(node, txbuf, errors.rx_errors[node], errors.corrected_packets[node], time_s)
 

@@ -75,6 +75,21 @@ class GroundSetup:
         return GroundLink.from_scenario(self.scenario, None, terrain_of(self.scenario))
 
 
+REPORT_NODES = 20
+"""Nodes per :class:`RadioReport` (a SiK queue holds at most ≈ 90 datagrams: a report stays under 64 KB pickled)."""
+
+
+@dataclass(frozen=True)
+class RadioReport:
+    """What one gate's radios hold, for the other side: per node that changed, the sending radio's queue
+    (``(end time, bytes)`` per datagram) and the receiving radio's receive errors. Each direction's queue and
+    errors have one owner, the gate that decides that direction's datagrams; the other gate mirrors them."""
+
+    direction: Direction
+    queues: tuple[tuple[int, tuple[tuple[float, int], ...]], ...]
+    rx_errors: tuple[tuple[int, int], ...]
+
+
 class GroundGate:
     """One direction of the nodes' MAVLink datagrams through the ground link: the owner's state, this side's queues."""
 
@@ -89,7 +104,9 @@ class GroundGate:
         self.dropped = 0
         self.delayed = 0
         self._reported: dict[int, tuple[tuple[float, int], ...]] = {}
-        """Per node, the queue :meth:`queues` last reported."""
+        """Per node, the queue :meth:`reports` last reported."""
+        self._reported_errors: dict[int, int] = {}
+        """Per node, the receive errors :meth:`reports` last reported."""
         self._parts: list[GroundLinkState] = []
         """The parts of a state still coming (:meth:`follow_part`)."""
 
@@ -147,22 +164,60 @@ class GroundGate:
     def connected(self, node: int) -> bool:
         return 0 <= node < len(self.link.nodes) and self.link.connected[node]
 
-    def queues(self) -> dict[int, tuple[tuple[float, int], ...]]:
-        """This direction's radio queues that changed since the last call (empty ones that were not):
-        what the other process's gate mirrors (:meth:`mirror`) for the RADIO_STATUS ``txbuf``."""
-        changed = {}
+    def reports(self, nodes_per_report: int = REPORT_NODES) -> list[RadioReport]:
+        """What this direction's radios hold that changed since the last call, in reports of at most
+        ``nodes_per_report`` nodes: what the other side's gate mirrors (:meth:`mirror`), so its RADIO_STATUS
+        reads this radio's real fill and receive errors."""
+        receiving = self._receiving
+        errors = self.link.sik[receiving].rx_errors
+        queues, counts = [], []
         for node in range(len(self.link.nodes)):
             entries = self.link.queue_of(node, self.direction, self.time_s)
             if entries != self._reported.get(node, ()):
-                changed[node] = entries
+                queues.append((node, entries))
                 self._reported[node] = entries
-        return changed
+            if errors[node] != self._reported_errors.get(node, 0):
+                counts.append((node, errors[node]))
+                self._reported_errors[node] = errors[node]
+        out = []
+        for lo in range(0, max(len(queues), len(counts)), nodes_per_report):
+            out.append(
+                RadioReport(
+                    self.direction, tuple(queues[lo : lo + nodes_per_report]), tuple(counts[lo : lo + nodes_per_report])
+                )
+            )
+        return out
 
-    def mirror(self, direction: Direction, queues: dict[int, tuple[tuple[float, int], ...]]) -> None:
-        """The other gate's queues (:meth:`queues`), so this side's RADIO_STATUS reports that radio's fill."""
-        for node, entries in queues.items():
+    def mirror(self, report: RadioReport) -> None:
+        """The other gate's :class:`RadioReport`: its sending radios' queues and its receiving radios' errors."""
+        if report.direction == self.direction:
+            raise ValueError(f"a gate mirrors the other direction's radios, not its own ({report.direction.name})")
+        side = RadioSide.GROUND if report.direction == Direction.DOWN else RadioSide.AIR
+        for node, entries in report.queues:
             if 0 <= node < len(self.link.nodes):
-                self.link.mirror_queue(node, direction, entries)
+                self.link.mirror_queue(node, report.direction, entries)
+        for node, count in report.rx_errors:
+            if 0 <= node < len(self.link.nodes):
+                self.link.sik[side].rx_errors[node] = count
+
+    @property
+    def _receiving(self) -> RadioSide:
+        """The radio that receives this direction's datagrams (and counts their receive errors)."""
+        return RadioSide.GROUND if self.direction == Direction.DOWN else RadioSide.AIR
+
+    def radio_status(self, node: int) -> dict[str, dict]:
+        """Both radios' RADIO_STATUS of node ``node`` as this side knows them (its own queue and errors, the
+        other side's as last mirrored), ``{"air": …, "ground": …}``; safe to call from another thread (it
+        retries while the gate's thread changes a queue under it)."""
+        for _ in range(3):
+            try:
+                return {
+                    side.name.lower(): vars(self.link.radio_status(node, side, self.time_s, drain=False))
+                    for side in RadioSide
+                }
+            except RuntimeError:  # a queue changed while it was read
+                continue
+        raise RuntimeError(f"node {node}'s radio queues kept changing while they were read")
 
     def rows(self) -> list[dict]:
         """This direction's rows of ``GET /api/datalink/links`` (the other direction's lanes are unused here)."""

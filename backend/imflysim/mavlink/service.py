@@ -423,6 +423,15 @@ class MavlinkService:
         counts.update(zip(TX_COUNTERS, sent or (0,) * len(TX_COUNTERS)))
         return counts
 
+    def ground_radio_status(self, node_id: str) -> dict[str, dict] | None:
+        """Both radios' RADIO_STATUS of a node's ground link as the datagrams' gates hold them (the ground
+        radio's queue is this thread's, the node radio's the streamer's, mirrored): what ground stations
+        and the autopilot are told. ``None`` when the ground link is not modelled or the node has none."""
+        gate = self._ground
+        if gate is None or node_id not in gate.link.index:
+            return None
+        return gate.radio_status(gate.link.index[node_id])
+
     def ground_link_rows(self, node_id: str | None = None, camp: str | None = None) -> list[dict]:
         """The ground link's datagram figures as ``GET /api/datalink/links`` rows: station → node from this
         thread's gate, node → station as the streamer last reported (any thread; empty when ideal)."""
@@ -874,9 +883,11 @@ class MavlinkService:
             if self._streamer is not None and snap.time_s >= self._queues_due_s:
                 # the ground radios' queues are this side's: the streamer's RADIO_STATUS reports their fill
                 self._queues_due_s = snap.time_s + QUEUE_REPORT_S
-                changed = gate.queues()
-                if changed:
-                    self._streamer.mirror_queues(Direction.UP, changed)
+                for report in gate.reports():
+                    self._streamer.mirror_radios(report)
+        if self._streamer is not None:
+            for report in self._streamer.take_radio_reports():  # the node radios' queues: the streamer's
+                gate.mirror(report)
         if gate.waiting:
             endpoints = self.endpoints
             for ep, link, data, addr in gate.release():

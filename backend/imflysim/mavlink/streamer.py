@@ -58,6 +58,7 @@ from imflysim.mavlink.ground import (
     STATE_PART_NODES,
     GroundGate,
     GroundSetup,
+    RadioReport,
     px4_rate_mult,
     radio_status_message,
 )
@@ -301,6 +302,8 @@ class StreamerClient:
         child.close()
         self.counters: dict[int, tuple[int, ...]] = {}
         self.ground_rows: list[dict] = []
+        self._radio_reports: list[RadioReport] = []
+        """The DOWN gate's :class:`RadioReport` s not yet mirrored into the UP gate (:meth:`take_radio_reports`)."""
         """The DOWN ground-link rows as the streamer last reported them (``mavlink/ground.py``)."""
         self._ground_parts: list[dict] = []
         """Per link id, the streamer's last reported :data:`TX_COUNTERS`."""
@@ -361,9 +364,14 @@ class StreamerClient:
         for lo in range(0, max(len(state), 1), STATE_PART_NODES):
             self._post(("ground_state", state.part(lo, min(lo + STATE_PART_NODES, len(state)))))
 
-    def mirror_queues(self, direction: Direction, queues: dict) -> None:
-        """The other gate's radio queues (``GroundGate.queues``): the RADIO_STATUS ``txbuf`` of that radio."""
-        self._post(("queues", direction, queues))
+    def mirror_radios(self, report: RadioReport) -> None:
+        """The UP gate's radios (``GroundGate.reports``): the ground radio's queue and the node radio's errors."""
+        self._post(("radios", report))
+
+    def take_radio_reports(self) -> list[RadioReport]:
+        """The DOWN gate's reports since the last call (its node radios' queues, its ground radios' errors)."""
+        reports, self._radio_reports = self._radio_reports, []
+        return reports
 
     def set_ground(self, setup: GroundSetup | None) -> None:
         """Pass what the nodes send through the scenario's ground link (``None``: ideal)."""
@@ -431,6 +439,8 @@ class StreamerClient:
             if message[0] == "report":
                 self.counters.update(message[1])
                 self.cpu_s = message[2]
+            elif message[0] == "radios":
+                self._radio_reports.append(message[1])
             elif message[0] == "ground_rows":
                 _, part, parts, rows = message
                 self._ground_parts = rows if part == 0 else self._ground_parts + rows
@@ -603,9 +613,9 @@ class _Streamer:
         elif kind == "ground_state":
             if self.ground is not None and message[1].first_node + len(message[1]) <= len(self.ground.link.nodes):
                 self.ground.follow_part(message[1])
-        elif kind == "queues":
+        elif kind == "radios":
             if self.ground is not None:
-                self.ground.mirror(message[1], message[2])
+                self.ground.mirror(message[1])
         elif kind == "ground":
             self.ground = GroundGate(message[1], Direction.DOWN) if message[1] is not None else None
             self._radio_tx = {}
@@ -780,6 +790,9 @@ class _Streamer:
             if not send_message(self.ctl, pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)):
                 return
         if self.ground is not None:
+            for radios in self.ground.reports():  # the node radios' queues, the ground radios' receive errors
+                if not send_message(self.ctl, pickle.dumps(("radios", radios), protocol=pickle.HIGHEST_PROTOCOL)):
+                    return
             rows = self.ground.rows()
             parts = max(1, -(-len(rows) // GROUND_ROWS_PER_MESSAGE))
             for part in range(parts):

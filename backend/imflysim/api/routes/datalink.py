@@ -110,6 +110,10 @@ def node_links(caller: Observer, runtime: RuntimeDep, node_id: str = NODE_ID) ->
     camp = _check_node(link, caller, node_id)
     inter = link.read(lambda r: r.node_stats(node_id))
     ground = None if link.ground_link.ideal else link.read_ground(lambda g: g.node_stats(node_id))
+    service = runtime.mavlink
+    radios = service.ground_radio_status(node_id) if ground is not None and service is not None else None
+    if ground is not None and radios is not None:  # the datagrams' radios: their real queues and receive errors
+        ground = {**ground, "radio_status": radios}
     return NodeLinkView(node_id=node_id, camp=camp, time_s=runtime.runner.latest.time_s, inter_uav=inter, ground=ground)
 
 
