@@ -97,8 +97,10 @@ GOLDEN = 0.6180339887498949
 GCS_HEARD_EVERY_S = 0.5
 """A ground station's HEARTBEATs reach a node's autopilot at most this often (they come at 1 Hz per link)."""
 PEER_TIMEOUT_S = 5.0
-QUEUE_REPORT_S = 0.5
-"""Simulated seconds between reports of the ground radios' queues to the streamer (its RADIO_STATUS ``txbuf``)."""
+QUEUE_REPORT_S = 0.1
+"""Simulated seconds between reports of the ground radios' queues to the streamer (its RADIO_STATUS ``txbuf``):
+shorter than a full SiK buffer takes to drain (1850 bytes at 64 kbps: 0.23 s), or the streamer's copy has
+emptied by the time it reports (at 0.5 s a loaded run read the buffer free under a burst that filled it)."""
 """A client counts as connected to a link while it has sent something within this long
 (QGroundControl and MAVSDK send HEARTBEAT at 1 Hz)."""
 STATUS_CHANGE_COLUMNS = (
