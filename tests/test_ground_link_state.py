@@ -147,3 +147,13 @@ def test_each_directions_queue_and_receive_errors_have_one_owner_the_other_gate_
     assert gates.up.reports() == []  # nothing changed since
     with pytest.raises(ValueError, match="not its own"):
         gates.up.mirror(RadioReport(Direction.UP, (), ()))  # a gate's own radios are not mirrored
+
+
+def test_the_recorder_leaves_the_ground_links_working_state_out():
+    from imflysim.recording import columns
+
+    snap = Simulation(_scenario()).step()
+    assert snap.ground_link is not None
+    layouts = columns.describe(snap)
+    assert [t.name for t in layouts.tables] == ["truth", "autopilot", "sensors.0", "sensors.1", "estimates"]
+    assert not layouts.unrecorded and "ground_link" not in layouts.pending

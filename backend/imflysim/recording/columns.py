@@ -61,6 +61,9 @@ SNAPSHOT_META_FIELDS = frozenset({"frame", "time_s", "nodes", "origin"})
 EVENT_FIELDS = frozenset({"swarm_events"})
 """Snapshot fields of mixed event records the recorder writes to the run's ``events`` table (``engagement`` and
 ``swarm`` kinds, ``recorder._swarm_events``), not as tables of their own; a replayed snapshot has them empty."""
+DERIVED_FIELDS = frozenset({"ground_link"})
+"""Snapshot fields that are a subsystem's working state, not a record of the run: the ground links' state, which
+the MAVLink gates decide datagrams by (docs/datalink.md); not recorded, a replayed snapshot has none."""
 NAMED_COLUMNS: dict[str, tuple[str, ...]] = {"states": STATE_FIELDS}
 """Per-column names of the truth table's 2-D arrays (others get ``name.k``)."""
 
@@ -333,7 +336,7 @@ def describe(snapshot) -> Layouts:
     truth_leaves: list[Leaf] = []
     for f in dataclasses.fields(snapshot):
         name = f.name
-        if name in SNAPSHOT_META_FIELDS or name in EVENT_FIELDS:
+        if name in SNAPSHOT_META_FIELDS or name in EVENT_FIELDS or name in DERIVED_FIELDS:
             continue
         value = getattr(snapshot, name)
         if value is None or (isinstance(value, tuple) and not value):
