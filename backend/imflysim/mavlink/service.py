@@ -97,8 +97,10 @@ GOLDEN = 0.6180339887498949
 GCS_HEARD_EVERY_S = 0.5
 """A ground station's HEARTBEATs reach a node's autopilot at most this often (they come at 1 Hz per link)."""
 PEER_TIMEOUT_S = 5.0
-QUEUE_REPORT_S = 0.5
-"""Simulated seconds between reports of the ground radios' queues to the streamer (its RADIO_STATUS ``txbuf``)."""
+QUEUE_REPORT_S = 0.1
+"""Simulated seconds between reports of the ground radios' queues to the streamer (its RADIO_STATUS ``txbuf``):
+shorter than a full SiK buffer takes to drain (1850 bytes at 64 kbps: 0.23 s), or the streamer's copy has
+emptied by the time it reports (at 0.5 s a loaded run read the buffer free under a burst that filled it)."""
 """A client counts as connected to a link while it has sent something within this long
 (QGroundControl and MAVSDK send HEARTBEAT at 1 Hz)."""
 STATUS_CHANGE_COLUMNS = (
@@ -428,6 +430,15 @@ class MavlinkService:
         counts.update(zip(TX_COUNTERS, sent or (0,) * len(TX_COUNTERS)))
         return counts
 
+    def ground_radio_status(self, node_id: str) -> dict[str, dict] | None:
+        """Both radios' RADIO_STATUS of a node's ground link as the datagrams' gates hold them (the ground
+        radio's queue is this thread's, the node radio's the streamer's, mirrored): what ground stations
+        and the autopilot are told. ``None`` when the ground link is not modelled or the node has none."""
+        gate = self._ground
+        if gate is None or node_id not in gate.link.index:
+            return None
+        return gate.radio_status(gate.link.index[node_id])
+
     def ground_link_rows(self, node_id: str | None = None, camp: str | None = None) -> list[dict]:
         """The ground link's datagram figures as ``GET /api/datalink/links`` rows: station → node from this
         thread's gate, node → station as the streamer last reported (any thread; empty when ideal)."""
@@ -450,17 +461,6 @@ class MavlinkService:
             mine = {link.node_ids[k] for k, n in enumerate(link.nodes) if link.camps[n.camp] == camp}
             rows = [r for r in rows if r["src"] in mine or r["dst"] in mine]
         return rows
-
-    def switch_jammer(self, name: str, active: bool | None) -> None:
-        """Force a jammer on or off, or back to its schedule (``None``), in both gates (any thread)."""
-
-        def apply() -> None:
-            if self._ground is not None:
-                self._ground.link.switch_jammer(name, active)
-            if self._streamer is not None:
-                self._streamer.switch_jammer(name, active)
-
-        self._post(apply)
 
     @property
     def ground_modelled(self) -> bool:
@@ -886,13 +886,20 @@ class MavlinkService:
         assert gate is not None
         if snap is not None and snap is not self._ground_snapshot and len(snap.nodes):
             self._ground_snapshot = snap
-            gate.update(snap.time_s, snap.col("lat_deg"), snap.col("lon_deg"), snap.col("alt_amsl_m"))
+            gate.tick(snap.time_s)
+            state = snap.ground_link
+            if state is not None and state is not gate.state and len(state) == len(gate.link.nodes):
+                gate.follow(state)  # the coordinator's state: this gate and the streamer's decide by it
+                if self._streamer is not None:
+                    self._streamer.follow_ground(state)
             if self._streamer is not None and snap.time_s >= self._queues_due_s:
                 # the ground radios' queues are this side's: the streamer's RADIO_STATUS reports their fill
                 self._queues_due_s = snap.time_s + QUEUE_REPORT_S
-                changed = gate.queues()
-                if changed:
-                    self._streamer.mirror_queues(Direction.UP, changed)
+                for report in gate.reports():
+                    self._streamer.mirror_radios(report)
+        if self._streamer is not None:
+            for report in self._streamer.take_radio_reports():  # the node radios' queues: the streamer's
+                gate.mirror(report)
         if gate.waiting:
             endpoints = self.endpoints
             for ep, link, data, addr in gate.release():

@@ -49,14 +49,16 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from imflysim import children
-from imflysim.datalink.ground import Direction
+from imflysim.datalink.ground import Direction, GroundLinkState
 from imflysim.datalink.sik import RadioSide
 from imflysim.mavlink.crc import crc16
 from imflysim.mavlink.ground import (
     SIK_COMPONENT_ID,
     SIK_SYSTEM_ID,
+    STATE_PART_NODES,
     GroundGate,
     GroundSetup,
+    RadioReport,
     px4_rate_mult,
     radio_status_message,
 )
@@ -98,7 +100,6 @@ _HEADER_LEN = 10
 
 
 _KIND_SLOT = {kind: k for k, kind in enumerate(LINK_KINDS)}
-_LAT, _LON, _ALT = (STATE_FIELDS.index(name) for name in ("lat_deg", "lon_deg", "alt_amsl_m"))
 
 
 def link_id(index: int, kind: LinkKind) -> int:
@@ -301,6 +302,8 @@ class StreamerClient:
         child.close()
         self.counters: dict[int, tuple[int, ...]] = {}
         self.ground_rows: list[dict] = []
+        self._radio_reports: list[RadioReport] = []
+        """The DOWN gate's :class:`RadioReport` s not yet mirrored into the UP gate (:meth:`take_radio_reports`)."""
         """The DOWN ground-link rows as the streamer last reported them (``mavlink/ground.py``)."""
         self._ground_parts: list[dict] = []
         """Per link id, the streamer's last reported :data:`TX_COUNTERS`."""
@@ -356,12 +359,19 @@ class StreamerClient:
     def configure(self, setup: LinkSetup) -> None:
         self._post(("configure", setup))
 
-    def switch_jammer(self, name: str, active: bool | None) -> None:
-        self._post(("jammer", name, active))
+    def follow_ground(self, state: GroundLinkState) -> None:
+        """The coordinator's ground-link state (``Snapshot.ground_link``), in parts: the DOWN gate decides by it."""
+        for lo in range(0, max(len(state), 1), STATE_PART_NODES):
+            self._post(("ground_state", state.part(lo, min(lo + STATE_PART_NODES, len(state)))))
 
-    def mirror_queues(self, direction: Direction, queues: dict) -> None:
-        """The other gate's radio queues (``GroundGate.queues``): the RADIO_STATUS ``txbuf`` of that radio."""
-        self._post(("queues", direction, queues))
+    def mirror_radios(self, report: RadioReport) -> None:
+        """The UP gate's radios (``GroundGate.reports``): the ground radio's queue and the node radio's errors."""
+        self._post(("radios", report))
+
+    def take_radio_reports(self) -> list[RadioReport]:
+        """The DOWN gate's reports since the last call (its node radios' queues, its ground radios' errors)."""
+        reports, self._radio_reports = self._radio_reports, []
+        return reports
 
     def set_ground(self, setup: GroundSetup | None) -> None:
         """Pass what the nodes send through the scenario's ground link (``None``: ideal)."""
@@ -429,6 +439,8 @@ class StreamerClient:
             if message[0] == "report":
                 self.counters.update(message[1])
                 self.cpu_s = message[2]
+            elif message[0] == "radios":
+                self._radio_reports.append(message[1])
             elif message[0] == "ground_rows":
                 _, part, parts, rows = message
                 self._ground_parts = rows if part == 0 else self._ground_parts + rows
@@ -556,8 +568,8 @@ class _Streamer:
             self._nodes_meta.get(i, SimpleNamespace(node_id="", vehicle_type="", control_names=())) for i in range(n)
         )
         k = len(STATE_FIELDS)
-        if self.ground is not None and n:
-            self.ground.update(time_s, rows[:, _LAT], rows[:, _LON], rows[:, _ALT])
+        if self.ground is not None:
+            self.ground.tick(time_s)  # (its levels: the coordinator's state, posted by the I/O thread)
         self._snapshot = Snapshot(
             frame,
             time_s,
@@ -598,12 +610,12 @@ class _Streamer:
                         ep.invalidate(changed=False)
         elif kind == "configure":
             self._configure(message[1])
-        elif kind == "jammer":
+        elif kind == "ground_state":
+            if self.ground is not None and message[1].first_node + len(message[1]) <= len(self.ground.link.nodes):
+                self.ground.follow_part(message[1])
+        elif kind == "radios":
             if self.ground is not None:
-                self.ground.link.switch_jammer(message[1], message[2])
-        elif kind == "queues":
-            if self.ground is not None:
-                self.ground.mirror(message[1], message[2])
+                self.ground.mirror(message[1])
         elif kind == "ground":
             self.ground = GroundGate(message[1], Direction.DOWN) if message[1] is not None else None
             self._radio_tx = {}
@@ -778,6 +790,9 @@ class _Streamer:
             if not send_message(self.ctl, pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)):
                 return
         if self.ground is not None:
+            for radios in self.ground.reports():  # the node radios' queues, the ground radios' receive errors
+                if not send_message(self.ctl, pickle.dumps(("radios", radios), protocol=pickle.HIGHEST_PROTOCOL)):
+                    return
             rows = self.ground.rows()
             parts = max(1, -(-len(rows) // GROUND_ROWS_PER_MESSAGE))
             for part in range(parts):
