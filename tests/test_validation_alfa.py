@@ -5,6 +5,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from imflysim.physics.environment import Environment
+from imflysim.physics.fdm import InitialState, JSBSimFDM
+from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
 from imflysim.validation import alfa_replay, tuning
 from imflysim.validation.alfa import Series, load_alfa
 from imflysim.validation.alfa_replay import AlfaSegment, TimeSpan, replay
@@ -132,3 +135,30 @@ def test_the_glide_flies_without_throttle(flight):
     after_spool_down = r.trace_time_s > r.start_s + 1.0  # the ESC's 0.1 s lag from the last throttle
     assert np.all(r.trace["throttle"][after_spool_down] < 1e-4)
     assert r.glide["sim_sink_mps"] > 0.0 and r.glide["log_sink_mps"] > 0.0
+
+
+def test_the_t28_pitches_down_at_the_stall():
+    """With ArduPlane's integrator limit on the elevator (2/3 of the up throw) and the motor off, the T-28 settles
+    just past its stall, not in a deep stall: the wing's pitch break (carbonz_t28.xml, Pitch_stall_break) limits
+    the angle of attack the elevator can hold. Without the break the same elevator held ~48° and sank ~9 m/s."""
+    fdm = JSBSimFDM(resolve_model("carbonz_t28", DEFAULT_AIRCRAFT_DIR), 1 / 120)
+    fdm.initialize(InitialState(40.0, -80.0, 300.0, 0.0, 14.0), Environment(), seed=0, trim=True)
+    fdm["fcs/throttle-cmd-norm[0]"] = 0.0
+    alpha_deg = []
+    for _ in range(6 * 120):
+        fdm["fcs/elevator-cmd-norm"] = -2.0 / 3.0
+        fdm.run()
+        alpha_deg.append(fdm["aero/alpha-deg"])
+    settled = np.array(alpha_deg[-3 * 120 :])
+    assert 11.2 < settled.mean() < 20.0  # beyond CLmax's 11.2°, well short of a deep stall (14.5° today)
+    assert -fdm["velocities/h-dot-fps"] * 0.3048 < 3.0  # sinking (1.6 m/s today), not falling
+
+
+def test_the_engine_cut_glide_keeps_the_aircraft_in_the_air_and_sinks_as_logged(flight):
+    """The glide (never tuned on) to the end of the log: no ground contact, and the mean sink rate within 0.6 m/s
+    of the logged one (1.33 against 1.36 m/s today; 3.09 and the ground 0.75 s before the log's end without the
+    pitch break at the stall)."""
+    r = replay(flight, AlfaSegment.GLIDE)
+    assert not r.diverged
+    assert r.trace_time_s[-1] > flight.end_s - 0.5
+    assert abs(r.glide["sim_sink_mps"] - r.glide["log_sink_mps"]) < 0.6

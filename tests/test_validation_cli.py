@@ -16,10 +16,10 @@ from imflysim.validation.tool import ALFA_DIR, NANOBENCH_DIR
 @pytest.mark.slow
 def test_validate_alfa_prints_the_papers_statistics_and_writes_the_report(tmp_path, capsys):
     out = tmp_path / "report"
-    # the engine-cut glide loses the aircraft (docs/validation.md): the command says so and exits 1
-    assert main(["validate", "alfa", "--out", str(out), "--quiet"]) == 1
+    # every segment, the engine-cut glide too, keeps the aircraft in the air (docs/validation.md): exit 0
+    assert main(["validate", "alfa", "--out", str(out), "--quiet"]) == 0
     text = capsys.readouterr().out
-    assert "error: the replay diverged: glide: the simulated aircraft reached the ground" in text
+    assert "diverged" not in text
     # the reported (held-out) segment comes first, with the line the issue asks for
     blocks = text.split("[")
     assert blocks[1].startswith("test] held-out second half")

@@ -470,6 +470,40 @@
           </table>
         </product>
       </function>
+      <function name="aero/moment/Pitch_stall_break">
+        <description>Pitch break at the stall: the linear Cm(alpha) above holds while the lift is linear; when the
+          wing stalls its lift falls short of the linear CL by dCL = CL0 + CLa alpha - CL(alpha), which takes away
+          the wing's own moment about the CG (x = h - h_ac = 0.092 c aft) and its downwash at the tail
+          (de/da = 2 CLa/(pi AR) = 0.50; tail a_t 3.42 /rad Helmbold AR 3.1, eta 0.9, V_H 0.551), so
+          dCm = -(x + a_t eta V_H (de/da) / CLa) dCL = -0.283 dCL (Etkin and Reid, Dynamics of Flight, 3rd ed.,
+          section 2.3, the component build-up, with the model's own numbers; x follows from its Cma -0.44 =
+          CLa x - a_t eta V_H (1 - de/da)). Tabulated from the model's CL table to +-30 deg, faded to 0 at
+          +-90 deg (beyond the build-up's reach; the table above covers the flat plate)</description>
+        <product>
+          <property>aero/qbar-area</property>
+          <property>metrics/cbarw-ft</property>
+          <table>
+            <independentVar lookup="row">aero/alpha-rad</independentVar>
+            <tableData>
+              -1.5708   0.0
+              -0.5236   0.3332
+              -0.3491   0.1136
+              -0.2793   0.0032
+              -0.2443   0.0
+               0.1957   0.0
+               0.2094  -0.0272
+               0.2269  -0.0618
+               0.2443  -0.1008
+               0.2793  -0.1899
+               0.3142  -0.2508
+               0.3491  -0.3117
+               0.4363  -0.4257
+               0.5236  -0.5397
+               1.5708   0.0
+            </tableData>
+          </table>
+        </product>
+      </function>
       <function name="aero/moment/Pitch_q">
         <description>Pitch damping, Cmq = -8.4 (tail: -2 a_t V_H (l_t/c) eta)</description>
         <product>
