@@ -144,9 +144,23 @@
 
   <flight_control name="carbonz_t28">
 
+    <!-- validation/elevator-override 1: the elevator follows validation/elevator-cmd-norm (the ALFA replay's
+         ArduPlane pitch loop, backend/imflysim/validation/arduplane_pitch.py) instead of fcs/elevator-cmd-norm
+         (imfly_fw's loop or a pass-through); 0, the default, is the ordinary airframe -->
+    <property value="0">validation/elevator-override</property>
+    <property value="0">validation/elevator-cmd-norm</property>
+    <!-- the longitudinal coefficients a replay may tune (aircraft/README.md; the values are the estimates) -->
+    <property value="-8.4">aero/t28/cmq</property>
+    <property value="1.0">aero/t28/cma-scale</property>
+    <property value="-0.95">aero/t28/cmde</property>
+
     <channel name="Pitch">
+      <switch name="fcs/elevator-source-norm">
+        <default value="fcs/elevator-cmd-norm"/>
+        <test value="validation/elevator-cmd-norm"> validation/elevator-override GT 0.5 </test>
+      </switch>
       <summer name="fcs/pitch-trim-sum">
-        <input>fcs/elevator-cmd-norm</input>
+        <input>fcs/elevator-source-norm</input>
         <input>fcs/pitch-trim-cmd-norm</input>
         <clipto> <min> -1 </min> <max> 1 </max> </clipto>
       </summer>
@@ -452,10 +466,11 @@
         </product>
       </function>
       <function name="aero/moment/Pitch_alpha">
-        <description>Static stability, Cma = -0.44 /rad (10 % static margin), saturating beyond 30 deg</description>
+        <description>Static stability, Cma = -0.44 /rad (10 % static margin), saturating beyond 30 deg; x aero/t28/cma-scale (1)</description>
         <product>
           <property>aero/qbar-area</property>
           <property>metrics/cbarw-ft</property>
+          <property>aero/t28/cma-scale</property>
           <table>
             <independentVar lookup="row">aero/alpha-rad</independentVar>
             <tableData>
@@ -505,22 +520,22 @@
         </product>
       </function>
       <function name="aero/moment/Pitch_q">
-        <description>Pitch damping, Cmq = -8.4 (tail: -2 a_t V_H (l_t/c) eta)</description>
+        <description>Pitch damping, Cmq = aero/t28/cmq, -8.4 (tail: -2 a_t V_H (l_t/c) eta)</description>
         <product>
           <property>aero/qbar-area</property>
           <property>metrics/cbarw-ft</property>
           <property>aero/ci2vel</property>
           <property>velocities/q-aero-rad_sec</property>
-          <value> -8.4 </value>
+          <property>aero/t28/cmq</property>
         </product>
       </function>
       <function name="aero/moment/Pitch_elevator">
-        <description>Pitch due to elevator, Cmde = -0.95 /rad (-a_t V_H tau eta)</description>
+        <description>Pitch due to elevator, Cmde = aero/t28/cmde, -0.95 /rad (-a_t V_H tau eta)</description>
         <product>
           <property>aero/qbar-area</property>
           <property>metrics/cbarw-ft</property>
           <property>fcs/elevator-pos-rad</property>
-          <value> -0.95 </value>
+          <property>aero/t28/cmde</property>
         </product>
       </function>
     </axis>

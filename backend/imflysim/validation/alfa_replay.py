@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import enum
 import math
+import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
@@ -33,6 +34,7 @@ from imflysim.physics.environment import Environment
 from imflysim.physics.fdm import FIELD_INDEX, STATE_SCALE, FlightState, InitialState, JSBSimFDM
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
 from imflysim.validation.alfa import AlfaFlight
+from imflysim.validation.arduplane_pitch import ArduPlanePitchGains, ArduPlanePitchLoop
 from imflysim.validation.stats import ErrorStats
 
 MODEL = "carbonz_t28"
@@ -52,6 +54,33 @@ class WindModel(str, enum.Enum):
     """The logged wind estimate's mean over the segment, constant."""
     LOGGED = "logged"
     """The logged wind estimate as it was logged (~2 Hz, interpolated), from the segment's start on."""
+
+
+AIRFRAME_PROPERTIES: dict[str, str] = {
+    "CMQ": "aero/t28/cmq",
+    "CMA_SCALE": "aero/t28/cma-scale",
+    "CMDE": "aero/t28/cmde",
+}
+"""The T-28's longitudinal coefficients a replay may set (pitch damping Cmq, a factor on the static stability
+Cm(alpha), elevator power Cmde per rad): name → the model's property (``carbonz_t28.xml`` declares them)."""
+
+
+def _model_defaults() -> dict[str, float]:
+    spec = resolve_model(MODEL, DEFAULT_AIRCRAFT_DIR)
+    root = ET.parse(spec.aircraft_path / MODEL / f"{MODEL}.xml").getroot()
+    declared = {e.text.strip(): float(e.get("value", "nan")) for e in root.iter("property") if e.get("value")}
+    return {name: declared[prop] for name, prop in AIRFRAME_PROPERTIES.items()}
+
+
+AIRFRAME_DEFAULTS: dict[str, float] = _model_defaults()
+"""The coefficients' values in the model file (its estimates)."""
+
+
+class PitchLoop(str, enum.Enum):
+    IMFLY_FW = "imfly_fw"
+    """imfly_fw's PX4-style pitch loop (inside JSBSim), with the settings' PX4 parameters."""
+    ARDUPLANE = "arduplane"
+    """ArduPlane's pitch loop (:mod:`imflysim.validation.arduplane_pitch`), what the real aircraft flew."""
 
 
 class AlfaSegment(str, enum.Enum):
@@ -102,16 +131,31 @@ class ReplaySettings:
     """Added to every commanded pitch (ArduPlane's TRIM_PITCH_CD, which its log's commands leave out)."""
     wind: WindModel = WindModel.LOGGED
     """The wind the replay flies in (the logged estimate as logged: chosen on the first half, docs/validation.md)."""
+    pitch_loop: PitchLoop = PitchLoop.IMFLY_FW
+    """Which loop turns the commanded pitch into elevator (the roll loop is imfly_fw's either way)."""
+    arduplane: ArduPlanePitchGains = ArduPlanePitchGains()
+    """The ArduPlane pitch loop's gains (used with :attr:`PitchLoop.ARDUPLANE`)."""
+    airframe: tuple[tuple[str, float], ...] = ()
+    """The T-28's coefficients set for the replay (:data:`AIRFRAME_PROPERTIES`); the others keep the model's."""
 
     def __post_init__(self):
         store = ParamStore("fixed_wing", MODEL)
         problems = [store.check(name, value) for name, value in self.loop_params]
+        problems += [
+            f"{name}: not a T-28 coefficient a replay sets (one of {', '.join(AIRFRAME_PROPERTIES)})"
+            for name, _ in self.airframe
+            if name not in AIRFRAME_PROPERTIES
+        ]
+        problems += [f"{name}: {value} is not finite" for name, value in self.airframe if not math.isfinite(value)]
         problems = [p for p in problems if p]
         if problems:
             raise ValueError("; ".join(problems))
 
     def param(self, name: str) -> float:
         return dict(self.loop_params).get(name, _PX4_DEFAULTS[name])
+
+    def coefficient(self, name: str) -> float:
+        return dict(self.airframe).get(name, AIRFRAME_DEFAULTS[name])
 
     def with_params(self, **values: float) -> ReplaySettings:
         merged = dict(self.loop_params) | values
@@ -207,8 +251,13 @@ def replay(
     state0 = initial_state(flight, start, wind_ned)
     glide = segment is AlfaSegment.GLIDE
 
-    fdm = _build(flight, state0)
+    fdm = _build(flight, state0, settings.airframe)
+    trim_elevator_norm = fdm["fcs/elevator-cmd-norm"]
     _write_loops(fdm, settings, armed=not glide)
+    arduplane = None
+    if settings.pitch_loop is PitchLoop.ARDUPLANE:
+        arduplane = ArduPlanePitchLoop(settings.arduplane, trim_elevator_norm, DT_S)
+        fdm["validation/elevator-override"] = 1.0
     throttle_trim = fdm["fcs/throttle-cmd-norm[0]"]
     fdm.set_state(state0)
 
@@ -224,6 +273,8 @@ def replay(
     getters = fdm.state_getters
     g_pitch, g_roll = getters[FIELD_INDEX["pitch_rad"]], getters[FIELD_INDEX["roll_rad"]]
     g_cas = getters[FIELD_INDEX["airspeed_mps"]]
+    g_q = getters[FIELD_INDEX["q_radps"]]
+    set_elevator = pm.get_node("validation/elevator-cmd-norm").set_double_value
     cas_scale = float(STATE_SCALE[FIELD_INDEX["airspeed_mps"]])
     pitch = np.empty(n_frames)
     roll = np.empty(n_frames)
@@ -245,11 +296,15 @@ def replay(
                 err = speed_cmd[k] - g_cas() * cas_scale
                 integral = min(max(integral + err * DT_S, -0.4 / max(ki, 1e-9)), 0.4 / max(ki, 1e-9))
                 set_thr(min(max(throttle_trim + kp * err + ki * integral, 0.0), 1.0))
+            if arduplane is not None:
+                set_elevator(arduplane.step(pitch_cmd[k], g_pitch(), g_roll(), g_q(), g_cas() * cas_scale))
             run()
         else:
             set_pitch(pitch_cmd[0])
             set_roll(roll_cmd[0])
             set_thr(throttle_trim if not glide else 0.0)
+            if arduplane is not None:
+                set_elevator(trim_elevator_norm)
         pitch[k] = g_pitch()
         roll[k] = g_roll()
         if k % trace_every == 0:
@@ -330,9 +385,12 @@ def _wrap_deg(a):
     return (np.asarray(a) + 180.0) % 360.0 - 180.0
 
 
-def _build(flight: AlfaFlight, state0: FlightState) -> JSBSimFDM:
-    """The T-28 trimmed in still air at the initial airspeed and height (for its trim throttle and elevator)."""
+def _build(flight: AlfaFlight, state0: FlightState, airframe: tuple[tuple[str, float], ...]) -> JSBSimFDM:
+    """The T-28 (with the replay's coefficients) trimmed in still air at the initial airspeed and height (for its
+    trim throttle and elevator)."""
     fdm = JSBSimFDM(resolve_model(MODEL, DEFAULT_AIRCRAFT_DIR), DT_S)
+    for name, value in airframe:
+        fdm[AIRFRAME_PROPERTIES[name]] = value
     airspeed = float(np.hypot(*np.subtract(state0.vel_ned_mps[:2], state0.wind_ned_mps[:2])))
     env = Environment(terrain_elevation_m=flight.home_alt_amsl_m)
     fdm.initialize(

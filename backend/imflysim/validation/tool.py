@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import enum
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import TextIO
 
@@ -116,7 +117,18 @@ def _alfa(segments, out: Path, data_dir: Path, stream, progress_factory, command
 def alfa_settings_lines() -> list[str]:
     t, u = alfa_replay.TUNED, alfa_replay.UNTUNED
     names = sorted({n for n, _ in t.loop_params})
-    lines = [f"{n}: {t.param(n):g} (PX4 default {u.param(n):g})" for n in names]
+    lines = [f"pitch loop: {t.pitch_loop.value} (the roll loop: imfly_fw's)"]
+    if t.pitch_loop is alfa_replay.PitchLoop.ARDUPLANE:
+        lines += [
+            f"{name}: {getattr(t.arduplane, field):g} (ArduPlane default {getattr(u.arduplane, field):g})"
+            for name, field in tuning.ARDUPLANE_PARAMS.items()
+        ]
+        names = [n for n in names if not n.startswith("FW_P")]
+    lines += [f"{n}: {t.param(n):g} (PX4 default {u.param(n):g})" for n in names]
+    lines += [
+        f"{name}: {t.coefficient(name):g} (the model file's estimate {alfa_replay.AIRFRAME_DEFAULTS[name]:g})"
+        for name, _ in t.airframe
+    ]
     lines += [
         f"speed loop P {t.speed_p_per_mps:g} per m/s (untuned {u.speed_p_per_mps:g}), "
         f"I {t.speed_i_per_m:g} per m (untuned {u.speed_i_per_m:g})",
@@ -194,7 +206,8 @@ def tune(target: Target, data_dir: Path | None = None, out_stream: TextIO | None
             if k % 20 == 0:
                 _say(out_stream, f"evaluation {k}: {value:.4f}")
 
-        res = tuning.tune_alfa(flight, alfa_replay.UNTUNED, progress=every_20th)
+        start = replace(alfa_replay.UNTUNED, pitch_loop=alfa_replay.TUNED.pitch_loop)
+        res = tuning.tune_alfa(flight, start, progress=every_20th)
         _say(
             out_stream,
             f"objective on the tuning half: {res.objective_before:.4f} → {res.objective_after:.4f} "

@@ -12,20 +12,30 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 from imflysim.validation import nanobench_replay as NR
 from imflysim.validation.alfa import AlfaFlight
-from imflysim.validation.alfa_replay import AlfaSegment, ReplaySettings, replay
+from imflysim.validation.alfa_replay import AIRFRAME_PROPERTIES, AlfaSegment, PitchLoop, ReplaySettings, replay
+from imflysim.validation.arduplane_pitch import ArduPlanePitchGains
 from imflysim.validation.crazyflie_equations import RotorFit, motor_voltages, ned_to_body, rotor_thrusts
 from imflysim.validation.nanobench import TUNING_RUN, NanoBenchRun
 
 SPEED_P, SPEED_I = "speed_p_per_mps", "speed_i_per_m"
 PITCH_OFFSET = "pitch_offset_deg"
-_SETTINGS_FIELDS = (SPEED_P, SPEED_I, PITCH_OFFSET)
+_SETTINGS_FIELDS = {SPEED_P, SPEED_I, PITCH_OFFSET}
 """Knobs that are fields of ReplaySettings rather than PX4 parameters."""
+
+AIRFRAME_KNOBS: dict[str, tuple[float, float]] = {
+    # the T-28's estimates (aircraft/README.md) within what airframes of its kind have
+    "CMQ": (-30.0, -4.0),  # pitch damping: tail-only estimate -8.4; Cessna 172 -12.4, small UAVs to ~-38
+    "CMA_SCALE": (0.5, 2.5),  # static margin 5–25 % of the chord (the estimate: 10 %)
+    "CMDE": (-1.6, -0.5),  # elevator power per rad: -a_t V_H tau eta with tau 0.3–0.6 (the estimate: -0.95)
+}
+"""The T-28's longitudinal coefficients (:data:`~imflysim.validation.alfa_replay.AIRFRAME_PROPERTIES`) either
+pitch loop's tuning may change, and within which bounds."""
 
 ALFA_KNOBS: dict[str, tuple[float, float]] = {
     # name: (lower, upper) — PX4's own ranges where PX4 has the parameter
@@ -38,8 +48,42 @@ ALFA_KNOBS: dict[str, tuple[float, float]] = {
     "FW_PR_I": (0.0, 1.0),
     SPEED_P: (0.0, 0.3),
     PITCH_OFFSET: (-3.0, 3.0),
+} | AIRFRAME_KNOBS
+"""What the ALFA tuning may change with imfly_fw's pitch loop, and within which bounds."""
+
+ARDUPLANE_PARAMS: dict[str, str] = {
+    "PTCH2SRV_TCONST": "tconst_s",
+    "PTCH2SRV_P": "p",
+    "PTCH2SRV_D": "d",
+    "PTCH2SRV_I": "i",
+    "PTCH2SRV_FF": "ff",
+    "PTCH2SRV_RLL": "roll_ff",
+    "SERVO_TAU_S": "servo_tau_s",
 }
-"""What the ALFA tuning may change, and within which bounds."""
+"""ArduPlane's pitch-loop parameter names (and the servo's lag) → :class:`ArduPlanePitchGains` fields."""
+assert set(ARDUPLANE_PARAMS.values()) <= {f.name for f in fields(ArduPlanePitchGains)}
+
+ARDUPLANE_KNOBS: dict[str, tuple[float, float]] = {
+    # ArduPlane's own ranges (AP_PitchController's @Range), PX4's for the roll loop (imfly_fw's either way)
+    "PTCH2SRV_TCONST": (0.4, 1.0),
+    "PTCH2SRV_P": (0.1, 3.0),
+    "PTCH2SRV_D": (0.0, 0.2),
+    "PTCH2SRV_I": (0.0, 0.5),
+    "PTCH2SRV_FF": (0.0, 4.0),
+    "PTCH2SRV_RLL": (0.7, 1.5),
+    "SERVO_TAU_S": (0.02, 0.15),  # hobby servos: 0.1–0.15 s per 60° of transit
+    "FW_R_TC": (0.4, 1.0),
+    "FW_RR_P": (0.005, 0.5),
+    "FW_RR_FF": (0.1, 2.0),
+    SPEED_P: (0.0, 0.3),
+    PITCH_OFFSET: (-3.0, 3.0),
+} | AIRFRAME_KNOBS
+"""What the ALFA tuning may change with ArduPlane's pitch loop (:attr:`PitchLoop.ARDUPLANE`), within which bounds."""
+
+
+def knob_bounds(settings: ReplaySettings) -> dict[str, tuple[float, float]]:
+    """The knobs and bounds of the settings' pitch loop."""
+    return ARDUPLANE_KNOBS if settings.pitch_loop is PitchLoop.ARDUPLANE else ALFA_KNOBS
 
 
 @dataclass(frozen=True)
@@ -53,41 +97,73 @@ class TuningResult:
 
 
 def _get(settings: ReplaySettings, name: str) -> float:
-    return getattr(settings, name) if name in _SETTINGS_FIELDS else settings.param(name)
+    if name in _SETTINGS_FIELDS:
+        return getattr(settings, name)
+    if name in ARDUPLANE_PARAMS:
+        return getattr(settings.arduplane, ARDUPLANE_PARAMS[name])
+    if name in AIRFRAME_PROPERTIES:
+        return settings.coefficient(name)
+    return settings.param(name)
 
 
 def _set(settings: ReplaySettings, values: dict[str, float]) -> ReplaySettings:
-    loop = {k: v for k, v in values.items() if k not in _SETTINGS_FIELDS}
-    fields = {k: v for k, v in values.items() if k in _SETTINGS_FIELDS}
-    return replace(settings.with_params(**loop), **fields)
+    named_elsewhere = _SETTINGS_FIELDS | ARDUPLANE_PARAMS.keys() | AIRFRAME_PROPERTIES.keys()
+    loop = {k: v for k, v in values.items() if k not in named_elsewhere}
+    own = {k: v for k, v in values.items() if k in _SETTINGS_FIELDS}
+    gains = {ARDUPLANE_PARAMS[k]: v for k, v in values.items() if k in ARDUPLANE_PARAMS}
+    airframe = dict(settings.airframe) | {k: v for k, v in values.items() if k in AIRFRAME_PROPERTIES}
+    return replace(
+        settings.with_params(**loop),
+        arduplane=replace(settings.arduplane, **gains),
+        airframe=tuple(sorted(airframe.items())),
+        **own,
+    )
 
 
 ROLL_WEIGHT = 0.25
 """Weight of the roll error in the objective: the roll loop shapes the pitch in turns, so it must track too."""
+ALFA_SETTLE_S = 10.0
+"""The objective scores the tuning half from this long after the replay's start: the first 10 s (a 50° banked
+climbing turn the replay starts in, its loops' integrators empty) carried 47 % of the tuned replay's squared error
+there (``python -m imflysim.validation.error_profile``), a start transient the tuner would otherwise fit. Chosen
+on the tuning half before the held-out half was replayed with it; the reported figures score every measurement."""
 
 
-def alfa_objective(flight: AlfaFlight, settings: ReplaySettings) -> float:
-    """Mean squared pitch error + ROLL_WEIGHT × mean squared roll error (deg²) on the tuning half.
+def alfa_objective(flight: AlfaFlight, settings: ReplaySettings, settle_s: float = ALFA_SETTLE_S) -> float:
+    """Mean squared pitch error + ROLL_WEIGHT × mean squared roll error (deg²) on the tuning half, from
+    ``settle_s`` after the replay's start on (the replay itself always starts at the half's start).
 
     A diverged replay scores infinity.
     """
     r = replay(flight, AlfaSegment.TUNE, settings)
     if r.diverged or r.pitch_error is None or r.roll_error is None:
         return math.inf
-    return r.pitch_error.rms**2 + ROLL_WEIGHT * r.roll_error.rms**2
+    scored = r.compare_time_s > r.start_s + settle_s
+    if scored.sum() < 2:
+        raise ValueError(f"settle_s = {settle_s} s leaves fewer than 2 measurements of the tuning half to score")
+    pitch = r.pitch_errors_deg[scored]
+    roll = (r.simulated_roll_deg - r.measured_roll_deg)[scored]
+    roll = (roll + 180.0) % 360.0 - 180.0
+    return float(np.mean(pitch**2) + ROLL_WEIGHT * np.mean(roll**2))
 
 
 def tune_alfa(
     flight: AlfaFlight,
     start: ReplaySettings,
-    knobs: Sequence[str] = tuple(ALFA_KNOBS),
+    knobs: Sequence[str] | None = None,
     max_evaluations: int = 400,
     progress: Callable[[int, float], None] | None = None,
+    settle_s: float = ALFA_SETTLE_S,
 ) -> TuningResult:
-    """Minimise :func:`alfa_objective` over ``knobs`` (bounded by :data:`ALFA_KNOBS`) from ``start``."""
-    names = list(knobs)
-    lo = np.array([ALFA_KNOBS[n][0] for n in names])
-    hi = np.array([ALFA_KNOBS[n][1] for n in names])
+    """Minimise :func:`alfa_objective` over ``knobs`` (default: all of the start's pitch loop's,
+    :func:`knob_bounds`) from ``start``, within their bounds."""
+    bounds = knob_bounds(start)
+    names = list(bounds if knobs is None else knobs)
+    unknown = [n for n in names if n not in bounds]
+    if unknown:
+        raise ValueError(f"not a tuning knob of the {start.pitch_loop.value} pitch loop: {', '.join(unknown)}")
+    lo = np.array([bounds[n][0] for n in names])
+    hi = np.array([bounds[n][1] for n in names])
     x0 = np.clip(np.array([_get(start, n) for n in names]), lo, hi)
     # search in the unit cube (every knob on the same scale)
     u0 = (x0 - lo) / (hi - lo)
@@ -97,7 +173,7 @@ def tune_alfa(
         nonlocal count
         count += 1
         x = lo + np.clip(u, 0.0, 1.0) * (hi - lo)
-        value = alfa_objective(flight, _set(start, dict(zip(names, x.tolist()))))
+        value = alfa_objective(flight, _set(start, dict(zip(names, x.tolist()))), settle_s)
         if progress is not None:
             progress(count, value)
         return value
