@@ -154,6 +154,29 @@
     <property value="1.0">aero/t28/cma-scale</property>
     <property value="-0.95">aero/t28/cmde</property>
 
+    <channel name="Pitch break at the stall">
+      <!-- dCm/dCL of the stall's lift loss (component build-up, Etkin and Reid, Dynamics of Flight, 3rd ed.,
+           section 2.3, with this model's numbers): -(x + a_t eta V_H (de/da) / CLa), the CG x = h - h_ac aft
+           of the wing's aerodynamic centre following from the static stability the model flies with,
+           Cma = CLa x - a_t eta V_H (1 - de/da): x = (0.84975 + Cma) / CLa, Cma = -0.44 aero/t28/cma-scale;
+           de/da = 2 CLa / (pi AR) = 0.4995, a_t 3.4237 /rad (Helmbold, tail AR 3.1), eta 0.9, V_H 0.551:
+           a_t eta V_H (1 - de/da) = 0.84975, a_t eta V_H (de/da) / CLa = 0.19078 -->
+      <fcs_function name="aero/t28/stall-break-per-dcl">
+        <function>
+          <product>
+            <value>-1</value>
+            <sum>
+              <quotient>
+                <difference> <value>0.84975</value> <product> <value>0.44</value> <property>aero/t28/cma-scale</property> </product> </difference>
+                <value>4.445</value>
+              </quotient>
+              <value>0.19078</value>
+            </sum>
+          </product>
+        </function>
+      </fcs_function>
+    </channel>
+
     <channel name="Pitch">
       <switch name="fcs/elevator-source-norm">
         <default value="fcs/elevator-cmd-norm"/>
@@ -487,33 +510,31 @@
       </function>
       <function name="aero/moment/Pitch_stall_break">
         <description>Pitch break at the stall: the linear Cm(alpha) above holds while the lift is linear; when the
-          wing stalls its lift falls short of the linear CL by dCL = CL0 + CLa alpha - CL(alpha), which takes away
-          the wing's own moment about the CG (x = h - h_ac = 0.092 c aft) and its downwash at the tail
-          (de/da = 2 CLa/(pi AR) = 0.50; tail a_t 3.42 /rad Helmbold AR 3.1, eta 0.9, V_H 0.551), so
-          dCm = -(x + a_t eta V_H (de/da) / CLa) dCL = -0.283 dCL (Etkin and Reid, Dynamics of Flight, 3rd ed.,
-          section 2.3, the component build-up, with the model's own numbers; x follows from its Cma -0.44 =
-          CLa x - a_t eta V_H (1 - de/da)). Tabulated from the model's CL table to +-30 deg, faded to 0 at
-          +-90 deg (beyond the build-up's reach; the table above covers the flat plate)</description>
+          wing stalls its lift falls short of the linear CL by dCL = CL0 + CLa alpha - CL(alpha) (tabulated from
+          the CL table to +-30 deg, faded to 0 at +-90 deg, beyond the build-up's reach), which takes away the
+          wing's own moment about the CG and its downwash at the tail: dCm = aero/t28/stall-break-per-dcl x dCL
+          (the Pitch channel above; -0.283 with the file's Cma)</description>
         <product>
           <property>aero/qbar-area</property>
           <property>metrics/cbarw-ft</property>
+          <property>aero/t28/stall-break-per-dcl</property>
           <table>
             <independentVar lookup="row">aero/alpha-rad</independentVar>
             <tableData>
               -1.5708   0.0
-              -0.5236   0.3332
-              -0.3491   0.1136
-              -0.2793   0.0032
+              -0.5236  -1.1774
+              -0.3491  -0.4017
+              -0.2793  -0.0115
               -0.2443   0.0
                0.1957   0.0
-               0.2094  -0.0272
-               0.2269  -0.0618
-               0.2443  -0.1008
-               0.2793  -0.1899
-               0.3142  -0.2508
-               0.3491  -0.3117
-               0.4363  -0.4257
-               0.5236  -0.5397
+               0.2094   0.0959
+               0.2269   0.2186
+               0.2443   0.3559
+               0.2793   0.6715
+               0.3142   0.8866
+               0.3491   1.1017
+               0.4363   1.5043
+               0.5236   1.9074
                1.5708   0.0
             </tableData>
           </table>

@@ -167,15 +167,30 @@ _PX4_DEFAULTS = ParamStore("fixed_wing", MODEL).defaults
 UNTUNED = ReplaySettings()
 """PX4's defaults (and a generic speed loop): the starting point of the tuning."""
 
-TUNED = replace(
+SECOND_ROUND = replace(
     UNTUNED.with_params(
         FW_R_TC=0.8169, FW_P_TC=0.7794, FW_RR_P=0.005, FW_RR_FF=0.5845, FW_PR_P=0.2861, FW_PR_FF=0.1, FW_PR_I=0.9956
     ),
     speed_p_per_mps=0.3,
     pitch_offset_deg=0.8846,
 )
-"""Tuned on the first half of the normal flight only (``imflysim validate alfa --tune``, 401 evaluations; the values
-as it prints them). docs/validation.md says what changed and by how much."""
+"""The second round's tuning (imfly_fw's pitch loop, the model's coefficients, the whole first half scored), kept
+for the comparison in docs/validation.md."""
+
+TUNED = replace(
+    UNTUNED.with_params(FW_R_TC=0.5852, FW_RR_P=0.06467, FW_RR_FF=0.3981),
+    speed_p_per_mps=0.08684,
+    pitch_offset_deg=0.8605,
+    pitch_loop=PitchLoop.ARDUPLANE,
+    arduplane=ArduPlanePitchGains(
+        tconst_s=0.7728, p=0.6547, d=0.1024, i=0.4088, ff=0.0, roll_ff=0.8508, servo_tau_s=0.0337
+    ),
+    airframe=(("CMA_SCALE", 0.5), ("CMDE", -1.185), ("CMQ", -12.14)),
+)
+"""Tuned on the first half of the normal flight only, its first 10 s unscored (``imflysim validate alfa --tune``,
+500 evaluations; the values as it prints them): ArduPlane's pitch loop (the aircraft's own), imfly_fw's roll loop,
+the T-28's pitch damping, static stability and elevator power. docs/validation.md says what changed and by how
+much."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -11,8 +11,13 @@ split three ways, so a change to the model or the loops can be aimed at what dom
   curvature adds to it). A replay from commands alone cannot follow noise, so an error variance
   near this figure is the floor of the comparison.
 
-``python -m imflysim.validation.error_profile`` prints the profile of the tuned replay of the
-tuning half (and the measurement's jitter of both halves, which looks at no simulation).
+For NanoBench, :func:`moment_bias_blocks` gives the mean roll and pitch angular acceleration the
+Crazyflie model leaves unexplained (``crazyflie_equations.unexplained_moments``) in consecutive blocks
+of the flying part: a bias that holds over a flight is a CG offset, one that drifts within it is not.
+
+``python -m imflysim.validation.error_profile`` prints the profile of the tuned ALFA replay of the
+tuning half, the measurement's jitter of both halves (which looks at no simulation), and the
+NanoBench moment-bias blocks of both runs.
 """
 
 from __future__ import annotations
@@ -90,6 +95,25 @@ def lines(p: ErrorProfile) -> list[str]:
     return out
 
 
+BIAS_BLOCK_S = 2.0
+
+
+def moment_bias_blocks(run, settings, block_s: float = BIAS_BLOCK_S) -> np.ndarray:
+    """(blocks, 2) mean unexplained roll and pitch angular acceleration (rad/s²) per ``block_s`` of flight."""
+    from imflysim.validation.crazyflie_equations import unexplained_moments
+    from imflysim.validation.nanobench_replay import SimCrazyflie
+
+    craft = SimCrazyflie(settings)
+    airframe = craft.airframe()
+    left, _ = unexplained_moments(run, airframe, craft.rotor_fit(), settings.motor_tau_s, settings.command_delay_s)
+    fly = run.flying()
+    if not fly.any():
+        raise ValueError(f"{run.name}: no flying rows")
+    accel = left[fly] / np.array(airframe.inertia_kgm2[:2])
+    block = np.floor((run.time_s[fly] - run.time_s[fly][0]) / block_s)
+    return np.array([accel[block == b].mean(axis=0) for b in np.unique(block)])
+
+
 def main() -> int:
     from imflysim.validation import alfa_replay
     from imflysim.validation.alfa import load_alfa
@@ -106,6 +130,16 @@ def main() -> int:
         inside = (stamps > span.start_s) & (stamps <= span.end_s)
         jitter = measurement_jitter_deg2(np.degrees(flight.pitch_rad[inside]))
         print(f"{segment.value}: the measured pitch's own jitter (white-noise bound) {jitter:.3f} deg²")
+
+    from imflysim.validation import nanobench_replay
+    from imflysim.validation.nanobench import REPORTED_RUN, TUNING_RUN, load_run, run_path
+    from imflysim.validation.tool import NANOBENCH_DIR
+
+    for name in (TUNING_RUN, REPORTED_RUN):
+        blocks = moment_bias_blocks(load_run(run_path(NANOBENCH_DIR, name)), nanobench_replay.TUNED)
+        print(f"{name}: unexplained angular acceleration per {BIAS_BLOCK_S:g} s of flight (rad/s²)")
+        print("  roll  " + " ".join(f"{v:+5.1f}" for v in blocks[:, 0]))
+        print("  pitch " + " ".join(f"{v:+5.1f}" for v in blocks[:, 1]))
     return 0
 
 
