@@ -5,6 +5,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from imflysim.physics.environment import Environment
+from imflysim.physics.fdm import InitialState, JSBSimFDM
+from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
 from imflysim.validation import alfa_replay, tuning
 from imflysim.validation.alfa import Series, load_alfa
 from imflysim.validation.alfa_replay import AlfaSegment, TimeSpan, replay
@@ -69,7 +72,7 @@ def test_regression_pitch_error_of_a_short_fixed_segment(flight):
     assert e.max == pytest.approx(PINNED["max"], abs=0.2)
 
 
-PINNED = {"n": 23, "mean": -0.404, "variance": 1.528, "min": -2.174, "max": 2.024}  # re-pinned 2026-12-18, TUNED
+PINNED = {"n": 23, "mean": -0.359, "variance": 1.645, "min": -2.030, "max": 2.318}  # re-pinned 2026-12-18, 3rd round
 
 
 def test_the_replay_flies_in_the_wind_estimate_as_it_was_logged(flight):
@@ -132,3 +135,53 @@ def test_the_glide_flies_without_throttle(flight):
     after_spool_down = r.trace_time_s > r.start_s + 1.0  # the ESC's 0.1 s lag from the last throttle
     assert np.all(r.trace["throttle"][after_spool_down] < 1e-4)
     assert r.glide["sim_sink_mps"] > 0.0 and r.glide["log_sink_mps"] > 0.0
+
+
+def test_the_t28_pitches_down_at_the_stall():
+    """With ArduPlane's integrator limit on the elevator (2/3 of the up throw) and the motor off, the T-28 settles
+    just past its stall, not in a deep stall: the wing's pitch break (carbonz_t28.xml, Pitch_stall_break) limits
+    the angle of attack the elevator can hold. Without the break the same elevator held ~48° and sank ~9 m/s."""
+    fdm = JSBSimFDM(resolve_model("carbonz_t28", DEFAULT_AIRCRAFT_DIR), 1 / 120)
+    fdm.initialize(InitialState(40.0, -80.0, 300.0, 0.0, 14.0), Environment(), seed=0, trim=True)
+    fdm["fcs/throttle-cmd-norm[0]"] = 0.0
+    alpha_deg = []
+    for _ in range(6 * 120):
+        fdm["fcs/elevator-cmd-norm"] = -2.0 / 3.0
+        fdm.run()
+        alpha_deg.append(fdm["aero/alpha-deg"])
+    settled = np.array(alpha_deg[-3 * 120 :])
+    assert 11.2 < settled.mean() < 20.0  # beyond CLmax's 11.2°, well short of a deep stall (14.5° today)
+    assert -fdm["velocities/h-dot-fps"] * 0.3048 < 3.0  # sinking (1.6 m/s today), not falling
+
+
+def test_the_engine_cut_glide_keeps_the_aircraft_in_the_air_and_sinks_as_logged(flight):
+    """The glide (never tuned on) to the end of the log: no ground contact, the tuned replay sinking 2.03 m/s
+    (logged 1.36), the second round's settings 1.33 m/s; without the pitch break at the stall the second round's
+    settings sank 3.09 m/s and reached the ground 0.75 s before the log's end."""
+    tuned, second = (replay(flight, AlfaSegment.GLIDE, s) for s in (alfa_replay.TUNED, alfa_replay.SECOND_ROUND))
+    for r in (tuned, second):
+        assert not r.diverged
+        assert r.trace_time_s[-1] > flight.end_s - 0.5
+    assert tuned.glide["sim_sink_mps"] < 2.6
+    assert abs(second.glide["sim_sink_mps"] - second.glide["log_sink_mps"]) < 0.6
+
+
+def test_the_stall_break_follows_the_static_stability_the_model_flies_with():
+    """The break's dCm/dCL is −(x + 0.19078), the CG's distance behind the wing's aerodynamic centre
+    x = (0.84975 + Cma)/CLa following from Cma (the build-up in carbonz_t28.xml): −0.2830 with the file's Cma,
+    −0.3325 with half of it (a CG further aft takes more of the wing's moment away when it stalls)."""
+    fdm = JSBSimFDM(resolve_model("carbonz_t28", DEFAULT_AIRCRAFT_DIR), 1 / 120)
+    fdm.initialize(InitialState(40.0, -80.0, 300.0, 0.0, 16.0), Environment(), seed=0, trim=True)
+    assert fdm["aero/t28/stall-break-per-dcl"] == pytest.approx(-(0.84975 - 0.44) / 4.445 - 0.19078, abs=1e-6)
+    fdm["aero/t28/cma-scale"] = 0.5
+    fdm.run()
+    assert fdm["aero/t28/stall-break-per-dcl"] == pytest.approx(-(0.84975 - 0.22) / 4.445 - 0.19078, abs=1e-6)
+
+
+def test_replay_coefficients_are_checked_by_name_and_value():
+    with pytest.raises(ValueError, match=r"CMX: not a T-28 coefficient a replay sets \(one of CMQ, CMA_SCALE, CMDE\)"):
+        alfa_replay.ReplaySettings(airframe=(("CMX", 1.0),))
+    with pytest.raises(ValueError, match="CMQ: nan is not finite"):
+        alfa_replay.ReplaySettings(airframe=(("CMQ", float("nan")),))
+    s = alfa_replay.ReplaySettings(airframe=(("CMQ", -12.0),))
+    assert s.coefficient("CMQ") == -12.0 and s.coefficient("CMDE") == alfa_replay.AIRFRAME_DEFAULTS["CMDE"] == -0.95

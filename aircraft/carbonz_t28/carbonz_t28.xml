@@ -144,9 +144,46 @@
 
   <flight_control name="carbonz_t28">
 
+    <!-- validation/elevator-override 1: the elevator follows validation/elevator-cmd-norm (the ALFA replay's
+         ArduPlane pitch loop, backend/imflysim/validation/arduplane_pitch.py) instead of fcs/elevator-cmd-norm
+         (imfly_fw's loop or a pass-through); 0, the default, is the ordinary airframe -->
+    <property value="0">validation/elevator-override</property>
+    <property value="0">validation/elevator-cmd-norm</property>
+    <!-- the longitudinal coefficients a replay may tune (aircraft/README.md; the values are the estimates) -->
+    <property value="-8.4">aero/t28/cmq</property>
+    <property value="1.0">aero/t28/cma-scale</property>
+    <property value="-0.95">aero/t28/cmde</property>
+
+    <channel name="Pitch break at the stall">
+      <!-- dCm/dCL of the stall's lift loss (component build-up, Etkin and Reid, Dynamics of Flight, 3rd ed.,
+           section 2.3, with this model's numbers): -(x + a_t eta V_H (de/da) / CLa), the CG x = h - h_ac aft
+           of the wing's aerodynamic centre following from the static stability the model flies with,
+           Cma = CLa x - a_t eta V_H (1 - de/da): x = (0.84975 + Cma) / CLa, Cma = -0.44 aero/t28/cma-scale;
+           de/da = 2 CLa / (pi AR) = 0.4995, a_t 3.4237 /rad (Helmbold, tail AR 3.1), eta 0.9, V_H 0.551:
+           a_t eta V_H (1 - de/da) = 0.84975, a_t eta V_H (de/da) / CLa = 0.19078 -->
+      <fcs_function name="aero/t28/stall-break-per-dcl">
+        <function>
+          <product>
+            <value>-1</value>
+            <sum>
+              <quotient>
+                <difference> <value>0.84975</value> <product> <value>0.44</value> <property>aero/t28/cma-scale</property> </product> </difference>
+                <value>4.445</value>
+              </quotient>
+              <value>0.19078</value>
+            </sum>
+          </product>
+        </function>
+      </fcs_function>
+    </channel>
+
     <channel name="Pitch">
+      <switch name="fcs/elevator-source-norm">
+        <default value="fcs/elevator-cmd-norm"/>
+        <test value="validation/elevator-cmd-norm"> validation/elevator-override GT 0.5 </test>
+      </switch>
       <summer name="fcs/pitch-trim-sum">
-        <input>fcs/elevator-cmd-norm</input>
+        <input>fcs/elevator-source-norm</input>
         <input>fcs/pitch-trim-cmd-norm</input>
         <clipto> <min> -1 </min> <max> 1 </max> </clipto>
       </summer>
@@ -452,10 +489,11 @@
         </product>
       </function>
       <function name="aero/moment/Pitch_alpha">
-        <description>Static stability, Cma = -0.44 /rad (10 % static margin), saturating beyond 30 deg</description>
+        <description>Static stability, Cma = -0.44 /rad (10 % static margin), saturating beyond 30 deg; x aero/t28/cma-scale (1)</description>
         <product>
           <property>aero/qbar-area</property>
           <property>metrics/cbarw-ft</property>
+          <property>aero/t28/cma-scale</property>
           <table>
             <independentVar lookup="row">aero/alpha-rad</independentVar>
             <tableData>
@@ -470,23 +508,55 @@
           </table>
         </product>
       </function>
+      <function name="aero/moment/Pitch_stall_break">
+        <description>Pitch break at the stall: the linear Cm(alpha) above holds while the lift is linear; when the
+          wing stalls its lift falls short of the linear CL by dCL = CL0 + CLa alpha - CL(alpha) (tabulated from
+          the CL table to +-30 deg, faded to 0 at +-90 deg, beyond the build-up's reach), which takes away the
+          wing's own moment about the CG and its downwash at the tail: dCm = aero/t28/stall-break-per-dcl x dCL
+          (the Pitch channel above; -0.283 with the file's Cma)</description>
+        <product>
+          <property>aero/qbar-area</property>
+          <property>metrics/cbarw-ft</property>
+          <property>aero/t28/stall-break-per-dcl</property>
+          <table>
+            <independentVar lookup="row">aero/alpha-rad</independentVar>
+            <tableData>
+              -1.5708   0.0
+              -0.5236  -1.1774
+              -0.3491  -0.4017
+              -0.2793  -0.0115
+              -0.2443   0.0
+               0.1957   0.0
+               0.2094   0.0959
+               0.2269   0.2186
+               0.2443   0.3559
+               0.2793   0.6715
+               0.3142   0.8866
+               0.3491   1.1017
+               0.4363   1.5043
+               0.5236   1.9074
+               1.5708   0.0
+            </tableData>
+          </table>
+        </product>
+      </function>
       <function name="aero/moment/Pitch_q">
-        <description>Pitch damping, Cmq = -8.4 (tail: -2 a_t V_H (l_t/c) eta)</description>
+        <description>Pitch damping, Cmq = aero/t28/cmq, -8.4 (tail: -2 a_t V_H (l_t/c) eta)</description>
         <product>
           <property>aero/qbar-area</property>
           <property>metrics/cbarw-ft</property>
           <property>aero/ci2vel</property>
           <property>velocities/q-aero-rad_sec</property>
-          <value> -8.4 </value>
+          <property>aero/t28/cmq</property>
         </product>
       </function>
       <function name="aero/moment/Pitch_elevator">
-        <description>Pitch due to elevator, Cmde = -0.95 /rad (-a_t V_H tau eta)</description>
+        <description>Pitch due to elevator, Cmde = aero/t28/cmde, -0.95 /rad (-a_t V_H tau eta)</description>
         <product>
           <property>aero/qbar-area</property>
           <property>metrics/cbarw-ft</property>
           <property>fcs/elevator-pos-rad</property>
-          <value> -0.95 </value>
+          <property>aero/t28/cmde</property>
         </product>
       </function>
     </axis>
