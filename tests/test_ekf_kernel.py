@@ -121,6 +121,23 @@ def test_a_rows_estimate_does_not_depend_on_the_rows_beside_it(wind):
         assert np.array_equal(getattr(together, name)[2], getattr(alone, name)[0]), name
 
 
+def test_the_ground_constraint_leaves_an_aided_row_alone():
+    """With GPS fused, the land detector's ground contact changes nothing, bit for bit: PX4 fuses the fake
+    position and zero velocity only without horizontal aiding (docs/autopilot.md, "GPS loss on the ground")."""
+    rng = np.random.default_rng(5)
+    air = NavigationEkf(FRAME, 3, np.full(3, 0.2), 1 / 30)
+    ground = NavigationEkf(FRAME, 3, np.full(3, 0.2), 1 / 30)
+    for step in range(1, 240):
+        t = step / 30
+        imu, aid = _inputs(rng, 3, t - 0.2)
+        air.step(t, 1 / 30, imu, aid)
+        ground.step(t, 1 / 30, imu, aid, on_ground=np.array([False, True, True]))
+    assert ground.aligned.all() and (ground.rest_s[1:] > 5.0).all(), "rows 1 and 2 were at rest on the ground"
+    for name in ("p", "v", "q", "ba", "bg", "cov"):
+        assert np.array_equal(getattr(air, name), getattr(ground, name)), name
+    assert not ground.fake_active.any()
+
+
 _CACHE_PROBE = """
 from imflysim.autopilot.ekf_kernel import ekf_status, ekf_step
 from imflysim.autopilot.multicopter_kernel import position_control

@@ -15,6 +15,7 @@ import pytest
 from autopilot_helpers import FRAME, one, wait_ready, wp
 from imflysim.autopilot.interface import FlightMode
 from imflysim.errors import ScenarioError
+from imflysim.physics.fdm import FIELD_INDEX
 from imflysim.sensors.noise import NodeStreams
 from imflysim.sim.client import NodeClient
 from imflysim.sim.simulation import Simulation
@@ -214,6 +215,30 @@ def test_gps_loss_degrades_the_estimate_without_a_jump_and_the_failsafe_descends
     assert not group_ap.nav_lost[0] and group_ap.est.pos_valid[0]
     assert h.mode is FlightMode.MISSION and h.armed and not h.landed
     assert any("Horizontal position estimate regained" in t for t in texts)
+
+
+@pytest.mark.parametrize("model", ["imfly_quad", "imfly_fw"])
+def test_gps_loss_on_the_ground_holds_the_estimate_still(model):
+    """A vehicle sitting on the ground loses GPS for 20 s: PX4's fake-position fusion and zero-velocity update
+    (docs/autopilot.md, "GPS loss on the ground") keep the estimate where it was, at zero velocity. Without
+    them the velocity walked to 0.8 m/s and the position 7 m off on the accelerometer's residual bias."""
+    failures = [{"sensor": "gps", "kind": "stop", "at_s": 10.0, "duration_s": 20.0}]
+    group = {"name": "v", "model": model, "camp": "red", "altitude_m": 0, "sensors": {"failures": failures}}
+    sim = Simulation(make_scenario(groups=[group]))
+    group_ap = sim.shards[0].fleet.groups[0]
+    at_loss, speeds, moved, invalid = None, [], [], []
+    while sim.time_s < 29.9:
+        snap = sim.step()
+        assert snap.status[0] == 0 and snap.states[0, FIELD_INDEX["on_ground"]] > 0.5, "on its gear"
+        if sim.time_s >= 10.0:
+            est = group_ap.est
+            at_loss = est.pos[0, :2].copy() if at_loss is None else at_loss
+            speeds.append(float(np.linalg.norm(est.vel[0, :2])))
+            moved.append(float(np.linalg.norm(est.pos[0, :2] - at_loss)))
+            invalid.append(not est.pos_valid[0])
+    assert max(speeds[-300:]) < 0.1  # (saw ≤ 0.01; the old code 0.8 m/s at the end)
+    assert max(moved) < 0.5  # (saw ≤ 0.05 m; the old code 7 m)
+    assert invalid[-1], "a fake position is no position fix: the horizontal position stays invalid"
 
 
 def test_a_nodes_noise_does_not_depend_on_its_group():

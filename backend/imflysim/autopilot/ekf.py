@@ -23,6 +23,14 @@ has a leading vehicle axis), in the group's local NED frame (:class:`~imflysim.f
 - **Magnetometer**: heading (tilt-compensated, the field's declination from the same
   IGRF-14 model the sensor uses, as PX4 uses its WMM tables).
 - **Airspeed** (fixed wing): true airspeed against ``|v − w|``, which estimates the wind.
+- **On the ground without GPS** (none fused for :data:`GPS_AIDING_TIMEOUT_S`, the land detector's ground
+  contact given with each step) the filter has no horizontal aiding and its velocity would walk off on the
+  accelerometer's residual bias; as PX4's EKF2 does there, it fuses every :data:`GROUND_CONSTRAINT_PERIOD_S`
+  a *fake position* at the estimate it had when the aiding stopped (``controlFakePosFusion``: 0.01 m at rest,
+  0.5 m while it moves on the ground) and, at rest (on the ground with its rates under
+  :data:`AT_REST_RATE_RADPS` for :data:`AT_REST_S`), *zero velocity* (``controlZeroVelocityUpdate``, 0.2 m/s).
+  In the air nothing of this is fused (PX4's in-air fake position at ``EKF2_NOAID_NOISE`` is not modelled:
+  the position-loss failsafe flies on the dead-reckoned estimate). The horizontal position stays invalid.
 
 Alignment needs a 3D fix, IMU data and a magnetometer sample: tilt from the mean
 specific force, heading from the magnetometer, position and velocity from the fix.
@@ -66,6 +74,16 @@ ALIGN_FILTER_S = 0.5
 this long and its magnitude is within :data:`ALIGN_G_TOLERANCE` of g (the vehicle is not being
 accelerated: settling on its gear, a hover, steady flight), as PX4 aligns on filtered accelerations."""
 ALIGN_G_TOLERANCE = 0.05
+GPS_AIDING_TIMEOUT_S = 1.0
+"""Without a GPS fusion this long the filter has no horizontal aiding (PX4 stops GNSS fusion when no sample
+came for 2 × GNSS_MAX_INTERVAL, 2 × 0.5 s) and, on the ground, fuses the fake position and zero velocity."""
+AT_REST_RATE_RADPS = 0.05
+"""On the ground and turning slower than this (the step's mean gyro rate) is at rest (PX4's vehicle_at_rest
+test: 0.05 rad/s × EKF2_MOVE_TEST 1)."""
+AT_REST_S = 1.0
+"""At rest once that has held this long (PX4: no motion detected for 1 s)."""
+GROUND_CONSTRAINT_PERIOD_S = 0.2
+"""PX4 fuses the fake position and zero velocity at most every 200 ms."""
 BUFFER_S = EKF_MAX_GPS_LATENCY_S
 """How far back the delayed-state buffer reaches (the longest GPS latency it compensates)."""
 
@@ -94,6 +112,12 @@ class EkfTuning:
     """EKF2_EAS_NOISE."""
     airspeed_min_mps: float = 5.0
     """EKF2_ARSP_THR: airspeed below this is not fused."""
+    fake_pos_at_rest_m: float = 0.01
+    """PX4's fake-position noise on the ground at rest."""
+    fake_pos_on_ground_m: float = 0.5
+    """PX4's fake-position noise on the ground while moving."""
+    zero_velocity_noise_mps: float = 0.2
+    """PX4's zero-velocity update noise (once tilt-aligned)."""
 
 
 @dataclass(frozen=True)
@@ -138,6 +162,9 @@ def tuning_vector(tuning: EkfTuning) -> np.ndarray:
     out[ekf_kernel.T_HEADING_NOISE] = tuning.heading_noise_rad
     out[ekf_kernel.T_AIRSPEED_NOISE] = tuning.airspeed_noise_mps
     out[ekf_kernel.T_AIRSPEED_MIN] = tuning.airspeed_min_mps
+    out[ekf_kernel.T_FAKE_POS_AT_REST] = tuning.fake_pos_at_rest_m
+    out[ekf_kernel.T_FAKE_POS_ON_GROUND] = tuning.fake_pos_on_ground_m
+    out[ekf_kernel.T_ZERO_VEL_NOISE] = tuning.zero_velocity_noise_mps
     return out
 
 
@@ -184,6 +211,13 @@ class NavigationEkf:
         """The estimate may be flown on (gates arming: PX4's preflight estimator checks)."""
         self.pos_valid = np.zeros(n, dtype=bool)
         """The horizontal position is usable (GPS fused within :data:`NOAID_TIMEOUT_S`)."""
+        self.rest_s = np.zeros(n)
+        """How long each vehicle has been at rest (on the ground, not turning)."""
+        self.fake_active = np.zeros(n, dtype=bool)
+        """The fake position (on the ground without GPS) is being fused."""
+        self.fake_anchor_ne = np.zeros((n, 2))
+        """Where: the horizontal estimate when the ground constraint began."""
+        self.last_fake_s = np.full(n, -math.inf)
         depth = int(math.ceil(BUFFER_S / period_s)) + 2
         self._buf_p = np.zeros((depth, n, 3))
         self._buf_v = np.zeros((depth, n, 3))
@@ -204,7 +238,7 @@ class NavigationEkf:
         self._tuning = tuning_vector(tuning)
         self._limits = np.array(
             [ALIGN_FILTER_S, ALIGN_G_TOLERANCE, CONVERGE_S, MAX_POS_STD_M, MAX_TILT_STD_RAD, MAX_YAW_STD_RAD,
-             NOAID_TIMEOUT_S]
+             NOAID_TIMEOUT_S, GPS_AIDING_TIMEOUT_S, AT_REST_RATE_RADPS, AT_REST_S, GROUND_CONSTRAINT_PERIOD_S]
         )  # fmt: skip
         """The alignment and convergence constants in :mod:`~imflysim.autopilot.ekf_kernel`'s ``L_*`` order."""
         self.refresh(0.0)
@@ -223,20 +257,25 @@ class NavigationEkf:
         return self.frame.alt_m - p[:, 2] + (p[:, 0] ** 2 + p[:, 1] ** 2) / (2 * EARTH_RADIUS_M)
 
     # -- one filter step
-    def step(self, time_s: float, dt_s: float, imu: ImuDelta, aid: AidingInputs) -> None:
-        """Predict on ``imu`` over ``dt_s``, align the rows that can, fuse ``aid`` (the compiled kernel)."""
+    def step(
+        self, time_s: float, dt_s: float, imu: ImuDelta, aid: AidingInputs, on_ground: np.ndarray | None = None
+    ) -> None:
+        """Predict on ``imu`` over ``dt_s``, align the rows that can, fuse ``aid`` (the compiled kernel).
+        ``on_ground``: the land detector's ground contact per row (``None``: every row in the air)."""
         self.time_s = time_s
+        contact = np.zeros(self.count, dtype=bool) if on_ground is None else _bool(on_ground)
         self._head = ekf_step(
             time_s, dt_s, self.period_s, self.frame.alt_m, self._earth_rate_ned, self._q_density, self._tuning,
             self._limits, self.gps_delay_s,
             self.p, self.v, self.q, self.ba, self.bg, self.w, self.cov, self.baro_offset_m, self.aligned,
             self.aligned_s, self.last_gps_s, self.rates, self.force_lp, self.force_lp_s,
             self._buf_p, self._buf_v, self._buf_t, self._head,
+            self.rest_s, self.fake_active, self.fake_anchor_ne, self.last_fake_s,
             _f64(imu.dtheta_rad), _f64(imu.dvel_mps), _f64(imu.gyro_radps), _bool(imu.valid),
             _bool(aid.gps_fresh), _f64(aid.gps_time_s), _f64(aid.gps_ned_m), _f64(aid.gps_vel_ned_mps),
             _f64(aid.gps_eph_m), _bool(aid.gps_3d), _bool(aid.baro_fresh), _f64(aid.baro_alt_m),
             _f64(aid.air_density_kgpm3), _bool(aid.mag_fresh), _f64(aid.mag_body_gauss), _f64(aid.declination_rad),
-            _bool(aid.airspeed_fresh), _f64(aid.indicated_airspeed_mps),
+            _bool(aid.airspeed_fresh), _f64(aid.indicated_airspeed_mps), contact,
             self.euler, self.converged, self.pos_valid,
         )  # fmt: skip
 
@@ -264,6 +303,9 @@ class NavigationEkf:
         self.rates[rows] = 0.0
         self.baro_offset_m[rows] = baro_offset_m
         self.force_lp_s[rows] = 0.0
+        self.rest_s[rows] = 0.0
+        self.fake_active[rows] = False
+        self.last_fake_s[rows] = -math.inf
         for k in rows:
             ekf_kernel.alignment_covariance(self.cov[k], self.tuning.gps_pos_min_m, self.wind)
         self.aligned[rows] = True

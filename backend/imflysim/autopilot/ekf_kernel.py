@@ -35,8 +35,18 @@ G_MPS2 = 9.80665
 EARTH_RADIUS_M = 6_371_000.0
 
 # the tuning vector's slots (EkfTuning's fields, in this order: one table, built by ekf.tuning_vector)
-T_GPS_POS_MIN, T_GPS_VEL_NOISE, T_BARO_NOISE, T_HEADING_NOISE, T_AIRSPEED_NOISE, T_AIRSPEED_MIN = range(6)
-TUNING_SLOTS = 6
+(
+    T_GPS_POS_MIN,
+    T_GPS_VEL_NOISE,
+    T_BARO_NOISE,
+    T_HEADING_NOISE,
+    T_AIRSPEED_NOISE,
+    T_AIRSPEED_MIN,
+    T_FAKE_POS_AT_REST,
+    T_FAKE_POS_ON_GROUND,
+    T_ZERO_VEL_NOISE,
+) = range(9)
+TUNING_SLOTS = 9
 
 # the limits vector's slots (alignment and convergence constants of ekf.py)
 (
@@ -47,8 +57,12 @@ TUNING_SLOTS = 6
     L_MAX_TILT_STD_RAD,
     L_MAX_YAW_STD_RAD,
     L_NOAID_TIMEOUT_S,
-) = range(7)
-LIMIT_SLOTS = 7
+    L_GPS_AIDING_TIMEOUT_S,
+    L_AT_REST_RATE_RADPS,
+    L_AT_REST_S,
+    L_GROUND_CONSTRAINT_PERIOD_S,
+) = range(11)
+LIMIT_SLOTS = 11
 
 
 @numba.njit(cache=True)
@@ -253,6 +267,10 @@ def ekf_step(
     buf_v: np.ndarray,
     buf_t: np.ndarray,
     head: int,
+    rest_s: np.ndarray,
+    fake_active: np.ndarray,
+    fake_anchor: np.ndarray,
+    last_fake_s: np.ndarray,
     # the IMU over the step
     imu_dtheta: np.ndarray,
     imu_dvel: np.ndarray,
@@ -273,13 +291,20 @@ def ekf_step(
     declination: np.ndarray,
     airspeed_fresh: np.ndarray,
     ias: np.ndarray,
+    # the land detector's ground contact
+    on_ground: np.ndarray,
     # outputs: attitude (roll, pitch, yaw), converged, horizontal position valid
     euler_out: np.ndarray,
     converged_out: np.ndarray,
     pos_valid_out: np.ndarray,
 ) -> int:
     """One filter step of every vehicle; returns the buffer's new head. ``wind`` states exist when
-    ``cov`` is 17 wide. Every array has the vehicle axis first (the buffers: depth first)."""
+    ``cov`` is 17 wide. Every array has the vehicle axis first (the buffers: depth first).
+
+    On the ground without GPS (none fused for ``L_GPS_AIDING_TIMEOUT_S``) a row fuses, every
+    ``L_GROUND_CONSTRAINT_PERIOD_S``, a fake horizontal position at the estimate it had when that began and,
+    at rest (on the ground with its rates under ``L_AT_REST_RATE_RADPS`` for ``L_AT_REST_S``), zero
+    velocity: PX4 EKF2's fake-position fusion and zero-velocity update (``ekf.py``'s docstring)."""
     n = p.shape[0]
     dim = cov.shape[1]
     wind = dim == 17
@@ -322,6 +347,12 @@ def ekf_step(
             if imu_valid[k]:
                 for i in range(3):
                     rates[k, i] = imu_gyro[k, i] - bg[k, i]
+            # -- at rest: on the ground and not rotating (PX4's vehicle_at_rest), for the zero-velocity update
+            turn = math.sqrt(dth[0] * dth[0] + dth[1] * dth[1] + dth[2] * dth[2]) / dt
+            if on_ground[k] and imu_valid[k] and turn < limits[L_AT_REST_RATE_RADPS]:
+                rest_s[k] += dt
+            else:
+                rest_s[k] = 0.0
             if aligned[k]:
                 _predict_cov(cov[k], dt, dv_ned, r, q_density)
             # -- the specific force, low-passed for the tilt alignment
@@ -428,6 +459,22 @@ def ekf_step(
                         h[3], h[4], h[5] = r0 / speed, r1 / speed, r2 / speed
                         h[15], h[16] = -r0 / speed, -r1 / speed
                         _fuse_scalar(c, dx, h, tas - speed, tuning[T_AIRSPEED_NOISE] ** 2, ph)
+                # -- on the ground without GPS: a fake position at the last known one, zero velocity at rest
+                if not on_ground[k] or time_s - last_gps_s[k] <= limits[L_GPS_AIDING_TIMEOUT_S]:
+                    fake_active[k] = False
+                elif time_s - last_fake_s[k] >= limits[L_GROUND_CONSTRAINT_PERIOD_S] - 1e-9:
+                    if not fake_active[k]:
+                        fake_active[k] = True
+                        fake_anchor[k, 0] = p[k, 0] + dx[0]
+                        fake_anchor[k, 1] = p[k, 1] + dx[1]
+                    at_rest = rest_s[k] >= limits[L_AT_REST_S]
+                    noise = tuning[T_FAKE_POS_AT_REST] if at_rest else tuning[T_FAKE_POS_ON_GROUND]
+                    for axis in range(2):
+                        _fuse_state(c, dx, axis, fake_anchor[k, axis] - p[k, axis], noise**2)
+                    if at_rest:
+                        for axis in range(3):
+                            _fuse_state(c, dx, 3 + axis, -v[k, axis], tuning[T_ZERO_VEL_NOISE] ** 2)
+                    last_fake_s[k] = time_s
             # -- inject the error state (every row, as the correction is zero where nothing was fused)
             for i in range(3):
                 p[k, i] += dx[i]

@@ -187,6 +187,7 @@ class EkfEstimator:
                     inputs.airspeed_fresh,
                     inputs.indicated_airspeed_mps,
                 ),
+                on_ground,
             )
             fresh_air = inputs.airspeed_fresh & np.isfinite(inputs.indicated_airspeed_mps)
             self.airspeed_mps = np.where(fresh_air, inputs.indicated_airspeed_mps, self.airspeed_mps)

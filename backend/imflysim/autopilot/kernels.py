@@ -28,6 +28,7 @@ def _ekf_once() -> None:
         1 / 30,
         ImuDelta(z, z, z, yes),
         AidingInputs(no, nan, z, z, nan, no, no, nan, np.ones(n), no, z, np.zeros(n), no, nan),
+        yes,
     )
     ekf.align_at(np.array([0]), z[:1], z[:1], z[:1], np.zeros(1), np.zeros((1, 2)), 1 / 15)  # a restarted shard's
 
