@@ -168,3 +168,21 @@ def test_surface_distance_is_the_distance_along_the_earth_not_the_tangent_plane(
         assert frames.surface_distance_m(*a, *b) == pytest.approx(haversine_m(*a, *b), rel=0.005)
     n, e, _ = frames.LocalFrame(32.568, 116.785, 25.0).ned(-40.0, 40.0, 25.0)
     assert math.hypot(n, e) < 0.6 * frames.surface_distance_m(32.568, 116.785, -40.0, 40.0)
+
+
+def test_ecef_to_geodetic_is_pymap3ds_bit_for_bit_everywhere():
+    """frames.ecef_to_geodetic (LocalFrame.geodetic's inverse, without pymap3d's masked copies) gives pymap3d's
+    ecef2geodetic values exactly: 20,000 points over every latitude and altitudes from −500 m to 30 km, the poles
+    and the equator, points on the axis and the Earth's centre, arrays and scalars."""
+    ell = pymap3d.Ellipsoid.from_name("wgs84")
+    rng = np.random.default_rng(7)
+    lat = np.concatenate([rng.uniform(-90, 90, 20_000), [90.0, -90.0, 0.0, 89.99999999, -89.99999999]])
+    lon = np.concatenate([rng.uniform(-180, 180, 20_000), [0.0, 45.0, -180.0, 10.0, 170.0]])
+    alt = np.concatenate([rng.uniform(-500, 30_000, 20_000), [0.0, 100.0, -20.0, 5.0, 3000.0]])
+    x, y, z = pymap3d.geodetic2ecef(lat, lon, alt, ell)
+    for got, want in zip(frames.ecef_to_geodetic(x, y, z), pymap3d.ecef2geodetic(x, y, z, ell), strict=True):
+        assert np.array_equal(got, want)
+    for point in [(0.0, 0.0, 0.0), (0.0, 0.0, 6356752.0), (0.0, 0.0, -6356752.0), (6378137.0, 0.0, 0.0), (1e3, 0, 0)]:
+        got, want = frames.ecef_to_geodetic(*point), pymap3d.ecef2geodetic(*point, ell)
+        assert [float(v) for v in got] == [float(v) for v in want], point
+        assert all(np.ndim(v) == 0 for v in got)

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pymap3d
 import pymap3d.vincenty
-from pymap3d.ecef import ecef2geodetic, geodetic2ecef
+from pymap3d.ecef import geodetic2ecef
 
 FT_TO_M = 0.3048
 M_TO_FT = 1.0 / FT_TO_M
@@ -33,6 +33,41 @@ SLUG_FT3_TO_KG_M3 = 515.378818
 STANDARD_GRAVITY_MPS2 = 9.80665
 
 _ELLIPSOID = pymap3d.Ellipsoid.from_name("wgs84")
+_A_M, _B_M = _ELLIPSOID.semimajor_axis, _ELLIPSOID.semiminor_axis
+_E_M = math.sqrt(_A_M**2 - _B_M**2)
+_POLE_BETA = math.pi / 2 - float(np.finfo(float).eps)
+
+
+def ecef_to_geodetic(x, y, z):
+    """ECEF metres → WGS-84 ``(lat_deg, lon_deg, alt_m)`` (scalars or arrays): pymap3d's ``ecef2geodetic``
+    (You 2000, without iterations), the same operations in the same order, so the same values bit for bit,
+    without its masked copies: a third of its cost on a swarm's 100 points (the estimate's geodetic output
+    each snapshot, docs/benchmarks.md §9). The poles, the Earth's axis and its centre are taken by ``np.where``
+    (tests/test_frames.py holds it to pymap3d everywhere)."""
+    x, y, z = np.asarray(x, dtype=float), np.asarray(y, dtype=float), np.asarray(z, dtype=float)
+    a, b, e = _A_M, _B_M, _E_M
+    r = np.sqrt(x**2 + y**2 + z**2)
+    u = np.sqrt(0.5 * (r**2 - e**2) + 0.5 * np.hypot(r**2 - e**2, 2 * e * z))  # eqn. 4a
+    hxy = np.hypot(x, y)
+    hue = np.hypot(u, e)
+    degenerate = (np.abs(u) <= 1e-8) | (np.abs(hxy) <= 1e-8)  # pymap3d's isclose(·, 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        beta = np.arctan(hue / u * z / hxy)  # eqn. 4b
+        beta = beta + ((b * u - a * hue + e**2) * np.sin(beta)) / (a * hue * 1 / np.cos(beta) - e**2 * np.cos(beta))
+    if degenerate.any():
+        axis = np.where(np.abs(z) <= 1e-8, 0.0, np.where(z > 0, math.pi / 2, -math.pi / 2))
+        beta = np.where(degenerate, axis, beta)
+    lat = np.arctan(a / b * np.tan(beta))  # eqn. 4c
+    lat = np.where(beta >= _POLE_BETA, math.pi / 2, lat)
+    lat = np.where(beta <= -_POLE_BETA, -math.pi / 2, lat)
+    lon = np.arctan2(y, x)
+    cos_beta = np.cos(beta)
+    cos_beta = np.where(beta >= _POLE_BETA, 0, cos_beta)
+    cos_beta = np.where(beta <= -_POLE_BETA, 0, cos_beta)
+    alt = np.hypot(z - b * np.sin(beta), hxy - a * cos_beta)  # eqn. 7
+    inside = x**2 / a**2 + y**2 / a**2 + z**2 / b**2 < 1
+    alt = np.where(inside, -alt, alt)[()]  # a scalar for scalars, as pymap3d gives
+    return np.degrees(lat), np.degrees(lon), alt
 
 
 @dataclass(frozen=True)
@@ -94,7 +129,7 @@ class LocalFrame:
         x = x0 + a * north_m + d * east_m + g * down_m  # the transposed rotation
         y = y0 + b * north_m + e * east_m + h * down_m
         z = z0 + c * north_m + f * east_m + i * down_m
-        return ecef2geodetic(x, y, z, _ELLIPSOID)
+        return ecef_to_geodetic(x, y, z)
 
     def change_to(self, other: LocalFrame) -> FrameChange:
         """The exact map from NED in this frame to NED in ``other``."""
