@@ -8,6 +8,7 @@ of the model coordinates so every resampled post can be checked against it.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from imflysim.frames import LocalFrame
 from imflysim.physics.geotiff import read_geotiff_dem
 from imflysim.sim.client import NodeClient
 from imflysim.sim.scenarios import validate_scenario
-from imflysim.sim.simulation import Simulation
+from imflysim.sim.simulation import Simulation, terrain_of
 from scenario_factory import scenario_dict
 
 MONGON = Path(__file__).parent / "data" / "terrain" / "mongon_aster_gdem_utm17s.tif"
@@ -201,3 +202,22 @@ def test_bad_geotiffs_are_refused_with_the_file_and_what_is_wrong(tmp_path):
     assert "size_m is for a GeoTIFF" in _problem(
         scenario_dict(environment={"terrain": {"grid": [[0, 0], [0, 0]], "resolution_m": 10, "size_m": 100}})
     )
+
+
+def test_a_geotiff_terrain_is_resampled_once_and_shared_until_the_file_changes(tmp_path):
+    """The scenario's validation, the simulation (its shards and data link), the ground link and the referee each
+    ask for the terrain: one resampled heightmap, read-only, is what they all hold; a changed file is read again."""
+    path = tmp_path / "mongon.tif"
+    path.write_bytes(MONGON.read_bytes())
+    group = {"name": "q", "model": "imfly_quad", "camp": "red", "altitude_m": 0}
+    scenario = validate_scenario(_terrain_scenario(path, MONGON_CENTRE, resolution_m=40.0) | {"groups": [group]})
+    sim = Simulation(scenario)
+    assert sim.terrain is not None and terrain_of(scenario) is sim.terrain
+    assert sim.shards[0].terrain is sim.terrain
+    assert not sim.terrain.heights_m.flags.writeable
+    other_resolution = validate_scenario(_terrain_scenario(path, MONGON_CENTRE, resolution_m=50.0))
+    assert terrain_of(other_resolution) is not sim.terrain
+    path.write_bytes(MONGON.read_bytes())  # the same bytes, a new modification time
+    os.utime(path, ns=(path.stat().st_atime_ns, path.stat().st_mtime_ns + 10**9))
+    again = terrain_of(scenario)
+    assert again is not sim.terrain and np.array_equal(again.heights_m, sim.terrain.heights_m)

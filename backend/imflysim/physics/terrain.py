@@ -10,10 +10,17 @@ interpolated bilinearly; outside the grid the terrain keeps the nearest edge's h
 The shard sets each node's JSBSim terrain elevation from it once per snapshot (the
 ground contact, ``alt_agl_m`` and the rangefinder follow); the autopilot looks up the
 terrain under a mission item with it (its terrain map).
+
+A GeoTIFF is resampled once per process: the scenario's validation, the simulation, the ground link and the
+referee each ask for the scenario's terrain, and a resampled DEM (seconds of CPU and tens of MB at 2 m,
+docs/benchmarks.md §16) is held once, read-only, and shared (:data:`GEOTIFF_CACHE_ENTRIES`, keyed by the
+file's path, size and modification time and every parameter of the resampling).
 """
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +29,10 @@ import numpy as np
 from imflysim.errors import ScenarioError
 
 MAX_POSTS = 4096 * 4096
+GEOTIFF_CACHE_ENTRIES = 4
+"""Resampled GeoTIFF terrains kept per process (the least recently used goes first)."""
+_geotiff_cache: OrderedDict[tuple, Heightmap] = OrderedDict()
+_geotiff_lock = threading.Lock()
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,11 +99,7 @@ def load_heightmap(
                 raise ValueError("a GeoTIFF terrain is resampled about the scenario origin: pass origin")
             if not path.is_file():
                 raise ScenarioError(source, [(f"{where}.file", f"cannot read {path}: no such file")])
-            from imflysim.physics.geotiff import heightmap_from_geotiff
-
-            return heightmap_from_geotiff(
-                path, origin, spec.resolution_m, spec.size_m, spec.scale_m, base_alt_m, MAX_POSTS, where, source
-            )
+            return _geotiff_heightmap(path, origin, spec, base_alt_m, where, source)
         try:
             if path.suffix.lower() == ".npy":
                 heights = np.load(path, allow_pickle=False)
@@ -119,3 +126,28 @@ def load_heightmap(
     if not np.isfinite(heights).all():
         raise ScenarioError(source, [(where, "the heightmap has non-finite heights")])
     return Heightmap(heights, spec.south_west.north_m, spec.south_west.east_m, spec.resolution_m, base_alt_m)
+
+
+def _geotiff_heightmap(path: Path, origin, spec, base_alt_m: float, where: str, source: str) -> Heightmap:
+    """The GeoTIFF at ``path`` resampled about ``origin``: read once per process while the file is unchanged (a
+    file that fails is read, and refused, every time)."""
+    from imflysim.physics.geotiff import heightmap_from_geotiff
+
+    stat = path.stat()
+    key = (
+        str(path.resolve()), stat.st_size, stat.st_mtime_ns, tuple(float(v) for v in origin),
+        spec.resolution_m, spec.size_m, spec.scale_m, float(base_alt_m),
+    )  # fmt: skip
+    with _geotiff_lock:
+        hit = _geotiff_cache.get(key)
+        if hit is not None:
+            _geotiff_cache.move_to_end(key)
+            return hit
+    heightmap = heightmap_from_geotiff(
+        path, origin, spec.resolution_m, spec.size_m, spec.scale_m, base_alt_m, MAX_POSTS, where, source
+    )
+    with _geotiff_lock:
+        _geotiff_cache[key] = heightmap
+        while len(_geotiff_cache) > GEOTIFF_CACHE_ENTRIES:
+            _geotiff_cache.popitem(last=False)
+    return heightmap
