@@ -6,8 +6,10 @@ timed with ``time.thread_time`` (the stepping thread's CPU time: a loaded machin
 time) over ``--steps`` snapshot periods; the property reads and the JSBSim steps are timed apart afterwards
 (the same getters and models, called back to back: what the step's share of them costs when nothing else
 runs between them). Figures are µs per vehicle-step (one vehicle, one physics frame) and µs per snapshot
-period; parts nest (the indentation), the first row is the whole ``Simulation.step``. Run it alternately on
-two checkouts (``PYTHONPATH=<copy>/backend``) to compare them; ``--json`` prints one JSON line.
+period; parts nest (the indentation), the first row is the whole ``Simulation.step``. The last two rows are
+derived: the shard's sweeps (its step less its sample: the JSBSim runs and the reads between them) and what
+they cost beyond the same runs and reads timed back to back (positive: the runs are slower inside the step).
+Run it alternately on two checkouts (``PYTHONPATH=<copy>/backend``) to compare them; ``--json`` prints one JSON line.
 
 Usage: .venv/bin/python bench/core_costs.py [--vehicles 100] [--model imfly_quad] [--steps 240] [--json]
 """
@@ -47,6 +49,7 @@ def main() -> None:
     engage_hold(sim)
     totals: dict[str, float] = collections.defaultdict(float)
     for shard in sim.shards:
+        _timed(shard, "step", totals, "shard step (sweeps + sample)")
         _timed(shard, "sample", totals, "shard sample (all below)")
         if shard.sensors is not None:
             _timed(shard.sensors, "sample", totals, " sensors")
@@ -96,6 +99,16 @@ def main() -> None:
                 run()
         totals["(JSBSim run(), timed apart)"] += time.thread_time() - t1
     vehicle_steps = args.steps * sim.frames_per_snapshot * args.vehicles
+    # the sweeps inside the step (JSBSim runs and the reads between them) against the same runs and reads back to
+    # back: what the runs cost more inside the simulation (docs/benchmarks.md §9, "What the figures say is left")
+    sweeps = totals["shard step (sweeps + sample)"] - totals["shard sample (all below)"]
+    apart = (
+        totals["(JSBSim run(), timed apart)"]
+        + totals["(state reads, timed apart)"]
+        + totals["(IMU truth reads, timed apart)"]
+    )
+    totals["(in-step sweeps: shard step - sample)"] = sweeps
+    totals["(in-step sweeps - runs and reads apart)"] = sweeps - apart
     rows = {"Simulation.step": whole_s, **totals}
     report = {
         "vehicles": args.vehicles,

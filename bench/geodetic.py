@@ -1,4 +1,4 @@
-"""The estimate's geodetic output: ``frames.ecef_to_geodetic`` against pymap3d's ``ecef2geodetic`` (docs/benchmarks.md §9).
+"""The estimate's geodetic output: ``frames.ecef_to_geodetic`` against pymap3d's ``ecef2geodetic`` (benchmarks §9).
 
 Both convert the same ``--points`` ECEF points (a swarm's estimates about the bench origin, within 2 km and
 300 m up), alternately, ``--rounds`` rounds of ``--calls`` calls each; prints the CPU µs per call of each
