@@ -75,6 +75,7 @@ def main() -> None:
                 _timed(group, "_watches", totals, "  mode watches")
     for _ in range(10):
         sim.step()
+    totals.clear()  # the parts' times of the measured steps only, as the whole step's (they included the warm-up)
     t0 = time.thread_time()
     for _ in range(args.steps):
         sim.step()
