@@ -247,3 +247,35 @@ def test_the_worked_example_in_the_docs_validates_and_builds():
         suite = _suite(scenario, i)
         frames = _fly(suite, g.count, 0.5)
         assert frames[-1].gps is not None
+
+
+def test_the_estimators_declination_is_the_igrf_field_at_the_fix_looked_up_once_a_second():
+    """PX4's EKF2 looks its declination up in the WMM table at the GPS position once a second; the shard's
+    sensors do the same with the IGRF grid (every fix at 5 Hz cost more than any sensor model but the IMU).
+    Two vehicles 30 km apart: each gets its own place's declination, refreshed once a second of simulated time."""
+    from imflysim.sensors.geomagnetic import igrf_ned_nt
+    from imflysim.sim.simulation import Simulation
+
+    groups = [
+        {"name": "a", "model": "imfly_quad", "camp": "red", "altitude_m": 0, "sensors": {}},
+        {
+            "name": "b", "model": "imfly_quad", "camp": "red", "altitude_m": 0, "sensors": {},
+            "layout": {"center": {"north_m": 30_000.0, "east_m": 20_000.0}},
+        },
+    ]  # fmt: skip
+    sim = Simulation(make_scenario(groups=groups))
+    shard = sim.shards[0]
+    changes, previous, fixes = [0, 0], None, None
+    while sim.time_s < 10.0:
+        sim.step()
+        sample = shard._sensor_sample
+        declination = sample.inputs.declination_rad
+        if previous is not None:
+            changes = [c + int(declination[k] != previous[k]) for k, c in enumerate(changes)]
+        previous = declination.copy()
+        fixes = sample.inputs.gps_lla.copy()
+    assert changes[0] in range(8, 11) and changes[1] in range(8, 11), changes  # 5 Hz fixes: ≈ 50 changes before
+    field = igrf_ned_nt(fixes[:, 0], fixes[:, 1], fixes[:, 2], sim.scenario.start_time)
+    want = np.arctan2(field[:, 1], field[:, 0])
+    assert np.abs(previous - want).max() < 2e-4  # the grid's interpolation, and 1 s of GPS noise
+    assert abs(want[1] - want[0]) > 5 * 2e-4, "the two places' declinations differ: each row has its own"

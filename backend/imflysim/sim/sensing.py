@@ -32,6 +32,10 @@ from imflysim.sensors.truth import GroundTruth
 _F = FIELD_INDEX
 _MASS = AIR_FIELDS.index("mass_slugs")
 _R_AIR = 287.05287
+DECLINATION_LOOKUP_S = 1.0
+"""The estimator's declination is looked up at a vehicle's fix at most this often (PX4's EKF2 checks its WMM
+table at the GPS position once a second: ``_wmm_gps_time_last_checked``); at every fix it cost more than all the
+sensor models but the IMU (docs/benchmarks.md §9)."""
 
 
 @dataclass(frozen=True)
@@ -80,6 +84,8 @@ class ShardSensors:
             self.sensing[group_rows] = True
         self.reads_imu = any(suite.imu is not None for _, suite in self.groups)
         self._declination = np.zeros(self.count)
+        self._declination_s = np.full(self.count, -np.inf)
+        """When each row's declination was last looked up."""
         self._last_time_s: float | None = None
         self._previous: list[SensorFrame | None] = [None] * len(self.groups)
         """Each group's previous frame: a model that has nothing new returns the same sample object
@@ -179,11 +185,14 @@ class ShardSensors:
             inputs.gps_eph[rows] = gps.eph_m
             inputs.gps_3d[rows] = gps.fix_type >= GpsFixType.FIX_3D
             if suite.mag is not None and gps_new and gps.fresh.any():
-                fix = gps.fresh & (gps.fix_type >= GpsFixType.FIX_3D)
-                if fix.any():  # the declination at the fix (PX4 looks it up in its WMM table at the GPS position)
+                # the declination at the fix, once a second (PX4 looks it up in its WMM table at the GPS position)
+                due = gps.time_s - self._declination_s[rows] >= DECLINATION_LOOKUP_S
+                fix = gps.fresh & (gps.fix_type >= GpsFixType.FIX_3D) & due
+                if fix.any():
                     hit = np.nonzero(fix)[0]
                     field = suite.mag.grid.field_ned_nt(gps.lat_deg[hit], gps.lon_deg[hit], gps.alt_amsl_m[hit])
                     self._declination[rows[hit]] = np.arctan2(field[:, 1], field[:, 0])
+                    self._declination_s[rows[hit]] = gps.time_s[hit]
         baro = frame.baro
         if baro is not None:
             inputs.baro_fresh[rows] = baro.fresh & new("baro")
