@@ -8,6 +8,7 @@ HIL_SENSOR with one HIL_ACTUATOR_CONTROLS and records what it received.
 from __future__ import annotations
 
 import logging
+import math
 import socket
 import time
 
@@ -224,6 +225,100 @@ def test_rates_times_and_field_bits(closing):
     assert rec.counts["SYSTEM_TIME"] == pytest.approx(seconds, abs=1)
     assert [boot_ms for _, boot_ms in rec.system_times[:3]] == [4, 1000, 2000]  # on the node's clock
     assert all(utc == utc0_us + boot_ms * 1000 for utc, boot_ms in rec.system_times)
+
+
+def _px4_wing(base: int, altitude_m: float, **group) -> dict:
+    """A PX4 plane (airframe 1030 on imfly_fw), spawned trimmed at cruise."""
+    spec = {
+        "name": "wing",
+        "model": "imfly_fw",
+        "camp": "blue",
+        "altitude_m": altitude_m,
+        "autopilot": "px4",
+        "px4": {"tcp_port_base": base, "airframe": 1030, "stall_report_s": 0.2, "lost_timeout_s": 1.0},
+    }
+    spec.update(group)
+    return spec
+
+
+CRUISE_THROTTLE = (0.0, 0.0, 0.0, 0.0, 0.5)
+"""Airframe 1030's channel 4 is its motor: half throttle, control surfaces centred."""
+
+
+def test_a_flying_px4_wing_gets_a_differential_pressure_px4_turns_into_its_airspeed(closing):
+    """PX4 reads HIL_SENSOR ``diff_pressure`` in hPa (×100 → differential_pressure_pa) only with bit 10 set, and
+    computes the indicated airspeed as √(2 Δp / 1.225). For a plane at cruise that is ~17 m/s: a Pa-for-hPa slip
+    (×100 or ÷100) would read 1.7 or 170 m/s, and missing bits none at all (PX4: "Airspeed selector module down")."""
+    base = free_tcp_base(1)
+    sim, (peer,) = _run(
+        closing, px4_scenario(_px4_wing(base, 80.0)), [dict(policy="constant", constant=CRUISE_THROTTLE)]
+    )
+    _fly(sim, 250 * 2)
+    rec = peer.record
+    fields = np.array(rec.sensor_fields, dtype=np.int64)
+    seconds = len(fields) / 250.0
+    fresh = int(((fields & SensorSource.DIFF_PRESS) == SensorSource.DIFF_PRESS).sum())
+    assert fresh / seconds == pytest.approx(50, rel=0.05)  # the airspeed model's 50 Hz
+    assert len(rec.diff_pressures_pa) == fresh
+    state_t_us, state_tas = np.array(rec.true_airspeeds_mps).T  # truth at 200 Hz (PX4's 5000 µs interval)
+    errors = []
+    for t_us, dp_pa in rec.diff_pressures_pa:
+        ias_mps = math.sqrt(2.0 * max(dp_pa, 0.0) / 1.225)  # PX4's calc_IAS at sea-level density
+        tas_mps = float(np.interp(t_us, state_t_us, state_tas))
+        assert 12.0 < tas_mps < 25.0  # flying: the test has something to read
+        errors.append(ias_mps - tas_mps)
+    # near sea level IAS ≈ TAS; the model adds ~1.5 Pa noise and a ~1 Pa offset (≈ 0.1 m/s at 17 m/s)
+    assert max(abs(e) for e in errors) < 1.0, max(errors, key=abs)
+
+
+def test_a_rangefinder_reaches_px4_as_distance_sensor_in_its_units(closing):
+    """A group with ``sensors.rangefinder`` sends DISTANCE_SENSOR at the model's rate, in cm, facing down
+    (PITCH_270), as PX4's simulator_mavlink publishes distance_sensor (EKF2's dist_bottom, which a PX4 fixed
+    wing's mission landing waits for); out of range goes past max_distance with signal quality "invalid"."""
+    base = free_tcp_base(2)
+    rangefinder = {"rangefinder": {"enabled": True, "max_range_m": 40.0, "noise_m": 0.02}}
+    low = _px4_wing(base, 20.0, name="low", sensors=rangefinder)
+    high = _px4_wing(base, 120.0, name="high", sensors=rangefinder, layout={"type": "line", "center": {"north_m": 500}})
+    high["px4"] = dict(high["px4"], tcp_port_base=base)
+    scenario = px4_scenario(low, high)
+    kw = dict(policy="constant", constant=CRUISE_THROTTLE)
+    sim, (peer_low, peer_high) = _run(closing, scenario, [kw, kw])
+    _fly(sim, 250 * 2, row=0)
+    _fly(sim, 250 * 2, row=1)
+    for peer in (peer_low, peer_high):
+        msgs = [m for _, m in peer.record.distances]
+        seconds = len(peer.record.sensor_times_us) / 250.0
+        assert len(msgs) / seconds == pytest.approx(50, rel=0.05)  # the rangefinder model's 50 Hz
+        for m in msgs:
+            assert (m.min_distance, m.max_distance) == (0, 4000)
+            assert m.orientation == mav.MAV_SENSOR_ROTATION_PITCH_270 and m.type == mav.MAV_DISTANCE_SENSOR_LASER
+            assert m.covariance == 4  # (2 cm)² in cm²
+    assert all(m.signal_quality == 0 for _, m in peer_low.record.distances)  # valid (quality not modelled)
+    # the truth: spawned 20 m above the ground (the peer's first HIL_STATE_QUATERNION), then level flight
+    trace = np.array(
+        [
+            (t_us / 1000.0, 2000.0 + (alt_mm - peer_low.ground_alt_mm) / 10.0)
+            for t_us, alt_mm, _, _ in peer_low.record.state_trace
+        ]
+    )
+    misses_cm = [
+        m.current_distance - np.interp(t_ms, trace[:, 0], trace[:, 1]) for t_ms, m in peer_low.record.distances
+    ]
+    assert max(abs(e) for e in misses_cm) < 50.0, max(misses_cm, key=abs)  # 2 cm noise; a unit slip is ×100
+    # 120 m is out of the 40 m range: no reading, sent as invalid past max_distance (PX4 does not fuse it)
+    assert {(m.current_distance, m.signal_quality) for _, m in peer_high.record.distances} == {(4001, 1)}
+    # and a group without a rangefinder sends none
+    assert not _without_rangefinder_distances(closing)
+
+
+def _without_rangefinder_distances(closing) -> list:
+    base = free_tcp_base(1)
+    sim, (peer,) = _run(
+        closing, px4_scenario(_px4_wing(base, 20.0)), [dict(policy="constant", constant=CRUISE_THROTTLE)]
+    )
+    _fly(sim, 250)
+    assert peer.record.counts["HIL_SENSOR"] >= 250
+    return peer.record.distances
 
 
 def test_lockstep_advances_only_on_answers_and_a_stalled_px4_is_lost_while_builtin_nodes_fly_on(closing, caplog):

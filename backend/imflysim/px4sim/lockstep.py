@@ -4,9 +4,9 @@ The shard asks :class:`Px4Nodes` twice a frame. :meth:`Px4Nodes.before_frame` ac
 connections and says which PX4 nodes advance in this frame (a node whose PX4 has not
 connected yet is held: it is not stepped and its clock does not run). After the
 shard has stepped the physics, :meth:`Px4Nodes.after_frame` sends each connected PX4
-node its sensor data for the new state (HIL_SENSOR; HIL_GPS, HIL_STATE_QUATERNION and
-SYSTEM_TIME when due), then waits until every lockstepped PX4 has answered with
-HIL_ACTUATOR_CONTROLS, and sets the JSBSim actuators from the answers through the
+node its sensor data for the new state (HIL_SENSOR; HIL_GPS, HIL_STATE_QUATERNION,
+SYSTEM_TIME, DISTANCE_SENSOR and RC_CHANNELS when due), then waits until every
+lockstepped PX4 has answered with HIL_ACTUATOR_CONTROLS, and sets the JSBSim actuators from the answers through the
 airframe's mapping (``airframes.py``). The next physics step therefore only happens
 once PX4 has answered the previous HIL_SENSOR, which is PX4's lockstep: PX4's clock
 is the node's own simulated time (``time_usec`` of HIL_SENSOR), so a PX4 node runs at
@@ -142,6 +142,9 @@ class Px4Node:
         if self.rc_channels is not None and t_us >= self.next_rc_us:
             out.append(msgs.rc_channels(t_us // 1000, self.rc_channels, self._rc_rssi))
             self.next_rc_us = max(self.next_rc_us + self._rc_interval_us, t_us - self._rc_interval_us)
+        distance = msgs.distance_sensor(t_us // 1000, new, 0, self.setup.sensors.rangefinder)
+        if distance is not None:
+            out.append(distance)
         gps = msgs.hil_gps(self._utc0_us + t_us, new, 0)
         if gps is not None:
             out.append(gps)

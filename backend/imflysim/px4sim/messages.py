@@ -10,6 +10,10 @@ One vehicle's row of the sensor models (``sensors/``) becomes, in PX4's units:
   PX4 copies ``time_usec`` into ``time_utc_usec``, so it is the UTC time of the fix;
 - HIL_STATE_QUATERNION (truth, PX4's ``*_groundtruth`` topics) at the interval PX4 asks;
 - SYSTEM_TIME (UTC and boot time);
+- DISTANCE_SENSOR (when the group fits a rangefinder, ``sensors.rangefinder.enabled``, at its rate): PX4's
+  ``simulator_mavlink`` publishes it as ``distance_sensor`` (cm, covariance cm², MAV_SENSOR_ROTATION_PITCH_270 =
+  downward), which EKF2 fuses for its terrain estimate (``dist_bottom``) and a fixed wing's mission landing needs
+  (``FW_LND_USETER``, ``FW_LND_ABORT``: without one PX4 aborts the landing, "terrain measurement not found");
 - RC_CHANNELS (when the group has an RC transmitter, ``px4.rc``): PX4's ``simulator_mavlink`` reads RC from
   this message (``handle_message_rc_channels`` → ``input_rc``), not from HIL_RC_INPUTS_RAW.
 
@@ -25,6 +29,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from imflysim.frames import STANDARD_GRAVITY_MPS2
+from imflysim.schema.sensors import RangefinderSpec
 from imflysim.sensors.suite import SensorFrame
 from imflysim.sensors.truth import GroundTruth
 
@@ -149,6 +154,47 @@ def hil_state_quaternion(
         _i16(float(acc_mg[0])),
         _i16(float(acc_mg[1])),
         _i16(float(acc_mg[2])),
+    )
+
+
+DISTANCE_SIGNAL_UNKNOWN = 0
+"""DISTANCE_SENSOR ``signal_quality`` 0: not known (PX4: -1, taken as usable); our model has no quality figure."""
+DISTANCE_SIGNAL_INVALID = 1
+"""``signal_quality`` 1: invalid signal (PX4: 0 %, not fused)."""
+_COVARIANCE_UNKNOWN = 255
+
+
+def distance_sensor(
+    boot_ms: int, frame: SensorFrame, row: int, spec: RangefinderSpec
+) -> mav.MAVLink_distance_sensor_message | None:
+    """DISTANCE_SENSOR for a new rangefinder sample of vehicle ``row`` (``None`` when there is none).
+
+    No reading (out of range, beam above the horizon, a failed sensor) goes as ``current_distance`` just past
+    ``max_distance`` with signal quality "invalid", so PX4 neither fuses nor holds it."""
+    sample = frame.rangefinder
+    if sample is None or not sample.fresh[row]:
+        return None
+    min_cm = _u16(spec.min_range_m * 100.0)
+    max_cm = _u16(spec.max_range_m * 100.0)
+    distance_m = float(sample.distance_m[row])
+    if bool(sample.valid[row]) and math.isfinite(distance_m):
+        current_cm = int(min(max(round(distance_m * 100.0), min_cm), max_cm))
+        quality = DISTANCE_SIGNAL_UNKNOWN
+    else:
+        current_cm = min(max_cm + 1, _U16_UNKNOWN - 1)
+        quality = DISTANCE_SIGNAL_INVALID
+    variance_cm2 = (spec.noise_m * 100.0) ** 2
+    covariance = int(min(round(variance_cm2), _COVARIANCE_UNKNOWN - 1))
+    return mav.MAVLink_distance_sensor_message(
+        boot_ms & 0xFFFFFFFF,
+        min_cm,
+        max_cm,
+        current_cm,
+        mav.MAV_DISTANCE_SENSOR_LASER,
+        0,
+        mav.MAV_SENSOR_ROTATION_PITCH_270,
+        covariance,
+        signal_quality=quality,
     )
 
 

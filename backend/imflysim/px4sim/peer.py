@@ -59,6 +59,12 @@ class PeerRecord:
     last_gps: object = None
     rc: list[tuple[int, tuple[int, ...], int]] = field(default_factory=list)
     """Every RC_CHANNELS: (time_boot_ms, the chancount channels, rssi), as PX4 publishes them to input_rc."""
+    diff_pressures_pa: list[tuple[int, float]] = field(default_factory=list)
+    """(time_usec, Pa) of each HIL_SENSOR with the DIFF_PRESS bit: ``diff_pressure`` × 100, as PX4 reads it (hPa)."""
+    true_airspeeds_mps: list[tuple[int, float]] = field(default_factory=list)
+    """(time_usec, m/s) of each HIL_STATE_QUATERNION's true airspeed (cm/s there)."""
+    distances: list[tuple[int, object]] = field(default_factory=list)
+    """(time_boot_ms, message) of each DISTANCE_SENSOR (PX4's ``publish_distance_topic``)."""
 
 
 class Px4Peer:
@@ -196,17 +202,22 @@ class Px4Peer:
         elif kind == "HIL_STATE_QUATERNION":
             rec.state_times_us.append(msg.time_usec)
             rec.state_trace.append((msg.time_usec, msg.alt, msg.vz, tuple(msg.attitude_quaternion)))
+            rec.true_airspeeds_mps.append((msg.time_usec, msg.true_airspeed / 100.0))
             rec.last_state = msg
             if self.ground_alt_mm is None:
                 self.ground_alt_mm = msg.alt
         elif kind == "RC_CHANNELS":
             raw = tuple(getattr(msg, f"chan{k}_raw") for k in range(1, 19))
             rec.rc.append((msg.time_boot_ms, raw[: msg.chancount], msg.rssi))
+        elif kind == "DISTANCE_SENSOR":
+            rec.distances.append((msg.time_boot_ms, msg))
         elif kind == "SYSTEM_TIME":
             rec.system_times.append((msg.time_unix_usec, msg.time_boot_ms))
         elif kind == "HIL_SENSOR" and msg.id == 0:
             rec.sensor_times_us.append(msg.time_usec)
             rec.sensor_fields.append(msg.fields_updated)
+            if msg.fields_updated & mav.HIL_SENSOR_UPDATED_DIFF_PRESSURE:
+                rec.diff_pressures_pa.append((msg.time_usec, msg.diff_pressure * 100.0))
             n = len(rec.sensor_times_us)
             if self.stall_after is not None and n > self.stall_after:
                 return None
