@@ -3,8 +3,9 @@
 ``PX4_SITL_BUILD=~/PX4-Autopilot/build/px4_sitl_default``: the runtime starts the PX4
 instances itself (``px4.build_dir``). Two quadrotors (airframe 10016) take off, fly a
 MAVSDK Mission-plugin mission to the end, return and land, while the console pushes a
-parameter set to both and reads it back; a fixed wing (airframe 1030) takes off and
-loiters. PX4's MAVLink ports are its own (14540 + i, 18570 + i), so nothing else may run
+parameter set to both and reads it back; four quadrotors fly a mission the console pushes
+to all four and land; a fixed wing (airframe 1030) flies a console mission from its
+runway takeoff to its landing. PX4's MAVLink ports are its own (14540 + i, 18570 + i), so nothing else may run
 PX4 SITL on this machine meanwhile. Not run in CI (no PX4 build there); see docs/px4.md.
 """
 
@@ -12,16 +13,26 @@ from __future__ import annotations
 
 import math
 import os
-import time
 from pathlib import Path
 
 import pytest
 
-BUILD = os.environ.get("PX4_SITL_BUILD")
-pytestmark = [pytest.mark.slow, pytest.mark.skipif(not BUILD, reason="PX4_SITL_BUILD names no PX4 SITL build")]
+from px4_flights import (
+    QUAD_SQUARE_NE_M,
+    fly_plane,
+    fly_quads,
+    plane_measures,
+    quad_measures,
+    runtime_for,
+    until,
+)
 
-ORIGIN = {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_m": 488.0}  # PX4 SITL's default home
-SPEED = 4.0
+BUILD = os.environ.get("PX4_SITL_BUILD")
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(not BUILD, reason="PX4_SITL_BUILD names no PX4 SITL build"),
+    pytest.mark.timeout(1800),  # a hang guard, not a figure: four PX4 at a load average of 20 took over 300 s
+]
 
 
 def test_every_airframe_of_the_table_is_an_airframe_file_of_the_build():
@@ -36,35 +47,6 @@ def test_every_airframe_of_the_table_is_an_airframe_file_of_the_build():
     assert not missing, f"not airframes of {folder}: {missing}"
 
 
-def _runtime(groups: list[dict]):
-    from imflysim.runtime import Runtime
-    from imflysim.settings import Settings
-    from imflysim.sim.scenarios import validate_scenario
-
-    scenario = validate_scenario(
-        {
-            "name": "px4-real",
-            "origin": ORIGIN,
-            "physics": {"rate_hz": 250, "snapshot_hz": 50},
-            "camps": [{"name": "blue"}],
-            "groups": groups,
-        },
-        "<px4-real>",
-    )
-    runtime = Runtime(Settings(mavlink=False, referee_port=0, autostart=False), scenario=scenario, speed=SPEED)
-    runtime.start()
-    return runtime
-
-
-def _until(runtime, done, sim_s: float) -> bool:
-    end = runtime.runner.simulation.time_s + sim_s
-    while not done():
-        if runtime.runner.simulation.time_s > end or runtime.runner.step_error:
-            return bool(done())
-        time.sleep(0.05)
-    return True
-
-
 def test_two_px4_quadrotors_fly_a_mavsdk_mission_rtl_and_land_with_a_console_param_push():
     mavsdk = pytest.importorskip("mavsdk")
     from mavsdk import ComponentType, Configuration, Mavsdk
@@ -76,7 +58,7 @@ def test_two_px4_quadrotors_fly_a_mavsdk_mission_rtl_and_land_with_a_console_par
 
     assert mavsdk is not None
     build = str(Path(BUILD).expanduser())
-    runtime = _runtime(
+    runtime = runtime_for(
         [
             {
                 "name": "px4quad",
@@ -113,7 +95,7 @@ def test_two_px4_quadrotors_fly_a_mavsdk_mission_rtl_and_land_with_a_console_par
             systems.append(system)
         for system in systems:
             tel, action, mission = Telemetry(system), Action(system), Mission(system)
-            assert _until(runtime, lambda tel=tel: (h := tel.health()).is_home_position_ok and h.is_armable, 120.0)
+            assert until(runtime, lambda tel=tel: (h := tel.health()).is_home_position_ok and h.is_armable, 120.0)
             home = tel.home()
             dlat = 20.0 / 111_320.0
             dlon = 20.0 / (111_320.0 * math.cos(math.radians(home.latitude_deg)))
@@ -126,9 +108,9 @@ def test_two_px4_quadrotors_fly_a_mavsdk_mission_rtl_and_land_with_a_console_par
             mission.upload_mission(MissionPlan(items))
             action.arm()
             mission.start_mission()
-            assert _until(runtime, mission.is_mission_finished, 300.0)
+            assert until(runtime, mission.is_mission_finished, 300.0)
             action.return_to_launch()
-            assert _until(runtime, lambda tel=tel: not tel.armed(), 300.0)
+            assert until(runtime, lambda tel=tel: not tel.armed(), 300.0)
         alt = runtime.runner.latest.states[:, 3]
         assert (alt < 1.0).all()
     finally:
@@ -137,38 +119,43 @@ def test_two_px4_quadrotors_fly_a_mavsdk_mission_rtl_and_land_with_a_console_par
         runtime.close()
 
 
-def test_a_px4_fixed_wing_takes_off_and_loiters():
-    mavsdk = pytest.importorskip("mavsdk")
-    from mavsdk import ComponentType, Configuration, Mavsdk
-    from mavsdk.plugins.action import Action
-    from mavsdk.plugins.telemetry import Telemetry
+def test_a_px4_fixed_wing_flies_a_console_mission_and_lands():
+    """Airframe 1030 on imfly_fw with a rangefinder (DISTANCE_SENSOR: PX4's terrain estimate for the landing): the
+    console sets FW_THR_MIN and pushes the mission over MAVLink, arms and starts it; PX4 takes off from the
+    runway, passes each waypoint, holds its height on the cruise legs, glides in, flares, lands and disarms (its
+    land detector), not crashed, on the runway (tests/px4_flights.py says why a sea-level origin and FW_THR_MIN)."""
+    flight = fly_plane(BUILD)
+    measured = plane_measures(flight)
+    assert flight.done, (flight.samples[-1][0], flight.messages, measured)
+    assert flight.final_status[0] == 0, flight.crash_reasons
+    assert max(measured["waypoint_miss_m"]) < 40.0, measured
+    # the cruise legs (waypoints at 40 m): from PX4's first cruise item to its landing approach
+    low, high = measured["cruise_height_m"]
+    assert measured["cruise_samples"] > 100 and 25.0 < low and high < 60.0, measured
+    assert measured["final_height_m"] < 1.0, measured
+    rest_n, rest_e = measured["rest_ne_m"]
+    assert -100.0 < rest_n < 600.0 and abs(rest_e) < 30.0, measured  # on the runway, north of the approach
+    assert any("Landing detected" in m or "Disarmed by landing" in m for m in flight.messages["px4wing-1"])
 
-    assert mavsdk is not None
-    runtime = _runtime(
-        [
-            {
-                "name": "px4wing",
-                "model": "imfly_fw",
-                "camp": "blue",
-                "altitude_m": 0,
-                "autopilot": "px4",
-                "px4": {"build_dir": str(Path(BUILD).expanduser()), "airframe": 1030},
-            }
-        ]
-    )
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    try:
-        assert int(sdk.add_any_connection("udpin://127.0.0.1:14540")) == 0
-        system = sdk.first_autopilot(60.0)
-        assert system is not None
-        tel, action = Telemetry(system), Action(system)
-        assert _until(runtime, lambda: tel.health().is_armable, 120.0)
-        action.arm()
-        action.takeoff()
-        assert _until(runtime, lambda: runtime.runner.latest.states[0][3] > 25.0, 120.0)
-        t0 = runtime.runner.simulation.time_s
-        assert _until(runtime, lambda: runtime.runner.simulation.time_s > t0 + 60.0, 120.0)
-        assert runtime.runner.latest.states[0][3] > 20.0 and runtime.runner.latest.status[0] == 0
-    finally:
-        sdk.destroy()
-        runtime.close()
+
+def test_four_px4_quadrotors_fly_a_console_mission_and_land():
+    """The console pushes one mission (takeoff, a 20 m square at 10 m, RTL) to four PX4 nodes over MAVLink, with a
+    per-node offset so each flies its own square, arms them and starts the mission with one command each; every
+    node passes each of its waypoints, returns, lands and disarms (PX4's land detector), none crashed."""
+    flight = fly_quads(BUILD, 4)
+    measured = quad_measures(flight)
+    assert flight.done, (flight.samples[-1][0], flight.messages, measured)
+    assert (flight.final_status == 0).all(), flight.crash_reasons
+    corners = set(range(1, len(QUAD_SQUARE_NE_M) + 1))  # items: the takeoff, the square's corners, RTL
+    for node_id, m in measured.items():
+        # PX4 went through every item of its mission (it reports the current one), and said it finished
+        assert corners <= set(m["items_current"]), (node_id, m)
+        assert any("Mission finished" in t for t in flight.messages[node_id]), flight.messages[node_id]
+        # the truth went round the 20 m square: PX4 accepts a corner within NAV_ACC_RAD (2 m) of where it thinks it
+        # is, and that is the GPS model's position (2.1 m 1 sigma per axis)
+        assert max(m["waypoint_miss_m"]) < 10.0, (node_id, m)
+        assert min(m["extent_ne_m"]) > 15.0, (node_id, m)
+        assert m["max_height_m"] > 8.0, (node_id, m)  # the mission's 10 m
+        assert m["final_height_m"] < 1.0, (node_id, m)
+        assert m["rest_from_home_m"] < 10.0, (node_id, m)  # RTL: back at its home, to the GPS model's error
+        assert any("Landing detected" in t or "Disarmed by landing" in t for t in flight.messages[node_id])
