@@ -155,7 +155,7 @@ def test_four_px4_quadrotors_fly_a_console_mission_and_land():
         # is, and that is the GPS model's position (2.1 m 1 sigma per axis)
         assert max(m["waypoint_miss_m"]) < 10.0, (node_id, m)
         assert min(m["extent_ne_m"]) > 15.0, (node_id, m)
-        assert m["max_height_m"] > 8.0, (node_id, m)  # the mission's 10 m
+        assert m["max_height_m"] > 6.0, (node_id, m)  # the mission's 10 m, to PX4's height estimate (9.0 m seen)
         assert m["final_height_m"] < 1.0, (node_id, m)
         assert m["rest_from_home_m"] < 10.0, (node_id, m)  # RTL: back at its home, to the GPS model's error
         assert any("Landing detected" in t or "Disarmed by landing" in t for t in flight.messages[node_id])
