@@ -8,8 +8,12 @@ blocks far above its wall-clock limit), and a well-behaved one is far below.
 from __future__ import annotations
 
 import gc
+import json
 import math
+import os
+import pathlib
 import pickle
+import subprocess
 import sys
 
 import pytest
@@ -21,6 +25,7 @@ from imflysim.swarm import Actions, OnboardContext, OnboardLoadError, OwnState, 
 from imflysim.swarm.actions import AttitudeSetpoint, GuidanceSetpoint, SetMode
 from imflysim.swarm.algorithm import load_algorithm, validate_config
 from imflysim.swarm.runner import FaultKind, OnboardFault, OnboardRestarted, OnboardRunner, RunnerState
+from imflysim.swarm.thread_clock import AVAILABLE as RUN_QUEUE_KNOWN
 
 OWN = OwnState(0.0, (0.0, 0.0, -30.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), mode=FlightMode.OFFBOARD)
 
@@ -169,6 +174,33 @@ def test_a_step_that_blocks_past_its_wall_clock_limit_faults():
     [fault] = faults(fly(r, 0.2))
     assert fault.kind is FaultKind.TIMEOUT and fault.wall_s >= 0.3 and fault.cpu_s < 0.05
     assert "over its 100 ms wall-clock limit" in fault.message
+
+
+@pytest.mark.skipif(not RUN_QUEUE_KNOWN, reason="the kernel reports no run-queue wait (/proc/thread-self/schedstat)")
+def test_a_load_spike_is_not_charged_to_a_step_while_a_sleep_still_is():
+    # onboard_load_probe.py runs the steps at nice 19 on one CPU beside four busy loops: a step waits for the
+    # CPU many times its 10 ms limits. 4 ms of work must not fault in either watchdog (on the wall-clock limit it
+    # did); a 100 ms sleep is still charged to the blocked-time limit. (The runaway loop and the CPU budget:
+    # the tests above and below, whose steps are charged the same CPU time with or without load.)
+    tests = pathlib.Path(__file__).parent
+    probe = subprocess.run(
+        [sys.executable, str(tests / "onboard_load_probe.py"), str(min(os.sched_getaffinity(0)))],
+        capture_output=True,
+        text=True,
+        cwd=tests,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join([str(tests), os.environ.get("PYTHONPATH", "")])},
+        timeout=600,  # a guard against a hung probe, not a measure
+    )
+    assert probe.returncode == 0, probe.stderr
+    result = json.loads(probe.stdout.splitlines()[-1])
+    limit_s = 0.01
+    for name in ("computes_budget", "computes_trace"):
+        worst = result[name]["worst_step"]
+        assert worst["queue_wait_s"] > 3 * limit_s, (name, worst)  # the spike happened: a wall-clock limit trips
+        assert result[name]["fault"] is None, (name, result[name])
+    sleeps = result["sleeps"]["fault"]
+    assert sleeps["kind"] == "timeout" and "wall-clock limit" in sleeps["message"] and sleeps["wall_s"] >= 0.1
+    assert sleeps["cpu_s"] < limit_s
 
 
 def test_an_endless_loop_is_interrupted_by_the_trace_watchdog():

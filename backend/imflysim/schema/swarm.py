@@ -55,7 +55,9 @@ class OnboardSpec(Strict):
     config: dict[str, Any] = Field(default_factory=dict)
     """Handed to the class, validated against its ``Config`` model when it declares one."""
     timeout_s: float = Field(0.05, gt=0.0, le=10.0)
-    """A step that takes longer (wall clock) faults the algorithm."""
+    """A step that uses more CPU time faults the algorithm (a step blocked off the CPU, sleeping or waiting on
+    I/O, for ``max(1 s, 10 × timeout_s)`` faults too; time a loaded machine keeps it waiting for a core does not
+    count: docs/swarm.md, "Timeouts")."""
     watchdog: Watchdog = Watchdog.BUDGET
     """``budget``: time every step; ``trace``: also interrupt one at its deadline (slower; docs/swarm.md)."""
     safe_mode: SafeMode = SafeMode.HOLD

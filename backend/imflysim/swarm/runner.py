@@ -19,16 +19,21 @@ REST call) builds a fresh instance.
 stopped from outside without a thread, and a thread left running a stuck algorithm
 would hold the GIL against the simulation for ever. So every step is measured when it
 returns (:attr:`Watchdog.BUDGET`, the default): its thread's CPU time
-(``time.thread_time``) against ``timeout_s``, and its wall-clock time against
-``wall_timeout_s`` (default ``max(1 s, 10 × timeout_s)``, for a step that blocks:
-sleeps, I/O). CPU time is the budget because other processes on a loaded machine
-stretch the wall clock of a step, not its CPU time (a 58 ms wall-clock step of the
-formation follower was seen with 8 test suites on 2 cores; its CPU time is ≈ 0.1 ms).
+(``time.thread_time``) against ``timeout_s``, and the time it was **blocked** — off the
+CPU by its own doing: sleeps, I/O, locks — against ``wall_timeout_s`` (default
+``max(1 s, 10 × timeout_s)``). Neither counts the time the thread waited, ready to run,
+for a core another process had: a load spike stretches a step's wall clock, not what
+the algorithm did (a 58 ms wall-clock step of the formation follower was seen with 8
+test suites on 2 cores; its CPU time is ≈ 0.1 ms; a wall-clock limit tripped under such
+spikes). Blocked time is the wall time less the CPU time less that run-queue wait, which
+Linux reports per thread (``swarm/thread_clock.py``; it is read once at the start of a
+step and, only when the step was off the CPU longer than the limit, at its end). Waiting
+for the GIL held by another thread of the process counts as blocked.
 That contains a slow algorithm but cannot end an endless loop; :attr:`Watchdog.TRACE`
 also installs a ``sys.settrace`` tracer for the step that raises :class:`OnboardTimeout`
 inside the algorithm once a budget has passed (and at every line after, so an
 ``except Exception`` cannot swallow it: it is a ``BaseException``); it reads the cheap
-wall clock at every line and the CPU clock only once the wall clock is past the budget.
+wall clock at every line and the CPU and run-queue clocks only once the wall clock is past the budget.
 It slows the algorithm's Python code several-fold (docs/swarm.md has the figures), so
 it is for algorithms under development. Neither can cut a long C call short (a big
 numpy operation, ``time.sleep``): the budgets catch those when they return. An
@@ -61,6 +66,7 @@ from imflysim.sensors.suite import SensorFrame
 from imflysim.swarm.actions import COMMANDS, NO_ACTIONS, SETPOINTS, Actions, Notice, Send, SetMode
 from imflysim.swarm.algorithm import OnboardAlgorithm, OnboardContext
 from imflysim.swarm.observation import ONBOARD_COMMANDS, Detection, Observation, OnboardCommand, OwnState
+from imflysim.swarm.thread_clock import run_queue_wait_s
 
 _EPS_S = 1e-9
 INBOX_LIMIT = 4096
@@ -81,7 +87,7 @@ class FaultKind(enum.StrEnum):
     EXCEPTION = "exception"
     """A step raised."""
     TIMEOUT = "timeout"
-    """A step overran ``timeout_s`` (or was interrupted at it)."""
+    """A step overran its CPU budget ``timeout_s`` or its blocked-time limit (or was interrupted at one)."""
     BAD_OUTPUT = "bad_output"
     """A step returned something that is not valid :class:`~imflysim.swarm.actions.Actions`."""
 
@@ -327,17 +333,21 @@ class OnboardRunner:
     def _timed_call(self, fn, arg):
         tracing = self.watchdog is Watchdog.TRACE
         previous = sys.gettrace()
+        q0 = run_queue_wait_s()
         w0 = time.perf_counter()
         c0 = time.thread_time()
         if tracing:
             check_after = w0 + self.timeout_s
 
             def tracer(frame, event, _arg):
-                # the wall clock is cheap to read: only past the budget in wall time is the CPU time read
-                if time.perf_counter() > check_after and (
-                    time.thread_time() - c0 > self.timeout_s or time.perf_counter() - w0 > self.wall_timeout_s
-                ):
-                    raise OnboardTimeout(f"interrupted at its {self.timeout_s * 1e3:.0f} ms budget")
+                # the wall clock is cheap to read: only past the budget in wall time are the CPU and queue times read
+                if time.perf_counter() > check_after:
+                    cpu = time.thread_time() - c0
+                    if cpu > self.timeout_s or (
+                        time.perf_counter() - w0 - cpu > self.wall_timeout_s
+                        and self._blocked_s(time.perf_counter() - w0, cpu, q0) > self.wall_timeout_s
+                    ):
+                        raise OnboardTimeout(f"interrupted at its {self.timeout_s * 1e3:.0f} ms budget")
                 return tracer
 
         try:
@@ -366,19 +376,26 @@ class OnboardRunner:
                     "",
                 ),
             )
-        if wall > self.wall_timeout_s:
+        # the run-queue wait is read only when the step was off the CPU longer than the limit (rarely)
+        if wall - cpu > self.wall_timeout_s and (blocked := self._blocked_s(wall, cpu, q0)) > self.wall_timeout_s:
             return (
                 None,
                 cpu,
                 wall,
                 (
                     FaultKind.TIMEOUT,
-                    f"step blocked for {wall * 1e3:.0f} ms, over its "
+                    f"step blocked for {blocked * 1e3:.0f} ms, over its "
                     f"{self.wall_timeout_s * 1e3:.0f} ms wall-clock limit",
                     "",
                 ),
             )
         return result, cpu, wall, None
+
+    @staticmethod
+    def _blocked_s(wall_s: float, cpu_s: float, queue_wait_at_start_s: float) -> float:
+        """The time a call was off the CPU by its own doing: its wall time less its CPU time and the time it
+        waited for a core (``swarm/thread_clock.py``)."""
+        return wall_s - cpu_s - (run_queue_wait_s() - queue_wait_at_start_s)
 
     def _timed(self, c0: float, w0: float) -> tuple[float, float]:
         cpu = time.thread_time() - c0
