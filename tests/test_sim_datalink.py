@@ -19,6 +19,7 @@ from imflysim.sim.simulation import Simulation
 from scenario_factory import make_scenario
 
 WIFI = {"inter_uav": {"radio": {"preset": "wifi_mesh_2g4"}, "channels": "shared"}}
+WIFI_PER_CAMP = {"inter_uav": {"radio": {"preset": "wifi_mesh_2g4"}}}
 
 
 def _scenario(datalink=None, far_north_m: float = 200.0):
@@ -58,8 +59,11 @@ def _received(sim: Simulation) -> dict[str, list]:
     return out
 
 
+SHARED_IDEAL = {"enabled": False, "inter_uav": {"channels": "shared"}}
+
+
 @pytest.mark.parametrize("shard_size", [10_000, 1])
-def test_ideal_broadcast_reaches_every_other_node_at_the_next_step(shard_size):
+def test_ideal_broadcast_reaches_every_other_node_of_the_camp_at_the_next_step(shard_size):
     sim = Simulation(_scenario(), shard_size=shard_size)
     sim.submit(0, SendMessage(b"hello"))
     sim.step()  # sent at this boundary, routed at its end
@@ -67,27 +71,51 @@ def test_ideal_broadcast_reaches_every_other_node_at_the_next_step(shard_size):
     sim.step()  # the shards get their deliveries with this step
     got = _received(sim)
     assert got["wing-1"] == []
-    for receiver in ("wing-2", "quad-1", "quad-2"):
-        assert got[receiver] == [("wing-1", b"hello")], receiver
+    assert got["wing-2"] == [("wing-1", b"hello")]
+    # camps are on channels of their own (``channels: per_camp``, the default), with the radio model or without
+    assert got["quad-1"] == got["quad-2"] == []
     sim.step()  # a boundary's deliveries are that boundary's only
     assert all(not v for v in _received(sim).values())
+
+
+@pytest.mark.parametrize("datalink", [None, {"enabled": False}, SHARED_IDEAL, WIFI_PER_CAMP, WIFI])
+def test_the_ideal_link_and_the_radio_agree_on_which_camps_a_broadcast_and_a_unicast_reach(datalink):
+    # the nodes are well within the Wi-Fi's range of each other (200 m): only the channel plan decides
+    sim = Simulation(_scenario(datalink))
+    sim.submit(0, SendMessage(b"to all"))
+    heard: dict[str, list[bytes]] = {}
+    for k in range(6):
+        if k == 3:  # a period apart: on the radio, two transmissions at once may collide
+            sim.submit(3, SendMessage(b"to a wing", MessageKind.UNICAST, "wing-2"))
+        sim.step()
+        for node_id, got in _received(sim).items():
+            heard.setdefault(node_id, []).extend(p for _, p in got)
+    shared = datalink is not None and datalink.get("inter_uav", {}).get("channels") == "shared"
+    assert sorted(heard["wing-2"]) == ([b"to a wing", b"to all"] if shared else [b"to all"])
+    assert heard["quad-1"] == heard["quad-2"] == ([b"to all"] if shared else [])
+    stats = sim.datalink.read(lambda link: link.link_stats(node_id="quad-2"))
+    to_wing = [row for row in stats if row["src"] == "quad-2" and row["dst"] == "wing-2"]
+    if shared:
+        assert to_wing[0]["delivered"] == 1
+    else:  # a unicast to another camp's channel: a ``channel`` drop, as the radio model counts it
+        assert to_wing[0]["delivered"] == 0 and to_wing[0]["dropped"] == {"channel": 1}
 
 
 def test_deliveries_carry_times_and_the_last_step_result():
     sim = Simulation(_scenario(), shard_size=1)
     sim.step()
     sent_at = sim.time_s
-    sim.submit(2, SendMessage(b"x" * 40, MessageKind.UNICAST, "wing-2"))
+    sim.submit(2, SendMessage(b"x" * 40, MessageKind.UNICAST, "quad-2"))
     sim.step()
     result = sim.datalink.last
     assert result is not None and len(result.deliveries) == 1
     d = result.deliveries[0]
-    assert (d.sender, d.receiver, d.payload) == ("quad-1", "wing-2", b"x" * 40)
+    assert (d.sender, d.receiver, d.payload) == ("quad-1", "quad-2", b"x" * 40)
     assert d.send_time_s == pytest.approx(sent_at)
     sim.step()
     got = _received(sim)
-    assert got["wing-2"] == [("quad-1", b"x" * 40)]
-    assert got["wing-1"] == got["quad-1"] == got["quad-2"] == []
+    assert got["quad-2"] == [("quad-1", b"x" * 40)]
+    assert got["wing-1"] == got["wing-2"] == got["quad-1"] == []
 
 
 def test_camp_multicast_reaches_only_that_camp():
@@ -109,7 +137,7 @@ def test_messages_sent_while_paused_go_out_with_the_next_step():
     assert sim.datalink.last is None
     sim.step()
     sim.step()
-    assert _received(sim)["quad-2"] == [("wing-2", b"paused")]
+    assert _received(sim)["wing-1"] == [("wing-2", b"paused")]
 
 
 @pytest.mark.parametrize(
@@ -153,7 +181,7 @@ def test_the_radio_decides_when_modelled_near_nodes_hear_far_ones_do_not():
 
 def test_what_crosses_the_shard_boundary_pickles():
     sim = Simulation(_scenario(), shard_size=1)
-    sim.submit(0, SendMessage(b"p", MessageKind.GROUP, "quad"))
+    sim.submit(0, SendMessage(b"p", MessageKind.GROUP, "wing"))
     shard = sim.shards[0]
     sample = shard.step(1, [sim.commands.take()[0]])
     assert len(sample.outbox) == 1
@@ -161,12 +189,12 @@ def test_what_crosses_the_shard_boundary_pickles():
     assert again.outbox == sample.outbox
     sim.datalink.collect([sample.outbox])
     sim.datalink.route(shard.time_s, sim.latest)
-    inbox = sim.datalink.inboxes[2]
+    inbox = sim.datalink.inboxes[1]
     assert isinstance(inbox, Deliveries) and len(inbox) == 1
     copied = pickle.loads(pickle.dumps(inbox))
     a, b = copied[0], inbox[0]
     assert (a.sender, a.receiver, a.payload, a.send_time_s) == (b.sender, b.receiver, b.payload, b.send_time_s)
-    assert a.receiver == "quad-1"
+    assert a.receiver == "wing-2"
 
 
 def _delivered_run(shard_size: int) -> tuple[list, list]:

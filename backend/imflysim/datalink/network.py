@@ -710,10 +710,29 @@ class DataLink:
         return Drops(self.node_ids, tx[order], rx[order], send[order], time_s[order], cause[order].astype(np.int8))
 
     def _ideal_step(self, batch: MessageBatch) -> StepResult:
-        """No model: every addressed node gets every message at once (as without a data link)."""
+        """No model: every addressed node on the sender's channel gets every message at once. The channel plan
+        holds as with the radio (camps apart unless the scenario shares a channel: docs/datalink.md), and a
+        unicast to a node on another channel is a ``channel`` drop."""
         rows = np.repeat(np.arange(len(batch)), self.count)
         node = np.tile(np.arange(self.count), len(batch))
-        keep = (node != batch.sender[rows]) & self._addressed(batch.kind[rows], batch.destination[rows], node)
+        sender = batch.sender[rows]
+        addressed = (node != sender) & self._addressed(batch.kind[rows], batch.destination[rows], node)
+        same_channel = self.channel_of[node] == self.channel_of[sender]
+        drops: list[tuple[np.ndarray, ...]] = []
+        off = np.flatnonzero(addressed & ~same_channel & (batch.kind[rows] == MessageKind.UNICAST))
+        if off.size:
+            r = rows[off]
+            self._record_drops(
+                drops,
+                batch.sender[r],
+                node[off],
+                batch.time_s[r],
+                batch.time_s[r],
+                np.full(off.size, _CHANNEL),
+                batch.size_bytes[r],
+                np.full(off.size, np.nan),
+            )
+        keep = addressed & same_channel
         rows, node = rows[keep], node[keep]
         nan = np.full(rows.size, np.nan)
         np.add.at(self.messages_sent, batch.sender, 1)
@@ -740,7 +759,7 @@ class DataLink:
             nan,
             batch.payloads,
         )
-        return StepResult(self.time_s, deliveries, self._drops([]))
+        return StepResult(self.time_s, deliveries, self._drops(drops))
 
     # ----------------------------------------------------------------------------------------------------------
     # statistics

@@ -7,8 +7,8 @@ outboxes of all shards, gives the router (:class:`~imflysim.datalink.network.Dat
 built from the scenario's ``datalink`` section) the nodes' positions from the snapshot,
 routes the messages, and keeps what arrived by the boundary, split per shard, for the
 shards' next step (their ``inbox``). With no data-link model (no ``datalink`` section, or
-``enabled: false``) delivery is ideal: every addressed node gets the message at the next
-boundary.
+``enabled: false``) delivery is ideal: every addressed node on the sender's channel (camps apart
+unless the scenario shares a channel, as with the radio) gets the message at the next boundary.
 
 Timing is quantised to the snapshot period: a message is routed at the first boundary
 after it goes on the air, with the positions of that boundary's snapshot, and what arrived
