@@ -26,7 +26,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from imflysim.autopilot.interface import AutopilotStatus, Event, Home
 from imflysim.frames import FrameChange, LocalFrame
-from imflysim.mavlink import commands, ftp, missions, offboard, params, px4, signing, telemetry, timesync
+from imflysim.mavlink import commands, ftp, missions, offboard, params, px4, signing, telemetry, timesync, tunnel
 from imflysim.mavlink.link import Link
 from imflysim.mavlink.statustext import statustext
 from imflysim.mavlink.telemetry import View
@@ -107,6 +107,9 @@ class NodeEndpoint:
             link.param_queue = []
             link.upload = link.uploaded = None  # a reset vehicle forgets its transfers
             link.download = None
+        self.companion: tunnel.CompanionLink | None = None
+        """Where the data link's deliveries to the node go as TUNNEL (``tunnel.py``); a reset node's companion
+        subscribes again."""
 
     # -- state ------------------------------------------------------------------------
     def status(self) -> AutopilotStatus:
@@ -208,6 +211,9 @@ class NodeEndpoint:
 
     # -- incoming -----------------------------------------------------------------------
     def dispatch(self, link: Link, msg) -> None:
+        if msg.get_type() == "TUNNEL":  # routed by its target: another node's goes on the radio (tunnel.py)
+            self._handle(tunnel.handle_tunnel, link, msg)
+            return
         target = getattr(msg, "target_system", _NO_TARGET)
         if target is not _NO_TARGET and target not in (0, self.system_id):
             return
@@ -218,6 +224,9 @@ class NodeEndpoint:
         if fn is None:
             self.counters["rx_ignored"] += 1
             return
+        self._handle(fn, link, msg)
+
+    def _handle(self, fn, link: Link, msg) -> None:
         try:
             fn(self, link, msg)
         except Exception as exc:  # one bad message must never stop the endpoint

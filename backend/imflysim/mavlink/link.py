@@ -188,9 +188,10 @@ class Link:
         return False
 
     # -- sending (I/O thread only) ----------------------------------------------------
-    def queue(self, msg) -> None:
-        """Encode ``msg`` (a pymavlink message) into this link's pending datagram."""
-        data = encode(msg, self.tx)
+    def queue(self, msg, sender: mav.MAVLink | None = None) -> None:
+        """Encode ``msg`` (a pymavlink message) into this link's pending datagram; ``sender``: another
+        system's or component's ids in its header (a message routed from elsewhere: ``tunnel.py``)."""
+        data = encode(msg, self.tx if sender is None else sender)
         self.tx.seq = (self.tx.seq + 1) % 256
         if self.out_len + len(data) > MAX_DATAGRAM:
             self.flush()

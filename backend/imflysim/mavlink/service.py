@@ -65,7 +65,7 @@ from imflysim.autopilot.commands import GcsHeartbeat
 from imflysim.autopilot.interface import AutopilotStatus
 from imflysim.datalink.ground import Direction
 from imflysim.errors import IMFlySimError
-from imflysim.mavlink import missions, params, px4
+from imflysim.mavlink import missions, params, px4, tunnel
 from imflysim.mavlink.endpoint import NodeEndpoint
 from imflysim.mavlink.ground import GroundGate, GroundSetup
 from imflysim.mavlink.link import CONSOLE_RELATCH_S, Link, LinkKind
@@ -74,6 +74,7 @@ from imflysim.mavlink.streamer import STATUS_REFRESH_S, TX_COUNTERS, LinkSetup, 
 from imflysim.mavlink.udp import receive_datagram
 from imflysim.physics.fdm import STATE_FIELDS
 from imflysim.ports import DEFAULT_HOST, MavlinkPorts, node_ports
+from imflysim.sim.companion import READ_LIMIT
 from imflysim.sim.snapshot import SENSOR_FIELDS
 
 log = logging.getLogger(__name__)
@@ -181,6 +182,14 @@ class MavlinkService:
         self.offboard_rates_hz = dict(px4.ONBOARD_RATES_HZ if offboard_rates_hz is None else offboard_rates_hz)
         self.console_rates_hz = dict(px4.CONSOLE_RATES_HZ if console_rates_hz is None else console_rates_hz)
         self._nodes = list(simulation.nodes)
+        self.node_ids: list[str] = [n.node_id for n in self._nodes]
+        """Every node's id, by index (a companion's TUNNEL to a system id: ``tunnel.py``)."""
+        self._node_index = {node_id: i for i, node_id in enumerate(self.node_ids)}
+        self._board = getattr(simulation, "companion", None)
+        """The simulation's companion inboxes (``sim/companion.py``): what TUNNEL subscribers get; ``None``: none."""
+        self._board_version = -1
+        self._tunnel_tx = mav.MAVLink(None)
+        """Encodes delivered TUNNELs with their senders' ids (``tunnel.py``)."""
         self.endpoints: list[NodeEndpoint | None] = []
         self._streamer: StreamerClient | None = None
         self._dirty_status: set[int] = set()
@@ -300,6 +309,9 @@ class MavlinkService:
             if self._streamer is not None:
                 self._streamer.set_ground(ground)
             self._nodes = nodes
+            self.node_ids = [n.node_id for n in nodes]
+            self._node_index = {node_id: i for i, node_id in enumerate(self.node_ids)}
+            self._board, self._board_version = getattr(simulation, "companion", None), -1
             self._events.clear()
             self._snapshot = None
             self._statuses = {}
@@ -824,6 +836,8 @@ class MavlinkService:
 
     def _on_tick(self, tick: int) -> None:
         self._note_status_changes()
+        if self._board is not None and self._board.version != self._board_version:
+            self._forward_tunnels()
         if tick % EVENTS_EVERY == 0:
             self._forward_events()
         if tick % REFRESH_EVERY == 0:  # a slice of the nodes: each node's every STATUS_REFRESH_S
@@ -929,6 +943,38 @@ class MavlinkService:
                 except Exception:  # an observer must never stop the endpoint
                     log.exception("MAVLink message observer failed")
             ep.dispatch(link, msg)
+
+    # -- companion messages as TUNNEL (tunnel.py) -----------------------------------------------
+    def subscribe_companion(self, ep: NodeEndpoint, link: Link) -> None:
+        """Node ``ep``'s deliveries go to ``link`` as TUNNEL from now on (its companion inbox opens)."""
+        if self._board is None or (ep.companion is not None and ep.companion.link is link):
+            return
+        self._board.open(ep.index)
+        ep.companion = tunnel.CompanionLink(link, self._board.latest_seq(ep.index)[0])
+
+    def _forward_tunnels(self) -> None:
+        board = self._board
+        assert board is not None
+        self._board_version = board.version
+        for ep in self.endpoints:
+            sub = ep.companion if ep is not None else None
+            if sub is None:
+                continue
+            while True:
+                page = board.messages(ep.index, sub.cursor)
+                sub.cursor = page.cursor
+                if page.missed:  # the bounded inbox dropped them before this thread came by
+                    ep.counters["tunnel_missed"] += page.missed
+                for m in page.entries:
+                    msg = tunnel.delivered_tunnel(ep, self._node_index.get(m.sender, -1), m.payload, self._tunnel_tx)
+                    if msg is None:
+                        ep.counters["tunnel_too_long"] += 1
+                        continue
+                    sub.link.queue(msg, self._tunnel_tx)
+                    ep.counters["tunnel_delivered"] += 1
+                if len(page.entries) < READ_LIMIT:
+                    break
+            sub.link.flush()
 
     def _forward_events(self) -> None:
         by_node: dict[int, list] = {}
