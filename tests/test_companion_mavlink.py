@@ -7,7 +7,11 @@ quadrotors with the built-in autopilot, stepped by the test; the endpoints are t
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as mav
@@ -18,6 +22,7 @@ from imflysim.sim.simulation import Simulation
 from mavlink_client import Client, free_offset
 from scenario_factory import make_scenario
 
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "companion_tunnel.py"
 WAIT_S = 10.0
 """How long a client waits for a TUNNEL that is due at once (a generous bound on a loaded machine, not a measure)."""
 
@@ -137,3 +142,31 @@ def test_a_bad_tunnel_is_refused_with_a_statustext_and_sends_nothing(companions)
     counters = svc.endpoints[A1].counters
     assert counters["tunnel_rejected"] == 4 and counters["tunnel_sent"] == 1 and counters["rx_ignored"] >= 1
     assert sim.datalink.read(lambda link: int(link.messages_sent[A1])) == 1  # only the good one went on the air
+
+
+@pytest.mark.slow
+def test_the_shipped_tunnel_example_hears_and_is_heard_through_the_data_link(companions):
+    sim, svc, (c1, _, _) = companions
+    subscribe(svc, [c1])
+    a2 = node_ports(A2, svc.port_offset)
+    example = subprocess.Popen(
+        [sys.executable, str(EXAMPLE), "--port", str(a2.offboard_local), "--sysid", str(a2.system_id),
+         "--seconds", "8", "--text", "hi"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    from_example = []
+    steps = 0
+    while example.poll() is None:  # fly while it runs: a-1's companion sends every 10 boundaries
+        sim.step()
+        steps += 1
+        if steps % 10 == 0:
+            c1.send(tunnel_msg(b"from a-1"))
+        while (m := c1.wait("TUNNEL", 0.01)) is not None:
+            from_example.append(m)
+    out, err = example.communicate()
+    assert example.returncode == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["sent"] >= 2 and summary["refused"] == [], summary
+    assert summary["heard_from"] == [1] and summary["heard"] >= 2, summary
+    texts = [bytes(m.payload[: m.payload_length]) for m in from_example]
+    assert all(m.get_srcSystem() == 2 for m in from_example) and b"hi #0 from system 2" in texts, texts
