@@ -66,7 +66,7 @@ from imflysim.sensors.suite import SensorFrame
 from imflysim.swarm.actions import COMMANDS, NO_ACTIONS, SETPOINTS, Actions, Notice, Send, SetMode
 from imflysim.swarm.algorithm import OnboardAlgorithm, OnboardContext
 from imflysim.swarm.observation import ONBOARD_COMMANDS, Detection, Observation, OnboardCommand, OwnState
-from imflysim.swarm.thread_clock import run_queue_wait_s
+from imflysim.swarm.thread_clock import run_queue_stamp, run_queue_wait_since_s
 
 _EPS_S = 1e-9
 INBOX_LIMIT = 4096
@@ -333,7 +333,7 @@ class OnboardRunner:
     def _timed_call(self, fn, arg):
         tracing = self.watchdog is Watchdog.TRACE
         previous = sys.gettrace()
-        q0 = run_queue_wait_s()
+        q0 = run_queue_stamp()
         w0 = time.perf_counter()
         c0 = time.thread_time()
         if tracing:
@@ -392,10 +392,10 @@ class OnboardRunner:
         return result, cpu, wall, None
 
     @staticmethod
-    def _blocked_s(wall_s: float, cpu_s: float, queue_wait_at_start_s: float) -> float:
+    def _blocked_s(wall_s: float, cpu_s: float, queue_stamp_at_start: bytes) -> float:
         """The time a call was off the CPU by its own doing: its wall time less its CPU time and the time it
         waited for a core (``swarm/thread_clock.py``)."""
-        return wall_s - cpu_s - (run_queue_wait_s() - queue_wait_at_start_s)
+        return wall_s - cpu_s - run_queue_wait_since_s(queue_stamp_at_start)
 
     def _timed(self, c0: float, w0: float) -> tuple[float, float]:
         cpu = time.thread_time() - c0

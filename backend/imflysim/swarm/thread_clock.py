@@ -13,7 +13,7 @@ Linux keeps the run-queue wait of every thread: the second field of
 ``sched_info``; ``Documentation/scheduler/sched-stats.rst``). Its first field, the CPU time,
 is not used: for a running thread it lags by up to a scheduler tick, while
 ``time.thread_time`` is exact. Each thread keeps the file open (one ``pread`` a reading,
-≈ 3 µs here, the cost of ``time.thread_time``); a forked child opens its own. Where the file
+≈ 3 µs here, the cost of ``time.thread_time``; parsed only when needed); a forked child opens its own. Where the file
 cannot be read (not Linux, a kernel without ``CONFIG_SCHED_INFO``), :func:`run_queue_wait_s`
 is always 0 and :data:`AVAILABLE` is false: the watchdog then charges all time off the CPU, as
 a plain wall clock would.
@@ -32,7 +32,6 @@ class _SchedstatFile:
 
     def __init__(self, fd: int):
         self.fd = fd
-        self.pid = os.getpid()
 
     def __del__(self) -> None:
         try:
@@ -48,20 +47,21 @@ class _ThreadSchedstat(threading.local):
         self.file: _SchedstatFile | None = None
         self.unavailable = False
 
-    def read_ns(self) -> int | None:
-        """``run_delay`` in nanoseconds, or ``None`` where it cannot be read."""
-        if self.unavailable:
-            return None
-        if self.file is None or self.file.pid != os.getpid():  # the first reading, or a forked child
+    def read(self) -> bytes:
+        """The thread's schedstat line, or ``b""`` where it cannot be read."""
+        f = self.file
+        if f is None:
+            if self.unavailable:
+                return b""
             fd = _open()
             if fd is None:
                 self.unavailable = True
-                return None
-            self.file = _SchedstatFile(fd)
+                return b""
+            f = self.file = _SchedstatFile(fd)
         try:
-            return int(os.pread(self.file.fd, 96, 0).split()[1])
-        except (OSError, IndexError, ValueError):
-            return None
+            return os.pread(f.fd, 96, 0)
+        except OSError:
+            return b""
 
 
 def _open() -> int | None:
@@ -74,23 +74,40 @@ def _open() -> int | None:
 _schedstat = _ThreadSchedstat()
 
 
+def _forget_in_child() -> None:
+    _schedstat.file = None  # the forking thread's file is the parent's thread: the child opens its own
+
+
+os.register_at_fork(after_in_child=_forget_in_child)
+
+
+def _run_delay_s(line: bytes) -> float:
+    try:
+        return int(line.split()[1]) * 1e-9
+    except (IndexError, ValueError):
+        return 0.0
+
+
+def run_queue_stamp() -> bytes:
+    """The calling thread's scheduler statistics now, unparsed (cheap: one ``pread``), for
+    :func:`run_queue_wait_since_s` on the same thread."""
+    return _schedstat.read()
+
+
+def run_queue_wait_since_s(stamp: bytes) -> float:
+    """How long the calling thread waited for a CPU since :func:`run_queue_stamp` gave ``stamp`` (0.0 where unknown)."""
+    return _run_delay_s(_schedstat.read()) - _run_delay_s(stamp) if stamp else 0.0
+
+
 def run_queue_wait_s() -> float:
     """The calling thread's total run-queue wait since it started, in seconds (0.0 where unknown)."""
-    ns = _schedstat.read_ns()
-    return 0.0 if ns is None else ns * 1e-9
+    return _run_delay_s(_schedstat.read())
 
 
 def _available() -> bool:
-    fd = _open()
-    if fd is None:
-        return False
-    try:
-        fields = os.pread(fd, 96, 0).split()
-        return len(fields) >= 3 and int(fields[2]) > 0  # a kernel without sched_info reads "0 0 0"
-    except (OSError, ValueError):
-        return False
-    finally:
-        os.close(fd)
+    line = _schedstat.read()
+    fields = line.split()
+    return len(fields) >= 3 and fields[2] != b"0"  # a kernel without sched_info reads "0 0 0"
 
 
 AVAILABLE = _available()
