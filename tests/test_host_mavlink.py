@@ -65,6 +65,17 @@ def _hello(client: Client, deadline_s: float = 120.0):
     return None
 
 
+def _set_param(client: Client, name: str, value: float, deadline_s: float = 120.0):
+    """PARAM_SET until the node's PARAM_VALUE echoes ``value`` (the echo, or None)."""
+    end = time.monotonic() + deadline_s
+    while time.monotonic() < end:
+        client.send(mav.MAVLink_param_set_message(client.target, 1, name.encode(), value, mav.MAV_PARAM_TYPE_REAL32))
+        echo = client.wait("PARAM_VALUE", 1.0, lambda m: m.param_id.rstrip("\x00") == name)
+        if echo is not None and echo.param_value == value:
+            return echo
+    return None
+
+
 def _arm(client: Client, deadline_s: float = 180.0):
     """ARM until accepted (pre-arm checks wait for the estimator, aligned in simulated seconds that a loaded
     machine stretches: a generous deadline, no timing); the accepting COMMAND_ACK."""
@@ -96,6 +107,10 @@ def test_a_node_in_a_worker_process_answers_from_the_worker_and_its_command_repl
         stepper = Stepper(sim)
         beat = _hello(client)
         assert beat is not None and beat.get_srcSystem() == 2, "node 1 (system 2) answers from its worker"
+        # armed on the ground a quadrotor disarms itself after COM_DISARM_LAND (2 s): at the many-times-real-time
+        # speed a quiet machine steps it, that ended between two 1 Hz HEARTBEATs (the test failed there and passed
+        # where a loaded machine stepped slower); -1 keeps it armed, set as a ground station would
+        assert _set_param(client, "COM_DISARM_LAND", -1.0) is not None, "the node never took COM_DISARM_LAND"
         ack = _arm(client)
         assert ack is not None, "the node in the worker never accepted ARM"
         armed = client.wait("HEARTBEAT", 120.0, lambda m: m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
