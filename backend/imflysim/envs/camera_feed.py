@@ -5,7 +5,8 @@ snapshot (moderngl on EGL there; this process never holds an OpenGL context), ca
 30 Hz camera under a 50 Hz control period repeats a frame between two of its periods, as a real camera would.
 The image is the preview (EO: 8-bit RGB; IR: the 8-bit palette image), decoded from its PNG, shape
 ``(height_px, width_px, 3)`` or ``(height_px, width_px, 1)``. The node's group must carry a camera of the kind
-(scenario ``groups[].cameras``, docs/camera.md).
+(scenario ``groups[].cameras``, docs/camera.md). A swarm's feeds share one :class:`CameraService` (one camera
+process renders every agent's frames); the feed that made the service closes it.
 """
 
 from __future__ import annotations
@@ -39,14 +40,18 @@ def camera_spec(scenario: Scenario, node: NodeInfo, kind: CameraKind, where: str
 class CameraFeed:
     """One node's camera frames for its observations (see module docstring)."""
 
-    def __init__(self, scenario: Scenario, node: NodeInfo, kind: CameraKind, where: str):
+    def __init__(
+        self, scenario: Scenario, node: NodeInfo, kind: CameraKind, where: str, service: CameraService | None = None
+    ):
+        """``service``: the camera service to render through (shared by a swarm's feeds); ``None``: one of its own."""
         self.node = node
         self.kind = kind
         self.spec = camera_spec(scenario, node, kind, where)
         channels = 3 if kind is CameraKind.EO else 1
         self.shape = (self.spec.height_px, self.spec.width_px, channels)
         self.space = gymnasium.spaces.Box(0, 255, self.shape, np.uint8)
-        self.service = CameraService()
+        self._owns_service = service is None
+        self.service = CameraService() if service is None else service
 
     def frame(self, scenario: Scenario, snapshot: Snapshot) -> np.ndarray:
         """The node's frame at ``snapshot`` (``scenario``: the running simulation's, one object per run)."""
@@ -58,4 +63,5 @@ class CameraFeed:
         return array.reshape(self.shape).copy()
 
     def close(self) -> None:
-        self.service.close()
+        if self._owns_service:
+            self.service.close()

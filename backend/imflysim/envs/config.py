@@ -74,8 +74,8 @@ class EnvConfig:
     sensors: bool = False
     """Append the latest IMU (gyro, accelerometer) and barometer samples to the observation."""
     camera: CameraKind | None = None
-    """:class:`NodeEnv`: add the node's ``eo`` or ``ir`` camera frame; the observation is then a Dict of
-    ``state`` (the vector) and ``camera`` (a uint8 image; ``envs/camera_feed.py``)."""
+    """Add each agent's ``eo`` or ``ir`` camera frame (:class:`NodeEnv` and :class:`SwarmEnv`); an agent's observation
+    is then a Dict of ``state`` (the vector) and ``camera`` (a uint8 image; ``envs/camera_feed.py``)."""
     estimator: str | None = None
     """Override every group's estimator (``ekf`` or ``truth``); ``None``: the scenario's (default EKF)."""
     max_speed_mps: float = 5.0
