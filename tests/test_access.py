@@ -123,6 +123,7 @@ def test_every_route_in_the_openapi_and_every_websocket_declares_its_need(secure
     assert {path for path, _ in websockets} == {
         "/api/stream",
         "/api/nodes/{node_id}/companion",
+        "/api/nodes/{node_id}/camera/stream",
         "/referee",
         "/referee/{path:path}",
     }
@@ -135,6 +136,7 @@ def test_every_route_in_the_openapi_and_every_websocket_declares_its_need(secure
     assert needs["/api/console/command"] is Need.OPERATE and needs["/api/nodes"] is Need.OBSERVE
     assert needs["/referee/{path:path}"] is Need.ADMIN and needs["/api/stream"] is Need.OBSERVE
     assert needs["/api/nodes/{node_id}/companion"] is Need.OPERATE
+    assert needs["/api/nodes/{node_id}/camera/stream"] is Need.OBSERVE
     assert needs["/api/nodes/{node_id}/detections"] is Need.OBSERVE
 
 
@@ -226,6 +228,10 @@ def test_camp_isolation_over_rest(secured, who):
     # a camera of another camp's node is 403 before anything else (this scenario's quad has none: 404)
     camera = client.get("/api/nodes/quad/camera/labels", params={"kind": "eo"}, headers=h).status_code
     assert camera == {200: 404}.get(quad, quad)
+    with pytest.raises(WebSocketDenialResponse) as info:  # and its camera stream, the same way
+        with client.websocket_connect("/api/nodes/quad/camera/stream?kind=eo", headers=h):
+            pass
+    assert info.value.status_code == {200: 404}.get(quad, quad)
     r = client.get("/api/scenario", headers=h)
     assert (r.status_code if groups == 401 else [g["name"] for g in r.json()["groups"]]) == groups
     if groups != 401:

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import io
+import json
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
+from starlette.testclient import WebSocketDenialResponse
+from starlette.websockets import WebSocketDisconnect
 
 from imflysim.api import create_app
 from imflysim.runtime import Runtime
@@ -120,3 +123,63 @@ def test_frames_are_drawn_in_the_camera_process_and_a_dead_one_is_replaced(clien
     process.process.join(timeout=10)
     r = c.get("/api/nodes/cam/camera", params={"kind": "ir"})  # another kind: not in any cache
     assert r.status_code == 200 and runtime.cameras._process is not process and runtime.cameras._process.alive
+
+
+def _stream_frame(ws) -> tuple[dict, bytes]:
+    header = json.loads(ws.receive_text())
+    data = ws.receive_bytes()
+    assert header["type"] == "frame" and header["bytes"] == len(data), header
+    return header, data
+
+
+def test_camera_stream_sends_new_labelled_frames_as_the_simulation_flies(client):
+    c, runtime = client
+    with c.websocket_connect("/api/nodes/cam/camera/stream?kind=eo&hz=30&encoding=jpeg") as ws:
+        header, data = _stream_frame(ws)
+        image = Image.open(io.BytesIO(data))
+        assert image.format == "JPEG" and image.mode == "RGB" and image.size == (320, 240)
+        assert header["node_id"] == "cam" and header["kind"] == "eo" and header["encoding"] == "jpeg"
+        assert {lb["node_id"] for lb in header["labels"]} == {"wing-1", "wing-2"}
+        first_pixels = np.asarray(image, np.int16)
+        runtime.start()
+        frames = [header["camera_frame"]]
+        for _ in range(4):
+            header, data = _stream_frame(ws)
+            frames.append(header["camera_frame"])
+        assert all(b > a for a, b in zip(frames, frames[1:])), frames  # a new camera frame each time, never twice
+        # the wings fly on at ~20 m/s: the picture changes
+        later = np.asarray(Image.open(io.BytesIO(data)), np.int16)
+        assert np.abs(later - first_pixels).max() > 50
+    with c.websocket_connect("/api/nodes/cam/camera/stream?kind=ir&image=radiometric") as ws:
+        header, data = _stream_frame(ws)
+        radiometric = Image.open(io.BytesIO(data))
+        assert radiometric.format == "PNG" and radiometric.mode.startswith("I;16") and header["image"] == "radiometric"
+        kelvin = np.asarray(radiometric, np.float64) / 100.0
+        assert 150.0 < np.median(kelvin) < 350.0  # centikelvin: a scene of sky and ground
+
+
+@pytest.mark.parametrize(
+    ("query", "status", "words"),
+    [
+        ("/api/nodes/nobody/camera/stream?kind=eo", 404, "no node 'nobody'"),
+        ("/api/nodes/wing-1/camera/stream?kind=eo", 404, "has no eo camera"),
+        ("/api/nodes/cam/camera/stream?kind=eo&image=radiometric", 400, "needs kind=ir"),
+        ("/api/nodes/cam/camera/stream?kind=ir&image=depth&encoding=jpeg", 400, "preview only"),
+    ],
+)
+def test_camera_stream_refuses_bad_requests_at_the_handshake(client, query, status, words):
+    c, runtime = client
+    with pytest.raises(WebSocketDenialResponse) as info:
+        with c.websocket_connect(query):
+            pass
+    assert info.value.status_code == status and words in info.value.text, info.value.text
+    assert c.app.state.camera_slots.held() == 0 and runtime.cameras.renders == 0  # nothing held, nothing drawn
+
+
+@pytest.mark.parametrize("query", ["kind=uv", "kind=eo&hz=0", "kind=eo&hz=nan", "kind=eo&encoding=gif"])
+def test_camera_stream_refuses_bad_query_values(client, query):
+    c, runtime = client
+    with pytest.raises((WebSocketDenialResponse, WebSocketDisconnect)):
+        with c.websocket_connect(f"/api/nodes/cam/camera/stream?{query}") as ws:
+            ws.receive_text()
+    assert runtime.cameras.renders == 0

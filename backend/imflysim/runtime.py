@@ -406,10 +406,12 @@ class Runtime:
             "error": r.step_error,
         }
 
-    def camera_frame(self, node_id: str, kind: CameraKind, image: ImageKind | None = None) -> CachedFrame:
-        """The latest frame of ``node_id``'s ``kind`` camera: its labels, and ``image`` as PNG if asked (blocks while
-        the camera process renders: call it off the event loop)."""
-        return self.cameras.frame(self.runner.scenario, self.runner.latest, node_id, kind, image)
+    def camera_frame(
+        self, node_id: str, kind: CameraKind, image: ImageKind | None = None, jpeg: bool = False
+    ) -> CachedFrame:
+        """The latest frame of ``node_id``'s ``kind`` camera: its labels, ``image`` as PNG if asked, with ``jpeg`` the
+        preview as JPEG (blocks while the camera process renders: call it off the event loop)."""
+        return self.cameras.frame(self.runner.scenario, self.runner.latest, node_id, kind, image, jpeg)
 
     @property
     def running(self) -> bool:

@@ -114,6 +114,7 @@ def create_app(settings: Settings, runtime: Runtime | None = None) -> FastAPI:
     app.state.node_views = NodeViews()
     app.state.referee_slots = ClientSlots(settings.max_streams_per_client, "/referee")
     app.state.companion_slots = ClientSlots(settings.max_streams_per_client, "/api/nodes/{node_id}/companion")
+    app.state.camera_slots = ClientSlots(settings.max_streams_per_client, "/api/nodes/{node_id}/camera/stream")
     install_error_handlers(app)
     routers = (health, session, sim, scenario, nodes, camera, stream, console, recordings, datalink, swarm, companion)
     for module in routers:

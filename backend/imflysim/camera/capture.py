@@ -5,7 +5,8 @@
 renderer, for ``ir`` the sensor model (:func:`~imflysim.camera.thermal.sense`, its noise
 seeded from the scenario seed, the node and the camera frame number, so a frame is the
 same every time it is made), and the labels from the id buffer. A :class:`CameraFrame`
-holds the images and the labels; :meth:`CameraFrame.png` encodes one of its images.
+holds the images and the labels; :meth:`CameraFrame.png` encodes one of its images, :meth:`CameraFrame.jpeg`
+its preview (what a stream to a browser sends when bandwidth matters more than exact pixels).
 """
 
 from __future__ import annotations
@@ -25,8 +26,17 @@ from imflysim.camera.view import CameraView, camera_view
 from imflysim.schema.camera import CameraKind, CameraSpec
 from imflysim.sim.snapshot import FIELD_INDEX, Snapshot
 
+JPEG_QUALITY = 85
+"""The preview's JPEG quality (Pillow's scale, 1–95)."""
 DEPTH_PNG_M_PER_COUNT = 0.1
 """The depth PNG's unit: decimetres (0 = sky, nothing within range; saturates at 6,553.5 m)."""
+
+
+class ImageEncoding(enum.StrEnum):
+    """How an image travels: PNG (lossless, every image) or JPEG (lossy, the 8-bit preview only)."""
+
+    PNG = "png"
+    JPEG = "jpeg"
 
 
 class ImageKind(enum.StrEnum):
@@ -86,6 +96,14 @@ class CameraFrame:
         image = Image.fromarray(np.ascontiguousarray(array))  # uint16 arrays become 16-bit grey (I;16)
         out = io.BytesIO()
         image.save(out, format="PNG", compress_level=1)
+        return out.getvalue()
+
+    def jpeg(self) -> bytes:
+        """The preview as JPEG (RGB for EO, grey for the IR palette), quality :data:`JPEG_QUALITY`."""
+        from PIL import Image
+
+        out = io.BytesIO()
+        Image.fromarray(np.ascontiguousarray(self.image)).save(out, format="JPEG", quality=JPEG_QUALITY)
         return out.getvalue()
 
     def describe(self) -> dict:

@@ -49,6 +49,8 @@ class RenderRequest:
     spec: CameraSpec
     images: tuple[ImageKind, ...] = ()
     """Which images to encode as PNG."""
+    jpeg: bool = False
+    """Encode the preview as JPEG too."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,8 @@ class RenderReply:
     describe: dict
     """:meth:`CameraFrame.describe`: the frame's metadata and labels."""
     png: dict[ImageKind, bytes] = field(default_factory=dict)
+    jpeg: bytes | None = None
+    """The preview as JPEG, when asked."""
     rendered: bool = False
     """Whether this request drew the frame (``False``: the child's cached frame of that camera period)."""
 
@@ -97,7 +101,10 @@ class _Child:
             self.frames[key] = frame
             rendered = True
         return RenderReply(
-            describe=frame.describe(), png={which: frame.png(which) for which in request.images}, rendered=rendered
+            describe=frame.describe(),
+            png={which: frame.png(which) for which in request.images},
+            jpeg=frame.jpeg() if request.jpeg else None,
+            rendered=rendered,
         )
 
     def close(self) -> None:

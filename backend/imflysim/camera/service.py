@@ -51,6 +51,8 @@ class CachedFrame:
     camera_frame: int
     describe: dict
     png: dict[ImageKind, bytes] = field(default_factory=dict)
+    jpeg: bytes | None = None
+    """The preview as JPEG, once asked for."""
 
 
 class CameraService:
@@ -72,9 +74,16 @@ class CameraService:
         self._closed = False
 
     def frame(
-        self, scenario: Scenario, snapshot: Snapshot, node_id: str, kind: CameraKind, image: ImageKind | None = None
+        self,
+        scenario: Scenario,
+        snapshot: Snapshot,
+        node_id: str,
+        kind: CameraKind,
+        image: ImageKind | None = None,
+        jpeg: bool = False,
     ) -> CachedFrame:
-        """The frame of ``node_id``'s ``kind`` camera at ``snapshot`` (its labels, and ``image`` encoded if asked)."""
+        """The frame of ``node_id``'s ``kind`` camera at ``snapshot`` (its labels, ``image`` as PNG if asked, and
+        with ``jpeg`` its preview as JPEG)."""
         index, spec = camera_of(scenario, snapshot, node_id, kind)
         with self._lock:
             if self._closed:
@@ -87,6 +96,7 @@ class CameraService:
                 and cached.run == self._run
                 and cached.camera_frame == wanted
                 and (image is None or image in cached.png)
+                and (not jpeg or cached.jpeg is not None)
             ):
                 return cached
             if self._process is None or not self._process.alive:
@@ -99,6 +109,7 @@ class CameraService:
                 node_index=index,
                 spec=spec,
                 images=() if image is None else (image,),
+                jpeg=jpeg,
             )
             reply = self._process.render(request)
             self._scenario_sent = True
@@ -108,6 +119,8 @@ class CameraService:
                 cached = CachedFrame(run=self._run, camera_frame=camera_frame, describe=reply.describe)
                 self._cache[(node_id, kind)] = cached
             cached.png.update(reply.png)
+            if reply.jpeg is not None:
+                cached.jpeg = reply.jpeg
             return cached
 
     def cached(self, node_id: str, kind: CameraKind) -> CachedFrame | None:
