@@ -129,9 +129,18 @@ def _parser() -> argparse.ArgumentParser:
     p_replay.add_argument("--start", action="store_true", help="start playing at once")
     p_replay.add_argument("--log-level", default="info")
 
-    e = sub.add_parser("export", help="write a recorded run as a dataset (Parquet, CSV, HDF5) or PX4 ULogs")
+    e = sub.add_parser(
+        "export",
+        help="write a recorded run as a dataset (Parquet, CSV, HDF5), PX4 ULogs, or camera frames with labels "
+        "(COCO, YOLO)",
+    )
     e.add_argument("run_dir", type=Path, metavar="RUN_DIR")
-    e.add_argument("--format", choices=["parquet", "csv", "hdf5", "ulog"], default="parquet")
+    e.add_argument("--format", choices=["parquet", "csv", "hdf5", "ulog", "coco", "yolo"], default="parquet")
+    e.add_argument("--kind", choices=["eo", "ir"], default="eo", help="coco/yolo: which camera (default eo)")
+    e.add_argument(
+        "--every-s", type=float, default=1.0, help="coco/yolo: a frame every this many simulated seconds (default 1)"
+    )
+    e.add_argument("--radiometric", action="store_true", help="coco/yolo, ir: the 16-bit temperatures beside each")
     e.add_argument("--nodes", nargs="+", metavar="NODE", help="node ids or shell patterns (default: every node)")
     e.add_argument("--fields", nargs="+", metavar="FIELD", help="columns to keep (default: all)")
     e.add_argument("--out", type=Path, help="output directory (default ./<run>-<format>/)")
@@ -336,6 +345,8 @@ def _replay(args) -> int:
 def _export(args) -> int:
     from imflysim.recording.export import export_run
 
+    if args.format in ("coco", "yolo"):
+        return _export_frames(args)
     out = args.out or Path(f"{args.run_dir.resolve().name}-{args.format}")
     paths = export_run(
         args.run_dir,
@@ -347,6 +358,31 @@ def _export(args) -> int:
         overwrite=args.overwrite,
     )
     print(f"wrote {len(paths)} file{'s' if len(paths) != 1 else ''} to {out}/")
+    return 0
+
+
+def _export_frames(args) -> int:
+    from imflysim.camera.dataset import export_recorded_frames
+
+    if args.fields:
+        print("error: --fields chooses table columns; a coco/yolo export writes camera frames", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    out = args.out or Path(f"{args.run_dir.resolve().name}-{args.format}-{args.kind}")
+    summary = export_recorded_frames(
+        args.run_dir,
+        out,
+        args.format,
+        args.kind,
+        nodes=args.nodes,
+        every_s=args.every_s,
+        radiometric=args.radiometric,
+        overwrite=args.overwrite,
+        progress=not args.quiet,
+    )
+    print(
+        f"wrote {summary.images} {args.kind} frames of {len(summary.nodes)} node(s) with {summary.annotations} "
+        f"labels ({args.format}) to {out}/"
+    )
     return 0
 
 

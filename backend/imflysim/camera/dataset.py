@@ -13,18 +13,27 @@ writes each frame's preview image as PNG (and, with ``radiometric=True``, an IR 
 
 The classes are the vehicle types (:data:`CATEGORIES`); camps and ids stay in the COCO
 extras, so a detector can be trained on shapes and evaluated per camp.
+
+:func:`export_recorded_frames` makes such a dataset from a recorded run (``imflysim export RUN_DIR --format
+coco|yolo``): it renders the chosen nodes' cameras at the recorded snapshots, every ``every_s`` seconds, in this
+process (moderngl on EGL), with the run's own scenario (its cameras, light and map).
 """
 
 from __future__ import annotations
 
 import enum
+import fnmatch
 import json
+import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
 
 from imflysim.camera.capture import CameraFrame, ImageKind
-from imflysim.schema.camera import CameraKind
+from imflysim.errors import IMFlySimError
+from imflysim.schema.camera import CameraKind, CameraSpec
+from imflysim.schema.scenario import Scenario
 
 CATEGORIES = ("fixed_wing", "multicopter")
 """Class names, in class-id order (COCO ids are these indices + 1)."""
@@ -120,3 +129,92 @@ class DatasetWriter:
                     sort_keys=False,
                 )
             )
+
+
+class DatasetError(IMFlySimError):
+    """A dataset export that cannot be made as asked (nothing is written)."""
+
+
+@dataclass(frozen=True)
+class DatasetSummary:
+    """What :func:`export_recorded_frames` wrote."""
+
+    folder: Path
+    images: int
+    annotations: int
+    nodes: tuple[str, ...]
+    times_s: tuple[float, ...]
+
+
+def cameras_of(scenario: Scenario, node_ids: list[str], groups: list[str], kind: CameraKind) -> dict[str, CameraSpec]:
+    """Every node (by id, with its group) whose group carries a ``kind`` camera, and that camera."""
+    specs = {g.name: next((c for c in g.cameras if c.kind is kind), None) for g in scenario.groups}
+    return {n: spec for n, g in zip(node_ids, groups) if (spec := specs.get(g)) is not None}
+
+
+def export_recorded_frames(
+    run_dir: str | Path,
+    out: str | Path,
+    fmt: DatasetFormat | str,
+    kind: CameraKind | str = CameraKind.EO,
+    nodes: list[str] | None = None,
+    every_s: float = 1.0,
+    radiometric: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> DatasetSummary:
+    """Render ``nodes``' (ids or shell patterns; default: every node with that camera) ``kind`` cameras at the
+    run's snapshots every ``every_s`` simulated seconds and write them with their labels under ``out``.
+
+    A bad ``every_s``, a pattern that matches no node with that camera, or an ``out`` that holds files (without
+    ``overwrite``) is a :class:`DatasetError` that says so, and nothing is written."""
+    from imflysim.camera.capture import capture
+    from imflysim.camera.renderer import Renderer
+    from imflysim.camera.scene import SceneSource
+    from imflysim.recording.replay import RecordedRun, load_run_scenario
+
+    fmt, kind = DatasetFormat(fmt), CameraKind(kind)
+    if isinstance(every_s, bool) or not isinstance(every_s, int | float) or not math.isfinite(every_s) or every_s <= 0:
+        raise DatasetError(f"dataset export: every_s must be a positive number of seconds, not {every_s!r}")
+    run_dir, out = Path(run_dir), Path(out)
+    recorded = RecordedRun(run_dir)
+    scenario = load_run_scenario(run_dir)
+    first = recorded.snapshot(0)
+    ids = [n.node_id for n in first.nodes]
+    with_camera = cameras_of(scenario, ids, [n.group for n in first.nodes], kind)
+    if not with_camera:
+        raise DatasetError(f"run {run_dir.name}: no node carries an {kind.value} camera (scenario groups[].cameras)")
+    chosen = list(with_camera)
+    if nodes:
+        chosen = []
+        for pattern in nodes:
+            matched = [n for n in with_camera if fnmatch.fnmatchcase(n, pattern)]
+            if not matched:
+                raise DatasetError(
+                    f"run {run_dir.name}: {pattern!r} matches no node with an {kind.value} camera "
+                    f"(those with one: {', '.join(with_camera)})"
+                )
+            chosen += [n for n in matched if n not in chosen]
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise DatasetError(f"{out} exists and is not empty (--overwrite replaces what is there)")
+    start_s, end_s = recorded.span_s()
+    indices = recorded.indices_between(start_s, end_s, every_s)
+    renderer = Renderer()
+    times: list[float] = []
+    try:
+        source = SceneSource(scenario, first.nodes)
+        with DatasetWriter(out, fmt, radiometric=radiometric) as writer:
+            steps = indices
+            if progress:
+                from tqdm import tqdm
+
+                steps = tqdm(indices, desc="frames", unit="snapshot", leave=False)
+            for k in steps:
+                snapshot = recorded.snapshot(k)
+                times.append(snapshot.time_s)
+                for node_id in chosen:
+                    writer.add(capture(renderer, source, snapshot, snapshot.index_of(node_id), with_camera[node_id]))
+            images, annotations = len(writer.images), len(writer.annotations)
+    finally:
+        renderer.close()
+    return DatasetSummary(out, images, annotations, tuple(chosen), tuple(times))
