@@ -14,7 +14,7 @@ from pettingzoo.test import parallel_api_test
 from imflysim.envs import NODE_ENV_ID, EnvConfig, NodeEnv, SwarmEnv
 from imflysim.envs.observations import BASE_FIELDS
 from imflysim.sim.scenarios import validate_scenario
-from imflysim.sim.snapshot import SENSOR_INDEX
+from imflysim.sim.snapshot import FIELD_INDEX, SENSOR_INDEX
 
 REL = slice(BASE_FIELDS.index("ref_north_m"), BASE_FIELDS.index("ref_down_m") + 1)
 ORIGIN = {"lat_deg": 32.568, "lon_deg": 116.785, "alt_m": 25.0}
@@ -301,6 +301,30 @@ def test_swarm_env_gives_each_agent_its_camera_frame_and_passes_the_checker():
     env.close()
     with pytest.raises(ValueError, match=r"SwarmEnv: node 'r' has no eo camera \(its group 'r' carries: ir"):
         SwarmEnv(scenario=scenario, camera="eo")
+
+
+def test_agents_of_a_ground_scenario_start_in_the_air_hovering_armed_in_offboard():
+    from imflysim.autopilot.interface import MODE_CODES, FlightMode
+
+    scenario = _scenario([_quad("q", altitude_m=0.0), _quad("parked", "red", north_m=30.0, altitude_m=0.0)])
+    grounded = NodeEnv(scenario=scenario, node_id="q", episode_s=2.0)
+    grounded.reset(seed=2)
+    assert -grounded.flight.snapshot.ned_m[0, 2] < 1.0  # the scenario's start: on the ground
+    grounded.close()
+    env = NodeEnv(scenario=scenario, node_id="q", start_altitude_m=15.0, episode_s=2.0)
+    env.reset(seed=2)
+    snapshot, table = env.flight.snapshot, env.flight.snapshot.autopilot
+    assert abs(-snapshot.ned_m[0, 2] - 15.0) < 1.5
+    assert table.armed[0] and table.mode[0] == MODE_CODES[FlightMode.OFFBOARD]
+    assert np.linalg.norm(snapshot.states[0, [FIELD_INDEX[f] for f in ("vel_n_mps", "vel_e_mps", "vel_d_mps")]]) < 1.0
+    assert -snapshot.ned_m[1, 2] < 1.0 and not table.armed[1]  # the node that is no agent stays parked
+    for _ in range(50):  # and it flies: 1 s at 2 m/s up
+        obs, *_ = env.step(np.array([0.0, 0.0, -1.0], np.float32))
+    assert -env.flight.snapshot.ned_m[0, 2] > 15.0 + 1.0
+    env.close()
+    for bad in (-1.0, 0.0, 20_000.0, float("nan")):
+        with pytest.raises(ValueError, match="EnvConfig.start_altitude_m"):
+            EnvConfig(start_altitude_m=bad)
 
 
 @pytest.mark.slow

@@ -53,6 +53,10 @@ DEFAULT_SCENARIO = {
 """The scenario of an environment given none: one quadrotor hovering at 20 m."""
 
 
+MAX_START_ALTITUDE_M = 10_000.0
+"""The highest start the scenario schema takes (``groups[].altitude_m``)."""
+
+
 @dataclass(frozen=True)
 class EnvConfig:
     """One environment's settings (the defaults: one quadrotor, velocity actions, waypoint task, 50 Hz)."""
@@ -76,6 +80,10 @@ class EnvConfig:
     camera: CameraKind | None = None
     """Add each agent's ``eo`` or ``ir`` camera frame (:class:`NodeEnv` and :class:`SwarmEnv`); an agent's observation
     is then a Dict of ``state`` (the vector) and ``camera`` (a uint8 image; ``envs/camera_feed.py``)."""
+    start_altitude_m: float | None = None
+    """Start the agents' groups airborne at this height above ground, hovering (a multicopter) or trimmed in level
+    flight (a fixed wing), whatever their ``altitude_m`` says: a scenario that starts on the ground then costs no
+    take-off per episode. ``None``: the scenario's altitudes (a group at 0 m starts on the ground)."""
     estimator: str | None = None
     """Override every group's estimator (``ekf`` or ``truth``); ``None``: the scenario's (default EKF)."""
     max_speed_mps: float = 5.0
@@ -118,7 +126,7 @@ class EnvConfig:
         positive = [f.name for f in fields(self) if f.name.endswith(("_hz", "_s", "_mps", "_m", "_rad"))]
         for name in positive:
             value = getattr(self, name)
-            if name == "physics_hz" and value is None:
+            if name in ("physics_hz", "start_altitude_m") and value is None:
                 continue
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
                 raise ValueError(f"EnvConfig.{name}: must be a positive finite number, not {value!r}")
@@ -131,6 +139,11 @@ class EnvConfig:
                     f"EnvConfig.physics_hz: must be a whole multiple of control_hz ({self.control_hz}), "
                     f"not {self.physics_hz}"
                 )
+        if self.start_altitude_m is not None and self.start_altitude_m > MAX_START_ALTITUDE_M:
+            raise ValueError(
+                f"EnvConfig.start_altitude_m: at most {MAX_START_ALTITUDE_M:g} m (a group's altitude_m), "
+                f"not {self.start_altitude_m}"
+            )
         if self.max_tilt_rad >= math.pi / 2:
             raise ValueError(f"EnvConfig.max_tilt_rad: must be below π/2, not {self.max_tilt_rad}")
         if not isinstance(self.crash_penalty, int | float) or not math.isfinite(self.crash_penalty):

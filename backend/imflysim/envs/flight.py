@@ -69,6 +69,16 @@ def scenario_for(config: EnvConfig) -> Scenario:
     return scenario.model_copy(update={"physics": physics, "groups": groups})
 
 
+def airborne(scenario: Scenario, groups: set[str], altitude_m: float) -> Scenario:
+    """``scenario`` with ``groups`` starting at ``altitude_m`` above ground, trimmed (hovering, or in level flight);
+    ``altitude_m`` is checked by :class:`EnvConfig` (the schema's bound)."""
+    changed = [
+        g.model_copy(update={"altitude_m": altitude_m, "trim": True}) if g.name in groups else g
+        for g in scenario.groups
+    ]
+    return scenario.model_copy(update={"groups": changed})
+
+
 def agent_nodes(
     scenario: Scenario, nodes: tuple[NodeInfo, ...], wanted: Sequence[str] | None, where: str
 ) -> np.ndarray:
@@ -102,12 +112,16 @@ class Flight:
         """``wanted``: the agents' node ids (``None``: every node with the built-in autopilot; ``single``: the
         first of them); ``where`` names the environment in errors."""
         self.config = config
-        self.scenario = scenario = scenario_for(config)
+        scenario = scenario_for(config)
         self.dt_s = 1.0 / config.control_hz
         specs = build_node_specs(scenario)
         self.nodes: tuple[NodeInfo, ...] = tuple(s.info for s in specs)
         indices = agent_nodes(scenario, self.nodes, wanted, where)
         self.indices = indices[:1] if single else indices
+        if config.start_altitude_m is not None:
+            scenario = airborne(scenario, {self.nodes[int(i)].group for i in self.indices}, config.start_altitude_m)
+            specs = build_node_specs(scenario)
+        self.scenario = scenario
         """The agents' node indices, in the agents' order."""
         o = scenario.origin
         self.frame = LocalFrame(o.lat_deg, o.lon_deg, o.alt_m)
