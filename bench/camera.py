@@ -5,8 +5,9 @@ and quadrotors, half each, real JSBSim snapshots) stand on a grid 20–100 m ahe
 the field of view, so every one of them is in the picture (the run counts how many the
 labels find: partly hidden ones still count). A frame is :func:`imflysim.camera.capture.capture`:
 the scene from the snapshot, the GPU passes (Mesa llvmpipe), the read-back, for IR the
-sensor model, and the labels; the PNG encoding is timed apart. Wall time; the median of
-``--rounds`` frames after two warm-up frames; the load average is printed with the figures.
+sensor model, and the labels; the PNG and the JPEG encodings (the stream's two) are timed
+apart. Wall time; the median of ``--rounds`` frames after two warm-up frames; the load average is
+printed with the figures.
 Usage: .venv/bin/python bench/camera.py [--rounds 30] [--json]
 """
 
@@ -94,13 +95,16 @@ def run(rounds: int) -> dict:
                 spec = CameraSpec(kind=kind, width_px=width, height_px=height)
                 for _ in range(2):
                     frame = capture(renderer, source, snap, 0, spec)
-                times, png_times = [], []
+                times, png_times, jpeg_times = [], [], []
                 for _ in range(rounds):
                     t0 = time.perf_counter()
                     frame = capture(renderer, source, snap, 0, spec)
                     t1 = time.perf_counter()
                     frame.png(ImageKind.PREVIEW)
-                    png_times.append(time.perf_counter() - t1)
+                    t2 = time.perf_counter()
+                    frame.jpeg()
+                    jpeg_times.append(time.perf_counter() - t2)
+                    png_times.append(t2 - t1)
                     times.append(t1 - t0)
                 results.append(
                     {
@@ -110,6 +114,7 @@ def run(rounds: int) -> dict:
                         "resolution": f"{width}x{height}",
                         "ms_per_frame": 1e3 * statistics.median(times),
                         "png_ms": 1e3 * statistics.median(png_times),
+                        "jpeg_ms": 1e3 * statistics.median(jpeg_times),
                     }
                 )
                 print(results[-1], file=sys.stderr)
@@ -173,12 +178,12 @@ def main() -> None:
     args = parser.parse_args()
     info = run(args.rounds)
     print(f"renderer {info['renderer']}; load average {info['load_average_1_5_15']} on {info['cpus']} CPUs")
-    print("| vehicles (labelled) | kind | resolution | ms per frame | PNG ms |")
-    print("|---|---|---|---|---|")
+    print("| vehicles (labelled) | kind | resolution | ms per frame | PNG ms | JPEG ms |")
+    print("|---|---|---|---|---|---|")
     for r in info["results"]:
         print(
             f"| {r['vehicles']} ({r['labelled']}) | {r['kind']} | {r['resolution']} | {r['ms_per_frame']:.1f} | "
-            f"{r['png_ms']:.1f} |"
+            f"{r['png_ms']:.1f} | {r['jpeg_ms']:.1f} |"
         )
     print("\nthrough the camera process (CameraService, PNG included):")
     print("| vehicles | kind | resolution | wall ms per frame | caller CPU ms per frame |")

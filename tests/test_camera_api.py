@@ -176,10 +176,14 @@ def test_camera_stream_refuses_bad_requests_at_the_handshake(client, query, stat
     assert c.app.state.camera_slots.held() == 0 and runtime.cameras.renders == 0  # nothing held, nothing drawn
 
 
-@pytest.mark.parametrize("query", ["kind=uv", "kind=eo&hz=0", "kind=eo&hz=nan", "kind=eo&encoding=gif"])
-def test_camera_stream_refuses_bad_query_values(client, query):
+@pytest.mark.parametrize(
+    ("query", "field"),
+    [("kind=uv", "kind"), ("kind=eo&hz=0", "hz"), ("kind=eo&hz=nan", "hz"), ("kind=eo&encoding=gif", "encoding")],
+)
+def test_camera_stream_refuses_bad_query_values_naming_the_field(client, query, field):
     c, runtime = client
-    with pytest.raises((WebSocketDenialResponse, WebSocketDisconnect)):
+    with pytest.raises(WebSocketDisconnect) as info:
         with c.websocket_connect(f"/api/nodes/cam/camera/stream?{query}") as ws:
             ws.receive_text()
+    assert info.value.code == 1008 and f"'loc': ['query', '{field}']" in str(info.value.reason), info.value.reason
     assert runtime.cameras.renders == 0
