@@ -311,16 +311,16 @@ def test_agents_of_a_ground_scenario_start_in_the_air_hovering_armed_in_offboard
     grounded.reset(seed=2)
     assert -grounded.flight.snapshot.ned_m[0, 2] < 1.0  # the scenario's start: on the ground
     grounded.close()
-    env = NodeEnv(scenario=scenario, node_id="q", start_altitude_m=15.0, episode_s=2.0)
+    env = NodeEnv(scenario=scenario, node_id="q", start_altitude_m=15.0, episode_s=4.0)
     env.reset(seed=2)
     snapshot, table = env.flight.snapshot, env.flight.snapshot.autopilot
     assert abs(-snapshot.ned_m[0, 2] - 15.0) < 1.5
     assert table.armed[0] and table.mode[0] == MODE_CODES[FlightMode.OFFBOARD]
     assert np.linalg.norm(snapshot.states[0, [FIELD_INDEX[f] for f in ("vel_n_mps", "vel_e_mps", "vel_d_mps")]]) < 1.0
     assert -snapshot.ned_m[1, 2] < 1.0 and not table.armed[1]  # the node that is no agent stays parked
-    for _ in range(50):  # and it flies: 1 s at 2 m/s up
-        obs, *_ = env.step(np.array([0.0, 0.0, -1.0], np.float32))
-    assert -env.flight.snapshot.ned_m[0, 2] > 15.0 + 1.0
+    for _ in range(100):  # and it flies: 2 s asking for 2 m/s up (1.6 m in the first second, measured)
+        env.step(np.array([0.0, 0.0, -1.0], np.float32))
+    assert -env.flight.snapshot.ned_m[0, 2] > 15.0 + 2.0
     env.close()
     for bad in (-1.0, 0.0, 20_000.0, float("nan")):
         with pytest.raises(ValueError, match="EnvConfig.start_altitude_m"):
