@@ -187,3 +187,42 @@ def test_camera_stream_refuses_bad_query_values_naming_the_field(client, query, 
             ws.receive_text()
     assert info.value.code == 1008 and f"'loc': ['query', '{field}']" in str(info.value.reason), info.value.reason
     assert runtime.cameras.renders == 0
+
+
+CAMERA_WITH_TOKENS = """\
+name: camera-tokens
+origin: {lat_deg: 47.0, lon_deg: 8.0, alt_m: 400}
+camps: [{name: red}, {name: blue}]
+groups:
+  - {name: cam, model: imfly_quad, camp: red, altitude_m: 40, cameras: [{kind: eo, width_px: 160, height_px: 120}]}
+  - {name: other, model: imfly_quad, camp: blue, altitude_m: 40, layout: {center: {north_m: 10}}}
+"""
+
+
+def test_camera_stream_is_its_camps_and_ends_when_its_token_goes(tmp_path):
+    from pydantic import SecretStr
+
+    from imflysim.sim.scenarios import parse_scenario
+
+    # the settings' admin token keeps the access policy on when the scenario's tokens go
+    settings = Settings(referee_port=0, mavlink=False, scenarios_dir=tmp_path, admin_token=SecretStr("admin-tok"))
+    text = CAMERA_WITH_TOKENS + "access: {operator_tokens: {red: red-tok, blue: blue-tok}}\n"
+    runtime = Runtime(settings, scenario=parse_scenario(text), speed=None)
+    try:
+        with TestClient(create_app(settings, runtime)) as c:
+            url = "/api/nodes/cam/camera/stream?kind=eo"
+            for token, status in [(None, 401), ("blue-tok", 403)]:  # no token; the other camp's operator
+                with pytest.raises(WebSocketDenialResponse) as info:
+                    with c.websocket_connect(url, headers={"authorization": f"Bearer {token}"} if token else {}):
+                        pass
+                assert info.value.status_code == status
+            assert runtime.cameras.renders == 0
+            with c.websocket_connect(url, headers={"authorization": "Bearer red-tok"}) as ws:
+                header, _ = _stream_frame(ws)
+                assert header["node_id"] == "cam" and [lb["node_id"] for lb in header["labels"]] == ["other"]
+                runtime.apply_scenario_text(CAMERA_WITH_TOKENS)  # no access section: red-tok is no token any more
+                while (message := ws.receive())["type"] != "websocket.close":
+                    pass
+                assert message["code"] == 1008 and "no longer valid" in message["reason"], message
+    finally:
+        runtime.close()
