@@ -3,6 +3,7 @@ the action kinds and bad input — each on the real simulation (JSBSim, our auto
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 
 import gymnasium
@@ -271,34 +272,36 @@ def test_swarm_env_gives_each_agent_its_camera_frame_and_passes_the_checker():
             _quad("r", "red", north_m=12.0, cameras=[{**ir, "width_px": 40, "height_px": 32}]),
         ]
     )
-    env = SwarmEnv(scenario=scenario, episode_s=0.2, task="pursuit", camera="ir", estimator="truth")
-    assert {a: env.observation_space(a)["camera"].shape for a in env.possible_agents} == {
-        "b-1": (64, 80, 1),
-        "b-2": (64, 80, 1),
-        "r": (32, 40, 1),  # each agent at its own group's resolution
-    }
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        parallel_api_test(env, num_cycles=20)
-    env.close()
-    env = SwarmEnv(scenario=scenario, agents=("b-1", "b-2"), episode_s=0.2, camera="eo", estimator="truth")
-    observations, _ = env.reset(seed=3)
-    for agent, obs in observations.items():
-        assert obs["camera"].dtype == np.uint8 and obs["camera"].shape == (240, 320, 3), agent
-        assert env.observation_space(agent).contains(obs)
-    service = env.cameras["b-1"].service
-    assert env.cameras["b-2"].service is service  # one camera process for the swarm
-    boxes = {
-        a: {x["node_id"]: x["bbox_px"] for x in service.cached(a, env.config.camera).describe["labels"]}
-        for a in observations
-    }
-    # the red one ahead of both: right of the image's centre for b-1 (west), left of it for b-2 (east)
-    assert set(boxes["b-1"]) == {"r"} and set(boxes["b-2"]) == {"r"}, boxes
-    assert boxes["b-1"]["r"][0] > 160 + 40 and boxes["b-2"]["r"][2] < 160 - 40, boxes
-    assert not np.array_equal(observations["b-1"]["camera"], observations["b-2"]["camera"])  # two views, two frames
-    observations, *_ = env.step({a: np.zeros(3, np.float32) for a in env.agents})
-    assert all(obs["camera"].shape == (240, 320, 3) for obs in observations.values())
-    env.close()
+    with contextlib.closing(
+        SwarmEnv(scenario=scenario, episode_s=0.2, task="pursuit", camera="ir", estimator="truth")
+    ) as env:
+        assert {a: env.observation_space(a)["camera"].shape for a in env.possible_agents} == {
+            "b-1": (64, 80, 1),
+            "b-2": (64, 80, 1),
+            "r": (32, 40, 1),  # each agent at its own group's resolution
+        }
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            parallel_api_test(env, num_cycles=20)
+    with contextlib.closing(
+        SwarmEnv(scenario=scenario, agents=("b-1", "b-2"), episode_s=0.2, camera="eo", estimator="truth")
+    ) as env:
+        observations, _ = env.reset(seed=3)
+        for agent, obs in observations.items():
+            assert obs["camera"].dtype == np.uint8 and obs["camera"].shape == (240, 320, 3), agent
+            assert env.observation_space(agent).contains(obs)
+        service = env.cameras["b-1"].service
+        assert env.cameras["b-2"].service is service  # one camera process for the swarm
+        boxes = {
+            a: {x["node_id"]: x["bbox_px"] for x in service.cached(a, env.config.camera).describe["labels"]}
+            for a in observations
+        }
+        # the red one ahead of both: right of the image's centre for b-1 (west), left of it for b-2 (east)
+        assert set(boxes["b-1"]) == {"r"} and set(boxes["b-2"]) == {"r"}, boxes
+        assert boxes["b-1"]["r"][0] > 160 + 40 and boxes["b-2"]["r"][2] < 160 - 40, boxes
+        assert not np.array_equal(observations["b-1"]["camera"], observations["b-2"]["camera"])  # two views, two frames
+        observations, *_ = env.step({a: np.zeros(3, np.float32) for a in env.agents})
+        assert all(obs["camera"].shape == (240, 320, 3) for obs in observations.values())
     with pytest.raises(ValueError, match=r"SwarmEnv: node 'r' has no eo camera \(its group 'r' carries: ir"):
         SwarmEnv(scenario=scenario, camera="eo")
 
