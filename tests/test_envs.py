@@ -3,6 +3,7 @@ the action kinds and bad input — each on the real simulation (JSBSim, our auto
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 
 import gymnasium
@@ -14,7 +15,7 @@ from pettingzoo.test import parallel_api_test
 from imflysim.envs import NODE_ENV_ID, EnvConfig, NodeEnv, SwarmEnv
 from imflysim.envs.observations import BASE_FIELDS
 from imflysim.sim.scenarios import validate_scenario
-from imflysim.sim.snapshot import SENSOR_INDEX
+from imflysim.sim.snapshot import FIELD_INDEX, SENSOR_INDEX
 
 REL = slice(BASE_FIELDS.index("ref_north_m"), BASE_FIELDS.index("ref_down_m") + 1)
 ORIGIN = {"lat_deg": 32.568, "lon_deg": 116.785, "alt_m": 25.0}
@@ -259,6 +260,74 @@ def test_the_camera_frame_joins_the_observation_and_sees_another_vehicle():
     env.close()
     with pytest.raises(ValueError, match="node 'other' has no ir camera"):
         NodeEnv(scenario=scenario, node_id="other", camera="ir")
+
+
+def test_swarm_env_gives_each_agent_its_camera_frame_and_passes_the_checker():
+    eo = {"kind": "eo", "width_px": 320, "height_px": 240, "hfov_deg": 60.0, "frame_rate_hz": 50.0}
+    ir = {"kind": "ir", "width_px": 80, "height_px": 64, "hfov_deg": 60.0, "frame_rate_hz": 50.0}
+    # two blue quadrotors 8 m apart side by side, looking north; a red one 12 m north of them (18° off each axis)
+    scenario = _scenario(
+        [
+            _quad("b", "blue", count=2, cameras=[eo, ir]),
+            _quad("r", "red", north_m=12.0, cameras=[{**ir, "width_px": 40, "height_px": 32}]),
+        ]
+    )
+    with contextlib.closing(
+        SwarmEnv(scenario=scenario, episode_s=0.2, task="pursuit", camera="ir", estimator="truth")
+    ) as env:
+        assert {a: env.observation_space(a)["camera"].shape for a in env.possible_agents} == {
+            "b-1": (64, 80, 1),
+            "b-2": (64, 80, 1),
+            "r": (32, 40, 1),  # each agent at its own group's resolution
+        }
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            parallel_api_test(env, num_cycles=20)
+    with contextlib.closing(
+        SwarmEnv(scenario=scenario, agents=("b-1", "b-2"), episode_s=0.2, camera="eo", estimator="truth")
+    ) as env:
+        observations, _ = env.reset(seed=3)
+        for agent, obs in observations.items():
+            assert obs["camera"].dtype == np.uint8 and obs["camera"].shape == (240, 320, 3), agent
+            assert env.observation_space(agent).contains(obs)
+        service = env.cameras["b-1"].service
+        assert env.cameras["b-2"].service is service  # one camera process for the swarm
+        boxes = {
+            a: {x["node_id"]: x["bbox_px"] for x in service.cached(a, env.config.camera).describe["labels"]}
+            for a in observations
+        }
+        # the red one ahead of both: right of the image's centre for b-1 (west), left of it for b-2 (east)
+        assert set(boxes["b-1"]) == {"r"} and set(boxes["b-2"]) == {"r"}, boxes
+        assert boxes["b-1"]["r"][0] > 160 + 40 and boxes["b-2"]["r"][2] < 160 - 40, boxes
+        assert not np.array_equal(observations["b-1"]["camera"], observations["b-2"]["camera"])  # two views, two frames
+        observations, *_ = env.step({a: np.zeros(3, np.float32) for a in env.agents})
+        assert all(obs["camera"].shape == (240, 320, 3) for obs in observations.values())
+    with pytest.raises(ValueError, match=r"SwarmEnv: node 'r' has no eo camera \(its group 'r' carries: ir"):
+        SwarmEnv(scenario=scenario, camera="eo")
+
+
+def test_agents_of_a_ground_scenario_start_in_the_air_hovering_armed_in_offboard():
+    from imflysim.autopilot.interface import MODE_CODES, FlightMode
+
+    scenario = _scenario([_quad("q", altitude_m=0.0), _quad("parked", "red", north_m=30.0, altitude_m=0.0)])
+    grounded = NodeEnv(scenario=scenario, node_id="q", episode_s=2.0)
+    grounded.reset(seed=2)
+    assert -grounded.flight.snapshot.ned_m[0, 2] < 1.0  # the scenario's start: on the ground
+    grounded.close()
+    env = NodeEnv(scenario=scenario, node_id="q", start_altitude_m=15.0, episode_s=4.0)
+    env.reset(seed=2)
+    snapshot, table = env.flight.snapshot, env.flight.snapshot.autopilot
+    assert abs(-snapshot.ned_m[0, 2] - 15.0) < 1.5
+    assert table.armed[0] and table.mode[0] == MODE_CODES[FlightMode.OFFBOARD]
+    assert np.linalg.norm(snapshot.states[0, [FIELD_INDEX[f] for f in ("vel_n_mps", "vel_e_mps", "vel_d_mps")]]) < 1.0
+    assert -snapshot.ned_m[1, 2] < 1.0 and not table.armed[1]  # the node that is no agent stays parked
+    for _ in range(100):  # and it flies: 2 s asking for 2 m/s up (1.6 m in the first second, measured)
+        env.step(np.array([0.0, 0.0, -1.0], np.float32))
+    assert -env.flight.snapshot.ned_m[0, 2] > 15.0 + 2.0
+    env.close()
+    for bad in (-1.0, 0.0, 20_000.0, float("nan")):
+        with pytest.raises(ValueError, match="EnvConfig.start_altitude_m"):
+            EnvConfig(start_altitude_m=bad)
 
 
 @pytest.mark.slow
