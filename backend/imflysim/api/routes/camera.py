@@ -21,21 +21,19 @@ See docs/camera.md.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
 import logging
 import time
 from typing import Annotated
 
 import anyio
-from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Query, WebSocket
 from fastapi.responses import Response
-from starlette.websockets import WebSocketState
 
 from imflysim.api.auth import CREDENTIAL_KEY, GuardedRoute, Observer, policy_of
 from imflysim.api.deps import RuntimeDep, visible_node_index
-from imflysim.api.errors import close_code_of, close_reason, responses
-from imflysim.api.limits import STREAM_MESSAGES, MessageBudget, message_size
+from imflysim.api.errors import responses
+from imflysim.api.websocket_session import run_until_either_ends, watch_client
 from imflysim.camera.capture import ImageEncoding, ImageKind
 from imflysim.camera.service import CachedFrame, camera_of
 from imflysim.errors import (
@@ -55,7 +53,6 @@ STREAM_HZ_DEFAULT = 5.0
 """A camera stream's default rate (frames per second of wall time)."""
 STREAM_HZ_MAX = 30.0
 """The most a camera stream sends per second (and never more than the camera's own frame rate)."""
-_CLOSED = (WebSocketDisconnect, RuntimeError, OSError, asyncio.IncompleteReadError)
 """What a send to a client that went away can raise (Starlette, uvicorn, websockets)."""
 
 KindQuery = Annotated[CameraKind, Query(description="Which of the node's cameras: `eo` (visible) or `ir` (thermal)")]
@@ -146,16 +143,6 @@ def get_camera_labels(
     return CameraFrameLabels.model_validate(frame.describe)
 
 
-async def _watch_client(ws: WebSocket) -> None:
-    """Read (and hold to their size and rate) what the client sends, until it goes away."""
-    budget = MessageBudget(STREAM_MESSAGES, "/api/nodes/{node_id}/camera/stream")
-    while True:
-        message = await ws.receive()
-        if message["type"] == "websocket.disconnect":
-            return
-        budget.spend(message_size(message))
-
-
 def _still_allowed(ws: WebSocket, camp: str) -> None:
     """The stream's token resolved again (the access tokens can change while it runs)."""
     caller = policy_of(ws).resolve(ws.scope.get(CREDENTIAL_KEY))
@@ -219,31 +206,15 @@ async def camera_stream(
     slots = ws.app.state.camera_slots
     client = ws.client.host if ws.client else "unknown"
     slots.take(client)  # TooMany: refused, 429
-    close_code, reason = 1000, ""
     try:
         await ws.accept()
-
-        async def until_either_ends(part) -> None:
-            nonlocal close_code, reason
-            try:
-                await part()
-            except _CLOSED:
-                pass  # the client went away: not an error
-            except IMFlySimError as exc:  # a limit, the token, the node gone (another scenario), no OpenGL
-                close_code, reason = close_code_of(exc), close_reason(str(exc))
-            except Exception:
-                close_code = 1011
-                log.exception("camera stream of %s failed", node_id)
-            finally:
-                tasks.cancel_scope.cancel()
-
-        async with anyio.create_task_group() as tasks:
-            tasks.start_soon(
-                until_either_ends, lambda: _send_frames(ws, runtime, node_id, camp, kind, image, encoding, period_s)
-            )
-            tasks.start_soon(until_either_ends, lambda: _watch_client(ws))
+        await run_until_either_ends(
+            ws,
+            [
+                lambda: _send_frames(ws, runtime, node_id, camp, kind, image, encoding, period_s),
+                lambda: watch_client(ws, "/api/nodes/{node_id}/camera/stream"),
+            ],
+            f"camera stream of {node_id}",
+        )
     finally:
         slots.give_back(client)
-    if ws.client_state is WebSocketState.CONNECTED and ws.application_state is WebSocketState.CONNECTED:
-        with contextlib.suppress(*_CLOSED):
-            await ws.close(code=close_code, reason=reason)

@@ -19,23 +19,21 @@ from __future__ import annotations
 
 import asyncio
 import base64
-import contextlib
 import json
 import logging
 import math
 
-import anyio
-from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Query, WebSocket
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
-from starlette.websockets import WebSocketState
 
 from imflysim.api.auth import GuardedRoute, Observer, Operator
 from imflysim.api.deps import RuntimeDep, visible_node_index
-from imflysim.api.errors import close_code_of, close_reason, responses
+from imflysim.api.errors import responses
 from imflysim.api.limits import COMPANION_MESSAGES, MessageBudget, message_size
+from imflysim.api.websocket_session import run_until_either_ends
 from imflysim.datalink.messages import MessageKind
-from imflysim.errors import Forbidden, IMFlySimError, NotFoundError, SimStateError
+from imflysim.errors import Forbidden, NotFoundError, SimStateError
 from imflysim.schema.companion import (
     DetectionPage,
     InboxPage,
@@ -57,7 +55,6 @@ KINDS = {
     MessageKindName.GROUP: MessageKind.GROUP,
     MessageKindName.UNICAST: MessageKind.UNICAST,
 }
-_CLOSED = (WebSocketDisconnect, RuntimeError, OSError, asyncio.IncompleteReadError)
 
 
 def _simulation(runtime):
@@ -262,7 +259,6 @@ async def companion(
 
 async def _serve(ws: WebSocket, sim, index, node_id, last_message, last_fix, messages_since, detections_since) -> None:
     await ws.accept()
-    close_code, reason = 1000, ""
     await ws.send_text(
         json.dumps(
             {
@@ -275,25 +271,10 @@ async def _serve(ws: WebSocket, sim, index, node_id, last_message, last_fix, mes
         )
     )
 
-    async def until_either_ends(part) -> None:
-        nonlocal close_code, reason
-        try:
-            await part()
-        except _CLOSED:
-            pass
-        except IMFlySimError as exc:  # a limit
-            close_code, reason = close_code_of(exc), close_reason(str(exc))
-        except Exception:
-            close_code = 1011
-            log.exception("companion connection of %s failed", node_id)
-        finally:
-            tasks.cancel_scope.cancel()
-
     start_m = last_message if messages_since is None else messages_since
     start_d = last_fix if detections_since is None else detections_since
-    async with anyio.create_task_group() as tasks:
-        tasks.start_soon(until_either_ends, lambda: _push(ws, sim, index, start_m, start_d))
-        tasks.start_soon(until_either_ends, lambda: _receive_sends(ws, sim, index, node_id))
-    if ws.client_state is WebSocketState.CONNECTED and ws.application_state is WebSocketState.CONNECTED:
-        with contextlib.suppress(*_CLOSED):
-            await ws.close(code=close_code, reason=reason)
+    await run_until_either_ends(
+        ws,
+        [lambda: _push(ws, sim, index, start_m, start_d), lambda: _receive_sends(ws, sim, index, node_id)],
+        f"companion connection of {node_id}",
+    )
