@@ -22,7 +22,8 @@ With ``--from-run DIR`` the run is not flown: the recorded flight in DIR (read b
 ``RecordedRun``) is laid end to end until it lasts ``--minutes``, frames and times shifted,
 through a Recorder as the simulation would hand it over (for a loaded machine, where
 flying ten minutes of 100 vehicles takes most of an hour; the export's work is the same
-per row, and Parquet's pages, compressed one by one, are far shorter than one copy).
+per row, and Parquet's pages, compressed one by one, are far shorter than one copy). ``--fly-seconds S``
+flies S simulated seconds of this tree's bench swarm first and lays that (this code's tables, no old folder).
 
 ``export-compare``: the same run folder exported by this tree and by another commit's code (``--baseline``: its
 ``backend/`` folder), each export in a fresh process, alternating; the CPU ratio per repeat says what a change
@@ -33,6 +34,7 @@ within a run, not across runs). Usage:
   .venv/bin/python bench/recording.py cost [--vehicles 100] [--rounds 10] [--seconds 60]
   .venv/bin/python bench/recording.py tlog [--vehicles 100] [--rounds 6] [--seconds 8]
   .venv/bin/python bench/recording.py export [--vehicles 100] [--minutes 10] [--repeats 3] [--keep DIR] [--from-run DIR]
+      [--fly-seconds S]
   .venv/bin/python bench/recording.py export-compare RUN_DIR --baseline OLD/backend [--formats csv hdf5] [--repeats 3]
 """
 
@@ -242,7 +244,13 @@ def lay_end_to_end(source: Path, root: Path, minutes: float) -> tuple[Path, dict
 
 
 def export_bench(
-    vehicles: int, minutes: float, repeats: int, model: str, keep: Path | None, from_run: Path | None = None
+    vehicles: int,
+    minutes: float,
+    repeats: int,
+    model: str,
+    keep: Path | None,
+    from_run: Path | None = None,
+    fly_seconds: float | None = None,
 ) -> dict:
     scenario = bench_scenario(vehicles, model)
     root = keep or Path(tempfile.mkdtemp(prefix="imflysim-bench-export-"))
@@ -251,6 +259,21 @@ def export_bench(
     record = {}
     if existing:
         path = existing[-1]
+    elif fly_seconds is not None:  # fly a short flight, then lay it end to end
+        flown_root = Path(tempfile.mkdtemp(prefix="imflysim-bench-export-flown-"))
+        try:
+            sim = Simulation(scenario)
+            recorder = Recorder(flown_root)
+            recorder.offer(sim.latest, scenario)
+            t0 = time.perf_counter()
+            while sim.time_s < fly_seconds - 1e-9:
+                recorder.offer(sim.step(), scenario)
+            (flown,) = recorder.close()
+            fly_s = time.perf_counter() - t0
+            path, record = lay_end_to_end(flown, root, minutes)
+            record["fly_and_record_s"] = fly_s
+        finally:
+            shutil.rmtree(flown_root, ignore_errors=True)
     elif from_run is not None:
         path, record = lay_end_to_end(from_run, root, minutes)
     else:
@@ -367,6 +390,9 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--keep", type=Path, help="export: record the run here (and reuse one found there)")
     p.add_argument("--from-run", type=Path, help="export: lay this recorded flight end to end instead of flying")
+    p.add_argument(
+        "--fly-seconds", type=float, help="export: fly this many simulated seconds, then lay that flight end to end"
+    )
     args = p.parse_args()
     if args.what == "export-once":
         json.dump(export_once(args.run_dir, args.format, args.out), sys.stdout)
@@ -380,7 +406,9 @@ def main() -> None:
     elif args.what == "tlog":
         report = tlog_cost(args.vehicles, args.rounds or 6, args.seconds or 8.0, args.model)
     else:
-        report = export_bench(args.vehicles, args.minutes, args.repeats, args.model, args.keep, args.from_run)
+        report = export_bench(
+            args.vehicles, args.minutes, args.repeats, args.model, args.keep, args.from_run, args.fly_seconds
+        )
     json.dump(report, sys.stdout, indent=2)
     print()
 

@@ -13,6 +13,7 @@ import dataclasses
 import enum
 import json
 import textwrap
+import zlib
 
 import h5py
 import numpy as np
@@ -583,6 +584,57 @@ def test_csv_and_hdf5_exports_hold_exactly_what_the_parquet_export_holds(recorde
         assert truth.column("lat_deg").to_numpy().std() > 0  # a flight, not a constant
         events = pq.read_table(tmp_path / "parquet" / "events.parquet").column("detail").to_pylist()
         assert any(d and '"' in d for d in events)  # JSON text: its quotes went through the CSV quoting
+
+
+def test_fixed_width_text_keeps_every_value_byte_for_byte():
+    """Text to HDF5's fixed-length UTF-8 from the arrow buffers: multi-byte characters, empty values, nulls (as ""),
+    a sliced array (an offset into its buffers), large_string; a value longer than the width is refused."""
+    from imflysim.recording.export import fixed_width_text
+
+    values = ["", None, "crash: ground", "Zürich → 北京", "a,\"b\"", None, "x"]
+    for type_ in (pa.string(), pa.large_string()):
+        array = pa.array(["ignored", *values], type_).slice(1)
+        width = max(len(v.encode()) for v in values if v)
+        got = fixed_width_text(array, width)
+        assert got.dtype == np.dtype(f"S{width}")
+        assert [v.decode() for v in got] == [v or "" for v in values]
+    with pytest.raises(ValueError, match="does not fit 3"):
+        fixed_width_text(pa.array(["abcd"]), 3)
+
+
+def test_hdf5_chunks_compressed_on_the_pool_read_back_as_h5pys_own_in_any_chunking(recorded, tmp_path, monkeypatch):
+    """The export gathers numbers and node ids into whole chunks and compresses them on a thread pool (shuffle,
+    then deflate, written as raw chunks). With chunks of 7 rows — many chunks, a partial one at every table's end,
+    batches that straddle chunks — every dataset reads back equal to the export in whole-table chunks (which the
+    test above holds to the Parquet export), the stored chunks are zlib streams of the shuffled bytes, and the
+    datasets declare the standard filters (shuffle, gzip), which every HDF5 library has built in."""
+    from imflysim.recording import export as export_module
+
+    path = recorded[0]
+    (whole,) = export_run(path, tmp_path / "whole", "hdf5")
+    with h5py.File(whole) as f:
+        tables = {t: {c: f[t][c][()] for c in f[t]} for t in f}
+    monkeypatch.setattr(export_module, "HDF5_CHUNK_ROWS", 7)
+    monkeypatch.setattr(export_module, "BATCH_ROWS", 10)
+    (h5,) = export_run(path, tmp_path / "small", "hdf5")
+    raw_chunks = 0
+    with h5py.File(h5) as f:
+        assert sorted(f) == sorted(tables)
+        for table, cols in tables.items():
+            assert sorted(f[table]) == sorted(cols), table
+            for column, want in cols.items():
+                got = f[table][column]
+                assert got.chunks == (min(7, len(want)),) and got.compression == "gzip" and got.shuffle
+                assert got.compression_opts == export_module.HDF5_DEFLATE_LEVEL
+                assert got.dtype == want.dtype and np.array_equal(got[()], want, equal_nan=want.dtype.kind == "f")
+                if want.dtype.kind != "O":  # a raw chunk is what HDF5's deflate inflates: zlib of the shuffled bytes
+                    filter_mask, chunk = got.id.read_direct_chunk((0,))
+                    size = got.dtype.itemsize
+                    raw = np.frombuffer(zlib.decompress(chunk), np.uint8).reshape(size, -1).T.copy()
+                    stored = raw.view(got.dtype).ravel()[: len(want)]
+                    assert filter_mask == 0 and np.array_equal(stored, want[:7], equal_nan=want.dtype.kind == "f")
+                    raw_chunks += 1
+    assert raw_chunks > 10
 
 
 def test_ulog_export_is_read_by_pyulog_with_px4s_topics_and_the_recorded_values(recorded, tmp_path):

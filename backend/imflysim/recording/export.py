@@ -19,9 +19,12 @@ memory stays bounded and ``progress`` (a tqdm bar on stderr) advances by rows.
 
 from __future__ import annotations
 
+import collections
+import concurrent.futures
 import enum
 import fnmatch
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -37,6 +40,20 @@ from imflysim.recording import run, segments
 
 BATCH_ROWS = 256 * 1024
 INDEX_COLUMNS = ("frame", "time_s", "node", "node_id")
+HDF5_CHUNK_ROWS = 64 * 1024
+"""Rows per HDF5 chunk (512 KiB of doubles)."""
+HDF5_DEFLATE_LEVEL = 1
+"""gzip (deflate) level the HDF5 datasets declare, after the shuffle filter (both built into every HDF5 library):
+what HDF5 itself compresses with (the variable-length text); the other chunks are ISA-L's (:data:`ISAL_LEVEL`)."""
+ISAL_LEVEL = 1
+"""ISA-L's deflate level (0–3) for the chunks the export compresses itself (:func:`shuffle_and_deflate`)."""
+HDF5_FIXED_TEXT_MAX_BYTES = 256
+"""A text column whose longest value fits this many UTF-8 bytes is stored fixed-length (NUL-padded; a
+variable-length string costs HDF5 a heap object per row); longer ones stay variable-length."""
+HDF5_MAX_WORKERS = 4
+"""Threads compressing HDF5 chunks (at most the machine's cores)."""
+HDF5_PENDING_CHUNKS = 8
+"""Compressed chunks a column may have queued before the export waits for the oldest."""
 
 
 class ExportFormat(str, enum.Enum):
@@ -117,6 +134,16 @@ class Plan:
         """Rows of table ``name`` the export writes (the progress bar's total)."""
         dataset, wanted = self._dataset(name)
         return dataset.count_rows(filter=wanted)
+
+    def text_widths(self, name: str) -> dict[str, int]:
+        """Per text column of table ``name``: the longest exported value's UTF-8 bytes (at least 1)."""
+        keep = self.tables[name][1]
+        dataset, wanted = self._dataset(name)
+        texts = [f.name for f in dataset.schema if f.name in keep and _is_text(f.type)]
+        if not texts:
+            return {}
+        table = dataset.to_table(columns=texts, filter=wanted)
+        return {c: max(1, pc.max(pc.binary_length(table.column(c))).as_py() or 0) for c in texts}
 
     def adds_node_ids(self, name: str) -> bool:
         """Whether the export adds ``node_id`` to table ``name`` (from ``node``; the events carry their own)."""
@@ -259,18 +286,123 @@ def _write_csv(plan: Plan, name: str, target: Path, bar) -> None:
         bar.set_postfix_str(target.name)
 
 
-def _hdf5_values(array: pa.Array, text) -> tuple[np.ndarray, object]:
-    """A batch's column as what h5py writes (no per-row Python): numbers as they are, text as UTF-8 objects."""
-    if pa.types.is_string(array.type) or pa.types.is_large_string(array.type):
+def _is_text(type_: pa.DataType) -> bool:
+    return pa.types.is_string(type_) or pa.types.is_large_string(type_)
+
+
+def fixed_width_text(array: pa.Array, width: int) -> np.ndarray:
+    """Arrow text as numpy fixed-width UTF-8 bytes (``S<width>``, NUL-padded, null as ""), straight from the
+    array's offsets and bytes (no per-row Python). ``width`` must hold the longest value's bytes."""
+    array = pc.fill_null(array, "")
+    n = len(array)
+    offset_type = np.int64 if pa.types.is_large_string(array.type) else np.int32
+    offsets = np.frombuffer(array.buffers()[1], offset_type)[array.offset : array.offset + n + 1].astype(np.int64)
+    out = np.zeros((n, width), np.uint8)
+    lengths = np.diff(offsets)
+    if lengths.any():
+        if lengths.max() > width:
+            raise ValueError(f"a text value of {int(lengths.max())} bytes does not fit {width}")
+        data = np.frombuffer(array.buffers()[2], np.uint8)[offsets[0] : offsets[-1]]
+        rows = np.repeat(np.arange(n), lengths)
+        starts = np.repeat(offsets[:-1] - offsets[0], lengths)
+        out[rows, np.arange(len(data)) - starts] = data
+    return out.view(f"S{width}").ravel()
+
+
+def _hdf5_values(array: pa.Array, text, width: int | None) -> tuple[np.ndarray, object]:
+    """A batch's column as what h5py writes (no per-row Python): numbers as they are, text as fixed-width UTF-8
+    bytes when the column has a ``width`` (:meth:`Plan.text_widths`), else as UTF-8 objects."""
+    if _is_text(array.type):
+        if width is not None:
+            return fixed_width_text(array, width), h5py_fixed_text(width)
         return pc.fill_null(array, "").to_numpy(zero_copy_only=False), text
     values = array.to_numpy(zero_copy_only=False)
     return values, values.dtype
 
 
+def h5py_fixed_text(width: int):
+    """HDF5's fixed-length UTF-8 string of ``width`` bytes, as h5py names it."""
+    import h5py
+
+    return h5py.string_dtype("utf-8", width)
+
+
+def shuffle_and_deflate(chunk: np.ndarray) -> bytes:
+    """A whole chunk as HDF5's filter pipeline "shuffle, then deflate" stores it: the elements' bytes regrouped
+    by position (every element's first byte, then every second byte… — H5Z_FILTER_SHUFFLE), then a zlib stream
+    (H5Z_FILTER_DEFLATE's: a zlib header, deflate, adler32), made by ISA-L's deflate at its level
+    :data:`ISAL_LEVEL` (python-isal: ≈ 9× less CPU than zlib's level 1 for ≈ 4 % more bytes, docs/benchmarks.md
+    §12; any inflate reads it). Runs on a worker thread: the regrouping is a numpy copy, the deflate releases the
+    GIL."""
+    from isal import isal_zlib
+
+    size = chunk.dtype.itemsize
+    raw = np.ascontiguousarray(chunk).view(np.uint8)
+    shuffled = raw if size == 1 else np.ascontiguousarray(raw.reshape(-1, size).T)
+    return isal_zlib.compress(shuffled, ISAL_LEVEL)
+
+
+class ChunkedColumn:
+    """One dataset's rows, gathered into whole chunks that :func:`shuffle_and_deflate` compresses on a thread
+    pool and :meth:`drain` writes in order as raw chunks (``write_direct_chunk``, the filters marked applied).
+    The dataset declares the same pipeline (shuffle + gzip), so any HDF5 reader inflates them as its own. The
+    last chunk is padded with zeros to the chunk's length (HDF5 stores edge chunks whole; the fill value is 0)."""
+
+    def __init__(self, dataset, dtype: np.dtype, chunk_rows: int, pool: concurrent.futures.Executor):
+        self.dataset = dataset
+        self.chunk_rows = chunk_rows
+        self._pool = pool
+        self._buffer = np.empty(chunk_rows, dtype=dtype)
+        self._filled = 0
+        self._next_row = 0
+        """The first row of the chunk being gathered."""
+        self._pending: collections.deque[tuple[int, concurrent.futures.Future]] = collections.deque()
+
+    def add(self, values: np.ndarray) -> None:
+        at = 0
+        while at < len(values):
+            if self._filled == 0 and len(values) - at >= self.chunk_rows:  # a whole chunk of the batch: no copy
+                self._pending.append(
+                    (self._next_row, self._pool.submit(shuffle_and_deflate, values[at:][: self.chunk_rows]))
+                )
+                self._next_row += self.chunk_rows
+                at += self.chunk_rows
+                continue
+            take = min(self.chunk_rows - self._filled, len(values) - at)
+            self._buffer[self._filled : self._filled + take] = values[at : at + take]
+            self._filled += take
+            at += take
+            if self._filled == self.chunk_rows:
+                self._submit()
+
+    def _submit(self) -> None:
+        chunk, self._buffer = self._buffer, np.empty(self.chunk_rows, dtype=self._buffer.dtype)
+        if self._filled < self.chunk_rows:
+            chunk[self._filled :] = 0
+        self._pending.append((self._next_row, self._pool.submit(shuffle_and_deflate, chunk)))
+        self._next_row += self.chunk_rows
+        self._filled = 0
+
+    def drain(self, keep: int = 0) -> None:
+        """Write the compressed chunks that are ready, in order; wait for the oldest while more than ``keep``
+        are pending (bounds the memory the pool's results hold)."""
+        while self._pending and (len(self._pending) > keep or self._pending[0][1].done()):
+            row, future = self._pending.popleft()
+            self.dataset.id.write_direct_chunk((row,), future.result(), 0)
+
+    def finish(self) -> None:
+        if self._filled:
+            self._submit()
+        self.drain()
+
+
 def _write_hdf5(plan: Plan, target: Path, bar) -> None:
     """One group per table, one dataset per column, each created at the table's full length (chunked, gzip-1 with
-    shuffle) and filled a batch at a time. ``node_id`` is fixed-length UTF-8, built from the run's few ids by index
-    (a variable-length string per row costs HDF5 a heap object each); other text is variable-length UTF-8."""
+    shuffle) and filled a batch at a time. Numbers and fixed-length text are gathered into whole chunks that a
+    thread pool compresses while the next batches are read (:class:`ChunkedColumn`); variable-length text goes
+    through h5py's own write. ``node_id`` is fixed-length UTF-8, built from the run's few ids by index; other text
+    is fixed-length UTF-8 at its column's longest value (a variable-length string costs HDF5 a heap object per
+    row) unless that exceeds :data:`HDF5_FIXED_TEXT_MAX_BYTES`, then variable-length UTF-8."""
     import h5py
 
     tmp = target.with_name(target.name + ".tmp")
@@ -278,7 +410,11 @@ def _write_hdf5(plan: Plan, target: Path, bar) -> None:
     encoded = [n.node_id.encode() for n in plan.manifest.nodes]
     id_dtype = h5py.string_dtype("utf-8", max(1, max((len(e) for e in encoded), default=1)))
     ids = np.array(encoded, dtype=id_dtype)
-    with h5py.File(tmp, "w") as f:
+    workers = max(1, min(HDF5_MAX_WORKERS, os.cpu_count() or 1))
+    with (
+        h5py.File(tmp, "w") as f,
+        concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix="imflysim-hdf5-deflate") as pool,
+    ):
         f.attrs["imflysim_manifest"] = json.dumps(plan.manifest.to_json())
         scenario = plan.run_dir / run.SCENARIO_FILE
         if scenario.is_file():
@@ -286,8 +422,11 @@ def _write_hdf5(plan: Plan, target: Path, bar) -> None:
         for name in plan.tables:
             group = f.create_group(name)
             total = plan.rows(name)
+            chunk_rows = max(1, min(total, HDF5_CHUNK_ROWS))
             adds_ids = plan.adds_node_ids(name)
+            widths = {c: w for c, w in plan.text_widths(name).items() if w <= HDF5_FIXED_TEXT_MAX_BYTES}
             datasets: dict[str, h5py.Dataset] = {}
+            chunked: dict[str, ChunkedColumn] = {}
             size = 0
             for batch, got in plan.batches(name, with_ids=False):
                 names, arrays = list(batch.schema.names), list(batch.columns)
@@ -299,21 +438,30 @@ def _write_hdf5(plan: Plan, target: Path, bar) -> None:
                     if array is None:
                         values, dtype = ids[batch.column("node").to_numpy()], id_dtype
                     else:
-                        values, dtype = _hdf5_values(array, text)
+                        values, dtype = _hdf5_values(array, text, widths.get(column))
                     ds_ = datasets.get(column)
                     if ds_ is None:
                         ds_ = group.create_dataset(
                             column,
                             shape=(total,),
                             dtype=dtype,
-                            chunks=(max(1, min(total, 64 * 1024)),),
+                            chunks=(chunk_rows,),
                             compression="gzip",
-                            compression_opts=1,
+                            compression_opts=HDF5_DEFLATE_LEVEL,
                             shuffle=True,
                         )
                         datasets[column] = ds_
-                    ds_[size : size + got] = values
+                        if values.dtype.kind in "biufS" and size == 0:  # raw chunks: fixed-size elements only
+                            chunked[column] = ChunkedColumn(ds_, values.dtype, chunk_rows, pool)
+                    writer = chunked.get(column)
+                    if writer is not None:
+                        writer.add(values)
+                        writer.drain(keep=HDF5_PENDING_CHUNKS)
+                    else:
+                        ds_[size : size + got] = values
                 size += got
                 _advance(bar, got)
+            for writer in chunked.values():
+                writer.finish()
             group.attrs["rows"] = size
     tmp.replace(target)
