@@ -14,8 +14,12 @@ groups:
 """
 
 
+FRONTEND_PAGES = ("index.html", "pip.html")
+"""The pages frontend/dist holds: the console, the referee's picture-in-picture (frontend/vite.config.ts)."""
+
+
 def ensure_frontend_built() -> None:
-    """frontend/dist, built when missing (npm ci first when there are no node modules)."""
+    """frontend/dist, built when a page is missing (npm ci first when there are no node modules)."""
     import shutil
     import subprocess
 
@@ -24,7 +28,7 @@ def ensure_frontend_built() -> None:
     from imflysim.settings import PROJECT_ROOT
 
     frontend = PROJECT_ROOT / "frontend"
-    if (frontend / "dist" / "index.html").is_file():
+    if all((frontend / "dist" / page).is_file() for page in FRONTEND_PAGES):
         return
     npm = shutil.which("npm")
     if npm is None:

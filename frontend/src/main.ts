@@ -3,6 +3,8 @@
 // API (/api/console/…, types generated from the OpenAPI schema into api.d.ts).
 
 import type { components } from "./api";
+import { CameraStream, explainRefusal } from "./camera_stream";
+import { campColor } from "./camps";
 import { LocalMap, type LatLon, type MapMission, type MapNode, type MapPoint } from "./map";
 import "./style.css";
 
@@ -32,8 +34,6 @@ const COMMAND_NAMES: Record<number, string> = {
   84: "VTOL takeoff", 85: "VTOL land", 93: "delay", 112: "wait", 177: "jump", 178: "speed", 189: "land start",
   195: "ROI", 197: "ROI off", 206: "camera distance", 2000: "photo", 2500: "video start", 2501: "video stop",
 };
-const CAMP_COLORS: Record<string, string> = { red: "#e03c31", blue: "#2f6fdf", green: "#2da44e", external: "#8250df" };
-const PALETTE = ["#bf8700", "#0a7ea4", "#d63384", "#57606a"];
 /** Nodes' missions are downloaded again when their mission_count changes, after a push, and at least this often. */
 const MISSION_REFRESH_MS = 30_000;
 const MISSION_FETCHES_IN_FLIGHT = 4;
@@ -95,12 +95,6 @@ function showError(e: unknown): void { $("error").textContent = e instanceof Err
 function clearError(): void { $("error").textContent = ""; }
 
 // -- node list ---------------------------------------------------------------------------
-function campColor(camp: string): string {
-  if (CAMP_COLORS[camp]) return CAMP_COLORS[camp];
-  let h = 0; for (const c of camp) h = (h * 31 + c.charCodeAt(0)) >>> 0;
-  return PALETTE[h % PALETTE.length];
-}
-
 const LINK_LABEL: Record<string, string> = { connected: "ok", waiting: "wait", lost: "LOST" };
 const fmt = (v: number | null | undefined, digits = 1) => (v === null || v === undefined ? "–" : v.toFixed(digits));
 
@@ -178,84 +172,16 @@ battery ${fmt(t.battery_pct, 0)} % ${fmt(t.battery_v, 2)} V · mission item ${t.
 ${esc((t.messages ?? []).join("\n"))}</pre>`;
 }
 
-// -- the focused node's camera (WS /api/nodes/{id}/camera/stream: a labels JSON, then a JPEG) ------------
-/** A frame's header as the stream sends it (docs/camera.md, "Over a WebSocket"). */
-interface CameraHeader {
-  camera_frame: number; time_s: number; width_px: number; height_px: number;
-  labels: { node_id: string; camp: string; bbox_px: number[]; range_m: number }[];
-}
-const camera = { socket: null as WebSocket | null, key: "", header: null as CameraHeader | null, frames: 0, url: "" };
+// -- the focused node's camera (camera_stream.ts: the stream, its frames and their boxes) --------------------
+const camera = new CameraStream(
+  { view: $("camera-view"), img: $("camera-img") as HTMLImageElement, boxes: $("camera-boxes") as unknown as SVGSVGElement,
+    labels: $("camera-labels"), status: $("camera-status") },
+  (node, kind) => explainRefusal(node, kind, token() ? { Authorization: `Bearer ${token()}` } : {}),
+);
 
 /** Open (or close) the stream for the focused node and the chosen kind; nothing streams while the pane says off. */
 function syncCamera(): void {
-  const kind = ($("camera-kind") as HTMLSelectElement).value;
-  const hz = ($("camera-hz") as HTMLSelectElement).value;
-  const node = state.focus;
-  const key = node && kind ? `${node}\n${kind}\n${hz}` : "";
-  if (key === camera.key) {
-    if (!key) $("camera-status").textContent = node ? "off" : "select a node";
-    return;
-  }
-  camera.key = key;
-  camera.socket?.close();
-  camera.socket = null; camera.header = null; camera.frames = 0;
-  if (camera.url) URL.revokeObjectURL(camera.url);
-  camera.url = "";
-  $("camera-view").hidden = true;
-  $("camera-labels").textContent = "";
-  $("camera-status").textContent = !node ? "select a node" : kind ? `${node}: connecting…` : "off";
-  if (!node || !kind) return;
-  const scheme = location.protocol === "https:" ? "wss" : "ws";
-  const ws = new WebSocket(`${scheme}://${location.host}/api/nodes/${encodeURIComponent(node)}/camera/stream`
-    + `?kind=${kind}&hz=${hz}&encoding=jpeg`);
-  camera.socket = ws;
-  ws.onmessage = ev => {
-    if (ws !== camera.socket) return;
-    if (typeof ev.data === "string") { camera.header = JSON.parse(ev.data) as CameraHeader; return; }
-    const header = camera.header;
-    if (!header) return;
-    camera.frames += 1;
-    if (camera.url) URL.revokeObjectURL(camera.url);
-    camera.url = URL.createObjectURL(ev.data as Blob);
-    const img = $("camera-img") as HTMLImageElement;
-    img.src = camera.url;
-    img.dataset.cameraFrame = String(header.camera_frame);
-    img.dataset.frames = String(camera.frames);
-    $("camera-view").hidden = false;
-    showCameraLabels(header);
-    $("camera-status").textContent = `${node} ${kind} · t ${header.time_s.toFixed(1)} s · frame ${header.camera_frame}`;
-  };
-  ws.onclose = ev => {
-    if (ws !== camera.socket) return;
-    camera.socket = null;
-    if (camera.frames) {  // it ran (then the server restarted, the scenario changed…): the next refresh opens it again
-      camera.key = "";
-      $("camera-status").textContent = `${node}: stream closed${ev.reason ? ` (${ev.reason})` : ""}`;
-    } else void explainCamera(node, kind);  // refused: say why, and wait for another node or kind
-  };
-}
-
-/** Boxes over the picture (the labels' pixel boxes in the image's own coordinates) and a line per vehicle. */
-function showCameraLabels(header: CameraHeader): void {
-  const svg = $("camera-boxes") as unknown as SVGSVGElement;
-  svg.setAttribute("viewBox", `0 0 ${header.width_px} ${header.height_px}`);
-  svg.innerHTML = header.labels.map(l => {
-    const [x0, y0, x1, y1] = l.bbox_px;
-    return `<rect data-node="${esc(l.node_id)}" x="${x0}" y="${y0}" width="${x1 - x0}" height="${y1 - y0}" stroke="${campColor(l.camp)}"></rect>`;
-  }).join("");
-  $("camera-labels").textContent = header.labels.length
-    ? header.labels.map(l => `${l.node_id} (${l.camp}) ${l.range_m.toFixed(0)} m`).join(" · ")
-    : "no vehicle in view";
-}
-
-/** A stream refused at its handshake says nothing to a browser: ask the REST route why (its 404/403/503 text). */
-async function explainCamera(node: string, kind: string): Promise<void> {
-  let text = `${node}: the stream was refused`;
-  try {
-    await api("GET", `/api/nodes/${encodeURIComponent(node)}/camera/labels?kind=${kind}`);
-    text += " (a websocket carries the sign-in cookie, not the token field: sign in at /signin)";
-  } catch (e) { text = `${node}: ${e instanceof Error ? e.message : String(e)}`; }
-  if (camera.key.startsWith(`${node}\n${kind}\n`) && !camera.socket) $("camera-status").textContent = text;
+  camera.show(state.focus, ($("camera-kind") as HTMLSelectElement).value, ($("camera-hz") as HTMLSelectElement).value);
 }
 
 // -- optional online tiles -----------------------------------------------------------------------

@@ -44,6 +44,7 @@ from imflysim.physics.fdm import FIELD_INDEX
 from imflysim.recording.replay import ReplayRunner
 from imflysim.referee import camera as cam
 from imflysim.referee import ground
+from imflysim.referee.camera_pip import CameraPip
 from imflysim.referee.datalink_feed import DatalinkFeed
 from imflysim.referee.focus import Focus
 from imflysim.referee.ghost import EstimateGhostLayer
@@ -202,6 +203,8 @@ class RefereeService:
         self.panel.scoreboard = lambda snap: scoreboard_html(snap, self.runtime.scenario, self.overlays.scores)
         self.weather = WeatherPanel(self.server.gui, runtime)
         """The Weather folder: the running simulation's wind, gusts and turbulence (``weather.py``)."""
+        self.camera_pip = CameraPip(self.server.gui, runtime, self.focus)
+        """The Camera folder: the selected node's camera as a picture-in-picture (``camera_pip.py``)."""
         self.server.scene.on_click()(self._scene_clicked)
         self.server.on_client_disconnect(self._forget_client)
         self.frame()
@@ -428,6 +431,7 @@ class RefereeService:
                 self.panel.on_rebuild(shown)
             self.panel.refresh(shown)
             self.weather.refresh()
+            self.camera_pip.refresh(shown)
             return changed
 
     def _feed_ghosts(self, ctx: SceneContext, snapshot: Snapshot, redraw: bool) -> None:
