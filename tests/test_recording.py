@@ -591,7 +591,7 @@ def test_fixed_width_text_keeps_every_value_byte_for_byte():
     a sliced array (an offset into its buffers), large_string; a value longer than the width is refused."""
     from imflysim.recording.export import fixed_width_text
 
-    values = ["", None, "crash: ground", "Zürich → 北京", "a,\"b\"", None, "x"]
+    values = ["", None, "crash: ground", "Zürich → 北京", 'a,"b"', None, "x"]
     for type_ in (pa.string(), pa.large_string()):
         array = pa.array(["ignored", *values], type_).slice(1)
         width = max(len(v.encode()) for v in values if v)

@@ -165,3 +165,46 @@ def test_the_block_cache_keeps_what_its_byte_budget_holds_and_never_fewer_than_t
     assert tiny.snapshot(6 * SMALL_BLOCK).frame == live[6 * SMALL_BLOCK].frame and tiny.blocks_read == 7  # kept
     with pytest.raises(ValueError, match="cache_budget_bytes must be positive"):
         RecordedRun(path, cache_budget_bytes=0)
+
+
+def test_a_playing_replay_waits_for_a_block_being_read_with_its_controls_free(recording, small_blocks):
+    """Playing into a block the loader thread is still reading, the replay runner used to wait for the read with
+    its lock held: pause, seek, speed and the status all waited for the disk (a block takes seconds at 1,000
+    nodes, docs/benchmarks.md §18). Now it looks again outside its lock until the block is in memory; the stream
+    holds the moment shown meanwhile and goes on from there, no snapshot skipped. The loader's read of block 1 is
+    held here until the test lets it go."""
+    from imflysim.recording.replay import ReplayRunner
+    from imflysim.sim.runner import RunState
+
+    path, live = recording
+    recorded = RecordedRun(path)
+    read = recorded._load
+    reading, release = threading.Event(), threading.Event()
+
+    def held(block: int):
+        if block == 1:
+            reading.set()
+            release.wait(120)
+        return read(block)
+
+    recorded._load = held  # type: ignore[method-assign]
+    runner = ReplayRunner(recorded, speed=None)  # as fast as possible: it reaches the block boundary at once
+    published: list[int] = []
+    runner.add_listener(lambda snapshot: published.append(snapshot.frame))
+    try:
+        runner.start()
+        assert reading.wait(60), "the loader did not start reading block 1"
+        wait_until(lambda: published and published[-1] == live[SMALL_BLOCK - 1].frame, "the end of block 0")
+        paused = threading.Event()
+        pauser = threading.Thread(target=lambda: (runner.pause(), paused.set()), daemon=True)
+        pauser.start()
+        assert paused.wait(60), "pause waited for the block being read"
+        assert not release.is_set() and runner.state is RunState.PAUSED
+        assert runner.latest.frame == live[SMALL_BLOCK - 1].frame  # the moment shown, held
+        release.set()
+        runner.resume()
+        wait_until(lambda: runner.state is RunState.PAUSED and runner.at_end, "the end of the replay")
+        assert published == [s.frame for s in live[1:]]  # every snapshot after the first, in order, none skipped
+    finally:
+        release.set()
+        runner.close()

@@ -56,6 +56,8 @@ many nodes fewer than :data:`CACHED_BLOCKS` are kept (a 1,000-node block with se
 fewer than :data:`MIN_CACHED_BLOCKS`."""
 MIN_CACHED_BLOCKS = 2
 """Blocks kept whatever they hold: the moment shown and the next one, read ahead while playing."""
+LOADING_POLL_S = 0.01
+"""How often a playing replay that reached a block still being read looks again (its lock free meanwhile)."""
 
 
 class RecordedRun:
@@ -156,6 +158,11 @@ class RecordedRun:
             if self._wanted and self._loader is None:
                 self._loader = threading.Thread(target=self._load_wanted, name="imflysim-replay-loader", daemon=True)
                 self._loader.start()
+
+    def loading(self, block: int) -> bool:
+        """Whether block ``block`` is being read or waits for the loader thread (it is not in memory yet)."""
+        with self._lock:
+            return block in self._reading or block in self._wanted
 
     def _load_wanted(self) -> None:
         while True:
@@ -433,6 +440,11 @@ class ReplayRunner(Runner):
         wait_s = self._due_in_s(float(self.recorded.times_s[self._cursor]), float(self.recorded.times_s[nxt]))
         if wait_s > 0.0:
             return wait_s
+        if self.recorded.cached(nxt) is None:  # its block is not in memory: the loader reads it, not this thread
+            block = nxt // BLOCK_SNAPSHOTS
+            self.recorded.prefetch([block])
+            if self.recorded.loading(block):
+                return LOADING_POLL_S  # outside the lock meanwhile: pause, seek and speed do not wait for the disk
         try:
             self._move(nxt)
         except Exception as exc:  # a damaged file: report it, keep serving what was shown
