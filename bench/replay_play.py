@@ -14,7 +14,8 @@ snapshot the runner publishes (what the stream, REST and the referee are handed)
 
 Reported per run: the largest gap between two published snapshots at the crossing (the snapshot before the
 boundary to the first one after it) and anywhere else, in wall milliseconds and in snapshot periods at that speed
-(a period is ``1 / (snapshot_hz × speed)``), and whether the next block was in memory when it was due. Usage:
+(a period is ``1 / (snapshot_hz × speed)``), and the longest a control call (pause, seek, speed, the status: a
+probe thread taking the runner's lock every 5 ms) waited for the runner's lock. Usage:
   .venv/bin/python bench/replay_play.py [--vehicles 1000] [--speeds 1 4] [--rounds 1] [--keep DIR | --from-run DIR]
 """
 
@@ -55,6 +56,18 @@ def play_across(path: Path, block: int, speed: float, mode: str, past_s: float, 
         if snapshot.frame >= int(recorded.frames[end_k]):
             done.set()
 
+    lock_waits: list[float] = []
+    probing = threading.Event()
+
+    def probe() -> None:  # what a control call (pause, seek, speed, the status) waits for the runner's lock
+        while not probing.is_set():
+            t = time.perf_counter()
+            with runner._lock:
+                pass
+            lock_waits.append(time.perf_counter() - t)
+            time.sleep(0.005)
+
+    prober = threading.Thread(target=probe, daemon=True)
     try:
         start_s = float(recorded.times_s[block * BLOCK_SNAPSHOTS])
         t0 = time.perf_counter()
@@ -63,12 +76,16 @@ def play_across(path: Path, block: int, speed: float, mode: str, past_s: float, 
         runner.add_listener(listen)
         in_memory_at_start = (block + 1) in recorded.cached_blocks()
         runner.start()
+        prober.start()
         wait_s = (end_k - block * BLOCK_SNAPSHOTS) / recorded.manifest.snapshot_hz / speed
         if not done.wait(30.0 + 20.0 * wait_s):
             raise RuntimeError(f"the replay did not reach snapshot {end_k} ({runner.state})")
         runner.pause()
         assert runner.state is RunState.PAUSED
     finally:
+        probing.set()
+        if prober.is_alive():
+            prober.join(30)
         runner.close()
     frames = [f for _, f in published]
     times = [t for t, _ in published]
@@ -90,6 +107,7 @@ def play_across(path: Path, block: int, speed: float, mode: str, past_s: float, 
         "largest_other_gap_ms": 1e3 * max(others),
         "largest_other_gap_periods": max(others) / period_s,
         "median_gap_ms": 1e3 * statistics.median(gaps),
+        "largest_lock_wait_ms": 1e3 * max(lock_waits),
         "blocks_read": recorded.blocks_read,
     }
 
@@ -137,7 +155,8 @@ def main() -> None:
                         f"{speed:g}× {mode:11s} block {block}→{block + 1}: "
                         f"crossing gap {row['crossing_gap_ms']:.0f} ms ({row['crossing_gap_periods']:.1f} periods), "
                         f"largest other {row['largest_other_gap_ms']:.0f} ms "
-                        f"({row['largest_other_gap_periods']:.1f}), median {row['median_gap_ms']:.1f} ms; "
+                        f"({row['largest_other_gap_periods']:.1f}), median {row['median_gap_ms']:.1f} ms, "
+                        f"longest wait for the runner's lock {row['largest_lock_wait_ms']:.0f} ms; "
                         f"load {load()}",
                         flush=True,
                     )
