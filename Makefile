@@ -31,7 +31,7 @@ run: setup
 # Three browser tests of the referee run each in a pytest process of its own: in the suite's one process they
 # failed (the camera the page reported was still viser's default) after other tests, while they pass alone
 # and with their neighbours; what leaks between them is not found yet (docs/conventions.md, "Code habits").
-ISOLATED_TESTS := tests/test_referee_terrain.py tests/test_referee_replay_browser.py tests/test_referee_ghost.py
+ISOLATED_TESTS := tests/test_referee_terrain.py tests/test_referee_replay_browser.py tests/test_referee_ghost.py tests/test_referee_camera_pip.py
 
 test: setup
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS) $(addprefix --ignore=,$(ISOLATED_TESTS))
