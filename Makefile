@@ -28,7 +28,7 @@ frontend:
 run: setup
 	$(BIN)/imflysim serve $(SCENARIO)
 
-# Three browser tests of the referee run each in a pytest process of its own: in the suite's one process they
+# Four browser test files of the referee run each in a pytest process of its own: in the suite's one process they
 # failed (the camera the page reported was still viser's default) after other tests, while they pass alone
 # and with their neighbours; what leaks between them is not found yet (docs/conventions.md, "Code habits").
 ISOLATED_TESTS := tests/test_referee_terrain.py tests/test_referee_replay_browser.py tests/test_referee_ghost.py tests/test_referee_camera_pip.py
