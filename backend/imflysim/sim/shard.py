@@ -31,8 +31,9 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 
@@ -62,6 +63,12 @@ _BELOW_TERRAIN_FT = float(BELOW_TERRAIN_M / STATE_SCALE[_AGL])  # the same limit
 _WIDTH = len(STATE_FIELDS)
 _READ_WIDTH = _WIDTH + IMU_WIDTH + len(AIR_FIELDS)
 """What :meth:`Shard.step`'s last sweep reads of a sensing node: its state row, IMU truth and air data."""
+
+
+def _floats(values: Iterable[float], count: int) -> np.ndarray:
+    """The ``count`` property reads ``values`` as a float64 array: ``np.fromiter`` with its length given costs
+    ≈ 0.6× ``np.array`` of the list (which first discovers the list's shape and type; docs/benchmarks.md §9)."""
+    return np.fromiter(values, np.float64, count)
 
 
 @dataclass(frozen=True)
@@ -201,7 +208,8 @@ class Shard:
         rows ``rows`` when :meth:`step` has read them already (the nodes active then)."""
         width = len(AIR_FIELDS)
         if raw is None or rows is None:
-            raw, rows = np.array([g() for g in self._air_getters]).reshape(-1, width), self._active
+            getters = self._air_getters
+            raw, rows = _floats([g() for g in getters], len(getters)).reshape(-1, width), self._active
         everyone = rows.size == len(self.nodes)
         if everyone or self._air is None:
             air = raw if everyone else np.zeros((len(self.nodes), width))
@@ -411,10 +419,10 @@ class Shard:
             elif self._reads_imu:  # step's read: each node's state row, its last frame's IMU truth, its air data
                 stride = _READ_WIDTH
             if stride == _WIDTH:
-                rows = np.array(raw).reshape(active.size, _WIDTH)
+                rows = _floats(raw, len(raw)).reshape(active.size, _WIDTH)
                 rows *= STATE_SCALE
             else:
-                block = np.array(raw).reshape(active.size, _READ_WIDTH)
+                block = _floats(raw, len(raw)).reshape(active.size, _READ_WIDTH)
                 rows = block[:, :_WIDTH] * STATE_SCALE
                 last_imu, last_air = block[:, _WIDTH : _WIDTH + IMU_WIDTH], block[:, _WIDTH + IMU_WIDTH :]
             # the common case, checked on the raw values in plain Python (a dozen numpy
@@ -442,10 +450,14 @@ class Shard:
             if imu is not None and last_imu is not None:  # step's frames: the last one came with the state rows
                 imu_read = np.empty((frames, read.size, IMU_WIDTH))
                 if frames > 1:
-                    imu_read[:-1] = np.array(imu).reshape(frames - 1, read.size, IMU_WIDTH)
+                    imu_read[:-1] = _floats(chain.from_iterable(imu), (frames - 1) * read.size * IMU_WIDTH).reshape(
+                        frames - 1, read.size, IMU_WIDTH
+                    )
                 imu_read[-1] = last_imu
             elif imu is not None:
-                imu_read = np.array(imu).reshape(frames, read.size, IMU_WIDTH)
+                imu_read = _floats(chain.from_iterable(imu), frames * read.size * IMU_WIDTH).reshape(
+                    frames, read.size, IMU_WIDTH
+                )
             if imu is None:
                 imu_raw = np.zeros((0, n, IMU_WIDTH))
             elif read.size == n:
