@@ -9,9 +9,15 @@ runs between them). Figures are µs per vehicle-step (one vehicle, one physics f
 period; parts nest (the indentation), the first row is the whole ``Simulation.step``. The last two rows are
 derived: the shard's sweeps (its step less its sample: the JSBSim runs and the reads between them) and what
 they cost beyond the same runs and reads timed back to back (positive: the runs are slower inside the step).
+Those back-to-back timings come after the whole measurement, minutes later on a loaded machine; the
+``(alternated …)`` rows time the same comparison moments apart: ``--alternate`` rounds of one step, then the
+same frames' runs and reads again back to back (the shard's sweep order and reads, without the sample), and give
+the medians of the per-round figures (those rounds fly 8 frames per outer-loop update instead of 4: they time,
+they do not fly a mission).
 Run it alternately on two checkouts (``PYTHONPATH=<copy>/backend``) to compare them; ``--json`` prints one JSON line.
 
-Usage: .venv/bin/python bench/core_costs.py [--vehicles 100] [--model imfly_quad] [--steps 240] [--json]
+Usage: .venv/bin/python bench/core_costs.py [--vehicles 100] [--model imfly_quad] [--steps 240] [--alternate 60]
+       [--json]
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import statistics
 import time
 
 from imflysim.bench import bench_scenario, engage_hold
@@ -38,11 +45,69 @@ def _timed(obj, name: str, totals: dict, key: str) -> None:
     setattr(obj, name, wrapper)
 
 
+def _apart(shard) -> None:
+    """One snapshot period's JSBSim runs and property reads of ``shard`` back to back, in :meth:`Shard.step`'s
+    order (backwards and forwards in turn, ending forwards; each node's reads right after its run), no sample."""
+    frames = 4
+    forward, backward = shard._runs, shard._runs_backward
+    imu_forward, imu_backward = shard._node_imu_getters, shard._node_imu_getters_backward
+    for j in range(frames - 1, 0, -1):
+        frame: list[float] = []
+        add = frame.extend
+        if imu_forward:
+            for run, getters in zip(backward, imu_backward) if j & 1 else zip(forward, imu_forward):
+                run()
+                add([g() for g in getters])
+        else:
+            for run in backward if j & 1 else forward:
+                run()
+    raw: list[float] = []
+    extend = raw.extend
+    for run, getters in zip(forward, shard._node_getters):
+        run()
+        extend([g() for g in getters])
+
+
+def _alternate(sim: Simulation, totals: dict, rounds: int) -> dict[str, float]:
+    """``rounds`` of: one ``Simulation.step`` (CPU s, its shards' samples apart), then the same frames' runs and
+    reads back to back. Medians of the per-round figures, CPU seconds per snapshot period."""
+    if sim.frames_per_snapshot != 4:
+        raise SystemExit("--alternate replays Shard.step's 4-frame sweeps: run it at the bench's 120 Hz / 30 Hz")
+    saved = dict(totals)  # the parts' totals stay the main measurement's
+    steps, samples, sweeps, apart = [], [], [], []
+    for _ in range(rounds):
+        before = totals["shard step (sweeps + sample)"], totals["shard sample (all below)"]
+        t0 = time.thread_time()
+        sim.step()
+        t1 = time.thread_time()
+        for shard in sim.shards:
+            _apart(shard)
+        t2 = time.thread_time()
+        shard_step = totals["shard step (sweeps + sample)"] - before[0]
+        sample = totals["shard sample (all below)"] - before[1]
+        steps.append(t1 - t0)
+        samples.append(sample)
+        sweeps.append(shard_step - sample)
+        apart.append(t2 - t1)
+    totals.clear()
+    totals.update(saved)
+    med = statistics.median
+    return {
+        "(alternated) Simulation.step": med(steps),
+        "(alternated) shard sample": med(samples),
+        "(alternated) in-step sweeps (runs + reads)": med(sweeps),
+        "(alternated) the same runs + reads back to back": med(apart),
+        "(alternated) in-step sweeps - back to back": med(s - a for s, a in zip(sweeps, apart)),
+        "(alternated) step - back to back (all overhead)": med(s - a for s, a in zip(steps, apart)),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vehicles", type=int, default=100)
     ap.add_argument("--model", default="imfly_quad")
     ap.add_argument("--steps", type=int, default=240)
+    ap.add_argument("--alternate", type=int, default=60, help="rounds of one step, then its frames back to back")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     sim = Simulation(bench_scenario(args.vehicles, args.model, sensors=True))
@@ -100,6 +165,7 @@ def main() -> None:
                 run()
         totals["(JSBSim run(), timed apart)"] += time.thread_time() - t1
     vehicle_steps = args.steps * sim.frames_per_snapshot * args.vehicles
+    alternated = _alternate(sim, totals, args.alternate) if args.alternate else {}
     # the sweeps inside the step (JSBSim runs and the reads between them) against the same runs and reads back to
     # back: what the runs cost more inside the simulation (docs/benchmarks.md §9, "What the figures say is left")
     sweeps = totals["shard step (sweeps + sample)"] - totals["shard sample (all below)"]
@@ -111,12 +177,16 @@ def main() -> None:
     totals["(in-step sweeps: shard step - sample)"] = sweeps
     totals["(in-step sweeps - runs and reads apart)"] = sweeps - apart
     rows = {"Simulation.step": whole_s, **totals}
+    per_vehicle_step = 1e6 / (sim.frames_per_snapshot * args.vehicles)
+    alternated_rows = {k: v * per_vehicle_step for k, v in alternated.items()}
     report = {
         "vehicles": args.vehicles,
         "model": args.model,
         "steps": args.steps,
         "us_per_vehicle_step": {k.strip(): v / vehicle_steps * 1e6 for k, v in rows.items()},
         "us_per_step": {k.strip(): v / args.steps * 1e6 for k, v in rows.items()},
+        "alternated_us_per_vehicle_step": alternated_rows,
+        "alternate_rounds": args.alternate,
     }
     if args.json:
         print(json.dumps(report))
@@ -125,6 +195,8 @@ def main() -> None:
     print(f"{'part':<36} {'per vehicle-step':>17} {'per step':>10}")
     for key, value in rows.items():
         print(f"{key:<36} {value / vehicle_steps * 1e6:>17.2f} {value / args.steps * 1e6:>10.0f}")
+    for key, value in alternated_rows.items():
+        print(f"{key:<52} {value:>8.2f}")
 
 
 if __name__ == "__main__":
