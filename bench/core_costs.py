@@ -13,11 +13,13 @@ Those back-to-back timings come after the whole measurement, minutes later on a 
 ``(alternated …)`` rows time the same comparison moments apart: ``--alternate`` rounds of one step, then the
 same frames' runs and reads again back to back (the shard's sweep order and reads, without the sample), and give
 the medians of the per-round figures (those rounds fly 8 frames per outer-loop update instead of 4: they time,
-they do not fly a mission).
+they do not fly a mission). With ``--bare`` each round also steps ``imflysim bench``'s bare JSBSim models (the
+same vehicles built apart and initialised identically, stepped by a plain loop) for the same frames: whether
+the simulation's own models run slower than the bench's baseline when both are timed moments apart.
 Run it alternately on two checkouts (``PYTHONPATH=<copy>/backend``) to compare them; ``--json`` prints one JSON line.
 
 Usage: .venv/bin/python bench/core_costs.py [--vehicles 100] [--model imfly_quad] [--steps 240] [--alternate 60]
-       [--json]
+       [--bare] [--json]
 """
 
 from __future__ import annotations
@@ -29,7 +31,9 @@ import statistics
 import time
 
 from imflysim.bench import bench_scenario, engage_hold
-from imflysim.sim.simulation import Simulation
+from imflysim.physics.fdm import JSBSimFDM
+from imflysim.physics.models import resolve_model
+from imflysim.sim.simulation import Simulation, build_node_specs
 
 
 def _timed(obj, name: str, totals: dict, key: str) -> None:
@@ -68,13 +72,24 @@ def _apart(shard) -> None:
         extend([g() for g in getters])
 
 
-def _alternate(sim: Simulation, totals: dict, rounds: int) -> dict[str, float]:
+def _bare_runs(scenario, dt_s: float) -> list:
+    """``imflysim bench``'s baseline: the scenario's vehicles as bare JSBSim models, initialised identically."""
+    runs = []
+    for spec in build_node_specs(scenario):
+        fdm = JSBSimFDM(resolve_model(spec.info.model), dt_s)
+        fdm.initialize(spec.initial, spec.environment, spec.seed, trim=spec.trim)
+        runs.append(fdm.run)
+    return runs
+
+
+def _alternate(sim: Simulation, totals: dict, rounds: int, bare: list) -> dict[str, float]:
     """``rounds`` of: one ``Simulation.step`` (CPU s, its shards' samples apart), then the same frames' runs and
-    reads back to back. Medians of the per-round figures, CPU seconds per snapshot period."""
+    reads back to back, then (``bare``) the bench's bare models for as many frames. Medians of the per-round
+    figures, CPU seconds per snapshot period."""
     if sim.frames_per_snapshot != 4:
         raise SystemExit("--alternate replays Shard.step's 4-frame sweeps: run it at the bench's 120 Hz / 30 Hz")
     saved = dict(totals)  # the parts' totals stay the main measurement's
-    steps, samples, sweeps, apart = [], [], [], []
+    steps, samples, sweeps, apart, bare_s = [], [], [], [], []
     for _ in range(rounds):
         before = totals["shard step (sweeps + sample)"], totals["shard sample (all below)"]
         t0 = time.thread_time()
@@ -83,6 +98,10 @@ def _alternate(sim: Simulation, totals: dict, rounds: int) -> dict[str, float]:
         for shard in sim.shards:
             _apart(shard)
         t2 = time.thread_time()
+        for _ in range(sim.frames_per_snapshot if bare else 0):
+            for run in bare:
+                run()
+        bare_s.append(time.thread_time() - t2)
         shard_step = totals["shard step (sweeps + sample)"] - before[0]
         sample = totals["shard sample (all below)"] - before[1]
         steps.append(t1 - t0)
@@ -92,6 +111,15 @@ def _alternate(sim: Simulation, totals: dict, rounds: int) -> dict[str, float]:
     totals.clear()
     totals.update(saved)
     med = statistics.median
+    with_bare = (
+        {
+            "(alternated) the bench's bare models, plain loop": med(bare_s),
+            "(alternated) in-step sweeps / bare models (per round)": med(s / b for s, b in zip(sweeps, bare_s)),
+            "(alternated) bare models / Simulation.step (the ratio)": med(b / s for s, b in zip(steps, bare_s)),
+        }
+        if bare
+        else {}
+    )
     return {
         "(alternated) Simulation.step": med(steps),
         "(alternated) shard sample": med(samples),
@@ -99,6 +127,7 @@ def _alternate(sim: Simulation, totals: dict, rounds: int) -> dict[str, float]:
         "(alternated) the same runs + reads back to back": med(apart),
         "(alternated) in-step sweeps - back to back": med(s - a for s, a in zip(sweeps, apart)),
         "(alternated) step - back to back (all overhead)": med(s - a for s, a in zip(steps, apart)),
+        **with_bare,
     }
 
 
@@ -108,10 +137,13 @@ def main() -> None:
     ap.add_argument("--model", default="imfly_quad")
     ap.add_argument("--steps", type=int, default=240)
     ap.add_argument("--alternate", type=int, default=60, help="rounds of one step, then its frames back to back")
+    ap.add_argument("--bare", action="store_true", help="alternate the bench's bare JSBSim models in the rounds too")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    sim = Simulation(bench_scenario(args.vehicles, args.model, sensors=True))
+    scenario = bench_scenario(args.vehicles, args.model, sensors=True)
+    sim = Simulation(scenario)
     engage_hold(sim)
+    bare = _bare_runs(scenario, sim.dt_s) if args.bare else []
     totals: dict[str, float] = collections.defaultdict(float)
     for shard in sim.shards:
         _timed(shard, "step", totals, "shard step (sweeps + sample)")
@@ -165,7 +197,7 @@ def main() -> None:
                 run()
         totals["(JSBSim run(), timed apart)"] += time.thread_time() - t1
     vehicle_steps = args.steps * sim.frames_per_snapshot * args.vehicles
-    alternated = _alternate(sim, totals, args.alternate) if args.alternate else {}
+    alternated = _alternate(sim, totals, args.alternate, bare) if args.alternate else {}
     # the sweeps inside the step (JSBSim runs and the reads between them) against the same runs and reads back to
     # back: what the runs cost more inside the simulation (docs/benchmarks.md §9, "What the figures say is left")
     sweeps = totals["shard step (sweeps + sample)"] - totals["shard sample (all below)"]
@@ -178,7 +210,7 @@ def main() -> None:
     totals["(in-step sweeps - runs and reads apart)"] = sweeps - apart
     rows = {"Simulation.step": whole_s, **totals}
     per_vehicle_step = 1e6 / (sim.frames_per_snapshot * args.vehicles)
-    alternated_rows = {k: v * per_vehicle_step for k, v in alternated.items()}
+    alternated_rows = {k: v if "/" in k else v * per_vehicle_step for k, v in alternated.items()}
     report = {
         "vehicles": args.vehicles,
         "model": args.model,
