@@ -6,14 +6,15 @@ multicopter rotors P = P_max·mean(u_i^1.5) (ideal induced power ∝ thrust^1.5,
 shaft power ∝ throttle). P_max is the model's ``electric_power_max_w`` (``imflysim.yaml``),
 or the default of its type (our F450-class quad's and 2 m trainer's).
 Voltage = n_cells·(V_empty + (V_charged − V_empty)·curve(soc)) − I·R. Vectorised over a group; BAT1_* parameters
-per vehicle.
+per vehicle. A step is one compiled kernel over the group (``battery_kernel.py``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-AVIONICS_A = 0.4
+from imflysim.autopilot.battery_kernel import battery_step, lipo_curve_many
+
 MC_POWER_MAX_W = 450.0  # 4 × 7.15 N rotors: ideal induced power / (FM 0.6 · motor 0.8)
 FW_POWER_MAX_W = 300.0  # 225 W shaft at 75 % motor/ESC efficiency (aircraft/README.md)
 
@@ -23,18 +24,15 @@ _CURVE = np.array([0.0, 0.25, 0.42, 0.55, 0.68, 0.78, 0.88, 0.97, 1.0])
 
 
 def lipo_curve(soc: np.ndarray) -> np.ndarray:
-    """The open-circuit curve at ``soc`` (clipped to 0..1), piecewise linear.
+    """The open-circuit curve at ``soc`` (clipped to 0..1), piecewise linear (the kernel's, as the step uses it).
 
     ``np.interp`` would do, but it lets go of the GIL for a microsecond on every call;
     such short releases, once per snapshot on the simulation thread, keep a thread
     waiting for the GIL (the MAVLink I/O thread) from ever getting it — CPython wakes
     the waiter, the simulation thread takes the GIL back first, and the waiter's switch
-    timeout starts over. Plain ufuncs and indexing on small arrays keep the GIL.
+    timeout starts over. The kernel holds the GIL.
     """
-    soc = np.clip(soc, 0.0, 1.0)
-    seg = np.minimum((soc[:, None] >= _SOC[1:-1]).sum(axis=1), len(_SOC) - 2)
-    x0, y0 = _SOC[seg], _CURVE[seg]
-    return y0 + (_CURVE[seg + 1] - y0) * (soc - x0) / (_SOC[seg + 1] - x0)
+    return lipo_curve_many(np.ascontiguousarray(soc, dtype=np.float64), _SOC, _CURVE)
 
 
 def default_power_max_w(multicopter: bool) -> float:
@@ -62,16 +60,28 @@ class BatteryBank:
         self.update(np.zeros((n, 4)), np.zeros(n, dtype=bool), 0.0)
 
     def update(self, controls: np.ndarray, armed: np.ndarray, dt_s: float) -> None:
-        if self.multicopter:
-            u = np.clip(controls, 0.0, 1.0)
-            power = self.power_max_w * np.mean(u**1.5, axis=1)
-        else:
-            power = self.power_max_w * np.clip(controls[:, 3], 0.0, 1.0)
-        power = np.where(armed, power, 0.0)
-        cap = np.where(self.capacity > 0, self.capacity, np.inf)
-        ocv = self.cells * (self.v_empty + (self.v_charged - self.v_empty) * lipo_curve(self.remaining))
-        current = power / np.maximum(ocv, 1.0) + AVIONICS_A
-        self.consumed_mah += current * dt_s / 3.6
-        self.remaining = np.clip(1.0 - self.consumed_mah / cap, 0.0, 1.0)
-        self.current_a = current
-        self.voltage_v = np.maximum(ocv - current * np.maximum(self.r_int, 0.0) * self.cells, 0.0)
+        """One step: the current drawn at ``controls`` ((n, 4): the rotors' commands, or a fixed wing's controls
+        with the throttle in column 3) by the ``armed`` vehicles over ``dt_s``. ``remaining``, ``current_a`` and
+        ``voltage_v`` become new arrays (a snapshot may hold the previous ones)."""
+        n = len(self.consumed_mah)
+        remaining, current, voltage = np.empty(n), np.empty(n), np.empty(n)
+        remaining[:] = self.remaining
+        battery_step(
+            self.multicopter,
+            np.ascontiguousarray(controls, dtype=np.float64),
+            np.ascontiguousarray(armed, dtype=np.bool_),
+            float(dt_s),
+            self.power_max_w,
+            self.capacity,
+            self.cells,
+            self.v_charged,
+            self.v_empty,
+            self.r_int,
+            _SOC,
+            _CURVE,
+            self.consumed_mah,
+            remaining,
+            current,
+            voltage,
+        )
+        self.remaining, self.current_a, self.voltage_v = remaining, current, voltage

@@ -1,7 +1,8 @@
 """The autopilot's compiled kernels, compiled ahead: ``python -m imflysim.autopilot.kernels`` (``make setup`` runs it).
 
-The EKF (:mod:`~imflysim.autopilot.ekf_kernel`) and the multicopter outer loops
-(:mod:`~imflysim.autopilot.multicopter_kernel`) are numba functions with ``cache=True``: the first process
+The EKF (:mod:`~imflysim.autopilot.ekf_kernel`), the multicopter outer loops
+(:mod:`~imflysim.autopilot.multicopter_kernel`) and the battery (:mod:`~imflysim.autopilot.battery_kernel`) are
+numba functions with ``cache=True``: the first process
 that calls one compiles it (tens of seconds of CPU, docs/benchmarks.md §9) and writes it to numba's disk
 cache, every later process (a worker, a test run) loads it in well under a second. :func:`compile_all`
 calls each once on a small input of the types the simulation passes, so that cost is paid at setup,
@@ -15,6 +16,7 @@ import time
 import numpy as np
 
 from imflysim.autopilot import multicopter_kernel
+from imflysim.autopilot.battery import BatteryBank
 from imflysim.autopilot.ekf import AidingInputs, ImuDelta, NavigationEkf
 from imflysim.frames import LocalFrame
 
@@ -44,10 +46,14 @@ def _multicopter_once() -> None:
     )  # fmt: skip
 
 
+def _battery_once() -> None:
+    BatteryBank(2, True).update(np.zeros((2, 4)), np.zeros(2, dtype=bool), 1 / 30)
+
+
 def compile_all() -> dict[str, float]:
     """Compile (or load from the cache) every kernel; seconds each took."""
     took = {}
-    for name, call in (("ekf", _ekf_once), ("multicopter", _multicopter_once)):
+    for name, call in (("ekf", _ekf_once), ("multicopter", _multicopter_once), ("battery", _battery_once)):
         t0 = time.perf_counter()
         call()
         took[name] = time.perf_counter() - t0
