@@ -213,10 +213,15 @@ class Link:
             self.counters.tx_dropped += 1
             return
         try:
-            send_datagram(self.sock, data, destination)
+            self.transmit(data, destination)
             self.counters.tx_datagrams += 1
         except OSError:  # EAGAIN/ENOBUFS (slow reader), ECONNREFUSED (nobody there), …
             self.counters.tx_dropped += 1
+
+    def transmit(self, data: bytes, destination: tuple[str, int]) -> None:
+        """One datagram out on the socket (``udp.send_datagram``: the GIL kept, for the I/O thread beside the
+        simulation's); raises :class:`OSError` as ``sendto`` does."""
+        send_datagram(self.sock, data, destination)
 
     def send(self, *msgs) -> None:
         """Queue ``msgs`` (pymavlink messages) and send what is pending."""

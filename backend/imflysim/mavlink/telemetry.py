@@ -22,6 +22,7 @@ origin moves, as PX4's stream does; MAV_CMD_REQUEST_MESSAGE always gets it).
 from __future__ import annotations
 
 import math
+import operator
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -87,11 +88,37 @@ def _clamp_i(v: float, lo: int, hi: int) -> int:
     return max(lo, min(hi, int(round(v))))
 
 
+_NAV_ESTIMATE = operator.itemgetter(
+    *(
+        _S[k]
+        for k in (
+            "est_lat_deg",
+            "est_lon_deg",
+            "est_alt_amsl_m",
+            "est_vel_n_mps",
+            "est_vel_e_mps",
+            "est_vel_d_mps",
+            "est_roll_rad",
+            "est_pitch_rad",
+            "est_yaw_rad",
+        )
+    )
+)
+"""The estimate's lat, lon, alt AMSL, vn, ve, vd, roll, pitch, yaw from a ``sensor_rows`` row (one C call)."""
+_NAV_STATE = operator.itemgetter(LAT, LON, ALT, VN, VE, VD, ROLL, PITCH, YAW)
+"""The same from a state row."""
+_GYRO = operator.itemgetter(_S["imu_gyro_x_radps"], _S["imu_gyro_y_radps"], _S["imu_gyro_z_radps"])
+_RATES = operator.itemgetter(P, Q, R)
+_EST_SOURCE, _EST_LAT, _GYRO_X = _S["est_source"], _S["est_lat_deg"], _S["imu_gyro_x_radps"]
+
+
 class View:
     """One node at one instant: the snapshot row, the sim time; the local position,
-    the quaternion and the autopilot status on demand (most messages need none)."""
+    the quaternion and the autopilot status on demand (most messages need none). What
+    several messages of one view read (the sensor row, whether there is an estimate, the
+    navigation tuple) is worked out once per view."""
 
-    __slots__ = ("ep", "row", "time_s", "_snap", "_status", "_sensor")
+    __slots__ = ("ep", "row", "time_s", "_snap", "_status", "_sensor", "_estimated", "_nav")
 
     def __init__(self, ep, row, time_s: float, snap):
         self.ep = ep
@@ -100,6 +127,8 @@ class View:
         self._snap = snap
         self._status: AutopilotStatus | None = None
         self._sensor: list[float] | None = None
+        self._estimated: bool | None = None
+        self._nav: tuple[float, ...] | None = None
 
     @property
     def sensor(self) -> list[float]:
@@ -114,36 +143,23 @@ class View:
     @property
     def estimated(self) -> bool:
         """The autopilot reports an estimate (aligned); else messages fall back to the simulated state."""
-        s = self.sensor
-        return s[_S["est_source"]] >= 1 and math.isfinite(s[_S["est_lat_deg"]])
+        if self._estimated is None:
+            s = self.sensor
+            self._estimated = s[_EST_SOURCE] >= 1 and math.isfinite(s[_EST_LAT])
+        return self._estimated
 
     def nav(self) -> tuple[float, ...]:
         """lat, lon, alt AMSL, vn, ve, vd, roll, pitch, yaw: the estimate, or the state without one."""
-        if self.estimated:
-            s = self.sensor
-            return tuple(
-                s[_S[k]]
-                for k in (
-                    "est_lat_deg",
-                    "est_lon_deg",
-                    "est_alt_amsl_m",
-                    "est_vel_n_mps",
-                    "est_vel_e_mps",
-                    "est_vel_d_mps",
-                    "est_roll_rad",
-                    "est_pitch_rad",
-                    "est_yaw_rad",
-                )
-            )
-        r = self.row
-        return r[LAT], r[LON], r[ALT], r[VN], r[VE], r[VD], r[ROLL], r[PITCH], r[YAW]
+        if self._nav is None:
+            self._nav = _NAV_ESTIMATE(self.sensor) if self.estimated else _NAV_STATE(self.row)
+        return self._nav
 
     def body_rates(self) -> tuple[float, float, float]:
         """The gyro's latest sample (what PX4's ATTITUDE carries, bias aside), else the state's rates."""
-        if self.has("imu_gyro_x_radps"):
-            s = self.sensor
-            return s[_S["imu_gyro_x_radps"]], s[_S["imu_gyro_y_radps"]], s[_S["imu_gyro_z_radps"]]
-        return self.row[P], self.row[Q], self.row[R]
+        s = self.sensor
+        if math.isfinite(s[_GYRO_X]):
+            return _GYRO(s)
+        return _RATES(self.row)
 
     @property
     def ned(self):
