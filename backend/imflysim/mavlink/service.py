@@ -734,17 +734,16 @@ class MavlinkService:
             self._streamer.send(lid, data)
 
     def _push_statuses(self) -> None:
+        """The dirty nodes' rows of the current status table go to the streamer (which builds their statuses)."""
         dirty, self._dirty_status = self._dirty_status, set()
+        table = self._table()
+        if table is None or self._streamer is None:
+            return
         endpoints = self.endpoints
-        statuses = {}
-        for i in dirty:
-            ep = endpoints[i] if i < len(endpoints) else None
-            if ep is not None:
-                status = self.status_of(i)
-                if status is not None:
-                    statuses[i] = status
-        if self._streamer is not None:
-            self._streamer.statuses(statuses)
+        rows = len(table.mode)
+        indices = sorted(i for i in dirty if i < rows and i < len(endpoints) and endpoints[i] is not None)
+        if indices:
+            self._streamer.statuses(table, self._snapshot.time_s, indices)
 
     def _publish(self) -> None:
         snap = self._snapshot
@@ -852,7 +851,9 @@ class MavlinkService:
             self._forward_events()
         if tick % REFRESH_EVERY == 0:  # a slice of the nodes: each node's every STATUS_REFRESH_S
             k = (tick // REFRESH_EVERY) % REFRESH_SLICES
-            self._dirty_status.update([ep.index for ep in self.endpoints if ep is not None][k::REFRESH_SLICES])
+            served = [ep.index for ep in self.endpoints if ep is not None]
+            n = len(served)  # a run of neighbours: their rows travel together (StreamerClient.statuses)
+            self._dirty_status.update(served[k * n // REFRESH_SLICES : (k + 1) * n // REFRESH_SLICES])
         if self._dirty_status:
             self._push_statuses()
         self._publish()

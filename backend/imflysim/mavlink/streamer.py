@@ -10,7 +10,10 @@ what it cannot know by itself:
 - the latest snapshot's state rows, through shared memory (:class:`SnapshotBoard`,
   written by the MAVLink I/O thread whenever a new snapshot appears);
 - each node's autopilot status (mode, armed, battery, home, mission progress) when it
-  may have changed and at :data:`STATUS_REFRESH_S` at the latest;
+  may have changed and at :data:`STATUS_REFRESH_S` at the latest, as its rows of the snapshot's
+  status table (:func:`status_rows`: a few arrays per message for a hundred nodes, where an
+  ``AutopilotStatus`` per node cost both processes a build and a pickle each); the streamer
+  builds a node's ``AutopilotStatus`` from them when its telemetry first reads it;
 - each link's stream settings (destination, message intervals) when they change;
 - every datagram the endpoints answer with (PARAM_VALUE, COMMAND_ACK, MISSION_*,
   events): the streamer is the only sender on every socket, so it re-stamps each
@@ -33,6 +36,7 @@ the same way every :data:`REPORT_S`.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import itertools
 import logging
@@ -49,6 +53,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from imflysim import children
+from imflysim.autopilot.interface import AutopilotStatus
+from imflysim.autopilot.status import COLUMNS, AutopilotTable
 from imflysim.datalink.ground import Direction, GroundLinkState
 from imflysim.datalink.sik import RadioSide
 from imflysim.mavlink.crc import crc16
@@ -82,7 +88,8 @@ COALESCE_S = 0.03
 MAX_FDS_PER_MESSAGE = 99
 """Sockets passed per control message: a multiple of the links per node, so a node's links
 travel together."""
-STATUSES_PER_MESSAGE = 50
+STATUS_ROWS_PER_MESSAGE = 128
+"""Status table rows per control message (≈ 20 KB pickled: well below MAX_MESSAGE)."""
 REPORT_LINKS_PER_MESSAGE = 1000
 TX_COUNTERS = ("tx_messages", "tx_datagrams", "tx_dropped", "tx_radio_dropped")
 """What the streamer reports per link (it sends everything; the I/O thread receives)."""
@@ -145,6 +152,21 @@ def restamp(data: bytes, next_seq, signing=None) -> bytes:
         return bytes(out)
     signed.append(bytes(out[done:]))
     return b"".join(signed)
+
+
+_DERIVED_COLUMNS = tuple(name for name, v in vars(AutopilotTable).items() if isinstance(v, functools.cached_property))
+"""The table's columns derived from the others on first read (landed state, MAV_STATE, arming check)."""
+
+
+def status_rows(table: AutopilotTable, lo: int, hi: int) -> AutopilotTable:
+    """Rows ``lo`` to ``hi`` of a status table (row ``lo`` becomes row 0), derived columns included: what the
+    streamer gets of the nodes whose status it needs (a table of doubles has its derived columns given, not
+    derived, so they travel as they are)."""
+    reasons = {i - lo: text for i, text in table.infeasible_reasons.items() if lo <= i < hi}
+    part = AutopilotTable(**{name: getattr(table, name)[lo:hi] for name in COLUMNS}, infeasible_reasons=reasons)
+    for name in _DERIVED_COLUMNS:
+        object.__setattr__(part, name, getattr(table, name)[lo:hi])
+    return part
 
 
 # ----------------------------------------------------------------------------- snapshots
@@ -378,10 +400,17 @@ class StreamerClient:
         self.ground_rows = []
         self._post(("ground", setup))
 
-    def statuses(self, statuses: dict[int, object]) -> None:
-        items = list(statuses.items())
-        for start in range(0, len(items), STATUSES_PER_MESSAGE):
-            self._post(("status", dict(items[start : start + STATUSES_PER_MESSAGE])))
+    def statuses(self, table: AutopilotTable, time_s: float, indices: list[int]) -> None:
+        """Nodes ``indices`` (ascending) have their status in ``table`` at simulated time ``time_s`` now: their
+        rows go, :data:`STATUS_ROWS_PER_MESSAGE` at most per message."""
+        start = 0
+        while start < len(indices):
+            lo, end = indices[start], start
+            while end < len(indices) and indices[end] - lo < STATUS_ROWS_PER_MESSAGE:
+                end += 1
+            part = status_rows(table, lo, indices[end - 1] + 1)
+            self._post(("status_rows", part, lo, time_s, indices[start:end]))
+            start = end
 
     def send(self, lid: int, data: bytes) -> None:
         """Queue a datagram for link ``lid``; it leaves with :meth:`flush_sends` (the I/O
@@ -470,12 +499,24 @@ def _node_meta(node) -> SimpleNamespace:
 
 # ----------------------------------------------------------------------------- child side
 class _StatusHandle:
-    """The streamer's view of an autopilot: the last status it was sent."""
+    """The streamer's view of an autopilot: the status from the rows it was last sent, built on first use."""
 
     def __init__(self):
-        self.current = None
+        self.current: AutopilotStatus | None = None
+        self._rows: AutopilotTable | None = None
+        """The table rows not built into :attr:`current` yet (``None``: nothing new)."""
+        self._row = 0
+        self._time_s = 0.0
 
-    def status(self):
+    def update(self, rows: AutopilotTable, row: int, time_s: float) -> None:
+        self._rows, self._row, self._time_s = rows, row, time_s
+
+    def status(self) -> AutopilotStatus | None:
+        if self._rows is not None:
+            status = self._rows.status(self._row, self._time_s)
+            self._rows = None
+            if status is not None:  # a row without an autopilot changes nothing (as no status sent did)
+                self.current = status
         return self.current
 
 
@@ -506,6 +547,12 @@ class _LoggedLink(Link):
                 return
             self.out.append(data)
         self.send_out()
+
+    def transmit(self, data: bytes, destination: tuple[str, int]) -> None:
+        """The socket's own ``sendto``: the streamer is one thread, so letting go of the GIL around the system
+        call costs nothing here, and the call costs two thirds of ``udp.send_datagram``'s (its ctypes arguments;
+        measured in docs/benchmarks.md §13)."""
+        self.sock.sendto(data, destination)
 
     def send_out(self) -> None:
         """Send what is queued (past the ground link), logging it to the tlog."""
@@ -600,11 +647,12 @@ class _Streamer:
                 link = self.links.get(lid)
                 if link is not None:
                     self._send_now(link, data)
-        elif kind == "status":
-            for index, status in message[1].items():
+        elif kind == "status_rows":
+            _, rows, lo, time_s, indices = message
+            for index in indices:
                 h = self.handles.get(index)
                 if h is not None:
-                    h.current = status
+                    h.update(rows, index - lo, time_s)
                     ep = self.endpoints.get(index)
                     if ep is not None:
                         ep.invalidate(changed=False)
@@ -754,7 +802,7 @@ class _Streamer:
             t, _, link = heapq.heappop(heap)
             if t != link.next_due or not link.due or link.link_id not in self.links:
                 continue
-            if link.owner.handle.current is None:  # no status yet: try again shortly
+            if link.owner.handle.status() is None:  # no status yet: try again shortly
                 link.next_due = now + ROUND_S
                 heapq.heappush(heap, (link.next_due, next(self._tie), link))
                 continue
