@@ -5,7 +5,8 @@ PX4's default GCS set to a listening GCS process, the simulation standing still 
 30 Hz (a copy of the one snapshot with the next frame number and time: the streamer reads a new snapshot as
 often as in a real-time run, and no CPU goes to physics). Per round (``--window`` seconds after one to settle)
 the streamer process's CPU time, read from ``/proc/<pid>/stat`` (its own figure, not what it reports), and the
-messages and datagrams it sent: CPU seconds per second, per 100 nodes, µs per message and per datagram. The
+messages and datagrams it sent: CPU seconds per second, per 100 nodes, µs per message and per datagram; and the
+CPU of the simulation process's MAVLink I/O thread per second (``MavlinkService.cpu_s``: its tick's work). The
 rounds alternate between this code and, with ``--baseline DIR``, the ``backend`` directory of another checkout
 (``git worktree add /tmp/old-stream14 main``: ``--baseline /tmp/old-stream14/backend``), each round in a fresh
 process, so the two are measured moments apart on the same machine; the ratio is the median of the per-round
@@ -96,14 +97,14 @@ def one_round(vehicles: int, window_s: float, profile_to: str | None = None) -> 
         time.sleep(1.0)  # every stream settles into its phase
         pid = service.streamer_pid
         time.sleep(0.6)  # a report with the counters of the settled streams
-        t0, cpu0, w0 = service.totals(), _process_cpu_s(pid), time.monotonic()
+        t0, cpu0, w0, io0 = service.totals(), _process_cpu_s(pid), time.monotonic(), service.cpu_s
         if profile_to is None:
             time.sleep(window_s)
         else:
             spy = [os.path.join(os.path.dirname(sys.executable), "py-spy"), "record", "-p", str(pid), "-r", "200"]
             spy += ["-d", str(max(1, round(window_s))), "-f", "raw", "-o", profile_to, "--nonblocking"]
             subprocess.run(spy, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        cpu1, wall = _process_cpu_s(pid), time.monotonic() - w0
+        cpu1, wall, io1 = _process_cpu_s(pid), time.monotonic() - w0, service.cpu_s
         time.sleep(0.6)  # the counters up to the window's end (reported every 0.5 s)
         t1 = service.totals()
     finally:
@@ -122,6 +123,7 @@ def one_round(vehicles: int, window_s: float, profile_to: str | None = None) -> 
         "datagrams_per_s": datagrams / wall,
         "us_per_message": 1e6 * cpu / messages if messages else None,
         "us_per_datagram": 1e6 * cpu / datagrams if datagrams else None,
+        "io_thread_cpu_s_per_s": (io1 - io0) / wall,
         "load_average": [round(x, 2) for x in os.getloadavg()],
     }
 
@@ -258,6 +260,7 @@ def main() -> None:
                     "datagrams_per_s",
                     "us_per_message",
                     "us_per_datagram",
+                    "io_thread_cpu_s_per_s",
                 )
             )
             report[name] = {key: round(statistics.median(g[key] for g in got), 4) for key in keys}

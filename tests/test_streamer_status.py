@@ -61,12 +61,12 @@ def test_the_service_builds_no_status_for_the_streamer(sim, monkeypatch):
     c = Client(svc.ports(1).gcs_local, target=2)
     try:
         c.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
-        assert c.wait("HEARTBEAT") is not None
+        assert c.wait("HEARTBEAT", timeout=20.0) is not None  # (a loaded machine starts a streamer slowly)
         built.clear()
         time.sleep(3 * STATUS_REFRESH_S)  # every node's status refreshed (twice at least)
         assert built == []
         fakes[1].arm()  # the next snapshot's table says armed: its row goes at once
-        hb = c.wait("HEARTBEAT", cond=lambda m: m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+        hb = c.wait("HEARTBEAT", timeout=20.0, cond=lambda m: m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
         assert hb is not None and hb.get_srcSystem() == 2
     finally:
         c.close()
