@@ -6,13 +6,17 @@ and results go back to them. A shard hands the router :class:`OutgoingMessage` o
 :class:`Deliveries` that arrived by then and the :class:`Drops` decided by then, both
 columnar (one numpy array per field, one row per receiver) because a broadcast in a
 large swarm has hundreds of receivers. ``deliveries[i]`` or iteration gives one
-:class:`Delivery` at a time.
+:class:`Delivery` at a time. A receiver's share reads as a sequence of :class:`Delivery` without
+making one object per reception (:class:`ReceivedMessages`: what an onboard algorithm's
+``Observation.messages`` is in the simulation); :meth:`Deliveries.by_receiver` splits a step's
+deliveries among their receivers in one sort.
 """
 
 from __future__ import annotations
 
 import enum
-from collections.abc import Iterator
+import functools
+from collections.abc import Collection, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -123,7 +127,45 @@ class Deliveries:
         """The rows received by one node (what its shard hands its onboard algorithm)."""
         return self.select(self.receiver == node_index)
 
-    def select(self, mask: np.ndarray) -> Deliveries:
+    def by_receiver(self) -> list[tuple[int, Deliveries]]:
+        """``(receiver's node index, its rows)`` for every receiver, by node index; each receiver's rows in
+        their order here (as :meth:`for_receiver` gives them), from one stable sort: the rows are reordered
+        once and each receiver's share is a slice of that (views, no copies)."""
+        n = len(self)
+        if n == 0:
+            return []
+        receiver = self.receiver
+        if n > 1 and bool(np.any(receiver[1:] < receiver[:-1])):
+            ordered = self.select(np.argsort(receiver, kind="stable"))
+        else:
+            ordered = self
+        receiver = ordered.receiver
+        starts = np.flatnonzero(np.concatenate(([True], receiver[1:] != receiver[:-1])))
+        ends = [*starts[1:].tolist(), n]
+        return [(int(receiver[a]), ordered.select(slice(a, b))) for a, b in zip(starts.tolist(), ends)]
+
+    @staticmethod
+    def concatenate(parts: Sequence[Deliveries]) -> Deliveries:
+        """The rows of ``parts`` in order, as one table (the parts share ``node_ids``; their payload tables
+        are laid end to end and the indices into them moved along)."""
+        if len(parts) == 1:
+            return parts[0]
+        if not parts:
+            return Deliveries.empty()
+        offsets = np.cumsum([0] + [len(p.payloads) for p in parts[:-1]])
+        return Deliveries(
+            parts[0].node_ids,
+            np.concatenate([p.sender for p in parts]),
+            np.concatenate([p.receiver for p in parts]),
+            np.concatenate([p.payload + int(o) for p, o in zip(parts, offsets.tolist())]),
+            np.concatenate([p.send_time_s for p in parts]),
+            np.concatenate([p.receive_time_s for p in parts]),
+            np.concatenate([p.rssi_dbm for p in parts]),
+            np.concatenate([p.snr_db for p in parts]),
+            tuple(b for p in parts for b in p.payloads),
+        )
+
+    def select(self, mask: np.ndarray | slice) -> Deliveries:
         return Deliveries(
             self.node_ids,
             self.sender[mask],
@@ -135,6 +177,83 @@ class Deliveries:
             self.snr_db[mask],
             self.payloads,
         )
+
+
+@functools.lru_cache(maxsize=256)
+def _sender_flags(node_ids: tuple[str, ...], senders: frozenset[str]) -> np.ndarray:
+    """Per node index: whether the node is one of ``senders`` (cached: a follower asks with the same set
+    at every step)."""
+    return np.fromiter((n in senders for n in node_ids), dtype=bool, count=len(node_ids))
+
+
+class ReceivedMessages(Sequence[Delivery]):
+    """One receiver's deliveries since its previous step, as columns, read as a tuple of :class:`Delivery`.
+
+    ``len``, indexing (slices give a tuple), iteration, ``==`` with a tuple or list of deliveries: each
+    :class:`Delivery` is made when it is read. :attr:`columns` is the array form (a :class:`Deliveries`,
+    ``payload`` indexing ``payloads``), and :meth:`from_senders` gives the deliveries of some senders
+    only, making objects for those alone. ``parts`` are the tables the receiver's shard handed over, in
+    order (one per snapshot boundary); they are joined when :attr:`columns` is first read."""
+
+    __slots__ = ("_columns", "_parts", "_length")
+
+    def __init__(self, parts: Sequence[Deliveries]):
+        self._parts: tuple[Deliveries, ...] = tuple(p for p in parts if len(p))
+        self._columns: Deliveries | None = None
+        self._length = sum(len(p) for p in self._parts)
+
+    @property
+    def columns(self) -> Deliveries:
+        """Every delivery as one columnar table, in arrival order."""
+        if self._columns is None:
+            self._columns = Deliveries.concatenate(self._parts) if self._parts else Deliveries.empty()
+        return self._columns
+
+    def __len__(self) -> int:
+        return self._length
+
+    def __getitem__(self, i):  # type: ignore[override]
+        if isinstance(i, slice):
+            return tuple(self[k] for k in range(*i.indices(self._length)))
+        k = int(i)
+        if k < 0:
+            k += self._length
+        if not 0 <= k < self._length:
+            raise IndexError(f"delivery {i} of {self._length}")
+        for part in self._parts:
+            if k < len(part):
+                return part[k]
+            k -= len(part)
+        raise IndexError(f"delivery {i} of {self._length}")  # not reached
+
+    def __iter__(self) -> Iterator[Delivery]:
+        for part in self._parts:
+            yield from part
+
+    def __eq__(self, other) -> bool:
+        if isinstance(other, ReceivedMessages | tuple | list):
+            return len(self) == len(other) and tuple(self) == tuple(other)
+        return NotImplemented
+
+    def __hash__(self) -> int:
+        return hash(tuple(self))
+
+    def __repr__(self) -> str:
+        return f"ReceivedMessages({len(self)} deliveries)"
+
+    def __reduce__(self):
+        return (ReceivedMessages, (self._parts,))
+
+    def from_senders(self, senders: Collection[str]) -> tuple[Delivery, ...]:
+        """The deliveries from ``senders`` (node ids), in arrival order: ``tuple(d for d in self if d.sender
+        in senders)``, with objects made for those only."""
+        wanted = frozenset(senders)
+        out: list[Delivery] = []
+        for part in self._parts:
+            flags = _sender_flags(part.node_ids, wanted)
+            for k in np.flatnonzero(flags[part.sender]).tolist():
+                out.append(part[k])
+        return tuple(out)
 
 
 @dataclass(frozen=True)

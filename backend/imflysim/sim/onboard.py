@@ -119,6 +119,8 @@ class ShardOnboard:
         """The latest boundary's simulated time."""
         self.halted: set[int] = set()
         """Rows whose onboard computer is off (:class:`HaltOnboard`)."""
+        self._changed: set[int] = set(self.rows)
+        """Rows whose statistics may have changed since the last ``statuses(changed_only=True)``."""
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -129,6 +131,7 @@ class ShardOnboard:
         if row is None:
             return CommandResult(Result.DENIED, "the node runs no onboard algorithm")
         runner = self.runners[row]
+        self._changed.add(row)
         match command:
             case ToOnboard(command=inner):
                 runner.command(inner)
@@ -156,6 +159,7 @@ class ShardOnboard:
         due = [k for k in self.rows if k not in self.halted and self.runners[k].due(time_s)]
         if not due:
             return OnboardStep((), (), ())
+        self._changed.update(due)
         own = self._own_states(due, time_s, states, estimates, table)
         sensor_rows = _sensor_rows(sensors)
         commands: list[tuple[int, object]] = []
@@ -173,16 +177,22 @@ class ShardOnboard:
             self._actions(k, state, out.actions, time_s, table, commands, outbox)
         return OnboardStep(tuple(commands), tuple(outbox), tuple(events))
 
-    def statuses(self) -> tuple[OnboardStatus, ...]:
-        return tuple(OnboardStatus(self.node_index[k], self.runners[k].stats()) for k in self.rows)
+    def statuses(self, changed_only: bool = False) -> tuple[OnboardStatus, ...]:
+        """Each runner's statistics; with ``changed_only`` those of the runners whose statistics may have
+        changed since the previous call with it (they stepped, were commanded or dropped deliveries): what
+        the shard's sample carries (the coordinator keeps the latest of each)."""
+        if changed_only:
+            rows, self._changed = sorted(self._changed), set()
+        else:
+            rows = self.rows
+        return tuple(OnboardStatus(self.node_index[k], self.runners[k].stats()) for k in rows)
 
     def _deliver(self, inbox) -> None:
-        if isinstance(inbox, Deliveries):
-            receivers = inbox.receiver
-            for index in np.unique(receivers).tolist():
-                row = self._row_of_index.get(int(index))
-                if row is not None:
-                    self.runners[row].deliver(inbox.for_receiver(int(index)))
+        if isinstance(inbox, Deliveries):  # one sort for the whole inbox; each runner keeps its share as columns
+            for index, rows in inbox.by_receiver():
+                row = self._row_of_index.get(index)
+                if row is not None and self.runners[row].deliver(rows):
+                    self._changed.add(row)  # its inbox overflowed: its statistics changed
             return
         by_row: dict[int, list[Delivery]] = {}
         for d in inbox:

@@ -87,7 +87,8 @@ class ShardSample:
     onboard_events: tuple = ()
     """(node index, ``OnboardFault`` / ``OnboardNotice`` / ``OnboardRestarted``) of this boundary."""
     onboard: tuple[OnboardStatus, ...] = ()
-    """Each onboard runner's state and statistics."""
+    """The state and statistics of each onboard runner that stepped, was commanded or dropped deliveries at
+    this boundary (every runner at the first step; the coordinator keeps each one's latest)."""
 
 
 class Shard:
@@ -299,7 +300,10 @@ class Shard:
             except Exception:  # a bad setpoint from user code must not stop the shard
                 log.exception("node %d: onboard %r failed", int(self.indices[row]), command)
         return dataclasses.replace(
-            sample, outbox=sample.outbox + out.outbox, onboard_events=out.events, onboard=onboard.statuses()
+            sample,
+            outbox=sample.outbox + out.outbox,
+            onboard_events=out.events,
+            onboard=onboard.statuses(changed_only=True),
         )
 
     def _apply(self, requests: Sequence[Request]) -> tuple[Reply, ...]:

@@ -5,7 +5,9 @@ estimate (:class:`OwnState`, in the swarm's common frame — north-east-down abo
 scenario origin, docs/conventions.md — and as latitude, longitude and altitude), its
 latest sensor samples (``sensors.suite.SensorFrame`` of its group, with the node's row),
 the data-link messages delivered to it since its previous step (``datalink.messages.
-Delivery``, each with its send and arrival times), what its camera detects
+Delivery``, each with its send and arrival times; in the simulation a ``ReceivedMessages``,
+a read-only sequence of them backed by columns, with :meth:`Observation.messages_from` and
+``messages.columns`` as its cheap forms), what its camera detects
 (:class:`Detection`), and commands from the ground to the onboard computer
 (:class:`SetFormation`, :class:`Resume`). Nothing in it is a live object of the
 simulation: an algorithm can keep any of it.
@@ -14,10 +16,11 @@ simulation: an algorithm can keep any of it.
 from __future__ import annotations
 
 import math
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 from imflysim.autopilot.interface import FlightMode
-from imflysim.datalink.messages import Delivery
+from imflysim.datalink.messages import Delivery, ReceivedMessages
 from imflysim.sensors.suite import SensorFrame
 
 
@@ -108,14 +111,24 @@ class Observation:
     """Simulated time of this step."""
     node_id: str
     own: OwnState
-    messages: tuple[Delivery, ...] = ()
-    """Delivered since the previous step, in arrival order."""
+    messages: Sequence[Delivery] = ()
+    """Delivered since the previous step, in arrival order: a tuple, or (from the simulation's shards) a
+    :class:`~imflysim.datalink.messages.ReceivedMessages`, which reads the same (``len``, indexing,
+    iteration, ``==`` with a tuple) and makes each ``Delivery`` only when it is read."""
     detections: tuple[Detection, ...] = ()
     sensors: SensorFrame | None = None
     """The node's group's latest samples; the node's row is :attr:`sensor_row`."""
     sensor_row: int = 0
     commands: tuple[OnboardCommand, ...] = ()
     """Ground commands to the onboard computer since the previous step."""
+
+    def messages_from(self, senders: Collection[str]) -> tuple[Delivery, ...]:
+        """The :attr:`messages` from ``senders`` (node ids), in arrival order — ``tuple(d for d in
+        obs.messages if d.sender in senders)``, without making the others' objects when the messages
+        are columnar (a follower that listens to its leader among a hundred members)."""
+        if isinstance(self.messages, ReceivedMessages):
+            return self.messages.from_senders(senders)
+        return tuple(d for d in self.messages if d.sender in senders)
 
     def sensor_readings(self) -> dict:
         """This node's latest sample of each fitted sensor as plain data (``{}`` without sensors)."""

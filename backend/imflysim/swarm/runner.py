@@ -60,7 +60,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from imflysim.autopilot.interface import FlightMode
-from imflysim.datalink.messages import Delivery
+from imflysim.datalink.messages import Deliveries, Delivery, ReceivedMessages
 from imflysim.schema.swarm import SafeMode, Watchdog
 from imflysim.sensors.suite import SensorFrame
 from imflysim.swarm.actions import COMMANDS, NO_ACTIONS, SETPOINTS, Actions, Notice, Send, SetMode
@@ -210,7 +210,11 @@ class OnboardRunner:
         self.last_fault: OnboardFault | None = None
         self._next_step_s = -math.inf
         self._first_step_s: float | None = None
-        self._inbox: deque[Delivery] = deque()
+        self._inbox: deque[Deliveries | tuple[Delivery, ...]] = deque()
+        """What was delivered since the last step, in order: columnar tables as the shard hands them over
+        (``Deliveries``), or tuples of ``Delivery`` (any other caller)."""
+        self._inbox_count = 0
+        """Deliveries in :attr:`_inbox` (at most :data:`INBOX_LIMIT`)."""
         self._commands: list[OnboardCommand] = []
         self._events: list[OnboardEvent] = []
         self._fallback_due = False
@@ -223,13 +227,29 @@ class OnboardRunner:
         self._start(start_time_s)
 
     # -- inputs between steps
-    def deliver(self, deliveries) -> None:
-        """Queue data-link deliveries for the next step (any iterable of ``Delivery``)."""
-        for d in deliveries:
-            if len(self._inbox) >= INBOX_LIMIT:
+    def deliver(self, deliveries) -> int:
+        """Queue data-link deliveries for the next step (any iterable of ``Delivery``; a columnar
+        ``Deliveries`` is kept as it is, its objects made only when the algorithm reads them). Beyond
+        :data:`INBOX_LIMIT` the oldest go; returns how many went."""
+        part = deliveries if isinstance(deliveries, Deliveries) else tuple(deliveries)
+        if not len(part):
+            return 0
+        self._inbox.append(part)
+        self._inbox_count += len(part)
+        dropped = 0
+        while self._inbox_count > INBOX_LIMIT:
+            excess = self._inbox_count - INBOX_LIMIT
+            first = self._inbox[0]
+            if len(first) <= excess:
                 self._inbox.popleft()
-                self._inbox_dropped += 1
-            self._inbox.append(d)
+                gone = len(first)
+            else:
+                self._inbox[0] = first.select(slice(excess, None)) if isinstance(first, Deliveries) else first[excess:]
+                gone = excess
+            self._inbox_count -= gone
+            dropped += gone
+        self._inbox_dropped += dropped
+        return dropped
 
     def command(self, command: OnboardCommand) -> None:
         """Queue a ground command for the next step (``TypeError`` for anything else)."""
@@ -256,8 +276,7 @@ class OnboardRunner:
             self._first_step_s = time_s
         periods = math.floor((time_s - self._first_step_s) / self.period_s + 1e-6) + 1
         self._next_step_s = self._first_step_s + periods * self.period_s
-        messages = tuple(self._inbox)
-        self._inbox.clear()
+        messages = self._take_inbox()
         commands = tuple(self._commands)
         self._commands.clear()
         if self.state is RunnerState.FAULTED:
@@ -296,6 +315,19 @@ class OnboardRunner:
         )
 
     # -- inside
+    def _take_inbox(self) -> ReceivedMessages | tuple[Delivery, ...]:
+        """The deliveries since the last step, in arrival order, and an empty inbox: the shard's columnar
+        tables as one :class:`ReceivedMessages` (a sequence of ``Delivery`` made as they are read), or a
+        tuple when any came as objects."""
+        parts = list(self._inbox)
+        self._inbox.clear()
+        self._inbox_count = 0
+        if not parts:
+            return ()
+        if all(isinstance(p, Deliveries) for p in parts):
+            return ReceivedMessages(parts)  # type: ignore[arg-type]
+        return tuple(d for p in parts for d in p)
+
     def _start(self, time_s: float) -> None:
         self.instance = None
         out, cpu_s, wall_s, error = self._call(self.algorithm_class, self.context)

@@ -192,9 +192,9 @@ class FormationFollower(OnboardAlgorithm):
                             )
                         )
                         self.phase = FollowerPhase.JOINING
-        for d in obs.messages:
-            if d.sender not in self.listen_to or not is_beacon(d.payload):
-                continue  # the others' beacons are not decoded (leader-follower: only the leader's)
+        for d in obs.messages_from(self.listen_to):  # the others' beacons are not decoded (leader-follower:
+            if not is_beacon(d.payload):  # only the leader's)
+                continue
             try:
                 self.tracker.hear(d.sender, decode(d.payload))
             except BeaconError as exc:
