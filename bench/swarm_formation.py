@@ -15,8 +15,14 @@ in the workers' shards, the data link and the swarm coordinator stay in this pro
 the same nodes and missions without formations or onboard algorithms in the same invocation, right after,
 and reports both and their RTF ratio (a same-run baseline on a loaded machine).
 
+``--compare OLD_BACKEND`` measures another tree against this one in the same minutes: ``--rounds`` rounds, each
+one process on ``OLD_BACKEND`` (a ``backend/`` directory of another commit, through ``PYTHONPATH``: ``git worktree
+add /tmp/old main``) and one on this tree, alternating, with the other arguments as given; it prints each run's
+figures and the medians per tree (same-run ratios on a loaded machine).
+
 Usage: .venv/bin/python bench/swarm_formation.py [--nodes 100] [--groups 4] [--seconds 20] [--warmup 5]
        [--rate 10] [--ideal] [--estimator ekf|truth] [--no-swarm] [--workers N] [--baseline] [--json FILE]
+       [--compare OLD_BACKEND [--rounds 3]]
 """
 
 from __future__ import annotations
@@ -24,7 +30,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -145,6 +154,53 @@ def measure(args, swarm: bool) -> dict:
     }
 
 
+FIGURES = (
+    "real_time_factor",
+    "coordinator_cpu_per_sim_s",
+    "shards_cpu_per_sim_s",
+    "total_cpu_per_sim_s",
+    "onboard_cpu_per_sim_s",
+)
+
+
+def _runs(report: dict) -> dict[str, dict]:
+    return {k: report[k] for k in ("formation", "baseline")} if "formation" in report else {"formation": report}
+
+
+def compare(args, argv: list[str]) -> dict:
+    """``--rounds`` rounds of one process on ``args.compare`` and one on this tree, alternating (module docstring)."""
+    this_backend = str(Path(__file__).resolve().parents[1] / "backend")
+    passed, skip = [], False
+    for a in argv:  # the arguments without --compare/--rounds/--json and their values
+        if skip:
+            skip = False
+        elif a in ("--compare", "--rounds", "--json"):
+            skip = True
+        elif not a.startswith(("--compare=", "--rounds=", "--json=")):
+            passed.append(a)
+    rows: list[dict] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(args.rounds):
+            for tree, backend in (("old", str(Path(args.compare).resolve())), ("this", this_backend)):
+                out = Path(tmp) / f"{tree}-{r}.json"
+                env = dict(os.environ, PYTHONPATH=backend)
+                subprocess.run([sys.executable, __file__, *passed, "--json", str(out)], env=env, check=True,
+                               stdout=subprocess.DEVNULL)
+                report = json.loads(out.read_text())
+                for setup, run in _runs(report).items():
+                    row = {"round": r, "tree": tree, "setup": setup, **{k: run[k] for k in FIGURES}}
+                    row["formation_rms_m"] = run["formation_rms_m"]
+                    row["load_average"] = [run["load_average_before"][0], run["load_average_after"][0]]
+                    rows.append(row)
+                    print(json.dumps(row), flush=True)
+    medians = {}
+    for setup in sorted({row["setup"] for row in rows}):
+        for tree in ("old", "this"):
+            mine = [row for row in rows if row["setup"] == setup and row["tree"] == tree]
+            medians[f"{setup}/{tree}"] = {k: round(statistics.median(row[k] for row in mine), 3) for k in FIGURES}
+    return {"runs": rows, "medians": medians}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--nodes", type=int, default=100)
@@ -158,7 +214,15 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1, help="shards in this many worker processes (1: in-process)")
     ap.add_argument("--baseline", action="store_true", help="then the same without the swarm layer, same run")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--compare", type=Path, help="another tree's backend/ directory, measured alternately with this")
+    ap.add_argument("--rounds", type=int, default=3, help="with --compare: rounds of one run per tree")
     args = ap.parse_args()
+    if args.compare is not None:
+        result = compare(args, sys.argv[1:])
+        print(json.dumps(result["medians"], indent=2))
+        if args.json:
+            args.json.write_text(json.dumps(result, indent=2) + "\n")
+        return
     report: dict = measure(args, not args.no_swarm)
     if args.baseline:
         base = measure(args, False)
