@@ -47,7 +47,7 @@ from imflysim.datalink.ground import GroundLink, GroundLinkState, LinkEvent
 from imflysim.datalink.messages import Deliveries, OutgoingMessage, StepResult
 from imflysim.datalink.network import DataLink
 from imflysim.datalink.positions import NodePositions
-from imflysim.datalink.randomness import combine, key_of, uniform
+from imflysim.datalink.randomness import combine, combine_array, key_of, uniform_array
 from imflysim.datalink.terrain import Ground
 from imflysim.physics.terrain import Heightmap
 from imflysim.schema.scenario import Scenario
@@ -108,6 +108,10 @@ class SimulationLink:
         self.router = DataLink.from_scenario(scenario, terrain)
         self.node_ids = self.router.node_ids
         self._shard_indices = [np.asarray(ix, dtype=np.int64) for ix in shard_indices]
+        self._shard_of = np.full(len(self.node_ids), -1, dtype=np.int64)
+        """Node index → its shard (what splits the deliveries among the shards' inboxes)."""
+        for k, ix in enumerate(self._shard_indices):
+            self._shard_of[ix] = k
         self._lock = threading.Lock()
         self.snapshot_period_s = float(snapshot_period_s)
         self._unsent: list[OutgoingMessage] = []
@@ -115,8 +119,8 @@ class SimulationLink:
         self._on_air: list[OutgoingMessage] = []
         """Messages given their time on the air, waiting for the boundary after it."""
         self._spread_key = combine(int(scenario.seed) & 0xFFFFFFFFFFFFFFFF, key_of("datalink"), key_of("send time"))
-        self._node_keys = [key_of(i) for i in self.node_ids]
-        self._sequence = [0] * len(self.node_ids)
+        self._node_keys = np.array([key_of(i) for i in self.node_ids], dtype=np.uint64)
+        self._sequence = np.zeros(len(self.node_ids), dtype=np.int64)
         self._empty = Deliveries.empty(self.node_ids)
         self.inboxes: list[Deliveries] = [self._empty] * len(self._shard_indices)
         """What each shard's nodes get at its next step."""
@@ -190,21 +194,29 @@ class SimulationLink:
         elif len(self._shard_indices) == 1:
             self.inboxes = [deliveries]
         else:
-            self.inboxes = [deliveries.select(np.isin(deliveries.receiver, ix)) for ix in self._shard_indices]
+            shard = self._shard_of[deliveries.receiver]
+            self.inboxes = [deliveries.select(shard == k) for k in range(len(self._shard_indices))]
         return result
 
     def _due(self, time_s: float, messages: list[OutgoingMessage]) -> list[OutgoingMessage]:
         """Give each new message its time on the air (``send time + u·period``); the ones on the air
         by ``time_s``, in order, and keep the others for a later boundary."""
-        index, keys, seq, period = self.router.index, self._node_keys, self._sequence, self.snapshot_period_s
+        index, period = self.router.index, self.snapshot_period_s
         waiting = self._on_air
-        for m in messages:
-            k = index[m.sender]
-            u = uniform(combine(self._spread_key, keys[k], seq[k]))
-            seq[k] += 1
-            waiting.append(
-                OutgoingMessage(m.sender, m.payload, m.time_s + u * period, m.kind, m.destination, m.size_bytes)
-            )
+        if messages:
+            # each message's draw keyed by its sender and the sender's sequence number (vectorised: the same
+            # SplitMix64 draws as ``uniform(combine(spread, node key, seq))`` one at a time)
+            sender = np.fromiter((index[m.sender] for m in messages), dtype=np.int64, count=len(messages))
+            order = np.argsort(sender, kind="stable")
+            ranked = sender[order]
+            starts = np.flatnonzero(np.concatenate(([True], ranked[1:] != ranked[:-1])))
+            rank = np.empty(len(messages), dtype=np.int64)
+            rank[order] = np.arange(len(messages)) - np.repeat(starts, np.diff(np.append(starts, len(messages))))
+            seq = self._sequence[sender] + rank
+            np.add.at(self._sequence, sender, 1)
+            u = uniform_array(combine_array(self._spread_key, self._node_keys[sender], seq.astype(np.uint64)))
+            for m, air_s in zip(messages, (np.array([m.time_s for m in messages]) + u * period).tolist()):
+                waiting.append(OutgoingMessage(m.sender, m.payload, air_s, m.kind, m.destination, m.size_bytes))
         due = [m for m in waiting if m.time_s <= time_s]
         self._on_air = [m for m in waiting if m.time_s > time_s] if len(due) < len(waiting) else []
         return due
