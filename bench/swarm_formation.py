@@ -15,6 +15,11 @@ in the workers' shards, the data link and the swarm coordinator stay in this pro
 the same nodes and missions without formations or onboard algorithms in the same invocation, right after,
 and reports both and their RTF ratio (a same-run baseline on a loaded machine).
 
+``--parts`` (in-process shards only, ``--workers 1``) also times two parts of the step on the stepping thread's CPU
+clock: the shards' swarm layer (``Shard._step_onboard``: the inboxes handed to the runners, the observations,
+the algorithms, their commands applied) and the coordinator's routing (``SimulationLink.route``), per simulated
+second; the same methods exist in the older trees, so ``--compare`` can time both.
+
 ``--compare OLD_BACKEND`` measures another tree against this one in the same minutes: ``--rounds`` rounds, each
 one process on ``OLD_BACKEND`` (a ``backend/`` directory of another commit, through ``PYTHONPATH``: ``git worktree
 add /tmp/old main``) and one on this tree, alternating, with the other arguments as given; it prints each run's
@@ -99,9 +104,31 @@ def _steps(sim) -> int:
     return sum(int(st.steps) for st in sim.swarm.onboard_state.values())
 
 
+class PartTimer:
+    """Thread CPU time spent in a method (wrapped on its class for the measured span: ``--parts``)."""
+
+    def __init__(self, cls, name: str):
+        self.cls, self.name, self.original = cls, name, getattr(cls, name)
+        self.cpu_s = 0.0
+        timer = self
+
+        def timed(*a, **kw):
+            c0 = time.thread_time()
+            try:
+                return timer.original(*a, **kw)
+            finally:
+                timer.cpu_s += time.thread_time() - c0
+
+        setattr(cls, name, timed)
+
+    def restore(self) -> None:
+        setattr(self.cls, self.name, self.original)
+
+
 def measure(args, swarm: bool) -> dict:
     """Build, warm up and fly the scenario for ``args.seconds``; the report of the measured span."""
     s = validate_scenario(scenario(args.nodes, args.groups, args.rate, args.ideal, args.estimator, swarm), "<bench>")
+    parts: list[PartTimer] = []
     t_build = time.perf_counter()
     sim = Simulation(s, workers=args.workers)
     build_s = time.perf_counter() - t_build
@@ -114,8 +141,17 @@ def measure(args, swarm: bool) -> dict:
         cpu0 = sum(st.total_cpu_s for st in sim.swarm.onboard_state.values())
         sent0 = _steps(sim)
         shard_cpu0 = sim.timing.shard_cpu_s
+        if args.parts:
+            if sim.host_kind != "in-process":
+                raise SystemExit("--parts times the shards in this process: use --workers 1")
+            from imflysim.sim.datalink import SimulationLink
+            from imflysim.sim.shard import Shard
+
+            parts = [PartTimer(Shard, "_step_onboard"), PartTimer(SimulationLink, "route")]
         while sim.time_s < t0 + args.seconds - 1e-9:
             sim.step()
+        for part in parts:
+            part.restore()
         wall = time.perf_counter() - w0
         cpu = time.process_time() - c0
         sim_s = sim.time_s - t0
@@ -146,6 +182,8 @@ def measure(args, swarm: bool) -> dict:
         "total_cpu_per_sim_s": round((cpu + (shard_cpu if hosts != "in-process" else 0.0)) / sim_s, 3),
         "onboard_cpu_per_sim_s": round(onboard_cpu / sim_s, 4),
         "onboard_steps": steps,
+        "swarm_layer_cpu_per_sim_s": round(parts[0].cpu_s / sim_s, 4) if parts else None,
+        "route_cpu_per_sim_s": round(parts[1].cpu_s / sim_s, 4) if parts else None,
         "messages_sent": None if link is None else int(np.sum(link.messages_sent)),
         "messages_received": None if link is None else int(np.sum(link.messages_received)),
         "formation_rms_m": {g: round(float(v), 3) for g, v in rms.items()},
@@ -161,6 +199,8 @@ FIGURES = (
     "total_cpu_per_sim_s",
     "onboard_cpu_per_sim_s",
 )
+
+PART_FIGURES = ("swarm_layer_cpu_per_sim_s", "route_cpu_per_sim_s")
 
 
 def _runs(report: dict) -> dict[str, dict]:
@@ -189,6 +229,9 @@ def compare(args, argv: list[str]) -> dict:
                 report = json.loads(out.read_text())
                 for setup, run in _runs(report).items():
                     row = {"round": r, "tree": tree, "setup": setup, **{k: run[k] for k in FIGURES}}
+                    for k in PART_FIGURES:
+                        if run.get(k) is not None:
+                            row[k] = run[k]
                     row["formation_rms_m"] = run["formation_rms_m"]
                     row["load_average"] = [run["load_average_before"][0], run["load_average_after"][0]]
                     rows.append(row)
@@ -197,7 +240,11 @@ def compare(args, argv: list[str]) -> dict:
     for setup in sorted({row["setup"] for row in rows}):
         for tree in ("old", "this"):
             mine = [row for row in rows if row["setup"] == setup and row["tree"] == tree]
-            medians[f"{setup}/{tree}"] = {k: round(statistics.median(row[k] for row in mine), 3) for k in FIGURES}
+            figures = [k for k in (*FIGURES, *PART_FIGURES) if all(k in row for row in mine)]
+            medians[f"{setup}/{tree}"] = {
+                k: {"median": round(statistics.median(row[k] for row in mine), 4), "min": min(row[k] for row in mine)}
+                for k in figures
+            }
     return {"runs": rows, "medians": medians}
 
 
@@ -214,6 +261,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1, help="shards in this many worker processes (1: in-process)")
     ap.add_argument("--baseline", action="store_true", help="then the same without the swarm layer, same run")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--parts", action="store_true", help="time the swarm layer and the routing (--workers 1)")
     ap.add_argument("--compare", type=Path, help="another tree's backend/ directory, measured alternately with this")
     ap.add_argument("--rounds", type=int, default=3, help="with --compare: rounds of one run per tree")
     args = ap.parse_args()
