@@ -198,9 +198,9 @@ class ReceivedMessages(Sequence[Delivery]):
     __slots__ = ("_columns", "_parts", "_length")
 
     def __init__(self, parts: Sequence[Deliveries]):
-        self._parts: tuple[Deliveries, ...] = tuple(p for p in parts if len(p))
+        self._parts: tuple[Deliveries, ...] = tuple(p for p in parts if p.sender.size)
         self._columns: Deliveries | None = None
-        self._length = sum(len(p) for p in self._parts)
+        self._length = sum(p.sender.size for p in self._parts)
 
     @property
     def columns(self) -> Deliveries:
@@ -251,7 +251,7 @@ class ReceivedMessages(Sequence[Delivery]):
         out: list[Delivery] = []
         for part in self._parts:
             flags = _sender_flags(part.node_ids, wanted)
-            for k in np.flatnonzero(flags[part.sender]).tolist():
+            for k in flags[part.sender].nonzero()[0].tolist():
                 out.append(part[k])
         return tuple(out)
 

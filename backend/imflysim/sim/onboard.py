@@ -249,7 +249,7 @@ class ShardOnboard:
         """The change from the common frame to the node's local frame (``None`` before it has one)."""
         if table is None:
             return None
-        origin = tuple(float(v) for v in table.local_origin[row][:3])
+        origin = tuple(table.local_origin[row, :3].tolist())
         if not all(math.isfinite(v) for v in origin):
             return None
         cached = self._to_local.get(row)

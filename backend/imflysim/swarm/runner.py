@@ -215,6 +215,8 @@ class OnboardRunner:
         (``Deliveries``), or tuples of ``Delivery`` (any other caller)."""
         self._inbox_count = 0
         """Deliveries in :attr:`_inbox` (at most :data:`INBOX_LIMIT`)."""
+        self._inbox_has_objects = False
+        """Whether any part of :attr:`_inbox` is a tuple of ``Delivery`` (then the step gets a tuple)."""
         self._commands: list[OnboardCommand] = []
         self._events: list[OnboardEvent] = []
         self._fallback_due = False
@@ -234,6 +236,7 @@ class OnboardRunner:
         part = deliveries if isinstance(deliveries, Deliveries) else tuple(deliveries)
         if not len(part):
             return 0
+        self._inbox_has_objects |= isinstance(part, tuple)
         self._inbox.append(part)
         self._inbox_count += len(part)
         dropped = 0
@@ -319,12 +322,14 @@ class OnboardRunner:
         """The deliveries since the last step, in arrival order, and an empty inbox: the shard's columnar
         tables as one :class:`ReceivedMessages` (a sequence of ``Delivery`` made as they are read), or a
         tuple when any came as objects."""
-        parts = list(self._inbox)
+        parts = tuple(self._inbox)
+        objects = self._inbox_has_objects
         self._inbox.clear()
         self._inbox_count = 0
+        self._inbox_has_objects = False
         if not parts:
             return ()
-        if all(isinstance(p, Deliveries) for p in parts):
+        if not objects:
             return ReceivedMessages(parts)  # type: ignore[arg-type]
         return tuple(d for p in parts for d in p)
 
