@@ -168,3 +168,32 @@ def test_a_formation_flies_the_same_bit_for_bit_with_a_delivery_object_per_recep
     objects = _fly(3.0)
     assert columns[1] > 500  # the beacons flowed (5 members × 4 others × 10 Hz × 3 s, less the first period)
     assert columns == objects
+
+
+@pytest.mark.slow
+def test_with_worker_hosts_the_data_link_routes_while_the_workers_fly_and_the_flight_is_the_same(monkeypatch):
+    from imflysim.sim.datalink import SimulationLink
+
+    in_process = _fly(2.0)
+    route = SimulationLink.route
+    during_steps: list[bool] = []
+    sims: list[Simulation] = []
+
+    def watched(self, *args, **kwargs):
+        # routed with every worker's step begun and not yet answered: off the barrier's path
+        during_steps.append(all(h._pending is not None for h in sims[0].hosts))
+        return route(self, *args, **kwargs)
+
+    monkeypatch.setattr(SimulationLink, "route", watched)
+    sim = Simulation(validate_scenario(_formation(), "<test>"), workers=2)
+    sims.append(sim)
+    digest = hashlib.sha256()
+    try:
+        assert sim.inbox_follows and [h.kind for h in sim.hosts] == ["worker", "worker"]
+        while sim.time_s < 2.0 - 1e-9:
+            digest.update(sim.step().states.tobytes())
+        rms = {g: sim.swarm.formations[g].metrics.summary(0.0).rms_m for g in sim.swarm.formations}
+    finally:
+        sim.close()
+    assert len(during_steps) == 59 and all(during_steps)  # every boundary but the last (routed at the next step)
+    assert (digest.hexdigest(), rms) == (in_process[0], in_process[2])

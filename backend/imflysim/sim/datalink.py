@@ -164,11 +164,32 @@ class SimulationLink:
         for outbox in outboxes:
             self._unsent.extend(outbox)
 
-    def route(self, time_s: float, snapshot) -> StepResult | None:
-        """Route every message collected so far at boundary ``time_s`` (positions from ``snapshot``)
-        and split what arrived by then into :attr:`inboxes`. A failure is logged and drops this
-        boundary's messages; the simulation goes on."""
+    def take_unsent(self) -> list[OutgoingMessage]:
+        """The messages collected so far, no longer kept here (what a later :meth:`route` of this boundary takes)."""
         messages, self._unsent = self._unsent, []
+        return messages
+
+    def update_ground(self, time_s: float, snapshot) -> None:
+        """The ground links' update of boundary ``time_s`` when one is due (what :meth:`route` does with
+        ``ground=True``), on its own: the snapshot carries its state."""
+        if self.ground_link.ideal or time_s < self._ground_due_s:
+            return
+        try:
+            with self._lock:
+                self._ground_due_s = time_s + GROUND_UPDATE_S
+                for event in self.ground_link.update(time_s, self.positions(snapshot)):
+                    self._log(event)
+        except Exception:  # as in route: a bug here must not stop the simulation
+            log.exception("data link: the ground links' update at %.3f s failed", time_s)
+
+    def route(
+        self, time_s: float, snapshot, messages: list[OutgoingMessage] | None = None, ground: bool = True
+    ) -> StepResult | None:
+        """Route ``messages`` (``None``: every message collected so far) at boundary ``time_s`` (positions from
+        ``snapshot``), update the ground links if due (``ground``), and split what arrived by then into
+        :attr:`inboxes`. A failure is logged and drops this boundary's messages; the simulation goes on."""
+        if messages is None:
+            messages = self.take_unsent()
         if not self.router.ideal and (messages or self._on_air):
             messages = self._due(time_s, messages)
         try:
@@ -179,7 +200,7 @@ class SimulationLink:
                     self.router.update_positions(positions)
                 result = self.router.step(time_s, messages)
                 self.last = result
-                if not self.ground_link.ideal and time_s >= self._ground_due_s:
+                if ground and not self.ground_link.ideal and time_s >= self._ground_due_s:
                     self._ground_due_s = time_s + GROUND_UPDATE_S
                     where = positions if positions is not None else self.positions(snapshot)
                     for event in self.ground_link.update(time_s, where):

@@ -178,6 +178,9 @@ class ShardHost(abc.ABC):
     """One shard, wherever it runs. Not thread-safe: one thread (the stepping one) drives it."""
 
     kind = "abstract"
+    inbox_follows = False
+    """Whether a step can begin with ``inbox_follows=True`` and get its inbox from :meth:`send_inbox` while it
+    flies (the coordinator routes the data link meanwhile)."""
 
     def __init__(self, host_id: int, setup: ShardSetup):
         self.id = host_id
@@ -209,6 +212,10 @@ class ShardHost(abc.ABC):
     def begin_step(self, frames: int, requests: Sequence[Request] = (), **extra: Any) -> None:
         """Start advancing ``frames`` physics frames after applying ``requests``; returns at once
         where the shard runs elsewhere. ``extra`` goes to :meth:`Shard.step` as it is."""
+
+    def send_inbox(self, inbox: Any) -> None:
+        """The inbox of a step begun with ``inbox_follows=True`` (hosts with :attr:`inbox_follows` only)."""
+        raise HostError(f"shard {self.id}: a {self.kind} host takes its inbox with begin_step")
 
     @abc.abstractmethod
     def end_step(self) -> ShardSample:
@@ -303,6 +310,14 @@ class StepCall:
 
 
 @dataclass(frozen=True)
+class InboxCall:
+    """The data-link inbox of a step begun with ``inbox_follows`` (its coordinator routed it while the worker's
+    frames flew); the worker's shard takes it just before its onboard step."""
+
+    inbox: Any
+
+
+@dataclass(frozen=True)
 class SampleCall:
     pass
 
@@ -363,6 +378,24 @@ def _recv(conn: Connection) -> Any:
     return pickle.loads(conn.recv_bytes())
 
 
+class _FollowingInbox:
+    """A step's ``inbox_source`` in a worker: the :class:`InboxCall` read from the pipe, once (and read after the
+    step if the step never asked for it, so the next call is a call)."""
+
+    def __init__(self, conn: Connection):
+        self.conn = conn
+        self.taken = False
+
+    def __call__(self) -> Any:
+        if self.taken:
+            raise HostError("a step's inbox was asked for twice")
+        self.taken = True
+        call = _recv(self.conn)
+        if not isinstance(call, InboxCall):
+            raise HostError(f"expected the step's inbox, got {type(call).__name__}")
+        return call.inbox
+
+
 def worker_main(conn: Connection, setup: ShardSetup) -> None:
     """The worker process: build the shard from ``setup``, then answer calls until closed (or the pipe closes)."""
     try:
@@ -388,7 +421,16 @@ def worker_main(conn: Connection, setup: ShardSetup) -> None:
                 match call:
                     case StepCall(frames=frames, requests=requests, extra=extra):
                         t0, c0 = time.perf_counter(), time.thread_time()
-                        hosted = step_hosted(shard, endpoints, frames, requests, extra)
+                        following = None
+                        if extra.get("inbox_follows"):
+                            following = _FollowingInbox(conn)
+                            extra = {k: v for k, v in extra.items() if k != "inbox_follows"}
+                            extra["inbox_source"] = following
+                        try:
+                            hosted = step_hosted(shard, endpoints, frames, requests, extra)
+                        finally:
+                            if following is not None and not following.taken:
+                                following()
                         c1 = time.thread_time()
                         done = StepDone(hosted.sample, time.perf_counter() - t0, c1 - c0, message_cpu_s, hosted.applied)
                         _send(conn, done)
@@ -440,6 +482,7 @@ class WorkerHost(RemoteHost):
     """The shard in a worker process of this machine, built there from its setup."""
 
     kind = "worker"
+    inbox_follows = True
 
     def __init__(self, host_id: int, setup: ShardSetup, barrier_timeout_s: float = DEFAULT_BARRIER_TIMEOUT_S):
         super().__init__(host_id, setup, barrier_timeout_s)
@@ -530,6 +573,15 @@ class WorkerHost(RemoteHost):
             return
         try:
             _send(self._conn, StepCall(frames, requests, extra))
+        except (BrokenPipeError, OSError):
+            pass  # end_step sees the death
+
+    def send_inbox(self, inbox: Any) -> None:
+        """The inbox of the step begun with ``inbox_follows=True`` (before :meth:`end_step`)."""
+        if not self.alive:
+            return
+        try:
+            _send(self._conn, InboxCall(inbox))
         except (BrokenPipeError, OSError):
             pass  # end_step sees the death
 

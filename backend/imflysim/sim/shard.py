@@ -31,7 +31,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -220,6 +220,7 @@ class Shard:
         inbox: Deliveries | None = None,
         detections: dict | None = None,
         environment: Environment | None = None,
+        inbox_source: Callable[[], Deliveries | None] | None = None,
     ) -> ShardSample:
         """Take the data-link messages delivered to the nodes by the last boundary (``inbox``; ``None``:
         none), apply the boundary's ``requests`` (in order), advance every active node ``frames``
@@ -227,7 +228,10 @@ class Shard:
         After the frames the onboard algorithms that are due step (``sim/onboard.py``) with ``inbox``
         (data-link deliveries to the shard's nodes) and ``detections`` (node index → its detections).
         ``environment``: a weather change for every node, applied at this boundary (before the
-        frames; with ``frames`` 0 it waits for the next step that flies).
+        frames; with ``frames`` 0 it waits for the next step that flies). ``inbox_source``: the inbox
+        comes later, from this call, made once the frames have flown, when the onboard step needs it (a
+        worker's coordinator routes the data link while the frames fly: ``sim/hosting.py``); the step
+        is the same as with that inbox given.
 
         Frames sweep the nodes backwards and forwards in turn, ending forwards: the node
         stepped last is stepped first in the next frame, while its memory is still in
@@ -243,12 +247,15 @@ class Shard:
             self._pending_environment = environment
         replies = self._apply(requests) if requests else ()
         if frames < 1:
+            if inbox_source is not None:
+                self._late_inbox(inbox_source)
             return self.sample(replies=replies)
         pending, self._pending_environment = self._pending_environment, None
         if pending is not None:
             self._apply_environment(pending)
         if self.px4 is not None:
-            return self._step_onboard(self._step_with_px4(frames, replies), inbox, detections)
+            sample = self._step_with_px4(frames, replies)
+            return self._step_onboard(sample, self._late_inbox(inbox_source) if inbox_source else inbox, detections)
         forward, backward = self._runs, self._runs_backward
         imu: list[list[float]] | None = None
         if self._reads_imu:
@@ -280,9 +287,15 @@ class Shard:
         if self.sensors is not None:
             self._pending_sensors = (t0, frames, imu, self._active)
         self.frame += frames
-        return self._step_onboard(
-            self.sample(outer_dt_s=frames * self.dt_s, raw=raw, replies=replies), inbox, detections
-        )
+        sample = self.sample(outer_dt_s=frames * self.dt_s, raw=raw, replies=replies)
+        return self._step_onboard(sample, self._late_inbox(inbox_source) if inbox_source else inbox, detections)
+
+    def _late_inbox(self, source: Callable[[], Deliveries | None]) -> Deliveries | None:
+        """The inbox of a step whose inbox follows (:meth:`step`'s ``inbox_source``), kept as :attr:`inbox`."""
+        inbox = source()
+        if inbox is not None:
+            self.inbox = inbox
+        return inbox
 
     def _step_onboard(self, sample: ShardSample, inbox, detections) -> ShardSample:
         """Step the due onboard algorithms on ``sample``; apply their commands now; add their messages and events."""

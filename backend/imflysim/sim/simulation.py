@@ -333,6 +333,11 @@ class Simulation:
             else None
         )
         """The data link between the nodes (``sim/datalink.py``): the shards' outboxes in, their inboxes out."""
+        self.inbox_follows = self.datalink is not None and all(h.inbox_follows for h in self.hosts)
+        """Whether the data link routes a boundary's messages while the hosts fly the next step (every host
+        a worker process): see :meth:`step`."""
+        self._route_pending: tuple[float, Snapshot, list] | None = None
+        """(time, snapshot, messages) of the boundary the data link routes at the next step (``inbox_follows``)."""
         self._samples = initial
         self.latest = self._snapshot(initial)
         if any(g.mission is not None for g in scenario.groups):
@@ -450,27 +455,46 @@ class Simulation:
         return parts
 
     def step(self) -> Snapshot:
-        """Apply the waiting commands, then advance one snapshot period (``frames_per_snapshot`` physics frames)."""
+        """Apply the waiting commands, then advance one snapshot period (``frames_per_snapshot`` physics frames).
+
+        With :attr:`inbox_follows` (every host a worker process) the data link routes the previous boundary's
+        messages while the workers fly their frames, and each worker's shard gets its inbox just before its
+        onboard step, which is where it first reads it: the same inbox at the same point of the step as when
+        routed before the step (the same flight, bit for bit), with the routing off the barrier's path. What the
+        data link shows (its statistics, ``datalink.last``, the companion inboxes) is then one boundary behind
+        between two steps; a jammer switched at run time applies from the routing after the switch."""
         requests = self.commands.take()
         parts = self._split(requests) if requests else [[] for _ in self.hosts]
         extra = {}
         with self._weather_lock:
             if self._pending_environment is not None:
                 extra["environment"], self._pending_environment = self._pending_environment, None
-        inboxes = self.datalink.inboxes if self.datalink is not None else [None] * len(self.hosts)
+        if self.inbox_follows:
+            inboxes = None
+        else:
+            inboxes = self.datalink.inboxes if self.datalink is not None else [None] * len(self.hosts)
         detections = self.swarm.detections_for([h.indices for h in self.hosts])
         samples = self._step_hosts(self.frames_per_snapshot, parts, inboxes, detections, **extra)
         self.frame += self.frames_per_snapshot
         return self._publish(samples, route=True)
 
     def _step_hosts(
-        self, frames: int, parts: list[list[Request]], inboxes: list, detections: list, **extra
+        self, frames: int, parts: list[list[Request]], inboxes: list | None, detections: list, **extra
     ) -> list[ShardSample]:
         """Every host begins its step (with its shard's data-link deliveries and detections), then the barrier:
-        each one's sample, in host order."""
+        each one's sample, in host order. ``inboxes`` ``None``: the inboxes follow (:meth:`step`): the pending
+        boundary is routed once every host has begun, and each host is sent its share."""
         t0, c0 = time.perf_counter(), time.thread_time()
-        for host, part, inbox, seen in zip(self.hosts, parts, inboxes, detections):
-            host.begin_step(frames, part, inbox=inbox, detections=seen, **extra)
+        if inboxes is None:
+            for host, part, seen in zip(self.hosts, parts, detections):
+                host.begin_step(frames, part, inbox_follows=True, detections=seen, **extra)
+            self._route_pending_boundary()
+            assert self.datalink is not None
+            for host, inbox in zip(self.hosts, self.datalink.inboxes):
+                host.send_inbox(inbox)
+        else:
+            for host, part, inbox, seen in zip(self.hosts, parts, inboxes, detections):
+                host.begin_step(frames, part, inbox=inbox, detections=seen, **extra)
         samples = [host.end_step() for host in self.hosts]
         self._hosts_applied(self.hosts)
         if frames:
@@ -505,7 +529,10 @@ class Simulation:
             # the data link: the shards' outboxes are routed at a stepping boundary, the arrivals wait
             # for the shards' next step (a paused simulation's messages wait for the next step)
             self.datalink.collect([s.outbox for s in samples])
-            if route:
+            if route and self.inbox_follows:  # routed while the next step flies (:meth:`step`)
+                self._route_pending = (self.time_s, snapshot, self.datalink.take_unsent())
+                self.datalink.update_ground(self.time_s, snapshot)
+            elif route:
                 routed = self.datalink.route(self.time_s, snapshot)
                 if self.companion.any_open:
                     self.companion.record(None if routed is None else routed.deliveries, snapshot)
@@ -522,6 +549,16 @@ class Simulation:
             except Exception:  # a listener must never stop the simulation
                 log.exception("snapshot listener failed")
         return snapshot
+
+    def _route_pending_boundary(self) -> None:
+        """Route the boundary :meth:`_publish` left for this step (``inbox_follows``), as it would have routed it."""
+        pending, self._route_pending = self._route_pending, None
+        if pending is None or self.datalink is None:
+            return
+        time_s, snapshot, messages = pending
+        routed = self.datalink.route(time_s, snapshot, messages, ground=False)
+        if self.companion.any_open:
+            self.companion.record(None if routed is None else routed.deliveries, snapshot)
 
     def _snapshot(self, samples: list[ShardSample]) -> Snapshot:
         n = len(self.nodes)
