@@ -224,8 +224,12 @@ def compare(args, argv: list[str]) -> dict:
             for tree, backend in (("old", str(Path(args.compare).resolve())), ("this", this_backend)):
                 out = Path(tmp) / f"{tree}-{r}.json"
                 env = dict(os.environ, PYTHONPATH=backend)
-                subprocess.run([sys.executable, __file__, *passed, "--json", str(out)], env=env, check=True,
-                               stdout=subprocess.DEVNULL)
+                subprocess.run(
+                    [sys.executable, __file__, *passed, "--json", str(out)],
+                    env=env,
+                    check=True,
+                    stdout=subprocess.DEVNULL,
+                )
                 report = json.loads(out.read_text())
                 for setup, run in _runs(report).items():
                     row = {"round": r, "tree": tree, "setup": setup, **{k: run[k] for k in FIGURES}}

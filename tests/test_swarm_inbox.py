@@ -105,9 +105,10 @@ def test_the_inbox_keeps_the_newest_deliveries_and_counts_the_others_whatever_th
         for p in parts:
             r.deliver(p if columnar else list(p))
         everything = [d for p in parts for d in p]
-        seen = []
-        r.instance.step = lambda obs: seen.append(obs.messages)  # type: ignore[method-assign]
+        seen: list = []
+        r.instance.step = seen.append  # type: ignore[method-assign]  # keeps the observation
         r.step(0.0, OWN)
+        seen[:] = [obs.messages for obs in seen]
         assert isinstance(seen[0], ReceivedMessages) is columnar
         assert list(seen[0]) == everything[-INBOX_LIMIT:]
         assert r.stats().inbox_dropped == len(everything) - INBOX_LIMIT

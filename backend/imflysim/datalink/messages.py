@@ -212,7 +212,7 @@ class ReceivedMessages(Sequence[Delivery]):
     def __len__(self) -> int:
         return self._length
 
-    def __getitem__(self, i):  # type: ignore[override]
+    def __getitem__(self, i):
         if isinstance(i, slice):
             return tuple(self[k] for k in range(*i.indices(self._length)))
         k = int(i)
