@@ -198,3 +198,18 @@ def test_with_worker_hosts_the_data_link_routes_while_the_workers_fly_and_the_fl
         sim.close()
     assert len(during_steps) == 59 and all(during_steps)  # every boundary but the last (routed at the next step)
     assert (digest.hexdigest(), rms) == (in_process[0], in_process[2])
+
+
+def test_a_sample_carries_the_statistics_of_the_runners_that_stepped_and_the_coordinator_keeps_every_latest():
+    sim = Simulation(validate_scenario(_formation(), "<test>"))
+    try:
+        carried = []
+        for _ in range(6):  # 30 snapshots/s, the runners at 10 Hz: they step at every third boundary
+            sim.step()
+            carried.append(len(sim._samples[0].onboard))
+        assert carried == [10, 0, 0, 10, 0, 0]
+        runners = sim.shards[0].onboard.runners
+        by_index = {sim.shards[0].onboard.node_index[row]: r.stats() for row, r in runners.items()}
+        assert sim.swarm.onboard_state == by_index and len(by_index) == 10
+    finally:
+        sim.close()
