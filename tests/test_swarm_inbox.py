@@ -16,14 +16,24 @@ import pickle
 import numpy as np
 import pytest
 
+from imflysim.autopilot.interface import FlightMode
 from imflysim.datalink.messages import Deliveries, Delivery, ReceivedMessages
 from imflysim.sim.scenarios import validate_scenario
 from imflysim.sim.simulation import Simulation
+from imflysim.swarm import OnboardContext, OwnState, VehicleKind
+from imflysim.swarm.algorithm import load_algorithm, validate_config
 from imflysim.swarm.observation import Observation
 from imflysim.swarm.runner import INBOX_LIMIT, OnboardRunner
-from test_swarm_onboard import OWN, runner
 
 NODES = tuple(f"n-{k}" for k in range(1, 9))
+OWN = OwnState(0.0, (0.0, 0.0, -30.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), mode=FlightMode.OFFBOARD)
+
+
+def runner(name: str, config=None) -> OnboardRunner:
+    """A runner of ``swarm_algorithms.<name>`` for node n-1 at 10 Hz (a generous CPU budget)."""
+    cls = load_algorithm(f"swarm_algorithms:{name}")
+    ctx = OnboardContext("n-1", "g", "red", VehicleKind.MULTIROTOR, NODES, 10.0, 7, validate_config(cls, config))
+    return OnboardRunner(cls, ctx, timeout_s=1.0)
 
 
 def table(rows: int, seed: int = 0, first_s: float = 0.0) -> Deliveries:
