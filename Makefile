@@ -17,6 +17,7 @@ $(STAMP): pyproject.toml requirements.lock
 	$(BIN)/python -m pip install -q --no-deps -e .
 	$(BIN)/python -m imflysim.autopilot.kernels  # numba compiles the kernels into its disk cache once, here
 	$(BIN)/python -m imflysim.datalink.kernels  # and the data-link router's
+	$(BIN)/python -m imflysim.sensors.kernels  # and the sensor models'
 	touch $@
 
 # Builds the browser front end when there is one (frontend/package.json).

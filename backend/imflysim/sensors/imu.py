@@ -21,6 +21,7 @@ import numpy as np
 
 from imflysim.schema.sensors import ImuSpec, SensorName
 from imflysim.sensors.base import PeriodicSensor, hold_failed, nan_rows, read_only, row_value
+from imflysim.sensors.kernels import imu_frames
 from imflysim.sensors.noise import white_sigma
 from imflysim.sensors.truth import GroundTruth
 
@@ -104,11 +105,12 @@ class ImuModel(PeriodicSensor):
         return self.bias[:, 3:6]
 
     def step_frames(
-        self, times_s, specific_force_mps2: np.ndarray, rates_radps: np.ndarray
+        self, times_s: Sequence[float], truth: np.ndarray, rows: np.ndarray
     ) -> tuple[ImuSample, np.ndarray, np.ndarray]:
-        """Step through ``len(times_s)`` physics frames at once (truth ``(frames, n, 3)`` each): the
-        shard's way, one call per snapshot. Returns the latest sample and the delta velocity and
-        delta angle (``(n, 3)``, body) of the samples taken: each output times the sample period."""
+        """Step through ``len(times_s)`` physics frames at once: the shard's way, one call per snapshot.
+        ``truth`` ``(frames, shard rows, 6)``: each frame's specific force (m/s²) and inertial rates (rad/s) of
+        the shard's rows, of which this group's are ``rows``. Returns the latest sample and the delta velocity
+        and delta angle (``(n, 3)``, body) of the samples taken: each output times the sample period."""
         due, dts = [], []
         for j, t in enumerate(times_s):
             dt = self.due(t)
@@ -122,31 +124,28 @@ class ImuModel(PeriodicSensor):
         if accel_table.active or gyro_table.active:  # rare: per sample, with the failure logic of step()
             dv, dth = np.zeros((n, 3)), np.zeros((n, 3))
             for j, dt in zip(due, dts):
-                self._sample(times_s[j], dt, specific_force_mps2[j], rates_radps[j], self.noise.normals())
+                frame = truth[j, rows]
+                self._sample(times_s[j], dt, frame[:, 0:3], frame[:, 3:6], self.noise.normals())
                 dv += self.latest.accel_body_mps2 * self.period_s
                 dth += self.latest.gyro_body_radps * self.period_s
             return self.latest, dv, dth
-        m = len(due)
-        normal = self.noise.normals_block(m)  # (m, n, 12)
-        walk = self._walk * np.sqrt(np.asarray(dts))[:, None, None] * normal[:, :, 6:12]
-        bias = self.bias + np.cumsum(walk, axis=0)
-        self.bias = bias[-1]
-        pick = due if m < len(times_s) else slice(None)
-        true_value = np.concatenate([specific_force_mps2[pick], rates_radps[pick]], axis=2)
-        full = self._full_scale
-        value = np.minimum(np.maximum(self.scale * true_value + bias + self._white * normal[:, :, 0:6], -full), full)
-        last = value[-1]
-        t = np.full(n, float(times_s[due[-1]]))
-        self.latest = ImuSample(
-            read_only(t),
-            read_only(last[:, 0:3].copy()),
-            read_only(t.copy()),
-            read_only(last[:, 3:6].copy()),
-            self._all_fresh,
-            self._all_fresh,
+        normal = self.noise.normals_block(len(due))  # (m, n, 12)
+        self.bias, accel, gyro, dv, dth = imu_frames(
+            self.bias,
+            self._walk,
+            np.array(dts),
+            normal,
+            self.scale,
+            self._white,
+            self._full_scale,
+            self.period_s,
+            truth,
+            np.array(due, dtype=np.intp),
+            rows,
         )
-        total = value.sum(axis=0) * self.period_s
-        return self.latest, total[:, 0:3], total[:, 3:6]
+        t = read_only(np.full(n, float(times_s[due[-1]])))
+        self.latest = ImuSample(t, read_only(accel), t, read_only(gyro), self._all_fresh, self._all_fresh)
+        return self.latest, dv, dth
 
     def _sample(
         self, time_s: float, dt: float, specific_force: np.ndarray, rates: np.ndarray, normal: np.ndarray

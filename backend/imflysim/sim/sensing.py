@@ -142,7 +142,7 @@ class ShardSensors:
             imu_sample = None
             if suite.imu is not None:
                 if len(frame_times_s):
-                    imu_sample, dv, dth = suite.imu.step_frames(frame_times_s, imu[:, rows, 0:3], imu[:, rows, 3:6])
+                    imu_sample, dv, dth = suite.imu.step_frames(frame_times_s, imu, rows)
                 else:
                     imu_sample = suite.imu.step(truth)
                     dv = imu_sample.accel_body_mps2 * dt
