@@ -129,6 +129,8 @@ class DataLink:
             raise ValueError("a data link needs at least one node")
         self.spec = spec
         self.ideal = not (spec.enabled and spec.inter_uav.enabled)
+        self._quiet: StepResult | None = None
+        """An ideal step without messages (nothing arrives, nothing is dropped): its result, made once."""
         self.origin = origin
         self.seed = int(seed)
         self.node_ids = tuple(n.node_id for n in nodes)
@@ -333,6 +335,13 @@ class DataLink:
         decide every reception that has ended by ``time_s``, return what has arrived by then."""
         if not math.isfinite(time_s) or time_s < self.time_s - _TIME_EPS_S:
             raise ValueError(f"step time {time_s} s is before the previous step ({self.time_s} s)")
+        if self.ideal and not len(messages):
+            # nothing sent: the same (empty) deliveries and drops every boundary, made once (a one-node
+            # environment stepped for learning paid ≈ 10 % of its step here: docs/benchmarks.md §17)
+            if self._quiet is None:
+                self._quiet = self._ideal_step(self.batch(()))
+            self.time_s = float(time_s)
+            return StepResult(self.time_s, self._quiet.deliveries, self._quiet.drops)
         batch = messages if isinstance(messages, MessageBatch) else self.batch(messages)
         if len(batch):
             if self.positions is None and not self.ideal:

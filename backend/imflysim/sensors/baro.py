@@ -19,6 +19,7 @@ import numpy as np
 
 from imflysim.schema.sensors import BaroSpec, SensorName
 from imflysim.sensors.base import PeriodicSensor, hold_failed, nan_rows, read_only, row_value
+from imflysim.sensors.kernels import baro_readings
 from imflysim.sensors.truth import GroundTruth
 
 ISA_SEA_LEVEL_PRESSURE_PA = 101_325.0
@@ -29,6 +30,7 @@ _R_AIR = 287.05287  # J/(kg·K), ICAO Doc 7488
 _G0 = 9.80665
 _T_TROPOPAUSE_K = ISA_SEA_LEVEL_TEMPERATURE_K - ISA_LAPSE_RATE_K_PER_M * ISA_TROPOPAUSE_M
 _EXPONENT = _R_AIR * ISA_LAPSE_RATE_K_PER_M / _G0
+_NONE = np.zeros(0)
 _P_TROPOPAUSE_PA = ISA_SEA_LEVEL_PRESSURE_PA * (_T_TROPOPAUSE_K / ISA_SEA_LEVEL_TEMPERATURE_K) ** (1.0 / _EXPONENT)
 
 
@@ -83,16 +85,20 @@ class BaroModel(PeriodicSensor):
         if dt is None:
             return self.latest
         spec = self.spec
-        normal = self.noise.normals()
-        self.bias_pa = self.bias_pa + spec.bias_random_walk_pa_per_sqrt_s * np.sqrt(dt) * normal[:, 1]
         table = self.failures[SensorName.BARO]
-        white = spec.noise_pa * normal[:, 0]
-        bias = self.bias_pa
-        if table.active:
-            white = white * table.noise_factor
-            bias = bias + table.bias[:, 0]
-        pressure = truth.static_pressure_pa + bias + white
-        temperature = truth.temperature_k - 273.15 + self.temperature_offset_c + spec.temperature_noise_c * normal[:, 2]
+        failing = table.active
+        self.bias_pa, pressure, temperature = baro_readings(
+            self.bias_pa,
+            spec.bias_random_walk_pa_per_sqrt_s * np.sqrt(dt),
+            truth.static_pressure_pa,
+            truth.temperature_k,
+            self.temperature_offset_c,
+            spec.noise_pa,
+            spec.temperature_noise_c,
+            self.noise.normals(),
+            table.noise_factor if failing else _NONE,
+            table.bias[:, 0] if failing else _NONE,
+        )
         previous = self.latest
         if table.active:
             temperature, _, _ = hold_failed(table, temperature, previous.temperature_c, truth.time_s, previous.time_s)

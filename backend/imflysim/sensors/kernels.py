@@ -81,6 +81,85 @@ def imu_frames(bias, walk, dts, normal, scale, white, full, period_s, truth, fra
     return new_bias, accel, gyro, dvel, dtheta
 
 
+@numba.njit(cache=True)
+def euler_quat(cos_half, sin_half):
+    """The body→NED quaternions ``(n, 4)``, w first, of 3-2-1 Euler angles given by the cosines and sines of
+    their halves ``(n, 3)`` (roll, pitch, yaw): the products of ``frames.euler_to_quat``, in its order."""
+    n = cos_half.shape[0]
+    out = np.empty((n, 4))
+    for i in range(n):
+        cr, cp, cy = cos_half[i, 0], cos_half[i, 1], cos_half[i, 2]
+        sr, sp, sy = sin_half[i, 0], sin_half[i, 1], sin_half[i, 2]
+        out[i, 0] = cr * cp * cy + sr * sp * sy
+        out[i, 1] = sr * cp * cy - cr * sp * sy
+        out[i, 2] = cr * sp * cy + sr * cp * sy
+        out[i, 3] = cr * cp * sy - sr * sp * cy
+    return out
+
+
+@numba.njit(cache=True)
+def mag_readings(
+    quat, field_ned, soft_iron, soft_iron_acts, hard_iron, hard_iron_acts, noise, normal, full, factor, bias
+):
+    """The magnetometer readings ``(n, 3)`` (gauss, body FRD) of the Earth field ``field_ned`` ``(n, 3)`` seen at
+    attitudes ``quat`` ``(n, 4)``: ``frames.quat_rotate_ned_to_body``, the soft-iron matrix and the hard-iron
+    offset where they act, white noise ``noise · normal`` (``normal`` ``(n, 3)``; times the failure channel's
+    ``factor`` ``(n,)`` and plus its ``bias`` ``(n, 3)`` when ``factor`` is given, else neither), clipped at ``full``.
+    """
+    n = quat.shape[0]
+    failing = factor.shape[0] > 0
+    out = np.empty((n, 3))
+    for i in range(n):
+        w, x, y, z = quat[i, 0], -1.0 * quat[i, 1], -1.0 * quat[i, 2], -1.0 * quat[i, 3]
+        vx, vy, vz = field_ned[i, 0], field_ned[i, 1], field_ned[i, 2]
+        tx = 2.0 * (y * vz - z * vy)
+        ty = 2.0 * (z * vx - x * vz)
+        tz = 2.0 * (x * vy - y * vx)
+        r0 = vx + w * tx + (y * tz - z * ty)
+        r1 = vy + w * ty + (z * tx - x * tz)
+        r2 = vz + w * tz + (x * ty - y * tx)
+        if soft_iron_acts:
+            s = soft_iron
+            r0, r1, r2 = (
+                s[0, 0] * r0 + s[0, 1] * r1 + s[0, 2] * r2,
+                s[1, 0] * r0 + s[1, 1] * r1 + s[1, 2] * r2,
+                s[2, 0] * r0 + s[2, 1] * r1 + s[2, 2] * r2,
+            )
+        if hard_iron_acts:
+            r0, r1, r2 = r0 + hard_iron[0], r1 + hard_iron[1], r2 + hard_iron[2]
+        w0, w1, w2 = noise * normal[i, 0], noise * normal[i, 1], noise * normal[i, 2]
+        if failing:
+            w0, w1, w2 = w0 * factor[i], w1 * factor[i], w2 * factor[i]
+            r0, r1, r2 = r0 + bias[i, 0], r1 + bias[i, 1], r2 + bias[i, 2]
+        out[i, 0] = _clip(r0 + w0, full)
+        out[i, 1] = _clip(r1 + w1, full)
+        out[i, 2] = _clip(r2 + w2, full)
+    return out
+
+
+@numba.njit(cache=True)
+def baro_readings(bias, walk_step, pressure, temperature_k, offset_c, noise_pa, noise_c, normal, factor, step_bias):
+    """One barometer sample of every row: the drifted bias ``bias + walk_step · normal[:, 1]``, the pressure
+    ``pressure + bias + noise_pa · normal[:, 0]`` and the temperature ``temperature_k − 273.15 + offset_c + noise_c ·
+    normal[:, 2]`` (°C), each ``(n,)``; with a failure channel's ``factor`` ``(n,)`` given, the noise is times it
+    and its ``step_bias`` ``(n,)`` adds to the pressure. Returns (bias, pressure, temperature)."""
+    n = bias.shape[0]
+    failing = factor.shape[0] > 0
+    new_bias = np.empty(n)
+    out_p = np.empty(n)
+    out_t = np.empty(n)
+    for i in range(n):
+        b = bias[i] + walk_step * normal[i, 1]
+        new_bias[i] = b
+        white = noise_pa * normal[i, 0]
+        if failing:
+            white = white * factor[i]
+            b = b + step_bias[i]
+        out_p[i] = pressure[i] + b + white
+        out_t[i] = temperature_k[i] - 273.15 + offset_c[i] + noise_c * normal[i, 2]
+    return new_bias, out_p, out_t
+
+
 def _imu_once() -> None:
     n, m = 2, 3
     for normal in (np.zeros((n, m, 12)).transpose(1, 0, 2), np.zeros((m, n, 12))):  # a block's view, a copy
@@ -90,10 +169,33 @@ def _imu_once() -> None:
         )  # fmt: skip
 
 
+def _attitude_once() -> None:
+    euler_quat(np.ones((2, 3)), np.zeros((2, 3)))
+
+
+def _mag_once() -> None:
+    n, none = 2, np.zeros(0)
+    q, v3 = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)), np.ones((n, 3))
+    for normal in (np.zeros((n, 64, 3))[:, 0], np.zeros((n, 3))):  # a block's view, a copy
+        mag_readings(q, v3, np.eye(3), False, np.zeros(3), False, 0.01, normal, 4.0, none, np.zeros((0, 3)))
+
+
+def _baro_once() -> None:
+    n, one, column = 2, np.ones(2), np.ones((2, 4))[:, 0]
+    view, copy = np.zeros((n, 64, 3))[:, 0], np.zeros((n, 3))  # a block's draws; one vehicle's (contiguous)
+    for normal, air in ((view, column), (view, one), (copy, one)):  # a whole shard's air column, a group's rows
+        baro_readings(one, 0.1, air, air, one, 1.0, 0.1, normal, np.zeros(0), np.zeros(0))
+
+
 def compile_all() -> dict[str, float]:
     """Compile (or load from the cache) every kernel; seconds each took."""
     took = {}
-    for name, call in (("imu", _imu_once),):
+    for name, call in (
+        ("imu", _imu_once),
+        ("attitude", _attitude_once),
+        ("magnetometer", _mag_once),
+        ("barometer", _baro_once),
+    ):
         t0 = time.perf_counter()
         call()
         took[name] = time.perf_counter() - t0

@@ -19,13 +19,15 @@ from datetime import datetime
 
 import numpy as np
 
-from imflysim.frames import quat_rotate_ned_to_body
 from imflysim.schema.sensors import MagSpec, SensorName
 from imflysim.sensors.base import PeriodicSensor, hold_failed, nan_rows, read_only, row_value
 from imflysim.sensors.geomagnetic import NT_PER_GAUSS, geomagnetic_grid
+from imflysim.sensors.kernels import mag_readings
 from imflysim.sensors.truth import GroundTruth
 
 FIELD_REFRESH_S = 1.0
+_NONE, _NONE_3 = np.zeros(0), np.zeros((0, 3))
+"""No failure channel's factor and bias (:func:`~imflysim.sensors.kernels.mag_readings`)."""
 
 
 @dataclass(frozen=True)
@@ -66,20 +68,21 @@ class MagModel(PeriodicSensor):
             field = self.grid.field_ned_nt(truth.lat_deg, truth.lon_deg, truth.alt_amsl_m) / NT_PER_GAUSS
             self.field_ned_gauss = read_only(field)
             self._next_refresh_s = truth.time_s + FIELD_REFRESH_S
-        reading = quat_rotate_ned_to_body(truth.quat_wxyz, self.field_ned_gauss)
-        if self._soft_iron_acts:
-            s = self.soft_iron
-            bx, by, bz = reading[:, 0], reading[:, 1], reading[:, 2]
-            reading = np.stack([s[r, 0] * bx + s[r, 1] * by + s[r, 2] * bz for r in range(3)], axis=1)
-        if self._hard_iron_acts:
-            reading = reading + self.hard_iron_gauss
-        white = self.spec.noise_gauss * self.noise.normals()
         table = self.failures[SensorName.MAG]
-        if table.active:
-            white = white * table.noise_factor[:, None]
-            reading = reading + table.bias
-        full = self.spec.range_gauss
-        reading = np.minimum(np.maximum(reading + white, -full), full)
+        failing = table.active
+        reading = mag_readings(
+            truth.quat_wxyz,
+            self.field_ned_gauss,
+            self.soft_iron,
+            self._soft_iron_acts,
+            self.hard_iron_gauss,
+            self._hard_iron_acts,
+            self.spec.noise_gauss,
+            self.noise.normals(),
+            self.spec.range_gauss,
+            table.noise_factor if failing else _NONE,
+            table.bias if failing else _NONE_3,
+        )
         reading, times, fresh = hold_failed(
             table, reading, self.latest.field_body_gauss, truth.time_s, self.latest.time_s
         )

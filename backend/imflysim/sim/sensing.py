@@ -21,11 +21,11 @@ from datetime import datetime
 
 import numpy as np
 
-from imflysim import frames
 from imflysim.autopilot.estimator import SensorInputs
 from imflysim.physics.fdm import AIR_FIELDS, AIR_SCALE, FIELD_INDEX, imu_si
 from imflysim.schema.sensors import GpsOutageZone
 from imflysim.sensors.gps import GpsFixType
+from imflysim.sensors.kernels import euler_quat
 from imflysim.sensors.suite import GroupSensors, SensorFrame
 from imflysim.sensors.truth import GroundTruth
 
@@ -87,6 +87,9 @@ class ShardSensors:
         self._declination_s = np.full(self.count, -np.inf)
         """When each row's declination was last looked up."""
         self._last_time_s: float | None = None
+        self._whole = [bool(np.array_equal(rows, np.arange(self.count))) for rows, _ in self.groups]
+        """Each group: it is every row of the shard in order (then it is read and written through views)."""
+        self._blank = _Blank(self.count)
         self._previous: list[SensorFrame | None] = [None] * len(self.groups)
         """Each group's previous frame: a model that has nothing new returns the same sample object
         (whose ``fresh`` rows are those of when it was made), so only a new object is fresh."""
@@ -114,30 +117,31 @@ class ShardSensors:
         imu = imu_si(imu_raw, mass) if len(frame_times_s) else np.zeros((0, n, 6))
         dt = 0.0 if self._last_time_s is None else time_s - self._last_time_s
         self._last_time_s = time_s
-        inputs = _Inputs(n)
+        inputs = _Inputs(self._blank)
         frames_out = []
-        quat = np.empty((n, 4))  # written column by column (an np.stack of the four costs twice as much)
-        quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3] = frames.euler_to_quat(
-            states[:, _F["roll_rad"]], states[:, _F["pitch_rad"]], states[:, _F["yaw_rad"]]
-        )
+        half = states[:, _ROLL : _YAW + 1] * 0.5  # the half angles of frames.euler_to_quat, its sines and cosines
+        quat = euler_quat(np.cos(half), np.sin(half))
         last_force = imu[-1, :, 0:3] if len(imu) else np.tile([0.0, 0.0, -9.80665], (n, 1))
         last_rates = imu[-1, :, 3:6] if len(imu) else states[:, _F["p_radps"] : _F["r_radps"] + 1]
         for g, (rows, suite) in enumerate(self.groups):
-            st = states[rows]
+            # a group that is the whole shard (the usual case) is read and written through views, not row copies
+            whole = self._whole[g]
+            at = _EVERY if whole else rows
+            st = states[at]
             truth = GroundTruth(
                 time_s=time_s,
-                lat_deg=st[:, _F["lat_deg"]],
-                lon_deg=st[:, _F["lon_deg"]],
-                alt_amsl_m=st[:, _F["alt_amsl_m"]],
-                alt_agl_m=st[:, _F["alt_agl_m"]],
-                vel_ned_mps=st[:, _F["vel_n_mps"] : _F["vel_d_mps"] + 1],
-                quat_wxyz=quat[rows],
-                rates_body_radps=last_rates[rows],
-                specific_force_body_mps2=last_force[rows],
-                true_airspeed_mps=st[:, _F["tas_mps"]],
-                static_pressure_pa=air[rows, 0],
-                temperature_k=air[rows, 1],
-                air_density_kgpm3=air[rows, 2],
+                lat_deg=st[:, _LAT],
+                lon_deg=st[:, _LON],
+                alt_amsl_m=st[:, _ALT],
+                alt_agl_m=st[:, _AGL],
+                vel_ned_mps=st[:, _VEL_N : _VEL_D + 1],
+                quat_wxyz=quat[at],
+                rates_body_radps=last_rates[at],
+                specific_force_body_mps2=last_force[at],
+                true_airspeed_mps=st[:, _TAS],
+                static_pressure_pa=air[at, 0],
+                temperature_k=air[at, 1],
+                air_density_kgpm3=air[at, 2],
             )
             imu_sample = None
             if suite.imu is not None:
@@ -147,10 +151,10 @@ class ShardSensors:
                     imu_sample = suite.imu.step(truth)
                     dv = imu_sample.accel_body_mps2 * dt
                     dth = imu_sample.gyro_body_radps * dt
-                inputs.imu_dvel[rows] = dv
-                inputs.imu_dtheta[rows] = dth
-                inputs.imu_gyro[rows] = imu_sample.gyro_body_radps
-                inputs.imu_valid[rows] = np.isfinite(dv).all(axis=1) & (dt > 0)
+                inputs.imu_dvel[at] = dv
+                inputs.imu_dtheta[at] = dth
+                inputs.imu_gyro[at] = imu_sample.gyro_body_radps
+                inputs.imu_valid[at] = np.isfinite(dv).all(axis=1) & (dt > 0)
             frame = SensorFrame(
                 gps=None if suite.gps is None else suite.gps.step(truth),
                 imu=imu_sample,
@@ -160,30 +164,30 @@ class ShardSensors:
                 rangefinder=None if suite.rangefinder is None else suite.rangefinder.step(truth),
             )
             frames_out.append((rows, frame))
-            self._fill(inputs, rows, frame, suite, self._previous[g])
+            self._fill(inputs, rows, at, frame, suite, self._previous[g])
             self._previous[g] = frame
-        inputs.imu_dt_s = dt
-        return SensorSample(tuple(frames_out), inputs.freeze(self._declination))
+        return SensorSample(tuple(frames_out), inputs.freeze(dt, self._declination))
 
     def _fill(
-        self, inputs: _Inputs, rows: np.ndarray, frame: SensorFrame, suite: GroupSensors, previous: SensorFrame | None
+        self,
+        inputs: _Inputs,
+        rows: np.ndarray,
+        at: np.ndarray | slice,
+        frame: SensorFrame,
+        suite: GroupSensors,
+        previous: SensorFrame | None,
     ) -> None:
-        def new(name: str) -> bool:
-            return previous is None or getattr(previous, name) is not getattr(frame, name)
-
+        """Write a group's samples into the shard-wide inputs (``at``: the group's rows, or every row)."""
         gps = frame.gps
         if gps is not None:
-            gps_new = new("gps")
-            inputs.gps_fresh[rows] = gps.fresh & gps_new
-            inputs.gps_time_s[rows] = gps.time_s
-            inputs.gps_lla[rows, 0], inputs.gps_lla[rows, 1], inputs.gps_lla[rows, 2] = (
-                gps.lat_deg,
-                gps.lon_deg,
-                gps.alt_amsl_m,
-            )
-            inputs.gps_vel[rows] = gps.vel_ned_mps
-            inputs.gps_eph[rows] = gps.eph_m
-            inputs.gps_3d[rows] = gps.fix_type >= GpsFixType.FIX_3D
+            gps_new = previous is None or previous.gps is not gps
+            inputs.gps_fresh[at] = gps.fresh & gps_new
+            inputs.gps_time_s[at] = gps.time_s
+            lla = inputs.gps_lla
+            lla[at, 0], lla[at, 1], lla[at, 2] = gps.lat_deg, gps.lon_deg, gps.alt_amsl_m
+            inputs.gps_vel[at] = gps.vel_ned_mps
+            inputs.gps_eph[at] = gps.eph_m
+            inputs.gps_3d[at] = gps.fix_type >= _FIX_3D
             if suite.mag is not None and gps_new and gps.fresh.any():
                 # the declination at the fix, once a second (PX4 looks it up in its WMM table at the GPS position)
                 due = gps.time_s - self._declination_s[rows] >= DECLINATION_LOOKUP_S
@@ -195,49 +199,67 @@ class ShardSensors:
                     self._declination_s[rows[hit]] = gps.time_s[hit]
         baro = frame.baro
         if baro is not None:
-            inputs.baro_fresh[rows] = baro.fresh & new("baro")
-            inputs.baro_alt[rows] = baro.alt_m
-            inputs.air_density[rows] = baro.pressure_pa / (_R_AIR * (baro.temperature_c + 273.15))
+            inputs.baro_fresh[at] = baro.fresh if previous is None or previous.baro is not baro else False
+            inputs.baro_alt[at] = baro.alt_m
+            inputs.air_density[at] = baro.pressure_pa / (_R_AIR * (baro.temperature_c + 273.15))
         mag = frame.mag
         if mag is not None:
-            inputs.mag_fresh[rows] = mag.fresh & new("mag")
-            inputs.mag_body[rows] = mag.field_body_gauss
+            inputs.mag_fresh[at] = mag.fresh if previous is None or previous.mag is not mag else False
+            inputs.mag_body[at] = mag.field_body_gauss
         air = frame.airspeed
         if air is not None:
-            inputs.airspeed_fresh[rows] = air.fresh & new("airspeed")
-            inputs.ias[rows] = air.indicated_airspeed_mps
+            inputs.airspeed_fresh[at] = air.fresh if previous is None or previous.airspeed is not air else False
+            inputs.ias[at] = air.indicated_airspeed_mps
+
+
+_EVERY = slice(None)
+_FIX_3D = int(GpsFixType.FIX_3D)
+_LAT, _LON, _ALT, _AGL = _F["lat_deg"], _F["lon_deg"], _F["alt_amsl_m"], _F["alt_agl_m"]
+_VEL_N, _VEL_D, _TAS = _F["vel_n_mps"], _F["vel_d_mps"], _F["tas_mps"]
+_ROLL, _YAW = _F["roll_rad"], _F["yaw_rad"]
+assert (_F["pitch_rad"], _YAW) == (_ROLL + 1, _ROLL + 2), "the Euler angles are adjacent state columns"
+
+
+class _Blank:
+    """The shard-wide input arrays before any group writes them: each sample's :class:`_Inputs` copies them."""
+
+    def __init__(self, n: int):
+        self.v3 = np.zeros((n, 3))
+        self.nan = np.full(n, np.nan)
+        self.nan3 = np.full((n, 3), np.nan)
+        self.no = np.zeros(n, dtype=bool)
+        self.density = np.full(n, 1.225)
 
 
 class _Inputs:
     """Mutable shard-wide arrays while a sample is assembled (frozen into :class:`SensorInputs`)."""
 
-    def __init__(self, n: int):
-        self.imu_dvel = np.zeros((n, 3))
-        self.imu_dtheta = np.zeros((n, 3))
-        self.imu_gyro = np.zeros((n, 3))
-        self.imu_valid = np.zeros(n, dtype=bool)
-        self.imu_dt_s = 0.0
-        self.gps_fresh = np.zeros(n, dtype=bool)
-        self.gps_time_s = np.full(n, np.nan)
-        self.gps_lla = np.full((n, 3), np.nan)
-        self.gps_vel = np.full((n, 3), np.nan)
-        self.gps_eph = np.full(n, np.nan)
-        self.gps_3d = np.zeros(n, dtype=bool)
-        self.baro_fresh = np.zeros(n, dtype=bool)
-        self.baro_alt = np.full(n, np.nan)
-        self.air_density = np.full(n, 1.225)
-        self.mag_fresh = np.zeros(n, dtype=bool)
-        self.mag_body = np.full((n, 3), np.nan)
-        self.airspeed_fresh = np.zeros(n, dtype=bool)
-        self.ias = np.full(n, np.nan)
+    def __init__(self, blank: _Blank):
+        self.imu_dvel = blank.v3.copy()
+        self.imu_dtheta = blank.v3.copy()
+        self.imu_gyro = blank.v3.copy()
+        self.imu_valid = blank.no.copy()
+        self.gps_fresh = blank.no.copy()
+        self.gps_time_s = blank.nan.copy()
+        self.gps_lla = blank.nan3.copy()
+        self.gps_vel = blank.nan3.copy()
+        self.gps_eph = blank.nan.copy()
+        self.gps_3d = blank.no.copy()
+        self.baro_fresh = blank.no.copy()
+        self.baro_alt = blank.nan.copy()
+        self.air_density = blank.density.copy()
+        self.mag_fresh = blank.no.copy()
+        self.mag_body = blank.nan3.copy()
+        self.airspeed_fresh = blank.no.copy()
+        self.ias = blank.nan.copy()
 
-    def freeze(self, declination: np.ndarray) -> SensorInputs:
+    def freeze(self, imu_dt_s: float, declination: np.ndarray) -> SensorInputs:
         return SensorInputs(
             imu_dtheta_rad=self.imu_dtheta,
             imu_dvel_mps=self.imu_dvel,
             imu_gyro_radps=self.imu_gyro,
             imu_valid=self.imu_valid,
-            imu_dt_s=self.imu_dt_s,
+            imu_dt_s=imu_dt_s,
             gps_fresh=self.gps_fresh,
             gps_time_s=self.gps_time_s,
             gps_lla=self.gps_lla,
