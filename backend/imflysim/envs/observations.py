@@ -90,6 +90,8 @@ def observe(
     if sensors:
         rows = snapshot.sensor_rows[np.ix_(indices, _SENSOR_COLUMNS)]
         out[:, 14:] = rows
-    np.nan_to_num(out, copy=False, nan=0.0, posinf=OBSERVATION_LIMIT, neginf=-OBSERVATION_LIMIT)
-    np.clip(out, -OBSERVATION_LIMIT, OBSERVATION_LIMIT, out=out)
+    # NaN → 0 and everything into ±OBSERVATION_LIMIT (infinities to the limits): one clip and one mask, the same
+    # values as np.nan_to_num then np.clip at a third of their calls (docs/benchmarks.md §17)
+    np.minimum(np.maximum(out, -OBSERVATION_LIMIT, out=out), OBSERVATION_LIMIT, out=out)
+    np.copyto(out, 0.0, where=np.isnan(out))
     return out.astype(np.float32)

@@ -1,0 +1,149 @@
+"""The sensor models' compiled kernels give, bit for bit, what the numpy formulas they replaced give.
+
+The references below are the models' numpy code before the kernels (issue 18: a seed's trajectory stays what it
+was), run on random inputs with NaNs, saturated values, several vehicles and frames, and the draws' views as
+the noise streams hand them out; equality is of the bytes (a last-bit or a zero's-sign difference fails).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from imflysim import frames
+from imflysim.sensors.kernels import baro_readings, euler_quat, imu_frames, mag_readings
+
+
+def _same(a, b) -> bool:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return a.shape == b.shape and np.ascontiguousarray(a).tobytes() == np.ascontiguousarray(b).tobytes()
+
+
+def _wild(rng, shape, scale=1.0):
+    """Normal values over many magnitudes, some exactly zero, some NaN."""
+    x = rng.standard_normal(shape) * scale * 10.0 ** rng.uniform(-4, 1.5, shape)
+    pick = rng.random(shape)
+    x[pick < 0.03] = np.nan
+    x[(pick > 0.03) & (pick < 0.05)] = 0.0
+    return x
+
+
+def _imu_numpy(bias, walk, dts, normal, scale, white, full, period_s, truth, due, rows):
+    """ImuModel.step_frames' numpy formulas (main, 2026-12-18)."""
+    walked = walk * np.sqrt(np.asarray(dts))[:, None, None] * normal[:, :, 6:12]
+    biases = bias + np.cumsum(walked, axis=0)
+    pick = due if len(due) < truth.shape[0] else slice(None)
+    sf, rates = truth[:, rows, 0:3], truth[:, rows, 3:6]
+    true_value = np.concatenate([sf[pick], rates[pick]], axis=2)
+    value = np.minimum(np.maximum(scale * true_value + biases + white * normal[:, :, 0:6], -full), full)
+    total = value.sum(axis=0) * period_s
+    return biases[-1], value[-1][:, 0:3], value[-1][:, 3:6], total[:, 0:3], total[:, 3:6]
+
+
+@pytest.mark.parametrize("n", [1, 3, 14])
+def test_the_imu_kernel_is_the_numpy_formula_bit_for_bit(n):
+    rng = np.random.default_rng(n)
+    for trial in range(60):
+        frames_count = int(rng.integers(1, 6))
+        due = np.sort(rng.choice(frames_count, int(rng.integers(1, frames_count + 1)), replace=False)).astype(np.intp)
+        m, shard_rows = len(due), n + 2
+        rows = np.sort(rng.choice(shard_rows, n, replace=False)).astype(np.intp)
+        block = rng.standard_normal((n, 64, 12))  # the noise stream's block: a sample's draws are a view of it
+        start = int(rng.integers(0, 64 - m))
+        normal = block[:, start : start + m].transpose(1, 0, 2)
+        truth = _wild(rng, (frames_count, shard_rows, 6), 20.0)
+        truth[..., 0:3][rng.random((frames_count, shard_rows, 3)) < 0.05] = 1e3  # beyond the full scale
+        args = (
+            _wild(rng, (n, 6), 0.1),
+            np.abs(rng.standard_normal(6)) * 1e-3,
+            rng.uniform(1e-3, 0.05, m),
+            normal,
+            1.0 + 1e-3 * rng.standard_normal((n, 6)),
+            np.abs(rng.standard_normal(6)) * 0.05,
+            np.repeat([160.0, 35.0], 3),
+            1.0 / 150.0,
+            truth,
+            due,
+            rows,
+        )
+        got = imu_frames(*args)
+        want = _imu_numpy(*args)
+        for k, (g, w) in enumerate(zip(got, want)):
+            assert _same(g, w), f"trial {trial}, output {k}: {g} != {w}"
+
+
+def test_the_attitude_kernel_is_frames_euler_to_quat_bit_for_bit():
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 5, 100):
+        angles = rng.uniform(-np.pi, np.pi, (n, 3)) * 10.0 ** rng.uniform(-9, 0, (n, 3))
+        half = angles * 0.5
+        want = np.stack(frames.euler_to_quat(angles[:, 0], angles[:, 1], angles[:, 2]), axis=1)
+        assert _same(euler_quat(np.cos(half), np.sin(half)), want)
+
+
+def _mag_numpy(quat, field, soft, soft_acts, hard, hard_acts, noise, normal, full, factor, bias):
+    """MagModel.step's numpy formulas (main, 2026-12-18)."""
+    reading = frames.quat_rotate_ned_to_body(quat, field)
+    if soft_acts:
+        bx, by, bz = reading[:, 0], reading[:, 1], reading[:, 2]
+        reading = np.stack([soft[r, 0] * bx + soft[r, 1] * by + soft[r, 2] * bz for r in range(3)], axis=1)
+    if hard_acts:
+        reading = reading + hard
+    white = noise * normal
+    if factor.size:
+        white = white * factor[:, None]
+        reading = reading + bias
+    return np.minimum(np.maximum(reading + white, -full), full)
+
+
+@pytest.mark.parametrize("irons", [(False, False), (True, False), (False, True), (True, True)])
+@pytest.mark.parametrize("failing", [False, True])
+def test_the_magnetometer_kernel_is_the_numpy_formula_bit_for_bit(irons, failing):
+    rng = np.random.default_rng(11)
+    for n in (1, 4, 30):
+        q = rng.standard_normal((n, 4))
+        q /= np.linalg.norm(q, axis=1)[:, None]
+        field = _wild(rng, (n, 3), 0.5)
+        soft = np.eye(3) + 0.05 * rng.standard_normal((3, 3))
+        hard = 0.02 * rng.standard_normal(3)
+        normal = rng.standard_normal((n, 64, 3))[:, 5]
+        factor = rng.uniform(1.0, 10.0, n) if failing else np.zeros(0)
+        bias = 0.1 * rng.standard_normal((n, 3)) if failing else np.zeros((0, 3))
+        args = (q, field, soft, irons[0], hard, irons[1], 0.003, normal, 0.6, factor, bias)
+        assert _same(mag_readings(*args), _mag_numpy(*args))
+
+
+def _baro_numpy(bias, walk_step, pressure, temperature_k, offset_c, noise_pa, noise_c, normal, factor, step_bias):
+    """BaroModel.step's numpy formulas (main, 2026-12-18)."""
+    new_bias = bias + walk_step * normal[:, 1]
+    white = noise_pa * normal[:, 0]
+    b = new_bias
+    if factor.size:
+        white = white * factor
+        b = b + step_bias
+    return new_bias, pressure + b + white, temperature_k - 273.15 + offset_c + noise_c * normal[:, 2]
+
+
+@pytest.mark.parametrize("failing", [False, True])
+def test_the_barometer_kernel_is_the_numpy_formula_bit_for_bit(failing):
+    rng = np.random.default_rng(13)
+    for n in (1, 4, 30):
+        air = np.column_stack([rng.uniform(8e4, 1.02e5, n), rng.uniform(250.0, 310.0, n), np.ones(n), np.ones(n)])
+        air[rng.random(n) < 0.1, 0] = np.nan
+        normal = rng.standard_normal((n, 64, 3))[:, 9]
+        factor = rng.uniform(1.0, 10.0, n) if failing else np.zeros(0)
+        step = 30.0 * rng.standard_normal(n) if failing else np.zeros(0)
+        args = (
+            _wild(rng, n, 100.0),
+            0.05 * np.sqrt(1 / 50),
+            air[:, 0],
+            air[:, 1],
+            rng.standard_normal(n),
+            2.0,
+            0.1,
+            normal,
+            factor,
+            step,
+        )
+        for g, w in zip(baro_readings(*args), _baro_numpy(*args)):
+            assert _same(g, w)
