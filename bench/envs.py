@@ -8,12 +8,16 @@ autopilots, the sensors, the snapshot) and the environment's part (actions → s
 rewards). Prints a Markdown table (medians, quartiles) and, with ``--json``, the rounds.
 With ``--camera`` a fourth variant adds an EO camera frame to every observation (rendered in the camera
 process: its CPU is not in this process's figures, the wall-clock steps per second include it).
-Usage: .venv/bin/python bench/envs.py [--steps 400] [--rounds 7] [--swarm 14] [--camera] [--json FILE]
+With ``--digest`` it measures nothing and prints the SHA-256 of two seeded trajectories (a ``NodeEnv`` under
+random actions, a ``SwarmEnv``; every snapshot's states and sensor table, every observation and reward): run it
+on two checkouts (``PYTHONPATH=<copy>/backend``) to see that a change leaves the flight bit for bit as it was.
+Usage: .venv/bin/python bench/envs.py [--steps 400] [--rounds 7] [--swarm 14] [--camera] [--json FILE] [--digest]
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import time
@@ -107,6 +111,35 @@ def one_round(env, steps: int, seed: int, swarm: bool) -> dict:
     }
 
 
+def digests(steps: int, swarm: int) -> dict[str, str]:
+    """SHA-256 of a seeded ``NodeEnv`` trajectory under seeded random actions, and of a ``SwarmEnv``'s of ``swarm``
+    quadrotors: each step's snapshot states, sensor table (estimates and sensor samples), observations, rewards."""
+    out = {}
+    rng = np.random.default_rng(0)
+    for name, env in (
+        ("NodeEnv", NodeEnv(EnvConfig(episode_s=steps / 50.0 + 1.0))),
+        (f"SwarmEnv {swarm}", SwarmEnv(EnvConfig(scenario=swarm_scenario(swarm), episode_s=steps / 50.0 + 1.0))),
+    ):
+        h = hashlib.sha256()
+        env.reset(seed=3)
+        for _ in range(steps):
+            if isinstance(env, SwarmEnv):
+                actions = {a: rng.uniform(-1, 1, env.action_space(a).shape).astype(np.float32) for a in env.agents}
+                obs, rewards, *_ = env.step(actions)
+                pairs = [(obs[a], rewards[a]) for a in sorted(obs)]
+            else:
+                o, r, *_ = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+                pairs = [(o, r)]
+            snapshot = env.flight.snapshot
+            h.update(np.ascontiguousarray(snapshot.states).tobytes())
+            h.update(np.ascontiguousarray(snapshot.sensor_rows).tobytes())
+            for o, r in pairs:
+                h.update(np.asarray(o).tobytes() + np.float64(r).tobytes())
+        out[name] = h.hexdigest()
+        env.close()
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=400)
@@ -114,7 +147,12 @@ def main() -> None:
     p.add_argument("--swarm", type=int, default=14)
     p.add_argument("--camera", action="store_true", help="also NodeEnv with a 160×120 EO camera at 50 Hz")
     p.add_argument("--json")
+    p.add_argument("--digest", action="store_true", help="print two trajectories' SHA-256 instead of measuring")
     args = p.parse_args()
+    if args.digest:
+        for name, digest in digests(args.steps, args.swarm).items():
+            print(f"{name}: {digest}")
+        return
     long = args.steps / 50.0 + 1.0
     variants = {
         "NodeEnv, 1 quadrotor, EKF": NodeEnv(EnvConfig(episode_s=long)),
