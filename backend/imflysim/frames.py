@@ -16,6 +16,7 @@ everywhere. Frames with different origins are related exactly by :class:`FrameCh
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -70,6 +71,50 @@ def ecef_to_geodetic(x, y, z):
     return np.degrees(lat), np.degrees(lon), alt
 
 
+def _vectors(*values) -> bool:
+    """All 1-D float64 arrays of one length (the compiled path of :meth:`LocalFrame.ned`)."""
+    first = values[0]
+    if type(first) is not np.ndarray or first.ndim != 1 or first.dtype != np.float64:
+        return False
+    return all(type(v) is np.ndarray and v.dtype == np.float64 and v.shape == first.shape for v in values[1:])
+
+
+_A2_M2 = _A_M**2
+_B_OVER_A_2 = (_B_M / _A_M) ** 2
+
+
+@functools.cache
+def _ecef_ned_kernel():
+    """The compiled arithmetic of :meth:`LocalFrame.ned` on vectors, built (or loaded from numba's disk cache) at
+    the first use: a process that never projects an array does not import numba for it.
+
+    pymap3d's ``geodetic2ecef`` after its sines, cosines and hypot (numpy's, given), then the ECEF difference
+    rotated into north, east, down: the products and sums of the numpy branch, in its order, so the two agree bit
+    for bit (tests/test_step_path.py). That chain was ≈ 30 numpy calls, most of an environment's observation of
+    one node (docs/benchmarks.md §17). One signature (read-only vectors of any layout) takes every caller's."""
+    import numba  # noqa: PLC0415 (the first vector projection pays numba's import, not every importer of frames)
+
+    vector = numba.types.Array(numba.types.float64, 1, "A", readonly=True)
+    triple = numba.types.UniTuple(numba.types.float64, 3)
+
+    @numba.njit((vector, vector, vector, vector, vector, vector, triple, numba.types.UniTuple(triple, 3)), cache=True)
+    def ecef_ned(hypot, alt_m, cos_lat, sin_lat, cos_lon, sin_lon, ecef0, rows):
+        n = hypot.shape[0]
+        north, east, down = np.empty(n), np.empty(n), np.empty(n)
+        (a, b, c), (d, e, _), (g, h, i) = rows
+        for k in range(n):
+            radius = _A2_M2 / hypot[k]
+            dx = (radius + alt_m[k]) * cos_lat[k] * cos_lon[k] - ecef0[0]
+            dy = (radius + alt_m[k]) * cos_lat[k] * sin_lon[k] - ecef0[1]
+            dz = (radius * _B_OVER_A_2 + alt_m[k]) * sin_lat[k] - ecef0[2]
+            north[k] = a * dx + b * dy + c * dz
+            east[k] = d * dx + e * dy
+            down[k] = g * dx + h * dy + i * dz
+        return north, east, down
+
+    return ecef_ned
+
+
 @dataclass(frozen=True)
 class LocalFrame:
     """A local NED frame: the WGS-84 tangent plane at ``(lat_deg, lon_deg, alt_m)``.
@@ -116,6 +161,11 @@ class LocalFrame:
 
     def ned(self, lat_deg, lon_deg, alt_m):
         """Geodetic point(s) → ``(north_m, east_m, down_m)`` in this frame."""
+        if _vectors(lat_deg, lon_deg, alt_m):  # the arithmetic of the branch below in one compiled call
+            lat, lon = np.radians(lat_deg), np.radians(lon_deg)
+            cos_lat, sin_lat = np.cos(lat), np.sin(lat)
+            hypot = np.hypot(_A_M * cos_lat, _B_M * sin_lat)
+            return _ecef_ned_kernel()(hypot, alt_m, cos_lat, sin_lat, np.cos(lon), np.sin(lon), self._ecef, self._rows)
         x, y, z = geodetic2ecef(lat_deg, lon_deg, alt_m, _ELLIPSOID)
         x0, y0, z0 = self._ecef
         dx, dy, dz = x - x0, y - y0, z - z0

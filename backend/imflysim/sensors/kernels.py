@@ -9,9 +9,10 @@ bit-identical on any machine); transcendental functions (sine, power, exponentia
 models, whose SIMD implementations can differ from the C library's in the last bit. numpy's ``minimum`` and
 ``maximum`` propagate a NaN; :func:`_clip` does too.
 
-``python -m imflysim.sensors.kernels`` compiles them into numba's disk cache (``make setup`` runs it), as
-``imflysim.autopilot.kernels`` does the autopilot's. The kernels hold the GIL (docs/architecture.md, "No short
-GIL releases on the sim thread").
+Each has one explicit signature (read-only arrays of any layout), so importing this module compiles them, or
+loads them from numba's disk cache; ``python -m imflysim.sensors.kernels`` does it ahead (``make setup`` and the
+Docker image run it, as ``imflysim.autopilot.kernels`` for the autopilot's) and calls each once. The kernels
+hold the GIL (docs/architecture.md, "No short GIL releases on the sim thread").
 """
 
 from __future__ import annotations
@@ -21,9 +22,21 @@ import time
 
 import numba
 import numpy as np
+from numba import types
+
+from imflysim.frames import LocalFrame
+
+_IMPORTED = time.perf_counter()  # (numba's own import before it: the kernels' compile or cache load after it)
+
+# Every kernel is compiled for one signature (eagerly, or loaded from the disk cache, when this module is
+# imported): read-only arrays of any layout, so a read-only sample array, a column view, a block's view of the
+# draws and a contiguous copy all take the same machine code instead of compiling one each on first use.
+_F8 = types.float64
+_R1, _R2, _R3 = (types.Array(_F8, d, "A", readonly=True) for d in (1, 2, 3))
+_ROWS = types.Array(types.intp, 1, "A", readonly=True)
 
 
-@numba.njit(cache=True)
+@numba.njit((_F8, _F8), cache=True)
 def _clip(value: float, limit: float) -> float:
     """``np.minimum(np.maximum(value, -limit), limit)`` (a NaN stays NaN)."""
     if value < -limit:
@@ -33,7 +46,7 @@ def _clip(value: float, limit: float) -> float:
     return value
 
 
-@numba.njit(cache=True)
+@numba.njit((_R2, _R1, _R1, _R3, _R2, _R1, _R1, _F8, _R3, _ROWS, _ROWS), cache=True)
 def imu_frames(bias, walk, dts, normal, scale, white, full, period_s, truth, frames, rows):
     """The IMU samples of one snapshot's due frames, for every row of a group.
 
@@ -81,7 +94,7 @@ def imu_frames(bias, walk, dts, normal, scale, white, full, period_s, truth, fra
     return new_bias, accel, gyro, dvel, dtheta
 
 
-@numba.njit(cache=True)
+@numba.njit((_R2, _R2), cache=True)
 def euler_quat(cos_half, sin_half):
     """The body→NED quaternions ``(n, 4)``, w first, of 3-2-1 Euler angles given by the cosines and sines of
     their halves ``(n, 3)`` (roll, pitch, yaw): the products of ``frames.euler_to_quat``, in its order."""
@@ -97,7 +110,7 @@ def euler_quat(cos_half, sin_half):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit((_R2, _R2, _R2, types.boolean, _R1, types.boolean, _F8, _R2, _F8, _R1, _R2), cache=True)
 def mag_readings(
     quat, field_ned, soft_iron, soft_iron_acts, hard_iron, hard_iron_acts, noise, normal, full, factor, bias
 ):
@@ -137,7 +150,7 @@ def mag_readings(
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit((_R1, _F8, _R1, _R1, _R1, _F8, _F8, _R2, _R1, _R1), cache=True)
 def baro_readings(bias, walk_step, pressure, temperature_k, offset_c, noise_pa, noise_c, normal, factor, step_bias):
     """One barometer sample of every row: the drifted bias ``bias + walk_step · normal[:, 1]``, the pressure
     ``pressure + bias + noise_pa · normal[:, 0]`` and the temperature ``temperature_k − 273.15 + offset_c + noise_c ·
@@ -187,14 +200,20 @@ def _baro_once() -> None:
         baro_readings(one, 0.1, air, air, one, 1.0, 0.1, normal, np.zeros(0), np.zeros(0))
 
 
+def _projection_once() -> None:
+    vector = np.zeros(2)
+    LocalFrame(0.0, 0.0, 0.0).ned(vector, vector, vector)  # frames' compiled projection, built at its first use
+
+
 def compile_all() -> dict[str, float]:
-    """Compile (or load from the cache) every kernel; seconds each took."""
+    """Call every kernel once (compiled, or loaded from the cache, at this module's import); seconds each took."""
     took = {}
     for name, call in (
         ("imu", _imu_once),
         ("attitude", _attitude_once),
         ("magnetometer", _mag_once),
         ("barometer", _baro_once),
+        ("projection", _projection_once),
     ):
         t0 = time.perf_counter()
         call()
@@ -203,5 +222,6 @@ def compile_all() -> dict[str, float]:
 
 
 if __name__ == "__main__":
+    print(f"sensor kernels compiled or loaded from numba's cache at import in {time.perf_counter() - _IMPORTED:.2f} s")
     for kernel, seconds in compile_all().items():
         print(f"sensor {kernel} kernel ready in {seconds:.2f} s")
