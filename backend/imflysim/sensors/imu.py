@@ -143,8 +143,8 @@ class ImuModel(PeriodicSensor):
             np.array(due, dtype=np.intp),
             rows,
         )
-        t = read_only(np.full(n, float(times_s[due[-1]])))
-        self.latest = ImuSample(t, read_only(accel), t, read_only(gyro), self._all_fresh, self._all_fresh)
+        at = read_only(np.full(n, float(times_s[due[-1]])))
+        self.latest = ImuSample(at, read_only(accel), at, read_only(gyro), self._all_fresh, self._all_fresh)
         return self.latest, dv, dth
 
     def _sample(
