@@ -37,8 +37,8 @@ COMPACT_FIELDS = (
 STATUS_NAMES = {int(s): s.name.lower() for s in NodeStatus}
 
 
-def info_fields(info: NodeInfo) -> dict:
-    """A node's static facts (``NodeInfoModel``)."""
+def info_fields(info: NodeInfo, builtin_flies: bool) -> dict:
+    """A node's static facts (``NodeInfoModel``); ``builtin_flies``: the built-in autopilot runs on it."""
     return {
         "node_id": info.node_id,
         "index": info.index,
@@ -48,6 +48,7 @@ def info_fields(info: NodeInfo) -> dict:
         "model": info.model,
         "vehicle_type": info.vehicle_type,
         "link": info.link,
+        "flown_by": info.flown_by(builtin_flies).value,
         "control_names": list(info.control_names),
     }
 
@@ -70,7 +71,7 @@ def summaries(snapshot: Snapshot, places: tuple[dict, ...] = ()) -> list[bytes]:
     for info, values, code in zip(snapshot.nodes, rows, status):
         i = info.index
         has_autopilot = modes is not None and modes[i] >= 0
-        node = info_fields(info)
+        node = info_fields(info, has_autopilot)
         node["status"] = STATUS_NAMES[code]
         node["state"] = {name: _finite(v) for name, v in zip(COMPACT_FIELDS, values)}
         node["mode"] = MODE_NAMES[modes[i]] if has_autopilot else None
@@ -125,7 +126,7 @@ class NodeViews:
             ap = snapshot.node_autopilot(index)
             code = int(snapshot.status[index])
             detail = NodeDetail(
-                **info_fields(snapshot.nodes[index]),
+                **info_fields(snapshot.nodes[index], ap is not None),
                 status=STATUS_NAMES[code],
                 frame=snapshot.frame,
                 state=NodeState.model_validate(snapshot.node_state(index)),

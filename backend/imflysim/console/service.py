@@ -3,7 +3,9 @@
 :class:`ConsoleService` runs its own asyncio event loop in one thread. It holds a
 :class:`~imflysim.console.link.NodeLink` per node — the scenario's nodes (their console
 port, 15060+i+offset, system id i+1: a link of the console's own, so the GCS port stays
-the user's ground station's) and external endpoints added by address —
+the user's ground station's; a node flown by PX4 SITL: PX4's own GCS port, 18570+i, which
+PX4 binds whatever our port offset, since PX4 has no console port) and external endpoints
+added by address —
 sends each a GCS heartbeat every second, and keeps their link state and telemetry.
 
 Operations (parameter push and read, mission push and download, commands) run on
@@ -36,7 +38,7 @@ from imflysim.console import commands, formation, missions, params
 from imflysim.console.link import LinkSocket, NodeLink
 from imflysim.errors import IMFlySimError, NotFoundError
 from imflysim.mavlink.udp import open_datagram_endpoint
-from imflysim.ports import node_ports
+from imflysim.ports import mavlink_ports, node_ports
 from imflysim.schema.console import (
     CommandResponse,
     ConsoleNode,
@@ -93,6 +95,9 @@ class NodeSpec:
     host: str | None = None
     """Where its endpoint answers when its shard's host binds it (a Ray actor's machine: ``sim/host_mavlink.py``);
     ``None``: the built-in nodes' host."""
+    px4_sitl: bool = False
+    """Flown by PX4 SITL (``autopilot: px4``, ``link: sil``): the link goes to PX4's own GCS port (PX4 instance i
+    is node i: 18570 + i, system id i + 1, not shifted by the port offset; docs/px4.md)."""
 
 
 def radio_info(reading, now: float) -> RadioInfo | None:
@@ -235,9 +240,13 @@ class ConsoleService:
     async def _sync(self, specs: list[NodeSpec]) -> None:
         wanted = {}
         for s in specs:
-            p = node_ports(s.index, self.port_offset)
             host = self.node_host if s.host is None else self._numeric(s.host)
-            wanted[s.node_id] = (s, (host, p.console_local), p.system_id)
+            if s.px4_sitl:
+                p = mavlink_ports(s.index)
+                wanted[s.node_id] = (s, (host, p.gcs_local), p.system_id)
+            else:
+                p = node_ports(s.index, self.port_offset)
+                wanted[s.node_id] = (s, (host, p.console_local), p.system_id)
         for node_id, link in list(self._links.items()):
             if link.external:
                 continue

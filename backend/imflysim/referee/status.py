@@ -69,9 +69,7 @@ FLOWN_BY = {
 def flown_by(info: NodeInfo, builtin_flies: bool) -> str:
     """The SIL/HIL column's value for a node; ``builtin_flies``: the built-in autopilot runs on it (a group's
     ``autopilot: builtin`` on a model without the IMFlySim inner loops, stock c172x, flies with none)."""
-    kind = info.autopilot
-    if kind is AutopilotKind.BUILTIN and not builtin_flies:
-        kind = AutopilotKind.NONE
+    kind = info.flown_by(builtin_flies)
     return FLOWN_BY.get((kind, info.link), f"{kind.value} {info.link.upper()}")
 
 

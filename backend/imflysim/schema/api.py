@@ -160,6 +160,9 @@ class NodeInfoModel(_Response):
     vehicle_type: str
     link: str
     """``sil`` or ``hil``."""
+    flown_by: Literal["builtin", "px4", "none"]
+    """What flies it: the built-in autopilot, real PX4 (SITL, or a flight controller when ``link`` is ``hil``:
+    the referee's SIL/HIL column), or nothing (``autopilot: none``, or a stock model without the inner loops)."""
     control_names: list[str]
 
 

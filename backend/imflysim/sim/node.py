@@ -51,6 +51,14 @@ class NodeInfo:
     autopilot: AutopilotKind = AutopilotKind.BUILTIN
     """What flies it: the built-in autopilot, real PX4 (SITL, or HIL when ``link`` is ``hil``), or none."""
 
+    def flown_by(self, builtin_flies: bool) -> AutopilotKind:
+        """What flies it in fact: its group's ``autopilot``, except that a built-in group's node whose model has
+        no IMFlySim inner loops (``builtin_flies`` false: a stock c172x) flies with none (the referee's SIL/HIL
+        column, ``GET /api/nodes``' ``flown_by``)."""
+        if self.autopilot is AutopilotKind.BUILTIN and not builtin_flies:
+            return AutopilotKind.NONE
+        return self.autopilot
+
 
 @dataclass(frozen=True)
 class NodeSpec:

@@ -71,6 +71,7 @@ from imflysim.schema.console import (
     ParamReadResponse,
     WhoAmI,
 )
+from imflysim.schema.px4 import AutopilotKind
 from imflysim.settings import Settings
 
 router = APIRouter(prefix="/console", tags=["console"], route_class=GuardedRoute)
@@ -106,9 +107,12 @@ def ensure_console(app) -> ConsoleProcess:
         nodes = runtime.runner.latest.nodes
         keys = runtime.signing_keys(nodes)  # the console signs with each node's key
         hosts = runtime.endpoint_hosts(nodes)  # a node whose shard's host binds its endpoint: that machine
-        key = tuple((n.node_id, n.index, n.camp, k, h) for n, k, h in zip(nodes, keys, hosts))
+        sitl = [n.autopilot is AutopilotKind.PX4 and n.link == "sil" for n in nodes]  # PX4's own GCS port
+        key = tuple((n.node_id, n.index, n.camp, k, h, p) for n, k, h, p in zip(nodes, keys, hosts, sitl))
         if key != app.state.console_nodes:
-            svc.sync_nodes([NodeSpec(n.node_id, n.index, n.camp, n.group, k, h) for n, k, h in zip(nodes, keys, hosts)])
+            svc.sync_nodes(
+                [NodeSpec(n.node_id, n.index, n.camp, n.group, k, h, p) for n, k, h, p in zip(nodes, keys, hosts, sitl)]
+            )
             app.state.console_nodes = key
     return svc
 
