@@ -1,16 +1,18 @@
 """Lockstep with PX4: a shard's PX4 nodes advance one physics step per PX4 answer.
 
-The shard asks :class:`Px4Nodes` twice a frame. :meth:`Px4Nodes.before_frame` accepts
+The shard asks :class:`Px4Nodes` three times a frame. :meth:`Px4Nodes.before_frame` accepts
 connections and says which PX4 nodes advance in this frame (a node whose PX4 has not
 connected yet is held: it is not stepped and its clock does not run). After the
-shard has stepped the physics, :meth:`Px4Nodes.after_frame` sends each connected PX4
+shard has stepped the PX4 nodes' physics, :meth:`Px4Nodes.send_frame` sends each connected PX4
 node its sensor data for the new state (HIL_SENSOR; HIL_GPS, HIL_STATE_QUATERNION,
-SYSTEM_TIME, DISTANCE_SENSOR and RC_CHANNELS when due), then waits until every
-lockstepped PX4 has answered with HIL_ACTUATOR_CONTROLS, and sets the JSBSim actuators from the answers through the
-airframe's mapping (``airframes.py``). The next physics step therefore only happens
-once PX4 has answered the previous HIL_SENSOR, which is PX4's lockstep: PX4's clock
-is the node's own simulated time (``time_usec`` of HIL_SENSOR), so a PX4 node runs at
-any speed factor without drift and, fed the same answers, gives the same trajectory.
+SYSTEM_TIME, DISTANCE_SENSOR and RC_CHANNELS when due); the shard steps its other nodes'
+frame while PX4 computes; :meth:`Px4Nodes.finish_frame` waits until every
+lockstepped PX4 has answered with HIL_ACTUATOR_CONTROLS, and sets the JSBSim actuators
+from the answers through the airframe's mapping (``airframes.py``; :meth:`Px4Nodes.after_frame`
+is the last two in one). The next physics step therefore only happens once PX4 has
+answered the previous HIL_SENSOR, which is PX4's lockstep: PX4's clock is the node's own
+simulated time (``time_usec`` of HIL_SENSOR), so a PX4 node runs at any speed factor
+without drift and, fed the same answers, gives the same trajectory.
 
 The first HIL_SENSOR of a connection is awaited for ``stall_report_s``: a peer that answers
 at once is in lockstep from its first step (and deterministic from there). PX4 itself
@@ -179,6 +181,8 @@ class Px4Nodes:
     def __init__(self, nodes: list[Px4Node]):
         self.nodes = nodes
         self.by_row = {n.row: n for n in nodes}
+        self.rows = frozenset(self.by_row)
+        """The shard rows of the PX4 nodes."""
         self.opened = False
         self.stall_reports = 0
 
@@ -215,6 +219,13 @@ class Px4Nodes:
     def after_frame(self, advanced: set[int]) -> list[tuple[int, str]]:
         """Send sensor data to the nodes that advanced, wait for the lockstepped ones' answers, set the
         actuators. Returns the ``(row, reason)`` of nodes lost in this frame."""
+        return self.finish_frame(self.send_frame(advanced), advanced)
+
+    def send_frame(self, advanced: set[int]) -> dict[int, tuple[Px4Node, int]]:
+        """The first half of :meth:`after_frame`: send each connected node that advanced its sensor data for
+        the new state. Returns the nodes whose answer this frame waits for (row → node, answers before).
+
+        Between the halves PX4 computes its answer; the shard steps its other nodes meanwhile."""
         waiting: dict[int, tuple[Px4Node, int]] = {}
         for n in self.nodes:
             if n.row not in advanced or n.link.phase not in _CONNECTED:
@@ -225,6 +236,11 @@ class Px4Nodes:
             n.link.sent_sensors += 1
             if n.link.phase is LinkPhase.LOCKSTEP or n.link.sent_sensors == 1:
                 waiting[n.row] = (n, answers)
+        return waiting
+
+    def finish_frame(self, waiting: dict[int, tuple[Px4Node, int]], advanced: set[int]) -> list[tuple[int, str]]:
+        """The second half of :meth:`after_frame`: wait for the answers :meth:`send_frame` awaits, set the
+        actuators. Returns the ``(row, reason)`` of nodes lost in this frame."""
         self._drain_unawaited()
         self._await(waiting)
         lost = []

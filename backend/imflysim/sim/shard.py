@@ -21,9 +21,10 @@ frame (six property reads a node) and, at each sample, steps the sensor models a
 their inputs to the autopilots' estimators; the samples travel in the :class:`ShardSample`.
 
 Nodes flown by real PX4 (``NodeSpec.px4``) make the shard step frame by frame: each
-frame the shard steps the nodes PX4 does not hold, then :class:`~imflysim.px4sim.lockstep.Px4Nodes`
-exchanges sensor data and actuator controls with every PX4 before the next frame
-(docs/px4.md). A PX4 node whose PX4 is lost is frozen with :attr:`NodeStatus.LOST`.
+frame the shard steps the PX4 nodes PX4 does not hold, :class:`~imflysim.px4sim.lockstep.Px4Nodes`
+sends them their sensor data, the shard steps its other nodes while PX4 computes, and waits
+for every PX4's actuator controls before the next frame (docs/px4.md). A PX4 node whose
+PX4 is lost is frozen with :attr:`NodeStatus.LOST`.
 """
 
 from __future__ import annotations
@@ -354,23 +355,36 @@ class Shard:
         return self.inbox.for_receiver(int(self.indices[row]))
 
     def _step_with_px4(self, frames: int, replies: tuple[Reply, ...]) -> ShardSample:
-        """Frame by frame: step the nodes PX4 does not hold, then the PX4 exchange (lockstep)."""
+        """Frame by frame: step the PX4 nodes PX4 does not hold and send them their sensor data, step the other
+        nodes while PX4 computes its answers, then wait for them (lockstep). The other nodes do not depend on
+        the PX4 nodes within a frame, so the order changes no result; it only overlaps their physics with PX4."""
         px4 = self.px4
         imu: list[list[float]] | None = [] if self._reads_imu else None
         read = self._active
+
+        def split() -> tuple[list[int], list]:
+            """The active PX4 rows, and the other active nodes' steps."""
+            rows = [int(k) for k in self._active if k in px4.rows]
+            return rows, [self.nodes[k].fdm.run for k in self._active if k not in px4.rows]
+
+        px4_rows, other_runs = split()
         for _ in range(frames):
             held = px4.before_frame()
             advanced = set()
-            for k in self._active:
+            for k in px4_rows:
                 if k not in held:
                     self.nodes[k].fdm.run()
-                    advanced.add(int(k))
+                    advanced.add(k)
+            waiting = px4.send_frame(advanced)
+            for run in other_runs:
+                run()
             if imu is not None:
                 imu.append([g() for g in self._imu_getters])
-            lost = px4.after_frame(advanced)
+            lost = px4.finish_frame(waiting, advanced)
             if lost:
                 self._mark_lost(lost)
                 imu = None  # the rows read changed: the sensors step once on the sample instead
+                px4_rows, other_runs = split()
         t0 = self.time_s
         self.time_s += frames * self.dt_s
         if self.sensors is not None:
