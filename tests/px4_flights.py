@@ -11,6 +11,7 @@ figures (simulated and wall time, real-time factor, load average).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from dataclasses import dataclass, field
@@ -30,6 +31,16 @@ PLANE_PARAMS = {"FW_THR_MIN": 0.0}
 """PX4's generic fixed-wing minimum throttle (airframe 1030 sets 0.05 for Gazebo's plane): at 0.05 imfly_fw's
 motor still pushes it along the runway at about 5.3 m/s after touchdown, above the land detector's 5 m/s
 (LNDFW_VEL_XY_MAX), so PX4 never detects the landing (this PX4 keeps at least FW_THR_MIN in the flare)."""
+HIGH_ORIGIN = dict(ORIGIN, alt_m=500.0)
+"""The fixed wing's high origin (PX4's TECS bug): 500 m AMSL."""
+RC_NEUTRAL_US = (1500, 1500, 1000, 1500)
+"""An RC transmitter at rest: roll, pitch, throttle (low), yaw."""
+RC_MAP_PARAMS = {"COM_RC_IN_MODE": 0, "RC_MAP_ROLL": 1, "RC_MAP_PITCH": 2, "RC_MAP_THROTTLE": 3, "RC_MAP_YAW": 4}
+"""PX4 takes its manual control from the RC transmitter (COM_RC_IN_MODE 0: PX4 SITL's rcS sets 1, a MAVLink
+joystick only, and refuses Manual without one: "Switching to Manual is currently not available") with this stick
+mapping for :data:`RC_NEUTRAL_US` (unset in PX4 SITL)."""
+TECS_RESET_S = 2.0
+"""How long the plane stays in Manual for its TECS reset: more than TECS's DT_MAX (1 s) of PX4's time."""
 PLANE_CRUISE_ALT_M = 40.0
 PLANE_CRUISE_NE_M = ((500.0, 0.0), (500.0, 300.0), (-300.0, 300.0))
 """The plane's three cruise waypoints (north, east of its home)."""
@@ -38,6 +49,11 @@ QUAD_SQUARE_NE_M = ((20.0, 0.0), (20.0, 20.0), (0.0, 20.0), (0.0, 0.0))
 """Each quadrotor's square (north, east of its own home)."""
 TAKEOFF, WAYPOINT, RTL, LAND, DO_LAND_START = 22, 16, 20, 21, 189
 """MAV_CMD numbers of the mission items (mavlink common)."""
+PX4_GCS_PORT_BASE = 18570
+"""PX4 SITL instance i's GCS link is bound on 18570 + i (its rcS; the same layout as ours, imflysim/ports.py)."""
+MIXED_PARAMS = {"MPC_XY_CRUISE": 4.5, "NAV_ACC_RAD": 2.5}
+"""The parameter set the console pushes to every node of the mixed swarm and reads back (PX4's defaults are 5 m/s
+and 2 m for a multicopter, the built-in autopilot's too: read back, the pushed values say the push arrived)."""
 
 
 @dataclass
@@ -58,6 +74,10 @@ class Flight:
     final_states: np.ndarray | None = None
     final_status: np.ndarray | None = None
     crash_reasons: object = None
+    params_read: dict[str, dict[str, float]] = field(default_factory=dict)
+    """Per node, the parameters the console read back after pushing them (its own result per node)."""
+    flown_by: dict[str, tuple[str, str, str]] = field(default_factory=dict)
+    """Per node, (``GET /api/nodes``' ``flown_by``, its ``link``, the referee's SIL/HIL column) at the start."""
     sim_s: float = 0.0
     """Simulated seconds from the runtime's start to the end of the flight."""
     wall_s: float = 0.0
@@ -102,7 +122,9 @@ def at_ne(lat0_deg: float, lon0_deg: float, north_m: float, east_m: float) -> tu
     return float(lat), float(lon)
 
 
-def runtime_for(groups: list[dict], origin: dict = ORIGIN, speed: float = SPEED):
+def runtime_for(groups: list[dict], origin: dict = ORIGIN, speed: float = SPEED, port_offset: int | None = None):
+    """A runtime on ``groups``; ``port_offset`` given: the built-in nodes get their MAVLink endpoints there
+    (PX4 nodes have none of ours: PX4 owns theirs), none otherwise."""
     from imflysim.runtime import Runtime
     from imflysim.settings import Settings
     from imflysim.sim.scenarios import validate_scenario
@@ -117,7 +139,8 @@ def runtime_for(groups: list[dict], origin: dict = ORIGIN, speed: float = SPEED)
         },
         "<px4-real>",
     )
-    runtime = Runtime(Settings(mavlink=False, referee_port=0, autostart=False), scenario=scenario, speed=speed)
+    mavlink = {"mavlink": False} if port_offset is None else {"mavlink": True, "mavlink_port_offset": port_offset}
+    runtime = Runtime(Settings(**mavlink, referee_port=0, autostart=False), scenario=scenario, speed=speed)
     runtime.start()
     return runtime
 
@@ -136,16 +159,41 @@ def _load() -> float:
     return round(os.getloadavg()[0], 1)
 
 
-def _fly(runtime, node_ids: list[str], params: dict, items, formation, limit_s: float, flight: Flight) -> Flight:
+def px4_endpoint(instance: int) -> tuple[int, int]:
+    """PX4 SITL instance ``instance``'s GCS port and system id (PX4's own layout: 18570 + i, i + 1)."""
+    return PX4_GCS_PORT_BASE + instance, instance + 1
+
+
+def _fly(
+    runtime,
+    node_ids: list[str],
+    params: dict,
+    items,
+    formation,
+    limit_s: float,
+    flight: Flight,
+    before_mission=None,
+    console=None,
+) -> Flight:
+    """``console``: a console that links to the nodes already (the server's); default: a console process of its
+    own, each node added as an external endpoint, node i as PX4 instance i (its GCS port, 18570 + i).
+    ``before_mission(console, node_ids)``: called with the nodes just armed, before their mission starts."""
     from imflysim.console.process import ConsoleProcess
 
-    with ConsoleProcess() as console:
-        for i, node_id in enumerate(node_ids):
-            console.add_external(node_id, "127.0.0.1", 18570 + i, camp="blue", system_id=i + 1)
-        assert console.wait_connected(timeout_s=120.0) == []  # the nodes still not connected
+    with contextlib.nullcontext(console) if console is not None else ConsoleProcess() as console:
+        if not console.node_ids():
+            for i, node_id in enumerate(node_ids):
+                port, system_id = px4_endpoint(i)
+                console.add_external(node_id, "127.0.0.1", port, camp="blue", system_id=system_id)
+        missing = console.wait_connected(timeout_s=120.0)
+        assert missing == [], f"the console never heard of {missing}"
         if params:
             pushed = console.push_params(node_ids, params)
             assert [r.status for r in pushed.results] == ["ok"] * len(node_ids), pushed.results
+            read = console.read_params(node_ids, sorted(params))
+            for result in read.results:
+                assert result.status == "ok", (result.node_id, result.message)
+                flight.params_read[result.node_id] = {name: p.value for name, p in result.values.items()}
         sent = console.push_mission(node_ids, items, formation_=formation)
         assert [r.status for r in sent.results] == ["ok"] * len(node_ids), sent.results
         started: set[str] = set()
@@ -156,6 +204,8 @@ def _fly(runtime, node_ids: list[str], params: dict, items, formation, limit_s: 
             assert runtime.runner.simulation.time_s < end, f"PX4 never started the mission of {set(node_ids) - started}"
             waiting = sorted(set(node_ids) - started)
             armed = {r.node_id for r in console.command(waiting, "arm").results if r.ok}
+            if armed and before_mission is not None:
+                before_mission(console, sorted(armed))
             if armed:
                 started |= {r.node_id for r in console.command(sorted(armed), "mission_start").results if r.ok}
             if len(started) < len(node_ids):
@@ -190,9 +240,7 @@ def fly_quads(build: str, count: int, speed: float = SPEED, limit_s: float = 400
     """``count`` PX4 quadrotors (airframe 10016), 8 m apart on the ground: one mission (takeoff to 10 m, a 20 m
     square, RTL) pushed to all with a per-node offset (each flies the square from its own home, docs/console.md
     "formation"), then RTL and land."""
-    from imflysim.autopilot.interface import MissionItem
     from imflysim.physics.fdm import FIELD_INDEX
-    from imflysim.schema.console import Formation, NedOffset
 
     wall0, load0 = time.monotonic(), _load()
     group = {
@@ -213,13 +261,100 @@ def fly_quads(build: str, count: int, speed: float = SPEED, limit_s: float = 400
         lat0, lon0 = float(start[0, lat]), float(start[0, lon])
         homes = [ned_m(float(s[lat]), float(s[lon]), lat0, lon0) for s in start]
         flight = Flight(node_ids, (lat0, lon0), homes, load_start=load0)
-        items = [MissionItem(seq=0, command=TAKEOFF, lat_deg=lat0, lon_deg=lon0, alt_m=QUAD_ALT_M)]
-        for north, east in QUAD_SQUARE_NE_M:
-            la, lo = at_ne(lat0, lon0, north, east)
-            items.append(MissionItem(seq=len(items), command=WAYPOINT, lat_deg=la, lon_deg=lo, alt_m=QUAD_ALT_M))
-        items.append(MissionItem(seq=len(items), command=RTL, frame=2))
-        offsets = {n: NedOffset(north_m=h[0], east_m=h[1]) for n, h in zip(node_ids, homes)}
-        _fly(runtime, node_ids, {}, items, Formation(type="ned", offsets=offsets), limit_s, flight)
+        items, formation = quad_mission(lat0, lon0, node_ids, homes)
+        _fly(runtime, node_ids, {}, items, formation, limit_s, flight)
+        return _finish(runtime, flight, wall0)
+    finally:
+        runtime.close()
+
+
+def quad_mission(lat0: float, lon0: float, node_ids: list[str], homes_ne_m: list[tuple[float, float]]):
+    """The quadrotors' mission (takeoff to 10 m, the 20 m square, RTL) from ``lat0, lon0`` and the console's
+    formation that moves it to each node's home."""
+    from imflysim.autopilot.interface import MissionItem
+    from imflysim.schema.console import Formation, NedOffset
+
+    items = [MissionItem(seq=0, command=TAKEOFF, lat_deg=lat0, lon_deg=lon0, alt_m=QUAD_ALT_M)]
+    for north, east in QUAD_SQUARE_NE_M:
+        la, lo = at_ne(lat0, lon0, north, east)
+        items.append(MissionItem(seq=len(items), command=WAYPOINT, lat_deg=la, lon_deg=lo, alt_m=QUAD_ALT_M))
+    items.append(MissionItem(seq=len(items), command=RTL, frame=2))
+    offsets = {n: NedOffset(north_m=h[0], east_m=h[1]) for n, h in zip(node_ids, homes_ne_m)}
+    return items, Formation(type="ned", offsets=offsets)
+
+
+def free_port_offset(nodes: int) -> int:
+    """A MAVLink port offset whose block for ``nodes`` nodes is free now (PX4 SITL's own ports are at offset 0)."""
+    from imflysim.ports import port_block_free
+
+    for k in range(200):
+        offset = 10_000 + (((os.getpid() % 360) * 2 + k) % 720) * 50
+        if port_block_free(nodes, offset):
+            return offset
+    raise RuntimeError("no free MAVLink port block")
+
+
+def mixed_groups(build: str, px4_count: int, builtin_count: int) -> list[dict]:
+    """``px4_count`` PX4 quadrotors (airframe 10016; first: node i is PX4 instance i) and ``builtin_count``
+    built-in ones, each group in a line 8 m apart on the ground, the built-in line 40 m south of PX4's."""
+    common = {"model": "imfly_quad", "camp": "blue", "altitude_m": 0}
+    return [
+        {
+            **common,
+            "name": "px4quad",
+            "count": px4_count,
+            "layout": {"type": "line", "spacing_m": 8},
+            "autopilot": "px4",
+            "px4": {"build_dir": str(Path(build).expanduser()), "airframe": 10016},
+        },
+        {
+            **common,
+            "name": "quad",
+            "count": builtin_count,
+            "layout": {"type": "line", "spacing_m": 8, "center": {"north_m": -40}},
+        },
+    ]
+
+
+def fly_mixed(
+    build: str,
+    px4_count: int = 2,
+    builtin_count: int = 2,
+    speed: float = SPEED,
+    limit_s: float = 400.0,
+    port_offset: int | None = None,
+) -> Flight:
+    """A mixed swarm, ``px4_count`` PX4 quadrotors and ``builtin_count`` built-in ones, flown through the server's
+    own console (the REST API's, ``api/routes/console.py``), which links to each node where it answers: a PX4
+    node at PX4's own GCS port (18570 + i), a built-in one at its console link (15060 + i + ``port_offset``;
+    default: a free block). The parameter set :data:`MIXED_PARAMS` pushed to every node and read back, one
+    mission (:func:`quad_mission`, each from its own home), arm, start, RTL, land, disarm. ``GET /api/nodes``
+    and the referee's SIL/HIL column are read at the start (:attr:`Flight.flown_by`)."""
+    from fastapi.testclient import TestClient
+
+    from imflysim.api import create_app
+    from imflysim.physics.fdm import FIELD_INDEX
+    from imflysim.referee import status as referee_status
+
+    count = px4_count + builtin_count
+    offset = free_port_offset(count) if port_offset is None else port_offset
+    wall0, load0 = time.monotonic(), _load()
+    runtime = runtime_for(mixed_groups(build, px4_count, builtin_count), speed=speed, port_offset=offset)
+    try:
+        snap = runtime.runner.latest
+        node_ids = [info.node_id for info in snap.nodes]
+        lat, lon = FIELD_INDEX["lat_deg"], FIELD_INDEX["lon_deg"]
+        lat0, lon0 = float(snap.states[0, lat]), float(snap.states[0, lon])
+        homes = [ned_m(float(s[lat]), float(s[lon]), lat0, lon0) for s in snap.states]
+        flight = Flight(node_ids, (lat0, lon0), homes, load_start=load0)
+        with TestClient(create_app(runtime.settings, runtime)) as client:  # its lifespan starts the console
+            listed = {n["node_id"]: n for n in client.get("/api/nodes").json()}
+            table = referee_status.StatusTable()
+            sil_hil = [c.key for c in table.columns].index("link")
+            column = [row[sil_hil] for row in table.rows(snap)]
+            flight.flown_by = {n: (listed[n]["flown_by"], listed[n]["link"], column[k]) for k, n in enumerate(node_ids)}
+            items, formation = quad_mission(lat0, lon0, node_ids, homes)
+            _fly(runtime, node_ids, MIXED_PARAMS, items, formation, limit_s, flight, console=client.app.state.console)
         return _finish(runtime, flight, wall0)
     finally:
         runtime.close()
@@ -242,30 +377,55 @@ def plane_mission(lat0: float, lon0: float) -> list:
     return [MissionItem(**{**vars(it), "seq": k}) for k, it in enumerate(items)]
 
 
-def fly_plane(build: str, speed: float = SPEED, limit_s: float = 500.0) -> Flight:
+def fly_plane(
+    build: str, speed: float = SPEED, limit_s: float = 500.0, origin: dict = SEA_LEVEL_ORIGIN, tecs_reset: bool = False
+) -> Flight:
     """Airframe 1030 on imfly_fw with a rangefinder (DISTANCE_SENSOR: PX4's terrain estimate for its landing),
-    from a sea-level origin: runway takeoff, three waypoints, the landing."""
+    from ``origin`` (default: sea level): runway takeoff, three waypoints, the landing. ``tecs_reset``: the
+    workaround for PX4's TECS altitude reference from a high origin (:func:`reset_tecs_in_manual`): the group gets
+    an RC transmitter, the console maps its sticks and, once PX4 is armed, holds it in Manual for
+    :data:`TECS_RESET_S` before the mission."""
     from imflysim.physics.fdm import FIELD_INDEX
 
     wall0, load0 = time.monotonic(), _load()
+    px4 = {"build_dir": str(Path(build).expanduser()), "airframe": 1030}
+    params = dict(PLANE_PARAMS)
+    if tecs_reset:
+        px4["rc"] = {"channels": list(RC_NEUTRAL_US)}
+        params.update(RC_MAP_PARAMS)
     group = {
         "name": "px4wing",
         "model": "imfly_fw",
         "camp": "blue",
         "altitude_m": 0,
         "autopilot": "px4",
-        "px4": {"build_dir": str(Path(build).expanduser()), "airframe": 1030},
+        "px4": px4,
         "sensors": {"rangefinder": {"enabled": True}},
     }
-    runtime = runtime_for([group], origin=SEA_LEVEL_ORIGIN, speed=speed)
+    runtime = runtime_for([group], origin=origin, speed=speed)
     try:
         start = runtime.runner.latest.states
         lat0, lon0 = float(start[0, FIELD_INDEX["lat_deg"]]), float(start[0, FIELD_INDEX["lon_deg"]])
         flight = Flight(["px4wing-1"], (lat0, lon0), [(0.0, 0.0)], load_start=load0)
-        _fly(runtime, flight.node_ids, PLANE_PARAMS, plane_mission(lat0, lon0), None, limit_s, flight)
+        reset = (lambda console, node_ids: reset_tecs_in_manual(runtime, console, node_ids)) if tecs_reset else None
+        _fly(runtime, flight.node_ids, params, plane_mission(lat0, lon0), None, limit_s, flight, before_mission=reset)
         return _finish(runtime, flight, wall0)
     finally:
         runtime.close()
+
+
+def reset_tecs_in_manual(runtime, console, node_ids: list[str]) -> None:
+    """PX4's TECS re-initialises its altitude reference at the vehicle's altitude when it has not run for more
+    than a second (``TECS::update``: ``dt > DT_MAX``, 1 s), and it does not run in a mode without altitude control
+    (``FwLateralLongitudinalControl``: ``should_run``). So: Manual for :data:`TECS_RESET_S` of PX4's time, after
+    the EKF has its GPS origin (PX4 armed: its preflight checks passed), then the mission (the caller starts it).
+    Manual needs manual control input: the group's RC transmitter (``px4.rc``) with :data:`RC_MAP_PARAMS`."""
+    from imflysim.autopilot.interface import FlightMode
+
+    results = console.command(node_ids, "set_mode", {"mode": FlightMode.MANUAL.value}).results
+    assert all(r.ok for r in results), [(r.node_id, r.message) for r in results]
+    t0 = runtime.runner.simulation.time_s
+    until(runtime, lambda: runtime.runner.simulation.time_s > t0 + TECS_RESET_S, TECS_RESET_S + 5.0)
 
 
 def closest_approach_m(flight: Flight, node: int, targets_ne_m) -> list[float]:

@@ -4,8 +4,9 @@
 instances itself (``px4.build_dir``). Two quadrotors (airframe 10016) take off, fly a
 MAVSDK Mission-plugin mission to the end, return and land, while the console pushes a
 parameter set to both and reads it back; four quadrotors fly a mission the console pushes
-to all four and land; a fixed wing (airframe 1030) flies a console mission from its
-runway takeoff to its landing. PX4's MAVLink ports are its own (14540 + i, 18570 + i), so nothing else may run
+to all four and land; two PX4 and two built-in quadrotors fly one console mission in one
+swarm; a fixed wing (airframe 1030) flies a console mission from its runway takeoff to its
+landing. PX4's MAVLink ports are its own (14540 + i, 18570 + i), so nothing else may run
 PX4 SITL on this machine meanwhile. Not run in CI (no PX4 build there); see docs/px4.md.
 """
 
@@ -18,7 +19,9 @@ from pathlib import Path
 import pytest
 
 from px4_flights import (
+    MIXED_PARAMS,
     QUAD_SQUARE_NE_M,
+    fly_mixed,
     fly_plane,
     fly_quads,
     plane_measures,
@@ -158,4 +161,30 @@ def test_four_px4_quadrotors_fly_a_console_mission_and_land():
         assert m["max_height_m"] > 6.0, (node_id, m)  # the mission's 10 m, to PX4's height estimate (9.0 m seen)
         assert m["final_height_m"] < 1.0, (node_id, m)
         assert m["rest_from_home_m"] < 10.0, (node_id, m)  # RTL: back at its home, to the GPS model's error
+        assert any("Landing detected" in t or "Disarmed by landing" in t for t in flight.messages[node_id])
+
+
+def test_a_mixed_swarm_of_px4_and_builtin_quadrotors_flies_one_console_mission():
+    """Two PX4 quadrotors (PX4's own MAVLink ports, 18570 + i) and two built-in ones (their endpoints) in one
+    scenario, one console for all four over MAVLink: a parameter set pushed to every node and read back (a result
+    per node), one mission (takeoff, the 20 m square at 10 m, RTL, each from its own home); every node flies it,
+    returns, lands and disarms, none crashed; GET /api/nodes and the referee's SIL/HIL column say which is which."""
+    flight = fly_mixed(BUILD, px4_count=2, builtin_count=2)
+    measured = quad_measures(flight)
+    px4_nodes, builtin_nodes = flight.node_ids[:2], flight.node_ids[2:]
+    assert {n: flight.flown_by[n] for n in px4_nodes} == {n: ("px4", "sil", "PX4 SITL") for n in px4_nodes}
+    assert {n: flight.flown_by[n] for n in builtin_nodes} == {n: ("builtin", "sil", "built-in") for n in builtin_nodes}
+    assert flight.params_read == {n: {k: pytest.approx(v) for k, v in MIXED_PARAMS.items()} for n in flight.node_ids}
+    assert flight.done, (flight.samples[-1][0], flight.messages, measured)
+    assert (flight.final_status == 0).all(), flight.crash_reasons
+    corners = set(range(1, len(QUAD_SQUARE_NE_M) + 1))
+    for node_id, m in measured.items():
+        assert corners <= set(m["items_current"]), (node_id, m)
+        assert max(m["waypoint_miss_m"]) < 10.0, (node_id, m)  # PX4: GPS model's position, NAV_ACC_RAD 2.5 m
+        assert min(m["extent_ne_m"]) > 15.0, (node_id, m)
+        assert m["max_height_m"] > 6.0, (node_id, m)
+        assert m["final_height_m"] < 1.0, (node_id, m)
+        assert m["rest_from_home_m"] < 10.0, (node_id, m)
+    for node_id in px4_nodes:
+        assert any("Mission finished" in t for t in flight.messages[node_id]), flight.messages[node_id]
         assert any("Landing detected" in t or "Disarmed by landing" in t for t in flight.messages[node_id])
