@@ -267,7 +267,19 @@ def test_list_scenarios(api_client):
 
 
 # -- nodes -------------------------------------------------------------------------
-INFO_KEYS = {"node_id", "index", "group", "camp", "color", "model", "vehicle_type", "link", "control_names", "status"}
+INFO_KEYS = {
+    "node_id",
+    "index",
+    "group",
+    "camp",
+    "color",
+    "model",
+    "vehicle_type",
+    "link",
+    "flown_by",
+    "control_names",
+    "status",
+}
 
 
 def test_list_nodes(api_client, api_runtime):
@@ -279,6 +291,7 @@ def test_list_nodes(api_client, api_runtime):
     for n in nodes:
         assert INFO_KEYS | {"state", "mode", "armed", "shard", "shard_host", "host", "mavlink"} == set(n)
         assert n["mode"] is None and n["armed"] is None  # stock models fly without our autopilot
+        assert n["flown_by"] == "none"
         assert n["shard"] == 0 and n["mavlink"] is None  # one shard in the server; no autopilot, no endpoint
         assert all(math.isfinite(v) for v in n["state"].values())
         assert n["status"] == "active"
