@@ -33,14 +33,18 @@ motor still pushes it along the runway at about 5.3 m/s after touchdown, above t
 (LNDFW_VEL_XY_MAX), so PX4 never detects the landing (this PX4 keeps at least FW_THR_MIN in the flare)."""
 HIGH_ORIGIN = dict(ORIGIN, alt_m=500.0)
 """The fixed wing's high origin (PX4's TECS bug): 500 m AMSL."""
-RC_NEUTRAL_US = (1500, 1500, 1000, 1500)
-"""An RC transmitter at rest: roll, pitch, throttle (low), yaw."""
-RC_MAP_PARAMS = {"COM_RC_IN_MODE": 0, "RC_MAP_ROLL": 1, "RC_MAP_PITCH": 2, "RC_MAP_THROTTLE": 3, "RC_MAP_YAW": 4}
-"""PX4 takes its manual control from the RC transmitter (COM_RC_IN_MODE 0: PX4 SITL's rcS sets 1, a MAVLink
-joystick only, and refuses Manual without one: "Switching to Manual is currently not available") with this stick
-mapping for :data:`RC_NEUTRAL_US` (unset in PX4 SITL)."""
-TECS_RESET_S = 2.0
-"""How long the plane stays in Manual for its TECS reset: more than TECS's DT_MAX (1 s) of PX4's time."""
+TECS_CLIMB_MPS = 3.0
+"""How fast PX4's TECS altitude reference moves towards the altitude on the ground (FW_T_CLMB_MAX, airframe 1030's
+default; seen in PX4's log: 3 m/s)."""
+
+
+def tecs_ground_wait_s(origin_alt_m: float, margin_s: float = 30.0) -> float:
+    """How long a PX4 fixed wing of this PX4 must wait on the ground, disarmed, before its takeoff from an origin
+    ``origin_alt_m`` AMSL: TECS's altitude reference starts near 0 m AMSL at boot (before EKF2's GPS origin) and,
+    on the ground, moves towards the altitude at :data:`TECS_CLIMB_MPS` (docs/px4.md)."""
+    return origin_alt_m / TECS_CLIMB_MPS + margin_s if origin_alt_m > 0 else 0.0
+
+
 PLANE_CRUISE_ALT_M = 40.0
 PLANE_CRUISE_NE_M = ((500.0, 0.0), (500.0, 300.0), (-300.0, 300.0))
 """The plane's three cruise waypoints (north, east of its home)."""
@@ -172,12 +176,12 @@ def _fly(
     formation,
     limit_s: float,
     flight: Flight,
-    before_mission=None,
     console=None,
+    arm_after_s: float = 0.0,
 ) -> Flight:
     """``console``: a console that links to the nodes already (the server's); default: a console process of its
     own, each node added as an external endpoint, node i as PX4 instance i (its GCS port, 18570 + i).
-    ``before_mission(console, node_ids)``: called with the nodes just armed, before their mission starts."""
+    ``arm_after_s``: the first arm command waits until that simulated time (PX4 on the ground, disarmed)."""
     from imflysim.console.process import ConsoleProcess
 
     with contextlib.nullcontext(console) if console is not None else ConsoleProcess() as console:
@@ -196,6 +200,7 @@ def _fly(
                 flight.params_read[result.node_id] = {name: p.value for name, p in result.values.items()}
         sent = console.push_mission(node_ids, items, formation_=formation)
         assert [r.status for r in sent.results] == ["ok"] * len(node_ids), sent.results
+        until(runtime, lambda: runtime.runner.simulation.time_s >= arm_after_s, arm_after_s + 5.0)
         started: set[str] = set()
         end = runtime.runner.simulation.time_s + 120.0
         while len(started) < len(node_ids):
@@ -204,8 +209,6 @@ def _fly(
             assert runtime.runner.simulation.time_s < end, f"PX4 never started the mission of {set(node_ids) - started}"
             waiting = sorted(set(node_ids) - started)
             armed = {r.node_id for r in console.command(waiting, "arm").results if r.ok}
-            if armed and before_mission is not None:
-                before_mission(console, sorted(armed))
             if armed:
                 started |= {r.node_id for r in console.command(sorted(armed), "mission_start").results if r.ok}
             if len(started) < len(node_ids):
@@ -378,28 +381,26 @@ def plane_mission(lat0: float, lon0: float) -> list:
 
 
 def fly_plane(
-    build: str, speed: float = SPEED, limit_s: float = 500.0, origin: dict = SEA_LEVEL_ORIGIN, tecs_reset: bool = False
+    build: str,
+    speed: float = SPEED,
+    limit_s: float = 500.0,
+    origin: dict = SEA_LEVEL_ORIGIN,
+    ground_wait_s: float = 0.0,
 ) -> Flight:
     """Airframe 1030 on imfly_fw with a rangefinder (DISTANCE_SENSOR: PX4's terrain estimate for its landing),
-    from ``origin`` (default: sea level): runway takeoff, three waypoints, the landing. ``tecs_reset``: the
-    workaround for PX4's TECS altitude reference from a high origin (:func:`reset_tecs_in_manual`): the group gets
-    an RC transmitter, the console maps its sticks and, once PX4 is armed, holds it in Manual for
-    :data:`TECS_RESET_S` before the mission."""
+    from ``origin`` (default: sea level): runway takeoff, three waypoints, the landing. ``ground_wait_s``: PX4
+    stays disarmed on the ground that long (simulated seconds from the start) before the console arms it: the
+    workaround for PX4's TECS altitude reference from a high origin (:func:`tecs_ground_wait_s`)."""
     from imflysim.physics.fdm import FIELD_INDEX
 
     wall0, load0 = time.monotonic(), _load()
-    px4 = {"build_dir": str(Path(build).expanduser()), "airframe": 1030}
-    params = dict(PLANE_PARAMS)
-    if tecs_reset:
-        px4["rc"] = {"channels": list(RC_NEUTRAL_US)}
-        params.update(RC_MAP_PARAMS)
     group = {
         "name": "px4wing",
         "model": "imfly_fw",
         "camp": "blue",
         "altitude_m": 0,
         "autopilot": "px4",
-        "px4": px4,
+        "px4": {"build_dir": str(Path(build).expanduser()), "airframe": 1030},
         "sensors": {"rangefinder": {"enabled": True}},
     }
     runtime = runtime_for([group], origin=origin, speed=speed)
@@ -407,25 +408,11 @@ def fly_plane(
         start = runtime.runner.latest.states
         lat0, lon0 = float(start[0, FIELD_INDEX["lat_deg"]]), float(start[0, FIELD_INDEX["lon_deg"]])
         flight = Flight(["px4wing-1"], (lat0, lon0), [(0.0, 0.0)], load_start=load0)
-        reset = (lambda console, node_ids: reset_tecs_in_manual(runtime, console, node_ids)) if tecs_reset else None
-        _fly(runtime, flight.node_ids, params, plane_mission(lat0, lon0), None, limit_s, flight, before_mission=reset)
+        items = plane_mission(lat0, lon0)
+        _fly(runtime, flight.node_ids, PLANE_PARAMS, items, None, limit_s, flight, arm_after_s=ground_wait_s)
         return _finish(runtime, flight, wall0)
     finally:
         runtime.close()
-
-
-def reset_tecs_in_manual(runtime, console, node_ids: list[str]) -> None:
-    """PX4's TECS re-initialises its altitude reference at the vehicle's altitude when it has not run for more
-    than a second (``TECS::update``: ``dt > DT_MAX``, 1 s), and it does not run in a mode without altitude control
-    (``FwLateralLongitudinalControl``: ``should_run``). So: Manual for :data:`TECS_RESET_S` of PX4's time, after
-    the EKF has its GPS origin (PX4 armed: its preflight checks passed), then the mission (the caller starts it).
-    Manual needs manual control input: the group's RC transmitter (``px4.rc``) with :data:`RC_MAP_PARAMS`."""
-    from imflysim.autopilot.interface import FlightMode
-
-    results = console.command(node_ids, "set_mode", {"mode": FlightMode.MANUAL.value}).results
-    assert all(r.ok for r in results), [(r.node_id, r.message) for r in results]
-    t0 = runtime.runner.simulation.time_s
-    until(runtime, lambda: runtime.runner.simulation.time_s > t0 + TECS_RESET_S, TECS_RESET_S + 5.0)
 
 
 def closest_approach_m(flight: Flight, node: int, targets_ne_m) -> list[float]:
