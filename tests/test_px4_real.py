@@ -6,8 +6,9 @@ MAVSDK Mission-plugin mission to the end, return and land, while the console pus
 parameter set to both and reads it back; four quadrotors fly a mission the console pushes
 to all four and land; two PX4 and two built-in quadrotors fly one console mission in one
 swarm; a fixed wing (airframe 1030) flies a console mission from its runway takeoff to its
-landing. PX4's MAVLink ports are its own (14540 + i, 18570 + i), so nothing else may run
-PX4 SITL on this machine meanwhile. Not run in CI (no PX4 build there); see docs/px4.md.
+landing, from sea level and from a 500 m origin (after its wait on the ground for PX4's
+TECS). PX4's MAVLink ports are its own (14540 + i, 18570 + i), so nothing else may run PX4
+SITL on this machine meanwhile. Not run in CI (no PX4 build there); see docs/px4.md.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from px4_flights import (
+    HIGH_ORIGIN,
     MIXED_PARAMS,
     QUAD_SQUARE_NE_M,
     fly_mixed,
@@ -27,6 +29,7 @@ from px4_flights import (
     plane_measures,
     quad_measures,
     runtime_for,
+    tecs_ground_wait_s,
     until,
 )
 
@@ -138,6 +141,23 @@ def test_a_px4_fixed_wing_flies_a_console_mission_and_lands():
     assert measured["final_height_m"] < 1.0, measured
     rest_n, rest_e = measured["rest_ne_m"]
     assert -100.0 < rest_n < 600.0 and abs(rest_e) < 30.0, measured  # on the runway, north of the approach
+    assert any("Landing detected" in m or "Disarmed by landing" in m for m in flight.messages["px4wing-1"])
+
+
+def test_a_px4_fixed_wing_from_a_500_m_origin_flies_its_mission_after_waiting_for_tecs_on_the_ground():
+    """PX4's TECS starts its altitude reference near 0 m AMSL at boot (before EKF2's GPS origin) and, on the ground,
+    moves it towards the altitude at 3 m/s: PX4 waits there, disarmed, for 500 m / 3 m/s plus a margin (the user's
+    workaround, docs/px4.md) before the console arms it; then the same mission as from sea level, to its landing.
+    Without the wait PX4 flew the plane into the ground after its takeoff (docs/px4.md)."""
+    wait_s = tecs_ground_wait_s(HIGH_ORIGIN["alt_m"])
+    flight = fly_plane(BUILD, origin=HIGH_ORIGIN, ground_wait_s=wait_s, limit_s=wait_s + 500.0)
+    measured = plane_measures(flight)
+    assert flight.done, (flight.samples[-1][0], flight.messages, measured)
+    assert flight.final_status[0] == 0, flight.crash_reasons
+    assert max(measured["waypoint_miss_m"]) < 40.0, measured
+    low, high = measured["cruise_height_m"]
+    assert measured["cruise_samples"] > 100 and 25.0 < low and high < 60.0, measured
+    assert measured["final_height_m"] < 1.0, measured
     assert any("Landing detected" in m or "Disarmed by landing" in m for m in flight.messages["px4wing-1"])
 
 
