@@ -60,6 +60,7 @@ def _reference_summaries(snapshot, places: tuple[dict, ...] = ()) -> list[dict]:
                 model=info.model,
                 vehicle_type=info.vehicle_type,
                 link=info.link,
+                flown_by=info.flown_by(ap is not None).value,
                 control_names=list(info.control_names),
                 status=st["status"],
                 mode=ap["mode"] if ap else None,
