@@ -12,19 +12,11 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from imflysim.autopilot.kernel_scalars import clip
+from imflysim.autopilot.kernel_scalars import clip, maximum
 
 AVIONICS_A = 0.4
 _MAH_PER_AS = 3.6
 """A·s per mAh."""
-
-
-@numba.njit(cache=True)
-def _maximum(a: float, b: float) -> float:
-    """np.maximum's semantics (a NaN wins, ties keep ``a``)."""
-    if a >= b or a != a:
-        return a
-    return b
 
 
 @numba.njit(cache=True)
@@ -89,8 +81,8 @@ def battery_step(
             power = 0.0
         cap = capacity[i] if capacity[i] > 0 else np.inf
         ocv = cells[i] * (v_empty[i] + (v_charged[i] - v_empty[i]) * lipo_curve_at(remaining[i], soc_points, curve))
-        current = power / _maximum(ocv, 1.0) + AVIONICS_A
+        current = power / maximum(ocv, 1.0) + AVIONICS_A
         consumed_mah[i] += current * dt_s / _MAH_PER_AS
         remaining[i] = clip(1.0 - consumed_mah[i] / cap, 0.0, 1.0)
         current_a[i] = current
-        voltage_v[i] = _maximum(ocv - current * _maximum(r_int[i], 0.0) * cells[i], 0.0)
+        voltage_v[i] = maximum(ocv - current * maximum(r_int[i], 0.0) * cells[i], 0.0)

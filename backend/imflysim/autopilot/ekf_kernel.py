@@ -29,7 +29,7 @@ import math
 import numba
 import numpy as np
 
-from imflysim.autopilot.kernel_scalars import clip
+from imflysim.autopilot.kernel_scalars import clip, maximum
 
 G_MPS2 = 9.80665
 EARTH_RADIUS_M = 6_371_000.0
@@ -63,14 +63,6 @@ TUNING_SLOTS = 9
     L_GROUND_CONSTRAINT_PERIOD_S,
 ) = range(11)
 LIMIT_SLOTS = 11
-
-
-@numba.njit(cache=True)
-def _maximum(a: float, b: float) -> float:
-    """np.maximum's semantics (a NaN propagates)."""
-    if a != a or b != b:
-        return math.nan
-    return a if a > b else b
 
 
 @numba.njit(cache=True)
@@ -399,7 +391,7 @@ def ekf_step(
             w[k, 0] = w[k, 1] = 0.0
             alt = frame_alt_m - p[k, 2] + (p[k, 0] ** 2 + p[k, 1] ** 2) / (2 * EARTH_RADIUS_M)
             baro_offset_m[k] = baro_alt[k] - alt
-            alignment_covariance(cov[k], _maximum(gps_eph[k], tuning[T_GPS_POS_MIN]), wind)
+            alignment_covariance(cov[k], maximum(gps_eph[k], tuning[T_GPS_POS_MIN]), wind)
             aligned[k] = True
             aligned_s[k] = time_s
             last_gps_s[k] = time_s
@@ -424,7 +416,7 @@ def ekf_step(
                     idx = (head - int(steps)) % depth
                     eph = gps_eph[k]
                     eph = 1e3 if eph != eph else min(eph, 1.7976931348623157e308)  # np.nan_to_num's
-                    r_pos = _maximum(eph, tuning[T_GPS_POS_MIN]) ** 2
+                    r_pos = maximum(eph, tuning[T_GPS_POS_MIN]) ** 2
                     r_vel = tuning[T_GPS_VEL_NOISE] ** 2
                     for axis in range(3):
                         _fuse_state(c, dx, 3 + axis, gps_vel[k, axis] - buf_v[idx, k, axis], r_vel)
@@ -451,7 +443,7 @@ def ekf_step(
                     _fuse_scalar(c, dx, h, _wrap(psi_m - yaw), tuning[T_HEADING_NOISE] ** 2, ph)
                 # -- true airspeed against |v − w| (fixed wings: it estimates the wind)
                 if wind:
-                    tas = ias[k] * math.sqrt(1.225 / _maximum(air_density[k], 0.1))
+                    tas = ias[k] * math.sqrt(1.225 / maximum(air_density[k], 0.1))
                     if airspeed_fresh[k] and np.isfinite(tas) and tas > tuning[T_AIRSPEED_MIN]:
                         r0, r1, r2 = v[k, 0] - w[k, 0], v[k, 1] - w[k, 1], v[k, 2]
                         speed = max(math.sqrt(r0 * r0 + r1 * r1 + r2 * r2), 1.0)
