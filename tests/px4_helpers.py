@@ -59,6 +59,19 @@ def builtin_group(count: int = 1, name: str = "quad") -> dict:
     }
 
 
+def stock_wing_group() -> dict:
+    """A stock JSBSim c172x in the air: a node no autopilot flies (the built-in one has no inner loops for it)."""
+    return {
+        "name": "wing",
+        "count": 1,
+        "model": "c172x",
+        "camp": "red",
+        "altitude_m": 300,
+        "airspeed_mps": 50,
+        "layout": {"type": "line", "spacing_m": 20, "center": {"north_m": -300}},
+    }
+
+
 def px4_scenario(*groups: dict, rate_hz: float = 250.0, snapshot_hz: float = 50.0):
     """PX4 groups come first, so their nodes are indices 0…n-1 (PX4 instances 0…n-1)."""
     return make_scenario(groups=list(groups), physics={"rate_hz": rate_hz, "snapshot_hz": snapshot_hz})

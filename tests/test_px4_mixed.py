@@ -21,21 +21,11 @@ from imflysim.runtime import Runtime
 from imflysim.settings import Settings
 from imflysim.sim.simulation import Simulation
 from mavlink_client import free_offset
-from px4_helpers import builtin_group, free_tcp_base, px4_group, px4_scenario
-
-STOCK_WING = {
-    "name": "wing",
-    "count": 1,
-    "model": "c172x",
-    "camp": "red",
-    "altitude_m": 300,
-    "airspeed_mps": 50,
-    "layout": {"type": "line", "spacing_m": 20, "center": {"north_m": -300}},
-}
+from px4_helpers import builtin_group, free_tcp_base, px4_group, px4_scenario, stock_wing_group
 
 
 def _mixed_runtime(tmp_path, offset: int) -> Runtime:
-    scenario = px4_scenario(px4_group(free_tcp_base(2), count=2), builtin_group(1), STOCK_WING)
+    scenario = px4_scenario(px4_group(free_tcp_base(2), count=2), builtin_group(1), stock_wing_group())
     settings = Settings(
         mavlink=True, mavlink_port_offset=offset, referee_port=0, autostart=False, scenarios_dir=tmp_path
     )

@@ -20,7 +20,7 @@ from imflysim.runtime import Runtime
 from imflysim.settings import Settings
 from imflysim.sim.node import NodeStatus
 from live_server import CHROMIUM_ARGS, chromium_page, free_port, serving
-from px4_helpers import builtin_group, free_tcp_base, px4_group, px4_scenario
+from px4_helpers import builtin_group, free_tcp_base, px4_group, px4_scenario, stock_wing_group
 
 EXPECTED_FLOWN_BY = {"px-1": "PX4 SITL", "px-2": "PX4 SITL", "fc": "PX4 HIL", "quad": "built-in", "wing": "none"}
 
@@ -33,16 +33,9 @@ ROWS_JS = """() => Array.from(document.querySelectorAll('.imfly-status tbody tr'
 def _scenario(base: int, device: str):
     hil = dict(px4_group(0, name="fc"), link="hil")
     hil["px4"] = {"serial_port": device, "serial_baud": 921600, "stall_report_s": 0.5, "lost_timeout_s": 30.0}
-    wing = {
-        "name": "wing",
-        "count": 1,
-        "model": "c172x",
-        "camp": "red",
-        "altitude_m": 300,
-        "airspeed_mps": 50,
-        "layout": {"type": "line", "spacing_m": 20, "center": {"north_m": -300}},
-    }
-    return px4_scenario(px4_group(base, count=2, stall_report_s=0.1, lost_timeout_s=0.5), hil, builtin_group(), wing)
+    return px4_scenario(
+        px4_group(base, count=2, stall_report_s=0.1, lost_timeout_s=0.5), hil, builtin_group(), stock_wing_group()
+    )
 
 
 def test_flown_by_names_every_kind_from_the_group_and_the_link():
