@@ -125,6 +125,18 @@ def test_two_px4_quadrotors_fly_a_mavsdk_mission_rtl_and_land_with_a_console_par
         runtime.close()
 
 
+def _assert_the_plane_flew_its_mission_and_landed(flight, measured: dict) -> None:
+    """Done, not crashed, every waypoint within 40 m, the cruise legs (waypoints at 40 m, from PX4's first cruise
+    item to its landing approach) between 25 and 60 m, on the ground at the end, and PX4's land detector said so."""
+    assert flight.done, (flight.samples[-1][0], flight.messages, measured)
+    assert flight.final_status[0] == 0, flight.crash_reasons
+    assert max(measured["waypoint_miss_m"]) < 40.0, measured
+    low, high = measured["cruise_height_m"]
+    assert measured["cruise_samples"] > 100 and 25.0 < low and high < 60.0, measured
+    assert measured["final_height_m"] < 1.0, measured
+    assert any("Landing detected" in m or "Disarmed by landing" in m for m in flight.messages["px4wing-1"])
+
+
 def test_a_px4_fixed_wing_flies_a_console_mission_and_lands():
     """Airframe 1030 on imfly_fw with a rangefinder (DISTANCE_SENSOR: PX4's terrain estimate for the landing): the
     console sets FW_THR_MIN and pushes the mission over MAVLink, arms and starts it; PX4 takes off from the
@@ -132,16 +144,9 @@ def test_a_px4_fixed_wing_flies_a_console_mission_and_lands():
     land detector), not crashed, on the runway (tests/px4_flights.py says why a sea-level origin and FW_THR_MIN)."""
     flight = fly_plane(BUILD)
     measured = plane_measures(flight)
-    assert flight.done, (flight.samples[-1][0], flight.messages, measured)
-    assert flight.final_status[0] == 0, flight.crash_reasons
-    assert max(measured["waypoint_miss_m"]) < 40.0, measured
-    # the cruise legs (waypoints at 40 m): from PX4's first cruise item to its landing approach
-    low, high = measured["cruise_height_m"]
-    assert measured["cruise_samples"] > 100 and 25.0 < low and high < 60.0, measured
-    assert measured["final_height_m"] < 1.0, measured
+    _assert_the_plane_flew_its_mission_and_landed(flight, measured)
     rest_n, rest_e = measured["rest_ne_m"]
     assert -100.0 < rest_n < 600.0 and abs(rest_e) < 30.0, measured  # on the runway, north of the approach
-    assert any("Landing detected" in m or "Disarmed by landing" in m for m in flight.messages["px4wing-1"])
 
 
 def test_a_px4_fixed_wing_from_a_500_m_origin_flies_its_mission_after_waiting_for_tecs_on_the_ground():
@@ -152,13 +157,7 @@ def test_a_px4_fixed_wing_from_a_500_m_origin_flies_its_mission_after_waiting_fo
     wait_s = tecs_ground_wait_s(HIGH_ORIGIN["alt_m"])
     flight = fly_plane(BUILD, origin=HIGH_ORIGIN, ground_wait_s=wait_s, limit_s=wait_s + 500.0)
     measured = plane_measures(flight)
-    assert flight.done, (flight.samples[-1][0], flight.messages, measured)
-    assert flight.final_status[0] == 0, flight.crash_reasons
-    assert max(measured["waypoint_miss_m"]) < 40.0, measured
-    low, high = measured["cruise_height_m"]
-    assert measured["cruise_samples"] > 100 and 25.0 < low and high < 60.0, measured
-    assert measured["final_height_m"] < 1.0, measured
-    assert any("Landing detected" in m or "Disarmed by landing" in m for m in flight.messages["px4wing-1"])
+    _assert_the_plane_flew_its_mission_and_landed(flight, measured)
 
 
 def test_four_px4_quadrotors_fly_a_console_mission_and_land():
