@@ -44,7 +44,6 @@ import argparse
 import dataclasses
 import gc
 import json
-import multiprocessing as mp
 import os
 import shutil
 import statistics
@@ -54,8 +53,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from imflysim.bench import _gcs_listener, bench_scenario
-from imflysim.ports import node_ports, port_block_free
+from imflysim.bench import GcsListener, bench_scenario
+from imflysim.ports import port_block_free
 from imflysim.recording.export import export_run
 from imflysim.recording.recorder import Recorder
 from imflysim.recording.replay import RecordedRun
@@ -150,13 +149,9 @@ def tlog_cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
     scenario = bench_scenario(vehicles, model)
     sim = Simulation(scenario)
     port_offset = free_port_offset(vehicles)
-    gcs_ports = sorted({node_ports(i, port_offset).gcs_remote for i in range(vehicles)})
-    ready, stop, out = mp.Event(), mp.Event(), mp.Queue()
-    listener = mp.Process(target=_gcs_listener, args=(gcs_ports, ready, stop, out), daemon=True)
-    listener.start()
-    ready.wait(10)
+    listener = GcsListener(vehicles, port_offset)
     root = Path(tempfile.mkdtemp(prefix="imflysim-bench-tlog-"))
-    service = MavlinkService(sim.nodes, sim.autopilots(), lambda: sim.latest, port_offset=port_offset).start()
+    service = MavlinkService(sim, port_offset=port_offset).start()
     rows: dict[str, list[dict]] = {"off": [], "on": []}
     steps = max(1, int(round(seconds / sim.snapshot_period_s)))
     load0 = load()
@@ -188,9 +183,7 @@ def tlog_cost(vehicles: int, rounds: int, seconds: float, model: str) -> dict:
                 )
     finally:
         service.close()
-        stop.set()
-        received = out.get(timeout=10)
-        listener.join(5)
+        received = listener.stop()
         shutil.rmtree(root, ignore_errors=True)
     summary = {k: {m: statistics.median(row[m] for row in v) for m in v[0]} for k, v in rows.items()}
     return {

@@ -73,23 +73,17 @@ def _process_cpu_s(pid: int) -> float:
 def one_round(vehicles: int, window_s: float, profile_to: str | None = None) -> dict:
     """One round in this process: the streamer's CPU and what it sent over ``window_s``; ``profile_to``: py-spy
     (``pip install py-spy``, not a project dependency) samples the streamer over the window into this raw file."""
-    import multiprocessing as mp
 
-    from imflysim.bench import bench_scenario, gcs_listener
+    from imflysim.bench import GcsListener, bench_scenario
     from imflysim.bench_workers import free_port_offset
     from imflysim.mavlink import MavlinkService
-    from imflysim.ports import node_ports
     from imflysim.sim.simulation import Simulation
 
     sim = Simulation(bench_scenario(vehicles, "imfly_quad"))
     sim.step()
     renewed = RenewedSnapshots(sim)
     offset = free_port_offset(vehicles)
-    ready, stop, out = mp.Event(), mp.Event(), mp.Queue()
-    ports = sorted({node_ports(i, offset).gcs_remote for i in range(vehicles)})
-    listener = mp.Process(target=gcs_listener, args=(ports, ready, stop, out), daemon=True)
-    listener.start()
-    ready.wait(10)
+    listener = GcsListener(vehicles, offset)
     service = MavlinkService(renewed, port_offset=offset)
     try:
         renewed.start()
@@ -110,8 +104,7 @@ def one_round(vehicles: int, window_s: float, profile_to: str | None = None) -> 
     finally:
         service.close()
         renewed.stop()
-        stop.set()
-        listener.join(5)
+        listener.stop()
         sim.close()
     cpu = cpu1 - cpu0
     messages, datagrams = t1["tx_messages"] - t0["tx_messages"], t1["tx_datagrams"] - t0["tx_datagrams"]

@@ -69,22 +69,16 @@ def profile(vehicles: int, seconds: float, workers: int, rate_hz: int = 50) -> d
     per process the functions with the most samples where they were on top of the stack (self time), and the
     share of each in that process's samples. The stepping thread is the coordinator's main thread."""
     import collections
-    import multiprocessing as mp
     import subprocess
     import tempfile
 
-    from imflysim.bench import gcs_listener
+    from imflysim.bench import GcsListener
     from imflysim.bench_workers import free_port_offset
     from imflysim.mavlink import MavlinkService
-    from imflysim.ports import node_ports
 
     sim = Simulation(bench_scenario(vehicles, "imfly_quad"), workers=workers)
     offset = free_port_offset(vehicles)
-    ready, stop, out = mp.Event(), mp.Event(), mp.Queue()
-    ports = sorted({node_ports(i, offset).gcs_remote for i in range(vehicles)})
-    listener = mp.Process(target=gcs_listener, args=(ports, ready, stop, out), daemon=True)
-    listener.start()
-    ready.wait(10)
+    listener = GcsListener(vehicles, offset)
     service = None
     report: dict = {"vehicles": vehicles, "workers": workers, "seconds": seconds, "processes": {}}
     try:
@@ -130,8 +124,7 @@ def profile(vehicles: int, seconds: float, workers: int, rate_hz: int = 50) -> d
     finally:
         if service is not None:
             service.close()
-        stop.set()
-        listener.join(5)
+        listener.stop()
         sim.close()
 
 

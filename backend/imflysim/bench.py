@@ -140,7 +140,26 @@ def gcs_listener(ports: list[int], ready, stop, out) -> None:
     out.put(datagrams)
 
 
-_gcs_listener = gcs_listener  # the name bench/recording.py imports
+class GcsListener:
+    """:func:`gcs_listener` in a process of its own, on the GCS ports of ``vehicles`` nodes at ``port_offset``;
+    started (and bound) when made. :meth:`stop` ends it and returns how many datagrams it read."""
+
+    def __init__(self, vehicles: int, port_offset: int):
+        ports = sorted({node_ports(i, port_offset).gcs_remote for i in range(vehicles)})
+        self._ready, self._stop = mp.Event(), mp.Event()
+        self._out: mp.Queue = mp.Queue()
+        self._process = mp.Process(target=gcs_listener, args=(ports, self._ready, self._stop, self._out), daemon=True)
+        self._process.start()
+        self._ready.wait(10)
+
+    def stop(self) -> int:
+        self._stop.set()
+        try:
+            return self._out.get(timeout=10)
+        finally:
+            self._process.join(5)
+            if self._process.is_alive():
+                self._process.kill()
 
 
 def _paired(bare: list[float], other: list[float]) -> dict:
@@ -210,12 +229,7 @@ def run_bench(
     if telemetry:
         from imflysim.mavlink import MavlinkService
 
-        gcs_ports = sorted({node_ports(i, port_offset).gcs_remote for i in range(vehicles)})
-        ready, stop = mp.Event(), mp.Event()
-        out: mp.Queue = mp.Queue()
-        listener = mp.Process(target=gcs_listener, args=(gcs_ports, ready, stop, out), daemon=True)
-        listener.start()
-        ready.wait(10)
+        listener = GcsListener(vehicles, port_offset)
 
     def time_telemetry(io: dict, keys: list | None) -> float:
         service = MavlinkService(sim, port_offset=port_offset, signing_keys=keys).start()
@@ -271,9 +285,7 @@ def run_bench(
     finally:
         received = 0
         if listener is not None:
-            stop.set()
-            received = out.get(timeout=10)
-            listener.join(5)
+            received = listener.stop()
     core_ratio = _paired(times["bare_jsbsim"], times["core"])
     report = {
         "vehicles": vehicles,

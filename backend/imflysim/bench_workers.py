@@ -19,16 +19,15 @@ ratio of each count to the first (per round, median).
 from __future__ import annotations
 
 import gc
-import multiprocessing as mp
 import os
 import statistics
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from imflysim.bench import TELEMETRY_PORT_OFFSET, bench_scenario, engage_hold, gcs_listener
+from imflysim.bench import TELEMETRY_PORT_OFFSET, GcsListener, bench_scenario, engage_hold
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR
-from imflysim.ports import node_ports, port_block_free
+from imflysim.ports import port_block_free
 from imflysim.sim.simulation import Simulation, StepTiming
 
 
@@ -105,12 +104,7 @@ def run_workers_bench(
         sim_s_round = steps * any_sim.snapshot_period_s
         if telemetry:
             port_offset = free_port_offset(vehicles) if port_offset is None else port_offset
-            gcs_ports = sorted({node_ports(i, port_offset).gcs_remote for i in range(vehicles)})
-            ready, stop = mp.Event(), mp.Event()
-            out: mp.Queue = mp.Queue()
-            listener = mp.Process(target=gcs_listener, args=(gcs_ports, ready, stop, out), daemon=True)
-            listener.start()
-            ready.wait(10)
+            listener = GcsListener(vehicles, port_offset)
         times: dict[str, list[float]] = {w: [] for w in sims}
         timings: dict[str, StepTiming] = {w: StepTiming() for w in sims}
         cpus: dict[str, ProcessCpu] = {w: ProcessCpu() for w in sims}
@@ -152,10 +146,7 @@ def run_workers_bench(
         return report
     finally:
         if listener is not None:
-            stop.set()
-            listener.join(5)
-            if listener.is_alive():
-                listener.kill()
+            listener.stop()
         for sim in sims.values():
             sim.close()
 
