@@ -157,6 +157,12 @@
          Automatic Control, 2nd ed., sections 2.6 and 3.3; aircraft/README.md) -->
     <property value="-4.2">aero/t28/cmadot</property>
     <property value="1.75">aero/t28/cladot</property>
+    <!-- the energy balance's corrections (docs/validation.md, fifth ALFA round; aircraft/README.md): added to the
+         drag polar's CD0 and induced-drag factor k (CD = CD0 + k CL^2), and a factor on the propeller's thrust.
+         The file's values leave the model as estimated; a replay sets the identified ones -->
+    <property value="0">aero/t28/cd0-delta</property>
+    <property value="0">aero/t28/cdi-delta</property>
+    <property value="1">propulsion/t28/thrust-scale</property>
 
     <channel name="Pitch break at the stall">
       <!-- dCm/dCL of the stall's lift loss (component build-up, Etkin and Reid, Dynamics of Flight, 3rd ed.,
@@ -404,6 +410,17 @@
           </table>
         </product>
       </function>
+      <function name="aero/force/Drag_polar_correction">
+        <description>The energy balance's correction of the polar: aero/t28/cd0-delta + aero/t28/cdi-delta x CL^2
+          (0 with the file's values)</description>
+        <product>
+          <property>aero/qbar-area</property>
+          <sum>
+            <property>aero/t28/cd0-delta</property>
+            <product> <property>aero/t28/cdi-delta</property> <property>aero/cl-squared</property> </product>
+          </sum>
+        </product>
+      </function>
       <function name="aero/force/Drag_beta">
         <description>Drag due to sideslip, 0.3 beta^2 (estimate)</description>
         <product>
@@ -635,5 +652,21 @@
     </axis>
 
   </aerodynamics>
+
+  <external_reactions>
+    <!-- the energy balance's thrust correction: (propulsion/t28/thrust-scale - 1) x the propeller's thrust, along
+         its thrust line (body x, through the CG's height): the thrust becomes thrust-scale x the propeller's at
+         the same shaft power and airspeed (0 with the file's scale 1) -->
+    <force name="thrust-correction" frame="BODY">
+      <function>
+        <product>
+          <difference> <property>propulsion/t28/thrust-scale</property> <value>1</value> </difference>
+          <property>propulsion/engine/thrust-lbs</property>
+        </product>
+      </function>
+      <location unit="M"> <x> -0.02 </x> <y> 0.0 </y> <z> 0.0 </z> </location>
+      <direction> <x> 1 </x> <y> 0 </y> <z> 0 </z> </direction>
+    </force>
+  </external_reactions>
 
 </fdm_config>

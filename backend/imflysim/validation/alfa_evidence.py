@@ -15,6 +15,10 @@ a signal the log has and the replay does not use, or replays a what-if flight:
 - **height**: how far below or above the logged energy height (h + V²/2g) the replay drifts;
 - **what-ifs** (:func:`what_ifs`): the replay with the measured airspeed as its speed command (an oracle
   no replay has), and in the logged wind plus the gust that groundspeed − airspeed carries along the heading;
+- **the pitch error's parts** (:func:`pitch_decomposition`, the fifth round): pitch = flight-path angle γ + (pitch − γ),
+  the angle-of-attack part (wings level); the error's γ part (the replay's climb angle against the log's, each from
+  its vertical velocity over its true airspeed) and its α part, and the airspeed and energy-height errors'
+  correlation with each, band by band (:data:`DECOMPOSITION_BANDS_HZ`);
 - **a linear correction** (:func:`cross_validated_correction`): the pitch error variance left when a
   ridge-regressed linear filter of the logged inputs (commanded pitch, squared commanded bank, commanded
   airspeed, logged throttle, over their last 4 s) and of the replay's own pitch predicts the replay's error,
@@ -34,6 +38,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from imflysim.validation.alfa import AlfaFlight, Series
+from imflysim.validation.alfa_energy import RHO0_KGPM3, isa_density_kgpm3
 from imflysim.validation.alfa_replay import THIRD_ROUND, AlfaReplay, AlfaSegment, ReplaySettings, replay
 from imflysim.validation.tuning import ALFA_SETTLE_S
 
@@ -45,6 +50,8 @@ TURN_BANK_DEG = 25.0
 FILTER_HISTORY_S = 4.0
 CV_BLOCKS = 4
 RIDGE_LAMBDAS = (1.0, 10.0, 100.0, 1e3, 1e4, 1e5, 1e6)
+DECOMPOSITION_BANDS_HZ = ((0.0, 0.05), (0.05, 0.5), (0.05, 0.2), (0.2, 0.5), (0.5, 2.0))
+"""The pitch decomposition's bands (the 2.47 Hz samples reach 1.24 Hz); 0.05–0.5 Hz is the phugoid's and turns'."""
 
 
 def elevator_norm(pwm_us):
@@ -142,6 +149,151 @@ def evidence(flight: AlfaFlight, settings: ReplaySettings, settle_s: float = ALF
         pitch_per_bank_error=float(coef[0]),
         energy_height_drift_m=float(drift[-1] - drift[0]),
     )
+
+
+@dataclass(frozen=True)
+class BandParts:
+    """One band of :class:`PitchDecomposition` (powers as variance shares of the scored samples, deg²)."""
+
+    band_hz: tuple[float, float]
+    error_power_deg2: float
+    gamma_power_deg2: float
+    alpha_power_deg2: float
+    gamma_alpha_correlation: float
+    airspeed_gamma_correlation: float
+    """The airspeed error's (replay − measured) correlation with the error's γ part in this band."""
+    airspeed_alpha_correlation: float
+    energy_gamma_correlation: float
+    """The energy-height error's (replay − log) correlation with the γ part in this band."""
+    energy_alpha_correlation: float
+    airspeed_error_correlation: float
+    """The airspeed error's correlation with the pitch error itself in this band."""
+    energy_error_correlation: float
+
+
+@dataclass(frozen=True)
+class PitchDecomposition:
+    """The pitch error split as pitch = γ + (pitch − γ): the flight-path-angle part and the angle-of-attack part."""
+
+    variance_deg2: float
+    gamma_variance_deg2: float
+    """Of the γ part: the replay's climb angle − the log's."""
+    alpha_variance_deg2: float
+    """Of the α part: (pitch − γ) of the replay − of the log."""
+    gamma_alpha_covariance_deg2: float
+    """The two parts' covariance (variance = γ + α + 2 × this)."""
+    gamma_mean_deg: float
+    alpha_mean_deg: float
+    airspeed_error_rms_mps: float
+    airspeed_error_mean_mps: float
+    energy_error_std_m: float
+    bands: tuple[BandParts, ...]
+
+
+def _climb_angle_deg(climb_mps, cas_mps, alt_amsl_m) -> np.ndarray:
+    tas = np.asarray(cas_mps) * np.sqrt(RHO0_KGPM3 / isa_density_kgpm3(alt_amsl_m))
+    return np.degrees(np.arcsin(np.clip(np.asarray(climb_mps) / np.maximum(tas, 1.0), -1.0, 1.0)))
+
+
+def _band(x: np.ndarray, band_hz: tuple[float, float], rate_hz: float) -> np.ndarray:
+    spectrum = np.fft.rfft(x - x.mean())
+    freq = np.fft.rfftfreq(x.size, 1.0 / rate_hz)
+    spectrum[(freq < band_hz[0]) | (freq >= band_hz[1])] = 0.0
+    return np.fft.irfft(spectrum, n=x.size)
+
+
+def _corr(a: np.ndarray, b: np.ndarray) -> float:
+    den = float(np.sqrt((a @ a) * (b @ b)))
+    return float(a @ b) / den if den > 0 else 0.0
+
+
+def pitch_decomposition(
+    flight: AlfaFlight, settings: ReplaySettings, settle_s: float = ALFA_SETTLE_S
+) -> PitchDecomposition:
+    """The tuning half's scored pitch error in its γ and α parts, at the measurement instants.
+
+    γ = asin(climb / V_tas) for both: the replay's from its vertical speed and airspeed; the log's from the logged
+    vertical velocity (``nav_info-velocity``, 19 Hz) and the measured airspeed (V_tas = V_cas·√(ρ0/ρ) at the
+    altitude). The bands are of the samples' periodogram (as :mod:`~imflysim.validation.error_profile`'s);
+    band powers are shares of the variance (they add up to it over disjoint bands)."""
+    r = replay(flight, AlfaSegment.TUNE, settings)
+    if r.diverged or r.pitch_error is None:
+        raise ValueError(f"the tuning half's replay diverged: {r.diverged or 'too few measurements'}")
+    t1 = float(r.trace_time_s[-1])
+    tt, trace = r.trace_time_s, r.trace
+    scored = _scored(r, settle_s)
+    ct = r.compare_time_s[scored]
+
+    def logged(s: Series) -> np.ndarray:
+        m = s.time_s <= t1
+        return np.interp(ct, s.time_s[m], s.values[m] if s.values.ndim == 1 else s.values[m, 2])
+
+    airspeed_log = logged(flight.airspeed_mps)
+    alt_log = logged(flight.alt_amsl_m)
+    gamma_log = _climb_angle_deg(-logged(flight.vel_ned_mps), airspeed_log, alt_log)
+    airspeed_sim = np.interp(ct, tt, trace["airspeed_mps"])
+    alt_sim = np.interp(ct, tt, trace["alt_amsl_m"])
+    gamma_sim = _climb_angle_deg(np.interp(ct, tt, trace["climb_mps"]), airspeed_sim, alt_sim)
+    e = r.pitch_errors_deg[scored]
+    gamma_part = gamma_sim - gamma_log
+    alpha_part = e - gamma_part
+    airspeed_error = airspeed_sim - airspeed_log
+    energy_error = (alt_sim + airspeed_sim**2 / (2 * GRAVITY_MPS2)) - (alt_log + airspeed_log**2 / (2 * GRAVITY_MPS2))
+    rate_hz = 1.0 / float(np.median(np.diff(ct)))
+    n = e.size
+    bands = []
+    for band in DECOMPOSITION_BANDS_HZ:
+        parts = [_band(x, band, rate_hz) for x in (e, gamma_part, alpha_part, airspeed_error, energy_error)]
+        be, bg, ba, bv, bh = parts
+        bands.append(
+            BandParts(
+                band_hz=band,
+                error_power_deg2=float(be @ be) / (n - 1),
+                gamma_power_deg2=float(bg @ bg) / (n - 1),
+                alpha_power_deg2=float(ba @ ba) / (n - 1),
+                gamma_alpha_correlation=_corr(bg, ba),
+                airspeed_gamma_correlation=_corr(bv, bg),
+                airspeed_alpha_correlation=_corr(bv, ba),
+                energy_gamma_correlation=_corr(bh, bg),
+                energy_alpha_correlation=_corr(bh, ba),
+                airspeed_error_correlation=_corr(bv, be),
+                energy_error_correlation=_corr(bh, be),
+            )
+        )
+    cov = np.cov(gamma_part, alpha_part)
+    return PitchDecomposition(
+        variance_deg2=float(e.var(ddof=1)),
+        gamma_variance_deg2=float(cov[0, 0]),
+        alpha_variance_deg2=float(cov[1, 1]),
+        gamma_alpha_covariance_deg2=float(cov[0, 1]),
+        gamma_mean_deg=float(gamma_part.mean()),
+        alpha_mean_deg=float(alpha_part.mean()),
+        airspeed_error_rms_mps=float(np.sqrt(np.mean(airspeed_error**2))),
+        airspeed_error_mean_mps=float(airspeed_error.mean()),
+        energy_error_std_m=float(energy_error.std(ddof=1)),
+        bands=tuple(bands),
+    )
+
+
+def decomposition_lines(d: PitchDecomposition) -> list[str]:
+    out = [
+        f"pitch error {d.variance_deg2:.3f} deg² = γ part {d.gamma_variance_deg2:.3f} + α part "
+        f"{d.alpha_variance_deg2:.3f} + 2 × covariance {d.gamma_alpha_covariance_deg2:+.3f}; airspeed error "
+        f"{d.airspeed_error_rms_mps:.2f} m/s RMS (mean {d.airspeed_error_mean_mps:+.2f}), energy-height error std "
+        f"{d.energy_error_std_m:.2f} m",
+        "band (Hz)    error   γ part  α part  corr(γ,α)  airspeed err. with error / γ / α   "
+        "energy err. with error / γ / α",
+    ]
+    for b in d.bands:
+        lo, hi = b.band_hz
+        out.append(
+            f"{lo:4.2f}-{hi:4.2f}  {b.error_power_deg2:6.3f}  {b.gamma_power_deg2:6.3f}  {b.alpha_power_deg2:6.3f}"
+            f"  {b.gamma_alpha_correlation:+9.2f}  {b.airspeed_error_correlation:+13.2f} / "
+            f"{b.airspeed_gamma_correlation:+5.2f} / {b.airspeed_alpha_correlation:+5.2f}  "
+            f"{b.energy_error_correlation:+17.2f} / {b.energy_gamma_correlation:+5.2f} / "
+            f"{b.energy_alpha_correlation:+5.2f}"
+        )
+    return out
 
 
 def gust_wind(flight: AlfaFlight) -> Series:
@@ -264,6 +416,8 @@ def main() -> int:
     for label, settings in variants.items():
         print(f"tuning half, {label}:")
         for line in lines(evidence(flight, settings)):
+            print("  " + line)
+        for line in decomposition_lines(pitch_decomposition(flight, settings)):
             print("  " + line)
         for name, (variance, mean, diverged) in what_ifs(flight, settings).items():
             print(f"  what-if, {name}: variance {variance:.3f} deg², mean {mean:+.3f}° {diverged}".rstrip())

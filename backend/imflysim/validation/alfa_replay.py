@@ -63,9 +63,14 @@ AIRFRAME_PROPERTIES: dict[str, str] = {
     "CMDE": "aero/t28/cmde",
     "CMADOT": "aero/t28/cmadot",
     "CLADOT": "aero/t28/cladot",
+    "CD0_DELTA": "aero/t28/cd0-delta",
+    "CDI_DELTA": "aero/t28/cdi-delta",
+    "THRUST_SCALE": "propulsion/t28/thrust-scale",
 }
 """The T-28's longitudinal coefficients a replay may set (pitch damping Cmq, a factor on the static stability
-Cm(alpha), elevator power Cmde per rad): name → the model's property (``carbonz_t28.xml`` declares them)."""
+Cm(alpha), elevator power Cmde per rad, the downwash lag; since the fifth round the energy balance's drag-polar
+corrections ΔCD0, Δk and the propeller's thrust factor, :mod:`~imflysim.validation.alfa_energy`): name → the
+model's property (``carbonz_t28.xml`` declares them)."""
 
 
 def _model_defaults() -> dict[str, float]:

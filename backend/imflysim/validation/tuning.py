@@ -100,6 +100,17 @@ def knob_bounds(settings: ReplaySettings) -> dict[str, tuple[float, float]]:
     return knobs | ESC_KNOBS if settings.throttle is ThrottleSource.LOGGED else knobs
 
 
+ENERGY_SIDE_KNOBS = frozenset({ESC_EXPONENT, SPEED_P})
+"""Since the fifth round the thrust against the logged throttle is the energy balance's
+(:mod:`~imflysim.validation.alfa_energy`, fitted on the logged quantities, not on the pitch): the pitch tuning leaves
+the ESC law and the speed loop where it puts them."""
+
+
+def pitch_side_knobs(settings: ReplaySettings) -> list[str]:
+    """The knobs of :func:`knob_bounds` the fifth round's tuning moves: all but :data:`ENERGY_SIDE_KNOBS`."""
+    return [name for name in knob_bounds(settings) if name not in ENERGY_SIDE_KNOBS]
+
+
 @dataclass(frozen=True)
 class TuningResult:
     settings: ReplaySettings
