@@ -72,7 +72,9 @@ def test_regression_pitch_error_of_a_short_fixed_segment(flight):
     assert e.max == pytest.approx(PINNED["max"], abs=0.2)
 
 
-PINNED = {"n": 23, "mean": 0.048, "variance": 1.624, "min": -1.436, "max": 2.663}  # re-pinned 2026-12-18, 4th round
+PINNED = {"n": 23, "mean": -0.076, "variance": 2.071, "min": -1.794, "max": 2.901}
+# re-pinned 2026-12-18 for the fifth round's settings (the energy balance's thrust factor, the pitch side re-tuned);
+# the fourth round's were n 23, mean +0.048, variance 1.624, min -1.436, max 2.663
 
 
 def test_the_replay_flies_in_the_wind_estimate_as_it_was_logged(flight):
@@ -100,7 +102,9 @@ def test_the_replay_flies_in_the_wind_estimate_as_it_was_logged(flight):
 
 
 def test_a_replay_that_loses_the_aircraft_says_it_diverged(flight):
-    wild = replace(alfa_replay.TUNED, pitch_offset_deg=60.0)
+    """60° of nose-down offset on every commanded pitch dives the aircraft into the ground ~4 s into the 15 s span
+    (+60° stalled it until the fifth round, with the pitch error 46.6° against the 45° limit: too thin a margin)."""
+    wild = replace(alfa_replay.TUNED, pitch_offset_deg=-60.0)
     r = replay(flight, AlfaSegment.TEST, wild, span=TimeSpan(60.0, 75.0))
     assert r.diverged
     assert "more than 45°" in r.diverged or "ground" in r.diverged
@@ -161,9 +165,9 @@ def test_the_t28_pitches_down_at_the_stall():
 
 
 def test_the_engine_cut_glide_keeps_the_aircraft_in_the_air_and_sinks_as_logged(flight):
-    """The glide (never tuned on) to the end of the log: no ground contact, the tuned replay sinking 1.81 m/s
-    (logged 1.36), the second round's settings 1.33 m/s; without the pitch break at the stall the second round's
-    settings sank 3.09 m/s and reached the ground 0.75 s before the log's end."""
+    """The glide (never tuned on) to the end of the log: no ground contact, the tuned replay sinking 1.65 m/s
+    (logged 1.36; the fourth round's 1.81), the second round's settings 1.33 m/s; without the pitch break at the
+    stall the second round's settings sank 3.09 m/s and reached the ground 0.75 s before the log's end."""
     tuned, second = (replay(flight, AlfaSegment.GLIDE, s) for s in (alfa_replay.TUNED, alfa_replay.SECOND_ROUND))
     for r in (tuned, second):
         assert not r.diverged

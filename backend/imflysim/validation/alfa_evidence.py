@@ -411,7 +411,8 @@ def main() -> int:
     print(f"tuning half: the measured pitch's own jitter (white-noise bound) {jitter:.3f} deg²")
     variants = {
         "third round (speed loop)": alfa_replay.THIRD_ROUND,
-        "tuned (now)": alfa_replay.TUNED,
+        "fourth round (the logged throttle)": alfa_replay.FOURTH_ROUND,
+        "tuned (now: the fifth round, the energy balance's thrust)": alfa_replay.TUNED,
     }
     for label, settings in variants.items():
         print(f"tuning half, {label}:")

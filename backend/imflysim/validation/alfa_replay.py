@@ -216,7 +216,7 @@ THIRD_ROUND = replace(
 only, its first 10 s unscored, 500 evaluations): ArduPlane's pitch loop (the aircraft's own), imfly_fw's roll loop,
 the T-28's pitch damping, static stability and elevator power. Kept for the comparison in docs/validation.md."""
 
-TUNED = replace(
+FOURTH_ROUND = replace(
     UNTUNED.with_params(FW_R_TC=0.5576, FW_RR_P=0.005904, FW_RR_FF=0.3909),
     speed_p_per_mps=0.0,
     speed_i_per_m=0.0,
@@ -232,7 +232,34 @@ TUNED = replace(
 """The fourth round's tuning (``imflysim validate alfa --tune``: from :data:`THIRD_ROUND`'s values, 400 evaluations,
 the values as it prints them): the motor on the logged throttle through the ESC law (no speed loop), the T-28 with
 its tail's downwash lag (in the model file); tuned on the first half of the normal flight only, its first 10 s
-unscored. docs/validation.md says what changed and by how much."""
+unscored. Kept for the comparison in docs/validation.md."""
+
+
+TUNED = replace(
+    UNTUNED.with_params(FW_R_TC=0.5772, FW_RR_P=0.005, FW_RR_FF=0.4036),
+    speed_p_per_mps=0.0,
+    speed_i_per_m=0.0,
+    pitch_offset_deg=0.4083,
+    pitch_loop=PitchLoop.ARDUPLANE,
+    arduplane=ArduPlanePitchGains(
+        tconst_s=0.7551, p=0.7119, d=0.06015, i=0.391, ff=0.0, roll_ff=0.9642, servo_tau_s=0.09048
+    ),
+    airframe=(
+        ("CD0_DELTA", 0.0),
+        ("CDI_DELTA", 0.0),
+        ("CMA_SCALE", 2.097),
+        ("CMDE", -1.1),
+        ("CMQ", -11.38),
+        ("THRUST_SCALE", 0.8569),
+    ),
+    throttle=ThrottleSource.LOGGED,
+    esc_exponent=1.793,
+)
+"""The fifth round's tuning (``imflysim validate alfa --tune``): the energy balance fitted on the tuning half's logged
+quantities (:mod:`~imflysim.validation.alfa_energy`: the propeller's thrust × 0.857, the model's polar kept), then the
+pitch side re-tuned from :data:`FOURTH_ROUND`'s values on that model (400 evaluations, the ESC law and the speed loop
+left to the energy balance; the values as it prints them); tuned on the first half of the normal flight only, its
+first 10 s unscored. docs/validation.md says what changed and by how much."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -16,7 +16,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TextIO
 
-from imflysim.validation import alfa_replay, nanobench_baseline, nanobench_replay, tuning
+from imflysim.validation import alfa_energy, alfa_replay, nanobench_baseline, nanobench_replay, tuning
 from imflysim.validation.alfa import load_alfa
 from imflysim.validation.alfa_replay import AlfaSegment
 from imflysim.validation.nanobench import REPORTED_RUN, TUNING_RUN, load_run, run_path
@@ -213,14 +213,15 @@ def tune(target: Target, data_dir: Path | None = None, out_stream: TextIO | None
             if k % 20 == 0:
                 _say(out_stream, f"evaluation {k}: {value:.4f}")
 
-        # the fourth round's tuning: from the third round's values, the motor on the logged throttle (no speed loop)
-        start = replace(
-            alfa_replay.THIRD_ROUND,
-            throttle=alfa_replay.ThrottleSource.LOGGED,
-            speed_p_per_mps=0.0,
-            speed_i_per_m=0.0,
-        )
-        res = tuning.tune_alfa(flight, start, progress=every_20th)
+        # the fifth round's tuning: the energy balance fitted on the tuning half's logged quantities (the thrust
+        # factor; alfa_energy), then the pitch side re-tuned from the fourth round's values on that model
+        half = alfa_replay.segment_span(flight, alfa_replay.AlfaSegment.TUNE)
+        fourth = alfa_replay.FOURTH_ROUND
+        energy = alfa_energy.fit_energy(flight, half.start_s, half.end_s, fourth.esc_exponent)
+        for line in alfa_energy.lines(energy):
+            _say(out_stream, "energy balance: " + line)
+        start = replace(fourth, airframe=tuple(sorted((dict(fourth.airframe) | energy.airframe()).items())))
+        res = tuning.tune_alfa(flight, start, knobs=tuning.pitch_side_knobs(start), progress=every_20th)
         _say(
             out_stream,
             f"objective on the tuning half: {res.objective_before:.4f} → {res.objective_after:.4f} "
