@@ -45,8 +45,8 @@ def test_the_model_polar_and_mass_are_read_from_the_model_file():
 def test_the_propellers_steady_state_is_jsbsims(throttle):
     """The energy fit's thrust model is the model file's propeller in steady state: at the power JSBSim's electric
     motor gives (throttle × 1000 W) and the inflow JSBSim's propeller sees (u-aero), the thrust JSBSim computes
-    once the propeller's speed has settled (the last second of 8 s after the throttle step) agrees within 2 % (within
-    0.5 % today)."""
+    once the propeller's speed has settled (the last second of 8 s after the throttle step) agrees within 2 % (ours
+    0.5–1.1 % below JSBSim's today: JSBSim's propeller still spinning up with the aircraft's changing speed)."""
     fdm = _t28()
     prop = alfa_energy.Propeller.from_model()
     ratios = []
@@ -101,8 +101,8 @@ def _replay_as_log(flight, settings) -> object:
 
 def test_the_fit_finds_the_thrust_factor_a_replay_flew_with(flight):
     """The fit, given the replay's own flight (flown with the model's propeller, then with 0.8 of its thrust), finds
-    the factor between them within 0.05 (it finds 0.97 and 0.78 today; the lift from the bank alone, the
-    calibrated-to-true airspeed from ISA and the steady propeller are its approximations)."""
+    the factor between them within 0.05 (it finds 1.013 and 0.808 today, a ratio of 0.798; the lift from the bank
+    alone, the calibrated-to-true airspeed from ISA and the steady propeller are its approximations)."""
     half = alfa_replay.segment_span(flight, alfa_replay.AlfaSegment.TUNE)
     found = []
     for scale in (1.0, 0.8):
