@@ -8,10 +8,10 @@ the aircraft relative to the air mass,
     thrust − drag = m (dV/dt + g sin γ)   ⇔   d/dt (h + V²/2g) = (T − D) V / (m g),
 
 with V the true airspeed (the measured calibrated airspeed × √(ρ0/ρ)), h the logged altitude, γ the climb angle.
-Integrated over consecutive windows of the tuning half (no derivative of a noisy signal is taken), the change of the
-logged energy height in each window is a linear function of three unknowns:
+Integrated along the span (no derivative of a noisy signal is taken), the logged energy height's change from the
+span's start is, at every instant t, a linear function of three unknowns:
 
-    m g ΔE = a ∫ T_model(throttle, V) V dt − CD0 ∫ q S V dt − k ∫ q S CL² V dt,
+    m g (E(t) − E(t0)) = a ∫ T_model(throttle, V) V dt − CD0 ∫ q S V dt − k ∫ q S CL² V dt   (from t0 to t),
 
 - ``T_model``: the model's propeller (``Engines/carbonz_t28_prop.xml``'s C_T(J), C_P(J), its diameter) in steady
   state at the motor's shaft power = ``throttle^n`` × the motor file's maximum (the ESC law of
@@ -35,19 +35,19 @@ from pathlib import Path
 
 import numpy as np
 
+from imflysim.frames import STANDARD_GRAVITY_MPS2
 from imflysim.physics.models import DEFAULT_AIRCRAFT_DIR, resolve_model
 from imflysim.validation.alfa import AlfaFlight, Series
+from imflysim.validation.alfa_replay import MODEL
 
-GRAVITY_MPS2 = 9.80665
+GRAVITY_MPS2 = STANDARD_GRAVITY_MPS2
 RHO0_KGPM3 = 1.225
 """ISA sea-level density (the calibrated airspeed's reference)."""
-FT_TO_M = 0.3048
 IN_TO_M = 0.0254
 GRID_DT_S = 0.1
 """The common time grid the logged signals are interpolated onto."""
 POLAR_FIT_ALPHA_RAD = (-0.10, 0.17)
 """The α range where the model's CL is linear and its CD a parabola in CL (below its CLmax at 11.2°)."""
-MODEL = "carbonz_t28"
 
 
 def _model_dir() -> Path:

@@ -38,11 +38,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from imflysim.validation.alfa import AlfaFlight, Series
-from imflysim.validation.alfa_energy import RHO0_KGPM3, isa_density_kgpm3
+from imflysim.validation.alfa_energy import GRAVITY_MPS2, RHO0_KGPM3, isa_density_kgpm3
 from imflysim.validation.alfa_replay import THIRD_ROUND, AlfaReplay, AlfaSegment, ReplaySettings, replay
 from imflysim.validation.tuning import ALFA_SETTLE_S
 
-GRAVITY_MPS2 = 9.80665
 ELEVATOR_PWM_CENTRE_US = 1500.0
 ELEVATOR_PWM_THROW_US = 400.0
 """ArduPilot's default servo range, 1100–1900 µs (SERVOn_MIN/MAX/TRIM); the log's elevator stays within 1178–1593."""
