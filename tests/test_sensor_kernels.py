@@ -12,8 +12,53 @@ import pytest
 
 from imflysim import frames
 from imflysim.physics.fdm import AIR_FIELDS, imu_si
-from imflysim.sensors.kernels import baro_readings, euler_quat, finite_rows, imu_frames, imu_truth_si, mag_readings
+from imflysim.sensors import kernels
+from imflysim.sensors.kernels import finite_rows
 from imflysim.sim.sensing import LBF_PER_SLUG_TO_MPS2
+
+
+def imu_frames(*args):
+    """The kernel's outputs as the numpy formula returns them (the kernel writes into arrays given to it)."""
+    n = len(args[-1])
+    outs = (np.empty((n, 6)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
+    times, valid = np.empty(n), np.empty(n, dtype=bool)
+    kernels.imu_frames(*args, 12.5, *outs, times, valid)
+    assert np.all(times == 12.5) and np.array_equal(valid, np.isfinite(outs[3]).all(axis=1))
+    return outs
+
+
+def euler_quat(cos_half, sin_half):
+    out = np.empty((len(cos_half), 4))
+    kernels.euler_quat(cos_half, sin_half, out)
+    return out
+
+
+def mag_readings(*args):
+    n = len(args[0])
+    out, times = np.empty((n, 3)), np.empty(n)
+    kernels.mag_readings(*args, 3.25, out, times)
+    assert np.all(times == 3.25)
+    return out
+
+
+def baro_readings(*args):
+    n = len(args[0])
+    outs, times = (np.empty(n), np.empty(n), np.empty(n)), np.empty(n)
+    kernels.baro_readings(*args, 7.5, *outs, times)
+    assert np.all(times == 7.5)
+    return outs
+
+
+def imu_truth_si(raw, mass, factor):
+    out = np.empty(raw.shape)
+    kernels.imu_truth_si(raw, mass, factor, out)
+    return out
+
+
+def air_density(pressure, temperature_c, r_air):
+    out = np.empty(len(pressure))
+    kernels.air_density(pressure, temperature_c, r_air, out)
+    return out
 
 
 def _same(a, b) -> bool:
@@ -197,8 +242,6 @@ def test_the_pressure_altitude_of_a_sample_is_pressure_altitude_m_bit_for_bit():
 
 def test_the_air_density_kernel_is_the_numpy_formula_bit_for_bit():
     """sim/sensing.py's air density of a barometer sample, as its numpy formula made it (main, 2026-12-18)."""
-    from imflysim.sensors.kernels import air_density
-
     rng = np.random.default_rng(19)
     for n in (1, 4, 1000):
         pressure, temperature_c = _wild(rng, n, 1e5), _wild(rng, n, 30.0)
@@ -206,3 +249,75 @@ def test_the_air_density_kernel_is_the_numpy_formula_bit_for_bit():
         assert _same(air_density(pressure, temperature_c, 287.05287), want)
         column = np.column_stack([pressure, temperature_c])  # column views, as a sample's arrays may be
         assert _same(air_density(column[:, 0], column[:, 1], 287.05287), want)
+
+
+def _gps_numpy(error, sigma, tau, dt_s, normal, uniform, velocity_sigma, factor, bias, truth, spec, channel_bad):
+    """GpsModel._measure's numpy formulas before its outage zones (main b0bb73a, 2026-12-18)."""
+    from imflysim.sensors.noise import gauss_markov_step
+
+    n = len(error)
+    new_error = gauss_markov_step(error, sigma, tau, dt_s, normal[:, :3])
+    err = new_error
+    vel_noise = velocity_sigma * normal[:, 3:]
+    f = np.ones(n)
+    if factor.size:
+        f = factor
+        err = err * f[:, None] + bias
+        vel_noise = vel_noise * f[:, None]
+    lat, lon, alt = frames.ned_offset_to_geodetic(err[:, 0], err[:, 1], err[:, 2], *truth[:3])
+    eph, epv = spec["h"] * f, spec["v"] * f
+    values = [lat, lon, alt, truth[3] + vel_noise, np.full(n, 3, dtype=np.int8), np.full(n, 16, dtype=np.int16)]
+    values += [eph, epv, eph / spec["uere"], epv / spec["uere"]]
+    lost = uniform[:, 0] < np.where(channel_bad, spec["loss"][1], spec["loss"][0])
+    bad = np.where(channel_bad, uniform[:, 1] >= spec["p_bg"], uniform[:, 1] < spec["p_gb"])
+    return new_error, values, ~lost, bad
+
+
+@pytest.mark.parametrize("failing", [False, True])
+def test_the_gps_kernel_is_the_numpy_formula_bit_for_bit(failing):
+    """kernels.gps_measurement against GpsModel._measure's numpy code: random truths (state-row column views, with
+    NaN, infinite and out-of-range latitudes and altitudes), the draws' block views, both channel states."""
+    from imflysim.sensors.gps import _DEG_PER_RAD
+
+    rng = np.random.default_rng(21 + failing)
+    spec = {"h": 1.1, "v": 2.3, "uere": 2.35, "loss": (0.02, 0.6), "p_bg": 0.3, "p_gb": 0.05}
+    for n in (1, 3, 50):
+        for trial in range(20):
+            states = np.column_stack(
+                [
+                    rng.uniform(-95.0, 95.0, n),  # beyond the poles too
+                    rng.uniform(-400.0, 400.0, n),
+                    _wild(rng, n, 3000.0),
+                    _wild(rng, (n, 3), 30.0),
+                ]
+            )
+            states[rng.random(n) < 0.05, 0] = np.inf
+            states[rng.random(n) < 0.05, 2] = -np.inf
+            lat, lon, alt, vel = states[:, 0], states[:, 1], states[:, 2], states[:, 3:6]  # column views
+            error = _wild(rng, (n, 3), 3.0)
+            sigma, tau = np.array([1.1, 1.1, 2.3]), rng.uniform(0.5, 400.0, 3)
+            dt_s = float(rng.uniform(0.01, 1.0))
+            normal = rng.standard_normal((64, n, 6))[int(rng.integers(64))]
+            uniform = rng.random((64, n, 2))[int(rng.integers(64))]
+            factor = rng.uniform(1.0, 10.0, n) if failing else np.zeros(0)
+            bias = 5.0 * rng.standard_normal((n, 3)) if failing else np.zeros((0, 3))
+            channel_bad = rng.random(n) < 0.4
+            with np.errstate(all="ignore"):  # (the infinite latitudes' sines)
+                want_error, want, want_delivered, want_bad = _gps_numpy(
+                    error, sigma, tau, dt_s, normal, uniform, 0.2, factor, bias, (lat, lon, alt, vel), spec, channel_bad
+                )
+                lat_rad = np.radians(lat)
+                sin_lat, cos_lat = np.sin(lat_rad), np.cos(lat_rad)
+            got = [np.empty(n), np.empty(n), np.empty(n), np.empty((n, 3)), np.empty(n, dtype=np.int8)]
+            got += [np.empty(n, dtype=np.int16), np.empty(n), np.empty(n), np.empty(n), np.empty(n)]
+            got_error, got_delivered, got_bad = np.empty((n, 3)), np.empty(n, dtype=bool), np.empty(n, dtype=bool)
+            kernels.gps_measurement(
+                error, np.exp(-dt_s / tau), sigma, normal, uniform, 0.2, factor, bias, sin_lat, cos_lat,
+                lat, lon, alt, vel, frames.WGS84_A_M, frames.WGS84_E2, spec["h"], spec["v"],
+                spec["uere"], 3, 16, channel_bad, *spec["loss"], spec["p_bg"], spec["p_gb"], _DEG_PER_RAD,
+                got_error, *got, got_delivered, got_bad,
+            )  # fmt: skip
+            assert _same(got_error, want_error), (n, trial)
+            for k, (g, w) in enumerate(zip(got, want)):
+                assert g.dtype == w.dtype and g.tobytes() == np.ascontiguousarray(w).tobytes(), (n, trial, k)
+            assert np.array_equal(got_delivered, want_delivered) and np.array_equal(got_bad, want_bad)

@@ -35,6 +35,8 @@ STANDARD_GRAVITY_MPS2 = 9.80665
 
 _ELLIPSOID = pymap3d.Ellipsoid.from_name("wgs84")
 WGS84_A_M, WGS84_B_M = _ELLIPSOID.semimajor_axis, _ELLIPSOID.semiminor_axis
+WGS84_E2 = _ELLIPSOID.eccentricity**2
+"""The first eccentricity squared (as :func:`ned_offset_to_geodetic` computes it; the GPS model's kernel reads it)."""
 WGS84_E_M = math.sqrt(WGS84_A_M**2 - WGS84_B_M**2)
 POLE_BETA_RAD = math.pi / 2 - float(np.finfo(float).eps)
 """WGS-84's semi-axes and linear eccentricity (m), and the reduced latitude beyond which a point is at a pole: the

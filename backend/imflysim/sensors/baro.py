@@ -52,8 +52,13 @@ def pressure_altitude_m(pressure_pa):
 def _sample_altitude_m(pressure_pa: np.ndarray) -> np.ndarray:
     """:func:`pressure_altitude_m` of a sample's pressures in one numpy power and one kernel call (was six numpy
     calls): the same operations in the same order, the power numpy's; the layer above the tropopause as there."""
-    altitude, above = troposphere_altitude(
-        (pressure_pa / ISA_SEA_LEVEL_PRESSURE_PA) ** _EXPONENT, pressure_pa, _TROPOSPHERE_SCALE_M, _P_TROPOPAUSE_PA
+    altitude = np.empty(len(pressure_pa))
+    above = troposphere_altitude(
+        (pressure_pa / ISA_SEA_LEVEL_PRESSURE_PA) ** _EXPONENT,
+        pressure_pa,
+        _TROPOSPHERE_SCALE_M,
+        _P_TROPOPAUSE_PA,
+        altitude,
     )
     return altitude if above else pressure_altitude_m(pressure_pa)
 
@@ -99,7 +104,9 @@ class BaroModel(PeriodicSensor):
         spec = self.spec
         table = self.failures[SensorName.BARO]
         failing = table.active
-        self.bias_pa, pressure, temperature = baro_readings(
+        n = self.count
+        bias, pressure, temperature, times = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        baro_readings(
             self.bias_pa,
             spec.bias_random_walk_pa_per_sqrt_s * math.sqrt(dt),  # (IEEE's square root, as np.sqrt's)
             truth.static_pressure_pa,
@@ -110,11 +117,16 @@ class BaroModel(PeriodicSensor):
             self.noise.normals(),
             table.noise_factor if failing else _NONE,
             table.bias[:, 0] if failing else _NONE,
-        )
+            truth.time_s,
+            bias, pressure, temperature, times,
+        )  # fmt: skip
+        self.bias_pa = bias
         previous = self.latest
         if failing:
             temperature, _, _ = hold_failed(table, temperature, previous.temperature_c, truth.time_s, previous.time_s)
-        pressure, times, fresh = hold_failed(table, pressure, previous.pressure_pa, truth.time_s, previous.time_s)
+            pressure, times, fresh = hold_failed(table, pressure, previous.pressure_pa, truth.time_s, previous.time_s)
+        else:  # (hold_failed's result while nothing fails: the kernel's times, every row fresh)
+            fresh = table.every_row
         self.latest = BaroSample(
             read_only(times),
             read_only(pressure),

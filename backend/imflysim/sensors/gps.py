@@ -21,19 +21,24 @@ from __future__ import annotations
 
 import collections
 import enum
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from imflysim.frames import ned_offset_to_geodetic
+from imflysim.frames import WGS84_A_M, WGS84_E2
 from imflysim.schema.sensors import GpsOutageZone, GpsSpec, SensorName
 from imflysim.sensors.base import PeriodicSensor, nan_rows, read_only, row_value
-from imflysim.sensors.noise import gauss_markov_step
+from imflysim.sensors.kernels import gps_measurement
 from imflysim.sensors.truth import GroundTruth
 from imflysim.sensors.zones import OutageZones
 
 _EPS_S = 1e-9
+_DEG_PER_RAD = 180.0 / math.pi
+"""``np.degrees``' factor (numpy multiplies by ``180 / π`` in double precision)."""
+_NONE, _NONE_3 = np.zeros(0), np.zeros((0, 3))
+"""No failure channel's factor and bias (:func:`~imflysim.sensors.kernels.gps_measurement`)."""
 
 
 class GpsFixType(enum.IntEnum):
@@ -193,31 +198,60 @@ class GpsModel(PeriodicSensor):
     def _measure(self, truth: GroundTruth, dt_s: float) -> _Fix:
         spec, n = self.spec, self.count
         normal, uniform = self.noise.sample()
-        self.error_ned_m = gauss_markov_step(self.error_ned_m, self._sigma, self._tau, dt_s, normal[:, :3])
         table = self.failures[SensorName.GPS]
-        error = self.error_ned_m
-        vel_noise = spec.velocity_sigma_mps * normal[:, 3:]
-        factor = np.ones(n)
-        if table.active:
-            factor = table.noise_factor
-            error = error * factor[:, None] + table.bias
-            vel_noise = vel_noise * factor[:, None]
-        lat, lon, alt = ned_offset_to_geodetic(
-            error[:, 0], error[:, 1], error[:, 2], truth.lat_deg, truth.lon_deg, truth.alt_amsl_m
-        )
-        eph = spec.horizontal_sigma_m * factor
-        epv = spec.vertical_sigma_m * factor
+        # one kernel (kernels.gps_measurement) around numpy's exponential, sine and cosine: the operations of the
+        # numpy code it replaced (noise.gauss_markov_step, frames.ned_offset_to_geodetic), in their order
+        phi = np.exp(-dt_s / self._tau)
+        lat_rad = np.radians(truth.lat_deg)
+        error = np.empty((n, 3))
+        lat, lon, alt = np.empty(n), np.empty(n), np.empty(n)
+        vel = np.empty((n, 3))
+        fix_type, satellites = np.empty(n, dtype=np.int8), np.empty(n, dtype=np.int16)
+        eph, epv, hdop, vdop = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        delivered, channel_bad = np.empty(n, dtype=bool), np.empty(n, dtype=bool)
+        gps_measurement(
+            self.error_ned_m,
+            phi,
+            self._sigma,
+            normal,
+            uniform,
+            spec.velocity_sigma_mps,
+            table.noise_factor if table.active else _NONE,
+            table.bias if table.active else _NONE_3,
+            np.sin(lat_rad),
+            np.cos(lat_rad),
+            truth.lat_deg,
+            truth.lon_deg,
+            truth.alt_amsl_m,
+            truth.vel_ned_mps,
+            WGS84_A_M,
+            WGS84_E2,
+            spec.horizontal_sigma_m,
+            spec.vertical_sigma_m,
+            spec.uere_m,
+            FIX_3D_CODE,
+            spec.satellites,
+            self.channel_bad,
+            self._loss_in[0],
+            self._loss_in[1],
+            self._p_bad_to_good,
+            self._p_good_to_bad,
+            _DEG_PER_RAD,
+            error, lat, lon, alt, vel, fix_type, satellites, eph, epv, hdop, vdop, delivered, channel_bad,
+        )  # fmt: skip
+        self.error_ned_m = error
+        self.channel_bad = channel_bad
         values = {
-            "lat_deg": np.asarray(lat, dtype=float),
-            "lon_deg": np.asarray(lon, dtype=float),
-            "alt_amsl_m": np.asarray(alt, dtype=float),
-            "vel_ned_mps": truth.vel_ned_mps + vel_noise,
-            "fix_type": np.full(n, FIX_3D_CODE, dtype=np.int8),
-            "satellites": np.full(n, spec.satellites, dtype=np.int16),
+            "lat_deg": lat,
+            "lon_deg": lon,
+            "alt_amsl_m": alt,
+            "vel_ned_mps": vel,
+            "fix_type": fix_type,
+            "satellites": satellites,
             "eph_m": eph,
             "epv_m": epv,
-            "hdop": eph / spec.uere_m,
-            "vdop": epv / spec.uere_m,
+            "hdop": hdop,
+            "vdop": vdop,
         }
         if self.zones is not None:
             no_fix = self.zones.contains(truth.lat_deg, truth.lon_deg, truth.alt_amsl_m, truth.alt_agl_m)
@@ -227,8 +261,4 @@ class GpsModel(PeriodicSensor):
                 values["vel_ned_mps"] = np.where(no_fix[:, None], np.nan, values["vel_ned_mps"])
                 values["fix_type"] = np.where(no_fix, GpsFixType.NO_FIX, values["fix_type"]).astype(np.int8)
                 values["satellites"] = np.where(no_fix, 0, values["satellites"]).astype(np.int16)
-        # Gilbert–Elliott: this message is lost by the current state, then the state moves on.
-        bad = self.channel_bad
-        lost = uniform[:, 0] < np.where(bad, self._loss_in[1], self._loss_in[0])
-        self.channel_bad = np.where(bad, uniform[:, 1] >= self._p_bad_to_good, uniform[:, 1] < self._p_good_to_bad)
-        return _Fix(deliver_s=truth.time_s + spec.latency_s, values=values, delivered=~lost)
+        return _Fix(deliver_s=truth.time_s + spec.latency_s, values=values, delivered=delivered)

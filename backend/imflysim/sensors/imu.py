@@ -21,7 +21,7 @@ import numpy as np
 
 from imflysim.schema.sensors import ImuSpec, SensorName
 from imflysim.sensors.base import PeriodicSensor, hold_failed, nan_rows, read_only, row_value
-from imflysim.sensors.kernels import imu_frames
+from imflysim.sensors.kernels import finite_rows, imu_frames
 from imflysim.sensors.noise import white_sigma
 from imflysim.sensors.truth import GroundTruth
 
@@ -108,15 +108,16 @@ class ImuModel(PeriodicSensor):
 
     def step_frames(
         self, times_s: Sequence[float], truth: np.ndarray, rows: np.ndarray
-    ) -> tuple[ImuSample, np.ndarray, np.ndarray]:
+    ) -> tuple[ImuSample, np.ndarray, np.ndarray, np.ndarray]:
         """Step through ``len(times_s)`` physics frames at once: the shard's way, one call per snapshot.
         ``truth`` ``(frames, shard rows, 6)``: each frame's specific force (m/s²) and inertial rates (rad/s) of
-        the shard's rows, of which this group's are ``rows``. Returns the latest sample and the delta velocity
-        and delta angle (``(n, 3)``, body) of the samples taken: each output times the sample period."""
+        the shard's rows, of which this group's are ``rows``. Returns the latest sample, the delta velocity
+        and delta angle (``(n, 3)``, body) of the samples taken (each output times the sample period) and the rows
+        whose delta velocity is finite (``(n,)``)."""
         due, dts = self.due_frames(times_s)
         n = self.count
         if not due:
-            return self.latest, np.zeros((n, 3)), np.zeros((n, 3))
+            return self.latest, np.zeros((n, 3)), np.zeros((n, 3)), np.ones(n, dtype=bool)
         accel_table, gyro_table = self.failures[SensorName.ACCEL], self.failures[SensorName.GYRO]
         if accel_table.active or gyro_table.active:  # rare: per sample, with the failure logic of step()
             dv, dth = np.zeros((n, 3)), np.zeros((n, 3))
@@ -125,9 +126,17 @@ class ImuModel(PeriodicSensor):
                 self._sample(times_s[j], dt, frame[:, 0:3], frame[:, 3:6], self.noise.normals())
                 dv += self.latest.accel_body_mps2 * self.period_s
                 dth += self.latest.gyro_body_radps * self.period_s
-            return self.latest, dv, dth
+            return self.latest, dv, dth, finite_rows(dv)
         normal = self.noise.normals_block(len(due))  # (m, n, 12)
-        self.bias, accel, gyro, dv, dth = imu_frames(
+        bias, accel, gyro, dv, dth = (
+            np.empty((n, 6)),
+            np.empty((n, 3)),
+            np.empty((n, 3)),
+            np.empty((n, 3)),
+            np.empty((n, 3)),
+        )
+        at, valid = np.empty(n), np.empty(n, dtype=bool)
+        imu_frames(
             self.bias,
             self._walk,
             np.array(dts),
@@ -139,10 +148,13 @@ class ImuModel(PeriodicSensor):
             truth,
             self._frame_indices(due),
             rows,
-        )
-        at = read_only(np.full(n, float(times_s[due[-1]])))
+            float(times_s[due[-1]]),
+            bias, accel, gyro, dv, dth, at, valid,
+        )  # fmt: skip
+        self.bias = bias
+        read_only(at)
         self.latest = ImuSample(at, read_only(accel), at, read_only(gyro), self._all_fresh, self._all_fresh)
-        return self.latest, dv, dth
+        return self.latest, dv, dth, valid
 
     def _frame_indices(self, due: list[int]) -> np.ndarray:
         """``due`` as the kernel's index array (the usual ``0 … m−1`` of a snapshot's frames: one array kept)."""

@@ -70,7 +70,8 @@ class MagModel(PeriodicSensor):
             self._next_refresh_s = truth.time_s + FIELD_REFRESH_S
         table = self.failures[SensorName.MAG]
         failing = table.active
-        reading = mag_readings(
+        reading, times = np.empty((self.count, 3)), np.empty(self.count)
+        mag_readings(
             truth.quat_wxyz,
             self.field_ned_gauss,
             self.soft_iron,
@@ -82,9 +83,15 @@ class MagModel(PeriodicSensor):
             self.spec.range_gauss,
             table.noise_factor if failing else _NONE,
             table.bias if failing else _NONE_3,
+            truth.time_s,
+            reading,
+            times,
         )
-        reading, times, fresh = hold_failed(
-            table, reading, self.latest.field_body_gauss, truth.time_s, self.latest.time_s
-        )
+        if failing:
+            reading, times, fresh = hold_failed(
+                table, reading, self.latest.field_body_gauss, truth.time_s, self.latest.time_s
+            )
+        else:  # (hold_failed's result while nothing fails: the kernel's times, every row fresh)
+            fresh = table.every_row
         self.latest = MagSample(read_only(times), read_only(reading), self.field_ned_gauss, read_only(fresh))
         return self.latest

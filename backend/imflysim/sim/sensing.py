@@ -124,13 +124,16 @@ class ShardSensors:
         each of ``frame_times_s`` (JSBSim units)."""
         n = self.count
         air = air_raw * AIR_SCALE
-        imu = imu_truth_si(imu_raw, air[:, _MASS], LBF_PER_SLUG_TO_MPS2) if len(frame_times_s) else np.zeros((0, n, 6))
+        imu = np.empty(imu_raw.shape) if len(frame_times_s) else np.zeros((0, n, 6))
+        if len(frame_times_s):
+            imu_truth_si(imu_raw, air[:, _MASS], LBF_PER_SLUG_TO_MPS2, imu)
         dt = 0.0 if self._last_time_s is None else time_s - self._last_time_s
         self._last_time_s = time_s
         inputs = _Inputs(self._blank, shared=self._all_whole)
         frames_out = []
         half = states[:, _ROLL : _YAW + 1] * 0.5  # the half angles of frames.euler_to_quat, its sines and cosines
-        quat = euler_quat(np.cos(half), np.sin(half))
+        quat = np.empty((n, 4))
+        euler_quat(np.cos(half), np.sin(half), quat)
         last_force = imu[-1, :, 0:3] if len(imu) else np.tile([0.0, 0.0, -9.80665], (n, 1))
         last_rates = imu[-1, :, 3:6] if len(imu) else states[:, _F["p_radps"] : _F["r_radps"] + 1]
         for g, (rows, suite) in enumerate(self.groups):
@@ -156,16 +159,18 @@ class ShardSensors:
             imu_sample = None
             if suite.imu is not None:
                 if len(frame_times_s):
-                    imu_sample, dv, dth = suite.imu.step_frames(frame_times_s, imu, rows)
+                    imu_sample, dv, dth, valid = suite.imu.step_frames(frame_times_s, imu, rows)
                 else:
                     imu_sample = suite.imu.step(truth)
                     dv = imu_sample.accel_body_mps2 * dt
                     dth = imu_sample.gyro_body_radps * dt
-                inputs.imu_dvel = _put(inputs.imu_dvel, at, dv)
-                inputs.imu_dtheta = _put(inputs.imu_dtheta, at, dth)
+                    valid = finite_rows(dv)
+                # (dv, dth and valid are made for this sample alone: taken, not copied)
+                inputs.imu_dvel = _take(inputs.imu_dvel, at, dv)
+                inputs.imu_dtheta = _take(inputs.imu_dtheta, at, dth)
                 inputs.imu_gyro = _put(inputs.imu_gyro, at, imu_sample.gyro_body_radps)
                 if dt > 0:  # (else no row is valid: the blank's)
-                    inputs.imu_valid = _put(inputs.imu_valid, at, finite_rows(dv))
+                    inputs.imu_valid = _take(inputs.imu_valid, at, valid)
             frame = SensorFrame(
                 gps=None if suite.gps is None else suite.gps.step(truth),
                 imu=imu_sample,
@@ -220,11 +225,9 @@ class ShardSensors:
             if previous is None or previous.baro is not baro:
                 inputs.baro_fresh = _put(inputs.baro_fresh, at, baro.fresh)
             inputs.baro_alt = _put(inputs.baro_alt, at, baro.alt_m)
-            density = air_density(baro.pressure_pa, baro.temperature_c, _R_AIR)
-            if at is _EVERY:  # (the kernel's array is the sample's own: no copy)
-                inputs.air_density = density
-            else:
-                inputs.air_density[at] = density
+            density = np.empty(len(baro.pressure_pa))
+            air_density(baro.pressure_pa, baro.temperature_c, _R_AIR, density)
+            inputs.air_density = _take(inputs.air_density, at, density)
         mag = frame.mag
         if mag is not None:
             if previous is None or previous.mag is not mag:
@@ -250,6 +253,15 @@ def _put(current: np.ndarray, at: np.ndarray | slice, value: np.ndarray) -> np.n
     and a write into it)."""
     if at is _EVERY:
         return np.array(value, dtype=current.dtype)
+    current[at] = value
+    return current
+
+
+def _take(current: np.ndarray, at: np.ndarray | slice, value: np.ndarray) -> np.ndarray:
+    """:func:`_put` of an array made for this sample alone (writable, ``current``'s dtype, referenced nowhere
+    else): for every row it becomes the inputs' array itself, no copy."""
+    if at is _EVERY:
+        return value
     current[at] = value
     return current
 
