@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 
 from imflysim import frames
-from imflysim.physics.fdm import AIR_FIELDS, imu_si
+from imflysim.physics.fdm import AIR_FIELDS, AIR_SCALE, STATE_FIELDS, imu_si
 from imflysim.sensors import kernels
 from imflysim.sensors.kernels import finite_rows
 from imflysim.sim.sensing import LBF_PER_SLUG_TO_MPS2
+
+MASS = AIR_FIELDS.index("mass_slugs")
 
 
 def imu_frames(*args):
@@ -49,10 +51,12 @@ def baro_readings(*args):
     return outs
 
 
-def imu_truth_si(raw, mass, factor):
-    out = np.empty(raw.shape)
-    kernels.imu_truth_si(raw, mass, factor, out)
-    return out
+def snapshot_truth(air_raw, imu_raw, states):
+    n = len(air_raw)
+    air, imu, half = np.empty(air_raw.shape), np.empty(imu_raw.shape), np.empty((n, 3))
+    roll = STATE_FIELDS.index("roll_rad")
+    kernels.snapshot_truth(air_raw, AIR_SCALE, MASS, imu_raw, LBF_PER_SLUG_TO_MPS2, states, roll, air, imu, half)
+    return air, imu, half
 
 
 def air_density(pressure, temperature_c, r_air):
@@ -200,20 +204,26 @@ def test_the_barometer_kernel_is_the_numpy_formula_bit_for_bit(failing):
 
 
 @pytest.mark.parametrize("n", [1, 5, 40])
-def test_the_imu_truth_kernel_is_fdm_imu_si_bit_for_bit(n):
-    """The shard's IMU truth in SI (sim/sensing.py) as the numpy code made it: imu_si of the air rows' mass column
-    with a non-positive or NaN mass taken as 1 slug."""
+def test_the_snapshot_truth_kernel_is_the_numpy_code_bit_for_bit(n):
+    """The shard sample's truth (sim/sensing.py) as the numpy code made it (main b0bb73a): the air rows times
+    AIR_SCALE, fdm.imu_si of their mass column with a non-positive or NaN mass taken as 1 slug, the half Euler
+    angles; with NaN, infinite, zero and negative values, and no frame at all."""
     rng = np.random.default_rng(n)
-    mass_col = AIR_FIELDS.index("mass_slugs")
-    for frames_count in (1, 4, 8):
+    roll = STATE_FIELDS.index("roll_rad")
+    for frames_count in (0, 1, 4, 8):
         raw = _wild(rng, (frames_count, n, 6), 50.0)
-        air = np.abs(_wild(rng, (n, len(AIR_FIELDS)), 3.0))
+        air_raw = np.abs(_wild(rng, (n, len(AIR_FIELDS)), 3.0))
         pick = rng.random(n)
-        air[pick < 0.2, mass_col] = 0.0
-        air[(pick >= 0.2) & (pick < 0.3), mass_col] = -2.0
-        mass = air[:, mass_col]  # a column view, as the shard's sample passes it
-        want = imu_si(raw, np.where(mass > 0, mass, 1.0))
-        assert _same(imu_truth_si(raw, mass, LBF_PER_SLUG_TO_MPS2), want)
+        air_raw[pick < 0.2, MASS] = 0.0
+        air_raw[(pick >= 0.2) & (pick < 0.3), MASS] = -2.0
+        air_raw[(pick >= 0.3) & (pick < 0.35), 0] = np.inf
+        states = _wild(rng, (n, len(STATE_FIELDS)), 3.0)
+        states[rng.random(n) < 0.1, roll + 1] = -np.inf
+        air = air_raw * AIR_SCALE
+        mass = air[:, MASS]  # a column view, as the sample passed it
+        want = (air, imu_si(raw, np.where(mass > 0, mass, 1.0)), states[:, roll : roll + 3] * 0.5)
+        for got, expected in zip(snapshot_truth(air_raw, raw, states), want):
+            assert _same(got, expected), frames_count
 
 
 def test_the_finite_rows_kernel_is_numpys_isfinite_all():

@@ -314,24 +314,31 @@ def air_density(pressure_pa, temperature_c, r_air, out):
         out[i] = pressure_pa[i] / (r_air * (temperature_c[i] + 273.15))
 
 
-@numba.njit((_R3, _R1, _F8, _W3), cache=True)
-def imu_truth_si(raw, mass_slugs, lbf_per_slug_to_mps2, out):
-    """The IMU truth of a snapshot's frames in SI: ``physics.fdm.imu_si(raw, np.where(mass_slugs > 0, mass_slugs,
-    1.0))`` in one call. ``raw`` ``(frames, n, 6)``: the specific force's total forces (lbf) and the inertial rates
-    (rad/s) as JSBSim gives them; ``mass_slugs`` ``(n,)`` (a vehicle without a positive mass counts as 1 slug).
-    Writes into ``out`` ``(frames, n, 6)`` the forces times ``lbf_per_slug_to_mps2 / mass`` (m/s²), the rates as
-    they are."""
-    frames, n = raw.shape[0], raw.shape[1]
+@numba.njit((_R2, _R1, types.intp, _R3, _F8, _R2, types.intp, _W2, _W3, _W2), cache=True)
+def snapshot_truth(air_raw, air_scale, mass_column, imu_raw, lbf_per_slug_to_mps2, states, roll_column, air, imu, half):
+    """A shard snapshot's truth for its sensors in one call: the air rows in SI (``air_raw · air_scale`` into
+    ``air`` ``(n, k)``), the IMU truth of its frames in SI (:func:`imu_truth_si` of ``imu_raw`` with ``air``'s mass
+    column ``mass_column``, into ``imu`` ``(frames, n, 6)``: the forces times ``lbf_per_slug_to_mps2 / mass``, the rates
+    as they are; no frame: nothing) and the half Euler angles of the
+    state rows (``states[:, roll_column : roll_column + 3] · 0.5`` into ``half`` ``(n, 3)``, whose sines and cosines
+    numpy takes): the numpy code's products, in its order (``physics.fdm.imu_si(raw, np.where(mass > 0, mass,
+    1.0))`` with the mass guard for the IMU: a vehicle without a positive mass counts as 1 slug)."""
+    n, k = air_raw.shape
+    frames = imu_raw.shape[0]
     for i in range(n):
-        mass = mass_slugs[i]
+        for c in range(k):
+            air[i, c] = air_raw[i, c] * air_scale[c]
+        for c in range(3):
+            half[i, c] = states[i, roll_column + c] * 0.5
+        mass = air[i, mass_column]
         if not mass > 0:  # (a NaN too, as np.where's comparison)
             mass = 1.0
         factor = lbf_per_slug_to_mps2 / mass
         for j in range(frames):
             for c in range(3):
-                out[j, i, c] = raw[j, i, c] * factor
+                imu[j, i, c] = imu_raw[j, i, c] * factor
             for c in range(3, 6):
-                out[j, i, c] = raw[j, i, c]
+                imu[j, i, c] = imu_raw[j, i, c]
 
 
 @numba.njit((_R2,), cache=True)
@@ -403,10 +410,7 @@ def _imu_once() -> None:
         )  # fmt: skip
 
 
-def _imu_truth_once() -> None:
-    raw = np.zeros((3, 2, 6))
-    for mass in (np.ones((2, 4))[:, 3], np.ones(2)):  # the air rows' mass column, a vehicle's own
-        imu_truth_si(raw, mass, 0.3048, np.empty((3, 2, 6)))
+def _finite_once() -> None:
     finite_rows(np.zeros((2, 3)))
 
 
@@ -417,6 +421,9 @@ def _grid_once() -> None:
 
 def _attitude_once() -> None:
     euler_quat(np.ones((2, 3)), np.zeros((2, 3)), np.empty((2, 4)))
+    raw, states = np.zeros((2, 4)), np.zeros((2, 20))
+    for imu_raw in (np.zeros((4, 2, 6)), np.zeros((0, 2, 6))):
+        snapshot_truth(raw, np.ones(4), 3, imu_raw, 0.3048, states, 6, np.empty((2, 4)), np.empty(imu_raw.shape), raw)
 
 
 def _mag_once() -> None:
@@ -464,7 +471,7 @@ def compile_all() -> dict[str, float]:
     took = {}
     for name, call in (
         ("imu", _imu_once),
-        ("imu truth", _imu_truth_once),
+        ("imu validity", _finite_once),
         ("attitude", _attitude_once),
         ("magnetometer", _mag_once),
         ("geomagnetic grid", _grid_once),

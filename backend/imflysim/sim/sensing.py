@@ -26,7 +26,7 @@ from imflysim.frames import FT_TO_M
 from imflysim.physics.fdm import AIR_FIELDS, AIR_SCALE, FIELD_INDEX
 from imflysim.schema.sensors import GpsOutageZone
 from imflysim.sensors.gps import FIX_3D_CODE
-from imflysim.sensors.kernels import air_density, euler_quat, finite_rows, imu_truth_si
+from imflysim.sensors.kernels import air_density, euler_quat, finite_rows, snapshot_truth
 from imflysim.sensors.suite import GroupSensors, SensorFrame
 from imflysim.sensors.truth import GroundTruth
 
@@ -35,7 +35,7 @@ _MASS = AIR_FIELDS.index("mass_slugs")
 _R_AIR = 287.05287
 LBF_PER_SLUG_TO_MPS2 = FT_TO_M
 """lbf / slug = ft/s²: the specific force's factor of ``physics.fdm.imu_si``, which the sample's compiled IMU truth
-(``kernels.imu_truth_si``) applies (tests/test_sensor_kernels.py compares the two bit for bit)."""
+(``kernels.snapshot_truth``) applies (tests/test_sensor_kernels.py compares the two bit for bit)."""
 DECLINATION_LOOKUP_S = 1.0
 """The estimator's declination is looked up at a vehicle's fix at most this often (PX4's EKF2 checks its WMM
 table at the GPS position once a second: ``_wmm_gps_time_last_checked``); at every fix it cost more than all the
@@ -123,17 +123,17 @@ class ShardSensors:
         ``(n, len(AIR_FIELDS))`` JSBSim units; ``imu_raw`` ``(frames, n, 6)`` the IMU truth read after
         each of ``frame_times_s`` (JSBSim units)."""
         n = self.count
-        air = air_raw * AIR_SCALE
-        imu = np.empty(imu_raw.shape) if len(frame_times_s) else np.zeros((0, n, 6))
-        if len(frame_times_s):
-            imu_truth_si(imu_raw, air[:, _MASS], LBF_PER_SLUG_TO_MPS2, imu)
+        air, half, quat = np.empty(air_raw.shape), np.empty((n, 3)), np.empty((n, 4))
+        imu = np.empty(imu_raw.shape if len(frame_times_s) else (0, n, 6))
+        # the air rows and the IMU frames in SI, the half Euler angles (frames.euler_to_quat's): one kernel
+        snapshot_truth(
+            air_raw, AIR_SCALE, _MASS, imu_raw[: len(imu)], LBF_PER_SLUG_TO_MPS2, states, _ROLL, air, imu, half
+        )
+        euler_quat(np.cos(half), np.sin(half), quat)
         dt = 0.0 if self._last_time_s is None else time_s - self._last_time_s
         self._last_time_s = time_s
         inputs = _Inputs(self._blank, shared=self._all_whole)
         frames_out = []
-        half = states[:, _ROLL : _YAW + 1] * 0.5  # the half angles of frames.euler_to_quat, its sines and cosines
-        quat = np.empty((n, 4))
-        euler_quat(np.cos(half), np.sin(half), quat)
         last_force = imu[-1, :, 0:3] if len(imu) else np.tile([0.0, 0.0, -9.80665], (n, 1))
         last_rates = imu[-1, :, 3:6] if len(imu) else states[:, _F["p_radps"] : _F["r_radps"] + 1]
         for g, (rows, suite) in enumerate(self.groups):
@@ -252,7 +252,7 @@ def _put(current: np.ndarray, at: np.ndarray | slice, value: np.ndarray) -> np.n
     of ``current``'s dtype instead (``current`` may be the read-only blank, shared: one copy, not a blank's copy
     and a write into it)."""
     if at is _EVERY:
-        return np.array(value, dtype=current.dtype)
+        return value.copy() if value.dtype == current.dtype else np.array(value, dtype=current.dtype)
     current[at] = value
     return current
 
