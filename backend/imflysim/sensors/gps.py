@@ -241,7 +241,7 @@ class GpsModel(PeriodicSensor):
         )  # fmt: skip
         self.error_ned_m = error
         self.channel_bad = channel_bad
-        values = {
+        values: dict[str, np.ndarray] = {
             "lat_deg": lat,
             "lon_deg": lon,
             "alt_amsl_m": alt,

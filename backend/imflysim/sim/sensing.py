@@ -25,7 +25,7 @@ from imflysim.autopilot.estimator import SensorInputs
 from imflysim.frames import FT_TO_M
 from imflysim.physics.fdm import AIR_FIELDS, AIR_SCALE, FIELD_INDEX
 from imflysim.schema.sensors import GpsOutageZone
-from imflysim.sensors.gps import FIX_3D_CODE
+from imflysim.sensors.gps import FIX_3D_CODE, GpsSample
 from imflysim.sensors.kernels import air_density, euler_quat, finite_rows, snapshot_truth
 from imflysim.sensors.suite import GroupSensors, SensorFrame
 from imflysim.sensors.truth import GroundTruth
@@ -132,7 +132,10 @@ class ShardSensors:
         euler_quat(np.cos(half), np.sin(half), quat)
         dt = 0.0 if self._last_time_s is None else time_s - self._last_time_s
         self._last_time_s = time_s
-        inputs = _Inputs(self._blank, shared=self._all_whole)
+        # one group of every row (the usual case): its inputs are made at once from its frame (_whole_inputs),
+        # else each group writes its rows into shard-wide arrays (_Inputs, _fill)
+        inputs = None if self._all_whole else _Inputs(self._blank)
+        whole_inputs = None
         frames_out = []
         last_force = imu[-1, :, 0:3] if len(imu) else np.tile([0.0, 0.0, -9.80665], (n, 1))
         last_rates = imu[-1, :, 3:6] if len(imu) else states[:, _F["p_radps"] : _F["r_radps"] + 1]
@@ -156,7 +159,7 @@ class ShardSensors:
                 temperature_k=air_at[:, 1],
                 air_density_kgpm3=air_at[:, 2],
             )
-            imu_sample = None
+            imu_sample = imu_parts = None
             if suite.imu is not None:
                 if len(frame_times_s):
                     imu_sample, dv, dth, valid = suite.imu.step_frames(frame_times_s, imu, rows)
@@ -165,12 +168,13 @@ class ShardSensors:
                     dv = imu_sample.accel_body_mps2 * dt
                     dth = imu_sample.gyro_body_radps * dt
                     valid = finite_rows(dv)
-                # (dv, dth and valid are made for this sample alone: taken, not copied)
-                inputs.imu_dvel = _take(inputs.imu_dvel, at, dv)
-                inputs.imu_dtheta = _take(inputs.imu_dtheta, at, dth)
-                inputs.imu_gyro = _put(inputs.imu_gyro, at, imu_sample.gyro_body_radps)
-                if dt > 0:  # (else no row is valid: the blank's)
-                    inputs.imu_valid = _take(inputs.imu_valid, at, valid)
+                imu_parts = (dv, dth, valid)  # (made for this sample alone: taken, not copied)
+                if inputs is not None:
+                    inputs.imu_dvel[at] = dv
+                    inputs.imu_dtheta[at] = dth
+                    inputs.imu_gyro[at] = imu_sample.gyro_body_radps
+                    if dt > 0:  # (else no row is valid: the blank's)
+                        inputs.imu_valid[at] = valid
             frame = SensorFrame(
                 gps=None if suite.gps is None else suite.gps.step(truth),
                 imu=imu_sample,
@@ -180,9 +184,110 @@ class ShardSensors:
                 rangefinder=None if suite.rangefinder is None else suite.rangefinder.step(truth),
             )
             frames_out.append((rows, frame))
-            self._fill(g, inputs, rows, at, frame, suite, self._previous[g])
+            if inputs is None:
+                whole_inputs = self._whole_inputs(rows, frame, suite, self._previous[g], imu_parts, dt)
+            else:
+                self._fill(g, inputs, rows, at, frame, suite, self._previous[g])
             self._previous[g] = frame
-        return SensorSample(tuple(frames_out), inputs.freeze(dt, self._declination))
+        if inputs is not None:
+            whole_inputs = inputs.freeze(dt, self._declination)
+        assert whole_inputs is not None
+        return SensorSample(tuple(frames_out), whole_inputs)
+
+    def _gps_fix(self, g: int, rows: np.ndarray, gps: GpsSample, suite: GroupSensors, gps_new: bool):
+        """Group ``g``'s latest fix as the estimator reads it, ``(lla (n, 3), 3D (n,))`` (made once per fix), and the
+        declination at a new fix, once a second (PX4 looks it up in its WMM table at the GPS position)."""
+        if gps_new:
+            self._gps_columns[g] = (
+                np.stack([gps.lat_deg, gps.lon_deg, gps.alt_amsl_m], axis=1),
+                gps.fix_type >= FIX_3D_CODE,
+            )
+        lla, fix_3d = self._gps_columns[g]
+        if suite.mag is not None and gps_new and gps.fresh.any():
+            due = gps.time_s - self._declination_s[rows] >= DECLINATION_LOOKUP_S
+            fix = gps.fresh & fix_3d & due  # (its 3D rows, made above: comparing with the enum costs ≈ 6 µs)
+            if fix.any():
+                hit = np.nonzero(fix)[0]
+                field = suite.mag.grid.field_ned_nt(gps.lat_deg[hit], gps.lon_deg[hit], gps.alt_amsl_m[hit])
+                self._declination[rows[hit]] = np.arctan2(field[:, 1], field[:, 0])
+                self._declination_s[rows[hit]] = gps.time_s[hit]
+        return lla, fix_3d
+
+    def _whole_inputs(
+        self,
+        rows: np.ndarray,
+        frame: SensorFrame,
+        suite: GroupSensors,
+        previous: SensorFrame | None,
+        imu_parts: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+        dt: float,
+    ) -> SensorInputs:
+        """The inputs of a shard whose one group is every row: what :meth:`_fill` and :meth:`_Inputs.freeze` make of
+        it (each array the sample's own: a copy of a sample's array, or one made for this sample), at once."""
+        blank = self._blank
+        if imu_parts is not None and frame.imu is not None:
+            dv, dth, valid = imu_parts
+            gyro = frame.imu.gyro_body_radps.copy()
+            if not dt > 0:  # (no row is valid: the blank's)
+                valid = blank.no.copy()
+        else:
+            dv, dth, gyro, valid = blank.v3.copy(), blank.v3.copy(), blank.v3.copy(), blank.no.copy()
+        gps = frame.gps
+        if gps is not None:
+            gps_new = previous is None or previous.gps is not gps
+            lla, fix_3d = self._gps_fix(0, rows, gps, suite, gps_new)
+            gps_fresh = gps.fresh.copy() if gps_new else blank.no.copy()  # (a sample not new: nothing is fresh)
+            gps_time, gps_lla, gps_vel = gps.time_s.copy(), lla.copy(), gps.vel_ned_mps.copy()
+            gps_eph, gps_3d = gps.eph_m.copy(), fix_3d.copy()
+        else:
+            gps_fresh, gps_time, gps_lla, gps_vel = (
+                blank.no.copy(),
+                blank.nan.copy(),
+                blank.nan3.copy(),
+                blank.nan3.copy(),
+            )
+            gps_eph, gps_3d = blank.nan.copy(), blank.no.copy()
+        baro = frame.baro
+        if baro is not None:
+            baro_fresh = baro.fresh.copy() if previous is None or previous.baro is not baro else blank.no.copy()
+            baro_alt = baro.alt_m.copy()
+            density = np.empty(len(baro.pressure_pa))
+            air_density(baro.pressure_pa, baro.temperature_c, _R_AIR, density)
+        else:
+            baro_fresh, baro_alt, density = blank.no.copy(), blank.nan.copy(), blank.density.copy()
+        mag = frame.mag
+        if mag is not None:
+            mag_fresh = mag.fresh.copy() if previous is None or previous.mag is not mag else blank.no.copy()
+            mag_body = mag.field_body_gauss.copy()
+        else:
+            mag_fresh, mag_body = blank.no.copy(), blank.nan3.copy()
+        air = frame.airspeed
+        if air is not None:
+            air_fresh = air.fresh.copy() if previous is None or previous.airspeed is not air else blank.no.copy()
+            ias = air.indicated_airspeed_mps.copy()
+        else:
+            air_fresh, ias = blank.no.copy(), blank.nan.copy()
+        return SensorInputs(
+            imu_dtheta_rad=dth,
+            imu_dvel_mps=dv,
+            imu_gyro_radps=gyro,
+            imu_valid=valid,
+            imu_dt_s=dt,
+            gps_fresh=gps_fresh,
+            gps_time_s=gps_time,
+            gps_lla=gps_lla,
+            gps_vel_ned_mps=gps_vel,
+            gps_eph_m=gps_eph,
+            gps_3d=gps_3d,
+            baro_fresh=baro_fresh,
+            baro_alt_m=baro_alt,
+            air_density_kgpm3=density,
+            mag_fresh=mag_fresh,
+            mag_body_gauss=mag_body,
+            declination_rad=self._declination.copy(),
+            airspeed_fresh=air_fresh,
+            indicated_airspeed_mps=ias,
+        )
 
     def _fill(
         self,
@@ -199,45 +304,32 @@ class ShardSensors:
         if gps is not None:
             gps_new = previous is None or previous.gps is not gps
             if gps_new:  # (else nothing is fresh: the blank's)
-                inputs.gps_fresh = _put(inputs.gps_fresh, at, gps.fresh)
-                self._gps_columns[g] = (
-                    np.stack([gps.lat_deg, gps.lon_deg, gps.alt_amsl_m], axis=1),
-                    gps.fix_type >= FIX_3D_CODE,
-                )
-            lla, fix_3d = self._gps_columns[g]
-            inputs.gps_time_s = _put(inputs.gps_time_s, at, gps.time_s)
-            inputs.gps_lla = _put(inputs.gps_lla, at, lla)
-            inputs.gps_vel = _put(inputs.gps_vel, at, gps.vel_ned_mps)
-            inputs.gps_eph = _put(inputs.gps_eph, at, gps.eph_m)
-            inputs.gps_3d = _put(inputs.gps_3d, at, fix_3d)
-            if suite.mag is not None and gps_new and gps.fresh.any():
-                # the declination at the fix, once a second (PX4 looks it up in its WMM table at the GPS position)
-                due = gps.time_s - self._declination_s[rows] >= DECLINATION_LOOKUP_S
-                fix = gps.fresh & fix_3d & due  # (its 3D rows, made above: comparing with the enum costs ≈ 6 µs)
-                if fix.any():
-                    hit = np.nonzero(fix)[0]
-                    field = suite.mag.grid.field_ned_nt(gps.lat_deg[hit], gps.lon_deg[hit], gps.alt_amsl_m[hit])
-                    self._declination[rows[hit]] = np.arctan2(field[:, 1], field[:, 0])
-                    self._declination_s[rows[hit]] = gps.time_s[hit]
+                inputs.gps_fresh[at] = gps.fresh
+            lla, fix_3d = self._gps_fix(g, rows, gps, suite, gps_new)
+            inputs.gps_time_s[at] = gps.time_s
+            inputs.gps_lla[at] = lla
+            inputs.gps_vel[at] = gps.vel_ned_mps
+            inputs.gps_eph[at] = gps.eph_m
+            inputs.gps_3d[at] = fix_3d
         # a sample that is the previous snapshot's (nothing new) leaves its fresh rows the blank's: none
         baro = frame.baro
         if baro is not None:
             if previous is None or previous.baro is not baro:
-                inputs.baro_fresh = _put(inputs.baro_fresh, at, baro.fresh)
-            inputs.baro_alt = _put(inputs.baro_alt, at, baro.alt_m)
+                inputs.baro_fresh[at] = baro.fresh
+            inputs.baro_alt[at] = baro.alt_m
             density = np.empty(len(baro.pressure_pa))
             air_density(baro.pressure_pa, baro.temperature_c, _R_AIR, density)
-            inputs.air_density = _take(inputs.air_density, at, density)
+            inputs.air_density[at] = density
         mag = frame.mag
         if mag is not None:
             if previous is None or previous.mag is not mag:
-                inputs.mag_fresh = _put(inputs.mag_fresh, at, mag.fresh)
-            inputs.mag_body = _put(inputs.mag_body, at, mag.field_body_gauss)
+                inputs.mag_fresh[at] = mag.fresh
+            inputs.mag_body[at] = mag.field_body_gauss
         air = frame.airspeed
         if air is not None:
             if previous is None or previous.airspeed is not air:
-                inputs.airspeed_fresh = _put(inputs.airspeed_fresh, at, air.fresh)
-            inputs.ias = _put(inputs.ias, at, air.indicated_airspeed_mps)
+                inputs.airspeed_fresh[at] = air.fresh
+            inputs.ias[at] = air.indicated_airspeed_mps
 
 
 _EVERY = slice(None)
@@ -245,25 +337,6 @@ _LAT, _LON, _ALT, _AGL = _F["lat_deg"], _F["lon_deg"], _F["alt_amsl_m"], _F["alt
 _VEL_N, _VEL_D, _TAS = _F["vel_n_mps"], _F["vel_d_mps"], _F["tas_mps"]
 _ROLL, _YAW = _F["roll_rad"], _F["yaw_rad"]
 assert (_F["pitch_rad"], _YAW) == (_ROLL + 1, _ROLL + 2), "the Euler angles are adjacent state columns"
-
-
-def _put(current: np.ndarray, at: np.ndarray | slice, value: np.ndarray) -> np.ndarray:
-    """``value`` written into the inputs' array ``current`` at rows ``at``; for every row (``_EVERY``) a new array
-    of ``current``'s dtype instead (``current`` may be the read-only blank, shared: one copy, not a blank's copy
-    and a write into it)."""
-    if at is _EVERY:
-        return value.copy() if value.dtype == current.dtype else np.array(value, dtype=current.dtype)
-    current[at] = value
-    return current
-
-
-def _take(current: np.ndarray, at: np.ndarray | slice, value: np.ndarray) -> np.ndarray:
-    """:func:`_put` of an array made for this sample alone (writable, ``current``'s dtype, referenced nowhere
-    else): for every row it becomes the inputs' array itself, no copy."""
-    if at is _EVERY:
-        return value
-    current[at] = value
-    return current
 
 
 class _Blank:
@@ -288,12 +361,11 @@ def _frozen(array: np.ndarray) -> np.ndarray:
 
 
 class _Inputs:
-    """Mutable shard-wide arrays while a sample is assembled (frozen into :class:`SensorInputs`). ``shared``: the
-    arrays start as the blank's own (a sample of every row replaces them with :func:`_put`; :meth:`freeze` copies
-    those left), else as copies of them (groups write their rows into them)."""
+    """Mutable shard-wide arrays while the samples of several groups are assembled (frozen into
+    :class:`SensorInputs`): copies of the blank's, into which the groups write their rows."""
 
-    def __init__(self, blank: _Blank, shared: bool = False):
-        take = _same if shared else np.copy
+    def __init__(self, blank: _Blank):
+        take = np.copy  # (the blank is read-only and shared by every sample: copies to write rows into)
         self.imu_dvel = take(blank.v3)
         self.imu_dtheta = take(blank.v3)
         self.imu_gyro = take(blank.v3)
@@ -313,35 +385,25 @@ class _Inputs:
         self.ias = take(blank.nan)
 
     def freeze(self, imu_dt_s: float, declination: np.ndarray) -> SensorInputs:
-        """The inputs, every array the sample's own and writable (a blank still shared is copied)."""
-        own = _writable
+        """The inputs (every array the sample's own and writable: the copies made above)."""
         return SensorInputs(
-            imu_dtheta_rad=own(self.imu_dtheta),
-            imu_dvel_mps=own(self.imu_dvel),
-            imu_gyro_radps=own(self.imu_gyro),
-            imu_valid=own(self.imu_valid),
+            imu_dtheta_rad=self.imu_dtheta,
+            imu_dvel_mps=self.imu_dvel,
+            imu_gyro_radps=self.imu_gyro,
+            imu_valid=self.imu_valid,
             imu_dt_s=imu_dt_s,
-            gps_fresh=own(self.gps_fresh),
-            gps_time_s=own(self.gps_time_s),
-            gps_lla=own(self.gps_lla),
-            gps_vel_ned_mps=own(self.gps_vel),
-            gps_eph_m=own(self.gps_eph),
-            gps_3d=own(self.gps_3d),
-            baro_fresh=own(self.baro_fresh),
-            baro_alt_m=own(self.baro_alt),
-            air_density_kgpm3=own(self.air_density),
-            mag_fresh=own(self.mag_fresh),
-            mag_body_gauss=own(self.mag_body),
+            gps_fresh=self.gps_fresh,
+            gps_time_s=self.gps_time_s,
+            gps_lla=self.gps_lla,
+            gps_vel_ned_mps=self.gps_vel,
+            gps_eph_m=self.gps_eph,
+            gps_3d=self.gps_3d,
+            baro_fresh=self.baro_fresh,
+            baro_alt_m=self.baro_alt,
+            air_density_kgpm3=self.air_density,
+            mag_fresh=self.mag_fresh,
+            mag_body_gauss=self.mag_body,
             declination_rad=declination.copy(),
-            airspeed_fresh=own(self.airspeed_fresh),
-            indicated_airspeed_mps=own(self.ias),
+            airspeed_fresh=self.airspeed_fresh,
+            indicated_airspeed_mps=self.ias,
         )
-
-
-def _same(array: np.ndarray) -> np.ndarray:
-    return array
-
-
-def _writable(array: np.ndarray) -> np.ndarray:
-    """``array`` if it is the sample's own, else (a blank's, read-only) a copy of it."""
-    return array if array.flags.writeable else array.copy()
