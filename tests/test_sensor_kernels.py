@@ -301,6 +301,8 @@ def test_the_gps_kernel_is_the_numpy_formula_bit_for_bit(failing):
                     _wild(rng, (n, 3), 30.0),
                 ]
             )
+            near_zero = rng.random(n) < 0.3  # (where the fix's offset is not lost in the coordinate's last bits)
+            states[near_zero, 0:2] = rng.uniform(-1e-4, 1e-4, (int(near_zero.sum()), 2))
             states[rng.random(n) < 0.05, 0] = np.inf
             states[rng.random(n) < 0.05, 2] = -np.inf
             lat, lon, alt, vel = states[:, 0], states[:, 1], states[:, 2], states[:, 3:6]  # column views
