@@ -194,7 +194,9 @@ class ShardSensors:
         assert whole_inputs is not None
         return SensorSample(tuple(frames_out), whole_inputs)
 
-    def _gps_fix(self, g: int, rows: np.ndarray, gps: GpsSample, suite: GroupSensors, gps_new: bool):
+    def _gps_fix(
+        self, g: int, rows: np.ndarray, gps: GpsSample, suite: GroupSensors, gps_new: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Group ``g``'s latest fix as the estimator reads it, ``(lla (n, 3), 3D (n,))`` (made once per fix), and the
         declination at a new fix, once a second (PX4 looks it up in its WMM table at the GPS position)."""
         if gps_new:
