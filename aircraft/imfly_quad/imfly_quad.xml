@@ -140,7 +140,15 @@
     <property value="0.0">fcs/motor-cmd-norm[1]</property>
     <property value="0.0">fcs/motor-cmd-norm[2]</property>
     <property value="0.0">fcs/motor-cmd-norm[3]</property>
-    <!-- The rotor constants are values inside each function, in the equation's order (the products are left
+    <!-- An empty atmosphere/override node, no value under it read: JSBSim's atmosphere (FGAtmosphere::Calculate)
+         looks the node up by name among the atmosphere's children every frame until it exists, then keeps it,
+         and computes T, p and rho as without it while it has no temperature, pressure or density child (the
+         same bits: tests/test_quad_model_folded.py). -->
+    <property value="0">atmosphere/override</property>
+    <!-- The rotors' thrust and torque are the functions of the external reactions below (named
+         rotors/motorN/thrust-lbf and rotors/motorN/torque-lbft; until issue 14's coord14 session they were FCS
+         functions here whose properties the forces read: the same values at the same point of the frame).
+         The rotor constants are values inside each function, in the equation's order (the products are left
          folds: F_lbf = ((((((C_T*rho)*515.378818)*n_max)*n_max)*D^4)*u)*0.224808943), so JSBSim reads two
          properties a function instead of seven and computes no pow() per frame; D^4 = 0.254^4 =
          0.004162314256 and D^5 = 0.001057227821024 are pow()'s results written out exactly (repr), 2 pi =
@@ -162,39 +170,6 @@
         <c1> 33.333 </c1>
         <output>fcs/motor-pos-norm[0]</output>
       </lag_filter>
-      <fcs_function name="rotors/motor1/thrust-lbf">
-        <function>
-          <product>
-            <value>0.1185</value>
-            <property>atmosphere/rho-slugs_ft3</property>
-            <value>515.378818</value>
-            <value>108.8000</value>
-            <value>108.8000</value>
-            <value>0.004162314256</value>
-            <property>fcs/motor-pos-norm[0]</property>
-            <value>0.224808943</value>
-          </product>
-        </function>
-      </fcs_function>
-      <fcs_function name="rotors/motor1/torque-lbft">
-        <function>
-          <product>
-            <quotient>
-              <product>
-                <value>0.048</value>
-                <property>atmosphere/rho-slugs_ft3</property>
-                <value>515.378818</value>
-                <value>108.8000</value>
-                <value>108.8000</value>
-                <value>0.001057227821024</value>
-                <property>fcs/motor-pos-norm[0]</property>
-              </product>
-              <value>6.283185307179586</value>
-            </quotient>
-            <value>0.737562149</value>
-          </product>
-        </function>
-      </fcs_function>
     </channel>
     <channel name="motor2 (rear-left, CCW)">
       <pure_gain name="fcs/motor2-cmd-clip">
@@ -208,39 +183,6 @@
         <c1> 33.333 </c1>
         <output>fcs/motor-pos-norm[1]</output>
       </lag_filter>
-      <fcs_function name="rotors/motor2/thrust-lbf">
-        <function>
-          <product>
-            <value>0.1185</value>
-            <property>atmosphere/rho-slugs_ft3</property>
-            <value>515.378818</value>
-            <value>108.8000</value>
-            <value>108.8000</value>
-            <value>0.004162314256</value>
-            <property>fcs/motor-pos-norm[1]</property>
-            <value>0.224808943</value>
-          </product>
-        </function>
-      </fcs_function>
-      <fcs_function name="rotors/motor2/torque-lbft">
-        <function>
-          <product>
-            <quotient>
-              <product>
-                <value>0.048</value>
-                <property>atmosphere/rho-slugs_ft3</property>
-                <value>515.378818</value>
-                <value>108.8000</value>
-                <value>108.8000</value>
-                <value>0.001057227821024</value>
-                <property>fcs/motor-pos-norm[1]</property>
-              </product>
-              <value>6.283185307179586</value>
-            </quotient>
-            <value>0.737562149</value>
-          </product>
-        </function>
-      </fcs_function>
     </channel>
     <channel name="motor3 (front-left, CW)">
       <pure_gain name="fcs/motor3-cmd-clip">
@@ -254,39 +196,6 @@
         <c1> 33.333 </c1>
         <output>fcs/motor-pos-norm[2]</output>
       </lag_filter>
-      <fcs_function name="rotors/motor3/thrust-lbf">
-        <function>
-          <product>
-            <value>0.1185</value>
-            <property>atmosphere/rho-slugs_ft3</property>
-            <value>515.378818</value>
-            <value>108.8000</value>
-            <value>108.8000</value>
-            <value>0.004162314256</value>
-            <property>fcs/motor-pos-norm[2]</property>
-            <value>0.224808943</value>
-          </product>
-        </function>
-      </fcs_function>
-      <fcs_function name="rotors/motor3/torque-lbft">
-        <function>
-          <product>
-            <quotient>
-              <product>
-                <value>0.048</value>
-                <property>atmosphere/rho-slugs_ft3</property>
-                <value>515.378818</value>
-                <value>108.8000</value>
-                <value>108.8000</value>
-                <value>0.001057227821024</value>
-                <property>fcs/motor-pos-norm[2]</property>
-              </product>
-              <value>6.283185307179586</value>
-            </quotient>
-            <value>0.737562149</value>
-          </product>
-        </function>
-      </fcs_function>
     </channel>
     <channel name="motor4 (rear-right, CW)">
       <pure_gain name="fcs/motor4-cmd-clip">
@@ -300,39 +209,6 @@
         <c1> 33.333 </c1>
         <output>fcs/motor-pos-norm[3]</output>
       </lag_filter>
-      <fcs_function name="rotors/motor4/thrust-lbf">
-        <function>
-          <product>
-            <value>0.1185</value>
-            <property>atmosphere/rho-slugs_ft3</property>
-            <value>515.378818</value>
-            <value>108.8000</value>
-            <value>108.8000</value>
-            <value>0.004162314256</value>
-            <property>fcs/motor-pos-norm[3]</property>
-            <value>0.224808943</value>
-          </product>
-        </function>
-      </fcs_function>
-      <fcs_function name="rotors/motor4/torque-lbft">
-        <function>
-          <product>
-            <quotient>
-              <product>
-                <value>0.048</value>
-                <property>atmosphere/rho-slugs_ft3</property>
-                <value>515.378818</value>
-                <value>108.8000</value>
-                <value>108.8000</value>
-                <value>0.001057227821024</value>
-                <property>fcs/motor-pos-norm[3]</property>
-              </product>
-              <value>6.283185307179586</value>
-            </quotient>
-            <value>0.737562149</value>
-          </product>
-        </function>
-      </fcs_function>
     </channel>
   </system>
 
@@ -342,46 +218,154 @@
   <external_reactions>
     <!-- motor1: front-right, spins CCW seen from above -->
     <force name="motor1-thrust" frame="BODY">
-      <function> <property>rotors/motor1/thrust-lbf</property> </function>
+      <function name="rotors/motor1/thrust-lbf">
+        <product>
+          <value>0.1185</value>
+          <property>atmosphere/rho-slugs_ft3</property>
+          <value>515.378818</value>
+          <value>108.8000</value>
+          <value>108.8000</value>
+          <value>0.004162314256</value>
+          <property>fcs/motor-pos-norm[0]</property>
+          <value>0.224808943</value>
+        </product>
+      </function>
       <location unit="M"> <x> -0.1591 </x> <y> 0.1591 </y> <z> 0.030 </z> </location>
       <direction> <x> 0 </x> <y> 0 </y> <z> -1 </z> </direction>
     </force>
     <!-- reaction torque of a CCW rotor on the body: clockwise seen from above = +N (nose right) -->
     <moment name="motor1-torque" frame="BODY">
-      <function> <property>rotors/motor1/torque-lbft</property> </function>
+      <function name="rotors/motor1/torque-lbft">
+        <product>
+          <quotient>
+            <product>
+              <value>0.048</value>
+              <property>atmosphere/rho-slugs_ft3</property>
+              <value>515.378818</value>
+              <value>108.8000</value>
+              <value>108.8000</value>
+              <value>0.001057227821024</value>
+              <property>fcs/motor-pos-norm[0]</property>
+            </product>
+            <value>6.283185307179586</value>
+          </quotient>
+          <value>0.737562149</value>
+        </product>
+      </function>
       <direction> <x> 0 </x> <y> 0 </y> <z> 1 </z> </direction>
     </moment>
     <!-- motor2: rear-left, spins CCW seen from above -->
     <force name="motor2-thrust" frame="BODY">
-      <function> <property>rotors/motor2/thrust-lbf</property> </function>
+      <function name="rotors/motor2/thrust-lbf">
+        <product>
+          <value>0.1185</value>
+          <property>atmosphere/rho-slugs_ft3</property>
+          <value>515.378818</value>
+          <value>108.8000</value>
+          <value>108.8000</value>
+          <value>0.004162314256</value>
+          <property>fcs/motor-pos-norm[1]</property>
+          <value>0.224808943</value>
+        </product>
+      </function>
       <location unit="M"> <x> 0.1591 </x> <y> -0.1591 </y> <z> 0.030 </z> </location>
       <direction> <x> 0 </x> <y> 0 </y> <z> -1 </z> </direction>
     </force>
     <!-- reaction torque of a CCW rotor on the body: clockwise seen from above = +N (nose right) -->
     <moment name="motor2-torque" frame="BODY">
-      <function> <property>rotors/motor2/torque-lbft</property> </function>
+      <function name="rotors/motor2/torque-lbft">
+        <product>
+          <quotient>
+            <product>
+              <value>0.048</value>
+              <property>atmosphere/rho-slugs_ft3</property>
+              <value>515.378818</value>
+              <value>108.8000</value>
+              <value>108.8000</value>
+              <value>0.001057227821024</value>
+              <property>fcs/motor-pos-norm[1]</property>
+            </product>
+            <value>6.283185307179586</value>
+          </quotient>
+          <value>0.737562149</value>
+        </product>
+      </function>
       <direction> <x> 0 </x> <y> 0 </y> <z> 1 </z> </direction>
     </moment>
     <!-- motor3: front-left, spins CW seen from above -->
     <force name="motor3-thrust" frame="BODY">
-      <function> <property>rotors/motor3/thrust-lbf</property> </function>
+      <function name="rotors/motor3/thrust-lbf">
+        <product>
+          <value>0.1185</value>
+          <property>atmosphere/rho-slugs_ft3</property>
+          <value>515.378818</value>
+          <value>108.8000</value>
+          <value>108.8000</value>
+          <value>0.004162314256</value>
+          <property>fcs/motor-pos-norm[2]</property>
+          <value>0.224808943</value>
+        </product>
+      </function>
       <location unit="M"> <x> -0.1591 </x> <y> -0.1591 </y> <z> 0.030 </z> </location>
       <direction> <x> 0 </x> <y> 0 </y> <z> -1 </z> </direction>
     </force>
     <!-- reaction torque of a CW rotor on the body: counter-clockwise seen from above = -N (nose left) -->
     <moment name="motor3-torque" frame="BODY">
-      <function> <property>rotors/motor3/torque-lbft</property> </function>
+      <function name="rotors/motor3/torque-lbft">
+        <product>
+          <quotient>
+            <product>
+              <value>0.048</value>
+              <property>atmosphere/rho-slugs_ft3</property>
+              <value>515.378818</value>
+              <value>108.8000</value>
+              <value>108.8000</value>
+              <value>0.001057227821024</value>
+              <property>fcs/motor-pos-norm[2]</property>
+            </product>
+            <value>6.283185307179586</value>
+          </quotient>
+          <value>0.737562149</value>
+        </product>
+      </function>
       <direction> <x> 0 </x> <y> 0 </y> <z> -1 </z> </direction>
     </moment>
     <!-- motor4: rear-right, spins CW seen from above -->
     <force name="motor4-thrust" frame="BODY">
-      <function> <property>rotors/motor4/thrust-lbf</property> </function>
+      <function name="rotors/motor4/thrust-lbf">
+        <product>
+          <value>0.1185</value>
+          <property>atmosphere/rho-slugs_ft3</property>
+          <value>515.378818</value>
+          <value>108.8000</value>
+          <value>108.8000</value>
+          <value>0.004162314256</value>
+          <property>fcs/motor-pos-norm[3]</property>
+          <value>0.224808943</value>
+        </product>
+      </function>
       <location unit="M"> <x> 0.1591 </x> <y> 0.1591 </y> <z> 0.030 </z> </location>
       <direction> <x> 0 </x> <y> 0 </y> <z> -1 </z> </direction>
     </force>
     <!-- reaction torque of a CW rotor on the body: counter-clockwise seen from above = -N (nose left) -->
     <moment name="motor4-torque" frame="BODY">
-      <function> <property>rotors/motor4/torque-lbft</property> </function>
+      <function name="rotors/motor4/torque-lbft">
+        <product>
+          <quotient>
+            <product>
+              <value>0.048</value>
+              <property>atmosphere/rho-slugs_ft3</property>
+              <value>515.378818</value>
+              <value>108.8000</value>
+              <value>108.8000</value>
+              <value>0.001057227821024</value>
+              <property>fcs/motor-pos-norm[3]</property>
+            </product>
+            <value>6.283185307179586</value>
+          </quotient>
+          <value>0.737562149</value>
+        </product>
+      </function>
       <direction> <x> 0 </x> <y> 0 </y> <z> -1 </z> </direction>
     </moment>
   </external_reactions>

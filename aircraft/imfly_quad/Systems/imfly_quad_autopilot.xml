@@ -24,6 +24,10 @@
   small tilt angles of position control). D acts on the measured rate (derivative of
   the measurement, like PX4), via the angular acceleration JSBSim already computes.
 
+  The roll and pitch rate setpoints are computed inside the rate errors (one function each, the same
+  operations in the same order as a setpoint function and an error function reading it:
+  tests/test_quad_model_folded.py flies this file against tests/data/imfly_quad_autopilot_reference.xml).
+
   Mixer: PX4 quad-X, motor1 front-right CCW, motor2 rear-left CCW, motor3 front-left CW,
   motor4 rear-right CW; roll/pitch scale 0.5, yaw scale 1.0 (normalised torque → motor).
 -->
@@ -53,41 +57,41 @@
   <property value="0">ap/mc/i-trigger</property>  <!-- -1 resets the integrators, 0 runs them -->
 
   <channel name="MC rate setpoints">
-    <fcs_function name="ap/mc/rollrate-sp">
-      <function>
-        <ifthen>
-          <eq> <property>ap/rate-mode</property> <value>1</value> </eq>
-          <property>ap/rollrate-sp-radps</property>
-          <max> <min>
-            <product> <property>ap/mc/roll-p</property>
-              <difference> <property>ap/roll-sp-rad</property> <property>attitude/phi-rad</property> </difference>
-            </product>
-            <property>ap/mc/rollrate-max-radps</property> </min>
-            <product> <value>-1</value> <property>ap/mc/rollrate-max-radps</property> </product>
-          </max>
-        </ifthen>
-      </function>
-    </fcs_function>
-    <fcs_function name="ap/mc/pitchrate-sp">
-      <function>
-        <ifthen>
-          <eq> <property>ap/rate-mode</property> <value>1</value> </eq>
-          <property>ap/pitchrate-sp-radps</property>
-          <max> <min>
-            <product> <property>ap/mc/pitch-p</property>
-              <difference> <property>ap/pitch-sp-rad</property> <property>attitude/theta-rad</property> </difference>
-            </product>
-            <property>ap/mc/pitchrate-max-radps</property> </min>
-            <product> <value>-1</value> <property>ap/mc/pitchrate-max-radps</property> </product>
-          </max>
-        </ifthen>
-      </function>
-    </fcs_function>
     <fcs_function name="ap/mc/rollrate-err">
-      <function> <difference> <property>ap/mc/rollrate-sp</property> <property>velocities/p-rad_sec</property> </difference> </function>
+      <function>
+        <difference>
+          <ifthen>
+            <eq> <property>ap/rate-mode</property> <value>1</value> </eq>
+            <property>ap/rollrate-sp-radps</property>
+            <max> <min>
+              <product> <property>ap/mc/roll-p</property>
+                <difference> <property>ap/roll-sp-rad</property> <property>attitude/phi-rad</property> </difference>
+              </product>
+              <property>ap/mc/rollrate-max-radps</property> </min>
+              <product> <value>-1</value> <property>ap/mc/rollrate-max-radps</property> </product>
+            </max>
+          </ifthen>
+          <property>velocities/p-rad_sec</property>
+        </difference>
+      </function>
     </fcs_function>
     <fcs_function name="ap/mc/pitchrate-err">
-      <function> <difference> <property>ap/mc/pitchrate-sp</property> <property>velocities/q-rad_sec</property> </difference> </function>
+      <function>
+        <difference>
+          <ifthen>
+            <eq> <property>ap/rate-mode</property> <value>1</value> </eq>
+            <property>ap/pitchrate-sp-radps</property>
+            <max> <min>
+              <product> <property>ap/mc/pitch-p</property>
+                <difference> <property>ap/pitch-sp-rad</property> <property>attitude/theta-rad</property> </difference>
+              </product>
+              <property>ap/mc/pitchrate-max-radps</property> </min>
+              <product> <value>-1</value> <property>ap/mc/pitchrate-max-radps</property> </product>
+            </max>
+          </ifthen>
+          <property>velocities/q-rad_sec</property>
+        </difference>
+      </function>
     </fcs_function>
     <fcs_function name="ap/mc/yawrate-err">
       <function> <difference> <property>ap/yawrate-sp-radps</property> <property>velocities/r-rad_sec</property> </difference> </function>
