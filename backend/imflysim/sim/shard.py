@@ -51,6 +51,7 @@ from imflysim.physics.fdm import AIR_FIELDS, FIELD_INDEX, IMU_WIDTH, STATE_FIELD
 from imflysim.physics.terrain import Heightmap
 from imflysim.px4sim.lockstep import Px4Node, Px4Nodes
 from imflysim.sim.boundary import Freeze, NodeEvent, Reply, Request, SendMessage, SetActuators, SetRcChannels
+from imflysim.sim.frame_loop import fly_node_major
 from imflysim.sim.node import Node, NodeSpec, NodeStatus
 from imflysim.sim.onboard import ONBOARD_BOUNDARY_COMMANDS, OnboardStatus, ShardOnboard
 from imflysim.sim.sensing import SensorContext, SensorSample, ShardSensors
@@ -63,7 +64,7 @@ BELOW_TERRAIN_M = -1.0
 _BELOW_TERRAIN_FT = float(BELOW_TERRAIN_M / STATE_SCALE[_AGL])  # the same limit in the raw (JSBSim) unit
 _WIDTH = len(STATE_FIELDS)
 _READ_WIDTH = _WIDTH + IMU_WIDTH + len(AIR_FIELDS)
-"""What :meth:`Shard.step`'s last sweep reads of a sensing node: its state row, IMU truth and air data."""
+"""What :meth:`Shard.step` reads of a sensing node after its last frame: its state row, IMU truth and air data."""
 
 
 def _floats(values: Iterable[float], count: int) -> np.ndarray:
@@ -185,25 +186,21 @@ class Shard:
         self._active = np.array([k for k, n in enumerate(self.nodes) if n.status is NodeStatus.ACTIVE], dtype=np.intp)
         self._all_active = self._active.size == len(self.nodes)
         self._runs = [self.nodes[k].fdm.run for k in self._active]
-        self._runs_backward = self._runs[::-1]
         fdms = [self.nodes[k].fdm for k in self._active]
         # one flat list of property getters for the whole shard: a single comprehension per sample
         self._getters = [g for fdm in fdms for g in fdm.state_getters]
         self._imu_getters = [g for fdm in fdms for g in fdm.imu_getters] if self._reads_imu else []
         self._air_getters = [g for fdm in fdms for g in fdm.air_getters]
-        # What the last sweep reads of each node right after its step, while it is in the CPU caches: its state
+        # What is read of each node right after its last frame, while it is in the CPU caches: its state
         # row and, when the shard senses, its IMU truth and air data too (``_READ_WIDTH`` values a node).
-        # Read later, after the whole sweep, each node's memory has to come back from the caches' far end:
+        # Read later, after every node's frames, each node's memory has to come back from the caches' far end:
         # docs/benchmarks.md §9 ("Per-vehicle cost").
         if self._reads_imu:
             self._node_getters = [fdm.state_getters + fdm.imu_getters + fdm.air_getters for fdm in fdms]
-            # the other sweeps read the IMU truth node by node too; a backward sweep reads each node's getters
-            # in reverse, so that its frame is the forward frame reversed (one ``list.reverse``)
-            self._node_imu_getters = [fdm.imu_getters for fdm in fdms]
-            self._node_imu_getters_backward = [fdm.imu_getters[::-1] for fdm in reversed(fdms)]
+            self._node_imu_getters = [fdm.imu_getters for fdm in fdms]  # read after every frame but the last
         else:
             self._node_getters = [fdm.state_getters for fdm in fdms]
-            self._node_imu_getters = self._node_imu_getters_backward = []
+            self._node_imu_getters = []
 
     def _read_air(self, raw: np.ndarray | None = None, rows: np.ndarray | None = None) -> np.ndarray:
         """Air data and mass of every node (JSBSim units; crashed nodes keep their last values); ``raw``: the
@@ -242,13 +239,11 @@ class Shard:
         worker's coordinator routes the data link while the frames fly: ``sim/hosting.py``); the step
         is the same as with that inbox given.
 
-        Frames sweep the nodes backwards and forwards in turn, ending forwards: the node
-        stepped last is stepped first in the next frame, while its memory is still in
-        the CPU caches (a dozen JSBSim models just fill a core's L2; going round in one
-        direction evicts each model just before it is needed again). Each node's reads
-        come right after its step, while it is hot: its IMU truth in every sweep (when the
-        shard senses), its state row (and air data) in the last. Nodes are independent
-        within a frame, so the order changes no result.
+        Each node flies its frames one after the other, node after node (``sim/frame_loop.py``): its model
+        stays in the CPU caches through all its frames but the first. Each node's reads come right after its
+        frame, while it is hot: its IMU truth after every frame but the last (when the shard senses), its
+        state row (and air data) after the last. Nodes are independent between two boundaries, so the order
+        changes no result.
         """
         if inbox is not None:
             self.inbox = inbox
@@ -265,32 +260,9 @@ class Shard:
         if self.px4 is not None:
             sample = self._step_with_px4(frames, replies)
             return self._step_onboard(sample, self._late_inbox(inbox_source) if inbox_source else inbox, detections)
-        forward, backward = self._runs, self._runs_backward
-        imu: list[list[float]] | None = None
-        if self._reads_imu:
-            imu = []
-            for j in range(frames - 1, 0, -1):
-                frame: list[float] = []
-                add = frame.extend
-                if j & 1:
-                    for run, getters in zip(backward, self._node_imu_getters_backward):
-                        run()
-                        add([g() for g in getters])
-                    frame.reverse()
-                else:
-                    for run, getters in zip(forward, self._node_imu_getters):
-                        run()
-                        add([g() for g in getters])
-                imu.append(frame)
-        else:
-            for j in range(frames - 1, 0, -1):
-                for run in backward if j & 1 else forward:
-                    run()
-        raw: list[float] = []
-        extend = raw.extend
-        for run, getters in zip(forward, self._node_getters):
-            run()
-            extend([g() for g in getters])
+        imu, raw = fly_node_major(
+            self._runs, self._node_getters, frames, self._node_imu_getters if self._reads_imu else None
+        )
         t0 = self.time_s
         self.time_s += frames * self.dt_s
         if self.sensors is not None:
