@@ -37,6 +37,7 @@ import numpy as np
 from imflysim.bench import bench_scenario, engage_hold
 from imflysim.physics.fdm import JSBSimFDM
 from imflysim.physics.models import resolve_model
+from imflysim.sim.frame_loop import fly_node_major
 from imflysim.sim.simulation import Simulation, build_node_specs
 
 
@@ -55,25 +56,8 @@ def _timed(obj, name: str, totals: dict, key: str) -> None:
 
 def _apart(shard) -> None:
     """One snapshot period's JSBSim runs and property reads of ``shard`` back to back, in :meth:`Shard.step`'s
-    order (backwards and forwards in turn, ending forwards; each node's reads right after its run), no sample."""
-    frames = 4
-    forward, backward = shard._runs, shard._runs_backward
-    imu_forward, imu_backward = shard._node_imu_getters, shard._node_imu_getters_backward
-    for j in range(frames - 1, 0, -1):
-        frame: list[float] = []
-        add = frame.extend
-        if imu_forward:
-            for run, getters in zip(backward, imu_backward) if j & 1 else zip(forward, imu_forward):
-                run()
-                add([g() for g in getters])
-        else:
-            for run in backward if j & 1 else forward:
-                run()
-    raw: list[float] = []
-    extend = raw.extend
-    for run, getters in zip(forward, shard._node_getters):
-        run()
-        extend([g() for g in getters])
+    order (``sim/frame_loop.py``: node by node, each node's reads right after its frame), no sample."""
+    fly_node_major(shard._runs, shard._node_getters, 4, shard._node_imu_getters or None)
 
 
 def _bare_runs(scenario, dt_s: float) -> list:
