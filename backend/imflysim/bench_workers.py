@@ -12,7 +12,8 @@ telemetry to a listening GCS process during the timed rounds, as in ``imflysim b
 The report gives per worker count the real-time factor and where a step's time went
 (``Simulation.timing``): stepping (the slowest shard's own step), barrier imbalance
 (slowest − fastest shard), transfer (the rest of the barrier: messages, pickling,
-wake-ups) and assembly (the snapshot), in ms per snapshot period; and the throughput
+wake-ups), assembly (the snapshot) and a worker's idle time at the barrier (its wait for
+the next call after sending its step: ``worker_idle_ms``), in ms per snapshot period; and the throughput
 ratio of each count to the first (per round, median).
 """
 
@@ -225,7 +226,11 @@ def _timed_round(
         w0 = sum(process_cpu_s(p) for p in worker_pids)
         s0 = process_cpu_s(streamer_pid) if streamer_pid else 0.0
         t0 = time.perf_counter()
-        for _ in range(steps):
+        sim.step()
+        # the round's first step: its workers waited through the gap since the last round (the other setups):
+        # no barrier idle time of a period
+        idle_from = sim.timing.idle_s, sim.timing.idle_hosts
+        for _ in range(steps - 1):
             sim.step()
         wall = time.perf_counter() - t0
         if cpu is not None:
@@ -243,6 +248,8 @@ def _timed_round(
         into.assembly_s += after.assembly_s - before.assembly_s
         into.shard_cpu_s += after.shard_cpu_s - before.shard_cpu_s
         into.messages_cpu_s += after.messages_cpu_s - before.messages_cpu_s
+        into.idle_s += after.idle_s - idle_from[0]
+        into.idle_hosts += after.idle_hosts - idle_from[1]
         return wall
     finally:
         if service is not None:

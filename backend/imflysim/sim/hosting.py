@@ -193,6 +193,9 @@ class ShardHost(abc.ABC):
         """The CPU time of the last step (the shard's thread), where the host measures it."""
         self.message_cpu_s = 0.0
         """The host's CPU time for its messages of a step, on its side (a worker: unpickling, pickling)."""
+        self.idle_s = 0.0
+        """How long the host waited for the last step's call after sending the step before it (wall; a worker
+        process measures it: the barrier's idle time on its side; 0 where the host does not)."""
         self.round_trip_s = 0.0
         self.applied_here: tuple[Request, ...] = ()
         """The commands the host's own MAVLink endpoints had applied in the last step, after the coordinator's
@@ -348,6 +351,10 @@ class StepDone:
     pickled and sent): what the pipe costs the worker."""
     applied: tuple[Request, ...] = ()
     """What the worker's own MAVLink endpoints had applied with the step (``sim/host_mavlink.py``)."""
+    idle_s: float = 0.0
+    """How long the worker waited for this step's call after sending the previous step (wall, the call's
+    unpickling included): the barrier's idle time on its side (the coordinator's work between the two, the
+    other hosts' steps, the pipe and the wake-ups)."""
 
 
 @dataclass(frozen=True)
@@ -410,6 +417,7 @@ def worker_main(conn: Connection, setup: ShardSetup) -> None:
         _send(conn, _failed())
         return
     message_cpu_s = 0.0
+    sent_at: float | None = None  # when the last step's sample was sent (the idle time runs from there)
     try:
         while True:
             try:
@@ -417,6 +425,8 @@ def worker_main(conn: Connection, setup: ShardSetup) -> None:
             except EOFError:
                 return
             c_in = time.thread_time()
+            idle_s = 0.0 if sent_at is None else time.perf_counter() - sent_at
+            sent_at = None
             try:
                 match call:
                     case StepCall(frames=frames, requests=requests, extra=extra):
@@ -432,8 +442,11 @@ def worker_main(conn: Connection, setup: ShardSetup) -> None:
                             if following is not None and not following.taken:
                                 following()
                         c1 = time.thread_time()
-                        done = StepDone(hosted.sample, time.perf_counter() - t0, c1 - c0, message_cpu_s, hosted.applied)
+                        done = StepDone(
+                            hosted.sample, time.perf_counter() - t0, c1 - c0, message_cpu_s, hosted.applied, idle_s
+                        )
                         _send(conn, done)
+                        sent_at = time.perf_counter()
                         message_cpu_s = (c0 - c_in) + (time.thread_time() - c1)
                     case SampleCall():
                         _send(conn, StepDone(shard.sample(), 0.0))
@@ -609,6 +622,7 @@ class WorkerHost(RemoteHost):
                 if what == "a step":
                     self.step_cost_s, self.step_cpu_s = message.cost_s, message.cpu_s
                     self.message_cpu_s = message.message_cpu_s
+                    self.idle_s = message.idle_s
                     self.applied_here = message.applied
                 self._last = self.last_live = message.sample
                 return message.sample

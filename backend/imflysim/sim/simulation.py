@@ -204,6 +204,12 @@ class StepTiming:
     messages_cpu_s: float = 0.0
     """The CPU time the hosts' messages cost: the coordinator's (sending, waiting aside, unpickling) and the
     workers' (unpickling the call, pickling the sample; a step late). Load-proof, unlike ``transfer``."""
+    idle_s: float = 0.0
+    """The worker processes' idle time at the barrier, summed over the workers: each one's wait for a step's
+    call after sending the step before (the coordinator's work between the two, the other workers' steps, the
+    pipe, the wake-ups; wall time, which a loaded machine inflates). Per worker: over :attr:`idle_hosts`."""
+    idle_hosts: int = 0
+    """How many hosts reported their idle time, summed over the steps (0: none measures it)."""
 
     def add(
         self,
@@ -212,8 +218,12 @@ class StepTiming:
         shard_min_s: float,
         shard_cpu_s: float = 0.0,
         messages_cpu_s: float = 0.0,
+        idle_s: float = 0.0,
+        idle_hosts: int = 0,
     ) -> None:
         self.steps += 1
+        self.idle_s += idle_s
+        self.idle_hosts += idle_hosts
         self.shard_cpu_s += shard_cpu_s
         self.messages_cpu_s += messages_cpu_s
         self.wall_s += wall_s
@@ -222,7 +232,8 @@ class StepTiming:
 
     def per_step_ms(self) -> dict[str, float]:
         """Per step, in ms: stepping (slowest shard), imbalance (slowest − fastest), transfer (the rest of
-        the barrier: messages, pickling, wake-ups) and assembly."""
+        the barrier: messages, pickling, wake-ups), assembly, and a worker's idle time at the barrier (per
+        worker and period; 0 without worker processes)."""
         n = max(1, self.steps)
         return {
             "stepping_ms": 1e3 * self.shard_max_s / n,
@@ -231,6 +242,7 @@ class StepTiming:
             "assembly_ms": 1e3 * self.assembly_s / n,
             "shards_cpu_ms": 1e3 * self.shard_cpu_s / n,
             "messages_cpu_ms": 1e3 * self.messages_cpu_s / n,
+            "worker_idle_ms": 1e3 * self.idle_s / max(1, self.idle_hosts),
         }
 
 
@@ -501,12 +513,15 @@ class Simulation:
             hosts = self.hosts
             costs = [h.step_cost_s for h in hosts]
             local_cpu = sum(h.step_cpu_s for h in hosts if isinstance(h, InProcessHost))
+            idle = [h.idle_s for h in hosts if h.idle_s > 0.0]
             self.timing.add(
                 time.perf_counter() - t0,
                 max(costs),
                 min(costs),
                 sum(h.step_cpu_s for h in hosts),
                 time.thread_time() - c0 - local_cpu + sum(h.message_cpu_s for h in hosts),
+                sum(idle),
+                len(idle),
             )
         return samples
 
