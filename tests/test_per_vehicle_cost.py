@@ -46,12 +46,12 @@ def test_each_nodes_reads_follow_its_own_step_while_it_is_in_cache():
     log: list[tuple[str, int]] = []
     _record_calls(sim, log)
     sim.step()  # one snapshot period: 4 frames
-    assert [k for what, k in log if what == "run"] == [2, 1, 0, 0, 1, 2, 2, 1, 0, 0, 1, 2]
+    assert [k for what, k in log if what == "run"] == [0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2]  # node by node
     stepped = None
     for what, k in log:
         if what == "run":
             stepped = k
-        else:  # every read is of the node stepped last: none waits for the end of the sweep (or for the sample)
+        else:  # every read is of the node stepped last: none waits for the other nodes (or for the sample)
             assert k == stepped, log
     reads = [(what, k) for what, k in log if what != "run"]
     assert reads.count(("imu", 0)) == 4 * 6  # every frame's IMU truth
