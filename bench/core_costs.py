@@ -58,14 +58,14 @@ def _apart(shard) -> None:
     order (backwards and forwards in turn, ending forwards; each node's reads right after its run), no sample."""
     frames = 4
     forward, backward = shard._runs, shard._runs_backward
-    imu_forward, imu_backward = shard._node_imu_getters, shard._node_imu_getters_backward
+    imu_forward, imu_backward = shard._imu_sweep, shard._imu_sweep_backward
     for j in range(frames - 1, 0, -1):
         frame: list[float] = []
         add = frame.extend
         if imu_forward:
-            for run, getters in zip(backward, imu_backward) if j & 1 else zip(forward, imu_forward):
+            for run, g0, g1, g2, g3, g4, g5 in imu_backward if j & 1 else imu_forward:
                 run()
-                add([g() for g in getters])
+                add((g0(), g1(), g2(), g3(), g4(), g5()))
         else:
             for run in backward if j & 1 else forward:
                 run()

@@ -64,6 +64,8 @@ _BELOW_TERRAIN_FT = float(BELOW_TERRAIN_M / STATE_SCALE[_AGL])  # the same limit
 _WIDTH = len(STATE_FIELDS)
 _READ_WIDTH = _WIDTH + IMU_WIDTH + len(AIR_FIELDS)
 """What :meth:`Shard.step`'s last sweep reads of a sensing node: its state row, IMU truth and air data."""
+if IMU_WIDTH != 6:  # pragma: no cover - a table change that the sweeps' unpacking must follow
+    raise ImportError(f"Shard.step's sweeps unpack six IMU getters a node; physics.fdm has {IMU_WIDTH}")
 
 
 def _floats(values: Iterable[float], count: int) -> np.ndarray:
@@ -197,13 +199,15 @@ class Shard:
         # docs/benchmarks.md §9 ("Per-vehicle cost").
         if self._reads_imu:
             self._node_getters = [fdm.state_getters + fdm.imu_getters + fdm.air_getters for fdm in fdms]
-            # the other sweeps read the IMU truth node by node too; a backward sweep reads each node's getters
-            # in reverse, so that its frame is the forward frame reversed (one ``list.reverse``)
-            self._node_imu_getters = [fdm.imu_getters for fdm in fdms]
-            self._node_imu_getters_backward = [fdm.imu_getters[::-1] for fdm in reversed(fdms)]
+            # the other sweeps read the IMU truth node by node too, as (run, its six getters) tuples that the sweep
+            # unpacks and calls in one tuple display (a comprehension a node costs a frame of its own: ≈ 0.6× the
+            # time a node; docs/benchmarks.md §9, "tel13"); a backward sweep reads each node's getters in
+            # reverse, so that its frame is the forward frame reversed (one ``list.reverse``)
+            self._imu_sweep = [(fdm.run, *fdm.imu_getters) for fdm in fdms]
+            self._imu_sweep_backward = [(fdm.run, *fdm.imu_getters[::-1]) for fdm in reversed(fdms)]
         else:
             self._node_getters = [fdm.state_getters for fdm in fdms]
-            self._node_imu_getters = self._node_imu_getters_backward = []
+            self._imu_sweep = self._imu_sweep_backward = []
 
     def _read_air(self, raw: np.ndarray | None = None, rows: np.ndarray | None = None) -> np.ndarray:
         """Air data and mass of every node (JSBSim units; crashed nodes keep their last values); ``raw``: the
@@ -272,15 +276,11 @@ class Shard:
             for j in range(frames - 1, 0, -1):
                 frame: list[float] = []
                 add = frame.extend
+                for run, g0, g1, g2, g3, g4, g5 in self._imu_sweep_backward if j & 1 else self._imu_sweep:
+                    run()
+                    add((g0(), g1(), g2(), g3(), g4(), g5()))
                 if j & 1:
-                    for run, getters in zip(backward, self._node_imu_getters_backward):
-                        run()
-                        add([g() for g in getters])
                     frame.reverse()
-                else:
-                    for run, getters in zip(forward, self._node_imu_getters):
-                        run()
-                        add([g() for g in getters])
                 imu.append(frame)
         else:
             for j in range(frames - 1, 0, -1):
