@@ -12,8 +12,8 @@ they cost beyond the same runs and reads timed back to back (positive: the runs 
 Those back-to-back timings come after the whole measurement, minutes later on a loaded machine; the
 ``(alternated …)`` rows time the same comparison moments apart: ``--alternate`` rounds of one step, then the
 same frames' runs and reads again back to back (the shard's sweep order and reads, without the sample), and give
-the medians of the per-round figures (those rounds fly 8 frames per outer-loop update instead of 4: they time,
-they do not fly a mission). With ``--bare`` each round also steps ``imflysim bench``'s bare JSBSim models (the
+the medians of the per-round figures (those rounds fly 12 frames per outer-loop update instead of 4: they time,
+they do not fly a mission); then the same frames' runs once more without the reads (the reads' share apart). With ``--bare`` each round also steps ``imflysim bench``'s bare JSBSim models (the
 same vehicles built apart and initialised identically, stepped by a plain loop) for the same frames: whether
 the simulation's own models run slower than the bench's baseline when both are timed moments apart.
 Run it alternately on two checkouts (``PYTHONPATH=<copy>/backend``) to compare them; ``--json`` prints one JSON line.
@@ -76,6 +76,18 @@ def _apart(shard) -> None:
         extend([g() for g in getters])
 
 
+def _runs_only(shard) -> None:
+    """One snapshot period's JSBSim runs of ``shard`` back to back in :meth:`Shard.step`'s order, no reads: set
+    beside :func:`_apart` and the bench's bare models, whether the simulation's own models run slower than the bare
+    ones (the vehicles in Hold, the core's working set) or only its reads cost more."""
+    forward, backward = shard._runs, shard._runs_backward
+    for j in range(3, 0, -1):
+        for run in backward if j & 1 else forward:
+            run()
+    for run in forward:
+        run()
+
+
 def _bare_runs(scenario, dt_s: float) -> list:
     """``imflysim bench``'s baseline: the scenario's vehicles as bare JSBSim models, initialised identically."""
     runs = []
@@ -93,7 +105,7 @@ def _alternate(sim: Simulation, totals: dict, rounds: int, bare: list) -> dict[s
     if sim.frames_per_snapshot != 4:
         raise SystemExit("--alternate replays Shard.step's 4-frame sweeps: run it at the bench's 120 Hz / 30 Hz")
     saved = dict(totals)  # the parts' totals stay the main measurement's
-    steps, samples, sweeps, apart, bare_s = [], [], [], [], []
+    steps, samples, sweeps, apart, runs_s, bare_s = [], [], [], [], [], []
     for _ in range(rounds):
         before = totals["shard step (sweeps + sample)"], totals["shard sample (all below)"]
         t0 = time.thread_time()
@@ -102,10 +114,14 @@ def _alternate(sim: Simulation, totals: dict, rounds: int, bare: list) -> dict[s
         for shard in sim.shards:
             _apart(shard)
         t2 = time.thread_time()
+        for shard in sim.shards:
+            _runs_only(shard)
+        t3 = time.thread_time()
         for _ in range(sim.frames_per_snapshot if bare else 0):
             for run in bare:
                 run()
-        bare_s.append(time.thread_time() - t2)
+        bare_s.append(time.thread_time() - t3)
+        runs_s.append(t3 - t2)
         shard_step = totals["shard step (sweeps + sample)"] - before[0]
         sample = totals["shard sample (all below)"] - before[1]
         steps.append(t1 - t0)
@@ -119,6 +135,7 @@ def _alternate(sim: Simulation, totals: dict, rounds: int, bare: list) -> dict[s
         {
             "(alternated) the bench's bare models, plain loop": med(bare_s),
             "(alternated) in-step sweeps / bare models (per round)": med(s / b for s, b in zip(sweeps, bare_s)),
+            "(alternated) the same runs, no reads / bare models": med(r / b for r, b in zip(runs_s, bare_s)),
             "(alternated) bare models / Simulation.step (the ratio)": med(b / s for s, b in zip(steps, bare_s)),
         }
         if bare
@@ -129,6 +146,7 @@ def _alternate(sim: Simulation, totals: dict, rounds: int, bare: list) -> dict[s
         "(alternated) shard sample": med(samples),
         "(alternated) in-step sweeps (runs + reads)": med(sweeps),
         "(alternated) the same runs + reads back to back": med(apart),
+        "(alternated) the same runs back to back, no reads": med(runs_s),
         "(alternated) in-step sweeps - back to back": med(s - a for s, a in zip(sweeps, apart)),
         "(alternated) step - back to back (all overhead)": med(s - a for s, a in zip(steps, apart)),
         **with_bare,
