@@ -11,11 +11,12 @@ derived: the shard's sweeps (its step less its sample: the JSBSim runs and the r
 they cost beyond the same runs and reads timed back to back (positive: the runs are slower inside the step).
 Those back-to-back timings come after the whole measurement, minutes later on a loaded machine; the
 ``(alternated …)`` rows time the same comparison moments apart: ``--alternate`` rounds of one step, then the
-same frames' runs and reads again back to back (the shard's sweep order and reads, without the sample), and give
-the medians of the per-round figures (those rounds fly 12 frames per outer-loop update instead of 4: they time,
-they do not fly a mission); then the same frames' runs once more without the reads (the reads' share apart). With ``--bare`` each round also steps ``imflysim bench``'s bare JSBSim models (the
-same vehicles built apart and initialised identically, stepped by a plain loop) for the same frames: whether
-the simulation's own models run slower than the bench's baseline when both are timed moments apart.
+same frames' runs and reads again back to back (the shard's sweep order and reads, without the sample), then the
+same frames' runs once more without the reads (the reads' share apart), and give the medians of the per-round
+figures (those rounds fly 12 frames per outer-loop update instead of 4: they time, they do not fly a mission).
+With ``--bare`` each round also steps ``imflysim bench``'s bare JSBSim models (the same vehicles built apart and
+initialised identically, stepped by a plain loop) for the same frames: whether the simulation's own models run
+slower than the bench's baseline when both are timed moments apart.
 Run it alternately on two checkouts (``PYTHONPATH=<copy>/backend``) to compare them; ``--json`` prints one JSON line.
 
 Usage: .venv/bin/python bench/core_costs.py [--vehicles 100] [--model imfly_quad] [--steps 240] [--alternate 60]
