@@ -12,8 +12,9 @@ they cost beyond the same runs and reads timed back to back (positive: the runs 
 Those back-to-back timings come after the whole measurement, minutes later on a loaded machine; the
 ``(alternated …)`` rows time the same comparison moments apart: ``--alternate`` rounds of one step, then the
 same frames' runs and reads again back to back (the shard's sweep order and reads, without the sample), then the
-same frames' runs once more without the reads (the reads' share apart), and give the medians of the per-round
-figures (those rounds fly 12 frames per outer-loop update instead of 4: they time, they do not fly a mission).
+same frames' runs once more without the reads and once more with them (both warm: the reads' share, and what the
+first pass after the sample pays to bring the models back), and give the medians of the per-round figures (those
+rounds fly 16 frames per outer-loop update instead of 4: they time, they do not fly a mission).
 With ``--bare`` each round also steps ``imflysim bench``'s bare JSBSim models (the same vehicles built apart and
 initialised identically, stepped by a plain loop) for the same frames: whether the simulation's own models run
 slower than the bench's baseline when both are timed moments apart.
@@ -106,7 +107,7 @@ def _alternate(sim: Simulation, totals: dict, rounds: int, bare: list) -> dict[s
     if sim.frames_per_snapshot != 4:
         raise SystemExit("--alternate replays Shard.step's 4-frame sweeps: run it at the bench's 120 Hz / 30 Hz")
     saved = dict(totals)  # the parts' totals stay the main measurement's
-    steps, samples, sweeps, apart, runs_s, bare_s = [], [], [], [], [], []
+    steps, samples, sweeps, apart, runs_s, warm_s, bare_s = [], [], [], [], [], [], []
     for _ in range(rounds):
         before = totals["shard step (sweeps + sample)"], totals["shard sample (all below)"]
         t0 = time.thread_time()
@@ -117,12 +118,16 @@ def _alternate(sim: Simulation, totals: dict, rounds: int, bare: list) -> dict[s
         t2 = time.thread_time()
         for shard in sim.shards:
             _runs_only(shard)
+        t_warm = time.thread_time()
+        for shard in sim.shards:
+            _apart(shard)
         t3 = time.thread_time()
         for _ in range(sim.frames_per_snapshot if bare else 0):
             for run in bare:
                 run()
         bare_s.append(time.thread_time() - t3)
-        runs_s.append(t3 - t2)
+        runs_s.append(t_warm - t2)
+        warm_s.append(t3 - t_warm)
         shard_step = totals["shard step (sweeps + sample)"] - before[0]
         sample = totals["shard sample (all below)"] - before[1]
         steps.append(t1 - t0)
@@ -148,6 +153,9 @@ def _alternate(sim: Simulation, totals: dict, rounds: int, bare: list) -> dict[s
         "(alternated) in-step sweeps (runs + reads)": med(sweeps),
         "(alternated) the same runs + reads back to back": med(apart),
         "(alternated) the same runs back to back, no reads": med(runs_s),
+        "(alternated) the same runs + reads once more, warm": med(warm_s),
+        "(alternated) the reads, warm (runs + reads - runs)": med(w - r for w, r in zip(warm_s, runs_s)),
+        "(alternated) the refill: back to back after the sample - warm": med(a - w for a, w in zip(apart, warm_s)),
         "(alternated) in-step sweeps - back to back": med(s - a for s, a in zip(sweeps, apart)),
         "(alternated) step - back to back (all overhead)": med(s - a for s, a in zip(steps, apart)),
         **with_bare,
