@@ -200,9 +200,9 @@ class Shard:
         if self._reads_imu:
             self._node_getters = [fdm.state_getters + fdm.imu_getters + fdm.air_getters for fdm in fdms]
             # the other sweeps read the IMU truth node by node too, as (run, its six getters) tuples that the sweep
-            # unpacks and calls in one tuple display (a comprehension a node costs a frame of its own: ≈ 0.6× the
-            # time a node; docs/benchmarks.md §9, "tel13"); a backward sweep reads each node's getters in
-            # reverse, so that its frame is the forward frame reversed (one ``list.reverse``)
+            # unpacks and calls in one tuple display (a comprehension a node is a function frame of its own: the
+            # display takes ≈ 0.6× its time; docs/benchmarks.md §9, "The shard's reads"); a backward sweep reads
+            # each node's getters in reverse, so that its frame is the forward frame reversed (one ``list.reverse``)
             self._imu_sweep = [(fdm.run, *fdm.imu_getters) for fdm in fdms]
             self._imu_sweep_backward = [(fdm.run, *fdm.imu_getters[::-1]) for fdm in reversed(fdms)]
         else:
