@@ -5,6 +5,8 @@ flies on truth, and a whole group's one-pass estimate table equals the row-by-ro
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from imflysim.bench import bench_scenario
@@ -56,6 +58,31 @@ def test_each_nodes_reads_follow_its_own_step_while_it_is_in_cache():
     reads = [(what, k) for what, k in log if what != "run"]
     assert reads.count(("imu", 0)) == 4 * 6  # every frame's IMU truth
     assert reads.count(("air", 0)) == 4 and reads.count(("state", 0)) == 21
+
+
+def test_the_imu_sweeps_make_no_comprehension_a_node():
+    # a list comprehension is a function frame of its own (Python 3.11): one a node and frame cost ≈ 0.25 µs a node
+    # more than calling the six getters in one tuple display (docs/benchmarks.md §9, "The shard's reads")
+    vehicles = 6
+    sim = Simulation(bench_scenario(vehicles, "imfly_quad", sensors=True))
+    sim.step()
+    shard = sim.shards[0]
+    comprehensions: list[str] = []
+
+    def watch(frame, event, arg):
+        code = frame.f_code
+        if event == "call" and code.co_name == "<listcomp>" and code.co_filename.endswith("sim/shard.py"):
+            comprehensions.append(f"{code.co_name}:{code.co_firstlineno}")
+
+    previous = sys.getprofile()
+    sys.setprofile(watch)
+    try:
+        shard.step(4)
+    finally:
+        sys.setprofile(previous)
+    # the last sweep reads each node's state row, IMU truth and air data in one comprehension: one a node for the
+    # snapshot period, not one a node and frame (4 × 6 = 24 here)
+    assert vehicles <= len(comprehensions) < 2 * vehicles, comprehensions
 
 
 def test_the_ekf_estimator_projects_no_true_position_when_no_row_flies_on_truth():
