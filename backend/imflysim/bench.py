@@ -2,8 +2,11 @@
 
 For N vehicles of one model it builds (a) the full simulation (scenario → nodes →
 shards → autopilots → snapshots) and (b) the same N vehicles as bare ``FGFDMExec``
-instances, initialised identically, stepped by a plain ``for fdm in fdms: fdm.run()``
-loop. Both fly the same simulated seconds in the same process, in short alternating
+instances, initialised identically, stepped by a plain loop in the order the shards step
+their own nodes (``sim/frame_loop.py``: node by node, each node's frames of a snapshot period in
+a row; a sweep of every node once per frame costs the same models about twice as much at a
+worker's 150 quadrotors, since every frame brings each model back from memory: docs/benchmarks.md
+§13). Both fly the same simulated seconds in the same process, in short alternating
 rounds; the report gives the median of the per-round ratios bare/core (1.0 = no
 overhead) with its quartiles.
 
@@ -110,11 +113,14 @@ def _time_core(sim: Simulation, steps: int) -> float:
     return time.perf_counter() - t0
 
 
-def _time_bare(runs: list, frames: int) -> float:
+def _time_bare(runs: list, periods: int, frames_per_period: int) -> float:
+    """Wall seconds of ``periods`` snapshot periods of the bare models, node by node as a shard flies them."""
+    period = range(frames_per_period)
     t0 = time.perf_counter()
-    for _ in range(frames):
+    for _ in range(periods):
         for run in runs:
-            run()
+            for _ in period:
+                run()
     return time.perf_counter() - t0
 
 
@@ -265,7 +271,10 @@ def run_bench(
             "streamer_cpu_per_s": [],
         }
 
-    variants = {"bare_jsbsim": lambda: _time_bare(bare_runs, frames), "core": lambda: _time_core(sim, steps)}
+    variants = {
+        "bare_jsbsim": lambda: _time_bare(bare_runs, steps, sim.frames_per_snapshot),
+        "core": lambda: _time_core(sim, steps),
+    }
     io, signed_io = new_io(), new_io()
     if telemetry:
         variants["core_with_telemetry"] = lambda: time_telemetry(io, None)

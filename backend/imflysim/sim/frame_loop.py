@@ -46,16 +46,29 @@ def fly_node_major(
             run()
             extend([g() for g in getters])
         return None, raw
-    per_node: list[list[list[float]]] = []
+    per_node: list[list[Sequence[float]]] = []
     keep = per_node.append
-    for run, imu_getters, getters in zip(runs, node_imu_getters, node_getters, strict=True):
-        node: list[list[float]] = []
-        add = node.append
-        for _ in early:
+    if all(len(imu_getters) == 6 for imu_getters in node_imu_getters):
+        # the IMU truth's six getters called in one tuple display: a list comprehension is a function frame of its
+        # own (Python 3.11), ≈ 0.25 µs a node and frame more (docs/benchmarks.md §9, "The shard's reads")
+        for run, (g0, g1, g2, g3, g4, g5), getters in zip(runs, node_imu_getters, node_getters, strict=True):
+            node: list[Sequence[float]] = []
+            add = node.append
+            for _ in early:
+                run()
+                add((g0(), g1(), g2(), g3(), g4(), g5()))
             run()
-            add([g() for g in imu_getters])
-        run()
-        extend([g() for g in getters])
-        keep(node)
+            extend([g() for g in getters])
+            keep(node)
+    else:
+        for run, imu_getters, getters in zip(runs, node_imu_getters, node_getters, strict=True):
+            node = []
+            add = node.append
+            for _ in early:
+                run()
+                add([g() for g in imu_getters])
+            run()
+            extend([g() for g in getters])
+            keep(node)
     imu = [list(chain.from_iterable(node[j] for node in per_node)) for j in early]
     return imu, raw
