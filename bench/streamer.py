@@ -134,6 +134,7 @@ def in_process(vehicles: int, seconds: float) -> dict:
     from imflysim.mavlink import px4
     from imflysim.mavlink.link import LinkKind
     from imflysim.mavlink.streamer import ROUND_S, LinkSetup, _Streamer, link_id
+    from imflysim.ports import node_ports
     from imflysim.sim.simulation import Simulation
 
     sim = Simulation(bench_scenario(vehicles, "imfly_quad"))
@@ -150,7 +151,8 @@ def in_process(vehicles: int, seconds: float) -> dict:
     for i, node in enumerate(sim.nodes):
         meta[i] = SimpleNamespace(node_id=node.node_id, vehicle_type=node.vehicle_type, control_names=())
         phase = (i * 0.6180339887498949) % 1.0
-        setups.append(LinkSetup(link_id(i, LinkKind.GCS), i, LinkKind.GCS, i + 1, gcs.getsockname(), intervals, phase))
+        system_id = node_ports(i).system_id  # past 254 nodes, the next MAVLink network's ids (from 1 again)
+        setups.append(LinkSetup(link_id(i, LinkKind.GCS), i, LinkKind.GCS, system_id, gcs.getsockname(), intervals, phase))
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind(("127.0.0.1", 0))
         socks.append(sock.detach())
