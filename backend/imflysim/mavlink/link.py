@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mav
 
-from imflysim.mavlink import px4
+from imflysim.mavlink import px4, wire
 from imflysim.mavlink.crc import crc16
 from imflysim.mavlink.decode import decode_datagram
 from imflysim.mavlink.signing import IFLAG_SIGNED, sign_frame
@@ -189,9 +189,11 @@ class Link:
 
     # -- sending (I/O thread only) ----------------------------------------------------
     def queue(self, msg, sender: mav.MAVLink | None = None) -> None:
-        """Encode ``msg`` (a pymavlink message) into this link's pending datagram; ``sender``: another
-        system's or component's ids in its header (a message routed from elsewhere: ``tunnel.py``)."""
-        data = encode(msg, self.tx if sender is None else sender)
+        """Encode ``msg`` (a pymavlink message, or a ``wire.Outgoing``: the telemetry builders') into this link's
+        pending datagram; ``sender``: another system's or component's ids in its header (a message routed from
+        elsewhere: ``tunnel.py``)."""
+        tx = self.tx if sender is None else sender
+        data = wire.encode(msg, tx) if type(msg) is wire.Outgoing else encode(msg, tx)
         self.tx.seq = (self.tx.seq + 1) % 256
         if self.out_len + len(data) > MAX_DATAGRAM:
             self.flush()

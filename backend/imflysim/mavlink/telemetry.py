@@ -1,7 +1,8 @@
 """Telemetry: the streamed messages, built from the latest snapshot and the autopilot status.
 
-Each builder takes a :class:`View` of one node at one instant and returns a pymavlink
-message (or ``None`` when there is nothing to say, e.g. no home yet). Positions and
+Each builder takes a :class:`View` of one node at one instant and returns the message as its
+field values (a ``wire.Outgoing``; ``.message()`` is the pymavlink message), or ``None`` when
+there is nothing to say, e.g. no home yet. Positions and
 attitudes come from the snapshot row (``physics.fdm.STATE_FIELDS``), mode, battery,
 home and mission progress from the node's autopilot status (the snapshot's status table),
 fetched at most once per view. Timestamps are simulated time: ``time_boot_ms`` and ``time_usec`` count from
@@ -28,7 +29,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from imflysim.autopilot.interface import AutopilotStatus, FlightMode
 from imflysim.frames import euler_to_quat
-from imflysim.mavlink import px4
+from imflysim.mavlink import px4, wire
 from imflysim.physics.fdm import FIELD_INDEX
 from imflysim.sim.snapshot import SENSOR_INDEX as _S
 
@@ -78,6 +79,27 @@ HIGHRES_BITS = {
 """HIGHRES_IMU ``fields_updated`` bits per sensor: accel+gyro, mag, abs pressure + pressure alt + temperature,
 diff pressure."""
 U16_MAX, I16_MAX = 65535, 32767
+_ALTITUDE = wire.layout(mav.MAVLink_altitude_message)
+_ATTITUDE = wire.layout(mav.MAVLink_attitude_message)
+_ATTITUDE_QUATERNION = wire.layout(mav.MAVLink_attitude_quaternion_message)
+_BATTERY_STATUS = wire.layout(mav.MAVLink_battery_status_message)
+_ESTIMATOR_STATUS = wire.layout(mav.MAVLink_estimator_status_message)
+_EXTENDED_SYS_STATE = wire.layout(mav.MAVLink_extended_sys_state_message)
+_GLOBAL_POSITION_INT = wire.layout(mav.MAVLink_global_position_int_message)
+_GPS_GLOBAL_ORIGIN = wire.layout(mav.MAVLink_gps_global_origin_message)
+_GPS_RAW_INT = wire.layout(mav.MAVLink_gps_raw_int_message)
+_HEARTBEAT = wire.layout(mav.MAVLink_heartbeat_message)
+_HIGHRES_IMU = wire.layout(mav.MAVLink_highres_imu_message)
+_HOME_POSITION = wire.layout(mav.MAVLink_home_position_message)
+_LOCAL_POSITION_NED = wire.layout(mav.MAVLink_local_position_ned_message)
+_MISSION_CURRENT = wire.layout(mav.MAVLink_mission_current_message)
+_SCALED_IMU = wire.layout(mav.MAVLink_scaled_imu_message)
+_SCALED_PRESSURE = wire.layout(mav.MAVLink_scaled_pressure_message)
+_SYS_STATUS = wire.layout(mav.MAVLink_sys_status_message)
+_SYSTEM_TIME = wire.layout(mav.MAVLink_system_time_message)
+_VFR_HUD = wire.layout(mav.MAVLink_vfr_hud_message)
+"""The streamed messages' wire layouts: a builder returns ``_ATTITUDE(...)`` (a ``wire.Outgoing``, framed without a
+pymavlink message object; ``.message()`` gives that object)."""
 _HOME_Q = [1.0, 0.0, 0.0, 0.0]
 _ZERO4 = [0.0, 0.0, 0.0, 0.0]
 
@@ -195,7 +217,7 @@ class View:
 
 def heartbeat(v: View):
     s = v.status
-    return mav.MAVLink_heartbeat_message(
+    return _HEARTBEAT(
         px4.mav_type(s.vehicle_type),
         px4.AUTOPILOT,
         px4.base_mode(s.mode, s.armed, s.vehicle_type != "fixed_wing"),
@@ -244,7 +266,7 @@ def sys_status(v: View):
     b = s.battery
     present, healthy = sensor_bits(v)
     health = healthy | (PREARM if s.ready_to_arm else 0)
-    return mav.MAVLink_sys_status_message(
+    return _SYS_STATUS(
         present | PREARM,
         present | PREARM,
         health,
@@ -265,12 +287,12 @@ def sys_status(v: View):
 
 
 def extended_sys_state(v: View):
-    return mav.MAVLink_extended_sys_state_message(px4.VTOL_STATE, px4.landed_state(v.status))
+    return _EXTENDED_SYS_STATE(px4.VTOL_STATE, px4.landed_state(v.status))
 
 
 def global_position_int(v: View):
     lat, lon, alt, vn, ve, vd, _, _, yaw = v.nav()
-    return mav.MAVLink_global_position_int_message(
+    return _GLOBAL_POSITION_INT(
         v.time_boot_ms,
         int(lat * 1e7),
         int(lon * 1e7),
@@ -289,7 +311,7 @@ def local_position_ned(v: View):
         return None
     _, _, _, vn, ve, vd, _, _, _ = v.nav()
     x, y, z = local
-    return mav.MAVLink_local_position_ned_message(v.time_boot_ms, x, y, z, vn, ve, vd)
+    return _LOCAL_POSITION_NED(v.time_boot_ms, x, y, z, vn, ve, vd)
 
 
 def gps_global_origin(v: View):
@@ -297,7 +319,7 @@ def gps_global_origin(v: View):
     if origin is None:
         return None
     f = origin.frame
-    return mav.MAVLink_gps_global_origin_message(
+    return _GPS_GLOBAL_ORIGIN(
         int(round(f.lat_deg * 1e7)),
         int(round(f.lon_deg * 1e7)),
         int(round(f.alt_m * 1000)),
@@ -308,7 +330,7 @@ def gps_global_origin(v: View):
 def attitude(v: View):
     _, _, _, _, _, _, roll, pitch, yaw = v.nav()
     p, q, r = v.body_rates()
-    return mav.MAVLink_attitude_message(v.time_boot_ms, roll, pitch, yaw, p, q, r)
+    return _ATTITUDE(v.time_boot_ms, roll, pitch, yaw, p, q, r)
 
 
 def attitude_quaternion(v: View):
@@ -318,7 +340,7 @@ def attitude_quaternion(v: View):
     else:
         w, x, y, z = v.quat
     p, q, r = v.body_rates()
-    return mav.MAVLink_attitude_quaternion_message(v.time_boot_ms, w, x, y, z, p, q, r, _ZERO4)
+    return _ATTITUDE_QUATERNION(v.time_boot_ms, w, x, y, z, p, q, r, _ZERO4)
 
 
 def vfr_hud(v: View):
@@ -326,7 +348,7 @@ def vfr_hud(v: View):
     _, _, alt, vn, ve, vd, _, _, yaw = v.nav()
     airspeed = v.sensor[_S["airspeed_indicated_mps"]] if v.has("airspeed_indicated_mps") else r[CAS]
     groundspeed = math.hypot(vn, ve) if v.estimated else r[GS]
-    return mav.MAVLink_vfr_hud_message(
+    return _VFR_HUD(
         airspeed, groundspeed, int(math.degrees(yaw) % 360.0) % 360, _clamp_i(v.ep.throttle(r) * 100, 0, 100), alt, -vd
     )
 
@@ -336,18 +358,18 @@ def gps_raw_int(v: View):
     h_acc/v_acc the receiver's accuracy in mm. A node without a receiver: NO_GPS."""
     s = v.sensor
     if not v.has("gps_time_s"):
-        return mav.MAVLink_gps_raw_int_message(
+        return _GPS_RAW_INT(
             v.time_usec, mav.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, U16_MAX, U16_MAX, U16_MAX, U16_MAX, 0
         )
     fix = GPS_FIX_TYPES.get(int(s[_S["gps_fix_type"]]), mav.GPS_FIX_TYPE_NO_FIX)
     time_usec = int(s[_S["gps_time_s"]] * 1e6)
     if fix < mav.GPS_FIX_TYPE_2D_FIX:
-        return mav.MAVLink_gps_raw_int_message(time_usec, fix, 0, 0, 0, U16_MAX, U16_MAX, U16_MAX, U16_MAX, 0)
+        return _GPS_RAW_INT(time_usec, fix, 0, 0, 0, U16_MAX, U16_MAX, U16_MAX, U16_MAX, 0)
     vn, ve = s[_S["gps_vel_n_mps"]], s[_S["gps_vel_e_mps"]]
     speed = math.hypot(vn, ve)
     cog = math.degrees(math.atan2(ve, vn)) % 360.0 if speed > 0.2 else 0.0
     alt_mm = int(s[_S["gps_alt_amsl_m"]] * 1000)
-    return mav.MAVLink_gps_raw_int_message(
+    return _GPS_RAW_INT(
         time_usec,
         fix,
         int(s[_S["gps_lat_deg"]] * 1e7),
@@ -383,7 +405,7 @@ def highres_imu(v: View):
         if math.isfinite(t) and t != last.get(column):
             updated |= bits
             last[column] = t
-    return mav.MAVLink_highres_imu_message(
+    return _HIGHRES_IMU(
         v.time_usec,
         _value(v, "imu_accel_x_mps2"),
         _value(v, "imu_accel_y_mps2"),
@@ -407,7 +429,7 @@ def scaled_imu(v: View):
     """The same samples in MAVLink's integer units: mG, mrad/s, mgauss, c°C."""
     g = 1000.0 / 9.80665
     lim = (-32768, 32767)
-    return mav.MAVLink_scaled_imu_message(
+    return _SCALED_IMU(
         v.time_boot_ms,
         *(_clamp_i(_value(v, c, g), *lim) for c in ("imu_accel_x_mps2", "imu_accel_y_mps2", "imu_accel_z_mps2")),
         *(_clamp_i(_value(v, c, 1000.0), *lim) for c in ("imu_gyro_x_radps", "imu_gyro_y_radps", "imu_gyro_z_radps")),
@@ -420,7 +442,7 @@ def scaled_pressure(v: View):
     """Static pressure (hPa) and temperature (c°C) of the barometer, differential pressure of the pitot."""
     if not v.has("baro_time_s"):
         return None
-    return mav.MAVLink_scaled_pressure_message(
+    return _SCALED_PRESSURE(
         v.time_boot_ms,
         _value(v, "baro_pressure_pa", 0.01),
         _value(v, "airspeed_diff_pressure_pa", 0.01),
@@ -457,7 +479,7 @@ def estimator_status(v: View):
         flags = DEAD_RECKONING
     if v.has("gps_time_s") and s[_S["gps_fix_type"]] < 3:
         flags |= mav.ESTIMATOR_GPS_GLITCH
-    return mav.MAVLink_estimator_status_message(
+    return _ESTIMATOR_STATUS(
         v.time_usec, flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, _value(v, "est_pos_h_std_m"), _value(v, "est_pos_v_std_m")
     )
 
@@ -466,7 +488,7 @@ def battery_status(v: View):
     b = v.status.battery
     cells = [U16_MAX] * 10
     cells[0] = _clamp_i(b.voltage_v * 1000, 0, 65534)
-    return mav.MAVLink_battery_status_message(
+    return _BATTERY_STATUS(
         0,
         mav.MAV_BATTERY_FUNCTION_ALL,
         mav.MAV_BATTERY_TYPE_LIPO,
@@ -489,7 +511,7 @@ def altitude(v: View):
     local = v.ep.local_ned(v)
     alt = v.nav()[2]
     terrain = r[ALT] - r[AGL]
-    return mav.MAVLink_altitude_message(
+    return _ALTITUDE(
         v.time_usec, alt, alt, -local[2] if local else math.nan, alt - v.home_alt(), terrain, alt - terrain
     )
 
@@ -499,7 +521,7 @@ def home_position(v: View):
     if home is None:
         return None
     x, y, z = v.ep.home_local_ned(home)
-    return mav.MAVLink_home_position_message(
+    return _HOME_POSITION(
         int(home.lat_deg * 1e7),
         int(home.lon_deg * 1e7),
         int(home.alt_amsl_m * 1000),
@@ -519,7 +541,7 @@ def mission_current(v: View):
     autopilot's mission state and whether it is in mission mode (1) or suspended (2)."""
     s = v.status
     total = s.mission_count if s.mission_count > 0 else U16_MAX
-    return mav.MAVLink_mission_current_message(
+    return _MISSION_CURRENT(
         max(0, min(65535, s.mission_current)),
         total,
         px4.MISSION_STATES[s.mission_state],
@@ -528,7 +550,7 @@ def mission_current(v: View):
 
 
 def system_time(v: View):
-    return mav.MAVLink_system_time_message(int(v.ep.start_unix_s * 1e6) + v.time_usec, v.time_boot_ms)
+    return _SYSTEM_TIME(int(v.ep.start_unix_s * 1e6) + v.time_usec, v.time_boot_ms)
 
 
 BUILDERS = {
@@ -555,7 +577,7 @@ BUILDERS = {
 """Streamable messages by name."""
 
 SEND_ON_CHANGE = {
-    "GPS_GLOBAL_ORIGIN": lambda m: (m.latitude, m.longitude, m.altitude, m.time_usec),
+    "GPS_GLOBAL_ORIGIN": lambda m: m.values,  # latitude, longitude, altitude, time_usec
 }
 """Streams a link sends only when this content differs from what the link last got
 (PX4 ``streams/GPS_GLOBAL_ORIGIN.hpp``: checked at the stream's rate, sent on change)."""
