@@ -548,11 +548,20 @@ class _LoggedLink(Link):
             self.out.append(data)
         self.send_out()
 
+    burst: list | None = None
+    """The streamer's pending datagrams (``_Streamer.pending``): :meth:`transmit` queues there, and the streamer
+    sends them back to back when its pass is done (``None``: sent at once)."""
+
     def transmit(self, data: bytes, destination: tuple[str, int]) -> None:
-        """The socket's own ``sendto``: the streamer is one thread, so letting go of the GIL around the system
-        call costs nothing here, and the call costs two thirds of ``udp.send_datagram``'s (its ctypes arguments;
-        measured in docs/benchmarks.md §13)."""
-        self.sock.sendto(data, destination)
+        """Queue the datagram on the streamer's burst (sent by ``_Streamer.send_pending``; counted as sent now, a
+        failed send is recounted as dropped then), or send it at once without one. The socket's own ``sendto``:
+        the streamer is one thread, so letting go of the GIL around the system call costs nothing here, and the
+        call costs two thirds of ``udp.send_datagram``'s (its ctypes arguments; docs/benchmarks.md §13)."""
+        burst = self.burst
+        if burst is not None:
+            burst.append((self, data, destination))
+        else:
+            self.sock.sendto(data, destination)
 
     def send_out(self) -> None:
         """Send what is queued (past the ground link), logging it to the tlog."""
@@ -596,6 +605,22 @@ class _Streamer:
         self._radio_tx: dict[int, mav.MAVLink] = {}
         """Per link, the ground radio's own MAVLink sender (SiK's ids and sequence)."""
         self._radio_status_at = 0.0
+        self.pending: list[tuple[_LoggedLink, bytes, tuple[str, int]]] = []
+        """Datagrams the links queued (``_LoggedLink.transmit``), sent back to back by :meth:`send_pending`:
+        a ground station's reader woken once per burst instead of once per datagram (docs/benchmarks.md §13)."""
+
+    def send_pending(self) -> None:
+        """Send the queued datagrams, each link's in the order it queued them (a failed send: dropped)."""
+        pending = self.pending
+        if not pending:
+            return
+        for link, data, destination in pending:
+            try:
+                link.sock.sendto(data, destination)
+            except OSError:  # EAGAIN/ENOBUFS (slow reader), ECONNREFUSED (nobody there), …: as Link.flush counts
+                link.counters.tx_datagrams -= 1
+                link.counters.tx_dropped += 1
+        pending.clear()
 
     # what NodeEndpoint's telemetry asks of its service
     def snapshot(self):
@@ -647,6 +672,7 @@ class _Streamer:
                 link = self.links.get(lid)
                 if link is not None:
                     self._send_now(link, data)
+            self.send_pending()
         elif kind == "status_rows":
             _, rows, lo, time_s, indices = message
             for index in indices:
@@ -673,6 +699,7 @@ class _Streamer:
         elif kind == "add":
             self._add(message[1], message[2], fds)
         elif kind == "remove":
+            self.send_pending()  # what the links queued leaves before their sockets close
             for lid in message[1]:
                 link = self.links.pop(lid, None)
                 if link is not None:
@@ -737,6 +764,7 @@ class _Streamer:
             link.tlog_bits = tlog.LINK_BITS[setup.kind]
             link.tlog = self.tlogs.get(setup.index)
             link.gate, link.index = self.ground, setup.index
+            link.burst = self.pending
             self.links[setup.link_id] = link
             pending.setdefault(setup.index, []).append((setup, link))
         for index, pairs in pending.items():
@@ -824,6 +852,7 @@ class _Streamer:
                     due[name] = nxt if nxt > now else now + iv
             link.next_due = min(due.values())
             heapq.heappush(heap, (link.next_due, next(self._tie), link))
+        self.send_pending()
 
     def report(self, cpu_s: float) -> None:
         """Send counters and CPU time, in chunks that fit a control message. Never waits:
@@ -858,6 +887,7 @@ class _Streamer:
         for link, data in gate.release():
             if link.link_id in self.links:
                 link.arrive(data)
+        self.send_pending()
         if now < self._radio_status_at:
             return
         self._radio_status_at = now + RADIO_STATUS_S
@@ -918,6 +948,7 @@ class _Streamer:
             if self.ground is not None:
                 self._refresh_snapshot()
                 self.ground_tick(now)
+            self.send_pending()  # (each step above sends its own; nothing queued waits for the next select)
             if self.tlogs and now >= self._tlog_flush_at:
                 self._tlog_flush_at = now + tlog.FLUSH_S
                 self.flush_tlogs()
