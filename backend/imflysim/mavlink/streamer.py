@@ -533,8 +533,23 @@ class _LoggedLink(Link):
     """PX4's stream-rate multiplier from the node's radio's RADIO_STATUS (``ground.px4_rate_mult``)."""
 
     def flush(self) -> None:
+        out = self.out
+        if not out:
+            return
         gate = self.gate
-        if gate is not None and self.out and self.destination is not None:
+        burst = self.burst
+        if gate is None and burst is not None and self.tlog is None:  # the usual case, Link.flush's steps inlined
+            data = b"".join(out) if len(out) > 1 else out[0]
+            out.clear()
+            self.out_len = 0
+            destination = self.peer or self.default_remote
+            if destination is None:  # nobody to talk to yet (a console link before its console)
+                self.counters.tx_dropped += 1
+                return
+            burst.append((self, data, destination))
+            self.counters.tx_datagrams += 1
+            return
+        if gate is not None and self.destination is not None:
             data = b"".join(self.out) if len(self.out) > 1 else self.out[0]
             self.out.clear()
             self.out_len = 0

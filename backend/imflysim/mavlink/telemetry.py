@@ -34,6 +34,7 @@ from imflysim.physics.fdm import FIELD_INDEX
 from imflysim.sim.snapshot import SENSOR_INDEX as _S
 
 _I = FIELD_INDEX
+_isfinite = math.isfinite
 LAT, LON, ALT, AGL = _I["lat_deg"], _I["lon_deg"], _I["alt_amsl_m"], _I["alt_agl_m"]
 VN, VE, VD = _I["vel_n_mps"], _I["vel_e_mps"], _I["vel_d_mps"]
 ROLL, PITCH, YAW = _I["roll_rad"], _I["pitch_rad"], _I["yaw_rad"]
@@ -105,9 +106,11 @@ _ZERO4 = [0.0, 0.0, 0.0, 0.0]
 
 
 def _clamp_i(v: float, lo: int, hi: int) -> int:
-    if not math.isfinite(v):
+    """``v`` rounded to the nearest integer in ``lo..hi`` (0 for NaN and infinities)."""
+    if not _isfinite(v):
         return 0
-    return max(lo, min(hi, int(round(v))))
+    r = int(round(v))
+    return lo if r < lo else hi if r > hi else r
 
 
 _NAV_ESTIMATE = operator.itemgetter(
@@ -140,7 +143,7 @@ class View:
     several messages of one view read (the sensor row, whether there is an estimate, the
     navigation tuple) is worked out once per view."""
 
-    __slots__ = ("ep", "row", "time_s", "_snap", "_status", "_sensor", "_estimated", "_nav")
+    __slots__ = ("ep", "row", "time_s", "_snap", "_status", "_sensor", "_estimated", "_nav", "_local")
 
     def __init__(self, ep, row, time_s: float, snap):
         self.ep = ep
@@ -151,6 +154,8 @@ class View:
         self._sensor: list[float] | None = None
         self._estimated: bool | None = None
         self._nav: tuple[float, ...] | None = None
+        self._local: tuple[tuple[float, float, float] | None] | None = None
+        """``(local_ned,)`` once worked out (LOCAL_POSITION_NED and ALTITUDE of one view read it both)."""
 
     @property
     def sensor(self) -> list[float]:
@@ -175,6 +180,12 @@ class View:
         if self._nav is None:
             self._nav = _NAV_ESTIMATE(self.sensor) if self.estimated else _NAV_STATE(self.row)
         return self._nav
+
+    def local_ned(self) -> tuple[float, float, float] | None:
+        """The node's position in its local frame (``NodeEndpoint.local_ned``; ``None``: no local frame yet)."""
+        if self._local is None:
+            self._local = (self.ep.local_ned(self),)
+        return self._local[0]
 
     def body_rates(self) -> tuple[float, float, float]:
         """The gyro's latest sample (what PX4's ATTITUDE carries, bias aside), else the state's rates."""
@@ -306,7 +317,7 @@ def global_position_int(v: View):
 
 
 def local_position_ned(v: View):
-    local = v.ep.local_ned(v)
+    local = v.local_ned()
     if local is None:
         return None
     _, _, _, vn, ve, vd, _, _, _ = v.nav()
@@ -508,7 +519,7 @@ def battery_status(v: View):
 
 def altitude(v: View):
     r = v.row
-    local = v.ep.local_ned(v)
+    local = v.local_ned()
     alt = v.nav()[2]
     terrain = r[ALT] - r[AGL]
     return _ALTITUDE(

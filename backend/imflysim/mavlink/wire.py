@@ -25,9 +25,6 @@ from pymavlink.dialects.v20 import common as mav
 from imflysim.mavlink.crc import crc16
 from imflysim.mavlink.signing import IFLAG_SIGNED, sign_frame
 
-MAGIC_V2 = 0xFD
-
-
 class Layout:
     """One message type's wire form: its id, CRC_EXTRA, payload struct, and where each wire field's value is
     among the constructor's arguments."""
@@ -44,6 +41,7 @@ class Layout:
         "_by_wire",
         "_fields",
         "_defaults",
+        "in_order",
     )
 
     def __init__(self, cls: type[mav.MAVLink_message]):
@@ -63,6 +61,8 @@ class Layout:
         )
         """(argument, length) of the array fields, in wire order (empty: a plain message)."""
         identity = by_wire == list(range(len(by_wire)))
+        self.in_order = identity and not self._arrays
+        """The arguments pack as they are (no arrays, wire order the constructor's)."""
         self._wire_values = None if identity or self._arrays else operator.itemgetter(*by_wire)
         """The arguments in wire order (``None``: already in it, or arrays: :meth:`payload` flattens)."""
         self._by_wire = by_wire
@@ -126,23 +126,18 @@ def layout(cls: type[mav.MAVLink_message]) -> Layout:
     return got
 
 
-def frame(
-    layout: Layout, values: tuple, seq: int, system_id: int, component_id: int, signing: mav.MAVLinkSigning | None
-) -> bytes:
-    """The MAVLink 2 frame of the message ``values`` of type ``layout`` (module docstring); signed when
-    ``signing.sign_outgoing`` (its timestamp then counts up by one)."""
-    payload = layout.payload(values).rstrip(b"\0") or b"\0"
-    signed = signing is not None and signing.sign_outgoing
+def encode(out: Outgoing, mav_link: mav.MAVLink) -> bytes:
+    """The MAVLink 2 frame of ``out`` (module docstring) with ``mav_link``'s sequence number (not advanced), ids and
+    signing: signed when ``mav_link.signing.sign_outgoing`` (its timestamp then counts up by one)."""
+    layout, values = out
+    payload = (layout._pack(*values) if layout.in_order else layout.payload(values)).rstrip(b"\0") or b"\0"
+    signing = mav_link.signing
+    signed = signing.sign_outgoing
     body = (
-        bytes((len(payload), IFLAG_SIGNED if signed else 0, 0, seq, system_id, component_id))
+        bytes((len(payload), IFLAG_SIGNED if signed else 0, 0, mav_link.seq, mav_link.srcSystem, mav_link.srcComponent))
         + layout._id_bytes
         + payload
     )
     crc = crc16(body + layout.crc_extra)
     data = b"\xfd" + body + bytes((crc & 0xFF, crc >> 8))
     return sign_frame(data, signing) if signed else data
-
-
-def encode(out: Outgoing, mav_link: mav.MAVLink) -> bytes:
-    """``out``'s frame with ``mav_link``'s sequence number, ids and signing (the sequence is not advanced)."""
-    return frame(out.layout, out.values, mav_link.seq, mav_link.srcSystem, mav_link.srcComponent, mav_link.signing)
