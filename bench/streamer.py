@@ -152,7 +152,8 @@ def in_process(vehicles: int, seconds: float) -> dict:
         meta[i] = SimpleNamespace(node_id=node.node_id, vehicle_type=node.vehicle_type, control_names=())
         phase = (i * 0.6180339887498949) % 1.0
         system_id = node_ports(i).system_id  # past 254 nodes, the next MAVLink network's ids (from 1 again)
-        setups.append(LinkSetup(link_id(i, LinkKind.GCS), i, LinkKind.GCS, system_id, gcs.getsockname(), intervals, phase))
+        lid = link_id(i, LinkKind.GCS)
+        setups.append(LinkSetup(lid, i, LinkKind.GCS, system_id, gcs.getsockname(), intervals, phase))
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind(("127.0.0.1", 0))
         socks.append(sock.detach())

@@ -369,9 +369,7 @@ def gps_raw_int(v: View):
     h_acc/v_acc the receiver's accuracy in mm. A node without a receiver: NO_GPS."""
     s = v.sensor
     if not v.has("gps_time_s"):
-        return _GPS_RAW_INT(
-            v.time_usec, mav.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, U16_MAX, U16_MAX, U16_MAX, U16_MAX, 0
-        )
+        return _GPS_RAW_INT(v.time_usec, mav.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, U16_MAX, U16_MAX, U16_MAX, U16_MAX, 0)
     fix = GPS_FIX_TYPES.get(int(s[_S["gps_fix_type"]]), mav.GPS_FIX_TYPE_NO_FIX)
     time_usec = int(s[_S["gps_time_s"]] * 1e6)
     if fix < mav.GPS_FIX_TYPE_2D_FIX:

@@ -17,13 +17,13 @@ with one raises ``ValueError`` when it is made.
 from __future__ import annotations
 
 import operator
-import struct
 from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mav
 
 from imflysim.mavlink.crc import crc16
 from imflysim.mavlink.signing import IFLAG_SIGNED, sign_frame
+
 
 class Layout:
     """One message type's wire form: its id, CRC_EXTRA, payload struct, and where each wire field's value is
