@@ -137,6 +137,8 @@ def gcs_listener(ports: list[int], ready, stop, out) -> None:
     datagrams = 0
     while not stop.is_set():
         for s in socks:
+            if stop.is_set():  # an idle socket waits up to 50 ms: a pass over 300 would outlast stop()'s 10 s
+                break
             try:
                 while True:
                     s.recv(65535)
