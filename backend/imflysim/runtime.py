@@ -168,11 +168,23 @@ class Runtime:
         )
 
     def _record_mavlink(self, recorder: Recorder, service) -> None:
-        """Each run's tlogs in its folder; the commands the endpoints receive as events."""
-        recorder.on_run_open.append(
-            lambda path, nodes: service.start_tlogs(path / "tlog", {n.index: n.node_id for n in nodes})
-        )
-        recorder.on_run_close.append(lambda path: service.stop_tlogs())
+        """Each run's tlogs in its folder (a shard host that binds its nodes' endpoints logs those:
+        ``sim/host_mavlink.py``); the commands the endpoints receive as events."""
+
+        def open_tlogs(path, nodes) -> None:
+            simulation = self.runner.simulation
+            node_ids = {n.index: n.node_id for n in nodes}
+            elsewhere = simulation.endpoints_elsewhere
+            service.start_tlogs(path / "tlog", {i: v for i, v in node_ids.items() if i not in elsewhere})
+            if elsewhere:
+                simulation.start_host_tlogs(path / "tlog", node_ids)
+
+        def close_tlogs(path) -> None:
+            service.stop_tlogs()
+            self.runner.simulation.stop_host_tlogs()
+
+        recorder.on_run_open.append(open_tlogs)
+        recorder.on_run_close.append(close_tlogs)
 
         def command(index: int, link, addr, msg) -> None:
             nodes = self.runner.latest.nodes

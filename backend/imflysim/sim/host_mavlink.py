@@ -17,15 +17,31 @@ it is given as its simulation is a :class:`ShardEndpoints`, the shard seen from 
   coordinator logs it at its frame (``CommandQueue.log``) and journals it (``sim/restore.py``) as if it had
   routed it, so one log still replays the run bit for bit in one process.
 
-Between steps (a paused simulation) nothing is applied: a command sent to an endpoint in a host waits for the
-next step (the client's timeout and retry cover it). Not served by the host's endpoints (they are the server
-service's, which keeps them for the nodes it binds): the modelled ground link (the host's links are ideal),
-tlogs of the run and the recorder's command events.
+**Between steps** (a paused simulation, or the pacing clock's wait) the endpoints keep answering, as a paused
+PX4 SITL does: HEARTBEAT and the streams are the streamer's, and a command that waits for its answer (a
+PARAM_REQUEST_READ's ``ParamGet``, a MISSION_REQUEST_LIST's ``MissionItems``, an ARM) makes the host ask the
+coordinator for a boundary (:meth:`ShardEndpoints.wait_commands`: the host's own thread waits on it and tells the
+coordinator, ``ShardHost.on_commands_waiting``); the coordinator applies it as it applies its own commands while
+paused, with a step of no frames at the current frame (``Simulation.apply_pending``), which the host passes through
+:func:`step_hosted` like any other step. So the command is applied at a boundary the coordinator chose and logs,
+never by the host on its own, and the log still replays the run. A step of no frames that finds nothing to apply
+(the previous step took it) leaves the shard alone.
+
+**TUNNEL** (``mavlink/tunnel.py``) is served as on the server's endpoints: a companion's TUNNEL goes on the node's
+radio through the same boundary, and what the data link delivers to the shard's nodes (the inbox each step brings,
+``Shard.inbox``) goes to :attr:`ShardEndpoints.companion`, the host's own companion board, which the service
+forwards as TUNNELs from (deliveries only: detections stay the coordinator's REST). **Tlogs**: the coordinator
+passes the recorder's run folder (:meth:`ShardEndpoints.start_tlogs`), and the host's streamer writes its nodes'
+``<node id>.tlog`` into that path on the host's machine (the same folder when it is the server's machine).
+
+Not served by the host's endpoints: the modelled ground link (the host's links are ideal) and the recorder's
+command events.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -37,6 +53,7 @@ import numpy as np
 from imflysim.autopilot.status import AutopilotTable
 from imflysim.ports import MavlinkPorts, node_ports
 from imflysim.sim.boundary import CommandQueue, Reply, Request
+from imflysim.sim.companion import CompanionBoard
 from imflysim.sim.node import NodeInfo
 from imflysim.sim.shard import Shard, ShardSample
 from imflysim.sim.snapshot import STATE_FIELDS, Snapshot
@@ -73,6 +90,14 @@ class HostMavlink:
 
 
 @dataclass(frozen=True)
+class _NoCameras:
+    """What a host's :class:`CompanionBoard` is built from: no cameras (its detections are the coordinator's)."""
+
+    seed: int = 0
+    groups: tuple = ()
+
+
+@dataclass(frozen=True)
 class EndpointPlace:
     """Where a host's endpoints answer (``GET /api/nodes``: ``host``)."""
 
@@ -98,8 +123,19 @@ class ShardEndpoints:
         self._queue = CommandQueue(len(self.nodes))
         self._listeners: list[Callable[[Snapshot], None]] = []
         self._lock = threading.Lock()
+        self._due = threading.Condition()
+        """Told when a command that waits for its answer is queued, and when the endpoints close."""
+        self._announced = False
+        """Whether :meth:`wait_commands` has told of the commands queued now (a step's :meth:`take` clears it)."""
+        self._closed = False
         self.endpoints_elsewhere: frozenset[int] = frozenset()
         """(The service's question: no node of this view has its endpoint elsewhere.)"""
+        self.companion = CompanionBoard(_NoCameras(), self.nodes)
+        """The shard's nodes' companion inboxes: what the service forwards as TUNNEL (``mavlink/tunnel.py``)."""
+        self._recorded_inbox: object = None
+        """The shard's inbox last recorded on :attr:`companion` (each step brings a new one, or keeps the old)."""
+        self.last_sample = first
+        """The shard's last sample (a step of no frames with nothing to apply gives it again)."""
         self.latest = self._snapshot(shard, first)
         self.service = MavlinkService(
             self,
@@ -114,7 +150,11 @@ class ShardEndpoints:
     def submit(self, node_index: int, command, on_reply: Callable | None = None) -> int:
         if node_index not in self._mine:
             raise IndexError(f"node {node_index} is not in this shard (its endpoint is not here)")
-        return self._queue.submit(node_index, command, on_reply)
+        request_id = self._queue.submit(node_index, command, on_reply)
+        if self._queue.answer_due:
+            with self._due:
+                self._due.notify_all()
+        return request_id
 
     def add_listener(self, fn: Callable[[Snapshot], None]) -> None:
         with self._lock:
@@ -128,11 +168,41 @@ class ShardEndpoints:
     # -- what the host does ---------------------------------------------------------------------
     def take(self) -> list[Request]:
         """The commands the endpoints queued since the last step, with negative request ids."""
-        return [Request(-r.request_id, r.node_index, r.command) for r in self._queue.take()]
+        with self._due:
+            self._announced = False
+            return [Request(-r.request_id, r.node_index, r.command) for r in self._queue.take()]
+
+    def wait_commands(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for a command that waits for its answer (told once per batch: the next step
+        takes it); ``False`` on the timeout or once closed. The host's thread that asks the coordinator for a
+        boundary between steps waits here (module docstring)."""
+        with self._due:
+            due = self._due.wait_for(
+                lambda: self._closed or (self._queue.answer_due and not self._announced), timeout_s
+            )
+            if not due or self._closed:
+                return False
+            self._announced = True
+            return True
+
+    def start_tlogs(self, directory: str, node_ids: dict[int, str]) -> None:
+        """Log this shard's nodes' traffic to ``directory/<node id>.tlog`` (made if missing; ``node_ids``: the run's
+        nodes by index, the other shards' ignored)."""
+        os.makedirs(directory, exist_ok=True)
+        self.service.start_tlogs(directory, {i: node_id for i, node_id in node_ids.items() if i in self._mine})
+
+    def stop_tlogs(self) -> None:
+        self.service.stop_tlogs()
 
     def publish(self, shard: Shard, sample: ShardSample) -> None:
-        """The shard stepped: its replies to the endpoints' callbacks, the new snapshot to the service."""
+        """The shard stepped: its replies to the endpoints' callbacks, the new snapshot to the service, the
+        data link's deliveries to the companion inboxes."""
         mine = [Reply(-r.request_id, r.node_index, r.frame, r.result) for r in sample.replies if r.request_id < 0]
+        self.last_sample = sample
+        if shard.inbox is not self._recorded_inbox:
+            self._recorded_inbox = shard.inbox
+            if self.companion.any_open:
+                self.companion.record(shard.inbox, None)  # (no cameras: the snapshot is not read)
         self.latest = self._snapshot(shard, sample)
         if mine:
             self._queue.settle(mine)
@@ -145,6 +215,9 @@ class ShardEndpoints:
                 log.exception("snapshot listener failed")
 
     def close(self) -> None:
+        with self._due:
+            self._closed = True
+            self._due.notify_all()
         self.service.close()
 
     def _snapshot(self, shard: Shard, sample: ShardSample) -> Snapshot:
@@ -183,6 +256,12 @@ def step_hosted(
     if endpoints is None:
         return HostStep(shard.step(frames, requests, **extra))
     local = endpoints.take()
+    if frames == 0 and not requests and not local:
+        # a boundary asked for between steps whose commands a step took meanwhile: nothing to apply, the shard
+        # is left alone (its last sample again, as the coordinator republishes a shard it did not ask)
+        from imflysim.sim.simulation import _quiet  # (here: the simulation module imports this one)
+
+        return HostStep(_quiet(endpoints.last_sample))
     sample = shard.step(frames, [*requests, *local], **extra) if local else shard.step(frames, requests, **extra)
     endpoints.publish(shard, sample)
     # the endpoints' replies stay in the sample: the coordinator journals them with ``applied`` (its queue

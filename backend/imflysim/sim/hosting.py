@@ -203,6 +203,10 @@ class ShardHost(abc.ABC):
         """The last sample the shard itself gave (not one made up for its lost nodes): what a restart resumes."""
         self.on_fault: Callable[[HostFault], None] | None = None
         """Told of every fault (from the thread that saw it: the stepping thread or a watcher)."""
+        self.on_commands_waiting: Callable[[int], None] | None = None
+        """Told (with the host's id, from the host's own thread) when the host's MAVLink endpoints hold a command
+        that waits for its answer between steps: the coordinator then gives the host a boundary
+        (``sim/host_mavlink.py``). Hosts that can tell: the Ray host."""
 
     @property
     def alive(self) -> bool:
@@ -237,6 +241,15 @@ class ShardHost(abc.ABC):
     @property
     def pid(self) -> int:
         return os.getpid()
+
+    def start_tlogs(self, directory: str, node_ids: dict[int, str]) -> None:
+        """Log the traffic of the host's own MAVLink endpoints to ``directory/<node id>.tlog`` (on the host's
+        machine); a host that binds none, or cannot log them (the worker host), logs nothing."""
+        return None
+
+    def stop_tlogs(self) -> None:
+        """Close the tlogs :meth:`start_tlogs` opened."""
+        return None
 
     def info(self) -> HostInfo:
         return HostInfo(

@@ -97,6 +97,11 @@ RECENT_COSTS = 3
 """How many of a host's last step costs (per frame count) the expected step is the shortest of."""
 MIN_SLEEP_S = 0.002
 """No sleep shorter than this: a short wait costs little polling, and a wake-up on a loaded machine can come late."""
+COMMANDS_WAIT_S = 5.0
+"""How long one :meth:`ShardActor.commands_waiting` call waits before the host's thread asks again (it ends
+at once with its actor: a restart's new actor gets a thread of its own)."""
+CONTROL_TIMEOUT_S = 30.0
+"""How long a tlog call to an actor may take before it is given up (logged)."""
 
 
 def sleep_before_read(begun_s: float, now_s: float, recent_costs_s: Sequence[float]) -> float:
@@ -149,12 +154,15 @@ class ActorStep:
     """What the actor's own MAVLink endpoints had applied with the step (``sim/host_mavlink.py``)."""
 
 
-@ray.remote(concurrency_groups={"watch": 1})  # type: ignore[call-overload]  # (a keyword its stubs miss)
+@ray.remote(concurrency_groups={"watch": 1, "endpoints": 1, "control": 1})  # type: ignore[call-overload]
 class ShardActor:
     """The body of a shard's Ray actor: a :class:`Shard` built here from its setup, stepped on request.
 
-    Calls in the default concurrency group run one at a time, in the order sent; :meth:`watch` runs in
-    a thread of its own and returns only when the shard is closed."""
+    Calls in the default concurrency group run one at a time, in the order sent (a compiled graph's loop holds
+    it for the graph's life); :meth:`watch` runs in a thread of its own and returns only when the shard is
+    closed; :meth:`commands_waiting` (its endpoints asking for a boundary between steps) and the tlog calls
+    have a thread each, so they are answered while the actor is idle or stepping. None of them touches the
+    shard: they wait on, or post to, the actor's MAVLink endpoints (``sim/host_mavlink.py``)."""
 
     def __init__(self, setup: ShardSetup):
         self._shard = setup.build()
@@ -206,6 +214,25 @@ class ShardActor:
     def watch(self) -> None:
         """Return when the shard is closed: a caller waiting on it learns of the actor's death at once."""
         self._closed.wait()
+
+    @ray.method(concurrency_group="endpoints")
+    def commands_waiting(self, timeout_s: float) -> bool:
+        """Whether the actor's endpoints got a command that waits for its answer, within ``timeout_s``
+        (``ShardEndpoints.wait_commands``: the host then asks the coordinator for a boundary)."""
+        if self._endpoints is None:
+            self._closed.wait(timeout_s)
+            return False
+        return self._endpoints.wait_commands(timeout_s)
+
+    @ray.method(concurrency_group="control")
+    def start_tlogs(self, directory: str, node_ids: dict[int, str]) -> None:
+        if self._endpoints is not None:
+            self._endpoints.start_tlogs(directory, node_ids)
+
+    @ray.method(concurrency_group="control")
+    def stop_tlogs(self) -> None:
+        if self._endpoints is not None:
+            self._endpoints.stop_tlogs()
 
 
 def _compile_step(actor, host_id: int):
@@ -319,6 +346,10 @@ class RayHost(RemoteHost):
         self._graph: Any = None
         """The actor's compiled graph for the step (``None``: plain actor calls, where Ray refused to compile)."""
         self._watcher: threading.Thread | None = None
+        self._asker: threading.Thread | None = None
+        """Waits on the actor's endpoints between steps (``_ask_for_boundaries``)."""
+        self._tlogs: tuple[str, dict[int, str]] | None = None
+        """Where the actor's endpoints log their traffic (``start_tlogs``; sent again to a restarted actor)."""
         if host_id == 0:
             PLACEMENT.forget_groups()
         self._start()
@@ -346,6 +377,33 @@ class RayHost(RemoteHost):
             target=self._watch, args=(actor, actor.watch.remote()), name=f"imflysim-ray-shard-{self.id}", daemon=True
         )
         self._watcher.start()
+        if self.setup.mavlink is not None:
+            self._asker = threading.Thread(
+                target=self._ask_for_boundaries, args=(actor,), name=f"imflysim-ray-shard-{self.id}-asks", daemon=True
+            )
+            self._asker.start()
+            if self._tlogs is not None:
+                self._control(actor.start_tlogs, *self._tlogs)
+
+    def _ask_for_boundaries(self, actor) -> None:
+        """While ``actor`` is this host's: whenever its endpoints hold a command that waits for its answer, tell
+        the coordinator (:attr:`on_commands_waiting`), which gives the host a boundary of no frames."""
+        while actor is self._actor:
+            try:
+                due = ray.get(actor.commands_waiting.remote(COMMANDS_WAIT_S))
+            except Exception as exc:  # the actor died or was closed (the watcher reports a death), Ray shut down
+                log.debug("shard %d boundary asker: %r", self.id, exc)
+                return
+            hook = self.on_commands_waiting
+            if due and hook is not None and actor is self._actor and self.alive:
+                hook(self.id)
+
+    def _control(self, method, *args) -> None:
+        """Call an actor's control method and wait for it (a failure is logged: the tlogs are not the flight)."""
+        try:
+            ray.get(method.remote(*args), timeout=CONTROL_TIMEOUT_S)
+        except Exception as exc:
+            log.warning("shard %d: %s failed: %s: %s", self.id, method, type(exc).__name__, exc)
 
     def _watch(self, actor, watch_ref) -> None:
         """Wait on the actor's watch call (no polling): its death is reported the moment Ray sees it."""
@@ -408,6 +466,19 @@ class RayHost(RemoteHost):
 
     def info(self):
         return replace(super().info(), host="" if self._place is None else self._place.hostname)
+
+    def start_tlogs(self, directory: str, node_ids: dict[int, str]) -> None:
+        """The actor's endpoints log their nodes' traffic to ``directory/<node id>.tlog`` on the actor's machine."""
+        self._tlogs = (directory, dict(node_ids))
+        actor = self._actor
+        if actor is not None and self.setup.mavlink is not None and self.alive:
+            self._control(actor.start_tlogs, directory, self._tlogs[1])
+
+    def stop_tlogs(self) -> None:
+        self._tlogs = None
+        actor = self._actor
+        if actor is not None and self.setup.mavlink is not None and self.alive:
+            self._control(actor.stop_tlogs)
 
     def begin_step(self, frames: int, requests: Sequence[Request] = (), **extra: Any) -> None:
         requests = tuple(requests)

@@ -274,7 +274,7 @@ class SimRunner(Runner):
     def _command_submitted(self) -> None:
         """A command was queued (any thread): one that waits for its answer wakes the simulation
         thread (which applies it at once if it is between steps). Takes no lock."""
-        if self.simulation.commands.answer_due:
+        if self.simulation.answer_due:
             self._kick.set()
 
     # -- the sim thread -----------------------------------------------------------
@@ -282,7 +282,7 @@ class SimRunner(Runner):
         """Between steps: apply the waiting commands at the current frame if one waits for its answer
         (or any, with ``all_pending``); True if they were applied."""
         sim = self.simulation
-        if not (sim.commands.answer_due or (all_pending and len(sim.commands))):
+        if not (sim.answer_due or (all_pending and len(sim.commands))):
             return False
         try:
             snapshot = sim.apply_pending()

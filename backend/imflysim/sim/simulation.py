@@ -293,6 +293,7 @@ class Simulation:
                     elsewhere.update(int(i) for i in setup.indices)
                 host = make(k, setup, barrier_timeout_s)
                 host.on_fault = self._host_fault
+                host.on_commands_waiting = self._host_commands_waiting
                 self.hosts.append(host)
             initial = [h.sample() for h in self.hosts]
         except BaseException:
@@ -306,6 +307,9 @@ class Simulation:
             self._shard_of[host.indices] = k
         self.commands = CommandQueue(len(self.nodes))
         """Commands waiting for the next boundary (:meth:`submit` puts them there)."""
+        self._hosts_asking: set[int] = set()
+        """The hosts whose own MAVLink endpoints wait for a boundary between steps (``sim/host_mavlink.py``)."""
+        self._asking_lock = threading.Lock()
         self.journal = CommandJournal()
         """What was routed to each node that the snapshot does not carry (missions, parameters, offboard):
         a restarted host's nodes resume with it (:meth:`restart_host`)."""
@@ -359,6 +363,29 @@ class Simulation:
         hook = self.on_fault
         if hook is not None:
             hook(fault)
+
+    def _host_commands_waiting(self, host_id: int) -> None:
+        """A host's own endpoints wait for a boundary (its thread): :meth:`apply_pending` gives it one; the
+        runner is woken as by a submission. Takes no lock but the set's."""
+        with self._asking_lock:
+            self._hosts_asking.add(host_id)
+        hook = self.commands.on_submit
+        if hook is not None:
+            hook()
+
+    @property
+    def answer_due(self) -> bool:
+        """Whether a command waits for its answer: here (``commands.answer_due``) or in a host's own endpoints."""
+        return self.commands.answer_due or bool(self._hosts_asking)
+
+    def start_host_tlogs(self, directory, node_ids: dict[int, str]) -> None:
+        """The hosts that bind their nodes' endpoints log their traffic to ``directory`` (``ShardHost.start_tlogs``)."""
+        for host in self.hosts:
+            host.start_tlogs(str(directory), node_ids)
+
+    def stop_host_tlogs(self) -> None:
+        for host in self.hosts:
+            host.stop_tlogs()
 
     def host_infos(self) -> list[HostInfo]:
         """Every host: id, kind, pid, machine, nodes, state, the last step's cost."""
@@ -422,10 +449,13 @@ class Simulation:
         """Apply the waiting commands at the current frame without stepping; the snapshot (same frame,
         the status after the commands, their events) is published as :attr:`latest`."""
         requests = self.commands.take()
-        if not requests:
+        with self._asking_lock:
+            asking, self._hosts_asking = self._hosts_asking, set()
+        if not requests and not asking:
             return self.latest
         parts = self._split(requests)
-        asked = [k for k, part in enumerate(parts) if part]  # only the shards with commands (no frames flown)
+        # only the shards with commands, here or in their own endpoints (no frames flown)
+        asked = [k for k, part in enumerate(parts) if part or k in asking]
         for k in asked:
             self.hosts[k].begin_step(0, parts[k])
         samples = [_quiet(s) for s in self._samples]
