@@ -17,9 +17,15 @@ restart's.
 ``--rtf``: the swarm in ``--workers`` shards, on worker processes and on Ray actors, alternating round by
 round; the real-time factor and where a period's time went, for each.
 
+``--baseline DIR --alternate K``: the overhead mode K times in processes of their own, each time once on the code
+at ``DIR`` (a checkout's ``backend``, put first on ``PYTHONPATH``: ``git worktree add /tmp/old main``) and once on
+this code, in alternating order, then a summary line per vehicle count: each setup's overhead median and its extra
+over the worker host, per process, for both codes (the same load, moments apart).
+
     .venv/bin/python bench/ray_hosts.py --vehicles 1 14 100 300
     .venv/bin/python bench/ray_hosts.py --rtf --vehicles 14 100 300 --workers 2
     .venv/bin/python bench/ray_hosts.py --kill 10 --vehicles 14
+    .venv/bin/python bench/ray_hosts.py --vehicles 1 14 150 --rounds 4 --baseline /tmp/old/backend --alternate 3
 
 One JSON report per line on stdout. Needs the ``[ray]`` extra; Ray's local instance starts once (its start-up
 time is reported) and stops at exit.
@@ -210,6 +216,52 @@ def _percentiles(values: list[float]) -> dict[str, float]:
     return {"p10": round(q[0], 3), "median": round(statistics.median(values), 3), "p90": round(q[-1], 3)}
 
 
+EXTRAS = {
+    "ray": "ray_extra_ms_per_period_per_shard_median",
+    "ray-compiled": "ray_compiled_extra_ms_per_period_per_shard_median",
+}
+"""The summary's figures: each Ray setup's overhead over the worker host's (the medians' difference)."""
+
+
+def alternate(baseline: str, times: int, argv: list[str]) -> None:
+    """Run this script's overhead mode (``argv``) ``times`` times on the code at ``baseline`` and on this code, in
+    alternating order, each run a process of its own; every report is printed with its ``code`` and ``run``, then a
+    summary line per vehicle count."""
+    import subprocess
+    import sys
+
+    reports: dict[str, list[dict]] = {"baseline": [], "this": []}
+    for k in range(times):
+        for code in ("baseline", "this") if k % 2 == 0 else ("this", "baseline"):
+            env = dict(os.environ)
+            if code == "baseline":
+                env["PYTHONPATH"] = os.pathsep.join(p for p in (baseline, env.get("PYTHONPATH")) if p)
+            out = subprocess.run(
+                [sys.executable, __file__, *argv], env=env, capture_output=True, text=True, check=True
+            ).stdout
+            for line in out.splitlines():
+                report = {"code": code, "run": k, **json.loads(line)}
+                print(json.dumps(report), flush=True)
+                if "vehicles" in report:
+                    reports[code].append(report)
+    for n in sorted({r["vehicles"] for rows in reports.values() for r in rows}):
+        summary: dict = {"summary": True, "vehicles": n, "load_average": [round(x, 2) for x in os.getloadavg()]}
+        for code, rows in reports.items():
+            mine = [r for r in rows if r["vehicles"] == n]
+            summary[code] = {
+                "worker_overhead_ms_median": [r["worker"]["overhead_ms_per_period_per_shard"]["median"] for r in mine],
+                **{f"{kind}_extra_ms": [round(r[key], 3) for r in mine] for kind, key in EXTRAS.items()},
+                "ray-compiled_coordinator_cpu_ms": [
+                    round(r["ray-compiled"]["coordinator_process_cpu_ms_per_period"], 2) for r in mine
+                ],
+                "ray-compiled_messages_cpu_ms": [
+                    round(r["ray-compiled"]["messages_cpu_ms_per_period_median"], 2) for r in mine
+                ],
+                "load_average_1min": [r["load_average"][0] for r in mine],
+            }
+        print(json.dumps(summary), flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--vehicles", type=int, nargs="+", default=[1, 14, 100, 300])
@@ -218,7 +270,15 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=60, help="snapshot periods per round")
     parser.add_argument("--rounds", type=int, default=6)
     parser.add_argument("--kill", type=int, default=0, metavar="K", help="time K kill -9 detections instead")
+    parser.add_argument("--baseline", metavar="DIR", help="with --alternate: the other code's backend directory")
+    parser.add_argument("--alternate", type=int, default=0, metavar="K", help="K runs on each code, alternated")
     args = parser.parse_args()
+    if args.alternate:
+        if not args.baseline or not os.path.isdir(args.baseline):
+            parser.error(f"--alternate needs --baseline DIR, a backend directory (got {args.baseline!r})")
+        argv = ["--vehicles", *map(str, args.vehicles), "--steps", str(args.steps), "--rounds", str(args.rounds)]
+        alternate(os.path.abspath(args.baseline), args.alternate, argv)
+        return
     print(json.dumps({"ray_startup": ray_startup()}), flush=True)
     for n in args.vehicles:
         if args.kill:

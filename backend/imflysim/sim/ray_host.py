@@ -4,11 +4,11 @@ The host kind ``ray`` (``--ray ADDRESS|auto``) of ``sim/hosting.py``. The coordi
 (:class:`~imflysim.sim.simulation.Simulation`) stays in the server process; a shard is built inside its
 actor, on the actor's machine, from its :class:`~imflysim.sim.hosting.ShardSetup` (the shard's
 :class:`~imflysim.sim.node.NodeSpec` list: plain, picklable data that Ray pickles to the actor). The step
-is split so that every shard flies at once: :meth:`RayHost.begin_step` sends ``actor.step.remote(...)``
-and returns; :meth:`RayHost.end_step` waits for the :class:`~imflysim.sim.shard.ShardSample` with
-``ray.get`` up to the barrier timeout. The same :class:`~imflysim.sim.shard.Shard` code runs in the actor
-as in this process, with the same requests at the same frames, so a run on Ray is bit-identical to the
-run in-process.
+is split so that every shard flies at once: :meth:`RayHost.begin_step` sends the step (its arguments pickled
+as the worker host pickles them, to :meth:`ShardActor.step_call`) and returns; :meth:`RayHost.end_step` waits
+for the pickled :class:`~imflysim.sim.shard.ShardSample` up to the barrier timeout. The same
+:class:`~imflysim.sim.shard.Shard` code runs in the actor as in this process, with the same requests at the
+same frames, so a run on Ray is bit-identical to the run in-process.
 
 Placement: an actor asks for :data:`ACTOR_CPUS` CPU and never spans machines, so a shard — which holds
 whole scenario groups where it can (``hosting.place``) — is on one machine. The shards of a group too
@@ -40,9 +40,9 @@ nobody did.
 
 from __future__ import annotations
 
-import copy
 import logging
 import os
+import pickle
 import socket
 import threading
 import time
@@ -84,6 +84,8 @@ WAIT_CPUS_ENV = "IMFLYSIM_RAY_WAIT_S"
 ACTOR_CPUS = 1.0
 """The CPUs a shard's actor asks Ray for (one core steps one shard)."""
 KIND = "ray"
+PICKLE_PROTOCOL = 5
+"""A step's messages are pickled as the worker host's are (``hosting._send``): protocol 5, numpy rows as arrays."""
 COMPILED_ENV = "IMFLYSIM_RAY_COMPILED"
 """``0``: step the actors with plain actor calls instead of a Ray compiled graph each (the default: it cuts Ray's
 per-period overhead under 1 ms on a quiet machine, at a higher CPU cost: docs/benchmarks.md §15)."""
@@ -180,21 +182,25 @@ class ShardActor:
         self._process_cpu_after_step: float | None = None
         """The process's CPU time when the previous step's shard work ended (``None`` before the first step)."""
 
-    def step(self, frames: int, requests: Sequence[Request] = (), extra: dict[str, Any] | None = None) -> ActorStep:
+    def step_call(self, call: bytes) -> bytes:
+        """One step: its arguments ``(frames, requests, extra)`` and its :class:`ActorStep` as pickles (protocol 5,
+        the worker host's messages), the one remote method a step goes through (a compiled graph's node, or a
+        plain actor call). Ray moves one buffer each way instead of serialising a sample's ~35 arrays one by one,
+        and the coordinator's unpickled arrays are its own (a channel's are read in place, in a buffer the next
+        step overwrites)."""
+        frames, requests, extra = pickle.loads(call)
+        return pickle.dumps(self._step(frames, requests, extra), protocol=PICKLE_PROTOCOL)
+
+    def _step(self, frames: int, requests: Sequence[Request], extra: dict[str, Any]) -> ActorStep:
         p0 = time.process_time()
         previous, message_cpu_s = self._process_cpu_after_step, 0.0
         if previous is not None:
             message_cpu_s = p0 - previous
         t0, c0 = time.perf_counter(), time.thread_time()
-        hosted = step_hosted(self._shard, self._endpoints, frames, requests, extra or {})
+        hosted = step_hosted(self._shard, self._endpoints, frames, requests, extra)
         c1 = time.thread_time()
         self._process_cpu_after_step = time.process_time()
         return ActorStep(hosted.sample, time.perf_counter() - t0, c1 - c0, message_cpu_s, hosted.applied)
-
-    def step_call(self, call: tuple[int, tuple[Request, ...], dict[str, Any]]) -> ActorStep:
-        """:meth:`step` with its arguments in one tuple: the node of the host's compiled graph (one input)."""
-        frames, requests, extra = copy.deepcopy(call)  # (its arrays live in the channel's buffer: the shard keeps them)
-        return self.step(frames, requests, extra)
 
     def sample(self) -> ShardSample:
         return self._shard.sample()
@@ -486,14 +492,15 @@ class RayHost(RemoteHost):
         self.applied_here = ()
         ref = None
         if self.alive and self._actor is not None:
+            call = pickle.dumps((frames, requests, extra), protocol=PICKLE_PROTOCOL)
             if self._graph is not None:
                 try:
-                    ref = self._graph.execute((frames, requests, extra))
+                    ref = self._graph.execute(call)
                 except RayChannelError as exc:  # the graph shut down: its actor died
                     self._lose(FaultKind.DIED, f"Ray actor of shard {self.id} died ({type(exc).__name__})")
                     self._kill_actor()
             else:
-                ref = self._actor.step.remote(frames, requests, extra)
+                ref = self._actor.step_call.remote(call)
         self._pending = _StepInFlight(time.perf_counter(), requests, self._frame, ref, frames)
 
     def end_step(self) -> ShardSample:
@@ -506,6 +513,8 @@ class RayHost(RemoteHost):
             if pause > 0.0:
                 time.sleep(pause)
         answer = self._answer(pending.answer, pending.requests, pending.end_frame, "a step")
+        if isinstance(answer, bytes):
+            answer = pickle.loads(answer)
         if isinstance(answer, ActorStep):
             self.round_trip_s = time.perf_counter() - pending.begun_s
             self.step_cost_s, self.step_cpu_s = answer.cost_s, answer.cpu_s
@@ -523,14 +532,13 @@ class RayHost(RemoteHost):
             self._last = self.last_live = answer
         return self._last_or_lost((), self._frame)
 
-    def _answer(self, ref, requests: tuple[Request, ...], frame: int, what: str) -> ActorStep | ShardSample | None:
-        """The actor's answer to ``ref``, or ``None`` once the actor is lost (now or before)."""
+    def _answer(self, ref, requests: tuple[Request, ...], frame: int, what: str) -> bytes | ShardSample | None:
+        """The actor's answer to ``ref`` (a step's: its pickle), or ``None`` once the actor is lost (now or before)."""
         if ref is None or not self.alive:
             return None
         try:
             if isinstance(ref, CompiledDAGRef):
-                # a channel's numpy arrays are read in place, in a buffer the next step writes: a copy is kept
-                return copy.deepcopy(ref.get(timeout=self.barrier_timeout_s))
+                return ref.get(timeout=self.barrier_timeout_s)
             return ray.get(ref, timeout=self.barrier_timeout_s)
         except (GetTimeoutError, RayChannelTimeoutError):
             self._lose(FaultKind.SLOW, f"shard {self.id} gave no answer within {self.barrier_timeout_s:g} s ({what})")
