@@ -17,6 +17,11 @@ restart's.
 ``--rtf``: the swarm in ``--workers`` shards, on worker processes and on Ray actors, alternating round by
 round; the real-time factor and where a period's time went, for each.
 
+``--payload N``: only the answer's crossing, at N vehicles: an actor that returns a step's answer (no shard work)
+through a compiled graph, as an object (Ray's serialiser, then a copy out of the channel: the Ray host before the
+pickled steps) and as the worker host's pickle (the Ray host now), in alternating rounds: round trip and this
+thread's CPU per call.
+
 ``--baseline DIR --alternate K``: the overhead mode K times in processes of their own, each time once on the code
 at ``DIR`` (a checkout's ``backend``, put first on ``PYTHONPATH``: ``git worktree add /tmp/old main``) and once on
 this code, in alternating order, then a summary line per vehicle count: each setup's overhead median and its extra
@@ -26,6 +31,7 @@ over the worker host, per process, for both codes (the same load, moments apart)
     .venv/bin/python bench/ray_hosts.py --rtf --vehicles 14 100 300 --workers 2
     .venv/bin/python bench/ray_hosts.py --kill 10 --vehicles 14
     .venv/bin/python bench/ray_hosts.py --vehicles 1 14 150 --rounds 4 --baseline /tmp/old/backend --alternate 3
+    .venv/bin/python bench/ray_hosts.py --payload 150
 
 One JSON report per line on stdout. Needs the ``[ray]`` extra; Ray's local instance starts once (its start-up
 time is reported) and stops at exit.
@@ -211,6 +217,76 @@ def detection(vehicles: int, kills: int) -> dict:
     }
 
 
+def payload(vehicles: int, calls: int, rounds: int) -> dict:
+    """A step's answer at ``vehicles`` through a compiled graph, as the Ray host sent it before (the ``ActorStep``
+    object, serialised by Ray array by array, then deep-copied out of the channel's buffer) and as it sends it now
+    (the worker host's pickle, unpickled here), in alternating rounds of ``calls`` calls (an actor and a graph per
+    round): the round trip (an actor method that only returns the answer: no shard work) and this thread's CPU per
+    call."""
+    import copy
+    import pickle
+
+    import ray
+    from ray.dag import InputNode
+
+    from imflysim.sim.ray_host import PICKLE_PROTOCOL, ActorStep
+
+    sim = Simulation(bench_scenario(vehicles, "imfly_quad"), shard_size=vehicles)  # one shard, in this process
+    try:
+        engage_hold(sim)
+        sample = sim.hosts[0].shard.step(sim.frames_per_snapshot)  # (an in-process host: its shard is here)
+    finally:
+        sim.close()
+    answer = ActorStep(sample, 0.0, 0.0)
+    pickled = pickle.dumps(answer, protocol=PICKLE_PROTOCOL)
+
+    @ray.remote(num_cpus=0)
+    class Answers:
+        def __init__(self, step: ActorStep):
+            self.step = step
+
+        def as_object(self, _call) -> ActorStep:
+            return self.step
+
+        def as_pickle(self, _call) -> bytes:
+            return pickle.dumps(self.step, protocol=PICKLE_PROTOCOL)
+
+    round_trip: dict[str, list[float]] = {"object": [], "pickle": []}
+    cpu: dict[str, list[float]] = {"object": [], "pickle": []}
+    for r in range(rounds):
+        for way in ("object", "pickle") if r % 2 == 0 else ("pickle", "object"):
+            # an actor and its graph per round (an actor's compiled graph holds its loop: one graph at a time)
+            actor = Answers.remote(answer)  # type: ignore[attr-defined]
+            with InputNode() as call:
+                node = (actor.as_object if way == "object" else actor.as_pickle).bind(call)
+            graph = node.experimental_compile()
+            try:
+                graph.execute(0).get()  # (the first call sets the channels up)
+                for _ in range(calls):
+                    t0, c0 = time.perf_counter(), time.thread_time()
+                    got = graph.execute(0).get()
+                    got = copy.deepcopy(got) if way == "object" else pickle.loads(got)
+                    round_trip[way].append(time.perf_counter() - t0)
+                    cpu[way].append(time.thread_time() - c0)
+            finally:
+                graph.teardown()
+                ray.kill(actor)
+    return {
+        "payload": True,
+        "vehicles": vehicles,
+        "pickle_bytes": len(pickled),
+        "calls": calls * rounds,
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+        **{
+            way: {
+                "round_trip_ms": _percentiles([1e3 * x for x in round_trip[way]]),
+                "coordinator_thread_cpu_ms_median": round(1e3 * statistics.median(cpu[way]), 3),
+            }
+            for way in ("object", "pickle")
+        },
+    }
+
+
 def _percentiles(values: list[float]) -> dict[str, float]:
     q = statistics.quantiles(values, n=10)
     return {"p10": round(q[0], 3), "median": round(statistics.median(values), 3), "p90": round(q[-1], 3)}
@@ -251,6 +327,17 @@ def alternate(baseline: str, times: int, argv: list[str]) -> None:
             summary[code] = {
                 "worker_overhead_ms_median": [r["worker"]["overhead_ms_per_period_per_shard"]["median"] for r in mine],
                 **{f"{kind}_extra_ms": [round(r[key], 3) for r in mine] for kind, key in EXTRAS.items()},
+                **{
+                    f"{kind}_extra_ms_p10": [
+                        round(
+                            r[kind]["overhead_ms_per_period_per_shard"]["p10"]
+                            - r["worker"]["overhead_ms_per_period_per_shard"]["p10"],
+                            3,
+                        )
+                        for r in mine
+                    ]
+                    for kind in EXTRAS
+                },
                 "ray-compiled_coordinator_cpu_ms": [
                     round(r["ray-compiled"]["coordinator_process_cpu_ms_per_period"], 2) for r in mine
                 ],
@@ -270,6 +357,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=60, help="snapshot periods per round")
     parser.add_argument("--rounds", type=int, default=6)
     parser.add_argument("--kill", type=int, default=0, metavar="K", help="time K kill -9 detections instead")
+    parser.add_argument("--payload", type=int, nargs="+", metavar="N", help="the answer's crossing alone, at N")
     parser.add_argument("--baseline", metavar="DIR", help="with --alternate: the other code's backend directory")
     parser.add_argument("--alternate", type=int, default=0, metavar="K", help="K runs on each code, alternated")
     args = parser.parse_args()
@@ -280,6 +368,10 @@ def main() -> None:
         alternate(os.path.abspath(args.baseline), args.alternate, argv)
         return
     print(json.dumps({"ray_startup": ray_startup()}), flush=True)
+    if args.payload:
+        for n in args.payload:
+            print(json.dumps(payload(n, args.steps, args.rounds)), flush=True)
+        return
     for n in args.vehicles:
         if args.kill:
             report = detection(n, args.kill)

@@ -238,3 +238,28 @@ def test_a_tunnel_goes_from_a_node_in_one_actor_to_a_node_in_the_other_and_back(
         for c in clients:
             c.close()
         sim.close()
+
+
+def test_a_step_crosses_to_and_from_the_actor_as_one_pickle_each_way(ray_local):
+    """The actor's step takes its arguments and gives its answer as the worker host's pickles (protocol 5): Ray moves
+    one buffer each way, not a sample's arrays one by one, and the states are those of the same shard stepped here."""
+    import pickle
+
+    from imflysim.sim.ray_host import ActorStep, ShardActor
+
+    sim = Simulation(_ground_quads(), host_kind="ray")
+    setup = sim.hosts[0].setup  # the shard's setup as the Ray host sends it
+    sim.close()
+    actor = ShardActor.options(num_cpus=0).remote(setup)  # type: ignore[attr-defined]
+    here = setup.build()
+    try:
+        for _ in range(3):
+            answer = ray_local.get(actor.step_call.remote(pickle.dumps((4, (), {}), protocol=5)), timeout=120)
+            assert type(answer) is bytes, type(answer)
+            step = pickle.loads(answer)
+            assert isinstance(step, ActorStep) and step.cost_s > 0.0
+            expected = here.step(4)
+            assert step.sample.states.tobytes() == expected.states.tobytes(), "the actor's shard flew another flight"
+    finally:
+        here.close()
+        ray_local.kill(actor)
