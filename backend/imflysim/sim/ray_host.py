@@ -17,6 +17,10 @@ another machine when that one has no CPU free); a shard of other groups goes whe
 strategy puts it, so shards spread over the cluster's machines. A cluster with fewer CPUs than shards
 is a clear :class:`~imflysim.sim.hosting.HostError` at build time (Ray would keep the actor pending).
 
+Between steps the actor's own MAVLink endpoints (``sim/host_mavlink.py``) still answer: a command that waits for its
+answer makes the host's thread (:meth:`ShardActor.commands_waiting`, a concurrency group of its own) ask the
+coordinator for a boundary of no frames; the recorder's tlogs and TUNNEL are served there too.
+
 Faults, as the worker host's: the actor runs a *watch* call in a concurrency group of its own that
 returns only when the shard is closed, and a thread here waits on it, so an actor whose process dies
 (``kill -9``, its machine leaving the cluster) is reported at once (``FaultKind.DIED``), also while
@@ -26,11 +30,13 @@ the other shards fly on, and :meth:`RayHost.restart` builds a new actor.
 
 The per-period step goes through a Ray compiled graph per actor (``ray.dag``, ``experimental_compile``:
 shared-memory channels), which the host tears down with its actor; plain actor calls where Ray refuses to
-compile it (said in the log) or with :data:`COMPILED_ENV` ``0``. Measured (docs/benchmarks.md §15): under 1 ms
-of overhead per shard and period on a quiet machine, where plain calls take 1.0–1.3 ms more than the worker
-host; its polling channels cost more CPU, which loses on a machine with no core to spare. Both ends poll: the
-coordinator reading a step's answer (it sleeps through most of the step it expects first: :data:`SLEEP_SHARE`)
-and the actor waiting for its next call (Ray's loop: between steps an actor keeps its core busy).
+compile it (said in the log) or with :data:`COMPILED_ENV` ``0``. Either way a step crosses as two pickles (its
+call, its :class:`ActorStep`: :meth:`ShardActor.step_call`). Measured (docs/benchmarks.md §15): under 1 ms of
+overhead per shard and period on a quiet machine up to 14 vehicles before the pickles (1.4 ms at 150), which cut
+0.6 ms a period more, where plain calls take more than the worker host; its polling channels cost more CPU, which
+loses on a machine with no core to spare. Both ends poll: the coordinator reading a step's answer (it sleeps
+through most of the step it expects first: :data:`SLEEP_SHARE`) and the actor waiting for its next call (Ray's
+loop: between steps an actor keeps its core busy).
 
 Ray is optional (``pip install imflysim[ray]``): ``sim/hosting.py`` imports this module the first time
 the ``ray`` kind is asked for. :func:`connect` starts a local Ray instance (``auto``) or joins a cluster
