@@ -408,7 +408,10 @@ class RayHost(RemoteHost):
                 return
             hook = self.on_commands_waiting
             if due and hook is not None and actor is self._actor and self.alive:
-                hook(self.id)
+                try:
+                    hook(self.id)
+                except Exception:  # the coordinator's bug must not end the asking
+                    log.exception("shard %d: the boundary hook failed", self.id)
 
     def _control(self, method, *args) -> None:
         """Call an actor's control method and wait for it (a failure is logged: the tlogs are not the flight)."""

@@ -278,6 +278,12 @@ class Simulation:
         )
         self.hosts: list[ShardHost] = []
         """The shards' hosts (``sim/hosting.py``); nothing outside them holds a shard."""
+        self.commands = CommandQueue(len(self.nodes))
+        """Commands waiting for the next boundary (:meth:`submit` puts them there)."""
+        self._hosts_asking: set[int] = set()
+        """The hosts whose own MAVLink endpoints wait for a boundary between steps (``sim/host_mavlink.py``;
+        a host may ask as soon as it is built)."""
+        self._asking_lock = threading.Lock()
         hosted = (
             None
             if host_mavlink is None or kind == "in-process"
@@ -305,11 +311,6 @@ class Simulation:
         self._shard_of = np.zeros(len(specs), dtype=np.intp)
         for k, host in enumerate(self.hosts):
             self._shard_of[host.indices] = k
-        self.commands = CommandQueue(len(self.nodes))
-        """Commands waiting for the next boundary (:meth:`submit` puts them there)."""
-        self._hosts_asking: set[int] = set()
-        """The hosts whose own MAVLink endpoints wait for a boundary between steps (``sim/host_mavlink.py``)."""
-        self._asking_lock = threading.Lock()
         self.journal = CommandJournal()
         """What was routed to each node that the snapshot does not carry (missions, parameters, offboard):
         a restarted host's nodes resume with it (:meth:`restart_host`)."""
