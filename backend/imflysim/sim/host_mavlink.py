@@ -17,15 +17,16 @@ it is given as its simulation is a :class:`ShardEndpoints`, the shard seen from 
   coordinator logs it at its frame (``CommandQueue.log``) and journals it (``sim/restore.py``) as if it had
   routed it, so one log still replays the run bit for bit in one process.
 
-**Between steps** (a paused simulation, or the pacing clock's wait) the endpoints keep answering, as a paused
-PX4 SITL does: HEARTBEAT and the streams are the streamer's, and a command that waits for its answer (a
+**Between steps** (a paused simulation, or the pacing clock's wait) the endpoints keep answering, as a paused PX4
+SITL does: HEARTBEAT and the streams are the streamer's, and a command that waits for its answer (a
 PARAM_REQUEST_READ's ``ParamGet``, a MISSION_REQUEST_LIST's ``MissionItems``, an ARM) makes the host ask the
 coordinator for a boundary (:meth:`ShardEndpoints.wait_commands`: the host's own thread waits on it and tells the
-coordinator, ``ShardHost.on_commands_waiting``); the coordinator applies it as it applies its own commands while
-paused, with a step of no frames at the current frame (``Simulation.apply_pending``), which the host passes through
-:func:`step_hosted` like any other step. So the command is applied at a boundary the coordinator chose and logs,
-never by the host on its own, and the log still replays the run. A step of no frames that finds nothing to apply
-(the previous step took it) leaves the shard alone.
+coordinator, ``ShardHost.on_commands_waiting``; the Ray host does, a worker process's endpoints —
+``IMFLYSIM_MAVLINK_IN_HOSTS=true`` — still wait for the next step, and log no tlogs); the coordinator applies it as
+it applies its own commands while paused, with a step of no frames at the current frame
+(``Simulation.apply_pending``), which the host passes through :func:`step_hosted` like any other step. So the
+command is applied at a boundary the coordinator chose and logs, never by the host on its own, and the log still
+replays the run. A step of no frames that finds nothing to apply (the previous step took it) leaves the shard alone.
 
 **TUNNEL** (``mavlink/tunnel.py``) is served as on the server's endpoints: a companion's TUNNEL goes on the node's
 radio through the same boundary, and what the data link delivers to the shard's nodes (the inbox each step brings,
