@@ -4,11 +4,11 @@ The host kind ``ray`` (``--ray ADDRESS|auto``) of ``sim/hosting.py``. The coordi
 (:class:`~imflysim.sim.simulation.Simulation`) stays in the server process; a shard is built inside its
 actor, on the actor's machine, from its :class:`~imflysim.sim.hosting.ShardSetup` (the shard's
 :class:`~imflysim.sim.node.NodeSpec` list: plain, picklable data that Ray pickles to the actor). The step
-is split so that every shard flies at once: :meth:`RayHost.begin_step` sends ``actor.step.remote(...)``
-and returns; :meth:`RayHost.end_step` waits for the :class:`~imflysim.sim.shard.ShardSample` with
-``ray.get`` up to the barrier timeout. The same :class:`~imflysim.sim.shard.Shard` code runs in the actor
-as in this process, with the same requests at the same frames, so a run on Ray is bit-identical to the
-run in-process.
+is split so that every shard flies at once: :meth:`RayHost.begin_step` sends the step (its arguments pickled
+as the worker host pickles them, to :meth:`ShardActor.step_call`) and returns; :meth:`RayHost.end_step` waits
+for the pickled :class:`~imflysim.sim.shard.ShardSample` up to the barrier timeout. The same
+:class:`~imflysim.sim.shard.Shard` code runs in the actor as in this process, with the same requests at the
+same frames, so a run on Ray is bit-identical to the run in-process.
 
 Placement: an actor asks for :data:`ACTOR_CPUS` CPU and never spans machines, so a shard — which holds
 whole scenario groups where it can (``hosting.place``) — is on one machine. The shards of a group too
@@ -16,6 +16,10 @@ large for one shard follow the group's first shard to its machine (soft node aff
 another machine when that one has no CPU free); a shard of other groups goes where Ray's ``SPREAD``
 strategy puts it, so shards spread over the cluster's machines. A cluster with fewer CPUs than shards
 is a clear :class:`~imflysim.sim.hosting.HostError` at build time (Ray would keep the actor pending).
+
+Between steps the actor's own MAVLink endpoints (``sim/host_mavlink.py``) still answer: a command that waits for its
+answer makes the host's thread (:meth:`ShardActor.commands_waiting`, a concurrency group of its own) ask the
+coordinator for a boundary of no frames; the recorder's tlogs and TUNNEL are served there too.
 
 Faults, as the worker host's: the actor runs a *watch* call in a concurrency group of its own that
 returns only when the shard is closed, and a thread here waits on it, so an actor whose process dies
@@ -26,11 +30,13 @@ the other shards fly on, and :meth:`RayHost.restart` builds a new actor.
 
 The per-period step goes through a Ray compiled graph per actor (``ray.dag``, ``experimental_compile``:
 shared-memory channels), which the host tears down with its actor; plain actor calls where Ray refuses to
-compile it (said in the log) or with :data:`COMPILED_ENV` ``0``. Measured (docs/benchmarks.md §15): under 1 ms
-of overhead per shard and period on a quiet machine, where plain calls take 1.0–1.3 ms more than the worker
-host; its polling channels cost more CPU, which loses on a machine with no core to spare. Both ends poll: the
-coordinator reading a step's answer (it sleeps through most of the step it expects first: :data:`SLEEP_SHARE`)
-and the actor waiting for its next call (Ray's loop: between steps an actor keeps its core busy).
+compile it (said in the log) or with :data:`COMPILED_ENV` ``0``. Either way a step crosses as two pickles (its
+call, its :class:`ActorStep`: :meth:`ShardActor.step_call`). Measured (docs/benchmarks.md §15): under 1 ms of
+overhead per shard and period on a quiet machine up to 14 vehicles before the pickles (1.4 ms at 150), which cut
+0.6 ms a period more, where plain calls take more than the worker host; its polling channels cost more CPU, which
+loses on a machine with no core to spare. Both ends poll: the coordinator reading a step's answer (it sleeps
+through most of the step it expects first: :data:`SLEEP_SHARE`) and the actor waiting for its next call (Ray's
+loop: between steps an actor keeps its core busy).
 
 Ray is optional (``pip install imflysim[ray]``): ``sim/hosting.py`` imports this module the first time
 the ``ray`` kind is asked for. :func:`connect` starts a local Ray instance (``auto``) or joins a cluster
@@ -40,9 +46,9 @@ nobody did.
 
 from __future__ import annotations
 
-import copy
 import logging
 import os
+import pickle
 import socket
 import threading
 import time
@@ -84,6 +90,8 @@ WAIT_CPUS_ENV = "IMFLYSIM_RAY_WAIT_S"
 ACTOR_CPUS = 1.0
 """The CPUs a shard's actor asks Ray for (one core steps one shard)."""
 KIND = "ray"
+PICKLE_PROTOCOL = 5
+"""A step's messages are pickled as the worker host's are (``hosting._send``): protocol 5, numpy rows as arrays."""
 COMPILED_ENV = "IMFLYSIM_RAY_COMPILED"
 """``0``: step the actors with plain actor calls instead of a Ray compiled graph each (the default: it cuts Ray's
 per-period overhead under 1 ms on a quiet machine, at a higher CPU cost: docs/benchmarks.md §15)."""
@@ -97,6 +105,11 @@ RECENT_COSTS = 3
 """How many of a host's last step costs (per frame count) the expected step is the shortest of."""
 MIN_SLEEP_S = 0.002
 """No sleep shorter than this: a short wait costs little polling, and a wake-up on a loaded machine can come late."""
+COMMANDS_WAIT_S = 5.0
+"""How long one :meth:`ShardActor.commands_waiting` call waits before the host's thread asks again (it ends
+at once with its actor: a restart's new actor gets a thread of its own)."""
+CONTROL_TIMEOUT_S = 30.0
+"""How long a tlog call to an actor may take before it is given up (logged)."""
 
 
 def sleep_before_read(begun_s: float, now_s: float, recent_costs_s: Sequence[float]) -> float:
@@ -149,12 +162,15 @@ class ActorStep:
     """What the actor's own MAVLink endpoints had applied with the step (``sim/host_mavlink.py``)."""
 
 
-@ray.remote(concurrency_groups={"watch": 1})  # type: ignore[call-overload]  # (a keyword its stubs miss)
+@ray.remote(concurrency_groups={"watch": 1, "endpoints": 1, "control": 1})  # type: ignore[call-overload]
 class ShardActor:
     """The body of a shard's Ray actor: a :class:`Shard` built here from its setup, stepped on request.
 
-    Calls in the default concurrency group run one at a time, in the order sent; :meth:`watch` runs in
-    a thread of its own and returns only when the shard is closed."""
+    Calls in the default concurrency group run one at a time, in the order sent (a compiled graph's loop holds
+    it for the graph's life); :meth:`watch` runs in a thread of its own and returns only when the shard is
+    closed; :meth:`commands_waiting` (its endpoints asking for a boundary between steps) and the tlog calls
+    have a thread each, so they are answered while the actor is idle or stepping. None of them touches the
+    shard: they wait on, or post to, the actor's MAVLink endpoints (``sim/host_mavlink.py``)."""
 
     def __init__(self, setup: ShardSetup):
         self._shard = setup.build()
@@ -172,21 +188,25 @@ class ShardActor:
         self._process_cpu_after_step: float | None = None
         """The process's CPU time when the previous step's shard work ended (``None`` before the first step)."""
 
-    def step(self, frames: int, requests: Sequence[Request] = (), extra: dict[str, Any] | None = None) -> ActorStep:
+    def step_call(self, call: bytes) -> bytes:
+        """One step: its arguments ``(frames, requests, extra)`` and its :class:`ActorStep` as pickles (protocol 5,
+        the worker host's messages), the one remote method a step goes through (a compiled graph's node, or a
+        plain actor call). Ray moves one buffer each way instead of serialising a sample's ~35 arrays one by one,
+        and the coordinator's unpickled arrays are its own (a channel's are read in place, in a buffer the next
+        step overwrites)."""
+        frames, requests, extra = pickle.loads(call)
+        return pickle.dumps(self._step(frames, requests, extra), protocol=PICKLE_PROTOCOL)
+
+    def _step(self, frames: int, requests: Sequence[Request], extra: dict[str, Any]) -> ActorStep:
         p0 = time.process_time()
         previous, message_cpu_s = self._process_cpu_after_step, 0.0
         if previous is not None:
             message_cpu_s = p0 - previous
         t0, c0 = time.perf_counter(), time.thread_time()
-        hosted = step_hosted(self._shard, self._endpoints, frames, requests, extra or {})
+        hosted = step_hosted(self._shard, self._endpoints, frames, requests, extra)
         c1 = time.thread_time()
         self._process_cpu_after_step = time.process_time()
         return ActorStep(hosted.sample, time.perf_counter() - t0, c1 - c0, message_cpu_s, hosted.applied)
-
-    def step_call(self, call: tuple[int, tuple[Request, ...], dict[str, Any]]) -> ActorStep:
-        """:meth:`step` with its arguments in one tuple: the node of the host's compiled graph (one input)."""
-        frames, requests, extra = copy.deepcopy(call)  # (its arrays live in the channel's buffer: the shard keeps them)
-        return self.step(frames, requests, extra)
 
     def sample(self) -> ShardSample:
         return self._shard.sample()
@@ -206,6 +226,25 @@ class ShardActor:
     def watch(self) -> None:
         """Return when the shard is closed: a caller waiting on it learns of the actor's death at once."""
         self._closed.wait()
+
+    @ray.method(concurrency_group="endpoints")
+    def commands_waiting(self, timeout_s: float) -> bool:
+        """Whether the actor's endpoints got a command that waits for its answer, within ``timeout_s``
+        (``ShardEndpoints.wait_commands``: the host then asks the coordinator for a boundary)."""
+        if self._endpoints is None:
+            self._closed.wait(timeout_s)
+            return False
+        return self._endpoints.wait_commands(timeout_s)
+
+    @ray.method(concurrency_group="control")
+    def start_tlogs(self, directory: str, node_ids: dict[int, str]) -> None:
+        if self._endpoints is not None:
+            self._endpoints.start_tlogs(directory, node_ids)
+
+    @ray.method(concurrency_group="control")
+    def stop_tlogs(self) -> None:
+        if self._endpoints is not None:
+            self._endpoints.stop_tlogs()
 
 
 def _compile_step(actor, host_id: int):
@@ -319,6 +358,10 @@ class RayHost(RemoteHost):
         self._graph: Any = None
         """The actor's compiled graph for the step (``None``: plain actor calls, where Ray refused to compile)."""
         self._watcher: threading.Thread | None = None
+        self._asker: threading.Thread | None = None
+        """Waits on the actor's endpoints between steps (``_ask_for_boundaries``)."""
+        self._tlogs: tuple[str, dict[int, str]] | None = None
+        """Where the actor's endpoints log their traffic (``start_tlogs``; sent again to a restarted actor)."""
         if host_id == 0:
             PLACEMENT.forget_groups()
         self._start()
@@ -346,6 +389,36 @@ class RayHost(RemoteHost):
             target=self._watch, args=(actor, actor.watch.remote()), name=f"imflysim-ray-shard-{self.id}", daemon=True
         )
         self._watcher.start()
+        if self.setup.mavlink is not None:
+            self._asker = threading.Thread(
+                target=self._ask_for_boundaries, args=(actor,), name=f"imflysim-ray-shard-{self.id}-asks", daemon=True
+            )
+            self._asker.start()
+            if self._tlogs is not None:
+                self._control(actor.start_tlogs, *self._tlogs)
+
+    def _ask_for_boundaries(self, actor) -> None:
+        """While ``actor`` is this host's: whenever its endpoints hold a command that waits for its answer, tell
+        the coordinator (:attr:`on_commands_waiting`), which gives the host a boundary of no frames."""
+        while actor is self._actor:
+            try:
+                due = ray.get(actor.commands_waiting.remote(COMMANDS_WAIT_S))
+            except Exception as exc:  # the actor died or was closed (the watcher reports a death), Ray shut down
+                log.debug("shard %d boundary asker: %r", self.id, exc)
+                return
+            hook = self.on_commands_waiting
+            if due and hook is not None and actor is self._actor and self.alive:
+                try:
+                    hook(self.id)
+                except Exception:  # the coordinator's bug must not end the asking
+                    log.exception("shard %d: the boundary hook failed", self.id)
+
+    def _control(self, method, *args) -> None:
+        """Call an actor's control method and wait for it (a failure is logged: the tlogs are not the flight)."""
+        try:
+            ray.get(method.remote(*args), timeout=CONTROL_TIMEOUT_S)
+        except Exception as exc:
+            log.warning("shard %d: %s failed: %s: %s", self.id, method, type(exc).__name__, exc)
 
     def _watch(self, actor, watch_ref) -> None:
         """Wait on the actor's watch call (no polling): its death is reported the moment Ray sees it."""
@@ -409,20 +482,34 @@ class RayHost(RemoteHost):
     def info(self):
         return replace(super().info(), host="" if self._place is None else self._place.hostname)
 
+    def start_tlogs(self, directory: str, node_ids: dict[int, str]) -> None:
+        """The actor's endpoints log their nodes' traffic to ``directory/<node id>.tlog`` on the actor's machine."""
+        self._tlogs = (directory, dict(node_ids))
+        actor = self._actor
+        if actor is not None and self.setup.mavlink is not None and self.alive:
+            self._control(actor.start_tlogs, directory, self._tlogs[1])
+
+    def stop_tlogs(self) -> None:
+        self._tlogs = None
+        actor = self._actor
+        if actor is not None and self.setup.mavlink is not None and self.alive:
+            self._control(actor.stop_tlogs)
+
     def begin_step(self, frames: int, requests: Sequence[Request] = (), **extra: Any) -> None:
         requests = tuple(requests)
         self._frame += frames
         self.applied_here = ()
         ref = None
         if self.alive and self._actor is not None:
+            call = pickle.dumps((frames, requests, extra), protocol=PICKLE_PROTOCOL)
             if self._graph is not None:
                 try:
-                    ref = self._graph.execute((frames, requests, extra))
+                    ref = self._graph.execute(call)
                 except RayChannelError as exc:  # the graph shut down: its actor died
                     self._lose(FaultKind.DIED, f"Ray actor of shard {self.id} died ({type(exc).__name__})")
                     self._kill_actor()
             else:
-                ref = self._actor.step.remote(frames, requests, extra)
+                ref = self._actor.step_call.remote(call)
         self._pending = _StepInFlight(time.perf_counter(), requests, self._frame, ref, frames)
 
     def end_step(self) -> ShardSample:
@@ -435,6 +522,8 @@ class RayHost(RemoteHost):
             if pause > 0.0:
                 time.sleep(pause)
         answer = self._answer(pending.answer, pending.requests, pending.end_frame, "a step")
+        if isinstance(answer, bytes):
+            answer = pickle.loads(answer)
         if isinstance(answer, ActorStep):
             self.round_trip_s = time.perf_counter() - pending.begun_s
             self.step_cost_s, self.step_cpu_s = answer.cost_s, answer.cpu_s
@@ -452,14 +541,13 @@ class RayHost(RemoteHost):
             self._last = self.last_live = answer
         return self._last_or_lost((), self._frame)
 
-    def _answer(self, ref, requests: tuple[Request, ...], frame: int, what: str) -> ActorStep | ShardSample | None:
-        """The actor's answer to ``ref``, or ``None`` once the actor is lost (now or before)."""
+    def _answer(self, ref, requests: tuple[Request, ...], frame: int, what: str) -> bytes | ShardSample | None:
+        """The actor's answer to ``ref`` (a step's: its pickle), or ``None`` once the actor is lost (now or before)."""
         if ref is None or not self.alive:
             return None
         try:
             if isinstance(ref, CompiledDAGRef):
-                # a channel's numpy arrays are read in place, in a buffer the next step writes: a copy is kept
-                return copy.deepcopy(ref.get(timeout=self.barrier_timeout_s))
+                return ref.get(timeout=self.barrier_timeout_s)
             return ray.get(ref, timeout=self.barrier_timeout_s)
         except (GetTimeoutError, RayChannelTimeoutError):
             self._lose(FaultKind.SLOW, f"shard {self.id} gave no answer within {self.barrier_timeout_s:g} s ({what})")
