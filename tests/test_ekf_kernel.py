@@ -151,6 +151,49 @@ def test_the_estimators_path_steps_the_filter_as_the_input_objects_do(wind):
         assert getattr(by_objects, name).tobytes() == getattr(by_inputs, name).tobytes(), name
 
 
+def test_an_input_not_as_the_kernel_takes_it_is_a_clear_error_that_changes_nothing():
+    """``step_sensors`` passes the inputs as they come (no conversion per step, ``EKF_STEP_SIGNATURE``): an input
+    of another type, a read-only or a non-contiguous one is a ``TypeError`` naming it, and the filter is as it was;
+    ``step`` (the input objects) converts such arrays and steps as with C-contiguous writable ones, bit for bit."""
+    rng = np.random.default_rng(31)
+    n = 3
+    ekf = NavigationEkf(FRAME, n, np.full(n, 0.2), 1 / 30)
+    imu, aid = _inputs(rng, n, 0.0)
+    good = SensorInputs(
+        imu.dtheta_rad, imu.dvel_mps, imu.gyro_radps, imu.valid, 1 / 30, aid.gps_fresh, aid.gps_time_s,
+        np.full((n, 3), np.nan), aid.gps_vel_ned_mps, aid.gps_eph_m, aid.gps_3d, aid.baro_fresh, aid.baro_alt_m,
+        aid.air_density_kgpm3, aid.mag_fresh, aid.mag_body_gauss, aid.declination_rad, aid.airspeed_fresh,
+        aid.indicated_airspeed_mps,
+    )  # fmt: skip
+    read_only = aid.baro_alt_m.copy()
+    read_only.flags.writeable = False
+    before = {name: getattr(ekf, name).tobytes() for name in ("p", "v", "q", "cov", "force_lp", "_buf_t")}
+    for name, bad in (
+        ("gps_eph_m", aid.gps_eph_m.astype(np.float32)),
+        ("baro_alt_m", read_only),
+        ("mag_body_gauss", np.asfortranarray(np.repeat(aid.mag_body_gauss, 2, axis=1))[:, ::2]),
+        ("imu_valid", imu.valid.astype(np.int8)),
+    ):
+        with pytest.raises(TypeError, match=name):
+            ekf.step_sensors(1 / 30, SensorInputs(**{**vars(good), name: bad}), aid.gps_ned_m)
+    with pytest.raises(TypeError, match="on_ground"):
+        ekf.step_sensors(1 / 30, good, aid.gps_ned_m, np.zeros(n, dtype=np.float64))
+    assert {name: getattr(ekf, name).tobytes() for name in before} == before and ekf.time_s == 0.0
+    # the input objects' path takes them all (converted) and steps as the arrays the kernel takes would
+    odd = NavigationEkf(FRAME, n, np.full(n, 0.2), 1 / 30)
+    plain = NavigationEkf(FRAME, n, np.full(n, 0.2), 1 / 30)
+    for step in range(1, 40):
+        t = step / 30
+        imu, aid = _inputs(rng, n, t - 0.2)
+        frozen = AidingInputs(**{**vars(aid), "baro_alt_m": aid.baro_alt_m.copy()})
+        frozen.baro_alt_m.flags.writeable = False
+        strided = ImuDelta(np.repeat(imu.dtheta_rad, 2, axis=1)[:, ::2], imu.dvel_mps, imu.gyro_radps, imu.valid)
+        odd.step(t, 1 / 30, strided, frozen)
+        plain.step(t, 1 / 30, imu, aid)
+    for name in ("p", "v", "q", "cov", "euler", "converged"):
+        assert getattr(odd, name).tobytes() == getattr(plain, name).tobytes(), name
+
+
 def test_the_ground_constraint_leaves_an_aided_row_alone():
     """With GPS fused, the land detector's ground contact changes nothing, bit for bit: PX4 fuses the fake
     position and zero velocity only without horizontal aiding (docs/autopilot.md, "GPS loss on the ground")."""
@@ -174,14 +217,14 @@ from imflysim.autopilot.multicopter_kernel import position_control
 from imflysim.autopilot.battery_kernel import battery_step
 from imflysim.autopilot.estimate_kernel import ekf_estimate, fixes_ned
 from imflysim.autopilot.group_kernel import land_detector, quiet, watch_step
-from imflysim.autopilot.table_kernel import ekf_estimate_columns, status_moving
+from imflysim.autopilot.table_kernel import status_moving
 from imflysim.bench import bench_scenario
 from imflysim.sim.simulation import Simulation
 sim = Simulation(bench_scenario(2, "imfly_quad", sensors=True))
 for _ in range(40):
     sim.step()
 for kernel in (ekf_step, ekf_status, position_control, battery_step, ekf_estimate, fixes_ned, land_detector, quiet,
-               watch_step, ekf_estimate_columns, status_moving):
+               watch_step, status_moving):
     print(sum(kernel.stats.cache_hits.values()), sum(kernel.stats.cache_misses.values()))
 """
 
@@ -196,4 +239,4 @@ def test_setup_compiles_the_kernels_a_simulation_then_loads_from_the_cache(tmp_p
     subprocess.run([sys.executable, "-m", "imflysim.autopilot.kernels"], env=env, check=True, capture_output=True)
     out = subprocess.run([sys.executable, "-c", _CACHE_PROBE], env=env, capture_output=True, text=True, check=True)
     counts = [tuple(int(x) for x in line.split()) for line in out.stdout.split("\n") if line.strip()]
-    assert len(counts) == 11 and all(hits >= 1 and misses == 0 for hits, misses in counts), counts
+    assert len(counts) == 10 and all(hits >= 1 and misses == 0 for hits, misses in counts), counts

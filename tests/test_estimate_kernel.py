@@ -78,8 +78,12 @@ def _numpy_estimate(est: EkfEstimator, states: np.ndarray, time_s: float, inputs
     lat, lon, alt = (np.asarray(c, dtype=float).reshape(n) for c in est.frame.geodetic(pos[:, 0], pos[:, 1], pos[:, 2]))
     ground = alt_amsl_m - agl_m + datum
     airspeed = np.where(has_air, airspeed_mps, np.hypot(ekf.v[:, 0], ekf.v[:, 1]))
+    # the position deviations (Fleet._whole_estimate_table's numpy formulas at commit 9cc672d)
+    d = np.diagonal(ekf.cov, axis1=1, axis2=2)
+    h_std = np.where(est.use_truth, 0.0, np.sqrt(d[:, 0] + d[:, 1]))
+    v_std = np.where(est.use_truth, 0.0, np.sqrt(d[:, 2]))
     values = (lat, lon, alt, pos, ekf.v.copy(), ekf.euler.copy(), ekf.rates.copy(), airspeed, alt - ground,
-              ekf.converged.copy(), ekf.pos_valid.copy(), ekf.aligned.copy())  # fmt: skip
+              ekf.converged.copy(), ekf.pos_valid.copy(), ekf.aligned.copy(), h_std, v_std)  # fmt: skip
     return values, airspeed_mps, datum
 
 
@@ -99,7 +103,8 @@ def test_the_estimate_gives_the_numpy_assemblys_bits(n):
     frame = LocalFrame(32.568, 116.785, 25.0)
     est = EkfEstimator(frame, np.zeros(n), 1 / 30, np.zeros(n, dtype=bool), wind=True)
     ekf = est.ekf
-    names = ("lat", "lon", "alt", "pos", "vel", "euler", "rates", "airspeed", "agl", "valid", "pos_valid", "aligned")
+    names = ("lat", "lon", "alt", "pos", "vel", "euler", "rates", "airspeed", "agl", "valid", "pos_valid", "aligned",
+             "pos_h_std_m", "pos_v_std_m")  # fmt: skip
     for step in range(60):
         time_s = (step + 1) / 30
         states = np.zeros((n, len(STATE_FIELDS)))
@@ -115,6 +120,9 @@ def test_the_estimate_gives_the_numpy_assemblys_bits(n):
         ekf.aligned_s[:] = np.where(rng.random(n) < 0.3, time_s, 0.5)
         ekf.converged[:] = rng.random(n) < 0.5
         ekf.pos_valid[:] = rng.random(n) < 0.5
+        ekf.cov[:] = rng.uniform(0.0, 30.0, ekf.cov.shape)
+        ekf.cov[rng.random(n) < 0.1, 2, 2] = np.inf
+        est.use_truth[:] = rng.random(n) < 0.3  # (their deviations are 0; the override needs some_truth, not set here)
         inputs = None if step % 7 == 3 else _inputs(rng, n)
         want, want_air, want_datum = _numpy_estimate(est, states, time_s, inputs)
         # what estimate() runs after the filter's step (the step itself is ekf_kernel's, tested on its own)
@@ -122,10 +130,11 @@ def test_the_estimate_gives_the_numpy_assemblys_bits(n):
         ekf.refresh = lambda *args, **kwargs: None  # type: ignore[method-assign]
         got = est.estimate(states, time_s, inputs)
         values = (got.lat_deg, got.lon_deg, got.alt_amsl_m, got.pos, got.vel, got.euler, got.rates, got.airspeed,
-                  got.agl, got.valid, got.pos_valid, got.initialised)  # fmt: skip
+                  got.agl, got.valid, got.pos_valid, got.initialised, got.pos_h_std_m, got.pos_v_std_m)  # fmt: skip
         for name, w, g in zip(names, want, values):
             assert g.dtype == w.dtype and g.shape == w.shape, name
             assert g.tobytes() == w.tobytes(), (name, step)
         assert est.airspeed_mps.tobytes() == want_air.tobytes()
         assert est.terrain_datum_m.tobytes() == want_datum.tobytes()
         assert got.pos is not ekf.p and got.valid is not ekf.converged  # copies: the filter's next step moves on
+        assert all(v.flags.c_contiguous and v.flags.writeable for v in values)  # as the group's kernels take them

@@ -1,5 +1,6 @@
 """The snapshot's autopilot columns (autopilot/table_kernel.py) against the numpy code they replaced (``Group.
-status_moving`` copied, ``Fleet._whole_estimate_table`` at commit 9cc672d), bit for bit, and new arrays each time."""
+status_moving`` copied), bit for bit, and new arrays each time; the estimate table of an EKF group shares the
+estimate's own columns (autopilot/fleet.py)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import pytest
 
 from imflysim.autopilot.commands import SetMode
 from imflysim.autopilot.interface import MODE_CODES, FlightMode
-from imflysim.autopilot.table_kernel import ekf_estimate_columns, status_moving
+from imflysim.autopilot.table_kernel import status_moving
 from imflysim.envs import EnvConfig, NodeEnv
 
 
@@ -16,35 +17,44 @@ from imflysim.envs import EnvConfig, NodeEnv
 def test_the_moving_status_columns_are_the_numpy_codes(n):
     rng = np.random.default_rng(n)
     for _ in range(50):
-        landed, alive, valid = (rng.random(n) < 0.5 for _ in range(3))
+        landed, alive = (rng.random(n) < 0.5 for _ in range(2))
         voltage, current, remaining, consumed = (rng.uniform(0.0, 20.0, n) for _ in range(4))
         override = np.where(rng.random(n) < 0.3, rng.uniform(0.0, 1.0, n), np.nan)
+        override[rng.random(n) < 0.1] = np.inf
         want_battery = np.stack([voltage, current, np.where(np.isnan(override), remaining, override), consumed], axis=1)
-        got = status_moving(landed, alive, valid, voltage, current, remaining, override, consumed)
-        for g, w in zip(got, (landed, alive, valid, want_battery)):
+        got = status_moving(landed, alive, voltage, current, remaining, override, consumed)
+        for g, w in zip(got, (landed, alive, want_battery)):
             assert g.dtype == w.dtype and g.shape == w.shape and g.tobytes() == w.tobytes()
             assert g.flags.c_contiguous and g.flags.writeable
-        assert got[0] is not landed and got[1] is not alive and got[2] is not valid  # copies: the group moves on
+        assert got[0] is not landed and got[1] is not alive  # copies: the group moves on
 
 
-@pytest.mark.parametrize("n", [1, 4, 50])
-@pytest.mark.parametrize("dim", [15, 17])
-def test_the_estimate_columns_are_the_numpy_codes(n, dim):
-    rng = np.random.default_rng(n + dim)
-    for _ in range(30):
-        lat, lon, alt = rng.uniform(-90.0, 90.0, n), rng.uniform(-180.0, 180.0, n), rng.uniform(0.0, 500.0, n)
-        vel, euler = rng.normal(0.0, 5.0, (n, 3)), rng.uniform(-3.0, 3.0, (n, 3))
-        valid, pos_valid, use_truth = (rng.random(n) < 0.5 for _ in range(3))
-        cov = rng.uniform(0.0, 30.0, (n, dim, dim))
-        d = np.diagonal(cov, axis1=1, axis2=2)
-        want = (
-            lat, lon, alt, vel, euler, valid, pos_valid,
-            np.where(use_truth, 0.0, np.sqrt(d[:, 0] + d[:, 1])), np.where(use_truth, 0.0, np.sqrt(d[:, 2])),
-        )  # fmt: skip
-        got = ekf_estimate_columns(lat, lon, alt, vel, euler, valid, pos_valid, cov, use_truth)
-        for g, w in zip(got, want):
-            assert g.dtype == w.dtype and g.shape == w.shape and g.tobytes() == w.tobytes()
-        assert all(g is not w for g, w in zip(got[:7], want[:7]))
+def test_an_ekf_groups_snapshot_tables_share_the_estimates_columns_and_leave_them_unchanged():
+    """The estimate table's columns of an EKF group (and the status table's ``estimate_valid``) are the estimate's
+    own new arrays, read-only from then on: the next period's estimate is new arrays, the earlier table keeps its
+    values; the position deviations are the numpy formula's from the filter's covariance."""
+    env = NodeEnv(EnvConfig(episode_s=5.0))
+    try:
+        env.reset(seed=2)
+        group = env.flight.simulation.hosts[0].shard.fleet.groups[0]
+        node = int(env.flight.indices[0])
+        earlier = None
+        for _ in range(4):
+            env.step(np.full(env.action_space.shape, 0.5, np.float32))
+            snapshot = env.flight.snapshot
+            table, est, cov = snapshot.estimates, group.est, group.estimator.ekf.cov
+            assert table.lat_deg is est.lat_deg and table.vel_ned_mps is est.vel and table.valid is est.valid
+            assert snapshot.autopilot.estimate_valid is est.valid
+            assert not (est.lat_deg.flags.writeable or est.vel.flags.writeable or est.valid.flags.writeable)
+            assert table.pos_h_std_m.tobytes() == np.sqrt(cov[:, 0, 0] + cov[:, 1, 1]).tobytes()
+            assert table.pos_v_std_m.tobytes() == np.sqrt(cov[:, 2, 2]).tobytes()
+            if earlier is not None:
+                before, values = earlier
+                assert before.lat_deg is not table.lat_deg
+                assert before.vel_ned_mps[node].tobytes() == values  # not written by the later periods
+            earlier = (table, table.vel_ned_mps[node].tobytes())
+    finally:
+        env.close()
 
 
 def test_a_steady_offboard_stream_shares_the_steady_status_columns_between_snapshots():

@@ -268,12 +268,15 @@ class NavigationEkf:
         self, time_s: float, dt_s: float, imu: ImuDelta, aid: AidingInputs, on_ground: np.ndarray | None = None
     ) -> None:
         """Predict on ``imu`` over ``dt_s``, align the rows that can, fuse ``aid`` (the compiled kernel).
-        ``on_ground``: the land detector's ground contact per row (``None``: every row in the air)."""
+        ``on_ground``: the land detector's ground contact per row (``None``: every row in the air). The arrays may be
+        of any layout and of types numpy converts (copied where they are not as the kernel takes them)."""
+        f, b = _f64, _bool
         self._run(
-            time_s, dt_s, imu.dtheta_rad, imu.dvel_mps, imu.gyro_radps, imu.valid,
-            aid.gps_fresh, aid.gps_time_s, aid.gps_ned_m, aid.gps_vel_ned_mps, aid.gps_eph_m, aid.gps_3d,
-            aid.baro_fresh, aid.baro_alt_m, aid.air_density_kgpm3, aid.mag_fresh, aid.mag_body_gauss,
-            aid.declination_rad, aid.airspeed_fresh, aid.indicated_airspeed_mps, on_ground,
+            time_s, dt_s, f(imu.dtheta_rad), f(imu.dvel_mps), f(imu.gyro_radps), b(imu.valid),
+            b(aid.gps_fresh), f(aid.gps_time_s), f(aid.gps_ned_m), f(aid.gps_vel_ned_mps), f(aid.gps_eph_m),
+            b(aid.gps_3d), b(aid.baro_fresh), f(aid.baro_alt_m), f(aid.air_density_kgpm3), b(aid.mag_fresh),
+            f(aid.mag_body_gauss), f(aid.declination_rad), b(aid.airspeed_fresh), f(aid.indicated_airspeed_mps),
+            None if on_ground is None else b(on_ground),
         )  # fmt: skip
 
     def step_sensors(
@@ -281,7 +284,9 @@ class NavigationEkf:
     ) -> None:
         """:meth:`step` on a group's :class:`~imflysim.autopilot.estimator.SensorInputs` as they come (its IMU
         over ``inputs.imu_dt_s``), the fixes already in the filter's frame (``gps_ned_m``): the same kernel call
-        without the two input objects built per step (the estimator's path: docs/benchmarks.md §17)."""
+        without the two input objects built per step (the estimator's path: docs/benchmarks.md §17). The arrays are
+        passed as they are: C-contiguous, writable float64 and bool, as ``sim/sensing.py`` makes them (no conversion
+        per step; another type or layout is a ``TypeError`` naming the input)."""
         self._run(
             time_s, inputs.imu_dt_s, inputs.imu_dtheta_rad, inputs.imu_dvel_mps, inputs.imu_gyro_radps,
             inputs.imu_valid, inputs.gps_fresh, inputs.gps_time_s, gps_ned_m, inputs.gps_vel_ned_mps,
@@ -297,23 +302,27 @@ class NavigationEkf:
         mag_fresh: np.ndarray, mag_body: np.ndarray, declination: np.ndarray, airspeed_fresh: np.ndarray,
         ias: np.ndarray, on_ground: np.ndarray | None,
     ) -> None:  # fmt: skip
-        """The kernel call: the inputs as it takes them (C-contiguous float64 and bool, no copy when they are)."""
-        self.time_s = time_s
-        contact = self._in_the_air if on_ground is None else _bool(on_ground)
-        self._head = ekf_step(
-            time_s, dt_s, self.period_s, self.frame.alt_m, self._earth_rate_ned, self._q_density, self._tuning,
-            self._limits, self.gps_delay_s,
-            self.p, self.v, self.q, self.ba, self.bg, self.w, self.cov, self.baro_offset_m, self.aligned,
-            self.aligned_s, self.last_gps_s, self.rates, self.force_lp, self.force_lp_s,
-            self._buf_p, self._buf_v, self._buf_t, self._head,
-            self.rest_s, self.fake_active, self.fake_anchor_ne, self.last_fake_s,
-            _f64(dtheta), _f64(dvel), _f64(gyro), _bool(imu_valid),
-            _bool(gps_fresh), _f64(gps_time_s), _f64(gps_ned), _f64(gps_vel),
-            _f64(gps_eph), _bool(gps_3d), _bool(baro_fresh), _f64(baro_alt),
-            _f64(air_density), _bool(mag_fresh), _f64(mag_body), _f64(declination),
-            _bool(airspeed_fresh), _f64(ias), contact,
-            self.euler, self.converged, self.pos_valid,
+        """The kernel call (:data:`~imflysim.autopilot.ekf_kernel.EKF_STEP_SIGNATURE`: the inputs C-contiguous and
+        writable, float64 and bool)."""
+        contact = self._in_the_air if on_ground is None else on_ground
+        inputs = (
+            dtheta, dvel, gyro, imu_valid, gps_fresh, gps_time_s, gps_ned, gps_vel, gps_eph, gps_3d, baro_fresh,
+            baro_alt, air_density, mag_fresh, mag_body, declination, airspeed_fresh, ias, contact,
         )  # fmt: skip
+        try:
+            head = ekf_step(
+                time_s, dt_s, self.period_s, self.frame.alt_m, self._earth_rate_ned, self._q_density, self._tuning,
+                self._limits, self.gps_delay_s,
+                self.p, self.v, self.q, self.ba, self.bg, self.w, self.cov, self.baro_offset_m, self.aligned,
+                self.aligned_s, self.last_gps_s, self.rates, self.force_lp, self.force_lp_s,
+                self._buf_p, self._buf_v, self._buf_t, self._head,
+                self.rest_s, self.fake_active, self.fake_anchor_ne, self.last_fake_s,
+                *inputs, self.euler, self.converged, self.pos_valid,
+            )  # fmt: skip
+        except TypeError:
+            raise TypeError(f"NavigationEkf.step: {_not_as_taken(inputs)}") from None
+        self.time_s = time_s
+        self._head = head
 
     def align_at(
         self,
@@ -353,9 +362,29 @@ class NavigationEkf:
 
 
 def _f64(a: np.ndarray) -> np.ndarray:
-    """``a`` as the kernel takes it: C-contiguous float64 (no copy when it already is)."""
-    return np.ascontiguousarray(a, dtype=np.float64)
+    """``a`` as the kernel takes it: C-contiguous, writable float64 (no copy when it already is)."""
+    return np.require(a, np.float64, ("C", "W"))
 
 
 def _bool(a: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.bool_)
+    return np.require(a, np.bool_, ("C", "W"))
+
+
+_INPUT_NAMES = (
+    "imu_dtheta_rad", "imu_dvel_mps", "imu_gyro_radps", "imu_valid", "gps_fresh", "gps_time_s", "gps_ned_m",
+    "gps_vel_ned_mps", "gps_eph_m", "gps_3d", "baro_fresh", "baro_alt_m", "air_density_kgpm3", "mag_fresh",
+    "mag_body_gauss", "declination_rad", "airspeed_fresh", "indicated_airspeed_mps", "on_ground",
+)  # fmt: skip
+_INPUT_KINDS: tuple[type, ...] = (
+    (np.float64,) * 3 + (np.bool_, np.bool_) + (np.float64,) * 4 + (np.bool_, np.bool_) + (np.float64,) * 2
+    + (np.bool_, np.float64, np.float64, np.bool_, np.float64, np.bool_)
+)  # fmt: skip
+
+
+def _not_as_taken(inputs: tuple) -> str:
+    """Which of the kernel's inputs (:data:`_INPUT_NAMES`' order) is not a C-contiguous writable array of its type."""
+    for name, kind, a in zip(_INPUT_NAMES, _INPUT_KINDS, inputs):
+        if not isinstance(a, np.ndarray) or a.dtype != kind or not a.flags.c_contiguous or not a.flags.writeable:
+            what = type(a).__name__ if not isinstance(a, np.ndarray) else f"{a.dtype} {a.shape} {a.flags}"
+            return f"input {name} must be a C-contiguous writable {np.dtype(kind)} array, not {what}".replace("\n", " ")
+    return "an input's shape does not match the filter's rows"

@@ -230,6 +230,55 @@ def alignment_covariance(c: np.ndarray, eph_m: float, wind: bool) -> None:
 
 
 @numba.njit(cache=True)
+def ekf_status(
+    time_s: float,
+    q: np.ndarray,
+    cov: np.ndarray,
+    aligned: np.ndarray,
+    aligned_s: np.ndarray,
+    last_gps_s: np.ndarray,
+    limits: np.ndarray,
+    euler_out: np.ndarray,
+    converged_out: np.ndarray,
+    pos_valid_out: np.ndarray,
+) -> None:
+    """What the autopilot reads at ``time_s``: attitude (roll, pitch, yaw), convergence (PX4's preflight
+    estimator checks) and whether the horizontal position is valid (GPS within EKF2_NOAID_TOUT)."""
+    r = np.empty((3, 3))
+    for k in range(q.shape[0]):
+        _rotation(q[k], r)
+        euler_out[k, 0] = math.atan2(r[2, 1], r[2, 2])
+        euler_out[k, 1] = -math.asin(clip(r[2, 0], -1.0, 1.0))
+        euler_out[k, 2] = math.atan2(r[1, 0], r[0, 0])
+        pos_valid = aligned[k] and time_s - last_gps_s[k] <= limits[L_NOAID_TIMEOUT_S]
+        pos_valid_out[k] = pos_valid
+        c = cov[k]
+        converged_out[k] = (
+            pos_valid
+            and time_s - aligned_s[k] >= limits[L_CONVERGE_S]
+            and math.sqrt(c[0, 0] + c[1, 1]) < limits[L_MAX_POS_STD_M]
+            and math.sqrt(c[6, 6] + c[7, 7]) < limits[L_MAX_TILT_STD_RAD]
+            and math.sqrt(c[8, 8]) < limits[L_MAX_YAW_STD_RAD]
+        )
+
+
+_T = numba.types
+_F1, _F2, _F3, _B1 = _T.float64[::1], _T.float64[:, ::1], _T.float64[:, :, ::1], _T.boolean[::1]
+"""The kernels' array types: C-contiguous and writable, as the filter keeps its state and the shard's sensing hands over
+its inputs (``sim/sensing.py``: every array the sample's own)."""
+EKF_STEP_SIGNATURE = _T.int64(
+    _T.float64, _T.float64, _T.float64, _T.float64, _F1, _F1, _F1, _F1, _F1,  # times, frame, constants, GPS delays
+    _F2, _F2, _F2, _F2, _F2, _F2, _F3, _F1, _B1, _F1, _F1, _F2, _F2, _F1,  # p v q ba bg w cov … force_lp_s
+    _F3, _F3, _F1, _T.int64, _F1, _B1, _F2, _F1,  # the delayed-state buffer and its head, the ground constraint
+    _F2, _F2, _F2, _B1,  # the IMU
+    _B1, _F1, _F2, _F2, _F1, _B1, _B1, _F1, _F1, _B1, _F2, _F1, _B1, _F1,  # the aiding measurements
+    _B1, _F2, _B1, _B1,  # ground contact; the outputs
+)  # fmt: skip
+""":func:`ekf_step`'s one signature (compiled by ``make setup``): the dispatcher matches the arrays as they come, no
+conversion per call (an array of another type is a ``TypeError``: ``NavigationEkf`` names it)."""
+
+
+@numba.njit(EKF_STEP_SIGNATURE, cache=True)
 def ekf_step(
     time_s: float,
     dt: float,
@@ -485,36 +534,3 @@ def ekf_step(
                     buf_v[j, k, i] += dx[3 + i]
     ekf_status(time_s, q, cov, aligned, aligned_s, last_gps_s, limits, euler_out, converged_out, pos_valid_out)
     return head
-
-
-@numba.njit(cache=True)
-def ekf_status(
-    time_s: float,
-    q: np.ndarray,
-    cov: np.ndarray,
-    aligned: np.ndarray,
-    aligned_s: np.ndarray,
-    last_gps_s: np.ndarray,
-    limits: np.ndarray,
-    euler_out: np.ndarray,
-    converged_out: np.ndarray,
-    pos_valid_out: np.ndarray,
-) -> None:
-    """What the autopilot reads at ``time_s``: attitude (roll, pitch, yaw), convergence (PX4's preflight
-    estimator checks) and whether the horizontal position is valid (GPS within EKF2_NOAID_TOUT)."""
-    r = np.empty((3, 3))
-    for k in range(q.shape[0]):
-        _rotation(q[k], r)
-        euler_out[k, 0] = math.atan2(r[2, 1], r[2, 2])
-        euler_out[k, 1] = -math.asin(clip(r[2, 0], -1.0, 1.0))
-        euler_out[k, 2] = math.atan2(r[1, 0], r[0, 0])
-        pos_valid = aligned[k] and time_s - last_gps_s[k] <= limits[L_NOAID_TIMEOUT_S]
-        pos_valid_out[k] = pos_valid
-        c = cov[k]
-        converged_out[k] = (
-            pos_valid
-            and time_s - aligned_s[k] >= limits[L_CONVERGE_S]
-            and math.sqrt(c[0, 0] + c[1, 1]) < limits[L_MAX_POS_STD_M]
-            and math.sqrt(c[6, 6] + c[7, 7]) < limits[L_MAX_TILT_STD_RAD]
-            and math.sqrt(c[8, 8]) < limits[L_MAX_YAW_STD_RAD]
-        )

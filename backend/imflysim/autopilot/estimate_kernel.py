@@ -79,6 +79,10 @@ def ecef_to_geodetic_at(
     return math.degrees(lat), math.degrees(lon), alt
 
 
+_T = numba.types
+_F1, _F2, _F3, _B1 = _T.float64[::1], _T.float64[:, ::1], _T.float64[:, :, ::1], _T.boolean[::1]
+"""The kernels' array types: C-contiguous and writable (the filter's state, the sensing's inputs, the group's rows)."""
+
 _A2_M2 = frames.WGS84_A_M**2
 _B_OVER_A_2 = (frames.WGS84_B_M / frames.WGS84_A_M) ** 2
 """The constants ``frames.LocalFrame.ned`` folds in Python."""
@@ -100,7 +104,7 @@ def ned_at(lat_deg: float, lon_deg: float, alt_m: float, ecef0: np.ndarray, rot:
     out[2] = rot[2, 0] * dx + rot[2, 1] * dy + rot[2, 2] * dz
 
 
-@numba.njit(cache=True)
+@numba.njit(_F2(_F2, _B1, _F1, _F2), cache=True)
 def fixes_ned(lla: np.ndarray, fresh: np.ndarray, ecef0: np.ndarray, rot: np.ndarray) -> np.ndarray:
     """The GPS fixes ``lla`` (n, 3: latitude, longitude, altitude AMSL) in the filter's frame, every row when some
     fix is ``fresh`` (the filter reads only those), else a copy of ``lla`` as it is."""
@@ -115,7 +119,21 @@ def fixes_ned(lla: np.ndarray, fresh: np.ndarray, ecef0: np.ndarray, rot: np.nda
     return out
 
 
-@numba.njit(cache=True)
+SCALARS = ("lat_deg", "lon_deg", "alt_amsl_m", "airspeed", "agl", "pos_h_std_m", "pos_v_std_m")
+"""The rows of :func:`ekf_estimate`'s (7, n) float block, in order."""
+VECTORS = ("pos", "vel", "euler", "rates")
+"""The (n, 3) planes of its (4, n, 3) block."""
+FLAGS = ("valid", "pos_valid", "initialised")
+"""The rows of its (3, n) bool block (converged, horizontal position valid, aligned)."""
+
+
+@numba.njit(
+    _T.Tuple((_F2, _F3, _T.boolean[:, ::1]))(
+        _T.float64, _T.float64, _F1, _F2, _F1, _F2, _T.int64, _T.int64, _B1, _T.boolean, _B1, _F1,
+        _F2, _F2, _F2, _F2, _B1, _F1, _B1, _B1, _F3, _B1, _F1, _F1,
+    ),
+    cache=True,
+)  # fmt: skip
 def ekf_estimate(
     time_s: float,
     frame_alt_m: float,
@@ -137,18 +155,26 @@ def ekf_estimate(
     aligned_s: np.ndarray,
     converged: np.ndarray,
     pos_valid: np.ndarray,
+    cov: np.ndarray,
+    use_truth: np.ndarray,
     # state (updated in place)
     airspeed_mps: np.ndarray,
     terrain_datum_m: np.ndarray,
 ):
-    """Every vehicle's estimate from the filter's state (see module docstring); returns new arrays: latitude,
-    longitude, altitude AMSL, position, velocity, Euler angles, rates, airspeed, height above the terrain, and
-    converged, position-valid and aligned flags. ``ecef0`` is the frame's origin in ECEF, ``rows`` its ECEF → NED
-    rotation (3 × 3), ``ellipsoid`` the constants of :func:`ecef_to_geodetic_at` in its order (a, b, e, e², a/b,
-    a², b², the pole's β). ``has_inputs`` false: no sensor data this step (no airspeed reading either)."""
+    """Every vehicle's estimate from the filter's state (see module docstring), in three new blocks: (7, n) float64
+    rows :data:`SCALARS` (latitude, longitude, altitude AMSL, airspeed, height above the terrain, and the 1σ
+    horizontal and vertical position deviations √(σ²_n + σ²_e) and σ_d from ``cov``, 0 where a row flies on truth:
+    ``use_truth``), (4, n, 3) float64 planes :data:`VECTORS` (copies of the filter's position, velocity, Euler angles,
+    rates) and (3, n) bool rows :data:`FLAGS` (copies of converged, position-valid, aligned). Each row and plane of a
+    block is C-contiguous (the estimate's columns are views of them: three arrays to box, not fourteen).
+    ``ecef0`` is the frame's origin in ECEF, ``rows`` its ECEF → NED rotation (3 × 3), ``ellipsoid`` the constants of
+    :func:`ecef_to_geodetic_at` in its order (a, b, e, e², a/b, a², b², the pole's β). ``has_inputs`` false: no
+    sensor data this step (no airspeed reading either). One explicit signature (C-contiguous writable arrays, as the
+    estimator's are): ``make setup`` compiles it."""
     n = p.shape[0]
-    lat, lon, alt = np.empty(n), np.empty(n), np.empty(n)
-    airspeed, agl = np.empty(n), np.empty(n)
+    scalars = np.empty((7, n))
+    vectors = np.empty((4, n, 3))
+    flags = np.empty((3, n), dtype=np.bool_)
     a, b, e, e2, a_over_b, a2, b2, pole_beta = (
         ellipsoid[0], ellipsoid[1], ellipsoid[2], ellipsoid[3], ellipsoid[4], ellipsoid[5], ellipsoid[6], ellipsoid[7]
     )  # fmt: skip
@@ -167,11 +193,19 @@ def ekf_estimate(
         x = ecef0[0] + rows[0, 0] * north + rows[1, 0] * east + rows[2, 0] * down
         y = ecef0[1] + rows[0, 1] * north + rows[1, 1] * east + rows[2, 1] * down
         z = ecef0[2] + rows[0, 2] * north + rows[1, 2] * east + rows[2, 2] * down
-        lat[k], lon[k], alt[k] = ecef_to_geodetic_at(x, y, z, a, b, e, e2, a_over_b, a2, b2, pole_beta)
+        lat, lon, alt = ecef_to_geodetic_at(x, y, z, a, b, e, e2, a_over_b, a2, b2, pole_beta)
+        scalars[0, k], scalars[1, k], scalars[2, k] = lat, lon, alt
         ground = alt_amsl_m - states[k, agl_col] + terrain_datum_m[k]
-        airspeed[k] = airspeed_mps[k] if has_air else math.hypot(v[k, 0], v[k, 1])
-        agl[k] = alt[k] - ground
-    return (
-        lat, lon, alt, p.copy(), v.copy(), euler.copy(), rates.copy(), airspeed, agl,
-        converged.copy(), pos_valid.copy(), aligned.copy(),
-    )  # fmt: skip
+        scalars[3, k] = airspeed_mps[k] if has_air else math.hypot(v[k, 0], v[k, 1])
+        scalars[4, k] = alt - ground
+        scalars[5, k] = 0.0 if use_truth[k] else math.sqrt(cov[k, 0, 0] + cov[k, 1, 1])
+        scalars[6, k] = 0.0 if use_truth[k] else math.sqrt(cov[k, 2, 2])
+        for i in range(3):
+            vectors[0, k, i] = p[k, i]
+            vectors[1, k, i] = v[k, i]
+            vectors[2, k, i] = euler[k, i]
+            vectors[3, k, i] = rates[k, i]
+        flags[0, k] = converged[k]
+        flags[1, k] = pos_valid[k]
+        flags[2, k] = aligned[k]
+    return scalars, vectors, flags

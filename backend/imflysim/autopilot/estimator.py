@@ -19,7 +19,7 @@ from typing import Protocol
 
 import numpy as np
 
-from imflysim.autopilot.ekf import NavigationEkf, _bool, _f64
+from imflysim.autopilot.ekf import NavigationEkf
 from imflysim.autopilot.estimate_kernel import ELLIPSOID_CONSTANTS, ekf_estimate, fixes_ned
 from imflysim.frames import LocalFrame
 from imflysim.physics.fdm import FIELD_INDEX
@@ -53,6 +53,10 @@ class Estimate:
     """(n,) bool: the horizontal position is usable (false after EKF2_NOAID_TOUT without GPS)."""
     initialised: np.ndarray
     """(n,) bool: the estimator has aligned (there is a position at all: the vehicle can set home)."""
+    pos_h_std_m: np.ndarray
+    """(n,) 1σ horizontal position uncertainty (the EKF's covariance after this step; 0 for ground truth)."""
+    pos_v_std_m: np.ndarray
+    """(n,) 1σ vertical position uncertainty (likewise)."""
 
 
 class EstimatorKind(enum.StrEnum):
@@ -132,6 +136,8 @@ class TruthEstimator:
             valid=np.isfinite(pos).all(axis=1),
             pos_valid=np.ones(len(lat), dtype=bool),
             initialised=np.ones(len(lat), dtype=bool),
+            pos_h_std_m=np.zeros(len(lat)),
+            pos_v_std_m=np.zeros(len(lat)),
         )
 
 
@@ -159,6 +165,8 @@ class EkfEstimator:
         """Whether some (every) row flies on truth (fixed for the group's life)."""
 
     def estimate(self, states: np.ndarray, time_s: float, inputs: SensorInputs | None = None) -> Estimate:
+        """The EKF's estimate after its step on ``inputs`` (``states``: the group's own rows, C-contiguous float64,
+        as ``Group.gather`` copies them; the inputs' arrays as ``sim/sensing.py`` makes them)."""
         truth = self.truth.estimate(states, time_s) if self.some_truth else None
         if truth is not None and self.all_truth:
             return truth
@@ -168,34 +176,36 @@ class EkfEstimator:
         on_ground = states[:, _F["on_ground"]] > 0.5
         if inputs is not None:
             # the fix in the filter's frame (projected only when there is a new one)
-            gps_ned = fixes_ned(_f64(inputs.gps_lla), _bool(inputs.gps_fresh), self._ecef0, self._rows)
+            gps_ned = fixes_ned(inputs.gps_lla, inputs.gps_fresh, self._ecef0, self._rows)
             ekf.step_sensors(time_s, inputs, gps_ned, on_ground)
+            airspeed_fresh, ias = inputs.airspeed_fresh, inputs.indicated_airspeed_mps
         else:
             ekf.refresh(time_s)
-        lat, lon, alt, pos, vel, euler, rates, airspeed, agl, valid, pos_valid, aligned = ekf_estimate(
-            time_s, self.frame.alt_m, self._ecef0, self._rows, ELLIPSOID_CONSTANTS, _f64(states), _ALT, _AGL, on_ground,
-            inputs is not None, self._no_air if inputs is None else _bool(inputs.airspeed_fresh),
-            self.airspeed_mps if inputs is None else _f64(inputs.indicated_airspeed_mps),
-            ekf.p, ekf.v, ekf.euler, ekf.rates, ekf.aligned, ekf.aligned_s, ekf.converged, ekf.pos_valid,
-            self.airspeed_mps, self.terrain_datum_m,
+            airspeed_fresh, ias = self._no_air, self.airspeed_mps
+        scalars, vectors, flags = ekf_estimate(
+            time_s, self.frame.alt_m, self._ecef0, self._rows, ELLIPSOID_CONSTANTS, states, _ALT, _AGL, on_ground,
+            inputs is not None, airspeed_fresh, ias, ekf.p, ekf.v, ekf.euler, ekf.rates, ekf.aligned, ekf.aligned_s,
+            ekf.converged, ekf.pos_valid, ekf.cov, self.use_truth, self.airspeed_mps, self.terrain_datum_m,
         )  # fmt: skip
         est = Estimate(
-            time_s=time_s,
-            lat_deg=lat,
-            lon_deg=lon,
-            alt_amsl_m=alt,
-            pos=pos,
-            vel=vel,
-            euler=euler,
-            rates=rates,
-            airspeed=airspeed,
-            agl=agl,
-            on_ground=on_ground,
-            controls=states[:, _F["ctrl0"] : _F["ctrl3"] + 1],
-            valid=valid,
-            pos_valid=pos_valid,
-            initialised=aligned,
-        )
+            time_s,
+            scalars[0],
+            scalars[1],
+            scalars[2],
+            vectors[0],
+            vectors[1],
+            vectors[2],
+            vectors[3],
+            scalars[3],
+            scalars[4],
+            on_ground,
+            states[:, _F["ctrl0"] : _F["ctrl3"] + 1],
+            flags[0],
+            flags[1],
+            flags[2],
+            scalars[5],
+            scalars[6],
+        )  # (the order of Estimate's fields; estimate_kernel's SCALARS, VECTORS and FLAGS)
         if truth is not None:
             m = self.use_truth
             for name in ("lat_deg", "lon_deg", "alt_amsl_m", "airspeed", "agl", "valid", "pos_valid", "initialised"):

@@ -23,7 +23,7 @@ from imflysim.autopilot.group import Group, Member
 from imflysim.autopilot.interface import Event
 from imflysim.autopilot.multicopter import MulticopterGroup
 from imflysim.autopilot.status import AutopilotTable
-from imflysim.autopilot.table_kernel import ekf_estimate_columns, status_moving
+from imflysim.autopilot.table_kernel import status_moving
 
 
 def supports(fdm) -> bool:
@@ -158,9 +158,9 @@ class Fleet:
         return EstimateTable(*arrays)
 
     def _whole_estimate_table(self, g: Group) -> EstimateTable:
-        """The table of one group holding every row in order: its columns as they are (copies), the same values
-        :meth:`estimate_table` assembles row by row in ~40 numpy calls (docs/benchmarks.md §9); an EKF group's in
-        one compiled call (``table_kernel.ekf_estimate_columns``)."""
+        """The table of one group holding every row in order: its columns as they are, the same values
+        :meth:`estimate_table` assembles row by row in ~40 numpy calls (docs/benchmarks.md §9); an EKF group's are
+        the estimate's own arrays (with its position deviations), ground truth's copies of the state rows' views."""
         est = g.est
         assert est is not None
         use_truth = getattr(g.estimator, "use_truth", None)
@@ -169,13 +169,12 @@ class Fleet:
             kinds.flags.writeable = False
             self._estimate_kinds = kinds
         ekf = getattr(g.estimator, "ekf", None)
-        if ekf is not None and not g.estimator.all_truth:  # the estimate is the kernel's (C-contiguous, float64)
+        if ekf is not None and not g.estimator.all_truth:
+            # the estimate's own columns: new arrays each step (estimate_kernel's blocks), never written once the
+            # step is over, so the snapshot shares them (no copy; the table makes them read-only)
             return EstimateTable(
-                self._estimate_kinds,
-                *ekf_estimate_columns(
-                    est.lat_deg, est.lon_deg, est.alt_amsl_m, est.vel, est.euler, est.valid, est.pos_valid, ekf.cov,
-                    use_truth,
-                ),
+                self._estimate_kinds, est.lat_deg, est.lon_deg, est.alt_amsl_m, est.vel, est.euler, est.valid,
+                est.pos_valid, est.pos_h_std_m, est.pos_v_std_m,
             )  # fmt: skip
         if ekf is None:
             h_std, v_std = np.zeros(g.n), np.zeros(g.n)
@@ -226,16 +225,11 @@ class Fleet:
                 self._steady = {name: column.copy() for name, column in g.status_steady().items()}
                 self._steady_version = g.status_version
             b, est = g.battery, g.est
-            landed, alive, valid, battery = status_moving(
-                g.landed,
-                g.alive,
-                est.valid if est is not None else g.no_estimate,
-                b.voltage_v,
-                b.current_a,
-                b.remaining,
-                g.bat_override,
-                b.consumed_mah,
-            )  # fmt: skip (the columns of g.status_moving(), new)
+            landed, alive, battery = status_moving(
+                g.landed, g.alive, b.voltage_v, b.current_a, b.remaining, g.bat_override, b.consumed_mah
+            )  # (the columns of g.status_moving(), new)
+            # the estimate's validity is its own new array each step (shared, as the estimate table shares its columns)
+            valid = est.valid if est is not None else g.no_estimate.copy()
             return AutopilotTable(
                 **self._steady,
                 landed=landed,

@@ -65,10 +65,8 @@ def _group_once() -> None:
 
 def _tables_once() -> None:
     n = 2
-    f1, f3, b = np.zeros(n), np.zeros((n, 3)), np.zeros(n, dtype=bool)
-    table_kernel.status_moving(b, b, b, f1, f1, f1, f1, f1)
-    for dim in (15, 17):
-        table_kernel.ekf_estimate_columns(f1, f1, f1, f3, f3, b, b, np.zeros((n, dim, dim)), b)
+    f1, b = np.zeros(n), np.zeros(n, dtype=bool)
+    table_kernel.status_moving(b, b, f1, f1, f1, f1, f1)
 
 
 def _multicopter_once() -> None:
