@@ -128,3 +128,26 @@ def test_the_observation_clips_and_zeroes_as_the_numpy_code():
             want = observe(snapshot, rows, est, ref, ref_vel, True)  # type: ignore[arg-type]
         assert got[0].tobytes() == distance.tobytes() and got[1].tobytes() == reward.tobytes()
         assert got[2].tobytes() == want.tobytes(), trial
+
+
+def test_the_action_check_clips_as_np_clip_and_refuses_what_is_not_finite():
+    """``checked_action`` (a few Python floats clipped with ``min``/``max``) gives ``np.clip``'s float64 bits: ±0,
+    the limits, values past them, float32 input; NaN and infinities are a ``ValueError`` naming the action."""
+    from imflysim.envs.actions import checked_action
+    from imflysim.envs.config import ACTION_WIDTH, ActionKind
+
+    rng = np.random.default_rng(9)
+    special = np.array([0.0, -0.0, 1.0, -1.0, 1.0000001, -1.0000001, 5e-324, -5e-324, 3.0, -1e300])
+    for kind in ActionKind:
+        width = ACTION_WIDTH[kind]
+        for trial in range(200):
+            a = rng.choice(special, width) if trial % 2 else rng.normal(0.0, 1.5, width)
+            action = a.astype(np.float32) if trial % 4 == 0 else a  # (float32 on the normal draws: no overflow)
+            got = checked_action(action, kind, "test")
+            want = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+            assert got.dtype == want.dtype and got.shape == want.shape and got.tobytes() == want.tobytes()
+        for bad in (np.nan, np.inf, -np.inf):
+            action = np.zeros(width)
+            action[-1] = bad
+            with pytest.raises(ValueError, match="non-finite"):
+                checked_action(action, kind, "test")

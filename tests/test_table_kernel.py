@@ -76,3 +76,31 @@ def test_a_steady_offboard_stream_shares_the_steady_status_columns_between_snaps
         assert tables[-1].mode[env.flight.indices[0]] == MODE_CODES[FlightMode.OFFBOARD]  # the old table unchanged
     finally:
         env.close()
+
+
+def test_the_fleets_status_table_is_the_dataclasss_and_read_only():
+    """``AutopilotTable.of_read_only`` (the fleet's table each snapshot, without the dataclass's per-column pass)
+    gives the table ``AutopilotTable(**columns)`` gives: the same columns, every one read-only, the derived columns
+    alike; columns not the table's are a ``ValueError`` naming them."""
+    from imflysim.autopilot.status import COLUMNS, AutopilotTable
+
+    env = NodeEnv(EnvConfig(episode_s=5.0))
+    try:
+        env.reset(seed=3)
+        for _ in range(3):
+            env.step(np.zeros(env.action_space.shape, np.float32))
+            table = env.flight.snapshot.autopilot
+            columns = {name: getattr(table, name) for name in COLUMNS}
+            plain = AutopilotTable(**columns, infeasible_reasons=dict(table.infeasible_reasons))
+            assert all(not column.flags.writeable for column in columns.values())
+            for name in (*COLUMNS, "landed_state", "system_status", "arm_check"):
+                assert getattr(table, name).tobytes() == getattr(plain, name).tobytes(), name
+            assert table.infeasible_reasons == plain.infeasible_reasons
+            node = int(env.flight.indices[0])
+            assert table.status(node, 1.0) == plain.status(node, 1.0) and table.node(node) == plain.node(node)
+        with pytest.raises(ValueError, match="missing \\['battery'\\]"):
+            AutopilotTable.of_read_only({k: v for k, v in columns.items() if k != "battery"}, {})
+        with pytest.raises(ValueError, match="unknown \\['speed'\\]"):
+            AutopilotTable.of_read_only({**columns, "speed": columns["battery"]}, {})
+    finally:
+        env.close()

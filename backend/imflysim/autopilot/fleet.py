@@ -124,6 +124,10 @@ class Fleet:
         """The estimate table's ``kind`` column of a whole-shard group (read-only, shared by the snapshots)."""
 
     def update(self, states: np.ndarray, status: np.ndarray, time_s: float, dt_s: float, inputs=None) -> None:
+        if self._whole:  # (the one group's rows are the shard's: its status as it is, no fancy index)
+            g = self.groups[0]
+            g.step(g.gather(states), time_s, dt_s, status == 0, inputs)
+            return
         for g in self.groups:
             g.step(g.gather(states), time_s, dt_s, status[g.rows] == 0, inputs)
 
@@ -222,7 +226,7 @@ class Fleet:
         if self._whole:
             g = self.groups[0]
             if g.status_version != self._steady_version:  # copied only when written (snapshots share them)
-                self._steady = {name: column.copy() for name, column in g.status_steady().items()}
+                self._steady = {name: _read_only(column.copy()) for name, column in g.status_steady().items()}
                 self._steady_version = g.status_version
             b, est = g.battery, g.est
             landed, alive, battery = status_moving(
@@ -230,14 +234,19 @@ class Fleet:
             )  # (the columns of g.status_moving(), new)
             # the estimate's validity is its own new array each step (shared, as the estimate table shares its columns)
             valid = est.valid if est is not None else g.no_estimate.copy()
-            return AutopilotTable(
+            columns = {
                 **self._steady,
-                landed=landed,
-                alive=alive,
-                estimate_valid=valid,
-                battery=battery,
-                infeasible_reasons=g.infeasible_reasons(),
-            )
+                "landed": _read_only(landed),
+                "alive": _read_only(alive),
+                "estimate_valid": _read_only(valid),
+                "battery": _read_only(battery),
+            }
+            return AutopilotTable.of_read_only(columns, g.infeasible_reasons())
         return AutopilotTable.assemble(
             self.n_rows, [(g.rows, g.status_columns(), g.infeasible_reasons()) for g in self.groups]
         )
+
+
+def _read_only(column: np.ndarray) -> np.ndarray:
+    column.flags.writeable = False
+    return column

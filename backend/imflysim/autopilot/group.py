@@ -91,6 +91,9 @@ class Group:
         self.mode_code = np.zeros(n, dtype=np.int8)
         self.mission_cur = np.zeros(n, dtype=np.int32)
         self.dirty = np.ones(n, dtype=bool)
+        """Vehicles whose static outputs (enable, armed, gains) are to be written to JSBSim at the next step."""
+        self.any_dirty = True
+        """Whether some row of :attr:`dirty` is set (set with it, cleared with it: no ``dirty.any()`` a step)."""
         self.alive = np.ones(n, dtype=bool)
         self.direct = np.zeros(n, dtype=bool)
         self.passive = np.zeros(n, dtype=bool)
@@ -206,13 +209,13 @@ class Group:
 
     def set_armed(self, k: int, armed: bool) -> None:
         self.armed[k] = armed
-        self.dirty[k] = True
+        self.dirty[k] = self.any_dirty = True
         self.status_version += 1
 
     def set_passive(self, k: int, passive: bool) -> None:
         """Manual with the start trim held (inner loops pass through) or not."""
         self.passive[k] = passive
-        self.dirty[k] = True
+        self.dirty[k] = self.any_dirty = True
 
     def set_home(self, k: int, home: Home, home_ned: np.ndarray) -> None:
         self.home_set[k] = True
@@ -298,7 +301,7 @@ class Group:
 
     def mark_dirty(self, k: int) -> None:
         """Vehicle ``k``'s static outputs changed: rewrite them to JSBSim in the next outer step."""
-        self.dirty[k] = True
+        self.dirty[k] = self.any_dirty = True
 
     def watch_reach(self, k: int, target: np.ndarray, acc_xy: float, acc_z: float) -> None:
         self.w_reach[k] = True
@@ -379,10 +382,11 @@ class Group:
             if v._applied_version != v.params.version:
                 v.apply_params_if_changed()
         self.control(est, dt)
-        if self.dirty.any():
+        if self.any_dirty:
             for k in np.nonzero(self.dirty)[0].tolist():
                 self.write_static(k)
             self.dirty[:] = False
+            self.any_dirty = False
 
     def _start_arm_fail_over(self, est: Estimate, alive: np.ndarray) -> None:
         """The vehicles whose estimate aligned start, those asked to arm arm once it has converged, those that
@@ -410,7 +414,7 @@ class Group:
         if died.any():
             for k in np.nonzero(died)[0]:
                 vehicles[k].on_crash()
-                self.dirty[k] = True
+                self.dirty[k] = self.any_dirty = True
 
     def _watches(self, est: Estimate) -> bool:
         """A disarmed vehicle is landed, then every vehicle's watches (``group_kernel.watch_step``): the vehicles to

@@ -55,6 +55,16 @@ _GAIN_PROPERTIES = (  # (JSBSim property, parameter, scale)
 )
 
 
+_SETPOINT_PROPERTIES = (
+    "ap/roll-sp-rad",
+    "ap/pitch-sp-rad",
+    "ap/yawrate-sp-radps",
+    "ap/thrust-sp-norm",
+    "ap/mc/i-trigger",
+)
+"""The inner loops' setpoint properties, in the order of ``MulticopterGroup._setpoints``' rows."""
+
+
 class MulticopterGroup(Group):
     multicopter = True
 
@@ -83,6 +93,8 @@ class MulticopterGroup(Group):
         self._setpoints = np.zeros((5, n))
         """The kernel's outputs: roll, pitch, yaw-rate, thrust setpoints and the rate loops' integrator trigger."""
         super().__init__(members, ref, period_s)
+        self._setpoint_setters = [f for prop in _SETPOINT_PROPERTIES for f in self.setters(prop)]
+        """The setters of :attr:`_setpoints`' rows, row by row (each vehicle's in a row): written in one loop."""
 
     # -- the command surface: what the mode logic asks the outer loops to fly (vehicle k)
     def fly_to(self, k: int, target: np.ndarray, yaw_auto: bool) -> None:
@@ -176,18 +188,22 @@ class MulticopterGroup(Group):
             roll, pitch, yawrate, collective, trig,
         )  # fmt: skip
         self.last_thrust = collective.copy()
+        if not (rates or self._rate_mode_on):  # the usual case: the five setpoint rows in one pass, in their order
+            for f, v in zip(self._setpoint_setters, self._setpoints.ravel().tolist()):
+                f(v)
+            return
         self.write("ap/roll-sp-rad", roll)
         self.write("ap/pitch-sp-rad", pitch)
         self.write("ap/yawrate-sp-radps", yawrate)
         self.write("ap/thrust-sp-norm", collective)
-        if rates or self._rate_mode_on:  # someone flies body rates now, or did last step (its inner loops go back)
-            rm = ctl == RATES
-            self.write("ap/rate-mode", rm.astype(float))
-            self._rate_mode_on = rates
-            self.write("ap/rollrate-sp-radps", self.rates_cmd[:, 0], rm)
-            self.write("ap/pitchrate-sp-radps", self.rates_cmd[:, 1], rm)
-            yr = np.where(rm, self.rates_cmd[:, 2], yawrate)
-            self.write("ap/yawrate-sp-radps", yr, rm)
+        # someone flies body rates now, or did last step (its inner loops go back)
+        rm = ctl == RATES
+        self.write("ap/rate-mode", rm.astype(float))
+        self._rate_mode_on = rates
+        self.write("ap/rollrate-sp-radps", self.rates_cmd[:, 0], rm)
+        self.write("ap/pitchrate-sp-radps", self.rates_cmd[:, 1], rm)
+        yr = np.where(rm, self.rates_cmd[:, 2], yawrate)
+        self.write("ap/yawrate-sp-radps", yr, rm)
         self.write("ap/mc/i-trigger", trig)
 
     def write_static(self, k):

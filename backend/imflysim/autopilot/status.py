@@ -98,6 +98,23 @@ class AutopilotTable:
                 column.setflags(write=False)
 
     # -- building -------------------------------------------------------------------------
+    @classmethod
+    def of_read_only(cls, columns: dict[str, np.ndarray], infeasible_reasons: dict[int, str]) -> AutopilotTable:
+        """The table of ``columns`` (each of :data:`COLUMNS`, every one already read-only: a fleet's shared steady
+        copies and its new moving columns) as they are: ``AutopilotTable(**columns, infeasible_reasons=…)`` without
+        the dataclass's 23 frozen assignments and the pass over the columns' flags (≈ 6 µs a snapshot,
+        docs/benchmarks.md §17; the caller makes them read-only). Columns not those of the table are a
+        ``ValueError``."""
+        if columns.keys() != _COLUMN_SET:
+            raise ValueError(
+                f"AutopilotTable.of_read_only: columns missing {sorted(_COLUMN_SET - columns.keys())}, "
+                f"unknown {sorted(columns.keys() - _COLUMN_SET)}"
+            )
+        table = object.__new__(cls)
+        table.__dict__.update(columns)  # (a frozen dataclass's fields live in its __dict__, as __init__ puts them)
+        table.__dict__["infeasible_reasons"] = infeasible_reasons
+        return table
+
     @staticmethod
     def empty(n: int) -> AutopilotTable:
         """``n`` nodes, none with an autopilot."""
@@ -300,3 +317,4 @@ _DEFAULTS = {
 _DEFAULTS = [_DEFAULTS[f.name] for f in _ARRAY_FIELDS]
 COLUMNS = tuple(f.name for f in _ARRAY_FIELDS)
 """The table's array columns, in order."""
+_COLUMN_SET = frozenset(COLUMNS)

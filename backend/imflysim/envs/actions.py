@@ -31,9 +31,12 @@ def checked_action(action, kind: ActionKind, who: str) -> np.ndarray:
         raise ValueError(f"{who}: an action is {ACTION_WIDTH[kind]} numbers ({kind.value}), not {action!r}") from None
     if a.shape != (ACTION_WIDTH[kind],):
         raise ValueError(f"{who}: an action is {ACTION_WIDTH[kind]} numbers ({kind.value}), not shape {a.shape}")
-    if not np.isfinite(a).all():
-        raise ValueError(f"{who}: the action {a.tolist()} has a non-finite value")
-    return np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip's values (finite here) at a fifth of its cost
+    values = a.tolist()
+    if not all(map(math.isfinite, values)):
+        raise ValueError(f"{who}: the action {values} has a non-finite value")
+    # np.clip's values (finite here: max and min of floats give np.maximum's and np.minimum's, ±0 included) on a few
+    # Python floats, at a third of two numpy calls' cost (docs/benchmarks.md §17)
+    return np.array([min(max(v, -1.0), 1.0) for v in values])
 
 
 def to_setpoint(a: np.ndarray, config: EnvConfig, est_local_ned_m: np.ndarray | None = None) -> OffboardSetpoint:

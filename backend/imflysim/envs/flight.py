@@ -36,6 +36,8 @@ from imflysim.sim.simulation import Simulation, build_node_specs
 from imflysim.sim.snapshot import FIELD_INDEX, Snapshot
 
 _OFFBOARD = MODE_CODES[FlightMode.OFFBOARD]
+_ACTIVE = int(NodeStatus.ACTIVE)
+"""The status code as a plain int: numpy compares an array with an ``IntEnum`` member ≈ 4× slower (≈ 5 µs)."""
 _VEL = [FIELD_INDEX["vel_n_mps"], FIELD_INDEX["vel_e_mps"], FIELD_INDEX["vel_d_mps"]]
 _LAT, _LON, _ALT = FIELD_INDEX["lat_deg"], FIELD_INDEX["lon_deg"], FIELD_INDEX["alt_amsl_m"]
 SCENARIO_SEED_LIMIT = 2**31 - 1
@@ -143,6 +145,8 @@ class Flight:
         """The agents' roles in the task (``envs/tasks.py``)."""
         self.targets_ned_m = np.zeros((len(self.indices), 3))
         """The waypoints drawn at the last reset (scenario frame)."""
+        self._still = np.zeros((len(self.indices), 3))
+        """A waypoint's velocity (zero), as the look's kernel reads it when no reference is another node."""
         self.simulation: Simulation | None = None
         self.snapshot: Snapshot | None = None
         self.node_frames: tuple[LocalFrame, ...] = ()
@@ -183,7 +187,7 @@ class Flight:
             for i, setpoint in zip(self.indices, hold):
                 sim.submit(int(i), Offboard(setpoint))
             snapshot = sim.step()
-            crashed = snapshot.status[self.indices] != NodeStatus.ACTIVE
+            crashed = snapshot.status[self.indices] != _ACTIVE
             if crashed.any():
                 bad = self.indices[crashed][0]
                 raise SimStateError(
@@ -247,9 +251,12 @@ class Flight:
         m = len(truth_rows)
         truth = ned[:m]
         est = ned[m:] if e is not None else np.full((len(indices), 3), np.nan)
-        agents = truth[indices] if self.roles.needs_others else truth
-        ref, ref_vel = references(snapshot, self.roles, agents, self.targets_ned_m, truth)
-        crashed = snapshot.status[indices] != NodeStatus.ACTIVE
+        if self.roles.needs_others:
+            agents = truth[indices]
+            ref, ref_vel = references(snapshot, self.roles, agents, self.targets_ned_m, truth)
+        else:  # every agent flies to its waypoint: references() would copy the targets and zeros (the kernel reads)
+            agents, ref, ref_vel = truth, self.targets_ned_m, self._still
+        crashed = snapshot.status[indices] != _ACTIVE
         sensor_rows = snapshot.sensor_rows[np.ix_(indices, SENSOR_COLUMNS)] if self.config.sensors else self._no_sensors
         vel, euler = (e.vel_ned_mps, e.euler_rad) if e is not None else (est, est)
         distance, reward, obs = score_and_observe(

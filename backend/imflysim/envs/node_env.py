@@ -44,6 +44,8 @@ class NodeEnv(gymnasium.Env):
             self.camera = CameraFeed(self.flight.scenario, self.node, self.config.camera, "NodeEnv")
             self.observation_space = gymnasium.spaces.Dict({"state": state_space, "camera": self.camera.space})
         self.action_space = action_space(self.config.action)
+        self._episode_steps = self.config.episode_steps
+        """Control periods per episode (the frozen config's, computed once)."""
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -58,7 +60,7 @@ class NodeEnv(gymnasium.Env):
         snapshot = flight.step((checked_action(action, self.config.action, "NodeEnv.step"),))
         view = flight.look(snapshot)
         terminated = bool(view.crashed[0])
-        truncated = not terminated and flight.steps >= self.config.episode_steps
+        truncated = not terminated and flight.steps >= self._episode_steps
         obs = self._observation(view)
         return obs, float(view.rewards[0]), terminated, truncated, self._info(snapshot.time_s, view)
 

@@ -26,6 +26,8 @@ from imflysim.sim.node import NodeInfo, NodeStatus
 from imflysim.sim.snapshot import FIELD_INDEX, Snapshot
 
 _VEL = [FIELD_INDEX["vel_n_mps"], FIELD_INDEX["vel_e_mps"], FIELD_INDEX["vel_d_mps"]]
+_ACTIVE = int(NodeStatus.ACTIVE)
+"""As a plain int (numpy compares an array with an ``IntEnum`` member several times slower)."""
 
 
 class Role(enum.IntEnum):
@@ -128,7 +130,7 @@ def references(
             vel[j] = snapshot.states[leader, _VEL]
         elif role >= Role.PURSUER:
             candidates = roles.opponents[j]
-            active = candidates[snapshot.status[candidates] == NodeStatus.ACTIVE]
+            active = candidates[snapshot.status[candidates] == _ACTIVE]
             if active.size == 0:
                 active = candidates
             nearest = active[int(np.argmin(np.linalg.norm(truth[active] - agent_ned_m[j], axis=1)))]
