@@ -215,7 +215,7 @@ _CACHE_PROBE = """
 from imflysim.autopilot.ekf_kernel import ekf_status, ekf_step
 from imflysim.autopilot.multicopter_kernel import position_control
 from imflysim.autopilot.battery_kernel import battery_step
-from imflysim.autopilot.estimate_kernel import ekf_estimate, fixes_ned
+from imflysim.autopilot.estimate_kernel import ekf_estimate, fixes_ned, truth_estimate
 from imflysim.autopilot.group_kernel import land_detector, quiet, watch_step
 from imflysim.autopilot.table_kernel import status_moving
 from imflysim.bench import bench_scenario
@@ -224,7 +224,7 @@ sim = Simulation(bench_scenario(2, "imfly_quad", sensors=True))
 for _ in range(40):
     sim.step()
 for kernel in (ekf_step, ekf_status, position_control, battery_step, ekf_estimate, fixes_ned, land_detector, quiet,
-               watch_step, status_moving):
+               watch_step, status_moving, truth_estimate):
     print(sum(kernel.stats.cache_hits.values()), sum(kernel.stats.cache_misses.values()))
 """
 
@@ -239,4 +239,4 @@ def test_setup_compiles_the_kernels_a_simulation_then_loads_from_the_cache(tmp_p
     subprocess.run([sys.executable, "-m", "imflysim.autopilot.kernels"], env=env, check=True, capture_output=True)
     out = subprocess.run([sys.executable, "-c", _CACHE_PROBE], env=env, capture_output=True, text=True, check=True)
     counts = [tuple(int(x) for x in line.split()) for line in out.stdout.split("\n") if line.strip()]
-    assert len(counts) == 10 and all(hits >= 1 and misses == 0 for hits, misses in counts), counts
+    assert len(counts) == 11 and all(hits >= 1 and misses == 0 for hits, misses in counts), counts

@@ -138,3 +138,42 @@ def test_the_estimate_gives_the_numpy_assemblys_bits(n):
         assert est.terrain_datum_m.tobytes() == want_datum.tobytes()
         assert got.pos is not ekf.p and got.valid is not ekf.converged  # copies: the filter's next step moves on
         assert all(v.flags.c_contiguous and v.flags.writeable for v in values)  # as the group's kernels take them
+
+
+@pytest.mark.parametrize("n", [1, 3, 60])
+def test_ground_truths_estimate_gives_the_numpy_codes_bits(n):
+    """``TruthEstimator.estimate`` (one kernel: ``truth_estimate``) against its numpy code at commit b0bb73a: the state
+    rows' columns, ``LocalFrame.ned`` of the position, ``isfinite`` for validity; rows near and far, NaN and
+    infinite positions, values as they come (new C-contiguous arrays, not views of the rows)."""
+    from imflysim.autopilot.estimator import TruthEstimator
+
+    rng = np.random.default_rng(40 + n)
+    frame = LocalFrame(32.568, 116.785, 25.0)
+    truth = TruthEstimator(frame)
+    for trial in range(30):
+        states = rng.normal(0.0, 3.0, (n, len(STATE_FIELDS)))
+        states[:, _F["lat_deg"]] = 32.568 + rng.normal(0.0, 0.01, n) * rng.choice([1.0, 100.0], n)
+        states[:, _F["lon_deg"]] = 116.785 + rng.normal(0.0, 0.01, n) * rng.choice([1.0, 100.0], n)
+        states[:, _F["alt_amsl_m"]] = rng.uniform(-100.0, 5000.0, n)
+        states[:, _F["on_ground"]] = rng.random(n) < 0.5
+        bad = rng.random(n) < 0.15
+        states[bad, _F["alt_amsl_m"]] = rng.choice([np.nan, np.inf, -np.inf], int(bad.sum()))
+        lat, lon, alt = states[:, _F["lat_deg"]], states[:, _F["lon_deg"]], states[:, _F["alt_amsl_m"]]
+        with np.errstate(invalid="ignore"):
+            pos = np.stack(frame.ned(lat, lon, alt), axis=1)
+        want = {
+            "lat_deg": lat, "lon_deg": lon, "alt_amsl_m": alt, "pos": pos,
+            "vel": states[:, _F["vel_n_mps"] : _F["vel_d_mps"] + 1],
+            "euler": states[:, _F["roll_rad"] : _F["yaw_rad"] + 1],
+            "rates": states[:, _F["p_radps"] : _F["r_radps"] + 1], "airspeed": states[:, _F["airspeed_mps"]],
+            "agl": states[:, _F["alt_agl_m"]], "on_ground": states[:, _F["on_ground"]] > 0.5,
+            "controls": states[:, _F["ctrl0"] : _F["ctrl3"] + 1], "valid": np.isfinite(pos).all(axis=1),
+            "pos_valid": np.ones(n, dtype=bool), "initialised": np.ones(n, dtype=bool),
+            "pos_h_std_m": np.zeros(n), "pos_v_std_m": np.zeros(n),
+        }  # fmt: skip
+        got = truth.estimate(states, 1.0)
+        for name, w in want.items():
+            g = getattr(got, name)
+            assert g.dtype == w.dtype and g.shape == w.shape and g.tobytes() == w.tobytes(), (name, trial)
+            if name != "controls":
+                assert g.flags.c_contiguous and g.flags.writeable and not np.shares_memory(g, states), name

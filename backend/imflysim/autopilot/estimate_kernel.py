@@ -209,3 +209,50 @@ def ekf_estimate(
         flags[1, k] = pos_valid[k]
         flags[2, k] = aligned[k]
     return scalars, vectors, flags
+
+
+@numba.njit(
+    _T.Tuple((_F2, _F3, _T.boolean[:, ::1]))(
+        _F2, _T.int64, _T.int64, _T.int64, _T.int64, _T.int64, _T.int64, _T.int64, _T.int64, _F1, _F2
+    ),
+    cache=True,
+)  # fmt: skip
+def truth_estimate(
+    states: np.ndarray,
+    lat_col: int,
+    lon_col: int,
+    alt_col: int,
+    vel_col: int,
+    euler_col: int,
+    rates_col: int,
+    airspeed_col: int,
+    agl_col: int,
+    ecef0: np.ndarray,
+    rot: np.ndarray,
+):
+    """Ground truth's estimate (``estimator: truth``) in :func:`ekf_estimate`'s three blocks: the state rows' latitude,
+    longitude, altitude, airspeed and height above the terrain (deviations 0), their position in the frame
+    (:func:`ned_at`: ``LocalFrame.ned``'s bits), velocity, Euler angles and rates (three columns each from
+    ``vel_col``, ``euler_col``, ``rates_col``), valid where the position is finite, position valid and aligned.
+    Copies, not views of the rows: the snapshot's estimate table shares them as the EKF's."""
+    n = states.shape[0]
+    scalars = np.empty((7, n))
+    vectors = np.empty((4, n, 3))
+    flags = np.empty((3, n), dtype=np.bool_)
+    for k in range(n):
+        lat, lon, alt = states[k, lat_col], states[k, lon_col], states[k, alt_col]
+        scalars[0, k], scalars[1, k], scalars[2, k] = lat, lon, alt
+        scalars[3, k] = states[k, airspeed_col]
+        scalars[4, k] = states[k, agl_col]
+        scalars[5, k] = 0.0
+        scalars[6, k] = 0.0
+        pos = vectors[0, k]
+        ned_at(lat, lon, alt, ecef0, rot, pos)
+        for i in range(3):
+            vectors[1, k, i] = states[k, vel_col + i]
+            vectors[2, k, i] = states[k, euler_col + i]
+            vectors[3, k, i] = states[k, rates_col + i]
+        flags[0, k] = np.isfinite(pos[0]) and np.isfinite(pos[1]) and np.isfinite(pos[2])
+        flags[1, k] = True
+        flags[2, k] = True
+    return scalars, vectors, flags

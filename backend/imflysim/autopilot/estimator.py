@@ -20,7 +20,7 @@ from typing import Protocol
 import numpy as np
 
 from imflysim.autopilot.ekf import NavigationEkf
-from imflysim.autopilot.estimate_kernel import ELLIPSOID_CONSTANTS, ekf_estimate, fixes_ned
+from imflysim.autopilot.estimate_kernel import ELLIPSOID_CONSTANTS, ekf_estimate, fixes_ned, truth_estimate
 from imflysim.frames import LocalFrame
 from imflysim.physics.fdm import FIELD_INDEX
 
@@ -112,33 +112,45 @@ class Estimator(Protocol):
 
 
 class TruthEstimator:
-    """Ground truth from the simulated state, projected into the local frame."""
+    """Ground truth from the simulated state, projected into the local frame (one compiled call:
+    ``estimate_kernel.truth_estimate``)."""
 
     def __init__(self, frame: LocalFrame):
         self.frame = frame
+        self._ecef0 = np.array(frame.ecef_origin_m)
+        self._rows = np.array(frame.ecef_to_ned_rows)
 
     def estimate(self, states: np.ndarray, time_s: float, inputs: SensorInputs | None = None) -> Estimate:
-        lat, lon, alt = states[:, _F["lat_deg"]], states[:, _F["lon_deg"]], states[:, _F["alt_amsl_m"]]
-        pos = np.stack(self.frame.ned(lat, lon, alt), axis=1)
-        return Estimate(
-            time_s=time_s,
-            lat_deg=lat,
-            lon_deg=lon,
-            alt_amsl_m=alt,
-            pos=pos,
-            vel=states[:, _F["vel_n_mps"] : _F["vel_d_mps"] + 1],
-            euler=states[:, _F["roll_rad"] : _F["yaw_rad"] + 1],
-            rates=states[:, _F["p_radps"] : _F["r_radps"] + 1],
-            airspeed=states[:, _F["airspeed_mps"]],
-            agl=states[:, _F["alt_agl_m"]],
-            on_ground=states[:, _F["on_ground"]] > 0.5,
-            controls=states[:, _F["ctrl0"] : _F["ctrl3"] + 1],
-            valid=np.isfinite(pos).all(axis=1),
-            pos_valid=np.ones(len(lat), dtype=bool),
-            initialised=np.ones(len(lat), dtype=bool),
-            pos_h_std_m=np.zeros(len(lat)),
-            pos_v_std_m=np.zeros(len(lat)),
-        )
+        """``states``: the group's own rows (C-contiguous float64, as ``Group.gather`` copies them)."""
+        scalars, vectors, flags = truth_estimate(
+            states, _F["lat_deg"], _F["lon_deg"], _F["alt_amsl_m"], _F["vel_n_mps"], _F["roll_rad"], _F["p_radps"],
+            _F["airspeed_mps"], _F["alt_agl_m"], self._ecef0, self._rows,
+        )  # fmt: skip
+        return _estimate(time_s, scalars, vectors, flags, states, states[:, _F["on_ground"]] > 0.5)
+
+
+def _estimate(time_s: float, scalars, vectors, flags, states: np.ndarray, on_ground: np.ndarray) -> Estimate:
+    """The :class:`Estimate` whose columns are the rows of an estimate kernel's blocks (``estimate_kernel.SCALARS``,
+    ``VECTORS``, ``FLAGS``); the actuators from the state rows."""
+    return Estimate(
+        time_s,
+        scalars[0],
+        scalars[1],
+        scalars[2],
+        vectors[0],
+        vectors[1],
+        vectors[2],
+        vectors[3],
+        scalars[3],
+        scalars[4],
+        on_ground,
+        states[:, _F["ctrl0"] : _F["ctrl3"] + 1],
+        flags[0],
+        flags[1],
+        flags[2],
+        scalars[5],
+        scalars[6],
+    )  # (the order of Estimate's fields)
 
 
 class EkfEstimator:
@@ -172,7 +184,7 @@ class EkfEstimator:
             return truth
         ekf = self.ekf
         # what the autopilot reads from the state rows whatever it flies on (the projection of the true
-        # position is made only when some row flies on truth: 2 pymap3d calls a step, docs/benchmarks.md §9)
+        # position is made only when some row flies on truth)
         on_ground = states[:, _F["on_ground"]] > 0.5
         if inputs is not None:
             # the fix in the filter's frame (projected only when there is a new one)
@@ -187,25 +199,7 @@ class EkfEstimator:
             inputs is not None, airspeed_fresh, ias, ekf.p, ekf.v, ekf.euler, ekf.rates, ekf.aligned, ekf.aligned_s,
             ekf.converged, ekf.pos_valid, ekf.cov, self.use_truth, self.airspeed_mps, self.terrain_datum_m,
         )  # fmt: skip
-        est = Estimate(
-            time_s,
-            scalars[0],
-            scalars[1],
-            scalars[2],
-            vectors[0],
-            vectors[1],
-            vectors[2],
-            vectors[3],
-            scalars[3],
-            scalars[4],
-            on_ground,
-            states[:, _F["ctrl0"] : _F["ctrl3"] + 1],
-            flags[0],
-            flags[1],
-            flags[2],
-            scalars[5],
-            scalars[6],
-        )  # (the order of Estimate's fields; estimate_kernel's SCALARS, VECTORS and FLAGS)
+        est = _estimate(time_s, scalars, vectors, flags, states, on_ground)
         if truth is not None:
             m = self.use_truth
             for name in ("lat_deg", "lon_deg", "alt_amsl_m", "airspeed", "agl", "valid", "pos_valid", "initialised"):

@@ -162,9 +162,9 @@ class Fleet:
         return EstimateTable(*arrays)
 
     def _whole_estimate_table(self, g: Group) -> EstimateTable:
-        """The table of one group holding every row in order: its columns as they are, the same values
-        :meth:`estimate_table` assembles row by row in ~40 numpy calls (docs/benchmarks.md §9); an EKF group's are
-        the estimate's own arrays (with its position deviations), ground truth's copies of the state rows' views."""
+        """The table of one group holding every row in order: the estimate's own arrays (with its position
+        deviations), the same values :meth:`estimate_table` assembles row by row in ~40 numpy calls
+        (docs/benchmarks.md §9)."""
         est = g.est
         assert est is not None
         use_truth = getattr(g.estimator, "use_truth", None)
@@ -172,32 +172,12 @@ class Fleet:
             kinds = np.full(g.n, 2, np.int8) if use_truth is None else np.where(use_truth, 2, 1).astype(np.int8)
             kinds.flags.writeable = False
             self._estimate_kinds = kinds
-        ekf = getattr(g.estimator, "ekf", None)
-        if ekf is not None and not g.estimator.all_truth:
-            # the estimate's own columns: new arrays each step (estimate_kernel's blocks), never written once the
-            # step is over, so the snapshot shares them (no copy; the table makes them read-only)
-            return EstimateTable(
-                self._estimate_kinds, est.lat_deg, est.lon_deg, est.alt_amsl_m, est.vel, est.euler, est.valid,
-                est.pos_valid, est.pos_h_std_m, est.pos_v_std_m,
-            )  # fmt: skip
-        if ekf is None:
-            h_std, v_std = np.zeros(g.n), np.zeros(g.n)
-        else:
-            d = np.diagonal(ekf.cov, axis1=1, axis2=2)
-            h_std = np.where(use_truth, 0.0, np.sqrt(d[:, 0] + d[:, 1]))
-            v_std = np.where(use_truth, 0.0, np.sqrt(d[:, 2]))
+        # the estimate's own columns (the estimate kernels' blocks, the EKF's or ground truth's): new arrays each step,
+        # never written once the step is over, so the snapshot shares them (no copy; the table makes them read-only)
         return EstimateTable(
-            self._estimate_kinds,
-            np.array(est.lat_deg, dtype=float),
-            np.array(est.lon_deg, dtype=float),
-            np.array(est.alt_amsl_m, dtype=float),
-            np.array(est.vel, dtype=float),
-            np.array(est.euler, dtype=float),
-            np.array(est.valid, dtype=bool),
-            np.array(est.pos_valid, dtype=bool),
-            h_std,
-            v_std,
-        )
+            self._estimate_kinds, est.lat_deg, est.lon_deg, est.alt_amsl_m, est.vel, est.euler, est.valid,
+            est.pos_valid, est.pos_h_std_m, est.pos_v_std_m,
+        )  # fmt: skip
 
     def execute(self, row: int, command: AutopilotCommand):
         """Apply ``command`` to the autopilot of shard row ``row`` and return its result."""

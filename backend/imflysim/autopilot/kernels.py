@@ -20,7 +20,7 @@ import numpy as np
 from imflysim.autopilot import estimate_kernel, group_kernel, multicopter_kernel, table_kernel
 from imflysim.autopilot.battery import BatteryBank
 from imflysim.autopilot.ekf import AidingInputs, ImuDelta, NavigationEkf
-from imflysim.autopilot.estimator import EkfEstimator
+from imflysim.autopilot.estimator import EkfEstimator, TruthEstimator
 from imflysim.frames import LocalFrame
 from imflysim.physics.fdm import STATE_FIELDS
 
@@ -48,6 +48,7 @@ def _estimate_once() -> None:
     EkfEstimator(LocalFrame(0.0, 0.0, 0.0), np.zeros(n), 1 / 30, np.zeros(n, dtype=bool)).estimate(
         np.zeros((n, len(STATE_FIELDS))), 1 / 30
     )
+    TruthEstimator(frame).estimate(np.zeros((n, len(STATE_FIELDS))), 1 / 30)
 
 
 def _group_once() -> None:
