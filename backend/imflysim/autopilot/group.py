@@ -420,7 +420,7 @@ class Group:
         """A disarmed vehicle is landed, then every vehicle's watches (``group_kernel.watch_step``): the vehicles to
         wake in :attr:`_wake`; whether there is any."""
         return watch_step(
-            self.t, _f64(est.pos), _f64(est.agl), _f64(est.airspeed), _bool(est.on_ground), self.armed, self.alive,
+            self.t, est.pos, est.agl, est.airspeed, est.on_ground, self.armed, self.alive,
             self.direct, self.nav_lost, self.home_z, self.w_reach, self.tgt, self.acc_xy, self.acc_z, self.w_time,
             self.w_alt_above, self.w_agl_below, self.w_speed_above, self.w_landed, self.w_ground, self.w_turns,
             self.turn_center, self.w_of, self.of_last_t, self.of_loss, self.w_battery, self.bat_next,
@@ -499,12 +499,3 @@ def _runs(rows: list[int]) -> list[tuple[int, int]]:
         else:
             runs.append([r, r + 1])
     return [(a, b) for a, b in runs]
-
-
-def _f64(a: np.ndarray) -> np.ndarray:
-    """``a`` as a kernel takes it: C-contiguous float64 (no copy when it already is)."""
-    return np.ascontiguousarray(a, dtype=np.float64)
-
-
-def _bool(a: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.bool_)

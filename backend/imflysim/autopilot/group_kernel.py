@@ -24,11 +24,16 @@ import numpy as np
 
 from imflysim.autopilot.multicopter_kernel import IDLE, LNDMC_XY_VEL_MAX, LNDMC_Z_VEL_MAX, TAKEOFF
 
+_T = numba.types
+_F1, _F2, _B1, _I8 = _T.float64[::1], _T.float64[:, ::1], _T.boolean[::1], _T.int8[::1]
+"""The kernels' array types: the group's own arrays and its estimate's columns, C-contiguous and writable (one
+explicit signature each, compiled by ``make setup``: the group passes them without a conversion per step)."""
+
 LANDED_TRIGGER_S = 0.5
 """The multicopter land detector's time on the ground, slow, before it says landed (fixed wings: fixedwing.py's)."""
 
 
-@numba.njit(cache=True)
+@numba.njit(_T.boolean(_B1, _B1, _B1, _B1, _B1, _B1, _B1, _B1, _B1, _B1, _B1, _B1), cache=True)
 def quiet(
     started: np.ndarray,
     initialised: np.ndarray,
@@ -58,7 +63,7 @@ def quiet(
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(_T.void(_T.float64, _F2, _I8, _F2, _B1, _B1, _F1, _B1), cache=True)
 def land_detector(
     dt: float,
     params: np.ndarray,
@@ -80,7 +85,13 @@ def land_detector(
         landed[k] = now and (on_ground[k] or ctl[k] == IDLE)
 
 
-@numba.njit(cache=True)
+@numba.njit(
+    _T.boolean(
+        _T.float64, _F2, _F1, _F1, _B1, _B1, _B1, _B1, _B1, _F1, _B1, _F2, _F1, _F1, _F1, _F1, _F1, _F1, _B1, _B1, _F1,
+        _F2, _B1, _F1, _F1, _B1, _F1, _F1, _F1, _B1, _F1, _F1, _F1, _B1,
+    ),
+    cache=True,
+)  # fmt: skip
 def watch_step(
     t: float,
     pos: np.ndarray,

@@ -175,17 +175,15 @@ class MulticopterGroup(Group):
     def detect_landed(self, est, dt):
         # (group_kernel.land_detector: without a horizontal position the horizontal velocity is no evidence either
         # way, as PX4's land detector skips that check when v_xy is not valid: Descend must end on the ground)
-        land_detector(dt, self.param_table, self.ctl, _f64(est.vel), _bool(est.on_ground), _bool(est.pos_valid),
-                      self.landed_t, self.landed)  # fmt: skip
+        land_detector(dt, self.param_table, self.ctl, est.vel, est.on_ground, est.pos_valid, self.landed_t, self.landed)
 
     def control(self, est, dt):
         ctl = self.ctl
         roll, pitch, yawrate, collective, trig = self._setpoints
         rates = position_control(
-            dt, self.param_table, ctl, self.armed, self.landed, self.home_z, _f64(est.pos), _f64(est.vel),
-            _f64(est.euler), self.pos_sp, self.vel_ff, self.vel_cmd, self.speed_xy, self.yaw_auto, self.yawrate_cmd,
-            self.att_cmd, self.thrust_cmd, self.yaw_sp, self.vel_int, self.prev_vel,
-            roll, pitch, yawrate, collective, trig,
+            dt, self.param_table, ctl, self.armed, self.landed, self.home_z, est.pos, est.vel, est.euler, self.pos_sp,
+            self.vel_ff, self.vel_cmd, self.speed_xy, self.yaw_auto, self.yawrate_cmd, self.att_cmd, self.thrust_cmd,
+            self.yaw_sp, self.vel_int, self.prev_vel, roll, pitch, yawrate, collective, trig,
         )  # fmt: skip
         self.last_thrust = collective.copy()
         if not (rates or self._rate_mode_on):  # the usual case: the five setpoint rows in one pass, in their order
@@ -526,12 +524,3 @@ class MulticopterAutopilot(Autopilot):
 
 
 MulticopterGroup.vehicle_class = MulticopterAutopilot
-
-
-def _f64(a: np.ndarray) -> np.ndarray:
-    """``a`` as the kernel takes it: C-contiguous float64 (no copy when it already is)."""
-    return np.ascontiguousarray(a, dtype=np.float64)
-
-
-def _bool(a: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.bool_)

@@ -87,7 +87,17 @@ PARAM_COLUMNS = (
 ) = range(len(PARAM_COLUMNS))
 
 
-@numba.njit(cache=True)
+_T = numba.types
+_F1, _F2, _B1 = _T.float64[::1], _T.float64[:, ::1], _T.boolean[::1]
+
+
+@numba.njit(
+    _T.boolean(
+        _T.float64, _F2, _T.int8[::1], _B1, _B1, _F1, _F2, _F2, _F2, _F2, _F2, _F2, _F1, _B1, _F1, _F2, _F1, _F1, _F2,
+        _F2, _F1, _F1, _F1, _F1, _F1,
+    ),
+    cache=True,
+)  # fmt: skip
 def position_control(
     dt: float,
     params: np.ndarray,
