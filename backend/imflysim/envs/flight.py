@@ -25,7 +25,7 @@ from imflysim.envs.actions import to_setpoint
 from imflysim.envs.config import DEFAULT_SCENARIO, ActionKind, EnvConfig
 from imflysim.envs.observations import OBSERVATION_LIMIT, SENSOR_COLUMNS, estimated_ned
 from imflysim.envs.tasks import assign_roles, draw_targets, references
-from imflysim.envs.view_kernel import project, score_and_observe
+from imflysim.envs.view_kernel import look_waypoints, project, score_and_observe
 from imflysim.errors import SimStateError
 from imflysim.frames import LocalFrame
 from imflysim.schema.px4 import AutopilotKind
@@ -147,6 +147,7 @@ class Flight:
         """The waypoints drawn at the last reset (scenario frame)."""
         self._still = np.zeros((len(self.indices), 3))
         """A waypoint's velocity (zero), as the look's kernel reads it when no reference is another node."""
+        self._crash_penalty = float(config.crash_penalty)
         self.simulation: Simulation | None = None
         self.snapshot: Snapshot | None = None
         self.node_frames: tuple[LocalFrame, ...] = ()
@@ -244,23 +245,29 @@ class Flight:
         """What the agents see and earn at ``snapshot`` (one projection of the truth and the estimates, then the
         distances, rewards and observations: ``envs/view_kernel.py``)."""
         indices = self.indices
-        truth_rows = self._every_node if self.roles.needs_others else indices
         e = snapshot.estimates
         lat, lon, alt = (e.lat_deg, e.lon_deg, e.alt_amsl_m) if e is not None else _NONE
+        sensor_rows = snapshot.sensor_rows[np.ix_(indices, SENSOR_COLUMNS)] if self.config.sensors else self._no_sensors
+        vel, euler = (e.vel_ned_mps, e.euler_rad) if e is not None else (self._still, self._still)
+        if not self.roles.needs_others:  # every agent flies to its waypoint: the whole look in one call
+            distance, reward, obs, crashed, agents = look_waypoints(
+                snapshot.states, indices, _LAT, _LON, _ALT, lat, lon, alt, self._ecef0, self._rot, self.targets_ned_m,
+                self._still, self.roles.signs, snapshot.status, _ACTIVE, self._crash_penalty, self.dt_s, vel, euler,
+                sensor_rows, OBSERVATION_LIMIT,
+            )  # fmt: skip
+            return View(obs, reward, distance, crashed, agents)
+        truth_rows = self._every_node
         ned = project(snapshot.states, truth_rows, _LAT, _LON, _ALT, lat, lon, alt, indices, self._ecef0, self._rot)
         m = len(truth_rows)
         truth = ned[:m]
         est = ned[m:] if e is not None else np.full((len(indices), 3), np.nan)
-        if self.roles.needs_others:
-            agents = truth[indices]
-            ref, ref_vel = references(snapshot, self.roles, agents, self.targets_ned_m, truth)
-        else:  # every agent flies to its waypoint: references() would copy the targets and zeros (the kernel reads)
-            agents, ref, ref_vel = truth, self.targets_ned_m, self._still
+        agents = truth[indices]
+        ref, ref_vel = references(snapshot, self.roles, agents, self.targets_ned_m, truth)
         crashed = snapshot.status[indices] != _ACTIVE
-        sensor_rows = snapshot.sensor_rows[np.ix_(indices, SENSOR_COLUMNS)] if self.config.sensors else self._no_sensors
-        vel, euler = (e.vel_ned_mps, e.euler_rad) if e is not None else (est, est)
+        if e is None:
+            vel = euler = est
         distance, reward, obs = score_and_observe(
-            agents, ref, ref_vel, self.roles.signs, crashed, float(self.config.crash_penalty), self.dt_s, e is not None,
+            agents, ref, ref_vel, self.roles.signs, crashed, self._crash_penalty, self.dt_s, e is not None,
             est, vel, euler, indices, sensor_rows, OBSERVATION_LIMIT,
         )  # fmt: skip
         return View(obs, reward, distance, crashed, agents)
