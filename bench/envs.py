@@ -5,7 +5,7 @@ timed), ``--rounds`` rounds, the variants alternating round by round so a loaded
 Per round: wall-clock steps per second and the stepping thread's CPU time per step (``time.thread_time``,
 less sensitive to load), split into the simulation's own step (``Simulation.step``: the shards, the
 autopilots, the sensors, the snapshot) and the environment's part (actions → setpoints, observations,
-rewards). Prints a Markdown table (medians, quartiles) and, with ``--json``, the rounds.
+rewards). Prints a Markdown table (medians, quartiles, the fastest round) and, with ``--json``, the rounds.
 With ``--camera`` a fourth variant adds an EO camera frame to every observation (rendered in the camera
 process: its CPU is not in this process's figures, the wall-clock steps per second include it).
 With ``--digest`` it measures nothing and prints the SHA-256 of three seeded trajectories (a ``NodeEnv`` under
@@ -250,14 +250,18 @@ def main() -> None:
             rounds[name].append(one_round(env, args.steps, seed=r, swarm=isinstance(env, SwarmEnv)))
     load = os.getloadavg()
     print(f"load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}; {args.rounds} rounds of {args.steps} steps, 50 Hz")
-    print("| environment | steps/s [q1–q3] | CPU µs/step | of which Simulation.step | of which the env's own |")
-    print("|---|---:|---:|---:|---:|")
+    print(
+        "| environment | steps/s [q1–q3] | CPU µs/step | of which Simulation.step | of which the env's own "
+        "| fastest CPU µs/step |"
+    )
+    print("|---|---:|---:|---:|---:|---:|")
     for name, rows in rounds.items():
         q = {k: np.percentile([row[k] for row in rows], [25, 50, 75]) for k in rows[0]}
         s = q["steps_per_s"]
+        fastest = min(row["cpu_us_per_step"] for row in rows)  # (the round the loaded machine weighed on least)
         print(
             f"| {name} | {s[1]:,.0f} [{s[0]:,.0f}–{s[2]:,.0f}] | {q['cpu_us_per_step'][1]:,.0f} "
-            f"| {q['simulation_cpu_us_per_step'][1]:,.0f} | {q['env_cpu_us_per_step'][1]:,.0f} |"
+            f"| {q['simulation_cpu_us_per_step'][1]:,.0f} | {q['env_cpu_us_per_step'][1]:,.0f} | {fastest:,.0f} |"
         )
     if args.json:
         with open(args.json, "w") as f:
