@@ -23,7 +23,7 @@ from imflysim.autopilot.group import Group, Member
 from imflysim.autopilot.interface import Event
 from imflysim.autopilot.multicopter import MulticopterGroup
 from imflysim.autopilot.status import AutopilotTable
-from imflysim.autopilot.table_kernel import ekf_estimate_columns, status_moving
+from imflysim.autopilot.table_kernel import status_moving
 
 
 def supports(fdm) -> bool:
@@ -124,6 +124,10 @@ class Fleet:
         """The estimate table's ``kind`` column of a whole-shard group (read-only, shared by the snapshots)."""
 
     def update(self, states: np.ndarray, status: np.ndarray, time_s: float, dt_s: float, inputs=None) -> None:
+        if self._whole:  # (the one group's rows are the shard's: its status as it is, no fancy index)
+            g = self.groups[0]
+            g.step(g.gather(states), time_s, dt_s, status == 0, inputs)
+            return
         for g in self.groups:
             g.step(g.gather(states), time_s, dt_s, status[g.rows] == 0, inputs)
 
@@ -158,9 +162,9 @@ class Fleet:
         return EstimateTable(*arrays)
 
     def _whole_estimate_table(self, g: Group) -> EstimateTable:
-        """The table of one group holding every row in order: its columns as they are (copies), the same values
-        :meth:`estimate_table` assembles row by row in ~40 numpy calls (docs/benchmarks.md §9); an EKF group's in
-        one compiled call (``table_kernel.ekf_estimate_columns``)."""
+        """The table of one group holding every row in order: the estimate's own arrays (with its position
+        deviations), the same values :meth:`estimate_table` assembles row by row in ~40 numpy calls
+        (docs/benchmarks.md §9)."""
         est = g.est
         assert est is not None
         use_truth = getattr(g.estimator, "use_truth", None)
@@ -168,33 +172,12 @@ class Fleet:
             kinds = np.full(g.n, 2, np.int8) if use_truth is None else np.where(use_truth, 2, 1).astype(np.int8)
             kinds.flags.writeable = False
             self._estimate_kinds = kinds
-        ekf = getattr(g.estimator, "ekf", None)
-        if ekf is not None and not g.estimator.all_truth:  # the estimate is the kernel's (C-contiguous, float64)
-            return EstimateTable(
-                self._estimate_kinds,
-                *ekf_estimate_columns(
-                    est.lat_deg, est.lon_deg, est.alt_amsl_m, est.vel, est.euler, est.valid, est.pos_valid, ekf.cov,
-                    use_truth,
-                ),
-            )  # fmt: skip
-        if ekf is None:
-            h_std, v_std = np.zeros(g.n), np.zeros(g.n)
-        else:
-            d = np.diagonal(ekf.cov, axis1=1, axis2=2)
-            h_std = np.where(use_truth, 0.0, np.sqrt(d[:, 0] + d[:, 1]))
-            v_std = np.where(use_truth, 0.0, np.sqrt(d[:, 2]))
+        # the estimate's own columns (the estimate kernels' blocks, the EKF's or ground truth's): new arrays each step,
+        # never written once the step is over, so the snapshot shares them (no copy; the table makes them read-only)
         return EstimateTable(
-            self._estimate_kinds,
-            np.array(est.lat_deg, dtype=float),
-            np.array(est.lon_deg, dtype=float),
-            np.array(est.alt_amsl_m, dtype=float),
-            np.array(est.vel, dtype=float),
-            np.array(est.euler, dtype=float),
-            np.array(est.valid, dtype=bool),
-            np.array(est.pos_valid, dtype=bool),
-            h_std,
-            v_std,
-        )
+            self._estimate_kinds, est.lat_deg, est.lon_deg, est.alt_amsl_m, est.vel, est.euler, est.valid,
+            est.pos_valid, est.pos_h_std_m, est.pos_v_std_m,
+        )  # fmt: skip
 
     def execute(self, row: int, command: AutopilotCommand):
         """Apply ``command`` to the autopilot of shard row ``row`` and return its result."""
@@ -223,27 +206,27 @@ class Fleet:
         if self._whole:
             g = self.groups[0]
             if g.status_version != self._steady_version:  # copied only when written (snapshots share them)
-                self._steady = {name: column.copy() for name, column in g.status_steady().items()}
+                self._steady = {name: _read_only(column.copy()) for name, column in g.status_steady().items()}
                 self._steady_version = g.status_version
             b, est = g.battery, g.est
-            landed, alive, valid, battery = status_moving(
-                g.landed,
-                g.alive,
-                est.valid if est is not None else g.no_estimate,
-                b.voltage_v,
-                b.current_a,
-                b.remaining,
-                g.bat_override,
-                b.consumed_mah,
-            )  # fmt: skip (the columns of g.status_moving(), new)
-            return AutopilotTable(
+            landed, alive, battery = status_moving(
+                g.landed, g.alive, b.voltage_v, b.current_a, b.remaining, g.bat_override, b.consumed_mah
+            )  # (the columns of g.status_moving(), new)
+            # the estimate's validity is its own new array each step (shared, as the estimate table shares its columns)
+            valid = est.valid if est is not None else g.no_estimate.copy()
+            columns = {
                 **self._steady,
-                landed=landed,
-                alive=alive,
-                estimate_valid=valid,
-                battery=battery,
-                infeasible_reasons=g.infeasible_reasons(),
-            )
+                "landed": _read_only(landed),
+                "alive": _read_only(alive),
+                "estimate_valid": _read_only(valid),
+                "battery": _read_only(battery),
+            }
+            return AutopilotTable.of_read_only(columns, g.infeasible_reasons())
         return AutopilotTable.assemble(
             self.n_rows, [(g.rows, g.status_columns(), g.infeasible_reasons()) for g in self.groups]
         )
+
+
+def _read_only(column: np.ndarray) -> np.ndarray:
+    column.flags.writeable = False
+    return column

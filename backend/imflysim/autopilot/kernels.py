@@ -20,7 +20,7 @@ import numpy as np
 from imflysim.autopilot import estimate_kernel, group_kernel, multicopter_kernel, table_kernel
 from imflysim.autopilot.battery import BatteryBank
 from imflysim.autopilot.ekf import AidingInputs, ImuDelta, NavigationEkf
-from imflysim.autopilot.estimator import EkfEstimator
+from imflysim.autopilot.estimator import EkfEstimator, TruthEstimator
 from imflysim.frames import LocalFrame
 from imflysim.physics.fdm import STATE_FIELDS
 
@@ -48,6 +48,7 @@ def _estimate_once() -> None:
     EkfEstimator(LocalFrame(0.0, 0.0, 0.0), np.zeros(n), 1 / 30, np.zeros(n, dtype=bool)).estimate(
         np.zeros((n, len(STATE_FIELDS))), 1 / 30
     )
+    TruthEstimator(frame).estimate(np.zeros((n, len(STATE_FIELDS))), 1 / 30)
 
 
 def _group_once() -> None:
@@ -65,10 +66,8 @@ def _group_once() -> None:
 
 def _tables_once() -> None:
     n = 2
-    f1, f3, b = np.zeros(n), np.zeros((n, 3)), np.zeros(n, dtype=bool)
-    table_kernel.status_moving(b, b, b, f1, f1, f1, f1, f1)
-    for dim in (15, 17):
-        table_kernel.ekf_estimate_columns(f1, f1, f1, f3, f3, b, b, np.zeros((n, dim, dim)), b)
+    f1, b = np.zeros(n), np.zeros(n, dtype=bool)
+    table_kernel.status_moving(b, b, f1, f1, f1, f1, f1)
 
 
 def _multicopter_once() -> None:

@@ -55,6 +55,16 @@ _GAIN_PROPERTIES = (  # (JSBSim property, parameter, scale)
 )
 
 
+_SETPOINT_PROPERTIES = (
+    "ap/roll-sp-rad",
+    "ap/pitch-sp-rad",
+    "ap/yawrate-sp-radps",
+    "ap/thrust-sp-norm",
+    "ap/mc/i-trigger",
+)
+"""The inner loops' setpoint properties, in the order of ``MulticopterGroup._setpoints``' rows."""
+
+
 class MulticopterGroup(Group):
     multicopter = True
 
@@ -83,6 +93,8 @@ class MulticopterGroup(Group):
         self._setpoints = np.zeros((5, n))
         """The kernel's outputs: roll, pitch, yaw-rate, thrust setpoints and the rate loops' integrator trigger."""
         super().__init__(members, ref, period_s)
+        self._setpoint_setters = [f for prop in _SETPOINT_PROPERTIES for f in self.setters(prop)]
+        """The setters of :attr:`_setpoints`' rows, row by row (each vehicle's in a row): written in one loop."""
 
     # -- the command surface: what the mode logic asks the outer loops to fly (vehicle k)
     def fly_to(self, k: int, target: np.ndarray, yaw_auto: bool) -> None:
@@ -163,31 +175,33 @@ class MulticopterGroup(Group):
     def detect_landed(self, est, dt):
         # (group_kernel.land_detector: without a horizontal position the horizontal velocity is no evidence either
         # way, as PX4's land detector skips that check when v_xy is not valid: Descend must end on the ground)
-        land_detector(dt, self.param_table, self.ctl, _f64(est.vel), _bool(est.on_ground), _bool(est.pos_valid),
-                      self.landed_t, self.landed)  # fmt: skip
+        land_detector(dt, self.param_table, self.ctl, est.vel, est.on_ground, est.pos_valid, self.landed_t, self.landed)
 
     def control(self, est, dt):
         ctl = self.ctl
         roll, pitch, yawrate, collective, trig = self._setpoints
         rates = position_control(
-            dt, self.param_table, ctl, self.armed, self.landed, self.home_z, _f64(est.pos), _f64(est.vel),
-            _f64(est.euler), self.pos_sp, self.vel_ff, self.vel_cmd, self.speed_xy, self.yaw_auto, self.yawrate_cmd,
-            self.att_cmd, self.thrust_cmd, self.yaw_sp, self.vel_int, self.prev_vel,
-            roll, pitch, yawrate, collective, trig,
+            dt, self.param_table, ctl, self.armed, self.landed, self.home_z, est.pos, est.vel, est.euler, self.pos_sp,
+            self.vel_ff, self.vel_cmd, self.speed_xy, self.yaw_auto, self.yawrate_cmd, self.att_cmd, self.thrust_cmd,
+            self.yaw_sp, self.vel_int, self.prev_vel, roll, pitch, yawrate, collective, trig,
         )  # fmt: skip
         self.last_thrust = collective.copy()
+        if not (rates or self._rate_mode_on):  # the usual case: the five setpoint rows in one pass, in their order
+            for f, v in zip(self._setpoint_setters, self._setpoints.ravel().tolist()):
+                f(v)
+            return
         self.write("ap/roll-sp-rad", roll)
         self.write("ap/pitch-sp-rad", pitch)
         self.write("ap/yawrate-sp-radps", yawrate)
         self.write("ap/thrust-sp-norm", collective)
-        if rates or self._rate_mode_on:  # someone flies body rates now, or did last step (its inner loops go back)
-            rm = ctl == RATES
-            self.write("ap/rate-mode", rm.astype(float))
-            self._rate_mode_on = rates
-            self.write("ap/rollrate-sp-radps", self.rates_cmd[:, 0], rm)
-            self.write("ap/pitchrate-sp-radps", self.rates_cmd[:, 1], rm)
-            yr = np.where(rm, self.rates_cmd[:, 2], yawrate)
-            self.write("ap/yawrate-sp-radps", yr, rm)
+        # someone flies body rates now, or did last step (its inner loops go back)
+        rm = ctl == RATES
+        self.write("ap/rate-mode", rm.astype(float))
+        self._rate_mode_on = rates
+        self.write("ap/rollrate-sp-radps", self.rates_cmd[:, 0], rm)
+        self.write("ap/pitchrate-sp-radps", self.rates_cmd[:, 1], rm)
+        yr = np.where(rm, self.rates_cmd[:, 2], yawrate)
+        self.write("ap/yawrate-sp-radps", yr, rm)
         self.write("ap/mc/i-trigger", trig)
 
     def write_static(self, k):
@@ -510,12 +524,3 @@ class MulticopterAutopilot(Autopilot):
 
 
 MulticopterGroup.vehicle_class = MulticopterAutopilot
-
-
-def _f64(a: np.ndarray) -> np.ndarray:
-    """``a`` as the kernel takes it: C-contiguous float64 (no copy when it already is)."""
-    return np.ascontiguousarray(a, dtype=np.float64)
-
-
-def _bool(a: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.bool_)
