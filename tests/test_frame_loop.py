@@ -9,7 +9,7 @@ import pytest
 
 from imflysim.bench import bench_scenario
 from imflysim.physics.environment import Environment
-from imflysim.physics.fdm import InitialState, JSBSimFDM
+from imflysim.physics.fdm import IMU_WIDTH, InitialState, JSBSimFDM
 from imflysim.physics.models import resolve_model
 from imflysim.sim.frame_loop import fly_node_major
 from imflysim.sim.shard import Shard
@@ -45,8 +45,8 @@ class _Counter:
     def run(self) -> None:
         self.frames += 1
 
-    def getters(self, what: int):
-        return [lambda i=i: 1000.0 * self.k + 10.0 * self.frames + what + 0.1 * i for i in range(3)]
+    def getters(self, what: int, count: int = 3):
+        return [lambda i=i: 1000.0 * self.k + 10.0 * self.frames + what + 0.1 * i for i in range(count)]
 
 
 @pytest.mark.parametrize("nodes", [0, 1, 5])
@@ -56,10 +56,16 @@ def test_the_reads_are_laid_out_as_the_sweep_laid_them_out(nodes, frames, imu):
     got = [_Counter(k) for k in range(nodes)]
     want = [_Counter(k) for k in range(nodes)]
     result = fly_node_major(
-        [c.run for c in got], [c.getters(0) for c in got], frames, [c.getters(5) for c in got] if imu else None
+        [c.run for c in got],
+        [c.getters(0) for c in got],
+        frames,
+        [c.getters(5, IMU_WIDTH) for c in got] if imu else None,
     )
     expected = _sweep(
-        [c.run for c in want], [c.getters(0) for c in want], frames, [c.getters(5) for c in want] if imu else None
+        [c.run for c in want],
+        [c.getters(0) for c in want],
+        frames,
+        [c.getters(5, IMU_WIDTH) for c in want] if imu else None,
     )
     assert result == expected
     assert [c.frames for c in got] == [frames] * nodes

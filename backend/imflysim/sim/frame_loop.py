@@ -19,6 +19,11 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from itertools import chain
 
+from imflysim.physics.fdm import IMU_WIDTH
+
+if IMU_WIDTH != 6:  # pragma: no cover - a table change that fly_node_major's unpacking must follow
+    raise ImportError(f"fly_node_major unpacks six IMU getters a node; physics.fdm has {IMU_WIDTH}")
+
 Getter = Callable[[], float]
 
 
@@ -30,7 +35,8 @@ def fly_node_major(
 ) -> tuple[list[list[float]] | None, list[float]]:
     """Run ``frames`` (≥ 1) frames of each node (``runs[k]`` one frame of node ``k``), node after node.
 
-    After each frame but the last, a node's ``node_imu_getters[k]`` are read (``None``: nothing read; ``imu`` is
+    After each frame but the last, a node's ``node_imu_getters[k]`` (its six IMU truth getters,
+    ``physics.fdm.IMU_WIDTH``; another count raises ``ValueError``) are read (``None``: nothing read; ``imu`` is
     then ``None``); after its last, its ``node_getters[k]``. Returns ``(imu, raw)``: ``imu[j]`` the IMU reads of
     frame ``j + 1`` of every node in order (``frames - 1`` lists), ``raw`` the last frame's reads of every node
     in order."""
@@ -48,27 +54,16 @@ def fly_node_major(
         return None, raw
     per_node: list[list[Sequence[float]]] = []
     keep = per_node.append
-    if all(len(imu_getters) == 6 for imu_getters in node_imu_getters):
-        # the IMU truth's six getters called in one tuple display: a list comprehension is a function frame of its
-        # own (Python 3.11), ≈ 0.25 µs a node and frame more (docs/benchmarks.md §9, "The shard's reads")
-        for run, (g0, g1, g2, g3, g4, g5), getters in zip(runs, node_imu_getters, node_getters, strict=True):
-            node: list[Sequence[float]] = []
-            add = node.append
-            for _ in early:
-                run()
-                add((g0(), g1(), g2(), g3(), g4(), g5()))
+    # a node's six IMU getters called in one tuple display: a list comprehension is a function frame of its own
+    # (Python 3.11), ≈ 0.25 µs a node and frame more (docs/benchmarks.md §9, "The shard's reads")
+    for run, (g0, g1, g2, g3, g4, g5), getters in zip(runs, node_imu_getters, node_getters, strict=True):
+        node: list[Sequence[float]] = []
+        add = node.append
+        for _ in early:
             run()
-            extend([g() for g in getters])
-            keep(node)
-    else:
-        for run, imu_getters, getters in zip(runs, node_imu_getters, node_getters, strict=True):
-            node = []
-            add = node.append
-            for _ in early:
-                run()
-                add([g() for g in imu_getters])
-            run()
-            extend([g() for g in getters])
-            keep(node)
+            add((g0(), g1(), g2(), g3(), g4(), g5()))
+        run()
+        extend([g() for g in getters])
+        keep(node)
     imu = [list(chain.from_iterable(node[j] for node in per_node)) for j in early]
     return imu, raw
