@@ -26,19 +26,13 @@ from __future__ import annotations
 
 import enum
 import socket
-import struct
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mav
 
 from imflysim.mavlink import px4, wire
-from imflysim.mavlink.crc import crc16
 from imflysim.mavlink.decode import decode_datagram
-from imflysim.mavlink.signing import IFLAG_SIGNED, sign_frame
 from imflysim.mavlink.udp import send_datagram
-
-_HEADER = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")
 
 
 def encode(msg, mav_link: mav.MAVLink) -> bytes:
@@ -46,26 +40,18 @@ def encode(msg, mav_link: mav.MAVLink) -> bytes:
 
     pymavlink's message ``pack`` builds the payload with the message's own struct, then
     its generic ``_pack`` frames it through header objects and a CRC object; telemetry
-    for a swarm frames thousands of messages a second, so the framing is done here:
-    MAVLink 2 header, payload with trailing zeros stripped (at least one byte), CRC-16/MCRF4XX
-    over header, payload and the message's CRC_EXTRA. A link that signs
+    for a swarm frames thousands of messages a second, so the framing is done here
+    (``wire.frame``, shared with the telemetry builders' ``wire.encode``): MAVLink 2 header,
+    payload with trailing zeros stripped (at least one byte), CRC-16/MCRF4XX over header,
+    payload and the message's CRC_EXTRA. A link that signs
     (``mav_link.signing.sign_outgoing``) sets the signed flag in the header and appends the
     signature with its key, link id and timestamp, which counts up by one (``signing.sign_frame``).
     """
-    signing = mav_link.signing
-    signed = signing.sign_outgoing
-    incompat = IFLAG_SIGNED if signed else 0
     msg_id = msg._header.msgId
-    seq, src_system, src_component = mav_link.seq, mav_link.srcSystem, mav_link.srcComponent
+    id_bytes = bytes((msg_id & 0xFF, (msg_id >> 8) & 0xFF, msg_id >> 16))
 
     def frame(_mav, crc_extra, payload, force_mavlink1=False):
-        payload = payload.rstrip(b"\0") or payload[:1]
-        head = _HEADER.pack(
-            0xFD, len(payload), incompat, 0, seq, src_system, src_component, msg_id & 0xFFFF, msg_id >> 16
-        )
-        body = head[1:] + payload
-        data = head[:1] + body + _CRC.pack(crc16(body + bytes((crc_extra,))))
-        return sign_frame(data, signing) if signed else data
+        return wire.frame(payload, id_bytes, bytes((crc_extra,)), mav_link)
 
     msg._pack = frame  # the message's own pack() builds the payload, then calls this framing
     try:

@@ -130,14 +130,22 @@ def encode(out: Outgoing, mav_link: mav.MAVLink) -> bytes:
     """The MAVLink 2 frame of ``out`` (module docstring) with ``mav_link``'s sequence number (not advanced), ids and
     signing: signed when ``mav_link.signing.sign_outgoing`` (its timestamp then counts up by one)."""
     layout, values = out
-    payload = (layout._pack(*values) if layout.in_order else layout.payload(values)).rstrip(b"\0") or b"\0"
+    payload = layout._pack(*values) if layout.in_order else layout.payload(values)
+    return frame(payload, layout._id_bytes, layout.crc_extra, mav_link)
+
+
+def frame(payload: bytes, id_bytes: bytes, crc_extra: bytes, mav_link: mav.MAVLink) -> bytes:
+    """A packed (untruncated) ``payload`` framed as MAVLink 2 for ``mav_link``: trailing zeros stripped (at least one
+    byte), the header with the three ``id_bytes`` of the message id, CRC-16/MCRF4XX over header, payload and
+    ``crc_extra`` (one byte), the signature when the link signs. ``encode`` and ``link.encode`` both frame here."""
+    payload = payload.rstrip(b"\0") or b"\0"
     signing = mav_link.signing
     signed = signing.sign_outgoing
     body = (
         bytes((len(payload), IFLAG_SIGNED if signed else 0, 0, mav_link.seq, mav_link.srcSystem, mav_link.srcComponent))
-        + layout._id_bytes
+        + id_bytes
         + payload
     )
-    crc = crc16(body + layout.crc_extra)
+    crc = crc16(body + crc_extra)
     data = b"\xfd" + body + bytes((crc & 0xFF, crc >> 8))
     return sign_frame(data, signing) if signed else data
